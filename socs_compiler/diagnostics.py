@@ -1,0 +1,165 @@
+"""Located diagnostics, carried from the parser to the last stage.
+
+Every message a user sees has the form ``path:line:col: severity: message``,
+followed by the offending source line and a caret under the token, as a C
+compiler prints it.  Stages never raise bare exceptions for bad input: they
+append :class:`Diagnostic` objects to a :class:`Diagnostics` sink and, when
+they cannot go on, raise :class:`CompileError` carrying every diagnostic
+collected so far.
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass, field
+from typing import Iterable
+
+ERROR = "error"
+WARNING = "warning"
+NOTE = "note"
+
+
+@dataclass(frozen=True)
+class Source:
+    """The text of one spec file, kept to print source lines under messages."""
+
+    path: str
+    text: str
+
+    def line(self, lineno: int) -> str:
+        lines = self.text.splitlines()
+        if 1 <= lineno <= len(lines):
+            return lines[lineno - 1]
+        return ""
+
+
+@dataclass(frozen=True)
+class Location:
+    """A span on one line of a source: 1-based line and column, length >= 1."""
+
+    source: Source | None = field(compare=False, repr=False)
+    line: int
+    col: int
+    length: int = 1
+
+    @property
+    def path(self) -> str:
+        return self.source.path if self.source is not None else "<api>"
+
+    def __str__(self) -> str:
+        return f"{self.path}:{self.line}:{self.col}"
+
+    def to(self, other: "Location") -> "Location":
+        """The span from the start of self to the end of other (same line only)."""
+        if other.line != self.line:
+            return self
+        end = max(self.col + self.length, other.col + other.length)
+        return Location(self.source, self.line, self.col, end - self.col)
+
+
+@dataclass(frozen=True)
+class Diagnostic:
+    severity: str
+    message: str
+    location: Location | None = None
+    notes: tuple[tuple[str, Location | None], ...] = ()
+
+    def render(self) -> str:
+        out = []
+        out.extend(_render_one(self.severity, self.message, self.location))
+        for text, loc in self.notes:
+            out.extend(_render_one(NOTE, text, loc))
+        return "\n".join(out)
+
+
+def _render_one(severity: str, message: str, loc: Location | None) -> list[str]:
+    if loc is None:
+        return [f"{severity}: {message}"]
+    lines = [f"{loc}: {severity}: {message}"]
+    if loc.source is not None:
+        src = loc.source.line(loc.line)
+        if src:
+            # Tabs become spaces so the caret lines up under the token.
+            shown = src.expandtabs(1)
+            lines.append("    " + shown)
+            width = max(1, min(loc.length, max(1, len(shown) - loc.col + 1)))
+            lines.append("    " + " " * (loc.col - 1) + "^" + "~" * (width - 1))
+    return lines
+
+
+class Diagnostics:
+    """An ordered sink of diagnostics for one compilation."""
+
+    def __init__(self) -> None:
+        self._items: list[Diagnostic] = []
+
+    def error(self, message: str, location: Location | None = None,
+              notes: Iterable[tuple[str, Location | None]] = ()) -> None:
+        # One error per position: a later stage re-finding the same mistake
+        # (the lexer and the parser both see '2x') would only add noise.
+        if location is not None and any(
+                d.severity == ERROR and d.location is not None
+                and (d.location.path, d.location.line, d.location.col)
+                == (location.path, location.line, location.col) for d in self._items):
+            return
+        self._items.append(Diagnostic(ERROR, message, location, tuple(notes)))
+
+    def warning(self, message: str, location: Location | None = None,
+                notes: Iterable[tuple[str, Location | None]] = ()) -> None:
+        self._items.append(Diagnostic(WARNING, message, location, tuple(notes)))
+
+    def note(self, message: str, location: Location | None = None) -> None:
+        self._items.append(Diagnostic(NOTE, message, location))
+
+    def extend(self, items: Iterable[Diagnostic]) -> None:
+        self._items.extend(items)
+
+    @property
+    def items(self) -> tuple[Diagnostic, ...]:
+        return tuple(self._items)
+
+    @property
+    def has_errors(self) -> bool:
+        return any(d.severity == ERROR for d in self._items)
+
+    def errors(self) -> tuple[Diagnostic, ...]:
+        return tuple(d for d in self._items if d.severity == ERROR)
+
+    def raise_if_errors(self) -> None:
+        if self.has_errors:
+            raise CompileError(self.items)
+
+
+class CompileError(Exception):
+    """Raised by a stage that cannot go on; carries every diagnostic so far."""
+
+    def __init__(self, diagnostics: Iterable[Diagnostic]):
+        self.diagnostics = tuple(diagnostics)
+        first = next((d for d in self.diagnostics if d.severity == ERROR), None)
+        super().__init__(first.render() if first else "compilation failed")
+
+    def render(self) -> str:
+        return "\n".join(d.render() for d in self.diagnostics)
+
+
+def did_you_mean(name: str, candidates: Iterable[str]) -> str:
+    """A "; did you mean 'x'?" suffix when a close candidate exists."""
+    best, best_score = None, 0.0
+    for cand in sorted(set(candidates)):
+        if cand == name:
+            continue
+        score = difflib.SequenceMatcher(None, name.lower(), cand.lower()).ratio()
+        if cand.lower() == name.lower():
+            score = 1.0
+        if cand[:1] == name[:1]:
+            score += 0.05          # same first letter, same case: T_c for Tc, not t
+        if score > best_score:
+            best, best_score = cand, score
+    return f"; did you mean '{best}'?" if best is not None and best_score >= 0.6 else ""
+
+
+def sort_key(d: Diagnostic) -> tuple:
+    """Order of printing: by file and position, unlocated ones last."""
+    if d.location is None:
+        return (1, "", 0, 0)
+    return (0, d.location.path, d.location.line, d.location.col)

@@ -1,0 +1,87 @@
+"""The pipeline driver: one call per stage, each timed, every IR returned.
+
+As in Devito's ``Operator._lower``, the driver is a short list of stage
+calls; tests and users can look at any intermediate IR in the returned
+:class:`Compilation`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+from .diagnostics import CompileError, Diagnostic, Diagnostics, Source
+from .model import SOCS, build_model
+from .syntax import SpecAST, parse, read_source
+from .variational import VariationalElimination, eliminate_variations
+
+STAGES = ("parse", "model", "variational", "structure", "reduction")
+
+
+@dataclass(frozen=True)
+class Compilation:
+    source: Source | None
+    ast: SpecAST | None = None
+    model: SOCS | None = None
+    variational: VariationalElimination | None = None
+    structure: object | None = None
+    reduction: object | None = None
+    timings: tuple[tuple[str, float], ...] = ()
+    diagnostics: tuple[Diagnostic, ...] = field(default=(), repr=False)
+
+    @property
+    def ok(self) -> bool:
+        return not any(d.severity == "error" for d in self.diagnostics)
+
+
+class _Timer:
+    def __init__(self):
+        self.timings: list[tuple[str, float]] = []
+
+    def __call__(self, name, fn, *args):
+        t0 = time.perf_counter()
+        try:
+            return fn(*args)
+        finally:
+            self.timings.append((name, time.perf_counter() - t0))
+
+
+def run(spec: str | Source | SOCS, until: str = "variational") -> Compilation:
+    """Run the stages up to ``until`` on a path, a Source or a SOCS from the API.
+
+    Bad input never raises: the diagnostics are in the result.
+    """
+    diags = Diagnostics()
+    timer = _Timer()
+    stop = STAGES.index(until)
+    source = ast = model = None
+    state: dict[str, object] = {}
+
+    def result() -> Compilation:
+        return Compilation(source, ast, model, state.get("variational"), state.get("structure"),
+                           state.get("reduction"), tuple(timer.timings), diags.items)
+
+    try:
+        if isinstance(spec, SOCS):
+            model = spec
+        else:
+            source = spec if isinstance(spec, Source) else timer("read", read_source, spec)
+            ast = timer("parse", parse, source, diags)
+            if stop == 0:
+                return result()
+            # the model stage runs after syntax errors too, to report all errors at once
+            model = timer("model", build_model, ast, diags)
+            if model is None or diags.has_errors or stop == 1:
+                return result()
+        state["variational"] = timer("variational", eliminate_variations, model, diags)
+        if diags.has_errors or stop == 2:
+            return result()
+        from .structure import analyse_structure          # noqa: E402  (stage modules)
+        state["structure"] = timer("structure", analyse_structure, state["variational"], diags)
+        if diags.has_errors or stop == 3:
+            return result()
+        from .reduction import reduce_equations
+        state["reduction"] = timer("reduction", reduce_equations, state["structure"], diags)
+    except CompileError as exc:
+        diags.extend(exc.diagnostics)
+    return result()

@@ -1,0 +1,84 @@
+"""Jet coordinates (t, q, q', q'', ...) as plain sympy symbols.
+
+Trajectories are never represented as sympy Functions: every derivative
+q^(k) is a symbol of its own and d/dt is the total derivative
+D = d/dt + sum_j sum_k q_j^(k+1) d/dq_j^(k), which is what the paper's
+equations (e.g. eq. glde) mean along a curve, and is far cheaper for sympy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy as sp
+
+TIME = sp.Symbol("t", real=True)
+
+
+def derivative_name(name: str, order: int) -> str:
+    if order <= 3:
+        return name + "'" * order
+    return f"{name}^({order})"
+
+
+def variation_name(name: str) -> str:
+    return "δ" + name
+
+
+@dataclass(frozen=True)
+class JetSpace:
+    """Symbols of the coordinates and their derivatives, with assumptions.
+
+    ``assumptions[i]`` holds the sympy assumptions of coordinate i itself
+    (e.g. positive=True for a domain T > 0); its derivatives are only real.
+    """
+
+    names: tuple[str, ...]
+    assumptions: tuple[tuple[tuple[str, bool], ...], ...]
+
+    def symbol(self, name: str, order: int = 0) -> sp.Symbol:
+        if order == 0:
+            i = self.names.index(name)
+            return sp.Symbol(name, **dict(self.assumptions[i]))
+        return sp.Symbol(derivative_name(name, order), real=True)
+
+    def variation(self, name: str) -> sp.Symbol:
+        return sp.Symbol(variation_name(name), real=True)
+
+    def coordinates(self, order: int = 0) -> tuple[sp.Symbol, ...]:
+        return tuple(self.symbol(n, order) for n in self.names)
+
+    def variations(self) -> tuple[sp.Symbol, ...]:
+        return tuple(self.variation(n) for n in self.names)
+
+    def _table(self, max_order: int) -> dict[sp.Symbol, tuple[str, int]]:
+        return {self.symbol(n, k): (n, k) for n in self.names for k in range(max_order + 1)}
+
+    def split(self, sym: sp.Basic, max_order: int = 8) -> tuple[str, int] | None:
+        """(coordinate name, order) of a jet symbol, None for anything else."""
+        return self._table(max_order).get(sym)
+
+    def orders(self, expr: sp.Expr, max_order: int = 8) -> dict[str, int]:
+        """Highest derivative order of each coordinate occurring in expr."""
+        table = self._table(max_order)
+        out: dict[str, int] = {}
+        for s in expr.free_symbols:
+            hit = table.get(s)
+            if hit is not None:
+                n, k = hit
+                out[n] = max(out.get(n, -1), k)
+        return out
+
+    def max_order(self, expr: sp.Expr) -> int:
+        return max(self.orders(expr).values(), default=-1)
+
+    def total_derivative(self, expr: sp.Expr, times: int = 1) -> sp.Expr:
+        """D^times expr, D = d/dt + sum q^(k+1) d/dq^(k) (along a trajectory)."""
+        for _ in range(times):
+            table = self._table(self.max_order(expr) + 1)
+            result = sp.diff(expr, TIME) if TIME in expr.free_symbols else sp.S.Zero
+            for s in sorted(expr.free_symbols & table.keys(), key=sp.default_sort_key):
+                n, k = table[s]
+                result += sp.diff(expr, s) * self.symbol(n, k + 1)
+            expr = result
+        return expr

@@ -1,0 +1,913 @@
+"""The SOCS model (paper Definition "dsocs"): the output IR of the model stage.
+
+Stage ``model``: SpecAST -> SOCS.  Names get their meaning, expressions
+become sympy objects built node by node from the syntax tree (never through
+sympify), and every semantic rule of docs/spec-language.md is checked with a
+located diagnostic.  :class:`SOCSBuilder` builds the same model from sympy
+expressions for users who prefer code to text files; both routes go through
+the same checks and give equal models.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from typing import Callable, Iterable
+
+import sympy as sp
+
+from .diagnostics import CompileError, Diagnostics, Location, did_you_mean
+from .jet import TIME, JetSpace, derivative_name
+from .syntax import ast
+from .syntax.lexer import SECTION_WORDS
+
+# name -> (sympy function, allowed numbers of arguments)
+FUNCTIONS: dict[str, tuple[Callable, tuple[int, ...]]] = {
+    "log": (sp.log, (1,)), "exp": (sp.exp, (1,)), "sqrt": (sp.sqrt, (1,)),
+    "sin": (sp.sin, (1,)), "cos": (sp.cos, (1,)), "tan": (sp.tan, (1,)),
+    "sinh": (sp.sinh, (1,)), "cosh": (sp.cosh, (1,)), "tanh": (sp.tanh, (1,)),
+    "asin": (sp.asin, (1,)), "acos": (sp.acos, (1,)), "atan": (sp.atan, (1,)),
+    "asinh": (sp.asinh, (1,)), "acosh": (sp.acosh, (1,)), "atanh": (sp.atanh, (1,)),
+    "atan2": (sp.atan2, (2,)), "abs": (sp.Abs, (1,)), "sign": (sp.sign, (1,)),
+}
+CONSTANTS = {"pi": sp.pi}
+RESERVED = {"t", "der", "delta", "L", "for", "in", "system"} | set(SECTION_WORDS)
+GROUPS = ("M", "T")
+
+MAX_DERIVATIVE_ORDER = 2          # SOCS: constraints in q, q', q''
+MAX_NUMBER_DIGITS = 10000         # bound on any exact number built from literals
+MAX_SYMBOLIC_EXPONENT = 1000      # x^n with larger integer n would make expand() hang
+
+_C_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+# --------------------------------------------------------------------------
+# The IR
+# --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Domain:
+    """``name relation bound``, e.g. T > 0: sympy assumptions and run-time checks."""
+
+    relation: str                     # > >= < <=
+    bound: sp.Expr                    # constant: numbers and parameters
+
+    def assumptions(self) -> tuple[tuple[str, bool], ...]:
+        if self.bound == 0:
+            key = {">": "positive", ">=": "nonnegative", "<": "negative", "<=": "nonpositive"}
+            return ((key[self.relation], True), ("real", True))
+        return (("real", True),)
+
+    def contains(self, value: float, bound_value: float | None = None) -> bool:
+        b = float(self.bound) if bound_value is None else bound_value
+        return {">": value > b, ">=": value >= b, "<": value < b, "<=": value <= b}[self.relation]
+
+    def text(self, name: str) -> str:
+        return f"{name} {self.relation} {sp.sstr(self.bound)}"
+
+
+@dataclass(frozen=True)
+class Coordinate:
+    name: str
+    group: str                        # 'M' mechanical, 'T' thermodynamic
+    domain: Domain | None = None
+    description: str | None = None
+    location: Location | None = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True)
+class Parameter:
+    name: str
+    default: sp.Expr                  # an exact constant
+    domain: Domain | None = None
+    description: str | None = None
+    location: Location | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def symbol(self) -> sp.Symbol:
+        return parameter_symbol(self.name, self.domain)
+
+
+@dataclass(frozen=True)
+class Definition:
+    name: str
+    expr: sp.Expr
+    description: str | None = None
+    location: Location | None = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True)
+class Equation:
+    """One constraint ``lhs = rhs``; kind is 'kinematic' (C_K) or 'variational' (C_V)."""
+
+    label: str
+    lhs: sp.Expr
+    rhs: sp.Expr
+    kind: str
+    location: Location | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def residual(self) -> sp.Expr:
+        return self.lhs - self.rhs
+
+    def text(self) -> str:
+        return f"{sp.sstr(self.lhs)} = {sp.sstr(self.rhs)}"
+
+
+@dataclass(frozen=True)
+class InitialValue:
+    name: str                         # coordinate
+    order: int                        # 0: q(0), 1: q'(0)
+    value: sp.Expr
+    location: Location | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def key(self) -> str:
+        return derivative_name(self.name, self.order)
+
+
+@dataclass(frozen=True)
+class Output:
+    name: str
+    expr: sp.Expr
+    description: str | None = None
+    location: Location | None = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True)
+class SOCS:
+    """A second order constrained system (L, C_K, C_V) on Q = M x T."""
+
+    name: str
+    description: str | None
+    coordinates: tuple[Coordinate, ...]
+    parameters: tuple[Parameter, ...]
+    definitions: tuple[Definition, ...]
+    lagrangian: sp.Expr
+    kinematic: tuple[Equation, ...]
+    variational: tuple[Equation, ...]
+    initial: tuple[InitialValue, ...] = ()
+    outputs: tuple[Output, ...] = ()
+    lagrangian_location: Location | None = field(default=None, compare=False, repr=False)
+    path: str | None = field(default=None, compare=False)
+
+    @property
+    def jet(self) -> JetSpace:
+        return jet_space(self.coordinates)
+
+    def coordinate(self, name: str) -> Coordinate:
+        return next(c for c in self.coordinates if c.name == name)
+
+    def group(self, group: str) -> tuple[Coordinate, ...]:
+        return tuple(c for c in self.coordinates if c.group == group)
+
+    @property
+    def parameter_symbols(self) -> tuple[sp.Symbol, ...]:
+        return tuple(p.symbol for p in self.parameters)
+
+    def parameter_defaults(self) -> dict[sp.Symbol, sp.Expr]:
+        return {p.symbol: p.default for p in self.parameters}
+
+
+def jet_space(coordinates: Iterable[Coordinate]) -> JetSpace:
+    coords = tuple(coordinates)
+    return JetSpace(tuple(c.name for c in coords),
+                    tuple(c.domain.assumptions() if c.domain else (("real", True),)
+                          for c in coords))
+
+
+def parameter_symbol(name: str, domain: Domain | None) -> sp.Symbol:
+    return sp.Symbol(name, **dict(domain.assumptions() if domain else (("real", True),)))
+
+
+# --------------------------------------------------------------------------
+# Checks shared by the text route and the Python API
+# --------------------------------------------------------------------------
+class _Abort(Exception):
+    pass
+
+
+def check_name(name: str, what: str, loc: Location | None, diags: Diagnostics) -> bool:
+    if not _C_IDENT.match(name):
+        diags.error(f"{what} name '{name}' must be an ASCII identifier "
+                    "(letters, digits, underscore; it names C variables)", loc)
+        return False
+    if name in FUNCTIONS or name in CONSTANTS:
+        kind = "function" if name in FUNCTIONS else "constant"
+        diags.error(f"{what} '{name}' shadows the built-in {kind} '{name}'", loc)
+        return False
+    if name in RESERVED:
+        diags.error(f"'{name}' is a reserved word and cannot name a {what}", loc)
+        return False
+    return True
+
+
+def variation_coefficients(expr: sp.Expr, jet: JetSpace) -> tuple[dict[str, sp.Expr], str | None]:
+    """Coefficients of δq_j in a C_V residual, or an explanation of why it is not linear."""
+    deltas = {jet.variation(n): n for n in jet.names}
+    present = expr.free_symbols & deltas.keys()
+    if not present:
+        return {}, "has no variation in it (a variational constraint is linear in the δq)"
+    coeffs: dict[str, sp.Expr] = {}
+    for d in sorted(present, key=sp.default_sort_key):
+        c = sp.diff(expr, d)
+        if c.free_symbols & deltas.keys():
+            return {}, f"is not linear in the variations (in {d})"
+        coeffs[deltas[d]] = c
+    rest = expr.subs({d: 0 for d in present})
+    if rest != 0 and sp.expand(rest) != 0:
+        return {}, "is not homogeneous in the variations (it has a term without any δq)"
+    return coeffs, None
+
+
+# --------------------------------------------------------------------------
+# From syntax to model
+# --------------------------------------------------------------------------
+_ORDER_OF_SECTIONS = ("coordinates", "parameters", "definitions", "lagrangian",
+                      "kinematic", "variational", "initial", "outputs")
+_CONTEXT_LIMIT = {"lagrangian": 1, "kinematic": 2, "variational": 1, "definition": 2,
+                  "output": 1, "delta": 0}
+_CONTEXT_WHAT = {"lagrangian": "the Lagrangian", "kinematic": "a kinematic constraint",
+                 "variational": "a variational constraint", "definition": "a definition",
+                 "output": "an output", "constant": "a constant expression",
+                 "delta": "delta(...)"}
+
+
+class _Builder:
+    def __init__(self, spec: ast.SpecAST, diags: Diagnostics):
+        self.spec = spec
+        self.diags = diags
+        self.coordinates: list[Coordinate] = []
+        self.parameters: list[Parameter] = []
+        self.definitions: dict[str, Definition] = {}
+        self.declared: dict[str, Location | None] = {}
+        self.labels: dict[str, Location | None] = {}
+        self.used: set[str] = set()
+        self.jet: JetSpace | None = None
+
+    # ---- expressions ----------------------------------------------------
+    def expr(self, node: ast.Expr, context: str) -> sp.Expr:
+        out = self._expr(node, context)
+        if out.has(sp.zoo, sp.nan, sp.oo, -sp.oo):
+            self.diags.error("expression is undefined (division by zero or log of zero?)",
+                             node.location)
+            raise _Abort()
+        return out
+
+    def _expr(self, node: ast.Expr, ctx: str) -> sp.Expr:
+        if isinstance(node, ast.Number):
+            return sp.Rational(node.text) if not _is_float(node.text) else sp.Rational(node.text)
+        if isinstance(node, ast.Name):
+            return self._name(node, ctx)
+        if isinstance(node, ast.Neg):
+            return -self._expr(node.operand, ctx)
+        if isinstance(node, ast.BinOp):
+            left = self._expr(node.left, ctx)
+            right = self._expr(node.right, ctx)
+            return self._binop(node, left, right)
+        if isinstance(node, ast.Call):
+            return self._call(node, ctx)
+        if isinstance(node, ast.Derivative):
+            return self._derivative(node, ctx)
+        if isinstance(node, ast.Variation):
+            return self._variation(node, ctx)
+        self.diags.error("unsupported expression", node.location)
+        raise _Abort()
+
+    def _name(self, node: ast.Name, ctx: str) -> sp.Expr:
+        n = node.id
+        if n in CONSTANTS:
+            return CONSTANTS[n]
+        if n in FUNCTIONS:
+            self.diags.error(f"'{n}' is a function; call it as {n}(...)", node.location)
+            raise _Abort()
+        if n == "t":
+            if ctx == "constant":
+                self.diags.error("time t cannot appear in a constant expression", node.location)
+                raise _Abort()
+            return TIME
+        if self.jet is not None and n in self.jet.names:
+            if ctx == "constant":
+                self.diags.error(f"coordinate '{n}' cannot appear in a constant expression "
+                                 "(defaults and domain bounds are numbers and parameters)",
+                                 node.location)
+                raise _Abort()
+            self.used.add(n)
+            return self.jet.symbol(n)
+        for p in self.parameters:
+            if p.name == n:
+                self.used.add(n)
+                return p.symbol
+        if n in self.definitions:
+            if ctx == "constant":
+                self.diags.error(f"definition '{n}' cannot appear in a constant expression",
+                                 node.location)
+                raise _Abort()
+            d = self.definitions[n]
+            self.used.add(n)
+            self._check_order(d.expr, ctx, node.location, via=n)
+            return d.expr
+        known = [c.name for c in self.coordinates] + [p.name for p in self.parameters] + \
+            list(self.definitions) + ["t", "pi"]
+        if n in self.spec.broken_names:
+            raise _Abort()                # its declaration already has an error
+        if n == "L":
+            self.diags.error("'L' names the Lagrangian and cannot be used in expressions",
+                             node.location)
+        elif n in self.declared:
+            self.diags.error(f"'{n}' is not available here (it is declared later or in another "
+                             "section)", node.location, notes=[("declared here", self.declared[n])])
+        else:
+            self.diags.error(f"unknown name '{n}'{did_you_mean(n, known)}", node.location)
+        raise _Abort()
+
+    def _binop(self, node: ast.BinOp, left: sp.Expr, right: sp.Expr) -> sp.Expr:
+        op = node.op
+        if op == "+":
+            out = left + right
+        elif op == "-":
+            out = left - right
+        elif op == "*":
+            out = left * right
+        elif op == "/":
+            if right == 0:
+                self.diags.error("division by zero", node.location)
+                raise _Abort()
+            out = left / right
+        else:
+            out = self._power(node, left, right)
+        if out.is_Rational and _digits(out) > MAX_NUMBER_DIGITS:
+            self.diags.error(f"number too large (more than {MAX_NUMBER_DIGITS} digits)",
+                             node.location)
+            raise _Abort()
+        return out
+
+    def _power(self, node: ast.BinOp, base: sp.Expr, exp: sp.Expr) -> sp.Expr:
+        if exp.is_Rational and not exp.is_Integer and exp.p == 0:
+            return sp.S.One
+        if base.is_Number and exp.is_Number:
+            if exp.is_Rational and base.is_Rational and abs(base) not in (0, 1):
+                # digits of base^exp ~ |exp| * log10|base|: refuse before computing it
+                est = abs(float(exp)) * max(_digits(base), 1)
+                if est > MAX_NUMBER_DIGITS:
+                    self.diags.error(f"number too large: {sp.sstr(base)}^{_short(exp)} has about "
+                                     f"{est:.3g} digits", node.location)
+                    raise _Abort()
+            if base == 0 and exp.is_negative:
+                self.diags.error("division by zero (0 to a negative power)", node.location)
+                raise _Abort()
+            return sp.Pow(base, exp)
+        if exp.is_Rational and (abs(exp.p) > MAX_SYMBOLIC_EXPONENT or exp.q > MAX_SYMBOLIC_EXPONENT):
+            self.diags.error(f"exponent too large ({_short(exp)}; at most {MAX_SYMBOLIC_EXPONENT})",
+                             node.location)
+            raise _Abort()
+        return sp.Pow(base, exp)
+
+    def _call(self, node: ast.Call, ctx: str) -> sp.Expr:
+        if node.func not in FUNCTIONS:
+            for_names = [c.name for c in self.coordinates] + [p.name for p in self.parameters]
+            if node.func in for_names or node.func in self.definitions:
+                self.diags.error(f"'{node.func}' is not a function; write '{node.func}*(...)' "
+                                 "for a product", node.location)
+            else:
+                self.diags.error(f"unknown function '{node.func}'"
+                                 f"{did_you_mean(node.func, list(FUNCTIONS) + ['der', 'delta'])}",
+                                 node.location)
+            raise _Abort()
+        fn, arities = FUNCTIONS[node.func]
+        if len(node.args) not in arities:
+            self.diags.error(f"{node.func}() takes {' or '.join(map(str, arities))} argument"
+                             f"{'s' if arities != (1,) else ''}, given {len(node.args)}",
+                             node.location)
+            raise _Abort()
+        args = [self._expr(a, ctx) for a in node.args]
+        out = fn(*args)
+        if out.has(sp.zoo, sp.nan, sp.I) and not any(a.has(sp.I) for a in args):
+            self.diags.error(f"{node.func}() is undefined or complex at this argument",
+                             node.location)
+            raise _Abort()
+        return out
+
+    def _derivative(self, node: ast.Derivative, ctx: str) -> sp.Expr:
+        if ctx == "constant":
+            self.diags.error("a derivative cannot appear in a constant expression", node.location)
+            raise _Abort()
+        operand = node.operand
+        if isinstance(operand, ast.Name):
+            n = operand.id
+            if any(p.name == n for p in self.parameters):
+                self.diags.error(f"derivative of parameter '{n}': parameters are constant "
+                                 "(declare it as a coordinate if it varies)", node.location)
+                raise _Abort()
+            if self.jet is not None and n in self.jet.names:
+                self._check_derivative_order(node.order, ctx, node.location, n)
+                self.used.add(n)
+                return self.jet.symbol(n, node.order)
+        inner = self._expr(operand, ctx)
+        if _has_variation(inner, self.jet):
+            self.diags.error("a variation cannot be differentiated", node.location)
+            raise _Abort()
+        if not inner.free_symbols & (set(self.jet_symbols()) | {TIME}):
+            self.diags.error("derivative of a constant expression (it is zero)", node.location)
+            raise _Abort()
+        out = self.jet.total_derivative(inner, node.order)
+        self._check_order(out, ctx, node.location)
+        return out
+
+    def jet_symbols(self):
+        if self.jet is None:
+            return []
+        return [self.jet.symbol(n, k) for n in self.jet.names for k in range(5)]
+
+    def _check_derivative_order(self, order: int, ctx: str, loc: Location, name: str) -> None:
+        if order > MAX_DERIVATIVE_ORDER:
+            self.diags.error(f"derivative of order {order} ({derivative_name(name, order)}): "
+                             "a SOCS involves at most second derivatives", loc)
+            raise _Abort()
+        limit = _CONTEXT_LIMIT.get(ctx, 2)
+        if order > limit:
+            self._order_error(ctx, derivative_name(name, order), loc)
+
+    def _check_order(self, expr: sp.Expr, ctx: str, loc: Location, via: str | None = None) -> None:
+        orders = self.jet.orders(expr) if self.jet else {}
+        if not orders:
+            return
+        name, order = max(orders.items(), key=lambda kv: (kv[1], kv[0]))
+        if order > MAX_DERIVATIVE_ORDER:
+            self.diags.error(f"this derivative contains {derivative_name(name, order)}, a derivative "
+                             f"of order {order}: a SOCS involves at most second derivatives", loc)
+            raise _Abort()
+        if order > _CONTEXT_LIMIT.get(ctx, 2):
+            self._order_error(ctx, derivative_name(name, order), loc, via)
+
+    def _order_error(self, ctx: str, shown: str, loc: Location, via: str | None = None) -> None:
+        through = f" (through definition '{via}')" if via else ""
+        if ctx == "lagrangian":
+            msg = f"the Lagrangian depends on {shown}{through}; L may depend on q and q' only"
+        elif ctx == "variational":
+            msg = (f"acceleration {shown} in a variational constraint{through}; "
+                   "its coefficients depend on q and q' only")
+        elif ctx == "delta":
+            msg = f"delta() of an expression with the velocity {shown}{through}; it must depend on q only"
+        else:
+            msg = f"{shown} is not allowed in {_CONTEXT_WHAT.get(ctx, ctx)}{through}"
+        self.diags.error(msg, loc)
+        raise _Abort()
+
+    def _variation(self, node: ast.Variation, ctx: str) -> sp.Expr:
+        if ctx != "variational":
+            where = _CONTEXT_WHAT.get(ctx, ctx)
+            extra = " (variations belong to the variational constraints C_V)"
+            if ctx == "delta":
+                self.diags.error("nested variation", node.location)
+            else:
+                self.diags.error(f"variation in {where}{extra}", node.location)
+            raise _Abort()
+        operand = node.operand
+        if isinstance(operand, ast.Name):
+            n = operand.id
+            if self.jet is not None and n in self.jet.names:
+                self.used.add(n)
+                return self.jet.variation(n)
+            if any(p.name == n for p in self.parameters):
+                self.diags.error(f"variation of parameter '{n}': parameters are not varied",
+                                 node.location)
+                raise _Abort()
+        inner = self._expr(operand, "delta")
+        q = self.jet.coordinates() if self.jet else ()
+        if not inner.free_symbols & set(q):
+            self.diags.error("variation of an expression without coordinates (it is zero)",
+                             node.location)
+            raise _Abort()
+        # delta(f(q)) is the linearisation sum_j df/dq_j dq_j (paper Sec. 3.4.4)
+        return sum((sp.diff(inner, self.jet.symbol(n)) * self.jet.variation(n)
+                    for n in self.jet.names), sp.S.Zero)
+
+    # ---- sections ------------------------------------------------------------
+    def build(self) -> SOCS | None:
+        spec = self.spec
+        name = spec.name
+        if name is not None and not _C_IDENT.match(name):
+            self.diags.error(f"system name '{name}' must be an ASCII identifier (it prefixes "
+                             "every generated C symbol)", spec.name_location)
+        sections: dict[str, list[ast.Section]] = {}
+        for sec in spec.sections:
+            key = sec.kind if sec.kind != "coordinates" else f"coordinates {sec.group}"
+            if key in sections:
+                self.diags.error(f"section '{key}' appears twice", sec.location,
+                                 notes=[("first here", sections[key][0].location)])
+            sections.setdefault(key, []).append(sec)
+            if not sec.statements:
+                self.diags.error(f"empty section '{key}'", sec.location)
+
+        first_line = Location(spec.source, 1, 1)
+        if not any(k.startswith("coordinates") for k in sections):
+            self.diags.error("no coordinates: add a 'coordinates M:' or 'coordinates T:' section",
+                             first_line)
+        if "lagrangian" not in sections:
+            self.diags.error("no Lagrangian: add a 'lagrangian:' section with 'L = ...'", first_line)
+
+        def each(kind: str):
+            keys = [kind] if kind != "coordinates" else ["coordinates M", "coordinates T"]
+            for k in keys:
+                for sec in sections.get(k, []):
+                    for st in sec.statements:
+                        yield sec, st
+
+        for sec, st in each("coordinates"):
+            self._guard(self._coordinate, sec, st)
+        self.jet = jet_space(self.coordinates)
+        for sec, st in each("parameters"):
+            self._guard(self._parameter, st)
+        for sec, st in each("definitions"):
+            self._guard(self._definition, st)
+        lagrangian = None
+        lag_loc = None
+        for sec, st in each("lagrangian"):
+            if lagrangian is not None or lag_loc is not None:
+                self.diags.error("the Lagrangian is given twice", st.location,
+                                 notes=[("first here", lag_loc)])
+                continue
+            lag_loc = st.location
+            lagrangian = self._guard(self._lagrangian, st)
+        kinematic = [e for sec, st in each("kinematic")
+                     if (e := self._guard(self._equation, st, "kinematic")) is not None]
+        variational = [e for sec, st in each("variational")
+                       if (e := self._guard(self._equation, st, "variational")) is not None]
+        self._default_labels(kinematic, variational)
+        initial = [v for sec, st in each("initial") if (v := self._guard(self._initial, st)) is not None]
+        outputs = [o for sec, st in each("outputs") if (o := self._guard(self._output, st)) is not None]
+        self._check_duplicate_initial(initial)
+        self._warn_unused()
+        if self.diags.has_errors or lagrangian is None or name is None:
+            return None
+        return SOCS(name, spec.description, tuple(self.coordinates), tuple(self.parameters),
+                    tuple(self.definitions.values()), lagrangian, tuple(kinematic),
+                    tuple(variational), tuple(initial), tuple(outputs), lag_loc, spec.source.path)
+
+    def _guard(self, fn, *args):
+        try:
+            return fn(*args)
+        except _Abort:
+            return None
+
+    def _declare(self, name: str, what: str, loc: Location) -> bool:
+        if not check_name(name, what, loc, self.diags):
+            return False
+        if name in self.declared:
+            self.diags.error(f"'{name}' is declared twice", loc,
+                             notes=[("previously declared here", self.declared[name])])
+            return False
+        self.declared[name] = loc
+        return True
+
+    def _simple_name(self, st: ast.Statement, what: str) -> str:
+        if st.label is not None:
+            self.diags.error(f"a {what} takes no label", st.label_location)
+            raise _Abort()
+        if not isinstance(st.expr, ast.Name):
+            self.diags.error(f"expected a {what} name", st.expr.location)
+            raise _Abort()
+        return st.expr.id
+
+    def _domain(self, st: ast.Statement) -> Domain | None:
+        if st.relation is None:
+            return None
+        bound = self.expr(st.bound, "constant")
+        return Domain(st.relation, bound)
+
+    def _coordinate(self, sec: ast.Section, st: ast.Statement) -> None:
+        name = self._simple_name(st, "coordinate")
+        if st.value is not None:
+            self.diags.error("a coordinate takes no value here; initial values go in the "
+                             "'initial:' section", st.equals_location)
+            raise _Abort()
+        if not self._declare(name, "coordinate", st.expr.location):
+            raise _Abort()
+        domain = self._domain(st)
+        if domain is not None and domain.bound.free_symbols:
+            self.diags.error("a coordinate's domain bound must be a number", st.bound.location)
+            raise _Abort()
+        self.coordinates.append(Coordinate(name, sec.group or "M", domain, st.description,
+                                           st.expr.location))
+
+    def _parameter(self, st: ast.Statement) -> None:
+        name = self._simple_name(st, "parameter")
+        if st.value is None:
+            self.diags.error(f"parameter '{name}' needs a default value, as in '{name} = 1'",
+                             st.expr.location)
+            raise _Abort()
+        if not self._declare(name, "parameter", st.expr.location):
+            raise _Abort()
+        domain = self._domain(st)
+        if domain is not None and domain.bound.free_symbols:
+            self.diags.error("a parameter's domain bound must be a number", st.bound.location)
+            raise _Abort()
+        value = self.expr(st.value, "constant")
+        # defaults may use earlier parameters: substitute their defaults
+        value = value.subs({p.symbol: p.default for p in self.parameters})
+        if value.free_symbols or not value.is_real:
+            self.diags.error(f"default of '{name}' is not a real number", st.value.location)
+            raise _Abort()
+        if domain is not None and not domain.contains(float(value)):
+            self.diags.error(f"default {sp.sstr(value)} of '{name}' is outside its domain "
+                             f"{domain.text(name)}", st.value.location)
+            raise _Abort()
+        self.parameters.append(Parameter(name, value, domain, st.description, st.expr.location))
+
+    def _definition(self, st: ast.Statement) -> None:
+        name = self._simple_name(st, "definition")
+        if st.value is None:
+            self.diags.error(f"expected '{name} = expression'", st.expr.location)
+            raise _Abort()
+        if st.relation is not None:
+            self.diags.error("a definition takes no domain", st.relation_location)
+            raise _Abort()
+        if not self._declare(name, "definition", st.expr.location):
+            raise _Abort()
+        value = self.expr(st.value, "definition")
+        self.definitions[name] = Definition(name, value, st.description, st.expr.location)
+
+    def _lagrangian(self, st: ast.Statement) -> sp.Expr:
+        if not (isinstance(st.expr, ast.Name) and st.expr.id == "L") or st.value is None:
+            self.diags.error("expected 'L = expression' in the lagrangian section", st.location)
+            raise _Abort()
+        if st.relation is not None:
+            self.diags.error("the Lagrangian takes no domain", st.relation_location)
+            raise _Abort()
+        return self.expr(st.value, "lagrangian")
+
+    def _equation(self, st: ast.Statement, kind: str) -> Equation:
+        what = "kinematic constraint" if kind == "kinematic" else "variational constraint"
+        if st.relation is not None:
+            self.diags.error(f"a {what} is an equation; '{st.relation}' is only for domains",
+                             st.relation_location)
+            raise _Abort()
+        if st.value is None:
+            self.diags.error(f"expected an equation 'lhs = rhs', found an expression "
+                             f"(a {what} must be an equation)", st.expr.location)
+            raise _Abort()
+        if st.label is not None:
+            if not _C_IDENT.match(st.label):
+                self.diags.error(f"label '{st.label}' must be an ASCII identifier",
+                                 st.label_location)
+                raise _Abort()
+            if st.label in self.labels:
+                self.diags.error(f"label '{st.label}' is used twice", st.label_location,
+                                 notes=[("first here", self.labels[st.label])])
+                raise _Abort()
+            self.labels[st.label] = st.label_location
+        lhs = self.expr(st.expr, kind)
+        rhs = self.expr(st.value, kind)
+        eq = Equation(st.label or "", lhs, rhs, kind, st.location)
+        residual = eq.residual
+        if kind == "kinematic":
+            if not self.jet.orders(residual):
+                self.diags.error("constraint with no coordinate in it", st.location)
+                raise _Abort()
+        else:
+            _, problem = variation_coefficients(residual, self.jet)
+            if problem:
+                self.diags.error(f"variational constraint {problem}", st.location)
+                raise _Abort()
+        if sp.expand(residual) == 0:
+            self.diags.warning("this equation holds identically (both sides are equal)",
+                               st.location)
+        return eq
+
+    def _default_labels(self, kinematic: list[Equation], variational: list[Equation]) -> None:
+        for eqs, prefix in ((kinematic, "C_K"), (variational, "C_V")):
+            for i, e in enumerate(eqs):
+                if not e.label:
+                    eqs[i] = Equation(f"{prefix}[{i + 1}]", e.lhs, e.rhs, e.kind, e.location)
+
+    def _initial(self, st: ast.Statement) -> InitialValue:
+        target = st.expr
+        order = 0
+        if isinstance(target, ast.Derivative):
+            order, target = target.order, target.operand
+        if not isinstance(target, ast.Name) or st.value is None or st.label is not None:
+            self.diags.error("expected 'x = value' or \"x' = value\" in the initial section",
+                             st.location)
+            raise _Abort()
+        if target.id not in self.jet.names:
+            known = list(self.jet.names)
+            self.diags.error(f"initial value of '{target.id}', which is not a coordinate"
+                             f"{did_you_mean(target.id, known)}", target.location)
+            raise _Abort()
+        if order > 1:
+            self.diags.error("initial values are given for coordinates and velocities only",
+                             st.expr.location)
+            raise _Abort()
+        value = self.expr(st.value, "constant")
+        value = value.subs({p.symbol: p.default for p in self.parameters})
+        if value.free_symbols or not value.is_real:
+            self.diags.error("initial value is not a real number", st.value.location)
+            raise _Abort()
+        coord = next(c for c in self.coordinates if c.name == target.id)
+        if order == 0 and coord.domain is not None and not coord.domain.contains(float(value)):
+            self.diags.error(f"initial value {sp.sstr(value)} is outside the domain "
+                             f"{coord.domain.text(coord.name)}", st.value.location)
+            raise _Abort()
+        return InitialValue(target.id, order, value, st.location)
+
+    def _check_duplicate_initial(self, initial: list[InitialValue]) -> None:
+        seen: dict[str, InitialValue] = {}
+        for v in initial:
+            if v.key in seen:
+                self.diags.error(f"initial value of {v.key} is given twice", v.location,
+                                 notes=[("first here", seen[v.key].location)])
+            seen[v.key] = v
+
+    def _output(self, st: ast.Statement) -> Output:
+        name = self._simple_name(st, "output")
+        if st.value is None:
+            self.diags.error(f"expected '{name} = expression'", st.expr.location)
+            raise _Abort()
+        if not self._declare(name, "output", st.expr.location):
+            raise _Abort()
+        return Output(name, self.expr(st.value, "output"), st.description, st.expr.location)
+
+    def _warn_unused(self) -> None:
+        # used in equations/L/outputs: collected by _name; initial values alone don't count
+        for c in self.coordinates:
+            if c.name not in self.used:
+                self.diags.warning(f"coordinate '{c.name}' is used nowhere", c.location)
+        for p in self.parameters:
+            if p.name not in self.used:
+                self.diags.warning(f"parameter '{p.name}' is used nowhere", p.location)
+
+
+def _has_variation(expr: sp.Expr, jet: JetSpace | None) -> bool:
+    if jet is None:
+        return False
+    return bool(expr.free_symbols & set(jet.variations()))
+
+
+def _is_float(text: str) -> bool:
+    return any(c in text for c in ".eE")
+
+
+def _digits(x: sp.Rational) -> int:
+    return int(max(abs(int(x.p)).bit_length(), int(x.q).bit_length()) * math.log10(2)) + 1
+
+
+def _short(x: sp.Expr) -> str:
+    s = sp.sstr(x)
+    return s if len(s) < 30 else s[:12] + "..." + s[-6:]
+
+
+def _as_number(value) -> sp.Expr:
+    """A Python number as the exact sympy number the text route would make of its literal."""
+    if isinstance(value, sp.Basic):
+        return value
+    if isinstance(value, bool):
+        raise TypeError("a number is expected")
+    if isinstance(value, int):
+        return sp.Integer(value)
+    if isinstance(value, float):
+        return sp.Rational(repr(value))     # 0.8 -> 4/5, as the literal 0.8 in a spec
+    raise TypeError(f"a number is expected, not {type(value).__name__}")
+
+
+def build_model(spec: ast.SpecAST, diags: Diagnostics) -> SOCS | None:
+    """Stage ``model``: the SOCS of a syntax tree, or None after reporting errors."""
+    return _Builder(spec, diags).build()
+
+
+# --------------------------------------------------------------------------
+# The Python API route
+# --------------------------------------------------------------------------
+class SOCSBuilder:
+    """Build a :class:`SOCS` from sympy expressions, with the checks of the text route.
+
+    >>> b = SOCSBuilder("wagon_isolated", "wagon with internal friction")
+    >>> x = b.coordinate("x", "M"); T = b.coordinate("T", "T", domain=(">", 0))
+    >>> m = b.parameter("m", 1, domain=(">", 0))
+    >>> b.lagrangian(m * b.der(x) ** 2 / 2)            # doctest: +SKIP
+
+    ``der(q, k)`` and ``delta(q)`` give the jet and variation symbols that the
+    text route uses, so both routes give equal models.
+    """
+
+    def __init__(self, name: str, description: str | None = None):
+        self.name = name
+        self.description = description
+        self._coordinates: list[Coordinate] = []
+        self._parameters: list[Parameter] = []
+        self._definitions: list[Definition] = []
+        self._lagrangian: sp.Expr | None = None
+        self._kinematic: list[Equation] = []
+        self._variational: list[Equation] = []
+        self._initial: list[InitialValue] = []
+        self._outputs: list[Output] = []
+        self._diags = Diagnostics()
+        if not _C_IDENT.match(name):
+            self._diags.error(f"system name '{name}' must be an ASCII identifier")
+
+    def _jet(self) -> JetSpace:
+        return jet_space(self._coordinates)
+
+    def _names(self) -> set[str]:
+        return {c.name for c in self._coordinates} | {p.name for p in self._parameters} | \
+            {d.name for d in self._definitions} | {o.name for o in self._outputs}
+
+    def _declare(self, name: str, what: str) -> None:
+        if check_name(name, what, None, self._diags) and name in self._names():
+            self._diags.error(f"'{name}' is declared twice")
+
+    def coordinate(self, name: str, group: str = "M", domain: tuple[str, object] | None = None,
+                   description: str | None = None) -> sp.Symbol:
+        if group not in GROUPS:
+            self._diags.error(f"coordinate group must be M or T, not {group!r}")
+        self._declare(name, "coordinate")
+        dom = Domain(domain[0], _as_number(domain[1])) if domain else None
+        self._coordinates.append(Coordinate(name, group, dom, description))
+        return self._jet().symbol(name)
+
+    def parameter(self, name: str, default, domain: tuple[str, object] | None = None,
+                  description: str | None = None) -> sp.Symbol:
+        self._declare(name, "parameter")
+        dom = Domain(domain[0], _as_number(domain[1])) if domain else None
+        value = _as_number(default)
+        if dom is not None and not dom.contains(float(value)):
+            self._diags.error(f"default {value} of '{name}' is outside its domain {dom.text(name)}")
+        self._parameters.append(Parameter(name, value, dom, description))
+        return parameter_symbol(name, dom)
+
+    def der(self, q: sp.Symbol, order: int = 1) -> sp.Symbol:
+        name, k = self._jet().split(q) or (None, None)
+        if name is None:
+            raise ValueError(f"{q} is not a coordinate")
+        return self._jet().symbol(name, k + order)
+
+    def delta(self, q: sp.Symbol) -> sp.Symbol:
+        name, k = self._jet().split(q) or (None, None)
+        if name is None or k != 0:
+            raise ValueError(f"{q} is not a coordinate")
+        return self._jet().variation(name)
+
+    def definition(self, name: str, expr: sp.Expr, description: str | None = None) -> sp.Expr:
+        self._declare(name, "definition")
+        self._definitions.append(Definition(name, sp.S(expr), description))
+        return sp.S(expr)
+
+    def lagrangian(self, expr: sp.Expr) -> None:
+        expr = sp.S(expr)
+        if self._jet().max_order(expr) > 1:
+            self._diags.error("the Lagrangian depends on an acceleration; L may depend on q and q' only")
+        if _has_variation(expr, self._jet()):
+            self._diags.error("variation in the Lagrangian")
+        self._lagrangian = expr
+
+    def _equation(self, kind: str, lhs, rhs, label: str | None) -> Equation:
+        if isinstance(lhs, sp.Equality):
+            lhs, rhs = lhs.lhs, lhs.rhs
+        lhs, rhs = sp.S(lhs), sp.S(0 if rhs is None else rhs)
+        bucket = self._kinematic if kind == "kinematic" else self._variational
+        prefix = "C_K" if kind == "kinematic" else "C_V"
+        eq = Equation(label or f"{prefix}[{len(bucket) + 1}]", lhs, rhs, kind)
+        jet = self._jet()
+        if kind == "kinematic":
+            if _has_variation(eq.residual, jet):
+                self._diags.error(f"variation in kinematic constraint {eq.label}")
+            if jet.max_order(eq.residual) > MAX_DERIVATIVE_ORDER:
+                self._diags.error(f"kinematic constraint {eq.label}: a SOCS involves at most "
+                                  "second derivatives")
+            if not jet.orders(eq.residual):
+                self._diags.error(f"kinematic constraint {eq.label}: constraint with no coordinate in it")
+        else:
+            if jet.max_order(eq.residual) > 1:
+                self._diags.error(f"acceleration in variational constraint {eq.label}")
+            _, problem = variation_coefficients(eq.residual, jet)
+            if problem:
+                self._diags.error(f"variational constraint {eq.label} {problem}")
+        bucket.append(eq)
+        return eq
+
+    def kinematic(self, lhs, rhs=None, label: str | None = None) -> Equation:
+        return self._equation("kinematic", lhs, rhs, label)
+
+    def variational(self, lhs, rhs=None, label: str | None = None) -> Equation:
+        return self._equation("variational", lhs, rhs, label)
+
+    def initial(self, key: str, value) -> None:
+        name = key.rstrip("'")
+        order = len(key) - len(name)
+        if name not in self._jet().names or order > 1:
+            self._diags.error(f"initial value of '{key}', which is not a coordinate or velocity")
+        self._initial.append(InitialValue(name, order, _as_number(value)))
+
+    def output(self, name: str, expr: sp.Expr, description: str | None = None) -> None:
+        self._declare(name, "output")
+        self._outputs.append(Output(name, sp.S(expr), description))
+
+    def build(self) -> SOCS:
+        if self._lagrangian is None:
+            self._diags.error("no Lagrangian: call lagrangian(...)")
+        if not self._coordinates:
+            self._diags.error("no coordinates")
+        self._diags.raise_if_errors()
+        return SOCS(self.name, self.description, tuple(self._coordinates), tuple(self._parameters),
+                    tuple(self._definitions), self._lagrangian, tuple(self._kinematic),
+                    tuple(self._variational), tuple(self._initial), tuple(self._outputs))

@@ -1,0 +1,335 @@
+"""Recursive-descent parser with a Pratt expression parser for .socs files.
+
+Stage ``parse``: Source -> SpecAST.  The grammar is the EBNF of
+docs/spec-language.md.  Spec text is never handed to eval, exec, sympify or
+parse_expr: this module only builds plain syntax trees.
+"""
+
+from __future__ import annotations
+
+from ..diagnostics import Diagnostics, Location, Source
+from . import ast
+from .lexer import SECTION_WORDS, Token, tokenize
+
+GROUPS = ("M", "T")
+RELATIONS = (">", ">=", "<", "<=")
+
+# Binding powers (Pratt): sums < products < unary minus < powers < postfix '.
+_INFIX = {"+": 10, "-": 10, "*": 20, "/": 20, "^": 30, "**": 30}
+_UNARY = 25
+_POWER_RIGHT = 29            # right associative: a^b^c = a^(b^c)
+
+
+class _Abort(Exception):
+    """Raised to abandon the current statement after an error was reported."""
+
+
+class Parser:
+    def __init__(self, source: Source, diags: Diagnostics):
+        self.source = source
+        self.diags = diags
+        self.tokens: list[Token] = tokenize(source, diags)
+        self.pos = 0
+        self.broken: set[str] = set()
+
+    # -- token helpers ---------------------------------------------------
+    @property
+    def tok(self) -> Token:
+        return self.tokens[self.pos]
+
+    def peek(self, k: int = 1) -> Token:
+        return self.tokens[min(self.pos + k, len(self.tokens) - 1)]
+
+    def advance(self) -> Token:
+        tok = self.tokens[self.pos]
+        if tok.kind != "EOF":
+            self.pos += 1
+        return tok
+
+    def fail(self, message: str, tok: Token | None = None, notes=()) -> None:
+        tok = tok or self.tok
+        self.diags.error(message, tok.location, notes)
+        raise _Abort()
+
+    def describe(self, tok: Token) -> str:
+        if tok.kind == "NEWLINE":
+            return "end of line"
+        if tok.kind == "EOF":
+            return "end of file"
+        if tok.kind == "STRING":
+            return "a string"
+        return f"'{tok.text}'"
+
+    def expect_op(self, op: str, what: str) -> Token:
+        if not self.tok.is_op(op):
+            self.fail(f"expected '{op}' {what}, found {self.describe(self.tok)}")
+        return self.advance()
+
+    def skip_line(self) -> None:
+        while self.tok.kind not in ("NEWLINE", "EOF"):
+            self.advance()
+        if self.tok.kind == "NEWLINE":
+            self.advance()
+
+    def skip_blank(self) -> None:
+        while self.tok.kind == "NEWLINE":
+            self.advance()
+
+    # -- file ------------------------------------------------------------
+    def parse(self) -> ast.SpecAST:
+        self.skip_blank()
+        name = desc = None
+        name_loc = None
+        if self.tok.kind == "EOF":
+            self.diags.error("empty file: a spec starts with 'system NAME \"description\"'",
+                             Location(self.source, 1, 1))
+            return ast.SpecAST(self.source, None, None, None, ())
+        try:
+            name, name_loc, desc = self.parse_header()
+        except _Abort:
+            self.skip_line()
+        sections: list[ast.Section] = []
+        while self.tok.kind != "EOF":
+            self.skip_blank()
+            if self.tok.kind == "EOF":
+                break
+            if self.at_section_header():
+                sections.append(self.parse_section())
+            else:
+                tok = self.tok
+                if tok.kind == "IDENT" and tok.text == "system":
+                    self.diags.error("a spec holds one system; a second 'system' line", tok.location)
+                else:
+                    self.diags.error(
+                        f"expected a section header (one of {', '.join(SECTION_WORDS)} followed by "
+                        f"':'), found {self.describe(tok)}", tok.location)
+                self.skip_line()
+        return ast.SpecAST(self.source, name, name_loc, desc, tuple(sections),
+                           frozenset(self.broken))
+
+    def parse_header(self):
+        tok = self.tok
+        if not (tok.kind == "IDENT" and tok.text == "system"):
+            self.fail(f"a spec starts with 'system NAME \"description\"', found {self.describe(tok)}")
+        self.advance()
+        if self.tok.kind != "IDENT":
+            self.fail(f"expected the system's name after 'system', found {self.describe(self.tok)}")
+        name_tok = self.advance()
+        desc = None
+        if self.tok.kind == "STRING":
+            desc = self.advance().text
+        if self.tok.kind not in ("NEWLINE", "EOF"):
+            self.fail(f"unexpected {self.describe(self.tok)} after the system's name")
+        self.skip_line()
+        return name_tok.text, name_tok.location, desc
+
+    def at_section_header(self) -> bool:
+        tok = self.tok
+        if tok.kind != "IDENT" or tok.text not in SECTION_WORDS:
+            return False
+        nxt = self.peek()
+        if nxt.is_op(":"):
+            return True
+        return nxt.kind == "IDENT" and self.peek(2).is_op(":")
+
+    def parse_section(self) -> ast.Section:
+        head = self.advance()
+        group = None
+        if self.tok.kind == "IDENT":
+            gtok = self.advance()
+            if head.text != "coordinates":
+                self.diags.error(f"section '{head.text}' takes no group", gtok.location)
+            elif gtok.text not in GROUPS:
+                self.diags.error(f"coordinate group must be M (mechanical) or T (thermodynamic), "
+                                 f"not '{gtok.text}'", gtok.location)
+            else:
+                group = gtok.text
+        elif head.text == "coordinates":
+            self.diags.error("say which group: 'coordinates M:' (mechanical) or "
+                             "'coordinates T:' (thermodynamic)", head.location)
+        self.advance()  # ':'
+        if self.tok.kind not in ("NEWLINE", "EOF"):
+            self.diags.error(f"unexpected {self.describe(self.tok)} after section header; "
+                             "statements go on the following lines", self.tok.location)
+        self.skip_line()
+        statements: list[ast.Statement] = []
+        while True:
+            self.skip_blank()
+            if self.tok.kind == "EOF" or self.at_section_header():
+                break
+            if self.tok.kind == "IDENT" and self.tok.text == "system":
+                break
+            start = self.tok
+            try:
+                statements.append(self.parse_statement())
+            except _Abort:
+                if start.kind == "IDENT":
+                    self.broken.add(start.text)
+                self.skip_line()
+        return ast.Section(head.text, group, tuple(statements), head.location)
+
+    # -- statements ------------------------------------------------------
+    def parse_statement(self) -> ast.Statement:
+        first = self.tok
+        if first.kind == "IDENT" and first.text == "for":
+            self.fail("indexed families ('for i in 1..N') are reserved syntax, not supported yet")
+        label = label_loc = None
+        if first.kind == "IDENT" and self.peek().is_op(":"):
+            label, label_loc = first.text, first.location
+            self.advance()
+            self.advance()
+        expr = self.parse_expr(0)
+        relation = bound = rel_loc = None
+        if self.tok.kind == "OP" and self.tok.text in RELATIONS:
+            rel = self.advance()
+            relation, rel_loc = rel.text, rel.location
+            bound = self.parse_expr(0)
+        elif self.tok.is_op("==", "!="):
+            self.fail(f"'{self.tok.text}' is not an operator of the language; "
+                      "an equation is written 'lhs = rhs'")
+        value = eq_loc = None
+        if self.tok.is_op("="):
+            eq_loc = self.advance().location
+            value = self.parse_expr(0)
+            if self.tok.is_op("="):
+                self.fail("an equation has a single '='")
+        desc = None
+        if self.tok.kind == "STRING":
+            desc = self.advance().text
+        if self.tok.kind not in ("NEWLINE", "EOF"):
+            self.fail(f"unexpected {self.describe(self.tok)}; expected end of line")
+        self.skip_line()
+        return ast.Statement(label, label_loc, expr, relation, bound, rel_loc, value, eq_loc,
+                             desc, first.location)
+
+    # -- expressions (Pratt) -----------------------------------------------
+    def parse_expr(self, rbp: int) -> ast.Expr:
+        left = self.parse_prefix()
+        while True:
+            tok = self.tok
+            if tok.kind == "PRIME":
+                self.advance()
+                loc = left.location.to(tok.location) if isinstance(left, ast.Name) else tok.location
+                left = self.derivative(left, len(tok.text), loc)
+                continue
+            if tok.kind == "OP" and tok.text in _INFIX:
+                lbp = _INFIX[tok.text]
+                if lbp <= rbp:
+                    break
+                self.advance()
+                if tok.text in ("^", "**"):
+                    right = self.parse_expr(_POWER_RIGHT)
+                    left = ast.BinOp("^", left, right, tok.location)
+                else:
+                    right = self.parse_expr(lbp)
+                    left = ast.BinOp(tok.text, left, right, tok.location)
+                continue
+            if tok.kind in ("IDENT", "NUMBER", "DELTA") or tok.is_op("("):
+                self.fail(f"missing operator before {self.describe(tok)}")
+            break
+        return left
+
+    def derivative(self, operand: ast.Expr, order: int, loc: Location) -> ast.Expr:
+        if isinstance(operand, ast.Derivative):
+            return ast.Derivative(operand.operand, operand.order + order, operand.location)
+        return ast.Derivative(operand, order, loc)
+
+    def parse_prefix(self) -> ast.Expr:
+        tok = self.tok
+        if tok.kind == "NUMBER":
+            self.advance()
+            return ast.Number(tok.text, tok.location)
+        if tok.kind == "IDENT":
+            self.advance()
+            if self.tok.is_op("("):
+                return self.parse_call(tok)
+            if self.tok.is_op("["):
+                self.fail("indexed families (x[i]) are reserved syntax, not supported yet",
+                          self.tok)
+            return ast.Name(tok.text, tok.location)
+        if tok.kind == "DELTA":
+            self.advance()
+            nxt = self.tok
+            if nxt.kind == "IDENT" and not self.peek().is_op("("):
+                self.advance()
+                return ast.Variation(ast.Name(nxt.text, nxt.location), tok.location.to(nxt.location))
+            if nxt.is_op("("):
+                self.advance()
+                inner = self.parse_expr(0)
+                self.expect_op(")", "to close δ(")
+                return ast.Variation(inner, tok.location)
+            self.fail(f"'δ' must be followed by a coordinate, as in δx, found {self.describe(nxt)}")
+        if tok.is_op("("):
+            self.advance()
+            if self.tok.is_op(")"):
+                self.fail("empty parentheses")
+            inner = self.parse_expr(0)
+            if not self.tok.is_op(")"):
+                if self.tok.kind in ("NEWLINE", "EOF"):
+                    self.fail("unclosed '('", tok)
+                self.fail(f"expected ')', found {self.describe(self.tok)}",
+                          notes=[("to match this '('", tok.location)])
+            self.advance()
+            return inner
+        if tok.is_op("-"):
+            self.advance()
+            return ast.Neg(self.parse_expr(_UNARY), tok.location)
+        if tok.is_op("+"):
+            self.advance()
+            return self.parse_expr(_UNARY)
+        if tok.is_op(")"):
+            self.fail("unmatched ')'")
+        if tok.kind in ("NEWLINE", "EOF"):
+            self.fail(f"expected an expression, found {self.describe(tok)}")
+        if tok.kind == "PRIME":
+            self.fail("a derivative mark ' must follow a name or a closing parenthesis")
+        if tok.kind == "STRING":
+            self.fail("a string is not an expression (descriptions go at the end of a line)")
+        self.fail(f"expected an expression, found {self.describe(tok)}")
+        raise AssertionError  # unreachable
+
+    def parse_call(self, name_tok: Token) -> ast.Expr:
+        open_tok = self.advance()  # '('
+        args: list[ast.Expr] = []
+        if not self.tok.is_op(")"):
+            while True:
+                args.append(self.parse_expr(0))
+                if self.tok.is_op(","):
+                    self.advance()
+                    continue
+                break
+        if not self.tok.is_op(")"):
+            if self.tok.kind in ("NEWLINE", "EOF"):
+                self.fail("unclosed '('", open_tok)
+            self.fail(f"expected ',' or ')' in the arguments of {name_tok.text}(), "
+                      f"found {self.describe(self.tok)}")
+        self.advance()
+        fname = name_tok.text
+        if fname == "der":
+            return self.make_der(name_tok, args)
+        if fname == "delta":
+            if len(args) != 1:
+                self.fail("delta() takes one argument", name_tok)
+            return ast.Variation(args[0], name_tok.location)
+        return ast.Call(fname, tuple(args), name_tok.location)
+
+    def make_der(self, name_tok: Token, args: list[ast.Expr]) -> ast.Expr:
+        if len(args) not in (1, 2):
+            self.fail("der() takes one or two arguments: der(x) or der(x, 2)", name_tok)
+        order = 1
+        if len(args) == 2:
+            arg = args[1]
+            if not (isinstance(arg, ast.Number) and arg.text.isdigit() and 1 <= len(arg.text) <= 3):
+                self.diags.error("the order in der(x, n) must be a positive integer literal",
+                                 arg.location)
+                raise _Abort()
+            order = int(arg.text)
+            if order < 1:
+                self.diags.error("the order in der(x, n) must be at least 1", arg.location)
+                raise _Abort()
+        return self.derivative(args[0], order, name_tok.location)
+
+
+def parse(source: Source, diags: Diagnostics) -> ast.SpecAST:
+    """Stage ``parse``: the syntax tree of a source; errors go to ``diags``."""
+    return Parser(source, diags).parse()
