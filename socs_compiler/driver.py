@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 from .diagnostics import CompileError, Diagnostic, Diagnostics, Source
 from .model import SOCS, build_model
 from .syntax import SpecAST, parse, read_source
+from .reduction import EquationsOfMotion, reduce_equations
+from .structure import StructuralAnalysis, analyse_structure
 from .variational import VariationalElimination, eliminate_variations
 
 STAGES = ("parse", "model", "variational", "structure", "reduction")
@@ -24,8 +26,8 @@ class Compilation:
     ast: SpecAST | None = None
     model: SOCS | None = None
     variational: VariationalElimination | None = None
-    structure: object | None = None
-    reduction: object | None = None
+    structure: StructuralAnalysis | None = None
+    reduction: EquationsOfMotion | None = None
     timings: tuple[tuple[str, float], ...] = ()
     diagnostics: tuple[Diagnostic, ...] = field(default=(), repr=False)
 
@@ -46,7 +48,7 @@ class _Timer:
             self.timings.append((name, time.perf_counter() - t0))
 
 
-def run(spec: str | Source | SOCS, until: str = "variational") -> Compilation:
+def run(spec: str | Source | SOCS, until: str = "reduction") -> Compilation:
     """Run the stages up to ``until`` on a path, a Source or a SOCS from the API.
 
     Bad input never raises: the diagnostics are in the result.
@@ -76,11 +78,9 @@ def run(spec: str | Source | SOCS, until: str = "variational") -> Compilation:
         state["variational"] = timer("variational", eliminate_variations, model, diags)
         if diags.has_errors or stop == 2:
             return result()
-        from .structure import analyse_structure          # noqa: E402  (stage modules)
         state["structure"] = timer("structure", analyse_structure, state["variational"], diags)
         if diags.has_errors or stop == 3:
             return result()
-        from .reduction import reduce_equations
         state["reduction"] = timer("reduction", reduce_equations, state["structure"], diags)
     except CompileError as exc:
         diags.extend(exc.diagnostics)

@@ -15,6 +15,11 @@ import sympy as sp
 TIME = sp.Symbol("t", real=True)
 
 
+def expand_terms(expr: sp.Expr) -> sp.Expr:
+    """Distribute products over sums, but keep log(T/T0) and (A*x)**g as written."""
+    return sp.expand(expr, log=False, power_base=False, power_exp=False)
+
+
 def derivative_name(name: str, order: int) -> str:
     if order <= 3:
         return name + "'" * order

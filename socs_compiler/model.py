@@ -20,7 +20,7 @@ import sympy as sp
 from .diagnostics import CompileError, Diagnostics, Location, did_you_mean
 from .jet import TIME, JetSpace, derivative_name
 from .syntax import ast
-from .syntax.lexer import SECTION_WORDS
+from .syntax.lexer import MAX_LITERAL_DIGITS, MAX_LITERAL_EXPONENT, SECTION_WORDS
 
 # name -> (sympy function, allowed numbers of arguments)
 FUNCTIONS: dict[str, tuple[Callable, tuple[int, ...]]] = {
@@ -256,7 +256,12 @@ class _Builder:
 
     def _expr(self, node: ast.Expr, ctx: str) -> sp.Expr:
         if isinstance(node, ast.Number):
-            return sp.Rational(node.text) if not _is_float(node.text) else sp.Rational(node.text)
+            value = _literal_value(node.text)
+            if value is None:          # the lexer has reported it; this repeats it if not
+                self.diags.error(f"numeric literal out of range (at most {MAX_LITERAL_DIGITS} "
+                                 f"digits and exponent e{MAX_LITERAL_EXPONENT})", node.location)
+                raise _Abort()
+            return value
         if isinstance(node, ast.Name):
             return self._name(node, ctx)
         if isinstance(node, ast.Neg):
@@ -744,8 +749,25 @@ def _has_variation(expr: sp.Expr, jet: JetSpace | None) -> bool:
     return bool(expr.free_symbols & set(jet.variations()))
 
 
-def _is_float(text: str) -> bool:
-    return any(c in text for c in ".eE")
+_LITERAL = re.compile(r"([0-9]*)(?:\.([0-9]*))?(?:[eE]([+-]?[0-9]+))?")
+
+
+def _literal_value(text: str) -> sp.Rational | None:
+    """The exact value of a numeric literal ('0.2' is 1/5), None if malformed or too large."""
+    m = _LITERAL.fullmatch(text)
+    if m is None or not (m.group(1) or m.group(2)):
+        return None
+    whole, frac, exp = m.group(1), m.group(2) or "", m.group(3)
+    if len(whole) + len(frac) > MAX_LITERAL_DIGITS:
+        return None
+    e = 0
+    if exp is not None:
+        if len(exp.lstrip("+-")) > 4 or abs(int(exp)) > MAX_LITERAL_EXPONENT:
+            return None
+        e = int(exp)
+    e -= len(frac)
+    n = int(whole + frac)
+    return sp.Integer(n * 10 ** e) if e >= 0 else sp.Rational(n, 10 ** -e)
 
 
 def _digits(x: sp.Rational) -> int:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import sympy as sp
 
 from .driver import Compilation
+from .reduction import report_lines as reduction_lines
+from .structure import report_lines as structure_lines
 
 
 def _s(expr) -> str:
@@ -59,10 +61,8 @@ def check_report(comp: Compilation, latex: bool = False) -> str:
         else:
             out.append("  projected Lagrange-d'Alembert equations: none (every variation vanishes; "
                        "the motion comes from C_K alone)")
-    structure = comp.structure
-    if structure is not None and hasattr(structure, "report_lines"):
-        out.extend(structure.report_lines())
-    red = comp.reduction
-    if red is not None and hasattr(red, "report_lines"):
-        out.extend(red.report_lines(latex=latex))
+    if comp.structure is not None:
+        out.extend(structure_lines(comp.structure))
+    if comp.reduction is not None:
+        out.extend(reduction_lines(comp.reduction, latex=latex))
     return "\n".join(out)

@@ -25,7 +25,7 @@ from itertools import combinations
 import sympy as sp
 
 from .diagnostics import Diagnostics, Location
-from .jet import JetSpace
+from .jet import JetSpace, expand_terms
 from .model import SOCS, Equation, variation_coefficients
 
 MAX_MINORS = 64          # beyond this the rank-drop locus is reported from the pivots only
@@ -61,7 +61,7 @@ def euler_lagrange(L: sp.Expr, jet: JetSpace) -> tuple[sp.Expr, ...]:
     out = []
     for name in jet.names:
         q, v = jet.symbol(name, 0), jet.symbol(name, 1)
-        out.append(sp.expand(jet.total_derivative(sp.diff(L, v)) - sp.diff(L, q)))
+        out.append(expand_terms(jet.total_derivative(sp.diff(L, v)) - sp.diff(L, q)))
     return tuple(out)
 
 
@@ -193,7 +193,7 @@ def rank_drop_locus(V: sp.Matrix, rank: int, pivots: list[sp.Expr]) -> tuple[sp.
 def cancel_nonvanishing(expr: sp.Expr) -> tuple[sp.Expr, tuple[sp.Expr, ...]]:
     """Numerator of expr with the factors that are nonzero on the domain removed."""
     num, _den = sp.fraction(sp.together(expr))   # the denominator is nonzero where expr is defined
-    num = sp.expand(num)
+    num = expand_terms(num)
     if num == 0:
         return num, ()
     if sp.count_ops(num) <= MAX_FACTOR_OPS:
@@ -209,9 +209,9 @@ def cancel_nonvanishing(expr: sp.Expr) -> tuple[sp.Expr, tuple[sp.Expr, ...]]:
             removed.append(f ** mult)
     if coeff != 1 and coeff != -1:
         removed.append(abs(coeff))
-    body = sp.expand(sp.Mul(*kept))
+    body = expand_terms(sp.Mul(*kept))
     if body.could_extract_minus_sign():      # a readable sign, as the paper writes it
-        body = sp.expand(-body)
+        body = expand_terms(-body)
     return body, tuple(removed)
 
 

@@ -1,0 +1,314 @@
+"""Index reduction and elimination: the equations of motion.
+
+Stage ``reduction``: StructuralAnalysis -> :class:`EquationsOfMotion`.
+
+1. Algebraic elimination.  A purely algebraic equation (a state equation,
+   A x = V, T = T0) that is linear in one of its unknowns with a coefficient
+   nonzero on the domain is solved for it, and the solution (with its time
+   derivatives) is substituted everywhere.  Unknowns of the lowest differential
+   order go first, so what is differentiated in the spec (U in an energy
+   balance) stays a state and what only appears underived (T) becomes an
+   explicit formula (T = U/nu).
+2. Removable factors.  An equation that then factors as phi * rest, with phi
+   able to vanish on the domain and free of the highest derivatives (x' in the
+   isothermal piston's energy balance), is replaced by rest = 0: on every
+   trajectory where phi is not identically zero rest vanishes on a dense set,
+   hence everywhere by continuity (../shared/notes/structural-analysis.md).
+3. Pryce's Σ-method on what remains; each equation is differentiated c_i times
+   (total time derivative), the original constraints are kept as invariants,
+   and the highest derivatives z solve A(y) z = b(y).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy as sp
+
+from .diagnostics import Diagnostics, Location
+from .jet import JetSpace, derivative_name, expand_terms
+from .model import SOCS
+from .signature_matrix import PryceResult, pryce
+from .structure import (StructuralAnalysis, SystemEquation, jacobian_determinant_factors,
+                        signature_matrix, system_jacobian)
+from .variational import can_vanish, cancel_nonvanishing, factors
+
+MAX_SOLVE_OPS = 2000
+
+
+@dataclass(frozen=True)
+class AlgebraicSolution:
+    """An eliminated coordinate: name = expr(t, remaining coordinates)."""
+
+    name: str
+    expr: sp.Expr
+    equation: str
+    location: Location | None = None
+
+
+@dataclass(frozen=True)
+class RemovedFactor:
+    equation: str
+    factor: sp.Expr
+    before: sp.Expr
+    after: sp.Expr
+
+
+@dataclass(frozen=True)
+class ReducedEquation:
+    label: str
+    residual: sp.Expr                 # in t and the remaining coordinates' derivatives
+    differentiations: int             # c_i
+    sources: tuple[str, ...]
+    location: Location | None = None
+
+
+@dataclass(frozen=True)
+class Invariant:
+    """A constraint the reduced ODE preserves but does not enforce: f_i^(k), k < c_i."""
+
+    label: str
+    expr: sp.Expr
+
+
+@dataclass(frozen=True)
+class EquationsOfMotion:
+    socs: SOCS
+    unknowns: tuple[str, ...]                     # coordinates kept as differential unknowns
+    orders: tuple[int, ...]                       # d_j: order of each unknown
+    states: tuple[sp.Symbol, ...]                 # y: u_j^(k), k < d_j
+    highest: tuple[sp.Symbol, ...]                # z: u_j^(d_j)
+    A: sp.ImmutableMatrix                         # A(t, y) z = b(t, y)
+    b: sp.ImmutableMatrix
+    z_explicit: sp.ImmutableMatrix | None         # A^{-1} b when A is triangular
+    algebraic: tuple[AlgebraicSolution, ...]
+    equations: tuple[ReducedEquation, ...]
+    invariants: tuple[Invariant, ...]
+    removed_factors: tuple[RemovedFactor, ...]
+    pryce: PryceResult
+    singular_locus: tuple[sp.Expr, ...]
+    socs_residual: tuple[SystemEquation, ...]     # projected glde + C_K in (q, q', q'')
+    energy: sp.Expr                               # E = <FL(v), v> - L
+    outputs: tuple[tuple[str, sp.Expr], ...]
+
+    @property
+    def dof(self) -> int:
+        return self.pryce.dof
+
+    @property
+    def jet(self) -> JetSpace:
+        return self.socs.jet
+
+    def state_derivatives(self) -> tuple[sp.Expr, ...]:
+        """y' as expressions in y and z: the chain u^(k)' = u^(k+1)."""
+        jet = self.jet
+        out = []
+        for u, d in zip(self.unknowns, self.orders):
+            for k in range(d):
+                out.append(jet.symbol(u, k + 1))
+        return tuple(out)
+
+    def coordinate_formulas(self) -> dict[str, sp.Expr]:
+        """Every coordinate as an expression in t and the states."""
+        jet = self.jet
+        table = {u: jet.symbol(u) for u in self.unknowns}
+        for a in self.algebraic:
+            table[a.name] = a.expr
+        return {n: table[n] for n in jet.names}
+
+
+# --------------------------------------------------------------------------
+def _substitution(name: str, expr: sp.Expr, jet: JetSpace, max_order: int) -> dict:
+    subs = {jet.symbol(name, 0): expr}
+    cur = expr
+    for k in range(1, max_order + 1):
+        cur = jet.total_derivative(cur)
+        subs[jet.symbol(name, k)] = cur
+    return subs
+
+
+def _solve_linear(residual: sp.Expr, sym: sp.Symbol) -> sp.Expr | None:
+    """sym from a residual linear in sym with a coefficient nonzero on the domain."""
+    a = sp.diff(residual, sym)
+    if a == 0 or sym in a.free_symbols:
+        return None
+    a = sp.cancel(a)
+    if sym in a.free_symbols:
+        return None
+    num = sp.fraction(sp.together(a))[0]
+    if any(can_vanish(f) for f, _ in factors(num)) or (num.is_number and num == 0):
+        return None
+    rest = expand_terms(residual.subs(sym, 0))
+    sol = sp.cancel(-rest / a)
+    if sp.count_ops(sol) > MAX_SOLVE_OPS:
+        return None
+    return sol
+
+
+def _eliminate_algebraic(eqs: list[SystemEquation], unknowns: list[str], jet: JetSpace):
+    """Repeatedly solve a purely algebraic equation for an unknown of lowest order."""
+    solutions: list[AlgebraicSolution] = []
+    while True:
+        system_orders: dict[str, int] = {}
+        for e in eqs:
+            for u, k in jet.orders(e.residual).items():
+                system_orders[u] = max(system_orders.get(u, -1), k)
+        best = None
+        for i, e in enumerate(eqs):
+            orders = jet.orders(e.residual)
+            if not orders or max(orders.values()) > 0:
+                continue            # only equations of order 0 in every unknown
+            for j, u in enumerate(unknowns):
+                if u not in orders:
+                    continue
+                sym = jet.symbol(u)
+                sol = _solve_linear(e.residual, sym)
+                if sol is None:
+                    continue
+                bare = 0 if sp.diff(e.residual, sym) in (1, -1) else 1
+                key = (system_orders.get(u, 0), bare, sp.count_ops(sol), i, j)
+                if best is None or key < best[0]:
+                    best = (key, i, u, sol)
+        if best is None:
+            return eqs, unknowns, solutions
+        _, i, u, sol = best
+        eq = eqs.pop(i)
+        unknowns.remove(u)
+        top = max(system_orders.values(), default=0) + 2
+        subs = _substitution(u, sol, jet, top)
+        eqs = [SystemEquation(e.label, expand_terms(e.residual.xreplace(subs)), e.kind, e.location,
+                              e.sources) for e in eqs]
+        solutions = [AlgebraicSolution(s.name, sp.cancel(s.expr.xreplace(subs)), s.equation,
+                                       s.location) for s in solutions]
+        solutions.append(AlgebraicSolution(u, sol, eq.label, eq.location))
+
+
+def _remove_factors(eqs: list[SystemEquation], jet: JetSpace, diags: Diagnostics):
+    removed: list[RemovedFactor] = []
+    out = []
+    for e in eqs:
+        body, _nonzero = cancel_nonvanishing(e.residual)
+        top = jet.max_order(body)
+        kept = []
+        dropped = []
+        for f, mult in factors(body):
+            if can_vanish(f) and jet.max_order(f) < top:
+                dropped.append(f)
+            else:
+                kept.append(f ** mult)
+        if dropped and kept:
+            coeff = sp.factor_list(body)[0] if body.free_symbols else 1
+            new = expand_terms(coeff * sp.Mul(*kept))
+            if new.could_extract_minus_sign():
+                new = expand_terms(-new)
+            for f in dropped:
+                removed.append(RemovedFactor(e.label, f, body, new))
+                diags.note(f"equation {e.label} factors as ({sp.sstr(f)}) * ({sp.sstr(new)}) "
+                           f"after substituting the constraints; the factor {sp.sstr(f)} can "
+                           f"vanish, so the equation kept is {sp.sstr(new)} = 0, regular where "
+                           f"{sp.sstr(f)} = 0", e.location)
+            body = new
+        out.append(SystemEquation(e.label, body, e.kind, e.location, e.sources))
+    return out, removed
+
+
+def _is_triangular(A: sp.Matrix) -> bool:
+    n = A.shape[0]
+    return all(A[i, j] == 0 for i in range(n) for j in range(i + 1, n))
+
+
+def energy_function(L: sp.Expr, jet: JetSpace) -> sp.Expr:
+    """E = <FL(v), v> - L (the energy of L, Sec. 3.4.2)."""
+    return expand_terms(sum((jet.symbol(n, 1) * sp.diff(L, jet.symbol(n, 1)) for n in jet.names),
+                         sp.S.Zero) - L)
+
+
+def reduce_equations(s: StructuralAnalysis, diags: Diagnostics) -> EquationsOfMotion | None:
+    """Stage ``reduction``: eliminate, cancel removable factors, reduce the index."""
+    socs = s.socs
+    jet = socs.jet
+    if not s.determined:
+        return None
+    eqs, unknowns, solutions = _eliminate_algebraic(list(s.equations), list(s.unknowns), jet)
+    eqs, removed = _remove_factors(eqs, jet, diags)
+    residuals = [e.residual for e in eqs]
+    where = socs.lagrangian_location
+    if len(eqs) != len(unknowns):
+        diags.error(f"after eliminating {', '.join(a.name for a in solutions)}, {len(eqs)} "
+                    f"equations remain for {len(unknowns)} unknowns", where)
+        return None
+    sigma = signature_matrix(residuals, tuple(unknowns), jet)
+    result = pryce(sigma)
+    if result is None:
+        diags.error("the reduced system is structurally singular", where)
+        return None
+    # Pryce: differentiate f_i c_i times; the lower derivatives stay as invariants.
+    invariants: list[Invariant] = []
+    top: list[sp.Expr] = []
+    reduced: list[ReducedEquation] = []
+    for e, c in zip(eqs, result.c):
+        cur = e.residual
+        for k in range(c):
+            invariants.append(Invariant(e.label if k == 0 else f"{e.label}{chr(39) * k}", cur))
+            cur = expand_terms(jet.total_derivative(cur))
+        top.append(cur)
+        reduced.append(ReducedEquation(e.label, e.residual, c, e.sources, e.location))
+    z = [jet.symbol(u, d) for u, d in zip(unknowns, result.d)]
+    states = [jet.symbol(u, k) for u, d in zip(unknowns, result.d) for k in range(d)]
+    A = sp.Matrix([[sp.diff(g, zj) for zj in z] for g in top]) if z else sp.zeros(0, 0)
+    if any(A[i, j].free_symbols & set(z) for i in range(A.shape[0]) for j in range(A.shape[1])):
+        diags.error("the equations are not linear in the highest derivatives "
+                    f"{', '.join(map(str, z))}; they cannot be brought to the form A z = b", where)
+        return None
+    b = sp.Matrix([-expand_terms(g.xreplace({zj: 0 for zj in z})) for g in top])
+    J = system_jacobian(residuals, tuple(unknowns), jet, sigma, result.c, result.d)
+    det_factors, zero = jacobian_determinant_factors(sp.Matrix(J))
+    if zero:
+        diags.error("the reduced system's Jacobian is identically singular: the highest "
+                    f"derivatives {', '.join(map(str, z))} are not determined", where)
+        return None
+    locus = tuple(f for f in det_factors if can_vanish(f))
+    for f in locus:
+        diags.warning(f"the equations of motion are singular where {sp.sstr(f)} = 0 "
+                      "(the matrix A of A z = b is singular there)", where)
+    z_explicit = None
+    if _is_triangular(A):
+        sol = []
+        for i in range(A.shape[0]):
+            acc = b[i] - sum((A[i, j] * sol[j] for j in range(i)), sp.S.Zero)
+            sol.append(sp.cancel(acc / A[i, i]))
+        z_explicit = sp.ImmutableMatrix(sol)
+    outputs = tuple((o.name, o.expr) for o in socs.outputs)
+    return EquationsOfMotion(
+        socs, tuple(unknowns), tuple(result.d), tuple(states), tuple(z),
+        sp.ImmutableMatrix(A), sp.ImmutableMatrix(b), z_explicit, tuple(solutions),
+        tuple(reduced), tuple(invariants), tuple(removed), result, locus, s.equations,
+        energy_function(socs.lagrangian, jet), outputs)
+
+
+def report_lines(eom: EquationsOfMotion, latex: bool = False) -> list[str]:
+    out = ["  equations of motion:"]
+    for a in eom.algebraic:
+        out.append(f"    {a.name} = {sp.sstr(a.expr)}   (from {a.equation})")
+    for r in eom.removed_factors:
+        out.append(f"    {r.equation}: removable factor {sp.sstr(r.factor)} cancelled")
+    for e in eom.equations:
+        d = f"   [differentiated {e.differentiations}x]" if e.differentiations else ""
+        out.append(f"    {e.label}: {sp.sstr(e.residual)} = 0{d}")
+        if latex:
+            out.append(f"      LaTeX: {sp.latex(e.residual)} = 0")
+    if eom.z_explicit is not None:
+        for zj, v in zip(eom.highest, eom.z_explicit):
+            out.append(f"    {zj} = {sp.sstr(v)}")
+            if latex:
+                out.append(f"      LaTeX: {sp.latex(zj)} = {sp.latex(v)}")
+    else:
+        out.append(f"    highest derivatives {', '.join(map(str, eom.highest))} from A z = b "
+                   f"({eom.A.shape[0]}x{eom.A.shape[0]}, solved numerically)")
+    out.append("    state vector y = (" + ", ".join(map(str, eom.states)) + ")")
+    out.append(f"    degrees of freedom: {eom.dof}"
+               + (f" ({len(eom.states)} states with {len(eom.invariants)} invariants)"
+                  if eom.invariants else ""))
+    for inv in eom.invariants:
+        out.append(f"    invariant {inv.label}: {sp.sstr(inv.expr)} = 0")
+    return out

@@ -1,0 +1,212 @@
+"""Structural analysis of the full system: projected equations + C_K.
+
+Stage ``structure``: VariationalElimination -> :class:`StructuralAnalysis`.
+
+The n unknown functions q_j(t) must satisfy N^T EL = 0 and C_K: equations
+of mixed differential order.  Pryce's Σ-method (signature matrix, highest
+value transversal, offsets c_i, d_j; see ../shared/notes/structural-analysis.md)
+tells how often each equation must be differentiated, the order of each
+coordinate and the number of degrees of freedom; the Dulmage-Mendelsohn
+decomposition names the quantities left free (under-determined) or the
+redundant equations (over-determined).  The system Jacobian is factored to
+report where it is singular on the declared domain.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy as sp
+
+from .diagnostics import Diagnostics, Location
+from .jet import JetSpace, derivative_name, expand_terms
+from .model import SOCS
+from .signature_matrix import (PryceResult, block_triangular, dulmage_mendelsohn, pryce)
+from .variational import VariationalElimination, can_vanish, factors
+
+DETERMINED = "determined"
+UNDER = "under-determined"
+OVER = "over-determined"
+SINGULAR = "structurally singular"
+
+
+@dataclass(frozen=True)
+class SystemEquation:
+    """One equation f(t, q, q', q'') = 0 of the full system, with provenance."""
+
+    label: str
+    residual: sp.Expr
+    kind: str                        # 'glde' (projected) or 'kinematic'
+    location: Location | None = None
+    sources: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class StructuralAnalysis:
+    socs: SOCS
+    variational: VariationalElimination
+    equations: tuple[SystemEquation, ...]
+    unknowns: tuple[str, ...]
+    sigma: tuple[tuple[int | None, ...], ...]
+    verdict: str
+    pryce: PryceResult | None
+    free_unknowns: tuple[str, ...] = ()
+    redundant_equations: tuple[str, ...] = ()
+    jacobian: sp.ImmutableMatrix | None = None
+    jacobian_det_factors: tuple[sp.Expr, ...] = ()
+    singular_locus: tuple[sp.Expr, ...] = ()       # factors of det J that can vanish on the domain
+
+    @property
+    def dof(self) -> int | None:
+        return self.pryce.dof if self.pryce else None
+
+    @property
+    def determined(self) -> bool:
+        return self.verdict == DETERMINED
+
+
+def signature_matrix(residuals, unknowns: tuple[str, ...], jet: JetSpace):
+    """σ_ij: highest order of q_j in f_i, None (−∞) where q_j does not occur."""
+    rows = []
+    for r in residuals:
+        orders = jet.orders(r)
+        rows.append(tuple(orders.get(u) for u in unknowns))
+    return tuple(rows)
+
+
+def system_jacobian(residuals, unknowns, jet: JetSpace, sigma, c, d) -> sp.ImmutableMatrix:
+    """J_ij = ∂f_i/∂q_j^(σ_ij) where d_j − c_i = σ_ij (the undifferentiated f_i; notes)."""
+    n = len(unknowns)
+    entries = []
+    for i, r in enumerate(residuals):
+        for j, u in enumerate(unknowns):
+            s = sigma[i][j]
+            if s is not None and d[j] - c[i] == s:
+                entries.append(sp.diff(r, jet.symbol(u, s)))
+            else:
+                entries.append(sp.S.Zero)
+    return sp.ImmutableMatrix(len(residuals), n, entries)
+
+
+def jacobian_determinant_factors(J: sp.Matrix) -> tuple[list[sp.Expr], bool]:
+    """Irreducible factors of det J via its block-triangular form; (factors, identically_zero)."""
+    n = J.shape[0]
+    pattern = [[J[i, j] != 0 for j in range(n)] for i in range(n)]
+    dm = dulmage_mendelsohn(pattern)
+    if len(dm.matching) < n:
+        return [], True
+    out: list[sp.Expr] = []
+    for rows, cols in block_triangular(pattern, dm.matching):
+        block = J.extract(list(rows), list(cols))
+        det = sp.cancel(block.det(method="berkowitz") if len(rows) > 1 else block[0, 0])
+        if det == 0:
+            return [], True
+        num = sp.fraction(sp.together(det))[0]
+        if num.has(sp.sin, sp.cos, sp.tan, sp.sinh, sp.cosh) and sp.count_ops(num) < 200:
+            num = sp.trigsimp(num)              # sin^2 + cos^2 is not a singular locus
+        for f, _ in factors(num):
+            if f not in out:
+                out.append(f)
+    return out, False
+
+
+def analyse_structure(var: VariationalElimination, diags: Diagnostics) -> StructuralAnalysis:
+    """Stage ``structure``: Pryce's Σ-method on N^T EL = 0 together with C_K."""
+    socs = var.socs
+    jet = socs.jet
+    eqs = [SystemEquation(p.label, p.residual, "glde", p.location, p.sources)
+           for p in var.projected if p.residual != 0]
+    eqs += [SystemEquation(e.label, expand_terms(e.residual), "kinematic", e.location, (e.label,))
+            for e in socs.kinematic]
+    unknowns = jet.names
+    residuals = [e.residual for e in eqs]
+    sigma = signature_matrix(residuals, unknowns, jet)
+    pattern = [[s is not None for s in row] for row in sigma]
+    dm = dulmage_mendelsohn(pattern)
+    free = tuple(unknowns[j] for j in dm.under_cols)
+    redundant = tuple(eqs[i].label for i in dm.over_rows)
+    where = socs.lagrangian_location
+    if dm.under_cols or dm.over_rows:
+        verdict = UNDER if dm.under_cols and not dm.over_rows else \
+            OVER if dm.over_rows and not dm.under_cols else SINGULAR
+        _report_not_determined(verdict, eqs, unknowns, dm, socs, diags)
+        return StructuralAnalysis(socs, var, tuple(eqs), unknowns, sigma, verdict, None,
+                                  free, redundant)
+    result = pryce(sigma)
+    if result is None:        # cannot happen with a perfect matching, kept as a guard
+        diags.error("the system is structurally singular: no transversal of the signature "
+                    "matrix", where)
+        return StructuralAnalysis(socs, var, tuple(eqs), unknowns, sigma, SINGULAR, None)
+    J = system_jacobian(residuals, unknowns, jet, sigma, result.c, result.d)
+    det_factors, zero = jacobian_determinant_factors(sp.Matrix(J))
+    if zero:
+        diags.error("the system Jacobian of Pryce's method is identically singular: the "
+                    "equations hide a dependency (the structure promises "
+                    f"{result.dof} degrees of freedom, but the equations do not determine the "
+                    "highest derivatives); reformulate the constraints", where)
+        return StructuralAnalysis(socs, var, tuple(eqs), unknowns, sigma, SINGULAR, result,
+                                  jacobian=J)
+    locus = tuple(f for f in det_factors if can_vanish(f))
+    return StructuralAnalysis(socs, var, tuple(eqs), unknowns, sigma, DETERMINED, result,
+                              (), (), J, tuple(det_factors), locus)
+
+
+def _report_not_determined(verdict, eqs, unknowns, dm, socs, diags) -> None:
+    n_eq, n_un = len(eqs), len(unknowns)
+    where = socs.lagrangian_location
+    notes = []
+    if dm.under_cols:
+        free = [unknowns[j] for j in dm.under_cols]
+        rows = [eqs[i].label for i in dm.under_rows]
+        k = len(free) - len(rows)
+        msg = (f"{verdict}: {n_eq} equation{'s' * (n_eq != 1)} for {n_un} unknowns; "
+               f"{', '.join(free)} {'is' if len(free) == 1 else 'are'} not determined "
+               f"({k} of them can be prescribed freely"
+               + (f"; they enter only {', '.join(rows)}" if rows else "") + ")")
+        thermal = [u for u in free if socs.coordinate(u).group == "T"]
+        if thermal:
+            notes.append(("no heat law fixes the thermodynamic quantities "
+                          f"{', '.join(thermal)}: add an energy balance with the heat exchanged "
+                          "(eq. cke, e.g. Fourier's law); without one, the Second Law condition "
+                          "dS >= đQ/T (eq. cond) is all that restricts them", None))
+    else:
+        msg = ""
+    if dm.over_rows:
+        red = [eqs[i] for i in dm.over_rows]
+        cols = [unknowns[j] for j in dm.over_cols]
+        text = (f"{verdict}: {n_eq} equations for {n_un} unknowns; the equations "
+                f"{', '.join(e.label for e in red)} over-determine "
+                f"{', '.join(cols) if cols else 'no unknown'}: remove the redundant ones or "
+                "check them for consistency")
+        msg = f"{msg}; {text}" if msg else text
+        for e in red:
+            notes.append((f"equation {e.label} is part of the over-determined set", e.location))
+    diags.error(msg, where, notes)
+
+
+def report_lines(s: StructuralAnalysis) -> list[str]:
+    out = [f"  structure: {len(s.equations)} equations in {len(s.unknowns)} unknowns "
+           f"({', '.join(s.unknowns)}): {s.verdict}"]
+    if s.free_unknowns:
+        out.append(f"    left free: {', '.join(s.free_unknowns)}")
+    if s.redundant_equations:
+        out.append(f"    redundant: {', '.join(s.redundant_equations)}")
+    if s.pryce is not None:
+        p = s.pryce
+        out.append("    signature matrix (rows: equations, columns: " + ", ".join(s.unknowns) + "):")
+        for e, row in zip(s.equations, s.sigma):
+            cells = " ".join(f"{'-' if v is None else v:>2}" for v in row)
+            out.append(f"      {cells}   {e.label}")
+        out.append("    offsets: c = (" + ", ".join(map(str, p.c)) + "), d = ("
+                   + ", ".join(map(str, p.d)) + ")")
+        diffs = [f"{e.label} x{c}" for e, c in zip(s.equations, p.c) if c]
+        out.append("    differentiate: " + (", ".join(diffs) if diffs else "nothing"))
+        orders = [derivative_name(u, k) for u, k in zip(s.unknowns, p.d)]
+        out.append("    highest derivatives: " + ", ".join(orders))
+        out.append(f"    degrees of freedom: {p.dof}; structural index {p.index}")
+        if s.singular_locus:
+            out.append("    system Jacobian singular where "
+                       + " or ".join(f"{sp.sstr(f)} = 0" for f in s.singular_locus))
+        else:
+            out.append("    system Jacobian nonsingular on the domain")
+    return out
