@@ -127,6 +127,13 @@ def _substitution(name: str, expr: sp.Expr, jet: JetSpace, max_order: int) -> di
     return subs
 
 
+def _tidy(expr: sp.Expr) -> sp.Expr:
+    """cancel() a rational expression; keep logs as written (cancel would expand them)."""
+    if expr.has(sp.log):
+        return sp.together(expr)
+    return sp.cancel(expr)
+
+
 def _solve_linear(residual: sp.Expr, sym: sp.Symbol) -> sp.Expr | None:
     """sym from a residual linear in sym with a coefficient nonzero on the domain."""
     a = sp.diff(residual, sym)
@@ -139,7 +146,7 @@ def _solve_linear(residual: sp.Expr, sym: sp.Symbol) -> sp.Expr | None:
     if any(can_vanish(f) for f, _ in factors(num)) or (num.is_number and num == 0):
         return None
     rest = expand_terms(residual.subs(sym, 0))
-    sol = sp.cancel(-rest / a)
+    sol = _tidy(-rest / a)
     if sp.count_ops(sol) > MAX_SOLVE_OPS:
         return None
     return sol
@@ -178,7 +185,7 @@ def _eliminate_algebraic(eqs: list[SystemEquation], unknowns: list[str], jet: Je
         subs = _substitution(u, sol, jet, top)
         eqs = [SystemEquation(e.label, expand_terms(e.residual.xreplace(subs)), e.kind, e.location,
                               e.sources) for e in eqs]
-        solutions = [AlgebraicSolution(s.name, sp.cancel(s.expr.xreplace(subs)), s.equation,
+        solutions = [AlgebraicSolution(s.name, _tidy(s.expr.xreplace(subs)), s.equation,
                                        s.location) for s in solutions]
         solutions.append(AlgebraicSolution(u, sol, eq.label, eq.location))
 

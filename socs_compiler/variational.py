@@ -115,10 +115,12 @@ def _clear_and_normalise(vec: list[sp.Expr]) -> tuple[list[sp.Expr], list[sp.Exp
     return vec, removed
 
 
-def null_space(V: sp.Matrix) -> tuple[list[list[sp.Expr]], int, list[int], list[int], list[sp.Expr]]:
+def null_space(V: sp.Matrix, prefer_free: tuple[bool, ...] | None = None) -> tuple[list[list[sp.Expr]], int, list[int], list[int], list[sp.Expr]]:
     """Fraction-free basis of ker V.
 
     Returns (basis vectors, rank, pivot columns, rows found dependent, pivots).
+    ``prefer_free[j]`` marks columns better left free (the mechanical
+    variations, so that the projected equations read as Newton's laws).
     """
     r, n = V.shape
     M = [[sp.cancel(V[i, j]) for j in range(n)] for i in range(r)]
@@ -132,7 +134,8 @@ def null_space(V: sp.Matrix) -> tuple[list[list[sp.Expr]], int, list[int], list[
             for j in range(n):
                 if j in pivcols or M[i][j] == 0:
                     continue
-                key = (_pivot_score(M[i][j]), i, j)
+                free_bias = 1 if prefer_free is not None and prefer_free[j] else 0
+                key = (_pivot_score(M[i][j])[0], free_bias, _pivot_score(M[i][j])[1:], i, j)
                 if best is None or key < best[0]:
                     best = (key, i, j)
         if best is None:
@@ -222,7 +225,8 @@ def eliminate_variations(socs: SOCS, diags: Diagnostics) -> VariationalEliminati
     EL = euler_lagrange(socs.lagrangian, jet)
     if socs.variational:
         V = variational_matrix(socs.variational, jet)
-        basis, rank, pivcols, dependent, pivots = null_space(sp.Matrix(V))
+        mechanical = tuple(c.group == "M" for c in socs.coordinates)
+        basis, rank, pivcols, dependent, pivots = null_space(sp.Matrix(V), mechanical)
     else:
         V = sp.ImmutableMatrix(0, n, [])
         basis = [[sp.S.One if i == j else sp.S.Zero for i in range(n)] for j in range(n)]
