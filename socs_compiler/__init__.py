@@ -3,12 +3,28 @@
 The compiler is a pipeline of stages; each is a function from one immutable
 IR to the next, and :func:`socs_compiler.driver.run` returns every IR.
 
-=========================  ========================  ==========================
-stage (module)             input                     output
-=========================  ========================  ==========================
-``syntax.parse``           spec text (Source)        ``syntax.ast.SpecAST``
-``model.build_model``      SpecAST                   ``model.SOCS``
-=========================  ========================  ==========================
+=================================  ==========================  =================================
+stage (module.function)            input                       output
+=================================  ==========================  =================================
+``syntax.parse``                   spec text (``Source``)      ``syntax.ast.SpecAST``
+``model.build_model``              ``SpecAST``                 ``model.SOCS``
+``variational.eliminate_variations``  ``SOCS``                 ``VariationalElimination``
+``structure.analyse_structure``    ``VariationalElimination``  ``StructuralAnalysis``
+``reduction.reduce_equations``     ``StructuralAnalysis``      ``EquationsOfMotion``
+=================================  ==========================  =================================
+
+- parse: lexer + Pratt parser; spec text never reaches eval/sympify.
+- model: names resolved, sympy expressions built node by node, every rule of
+  docs/spec-language.md checked (Definition "dsocs" of the paper).
+- variational: EL_i = d/dt dL/dq'^i - dL/dq^i projected on a fraction-free
+  basis of ker V (eq. glde).
+- structure: Pryce's Σ-method on N^T EL = 0 and C_K; Dulmage-Mendelsohn
+  verdicts (under-/over-determined); singular locus of the system Jacobian.
+- reduction: explicit elimination of algebraic coordinates, removable
+  factors, index reduction, A(y) z = b(y) for the highest derivatives.
+
+``socs_compiler.driver.run(path)`` runs them all, times each, and returns a
+``Compilation`` holding every IR and every diagnostic.
 """
 
 __version__ = "0.1.0"

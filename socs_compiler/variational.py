@@ -170,6 +170,10 @@ def rank_drop_locus(V: sp.Matrix, rank: int, pivots: list[sp.Expr]) -> tuple[sp.
     """Factors that can vanish on the domain and whose zeros make rank V drop."""
     if rank == 0:
         return ()
+    if not any(can_vanish(f) for p in pivots for f, _ in factors(sp.fraction(sp.together(p))[0])):
+        # the product of the pivots is, up to sign, a maximal minor of V that
+        # cannot vanish on the domain: the rank never drops (no minors needed)
+        return ()
     r, n = V.shape
     if math.comb(r, rank) * math.comb(n, rank) <= MAX_MINORS:
         minors = []
