@@ -26,14 +26,13 @@ from dataclasses import dataclass
 import sympy as sp
 
 from .diagnostics import Diagnostics, Location
-from .jet import JetSpace, derivative_name, expand_terms
+from .jet import JetSpace, expand_terms
 from .model import SOCS
 from .signature_matrix import PryceResult, pryce
 from .structure import (StructuralAnalysis, SystemEquation, jacobian_determinant_factors,
                         signature_matrix, system_jacobian)
-from .variational import can_vanish, cancel_nonvanishing, factors
+from .algebra import can_vanish, cancel_nonvanishing, factors, solve_linear, tidy
 
-MAX_SOLVE_OPS = 2000
 
 
 @dataclass(frozen=True)
@@ -127,29 +126,8 @@ def _substitution(name: str, expr: sp.Expr, jet: JetSpace, max_order: int) -> di
     return subs
 
 
-def _tidy(expr: sp.Expr) -> sp.Expr:
-    """cancel() a rational expression; keep logs as written (cancel would expand them)."""
-    if expr.has(sp.log):
-        return sp.together(expr)
-    return sp.cancel(expr)
 
 
-def _solve_linear(residual: sp.Expr, sym: sp.Symbol) -> sp.Expr | None:
-    """sym from a residual linear in sym with a coefficient nonzero on the domain."""
-    a = sp.diff(residual, sym)
-    if a == 0 or sym in a.free_symbols:
-        return None
-    a = sp.cancel(a)
-    if sym in a.free_symbols:
-        return None
-    num = sp.fraction(sp.together(a))[0]
-    if any(can_vanish(f) for f, _ in factors(num)) or (num.is_number and num == 0):
-        return None
-    rest = expand_terms(residual.subs(sym, 0))
-    sol = _tidy(-rest / a)
-    if sp.count_ops(sol) > MAX_SOLVE_OPS:
-        return None
-    return sol
 
 
 def _eliminate_algebraic(eqs: list[SystemEquation], unknowns: list[str], jet: JetSpace):
@@ -169,7 +147,7 @@ def _eliminate_algebraic(eqs: list[SystemEquation], unknowns: list[str], jet: Je
                 if u not in orders:
                     continue
                 sym = jet.symbol(u)
-                sol = _solve_linear(e.residual, sym)
+                sol = solve_linear(e.residual, sym)
                 if sol is None:
                     continue
                 bare = 0 if sp.diff(e.residual, sym) in (1, -1) else 1
@@ -185,7 +163,7 @@ def _eliminate_algebraic(eqs: list[SystemEquation], unknowns: list[str], jet: Je
         subs = _substitution(u, sol, jet, top)
         eqs = [SystemEquation(e.label, expand_terms(e.residual.xreplace(subs)), e.kind, e.location,
                               e.sources) for e in eqs]
-        solutions = [AlgebraicSolution(s.name, _tidy(s.expr.xreplace(subs)), s.equation,
+        solutions = [AlgebraicSolution(s.name, tidy(s.expr.xreplace(subs)), s.equation,
                                        s.location) for s in solutions]
         solutions.append(AlgebraicSolution(u, sol, eq.label, eq.location))
 

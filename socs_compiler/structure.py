@@ -22,7 +22,8 @@ from .diagnostics import Diagnostics, Location
 from .jet import JetSpace, derivative_name, expand_terms
 from .model import SOCS
 from .signature_matrix import (PryceResult, block_triangular, dulmage_mendelsohn, pryce)
-from .variational import VariationalElimination, can_vanish, factors
+from .algebra import can_vanish, factors
+from .variational import VariationalElimination
 
 DETERMINED = "determined"
 UNDER = "under-determined"

@@ -26,10 +26,10 @@ import sympy as sp
 
 from .diagnostics import Diagnostics, Location
 from .jet import JetSpace, expand_terms
+from .algebra import can_vanish, cancel_nonvanishing, factors
 from .model import SOCS, Equation, variation_coefficients
 
 MAX_MINORS = 64          # beyond this the rank-drop locus is reported from the pivots only
-MAX_FACTOR_OPS = 400     # factor() only below this size; factor_terms() above
 
 
 @dataclass(frozen=True)
@@ -75,22 +75,8 @@ def variational_matrix(equations: tuple[Equation, ...], jet: JetSpace) -> sp.Imm
     return sp.ImmutableMatrix(len(rows), len(jet.names), [e for r in rows for e in r])
 
 
-def factors(expr: sp.Expr) -> list[tuple[sp.Expr, int]]:
-    """Irreducible factors (with multiplicity) of a nonconstant expression; [] for numbers."""
-    expr = sp.S(expr)
-    if expr.is_number:
-        return []
-    try:
-        return list(sp.factor_list(expr)[1])
-    except sp.PolynomialError:
-        return [(f, 1) for f in sp.Mul.make_args(sp.factor_terms(expr)) if not f.is_number]
 
 
-def can_vanish(factor: sp.Expr) -> bool:
-    """False when the domain assumptions prove the factor nonzero."""
-    if factor.is_number:
-        return factor == 0
-    return factor.is_nonzero is not True
 
 
 def _pivot_score(entry: sp.Expr) -> tuple:
@@ -197,29 +183,6 @@ def rank_drop_locus(V: sp.Matrix, rank: int, pivots: list[sp.Expr]) -> tuple[sp.
     return tuple(sorted(out, key=sp.default_sort_key))
 
 
-def cancel_nonvanishing(expr: sp.Expr) -> tuple[sp.Expr, tuple[sp.Expr, ...]]:
-    """Numerator of expr with the factors that are nonzero on the domain removed."""
-    num, _den = sp.fraction(sp.together(expr))   # the denominator is nonzero where expr is defined
-    num = expand_terms(num)
-    if num == 0:
-        return num, ()
-    if sp.count_ops(num) <= MAX_FACTOR_OPS:
-        coeff, factors = sp.factor_list(num)
-    else:
-        c, rest = sp.factor_terms(num).as_coeff_Mul()
-        coeff, factors = c, [(f, 1) for f in sp.Mul.make_args(rest)]
-    kept, removed = [], []
-    for f, mult in factors:
-        if can_vanish(f):
-            kept.append(f ** mult)
-        else:
-            removed.append(f ** mult)
-    if coeff != 1 and coeff != -1:
-        removed.append(abs(coeff))
-    body = expand_terms(sp.Mul(*kept))
-    if body.could_extract_minus_sign():      # a readable sign, as the paper writes it
-        body = expand_terms(-body)
-    return body, tuple(removed)
 
 
 def eliminate_variations(socs: SOCS, diags: Diagnostics) -> VariationalElimination:
