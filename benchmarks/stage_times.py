@@ -54,7 +54,7 @@ def main() -> None:
         cells = [f"{t[s]:.3f}" if t[s] == t[s] else "-" for s in STAGES]
         tot = sum(v for v in t.values() if v == v)
         print(f"| {name} | " + " | ".join(cells) + f" | {tot:.3f} |")
-    print(f"| **all specs** | " + " | ".join("" for _ in STAGES) + f" | **{total:.2f}** |")
+    print("| **all specs** | " + " | ".join("" for _ in STAGES) + f" | **{total:.2f}** |")
 
 
 if __name__ == "__main__":

@@ -27,9 +27,11 @@ class Source:
     text: str
 
     def line(self, lineno: int) -> str:
-        lines = self.text.splitlines()
+        # split on '\n' only, as the lexer counts lines (str.splitlines would
+        # also split on '\f', '\x1c', '\u2028', ... and shift the lines)
+        lines = self.text.split("\n")
         if 1 <= lineno <= len(lines):
-            return lines[lineno - 1]
+            return lines[lineno - 1].rstrip("\r")
         return ""
 
 
@@ -94,15 +96,22 @@ class Diagnostics:
         self._items: list[Diagnostic] = []
 
     def error(self, message: str, location: Location | None = None,
-              notes: Iterable[tuple[str, Location | None]] = ()) -> None:
+              notes: Iterable[tuple[str, Location | None]] = (), *,
+              same_place_ok: bool = False) -> None:
         # One error per position: a later stage re-finding the same mistake
         # (the lexer and the parser both see '2x') would only add noise.
-        if location is not None and any(
-                d.severity == ERROR and d.location is not None
-                and (d.location.path, d.location.line, d.location.col)
-                == (location.path, location.line, location.col) for d in self._items):
+        # same_place_ok: a distinct mistake that is located at a conventional
+        # place (a missing section at 1:1), not a repeat.
+        if location is not None and not same_place_ok and self.has_error_at(location):
             return
         self._items.append(Diagnostic(ERROR, message, location, tuple(notes)))
+
+    def has_error_at(self, location: Location) -> bool:
+        """Whether an error was already reported at the start of location."""
+        key = (location.path, location.line, location.col)
+        return any(d.severity == ERROR and d.location is not None
+                   and (d.location.path, d.location.line, d.location.col) == key
+                   for d in self._items)
 
     def warning(self, message: str, location: Location | None = None,
                 notes: Iterable[tuple[str, Location | None]] = ()) -> None:

@@ -17,7 +17,7 @@ from typing import Callable, Iterable
 
 import sympy as sp
 
-from .diagnostics import CompileError, Diagnostics, Location, did_you_mean
+from .diagnostics import Diagnostics, Location, did_you_mean
 from .jet import TIME, JetSpace, derivative_name
 from .syntax import ast
 from .syntax.lexer import MAX_LITERAL_DIGITS, MAX_LITERAL_EXPONENT, SECTION_WORDS
@@ -215,9 +215,50 @@ def variation_coefficients(expr: sp.Expr, jet: JetSpace) -> tuple[dict[str, sp.E
             return {}, f"is not linear in the variations (in {d})"
         coeffs[deltas[d]] = c
     rest = expr.subs({d: 0 for d in present})
-    if rest != 0 and sp.expand(rest) != 0:
+    if not vanishes_identically(rest):
         return {}, "is not homogeneous in the variations (it has a term without any δq)"
     return coeffs, None
+
+
+def vanishes_identically(expr: sp.Expr) -> bool:
+    """Whether expr is identically zero, without expanding hostile input.
+
+    ``sp.expand`` of ``(x + T + U)^1000`` does not finish: numeric probes at a
+    few points first show (cheaply) that almost every expression is not
+    zero; only expressions that vanish at every probe, or that no probe could
+    evaluate, are expanded, and only when expanding them is cheap.
+    """
+    expr = sp.S.Zero + expr
+    if expr == 0:
+        return True
+    symbols = sorted(expr.free_symbols, key=sp.default_sort_key)
+    terms = sp.Add.make_args(expr)
+    for k in range(3):
+        # positive, incommensurate values: inside every domain 'x > 0' and
+        # away from the zeros of the usual functions
+        point = {s: sp.Float(1 + 0.37 * (i + 1) / (k + 2) + 0.011 * k, 30)
+                 for i, s in enumerate(symbols)}
+        try:
+            values = [term.evalf(30, subs=point) for term in terms]
+            if not all(v.is_number and v.is_finite for v in values):
+                continue                      # undefined at this point: no verdict
+            total = abs(sp.Add(*values).evalf(30))
+            scale = sum((abs(v) for v in values), sp.S.Zero).evalf(30)
+            if not (total.is_Number and scale.is_Number):
+                continue
+            if total > 1e-12 * scale:
+                return False
+        except (TypeError, ValueError, ArithmeticError, RecursionError):
+            continue
+    return _cheap_to_expand(expr) and sp.expand(expr) == 0
+
+
+def _cheap_to_expand(expr: sp.Expr) -> bool:
+    """No power of a sum with a large exponent, and not too many operations."""
+    for p in expr.atoms(sp.Pow):
+        if p.base.is_Add and p.exp.is_Integer and abs(p.exp) > 12:
+            return False
+    return sp.count_ops(expr) < 2000
 
 
 # --------------------------------------------------------------------------
@@ -244,6 +285,9 @@ class _Builder:
         self.labels: dict[str, Location | None] = {}
         self.used: set[str] = set()
         self.jet: JetSpace | None = None
+        # names whose declaration had an error (already reported): their uses
+        # are not reported again as unknown
+        self.failed: set[str] = set()
 
     # ---- expressions ----------------------------------------------------
     def expr(self, node: ast.Expr, context: str) -> sp.Expr:
@@ -267,8 +311,7 @@ class _Builder:
         if isinstance(node, ast.Neg):
             return -self._expr(node.operand, ctx)
         if isinstance(node, ast.BinOp):
-            left = self._expr(node.left, ctx)
-            right = self._expr(node.right, ctx)
+            left, right = self._each((node.left, node.right), ctx)
             return self._binop(node, left, right)
         if isinstance(node, ast.Call):
             return self._call(node, ctx)
@@ -278,6 +321,19 @@ class _Builder:
             return self._variation(node, ctx)
         self.diags.error("unsupported expression", node.location)
         raise _Abort()
+
+    def _each(self, nodes, ctx: str) -> list[sp.Expr]:
+        """The values of several operands; all are checked even if one has an error,
+        so that every mistake of an expression is reported in one run."""
+        out, failed = [], False
+        for n in nodes:
+            try:
+                out.append(self._expr(n, ctx))
+            except _Abort:
+                failed = True
+        if failed:
+            raise _Abort()
+        return out
 
     def _name(self, node: ast.Name, ctx: str) -> sp.Expr:
         n = node.id
@@ -314,7 +370,7 @@ class _Builder:
             return d.expr
         known = [c.name for c in self.coordinates] + [p.name for p in self.parameters] + \
             list(self.definitions) + ["t", "pi"]
-        if n in self.spec.broken_names:
+        if n in self.spec.broken_names or n in self.failed:
             raise _Abort()                # its declaration already has an error
         if n == "L":
             self.diags.error("'L' names the Lagrangian and cannot be used in expressions",
@@ -385,8 +441,13 @@ class _Builder:
                              f"{'s' if arities != (1,) else ''}, given {len(node.args)}",
                              node.location)
             raise _Abort()
-        args = [self._expr(a, ctx) for a in node.args]
-        out = fn(*args)
+        args = self._each(node.args, ctx)
+        try:
+            out = fn(*args)
+        except Exception as exc:          # sympy fails on some hostile constant arguments
+            self.diags.error(f"cannot evaluate {node.func}() at this argument ({_brief(exc)})",
+                             node.location)
+            raise _Abort() from None
         if out.has(sp.zoo, sp.nan, sp.I) and not any(a.has(sp.I) for a in args):
             self.diags.error(f"{node.func}() is undefined or complex at this argument",
                              node.location)
@@ -492,6 +553,8 @@ class _Builder:
     def build(self) -> SOCS | None:
         spec = self.spec
         name = spec.name
+        if name is None and not spec.sections:
+            return None      # an empty file, or only a broken header: the parser said so
         if name is not None and not _C_IDENT.match(name):
             self.diags.error(f"system name '{name}' must be an ASCII identifier (it prefixes "
                              "every generated C symbol)", spec.name_location)
@@ -502,15 +565,16 @@ class _Builder:
                 self.diags.error(f"section '{key}' appears twice", sec.location,
                                  notes=[("first here", sections[key][0].location)])
             sections.setdefault(key, []).append(sec)
-            if not sec.statements:
+            if not sec.statements and not sec.broken:
                 self.diags.error(f"empty section '{key}'", sec.location)
 
         first_line = Location(spec.source, 1, 1)
         if not any(k.startswith("coordinates") for k in sections):
             self.diags.error("no coordinates: add a 'coordinates M:' or 'coordinates T:' section",
-                             first_line)
+                             first_line, same_place_ok=True)
         if "lagrangian" not in sections:
-            self.diags.error("no Lagrangian: add a 'lagrangian:' section with 'L = ...'", first_line)
+            self.diags.error("no Lagrangian: add a 'lagrangian:' section with 'L = ...'", first_line,
+                             same_place_ok=True)
 
         def each(kind: str):
             keys = [kind] if kind != "coordinates" else ["coordinates M", "coordinates T"]
@@ -530,8 +594,9 @@ class _Builder:
         lag_loc = None
         for sec, st in each("lagrangian"):
             if lagrangian is not None or lag_loc is not None:
-                self.diags.error("the Lagrangian is given twice", st.location,
-                                 notes=[("first here", lag_loc)])
+                if sec is sections["lagrangian"][0]:      # else: 'appears twice' said it
+                    self.diags.error("the Lagrangian is given twice", st.location,
+                                     notes=[("first here", lag_loc)])
                 continue
             lag_loc = st.location
             lagrangian = self._guard(self._lagrangian, st)
@@ -551,9 +616,20 @@ class _Builder:
                     tuple(variational), tuple(initial), tuple(outputs), lag_loc, spec.source.path)
 
     def _guard(self, fn, *args):
+        before = set(self.declared)
         try:
             return fn(*args)
         except _Abort:
+            self.failed |= set(self.declared) - before
+            return None
+        except (ArithmeticError, TypeError, ValueError, AttributeError, RecursionError,
+                MemoryError) as exc:
+            # sympy gave up on an expression (a hostile number, a deep nesting):
+            # a located error on the statement, never a traceback
+            st = next((a for a in args if isinstance(a, ast.Statement)), None)
+            self.diags.error(f"cannot evaluate this statement ({_brief(exc)})",
+                             st.location if st is not None else None)
+            self.failed |= set(self.declared) - before
             return None
 
     def _declare(self, name: str, what: str, loc: Location) -> bool:
@@ -571,7 +647,7 @@ class _Builder:
             self.diags.error(f"a {what} takes no label", st.label_location)
             raise _Abort()
         if not isinstance(st.expr, ast.Name):
-            self.diags.error(f"expected a {what} name", st.expr.location)
+            self.diags.error(f"expected a {what} name", st.span("expr"))
             raise _Abort()
         return st.expr.id
 
@@ -591,7 +667,7 @@ class _Builder:
             raise _Abort()
         domain = self._domain(st)
         if domain is not None and domain.bound.free_symbols:
-            self.diags.error("a coordinate's domain bound must be a number", st.bound.location)
+            self.diags.error("a coordinate's domain bound must be a number", st.span("bound"))
             raise _Abort()
         self.coordinates.append(Coordinate(name, sec.group or "M", domain, st.description,
                                            st.expr.location))
@@ -606,17 +682,17 @@ class _Builder:
             raise _Abort()
         domain = self._domain(st)
         if domain is not None and domain.bound.free_symbols:
-            self.diags.error("a parameter's domain bound must be a number", st.bound.location)
+            self.diags.error("a parameter's domain bound must be a number", st.span("bound"))
             raise _Abort()
         value = self.expr(st.value, "constant")
         # defaults may use earlier parameters: substitute their defaults
         value = value.subs({p.symbol: p.default for p in self.parameters})
         if value.free_symbols or not value.is_real:
-            self.diags.error(f"default of '{name}' is not a real number", st.value.location)
+            self.diags.error(f"default of '{name}' is not a real number", st.span("value"))
             raise _Abort()
         if domain is not None and not domain.contains(float(value)):
             self.diags.error(f"default {sp.sstr(value)} of '{name}' is outside its domain "
-                             f"{domain.text(name)}", st.value.location)
+                             f"{domain.text(name)}", st.span("value"))
             raise _Abort()
         self.parameters.append(Parameter(name, value, domain, st.description, st.expr.location))
 
@@ -650,7 +726,7 @@ class _Builder:
             raise _Abort()
         if st.value is None:
             self.diags.error(f"expected an equation 'lhs = rhs', found an expression "
-                             f"(a {what} must be an equation)", st.expr.location)
+                             f"(a {what} must be an equation)", st.span("body"))
             raise _Abort()
         if st.label is not None:
             if not _C_IDENT.match(st.label):
@@ -668,16 +744,16 @@ class _Builder:
         residual = eq.residual
         if kind == "kinematic":
             if not self.jet.orders(residual):
-                self.diags.error("constraint with no coordinate in it", st.location)
+                self.diags.error("constraint with no coordinate in it", st.span("body"))
                 raise _Abort()
         else:
             _, problem = variation_coefficients(residual, self.jet)
             if problem:
-                self.diags.error(f"variational constraint {problem}", st.location)
+                self.diags.error(f"variational constraint {problem}", st.span("body"))
                 raise _Abort()
-        if sp.expand(residual) == 0:
+        if vanishes_identically(residual):
             self.diags.warning("this equation holds identically (both sides are equal)",
-                               st.location)
+                               st.span("body"))
         return eq
 
     def _default_labels(self, kinematic: list[Equation], variational: list[Equation]) -> None:
@@ -707,12 +783,12 @@ class _Builder:
         value = self.expr(st.value, "constant")
         value = value.subs({p.symbol: p.default for p in self.parameters})
         if value.free_symbols or not value.is_real:
-            self.diags.error("initial value is not a real number", st.value.location)
+            self.diags.error("initial value is not a real number", st.span("value"))
             raise _Abort()
         coord = next(c for c in self.coordinates if c.name == target.id)
         if order == 0 and coord.domain is not None and not coord.domain.contains(float(value)):
             self.diags.error(f"initial value {sp.sstr(value)} is outside the domain "
-                             f"{coord.domain.text(coord.name)}", st.value.location)
+                             f"{coord.domain.text(coord.name)}", st.span("value"))
             raise _Abort()
         return InitialValue(target.id, order, value, st.location)
 
@@ -774,6 +850,12 @@ def _digits(x: sp.Rational) -> int:
     return int(max(abs(int(x.p)).bit_length(), int(x.q).bit_length()) * math.log10(2)) + 1
 
 
+def _brief(exc: BaseException) -> str:
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    text = text if len(text) <= 60 else text[:57] + "..."
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
 def _short(x: sp.Expr) -> str:
     s = sp.sstr(x)
     return s if len(s) < 30 else s[:12] + "..." + s[-6:]
@@ -790,6 +872,18 @@ def _as_number(value) -> sp.Expr:
     if isinstance(value, float):
         return sp.Rational(repr(value))     # 0.8 -> 4/5, as the literal 0.8 in a spec
     raise TypeError(f"a number is expected, not {type(value).__name__}")
+
+
+def _as_expr(value) -> sp.Expr:
+    """A sympy expression or a Python number; strings are refused, never sympified.
+
+    (sympify of a string uses eval: the API must not turn text into code.)
+    """
+    if isinstance(value, sp.Basic):
+        if not isinstance(value, sp.Expr):
+            raise TypeError(f"a sympy expression is expected, not {type(value).__name__}")
+        return value
+    return _as_number(value)
 
 
 def build_model(spec: ast.SpecAST, diags: Diagnostics) -> SOCS | None:
@@ -871,11 +965,12 @@ class SOCSBuilder:
 
     def definition(self, name: str, expr: sp.Expr, description: str | None = None) -> sp.Expr:
         self._declare(name, "definition")
-        self._definitions.append(Definition(name, sp.S(expr), description))
-        return sp.S(expr)
+        expr = _as_expr(expr)
+        self._definitions.append(Definition(name, expr, description))
+        return expr
 
     def lagrangian(self, expr: sp.Expr) -> None:
-        expr = sp.S(expr)
+        expr = _as_expr(expr)
         if self._jet().max_order(expr) > 1:
             self._diags.error("the Lagrangian depends on an acceleration; L may depend on q and q' only")
         if _has_variation(expr, self._jet()):
@@ -885,7 +980,7 @@ class SOCSBuilder:
     def _equation(self, kind: str, lhs, rhs, label: str | None) -> Equation:
         if isinstance(lhs, sp.Equality):
             lhs, rhs = lhs.lhs, lhs.rhs
-        lhs, rhs = sp.S(lhs), sp.S(0 if rhs is None else rhs)
+        lhs, rhs = _as_expr(lhs), _as_expr(0 if rhs is None else rhs)
         bucket = self._kinematic if kind == "kinematic" else self._variational
         prefix = "C_K" if kind == "kinematic" else "C_V"
         eq = Equation(label or f"{prefix}[{len(bucket) + 1}]", lhs, rhs, kind)
@@ -922,7 +1017,7 @@ class SOCSBuilder:
 
     def output(self, name: str, expr: sp.Expr, description: str | None = None) -> None:
         self._declare(name, "output")
-        self._outputs.append(Output(name, sp.S(expr), description))
+        self._outputs.append(Output(name, _as_expr(expr), description))
 
     def build(self) -> SOCS:
         if self._lagrangian is None:

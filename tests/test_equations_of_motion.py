@@ -212,7 +212,7 @@ def test_pendulum_textbook():
 
 def test_knife_edge_textbook():
     tr = Trajectory(compile_spec("knife_edge"))
-    x1, y1, th, th1 = tr.sym("x", 1), tr.sym("y", 1), tr.sym("theta"), tr.sym("theta", 1)
+    x1, y1, th = tr.sym("x", 1), tr.sym("y", 1), tr.sym("theta")
     assert tr.vanishes(tr.sym("theta", 2))
     speed = x1 * sp.cos(th) + y1 * sp.sin(th)
     on_distribution = {y1: x1 * sp.tan(th)}                   # x' sin θ = y' cos θ

@@ -87,6 +87,21 @@ class Statement:
     equals_location: Location | None
     description: str | None
     location: Location          # of the first token
+    # spans (first to last token, on the first line) of the parts, for
+    # messages about a whole expression; an operator node's own location is
+    # the operator's, which is not where a reader looks for "this equation"
+    expr_span: Location | None = None
+    bound_span: Location | None = None
+    value_span: Location | None = None
+    body_span: Location | None = None        # after the label, up to the description
+
+    def span(self, part: str) -> Location:
+        """Span of 'expr', 'bound', 'value' or 'body', falling back on a node location."""
+        got = getattr(self, f"{part}_span")
+        if got is not None:
+            return got
+        node = {"expr": self.expr, "bound": self.bound, "value": self.value}.get(part)
+        return node.location if node is not None else self.location
 
 
 @dataclass(frozen=True)
@@ -95,6 +110,9 @@ class Section:
     group: str | None           # 'M' or 'T' for coordinates
     statements: tuple[Statement, ...]
     location: Location
+    # statements under the header that had a syntax error (already reported):
+    # the section is not "empty", its statements are broken
+    broken: int = 0
 
 
 @dataclass(frozen=True)

@@ -54,14 +54,28 @@ def tokenize(source: Source, diags: Diagnostics) -> list[Token]:
     text = source.text
     depth: list[Token] = []          # open brackets: newlines inside are ignored
     lines = text.split("\n")
-    for lineno, line in enumerate(lines, start=1):
+    line_start: dict[int, int] = {}  # line number -> index of its first token
+    # Lines at whose end open brackets are closed, as unclosed.  When a section
+    # header or the end of the file is reached inside brackets, a bracket was
+    # never closed: rather than swallow the rest of the section into one
+    # statement, lex again from the line that opened it, closing it there.
+    forced: set[int] = set()
+
+    def backtrack() -> int:
+        first = depth[0].location.line
+        forced.update(tok.location.line for tok in depth)
+        del tokens[line_start[first]:]
+        depth.clear()
+        return first - 1
+
+    lineno = 0
+    while lineno < len(lines):
+        lineno += 1
+        line = lines[lineno - 1]
         if depth and _SECTION_LINE.match(line):
-            # A section header inside open brackets means a bracket was never
-            # closed: report it here instead of swallowing the rest of the file.
-            for tok in depth:
-                diags.error(f"unclosed '{tok.text}'", tok.location)
-            depth.clear()
-            tokens.append(Token("NEWLINE", "", Location(source, lineno - 1, 1)))
+            lineno = backtrack()
+            continue
+        line_start[lineno] = len(tokens)
         col = 0
         n = len(line)
         while col < n:
@@ -124,6 +138,8 @@ def tokenize(source: Source, diags: Diagnostics) -> list[Token]:
                             diags.error(f"'{op}' does not match '{depth[-1].text}'", tok.location,
                                         notes=[("opened here", depth[-1].location)])
                             depth.pop()
+                        else:
+                            diags.error(f"unmatched '{op}'", tok.location)
                     tokens.append(tok)
                     col += len(op)
                     break
@@ -131,10 +147,15 @@ def tokenize(source: Source, diags: Diagnostics) -> list[Token]:
                 shown = ch if ch.isprintable() else f"\\u{ord(ch):04x}"
                 diags.error(f"unexpected character '{shown}'", loc)
                 col += 1
+        if depth and lineno in forced:
+            for tok in depth:
+                diags.error(f"unclosed '{tok.text}'", tok.location)
+            depth.clear()
+        if depth and lineno == len(lines):
+            lineno = backtrack()
+            continue
         if not depth:
             tokens.append(Token("NEWLINE", "", Location(source, lineno, len(line) + 1)))
-    for tok in depth:
-        diags.error(f"unclosed '{tok.text}'", tok.location)
     last = len(lines)
     if tokens and tokens[-1].kind != "NEWLINE":
         tokens.append(Token("NEWLINE", "", Location(source, last, len(lines[-1]) + 1)))

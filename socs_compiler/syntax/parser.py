@@ -51,6 +51,13 @@ class Parser:
         self.diags.error(message, tok.location, notes)
         raise _Abort()
 
+    def fail_unclosed(self, open_tok: Token) -> None:
+        """At a token that should be ')': the error, unless the lexer reported the '('."""
+        if self.diags.has_error_at(open_tok.location):
+            raise _Abort()                  # "unclosed '('" is already there
+        if self.tok.kind in ("NEWLINE", "EOF"):
+            self.fail("unclosed '('", open_tok)
+
     def describe(self, tok: Token) -> str:
         if tok.kind == "NEWLINE":
             return "end of line"
@@ -153,6 +160,7 @@ class Parser:
                              "statements go on the following lines", self.tok.location)
         self.skip_line()
         statements: list[ast.Statement] = []
+        broken = 0
         while True:
             self.skip_blank()
             if self.tok.kind == "EOF" or self.at_section_header():
@@ -163,10 +171,11 @@ class Parser:
             try:
                 statements.append(self.parse_statement())
             except _Abort:
+                broken += 1
                 if start.kind == "IDENT":
                     self.broken.add(start.text)
                 self.skip_line()
-        return ast.Section(head.text, group, tuple(statements), head.location)
+        return ast.Section(head.text, group, tuple(statements), head.location, broken)
 
     # -- statements ------------------------------------------------------
     def parse_statement(self) -> ast.Statement:
@@ -178,21 +187,23 @@ class Parser:
             label, label_loc = first.text, first.location
             self.advance()
             self.advance()
-        expr = self.parse_expr(0)
-        relation = bound = rel_loc = None
+        body_start = self.tok
+        expr, expr_span = self.parse_spanned()
+        relation = bound = rel_loc = bound_span = None
         if self.tok.kind == "OP" and self.tok.text in RELATIONS:
             rel = self.advance()
             relation, rel_loc = rel.text, rel.location
-            bound = self.parse_expr(0)
+            bound, bound_span = self.parse_spanned()
         elif self.tok.is_op("==", "!="):
             self.fail(f"'{self.tok.text}' is not an operator of the language; "
                       "an equation is written 'lhs = rhs'")
-        value = eq_loc = None
+        value = eq_loc = value_span = None
         if self.tok.is_op("="):
             eq_loc = self.advance().location
-            value = self.parse_expr(0)
+            value, value_span = self.parse_spanned()
             if self.tok.is_op("="):
                 self.fail("an equation has a single '='")
+        body_span = body_start.location.to(self.tokens[self.pos - 1].location)
         desc = None
         if self.tok.kind == "STRING":
             desc = self.advance().text
@@ -200,10 +211,16 @@ class Parser:
             self.fail(f"unexpected {self.describe(self.tok)}; expected end of line")
         self.skip_line()
         return ast.Statement(label, label_loc, expr, relation, bound, rel_loc, value, eq_loc,
-                             desc, first.location)
+                             desc, first.location, expr_span, bound_span, value_span, body_span)
+
+    def parse_spanned(self) -> tuple[ast.Expr, Location]:
+        """An expression and the span of its tokens (on its first line)."""
+        start = self.tok
+        expr = self.parse_expression(0)
+        return expr, start.location.to(self.tokens[self.pos - 1].location)
 
     # -- expressions (Pratt) -----------------------------------------------
-    def parse_expr(self, rbp: int) -> ast.Expr:
+    def parse_expression(self, rbp: int) -> ast.Expr:
         left = self.parse_prefix()
         while True:
             tok = self.tok
@@ -218,10 +235,10 @@ class Parser:
                     break
                 self.advance()
                 if tok.text in ("^", "**"):
-                    right = self.parse_expr(_POWER_RIGHT)
+                    right = self.parse_expression(_POWER_RIGHT)
                     left = ast.BinOp("^", left, right, tok.location)
                 else:
-                    right = self.parse_expr(lbp)
+                    right = self.parse_expression(lbp)
                     left = ast.BinOp(tok.text, left, right, tok.location)
                 continue
             if tok.kind in ("IDENT", "NUMBER", "DELTA") or tok.is_op("("):
@@ -254,8 +271,10 @@ class Parser:
                 self.advance()
                 return ast.Variation(ast.Name(nxt.text, nxt.location), tok.location.to(nxt.location))
             if nxt.is_op("("):
-                self.advance()
-                inner = self.parse_expr(0)
+                open_tok = self.advance()
+                inner = self.parse_expression(0)
+                if not self.tok.is_op(")"):
+                    self.fail_unclosed(open_tok)
                 self.expect_op(")", "to close δ(")
                 return ast.Variation(inner, tok.location)
             self.fail(f"'δ' must be followed by a coordinate, as in δx, found {self.describe(nxt)}")
@@ -263,20 +282,19 @@ class Parser:
             self.advance()
             if self.tok.is_op(")"):
                 self.fail("empty parentheses")
-            inner = self.parse_expr(0)
+            inner = self.parse_expression(0)
             if not self.tok.is_op(")"):
-                if self.tok.kind in ("NEWLINE", "EOF"):
-                    self.fail("unclosed '('", tok)
+                self.fail_unclosed(tok)
                 self.fail(f"expected ')', found {self.describe(self.tok)}",
                           notes=[("to match this '('", tok.location)])
             self.advance()
             return inner
         if tok.is_op("-"):
             self.advance()
-            return ast.Neg(self.parse_expr(_UNARY), tok.location)
+            return ast.Neg(self.parse_expression(_UNARY), tok.location)
         if tok.is_op("+"):
             self.advance()
-            return self.parse_expr(_UNARY)
+            return self.parse_expression(_UNARY)
         if tok.is_op(")"):
             self.fail("unmatched ')'")
         if tok.kind in ("NEWLINE", "EOF"):
@@ -293,14 +311,13 @@ class Parser:
         args: list[ast.Expr] = []
         if not self.tok.is_op(")"):
             while True:
-                args.append(self.parse_expr(0))
+                args.append(self.parse_expression(0))
                 if self.tok.is_op(","):
                     self.advance()
                     continue
                 break
         if not self.tok.is_op(")"):
-            if self.tok.kind in ("NEWLINE", "EOF"):
-                self.fail("unclosed '('", open_tok)
+            self.fail_unclosed(open_tok)
             self.fail(f"expected ',' or ')' in the arguments of {name_tok.text}(), "
                       f"found {self.describe(self.tok)}")
         self.advance()

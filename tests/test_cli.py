@@ -1,0 +1,111 @@
+"""The `socs` command line, run as a user runs it: in a subprocess."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from conftest import BASE_SPEC, REPO, edit
+from socs_compiler import cli
+
+
+def socs(*args: str, cwd=REPO) -> subprocess.CompletedProcess:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
+    return subprocess.run([sys.executable, "-m", "socs_compiler.cli", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_check_a_shipped_spec():
+    r = socs("check", "specs/wagon_isolated.socs")
+    assert r.returncode == 0, r.stderr
+    out = r.stdout
+    assert "wagon_isolated" in out
+    assert "coordinates M (mechanical): x" in out
+    assert "coordinates T (thermodynamic): T > 0, S, U" in out
+    assert "parameters: m = 1, mu = 1/2, nu = 2, T0 = 1, S0 = 0" in out
+    assert "generic rank 3" in out
+    # C_K grouped by differential order
+    assert out.index("order 0:") < out.index("internal_energy:") < out.index("order 2:") \
+        < out.index("\n      energy: ")
+    assert "error" not in r.stderr
+    assert "Traceback" not in r.stdout + r.stderr
+
+
+def test_check_several_specs_in_one_run():
+    r = socs("check", "-q", "specs/wagon_isolated.socs", "specs/piston_dissipative.socs")
+    assert r.returncode == 0, r.stderr
+
+
+def test_bad_spec_exits_1_with_the_diagnostic_on_stderr(tmp_path):
+    path = tmp_path / "bad.socs"
+    path.write_text(edit(BASE_SPEC, ck_state="    state: U = nuu*T"), encoding="utf-8")
+    r = socs("check", str(path))
+    assert r.returncode == 1
+    assert f"{path}:14:16: error: unknown name 'nuu'; did you mean 'nu'?" in r.stderr
+    assert "        state: U = nuu*T\n                   ^~~\n" in r.stderr
+    assert f"{path}: 1 error, 0 warnings" in r.stderr
+    assert "Traceback" not in r.stdout + r.stderr
+    assert "error" not in r.stdout
+
+
+def test_one_bad_spec_among_good_ones_exits_1(tmp_path):
+    path = tmp_path / "bad.socs"
+    path.write_text("system bad\n", encoding="utf-8")
+    r = socs("check", "-q", "specs/wagon_isolated.socs", str(path))
+    assert r.returncode == 1
+    assert "no Lagrangian" in r.stderr and "no coordinates" in r.stderr
+    assert f"{path}: 2 errors, 0 warnings" in r.stderr
+
+
+@pytest.mark.parametrize("content", [b"", b"\xff\xfe\x00garbage", b"system x\n((((((((\n"])
+def test_hopeless_files_exit_1_without_a_traceback(tmp_path, content):
+    path = tmp_path / "hopeless.socs"
+    path.write_bytes(content)
+    r = socs("check", str(path))
+    assert r.returncode == 1
+    assert "error:" in r.stderr
+    assert "Traceback" not in r.stdout + r.stderr
+
+
+def test_missing_file_exits_1(tmp_path):
+    r = socs("check", str(tmp_path / "nope.socs"))
+    assert r.returncode == 1
+    assert "no such file" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("args", [(), ("--frobnicate",), ("check",), ("check", "--frobnicate",
+                                                                        "specs/wagon_isolated.socs"),
+                                  ("compile-everything",)])
+def test_usage_errors_exit_2(args):
+    r = socs(*args)
+    assert r.returncode == 2
+    assert "usage:" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("args", [("--help",), ("-h",), ("check", "--help")])
+def test_help_exits_0_and_explains_usage(args):
+    r = socs(*args)
+    assert r.returncode == 0
+    assert "usage: socs" in r.stdout
+    if "check" in args:
+        assert "SPEC" in r.stdout and "generic rank" in r.stdout
+    else:
+        assert "check" in r.stdout
+
+
+def test_version():
+    r = socs("--version")
+    assert r.returncode == 0
+    assert "socs-compiler" in r.stdout
+
+
+def test_main_returns_the_status_instead_of_exiting(capsys):
+    assert cli.main([]) == 2
+    assert cli.main(["--help"]) == 0
+    assert "usage" in capsys.readouterr().out
