@@ -1,0 +1,689 @@
+"""Code generation: EquationsOfMotion -> standalone C99 and numpy.
+
+Stage ``emit``: :class:`~socs_compiler.reduction.EquationsOfMotion` ->
+:class:`GeneratedModel`, the text of ``NAME.h``, ``NAME.c``, ``NAME.py`` and
+``NAME.json``.  Python builds the expressions (one
+:class:`~socs_compiler.expression_ir.Block` per function, printed by the C and
+the numpy formatter of :mod:`socs_compiler.expression_ir`); the Jinja2
+templates in ``templates/`` lay the files out.  :func:`write_model` writes
+``DIR/NAME/`` atomically.
+
+Storage (the ABI, also documented in the generated header):
+
+* ``y[NY]``  the state of the first-order ODE y' = f(t, y), ``eom.states``;
+* ``p[NP]``  the parameters, in the order of the spec;
+* ``z[NZ]``  the highest derivatives, solving A(t, y) z = b(t, y) (internal);
+* ``q[NQ]``, ``qd[NQ]`` every coordinate and its velocity, in the spec's order.
+
+The rhs Jacobian is J = ∂f/∂y.  Chain rows u^(k)' = u^(k+1) have one unit
+entry; the rows of the highest derivatives are A^{-1}(∂b/∂y - (∂A/∂y) z), with
+the LU factors of A (a symbolic inverse is never differentiated).  A and b
+are used even when A is triangular: the reduction's explicit A^{-1} b is
+cancel()ed, which can make it far larger than A and b.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.resources
+import json
+import os
+import re
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import sympy as sp
+
+from . import __version__
+from .expression_ir import (STATUS_NAMES, STATUS_NONFINITE, STATUS_PARAMETER_DOMAIN,
+                            STATUS_STATE_DOMAIN, Accessors, Block, CFormatter, Check,
+                            NumpyFormatter, build_block)
+from .jet import TIME, JetSpace
+from .reduction import EquationsOfMotion
+
+LAGRANGIAN_ENERGY = "lagrangian_energy"
+
+
+@dataclass(frozen=True)
+class GeneratedModel:
+    """The generated files of one system: ``files`` is (file name, text), sorted by name."""
+
+    name: str
+    files: tuple[tuple[str, str], ...]
+
+    def text(self, filename: str) -> str:
+        return dict(self.files)[filename]
+
+    @property
+    def filenames(self) -> tuple[str, ...]:
+        return tuple(n for n, _ in self.files)
+
+
+class EmitError(Exception):
+    pass
+
+
+# --------------------------------------------------------------------------
+# Templates
+# --------------------------------------------------------------------------
+def template_dir() -> Path:
+    """templates/ of the installed package, or of the source tree (editable installs)."""
+    try:
+        res = importlib.resources.files("socs_compiler") / "templates"
+        if res.is_dir():
+            return Path(str(res))
+    except (ModuleNotFoundError, TypeError):       # pragma: no cover
+        pass
+    return Path(__file__).resolve().parent.parent / "templates"
+
+
+def _environment():
+    import jinja2
+    return jinja2.Environment(loader=jinja2.FileSystemLoader(str(template_dir())),
+                              undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
+                              trim_blocks=True, lstrip_blocks=True, autoescape=False)
+
+
+# --------------------------------------------------------------------------
+# Names
+# --------------------------------------------------------------------------
+def c_identifier(jet_name: str) -> str:
+    """x -> x, x' -> x_dot, x'' -> x_ddot, x^(4) -> x_d4."""
+    m = re.fullmatch(r"(.*?)('+)", jet_name)
+    if m:
+        k = len(m.group(2))
+        return m.group(1) + "_" + ("d" * k + "ot" if k <= 3 else f"d{k}")
+    m = re.fullmatch(r"(.*)\^\((\d+)\)", jet_name)
+    if m:
+        return f"{m.group(1)}_d{m.group(2)}"
+    out = re.sub(r"[^A-Za-z0-9_]", "_", jet_name)
+    return out if re.match(r"[A-Za-z_]", out) else "_" + out
+
+
+def _index_macros(prefix: str, kind: str, names: Sequence[str]) -> list[tuple[str, int]]:
+    idents = [f"{prefix}_{kind}_{c_identifier(n)}" for n in names]
+    if len(set(idents)) != len(idents):
+        raise EmitError(f"names {', '.join(names)} collide as C identifiers")
+    return list(zip(idents, range(len(names))))
+
+
+def _c_string(s: str) -> str:
+    out = []
+    for ch in s:
+        if ch in '\\"':
+            out.append("\\" + ch)
+        elif 32 <= ord(ch) < 127:
+            out.append(ch)
+        else:
+            out.extend(f"\\{b:03o}" for b in ch.encode("utf-8"))
+    return '"' + "".join(out) + '"'
+
+
+def _comment(s: str) -> str:
+    """Text safe inside a C block comment, ASCII only."""
+    s = s.replace("*/", "* /")
+    return s.encode("ascii", "backslashreplace").decode("ascii")
+
+
+def _double(value) -> str:
+    f = float(sp.N(value, 30))
+    return repr(f)
+
+
+# --------------------------------------------------------------------------
+# Symbolic pieces
+# --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Layout:
+    eom: EquationsOfMotion
+    jet: JetSpace
+    states: tuple[sp.Symbol, ...]
+    highest: tuple[sp.Symbol, ...]
+    params: tuple[sp.Symbol, ...]
+
+    def accessors(self, y="y", p="p", z="z", t="t") -> Accessors:
+        table = {s: f"{y}[{i}]" for i, s in enumerate(self.states)}
+        table.update({s: f"{z}[{j}]" for j, s in enumerate(self.highest)})
+        table.update({s: f"{p}[{k}]" for k, s in enumerate(self.params)})
+        table.update({s: f"yd[{i}]" for i, s in enumerate(_yd_symbols(len(self.states)))})
+        table[TIME] = t
+        return Accessors(table)
+
+
+def _yd_symbols(n: int) -> tuple[sp.Symbol, ...]:
+    """Symbols of y' in the implicit residual ('[' never occurs in a jet name)."""
+    return tuple(sp.Symbol(f"yd[{i}]", real=True) for i in range(n))
+
+
+def _phase_accessors(layout: _Layout) -> Accessors:
+    """q[i], qd[i], qdd[i] for the coordinates and their derivatives, p[k], t."""
+    table = {}
+    for i, n in enumerate(layout.jet.names):
+        for k, arr in enumerate(("q", "qd", "qdd")):
+            table[layout.jet.symbol(n, k)] = f"{arr}[{i}]"
+    table.update({s: f"p[{k}]" for k, s in enumerate(layout.params)})
+    table[TIME] = "t"
+    return Accessors(table)
+
+
+def _velocity_table(eom: EquationsOfMotion) -> dict[str, tuple[sp.Expr, sp.Expr]]:
+    """name -> (q, q') as expressions in t, y and z."""
+    jet = eom.jet
+    formulas = eom.coordinate_formulas()
+    out = {}
+    for n in jet.names:
+        f = formulas[n]
+        if n in eom.unknowns:
+            out[n] = (f, jet.symbol(n, 1))
+        else:
+            out[n] = (f, jet.total_derivative(f))
+    return out
+
+
+def _phase_substitution(eom: EquationsOfMotion) -> dict[sp.Symbol, sp.Expr]:
+    jet = eom.jet
+    table = _velocity_table(eom)
+    subs = {}
+    for n, (q, qd) in table.items():
+        subs[jet.symbol(n, 0)] = q
+        subs[jet.symbol(n, 1)] = qd
+    return subs
+
+
+def output_list(eom: EquationsOfMotion) -> list[tuple[str, str, sp.Expr]]:
+    """(name, description, expr in q, q'): the Lagrangian's energy first, then the spec's."""
+    descr = {o.name: o.description for o in eom.socs.outputs}
+    name = LAGRANGIAN_ENERGY
+    while name in descr:
+        name += "_"
+    out = [(name, "energy of the Lagrangian, E = <FL(v), v> - L", eom.energy)]
+    for n, e in eom.outputs:
+        out.append((n, descr.get(n) or "", e))
+    return out
+
+
+def _domain_checks(eom: EquationsOfMotion, formulas: dict | None = None) -> list[Check]:
+    checks = []
+    for prm in eom.socs.parameters:
+        if prm.domain is not None:
+            checks.append(Check(prm.symbol, prm.domain.relation, prm.domain.bound,
+                                STATUS_PARAMETER_DOMAIN,
+                                f"parameter domain {prm.domain.text(prm.name)}"))
+    formulas = eom.coordinate_formulas() if formulas is None else formulas
+    for c in eom.socs.coordinates:
+        if c.domain is not None:
+            checks.append(Check(formulas[c.name], c.domain.relation, c.domain.bound,
+                                STATUS_STATE_DOMAIN, f"coordinate domain {c.domain.text(c.name)}"))
+    return checks
+
+
+def _structural_inverse(pattern: list[list[bool]]) -> list[list[bool]] | None:
+    """Superset of the nonzero pattern of A^{-1}: z_l reaches b_r through the matching."""
+    n = len(pattern)
+    match_col: dict[int, int] = {}            # column -> row
+
+    def augment(r, seen):
+        for c in range(n):
+            if pattern[r][c] and c not in seen:
+                seen.add(c)
+                if c not in match_col or augment(match_col[c], seen):
+                    match_col[c] = r
+                    return True
+        return False
+
+    for r in range(n):
+        if not augment(r, set()):
+            return None
+    # column l -> columns of the equation matched to l
+    edges = {l: [c for c in range(n) if pattern[match_col[l]][c]] for l in range(n)}
+    inv = [[False] * n for _ in range(n)]
+    for l in range(n):
+        stack, seen = [l], {l}
+        while stack:
+            u = stack.pop()
+            inv[l][match_col[u]] = True
+            for v in edges[u]:
+                if v not in seen:
+                    seen.add(v)
+                    stack.append(v)
+    return inv
+
+
+@dataclass(frozen=True)
+class _Functions:
+    domain: Block
+    domain_q: Block               # the same checks on q (for socs_residual)
+    residual: Block               # G(t, y, y') = 0
+    residual_jac: Block           # dG/dy (NY x NY) then dG/dy' (NY x NY)
+    socs_residual: Block          # projected glde + C_K in (q, q', q'')
+    socs_jac: Block               # d/dq, d/dq', d/dq'' (each NSOCS x NQ)
+    init_jac: Block               # dq/dy, dqd/dy, dqd/dz (NQ x NY, NY, NZ), dr/dy, dr/dz
+    zsolve: Block                 # A (row-major) then b
+    rhs: Block
+    jac: Block                    # R = ∂b/∂y - (∂A/∂y) z, NZ x NY; dz/dy = A^{-1} R
+    coordinates: Block            # q then qd
+    invariants: Block
+    outputs: Block
+    explicit: bool                # A is triangular (informational: the LU is used anyway)
+    chain: tuple[tuple[int, int], ...]      # (row, column) unit entries of J
+    zrow: tuple[tuple[int, int], ...]       # (row of J, index j of z)
+    sparsity: tuple[tuple[int, int], ...]
+
+
+def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
+    states, z = layout.states, layout.highest
+    ny, nz = len(states), len(z)
+    explicit = eom.z_explicit is not None
+    domain = build_block([], _domain_checks(eom))
+    # A and b are used even when A is triangular: the explicit A^{-1} b of the
+    # reduction is cancel()ed and can be much larger than A and b themselves
+    outs = [(f"A[{i},{j}]", eom.A[i, j]) for i in range(nz) for j in range(nz)]
+    outs += [(f"b[{i}]", eom.b[i]) for i in range(nz)]
+    zsolve = build_block(outs)
+    f = eom.state_derivatives()
+    rhs = build_block([(f"{s}'", e) for s, e in zip(states, f)])
+    chain, zrow = [], []
+    for r, e in enumerate(f):
+        if e in z:
+            zrow.append((r, z.index(e)))
+        elif e in states:
+            chain.append((r, states.index(e)))
+        else:                                           # pragma: no cover
+            raise EmitError(f"state derivative {e} is neither a state nor a highest derivative")
+    pattern_rows: dict[int, set[int]] = {}
+    entries = []
+    M = [[False] * ny for _ in range(nz)]
+    for j in range(nz):
+        for i, s in enumerate(states):
+            d = sp.diff(eom.b[j], s)
+            for l in range(nz):
+                dA = sp.diff(eom.A[j, l], s)
+                if dA != 0:
+                    d -= dA * z[l]
+            entries.append((f"R[{j},{i}]", d))
+            M[j][i] = d != 0
+    jac = build_block(entries)
+    inv = _structural_inverse([[eom.A[r, c] != 0 for c in range(nz)] for r in range(nz)])
+    for l in range(nz):
+        for i in range(ny):
+            if inv is None or any(inv[l][r] and M[r][i] for r in range(nz)):
+                pattern_rows.setdefault(l, set()).add(i)
+    sparsity = sorted(set(chain) | {(r, i) for r, j in zrow for i in pattern_rows.get(j, ())})
+    table = _velocity_table(eom)
+    names = eom.jet.names
+    coords = build_block([(n, table[n][0]) for n in names] +
+                         [(f"{n}'", table[n][1]) for n in names])
+    invariants = build_block([(inv.label, inv.expr) for inv in eom.invariants])
+    subs = _phase_substitution(eom)
+    outputs = build_block([(n, e.xreplace(subs)) for n, _, e in output_list(eom)])
+    # implicit form: chain rows yd_r - y_c, then the rows of A yd - b
+    yd = _yd_symbols(ny)
+    zcol = {j: r for r, j in zrow}
+    G = [sp.S.Zero] * ny
+    for r, c in chain:
+        G[r] = yd[r] - states[c]
+    for i, (r, _) in enumerate(sorted(zrow)):
+        G[r] = sum((eom.A[i, l] * yd[zcol[l]] for l in range(nz)), sp.S.Zero) - eom.b[i]
+    residual = build_block([(f"G[{r}]", g) for r, g in enumerate(G)])
+    rj = [(f"dG[{r}]/d{states[i]}", sp.diff(g, states[i])) for r, g in enumerate(G)
+          for i in range(ny)]
+    rj += [(f"dG[{r}]/d{states[i]}'", sp.diff(g, yd[i])) for r, g in enumerate(G)
+           for i in range(ny)]
+    residual_jac = build_block(rj)
+    jet = eom.jet
+    q_formulas = {n: jet.symbol(n) for n in names}
+    domain_q = build_block([], _domain_checks(eom, q_formulas))
+    socs_res = [e.residual for e in eom.socs_residual]
+    socs_residual = build_block([(e.label, e.residual) for e in eom.socs_residual])
+    sj = []
+    for k, what in ((0, ""), (1, "'"), (2, "''")):
+        sj += [(f"d{e.label}/d{n}{what}", sp.diff(r, jet.symbol(n, k)))
+               for e, r in zip(eom.socs_residual, socs_res) for n in names]
+    socs_jac = build_block(sj)
+    ij = []
+    for n in names:
+        ij += [(f"d{n}/d{s}", sp.diff(table[n][0], s)) for s in states]
+    for n in names:
+        ij += [(f"d{n}'/d{s}", sp.diff(table[n][1], s)) for s in states]
+    for n in names:
+        ij += [(f"d{n}'/d{zj}", sp.diff(table[n][1], zj)) for zj in z]
+    for inv in eom.invariants:
+        ij += [(f"d{inv.label}/d{s}", sp.diff(inv.expr, s)) for s in states]
+    for inv in eom.invariants:
+        ij += [(f"d{inv.label}/d{zj}", sp.diff(inv.expr, zj)) for zj in z]
+    init_jac = build_block(ij)
+    return _Functions(domain, domain_q, residual, residual_jac, socs_residual, socs_jac,
+                      init_jac, zsolve, rhs, jac, coords, invariants, outputs, explicit,
+                      tuple(chain), tuple(zrow), tuple(sparsity))
+
+
+def _check_symbols(fns: _Functions, layout: _Layout) -> None:
+    allowed = set(layout.states) | set(layout.highest) | set(layout.params) | {TIME}
+    phase = set(_phase_accessors(layout).table)
+    yd = set(_yd_symbols(len(layout.states)))
+    for name in ("domain", "zsolve", "rhs", "jac", "coordinates", "invariants", "outputs",
+                 "residual", "residual_jac", "domain_q", "socs_residual", "socs_jac",
+                 "init_jac"):
+        block: Block = getattr(fns, name)
+        ok = phase if name in ("domain_q", "socs_residual", "socs_jac") else allowed
+        if name.startswith("residual"):
+            ok = (allowed - set(layout.highest)) | yd
+        extra = block.free_symbols() - ok
+        if extra:
+            raise EmitError(f"{name}: symbols {', '.join(sorted(map(str, extra)))} have no "
+                            "storage in the generated code")
+
+
+# --------------------------------------------------------------------------
+# Initial state
+# --------------------------------------------------------------------------
+def default_initial_state(eom: EquationsOfMotion) -> tuple[float, ...] | None:
+    """A state from the spec's initial values (exact solve of the coordinate formulas)."""
+    jet = eom.jet
+    defaults = eom.socs.parameter_defaults()
+    given = {iv.key: iv.value for iv in eom.socs.initial}
+    values: dict[sp.Symbol, sp.Expr] = {}
+    for s in eom.states:
+        if str(s) in given:
+            values[s] = sp.S(given[str(s)])
+    missing = [s for s in eom.states if s not in values]
+    if missing:
+        formulas = eom.coordinate_formulas()
+        eqs = []
+        for iv in eom.socs.initial:
+            if iv.order != 0 or jet.symbol(iv.name) in eom.states:
+                continue
+            eq = (formulas[iv.name] - iv.value).xreplace(defaults).xreplace(values)
+            if eq.free_symbols & set(missing):
+                eqs.append(eq)
+        if not eqs:
+            return None
+        plain = {s: sp.Symbol(f"_u{i}") for i, s in enumerate(missing)}
+        try:
+            sols = sp.solve([e.xreplace(plain) for e in eqs], list(plain.values()), dict=True)
+        except (NotImplementedError, ValueError):   # pragma: no cover
+            return None
+        good = []
+        for sol in sols:
+            if len(sol) != len(missing) or not all(v.is_real for v in sol.values()):
+                continue
+            good.append({s: sol[plain[s]] for s in missing})
+        if len(good) != 1:
+            return None
+        values.update(good[0])
+    out = []
+    for s in eom.states:
+        v = sp.S(values[s]).xreplace(defaults)
+        if not v.is_number:
+            return None
+        out.append(float(sp.N(v, 30)))
+    return tuple(out)
+
+
+# --------------------------------------------------------------------------
+# The stage
+# --------------------------------------------------------------------------
+def _domain_json(domain, params) -> dict | None:
+    if domain is None:
+        return None
+    return {"relation": domain.relation, "bound": sp.sstr(domain.bound),
+            "bound_default": float(sp.N(sp.S(domain.bound).xreplace(params), 30))}
+
+
+def emit(eom: EquationsOfMotion, source_text: str | None = None) -> GeneratedModel:
+    """Stage ``emit``: the C header and source, the numpy module and the metadata."""
+    socs = eom.socs
+    name = socs.name
+    prefix = name                                     # exported symbols: NAME_...
+    jet = eom.jet
+    layout = _Layout(eom, jet, tuple(eom.states), tuple(eom.highest), socs.parameter_symbols)
+    fns = _build_functions(eom, layout)
+    _check_symbols(fns, layout)
+    ny, nz, nq, npar = len(layout.states), len(layout.highest), len(jet.names), len(layout.params)
+    outputs = output_list(eom)
+    nout, ninv = len(outputs), len(eom.invariants)
+    init = default_initial_state(eom)
+    defaults = socs.parameter_defaults()
+
+    cfmt = CFormatter(layout.accessors())
+    pfmt = NumpyFormatter(layout.accessors())
+    cfmt_q = CFormatter(_phase_accessors(layout))
+    pfmt_q = NumpyFormatter(_phase_accessors(layout))
+    nsocs = len(eom.socs_residual)
+    nsq = nsocs * nq
+
+    def cq_lines(block, target):
+        return cfmt_q.statement_lines(block, target, status_prefix)
+
+    def pyq_lines(block, target):
+        return pfmt_q.statement_lines(block, target)
+    status_prefix = f"{prefix}_"
+
+    def c_lines(block, array):
+        return cfmt.statement_lines(block, array, status_prefix)
+
+    def py_lines(block, target):
+        return pfmt.statement_lines(block, target)
+
+    def uses_z(*blocks):
+        return any(b.uses(layout.highest) for b in blocks)
+
+    funcs = {
+        "coordinates": uses_z(fns.coordinates),
+        "invariants": uses_z(fns.invariants),
+        "outputs": uses_z(fns.outputs),
+        "rhs": True, "jac": True,
+    }
+    A_entries = nz * nz
+    c_z = c_lines(fns.zsolve, lambda k: (f"lu[{k}]" if k < A_entries
+                                         else f"z[{k - A_entries}]"))
+    py_z = py_lines(fns.zsolve, lambda k: (f"A[:, {k // nz}, {k % nz}]" if k < A_entries
+                                           else f"b[{k - A_entries}]"))
+    vel_names = [f"{n}'" for n in jet.names]
+    state_names = [str(s) for s in layout.states]
+    z_names = [str(s) for s in layout.highest]
+    param_names = [p.name for p in socs.parameters]
+    out_names = [o[0] for o in outputs]
+    inv_names = [i.label for i in eom.invariants]
+    macros = {
+        "Y": _index_macros(prefix, "Y", state_names),
+        "Z": _index_macros(prefix, "Z", z_names),
+        "P": _index_macros(prefix, "P", param_names),
+        "Q": _index_macros(prefix, "Q", list(jet.names)),
+        "OUT": _index_macros(prefix, "OUT", out_names),
+    }
+    context = dict(
+        name=name, P=prefix, description=_comment(socs.description or ""),
+        compiler_version=__version__, sympy_version=sp.__version__,
+        spec_file=os.path.basename(socs.path) if socs.path else None,
+        spec_sha256=hashlib.sha256(source_text.encode("utf-8")).hexdigest() if source_text else None,
+        ny=ny, nz=nz, nq=nq, np=npar, nout=nout, ninv=ninv, dof=eom.dof,
+        explicit=fns.explicit, statuses=STATUS_NAMES,
+        state_names=state_names, z_names=z_names, coord_names=list(jet.names),
+        vel_names=vel_names, param_names=param_names, out_names=out_names,
+        inv_names=inv_names,
+        c_str=_c_string, comment=_comment,
+        state_names_c=[_c_string(s) for s in state_names],
+        coord_names_c=[_c_string(s) for s in jet.names],
+        vel_names_c=[_c_string(s) for s in vel_names],
+        param_names_c=[_c_string(s) for s in param_names],
+        out_names_c=[_c_string(s) for s in out_names],
+        inv_names_c=[_c_string(s) for s in inv_names],
+        param_defaults=[_double(p.default) for p in socs.parameters],
+        params=[(p.name, _double(p.default), _comment(p.domain.text(p.name)) if p.domain else "",
+                 _comment(p.description or "")) for p in socs.parameters],
+        initial_state=[repr(v) for v in init] if init is not None else None,
+        macros=macros,
+        chain=fns.chain, zrow=fns.zrow, uses_z=funcs,
+        c_domain=c_lines(fns.domain, "unused"),
+        c_z=c_z, c_rhs=c_lines(fns.rhs, "dydt"), c_jac=c_lines(fns.jac, "R"),
+        c_coordinates=c_lines(fns.coordinates, lambda k: f"q[{k}]" if k < nq else f"qd[{k - nq}]"),
+        c_invariants=c_lines(fns.invariants, "r"), c_outputs=c_lines(fns.outputs, "out"),
+        py_domain=py_lines(fns.domain, None),
+        py_z=py_z,
+        py_rhs=py_lines(fns.rhs, lambda k: f"out[{k}]"),
+        py_jac=py_lines(fns.jac, lambda k: f"R[{k // ny}, {k % ny}]"),
+        py_coordinates=py_lines(fns.coordinates, lambda k: f"out[{k}]"),
+        py_invariants=py_lines(fns.invariants, lambda k: f"out[{k}]"),
+        py_outputs=py_lines(fns.outputs, lambda k: f"out[{k}]"),
+        py_names=lambda names: "(" + "".join(json.dumps(n, ensure_ascii=False) + ", "
+                                              for n in names) + ")",
+        sparsity=fns.sparsity,
+        nsocs=nsocs, socs_names=[e.label for e in eom.socs_residual],
+        socs_names_c=[_c_string(e.label) for e in eom.socs_residual],
+        c_residual=c_lines(fns.residual, "r"),
+        c_residual_jac=c_lines(fns.residual_jac, lambda k: (f"dGdy[{k}]" if k < ny * ny
+                                                            else f"dGdyd[{k - ny * ny}]")),
+        c_domain_q=cq_lines(fns.domain_q, "unused"),
+        c_socs_residual=cq_lines(fns.socs_residual, "r"),
+        c_socs_jac=cq_lines(fns.socs_jac, lambda k: ("dq", "dqd", "dqdd")[k // nsq] + f"[{k % nsq}]"),
+        py_residual=py_lines(fns.residual, lambda k: f"out[{k}]"),
+        py_residual_jac=py_lines(fns.residual_jac, lambda k: f"out[{k // ny}, {k % ny}]"),
+        py_domain_q=pyq_lines(fns.domain_q, None),
+        c_init_jac=c_lines(fns.init_jac, "D"),
+        py_init_jac=py_lines(fns.init_jac, lambda k: f"out[{k}]"),
+        nd=len(fns.init_jac.outputs),
+        py_socs_residual=pyq_lines(fns.socs_residual, lambda k: f"out[{k}]"),
+        py_socs_jac=pyq_lines(fns.socs_jac, lambda k: f"out[{k // nq}, {k % nq}]"),
+        nonfinite=STATUS_NONFINITE,
+    )
+    env = _environment()
+    h = env.get_template("model.h.j2").render(**context)
+    c = env.get_template("model.c.j2").render(**context)
+    py = env.get_template("model.py.j2").render(**context)
+    meta = _metadata(eom, fns, outputs, init, defaults, context)
+    js = json.dumps(meta, indent=2, sort_keys=True, ensure_ascii=False) + "\n"
+    files = {f"{name}.h": h, f"{name}.c": c, f"{name}.py": py, f"{name}.json": js}
+    return GeneratedModel(name, tuple(sorted(files.items())))
+
+
+def _metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
+    socs = eom.socs
+    formulas = eom.coordinate_formulas()
+    ny = ctx["ny"]
+    rows = [[] for _ in range(ny)]
+    for r, c in fns.sparsity:
+        rows[r].append(c)
+    indptr = [0]
+    indices = []
+    for r in rows:
+        indices.extend(r)
+        indptr.append(len(indices))
+    return {
+        "name": socs.name,
+        "description": socs.description,
+        "compiler": {"name": "socs-compiler", "version": __version__,
+                     "sympy_version": sp.__version__},
+        "provenance": {"spec_file": ctx["spec_file"], "spec_sha256": ctx["spec_sha256"]},
+        "dof": eom.dof,
+        "sizes": {"ny": ny, "nz": ctx["nz"], "nq": ctx["nq"], "np": ctx["np"],
+                  "nout": ctx["nout"], "ninv": ctx["ninv"], "nsocs": ctx["nsocs"]},
+        "states": [{"name": str(s), "coordinate": eom.jet.split(s)[0],
+                    "order": eom.jet.split(s)[1]} for s in eom.states],
+        "highest_derivatives": [str(s) for s in eom.highest],
+        "coordinates": [{"name": c.name, "group": c.group,
+                         "domain": _domain_json(c.domain, defaults),
+                         "algebraic": c.name not in eom.unknowns,
+                         "formula": sp.sstr(formulas[c.name]),
+                         "description": c.description} for c in socs.coordinates],
+        "velocities": ctx["vel_names"],
+        "algebraic": [{"name": a.name, "formula": sp.sstr(a.expr), "equation": a.equation}
+                      for a in eom.algebraic],
+        "parameters": [{"name": p.name, "default": float(sp.N(p.default, 30)),
+                        "default_exact": sp.sstr(p.default),
+                        "domain": _domain_json(p.domain, defaults),
+                        "description": p.description} for p in socs.parameters],
+        "initial_values": {iv.key: float(sp.N(iv.value, 30)) for iv in socs.initial},
+        "initial_state": list(init) if init is not None else None,
+        "outputs": [{"name": n, "description": d, "expr": sp.sstr(e)} for n, d, e in outputs],
+        "invariants": [{"label": i.label, "expr": sp.sstr(i.expr)} for i in eom.invariants],
+        "jacobian_sparsity": {"shape": [ny, ny], "nonzeros": [list(x) for x in fns.sparsity],
+                              "csr_indptr": indptr, "csr_indices": indices},
+        "explicit_highest_derivatives": fns.explicit,
+        "status_codes": {n: c for n, c in STATUS_NAMES},
+        "socs_residual": [{"label": e.label, "kind": e.kind, "expr": sp.sstr(e.residual)}
+                          for e in eom.socs_residual],
+        "implicit_residual": {
+            "rows": ["chain" if r in {row for row, _ in fns.chain} else "A yd - b"
+                     for r in range(ny)],
+            "algebraic": [False] * ny,
+            "index": 0 if ny else None},
+        "names": {"states": [str(s) for s in eom.states], "coordinates": list(eom.jet.names),
+                  "velocities": ctx["vel_names"], "parameters": [p.name for p in socs.parameters],
+                  "outputs": [n for n, _, _ in outputs],
+                  "highest_derivatives": [str(s) for s in eom.highest],
+                  "invariants": [i.label for i in eom.invariants],
+                  "socs_residual": [e.label for e in eom.socs_residual]},
+        "functions": ["rhs", "jac", "coordinates", "invariants", "outputs", "residual",
+                      "residual_jac", "socs_residual", "socs_residual_jac", "init"],
+    }
+
+
+# --------------------------------------------------------------------------
+# Writing
+# --------------------------------------------------------------------------
+def write_model(generated: GeneratedModel | Sequence[GeneratedModel], outdir: str | Path) -> list[Path]:
+    """Write DIR/NAME/ for each model, atomically: all folders or none change.
+
+    Each folder is written to a temporary directory inside DIR and renamed over
+    DIR/NAME; on any error the temporaries are removed and DIR is left as it was
+    (folders already replaced in this call are restored from their backups).
+    """
+    models = [generated] if isinstance(generated, GeneratedModel) else list(generated)
+    outdir = Path(outdir)
+    created_outdir = not outdir.exists()
+    outdir.mkdir(parents=True, exist_ok=True)
+    staged: list[tuple[Path, Path]] = []
+    done: list[tuple[Path, Path | None]] = []
+    try:
+        for m in models:
+            tmp = Path(tempfile.mkdtemp(prefix=f".{m.name}.tmp", dir=outdir))
+            staged.append((tmp, outdir / m.name))
+            for fname, text in m.files:
+                with open(tmp / fname, "w", encoding="utf-8", newline="\n") as fh:
+                    fh.write(text)
+        for tmp, final in staged:
+            backup = None
+            if final.exists():
+                backup = Path(tempfile.mkdtemp(prefix=f".{final.name}.old", dir=outdir))
+                backup.rmdir()
+                os.replace(final, backup)
+            try:
+                os.replace(tmp, final)
+            except BaseException:
+                if backup is not None:
+                    os.replace(backup, final)
+                raise
+            done.append((final, backup))
+    except BaseException:
+        for final, backup in reversed(done):
+            shutil.rmtree(final, ignore_errors=True)
+            if backup is not None:
+                os.replace(backup, final)
+        for tmp, _ in staged:
+            shutil.rmtree(tmp, ignore_errors=True)
+        if created_outdir:
+            shutil.rmtree(outdir, ignore_errors=True)
+        raise
+    for _, backup in done:
+        if backup is not None:
+            shutil.rmtree(backup, ignore_errors=True)
+    return [final for _, final in staged]
+
+
+def compile_specs(paths: Sequence[str], outdir: str | Path):
+    """``socs compile SPEC... -o DIR``: run the pipeline on each spec, emit, write.
+
+    Returns (written folders, compilations).  Nothing is written unless every
+    spec compiles (a spec with errors, or not determined, writes nothing).
+    """
+    from .driver import run
+    comps = [run(p) for p in paths]
+    bad = [c for c in comps if not c.ok or c.reduction is None]
+    if bad:
+        return [], comps
+    models = [emit(c.reduction, c.source.text if c.source is not None else None) for c in comps]
+    return write_model(models, outdir), comps

@@ -1,0 +1,1009 @@
+"""Code generation (issue 4): the generated C and numpy agree with the symbolic
+equations of motion, the Jacobians with finite differences, integrations with
+the paper's closed forms; domain errors give statuses, never NaN; the output
+is deterministic and equal to the committed goldens under generated/.
+
+The C code is compiled with the system compiler (gcc) into a shared library
+and loaded with ctypes.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import filecmp
+import importlib.util
+import json
+import math
+import re
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from socs_compiler.driver import run
+from socs_compiler.emit import GeneratedModel, c_identifier, emit, write_model
+from socs_compiler.jet import TIME
+
+ROOT = Path(__file__).resolve().parent.parent
+SPECS = ROOT / "specs"
+GENERATED = ROOT / "generated"
+UNDETERMINED = {"wagon_bath_no_fourier"}
+DETERMINED = sorted(p.stem for p in SPECS.glob("*.socs") if p.stem not in UNDETERMINED)
+CC = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
+CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-fPIC", "-shared"]
+
+needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler")
+DP = ctypes.POINTER(ctypes.c_double)
+
+
+# --------------------------------------------------------------------------
+# helpers
+# --------------------------------------------------------------------------
+def _ptr(a: np.ndarray):
+    return a.ctypes.data_as(DP)
+
+
+class CModel:
+    """ctypes wrapper of a compiled model: each call returns (status, arrays)."""
+
+    def __init__(self, lib: ctypes.CDLL, name: str, meta: dict):
+        self.lib, self.name, self.meta = lib, name, meta
+        s = meta["sizes"]
+        self.ny, self.nq, self.np_, self.nout, self.ninv = s["ny"], s["nq"], s["np"], s["nout"], s["ninv"]
+        self.nsocs = s["nsocs"]
+        for fn, nargs in (("rhs", 4), ("jac", 4), ("coordinates", 5), ("invariants", 4),
+                          ("outputs", 4), ("residual", 5), ("residual_jac", 6),
+                          ("socs_residual", 6), ("socs_residual_jac", 8)):
+            f = getattr(lib, f"{name}_{fn}")
+            f.restype = ctypes.c_int
+            f.argtypes = [ctypes.c_double] + [DP] * (nargs - 1)
+        f = getattr(lib, f"{name}_init")
+        f.restype = ctypes.c_int
+        f.argtypes = [ctypes.c_double, DP, ctypes.POINTER(ctypes.c_int), DP, DP]
+
+    def _args(self, y, p):
+        y = np.ascontiguousarray(y, dtype=float)
+        p = np.ascontiguousarray(p, dtype=float)
+        assert y.shape == (self.ny,) and p.shape == (self.np_,)
+        return y, p
+
+    def _call(self, fn, t, y, p, *sizes):
+        y, p = self._args(y, p)
+        outs = [np.full(n, np.nan) for n in sizes]
+        status = getattr(self.lib, f"{self.name}_{fn}")(float(t), _ptr(y), _ptr(p),
+                                                        *[_ptr(max(o, np.zeros(1), key=len))
+                                                          for o in outs])
+        return status, outs
+
+    def rhs(self, t, y, p):
+        s, (f,) = self._call("rhs", t, y, p, self.ny)
+        return s, f
+
+    def jac(self, t, y, p):
+        s, (J,) = self._call("jac", t, y, p, self.ny * self.ny)
+        return s, J.reshape(self.ny, self.ny)
+
+    def coordinates(self, t, y, p):
+        s, (q, qd) = self._call("coordinates", t, y, p, self.nq, self.nq)
+        return s, q, qd
+
+    def invariants(self, t, y, p):
+        s, (r,) = self._call("invariants", t, y, p, self.ninv)
+        return s, r
+
+    def outputs(self, t, y, p):
+        s, (o,) = self._call("outputs", t, y, p, self.nout)
+        return s, o
+
+    def init(self, t, given: dict, p, guess):
+        names = list(self.meta["names"]["coordinates"]) + list(self.meta["names"]["velocities"])
+        target = np.zeros(2 * self.nq)
+        mask = np.zeros(2 * self.nq, dtype=np.intc)
+        for k, v in given.items():
+            target[names.index(k)] = v
+            mask[names.index(k)] = 1
+        y = np.array(guess, dtype=float)
+        p = np.ascontiguousarray(p, dtype=float)
+        s = getattr(self.lib, f"{self.name}_init")(float(t), _ptr(target),
+                                          mask.ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
+                                          _ptr(p), _ptr(y))
+        return s, y
+
+    def _raw(self, fn, t, inputs, sizes):
+        inputs = [np.ascontiguousarray(a, dtype=float) for a in inputs]
+        outs = [np.full(n, np.nan) for n in sizes]
+        status = getattr(self.lib, f"{self.name}_{fn}")(float(t), *[_ptr(a) for a in inputs],
+                                                        *[_ptr(o) for o in outs])
+        return status, outs
+
+    def residual(self, t, y, yd, p):
+        s, (r,) = self._raw("residual", t, [y, yd, p], [self.ny])
+        return s, r
+
+    def residual_jac(self, t, y, yd, p):
+        s, (a, b) = self._raw("residual_jac", t, [y, yd, p], [self.ny ** 2] * 2)
+        return s, a.reshape(self.ny, self.ny), b.reshape(self.ny, self.ny)
+
+    def socs_residual(self, t, q, qd, qdd, p):
+        s, (r,) = self._raw("socs_residual", t, [q, qd, qdd, p], [self.nsocs])
+        return s, r
+
+    def socs_residual_jac(self, t, q, qd, qdd, p):
+        s, outs = self._raw("socs_residual_jac", t, [q, qd, qdd, p], [self.nsocs * self.nq] * 3)
+        return (s, *[o.reshape(self.nsocs, self.nq) for o in outs])
+
+
+class Built:
+    def __init__(self, name, comp, generated: GeneratedModel, folder: Path, c: CModel | None, py):
+        self.name, self.comp, self.generated, self.folder, self.c, self.py = \
+            name, comp, generated, folder, c, py
+        self.eom = comp.reduction
+        self.meta = json.loads(generated.text(f"{name}.json"))
+        self.p = np.array(self.py.PARAMETER_DEFAULTS)
+
+    def random_states(self, n: int, seed: int = 1) -> list[np.ndarray]:
+        """Default initial state, perturbed (relative 5%, absolute 0.1), inside the domain."""
+        rng = np.random.default_rng(seed)
+        base = np.array(self.py.INITIAL_STATE)
+        out = []
+        while len(out) < n:
+            y = base * (1 + 0.05 * rng.standard_normal(base.size)) + 0.1 * rng.standard_normal(base.size)
+            if self.c is not None:
+                if self.c.rhs(0.3, y, self.p)[0] != 0:
+                    continue
+            out.append(y)
+        return out
+
+
+def compile_c(folder: Path, name: str) -> Path:
+    lib = folder / f"lib{name}.so"
+    cmd = [CC, *CFLAGS, "-o", str(lib), str(folder / f"{name}.c"), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, f"{' '.join(cmd)}\n{proc.stdout}\n{proc.stderr}"
+    assert not proc.stderr.strip(), proc.stderr
+    return lib
+
+
+def import_module(path: Path):
+    spec = importlib.util.spec_from_file_location(f"generated_{path.stem}", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+_CACHE: dict[str, Built] = {}
+
+
+@pytest.fixture(scope="session")
+def outdir(tmp_path_factory):
+    return tmp_path_factory.mktemp("codegen")
+
+
+def build(name: str, outdir: Path) -> Built:
+    if name not in _CACHE:
+        comp = run(str(SPECS / f"{name}.socs"))
+        assert comp.reduction is not None, "\n".join(d.render() for d in comp.diagnostics)
+        gen = emit(comp.reduction, comp.source.text)
+        (folder,) = write_model(gen, outdir)
+        c = None
+        if CC is not None:
+            lib = ctypes.CDLL(str(compile_c(folder, name)))
+            c = CModel(lib, name, json.loads(gen.text(f"{name}.json")))
+        py = import_module(folder / f"{name}.py")
+        _CACHE[name] = Built(name, comp, gen, folder, c, py)
+    return _CACHE[name]
+
+
+@pytest.fixture(params=DETERMINED)
+def model(request, outdir) -> Built:
+    return build(request.param, outdir)
+
+
+def sympy_z(eom, t, y, p, prec=40):
+    """z = A^{-1} b evaluated in high precision at (t, y, p)."""
+    subs = {s: sp.Float(float(v), prec) for s, v in zip(eom.states, y)}
+    subs.update({prm.symbol: sp.Float(float(v), prec) for prm, v in zip(eom.socs.parameters, p)})
+    subs[TIME] = sp.Float(float(t), prec)
+    A = sp.Matrix(eom.A).xreplace(subs).evalf(prec)
+    b = sp.Matrix(eom.b).xreplace(subs).evalf(prec)
+    z = A.LUsolve(b)
+    subs.update({zj: z[j] for j, zj in enumerate(eom.highest)})
+    return subs
+
+
+def sympy_eval(expr, subs, prec=40):
+    return float(sp.sympify(expr).xreplace(subs).evalf(prec))
+
+
+def term_scale(expr, subs):
+    """Sum of the absolute values of the terms of expr: the scale of its rounding error."""
+    expr = sp.sympify(expr)
+    terms = expr.args if isinstance(expr, sp.Add) else (expr,)
+    return sum(abs(sympy_eval(a, subs)) for a in terms)
+
+
+def assert_close(a, b, rtol, what="", scale=None):
+    """|a - b| <= rtol * max(|b|, scale, 1e-3 max|b|), componentwise."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    top = max(1.0, float(np.max(np.abs(b)))) if b.size else 1.0
+    floor = np.maximum(np.abs(b), 1e-3 * top)
+    if scale is not None:
+        floor = np.maximum(floor, np.asarray(scale, float))
+    err = np.abs(a - b)
+    ok = err <= rtol * floor
+    assert ok.all(), f"{what}: max error {err.max():.3e}\n{a}\n{b}"
+
+
+# --------------------------------------------------------------------------
+# the set of specs
+# --------------------------------------------------------------------------
+def test_determined_specs_are_the_expected_ones():
+    got = sorted(p.stem for p in SPECS.glob("*.socs") if run(str(p)).reduction is not None)
+    assert got == DETERMINED
+
+
+# --------------------------------------------------------------------------
+# C == numpy == sympy
+# --------------------------------------------------------------------------
+@needs_cc
+def test_rhs_c_numpy_sympy_agree(model):
+    eom = model.eom
+    f = eom.state_derivatives()
+    states = model.random_states(5)
+    for y in states:
+        s, fc = model.c.rhs(0.3, y, model.p)
+        assert s == 0
+        fp = model.py.rhs(0.3, y, model.p)
+        subs = sympy_z(eom, 0.3, y, model.p)
+        fs = [sympy_eval(e, subs) for e in f]
+        assert_close(fc, fs, 1e-12, f"{model.name} C rhs vs sympy")
+        assert_close(fp, fs, 1e-12, f"{model.name} numpy rhs vs sympy")
+    # the batch gives the same as one state at a time
+    Y = np.array(states).T
+    FB = model.py.rhs(0.3, Y, model.p)
+    assert FB.shape == Y.shape
+    for k, y in enumerate(states):
+        np.testing.assert_array_equal(FB[:, k], model.py.rhs(0.3, y, model.p))
+
+
+@needs_cc
+def test_coordinates_outputs_invariants_agree(model):
+    eom = model.eom
+    jet = eom.jet
+    formulas = eom.coordinate_formulas()
+    outputs = [(o["name"], o["expr"]) for o in model.meta["outputs"]]
+    assert outputs[0][0] == "lagrangian_energy"
+    assert [n for n, _ in outputs[1:]] == [n for n, _ in eom.outputs]
+    for y in model.random_states(3, seed=2):
+        s, q, qd = model.c.coordinates(0.3, y, model.p)
+        assert s == 0
+        qp, qdp = model.py.coordinates(0.3, y, model.p)
+        subs = sympy_z(eom, 0.3, y, model.p)
+        qs = [sympy_eval(formulas[n], subs) for n in jet.names]
+        qds = [sympy_eval(jet.total_derivative(formulas[n]), subs) for n in jet.names]
+        assert_close(q, qs, 1e-12, "C q")
+        assert_close(qp, qs, 1e-12, "numpy q")
+        assert_close(qd, qds, 1e-12, "C qd")
+        assert_close(qdp, qds, 1e-12, "numpy qd")
+        # outputs: the spec's expressions in q, q'
+        phase = {jet.symbol(n, 0): sp.Float(v, 40) for n, v in zip(jet.names, qs)}
+        phase.update({jet.symbol(n, 1): sp.Float(v, 40) for n, v in zip(jet.names, qds)})
+        phase.update(subs)
+        exprs = [eom.energy] + [e for _, e in eom.outputs]
+        os_ = [sympy_eval(e, phase) for e in exprs]
+        s, oc = model.c.outputs(0.3, y, model.p)
+        assert s == 0
+        assert_close(oc, os_, 1e-12, "C outputs")
+        assert_close(model.py.outputs(0.3, y, model.p), os_, 1e-12, "numpy outputs")
+        s, rc = model.c.invariants(0.3, y, model.p)
+        assert s == 0
+        rs = [sympy_eval(i.expr, subs) for i in eom.invariants]
+        assert_close(rc, rs, 1e-12, "C invariants")
+        assert_close(model.py.invariants(0.3, y, model.p), rs, 1e-12, "numpy invariants")
+
+
+@needs_cc
+def test_jacobian_central_differences(model):
+    pattern = {tuple(x) for x in model.meta["jacobian_sparsity"]["nonzeros"]}
+    for y in model.random_states(3, seed=3):
+        s, J = model.c.jac(0.3, y, model.p)
+        assert s == 0
+        Jp = model.py.jac(0.3, y, model.p)
+        assert_close(Jp, J, 1e-12, "numpy jac vs C jac")
+        fd = np.empty_like(J)
+        for i in range(y.size):
+            h = 1e-5 * max(1.0, abs(y[i]))
+            yp, ym = y.copy(), y.copy()
+            yp[i] += h
+            ym[i] -= h
+            sp_, fp = model.c.rhs(0.3, yp, model.p)
+            sm, fm = model.c.rhs(0.3, ym, model.p)
+            assert sp_ == 0 and sm == 0
+            fd[:, i] = (fp - fm) / (2 * h)
+        scale = max(1.0, float(np.abs(J).max()))
+        assert np.all(np.abs(J - fd) <= 1e-6 * scale), f"{model.name}\n{J}\n{fd}"
+        # the sparsity pattern covers every nonzero
+        for r, c in zip(*np.nonzero(J)):
+            assert (r, c) in pattern, (model.name, r, c)
+
+
+def _central(f, x, h0=1e-5):
+    """Central differences of f (returning an array) at x: columns d f / d x_i."""
+    cols = []
+    for i in range(x.size):
+        h = h0 * max(1.0, abs(x[i]))
+        xp, xm = x.copy(), x.copy()
+        xp[i] += h
+        xm[i] -= h
+        cols.append((f(xp) - f(xm)) / (2 * h))
+    return np.array(cols).T
+
+
+def _assert_jac(J, fd, what):
+    scale = max(1.0, float(np.abs(J).max()))
+    assert np.all(np.abs(J - fd) <= 1e-6 * scale), f"{what}\n{J}\n{fd}"
+
+
+@needs_cc
+def test_implicit_residual(model):
+    eom = model.eom
+    rng = np.random.default_rng(4)
+    for y in model.random_states(3, seed=4):
+        # consistent y' (from rhs): G = 0
+        s, f = model.c.rhs(0.3, y, model.p)
+        s, G = model.c.residual(0.3, y, f, model.p)
+        assert s == 0
+        scale = max(1.0, float(np.abs(f).max()), float(np.abs(y).max()))
+        assert np.abs(G).max() < 1e-11 * scale ** 2, G
+        # any y': C == numpy == sympy, Jacobians == central differences
+        yd = f + rng.standard_normal(f.size)
+        s, G = model.c.residual(0.3, y, yd, model.p)
+        Gp = model.py.residual(0.3, y, yd, model.p)
+        subs = sympy_z(eom, 0.3, y, model.p)
+        zval = {zj: sp.Float(float(yd[r]), 40) for r, zj in
+                ((r, eom.state_derivatives()[r]) for r in range(y.size))
+                if zj in eom.highest}
+        Gs = []
+        for r, e in enumerate(eom.state_derivatives()):
+            if e in eom.highest:
+                continue
+            Gs.append((r, float(yd[r]) - sympy_eval(e, subs)))
+        rows_z = [r for r, e in enumerate(eom.state_derivatives()) if e in eom.highest]
+        Az = (sp.Matrix(eom.A) * sp.Matrix([zval[zj] for zj in eom.highest]) - sp.Matrix(eom.b))
+        for i, r in enumerate(rows_z):
+            Gs.append((r, sympy_eval(Az[i], subs)))
+        Gs = [g for _, g in sorted(Gs)]
+        assert_close(G, Gs, 1e-12, "C residual vs sympy")
+        assert_close(Gp, Gs, 1e-12, "numpy residual vs sympy")
+        s, dGdy, dGdyd = model.c.residual_jac(0.3, y, yd, model.p)
+        assert s == 0
+        pdy, pdyd = model.py.residual_jac(0.3, y, yd, model.p)
+        assert_close(pdy, dGdy, 1e-12, "numpy dG/dy")
+        assert_close(pdyd, dGdyd, 1e-12, "numpy dG/dyd")
+        _assert_jac(dGdy, _central(lambda v: model.c.residual(0.3, v, yd, model.p)[1], y), "dG/dy")
+        _assert_jac(dGdyd, _central(lambda v: model.c.residual(0.3, y, v, model.p)[1], yd), "dG/dyd")
+
+
+@needs_cc
+def test_socs_residual(model):
+    eom = model.eom
+    jet = eom.jet
+    rng = np.random.default_rng(5)
+    for y in model.random_states(3, seed=5):
+        s, q, qd = model.c.coordinates(0.3, y, model.p)
+        qdd = rng.standard_normal(q.size)
+        s, r = model.c.socs_residual(0.3, q, qd, qdd, model.p)
+        assert s == 0
+        subs = {TIME: sp.Float(0.3, 40)}
+        subs.update({prm.symbol: sp.Float(float(v), 40) for prm, v in zip(eom.socs.parameters, model.p)})
+        for k, arr in enumerate((q, qd, qdd)):
+            subs.update({jet.symbol(n, k): sp.Float(float(v), 40) for n, v in zip(jet.names, arr)})
+        rs = [sympy_eval(e.residual, subs) for e in eom.socs_residual]
+        scale = [term_scale(e.residual, subs) for e in eom.socs_residual]
+        assert_close(r, rs, 1e-12, "C socs_residual vs sympy", scale)
+        assert_close(model.py.socs_residual(0.3, q, qd, qdd, model.p), rs, 1e-12, "numpy socs",
+                     scale)
+        s, dq, dqd, dqdd = model.c.socs_residual_jac(0.3, q, qd, qdd, model.p)
+        assert s == 0
+        for got, py, fd, what in (
+                (dq, None, _central(lambda v: model.c.socs_residual(0.3, v, qd, qdd, model.p)[1], q), "d/dq"),
+                (dqd, None, _central(lambda v: model.c.socs_residual(0.3, q, v, qdd, model.p)[1], qd), "d/dqd"),
+                (dqdd, None, _central(lambda v: model.c.socs_residual(0.3, q, qd, v, model.p)[1], qdd), "d/dqdd")):
+            _assert_jac(got, fd, f"{model.name} socs {what}")
+        for got, py in zip((dq, dqd, dqdd), model.py.socs_residual_jac(0.3, q, qd, qdd, model.p)):
+            assert_close(py, got, 1e-12, "numpy socs jac")
+
+
+@needs_cc
+def test_socs_residual_vanishes_on_the_wagon_closed_form(outdir):
+    m = build("wagon_isolated", outdir)
+    prm = dict(zip(m.py.PARAMETER_NAMES, m.p))
+    mass, mu, nu, T0, S0 = prm["m"], prm["mu"], prm["nu"], prm["T0"], prm["S0"]
+    v0, Ti = 1.0, 1.0
+    for t in (0.0, 0.7, 3.0):
+        e1, e2 = math.exp(-mu * t / mass), math.exp(-2 * mu * t / mass)
+        x, xd, xdd = v0 * mass / mu * (1 - e1), v0 * e1, -mu / mass * v0 * e1
+        T = Ti + mass * v0 ** 2 / (2 * nu) * (1 - e2)
+        Td = mass * v0 ** 2 / (2 * nu) * (2 * mu / mass) * e2
+        Tdd = -mass * v0 ** 2 / (2 * nu) * (2 * mu / mass) ** 2 * e2
+        S, Sd, Sdd = S0 + nu * math.log(T / T0), nu * Td / T, nu * (Tdd / T - Td ** 2 / T ** 2)
+        vals = {"x": (x, xd, xdd), "T": (T, Td, Tdd), "S": (S, Sd, Sdd),
+                "U": (nu * T, nu * Td, nu * Tdd)}
+        q, qd, qdd = (np.array([vals[n][k] for n in m.py.COORDINATE_NAMES]) for k in range(3))
+        s, r = m.c.socs_residual(t, q, qd, qdd, m.p)
+        assert s == 0
+        assert np.abs(r).max() < 1e-13, r
+
+
+# --------------------------------------------------------------------------
+# status codes
+# --------------------------------------------------------------------------
+OUTSIDE = {name: ("x", -1.0) for name in DETERMINED if name.startswith("piston")}
+OUTSIDE.update({"wagon_isolated": ("U", -1.0), "wagon_bath": ("U", -1.0)})
+
+
+@needs_cc
+@pytest.mark.parametrize("name", sorted(OUTSIDE))
+def test_state_outside_domain_is_an_error(name, outdir):
+    m = build(name, outdir)
+    state, value = OUTSIDE[name]
+    y = np.array(m.py.INITIAL_STATE)
+    y[m.meta["states"].index(next(s for s in m.meta["states"] if s["name"] == state))] = value
+    assert m.c.residual(0.0, y, y, m.p)[0] == m.py.ERR_STATE_DOMAIN
+    assert m.c.residual_jac(0.0, y, y, m.p)[0] == m.py.ERR_STATE_DOMAIN
+    assert m.py.residual(0.0, y, y, m.p, with_status=True)[1] == m.py.ERR_STATE_DOMAIN
+    for fn in ("rhs", "jac", "coordinates", "invariants", "outputs"):
+        res = getattr(m.c, fn)(0.0, y, m.p)
+        assert res[0] == m.py.ERR_STATE_DOMAIN, (fn, res)
+        out, status = getattr(m.py, fn)(0.0, y, m.p, with_status=True)
+        assert status == m.py.ERR_STATE_DOMAIN
+        assert np.all(np.isnan(out if fn != "coordinates" else out[0]))
+        with pytest.raises(m.py.ModelError):
+            getattr(m.py, fn)(0.0, y, m.p)
+    # in a batch only the bad column is flagged
+    Y = np.array([m.py.INITIAL_STATE, y]).T
+    F, status = m.py.rhs(0.0, Y, m.p, with_status=True)
+    assert list(status) == [0, m.py.ERR_STATE_DOMAIN]
+    assert np.all(np.isfinite(F[:, 0])) and np.all(np.isnan(F[:, 1]))
+
+
+@needs_cc
+def test_parameter_outside_domain_and_singular_A(outdir):
+    m = build("piston_dissipative", outdir)
+    p = m.p.copy()
+    p[m.py.PARAMETER_NAMES.index("m")] = -1.0
+    assert m.c.rhs(0.0, m.py.INITIAL_STATE, p)[0] == m.py.ERR_PARAMETER_DOMAIN
+    assert m.py.rhs(0.0, m.py.INITIAL_STATE, p, with_status=True)[1] == m.py.ERR_PARAMETER_DOMAIN
+    pend = build("pendulum_cartesian", outdir)
+    y = np.zeros(pend.meta["sizes"]["ny"])          # the bob at the pivot: A = 0
+    assert pend.c.rhs(0.0, y, pend.p)[0] == pend.py.ERR_SINGULAR
+    assert pend.c.jac(0.0, y, pend.p)[0] == pend.py.ERR_SINGULAR
+    assert pend.py.rhs(0.0, y, pend.p, with_status=True)[1] == pend.py.ERR_SINGULAR
+    Y = np.array([pend.py.INITIAL_STATE, y]).T
+    assert list(pend.py.rhs(0.0, Y, pend.p, with_status=True)[1]) == [0, pend.py.ERR_SINGULAR]
+
+
+@needs_cc
+def test_log_argument_is_checked(outdir):
+    """S = S0 + nu log(U/(T0 nu)): with T0 < 0 (outside its domain, so its check is
+    the parameter check) the log is never evaluated on a negative number."""
+    m = build("wagon_isolated", outdir)
+    c_text = m.generated.text("wagon_isolated.c")
+    assert "return wagon_isolated_ERR_ARGUMENT;  /* argument of log must be > 0 */" in c_text
+    p = m.p.copy()
+    p[m.py.PARAMETER_NAMES.index("T0")] = -1.0
+    s, o = m.c.outputs(0.0, m.py.INITIAL_STATE, p)
+    assert s == m.py.ERR_PARAMETER_DOMAIN
+
+
+# --------------------------------------------------------------------------
+# integrations against closed forms
+# --------------------------------------------------------------------------
+def _integrate(m: Built, y0, t_span, t_eval=None, events=None, rtol=1e-11, atol=1e-12):
+    from scipy.integrate import solve_ivp
+
+    def f(t, y):
+        s, d = m.c.rhs(t, y, m.p)
+        assert s == 0, s
+        return d
+
+    def jac(t, y):
+        s, J = m.c.jac(t, y, m.p)
+        assert s == 0, s
+        return J
+
+    sol = solve_ivp(f, t_span, np.array(y0, float), method="Radau", jac=jac, rtol=rtol,
+                    atol=atol, t_eval=t_eval, events=events)
+    assert sol.success, sol.message
+    return sol
+
+
+@needs_cc
+def test_wagon_isolated_closed_form(outdir):
+    m = build("wagon_isolated", outdir)
+    prm = dict(zip(m.py.PARAMETER_NAMES, m.p))
+    mass, mu, nu, T0, S0 = prm["m"], prm["mu"], prm["nu"], prm["T0"], prm["S0"]
+    y0 = np.array(m.py.INITIAL_STATE)
+    x0, v0 = y0[0], y0[1]
+    Tinit = y0[2] / nu
+    ts = np.linspace(0, 10, 41)
+    sol = _integrate(m, y0, (0, 10), t_eval=ts)
+    x_exact = x0 + v0 * mass / mu * (1 - np.exp(-mu * ts / mass))
+    # eq. (tdt): nu T + m x'^2/2 is conserved, x' = v0 exp(-mu t/m)
+    T_exact = Tinit + mass * v0 ** 2 / (2 * nu) * (1 - np.exp(-2 * mu * ts / mass))
+    S_exact = S0 + nu * np.log(T_exact / T0)
+    q, qd = m.py.coordinates(ts, sol.y, m.p)
+    names = m.py.COORDINATE_NAMES
+    for got, exact, what in ((q[names.index("x")], x_exact, "x"),
+                             (q[names.index("T")], T_exact, "T"),
+                             (q[names.index("S")], S_exact, "S")):
+        err = np.abs(got - exact) / np.maximum(np.abs(exact), 1.0)
+        assert err.max() < 1e-8, (what, err.max())
+
+
+@needs_cc
+def test_dissipative_piston_conserves_energy(outdir):
+    m = build("piston_dissipative", outdir)
+    ts = np.linspace(0, 20, 201)
+    sol = _integrate(m, m.py.INITIAL_STATE, (0, 20), t_eval=ts)
+    E = m.py.outputs(ts, sol.y, m.p)[m.py.OUTPUT_NAMES.index("energy")]
+    assert np.max(np.abs(E - E[0])) / abs(E[0]) < 1e-8
+    # the motion is not trivial: the piston moves and heat flows
+    assert np.ptp(sol.y[0]) > 1.0
+
+
+@needs_cc
+def test_pendulum_small_amplitude_period(outdir):
+    m = build("pendulum_cartesian", outdir)
+    prm = dict(zip(m.py.PARAMETER_NAMES, m.p))
+    T_lin = 2 * math.pi * math.sqrt(prm["l"] / prm["g"])
+
+    def crossing(t, y):
+        return y[0]
+    crossing.direction = 0
+    sol = _integrate(m, m.py.INITIAL_STATE, (0, 3.2 * T_lin), events=crossing)
+    tc = sol.t_events[0]
+    assert len(tc) >= 5
+    period = 2 * np.mean(np.diff(tc))
+    assert abs(period - T_lin) / T_lin < 1e-3
+    # bounded drift of the rod constraint
+    r = m.py.invariants(sol.t, sol.y, m.p)
+    assert np.max(np.abs(r)) < 1e-6
+
+
+# --------------------------------------------------------------------------
+# the files themselves
+# --------------------------------------------------------------------------
+def test_numpy_module_imports_only_numpy(model):
+    import ast as pyast
+    tree = pyast.parse(model.generated.text(f"{model.name}.py"))
+    imported = set()
+    for node in pyast.walk(tree):
+        if isinstance(node, pyast.Import):
+            imported |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, pyast.ImportFrom):
+            imported.add((node.module or "").split(".")[0])
+    assert imported == {"numpy"}
+
+
+def test_c_has_no_globals_and_prefixed_symbols(model):
+    c = model.generated.text(f"{model.name}.c")
+    h = model.generated.text(f"{model.name}.h")
+    includes = [line for line in c.splitlines() + h.splitlines() if line.startswith("#include")]
+    assert includes == ["#include <math.h>", f'#include "{model.name}.h"']
+    for line in c.splitlines():
+        if line and not line[0].isspace() and "(" in line and not line.startswith(("/*", " *", "#")):
+            assert line.startswith(("int " + model.name + "_", "static int " + model.name + "_",
+                                    "static void " + model.name + "_",
+                                    "static double " + model.name + "_")), line
+    for tok in ("malloc", "printf", "errno"):
+        assert tok not in c
+    # no file-scope or function-scope static data: reentrancy
+    assert not re.search(r"^\s*static\s+(const\s+)?(double|int)\s+\w+\s*(=|;|\[)", c, re.M)
+    assert f"sympy {sp.__version__}" in h
+    assert "socs-compiler" in h
+
+
+def test_names_become_identifiers():
+    assert c_identifier("x") == "x"
+    assert c_identifier("x'") == "x_dot"
+    assert c_identifier("U_c''") == "U_c_ddot"
+    assert c_identifier("x^(4)") == "x_d4"
+
+
+def test_write_model_is_atomic(tmp_path):
+    good = GeneratedModel("m", (("m.c", "int x;\n"),))
+    write_model(good, tmp_path)
+    assert (tmp_path / "m" / "m.c").read_text() == "int x;\n"
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    newer = GeneratedModel("m", (("m.c", "int y;\n"),))
+    broken = GeneratedModel("n", (("no/such/dir.c", "x"),))
+    with pytest.raises(OSError):
+        write_model([newer, broken], tmp_path)
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
+    assert (tmp_path / "m" / "m.c").read_text() == "int x;\n"
+    write_model(newer, tmp_path)
+    assert (tmp_path / "m" / "m.c").read_text() == "int y;\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m"]
+
+
+_DIGEST = """
+import hashlib, sys
+sys.path.insert(0, {root!r})
+from socs_compiler.golden import golden_models
+h = hashlib.sha256()
+for m in golden_models():
+    for name, text in m.files:
+        h.update(name.encode()); h.update(text.encode())
+print(h.hexdigest())
+"""
+
+
+@pytest.mark.slow
+def test_output_is_independent_of_the_hash_seed():
+    digests = set()
+    for seed in ("0", "4242"):
+        env = dict(os.environ, PYTHONHASHSEED=seed)
+        proc = subprocess.run([sys.executable, "-c", _DIGEST.format(root=str(ROOT))], env=env,
+                              capture_output=True, text=True, check=True)
+        digests.add(proc.stdout.strip())
+    assert len(digests) == 1
+
+
+def test_goldens_are_up_to_date(tmp_path):
+    from socs_compiler.golden import COMMAND, golden_models
+    write_model(golden_models(), tmp_path)
+    problems = []
+    names = sorted(p.name for p in tmp_path.iterdir())
+    committed = sorted(p.name for p in GENERATED.iterdir() if p.is_dir()) if GENERATED.is_dir() else []
+    if names != committed:
+        problems.append(f"folders differ: generated {names}, committed {committed}")
+    for name in names:
+        new, old = tmp_path / name, GENERATED / name
+        if not old.is_dir():
+            continue
+        cmp = filecmp.dircmp(new, old)
+        for f in sorted(cmp.diff_files + cmp.left_only + cmp.right_only):
+            problems.append(f"{name}/{f}")
+        for f in sorted(cmp.common_files):
+            if (new / f).read_bytes() != (old / f).read_bytes():
+                problems.append(f"{name}/{f}")
+    assert not problems, ("generated code differs from the goldens in generated/ "
+                          f"({', '.join(sorted(set(problems)))}); if the change is intended, "
+                          f"refresh them with `{COMMAND}`")
+
+
+# --------------------------------------------------------------------------
+# a plain C program using a generated model, under the sanitizers
+# --------------------------------------------------------------------------
+DRIVER = r"""
+#include <math.h>
+#include <stdio.h>
+#include "@N@.h"
+
+#define NY @N@_NY
+#define NQ @N@_NQ
+#define NS (@N@_NSOCS > 0 ? @N@_NSOCS : 1)
+
+static int step(double t, double h, double *y, const double *p)
+{
+    double k1[NY], k2[NY], k3[NY], k4[NY], w[NY];
+    int i, s;
+    if ((s = @N@_rhs(t, y, p, k1)) != 0) return s;
+    for (i = 0; i < NY; ++i) w[i] = y[i] + 0.5 * h * k1[i];
+    if ((s = @N@_rhs(t + 0.5 * h, w, p, k2)) != 0) return s;
+    for (i = 0; i < NY; ++i) w[i] = y[i] + 0.5 * h * k2[i];
+    if ((s = @N@_rhs(t + 0.5 * h, w, p, k3)) != 0) return s;
+    for (i = 0; i < NY; ++i) w[i] = y[i] + h * k3[i];
+    if ((s = @N@_rhs(t + h, w, p, k4)) != 0) return s;
+    for (i = 0; i < NY; ++i) y[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    return 0;
+}
+
+int main(void)
+{
+    double y[NY] = @N@_INITIAL_STATE;
+    double p[] = @N@_PARAMETER_DEFAULTS;
+    double J[NY * NY], J2[NY * NY], q[NQ], qd[NQ], qdd[NQ], f[NY];
+    double r[@N@_NINV > 0 ? @N@_NINV : 1], out[@N@_NOUT], g[NY];
+    double sr[NS], d1[NS * NQ], d2[NS * NQ], d3[NS * NQ];
+    const char *const names[] = @N@_STATE_NAMES;
+    double given[2 * NQ], y0[NY];
+    int mask[2 * NQ];
+    int n, i, s = 0;
+    /* init from every coordinate and velocity of the initial state, from a perturbed guess */
+    s = @N@_coordinates(0.0, y, p, q, qd);
+    for (i = 0; i < NQ; ++i) {
+        given[i] = q[i];
+        given[NQ + i] = qd[i];
+        mask[i] = mask[NQ + i] = 1;
+    }
+    for (i = 0; i < NY; ++i)
+        y0[i] = y[i] * 1.01 + 0.001;
+    if (s == 0)
+        s = @N@_init(0.0, given, mask, p, y0);
+    for (i = 0; i < NY && s == 0; ++i)
+        if (fabs(y0[i] - y[i]) > 1e-9 * (1.0 + fabs(y[i])))
+            s = 100;
+    for (n = 0; n < 100 && s == 0; ++n) {
+        const double t = 0.01 * n;
+        s = step(t, 0.01, y, p);
+        if (s == 0) s = @N@_jac(t, y, p, J);
+        if (s == 0) s = @N@_coordinates(t, y, p, q, qd);
+        if (s == 0) s = @N@_invariants(t, y, p, r);
+        if (s == 0) s = @N@_outputs(t, y, p, out);
+        if (s == 0) s = @N@_rhs(t, y, p, f);
+        if (s == 0) s = @N@_residual(t, y, f, p, g);
+        if (s == 0) s = @N@_residual_jac(t, y, f, p, J, J2);
+        for (i = 0; i < NQ; ++i) qdd[i] = 0.0;
+        if (s == 0) s = @N@_socs_residual(t, q, qd, qdd, p, sr);
+        if (s == 0) s = @N@_socs_residual_jac(t, q, qd, qdd, p, d1, d2, d3);
+    }
+    if (s != 0) {
+        printf("status %d\n", s);
+        return 1;
+    }
+    for (i = 0; names[i] != 0; ++i)
+        printf("%s %.17g\n", names[i], y[i]);
+    return 0;
+}
+"""
+
+
+@needs_cc
+def test_c_driver_under_sanitizers_matches_numpy(model, tmp_path):
+    name = model.name
+    src = tmp_path / "driver.c"
+    src.write_text(DRIVER.replace("@N@", name))
+    exe = tmp_path / "driver"
+    cmd = [CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-g", "-O1",
+           "-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-I", str(model.folder),
+           "-o", str(exe), str(src), str(model.folder / f"{name}.c"), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0 and "sanitize" in proc.stderr:
+        pytest.skip("the compiler has no sanitizer runtime")
+    assert proc.returncode == 0, proc.stderr
+    run_ = subprocess.run([str(exe)], capture_output=True, text=True, timeout=120,
+                          env=dict(os.environ, ASAN_OPTIONS="detect_leaks=1"))
+    assert run_.returncode == 0, run_.stdout + run_.stderr
+    assert run_.stderr == ""
+    lines = run_.stdout.split("\n")[:-1]
+    assert [l.split(" ")[0] for l in lines] == list(model.py.STATE_NAMES)
+    got = np.array([float(l.split(" ")[1]) for l in lines])
+    # the same RK4 with the numpy module
+    y = np.array(model.py.INITIAL_STATE)
+    h = 0.01
+    for n in range(100):
+        t = h * n
+        k1 = model.py.rhs(t, y)
+        k2 = model.py.rhs(t + h / 2, y + h / 2 * k1)
+        k3 = model.py.rhs(t + h / 2, y + h / 2 * k2)
+        k4 = model.py.rhs(t + h, y + h * k3)
+        y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    assert_close(got, y, 1e-10, f"{name}: C driver vs numpy")
+
+
+def test_compile_specs_writes_all_or_nothing(tmp_path):
+    from socs_compiler.emit import compile_specs
+    good = [str(SPECS / "wagon_isolated.socs"), str(SPECS / "pendulum_cartesian.socs")]
+    folders, comps = compile_specs(good, tmp_path / "out")
+    assert [f.name for f in folders] == ["wagon_isolated", "pendulum_cartesian"]
+    assert sorted(p.name for p in (tmp_path / "out" / "wagon_isolated").iterdir()) == \
+        ["wagon_isolated.c", "wagon_isolated.h", "wagon_isolated.json", "wagon_isolated.py"]
+    before = sorted(str(p) for p in (tmp_path / "out").rglob("*"))
+    folders, comps = compile_specs(good + [str(SPECS / "wagon_bath_no_fourier.socs")],
+                                   tmp_path / "out")
+    assert folders == []
+    assert not comps[-1].ok
+    assert sorted(str(p) for p in (tmp_path / "out").rglob("*")) == before
+    assert not (tmp_path / "missing").exists()
+    compile_specs([str(SPECS / "wagon_bath_no_fourier.socs")], tmp_path / "missing")
+    assert not (tmp_path / "missing").exists()
+
+
+@needs_cc
+def test_every_builtin_function(tmp_path):
+    """A model using every function of the spec language compiles warning-free, and
+    C, numpy and sympy agree on rhs, jac (incl. d sign/dx) and outputs."""
+    from socs_compiler.model import SOCSBuilder
+    b = SOCSBuilder("funcs", "every built-in function")
+    x = b.coordinate("x", "M", domain=(">", -1))
+    m = b.parameter("m", 1, domain=(">", 0))
+    xd = b.der(x)
+    V = (sp.exp(x) + sp.sin(x) + sp.cos(x) + sp.tan(x) / 10 + sp.sinh(x) + sp.cosh(x)
+         + sp.tanh(x) + sp.asin(x / 10) + sp.acos(x / 10) + sp.atan(x) + sp.asinh(x)
+         + sp.acosh(x + 2) + sp.atanh(x / 10) + sp.atan2(x, 2) + sp.Abs(x) * x
+         + sp.log(x + 3) + sp.sqrt(x + 4) + sp.pi * x + sp.E * x ** 2)
+    b.lagrangian(m * xd ** 2 / 2 - V)
+    b.output("s", sp.sign(x) + sp.Abs(xd) + x ** sp.Rational(1, 3))
+    b.output("w", sp.asin(x / 10) + sp.acos(x / 10) + sp.acosh(x + 2) + sp.atanh(x / 10))
+    b.initial("x", sp.Rational(1, 2))
+    b.initial("x'", 1)
+    comp = run(b.build())
+    eom = comp.reduction
+    gen = emit(eom)
+    (folder,) = write_model(gen, tmp_path)
+    c = CModel(ctypes.CDLL(str(compile_c(folder, "funcs"))), "funcs",
+               json.loads(gen.text("funcs.json")))
+    py = import_module(folder / "funcs.py")
+    p = np.array(py.PARAMETER_DEFAULTS)
+    for y in (np.array([0.5, 1.0]), np.array([-0.3, -0.2])):
+        s, f = c.rhs(0.0, y, p)
+        assert s == 0
+        subs = sympy_z(eom, 0.0, y, p)
+        fs = [sympy_eval(e, subs) for e in eom.state_derivatives()]
+        assert_close(f, fs, 1e-12, "C rhs")
+        assert_close(py.rhs(0.0, y), fs, 1e-12, "numpy rhs")
+        s, J = c.jac(0.0, y, p)
+        _assert_jac(J, _central(lambda v: c.rhs(0.0, v, p)[1], y), "jac")
+        assert_close(py.jac(0.0, y), J, 1e-12, "numpy jac")
+        s, o = c.outputs(0.0, y, p)
+        if y[0] > 0:
+            assert s == 0
+            assert_close(py.outputs(0.0, y), o, 1e-12, "outputs")
+        else:       # x^(1/3) of a negative number is not real (as in sympy)
+            assert s == py.ERR_ARGUMENT
+            assert py.outputs(0.0, y, with_status=True)[1] == py.ERR_ARGUMENT
+    # outside the domain of asin(x/10) (x = 20 is inside x > -1): an argument error
+    s, _ = c.outputs(0.0, np.array([20.0, 0.0]), p)
+    assert s == py.ERR_ARGUMENT
+    assert py.outputs(0.0, np.array([20.0, 0.0]), with_status=True)[1] == py.ERR_ARGUMENT
+
+
+# --------------------------------------------------------------------------
+# more closed forms of the paper (issue 4, tests)
+# --------------------------------------------------------------------------
+def _rel(got, exact):
+    return float(np.max(np.abs(np.asarray(got) - exact) / np.maximum(np.abs(exact), 1.0)))
+
+
+@needs_cc
+def test_wagon_bath_temperature(outdir):
+    """eq. (tt): nu T' = mu x'^2 + kappa (T_b - T) with x' = v0 exp(-mu t/m)."""
+    m = build("wagon_bath", outdir)
+    prm = dict(zip(m.py.PARAMETER_NAMES, m.p))
+    mass, mu, nu, kappa, Tb = prm["m"], prm["mu"], prm["nu"], prm["kappa"], prm["T_b"]
+    y0 = np.array(m.py.INITIAL_STATE)
+    v0, Ti = y0[1], y0[2] / nu
+    ts = np.linspace(0, 15, 61)
+    sol = _integrate(m, y0, (0, 15), t_eval=ts)
+    a, c = kappa / nu, 2 * mu / mass
+    T_exact = Tb + (Ti - Tb) * np.exp(-a * ts) + mu * v0 ** 2 / nu / (a - c) * (np.exp(-c * ts) - np.exp(-a * ts))
+    q, _ = m.py.coordinates(ts, sol.y)
+    assert _rel(q[m.py.COORDINATE_NAMES.index("T")], T_exact) < 1e-8
+
+
+@needs_cc
+def test_isothermal_piston_entropy_and_heat(outdir):
+    """S(t) - S(0) = N0 R ln(x/x0) and E' = T0 S', i.e. E(t) - E(0) = T0 (S(t) - S(0))."""
+    m = build("piston_isothermal", outdir)
+    prm = dict(zip(m.py.PARAMETER_NAMES, m.p))
+    ts = np.linspace(0, 20, 201)
+    sol = _integrate(m, m.py.INITIAL_STATE, (0, 20), t_eval=ts)
+    q, _ = m.py.coordinates(ts, sol.y)
+    x = q[m.py.COORDINATE_NAMES.index("x")]
+    S = q[m.py.COORDINATE_NAMES.index("S")]
+    assert _rel(S - S[0], prm["N0"] * prm["R"] * np.log(x / x[0])) < 1e-8
+    E = m.py.outputs(ts, sol.y)[m.py.OUTPUT_NAMES.index("energy")]
+    assert _rel(E - E[0], prm["T0"] * (S - S[0])) < 1e-8
+    assert np.ptp(x) > 0.1
+    # the output heat_rate = T S' is E' (the rhs applied to E)
+    out = m.py.outputs(ts, sol.y)
+    heat = out[m.py.OUTPUT_NAMES.index("heat_rate")]
+    dE = np.gradient(E, ts)
+    assert np.max(np.abs(heat - dE)[2:-2]) < 1e-2 * max(1.0, np.max(np.abs(heat)))
+
+
+@needs_cc
+def test_adiabatic_piston_energy_and_linearised_period(outdir):
+    m = build("piston_adiabatic", outdir)
+    prm = dict(zip(m.py.PARAMETER_NAMES, m.p))
+    gamma = (prm["alpha"] + 1) / prm["alpha"]
+    xs = (prm["k"] * prm["A"] ** (1 - gamma) / (prm["m"] * prm["g"])) ** (1 / gamma)
+    # the linearisation: eigenvalues of the generated Jacobian at the equilibrium
+    s, J = m.c.jac(0.0, np.array([xs, 0.0]), m.p)
+    assert s == 0
+    omega = float(np.max(np.abs(np.linalg.eigvals(J).imag)))
+    assert abs(omega ** 2 - gamma * prm["g"] / xs) < 1e-10
+    period_lin = 2 * np.pi / omega
+
+    def up(t, y):
+        return y[1]
+    up.direction = 1
+    sol = _integrate(m, [xs * 1.001, 0.0], (0, 10.5 * period_lin), events=up)
+    tc = sol.t_events[0]
+    assert len(tc) >= 10
+    assert abs(np.mean(np.diff(tc)) - period_lin) / period_lin < 1e-5
+    # total energy over many periods, from the default (large) amplitude
+    ts = np.linspace(0, 20 * period_lin, 400)
+    sol = _integrate(m, m.py.INITIAL_STATE, (ts[0], ts[-1]), t_eval=ts)
+    E = m.py.outputs(ts, sol.y)[m.py.OUTPUT_NAMES.index("energy")]
+    assert np.max(np.abs(E - E[0])) / abs(E[0]) < 1e-8
+
+
+@needs_cc
+def test_dissipative_piston_rhs_is_the_papers_ode(outdir):
+    """eqs. (enm), (Ec:ECF2) and (ce) at random states."""
+    m = build("piston_dissipative", outdir)
+    prm = dict(zip(m.py.PARAMETER_NAMES, m.p))
+    g, mass, kappa, mu, nu = prm["g"], prm["m"], prm["kappa"], prm["mu"], prm["nu"]
+    NR, alpha, a_h = prm["N0"] * prm["R"], prm["alpha"], prm["a_h"]
+    for y in m.random_states(5, seed=7):
+        x, xd, U, Uc = y
+        T, Tc = U / (alpha * NR), Uc / nu
+        s, f = m.c.rhs(0.0, y, m.p)
+        assert s == 0
+        xdd = (-mass * g + NR * T / x - mu * xd) / mass
+        Td = kappa * a_h * x / (alpha * NR) * (Tc - T)
+        Ud = alpha * NR * Td
+        Ucd = -(mass * xdd * xd + mass * g * xd + Ud)
+        assert_close(f, [xd, xdd, Ud, Ucd], 1e-12, "paper's ODE", scale=[1, 1, 1, abs(Ud) + abs(mass * g * xd) + abs(mass * xdd * xd)])
+
+
+@needs_cc
+def test_knife_edge_closed_form(outdir):
+    m = build("knife_edge", outdir)
+    y0 = np.array(m.py.INITIAL_STATE)
+    x0, v0x, yy0, v0y, th0, w = y0
+    v = v0x * np.cos(th0) + v0y * np.sin(th0)
+    ts = np.linspace(0, 10, 51)
+    sol = _integrate(m, y0, (0, 10), t_eval=ts)
+    th = th0 + w * ts
+    x = x0 + v / w * (np.sin(th) - np.sin(th0))
+    yy = yy0 - v / w * (np.cos(th) - np.cos(th0))
+    q, _ = m.py.coordinates(ts, sol.y)
+    names = m.py.COORDINATE_NAMES
+    assert _rel(q[names.index("x")], x) < 1e-8
+    assert _rel(q[names.index("y")], yy) < 1e-8
+    assert _rel(q[names.index("theta")], th) < 1e-8
+    speed = m.py.outputs(ts, sol.y)[m.py.OUTPUT_NAMES.index("speed")]
+    assert _rel(speed, v) < 1e-8
+
+
+# --------------------------------------------------------------------------
+# NAME_init: a consistent state from partial initial values
+# --------------------------------------------------------------------------
+@needs_cc
+def test_init_dissipative_piston_from_the_papers_values(outdir):
+    m = build("piston_dissipative", outdir)
+    given = {"x": 15.0, "x'": 0.0, "T": 25.0, "T_c": 20.0}
+    guess = [10.0, 1.0, 10.0, 3.0]
+    s, y = m.c.init(0.0, given, m.p, guess)
+    assert s == 0
+    assert_close(y, [15.0, 0.0, 37.5, 10.0], 1e-12, "C init")
+    assert_close(m.py.init(given, guess=guess), y, 1e-12, "numpy init")
+
+
+@needs_cc
+def test_init_pendulum_lands_on_the_constraint(outdir):
+    m = build("pendulum_cartesian", outdir)
+    l = dict(zip(m.py.PARAMETER_NAMES, m.p))["l"]
+    given = {"x": l * math.sin(0.3), "x'": 0.5}
+    s, y = m.c.init(0.0, given, m.p, [0.2, 0.0, -0.9, 0.0])
+    assert s == 0
+    assert abs(y[0] - given["x"]) < 1e-12 and abs(y[1] - 0.5) < 1e-12
+    assert abs(y[2] + l * math.cos(0.3)) < 1e-12            # the branch of the guess
+    assert np.abs(m.c.invariants(0.0, y, m.p)[1]).max() < 1e-12
+    assert_close(m.py.init(given, guess=[0.2, 0.0, -0.9, 0.0]), y, 1e-10, "numpy init")
+    # no state has x > l: a clear failure, not a wrong state
+    s, _ = m.c.init(0.0, {"x": 2.0 * l}, m.p, [0.2, 0.0, -0.9, 0.0])
+    assert s == m.py.ERR_INIT
+    assert m.py.init({"x": 2.0 * l}, guess=[0.2, 0.0, -0.9, 0.0], with_status=True)[1] == m.py.ERR_INIT
+    with pytest.raises(m.py.ModelError):
+        m.py.init({"x": 2.0 * l}, guess=[0.2, 0.0, -0.9, 0.0])
+
+
+@needs_cc
+def test_init_through_a_velocity_of_an_algebraic_coordinate(outdir):
+    """wagon: T' = U'/nu = mu x'^2/nu, so T' = 0.25 fixes x' = 1 (near the guess 0.8)."""
+    m = build("wagon_isolated", outdir)
+    given = {"x": 0.0, "T": 1.0, "T'": 0.25}
+    s, y = m.c.init(0.0, given, m.p, [0.3, 0.8, 1.0])
+    assert s == 0
+    assert_close(y, [0.0, 1.0, 2.0], 1e-12, "C init")
+    assert_close(m.py.init(given, guess=[0.3, 0.8, 1.0]), y, 1e-12, "numpy init")
