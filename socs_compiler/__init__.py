@@ -11,6 +11,7 @@ stage (module.function)            input                       output
 ``variational.eliminate_variations``  ``SOCS``                 ``VariationalElimination``
 ``structure.analyse_structure``    ``VariationalElimination``  ``StructuralAnalysis``
 ``reduction.reduce_equations``     ``StructuralAnalysis``      ``EquationsOfMotion``
+``emit.emit``                      ``EquationsOfMotion``       ``emit.GeneratedModel`` (files)
 =================================  ==========================  =================================
 
 - parse: lexer + Pratt parser; spec text never reaches eval/sympify.
@@ -22,6 +23,9 @@ stage (module.function)            input                       output
   verdicts (under-/over-determined); singular locus of the system Jacobian.
 - reduction: explicit elimination of algebraic coordinates, removable
   factors, index reduction, A(y) z = b(y) for the highest derivatives.
+- emit: one expression IR (``expression_ir``) printed by a C99 and a numpy
+  formatter into Jinja2 templates (``templates/``): NAME.h, NAME.c, NAME.py,
+  NAME.json.
 
 ``socs_compiler.driver.run(path)`` runs them all, times each, and returns a
 ``Compilation`` holding every IR and every diagnostic.

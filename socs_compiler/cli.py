@@ -14,6 +14,7 @@ import traceback
 from . import __version__
 from .diagnostics import sort_key
 from .driver import run
+from .emit import write_model
 from .report import check_report
 
 EXIT_OK, EXIT_ERRORS, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
@@ -37,6 +38,17 @@ def _parser() -> argparse.ArgumentParser:
     chk.add_argument("specs", nargs="+", metavar="SPEC", help="a .socs file")
     chk.add_argument("--latex", action="store_true", help="also print the equations in LaTeX")
     chk.add_argument("--quiet", "-q", action="store_true", help="print diagnostics only")
+    cmp = sub.add_parser(
+        "compile", help="generate C and numpy code for specs",
+        description="Compile each SPEC into DIR/NAME/ holding NAME.h, NAME.c (C99), NAME.py "
+                    "(numpy) and NAME.json (metadata). Nothing is written unless every spec "
+                    "compiles: a spec with errors, or whose motion is not determined "
+                    "(under-/over-determined), leaves DIR as it was.")
+    cmp.add_argument("specs", nargs="+", metavar="SPEC", help="a .socs file")
+    cmp.add_argument("-o", "--output", required=True, metavar="DIR",
+                     help="output folder (created if missing)")
+    cmp.add_argument("--quiet", "-q", action="store_true",
+                     help="print diagnostics only, not the folders written")
     return ap
 
 
@@ -52,13 +64,48 @@ def cmd_check(args) -> int:
         if not args.quiet and comp.model is not None:
             print(check_report(comp, latex=args.latex))
         _print_diagnostics(comp.diagnostics, sys.stderr)
-        errors = sum(d.severity == "error" for d in comp.diagnostics)
-        warnings = sum(d.severity == "warning" for d in comp.diagnostics)
-        if errors:
+        if _report_counts(path, comp.diagnostics):
             status = EXIT_ERRORS
-            print(f"{path}: {errors} error{'s' * (errors != 1)}, "
-                  f"{warnings} warning{'s' * (warnings != 1)}", file=sys.stderr)
     return status
+
+
+def _report_counts(path, diagnostics) -> bool:
+    """Print the error/warning count of a spec with errors; True if it has errors."""
+    errors = sum(d.severity == "error" for d in diagnostics)
+    warnings = sum(d.severity == "warning" for d in diagnostics)
+    if errors:
+        print(f"{path}: {errors} error{'s' * (errors != 1)}, "
+              f"{warnings} warning{'s' * (warnings != 1)}", file=sys.stderr)
+    return bool(errors)
+
+
+def cmd_compile(args) -> int:
+    comps = []
+    failed = False
+    for path in args.specs:
+        comp = run(path, until="emit")
+        _print_diagnostics(comp.diagnostics, sys.stderr)
+        failed |= _report_counts(path, comp.diagnostics) or comp.generated is None
+        comps.append(comp)
+    if failed:
+        print(f"socs: nothing written to {args.output}", file=sys.stderr)
+        return EXIT_ERRORS
+    names = [c.generated.name for c in comps]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        print(f"socs: error: several specs define the system {', '.join(twice)}; "
+              f"nothing written to {args.output}", file=sys.stderr)
+        return EXIT_ERRORS
+    try:
+        folders = write_model([c.generated for c in comps], args.output)
+    except OSError as exc:
+        print(f"socs: error: cannot write {args.output}: {exc.strerror or exc}; "
+              "nothing written", file=sys.stderr)
+        return EXIT_ERRORS
+    if not args.quiet:
+        for folder, comp in zip(folders, comps):
+            print(f"{folder}/  ({', '.join(comp.generated.filenames)})")
+    return EXIT_OK
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -67,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:          # argparse: --help (0) or a usage error (2)
         return int(exc.code or 0)
     try:
-        return {"check": cmd_check}[args.command](args)
+        return {"check": cmd_check, "compile": cmd_compile}[args.command](args)
     except KeyboardInterrupt:
         print("socs: interrupted", file=sys.stderr)
         return 130

@@ -11,13 +11,14 @@ import time
 from dataclasses import dataclass, field
 
 from .diagnostics import CompileError, Diagnostic, Diagnostics, Source
+from .emit import EmitError, GeneratedModel, emit
 from .model import SOCS, build_model
 from .syntax import SpecAST, parse, read_source
 from .reduction import EquationsOfMotion, reduce_equations
 from .structure import StructuralAnalysis, analyse_structure
 from .variational import VariationalElimination, eliminate_variations
 
-STAGES = ("parse", "model", "variational", "structure", "reduction")
+STAGES = ("parse", "model", "variational", "structure", "reduction", "emit")
 
 
 @dataclass(frozen=True)
@@ -28,6 +29,7 @@ class Compilation:
     variational: VariationalElimination | None = None
     structure: StructuralAnalysis | None = None
     reduction: EquationsOfMotion | None = None
+    generated: GeneratedModel | None = None
     timings: tuple[tuple[str, float], ...] = ()
     diagnostics: tuple[Diagnostic, ...] = field(default=(), repr=False)
 
@@ -48,6 +50,14 @@ class _Timer:
             self.timings.append((name, time.perf_counter() - t0))
 
 
+def _emit(eom: EquationsOfMotion, source: Source | None, diags: Diagnostics):
+    try:
+        return emit(eom, source.text if source is not None else None)
+    except EmitError as exc:          # e.g. two names that collide as C identifiers
+        diags.error(f"cannot generate code: {exc}", eom.socs.lagrangian_location)
+        return None
+
+
 def run(spec: str | Source | SOCS, until: str = "reduction") -> Compilation:
     """Run the stages up to ``until`` on a path, a Source or a SOCS from the API.
 
@@ -61,7 +71,8 @@ def run(spec: str | Source | SOCS, until: str = "reduction") -> Compilation:
 
     def result() -> Compilation:
         return Compilation(source, ast, model, state.get("variational"), state.get("structure"),
-                           state.get("reduction"), tuple(timer.timings), diags.items)
+                           state.get("reduction"), state.get("generated"), tuple(timer.timings),
+                           diags.items)
 
     try:
         if isinstance(spec, SOCS):
@@ -82,6 +93,9 @@ def run(spec: str | Source | SOCS, until: str = "reduction") -> Compilation:
         if diags.has_errors or stop == 3:
             return result()
         state["reduction"] = timer("reduction", reduce_equations, state["structure"], diags)
+        if diags.has_errors or stop == 4:
+            return result()
+        state["generated"] = timer("emit", _emit, state["reduction"], source, diags)
     except CompileError as exc:
         diags.extend(exc.diagnostics)
     return result()

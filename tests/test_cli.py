@@ -109,3 +109,44 @@ def test_main_returns_the_status_instead_of_exiting(capsys):
     assert cli.main([]) == 2
     assert cli.main(["--help"]) == 0
     assert "usage" in capsys.readouterr().out
+
+
+def test_compile_writes_the_goldens(tmp_path):
+    out = tmp_path / "out"
+    r = socs("compile", "specs/piston_dissipative.socs", "specs/wagon_isolated.socs", "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "Traceback" not in r.stdout + r.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["piston_dissipative", "wagon_isolated"]
+    for name in ("piston_dissipative", "wagon_isolated"):
+        for ext in ("c", "h", "py", "json"):
+            got = (out / name / f"{name}.{ext}").read_bytes()
+            assert got == (REPO / "generated" / name / f"{name}.{ext}").read_bytes(), (name, ext)
+
+
+@pytest.mark.parametrize("spec, word", [("wagon_bath_no_fourier", "under-determined")])
+def test_compile_of_an_undetermined_system_fails_and_writes_nothing(tmp_path, spec, word):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    r = socs("compile", "specs/wagon_isolated.socs", f"specs/{spec}.socs", "-o", str(out))
+    assert r.returncode == 1
+    assert f"specs/{spec}.socs:" in r.stderr and f"error: {word}" in r.stderr
+    assert "nothing written" in r.stderr
+    assert "Traceback" not in r.stdout + r.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
+
+
+def test_compile_of_an_over_determined_system_fails(tmp_path):
+    path = tmp_path / "over.socs"
+    path.write_text(edit(BASE_SPEC, ck_state="    state: U = nu*T\n    extra: x' = 0"),
+                    encoding="utf-8")
+    r = socs("compile", str(path), "-o", str(tmp_path / "out"))
+    assert r.returncode == 1
+    assert "over-determined" in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_compile_needs_an_output_folder():
+    r = socs("compile", "specs/wagon_isolated.socs")
+    assert r.returncode == 2
+    assert "-o" in r.stderr
