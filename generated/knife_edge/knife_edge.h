@@ -107,6 +107,7 @@
 /* parameter defaults (knife_edge_NP values) */
 #define knife_edge_PARAMETER_DEFAULTS { 1.0, 1.0 }
 /* the state given by the spec's initial values */
+#define knife_edge_HAS_INITIAL_STATE 1
 #define knife_edge_INITIAL_STATE { 0.0, 1.0, 0.0, 0.0, 0.0, 0.5 }
 
 #ifdef __cplusplus

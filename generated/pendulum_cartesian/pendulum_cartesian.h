@@ -102,6 +102,7 @@
 /* parameter defaults (pendulum_cartesian_NP values) */
 #define pendulum_cartesian_PARAMETER_DEFAULTS { 1.0, 9.81, 1.0 }
 /* the state given by the spec's initial values */
+#define pendulum_cartesian_HAS_INITIAL_STATE 1
 #define pendulum_cartesian_INITIAL_STATE { 0.09983341664682815, 0.0, -0.9950041652780258, 0.0 }
 
 #ifdef __cplusplus

@@ -113,6 +113,7 @@
 /* parameter defaults (piston_adiabatic_NP values) */
 #define piston_adiabatic_PARAMETER_DEFAULTS { 1.0, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 0.0 }
 /* the state given by the spec's initial values */
+#define piston_adiabatic_HAS_INITIAL_STATE 1
 #define piston_adiabatic_INITIAL_STATE { 1.2, 0.0 }
 
 #ifdef __cplusplus

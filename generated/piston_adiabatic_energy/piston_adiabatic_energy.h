@@ -116,6 +116,7 @@
 /* parameter defaults (piston_adiabatic_energy_NP values) */
 #define piston_adiabatic_energy_PARAMETER_DEFAULTS { 1.0, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 0.0 }
 /* the state given by the spec's initial values */
+#define piston_adiabatic_energy_HAS_INITIAL_STATE 1
 #define piston_adiabatic_energy_INITIAL_STATE { 1.2, 0.0, 1.2 }
 
 #ifdef __cplusplus

@@ -139,6 +139,7 @@
 /* parameter defaults (piston_dissipative_NP values) */
 #define piston_dissipative_PARAMETER_DEFAULTS { 9.0, 1.0, 0.2, 0.8, 0.5, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 0.0 }
 /* the state given by the spec's initial values */
+#define piston_dissipative_HAS_INITIAL_STATE 1
 #define piston_dissipative_INITIAL_STATE { 15.0, 0.0, 37.5, 10.0 }
 
 #ifdef __cplusplus

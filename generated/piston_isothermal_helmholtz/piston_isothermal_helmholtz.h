@@ -115,6 +115,7 @@
 /* parameter defaults (piston_isothermal_helmholtz_NP values) */
 #define piston_isothermal_helmholtz_PARAMETER_DEFAULTS { 1.0, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 1.0, 0.0 }
 /* the state given by the spec's initial values */
+#define piston_isothermal_helmholtz_HAS_INITIAL_STATE 1
 #define piston_isothermal_helmholtz_INITIAL_STATE { 1.5, 0.0 }
 
 #ifdef __cplusplus

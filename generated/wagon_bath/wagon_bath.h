@@ -113,6 +113,7 @@
 /* parameter defaults (wagon_bath_NP values) */
 #define wagon_bath_PARAMETER_DEFAULTS { 1.0, 0.5, 2.0, 1.0, 0.0, 0.3, 2.0 }
 /* the state given by the spec's initial values */
+#define wagon_bath_HAS_INITIAL_STATE 1
 #define wagon_bath_INITIAL_STATE { 0.0, 1.0, 2.0 }
 
 #ifdef __cplusplus

@@ -109,6 +109,7 @@
 /* parameter defaults (wagon_isolated_NP values) */
 #define wagon_isolated_PARAMETER_DEFAULTS { 1.0, 0.5, 2.0, 1.0, 0.0 }
 /* the state given by the spec's initial values */
+#define wagon_isolated_HAS_INITIAL_STATE 1
 #define wagon_isolated_INITIAL_STATE { 0.0, 1.0, 2.0 }
 
 #ifdef __cplusplus
