@@ -16,6 +16,7 @@ from .diagnostics import sort_key
 from .driver import run
 from .emit import write_model
 from .report import check_report
+from .spec_text import spec_text
 
 EXIT_OK, EXIT_ERRORS, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
 
@@ -38,6 +39,10 @@ def _parser() -> argparse.ArgumentParser:
     chk.add_argument("specs", nargs="+", metavar="SPEC", help="a .socs file")
     chk.add_argument("--latex", action="store_true", help="also print the equations in LaTeX")
     chk.add_argument("--quiet", "-q", action="store_true", help="print diagnostics only")
+    chk.add_argument("--expand", action="store_true",
+                     help="print the SOCS triple (L, C_K, C_V) as a plain spec: for a spec in "
+                          "thermodynamic form, the triple the compiler built from its subsystems, "
+                          "forces and heat flows")
     cmp = sub.add_parser(
         "compile", help="generate C and numpy code for specs",
         description="Compile each SPEC into DIR/NAME/ holding NAME.h, NAME.c (C99), NAME.py "
@@ -60,8 +65,10 @@ def _print_diagnostics(items, stream) -> None:
 def cmd_check(args) -> int:
     status = EXIT_OK
     for path in args.specs:
-        comp = run(path)
-        if not args.quiet and comp.model is not None:
+        comp = run(path, until="thermodynamics")
+        if args.expand and comp.model is not None:
+            print(spec_text(comp.model))
+        elif not args.quiet and comp.model is not None:
             print(check_report(comp, latex=args.latex))
         _print_diagnostics(comp.diagnostics, sys.stderr)
         if _report_counts(path, comp.diagnostics):

@@ -16,9 +16,10 @@ from .model import SOCS, build_model
 from .syntax import SpecAST, parse, read_source
 from .reduction import EquationsOfMotion, reduce_equations
 from .structure import StructuralAnalysis, analyse_structure
+from .thermodynamics import ThermodynamicReport, check_thermodynamics
 from .variational import VariationalElimination, eliminate_variations
 
-STAGES = ("parse", "model", "variational", "structure", "reduction", "emit")
+STAGES = ("parse", "model", "variational", "structure", "reduction", "thermodynamics", "emit")
 
 
 @dataclass(frozen=True)
@@ -29,6 +30,7 @@ class Compilation:
     variational: VariationalElimination | None = None
     structure: StructuralAnalysis | None = None
     reduction: EquationsOfMotion | None = None
+    thermodynamics: ThermodynamicReport | None = None
     generated: GeneratedModel | None = None
     timings: tuple[tuple[str, float], ...] = ()
     diagnostics: tuple[Diagnostic, ...] = field(default=(), repr=False)
@@ -71,7 +73,8 @@ def run(spec: str | Source | SOCS, until: str = "reduction") -> Compilation:
 
     def result() -> Compilation:
         return Compilation(source, ast, model, state.get("variational"), state.get("structure"),
-                           state.get("reduction"), state.get("generated"), tuple(timer.timings),
+                           state.get("reduction"), state.get("thermodynamics"),
+                           state.get("generated"), tuple(timer.timings),
                            diags.items)
 
     try:
@@ -94,6 +97,10 @@ def run(spec: str | Source | SOCS, until: str = "reduction") -> Compilation:
             return result()
         state["reduction"] = timer("reduction", reduce_equations, state["structure"], diags)
         if diags.has_errors or stop == 4:
+            return result()
+        state["thermodynamics"] = timer("thermodynamics", check_thermodynamics,
+                                        state["reduction"], diags)
+        if diags.has_errors or stop == 5:
             return result()
         state["generated"] = timer("emit", _emit, state["reduction"], source, diags)
     except CompileError as exc:

@@ -20,6 +20,7 @@ import sympy as sp
 from .diagnostics import Diagnostics, Location, did_you_mean
 from .jet import TIME, JetSpace, derivative_name
 from .syntax import ast
+from . import thermodynamic_form as tf
 from .syntax.lexer import MAX_LITERAL_DIGITS, MAX_LITERAL_EXPONENT, SECTION_WORDS
 
 # name -> (sympy function, allowed numbers of arguments)
@@ -150,6 +151,8 @@ class SOCS:
     outputs: tuple[Output, ...] = ()
     lagrangian_location: Location | None = field(default=None, compare=False, repr=False)
     path: str | None = field(default=None, compare=False)
+    # thermodynamic structure (subsystems, đQ, forces), when the spec gives it
+    thermo: tf.Thermodynamics | None = None
 
     @property
     def jet(self) -> JetSpace:
@@ -267,8 +270,11 @@ def _cheap_to_expand(expr: sp.Expr) -> bool:
 _ORDER_OF_SECTIONS = ("coordinates", "parameters", "definitions", "lagrangian",
                       "kinematic", "variational", "initial", "outputs")
 _CONTEXT_LIMIT = {"lagrangian": 1, "kinematic": 2, "variational": 1, "definition": 2,
-                  "output": 1, "delta": 0}
+                  "output": 1, "delta": 0, "state": 0, "heat": 1, "force": 1}
 _CONTEXT_WHAT = {"lagrangian": "the Lagrangian", "kinematic": "a kinematic constraint",
+                 "state": "a state equation (it relates coordinates, not rates)",
+                 "heat": "a heat flow (a 1-form: q and q' only)",
+                 "force": "a force (q and q' only)",
                  "variational": "a variational constraint", "definition": "a definition",
                  "output": "an output", "constant": "a constant expression",
                  "delta": "delta(...)"}
@@ -560,7 +566,8 @@ class _Builder:
                              "every generated C symbol)", spec.name_location)
         sections: dict[str, list[ast.Section]] = {}
         for sec in spec.sections:
-            key = sec.kind if sec.kind != "coordinates" else f"coordinates {sec.group}"
+            key = sec.kind if sec.kind not in ("coordinates", "subsystem") \
+                else f"{sec.kind} {sec.group}"
             if key in sections:
                 self.diags.error(f"section '{key}' appears twice", sec.location,
                                  notes=[("first here", sections[key][0].location)])
@@ -569,7 +576,8 @@ class _Builder:
                 self.diags.error(f"empty section '{key}'", sec.location)
 
         first_line = Location(spec.source, 1, 1)
-        if not any(k.startswith("coordinates") for k in sections):
+        self._check_arrows(spec)
+        if not any(k.startswith(("coordinates", "subsystem")) for k in sections):
             self.diags.error("no coordinates: add a 'coordinates M:' or 'coordinates T:' section",
                              first_line, same_place_ok=True)
         if "lagrangian" not in sections:
@@ -585,11 +593,15 @@ class _Builder:
 
         for sec, st in each("coordinates"):
             self._guard(self._coordinate, sec, st)
+        subsystem_sections = [sec for sec in spec.sections if sec.kind == "subsystem"
+                              and sec.group is not None]
+        roles = [self._subsystem_roles(sec) for sec in subsystem_sections]
         self.jet = jet_space(self.coordinates)
         for sec, st in each("parameters"):
             self._guard(self._parameter, st)
         for sec, st in each("definitions"):
             self._guard(self._definition, st)
+        subsystems, state_eqs = self._subsystems(subsystem_sections, roles)
         lagrangian = None
         lag_loc = None
         for sec, st in each("lagrangian"):
@@ -599,7 +611,14 @@ class _Builder:
                                      notes=[("first here", lag_loc)])
                 continue
             lag_loc = st.location
-            lagrangian = self._guard(self._lagrangian, st)
+            lagrangian = self._guard(self._lagrangian, st, bool(subsystem_sections))
+        heat = [h for sec, st in each("heat")
+                if (h := self._guard(self._heat_flow, st, subsystems)) is not None]
+        forces = [f for sec, st in each("forces")
+                  if (f := self._guard(self._force, st, subsystems)) is not None]
+        if (heat or forces) and not subsystem_sections:
+            self.diags.error("heat flows and forces connect subsystems: declare them in "
+                             "'subsystem NAME:' sections", (heat or forces)[0].location)
         kinematic = [e for sec, st in each("kinematic")
                      if (e := self._guard(self._equation, st, "kinematic")) is not None]
         variational = [e for sec, st in each("variational")
@@ -611,9 +630,217 @@ class _Builder:
         self._warn_unused()
         if self.diags.has_errors or lagrangian is None or name is None:
             return None
+        thermo = None
+        if subsystem_sections:
+            mech = lagrangian[1] if lagrangian[0] == "L_mec" else None
+            thermo = tf.Thermodynamics(tuple(subsystems), tuple(heat), tuple(forces), mech)
+        lagrangian = lagrangian[1]
+        if thermo is not None:
+            lagrangian, kinematic, variational, outputs = self._thermodynamic_triple(
+                thermo, lagrangian, state_eqs, kinematic, variational, outputs,
+                lag_loc, subsystem_sections)
+            if self.diags.has_errors:
+                return None
         return SOCS(name, spec.description, tuple(self.coordinates), tuple(self.parameters),
                     tuple(self.definitions.values()), lagrangian, tuple(kinematic),
-                    tuple(variational), tuple(initial), tuple(outputs), lag_loc, spec.source.path)
+                    tuple(variational), tuple(initial), tuple(outputs), lag_loc, spec.source.path,
+                    thermo)
+
+    # ---- thermodynamic form (docs/thermodynamic-form.md, paper Sec. 3.4) --
+    def _check_arrows(self, spec: ast.SpecAST) -> None:
+        for sec in spec.sections:
+            for st in sec.statements:
+                if st.target is not None and sec.kind not in ("heat", "forces"):
+                    self.diags.error("'->' belongs to the heat and forces sections",
+                                     st.arrow_location)
+
+    def _subsystem_roles(self, sec: ast.Section) -> dict:
+        """The coordinates a subsystem declares: temperature, entropy, energy, pairs."""
+        got: dict = {"intensive": [], "extensive": [], "equations": [], "fundamental": None}
+        first: dict[str, ast.Statement] = {}
+        for st in sec.statements:
+            role = st.label
+            if role == "fundamental":
+                got["fundamental"] = st
+                continue
+            if role not in tf.ROLES:
+                got["equations"].append(st)
+                continue
+            if st.value is not None:
+                self.diags.error(f"'{role}:' declares the subsystem's {role} coordinate, as in "
+                                 f"'{role}: NAME'; a state equation takes another label",
+                                 st.equals_location)
+                continue
+            if role in ("temperature", "entropy", "energy") and role in first:
+                self.diags.error(f"subsystem {sec.group} has two {role} coordinates",
+                                 st.location, notes=[("first here", first[role].location)])
+                continue
+            first.setdefault(role, st)
+            tmp = ast.Statement(None, None, st.expr, st.relation, st.bound, st.relation_location,
+                                None, None, st.description, st.expr.location, st.expr_span,
+                                st.bound_span)
+            fake = ast.Section("coordinates", "T", (), sec.location)
+            before = len(self.coordinates)
+            self._guard(self._coordinate, fake, tmp)
+            if len(self.coordinates) == before:
+                continue
+            name = self.coordinates[-1].name
+            if role in ("intensive", "extensive"):
+                got[role].append(name)
+            else:
+                got[role] = name
+        return got
+
+    def _subsystems(self, sections, roles):
+        subsystems: list[tf.Subsystem] = []
+        state_eqs: list[Equation] = []
+        names: dict[str, Location] = {}
+        for sec, got in zip(sections, roles):
+            missing = [r for r in ("temperature", "entropy", "energy") if r not in got]
+            if missing:
+                self.diags.error(f"subsystem {sec.group} needs its {', '.join(missing)} "
+                                 f"coordinate{'s' * (len(missing) > 1)} ('{missing[0]}: NAME')",
+                                 sec.location)
+                continue
+            if len(got["intensive"]) != len(got["extensive"]):
+                self.diags.error(f"subsystem {sec.group} has {len(got['intensive'])} intensive and "
+                                 f"{len(got['extensive'])} extensive coordinates: they come in "
+                                 "pairs (x_i, y_i) of theta = dU - T dS + sum x_i dy_i",
+                                 sec.location)
+                continue
+            if sec.group in names or sec.group == tf.BATH:
+                self.diags.error(f"subsystem name '{sec.group}' is "
+                                 + ("reserved for the heat bath" if sec.group == tf.BATH
+                                    else "used twice"), sec.location)
+                continue
+            names[sec.group] = sec.location
+            sub = tf.Subsystem(sec.group, got["temperature"], got["entropy"], got["energy"],
+                               tuple(zip(got["intensive"], got["extensive"])), (), None,
+                               sec.location)
+            eqs: list[Equation] = []
+            for i, st in enumerate(got["equations"]):
+                e = self._guard(self._equation, st, "kinematic", "state")
+                if e is not None:
+                    if not e.label:
+                        e = Equation(f"{sub.name}_state_{i + 1}", e.lhs, e.rhs, e.kind, e.location)
+                    eqs.append(e)
+            phi = None
+            fst = got["fundamental"]
+            if fst is not None:
+                phi = self._guard(self._fundamental, fst, sub)
+                if phi is not None:
+                    for label, lhs, rhs in tf.fundamental_state_equations(sub, phi, self.jet):
+                        if self._generated_label(label, fst.location):
+                            eqs.append(Equation(label, lhs, rhs, "kinematic", fst.location))
+            sub = tf.Subsystem(sub.name, sub.temperature, sub.entropy, sub.energy, sub.pairs,
+                               tuple(e.label for e in eqs), phi, sec.location)
+            subsystems.append(sub)
+            state_eqs += eqs
+        return subsystems, state_eqs
+
+    def _fundamental(self, st: ast.Statement, sub: tf.Subsystem) -> sp.Expr:
+        if not (isinstance(st.expr, ast.Name) and st.expr.id == sub.energy) or st.value is None:
+            self.diags.error(f"expected 'fundamental: {sub.energy} = Phi(...)' with the "
+                             f"subsystem's energy {sub.energy} on the left", st.span("body"))
+            raise _Abort()
+        phi = self.expr(st.value, "state")
+        allowed = {self.jet.symbol(sub.entropy)} | {self.jet.symbol(y) for _, y in sub.pairs}
+        stray = sorted(str(s) for s in phi.free_symbols & set(self.jet.coordinates()) - allowed)
+        if stray:
+            self.diags.error(f"a fundamental equation U = Phi(y, S) depends on the entropy and "
+                             f"extensive coordinates only, not on {', '.join(stray)}",
+                             st.span("value"))
+            raise _Abort()
+        self.used.add(sub.energy)
+        return phi
+
+    def _generated_label(self, label: str, loc: Location | None) -> bool:
+        if label in self.labels:
+            self.diags.error(f"label '{label}' is also the name of an equation the thermodynamic "
+                             "form generates; choose another", self.labels[label],
+                             notes=[("generated from here", loc)])
+            return False
+        self.labels[label] = loc
+        return True
+
+    def _endpoints(self, st: ast.Statement, what: str):
+        if st.target is None or st.value is None:
+            shape = ("'[label:] SOURCE -> TARGET = rate'" if what == "heat flow"
+                     else "'[label:] SUBSYSTEM -> COORDINATE = force'")
+            self.diags.error(f"expected a {what} {shape}", st.span("body"))
+            raise _Abort()
+        out = []
+        for node in (st.expr, st.target):
+            if not isinstance(node, ast.Name):
+                self.diags.error(f"expected a name in a {what}", node.location)
+                raise _Abort()
+            out.append(node)
+        return out
+
+    def _heat_flow(self, st: ast.Statement, subsystems) -> tf.HeatFlow:
+        src, dst = self._endpoints(st, "heat flow")
+        known = [s.name for s in subsystems] + [tf.BATH]
+        for node in (src, dst):
+            if node.id not in known:
+                self.diags.error(f"unknown subsystem '{node.id}' in a heat flow"
+                                 f"{did_you_mean(node.id, known)}", node.location)
+                raise _Abort()
+        if src.id == dst.id:
+            self.diags.error("a heat flow joins two different subsystems", dst.location)
+            raise _Abort()
+        rate = self.expr(st.value, "heat")
+        label = st.label or f"heat_{src.id}_{dst.id}"
+        return tf.HeatFlow(label, src.id, dst.id, rate, st.location)
+
+    def _force(self, st: ast.Statement, subsystems) -> tf.Force:
+        src, dst = self._endpoints(st, "force")
+        known = [s.name for s in subsystems]
+        if src.id not in known:
+            self.diags.error(f"unknown subsystem '{src.id}': a force is paid by a subsystem's "
+                             f"energy{did_you_mean(src.id, known)}", src.location)
+            raise _Abort()
+        mech = [c.name for c in self.coordinates if c.group == "M"]
+        if dst.id not in mech:
+            self.diags.error(f"'{dst.id}' is not a mechanical coordinate; forces act on "
+                             f"coordinates M{did_you_mean(dst.id, mech)}", dst.location)
+            raise _Abort()
+        self.used.add(dst.id)
+        force = self.expr(st.value, "force")
+        label = st.label or f"force_{src.id}_{dst.id}"
+        return tf.Force(label, src.id, dst.id, force, st.location)
+
+    def _thermodynamic_triple(self, thermo, lagrangian, state_eqs, kinematic, variational,
+                              outputs, lag_loc, sections):
+        """(L, C_K, C_V) and outputs of a spec with subsystems (docs/thermodynamic-form.md)."""
+        jet = self.jet
+        where = {s.name: s.location for s in thermo.subsystems}
+        ck = list(state_eqs)
+        cv: list[Equation] = []
+        if thermo.generating:
+            lagrangian = tf.lagrangian(thermo, jet)
+            for e in state_eqs:
+                lhs, rhs = tf.linearisation(e.lhs, e.rhs, jet)
+                if self._generated_label(f"{e.label}_var", e.location):
+                    cv.append(Equation(f"{e.label}_var", lhs, rhs, "variational", e.location))
+            for sub in thermo.subsystems:
+                label, lhs, rhs = tf.work_constraint(thermo, sub, jet)
+                if self._generated_label(label, sub.location):
+                    cv.append(Equation(label, lhs, rhs, "variational", sub.location))
+            generated = []
+            for label, lhs, rhs, sub in tf.kinematic_equations(thermo, lagrangian, jet):
+                loc = lag_loc if sub is None else where[sub]
+                if self._generated_label(label, loc):
+                    generated.append(Equation(label, lhs, rhs, "kinematic", loc))
+            ck += list(kinematic) + generated
+        else:
+            ck += list(kinematic)
+        cv += list(variational)
+        if not any(o.name == "entropy_production" for o in outputs):
+            outputs = list(outputs) + [Output(
+                "entropy_production", tf.entropy_production(thermo, jet),
+                "sigma = sum S_k' - sum (heat from the bath)/T_k (eq. cond): must stay >= 0",
+                sections[0].location)]
+        return lagrangian, ck, cv, outputs
 
     def _guard(self, fn, *args):
         before = set(self.declared)
@@ -709,17 +936,26 @@ class _Builder:
         value = self.expr(st.value, "definition")
         self.definitions[name] = Definition(name, value, st.description, st.expr.location)
 
-    def _lagrangian(self, st: ast.Statement) -> sp.Expr:
-        if not (isinstance(st.expr, ast.Name) and st.expr.id == "L") or st.value is None:
-            self.diags.error("expected 'L = expression' in the lagrangian section", st.location)
+    def _lagrangian(self, st: ast.Statement, thermodynamic: bool = False) -> tuple[str, sp.Expr]:
+        """('L', L) or, with subsystems, ('L_mec', L_mec): L = L_mec - sum U_k is built."""
+        which = st.expr.id if isinstance(st.expr, ast.Name) else None
+        if which not in ("L", "L_mec") or st.value is None:
+            self.diags.error("expected 'L = expression' in the lagrangian section"
+                             + (" (or 'L_mec = expression' to build L = L_mec - sum of the "
+                                "subsystems' energies)" if thermodynamic else ""), st.location)
+            raise _Abort()
+        if which == "L_mec" and not thermodynamic:
+            self.diags.error("'L_mec' builds L = L_mec - sum U_k from 'subsystem NAME:' sections; "
+                             "without subsystems write 'L = ...'", st.expr.location)
             raise _Abort()
         if st.relation is not None:
             self.diags.error("the Lagrangian takes no domain", st.relation_location)
             raise _Abort()
-        return self.expr(st.value, "lagrangian")
+        return which, self.expr(st.value, "lagrangian")
 
-    def _equation(self, st: ast.Statement, kind: str) -> Equation:
-        what = "kinematic constraint" if kind == "kinematic" else "variational constraint"
+    def _equation(self, st: ast.Statement, kind: str, context: str | None = None) -> Equation:
+        what = {"kinematic": "kinematic constraint", "variational": "variational constraint",
+                "state": "state equation"}[context or kind]
         if st.relation is not None:
             self.diags.error(f"a {what} is an equation; '{st.relation}' is only for domains",
                              st.relation_location)
@@ -738,8 +974,8 @@ class _Builder:
                                  notes=[("first here", self.labels[st.label])])
                 raise _Abort()
             self.labels[st.label] = st.label_location
-        lhs = self.expr(st.expr, kind)
-        rhs = self.expr(st.value, kind)
+        lhs = self.expr(st.expr, context or kind)
+        rhs = self.expr(st.value, context or kind)
         eq = Equation(st.label or "", lhs, rhs, kind, st.location)
         residual = eq.residual
         if kind == "kinematic":

@@ -7,6 +7,7 @@ import sympy as sp
 from .driver import Compilation
 from .reduction import report_lines as reduction_lines
 from .structure import report_lines as structure_lines
+from .thermodynamics import report_lines as thermodynamics_lines
 
 
 def _s(expr) -> str:
@@ -65,4 +66,6 @@ def check_report(comp: Compilation, latex: bool = False) -> str:
         out.extend(structure_lines(comp.structure))
     if comp.reduction is not None:
         out.extend(reduction_lines(comp.reduction, latex=latex))
+    if comp.thermodynamics is not None:
+        out.extend(thermodynamics_lines(comp.thermodynamics))
     return "\n".join(out)

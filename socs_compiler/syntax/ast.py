@@ -94,6 +94,9 @@ class Statement:
     bound_span: Location | None = None
     value_span: Location | None = None
     body_span: Location | None = None        # after the label, up to the description
+    # 'a -> b' (heat and forces sections): b and the location of '->'
+    target: Expr | None = None
+    arrow_location: Location | None = None
 
     def span(self, part: str) -> Location:
         """Span of 'expr', 'bound', 'value' or 'body', falling back on a node location."""
@@ -107,7 +110,7 @@ class Statement:
 @dataclass(frozen=True)
 class Section:
     kind: str                   # coordinates parameters definitions lagrangian kinematic ...
-    group: str | None           # 'M' or 'T' for coordinates
+    group: str | None           # 'M' or 'T' for coordinates, the name for a subsystem
     statements: tuple[Statement, ...]
     location: Location
     # statements under the header that had a syntax error (already reported):

@@ -18,13 +18,15 @@ MAX_LITERAL_DIGITS = 100
 MAX_LITERAL_EXPONENT = 308
 
 SECTION_WORDS = ("coordinates", "parameters", "definitions", "lagrangian",
-                 "kinematic", "variational", "initial", "outputs")
+                 "kinematic", "variational", "initial", "outputs",
+                 # thermodynamic form (docs/thermodynamic-form.md, paper Sec. 3.4)
+                 "subsystem", "forces", "heat")
 
 _SECTION_LINE = re.compile(
     r"^[ \t]*(?:%s)\b[^#\n]*:[ \t]*(?:#.*)?$" % "|".join(SECTION_WORDS))
 
 # Multi-character operators first.
-_OPERATORS = ("**", ">=", "<=", "==", "!=", "..", "+", "-", "*", "/", "^", "(", ")",
+_OPERATORS = ("**", "->", ">=", "<=", "==", "!=", "..", "+", "-", "*", "/", "^", "(", ")",
               "[", "]", ",", "=", ">", "<", ":")
 
 DELTA_CHARS = ("δ",)

@@ -142,7 +142,13 @@ class Parser:
     def parse_section(self) -> ast.Section:
         head = self.advance()
         group = None
-        if self.tok.kind == "IDENT":
+        if head.text == "subsystem":
+            # 'subsystem NAME:': the name goes in Section.group
+            if self.tok.kind != "IDENT":
+                self.diags.error("name the subsystem: 'subsystem gas:'", head.location)
+            else:
+                group = self.advance().text
+        elif self.tok.kind == "IDENT":
             gtok = self.advance()
             if head.text != "coordinates":
                 self.diags.error(f"section '{head.text}' takes no group", gtok.location)
@@ -189,6 +195,11 @@ class Parser:
             self.advance()
         body_start = self.tok
         expr, expr_span = self.parse_spanned()
+        target = arrow_loc = None
+        if self.tok.is_op("->"):
+            # 'source -> target = rate' (heat), 'subsystem -> coordinate = force' (forces)
+            arrow_loc = self.advance().location
+            target = self.parse_expression(0)
         relation = bound = rel_loc = bound_span = None
         if self.tok.kind == "OP" and self.tok.text in RELATIONS:
             rel = self.advance()
@@ -211,7 +222,8 @@ class Parser:
             self.fail(f"unexpected {self.describe(self.tok)}; expected end of line")
         self.skip_line()
         return ast.Statement(label, label_loc, expr, relation, bound, rel_loc, value, eq_loc,
-                             desc, first.location, expr_span, bound_span, value_span, body_span)
+                             desc, first.location, expr_span, bound_span, value_span, body_span,
+                             target, arrow_loc)
 
     def parse_spanned(self) -> tuple[ast.Expr, Location]:
         """An expression and the span of its tokens (on its first line)."""

@@ -1,0 +1,397 @@
+"""Thermodynamic checks: Legendre, consistency, energy (ECP) and the Second Law.
+
+Stage ``thermodynamics``: EquationsOfMotion -> :class:`ThermodynamicReport`.
+
+- consistency lint: a variational constraint over the same variations as a
+  state equation (an order-0 kinematic constraint) must be its linearisation
+  (paper Sec. 3.4.4: "each state equation gives rise, by derivation, to a
+  variational constraint"); a sign slip is an error naming both lines.
+- Legendre (Appendix, eq. ee): the state equations of each subsystem define a
+  submanifold N of dimension d of its (2d+1)-dimensional phase space on which
+  theta = dU - T dS + sum x_i dy_i vanishes.
+- energy (ECP, eq. cke): along trajectories dE/dt equals the heat supplied
+  from outside.
+- Second Law (eq. cond): sigma = dS_total/dt - sum dQ_ext/T >= 0, proved on
+  the domain when possible, otherwise a state where sigma < 0 is searched for.
+"""
+
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass
+
+import sympy as sp
+
+from .algebra import solve_linear, tidy
+from .diagnostics import Diagnostics, Location
+from .jet import JetSpace, expand_terms
+from .model import SOCS, variation_coefficients
+from .reduction import EquationsOfMotion
+from . import thermodynamic_form as tf
+
+PROVED, NOT_PROVED, VIOLATED = "proved", "not proved", "violated"
+SAMPLES = 400
+
+
+@dataclass(frozen=True)
+class LegendreCheck:
+    subsystem: str
+    dimension_ok: bool
+    theta_vanishes: bool
+    residual: tuple[sp.Expr, ...]          # coefficients of theta on N that did not cancel
+
+
+@dataclass(frozen=True)
+class SecondLaw:
+    verdict: str                           # proved / not proved / violated
+    sigma: sp.Expr                         # entropy production in t, states
+    terms: tuple[sp.Expr, ...] = ()        # the nonnegative terms of a proof
+    witness: tuple[tuple[str, float], ...] = ()   # a state where sigma < 0
+
+
+@dataclass(frozen=True)
+class ThermodynamicReport:
+    eom: EquationsOfMotion
+    legendre: tuple[LegendreCheck, ...]
+    energy_rate: sp.Expr                   # dE/dt along trajectories (in t, states)
+    heat_supplied: sp.Expr | None          # <đQ, v> when the spec gives đQ
+    energy_balance_ok: bool | None
+    second_law: SecondLaw | None
+
+
+# ---------------------------------------------------------------------------
+# on-trajectory evaluation
+# ---------------------------------------------------------------------------
+class OnTrajectory:
+    """Evaluates expressions in (q, q', q'') along solutions of the reduced system."""
+
+    def __init__(self, eom: EquationsOfMotion):
+        self.eom = eom
+        jet = eom.jet
+        if eom.z_explicit is not None:
+            z = list(eom.z_explicit)
+        else:
+            z = list(sp.Matrix(eom.A).LUsolve(sp.Matrix(eom.b)))
+        self.z = {zj: tidy(v) for zj, v in zip(eom.highest, z)}
+        self.table: dict[sp.Symbol, sp.Expr] = {}
+        for a in eom.algebraic:
+            cur = a.expr
+            for k in range(3):
+                self.table[jet.symbol(a.name, k)] = cur
+                cur = self.reduce(jet.total_derivative(cur))
+        # derivatives of the unknowns beyond the highest ones (through z)
+        for u, d, zj in zip(eom.unknowns, eom.orders, eom.highest):
+            self.table.setdefault(jet.symbol(u, d + 1), self.reduce(jet.total_derivative(self.z[zj])))
+
+    def reduce(self, expr: sp.Expr) -> sp.Expr:
+        for _ in range(3):
+            new = expr.xreplace(self.z)
+            if new == expr:
+                break
+            expr = new
+        return expr
+
+    def __call__(self, expr: sp.Expr) -> sp.Expr:
+        return self.reduce(expr.xreplace(self.table))
+
+
+def _is_zero(expr: sp.Expr) -> bool:
+    e = tidy(expr)
+    if e == 0:
+        return True
+    e = sp.expand_log(sp.together(e), force=True)
+    num = sp.fraction(sp.together(e))[0]
+    return expand_terms(num) == 0 or sp.simplify(num) == 0
+
+
+# ---------------------------------------------------------------------------
+# consistency lint
+# ---------------------------------------------------------------------------
+def consistency_lint(socs: SOCS, diags: Diagnostics) -> None:
+    """Each C_V row over the variations of a state equation must be its linearisation."""
+    jet = socs.jet
+    names = jet.names
+    rows = []
+    for eq in socs.variational:
+        coeffs, problem = variation_coefficients(eq.residual, jet)
+        if not problem:
+            rows.append((eq, coeffs))
+    for ke in socs.kinematic:
+        orders = jet.orders(ke.residual)
+        if not orders or max(orders.values()) > 0:
+            continue
+        lin = {n: sp.diff(ke.residual, jet.symbol(n)) for n in names}
+        lin = {n: c for n, c in lin.items() if c != 0}
+        support = set(lin)
+        for ve, coeffs in rows:
+            if set(coeffs) != support:
+                continue
+            ref = next(iter(sorted(support)))
+            ratio = tidy(coeffs[ref] / lin[ref])
+            if all(_is_zero(coeffs[n] - ratio * lin[n]) for n in support):
+                continue
+            expected = " + ".join(f"({sp.sstr(lin[n])})*δ{n}" for n in sorted(support, key=names.index))
+            diags.error(f"variational constraint {ve.label} is not the linearisation of the state "
+                        f"equation {ke.label} (a sign slip?): linearising {ke.text()} gives "
+                        f"{expected} = 0", ve.location,
+                        notes=[(f"state equation {ke.label} is here", ke.location)])
+
+
+# ---------------------------------------------------------------------------
+# Legendre
+# ---------------------------------------------------------------------------
+def legendre_check(socs: SOCS, subsystem, jet: JetSpace) -> LegendreCheck:
+    """theta = dU - T dS + sum x_i dy_i vanishes on N and dim N = d (Appendix, eq. ee)."""
+    coords = [subsystem.temperature, subsystem.entropy, subsystem.energy]
+    for xi, yi in subsystem.pairs:
+        coords += [xi, yi]
+    d = 1 + len(subsystem.pairs)
+    eqs = [e for e in socs.kinematic if e.label in subsystem.state_equations]
+    residuals = [expand_terms(e.residual) for e in eqs]
+    # eliminate d+1 coordinates explicitly; the remaining d are coordinates on N
+    solved: dict[str, sp.Expr] = {}
+    pending = list(residuals)
+    progress = True
+    while pending and progress:
+        progress = False
+        for r in pending:
+            name = next((n for n in coords if n not in solved
+                         and jet.symbol(n) in r.free_symbols
+                         and solve_linear(r, jet.symbol(n)) is not None), None)
+            if name is None:
+                continue
+            sym = jet.symbol(name)
+            sol = solve_linear(r, sym)
+            sub = {sym: sol}
+            solved = {k: tidy(v.xreplace(sub)) for k, v in solved.items()}
+            solved[name] = sol
+            pending = [expand_terms(p.xreplace(sub)) for p in pending if p is not r]
+            pending = [p for p in pending if p != 0]
+            progress = True
+            break
+    independent = [c for c in coords if c not in solved]
+    dimension_ok = len(eqs) == d + 1 and not pending and len(independent) == d
+    # theta pulled back: express every coordinate in the independent ones
+    value = {jet.symbol(c): e for c, e in solved.items()}
+    full = {c: value.get(jet.symbol(c), jet.symbol(c)) for c in coords}
+    leftover = []
+    for c in independent:
+        s = jet.symbol(c)
+        coeff = sp.diff(full[subsystem.energy], s) - full[subsystem.temperature] * sp.diff(
+            full[subsystem.entropy], s)
+        for xi, yi in subsystem.pairs:
+            coeff += full[xi] * sp.diff(full[yi], s)
+        if not _is_zero(coeff):
+            leftover.append(tidy(coeff))
+    return LegendreCheck(subsystem.name, dimension_ok, not leftover and not pending, tuple(leftover))
+
+
+# ---------------------------------------------------------------------------
+# Second Law
+# ---------------------------------------------------------------------------
+def prove_nonnegative(expr: sp.Expr, rates: tuple[sp.Symbol, ...]) -> tuple[bool, tuple[sp.Expr, ...]]:
+    """Try to show expr >= 0 under the symbols' assumptions: (proved, terms)."""
+    num, den = sp.fraction(sp.together(expr))
+    if not (den.is_positive or (den.is_number and den > 0)):
+        if den.is_negative:
+            num, den = -num, -den
+        else:
+            return False, ()
+    num = expand_terms(num)
+    if num == 0 or num.is_nonnegative:
+        return True, (num / den,)
+    # collect by the rate parameters (mu, kappa, ...): each coefficient a sign-definite product
+    groups = sp.collect(num, list(rates), evaluate=False) if rates else {sp.S.One: num}
+    terms = []
+    for key, coeff in sorted(groups.items(), key=lambda kv: sp.default_sort_key(kv[0])):
+        part = sp.factor(coeff) if sp.count_ops(coeff) < 300 else coeff
+        term = key * part
+        if not (term.is_nonnegative or _product_nonnegative(term)):
+            return False, ()
+        terms.append(term / den)
+    return True, tuple(terms)
+
+
+def _product_nonnegative(term: sp.Expr) -> bool:
+    sign = 1
+    for f in sp.Mul.make_args(term):
+        if f.is_nonnegative:
+            continue
+        if f.is_nonpositive:
+            sign = -sign
+            continue
+        if f.is_Pow and f.exp.is_even:
+            continue
+        return False
+    return sign > 0
+
+
+def _sample_negative(sigma: sp.Expr, eom: EquationsOfMotion, seed: int = 0):
+    """A state in the domain where sigma < 0, by seeded random sampling."""
+    socs = eom.socs
+    params = {p.symbol: float(p.default) for p in socs.parameters}
+    f = sp.lambdify(list(eom.states) + [sp.Symbol("t", real=True)],
+                    sigma.xreplace(params), modules="math")
+    rng = random.Random(seed)
+    formulas = eom.coordinate_formulas()
+    checks = []
+    for c in socs.coordinates:
+        if c.domain is not None:
+            checks.append((sp.lambdify(list(eom.states), formulas[c.name].xreplace(params),
+                                       modules="math"), c.domain))
+    base = {}
+    for v in socs.initial:
+        base[eom.jet.symbol(v.name, v.order)] = float(v.value)
+    for _ in range(SAMPLES):
+        y = []
+        for s in eom.states:
+            centre = base.get(s, 1.0)
+            y.append(centre + rng.uniform(-1, 1) * max(1.0, abs(centre)))
+        try:
+            if not all(dom.contains(fn(*y)) for fn, dom in checks):
+                continue
+            val = f(*y, 0.0)
+            val = float(val)
+        except (ValueError, ZeroDivisionError, OverflowError, TypeError):
+            continue
+        if val < -1e-12 * max(1.0, abs(val)):
+            return tuple((str(s), v) for s, v in zip(eom.states, y))
+    return None
+
+
+def entropy_production(eom: EquationsOfMotion, on: OnTrajectory) -> sp.Expr | None:
+    """sigma of eq. (cond) along trajectories, in the states."""
+    thermo = eom.socs.thermo
+    if thermo is None:
+        return None
+    return tidy(on(tf.entropy_production(thermo, eom.jet)))
+
+
+def in_domain_coordinates(expr: sp.Expr, eom: EquationsOfMotion) -> sp.Expr:
+    """Rewrite states without a domain through algebraic coordinates that have one.
+
+    The wagon's state is U, but only T > 0 is declared; with T = U/nu the
+    substitution U = nu*T lets the assumptions see that U > 0.
+    """
+    socs = eom.socs
+    jet = eom.jet
+    for a in eom.algebraic:
+        coord = socs.coordinate(a.name)
+        if coord.domain is None:
+            continue
+        for s in sorted(a.expr.free_symbols, key=sp.default_sort_key):
+            split = jet.split(s)
+            if split is None or split[1] != 0 or socs.coordinate(split[0]).domain is not None:
+                continue
+            inverse = _invert(jet.symbol(a.name) - a.expr, s)
+            if inverse is not None:
+                expr = tidy(expr.xreplace({s: inverse}))
+    return expr
+
+
+def _readable(expr: sp.Expr) -> sp.Expr:
+    """exp(a log T) -> T^a and the like, on the (small) entropy production only."""
+    expr = expr.replace(sp.exp, lambda a: sp.exp(sp.expand(a)))
+    expr = sp.powsimp(sp.expand_power_exp(expr), force=True)
+    expr = sp.expand_log(expr, force=True)
+    if sp.count_ops(expr) < 400:
+        expr = sp.factor_terms(sp.cancel(sp.together(expr)))
+    return expr
+
+
+def _invert(residual: sp.Expr, s: sp.Symbol) -> sp.Expr | None:
+    """s from residual = 0 when it is unique: linear, or one sympy solution (U = Phi(S))."""
+    got = solve_linear(residual, s)
+    if got is not None or sp.count_ops(residual) > 40:
+        return got
+    try:
+        sols = sp.solve(residual, s, dict=False)
+    except (NotImplementedError, ValueError, TypeError):
+        return None
+    return tidy(sols[0]) if len(sols) == 1 else None
+
+
+def check_thermodynamics(eom: EquationsOfMotion, diags: Diagnostics) -> ThermodynamicReport:
+    """Stage ``thermodynamics``: Legendre, consistency, energy and Second-Law checks."""
+    socs = eom.socs
+    jet = eom.jet
+    consistency_lint(socs, diags)
+    on = OnTrajectory(eom)
+    where: Location | None = socs.lagrangian_location
+    energy_rate = tidy(on(jet.total_derivative(eom.energy)))
+    thermo = socs.thermo
+    legendre: list[LegendreCheck] = []
+    heat = None
+    balance_ok = None
+    second = None
+    if thermo is not None:
+        for sub in thermo.subsystems:
+            chk = legendre_check(socs, sub, jet)
+            legendre.append(chk)
+            if not chk.dimension_ok:
+                diags.error(f"the state equations of subsystem {sub.name} do not define a "
+                            f"submanifold of dimension {1 + len(sub.pairs)} (they must fix "
+                            f"{2 + len(sub.pairs)} of its {3 + 2 * len(sub.pairs)} coordinates)",
+                            sub.location)
+            elif not chk.theta_vanishes:
+                diags.error(f"the state equations of subsystem {sub.name} are not a Legendre "
+                            "submanifold: theta = dU - T dS + sum x_i dy_i does not vanish on them "
+                            f"(left over: {', '.join(map(sp.sstr, chk.residual))})", sub.location)
+        heat = sp.S.Zero
+        for h in thermo.heat:
+            if h.source == "bath":
+                heat += h.rate
+            elif h.target == "bath":
+                heat -= h.rate
+        heat = tidy(on(heat))
+        balance_ok = _is_zero(energy_rate - heat)
+        if not balance_ok:
+            diags.error("energy balance (ECP, eq. cke) fails: along trajectories dE/dt = "
+                        f"{sp.sstr(energy_rate)} but the heat supplied is {sp.sstr(heat)}", where)
+        sigma_states = entropy_production(eom, on)
+        sigma = _readable(in_domain_coordinates(sigma_states, eom))
+        rates = tuple(sorted((p.symbol for p in socs.parameters
+                              if p.domain is not None and p.symbol.is_positive),
+                             key=sp.default_sort_key))
+        ok, terms = prove_nonnegative(sigma, rates)
+        if ok:
+            second = SecondLaw(PROVED, sigma, terms)
+        else:
+            witness = _sample_negative(sigma_states, eom)
+            if witness:
+                second = SecondLaw(VIOLATED, sigma, (), witness)
+                shown = ", ".join(f"{n} = {v:.6g}" for n, v in witness)
+                # a warning: the paper keeps such models and discards the
+                # trajectories along which sigma < 0 (Sec. 3.4.5)
+                diags.warning("the Second Law (eq. cond) is violated: the entropy production "
+                              f"sigma = {sp.sstr(sigma)} is negative at {shown}; trajectories "
+                              "through such states must be discarded", where)
+            else:
+                second = SecondLaw(NOT_PROVED, sigma)
+                diags.warning("the Second Law (eq. cond) could not be proved: sigma = "
+                              f"{sp.sstr(sigma)} (no state with sigma < 0 was found either); "
+                              "trajectories where it is negative must be discarded", where)
+    return ThermodynamicReport(eom, tuple(legendre), energy_rate, heat, balance_ok, second)
+
+
+def report_lines(r: ThermodynamicReport) -> list[str]:
+    if r.eom.socs.thermo is None:
+        return []          # a mechanical spec: only the consistency lint ran
+    out = ["  thermodynamics:"]
+    out.append(f"    dE/dt along trajectories = {sp.sstr(r.energy_rate)}")
+    if r.heat_supplied is not None:
+        out.append(f"    heat supplied <đQ, v> = {sp.sstr(r.heat_supplied)}: energy balance "
+                   + ("holds" if r.energy_balance_ok else "FAILS"))
+    for chk in r.legendre:
+        out.append(f"    subsystem {chk.subsystem}: Legendre submanifold "
+                   + ("yes" if chk.dimension_ok and chk.theta_vanishes else "NO"))
+    if r.second_law is not None:
+        s = r.second_law
+        out.append(f"    entropy production sigma = {sp.sstr(s.sigma)}")
+        out.append(f"    Second Law sigma >= 0: {s.verdict}"
+                   + (" (sum of " + ", ".join(map(sp.sstr, s.terms)) + ")" if s.terms else ""))
+    return out
+
+
+__all__ = ["check_thermodynamics", "consistency_lint", "legendre_check", "prove_nonnegative",
+           "ThermodynamicReport"]
