@@ -289,6 +289,36 @@ def in_domain_coordinates(expr: sp.Expr, eom: EquationsOfMotion) -> sp.Expr:
     return expr
 
 
+def _prove_through_coordinates(sigma: sp.Expr, eom: EquationsOfMotion, rates):
+    """Try sigma >= 0 after trading a state for a declared coordinate (T_2 for P_2, ...).
+
+    The states the reduction picked need not be the quantities whose signs the
+    domain gives; one or two rewrites s -> f(a) through a coordinate a with a
+    domain often expose the sum of nonnegative terms.
+    """
+    socs = eom.socs
+    jet = eom.jet
+    candidates = []
+    for a in eom.algebraic:
+        if socs.coordinate(a.name).domain is None:
+            continue
+        for st in sorted(a.expr.free_symbols & set(eom.states), key=sp.default_sort_key):
+            inverse = _invert(jet.symbol(a.name) - a.expr, st)
+            if inverse is not None:
+                candidates.append({st: inverse})
+    tries = [[c] for c in candidates] + [[c, d] for i, c in enumerate(candidates)
+                                         for d in candidates[i + 1:] if set(c) != set(d)]
+    for subs in tries[:40]:
+        expr = sigma
+        for sub in subs:
+            expr = expr.xreplace(sub)
+        expr = _readable(tidy(expr))
+        ok, terms = prove_nonnegative(expr, rates)
+        if ok:
+            return True, terms, expr
+    return False, (), sigma
+
+
 def _readable(expr: sp.Expr) -> sp.Expr:
     """exp(a log T) -> T^a and the like, on the (small) entropy production only."""
     expr = expr.replace(sp.exp, lambda a: sp.exp(sp.expand(a)))
@@ -354,6 +384,8 @@ def check_thermodynamics(eom: EquationsOfMotion, diags: Diagnostics) -> Thermody
                               if p.domain is not None and p.symbol.is_positive),
                              key=sp.default_sort_key))
         ok, terms = prove_nonnegative(sigma, rates)
+        if not ok:
+            ok, terms, sigma = _prove_through_coordinates(sigma, eom, rates)
         if ok:
             second = SecondLaw(PROVED, sigma, terms)
         else:
