@@ -32,3 +32,4 @@ stage (module.function)            input                       output
 """
 
 __version__ = "0.1.0"
+from .api import load  # noqa: E402,F401  (socs_compiler.load(path_or_text), see api.py)

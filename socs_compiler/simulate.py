@@ -1,0 +1,700 @@
+"""Simulation of a compiled model: consistent initial values, a stiff integrator, a summary.
+
+:func:`simulate` (also ``CompiledModel.simulate`` and ``socs simulate``):
+
+1. **parameters**: the spec's defaults, with ``params`` (name -> value) set;
+2. **initial values** (:func:`initial_state`): the values given by name
+   (coordinates ``x``, velocities ``x'``), then the spec's ``initial:`` values
+   for what is not given.  A spec value is dropped when it is implied by the
+   given ones and the invariants (e.g. the spec's ``T = 25`` when ``U`` is
+   given, for ``U = alpha N0 R T``), so that giving a value never makes the set
+   inconsistent by itself.  The values must fix every dimension of the state
+   (the rank of their derivatives with respect to the state, with the
+   invariants', is NY), else :class:`InitError` says which names could be
+   added; the generated ``NAME_init`` then finds the state, and an
+   :class:`InitError` says when none matches (inconsistent values, or values
+   outside the declared domains);
+3. **integration**: ``scipy.integrate.solve_ivp`` with a stiff method (Radau,
+   BDF or LSODA) and the generated Jacobian; a state outside the model's
+   domain makes the trial step fail (NaN derivatives) so that the step is
+   retried smaller, and an integration that cannot go on raises
+   :class:`SimulationError` naming the time and the generated status;
+4. **result** (:class:`SimulationResult`): named arrays at ``points`` equally
+   spaced times: ``t``, every coordinate, every velocity (``x'``), every
+   output, and the invariants' residuals; :meth:`SimulationResult.summary`.
+
+Summary conventions (also in docs/simulate.md):
+
+* energy: the output ``energy`` if the spec has one, else the Lagrangian's
+  energy ``lagrangian_energy``; the energy supplied from outside per unit
+  time is the output named one of :data:`SUPPLY_OUTPUTS` if there is one, and
+  is integrated along with the state (a quadrature), so that the
+  energy-balance error is max |E(t) - E(t0) - int_t0^t supply|;
+* Second Law: the output named one of :data:`ENTROPY_PRODUCTION_OUTPUTS`, if
+  any: its minimum and the time intervals where it is negative beyond the
+  integration tolerance.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import re
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Mapping, Sequence
+
+import numpy as np
+
+METHODS = ("Radau", "BDF", "LSODA")
+SUPPLY_OUTPUTS = ("power_in", "energy_supply", "heat_rate", "heat_in", "heat_from_bath")
+ENTROPY_PRODUCTION_OUTPUTS = ("sigma", "entropy_production", "second_law_margin")
+DEFAULT_RTOL = 1e-8
+DEFAULT_ATOL = 1e-10
+DEFAULT_POINTS = 501
+
+
+class SimulationError(Exception):
+    """A simulation that cannot be run or finished; the message says why."""
+
+    def __init__(self, message: str, result: "SimulationResult | None" = None):
+        super().__init__(message)
+        self.result = result
+
+
+class InitError(SimulationError):
+    """Initial values that do not determine a state, or that no state matches."""
+
+
+# --------------------------------------------------------------------------
+# initial values
+# --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class InitialValues:
+    """How the initial state was found."""
+
+    y0: np.ndarray
+    given: dict               # name -> value given by the caller
+    from_spec: dict           # name -> value taken from the spec's initial: section
+    implied: tuple            # spec names dropped because the others imply them
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.10g}"
+
+
+def _values_text(d: Mapping[str, float]) -> str:
+    return ", ".join(f"{k}={_fmt(v)}" for k, v in d.items())
+
+
+def _value_jacobian(model, t, y, p) -> np.ndarray | None:
+    """d(q, qd, invariants)/dy by central differences (one-sided at a domain edge)."""
+    def values(yy):
+        (q, qd), s1 = model.coordinates(t, yy, p, with_status=True)
+        r, s2 = model.invariants(t, yy, p, with_status=True)
+        if s1 or s2:
+            return None
+        return np.concatenate([q, qd, r])
+
+    v0 = values(y)
+    if v0 is None:
+        return None
+    D = np.empty((v0.size, model.ny))
+    for j in range(model.ny):
+        h = 1e-6 * max(1.0, abs(y[j]))
+        e = np.zeros(model.ny)
+        e[j] = h
+        vp, vm = values(y + e), values(y - e)
+        if vp is not None and vm is not None:
+            D[:, j] = (vp - vm) / (2 * h)
+        elif vp is not None:
+            D[:, j] = (vp - v0) / h
+        elif vm is not None:
+            D[:, j] = (v0 - vm) / h
+        else:
+            return None
+    # columns relative to the size of the state, so that the rank is scale-free
+    return D * np.maximum(1.0, np.abs(y))[None, :]
+
+
+def _rank(rows: Sequence[np.ndarray]) -> int:
+    rows = [r / n for r in rows if (n := np.linalg.norm(r)) > 1e-300]
+    if not rows:
+        return 0
+    s = np.linalg.svd(np.array(rows), compute_uv=False)
+    return int(np.sum(s > 1e-7 * max(1.0, s[0])))
+
+
+def _domain_violations(model, p, values: Mapping[str, float]) -> list[str]:
+    """Given coordinate values outside their declared domain (bounds that are numbers or
+    parameters only)."""
+    out = []
+    ops = {">": np.greater, ">=": np.greater_equal, "<": np.less, "<=": np.less_equal}
+    for c in model.meta["coordinates"]:
+        dom, name = c.get("domain"), c["name"]
+        if not dom or name not in values or dom["relation"] not in ops:
+            continue
+        bound = dom["bound"]
+        if bound in model.parameter_names:
+            b = p[model.parameter_names.index(bound)]
+        else:
+            try:
+                b = float(bound)
+            except ValueError:
+                b = dom["bound_default"]
+        if not ops[dom["relation"]](values[name], b):
+            out.append(f"{name} = {_fmt(values[name])} is outside its domain "
+                       f"{name} {dom['relation']} {bound}")
+    return out
+
+
+def initial_state(model, init: Mapping[str, float] | None = None, p=None, t0: float = 0.0
+                  ) -> InitialValues:
+    """A consistent initial state from values given by name and the spec's initial values."""
+    from .api import UnknownNameError, unknown_name_message
+    p = model.parameter_defaults if p is None else np.asarray(p, dtype=float)
+    names = model.coordinate_names + model.velocity_names
+    given: dict[str, float] = {}
+    for key, value in (init or {}).items():
+        if key not in names:
+            raise UnknownNameError(unknown_name_message(key, "coordinate or velocity", model))
+        try:
+            given[key] = float(value)
+        except (TypeError, ValueError):
+            raise InitError(f"initial value of {key} is not a number: {value!r}") from None
+        if not math.isfinite(given[key]):
+            raise InitError(f"initial value of {key} is not finite: {value!r}")
+    # the spec's values in the order of the coordinates, then the velocities: when a given
+    # value makes some of them redundant, the later ones are dropped
+    spec_values = {k: float(model.initial_values[k]) for k in names
+                   if k in model.initial_values and k not in given}
+
+    guesses = [model.initial_state.copy()] if model.initial_state is not None else []
+    guesses += [np.ones(model.ny), np.zeros(model.ny)]
+    for k, v in given.items():                     # states given directly: start there
+        if k in model.state_names:
+            for g in guesses:
+                g[model.state_names.index(k)] = v
+    D = None
+    for guess in guesses:                          # the first inside the domain
+        D = _value_jacobian(model, t0, guess, p)
+        if D is not None:
+            break
+    else:
+        guess = guesses[0]
+    ninv_rows = [] if D is None else list(D[2 * model.nq:])
+
+    def row(name):
+        return D[names.index(name)]
+
+    implied: list[str] = []
+    if D is not None:
+        rows = ninv_rows + [row(k) for k in given]
+        rank = _rank(rows)
+        kept = {}
+        for k, v in spec_values.items():
+            r = _rank(rows + [row(k)])
+            if r > rank:
+                rows.append(row(k))
+                rank = r
+                kept[k] = v
+            else:
+                implied.append(k)
+        spec_values = kept
+        if rank < model.ny:
+            _not_determined(model, given, spec_values, rank, rows, row, names)
+
+    used = {**given, **spec_values}
+    if not used and model.ninv == 0:
+        _not_determined(model, given, spec_values, 0, [], None, names)
+    y, status = model.init(used, t0, p, guess, with_status=True)
+    if status:
+        problems = _domain_violations(model, p, used)
+        what = _describe(given, spec_values)
+        invs = (f" and the invariants ({', '.join(model.invariant_names)})"
+                if model.ninv else "")
+        if problems:
+            raise InitError(f"{model.name}: no initial state: " + "; ".join(problems)
+                            + f" (initial values {what})")
+        raise InitError(f"{model.name}: no state matches the initial values {what}{invs}: "
+                        "they are inconsistent with each other or with the constraints, or "
+                        "outside the model's domain (status "
+                        f"{model.status_names.get(status, status)})")
+    if D is None:                                   # no rank test at the guess: do it here
+        D = _value_jacobian(model, t0, y, p)
+        if D is not None:
+            rows = list(D[2 * model.nq:]) + [D[names.index(k)] for k in used]
+            rank = _rank(rows)
+            if rank < model.ny:
+                _not_determined(model, given, spec_values, rank, rows,
+                                lambda k: D[names.index(k)], names)
+    return InitialValues(y, given, spec_values, tuple(implied))
+
+
+def _describe(given, spec_values) -> str:
+    parts = []
+    if given:
+        parts.append(f"{_values_text(given)} (given)")
+    if spec_values:
+        parts.append(f"{_values_text(spec_values)} (from the spec)")
+    return " and ".join(parts) if parts else "(none)"
+
+
+def _not_determined(model, given, spec_values, rank, rows, row, names):
+    hints = []
+    if row is not None:
+        for k in names:
+            if k in given or k in spec_values:
+                continue
+            if _rank(rows + [row(k)]) > rank:
+                hints.append(k)
+    msg = (f"{model.name}: the initial values {_describe(given, spec_values)} do not determine "
+           f"a state: they fix {rank} of the {model.ny} dimensions of the state "
+           f"({', '.join(model.state_names)})")
+    if model.ninv:
+        msg += f" with the invariants ({', '.join(model.invariant_names)})"
+    if hints:
+        more = f", ... ({len(hints)} in all)" if len(hints) > 10 else ""
+        msg += f"; give also {model.ny - rank} of: {', '.join(hints[:10])}{more}"
+    raise InitError(msg)
+
+
+# --------------------------------------------------------------------------
+# result and summary
+# --------------------------------------------------------------------------
+@dataclass
+class Summary:
+    t_final: float
+    final: dict                       # coordinate and velocity name -> value at t_final
+    final_outputs: dict
+    invariant_drift: dict             # invariant label -> max |residual|
+    energy_output: str | None
+    supply_output: str | None
+    energy_error: float | None        # max |E - E0 - int supply|
+    energy_scale: float | None        # max |E|
+    second_law: dict | None           # output, min, t_min, tol, intervals
+
+    @property
+    def max_invariant_drift(self) -> tuple[str, float] | None:
+        if not self.invariant_drift:
+            return None
+        k = max(self.invariant_drift, key=self.invariant_drift.get)
+        return k, self.invariant_drift[k]
+
+
+@dataclass
+class SimulationResult:
+    """Named arrays of one simulation: ``result["x"]``, ``result["x'"]``, ``result["energy"]``."""
+
+    model: object
+    t: np.ndarray
+    y: np.ndarray                     # (NY, n) states
+    q: np.ndarray                     # (NQ, n) coordinates
+    qd: np.ndarray                    # (NQ, n) velocities
+    out: np.ndarray                   # (NOUT, n) outputs
+    inv: np.ndarray                   # (NINV, n) invariant residuals
+    supply_integral: np.ndarray | None
+    params: dict
+    initial: InitialValues
+    method: str
+    rtol: float
+    atol: float
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def columns(self) -> list[str]:
+        """The CSV header: t, coordinates, velocities, outputs."""
+        m = self.model
+        return ["t", *m.coordinate_names, *m.velocity_names, *m.output_names]
+
+    @property
+    def names(self) -> list[str]:
+        return self.columns
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        m = self.model
+        if name == "t":
+            return self.t
+        for names, arr in ((m.coordinate_names, self.q), (m.velocity_names, self.qd),
+                           (m.output_names, self.out)):
+            if name in names:
+                return arr[names.index(name)]
+        from .api import UnknownNameError
+        from .diagnostics import did_you_mean
+        raise UnknownNameError(f"no column '{name}' in the result of {m.name}"
+                               f"{did_you_mean(name, self.columns)}")
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.columns
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        return {k: self[k] for k in self.columns}
+
+    def invariant(self, label: str) -> np.ndarray:
+        return self.inv[self.model.invariant_names.index(label)]
+
+    def state(self, k: int = -1) -> dict[str, float]:
+        """Every coordinate and velocity at output point k."""
+        m = self.model
+        d = {n: float(self.q[i, k]) for i, n in enumerate(m.coordinate_names)}
+        d.update({n: float(self.qd[i, k]) for i, n in enumerate(m.velocity_names)})
+        return d
+
+    # -- CSV ------------------------------------------------------------
+    def to_csv(self, path_or_file=None) -> str | None:
+        """Write (or return, without an argument) the CSV: header, one row per output point."""
+        cols = self.columns
+        data = np.vstack([self.t, self.q, self.qd, self.out]) if self.t.size else \
+            np.zeros((len(cols), 0))
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(cols)
+        for k in range(data.shape[1]):
+            w.writerow([repr(float(v)) for v in data[:, k]])
+        text = buf.getvalue()
+        if path_or_file is None:
+            return text
+        if hasattr(path_or_file, "write"):
+            path_or_file.write(text)
+        else:
+            with open(path_or_file, "w", encoding="utf-8", newline="") as fh:
+                fh.write(text)
+        return None
+
+    # -- summary --------------------------------------------------------
+    def summary(self) -> Summary:
+        m = self.model
+        drift = {lab: float(np.max(np.abs(self.inv[i]))) if self.t.size else 0.0
+                 for i, lab in enumerate(m.invariant_names)}
+        e_name = "energy" if "energy" in m.output_names else (
+            "lagrangian_energy" if "lagrangian_energy" in m.output_names else None)
+        supply = _supply_output(m)
+        e_err = e_scale = None
+        if e_name is not None and self.t.size:
+            E = self[e_name]
+            W = self.supply_integral if self.supply_integral is not None else 0.0
+            e_err = float(np.max(np.abs(E - E[0] - W)))
+            e_scale = float(np.max(np.abs(E)))
+        second = None
+        s_name = next((n for n in ENTROPY_PRODUCTION_OUTPUTS if n in m.output_names), None)
+        if s_name is not None and self.t.size:
+            sigma = self[s_name]
+            tol = self.rtol * float(np.max(np.abs(sigma))) + self.atol
+            k = int(np.argmin(sigma))
+            second = {"output": s_name, "min": float(sigma[k]), "t_min": float(self.t[k]),
+                      "tol": tol, "intervals": _negative_intervals(self.t, sigma, tol)}
+        outs = {n: float(self.out[i, -1]) for i, n in enumerate(m.output_names)} \
+            if self.t.size else {}
+        return Summary(float(self.t[-1]) if self.t.size else float("nan"),
+                       self.state() if self.t.size else {}, outs, drift, e_name,
+                       supply if e_name else None, e_err, e_scale, second)
+
+    def summary_text(self) -> str:
+        m, s = self.model, self.summary()
+        st = self.stats
+        lines = [f"{m.name}: t = {_fmt(self.t[0])} .. {_fmt(s.t_final)}, {m.backend} backend, "
+                 f"{self.method} (rtol {self.rtol:g}, atol {self.atol:g}): "
+                 f"{st.get('nfev', 0)} rhs and {st.get('njev', 0)} Jacobian evaluations, "
+                 f"{st.get('seconds', 0.0):.3g} s"]
+        if self.params:
+            lines.append(f"parameters set: {_values_text(self.params)}")
+        ini = self.initial
+        lines.append(f"initial values: {_describe(ini.given, ini.from_spec)}"
+                     + (f"; implied, not used: {', '.join(ini.implied)}" if ini.implied else ""))
+        lines.append("initial state: " + ", ".join(
+            f"{n} = {_fmt(v)}" for n, v in zip(m.state_names, ini.y0)))
+        lines.append(f"final state at t = {_fmt(s.t_final)}:")
+        width = max(len(n) for n in m.coordinate_names)
+        for i, n in enumerate(m.coordinate_names):
+            lines.append(f"  {n:<{width}} = {self.q[i, -1]:<+18.10g} "
+                         f"{m.velocity_names[i]:<{width + 1}} = {self.qd[i, -1]:+.10g}")
+        if s.final_outputs:
+            lines.append("outputs at t = " + _fmt(s.t_final) + ": " + ", ".join(
+                f"{n} = {_fmt(v)}" for n, v in s.final_outputs.items()))
+        worst = s.max_invariant_drift
+        if worst is None:
+            lines.append("invariant drift: no invariants")
+        else:
+            lines.append(f"invariant drift: largest max|{worst[0]}| = {worst[1]:.3e} ("
+                         + ", ".join(f"{k}: {v:.3e}" for k, v in s.invariant_drift.items())
+                         + ")")
+        if s.energy_output is None:
+            lines.append("energy balance: no energy output")
+        elif s.supply_output is not None:
+            lines.append(f"energy balance: max|E(t) - E(0) - int {s.supply_output} dt| = "
+                         f"{s.energy_error:.3e} (E = {s.energy_output}, max|E| = "
+                         f"{s.energy_scale:.4g})")
+        else:
+            lines.append(f"energy balance: max|E(t) - E(0)| = {s.energy_error:.3e} "
+                         f"(E = {s.energy_output}, max|E| = {s.energy_scale:.4g}; no supply "
+                         f"output ({'/'.join(SUPPLY_OUTPUTS)}): nonzero if energy enters "
+                         "or leaves)")
+        if s.second_law is None:
+            lines.append("second law: no entropy-production output "
+                         f"({'/'.join(ENTROPY_PRODUCTION_OUTPUTS)})")
+        else:
+            sl = s.second_law
+            head = (f"second law: min {sl['output']} = {sl['min']:.4g} at t = "
+                    f"{_fmt(sl['t_min'])}; ")
+            if sl["intervals"]:
+                lines.append(head + f"NEGATIVE (< -{sl['tol']:.1e}) on " + ", ".join(
+                    f"[{_fmt(a)}, {_fmt(b)}]" for a, b in sl["intervals"]))
+            else:
+                lines.append(head + f"never negative (beyond -{sl['tol']:.1e})")
+        return "\n".join(lines)
+
+
+def _supply_output(m) -> str | None:
+    return next((n for n in SUPPLY_OUTPUTS if n in m.output_names), None)
+
+
+def _negative_intervals(t, v, tol) -> list[tuple[float, float]]:
+    neg = v < -tol
+    out = []
+    k = 0
+    n = len(t)
+    while k < n:
+        if not neg[k]:
+            k += 1
+            continue
+        j = k
+        while j + 1 < n and neg[j + 1]:
+            j += 1
+
+        def cross(a, b):            # where v crosses -tol between points a and b
+            va, vb = v[a] + tol, v[b] + tol
+            return float(t[a] + (t[b] - t[a]) * va / (va - vb)) if va != vb else float(t[a])
+        start = cross(k - 1, k) if k > 0 else float(t[k])
+        end = cross(j, j + 1) if j + 1 < n else float(t[j])
+        out.append((start, end))
+        k = j + 1
+    return out
+
+
+# --------------------------------------------------------------------------
+# integration
+# --------------------------------------------------------------------------
+def simulate(model, t_end: float, *, init: Mapping[str, float] | None = None,
+             params: Mapping[str, float] | None = None, t_start: float = 0.0,
+             rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL,
+             points: int = DEFAULT_POINTS, method: str = "Radau",
+             max_step: float = np.inf,
+             progress: Callable[[float], None] | None = None) -> SimulationResult:
+    """Integrate ``model`` (a :class:`~socs_compiler.api.CompiledModel`) from ``t_start`` to
+    ``t_end``; results at ``points`` equally spaced times (both ends included)."""
+    from scipy.integrate import solve_ivp
+    if method not in METHODS:
+        raise SimulationError(f"unknown method {method!r}: choose one of {', '.join(METHODS)} "
+                              "(stiff methods that use the generated Jacobian)")
+    t_start, t_end = float(t_start), float(t_end)
+    if not (math.isfinite(t_start) and math.isfinite(t_end)) or t_end <= t_start:
+        raise SimulationError(f"the end time must be finite and after the start time "
+                              f"{_fmt(t_start)}, not {t_end}")
+    if not (rtol > 0 and atol > 0):
+        raise SimulationError(f"rtol and atol must be positive, not {rtol}, {atol}")
+    points = int(points)
+    if points < 2:
+        raise SimulationError(f"points must be at least 2, not {points}")
+    params = dict(params or {})
+    p = model.parameters(params)
+    st = model.rhs(t_start, model.initial_state, p, with_status=True)[1] \
+        if model.initial_state is not None else 0
+    if st == model.meta["status_codes"]["ERR_PARAMETER_DOMAIN"]:
+        raise SimulationError(f"{model.name}: a parameter is outside its declared domain "
+                              f"({_values_text(params)})")
+    ini = initial_state(model, init, p, t_start)
+    y0 = ini.y0
+    ny = model.ny
+    f0, st = model.rhs(t_start, y0, p, with_status=True)
+    if st:
+        raise InitError(f"{model.name}: the initial state is outside the model's domain "
+                        f"({model.status_names.get(st, st)})")
+    supply = _supply_output(model)
+    k_supply = model.output_names.index(supply) if supply else None
+    last_error: dict = {}
+    counts = {"nfev": 0, "njev": 0}
+    clock = time.perf_counter()
+
+    def fun(t, y):
+        counts["nfev"] += 1
+        if progress is not None:
+            progress(t)
+        f, s = model.rhs(t, y[:ny], p, with_status=True)
+        if s:
+            last_error.update(t=t, status=s)
+            return np.full(y.shape, np.nan)
+        if k_supply is None:
+            return f
+        o, s = model.outputs(t, y[:ny], p, with_status=True)
+        if s:
+            last_error.update(t=t, status=s)
+            return np.full(y.shape, np.nan)
+        return np.append(f, o[k_supply])
+
+    def jac(t, y):
+        counts["njev"] += 1
+        J, s = model.jac(t, y[:ny], p, with_status=True)
+        if s:
+            raise SimulationError(f"{model.name}: the Jacobian is not defined at t = {_fmt(t)} "
+                                  f"({model.status_names.get(s, s)})")
+        if k_supply is None:
+            return J
+        Ja = np.zeros((ny + 1, ny + 1))
+        Ja[:ny, :ny] = J
+        o0 = model.outputs(t, y[:ny], p, with_status=True)[0][k_supply]
+        for j in range(ny):                 # d supply / dy, forward differences
+            h = 1e-7 * max(1.0, abs(y[j]))
+            yy = y[:ny].copy()
+            yy[j] += h
+            o, s = model.outputs(t, yy, p, with_status=True)
+            Ja[ny, j] = (o[k_supply] - o0) / h if not s else 0.0
+        return Ja
+
+    t_eval = np.linspace(t_start, t_end, points)
+    ya0 = y0 if k_supply is None else np.append(y0, 0.0)
+    try:
+        sol = solve_ivp(fun, (t_start, t_end), ya0, method=method, t_eval=t_eval, jac=jac,
+                        rtol=rtol, atol=atol, max_step=max_step)
+    except SimulationError:
+        raise
+    except (ValueError, np.linalg.LinAlgError, ArithmeticError) as exc:
+        where = (f" near t = {_fmt(last_error['t'])} "
+                 f"({model.status_names.get(last_error['status'])})") if last_error else ""
+        raise SimulationError(f"{model.name}: the integration failed{where}: {exc}") from None
+    seconds = time.perf_counter() - clock
+    result = _result(model, sol.t, sol.y, p, params, ini, method, rtol, atol, k_supply)
+    result.stats = {"nfev": counts["nfev"], "njev": counts["njev"], "nlu": int(sol.nlu),
+                    "seconds": seconds, "status": int(sol.status), "message": sol.message}
+    if sol.status != 0:
+        reached = sol.t[-1] if sol.t.size else t_start
+        why = ""
+        if last_error:
+            why = (f"; the solution left the model's domain near t = {_fmt(last_error['t'])} "
+                   f"({model.status_names.get(last_error['status'], last_error['status'])})")
+        raise SimulationError(f"{model.name}: the integration stopped before t = {_fmt(t_end)} "
+                              f"(last output point t = {_fmt(reached)}): {sol.message}{why}",
+                              result)
+    return result
+
+
+def _result(model, t, ya, p, params, ini, method, rtol, atol, k_supply) -> SimulationResult:
+    ny, n = model.ny, t.size
+    y = ya[:ny]
+    if model.backend == "numpy" and n:
+        (q, qd) = model.coordinates(t, y, p)
+        out = model.outputs(t, y, p)
+        inv = model.invariants(t, y, p) if model.ninv else np.zeros((0, n))
+    else:
+        q, qd = np.empty((model.nq, n)), np.empty((model.nq, n))
+        out, inv = np.empty((model.nout, n)), np.empty((model.ninv, n))
+        for k in range(n):
+            (q[:, k], qd[:, k]) = model.coordinates(t[k], y[:, k], p)
+            out[:, k] = model.outputs(t[k], y[:, k], p)
+            inv[:, k] = model.invariants(t[k], y[:, k], p)
+    q, qd = np.reshape(q, (model.nq, n)), np.reshape(qd, (model.nq, n))
+    out, inv = np.reshape(out, (model.nout, n)), np.reshape(inv, (model.ninv, n))
+    return SimulationResult(model, t, y, q, qd, out, inv,
+                            ya[ny] if k_supply is not None else None, params, ini, method,
+                            rtol, atol)
+
+
+# --------------------------------------------------------------------------
+# plots
+# --------------------------------------------------------------------------
+_PANEL = "{panel}"
+_BLUES = ("tab:blue", "tab:purple", "tab:cyan", "tab:brown")
+_WARM = ("tab:red", "goldenrod", "tab:green", "tab:orange", "tab:pink", "tab:gray")
+
+
+def _is_temperature(c) -> bool:
+    return c["group"] == "T" and (re.fullmatch(r"T(_\w+)?", c["name"]) is not None
+                                  or "temperature" in (c.get("description") or "").lower())
+
+
+def _is_entropy(c) -> bool:
+    return c["group"] == "T" and (re.fullmatch(r"S(_\w+)?", c["name"]) is not None
+                                  or "entropy" in (c.get("description") or "").lower())
+
+
+def panels(result: SimulationResult) -> list[tuple[str, str, list[tuple[str, str, np.ndarray, str]]]]:
+    """The curves to draw: [(panel key, title, [(name, label, values, colour)])].
+
+    First panel: the mechanical coordinates and the temperatures ("temperatures",
+    or "coordinates" if the model has no temperature); second: the entropy
+    coordinates and the entropy outputs that are not one of them (the output
+    ``entropy``, the total, in red as in the paper's Figure G4).
+    """
+    m = result.model
+    coords = m.meta["coordinates"]
+    first = []
+    for i, c in enumerate(c for c in coords if c["group"] == "M"):
+        first.append((c["name"], _label(c), result[c["name"]], _BLUES[i % len(_BLUES)]))
+    temps = [c for c in coords if _is_temperature(c)]
+    for i, c in enumerate(temps):
+        first.append((c["name"], _label(c), result[c["name"]], _WARM[i % len(_WARM)]))
+    out = []
+    if first:
+        key = "temperatures" if temps else "coordinates"
+        title = "position and temperatures" if temps else "coordinates"
+        out.append((key, f"{m.name}: {title}", first))
+    ent = []
+    colours = iter(("tab:blue", "goldenrod", "tab:green", "tab:purple", "tab:cyan", "tab:brown"))
+    for c in coords:
+        if _is_entropy(c):
+            ent.append((c["name"], _label(c), result[c["name"]], next(colours, "black")))
+    descr = {o["name"]: o.get("description", "") for o in m.meta["outputs"]}
+    for name in m.output_names:
+        if "entropy" not in name or name in ENTROPY_PRODUCTION_OUTPUTS or "production" in name:
+            continue
+        v = result[name]
+        if any(np.allclose(v, w, rtol=1e-12, atol=1e-12) for _, _, w, _ in ent):
+            continue
+        colour = "tab:red" if name == "entropy" else next(colours, "black")
+        ent.append((name, f"{name}: {descr.get(name, '')}".rstrip(": "), v, colour))
+    if ent:
+        out.append(("entropies", f"{m.name}: entropies", ent))
+    return out
+
+
+def _label(c) -> str:
+    d = c.get("description")
+    return f"{c['name']}: {d}" if d else c["name"]
+
+
+def plot(result: SimulationResult, path: str) -> list[str]:
+    """Draw the panels into ``path`` (stacked), or one file per panel if ``path`` contains
+    ``{panel}`` (replaced by "temperatures"/"coordinates" and "entropies").  Returns the files."""
+    try:
+        from matplotlib.figure import Figure
+    except ImportError:
+        raise SimulationError("plotting needs matplotlib: pip install 'socs-compiler[plot]' "
+                              "(or pip install matplotlib)") from None
+    groups = panels(result)
+    if not groups:
+        raise SimulationError(f"{result.model.name}: nothing to plot")
+    written = []
+
+    def draw(ax, title, curves):
+        for _, label, v, colour in curves:
+            ax.plot(result.t, v, label=label, color=colour, linewidth=1.6)
+        ax.set_title(title)
+        ax.set_xlabel("t")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize="small")
+
+    if _PANEL in path:
+        for key, title, curves in groups:
+            fig = Figure(figsize=(7, 4.2), dpi=100, layout="constrained")
+            draw(fig.add_subplot(), title, curves)
+            fname = path.replace(_PANEL, key)
+            fig.savefig(fname)
+            written.append(fname)
+    else:
+        fig = Figure(figsize=(7, 3.6 * len(groups)), dpi=100, layout="constrained")
+        axes = fig.subplots(len(groups), 1, squeeze=False)[:, 0]
+        for ax, (_, title, curves) in zip(axes, groups):
+            draw(ax, title, curves)
+        fig.savefig(path)
+        written.append(path)
+    return written
