@@ -16,7 +16,7 @@ from .model import SOCS, build_model
 from .syntax import SpecAST, parse, read_source
 from .reduction import EquationsOfMotion, reduce_equations
 from .structure import StructuralAnalysis, analyse_structure
-from .thermodynamics import ThermodynamicReport, check_thermodynamics
+from .thermodynamics import ThermodynamicReport, check_structure, check_thermodynamics
 from .variational import VariationalElimination, eliminate_variations
 
 STAGES = ("parse", "model", "variational", "structure", "reduction", "thermodynamics", "emit")
@@ -89,6 +89,11 @@ def run(spec: str | Source | SOCS, until: str = "reduction") -> Compilation:
             model = timer("model", build_model, ast, diags)
             if model is None or diags.has_errors or stop == 1:
                 return result()
+        # consistency lint and Legendre need only the model (part of the
+        # thermodynamics stage, run early so their errors explain later ones)
+        state["legendre"] = timer("legendre", check_structure, model, diags)
+        if diags.has_errors:
+            return result()
         state["variational"] = timer("variational", eliminate_variations, model, diags)
         if diags.has_errors or stop == 2:
             return result()
@@ -99,7 +104,7 @@ def run(spec: str | Source | SOCS, until: str = "reduction") -> Compilation:
         if diags.has_errors or stop == 4:
             return result()
         state["thermodynamics"] = timer("thermodynamics", check_thermodynamics,
-                                        state["reduction"], diags)
+                                        state["reduction"], diags, state["legendre"])
         if diags.has_errors or stop == 5:
             return result()
         state["generated"] = timer("emit", _emit, state["reduction"], source, diags)

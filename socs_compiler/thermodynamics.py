@@ -341,32 +341,53 @@ def _invert(residual: sp.Expr, s: sp.Symbol) -> sp.Expr | None:
     return tidy(sols[0]) if len(sols) == 1 else None
 
 
-def check_thermodynamics(eom: EquationsOfMotion, diags: Diagnostics) -> ThermodynamicReport:
-    """Stage ``thermodynamics``: Legendre, consistency, energy and Second-Law checks."""
+def check_structure(socs: SOCS, diags: Diagnostics) -> tuple[LegendreCheck, ...]:
+    """The checks that need only the model: consistency lint and Legendre (eq. ee).
+
+    They run right after the model stage, so that a state-equation set that is
+    not Legendre is reported as such, not as the under-determined system it
+    makes.
+    """
+    consistency_lint(socs, diags)
+    thermo = socs.thermo
+    if thermo is None:
+        return ()
+    jet = socs.jet
+    legendre: list[LegendreCheck] = []
+    for sub in thermo.subsystems:
+        chk = legendre_check(socs, sub, jet)
+        legendre.append(chk)
+        if not chk.dimension_ok:
+            diags.error(f"the state equations of subsystem {sub.name} do not define a "
+                        f"submanifold of dimension {1 + len(sub.pairs)} (they must fix "
+                        f"{2 + len(sub.pairs)} of its {3 + 2 * len(sub.pairs)} coordinates)",
+                        sub.location)
+        elif not chk.theta_vanishes:
+            diags.error(f"the state equations of subsystem {sub.name} are not a Legendre "
+                        "submanifold: theta = dU - T dS + sum x_i dy_i does not vanish on them "
+                        f"(left over: {', '.join(map(sp.sstr, chk.residual))})", sub.location)
+    return tuple(legendre)
+
+
+def check_thermodynamics(eom: EquationsOfMotion, diags: Diagnostics,
+                         legendre: tuple[LegendreCheck, ...] | None = None) -> ThermodynamicReport:
+    """Stage ``thermodynamics``: energy (ECP) and Second-Law checks on the reduced system.
+
+    ``legendre``: the result of :func:`check_structure` when the driver ran it
+    after the model stage; otherwise it runs here.
+    """
     socs = eom.socs
     jet = eom.jet
-    consistency_lint(socs, diags)
+    if legendre is None:
+        legendre = check_structure(socs, diags)
     on = OnTrajectory(eom)
     where: Location | None = socs.lagrangian_location
     energy_rate = tidy(on(jet.total_derivative(eom.energy)))
     thermo = socs.thermo
-    legendre: list[LegendreCheck] = []
     heat = None
     balance_ok = None
     second = None
     if thermo is not None:
-        for sub in thermo.subsystems:
-            chk = legendre_check(socs, sub, jet)
-            legendre.append(chk)
-            if not chk.dimension_ok:
-                diags.error(f"the state equations of subsystem {sub.name} do not define a "
-                            f"submanifold of dimension {1 + len(sub.pairs)} (they must fix "
-                            f"{2 + len(sub.pairs)} of its {3 + 2 * len(sub.pairs)} coordinates)",
-                            sub.location)
-            elif not chk.theta_vanishes:
-                diags.error(f"the state equations of subsystem {sub.name} are not a Legendre "
-                            "submanifold: theta = dU - T dS + sum x_i dy_i does not vanish on them "
-                            f"(left over: {', '.join(map(sp.sstr, chk.residual))})", sub.location)
         heat = sp.S.Zero
         for h in thermo.heat:
             if h.source == "bath":
@@ -425,5 +446,5 @@ def report_lines(r: ThermodynamicReport) -> list[str]:
     return out
 
 
-__all__ = ["check_thermodynamics", "consistency_lint", "legendre_check", "prove_nonnegative",
+__all__ = ["check_structure", "check_thermodynamics", "consistency_lint", "legendre_check", "prove_nonnegative",
            "ThermodynamicReport"]
