@@ -16,6 +16,7 @@ from .diagnostics import sort_key
 from .driver import run
 from .emit import write_model
 from .report import check_report
+from .simulate import add_arguments as add_simulate_arguments, command as cmd_simulate
 from .spec_text import spec_text
 
 EXIT_OK, EXIT_ERRORS, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
@@ -54,6 +55,14 @@ def _parser() -> argparse.ArgumentParser:
                      help="output folder (created if missing)")
     cmp.add_argument("--quiet", "-q", action="store_true",
                      help="print diagnostics only, not the folders written")
+    sim = sub.add_parser(
+        "simulate", help="integrate a spec from consistent initial values; CSV, plots, summary",
+        description="Compile SPEC (C if a compiler is found, else numpy), find a consistent "
+                    "initial state from --init values and the spec's initial values, integrate "
+                    "with a stiff scipy method and the generated Jacobian, and print a summary: "
+                    "final state, invariant drift, energy balance, Second-Law margin. "
+                    "See docs/simulate.md.")
+    add_simulate_arguments(sim)
     return ap
 
 
@@ -121,7 +130,8 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:          # argparse: --help (0) or a usage error (2)
         return int(exc.code or 0)
     try:
-        return {"check": cmd_check, "compile": cmd_compile}[args.command](args)
+        return {"check": cmd_check, "compile": cmd_compile,
+                "simulate": cmd_simulate}[args.command](args)
     except KeyboardInterrupt:
         print("socs: interrupted", file=sys.stderr)
         return 130

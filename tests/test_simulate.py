@@ -1,0 +1,229 @@
+"""``socs simulate``: CSV against closed forms, usage errors, backends, plots, docs commands."""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import re
+import shlex
+import sys
+
+import numpy as np
+import pytest
+
+from socs_compiler.api import c_compiler
+from socs_compiler.cli import main
+from socs_compiler.simulate import _Progress
+
+from conftest import REPO, SPECS_DIR
+
+needs_cc = pytest.mark.skipif(c_compiler() is None, reason="no C compiler")
+WAGON = str(SPECS_DIR / "wagon_isolated.socs")
+PISTON = str(SPECS_DIR / "piston_dissipative.socs")
+
+
+@pytest.fixture(autouse=True)
+def cache_dir(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("SOCS_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "socs-cache"))
+
+
+def socs(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err
+    return code, out, err
+
+
+def read_csv(text):
+    rows = list(csv.reader(io.StringIO(text)))
+    header, data = rows[0], np.array([[float(v) for v in r] for r in rows[1:]])
+    return header, {h: data[:, i] for i, h in enumerate(header)}
+
+
+# --------------------------------------------------------------------------
+# CSV
+# --------------------------------------------------------------------------
+@pytest.mark.parametrize("backend", [pytest.param("c", marks=needs_cc), "numpy"])
+def test_wagon_csv_matches_the_closed_form(capsys, tmp_path, backend):
+    """m x'' = -mu x': x = x0 + v0 m/mu (1 - exp(-mu t/m)) (paper Sec. 2.1.1)."""
+    out_csv = tmp_path / "wagon.csv"
+    code, out, err = socs(capsys, "simulate", WAGON, "--t-end", 8, "--points", 81,
+                          "--set", "mu=0.4", "--set", "m=2", "--init", "x=1", "--init", "x'=3",
+                          "--csv", out_csv, "--backend", backend)
+    assert code == 0, err
+    header, col = read_csv(out_csv.read_text())
+    assert header == ["t", "x", "T", "S", "U", "x'", "T'", "S'", "U'", "lagrangian_energy",
+                      "energy", "entropy", "mechanical_energy", "friction_power"]
+    t = col["t"]
+    assert t.size == 81 and t[0] == 0.0 and t[-1] == 8.0
+    m, mu, x0, v0 = 2.0, 0.4, 1.0, 3.0
+    np.testing.assert_allclose(col["x"], x0 + v0 * m / mu * (1 - np.exp(-mu * t / m)),
+                               rtol=1e-7, atol=1e-8)
+    np.testing.assert_allclose(col["x'"], v0 * np.exp(-mu * t / m), rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(col["energy"], col["energy"][0], rtol=1e-8)
+    # T(0) = 1 from the spec; the friction heats the wagon: U = U0 + m v0^2/2 (1 - e^{-2 mu t/m})
+    U = 2 * 1.0 + m * v0 ** 2 / 2 * (1 - np.exp(-2 * mu * t / m))
+    np.testing.assert_allclose(col["U"], U, rtol=1e-7)
+    assert f"{backend} backend" in out
+    assert "final state at t = 8" in out and "energy balance" in out
+    assert f"wrote {out_csv} (81 rows)" in out
+
+
+def test_csv_to_stdout_puts_the_summary_on_stderr(capsys):
+    code, out, err = socs(capsys, "simulate", WAGON, "--t-end", 1, "--points", 3, "--csv", "-")
+    assert code == 0
+    header, col = read_csv(out)
+    assert header[0] == "t" and col["t"].tolist() == [0.0, 0.5, 1.0]
+    assert "final state" in err and "final state" not in out
+
+
+@needs_cc
+def test_backends_agree(capsys, tmp_path):
+    cols = []
+    for backend in ("c", "numpy"):
+        f = tmp_path / f"{backend}.csv"
+        code, _, err = socs(capsys, "simulate", PISTON, "--t-end", 10, "--points", 21,
+                            "--csv", f, "--backend", backend, "-q")
+        assert code == 0, err
+        cols.append(read_csv(f.read_text()))
+    (h1, a), (h2, b) = cols
+    assert h1 == h2
+    for k in h1:
+        np.testing.assert_allclose(a[k], b[k], rtol=1e-9, atol=1e-9, err_msg=k)
+
+
+def test_second_law_summary(capsys):
+    code, out, _ = socs(capsys, "simulate", SPECS_DIR / "wagon_bath.socs", "--t-end", 5)
+    assert code == 0
+    assert re.search(r"second law: min entropy_production = \S+ at t = \S+; never negative", out)
+    assert "energy balance: max|E(t) - E(0) - int heat_rate dt|" in out
+
+
+def test_quiet_prints_nothing(capsys):
+    code, out, err = socs(capsys, "simulate", WAGON, "--t-end", 1, "-q")
+    assert code == 0 and out == "" and err == ""
+
+
+# --------------------------------------------------------------------------
+# errors
+# --------------------------------------------------------------------------
+@pytest.mark.parametrize("argv, code, message", [
+    (["--set", "muu=1"], 1, "wagon_isolated has no parameter 'muu'; did you mean 'mu'?"),
+    (["--init", "Tt=1"], 1, "no coordinate or velocity 'Tt'; did you mean 'T'?"),
+    (["--set", "x=1"], 1, "'x' is a coordinate or velocity: give it with --init"),
+    (["--init", "nu=1"], 1, "'nu' is a parameter: give it with --set"),
+    (["--set", "mu"], 2, "--set 'mu': expected NAME=VALUE"),
+    (["--set", "mu=fast"], 2, "'fast' is not a number"),
+    (["--init", "T=-1"], 1, "T = -1 is outside its domain T > 0"),
+    (["--init", "T=2", "--init", "U=1"], 1, "no state matches the initial values T=2, U=1"),
+    (["--set", "mu=-1"], 1, "a parameter is outside its declared domain"),
+    (["--rtol", "0"], 1, "rtol and atol must be positive"),
+])
+def test_usage_errors(capsys, argv, code, message):
+    got, out, err = socs(capsys, "simulate", WAGON, "--t-end", 1, *argv)
+    assert got == code, err
+    assert message in err and err.startswith("socs: error: ")
+    assert out == ""
+
+
+def test_fractions_are_numbers(capsys, tmp_path):
+    f = tmp_path / "w.csv"
+    code, _, err = socs(capsys, "simulate", WAGON, "--t-end", 1, "--set", "mu=1/4", "--csv", f)
+    assert code == 0, err
+    _, col = read_csv(f.read_text())
+    np.testing.assert_allclose(col["x'"][-1], np.exp(-0.25), rtol=1e-7)
+
+
+def test_missing_t_end_and_bad_backend_are_usage_errors(capsys):
+    assert socs(capsys, "simulate", WAGON)[0] == 2
+    assert socs(capsys, "simulate", WAGON, "--t-end", 1, "--backend", "fortran")[0] == 2
+
+
+def test_spec_errors(capsys, tmp_path):
+    code, out, err = socs(capsys, "simulate", SPECS_DIR / "wagon_bath_no_fourier.socs",
+                          "--t-end", 1)
+    assert code == 1 and "under-determined" in err and "cannot simulate (1 error)" in err
+    code, _, err = socs(capsys, "simulate", tmp_path / "missing.socs", "--t-end", 1)
+    assert code == 1 and "no such file" in err
+
+
+def test_unwritable_csv(capsys, tmp_path):
+    code, _, err = socs(capsys, "simulate", WAGON, "--t-end", 1,
+                        "--csv", tmp_path / "no" / "such" / "dir.csv")
+    assert code == 1 and "cannot write" in err
+
+
+# --------------------------------------------------------------------------
+# progress and plots
+# --------------------------------------------------------------------------
+def test_no_progress_output_when_not_a_tty(capsys):
+    code, out, err = socs(capsys, "simulate", PISTON, "--t-end", 5, "-q")
+    assert code == 0 and err == "" and "\r" not in out
+
+
+def test_progress_bar_only_after_a_delay():
+    stream = io.StringIO()
+    p = _Progress("m", 0.0, 10.0, stream, delay=3600)
+    p(5.0)
+    p.close()
+    assert stream.getvalue() == ""
+    p = _Progress("m", 0.0, 10.0, stream, delay=0.0)
+    p(5.0)
+    assert "50%" in stream.getvalue() and stream.getvalue().startswith("\r")
+    p.close()
+    assert stream.getvalue().endswith("\r")
+
+
+def test_plot_one_file_and_panels(capsys, tmp_path):
+    pytest.importorskip("matplotlib")
+    one = tmp_path / "all.png"
+    code, out, err = socs(capsys, "simulate", PISTON, "--t-end", 5, "--plot", one)
+    assert code == 0, err
+    assert one.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    code, out, err = socs(capsys, "simulate", PISTON, "--t-end", 5,
+                          "--plot", tmp_path / "p_{panel}.png")
+    assert code == 0, err
+    assert (tmp_path / "p_temperatures.png").is_file() and (tmp_path / "p_entropies.png").is_file()
+    # a mechanical system: coordinates only
+    code, out, err = socs(capsys, "simulate", SPECS_DIR / "pendulum_cartesian.socs",
+                          "--t-end", 1, "--plot", tmp_path / "q_{panel}.png")
+    assert code == 0, err
+    assert (tmp_path / "q_coordinates.png").is_file()
+    assert not (tmp_path / "q_entropies.png").exists()
+
+
+def test_panels_follow_the_paper():
+    """Figure G3: x, T, T_c; Figure G4: S, S_c and the total S + S_c (red)."""
+    import socs_compiler
+    from socs_compiler.simulate import panels
+    r = socs_compiler.load(PISTON).simulate(1, points=5)
+    (k1, _, c1), (k2, _, c2) = panels(r)
+    assert k1 == "temperatures" and [c[0] for c in c1] == ["x", "T", "T_c"]
+    assert k2 == "entropies" and [c[0] for c in c2] == ["S", "S_c", "entropy"]
+    assert c2[2][3] == "tab:red"
+
+
+def test_plot_without_matplotlib(capsys, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    monkeypatch.setitem(sys.modules, "matplotlib.figure", None)
+    code, out, err = socs(capsys, "simulate", WAGON, "--t-end", 1, "--plot", tmp_path / "w.png")
+    assert code == 1 and "plotting needs matplotlib" in err and "[plot]" in err
+
+
+def test_the_commands_of_docs_simulate_md_run(capsys, tmp_path, monkeypatch):
+    """Every `socs simulate` line of docs/simulate.md runs, its files written to tmp_path."""
+    pytest.importorskip("matplotlib")
+    text = (REPO / "docs" / "simulate.md").read_text()
+    commands = [line.strip() for line in re.findall(r"^\s*socs simulate .*$", text, re.M)]
+    assert len(commands) >= 3
+    monkeypatch.chdir(REPO)
+    for command in commands:
+        argv = shlex.split(command)[1:]
+        argv = [a.replace("docs/", f"{tmp_path}{os.sep}").replace("out/", f"{tmp_path}{os.sep}")
+                for a in argv]
+        code, out, err = socs(capsys, *argv)
+        expect = 1 if "muu" in command else 0             # the did-you-mean example
+        assert code == expect, f"{command}\n{err}"
+    assert (tmp_path / "piston_dissipative_temperatures.png").is_file()
+    assert (tmp_path / "piston_dissipative_entropies.png").is_file()
