@@ -45,6 +45,9 @@ from .jet import TIME, JetSpace
 from .reduction import EquationsOfMotion
 
 LAGRANGIAN_ENERGY = "lagrangian_energy"
+# C function bodies of more statements are split into static helpers of at most
+# this many (huge straight-line functions make C compilers slow or exhaust memory)
+CHUNK_STATEMENTS = 200
 
 
 @dataclass(frozen=True)
@@ -433,8 +436,15 @@ def _domain_json(domain, params) -> dict | None:
             "bound_default": float(sp.N(sp.S(domain.bound).xreplace(params), 30))}
 
 
-def emit(eom: EquationsOfMotion, source_text: str | None = None) -> GeneratedModel:
-    """Stage ``emit``: the C header and source, the numpy module and the metadata."""
+def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
+         chunk_statements: int | None = CHUNK_STATEMENTS) -> GeneratedModel:
+    """Stage ``emit``: the C header and source, the numpy module and the metadata.
+
+    ``chunk_statements`` bounds the size of the generated C functions: a body of
+    more statements (temporaries, guards, outputs) is split into static helpers
+    of at most that many (see :meth:`CFormatter.chunked_lines`); None or 0
+    never splits.  The numbers computed do not depend on it.
+    """
     socs = eom.socs
     name = socs.name
     prefix = name                                     # exported symbols: NAME_...
@@ -455,15 +465,23 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None) -> GeneratedMod
     nsocs = len(eom.socs_residual)
     nsq = nsocs * nq
 
-    def cq_lines(block, target):
-        return cfmt_q.statement_lines(block, target, status_prefix)
+    c_helpers: list[str] = []                 # static helpers of chunked bodies, in order
+
+    def cq_lines(block, target, key):
+        helpers, lines = cfmt_q.chunked_lines(block, target, status_prefix,
+                                              f"{prefix}_{key}_part", chunk_statements)
+        c_helpers.extend(helpers)
+        return lines
 
     def pyq_lines(block, target):
         return pfmt_q.statement_lines(block, target)
     status_prefix = f"{prefix}_"
 
-    def c_lines(block, array):
-        return cfmt.statement_lines(block, array, status_prefix)
+    def c_lines(block, array, key):
+        helpers, lines = cfmt.chunked_lines(block, array, status_prefix,
+                                            f"{prefix}_{key}_part", chunk_statements)
+        c_helpers.extend(helpers)
+        return lines
 
     def py_lines(block, target):
         return pfmt.statement_lines(block, target)
@@ -479,7 +497,7 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None) -> GeneratedMod
     }
     A_entries = nz * nz
     c_z = c_lines(fns.zsolve, lambda k: (f"lu[{k}]" if k < A_entries
-                                         else f"z[{k - A_entries}]"))
+                                         else f"z[{k - A_entries}]"), "highest")
     py_z = py_lines(fns.zsolve, lambda k: (f"A[:, {k // nz}, {k % nz}]" if k < A_entries
                                            else f"b[{k - A_entries}]"))
     vel_names = [f"{n}'" for n in jet.names]
@@ -518,10 +536,12 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None) -> GeneratedMod
         initial_state=[repr(v) for v in init] if init is not None else None,
         macros=macros,
         chain=fns.chain, zrow=fns.zrow, uses_z=funcs,
-        c_domain=c_lines(fns.domain, "unused"),
-        c_z=c_z, c_rhs=c_lines(fns.rhs, "dydt"), c_jac=c_lines(fns.jac, "R"),
-        c_coordinates=c_lines(fns.coordinates, lambda k: f"q[{k}]" if k < nq else f"qd[{k - nq}]"),
-        c_invariants=c_lines(fns.invariants, "r"), c_outputs=c_lines(fns.outputs, "out"),
+        c_domain=c_lines(fns.domain, "unused", "domain"),
+        c_z=c_z, c_rhs=c_lines(fns.rhs, "dydt", "rhs"), c_jac=c_lines(fns.jac, "R", "jac"),
+        c_coordinates=c_lines(fns.coordinates, lambda k: f"q[{k}]" if k < nq else f"qd[{k - nq}]",
+                              "coordinates"),
+        c_invariants=c_lines(fns.invariants, "r", "invariants"),
+        c_outputs=c_lines(fns.outputs, "out", "outputs"),
         py_domain=py_lines(fns.domain, None),
         py_z=py_z,
         py_rhs=py_lines(fns.rhs, lambda k: f"out[{k}]"),
@@ -534,22 +554,25 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None) -> GeneratedMod
         sparsity=fns.sparsity,
         nsocs=nsocs, socs_names=[e.label for e in eom.socs_residual],
         socs_names_c=[_c_string(e.label) for e in eom.socs_residual],
-        c_residual=c_lines(fns.residual, "r"),
+        c_residual=c_lines(fns.residual, "r", "residual"),
         c_residual_jac=c_lines(fns.residual_jac, lambda k: (f"dGdy[{k}]" if k < ny * ny
-                                                            else f"dGdyd[{k - ny * ny}]")),
-        c_domain_q=cq_lines(fns.domain_q, "unused"),
-        c_socs_residual=cq_lines(fns.socs_residual, "r"),
-        c_socs_jac=cq_lines(fns.socs_jac, lambda k: ("dq", "dqd", "dqdd")[k // nsq] + f"[{k % nsq}]"),
+                                                            else f"dGdyd[{k - ny * ny}]"),
+                               "residual_jac"),
+        c_domain_q=cq_lines(fns.domain_q, "unused", "domain_q"),
+        c_socs_residual=cq_lines(fns.socs_residual, "r", "socs_residual"),
+        c_socs_jac=cq_lines(fns.socs_jac, lambda k: ("dq", "dqd", "dqdd")[k // nsq] + f"[{k % nsq}]",
+                            "socs_residual_jac"),
         py_residual=py_lines(fns.residual, lambda k: f"out[{k}]"),
         py_residual_jac=py_lines(fns.residual_jac, lambda k: f"out[{k // ny}, {k % ny}]"),
         py_domain_q=pyq_lines(fns.domain_q, None),
-        c_init_jac=c_lines(fns.init_jac, "D"),
+        c_init_jac=c_lines(fns.init_jac, "D", "init_jac"),
         py_init_jac=py_lines(fns.init_jac, lambda k: f"out[{k}]"),
         nd=len(fns.init_jac.outputs),
         py_socs_residual=pyq_lines(fns.socs_residual, lambda k: f"out[{k}]"),
         py_socs_jac=pyq_lines(fns.socs_jac, lambda k: f"out[{k // nq}, {k % nq}]"),
         nonfinite=STATUS_NONFINITE,
     )
+    context["c_helpers"] = c_helpers          # complete only now: every body is printed
     env = _environment()
     h = env.get_template("model.h.j2").render(**context)
     c = env.get_template("model.c.j2").render(**context)

@@ -17,6 +17,8 @@ and no set or dict iteration order reaches the output.
 
 from __future__ import annotations
 
+import heapq
+import re
 from dataclasses import dataclass
 from typing import Iterable, Sequence
 
@@ -269,8 +271,11 @@ class CFormatter(C99CodePrinter):
     def __init__(self, accessors: Accessors):
         super().__init__()
         self.accessors = accessors
+        self.temp_storage: dict[sp.Symbol, str] = {}     # tmpN -> scratch slot (chunks)
 
     def _print_Symbol(self, expr):
+        if expr in self.temp_storage:
+            return self.temp_storage[expr]
         return self.accessors(expr)
 
     def _print_NumberSymbol(self, expr):
@@ -333,6 +338,131 @@ class CFormatter(C99CodePrinter):
         for k, o in enumerate(block.outputs):
             lines.append(f"{indent}{out_target(k)} = {self.doprint(o.expr)};  /* {_c_comment(o.target)} */")
         return lines
+
+    def chunked_lines(self, block: Block, out_target, status_prefix: str, helper: str,
+                      max_statements: int | None, indent: str = "    "
+                      ) -> tuple[list[str], list[str]]:
+        """(definitions of static helpers, body lines): ``block`` split into chunks.
+
+        A block of at most ``max_statements`` statements (temporaries, guards and
+        outputs), or any block when it is None or 0, is returned as
+        ``([], statement_lines(...))``.  Otherwise the statements are split, in
+        order, into the fewest chunks of at most ``max_statements`` (of equal
+        size up to one), and chunk c becomes ``static int helper{c}(...)`` (or
+        ``static void`` without guards) whose parameters are the storage it reads
+        (``double t``, ``const double *y``, ...), the arrays it writes
+        (``double *dydt``, ...) and, when temporaries cross chunks, the scratch
+        array ``w_`` that the body declares on the caller's stack.  Temporaries
+        used only in their own chunk stay ``const double tmpN``; those used later
+        get a slot of ``w_``, reused once its last user is past.  The body calls
+        the helpers in order and returns the first nonzero status: the
+        semantics, the order of evaluation and the guards are those of the
+        unchunked lines, and the code stays reentrant (no globals).
+        """
+        if isinstance(out_target, str):
+            array = out_target
+            out_target = lambda k: f"{array}[{k}]"        # noqa: E731
+        stmts: list[Assignment | Guard] = list(block.assignments) + list(block.outputs)
+        n = len(stmts)
+        if not max_statements or n <= max_statements:
+            return [], self.statement_lines(block, out_target, status_prefix, indent)
+        nchunks = -(-n // max_statements)
+        size = -(-n // nchunks)
+        nassign = len(block.assignments)
+        chunk = [i // size for i in range(n)]
+        temps = {sp.Symbol(s.target): i for i, s in enumerate(block.assignments)
+                 if isinstance(s, Assignment)}
+        uses = [(s.expr if isinstance(s, Assignment) else s.condition).free_symbols
+                for s in stmts]
+        last_use = {sym: chunk[i] for sym, i in temps.items()}
+        for i, used in enumerate(uses):
+            for sym in used:
+                if sym in temps:
+                    last_use[sym] = max(last_use[sym], chunk[i])
+        # scratch slots for the temporaries that cross chunks, reused when dead
+        cross = {sym for sym, i in temps.items() if last_use[sym] > chunk[i]}
+        slot: dict[sp.Symbol, int] = {}
+        free: list[int] = []                      # a heap: the lowest free slot first
+        dying: dict[int, list[int]] = {}          # chunk -> slots whose last user it is
+        nslots, current = 0, -1
+        for i, s in enumerate(block.assignments):
+            sym = sp.Symbol(s.target) if isinstance(s, Assignment) else None
+            if sym not in cross:
+                continue
+            while current < chunk[i]:             # entering chunk current + 1
+                for k in dying.pop(current, ()):
+                    heapq.heappush(free, k)
+                current += 1
+            if free:
+                slot[sym] = heapq.heappop(free)
+            else:
+                slot[sym] = nslots
+                nslots += 1
+            dying.setdefault(last_use[sym], []).append(slot[sym])
+        helpers: list[str] = []
+        body: list[str] = []
+        if nslots:
+            body.append(f"{indent}double {SCRATCH}[{nslots}];  /* temporaries shared by the chunks */")
+        saved = self.temp_storage
+        self.temp_storage = {sym: f"{SCRATCH}[{k}]" for sym, k in slot.items()}
+        try:
+            for c in range(nchunks):
+                idx = [i for i in range(n) if chunk[i] == c]
+                scalars, reads, writes = set(), set(), set()
+                lines, guards, scratch = [], False, False
+                for i in idx:
+                    s = stmts[i]
+                    for sym in uses[i]:
+                        if sym in temps:
+                            scratch = scratch or sym in slot
+                            continue
+                        text = self.accessors(sym)
+                        base = re.match(r"[A-Za-z_]\w*", text).group(0)
+                        (reads if text[len(base):].lstrip().startswith("[") else scalars).add(base)
+                    if isinstance(s, Guard):
+                        guards = True
+                        lines.append(f"{indent}if (!({self.doprint(s.condition)})) "
+                                     f"return {status_prefix}{_status_name(s.status)};  "
+                                     f"/* {_c_comment(s.message)} */")
+                    elif i < nassign:
+                        sym = sp.Symbol(s.target)
+                        if sym in slot:
+                            scratch = True
+                            lines.append(f"{indent}{SCRATCH}[{slot[sym]}] = {self.doprint(s.expr)};"
+                                         f"  /* {s.target} */")
+                        else:
+                            lines.append(f"{indent}const double {s.target} = {self.doprint(s.expr)};")
+                    else:
+                        target = out_target(i - nassign)
+                        writes.add(re.match(r"[A-Za-z_]\w*", target).group(0))
+                        lines.append(f"{indent}{target} = {self.doprint(s.expr)};  "
+                                     f"/* {_c_comment(s.target)} */")
+                params = [f"double {b}" for b in sorted(scalars)]
+                params += [f"const double *{b}" for b in sorted(reads - writes)]
+                params += [f"double *{b}" for b in sorted(writes)]
+                args = sorted(scalars) + sorted(reads - writes) + sorted(writes)
+                if scratch:
+                    params.append(f"double *{SCRATCH}")
+                    args.append(SCRATCH)
+                kind = "int" if guards else "void"
+                fname = f"{helper}{c}"
+                helpers.append("\n".join(
+                    [f"/* statements {idx[0] + 1}-{idx[-1] + 1} of {n} */",
+                     f"static {kind} {fname}({', '.join(params) or 'void'})", "{",
+                     *lines, *([f"{indent}return {status_prefix}OK;"] if guards else []),
+                     "}"]) + "\n")
+                call = f"{fname}({', '.join(args)})"
+                if guards:
+                    body.append(f"{indent}{{ const int s_ = {call}; "
+                                f"if (s_ != {status_prefix}OK) return s_; }}")
+                else:
+                    body.append(f"{indent}{call};")
+        finally:
+            self.temp_storage = saved
+        return helpers, body
+
+
+SCRATCH = "w_"       # the scratch array of chunked bodies (see CFormatter.chunked_lines)
 
 
 class NumpyFormatter(NumPyPrinter):

@@ -1007,3 +1007,111 @@ def test_init_through_a_velocity_of_an_algebraic_coordinate(outdir):
     assert s == 0
     assert_close(y, [0.0, 1.0, 2.0], 1e-12, "C init")
     assert_close(m.py.init(given, guess=[0.3, 0.8, 1.0]), y, 1e-12, "numpy init")
+
+
+# --------------------------------------------------------------------------
+# chunked bodies (large systems): the same numbers as the unchunked code
+# --------------------------------------------------------------------------
+def _statement_counts(c_text: str) -> dict[str, int]:
+    """Function -> number of statement lines of the generated expressions in its body."""
+    counts: dict[str, int] = {}
+    name = None
+    stmt = re.compile(r"^    (const double tmp\d+ = |if \(!\(|w_\[\d+\] = |[A-Za-z]\w*\[\d+\] = )")
+    for line in c_text.splitlines():
+        m = re.match(r"^(?:static )?(?:int|void|double) (\w+)\(", line)
+        if m:
+            name = m.group(1)
+            counts[name] = 0
+        elif name is not None and stmt.match(line):
+            counts[name] += 1
+    return counts
+
+
+def test_default_chunking_bounds_every_golden_function(model):
+    from socs_compiler.emit import CHUNK_STATEMENTS
+    counts = _statement_counts(model.generated.text(f"{model.name}.c"))
+    assert counts and max(counts.values()) <= CHUNK_STATEMENTS, \
+        sorted(counts.items(), key=lambda kv: -kv[1])[:3]
+
+
+def test_chunked_lines_split_and_share_temporaries():
+    """Small chunks: helper sizes bounded, temporaries crossing chunks go to w_
+    (slots reused once dead), guards return their status through the caller."""
+    from socs_compiler.expression_ir import Accessors, CFormatter, build_block
+    x, y_, a = sp.symbols("x y a", positive=True)
+    xs = sp.Symbol("x0", real=True)
+    outs = [(f"o{k}", sp.sin(x + k) * sp.log(xs) + (x + y_) ** 2 * k) for k in range(12)]
+    outs.append(("last", sp.sqrt(xs - 1) * (x + y_) ** 2))
+    block = build_block(outs)
+    acc = Accessors({x: "y[0]", y_: "y[1]", a: "p[0]", xs: "p[1]"})
+    fmt = CFormatter(acc)
+    flat = fmt.statement_lines(block, "out", "m_")
+    assert fmt.chunked_lines(block, "out", "m_", "m_f_part", None) == ([], flat)
+    assert fmt.chunked_lines(block, "out", "m_", "m_f_part", len(flat)) == ([], flat)
+    helpers, body = fmt.chunked_lines(block, "out", "m_", "m_f_part", 4)
+    n = len(block.assignments) + len(block.outputs)
+    assert len(helpers) == -(-n // 4)
+    for h in helpers:
+        assert 1 <= len([l for l in h.splitlines() if l.startswith("    ") and "return m_OK" not in l]) <= 4
+    assert body[0].startswith("    double w_[")
+    nslots = int(re.match(r"    double w_\[(\d+)\]", body[0]).group(1))
+    used = {int(k) for h in helpers for k in re.findall(r"w_\[(\d+)\]", h)}
+    assert used == set(range(nslots))
+    # the guards (log and sqrt of p[1]) return the status from the caller
+    assert any("if (s_ != m_OK) return s_;" in l for l in body)
+    assert all(l.count("m_f_part") == 1 for l in body[1:])
+    # deterministic
+    assert fmt.chunked_lines(block, "out", "m_", "m_f_part", 4) == (helpers, body)
+    # the helpers are static int (with guards) or static void
+    assert all(re.search(r"^static (int|void) m_f_part\d+\(", h, re.M) for h in helpers)
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["piston_dissipative", "pendulum_cartesian"])
+def test_chunked_c_gives_the_numbers_of_the_unchunked(name, outdir, tmp_path):
+    ref = build(name, outdir)
+    gen = emit(ref.eom, ref.comp.source.text, chunk_statements=5)
+    assert gen.text(f"{name}.h") == ref.generated.text(f"{name}.h")
+    assert gen.text(f"{name}.py") == ref.generated.text(f"{name}.py")
+    c_text = gen.text(f"{name}.c")
+    counts = _statement_counts(c_text)
+    assert max(counts.values()) <= 5
+    assert sum(1 for f in counts if "_part" in f) > 20
+    (folder,) = write_model(gen, tmp_path)
+    ch = CModel(ctypes.CDLL(str(compile_c(folder, name))), name, ref.meta)
+    c = ref.c
+    rng = np.random.default_rng(11)
+    p = ref.p
+    for y in ref.random_states(3, seed=11):
+        yd = rng.standard_normal(y.size)
+        for fn, args in (("rhs", ()), ("jac", ()), ("coordinates", ()), ("invariants", ()),
+                         ("outputs", ()), ("residual", (yd,)), ("residual_jac", (yd,))):
+            a = getattr(c, fn)(0.3, y, *args, p) if args else getattr(c, fn)(0.3, y, p)
+            b = getattr(ch, fn)(0.3, y, *args, p) if args else getattr(ch, fn)(0.3, y, p)
+            assert a[0] == b[0] == 0, (fn, a[0], b[0])
+            for u, v in zip(a[1:], b[1:]):
+                np.testing.assert_allclose(v, u, rtol=1e-15, atol=0, err_msg=fn)
+        s, q, qd = c.coordinates(0.3, y, p)
+        qdd = rng.standard_normal(q.size)
+        for fn in ("socs_residual", "socs_residual_jac"):
+            a = getattr(c, fn)(0.3, q, qd, qdd, p)
+            b = getattr(ch, fn)(0.3, q, qd, qdd, p)
+            assert a[0] == b[0] == 0
+            for u, v in zip(a[1:], b[1:]):
+                np.testing.assert_allclose(v, u, rtol=1e-15, atol=0, err_msg=fn)
+    # init from the coordinates of the default state, from a perturbed guess
+    y0 = np.array(ref.py.INITIAL_STATE)
+    s, q, qd = c.coordinates(0.0, y0, p)
+    given = dict(zip(ref.meta["names"]["coordinates"], q))
+    sa, ya = c.init(0.0, given, p, y0 * 1.01 + 0.001)
+    sb, yb = ch.init(0.0, given, p, y0 * 1.01 + 0.001)
+    assert sa == sb == 0
+    np.testing.assert_allclose(yb, ya, rtol=1e-15, atol=0)
+    # the same statuses outside the domain
+    bad = np.zeros(ref.meta["sizes"]["ny"])
+    assert c.rhs(0.0, bad, p)[0] != 0       # x = 0 outside x > 0, or the singular pendulum
+    for fn in ("rhs", "jac", "coordinates", "outputs"):
+        assert getattr(ch, fn)(0.0, bad, p)[0] == getattr(c, fn)(0.0, bad, p)[0]
+    pbad = p.copy()
+    pbad[ref.py.PARAMETER_NAMES.index("m")] = -1.0
+    assert ch.rhs(0.0, ref.py.INITIAL_STATE, pbad)[0] == ref.py.ERR_PARAMETER_DOMAIN
