@@ -100,8 +100,7 @@ def test_the_built_triple_is_the_papers_wagon():
 
 
 def test_expand_prints_a_spec_with_the_same_triple_and_motion():
-    comp = compile_path(TD / "piston_dissipative_bath.socs") if (TD / "piston_dissipative_bath.socs").exists() \
-        else compile_path(SPECS / "piston_dissipative_physical.socs")
+    comp = compile_path(TD / "piston_dissipative_bath.socs")
     text = spec_text(comp.model)
     again = compile_text(text, "expanded.socs")
     assert again.ok, "\n".join(d.render() for d in again.diagnostics)
@@ -134,6 +133,7 @@ def test_fundamental_equation_gives_the_state_equations():
     (TD / "piston_adiabatic.socs", PROVED),
     (TD / "piston_isothermal.socs", PROVED),
     (SPECS / "piston_dissipative_physical.socs", PROVED),
+    (TD / "piston_dissipative_bath.socs", PROVED),
     (SPECS / "piston_two_gases.socs", PROVED),
     (SPECS / "heat_conduction_two_bodies.socs", PROVED),
 ], ids=lambda v: v.stem if isinstance(v, Path) else v)
