@@ -469,7 +469,8 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
 
     def cq_lines(block, target, key):
         helpers, lines = cfmt_q.chunked_lines(block, target, status_prefix,
-                                              f"{prefix}_{key}_part", chunk_statements)
+                                              f"{prefix}_{key}_part", chunk_statements,
+                                              attribute=f"{prefix}_NOINLINE_")
         c_helpers.extend(helpers)
         return lines
 
@@ -479,7 +480,8 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
 
     def c_lines(block, array, key):
         helpers, lines = cfmt.chunked_lines(block, array, status_prefix,
-                                            f"{prefix}_{key}_part", chunk_statements)
+                                            f"{prefix}_{key}_part", chunk_statements,
+                                            attribute=f"{prefix}_NOINLINE_")
         c_helpers.extend(helpers)
         return lines
 

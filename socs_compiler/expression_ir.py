@@ -340,7 +340,7 @@ class CFormatter(C99CodePrinter):
         return lines
 
     def chunked_lines(self, block: Block, out_target, status_prefix: str, helper: str,
-                      max_statements: int | None, indent: str = "    "
+                      max_statements: int | None, indent: str = "    ", attribute: str = ""
                       ) -> tuple[list[str], list[str]]:
         """(definitions of static helpers, body lines): ``block`` split into chunks.
 
@@ -357,7 +357,10 @@ class CFormatter(C99CodePrinter):
         get a slot of ``w_``, reused once its last user is past.  The body calls
         the helpers in order and returns the first nonzero status: the
         semantics, the order of evaluation and the guards are those of the
-        unchunked lines, and the code stays reentrant (no globals).
+        unchunked lines, and the code stays reentrant (no globals).  ``attribute``
+        (e.g. a macro expanding to ``__attribute__((noinline))``: an inliner that
+        merges the chunks back into one function undoes the split) is put on a
+        line of its own before each helper.
         """
         if isinstance(out_target, str):
             array = out_target
@@ -448,6 +451,7 @@ class CFormatter(C99CodePrinter):
                 fname = f"{helper}{c}"
                 helpers.append("\n".join(
                     [f"/* statements {idx[0] + 1}-{idx[-1] + 1} of {n} */",
+                     *([attribute] if attribute else []),
                      f"static {kind} {fname}({', '.join(params) or 'void'})", "{",
                      *lines, *([f"{indent}return {status_prefix}OK;"] if guards else []),
                      "}"]) + "\n")

@@ -11,7 +11,17 @@
 
 /* ---- chunks of the large function bodies (static helpers, in call order) ---- */
 
+/* kept out of line: an inliner merging the chunks back would undo the split */
+#if defined(__GNUC__)
+#define piston_dissipative_NOINLINE_ __attribute__((noinline))
+#elif defined(_MSC_VER)
+#define piston_dissipative_NOINLINE_ __declspec(noinline)
+#else
+#define piston_dissipative_NOINLINE_
+#endif
+
 /* statements 1-125 of 249 */
+piston_dissipative_NOINLINE_
 static void piston_dissipative_socs_residual_jac_part0(const double *p, const double *q, const double *qd, const double *qdd, double *dq, double *dqd, double *w_)
 {
     const double tmp0 = p[5]*p[6];
@@ -142,6 +152,7 @@ static void piston_dissipative_socs_residual_jac_part0(const double *p, const do
 }
 
 /* statements 126-249 of 249 */
+piston_dissipative_NOINLINE_
 static void piston_dissipative_socs_residual_jac_part1(const double *p, double *dqd, double *dqdd, double *w_)
 {
     dqd[38] = 0;  /* dentropy/dT' */

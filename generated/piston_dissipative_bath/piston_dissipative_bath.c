@@ -11,7 +11,17 @@
 
 /* ---- chunks of the large function bodies (static helpers, in call order) ---- */
 
+/* kept out of line: an inliner merging the chunks back would undo the split */
+#if defined(__GNUC__)
+#define piston_dissipative_bath_NOINLINE_ __attribute__((noinline))
+#elif defined(_MSC_VER)
+#define piston_dissipative_bath_NOINLINE_ __declspec(noinline)
+#else
+#define piston_dissipative_bath_NOINLINE_
+#endif
+
 /* statements 1-124 of 247 */
+piston_dissipative_bath_NOINLINE_
 static void piston_dissipative_bath_socs_residual_jac_part0(const double *p, const double *q, double *dq, double *dqd)
 {
     const double tmp0 = p[4]*p[5];
@@ -141,6 +151,7 @@ static void piston_dissipative_bath_socs_residual_jac_part0(const double *p, con
 }
 
 /* statements 125-247 of 247 */
+piston_dissipative_bath_NOINLINE_
 static void piston_dissipative_bath_socs_residual_jac_part1(const double *p, const double *qd, const double *qdd, double *dqd, double *dqdd)
 {
     dqd[39] = 0;  /* dcontainer_energy/dV' */

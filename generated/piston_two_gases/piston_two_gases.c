@@ -11,7 +11,17 @@
 
 /* ---- chunks of the large function bodies (static helpers, in call order) ---- */
 
+/* kept out of line: an inliner merging the chunks back would undo the split */
+#if defined(__GNUC__)
+#define piston_two_gases_NOINLINE_ __attribute__((noinline))
+#elif defined(_MSC_VER)
+#define piston_two_gases_NOINLINE_ __declspec(noinline)
+#else
+#define piston_two_gases_NOINLINE_
+#endif
+
 /* statements 1-184 of 368 */
+piston_two_gases_NOINLINE_
 static void piston_two_gases_socs_residual_jac_part0(const double *p, const double *q, const double *qd, double *dq, double *dqd)
 {
     const double tmp0 = -p[1];
@@ -201,6 +211,7 @@ static void piston_two_gases_socs_residual_jac_part0(const double *p, const doub
 }
 
 /* statements 185-368 of 368 */
+piston_two_gases_NOINLINE_
 static void piston_two_gases_socs_residual_jac_part1(const double *p, const double *q, const double *qd, const double *qdd, double *dqd, double *dqdd)
 {
     dqd[58] = 0;  /* dinternal_energy_2/dU_1' */
