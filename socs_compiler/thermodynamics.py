@@ -57,6 +57,9 @@ class ThermodynamicReport:
     heat_supplied: sp.Expr | None          # <đQ, v> when the spec gives đQ
     energy_balance_ok: bool | None
     second_law: SecondLaw | None
+    # subsystem -> (U_k' along trajectories, heat in - power of its forces), for
+    # the subsystems whose first law fails; checked when the spec gives forces
+    first_law_failures: tuple[tuple[str, sp.Expr, sp.Expr], ...] = ()
 
 
 # ---------------------------------------------------------------------------
@@ -289,6 +292,28 @@ def in_domain_coordinates(expr: sp.Expr, eom: EquationsOfMotion) -> sp.Expr:
     return expr
 
 
+def _first_laws(thermo, eom: EquationsOfMotion, on: OnTrajectory, diags: Diagnostics):
+    """U_k' = heat into k - power of the forces k exerts, for every subsystem (ECP).
+
+    The total balance can hold while a subsystem's does not: the paper's
+    dissipative piston conserves E but takes the work of the gas from the
+    container.  A warning: the SOCS is still well posed, but its energy
+    accounting contradicts the declared forces.
+    """
+    jet = eom.jet
+    out = []
+    for sub in thermo.subsystems:
+        rate = tidy(on(jet.symbol(sub.energy, 1)))
+        expected = tidy(on(tf.heat_into(thermo, sub.name) - tf.power_of_forces(thermo, sub.name, jet)))
+        if not _is_zero(rate - expected):
+            out.append((sub.name, rate, expected))
+            diags.warning(f"first law of subsystem {sub.name} fails: along trajectories "
+                          f"{sub.energy}' = {sp.sstr(rate)}, but its heat flows and the forces it "
+                          f"exerts give {sp.sstr(expected)} (difference "
+                          f"{sp.sstr(tidy(rate - expected))})", sub.location)
+    return out
+
+
 def _prove_through_coordinates(sigma: sp.Expr, eom: EquationsOfMotion, rates):
     """Try sigma >= 0 after trading a state for a declared coordinate (T_2 for P_2, ...).
 
@@ -399,6 +424,7 @@ def check_thermodynamics(eom: EquationsOfMotion, diags: Diagnostics,
         if not balance_ok:
             diags.error("energy balance (ECP, eq. cke) fails: along trajectories dE/dt = "
                         f"{sp.sstr(energy_rate)} but the heat supplied is {sp.sstr(heat)}", where)
+        failures = _first_laws(thermo, eom, on, diags) if thermo.forces else ()
         sigma_states = entropy_production(eom, on)
         sigma = _readable(in_domain_coordinates(sigma_states, eom))
         rates = tuple(sorted((p.symbol for p in socs.parameters
@@ -424,7 +450,8 @@ def check_thermodynamics(eom: EquationsOfMotion, diags: Diagnostics,
                 diags.warning("the Second Law (eq. cond) could not be proved: sigma = "
                               f"{sp.sstr(sigma)} (no state with sigma < 0 was found either); "
                               "trajectories where it is negative must be discarded", where)
-    return ThermodynamicReport(eom, tuple(legendre), energy_rate, heat, balance_ok, second)
+    return ThermodynamicReport(eom, tuple(legendre), energy_rate, heat, balance_ok, second,
+                               tuple(failures) if thermo is not None else ())
 
 
 def report_lines(r: ThermodynamicReport) -> list[str]:
@@ -438,6 +465,8 @@ def report_lines(r: ThermodynamicReport) -> list[str]:
     for chk in r.legendre:
         out.append(f"    subsystem {chk.subsystem}: Legendre submanifold "
                    + ("yes" if chk.dimension_ok and chk.theta_vanishes else "NO"))
+    for name, rate, expected in r.first_law_failures:
+        out.append(f"    subsystem {name}: first law FAILS ({sp.sstr(rate)} != {sp.sstr(expected)})")
     if r.second_law is not None:
         s = r.second_law
         out.append(f"    entropy production sigma = {sp.sstr(s.sigma)}")

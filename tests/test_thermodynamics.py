@@ -144,6 +144,8 @@ def test_checks_pass_on_correct_specs(path, verdict):
     assert r.legendre and all(c.dimension_ok and c.theta_vanishes for c in r.legendre)
     assert r.second_law.verdict == verdict
     assert not [d for d in comp.diagnostics if "Second Law" in d.message]
+    assert not r.first_law_failures
+    assert not [d for d in comp.diagnostics if "first law" in d.message]
 
 
 def test_second_law_terms_of_the_physical_piston():
@@ -160,6 +162,18 @@ def test_the_papers_dissipative_piston_violates_the_second_law():
     warn = [d for d in comp.diagnostics if "Second Law" in d.message]
     assert len(warn) == 1 and warn[0].severity == "warning"
     assert "is negative at" in warn[0].message
+    # with the forces of its C_V annotated, the cause is named: the gas's U' lacks
+    # the work -P A x', which the container's U_c' carries instead
+    failed = {name: sp.cancel(sp.together(rate - expected))
+              for name, rate, expected in r.first_law_failures}
+    assert set(failed) == {"gas", "container"}
+    f = comp.reduction.coordinate_formulas()
+    A = next(p.symbol for p in comp.model.parameters if p.name == "A")
+    xd = comp.reduction.jet.symbol("x", 1)
+    assert sp.cancel(failed["gas"] - f["P"] * A * xd) == 0
+    assert sp.cancel(failed["container"] + f["P"] * A * xd) == 0
+    lines = [d for d in comp.diagnostics if "first law of subsystem" in d.message]
+    assert [d.severity for d in lines] == ["warning", "warning"]
     # the witness really has sigma < 0
     eom = comp.reduction
     sigma_states = r.second_law.sigma
