@@ -150,3 +150,27 @@ def test_compile_needs_an_output_folder():
     r = socs("compile", "specs/wagon_isolated.socs")
     assert r.returncode == 2
     assert "-o" in r.stderr
+
+
+def test_check_expand_prints_a_spec_that_checks_the_same(tmp_path):
+    r = socs("check", "--expand", "specs/thermodynamic/wagon_bath.socs")
+    assert r.returncode == 0, r.stderr
+    assert "kinematic:\n" in r.stdout and "energy_balance: " in r.stdout
+    assert "work_wagon: δU = " in r.stdout
+    path = tmp_path / "expanded.socs"
+    path.write_text(r.stdout, encoding="utf-8")
+    again = socs("check", str(path))
+    assert again.returncode == 0, again.stderr
+    assert "U' = (T_b*kappa*nu - U*kappa + mu*nu*x'**2)/nu" in again.stdout
+
+
+def test_check_reports_the_thermodynamic_verdicts():
+    r = socs("check", "specs/piston_dissipative_physical.socs")
+    assert r.returncode == 0, r.stderr
+    assert "subsystem container: Legendre submanifold yes" in r.stdout
+    assert "energy balance holds" in r.stdout
+    assert "Second Law sigma >= 0: proved" in r.stdout
+    r = socs("check", "specs/thermodynamic/piston_dissipative_paper.socs")
+    assert r.returncode == 0
+    assert "Second Law sigma >= 0: violated" in r.stdout
+    assert "warning: the Second Law (eq. cond) is violated" in r.stderr
