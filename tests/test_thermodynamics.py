@@ -354,3 +354,25 @@ def test_two_bodies_closed_form_and_entropy_production_output(tmp_path):
         out = dict(zip(mod.OUTPUT_NAMES, mod.outputs(t, y)))
         assert math.isclose(out["entropy_production"], kappa * (T1 - T2) ** 2 / (T1 * T2),
                             rel_tol=1e-9)
+
+
+def test_annotated_paper_piston_has_the_hand_written_motion():
+    a = compile_path(TD / "piston_dissipative_paper.socs")
+    b = compile_path(SPECS / "piston_dissipative.socs")
+    assert a.model.thermo is not None and not a.model.thermo.generating
+    assert same_motion(a, b)
+
+
+def test_physical_piston_differs_from_the_papers_by_the_gas_work_only():
+    """Newton's law is the same; the gas loses P A x', the container does not."""
+    a = compile_path(SPECS / "piston_dissipative_physical.socs")
+    b = compile_path(TD / "piston_dissipative_paper.socs")
+    ma, mb = motion(a), motion(b)
+    assert sp.cancel(sp.together(ma["x'"] - mb["x'"])) == 0
+    fa = a.reduction.coordinate_formulas()
+    A = next(p.symbol for p in a.model.parameters if p.name == "A")
+    xd = a.reduction.jet.symbol("x", 1)
+    # the paper's state has U_c where the fundamental-equation container has S_c
+    Uc = next(s for s in mb["U"].free_symbols if str(s) == "U_c")
+    diff = ma["U"] - mb["U"].xreplace({Uc: fa["U_c"]}) + fa["P"] * A * xd
+    assert sp.simplify(diff) == 0
