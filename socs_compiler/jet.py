@@ -41,14 +41,42 @@ class JetSpace:
     names: tuple[str, ...]
     assumptions: tuple[tuple[tuple[str, bool], ...], ...]
 
+    def _cache(self) -> dict:
+        # per-instance memo (not a field: equality and hashing ignore it); building
+        # symbols is the dominant cost of the jet on large systems
+        try:
+            return self.__dict__["_memo"]
+        except KeyError:
+            memo: dict = {"index": {n: i for i, n in enumerate(self.names)}, "symbol": {},
+                          "variation": {}, "table": {}}
+            object.__setattr__(self, "_memo", memo)
+            return memo
+
     def symbol(self, name: str, order: int = 0) -> sp.Symbol:
-        if order == 0:
-            i = self.names.index(name)
-            return sp.Symbol(name, **dict(self.assumptions[i]))
-        return sp.Symbol(derivative_name(name, order), real=True)
+        memo = self._cache()["symbol"]
+        key = (name, order)
+        sym = memo.get(key)
+        if sym is None:
+            if order == 0:
+                i = self._cache()["index"].get(name)
+                if i is None:
+                    raise ValueError(f"{name!r} is not a coordinate")
+                sym = sp.Symbol(name, **dict(self.assumptions[i]))
+            else:
+                sym = sp.Symbol(derivative_name(name, order), real=True)
+            memo[key] = sym
+        return sym
+
+    def index(self, name: str) -> int:
+        """Position of a coordinate in ``names``."""
+        return self._cache()["index"][name]
 
     def variation(self, name: str) -> sp.Symbol:
-        return sp.Symbol(variation_name(name), real=True)
+        memo = self._cache()["variation"]
+        sym = memo.get(name)
+        if sym is None:
+            sym = memo[name] = sp.Symbol(variation_name(name), real=True)
+        return sym
 
     def coordinates(self, order: int = 0) -> tuple[sp.Symbol, ...]:
         return tuple(self.symbol(n, order) for n in self.names)
@@ -57,7 +85,12 @@ class JetSpace:
         return tuple(self.variation(n) for n in self.names)
 
     def _table(self, max_order: int) -> dict[sp.Symbol, tuple[str, int]]:
-        return {self.symbol(n, k): (n, k) for n in self.names for k in range(max_order + 1)}
+        tables = self._cache()["table"]
+        table = tables.get(max_order)
+        if table is None:
+            table = tables[max_order] = {self.symbol(n, k): (n, k) for n in self.names
+                                         for k in range(max_order + 1)}
+        return table
 
     def split(self, sym: sp.Basic, max_order: int = 8) -> tuple[str, int] | None:
         """(coordinate name, order) of a jet symbol, None for anything else."""

@@ -131,40 +131,82 @@ def _substitution(name: str, expr: sp.Expr, jet: JetSpace, max_order: int) -> di
 
 
 def _eliminate_algebraic(eqs: list[SystemEquation], unknowns: list[str], jet: JetSpace):
-    """Repeatedly solve a purely algebraic equation for an unknown of lowest order."""
+    """Repeatedly solve a purely algebraic equation for an unknown of lowest order.
+
+    Each round takes, over every equation of order 0 and every unknown it is
+    linear in (with a coefficient nonzero on the domain), the smallest key
+    (order of the unknown in the whole system, not bare, size of the
+    solution, equation, unknown).  The candidates of an equation are computed
+    once per residual and the occurrences of each unknown are indexed, so a
+    round only touches the equations and solutions that contain the
+    eliminated unknown: on a sparse system the stage is about linear in its size.
+    """
     solutions: list[AlgebraicSolution] = []
+    alive = dict(enumerate(eqs))                 # equation id -> equation, in order
+    column = {u: k for k, u in enumerate(unknowns)}
+    orders_of: dict[sp.Expr, dict[str, int]] = {}
+    candidates_of: dict[sp.Expr, list] = {}
+    occurrences: dict[str, dict[int, int]] = {u: {} for u in unknowns}   # u -> {id: order}
+
+    def orders(expr):
+        o = orders_of.get(expr)
+        if o is None:
+            o = orders_of[expr] = jet.orders(expr)
+        return o
+
+    def candidates(expr):
+        c = candidates_of.get(expr)
+        if c is None:
+            c = []
+            o = orders(expr)
+            if o and max(o.values()) <= 0:      # only equations of order 0 in every unknown
+                for u in sorted((u for u in o if u in column), key=column.__getitem__):
+                    sym = jet.symbol(u)
+                    sol = solve_linear(expr, sym)
+                    if sol is None:
+                        continue
+                    bare = 0 if sp.diff(expr, sym) in (1, -1) else 1
+                    c.append((bare, sp.count_ops(sol), column[u], u, sol))
+            candidates_of[expr] = c
+        return c
+
+    def index(k, e):
+        for u, order in orders(e.residual).items():
+            if u in occurrences:
+                occurrences[u][k] = order
+
+    for k, e in alive.items():
+        index(k, e)
     while True:
-        system_orders: dict[str, int] = {}
-        for e in eqs:
-            for u, k in jet.orders(e.residual).items():
-                system_orders[u] = max(system_orders.get(u, -1), k)
         best = None
-        for i, e in enumerate(eqs):
-            orders = jet.orders(e.residual)
-            if not orders or max(orders.values()) > 0:
-                continue            # only equations of order 0 in every unknown
-            for j, u in enumerate(unknowns):
-                if u not in orders:
-                    continue
-                sym = jet.symbol(u)
-                sol = solve_linear(e.residual, sym)
-                if sol is None:
-                    continue
-                bare = 0 if sp.diff(e.residual, sym) in (1, -1) else 1
-                key = (system_orders.get(u, 0), bare, sp.count_ops(sol), i, j)
+        for k, e in alive.items():
+            for bare, ops, j, u, sol in candidates(e.residual):
+                key = (max(occurrences[u].values()), bare, ops, k, j)
                 if best is None or key < best[0]:
-                    best = (key, i, u, sol)
+                    best = (key, k, u, sol)
         if best is None:
-            return eqs, unknowns, solutions
-        _, i, u, sol = best
-        eq = eqs.pop(i)
+            return list(alive.values()), unknowns, solutions
+        _, k, u, sol = best
+        eq = alive.pop(k)
+        for w in orders(eq.residual):
+            if w in occurrences:
+                occurrences[w].pop(k, None)
         unknowns.remove(u)
-        top = max(system_orders.values(), default=0) + 2
+        users = occurrences.pop(u)
+        top = max(users.values(), default=0)    # the highest derivative of u left to replace
         subs = _substitution(u, sol, jet, top)
-        eqs = [SystemEquation(e.label, expand_terms(e.residual.xreplace(subs)), e.kind, e.location,
-                              e.sources) for e in eqs]
-        solutions = [AlgebraicSolution(s.name, tidy(s.expr.xreplace(subs)), s.equation,
-                                       s.location) for s in solutions]
+        for i in sorted(users):
+            old = alive[i]
+            for w in orders(old.residual):
+                if w in occurrences:
+                    occurrences[w].pop(i, None)
+            new = SystemEquation(old.label, expand_terms(old.residual.xreplace(subs)), old.kind,
+                                 old.location, old.sources)
+            alive[i] = new
+            index(i, new)
+        u0 = jet.symbol(u)
+        solutions = [AlgebraicSolution(a.name, tidy(a.expr.xreplace(subs)), a.equation, a.location)
+                     if u0 in a.expr.free_symbols else a for a in solutions]
         solutions.append(AlgebraicSolution(u, sol, eq.label, eq.location))
 
 
