@@ -31,7 +31,7 @@ from .model import SOCS
 from .signature_matrix import PryceResult, pryce
 from .structure import (StructuralAnalysis, SystemEquation, jacobian_determinant_factors,
                         signature_matrix, system_jacobian)
-from .algebra import can_vanish, cancel_nonvanishing, factors, solve_linear, tidy
+from .algebra import can_vanish, cancel_nonvanishing, factor_list, factors, solve_linear, tidy
 
 
 
@@ -224,7 +224,7 @@ def _remove_factors(eqs: list[SystemEquation], jet: JetSpace, diags: Diagnostics
             else:
                 kept.append(f ** mult)
         if dropped and kept:
-            coeff = sp.factor_list(body)[0] if body.free_symbols else 1
+            coeff = factor_list(body)[0] if body.free_symbols else 1
             new = expand_terms(coeff * sp.Mul(*kept))
             if new.could_extract_minus_sign():
                 new = expand_terms(-new)
