@@ -55,6 +55,10 @@ def _parser() -> argparse.ArgumentParser:
                      help="output folder (created if missing)")
     cmp.add_argument("--quiet", "-q", action="store_true",
                      help="print diagnostics only, not the folders written")
+    cmp.add_argument("--target", choices=("c", "fmu"), default="c",
+                     help="c (default): DIR/NAME/ with C, numpy and metadata; fmu: DIR/NAME.fmu, "
+                          "an FMI 2.0 Model Exchange FMU built with the FMI headers of the "
+                          "installed FMPy (pip install 'socs-compiler[fmu]')")
     sim = sub.add_parser(
         "simulate", help="integrate a spec from consistent initial values; CSV, plots, summary",
         description="Compile SPEC (C if a compiler is found, else numpy), find a consistent "
@@ -96,6 +100,9 @@ def _report_counts(path, diagnostics) -> bool:
 
 
 def cmd_compile(args) -> int:
+    if args.target == "fmu":
+        from .fmu import command
+        return command(args)
     comps = []
     failed = False
     for path in args.specs:

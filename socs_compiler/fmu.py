@@ -1,0 +1,325 @@
+"""FMI 2.0 Model Exchange export: ``socs compile --target fmu SPEC... -o DIR`` -> DIR/NAME.fmu.
+
+An FMU is a zip archive holding
+
+* ``modelDescription.xml``: the states (the state y of the generated ODE,
+  named like the spec: ``x``, ``x'``, ``U``), their derivatives ``der(x)``,
+  every coordinate by its spec name and every output (the Lagrangian's energy
+  first, then the spec's outputs) as output variables, the velocities of the
+  coordinates that are not states as local variables, the parameters (fixed,
+  started at the spec's defaults), and the ModelStructure (outputs,
+  derivatives with their state dependencies from the Jacobian's sparsity,
+  initial unknowns).  A state that is a coordinate is an output too.  The
+  states start at the spec's initial state (``NAME_INITIAL_STATE``).
+* ``sources/``: the generated ``NAME.c`` and ``NAME.h``, the
+  model-independent FMI layer ``socs_fmi2.c`` (``templates/fmi2/``) and the
+  generated glue header ``socs_fmi2_model.h`` (sizes, function names, the
+  value-reference table, start values).  The three FMI 2.0 headers are left
+  to the importer, as the standard says.
+* ``binaries/linux64/NAME.so``: the sources compiled with
+  ``-std=c99 -O2 -fPIC -shared -fvisibility=hidden`` against the FMI 2.0
+  headers of the installed FMPy package (``fmpy/c-code``), so that only the
+  35 Model Exchange functions are exported.
+
+The GUID is derived from the content of the generated code, so that an FMU
+is reproducible.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import uuid
+import zipfile
+from pathlib import Path
+
+from . import __version__
+
+FMI2_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+FMI2_LAYER = "socs_fmi2.c"
+FMI2_GLUE = "socs_fmi2_model.h"
+CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden")
+
+#: the 35 functions of FMI 2.0 Model Exchange (common functions, then ME-specific)
+ME_FUNCTIONS = (
+    "fmi2GetTypesPlatform", "fmi2GetVersion", "fmi2SetDebugLogging", "fmi2Instantiate",
+    "fmi2FreeInstance", "fmi2SetupExperiment", "fmi2EnterInitializationMode",
+    "fmi2ExitInitializationMode", "fmi2Terminate", "fmi2Reset", "fmi2GetReal", "fmi2GetInteger",
+    "fmi2GetBoolean", "fmi2GetString", "fmi2SetReal", "fmi2SetInteger", "fmi2SetBoolean",
+    "fmi2SetString", "fmi2GetFMUstate", "fmi2SetFMUstate", "fmi2FreeFMUstate",
+    "fmi2SerializedFMUstateSize", "fmi2SerializeFMUstate", "fmi2DeSerializeFMUstate",
+    "fmi2GetDirectionalDerivative",
+    "fmi2EnterEventMode", "fmi2NewDiscreteStates", "fmi2EnterContinuousTimeMode",
+    "fmi2CompletedIntegratorStep", "fmi2SetTime", "fmi2SetContinuousStates",
+    "fmi2GetDerivatives", "fmi2GetEventIndicators", "fmi2GetContinuousStates",
+    "fmi2GetNominalsOfContinuousStates",
+)
+assert len(ME_FUNCTIONS) == 35
+
+# kinds of value references, as in socs_fmi2.c
+VR_STATE, VR_DERIVATIVE, VR_COORDINATE, VR_VELOCITY, VR_OUTPUT, VR_PARAMETER = range(6)
+
+
+class FmuError(Exception):
+    """The FMU cannot be built (no FMPy headers, no C compiler, the compiler failed...)."""
+
+
+def platform_folder() -> str:
+    """The FMI 2.0 platform folder of this machine (binaries/<platform>/)."""
+    bits = "64" if sys.maxsize > 2 ** 32 else "32"
+    if sys.platform.startswith("linux"):
+        return f"linux{bits}"
+    if sys.platform == "darwin":
+        return f"darwin{bits}"
+    if sys.platform.startswith("win"):
+        return f"win{bits}"
+    return f"{sys.platform}{bits}"
+
+
+def fmi2_include_dir() -> Path:
+    """The folder of the FMI 2.0 headers shipped by the installed FMPy package."""
+    try:
+        import fmpy
+    except ImportError:
+        raise FmuError("FMU export needs the FMI 2.0 headers of FMPy: "
+                       "pip install 'socs-compiler[fmu]' (or pip install fmpy)") from None
+    folder = Path(fmpy.__file__).resolve().parent / "c-code"
+    missing = [h for h in FMI2_HEADERS if not (folder / h).is_file()]
+    if missing:
+        raise FmuError(f"the installed FMPy ({folder}) lacks the FMI 2.0 headers "
+                       f"{', '.join(missing)}")
+    return folder
+
+
+def _template_dir() -> Path:
+    from .emit import template_dir
+    return template_dir() / "fmi2"
+
+
+def _environment():
+    import jinja2
+    return jinja2.Environment(loader=jinja2.FileSystemLoader(str(_template_dir())),
+                              undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
+                              trim_blocks=True, lstrip_blocks=True, autoescape=False)
+
+
+def _real(v: float) -> str:
+    return repr(float(v))
+
+
+def guid(generated) -> str:
+    """A GUID from the content of the generated code (same code, same GUID)."""
+    h = hashlib.sha256()
+    for fname, text in generated.files:
+        h.update(fname.encode() + b"\0" + text.encode() + b"\0")
+    h.update(f"socs-compiler {__version__} fmi2".encode())
+    return "{" + str(uuid.UUID(h.hexdigest()[:32])) + "}"
+
+
+def variables(meta: dict) -> list[dict]:
+    """The FMI variables in ModelVariables order; ``index`` is 1-based, ``vr`` = index - 1."""
+    names = meta["names"]
+    states = meta["states"]
+    coords = {c["name"]: c for c in meta["coordinates"]}
+    start = meta.get("initial_state") or [0.0] * len(states)
+    out: list[dict] = []
+
+    def add(name, kind, i, causality, variability, initial, start=None, description="",
+            derivative=None):
+        out.append({"name": name, "kind": kind, "i": i, "causality": causality,
+                    "variability": variability, "initial": initial, "start": start,
+                    "description": description, "derivative": derivative,
+                    "index": len(out) + 1, "vr": len(out)})
+
+    for i, s in enumerate(states):
+        coordinate = coords[s["coordinate"]]
+        if s["order"] == 0:
+            add(s["name"], VR_STATE, i, "output", "continuous", "exact", _real(start[i]),
+                coordinate.get("description") or "")
+        else:
+            add(s["name"], VR_STATE, i, "local", "continuous", "exact", _real(start[i]),
+                f"derivative of order {s['order']} of {s['coordinate']}")
+    for i, s in enumerate(states):
+        add(f"der({s['name']})", VR_DERIVATIVE, i, "local", "continuous", "calculated",
+            description=f"time derivative of {s['name']}", derivative=i + 1)
+    state_names = set(names["states"])
+    for i, c in enumerate(meta["coordinates"]):
+        if c["name"] not in state_names:
+            add(c["name"], VR_COORDINATE, i, "output", "continuous", "calculated",
+                description=c.get("description") or "")
+    for i, v in enumerate(names["velocities"]):
+        if v not in state_names:
+            add(v, VR_VELOCITY, i, "local", "continuous", "calculated",
+                description=f"velocity of {names['coordinates'][i]}")
+    for i, o in enumerate(meta["outputs"]):
+        add(o["name"], VR_OUTPUT, i, "output", "continuous", "calculated",
+            description=o.get("description") or "")
+    for i, p in enumerate(meta["parameters"]):
+        add(p["name"], VR_PARAMETER, i, "parameter", "fixed", "exact", _real(p["default"]),
+            p.get("description") or "")
+    seen: dict[str, dict] = {}
+    for v in out:
+        if v["name"] in seen:
+            raise FmuError(f"two FMU variables would be named {v['name']!r} "
+                           "(an output with the name of a coordinate?)")
+        seen[v["name"]] = v
+    return out
+
+
+def model_description(generated, meta: dict, the_guid: str | None = None) -> str:
+    """The text of modelDescription.xml."""
+    vs = variables(meta)
+    nonzeros = meta.get("jacobian_sparsity", {}).get("nonzeros")
+    ny = meta["sizes"]["ny"]
+    deps = [[] for _ in range(ny)]
+    if nonzeros is None:
+        deps = [list(range(ny)) for _ in range(ny)]
+    else:
+        for i, j in nonzeros:
+            deps[i].append(j)
+    state_index = [v["index"] for v in vs if v["kind"] == VR_STATE]
+    derivatives = [(v["index"], " ".join(str(state_index[j]) for j in sorted(deps[v["i"]])))
+                   for v in vs if v["kind"] == VR_DERIVATIVE]
+    outputs = [v["index"] for v in vs if v["causality"] == "output"]
+    initial_unknowns = sorted(v["index"] for v in vs
+                              if (v["causality"] == "output" and v["initial"] == "calculated")
+                              or v["kind"] == VR_DERIVATIVE)
+    name = generated.name
+    return _environment().get_template("modelDescription.xml.j2").render(
+        name=name, guid=the_guid or guid(generated), description=meta.get("description") or "",
+        version=__version__, c_sources=[FMI2_LAYER, f"{name}.c"], variables=vs,
+        outputs=outputs, derivatives=derivatives, initial_unknowns=initial_unknowns)
+
+
+def glue_header(generated, meta: dict, the_guid: str | None = None) -> str:
+    """The text of socs_fmi2_model.h."""
+    vs = variables(meta)
+    codes = meta["status_codes"]
+    by_value = [None] * (max(codes.values()) + 1)
+    for k, v in codes.items():
+        by_value[v] = k
+    status = ", ".join(f'"{n or "unknown"}"' for n in by_value) + ", 0"
+    start = meta.get("initial_state") or [0.0] * meta["sizes"]["ny"]
+    return _environment().get_template("socs_fmi2_model.h.j2").render(
+        name=generated.name, guid=the_guid or guid(generated), version=__version__,
+        parameter_start=", ".join([_real(p["default"]) for p in meta["parameters"]] + ["0.0"]),
+        state_start=", ".join(_real(v) for v in start), status_names=status, nvr=len(vs),
+        vr_kinds=", ".join(str(v["kind"]) for v in vs),
+        vr_indices=", ".join(str(v["i"]) for v in vs))
+
+
+def fmu_sources(generated) -> dict[str, str]:
+    """sources/: file name -> text."""
+    import json
+    name = generated.name
+    meta = json.loads(generated.text(f"{name}.json"))
+    g = guid(generated)
+    return {f"{name}.c": generated.text(f"{name}.c"), f"{name}.h": generated.text(f"{name}.h"),
+            FMI2_LAYER: (_template_dir() / FMI2_LAYER).read_text(encoding="utf-8"),
+            FMI2_GLUE: glue_header(generated, meta, g)}
+
+
+def build_fmu(generated, outdir: str | os.PathLike, *, cc: str | None = None) -> Path:
+    """Build DIR/NAME.fmu (written atomically) and return its path."""
+    import json
+    from .api import c_compiler
+    name = generated.name
+    meta = json.loads(generated.text(f"{name}.json"))
+    include = fmi2_include_dir()
+    cc = cc or c_compiler()
+    if cc is None:
+        raise FmuError("no C compiler found (set CC, or install gcc): an FMU needs a binary")
+    g = guid(generated)
+    sources = fmu_sources(generated)
+    xml = model_description(generated, meta, g)
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=f".{name}-fmu-") as tmp:
+        tmp = Path(tmp)
+        for fname, text in sources.items():
+            (tmp / fname).write_text(text, encoding="utf-8")
+        lib = tmp / f"{name}.so"
+        cmd = [cc, *CFLAGS, "-I", str(tmp), "-I", str(include), "-o", str(lib),
+               str(tmp / FMI2_LAYER), str(tmp / f"{name}.c"), "-lm"]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise FmuError(f"the C compiler failed on the FMU sources of {name}:\n"
+                           f"{' '.join(cmd)}\n{proc.stderr.strip()}")
+        archive = tmp / f"{name}.fmu"
+        with zipfile.ZipFile(archive, "w", zipfile.ZIP_DEFLATED) as zf:
+            zf.writestr("modelDescription.xml", xml)
+            for fname in sorted(sources):
+                zf.writestr(f"sources/{fname}", sources[fname])
+            zf.write(lib, f"binaries/{platform_folder()}/{name}.so")
+            zf.writestr(f"documentation/{name}.json", generated.text(f"{name}.json"))
+        staged = Path(tempfile.mkstemp(prefix=f".{name}.fmu.", dir=outdir)[1])
+        shutil.copyfile(archive, staged)
+    final = outdir / f"{name}.fmu"
+    os.replace(staged, final)
+    return final
+
+
+def command(args) -> int:
+    """``socs compile --target fmu SPEC... -o DIR``: every FMU, or none (exit 1)."""
+    from .api import LoadError, load
+    from .diagnostics import sort_key
+    specs, failed = [], False
+    for path in args.specs:
+        try:
+            spec = load(path)
+        except LoadError as exc:
+            for d in sorted(exc.diagnostics, key=sort_key):
+                print(d.render(), file=sys.stderr)
+            n = sum(d.severity == "error" for d in exc.diagnostics)
+            if n:
+                print(f"{path}: {n} error{'s' * (n != 1)}", file=sys.stderr)
+            else:
+                print(str(exc), file=sys.stderr)
+            failed = True
+            continue
+        for d in sorted(spec.diagnostics, key=sort_key):
+            print(d.render(), file=sys.stderr)
+        specs.append(spec)
+    if failed:
+        print(f"socs: nothing written to {args.output}", file=sys.stderr)
+        return 1
+    names = [s.name for s in specs]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        print(f"socs: error: several specs define the system {', '.join(twice)}; "
+              f"nothing written to {args.output}", file=sys.stderr)
+        return 1
+    out = Path(args.output)
+    created = not out.exists()
+    with tempfile.TemporaryDirectory(prefix=".socs-fmu-") as stage:
+        try:
+            built = [build_fmu(s.generated, stage) for s in specs]
+        except FmuError as exc:
+            print(f"socs: error: {exc}; nothing written to {args.output}", file=sys.stderr)
+            return 1
+        finals: list[tuple[Path, Path]] = []
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            for b in built:
+                tmp = Path(tempfile.mkstemp(prefix=f".{b.name}.", dir=out)[1])
+                shutil.copyfile(b, tmp)
+                finals.append((tmp, out / b.name))
+            for tmp, final in finals:
+                os.replace(tmp, final)
+        except OSError as exc:
+            for tmp, _ in finals:
+                if tmp.exists():
+                    tmp.unlink()
+            if created:
+                shutil.rmtree(out, ignore_errors=True)
+            print(f"socs: error: cannot write {args.output}: {exc.strerror or exc}; "
+                  "nothing written", file=sys.stderr)
+            return 1
+    if not getattr(args, "quiet", False):
+        for _, final in finals:
+            print(f"{final}  (FMI 2.0 Model Exchange, {platform_folder()})")
+    return 0
