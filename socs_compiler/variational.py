@@ -17,6 +17,7 @@ m x'' + mu x' = 0, valid at x' = 0 too, never an equation with 1/(mu x').
 
 from __future__ import annotations
 
+import heapq
 import math
 from dataclasses import dataclass
 from functools import reduce
@@ -48,35 +49,67 @@ class ProjectedEquation:
 class VariationalElimination:
     socs: SOCS
     euler_lagrange: tuple[sp.Expr, ...]      # EL_i, one per coordinate, in q, q', q''
-    V: sp.ImmutableMatrix                     # rows: C_V equations, columns: δq_j
+    V: sp.ImmutableSparseMatrix               # rows: C_V equations, columns: δq_j
     rank: int
-    null_space: sp.ImmutableMatrix            # n x (n - rank), fraction-free columns
+    null_space: sp.ImmutableSparseMatrix      # n x (n - rank), fraction-free columns
     projected: tuple[ProjectedEquation, ...]
     rank_drop: tuple[sp.Expr, ...]            # factors whose zeros on the domain drop rank V
     dependent_rows: tuple[str, ...]           # labels of C_V rows implied by the others
 
 
 def euler_lagrange(L: sp.Expr, jet: JetSpace) -> tuple[sp.Expr, ...]:
-    """EL_i = D(dL/dq'^i) - dL/dq^i along a trajectory (eq. glde)."""
+    """EL_i = D(dL/dq'^i) - dL/dq^i along a trajectory (eq. glde).
+
+    L is split into its terms once and each derivative only visits the terms
+    that contain the symbol (sp.diff of a sum differentiates every term): for a
+    chain of cells the cost is linear in the number of cells, not quadratic.
+    """
+    terms = sp.Add.make_args(L)
+    containing: dict[sp.Symbol, list[sp.Expr]] = {}
+    for term in terms:
+        for s in term.free_symbols:
+            containing.setdefault(s, []).append(term)
+
+    def d(sym):
+        return sp.Add(*[sp.diff(term, sym) for term in containing.get(sym, ())])
+
     out = []
     for name in jet.names:
         q, v = jet.symbol(name, 0), jet.symbol(name, 1)
-        out.append(expand_terms(jet.total_derivative(sp.diff(L, v)) - sp.diff(L, q)))
+        out.append(expand_terms(jet.total_derivative(d(v)) - d(q)))
     return tuple(out)
 
 
-def variational_matrix(equations: tuple[Equation, ...], jet: JetSpace) -> sp.ImmutableMatrix:
+def _variation_rows(equations: tuple[Equation, ...], jet: JetSpace) -> list[dict[int, sp.Expr]]:
+    """Nonzero coefficients of the δq_j in each C_V equation: row i is {j: V_ij}."""
+    deltas = {jet.variation(n): j for j, n in enumerate(jet.names)}
     rows = []
     for eq in equations:
-        coeffs, problem = variation_coefficients(eq.residual, jet)
-        if problem:                      # the model stage has already rejected these
+        present = eq.residual.free_symbols & deltas.keys()
+        if not present:                  # the model stage has already rejected these
+            _coeffs, problem = variation_coefficients(eq.residual, jet)
             raise ValueError(f"{eq.label}: {problem}")
-        rows.append([sp.cancel(coeffs.get(n, sp.S.Zero)) for n in jet.names])
-    return sp.ImmutableMatrix(len(rows), len(jet.names), [e for r in rows for e in r])
+        row = {}
+        for dsym in sorted(present, key=deltas.__getitem__):
+            c = sp.diff(eq.residual, dsym)
+            if c.free_symbols & deltas.keys():
+                _coeffs, problem = variation_coefficients(eq.residual, jet)
+                raise ValueError(f"{eq.label}: {problem}")
+            c = sp.cancel(c)
+            if c != 0:
+                row[deltas[dsym]] = c
+        rows.append(row)
+    return rows
 
 
+def _sparse(rows: list[dict[int, sp.Expr]], n: int) -> sp.ImmutableSparseMatrix:
+    return sp.ImmutableSparseMatrix(len(rows), n, {(i, j): e for i, row in enumerate(rows)
+                                                   for j, e in row.items()})
 
 
+def variational_matrix(equations: tuple[Equation, ...], jet: JetSpace) -> sp.ImmutableSparseMatrix:
+    """V: rows the C_V equations, columns the δq_j (sparse: a row has a few entries)."""
+    return _sparse(_variation_rows(equations, jet), len(jet.names))
 
 
 def _pivot_score(entry: sp.Expr) -> tuple:
@@ -86,19 +119,124 @@ def _pivot_score(entry: sp.Expr) -> tuple:
     return (1 if entry.is_nonzero else 2, sp.count_ops(entry))
 
 
-def _clear_and_normalise(vec: list[sp.Expr]) -> tuple[list[sp.Expr], list[sp.Expr]]:
-    """Multiply by the lcm of denominators and divide by the content: a primitive vector."""
-    parts = [sp.fraction(sp.cancel(sp.together(e))) for e in vec]
-    denominators = [d for _, d in parts]
-    lcm = reduce(sp.lcm, denominators, sp.S.One)
-    vec = [sp.cancel(n * lcm / d) for n, d in parts]
-    nonzero = [e for e in vec if e != 0]
-    content = reduce(sp.gcd, nonzero) if nonzero else sp.S.One
+def _clear_and_normalise(vec: dict[int, sp.Expr]) -> tuple[dict[int, sp.Expr], list[sp.Expr]]:
+    """Multiply by the lcm of denominators and divide by the content: a primitive vector.
+
+    ``vec`` holds the nonzero entries {index: value}.
+    """
+    parts = {j: sp.fraction(sp.cancel(sp.together(e))) for j, e in vec.items()}
+    lcm = reduce(sp.lcm, (d for _, d in parts.values()), sp.S.One)
+    out = {j: sp.cancel(num * lcm / d) for j, (num, d) in parts.items()}
+    out = {j: e for j, e in out.items() if e != 0}
+    content = reduce(sp.gcd, out.values()) if out else sp.S.One
     removed = []
     if content != 1 and content != 0:
-        vec = [sp.cancel(e / content) for e in vec]
+        out = {j: sp.cancel(e / content) for j, e in out.items()}
         removed.append(content)
-    return vec, removed
+    return out, removed
+
+
+def _null_space_rows(rows: list[dict[int, sp.Expr]], n: int, prefer_free: tuple[bool, ...] | None):
+    """Fraction-free Gauss-Jordan on sparse rows; the pivot rule of :func:`null_space`.
+
+    Each step takes the entry with the smallest key (score class, free bias,
+    size, row position, column) over the rows not yet used and the columns not
+    yet pivots.  The keys live in a heap with lazy deletion (a key is stale once
+    its row moved or changed), and only the rows with an entry in the pivot
+    column are updated: on a sparse V the cost is about linear in its size.
+    Returns (basis as sparse vectors, rank, pivot columns, rows dependent, pivots).
+    """
+    r = len(rows)
+    M = [dict(row) for row in rows]                 # M[pos]: the row now at position pos
+    row_ids = list(range(r))
+    version = [0] * r                               # per position, bumped on change or move
+    col_rows: dict[int, set[int]] = {}              # column -> positions with an entry
+    for pos, row in enumerate(M):
+        for j in row:
+            col_rows.setdefault(j, set()).add(pos)
+    scores: dict[sp.Expr, tuple] = {}
+    heap: list[tuple] = []
+    pivcols: list[int] = []
+    pivoted = set()
+    pivots: list[sp.Expr] = []
+
+    def score(e):
+        s = scores.get(e)
+        if s is None:
+            s = scores[e] = _pivot_score(e)
+        return s
+
+    def push(pos):
+        ver = version[pos]
+        for j, e in M[pos].items():
+            if j in pivoted:
+                continue
+            sc = score(e)
+            free_bias = 1 if prefer_free is not None and prefer_free[j] else 0
+            heapq.heappush(heap, (sc[0], free_bias, sc[1:], pos, j, ver))
+
+    def set_row(pos, new):
+        for j in M[pos]:
+            if j not in new:
+                col_rows[j].discard(pos)
+        for j in new:
+            col_rows.setdefault(j, set()).add(pos)
+        M[pos] = new
+        version[pos] += 1
+
+    for pos in range(r):
+        push(pos)
+    top = 0
+    while top < r:
+        best = None
+        while heap:
+            item = heapq.heappop(heap)
+            _c, _b, _s, pos, j, ver = item
+            if pos >= top and ver == version[pos] and j not in pivoted:
+                best = item
+                break
+        if best is None:
+            break
+        i, j = best[3], best[4]
+        if i != top:                                # swap the rows at positions top and i
+            a, b = M[top], M[i]
+            set_row(top, {})
+            set_row(i, {})
+            set_row(top, b)
+            set_row(i, a)
+            row_ids[top], row_ids[i] = row_ids[i], row_ids[top]
+            push(i)
+        p = M[top][j]
+        set_row(top, {c: sp.cancel(e / p) for c, e in M[top].items()})
+        prow = M[top]
+        for k in sorted(col_rows.get(j, ())):
+            if k == top:
+                continue
+            f = M[k][j]
+            new = {}
+            for c in sorted(M[k].keys() | prow.keys()):
+                e = sp.cancel(M[k].get(c, sp.S.Zero) - f * prow.get(c, sp.S.Zero))
+                if e != 0:
+                    new[c] = e
+            set_row(k, new)
+            if k > top:
+                push(k)
+        pivcols.append(j)
+        pivoted.add(j)
+        pivots.append(p)
+        top += 1
+    rank = top
+    dependent = sorted(row_ids[rank:])
+    free = [j for j in range(n) if j not in pivoted]
+    basis = []
+    for f in free:
+        vec = {f: sp.S.One}
+        for pos in sorted(col_rows.get(f, ())):
+            if pos < rank:
+                vec[pivcols[pos]] = -M[pos][f]
+        vec, _ = _clear_and_normalise(vec)
+        basis.append(vec)
+    return basis, rank, pivcols, dependent, pivots
 
 
 def null_space(V: sp.Matrix, prefer_free: tuple[bool, ...] | None = None) -> tuple[list[list[sp.Expr]], int, list[int], list[int], list[sp.Expr]]:
@@ -109,47 +247,10 @@ def null_space(V: sp.Matrix, prefer_free: tuple[bool, ...] | None = None) -> tup
     variations, so that the projected equations read as Newton's laws).
     """
     r, n = V.shape
-    M = [[sp.cancel(V[i, j]) for j in range(n)] for i in range(r)]
-    row_ids = list(range(r))
-    pivcols: list[int] = []
-    pivots: list[sp.Expr] = []
-    top = 0
-    while top < r:
-        best = None
-        for i in range(top, r):
-            for j in range(n):
-                if j in pivcols or M[i][j] == 0:
-                    continue
-                free_bias = 1 if prefer_free is not None and prefer_free[j] else 0
-                key = (_pivot_score(M[i][j])[0], free_bias, _pivot_score(M[i][j])[1:], i, j)
-                if best is None or key < best[0]:
-                    best = (key, i, j)
-        if best is None:
-            break
-        _, i, j = best
-        M[top], M[i] = M[i], M[top]
-        row_ids[top], row_ids[i] = row_ids[i], row_ids[top]
-        p = M[top][j]
-        M[top] = [sp.cancel(e / p) for e in M[top]]
-        for k in range(r):
-            if k != top and M[k][j] != 0:
-                f = M[k][j]
-                M[k] = [sp.cancel(a - f * b) for a, b in zip(M[k], M[top])]
-        pivcols.append(j)
-        pivots.append(p)
-        top += 1
-    rank = top
-    dependent = sorted(row_ids[rank:])
-    free = [j for j in range(n) if j not in pivcols]
-    basis = []
-    for f in free:
-        vec = [sp.S.Zero] * n
-        vec[f] = sp.S.One
-        for row, pc in enumerate(pivcols):
-            vec[pc] = -M[row][f]
-        vec, _ = _clear_and_normalise(vec)
-        basis.append(vec)
-    return basis, rank, pivcols, dependent, pivots
+    rows = [{j: e for j in range(n) if (e := sp.cancel(V[i, j])) != 0} for i in range(r)]
+    basis, rank, pivcols, dependent, pivots = _null_space_rows(rows, n, prefer_free)
+    dense = [[vec.get(j, sp.S.Zero) for j in range(n)] for vec in basis]
+    return dense, rank, pivcols, dependent, pivots
 
 
 def rank_drop_locus(V: sp.Matrix, rank: int, pivots: list[sp.Expr]) -> tuple[sp.Expr, ...]:
@@ -191,14 +292,15 @@ def eliminate_variations(socs: SOCS, diags: Diagnostics) -> VariationalEliminati
     n = len(jet.names)
     EL = euler_lagrange(socs.lagrangian, jet)
     if socs.variational:
-        V = variational_matrix(socs.variational, jet)
+        rows = _variation_rows(socs.variational, jet)
+        V = _sparse(rows, n)
         mechanical = tuple(c.group == "M" for c in socs.coordinates)
-        basis, rank, pivcols, dependent, pivots = null_space(sp.Matrix(V), mechanical)
+        basis, rank, pivcols, dependent, pivots = _null_space_rows(rows, n, mechanical)
     else:
-        V = sp.ImmutableMatrix(0, n, [])
-        basis = [[sp.S.One if i == j else sp.S.Zero for i in range(n)] for j in range(n)]
+        V = sp.ImmutableSparseMatrix(0, n, {})
+        basis = [{j: sp.S.One} for j in range(n)]
         rank, dependent, pivots = 0, [], []
-    drop = rank_drop_locus(sp.Matrix(V), rank, pivots) if socs.variational else ()
+    drop = rank_drop_locus(V, rank, pivots) if socs.variational else ()
     labels = [e.label for e in socs.variational]
     dep_labels = tuple(labels[i] for i in dependent)
     for i in dependent:
@@ -208,7 +310,7 @@ def eliminate_variations(socs: SOCS, diags: Diagnostics) -> VariationalEliminati
     projected = []
     free_cols = [j for j in range(n) if socs.variational == () or j not in pivcols]
     for vec, f in zip(basis, free_cols):
-        total = sum((c * e for c, e in zip(vec, EL)), sp.S.Zero)
+        total = sp.Add(*[vec[j] * EL[j] for j in sorted(vec)])
         body, removed = cancel_nonvanishing(total)
         name = jet.names[f]
         projected.append(ProjectedEquation(
@@ -217,6 +319,6 @@ def eliminate_variations(socs: SOCS, diags: Diagnostics) -> VariationalEliminati
         if body == 0:
             diags.warning(f"the Lagrange-d'Alembert equation along δ{name} vanishes identically",
                           socs.lagrangian_location)
-    N = sp.ImmutableMatrix(n, len(basis), [basis[k][i] for i in range(n) for k in range(len(basis))]) \
-        if basis else sp.ImmutableMatrix(n, 0, [])
+    N = sp.ImmutableSparseMatrix(n, len(basis), {(i, k): e for k, vec in enumerate(basis)
+                                                 for i, e in vec.items()})
     return VariationalElimination(socs, EL, V, rank, N, tuple(projected), drop, dep_labels)
