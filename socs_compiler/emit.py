@@ -267,6 +267,8 @@ class _Functions:
     zsolve: Block                 # A (row-major) then b
     rhs: Block
     jac: Block                    # R = ∂b/∂y - (∂A/∂y) z, NZ x NY; dz/dy = A^{-1} R
+    jac_sparse: Block             # the structural nonzeros of R, in CSC order (r_csc)
+    r_csc: tuple[tuple[int, ...], tuple[int, ...]]     # column pointers, row indices of R
     coordinates: Block            # q then qd
     invariants: Block
     outputs: Block
@@ -309,6 +311,15 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
             entries.append((f"R[{j},{i}]", d))
             M[j][i] = d != 0
     jac = build_block(entries)
+    # the structural nonzeros of R column by column, for the sparse Jacobian
+    r_colptr, r_rows, r_entries = [0], [], []
+    for i in range(ny):
+        for j in range(nz):
+            if M[j][i]:
+                r_rows.append(j)
+                r_entries.append(entries[j * ny + i])
+        r_colptr.append(len(r_rows))
+    jac_sparse = build_block(r_entries)
     inv = _structural_inverse([[eom.A[r, c] != 0 for c in range(nz)] for r in range(nz)])
     for l in range(nz):
         for i in range(ny):
@@ -359,15 +370,17 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
         ij += [(f"d{inv.label}/d{zj}", sp.diff(inv.expr, zj)) for zj in z]
     init_jac = build_block(ij)
     return _Functions(domain, domain_q, residual, residual_jac, socs_residual, socs_jac,
-                      init_jac, zsolve, rhs, jac, coords, invariants, outputs, explicit,
-                      tuple(chain), tuple(zrow), tuple(sparsity))
+                      init_jac, zsolve, rhs, jac, jac_sparse, (tuple(r_colptr), tuple(r_rows)),
+                      coords, invariants, outputs, explicit, tuple(chain), tuple(zrow),
+                      tuple(sparsity))
 
 
 def _check_symbols(fns: _Functions, layout: _Layout) -> None:
     allowed = set(layout.states) | set(layout.highest) | set(layout.params) | {TIME}
     phase = set(_phase_accessors(layout).table)
     yd = set(_yd_symbols(len(layout.states)))
-    for name in ("domain", "zsolve", "rhs", "jac", "coordinates", "invariants", "outputs",
+    for name in ("domain", "zsolve", "rhs", "jac", "jac_sparse", "coordinates", "invariants",
+                 "outputs",
                  "residual", "residual_jac", "domain_q", "socs_residual", "socs_jac",
                  "init_jac"):
         block: Block = getattr(fns, name)
@@ -573,6 +586,10 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         py_socs_residual=pyq_lines(fns.socs_residual, lambda k: f"out[{k}]"),
         py_socs_jac=pyq_lines(fns.socs_jac, lambda k: f"out[{k // nq}, {k % nq}]"),
         nonfinite=STATUS_NONFINITE,
+        jac_csc=jacobian_csc(ny, fns.sparsity, fns.chain, fns.zrow),
+        jac_nnz=len(fns.sparsity),
+        r_csc=fns.r_csc, r_nnz=len(fns.r_csc[1]),
+        c_jac_sparse=c_lines(fns.jac_sparse, "Rs", "jac_sparse"),
     )
     context["c_helpers"] = c_helpers          # complete only now: every body is printed
     env = _environment()
@@ -583,6 +600,26 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
     js = json.dumps(meta, indent=2, sort_keys=True, ensure_ascii=False) + "\n"
     files = {f"{name}.h": h, f"{name}.c": c, f"{name}.py": py, f"{name}.json": js}
     return GeneratedModel(name, tuple(sorted(files.items())))
+
+
+def jacobian_csc(ny: int, sparsity, chain, zrow):
+    """(indptr, indices, source) of the rhs Jacobian in compressed sparse column order.
+
+    Column c holds values[indptr[c]:indptr[c+1]] in rows indices[...] (ascending);
+    source[k] is -1 for a unit entry of a chain row, else the index j of the
+    highest derivative z_j whose row of dz/dy the entry comes from.
+    """
+    zsrc = dict(zrow)
+    chained = {r for r, _ in chain}
+    entries = sorted(sparsity, key=lambda rc: (rc[1], rc[0]))
+    indptr = [0] * (ny + 1)
+    for _, c in entries:
+        indptr[c + 1] += 1
+    for c in range(ny):
+        indptr[c + 1] += indptr[c]
+    indices = [r for r, _ in entries]
+    source = [-1 if r in chained else zsrc[r] for r, _ in entries]
+    return indptr, indices, source
 
 
 def _metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
@@ -626,7 +663,10 @@ def _metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
         "outputs": [{"name": n, "description": d, "expr": sp.sstr(e)} for n, d, e in outputs],
         "invariants": [{"label": i.label, "expr": sp.sstr(i.expr)} for i in eom.invariants],
         "jacobian_sparsity": {"shape": [ny, ny], "nonzeros": [list(x) for x in fns.sparsity],
-                              "csr_indptr": indptr, "csr_indices": indices},
+                              "nnz": len(fns.sparsity),
+                              "csr_indptr": indptr, "csr_indices": indices,
+                              "csc_indptr": ctx["jac_csc"][0], "csc_indices": ctx["jac_csc"][1],
+                              "jac_sparse_order": "csc"},
         "explicit_highest_derivatives": fns.explicit,
         "status_codes": {n: c for n, c in STATUS_NAMES},
         "socs_residual": [{"label": e.label, "kind": e.kind, "expr": sp.sstr(e.residual)}
@@ -642,7 +682,7 @@ def _metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
                   "highest_derivatives": [str(s) for s in eom.highest],
                   "invariants": [i.label for i in eom.invariants],
                   "socs_residual": [e.label for e in eom.socs_residual]},
-        "functions": ["rhs", "jac", "coordinates", "invariants", "outputs", "residual",
+        "functions": ["rhs", "jac", "jac_sparse", "coordinates", "invariants", "outputs", "residual",
                       "residual_jac", "socs_residual", "socs_residual_jac", "init"],
     }
 

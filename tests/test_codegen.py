@@ -56,7 +56,8 @@ class CModel:
         s = meta["sizes"]
         self.ny, self.nq, self.np_, self.nout, self.ninv = s["ny"], s["nq"], s["np"], s["nout"], s["ninv"]
         self.nsocs = s["nsocs"]
-        for fn, nargs in (("rhs", 4), ("jac", 4), ("coordinates", 5), ("invariants", 4),
+        for fn, nargs in (("rhs", 4), ("jac", 4), ("jac_sparse", 4), ("coordinates", 5),
+                          ("invariants", 4),
                           ("outputs", 4), ("residual", 5), ("residual_jac", 6),
                           ("socs_residual", 6), ("socs_residual_jac", 8)):
             f = getattr(lib, f"{name}_{fn}")
@@ -87,6 +88,10 @@ class CModel:
     def jac(self, t, y, p):
         s, (J,) = self._call("jac", t, y, p, self.ny * self.ny)
         return s, J.reshape(self.ny, self.ny)
+
+    def jac_sparse(self, t, y, p):
+        s, (v,) = self._call("jac_sparse", t, y, p, self.meta["jacobian_sparsity"]["nnz"])
+        return s, v
 
     def coordinates(self, t, y, p):
         s, (q, qd) = self._call("coordinates", t, y, p, self.nq, self.nq)
@@ -332,6 +337,42 @@ def test_jacobian_central_differences(model):
             assert (r, c) in pattern, (model.name, r, c)
 
 
+@needs_cc
+def test_sparse_jacobian_is_the_dense_one_in_csc_order(model):
+    from scipy.sparse import csc_matrix
+    sparsity = model.meta["jacobian_sparsity"]
+    ny, nnz = model.meta["sizes"]["ny"], sparsity["nnz"]
+    indptr, indices = sparsity["csc_indptr"], sparsity["csc_indices"]
+    assert sparsity["jac_sparse_order"] == "csc" and len(indices) == nnz == indptr[-1]
+    # the CSC and CSR patterns are the same set as the list of nonzeros
+    csc = {(r, c) for c in range(ny) for r in indices[indptr[c]:indptr[c + 1]]}
+    csr = {(r, c) for r in range(ny)
+           for c in sparsity["csr_indices"][sparsity["csr_indptr"][r]:sparsity["csr_indptr"][r + 1]]}
+    assert csc == csr == {tuple(x) for x in sparsity["nonzeros"]}
+    for c in range(ny):
+        assert indices[indptr[c]:indptr[c + 1]] == sorted(indices[indptr[c]:indptr[c + 1]])
+    assert list(model.py.JAC_CSC_INDPTR) == indptr and list(model.py.JAC_CSC_INDICES) == indices
+    assert model.py.JAC_NNZ == nnz
+    h = model.generated.text(f"{model.name}.h")
+    assert f"#define {model.name}_JAC_NNZ {nnz}\n" in h
+    assert f"#define {model.name}_JAC_CSC_COLPTR {{ {', '.join(map(str, indptr))} }}\n" in h
+    assert f"#define {model.name}_JAC_CSC_ROWIND {{ {', '.join(map(str, indices))} }}\n" in h
+    assert "jac_sparse" in model.meta["functions"]
+    states = model.random_states(3, seed=12)
+    for y in states:
+        s, J = model.c.jac(0.3, y, model.p)
+        s2, v = model.c.jac_sparse(0.3, y, model.p)
+        assert s == s2 == 0
+        S = csc_matrix((v, indices, indptr), shape=(ny, ny)).toarray()
+        np.testing.assert_allclose(S, J, rtol=1e-13, atol=1e-13 * max(1.0, np.abs(J).max()))
+        vp = model.py.jac_sparse(0.3, y, model.p)
+        assert_close(vp, v, 1e-12, "numpy jac_sparse vs C")
+    # batches: (nnz, N)
+    V = model.py.jac_sparse(0.3, np.array(states).T, model.p)
+    assert V.shape == (nnz, len(states))
+    np.testing.assert_array_equal(V[:, 1], model.py.jac_sparse(0.3, states[1], model.p))
+
+
 def _central(f, x, h0=1e-5):
     """Central differences of f (returning an array) at x: columns d f / d x_i."""
     cols = []
@@ -457,7 +498,7 @@ def test_state_outside_domain_is_an_error(name, outdir):
     assert m.c.residual(0.0, y, y, m.p)[0] == m.py.ERR_STATE_DOMAIN
     assert m.c.residual_jac(0.0, y, y, m.p)[0] == m.py.ERR_STATE_DOMAIN
     assert m.py.residual(0.0, y, y, m.p, with_status=True)[1] == m.py.ERR_STATE_DOMAIN
-    for fn in ("rhs", "jac", "coordinates", "invariants", "outputs"):
+    for fn in ("rhs", "jac", "jac_sparse", "coordinates", "invariants", "outputs"):
         res = getattr(m.c, fn)(0.0, y, m.p)
         assert res[0] == m.py.ERR_STATE_DOMAIN, (fn, res)
         out, status = getattr(m.py, fn)(0.0, y, m.p, with_status=True)
@@ -483,6 +524,7 @@ def test_parameter_outside_domain_and_singular_A(outdir):
     y = np.zeros(pend.meta["sizes"]["ny"])          # the bob at the pivot: A = 0
     assert pend.c.rhs(0.0, y, pend.p)[0] == pend.py.ERR_SINGULAR
     assert pend.c.jac(0.0, y, pend.p)[0] == pend.py.ERR_SINGULAR
+    assert pend.c.jac_sparse(0.0, y, pend.p)[0] == pend.py.ERR_SINGULAR
     assert pend.py.rhs(0.0, y, pend.p, with_status=True)[1] == pend.py.ERR_SINGULAR
     Y = np.array([pend.py.INITIAL_STATE, y]).T
     assert list(pend.py.rhs(0.0, Y, pend.p, with_status=True)[1]) == [0, pend.py.ERR_SINGULAR]
@@ -609,6 +651,124 @@ def test_c_has_no_globals_and_prefixed_symbols(model):
     assert "socs-compiler" in h
 
 
+_ABI_PROGRAM = r"""
+#include <stdio.h>
+#include "@N@.h"
+
+static void names(const char *what, const char *const *v)
+{
+    printf("%s", what);
+    for (; *v != 0; ++v)
+        printf("|%s", *v);
+    printf("\n");
+}
+
+static void ints(const char *what, const int *v, int n)
+{
+    int i;
+    printf("%s", what);
+    for (i = 0; i < n; ++i)
+        printf("|%d", v[i]);
+    printf("\n");
+}
+
+int main(void)
+{
+    static const char *const st[] = @N@_STATE_NAMES, *const co[] = @N@_COORDINATE_NAMES,
+        *const ve[] = @N@_VELOCITY_NAMES, *const pa[] = @N@_PARAMETER_NAMES,
+        *const ou[] = @N@_OUTPUT_NAMES, *const iv[] = @N@_INVARIANT_NAMES,
+        *const so[] = @N@_SOCS_RESIDUAL_NAMES;
+    const double pd[] = @N@_PARAMETER_DEFAULTS;
+    const int colptr[] = @N@_JAC_CSC_COLPTR, rowind[] = @N@_JAC_CSC_ROWIND;
+    const int status[] = { @N@_OK, @N@_ERR_STATE_DOMAIN, @N@_ERR_PARAMETER_DOMAIN,
+                           @N@_ERR_ARGUMENT, @N@_ERR_SINGULAR, @N@_ERR_NONFINITE, @N@_ERR_INIT };
+    const int index[] = { 0 @INDEX@ };
+    int i;
+    printf("sizes|%d|%d|%d|%d|%d|%d|%d|%d|%d\n", @N@_NY, @N@_NZ, @N@_NQ, @N@_NP, @N@_NOUT,
+           @N@_NINV, @N@_NSOCS, @N@_DOF, @N@_JAC_NNZ);
+    names("states", st);
+    names("coordinates", co);
+    names("velocities", ve);
+    names("parameters", pa);
+    names("outputs", ou);
+    names("invariants", iv);
+    names("socs_residual", so);
+    printf("defaults");
+    for (i = 0; i < @N@_NP; ++i)
+        printf("|%.17g", pd[i]);
+    printf("\n");
+#if @N@_HAS_INITIAL_STATE
+    {
+        const double y0[] = @N@_INITIAL_STATE;
+        printf("initial");
+        for (i = 0; i < @N@_NY; ++i)
+            printf("|%.17g", y0[i]);
+        printf("\n");
+    }
+#endif
+    ints("colptr", colptr, @N@_NY + 1);
+    ints("rowind", rowind, @N@_JAC_NNZ);
+    ints("status", status, 7);
+    ints("index", index + 1, (int)(sizeof index / sizeof index[0]) - 1);
+    return 0;
+}
+"""
+
+
+@needs_cc
+def test_header_abi_matches_the_metadata(model, tmp_path):
+    """Every macro of NAME.h (sizes, names, defaults, initial state, CSC pattern,
+    statuses, index macros) compiled into a C program equals the metadata; the
+    header documents every exported function and records both versions."""
+    from socs_compiler import __version__
+    name, meta = model.name, model.meta
+    names = meta["names"]
+    kinds = [("Y", names["states"]), ("Z", names["highest_derivatives"]),
+             ("P", names["parameters"]), ("Q", names["coordinates"]), ("OUT", names["outputs"])]
+    idents = [f"{name}_{k}_{c_identifier(n)}" for k, ns in kinds for n in ns]
+    src = tmp_path / "abi.c"
+    src.write_text(_ABI_PROGRAM.replace("@INDEX@", "".join(f", {i}" for i in idents))
+                   .replace("@N@", name), encoding="utf-8")
+    exe = tmp_path / "abi"
+    cmd = [CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-I", str(model.folder),
+           "-o", str(exe), str(src)]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0 and not proc.stderr, proc.stderr
+    out = subprocess.run([str(exe)], capture_output=True, check=True).stdout.decode("utf-8")
+    rows = {line.split("|")[0]: line.split("|")[1:] for line in out.splitlines()}
+    sz = meta["sizes"]
+    assert [int(v) for v in rows["sizes"]] == [sz["ny"], sz["nz"], sz["nq"], sz["np"], sz["nout"],
+                                               sz["ninv"], sz["nsocs"], meta["dof"],
+                                               meta["jacobian_sparsity"]["nnz"]]
+    for key in ("states", "coordinates", "velocities", "parameters", "outputs", "invariants",
+                "socs_residual"):
+        assert rows[key] == list(names[key]), key
+    assert [float(v) for v in rows["defaults"]] == [prm["default"] for prm in meta["parameters"]]
+    if meta["initial_state"] is not None:
+        assert [float(v) for v in rows["initial"]] == meta["initial_state"]
+    else:
+        assert "initial" not in rows
+    assert [int(v) for v in rows["colptr"]] == meta["jacobian_sparsity"]["csc_indptr"]
+    assert [int(v) for v in rows["rowind"]] == meta["jacobian_sparsity"]["csc_indices"]
+    assert {n: int(v) for n, v in zip(["OK", "ERR_STATE_DOMAIN", "ERR_PARAMETER_DOMAIN",
+                                       "ERR_ARGUMENT", "ERR_SINGULAR", "ERR_NONFINITE",
+                                       "ERR_INIT"], rows["status"])} == meta["status_codes"]
+    assert [int(v) for v in rows["index"]] == [i for _, ns in kinds for i in range(len(ns))]
+    # documentation and versions
+    h = model.generated.text(f"{name}.h")
+    doc = h[:h.index("*/")]
+    protos = re.findall(rf"^int ({name}_\w+)\(", h, re.M)
+    assert len(protos) == len(meta["functions"]) == 11
+    assert sorted(protos) == sorted(f"{name}_{f}" for f in meta["functions"])
+    for fn in protos:
+        assert f" *   {fn}(" in doc, fn
+    stamp = f"generated by socs-compiler {__version__} (sympy {sp.__version__})"
+    for ext in ("h", "c", "py"):
+        assert stamp in model.generated.text(f"{name}.{ext}"), ext
+    assert meta["compiler"] == {"name": "socs-compiler", "version": __version__,
+                                "sympy_version": sp.__version__}
+
+
 def test_names_become_identifiers():
     assert c_identifier("x") == "x"
     assert c_identifier("x'") == "x_dot"
@@ -711,7 +871,7 @@ int main(void)
     double p[] = @N@_PARAMETER_DEFAULTS;
     double J[NY * NY], J2[NY * NY], q[NQ], qd[NQ], qdd[NQ], f[NY];
     double r[@N@_NINV > 0 ? @N@_NINV : 1], out[@N@_NOUT], g[NY];
-    double sr[NS], d1[NS * NQ], d2[NS * NQ], d3[NS * NQ];
+    double sr[NS], d1[NS * NQ], d2[NS * NQ], d3[NS * NQ], vs[@N@_JAC_NNZ];
     const char *const names[] = @N@_STATE_NAMES;
     double given[2 * NQ], y0[NY];
     int mask[2 * NQ];
@@ -734,6 +894,7 @@ int main(void)
         const double t = 0.01 * n;
         s = step(t, 0.01, y, p);
         if (s == 0) s = @N@_jac(t, y, p, J);
+        if (s == 0) s = @N@_jac_sparse(t, y, p, vs);
         if (s == 0) s = @N@_coordinates(t, y, p, q, qd);
         if (s == 0) s = @N@_invariants(t, y, p, r);
         if (s == 0) s = @N@_outputs(t, y, p, out);
@@ -1086,7 +1247,8 @@ def test_chunked_c_gives_the_numbers_of_the_unchunked(name, outdir, tmp_path):
     p = ref.p
     for y in ref.random_states(3, seed=11):
         yd = rng.standard_normal(y.size)
-        for fn, args in (("rhs", ()), ("jac", ()), ("coordinates", ()), ("invariants", ()),
+        for fn, args in (("rhs", ()), ("jac", ()), ("jac_sparse", ()), ("coordinates", ()),
+                         ("invariants", ()),
                          ("outputs", ()), ("residual", (yd,)), ("residual_jac", (yd,))):
             a = getattr(c, fn)(0.3, y, *args, p) if args else getattr(c, fn)(0.3, y, p)
             b = getattr(ch, fn)(0.3, y, *args, p) if args else getattr(ch, fn)(0.3, y, p)
@@ -1112,7 +1274,7 @@ def test_chunked_c_gives_the_numbers_of_the_unchunked(name, outdir, tmp_path):
     # the same statuses outside the domain
     bad = np.zeros(ref.meta["sizes"]["ny"])
     assert c.rhs(0.0, bad, p)[0] != 0       # x = 0 outside x > 0, or the singular pendulum
-    for fn in ("rhs", "jac", "coordinates", "outputs"):
+    for fn in ("rhs", "jac", "jac_sparse", "coordinates", "outputs"):
         assert getattr(ch, fn)(0.0, bad, p)[0] == getattr(c, fn)(0.0, bad, p)[0]
     pbad = p.copy()
     pbad[ref.py.PARAMETER_NAMES.index("m")] = -1.0

@@ -181,6 +181,46 @@ int heat_conduction_two_bodies_jac(double t, const double *y, const double *p, d
     return heat_conduction_two_bodies_OK;
 }
 
+/* the nonzeros of df/dy in the order of heat_conduction_two_bodies_JAC_CSC_COLPTR / _ROWIND, computed column
+   by column from the structural nonzeros Rs of R (never the dense NY x NY matrix) */
+int heat_conduction_two_bodies_jac_sparse(double t, const double *y, const double *p, double *values)
+{
+    double z[heat_conduction_two_bodies_NZ];
+    double lu[heat_conduction_two_bodies_NZ * heat_conduction_two_bodies_NZ];
+    int piv[heat_conduction_two_bodies_NZ];
+    double Rs[2];
+    double col[heat_conduction_two_bodies_NZ];
+    const int rcolptr[heat_conduction_two_bodies_NY + 1] = { 0, 1, 2 };
+    const int rrow[2] = { 1, 1 };
+    const int colptr[heat_conduction_two_bodies_NY + 1] = heat_conduction_two_bodies_JAC_CSC_COLPTR;
+    /* per nonzero: -1 for a unit entry of a chain row, else j: the entry is (dz_j/dy)[column] */
+    const int source[4] = { 0, 1, 0, 1 };
+    int i, j, k, status;
+    status = heat_conduction_two_bodies_domain(t, y, p);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    status = heat_conduction_two_bodies_highest(t, y, p, z, lu, piv);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    /* Rs: R = db/dy - (dA/dy) z, column by column */
+    Rs[0] = -p[1]*p[2];  /* R[1,0] */
+    Rs[1] = p[0]*p[2];  /* R[1,1] */
+    for (i = 0; i < heat_conduction_two_bodies_NY; ++i) {
+        for (j = 0; j < heat_conduction_two_bodies_NZ; ++j)
+            col[j] = 0.0;
+        for (k = rcolptr[i]; k < rcolptr[i + 1]; ++k)
+            col[rrow[k]] = Rs[k];
+        if (rcolptr[i + 1] > rcolptr[i])
+            heat_conduction_two_bodies_lu_solve(lu, piv, col, heat_conduction_two_bodies_NZ);
+        for (k = colptr[i]; k < colptr[i + 1]; ++k)
+            values[k] = source[k] < 0 ? 1.0 : col[source[k]];
+    }
+    for (k = 0; k < heat_conduction_two_bodies_JAC_NNZ; ++k)
+        if (!isfinite(values[k]))
+            return heat_conduction_two_bodies_ERR_NONFINITE;
+    return heat_conduction_two_bodies_OK;
+}
+
 int heat_conduction_two_bodies_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     double z[heat_conduction_two_bodies_NZ];

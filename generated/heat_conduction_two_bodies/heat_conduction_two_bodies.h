@@ -9,10 +9,27 @@
  * All arrays are caller-allocated doubles; the functions are reentrant,
  * use no globals, no heap and no I/O, and need only <math.h> (C99).
  *
+ * Functions (prototypes at the end of this header; the arrays are described below):
+ *   heat_conduction_two_bodies_rhs(t, y, p, dydt): the reduced first-order ODE y' = f(t, y)
+ *   heat_conduction_two_bodies_jac(t, y, p, J): df/dy, dense
+ *   heat_conduction_two_bodies_jac_sparse(t, y, p, values): df/dy, compressed sparse column
+ *   heat_conduction_two_bodies_coordinates(t, y, p, q, qd): every coordinate and velocity from the state
+ *   heat_conduction_two_bodies_invariants(t, y, p, r): residuals of the original constraints (drift monitor)
+ *   heat_conduction_two_bodies_outputs(t, y, p, out): the Lagrangian's energy, then the spec's outputs
+ *   heat_conduction_two_bodies_residual(t, y, yd, p, r): the implicit form G(t, y, y') = 0
+ *   heat_conduction_two_bodies_residual_jac(t, y, yd, p, dGdy, dGdyd): dG/dy and dG/dy'
+ *   heat_conduction_two_bodies_socs_residual(t, q, qd, qdd, p, r): the original SOCS equations
+ *   heat_conduction_two_bodies_socs_residual_jac(t, q, qd, qdd, p, dq, dqd, dqdd): their d/dq, d/dq', d/dq''
+ *   heat_conduction_two_bodies_init(t, given, mask, p, y): a consistent state from partial initial values
+ *
+ * Arrays:
  *   y[heat_conduction_two_bodies_NY]      state of the first-order ODE y' = f(t, y)
  *   p[heat_conduction_two_bodies_NP]      parameters (defaults: heat_conduction_two_bodies_PARAMETER_DEFAULTS)
  *   dydt[heat_conduction_two_bodies_NY]   f(t, y)
  *   J[heat_conduction_two_bodies_NY*heat_conduction_two_bodies_NY]  Jacobian df/dy, dense, row-major: J[i*heat_conduction_two_bodies_NY + j] = df_i/dy_j
+ *   values[heat_conduction_two_bodies_JAC_NNZ]  jac_sparse: the structural nonzeros of df/dy, compressed sparse
+ *                    column (CSC) with the pattern heat_conduction_two_bodies_JAC_CSC_COLPTR, _ROWIND (for
+ *                    large systems: no NY x NY storage); entries outside it are zero
  *   q[heat_conduction_two_bodies_NQ], qd[heat_conduction_two_bodies_NQ]  every coordinate and its velocity
  *   r[heat_conduction_two_bodies_NINV]    residuals of the constraints kept as invariants (0 on exact solutions)
  *   out[heat_conduction_two_bodies_NOUT]  outputs: the Lagrangian's energy first, then the spec's outputs
@@ -64,6 +81,7 @@
 #define heat_conduction_two_bodies_NINV 0
 #define heat_conduction_two_bodies_NSOCS 6
 #define heat_conduction_two_bodies_DOF 2
+#define heat_conduction_two_bodies_JAC_NNZ 4
 
 /* status codes */
 #define heat_conduction_two_bodies_OK 0
@@ -103,6 +121,12 @@
 #define heat_conduction_two_bodies_INVARIANT_NAMES { 0 }
 #define heat_conduction_two_bodies_SOCS_RESIDUAL_NAMES { "energy_law_1", "entropy_law_1", "energy_law_2", "entropy_law_2", "energy_balance", "first_law_body_1", 0 }
 
+/* structural nonzeros of df/dy, compressed sparse column (CSC) as heat_conduction_two_bodies_jac_sparse
+   returns them: column c holds values[COLPTR[c]] .. values[COLPTR[c+1] - 1], in the
+   rows ROWIND[COLPTR[c]] .. (ascending); heat_conduction_two_bodies_JAC_NNZ values in all */
+#define heat_conduction_two_bodies_JAC_CSC_COLPTR { 0, 2, 4 }
+#define heat_conduction_two_bodies_JAC_CSC_ROWIND { 0, 1, 0, 1 }
+
 /* parameter defaults (heat_conduction_two_bodies_NP values) */
 #define heat_conduction_two_bodies_PARAMETER_DEFAULTS { 1.0, 2.0, 0.5, 1.0 }
 /* the state given by the spec's initial values */
@@ -115,6 +139,7 @@ extern "C" {
 
 int heat_conduction_two_bodies_rhs(double t, const double *y, const double *p, double *dydt);
 int heat_conduction_two_bodies_jac(double t, const double *y, const double *p, double *J);
+int heat_conduction_two_bodies_jac_sparse(double t, const double *y, const double *p, double *values);
 int heat_conduction_two_bodies_coordinates(double t, const double *y, const double *p, double *q, double *qd);
 int heat_conduction_two_bodies_invariants(double t, const double *y, const double *p, double *r);
 int heat_conduction_two_bodies_outputs(double t, const double *y, const double *p, double *out);

@@ -205,6 +205,52 @@ int knife_edge_jac(double t, const double *y, const double *p, double *J)
     return knife_edge_OK;
 }
 
+/* the nonzeros of df/dy in the order of knife_edge_JAC_CSC_COLPTR / _ROWIND, computed column
+   by column from the structural nonzeros Rs of R (never the dense NY x NY matrix) */
+int knife_edge_jac_sparse(double t, const double *y, const double *p, double *values)
+{
+    double z[knife_edge_NZ];
+    double lu[knife_edge_NZ * knife_edge_NZ];
+    int piv[knife_edge_NZ];
+    double Rs[5];
+    double col[knife_edge_NZ];
+    const int rcolptr[knife_edge_NY + 1] = { 0, 0, 1, 1, 2, 4, 5 };
+    const int rrow[5] = { 2, 2, 0, 2, 2 };
+    const int colptr[knife_edge_NY + 1] = knife_edge_JAC_CSC_COLPTR;
+    /* per nonzero: -1 for a unit entry of a chain row, else j: the entry is (dz_j/dy)[column] */
+    const int source[11] = { -1, 0, 1, 0, -1, 1, 0, 1, 0, 1, -1 };
+    int i, j, k, status;
+    status = knife_edge_domain(t, y, p);
+    if (status != knife_edge_OK)
+        return status;
+    status = knife_edge_highest(t, y, p, z, lu, piv);
+    if (status != knife_edge_OK)
+        return status;
+    /* Rs: R = db/dy - (dA/dy) z, column by column */
+    const double tmp0 = cos(y[4]);
+    const double tmp1 = y[5]*tmp0;
+    const double tmp2 = sin(y[4]);
+    Rs[0] = -tmp1;  /* R[2,1] */
+    Rs[1] = -y[5]*tmp2;  /* R[2,3] */
+    Rs[2] = -tmp0*z[1] + tmp2*z[0];  /* R[0,4] */
+    Rs[3] = y[5]*tmp2*y[1] - tmp0*z[0] - tmp1*y[3] - tmp2*z[1];  /* R[2,4] */
+    Rs[4] = -tmp0*y[1] - tmp2*y[3];  /* R[2,5] */
+    for (i = 0; i < knife_edge_NY; ++i) {
+        for (j = 0; j < knife_edge_NZ; ++j)
+            col[j] = 0.0;
+        for (k = rcolptr[i]; k < rcolptr[i + 1]; ++k)
+            col[rrow[k]] = Rs[k];
+        if (rcolptr[i + 1] > rcolptr[i])
+            knife_edge_lu_solve(lu, piv, col, knife_edge_NZ);
+        for (k = colptr[i]; k < colptr[i + 1]; ++k)
+            values[k] = source[k] < 0 ? 1.0 : col[source[k]];
+    }
+    for (k = 0; k < knife_edge_JAC_NNZ; ++k)
+        if (!isfinite(values[k]))
+            return knife_edge_ERR_NONFINITE;
+    return knife_edge_OK;
+}
+
 int knife_edge_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     int k, status;

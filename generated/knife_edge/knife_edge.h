@@ -9,10 +9,27 @@
  * All arrays are caller-allocated doubles; the functions are reentrant,
  * use no globals, no heap and no I/O, and need only <math.h> (C99).
  *
+ * Functions (prototypes at the end of this header; the arrays are described below):
+ *   knife_edge_rhs(t, y, p, dydt): the reduced first-order ODE y' = f(t, y)
+ *   knife_edge_jac(t, y, p, J): df/dy, dense
+ *   knife_edge_jac_sparse(t, y, p, values): df/dy, compressed sparse column
+ *   knife_edge_coordinates(t, y, p, q, qd): every coordinate and velocity from the state
+ *   knife_edge_invariants(t, y, p, r): residuals of the original constraints (drift monitor)
+ *   knife_edge_outputs(t, y, p, out): the Lagrangian's energy, then the spec's outputs
+ *   knife_edge_residual(t, y, yd, p, r): the implicit form G(t, y, y') = 0
+ *   knife_edge_residual_jac(t, y, yd, p, dGdy, dGdyd): dG/dy and dG/dy'
+ *   knife_edge_socs_residual(t, q, qd, qdd, p, r): the original SOCS equations
+ *   knife_edge_socs_residual_jac(t, q, qd, qdd, p, dq, dqd, dqdd): their d/dq, d/dq', d/dq''
+ *   knife_edge_init(t, given, mask, p, y): a consistent state from partial initial values
+ *
+ * Arrays:
  *   y[knife_edge_NY]      state of the first-order ODE y' = f(t, y)
  *   p[knife_edge_NP]      parameters (defaults: knife_edge_PARAMETER_DEFAULTS)
  *   dydt[knife_edge_NY]   f(t, y)
  *   J[knife_edge_NY*knife_edge_NY]  Jacobian df/dy, dense, row-major: J[i*knife_edge_NY + j] = df_i/dy_j
+ *   values[knife_edge_JAC_NNZ]  jac_sparse: the structural nonzeros of df/dy, compressed sparse
+ *                    column (CSC) with the pattern knife_edge_JAC_CSC_COLPTR, _ROWIND (for
+ *                    large systems: no NY x NY storage); entries outside it are zero
  *   q[knife_edge_NQ], qd[knife_edge_NQ]  every coordinate and its velocity
  *   r[knife_edge_NINV]    residuals of the constraints kept as invariants (0 on exact solutions)
  *   out[knife_edge_NOUT]  outputs: the Lagrangian's energy first, then the spec's outputs
@@ -66,6 +83,7 @@
 #define knife_edge_NINV 1
 #define knife_edge_NSOCS 3
 #define knife_edge_DOF 5
+#define knife_edge_JAC_NNZ 11
 
 /* status codes */
 #define knife_edge_OK 0
@@ -104,6 +122,12 @@
 #define knife_edge_INVARIANT_NAMES { "no_slip", 0 }
 #define knife_edge_SOCS_RESIDUAL_NAMES { "glde[\316\264y]", "glde[\316\264theta]", "no_slip", 0 }
 
+/* structural nonzeros of df/dy, compressed sparse column (CSC) as knife_edge_jac_sparse
+   returns them: column c holds values[COLPTR[c]] .. values[COLPTR[c+1] - 1], in the
+   rows ROWIND[COLPTR[c]] .. (ascending); knife_edge_JAC_NNZ values in all */
+#define knife_edge_JAC_CSC_COLPTR { 0, 0, 3, 3, 6, 8, 11 }
+#define knife_edge_JAC_CSC_ROWIND { 0, 1, 3, 1, 2, 3, 1, 3, 1, 3, 4 }
+
 /* parameter defaults (knife_edge_NP values) */
 #define knife_edge_PARAMETER_DEFAULTS { 1.0, 1.0 }
 /* the state given by the spec's initial values */
@@ -116,6 +140,7 @@ extern "C" {
 
 int knife_edge_rhs(double t, const double *y, const double *p, double *dydt);
 int knife_edge_jac(double t, const double *y, const double *p, double *J);
+int knife_edge_jac_sparse(double t, const double *y, const double *p, double *values);
 int knife_edge_coordinates(double t, const double *y, const double *p, double *q, double *qd);
 int knife_edge_invariants(double t, const double *y, const double *p, double *r);
 int knife_edge_outputs(double t, const double *y, const double *p, double *out);

@@ -181,6 +181,50 @@ int pendulum_cartesian_jac(double t, const double *y, const double *p, double *J
     return pendulum_cartesian_OK;
 }
 
+/* the nonzeros of df/dy in the order of pendulum_cartesian_JAC_CSC_COLPTR / _ROWIND, computed column
+   by column from the structural nonzeros Rs of R (never the dense NY x NY matrix) */
+int pendulum_cartesian_jac_sparse(double t, const double *y, const double *p, double *values)
+{
+    double z[pendulum_cartesian_NZ];
+    double lu[pendulum_cartesian_NZ * pendulum_cartesian_NZ];
+    int piv[pendulum_cartesian_NZ];
+    double Rs[6];
+    double col[pendulum_cartesian_NZ];
+    const int rcolptr[pendulum_cartesian_NY + 1] = { 0, 2, 3, 5, 6 };
+    const int rrow[6] = { 0, 1, 1, 0, 1, 1 };
+    const int colptr[pendulum_cartesian_NY + 1] = pendulum_cartesian_JAC_CSC_COLPTR;
+    /* per nonzero: -1 for a unit entry of a chain row, else j: the entry is (dz_j/dy)[column] */
+    const int source[10] = { 0, 1, -1, 0, 1, 0, 1, 0, -1, 1 };
+    int i, j, k, status;
+    status = pendulum_cartesian_domain(t, y, p);
+    if (status != pendulum_cartesian_OK)
+        return status;
+    status = pendulum_cartesian_highest(t, y, p, z, lu, piv);
+    if (status != pendulum_cartesian_OK)
+        return status;
+    /* Rs: R = db/dy - (dA/dy) z, column by column */
+    Rs[0] = -p[1] - z[1];  /* R[0,0] */
+    Rs[1] = -2*z[0];  /* R[1,0] */
+    Rs[2] = -4*y[1];  /* R[1,1] */
+    Rs[3] = z[0];  /* R[0,2] */
+    Rs[4] = -2*z[1];  /* R[1,2] */
+    Rs[5] = -4*y[3];  /* R[1,3] */
+    for (i = 0; i < pendulum_cartesian_NY; ++i) {
+        for (j = 0; j < pendulum_cartesian_NZ; ++j)
+            col[j] = 0.0;
+        for (k = rcolptr[i]; k < rcolptr[i + 1]; ++k)
+            col[rrow[k]] = Rs[k];
+        if (rcolptr[i + 1] > rcolptr[i])
+            pendulum_cartesian_lu_solve(lu, piv, col, pendulum_cartesian_NZ);
+        for (k = colptr[i]; k < colptr[i + 1]; ++k)
+            values[k] = source[k] < 0 ? 1.0 : col[source[k]];
+    }
+    for (k = 0; k < pendulum_cartesian_JAC_NNZ; ++k)
+        if (!isfinite(values[k]))
+            return pendulum_cartesian_ERR_NONFINITE;
+    return pendulum_cartesian_OK;
+}
+
 int pendulum_cartesian_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     int k, status;

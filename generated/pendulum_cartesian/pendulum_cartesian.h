@@ -9,10 +9,27 @@
  * All arrays are caller-allocated doubles; the functions are reentrant,
  * use no globals, no heap and no I/O, and need only <math.h> (C99).
  *
+ * Functions (prototypes at the end of this header; the arrays are described below):
+ *   pendulum_cartesian_rhs(t, y, p, dydt): the reduced first-order ODE y' = f(t, y)
+ *   pendulum_cartesian_jac(t, y, p, J): df/dy, dense
+ *   pendulum_cartesian_jac_sparse(t, y, p, values): df/dy, compressed sparse column
+ *   pendulum_cartesian_coordinates(t, y, p, q, qd): every coordinate and velocity from the state
+ *   pendulum_cartesian_invariants(t, y, p, r): residuals of the original constraints (drift monitor)
+ *   pendulum_cartesian_outputs(t, y, p, out): the Lagrangian's energy, then the spec's outputs
+ *   pendulum_cartesian_residual(t, y, yd, p, r): the implicit form G(t, y, y') = 0
+ *   pendulum_cartesian_residual_jac(t, y, yd, p, dGdy, dGdyd): dG/dy and dG/dy'
+ *   pendulum_cartesian_socs_residual(t, q, qd, qdd, p, r): the original SOCS equations
+ *   pendulum_cartesian_socs_residual_jac(t, q, qd, qdd, p, dq, dqd, dqdd): their d/dq, d/dq', d/dq''
+ *   pendulum_cartesian_init(t, given, mask, p, y): a consistent state from partial initial values
+ *
+ * Arrays:
  *   y[pendulum_cartesian_NY]      state of the first-order ODE y' = f(t, y)
  *   p[pendulum_cartesian_NP]      parameters (defaults: pendulum_cartesian_PARAMETER_DEFAULTS)
  *   dydt[pendulum_cartesian_NY]   f(t, y)
  *   J[pendulum_cartesian_NY*pendulum_cartesian_NY]  Jacobian df/dy, dense, row-major: J[i*pendulum_cartesian_NY + j] = df_i/dy_j
+ *   values[pendulum_cartesian_JAC_NNZ]  jac_sparse: the structural nonzeros of df/dy, compressed sparse
+ *                    column (CSC) with the pattern pendulum_cartesian_JAC_CSC_COLPTR, _ROWIND (for
+ *                    large systems: no NY x NY storage); entries outside it are zero
  *   q[pendulum_cartesian_NQ], qd[pendulum_cartesian_NQ]  every coordinate and its velocity
  *   r[pendulum_cartesian_NINV]    residuals of the constraints kept as invariants (0 on exact solutions)
  *   out[pendulum_cartesian_NOUT]  outputs: the Lagrangian's energy first, then the spec's outputs
@@ -65,6 +82,7 @@
 #define pendulum_cartesian_NINV 2
 #define pendulum_cartesian_NSOCS 2
 #define pendulum_cartesian_DOF 2
+#define pendulum_cartesian_JAC_NNZ 10
 
 /* status codes */
 #define pendulum_cartesian_OK 0
@@ -99,6 +117,12 @@
 #define pendulum_cartesian_INVARIANT_NAMES { "rod", "rod'", 0 }
 #define pendulum_cartesian_SOCS_RESIDUAL_NAMES { "glde[\316\264y]", "rod", 0 }
 
+/* structural nonzeros of df/dy, compressed sparse column (CSC) as pendulum_cartesian_jac_sparse
+   returns them: column c holds values[COLPTR[c]] .. values[COLPTR[c+1] - 1], in the
+   rows ROWIND[COLPTR[c]] .. (ascending); pendulum_cartesian_JAC_NNZ values in all */
+#define pendulum_cartesian_JAC_CSC_COLPTR { 0, 2, 5, 7, 10 }
+#define pendulum_cartesian_JAC_CSC_ROWIND { 1, 3, 0, 1, 3, 1, 3, 1, 2, 3 }
+
 /* parameter defaults (pendulum_cartesian_NP values) */
 #define pendulum_cartesian_PARAMETER_DEFAULTS { 1.0, 9.81, 1.0 }
 /* the state given by the spec's initial values */
@@ -111,6 +135,7 @@ extern "C" {
 
 int pendulum_cartesian_rhs(double t, const double *y, const double *p, double *dydt);
 int pendulum_cartesian_jac(double t, const double *y, const double *p, double *J);
+int pendulum_cartesian_jac_sparse(double t, const double *y, const double *p, double *values);
 int pendulum_cartesian_coordinates(double t, const double *y, const double *p, double *q, double *qd);
 int pendulum_cartesian_invariants(double t, const double *y, const double *p, double *r);
 int pendulum_cartesian_outputs(double t, const double *y, const double *p, double *out);

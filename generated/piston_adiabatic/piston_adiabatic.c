@@ -192,6 +192,48 @@ int piston_adiabatic_jac(double t, const double *y, const double *p, double *J)
     return piston_adiabatic_OK;
 }
 
+/* the nonzeros of df/dy in the order of piston_adiabatic_JAC_CSC_COLPTR / _ROWIND, computed column
+   by column from the structural nonzeros Rs of R (never the dense NY x NY matrix) */
+int piston_adiabatic_jac_sparse(double t, const double *y, const double *p, double *values)
+{
+    double z[piston_adiabatic_NZ];
+    double lu[piston_adiabatic_NZ * piston_adiabatic_NZ];
+    int piv[piston_adiabatic_NZ];
+    double Rs[1];
+    double col[piston_adiabatic_NZ];
+    const int rcolptr[piston_adiabatic_NY + 1] = { 0, 1, 1 };
+    const int rrow[1] = { 0 };
+    const int colptr[piston_adiabatic_NY + 1] = piston_adiabatic_JAC_CSC_COLPTR;
+    /* per nonzero: -1 for a unit entry of a chain row, else j: the entry is (dz_j/dy)[column] */
+    const int source[2] = { 0, -1 };
+    int i, j, k, status;
+    status = piston_adiabatic_domain(t, y, p);
+    if (status != piston_adiabatic_OK)
+        return status;
+    status = piston_adiabatic_highest(t, y, p, z, lu, piv);
+    if (status != piston_adiabatic_OK)
+        return status;
+    /* Rs: R = db/dy - (dA/dy) z, column by column */
+    const double tmp0 = (1.0/(p[3]));
+    const double tmp1 = pow(p[2], tmp0)*p[0]*pow(y[0], tmp0);
+    const double tmp2 = tmp0*tmp1;
+    Rs[0] = -p[1]*tmp1 - p[1]*tmp2 - z[0]*(tmp1 + tmp2);  /* R[0,0] */
+    for (i = 0; i < piston_adiabatic_NY; ++i) {
+        for (j = 0; j < piston_adiabatic_NZ; ++j)
+            col[j] = 0.0;
+        for (k = rcolptr[i]; k < rcolptr[i + 1]; ++k)
+            col[rrow[k]] = Rs[k];
+        if (rcolptr[i + 1] > rcolptr[i])
+            piston_adiabatic_lu_solve(lu, piv, col, piston_adiabatic_NZ);
+        for (k = colptr[i]; k < colptr[i + 1]; ++k)
+            values[k] = source[k] < 0 ? 1.0 : col[source[k]];
+    }
+    for (k = 0; k < piston_adiabatic_JAC_NNZ; ++k)
+        if (!isfinite(values[k]))
+            return piston_adiabatic_ERR_NONFINITE;
+    return piston_adiabatic_OK;
+}
+
 int piston_adiabatic_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     int k, status;

@@ -9,10 +9,27 @@
  * All arrays are caller-allocated doubles; the functions are reentrant,
  * use no globals, no heap and no I/O, and need only <math.h> (C99).
  *
+ * Functions (prototypes at the end of this header; the arrays are described below):
+ *   piston_adiabatic_rhs(t, y, p, dydt): the reduced first-order ODE y' = f(t, y)
+ *   piston_adiabatic_jac(t, y, p, J): df/dy, dense
+ *   piston_adiabatic_jac_sparse(t, y, p, values): df/dy, compressed sparse column
+ *   piston_adiabatic_coordinates(t, y, p, q, qd): every coordinate and velocity from the state
+ *   piston_adiabatic_invariants(t, y, p, r): residuals of the original constraints (drift monitor)
+ *   piston_adiabatic_outputs(t, y, p, out): the Lagrangian's energy, then the spec's outputs
+ *   piston_adiabatic_residual(t, y, yd, p, r): the implicit form G(t, y, y') = 0
+ *   piston_adiabatic_residual_jac(t, y, yd, p, dGdy, dGdyd): dG/dy and dG/dy'
+ *   piston_adiabatic_socs_residual(t, q, qd, qdd, p, r): the original SOCS equations
+ *   piston_adiabatic_socs_residual_jac(t, q, qd, qdd, p, dq, dqd, dqdd): their d/dq, d/dq', d/dq''
+ *   piston_adiabatic_init(t, given, mask, p, y): a consistent state from partial initial values
+ *
+ * Arrays:
  *   y[piston_adiabatic_NY]      state of the first-order ODE y' = f(t, y)
  *   p[piston_adiabatic_NP]      parameters (defaults: piston_adiabatic_PARAMETER_DEFAULTS)
  *   dydt[piston_adiabatic_NY]   f(t, y)
  *   J[piston_adiabatic_NY*piston_adiabatic_NY]  Jacobian df/dy, dense, row-major: J[i*piston_adiabatic_NY + j] = df_i/dy_j
+ *   values[piston_adiabatic_JAC_NNZ]  jac_sparse: the structural nonzeros of df/dy, compressed sparse
+ *                    column (CSC) with the pattern piston_adiabatic_JAC_CSC_COLPTR, _ROWIND (for
+ *                    large systems: no NY x NY storage); entries outside it are zero
  *   q[piston_adiabatic_NQ], qd[piston_adiabatic_NQ]  every coordinate and its velocity
  *   r[piston_adiabatic_NINV]    residuals of the constraints kept as invariants (0 on exact solutions)
  *   out[piston_adiabatic_NOUT]  outputs: the Lagrangian's energy first, then the spec's outputs
@@ -68,6 +85,7 @@
 #define piston_adiabatic_NINV 0
 #define piston_adiabatic_NSOCS 6
 #define piston_adiabatic_DOF 2
+#define piston_adiabatic_JAC_NNZ 2
 
 /* status codes */
 #define piston_adiabatic_OK 0
@@ -110,6 +128,12 @@
 #define piston_adiabatic_INVARIANT_NAMES { 0 }
 #define piston_adiabatic_SOCS_RESIDUAL_NAMES { "glde[\316\264x]", "gas_law", "internal_energy", "geometry", "isentropic", "adiabat", 0 }
 
+/* structural nonzeros of df/dy, compressed sparse column (CSC) as piston_adiabatic_jac_sparse
+   returns them: column c holds values[COLPTR[c]] .. values[COLPTR[c+1] - 1], in the
+   rows ROWIND[COLPTR[c]] .. (ascending); piston_adiabatic_JAC_NNZ values in all */
+#define piston_adiabatic_JAC_CSC_COLPTR { 0, 1, 2 }
+#define piston_adiabatic_JAC_CSC_ROWIND { 1, 0 }
+
 /* parameter defaults (piston_adiabatic_NP values) */
 #define piston_adiabatic_PARAMETER_DEFAULTS { 1.0, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 0.0 }
 /* the state given by the spec's initial values */
@@ -122,6 +146,7 @@ extern "C" {
 
 int piston_adiabatic_rhs(double t, const double *y, const double *p, double *dydt);
 int piston_adiabatic_jac(double t, const double *y, const double *p, double *J);
+int piston_adiabatic_jac_sparse(double t, const double *y, const double *p, double *values);
 int piston_adiabatic_coordinates(double t, const double *y, const double *p, double *q, double *qd);
 int piston_adiabatic_invariants(double t, const double *y, const double *p, double *r);
 int piston_adiabatic_outputs(double t, const double *y, const double *p, double *out);

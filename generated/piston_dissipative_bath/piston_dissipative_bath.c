@@ -514,6 +514,58 @@ int piston_dissipative_bath_jac(double t, const double *y, const double *p, doub
     return piston_dissipative_bath_OK;
 }
 
+/* the nonzeros of df/dy in the order of piston_dissipative_bath_JAC_CSC_COLPTR / _ROWIND, computed column
+   by column from the structural nonzeros Rs of R (never the dense NY x NY matrix) */
+int piston_dissipative_bath_jac_sparse(double t, const double *y, const double *p, double *values)
+{
+    double z[piston_dissipative_bath_NZ];
+    double lu[piston_dissipative_bath_NZ * piston_dissipative_bath_NZ];
+    int piv[piston_dissipative_bath_NZ];
+    double Rs[8];
+    double col[piston_dissipative_bath_NZ];
+    const int rcolptr[piston_dissipative_bath_NY + 1] = { 0, 2, 4, 6, 8 };
+    const int rrow[8] = { 0, 2, 0, 1, 0, 2, 1, 2 };
+    const int colptr[piston_dissipative_bath_NY + 1] = piston_dissipative_bath_JAC_CSC_COLPTR;
+    /* per nonzero: -1 for a unit entry of a chain row, else j: the entry is (dz_j/dy)[column] */
+    const int source[11] = { 0, 1, 2, -1, 0, 2, 0, 1, 2, 1, 2 };
+    int i, j, k, status;
+    status = piston_dissipative_bath_domain(t, y, p);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    status = piston_dissipative_bath_highest(t, y, p, z, lu, piv);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    /* Rs: R = db/dy - (dA/dy) z, column by column */
+    const double tmp0 = p[6]*p[1];
+    const double tmp1 = p[6]*p[2];
+    const double tmp2 = p[16]*p[15];
+    const double tmp3 = p[3]*tmp2;
+    const double tmp4 = p[4]*p[5]*p[6]*tmp2;
+    const double tmp5 = p[1]*p[3];
+    Rs[0] = -p[0]*tmp0 - tmp0*z[0] - tmp1*y[1];  /* R[0,0] */
+    Rs[1] = -y[2]*tmp3 + y[3]*tmp4;  /* R[2,0] */
+    Rs[2] = -tmp1*y[0];  /* R[0,1] */
+    Rs[3] = -p[0]*tmp5 - tmp5*z[0];  /* R[1,1] */
+    Rs[4] = 1;  /* R[0,2] */
+    Rs[5] = -tmp3*y[0];  /* R[2,2] */
+    Rs[6] = -p[14]*p[13];  /* R[1,3] */
+    Rs[7] = tmp4*y[0];  /* R[2,3] */
+    for (i = 0; i < piston_dissipative_bath_NY; ++i) {
+        for (j = 0; j < piston_dissipative_bath_NZ; ++j)
+            col[j] = 0.0;
+        for (k = rcolptr[i]; k < rcolptr[i + 1]; ++k)
+            col[rrow[k]] = Rs[k];
+        if (rcolptr[i + 1] > rcolptr[i])
+            piston_dissipative_bath_lu_solve(lu, piv, col, piston_dissipative_bath_NZ);
+        for (k = colptr[i]; k < colptr[i + 1]; ++k)
+            values[k] = source[k] < 0 ? 1.0 : col[source[k]];
+    }
+    for (k = 0; k < piston_dissipative_bath_JAC_NNZ; ++k)
+        if (!isfinite(values[k]))
+            return piston_dissipative_bath_ERR_NONFINITE;
+    return piston_dissipative_bath_OK;
+}
+
 int piston_dissipative_bath_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     double z[piston_dissipative_bath_NZ];

@@ -9,10 +9,27 @@
  * All arrays are caller-allocated doubles; the functions are reentrant,
  * use no globals, no heap and no I/O, and need only <math.h> (C99).
  *
+ * Functions (prototypes at the end of this header; the arrays are described below):
+ *   piston_dissipative_bath_rhs(t, y, p, dydt): the reduced first-order ODE y' = f(t, y)
+ *   piston_dissipative_bath_jac(t, y, p, J): df/dy, dense
+ *   piston_dissipative_bath_jac_sparse(t, y, p, values): df/dy, compressed sparse column
+ *   piston_dissipative_bath_coordinates(t, y, p, q, qd): every coordinate and velocity from the state
+ *   piston_dissipative_bath_invariants(t, y, p, r): residuals of the original constraints (drift monitor)
+ *   piston_dissipative_bath_outputs(t, y, p, out): the Lagrangian's energy, then the spec's outputs
+ *   piston_dissipative_bath_residual(t, y, yd, p, r): the implicit form G(t, y, y') = 0
+ *   piston_dissipative_bath_residual_jac(t, y, yd, p, dGdy, dGdyd): dG/dy and dG/dy'
+ *   piston_dissipative_bath_socs_residual(t, q, qd, qdd, p, r): the original SOCS equations
+ *   piston_dissipative_bath_socs_residual_jac(t, q, qd, qdd, p, dq, dqd, dqdd): their d/dq, d/dq', d/dq''
+ *   piston_dissipative_bath_init(t, given, mask, p, y): a consistent state from partial initial values
+ *
+ * Arrays:
  *   y[piston_dissipative_bath_NY]      state of the first-order ODE y' = f(t, y)
  *   p[piston_dissipative_bath_NP]      parameters (defaults: piston_dissipative_bath_PARAMETER_DEFAULTS)
  *   dydt[piston_dissipative_bath_NY]   f(t, y)
  *   J[piston_dissipative_bath_NY*piston_dissipative_bath_NY]  Jacobian df/dy, dense, row-major: J[i*piston_dissipative_bath_NY + j] = df_i/dy_j
+ *   values[piston_dissipative_bath_JAC_NNZ]  jac_sparse: the structural nonzeros of df/dy, compressed sparse
+ *                    column (CSC) with the pattern piston_dissipative_bath_JAC_CSC_COLPTR, _ROWIND (for
+ *                    large systems: no NY x NY storage); entries outside it are zero
  *   q[piston_dissipative_bath_NQ], qd[piston_dissipative_bath_NQ]  every coordinate and its velocity
  *   r[piston_dissipative_bath_NINV]    residuals of the constraints kept as invariants (0 on exact solutions)
  *   out[piston_dissipative_bath_NOUT]  outputs: the Lagrangian's energy first, then the spec's outputs
@@ -80,6 +97,7 @@
 #define piston_dissipative_bath_NINV 0
 #define piston_dissipative_bath_NSOCS 9
 #define piston_dissipative_bath_DOF 4
+#define piston_dissipative_bath_JAC_NNZ 11
 
 /* status codes */
 #define piston_dissipative_bath_OK 0
@@ -143,6 +161,12 @@
 #define piston_dissipative_bath_INVARIANT_NAMES { 0 }
 #define piston_dissipative_bath_SOCS_RESIDUAL_NAMES { "glde[\316\264x]", "gas_law", "internal_energy", "entropy", "container_energy", "container_entropy", "energy", "geometry", "fourier", 0 }
 
+/* structural nonzeros of df/dy, compressed sparse column (CSC) as piston_dissipative_bath_jac_sparse
+   returns them: column c holds values[COLPTR[c]] .. values[COLPTR[c+1] - 1], in the
+   rows ROWIND[COLPTR[c]] .. (ascending); piston_dissipative_bath_JAC_NNZ values in all */
+#define piston_dissipative_bath_JAC_CSC_COLPTR { 0, 3, 6, 9, 11 }
+#define piston_dissipative_bath_JAC_CSC_ROWIND { 1, 2, 3, 0, 1, 3, 1, 2, 3, 2, 3 }
+
 /* parameter defaults (piston_dissipative_bath_NP values) */
 #define piston_dissipative_bath_PARAMETER_DEFAULTS { 9.0, 1.0, 0.8, 0.5, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 0.0, 1.0, 0.0, 0.1, 1.0, 0.2, 1.0, 15.0 }
 /* the state given by the spec's initial values */
@@ -155,6 +179,7 @@ extern "C" {
 
 int piston_dissipative_bath_rhs(double t, const double *y, const double *p, double *dydt);
 int piston_dissipative_bath_jac(double t, const double *y, const double *p, double *J);
+int piston_dissipative_bath_jac_sparse(double t, const double *y, const double *p, double *values);
 int piston_dissipative_bath_coordinates(double t, const double *y, const double *p, double *q, double *qd);
 int piston_dissipative_bath_invariants(double t, const double *y, const double *p, double *r);
 int piston_dissipative_bath_outputs(double t, const double *y, const double *p, double *out);

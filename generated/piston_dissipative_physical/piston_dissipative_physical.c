@@ -521,6 +521,65 @@ int piston_dissipative_physical_jac(double t, const double *y, const double *p, 
     return piston_dissipative_physical_OK;
 }
 
+/* the nonzeros of df/dy in the order of piston_dissipative_physical_JAC_CSC_COLPTR / _ROWIND, computed column
+   by column from the structural nonzeros Rs of R (never the dense NY x NY matrix) */
+int piston_dissipative_physical_jac_sparse(double t, const double *y, const double *p, double *values)
+{
+    double z[piston_dissipative_physical_NZ];
+    double lu[piston_dissipative_physical_NZ * piston_dissipative_physical_NZ];
+    int piv[piston_dissipative_physical_NZ];
+    double Rs[9];
+    double col[piston_dissipative_physical_NZ];
+    const int rcolptr[piston_dissipative_physical_NY + 1] = { 0, 2, 5, 7, 9 };
+    const int rrow[9] = { 0, 2, 0, 1, 2, 0, 2, 1, 2 };
+    const int colptr[piston_dissipative_physical_NY + 1] = piston_dissipative_physical_JAC_CSC_COLPTR;
+    /* per nonzero: -1 for a unit entry of a chain row, else j: the entry is (dz_j/dy)[column] */
+    const int source[12] = { 0, 1, 2, -1, 0, 1, 2, 0, 1, 2, 1, 2 };
+    int i, j, k, status;
+    status = piston_dissipative_physical_domain(t, y, p);
+    if (status != piston_dissipative_physical_OK)
+        return status;
+    status = piston_dissipative_physical_highest(t, y, p, z, lu, piv);
+    if (status != piston_dissipative_physical_OK)
+        return status;
+    /* Rs: R = db/dy - (dA/dy) z, column by column */
+    const double tmp0 = p[7]*p[1];
+    const double tmp1 = p[7]*p[3];
+    const double tmp2 = (1.0/(p[4]));
+    const double tmp3 = exp(p[14]*tmp2);
+    const double tmp4 = p[5]*p[6];
+    const double tmp5 = tmp3*tmp4;
+    const double tmp6 = y[2]*tmp3;
+    const double tmp7 = p[9]*p[2];
+    const double tmp8 = exp(y[3]*tmp2);
+    const double tmp9 = p[1]*tmp3;
+    const double tmp10 = tmp7*(y[0]*y[0]);
+    const double tmp11 = p[13]*tmp2*tmp8;
+    Rs[0] = -p[0]*tmp0 - tmp0*z[0] - tmp1*y[1];  /* R[0,0] */
+    Rs[1] = 2*p[5]*p[6]*p[13]*p[9]*p[7]*p[2]*tmp8*y[0] - z[1]*p[7]*tmp5 - 2*tmp6*tmp7*y[0];  /* R[2,0] */
+    Rs[2] = -tmp1*y[0];  /* R[0,1] */
+    Rs[3] = -p[0]*tmp9 - tmp9*z[0];  /* R[1,1] */
+    Rs[4] = -tmp4*tmp6;  /* R[2,1] */
+    Rs[5] = 1;  /* R[0,2] */
+    Rs[6] = -tmp10*tmp3 - tmp5*y[1];  /* R[2,2] */
+    Rs[7] = -z[2]*tmp11;  /* R[1,3] */
+    Rs[8] = p[7]*tmp10*tmp11*tmp4;  /* R[2,3] */
+    for (i = 0; i < piston_dissipative_physical_NY; ++i) {
+        for (j = 0; j < piston_dissipative_physical_NZ; ++j)
+            col[j] = 0.0;
+        for (k = rcolptr[i]; k < rcolptr[i + 1]; ++k)
+            col[rrow[k]] = Rs[k];
+        if (rcolptr[i + 1] > rcolptr[i])
+            piston_dissipative_physical_lu_solve(lu, piv, col, piston_dissipative_physical_NZ);
+        for (k = colptr[i]; k < colptr[i + 1]; ++k)
+            values[k] = source[k] < 0 ? 1.0 : col[source[k]];
+    }
+    for (k = 0; k < piston_dissipative_physical_JAC_NNZ; ++k)
+        if (!isfinite(values[k]))
+            return piston_dissipative_physical_ERR_NONFINITE;
+    return piston_dissipative_physical_OK;
+}
+
 int piston_dissipative_physical_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     double z[piston_dissipative_physical_NZ];

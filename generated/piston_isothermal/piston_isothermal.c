@@ -186,6 +186,45 @@ int piston_isothermal_jac(double t, const double *y, const double *p, double *J)
     return piston_isothermal_OK;
 }
 
+/* the nonzeros of df/dy in the order of piston_isothermal_JAC_CSC_COLPTR / _ROWIND, computed column
+   by column from the structural nonzeros Rs of R (never the dense NY x NY matrix) */
+int piston_isothermal_jac_sparse(double t, const double *y, const double *p, double *values)
+{
+    double z[piston_isothermal_NZ];
+    double lu[piston_isothermal_NZ * piston_isothermal_NZ];
+    int piv[piston_isothermal_NZ];
+    double Rs[1];
+    double col[piston_isothermal_NZ];
+    const int rcolptr[piston_isothermal_NY + 1] = { 0, 1, 1 };
+    const int rrow[1] = { 0 };
+    const int colptr[piston_isothermal_NY + 1] = piston_isothermal_JAC_CSC_COLPTR;
+    /* per nonzero: -1 for a unit entry of a chain row, else j: the entry is (dz_j/dy)[column] */
+    const int source[2] = { 0, -1 };
+    int i, j, k, status;
+    status = piston_isothermal_domain(t, y, p);
+    if (status != piston_isothermal_OK)
+        return status;
+    status = piston_isothermal_highest(t, y, p, z, lu, piv);
+    if (status != piston_isothermal_OK)
+        return status;
+    /* Rs: R = db/dy - (dA/dy) z, column by column */
+    Rs[0] = -p[1]*p[0] - p[0]*z[0];  /* R[0,0] */
+    for (i = 0; i < piston_isothermal_NY; ++i) {
+        for (j = 0; j < piston_isothermal_NZ; ++j)
+            col[j] = 0.0;
+        for (k = rcolptr[i]; k < rcolptr[i + 1]; ++k)
+            col[rrow[k]] = Rs[k];
+        if (rcolptr[i + 1] > rcolptr[i])
+            piston_isothermal_lu_solve(lu, piv, col, piston_isothermal_NZ);
+        for (k = colptr[i]; k < colptr[i + 1]; ++k)
+            values[k] = source[k] < 0 ? 1.0 : col[source[k]];
+    }
+    for (k = 0; k < piston_isothermal_JAC_NNZ; ++k)
+        if (!isfinite(values[k]))
+            return piston_isothermal_ERR_NONFINITE;
+    return piston_isothermal_OK;
+}
+
 int piston_isothermal_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     int k, status;

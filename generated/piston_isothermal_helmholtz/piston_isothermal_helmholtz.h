@@ -9,10 +9,27 @@
  * All arrays are caller-allocated doubles; the functions are reentrant,
  * use no globals, no heap and no I/O, and need only <math.h> (C99).
  *
+ * Functions (prototypes at the end of this header; the arrays are described below):
+ *   piston_isothermal_helmholtz_rhs(t, y, p, dydt): the reduced first-order ODE y' = f(t, y)
+ *   piston_isothermal_helmholtz_jac(t, y, p, J): df/dy, dense
+ *   piston_isothermal_helmholtz_jac_sparse(t, y, p, values): df/dy, compressed sparse column
+ *   piston_isothermal_helmholtz_coordinates(t, y, p, q, qd): every coordinate and velocity from the state
+ *   piston_isothermal_helmholtz_invariants(t, y, p, r): residuals of the original constraints (drift monitor)
+ *   piston_isothermal_helmholtz_outputs(t, y, p, out): the Lagrangian's energy, then the spec's outputs
+ *   piston_isothermal_helmholtz_residual(t, y, yd, p, r): the implicit form G(t, y, y') = 0
+ *   piston_isothermal_helmholtz_residual_jac(t, y, yd, p, dGdy, dGdyd): dG/dy and dG/dy'
+ *   piston_isothermal_helmholtz_socs_residual(t, q, qd, qdd, p, r): the original SOCS equations
+ *   piston_isothermal_helmholtz_socs_residual_jac(t, q, qd, qdd, p, dq, dqd, dqdd): their d/dq, d/dq', d/dq''
+ *   piston_isothermal_helmholtz_init(t, given, mask, p, y): a consistent state from partial initial values
+ *
+ * Arrays:
  *   y[piston_isothermal_helmholtz_NY]      state of the first-order ODE y' = f(t, y)
  *   p[piston_isothermal_helmholtz_NP]      parameters (defaults: piston_isothermal_helmholtz_PARAMETER_DEFAULTS)
  *   dydt[piston_isothermal_helmholtz_NY]   f(t, y)
  *   J[piston_isothermal_helmholtz_NY*piston_isothermal_helmholtz_NY]  Jacobian df/dy, dense, row-major: J[i*piston_isothermal_helmholtz_NY + j] = df_i/dy_j
+ *   values[piston_isothermal_helmholtz_JAC_NNZ]  jac_sparse: the structural nonzeros of df/dy, compressed sparse
+ *                    column (CSC) with the pattern piston_isothermal_helmholtz_JAC_CSC_COLPTR, _ROWIND (for
+ *                    large systems: no NY x NY storage); entries outside it are zero
  *   q[piston_isothermal_helmholtz_NQ], qd[piston_isothermal_helmholtz_NQ]  every coordinate and its velocity
  *   r[piston_isothermal_helmholtz_NINV]    residuals of the constraints kept as invariants (0 on exact solutions)
  *   out[piston_isothermal_helmholtz_NOUT]  outputs: the Lagrangian's energy first, then the spec's outputs
@@ -69,6 +86,7 @@
 #define piston_isothermal_helmholtz_NINV 0
 #define piston_isothermal_helmholtz_NSOCS 6
 #define piston_isothermal_helmholtz_DOF 2
+#define piston_isothermal_helmholtz_JAC_NNZ 2
 
 /* status codes */
 #define piston_isothermal_helmholtz_OK 0
@@ -112,6 +130,12 @@
 #define piston_isothermal_helmholtz_INVARIANT_NAMES { 0 }
 #define piston_isothermal_helmholtz_SOCS_RESIDUAL_NAMES { "glde[\316\264x]", "gas_law", "internal_energy", "geometry", "entropy", "isothermal", 0 }
 
+/* structural nonzeros of df/dy, compressed sparse column (CSC) as piston_isothermal_helmholtz_jac_sparse
+   returns them: column c holds values[COLPTR[c]] .. values[COLPTR[c+1] - 1], in the
+   rows ROWIND[COLPTR[c]] .. (ascending); piston_isothermal_helmholtz_JAC_NNZ values in all */
+#define piston_isothermal_helmholtz_JAC_CSC_COLPTR { 0, 1, 2 }
+#define piston_isothermal_helmholtz_JAC_CSC_ROWIND { 1, 0 }
+
 /* parameter defaults (piston_isothermal_helmholtz_NP values) */
 #define piston_isothermal_helmholtz_PARAMETER_DEFAULTS { 1.0, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 1.0, 0.0 }
 /* the state given by the spec's initial values */
@@ -124,6 +148,7 @@ extern "C" {
 
 int piston_isothermal_helmholtz_rhs(double t, const double *y, const double *p, double *dydt);
 int piston_isothermal_helmholtz_jac(double t, const double *y, const double *p, double *J);
+int piston_isothermal_helmholtz_jac_sparse(double t, const double *y, const double *p, double *values);
 int piston_isothermal_helmholtz_coordinates(double t, const double *y, const double *p, double *q, double *qd);
 int piston_isothermal_helmholtz_invariants(double t, const double *y, const double *p, double *r);
 int piston_isothermal_helmholtz_outputs(double t, const double *y, const double *p, double *out);

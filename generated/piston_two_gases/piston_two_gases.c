@@ -638,6 +638,65 @@ int piston_two_gases_jac(double t, const double *y, const double *p, double *J)
     return piston_two_gases_OK;
 }
 
+/* the nonzeros of df/dy in the order of piston_two_gases_JAC_CSC_COLPTR / _ROWIND, computed column
+   by column from the structural nonzeros Rs of R (never the dense NY x NY matrix) */
+int piston_two_gases_jac_sparse(double t, const double *y, const double *p, double *values)
+{
+    double z[piston_two_gases_NZ];
+    double lu[piston_two_gases_NZ * piston_two_gases_NZ];
+    int piv[piston_two_gases_NZ];
+    double Rs[11];
+    double col[piston_two_gases_NZ];
+    const int rcolptr[piston_two_gases_NY + 1] = { 0, 3, 6, 8, 11 };
+    const int rrow[11] = { 0, 1, 2, 0, 1, 2, 0, 2, 0, 1, 2 };
+    const int colptr[piston_two_gases_NY + 1] = piston_two_gases_JAC_CSC_COLPTR;
+    /* per nonzero: -1 for a unit entry of a chain row, else j: the entry is (dz_j/dy)[column] */
+    const int source[13] = { 0, 1, 2, -1, 0, 1, 2, 0, 1, 2, 0, 1, 2 };
+    int i, j, k, status;
+    status = piston_two_gases_domain(t, y, p);
+    if (status != piston_two_gases_OK)
+        return status;
+    status = piston_two_gases_highest(t, y, p, z, lu, piv);
+    if (status != piston_two_gases_OK)
+        return status;
+    /* Rs: R = db/dy - (dA/dy) z, column by column */
+    const double tmp0 = p[1]*p[5];
+    const double tmp1 = y[3]*tmp0;
+    const double tmp2 = p[0]*z[0];
+    const double tmp3 = p[5]*p[3];
+    const double tmp4 = 2*p[8];
+    const double tmp5 = p[4]*tmp4;
+    const double tmp6 = p[7]*p[6]*tmp4;
+    const double tmp7 = p[7]*p[4];
+    const double tmp8 = tmp0*y[0];
+    const double tmp9 = 2*tmp7;
+    Rs[0] = -p[5]*tmp2 - tmp1 - tmp3*y[1];  /* R[0,0] */
+    Rs[1] = z[2]*tmp0;  /* R[1,0] */
+    Rs[2] = 2*p[1]*p[7]*y[3]*p[5]*p[4]*p[2] + p[7]*p[8]*p[6]*p[5]*p[3]*(y[1]*y[1]) - y[2]*tmp5 - z[1]*p[5]*tmp6 - 4*tmp1*tmp7*y[0];  /* R[2,0] */
+    Rs[3] = -tmp3*y[0];  /* R[0,1] */
+    Rs[4] = tmp1 - tmp2;  /* R[1,1] */
+    Rs[5] = 2*p[7]*p[8]*p[6]*p[5]*p[3]*y[0]*y[1] - y[2]*tmp6;  /* R[2,1] */
+    Rs[6] = 1;  /* R[0,2] */
+    Rs[7] = -tmp5*y[0] - tmp6*y[1];  /* R[2,2] */
+    Rs[8] = -tmp8;  /* R[0,3] */
+    Rs[9] = tmp0*y[1];  /* R[1,3] */
+    Rs[10] = p[2]*tmp8*tmp9 - tmp0*tmp9*(y[0]*y[0]);  /* R[2,3] */
+    for (i = 0; i < piston_two_gases_NY; ++i) {
+        for (j = 0; j < piston_two_gases_NZ; ++j)
+            col[j] = 0.0;
+        for (k = rcolptr[i]; k < rcolptr[i + 1]; ++k)
+            col[rrow[k]] = Rs[k];
+        if (rcolptr[i + 1] > rcolptr[i])
+            piston_two_gases_lu_solve(lu, piv, col, piston_two_gases_NZ);
+        for (k = colptr[i]; k < colptr[i + 1]; ++k)
+            values[k] = source[k] < 0 ? 1.0 : col[source[k]];
+    }
+    for (k = 0; k < piston_two_gases_JAC_NNZ; ++k)
+        if (!isfinite(values[k]))
+            return piston_two_gases_ERR_NONFINITE;
+    return piston_two_gases_OK;
+}
+
 int piston_two_gases_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     double z[piston_two_gases_NZ];

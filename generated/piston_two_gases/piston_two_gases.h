@@ -9,10 +9,27 @@
  * All arrays are caller-allocated doubles; the functions are reentrant,
  * use no globals, no heap and no I/O, and need only <math.h> (C99).
  *
+ * Functions (prototypes at the end of this header; the arrays are described below):
+ *   piston_two_gases_rhs(t, y, p, dydt): the reduced first-order ODE y' = f(t, y)
+ *   piston_two_gases_jac(t, y, p, J): df/dy, dense
+ *   piston_two_gases_jac_sparse(t, y, p, values): df/dy, compressed sparse column
+ *   piston_two_gases_coordinates(t, y, p, q, qd): every coordinate and velocity from the state
+ *   piston_two_gases_invariants(t, y, p, r): residuals of the original constraints (drift monitor)
+ *   piston_two_gases_outputs(t, y, p, out): the Lagrangian's energy, then the spec's outputs
+ *   piston_two_gases_residual(t, y, yd, p, r): the implicit form G(t, y, y') = 0
+ *   piston_two_gases_residual_jac(t, y, yd, p, dGdy, dGdyd): dG/dy and dG/dy'
+ *   piston_two_gases_socs_residual(t, q, qd, qdd, p, r): the original SOCS equations
+ *   piston_two_gases_socs_residual_jac(t, q, qd, qdd, p, dq, dqd, dqdd): their d/dq, d/dq', d/dq''
+ *   piston_two_gases_init(t, given, mask, p, y): a consistent state from partial initial values
+ *
+ * Arrays:
  *   y[piston_two_gases_NY]      state of the first-order ODE y' = f(t, y)
  *   p[piston_two_gases_NP]      parameters (defaults: piston_two_gases_PARAMETER_DEFAULTS)
  *   dydt[piston_two_gases_NY]   f(t, y)
  *   J[piston_two_gases_NY*piston_two_gases_NY]  Jacobian df/dy, dense, row-major: J[i*piston_two_gases_NY + j] = df_i/dy_j
+ *   values[piston_two_gases_JAC_NNZ]  jac_sparse: the structural nonzeros of df/dy, compressed sparse
+ *                    column (CSC) with the pattern piston_two_gases_JAC_CSC_COLPTR, _ROWIND (for
+ *                    large systems: no NY x NY storage); entries outside it are zero
  *   q[piston_two_gases_NQ], qd[piston_two_gases_NQ]  every coordinate and its velocity
  *   r[piston_two_gases_NINV]    residuals of the constraints kept as invariants (0 on exact solutions)
  *   out[piston_two_gases_NOUT]  outputs: the Lagrangian's energy first, then the spec's outputs
@@ -73,6 +90,7 @@
 #define piston_two_gases_NINV 0
 #define piston_two_gases_NSOCS 11
 #define piston_two_gases_DOF 4
+#define piston_two_gases_JAC_NNZ 13
 
 /* status codes */
 #define piston_two_gases_OK 0
@@ -127,6 +145,12 @@
 #define piston_two_gases_INVARIANT_NAMES { 0 }
 #define piston_two_gases_SOCS_RESIDUAL_NAMES { "glde[\316\264x]", "gas_law_1", "internal_energy_1", "entropy_law_1", "gas_law_2", "internal_energy_2", "entropy_law_2", "geometry_1", "geometry_2", "energy_balance", "first_law_gas_1", 0 }
 
+/* structural nonzeros of df/dy, compressed sparse column (CSC) as piston_two_gases_jac_sparse
+   returns them: column c holds values[COLPTR[c]] .. values[COLPTR[c+1] - 1], in the
+   rows ROWIND[COLPTR[c]] .. (ascending); piston_two_gases_JAC_NNZ values in all */
+#define piston_two_gases_JAC_CSC_COLPTR { 0, 3, 7, 10, 13 }
+#define piston_two_gases_JAC_CSC_ROWIND { 1, 2, 3, 0, 1, 2, 3, 1, 2, 3, 1, 2, 3 }
+
 /* parameter defaults (piston_two_gases_NP values) */
 #define piston_two_gases_PARAMETER_DEFAULTS { 1.0, 1.0, 2.0, 0.5, 0.1, 1.5, 1.0, 1.0, 1.0, 1.0, 1.0 }
 /* the state given by the spec's initial values */
@@ -139,6 +163,7 @@ extern "C" {
 
 int piston_two_gases_rhs(double t, const double *y, const double *p, double *dydt);
 int piston_two_gases_jac(double t, const double *y, const double *p, double *J);
+int piston_two_gases_jac_sparse(double t, const double *y, const double *p, double *values);
 int piston_two_gases_coordinates(double t, const double *y, const double *p, double *q, double *qd);
 int piston_two_gases_invariants(double t, const double *y, const double *p, double *r);
 int piston_two_gases_outputs(double t, const double *y, const double *p, double *out);

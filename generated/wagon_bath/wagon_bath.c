@@ -186,6 +186,47 @@ int wagon_bath_jac(double t, const double *y, const double *p, double *J)
     return wagon_bath_OK;
 }
 
+/* the nonzeros of df/dy in the order of wagon_bath_JAC_CSC_COLPTR / _ROWIND, computed column
+   by column from the structural nonzeros Rs of R (never the dense NY x NY matrix) */
+int wagon_bath_jac_sparse(double t, const double *y, const double *p, double *values)
+{
+    double z[wagon_bath_NZ];
+    double lu[wagon_bath_NZ * wagon_bath_NZ];
+    int piv[wagon_bath_NZ];
+    double Rs[3];
+    double col[wagon_bath_NZ];
+    const int rcolptr[wagon_bath_NY + 1] = { 0, 0, 2, 3 };
+    const int rrow[3] = { 0, 1, 1 };
+    const int colptr[wagon_bath_NY + 1] = wagon_bath_JAC_CSC_COLPTR;
+    /* per nonzero: -1 for a unit entry of a chain row, else j: the entry is (dz_j/dy)[column] */
+    const int source[4] = { -1, 0, 1, 1 };
+    int i, j, k, status;
+    status = wagon_bath_domain(t, y, p);
+    if (status != wagon_bath_OK)
+        return status;
+    status = wagon_bath_highest(t, y, p, z, lu, piv);
+    if (status != wagon_bath_OK)
+        return status;
+    /* Rs: R = db/dy - (dA/dy) z, column by column */
+    Rs[0] = -p[1];  /* R[0,1] */
+    Rs[1] = -p[0]*p[2]*z[0];  /* R[1,1] */
+    Rs[2] = -p[5];  /* R[1,2] */
+    for (i = 0; i < wagon_bath_NY; ++i) {
+        for (j = 0; j < wagon_bath_NZ; ++j)
+            col[j] = 0.0;
+        for (k = rcolptr[i]; k < rcolptr[i + 1]; ++k)
+            col[rrow[k]] = Rs[k];
+        if (rcolptr[i + 1] > rcolptr[i])
+            wagon_bath_lu_solve(lu, piv, col, wagon_bath_NZ);
+        for (k = colptr[i]; k < colptr[i + 1]; ++k)
+            values[k] = source[k] < 0 ? 1.0 : col[source[k]];
+    }
+    for (k = 0; k < wagon_bath_JAC_NNZ; ++k)
+        if (!isfinite(values[k]))
+            return wagon_bath_ERR_NONFINITE;
+    return wagon_bath_OK;
+}
+
 int wagon_bath_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     double z[wagon_bath_NZ];

@@ -9,10 +9,27 @@
  * All arrays are caller-allocated doubles; the functions are reentrant,
  * use no globals, no heap and no I/O, and need only <math.h> (C99).
  *
+ * Functions (prototypes at the end of this header; the arrays are described below):
+ *   wagon_bath_rhs(t, y, p, dydt): the reduced first-order ODE y' = f(t, y)
+ *   wagon_bath_jac(t, y, p, J): df/dy, dense
+ *   wagon_bath_jac_sparse(t, y, p, values): df/dy, compressed sparse column
+ *   wagon_bath_coordinates(t, y, p, q, qd): every coordinate and velocity from the state
+ *   wagon_bath_invariants(t, y, p, r): residuals of the original constraints (drift monitor)
+ *   wagon_bath_outputs(t, y, p, out): the Lagrangian's energy, then the spec's outputs
+ *   wagon_bath_residual(t, y, yd, p, r): the implicit form G(t, y, y') = 0
+ *   wagon_bath_residual_jac(t, y, yd, p, dGdy, dGdyd): dG/dy and dG/dy'
+ *   wagon_bath_socs_residual(t, q, qd, qdd, p, r): the original SOCS equations
+ *   wagon_bath_socs_residual_jac(t, q, qd, qdd, p, dq, dqd, dqdd): their d/dq, d/dq', d/dq''
+ *   wagon_bath_init(t, given, mask, p, y): a consistent state from partial initial values
+ *
+ * Arrays:
  *   y[wagon_bath_NY]      state of the first-order ODE y' = f(t, y)
  *   p[wagon_bath_NP]      parameters (defaults: wagon_bath_PARAMETER_DEFAULTS)
  *   dydt[wagon_bath_NY]   f(t, y)
  *   J[wagon_bath_NY*wagon_bath_NY]  Jacobian df/dy, dense, row-major: J[i*wagon_bath_NY + j] = df_i/dy_j
+ *   values[wagon_bath_JAC_NNZ]  jac_sparse: the structural nonzeros of df/dy, compressed sparse
+ *                    column (CSC) with the pattern wagon_bath_JAC_CSC_COLPTR, _ROWIND (for
+ *                    large systems: no NY x NY storage); entries outside it are zero
  *   q[wagon_bath_NQ], qd[wagon_bath_NQ]  every coordinate and its velocity
  *   r[wagon_bath_NINV]    residuals of the constraints kept as invariants (0 on exact solutions)
  *   out[wagon_bath_NOUT]  outputs: the Lagrangian's energy first, then the spec's outputs
@@ -68,6 +85,7 @@
 #define wagon_bath_NINV 0
 #define wagon_bath_NSOCS 4
 #define wagon_bath_DOF 3
+#define wagon_bath_JAC_NNZ 4
 
 /* status codes */
 #define wagon_bath_OK 0
@@ -110,6 +128,12 @@
 #define wagon_bath_INVARIANT_NAMES { 0 }
 #define wagon_bath_SOCS_RESIDUAL_NAMES { "glde[\316\264x]", "internal_energy", "entropy", "fourier", 0 }
 
+/* structural nonzeros of df/dy, compressed sparse column (CSC) as wagon_bath_jac_sparse
+   returns them: column c holds values[COLPTR[c]] .. values[COLPTR[c+1] - 1], in the
+   rows ROWIND[COLPTR[c]] .. (ascending); wagon_bath_JAC_NNZ values in all */
+#define wagon_bath_JAC_CSC_COLPTR { 0, 0, 3, 4 }
+#define wagon_bath_JAC_CSC_ROWIND { 0, 1, 2, 2 }
+
 /* parameter defaults (wagon_bath_NP values) */
 #define wagon_bath_PARAMETER_DEFAULTS { 1.0, 0.5, 2.0, 1.0, 0.0, 0.3, 2.0 }
 /* the state given by the spec's initial values */
@@ -122,6 +146,7 @@ extern "C" {
 
 int wagon_bath_rhs(double t, const double *y, const double *p, double *dydt);
 int wagon_bath_jac(double t, const double *y, const double *p, double *J);
+int wagon_bath_jac_sparse(double t, const double *y, const double *p, double *values);
 int wagon_bath_coordinates(double t, const double *y, const double *p, double *q, double *qd);
 int wagon_bath_invariants(double t, const double *y, const double *p, double *r);
 int wagon_bath_outputs(double t, const double *y, const double *p, double *out);

@@ -34,6 +34,12 @@ OUTPUT_NAMES = ("lagrangian_energy", "energy", "entropy", "heat_rate", "entropy_
 INVARIANT_NAMES = ()
 SOCS_RESIDUAL_NAMES = ("glde[δx]", "internal_energy", "entropy", "fourier", )
 
+# structural nonzeros of df/dy, compressed sparse column (as jac_sparse returns them)
+JAC_NNZ = 4
+JAC_CSC_INDPTR = numpy.array([0, 0, 3, 4], dtype=numpy.int64)
+JAC_CSC_INDICES = numpy.array([0, 1, 2, 2], dtype=numpy.int64)
+_JAC_COLUMNS = numpy.repeat(numpy.arange(NY), numpy.diff(JAC_CSC_INDPTR))
+
 PARAMETER_DEFAULTS = numpy.array([1.0, 0.5, 2.0, 1.0, 0.0, 0.3, 2.0], dtype=float)
 INITIAL_STATE = numpy.array([0.0, 1.0, 2.0], dtype=float)
 
@@ -373,6 +379,15 @@ def rhs(t, y, p=None, *, with_status=False):
 def jac(t, y, p=None, *, with_status=False):
     """df/dy: shape (NY, NY) or (NY, NY, N), J[i, j] = df_i/dy_j."""
     return _call("jac", _jac, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_sparse(t, y, p=None, *, with_status=False):
+    """The nonzeros of df/dy in CSC order: (JAC_NNZ,) or (JAC_NNZ, N), e.g.
+    scipy.sparse.csc_matrix((jac_sparse(t, y), JAC_CSC_INDICES, JAC_CSC_INDPTR), (NY, NY))."""
+    res = jac(t, y, p, with_status=with_status)
+    J, status = res if with_status else (res, None)
+    values = J[JAC_CSC_INDICES, _JAC_COLUMNS]
+    return (values, status) if with_status else values
 
 
 def coordinates(t, y, p=None, *, with_status=False):

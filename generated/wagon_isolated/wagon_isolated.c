@@ -182,6 +182,46 @@ int wagon_isolated_jac(double t, const double *y, const double *p, double *J)
     return wagon_isolated_OK;
 }
 
+/* the nonzeros of df/dy in the order of wagon_isolated_JAC_CSC_COLPTR / _ROWIND, computed column
+   by column from the structural nonzeros Rs of R (never the dense NY x NY matrix) */
+int wagon_isolated_jac_sparse(double t, const double *y, const double *p, double *values)
+{
+    double z[wagon_isolated_NZ];
+    double lu[wagon_isolated_NZ * wagon_isolated_NZ];
+    int piv[wagon_isolated_NZ];
+    double Rs[2];
+    double col[wagon_isolated_NZ];
+    const int rcolptr[wagon_isolated_NY + 1] = { 0, 0, 2, 2 };
+    const int rrow[2] = { 0, 1 };
+    const int colptr[wagon_isolated_NY + 1] = wagon_isolated_JAC_CSC_COLPTR;
+    /* per nonzero: -1 for a unit entry of a chain row, else j: the entry is (dz_j/dy)[column] */
+    const int source[3] = { -1, 0, 1 };
+    int i, j, k, status;
+    status = wagon_isolated_domain(t, y, p);
+    if (status != wagon_isolated_OK)
+        return status;
+    status = wagon_isolated_highest(t, y, p, z, lu, piv);
+    if (status != wagon_isolated_OK)
+        return status;
+    /* Rs: R = db/dy - (dA/dy) z, column by column */
+    Rs[0] = -p[1];  /* R[0,1] */
+    Rs[1] = -p[0]*z[0];  /* R[1,1] */
+    for (i = 0; i < wagon_isolated_NY; ++i) {
+        for (j = 0; j < wagon_isolated_NZ; ++j)
+            col[j] = 0.0;
+        for (k = rcolptr[i]; k < rcolptr[i + 1]; ++k)
+            col[rrow[k]] = Rs[k];
+        if (rcolptr[i + 1] > rcolptr[i])
+            wagon_isolated_lu_solve(lu, piv, col, wagon_isolated_NZ);
+        for (k = colptr[i]; k < colptr[i + 1]; ++k)
+            values[k] = source[k] < 0 ? 1.0 : col[source[k]];
+    }
+    for (k = 0; k < wagon_isolated_JAC_NNZ; ++k)
+        if (!isfinite(values[k]))
+            return wagon_isolated_ERR_NONFINITE;
+    return wagon_isolated_OK;
+}
+
 int wagon_isolated_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     double z[wagon_isolated_NZ];

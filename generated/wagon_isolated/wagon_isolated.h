@@ -9,10 +9,27 @@
  * All arrays are caller-allocated doubles; the functions are reentrant,
  * use no globals, no heap and no I/O, and need only <math.h> (C99).
  *
+ * Functions (prototypes at the end of this header; the arrays are described below):
+ *   wagon_isolated_rhs(t, y, p, dydt): the reduced first-order ODE y' = f(t, y)
+ *   wagon_isolated_jac(t, y, p, J): df/dy, dense
+ *   wagon_isolated_jac_sparse(t, y, p, values): df/dy, compressed sparse column
+ *   wagon_isolated_coordinates(t, y, p, q, qd): every coordinate and velocity from the state
+ *   wagon_isolated_invariants(t, y, p, r): residuals of the original constraints (drift monitor)
+ *   wagon_isolated_outputs(t, y, p, out): the Lagrangian's energy, then the spec's outputs
+ *   wagon_isolated_residual(t, y, yd, p, r): the implicit form G(t, y, y') = 0
+ *   wagon_isolated_residual_jac(t, y, yd, p, dGdy, dGdyd): dG/dy and dG/dy'
+ *   wagon_isolated_socs_residual(t, q, qd, qdd, p, r): the original SOCS equations
+ *   wagon_isolated_socs_residual_jac(t, q, qd, qdd, p, dq, dqd, dqdd): their d/dq, d/dq', d/dq''
+ *   wagon_isolated_init(t, given, mask, p, y): a consistent state from partial initial values
+ *
+ * Arrays:
  *   y[wagon_isolated_NY]      state of the first-order ODE y' = f(t, y)
  *   p[wagon_isolated_NP]      parameters (defaults: wagon_isolated_PARAMETER_DEFAULTS)
  *   dydt[wagon_isolated_NY]   f(t, y)
  *   J[wagon_isolated_NY*wagon_isolated_NY]  Jacobian df/dy, dense, row-major: J[i*wagon_isolated_NY + j] = df_i/dy_j
+ *   values[wagon_isolated_JAC_NNZ]  jac_sparse: the structural nonzeros of df/dy, compressed sparse
+ *                    column (CSC) with the pattern wagon_isolated_JAC_CSC_COLPTR, _ROWIND (for
+ *                    large systems: no NY x NY storage); entries outside it are zero
  *   q[wagon_isolated_NQ], qd[wagon_isolated_NQ]  every coordinate and its velocity
  *   r[wagon_isolated_NINV]    residuals of the constraints kept as invariants (0 on exact solutions)
  *   out[wagon_isolated_NOUT]  outputs: the Lagrangian's energy first, then the spec's outputs
@@ -66,6 +83,7 @@
 #define wagon_isolated_NINV 0
 #define wagon_isolated_NSOCS 4
 #define wagon_isolated_DOF 3
+#define wagon_isolated_JAC_NNZ 3
 
 /* status codes */
 #define wagon_isolated_OK 0
@@ -106,6 +124,12 @@
 #define wagon_isolated_INVARIANT_NAMES { 0 }
 #define wagon_isolated_SOCS_RESIDUAL_NAMES { "glde[\316\264x]", "internal_energy", "entropy", "energy", 0 }
 
+/* structural nonzeros of df/dy, compressed sparse column (CSC) as wagon_isolated_jac_sparse
+   returns them: column c holds values[COLPTR[c]] .. values[COLPTR[c+1] - 1], in the
+   rows ROWIND[COLPTR[c]] .. (ascending); wagon_isolated_JAC_NNZ values in all */
+#define wagon_isolated_JAC_CSC_COLPTR { 0, 0, 3, 3 }
+#define wagon_isolated_JAC_CSC_ROWIND { 0, 1, 2 }
+
 /* parameter defaults (wagon_isolated_NP values) */
 #define wagon_isolated_PARAMETER_DEFAULTS { 1.0, 0.5, 2.0, 1.0, 0.0 }
 /* the state given by the spec's initial values */
@@ -118,6 +142,7 @@ extern "C" {
 
 int wagon_isolated_rhs(double t, const double *y, const double *p, double *dydt);
 int wagon_isolated_jac(double t, const double *y, const double *p, double *J);
+int wagon_isolated_jac_sparse(double t, const double *y, const double *p, double *values);
 int wagon_isolated_coordinates(double t, const double *y, const double *p, double *q, double *qd);
 int wagon_isolated_invariants(double t, const double *y, const double *p, double *r);
 int wagon_isolated_outputs(double t, const double *y, const double *p, double *out);
