@@ -301,3 +301,12 @@ def test_leaving_the_domain_is_reported(backend):
     part = exc.value.result
     assert part is not None and part.t[-1] <= 1.0
     np.testing.assert_allclose(part["x"], 1 - part.t, atol=1e-9)
+
+
+@pytest.mark.parametrize("method", ["Radau", "BDF", "LSODA"])
+def test_every_stiff_method(method):
+    m = spec("wagon_isolated").compile()
+    r = m.simulate(6.0, method=method, points=31)
+    x = 0.0 + 1.0 * 1.0 / 0.5 * (1 - np.exp(-0.5 * r.t))     # spec defaults: m=1, mu=0.5
+    np.testing.assert_allclose(r["x"], x, atol=1e-6)
+    assert r.method == method and method in r.summary_text()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import importlib.util
 import io
 import os
 import re
@@ -212,18 +213,24 @@ def test_plot_without_matplotlib(capsys, tmp_path, monkeypatch):
 
 
 def test_the_commands_of_docs_simulate_md_run(capsys, tmp_path, monkeypatch):
-    """Every `socs simulate` line of docs/simulate.md runs, its files written to tmp_path."""
+    """Every `socs simulate` / `socs compile` line of docs/simulate.md runs, its files written
+    to tmp_path."""
     pytest.importorskip("matplotlib")
     text = (REPO / "docs" / "simulate.md").read_text()
-    commands = [line.strip() for line in re.findall(r"^\s*socs simulate .*$", text, re.M)]
-    assert len(commands) >= 3
+    commands = [line.strip() for line in re.findall(r"^\s*socs (?:simulate|compile) .*$", text,
+                                                     re.M)]
+    assert len(commands) >= 6
+    if c_compiler() is None or importlib.util.find_spec("fmpy") is None:
+        commands = [c for c in commands if "--target fmu" not in c]
     monkeypatch.chdir(REPO)
     for command in commands:
         argv = shlex.split(command)[1:]
-        argv = [a.replace("docs/", f"{tmp_path}{os.sep}").replace("out/", f"{tmp_path}{os.sep}")
+        argv = [str(tmp_path) if a == "out" else
+                a.replace("docs/", f"{tmp_path}{os.sep}").replace("out/", f"{tmp_path}{os.sep}")
                 for a in argv]
         code, out, err = socs(capsys, *argv)
         expect = 1 if "muu" in command else 0             # the did-you-mean example
         assert code == expect, f"{command}\n{err}"
     assert (tmp_path / "piston_dissipative_temperatures.png").is_file()
     assert (tmp_path / "piston_dissipative_entropies.png").is_file()
+    assert (tmp_path / "wagon.csv").is_file()
