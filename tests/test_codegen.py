@@ -1279,3 +1279,76 @@ def test_chunked_c_gives_the_numbers_of_the_unchunked(name, outdir, tmp_path):
     pbad = p.copy()
     pbad[ref.py.PARAMETER_NAMES.index("m")] = -1.0
     assert ch.rhs(0.0, ref.py.INITIAL_STATE, pbad)[0] == ref.py.ERR_PARAMETER_DOMAIN
+
+
+# --------------------------------------------------------------------------
+# several models in one program; other compilers
+# --------------------------------------------------------------------------
+_TWO_MODELS = r"""
+#include <stdio.h>
+#include "wagon_isolated.h"
+#include "wagon_bath.h"
+
+int main(void)
+{
+    double y1[wagon_isolated_NY] = wagon_isolated_INITIAL_STATE;
+    double p1[] = wagon_isolated_PARAMETER_DEFAULTS;
+    double y2[wagon_bath_NY] = wagon_bath_INITIAL_STATE;
+    double p2[] = wagon_bath_PARAMETER_DEFAULTS;
+    double f1[wagon_isolated_NY], f2[wagon_bath_NY];
+    int i;
+    if (wagon_isolated_rhs(0.0, y1, p1, f1) != wagon_isolated_OK
+            || wagon_bath_rhs(0.0, y2, p2, f2) != wagon_bath_OK)
+        return 1;
+    for (i = 0; i < wagon_isolated_NY; ++i)
+        printf("%.17g\n", f1[i]);
+    for (i = 0; i < wagon_bath_NY; ++i)
+        printf("%.17g\n", f2[i]);
+    return 0;
+}
+"""
+
+
+@needs_cc
+def test_two_models_link_into_one_program(outdir, tmp_path):
+    """Every external symbol of NAME.o starts with NAME_ (the C stays reentrant:
+    no data symbols at all), so two models link together and both work."""
+    models = [build(n, outdir) for n in ("wagon_isolated", "wagon_bath")]
+    objs = []
+    for m in models:
+        obj = tmp_path / f"{m.name}.o"
+        proc = subprocess.run([CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O1",
+                               "-c", "-o", str(obj), str(m.folder / f"{m.name}.c")],
+                              capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        objs.append(obj)
+        nm = shutil.which("nm")
+        if nm:
+            syms = subprocess.run([nm, "-g", "--defined-only", str(obj)], capture_output=True,
+                                  text=True, check=True).stdout.split("\n")
+            syms = [line.split() for line in syms if line.strip()]
+            assert syms and all(kind == "T" and sym.startswith(m.name + "_")
+                                for _, kind, sym in syms), syms
+            local = subprocess.run([nm, str(obj)], capture_output=True, text=True,
+                                   check=True).stdout
+            assert not re.search(r" [bBdD] ", local), local      # no data, no bss
+    src = tmp_path / "main.c"
+    src.write_text(_TWO_MODELS)
+    exe = tmp_path / "two"
+    proc = subprocess.run([CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic",
+                           *[f"-I{m.folder}" for m in models], "-o", str(exe), str(src),
+                           *map(str, objs), "-lm"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    got = [float(v) for v in subprocess.run([str(exe)], capture_output=True, text=True,
+                                            check=True).stdout.split()]
+    want = np.concatenate([m.py.rhs(0.0, m.py.INITIAL_STATE) for m in models])
+    assert_close(got, want, 1e-14, "two models in one program")
+
+
+@pytest.mark.skipif(shutil.which("clang") is None, reason="clang is not installed")
+def test_goldens_compile_with_clang(tmp_path):
+    for folder in sorted(p for p in GENERATED.iterdir() if p.is_dir()):
+        proc = subprocess.run(["clang", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic",
+                               "-O1", "-c", "-o", str(tmp_path / "m.o"),
+                               str(folder / f"{folder.name}.c")], capture_output=True, text=True)
+        assert proc.returncode == 0 and not proc.stderr, (folder.name, proc.stderr)
