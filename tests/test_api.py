@@ -310,3 +310,30 @@ def test_every_stiff_method(method):
     x = 0.0 + 1.0 * 1.0 / 0.5 * (1 - np.exp(-0.5 * r.t))     # spec defaults: m=1, mu=0.5
     np.testing.assert_allclose(r["x"], x, atol=1e-6)
     assert r.method == method and method in r.summary_text()
+
+
+def test_second_law_violation_is_reported():
+    """A wrong copy of the wagon in a bath: heat flows from the cold bath into the hot wagon.
+
+    With Q = kappa (T - T_b) the production S' - Q/T_b = mu x'^2/T - kappa (T - T_b)^2/(T T_b)
+    turns negative once the friction has died out.
+    """
+    text = (SPECS_DIR / "wagon_bath.socs").read_text()
+    wrong = (text.replace("U' = kappa*(T_b - T)", "U' = kappa*(T - T_b)")
+                 .replace("heat_rate = kappa*(T_b - T)", "heat_rate = kappa*(T - T_b)")
+                 .replace("entropy_production = S' - kappa*(T_b - T)/T",
+                          "entropy_production = S' - kappa*(T - T_b)/T_b"))
+    assert wrong.count("T - T_b") == 3
+    try:
+        spec_ = socs_compiler.load(wrong)
+    except LoadError as exc:                 # a compiler that refuses it outright is fine too
+        pytest.skip(f"the compiler rejects the wrong copy: {exc}")
+    r = spec_.simulate(10, init={"T": 1.9})
+    sl = r.summary().second_law
+    assert sl["min"] < 0 and len(sl["intervals"]) == 1
+    a, b = sl["intervals"][0]
+    assert 3 < a < 6 and b == 10
+    sigma = r["entropy_production"]
+    assert np.all(sigma[r.t < a - 0.1] >= 0) and np.all(sigma[r.t > a + 0.1] < 0)
+    assert "NEGATIVE" in r.summary_text()
+    assert r.summary().energy_error < 1e-7              # the balance still closes
