@@ -170,6 +170,15 @@ def _eliminate_algebraic(eqs: list[SystemEquation], unknowns: list[str], jet: Je
             candidates_of[expr] = c
         return c
 
+    in_solutions: dict[str, set[int]] = {}       # u -> solutions whose formula contains u
+    coordinate_of = {jet.symbol(u): u for u in unknowns}
+
+    def index_solution(k, expr):
+        for sym in expr.free_symbols:
+            w = coordinate_of.get(sym)
+            if w is not None:
+                in_solutions.setdefault(w, set()).add(k)
+
     def index(k, e):
         for u, order in orders(e.residual).items():
             if u in occurrences:
@@ -204,10 +213,13 @@ def _eliminate_algebraic(eqs: list[SystemEquation], unknowns: list[str], jet: Je
                                  old.location, old.sources)
             alive[i] = new
             index(i, new)
-        u0 = jet.symbol(u)
-        solutions = [AlgebraicSolution(a.name, tidy(a.expr.xreplace(subs)), a.equation, a.location)
-                     if u0 in a.expr.free_symbols else a for a in solutions]
+        for k2 in sorted(in_solutions.pop(u, ())):
+            a = solutions[k2]
+            new_expr = tidy(a.expr.xreplace(subs))
+            solutions[k2] = AlgebraicSolution(a.name, new_expr, a.equation, a.location)
+            index_solution(k2, new_expr)
         solutions.append(AlgebraicSolution(u, sol, eq.label, eq.location))
+        index_solution(len(solutions) - 1, sol)
 
 
 def _remove_factors(eqs: list[SystemEquation], jet: JetSpace, diags: Diagnostics):
@@ -245,9 +257,20 @@ def _is_triangular(A: sp.Matrix) -> bool:
 
 
 def energy_function(L: sp.Expr, jet: JetSpace) -> sp.Expr:
-    """E = <FL(v), v> - L (the energy of L, Sec. 3.4.2)."""
-    return expand_terms(sum((jet.symbol(n, 1) * sp.diff(L, jet.symbol(n, 1)) for n in jet.names),
-                         sp.S.Zero) - L)
+    """E = <FL(v), v> - L (the energy of L, Sec. 3.4.2).
+
+    dL/dv is summed over the terms of L that contain v only (linear in the
+    number of cells of a chain, where sp.diff(L, v) for every v is quadratic).
+    """
+    containing: dict[sp.Symbol, list[sp.Expr]] = {}
+    for term in sp.Add.make_args(L):
+        for sym in term.free_symbols:
+            containing.setdefault(sym, []).append(term)
+    total = sp.S.Zero
+    for n in jet.names:
+        v = jet.symbol(n, 1)
+        total += v * sp.Add(*[sp.diff(term, v) for term in containing.get(v, ())])
+    return expand_terms(total - L)
 
 
 def reduce_equations(s: StructuralAnalysis, diags: Diagnostics) -> EquationsOfMotion | None:
@@ -282,14 +305,21 @@ def reduce_equations(s: StructuralAnalysis, diags: Diagnostics) -> EquationsOfMo
         reduced.append(ReducedEquation(e.label, e.residual, c, e.sources, e.location))
     z = [jet.symbol(u, d) for u, d in zip(unknowns, result.d)]
     states = [jet.symbol(u, k) for u, d in zip(unknowns, result.d) for k in range(d)]
-    A = sp.Matrix([[sp.diff(g, zj) for zj in z] for g in top]) if z else sp.zeros(0, 0)
-    if any(A[i, j].free_symbols & set(z) for i in range(A.shape[0]) for j in range(A.shape[1])):
+    # A_ij = dg_i/dz_j, differentiated only where z_j occurs in g_i (A is sparse)
+    zset = set(z)
+    zcol = {zj: j for j, zj in enumerate(z)}
+    A = sp.zeros(len(top), len(z))
+    for i, g in enumerate(top):
+        for zj in sorted(g.free_symbols & zset, key=zcol.__getitem__):
+            A[i, zcol[zj]] = sp.diff(g, zj)
+    if any(A[i, j].free_symbols & zset for (i, j) in A.todok()):
         diags.error("the equations are not linear in the highest derivatives "
                     f"{', '.join(map(str, z))}; they cannot be brought to the form A z = b", where)
         return None
-    b = sp.Matrix([-expand_terms(g.xreplace({zj: 0 for zj in z})) for g in top])
+    zero_z = {zj: 0 for zj in z}
+    b = sp.Matrix([-expand_terms(g.xreplace(zero_z)) for g in top])
     J = system_jacobian(residuals, tuple(unknowns), jet, sigma, result.c, result.d)
-    det_factors, zero = jacobian_determinant_factors(sp.Matrix(J))
+    det_factors, zero = jacobian_determinant_factors(J)
     if zero:
         diags.error("the reduced system's Jacobian is identically singular: the highest "
                     f"derivatives {', '.join(map(str, z))} are not determined", where)

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+import scipy.sparse
 import sympy as sp
 
 from .diagnostics import Diagnostics, Location
@@ -53,7 +55,7 @@ class StructuralAnalysis:
     pryce: PryceResult | None
     free_unknowns: tuple[str, ...] = ()
     redundant_equations: tuple[str, ...] = ()
-    jacobian: sp.ImmutableMatrix | None = None
+    jacobian: sp.ImmutableSparseMatrix | None = None
     jacobian_det_factors: tuple[sp.Expr, ...] = ()
     singular_locus: tuple[sp.Expr, ...] = ()       # factors of det J that can vanish on the domain
 
@@ -75,38 +77,56 @@ def signature_matrix(residuals, unknowns: tuple[str, ...], jet: JetSpace):
     return tuple(rows)
 
 
-def system_jacobian(residuals, unknowns, jet: JetSpace, sigma, c, d) -> sp.ImmutableMatrix:
-    """J_ij = ∂f_i/∂q_j^(σ_ij) where d_j − c_i = σ_ij (the undifferentiated f_i; notes)."""
+def system_jacobian(residuals, unknowns, jet: JetSpace, sigma, c, d) -> sp.ImmutableSparseMatrix:
+    """J_ij = ∂f_i/∂q_j^(σ_ij) where d_j − c_i = σ_ij (the undifferentiated f_i; notes).
+
+    Sparse: only the entries of the pattern are differentiated.
+    """
     n = len(unknowns)
-    entries = []
+    column = {u: j for j, u in enumerate(unknowns)}
+    entries = {}
     for i, r in enumerate(residuals):
-        for j, u in enumerate(unknowns):
-            s = sigma[i][j]
-            if s is not None and d[j] - c[i] == s:
-                entries.append(sp.diff(r, jet.symbol(u, s)))
-            else:
-                entries.append(sp.S.Zero)
-    return sp.ImmutableMatrix(len(residuals), n, entries)
+        for u, s in jet.orders(r).items():
+            j = column.get(u)
+            if j is not None and d[j] - c[i] == s:
+                e = sp.diff(r, jet.symbol(u, s))
+                if e != 0:
+                    entries[(i, j)] = e
+    return sp.ImmutableSparseMatrix(len(residuals), n, entries)
 
 
-def jacobian_determinant_factors(J: sp.Matrix) -> tuple[list[sp.Expr], bool]:
-    """Irreducible factors of det J via its block-triangular form; (factors, identically_zero)."""
+def jacobian_determinant_factors(J: sp.MatrixBase) -> tuple[list[sp.Expr], bool]:
+    """Irreducible factors of det J via its block-triangular form; (factors, identically_zero).
+
+    Only the nonzero entries are visited (J may be sparse), and a determinant is
+    formed per diagonal block of the block-triangular form, never of J itself.
+    """
     n = J.shape[0]
-    pattern = [[J[i, j] != 0 for j in range(n)] for i in range(n)]
+    nonzero = {k: e for k, e in J.todok().items() if e != 0}
+    keys = sorted(nonzero)
+    pattern = scipy.sparse.csr_array(
+        (np.ones(len(keys), dtype=bool), ([i for i, _ in keys], [j for _, j in keys])),
+        shape=(n, n)) if keys else scipy.sparse.csr_array((n, n), dtype=bool)
     dm = dulmage_mendelsohn(pattern)
     if len(dm.matching) < n:
         return [], True
     out: list[sp.Expr] = []
+    seen: set[sp.Expr] = set()
     for rows, cols in block_triangular(pattern, dm.matching):
-        block = J.extract(list(rows), list(cols))
-        det = sp.cancel(block.det(method="berkowitz") if len(rows) > 1 else block[0, 0])
+        if len(rows) > 1:
+            block = sp.Matrix(len(rows), len(cols),
+                              lambda a, b: nonzero.get((rows[a], cols[b]), sp.S.Zero))
+            det = sp.cancel(block.det(method="berkowitz"))
+        else:
+            det = sp.cancel(nonzero.get((rows[0], cols[0]), sp.S.Zero))
         if det == 0:
             return [], True
         num = sp.fraction(sp.together(det))[0]
         if num.has(sp.sin, sp.cos, sp.tan, sp.sinh, sp.cosh) and sp.count_ops(num) < 200:
             num = sp.trigsimp(num)              # sin^2 + cos^2 is not a singular locus
         for f, _ in factors(num):
-            if f not in out:
+            if f not in seen:
+                seen.add(f)
                 out.append(f)
     return out, False
 
@@ -139,7 +159,7 @@ def analyse_structure(var: VariationalElimination, diags: Diagnostics) -> Struct
                     "matrix", where)
         return StructuralAnalysis(socs, var, tuple(eqs), unknowns, sigma, SINGULAR, None)
     J = system_jacobian(residuals, unknowns, jet, sigma, result.c, result.d)
-    det_factors, zero = jacobian_determinant_factors(sp.Matrix(J))
+    det_factors, zero = jacobian_determinant_factors(J)
     if zero:
         diags.error("the system Jacobian of Pryce's method is identically singular: the "
                     "equations hide a dependency (the structure promises "
