@@ -18,7 +18,8 @@ generated numpy module ``NAME.py``, see its docstring):
   under a content hash of the generated code and the compiler command, and
   loaded with ctypes.  The folder is ``$SOCS_CACHE_DIR``, else
   ``$XDG_CACHE_HOME/socs-compiler``, else ``~/.cache/socs-compiler``.
-* ``backend="numpy"``: the generated ``NAME.py``, executed in memory.
+* ``backend="numpy"``: the generated ``NAME.py``, written to the same cache
+  folder (under a hash of its text) and imported.
 * ``backend=None`` (the default): C when a compiler is found, else numpy.
 """
 
@@ -26,13 +27,13 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import importlib.util
 import json
 import os
 import shutil
 import subprocess
 import sys
 import tempfile
-import types
 from pathlib import Path
 from typing import Mapping
 
@@ -131,7 +132,7 @@ class Spec:
                 impl = _CFunctions(self.name, self.meta,
                                    build_shared_library(self.generated, cache_dir=cache_dir))
             else:
-                impl = _NumpyFunctions(self.name, self.generated)
+                impl = _NumpyFunctions(self.name, self.generated, cache_dir)
             self._compiled[key] = CompiledModel(self, backend, impl)
         return self._compiled[key]
 
@@ -292,16 +293,30 @@ class _CFunctions:
 
 
 class _NumpyFunctions:
-    """The generated numpy module, executed in memory."""
+    """The generated numpy module, written to the cache (under a hash of its text) and imported."""
 
     backend = "numpy"
 
-    def __init__(self, name: str, generated):
+    def __init__(self, name: str, generated, cache_dir=None):
         self.name = name
-        mod = types.ModuleType(f"socs_generated_{name}")
-        mod.__file__ = f"<generated {name}.py>"
-        exec(compile(generated.text(f"{name}.py"), mod.__file__, "exec"), mod.__dict__)
+        text = generated.text(f"{name}.py")
+        key = hashlib.sha256(text.encode()).hexdigest()[:24]
+        try:
+            folder = cache_root(cache_dir) / f"{name}-py-{key}"
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError:                     # no writable cache: a private temporary folder
+            folder = Path(tempfile.mkdtemp(prefix=f"socs-{name}-"))
+        path = folder / f"{name}.py"
+        if not path.is_file() or path.read_text(encoding="utf-8") != text:
+            fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".py", dir=folder)
+            with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+                fh.write(text)
+            os.replace(tmp, path)
+        spec = importlib.util.spec_from_file_location(f"socs_generated_{name}_{key}", path)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
         self.module = mod
+        self.source = path
 
 
 # --------------------------------------------------------------------------

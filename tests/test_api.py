@@ -337,3 +337,11 @@ def test_second_law_violation_is_reported():
     assert np.all(sigma[r.t < a - 0.1] >= 0) and np.all(sigma[r.t > a + 0.1] < 0)
     assert "NEGATIVE" in r.summary_text()
     assert r.summary().energy_error < 1e-7              # the balance still closes
+
+
+def test_numpy_backend_imports_the_generated_module_from_the_cache(cache_dir):
+    m = spec("wagon_isolated").compile("numpy")
+    path = m._impl.source
+    assert cache_dir in path.parents and path.name == "wagon_isolated.py"
+    assert path.read_text() == spec("wagon_isolated").generated.text("wagon_isolated.py")
+    assert m._impl.module.__file__ == str(path)
