@@ -167,7 +167,8 @@ def _symbolic_factor_list(expr, opt):
 def factor_list(expr: sp.Expr) -> tuple[sp.Expr, list[tuple[sp.Expr, int]]]:
     """``sp.factor_list(expr)``, the same result, faster on the usual irreducible polynomials."""
     opt = polyoptions.build_options((), {})
-    expr = sp.sympify(expr)
+    if not isinstance(expr, sp.Basic):          # sympy input only: never text (no sympify)
+        raise TypeError(f"factor_list expects a sympy expression, not {type(expr).__name__}")
     numer, denom = sp.together(expr).as_numer_denom()
     cp, fp = _symbolic_factor_list(numer, opt)
     cq, fq = _symbolic_factor_list(denom, opt)
