@@ -124,7 +124,7 @@ def _clear_and_normalise(vec: dict[int, sp.Expr]) -> tuple[dict[int, sp.Expr], l
 
     ``vec`` holds the nonzero entries {index: value}.
     """
-    parts = {j: sp.fraction(sp.cancel(sp.together(e))) for j, e in vec.items()}
+    parts = {j: sp.fraction(sp.cancel(sp.together(vec[j]))) for j in sorted(vec)}   # index order
     lcm = reduce(sp.lcm, (d for _, d in parts.values()), sp.S.One)
     out = {j: sp.cancel(num * lcm / d) for j, (num, d) in parts.items()}
     out = {j: e for j, e in out.items() if e != 0}
