@@ -24,6 +24,8 @@ from functools import reduce
 from itertools import combinations
 
 import sympy as sp
+from sympy.polys.polyerrors import PolificationFailed
+from sympy.polys.polytools import parallel_poly_from_expr
 
 from .diagnostics import Diagnostics, Location
 from .jet import JetSpace, expand_terms
@@ -119,16 +121,55 @@ def _pivot_score(entry: sp.Expr) -> tuple:
     return (1 if entry.is_nonzero else 2, sp.count_ops(entry))
 
 
+def _monomial_polys(values: list[sp.Expr]):
+    """The values as polynomials over ZZ in common symbol generators, or None."""
+    try:
+        polys, _opt = parallel_poly_from_expr(values)
+    except (PolificationFailed, sp.PolynomialError):
+        return None
+    if not polys or not polys[0].domain.is_ZZ or not all(g.is_Symbol for g in polys[0].gens):
+        return None
+    return polys
+
+
+def _lcm(values: list[sp.Expr]) -> sp.Expr:
+    """reduce(sp.lcm, values, 1); directly when every value is a monomial over ZZ with a
+    positive coefficient (the usual denominators: products of symbols)."""
+    polys = _monomial_polys(values) if len(values) > 1 else None
+    if polys is not None and all(len(p.terms()) == 1 for p in polys):
+        terms = [p.terms()[0] for p in polys]
+        exps = tuple(max(m[i] for m, _ in terms) for i in range(len(polys[0].gens)))
+        if all(c > 0 for _, c in terms):   # (sympy's lcm has subtle signs otherwise)
+            coeff = reduce(math.lcm, (int(c) for _, c in terms))
+            return sp.Poly.from_dict({exps: coeff}, *polys[0].gens, domain="ZZ").as_expr()
+    return reduce(sp.lcm, values, sp.S.One)
+
+
+def _content(values: list[sp.Expr]) -> sp.Expr:
+    """reduce(sp.gcd, values); directly when one value is a monomial over ZZ.
+
+    A divisor of a monomial is a monomial, so the gcd is the integer gcd of all
+    coefficients times the smallest power of each symbol over all terms.
+    """
+    polys = _monomial_polys(values) if len(values) > 1 else None
+    if polys is not None and any(len(p.terms()) == 1 for p in polys):
+        terms = [t for p in polys for t in p.terms()]
+        exps = tuple(min(m[i] for m, _ in terms) for i in range(len(polys[0].gens)))
+        coeff = reduce(math.gcd, (abs(int(c)) for _, c in terms))
+        return sp.Poly.from_dict({exps: coeff}, *polys[0].gens, domain="ZZ").as_expr()
+    return reduce(sp.gcd, values)
+
+
 def _clear_and_normalise(vec: dict[int, sp.Expr]) -> tuple[dict[int, sp.Expr], list[sp.Expr]]:
     """Multiply by the lcm of denominators and divide by the content: a primitive vector.
 
     ``vec`` holds the nonzero entries {index: value}.
     """
     parts = {j: sp.fraction(sp.cancel(sp.together(vec[j]))) for j in sorted(vec)}   # index order
-    lcm = reduce(sp.lcm, (d for _, d in parts.values()), sp.S.One)
+    lcm = _lcm([d for _, d in parts.values()])
     out = {j: sp.cancel(num * lcm / d) for j, (num, d) in parts.items()}
     out = {j: e for j, e in out.items() if e != 0}
-    content = reduce(sp.gcd, out.values()) if out else sp.S.One
+    content = _content(list(out.values())) if out else sp.S.One
     removed = []
     if content != 1 and content != 0:
         out = {j: sp.cancel(e / content) for j, e in out.items()}

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import importlib.util
 import random
+from functools import reduce
 from pathlib import Path
 
 import pytest
@@ -20,7 +21,7 @@ import sympy as sp
 from socs_compiler.algebra import factor_list
 from socs_compiler.diagnostics import Source
 from socs_compiler.driver import run
-from socs_compiler.variational import _clear_and_normalise, _pivot_score, null_space
+from socs_compiler.variational import _clear_and_normalise, _content, _lcm, _pivot_score, null_space
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -181,6 +182,24 @@ def test_sparse_null_space_is_a_fraction_free_kernel_basis():
             assert sp.simplify(V * sp.Matrix(vec)) == sp.zeros(V.shape[0], 1)
         if basis:
             assert sp.Matrix.hstack(*[sp.Matrix(v) for v in basis]).rank() == len(basis)
+
+
+def test_monomial_lcm_and_gcd_are_sympys():
+    rng = random.Random(5)
+    syms = sp.symbols("a b c", positive=True) + (sp.Symbol("w", real=True), sp.Symbol("z"))
+
+    def mono():
+        e = sp.Integer(rng.choice([1, 2, 3, 4, 6, -1, -2]))
+        for s in rng.sample(syms, rng.randint(0, 3)):
+            e *= s ** rng.randint(1, 3)
+        return e
+
+    for _ in range(300):
+        vals = [mono() if rng.random() < 0.6 else sp.expand(mono() + mono() + mono())
+                for _ in range(rng.randint(1, 5))]
+        vals = [v for v in vals if v != 0] or [sp.S.One]
+        assert _lcm(vals) == reduce(sp.lcm, vals, sp.S.One), vals
+        assert _content(vals) == reduce(sp.gcd, vals), vals
 
 
 def _dense_null_space(V, prefer_free=None):
