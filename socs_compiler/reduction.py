@@ -21,6 +21,7 @@ Stage ``reduction``: StructuralAnalysis -> :class:`EquationsOfMotion`.
 
 from __future__ import annotations
 
+import heapq
 from dataclasses import dataclass
 
 import sympy as sp
@@ -136,17 +137,24 @@ def _eliminate_algebraic(eqs: list[SystemEquation], unknowns: list[str], jet: Je
     Each round takes, over every equation of order 0 and every unknown it is
     linear in (with a coefficient nonzero on the domain), the smallest key
     (order of the unknown in the whole system, not bare, size of the
-    solution, equation, unknown).  The candidates of an equation are computed
-    once per residual and the occurrences of each unknown are indexed, so a
-    round only touches the equations and solutions that contain the
-    eliminated unknown: on a sparse system the stage is about linear in its size.
+    solution, equation, unknown).  The candidates live in a heap with lazy
+    deletion: an entry is stale once its equation changed or the order of its
+    unknown in the system changed (then it is pushed again).  A candidate's
+    solution is only computed when its entry, keyed with size -1, reaches the
+    top of the heap, so unknowns that are never the best choice (of higher
+    order, or not bare) are never solved for.  A round touches only the
+    equations and solutions that contain the eliminated unknown: on a sparse
+    system the stage is about linear in its size.
     """
     solutions: list[AlgebraicSolution] = []
     alive = dict(enumerate(eqs))                 # equation id -> equation, in order
+    version = dict.fromkeys(alive, 0)
     column = {u: k for k, u in enumerate(unknowns)}
     orders_of: dict[sp.Expr, dict[str, int]] = {}
-    candidates_of: dict[sp.Expr, list] = {}
+    bare_of: dict[tuple[sp.Expr, str], int] = {}
+    solution_of: dict[tuple[sp.Expr, str], tuple | None] = {}
     occurrences: dict[str, dict[int, int]] = {u: {} for u in unknowns}   # u -> {id: order}
+    heap: list[tuple] = []
 
     def orders(expr):
         o = orders_of.get(expr)
@@ -154,21 +162,25 @@ def _eliminate_algebraic(eqs: list[SystemEquation], unknowns: list[str], jet: Je
             o = orders_of[expr] = jet.orders(expr)
         return o
 
-    def candidates(expr):
-        c = candidates_of.get(expr)
-        if c is None:
-            c = []
-            o = orders(expr)
-            if o and max(o.values()) <= 0:      # only equations of order 0 in every unknown
-                for u in sorted((u for u in o if u in column), key=column.__getitem__):
-                    sym = jet.symbol(u)
-                    sol = solve_linear(expr, sym)
-                    if sol is None:
-                        continue
-                    bare = 0 if sp.diff(expr, sym) in (1, -1) else 1
-                    c.append((bare, sp.count_ops(sol), column[u], u, sol))
-            candidates_of[expr] = c
-        return c
+    def system_order(u):
+        return max(occurrences[u].values())
+
+    def push(k, only=None):
+        expr = alive[k].residual
+        o = orders(expr)
+        if not o or max(o.values()) > 0:        # only equations of order 0 in every unknown
+            return
+        for u in o:
+            if u not in occurrences or (only is not None and u != only):
+                continue
+            bare = bare_of.get((expr, u))
+            if bare is None:
+                bare = bare_of[(expr, u)] = 0 if sp.diff(expr, jet.symbol(u)) in (1, -1) else 1
+            known = solution_of.get((expr, u), False)
+            if known is None:
+                continue                        # not solvable for u
+            ops = -1 if known is False else known[1]
+            heapq.heappush(heap, (system_order(u), bare, ops, k, column[u], version[k], u))
 
     in_solutions: dict[str, set[int]] = {}       # u -> solutions whose formula contains u
     coordinate_of = {jet.symbol(u): u for u in unknowns}
@@ -184,35 +196,62 @@ def _eliminate_algebraic(eqs: list[SystemEquation], unknowns: list[str], jet: Je
             if u in occurrences:
                 occurrences[u][k] = order
 
-    for k, e in alive.items():
-        index(k, e)
-    while True:
-        best = None
-        for k, e in alive.items():
-            for bare, ops, j, u, sol in candidates(e.residual):
-                key = (max(occurrences[u].values()), bare, ops, k, j)
-                if best is None or key < best[0]:
-                    best = (key, k, u, sol)
-        if best is None:
-            return list(alive.values()), unknowns, solutions
-        _, k, u, sol = best
-        eq = alive.pop(k)
-        for w in orders(eq.residual):
+    def unindex(k, e):
+        for w in orders(e.residual):
             if w in occurrences:
                 occurrences[w].pop(k, None)
+
+    for k, e in alive.items():
+        index(k, e)
+    for k in alive:
+        push(k)
+    while True:
+        best = None
+        while heap:
+            order, bare, ops, k, j, ver, u = heapq.heappop(heap)
+            if k not in alive or version[k] != ver or u not in occurrences \
+                    or system_order(u) != order:
+                continue                        # stale
+            expr = alive[k].residual
+            if ops == -1:                       # solve now; back with its real size
+                sol = solve_linear(expr, jet.symbol(u))
+                solution_of[(expr, u)] = None if sol is None else (sol, sp.count_ops(sol))
+                if sol is not None:
+                    heapq.heappush(heap, (order, bare, solution_of[(expr, u)][1], k, j, ver, u))
+                continue
+            best = (k, u, solution_of[(expr, u)][0])
+            break
+        if best is None:
+            return list(alive.values()), unknowns, solutions
+        k, u, sol = best
+        eq = alive.pop(k)
+        users = sorted(i for i in occurrences[u] if i != k)
+        affected = set(orders(eq.residual))
+        for i in users:
+            affected.update(orders(alive[i].residual))
+        affected.update(w for w in map(coordinate_of.get, sol.free_symbols) if w is not None)
+        affected = {w for w in affected if w in occurrences and w != u}
+        before = {w: system_order(w) for w in affected if occurrences[w]}
+        unindex(k, eq)
         unknowns.remove(u)
-        users = occurrences.pop(u)
-        top = max(users.values(), default=0)    # the highest derivative of u left to replace
+        top = max((occurrences[u][i] for i in users), default=0)   # highest derivative of u left
+        del occurrences[u]
         subs = _substitution(u, sol, jet, top)
-        for i in sorted(users):
+        for i in users:
             old = alive[i]
-            for w in orders(old.residual):
-                if w in occurrences:
-                    occurrences[w].pop(i, None)
+            unindex(i, old)
             new = SystemEquation(old.label, expand_terms(old.residual.xreplace(subs)), old.kind,
                                  old.location, old.sources)
             alive[i] = new
+            version[i] += 1
             index(i, new)
+        for i in users:
+            push(i)
+        for w in sorted(affected, key=column.__getitem__):
+            if occurrences[w] and before.get(w) != system_order(w):
+                for i in sorted(occurrences[w]):
+                    if i not in users:
+                        push(i, only=w)
         for k2 in sorted(in_solutions.pop(u, ())):
             a = solutions[k2]
             new_expr = tidy(a.expr.xreplace(subs))
