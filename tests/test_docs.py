@@ -1,0 +1,225 @@
+"""The documentation is true: docs/paper-reproduction.md is up to date, and every shell
+command of the README runs.
+
+- ``docs/paper-reproduction.md`` is what ``python -m socs_compiler.paper_reproduction``
+  writes (in this process, and in a fresh interpreter with another hash seed), and each
+  transcription of the paper gives the result recorded with it.
+- Every command of the README's ```sh blocks, except the quick-start block (CI runs it),
+  runs in a copy of ``specs/`` and ``examples/`` in a temporary folder, with ``socs`` and
+  ``python`` the interpreter running the tests, and exits 0, or N when its line ends with
+  the comment ``# exit status N``.  A ```text block right after a ```sh block is an
+  excerpt of its output: each of its lines (but ``...``) must occur in it.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from socs_compiler import paper_reproduction as pr
+
+REPO = Path(__file__).resolve().parent.parent
+README = REPO / "README.md"
+DOC = REPO / "docs" / "paper-reproduction.md"
+REFRESH = "python -m socs_compiler.paper_reproduction"
+QUICK_START = [
+    "python3 -m venv .venv && .venv/bin/pip install -q -e . && .venv/bin/socs check specs/piston_dissipative.socs",
+    "python3 -m venv .venv && .venv/bin/pip install -q -e '.[test]' && .venv/bin/python -m pytest -q",
+]
+
+
+# ---------------------------------------------------------------------------
+# docs/paper-reproduction.md
+# ---------------------------------------------------------------------------
+@pytest.mark.slow
+def test_paper_reproduction_is_up_to_date():
+    rep = pr.build()
+    current = DOC.read_text(encoding="utf-8") if DOC.is_file() else ""
+    assert current == rep.text, f"docs/paper-reproduction.md is out of date: run `{REFRESH}`"
+    assert not rep.surprises, "a transcription of the paper no longer gives its recorded result:\n" + \
+        "\n".join(rep.surprises)
+
+
+@pytest.mark.slow
+def test_paper_reproduction_check_with_another_hash_seed():
+    env = dict(os.environ, PYTHONHASHSEED="4242", PYTHONPATH=str(REPO))
+    proc = subprocess.run([sys.executable, "-m", "socs_compiler.paper_reproduction", "--check"],
+                          cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr + f"\n(refresh with `{REFRESH}`)"
+    assert "up to date" in proc.stdout
+
+
+def test_check_flag_exit_status(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(pr, "build", lambda: pr.Reproduction("# page\n", []))
+    out = tmp_path / "page.md"
+    assert pr.main(["--check", "--output", str(out)]) == 1          # missing
+    assert f"run `{REFRESH}`" in capsys.readouterr().err
+    assert pr.main(["--output", str(out)]) == 0
+    assert out.read_text() == "# page\n"
+    assert pr.main(["--check", "--output", str(out)]) == 0
+    out.write_text("# edited by hand\n")
+    assert pr.main(["--check", "--output", str(out)]) == 1
+    assert out.read_text() == "# edited by hand\n"                  # --check writes nothing
+
+
+def test_every_spec_has_an_entry():
+    specs = sorted(p.relative_to(REPO / "specs").with_suffix("").as_posix()
+                   for p in (REPO / "specs").rglob("*.socs"))
+    assert sorted(s.spec for s in pr.SYSTEMS) == specs
+
+
+def test_the_page_has_what_a_reader_of_the_paper_looks_for():
+    text = DOC.read_text(encoding="utf-8")
+    for spec in (s.spec for s in pr.SYSTEMS):
+        assert f'<a id="{spec.replace("/", "-")}"></a>' in text, spec
+    for d in pr.DISCREPANCIES + pr.REMARKS:
+        assert f'<a id="{d.id}"></a>' in text
+    assert "## Discrepancies found in the paper" in text
+    assert "(piston_dissipative_temperatures.png)" in text
+    assert "(piston_dissipative_entropies.png)" in text
+    for png in ("piston_dissipative_temperatures.png", "piston_dissipative_entropies.png"):
+        assert (REPO / "docs" / png).is_file()
+    # every link to a section of the page has its anchor
+    anchors = set(re.findall(r'<a id="([^"]+)"></a>', text))
+    assert set(re.findall(r"\]\(#([^)]+)\)", text)) <= anchors
+    # the three discrepancies the specs record, and the labels they cite
+    assert "δS = N0 R (δV/V − α δT/T)" in text and "eq. (cv)" in text
+    assert "Ė_mec + U̇_c = −κ𝒜(T − T_c)" in text and "eq. (Fl)" in text
+    assert "piston_dissipative_paper.socs" in text and "P A ẋ" in text
+
+
+# ---------------------------------------------------------------------------
+# README
+# ---------------------------------------------------------------------------
+def _blocks(text: str) -> list[tuple[str, str, str, int, int]]:
+    """(language, body, heading, first line, last line) of every fenced block, in order
+    (0-based indices of the fences)."""
+    out = []
+    heading = ""
+    lines = text.split("\n")
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        if line.startswith("#"):
+            heading = line.lstrip("#").strip()
+        m = re.match(r"^```(\w*)\s*$", line)
+        if m:
+            j = i + 1
+            while not lines[j].startswith("```"):
+                j += 1
+            out.append((m.group(1), "\n".join(lines[i + 1:j]), heading, i, j))
+            i = j
+        i += 1
+    return out
+
+
+def _commands(body: str) -> list[tuple[str, int, int]]:
+    """Shell commands of a block (continuations and here-documents kept whole), with their
+    expected exit status and their line in the block (0-based)."""
+    commands = []
+    lines = body.split("\n")
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        i += 1
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        first = i - 1
+        command = line
+        while command.endswith("\\") and i < len(lines):
+            command += "\n" + lines[i]
+            i += 1
+        here = re.search(r"<<\s*'?(\w+)'?", command)
+        if here:
+            while i < len(lines):
+                command += "\n" + lines[i]
+                i += 1
+                if lines[i - 1] == here.group(1):
+                    break
+        status = re.search(r"#\s*exit status (\d+)\b", command.split("\n")[0])
+        commands.append((command, int(status.group(1)) if status else 0, first))
+    return commands
+
+
+def _readme_blocks():
+    blocks = _blocks(README.read_text(encoding="utf-8"))
+    sh = [(k, b) for k, b in enumerate(blocks) if b[0] == "sh"]
+    return blocks, sh
+
+
+def test_quick_start_is_the_two_ci_commands():
+    blocks, sh = _readme_blocks()
+    quick = [b for _, b in sh if b[2] == "Quick start"]
+    assert len(quick) == 1 and quick[0][1].split("\n") == QUICK_START
+
+
+def test_readme_links_the_paper_reproduction():
+    text = README.read_text(encoding="utf-8")
+    assert "(docs/paper-reproduction.md)" in text
+    for link in re.findall(r"\]\(((?:docs|examples|specs)/[^)#]+)\)", text):
+        assert (REPO / link).exists(), link
+
+
+def _tool_missing(command: str) -> str | None:
+    if ("make " in command or "cc " in command) and (shutil.which("make") is None
+                                                     or shutil.which("cc") is None):
+        return "make and cc"
+    if ("fmu" in command or "fmpy" in command) and (importlib.util.find_spec("fmpy") is None
+                                                    or shutil.which("cc") is None):
+        return "FMPy and cc"
+    if "--plot" in command and importlib.util.find_spec("matplotlib") is None:
+        return "matplotlib"
+    return None
+
+
+@pytest.mark.slow
+def test_every_readme_command_runs(tmp_path):
+    blocks, sh = _readme_blocks()
+    lines = README.read_text(encoding="utf-8").split("\n")
+    work = tmp_path / "work"
+    work.mkdir()
+    shutil.copytree(REPO / "specs", work / "specs")
+    shutil.copytree(REPO / "examples", work / "examples",
+                    ignore=shutil.ignore_patterns("build", "*.o", "__pycache__"))
+    shims = tmp_path / "bin"
+    shims.mkdir()
+    for name, target in (("socs", f'"{sys.executable}" -m socs_compiler.cli'),
+                         ("python", f'"{sys.executable}"')):
+        shim = shims / name
+        shim.write_text(f'#!/bin/sh\nexec {target} "$@"\n')
+        shim.chmod(0o755)
+    env = dict(os.environ, PATH=f"{shims}{os.pathsep}{os.environ.get('PATH', '')}",
+               PYTHONPATH=str(REPO), MPLBACKEND="Agg")
+    ran = skipped = 0
+    for k, (lang, body, heading, start, end) in sh:
+        if heading == "Quick start":
+            continue
+        output = []
+        for command, status, at in _commands(body):
+            missing = _tool_missing(command)
+            if missing:
+                skipped += 1
+                continue
+            proc = subprocess.run(["bash", "-c", command], cwd=work, env=env, capture_output=True,
+                                  text=True, timeout=600)
+            assert proc.returncode == status, (
+                f"README line {start + at + 2}: `{command}` exited {proc.returncode}, expected {status}\n"
+                f"{proc.stdout}\n{proc.stderr}")
+            output.append(proc.stdout)
+            ran += 1
+        excerpt = blocks[k + 1] if k + 1 < len(blocks) else None
+        if excerpt is not None and excerpt[0] == "text" and output and \
+                not any(line.strip() for line in lines[end + 1:excerpt[3]]):
+            seen = "\n".join(output)
+            for line in excerpt[1].split("\n"):
+                if line.strip() and line.strip() != "...":
+                    assert line.strip() in seen, \
+                        f"README line {excerpt[3] + 1}: `{line.strip()}` is not in the output of the commands above"
+    assert ran >= 10, f"only {ran} README commands ran ({skipped} skipped)"
