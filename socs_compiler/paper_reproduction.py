@@ -1220,7 +1220,7 @@ def build() -> Reproduction:
            "A(y) z = b(y); an equation *holds* when what is left vanishes identically (for every parameter "
            "value, not only the defaults). A closed-form solution x(t), T(t) is substituted into the "
            "compiler's equations of motion; a conserved quantity has a vanishing derivative.", "",
-           f"Regenerate with `{COMMAND}` (about 15 s).", "",
+           f"Regenerate with `{COMMAND}` (about 20 s).", "",
            "## Summary", "",
            "| # | spec | paper | structure | DOF | equations checked | energy | Second Law |",
            "|---|---|---|---|---|---|---|---|"]
