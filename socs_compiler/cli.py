@@ -8,6 +8,7 @@ an internal error with exit status 3 (and is a bug to report).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import traceback
 
@@ -142,6 +143,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("socs: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # 'socs check ... | head': the reader left; not an error of ours.  Point
+        # stdout at devnull so the interpreter's final flush does not fail again.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_OK
     except Exception:                   # pragma: no cover - a bug, reported without a traceback
         tb = traceback.extract_tb(sys.exc_info()[2])[-1]
         print(f"socs: internal error: {sys.exc_info()[1]!r} at {tb.filename}:{tb.lineno}; "

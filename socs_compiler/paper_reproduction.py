@@ -1124,7 +1124,7 @@ DISCREPANCIES: tuple[Discrepancy, ...] = (
         "(nce) unless κ = 0: its friction-heating term −(m ẋ0²/(2ν)) e^(−2μt/m) is the one of (tdt), "
         "which solves the equation only without the bath.",
         "The compiler integrates (nce) itself (the equation is right; only its closed-form solution is "
-        "wrong). The header of `specs/wagon_bath.socs` still says \"T(t) is eq. (tt)\".",
+        "wrong); the header of `specs/wagon_bath.socs` gives the corrected closed form.",
         ("wagon_bath",), _evidence_tt),
     Discrepancy(
         "d6", "The equilibrium of the adiabatic piston",
@@ -1132,8 +1132,7 @@ DISCREPANCIES: tuple[Discrepancy, ...] = (
         "The power 1/γ is missing: the equilibrium of (Ec:EA Newton) is "
         "q* = (k A^(1−γ)/(m g))^(1/γ).",
         "Nothing to choose (the equilibrium is not an input); the header of "
-        "`specs/piston_adiabatic.socs` repeats the paper's formula, which is right for its defaults "
-        "(x* = 1).",
+        "`specs/piston_adiabatic.socs` gives the corrected formula (both are 1 for its defaults).",
         ("piston_adiabatic",), _evidence_equilibrium),
     Discrepancy(
         "d7", "Three meanings of T_0 in the wagon's formulas",

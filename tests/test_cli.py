@@ -174,3 +174,16 @@ def test_check_reports_the_thermodynamic_verdicts():
     assert r.returncode == 0
     assert "Second Law sigma >= 0: violated" in r.stdout
     assert "warning: the Second Law (eq. cond) is violated" in r.stderr
+
+
+def test_a_closed_pipe_is_not_an_internal_error():
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
+    proc = subprocess.Popen([sys.executable, "-m", "socs_compiler.cli", "check", "--expand",
+                             "specs/piston_two_gases.socs"], cwd=REPO, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.read(10)
+    proc.stdout.close()                      # like '| head -c 10'
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=300) == 0
+    assert "internal error" not in err and "Traceback" not in err
