@@ -13,6 +13,11 @@ first, then an entry the domain assumptions prove nonzero), and each basis
 vector has its denominators cleared and its content removed.  So the projected
 equations hold wherever V keeps its rank: for the isolated wagon the result is
 m x'' + mu x' = 0, valid at x' = 0 too, never an equation with 1/(mu x').
+
+Everything is sparse: V is kept as rows {column: entry}, the elimination
+updates only the rows with an entry in the pivot column and finds the next
+pivot in a heap, and a basis vector holds its nonzero entries only; for a
+chain of N cells the stage costs about N times one cell (benchmarks/README.md).
 """
 
 from __future__ import annotations
