@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import statistics
@@ -209,7 +210,31 @@ def tables(results: dict[int, dict], args) -> str:
             lines.append(f"| {n} | " + " | ".join(cells) + f" | {ratio(_through(r), _through(base))} | "
                          + f"{ratio(r.get('c_bytes'), base.get('c_bytes'))} |")
         out += "\n".join(lines)
+    pairs = [(a, b) for a, b in zip(ns, ns[1:]) if a >= 10]
+    if pairs:
+        lines = ["", "", "Growth exponents k of t ~ N^k between consecutive sizes (1 = linear, "
+                 "2 = quadratic):", "",
+                 "| N | " + " | ".join(ALL) + " | through reduction | C size |",
+                 "|---:|" + "---:|" * (len(ALL) + 2)]
+
+        def exponent(x, y, a, b):
+            return f"{math.log(y / x) / math.log(b / a):.2f}" if x and y else "-"
+
+        for a, b in pairs:
+            ra, rb = results[a], results[b]
+            cells = [exponent(ra["stages"].get(s), rb["stages"].get(s), a, b) for s in ALL]
+            lines.append(f"| {a} → {b} | " + " | ".join(cells)
+                         + f" | {exponent(_through(ra), _through(rb), a, b)} | "
+                         + f"{exponent(ra.get('c_bytes'), rb.get('c_bytes'), a, b)} |")
+        out += "\n".join(lines)
     return out
+
+
+def _header(machine: str, args) -> str:
+    return (f"Machine: {machine}.  Seconds per stage, median of up to {args.repeat} runs "
+            f"(fresh process each; sizes whose first run exceeds {args.cheap:g} s are run once); "
+            f"each run is stopped after {args.timeout:.0f} s.  `gcc` is "
+            "`gcc -std=c99 -O2 -fPIC -shared` on the generated NAME.c.")
 
 
 def write_readme(text: str) -> None:
@@ -235,14 +260,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-gcc", action="store_true", help="do not compile the generated C")
     ap.add_argument("--readme", action="store_true", help="write the tables into benchmarks/README.md")
     ap.add_argument("--json", help="also write the raw figures to this file")
+    ap.add_argument("--from-json", help="render the tables of an earlier --json run instead of measuring")
     ap.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker is not None:
         return worker(args.worker, not args.no_emit, not args.no_gcc)
+    if args.from_json:
+        saved = json.loads(Path(args.from_json).read_text())
+        results = {int(n): r for n, r in saved["results"].items()}
+        args.repeat, args.cheap, args.timeout = saved.get("options", (args.repeat, args.cheap,
+                                                                      args.timeout))
+        text = _header(saved["machine"], args) + "\n\n" + tables(results, args)
+        print(text)
+        if args.readme:
+            write_readme(text)
+        return 0
     ns = args.n or list(DEFAULT_N)
     if any(n < 1 for n in ns):
         ap.error("N must be at least 1")
-    results: dict[int, dict] = {}
+    results = {}
     for n in ns:
         t0 = time.perf_counter()
         results[n] = measure(n, args)
@@ -250,14 +286,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"N={n}: " + ", ".join(f"{s} {v:.3f}" for s, v in r["stages"].items())
               + (" (timed out)" if r.get("timed_out") else "") + (f" error: {r['error']}" if "error" in r else "")
               + f"  [{time.perf_counter() - t0:.0f} s wall]", file=sys.stderr, flush=True)
-    header = (f"Machine: {_versions()}.  Seconds per stage, median of up to {args.repeat} runs "
-              f"(fresh process each; sizes whose first run exceeds {args.cheap:g} s are run once); "
-              f"each run is stopped after {args.timeout:.0f} s.  `gcc` is "
-              "`gcc -std=c99 -O2 -fPIC -shared` on the generated NAME.c.")
-    text = header + "\n\n" + tables(results, args)
+    machine = _versions()
+    text = _header(machine, args) + "\n\n" + tables(results, args)
     print(text)
     if args.json:
-        Path(args.json).write_text(json.dumps({"machine": _versions(), "results": results}, indent=1))
+        Path(args.json).write_text(json.dumps({"machine": machine, "results": results,
+                                               "options": (args.repeat, args.cheap, args.timeout)},
+                                              indent=1))
     if args.readme:
         write_readme(text)
     return 0
