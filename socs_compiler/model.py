@@ -205,9 +205,14 @@ def check_name(name: str, what: str, loc: Location | None, diags: Diagnostics) -
     return True
 
 
-def variation_coefficients(expr: sp.Expr, jet: JetSpace) -> tuple[dict[str, sp.Expr], str | None]:
-    """Coefficients of δq_j in a C_V residual, or an explanation of why it is not linear."""
-    deltas = {jet.variation(n): n for n in jet.names}
+def variation_coefficients(expr: sp.Expr, jet: JetSpace,
+                           deltas: dict | None = None) -> tuple[dict[str, sp.Expr], str | None]:
+    """Coefficients of δq_j in a C_V residual, or an explanation of why it is not linear.
+
+    ``deltas`` (δq symbol -> name) may be passed by callers that loop over many rows.
+    """
+    if deltas is None:
+        deltas = {jet.variation(n): n for n in jet.names}
     present = expr.free_symbols & deltas.keys()
     if not present:
         return {}, "has no variation in it (a variational constraint is linear in the δq)"

@@ -111,24 +111,27 @@ def _is_zero(expr: sp.Expr) -> bool:
 # consistency lint
 # ---------------------------------------------------------------------------
 def consistency_lint(socs: SOCS, diags: Diagnostics) -> None:
-    """Each C_V row over the variations of a state equation must be its linearisation."""
+    """Each C_V row over the variations of a state equation must be its linearisation.
+
+    Rows are indexed by their set of variations, so the lint is linear in the
+    number of equations (a chain of N cells has O(N) of each).
+    """
     jet = socs.jet
     names = jet.names
-    rows = []
+    deltas = {jet.variation(n): n for n in names}
+    rows: dict[frozenset, list] = {}
     for eq in socs.variational:
-        coeffs, problem = variation_coefficients(eq.residual, jet)
+        coeffs, problem = variation_coefficients(eq.residual, jet, deltas)
         if not problem:
-            rows.append((eq, coeffs))
+            rows.setdefault(frozenset(coeffs), []).append((eq, coeffs))
     for ke in socs.kinematic:
         orders = jet.orders(ke.residual)
         if not orders or max(orders.values()) > 0:
             continue
-        lin = {n: sp.diff(ke.residual, jet.symbol(n)) for n in names}
+        lin = {n: sp.diff(ke.residual, jet.symbol(n)) for n in orders}
         lin = {n: c for n, c in lin.items() if c != 0}
         support = set(lin)
-        for ve, coeffs in rows:
-            if set(coeffs) != support:
-                continue
+        for ve, coeffs in rows.get(frozenset(support), ()):
             ref = next(iter(sorted(support)))
             ratio = tidy(coeffs[ref] / lin[ref])
             if all(_is_zero(coeffs[n] - ratio * lin[n]) for n in support):
