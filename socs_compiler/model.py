@@ -222,7 +222,7 @@ def variation_coefficients(expr: sp.Expr, jet: JetSpace,
         if c.free_symbols & deltas.keys():
             return {}, f"is not linear in the variations (in {d})"
         coeffs[deltas[d]] = c
-    rest = expr.subs({d: 0 for d in present})
+    rest = expr.xreplace({d: sp.S.Zero for d in present})
     if not vanishes_identically(rest):
         return {}, "is not homogeneous in the variations (it has a term without any δq)"
     return coeffs, None
@@ -296,6 +296,7 @@ class _Builder:
         self.labels: dict[str, Location | None] = {}
         self.used: set[str] = set()
         self.jet: JetSpace | None = None
+        self._deltas: dict | None = None          # δq symbol -> name, built once
         # names whose declaration had an error (already reported): their uses
         # are not reported again as unknown
         self.failed: set[str] = set()
@@ -322,6 +323,8 @@ class _Builder:
         if isinstance(node, ast.Neg):
             return -self._expr(node.operand, ctx)
         if isinstance(node, ast.BinOp):
+            if node.op in ("+", "-"):
+                return self._sum(node, ctx)
             left, right = self._each((node.left, node.right), ctx)
             return self._binop(node, left, right)
         if isinstance(node, ast.Call):
@@ -392,6 +395,25 @@ class _Builder:
         else:
             self.diags.error(f"unknown name '{n}'{did_you_mean(n, known)}", node.location)
         raise _Abort()
+
+    def _sum(self, node: ast.BinOp, ctx: str) -> sp.Expr:
+        """a + b - c + ...: one sp.Add of all terms (a chain of binary additions
+        would flatten the partial sum again at every step, quadratic in its
+        length: the Lagrangian of a chain of N cells has O(N) terms)."""
+        terms: list[tuple[int, ast.Expr]] = []
+        cur: ast.Expr = node
+        while isinstance(cur, ast.BinOp) and cur.op in ("+", "-"):      # the left spine
+            terms.append((1 if cur.op == "+" else -1, cur.right))
+            cur = cur.left
+        terms.append((1, cur))
+        terms.reverse()
+        values = self._each([t for _, t in terms], ctx)
+        out = sp.Add(*[v if k > 0 else -v for (k, _), v in zip(terms, values)])
+        if out.is_Rational and _digits(out) > MAX_NUMBER_DIGITS:
+            self.diags.error(f"number too large (more than {MAX_NUMBER_DIGITS} digits)",
+                             node.location)
+            raise _Abort()
+        return out
 
     def _binop(self, node: ast.BinOp, left: sp.Expr, right: sp.Expr) -> sp.Expr:
         op = node.op
@@ -988,7 +1010,9 @@ class _Builder:
                 self.diags.error("constraint with no coordinate in it", st.span("body"))
                 raise _Abort()
         else:
-            _, problem = variation_coefficients(residual, self.jet)
+            if self._deltas is None:
+                self._deltas = {self.jet.variation(n): n for n in self.jet.names}
+            _, problem = variation_coefficients(residual, self.jet, self._deltas)
             if problem:
                 self.diags.error(f"variational constraint {problem}", st.span("body"))
                 raise _Abort()
