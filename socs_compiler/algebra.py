@@ -69,10 +69,13 @@ def _evidently_irreducible(expr: sp.Expr):
     terms = rest.as_dict()
     if len(terms) < 2 or not _has_linear_variable(terms, len(gens)):
         return None
-    # each factor is ordered as a polynomial in its own generators, as sympy does
+    # each factor is ordered as a polynomial in its own generators, as sympy does;
+    # sympy's sort is stable and its input follows the arguments of the product
+    # (e.g. nu before exp(S_c/nu)), so ties keep that order
     found = [(sp.Poly(g), j) for g, j in zip(gens, monomial) if j]
     found.append((sp.Poly(rest.as_expr()), 1))
-    found.sort(key=_factor_order)
+    position = {a: i for i, a in enumerate(sp.Mul(*[f.as_expr() ** k for f, k in found]).args)}
+    found.sort(key=lambda item: (_factor_order(item), position.get(item[0].as_expr() ** item[1], -1)))
     return coeff, [(f.as_expr(), k) for f, k in found]
 
 
@@ -80,7 +83,10 @@ def factor_list(expr: sp.Expr) -> tuple[sp.Expr, list[tuple[sp.Expr, int]]]:
     """``sp.factor_list(expr)``, the same result, faster on the usual irreducible polynomials."""
     if not isinstance(expr, sp.Basic):          # sympy input only: never text (no sympify)
         raise TypeError(f"factor_list expects a sympy expression, not {type(expr).__name__}")
-    got = _evidently_irreducible(expr)
+    try:
+        got = _evidently_irreducible(expr)
+    except sp.PolynomialError:                  # e.g. a generator 1/d: not a polynomial
+        got = None
     return got if got is not None else sp.factor_list(expr)
 
 

@@ -97,14 +97,20 @@ def _variation_rows(equations: tuple[Equation, ...], jet: JetSpace) -> list[dict
             _coeffs, problem = variation_coefficients(eq.residual, jet)
             raise ValueError(f"{eq.label}: {problem}")
         row = {}
+        linear = True
         for dsym in sorted(present, key=deltas.__getitem__):
             c = sp.diff(eq.residual, dsym)
             if c.free_symbols & deltas.keys():
-                _coeffs, problem = variation_coefficients(eq.residual, jet)
-                raise ValueError(f"{eq.label}: {problem}")
+                linear = False
+                break
             c = sp.cancel(c)
             if c != 0:
                 row[deltas[dsym]] = c
+        if not linear or eq.residual.xreplace({d: 0 for d in present}) != 0:
+            # the model's own check decides (and explains) the doubtful cases
+            _coeffs, problem = variation_coefficients(eq.residual, jet)
+            if problem:
+                raise ValueError(f"{eq.label}: {problem}")
         rows.append(row)
     return rows
 

@@ -153,6 +153,18 @@ def test_factor_list_is_sympys():
         assert factor_list(p) == sp.factor_list(p), p
 
 
+def test_factor_list_keeps_sympys_order_of_equal_looking_factors():
+    # nu and exp(S_c/nu) have the same dense representation in their own generators;
+    # sympy keeps them in the order of the product (piston_dissipative_physical's glde)
+    nu, T = sp.symbols("nu T", positive=True)
+    S, x = sp.Symbol("S_c", real=True), sp.Symbol("x", real=True)
+    for p in (nu * sp.exp(S / nu) * T * (x + 1), nu * sp.exp(S / nu) * (x * T + 1),
+              nu ** 2 * sp.exp(S / nu) * T * (x + 1), sp.log(T) * x * (nu + x * T),
+              3 * nu ** 2 * sp.exp(S / nu) * (x * T + 1) / 2):
+        p = sp.expand(p)
+        assert factor_list(p) == sp.factor_list(p), p
+
+
 def test_factor_list_on_the_chain_equations():
     comp = compile_chain(2)
     exprs = [e.residual for e in comp.structure.equations]
