@@ -223,14 +223,22 @@ def _domain_checks(eom: EquationsOfMotion, formulas: dict | None = None) -> list
     return checks
 
 
-def _structural_inverse(pattern: list[list[bool]]) -> list[list[bool]] | None:
-    """Superset of the nonzero pattern of A^{-1}: z_l reaches b_r through the matching."""
-    n = len(pattern)
+def _structural_inverse(rows: list[list[int]]) -> list[list[int]] | None:
+    """Superset of the nonzero pattern of A^{-1}, sparse: the rows r with (A^{-1})[l, r] != 0.
+
+    ``rows[r]`` are the columns of the structural nonzeros of row r of A; z_l
+    reaches b_r through a perfect matching.  None when A is structurally singular.
+    """
+    n = len(rows)
     match_col: dict[int, int] = {}            # column -> row
+    for r in range(n):                        # cheap greedy start (diagonals first)
+        if r in rows[r] and r not in match_col:
+            match_col[r] = r
+    matched_rows = set(match_col.values())
 
     def augment(r, seen):
-        for c in range(n):
-            if pattern[r][c] and c not in seen:
+        for c in rows[r]:
+            if c not in seen:
                 seen.add(c)
                 if c not in match_col or augment(match_col[c], seen):
                     match_col[c] = r
@@ -238,21 +246,41 @@ def _structural_inverse(pattern: list[list[bool]]) -> list[list[bool]] | None:
         return False
 
     for r in range(n):
-        if not augment(r, set()):
+        if r not in matched_rows and not augment(r, set()):
             return None
     # column l -> columns of the equation matched to l
-    edges = {l: [c for c in range(n) if pattern[match_col[l]][c]] for l in range(n)}
-    inv = [[False] * n for _ in range(n)]
+    edges = {l: rows[match_col[l]] for l in range(n)}
+    inv: list[list[int]] = []
     for l in range(n):
         stack, seen = [l], {l}
+        reach = set()
         while stack:
             u = stack.pop()
-            inv[l][match_col[u]] = True
+            reach.add(match_col[u])
             for v in edges[u]:
                 if v not in seen:
                     seen.add(v)
                     stack.append(v)
+        inv.append(sorted(reach))
     return inv
+
+
+def _sparse_derivatives(exprs: Sequence[sp.Expr], symbols: Sequence[sp.Symbol]
+                        ) -> list[tuple[int, int, sp.Expr]]:
+    """(row, column, d exprs[row] / d symbols[column]) for the structural nonzeros only.
+
+    Only the symbols that occur in an expression are differentiated (the pattern
+    is read off the free symbols), row by row, columns ascending: never the
+    dense len(exprs) x len(symbols) matrix.
+    """
+    col = {s: i for i, s in enumerate(symbols)}
+    out = []
+    for r, e in enumerate(exprs):
+        for i in sorted(col[s] for s in e.free_symbols if s in col):
+            d = sp.diff(e, symbols[i])
+            if d != 0:
+                out.append((r, i, d))
+    return out
 
 
 @dataclass(frozen=True)
@@ -260,14 +288,18 @@ class _Functions:
     domain: Block
     domain_q: Block               # the same checks on q (for socs_residual)
     residual: Block               # G(t, y, y') = 0
-    residual_jac: Block           # dG/dy (NY x NY) then dG/dy' (NY x NY)
+    residual_jac: Block           # structural nonzeros of dG/dy then of dG/dy'
+    residual_jac_index: tuple[tuple[int, int, int], ...]   # (0 dG/dy | 1 dG/dy', row, col)
     socs_residual: Block          # projected glde + C_K in (q, q', q'')
-    socs_jac: Block               # d/dq, d/dq', d/dq'' (each NSOCS x NQ)
-    init_jac: Block               # dq/dy, dqd/dy, dqd/dz (NQ x NY, NY, NZ), dr/dy, dr/dz
-    zsolve: Block                 # A (row-major) then b
+    socs_jac: Block               # nonzeros of d/dq, d/dq', d/dq'' (each NSOCS x NQ)
+    socs_jac_index: tuple[tuple[int, int, int], ...]       # (0 q | 1 q' | 2 q'', row, col)
+    init_jac: Block               # nonzeros of dq/dy, dqd/dy, dqd/dz, dr/dy, dr/dz
+    init_jac_index: tuple[int, ...]                        # flat index in D of each output
+    init_jac_size: int            # length of D (NQ*(2 NY + NZ) + NINV*(NY + NZ))
+    zsolve: Block                 # structural nonzeros of A (row-major), then b
+    a_index: tuple[int, ...]      # flat row-major index i*NZ + j of each A output
     rhs: Block
-    jac: Block                    # R = ∂b/∂y - (∂A/∂y) z, NZ x NY; dz/dy = A^{-1} R
-    jac_sparse: Block             # the structural nonzeros of R, in CSC order (r_csc)
+    jac: Block                    # structural nonzeros of R = ∂b/∂y - (∂A/∂y) z in CSC order
     r_csc: tuple[tuple[int, ...], tuple[int, ...]]     # column pointers, row indices of R
     coordinates: Block            # q then qd
     invariants: Block
@@ -279,58 +311,83 @@ class _Functions:
 
 
 def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
+    """The blocks of every generated function.
+
+    Dense outputs (A, R, dG/dy, dG/dy', the socs Jacobians, D) carry only their
+    structural nonzeros, with their positions; the templates clear the arrays
+    first.  Derivatives are taken only where the free symbols allow a nonzero.
+    """
     states, z = layout.states, layout.highest
     ny, nz = len(states), len(z)
     explicit = eom.z_explicit is not None
     domain = build_block([], _domain_checks(eom))
     # A and b are used even when A is triangular: the explicit A^{-1} b of the
     # reduction is cancel()ed and can be much larger than A and b themselves
-    outs = [(f"A[{i},{j}]", eom.A[i, j]) for i in range(nz) for j in range(nz)]
+    a_rows: list[list[int]] = [[] for _ in range(nz)]
+    for (i, j) in sorted(eom.A.todok()):
+        if eom.A[i, j] != 0:
+            a_rows[i].append(j)
+    a_nz = [(i, j) for i in range(nz) for j in a_rows[i]]
+    outs = [(f"A[{i},{j}]", eom.A[i, j]) for i, j in a_nz]
     outs += [(f"b[{i}]", eom.b[i]) for i in range(nz)]
     zsolve = build_block(outs)
     f = eom.state_derivatives()
     rhs = build_block([(f"{s}'", e) for s, e in zip(states, f)])
     chain, zrow = [], []
+    state_index = {s: i for i, s in enumerate(states)}
+    z_index = {s: j for j, s in enumerate(z)}
     for r, e in enumerate(f):
-        if e in z:
-            zrow.append((r, z.index(e)))
-        elif e in states:
-            chain.append((r, states.index(e)))
+        if e in z_index:
+            zrow.append((r, z_index[e]))
+        elif e in state_index:
+            chain.append((r, state_index[e]))
         else:                                           # pragma: no cover
             raise EmitError(f"state derivative {e} is neither a state nor a highest derivative")
-    pattern_rows: dict[int, set[int]] = {}
-    entries = []
-    M = [[False] * ny for _ in range(nz)]
+    # R = db/dy - (dA/dy) z, differentiated only where a state occurs
+    r_entries: dict[tuple[int, int], sp.Expr] = {}      # (column i, row j) -> entry
     for j in range(nz):
-        for i, s in enumerate(states):
+        syms = {s for s in eom.b[j].free_symbols if s in state_index}
+        for l in a_rows[j]:
+            syms |= {s for s in eom.A[j, l].free_symbols if s in state_index}
+        for s in sorted(syms, key=state_index.__getitem__):
             d = sp.diff(eom.b[j], s)
-            for l in range(nz):
+            for l in a_rows[j]:
                 dA = sp.diff(eom.A[j, l], s)
                 if dA != 0:
                     d -= dA * z[l]
-            entries.append((f"R[{j},{i}]", d))
-            M[j][i] = d != 0
-    jac = build_block(entries)
-    # the structural nonzeros of R column by column, for the sparse Jacobian
-    r_colptr, r_rows, r_entries = [0], [], []
+            if d != 0:
+                r_entries[(state_index[s], j)] = d
+    # the structural nonzeros of R column by column (CSC), for both Jacobians
+    r_colptr, r_rows, r_list = [0], [], []
+    m_rows: list[list[int]] = [[] for _ in range(nz)]   # row j of R -> its columns
+    keys = sorted(r_entries)
+    k = 0
     for i in range(ny):
-        for j in range(nz):
-            if M[j][i]:
-                r_rows.append(j)
-                r_entries.append(entries[j * ny + i])
+        while k < len(keys) and keys[k][0] == i:
+            j = keys[k][1]
+            r_rows.append(j)
+            r_list.append((f"R[{j},{i}]", r_entries[keys[k]]))
+            m_rows[j].append(i)
+            k += 1
         r_colptr.append(len(r_rows))
-    jac_sparse = build_block(r_entries)
-    inv = _structural_inverse([[eom.A[r, c] != 0 for c in range(nz)] for r in range(nz)])
+    jac = build_block(r_list)
+    inv = _structural_inverse(a_rows)
+    pattern_rows: dict[int, set[int]] = {}
     for l in range(nz):
-        for i in range(ny):
-            if inv is None or any(inv[l][r] and M[r][i] for r in range(nz)):
-                pattern_rows.setdefault(l, set()).add(i)
+        if inv is None:                       # structurally singular: anything goes
+            cols = set(range(ny)) if ny else set()
+        else:
+            cols = set()
+            for r in inv[l]:
+                cols.update(m_rows[r])
+        if cols:
+            pattern_rows[l] = cols
     sparsity = sorted(set(chain) | {(r, i) for r, j in zrow for i in pattern_rows.get(j, ())})
     table = _velocity_table(eom)
     names = eom.jet.names
     coords = build_block([(n, table[n][0]) for n in names] +
                          [(f"{n}'", table[n][1]) for n in names])
-    invariants = build_block([(inv.label, inv.expr) for inv in eom.invariants])
+    invariants = build_block([(iv.label, iv.expr) for iv in eom.invariants])
     subs = _phase_substitution(eom)
     outputs = build_block([(n, e.xreplace(subs)) for n, _, e in output_list(eom)])
     # implicit form: chain rows yd_r - y_c, then the rows of A yd - b
@@ -340,37 +397,46 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
     for r, c in chain:
         G[r] = yd[r] - states[c]
     for i, (r, _) in enumerate(sorted(zrow)):
-        G[r] = sum((eom.A[i, l] * yd[zcol[l]] for l in range(nz)), sp.S.Zero) - eom.b[i]
+        G[r] = sp.Add(*[eom.A[i, l] * yd[zcol[l]] for l in a_rows[i]]) - eom.b[i]
     residual = build_block([(f"G[{r}]", g) for r, g in enumerate(G)])
-    rj = [(f"dG[{r}]/d{states[i]}", sp.diff(g, states[i])) for r, g in enumerate(G)
-          for i in range(ny)]
-    rj += [(f"dG[{r}]/d{states[i]}'", sp.diff(g, yd[i])) for r, g in enumerate(G)
-           for i in range(ny)]
+    rj, rj_index = [], []
+    for which, syms, mark in ((0, states, ""), (1, yd, "'")):
+        for r, i, d in _sparse_derivatives(G, syms):
+            rj.append((f"dG[{r}]/d{states[i]}{mark}", d))
+            rj_index.append((which, r, i))
     residual_jac = build_block(rj)
     jet = eom.jet
     q_formulas = {n: jet.symbol(n) for n in names}
     domain_q = build_block([], _domain_checks(eom, q_formulas))
     socs_res = [e.residual for e in eom.socs_residual]
     socs_residual = build_block([(e.label, e.residual) for e in eom.socs_residual])
-    sj = []
+    sj, sj_index = [], []
     for k, what in ((0, ""), (1, "'"), (2, "''")):
-        sj += [(f"d{e.label}/d{n}{what}", sp.diff(r, jet.symbol(n, k)))
-               for e, r in zip(eom.socs_residual, socs_res) for n in names]
+        for r, i, d in _sparse_derivatives(socs_res, [jet.symbol(n, k) for n in names]):
+            sj.append((f"d{eom.socs_residual[r].label}/d{names[i]}{what}", d))
+            sj_index.append((k, r, i))
     socs_jac = build_block(sj)
-    ij = []
-    for n in names:
-        ij += [(f"d{n}/d{s}", sp.diff(table[n][0], s)) for s in states]
-    for n in names:
-        ij += [(f"d{n}'/d{s}", sp.diff(table[n][1], s)) for s in states]
-    for n in names:
-        ij += [(f"d{n}'/d{zj}", sp.diff(table[n][1], zj)) for zj in z]
-    for inv in eom.invariants:
-        ij += [(f"d{inv.label}/d{s}", sp.diff(inv.expr, s)) for s in states]
-    for inv in eom.invariants:
-        ij += [(f"d{inv.label}/d{zj}", sp.diff(inv.expr, zj)) for zj in z]
+    nq, ninv = len(names), len(eom.invariants)
+    ij, ij_index = [], []
+    offset = 0
+    inv_exprs = [iv.expr for iv in eom.invariants]
+    inv_labels = [iv.label for iv in eom.invariants]
+    for exprs, labels, syms, width in (
+            ([table[n][0] for n in names], list(names), states, ny),
+            ([table[n][1] for n in names], [f"{n}'" for n in names], states, ny),
+            ([table[n][1] for n in names], [f"{n}'" for n in names], z, nz),
+            (inv_exprs, inv_labels, states, ny),
+            (inv_exprs, inv_labels, z, nz)):
+        for r, i, d in _sparse_derivatives(exprs, syms):
+            ij.append((f"d{labels[r]}/d{syms[i]}", d))
+            ij_index.append(offset + r * width + i)
+        offset += len(exprs) * width
     init_jac = build_block(ij)
-    return _Functions(domain, domain_q, residual, residual_jac, socs_residual, socs_jac,
-                      init_jac, zsolve, rhs, jac, jac_sparse, (tuple(r_colptr), tuple(r_rows)),
+    assert offset == nq * (2 * ny + nz) + ninv * (ny + nz)
+    return _Functions(domain, domain_q, residual, residual_jac, tuple(rj_index),
+                      socs_residual, socs_jac, tuple(sj_index), init_jac, tuple(ij_index),
+                      offset, zsolve, tuple(i * nz + j for i, j in a_nz), rhs, jac,
+                      (tuple(r_colptr), tuple(r_rows)),
                       coords, invariants, outputs, explicit, tuple(chain), tuple(zrow),
                       tuple(sparsity))
 
@@ -379,7 +445,7 @@ def _check_symbols(fns: _Functions, layout: _Layout) -> None:
     allowed = set(layout.states) | set(layout.highest) | set(layout.params) | {TIME}
     phase = set(_phase_accessors(layout).table)
     yd = set(_yd_symbols(len(layout.states)))
-    for name in ("domain", "zsolve", "rhs", "jac", "jac_sparse", "coordinates", "invariants",
+    for name in ("domain", "zsolve", "rhs", "jac", "coordinates", "invariants",
                  "outputs",
                  "residual", "residual_jac", "domain_q", "socs_residual", "socs_jac",
                  "init_jac"):
@@ -476,7 +542,6 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
     cfmt_q = CFormatter(_phase_accessors(layout))
     pfmt_q = NumpyFormatter(_phase_accessors(layout))
     nsocs = len(eom.socs_residual)
-    nsq = nsocs * nq
 
     c_helpers: list[str] = []                 # static helpers of chunked bodies, in order
 
@@ -510,11 +575,17 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         "outputs": uses_z(fns.outputs),
         "rhs": True, "jac": True,
     }
-    A_entries = nz * nz
-    c_z = c_lines(fns.zsolve, lambda k: (f"lu[{k}]" if k < A_entries
+    a_index = fns.a_index
+    A_entries = len(a_index)
+    c_z = c_lines(fns.zsolve, lambda k: (f"lu[{a_index[k]}]" if k < A_entries
                                          else f"z[{k - A_entries}]"), "highest")
-    py_z = py_lines(fns.zsolve, lambda k: (f"A[:, {k // nz}, {k % nz}]" if k < A_entries
-                                           else f"b[{k - A_entries}]"))
+    py_z = py_lines(fns.zsolve, lambda k: (f"A[:, {a_index[k] // nz}, {a_index[k] % nz}]"
+                                           if k < A_entries else f"b[{k - A_entries}]"))
+    r_rows = fns.r_csc[1]
+    r_cols = [i for i in range(ny) for _ in range(fns.r_csc[0][i], fns.r_csc[0][i + 1])]
+    rj_index = fns.residual_jac_index
+    sj_index = fns.socs_jac_index
+    ij_index = fns.init_jac_index
     vel_names = [f"{n}'" for n in jet.names]
     state_names = [str(s) for s in layout.states]
     z_names = [str(s) for s in layout.highest]
@@ -552,7 +623,7 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         macros=macros,
         chain=fns.chain, zrow=fns.zrow, uses_z=funcs,
         c_domain=c_lines(fns.domain, "unused", "domain"),
-        c_z=c_z, c_rhs=c_lines(fns.rhs, "dydt", "rhs"), c_jac=c_lines(fns.jac, "R", "jac"),
+        c_z=c_z, c_rhs=c_lines(fns.rhs, "dydt", "rhs"), c_jac=c_lines(fns.jac, lambda k: f"R[{r_rows[k] * ny + r_cols[k]}]", "jac"),
         c_coordinates=c_lines(fns.coordinates, lambda k: f"q[{k}]" if k < nq else f"qd[{k - nq}]",
                               "coordinates"),
         c_invariants=c_lines(fns.invariants, "r", "invariants"),
@@ -560,7 +631,7 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         py_domain=py_lines(fns.domain, None),
         py_z=py_z,
         py_rhs=py_lines(fns.rhs, lambda k: f"out[{k}]"),
-        py_jac=py_lines(fns.jac, lambda k: f"R[{k // ny}, {k % ny}]"),
+        py_jac=py_lines(fns.jac, lambda k: f"R[{r_rows[k]}, {r_cols[k]}]"),
         py_coordinates=py_lines(fns.coordinates, lambda k: f"out[{k}]"),
         py_invariants=py_lines(fns.invariants, lambda k: f"out[{k}]"),
         py_outputs=py_lines(fns.outputs, lambda k: f"out[{k}]"),
@@ -570,26 +641,33 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         nsocs=nsocs, socs_names=[e.label for e in eom.socs_residual],
         socs_names_c=[_c_string(e.label) for e in eom.socs_residual],
         c_residual=c_lines(fns.residual, "r", "residual"),
-        c_residual_jac=c_lines(fns.residual_jac, lambda k: (f"dGdy[{k}]" if k < ny * ny
-                                                            else f"dGdyd[{k - ny * ny}]"),
+        c_residual_jac=c_lines(fns.residual_jac,
+                               lambda k: (("dGdy", "dGdyd")[rj_index[k][0]]
+                                          + f"[{rj_index[k][1] * ny + rj_index[k][2]}]"),
                                "residual_jac"),
         c_domain_q=cq_lines(fns.domain_q, "unused", "domain_q"),
         c_socs_residual=cq_lines(fns.socs_residual, "r", "socs_residual"),
-        c_socs_jac=cq_lines(fns.socs_jac, lambda k: ("dq", "dqd", "dqdd")[k // nsq] + f"[{k % nsq}]",
+        c_socs_jac=cq_lines(fns.socs_jac,
+                            lambda k: (("dq", "dqd", "dqdd")[sj_index[k][0]]
+                                       + f"[{sj_index[k][1] * nq + sj_index[k][2]}]"),
                             "socs_residual_jac"),
         py_residual=py_lines(fns.residual, lambda k: f"out[{k}]"),
-        py_residual_jac=py_lines(fns.residual_jac, lambda k: f"out[{k // ny}, {k % ny}]"),
+        py_residual_jac=py_lines(fns.residual_jac,
+                                 lambda k: (f"out[{rj_index[k][0] * ny + rj_index[k][1]}, "
+                                            f"{rj_index[k][2]}]")),
         py_domain_q=pyq_lines(fns.domain_q, None),
-        c_init_jac=c_lines(fns.init_jac, "D", "init_jac"),
-        py_init_jac=py_lines(fns.init_jac, lambda k: f"out[{k}]"),
-        nd=len(fns.init_jac.outputs),
+        c_init_jac=c_lines(fns.init_jac, lambda k: f"D[{ij_index[k]}]", "init_jac"),
+        py_init_jac=py_lines(fns.init_jac, lambda k: f"out[{ij_index[k]}]"),
+        nd=fns.init_jac_size,
         py_socs_residual=pyq_lines(fns.socs_residual, lambda k: f"out[{k}]"),
-        py_socs_jac=pyq_lines(fns.socs_jac, lambda k: f"out[{k // nq}, {k % nq}]"),
+        py_socs_jac=pyq_lines(fns.socs_jac,
+                              lambda k: (f"out[{sj_index[k][0] * nsocs + sj_index[k][1]}, "
+                                         f"{sj_index[k][2]}]")),
         nonfinite=STATUS_NONFINITE,
         jac_csc=jacobian_csc(ny, fns.sparsity, fns.chain, fns.zrow),
         jac_nnz=len(fns.sparsity),
         r_csc=fns.r_csc, r_nnz=len(fns.r_csc[1]),
-        c_jac_sparse=c_lines(fns.jac_sparse, "Rs", "jac_sparse"),
+        c_jac_sparse=c_lines(fns.jac, "Rs", "jac_sparse"),
     )
     context["c_helpers"] = c_helpers          # complete only now: every body is printed
     env = _environment()

@@ -410,7 +410,7 @@ class CFormatter(C99CodePrinter):
         self.temp_storage = {sym: f"{SCRATCH}[{k}]" for sym, k in slot.items()}
         try:
             for c in range(nchunks):
-                idx = [i for i in range(n) if chunk[i] == c]
+                idx = range(c * size, min(n, (c + 1) * size))   # chunk[i] == c
                 scalars, reads, writes = set(), set(), set()
                 lines, guards, scratch = [], False, False
                 for i in idx:

@@ -1237,7 +1237,8 @@ def test_chunked_c_gives_the_numbers_of_the_unchunked(name, outdir, tmp_path):
     c_text = gen.text(f"{name}.c")
     counts = _statement_counts(c_text)
     assert max(counts.values()) <= 5
-    assert sum(1 for f in counts if "_part" in f) > 20
+    # (only structural nonzeros are assigned: the pendulum has 16 chunks of <= 5)
+    assert sum(1 for f in counts if "_part" in f) > 10
     # every helper is kept out of line (gcc would inline a static function called once)
     assert c_text.count(f"{name}_NOINLINE_\nstatic ") == sum(1 for f in counts if "_part" in f)
     (folder,) = write_model(gen, tmp_path)

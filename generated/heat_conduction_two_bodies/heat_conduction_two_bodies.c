@@ -104,10 +104,12 @@ static int heat_conduction_two_bodies_highest(double t, const double *y, const d
     (void)t;
     (void)y;
     (void)p;
+    /* A is stored by its structural nonzeros only */
+    for (k = 0; k < heat_conduction_two_bodies_NZ * heat_conduction_two_bodies_NZ; ++k)
+        lu[k] = 0.0;
     lu[0] = 1;  /* A[0,0] */
     lu[1] = 1;  /* A[0,1] */
     lu[2] = p[0]*p[1];  /* A[1,0] */
-    lu[3] = 0;  /* A[1,1] */
     z[0] = 0;  /* b[0] */
     z[1] = p[0]*y[1]*p[2] - p[1]*y[0]*p[2];  /* b[1] */
     k = heat_conduction_two_bodies_lu_factor(lu, piv, heat_conduction_two_bodies_NZ);
@@ -155,9 +157,9 @@ int heat_conduction_two_bodies_jac(double t, const double *y, const double *p, d
     status = heat_conduction_two_bodies_highest(t, y, p, z, lu, piv);
     if (status != heat_conduction_two_bodies_OK)
         return status;
-    /* R = db/dy - (dA/dy) z, then dz/dy = A^{-1} R */
-    R[0] = 0;  /* R[0,0] */
-    R[1] = 0;  /* R[0,1] */
+    /* R = db/dy - (dA/dy) z (its structural nonzeros), then dz/dy = A^{-1} R */
+    for (k = 0; k < heat_conduction_two_bodies_NZ * heat_conduction_two_bodies_NY; ++k)
+        R[k] = 0.0;
     R[2] = -p[1]*p[2];  /* R[1,0] */
     R[3] = p[0]*p[2];  /* R[1,1] */
     for (i = 0; i < heat_conduction_two_bodies_NY; ++i) {
@@ -324,14 +326,16 @@ int heat_conduction_two_bodies_residual_jac(double t, const double *y, const dou
     status = heat_conduction_two_bodies_domain(t, y, p);
     if (status != heat_conduction_two_bodies_OK)
         return status;
-    dGdy[0] = 0;  /* dG[0]/dU_1 */
-    dGdy[1] = 0;  /* dG[0]/dU_2 */
+    /* the structural nonzeros only */
+    for (k = 0; k < heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NY; ++k) {
+        dGdy[k] = 0.0;
+        dGdyd[k] = 0.0;
+    }
     dGdy[2] = p[1]*p[2];  /* dG[1]/dU_1 */
     dGdy[3] = -p[0]*p[2];  /* dG[1]/dU_2 */
     dGdyd[0] = 1;  /* dG[0]/dU_1' */
     dGdyd[1] = 1;  /* dG[0]/dU_2' */
     dGdyd[2] = p[0]*p[1];  /* dG[1]/dU_1' */
-    dGdyd[3] = 0;  /* dG[1]/dU_2' */
     for (k = 0; k < heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NY; ++k)
         if (!isfinite(dGdy[k]))
             return heat_conduction_two_bodies_ERR_NONFINITE;
@@ -374,114 +378,25 @@ int heat_conduction_two_bodies_socs_residual_jac(double t, const double *q, cons
     status = heat_conduction_two_bodies_domain_q(t, q, p);
     if (status != heat_conduction_two_bodies_OK)
         return status;
+    /* the structural nonzeros only */
+    for (k = 0; k < heat_conduction_two_bodies_NSOCS * heat_conduction_two_bodies_NQ; ++k) {
+        dq[k] = 0.0;
+        dqd[k] = 0.0;
+        dqdd[k] = 0.0;
+    }
     dq[0] = -p[0];  /* denergy_law_1/dT_1 */
-    dq[1] = 0;  /* denergy_law_1/dS_1 */
     dq[2] = 1;  /* denergy_law_1/dU_1 */
-    dq[3] = 0;  /* denergy_law_1/dT_2 */
-    dq[4] = 0;  /* denergy_law_1/dS_2 */
-    dq[5] = 0;  /* denergy_law_1/dU_2 */
     dq[6] = -p[0]/q[0];  /* dentropy_law_1/dT_1 */
     dq[7] = 1;  /* dentropy_law_1/dS_1 */
-    dq[8] = 0;  /* dentropy_law_1/dU_1 */
-    dq[9] = 0;  /* dentropy_law_1/dT_2 */
-    dq[10] = 0;  /* dentropy_law_1/dS_2 */
-    dq[11] = 0;  /* dentropy_law_1/dU_2 */
-    dq[12] = 0;  /* denergy_law_2/dT_1 */
-    dq[13] = 0;  /* denergy_law_2/dS_1 */
-    dq[14] = 0;  /* denergy_law_2/dU_1 */
     dq[15] = -p[1];  /* denergy_law_2/dT_2 */
-    dq[16] = 0;  /* denergy_law_2/dS_2 */
     dq[17] = 1;  /* denergy_law_2/dU_2 */
-    dq[18] = 0;  /* dentropy_law_2/dT_1 */
-    dq[19] = 0;  /* dentropy_law_2/dS_1 */
-    dq[20] = 0;  /* dentropy_law_2/dU_1 */
     dq[21] = -p[1]/q[3];  /* dentropy_law_2/dT_2 */
     dq[22] = 1;  /* dentropy_law_2/dS_2 */
-    dq[23] = 0;  /* dentropy_law_2/dU_2 */
-    dq[24] = 0;  /* denergy_balance/dT_1 */
-    dq[25] = 0;  /* denergy_balance/dS_1 */
-    dq[26] = 0;  /* denergy_balance/dU_1 */
-    dq[27] = 0;  /* denergy_balance/dT_2 */
-    dq[28] = 0;  /* denergy_balance/dS_2 */
-    dq[29] = 0;  /* denergy_balance/dU_2 */
     dq[30] = p[2];  /* dfirst_law_body_1/dT_1 */
-    dq[31] = 0;  /* dfirst_law_body_1/dS_1 */
-    dq[32] = 0;  /* dfirst_law_body_1/dU_1 */
     dq[33] = -p[2];  /* dfirst_law_body_1/dT_2 */
-    dq[34] = 0;  /* dfirst_law_body_1/dS_2 */
-    dq[35] = 0;  /* dfirst_law_body_1/dU_2 */
-    dqd[0] = 0;  /* denergy_law_1/dT_1' */
-    dqd[1] = 0;  /* denergy_law_1/dS_1' */
-    dqd[2] = 0;  /* denergy_law_1/dU_1' */
-    dqd[3] = 0;  /* denergy_law_1/dT_2' */
-    dqd[4] = 0;  /* denergy_law_1/dS_2' */
-    dqd[5] = 0;  /* denergy_law_1/dU_2' */
-    dqd[6] = 0;  /* dentropy_law_1/dT_1' */
-    dqd[7] = 0;  /* dentropy_law_1/dS_1' */
-    dqd[8] = 0;  /* dentropy_law_1/dU_1' */
-    dqd[9] = 0;  /* dentropy_law_1/dT_2' */
-    dqd[10] = 0;  /* dentropy_law_1/dS_2' */
-    dqd[11] = 0;  /* dentropy_law_1/dU_2' */
-    dqd[12] = 0;  /* denergy_law_2/dT_1' */
-    dqd[13] = 0;  /* denergy_law_2/dS_1' */
-    dqd[14] = 0;  /* denergy_law_2/dU_1' */
-    dqd[15] = 0;  /* denergy_law_2/dT_2' */
-    dqd[16] = 0;  /* denergy_law_2/dS_2' */
-    dqd[17] = 0;  /* denergy_law_2/dU_2' */
-    dqd[18] = 0;  /* dentropy_law_2/dT_1' */
-    dqd[19] = 0;  /* dentropy_law_2/dS_1' */
-    dqd[20] = 0;  /* dentropy_law_2/dU_1' */
-    dqd[21] = 0;  /* dentropy_law_2/dT_2' */
-    dqd[22] = 0;  /* dentropy_law_2/dS_2' */
-    dqd[23] = 0;  /* dentropy_law_2/dU_2' */
-    dqd[24] = 0;  /* denergy_balance/dT_1' */
-    dqd[25] = 0;  /* denergy_balance/dS_1' */
     dqd[26] = 1;  /* denergy_balance/dU_1' */
-    dqd[27] = 0;  /* denergy_balance/dT_2' */
-    dqd[28] = 0;  /* denergy_balance/dS_2' */
     dqd[29] = 1;  /* denergy_balance/dU_2' */
-    dqd[30] = 0;  /* dfirst_law_body_1/dT_1' */
-    dqd[31] = 0;  /* dfirst_law_body_1/dS_1' */
     dqd[32] = 1;  /* dfirst_law_body_1/dU_1' */
-    dqd[33] = 0;  /* dfirst_law_body_1/dT_2' */
-    dqd[34] = 0;  /* dfirst_law_body_1/dS_2' */
-    dqd[35] = 0;  /* dfirst_law_body_1/dU_2' */
-    dqdd[0] = 0;  /* denergy_law_1/dT_1'' */
-    dqdd[1] = 0;  /* denergy_law_1/dS_1'' */
-    dqdd[2] = 0;  /* denergy_law_1/dU_1'' */
-    dqdd[3] = 0;  /* denergy_law_1/dT_2'' */
-    dqdd[4] = 0;  /* denergy_law_1/dS_2'' */
-    dqdd[5] = 0;  /* denergy_law_1/dU_2'' */
-    dqdd[6] = 0;  /* dentropy_law_1/dT_1'' */
-    dqdd[7] = 0;  /* dentropy_law_1/dS_1'' */
-    dqdd[8] = 0;  /* dentropy_law_1/dU_1'' */
-    dqdd[9] = 0;  /* dentropy_law_1/dT_2'' */
-    dqdd[10] = 0;  /* dentropy_law_1/dS_2'' */
-    dqdd[11] = 0;  /* dentropy_law_1/dU_2'' */
-    dqdd[12] = 0;  /* denergy_law_2/dT_1'' */
-    dqdd[13] = 0;  /* denergy_law_2/dS_1'' */
-    dqdd[14] = 0;  /* denergy_law_2/dU_1'' */
-    dqdd[15] = 0;  /* denergy_law_2/dT_2'' */
-    dqdd[16] = 0;  /* denergy_law_2/dS_2'' */
-    dqdd[17] = 0;  /* denergy_law_2/dU_2'' */
-    dqdd[18] = 0;  /* dentropy_law_2/dT_1'' */
-    dqdd[19] = 0;  /* dentropy_law_2/dS_1'' */
-    dqdd[20] = 0;  /* dentropy_law_2/dU_1'' */
-    dqdd[21] = 0;  /* dentropy_law_2/dT_2'' */
-    dqdd[22] = 0;  /* dentropy_law_2/dS_2'' */
-    dqdd[23] = 0;  /* dentropy_law_2/dU_2'' */
-    dqdd[24] = 0;  /* denergy_balance/dT_1'' */
-    dqdd[25] = 0;  /* denergy_balance/dS_1'' */
-    dqdd[26] = 0;  /* denergy_balance/dU_1'' */
-    dqdd[27] = 0;  /* denergy_balance/dT_2'' */
-    dqdd[28] = 0;  /* denergy_balance/dS_2'' */
-    dqdd[29] = 0;  /* denergy_balance/dU_2'' */
-    dqdd[30] = 0;  /* dfirst_law_body_1/dT_1'' */
-    dqdd[31] = 0;  /* dfirst_law_body_1/dS_1'' */
-    dqdd[32] = 0;  /* dfirst_law_body_1/dU_1'' */
-    dqdd[33] = 0;  /* dfirst_law_body_1/dT_2'' */
-    dqdd[34] = 0;  /* dfirst_law_body_1/dS_2'' */
-    dqdd[35] = 0;  /* dfirst_law_body_1/dU_2'' */
     for (k = 0; k < heat_conduction_two_bodies_NSOCS * heat_conduction_two_bodies_NQ; ++k)
         if (!isfinite(dq[k]))
             return heat_conduction_two_bodies_ERR_NONFINITE;
@@ -516,46 +431,26 @@ static int heat_conduction_two_bodies_init_system(double t, const double *y, con
         status = heat_conduction_two_bodies_highest(t, y, p, z, lu, piv);
     if (status != heat_conduction_two_bodies_OK)
         return status;
+    for (k = 0; k < 36; ++k)       /* the structural nonzeros only */
+        D[k] = 0.0;
     {
         const double tmp0 = (1.0/(p[0]));
         const double tmp1 = p[0]/y[0];
         const double tmp2 = (1.0/(p[1]));
         const double tmp3 = p[1]/y[1];
         D[0] = tmp0;  /* dT_1/dU_1 */
-        D[1] = 0;  /* dT_1/dU_2 */
         D[2] = tmp1;  /* dS_1/dU_1 */
-        D[3] = 0;  /* dS_1/dU_2 */
         D[4] = 1;  /* dU_1/dU_1 */
-        D[5] = 0;  /* dU_1/dU_2 */
-        D[6] = 0;  /* dT_2/dU_1 */
         D[7] = tmp2;  /* dT_2/dU_2 */
-        D[8] = 0;  /* dS_2/dU_1 */
         D[9] = tmp3;  /* dS_2/dU_2 */
-        D[10] = 0;  /* dU_2/dU_1 */
         D[11] = 1;  /* dU_2/dU_2 */
-        D[12] = 0;  /* dT_1'/dU_1 */
-        D[13] = 0;  /* dT_1'/dU_2 */
         D[14] = -p[0]*z[0]/(y[0]*y[0]);  /* dS_1'/dU_1 */
-        D[15] = 0;  /* dS_1'/dU_2 */
-        D[16] = 0;  /* dU_1'/dU_1 */
-        D[17] = 0;  /* dU_1'/dU_2 */
-        D[18] = 0;  /* dT_2'/dU_1 */
-        D[19] = 0;  /* dT_2'/dU_2 */
-        D[20] = 0;  /* dS_2'/dU_1 */
         D[21] = -p[1]*z[1]/(y[1]*y[1]);  /* dS_2'/dU_2 */
-        D[22] = 0;  /* dU_2'/dU_1 */
-        D[23] = 0;  /* dU_2'/dU_2 */
         D[24] = tmp0;  /* dT_1'/dU_1' */
-        D[25] = 0;  /* dT_1'/dU_2' */
         D[26] = tmp1;  /* dS_1'/dU_1' */
-        D[27] = 0;  /* dS_1'/dU_2' */
         D[28] = 1;  /* dU_1'/dU_1' */
-        D[29] = 0;  /* dU_1'/dU_2' */
-        D[30] = 0;  /* dT_2'/dU_1' */
         D[31] = tmp2;  /* dT_2'/dU_2' */
-        D[32] = 0;  /* dS_2'/dU_1' */
         D[33] = tmp3;  /* dS_2'/dU_2' */
-        D[34] = 0;  /* dU_2'/dU_1' */
         D[35] = 1;  /* dU_2'/dU_2' */
     }
     for (k = 0; k < 36; ++k)

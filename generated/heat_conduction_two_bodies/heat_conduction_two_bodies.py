@@ -110,12 +110,11 @@ def _domain_q(t, q, p, status):
 def _highest(t, y, p, status):
     """The highest derivatives z (NZ, N) from A(t, y) z = b(t, y); and A."""
     n = status.shape[0]
-    A = numpy.empty((n, NZ, NZ))
+    A = numpy.zeros((n, NZ, NZ))          # structural nonzeros only
     b = numpy.empty((NZ, n))
     A[:, 0, 0] = 1  # A[0,0]
     A[:, 0, 1] = 1  # A[0,1]
     A[:, 1, 0] = p[0]*p[1]  # A[1,0]
-    A[:, 1, 1] = 0  # A[1,1]
     b[0] = 0  # b[0]
     b[1] = p[0]*y[1]*p[2] - p[1]*y[0]*p[2]  # b[1]
     z = _solve(A, b.T[:, :, None], status)[:, :, 0].T
@@ -134,9 +133,7 @@ def _rhs(t, y, p, status):
 def _jac(t, y, p, status):
     n = status.shape[0]
     z, A = _highest(t, y, p, status)
-    R = numpy.empty((NZ, NY, n))
-    R[0, 0] = 0  # R[0,0]
-    R[0, 1] = 0  # R[0,1]
+    R = numpy.zeros((NZ, NY, n))          # structural nonzeros only
     R[1, 0] = -p[1]*p[2]  # R[1,0]
     R[1, 1] = p[0]*p[2]  # R[1,1]
     X = _solve(A, R.transpose(2, 0, 1), status).transpose(1, 2, 0)
@@ -202,15 +199,12 @@ def _residual(t, y, yd, p, status):
 
 
 def _residual_jac(t, y, yd, p, status):
-    out = numpy.empty((2 * NY, NY, status.shape[0]))
-    out[0, 0] = 0  # dG[0]/dU_1
-    out[0, 1] = 0  # dG[0]/dU_2
+    out = numpy.zeros((2 * NY, NY, status.shape[0]))      # structural nonzeros only
     out[1, 0] = p[1]*p[2]  # dG[1]/dU_1
     out[1, 1] = -p[0]*p[2]  # dG[1]/dU_2
     out[2, 0] = 1  # dG[0]/dU_1'
     out[2, 1] = 1  # dG[0]/dU_2'
     out[3, 0] = p[0]*p[1]  # dG[1]/dU_1'
-    out[3, 1] = 0  # dG[1]/dU_2'
     return out
 
 
@@ -229,161 +223,44 @@ def _socs_residual(t, q, qd, qdd, p, status):
 
 
 def _socs_residual_jac(t, q, qd, qdd, p, status):
-    out = numpy.empty((3 * NSOCS, NQ, status.shape[0]))
+    out = numpy.zeros((3 * NSOCS, NQ, status.shape[0]))   # structural nonzeros only
     out[0, 0] = -p[0]  # denergy_law_1/dT_1
-    out[0, 1] = 0  # denergy_law_1/dS_1
     out[0, 2] = 1  # denergy_law_1/dU_1
-    out[0, 3] = 0  # denergy_law_1/dT_2
-    out[0, 4] = 0  # denergy_law_1/dS_2
-    out[0, 5] = 0  # denergy_law_1/dU_2
     out[1, 0] = -p[0]/q[0]  # dentropy_law_1/dT_1
     out[1, 1] = 1  # dentropy_law_1/dS_1
-    out[1, 2] = 0  # dentropy_law_1/dU_1
-    out[1, 3] = 0  # dentropy_law_1/dT_2
-    out[1, 4] = 0  # dentropy_law_1/dS_2
-    out[1, 5] = 0  # dentropy_law_1/dU_2
-    out[2, 0] = 0  # denergy_law_2/dT_1
-    out[2, 1] = 0  # denergy_law_2/dS_1
-    out[2, 2] = 0  # denergy_law_2/dU_1
     out[2, 3] = -p[1]  # denergy_law_2/dT_2
-    out[2, 4] = 0  # denergy_law_2/dS_2
     out[2, 5] = 1  # denergy_law_2/dU_2
-    out[3, 0] = 0  # dentropy_law_2/dT_1
-    out[3, 1] = 0  # dentropy_law_2/dS_1
-    out[3, 2] = 0  # dentropy_law_2/dU_1
     out[3, 3] = -p[1]/q[3]  # dentropy_law_2/dT_2
     out[3, 4] = 1  # dentropy_law_2/dS_2
-    out[3, 5] = 0  # dentropy_law_2/dU_2
-    out[4, 0] = 0  # denergy_balance/dT_1
-    out[4, 1] = 0  # denergy_balance/dS_1
-    out[4, 2] = 0  # denergy_balance/dU_1
-    out[4, 3] = 0  # denergy_balance/dT_2
-    out[4, 4] = 0  # denergy_balance/dS_2
-    out[4, 5] = 0  # denergy_balance/dU_2
     out[5, 0] = p[2]  # dfirst_law_body_1/dT_1
-    out[5, 1] = 0  # dfirst_law_body_1/dS_1
-    out[5, 2] = 0  # dfirst_law_body_1/dU_1
     out[5, 3] = -p[2]  # dfirst_law_body_1/dT_2
-    out[5, 4] = 0  # dfirst_law_body_1/dS_2
-    out[5, 5] = 0  # dfirst_law_body_1/dU_2
-    out[6, 0] = 0  # denergy_law_1/dT_1'
-    out[6, 1] = 0  # denergy_law_1/dS_1'
-    out[6, 2] = 0  # denergy_law_1/dU_1'
-    out[6, 3] = 0  # denergy_law_1/dT_2'
-    out[6, 4] = 0  # denergy_law_1/dS_2'
-    out[6, 5] = 0  # denergy_law_1/dU_2'
-    out[7, 0] = 0  # dentropy_law_1/dT_1'
-    out[7, 1] = 0  # dentropy_law_1/dS_1'
-    out[7, 2] = 0  # dentropy_law_1/dU_1'
-    out[7, 3] = 0  # dentropy_law_1/dT_2'
-    out[7, 4] = 0  # dentropy_law_1/dS_2'
-    out[7, 5] = 0  # dentropy_law_1/dU_2'
-    out[8, 0] = 0  # denergy_law_2/dT_1'
-    out[8, 1] = 0  # denergy_law_2/dS_1'
-    out[8, 2] = 0  # denergy_law_2/dU_1'
-    out[8, 3] = 0  # denergy_law_2/dT_2'
-    out[8, 4] = 0  # denergy_law_2/dS_2'
-    out[8, 5] = 0  # denergy_law_2/dU_2'
-    out[9, 0] = 0  # dentropy_law_2/dT_1'
-    out[9, 1] = 0  # dentropy_law_2/dS_1'
-    out[9, 2] = 0  # dentropy_law_2/dU_1'
-    out[9, 3] = 0  # dentropy_law_2/dT_2'
-    out[9, 4] = 0  # dentropy_law_2/dS_2'
-    out[9, 5] = 0  # dentropy_law_2/dU_2'
-    out[10, 0] = 0  # denergy_balance/dT_1'
-    out[10, 1] = 0  # denergy_balance/dS_1'
     out[10, 2] = 1  # denergy_balance/dU_1'
-    out[10, 3] = 0  # denergy_balance/dT_2'
-    out[10, 4] = 0  # denergy_balance/dS_2'
     out[10, 5] = 1  # denergy_balance/dU_2'
-    out[11, 0] = 0  # dfirst_law_body_1/dT_1'
-    out[11, 1] = 0  # dfirst_law_body_1/dS_1'
     out[11, 2] = 1  # dfirst_law_body_1/dU_1'
-    out[11, 3] = 0  # dfirst_law_body_1/dT_2'
-    out[11, 4] = 0  # dfirst_law_body_1/dS_2'
-    out[11, 5] = 0  # dfirst_law_body_1/dU_2'
-    out[12, 0] = 0  # denergy_law_1/dT_1''
-    out[12, 1] = 0  # denergy_law_1/dS_1''
-    out[12, 2] = 0  # denergy_law_1/dU_1''
-    out[12, 3] = 0  # denergy_law_1/dT_2''
-    out[12, 4] = 0  # denergy_law_1/dS_2''
-    out[12, 5] = 0  # denergy_law_1/dU_2''
-    out[13, 0] = 0  # dentropy_law_1/dT_1''
-    out[13, 1] = 0  # dentropy_law_1/dS_1''
-    out[13, 2] = 0  # dentropy_law_1/dU_1''
-    out[13, 3] = 0  # dentropy_law_1/dT_2''
-    out[13, 4] = 0  # dentropy_law_1/dS_2''
-    out[13, 5] = 0  # dentropy_law_1/dU_2''
-    out[14, 0] = 0  # denergy_law_2/dT_1''
-    out[14, 1] = 0  # denergy_law_2/dS_1''
-    out[14, 2] = 0  # denergy_law_2/dU_1''
-    out[14, 3] = 0  # denergy_law_2/dT_2''
-    out[14, 4] = 0  # denergy_law_2/dS_2''
-    out[14, 5] = 0  # denergy_law_2/dU_2''
-    out[15, 0] = 0  # dentropy_law_2/dT_1''
-    out[15, 1] = 0  # dentropy_law_2/dS_1''
-    out[15, 2] = 0  # dentropy_law_2/dU_1''
-    out[15, 3] = 0  # dentropy_law_2/dT_2''
-    out[15, 4] = 0  # dentropy_law_2/dS_2''
-    out[15, 5] = 0  # dentropy_law_2/dU_2''
-    out[16, 0] = 0  # denergy_balance/dT_1''
-    out[16, 1] = 0  # denergy_balance/dS_1''
-    out[16, 2] = 0  # denergy_balance/dU_1''
-    out[16, 3] = 0  # denergy_balance/dT_2''
-    out[16, 4] = 0  # denergy_balance/dS_2''
-    out[16, 5] = 0  # denergy_balance/dU_2''
-    out[17, 0] = 0  # dfirst_law_body_1/dT_1''
-    out[17, 1] = 0  # dfirst_law_body_1/dS_1''
-    out[17, 2] = 0  # dfirst_law_body_1/dU_1''
-    out[17, 3] = 0  # dfirst_law_body_1/dT_2''
-    out[17, 4] = 0  # dfirst_law_body_1/dS_2''
-    out[17, 5] = 0  # dfirst_law_body_1/dU_2''
     return out
 
 
 def _init_jac(t, y, p, status):
     """dq/dy, dqd/dy, dqd/dz, dr/dy, dr/dz, flattened row-major."""
     z, A = _highest(t, y, p, status)
-    out = numpy.empty((36, status.shape[0]))
+    out = numpy.zeros((36, status.shape[0]))        # structural nonzeros only
     tmp0 = p[0]**(-1.0)
     tmp1 = p[0]/y[0]
     tmp2 = p[1]**(-1.0)
     tmp3 = p[1]/y[1]
     out[0] = tmp0  # dT_1/dU_1
-    out[1] = 0  # dT_1/dU_2
     out[2] = tmp1  # dS_1/dU_1
-    out[3] = 0  # dS_1/dU_2
     out[4] = 1  # dU_1/dU_1
-    out[5] = 0  # dU_1/dU_2
-    out[6] = 0  # dT_2/dU_1
     out[7] = tmp2  # dT_2/dU_2
-    out[8] = 0  # dS_2/dU_1
     out[9] = tmp3  # dS_2/dU_2
-    out[10] = 0  # dU_2/dU_1
     out[11] = 1  # dU_2/dU_2
-    out[12] = 0  # dT_1'/dU_1
-    out[13] = 0  # dT_1'/dU_2
     out[14] = -p[0]*z[0]/y[0]**2  # dS_1'/dU_1
-    out[15] = 0  # dS_1'/dU_2
-    out[16] = 0  # dU_1'/dU_1
-    out[17] = 0  # dU_1'/dU_2
-    out[18] = 0  # dT_2'/dU_1
-    out[19] = 0  # dT_2'/dU_2
-    out[20] = 0  # dS_2'/dU_1
     out[21] = -p[1]*z[1]/y[1]**2  # dS_2'/dU_2
-    out[22] = 0  # dU_2'/dU_1
-    out[23] = 0  # dU_2'/dU_2
     out[24] = tmp0  # dT_1'/dU_1'
-    out[25] = 0  # dT_1'/dU_2'
     out[26] = tmp1  # dS_1'/dU_1'
-    out[27] = 0  # dS_1'/dU_2'
     out[28] = 1  # dU_1'/dU_1'
-    out[29] = 0  # dU_1'/dU_2'
-    out[30] = 0  # dT_2'/dU_1'
     out[31] = tmp2  # dT_2'/dU_2'
-    out[32] = 0  # dS_2'/dU_1'
     out[33] = tmp3  # dS_2'/dU_2'
-    out[34] = 0  # dU_2'/dU_1'
     out[35] = 1  # dU_2'/dU_2'
     return out
 

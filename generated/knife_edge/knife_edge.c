@@ -94,17 +94,16 @@ static int knife_edge_highest(double t, const double *y, const double *p, double
     (void)t;
     (void)y;
     (void)p;
+    /* A is stored by its structural nonzeros only */
+    for (k = 0; k < knife_edge_NZ * knife_edge_NZ; ++k)
+        lu[k] = 0.0;
     const double tmp0 = cos(y[4]);
     const double tmp1 = sin(y[4]);
     lu[0] = tmp0;  /* A[0,0] */
     lu[1] = tmp1;  /* A[0,1] */
-    lu[2] = 0;  /* A[0,2] */
-    lu[3] = 0;  /* A[1,0] */
-    lu[4] = 0;  /* A[1,1] */
     lu[5] = 1;  /* A[1,2] */
     lu[6] = tmp1;  /* A[2,0] */
     lu[7] = -tmp0;  /* A[2,1] */
-    lu[8] = 0;  /* A[2,2] */
     z[0] = 0;  /* b[0] */
     z[1] = 0;  /* b[1] */
     z[2] = -y[5]*tmp0*y[1] - y[5]*tmp1*y[3];  /* b[2] */
@@ -157,28 +156,17 @@ int knife_edge_jac(double t, const double *y, const double *p, double *J)
     status = knife_edge_highest(t, y, p, z, lu, piv);
     if (status != knife_edge_OK)
         return status;
-    /* R = db/dy - (dA/dy) z, then dz/dy = A^{-1} R */
-    const double tmp0 = sin(y[4]);
-    const double tmp1 = cos(y[4]);
-    const double tmp2 = y[5]*tmp1;
-    R[0] = 0;  /* R[0,0] */
-    R[1] = 0;  /* R[0,1] */
-    R[2] = 0;  /* R[0,2] */
-    R[3] = 0;  /* R[0,3] */
-    R[4] = tmp0*z[0] - tmp1*z[1];  /* R[0,4] */
-    R[5] = 0;  /* R[0,5] */
-    R[6] = 0;  /* R[1,0] */
-    R[7] = 0;  /* R[1,1] */
-    R[8] = 0;  /* R[1,2] */
-    R[9] = 0;  /* R[1,3] */
-    R[10] = 0;  /* R[1,4] */
-    R[11] = 0;  /* R[1,5] */
-    R[12] = 0;  /* R[2,0] */
-    R[13] = -tmp2;  /* R[2,1] */
-    R[14] = 0;  /* R[2,2] */
-    R[15] = -y[5]*tmp0;  /* R[2,3] */
-    R[16] = y[5]*tmp0*y[1] - tmp0*z[1] - tmp1*z[0] - tmp2*y[3];  /* R[2,4] */
-    R[17] = -tmp0*y[3] - tmp1*y[1];  /* R[2,5] */
+    /* R = db/dy - (dA/dy) z (its structural nonzeros), then dz/dy = A^{-1} R */
+    for (k = 0; k < knife_edge_NZ * knife_edge_NY; ++k)
+        R[k] = 0.0;
+    const double tmp0 = cos(y[4]);
+    const double tmp1 = y[5]*tmp0;
+    const double tmp2 = sin(y[4]);
+    R[13] = -tmp1;  /* R[2,1] */
+    R[15] = -y[5]*tmp2;  /* R[2,3] */
+    R[4] = -tmp0*z[1] + tmp2*z[0];  /* R[0,4] */
+    R[16] = y[5]*tmp2*y[1] - tmp0*z[0] - tmp1*y[3] - tmp2*z[1];  /* R[2,4] */
+    R[17] = -tmp0*y[1] - tmp2*y[3];  /* R[2,5] */
     for (i = 0; i < knife_edge_NY; ++i) {
         for (j = 0; j < knife_edge_NZ; ++j)
             col[j] = R[j * knife_edge_NY + i];
@@ -334,82 +322,31 @@ int knife_edge_residual_jac(double t, const double *y, const double *yd, const d
     status = knife_edge_domain(t, y, p);
     if (status != knife_edge_OK)
         return status;
+    /* the structural nonzeros only */
+    for (k = 0; k < knife_edge_NY * knife_edge_NY; ++k) {
+        dGdy[k] = 0.0;
+        dGdyd[k] = 0.0;
+    }
     const double tmp0 = sin(y[4]);
     const double tmp1 = cos(y[4]);
     const double tmp2 = y[5]*tmp1;
     const double tmp3 = y[5]*tmp0;
-    dGdy[0] = 0;  /* dG[0]/dx */
     dGdy[1] = -1;  /* dG[0]/dx' */
-    dGdy[2] = 0;  /* dG[0]/dy */
-    dGdy[3] = 0;  /* dG[0]/dy' */
-    dGdy[4] = 0;  /* dG[0]/dtheta */
-    dGdy[5] = 0;  /* dG[0]/dtheta' */
-    dGdy[6] = 0;  /* dG[1]/dx */
-    dGdy[7] = 0;  /* dG[1]/dx' */
-    dGdy[8] = 0;  /* dG[1]/dy */
-    dGdy[9] = 0;  /* dG[1]/dy' */
     dGdy[10] = -tmp0*yd[1] + tmp1*yd[3];  /* dG[1]/dtheta */
-    dGdy[11] = 0;  /* dG[1]/dtheta' */
-    dGdy[12] = 0;  /* dG[2]/dx */
-    dGdy[13] = 0;  /* dG[2]/dx' */
-    dGdy[14] = 0;  /* dG[2]/dy */
     dGdy[15] = -1;  /* dG[2]/dy' */
-    dGdy[16] = 0;  /* dG[2]/dtheta */
-    dGdy[17] = 0;  /* dG[2]/dtheta' */
-    dGdy[18] = 0;  /* dG[3]/dx */
-    dGdy[19] = 0;  /* dG[3]/dx' */
-    dGdy[20] = 0;  /* dG[3]/dy */
-    dGdy[21] = 0;  /* dG[3]/dy' */
-    dGdy[22] = 0;  /* dG[3]/dtheta */
-    dGdy[23] = 0;  /* dG[3]/dtheta' */
-    dGdy[24] = 0;  /* dG[4]/dx */
-    dGdy[25] = 0;  /* dG[4]/dx' */
-    dGdy[26] = 0;  /* dG[4]/dy */
-    dGdy[27] = 0;  /* dG[4]/dy' */
-    dGdy[28] = 0;  /* dG[4]/dtheta */
     dGdy[29] = -1;  /* dG[4]/dtheta' */
-    dGdy[30] = 0;  /* dG[5]/dx */
     dGdy[31] = tmp2;  /* dG[5]/dx' */
-    dGdy[32] = 0;  /* dG[5]/dy */
     dGdy[33] = tmp3;  /* dG[5]/dy' */
     dGdy[34] = tmp0*yd[3] + tmp1*yd[1] + tmp2*y[3] - tmp3*y[1];  /* dG[5]/dtheta */
     dGdy[35] = tmp0*y[3] + tmp1*y[1];  /* dG[5]/dtheta' */
     dGdyd[0] = 1;  /* dG[0]/dx' */
-    dGdyd[1] = 0;  /* dG[0]/dx'' */
-    dGdyd[2] = 0;  /* dG[0]/dy' */
-    dGdyd[3] = 0;  /* dG[0]/dy'' */
-    dGdyd[4] = 0;  /* dG[0]/dtheta' */
-    dGdyd[5] = 0;  /* dG[0]/dtheta'' */
-    dGdyd[6] = 0;  /* dG[1]/dx' */
     dGdyd[7] = tmp1;  /* dG[1]/dx'' */
-    dGdyd[8] = 0;  /* dG[1]/dy' */
     dGdyd[9] = tmp0;  /* dG[1]/dy'' */
-    dGdyd[10] = 0;  /* dG[1]/dtheta' */
-    dGdyd[11] = 0;  /* dG[1]/dtheta'' */
-    dGdyd[12] = 0;  /* dG[2]/dx' */
-    dGdyd[13] = 0;  /* dG[2]/dx'' */
     dGdyd[14] = 1;  /* dG[2]/dy' */
-    dGdyd[15] = 0;  /* dG[2]/dy'' */
-    dGdyd[16] = 0;  /* dG[2]/dtheta' */
-    dGdyd[17] = 0;  /* dG[2]/dtheta'' */
-    dGdyd[18] = 0;  /* dG[3]/dx' */
-    dGdyd[19] = 0;  /* dG[3]/dx'' */
-    dGdyd[20] = 0;  /* dG[3]/dy' */
-    dGdyd[21] = 0;  /* dG[3]/dy'' */
-    dGdyd[22] = 0;  /* dG[3]/dtheta' */
     dGdyd[23] = 1;  /* dG[3]/dtheta'' */
-    dGdyd[24] = 0;  /* dG[4]/dx' */
-    dGdyd[25] = 0;  /* dG[4]/dx'' */
-    dGdyd[26] = 0;  /* dG[4]/dy' */
-    dGdyd[27] = 0;  /* dG[4]/dy'' */
     dGdyd[28] = 1;  /* dG[4]/dtheta' */
-    dGdyd[29] = 0;  /* dG[4]/dtheta'' */
-    dGdyd[30] = 0;  /* dG[5]/dx' */
     dGdyd[31] = tmp0;  /* dG[5]/dx'' */
-    dGdyd[32] = 0;  /* dG[5]/dy' */
     dGdyd[33] = -tmp1;  /* dG[5]/dy'' */
-    dGdyd[34] = 0;  /* dG[5]/dtheta' */
-    dGdyd[35] = 0;  /* dG[5]/dtheta'' */
     for (k = 0; k < knife_edge_NY * knife_edge_NY; ++k)
         if (!isfinite(dGdy[k]))
             return knife_edge_ERR_NONFINITE;
@@ -448,35 +385,21 @@ int knife_edge_socs_residual_jac(double t, const double *q, const double *qd, co
     status = knife_edge_domain_q(t, q, p);
     if (status != knife_edge_OK)
         return status;
+    /* the structural nonzeros only */
+    for (k = 0; k < knife_edge_NSOCS * knife_edge_NQ; ++k) {
+        dq[k] = 0.0;
+        dqd[k] = 0.0;
+        dqdd[k] = 0.0;
+    }
     const double tmp0 = sin(q[2]);
     const double tmp1 = cos(q[2]);
-    dq[0] = 0;  /* dglde[\u03b4y]/dx */
-    dq[1] = 0;  /* dglde[\u03b4y]/dy */
     dq[2] = -tmp0*qdd[0] + tmp1*qdd[1];  /* dglde[\u03b4y]/dtheta */
-    dq[3] = 0;  /* dglde[\u03b4theta]/dx */
-    dq[4] = 0;  /* dglde[\u03b4theta]/dy */
-    dq[5] = 0;  /* dglde[\u03b4theta]/dtheta */
-    dq[6] = 0;  /* dno_slip/dx */
-    dq[7] = 0;  /* dno_slip/dy */
     dq[8] = tmp0*qd[1] + tmp1*qd[0];  /* dno_slip/dtheta */
-    dqd[0] = 0;  /* dglde[\u03b4y]/dx' */
-    dqd[1] = 0;  /* dglde[\u03b4y]/dy' */
-    dqd[2] = 0;  /* dglde[\u03b4y]/dtheta' */
-    dqd[3] = 0;  /* dglde[\u03b4theta]/dx' */
-    dqd[4] = 0;  /* dglde[\u03b4theta]/dy' */
-    dqd[5] = 0;  /* dglde[\u03b4theta]/dtheta' */
     dqd[6] = tmp0;  /* dno_slip/dx' */
     dqd[7] = -tmp1;  /* dno_slip/dy' */
-    dqd[8] = 0;  /* dno_slip/dtheta' */
     dqdd[0] = tmp1;  /* dglde[\u03b4y]/dx'' */
     dqdd[1] = tmp0;  /* dglde[\u03b4y]/dy'' */
-    dqdd[2] = 0;  /* dglde[\u03b4y]/dtheta'' */
-    dqdd[3] = 0;  /* dglde[\u03b4theta]/dx'' */
-    dqdd[4] = 0;  /* dglde[\u03b4theta]/dy'' */
     dqdd[5] = 1;  /* dglde[\u03b4theta]/dtheta'' */
-    dqdd[6] = 0;  /* dno_slip/dx'' */
-    dqdd[7] = 0;  /* dno_slip/dy'' */
-    dqdd[8] = 0;  /* dno_slip/dtheta'' */
     for (k = 0; k < knife_edge_NSOCS * knife_edge_NQ; ++k)
         if (!isfinite(dq[k]))
             return knife_edge_ERR_NONFINITE;
@@ -511,63 +434,20 @@ static int knife_edge_init_system(double t, const double *y, const double *p, co
         status = knife_edge_highest(t, y, p, z, lu, piv);
     if (status != knife_edge_OK)
         return status;
+    for (k = 0; k < 54; ++k)       /* the structural nonzeros only */
+        D[k] = 0.0;
     {
         const double tmp0 = sin(y[4]);
         const double tmp1 = cos(y[4]);
         D[0] = 1;  /* dx/dx */
-        D[1] = 0;  /* dx/dx' */
-        D[2] = 0;  /* dx/dy */
-        D[3] = 0;  /* dx/dy' */
-        D[4] = 0;  /* dx/dtheta */
-        D[5] = 0;  /* dx/dtheta' */
-        D[6] = 0;  /* dy/dx */
-        D[7] = 0;  /* dy/dx' */
         D[8] = 1;  /* dy/dy */
-        D[9] = 0;  /* dy/dy' */
-        D[10] = 0;  /* dy/dtheta */
-        D[11] = 0;  /* dy/dtheta' */
-        D[12] = 0;  /* dtheta/dx */
-        D[13] = 0;  /* dtheta/dx' */
-        D[14] = 0;  /* dtheta/dy */
-        D[15] = 0;  /* dtheta/dy' */
         D[16] = 1;  /* dtheta/dtheta */
-        D[17] = 0;  /* dtheta/dtheta' */
-        D[18] = 0;  /* dx'/dx */
         D[19] = 1;  /* dx'/dx' */
-        D[20] = 0;  /* dx'/dy */
-        D[21] = 0;  /* dx'/dy' */
-        D[22] = 0;  /* dx'/dtheta */
-        D[23] = 0;  /* dx'/dtheta' */
-        D[24] = 0;  /* dy'/dx */
-        D[25] = 0;  /* dy'/dx' */
-        D[26] = 0;  /* dy'/dy */
         D[27] = 1;  /* dy'/dy' */
-        D[28] = 0;  /* dy'/dtheta */
-        D[29] = 0;  /* dy'/dtheta' */
-        D[30] = 0;  /* dtheta'/dx */
-        D[31] = 0;  /* dtheta'/dx' */
-        D[32] = 0;  /* dtheta'/dy */
-        D[33] = 0;  /* dtheta'/dy' */
-        D[34] = 0;  /* dtheta'/dtheta */
         D[35] = 1;  /* dtheta'/dtheta' */
-        D[36] = 0;  /* dx'/dx'' */
-        D[37] = 0;  /* dx'/dy'' */
-        D[38] = 0;  /* dx'/dtheta'' */
-        D[39] = 0;  /* dy'/dx'' */
-        D[40] = 0;  /* dy'/dy'' */
-        D[41] = 0;  /* dy'/dtheta'' */
-        D[42] = 0;  /* dtheta'/dx'' */
-        D[43] = 0;  /* dtheta'/dy'' */
-        D[44] = 0;  /* dtheta'/dtheta'' */
-        D[45] = 0;  /* dno_slip/dx */
         D[46] = tmp0;  /* dno_slip/dx' */
-        D[47] = 0;  /* dno_slip/dy */
         D[48] = -tmp1;  /* dno_slip/dy' */
         D[49] = tmp0*y[3] + tmp1*y[1];  /* dno_slip/dtheta */
-        D[50] = 0;  /* dno_slip/dtheta' */
-        D[51] = 0;  /* dno_slip/dx'' */
-        D[52] = 0;  /* dno_slip/dy'' */
-        D[53] = 0;  /* dno_slip/dtheta'' */
     }
     for (k = 0; k < 54; ++k)
         if (!isfinite(D[k]))

@@ -96,6 +96,9 @@ static int pendulum_cartesian_highest(double t, const double *y, const double *p
     (void)t;
     (void)y;
     (void)p;
+    /* A is stored by its structural nonzeros only */
+    for (k = 0; k < pendulum_cartesian_NZ * pendulum_cartesian_NZ; ++k)
+        lu[k] = 0.0;
     lu[0] = -y[2];  /* A[0,0] */
     lu[1] = y[0];  /* A[0,1] */
     lu[2] = 2*y[0];  /* A[1,0] */
@@ -149,13 +152,13 @@ int pendulum_cartesian_jac(double t, const double *y, const double *p, double *J
     status = pendulum_cartesian_highest(t, y, p, z, lu, piv);
     if (status != pendulum_cartesian_OK)
         return status;
-    /* R = db/dy - (dA/dy) z, then dz/dy = A^{-1} R */
+    /* R = db/dy - (dA/dy) z (its structural nonzeros), then dz/dy = A^{-1} R */
+    for (k = 0; k < pendulum_cartesian_NZ * pendulum_cartesian_NY; ++k)
+        R[k] = 0.0;
     R[0] = -p[1] - z[1];  /* R[0,0] */
-    R[1] = 0;  /* R[0,1] */
-    R[2] = z[0];  /* R[0,2] */
-    R[3] = 0;  /* R[0,3] */
     R[4] = -2*z[0];  /* R[1,0] */
     R[5] = -4*y[1];  /* R[1,1] */
+    R[2] = z[0];  /* R[0,2] */
     R[6] = -2*z[1];  /* R[1,2] */
     R[7] = -4*y[3];  /* R[1,3] */
     for (i = 0; i < pendulum_cartesian_NY; ++i) {
@@ -302,37 +305,24 @@ int pendulum_cartesian_residual_jac(double t, const double *y, const double *yd,
     status = pendulum_cartesian_domain(t, y, p);
     if (status != pendulum_cartesian_OK)
         return status;
-    dGdy[0] = 0;  /* dG[0]/dx */
+    /* the structural nonzeros only */
+    for (k = 0; k < pendulum_cartesian_NY * pendulum_cartesian_NY; ++k) {
+        dGdy[k] = 0.0;
+        dGdyd[k] = 0.0;
+    }
     dGdy[1] = -1;  /* dG[0]/dx' */
-    dGdy[2] = 0;  /* dG[0]/dy */
-    dGdy[3] = 0;  /* dG[0]/dy' */
     dGdy[4] = p[1] + yd[3];  /* dG[1]/dx */
-    dGdy[5] = 0;  /* dG[1]/dx' */
     dGdy[6] = -yd[1];  /* dG[1]/dy */
-    dGdy[7] = 0;  /* dG[1]/dy' */
-    dGdy[8] = 0;  /* dG[2]/dx */
-    dGdy[9] = 0;  /* dG[2]/dx' */
-    dGdy[10] = 0;  /* dG[2]/dy */
     dGdy[11] = -1;  /* dG[2]/dy' */
     dGdy[12] = 2*yd[1];  /* dG[3]/dx */
     dGdy[13] = 4*y[1];  /* dG[3]/dx' */
     dGdy[14] = 2*yd[3];  /* dG[3]/dy */
     dGdy[15] = 4*y[3];  /* dG[3]/dy' */
     dGdyd[0] = 1;  /* dG[0]/dx' */
-    dGdyd[1] = 0;  /* dG[0]/dx'' */
-    dGdyd[2] = 0;  /* dG[0]/dy' */
-    dGdyd[3] = 0;  /* dG[0]/dy'' */
-    dGdyd[4] = 0;  /* dG[1]/dx' */
     dGdyd[5] = -y[2];  /* dG[1]/dx'' */
-    dGdyd[6] = 0;  /* dG[1]/dy' */
     dGdyd[7] = y[0];  /* dG[1]/dy'' */
-    dGdyd[8] = 0;  /* dG[2]/dx' */
-    dGdyd[9] = 0;  /* dG[2]/dx'' */
     dGdyd[10] = 1;  /* dG[2]/dy' */
-    dGdyd[11] = 0;  /* dG[2]/dy'' */
-    dGdyd[12] = 0;  /* dG[3]/dx' */
     dGdyd[13] = 2*y[0];  /* dG[3]/dx'' */
-    dGdyd[14] = 0;  /* dG[3]/dy' */
     dGdyd[15] = 2*y[2];  /* dG[3]/dy'' */
     for (k = 0; k < pendulum_cartesian_NY * pendulum_cartesian_NY; ++k)
         if (!isfinite(dGdy[k]))
@@ -369,18 +359,18 @@ int pendulum_cartesian_socs_residual_jac(double t, const double *q, const double
     status = pendulum_cartesian_domain_q(t, q, p);
     if (status != pendulum_cartesian_OK)
         return status;
+    /* the structural nonzeros only */
+    for (k = 0; k < pendulum_cartesian_NSOCS * pendulum_cartesian_NQ; ++k) {
+        dq[k] = 0.0;
+        dqd[k] = 0.0;
+        dqdd[k] = 0.0;
+    }
     dq[0] = p[1] + qdd[1];  /* dglde[\u03b4y]/dx */
     dq[1] = -qdd[0];  /* dglde[\u03b4y]/dy */
     dq[2] = 2*q[0];  /* drod/dx */
     dq[3] = 2*q[1];  /* drod/dy */
-    dqd[0] = 0;  /* dglde[\u03b4y]/dx' */
-    dqd[1] = 0;  /* dglde[\u03b4y]/dy' */
-    dqd[2] = 0;  /* drod/dx' */
-    dqd[3] = 0;  /* drod/dy' */
     dqdd[0] = -q[1];  /* dglde[\u03b4y]/dx'' */
     dqdd[1] = q[0];  /* dglde[\u03b4y]/dy'' */
-    dqdd[2] = 0;  /* drod/dx'' */
-    dqdd[3] = 0;  /* drod/dy'' */
     for (k = 0; k < pendulum_cartesian_NSOCS * pendulum_cartesian_NQ; ++k)
         if (!isfinite(dq[k]))
             return pendulum_cartesian_ERR_NONFINITE;
@@ -415,41 +405,21 @@ static int pendulum_cartesian_init_system(double t, const double *y, const doubl
         status = pendulum_cartesian_highest(t, y, p, z, lu, piv);
     if (status != pendulum_cartesian_OK)
         return status;
+    for (k = 0; k < 32; ++k)       /* the structural nonzeros only */
+        D[k] = 0.0;
     {
         const double tmp0 = 2*y[0];
         const double tmp1 = 2*y[2];
         D[0] = 1;  /* dx/dx */
-        D[1] = 0;  /* dx/dx' */
-        D[2] = 0;  /* dx/dy */
-        D[3] = 0;  /* dx/dy' */
-        D[4] = 0;  /* dy/dx */
-        D[5] = 0;  /* dy/dx' */
         D[6] = 1;  /* dy/dy */
-        D[7] = 0;  /* dy/dy' */
-        D[8] = 0;  /* dx'/dx */
         D[9] = 1;  /* dx'/dx' */
-        D[10] = 0;  /* dx'/dy */
-        D[11] = 0;  /* dx'/dy' */
-        D[12] = 0;  /* dy'/dx */
-        D[13] = 0;  /* dy'/dx' */
-        D[14] = 0;  /* dy'/dy */
         D[15] = 1;  /* dy'/dy' */
-        D[16] = 0;  /* dx'/dx'' */
-        D[17] = 0;  /* dx'/dy'' */
-        D[18] = 0;  /* dy'/dx'' */
-        D[19] = 0;  /* dy'/dy'' */
         D[20] = tmp0;  /* drod/dx */
-        D[21] = 0;  /* drod/dx' */
         D[22] = tmp1;  /* drod/dy */
-        D[23] = 0;  /* drod/dy' */
         D[24] = 2*y[1];  /* drod'/dx */
         D[25] = tmp0;  /* drod'/dx' */
         D[26] = 2*y[3];  /* drod'/dy */
         D[27] = tmp1;  /* drod'/dy' */
-        D[28] = 0;  /* drod/dx'' */
-        D[29] = 0;  /* drod/dy'' */
-        D[30] = 0;  /* drod'/dx'' */
-        D[31] = 0;  /* drod'/dy'' */
     }
     for (k = 0; k < 32; ++k)
         if (!isfinite(D[k]))

@@ -102,7 +102,7 @@ def _domain_q(t, q, p, status):
 def _highest(t, y, p, status):
     """The highest derivatives z (NZ, N) from A(t, y) z = b(t, y); and A."""
     n = status.shape[0]
-    A = numpy.empty((n, NZ, NZ))
+    A = numpy.zeros((n, NZ, NZ))          # structural nonzeros only
     b = numpy.empty((NZ, n))
     A[:, 0, 0] = -y[2]  # A[0,0]
     A[:, 0, 1] = y[0]  # A[0,1]
@@ -128,13 +128,11 @@ def _rhs(t, y, p, status):
 def _jac(t, y, p, status):
     n = status.shape[0]
     z, A = _highest(t, y, p, status)
-    R = numpy.empty((NZ, NY, n))
+    R = numpy.zeros((NZ, NY, n))          # structural nonzeros only
     R[0, 0] = -p[1] - z[1]  # R[0,0]
-    R[0, 1] = 0  # R[0,1]
-    R[0, 2] = z[0]  # R[0,2]
-    R[0, 3] = 0  # R[0,3]
     R[1, 0] = -2*z[0]  # R[1,0]
     R[1, 1] = -4*y[1]  # R[1,1]
+    R[0, 2] = z[0]  # R[0,2]
     R[1, 2] = -2*z[1]  # R[1,2]
     R[1, 3] = -4*y[3]  # R[1,3]
     X = _solve(A, R.transpose(2, 0, 1), status).transpose(1, 2, 0)
@@ -183,38 +181,20 @@ def _residual(t, y, yd, p, status):
 
 
 def _residual_jac(t, y, yd, p, status):
-    out = numpy.empty((2 * NY, NY, status.shape[0]))
-    out[0, 0] = 0  # dG[0]/dx
+    out = numpy.zeros((2 * NY, NY, status.shape[0]))      # structural nonzeros only
     out[0, 1] = -1  # dG[0]/dx'
-    out[0, 2] = 0  # dG[0]/dy
-    out[0, 3] = 0  # dG[0]/dy'
     out[1, 0] = p[1] + yd[3]  # dG[1]/dx
-    out[1, 1] = 0  # dG[1]/dx'
     out[1, 2] = -yd[1]  # dG[1]/dy
-    out[1, 3] = 0  # dG[1]/dy'
-    out[2, 0] = 0  # dG[2]/dx
-    out[2, 1] = 0  # dG[2]/dx'
-    out[2, 2] = 0  # dG[2]/dy
     out[2, 3] = -1  # dG[2]/dy'
     out[3, 0] = 2*yd[1]  # dG[3]/dx
     out[3, 1] = 4*y[1]  # dG[3]/dx'
     out[3, 2] = 2*yd[3]  # dG[3]/dy
     out[3, 3] = 4*y[3]  # dG[3]/dy'
     out[4, 0] = 1  # dG[0]/dx'
-    out[4, 1] = 0  # dG[0]/dx''
-    out[4, 2] = 0  # dG[0]/dy'
-    out[4, 3] = 0  # dG[0]/dy''
-    out[5, 0] = 0  # dG[1]/dx'
     out[5, 1] = -y[2]  # dG[1]/dx''
-    out[5, 2] = 0  # dG[1]/dy'
     out[5, 3] = y[0]  # dG[1]/dy''
-    out[6, 0] = 0  # dG[2]/dx'
-    out[6, 1] = 0  # dG[2]/dx''
     out[6, 2] = 1  # dG[2]/dy'
-    out[6, 3] = 0  # dG[2]/dy''
-    out[7, 0] = 0  # dG[3]/dx'
     out[7, 1] = 2*y[0]  # dG[3]/dx''
-    out[7, 2] = 0  # dG[3]/dy'
     out[7, 3] = 2*y[2]  # dG[3]/dy''
     return out
 
@@ -227,60 +207,32 @@ def _socs_residual(t, q, qd, qdd, p, status):
 
 
 def _socs_residual_jac(t, q, qd, qdd, p, status):
-    out = numpy.empty((3 * NSOCS, NQ, status.shape[0]))
+    out = numpy.zeros((3 * NSOCS, NQ, status.shape[0]))   # structural nonzeros only
     out[0, 0] = p[1] + qdd[1]  # dglde[δy]/dx
     out[0, 1] = -qdd[0]  # dglde[δy]/dy
     out[1, 0] = 2*q[0]  # drod/dx
     out[1, 1] = 2*q[1]  # drod/dy
-    out[2, 0] = 0  # dglde[δy]/dx'
-    out[2, 1] = 0  # dglde[δy]/dy'
-    out[3, 0] = 0  # drod/dx'
-    out[3, 1] = 0  # drod/dy'
     out[4, 0] = -q[1]  # dglde[δy]/dx''
     out[4, 1] = q[0]  # dglde[δy]/dy''
-    out[5, 0] = 0  # drod/dx''
-    out[5, 1] = 0  # drod/dy''
     return out
 
 
 def _init_jac(t, y, p, status):
     """dq/dy, dqd/dy, dqd/dz, dr/dy, dr/dz, flattened row-major."""
     z, A = _highest(t, y, p, status)
-    out = numpy.empty((32, status.shape[0]))
+    out = numpy.zeros((32, status.shape[0]))        # structural nonzeros only
     tmp0 = 2*y[0]
     tmp1 = 2*y[2]
     out[0] = 1  # dx/dx
-    out[1] = 0  # dx/dx'
-    out[2] = 0  # dx/dy
-    out[3] = 0  # dx/dy'
-    out[4] = 0  # dy/dx
-    out[5] = 0  # dy/dx'
     out[6] = 1  # dy/dy
-    out[7] = 0  # dy/dy'
-    out[8] = 0  # dx'/dx
     out[9] = 1  # dx'/dx'
-    out[10] = 0  # dx'/dy
-    out[11] = 0  # dx'/dy'
-    out[12] = 0  # dy'/dx
-    out[13] = 0  # dy'/dx'
-    out[14] = 0  # dy'/dy
     out[15] = 1  # dy'/dy'
-    out[16] = 0  # dx'/dx''
-    out[17] = 0  # dx'/dy''
-    out[18] = 0  # dy'/dx''
-    out[19] = 0  # dy'/dy''
     out[20] = tmp0  # drod/dx
-    out[21] = 0  # drod/dx'
     out[22] = tmp1  # drod/dy
-    out[23] = 0  # drod/dy'
     out[24] = 2*y[1]  # drod'/dx
     out[25] = tmp0  # drod'/dx'
     out[26] = 2*y[3]  # drod'/dy
     out[27] = tmp1  # drod'/dy'
-    out[28] = 0  # drod/dx''
-    out[29] = 0  # drod/dy''
-    out[30] = 0  # drod'/dx''
-    out[31] = 0  # drod'/dy''
     return out
 
 

@@ -117,6 +117,9 @@ static int piston_adiabatic_highest(double t, const double *y, const double *p, 
     (void)t;
     (void)y;
     (void)p;
+    /* A is stored by its structural nonzeros only */
+    for (k = 0; k < piston_adiabatic_NZ * piston_adiabatic_NZ; ++k)
+        lu[k] = 0.0;
     const double tmp0 = (1.0/(p[3]));
     const double tmp1 = pow(p[2], tmp0)*p[0]*y[0]*pow(y[0], tmp0);
     lu[0] = tmp1;  /* A[0,0] */
@@ -166,12 +169,13 @@ int piston_adiabatic_jac(double t, const double *y, const double *p, double *J)
     status = piston_adiabatic_highest(t, y, p, z, lu, piv);
     if (status != piston_adiabatic_OK)
         return status;
-    /* R = db/dy - (dA/dy) z, then dz/dy = A^{-1} R */
+    /* R = db/dy - (dA/dy) z (its structural nonzeros), then dz/dy = A^{-1} R */
+    for (k = 0; k < piston_adiabatic_NZ * piston_adiabatic_NY; ++k)
+        R[k] = 0.0;
     const double tmp0 = (1.0/(p[3]));
     const double tmp1 = pow(p[2], tmp0)*p[0]*pow(y[0], tmp0);
     const double tmp2 = tmp0*tmp1;
     R[0] = -p[1]*tmp1 - p[1]*tmp2 - z[0]*(tmp1 + tmp2);  /* R[0,0] */
-    R[1] = 0;  /* R[0,1] */
     for (i = 0; i < piston_adiabatic_NY; ++i) {
         for (j = 0; j < piston_adiabatic_NZ; ++j)
             col[j] = R[j * piston_adiabatic_NY + i];
@@ -322,17 +326,18 @@ int piston_adiabatic_residual_jac(double t, const double *y, const double *yd, c
     status = piston_adiabatic_domain(t, y, p);
     if (status != piston_adiabatic_OK)
         return status;
+    /* the structural nonzeros only */
+    for (k = 0; k < piston_adiabatic_NY * piston_adiabatic_NY; ++k) {
+        dGdy[k] = 0.0;
+        dGdyd[k] = 0.0;
+    }
     const double tmp0 = (1.0/(p[3]));
     const double tmp1 = pow(p[2], tmp0)*p[0]*pow(y[0], tmp0);
     const double tmp2 = p[1]*tmp1;
     const double tmp3 = tmp1*yd[1];
-    dGdy[0] = 0;  /* dG[0]/dx */
     dGdy[1] = -1;  /* dG[0]/dx' */
     dGdy[2] = tmp0*tmp2 + tmp0*tmp3 + tmp2 + tmp3;  /* dG[1]/dx */
-    dGdy[3] = 0;  /* dG[1]/dx' */
     dGdyd[0] = 1;  /* dG[0]/dx' */
-    dGdyd[1] = 0;  /* dG[0]/dx'' */
-    dGdyd[2] = 0;  /* dG[1]/dx' */
     dGdyd[3] = tmp1*y[0];  /* dG[1]/dx'' */
     for (k = 0; k < piston_adiabatic_NY * piston_adiabatic_NY; ++k)
         if (!isfinite(dGdy[k]))
@@ -374,117 +379,27 @@ int piston_adiabatic_socs_residual_jac(double t, const double *q, const double *
     status = piston_adiabatic_domain_q(t, q, p);
     if (status != piston_adiabatic_OK)
         return status;
+    /* the structural nonzeros only */
+    for (k = 0; k < piston_adiabatic_NSOCS * piston_adiabatic_NQ; ++k) {
+        dq[k] = 0.0;
+        dqd[k] = 0.0;
+        dqdd[k] = 0.0;
+    }
     const double tmp0 = p[5]*p[6];
     const double tmp1 = 1 + (1.0/(p[3]));
     const double tmp2 = pow(q[3], tmp1);
-    dq[0] = 0;  /* dglde[\u03b4x]/dx */
     dq[1] = -p[2];  /* dglde[\u03b4x]/dP */
-    dq[2] = 0;  /* dglde[\u03b4x]/dT */
-    dq[3] = 0;  /* dglde[\u03b4x]/dV */
-    dq[4] = 0;  /* dglde[\u03b4x]/dS */
-    dq[5] = 0;  /* dglde[\u03b4x]/dU */
-    dq[6] = 0;  /* dgas_law/dx */
     dq[7] = q[3];  /* dgas_law/dP */
     dq[8] = -tmp0;  /* dgas_law/dT */
     dq[9] = q[1];  /* dgas_law/dV */
-    dq[10] = 0;  /* dgas_law/dS */
-    dq[11] = 0;  /* dgas_law/dU */
-    dq[12] = 0;  /* dinternal_energy/dx */
-    dq[13] = 0;  /* dinternal_energy/dP */
     dq[14] = -p[3]*tmp0;  /* dinternal_energy/dT */
-    dq[15] = 0;  /* dinternal_energy/dV */
-    dq[16] = 0;  /* dinternal_energy/dS */
     dq[17] = 1;  /* dinternal_energy/dU */
     dq[18] = p[2];  /* dgeometry/dx */
-    dq[19] = 0;  /* dgeometry/dP */
-    dq[20] = 0;  /* dgeometry/dT */
     dq[21] = -1;  /* dgeometry/dV */
-    dq[22] = 0;  /* dgeometry/dS */
-    dq[23] = 0;  /* dgeometry/dU */
-    dq[24] = 0;  /* disentropic/dx */
-    dq[25] = 0;  /* disentropic/dP */
-    dq[26] = 0;  /* disentropic/dT */
-    dq[27] = 0;  /* disentropic/dV */
     dq[28] = 1;  /* disentropic/dS */
-    dq[29] = 0;  /* disentropic/dU */
-    dq[30] = 0;  /* dadiabat/dx */
     dq[31] = tmp2;  /* dadiabat/dP */
-    dq[32] = 0;  /* dadiabat/dT */
     dq[33] = q[1]*tmp1*tmp2/q[3];  /* dadiabat/dV */
-    dq[34] = 0;  /* dadiabat/dS */
-    dq[35] = 0;  /* dadiabat/dU */
-    dqd[0] = 0;  /* dglde[\u03b4x]/dx' */
-    dqd[1] = 0;  /* dglde[\u03b4x]/dP' */
-    dqd[2] = 0;  /* dglde[\u03b4x]/dT' */
-    dqd[3] = 0;  /* dglde[\u03b4x]/dV' */
-    dqd[4] = 0;  /* dglde[\u03b4x]/dS' */
-    dqd[5] = 0;  /* dglde[\u03b4x]/dU' */
-    dqd[6] = 0;  /* dgas_law/dx' */
-    dqd[7] = 0;  /* dgas_law/dP' */
-    dqd[8] = 0;  /* dgas_law/dT' */
-    dqd[9] = 0;  /* dgas_law/dV' */
-    dqd[10] = 0;  /* dgas_law/dS' */
-    dqd[11] = 0;  /* dgas_law/dU' */
-    dqd[12] = 0;  /* dinternal_energy/dx' */
-    dqd[13] = 0;  /* dinternal_energy/dP' */
-    dqd[14] = 0;  /* dinternal_energy/dT' */
-    dqd[15] = 0;  /* dinternal_energy/dV' */
-    dqd[16] = 0;  /* dinternal_energy/dS' */
-    dqd[17] = 0;  /* dinternal_energy/dU' */
-    dqd[18] = 0;  /* dgeometry/dx' */
-    dqd[19] = 0;  /* dgeometry/dP' */
-    dqd[20] = 0;  /* dgeometry/dT' */
-    dqd[21] = 0;  /* dgeometry/dV' */
-    dqd[22] = 0;  /* dgeometry/dS' */
-    dqd[23] = 0;  /* dgeometry/dU' */
-    dqd[24] = 0;  /* disentropic/dx' */
-    dqd[25] = 0;  /* disentropic/dP' */
-    dqd[26] = 0;  /* disentropic/dT' */
-    dqd[27] = 0;  /* disentropic/dV' */
-    dqd[28] = 0;  /* disentropic/dS' */
-    dqd[29] = 0;  /* disentropic/dU' */
-    dqd[30] = 0;  /* dadiabat/dx' */
-    dqd[31] = 0;  /* dadiabat/dP' */
-    dqd[32] = 0;  /* dadiabat/dT' */
-    dqd[33] = 0;  /* dadiabat/dV' */
-    dqd[34] = 0;  /* dadiabat/dS' */
-    dqd[35] = 0;  /* dadiabat/dU' */
     dqdd[0] = p[0];  /* dglde[\u03b4x]/dx'' */
-    dqdd[1] = 0;  /* dglde[\u03b4x]/dP'' */
-    dqdd[2] = 0;  /* dglde[\u03b4x]/dT'' */
-    dqdd[3] = 0;  /* dglde[\u03b4x]/dV'' */
-    dqdd[4] = 0;  /* dglde[\u03b4x]/dS'' */
-    dqdd[5] = 0;  /* dglde[\u03b4x]/dU'' */
-    dqdd[6] = 0;  /* dgas_law/dx'' */
-    dqdd[7] = 0;  /* dgas_law/dP'' */
-    dqdd[8] = 0;  /* dgas_law/dT'' */
-    dqdd[9] = 0;  /* dgas_law/dV'' */
-    dqdd[10] = 0;  /* dgas_law/dS'' */
-    dqdd[11] = 0;  /* dgas_law/dU'' */
-    dqdd[12] = 0;  /* dinternal_energy/dx'' */
-    dqdd[13] = 0;  /* dinternal_energy/dP'' */
-    dqdd[14] = 0;  /* dinternal_energy/dT'' */
-    dqdd[15] = 0;  /* dinternal_energy/dV'' */
-    dqdd[16] = 0;  /* dinternal_energy/dS'' */
-    dqdd[17] = 0;  /* dinternal_energy/dU'' */
-    dqdd[18] = 0;  /* dgeometry/dx'' */
-    dqdd[19] = 0;  /* dgeometry/dP'' */
-    dqdd[20] = 0;  /* dgeometry/dT'' */
-    dqdd[21] = 0;  /* dgeometry/dV'' */
-    dqdd[22] = 0;  /* dgeometry/dS'' */
-    dqdd[23] = 0;  /* dgeometry/dU'' */
-    dqdd[24] = 0;  /* disentropic/dx'' */
-    dqdd[25] = 0;  /* disentropic/dP'' */
-    dqdd[26] = 0;  /* disentropic/dT'' */
-    dqdd[27] = 0;  /* disentropic/dV'' */
-    dqdd[28] = 0;  /* disentropic/dS'' */
-    dqdd[29] = 0;  /* disentropic/dU'' */
-    dqdd[30] = 0;  /* dadiabat/dx'' */
-    dqdd[31] = 0;  /* dadiabat/dP'' */
-    dqdd[32] = 0;  /* dadiabat/dT'' */
-    dqdd[33] = 0;  /* dadiabat/dV'' */
-    dqdd[34] = 0;  /* dadiabat/dS'' */
-    dqdd[35] = 0;  /* dadiabat/dU'' */
     for (k = 0; k < piston_adiabatic_NSOCS * piston_adiabatic_NQ; ++k)
         if (!isfinite(dq[k]))
             return piston_adiabatic_ERR_NONFINITE;
@@ -519,6 +434,8 @@ static int piston_adiabatic_init_system(double t, const double *y, const double 
         status = piston_adiabatic_highest(t, y, p, z, lu, piv);
     if (status != piston_adiabatic_OK)
         return status;
+    for (k = 0; k < 30; ++k)       /* the structural nonzeros only */
+        D[k] = 0.0;
     {
         const double tmp0 = (1.0/(p[2]));
         const double tmp1 = (1.0/(p[3]));
@@ -535,35 +452,18 @@ static int piston_adiabatic_init_system(double t, const double *y, const double 
         const double tmp12 = tmp3*y[1];
         const double tmp13 = tmp1*tmp12;
         D[0] = 1;  /* dx/dx */
-        D[1] = 0;  /* dx/dx' */
         D[2] = tmp5;  /* dP/dx */
-        D[3] = 0;  /* dP/dx' */
         D[4] = tmp8;  /* dT/dx */
-        D[5] = 0;  /* dT/dx' */
         D[6] = p[2];  /* dV/dx */
-        D[7] = 0;  /* dV/dx' */
-        D[8] = 0;  /* dS/dx */
-        D[9] = 0;  /* dS/dx' */
         D[10] = tmp9;  /* dU/dx */
-        D[11] = 0;  /* dU/dx' */
-        D[12] = 0;  /* dx'/dx */
         D[13] = 1;  /* dx'/dx' */
         D[14] = y[1]*(3*tmp1*tmp10 + tmp10*tmp11 + 2*tmp10);  /* dP'/dx */
         D[15] = tmp5;  /* dP'/dx' */
         D[16] = tmp11*tmp12*tmp7 + tmp13*tmp7;  /* dT'/dx */
         D[17] = tmp8;  /* dT'/dx' */
-        D[18] = 0;  /* dV'/dx */
         D[19] = p[2];  /* dV'/dx' */
-        D[20] = 0;  /* dS'/dx */
-        D[21] = 0;  /* dS'/dx' */
         D[22] = tmp12 + tmp13;  /* dU'/dx */
         D[23] = tmp9;  /* dU'/dx' */
-        D[24] = 0;  /* dx'/dx'' */
-        D[25] = 0;  /* dP'/dx'' */
-        D[26] = 0;  /* dT'/dx'' */
-        D[27] = 0;  /* dV'/dx'' */
-        D[28] = 0;  /* dS'/dx'' */
-        D[29] = 0;  /* dU'/dx'' */
     }
     for (k = 0; k < 30; ++k)
         if (!isfinite(D[k]))

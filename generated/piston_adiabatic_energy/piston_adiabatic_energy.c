@@ -115,10 +115,12 @@ static int piston_adiabatic_energy_highest(double t, const double *y, const doub
     (void)t;
     (void)y;
     (void)p;
+    /* A is stored by its structural nonzeros only */
+    for (k = 0; k < piston_adiabatic_energy_NZ * piston_adiabatic_energy_NZ; ++k)
+        lu[k] = 0.0;
     const double tmp0 = y[2]*pow(y[2], (1.0/(p[3])))*p[0];
     const double tmp1 = tmp0*y[1];
     lu[0] = tmp0;  /* A[0,0] */
-    lu[1] = 0;  /* A[0,1] */
     lu[2] = tmp1;  /* A[1,0] */
     lu[3] = -p[4];  /* A[1,1] */
     z[0] = p[2]*p[4] - p[1]*tmp0;  /* b[0] */
@@ -169,17 +171,16 @@ int piston_adiabatic_energy_jac(double t, const double *y, const double *p, doub
     status = piston_adiabatic_energy_highest(t, y, p, z, lu, piv);
     if (status != piston_adiabatic_energy_OK)
         return status;
-    /* R = db/dy - (dA/dy) z, then dz/dy = A^{-1} R */
+    /* R = db/dy - (dA/dy) z (its structural nonzeros), then dz/dy = A^{-1} R */
+    for (k = 0; k < piston_adiabatic_energy_NZ * piston_adiabatic_energy_NY; ++k)
+        R[k] = 0.0;
     const double tmp0 = (1.0/(p[3]));
     const double tmp1 = pow(y[2], tmp0)*p[0];
     const double tmp2 = p[1]*tmp1;
     const double tmp3 = tmp0*tmp1;
     const double tmp4 = p[1]*tmp3;
-    R[0] = 0;  /* R[0,0] */
-    R[1] = 0;  /* R[0,1] */
-    R[2] = -tmp2 - tmp4 - z[0]*(tmp1 + tmp3);  /* R[0,2] */
-    R[3] = 0;  /* R[1,0] */
     R[4] = -y[2]*tmp1*z[0] - y[2]*tmp2;  /* R[1,1] */
+    R[2] = -tmp2 - tmp4 - z[0]*(tmp1 + tmp3);  /* R[0,2] */
     R[5] = -tmp2*y[1] - tmp4*y[1] - z[0]*(tmp1*y[1] + tmp3*y[1]);  /* R[1,2] */
     for (i = 0; i < piston_adiabatic_energy_NY; ++i) {
         for (j = 0; j < piston_adiabatic_energy_NZ; ++j)
@@ -342,6 +343,11 @@ int piston_adiabatic_energy_residual_jac(double t, const double *y, const double
     status = piston_adiabatic_energy_domain(t, y, p);
     if (status != piston_adiabatic_energy_OK)
         return status;
+    /* the structural nonzeros only */
+    for (k = 0; k < piston_adiabatic_energy_NY * piston_adiabatic_energy_NY; ++k) {
+        dGdy[k] = 0.0;
+        dGdyd[k] = 0.0;
+    }
     const double tmp0 = (1.0/(p[3]));
     const double tmp1 = pow(y[2], tmp0)*p[0];
     const double tmp2 = p[1]*tmp1;
@@ -349,22 +355,12 @@ int piston_adiabatic_energy_residual_jac(double t, const double *y, const double
     const double tmp4 = tmp0*tmp2;
     const double tmp5 = tmp0*tmp3;
     const double tmp6 = y[2]*tmp1;
-    dGdy[0] = 0;  /* dG[0]/dx */
     dGdy[1] = -1;  /* dG[0]/dx' */
-    dGdy[2] = 0;  /* dG[0]/dV */
-    dGdy[3] = 0;  /* dG[1]/dx */
-    dGdy[4] = 0;  /* dG[1]/dx' */
     dGdy[5] = tmp2 + tmp3 + tmp4 + tmp5;  /* dG[1]/dV */
-    dGdy[6] = 0;  /* dG[2]/dx */
     dGdy[7] = y[2]*tmp2 + y[2]*tmp3;  /* dG[2]/dx' */
     dGdy[8] = tmp2*y[1] + tmp3*y[1] + tmp4*y[1] + tmp5*y[1];  /* dG[2]/dV */
     dGdyd[0] = 1;  /* dG[0]/dx' */
-    dGdyd[1] = 0;  /* dG[0]/dx'' */
-    dGdyd[2] = 0;  /* dG[0]/dV' */
-    dGdyd[3] = 0;  /* dG[1]/dx' */
     dGdyd[4] = tmp6;  /* dG[1]/dx'' */
-    dGdyd[5] = 0;  /* dG[1]/dV' */
-    dGdyd[6] = 0;  /* dG[2]/dx' */
     dGdyd[7] = tmp6*y[1];  /* dG[2]/dx'' */
     dGdyd[8] = -p[4];  /* dG[2]/dV' */
     for (k = 0; k < piston_adiabatic_energy_NY * piston_adiabatic_energy_NY; ++k)
@@ -409,117 +405,28 @@ int piston_adiabatic_energy_socs_residual_jac(double t, const double *q, const d
     status = piston_adiabatic_energy_domain_q(t, q, p);
     if (status != piston_adiabatic_energy_OK)
         return status;
+    /* the structural nonzeros only */
+    for (k = 0; k < piston_adiabatic_energy_NSOCS * piston_adiabatic_energy_NQ; ++k) {
+        dq[k] = 0.0;
+        dqd[k] = 0.0;
+        dqdd[k] = 0.0;
+    }
     const double tmp0 = p[5]*p[6];
     const double tmp1 = 1 + (1.0/(p[3]));
     const double tmp2 = pow(q[3], tmp1);
-    dq[0] = 0;  /* dglde[\u03b4x]/dx */
     dq[1] = -p[2];  /* dglde[\u03b4x]/dP */
-    dq[2] = 0;  /* dglde[\u03b4x]/dT */
-    dq[3] = 0;  /* dglde[\u03b4x]/dV */
-    dq[4] = 0;  /* dglde[\u03b4x]/dS */
-    dq[5] = 0;  /* dglde[\u03b4x]/dU */
-    dq[6] = 0;  /* dgas_law/dx */
     dq[7] = q[3];  /* dgas_law/dP */
     dq[8] = -tmp0;  /* dgas_law/dT */
     dq[9] = q[1];  /* dgas_law/dV */
-    dq[10] = 0;  /* dgas_law/dS */
-    dq[11] = 0;  /* dgas_law/dU */
-    dq[12] = 0;  /* dinternal_energy/dx */
-    dq[13] = 0;  /* dinternal_energy/dP */
     dq[14] = -p[3]*tmp0;  /* dinternal_energy/dT */
-    dq[15] = 0;  /* dinternal_energy/dV */
-    dq[16] = 0;  /* dinternal_energy/dS */
     dq[17] = 1;  /* dinternal_energy/dU */
-    dq[18] = 0;  /* denergy/dx */
-    dq[19] = 0;  /* denergy/dP */
-    dq[20] = 0;  /* denergy/dT */
-    dq[21] = 0;  /* denergy/dV */
-    dq[22] = 0;  /* denergy/dS */
-    dq[23] = 0;  /* denergy/dU */
-    dq[24] = 0;  /* disentropic/dx */
-    dq[25] = 0;  /* disentropic/dP */
-    dq[26] = 0;  /* disentropic/dT */
-    dq[27] = 0;  /* disentropic/dV */
     dq[28] = 1;  /* disentropic/dS */
-    dq[29] = 0;  /* disentropic/dU */
-    dq[30] = 0;  /* dadiabat/dx */
     dq[31] = tmp2;  /* dadiabat/dP */
-    dq[32] = 0;  /* dadiabat/dT */
     dq[33] = q[1]*tmp1*tmp2/q[3];  /* dadiabat/dV */
-    dq[34] = 0;  /* dadiabat/dS */
-    dq[35] = 0;  /* dadiabat/dU */
-    dqd[0] = 0;  /* dglde[\u03b4x]/dx' */
-    dqd[1] = 0;  /* dglde[\u03b4x]/dP' */
-    dqd[2] = 0;  /* dglde[\u03b4x]/dT' */
-    dqd[3] = 0;  /* dglde[\u03b4x]/dV' */
-    dqd[4] = 0;  /* dglde[\u03b4x]/dS' */
-    dqd[5] = 0;  /* dglde[\u03b4x]/dU' */
-    dqd[6] = 0;  /* dgas_law/dx' */
-    dqd[7] = 0;  /* dgas_law/dP' */
-    dqd[8] = 0;  /* dgas_law/dT' */
-    dqd[9] = 0;  /* dgas_law/dV' */
-    dqd[10] = 0;  /* dgas_law/dS' */
-    dqd[11] = 0;  /* dgas_law/dU' */
-    dqd[12] = 0;  /* dinternal_energy/dx' */
-    dqd[13] = 0;  /* dinternal_energy/dP' */
-    dqd[14] = 0;  /* dinternal_energy/dT' */
-    dqd[15] = 0;  /* dinternal_energy/dV' */
-    dqd[16] = 0;  /* dinternal_energy/dS' */
-    dqd[17] = 0;  /* dinternal_energy/dU' */
     dqd[18] = p[1]*p[0] + p[0]*qdd[0];  /* denergy/dx' */
-    dqd[19] = 0;  /* denergy/dP' */
-    dqd[20] = 0;  /* denergy/dT' */
-    dqd[21] = 0;  /* denergy/dV' */
-    dqd[22] = 0;  /* denergy/dS' */
     dqd[23] = 1;  /* denergy/dU' */
-    dqd[24] = 0;  /* disentropic/dx' */
-    dqd[25] = 0;  /* disentropic/dP' */
-    dqd[26] = 0;  /* disentropic/dT' */
-    dqd[27] = 0;  /* disentropic/dV' */
-    dqd[28] = 0;  /* disentropic/dS' */
-    dqd[29] = 0;  /* disentropic/dU' */
-    dqd[30] = 0;  /* dadiabat/dx' */
-    dqd[31] = 0;  /* dadiabat/dP' */
-    dqd[32] = 0;  /* dadiabat/dT' */
-    dqd[33] = 0;  /* dadiabat/dV' */
-    dqd[34] = 0;  /* dadiabat/dS' */
-    dqd[35] = 0;  /* dadiabat/dU' */
     dqdd[0] = p[0];  /* dglde[\u03b4x]/dx'' */
-    dqdd[1] = 0;  /* dglde[\u03b4x]/dP'' */
-    dqdd[2] = 0;  /* dglde[\u03b4x]/dT'' */
-    dqdd[3] = 0;  /* dglde[\u03b4x]/dV'' */
-    dqdd[4] = 0;  /* dglde[\u03b4x]/dS'' */
-    dqdd[5] = 0;  /* dglde[\u03b4x]/dU'' */
-    dqdd[6] = 0;  /* dgas_law/dx'' */
-    dqdd[7] = 0;  /* dgas_law/dP'' */
-    dqdd[8] = 0;  /* dgas_law/dT'' */
-    dqdd[9] = 0;  /* dgas_law/dV'' */
-    dqdd[10] = 0;  /* dgas_law/dS'' */
-    dqdd[11] = 0;  /* dgas_law/dU'' */
-    dqdd[12] = 0;  /* dinternal_energy/dx'' */
-    dqdd[13] = 0;  /* dinternal_energy/dP'' */
-    dqdd[14] = 0;  /* dinternal_energy/dT'' */
-    dqdd[15] = 0;  /* dinternal_energy/dV'' */
-    dqdd[16] = 0;  /* dinternal_energy/dS'' */
-    dqdd[17] = 0;  /* dinternal_energy/dU'' */
     dqdd[18] = p[0]*qd[0];  /* denergy/dx'' */
-    dqdd[19] = 0;  /* denergy/dP'' */
-    dqdd[20] = 0;  /* denergy/dT'' */
-    dqdd[21] = 0;  /* denergy/dV'' */
-    dqdd[22] = 0;  /* denergy/dS'' */
-    dqdd[23] = 0;  /* denergy/dU'' */
-    dqdd[24] = 0;  /* disentropic/dx'' */
-    dqdd[25] = 0;  /* disentropic/dP'' */
-    dqdd[26] = 0;  /* disentropic/dT'' */
-    dqdd[27] = 0;  /* disentropic/dV'' */
-    dqdd[28] = 0;  /* disentropic/dS'' */
-    dqdd[29] = 0;  /* disentropic/dU'' */
-    dqdd[30] = 0;  /* dadiabat/dx'' */
-    dqdd[31] = 0;  /* dadiabat/dP'' */
-    dqdd[32] = 0;  /* dadiabat/dT'' */
-    dqdd[33] = 0;  /* dadiabat/dV'' */
-    dqdd[34] = 0;  /* dadiabat/dS'' */
-    dqdd[35] = 0;  /* dadiabat/dU'' */
     for (k = 0; k < piston_adiabatic_energy_NSOCS * piston_adiabatic_energy_NQ; ++k)
         if (!isfinite(dq[k]))
             return piston_adiabatic_energy_ERR_NONFINITE;
@@ -554,6 +461,8 @@ static int piston_adiabatic_energy_init_system(double t, const double *y, const 
         status = piston_adiabatic_energy_highest(t, y, p, z, lu, piv);
     if (status != piston_adiabatic_energy_OK)
         return status;
+    for (k = 0; k < 48; ++k)       /* the structural nonzeros only */
+        D[k] = 0.0;
     {
         const double tmp0 = (1.0/(p[3]));
         const double tmp1 = pow(y[2], -tmp0)*p[4];
@@ -569,52 +478,17 @@ static int piston_adiabatic_energy_init_system(double t, const double *y, const 
         const double tmp11 = z[1]*tmp2;
         const double tmp12 = z[1]*tmp3;
         D[0] = 1;  /* dx/dx */
-        D[1] = 0;  /* dx/dx' */
-        D[2] = 0;  /* dx/dV */
-        D[3] = 0;  /* dP/dx */
-        D[4] = 0;  /* dP/dx' */
         D[5] = tmp4;  /* dP/dV */
-        D[6] = 0;  /* dT/dx */
-        D[7] = 0;  /* dT/dx' */
         D[8] = tmp7;  /* dT/dV */
-        D[9] = 0;  /* dV/dx */
-        D[10] = 0;  /* dV/dx' */
         D[11] = 1;  /* dV/dV */
-        D[12] = 0;  /* dS/dx */
-        D[13] = 0;  /* dS/dx' */
-        D[14] = 0;  /* dS/dV */
-        D[15] = 0;  /* dU/dx */
-        D[16] = 0;  /* dU/dx' */
         D[17] = tmp8;  /* dU/dV */
-        D[18] = 0;  /* dx'/dx */
         D[19] = 1;  /* dx'/dx' */
-        D[20] = 0;  /* dx'/dV */
-        D[21] = 0;  /* dP'/dx */
-        D[22] = 0;  /* dP'/dx' */
         D[23] = z[1]*(3*tmp0*tmp9 + tmp10*tmp9 + 2*tmp9);  /* dP'/dV */
-        D[24] = 0;  /* dT'/dx */
-        D[25] = 0;  /* dT'/dx' */
         D[26] = tmp10*tmp11*tmp6 + tmp12*tmp6;  /* dT'/dV */
-        D[27] = 0;  /* dV'/dx */
-        D[28] = 0;  /* dV'/dx' */
-        D[29] = 0;  /* dV'/dV */
-        D[30] = 0;  /* dS'/dx */
-        D[31] = 0;  /* dS'/dx' */
-        D[32] = 0;  /* dS'/dV */
-        D[33] = 0;  /* dU'/dx */
-        D[34] = 0;  /* dU'/dx' */
         D[35] = tmp11 + tmp12;  /* dU'/dV */
-        D[36] = 0;  /* dx'/dx'' */
-        D[37] = 0;  /* dx'/dV' */
-        D[38] = 0;  /* dP'/dx'' */
         D[39] = tmp4;  /* dP'/dV' */
-        D[40] = 0;  /* dT'/dx'' */
         D[41] = tmp7;  /* dT'/dV' */
-        D[42] = 0;  /* dV'/dx'' */
         D[43] = 1;  /* dV'/dV' */
-        D[44] = 0;  /* dS'/dx'' */
-        D[45] = 0;  /* dS'/dV' */
-        D[46] = 0;  /* dU'/dx'' */
         D[47] = tmp8;  /* dU'/dV' */
     }
     for (k = 0; k < 48; ++k)

@@ -9,276 +9,6 @@
 
 #include "piston_dissipative_bath.h"
 
-/* ---- chunks of the large function bodies (static helpers, in call order) ---- */
-
-/* kept out of line: an inliner merging the chunks back would undo the split */
-#if defined(__GNUC__)
-#define piston_dissipative_bath_NOINLINE_ __attribute__((noinline))
-#elif defined(_MSC_VER)
-#define piston_dissipative_bath_NOINLINE_ __declspec(noinline)
-#else
-#define piston_dissipative_bath_NOINLINE_
-#endif
-
-/* statements 1-124 of 247 */
-piston_dissipative_bath_NOINLINE_
-static void piston_dissipative_bath_socs_residual_jac_part0(const double *p, const double *q, double *dq, double *dqd)
-{
-    const double tmp0 = p[4]*p[5];
-    const double tmp1 = p[6]*tmp0;
-    const double tmp2 = p[16]*p[15];
-    const double tmp3 = tmp2*q[0];
-    dq[0] = 0;  /* dglde[\u03b4x]/dx */
-    dq[1] = -p[7];  /* dglde[\u03b4x]/dP */
-    dq[2] = 0;  /* dglde[\u03b4x]/dT */
-    dq[3] = 0;  /* dglde[\u03b4x]/dV */
-    dq[4] = 0;  /* dglde[\u03b4x]/dS */
-    dq[5] = 0;  /* dglde[\u03b4x]/dU */
-    dq[6] = 0;  /* dglde[\u03b4x]/dT_c */
-    dq[7] = 0;  /* dglde[\u03b4x]/dS_c */
-    dq[8] = 0;  /* dglde[\u03b4x]/dU_c */
-    dq[9] = 0;  /* dgas_law/dx */
-    dq[10] = q[3];  /* dgas_law/dP */
-    dq[11] = -tmp0;  /* dgas_law/dT */
-    dq[12] = q[1];  /* dgas_law/dV */
-    dq[13] = 0;  /* dgas_law/dS */
-    dq[14] = 0;  /* dgas_law/dU */
-    dq[15] = 0;  /* dgas_law/dT_c */
-    dq[16] = 0;  /* dgas_law/dS_c */
-    dq[17] = 0;  /* dgas_law/dU_c */
-    dq[18] = 0;  /* dinternal_energy/dx */
-    dq[19] = 0;  /* dinternal_energy/dP */
-    dq[20] = -tmp1;  /* dinternal_energy/dT */
-    dq[21] = 0;  /* dinternal_energy/dV */
-    dq[22] = 0;  /* dinternal_energy/dS */
-    dq[23] = 1;  /* dinternal_energy/dU */
-    dq[24] = 0;  /* dinternal_energy/dT_c */
-    dq[25] = 0;  /* dinternal_energy/dS_c */
-    dq[26] = 0;  /* dinternal_energy/dU_c */
-    dq[27] = 0;  /* dentropy/dx */
-    dq[28] = 0;  /* dentropy/dP */
-    dq[29] = -tmp1/q[2];  /* dentropy/dT */
-    dq[30] = -tmp0/q[3];  /* dentropy/dV */
-    dq[31] = 1;  /* dentropy/dS */
-    dq[32] = 0;  /* dentropy/dU */
-    dq[33] = 0;  /* dentropy/dT_c */
-    dq[34] = 0;  /* dentropy/dS_c */
-    dq[35] = 0;  /* dentropy/dU_c */
-    dq[36] = 0;  /* dcontainer_energy/dx */
-    dq[37] = 0;  /* dcontainer_energy/dP */
-    dq[38] = 0;  /* dcontainer_energy/dT */
-    dq[39] = 0;  /* dcontainer_energy/dV */
-    dq[40] = 0;  /* dcontainer_energy/dS */
-    dq[41] = 0;  /* dcontainer_energy/dU */
-    dq[42] = -p[3];  /* dcontainer_energy/dT_c */
-    dq[43] = 0;  /* dcontainer_energy/dS_c */
-    dq[44] = 1;  /* dcontainer_energy/dU_c */
-    dq[45] = 0;  /* dcontainer_entropy/dx */
-    dq[46] = 0;  /* dcontainer_entropy/dP */
-    dq[47] = 0;  /* dcontainer_entropy/dT */
-    dq[48] = 0;  /* dcontainer_entropy/dV */
-    dq[49] = 0;  /* dcontainer_entropy/dS */
-    dq[50] = 0;  /* dcontainer_entropy/dU */
-    dq[51] = -p[3]/q[6];  /* dcontainer_entropy/dT_c */
-    dq[52] = 1;  /* dcontainer_entropy/dS_c */
-    dq[53] = 0;  /* dcontainer_entropy/dU_c */
-    dq[54] = 0;  /* denergy/dx */
-    dq[55] = 0;  /* denergy/dP */
-    dq[56] = 0;  /* denergy/dT */
-    dq[57] = 0;  /* denergy/dV */
-    dq[58] = 0;  /* denergy/dS */
-    dq[59] = 0;  /* denergy/dU */
-    dq[60] = p[14]*p[13];  /* denergy/dT_c */
-    dq[61] = 0;  /* denergy/dS_c */
-    dq[62] = 0;  /* denergy/dU_c */
-    dq[63] = p[7];  /* dgeometry/dx */
-    dq[64] = 0;  /* dgeometry/dP */
-    dq[65] = 0;  /* dgeometry/dT */
-    dq[66] = -1;  /* dgeometry/dV */
-    dq[67] = 0;  /* dgeometry/dS */
-    dq[68] = 0;  /* dgeometry/dU */
-    dq[69] = 0;  /* dgeometry/dT_c */
-    dq[70] = 0;  /* dgeometry/dS_c */
-    dq[71] = 0;  /* dgeometry/dU_c */
-    dq[72] = q[2]*tmp2 - q[6]*tmp2;  /* dfourier/dx */
-    dq[73] = 0;  /* dfourier/dP */
-    dq[74] = tmp3;  /* dfourier/dT */
-    dq[75] = 0;  /* dfourier/dV */
-    dq[76] = 0;  /* dfourier/dS */
-    dq[77] = 0;  /* dfourier/dU */
-    dq[78] = -tmp3;  /* dfourier/dT_c */
-    dq[79] = 0;  /* dfourier/dS_c */
-    dq[80] = 0;  /* dfourier/dU_c */
-    dqd[0] = p[2];  /* dglde[\u03b4x]/dx' */
-    dqd[1] = 0;  /* dglde[\u03b4x]/dP' */
-    dqd[2] = 0;  /* dglde[\u03b4x]/dT' */
-    dqd[3] = 0;  /* dglde[\u03b4x]/dV' */
-    dqd[4] = 0;  /* dglde[\u03b4x]/dS' */
-    dqd[5] = 0;  /* dglde[\u03b4x]/dU' */
-    dqd[6] = 0;  /* dglde[\u03b4x]/dT_c' */
-    dqd[7] = 0;  /* dglde[\u03b4x]/dS_c' */
-    dqd[8] = 0;  /* dglde[\u03b4x]/dU_c' */
-    dqd[9] = 0;  /* dgas_law/dx' */
-    dqd[10] = 0;  /* dgas_law/dP' */
-    dqd[11] = 0;  /* dgas_law/dT' */
-    dqd[12] = 0;  /* dgas_law/dV' */
-    dqd[13] = 0;  /* dgas_law/dS' */
-    dqd[14] = 0;  /* dgas_law/dU' */
-    dqd[15] = 0;  /* dgas_law/dT_c' */
-    dqd[16] = 0;  /* dgas_law/dS_c' */
-    dqd[17] = 0;  /* dgas_law/dU_c' */
-    dqd[18] = 0;  /* dinternal_energy/dx' */
-    dqd[19] = 0;  /* dinternal_energy/dP' */
-    dqd[20] = 0;  /* dinternal_energy/dT' */
-    dqd[21] = 0;  /* dinternal_energy/dV' */
-    dqd[22] = 0;  /* dinternal_energy/dS' */
-    dqd[23] = 0;  /* dinternal_energy/dU' */
-    dqd[24] = 0;  /* dinternal_energy/dT_c' */
-    dqd[25] = 0;  /* dinternal_energy/dS_c' */
-    dqd[26] = 0;  /* dinternal_energy/dU_c' */
-    dqd[27] = 0;  /* dentropy/dx' */
-    dqd[28] = 0;  /* dentropy/dP' */
-    dqd[29] = 0;  /* dentropy/dT' */
-    dqd[30] = 0;  /* dentropy/dV' */
-    dqd[31] = 0;  /* dentropy/dS' */
-    dqd[32] = 0;  /* dentropy/dU' */
-    dqd[33] = 0;  /* dentropy/dT_c' */
-    dqd[34] = 0;  /* dentropy/dS_c' */
-    dqd[35] = 0;  /* dentropy/dU_c' */
-    dqd[36] = 0;  /* dcontainer_energy/dx' */
-    dqd[37] = 0;  /* dcontainer_energy/dP' */
-    dqd[38] = 0;  /* dcontainer_energy/dT' */
-}
-
-/* statements 125-247 of 247 */
-piston_dissipative_bath_NOINLINE_
-static void piston_dissipative_bath_socs_residual_jac_part1(const double *p, const double *qd, const double *qdd, double *dqd, double *dqdd)
-{
-    dqd[39] = 0;  /* dcontainer_energy/dV' */
-    dqd[40] = 0;  /* dcontainer_energy/dS' */
-    dqd[41] = 0;  /* dcontainer_energy/dU' */
-    dqd[42] = 0;  /* dcontainer_energy/dT_c' */
-    dqd[43] = 0;  /* dcontainer_energy/dS_c' */
-    dqd[44] = 0;  /* dcontainer_energy/dU_c' */
-    dqd[45] = 0;  /* dcontainer_entropy/dx' */
-    dqd[46] = 0;  /* dcontainer_entropy/dP' */
-    dqd[47] = 0;  /* dcontainer_entropy/dT' */
-    dqd[48] = 0;  /* dcontainer_entropy/dV' */
-    dqd[49] = 0;  /* dcontainer_entropy/dS' */
-    dqd[50] = 0;  /* dcontainer_entropy/dU' */
-    dqd[51] = 0;  /* dcontainer_entropy/dT_c' */
-    dqd[52] = 0;  /* dcontainer_entropy/dS_c' */
-    dqd[53] = 0;  /* dcontainer_entropy/dU_c' */
-    dqd[54] = p[0]*p[1] + p[1]*qdd[0];  /* denergy/dx' */
-    dqd[55] = 0;  /* denergy/dP' */
-    dqd[56] = 0;  /* denergy/dT' */
-    dqd[57] = 0;  /* denergy/dV' */
-    dqd[58] = 0;  /* denergy/dS' */
-    dqd[59] = 1;  /* denergy/dU' */
-    dqd[60] = 0;  /* denergy/dT_c' */
-    dqd[61] = 0;  /* denergy/dS_c' */
-    dqd[62] = 1;  /* denergy/dU_c' */
-    dqd[63] = 0;  /* dgeometry/dx' */
-    dqd[64] = 0;  /* dgeometry/dP' */
-    dqd[65] = 0;  /* dgeometry/dT' */
-    dqd[66] = 0;  /* dgeometry/dV' */
-    dqd[67] = 0;  /* dgeometry/dS' */
-    dqd[68] = 0;  /* dgeometry/dU' */
-    dqd[69] = 0;  /* dgeometry/dT_c' */
-    dqd[70] = 0;  /* dgeometry/dS_c' */
-    dqd[71] = 0;  /* dgeometry/dU_c' */
-    dqd[72] = 0;  /* dfourier/dx' */
-    dqd[73] = 0;  /* dfourier/dP' */
-    dqd[74] = 0;  /* dfourier/dT' */
-    dqd[75] = 0;  /* dfourier/dV' */
-    dqd[76] = 0;  /* dfourier/dS' */
-    dqd[77] = 1;  /* dfourier/dU' */
-    dqd[78] = 0;  /* dfourier/dT_c' */
-    dqd[79] = 0;  /* dfourier/dS_c' */
-    dqd[80] = 0;  /* dfourier/dU_c' */
-    dqdd[0] = p[1];  /* dglde[\u03b4x]/dx'' */
-    dqdd[1] = 0;  /* dglde[\u03b4x]/dP'' */
-    dqdd[2] = 0;  /* dglde[\u03b4x]/dT'' */
-    dqdd[3] = 0;  /* dglde[\u03b4x]/dV'' */
-    dqdd[4] = 0;  /* dglde[\u03b4x]/dS'' */
-    dqdd[5] = 0;  /* dglde[\u03b4x]/dU'' */
-    dqdd[6] = 0;  /* dglde[\u03b4x]/dT_c'' */
-    dqdd[7] = 0;  /* dglde[\u03b4x]/dS_c'' */
-    dqdd[8] = 0;  /* dglde[\u03b4x]/dU_c'' */
-    dqdd[9] = 0;  /* dgas_law/dx'' */
-    dqdd[10] = 0;  /* dgas_law/dP'' */
-    dqdd[11] = 0;  /* dgas_law/dT'' */
-    dqdd[12] = 0;  /* dgas_law/dV'' */
-    dqdd[13] = 0;  /* dgas_law/dS'' */
-    dqdd[14] = 0;  /* dgas_law/dU'' */
-    dqdd[15] = 0;  /* dgas_law/dT_c'' */
-    dqdd[16] = 0;  /* dgas_law/dS_c'' */
-    dqdd[17] = 0;  /* dgas_law/dU_c'' */
-    dqdd[18] = 0;  /* dinternal_energy/dx'' */
-    dqdd[19] = 0;  /* dinternal_energy/dP'' */
-    dqdd[20] = 0;  /* dinternal_energy/dT'' */
-    dqdd[21] = 0;  /* dinternal_energy/dV'' */
-    dqdd[22] = 0;  /* dinternal_energy/dS'' */
-    dqdd[23] = 0;  /* dinternal_energy/dU'' */
-    dqdd[24] = 0;  /* dinternal_energy/dT_c'' */
-    dqdd[25] = 0;  /* dinternal_energy/dS_c'' */
-    dqdd[26] = 0;  /* dinternal_energy/dU_c'' */
-    dqdd[27] = 0;  /* dentropy/dx'' */
-    dqdd[28] = 0;  /* dentropy/dP'' */
-    dqdd[29] = 0;  /* dentropy/dT'' */
-    dqdd[30] = 0;  /* dentropy/dV'' */
-    dqdd[31] = 0;  /* dentropy/dS'' */
-    dqdd[32] = 0;  /* dentropy/dU'' */
-    dqdd[33] = 0;  /* dentropy/dT_c'' */
-    dqdd[34] = 0;  /* dentropy/dS_c'' */
-    dqdd[35] = 0;  /* dentropy/dU_c'' */
-    dqdd[36] = 0;  /* dcontainer_energy/dx'' */
-    dqdd[37] = 0;  /* dcontainer_energy/dP'' */
-    dqdd[38] = 0;  /* dcontainer_energy/dT'' */
-    dqdd[39] = 0;  /* dcontainer_energy/dV'' */
-    dqdd[40] = 0;  /* dcontainer_energy/dS'' */
-    dqdd[41] = 0;  /* dcontainer_energy/dU'' */
-    dqdd[42] = 0;  /* dcontainer_energy/dT_c'' */
-    dqdd[43] = 0;  /* dcontainer_energy/dS_c'' */
-    dqdd[44] = 0;  /* dcontainer_energy/dU_c'' */
-    dqdd[45] = 0;  /* dcontainer_entropy/dx'' */
-    dqdd[46] = 0;  /* dcontainer_entropy/dP'' */
-    dqdd[47] = 0;  /* dcontainer_entropy/dT'' */
-    dqdd[48] = 0;  /* dcontainer_entropy/dV'' */
-    dqdd[49] = 0;  /* dcontainer_entropy/dS'' */
-    dqdd[50] = 0;  /* dcontainer_entropy/dU'' */
-    dqdd[51] = 0;  /* dcontainer_entropy/dT_c'' */
-    dqdd[52] = 0;  /* dcontainer_entropy/dS_c'' */
-    dqdd[53] = 0;  /* dcontainer_entropy/dU_c'' */
-    dqdd[54] = p[1]*qd[0];  /* denergy/dx'' */
-    dqdd[55] = 0;  /* denergy/dP'' */
-    dqdd[56] = 0;  /* denergy/dT'' */
-    dqdd[57] = 0;  /* denergy/dV'' */
-    dqdd[58] = 0;  /* denergy/dS'' */
-    dqdd[59] = 0;  /* denergy/dU'' */
-    dqdd[60] = 0;  /* denergy/dT_c'' */
-    dqdd[61] = 0;  /* denergy/dS_c'' */
-    dqdd[62] = 0;  /* denergy/dU_c'' */
-    dqdd[63] = 0;  /* dgeometry/dx'' */
-    dqdd[64] = 0;  /* dgeometry/dP'' */
-    dqdd[65] = 0;  /* dgeometry/dT'' */
-    dqdd[66] = 0;  /* dgeometry/dV'' */
-    dqdd[67] = 0;  /* dgeometry/dS'' */
-    dqdd[68] = 0;  /* dgeometry/dU'' */
-    dqdd[69] = 0;  /* dgeometry/dT_c'' */
-    dqdd[70] = 0;  /* dgeometry/dS_c'' */
-    dqdd[71] = 0;  /* dgeometry/dU_c'' */
-    dqdd[72] = 0;  /* dfourier/dx'' */
-    dqdd[73] = 0;  /* dfourier/dP'' */
-    dqdd[74] = 0;  /* dfourier/dT'' */
-    dqdd[75] = 0;  /* dfourier/dV'' */
-    dqdd[76] = 0;  /* dfourier/dS'' */
-    dqdd[77] = 0;  /* dfourier/dU'' */
-    dqdd[78] = 0;  /* dfourier/dT_c'' */
-    dqdd[79] = 0;  /* dfourier/dS_c'' */
-    dqdd[80] = 0;  /* dfourier/dU_c'' */
-}
-
 /* coordinates and parameters inside their declared domains */
 static int piston_dissipative_bath_domain(double t, const double *y, const double *p)
 {
@@ -407,20 +137,19 @@ static int piston_dissipative_bath_highest(double t, const double *y, const doub
     (void)t;
     (void)y;
     (void)p;
+    /* A is stored by its structural nonzeros only */
+    for (k = 0; k < piston_dissipative_bath_NZ * piston_dissipative_bath_NZ; ++k)
+        lu[k] = 0.0;
     const double tmp0 = p[6]*y[0];
     const double tmp1 = p[1]*tmp0;
     const double tmp2 = p[1]*p[3]*y[1];
     const double tmp3 = p[4]*p[5];
     const double tmp4 = p[16]*p[15];
     lu[0] = tmp1;  /* A[0,0] */
-    lu[1] = 0;  /* A[0,1] */
-    lu[2] = 0;  /* A[0,2] */
     lu[3] = tmp2;  /* A[1,0] */
     lu[4] = p[3];  /* A[1,1] */
     lu[5] = p[3];  /* A[1,2] */
-    lu[6] = 0;  /* A[2,0] */
     lu[7] = p[6]*p[3]*tmp3;  /* A[2,1] */
-    lu[8] = 0;  /* A[2,2] */
     z[0] = y[2] - p[0]*tmp1 - p[2]*tmp0*y[1];  /* b[0] */
     z[1] = p[14]*p[17]*p[13]*p[3] - p[14]*y[3]*p[13] - p[0]*tmp2;  /* b[1] */
     z[2] = -y[2]*p[3]*tmp4*y[0] + y[3]*tmp0*tmp3*tmp4;  /* b[2] */
@@ -471,25 +200,23 @@ int piston_dissipative_bath_jac(double t, const double *y, const double *p, doub
     status = piston_dissipative_bath_highest(t, y, p, z, lu, piv);
     if (status != piston_dissipative_bath_OK)
         return status;
-    /* R = db/dy - (dA/dy) z, then dz/dy = A^{-1} R */
+    /* R = db/dy - (dA/dy) z (its structural nonzeros), then dz/dy = A^{-1} R */
+    for (k = 0; k < piston_dissipative_bath_NZ * piston_dissipative_bath_NY; ++k)
+        R[k] = 0.0;
     const double tmp0 = p[6]*p[1];
     const double tmp1 = p[6]*p[2];
-    const double tmp2 = p[1]*p[3];
-    const double tmp3 = p[16]*p[15];
-    const double tmp4 = p[3]*tmp3;
-    const double tmp5 = p[4]*p[5]*p[6]*tmp3;
+    const double tmp2 = p[16]*p[15];
+    const double tmp3 = p[3]*tmp2;
+    const double tmp4 = p[4]*p[5]*p[6]*tmp2;
+    const double tmp5 = p[1]*p[3];
     R[0] = -p[0]*tmp0 - tmp0*z[0] - tmp1*y[1];  /* R[0,0] */
+    R[8] = -y[2]*tmp3 + y[3]*tmp4;  /* R[2,0] */
     R[1] = -tmp1*y[0];  /* R[0,1] */
+    R[5] = -p[0]*tmp5 - tmp5*z[0];  /* R[1,1] */
     R[2] = 1;  /* R[0,2] */
-    R[3] = 0;  /* R[0,3] */
-    R[4] = 0;  /* R[1,0] */
-    R[5] = -p[0]*tmp2 - tmp2*z[0];  /* R[1,1] */
-    R[6] = 0;  /* R[1,2] */
+    R[10] = -tmp3*y[0];  /* R[2,2] */
     R[7] = -p[14]*p[13];  /* R[1,3] */
-    R[8] = -y[2]*tmp4 + y[3]*tmp5;  /* R[2,0] */
-    R[9] = 0;  /* R[2,1] */
-    R[10] = -tmp4*y[0];  /* R[2,2] */
-    R[11] = tmp5*y[0];  /* R[2,3] */
+    R[11] = tmp4*y[0];  /* R[2,3] */
     for (i = 0; i < piston_dissipative_bath_NY; ++i) {
         for (j = 0; j < piston_dissipative_bath_NZ; ++j)
             col[j] = R[j * piston_dissipative_bath_NY + i];
@@ -704,44 +431,32 @@ int piston_dissipative_bath_residual_jac(double t, const double *y, const double
     status = piston_dissipative_bath_domain(t, y, p);
     if (status != piston_dissipative_bath_OK)
         return status;
+    /* the structural nonzeros only */
+    for (k = 0; k < piston_dissipative_bath_NY * piston_dissipative_bath_NY; ++k) {
+        dGdy[k] = 0.0;
+        dGdyd[k] = 0.0;
+    }
     const double tmp0 = p[6]*p[1];
     const double tmp1 = p[6]*p[2];
     const double tmp2 = p[1]*p[3];
     const double tmp3 = p[16]*p[15];
     const double tmp4 = p[4]*p[5]*p[6];
     const double tmp5 = tmp3*tmp4;
-    dGdy[0] = 0;  /* dG[0]/dx */
     dGdy[1] = -1;  /* dG[0]/dx' */
-    dGdy[2] = 0;  /* dG[0]/dU */
-    dGdy[3] = 0;  /* dG[0]/dU_c */
     dGdy[4] = p[0]*tmp0 + tmp0*yd[1] + tmp1*y[1];  /* dG[1]/dx */
     dGdy[5] = tmp1*y[0];  /* dG[1]/dx' */
     dGdy[6] = -1;  /* dG[1]/dU */
-    dGdy[7] = 0;  /* dG[1]/dU_c */
-    dGdy[8] = 0;  /* dG[2]/dx */
     dGdy[9] = p[0]*tmp2 + tmp2*yd[1];  /* dG[2]/dx' */
-    dGdy[10] = 0;  /* dG[2]/dU */
     dGdy[11] = p[14]*p[13];  /* dG[2]/dU_c */
     dGdy[12] = y[2]*p[16]*p[15]*p[3] - y[3]*tmp5;  /* dG[3]/dx */
-    dGdy[13] = 0;  /* dG[3]/dx' */
     dGdy[14] = p[3]*tmp3*y[0];  /* dG[3]/dU */
     dGdy[15] = -tmp5*y[0];  /* dG[3]/dU_c */
     dGdyd[0] = 1;  /* dG[0]/dx' */
-    dGdyd[1] = 0;  /* dG[0]/dx'' */
-    dGdyd[2] = 0;  /* dG[0]/dU' */
-    dGdyd[3] = 0;  /* dG[0]/dU_c' */
-    dGdyd[4] = 0;  /* dG[1]/dx' */
     dGdyd[5] = tmp0*y[0];  /* dG[1]/dx'' */
-    dGdyd[6] = 0;  /* dG[1]/dU' */
-    dGdyd[7] = 0;  /* dG[1]/dU_c' */
-    dGdyd[8] = 0;  /* dG[2]/dx' */
     dGdyd[9] = tmp2*y[1];  /* dG[2]/dx'' */
     dGdyd[10] = p[3];  /* dG[2]/dU' */
     dGdyd[11] = p[3];  /* dG[2]/dU_c' */
-    dGdyd[12] = 0;  /* dG[3]/dx' */
-    dGdyd[13] = 0;  /* dG[3]/dx'' */
     dGdyd[14] = p[3]*tmp4;  /* dG[3]/dU' */
-    dGdyd[15] = 0;  /* dG[3]/dU_c' */
     for (k = 0; k < piston_dissipative_bath_NY * piston_dissipative_bath_NY; ++k)
         if (!isfinite(dGdy[k]))
             return piston_dissipative_bath_ERR_NONFINITE;
@@ -792,8 +507,42 @@ int piston_dissipative_bath_socs_residual_jac(double t, const double *q, const d
     status = piston_dissipative_bath_domain_q(t, q, p);
     if (status != piston_dissipative_bath_OK)
         return status;
-    piston_dissipative_bath_socs_residual_jac_part0(p, q, dq, dqd);
-    piston_dissipative_bath_socs_residual_jac_part1(p, qd, qdd, dqd, dqdd);
+    /* the structural nonzeros only */
+    for (k = 0; k < piston_dissipative_bath_NSOCS * piston_dissipative_bath_NQ; ++k) {
+        dq[k] = 0.0;
+        dqd[k] = 0.0;
+        dqdd[k] = 0.0;
+    }
+    const double tmp0 = p[4]*p[5];
+    const double tmp1 = p[6]*tmp0;
+    const double tmp2 = p[16]*p[15];
+    const double tmp3 = tmp2*q[0];
+    dq[1] = -p[7];  /* dglde[\u03b4x]/dP */
+    dq[10] = q[3];  /* dgas_law/dP */
+    dq[11] = -tmp0;  /* dgas_law/dT */
+    dq[12] = q[1];  /* dgas_law/dV */
+    dq[20] = -tmp1;  /* dinternal_energy/dT */
+    dq[23] = 1;  /* dinternal_energy/dU */
+    dq[29] = -tmp1/q[2];  /* dentropy/dT */
+    dq[30] = -tmp0/q[3];  /* dentropy/dV */
+    dq[31] = 1;  /* dentropy/dS */
+    dq[42] = -p[3];  /* dcontainer_energy/dT_c */
+    dq[44] = 1;  /* dcontainer_energy/dU_c */
+    dq[51] = -p[3]/q[6];  /* dcontainer_entropy/dT_c */
+    dq[52] = 1;  /* dcontainer_entropy/dS_c */
+    dq[60] = p[14]*p[13];  /* denergy/dT_c */
+    dq[63] = p[7];  /* dgeometry/dx */
+    dq[66] = -1;  /* dgeometry/dV */
+    dq[72] = q[2]*tmp2 - q[6]*tmp2;  /* dfourier/dx */
+    dq[74] = tmp3;  /* dfourier/dT */
+    dq[78] = -tmp3;  /* dfourier/dT_c */
+    dqd[0] = p[2];  /* dglde[\u03b4x]/dx' */
+    dqd[54] = p[0]*p[1] + p[1]*qdd[0];  /* denergy/dx' */
+    dqd[59] = 1;  /* denergy/dU' */
+    dqd[62] = 1;  /* denergy/dU_c' */
+    dqd[77] = 1;  /* dfourier/dU' */
+    dqdd[0] = p[1];  /* dglde[\u03b4x]/dx'' */
+    dqdd[54] = p[1]*qd[0];  /* denergy/dx'' */
     for (k = 0; k < piston_dissipative_bath_NSOCS * piston_dissipative_bath_NQ; ++k)
         if (!isfinite(dq[k]))
             return piston_dissipative_bath_ERR_NONFINITE;
@@ -828,6 +577,8 @@ static int piston_dissipative_bath_init_system(double t, const double *y, const 
         status = piston_dissipative_bath_highest(t, y, p, z, lu, piv);
     if (status != piston_dissipative_bath_OK)
         return status;
+    for (k = 0; k < 99; ++k)       /* the structural nonzeros only */
+        D[k] = 0.0;
     {
         const double tmp0 = (1.0/(y[0]*y[0]));
         const double tmp1 = (1.0/(p[6]));
@@ -844,103 +595,31 @@ static int piston_dissipative_bath_init_system(double t, const double *y, const 
         const double tmp12 = (1.0/(p[3]));
         const double tmp13 = p[3]/y[3];
         D[0] = 1;  /* dx/dx */
-        D[1] = 0;  /* dx/dx' */
-        D[2] = 0;  /* dx/dU */
-        D[3] = 0;  /* dx/dU_c */
         D[4] = tmp4;  /* dP/dx */
-        D[5] = 0;  /* dP/dx' */
         D[6] = tmp6;  /* dP/dU */
-        D[7] = 0;  /* dP/dU_c */
-        D[8] = 0;  /* dT/dx */
-        D[9] = 0;  /* dT/dx' */
         D[10] = tmp7;  /* dT/dU */
-        D[11] = 0;  /* dT/dU_c */
         D[12] = p[7];  /* dV/dx */
-        D[13] = 0;  /* dV/dx' */
-        D[14] = 0;  /* dV/dU */
-        D[15] = 0;  /* dV/dU_c */
         D[16] = tmp9;  /* dS/dx */
-        D[17] = 0;  /* dS/dx' */
         D[18] = tmp11;  /* dS/dU */
-        D[19] = 0;  /* dS/dU_c */
-        D[20] = 0;  /* dU/dx */
-        D[21] = 0;  /* dU/dx' */
         D[22] = 1;  /* dU/dU */
-        D[23] = 0;  /* dU/dU_c */
-        D[24] = 0;  /* dT_c/dx */
-        D[25] = 0;  /* dT_c/dx' */
-        D[26] = 0;  /* dT_c/dU */
         D[27] = tmp12;  /* dT_c/dU_c */
-        D[28] = 0;  /* dS_c/dx */
-        D[29] = 0;  /* dS_c/dx' */
-        D[30] = 0;  /* dS_c/dU */
         D[31] = tmp13;  /* dS_c/dU_c */
-        D[32] = 0;  /* dU_c/dx */
-        D[33] = 0;  /* dU_c/dx' */
-        D[34] = 0;  /* dU_c/dU */
         D[35] = 1;  /* dU_c/dU_c */
-        D[36] = 0;  /* dx'/dx */
         D[37] = 1;  /* dx'/dx' */
-        D[38] = 0;  /* dx'/dU */
-        D[39] = 0;  /* dx'/dU_c */
         D[40] = 2*y[2]*tmp2*y[1]/(y[0]*y[0]*y[0]) - z[1]*tmp3;  /* dP'/dx */
         D[41] = tmp4;  /* dP'/dx' */
         D[42] = -tmp3*y[1];  /* dP'/dU */
-        D[43] = 0;  /* dP'/dU_c */
-        D[44] = 0;  /* dT'/dx */
-        D[45] = 0;  /* dT'/dx' */
-        D[46] = 0;  /* dT'/dU */
-        D[47] = 0;  /* dT'/dU_c */
-        D[48] = 0;  /* dV'/dx */
         D[49] = p[7];  /* dV'/dx' */
-        D[50] = 0;  /* dV'/dU */
-        D[51] = 0;  /* dV'/dU_c */
         D[52] = -tmp0*tmp8*y[1];  /* dS'/dx */
         D[53] = tmp9;  /* dS'/dx' */
         D[54] = -z[1]*tmp10/(y[2]*y[2]);  /* dS'/dU */
-        D[55] = 0;  /* dS'/dU_c */
-        D[56] = 0;  /* dU'/dx */
-        D[57] = 0;  /* dU'/dx' */
-        D[58] = 0;  /* dU'/dU */
-        D[59] = 0;  /* dU'/dU_c */
-        D[60] = 0;  /* dT_c'/dx */
-        D[61] = 0;  /* dT_c'/dx' */
-        D[62] = 0;  /* dT_c'/dU */
-        D[63] = 0;  /* dT_c'/dU_c */
-        D[64] = 0;  /* dS_c'/dx */
-        D[65] = 0;  /* dS_c'/dx' */
-        D[66] = 0;  /* dS_c'/dU */
         D[67] = -z[2]*p[3]/(y[3]*y[3]);  /* dS_c'/dU_c */
-        D[68] = 0;  /* dU_c'/dx */
-        D[69] = 0;  /* dU_c'/dx' */
-        D[70] = 0;  /* dU_c'/dU */
-        D[71] = 0;  /* dU_c'/dU_c */
-        D[72] = 0;  /* dx'/dx'' */
-        D[73] = 0;  /* dx'/dU' */
-        D[74] = 0;  /* dx'/dU_c' */
-        D[75] = 0;  /* dP'/dx'' */
         D[76] = tmp6;  /* dP'/dU' */
-        D[77] = 0;  /* dP'/dU_c' */
-        D[78] = 0;  /* dT'/dx'' */
         D[79] = tmp7;  /* dT'/dU' */
-        D[80] = 0;  /* dT'/dU_c' */
-        D[81] = 0;  /* dV'/dx'' */
-        D[82] = 0;  /* dV'/dU' */
-        D[83] = 0;  /* dV'/dU_c' */
-        D[84] = 0;  /* dS'/dx'' */
         D[85] = tmp11;  /* dS'/dU' */
-        D[86] = 0;  /* dS'/dU_c' */
-        D[87] = 0;  /* dU'/dx'' */
         D[88] = 1;  /* dU'/dU' */
-        D[89] = 0;  /* dU'/dU_c' */
-        D[90] = 0;  /* dT_c'/dx'' */
-        D[91] = 0;  /* dT_c'/dU' */
         D[92] = tmp12;  /* dT_c'/dU_c' */
-        D[93] = 0;  /* dS_c'/dx'' */
-        D[94] = 0;  /* dS_c'/dU' */
         D[95] = tmp13;  /* dS_c'/dU_c' */
-        D[96] = 0;  /* dU_c'/dx'' */
-        D[97] = 0;  /* dU_c'/dU' */
         D[98] = 1;  /* dU_c'/dU_c' */
     }
     for (k = 0; k < 99; ++k)

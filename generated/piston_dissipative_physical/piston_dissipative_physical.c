@@ -9,278 +9,6 @@
 
 #include "piston_dissipative_physical.h"
 
-/* ---- chunks of the large function bodies (static helpers, in call order) ---- */
-
-/* kept out of line: an inliner merging the chunks back would undo the split */
-#if defined(__GNUC__)
-#define piston_dissipative_physical_NOINLINE_ __attribute__((noinline))
-#elif defined(_MSC_VER)
-#define piston_dissipative_physical_NOINLINE_ __declspec(noinline)
-#else
-#define piston_dissipative_physical_NOINLINE_
-#endif
-
-/* statements 1-125 of 249 */
-piston_dissipative_physical_NOINLINE_
-static void piston_dissipative_physical_socs_residual_jac_part0(const double *p, const double *q, const double *qd, double *dq, double *dqd)
-{
-    const double tmp0 = p[5]*p[6];
-    const double tmp1 = p[7]*tmp0;
-    const double tmp2 = (1.0/(p[4]));
-    const double tmp3 = p[13]*exp(q[7]*tmp2 - p[14]*tmp2);
-    const double tmp4 = p[9]*p[2];
-    const double tmp5 = tmp4*q[0];
-    dq[0] = 0;  /* dglde[\u03b4x]/dx */
-    dq[1] = 0;  /* dglde[\u03b4x]/dT */
-    dq[2] = 0;  /* dglde[\u03b4x]/dS */
-    dq[3] = 0;  /* dglde[\u03b4x]/dU */
-    dq[4] = -p[8];  /* dglde[\u03b4x]/dP */
-    dq[5] = 0;  /* dglde[\u03b4x]/dV */
-    dq[6] = 0;  /* dglde[\u03b4x]/dT_c */
-    dq[7] = 0;  /* dglde[\u03b4x]/dS_c */
-    dq[8] = 0;  /* dglde[\u03b4x]/dU_c */
-    dq[9] = 0;  /* dgas_law/dx */
-    dq[10] = -tmp0;  /* dgas_law/dT */
-    dq[11] = 0;  /* dgas_law/dS */
-    dq[12] = 0;  /* dgas_law/dU */
-    dq[13] = q[5];  /* dgas_law/dP */
-    dq[14] = q[4];  /* dgas_law/dV */
-    dq[15] = 0;  /* dgas_law/dT_c */
-    dq[16] = 0;  /* dgas_law/dS_c */
-    dq[17] = 0;  /* dgas_law/dU_c */
-    dq[18] = 0;  /* dinternal_energy/dx */
-    dq[19] = -tmp1;  /* dinternal_energy/dT */
-    dq[20] = 0;  /* dinternal_energy/dS */
-    dq[21] = 1;  /* dinternal_energy/dU */
-    dq[22] = 0;  /* dinternal_energy/dP */
-    dq[23] = 0;  /* dinternal_energy/dV */
-    dq[24] = 0;  /* dinternal_energy/dT_c */
-    dq[25] = 0;  /* dinternal_energy/dS_c */
-    dq[26] = 0;  /* dinternal_energy/dU_c */
-    dq[27] = 0;  /* dentropy_law/dx */
-    dq[28] = -tmp1/q[1];  /* dentropy_law/dT */
-    dq[29] = 1;  /* dentropy_law/dS */
-    dq[30] = 0;  /* dentropy_law/dU */
-    dq[31] = 0;  /* dentropy_law/dP */
-    dq[32] = -tmp0/q[5];  /* dentropy_law/dV */
-    dq[33] = 0;  /* dentropy_law/dT_c */
-    dq[34] = 0;  /* dentropy_law/dS_c */
-    dq[35] = 0;  /* dentropy_law/dU_c */
-    dq[36] = 0;  /* dcontainer_fundamental/dx */
-    dq[37] = 0;  /* dcontainer_fundamental/dT */
-    dq[38] = 0;  /* dcontainer_fundamental/dS */
-    dq[39] = 0;  /* dcontainer_fundamental/dU */
-    dq[40] = 0;  /* dcontainer_fundamental/dP */
-    dq[41] = 0;  /* dcontainer_fundamental/dV */
-    dq[42] = 0;  /* dcontainer_fundamental/dT_c */
-    dq[43] = -tmp3;  /* dcontainer_fundamental/dS_c */
-    dq[44] = 1;  /* dcontainer_fundamental/dU_c */
-    dq[45] = 0;  /* dcontainer_temperature/dx */
-    dq[46] = 0;  /* dcontainer_temperature/dT */
-    dq[47] = 0;  /* dcontainer_temperature/dS */
-    dq[48] = 0;  /* dcontainer_temperature/dU */
-    dq[49] = 0;  /* dcontainer_temperature/dP */
-    dq[50] = 0;  /* dcontainer_temperature/dV */
-    dq[51] = 1;  /* dcontainer_temperature/dT_c */
-    dq[52] = -tmp2*tmp3;  /* dcontainer_temperature/dS_c */
-    dq[53] = 0;  /* dcontainer_temperature/dU_c */
-    dq[54] = p[8];  /* dgeometry/dx */
-    dq[55] = 0;  /* dgeometry/dT */
-    dq[56] = 0;  /* dgeometry/dS */
-    dq[57] = 0;  /* dgeometry/dU */
-    dq[58] = 0;  /* dgeometry/dP */
-    dq[59] = -1;  /* dgeometry/dV */
-    dq[60] = 0;  /* dgeometry/dT_c */
-    dq[61] = 0;  /* dgeometry/dS_c */
-    dq[62] = 0;  /* dgeometry/dU_c */
-    dq[63] = 0;  /* denergy_balance/dx */
-    dq[64] = 0;  /* denergy_balance/dT */
-    dq[65] = 0;  /* denergy_balance/dS */
-    dq[66] = 0;  /* denergy_balance/dU */
-    dq[67] = 0;  /* denergy_balance/dP */
-    dq[68] = 0;  /* denergy_balance/dV */
-    dq[69] = 0;  /* denergy_balance/dT_c */
-    dq[70] = 0;  /* denergy_balance/dS_c */
-    dq[71] = 0;  /* denergy_balance/dU_c */
-    dq[72] = q[1]*tmp4 - q[6]*tmp4;  /* dfirst_law_gas/dx */
-    dq[73] = tmp5;  /* dfirst_law_gas/dT */
-    dq[74] = 0;  /* dfirst_law_gas/dS */
-    dq[75] = 0;  /* dfirst_law_gas/dU */
-    dq[76] = p[8]*qd[0];  /* dfirst_law_gas/dP */
-    dq[77] = 0;  /* dfirst_law_gas/dV */
-    dq[78] = -tmp5;  /* dfirst_law_gas/dT_c */
-    dq[79] = 0;  /* dfirst_law_gas/dS_c */
-    dq[80] = 0;  /* dfirst_law_gas/dU_c */
-    dqd[0] = p[3];  /* dglde[\u03b4x]/dx' */
-    dqd[1] = 0;  /* dglde[\u03b4x]/dT' */
-    dqd[2] = 0;  /* dglde[\u03b4x]/dS' */
-    dqd[3] = 0;  /* dglde[\u03b4x]/dU' */
-    dqd[4] = 0;  /* dglde[\u03b4x]/dP' */
-    dqd[5] = 0;  /* dglde[\u03b4x]/dV' */
-    dqd[6] = 0;  /* dglde[\u03b4x]/dT_c' */
-    dqd[7] = 0;  /* dglde[\u03b4x]/dS_c' */
-    dqd[8] = 0;  /* dglde[\u03b4x]/dU_c' */
-    dqd[9] = 0;  /* dgas_law/dx' */
-    dqd[10] = 0;  /* dgas_law/dT' */
-    dqd[11] = 0;  /* dgas_law/dS' */
-    dqd[12] = 0;  /* dgas_law/dU' */
-    dqd[13] = 0;  /* dgas_law/dP' */
-    dqd[14] = 0;  /* dgas_law/dV' */
-    dqd[15] = 0;  /* dgas_law/dT_c' */
-    dqd[16] = 0;  /* dgas_law/dS_c' */
-    dqd[17] = 0;  /* dgas_law/dU_c' */
-    dqd[18] = 0;  /* dinternal_energy/dx' */
-    dqd[19] = 0;  /* dinternal_energy/dT' */
-    dqd[20] = 0;  /* dinternal_energy/dS' */
-    dqd[21] = 0;  /* dinternal_energy/dU' */
-    dqd[22] = 0;  /* dinternal_energy/dP' */
-    dqd[23] = 0;  /* dinternal_energy/dV' */
-    dqd[24] = 0;  /* dinternal_energy/dT_c' */
-    dqd[25] = 0;  /* dinternal_energy/dS_c' */
-    dqd[26] = 0;  /* dinternal_energy/dU_c' */
-    dqd[27] = 0;  /* dentropy_law/dx' */
-    dqd[28] = 0;  /* dentropy_law/dT' */
-    dqd[29] = 0;  /* dentropy_law/dS' */
-    dqd[30] = 0;  /* dentropy_law/dU' */
-    dqd[31] = 0;  /* dentropy_law/dP' */
-    dqd[32] = 0;  /* dentropy_law/dV' */
-    dqd[33] = 0;  /* dentropy_law/dT_c' */
-    dqd[34] = 0;  /* dentropy_law/dS_c' */
-    dqd[35] = 0;  /* dentropy_law/dU_c' */
-    dqd[36] = 0;  /* dcontainer_fundamental/dx' */
-    dqd[37] = 0;  /* dcontainer_fundamental/dT' */
-}
-
-/* statements 126-249 of 249 */
-piston_dissipative_physical_NOINLINE_
-static void piston_dissipative_physical_socs_residual_jac_part1(const double *p, const double *q, const double *qd, const double *qdd, double *dqd, double *dqdd)
-{
-    dqd[38] = 0;  /* dcontainer_fundamental/dS' */
-    dqd[39] = 0;  /* dcontainer_fundamental/dU' */
-    dqd[40] = 0;  /* dcontainer_fundamental/dP' */
-    dqd[41] = 0;  /* dcontainer_fundamental/dV' */
-    dqd[42] = 0;  /* dcontainer_fundamental/dT_c' */
-    dqd[43] = 0;  /* dcontainer_fundamental/dS_c' */
-    dqd[44] = 0;  /* dcontainer_fundamental/dU_c' */
-    dqd[45] = 0;  /* dcontainer_temperature/dx' */
-    dqd[46] = 0;  /* dcontainer_temperature/dT' */
-    dqd[47] = 0;  /* dcontainer_temperature/dS' */
-    dqd[48] = 0;  /* dcontainer_temperature/dU' */
-    dqd[49] = 0;  /* dcontainer_temperature/dP' */
-    dqd[50] = 0;  /* dcontainer_temperature/dV' */
-    dqd[51] = 0;  /* dcontainer_temperature/dT_c' */
-    dqd[52] = 0;  /* dcontainer_temperature/dS_c' */
-    dqd[53] = 0;  /* dcontainer_temperature/dU_c' */
-    dqd[54] = 0;  /* dgeometry/dx' */
-    dqd[55] = 0;  /* dgeometry/dT' */
-    dqd[56] = 0;  /* dgeometry/dS' */
-    dqd[57] = 0;  /* dgeometry/dU' */
-    dqd[58] = 0;  /* dgeometry/dP' */
-    dqd[59] = 0;  /* dgeometry/dV' */
-    dqd[60] = 0;  /* dgeometry/dT_c' */
-    dqd[61] = 0;  /* dgeometry/dS_c' */
-    dqd[62] = 0;  /* dgeometry/dU_c' */
-    dqd[63] = p[0]*p[1] + p[1]*qdd[0];  /* denergy_balance/dx' */
-    dqd[64] = 0;  /* denergy_balance/dT' */
-    dqd[65] = 0;  /* denergy_balance/dS' */
-    dqd[66] = 1;  /* denergy_balance/dU' */
-    dqd[67] = 0;  /* denergy_balance/dP' */
-    dqd[68] = 0;  /* denergy_balance/dV' */
-    dqd[69] = 0;  /* denergy_balance/dT_c' */
-    dqd[70] = 0;  /* denergy_balance/dS_c' */
-    dqd[71] = 1;  /* denergy_balance/dU_c' */
-    dqd[72] = p[8]*q[4];  /* dfirst_law_gas/dx' */
-    dqd[73] = 0;  /* dfirst_law_gas/dT' */
-    dqd[74] = 0;  /* dfirst_law_gas/dS' */
-    dqd[75] = 1;  /* dfirst_law_gas/dU' */
-    dqd[76] = 0;  /* dfirst_law_gas/dP' */
-    dqd[77] = 0;  /* dfirst_law_gas/dV' */
-    dqd[78] = 0;  /* dfirst_law_gas/dT_c' */
-    dqd[79] = 0;  /* dfirst_law_gas/dS_c' */
-    dqd[80] = 0;  /* dfirst_law_gas/dU_c' */
-    dqdd[0] = p[1];  /* dglde[\u03b4x]/dx'' */
-    dqdd[1] = 0;  /* dglde[\u03b4x]/dT'' */
-    dqdd[2] = 0;  /* dglde[\u03b4x]/dS'' */
-    dqdd[3] = 0;  /* dglde[\u03b4x]/dU'' */
-    dqdd[4] = 0;  /* dglde[\u03b4x]/dP'' */
-    dqdd[5] = 0;  /* dglde[\u03b4x]/dV'' */
-    dqdd[6] = 0;  /* dglde[\u03b4x]/dT_c'' */
-    dqdd[7] = 0;  /* dglde[\u03b4x]/dS_c'' */
-    dqdd[8] = 0;  /* dglde[\u03b4x]/dU_c'' */
-    dqdd[9] = 0;  /* dgas_law/dx'' */
-    dqdd[10] = 0;  /* dgas_law/dT'' */
-    dqdd[11] = 0;  /* dgas_law/dS'' */
-    dqdd[12] = 0;  /* dgas_law/dU'' */
-    dqdd[13] = 0;  /* dgas_law/dP'' */
-    dqdd[14] = 0;  /* dgas_law/dV'' */
-    dqdd[15] = 0;  /* dgas_law/dT_c'' */
-    dqdd[16] = 0;  /* dgas_law/dS_c'' */
-    dqdd[17] = 0;  /* dgas_law/dU_c'' */
-    dqdd[18] = 0;  /* dinternal_energy/dx'' */
-    dqdd[19] = 0;  /* dinternal_energy/dT'' */
-    dqdd[20] = 0;  /* dinternal_energy/dS'' */
-    dqdd[21] = 0;  /* dinternal_energy/dU'' */
-    dqdd[22] = 0;  /* dinternal_energy/dP'' */
-    dqdd[23] = 0;  /* dinternal_energy/dV'' */
-    dqdd[24] = 0;  /* dinternal_energy/dT_c'' */
-    dqdd[25] = 0;  /* dinternal_energy/dS_c'' */
-    dqdd[26] = 0;  /* dinternal_energy/dU_c'' */
-    dqdd[27] = 0;  /* dentropy_law/dx'' */
-    dqdd[28] = 0;  /* dentropy_law/dT'' */
-    dqdd[29] = 0;  /* dentropy_law/dS'' */
-    dqdd[30] = 0;  /* dentropy_law/dU'' */
-    dqdd[31] = 0;  /* dentropy_law/dP'' */
-    dqdd[32] = 0;  /* dentropy_law/dV'' */
-    dqdd[33] = 0;  /* dentropy_law/dT_c'' */
-    dqdd[34] = 0;  /* dentropy_law/dS_c'' */
-    dqdd[35] = 0;  /* dentropy_law/dU_c'' */
-    dqdd[36] = 0;  /* dcontainer_fundamental/dx'' */
-    dqdd[37] = 0;  /* dcontainer_fundamental/dT'' */
-    dqdd[38] = 0;  /* dcontainer_fundamental/dS'' */
-    dqdd[39] = 0;  /* dcontainer_fundamental/dU'' */
-    dqdd[40] = 0;  /* dcontainer_fundamental/dP'' */
-    dqdd[41] = 0;  /* dcontainer_fundamental/dV'' */
-    dqdd[42] = 0;  /* dcontainer_fundamental/dT_c'' */
-    dqdd[43] = 0;  /* dcontainer_fundamental/dS_c'' */
-    dqdd[44] = 0;  /* dcontainer_fundamental/dU_c'' */
-    dqdd[45] = 0;  /* dcontainer_temperature/dx'' */
-    dqdd[46] = 0;  /* dcontainer_temperature/dT'' */
-    dqdd[47] = 0;  /* dcontainer_temperature/dS'' */
-    dqdd[48] = 0;  /* dcontainer_temperature/dU'' */
-    dqdd[49] = 0;  /* dcontainer_temperature/dP'' */
-    dqdd[50] = 0;  /* dcontainer_temperature/dV'' */
-    dqdd[51] = 0;  /* dcontainer_temperature/dT_c'' */
-    dqdd[52] = 0;  /* dcontainer_temperature/dS_c'' */
-    dqdd[53] = 0;  /* dcontainer_temperature/dU_c'' */
-    dqdd[54] = 0;  /* dgeometry/dx'' */
-    dqdd[55] = 0;  /* dgeometry/dT'' */
-    dqdd[56] = 0;  /* dgeometry/dS'' */
-    dqdd[57] = 0;  /* dgeometry/dU'' */
-    dqdd[58] = 0;  /* dgeometry/dP'' */
-    dqdd[59] = 0;  /* dgeometry/dV'' */
-    dqdd[60] = 0;  /* dgeometry/dT_c'' */
-    dqdd[61] = 0;  /* dgeometry/dS_c'' */
-    dqdd[62] = 0;  /* dgeometry/dU_c'' */
-    dqdd[63] = p[1]*qd[0];  /* denergy_balance/dx'' */
-    dqdd[64] = 0;  /* denergy_balance/dT'' */
-    dqdd[65] = 0;  /* denergy_balance/dS'' */
-    dqdd[66] = 0;  /* denergy_balance/dU'' */
-    dqdd[67] = 0;  /* denergy_balance/dP'' */
-    dqdd[68] = 0;  /* denergy_balance/dV'' */
-    dqdd[69] = 0;  /* denergy_balance/dT_c'' */
-    dqdd[70] = 0;  /* denergy_balance/dS_c'' */
-    dqdd[71] = 0;  /* denergy_balance/dU_c'' */
-    dqdd[72] = 0;  /* dfirst_law_gas/dx'' */
-    dqdd[73] = 0;  /* dfirst_law_gas/dT'' */
-    dqdd[74] = 0;  /* dfirst_law_gas/dS'' */
-    dqdd[75] = 0;  /* dfirst_law_gas/dU'' */
-    dqdd[76] = 0;  /* dfirst_law_gas/dP'' */
-    dqdd[77] = 0;  /* dfirst_law_gas/dV'' */
-    dqdd[78] = 0;  /* dfirst_law_gas/dT_c'' */
-    dqdd[79] = 0;  /* dfirst_law_gas/dS_c'' */
-    dqdd[80] = 0;  /* dfirst_law_gas/dU_c'' */
-}
-
 /* coordinates and parameters inside their declared domains */
 static int piston_dissipative_physical_domain(double t, const double *y, const double *p)
 {
@@ -404,6 +132,9 @@ static int piston_dissipative_physical_highest(double t, const double *y, const 
     (void)t;
     (void)y;
     (void)p;
+    /* A is stored by its structural nonzeros only */
+    for (k = 0; k < piston_dissipative_physical_NZ * piston_dissipative_physical_NZ; ++k)
+        lu[k] = 0.0;
     const double tmp0 = p[7]*y[0];
     const double tmp1 = p[1]*tmp0;
     const double tmp2 = (1.0/(p[4]));
@@ -414,14 +145,10 @@ static int piston_dissipative_physical_highest(double t, const double *y, const 
     const double tmp7 = p[5]*p[6];
     const double tmp8 = (y[0]*y[0]);
     lu[0] = tmp1;  /* A[0,0] */
-    lu[1] = 0;  /* A[0,1] */
-    lu[2] = 0;  /* A[0,2] */
     lu[3] = tmp5;  /* A[1,0] */
     lu[4] = tmp3;  /* A[1,1] */
     lu[5] = p[13]*tmp6;  /* A[1,2] */
-    lu[6] = 0;  /* A[2,0] */
     lu[7] = tmp0*tmp3*tmp7;  /* A[2,1] */
-    lu[8] = 0;  /* A[2,2] */
     z[0] = y[2] - p[0]*tmp1 - p[3]*tmp0*y[1];  /* b[0] */
     z[1] = -p[0]*tmp5;  /* b[1] */
     z[2] = p[5]*p[6]*p[13]*p[9]*p[7]*p[2]*tmp6*tmp8 - y[2]*p[9]*p[2]*tmp3*tmp8 - y[2]*tmp4*tmp7;  /* b[2] */
@@ -472,31 +199,30 @@ int piston_dissipative_physical_jac(double t, const double *y, const double *p, 
     status = piston_dissipative_physical_highest(t, y, p, z, lu, piv);
     if (status != piston_dissipative_physical_OK)
         return status;
-    /* R = db/dy - (dA/dy) z, then dz/dy = A^{-1} R */
+    /* R = db/dy - (dA/dy) z (its structural nonzeros), then dz/dy = A^{-1} R */
+    for (k = 0; k < piston_dissipative_physical_NZ * piston_dissipative_physical_NY; ++k)
+        R[k] = 0.0;
     const double tmp0 = p[7]*p[1];
     const double tmp1 = p[7]*p[3];
     const double tmp2 = (1.0/(p[4]));
     const double tmp3 = exp(p[14]*tmp2);
-    const double tmp4 = p[1]*tmp3;
-    const double tmp5 = exp(y[3]*tmp2);
-    const double tmp6 = p[13]*tmp2*tmp5;
-    const double tmp7 = p[5]*p[6];
-    const double tmp8 = tmp3*tmp7;
-    const double tmp9 = y[2]*tmp3;
-    const double tmp10 = p[9]*p[2];
-    const double tmp11 = tmp10*(y[0]*y[0]);
+    const double tmp4 = p[5]*p[6];
+    const double tmp5 = tmp3*tmp4;
+    const double tmp6 = y[2]*tmp3;
+    const double tmp7 = p[9]*p[2];
+    const double tmp8 = exp(y[3]*tmp2);
+    const double tmp9 = p[1]*tmp3;
+    const double tmp10 = tmp7*(y[0]*y[0]);
+    const double tmp11 = p[13]*tmp2*tmp8;
     R[0] = -p[0]*tmp0 - tmp0*z[0] - tmp1*y[1];  /* R[0,0] */
+    R[8] = 2*p[5]*p[6]*p[13]*p[9]*p[7]*p[2]*tmp8*y[0] - z[1]*p[7]*tmp5 - 2*tmp6*tmp7*y[0];  /* R[2,0] */
     R[1] = -tmp1*y[0];  /* R[0,1] */
+    R[5] = -p[0]*tmp9 - tmp9*z[0];  /* R[1,1] */
+    R[9] = -tmp4*tmp6;  /* R[2,1] */
     R[2] = 1;  /* R[0,2] */
-    R[3] = 0;  /* R[0,3] */
-    R[4] = 0;  /* R[1,0] */
-    R[5] = -p[0]*tmp4 - tmp4*z[0];  /* R[1,1] */
-    R[6] = 0;  /* R[1,2] */
-    R[7] = -z[2]*tmp6;  /* R[1,3] */
-    R[8] = 2*p[5]*p[6]*p[13]*p[9]*p[7]*p[2]*tmp5*y[0] - z[1]*p[7]*tmp8 - 2*tmp10*tmp9*y[0];  /* R[2,0] */
-    R[9] = -tmp7*tmp9;  /* R[2,1] */
-    R[10] = -tmp11*tmp3 - tmp8*y[1];  /* R[2,2] */
-    R[11] = p[7]*tmp11*tmp6*tmp7;  /* R[2,3] */
+    R[10] = -tmp10*tmp3 - tmp5*y[1];  /* R[2,2] */
+    R[7] = -z[2]*tmp11;  /* R[1,3] */
+    R[11] = p[7]*tmp10*tmp11*tmp4;  /* R[2,3] */
     for (i = 0; i < piston_dissipative_physical_NY; ++i) {
         for (j = 0; j < piston_dissipative_physical_NZ; ++j)
             col[j] = R[j * piston_dissipative_physical_NY + i];
@@ -710,6 +436,11 @@ int piston_dissipative_physical_residual_jac(double t, const double *y, const do
     status = piston_dissipative_physical_domain(t, y, p);
     if (status != piston_dissipative_physical_OK)
         return status;
+    /* the structural nonzeros only */
+    for (k = 0; k < piston_dissipative_physical_NY * piston_dissipative_physical_NY; ++k) {
+        dGdy[k] = 0.0;
+        dGdyd[k] = 0.0;
+    }
     const double tmp0 = p[7]*p[1];
     const double tmp1 = p[7]*p[3];
     const double tmp2 = (1.0/(p[4]));
@@ -725,38 +456,22 @@ int piston_dissipative_physical_residual_jac(double t, const double *y, const do
     const double tmp12 = 2*tmp11*y[0];
     const double tmp13 = p[7]*tmp7;
     const double tmp14 = tmp11*(y[0]*y[0]);
-    dGdy[0] = 0;  /* dG[0]/dx */
     dGdy[1] = -1;  /* dG[0]/dx' */
-    dGdy[2] = 0;  /* dG[0]/dU */
-    dGdy[3] = 0;  /* dG[0]/dS_c */
     dGdy[4] = p[0]*tmp0 + tmp0*yd[1] + tmp1*y[1];  /* dG[1]/dx */
     dGdy[5] = tmp1*y[0];  /* dG[1]/dx' */
     dGdy[6] = -1;  /* dG[1]/dU */
-    dGdy[7] = 0;  /* dG[1]/dS_c */
-    dGdy[8] = 0;  /* dG[2]/dx */
     dGdy[9] = p[0]*tmp4 + tmp4*yd[1];  /* dG[2]/dx' */
-    dGdy[10] = 0;  /* dG[2]/dU */
     dGdy[11] = tmp6*yd[3];  /* dG[2]/dS_c */
     dGdy[12] = tmp10*tmp12 - tmp12*tmp13*tmp5 + tmp9*yd[2];  /* dG[3]/dx */
     dGdy[13] = tmp10*tmp7;  /* dG[3]/dx' */
     dGdy[14] = tmp14*tmp3 + tmp8*y[1];  /* dG[3]/dU */
     dGdy[15] = -tmp13*tmp14*tmp6;  /* dG[3]/dS_c */
     dGdyd[0] = 1;  /* dG[0]/dx' */
-    dGdyd[1] = 0;  /* dG[0]/dx'' */
-    dGdyd[2] = 0;  /* dG[0]/dU' */
-    dGdyd[3] = 0;  /* dG[0]/dS_c' */
-    dGdyd[4] = 0;  /* dG[1]/dx' */
     dGdyd[5] = tmp0*y[0];  /* dG[1]/dx'' */
-    dGdyd[6] = 0;  /* dG[1]/dU' */
-    dGdyd[7] = 0;  /* dG[1]/dS_c' */
-    dGdyd[8] = 0;  /* dG[2]/dx' */
     dGdyd[9] = tmp4*y[1];  /* dG[2]/dx'' */
     dGdyd[10] = tmp3;  /* dG[2]/dU' */
     dGdyd[11] = tmp5;  /* dG[2]/dS_c' */
-    dGdyd[12] = 0;  /* dG[3]/dx' */
-    dGdyd[13] = 0;  /* dG[3]/dx'' */
     dGdyd[14] = tmp9*y[0];  /* dG[3]/dU' */
-    dGdyd[15] = 0;  /* dG[3]/dS_c' */
     for (k = 0; k < piston_dissipative_physical_NY * piston_dissipative_physical_NY; ++k)
         if (!isfinite(dGdy[k]))
             return piston_dissipative_physical_ERR_NONFINITE;
@@ -808,8 +523,45 @@ int piston_dissipative_physical_socs_residual_jac(double t, const double *q, con
     status = piston_dissipative_physical_domain_q(t, q, p);
     if (status != piston_dissipative_physical_OK)
         return status;
-    piston_dissipative_physical_socs_residual_jac_part0(p, q, qd, dq, dqd);
-    piston_dissipative_physical_socs_residual_jac_part1(p, q, qd, qdd, dqd, dqdd);
+    /* the structural nonzeros only */
+    for (k = 0; k < piston_dissipative_physical_NSOCS * piston_dissipative_physical_NQ; ++k) {
+        dq[k] = 0.0;
+        dqd[k] = 0.0;
+        dqdd[k] = 0.0;
+    }
+    const double tmp0 = p[5]*p[6];
+    const double tmp1 = p[7]*tmp0;
+    const double tmp2 = (1.0/(p[4]));
+    const double tmp3 = p[13]*exp(q[7]*tmp2 - p[14]*tmp2);
+    const double tmp4 = p[9]*p[2];
+    const double tmp5 = tmp4*q[0];
+    dq[4] = -p[8];  /* dglde[\u03b4x]/dP */
+    dq[10] = -tmp0;  /* dgas_law/dT */
+    dq[13] = q[5];  /* dgas_law/dP */
+    dq[14] = q[4];  /* dgas_law/dV */
+    dq[19] = -tmp1;  /* dinternal_energy/dT */
+    dq[21] = 1;  /* dinternal_energy/dU */
+    dq[28] = -tmp1/q[1];  /* dentropy_law/dT */
+    dq[29] = 1;  /* dentropy_law/dS */
+    dq[32] = -tmp0/q[5];  /* dentropy_law/dV */
+    dq[43] = -tmp3;  /* dcontainer_fundamental/dS_c */
+    dq[44] = 1;  /* dcontainer_fundamental/dU_c */
+    dq[51] = 1;  /* dcontainer_temperature/dT_c */
+    dq[52] = -tmp2*tmp3;  /* dcontainer_temperature/dS_c */
+    dq[54] = p[8];  /* dgeometry/dx */
+    dq[59] = -1;  /* dgeometry/dV */
+    dq[72] = q[1]*tmp4 - q[6]*tmp4;  /* dfirst_law_gas/dx */
+    dq[73] = tmp5;  /* dfirst_law_gas/dT */
+    dq[76] = p[8]*qd[0];  /* dfirst_law_gas/dP */
+    dq[78] = -tmp5;  /* dfirst_law_gas/dT_c */
+    dqd[0] = p[3];  /* dglde[\u03b4x]/dx' */
+    dqd[63] = p[0]*p[1] + p[1]*qdd[0];  /* denergy_balance/dx' */
+    dqd[66] = 1;  /* denergy_balance/dU' */
+    dqd[71] = 1;  /* denergy_balance/dU_c' */
+    dqd[72] = p[8]*q[4];  /* dfirst_law_gas/dx' */
+    dqd[75] = 1;  /* dfirst_law_gas/dU' */
+    dqdd[0] = p[1];  /* dglde[\u03b4x]/dx'' */
+    dqdd[63] = p[1]*qd[0];  /* denergy_balance/dx'' */
     for (k = 0; k < piston_dissipative_physical_NSOCS * piston_dissipative_physical_NQ; ++k)
         if (!isfinite(dq[k]))
             return piston_dissipative_physical_ERR_NONFINITE;
@@ -844,6 +596,8 @@ static int piston_dissipative_physical_init_system(double t, const double *y, co
         status = piston_dissipative_physical_highest(t, y, p, z, lu, piv);
     if (status != piston_dissipative_physical_OK)
         return status;
+    for (k = 0; k < 99; ++k)       /* the structural nonzeros only */
+        D[k] = 0.0;
     {
         const double tmp0 = (1.0/(p[7]));
         const double tmp1 = tmp0/(p[5]*p[6]);
@@ -861,103 +615,32 @@ static int piston_dissipative_physical_init_system(double t, const double *y, co
         const double tmp13 = p[13]*exp(y[3]*tmp12)*exp(-p[14]*tmp12);
         const double tmp14 = tmp12*tmp13;
         D[0] = 1;  /* dx/dx */
-        D[1] = 0;  /* dx/dx' */
-        D[2] = 0;  /* dx/dU */
-        D[3] = 0;  /* dx/dS_c */
-        D[4] = 0;  /* dT/dx */
-        D[5] = 0;  /* dT/dx' */
         D[6] = tmp1;  /* dT/dU */
-        D[7] = 0;  /* dT/dS_c */
         D[8] = tmp4;  /* dS/dx */
-        D[9] = 0;  /* dS/dx' */
         D[10] = tmp6;  /* dS/dU */
-        D[11] = 0;  /* dS/dS_c */
-        D[12] = 0;  /* dU/dx */
-        D[13] = 0;  /* dU/dx' */
         D[14] = 1;  /* dU/dU */
-        D[15] = 0;  /* dU/dS_c */
         D[16] = tmp10;  /* dP/dx */
-        D[17] = 0;  /* dP/dx' */
         D[18] = tmp11;  /* dP/dU */
-        D[19] = 0;  /* dP/dS_c */
         D[20] = p[8];  /* dV/dx */
-        D[21] = 0;  /* dV/dx' */
-        D[22] = 0;  /* dV/dU */
-        D[23] = 0;  /* dV/dS_c */
-        D[24] = 0;  /* dT_c/dx */
-        D[25] = 0;  /* dT_c/dx' */
-        D[26] = 0;  /* dT_c/dU */
         D[27] = tmp14;  /* dT_c/dS_c */
-        D[28] = 0;  /* dS_c/dx */
-        D[29] = 0;  /* dS_c/dx' */
-        D[30] = 0;  /* dS_c/dU */
         D[31] = 1;  /* dS_c/dS_c */
-        D[32] = 0;  /* dU_c/dx */
-        D[33] = 0;  /* dU_c/dx' */
-        D[34] = 0;  /* dU_c/dU */
         D[35] = tmp13;  /* dU_c/dS_c */
-        D[36] = 0;  /* dx'/dx */
         D[37] = 1;  /* dx'/dx' */
-        D[38] = 0;  /* dx'/dU */
-        D[39] = 0;  /* dx'/dS_c */
-        D[40] = 0;  /* dT'/dx */
-        D[41] = 0;  /* dT'/dx' */
-        D[42] = 0;  /* dT'/dU */
-        D[43] = 0;  /* dT'/dS_c */
         D[44] = -tmp3*tmp7*y[1];  /* dS'/dx */
         D[45] = tmp4;  /* dS'/dx' */
         D[46] = -z[1]*tmp5/(y[2]*y[2]);  /* dS'/dU */
-        D[47] = 0;  /* dS'/dS_c */
-        D[48] = 0;  /* dU'/dx */
-        D[49] = 0;  /* dU'/dx' */
-        D[50] = 0;  /* dU'/dU */
-        D[51] = 0;  /* dU'/dS_c */
         D[52] = 2*y[2]*tmp8*y[1]/(y[0]*y[0]*y[0]) - z[1]*tmp9;  /* dP'/dx */
         D[53] = tmp10;  /* dP'/dx' */
         D[54] = -tmp9*y[1];  /* dP'/dU */
-        D[55] = 0;  /* dP'/dS_c */
-        D[56] = 0;  /* dV'/dx */
         D[57] = p[8];  /* dV'/dx' */
-        D[58] = 0;  /* dV'/dU */
-        D[59] = 0;  /* dV'/dS_c */
-        D[60] = 0;  /* dT_c'/dx */
-        D[61] = 0;  /* dT_c'/dx' */
-        D[62] = 0;  /* dT_c'/dU */
         D[63] = z[2]*tmp13/(p[4]*p[4]);  /* dT_c'/dS_c */
-        D[64] = 0;  /* dS_c'/dx */
-        D[65] = 0;  /* dS_c'/dx' */
-        D[66] = 0;  /* dS_c'/dU */
-        D[67] = 0;  /* dS_c'/dS_c */
-        D[68] = 0;  /* dU_c'/dx */
-        D[69] = 0;  /* dU_c'/dx' */
-        D[70] = 0;  /* dU_c'/dU */
         D[71] = z[2]*tmp14;  /* dU_c'/dS_c */
-        D[72] = 0;  /* dx'/dx'' */
-        D[73] = 0;  /* dx'/dU' */
-        D[74] = 0;  /* dx'/dS_c' */
-        D[75] = 0;  /* dT'/dx'' */
         D[76] = tmp1;  /* dT'/dU' */
-        D[77] = 0;  /* dT'/dS_c' */
-        D[78] = 0;  /* dS'/dx'' */
         D[79] = tmp6;  /* dS'/dU' */
-        D[80] = 0;  /* dS'/dS_c' */
-        D[81] = 0;  /* dU'/dx'' */
         D[82] = 1;  /* dU'/dU' */
-        D[83] = 0;  /* dU'/dS_c' */
-        D[84] = 0;  /* dP'/dx'' */
         D[85] = tmp11;  /* dP'/dU' */
-        D[86] = 0;  /* dP'/dS_c' */
-        D[87] = 0;  /* dV'/dx'' */
-        D[88] = 0;  /* dV'/dU' */
-        D[89] = 0;  /* dV'/dS_c' */
-        D[90] = 0;  /* dT_c'/dx'' */
-        D[91] = 0;  /* dT_c'/dU' */
         D[92] = tmp14;  /* dT_c'/dS_c' */
-        D[93] = 0;  /* dS_c'/dx'' */
-        D[94] = 0;  /* dS_c'/dU' */
         D[95] = 1;  /* dS_c'/dS_c' */
-        D[96] = 0;  /* dU_c'/dx'' */
-        D[97] = 0;  /* dU_c'/dU' */
         D[98] = tmp13;  /* dU_c'/dS_c' */
     }
     for (k = 0; k < 99; ++k)

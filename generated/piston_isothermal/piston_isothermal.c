@@ -115,6 +115,9 @@ static int piston_isothermal_highest(double t, const double *y, const double *p,
     (void)t;
     (void)y;
     (void)p;
+    /* A is stored by its structural nonzeros only */
+    for (k = 0; k < piston_isothermal_NZ * piston_isothermal_NZ; ++k)
+        lu[k] = 0.0;
     const double tmp0 = p[0]*y[0];
     lu[0] = tmp0;  /* A[0,0] */
     z[0] = p[4]*p[5]*p[6] - p[1]*tmp0;  /* b[0] */
@@ -163,9 +166,10 @@ int piston_isothermal_jac(double t, const double *y, const double *p, double *J)
     status = piston_isothermal_highest(t, y, p, z, lu, piv);
     if (status != piston_isothermal_OK)
         return status;
-    /* R = db/dy - (dA/dy) z, then dz/dy = A^{-1} R */
+    /* R = db/dy - (dA/dy) z (its structural nonzeros), then dz/dy = A^{-1} R */
+    for (k = 0; k < piston_isothermal_NZ * piston_isothermal_NY; ++k)
+        R[k] = 0.0;
     R[0] = -p[1]*p[0] - p[0]*z[0];  /* R[0,0] */
-    R[1] = 0;  /* R[0,1] */
     for (i = 0; i < piston_isothermal_NY; ++i) {
         for (j = 0; j < piston_isothermal_NZ; ++j)
             col[j] = R[j * piston_isothermal_NY + i];
@@ -312,13 +316,14 @@ int piston_isothermal_residual_jac(double t, const double *y, const double *yd, 
     status = piston_isothermal_domain(t, y, p);
     if (status != piston_isothermal_OK)
         return status;
-    dGdy[0] = 0;  /* dG[0]/dx */
+    /* the structural nonzeros only */
+    for (k = 0; k < piston_isothermal_NY * piston_isothermal_NY; ++k) {
+        dGdy[k] = 0.0;
+        dGdyd[k] = 0.0;
+    }
     dGdy[1] = -1;  /* dG[0]/dx' */
     dGdy[2] = p[1]*p[0] + p[0]*yd[1];  /* dG[1]/dx */
-    dGdy[3] = 0;  /* dG[1]/dx' */
     dGdyd[0] = 1;  /* dG[0]/dx' */
-    dGdyd[1] = 0;  /* dG[0]/dx'' */
-    dGdyd[2] = 0;  /* dG[1]/dx' */
     dGdyd[3] = p[0]*y[0];  /* dG[1]/dx'' */
     for (k = 0; k < piston_isothermal_NY * piston_isothermal_NY; ++k)
         if (!isfinite(dGdy[k]))
@@ -363,116 +368,30 @@ int piston_isothermal_socs_residual_jac(double t, const double *q, const double 
     status = piston_isothermal_domain_q(t, q, p);
     if (status != piston_isothermal_OK)
         return status;
+    /* the structural nonzeros only */
+    for (k = 0; k < piston_isothermal_NSOCS * piston_isothermal_NQ; ++k) {
+        dq[k] = 0.0;
+        dqd[k] = 0.0;
+        dqdd[k] = 0.0;
+    }
     const double tmp0 = p[4]*p[5];
     const double tmp1 = p[3]*tmp0;
-    dq[0] = 0;  /* dgas_law/dx */
     dq[1] = q[3];  /* dgas_law/dP */
     dq[2] = -tmp0;  /* dgas_law/dT */
     dq[3] = q[1];  /* dgas_law/dV */
-    dq[4] = 0;  /* dgas_law/dS */
-    dq[5] = 0;  /* dgas_law/dU */
-    dq[6] = 0;  /* dinternal_energy/dx */
-    dq[7] = 0;  /* dinternal_energy/dP */
     dq[8] = -tmp1;  /* dinternal_energy/dT */
-    dq[9] = 0;  /* dinternal_energy/dV */
-    dq[10] = 0;  /* dinternal_energy/dS */
     dq[11] = 1;  /* dinternal_energy/dU */
     dq[12] = p[2];  /* dgeometry/dx */
-    dq[13] = 0;  /* dgeometry/dP */
-    dq[14] = 0;  /* dgeometry/dT */
     dq[15] = -1;  /* dgeometry/dV */
-    dq[16] = 0;  /* dgeometry/dS */
-    dq[17] = 0;  /* dgeometry/dU */
-    dq[18] = 0;  /* dentropy/dx */
-    dq[19] = 0;  /* dentropy/dP */
     dq[20] = -tmp1/q[2];  /* dentropy/dT */
     dq[21] = -tmp0/q[3];  /* dentropy/dV */
     dq[22] = 1;  /* dentropy/dS */
-    dq[23] = 0;  /* dentropy/dU */
-    dq[24] = 0;  /* disothermal/dx */
-    dq[25] = 0;  /* disothermal/dP */
     dq[26] = 1;  /* disothermal/dT */
-    dq[27] = 0;  /* disothermal/dV */
-    dq[28] = 0;  /* disothermal/dS */
-    dq[29] = 0;  /* disothermal/dU */
-    dq[30] = 0;  /* denergy/dx */
-    dq[31] = 0;  /* denergy/dP */
     dq[32] = -qd[4];  /* denergy/dT */
-    dq[33] = 0;  /* denergy/dV */
-    dq[34] = 0;  /* denergy/dS */
-    dq[35] = 0;  /* denergy/dU */
-    dqd[0] = 0;  /* dgas_law/dx' */
-    dqd[1] = 0;  /* dgas_law/dP' */
-    dqd[2] = 0;  /* dgas_law/dT' */
-    dqd[3] = 0;  /* dgas_law/dV' */
-    dqd[4] = 0;  /* dgas_law/dS' */
-    dqd[5] = 0;  /* dgas_law/dU' */
-    dqd[6] = 0;  /* dinternal_energy/dx' */
-    dqd[7] = 0;  /* dinternal_energy/dP' */
-    dqd[8] = 0;  /* dinternal_energy/dT' */
-    dqd[9] = 0;  /* dinternal_energy/dV' */
-    dqd[10] = 0;  /* dinternal_energy/dS' */
-    dqd[11] = 0;  /* dinternal_energy/dU' */
-    dqd[12] = 0;  /* dgeometry/dx' */
-    dqd[13] = 0;  /* dgeometry/dP' */
-    dqd[14] = 0;  /* dgeometry/dT' */
-    dqd[15] = 0;  /* dgeometry/dV' */
-    dqd[16] = 0;  /* dgeometry/dS' */
-    dqd[17] = 0;  /* dgeometry/dU' */
-    dqd[18] = 0;  /* dentropy/dx' */
-    dqd[19] = 0;  /* dentropy/dP' */
-    dqd[20] = 0;  /* dentropy/dT' */
-    dqd[21] = 0;  /* dentropy/dV' */
-    dqd[22] = 0;  /* dentropy/dS' */
-    dqd[23] = 0;  /* dentropy/dU' */
-    dqd[24] = 0;  /* disothermal/dx' */
-    dqd[25] = 0;  /* disothermal/dP' */
-    dqd[26] = 0;  /* disothermal/dT' */
-    dqd[27] = 0;  /* disothermal/dV' */
-    dqd[28] = 0;  /* disothermal/dS' */
-    dqd[29] = 0;  /* disothermal/dU' */
     dqd[30] = p[1]*p[0] + p[0]*qdd[0];  /* denergy/dx' */
-    dqd[31] = 0;  /* denergy/dP' */
-    dqd[32] = 0;  /* denergy/dT' */
-    dqd[33] = 0;  /* denergy/dV' */
     dqd[34] = -q[2];  /* denergy/dS' */
     dqd[35] = 1;  /* denergy/dU' */
-    dqdd[0] = 0;  /* dgas_law/dx'' */
-    dqdd[1] = 0;  /* dgas_law/dP'' */
-    dqdd[2] = 0;  /* dgas_law/dT'' */
-    dqdd[3] = 0;  /* dgas_law/dV'' */
-    dqdd[4] = 0;  /* dgas_law/dS'' */
-    dqdd[5] = 0;  /* dgas_law/dU'' */
-    dqdd[6] = 0;  /* dinternal_energy/dx'' */
-    dqdd[7] = 0;  /* dinternal_energy/dP'' */
-    dqdd[8] = 0;  /* dinternal_energy/dT'' */
-    dqdd[9] = 0;  /* dinternal_energy/dV'' */
-    dqdd[10] = 0;  /* dinternal_energy/dS'' */
-    dqdd[11] = 0;  /* dinternal_energy/dU'' */
-    dqdd[12] = 0;  /* dgeometry/dx'' */
-    dqdd[13] = 0;  /* dgeometry/dP'' */
-    dqdd[14] = 0;  /* dgeometry/dT'' */
-    dqdd[15] = 0;  /* dgeometry/dV'' */
-    dqdd[16] = 0;  /* dgeometry/dS'' */
-    dqdd[17] = 0;  /* dgeometry/dU'' */
-    dqdd[18] = 0;  /* dentropy/dx'' */
-    dqdd[19] = 0;  /* dentropy/dP'' */
-    dqdd[20] = 0;  /* dentropy/dT'' */
-    dqdd[21] = 0;  /* dentropy/dV'' */
-    dqdd[22] = 0;  /* dentropy/dS'' */
-    dqdd[23] = 0;  /* dentropy/dU'' */
-    dqdd[24] = 0;  /* disothermal/dx'' */
-    dqdd[25] = 0;  /* disothermal/dP'' */
-    dqdd[26] = 0;  /* disothermal/dT'' */
-    dqdd[27] = 0;  /* disothermal/dV'' */
-    dqdd[28] = 0;  /* disothermal/dS'' */
-    dqdd[29] = 0;  /* disothermal/dU'' */
     dqdd[30] = p[0]*qd[0];  /* denergy/dx'' */
-    dqdd[31] = 0;  /* denergy/dP'' */
-    dqdd[32] = 0;  /* denergy/dT'' */
-    dqdd[33] = 0;  /* denergy/dV'' */
-    dqdd[34] = 0;  /* denergy/dS'' */
-    dqdd[35] = 0;  /* denergy/dU'' */
     for (k = 0; k < piston_isothermal_NSOCS * piston_isothermal_NQ; ++k)
         if (!isfinite(dq[k]))
             return piston_isothermal_ERR_NONFINITE;
@@ -507,6 +426,8 @@ static int piston_isothermal_init_system(double t, const double *y, const double
         status = piston_isothermal_highest(t, y, p, z, lu, piv);
     if (status != piston_isothermal_OK)
         return status;
+    for (k = 0; k < 30; ++k)       /* the structural nonzeros only */
+        D[k] = 0.0;
     {
         const double tmp0 = p[4]*p[5];
         const double tmp1 = tmp0/(y[0]*y[0]);
@@ -514,35 +435,15 @@ static int piston_isothermal_init_system(double t, const double *y, const double
         const double tmp3 = -tmp1*tmp2;
         const double tmp4 = tmp0/y[0];
         D[0] = 1;  /* dx/dx */
-        D[1] = 0;  /* dx/dx' */
         D[2] = tmp3;  /* dP/dx */
-        D[3] = 0;  /* dP/dx' */
-        D[4] = 0;  /* dT/dx */
-        D[5] = 0;  /* dT/dx' */
         D[6] = p[2];  /* dV/dx */
-        D[7] = 0;  /* dV/dx' */
         D[8] = tmp4;  /* dS/dx */
-        D[9] = 0;  /* dS/dx' */
-        D[10] = 0;  /* dU/dx */
-        D[11] = 0;  /* dU/dx' */
-        D[12] = 0;  /* dx'/dx */
         D[13] = 1;  /* dx'/dx' */
         D[14] = 2*tmp0*tmp2*y[1]/(y[0]*y[0]*y[0]);  /* dP'/dx */
         D[15] = tmp3;  /* dP'/dx' */
-        D[16] = 0;  /* dT'/dx */
-        D[17] = 0;  /* dT'/dx' */
-        D[18] = 0;  /* dV'/dx */
         D[19] = p[2];  /* dV'/dx' */
         D[20] = -tmp1*y[1];  /* dS'/dx */
         D[21] = tmp4;  /* dS'/dx' */
-        D[22] = 0;  /* dU'/dx */
-        D[23] = 0;  /* dU'/dx' */
-        D[24] = 0;  /* dx'/dx'' */
-        D[25] = 0;  /* dP'/dx'' */
-        D[26] = 0;  /* dT'/dx'' */
-        D[27] = 0;  /* dV'/dx'' */
-        D[28] = 0;  /* dS'/dx'' */
-        D[29] = 0;  /* dU'/dx'' */
     }
     for (k = 0; k < 30; ++k)
         if (!isfinite(D[k]))

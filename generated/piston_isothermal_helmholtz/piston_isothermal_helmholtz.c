@@ -115,6 +115,9 @@ static int piston_isothermal_helmholtz_highest(double t, const double *y, const 
     (void)t;
     (void)y;
     (void)p;
+    /* A is stored by its structural nonzeros only */
+    for (k = 0; k < piston_isothermal_helmholtz_NZ * piston_isothermal_helmholtz_NZ; ++k)
+        lu[k] = 0.0;
     const double tmp0 = p[0]*y[0];
     lu[0] = tmp0;  /* A[0,0] */
     z[0] = p[4]*p[5]*p[6] - p[1]*tmp0;  /* b[0] */
@@ -163,9 +166,10 @@ int piston_isothermal_helmholtz_jac(double t, const double *y, const double *p, 
     status = piston_isothermal_helmholtz_highest(t, y, p, z, lu, piv);
     if (status != piston_isothermal_helmholtz_OK)
         return status;
-    /* R = db/dy - (dA/dy) z, then dz/dy = A^{-1} R */
+    /* R = db/dy - (dA/dy) z (its structural nonzeros), then dz/dy = A^{-1} R */
+    for (k = 0; k < piston_isothermal_helmholtz_NZ * piston_isothermal_helmholtz_NY; ++k)
+        R[k] = 0.0;
     R[0] = -p[1]*p[0] - p[0]*z[0];  /* R[0,0] */
-    R[1] = 0;  /* R[0,1] */
     for (i = 0; i < piston_isothermal_helmholtz_NY; ++i) {
         for (j = 0; j < piston_isothermal_helmholtz_NZ; ++j)
             col[j] = R[j * piston_isothermal_helmholtz_NY + i];
@@ -314,13 +318,14 @@ int piston_isothermal_helmholtz_residual_jac(double t, const double *y, const do
     status = piston_isothermal_helmholtz_domain(t, y, p);
     if (status != piston_isothermal_helmholtz_OK)
         return status;
-    dGdy[0] = 0;  /* dG[0]/dx */
+    /* the structural nonzeros only */
+    for (k = 0; k < piston_isothermal_helmholtz_NY * piston_isothermal_helmholtz_NY; ++k) {
+        dGdy[k] = 0.0;
+        dGdyd[k] = 0.0;
+    }
     dGdy[1] = -1;  /* dG[0]/dx' */
     dGdy[2] = p[1]*p[0] + p[0]*yd[1];  /* dG[1]/dx */
-    dGdy[3] = 0;  /* dG[1]/dx' */
     dGdyd[0] = 1;  /* dG[0]/dx' */
-    dGdyd[1] = 0;  /* dG[0]/dx'' */
-    dGdyd[2] = 0;  /* dG[1]/dx' */
     dGdyd[3] = p[0]*y[0];  /* dG[1]/dx'' */
     for (k = 0; k < piston_isothermal_helmholtz_NY * piston_isothermal_helmholtz_NY; ++k)
         if (!isfinite(dGdy[k]))
@@ -365,116 +370,28 @@ int piston_isothermal_helmholtz_socs_residual_jac(double t, const double *q, con
     status = piston_isothermal_helmholtz_domain_q(t, q, p);
     if (status != piston_isothermal_helmholtz_OK)
         return status;
+    /* the structural nonzeros only */
+    for (k = 0; k < piston_isothermal_helmholtz_NSOCS * piston_isothermal_helmholtz_NQ; ++k) {
+        dq[k] = 0.0;
+        dqd[k] = 0.0;
+        dqdd[k] = 0.0;
+    }
     const double tmp0 = p[4]*p[5];
     const double tmp1 = p[3]*tmp0;
-    dq[0] = 0;  /* dglde[\u03b4x]/dx */
-    dq[1] = 0;  /* dglde[\u03b4x]/dP */
     dq[2] = -p[2]*tmp0;  /* dglde[\u03b4x]/dT */
     dq[3] = p[1]*p[0] + p[0]*qdd[0];  /* dglde[\u03b4x]/dV */
-    dq[4] = 0;  /* dglde[\u03b4x]/dS */
-    dq[5] = 0;  /* dglde[\u03b4x]/dU */
-    dq[6] = 0;  /* dgas_law/dx */
     dq[7] = q[3];  /* dgas_law/dP */
     dq[8] = -tmp0;  /* dgas_law/dT */
     dq[9] = q[1];  /* dgas_law/dV */
-    dq[10] = 0;  /* dgas_law/dS */
-    dq[11] = 0;  /* dgas_law/dU */
-    dq[12] = 0;  /* dinternal_energy/dx */
-    dq[13] = 0;  /* dinternal_energy/dP */
     dq[14] = -tmp1;  /* dinternal_energy/dT */
-    dq[15] = 0;  /* dinternal_energy/dV */
-    dq[16] = 0;  /* dinternal_energy/dS */
     dq[17] = 1;  /* dinternal_energy/dU */
     dq[18] = p[2];  /* dgeometry/dx */
-    dq[19] = 0;  /* dgeometry/dP */
-    dq[20] = 0;  /* dgeometry/dT */
     dq[21] = -1;  /* dgeometry/dV */
-    dq[22] = 0;  /* dgeometry/dS */
-    dq[23] = 0;  /* dgeometry/dU */
-    dq[24] = 0;  /* dentropy/dx */
-    dq[25] = 0;  /* dentropy/dP */
     dq[26] = -tmp1/q[2];  /* dentropy/dT */
     dq[27] = -tmp0/q[3];  /* dentropy/dV */
     dq[28] = 1;  /* dentropy/dS */
-    dq[29] = 0;  /* dentropy/dU */
-    dq[30] = 0;  /* disothermal/dx */
-    dq[31] = 0;  /* disothermal/dP */
     dq[32] = 1;  /* disothermal/dT */
-    dq[33] = 0;  /* disothermal/dV */
-    dq[34] = 0;  /* disothermal/dS */
-    dq[35] = 0;  /* disothermal/dU */
-    dqd[0] = 0;  /* dglde[\u03b4x]/dx' */
-    dqd[1] = 0;  /* dglde[\u03b4x]/dP' */
-    dqd[2] = 0;  /* dglde[\u03b4x]/dT' */
-    dqd[3] = 0;  /* dglde[\u03b4x]/dV' */
-    dqd[4] = 0;  /* dglde[\u03b4x]/dS' */
-    dqd[5] = 0;  /* dglde[\u03b4x]/dU' */
-    dqd[6] = 0;  /* dgas_law/dx' */
-    dqd[7] = 0;  /* dgas_law/dP' */
-    dqd[8] = 0;  /* dgas_law/dT' */
-    dqd[9] = 0;  /* dgas_law/dV' */
-    dqd[10] = 0;  /* dgas_law/dS' */
-    dqd[11] = 0;  /* dgas_law/dU' */
-    dqd[12] = 0;  /* dinternal_energy/dx' */
-    dqd[13] = 0;  /* dinternal_energy/dP' */
-    dqd[14] = 0;  /* dinternal_energy/dT' */
-    dqd[15] = 0;  /* dinternal_energy/dV' */
-    dqd[16] = 0;  /* dinternal_energy/dS' */
-    dqd[17] = 0;  /* dinternal_energy/dU' */
-    dqd[18] = 0;  /* dgeometry/dx' */
-    dqd[19] = 0;  /* dgeometry/dP' */
-    dqd[20] = 0;  /* dgeometry/dT' */
-    dqd[21] = 0;  /* dgeometry/dV' */
-    dqd[22] = 0;  /* dgeometry/dS' */
-    dqd[23] = 0;  /* dgeometry/dU' */
-    dqd[24] = 0;  /* dentropy/dx' */
-    dqd[25] = 0;  /* dentropy/dP' */
-    dqd[26] = 0;  /* dentropy/dT' */
-    dqd[27] = 0;  /* dentropy/dV' */
-    dqd[28] = 0;  /* dentropy/dS' */
-    dqd[29] = 0;  /* dentropy/dU' */
-    dqd[30] = 0;  /* disothermal/dx' */
-    dqd[31] = 0;  /* disothermal/dP' */
-    dqd[32] = 0;  /* disothermal/dT' */
-    dqd[33] = 0;  /* disothermal/dV' */
-    dqd[34] = 0;  /* disothermal/dS' */
-    dqd[35] = 0;  /* disothermal/dU' */
     dqdd[0] = q[3]*p[0];  /* dglde[\u03b4x]/dx'' */
-    dqdd[1] = 0;  /* dglde[\u03b4x]/dP'' */
-    dqdd[2] = 0;  /* dglde[\u03b4x]/dT'' */
-    dqdd[3] = 0;  /* dglde[\u03b4x]/dV'' */
-    dqdd[4] = 0;  /* dglde[\u03b4x]/dS'' */
-    dqdd[5] = 0;  /* dglde[\u03b4x]/dU'' */
-    dqdd[6] = 0;  /* dgas_law/dx'' */
-    dqdd[7] = 0;  /* dgas_law/dP'' */
-    dqdd[8] = 0;  /* dgas_law/dT'' */
-    dqdd[9] = 0;  /* dgas_law/dV'' */
-    dqdd[10] = 0;  /* dgas_law/dS'' */
-    dqdd[11] = 0;  /* dgas_law/dU'' */
-    dqdd[12] = 0;  /* dinternal_energy/dx'' */
-    dqdd[13] = 0;  /* dinternal_energy/dP'' */
-    dqdd[14] = 0;  /* dinternal_energy/dT'' */
-    dqdd[15] = 0;  /* dinternal_energy/dV'' */
-    dqdd[16] = 0;  /* dinternal_energy/dS'' */
-    dqdd[17] = 0;  /* dinternal_energy/dU'' */
-    dqdd[18] = 0;  /* dgeometry/dx'' */
-    dqdd[19] = 0;  /* dgeometry/dP'' */
-    dqdd[20] = 0;  /* dgeometry/dT'' */
-    dqdd[21] = 0;  /* dgeometry/dV'' */
-    dqdd[22] = 0;  /* dgeometry/dS'' */
-    dqdd[23] = 0;  /* dgeometry/dU'' */
-    dqdd[24] = 0;  /* dentropy/dx'' */
-    dqdd[25] = 0;  /* dentropy/dP'' */
-    dqdd[26] = 0;  /* dentropy/dT'' */
-    dqdd[27] = 0;  /* dentropy/dV'' */
-    dqdd[28] = 0;  /* dentropy/dS'' */
-    dqdd[29] = 0;  /* dentropy/dU'' */
-    dqdd[30] = 0;  /* disothermal/dx'' */
-    dqdd[31] = 0;  /* disothermal/dP'' */
-    dqdd[32] = 0;  /* disothermal/dT'' */
-    dqdd[33] = 0;  /* disothermal/dV'' */
-    dqdd[34] = 0;  /* disothermal/dS'' */
-    dqdd[35] = 0;  /* disothermal/dU'' */
     for (k = 0; k < piston_isothermal_helmholtz_NSOCS * piston_isothermal_helmholtz_NQ; ++k)
         if (!isfinite(dq[k]))
             return piston_isothermal_helmholtz_ERR_NONFINITE;
@@ -509,6 +426,8 @@ static int piston_isothermal_helmholtz_init_system(double t, const double *y, co
         status = piston_isothermal_helmholtz_highest(t, y, p, z, lu, piv);
     if (status != piston_isothermal_helmholtz_OK)
         return status;
+    for (k = 0; k < 30; ++k)       /* the structural nonzeros only */
+        D[k] = 0.0;
     {
         const double tmp0 = p[4]*p[5];
         const double tmp1 = tmp0/(y[0]*y[0]);
@@ -516,35 +435,15 @@ static int piston_isothermal_helmholtz_init_system(double t, const double *y, co
         const double tmp3 = -tmp1*tmp2;
         const double tmp4 = tmp0/y[0];
         D[0] = 1;  /* dx/dx */
-        D[1] = 0;  /* dx/dx' */
         D[2] = tmp3;  /* dP/dx */
-        D[3] = 0;  /* dP/dx' */
-        D[4] = 0;  /* dT/dx */
-        D[5] = 0;  /* dT/dx' */
         D[6] = p[2];  /* dV/dx */
-        D[7] = 0;  /* dV/dx' */
         D[8] = tmp4;  /* dS/dx */
-        D[9] = 0;  /* dS/dx' */
-        D[10] = 0;  /* dU/dx */
-        D[11] = 0;  /* dU/dx' */
-        D[12] = 0;  /* dx'/dx */
         D[13] = 1;  /* dx'/dx' */
         D[14] = 2*tmp0*tmp2*y[1]/(y[0]*y[0]*y[0]);  /* dP'/dx */
         D[15] = tmp3;  /* dP'/dx' */
-        D[16] = 0;  /* dT'/dx */
-        D[17] = 0;  /* dT'/dx' */
-        D[18] = 0;  /* dV'/dx */
         D[19] = p[2];  /* dV'/dx' */
         D[20] = -tmp1*y[1];  /* dS'/dx */
         D[21] = tmp4;  /* dS'/dx' */
-        D[22] = 0;  /* dU'/dx */
-        D[23] = 0;  /* dU'/dx' */
-        D[24] = 0;  /* dx'/dx'' */
-        D[25] = 0;  /* dP'/dx'' */
-        D[26] = 0;  /* dT'/dx'' */
-        D[27] = 0;  /* dV'/dx'' */
-        D[28] = 0;  /* dS'/dx'' */
-        D[29] = 0;  /* dU'/dx'' */
     }
     for (k = 0; k < 30; ++k)
         if (!isfinite(D[k]))

@@ -121,7 +121,7 @@ def _domain_q(t, q, p, status):
 def _highest(t, y, p, status):
     """The highest derivatives z (NZ, N) from A(t, y) z = b(t, y); and A."""
     n = status.shape[0]
-    A = numpy.empty((n, NZ, NZ))
+    A = numpy.zeros((n, NZ, NZ))          # structural nonzeros only
     b = numpy.empty((NZ, n))
     tmp0 = p[0]*y[0]
     A[:, 0, 0] = tmp0  # A[0,0]
@@ -142,9 +142,8 @@ def _rhs(t, y, p, status):
 def _jac(t, y, p, status):
     n = status.shape[0]
     z, A = _highest(t, y, p, status)
-    R = numpy.empty((NZ, NY, n))
+    R = numpy.zeros((NZ, NY, n))          # structural nonzeros only
     R[0, 0] = -p[1]*p[0] - p[0]*z[0]  # R[0,0]
-    R[0, 1] = 0  # R[0,1]
     X = _solve(A, R.transpose(2, 0, 1), status).transpose(1, 2, 0)
     J = numpy.zeros((NY, NY, n))
     J[0, 1] = 1.0
@@ -204,14 +203,10 @@ def _residual(t, y, yd, p, status):
 
 
 def _residual_jac(t, y, yd, p, status):
-    out = numpy.empty((2 * NY, NY, status.shape[0]))
-    out[0, 0] = 0  # dG[0]/dx
+    out = numpy.zeros((2 * NY, NY, status.shape[0]))      # structural nonzeros only
     out[0, 1] = -1  # dG[0]/dx'
     out[1, 0] = p[1]*p[0] + p[0]*yd[1]  # dG[1]/dx
-    out[1, 1] = 0  # dG[1]/dx'
     out[2, 0] = 1  # dG[0]/dx'
-    out[2, 1] = 0  # dG[0]/dx''
-    out[3, 0] = 0  # dG[1]/dx'
     out[3, 1] = p[0]*y[0]  # dG[1]/dx''
     return out
 
@@ -232,159 +227,45 @@ def _socs_residual(t, q, qd, qdd, p, status):
 
 
 def _socs_residual_jac(t, q, qd, qdd, p, status):
-    out = numpy.empty((3 * NSOCS, NQ, status.shape[0]))
+    out = numpy.zeros((3 * NSOCS, NQ, status.shape[0]))   # structural nonzeros only
     tmp0 = p[4]*p[5]
     tmp1 = p[3]*tmp0
-    out[0, 0] = 0  # dglde[δx]/dx
-    out[0, 1] = 0  # dglde[δx]/dP
     out[0, 2] = -p[2]*tmp0  # dglde[δx]/dT
     out[0, 3] = p[1]*p[0] + p[0]*qdd[0]  # dglde[δx]/dV
-    out[0, 4] = 0  # dglde[δx]/dS
-    out[0, 5] = 0  # dglde[δx]/dU
-    out[1, 0] = 0  # dgas_law/dx
     out[1, 1] = q[3]  # dgas_law/dP
     out[1, 2] = -tmp0  # dgas_law/dT
     out[1, 3] = q[1]  # dgas_law/dV
-    out[1, 4] = 0  # dgas_law/dS
-    out[1, 5] = 0  # dgas_law/dU
-    out[2, 0] = 0  # dinternal_energy/dx
-    out[2, 1] = 0  # dinternal_energy/dP
     out[2, 2] = -tmp1  # dinternal_energy/dT
-    out[2, 3] = 0  # dinternal_energy/dV
-    out[2, 4] = 0  # dinternal_energy/dS
     out[2, 5] = 1  # dinternal_energy/dU
     out[3, 0] = p[2]  # dgeometry/dx
-    out[3, 1] = 0  # dgeometry/dP
-    out[3, 2] = 0  # dgeometry/dT
     out[3, 3] = -1  # dgeometry/dV
-    out[3, 4] = 0  # dgeometry/dS
-    out[3, 5] = 0  # dgeometry/dU
-    out[4, 0] = 0  # dentropy/dx
-    out[4, 1] = 0  # dentropy/dP
     out[4, 2] = -tmp1/q[2]  # dentropy/dT
     out[4, 3] = -tmp0/q[3]  # dentropy/dV
     out[4, 4] = 1  # dentropy/dS
-    out[4, 5] = 0  # dentropy/dU
-    out[5, 0] = 0  # disothermal/dx
-    out[5, 1] = 0  # disothermal/dP
     out[5, 2] = 1  # disothermal/dT
-    out[5, 3] = 0  # disothermal/dV
-    out[5, 4] = 0  # disothermal/dS
-    out[5, 5] = 0  # disothermal/dU
-    out[6, 0] = 0  # dglde[δx]/dx'
-    out[6, 1] = 0  # dglde[δx]/dP'
-    out[6, 2] = 0  # dglde[δx]/dT'
-    out[6, 3] = 0  # dglde[δx]/dV'
-    out[6, 4] = 0  # dglde[δx]/dS'
-    out[6, 5] = 0  # dglde[δx]/dU'
-    out[7, 0] = 0  # dgas_law/dx'
-    out[7, 1] = 0  # dgas_law/dP'
-    out[7, 2] = 0  # dgas_law/dT'
-    out[7, 3] = 0  # dgas_law/dV'
-    out[7, 4] = 0  # dgas_law/dS'
-    out[7, 5] = 0  # dgas_law/dU'
-    out[8, 0] = 0  # dinternal_energy/dx'
-    out[8, 1] = 0  # dinternal_energy/dP'
-    out[8, 2] = 0  # dinternal_energy/dT'
-    out[8, 3] = 0  # dinternal_energy/dV'
-    out[8, 4] = 0  # dinternal_energy/dS'
-    out[8, 5] = 0  # dinternal_energy/dU'
-    out[9, 0] = 0  # dgeometry/dx'
-    out[9, 1] = 0  # dgeometry/dP'
-    out[9, 2] = 0  # dgeometry/dT'
-    out[9, 3] = 0  # dgeometry/dV'
-    out[9, 4] = 0  # dgeometry/dS'
-    out[9, 5] = 0  # dgeometry/dU'
-    out[10, 0] = 0  # dentropy/dx'
-    out[10, 1] = 0  # dentropy/dP'
-    out[10, 2] = 0  # dentropy/dT'
-    out[10, 3] = 0  # dentropy/dV'
-    out[10, 4] = 0  # dentropy/dS'
-    out[10, 5] = 0  # dentropy/dU'
-    out[11, 0] = 0  # disothermal/dx'
-    out[11, 1] = 0  # disothermal/dP'
-    out[11, 2] = 0  # disothermal/dT'
-    out[11, 3] = 0  # disothermal/dV'
-    out[11, 4] = 0  # disothermal/dS'
-    out[11, 5] = 0  # disothermal/dU'
     out[12, 0] = q[3]*p[0]  # dglde[δx]/dx''
-    out[12, 1] = 0  # dglde[δx]/dP''
-    out[12, 2] = 0  # dglde[δx]/dT''
-    out[12, 3] = 0  # dglde[δx]/dV''
-    out[12, 4] = 0  # dglde[δx]/dS''
-    out[12, 5] = 0  # dglde[δx]/dU''
-    out[13, 0] = 0  # dgas_law/dx''
-    out[13, 1] = 0  # dgas_law/dP''
-    out[13, 2] = 0  # dgas_law/dT''
-    out[13, 3] = 0  # dgas_law/dV''
-    out[13, 4] = 0  # dgas_law/dS''
-    out[13, 5] = 0  # dgas_law/dU''
-    out[14, 0] = 0  # dinternal_energy/dx''
-    out[14, 1] = 0  # dinternal_energy/dP''
-    out[14, 2] = 0  # dinternal_energy/dT''
-    out[14, 3] = 0  # dinternal_energy/dV''
-    out[14, 4] = 0  # dinternal_energy/dS''
-    out[14, 5] = 0  # dinternal_energy/dU''
-    out[15, 0] = 0  # dgeometry/dx''
-    out[15, 1] = 0  # dgeometry/dP''
-    out[15, 2] = 0  # dgeometry/dT''
-    out[15, 3] = 0  # dgeometry/dV''
-    out[15, 4] = 0  # dgeometry/dS''
-    out[15, 5] = 0  # dgeometry/dU''
-    out[16, 0] = 0  # dentropy/dx''
-    out[16, 1] = 0  # dentropy/dP''
-    out[16, 2] = 0  # dentropy/dT''
-    out[16, 3] = 0  # dentropy/dV''
-    out[16, 4] = 0  # dentropy/dS''
-    out[16, 5] = 0  # dentropy/dU''
-    out[17, 0] = 0  # disothermal/dx''
-    out[17, 1] = 0  # disothermal/dP''
-    out[17, 2] = 0  # disothermal/dT''
-    out[17, 3] = 0  # disothermal/dV''
-    out[17, 4] = 0  # disothermal/dS''
-    out[17, 5] = 0  # disothermal/dU''
     return out
 
 
 def _init_jac(t, y, p, status):
     """dq/dy, dqd/dy, dqd/dz, dr/dy, dr/dz, flattened row-major."""
     z, A = _highest(t, y, p, status)
-    out = numpy.empty((30, status.shape[0]))
+    out = numpy.zeros((30, status.shape[0]))        # structural nonzeros only
     tmp0 = p[4]*p[5]
     tmp1 = tmp0/y[0]**2
     tmp2 = p[6]/p[2]
     tmp3 = -tmp1*tmp2
     tmp4 = tmp0/y[0]
     out[0] = 1  # dx/dx
-    out[1] = 0  # dx/dx'
     out[2] = tmp3  # dP/dx
-    out[3] = 0  # dP/dx'
-    out[4] = 0  # dT/dx
-    out[5] = 0  # dT/dx'
     out[6] = p[2]  # dV/dx
-    out[7] = 0  # dV/dx'
     out[8] = tmp4  # dS/dx
-    out[9] = 0  # dS/dx'
-    out[10] = 0  # dU/dx
-    out[11] = 0  # dU/dx'
-    out[12] = 0  # dx'/dx
     out[13] = 1  # dx'/dx'
     out[14] = 2*tmp0*tmp2*y[1]/y[0]**3  # dP'/dx
     out[15] = tmp3  # dP'/dx'
-    out[16] = 0  # dT'/dx
-    out[17] = 0  # dT'/dx'
-    out[18] = 0  # dV'/dx
     out[19] = p[2]  # dV'/dx'
     out[20] = -tmp1*y[1]  # dS'/dx
     out[21] = tmp4  # dS'/dx'
-    out[22] = 0  # dU'/dx
-    out[23] = 0  # dU'/dx'
-    out[24] = 0  # dx'/dx''
-    out[25] = 0  # dP'/dx''
-    out[26] = 0  # dT'/dx''
-    out[27] = 0  # dV'/dx''
-    out[28] = 0  # dS'/dx''
-    out[29] = 0  # dU'/dx''
     return out
 
 

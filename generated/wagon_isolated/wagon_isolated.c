@@ -101,8 +101,10 @@ static int wagon_isolated_highest(double t, const double *y, const double *p, do
     (void)t;
     (void)y;
     (void)p;
+    /* A is stored by its structural nonzeros only */
+    for (k = 0; k < wagon_isolated_NZ * wagon_isolated_NZ; ++k)
+        lu[k] = 0.0;
     lu[0] = p[0];  /* A[0,0] */
-    lu[1] = 0;  /* A[0,1] */
     lu[2] = p[0]*y[1];  /* A[1,0] */
     lu[3] = 1;  /* A[1,1] */
     z[0] = -p[1]*y[1];  /* b[0] */
@@ -153,13 +155,11 @@ int wagon_isolated_jac(double t, const double *y, const double *p, double *J)
     status = wagon_isolated_highest(t, y, p, z, lu, piv);
     if (status != wagon_isolated_OK)
         return status;
-    /* R = db/dy - (dA/dy) z, then dz/dy = A^{-1} R */
-    R[0] = 0;  /* R[0,0] */
+    /* R = db/dy - (dA/dy) z (its structural nonzeros), then dz/dy = A^{-1} R */
+    for (k = 0; k < wagon_isolated_NZ * wagon_isolated_NY; ++k)
+        R[k] = 0.0;
     R[1] = -p[1];  /* R[0,1] */
-    R[2] = 0;  /* R[0,2] */
-    R[3] = 0;  /* R[1,0] */
     R[4] = -p[0]*z[0];  /* R[1,1] */
-    R[5] = 0;  /* R[1,2] */
     for (i = 0; i < wagon_isolated_NY; ++i) {
         for (j = 0; j < wagon_isolated_NZ; ++j)
             col[j] = R[j * wagon_isolated_NY + i];
@@ -312,22 +312,16 @@ int wagon_isolated_residual_jac(double t, const double *y, const double *yd, con
     status = wagon_isolated_domain(t, y, p);
     if (status != wagon_isolated_OK)
         return status;
-    dGdy[0] = 0;  /* dG[0]/dx */
+    /* the structural nonzeros only */
+    for (k = 0; k < wagon_isolated_NY * wagon_isolated_NY; ++k) {
+        dGdy[k] = 0.0;
+        dGdyd[k] = 0.0;
+    }
     dGdy[1] = -1;  /* dG[0]/dx' */
-    dGdy[2] = 0;  /* dG[0]/dU */
-    dGdy[3] = 0;  /* dG[1]/dx */
     dGdy[4] = p[1];  /* dG[1]/dx' */
-    dGdy[5] = 0;  /* dG[1]/dU */
-    dGdy[6] = 0;  /* dG[2]/dx */
     dGdy[7] = p[0]*yd[1];  /* dG[2]/dx' */
-    dGdy[8] = 0;  /* dG[2]/dU */
     dGdyd[0] = 1;  /* dG[0]/dx' */
-    dGdyd[1] = 0;  /* dG[0]/dx'' */
-    dGdyd[2] = 0;  /* dG[0]/dU' */
-    dGdyd[3] = 0;  /* dG[1]/dx' */
     dGdyd[4] = p[0];  /* dG[1]/dx'' */
-    dGdyd[5] = 0;  /* dG[1]/dU' */
-    dGdyd[6] = 0;  /* dG[2]/dx' */
     dGdyd[7] = p[0]*y[1];  /* dG[2]/dx'' */
     dGdyd[8] = 1;  /* dG[2]/dU' */
     for (k = 0; k < wagon_isolated_NY * wagon_isolated_NY; ++k)
@@ -369,54 +363,21 @@ int wagon_isolated_socs_residual_jac(double t, const double *q, const double *qd
     status = wagon_isolated_domain_q(t, q, p);
     if (status != wagon_isolated_OK)
         return status;
-    dq[0] = 0;  /* dglde[\u03b4x]/dx */
-    dq[1] = 0;  /* dglde[\u03b4x]/dT */
-    dq[2] = 0;  /* dglde[\u03b4x]/dS */
-    dq[3] = 0;  /* dglde[\u03b4x]/dU */
-    dq[4] = 0;  /* dinternal_energy/dx */
+    /* the structural nonzeros only */
+    for (k = 0; k < wagon_isolated_NSOCS * wagon_isolated_NQ; ++k) {
+        dq[k] = 0.0;
+        dqd[k] = 0.0;
+        dqdd[k] = 0.0;
+    }
     dq[5] = -p[2];  /* dinternal_energy/dT */
-    dq[6] = 0;  /* dinternal_energy/dS */
     dq[7] = 1;  /* dinternal_energy/dU */
-    dq[8] = 0;  /* dentropy/dx */
     dq[9] = -p[2]/q[1];  /* dentropy/dT */
     dq[10] = 1;  /* dentropy/dS */
-    dq[11] = 0;  /* dentropy/dU */
-    dq[12] = 0;  /* denergy/dx */
-    dq[13] = 0;  /* denergy/dT */
-    dq[14] = 0;  /* denergy/dS */
-    dq[15] = 0;  /* denergy/dU */
     dqd[0] = p[1];  /* dglde[\u03b4x]/dx' */
-    dqd[1] = 0;  /* dglde[\u03b4x]/dT' */
-    dqd[2] = 0;  /* dglde[\u03b4x]/dS' */
-    dqd[3] = 0;  /* dglde[\u03b4x]/dU' */
-    dqd[4] = 0;  /* dinternal_energy/dx' */
-    dqd[5] = 0;  /* dinternal_energy/dT' */
-    dqd[6] = 0;  /* dinternal_energy/dS' */
-    dqd[7] = 0;  /* dinternal_energy/dU' */
-    dqd[8] = 0;  /* dentropy/dx' */
-    dqd[9] = 0;  /* dentropy/dT' */
-    dqd[10] = 0;  /* dentropy/dS' */
-    dqd[11] = 0;  /* dentropy/dU' */
     dqd[12] = p[0]*qdd[0];  /* denergy/dx' */
-    dqd[13] = 0;  /* denergy/dT' */
-    dqd[14] = 0;  /* denergy/dS' */
     dqd[15] = 1;  /* denergy/dU' */
     dqdd[0] = p[0];  /* dglde[\u03b4x]/dx'' */
-    dqdd[1] = 0;  /* dglde[\u03b4x]/dT'' */
-    dqdd[2] = 0;  /* dglde[\u03b4x]/dS'' */
-    dqdd[3] = 0;  /* dglde[\u03b4x]/dU'' */
-    dqdd[4] = 0;  /* dinternal_energy/dx'' */
-    dqdd[5] = 0;  /* dinternal_energy/dT'' */
-    dqdd[6] = 0;  /* dinternal_energy/dS'' */
-    dqdd[7] = 0;  /* dinternal_energy/dU'' */
-    dqdd[8] = 0;  /* dentropy/dx'' */
-    dqdd[9] = 0;  /* dentropy/dT'' */
-    dqdd[10] = 0;  /* dentropy/dS'' */
-    dqdd[11] = 0;  /* dentropy/dU'' */
     dqdd[12] = p[0]*qd[0];  /* denergy/dx'' */
-    dqdd[13] = 0;  /* denergy/dT'' */
-    dqdd[14] = 0;  /* denergy/dS'' */
-    dqdd[15] = 0;  /* denergy/dU'' */
     for (k = 0; k < wagon_isolated_NSOCS * wagon_isolated_NQ; ++k)
         if (!isfinite(dq[k]))
             return wagon_isolated_ERR_NONFINITE;
@@ -451,40 +412,19 @@ static int wagon_isolated_init_system(double t, const double *y, const double *p
         status = wagon_isolated_highest(t, y, p, z, lu, piv);
     if (status != wagon_isolated_OK)
         return status;
+    for (k = 0; k < 32; ++k)       /* the structural nonzeros only */
+        D[k] = 0.0;
     {
         const double tmp0 = (1.0/(p[2]));
         const double tmp1 = p[2]/y[2];
         D[0] = 1;  /* dx/dx */
-        D[1] = 0;  /* dx/dx' */
-        D[2] = 0;  /* dx/dU */
-        D[3] = 0;  /* dT/dx */
-        D[4] = 0;  /* dT/dx' */
         D[5] = tmp0;  /* dT/dU */
-        D[6] = 0;  /* dS/dx */
-        D[7] = 0;  /* dS/dx' */
         D[8] = tmp1;  /* dS/dU */
-        D[9] = 0;  /* dU/dx */
-        D[10] = 0;  /* dU/dx' */
         D[11] = 1;  /* dU/dU */
-        D[12] = 0;  /* dx'/dx */
         D[13] = 1;  /* dx'/dx' */
-        D[14] = 0;  /* dx'/dU */
-        D[15] = 0;  /* dT'/dx */
-        D[16] = 0;  /* dT'/dx' */
-        D[17] = 0;  /* dT'/dU */
-        D[18] = 0;  /* dS'/dx */
-        D[19] = 0;  /* dS'/dx' */
         D[20] = -z[1]*p[2]/(y[2]*y[2]);  /* dS'/dU */
-        D[21] = 0;  /* dU'/dx */
-        D[22] = 0;  /* dU'/dx' */
-        D[23] = 0;  /* dU'/dU */
-        D[24] = 0;  /* dx'/dx'' */
-        D[25] = 0;  /* dx'/dU' */
-        D[26] = 0;  /* dT'/dx'' */
         D[27] = tmp0;  /* dT'/dU' */
-        D[28] = 0;  /* dS'/dx'' */
         D[29] = tmp1;  /* dS'/dU' */
-        D[30] = 0;  /* dU'/dx'' */
         D[31] = 1;  /* dU'/dU' */
     }
     for (k = 0; k < 32; ++k)

@@ -107,10 +107,9 @@ def _domain_q(t, q, p, status):
 def _highest(t, y, p, status):
     """The highest derivatives z (NZ, N) from A(t, y) z = b(t, y); and A."""
     n = status.shape[0]
-    A = numpy.empty((n, NZ, NZ))
+    A = numpy.zeros((n, NZ, NZ))          # structural nonzeros only
     b = numpy.empty((NZ, n))
     A[:, 0, 0] = p[0]  # A[0,0]
-    A[:, 0, 1] = 0  # A[0,1]
     A[:, 1, 0] = p[0]*y[1]  # A[1,0]
     A[:, 1, 1] = 1  # A[1,1]
     b[0] = -p[1]*y[1]  # b[0]
@@ -132,13 +131,9 @@ def _rhs(t, y, p, status):
 def _jac(t, y, p, status):
     n = status.shape[0]
     z, A = _highest(t, y, p, status)
-    R = numpy.empty((NZ, NY, n))
-    R[0, 0] = 0  # R[0,0]
+    R = numpy.zeros((NZ, NY, n))          # structural nonzeros only
     R[0, 1] = -p[1]  # R[0,1]
-    R[0, 2] = 0  # R[0,2]
-    R[1, 0] = 0  # R[1,0]
     R[1, 1] = -p[0]*z[0]  # R[1,1]
-    R[1, 2] = 0  # R[1,2]
     X = _solve(A, R.transpose(2, 0, 1), status).transpose(1, 2, 0)
     J = numpy.zeros((NY, NY, n))
     J[0, 1] = 1.0
@@ -195,23 +190,12 @@ def _residual(t, y, yd, p, status):
 
 
 def _residual_jac(t, y, yd, p, status):
-    out = numpy.empty((2 * NY, NY, status.shape[0]))
-    out[0, 0] = 0  # dG[0]/dx
+    out = numpy.zeros((2 * NY, NY, status.shape[0]))      # structural nonzeros only
     out[0, 1] = -1  # dG[0]/dx'
-    out[0, 2] = 0  # dG[0]/dU
-    out[1, 0] = 0  # dG[1]/dx
     out[1, 1] = p[1]  # dG[1]/dx'
-    out[1, 2] = 0  # dG[1]/dU
-    out[2, 0] = 0  # dG[2]/dx
     out[2, 1] = p[0]*yd[1]  # dG[2]/dx'
-    out[2, 2] = 0  # dG[2]/dU
     out[3, 0] = 1  # dG[0]/dx'
-    out[3, 1] = 0  # dG[0]/dx''
-    out[3, 2] = 0  # dG[0]/dU'
-    out[4, 0] = 0  # dG[1]/dx'
     out[4, 1] = p[0]  # dG[1]/dx''
-    out[4, 2] = 0  # dG[1]/dU'
-    out[5, 0] = 0  # dG[2]/dx'
     out[5, 1] = p[0]*y[1]  # dG[2]/dx''
     out[5, 2] = 1  # dG[2]/dU'
     return out
@@ -229,95 +213,33 @@ def _socs_residual(t, q, qd, qdd, p, status):
 
 
 def _socs_residual_jac(t, q, qd, qdd, p, status):
-    out = numpy.empty((3 * NSOCS, NQ, status.shape[0]))
-    out[0, 0] = 0  # dglde[δx]/dx
-    out[0, 1] = 0  # dglde[δx]/dT
-    out[0, 2] = 0  # dglde[δx]/dS
-    out[0, 3] = 0  # dglde[δx]/dU
-    out[1, 0] = 0  # dinternal_energy/dx
+    out = numpy.zeros((3 * NSOCS, NQ, status.shape[0]))   # structural nonzeros only
     out[1, 1] = -p[2]  # dinternal_energy/dT
-    out[1, 2] = 0  # dinternal_energy/dS
     out[1, 3] = 1  # dinternal_energy/dU
-    out[2, 0] = 0  # dentropy/dx
     out[2, 1] = -p[2]/q[1]  # dentropy/dT
     out[2, 2] = 1  # dentropy/dS
-    out[2, 3] = 0  # dentropy/dU
-    out[3, 0] = 0  # denergy/dx
-    out[3, 1] = 0  # denergy/dT
-    out[3, 2] = 0  # denergy/dS
-    out[3, 3] = 0  # denergy/dU
     out[4, 0] = p[1]  # dglde[δx]/dx'
-    out[4, 1] = 0  # dglde[δx]/dT'
-    out[4, 2] = 0  # dglde[δx]/dS'
-    out[4, 3] = 0  # dglde[δx]/dU'
-    out[5, 0] = 0  # dinternal_energy/dx'
-    out[5, 1] = 0  # dinternal_energy/dT'
-    out[5, 2] = 0  # dinternal_energy/dS'
-    out[5, 3] = 0  # dinternal_energy/dU'
-    out[6, 0] = 0  # dentropy/dx'
-    out[6, 1] = 0  # dentropy/dT'
-    out[6, 2] = 0  # dentropy/dS'
-    out[6, 3] = 0  # dentropy/dU'
     out[7, 0] = p[0]*qdd[0]  # denergy/dx'
-    out[7, 1] = 0  # denergy/dT'
-    out[7, 2] = 0  # denergy/dS'
     out[7, 3] = 1  # denergy/dU'
     out[8, 0] = p[0]  # dglde[δx]/dx''
-    out[8, 1] = 0  # dglde[δx]/dT''
-    out[8, 2] = 0  # dglde[δx]/dS''
-    out[8, 3] = 0  # dglde[δx]/dU''
-    out[9, 0] = 0  # dinternal_energy/dx''
-    out[9, 1] = 0  # dinternal_energy/dT''
-    out[9, 2] = 0  # dinternal_energy/dS''
-    out[9, 3] = 0  # dinternal_energy/dU''
-    out[10, 0] = 0  # dentropy/dx''
-    out[10, 1] = 0  # dentropy/dT''
-    out[10, 2] = 0  # dentropy/dS''
-    out[10, 3] = 0  # dentropy/dU''
     out[11, 0] = p[0]*qd[0]  # denergy/dx''
-    out[11, 1] = 0  # denergy/dT''
-    out[11, 2] = 0  # denergy/dS''
-    out[11, 3] = 0  # denergy/dU''
     return out
 
 
 def _init_jac(t, y, p, status):
     """dq/dy, dqd/dy, dqd/dz, dr/dy, dr/dz, flattened row-major."""
     z, A = _highest(t, y, p, status)
-    out = numpy.empty((32, status.shape[0]))
+    out = numpy.zeros((32, status.shape[0]))        # structural nonzeros only
     tmp0 = p[2]**(-1.0)
     tmp1 = p[2]/y[2]
     out[0] = 1  # dx/dx
-    out[1] = 0  # dx/dx'
-    out[2] = 0  # dx/dU
-    out[3] = 0  # dT/dx
-    out[4] = 0  # dT/dx'
     out[5] = tmp0  # dT/dU
-    out[6] = 0  # dS/dx
-    out[7] = 0  # dS/dx'
     out[8] = tmp1  # dS/dU
-    out[9] = 0  # dU/dx
-    out[10] = 0  # dU/dx'
     out[11] = 1  # dU/dU
-    out[12] = 0  # dx'/dx
     out[13] = 1  # dx'/dx'
-    out[14] = 0  # dx'/dU
-    out[15] = 0  # dT'/dx
-    out[16] = 0  # dT'/dx'
-    out[17] = 0  # dT'/dU
-    out[18] = 0  # dS'/dx
-    out[19] = 0  # dS'/dx'
     out[20] = -z[1]*p[2]/y[2]**2  # dS'/dU
-    out[21] = 0  # dU'/dx
-    out[22] = 0  # dU'/dx'
-    out[23] = 0  # dU'/dU
-    out[24] = 0  # dx'/dx''
-    out[25] = 0  # dx'/dU'
-    out[26] = 0  # dT'/dx''
     out[27] = tmp0  # dT'/dU'
-    out[28] = 0  # dS'/dx''
     out[29] = tmp1  # dS'/dU'
-    out[30] = 0  # dU'/dx''
     out[31] = 1  # dU'/dU'
     return out
 
