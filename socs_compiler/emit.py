@@ -703,6 +703,7 @@ def jacobian_csc(ny: int, sparsity, chain, zrow):
 def _metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
     socs = eom.socs
     formulas = eom.coordinate_formulas()
+    jet = eom.jet           # once: eom.jet builds a new JetSpace (with empty memos) per access
     ny = ctx["ny"]
     rows = [[] for _ in range(ny)]
     for r, c in fns.sparsity:
@@ -721,8 +722,8 @@ def _metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
         "dof": eom.dof,
         "sizes": {"ny": ny, "nz": ctx["nz"], "nq": ctx["nq"], "np": ctx["np"],
                   "nout": ctx["nout"], "ninv": ctx["ninv"], "nsocs": ctx["nsocs"]},
-        "states": [{"name": str(s), "coordinate": eom.jet.split(s)[0],
-                    "order": eom.jet.split(s)[1]} for s in eom.states],
+        "states": [{"name": str(s), "coordinate": n, "order": k}
+                   for s, (n, k) in zip(eom.states, map(jet.split, eom.states))],
         "highest_derivatives": [str(s) for s in eom.highest],
         "coordinates": [{"name": c.name, "group": c.group,
                          "domain": _domain_json(c.domain, defaults),
