@@ -10,6 +10,7 @@ the same checks and give equal models.
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 from dataclasses import dataclass, field
@@ -154,8 +155,10 @@ class SOCS:
     # thermodynamic structure (subsystems, đQ, forces), when the spec gives it
     thermo: tf.Thermodynamics | None = None
 
-    @property
+    @functools.cached_property
     def jet(self) -> JetSpace:
+        # built once per model: its symbol tables are memoised, and a fresh
+        # JetSpace per access made repeated lookups quadratic on long chains
         return jet_space(self.coordinates)
 
     def coordinate(self, name: str) -> Coordinate:
