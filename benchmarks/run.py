@@ -157,9 +157,9 @@ def _versions() -> str:
         gcc = "gcc not found"
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                cwd=str(ROOT)).stdout.strip()
+                                cwd=str(ROOT)).stdout.strip() or "unknown"
     except OSError:
-        commit = "?"
+        commit = "unknown"
     return (f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.machine()}; "
             f"Python {platform.python_version()}, sympy {sympy.__version__}, {gcc}; "
             f"socs-compiler {__version__} (commit {commit})")
