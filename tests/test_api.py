@@ -323,7 +323,8 @@ def test_second_law_violation_is_reported():
                  .replace("heat_rate = kappa*(T_b - T)", "heat_rate = kappa*(T - T_b)")
                  .replace("entropy_production = S' - kappa*(T_b - T)/T",
                           "entropy_production = S' - kappa*(T - T_b)/T_b"))
-    assert wrong.count("T - T_b") == 3
+    code = [line for line in wrong.splitlines() if not line.lstrip().startswith("#")]
+    assert sum(line.count("T - T_b") for line in code) == 3
     try:
         spec_ = socs_compiler.load(wrong)
     except LoadError as exc:                 # a compiler that refuses it outright is fine too
