@@ -416,13 +416,7 @@ def check_thermodynamics(eom: EquationsOfMotion, diags: Diagnostics,
     balance_ok = None
     second = None
     if thermo is not None:
-        heat = sp.S.Zero
-        for h in thermo.heat:
-            if h.source == "bath":
-                heat += h.rate
-            elif h.target == "bath":
-                heat -= h.rate
-        heat = tidy(on(heat))
+        heat = tidy(on(tf.heat_into(thermo, tf.BATH)))
         balance_ok = _is_zero(energy_rate - heat)
         if not balance_ok:
             diags.error("energy balance (ECP, eq. cke) fails: along trajectories dE/dt = "
