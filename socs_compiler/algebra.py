@@ -90,6 +90,18 @@ def factor_list(expr: sp.Expr) -> tuple[sp.Expr, list[tuple[sp.Expr, int]]]:
     return got if got is not None else sp.factor_list(expr)
 
 
+def diff_terms(expr: sp.Expr, sym: sp.Symbol) -> sp.Expr:
+    """sp.diff(expr, sym), differentiating only the terms of a sum that contain sym.
+
+    The derivative of a sum is the sum of the derivatives of its terms (that is
+    how sympy differentiates an Add), so the result is the same expression; the
+    terms free of sym cost nothing here.
+    """
+    if not expr.is_Add:
+        return sp.diff(expr, sym)
+    return sp.Add(*[t.diff(sym) for t in expr.args if sym in t.free_symbols])
+
+
 def factors(expr: sp.Expr) -> list[tuple[sp.Expr, int]]:
     """Irreducible factors (with multiplicity) of a nonconstant expression; [] for numbers."""
     expr = sp.S(expr)
@@ -142,7 +154,7 @@ def tidy(expr: sp.Expr) -> sp.Expr:
 
 def solve_linear(residual: sp.Expr, sym: sp.Symbol) -> sp.Expr | None:
     """sym from a residual linear in sym with a coefficient nonzero on the domain."""
-    a = sp.diff(residual, sym)
+    a = diff_terms(residual, sym)
     if a == 0 or sym in a.free_symbols:
         return None
     a = sp.cancel(a)

@@ -32,7 +32,8 @@ from .model import SOCS
 from .signature_matrix import PryceResult, pryce
 from .structure import (StructuralAnalysis, SystemEquation, jacobian_determinant_factors,
                         signature_matrix, system_jacobian)
-from .algebra import can_vanish, cancel_nonvanishing, factor_list, factors, solve_linear, tidy
+from .algebra import (can_vanish, cancel_nonvanishing, diff_terms, factor_list, factors,
+                      solve_linear, tidy)
 
 
 
@@ -175,7 +176,7 @@ def _eliminate_algebraic(eqs: list[SystemEquation], unknowns: list[str], jet: Je
                 continue
             bare = bare_of.get((expr, u))
             if bare is None:
-                bare = bare_of[(expr, u)] = 0 if sp.diff(expr, jet.symbol(u)) in (1, -1) else 1
+                bare = bare_of[(expr, u)] = 0 if diff_terms(expr, jet.symbol(u)) in (1, -1) else 1
             known = solution_of.get((expr, u), False)
             if known is None:
                 continue                        # not solvable for u
@@ -350,7 +351,7 @@ def reduce_equations(s: StructuralAnalysis, diags: Diagnostics) -> EquationsOfMo
     A = sp.zeros(len(top), len(z))
     for i, g in enumerate(top):
         for zj in sorted(g.free_symbols & zset, key=zcol.__getitem__):
-            A[i, zcol[zj]] = sp.diff(g, zj)
+            A[i, zcol[zj]] = diff_terms(g, zj)
     if any(A[i, j].free_symbols & zset for (i, j) in A.todok()):
         diags.error("the equations are not linear in the highest derivatives "
                     f"{', '.join(map(str, z))}; they cannot be brought to the form A z = b", where)

@@ -34,7 +34,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import partial
+from itertools import compress
 from numbers import Integral
+from operator import is_not
 from typing import Any, TypeAlias
 
 import numpy as np
@@ -57,6 +60,8 @@ __all__ = [
 NO_ENTRY = None
 """Marker for σ_ij = −∞ (unknown j does not occur in equation i)."""
 
+_is_entry = partial(is_not, NO_ENTRY)       # _is_entry(v): v is not None
+
 Sigma: TypeAlias = tuple[tuple[int | None, ...], ...]
 BoolPattern: TypeAlias = tuple[tuple[bool, ...], ...]
 Block: TypeAlias = tuple[tuple[int, ...], tuple[int, ...]]
@@ -67,6 +72,11 @@ Block: TypeAlias = tuple[tuple[int, ...], tuple[int, ...]]
 # ----------------------------------------------------------------------------------
 
 
+def _finite_columns(row: Sequence[Any]) -> list[int]:
+    """Indices j with row[j] not None (C-speed loops: rows of large systems are long)."""
+    return list(compress(range(len(row)), map(_is_entry, row)))
+
+
 def _normalize_sigma(sigma: Sequence[Sequence[int | None]], *, square: bool = True) -> Sigma:
     """Validate ``sigma`` and return it as a tuple of tuples of ``int | None``."""
     rows = tuple(tuple(row) for row in sigma)
@@ -75,6 +85,10 @@ def _normalize_sigma(sigma: Sequence[Sequence[int | None]], *, square: bool = Tr
     for i, row in enumerate(rows):
         if len(row) != n_cols:
             raise ValueError(f"signature matrix is ragged: row {i} has {len(row)} entries, row 0 has {n_cols}")
+        # the usual case, checked on the finite entries only: plain nonnegative ints
+        if all(type(v) is int and v >= 0 for v in row if v is not None):
+            out.append(row)
+            continue
         norm_row: list[int | None] = []
         for j, v in enumerate(row):
             if v is NO_ENTRY:
@@ -105,14 +119,18 @@ def highest_value_transversal(sigma: Sequence[Sequence[int | None]]) -> tuple[in
     n = len(s)
     if n == 0:
         return ()
-    finite = [v for row in s for v in row if v is not None]
+    cols_of = [_finite_columns(row) for row in s]
+    finite = [s[i][j] for i, cols in enumerate(cols_of) for j in cols]
     if not finite:
         return None
     lo, hi = min(finite), max(finite)
     # Any transversal using an absent entry must lose against any transversal that
     # uses none: (n-1)*hi + absent < n*lo  <=>  absent < n*lo - (n-1)*hi.
     absent = n * lo - (n - 1) * hi - 1
-    weights = np.array([[absent if v is None else v for v in row] for row in s], dtype=np.int64)
+    weights = np.full((n, n), absent, dtype=np.int64)
+    for i, cols in enumerate(cols_of):
+        if cols:
+            weights[i, cols] = [s[i][j] for j in cols]
     rows, cols = linear_sum_assignment(weights, maximize=True)
     transversal = [0] * n
     for i, j in zip(rows.tolist(), cols.tolist()):
@@ -151,9 +169,8 @@ def offsets(
     # Column-wise list of finite entries, so one sweep is O(nnz) instead of O(n^2).
     col_entries: list[list[tuple[int, int]]] = [[] for _ in range(n)]
     for i, row in enumerate(s):
-        for j, v in enumerate(row):
-            if v is not None:
-                col_entries[j].append((i, v))
+        for j in _finite_columns(row):
+            col_entries[j].append((i, row[j]))
     sigma_t = [s[i][t[i]] for i in range(n)]
     c = [0] * n
     # Eliminating d, the update is c_k <- max_i (c_i + σ_{i,T(k)} − σ_{k,T(k)}), a
@@ -252,7 +269,7 @@ def _adjacency(pattern: Any) -> tuple[int, int, list[list[int]]]:
     for i, row in enumerate(rows):
         if len(row) != n:
             raise ValueError(f"pattern is ragged: row {i} has {len(row)} entries, row 0 has {n}")
-        adj.append([j for j, v in enumerate(row) if v])
+        adj.append(list(compress(range(n), row)))
     return m, n, adj
 
 

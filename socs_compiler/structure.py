@@ -16,6 +16,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from functools import partial
+from itertools import compress
+from operator import is_not
+
 import numpy as np
 import scipy.sparse
 import sympy as sp
@@ -24,7 +28,7 @@ from .diagnostics import Diagnostics, Location
 from .jet import JetSpace, derivative_name, expand_terms
 from .model import SOCS
 from .signature_matrix import (PryceResult, block_triangular, dulmage_mendelsohn, pryce)
-from .algebra import can_vanish, factors
+from .algebra import can_vanish, diff_terms, factors
 from .variational import VariationalElimination
 
 DETERMINED = "determined"
@@ -70,11 +74,28 @@ class StructuralAnalysis:
 
 def signature_matrix(residuals, unknowns: tuple[str, ...], jet: JetSpace):
     """σ_ij: highest order of q_j in f_i, None (−∞) where q_j does not occur."""
+    column = {u: j for j, u in enumerate(unknowns)}
     rows = []
     for r in residuals:
-        orders = jet.orders(r)
-        rows.append(tuple(orders.get(u) for u in unknowns))
+        row: list[int | None] = [None] * len(unknowns)
+        for u, k in jet.orders(r).items():
+            j = column.get(u)
+            if j is not None:
+                row[j] = k
+        rows.append(tuple(row))
     return tuple(rows)
+
+
+def _sparse_pattern(sigma) -> scipy.sparse.csr_array:
+    """The occurrence pattern of a signature matrix, as scipy.sparse (O(nnz) afterwards)."""
+    m = len(sigma)
+    n = len(sigma[0]) if m else 0
+    rows, cols = [], []
+    for i, row in enumerate(sigma):
+        js = list(compress(range(n), map(partial(is_not, None), row)))
+        rows += [i] * len(js)
+        cols += js
+    return scipy.sparse.csr_array((np.ones(len(rows), dtype=bool), (rows, cols)), shape=(m, n))
 
 
 def system_jacobian(residuals, unknowns, jet: JetSpace, sigma, c, d) -> sp.ImmutableSparseMatrix:
@@ -89,7 +110,7 @@ def system_jacobian(residuals, unknowns, jet: JetSpace, sigma, c, d) -> sp.Immut
         for u, s in jet.orders(r).items():
             j = column.get(u)
             if j is not None and d[j] - c[i] == s:
-                e = sp.diff(r, jet.symbol(u, s))
+                e = diff_terms(r, jet.symbol(u, s))
                 if e != 0:
                     entries[(i, j)] = e
     return sp.ImmutableSparseMatrix(len(residuals), n, entries)
@@ -142,8 +163,7 @@ def analyse_structure(var: VariationalElimination, diags: Diagnostics) -> Struct
     unknowns = jet.names
     residuals = [e.residual for e in eqs]
     sigma = signature_matrix(residuals, unknowns, jet)
-    pattern = [[s is not None for s in row] for row in sigma]
-    dm = dulmage_mendelsohn(pattern)
+    dm = dulmage_mendelsohn(_sparse_pattern(sigma))
     free = tuple(unknowns[j] for j in dm.under_cols)
     redundant = tuple(eqs[i].label for i in dm.over_rows)
     where = socs.lagrangian_location
