@@ -22,7 +22,7 @@ sys.path.insert(0, str(ROOT))
 from socs_compiler import __version__  # noqa: E402
 from socs_compiler.driver import run  # noqa: E402
 
-STAGES = ("read", "parse", "model", "variational", "structure", "reduction")
+STAGES = ("read", "parse", "model", "legendre", "variational", "structure", "reduction")
 
 
 def measure(path: Path, repeat: int) -> dict[str, float]:
@@ -31,7 +31,7 @@ def measure(path: Path, repeat: int) -> dict[str, float]:
         sympy.core.cache.clear_cache()
         comp = run(str(path))
         for name, seconds in comp.timings:
-            samples[name].append(seconds)
+            samples.setdefault(name, []).append(seconds)
     return {s: statistics.median(v) if v else float("nan") for s, v in samples.items()}
 
 
@@ -41,9 +41,9 @@ def main() -> None:
     ap.add_argument("--markdown", action="store_true", help="print a Markdown table")
     args = ap.parse_args()
     rows = []
-    for path in sorted((ROOT / "specs").glob("*.socs")):
+    for path in sorted((ROOT / "specs").glob("*.socs")) + sorted((ROOT / "specs").glob("*/*.socs")):
         t = measure(path, args.repeat)
-        rows.append((path.stem, t))
+        rows.append((str(path.relative_to(ROOT / "specs").with_suffix("")), t))
     total = sum(sum(v for v in t.values() if v == v) for _, t in rows)
     print(f"socs-compiler {__version__}, sympy {sympy.__version__}, Python {platform.python_version()}, "
           f"{platform.machine()}; median of {args.repeat} runs, seconds")
