@@ -41,6 +41,7 @@ from . import __version__
 from .expression_ir import (STATUS_NAMES, STATUS_NONFINITE, STATUS_PARAMETER_DOMAIN,
                             STATUS_STATE_DOMAIN, Accessors, Block, CFormatter, Check,
                             NumpyFormatter, build_block)
+from .block_solve import BlockSolve, StructurallySingular, plan_block_solve
 from .jet import TIME, JetSpace
 from .reduction import EquationsOfMotion
 
@@ -223,48 +224,6 @@ def _domain_checks(eom: EquationsOfMotion, formulas: dict | None = None) -> list
     return checks
 
 
-def _structural_inverse(rows: list[list[int]]) -> list[list[int]] | None:
-    """Superset of the nonzero pattern of A^{-1}, sparse: the rows r with (A^{-1})[l, r] != 0.
-
-    ``rows[r]`` are the columns of the structural nonzeros of row r of A; z_l
-    reaches b_r through a perfect matching.  None when A is structurally singular.
-    """
-    n = len(rows)
-    match_col: dict[int, int] = {}            # column -> row
-    for r in range(n):                        # cheap greedy start (diagonals first)
-        if r in rows[r] and r not in match_col:
-            match_col[r] = r
-    matched_rows = set(match_col.values())
-
-    def augment(r, seen):
-        for c in rows[r]:
-            if c not in seen:
-                seen.add(c)
-                if c not in match_col or augment(match_col[c], seen):
-                    match_col[c] = r
-                    return True
-        return False
-
-    for r in range(n):
-        if r not in matched_rows and not augment(r, set()):
-            return None
-    # column l -> columns of the equation matched to l
-    edges = {l: rows[match_col[l]] for l in range(n)}
-    inv: list[list[int]] = []
-    for l in range(n):
-        stack, seen = [l], {l}
-        reach = set()
-        while stack:
-            u = stack.pop()
-            reach.add(match_col[u])
-            for v in edges[u]:
-                if v not in seen:
-                    seen.add(v)
-                    stack.append(v)
-        inv.append(sorted(reach))
-    return inv
-
-
 def _sparse_derivatives(exprs: Sequence[sp.Expr], symbols: Sequence[sp.Symbol]
                         ) -> list[tuple[int, int, sp.Expr]]:
     """(row, column, d exprs[row] / d symbols[column]) for the structural nonzeros only.
@@ -298,6 +257,7 @@ class _Functions:
     init_jac_size: int            # length of D (NQ*(2 NY + NZ) + NINV*(NY + NZ))
     zsolve: Block                 # structural nonzeros of A (row-major), then b
     a_index: tuple[int, ...]      # flat row-major index i*NZ + j of each A output
+    plan: BlockSolve              # the block-triangular solve of A z = b and of dz/dy
     rhs: Block
     jac: Block                    # structural nonzeros of R = ∂b/∂y - (∂A/∂y) z in CSC order
     r_csc: tuple[tuple[int, ...], tuple[int, ...]]     # column pointers, row indices of R
@@ -371,17 +331,12 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
             k += 1
         r_colptr.append(len(r_rows))
     jac = build_block(r_list)
-    inv = _structural_inverse(a_rows)
-    pattern_rows: dict[int, set[int]] = {}
-    for l in range(nz):
-        if inv is None:                       # structurally singular: anything goes
-            cols = set(range(ny)) if ny else set()
-        else:
-            cols = set()
-            for r in inv[l]:
-                cols.update(m_rows[r])
-        if cols:
-            pattern_rows[l] = cols
+    try:
+        plan = plan_block_solve(nz, ny, a_nz, m_rows)
+    except StructurallySingular as exc:   # the reduction only hands over a regular A
+        raise EmitError(str(exc)) from None
+    # dz/dy: the rows of a block share the union of their patterns
+    pattern_rows = {l: set(cols) for l, cols in plan.pattern().items()}
     sparsity = sorted(set(chain) | {(r, i) for r, j in zrow for i in pattern_rows.get(j, ())})
     table = _velocity_table(eom)
     names = eom.jet.names
@@ -435,7 +390,7 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
     assert offset == nq * (2 * ny + nz) + ninv * (ny + nz)
     return _Functions(domain, domain_q, residual, residual_jac, tuple(rj_index),
                       socs_residual, socs_jac, tuple(sj_index), init_jac, tuple(ij_index),
-                      offset, zsolve, tuple(i * nz + j for i, j in a_nz), rhs, jac,
+                      offset, zsolve, tuple(i * nz + j for i, j in a_nz), plan, rhs, jac,
                       (tuple(r_colptr), tuple(r_rows)),
                       coords, invariants, outputs, explicit, tuple(chain), tuple(zrow),
                       tuple(sparsity))
@@ -577,11 +532,13 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
     }
     a_index = fns.a_index
     A_entries = len(a_index)
-    c_z = c_lines(fns.zsolve, lambda k: (f"lu[{a_index[k]}]" if k < A_entries
-                                         else f"z[{k - A_entries}]"), "highest")
+    c_z = c_lines(fns.zsolve, lambda k: (f"a[{k}]" if k < A_entries
+                                         else f"b[{k - A_entries}]"), "highest")
     py_z = py_lines(fns.zsolve, lambda k: (f"A[:, {a_index[k] // nz}, {a_index[k] % nz}]"
                                            if k < A_entries else f"b[{k - A_entries}]"))
     r_rows = fns.r_csc[1]
+    plan = fns.plan
+    jac_csc = jacobian_csc(ny, fns.sparsity, fns.chain, fns.zrow)
     r_cols = [i for i in range(ny) for _ in range(fns.r_csc[0][i], fns.r_csc[0][i + 1])]
     rj_index = fns.residual_jac_index
     sj_index = fns.socs_jac_index
@@ -623,7 +580,8 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         macros=macros,
         chain=fns.chain, zrow=fns.zrow, uses_z=funcs,
         c_domain=c_lines(fns.domain, "unused", "domain"),
-        c_z=c_z, c_rhs=c_lines(fns.rhs, "dydt", "rhs"), c_jac=c_lines(fns.jac, lambda k: f"R[{r_rows[k] * ny + r_cols[k]}]", "jac"),
+        c_z=c_z, c_rhs=c_lines(fns.rhs, "dydt", "rhs"),
+        c_dz=c_lines(fns.jac, lambda k: f"dz[{plan.r_position(r_rows[k], r_cols[k])}]", "dz_dy"),
         c_coordinates=c_lines(fns.coordinates, lambda k: f"q[{k}]" if k < nq else f"qd[{k - nq}]",
                               "coordinates"),
         c_invariants=c_lines(fns.invariants, "r", "invariants"),
@@ -664,10 +622,10 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
                               lambda k: (f"out[{sj_index[k][0] * nsocs + sj_index[k][1]}, "
                                          f"{sj_index[k][2]}]")),
         nonfinite=STATUS_NONFINITE,
-        jac_csc=jacobian_csc(ny, fns.sparsity, fns.chain, fns.zrow),
+        jac_csc=jac_csc,
         jac_nnz=len(fns.sparsity),
-        r_csc=fns.r_csc, r_nnz=len(fns.r_csc[1]),
-        c_jac_sparse=c_lines(fns.jac, "Rs", "jac_sparse"),
+        **_block_tables(plan, fns.chain, fns.zrow, jac_csc),
+        solve_chunks=_solve_chunks(plan, chunk_statements),
     )
     context["c_helpers"] = c_helpers          # complete only now: every body is printed
     env = _environment()
@@ -678,6 +636,55 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
     js = json.dumps(meta, indent=2, sort_keys=True, ensure_ascii=False) + "\n"
     files = {f"{name}.h": h, f"{name}.c": c, f"{name}.py": py, f"{name}.json": js}
     return GeneratedModel(name, tuple(sorted(files.items())))
+
+
+def _solve_chunks(plan: BlockSolve, chunk_statements: int | None) -> list[list]:
+    """The blocks of the straight-line solve of A z = b, in runs of at most about
+    ``chunk_statements`` statements (one static helper each; one run: inline)."""
+    chunks: list[list] = [[]]
+    count = 0
+    for blk in plan.blocks:
+        m = blk.size
+        cost = 2 if m == 1 else len(blk.diagonal) + 2 * m + 4
+        if chunk_statements and chunks[-1] and count + cost > chunk_statements:
+            chunks.append([])
+            count = 0
+        chunks[-1].append(blk)
+        count += cost
+    return chunks
+
+
+def _block_tables(plan: BlockSolve, chain, zrow, jac_csc) -> dict:
+    """The template's view of the block solve: blocks for the straight-line solve of
+    A z = b, and the index tables of the loops that form dz/dy (see block_solve)."""
+    blocks = plan.blocks
+    jrow_of_z = {j: r for r, j in zrow}
+    cpl, cmap, cpl_ptr, cols, cols_ptr, jrow = [], [], [0], [], [0], []
+    for blk in blocks:
+        for a, k, kb, kk in blk.couplings:
+            src = blocks[kb]
+            position = {c: i for i, c in enumerate(blk.columns)}
+            cpl.append((a, blk.dz + k * blk.width, src.dz + kk * src.width, src.width,
+                        len(cmap)))
+            cmap.extend(position[c] for c in src.columns)
+        cpl_ptr.append(len(cpl))
+        cols.extend(blk.columns)
+        cols_ptr.append(len(cols))
+        jrow.extend(jrow_of_z[j] for j in blk.cols)
+    source = []
+    indptr, indices, src = jac_csc
+    for c in range(len(indptr) - 1):
+        for k in range(indptr[c], indptr[c + 1]):
+            source.append(-1 if src[k] < 0 else plan.dz_position(src[k], c))
+    assert all(v is not None for v in source)
+    return dict(
+        blocks=blocks, nb=len(blocks), na=len(plan.a_entries), nlu=plan.nlu, ndz=plan.ndz,
+        max_block=plan.max_size,
+        blk_size=[b.size for b in blocks],
+        blk_lu=[b.lu if b.size > 1 else b.diagonal[0][0] for b in blocks],
+        blk_piv=[b.piv for b in blocks], blk_dz=[b.dz for b in blocks],
+        blk_cpl=cpl_ptr, blk_cols=cols_ptr, cpl=[v for e in cpl for v in e], ncpl=len(cpl),
+        cmap=cmap, dz_cols=cols, jrow=jrow, jac_source=source)
 
 
 def jacobian_csc(ny: int, sparsity, chain, zrow):

@@ -645,8 +645,12 @@ def test_c_has_no_globals_and_prefixed_symbols(model):
                                     "static double " + model.name + "_")), line
     for tok in ("malloc", "printf", "errno"):
         assert tok not in c
-    # no file-scope or function-scope static data: reentrancy
-    assert not re.search(r"^\s*static\s+(const\s+)?(double|int)\s+\w+\s*(=|;|\[)", c, re.M)
+    # reentrancy: no mutable static data, file- or function-scope; read-only index
+    # tables (the block solve's) are `static const int NAME_..._[]`
+    assert not re.search(r"^\s*static\s+(volatile\s+)?(double|int|char|float)\s+\**\w+\s*(=|;|\[)",
+                         c, re.M)
+    for name in re.findall(r"^\s*static\s+const\s+(?:double|int)\s+(\w+)\s*[=\[]", c, re.M):
+        assert name.startswith(model.name + "_") and name.endswith("_"), name
     assert f"sympy {sp.__version__}" in h
     assert "socs-compiler" in h
 
@@ -1236,7 +1240,14 @@ def test_chunked_c_gives_the_numbers_of_the_unchunked(name, outdir, tmp_path):
     assert gen.text(f"{name}.py") == ref.generated.text(f"{name}.py")
     c_text = gen.text(f"{name}.c")
     counts = _statement_counts(c_text)
-    assert max(counts.values()) <= 5
+    # a diagonal block of A z = b is solved as a unit: a run of blocks longer than
+    # the chunk size holds one block only (the pendulum's 2 x 2 block)
+    solve = {f for f in counts if f.endswith("_highest") or "_solve_part" in f}
+    assert max(v for f, v in counts.items() if f not in solve) <= 5
+    for f in solve:
+        body = c_text[c_text.index(f + "("):]
+        body = body[:body.index("\n}\n")]
+        assert counts[f] <= 5 or len(re.findall(r" from rows? ", body)) == 1, f
     # (only structural nonzeros are assigned: the pendulum has 16 chunks of <= 5)
     assert sum(1 for f in counts if "_part" in f) > 10
     # every helper is kept out of line (gcc would inline a static function called once)

@@ -97,41 +97,127 @@ static void heat_conduction_two_bodies_lu_solve(const double *a, const int *piv,
     }
 }
 
-/* the highest derivatives z from A(t, y) z = b(t, y) */
-static int heat_conduction_two_bodies_highest(double t, const double *y, const double *p, double *z, double *lu, int *piv)
+/* ---- the block-triangular solve of A z = b (layout of the tables below) ----
+   A's structural pattern has a block-triangular form, found at compile time: 2
+   diagonal blocks of at most 1 unknown, each depending on earlier blocks
+   only.  a[heat_conduction_two_bodies_NA_] holds the structural nonzeros of A, lu[] the dense LU factors
+   of the diagonal blocks of m > 1 unknowns (m*m doubles from BLK_LU[B], row-major;
+   pivots from BLK_PIV[B]); a block of one unknown is the entry a[BLK_LU[B]].
+   BLK_PIV[B] is also the number of unknowns in the blocks before B (the position of
+   B's unknowns in JROW).  dz/dy is formed block by block in dz[]: block B holds
+   m rows of w = BLK_COLS[B+1] - BLK_COLS[B] values from BLK_DZ[B], the columns
+   (states) DZ_COLS[BLK_COLS[B]..]; rows are equations before the block solve and
+   unknowns (in the block's order) after it.  CPL lists, per block, the products
+   A_BK dz_K/dy subtracted before the solve: (entry of a[], first value of the
+   destination row, first value of the source row, source width, offset in CMAP of
+   the destination positions of the source columns). */
+#define heat_conduction_two_bodies_NA_ 3
+#define heat_conduction_two_bodies_NLU_ 1
+#define heat_conduction_two_bodies_NDZ_ 4
+#define heat_conduction_two_bodies_NB_ 2
+static const int heat_conduction_two_bodies_BLK_SIZE_[2] = { 1, 1 };
+static const int heat_conduction_two_bodies_BLK_LU_[2] = { 2, 1 };
+static const int heat_conduction_two_bodies_BLK_PIV_[2] = { 0, 1 };
+static const int heat_conduction_two_bodies_BLK_DZ_[2] = { 0, 2 };
+static const int heat_conduction_two_bodies_BLK_CPL_[3] = { 0, 0, 1 };
+static const int heat_conduction_two_bodies_BLK_COLS_[3] = { 0, 2, 4 };
+static const int heat_conduction_two_bodies_CPL_[5] = { 0, 2, 0, 2, 0 };
+static const int heat_conduction_two_bodies_CMAP_[2] = { 0, 1 };
+static const int heat_conduction_two_bodies_DZ_COLS_[4] = { 0, 1, 0, 1 };
+/* the row of J (the state whose derivative is z_j) of each unknown, in block order */
+static const int heat_conduction_two_bodies_JROW_[2] = { 0, 1 };
+/* per nonzero of jac_sparse: -1 for a unit entry of a chain row, else its place in dz */
+static const int heat_conduction_two_bodies_JAC_SOURCE_[4] = { 0, 2, 1, 3 };
+
+
+/* the highest derivatives z from A(t, y) z = b(t, y), block after block in dependency
+   order; the factors stay in lu and piv for dz/dy */
+static int heat_conduction_two_bodies_highest(double t, const double *y, const double *p, double *z, double *a,
+                           double *lu, int *piv)
 {
+    double b[2];
     int k;
+    (void)lu;
+    (void)piv;
+
     (void)t;
     (void)y;
     (void)p;
-    /* A is stored by its structural nonzeros only */
-    for (k = 0; k < heat_conduction_two_bodies_NZ * heat_conduction_two_bodies_NZ; ++k)
-        lu[k] = 0.0;
-    lu[0] = 1;  /* A[0,0] */
-    lu[1] = 1;  /* A[0,1] */
-    lu[2] = p[0]*p[1];  /* A[1,0] */
-    z[0] = 0;  /* b[0] */
-    z[1] = p[0]*y[1]*p[2] - p[1]*y[0]*p[2];  /* b[1] */
-    k = heat_conduction_two_bodies_lu_factor(lu, piv, heat_conduction_two_bodies_NZ);
-    if (k != heat_conduction_two_bodies_OK)
-        return k;
-    heat_conduction_two_bodies_lu_solve(lu, piv, z, heat_conduction_two_bodies_NZ);
+    (void)b;
+    a[0] = 1;  /* A[0,0] */
+    a[1] = 1;  /* A[0,1] */
+    a[2] = p[0]*p[1];  /* A[1,0] */
+    b[0] = 0;  /* b[0] */
+    b[1] = p[0]*y[1]*p[2] - p[1]*y[0]*p[2];  /* b[1] */
+    /* U_1' from row 1 */
+    if (a[2] == 0.0 || !isfinite(a[2]))
+        return heat_conduction_two_bodies_ERR_SINGULAR;
+    z[0] = (b[1]) / a[2];
+    /* U_2' from row 0 */
+    if (a[1] == 0.0 || !isfinite(a[1]))
+        return heat_conduction_two_bodies_ERR_SINGULAR;
+    z[1] = (b[0] - a[0] * z[0]) / a[1];
+
     for (k = 0; k < heat_conduction_two_bodies_NZ; ++k)
         if (!isfinite(z[k]))
             return heat_conduction_two_bodies_ERR_NONFINITE;
     return heat_conduction_two_bodies_OK;
 }
 
+/* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
+   heat_conduction_two_bodies_highest: R block by block, minus the couplings to earlier blocks, then the
+   block solve column by column */
+static int heat_conduction_two_bodies_dz_dy(double t, const double *y, const double *p, const double *z,
+                         const double *a, const double *lu, const int *piv, double *dz)
+{
+    int blk, k, c;
+    (void)t;
+    (void)y;
+    (void)p;
+    (void)z;
+    (void)a;
+    (void)lu;
+    (void)piv;
+    for (k = 0; k < heat_conduction_two_bodies_NDZ_; ++k)          /* the structural nonzeros only */
+        dz[k] = 0.0;
+    dz[0] = -p[1]*p[2];  /* R[1,0] */
+    dz[1] = p[0]*p[2];  /* R[1,1] */
+    for (blk = 0; blk < heat_conduction_two_bodies_NB_; ++blk) {
+        const int m = heat_conduction_two_bodies_BLK_SIZE_[blk], w = heat_conduction_two_bodies_BLK_COLS_[blk + 1] - heat_conduction_two_bodies_BLK_COLS_[blk];
+        double *row = dz + heat_conduction_two_bodies_BLK_DZ_[blk];
+        for (k = heat_conduction_two_bodies_BLK_CPL_[blk]; k < heat_conduction_two_bodies_BLK_CPL_[blk + 1]; ++k) {
+            const int *e = heat_conduction_two_bodies_CPL_ + 5 * k;
+            const double f = a[e[0]];
+            const double *src = dz + e[2];
+            double *dst = dz + e[1];
+            const int *map = heat_conduction_two_bodies_CMAP_ + e[4];
+            for (c = 0; c < e[3]; ++c)
+                dst[map[c]] -= f * src[c];
+        }
+        if (m == 1) {
+            const double d = a[heat_conduction_two_bodies_BLK_LU_[blk]];
+            for (c = 0; c < w; ++c)
+                row[c] /= d;
+        }
+    }
+    for (k = 0; k < heat_conduction_two_bodies_NDZ_; ++k)
+        if (!isfinite(dz[k]))
+            return heat_conduction_two_bodies_ERR_NONFINITE;
+    return heat_conduction_two_bodies_OK;
+}
+
 int heat_conduction_two_bodies_rhs(double t, const double *y, const double *p, double *dydt)
 {
-    double z[heat_conduction_two_bodies_NZ];
-    double lu[heat_conduction_two_bodies_NZ * heat_conduction_two_bodies_NZ];
-    int piv[heat_conduction_two_bodies_NZ];
+    double z[2];
+    double a[heat_conduction_two_bodies_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
     int k, status;
     status = heat_conduction_two_bodies_domain(t, y, p);
     if (status != heat_conduction_two_bodies_OK)
         return status;
-    status = heat_conduction_two_bodies_highest(t, y, p, z, lu, piv);
+    status = heat_conduction_two_bodies_highest(t, y, p, z, a, lu, piv);
     if (status != heat_conduction_two_bodies_OK)
         return status;
     dydt[0] = z[0];  /* U_1' */
@@ -144,95 +230,79 @@ int heat_conduction_two_bodies_rhs(double t, const double *y, const double *p, d
 
 int heat_conduction_two_bodies_jac(double t, const double *y, const double *p, double *J)
 {
-    double z[heat_conduction_two_bodies_NZ];
-    double lu[heat_conduction_two_bodies_NZ * heat_conduction_two_bodies_NZ];
-    int piv[heat_conduction_two_bodies_NZ];
-    double R[heat_conduction_two_bodies_NZ * heat_conduction_two_bodies_NY];
-    int i, k, status;
-    double col[heat_conduction_two_bodies_NZ];
-    int j;
+    double z[2];
+    double a[heat_conduction_two_bodies_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    double dz[heat_conduction_two_bodies_NDZ_];
+    int blk, i, k, c, status;
     status = heat_conduction_two_bodies_domain(t, y, p);
     if (status != heat_conduction_two_bodies_OK)
         return status;
-    status = heat_conduction_two_bodies_highest(t, y, p, z, lu, piv);
+    status = heat_conduction_two_bodies_highest(t, y, p, z, a, lu, piv);
     if (status != heat_conduction_two_bodies_OK)
         return status;
-    /* R = db/dy - (dA/dy) z (its structural nonzeros), then dz/dy = A^{-1} R */
-    for (k = 0; k < heat_conduction_two_bodies_NZ * heat_conduction_two_bodies_NY; ++k)
-        R[k] = 0.0;
-    R[2] = -p[1]*p[2];  /* R[1,0] */
-    R[3] = p[0]*p[2];  /* R[1,1] */
-    for (i = 0; i < heat_conduction_two_bodies_NY; ++i) {
-        for (j = 0; j < heat_conduction_two_bodies_NZ; ++j)
-            col[j] = R[j * heat_conduction_two_bodies_NY + i];
-        heat_conduction_two_bodies_lu_solve(lu, piv, col, heat_conduction_two_bodies_NZ);
-        for (j = 0; j < heat_conduction_two_bodies_NZ; ++j)
-            R[j * heat_conduction_two_bodies_NY + i] = col[j];
-    }
+    status = heat_conduction_two_bodies_dz_dy(t, y, p, z, a, lu, piv, dz);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
     for (k = 0; k < heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NY; ++k)
         J[k] = 0.0;
     /* chain rows u^(k)' = u^(k+1) */
-    /* rows of the highest derivatives */
-    for (i = 0; i < heat_conduction_two_bodies_NY; ++i)
-        J[0 + i] = R[0 + i];
-    for (i = 0; i < heat_conduction_two_bodies_NY; ++i)
-        J[2 + i] = R[2 + i];
+    /* rows of the highest derivatives: the rows of dz/dy */
+    for (blk = 0; blk < heat_conduction_two_bodies_NB_; ++blk) {
+        const int w = heat_conduction_two_bodies_BLK_COLS_[blk + 1] - heat_conduction_two_bodies_BLK_COLS_[blk];
+        const int *cols = heat_conduction_two_bodies_DZ_COLS_ + heat_conduction_two_bodies_BLK_COLS_[blk];
+        for (i = 0; i < heat_conduction_two_bodies_BLK_SIZE_[blk]; ++i) {
+            const double *row = dz + heat_conduction_two_bodies_BLK_DZ_[blk] + i * w;
+            double *Jrow = J + heat_conduction_two_bodies_JROW_[heat_conduction_two_bodies_BLK_PIV_[blk] + i] * heat_conduction_two_bodies_NY;
+            for (c = 0; c < w; ++c)
+                Jrow[cols[c]] = row[c];
+        }
+    }
     for (k = 0; k < heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NY; ++k)
         if (!isfinite(J[k]))
             return heat_conduction_two_bodies_ERR_NONFINITE;
     return heat_conduction_two_bodies_OK;
 }
 
-/* the nonzeros of df/dy in the order of heat_conduction_two_bodies_JAC_CSC_COLPTR / _ROWIND, computed column
-   by column from the structural nonzeros Rs of R (never the dense NY x NY matrix) */
+/* the nonzeros of df/dy in the order of heat_conduction_two_bodies_JAC_CSC_COLPTR / _ROWIND, read off the
+   block rows of dz/dy (never the dense NY x NY matrix) */
 int heat_conduction_two_bodies_jac_sparse(double t, const double *y, const double *p, double *values)
 {
-    double z[heat_conduction_two_bodies_NZ];
-    double lu[heat_conduction_two_bodies_NZ * heat_conduction_two_bodies_NZ];
-    int piv[heat_conduction_two_bodies_NZ];
-    double Rs[2];
-    double col[heat_conduction_two_bodies_NZ];
-    const int rcolptr[heat_conduction_two_bodies_NY + 1] = { 0, 1, 2 };
-    const int rrow[2] = { 1, 1 };
-    const int colptr[heat_conduction_two_bodies_NY + 1] = heat_conduction_two_bodies_JAC_CSC_COLPTR;
-    /* per nonzero: -1 for a unit entry of a chain row, else j: the entry is (dz_j/dy)[column] */
-    const int source[4] = { 0, 1, 0, 1 };
-    int i, j, k, status;
+    double z[2];
+    double a[heat_conduction_two_bodies_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    double dz[heat_conduction_two_bodies_NDZ_];
+    int k, status;
     status = heat_conduction_two_bodies_domain(t, y, p);
     if (status != heat_conduction_two_bodies_OK)
         return status;
-    status = heat_conduction_two_bodies_highest(t, y, p, z, lu, piv);
+    status = heat_conduction_two_bodies_highest(t, y, p, z, a, lu, piv);
     if (status != heat_conduction_two_bodies_OK)
         return status;
-    /* Rs: R = db/dy - (dA/dy) z, column by column */
-    Rs[0] = -p[1]*p[2];  /* R[1,0] */
-    Rs[1] = p[0]*p[2];  /* R[1,1] */
-    for (i = 0; i < heat_conduction_two_bodies_NY; ++i) {
-        for (j = 0; j < heat_conduction_two_bodies_NZ; ++j)
-            col[j] = 0.0;
-        for (k = rcolptr[i]; k < rcolptr[i + 1]; ++k)
-            col[rrow[k]] = Rs[k];
-        if (rcolptr[i + 1] > rcolptr[i])
-            heat_conduction_two_bodies_lu_solve(lu, piv, col, heat_conduction_two_bodies_NZ);
-        for (k = colptr[i]; k < colptr[i + 1]; ++k)
-            values[k] = source[k] < 0 ? 1.0 : col[source[k]];
-    }
+    status = heat_conduction_two_bodies_dz_dy(t, y, p, z, a, lu, piv, dz);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
     for (k = 0; k < heat_conduction_two_bodies_JAC_NNZ; ++k)
-        if (!isfinite(values[k]))
-            return heat_conduction_two_bodies_ERR_NONFINITE;
+        values[k] = heat_conduction_two_bodies_JAC_SOURCE_[k] < 0 ? 1.0 : dz[heat_conduction_two_bodies_JAC_SOURCE_[k]];
     return heat_conduction_two_bodies_OK;
 }
 
 int heat_conduction_two_bodies_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
-    double z[heat_conduction_two_bodies_NZ];
-    double lu[heat_conduction_two_bodies_NZ * heat_conduction_two_bodies_NZ];
-    int piv[heat_conduction_two_bodies_NZ];
+    double z[2];
+    double a[heat_conduction_two_bodies_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
     int k, status;
     status = heat_conduction_two_bodies_domain(t, y, p);
     if (status != heat_conduction_two_bodies_OK)
         return status;
-    status = heat_conduction_two_bodies_highest(t, y, p, z, lu, piv);
+    status = heat_conduction_two_bodies_highest(t, y, p, z, a, lu, piv);
     if (status != heat_conduction_two_bodies_OK)
         return status;
     const double tmp0 = (1.0/(p[0]));
@@ -277,14 +347,16 @@ int heat_conduction_two_bodies_invariants(double t, const double *y, const doubl
 
 int heat_conduction_two_bodies_outputs(double t, const double *y, const double *p, double *out)
 {
-    double z[heat_conduction_two_bodies_NZ];
-    double lu[heat_conduction_two_bodies_NZ * heat_conduction_two_bodies_NZ];
-    int piv[heat_conduction_two_bodies_NZ];
+    double z[2];
+    double a[heat_conduction_two_bodies_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
     int k, status;
     status = heat_conduction_two_bodies_domain(t, y, p);
     if (status != heat_conduction_two_bodies_OK)
         return status;
-    status = heat_conduction_two_bodies_highest(t, y, p, z, lu, piv);
+    status = heat_conduction_two_bodies_highest(t, y, p, z, a, lu, piv);
     if (status != heat_conduction_two_bodies_OK)
         return status;
     const double tmp0 = y[0] + y[1];
@@ -419,8 +491,11 @@ static int heat_conduction_two_bodies_init_system(double t, const double *y, con
 {
     double q[heat_conduction_two_bodies_NQ], qd[heat_conduction_two_bodies_NQ], r[heat_conduction_two_bodies_NINV > 0 ? heat_conduction_two_bodies_NINV : 1];
     double J[heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NY], D[36];
-    double z[heat_conduction_two_bodies_NZ], lu[heat_conduction_two_bodies_NZ * heat_conduction_two_bodies_NZ];
-    int piv[heat_conduction_two_bodies_NZ];
+    double z[2];
+    double a[heat_conduction_two_bodies_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
     int i, k, row = 0, status;
     status = heat_conduction_two_bodies_coordinates(t, y, p, q, qd);
     if (status == heat_conduction_two_bodies_OK)
@@ -428,7 +503,7 @@ static int heat_conduction_two_bodies_init_system(double t, const double *y, con
     if (status == heat_conduction_two_bodies_OK)
         status = heat_conduction_two_bodies_jac(t, y, p, J);
     if (status == heat_conduction_two_bodies_OK)
-        status = heat_conduction_two_bodies_highest(t, y, p, z, lu, piv);
+        status = heat_conduction_two_bodies_highest(t, y, p, z, a, lu, piv);
     if (status != heat_conduction_two_bodies_OK)
         return status;
     for (k = 0; k < 36; ++k)       /* the structural nonzeros only */

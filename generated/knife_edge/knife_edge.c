@@ -87,46 +87,147 @@ static void knife_edge_lu_solve(const double *a, const int *piv, double *x, cons
     }
 }
 
-/* the highest derivatives z from A(t, y) z = b(t, y) */
-static int knife_edge_highest(double t, const double *y, const double *p, double *z, double *lu, int *piv)
+/* ---- the block-triangular solve of A z = b (layout of the tables below) ----
+   A's structural pattern has a block-triangular form, found at compile time: 2
+   diagonal blocks of at most 2 unknowns, each depending on earlier blocks
+   only.  a[knife_edge_NA_] holds the structural nonzeros of A, lu[] the dense LU factors
+   of the diagonal blocks of m > 1 unknowns (m*m doubles from BLK_LU[B], row-major;
+   pivots from BLK_PIV[B]); a block of one unknown is the entry a[BLK_LU[B]].
+   BLK_PIV[B] is also the number of unknowns in the blocks before B (the position of
+   B's unknowns in JROW).  dz/dy is formed block by block in dz[]: block B holds
+   m rows of w = BLK_COLS[B+1] - BLK_COLS[B] values from BLK_DZ[B], the columns
+   (states) DZ_COLS[BLK_COLS[B]..]; rows are equations before the block solve and
+   unknowns (in the block's order) after it.  CPL lists, per block, the products
+   A_BK dz_K/dy subtracted before the solve: (entry of a[], first value of the
+   destination row, first value of the source row, source width, offset in CMAP of
+   the destination positions of the source columns). */
+#define knife_edge_NA_ 5
+#define knife_edge_NLU_ 4
+#define knife_edge_NDZ_ 8
+#define knife_edge_NB_ 2
+static const int knife_edge_BLK_SIZE_[2] = { 2, 1 };
+static const int knife_edge_BLK_LU_[2] = { 0, 2 };
+static const int knife_edge_BLK_PIV_[2] = { 0, 2 };
+static const int knife_edge_BLK_DZ_[2] = { 0, 8 };
+static const int knife_edge_BLK_COLS_[3] = { 0, 4, 4 };
+static const int knife_edge_DZ_COLS_[4] = { 1, 3, 4, 5 };
+/* the row of J (the state whose derivative is z_j) of each unknown, in block order */
+static const int knife_edge_JROW_[3] = { 1, 3, 5 };
+/* per nonzero of jac_sparse: -1 for a unit entry of a chain row, else its place in dz */
+static const int knife_edge_JAC_SOURCE_[11] = { -1, 0, 4, 1, -1, 5, 2, 6, 3, 7, -1 };
+
+
+/* the highest derivatives z from A(t, y) z = b(t, y), block after block in dependency
+   order; the factors stay in lu and piv for dz/dy */
+static int knife_edge_highest(double t, const double *y, const double *p, double *z, double *a,
+                           double *lu, int *piv)
 {
+    double b[3];
     int k;
+    double w[2];
+    int status;
+
     (void)t;
     (void)y;
     (void)p;
-    /* A is stored by its structural nonzeros only */
-    for (k = 0; k < knife_edge_NZ * knife_edge_NZ; ++k)
-        lu[k] = 0.0;
+    (void)b;
     const double tmp0 = cos(y[4]);
     const double tmp1 = sin(y[4]);
-    lu[0] = tmp0;  /* A[0,0] */
-    lu[1] = tmp1;  /* A[0,1] */
-    lu[5] = 1;  /* A[1,2] */
-    lu[6] = tmp1;  /* A[2,0] */
-    lu[7] = -tmp0;  /* A[2,1] */
-    z[0] = 0;  /* b[0] */
-    z[1] = 0;  /* b[1] */
-    z[2] = -y[5]*tmp0*y[1] - y[5]*tmp1*y[3];  /* b[2] */
-    k = knife_edge_lu_factor(lu, piv, knife_edge_NZ);
-    if (k != knife_edge_OK)
-        return k;
-    knife_edge_lu_solve(lu, piv, z, knife_edge_NZ);
+    a[0] = tmp0;  /* A[0,0] */
+    a[1] = tmp1;  /* A[0,1] */
+    a[2] = 1;  /* A[1,2] */
+    a[3] = tmp1;  /* A[2,0] */
+    a[4] = -tmp0;  /* A[2,1] */
+    b[0] = 0;  /* b[0] */
+    b[1] = 0;  /* b[1] */
+    b[2] = -y[5]*tmp0*y[1] - y[5]*tmp1*y[3];  /* b[2] */
+    /* x'', y'' from rows 0, 2 */
+    for (k = 0; k < 4; ++k)
+        lu[0 + k] = 0.0;
+    lu[0] = a[0];
+    lu[1] = a[1];
+    lu[2] = a[3];
+    lu[3] = a[4];
+    status = knife_edge_lu_factor(lu + 0, piv + 0, 2);
+    if (status != knife_edge_OK)
+        return status;
+    w[0] = b[0];
+    w[1] = b[2];
+    knife_edge_lu_solve(lu + 0, piv + 0, w, 2);
+    z[0] = w[0];
+    z[1] = w[1];
+    /* theta'' from row 1 */
+    if (a[2] == 0.0 || !isfinite(a[2]))
+        return knife_edge_ERR_SINGULAR;
+    z[2] = (b[1]) / a[2];
+
     for (k = 0; k < knife_edge_NZ; ++k)
         if (!isfinite(z[k]))
             return knife_edge_ERR_NONFINITE;
     return knife_edge_OK;
 }
 
+/* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
+   knife_edge_highest: R block by block, minus the couplings to earlier blocks, then the
+   block solve column by column */
+static int knife_edge_dz_dy(double t, const double *y, const double *p, const double *z,
+                         const double *a, const double *lu, const int *piv, double *dz)
+{
+    double v[2];
+    int i;
+    int blk, k, c;
+    (void)t;
+    (void)y;
+    (void)p;
+    (void)z;
+    (void)a;
+    (void)lu;
+    (void)piv;
+    for (k = 0; k < knife_edge_NDZ_; ++k)          /* the structural nonzeros only */
+        dz[k] = 0.0;
+    const double tmp0 = cos(y[4]);
+    const double tmp1 = y[5]*tmp0;
+    const double tmp2 = sin(y[4]);
+    dz[4] = -tmp1;  /* R[2,1] */
+    dz[5] = -y[5]*tmp2;  /* R[2,3] */
+    dz[2] = -tmp0*z[1] + tmp2*z[0];  /* R[0,4] */
+    dz[6] = y[5]*tmp2*y[1] - tmp0*z[0] - tmp1*y[3] - tmp2*z[1];  /* R[2,4] */
+    dz[7] = -tmp0*y[1] - tmp2*y[3];  /* R[2,5] */
+    for (blk = 0; blk < knife_edge_NB_; ++blk) {
+        const int m = knife_edge_BLK_SIZE_[blk], w = knife_edge_BLK_COLS_[blk + 1] - knife_edge_BLK_COLS_[blk];
+        double *row = dz + knife_edge_BLK_DZ_[blk];
+        if (m == 1) {
+            const double d = a[knife_edge_BLK_LU_[blk]];
+            for (c = 0; c < w; ++c)
+                row[c] /= d;
+        } else {
+            for (c = 0; c < w; ++c) {
+                for (i = 0; i < m; ++i)
+                    v[i] = row[i * w + c];
+                knife_edge_lu_solve(lu + knife_edge_BLK_LU_[blk], piv + knife_edge_BLK_PIV_[blk], v, m);
+                for (i = 0; i < m; ++i)
+                    row[i * w + c] = v[i];
+            }
+        }
+    }
+    for (k = 0; k < knife_edge_NDZ_; ++k)
+        if (!isfinite(dz[k]))
+            return knife_edge_ERR_NONFINITE;
+    return knife_edge_OK;
+}
+
 int knife_edge_rhs(double t, const double *y, const double *p, double *dydt)
 {
-    double z[knife_edge_NZ];
-    double lu[knife_edge_NZ * knife_edge_NZ];
-    int piv[knife_edge_NZ];
+    double z[3];
+    double a[knife_edge_NA_];
+    double lu[knife_edge_NLU_];
+    int piv[3];
+
     int k, status;
     status = knife_edge_domain(t, y, p);
     if (status != knife_edge_OK)
         return status;
-    status = knife_edge_highest(t, y, p, z, lu, piv);
+    status = knife_edge_highest(t, y, p, z, a, lu, piv);
     if (status != knife_edge_OK)
         return status;
     dydt[0] = y[1];  /* x' */
@@ -143,99 +244,67 @@ int knife_edge_rhs(double t, const double *y, const double *p, double *dydt)
 
 int knife_edge_jac(double t, const double *y, const double *p, double *J)
 {
-    double z[knife_edge_NZ];
-    double lu[knife_edge_NZ * knife_edge_NZ];
-    int piv[knife_edge_NZ];
-    double R[knife_edge_NZ * knife_edge_NY];
-    int i, k, status;
-    double col[knife_edge_NZ];
-    int j;
+    double z[3];
+    double a[knife_edge_NA_];
+    double lu[knife_edge_NLU_];
+    int piv[3];
+
+    double dz[knife_edge_NDZ_];
+    int blk, i, k, c, status;
     status = knife_edge_domain(t, y, p);
     if (status != knife_edge_OK)
         return status;
-    status = knife_edge_highest(t, y, p, z, lu, piv);
+    status = knife_edge_highest(t, y, p, z, a, lu, piv);
     if (status != knife_edge_OK)
         return status;
-    /* R = db/dy - (dA/dy) z (its structural nonzeros), then dz/dy = A^{-1} R */
-    for (k = 0; k < knife_edge_NZ * knife_edge_NY; ++k)
-        R[k] = 0.0;
-    const double tmp0 = cos(y[4]);
-    const double tmp1 = y[5]*tmp0;
-    const double tmp2 = sin(y[4]);
-    R[13] = -tmp1;  /* R[2,1] */
-    R[15] = -y[5]*tmp2;  /* R[2,3] */
-    R[4] = -tmp0*z[1] + tmp2*z[0];  /* R[0,4] */
-    R[16] = y[5]*tmp2*y[1] - tmp0*z[0] - tmp1*y[3] - tmp2*z[1];  /* R[2,4] */
-    R[17] = -tmp0*y[1] - tmp2*y[3];  /* R[2,5] */
-    for (i = 0; i < knife_edge_NY; ++i) {
-        for (j = 0; j < knife_edge_NZ; ++j)
-            col[j] = R[j * knife_edge_NY + i];
-        knife_edge_lu_solve(lu, piv, col, knife_edge_NZ);
-        for (j = 0; j < knife_edge_NZ; ++j)
-            R[j * knife_edge_NY + i] = col[j];
-    }
+    status = knife_edge_dz_dy(t, y, p, z, a, lu, piv, dz);
+    if (status != knife_edge_OK)
+        return status;
     for (k = 0; k < knife_edge_NY * knife_edge_NY; ++k)
         J[k] = 0.0;
     /* chain rows u^(k)' = u^(k+1) */
     J[1] = 1.0;
     J[15] = 1.0;
     J[29] = 1.0;
-    /* rows of the highest derivatives */
-    for (i = 0; i < knife_edge_NY; ++i)
-        J[6 + i] = R[0 + i];
-    for (i = 0; i < knife_edge_NY; ++i)
-        J[18 + i] = R[6 + i];
-    for (i = 0; i < knife_edge_NY; ++i)
-        J[30 + i] = R[12 + i];
+    /* rows of the highest derivatives: the rows of dz/dy */
+    for (blk = 0; blk < knife_edge_NB_; ++blk) {
+        const int w = knife_edge_BLK_COLS_[blk + 1] - knife_edge_BLK_COLS_[blk];
+        const int *cols = knife_edge_DZ_COLS_ + knife_edge_BLK_COLS_[blk];
+        for (i = 0; i < knife_edge_BLK_SIZE_[blk]; ++i) {
+            const double *row = dz + knife_edge_BLK_DZ_[blk] + i * w;
+            double *Jrow = J + knife_edge_JROW_[knife_edge_BLK_PIV_[blk] + i] * knife_edge_NY;
+            for (c = 0; c < w; ++c)
+                Jrow[cols[c]] = row[c];
+        }
+    }
     for (k = 0; k < knife_edge_NY * knife_edge_NY; ++k)
         if (!isfinite(J[k]))
             return knife_edge_ERR_NONFINITE;
     return knife_edge_OK;
 }
 
-/* the nonzeros of df/dy in the order of knife_edge_JAC_CSC_COLPTR / _ROWIND, computed column
-   by column from the structural nonzeros Rs of R (never the dense NY x NY matrix) */
+/* the nonzeros of df/dy in the order of knife_edge_JAC_CSC_COLPTR / _ROWIND, read off the
+   block rows of dz/dy (never the dense NY x NY matrix) */
 int knife_edge_jac_sparse(double t, const double *y, const double *p, double *values)
 {
-    double z[knife_edge_NZ];
-    double lu[knife_edge_NZ * knife_edge_NZ];
-    int piv[knife_edge_NZ];
-    double Rs[5];
-    double col[knife_edge_NZ];
-    const int rcolptr[knife_edge_NY + 1] = { 0, 0, 1, 1, 2, 4, 5 };
-    const int rrow[5] = { 2, 2, 0, 2, 2 };
-    const int colptr[knife_edge_NY + 1] = knife_edge_JAC_CSC_COLPTR;
-    /* per nonzero: -1 for a unit entry of a chain row, else j: the entry is (dz_j/dy)[column] */
-    const int source[11] = { -1, 0, 1, 0, -1, 1, 0, 1, 0, 1, -1 };
-    int i, j, k, status;
+    double z[3];
+    double a[knife_edge_NA_];
+    double lu[knife_edge_NLU_];
+    int piv[3];
+
+    double dz[knife_edge_NDZ_];
+    int k, status;
     status = knife_edge_domain(t, y, p);
     if (status != knife_edge_OK)
         return status;
-    status = knife_edge_highest(t, y, p, z, lu, piv);
+    status = knife_edge_highest(t, y, p, z, a, lu, piv);
     if (status != knife_edge_OK)
         return status;
-    /* Rs: R = db/dy - (dA/dy) z, column by column */
-    const double tmp0 = cos(y[4]);
-    const double tmp1 = y[5]*tmp0;
-    const double tmp2 = sin(y[4]);
-    Rs[0] = -tmp1;  /* R[2,1] */
-    Rs[1] = -y[5]*tmp2;  /* R[2,3] */
-    Rs[2] = -tmp0*z[1] + tmp2*z[0];  /* R[0,4] */
-    Rs[3] = y[5]*tmp2*y[1] - tmp0*z[0] - tmp1*y[3] - tmp2*z[1];  /* R[2,4] */
-    Rs[4] = -tmp0*y[1] - tmp2*y[3];  /* R[2,5] */
-    for (i = 0; i < knife_edge_NY; ++i) {
-        for (j = 0; j < knife_edge_NZ; ++j)
-            col[j] = 0.0;
-        for (k = rcolptr[i]; k < rcolptr[i + 1]; ++k)
-            col[rrow[k]] = Rs[k];
-        if (rcolptr[i + 1] > rcolptr[i])
-            knife_edge_lu_solve(lu, piv, col, knife_edge_NZ);
-        for (k = colptr[i]; k < colptr[i + 1]; ++k)
-            values[k] = source[k] < 0 ? 1.0 : col[source[k]];
-    }
+    status = knife_edge_dz_dy(t, y, p, z, a, lu, piv, dz);
+    if (status != knife_edge_OK)
+        return status;
     for (k = 0; k < knife_edge_JAC_NNZ; ++k)
-        if (!isfinite(values[k]))
-            return knife_edge_ERR_NONFINITE;
+        values[k] = knife_edge_JAC_SOURCE_[k] < 0 ? 1.0 : dz[knife_edge_JAC_SOURCE_[k]];
     return knife_edge_OK;
 }
 
@@ -422,8 +491,11 @@ static int knife_edge_init_system(double t, const double *y, const double *p, co
 {
     double q[knife_edge_NQ], qd[knife_edge_NQ], r[knife_edge_NINV > 0 ? knife_edge_NINV : 1];
     double J[knife_edge_NY * knife_edge_NY], D[54];
-    double z[knife_edge_NZ], lu[knife_edge_NZ * knife_edge_NZ];
-    int piv[knife_edge_NZ];
+    double z[3];
+    double a[knife_edge_NA_];
+    double lu[knife_edge_NLU_];
+    int piv[3];
+
     int i, k, row = 0, status;
     status = knife_edge_coordinates(t, y, p, q, qd);
     if (status == knife_edge_OK)
@@ -431,7 +503,7 @@ static int knife_edge_init_system(double t, const double *y, const double *p, co
     if (status == knife_edge_OK)
         status = knife_edge_jac(t, y, p, J);
     if (status == knife_edge_OK)
-        status = knife_edge_highest(t, y, p, z, lu, piv);
+        status = knife_edge_highest(t, y, p, z, a, lu, piv);
     if (status != knife_edge_OK)
         return status;
     for (k = 0; k < 54; ++k)       /* the structural nonzeros only */

@@ -89,42 +89,137 @@ static void pendulum_cartesian_lu_solve(const double *a, const int *piv, double 
     }
 }
 
-/* the highest derivatives z from A(t, y) z = b(t, y) */
-static int pendulum_cartesian_highest(double t, const double *y, const double *p, double *z, double *lu, int *piv)
+/* ---- the block-triangular solve of A z = b (layout of the tables below) ----
+   A's structural pattern has a block-triangular form, found at compile time: 1
+   diagonal block of at most 2 unknowns, each depending on earlier blocks
+   only.  a[pendulum_cartesian_NA_] holds the structural nonzeros of A, lu[] the dense LU factors
+   of the diagonal blocks of m > 1 unknowns (m*m doubles from BLK_LU[B], row-major;
+   pivots from BLK_PIV[B]); a block of one unknown is the entry a[BLK_LU[B]].
+   BLK_PIV[B] is also the number of unknowns in the blocks before B (the position of
+   B's unknowns in JROW).  dz/dy is formed block by block in dz[]: block B holds
+   m rows of w = BLK_COLS[B+1] - BLK_COLS[B] values from BLK_DZ[B], the columns
+   (states) DZ_COLS[BLK_COLS[B]..]; rows are equations before the block solve and
+   unknowns (in the block's order) after it.  CPL lists, per block, the products
+   A_BK dz_K/dy subtracted before the solve: (entry of a[], first value of the
+   destination row, first value of the source row, source width, offset in CMAP of
+   the destination positions of the source columns). */
+#define pendulum_cartesian_NA_ 4
+#define pendulum_cartesian_NLU_ 4
+#define pendulum_cartesian_NDZ_ 8
+#define pendulum_cartesian_NB_ 1
+static const int pendulum_cartesian_BLK_SIZE_[1] = { 2 };
+static const int pendulum_cartesian_BLK_LU_[1] = { 0 };
+static const int pendulum_cartesian_BLK_PIV_[1] = { 0 };
+static const int pendulum_cartesian_BLK_DZ_[1] = { 0 };
+static const int pendulum_cartesian_BLK_COLS_[2] = { 0, 4 };
+static const int pendulum_cartesian_DZ_COLS_[4] = { 0, 1, 2, 3 };
+/* the row of J (the state whose derivative is z_j) of each unknown, in block order */
+static const int pendulum_cartesian_JROW_[2] = { 1, 3 };
+/* per nonzero of jac_sparse: -1 for a unit entry of a chain row, else its place in dz */
+static const int pendulum_cartesian_JAC_SOURCE_[10] = { 0, 4, -1, 1, 5, 2, 6, 3, -1, 7 };
+
+
+/* the highest derivatives z from A(t, y) z = b(t, y), block after block in dependency
+   order; the factors stay in lu and piv for dz/dy */
+static int pendulum_cartesian_highest(double t, const double *y, const double *p, double *z, double *a,
+                           double *lu, int *piv)
 {
+    double b[2];
     int k;
+    double w[2];
+    int status;
+
     (void)t;
     (void)y;
     (void)p;
-    /* A is stored by its structural nonzeros only */
-    for (k = 0; k < pendulum_cartesian_NZ * pendulum_cartesian_NZ; ++k)
-        lu[k] = 0.0;
-    lu[0] = -y[2];  /* A[0,0] */
-    lu[1] = y[0];  /* A[0,1] */
-    lu[2] = 2*y[0];  /* A[1,0] */
-    lu[3] = 2*y[2];  /* A[1,1] */
-    z[0] = -p[1]*y[0];  /* b[0] */
-    z[1] = -2*(y[1]*y[1]) - 2*(y[3]*y[3]);  /* b[1] */
-    k = pendulum_cartesian_lu_factor(lu, piv, pendulum_cartesian_NZ);
-    if (k != pendulum_cartesian_OK)
-        return k;
-    pendulum_cartesian_lu_solve(lu, piv, z, pendulum_cartesian_NZ);
+    (void)b;
+    a[0] = -y[2];  /* A[0,0] */
+    a[1] = y[0];  /* A[0,1] */
+    a[2] = 2*y[0];  /* A[1,0] */
+    a[3] = 2*y[2];  /* A[1,1] */
+    b[0] = -p[1]*y[0];  /* b[0] */
+    b[1] = -2*(y[1]*y[1]) - 2*(y[3]*y[3]);  /* b[1] */
+    /* x'', y'' from rows 0, 1 */
+    for (k = 0; k < 4; ++k)
+        lu[0 + k] = 0.0;
+    lu[0] = a[0];
+    lu[1] = a[1];
+    lu[2] = a[2];
+    lu[3] = a[3];
+    status = pendulum_cartesian_lu_factor(lu + 0, piv + 0, 2);
+    if (status != pendulum_cartesian_OK)
+        return status;
+    w[0] = b[0];
+    w[1] = b[1];
+    pendulum_cartesian_lu_solve(lu + 0, piv + 0, w, 2);
+    z[0] = w[0];
+    z[1] = w[1];
+
     for (k = 0; k < pendulum_cartesian_NZ; ++k)
         if (!isfinite(z[k]))
             return pendulum_cartesian_ERR_NONFINITE;
     return pendulum_cartesian_OK;
 }
 
+/* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
+   pendulum_cartesian_highest: R block by block, minus the couplings to earlier blocks, then the
+   block solve column by column */
+static int pendulum_cartesian_dz_dy(double t, const double *y, const double *p, const double *z,
+                         const double *a, const double *lu, const int *piv, double *dz)
+{
+    double v[2];
+    int i;
+    int blk, k, c;
+    (void)t;
+    (void)y;
+    (void)p;
+    (void)z;
+    (void)a;
+    (void)lu;
+    (void)piv;
+    for (k = 0; k < pendulum_cartesian_NDZ_; ++k)          /* the structural nonzeros only */
+        dz[k] = 0.0;
+    dz[0] = -p[1] - z[1];  /* R[0,0] */
+    dz[4] = -2*z[0];  /* R[1,0] */
+    dz[5] = -4*y[1];  /* R[1,1] */
+    dz[2] = z[0];  /* R[0,2] */
+    dz[6] = -2*z[1];  /* R[1,2] */
+    dz[7] = -4*y[3];  /* R[1,3] */
+    for (blk = 0; blk < pendulum_cartesian_NB_; ++blk) {
+        const int m = pendulum_cartesian_BLK_SIZE_[blk], w = pendulum_cartesian_BLK_COLS_[blk + 1] - pendulum_cartesian_BLK_COLS_[blk];
+        double *row = dz + pendulum_cartesian_BLK_DZ_[blk];
+        if (m == 1) {
+            const double d = a[pendulum_cartesian_BLK_LU_[blk]];
+            for (c = 0; c < w; ++c)
+                row[c] /= d;
+        } else {
+            for (c = 0; c < w; ++c) {
+                for (i = 0; i < m; ++i)
+                    v[i] = row[i * w + c];
+                pendulum_cartesian_lu_solve(lu + pendulum_cartesian_BLK_LU_[blk], piv + pendulum_cartesian_BLK_PIV_[blk], v, m);
+                for (i = 0; i < m; ++i)
+                    row[i * w + c] = v[i];
+            }
+        }
+    }
+    for (k = 0; k < pendulum_cartesian_NDZ_; ++k)
+        if (!isfinite(dz[k]))
+            return pendulum_cartesian_ERR_NONFINITE;
+    return pendulum_cartesian_OK;
+}
+
 int pendulum_cartesian_rhs(double t, const double *y, const double *p, double *dydt)
 {
-    double z[pendulum_cartesian_NZ];
-    double lu[pendulum_cartesian_NZ * pendulum_cartesian_NZ];
-    int piv[pendulum_cartesian_NZ];
+    double z[2];
+    double a[pendulum_cartesian_NA_];
+    double lu[pendulum_cartesian_NLU_];
+    int piv[2];
+
     int k, status;
     status = pendulum_cartesian_domain(t, y, p);
     if (status != pendulum_cartesian_OK)
         return status;
-    status = pendulum_cartesian_highest(t, y, p, z, lu, piv);
+    status = pendulum_cartesian_highest(t, y, p, z, a, lu, piv);
     if (status != pendulum_cartesian_OK)
         return status;
     dydt[0] = y[1];  /* x' */
@@ -139,92 +234,66 @@ int pendulum_cartesian_rhs(double t, const double *y, const double *p, double *d
 
 int pendulum_cartesian_jac(double t, const double *y, const double *p, double *J)
 {
-    double z[pendulum_cartesian_NZ];
-    double lu[pendulum_cartesian_NZ * pendulum_cartesian_NZ];
-    int piv[pendulum_cartesian_NZ];
-    double R[pendulum_cartesian_NZ * pendulum_cartesian_NY];
-    int i, k, status;
-    double col[pendulum_cartesian_NZ];
-    int j;
+    double z[2];
+    double a[pendulum_cartesian_NA_];
+    double lu[pendulum_cartesian_NLU_];
+    int piv[2];
+
+    double dz[pendulum_cartesian_NDZ_];
+    int blk, i, k, c, status;
     status = pendulum_cartesian_domain(t, y, p);
     if (status != pendulum_cartesian_OK)
         return status;
-    status = pendulum_cartesian_highest(t, y, p, z, lu, piv);
+    status = pendulum_cartesian_highest(t, y, p, z, a, lu, piv);
     if (status != pendulum_cartesian_OK)
         return status;
-    /* R = db/dy - (dA/dy) z (its structural nonzeros), then dz/dy = A^{-1} R */
-    for (k = 0; k < pendulum_cartesian_NZ * pendulum_cartesian_NY; ++k)
-        R[k] = 0.0;
-    R[0] = -p[1] - z[1];  /* R[0,0] */
-    R[4] = -2*z[0];  /* R[1,0] */
-    R[5] = -4*y[1];  /* R[1,1] */
-    R[2] = z[0];  /* R[0,2] */
-    R[6] = -2*z[1];  /* R[1,2] */
-    R[7] = -4*y[3];  /* R[1,3] */
-    for (i = 0; i < pendulum_cartesian_NY; ++i) {
-        for (j = 0; j < pendulum_cartesian_NZ; ++j)
-            col[j] = R[j * pendulum_cartesian_NY + i];
-        pendulum_cartesian_lu_solve(lu, piv, col, pendulum_cartesian_NZ);
-        for (j = 0; j < pendulum_cartesian_NZ; ++j)
-            R[j * pendulum_cartesian_NY + i] = col[j];
-    }
+    status = pendulum_cartesian_dz_dy(t, y, p, z, a, lu, piv, dz);
+    if (status != pendulum_cartesian_OK)
+        return status;
     for (k = 0; k < pendulum_cartesian_NY * pendulum_cartesian_NY; ++k)
         J[k] = 0.0;
     /* chain rows u^(k)' = u^(k+1) */
     J[1] = 1.0;
     J[11] = 1.0;
-    /* rows of the highest derivatives */
-    for (i = 0; i < pendulum_cartesian_NY; ++i)
-        J[4 + i] = R[0 + i];
-    for (i = 0; i < pendulum_cartesian_NY; ++i)
-        J[12 + i] = R[4 + i];
+    /* rows of the highest derivatives: the rows of dz/dy */
+    for (blk = 0; blk < pendulum_cartesian_NB_; ++blk) {
+        const int w = pendulum_cartesian_BLK_COLS_[blk + 1] - pendulum_cartesian_BLK_COLS_[blk];
+        const int *cols = pendulum_cartesian_DZ_COLS_ + pendulum_cartesian_BLK_COLS_[blk];
+        for (i = 0; i < pendulum_cartesian_BLK_SIZE_[blk]; ++i) {
+            const double *row = dz + pendulum_cartesian_BLK_DZ_[blk] + i * w;
+            double *Jrow = J + pendulum_cartesian_JROW_[pendulum_cartesian_BLK_PIV_[blk] + i] * pendulum_cartesian_NY;
+            for (c = 0; c < w; ++c)
+                Jrow[cols[c]] = row[c];
+        }
+    }
     for (k = 0; k < pendulum_cartesian_NY * pendulum_cartesian_NY; ++k)
         if (!isfinite(J[k]))
             return pendulum_cartesian_ERR_NONFINITE;
     return pendulum_cartesian_OK;
 }
 
-/* the nonzeros of df/dy in the order of pendulum_cartesian_JAC_CSC_COLPTR / _ROWIND, computed column
-   by column from the structural nonzeros Rs of R (never the dense NY x NY matrix) */
+/* the nonzeros of df/dy in the order of pendulum_cartesian_JAC_CSC_COLPTR / _ROWIND, read off the
+   block rows of dz/dy (never the dense NY x NY matrix) */
 int pendulum_cartesian_jac_sparse(double t, const double *y, const double *p, double *values)
 {
-    double z[pendulum_cartesian_NZ];
-    double lu[pendulum_cartesian_NZ * pendulum_cartesian_NZ];
-    int piv[pendulum_cartesian_NZ];
-    double Rs[6];
-    double col[pendulum_cartesian_NZ];
-    const int rcolptr[pendulum_cartesian_NY + 1] = { 0, 2, 3, 5, 6 };
-    const int rrow[6] = { 0, 1, 1, 0, 1, 1 };
-    const int colptr[pendulum_cartesian_NY + 1] = pendulum_cartesian_JAC_CSC_COLPTR;
-    /* per nonzero: -1 for a unit entry of a chain row, else j: the entry is (dz_j/dy)[column] */
-    const int source[10] = { 0, 1, -1, 0, 1, 0, 1, 0, -1, 1 };
-    int i, j, k, status;
+    double z[2];
+    double a[pendulum_cartesian_NA_];
+    double lu[pendulum_cartesian_NLU_];
+    int piv[2];
+
+    double dz[pendulum_cartesian_NDZ_];
+    int k, status;
     status = pendulum_cartesian_domain(t, y, p);
     if (status != pendulum_cartesian_OK)
         return status;
-    status = pendulum_cartesian_highest(t, y, p, z, lu, piv);
+    status = pendulum_cartesian_highest(t, y, p, z, a, lu, piv);
     if (status != pendulum_cartesian_OK)
         return status;
-    /* Rs: R = db/dy - (dA/dy) z, column by column */
-    Rs[0] = -p[1] - z[1];  /* R[0,0] */
-    Rs[1] = -2*z[0];  /* R[1,0] */
-    Rs[2] = -4*y[1];  /* R[1,1] */
-    Rs[3] = z[0];  /* R[0,2] */
-    Rs[4] = -2*z[1];  /* R[1,2] */
-    Rs[5] = -4*y[3];  /* R[1,3] */
-    for (i = 0; i < pendulum_cartesian_NY; ++i) {
-        for (j = 0; j < pendulum_cartesian_NZ; ++j)
-            col[j] = 0.0;
-        for (k = rcolptr[i]; k < rcolptr[i + 1]; ++k)
-            col[rrow[k]] = Rs[k];
-        if (rcolptr[i + 1] > rcolptr[i])
-            pendulum_cartesian_lu_solve(lu, piv, col, pendulum_cartesian_NZ);
-        for (k = colptr[i]; k < colptr[i + 1]; ++k)
-            values[k] = source[k] < 0 ? 1.0 : col[source[k]];
-    }
+    status = pendulum_cartesian_dz_dy(t, y, p, z, a, lu, piv, dz);
+    if (status != pendulum_cartesian_OK)
+        return status;
     for (k = 0; k < pendulum_cartesian_JAC_NNZ; ++k)
-        if (!isfinite(values[k]))
-            return pendulum_cartesian_ERR_NONFINITE;
+        values[k] = pendulum_cartesian_JAC_SOURCE_[k] < 0 ? 1.0 : dz[pendulum_cartesian_JAC_SOURCE_[k]];
     return pendulum_cartesian_OK;
 }
 
@@ -393,8 +462,11 @@ static int pendulum_cartesian_init_system(double t, const double *y, const doubl
 {
     double q[pendulum_cartesian_NQ], qd[pendulum_cartesian_NQ], r[pendulum_cartesian_NINV > 0 ? pendulum_cartesian_NINV : 1];
     double J[pendulum_cartesian_NY * pendulum_cartesian_NY], D[32];
-    double z[pendulum_cartesian_NZ], lu[pendulum_cartesian_NZ * pendulum_cartesian_NZ];
-    int piv[pendulum_cartesian_NZ];
+    double z[2];
+    double a[pendulum_cartesian_NA_];
+    double lu[pendulum_cartesian_NLU_];
+    int piv[2];
+
     int i, k, row = 0, status;
     status = pendulum_cartesian_coordinates(t, y, p, q, qd);
     if (status == pendulum_cartesian_OK)
@@ -402,7 +474,7 @@ static int pendulum_cartesian_init_system(double t, const double *y, const doubl
     if (status == pendulum_cartesian_OK)
         status = pendulum_cartesian_jac(t, y, p, J);
     if (status == pendulum_cartesian_OK)
-        status = pendulum_cartesian_highest(t, y, p, z, lu, piv);
+        status = pendulum_cartesian_highest(t, y, p, z, a, lu, piv);
     if (status != pendulum_cartesian_OK)
         return status;
     for (k = 0; k < 32; ++k)       /* the structural nonzeros only */

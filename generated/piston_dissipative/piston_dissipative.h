@@ -7,7 +7,10 @@
  * ABI
  * ---
  * All arrays are caller-allocated doubles; the functions are reentrant,
- * use no globals, no heap and no I/O, and need only <math.h> (C99).
+ * use no mutable globals (only read-only index tables, static const), no heap
+ * and no I/O, and need only <math.h> (C99).  Stack use is O(NZ + nonzeros of
+ * dz/dy) in rhs, jac and jac_sparse (no NY x NY or NZ x NZ arrays); init holds
+ * NY x NY work arrays on the stack (a few hundred states at most on default stacks).
  *
  * Functions (prototypes at the end of this header; the arrays are described below):
  *   piston_dissipative_rhs(t, y, p, dydt): the reduced first-order ODE y' = f(t, y)
@@ -49,7 +52,10 @@
  *                    piston_dissipative_ERR_INIT if no such state is found
  *
  * Internally the highest derivatives z[piston_dissipative_NZ] solve A(t, y) z = b(t, y)
- * (dense LU with partial pivoting; the Jacobian uses A^{-1}(db/dy - (dA/dy) z)).
+ * block by block: the diagonal blocks of the block-triangular form of A's
+ * structural pattern (3 blocks of at most 1 unknown), in dependency order, with a
+ * dense LU with partial pivoting inside blocks of more than one unknown; the
+ * Jacobian dz/dy = A^{-1}(db/dy - (dA/dy) z) is formed block row by block row.
  *
  * Every function returns an int status: piston_dissipative_OK (0) or a nonzero error code
  * (piston_dissipative_ERR_*): a coordinate or parameter outside its declared domain, the

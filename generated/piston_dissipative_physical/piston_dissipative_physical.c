@@ -125,16 +125,53 @@ static void piston_dissipative_physical_lu_solve(const double *a, const int *piv
     }
 }
 
-/* the highest derivatives z from A(t, y) z = b(t, y) */
-static int piston_dissipative_physical_highest(double t, const double *y, const double *p, double *z, double *lu, int *piv)
+/* ---- the block-triangular solve of A z = b (layout of the tables below) ----
+   A's structural pattern has a block-triangular form, found at compile time: 3
+   diagonal blocks of at most 1 unknown, each depending on earlier blocks
+   only.  a[piston_dissipative_physical_NA_] holds the structural nonzeros of A, lu[] the dense LU factors
+   of the diagonal blocks of m > 1 unknowns (m*m doubles from BLK_LU[B], row-major;
+   pivots from BLK_PIV[B]); a block of one unknown is the entry a[BLK_LU[B]].
+   BLK_PIV[B] is also the number of unknowns in the blocks before B (the position of
+   B's unknowns in JROW).  dz/dy is formed block by block in dz[]: block B holds
+   m rows of w = BLK_COLS[B+1] - BLK_COLS[B] values from BLK_DZ[B], the columns
+   (states) DZ_COLS[BLK_COLS[B]..]; rows are equations before the block solve and
+   unknowns (in the block's order) after it.  CPL lists, per block, the products
+   A_BK dz_K/dy subtracted before the solve: (entry of a[], first value of the
+   destination row, first value of the source row, source width, offset in CMAP of
+   the destination positions of the source columns). */
+#define piston_dissipative_physical_NA_ 5
+#define piston_dissipative_physical_NLU_ 1
+#define piston_dissipative_physical_NDZ_ 11
+#define piston_dissipative_physical_NB_ 3
+static const int piston_dissipative_physical_BLK_SIZE_[3] = { 1, 1, 1 };
+static const int piston_dissipative_physical_BLK_LU_[3] = { 0, 4, 3 };
+static const int piston_dissipative_physical_BLK_PIV_[3] = { 0, 1, 2 };
+static const int piston_dissipative_physical_BLK_DZ_[3] = { 0, 3, 7 };
+static const int piston_dissipative_physical_BLK_CPL_[4] = { 0, 0, 0, 2 };
+static const int piston_dissipative_physical_BLK_COLS_[4] = { 0, 3, 7, 11 };
+static const int piston_dissipative_physical_CPL_[10] = { 1, 7, 0, 3, 0, 2, 7, 3, 4, 3 };
+static const int piston_dissipative_physical_CMAP_[7] = { 0, 1, 2, 0, 1, 2, 3 };
+static const int piston_dissipative_physical_DZ_COLS_[11] = { 0, 1, 2, 0, 1, 2, 3, 0, 1, 2, 3 };
+/* the row of J (the state whose derivative is z_j) of each unknown, in block order */
+static const int piston_dissipative_physical_JROW_[3] = { 1, 2, 3 };
+/* per nonzero of jac_sparse: -1 for a unit entry of a chain row, else its place in dz */
+static const int piston_dissipative_physical_JAC_SOURCE_[12] = { 0, 3, 7, -1, 1, 4, 8, 2, 5, 9, 6, 10 };
+
+
+/* the highest derivatives z from A(t, y) z = b(t, y), block after block in dependency
+   order; the factors stay in lu and piv for dz/dy */
+static int piston_dissipative_physical_highest(double t, const double *y, const double *p, double *z, double *a,
+                           double *lu, int *piv)
 {
+    double b[3];
     int k;
+    (void)lu;
+    (void)piv;
+
     (void)t;
     (void)y;
     (void)p;
-    /* A is stored by its structural nonzeros only */
-    for (k = 0; k < piston_dissipative_physical_NZ * piston_dissipative_physical_NZ; ++k)
-        lu[k] = 0.0;
+    (void)b;
     const double tmp0 = p[7]*y[0];
     const double tmp1 = p[1]*tmp0;
     const double tmp2 = (1.0/(p[4]));
@@ -144,34 +181,106 @@ static int piston_dissipative_physical_highest(double t, const double *y, const 
     const double tmp6 = exp(y[3]*tmp2);
     const double tmp7 = p[5]*p[6];
     const double tmp8 = (y[0]*y[0]);
-    lu[0] = tmp1;  /* A[0,0] */
-    lu[3] = tmp5;  /* A[1,0] */
-    lu[4] = tmp3;  /* A[1,1] */
-    lu[5] = p[13]*tmp6;  /* A[1,2] */
-    lu[7] = tmp0*tmp3*tmp7;  /* A[2,1] */
-    z[0] = y[2] - p[0]*tmp1 - p[3]*tmp0*y[1];  /* b[0] */
-    z[1] = -p[0]*tmp5;  /* b[1] */
-    z[2] = p[5]*p[6]*p[13]*p[9]*p[7]*p[2]*tmp6*tmp8 - y[2]*p[9]*p[2]*tmp3*tmp8 - y[2]*tmp4*tmp7;  /* b[2] */
-    k = piston_dissipative_physical_lu_factor(lu, piv, piston_dissipative_physical_NZ);
-    if (k != piston_dissipative_physical_OK)
-        return k;
-    piston_dissipative_physical_lu_solve(lu, piv, z, piston_dissipative_physical_NZ);
+    a[0] = tmp1;  /* A[0,0] */
+    a[1] = tmp5;  /* A[1,0] */
+    a[2] = tmp3;  /* A[1,1] */
+    a[3] = p[13]*tmp6;  /* A[1,2] */
+    a[4] = tmp0*tmp3*tmp7;  /* A[2,1] */
+    b[0] = y[2] - p[0]*tmp1 - p[3]*tmp0*y[1];  /* b[0] */
+    b[1] = -p[0]*tmp5;  /* b[1] */
+    b[2] = p[5]*p[6]*p[13]*p[9]*p[7]*p[2]*tmp6*tmp8 - y[2]*p[9]*p[2]*tmp3*tmp8 - y[2]*tmp4*tmp7;  /* b[2] */
+    /* x'' from row 0 */
+    if (a[0] == 0.0 || !isfinite(a[0]))
+        return piston_dissipative_physical_ERR_SINGULAR;
+    z[0] = (b[0]) / a[0];
+    /* U' from row 2 */
+    if (a[4] == 0.0 || !isfinite(a[4]))
+        return piston_dissipative_physical_ERR_SINGULAR;
+    z[1] = (b[2]) / a[4];
+    /* S_c' from row 1 */
+    if (a[3] == 0.0 || !isfinite(a[3]))
+        return piston_dissipative_physical_ERR_SINGULAR;
+    z[2] = (b[1] - a[1] * z[0] - a[2] * z[1]) / a[3];
+
     for (k = 0; k < piston_dissipative_physical_NZ; ++k)
         if (!isfinite(z[k]))
             return piston_dissipative_physical_ERR_NONFINITE;
     return piston_dissipative_physical_OK;
 }
 
+/* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
+   piston_dissipative_physical_highest: R block by block, minus the couplings to earlier blocks, then the
+   block solve column by column */
+static int piston_dissipative_physical_dz_dy(double t, const double *y, const double *p, const double *z,
+                         const double *a, const double *lu, const int *piv, double *dz)
+{
+    int blk, k, c;
+    (void)t;
+    (void)y;
+    (void)p;
+    (void)z;
+    (void)a;
+    (void)lu;
+    (void)piv;
+    for (k = 0; k < piston_dissipative_physical_NDZ_; ++k)          /* the structural nonzeros only */
+        dz[k] = 0.0;
+    const double tmp0 = p[7]*p[1];
+    const double tmp1 = p[7]*p[3];
+    const double tmp2 = (1.0/(p[4]));
+    const double tmp3 = exp(p[14]*tmp2);
+    const double tmp4 = p[5]*p[6];
+    const double tmp5 = tmp3*tmp4;
+    const double tmp6 = y[2]*tmp3;
+    const double tmp7 = p[9]*p[2];
+    const double tmp8 = exp(y[3]*tmp2);
+    const double tmp9 = p[1]*tmp3;
+    const double tmp10 = tmp7*(y[0]*y[0]);
+    const double tmp11 = p[13]*tmp2*tmp8;
+    dz[0] = -p[0]*tmp0 - tmp0*z[0] - tmp1*y[1];  /* R[0,0] */
+    dz[3] = 2*p[5]*p[6]*p[13]*p[9]*p[7]*p[2]*tmp8*y[0] - z[1]*p[7]*tmp5 - 2*tmp6*tmp7*y[0];  /* R[2,0] */
+    dz[1] = -tmp1*y[0];  /* R[0,1] */
+    dz[8] = -p[0]*tmp9 - tmp9*z[0];  /* R[1,1] */
+    dz[4] = -tmp4*tmp6;  /* R[2,1] */
+    dz[2] = 1;  /* R[0,2] */
+    dz[5] = -tmp10*tmp3 - tmp5*y[1];  /* R[2,2] */
+    dz[10] = -z[2]*tmp11;  /* R[1,3] */
+    dz[6] = p[7]*tmp10*tmp11*tmp4;  /* R[2,3] */
+    for (blk = 0; blk < piston_dissipative_physical_NB_; ++blk) {
+        const int m = piston_dissipative_physical_BLK_SIZE_[blk], w = piston_dissipative_physical_BLK_COLS_[blk + 1] - piston_dissipative_physical_BLK_COLS_[blk];
+        double *row = dz + piston_dissipative_physical_BLK_DZ_[blk];
+        for (k = piston_dissipative_physical_BLK_CPL_[blk]; k < piston_dissipative_physical_BLK_CPL_[blk + 1]; ++k) {
+            const int *e = piston_dissipative_physical_CPL_ + 5 * k;
+            const double f = a[e[0]];
+            const double *src = dz + e[2];
+            double *dst = dz + e[1];
+            const int *map = piston_dissipative_physical_CMAP_ + e[4];
+            for (c = 0; c < e[3]; ++c)
+                dst[map[c]] -= f * src[c];
+        }
+        if (m == 1) {
+            const double d = a[piston_dissipative_physical_BLK_LU_[blk]];
+            for (c = 0; c < w; ++c)
+                row[c] /= d;
+        }
+    }
+    for (k = 0; k < piston_dissipative_physical_NDZ_; ++k)
+        if (!isfinite(dz[k]))
+            return piston_dissipative_physical_ERR_NONFINITE;
+    return piston_dissipative_physical_OK;
+}
+
 int piston_dissipative_physical_rhs(double t, const double *y, const double *p, double *dydt)
 {
-    double z[piston_dissipative_physical_NZ];
-    double lu[piston_dissipative_physical_NZ * piston_dissipative_physical_NZ];
-    int piv[piston_dissipative_physical_NZ];
+    double z[3];
+    double a[piston_dissipative_physical_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
     int k, status;
     status = piston_dissipative_physical_domain(t, y, p);
     if (status != piston_dissipative_physical_OK)
         return status;
-    status = piston_dissipative_physical_highest(t, y, p, z, lu, piv);
+    status = piston_dissipative_physical_highest(t, y, p, z, a, lu, piv);
     if (status != piston_dissipative_physical_OK)
         return status;
     dydt[0] = y[1];  /* x' */
@@ -186,136 +295,80 @@ int piston_dissipative_physical_rhs(double t, const double *y, const double *p, 
 
 int piston_dissipative_physical_jac(double t, const double *y, const double *p, double *J)
 {
-    double z[piston_dissipative_physical_NZ];
-    double lu[piston_dissipative_physical_NZ * piston_dissipative_physical_NZ];
-    int piv[piston_dissipative_physical_NZ];
-    double R[piston_dissipative_physical_NZ * piston_dissipative_physical_NY];
-    int i, k, status;
-    double col[piston_dissipative_physical_NZ];
-    int j;
+    double z[3];
+    double a[piston_dissipative_physical_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    double dz[piston_dissipative_physical_NDZ_];
+    int blk, i, k, c, status;
     status = piston_dissipative_physical_domain(t, y, p);
     if (status != piston_dissipative_physical_OK)
         return status;
-    status = piston_dissipative_physical_highest(t, y, p, z, lu, piv);
+    status = piston_dissipative_physical_highest(t, y, p, z, a, lu, piv);
     if (status != piston_dissipative_physical_OK)
         return status;
-    /* R = db/dy - (dA/dy) z (its structural nonzeros), then dz/dy = A^{-1} R */
-    for (k = 0; k < piston_dissipative_physical_NZ * piston_dissipative_physical_NY; ++k)
-        R[k] = 0.0;
-    const double tmp0 = p[7]*p[1];
-    const double tmp1 = p[7]*p[3];
-    const double tmp2 = (1.0/(p[4]));
-    const double tmp3 = exp(p[14]*tmp2);
-    const double tmp4 = p[5]*p[6];
-    const double tmp5 = tmp3*tmp4;
-    const double tmp6 = y[2]*tmp3;
-    const double tmp7 = p[9]*p[2];
-    const double tmp8 = exp(y[3]*tmp2);
-    const double tmp9 = p[1]*tmp3;
-    const double tmp10 = tmp7*(y[0]*y[0]);
-    const double tmp11 = p[13]*tmp2*tmp8;
-    R[0] = -p[0]*tmp0 - tmp0*z[0] - tmp1*y[1];  /* R[0,0] */
-    R[8] = 2*p[5]*p[6]*p[13]*p[9]*p[7]*p[2]*tmp8*y[0] - z[1]*p[7]*tmp5 - 2*tmp6*tmp7*y[0];  /* R[2,0] */
-    R[1] = -tmp1*y[0];  /* R[0,1] */
-    R[5] = -p[0]*tmp9 - tmp9*z[0];  /* R[1,1] */
-    R[9] = -tmp4*tmp6;  /* R[2,1] */
-    R[2] = 1;  /* R[0,2] */
-    R[10] = -tmp10*tmp3 - tmp5*y[1];  /* R[2,2] */
-    R[7] = -z[2]*tmp11;  /* R[1,3] */
-    R[11] = p[7]*tmp10*tmp11*tmp4;  /* R[2,3] */
-    for (i = 0; i < piston_dissipative_physical_NY; ++i) {
-        for (j = 0; j < piston_dissipative_physical_NZ; ++j)
-            col[j] = R[j * piston_dissipative_physical_NY + i];
-        piston_dissipative_physical_lu_solve(lu, piv, col, piston_dissipative_physical_NZ);
-        for (j = 0; j < piston_dissipative_physical_NZ; ++j)
-            R[j * piston_dissipative_physical_NY + i] = col[j];
-    }
+    status = piston_dissipative_physical_dz_dy(t, y, p, z, a, lu, piv, dz);
+    if (status != piston_dissipative_physical_OK)
+        return status;
     for (k = 0; k < piston_dissipative_physical_NY * piston_dissipative_physical_NY; ++k)
         J[k] = 0.0;
     /* chain rows u^(k)' = u^(k+1) */
     J[1] = 1.0;
-    /* rows of the highest derivatives */
-    for (i = 0; i < piston_dissipative_physical_NY; ++i)
-        J[4 + i] = R[0 + i];
-    for (i = 0; i < piston_dissipative_physical_NY; ++i)
-        J[8 + i] = R[4 + i];
-    for (i = 0; i < piston_dissipative_physical_NY; ++i)
-        J[12 + i] = R[8 + i];
+    /* rows of the highest derivatives: the rows of dz/dy */
+    for (blk = 0; blk < piston_dissipative_physical_NB_; ++blk) {
+        const int w = piston_dissipative_physical_BLK_COLS_[blk + 1] - piston_dissipative_physical_BLK_COLS_[blk];
+        const int *cols = piston_dissipative_physical_DZ_COLS_ + piston_dissipative_physical_BLK_COLS_[blk];
+        for (i = 0; i < piston_dissipative_physical_BLK_SIZE_[blk]; ++i) {
+            const double *row = dz + piston_dissipative_physical_BLK_DZ_[blk] + i * w;
+            double *Jrow = J + piston_dissipative_physical_JROW_[piston_dissipative_physical_BLK_PIV_[blk] + i] * piston_dissipative_physical_NY;
+            for (c = 0; c < w; ++c)
+                Jrow[cols[c]] = row[c];
+        }
+    }
     for (k = 0; k < piston_dissipative_physical_NY * piston_dissipative_physical_NY; ++k)
         if (!isfinite(J[k]))
             return piston_dissipative_physical_ERR_NONFINITE;
     return piston_dissipative_physical_OK;
 }
 
-/* the nonzeros of df/dy in the order of piston_dissipative_physical_JAC_CSC_COLPTR / _ROWIND, computed column
-   by column from the structural nonzeros Rs of R (never the dense NY x NY matrix) */
+/* the nonzeros of df/dy in the order of piston_dissipative_physical_JAC_CSC_COLPTR / _ROWIND, read off the
+   block rows of dz/dy (never the dense NY x NY matrix) */
 int piston_dissipative_physical_jac_sparse(double t, const double *y, const double *p, double *values)
 {
-    double z[piston_dissipative_physical_NZ];
-    double lu[piston_dissipative_physical_NZ * piston_dissipative_physical_NZ];
-    int piv[piston_dissipative_physical_NZ];
-    double Rs[9];
-    double col[piston_dissipative_physical_NZ];
-    const int rcolptr[piston_dissipative_physical_NY + 1] = { 0, 2, 5, 7, 9 };
-    const int rrow[9] = { 0, 2, 0, 1, 2, 0, 2, 1, 2 };
-    const int colptr[piston_dissipative_physical_NY + 1] = piston_dissipative_physical_JAC_CSC_COLPTR;
-    /* per nonzero: -1 for a unit entry of a chain row, else j: the entry is (dz_j/dy)[column] */
-    const int source[12] = { 0, 1, 2, -1, 0, 1, 2, 0, 1, 2, 1, 2 };
-    int i, j, k, status;
+    double z[3];
+    double a[piston_dissipative_physical_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    double dz[piston_dissipative_physical_NDZ_];
+    int k, status;
     status = piston_dissipative_physical_domain(t, y, p);
     if (status != piston_dissipative_physical_OK)
         return status;
-    status = piston_dissipative_physical_highest(t, y, p, z, lu, piv);
+    status = piston_dissipative_physical_highest(t, y, p, z, a, lu, piv);
     if (status != piston_dissipative_physical_OK)
         return status;
-    /* Rs: R = db/dy - (dA/dy) z, column by column */
-    const double tmp0 = p[7]*p[1];
-    const double tmp1 = p[7]*p[3];
-    const double tmp2 = (1.0/(p[4]));
-    const double tmp3 = exp(p[14]*tmp2);
-    const double tmp4 = p[5]*p[6];
-    const double tmp5 = tmp3*tmp4;
-    const double tmp6 = y[2]*tmp3;
-    const double tmp7 = p[9]*p[2];
-    const double tmp8 = exp(y[3]*tmp2);
-    const double tmp9 = p[1]*tmp3;
-    const double tmp10 = tmp7*(y[0]*y[0]);
-    const double tmp11 = p[13]*tmp2*tmp8;
-    Rs[0] = -p[0]*tmp0 - tmp0*z[0] - tmp1*y[1];  /* R[0,0] */
-    Rs[1] = 2*p[5]*p[6]*p[13]*p[9]*p[7]*p[2]*tmp8*y[0] - z[1]*p[7]*tmp5 - 2*tmp6*tmp7*y[0];  /* R[2,0] */
-    Rs[2] = -tmp1*y[0];  /* R[0,1] */
-    Rs[3] = -p[0]*tmp9 - tmp9*z[0];  /* R[1,1] */
-    Rs[4] = -tmp4*tmp6;  /* R[2,1] */
-    Rs[5] = 1;  /* R[0,2] */
-    Rs[6] = -tmp10*tmp3 - tmp5*y[1];  /* R[2,2] */
-    Rs[7] = -z[2]*tmp11;  /* R[1,3] */
-    Rs[8] = p[7]*tmp10*tmp11*tmp4;  /* R[2,3] */
-    for (i = 0; i < piston_dissipative_physical_NY; ++i) {
-        for (j = 0; j < piston_dissipative_physical_NZ; ++j)
-            col[j] = 0.0;
-        for (k = rcolptr[i]; k < rcolptr[i + 1]; ++k)
-            col[rrow[k]] = Rs[k];
-        if (rcolptr[i + 1] > rcolptr[i])
-            piston_dissipative_physical_lu_solve(lu, piv, col, piston_dissipative_physical_NZ);
-        for (k = colptr[i]; k < colptr[i + 1]; ++k)
-            values[k] = source[k] < 0 ? 1.0 : col[source[k]];
-    }
+    status = piston_dissipative_physical_dz_dy(t, y, p, z, a, lu, piv, dz);
+    if (status != piston_dissipative_physical_OK)
+        return status;
     for (k = 0; k < piston_dissipative_physical_JAC_NNZ; ++k)
-        if (!isfinite(values[k]))
-            return piston_dissipative_physical_ERR_NONFINITE;
+        values[k] = piston_dissipative_physical_JAC_SOURCE_[k] < 0 ? 1.0 : dz[piston_dissipative_physical_JAC_SOURCE_[k]];
     return piston_dissipative_physical_OK;
 }
 
 int piston_dissipative_physical_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
-    double z[piston_dissipative_physical_NZ];
-    double lu[piston_dissipative_physical_NZ * piston_dissipative_physical_NZ];
-    int piv[piston_dissipative_physical_NZ];
+    double z[3];
+    double a[piston_dissipative_physical_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
     int k, status;
     status = piston_dissipative_physical_domain(t, y, p);
     if (status != piston_dissipative_physical_OK)
         return status;
-    status = piston_dissipative_physical_highest(t, y, p, z, lu, piv);
+    status = piston_dissipative_physical_highest(t, y, p, z, a, lu, piv);
     if (status != piston_dissipative_physical_OK)
         return status;
     const double tmp0 = (1.0/(p[7]));
@@ -371,14 +424,16 @@ int piston_dissipative_physical_invariants(double t, const double *y, const doub
 
 int piston_dissipative_physical_outputs(double t, const double *y, const double *p, double *out)
 {
-    double z[piston_dissipative_physical_NZ];
-    double lu[piston_dissipative_physical_NZ * piston_dissipative_physical_NZ];
-    int piv[piston_dissipative_physical_NZ];
+    double z[3];
+    double a[piston_dissipative_physical_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
     int k, status;
     status = piston_dissipative_physical_domain(t, y, p);
     if (status != piston_dissipative_physical_OK)
         return status;
-    status = piston_dissipative_physical_highest(t, y, p, z, lu, piv);
+    status = piston_dissipative_physical_highest(t, y, p, z, a, lu, piv);
     if (status != piston_dissipative_physical_OK)
         return status;
     const double tmp0 = (1.0/(p[4]));
@@ -584,8 +639,11 @@ static int piston_dissipative_physical_init_system(double t, const double *y, co
 {
     double q[piston_dissipative_physical_NQ], qd[piston_dissipative_physical_NQ], r[piston_dissipative_physical_NINV > 0 ? piston_dissipative_physical_NINV : 1];
     double J[piston_dissipative_physical_NY * piston_dissipative_physical_NY], D[99];
-    double z[piston_dissipative_physical_NZ], lu[piston_dissipative_physical_NZ * piston_dissipative_physical_NZ];
-    int piv[piston_dissipative_physical_NZ];
+    double z[3];
+    double a[piston_dissipative_physical_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
     int i, k, row = 0, status;
     status = piston_dissipative_physical_coordinates(t, y, p, q, qd);
     if (status == piston_dissipative_physical_OK)
@@ -593,7 +651,7 @@ static int piston_dissipative_physical_init_system(double t, const double *y, co
     if (status == piston_dissipative_physical_OK)
         status = piston_dissipative_physical_jac(t, y, p, J);
     if (status == piston_dissipative_physical_OK)
-        status = piston_dissipative_physical_highest(t, y, p, z, lu, piv);
+        status = piston_dissipative_physical_highest(t, y, p, z, a, lu, piv);
     if (status != piston_dissipative_physical_OK)
         return status;
     for (k = 0; k < 99; ++k)       /* the structural nonzeros only */

@@ -108,39 +108,108 @@ static void piston_isothermal_helmholtz_lu_solve(const double *a, const int *piv
     }
 }
 
-/* the highest derivatives z from A(t, y) z = b(t, y) */
-static int piston_isothermal_helmholtz_highest(double t, const double *y, const double *p, double *z, double *lu, int *piv)
+/* ---- the block-triangular solve of A z = b (layout of the tables below) ----
+   A's structural pattern has a block-triangular form, found at compile time: 1
+   diagonal block of at most 1 unknown, each depending on earlier blocks
+   only.  a[piston_isothermal_helmholtz_NA_] holds the structural nonzeros of A, lu[] the dense LU factors
+   of the diagonal blocks of m > 1 unknowns (m*m doubles from BLK_LU[B], row-major;
+   pivots from BLK_PIV[B]); a block of one unknown is the entry a[BLK_LU[B]].
+   BLK_PIV[B] is also the number of unknowns in the blocks before B (the position of
+   B's unknowns in JROW).  dz/dy is formed block by block in dz[]: block B holds
+   m rows of w = BLK_COLS[B+1] - BLK_COLS[B] values from BLK_DZ[B], the columns
+   (states) DZ_COLS[BLK_COLS[B]..]; rows are equations before the block solve and
+   unknowns (in the block's order) after it.  CPL lists, per block, the products
+   A_BK dz_K/dy subtracted before the solve: (entry of a[], first value of the
+   destination row, first value of the source row, source width, offset in CMAP of
+   the destination positions of the source columns). */
+#define piston_isothermal_helmholtz_NA_ 1
+#define piston_isothermal_helmholtz_NLU_ 1
+#define piston_isothermal_helmholtz_NDZ_ 1
+#define piston_isothermal_helmholtz_NB_ 1
+static const int piston_isothermal_helmholtz_BLK_SIZE_[1] = { 1 };
+static const int piston_isothermal_helmholtz_BLK_LU_[1] = { 0 };
+static const int piston_isothermal_helmholtz_BLK_PIV_[1] = { 0 };
+static const int piston_isothermal_helmholtz_BLK_DZ_[1] = { 0 };
+static const int piston_isothermal_helmholtz_BLK_COLS_[2] = { 0, 1 };
+static const int piston_isothermal_helmholtz_DZ_COLS_[1] = { 0 };
+/* the row of J (the state whose derivative is z_j) of each unknown, in block order */
+static const int piston_isothermal_helmholtz_JROW_[1] = { 1 };
+/* per nonzero of jac_sparse: -1 for a unit entry of a chain row, else its place in dz */
+static const int piston_isothermal_helmholtz_JAC_SOURCE_[2] = { 0, -1 };
+
+
+/* the highest derivatives z from A(t, y) z = b(t, y), block after block in dependency
+   order; the factors stay in lu and piv for dz/dy */
+static int piston_isothermal_helmholtz_highest(double t, const double *y, const double *p, double *z, double *a,
+                           double *lu, int *piv)
 {
+    double b[1];
     int k;
+    (void)lu;
+    (void)piv;
+
     (void)t;
     (void)y;
     (void)p;
-    /* A is stored by its structural nonzeros only */
-    for (k = 0; k < piston_isothermal_helmholtz_NZ * piston_isothermal_helmholtz_NZ; ++k)
-        lu[k] = 0.0;
+    (void)b;
     const double tmp0 = p[0]*y[0];
-    lu[0] = tmp0;  /* A[0,0] */
-    z[0] = p[4]*p[5]*p[6] - p[1]*tmp0;  /* b[0] */
-    k = piston_isothermal_helmholtz_lu_factor(lu, piv, piston_isothermal_helmholtz_NZ);
-    if (k != piston_isothermal_helmholtz_OK)
-        return k;
-    piston_isothermal_helmholtz_lu_solve(lu, piv, z, piston_isothermal_helmholtz_NZ);
+    a[0] = tmp0;  /* A[0,0] */
+    b[0] = p[4]*p[5]*p[6] - p[1]*tmp0;  /* b[0] */
+    /* x'' from row 0 */
+    if (a[0] == 0.0 || !isfinite(a[0]))
+        return piston_isothermal_helmholtz_ERR_SINGULAR;
+    z[0] = (b[0]) / a[0];
+
     for (k = 0; k < piston_isothermal_helmholtz_NZ; ++k)
         if (!isfinite(z[k]))
             return piston_isothermal_helmholtz_ERR_NONFINITE;
     return piston_isothermal_helmholtz_OK;
 }
 
+/* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
+   piston_isothermal_helmholtz_highest: R block by block, minus the couplings to earlier blocks, then the
+   block solve column by column */
+static int piston_isothermal_helmholtz_dz_dy(double t, const double *y, const double *p, const double *z,
+                         const double *a, const double *lu, const int *piv, double *dz)
+{
+    int blk, k, c;
+    (void)t;
+    (void)y;
+    (void)p;
+    (void)z;
+    (void)a;
+    (void)lu;
+    (void)piv;
+    for (k = 0; k < piston_isothermal_helmholtz_NDZ_; ++k)          /* the structural nonzeros only */
+        dz[k] = 0.0;
+    dz[0] = -p[1]*p[0] - p[0]*z[0];  /* R[0,0] */
+    for (blk = 0; blk < piston_isothermal_helmholtz_NB_; ++blk) {
+        const int m = piston_isothermal_helmholtz_BLK_SIZE_[blk], w = piston_isothermal_helmholtz_BLK_COLS_[blk + 1] - piston_isothermal_helmholtz_BLK_COLS_[blk];
+        double *row = dz + piston_isothermal_helmholtz_BLK_DZ_[blk];
+        if (m == 1) {
+            const double d = a[piston_isothermal_helmholtz_BLK_LU_[blk]];
+            for (c = 0; c < w; ++c)
+                row[c] /= d;
+        }
+    }
+    for (k = 0; k < piston_isothermal_helmholtz_NDZ_; ++k)
+        if (!isfinite(dz[k]))
+            return piston_isothermal_helmholtz_ERR_NONFINITE;
+    return piston_isothermal_helmholtz_OK;
+}
+
 int piston_isothermal_helmholtz_rhs(double t, const double *y, const double *p, double *dydt)
 {
-    double z[piston_isothermal_helmholtz_NZ];
-    double lu[piston_isothermal_helmholtz_NZ * piston_isothermal_helmholtz_NZ];
-    int piv[piston_isothermal_helmholtz_NZ];
+    double z[1];
+    double a[piston_isothermal_helmholtz_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
     int k, status;
     status = piston_isothermal_helmholtz_domain(t, y, p);
     if (status != piston_isothermal_helmholtz_OK)
         return status;
-    status = piston_isothermal_helmholtz_highest(t, y, p, z, lu, piv);
+    status = piston_isothermal_helmholtz_highest(t, y, p, z, a, lu, piv);
     if (status != piston_isothermal_helmholtz_OK)
         return status;
     dydt[0] = y[1];  /* x' */
@@ -153,79 +222,65 @@ int piston_isothermal_helmholtz_rhs(double t, const double *y, const double *p, 
 
 int piston_isothermal_helmholtz_jac(double t, const double *y, const double *p, double *J)
 {
-    double z[piston_isothermal_helmholtz_NZ];
-    double lu[piston_isothermal_helmholtz_NZ * piston_isothermal_helmholtz_NZ];
-    int piv[piston_isothermal_helmholtz_NZ];
-    double R[piston_isothermal_helmholtz_NZ * piston_isothermal_helmholtz_NY];
-    int i, k, status;
-    double col[piston_isothermal_helmholtz_NZ];
-    int j;
+    double z[1];
+    double a[piston_isothermal_helmholtz_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    double dz[piston_isothermal_helmholtz_NDZ_];
+    int blk, i, k, c, status;
     status = piston_isothermal_helmholtz_domain(t, y, p);
     if (status != piston_isothermal_helmholtz_OK)
         return status;
-    status = piston_isothermal_helmholtz_highest(t, y, p, z, lu, piv);
+    status = piston_isothermal_helmholtz_highest(t, y, p, z, a, lu, piv);
     if (status != piston_isothermal_helmholtz_OK)
         return status;
-    /* R = db/dy - (dA/dy) z (its structural nonzeros), then dz/dy = A^{-1} R */
-    for (k = 0; k < piston_isothermal_helmholtz_NZ * piston_isothermal_helmholtz_NY; ++k)
-        R[k] = 0.0;
-    R[0] = -p[1]*p[0] - p[0]*z[0];  /* R[0,0] */
-    for (i = 0; i < piston_isothermal_helmholtz_NY; ++i) {
-        for (j = 0; j < piston_isothermal_helmholtz_NZ; ++j)
-            col[j] = R[j * piston_isothermal_helmholtz_NY + i];
-        piston_isothermal_helmholtz_lu_solve(lu, piv, col, piston_isothermal_helmholtz_NZ);
-        for (j = 0; j < piston_isothermal_helmholtz_NZ; ++j)
-            R[j * piston_isothermal_helmholtz_NY + i] = col[j];
-    }
+    status = piston_isothermal_helmholtz_dz_dy(t, y, p, z, a, lu, piv, dz);
+    if (status != piston_isothermal_helmholtz_OK)
+        return status;
     for (k = 0; k < piston_isothermal_helmholtz_NY * piston_isothermal_helmholtz_NY; ++k)
         J[k] = 0.0;
     /* chain rows u^(k)' = u^(k+1) */
     J[1] = 1.0;
-    /* rows of the highest derivatives */
-    for (i = 0; i < piston_isothermal_helmholtz_NY; ++i)
-        J[2 + i] = R[0 + i];
+    /* rows of the highest derivatives: the rows of dz/dy */
+    for (blk = 0; blk < piston_isothermal_helmholtz_NB_; ++blk) {
+        const int w = piston_isothermal_helmholtz_BLK_COLS_[blk + 1] - piston_isothermal_helmholtz_BLK_COLS_[blk];
+        const int *cols = piston_isothermal_helmholtz_DZ_COLS_ + piston_isothermal_helmholtz_BLK_COLS_[blk];
+        for (i = 0; i < piston_isothermal_helmholtz_BLK_SIZE_[blk]; ++i) {
+            const double *row = dz + piston_isothermal_helmholtz_BLK_DZ_[blk] + i * w;
+            double *Jrow = J + piston_isothermal_helmholtz_JROW_[piston_isothermal_helmholtz_BLK_PIV_[blk] + i] * piston_isothermal_helmholtz_NY;
+            for (c = 0; c < w; ++c)
+                Jrow[cols[c]] = row[c];
+        }
+    }
     for (k = 0; k < piston_isothermal_helmholtz_NY * piston_isothermal_helmholtz_NY; ++k)
         if (!isfinite(J[k]))
             return piston_isothermal_helmholtz_ERR_NONFINITE;
     return piston_isothermal_helmholtz_OK;
 }
 
-/* the nonzeros of df/dy in the order of piston_isothermal_helmholtz_JAC_CSC_COLPTR / _ROWIND, computed column
-   by column from the structural nonzeros Rs of R (never the dense NY x NY matrix) */
+/* the nonzeros of df/dy in the order of piston_isothermal_helmholtz_JAC_CSC_COLPTR / _ROWIND, read off the
+   block rows of dz/dy (never the dense NY x NY matrix) */
 int piston_isothermal_helmholtz_jac_sparse(double t, const double *y, const double *p, double *values)
 {
-    double z[piston_isothermal_helmholtz_NZ];
-    double lu[piston_isothermal_helmholtz_NZ * piston_isothermal_helmholtz_NZ];
-    int piv[piston_isothermal_helmholtz_NZ];
-    double Rs[1];
-    double col[piston_isothermal_helmholtz_NZ];
-    const int rcolptr[piston_isothermal_helmholtz_NY + 1] = { 0, 1, 1 };
-    const int rrow[1] = { 0 };
-    const int colptr[piston_isothermal_helmholtz_NY + 1] = piston_isothermal_helmholtz_JAC_CSC_COLPTR;
-    /* per nonzero: -1 for a unit entry of a chain row, else j: the entry is (dz_j/dy)[column] */
-    const int source[2] = { 0, -1 };
-    int i, j, k, status;
+    double z[1];
+    double a[piston_isothermal_helmholtz_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    double dz[piston_isothermal_helmholtz_NDZ_];
+    int k, status;
     status = piston_isothermal_helmholtz_domain(t, y, p);
     if (status != piston_isothermal_helmholtz_OK)
         return status;
-    status = piston_isothermal_helmholtz_highest(t, y, p, z, lu, piv);
+    status = piston_isothermal_helmholtz_highest(t, y, p, z, a, lu, piv);
     if (status != piston_isothermal_helmholtz_OK)
         return status;
-    /* Rs: R = db/dy - (dA/dy) z, column by column */
-    Rs[0] = -p[1]*p[0] - p[0]*z[0];  /* R[0,0] */
-    for (i = 0; i < piston_isothermal_helmholtz_NY; ++i) {
-        for (j = 0; j < piston_isothermal_helmholtz_NZ; ++j)
-            col[j] = 0.0;
-        for (k = rcolptr[i]; k < rcolptr[i + 1]; ++k)
-            col[rrow[k]] = Rs[k];
-        if (rcolptr[i + 1] > rcolptr[i])
-            piston_isothermal_helmholtz_lu_solve(lu, piv, col, piston_isothermal_helmholtz_NZ);
-        for (k = colptr[i]; k < colptr[i + 1]; ++k)
-            values[k] = source[k] < 0 ? 1.0 : col[source[k]];
-    }
+    status = piston_isothermal_helmholtz_dz_dy(t, y, p, z, a, lu, piv, dz);
+    if (status != piston_isothermal_helmholtz_OK)
+        return status;
     for (k = 0; k < piston_isothermal_helmholtz_JAC_NNZ; ++k)
-        if (!isfinite(values[k]))
-            return piston_isothermal_helmholtz_ERR_NONFINITE;
+        values[k] = piston_isothermal_helmholtz_JAC_SOURCE_[k] < 0 ? 1.0 : dz[piston_isothermal_helmholtz_JAC_SOURCE_[k]];
     return piston_isothermal_helmholtz_OK;
 }
 
@@ -414,8 +469,11 @@ static int piston_isothermal_helmholtz_init_system(double t, const double *y, co
 {
     double q[piston_isothermal_helmholtz_NQ], qd[piston_isothermal_helmholtz_NQ], r[piston_isothermal_helmholtz_NINV > 0 ? piston_isothermal_helmholtz_NINV : 1];
     double J[piston_isothermal_helmholtz_NY * piston_isothermal_helmholtz_NY], D[30];
-    double z[piston_isothermal_helmholtz_NZ], lu[piston_isothermal_helmholtz_NZ * piston_isothermal_helmholtz_NZ];
-    int piv[piston_isothermal_helmholtz_NZ];
+    double z[1];
+    double a[piston_isothermal_helmholtz_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
     int i, k, row = 0, status;
     status = piston_isothermal_helmholtz_coordinates(t, y, p, q, qd);
     if (status == piston_isothermal_helmholtz_OK)
@@ -423,7 +481,7 @@ static int piston_isothermal_helmholtz_init_system(double t, const double *y, co
     if (status == piston_isothermal_helmholtz_OK)
         status = piston_isothermal_helmholtz_jac(t, y, p, J);
     if (status == piston_isothermal_helmholtz_OK)
-        status = piston_isothermal_helmholtz_highest(t, y, p, z, lu, piv);
+        status = piston_isothermal_helmholtz_highest(t, y, p, z, a, lu, piv);
     if (status != piston_isothermal_helmholtz_OK)
         return status;
     for (k = 0; k < 30; ++k)       /* the structural nonzeros only */

@@ -94,41 +94,127 @@ static void wagon_isolated_lu_solve(const double *a, const int *piv, double *x, 
     }
 }
 
-/* the highest derivatives z from A(t, y) z = b(t, y) */
-static int wagon_isolated_highest(double t, const double *y, const double *p, double *z, double *lu, int *piv)
+/* ---- the block-triangular solve of A z = b (layout of the tables below) ----
+   A's structural pattern has a block-triangular form, found at compile time: 2
+   diagonal blocks of at most 1 unknown, each depending on earlier blocks
+   only.  a[wagon_isolated_NA_] holds the structural nonzeros of A, lu[] the dense LU factors
+   of the diagonal blocks of m > 1 unknowns (m*m doubles from BLK_LU[B], row-major;
+   pivots from BLK_PIV[B]); a block of one unknown is the entry a[BLK_LU[B]].
+   BLK_PIV[B] is also the number of unknowns in the blocks before B (the position of
+   B's unknowns in JROW).  dz/dy is formed block by block in dz[]: block B holds
+   m rows of w = BLK_COLS[B+1] - BLK_COLS[B] values from BLK_DZ[B], the columns
+   (states) DZ_COLS[BLK_COLS[B]..]; rows are equations before the block solve and
+   unknowns (in the block's order) after it.  CPL lists, per block, the products
+   A_BK dz_K/dy subtracted before the solve: (entry of a[], first value of the
+   destination row, first value of the source row, source width, offset in CMAP of
+   the destination positions of the source columns). */
+#define wagon_isolated_NA_ 3
+#define wagon_isolated_NLU_ 1
+#define wagon_isolated_NDZ_ 2
+#define wagon_isolated_NB_ 2
+static const int wagon_isolated_BLK_SIZE_[2] = { 1, 1 };
+static const int wagon_isolated_BLK_LU_[2] = { 0, 2 };
+static const int wagon_isolated_BLK_PIV_[2] = { 0, 1 };
+static const int wagon_isolated_BLK_DZ_[2] = { 0, 1 };
+static const int wagon_isolated_BLK_CPL_[3] = { 0, 0, 1 };
+static const int wagon_isolated_BLK_COLS_[3] = { 0, 1, 2 };
+static const int wagon_isolated_CPL_[5] = { 1, 1, 0, 1, 0 };
+static const int wagon_isolated_CMAP_[1] = { 0 };
+static const int wagon_isolated_DZ_COLS_[2] = { 1, 1 };
+/* the row of J (the state whose derivative is z_j) of each unknown, in block order */
+static const int wagon_isolated_JROW_[2] = { 1, 2 };
+/* per nonzero of jac_sparse: -1 for a unit entry of a chain row, else its place in dz */
+static const int wagon_isolated_JAC_SOURCE_[3] = { -1, 0, 1 };
+
+
+/* the highest derivatives z from A(t, y) z = b(t, y), block after block in dependency
+   order; the factors stay in lu and piv for dz/dy */
+static int wagon_isolated_highest(double t, const double *y, const double *p, double *z, double *a,
+                           double *lu, int *piv)
 {
+    double b[2];
     int k;
+    (void)lu;
+    (void)piv;
+
     (void)t;
     (void)y;
     (void)p;
-    /* A is stored by its structural nonzeros only */
-    for (k = 0; k < wagon_isolated_NZ * wagon_isolated_NZ; ++k)
-        lu[k] = 0.0;
-    lu[0] = p[0];  /* A[0,0] */
-    lu[2] = p[0]*y[1];  /* A[1,0] */
-    lu[3] = 1;  /* A[1,1] */
-    z[0] = -p[1]*y[1];  /* b[0] */
-    z[1] = 0;  /* b[1] */
-    k = wagon_isolated_lu_factor(lu, piv, wagon_isolated_NZ);
-    if (k != wagon_isolated_OK)
-        return k;
-    wagon_isolated_lu_solve(lu, piv, z, wagon_isolated_NZ);
+    (void)b;
+    a[0] = p[0];  /* A[0,0] */
+    a[1] = p[0]*y[1];  /* A[1,0] */
+    a[2] = 1;  /* A[1,1] */
+    b[0] = -p[1]*y[1];  /* b[0] */
+    b[1] = 0;  /* b[1] */
+    /* x'' from row 0 */
+    if (a[0] == 0.0 || !isfinite(a[0]))
+        return wagon_isolated_ERR_SINGULAR;
+    z[0] = (b[0]) / a[0];
+    /* U' from row 1 */
+    if (a[2] == 0.0 || !isfinite(a[2]))
+        return wagon_isolated_ERR_SINGULAR;
+    z[1] = (b[1] - a[1] * z[0]) / a[2];
+
     for (k = 0; k < wagon_isolated_NZ; ++k)
         if (!isfinite(z[k]))
             return wagon_isolated_ERR_NONFINITE;
     return wagon_isolated_OK;
 }
 
+/* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
+   wagon_isolated_highest: R block by block, minus the couplings to earlier blocks, then the
+   block solve column by column */
+static int wagon_isolated_dz_dy(double t, const double *y, const double *p, const double *z,
+                         const double *a, const double *lu, const int *piv, double *dz)
+{
+    int blk, k, c;
+    (void)t;
+    (void)y;
+    (void)p;
+    (void)z;
+    (void)a;
+    (void)lu;
+    (void)piv;
+    for (k = 0; k < wagon_isolated_NDZ_; ++k)          /* the structural nonzeros only */
+        dz[k] = 0.0;
+    dz[0] = -p[1];  /* R[0,1] */
+    dz[1] = -p[0]*z[0];  /* R[1,1] */
+    for (blk = 0; blk < wagon_isolated_NB_; ++blk) {
+        const int m = wagon_isolated_BLK_SIZE_[blk], w = wagon_isolated_BLK_COLS_[blk + 1] - wagon_isolated_BLK_COLS_[blk];
+        double *row = dz + wagon_isolated_BLK_DZ_[blk];
+        for (k = wagon_isolated_BLK_CPL_[blk]; k < wagon_isolated_BLK_CPL_[blk + 1]; ++k) {
+            const int *e = wagon_isolated_CPL_ + 5 * k;
+            const double f = a[e[0]];
+            const double *src = dz + e[2];
+            double *dst = dz + e[1];
+            const int *map = wagon_isolated_CMAP_ + e[4];
+            for (c = 0; c < e[3]; ++c)
+                dst[map[c]] -= f * src[c];
+        }
+        if (m == 1) {
+            const double d = a[wagon_isolated_BLK_LU_[blk]];
+            for (c = 0; c < w; ++c)
+                row[c] /= d;
+        }
+    }
+    for (k = 0; k < wagon_isolated_NDZ_; ++k)
+        if (!isfinite(dz[k]))
+            return wagon_isolated_ERR_NONFINITE;
+    return wagon_isolated_OK;
+}
+
 int wagon_isolated_rhs(double t, const double *y, const double *p, double *dydt)
 {
-    double z[wagon_isolated_NZ];
-    double lu[wagon_isolated_NZ * wagon_isolated_NZ];
-    int piv[wagon_isolated_NZ];
+    double z[2];
+    double a[wagon_isolated_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
     int k, status;
     status = wagon_isolated_domain(t, y, p);
     if (status != wagon_isolated_OK)
         return status;
-    status = wagon_isolated_highest(t, y, p, z, lu, piv);
+    status = wagon_isolated_highest(t, y, p, z, a, lu, piv);
     if (status != wagon_isolated_OK)
         return status;
     dydt[0] = y[1];  /* x' */
@@ -142,96 +228,80 @@ int wagon_isolated_rhs(double t, const double *y, const double *p, double *dydt)
 
 int wagon_isolated_jac(double t, const double *y, const double *p, double *J)
 {
-    double z[wagon_isolated_NZ];
-    double lu[wagon_isolated_NZ * wagon_isolated_NZ];
-    int piv[wagon_isolated_NZ];
-    double R[wagon_isolated_NZ * wagon_isolated_NY];
-    int i, k, status;
-    double col[wagon_isolated_NZ];
-    int j;
+    double z[2];
+    double a[wagon_isolated_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    double dz[wagon_isolated_NDZ_];
+    int blk, i, k, c, status;
     status = wagon_isolated_domain(t, y, p);
     if (status != wagon_isolated_OK)
         return status;
-    status = wagon_isolated_highest(t, y, p, z, lu, piv);
+    status = wagon_isolated_highest(t, y, p, z, a, lu, piv);
     if (status != wagon_isolated_OK)
         return status;
-    /* R = db/dy - (dA/dy) z (its structural nonzeros), then dz/dy = A^{-1} R */
-    for (k = 0; k < wagon_isolated_NZ * wagon_isolated_NY; ++k)
-        R[k] = 0.0;
-    R[1] = -p[1];  /* R[0,1] */
-    R[4] = -p[0]*z[0];  /* R[1,1] */
-    for (i = 0; i < wagon_isolated_NY; ++i) {
-        for (j = 0; j < wagon_isolated_NZ; ++j)
-            col[j] = R[j * wagon_isolated_NY + i];
-        wagon_isolated_lu_solve(lu, piv, col, wagon_isolated_NZ);
-        for (j = 0; j < wagon_isolated_NZ; ++j)
-            R[j * wagon_isolated_NY + i] = col[j];
-    }
+    status = wagon_isolated_dz_dy(t, y, p, z, a, lu, piv, dz);
+    if (status != wagon_isolated_OK)
+        return status;
     for (k = 0; k < wagon_isolated_NY * wagon_isolated_NY; ++k)
         J[k] = 0.0;
     /* chain rows u^(k)' = u^(k+1) */
     J[1] = 1.0;
-    /* rows of the highest derivatives */
-    for (i = 0; i < wagon_isolated_NY; ++i)
-        J[3 + i] = R[0 + i];
-    for (i = 0; i < wagon_isolated_NY; ++i)
-        J[6 + i] = R[3 + i];
+    /* rows of the highest derivatives: the rows of dz/dy */
+    for (blk = 0; blk < wagon_isolated_NB_; ++blk) {
+        const int w = wagon_isolated_BLK_COLS_[blk + 1] - wagon_isolated_BLK_COLS_[blk];
+        const int *cols = wagon_isolated_DZ_COLS_ + wagon_isolated_BLK_COLS_[blk];
+        for (i = 0; i < wagon_isolated_BLK_SIZE_[blk]; ++i) {
+            const double *row = dz + wagon_isolated_BLK_DZ_[blk] + i * w;
+            double *Jrow = J + wagon_isolated_JROW_[wagon_isolated_BLK_PIV_[blk] + i] * wagon_isolated_NY;
+            for (c = 0; c < w; ++c)
+                Jrow[cols[c]] = row[c];
+        }
+    }
     for (k = 0; k < wagon_isolated_NY * wagon_isolated_NY; ++k)
         if (!isfinite(J[k]))
             return wagon_isolated_ERR_NONFINITE;
     return wagon_isolated_OK;
 }
 
-/* the nonzeros of df/dy in the order of wagon_isolated_JAC_CSC_COLPTR / _ROWIND, computed column
-   by column from the structural nonzeros Rs of R (never the dense NY x NY matrix) */
+/* the nonzeros of df/dy in the order of wagon_isolated_JAC_CSC_COLPTR / _ROWIND, read off the
+   block rows of dz/dy (never the dense NY x NY matrix) */
 int wagon_isolated_jac_sparse(double t, const double *y, const double *p, double *values)
 {
-    double z[wagon_isolated_NZ];
-    double lu[wagon_isolated_NZ * wagon_isolated_NZ];
-    int piv[wagon_isolated_NZ];
-    double Rs[2];
-    double col[wagon_isolated_NZ];
-    const int rcolptr[wagon_isolated_NY + 1] = { 0, 0, 2, 2 };
-    const int rrow[2] = { 0, 1 };
-    const int colptr[wagon_isolated_NY + 1] = wagon_isolated_JAC_CSC_COLPTR;
-    /* per nonzero: -1 for a unit entry of a chain row, else j: the entry is (dz_j/dy)[column] */
-    const int source[3] = { -1, 0, 1 };
-    int i, j, k, status;
+    double z[2];
+    double a[wagon_isolated_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    double dz[wagon_isolated_NDZ_];
+    int k, status;
     status = wagon_isolated_domain(t, y, p);
     if (status != wagon_isolated_OK)
         return status;
-    status = wagon_isolated_highest(t, y, p, z, lu, piv);
+    status = wagon_isolated_highest(t, y, p, z, a, lu, piv);
     if (status != wagon_isolated_OK)
         return status;
-    /* Rs: R = db/dy - (dA/dy) z, column by column */
-    Rs[0] = -p[1];  /* R[0,1] */
-    Rs[1] = -p[0]*z[0];  /* R[1,1] */
-    for (i = 0; i < wagon_isolated_NY; ++i) {
-        for (j = 0; j < wagon_isolated_NZ; ++j)
-            col[j] = 0.0;
-        for (k = rcolptr[i]; k < rcolptr[i + 1]; ++k)
-            col[rrow[k]] = Rs[k];
-        if (rcolptr[i + 1] > rcolptr[i])
-            wagon_isolated_lu_solve(lu, piv, col, wagon_isolated_NZ);
-        for (k = colptr[i]; k < colptr[i + 1]; ++k)
-            values[k] = source[k] < 0 ? 1.0 : col[source[k]];
-    }
+    status = wagon_isolated_dz_dy(t, y, p, z, a, lu, piv, dz);
+    if (status != wagon_isolated_OK)
+        return status;
     for (k = 0; k < wagon_isolated_JAC_NNZ; ++k)
-        if (!isfinite(values[k]))
-            return wagon_isolated_ERR_NONFINITE;
+        values[k] = wagon_isolated_JAC_SOURCE_[k] < 0 ? 1.0 : dz[wagon_isolated_JAC_SOURCE_[k]];
     return wagon_isolated_OK;
 }
 
 int wagon_isolated_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
-    double z[wagon_isolated_NZ];
-    double lu[wagon_isolated_NZ * wagon_isolated_NZ];
-    int piv[wagon_isolated_NZ];
+    double z[2];
+    double a[wagon_isolated_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
     int k, status;
     status = wagon_isolated_domain(t, y, p);
     if (status != wagon_isolated_OK)
         return status;
-    status = wagon_isolated_highest(t, y, p, z, lu, piv);
+    status = wagon_isolated_highest(t, y, p, z, a, lu, piv);
     if (status != wagon_isolated_OK)
         return status;
     const double tmp0 = (1.0/(p[2]));
@@ -400,8 +470,11 @@ static int wagon_isolated_init_system(double t, const double *y, const double *p
 {
     double q[wagon_isolated_NQ], qd[wagon_isolated_NQ], r[wagon_isolated_NINV > 0 ? wagon_isolated_NINV : 1];
     double J[wagon_isolated_NY * wagon_isolated_NY], D[32];
-    double z[wagon_isolated_NZ], lu[wagon_isolated_NZ * wagon_isolated_NZ];
-    int piv[wagon_isolated_NZ];
+    double z[2];
+    double a[wagon_isolated_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
     int i, k, row = 0, status;
     status = wagon_isolated_coordinates(t, y, p, q, qd);
     if (status == wagon_isolated_OK)
@@ -409,7 +482,7 @@ static int wagon_isolated_init_system(double t, const double *y, const double *p
     if (status == wagon_isolated_OK)
         status = wagon_isolated_jac(t, y, p, J);
     if (status == wagon_isolated_OK)
-        status = wagon_isolated_highest(t, y, p, z, lu, piv);
+        status = wagon_isolated_highest(t, y, p, z, a, lu, piv);
     if (status != wagon_isolated_OK)
         return status;
     for (k = 0; k < 32; ++k)       /* the structural nonzeros only */

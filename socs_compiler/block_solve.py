@@ -1,0 +1,174 @@
+"""The plan of the block-triangular solve of A(t, y) z = b(t, y) and of dz/dy.
+
+Used by the emit stage.  The highest derivatives z solve A z = b (eq. (glde)
+projected on the null space of C_V, with C_K differentiated to its highest
+order).  A is sparse: for a chain of N cells it is block diagonal up to a
+permutation, with blocks of one or two unknowns.  A dense LU of the NZ x NZ
+matrix costs O(NZ^3) per call and O(NZ^2) stack; instead the compiler reads
+off the block-triangular form of A's *structural* pattern (a perfect matching,
+then Tarjan's strongly connected components:
+:func:`~socs_compiler.signature_matrix.block_triangular`) and the generated
+code solves the diagonal blocks one after the other, each after the earlier
+blocks it depends on (a dense LU with partial pivoting inside a block of more
+than one unknown).
+
+The Jacobian dz/dy = A^{-1} R with R = db/dy - (dA/dy) z is computed block
+row by block row in the same order: rows of block B are
+A_BB^{-1} (R_B - sum_{K < B} A_BK dz_K/dy), and all rows of a block share one
+column pattern, the union of their structural nonzeros.  The values of every
+block are stored densely (m_B rows of w_B columns), so the work and the
+storage are O(sum m_B w_B), the structural nonzeros of dz/dy, and never
+NZ x NY.
+
+Everything here is data (indices); the templates lay the code out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import scipy.sparse
+
+from .signature_matrix import block_triangular, dulmage_mendelsohn
+
+
+@dataclass(frozen=True)
+class SolveBlock:
+    """One diagonal block A_BB of the block-triangular form (m = len(rows) unknowns).
+
+    ``rows[k]`` are equations (rows of A), ``cols[k]`` the unknowns z_j, in the
+    order of the block's dense m x m storage (row-major).  ``diagonal`` lists
+    (index of the entry in the nonzeros of A, local row, local column) of the
+    entries inside the block; ``off[k]`` the entries of row ``rows[k]`` in
+    columns of earlier blocks, as (index of the entry, unknown j).  ``lu`` and
+    ``piv`` are the offsets of the block's factors and pivots (blocks of more
+    than one unknown only; a 1 x 1 block is its entry of A); ``dz`` the offset
+    of its rows of dz/dy, ``columns`` their common pattern (states, ascending),
+    ``couplings`` the products to subtract before the solve: (index of A's
+    entry, local row of this block, earlier block, local row of that block).
+    """
+
+    rows: tuple[int, ...]
+    cols: tuple[int, ...]
+    diagonal: tuple[tuple[int, int, int], ...]
+    off: tuple[tuple[tuple[int, int], ...], ...]
+    lu: int
+    piv: int
+    dz: int
+    columns: tuple[int, ...]
+    couplings: tuple[tuple[int, int, int, int], ...]
+
+    @property
+    def size(self) -> int:
+        return len(self.rows)
+
+    @property
+    def width(self) -> int:
+        return len(self.columns)
+
+
+@dataclass(frozen=True)
+class BlockSolve:
+    """The blocks in solve order, and where each value of dz/dy is stored."""
+
+    nz: int
+    ny: int
+    a_entries: tuple[tuple[int, int], ...]      # (row, column) of A's nonzeros, row-major
+    blocks: tuple[SolveBlock, ...]
+    nlu: int                                    # sum of m^2 over blocks of m > 1: factors
+    ndz: int                                    # sum of m w: the values of dz/dy
+    max_size: int                               # the largest block (local work arrays)
+
+    def block_of_unknown(self) -> dict[int, tuple[int, int]]:
+        """unknown j -> (block, local row of dz_j/dy in it)."""
+        return {j: (b, k) for b, blk in enumerate(self.blocks) for k, j in enumerate(blk.cols)}
+
+    def block_of_equation(self) -> dict[int, tuple[int, int]]:
+        """equation i -> (block, local row of R_i in it, before the solve)."""
+        return {i: (b, k) for b, blk in enumerate(self.blocks) for k, i in enumerate(blk.rows)}
+
+    def r_position(self, row: int, column: int) -> int:
+        """Where the entry R[row, column] goes in dz (before the block solve)."""
+        b, k = self._equations[row]
+        blk = self.blocks[b]
+        return blk.dz + k * blk.width + self._column_index[b][column]
+
+    def dz_position(self, unknown: int, column: int) -> int | None:
+        """Where d z_unknown / d y_column is stored after the solve (None: structurally 0)."""
+        b, k = self._unknowns[unknown]
+        blk = self.blocks[b]
+        c = self._column_index[b].get(column)
+        return None if c is None else blk.dz + k * blk.width + c
+
+    def pattern(self) -> dict[int, tuple[int, ...]]:
+        """unknown j -> the states y_i with d z_j / d y_i structurally nonzero."""
+        return {j: blk.columns for blk in self.blocks for j in blk.cols if blk.columns}
+
+    def __post_init__(self):
+        object.__setattr__(self, "_unknowns", self.block_of_unknown())
+        object.__setattr__(self, "_equations", self.block_of_equation())
+        object.__setattr__(self, "_column_index",
+                           [{c: k for k, c in enumerate(blk.columns)} for blk in self.blocks])
+
+
+class StructurallySingular(ValueError):
+    """A has no perfect matching: no choice of its nonzero values makes it invertible."""
+
+
+def plan_block_solve(nz: int, ny: int, a_entries: Sequence[tuple[int, int]],
+                     r_pattern: Sequence[Sequence[int]]) -> BlockSolve:
+    """The block-triangular solve of the NZ x NZ pattern ``a_entries`` (row-major).
+
+    ``r_pattern[i]`` are the states y_c with R[i, c] structurally nonzero.
+    Raises :class:`StructurallySingular` if the pattern has no perfect matching.
+    """
+    a_entries = tuple(a_entries)
+    index = {e: k for k, e in enumerate(a_entries)}
+    rows_of = [[] for _ in range(nz)]
+    for i, j in a_entries:
+        rows_of[i].append(j)
+    pattern = scipy.sparse.csr_array(
+        ([1] * len(a_entries), ([i for i, _ in a_entries], [j for _, j in a_entries])),
+        shape=(nz, nz)) if a_entries else scipy.sparse.csr_array((nz, nz))
+    dm = dulmage_mendelsohn(pattern)
+    if not dm.is_well_determined:
+        raise StructurallySingular(
+            f"A is structurally singular: equations {list(dm.over_rows)} over-determine, "
+            f"unknowns {list(dm.under_cols)} are not fixed")
+    btf = block_triangular(pattern, dm.matching) if nz else ()
+    block_of_col: dict[int, tuple[int, int]] = {}
+    blocks: list[SolveBlock] = []
+    lu = piv = dz = 0
+    for b, (brows, bcols) in enumerate(btf):
+        # canonical order inside the block: unknowns ascending (rows follow the matching)
+        order = sorted(range(len(bcols)), key=lambda k: bcols[k])
+        rows = tuple(brows[k] for k in order)
+        cols = tuple(bcols[k] for k in order)
+        local_col = {j: k for k, j in enumerate(cols)}
+        diagonal, off = [], []
+        couplings = []
+        columns: set[int] = set()
+        for k, i in enumerate(rows):
+            row_off = []
+            for j in rows_of[i]:
+                if j in local_col:
+                    diagonal.append((index[(i, j)], k, local_col[j]))
+                else:
+                    row_off.append((index[(i, j)], j))
+                    kb, kk = block_of_col[j]
+                    couplings.append((index[(i, j)], k, kb, kk))
+                    columns.update(blocks[kb].columns)
+            off.append(tuple(row_off))
+            columns.update(r_pattern[i])
+        blk = SolveBlock(rows, cols, tuple(diagonal), tuple(off), lu, piv, dz,
+                         tuple(sorted(columns)), tuple(couplings))
+        for k, j in enumerate(cols):
+            block_of_col[j] = (b, k)
+        blocks.append(blk)
+        if blk.size > 1:        # a block of one unknown is its entry of A: no factors
+            lu += blk.size ** 2
+        piv += blk.size         # also the position of the block's unknowns in block order
+        dz += blk.size * blk.width
+    return BlockSolve(nz, ny, a_entries, tuple(blocks), lu, dz,
+                      max((blk.size for blk in blocks), default=0))

@@ -1,0 +1,118 @@
+"""The block-triangular solve of A z = b and of dz/dy (socs_compiler.block_solve).
+
+The plan is checked on random sparse patterns (blocks of several sizes, couplings
+between blocks) by running the generated code's algorithm on its index tables, in
+Python, against numpy's dense solve; the generated C itself is compared with numpy
+and sympy on every spec in test_codegen.py.
+"""
+
+import numpy as np
+import pytest
+
+from socs_compiler.block_solve import StructurallySingular, plan_block_solve
+from socs_compiler.emit import _block_tables
+
+
+def _random_system(rng, nz, ny, density):
+    """A structurally nonsingular pattern (a hidden permuted diagonal plus noise)."""
+    perm = rng.permutation(nz)
+    entries = {(i, int(perm[i])) for i in range(nz)}
+    for i in range(nz):
+        for j in range(nz):
+            if rng.random() < density:
+                entries.add((i, j))
+    entries = sorted(entries)
+    r_pattern = [sorted({int(c) for c in rng.choice(ny, size=min(ny, int(rng.integers(0, 3))), replace=False)})
+                 for _ in range(nz)]
+    return entries, r_pattern, {(i, int(perm[i])) for i in range(nz)}
+
+
+def _run_tables(plan, t, a, b, R):
+    """The generated C's algorithm (highest + dz_dy) on the plan and its tables."""
+    nz = plan.nz
+    z = np.zeros(nz)
+    factors = []
+    for blk in plan.blocks:
+        m = blk.size
+        M = np.zeros((m, m))
+        for e, r, c in blk.diagonal:
+            M[r, c] = a[e]
+        w = np.array([b[i] - sum(a[e] * z[j] for e, j in blk.off[k])
+                      for k, i in enumerate(blk.rows)])
+        x = np.linalg.solve(M, w)
+        for k, j in enumerate(blk.cols):
+            z[j] = x[k]
+        factors.append(M)
+    dz = np.zeros(max(plan.ndz, 1))
+    for (row, col), v in R.items():
+        dz[plan.r_position(row, col)] = v
+    cpl = np.array(t["cpl"]).reshape(-1, 5)
+    for bi, blk in enumerate(plan.blocks):
+        m, w = blk.size, t["blk_cols"][bi + 1] - t["blk_cols"][bi]
+        base = t["blk_dz"][bi]
+        for k in range(t["blk_cpl"][bi], t["blk_cpl"][bi + 1]):
+            e, dst, src, width, cmap = cpl[k]
+            for c in range(width):
+                dz[dst + t["cmap"][cmap + c]] -= a[e] * dz[src + c]
+        M = factors[bi]
+        if m == 1:                       # the table points at A's entry itself
+            assert M[0, 0] == a[t["blk_lu"][bi]]
+        block = dz[base:base + m * w].reshape(m, w)
+        dz[base:base + m * w] = np.linalg.solve(M, block).ravel()
+    return z, dz
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_tables_solve_a_and_dz_dy_like_a_dense_solve(seed):
+    rng = np.random.default_rng(seed)
+    nz, ny = int(rng.integers(1, 14)), int(rng.integers(1, 9))
+    entries, r_pattern, matched = _random_system(rng, nz, ny, density=[0.05, 0.15, 0.3][seed % 3])
+    plan = plan_block_solve(nz, ny, entries, r_pattern)
+    # blocks partition the rows and the unknowns; off-block entries point backwards
+    assert sorted(j for blk in plan.blocks for j in blk.cols) == list(range(nz))
+    assert sorted(i for blk in plan.blocks for i in blk.rows) == list(range(nz))
+    seen = set()
+    for blk in plan.blocks:
+        for row in blk.off:
+            assert all(j in seen for _, j in row)
+        seen.update(blk.cols)
+    a = rng.uniform(0.5, 2.0, len(entries)) * rng.choice([-1, 1], len(entries))
+    a += np.array([4.0 if e in matched else 0.0 for e in entries])   # well conditioned
+    A = np.zeros((nz, nz))
+    for (i, j), v in zip(entries, a):
+        A[i, j] = v
+    b = rng.normal(size=nz)
+    R = {(i, c): rng.normal() for i in range(nz) for c in r_pattern[i]}
+    Rd = np.zeros((nz, ny))
+    for (i, c), v in R.items():
+        Rd[i, c] = v
+    assert np.linalg.cond(A) < 1e8
+    # the template's tables, for a J whose every row is a z row
+    zrow = [(j, j) for j in range(nz)]
+    t = _block_tables(plan, [], zrow, ([0] * (ny + 1), [], []))
+    z, dz = _run_tables(plan, t, a, b, R)
+    assert np.allclose(z, np.linalg.solve(A, b), rtol=1e-9, atol=1e-9)
+    X = np.linalg.solve(A, Rd)
+    for j in range(nz):
+        for c in range(ny):
+            pos = plan.dz_position(j, c)
+            if pos is None:
+                assert X[j, c] == pytest.approx(0.0, abs=1e-9)      # structurally zero
+            else:
+                assert dz[pos] == pytest.approx(X[j, c], rel=1e-8, abs=1e-9)
+
+
+def test_chain_like_pattern_has_blocks_of_one_unknown():
+    # x'' rows (diagonal), then pairs coupled to their cell's x'' only: triangular
+    entries = [(0, 0), (1, 1), (2, 0), (2, 3), (3, 0), (3, 2), (3, 3), (4, 1), (4, 5), (5, 1),
+               (5, 4), (5, 5)]
+    plan = plan_block_solve(6, 4, entries, [[0], [1], [0, 2], [2], [1, 3], [3]])
+    assert [b.size for b in plan.blocks] == [1] * 6
+    assert plan.nlu == 0 and plan.max_size == 1
+    order = [b.cols[0] for b in plan.blocks]
+    assert order.index(0) < order.index(3) < order.index(2)
+
+
+def test_structurally_singular_pattern_is_refused():
+    with pytest.raises(StructurallySingular, match="structurally singular"):
+        plan_block_solve(2, 1, [(0, 0), (1, 0)], [[0], [0]])
