@@ -14,10 +14,17 @@ the same functions, signatures and errors on both backends (those of the
 generated numpy module ``NAME.py``, see its docstring):
 
 * ``backend="c"``: ``NAME.c`` is built with ``$CC`` (else gcc, else cc)
-  ``-std=c99 -O2 -fPIC -shared`` into a shared library kept in a cache folder
-  under a content hash of the generated code and the compiler command, and
-  loaded with ctypes.  The folder is ``$SOCS_CACHE_DIR``, else
-  ``$XDG_CACHE_HOME/socs-compiler``, else ``~/.cache/socs-compiler``.
+  ``-std=c99 -O2 -fPIC -shared``, together with a small CPython extension
+  module generated from ``templates/python_extension.c.j2`` (the Python and
+  numpy include folders added), into a shared library kept in a cache folder
+  under a content hash of the sources (the generated code, the wrapper, which
+  names the Python and numpy versions) and the compiler command, and imported
+  from there: a call from Python costs a few hundred nanoseconds.  When the
+  Python or numpy headers are missing or the build fails, one
+  :class:`ExtensionWarning` says why and ``NAME.c`` alone is built and loaded
+  with ctypes (a few microseconds per call); ``compile(extension=False)`` or
+  ``$SOCS_EXTENSION=0`` asks for ctypes.  The folder is ``$SOCS_CACHE_DIR``,
+  else ``$XDG_CACHE_HOME/socs-compiler``, else ``~/.cache/socs-compiler``.
 * ``backend="numpy"``: the generated ``NAME.py``, written to the same cache
   folder (under a hash of its text) and imported.
 * ``backend=None`` (the default): C when a compiler is found, else numpy.
@@ -29,11 +36,14 @@ import ctypes
 import hashlib
 import importlib.util
 import json
+import math
 import os
 import shutil
 import subprocess
 import sys
+import sysconfig
 import tempfile
+import warnings
 from pathlib import Path
 from typing import Mapping
 
@@ -43,8 +53,25 @@ from .diagnostics import Source, did_you_mean, sort_key
 
 BACKENDS = ("c", "numpy")
 CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared")
-_FUNCTIONS = ("rhs", "jac", "coordinates", "invariants", "outputs", "residual", "residual_jac",
-              "socs_residual", "socs_residual_jac", "init")
+_FUNCTIONS = ("rhs", "jac", "jac_sparse", "coordinates", "invariants", "outputs", "residual",
+              "residual_jac", "socs_residual", "socs_residual_jac", "init")
+# the generated functions but init: their input arrays (label, size) between t and p, and the
+# shapes of their results, sizes named as in NAME.json's "sizes" (and "nnz", the Jacobian's
+# structural nonzeros)
+_SIGNATURES = {
+    "rhs": ((("y", "ny"),), (("ny",),)),
+    "jac": ((("y", "ny"),), (("ny", "ny"),)),
+    "jac_sparse": ((("y", "ny"),), (("nnz",),)),
+    "coordinates": ((("y", "ny"),), (("nq",), ("nq",))),
+    "invariants": ((("y", "ny"),), (("ninv",),)),
+    "outputs": ((("y", "ny"),), (("nout",),)),
+    "residual": ((("y", "ny"), ("yd", "ny")), (("ny",),)),
+    "residual_jac": ((("y", "ny"), ("yd", "ny")), (("ny", "ny"), ("ny", "ny"))),
+    "socs_residual": ((("q", "nq"), ("qd", "nq"), ("qdd", "nq")), (("nsocs",),)),
+    "socs_residual_jac": ((("q", "nq"), ("qd", "nq"), ("qdd", "nq")),
+                          (("nsocs", "nq"), ("nsocs", "nq"), ("nsocs", "nq"))),
+}
+EXTENSION_TEMPLATE = "python_extension.c.j2"
 
 
 class LoadError(Exception):
@@ -57,6 +84,10 @@ class LoadError(Exception):
 
 class BuildError(Exception):
     """The C compiler is missing or failed on the generated code."""
+
+
+class ExtensionWarning(RuntimeWarning):
+    """The Python extension of a model could not be built: its C is called through ctypes."""
 
 
 class UnknownNameError(KeyError, ValueError):
@@ -119,19 +150,31 @@ class Spec:
     def diagnostics(self):
         return self.compilation.diagnostics
 
-    def compile(self, backend: str | None = None, *, cache_dir: str | os.PathLike | None = None
-                ) -> "CompiledModel":
-        """The generated functions, callable: ``backend`` "c", "numpy" or None (C if possible)."""
+    def compile(self, backend: str | None = None, *, cache_dir: str | os.PathLike | None = None,
+                extension: bool | None = None) -> "CompiledModel":
+        """The generated functions, callable: ``backend`` "c", "numpy" or None (C if possible).
+
+        On the C backend, ``extension`` says how Python calls the C: True through the
+        generated CPython extension (ctypes, with an :class:`ExtensionWarning`, if it
+        cannot be built), False through ctypes, None (the default) as ``$SOCS_EXTENSION``
+        says ("0" for ctypes), else through the extension.
+        """
         if backend is None:
             backend = "c" if c_compiler() is not None else "numpy"
         if backend not in BACKENDS:
             raise ValueError(f"unknown backend {backend!r}: choose one of {', '.join(BACKENDS)}")
-        key = f"{backend}:{cache_dir}"
+        if extension is None:
+            extension = os.environ.get("SOCS_EXTENSION", "1").strip().lower() not in (
+                "0", "no", "false", "off")
+        key = f"{backend}:{cache_dir}:{bool(extension) if backend == 'c' else ''}"
         if key not in self._compiled:
-            if backend == "c":
+            impl = None
+            if backend == "c" and extension:
+                impl = _extension_functions(self, cache_dir)
+            if backend == "c" and impl is None:
                 impl = _CFunctions(self.name, self.meta,
                                    build_shared_library(self.generated, cache_dir=cache_dir))
-            else:
+            elif backend == "numpy":
                 impl = _NumpyFunctions(self.name, self.generated, cache_dir)
             self._compiled[key] = CompiledModel(self, backend, impl)
         return self._compiled[key]
@@ -218,6 +261,120 @@ def build_shared_library(generated, *, cache_dir=None, cc: str | None = None,
     return lib
 
 
+# --------------------------------------------------------------------------
+# the C backend's call path: a generated CPython extension
+# --------------------------------------------------------------------------
+def extension_include_dirs() -> tuple[str, str]:
+    """The folders of Python.h and numpy/arrayobject.h; BuildError if one is missing."""
+    py = sysconfig.get_paths().get("include") or ""
+    if not os.path.isfile(os.path.join(py, "Python.h")):
+        raise BuildError(f"Python.h is not in the include folder {py or '(none)'} of this "
+                         "Python (install its development headers, e.g. python3-dev)")
+    npy = np.get_include()
+    if not os.path.isfile(os.path.join(npy, "numpy", "arrayobject.h")):
+        raise BuildError(f"numpy/arrayobject.h is not in {npy}")
+    return py, npy
+
+
+def _sizes(meta: dict) -> dict[str, int]:
+    sizes = dict(meta["sizes"])
+    sizes["nnz"] = int((meta.get("jacobian_sparsity") or {}).get("nnz", 0))
+    return sizes
+
+
+def _wrapped(meta: dict) -> tuple[str, ...]:
+    """The generated functions of _SIGNATURES that this model has (all but init)."""
+    have = meta.get("functions")
+    return tuple(fn for fn in _SIGNATURES if have is None or fn in have)
+
+
+_DOCS = {
+    "rhs": "f(t, y): dy/dt.",
+    "jac": "df/dy, J[i, j] = df_i/dy_j.",
+    "jac_sparse": "df/dy at its structural nonzeros, in compressed sparse column order.",
+    "coordinates": "(q, qd): every coordinate and its velocity.",
+    "invariants": "Residuals of the constraints kept as invariants.",
+    "outputs": "The Lagrangian's energy, then the spec's outputs.",
+    "residual": "G(t, y, y') of the implicit form.",
+    "residual_jac": "(dG/dy, dG/dy').",
+    "socs_residual": "The original SOCS equations at a point of the second-order jet.",
+    "socs_residual_jac": "(d/dq, d/dq', d/dq'') of socs_residual.",
+}
+
+
+def extension_source(generated, meta: dict) -> tuple[str, str]:
+    """(module name, C text) of the CPython extension that wraps the ABI of NAME.h."""
+    import jinja2
+    from . import __version__
+    from .emit import template_dir
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(template_dir())),
+                             undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
+                             trim_blocks=True, lstrip_blocks=True, autoescape=False)
+    name = generated.name
+    sizes = _sizes(meta)
+    functions = []
+    for fn in _wrapped(meta):
+        ins, outs = _SIGNATURES[fn]
+        functions.append({"name": fn, "inputs": [(label, sizes[s]) for label, s in ins],
+                          "outputs": [[sizes[s] for s in shape] for shape in outs],
+                          "doc": _DOCS[fn]})
+    module = f"_socs_{name}"
+    text = env.get_template(EXTENSION_TEMPLATE).render(
+        name=name, module=module, version=__version__, sizes=meta["sizes"],
+        nnz=sizes["nnz"] if "jac_sparse" in _wrapped(meta) else None, functions=functions,
+        python_version=" ".join(sys.version.split()), numpy_version=np.__version__)
+    return module, text
+
+
+def build_python_extension(generated, meta: dict, *, cache_dir=None, cc: str | None = None
+                           ) -> tuple[Path, str]:
+    """Build NAME.c with its extension module into the cache: (path of the module, its name).
+
+    The cache key covers NAME.c, NAME.h, the wrapper's text (so the template, the
+    Python and numpy versions), the compiler and the flags; BuildError when the
+    headers are missing or the compiler fails.
+    """
+    py_inc, np_inc = extension_include_dirs()
+    module, text = extension_source(generated, meta)
+    suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
+    path = build_shared_library(generated, cache_dir=cache_dir, cc=cc,
+                                extra_sources={f"{module}.c": text},
+                                cflags=(*CFLAGS, "-I", py_inc, "-I", np_inc),
+                                output_name=module + suffix)
+    return path, module
+
+
+def import_extension(path: str | os.PathLike, module: str):
+    """A new instance of the extension module at ``path`` (multi-phase initialisation: each
+    import is a module of its own, not entered in sys.modules)."""
+    spec = importlib.util.spec_from_file_location(module, str(path))
+    if spec is None or spec.loader is None:
+        raise ImportError(f"cannot import {path} as an extension module")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _extension_functions(spec: "Spec", cache_dir) -> "_ExtFunctions | None":
+    """The C functions through the extension, or None after an ExtensionWarning."""
+    try:
+        path, module = build_python_extension(spec.generated, spec.meta, cache_dir=cache_dir)
+        mod = import_extension(path, module)
+    except (BuildError, ImportError, OSError) as exc:
+        if isinstance(exc, BuildError) and c_compiler() is None:
+            raise
+        lines = str(exc).strip().splitlines() or [type(exc).__name__]
+        head = lines[0].rstrip(":")
+        first_error = next((ln.strip() for ln in lines[1:] if "error" in ln), None)
+        if first_error:
+            head += f": {first_error}"
+        warnings.warn(f"socs-compiler: no Python extension for {spec.name} ({head}); the "
+                      "generated C is called through ctypes instead (several microseconds "
+                      "per call)", ExtensionWarning, stacklevel=3)
+        return None
+    return _ExtFunctions(spec.name, spec.meta, path, mod)
+
+
 _DP = ctypes.POINTER(ctypes.c_double)
 _IP = ctypes.POINTER(ctypes.c_int)
 
@@ -237,16 +394,14 @@ class _CFunctions:
     def __init__(self, name: str, meta: dict, library: Path):
         self.name, self.meta, self.library = name, meta, library
         self.lib = ctypes.CDLL(str(library))
-        s = meta["sizes"]
-        self.ny, self.nq, self.np_, self.nout, self.ninv, self.nsocs = (
-            s["ny"], s["nq"], s["np"], s["nout"], s["ninv"], s["nsocs"])
-        nargs = {"rhs": 4, "jac": 4, "coordinates": 5, "invariants": 4, "outputs": 4,
-                 "residual": 5, "residual_jac": 6, "socs_residual": 6, "socs_residual_jac": 8}
+        self.sizes = _sizes(meta)
+        self.np_ = self.sizes["np"]
         self.c = {}
-        for fn, n in nargs.items():
+        for fn in _wrapped(meta):
+            ins, outs = _SIGNATURES[fn]
             f = getattr(self.lib, f"{name}_{fn}")
             f.restype = ctypes.c_int
-            f.argtypes = [ctypes.c_double] + [_DP] * (n - 1)
+            f.argtypes = [ctypes.c_double] + [_DP] * (len(ins) + 1 + len(outs))
             self.c[fn] = f
         f = getattr(self.lib, f"{name}_init")
         f.restype = ctypes.c_int
@@ -271,16 +426,9 @@ class _CFunctions:
         """arrays: [(label, array, size)], all 1-D. Returns (outputs, status)."""
         p = self._p(p, fn)
         inputs = [_arr(a, n, label, fn, self.name) for label, a, n in arrays] + [p]
-        ny, nq, ns = self.ny, self.nq, self.nsocs
-        sizes = {"rhs": [ny], "jac": [ny * ny], "coordinates": [nq, nq], "invariants": [self.ninv],
-                 "outputs": [self.nout], "residual": [ny], "residual_jac": [ny * ny, ny * ny],
-                 "socs_residual": [ns], "socs_residual_jac": [ns * nq] * 3}[fn]
-        outs, status = self._run(fn, t, inputs, sizes)
-        shapes = {"jac": [(ny, ny)], "residual_jac": [(ny, ny)] * 2,
-                  "socs_residual_jac": [(ns, nq)] * 3}
-        if fn in shapes:
-            outs = [o.reshape(s) for o, s in zip(outs, shapes[fn])]
-        return outs, status
+        shapes = [tuple(self.sizes[s] for s in shape) for shape in _SIGNATURES[fn][1]]
+        outs, status = self._run(fn, t, inputs, [math.prod(s) for s in shapes])
+        return [o.reshape(s) if len(s) > 1 else o for o, s in zip(outs, shapes)], status
 
     def init(self, t, target, mask, p, guess):
         p = self._p(p, "init")
@@ -290,6 +438,64 @@ class _CFunctions:
         status = self.c["init"](float(t), target.ctypes.data_as(_DP), m.ctypes.data_as(_IP),
                                 p.ctypes.data_as(_DP), y.ctypes.data_as(_DP))
         return y, int(status)
+
+
+class _ExtFunctions:
+    """The generated C functions through the generated extension module (``ext``).
+
+    ``ext.rhs`` & co. have the API's signatures and serve single states in C; the
+    :class:`CompiledModel` configures them with its fallback for the other calls.
+    """
+
+    backend = "c"
+
+    def __init__(self, name: str, meta: dict, library: Path, module):
+        self.name, self.meta, self.library, self.ext = name, meta, library, module
+        self.sizes = _sizes(meta)
+        self.np_ = self.sizes["np"]
+        self.functions = _wrapped(meta)
+        self.defaults = np.array([p["default"] for p in meta["parameters"]], dtype=float)
+
+    def call(self, fn, t, arrays, p):
+        """arrays: [(label, array, size)], all 1-D. Returns (outputs, status)."""
+        p = self.defaults if p is None else _arr(p, self.np_, "p", fn, self.name)
+        inputs = [_arr(a, n, label, fn, self.name) for label, a, n in arrays]
+        value, status = getattr(self.ext, fn)(float(t), *inputs, p, with_status=True)
+        return list(value) if isinstance(value, tuple) else [value], status
+
+    def batch(self, fn, t, arrays, p):
+        """arrays: [(label, array, size)], the first 2-D (size, n), the others 2-D or 1-D
+        (shared by the columns); t a number or (n,); p None, (NP,) or (NP, n).
+        Returns (outputs stacked on a last axis of n, int64 statuses)."""
+        n = np.shape(arrays[0][1])[1]
+        tt = np.ascontiguousarray(np.broadcast_to(np.asarray(t, dtype=float), (n,)))
+        inputs = []
+        for label, a, size in arrays:
+            a = np.asarray(a, dtype=float)
+            if a.ndim == 2:
+                if a.shape[0] != size:
+                    raise ValueError(f"{self.name}.{fn}: {label} must have shape ({size},), "
+                                     f"not {a.shape[:1]}")
+                if a.shape[1] != n:
+                    raise ValueError(f"{self.name}.{fn}: {label} must have {n} columns, "
+                                     f"not {a.shape[1]}")
+            else:
+                a = _arr(a, size, label, fn, self.name)
+            inputs.append(a)
+        if p is None:
+            p = self.defaults
+        else:
+            p = np.asarray(p, dtype=float)
+            if p.ndim != 2 or p.shape != (self.np_, n):
+                p = _arr(p, self.np_, "p", fn, self.name)
+        outs, status = self.ext.batch(fn, tt, tuple(inputs), p)
+        return list(outs), status
+
+    def init(self, t, target, mask, p, guess):
+        p = self.defaults if p is None else _arr(p, self.np_, "p", "init", self.name)
+        return self.ext.init(float(t), np.ascontiguousarray(target, dtype=float),
+                             np.ascontiguousarray(mask, dtype=np.intc), p,
+                             np.array(guess, dtype=float))
 
 
 class _NumpyFunctions:
@@ -327,8 +533,15 @@ class CompiledModel:
 
     Every function takes ``p=None`` (the spec's defaults) and
     ``with_status=False``; a nonzero status raises :class:`ModelError`, or
-    with ``with_status=True`` is returned beside NaN results.  The numpy
-    backend also takes batches (arrays of shape (N, n)); the C backend loops.
+    with ``with_status=True`` is returned beside NaN results.  Every function
+    also takes batches (arrays of shape (N, n), one state per column): the
+    numpy backend is vectorised, the C backend loops in C (through ctypes: in
+    Python).
+
+    On the C backend through the extension (``extension`` is then the module),
+    the instance's ``rhs``, ``jac``, ... are the extension's functions
+    themselves, with these signatures: a call on one state goes straight to C,
+    and the others (batches, other shapes) come back to the methods below.
     """
 
     def __init__(self, spec: Spec, backend: str, impl):
@@ -351,6 +564,17 @@ class CompiledModel:
         self.initial_values = dict(meta.get("initial_values") or {})
         self.status_names = {v: k for k, v in meta["status_codes"].items()}
         self.library = getattr(impl, "library", None)
+        sparsity = meta.get("jacobian_sparsity") or {}
+        self.jac_nnz = int(sparsity.get("nnz", 0))
+        self.jac_csc_indptr = np.array(sparsity.get("csc_indptr", [0] * (self.ny + 1)),
+                                       dtype=np.int32)
+        self.jac_csc_indices = np.array(sparsity.get("csc_indices", []), dtype=np.int32)
+        self._sizes = _sizes(meta)
+        self.extension = getattr(impl, "ext", None)
+        if self.extension is not None:
+            self.extension.configure(impl.defaults, self._fallback, self._raise_status)
+            for fn in impl.functions:               # the fast path: straight to C
+                setattr(self, fn, getattr(self.extension, fn))
 
     def __repr__(self):
         return f"<socs_compiler.CompiledModel {self.name} ({self.backend})>"
@@ -366,6 +590,15 @@ class CompiledModel:
         return p
 
     # -- the generated functions ----------------------------------------
+    def _fallback(self, fn, t, arrays, p, with_status):
+        """The extension's calls that are not one state of float64 arrays."""
+        labels = _SIGNATURES[fn][0]
+        return self._call(fn, t, [(lab, a, self._sizes[s]) for (lab, s), a in zip(labels, arrays)],
+                          p, with_status, len(_SIGNATURES[fn][1]))
+
+    def _raise_status(self, fn, status):
+        raise ModelError(self.name, fn, status, self.status_names)
+
     def _call(self, fn, t, arrays, p, with_status, n_out):
         impl = self._impl
         if self.backend == "numpy":
@@ -376,7 +609,9 @@ class CompiledModel:
                 raise ModelError(self.name, fn, exc.status, self.status_names) from None
             return res
         first = np.asarray(arrays[0][1], dtype=float)
-        if first.ndim == 2:                 # a batch: loop over the columns
+        if first.ndim == 2 and hasattr(impl, "batch"):     # a batch, looped in C
+            outs, status = impl.batch(fn, t, arrays, p)
+        elif first.ndim == 2:               # a batch: loop over the columns
             n = first.shape[1]
             tt = np.broadcast_to(np.asarray(t, dtype=float), (n,))
             pp = None if p is None else np.asarray(p, dtype=float)
@@ -406,6 +641,11 @@ class CompiledModel:
     def jac(self, t, y, p=None, *, with_status=False):
         """df/dy, J[i, j] = df_i/dy_j."""
         return self._call("jac", t, [("y", y, self.ny)], p, with_status, 1)
+
+    def jac_sparse(self, t, y, p=None, *, with_status=False):
+        """df/dy at its structural nonzeros, compressed sparse column:
+        ``scipy.sparse.csc_matrix((values, jac_csc_indices, jac_csc_indptr), (ny, ny))``."""
+        return self._call("jac_sparse", t, [("y", y, self.ny)], p, with_status, 1)
 
     def coordinates(self, t, y, p=None, *, with_status=False):
         """(q, qd): every coordinate and its velocity."""
