@@ -49,6 +49,9 @@ LAGRANGIAN_ENERGY = "lagrangian_energy"
 # C function bodies of more statements are split into static helpers of at most
 # this many (huge straight-line functions make C compilers slow or exhaust memory)
 CHUNK_STATEMENTS = 200
+# NAME_init keeps its work arrays on the stack up to this many doubles (256 KiB);
+# larger models need NAME_init_work with caller-provided arrays
+INIT_STACK_DOUBLES = 32768
 
 
 @dataclass(frozen=True)
@@ -626,6 +629,8 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         jac_nnz=len(fns.sparsity),
         **_block_tables(plan, fns.chain, fns.zrow, jac_csc),
         solve_chunks=_solve_chunks(plan, chunk_statements),
+        init_nwork=_init_work_size(ny, nq, ninv, fns.init_jac_size), init_niwork=max(ny, 1),
+        init_stack_limit=INIT_STACK_DOUBLES,
     )
     context["c_helpers"] = c_helpers          # complete only now: every body is printed
     env = _environment()
@@ -636,6 +641,12 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
     js = json.dumps(meta, indent=2, sort_keys=True, ensure_ascii=False) + "\n"
     files = {f"{name}.h": h, f"{name}.c": c, f"{name}.py": py, f"{name}.json": js}
     return GeneratedModel(name, tuple(sorted(files.items())))
+
+
+def _init_work_size(ny: int, nq: int, ninv: int, nd: int) -> int:
+    """Doubles of NAME_init_work's work array (its layout is in the template)."""
+    neq = 2 * nq + ninv
+    return 2 * ny * ny + max(nd, 1) + 2 * neq * (1 + ny) + 2 * ny
 
 
 def _solve_chunks(plan: BlockSolve, chunk_statements: int | None) -> list[list]:
@@ -728,7 +739,8 @@ def _metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
         "provenance": {"spec_file": ctx["spec_file"], "spec_sha256": ctx["spec_sha256"]},
         "dof": eom.dof,
         "sizes": {"ny": ny, "nz": ctx["nz"], "nq": ctx["nq"], "np": ctx["np"],
-                  "nout": ctx["nout"], "ninv": ctx["ninv"], "nsocs": ctx["nsocs"]},
+                  "nout": ctx["nout"], "ninv": ctx["ninv"], "nsocs": ctx["nsocs"],
+                  "init_nwork": ctx["init_nwork"], "init_niwork": ctx["init_niwork"]},
         "states": [{"name": str(s), "coordinate": n, "order": k}
                    for s, (n, k) in zip(eom.states, map(jet.split, eom.states))],
         "highest_derivatives": [str(s) for s in eom.highest],
@@ -769,7 +781,7 @@ def _metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
                   "invariants": [i.label for i in eom.invariants],
                   "socs_residual": [e.label for e in eom.socs_residual]},
         "functions": ["rhs", "jac", "jac_sparse", "coordinates", "invariants", "outputs", "residual",
-                      "residual_jac", "socs_residual", "socs_residual_jac", "init"],
+                      "residual_jac", "socs_residual", "socs_residual_jac", "init", "init_work"],
     }
 
 

@@ -34,10 +34,12 @@ STATUS_ARGUMENT = 3            # log/sqrt/pow/asin/... of an argument outside it
 STATUS_SINGULAR = 4            # A of A z = b is singular
 STATUS_NONFINITE = 5           # a result is inf or NaN
 STATUS_INIT = 6                # init: no consistent state found (Newton did not converge)
+STATUS_WORKSPACE = 7           # init: the work arrays would not fit on the stack (use init_work)
 STATUS_NAMES = (("OK", STATUS_OK), ("ERR_STATE_DOMAIN", STATUS_STATE_DOMAIN),
                 ("ERR_PARAMETER_DOMAIN", STATUS_PARAMETER_DOMAIN),
                 ("ERR_ARGUMENT", STATUS_ARGUMENT), ("ERR_SINGULAR", STATUS_SINGULAR),
-                ("ERR_NONFINITE", STATUS_NONFINITE), ("ERR_INIT", STATUS_INIT))
+                ("ERR_NONFINITE", STATUS_NONFINITE), ("ERR_INIT", STATUS_INIT),
+                ("ERR_WORKSPACE", STATUS_WORKSPACE))
 
 MAX_MUL_POWER = 6              # x**n, |n| <= this, is printed as repeated multiplication
 

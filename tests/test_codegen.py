@@ -685,7 +685,8 @@ int main(void)
     const double pd[] = @N@_PARAMETER_DEFAULTS;
     const int colptr[] = @N@_JAC_CSC_COLPTR, rowind[] = @N@_JAC_CSC_ROWIND;
     const int status[] = { @N@_OK, @N@_ERR_STATE_DOMAIN, @N@_ERR_PARAMETER_DOMAIN,
-                           @N@_ERR_ARGUMENT, @N@_ERR_SINGULAR, @N@_ERR_NONFINITE, @N@_ERR_INIT };
+                           @N@_ERR_ARGUMENT, @N@_ERR_SINGULAR, @N@_ERR_NONFINITE, @N@_ERR_INIT, @N@_ERR_WORKSPACE };
+    const int initwork[] = { @N@_INIT_NWORK, @N@_INIT_NIWORK };
     const int index[] = { 0 @INDEX@ };
     int i;
     printf("sizes|%d|%d|%d|%d|%d|%d|%d|%d|%d\n", @N@_NY, @N@_NZ, @N@_NQ, @N@_NP, @N@_NOUT,
@@ -712,7 +713,8 @@ int main(void)
 #endif
     ints("colptr", colptr, @N@_NY + 1);
     ints("rowind", rowind, @N@_JAC_NNZ);
-    ints("status", status, 7);
+    ints("status", status, 8);
+    ints("initwork", initwork, 2);
     ints("index", index + 1, (int)(sizeof index / sizeof index[0]) - 1);
     return 0;
 }
@@ -756,13 +758,15 @@ def test_header_abi_matches_the_metadata(model, tmp_path):
     assert [int(v) for v in rows["rowind"]] == meta["jacobian_sparsity"]["csc_indices"]
     assert {n: int(v) for n, v in zip(["OK", "ERR_STATE_DOMAIN", "ERR_PARAMETER_DOMAIN",
                                        "ERR_ARGUMENT", "ERR_SINGULAR", "ERR_NONFINITE",
-                                       "ERR_INIT"], rows["status"])} == meta["status_codes"]
+                                       "ERR_INIT", "ERR_WORKSPACE"], rows["status"])} \
+        == meta["status_codes"]
+    assert [int(v) for v in rows["initwork"]] == [sz["init_nwork"], sz["init_niwork"]]
     assert [int(v) for v in rows["index"]] == [i for _, ns in kinds for i in range(len(ns))]
     # documentation and versions
     h = model.generated.text(f"{name}.h")
     doc = h[:h.index("*/")]
     protos = re.findall(rf"^int ({name}_\w+)\(", h, re.M)
-    assert len(protos) == len(meta["functions"]) == 11
+    assert len(protos) == len(meta["functions"]) == 12
     assert sorted(protos) == sorted(f"{name}_{f}" for f in meta["functions"])
     for fn in protos:
         assert f" *   {fn}(" in doc, fn
@@ -1364,3 +1368,40 @@ def test_goldens_compile_with_clang(tmp_path):
                                "-O1", "-c", "-o", str(tmp_path / "m.o"),
                                str(folder / f"{folder.name}.c")], capture_output=True, text=True)
         assert proc.returncode == 0 and not proc.stderr, (folder.name, proc.stderr)
+
+
+@needs_cc
+def test_init_work_with_caller_arrays_and_the_stack_limit(outdir, tmp_path, monkeypatch):
+    """NAME_init_work with caller-provided arrays gives NAME_init's state; a model whose
+    work arrays exceed the stack limit has NAME_init return ERR_WORKSPACE (no overflow)."""
+    import socs_compiler.emit as emit_module
+    name = "pendulum_cartesian"
+    ref = build(name, outdir)
+    monkeypatch.setattr(emit_module, "INIT_STACK_DOUBLES", 0)
+    gen = emit(ref.eom, ref.comp.source.text)
+    assert f"#define {name}_INIT_NWORK {ref.meta['sizes']['init_nwork']}" in gen.text(f"{name}.h")
+    (folder,) = write_model(gen, tmp_path)
+    lib = ctypes.CDLL(str(compile_c(folder, name)))
+    given = {"x": 0.6, "x'": 0.0}
+    guess = np.array(ref.py.INITIAL_STATE) * 1.1
+    s_ref, y_ref = ref.c.init(0.0, given, ref.p, guess)
+    assert s_ref == 0
+    names = list(ref.meta["names"]["coordinates"]) + ref.meta["velocities"]
+    target = np.zeros(len(names))
+    mask = np.zeros(len(names), dtype=np.intc)
+    for k, v in given.items():
+        target[names.index(k)] = v
+        mask[names.index(k)] = 1
+    IP = ctypes.POINTER(ctypes.c_int)
+    y = guess.copy()
+    s = getattr(lib, f"{name}_init")(ctypes.c_double(0.0), _ptr(target), mask.ctypes.data_as(IP),
+                                      _ptr(ref.p), _ptr(y))
+    assert s == ref.meta["status_codes"]["ERR_WORKSPACE"]
+    work = np.full(ref.meta["sizes"]["init_nwork"], np.nan)
+    iwork = np.zeros(ref.meta["sizes"]["init_niwork"], dtype=np.intc)
+    f = getattr(lib, f"{name}_init_work")
+    f.argtypes = [ctypes.c_double, DP, IP, DP, DP, DP, IP]
+    y = guess.copy()
+    assert f(0.0, _ptr(target), mask.ctypes.data_as(IP), _ptr(ref.p), _ptr(y), _ptr(work),
+             iwork.ctypes.data_as(IP)) == 0
+    assert np.array_equal(y, y_ref)

@@ -487,10 +487,10 @@ int heat_conduction_two_bodies_socs_residual_jac(double t, const double *q, cons
 /* F: the given coordinates/velocities minus their targets, then the invariants;
    G = dF/dy (row-major, *m rows of NY) */
 static int heat_conduction_two_bodies_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, int *m)
+                               const int *mask, double *F, double *G, int *m, double *J,
+                               double *D)
 {
     double q[heat_conduction_two_bodies_NQ], qd[heat_conduction_two_bodies_NQ], r[heat_conduction_two_bodies_NINV > 0 ? heat_conduction_two_bodies_NINV : 1];
-    double J[heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NY], D[36];
     double z[2];
     double a[heat_conduction_two_bodies_NA_];
     double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
@@ -576,17 +576,26 @@ static double heat_conduction_two_bodies_norm2(const double *v, int n)
     return s;
 }
 
-int heat_conduction_two_bodies_init(double t, const double *given, const int *mask, const double *p, double *y)
+int heat_conduction_two_bodies_init_work(double t, const double *given, const int *mask, const double *p, double *y,
+                     double *work, int *iwork)
 {
-    double F[heat_conduction_two_bodies_NEQ_], G[heat_conduction_two_bodies_NEQ_ * heat_conduction_two_bodies_NY], Ft[heat_conduction_two_bodies_NEQ_], Gt[heat_conduction_two_bodies_NEQ_ * heat_conduction_two_bodies_NY];
-    double N[heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NY], d[heat_conduction_two_bodies_NY], yt[heat_conduction_two_bodies_NY];
+    /* the work arrays, in this order (INIT_NWORK doubles, INIT_NIWORK ints) */
+    double *const J = work;                                  /* NY*NY: df/dy */
+    double *const D = J + heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NY;            /* the derivatives of q, q', r */
+    double *const F = D + 36;          /* NEQ: residuals */
+    double *const G = F + heat_conduction_two_bodies_NEQ_;                       /* NEQ*NY: dF/dy */
+    double *const Ft = G + heat_conduction_two_bodies_NEQ_ * heat_conduction_two_bodies_NY;         /* the trial point's F, G */
+    double *const Gt = Ft + heat_conduction_two_bodies_NEQ_;
+    double *const N = Gt + heat_conduction_two_bodies_NEQ_ * heat_conduction_two_bodies_NY;         /* NY*NY: G^T G + mu diag */
+    double *const d = N + heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NY;            /* NY: the step */
+    double *const yt = d + heat_conduction_two_bodies_NY;                        /* NY: the trial point */
+    int *const piv = iwork;                                   /* NY */
     double scale = 1.0, f0, mu = 1e-10;
-    int piv[heat_conduction_two_bodies_NY];
     int it, i, j, k, m, mt, status;
     for (k = 0; k < 2 * heat_conduction_two_bodies_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = heat_conduction_two_bodies_init_system(t, y, p, given, mask, F, G, &m);
+    status = heat_conduction_two_bodies_init_system(t, y, p, given, mask, F, G, &m, J, D);
     if (status != heat_conduction_two_bodies_OK)
         return status;
     f0 = heat_conduction_two_bodies_norm2(F, m);
@@ -617,7 +626,7 @@ int heat_conduction_two_bodies_init(double t, const double *given, const int *ma
         while (lambda > 1e-12) {
             for (i = 0; i < heat_conduction_two_bodies_NY; ++i)
                 yt[i] = y[i] + lambda * d[i];
-            status = heat_conduction_two_bodies_init_system(t, yt, p, given, mask, Ft, Gt, &mt);
+            status = heat_conduction_two_bodies_init_system(t, yt, p, given, mask, Ft, Gt, &mt, J, D);
             if (status == heat_conduction_two_bodies_OK) {
                 const double ft = heat_conduction_two_bodies_norm2(Ft, mt);
                 if (ft < f0) {
@@ -639,5 +648,12 @@ int heat_conduction_two_bodies_init(double t, const double *given, const int *ma
             return sqrt(f0) <= 1e-9 * scale ? heat_conduction_two_bodies_OK : heat_conduction_two_bodies_ERR_INIT;
     }
     return sqrt(f0) <= 1e-9 * scale ? heat_conduction_two_bodies_OK : heat_conduction_two_bodies_ERR_INIT;
+}
+/* the work arrays on the stack when they are small (INIT_NWORK <= 32768) */
+int heat_conduction_two_bodies_init(double t, const double *given, const int *mask, const double *p, double *y)
+{
+    double work[heat_conduction_two_bodies_INIT_NWORK];
+    int iwork[heat_conduction_two_bodies_INIT_NIWORK];
+    return heat_conduction_two_bodies_init_work(t, given, mask, p, y, work, iwork);
 }
 #undef heat_conduction_two_bodies_NEQ_

@@ -10,7 +10,7 @@
  * use no mutable globals (only read-only index tables, static const), no heap
  * and no I/O, and need only <math.h> (C99).  Stack use is O(NZ + nonzeros of
  * dz/dy) in rhs, jac and jac_sparse (no NY x NY or NZ x NZ arrays); init holds
- * NY x NY work arrays on the stack (a few hundred states at most on default stacks).
+ * its O(NY^2) work arrays on the stack only when they are small (else see init_work).
  *
  * Functions (prototypes at the end of this header; the arrays are described below):
  *   heat_conduction_two_bodies_rhs(t, y, p, dydt): the reduced first-order ODE y' = f(t, y)
@@ -24,6 +24,10 @@
  *   heat_conduction_two_bodies_socs_residual(t, q, qd, qdd, p, r): the original SOCS equations
  *   heat_conduction_two_bodies_socs_residual_jac(t, q, qd, qdd, p, dq, dqd, dqdd): their d/dq, d/dq', d/dq''
  *   heat_conduction_two_bodies_init(t, given, mask, p, y): a consistent state from partial initial values
+ *   heat_conduction_two_bodies_init_work(t, given, mask, p, y, work, iwork): the same with caller-provided
+ *                    work arrays (work[heat_conduction_two_bodies_INIT_NWORK], iwork[heat_conduction_two_bodies_INIT_NIWORK]);
+ *                    heat_conduction_two_bodies_init uses the stack and returns heat_conduction_two_bodies_ERR_WORKSPACE for
+ *                    models whose work arrays exceed 32768 doubles
  *
  * Arrays:
  *   y[heat_conduction_two_bodies_NY]      state of the first-order ODE y' = f(t, y)
@@ -88,6 +92,9 @@
 #define heat_conduction_two_bodies_NSOCS 6
 #define heat_conduction_two_bodies_DOF 2
 #define heat_conduction_two_bodies_JAC_NNZ 4
+/* work arrays of heat_conduction_two_bodies_init_work (doubles, ints); heat_conduction_two_bodies_init puts them on the stack */
+#define heat_conduction_two_bodies_INIT_NWORK 120
+#define heat_conduction_two_bodies_INIT_NIWORK 2
 
 /* status codes */
 #define heat_conduction_two_bodies_OK 0
@@ -97,6 +104,7 @@
 #define heat_conduction_two_bodies_ERR_SINGULAR 4
 #define heat_conduction_two_bodies_ERR_NONFINITE 5
 #define heat_conduction_two_bodies_ERR_INIT 6
+#define heat_conduction_two_bodies_ERR_WORKSPACE 7
 
 /* indices into y, z, p, q (and qd) and out */
 #define heat_conduction_two_bodies_Y_U_1 0
@@ -157,6 +165,8 @@ int heat_conduction_two_bodies_socs_residual(double t, const double *q, const do
 int heat_conduction_two_bodies_socs_residual_jac(double t, const double *q, const double *qd, const double *qdd,
                               const double *p, double *dq, double *dqd, double *dqdd);
 int heat_conduction_two_bodies_init(double t, const double *given, const int *mask, const double *p, double *y);
+int heat_conduction_two_bodies_init_work(double t, const double *given, const int *mask, const double *p, double *y,
+                     double *work, int *iwork);
 
 #ifdef __cplusplus
 }

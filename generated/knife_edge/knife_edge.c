@@ -487,10 +487,10 @@ int knife_edge_socs_residual_jac(double t, const double *q, const double *qd, co
 /* F: the given coordinates/velocities minus their targets, then the invariants;
    G = dF/dy (row-major, *m rows of NY) */
 static int knife_edge_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, int *m)
+                               const int *mask, double *F, double *G, int *m, double *J,
+                               double *D)
 {
     double q[knife_edge_NQ], qd[knife_edge_NQ], r[knife_edge_NINV > 0 ? knife_edge_NINV : 1];
-    double J[knife_edge_NY * knife_edge_NY], D[54];
     double z[3];
     double a[knife_edge_NA_];
     double lu[knife_edge_NLU_];
@@ -570,17 +570,26 @@ static double knife_edge_norm2(const double *v, int n)
     return s;
 }
 
-int knife_edge_init(double t, const double *given, const int *mask, const double *p, double *y)
+int knife_edge_init_work(double t, const double *given, const int *mask, const double *p, double *y,
+                     double *work, int *iwork)
 {
-    double F[knife_edge_NEQ_], G[knife_edge_NEQ_ * knife_edge_NY], Ft[knife_edge_NEQ_], Gt[knife_edge_NEQ_ * knife_edge_NY];
-    double N[knife_edge_NY * knife_edge_NY], d[knife_edge_NY], yt[knife_edge_NY];
+    /* the work arrays, in this order (INIT_NWORK doubles, INIT_NIWORK ints) */
+    double *const J = work;                                  /* NY*NY: df/dy */
+    double *const D = J + knife_edge_NY * knife_edge_NY;            /* the derivatives of q, q', r */
+    double *const F = D + 54;          /* NEQ: residuals */
+    double *const G = F + knife_edge_NEQ_;                       /* NEQ*NY: dF/dy */
+    double *const Ft = G + knife_edge_NEQ_ * knife_edge_NY;         /* the trial point's F, G */
+    double *const Gt = Ft + knife_edge_NEQ_;
+    double *const N = Gt + knife_edge_NEQ_ * knife_edge_NY;         /* NY*NY: G^T G + mu diag */
+    double *const d = N + knife_edge_NY * knife_edge_NY;            /* NY: the step */
+    double *const yt = d + knife_edge_NY;                        /* NY: the trial point */
+    int *const piv = iwork;                                   /* NY */
     double scale = 1.0, f0, mu = 1e-10;
-    int piv[knife_edge_NY];
     int it, i, j, k, m, mt, status;
     for (k = 0; k < 2 * knife_edge_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = knife_edge_init_system(t, y, p, given, mask, F, G, &m);
+    status = knife_edge_init_system(t, y, p, given, mask, F, G, &m, J, D);
     if (status != knife_edge_OK)
         return status;
     f0 = knife_edge_norm2(F, m);
@@ -611,7 +620,7 @@ int knife_edge_init(double t, const double *given, const int *mask, const double
         while (lambda > 1e-12) {
             for (i = 0; i < knife_edge_NY; ++i)
                 yt[i] = y[i] + lambda * d[i];
-            status = knife_edge_init_system(t, yt, p, given, mask, Ft, Gt, &mt);
+            status = knife_edge_init_system(t, yt, p, given, mask, Ft, Gt, &mt, J, D);
             if (status == knife_edge_OK) {
                 const double ft = knife_edge_norm2(Ft, mt);
                 if (ft < f0) {
@@ -633,5 +642,12 @@ int knife_edge_init(double t, const double *given, const int *mask, const double
             return sqrt(f0) <= 1e-9 * scale ? knife_edge_OK : knife_edge_ERR_INIT;
     }
     return sqrt(f0) <= 1e-9 * scale ? knife_edge_OK : knife_edge_ERR_INIT;
+}
+/* the work arrays on the stack when they are small (INIT_NWORK <= 32768) */
+int knife_edge_init(double t, const double *given, const int *mask, const double *p, double *y)
+{
+    double work[knife_edge_INIT_NWORK];
+    int iwork[knife_edge_INIT_NIWORK];
+    return knife_edge_init_work(t, given, mask, p, y, work, iwork);
 }
 #undef knife_edge_NEQ_

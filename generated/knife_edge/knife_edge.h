@@ -10,7 +10,7 @@
  * use no mutable globals (only read-only index tables, static const), no heap
  * and no I/O, and need only <math.h> (C99).  Stack use is O(NZ + nonzeros of
  * dz/dy) in rhs, jac and jac_sparse (no NY x NY or NZ x NZ arrays); init holds
- * NY x NY work arrays on the stack (a few hundred states at most on default stacks).
+ * its O(NY^2) work arrays on the stack only when they are small (else see init_work).
  *
  * Functions (prototypes at the end of this header; the arrays are described below):
  *   knife_edge_rhs(t, y, p, dydt): the reduced first-order ODE y' = f(t, y)
@@ -24,6 +24,10 @@
  *   knife_edge_socs_residual(t, q, qd, qdd, p, r): the original SOCS equations
  *   knife_edge_socs_residual_jac(t, q, qd, qdd, p, dq, dqd, dqdd): their d/dq, d/dq', d/dq''
  *   knife_edge_init(t, given, mask, p, y): a consistent state from partial initial values
+ *   knife_edge_init_work(t, given, mask, p, y, work, iwork): the same with caller-provided
+ *                    work arrays (work[knife_edge_INIT_NWORK], iwork[knife_edge_INIT_NIWORK]);
+ *                    knife_edge_init uses the stack and returns knife_edge_ERR_WORKSPACE for
+ *                    models whose work arrays exceed 32768 doubles
  *
  * Arrays:
  *   y[knife_edge_NY]      state of the first-order ODE y' = f(t, y)
@@ -90,6 +94,9 @@
 #define knife_edge_NSOCS 3
 #define knife_edge_DOF 5
 #define knife_edge_JAC_NNZ 11
+/* work arrays of knife_edge_init_work (doubles, ints); knife_edge_init puts them on the stack */
+#define knife_edge_INIT_NWORK 236
+#define knife_edge_INIT_NIWORK 6
 
 /* status codes */
 #define knife_edge_OK 0
@@ -99,6 +106,7 @@
 #define knife_edge_ERR_SINGULAR 4
 #define knife_edge_ERR_NONFINITE 5
 #define knife_edge_ERR_INIT 6
+#define knife_edge_ERR_WORKSPACE 7
 
 /* indices into y, z, p, q (and qd) and out */
 #define knife_edge_Y_x 0
@@ -158,6 +166,8 @@ int knife_edge_socs_residual(double t, const double *q, const double *qd, const 
 int knife_edge_socs_residual_jac(double t, const double *q, const double *qd, const double *qdd,
                               const double *p, double *dq, double *dqd, double *dqdd);
 int knife_edge_init(double t, const double *given, const int *mask, const double *p, double *y);
+int knife_edge_init_work(double t, const double *given, const int *mask, const double *p, double *y,
+                     double *work, int *iwork);
 
 #ifdef __cplusplus
 }

@@ -458,10 +458,10 @@ int pendulum_cartesian_socs_residual_jac(double t, const double *q, const double
 /* F: the given coordinates/velocities minus their targets, then the invariants;
    G = dF/dy (row-major, *m rows of NY) */
 static int pendulum_cartesian_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, int *m)
+                               const int *mask, double *F, double *G, int *m, double *J,
+                               double *D)
 {
     double q[pendulum_cartesian_NQ], qd[pendulum_cartesian_NQ], r[pendulum_cartesian_NINV > 0 ? pendulum_cartesian_NINV : 1];
-    double J[pendulum_cartesian_NY * pendulum_cartesian_NY], D[32];
     double z[2];
     double a[pendulum_cartesian_NA_];
     double lu[pendulum_cartesian_NLU_];
@@ -541,17 +541,26 @@ static double pendulum_cartesian_norm2(const double *v, int n)
     return s;
 }
 
-int pendulum_cartesian_init(double t, const double *given, const int *mask, const double *p, double *y)
+int pendulum_cartesian_init_work(double t, const double *given, const int *mask, const double *p, double *y,
+                     double *work, int *iwork)
 {
-    double F[pendulum_cartesian_NEQ_], G[pendulum_cartesian_NEQ_ * pendulum_cartesian_NY], Ft[pendulum_cartesian_NEQ_], Gt[pendulum_cartesian_NEQ_ * pendulum_cartesian_NY];
-    double N[pendulum_cartesian_NY * pendulum_cartesian_NY], d[pendulum_cartesian_NY], yt[pendulum_cartesian_NY];
+    /* the work arrays, in this order (INIT_NWORK doubles, INIT_NIWORK ints) */
+    double *const J = work;                                  /* NY*NY: df/dy */
+    double *const D = J + pendulum_cartesian_NY * pendulum_cartesian_NY;            /* the derivatives of q, q', r */
+    double *const F = D + 32;          /* NEQ: residuals */
+    double *const G = F + pendulum_cartesian_NEQ_;                       /* NEQ*NY: dF/dy */
+    double *const Ft = G + pendulum_cartesian_NEQ_ * pendulum_cartesian_NY;         /* the trial point's F, G */
+    double *const Gt = Ft + pendulum_cartesian_NEQ_;
+    double *const N = Gt + pendulum_cartesian_NEQ_ * pendulum_cartesian_NY;         /* NY*NY: G^T G + mu diag */
+    double *const d = N + pendulum_cartesian_NY * pendulum_cartesian_NY;            /* NY: the step */
+    double *const yt = d + pendulum_cartesian_NY;                        /* NY: the trial point */
+    int *const piv = iwork;                                   /* NY */
     double scale = 1.0, f0, mu = 1e-10;
-    int piv[pendulum_cartesian_NY];
     int it, i, j, k, m, mt, status;
     for (k = 0; k < 2 * pendulum_cartesian_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = pendulum_cartesian_init_system(t, y, p, given, mask, F, G, &m);
+    status = pendulum_cartesian_init_system(t, y, p, given, mask, F, G, &m, J, D);
     if (status != pendulum_cartesian_OK)
         return status;
     f0 = pendulum_cartesian_norm2(F, m);
@@ -582,7 +591,7 @@ int pendulum_cartesian_init(double t, const double *given, const int *mask, cons
         while (lambda > 1e-12) {
             for (i = 0; i < pendulum_cartesian_NY; ++i)
                 yt[i] = y[i] + lambda * d[i];
-            status = pendulum_cartesian_init_system(t, yt, p, given, mask, Ft, Gt, &mt);
+            status = pendulum_cartesian_init_system(t, yt, p, given, mask, Ft, Gt, &mt, J, D);
             if (status == pendulum_cartesian_OK) {
                 const double ft = pendulum_cartesian_norm2(Ft, mt);
                 if (ft < f0) {
@@ -604,5 +613,12 @@ int pendulum_cartesian_init(double t, const double *given, const int *mask, cons
             return sqrt(f0) <= 1e-9 * scale ? pendulum_cartesian_OK : pendulum_cartesian_ERR_INIT;
     }
     return sqrt(f0) <= 1e-9 * scale ? pendulum_cartesian_OK : pendulum_cartesian_ERR_INIT;
+}
+/* the work arrays on the stack when they are small (INIT_NWORK <= 32768) */
+int pendulum_cartesian_init(double t, const double *given, const int *mask, const double *p, double *y)
+{
+    double work[pendulum_cartesian_INIT_NWORK];
+    int iwork[pendulum_cartesian_INIT_NIWORK];
+    return pendulum_cartesian_init_work(t, given, mask, p, y, work, iwork);
 }
 #undef pendulum_cartesian_NEQ_

@@ -10,7 +10,7 @@
  * use no mutable globals (only read-only index tables, static const), no heap
  * and no I/O, and need only <math.h> (C99).  Stack use is O(NZ + nonzeros of
  * dz/dy) in rhs, jac and jac_sparse (no NY x NY or NZ x NZ arrays); init holds
- * NY x NY work arrays on the stack (a few hundred states at most on default stacks).
+ * its O(NY^2) work arrays on the stack only when they are small (else see init_work).
  *
  * Functions (prototypes at the end of this header; the arrays are described below):
  *   pendulum_cartesian_rhs(t, y, p, dydt): the reduced first-order ODE y' = f(t, y)
@@ -24,6 +24,10 @@
  *   pendulum_cartesian_socs_residual(t, q, qd, qdd, p, r): the original SOCS equations
  *   pendulum_cartesian_socs_residual_jac(t, q, qd, qdd, p, dq, dqd, dqdd): their d/dq, d/dq', d/dq''
  *   pendulum_cartesian_init(t, given, mask, p, y): a consistent state from partial initial values
+ *   pendulum_cartesian_init_work(t, given, mask, p, y, work, iwork): the same with caller-provided
+ *                    work arrays (work[pendulum_cartesian_INIT_NWORK], iwork[pendulum_cartesian_INIT_NIWORK]);
+ *                    pendulum_cartesian_init uses the stack and returns pendulum_cartesian_ERR_WORKSPACE for
+ *                    models whose work arrays exceed 32768 doubles
  *
  * Arrays:
  *   y[pendulum_cartesian_NY]      state of the first-order ODE y' = f(t, y)
@@ -89,6 +93,9 @@
 #define pendulum_cartesian_NSOCS 2
 #define pendulum_cartesian_DOF 2
 #define pendulum_cartesian_JAC_NNZ 10
+/* work arrays of pendulum_cartesian_init_work (doubles, ints); pendulum_cartesian_init puts them on the stack */
+#define pendulum_cartesian_INIT_NWORK 132
+#define pendulum_cartesian_INIT_NIWORK 4
 
 /* status codes */
 #define pendulum_cartesian_OK 0
@@ -98,6 +105,7 @@
 #define pendulum_cartesian_ERR_SINGULAR 4
 #define pendulum_cartesian_ERR_NONFINITE 5
 #define pendulum_cartesian_ERR_INIT 6
+#define pendulum_cartesian_ERR_WORKSPACE 7
 
 /* indices into y, z, p, q (and qd) and out */
 #define pendulum_cartesian_Y_x 0
@@ -153,6 +161,8 @@ int pendulum_cartesian_socs_residual(double t, const double *q, const double *qd
 int pendulum_cartesian_socs_residual_jac(double t, const double *q, const double *qd, const double *qdd,
                               const double *p, double *dq, double *dqd, double *dqdd);
 int pendulum_cartesian_init(double t, const double *given, const int *mask, const double *p, double *y);
+int pendulum_cartesian_init_work(double t, const double *given, const int *mask, const double *p, double *y,
+                     double *work, int *iwork);
 
 #ifdef __cplusplus
 }

@@ -623,10 +623,10 @@ int piston_dissipative_socs_residual_jac(double t, const double *q, const double
 /* F: the given coordinates/velocities minus their targets, then the invariants;
    G = dF/dy (row-major, *m rows of NY) */
 static int piston_dissipative_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, int *m)
+                               const int *mask, double *F, double *G, int *m, double *J,
+                               double *D)
 {
     double q[piston_dissipative_NQ], qd[piston_dissipative_NQ], r[piston_dissipative_NINV > 0 ? piston_dissipative_NINV : 1];
-    double J[piston_dissipative_NY * piston_dissipative_NY], D[99];
     double z[3];
     double a[piston_dissipative_NA_];
     double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
@@ -736,17 +736,26 @@ static double piston_dissipative_norm2(const double *v, int n)
     return s;
 }
 
-int piston_dissipative_init(double t, const double *given, const int *mask, const double *p, double *y)
+int piston_dissipative_init_work(double t, const double *given, const int *mask, const double *p, double *y,
+                     double *work, int *iwork)
 {
-    double F[piston_dissipative_NEQ_], G[piston_dissipative_NEQ_ * piston_dissipative_NY], Ft[piston_dissipative_NEQ_], Gt[piston_dissipative_NEQ_ * piston_dissipative_NY];
-    double N[piston_dissipative_NY * piston_dissipative_NY], d[piston_dissipative_NY], yt[piston_dissipative_NY];
+    /* the work arrays, in this order (INIT_NWORK doubles, INIT_NIWORK ints) */
+    double *const J = work;                                  /* NY*NY: df/dy */
+    double *const D = J + piston_dissipative_NY * piston_dissipative_NY;            /* the derivatives of q, q', r */
+    double *const F = D + 99;          /* NEQ: residuals */
+    double *const G = F + piston_dissipative_NEQ_;                       /* NEQ*NY: dF/dy */
+    double *const Ft = G + piston_dissipative_NEQ_ * piston_dissipative_NY;         /* the trial point's F, G */
+    double *const Gt = Ft + piston_dissipative_NEQ_;
+    double *const N = Gt + piston_dissipative_NEQ_ * piston_dissipative_NY;         /* NY*NY: G^T G + mu diag */
+    double *const d = N + piston_dissipative_NY * piston_dissipative_NY;            /* NY: the step */
+    double *const yt = d + piston_dissipative_NY;                        /* NY: the trial point */
+    int *const piv = iwork;                                   /* NY */
     double scale = 1.0, f0, mu = 1e-10;
-    int piv[piston_dissipative_NY];
     int it, i, j, k, m, mt, status;
     for (k = 0; k < 2 * piston_dissipative_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = piston_dissipative_init_system(t, y, p, given, mask, F, G, &m);
+    status = piston_dissipative_init_system(t, y, p, given, mask, F, G, &m, J, D);
     if (status != piston_dissipative_OK)
         return status;
     f0 = piston_dissipative_norm2(F, m);
@@ -777,7 +786,7 @@ int piston_dissipative_init(double t, const double *given, const int *mask, cons
         while (lambda > 1e-12) {
             for (i = 0; i < piston_dissipative_NY; ++i)
                 yt[i] = y[i] + lambda * d[i];
-            status = piston_dissipative_init_system(t, yt, p, given, mask, Ft, Gt, &mt);
+            status = piston_dissipative_init_system(t, yt, p, given, mask, Ft, Gt, &mt, J, D);
             if (status == piston_dissipative_OK) {
                 const double ft = piston_dissipative_norm2(Ft, mt);
                 if (ft < f0) {
@@ -799,5 +808,12 @@ int piston_dissipative_init(double t, const double *given, const int *mask, cons
             return sqrt(f0) <= 1e-9 * scale ? piston_dissipative_OK : piston_dissipative_ERR_INIT;
     }
     return sqrt(f0) <= 1e-9 * scale ? piston_dissipative_OK : piston_dissipative_ERR_INIT;
+}
+/* the work arrays on the stack when they are small (INIT_NWORK <= 32768) */
+int piston_dissipative_init(double t, const double *given, const int *mask, const double *p, double *y)
+{
+    double work[piston_dissipative_INIT_NWORK];
+    int iwork[piston_dissipative_INIT_NIWORK];
+    return piston_dissipative_init_work(t, given, mask, p, y, work, iwork);
 }
 #undef piston_dissipative_NEQ_

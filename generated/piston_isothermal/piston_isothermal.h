@@ -10,7 +10,7 @@
  * use no mutable globals (only read-only index tables, static const), no heap
  * and no I/O, and need only <math.h> (C99).  Stack use is O(NZ + nonzeros of
  * dz/dy) in rhs, jac and jac_sparse (no NY x NY or NZ x NZ arrays); init holds
- * NY x NY work arrays on the stack (a few hundred states at most on default stacks).
+ * its O(NY^2) work arrays on the stack only when they are small (else see init_work).
  *
  * Functions (prototypes at the end of this header; the arrays are described below):
  *   piston_isothermal_rhs(t, y, p, dydt): the reduced first-order ODE y' = f(t, y)
@@ -24,6 +24,10 @@
  *   piston_isothermal_socs_residual(t, q, qd, qdd, p, r): the original SOCS equations
  *   piston_isothermal_socs_residual_jac(t, q, qd, qdd, p, dq, dqd, dqdd): their d/dq, d/dq', d/dq''
  *   piston_isothermal_init(t, given, mask, p, y): a consistent state from partial initial values
+ *   piston_isothermal_init_work(t, given, mask, p, y, work, iwork): the same with caller-provided
+ *                    work arrays (work[piston_isothermal_INIT_NWORK], iwork[piston_isothermal_INIT_NIWORK]);
+ *                    piston_isothermal_init uses the stack and returns piston_isothermal_ERR_WORKSPACE for
+ *                    models whose work arrays exceed 32768 doubles
  *
  * Arrays:
  *   y[piston_isothermal_NY]      state of the first-order ODE y' = f(t, y)
@@ -93,6 +97,9 @@
 #define piston_isothermal_NSOCS 6
 #define piston_isothermal_DOF 2
 #define piston_isothermal_JAC_NNZ 2
+/* work arrays of piston_isothermal_init_work (doubles, ints); piston_isothermal_init puts them on the stack */
+#define piston_isothermal_INIT_NWORK 114
+#define piston_isothermal_INIT_NIWORK 2
 
 /* status codes */
 #define piston_isothermal_OK 0
@@ -102,6 +109,7 @@
 #define piston_isothermal_ERR_SINGULAR 4
 #define piston_isothermal_ERR_NONFINITE 5
 #define piston_isothermal_ERR_INIT 6
+#define piston_isothermal_ERR_WORKSPACE 7
 
 /* indices into y, z, p, q (and qd) and out */
 #define piston_isothermal_Y_x 0
@@ -166,6 +174,8 @@ int piston_isothermal_socs_residual(double t, const double *q, const double *qd,
 int piston_isothermal_socs_residual_jac(double t, const double *q, const double *qd, const double *qdd,
                               const double *p, double *dq, double *dqd, double *dqdd);
 int piston_isothermal_init(double t, const double *given, const int *mask, const double *p, double *y);
+int piston_isothermal_init_work(double t, const double *given, const int *mask, const double *p, double *y,
+                     double *work, int *iwork);
 
 #ifdef __cplusplus
 }

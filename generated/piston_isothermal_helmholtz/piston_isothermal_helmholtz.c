@@ -465,10 +465,10 @@ int piston_isothermal_helmholtz_socs_residual_jac(double t, const double *q, con
 /* F: the given coordinates/velocities minus their targets, then the invariants;
    G = dF/dy (row-major, *m rows of NY) */
 static int piston_isothermal_helmholtz_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, int *m)
+                               const int *mask, double *F, double *G, int *m, double *J,
+                               double *D)
 {
     double q[piston_isothermal_helmholtz_NQ], qd[piston_isothermal_helmholtz_NQ], r[piston_isothermal_helmholtz_NINV > 0 ? piston_isothermal_helmholtz_NINV : 1];
-    double J[piston_isothermal_helmholtz_NY * piston_isothermal_helmholtz_NY], D[30];
     double z[1];
     double a[piston_isothermal_helmholtz_NA_];
     double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
@@ -550,17 +550,26 @@ static double piston_isothermal_helmholtz_norm2(const double *v, int n)
     return s;
 }
 
-int piston_isothermal_helmholtz_init(double t, const double *given, const int *mask, const double *p, double *y)
+int piston_isothermal_helmholtz_init_work(double t, const double *given, const int *mask, const double *p, double *y,
+                     double *work, int *iwork)
 {
-    double F[piston_isothermal_helmholtz_NEQ_], G[piston_isothermal_helmholtz_NEQ_ * piston_isothermal_helmholtz_NY], Ft[piston_isothermal_helmholtz_NEQ_], Gt[piston_isothermal_helmholtz_NEQ_ * piston_isothermal_helmholtz_NY];
-    double N[piston_isothermal_helmholtz_NY * piston_isothermal_helmholtz_NY], d[piston_isothermal_helmholtz_NY], yt[piston_isothermal_helmholtz_NY];
+    /* the work arrays, in this order (INIT_NWORK doubles, INIT_NIWORK ints) */
+    double *const J = work;                                  /* NY*NY: df/dy */
+    double *const D = J + piston_isothermal_helmholtz_NY * piston_isothermal_helmholtz_NY;            /* the derivatives of q, q', r */
+    double *const F = D + 30;          /* NEQ: residuals */
+    double *const G = F + piston_isothermal_helmholtz_NEQ_;                       /* NEQ*NY: dF/dy */
+    double *const Ft = G + piston_isothermal_helmholtz_NEQ_ * piston_isothermal_helmholtz_NY;         /* the trial point's F, G */
+    double *const Gt = Ft + piston_isothermal_helmholtz_NEQ_;
+    double *const N = Gt + piston_isothermal_helmholtz_NEQ_ * piston_isothermal_helmholtz_NY;         /* NY*NY: G^T G + mu diag */
+    double *const d = N + piston_isothermal_helmholtz_NY * piston_isothermal_helmholtz_NY;            /* NY: the step */
+    double *const yt = d + piston_isothermal_helmholtz_NY;                        /* NY: the trial point */
+    int *const piv = iwork;                                   /* NY */
     double scale = 1.0, f0, mu = 1e-10;
-    int piv[piston_isothermal_helmholtz_NY];
     int it, i, j, k, m, mt, status;
     for (k = 0; k < 2 * piston_isothermal_helmholtz_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = piston_isothermal_helmholtz_init_system(t, y, p, given, mask, F, G, &m);
+    status = piston_isothermal_helmholtz_init_system(t, y, p, given, mask, F, G, &m, J, D);
     if (status != piston_isothermal_helmholtz_OK)
         return status;
     f0 = piston_isothermal_helmholtz_norm2(F, m);
@@ -591,7 +600,7 @@ int piston_isothermal_helmholtz_init(double t, const double *given, const int *m
         while (lambda > 1e-12) {
             for (i = 0; i < piston_isothermal_helmholtz_NY; ++i)
                 yt[i] = y[i] + lambda * d[i];
-            status = piston_isothermal_helmholtz_init_system(t, yt, p, given, mask, Ft, Gt, &mt);
+            status = piston_isothermal_helmholtz_init_system(t, yt, p, given, mask, Ft, Gt, &mt, J, D);
             if (status == piston_isothermal_helmholtz_OK) {
                 const double ft = piston_isothermal_helmholtz_norm2(Ft, mt);
                 if (ft < f0) {
@@ -613,5 +622,12 @@ int piston_isothermal_helmholtz_init(double t, const double *given, const int *m
             return sqrt(f0) <= 1e-9 * scale ? piston_isothermal_helmholtz_OK : piston_isothermal_helmholtz_ERR_INIT;
     }
     return sqrt(f0) <= 1e-9 * scale ? piston_isothermal_helmholtz_OK : piston_isothermal_helmholtz_ERR_INIT;
+}
+/* the work arrays on the stack when they are small (INIT_NWORK <= 32768) */
+int piston_isothermal_helmholtz_init(double t, const double *given, const int *mask, const double *p, double *y)
+{
+    double work[piston_isothermal_helmholtz_INIT_NWORK];
+    int iwork[piston_isothermal_helmholtz_INIT_NIWORK];
+    return piston_isothermal_helmholtz_init_work(t, given, mask, p, y, work, iwork);
 }
 #undef piston_isothermal_helmholtz_NEQ_

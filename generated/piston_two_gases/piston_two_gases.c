@@ -691,10 +691,10 @@ int piston_two_gases_socs_residual_jac(double t, const double *q, const double *
 /* F: the given coordinates/velocities minus their targets, then the invariants;
    G = dF/dy (row-major, *m rows of NY) */
 static int piston_two_gases_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, int *m)
+                               const int *mask, double *F, double *G, int *m, double *J,
+                               double *D)
 {
     double q[piston_two_gases_NQ], qd[piston_two_gases_NQ], r[piston_two_gases_NINV > 0 ? piston_two_gases_NINV : 1];
-    double J[piston_two_gases_NY * piston_two_gases_NY], D[121];
     double z[3];
     double a[piston_two_gases_NA_];
     double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
@@ -878,17 +878,26 @@ static double piston_two_gases_norm2(const double *v, int n)
     return s;
 }
 
-int piston_two_gases_init(double t, const double *given, const int *mask, const double *p, double *y)
+int piston_two_gases_init_work(double t, const double *given, const int *mask, const double *p, double *y,
+                     double *work, int *iwork)
 {
-    double F[piston_two_gases_NEQ_], G[piston_two_gases_NEQ_ * piston_two_gases_NY], Ft[piston_two_gases_NEQ_], Gt[piston_two_gases_NEQ_ * piston_two_gases_NY];
-    double N[piston_two_gases_NY * piston_two_gases_NY], d[piston_two_gases_NY], yt[piston_two_gases_NY];
+    /* the work arrays, in this order (INIT_NWORK doubles, INIT_NIWORK ints) */
+    double *const J = work;                                  /* NY*NY: df/dy */
+    double *const D = J + piston_two_gases_NY * piston_two_gases_NY;            /* the derivatives of q, q', r */
+    double *const F = D + 121;          /* NEQ: residuals */
+    double *const G = F + piston_two_gases_NEQ_;                       /* NEQ*NY: dF/dy */
+    double *const Ft = G + piston_two_gases_NEQ_ * piston_two_gases_NY;         /* the trial point's F, G */
+    double *const Gt = Ft + piston_two_gases_NEQ_;
+    double *const N = Gt + piston_two_gases_NEQ_ * piston_two_gases_NY;         /* NY*NY: G^T G + mu diag */
+    double *const d = N + piston_two_gases_NY * piston_two_gases_NY;            /* NY: the step */
+    double *const yt = d + piston_two_gases_NY;                        /* NY: the trial point */
+    int *const piv = iwork;                                   /* NY */
     double scale = 1.0, f0, mu = 1e-10;
-    int piv[piston_two_gases_NY];
     int it, i, j, k, m, mt, status;
     for (k = 0; k < 2 * piston_two_gases_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = piston_two_gases_init_system(t, y, p, given, mask, F, G, &m);
+    status = piston_two_gases_init_system(t, y, p, given, mask, F, G, &m, J, D);
     if (status != piston_two_gases_OK)
         return status;
     f0 = piston_two_gases_norm2(F, m);
@@ -919,7 +928,7 @@ int piston_two_gases_init(double t, const double *given, const int *mask, const 
         while (lambda > 1e-12) {
             for (i = 0; i < piston_two_gases_NY; ++i)
                 yt[i] = y[i] + lambda * d[i];
-            status = piston_two_gases_init_system(t, yt, p, given, mask, Ft, Gt, &mt);
+            status = piston_two_gases_init_system(t, yt, p, given, mask, Ft, Gt, &mt, J, D);
             if (status == piston_two_gases_OK) {
                 const double ft = piston_two_gases_norm2(Ft, mt);
                 if (ft < f0) {
@@ -941,5 +950,12 @@ int piston_two_gases_init(double t, const double *given, const int *mask, const 
             return sqrt(f0) <= 1e-9 * scale ? piston_two_gases_OK : piston_two_gases_ERR_INIT;
     }
     return sqrt(f0) <= 1e-9 * scale ? piston_two_gases_OK : piston_two_gases_ERR_INIT;
+}
+/* the work arrays on the stack when they are small (INIT_NWORK <= 32768) */
+int piston_two_gases_init(double t, const double *given, const int *mask, const double *p, double *y)
+{
+    double work[piston_two_gases_INIT_NWORK];
+    int iwork[piston_two_gases_INIT_NIWORK];
+    return piston_two_gases_init_work(t, given, mask, p, y, work, iwork);
 }
 #undef piston_two_gases_NEQ_

@@ -10,7 +10,7 @@
  * use no mutable globals (only read-only index tables, static const), no heap
  * and no I/O, and need only <math.h> (C99).  Stack use is O(NZ + nonzeros of
  * dz/dy) in rhs, jac and jac_sparse (no NY x NY or NZ x NZ arrays); init holds
- * NY x NY work arrays on the stack (a few hundred states at most on default stacks).
+ * its O(NY^2) work arrays on the stack only when they are small (else see init_work).
  *
  * Functions (prototypes at the end of this header; the arrays are described below):
  *   piston_two_gases_rhs(t, y, p, dydt): the reduced first-order ODE y' = f(t, y)
@@ -24,6 +24,10 @@
  *   piston_two_gases_socs_residual(t, q, qd, qdd, p, r): the original SOCS equations
  *   piston_two_gases_socs_residual_jac(t, q, qd, qdd, p, dq, dqd, dqdd): their d/dq, d/dq', d/dq''
  *   piston_two_gases_init(t, given, mask, p, y): a consistent state from partial initial values
+ *   piston_two_gases_init_work(t, given, mask, p, y, work, iwork): the same with caller-provided
+ *                    work arrays (work[piston_two_gases_INIT_NWORK], iwork[piston_two_gases_INIT_NIWORK]);
+ *                    piston_two_gases_init uses the stack and returns piston_two_gases_ERR_WORKSPACE for
+ *                    models whose work arrays exceed 32768 doubles
  *
  * Arrays:
  *   y[piston_two_gases_NY]      state of the first-order ODE y' = f(t, y)
@@ -97,6 +101,9 @@
 #define piston_two_gases_NSOCS 11
 #define piston_two_gases_DOF 4
 #define piston_two_gases_JAC_NNZ 13
+/* work arrays of piston_two_gases_init_work (doubles, ints); piston_two_gases_init puts them on the stack */
+#define piston_two_gases_INIT_NWORK 381
+#define piston_two_gases_INIT_NIWORK 4
 
 /* status codes */
 #define piston_two_gases_OK 0
@@ -106,6 +113,7 @@
 #define piston_two_gases_ERR_SINGULAR 4
 #define piston_two_gases_ERR_NONFINITE 5
 #define piston_two_gases_ERR_INIT 6
+#define piston_two_gases_ERR_WORKSPACE 7
 
 /* indices into y, z, p, q (and qd) and out */
 #define piston_two_gases_Y_x 0
@@ -181,6 +189,8 @@ int piston_two_gases_socs_residual(double t, const double *q, const double *qd, 
 int piston_two_gases_socs_residual_jac(double t, const double *q, const double *qd, const double *qdd,
                               const double *p, double *dq, double *dqd, double *dqdd);
 int piston_two_gases_init(double t, const double *given, const int *mask, const double *p, double *y);
+int piston_two_gases_init_work(double t, const double *given, const int *mask, const double *p, double *y,
+                     double *work, int *iwork);
 
 #ifdef __cplusplus
 }

@@ -483,10 +483,10 @@ int wagon_bath_socs_residual_jac(double t, const double *q, const double *qd, co
 /* F: the given coordinates/velocities minus their targets, then the invariants;
    G = dF/dy (row-major, *m rows of NY) */
 static int wagon_bath_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, int *m)
+                               const int *mask, double *F, double *G, int *m, double *J,
+                               double *D)
 {
     double q[wagon_bath_NQ], qd[wagon_bath_NQ], r[wagon_bath_NINV > 0 ? wagon_bath_NINV : 1];
-    double J[wagon_bath_NY * wagon_bath_NY], D[32];
     double z[2];
     double a[wagon_bath_NA_];
     double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
@@ -565,17 +565,26 @@ static double wagon_bath_norm2(const double *v, int n)
     return s;
 }
 
-int wagon_bath_init(double t, const double *given, const int *mask, const double *p, double *y)
+int wagon_bath_init_work(double t, const double *given, const int *mask, const double *p, double *y,
+                     double *work, int *iwork)
 {
-    double F[wagon_bath_NEQ_], G[wagon_bath_NEQ_ * wagon_bath_NY], Ft[wagon_bath_NEQ_], Gt[wagon_bath_NEQ_ * wagon_bath_NY];
-    double N[wagon_bath_NY * wagon_bath_NY], d[wagon_bath_NY], yt[wagon_bath_NY];
+    /* the work arrays, in this order (INIT_NWORK doubles, INIT_NIWORK ints) */
+    double *const J = work;                                  /* NY*NY: df/dy */
+    double *const D = J + wagon_bath_NY * wagon_bath_NY;            /* the derivatives of q, q', r */
+    double *const F = D + 32;          /* NEQ: residuals */
+    double *const G = F + wagon_bath_NEQ_;                       /* NEQ*NY: dF/dy */
+    double *const Ft = G + wagon_bath_NEQ_ * wagon_bath_NY;         /* the trial point's F, G */
+    double *const Gt = Ft + wagon_bath_NEQ_;
+    double *const N = Gt + wagon_bath_NEQ_ * wagon_bath_NY;         /* NY*NY: G^T G + mu diag */
+    double *const d = N + wagon_bath_NY * wagon_bath_NY;            /* NY: the step */
+    double *const yt = d + wagon_bath_NY;                        /* NY: the trial point */
+    int *const piv = iwork;                                   /* NY */
     double scale = 1.0, f0, mu = 1e-10;
-    int piv[wagon_bath_NY];
     int it, i, j, k, m, mt, status;
     for (k = 0; k < 2 * wagon_bath_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = wagon_bath_init_system(t, y, p, given, mask, F, G, &m);
+    status = wagon_bath_init_system(t, y, p, given, mask, F, G, &m, J, D);
     if (status != wagon_bath_OK)
         return status;
     f0 = wagon_bath_norm2(F, m);
@@ -606,7 +615,7 @@ int wagon_bath_init(double t, const double *given, const int *mask, const double
         while (lambda > 1e-12) {
             for (i = 0; i < wagon_bath_NY; ++i)
                 yt[i] = y[i] + lambda * d[i];
-            status = wagon_bath_init_system(t, yt, p, given, mask, Ft, Gt, &mt);
+            status = wagon_bath_init_system(t, yt, p, given, mask, Ft, Gt, &mt, J, D);
             if (status == wagon_bath_OK) {
                 const double ft = wagon_bath_norm2(Ft, mt);
                 if (ft < f0) {
@@ -628,5 +637,12 @@ int wagon_bath_init(double t, const double *given, const int *mask, const double
             return sqrt(f0) <= 1e-9 * scale ? wagon_bath_OK : wagon_bath_ERR_INIT;
     }
     return sqrt(f0) <= 1e-9 * scale ? wagon_bath_OK : wagon_bath_ERR_INIT;
+}
+/* the work arrays on the stack when they are small (INIT_NWORK <= 32768) */
+int wagon_bath_init(double t, const double *given, const int *mask, const double *p, double *y)
+{
+    double work[wagon_bath_INIT_NWORK];
+    int iwork[wagon_bath_INIT_NIWORK];
+    return wagon_bath_init_work(t, given, mask, p, y, work, iwork);
 }
 #undef wagon_bath_NEQ_

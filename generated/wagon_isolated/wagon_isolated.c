@@ -466,10 +466,10 @@ int wagon_isolated_socs_residual_jac(double t, const double *q, const double *qd
 /* F: the given coordinates/velocities minus their targets, then the invariants;
    G = dF/dy (row-major, *m rows of NY) */
 static int wagon_isolated_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, int *m)
+                               const int *mask, double *F, double *G, int *m, double *J,
+                               double *D)
 {
     double q[wagon_isolated_NQ], qd[wagon_isolated_NQ], r[wagon_isolated_NINV > 0 ? wagon_isolated_NINV : 1];
-    double J[wagon_isolated_NY * wagon_isolated_NY], D[32];
     double z[2];
     double a[wagon_isolated_NA_];
     double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
@@ -548,17 +548,26 @@ static double wagon_isolated_norm2(const double *v, int n)
     return s;
 }
 
-int wagon_isolated_init(double t, const double *given, const int *mask, const double *p, double *y)
+int wagon_isolated_init_work(double t, const double *given, const int *mask, const double *p, double *y,
+                     double *work, int *iwork)
 {
-    double F[wagon_isolated_NEQ_], G[wagon_isolated_NEQ_ * wagon_isolated_NY], Ft[wagon_isolated_NEQ_], Gt[wagon_isolated_NEQ_ * wagon_isolated_NY];
-    double N[wagon_isolated_NY * wagon_isolated_NY], d[wagon_isolated_NY], yt[wagon_isolated_NY];
+    /* the work arrays, in this order (INIT_NWORK doubles, INIT_NIWORK ints) */
+    double *const J = work;                                  /* NY*NY: df/dy */
+    double *const D = J + wagon_isolated_NY * wagon_isolated_NY;            /* the derivatives of q, q', r */
+    double *const F = D + 32;          /* NEQ: residuals */
+    double *const G = F + wagon_isolated_NEQ_;                       /* NEQ*NY: dF/dy */
+    double *const Ft = G + wagon_isolated_NEQ_ * wagon_isolated_NY;         /* the trial point's F, G */
+    double *const Gt = Ft + wagon_isolated_NEQ_;
+    double *const N = Gt + wagon_isolated_NEQ_ * wagon_isolated_NY;         /* NY*NY: G^T G + mu diag */
+    double *const d = N + wagon_isolated_NY * wagon_isolated_NY;            /* NY: the step */
+    double *const yt = d + wagon_isolated_NY;                        /* NY: the trial point */
+    int *const piv = iwork;                                   /* NY */
     double scale = 1.0, f0, mu = 1e-10;
-    int piv[wagon_isolated_NY];
     int it, i, j, k, m, mt, status;
     for (k = 0; k < 2 * wagon_isolated_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = wagon_isolated_init_system(t, y, p, given, mask, F, G, &m);
+    status = wagon_isolated_init_system(t, y, p, given, mask, F, G, &m, J, D);
     if (status != wagon_isolated_OK)
         return status;
     f0 = wagon_isolated_norm2(F, m);
@@ -589,7 +598,7 @@ int wagon_isolated_init(double t, const double *given, const int *mask, const do
         while (lambda > 1e-12) {
             for (i = 0; i < wagon_isolated_NY; ++i)
                 yt[i] = y[i] + lambda * d[i];
-            status = wagon_isolated_init_system(t, yt, p, given, mask, Ft, Gt, &mt);
+            status = wagon_isolated_init_system(t, yt, p, given, mask, Ft, Gt, &mt, J, D);
             if (status == wagon_isolated_OK) {
                 const double ft = wagon_isolated_norm2(Ft, mt);
                 if (ft < f0) {
@@ -611,5 +620,12 @@ int wagon_isolated_init(double t, const double *given, const int *mask, const do
             return sqrt(f0) <= 1e-9 * scale ? wagon_isolated_OK : wagon_isolated_ERR_INIT;
     }
     return sqrt(f0) <= 1e-9 * scale ? wagon_isolated_OK : wagon_isolated_ERR_INIT;
+}
+/* the work arrays on the stack when they are small (INIT_NWORK <= 32768) */
+int wagon_isolated_init(double t, const double *given, const int *mask, const double *p, double *y)
+{
+    double work[wagon_isolated_INIT_NWORK];
+    int iwork[wagon_isolated_INIT_NIWORK];
+    return wagon_isolated_init_work(t, given, mask, p, y, work, iwork);
 }
 #undef wagon_isolated_NEQ_

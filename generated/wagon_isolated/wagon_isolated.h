@@ -10,7 +10,7 @@
  * use no mutable globals (only read-only index tables, static const), no heap
  * and no I/O, and need only <math.h> (C99).  Stack use is O(NZ + nonzeros of
  * dz/dy) in rhs, jac and jac_sparse (no NY x NY or NZ x NZ arrays); init holds
- * NY x NY work arrays on the stack (a few hundred states at most on default stacks).
+ * its O(NY^2) work arrays on the stack only when they are small (else see init_work).
  *
  * Functions (prototypes at the end of this header; the arrays are described below):
  *   wagon_isolated_rhs(t, y, p, dydt): the reduced first-order ODE y' = f(t, y)
@@ -24,6 +24,10 @@
  *   wagon_isolated_socs_residual(t, q, qd, qdd, p, r): the original SOCS equations
  *   wagon_isolated_socs_residual_jac(t, q, qd, qdd, p, dq, dqd, dqdd): their d/dq, d/dq', d/dq''
  *   wagon_isolated_init(t, given, mask, p, y): a consistent state from partial initial values
+ *   wagon_isolated_init_work(t, given, mask, p, y, work, iwork): the same with caller-provided
+ *                    work arrays (work[wagon_isolated_INIT_NWORK], iwork[wagon_isolated_INIT_NIWORK]);
+ *                    wagon_isolated_init uses the stack and returns wagon_isolated_ERR_WORKSPACE for
+ *                    models whose work arrays exceed 32768 doubles
  *
  * Arrays:
  *   y[wagon_isolated_NY]      state of the first-order ODE y' = f(t, y)
@@ -90,6 +94,9 @@
 #define wagon_isolated_NSOCS 4
 #define wagon_isolated_DOF 3
 #define wagon_isolated_JAC_NNZ 3
+/* work arrays of wagon_isolated_init_work (doubles, ints); wagon_isolated_init puts them on the stack */
+#define wagon_isolated_INIT_NWORK 120
+#define wagon_isolated_INIT_NIWORK 3
 
 /* status codes */
 #define wagon_isolated_OK 0
@@ -99,6 +106,7 @@
 #define wagon_isolated_ERR_SINGULAR 4
 #define wagon_isolated_ERR_NONFINITE 5
 #define wagon_isolated_ERR_INIT 6
+#define wagon_isolated_ERR_WORKSPACE 7
 
 /* indices into y, z, p, q (and qd) and out */
 #define wagon_isolated_Y_x 0
@@ -160,6 +168,8 @@ int wagon_isolated_socs_residual(double t, const double *q, const double *qd, co
 int wagon_isolated_socs_residual_jac(double t, const double *q, const double *qd, const double *qdd,
                               const double *p, double *dq, double *dqd, double *dqdd);
 int wagon_isolated_init(double t, const double *given, const int *mask, const double *p, double *y);
+int wagon_isolated_init_work(double t, const double *given, const int *mask, const double *p, double *y,
+                     double *work, int *iwork);
 
 #ifdef __cplusplus
 }
