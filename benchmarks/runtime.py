@@ -11,7 +11,9 @@ a. **C loop**: ns per call of the rhs and of the Jacobian, in a small C driver
    adds one output to a checksum that it prints; the function lives in another
    object file (no LTO), so gcc cannot hoist or elide the call.  K is
    calibrated so that one repeat takes >= 50 ms; the figure is the median over
-   repeats.  Implementations: the generated socs C (NAME_rhs, NAME_jac_sparse,
+   repeats, and every kernel of every implementation runs once in each of
+   --rounds interleaved rounds (the figure: the median of the rounds), so that
+   a change of the machine's load affects them alike.  Implementations: the generated socs C (NAME_rhs, NAME_jac_sparse,
    the dense NAME_jac), the hand-written C of benchmarks/handwritten/chain.c,
    CasADi's generated C (Function.generate of f and of its sparse jacobian,
    nonzeros only, gcc -O2 -std=c99), and the same CasADi SX Functions
@@ -269,11 +271,46 @@ def _load_states(path: str):
     return states, params
 
 
+def _deep(fn, *args):
+    """fn(*args) in a thread with a 1 GB stack and a high recursion limit: pickling the deep
+    sympy trees of a large model overflows the default limits."""
+    import threading
+    out = {}
+
+    def run():
+        try:
+            out["value"] = fn(*args)
+        except BaseException as exc:            # noqa: B902 - re-raised below
+            out["error"] = exc
+    old = sys.getrecursionlimit()
+    sys.setrecursionlimit(1_000_000)
+    threading.stack_size(1 << 30)
+    try:
+        thread = threading.Thread(target=run)
+        thread.start()
+        thread.join()
+    finally:
+        threading.stack_size(0)
+        sys.setrecursionlimit(old)
+    if "error" in out:
+        raise out["error"]
+    return out["value"]
+
+
 def _socs_model(ctx):
-    """The compiled model through the public API, from the pickled Spec of the pipeline item
-    (the pipeline is not rerun), compiled into the benchmark's cache."""
-    with open(Path(ctx["socs_dir"]) / "spec.pickle", "rb") as fh:
-        spec = pickle.load(fh)
+    """The compiled model through the public API (socs_compiler.load(...).compile()): from the
+    Spec pickled by the pipeline item if there is one (the pipeline is not rerun), else by
+    running socs_compiler.load again; compiled into the benchmark's cache."""
+    path = Path(ctx["socs_dir"]) / "spec.pickle"
+    if path.is_file():
+        def load():
+            with open(path, "rb") as fh:
+                return pickle.load(fh)
+        spec = _deep(load)
+    else:
+        import socs_compiler
+        from socs_compiler.diagnostics import Source
+        spec = socs_compiler.load(Source(f"chain_{ctx['n']}.socs", chain_spec(ctx["n"])))
     return spec.compile(cache_dir=ctx["api_cache"])
 
 
@@ -288,9 +325,18 @@ def item_pipeline(ctx) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     for fname, text in spec.generated.files:
         (out / fname).write_text(text, encoding="utf-8")
-    with open(out / "spec.pickle", "wb") as fh:
-        pickle.dump(spec, fh, protocol=pickle.HIGHEST_PROTOCOL)
-    return {"pipeline_s": seconds, "c_kb": len(spec.generated.text(f"chain_{n}.c").encode()) / 1024,
+    t0 = time.perf_counter()
+
+    def dump():
+        with open(out / "spec.pickle", "wb") as fh:
+            pickle.dump(spec, fh, protocol=pickle.HIGHEST_PROTOCOL)
+    try:
+        _deep(dump)
+        pickled = f"{time.perf_counter() - t0:.1f} s"
+    except Exception as exc:    # the items that need the model then run the pipeline again
+        (out / "spec.pickle").unlink(missing_ok=True)
+        pickled = f"failed: {type(exc).__name__}: {str(exc)[:200]}"
+    return {"pipeline_s": seconds, "pickle": pickled, "c_kb": len(spec.generated.text(f"chain_{n}.c").encode()) / 1024,
             "jac_nnz": spec.meta["jacobian_sparsity"]["nnz"], "nz": spec.meta["sizes"]["nz"]}
 
 
@@ -728,9 +774,9 @@ def build_driver(ctx: Context, impl: str, kernels: dict, declarations: str, setu
     return exe
 
 
-def run_driver(ctx: Context, exe: Path, kernel: str, limit: float) -> dict:
+def run_driver(ctx: Context, exe: Path, kernel: str, limit: float, budget: float) -> dict:
     """ns per call of kernel; rerun with a raised stack limit if it crashes with the default."""
-    cmd = [str(exe), kernel, str(ctx.states_file), str(ctx.args.budget)]
+    cmd = [str(exe), kernel, str(ctx.states_file), str(budget)]
     r = run_cmd(cmd, limit)
     note = None
     if r["signal"] == "SIGSEGV":
@@ -864,6 +910,7 @@ def measure(args, n: int, src: Path, have: dict) -> dict:
                     ny - 1, ny),
             "jac_sparse": ("(ca_jac_arg[0] = y, ca_jac(ca_jac_arg, ca_jac_res, ca_jac_iw, ca_jac_w, 0))",
                            nnz - 1, nnz)})
+    exes = {}
     for impl, (decl, setup, obj, out_size, kernels) in impls.items():
         exe = build_driver(ctx, impl, {k: v[:2] for k, v in kernels.items()}, decl, setup, obj,
                            out_size)
@@ -871,16 +918,37 @@ def measure(args, n: int, src: Path, have: dict) -> dict:
         if isinstance(exe, dict):
             cloop[impl] = {k: exe for k in kernels}
             progress(f"C loop {impl}", exe["error"])
+        else:
+            exes[impl] = exe
+    # every kernel of every implementation once per round, so that a change of the machine's
+    # load during the run affects them alike; the figure is the median of the rounds' medians
+    rounds: dict[tuple[str, str], list[dict]] = {}
+    for rnd in range(args.rounds):
+        for impl, exe in exes.items():
+            for kernel in impls[impl][4]:
+                if kernel == "jac" and impl == "socs" and n > args.dense_max:
+                    cloop[impl][kernel] = {"error": f"not run above N = {args.dense_max}"}
+                    continue
+                done = rounds.get((impl, kernel), [])
+                if done and ("error" in done[0] or done[0]["ns"] * 1e-9 > args.budget / 2):
+                    continue                # failed, or one call is as long as the budget
+                r = run_driver(ctx, exe, kernel, args.limit, args.budget / args.rounds)
+                rounds.setdefault((impl, kernel), []).append(r)
+                if rnd == 0:
+                    progress(f"C loop {impl} {kernel} (round 1 of {args.rounds})", _fmt_ns(r))
+    for (impl, kernel), rs in rounds.items():
+        if "error" in rs[0]:
+            cloop[impl][kernel] = rs[0]
             continue
-        for kernel, (_, _, nout) in kernels.items():
-            if kernel == "jac" and impl == "socs" and n > args.dense_max:
-                cloop[impl][kernel] = {"error": f"not run above N = {args.dense_max}"}
-                continue
-            r = run_driver(ctx, exe, kernel, args.limit)
-            cloop[impl][kernel] = r
-            progress(f"C loop {impl} {kernel}", _fmt_ns(r))
-            if "error" not in r and (kernel != "jac" or n <= 100):
-                values[impl, kernel] = driver_output(ctx, exe, kernel, nout, args.limit)
+        ok = [r for r in rs if "error" not in r]
+        r = dict(ok[0], ns=statistics.median(x["ns"] for x in ok), ns_min=min(x["ns_min"] for x in ok),
+                 repeats=sum(x["repeats"] for x in ok), rounds=len(ok),
+                 round_ns=[x["ns"] for x in ok])
+        cloop[impl][kernel] = r
+        progress(f"C loop {impl} {kernel}", _fmt_ns(r))
+        nout = impls[impl][4][kernel][2]
+        if kernel != "jac" or n <= 100:
+            values[impl, kernel] = driver_output(ctx, exes[impl], kernel, nout, args.limit)
     if have["casadi"]:
         r = ctx.item("casadi_vm", args.limit)
         cloop["casadi_vm"] = {k: r.get(k, r) for k in ("rhs", "jac_sparse")}
@@ -982,7 +1050,10 @@ def _fmt_build(info, key) -> str:
 
 
 def _fmt_ns(r) -> str:
-    return r["error"] if "error" in r else f"{r['ns']:.4g} ns/call ({r['repeats']} x {r['calls']})"
+    if "error" in r:
+        return r["error"]
+    rounds = f", median of {r['rounds']} rounds" if r.get("rounds", 1) > 1 else ""
+    return f"{r['ns']:.4g} ns/call ({r['repeats']} x {r['calls']} calls{rounds})"
 
 
 def _fmt_us(r) -> str:
@@ -1262,6 +1333,8 @@ def main(argv=None) -> int:
     ap.add_argument("--e2e-limit", type=float, default=900, help="time limit per end-to-end path (s)")
     ap.add_argument("--budget", type=float, default=3.0,
                     help="seconds of repeats per timing (a single slow call may exceed it)")
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="rounds of the C loop (every kernel once per round, interleaved)")
     ap.add_argument("--dense-max", type=int, default=1000,
                     help="largest N at which the generated dense Jacobian is timed")
     ap.add_argument("--item", help=argparse.SUPPRESS)
