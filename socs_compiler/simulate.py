@@ -88,32 +88,42 @@ def _values_text(d: Mapping[str, float]) -> str:
     return ", ".join(f"{k}={_fmt(v)}" for k, v in d.items())
 
 
+_FD_CHUNK = 256                 # columns of one batch of finite differences
+
+
 def _value_jacobian(model, t, y, p) -> np.ndarray | None:
-    """d(q, qd, invariants)/dy by central differences (one-sided at a domain edge)."""
+    """d(q, qd, invariants)/dy by central differences (one-sided at a domain edge).
+
+    The 2 NY shifted states are evaluated as batches (one call per function and
+    chunk of columns, looped in C on the C backend), each column the state
+    ``y`` with one entry moved by h_j, as one evaluation at a time would do.
+    """
     def values(yy):
         (q, qd), s1 = model.coordinates(t, yy, p, with_status=True)
         r, s2 = model.invariants(t, yy, p, with_status=True)
-        if s1 or s2:
-            return None
-        return np.concatenate([q, qd, r])
+        return np.concatenate([q, qd, r]), (np.asarray(s1) == 0) & (np.asarray(s2) == 0)
 
-    v0 = values(y)
-    if v0 is None:
+    v0, ok0 = values(y)
+    if not ok0:
         return None
-    D = np.empty((v0.size, model.ny))
-    for j in range(model.ny):
-        h = 1e-6 * max(1.0, abs(y[j]))
-        e = np.zeros(model.ny)
-        e[j] = h
-        vp, vm = values(y + e), values(y - e)
-        if vp is not None and vm is not None:
-            D[:, j] = (vp - vm) / (2 * h)
-        elif vp is not None:
-            D[:, j] = (vp - v0) / h
-        elif vm is not None:
-            D[:, j] = (v0 - vm) / h
-        else:
-            return None
+    ny = model.ny
+    h = 1e-6 * np.maximum(1.0, np.abs(y))
+    D = np.empty((v0.size, ny))
+    for start in range(0, ny, _FD_CHUNK):
+        cols = np.arange(start, min(ny, start + _FD_CHUNK))
+        shift = np.zeros((ny, cols.size))
+        shift[cols, np.arange(cols.size)] = h[cols]
+        vp, okp = values(y[:, None] + shift)
+        vm, okm = values(y[:, None] - shift)
+        for c, j in enumerate(cols):
+            if okp[c] and okm[c]:
+                D[:, j] = (vp[:, c] - vm[:, c]) / (2 * h[j])
+            elif okp[c]:
+                D[:, j] = (vp[:, c] - v0) / h[j]
+            elif okm[c]:
+                D[:, j] = (v0 - vm[:, c]) / h[j]
+            else:
+                return None
     # columns relative to the size of the state, so that the rank is scale-free
     return D * np.maximum(1.0, np.abs(y))[None, :]
 
@@ -124,6 +134,55 @@ def _rank(rows: Sequence[np.ndarray]) -> int:
         return 0
     s = np.linalg.svd(np.array(rows), compute_uv=False)
     return int(np.sum(s > 1e-7 * max(1.0, s[0])))
+
+
+class _RowSpace:
+    """The rows taken so far and their rank (:func:`_rank`), grown one row at a time.
+
+    ``adds(row)`` says whether a row raises the rank.  An orthonormal basis of
+    the span answers in O(NY * rank): a normalised row whose remainder off the
+    span is clearly large (> 1e-4 sqrt(rows), far above _rank's threshold
+    1e-7 * max(1, s_max) <= 1e-7 sqrt(rows)) or clearly zero (< 1e-10) is decided
+    so; only a remainder in between falls back to _rank's SVD of every row.
+    Without this, the rank test of each spec value was an SVD of all the rows
+    (about NY SVDs of NY x NY matrices at NY = 400: seconds).
+    """
+
+    def __init__(self, rows: Sequence[np.ndarray], width: int):
+        self.rows = list(rows)
+        self.rank = _rank(self.rows)
+        if self.rows and self.rank:
+            unit = [r / n for r in self.rows if (n := np.linalg.norm(r)) > 1e-300]
+            self.basis = np.linalg.svd(np.array(unit), full_matrices=False)[2][:self.rank]
+        else:
+            self.basis = np.zeros((0, width))
+
+    def _remainder(self, row):
+        n = np.linalg.norm(row)
+        if n <= 1e-300:
+            return None, 0.0
+        u = row / n
+        for _ in range(2):                  # twice: Gram-Schmidt loses orthogonality once
+            u = u - self.basis.T @ (self.basis @ u)
+        return u, float(np.linalg.norm(u))
+
+    def adds(self, row) -> bool:
+        u, rho = self._remainder(row)
+        if u is None or rho < 1e-10:
+            return False
+        if rho > 1e-4 * math.sqrt(len(self.rows) + 1):
+            return True
+        return _rank(self.rows + [row]) > self.rank
+
+    def add(self, row) -> bool:
+        """Take the row if it raises the rank; whether it did."""
+        if not self.adds(row):
+            return False
+        u, rho = self._remainder(row)
+        self.rows.append(row)
+        self.rank += 1
+        self.basis = np.vstack([self.basis, (u / rho)[None, :]])
+        return True
 
 
 def _domain_violations(model, p, values: Mapping[str, float]) -> list[str]:
@@ -190,24 +249,20 @@ def initial_state(model, init: Mapping[str, float] | None = None, p=None, t0: fl
 
     implied: list[str] = []
     if D is not None:
-        rows = ninv_rows + [row(k) for k in given]
-        rank = _rank(rows)
+        space = _RowSpace(ninv_rows + [row(k) for k in given], model.ny)
         kept = {}
         for k, v in spec_values.items():
-            r = _rank(rows + [row(k)])
-            if r > rank:
-                rows.append(row(k))
-                rank = r
+            if space.add(row(k)):
                 kept[k] = v
             else:
                 implied.append(k)
         spec_values = kept
-        if rank < model.ny:
-            _not_determined(model, given, spec_values, rank, rows, row, names)
+        if space.rank < model.ny:
+            _not_determined(model, given, spec_values, space, row, names)
 
     used = {**given, **spec_values}
     if not used and model.ninv == 0:
-        _not_determined(model, given, spec_values, 0, [], None, names)
+        _not_determined(model, given, spec_values, None, None, names)
     y, status = model.init(used, t0, p, guess, with_status=True)
     if status:
         problems = _domain_violations(model, p, used)
@@ -224,10 +279,10 @@ def initial_state(model, init: Mapping[str, float] | None = None, p=None, t0: fl
     if D is None:                                   # no rank test at the guess: do it here
         D = _value_jacobian(model, t0, y, p)
         if D is not None:
-            rows = list(D[2 * model.nq:]) + [D[names.index(k)] for k in used]
-            rank = _rank(rows)
-            if rank < model.ny:
-                _not_determined(model, given, spec_values, rank, rows,
+            space = _RowSpace(list(D[2 * model.nq:]) + [D[names.index(k)] for k in used],
+                              model.ny)
+            if space.rank < model.ny:
+                _not_determined(model, given, spec_values, space,
                                 lambda k: D[names.index(k)], names)
     return InitialValues(y, given, spec_values, tuple(implied))
 
@@ -241,13 +296,14 @@ def _describe(given, spec_values) -> str:
     return " and ".join(parts) if parts else "(none)"
 
 
-def _not_determined(model, given, spec_values, rank, rows, row, names):
+def _not_determined(model, given, spec_values, space, row, names):
     hints = []
+    rank = space.rank if space is not None else 0
     if row is not None:
         for k in names:
             if k in given or k in spec_values:
                 continue
-            if _rank(rows + [row(k)]) > rank:
+            if space.adds(row(k)):
                 hints.append(k)
     msg = (f"{model.name}: the initial values {_describe(given, spec_values)} do not determine "
            f"a state: they fix {rank} of the {model.ny} dimensions of the state "
@@ -483,7 +539,6 @@ def simulate(model, t_end: float, *, init: Mapping[str, float] | None = None,
              progress: Callable[[float], None] | None = None) -> SimulationResult:
     """Integrate ``model`` (a :class:`~socs_compiler.api.CompiledModel`) from ``t_start`` to
     ``t_end``; results at ``points`` equally spaced times (both ends included)."""
-    from scipy.integrate import solve_ivp
     if method not in METHODS:
         raise SimulationError(f"unknown method {method!r}: choose one of {', '.join(METHODS)} "
                               "(stiff methods that use the generated Jacobian)")
@@ -505,93 +560,250 @@ def simulate(model, t_end: float, *, init: Mapping[str, float] | None = None,
                               f"({_values_text(params)})")
     ini = initial_state(model, init, p, t_start)
     y0 = ini.y0
-    ny = model.ny
     f0, st = model.rhs(t_start, y0, p, with_status=True)
     if st:
         raise InitError(f"{model.name}: the initial state is outside the model's domain "
                         f"({model.status_names.get(st, st)})")
     supply = _supply_output(model)
     k_supply = model.output_names.index(supply) if supply else None
-    last_error: dict = {}
-    counts = {"nfev": 0, "njev": 0}
+    errors: list = []                       # (t, status) of every evaluation outside the domain
     clock = time.perf_counter()
+    fun = _rhs_callback(model, p, k_supply, errors)
+    if progress is not None:
+        inner = fun
 
-    def fun(t, y):
-        counts["nfev"] += 1
-        if progress is not None:
+        def fun(t, y):
             progress(t)
-        f, s = model.rhs(t, y[:ny], p, with_status=True)
-        if s:
-            last_error.update(t=t, status=s)
-            return np.full(y.shape, np.nan)
-        if k_supply is None:
-            return f
-        o, s = model.outputs(t, y[:ny], p, with_status=True)
-        if s:
-            last_error.update(t=t, status=s)
-            return np.full(y.shape, np.nan)
-        return np.append(f, o[k_supply])
-
-    def jac(t, y):
-        counts["njev"] += 1
-        J, s = model.jac(t, y[:ny], p, with_status=True)
-        if s:
-            raise SimulationError(f"{model.name}: the Jacobian is not defined at t = {_fmt(t)} "
-                                  f"({model.status_names.get(s, s)})")
-        if k_supply is None:
-            return J
-        Ja = np.zeros((ny + 1, ny + 1))
-        Ja[:ny, :ny] = J
-        o0 = model.outputs(t, y[:ny], p, with_status=True)[0][k_supply]
-        for j in range(ny):                 # d supply / dy, forward differences
-            h = 1e-7 * max(1.0, abs(y[j]))
-            yy = y[:ny].copy()
-            yy[j] += h
-            o, s = model.outputs(t, yy, p, with_status=True)
-            Ja[ny, j] = (o[k_supply] - o0) / h if not s else 0.0
-        return Ja
-
+            return inner(t, y)
+    jac, layout = _jacobian_callback(model, p, k_supply, method)
     t_eval = np.linspace(t_start, t_end, points)
     ya0 = y0 if k_supply is None else np.append(y0, 0.0)
+    if method == "LSODA":
+        t, ya, status, message, stats, last_error = _lsoda(fun, jac, layout, ya0, t_eval, rtol,
+                                                           atol, max_step, errors)
+    else:
+        t, ya, status, message, stats, last_error = _solve_ivp(model, fun, jac, ya0, t_eval,
+                                                               method, rtol, atol, max_step,
+                                                               errors)
+    seconds = time.perf_counter() - clock
+    result = _result(model, t, ya, p, params, ini, method, rtol, atol, k_supply)
+    result.stats = {**stats, "seconds": seconds, "status": status, "message": message,
+                    "jacobian": layout[0]}
+    if status != 0:
+        reached = t[-1] if t.size else t_start
+        why = ""
+        if last_error:
+            why = (f"; the solution left the model's domain near t = {_fmt(last_error[0])} "
+                   f"({model.status_names.get(last_error[1], last_error[1])})")
+        raise SimulationError(f"{model.name}: the integration stopped before t = {_fmt(t_end)} "
+                              f"(last output point t = {_fmt(reached)}): {message}{why}",
+                              result)
+    return result
+
+
+# the Jacobian's storage for the integrators: dense NY x NY for small systems; for large ones
+# with few nonzeros, compressed sparse column (BDF, Radau: scipy's splu) or banded (LSODA)
+SPARSE_JACOBIAN_MIN_NY = 64
+
+
+def _rhs_callback(model, p, k_supply, errors):
+    """fun(t, y) for the integrators: f, NaN (and the status in ``errors``) outside the domain.
+
+    With a supply output the state is extended by its integral W (W' = supply), so
+    that the energy balance is checked on the integrator's own quadrature.
+    """
+    ext = model.extension
+    ny = model.ny
+    if k_supply is None:
+        rhs = ext.rhs if ext is not None else model.rhs
+
+        def fun(t, y):
+            f, s = rhs(t, y, p, with_status=True)
+            if s:
+                errors.append((t, s))
+            return f
+        return fun
+    if ext is not None:
+        rhs_supply = ext.rhs_supply         # f and the output in one C call
+
+        def fun(t, y):
+            f, s = rhs_supply(t, y, p, k_supply)
+            if s:
+                errors.append((t, s))
+            return f
+        return fun
+
+    def fun(t, y):
+        f, s = model.rhs(t, y[:ny], p, with_status=True)
+        if not s:
+            o, s = model.outputs(t, y[:ny], p, with_status=True)
+        if s:
+            errors.append((t, s))
+            return np.full(y.shape, np.nan)
+        return np.append(f, o[k_supply])
+    return fun
+
+
+def _jacobian_callback(model, p, k_supply, method):
+    """(jac(t, y), layout): layout ("dense",), ("sparse", shape) or ("banded", lower, upper).
+
+    With a supply integral W the extended Jacobian is [[J, 0], [d supply/dy, 0]].  Its
+    last row is left zero: no derivative depends on W (its column is zero), so an
+    implicit method's Newton matrix is block triangular and the zero row only makes
+    W's Newton update a fixed-point step, W = W_pred + h gamma supply(y_k), exact as
+    soon as y has converged: the same discrete solution, without the NY
+    finite-difference evaluations of the outputs that the row used to cost.
+    """
+    ny, ext = model.ny, model.extension
+    nya = ny + (k_supply is not None)
+    nnz = model.jac_nnz
+    sparse_ok = ny >= SPARSE_JACOBIAN_MIN_NY and 0 < nnz and "jac_sparse" in model.meta.get(
+        "functions", ())
+    jac_sparse = ext.jac_sparse if ext is not None else model.jac_sparse
+    jac_dense = ext.jac if ext is not None else model.jac
+
+    def failed(t, s):
+        raise SimulationError(f"{model.name}: the Jacobian is not defined at t = {_fmt(t)} "
+                              f"({model.status_names.get(s, s)})")
+
+    rows = model.jac_csc_indices.astype(np.intp)
+    cols = np.repeat(np.arange(ny), np.diff(model.jac_csc_indptr))
+    if method == "LSODA" and sparse_ok:
+        lower = int(np.max(rows - cols, initial=0))
+        upper = int(np.max(cols - rows, initial=0))
+        if 3 * (lower + upper + 1) <= ny:
+            # LSODA's packed band storage: packed[upper + i - j, j] = J[i, j]
+            flat = (upper + rows - cols) * nya + cols
+            shape = (lower + upper + 1, nya)
+
+            def jac(t, y):
+                v, s = jac_sparse(t, y[:ny], p, with_status=True)
+                if s:
+                    failed(t, s)
+                packed = np.zeros(shape)
+                packed.flat[flat] = v
+                return packed
+            return jac, ("banded", lower, upper)
+    if method != "LSODA" and sparse_ok and nnz * 8 <= ny * ny:
+        from scipy.sparse import csc_matrix
+        indptr = np.append(model.jac_csc_indptr, [nnz] * (nya - ny)).astype(np.int32)
+        indices = model.jac_csc_indices
+
+        def jac(t, y):
+            v, s = jac_sparse(t, y[:ny], p, with_status=True)
+            if s:
+                failed(t, s)
+            return csc_matrix((v, indices, indptr), shape=(nya, nya))
+        return jac, ("sparse", (nya, nya))
+
+    def jac(t, y):
+        J, s = jac_dense(t, y[:ny], p, with_status=True)
+        if s:
+            failed(t, s)
+        if nya == ny:
+            return J
+        Ja = np.zeros((nya, nya))
+        Ja[:ny, :ny] = J
+        return Ja
+    return jac, ("dense",)
+
+
+def _solve_ivp(model, fun, jac, ya0, t_eval, method, rtol, atol, max_step, errors):
+    """BDF and Radau: scipy's solve_ivp; (t, y, status, message, stats, last error)."""
+    from scipy.integrate import solve_ivp
     try:
-        sol = solve_ivp(fun, (t_start, t_end), ya0, method=method, t_eval=t_eval, jac=jac,
-                        rtol=rtol, atol=atol, max_step=max_step)
+        sol = solve_ivp(fun, (t_eval[0], t_eval[-1]), ya0, method=method, t_eval=t_eval,
+                        jac=jac, rtol=rtol, atol=atol, max_step=max_step)
     except SimulationError:
         raise
     except (ValueError, np.linalg.LinAlgError, ArithmeticError) as exc:
-        where = (f" near t = {_fmt(last_error['t'])} "
-                 f"({model.status_names.get(last_error['status'])})") if last_error else ""
+        where = (f" near t = {_fmt(errors[-1][0])} "
+                 f"({model.status_names.get(errors[-1][1])})") if errors else ""
         raise SimulationError(f"{model.name}: the integration failed{where}: {exc}") from None
-    seconds = time.perf_counter() - clock
-    result = _result(model, sol.t, sol.y, p, params, ini, method, rtol, atol, k_supply)
-    result.stats = {"nfev": counts["nfev"], "njev": counts["njev"], "nlu": int(sol.nlu),
-                    "seconds": seconds, "status": int(sol.status), "message": sol.message}
-    if sol.status != 0:
-        reached = sol.t[-1] if sol.t.size else t_start
-        why = ""
-        if last_error:
-            why = (f"; the solution left the model's domain near t = {_fmt(last_error['t'])} "
-                   f"({model.status_names.get(last_error['status'], last_error['status'])})")
-        raise SimulationError(f"{model.name}: the integration stopped before t = {_fmt(t_end)} "
-                              f"(last output point t = {_fmt(reached)}): {sol.message}{why}",
-                              result)
-    return result
+    stats = {"nfev": int(sol.nfev), "njev": int(sol.njev), "nlu": int(sol.nlu)}
+    # a rejected trial step outside the domain shrinks the step: the last such evaluation
+    # is the closest to where the solution leaves the domain
+    return sol.t, sol.y, int(sol.status), sol.message, stats, errors[-1] if errors else None
+
+
+def _lsoda(fun, jac, layout, ya0, t_eval, rtol, atol, max_step, errors):
+    """LSODA (ODEPACK, as solve_ivp's "LSODA"), driven by scipy's odeint: LSODA itself
+    interpolates the output points, with no Python work per step; (t, y, status,
+    message, stats, first error).
+
+    LSODA does not reject a step whose derivatives are NaN, so the state is NaN
+    from the first evaluation outside the domain on: the result stops before the
+    first NaN output point.  A failure of LSODA itself (too much work, repeated
+    test failures) leaves the later output rows undefined: the integration is then
+    run again output point by output point (scipy's ode, the same LSODA steps) to
+    find where it stopped.
+    """
+    import warnings
+    from scipy.integrate import ODEintWarning, odeint
+    kind = layout[0]
+    band = {"ml": layout[1], "mu": layout[2]} if kind == "banded" else {}
+    hmax = 0.0 if not math.isfinite(max_step) else float(max_step)
+    tcrit = np.array([t_eval[-1]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ODEintWarning)
+        ya, info = odeint(fun, ya0, t_eval, Dfun=jac, rtol=rtol, atol=atol, tfirst=True,
+                          full_output=True, mxstep=_LSODA_MXSTEP, hmax=hmax, tcrit=tcrit,
+                          **band)
+    ok = info["message"] == "Integration successful."
+    n = t_eval.size
+    if ok:
+        stats = {"nfev": int(info["nfe"][-1]), "njev": int(info["nje"][-1])}
+        status, message = 0, "The solver successfully reached the end of the integration interval."
+    else:
+        n, stats = _lsoda_stepwise(fun, jac, band, ya0, t_eval, rtol, atol, hmax, tcrit)
+        ya = ya[:n]
+        status, message = -1, f"LSODA: {info['message']}"
+    bad = np.flatnonzero(~np.all(np.isfinite(ya[:n]), axis=1))
+    if bad.size:
+        n = int(bad[0])
+        status = -1
+        message = "the state is not finite (NaN derivatives)"
+    stats["nlu"] = stats["njev"]            # LSODA factors once per Jacobian
+    return t_eval[:n], ya[:n].T.copy(), status, message, stats, errors[0] if errors else None
+
+
+_LSODA_MXSTEP = 10 ** 9                     # steps per output interval: no limit, as solve_ivp
+
+
+def _lsoda_stepwise(fun, jac, band, ya0, t_eval, rtol, atol, hmax, tcrit):
+    """The output points that LSODA reaches one at a time: (count, stats)."""
+    from scipy.integrate import ode
+    counts = {"nfev": 0, "njev": 0}
+
+    def f(t, y):
+        counts["nfev"] += 1
+        return fun(t, y)
+
+    def j(t, y):
+        counts["njev"] += 1
+        return jac(t, y)
+    solver = ode(f, j).set_integrator("lsoda", rtol=rtol, atol=atol, nsteps=_LSODA_MXSTEP,
+                                      max_step=hmax, lband=band.get("ml"), uband=band.get("mu"))
+    solver.set_initial_value(ya0, t_eval[0])
+    n = 1
+    for t in t_eval[1:]:
+        solver.integrate(t)
+        if not solver.successful():
+            break
+        n += 1
+    return n, counts
 
 
 def _result(model, t, ya, p, params, ini, method, rtol, atol, k_supply) -> SimulationResult:
     ny, n = model.ny, t.size
     y = ya[:ny]
-    if model.backend == "numpy" and n:
+    if n:                                   # one batch call per function (looped in C)
         (q, qd) = model.coordinates(t, y, p)
         out = model.outputs(t, y, p)
         inv = model.invariants(t, y, p) if model.ninv else np.zeros((0, n))
     else:
-        q, qd = np.empty((model.nq, n)), np.empty((model.nq, n))
-        out, inv = np.empty((model.nout, n)), np.empty((model.ninv, n))
-        for k in range(n):
-            (q[:, k], qd[:, k]) = model.coordinates(t[k], y[:, k], p)
-            out[:, k] = model.outputs(t[k], y[:, k], p)
-            inv[:, k] = model.invariants(t[k], y[:, k], p)
+        q, qd = np.empty((model.nq, 0)), np.empty((model.nq, 0))
+        out, inv = np.empty((model.nout, 0)), np.empty((model.ninv, 0))
     q, qd = np.reshape(q, (model.nq, n)), np.reshape(qd, (model.nq, n))
     out, inv = np.reshape(out, (model.nout, n)), np.reshape(inv, (model.ninv, n))
     return SimulationResult(model, t, y, q, qd, out, inv,
