@@ -39,9 +39,10 @@ import sympy as sp
 
 from . import __version__
 from .expression_ir import (STATUS_NAMES, STATUS_NONFINITE, STATUS_PARAMETER_DOMAIN,
-                            STATUS_STATE_DOMAIN, Accessors, Block, CFormatter, Check,
+                            STATUS_STATE_DOMAIN, Accessors, Assignment, Block, CFormatter, Check,
                             NumpyFormatter, build_block)
 from .block_solve import BlockSolve, StructurallySingular, plan_block_solve
+from .cell_loops import find_runs, find_sequence_runs, parse_element
 from .jet import TIME, JetSpace
 from .reduction import EquationsOfMotion
 
@@ -474,13 +475,16 @@ def _domain_json(domain, params) -> dict | None:
 
 
 def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
-         chunk_statements: int | None = CHUNK_STATEMENTS) -> GeneratedModel:
+         chunk_statements: int | None = CHUNK_STATEMENTS, roll_cells: bool = True
+         ) -> GeneratedModel:
     """Stage ``emit``: the C header and source, the numpy module and the metadata.
 
     ``chunk_statements`` bounds the size of the generated C functions: a body of
     more statements (temporaries, guards, outputs) is split into static helpers
     of at most that many (see :meth:`CFormatter.chunked_lines`); None or 0
-    never splits.  The numbers computed do not depend on it.
+    never splits.  ``roll_cells`` prints runs of repeated outputs (the cells of a
+    chain) as loops (:mod:`socs_compiler.cell_loops`); the numbers computed do not
+    depend on either.
     """
     socs = eom.socs
     name = socs.name
@@ -504,22 +508,22 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
     c_helpers: list[str] = []                 # static helpers of chunked bodies, in order
 
     def cq_lines(block, target, key):
-        helpers, lines = cfmt_q.chunked_lines(block, target, status_prefix,
-                                              f"{prefix}_{key}_part", chunk_statements,
-                                              attribute=f"{prefix}_NOINLINE_")
-        c_helpers.extend(helpers)
-        return lines
+        return c_lines(block, target, key, cfmt_q)
 
     def pyq_lines(block, target):
         return pfmt_q.statement_lines(block, target)
     status_prefix = f"{prefix}_"
 
-    def c_lines(block, array, key):
-        helpers, lines = cfmt.chunked_lines(block, array, status_prefix,
-                                            f"{prefix}_{key}_part", chunk_statements,
-                                            attribute=f"{prefix}_NOINLINE_")
+    def c_lines(block, array, key, fmt=None):
+        fmt = fmt or cfmt
+        rolled = _cell_loops(block, array, fmt, status_prefix) if roll_cells else None
+        if rolled is not None:
+            block, array, loops = rolled
+        helpers, lines = fmt.chunked_lines(block, array, status_prefix,
+                                           f"{prefix}_{key}_part", chunk_statements,
+                                           attribute=f"{prefix}_NOINLINE_")
         c_helpers.extend(helpers)
-        return lines
+        return lines + (loops if rolled is not None else [])
 
     def py_lines(block, target):
         return pfmt.statement_lines(block, target)
@@ -628,7 +632,7 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         jac_csc=jac_csc,
         jac_nnz=len(fns.sparsity),
         **_block_tables(plan, fns.chain, fns.zrow, jac_csc),
-        solve_chunks=_solve_chunks(plan, chunk_statements),
+        solve_chunks=_solve_chunks(_solve_steps(plan), chunk_statements),
         init_nwork=_init_work_size(ny, nq, ninv, fns.init_jac_size), init_niwork=max(ny, 1),
         init_stack_limit=INIT_STACK_DOUBLES,
     )
@@ -649,18 +653,117 @@ def _init_work_size(ny: int, nq: int, ninv: int, nd: int) -> int:
     return 2 * ny * ny + max(nd, 1) + 2 * neq * (1 + ny) + 2 * ny
 
 
-def _solve_chunks(plan: BlockSolve, chunk_statements: int | None) -> list[list]:
-    """The blocks of the straight-line solve of A z = b, in runs of at most about
-    ``chunk_statements`` statements (one static helper each; one run: inline)."""
+def _cell_loops(block: Block, target, fmt: CFormatter, status_prefix: str):
+    """(the block of the outputs left unrolled, their targets, the C lines of the loops)
+    for the runs of repeated outputs and checks of ``block``; None without runs."""
+    outputs, checks = block.source
+    if not outputs and not checks:
+        return None
+    tfun = (lambda k: f"{target}[{k}]") if isinstance(target, str) else target
+    items = []
+    for k, (_, e) in enumerate(outputs):
+        element = parse_element(tfun(k))
+        if element is None:
+            return None
+        items.append((*element, e))
+    runs, rest = find_runs(items, fmt.accessors) if items else ([], [])
+    relation = {c.relation: sp.Symbol(c.relation) for c in checks}
+    check_runs = find_sequence_runs(
+        [sp.Tuple(c.expr, c.bound, relation[c.relation], sp.Integer(c.status)) for c in checks],
+        fmt.accessors, max_period=8) if checks else []
+    if not runs and not check_runs:
+        return None
+    in_runs = {r.start + i for r in check_runs for i in range(r.count * r.period)}
+    kept_checks = [c for i, c in enumerate(checks) if i not in in_runs]
+    rest_block = build_block([outputs[k] for k in rest], kept_checks)
+    lines = []
+    for r in check_runs:                   # in order: a unit of r.period checks per cell
+        unit = []
+        for k, t in enumerate(r.templates):
+            (expr, bound, _, _), first = t.args, checks[r.start + k]
+            unit.append(Check(expr, first.relation, bound, first.status,
+                              f"{first.message}, for c_ = 0..{r.count - 1}"))
+        lines += _loop_lines(fmt, build_block([], unit), r.slots, r.count, None, status_prefix)
+    for r in runs:
+        body = build_block([(outputs[r.members[0]][0] + f", for c_ = 0..{r.count - 1}",
+                             r.template)])
+        lines += _loop_lines(fmt, body, r.slots, r.count, r.target_text("c_"), status_prefix)
+    return rest_block, (lambda j: tfun(rest[j])), lines
+
+
+def _loop_lines(fmt: CFormatter, body: Block, slots, count: int, target, status_prefix):
+    """``for (int c_ = 0; c_ < count; ++c_) { body }`` with the slots indexed by c_."""
+    inner = CFormatter(Accessors({**fmt.accessors.table,
+                                  **{sl.symbol: sl.text("c_") for sl in slots}}))
+    inner.temp_storage = {sp.Symbol(a.target): f"c{a.target}" for a in body.assignments
+                          if isinstance(a, Assignment)}
+    lines = inner.statement_lines(body, lambda k: target, status_prefix, indent="        ")
+    lines = [re.sub(r"^(\s*const double )(tmp\d+)", r"\1c\2", line) for line in lines]
+    return ([f"    for (int c_ = 0; c_ < {count}; ++c_) {{"] + lines + ["    }"])
+
+
+def _solve_steps(plan: BlockSolve) -> list[dict]:
+    """The straight-line solve of A z = b as steps for the template: a block of one
+    unknown ("one": the texts of z, its diagonal entry, b and the products with
+    earlier unknowns), a larger block ("big": the SolveBlock), or a loop over a run
+    of repeated blocks of one unknown ("loop": count and the unit's "one" texts,
+    indexed by the counter c_; see cell_loops.find_sequence_runs)."""
+    def sym(array, i):
+        return sp.Symbol(f"{array}[{i}]")
+
+    def one(blk):
+        return sp.Tuple(sym("z", blk.cols[0]), sym("a", blk.diagonal[0][0]), sym("b", blk.rows[0]),
+                        *[sym("a", e) * sym("z", j) for e, j in blk.off[0]])
+
+    def texts(t, text):
+        zt, at, bt, *terms = t.args
+        pairs = []
+        for term in terms:
+            a_part = [f for f in term.args if text(f).startswith("a[")]
+            z_part = [f for f in term.args if text(f).startswith("z[")]
+            pairs.append((text(a_part[0]), text(z_part[0])))
+        return {"z": text(zt), "a": text(at), "b": text(bt), "terms": pairs}
+
+    blocks = plan.blocks
+    exprs = [one(b) if b.size == 1 else sp.Tuple(sp.Symbol(f"big[{k}]")) for k, b in
+             enumerate(blocks)]
+    runs = {r.start: r for r in find_sequence_runs(exprs, lambda x: x.name, fixed=("big",))}
+    steps, k = [], 0
+    while k < len(blocks):
+        if k in runs:
+            r = runs[k]
+            where = {sl.symbol: sl.text("c_") for sl in r.slots}
+            steps.append({"kind": "loop", "count": r.count, "first": k,
+                          "unit": [texts(t, lambda x: where[x]) for t in r.templates]})
+            k += r.count * r.period
+            continue
+        blk = blocks[k]
+        if blk.size == 1:
+            steps.append({"kind": "one", "first": k, "one": texts(one(blk), lambda x: x.name),
+                          "name": blk.cols[0], "row": blk.rows[0]})
+        else:
+            steps.append({"kind": "big", "first": k, "blk": blk})
+        k += 1
+    return steps
+
+
+def _solve_chunks(steps: list[dict], chunk_statements: int | None) -> list[list]:
+    """The solve steps in runs of at most about ``chunk_statements`` statements (one
+    static helper each; a single run is printed inline)."""
     chunks: list[list] = [[]]
     count = 0
-    for blk in plan.blocks:
-        m = blk.size
-        cost = 2 if m == 1 else len(blk.diagonal) + 2 * m + 4
+    for step in steps:
+        if step["kind"] == "one":
+            cost = 2
+        elif step["kind"] == "loop":
+            cost = 2 * len(step["unit"]) + 2
+        else:
+            blk = step["blk"]
+            cost = len(blk.diagonal) + 2 * blk.size + 4
         if chunk_statements and chunks[-1] and count + cost > chunk_statements:
             chunks.append([])
             count = 0
-        chunks[-1].append(blk)
+        chunks[-1].append(step)
         count += cost
     return chunks
 

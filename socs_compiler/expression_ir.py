@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import heapq
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Iterable, Sequence
 
 import sympy as sp
@@ -67,6 +67,9 @@ class Block:
 
     assignments: tuple[Assignment | Guard, ...]
     outputs: tuple[Assignment, ...]
+    # what it was built from: ((label, expr) outputs, checks), for printers that lay the
+    # same expressions out differently (loops over cells in the C backend)
+    source: tuple = field(default=((), ()), compare=False, repr=False)
 
     def free_symbols(self) -> set[sp.Symbol]:
         temps = {sp.Symbol(a.target) for a in self.assignments if isinstance(a, Assignment)}
@@ -238,7 +241,7 @@ def build_block(outputs: Sequence[tuple[str, sp.Expr]], checks: Sequence[Check] 
     outs = []
     for (label, _), value in zip(outputs, reduced[len(checks):]):
         outs.append(Assignment(label, b.guard_expr(value)))
-    return Block(tuple(b.statements), tuple(outs))
+    return Block(tuple(b.statements), tuple(outs), (tuple(outputs), tuple(checks)))
 
 
 # --------------------------------------------------------------------------
@@ -279,6 +282,8 @@ class CFormatter(C99CodePrinter):
         if expr in self.temp_storage:
             return self.temp_storage[expr]
         return self.accessors(expr)
+
+    _print_Dummy = _print_Symbol          # the slots of loops over cells (cell_loops)
 
     def _print_NumberSymbol(self, expr):
         return _number_text(expr)

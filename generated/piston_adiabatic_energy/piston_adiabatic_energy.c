@@ -45,10 +45,9 @@ static int piston_adiabatic_energy_domain_q(double t, const double *q, const dou
     if (!(p[4] > 0)) return piston_adiabatic_energy_ERR_PARAMETER_DOMAIN;  /* parameter domain k > 0 */
     if (!(p[5] > 0)) return piston_adiabatic_energy_ERR_PARAMETER_DOMAIN;  /* parameter domain N0 > 0 */
     if (!(p[6] > 0)) return piston_adiabatic_energy_ERR_PARAMETER_DOMAIN;  /* parameter domain R > 0 */
-    if (!(q[0] > 0)) return piston_adiabatic_energy_ERR_STATE_DOMAIN;  /* coordinate domain x > 0 */
-    if (!(q[1] > 0)) return piston_adiabatic_energy_ERR_STATE_DOMAIN;  /* coordinate domain P > 0 */
-    if (!(q[2] > 0)) return piston_adiabatic_energy_ERR_STATE_DOMAIN;  /* coordinate domain T > 0 */
-    if (!(q[3] > 0)) return piston_adiabatic_energy_ERR_STATE_DOMAIN;  /* coordinate domain V > 0 */
+    for (int c_ = 0; c_ < 4; ++c_) {
+        if (!(q[c_] > 0)) return piston_adiabatic_energy_ERR_STATE_DOMAIN;  /* coordinate domain x > 0, for c_ = 0..3 */
+    }
     return piston_adiabatic_energy_OK;
 }
 

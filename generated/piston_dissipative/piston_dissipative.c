@@ -60,11 +60,10 @@ static int piston_dissipative_domain_q(double t, const double *q, const double *
     if (!(p[10] > 0)) return piston_dissipative_ERR_PARAMETER_DOMAIN;  /* parameter domain T0 > 0 */
     if (!(p[11] > 0)) return piston_dissipative_ERR_PARAMETER_DOMAIN;  /* parameter domain V0 > 0 */
     if (!(p[13] > 0)) return piston_dissipative_ERR_PARAMETER_DOMAIN;  /* parameter domain T_c0 > 0 */
-    if (!(q[0] > 0)) return piston_dissipative_ERR_STATE_DOMAIN;  /* coordinate domain x > 0 */
-    if (!(q[1] > 0)) return piston_dissipative_ERR_STATE_DOMAIN;  /* coordinate domain P > 0 */
-    if (!(q[2] > 0)) return piston_dissipative_ERR_STATE_DOMAIN;  /* coordinate domain T > 0 */
-    if (!(q[3] > 0)) return piston_dissipative_ERR_STATE_DOMAIN;  /* coordinate domain V > 0 */
     if (!(q[6] > 0)) return piston_dissipative_ERR_STATE_DOMAIN;  /* coordinate domain T_c > 0 */
+    for (int c_ = 0; c_ < 4; ++c_) {
+        if (!(q[c_] > 0)) return piston_dissipative_ERR_STATE_DOMAIN;  /* coordinate domain x > 0, for c_ = 0..3 */
+    }
     return piston_dissipative_OK;
 }
 

@@ -45,10 +45,9 @@ static int piston_isothermal_helmholtz_domain_q(double t, const double *q, const
     if (!(p[5] > 0)) return piston_isothermal_helmholtz_ERR_PARAMETER_DOMAIN;  /* parameter domain R > 0 */
     if (!(p[6] > 0)) return piston_isothermal_helmholtz_ERR_PARAMETER_DOMAIN;  /* parameter domain T0 > 0 */
     if (!(p[7] > 0)) return piston_isothermal_helmholtz_ERR_PARAMETER_DOMAIN;  /* parameter domain V0 > 0 */
-    if (!(q[0] > 0)) return piston_isothermal_helmholtz_ERR_STATE_DOMAIN;  /* coordinate domain x > 0 */
-    if (!(q[1] > 0)) return piston_isothermal_helmholtz_ERR_STATE_DOMAIN;  /* coordinate domain P > 0 */
-    if (!(q[2] > 0)) return piston_isothermal_helmholtz_ERR_STATE_DOMAIN;  /* coordinate domain T > 0 */
-    if (!(q[3] > 0)) return piston_isothermal_helmholtz_ERR_STATE_DOMAIN;  /* coordinate domain V > 0 */
+    for (int c_ = 0; c_ < 4; ++c_) {
+        if (!(q[c_] > 0)) return piston_isothermal_helmholtz_ERR_STATE_DOMAIN;  /* coordinate domain x > 0, for c_ = 0..3 */
+    }
     return piston_isothermal_helmholtz_OK;
 }
 

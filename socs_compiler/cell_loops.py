@@ -1,0 +1,269 @@
+"""Loops over cells: runs of outputs that are one expression with shifted indices.
+
+Used by the emit stage for the C backend.  A chain of N identical cells gives
+N copies of every equation, each reading the same expression at other indices
+of y, z, ... : ``dydt[2c+1] = z[c]``, ``a[3c+4] = p[1]*y[2c]`` ...  Printed
+unrolled, the C grows linearly in N and gcc's time with it (79 s at N = 1000);
+printed as one loop per such run it stays the size of one cell.
+
+A *run* is a sequence of outputs ``target[t0 + c*dt] = E(c)``, c = 0 .. n-1,
+such that E(c + 1) is E(c) with each array element it reads moved to the
+element the same number of places further, per slot: the k-th smallest index
+of each array in E(c) maps to the k-th smallest in E(c + 1), the mapping is
+checked by substitution (exact structural equality), and every slot's index
+is affine in c.  Parameters and time are never remapped.  Nothing is assumed
+about names or about where the cells are: the runs are found in the
+expressions, and a run of fewer than :data:`MIN_RUN` outputs stays unrolled.
+The numbers are those of the unrolled code (the same expressions); only the
+order in which independent outputs are evaluated changes.
+"""
+
+from __future__ import annotations
+
+import re
+from collections import defaultdict
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import sympy as sp
+
+MIN_RUN = 4                      # shorter runs are printed unrolled
+_WINDOW = 6                      # successors tried per output when a run starts
+_ELEMENT = re.compile(r"^([A-Za-z_]\w*)\[(\d+)\]$")
+
+
+@dataclass(frozen=True)
+class Slot:
+    """An array element read by a loop body: ``array[base + stride*c]``."""
+
+    symbol: sp.Symbol            # the template's placeholder
+    array: str
+    base: int
+    stride: int
+
+    def text(self, counter: str) -> str:
+        if self.stride == 0:
+            return f"{self.array}[{self.base}]"
+        step = counter if self.stride == 1 else f"{self.stride} * {counter}"
+        return f"{self.array}[{step}]" if self.base == 0 else f"{self.array}[{self.base} + {step}]"
+
+
+@dataclass(frozen=True)
+class Run:
+    """``target[base + stride*c] = template`` for c = 0 .. count-1."""
+
+    members: tuple[int, ...]     # positions of the outputs in the caller's list
+    target: str
+    base: int
+    stride: int
+    template: sp.Expr
+    slots: tuple[Slot, ...]
+
+    @property
+    def count(self) -> int:
+        return len(self.members)
+
+    def target_text(self, counter: str) -> str:
+        return Slot(sp.Dummy(), self.target, self.base, self.stride).text(counter)
+
+
+def parse_element(text: str) -> tuple[str, int] | None:
+    """'y[12]' -> ('y', 12); anything else (a scalar such as 't') -> None."""
+    m = _ELEMENT.match(text)
+    return (m.group(1), int(m.group(2))) if m else None
+
+
+class _Indexed:
+    """The array elements an expression reads, per array, sorted by index."""
+
+    def __init__(self, storage: Callable[[sp.Symbol], str], fixed: frozenset[str]):
+        self.storage = storage
+        self.fixed = fixed
+        self.memo: dict[sp.Symbol, tuple[str, int] | None] = {}
+
+    def element(self, sym: sp.Symbol) -> tuple[str, int] | None:
+        if sym not in self.memo:
+            try:
+                e = parse_element(self.storage(sym))
+            except KeyError:
+                e = None
+            self.memo[sym] = None if e is None or e[0] in self.fixed else e
+        return self.memo[sym]
+
+    def reads(self, expr: sp.Expr) -> dict[str, list[tuple[int, sp.Symbol]]]:
+        out: dict[str, list[tuple[int, sp.Symbol]]] = defaultdict(list)
+        for s in expr.free_symbols:
+            e = self.element(s)
+            if e is not None:
+                out[e[0]].append((e[1], s))
+        for v in out.values():
+            v.sort(key=lambda t: t[0])
+        return out
+
+
+def _shape(expr: sp.Expr, indexed: _Indexed) -> sp.Expr:
+    """expr with every remappable element replaced by its array's name: a hash key."""
+    sub = {}
+    for s in expr.free_symbols:
+        e = indexed.element(s)
+        if e is not None:
+            sub[s] = sp.Symbol(f"{e[0]}[]")
+    return expr.xreplace(sub)
+
+
+def _shift(a: sp.Expr, b: sp.Expr, indexed: _Indexed):
+    """The slot map taking a to b (k-th element of each array to k-th), or None."""
+    ra, rb = indexed.reads(a), indexed.reads(b)
+    if ra.keys() != rb.keys():
+        return None
+    mapping, deltas = {}, []
+    for arr in sorted(ra):
+        xa, xb = ra[arr], rb[arr]
+        if len(xa) != len(xb):
+            return None
+        for (ia, sa), (ib, sb) in zip(xa, xb):
+            mapping[sa] = sb
+            deltas.append((arr, ia, ib - ia))
+    if a.xreplace(mapping) != b:
+        return None
+    return tuple(deltas)
+
+
+def find_runs(items: Sequence[tuple[str, int, sp.Expr]],
+              storage: Callable[[sp.Symbol], str],
+              fixed: Sequence[str] = ("p",), min_run: int = MIN_RUN
+              ) -> tuple[list[Run], list[int]]:
+    """(runs, positions of the outputs left unrolled) of ``items``.
+
+    ``items[k]`` is (target array, target index, expression) of output k;
+    ``storage(symbol)`` its text in the generated code (``'y[3]'``, ``'t'``);
+    arrays in ``fixed`` are the same in every cell.  Every output is in exactly
+    one run or in the rest; runs are returned in the order of their first member.
+    """
+    indexed = _Indexed(storage, frozenset(fixed))
+    buckets: dict[tuple, dict[int, int]] = defaultdict(dict)     # key -> target index -> k
+    for k, (arr, idx, expr) in enumerate(items):
+        buckets[(arr, _shape(expr, indexed))][idx] = k
+    taken = [False] * len(items)
+    runs: list[Run] = []
+    for (arr, _), by_index in buckets.items():
+        if len(by_index) < min_run:
+            continue
+        order = sorted(by_index)
+        for pos, i0 in enumerate(order):
+            k0 = by_index[i0]
+            if taken[k0]:
+                continue
+            best: list[int] = []
+            for i1 in order[pos + 1:pos + 1 + _WINDOW]:
+                k1 = by_index[i1]
+                if taken[k1]:
+                    continue
+                d0 = _shift(items[k0][2], items[k1][2], indexed)
+                if d0 is None:
+                    continue
+                stride, members, prev, deltas = i1 - i0, [k0, k1], k1, d0
+                nxt = i1 + stride
+                while nxt in by_index and not taken[by_index[nxt]]:
+                    kn = by_index[nxt]
+                    d = _shift(items[prev][2], items[kn][2], indexed)
+                    # every slot moves by the same amount each time: affine in c
+                    if d is None or [x[2] for x in d] != [x[2] for x in deltas]:
+                        break
+                    members.append(kn)
+                    prev, nxt = kn, nxt + stride
+                if len(members) > len(best):
+                    best = members
+                if len(best) >= min_run:
+                    break                  # the nearest successor that makes a run decides
+            run = _template(items, best, indexed, arr, i0) if len(best) >= min_run else None
+            if run is not None:
+                for k in best:
+                    taken[k] = True
+                runs.append(run)
+    runs.sort(key=lambda r: r.members[0])
+    rest = [k for k in range(len(items)) if not taken[k]]
+    return runs, rest
+
+
+def _template(items, members, indexed: _Indexed, arr: str, i0: int) -> Run | None:
+    """The run's loop body, checked against every member (None if one differs)."""
+    first, second = items[members[0]][2], items[members[1]][2]
+    ra, rb = indexed.reads(first), indexed.reads(second)
+    slots, sub = [], {}
+    for name in sorted(ra):
+        for (ia, sa), (ib, _) in zip(ra[name], rb[name]):
+            ph = sp.Dummy(f"s{len(slots)}")
+            slots.append(Slot(ph, name, ia, ib - ia))
+            sub[sa] = ph
+    stride = items[members[1]][1] - items[members[0]][1]
+    template = first.xreplace(sub)
+    # the template at c must be member c exactly (slots affine in c)
+    element = {}
+    for k in members:
+        for sym in items[k][2].free_symbols:
+            e = indexed.element(sym)
+            if e is not None:
+                element[e] = sym
+    for c, k in enumerate(members):
+        try:
+            at_c = {sl.symbol: element[(sl.array, sl.base + sl.stride * c)] for sl in slots}
+        except KeyError:
+            return None
+        if template.xreplace(at_c) != items[k][2]:
+            return None
+    return Run(tuple(members), arr, i0, stride, template, tuple(slots))
+
+
+@dataclass(frozen=True)
+class SequenceRun:
+    """Elements start .. start + period*count - 1 of a sequence executed in order: count
+    repetitions of a unit of ``period`` elements, element k of the unit at repetition c
+    being ``templates[k]`` with its slots at c."""
+
+    start: int
+    period: int
+    count: int
+    templates: tuple[sp.Basic, ...]
+    slots: tuple[Slot, ...]
+
+
+def find_sequence_runs(exprs: Sequence[sp.Basic], storage: Callable[[sp.Symbol], str],
+                       fixed: Sequence[str] = ("p",), max_period: int = 4,
+                       min_run: int = MIN_RUN) -> list[SequenceRun]:
+    """Runs of a sequence whose order matters (each element may use earlier ones):
+    contiguous repetitions of a unit of up to ``max_period`` elements, shifted
+    copies of each other (checked as in :func:`find_runs`); a loop over the
+    repetitions executes the elements in their original order."""
+    indexed = _Indexed(storage, frozenset(fixed))
+    n = len(exprs)
+    runs: list[SequenceRun] = []
+    i = 0
+    while i < n:
+        best = None
+        for period in range(1, max_period + 1):
+            if i + 2 * period > n:
+                break
+            units = [sp.Tuple(*exprs[i:i + period])]
+            deltas = None
+            while i + (len(units) + 1) * period <= n:
+                k = i + len(units) * period
+                nxt = sp.Tuple(*exprs[k:k + period])
+                d = _shift(units[-1], nxt, indexed)
+                if d is None or (deltas is not None and [x[2] for x in d] != deltas):
+                    break
+                deltas = [x[2] for x in d]
+                units.append(nxt)
+            if len(units) >= min_run and (best is None or len(units) * period
+                                          > best[0] * best[1]):
+                items = [("u", c, u) for c, u in enumerate(units)]
+                run = _template(items, list(range(len(units))), indexed, "u", 0)
+                if run is not None:
+                    best = (len(units), period, run)
+        if best is None:
+            i += 1
+            continue
+        count, period, run = best
+        runs.append(SequenceRun(i, period, count, tuple(run.template.args), run.slots))
+        i += count * period
+    return runs

@@ -1,0 +1,167 @@
+"""Loops over cells in the generated C (socs_compiler.cell_loops).
+
+Unit tests of the run detection on small expressions, then the chain of
+benchmarks/chain.py compiled with and without loops: every function gives the
+same numbers and statuses, and the rolled C stays about the size of one cell.
+"""
+
+import ctypes
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from socs_compiler.cell_loops import MIN_RUN, find_runs, find_sequence_runs
+from socs_compiler.diagnostics import Source
+from socs_compiler.driver import run
+from socs_compiler.emit import emit, write_model
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import chain  # noqa: E402
+from test_codegen import CC, CModel, compile_c, import_module  # noqa: E402
+
+Y = sp.symbols("y0:40")
+P = sp.symbols("p0:3")
+
+
+def storage(s):
+    if s in Y:
+        return f"y[{Y.index(s)}]"
+    if s in P:
+        return f"p[{P.index(s)}]"
+    raise KeyError(s)
+
+
+def test_interleaved_runs_with_their_own_strides_and_boundaries():
+    n = 8
+    items = []
+    for c in range(n):                       # dydt[2c] = y[2c+1]
+        items.append(("d", 2 * c, Y[2 * c + 1]))
+    for c in range(n):                       # dydt[2c+1] = p0*y[2c] + neighbour coupling
+        left = Y[2 * c - 2] if c > 0 else 0
+        right = Y[2 * c + 2] if c < n - 1 else 0
+        items.append(("d", 2 * c + 1, P[0] * Y[2 * c] + P[1] * (left + right - 2 * Y[2 * c])))
+    runs, rest = find_runs(items, storage)
+    got = sorted((r.target, r.base, r.stride, r.count) for r in runs)
+    assert got == [("d", 0, 2, n), ("d", 3, 2, n - 2)]
+    # the two boundary cells (one neighbour each) stay unrolled
+    assert sorted(items[k][1] for k in rest) == [1, 2 * n - 1]
+    for r in runs:                           # the template at c is member c
+        for c, k in enumerate(r.members):
+            sub = {sl.symbol: Y[sl.base + sl.stride * c] for sl in r.slots}
+            assert r.template.xreplace(sub) == items[k][2]
+
+
+def test_no_run_when_the_expressions_differ_or_the_indices_are_not_affine():
+    # y[c^2] is not affine in c; different parameters per cell are not a shift
+    items = [("o", c, sp.sin(Y[c * c])) for c in range(6)]
+    items += [("q", c, Y[c] * P[c % 3]) for c in range(6)]
+    runs, rest = find_runs(items, storage)
+    assert runs == [] and len(rest) == len(items)
+    short = [("o", c, sp.exp(Y[c])) for c in range(MIN_RUN - 1)]
+    assert find_runs(short, storage)[0] == []
+
+
+def test_sequence_runs_keep_the_order_and_find_a_period():
+    # z_c = y_c / a + z_{c-1}: a recurrence, in order, period 2 (two kinds per cell)
+    seq = []
+    for c in range(6):
+        seq.append(sp.Tuple(Y[3 * c], Y[3 * c + 1]))
+        seq.append(sp.Tuple(Y[3 * c + 2], Y[3 * c] * P[0]))
+    seq.append(sp.Tuple(Y[39]))
+    runs = find_sequence_runs(seq, storage)
+    assert [(r.start, r.period, r.count) for r in runs] == [(0, 2, 6)]
+
+
+# --------------------------------------------------------------------------
+# the chain, rolled and unrolled
+# --------------------------------------------------------------------------
+needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler")
+
+
+def _build(n, roll, folder):
+    comp = run(Source(f"chain_{n}.socs", chain.chain_spec(n)))
+    gen = emit(comp.reduction, comp.source.text, roll_cells=roll)
+    (out,) = write_model(gen, folder)
+    name = f"chain_{n}"
+    meta = json.loads(gen.text(f"{name}.json"))
+    lib = ctypes.CDLL(str(compile_c(out, name)))
+    return gen, CModel(lib, name, meta), import_module(out / f"{name}.py"), meta
+
+
+@pytest.fixture(scope="module")
+def chain6(tmp_path_factory):
+    base = tmp_path_factory.mktemp("cells")
+    return _build(6, True, base / "rolled"), _build(6, False, base / "unrolled")
+
+
+@needs_cc
+def test_rolled_chain_gives_the_numbers_of_the_unrolled(chain6):
+    (gen_r, rolled, py, meta), (gen_u, unrolled, _, _) = chain6
+    c_r, c_u = gen_r.text("chain_6.c"), gen_u.text("chain_6.c")
+    assert c_r.count("for (int c_ = 0;") >= 10 and "for (int c_ = 0;" not in c_u
+    assert len(c_r) < 0.8 * len(c_u)
+    rng = np.random.default_rng(3)
+    y0 = np.array(py.INITIAL_STATE)
+    p = np.array(py.PARAMETER_DEFAULTS)
+    nq, ny = meta["sizes"]["nq"], meta["sizes"]["ny"]
+    for _ in range(5):
+        y = y0 * (1 + 0.05 * rng.uniform(-1, 1, y0.size)) + 0.1 * rng.uniform(-1, 1, y0.size)
+        for fn in ("rhs", "jac", "jac_sparse", "coordinates", "invariants", "outputs"):
+            r1, r2 = getattr(rolled, fn)(0.0, y, p), getattr(unrolled, fn)(0.0, y, p)
+            assert r1[0] == r2[0] == 0, fn
+            for u, v in zip(r1[1:], r2[1:]):
+                np.testing.assert_allclose(u, v, rtol=1e-13, atol=1e-13, err_msg=fn)
+        np.testing.assert_allclose(rolled.rhs(0.0, y, p)[1], py.rhs(0.0, y), rtol=1e-12)
+        yd = rng.normal(size=ny)
+        s1, r1 = rolled.residual(0.0, y, yd, p)
+        s2, r2 = unrolled.residual(0.0, y, yd, p)
+        assert s1 == s2 == 0
+        np.testing.assert_allclose(r1, r2, rtol=1e-13, atol=1e-13)
+        for a, b in zip(rolled.residual_jac(0.0, y, yd, p)[1:],
+                        unrolled.residual_jac(0.0, y, yd, p)[1:]):
+            np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13)
+        _, q, qd = rolled.coordinates(0.0, y, p)
+        qdd = rng.normal(size=nq)
+        s1, r1 = rolled.socs_residual(0.0, q, qd, qdd, p)
+        s2, r2 = unrolled.socs_residual(0.0, q, qd, qdd, p)
+        assert s1 == s2 == 0
+        np.testing.assert_allclose(r1, r2, rtol=1e-12, atol=1e-12)
+        for a, b in zip(rolled.socs_residual_jac(0.0, q, qd, qdd, p)[1:],
+                        unrolled.socs_residual_jac(0.0, q, qd, qdd, p)[1:]):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+    given = {"x_1": 15.0, "x_1'": 0.0, "T_1": 25.0, "T_c_1": 20.0}
+    given.update({f"x_{k}": 14.0 + k for k in range(2, 7)})
+    s1, ya = rolled.init(0.0, given, p, y0 * 1.01)
+    s2, yb = unrolled.init(0.0, given, p, y0 * 1.01)
+    assert s1 == s2
+    np.testing.assert_allclose(ya, yb, rtol=1e-10, atol=1e-10)
+
+
+@needs_cc
+def test_rolled_chain_statuses_match(chain6):
+    (_, rolled, py, _), (_, unrolled, _, _) = chain6
+    y = np.array(py.INITIAL_STATE)
+    p = np.array(py.PARAMETER_DEFAULTS)
+    for k in (4, 8, 20):                     # a piston height of an interior cell, U, U_c
+        bad = y.copy()
+        bad[k] = -abs(bad[k]) - 1.0
+        assert rolled.rhs(0.0, bad, p)[0] == unrolled.rhs(0.0, bad, p)[0] != 0
+        assert rolled.jac_sparse(0.0, bad, p)[0] == unrolled.jac_sparse(0.0, bad, p)[0] != 0
+
+
+def test_rolled_code_does_not_grow_with_the_chain():
+    sizes = {}
+    for n in (6, 12):
+        comp = run(Source(f"chain_{n}.socs", chain.chain_spec(n)))
+        gen = emit(comp.reduction, comp.source.text)
+        c = gen.text(f"chain_{n}.c")
+        # the index tables and a few unrolled boundary cells grow; the bodies do not
+        body = "\n".join(line for line in c.splitlines() if "static const int" not in line
+                         and not line.lstrip()[:1].isdigit())
+        sizes[n] = len(body)
+    assert sizes[12] < 1.3 * sizes[6], sizes
