@@ -288,6 +288,15 @@ def _wrapped(meta: dict) -> tuple[str, ...]:
     return tuple(fn for fn in _SIGNATURES if have is None or fn in have)
 
 
+def _init_work(meta: dict) -> dict | None:
+    """{"nwork", "niwork"} when the model has NAME_init_work (init's work arrays from the
+    caller; NAME_init keeps them on the stack only when they are small), else None."""
+    if "init_work" not in (meta.get("functions") or ()):
+        return None
+    s = meta["sizes"]
+    return {"nwork": int(s["init_nwork"]), "niwork": int(s["init_niwork"])}
+
+
 _DOCS = {
     "rhs": "f(t, y): dy/dt.",
     "jac": "df/dy, J[i, j] = df_i/dy_j.",
@@ -322,6 +331,7 @@ def extension_source(generated, meta: dict) -> tuple[str, str]:
     text = env.get_template(EXTENSION_TEMPLATE).render(
         name=name, module=module, version=__version__, sizes=meta["sizes"],
         nnz=sizes["nnz"] if "jac_sparse" in _wrapped(meta) else None, functions=functions,
+        init_work=_init_work(meta),
         python_version=" ".join(sys.version.split()), numpy_version=np.__version__)
     return module, text
 
@@ -403,9 +413,14 @@ class _CFunctions:
             f.restype = ctypes.c_int
             f.argtypes = [ctypes.c_double] + [_DP] * (len(ins) + 1 + len(outs))
             self.c[fn] = f
-        f = getattr(self.lib, f"{name}_init")
+        self.init_work = _init_work(meta)
+        if self.init_work:
+            f = getattr(self.lib, f"{name}_init_work")
+            f.argtypes = [ctypes.c_double, _DP, _IP, _DP, _DP, _DP, _IP]
+        else:
+            f = getattr(self.lib, f"{name}_init")
+            f.argtypes = [ctypes.c_double, _DP, _IP, _DP, _DP]
         f.restype = ctypes.c_int
-        f.argtypes = [ctypes.c_double, _DP, _IP, _DP, _DP]
         self.c["init"] = f
         self.defaults = np.array([p["default"] for p in meta["parameters"]], dtype=float)
 
@@ -435,8 +450,13 @@ class _CFunctions:
         y = np.array(guess, dtype=float)
         target = np.ascontiguousarray(target, dtype=float)
         m = np.ascontiguousarray(mask, dtype=np.intc)
+        work = []
+        if self.init_work:                  # NAME_init_work, its work arrays from here
+            w = np.empty(self.init_work["nwork"] + 1)
+            iw = np.empty(self.init_work["niwork"] + 1, dtype=np.intc)
+            work = [w.ctypes.data_as(_DP), iw.ctypes.data_as(_IP)]
         status = self.c["init"](float(t), target.ctypes.data_as(_DP), m.ctypes.data_as(_IP),
-                                p.ctypes.data_as(_DP), y.ctypes.data_as(_DP))
+                                p.ctypes.data_as(_DP), y.ctypes.data_as(_DP), *work)
         return y, int(status)
 
 

@@ -297,3 +297,23 @@ def test_each_compile_configures_its_own_module():
     np.testing.assert_array_equal(a.rhs(0.0, y), c.rhs(0.0, y))
     assert not np.array_equal(a.rhs(0.0, y), b.rhs(0.0, y))      # the defaults differ
     np.testing.assert_array_equal(b.rhs(0.0, y, a.parameter_defaults), a.rhs(0.0, y))
+
+
+def test_metadata_without_the_newer_functions():
+    """Without init_work and jac_sparse in NAME.json (older models) the wrapper calls
+    NAME_init and wraps no jac_sparse; the results are those of init_work's."""
+    s = spec("piston_dissipative")
+    meta = dict(s.meta, functions=[f for f in s.meta["functions"]
+                                   if f not in ("init_work", "jac_sparse")])
+    module, text = api.extension_source(s.generated, meta)
+    assert f"{s.name}_init_work(" not in text and f"{s.name}_init(" in text
+    path, module = api.build_python_extension(s.generated, meta)
+    old = api.import_extension(path, module)
+    assert not hasattr(old, "jac_sparse")
+    m = s.compile("c")
+    target = np.full(2 * m.nq, np.nan)
+    for k, v in m.initial_values.items():
+        target[(m.coordinate_names + m.velocity_names).index(k)] = v
+    mask = (~np.isnan(target)).astype(np.intc)
+    args = (0.0, np.where(mask, target, 0.0), mask, m.parameter_defaults, m.initial_state * 1.1)
+    same_bits(old.init(*args), m.extension.init(*args))
