@@ -34,7 +34,10 @@ c. **End to end** (--e2e-sizes): the same integration, scipy solve_ivp LSODA ove
    evaluates the outputs at 501 points), by solve_ivp on m.rhs/m.jac, by
    lambdify (rhs and sympy's dense jacobian), by JiTCODE's own LSODA (its
    solve_ivp wrapper) and by the hand-written C through ctypes; the final
-   states are compared.
+   states are compared.  The Python items run with OPENBLAS_NUM_THREADS=1
+   (--blas-threads): LSODA's dense LU goes through BLAS level-1 calls, and
+   with OpenBLAS's default threads on this 2-core machine one integration at
+   N = 100 took 11-12 s of CPU instead of 0.2 s, varying 10x with the load.
 
 Every comparison is a ratio of figures measured in the same run.  Every item runs
 in a subprocess with a time limit (a crash or a timeout is reported, not fatal),
@@ -247,7 +250,7 @@ class Context:
                "hw_dir": str(self.hw_dir) if self.hw_dir else None,
                "casadi_dir": str(self.casadi_dir) if self.casadi_dir else None,
                "jitcode_module": self.jitcode_module, "api_cache": str(BUILD / "socs-api"),
-               "budget": self.args.budget, **extra}
+               "budget": self.args.budget, "blas_threads": self.args.blas_threads, **extra}
         with tempfile.TemporaryDirectory(dir=BUILD) as tmp:
             cfile, ofile = Path(tmp, "ctx.json"), Path(tmp, "out.json")
             cfile.write_text(json.dumps(ctx))
@@ -608,9 +611,18 @@ ITEMS = {"pipeline": item_pipeline, "casadi_build": item_casadi_build,
 
 def item_main(name: str, context: str, out: str) -> int:
     ctx = json.loads(Path(context).read_text())
+    threads = ctx.get("blas_threads", 1)
+    if threads:                 # before numpy is imported
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ[var] = str(threads)
     if ctx["src"] != str(ROOT):
         sys.path.insert(0, ctx["src"])
-    result = ITEMS[name](ctx)
+    try:
+        result = ITEMS[name](ctx)
+    except Exception as exc:    # reported as the item's result, in one line
+        text = " ".join(f"{type(exc).__name__}: {exc}".split())
+        result = {"error": "failed: " + (text if len(text) <= 300 else
+                                         text[:100] + " ... " + text[-200:])}
     Path(out).write_text(json.dumps(result))
     return 0
 
@@ -1333,6 +1345,8 @@ def main(argv=None) -> int:
     ap.add_argument("--e2e-limit", type=float, default=900, help="time limit per end-to-end path (s)")
     ap.add_argument("--budget", type=float, default=3.0,
                     help="seconds of repeats per timing (a single slow call may exceed it)")
+    ap.add_argument("--blas-threads", type=int, default=1,
+                    help="OPENBLAS/OMP/MKL_NUM_THREADS of the Python items (0: leave as is)")
     ap.add_argument("--rounds", type=int, default=3,
                     help="rounds of the C loop (every kernel once per round, interleaved)")
     ap.add_argument("--dense-max", type=int, default=1000,
