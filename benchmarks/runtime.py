@@ -1100,12 +1100,15 @@ def environment(src: Path, at_commit: str | None) -> dict:
     else:
         commit = git("rev-parse", "--short", "HEAD") or "unknown"
         dirty = bool(git("status", "--porcelain", "--", "socs_compiler", "templates"))
+    # the last commit that changed the compiler (the same generated code for every later one)
+    socs_commit = git("log", "-1", "--format=%h", commit, "--", "socs_compiler", "templates") \
+        or commit
     gcc = run_cmd(["gcc", "--version"], 30)["stdout"].splitlines()
     return {"cpu": cpu, "cores": os.cpu_count(), "system": f"{platform.system()} {platform.machine()}",
             "python": platform.python_version(), "gcc": gcc[0] if gcc else "?",
             "versions": {p: version(p) for p in ("socs-compiler", "sympy", "numpy", "scipy",
                                                    "casadi", "jitcode", "symengine")},
-            "commit": commit, "uncommitted_changes": dirty,
+            "commit": commit, "socs_commit": socs_commit, "uncommitted_changes": dirty,
             "date": time.strftime("%Y-%m-%d %H:%M", time.localtime())}
 
 
@@ -1152,20 +1155,25 @@ def render(results: dict) -> str:
     runs = {int(k): v for k, v in results.get("runs", {}).items()}
     if not runs:
         return "(no results)"
-    envs = {json.dumps({k: v for k, v in r["environment"].items() if k != "date"}, sort_keys=True)
-            for r in runs.values()}
+    def env_key(r):
+        env = r["environment"]
+        env = dict(env, commit=env.get("socs_commit", env["commit"]))
+        return json.dumps({k: v for k, v in env.items() if k not in ("date", "socs_commit")},
+                          sort_keys=True)
+    envs = {env_key(r) for r in runs.values()}
     lines = []
     for env_text in sorted(envs):
         env = json.loads(env_text)
-        sizes = sorted(n for n, r in runs.items() if json.dumps(
-            {k: v for k, v in r["environment"].items() if k != "date"}, sort_keys=True) == env_text)
+        sizes = sorted(n for n, r in runs.items() if env_key(r) == env_text)
         v = env["versions"]
         lines.append(
             f"N = {', '.join(map(str, sizes))}: machine {env['cpu']}, {env['cores']} cores, "
             f"{env['system']}; Python {env['python']}, {env['gcc']}; numpy {v['numpy']}, scipy "
             f"{v['scipy']}, sympy {v['sympy']}, casadi {v['casadi']}, jitcode {v['jitcode']} "
-            f"(symengine {v['symengine']}); socs-compiler {v['socs-compiler']} at commit "
-            f"{env['commit']}{' plus uncommitted changes' if env['uncommitted_changes'] else ''} "
+            f"(symengine {v['symengine']}); socs-compiler {v['socs-compiler']}, socs_compiler/ "
+            f"and templates/ as of commit {env['commit']} (measured at "
+            f"{', '.join(sorted({runs[n]['environment']['commit'] for n in sizes}))}"
+            f"{' plus uncommitted changes' if env['uncommitted_changes'] else ''}) "
             f"({', '.join(sorted({runs[n]['environment']['date'] for n in sizes}))}).")
     lines.append("")
     sizes = sorted(runs)
@@ -1380,6 +1388,13 @@ def main(argv=None) -> int:
             results["runs"] = dict(sorted(results["runs"].items(), key=lambda kv: int(kv[0])))
             RESULTS.write_text(json.dumps(results, indent=1) + "\n")
             say(f"N={n}: done in {res['seconds']:.0f} s; results in {RESULTS.relative_to(ROOT)}")
+    for run in results["runs"].values():     # results of runs before socs_commit was recorded
+        env = run["environment"]
+        if "socs_commit" not in env:
+            env["socs_commit"] = subprocess.run(
+                ["git", "log", "-1", "--format=%h", env["commit"], "--", "socs_compiler",
+                 "templates"], cwd=ROOT, capture_output=True, text=True).stdout.strip() \
+                or env["commit"]
     text = render(results)
     if args.readme:
         write_readme(text)
