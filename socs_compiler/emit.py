@@ -25,6 +25,7 @@ cancel()ed, which can make it far larger than A and b.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import importlib.resources
 import json
 import os
@@ -506,6 +507,7 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
     nsocs = len(eom.socs_residual)
 
     c_helpers: list[str] = []                 # static helpers of chunked bodies, in order
+    loop_serial = itertools.count()           # names the hoisted values of the cell loops
 
     def cq_lines(block, target, key):
         return c_lines(block, target, key, cfmt_q)
@@ -516,7 +518,7 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
 
     def c_lines(block, array, key, fmt=None):
         fmt = fmt or cfmt
-        rolled = _cell_loops(block, array, fmt, status_prefix) if roll_cells else None
+        rolled = _cell_loops(block, array, fmt, status_prefix, loop_serial) if roll_cells else None
         if rolled is not None:
             block, array, loops = rolled
         helpers, lines = fmt.chunked_lines(block, array, status_prefix,
@@ -653,7 +655,7 @@ def _init_work_size(ny: int, nq: int, ninv: int, nd: int) -> int:
     return 2 * ny * ny + max(nd, 1) + 2 * neq * (1 + ny) + 2 * ny
 
 
-def _cell_loops(block: Block, target, fmt: CFormatter, status_prefix: str):
+def _cell_loops(block: Block, target, fmt: CFormatter, status_prefix: str, serial):
     """(the block of the outputs left unrolled, their targets, the C lines of the loops)
     for the runs of repeated outputs and checks of ``block``; None without runs."""
     outputs, checks = block.source
@@ -677,29 +679,83 @@ def _cell_loops(block: Block, target, fmt: CFormatter, status_prefix: str):
     kept_checks = [c for i, c in enumerate(checks) if i not in in_runs]
     rest_block = build_block([outputs[k] for k in rest], kept_checks)
     lines = []
+    invariant = _invariant_symbols(fmt)
     for r in check_runs:                   # in order: a unit of r.period checks per cell
         unit = []
         for k, t in enumerate(r.templates):
             (expr, bound, _, _), first = t.args, checks[r.start + k]
             unit.append(Check(expr, first.relation, bound, first.status,
                               f"{first.message}, for c_ = 0..{r.count - 1}"))
-        lines += _loop_lines(fmt, build_block([], unit), r.slots, r.count, None, status_prefix)
+        lines += _loop_lines(fmt, [], unit, r.slots, r.count, [], status_prefix, invariant,
+                             next(serial))
+    # outputs are independent of each other: the runs of one length share one loop
+    # (and its common subexpressions)
+    by_count: dict[int, list] = {}
     for r in runs:
-        body = build_block([(outputs[r.members[0]][0] + f", for c_ = 0..{r.count - 1}",
-                             r.template)])
-        lines += _loop_lines(fmt, body, r.slots, r.count, r.target_text("c_"), status_prefix)
+        by_count.setdefault(r.count, []).append(r)
+    for count, group in by_count.items():
+        outs = [(outputs[r.members[0]][0] + f", for c_ = 0..{count - 1}", r.template)
+                for r in group]
+        lines += _loop_lines(fmt, outs, [], [sl for r in group for sl in r.slots], count,
+                             [r.target_text("c_") for r in group], status_prefix, invariant,
+                             next(serial))
     return rest_block, (lambda j: tfun(rest[j])), lines
 
 
-def _loop_lines(fmt: CFormatter, body: Block, slots, count: int, target, status_prefix):
-    """``for (int c_ = 0; c_ < count; ++c_) { body }`` with the slots indexed by c_."""
-    inner = CFormatter(Accessors({**fmt.accessors.table,
+def _invariant_symbols(fmt: CFormatter) -> set:
+    """The symbols that are the same in every cell: parameters and time."""
+    return {s for s, text in fmt.accessors.table.items() if text == "t" or text.startswith("p[")}
+
+
+def _hoist(expr: sp.Expr, invariant: set, hoisted: dict) -> sp.Expr:
+    """expr with its largest cell-independent parts (products and sums of parameters,
+    functions of them) replaced by symbols computed once before the loop: gcc cannot
+    move them out itself, as the outputs written in the loop might alias p."""
+    if expr.is_Atom:
+        return expr
+    free = expr.free_symbols
+    if free and free <= invariant:
+        if expr not in hoisted:
+            hoisted[expr] = sp.Dummy(f"h{len(hoisted)}")
+        return hoisted[expr]
+    if isinstance(expr, (sp.Add, sp.Mul)):
+        inv = [a for a in expr.args if a.free_symbols <= invariant]     # numbers too
+        if len(inv) >= 2 and any(a.free_symbols for a in inv):
+            rest = [a for a in expr.args if a not in inv]
+            part = _hoist(expr.func(*inv), invariant, hoisted)
+            return expr.func(part, *[_hoist(a, invariant, hoisted) for a in rest])
+    return expr.func(*[_hoist(a, invariant, hoisted) for a in expr.args])
+
+
+def _loop_lines(fmt: CFormatter, outputs, checks, slots, count: int, targets, status_prefix,
+                invariant, serial: int):
+    """``for (int c_ = 0; c_ < count; ++c_) { body }`` with the slots indexed by c_, after
+    the cell-independent parts of the body, computed once."""
+    hoisted: dict = {}
+    outputs = [(label, _hoist(e, invariant, hoisted)) for label, e in outputs]
+    checks = [Check(_hoist(c.expr, invariant, hoisted), c.relation, c.bound, c.status, c.message)
+              for c in checks]
+    names = {h: f"h{serial}_{k}" for k, h in enumerate(hoisted.values())}
+    lines = []
+    if hoisted:
+        pre = build_block([(names[h], e) for e, h in hoisted.items()])
+        pre_fmt = CFormatter(fmt.accessors)
+        pre_fmt.temp_storage = {sp.Symbol(a.target): f"h{serial}{a.target}"
+                                for a in pre.assignments if isinstance(a, Assignment)}
+        outs = [o.target for o in pre.outputs]
+        body = pre_fmt.statement_lines(pre, lambda k: outs[k], status_prefix)
+        body = [re.sub(r"^(\s*const double )(tmp\d+)", rf"\1h{serial}\2", line) for line in body]
+        lines += [f"    double {', '.join(outs)};"] + body
+    inner = CFormatter(Accessors({**fmt.accessors.table, **names,
                                   **{sl.symbol: sl.text("c_") for sl in slots}}))
-    inner.temp_storage = {sp.Symbol(a.target): f"c{a.target}" for a in body.assignments
+    body_block = build_block(outputs, checks)
+    inner.temp_storage = {sp.Symbol(a.target): f"c{a.target}" for a in body_block.assignments
                           if isinstance(a, Assignment)}
-    lines = inner.statement_lines(body, lambda k: target, status_prefix, indent="        ")
-    lines = [re.sub(r"^(\s*const double )(tmp\d+)", r"\1c\2", line) for line in lines]
-    return ([f"    for (int c_ = 0; c_ < {count}; ++c_) {{"] + lines + ["    }"])
+    inner_lines = inner.statement_lines(body_block, lambda k: targets[k], status_prefix,
+                                        indent="        ")
+    inner_lines = [re.sub(r"^(\s*const double )(tmp\d+)", r"\1c\2", line)
+                   for line in inner_lines]
+    return lines + [f"    for (int c_ = 0; c_ < {count}; ++c_) {{"] + inner_lines + ["    }"]
 
 
 def _solve_steps(plan: BlockSolve) -> list[dict]:
