@@ -590,6 +590,7 @@ class CompiledModel:
                                        dtype=np.int32)
         self.jac_csc_indices = np.array(sparsity.get("csc_indices", []), dtype=np.int32)
         self._sizes = _sizes(meta)
+        self._value_index = {k: i for i, k in enumerate(self.coordinate_names + self.velocity_names)}
         self.extension = getattr(impl, "ext", None)
         if self.extension is not None:
             self.extension.configure(impl.defaults, self._fallback, self._raise_status)
@@ -708,12 +709,12 @@ class CompiledModel:
         (:func:`socs_compiler.simulate.initial_state`) does.
         """
         target = np.full(2 * self.nq, np.nan)
-        names = self.coordinate_names + self.velocity_names
         if isinstance(given, Mapping):
+            index = self._value_index
             for key, value in given.items():
-                if key not in names:
+                if key not in index:
                     raise UnknownNameError(unknown_name_message(key, "coordinate or velocity", self))
-                target[names.index(key)] = float(value)
+                target[index[key]] = float(value)
         else:
             target[:] = np.asarray(given, dtype=float)
         if guess is None:

@@ -100,6 +100,8 @@ def _value_jacobian(model, t, y, p) -> np.ndarray | None:
     """
     def values(yy):
         (q, qd), s1 = model.coordinates(t, yy, p, with_status=True)
+        if not model.ninv:                  # no invariant: its status is the domain check, as q's
+            return np.concatenate([q, qd]), np.asarray(s1) == 0
         r, s2 = model.invariants(t, yy, p, with_status=True)
         return np.concatenate([q, qd, r]), (np.asarray(s1) == 0) & (np.asarray(s2) == 0)
 
@@ -115,15 +117,14 @@ def _value_jacobian(model, t, y, p) -> np.ndarray | None:
         shift[cols, np.arange(cols.size)] = h[cols]
         vp, okp = values(y[:, None] + shift)
         vm, okm = values(y[:, None] - shift)
-        for c, j in enumerate(cols):
-            if okp[c] and okm[c]:
-                D[:, j] = (vp[:, c] - vm[:, c]) / (2 * h[j])
-            elif okp[c]:
-                D[:, j] = (vp[:, c] - v0) / h[j]
-            elif okm[c]:
-                D[:, j] = (v0 - vm[:, c]) / h[j]
-            else:
-                return None
+        if not np.all(okp | okm):
+            return None
+        hc = h[cols]
+        if np.all(okp & okm):               # inside the domain: central differences only
+            D[:, cols] = (vp - vm) / (2 * hc)
+        else:
+            D[:, cols] = np.where(okp & okm, (vp - vm) / (2 * hc),
+                                  np.where(okp, (vp - v0[:, None]) / hc, (v0[:, None] - vm) / hc))
     # columns relative to the size of the state, so that the rank is scale-free
     return D * np.maximum(1.0, np.abs(y))[None, :]
 
@@ -151,38 +152,41 @@ class _RowSpace:
     def __init__(self, rows: Sequence[np.ndarray], width: int):
         self.rows = list(rows)
         self.rank = _rank(self.rows)
+        self._basis = np.zeros((width, width))
         if self.rows and self.rank:
             unit = [r / n for r in self.rows if (n := np.linalg.norm(r)) > 1e-300]
-            self.basis = np.linalg.svd(np.array(unit), full_matrices=False)[2][:self.rank]
-        else:
-            self.basis = np.zeros((0, width))
+            self._basis[:self.rank] = np.linalg.svd(np.array(unit),
+                                                    full_matrices=False)[2][:self.rank]
 
-    def _remainder(self, row):
+    def _test(self, row):
+        """(raises the rank, the normalised remainder off the span, its norm)."""
         n = np.linalg.norm(row)
-        if n <= 1e-300:
-            return None, 0.0
+        if n <= 1e-300 or self.rank >= self._basis.shape[0]:
+            return False, None, 0.0
+        basis = self._basis[:self.rank]
         u = row / n
-        for _ in range(2):                  # twice: Gram-Schmidt loses orthogonality once
-            u = u - self.basis.T @ (self.basis @ u)
-        return u, float(np.linalg.norm(u))
+        u = u - basis.T @ (basis @ u)
+        rho = float(np.linalg.norm(u))
+        if rho < 0.5:                       # cancellation: orthogonalise again ("twice is
+            u = u - basis.T @ (basis @ u)   # enough", Kahan-Parlett)
+            rho = float(np.linalg.norm(u))
+        if rho < 1e-10:
+            return False, u, rho
+        if rho > 1e-4 * math.sqrt(len(self.rows) + 1):
+            return True, u, rho
+        return _rank(self.rows + [row]) > self.rank, u, rho
 
     def adds(self, row) -> bool:
-        u, rho = self._remainder(row)
-        if u is None or rho < 1e-10:
-            return False
-        if rho > 1e-4 * math.sqrt(len(self.rows) + 1):
-            return True
-        return _rank(self.rows + [row]) > self.rank
+        return self._test(row)[0]
 
     def add(self, row) -> bool:
         """Take the row if it raises the rank; whether it did."""
-        if not self.adds(row):
-            return False
-        u, rho = self._remainder(row)
-        self.rows.append(row)
-        self.rank += 1
-        self.basis = np.vstack([self.basis, (u / rho)[None, :]])
-        return True
+        raises, u, rho = self._test(row)
+        if raises:
+            self.rows.append(row)
+            self._basis[self.rank] = u / rho
+            self.rank += 1
+        return raises
 
 
 def _domain_violations(model, p, values: Mapping[str, float]) -> list[str]:
@@ -244,8 +248,10 @@ def initial_state(model, init: Mapping[str, float] | None = None, p=None, t0: fl
         guess = guesses[0]
     ninv_rows = [] if D is None else list(D[2 * model.nq:])
 
+    index = {k: i for i, k in enumerate(names)}
+
     def row(name):
-        return D[names.index(name)]
+        return D[index[name]]
 
     implied: list[str] = []
     if D is not None:
@@ -568,27 +574,34 @@ def simulate(model, t_end: float, *, init: Mapping[str, float] | None = None,
     k_supply = model.output_names.index(supply) if supply else None
     errors: list = []                       # (t, status) of every evaluation outside the domain
     clock = time.perf_counter()
-    fun = _rhs_callback(model, p, k_supply, errors)
+    layout = jacobian_layout(model, method)
+    pos = layout.pos
+    fun = _rhs_callback(model, p, k_supply, errors, pos)
     if progress is not None:
         inner = fun
 
         def fun(t, y):
             progress(t)
             return inner(t, y)
-    jac, layout = _jacobian_callback(model, p, k_supply, method)
+    jac = _jacobian_callback(model, p, k_supply, layout)
     t_eval = np.linspace(t_start, t_end, points)
-    ya0 = y0 if k_supply is None else np.append(y0, 0.0)
+    za0 = y0.copy() if pos is None else np.empty(model.ny)
+    if pos is not None:
+        za0[pos] = y0
+    if k_supply is not None:
+        za0 = np.append(za0, 0.0)
     if method == "LSODA":
-        t, ya, status, message, stats, last_error = _lsoda(fun, jac, layout, ya0, t_eval, rtol,
+        t, za, status, message, stats, last_error = _lsoda(fun, jac, layout, za0, t_eval, rtol,
                                                            atol, max_step, errors)
     else:
-        t, ya, status, message, stats, last_error = _solve_ivp(model, fun, jac, ya0, t_eval,
+        t, za, status, message, stats, last_error = _solve_ivp(model, fun, jac, za0, t_eval,
                                                                method, rtol, atol, max_step,
                                                                errors)
+    ya = za if pos is None else np.vstack([za[pos], za[model.ny:]])
     seconds = time.perf_counter() - clock
     result = _result(model, t, ya, p, params, ini, method, rtol, atol, k_supply)
     result.stats = {**stats, "seconds": seconds, "status": status, "message": message,
-                    "jacobian": layout[0]}
+                    "jacobian": layout.kind + (" (reordered)" if pos is not None else "")}
     if status != 0:
         reached = t[-1] if t.size else t_start
         why = ""
@@ -606,16 +619,74 @@ def simulate(model, t_end: float, *, init: Mapping[str, float] | None = None,
 SPARSE_JACOBIAN_MIN_NY = 64
 
 
-def _rhs_callback(model, p, k_supply, errors):
-    """fun(t, y) for the integrators: f, NaN (and the status in ``errors``) outside the domain.
+@dataclass(frozen=True)
+class JacobianLayout:
+    """How the integrator gets df/dy: ``kind`` "dense" (NAME_jac), "sparse" (CSC from
+    NAME_jac_sparse) or "banded" (LSODA's packed band storage, with ``lower`` and
+    ``upper`` diagonals); ``pos`` None, or the state's order for the integrator,
+    z[pos[i]] = y[i] (a band-narrowing permutation)."""
+
+    kind: str
+    pos: np.ndarray | None = None
+    lower: int = 0
+    upper: int = 0
+
+
+def jacobian_layout(model, method: str) -> JacobianLayout:
+    """Dense below SPARSE_JACOBIAN_MIN_NY states (or without NAME_jac_sparse); above, for
+    LSODA banded when the band (lower + upper + 1 diagonals) is at most a third of NY, in
+    the state's order or after a reverse Cuthill-McKee reordering of the state (LSODA's
+    error test is a max norm, so the reordering changes nothing but the rounding of its
+    linear algebra); for BDF and Radau sparse (scipy's splu orders its own columns) when at
+    most an eighth of the entries are structural nonzeros; else dense."""
+    ny, nnz = model.ny, model.jac_nnz
+    if ny < SPARSE_JACOBIAN_MIN_NY or not nnz or "jac_sparse" not in model.meta.get(
+            "functions", ()):
+        return JacobianLayout("dense")
+    if method != "LSODA":
+        return JacobianLayout("sparse" if 8 * nnz <= ny * ny else "dense")
+    rows, cols = _pattern(model)
+    best = None
+    for pos in (None, _rcm_order(model, rows, cols)):
+        r, c = (rows, cols) if pos is None else (pos[rows], pos[cols])
+        lower, upper = int(np.max(r - c, initial=0)), int(np.max(c - r, initial=0))
+        if best is None or lower + upper < best.lower + best.upper:
+            best = JacobianLayout("banded", pos, lower, upper)
+    if 3 * (best.lower + best.upper + 1) <= ny:
+        return best
+    return JacobianLayout("dense")
+
+
+def _pattern(model) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, columns) of df/dy's structural nonzeros, in NAME_jac_sparse's order."""
+    rows = model.jac_csc_indices.astype(np.intp)
+    cols = np.repeat(np.arange(model.ny, dtype=np.intp), np.diff(model.jac_csc_indptr))
+    return rows, cols
+
+
+def _rcm_order(model, rows, cols) -> np.ndarray:
+    """pos with z[pos[i]] = y[i]: the reverse Cuthill-McKee order of the symmetrised pattern."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+    ny = model.ny
+    a = csr_matrix((np.ones(rows.size), (rows, cols)), shape=(ny, ny))
+    order = reverse_cuthill_mckee((a + a.T).tocsr(), symmetric_mode=True)   # z = y[order]
+    pos = np.empty(ny, dtype=np.intp)
+    pos[order] = np.arange(ny, dtype=np.intp)
+    return pos
+
+
+def _rhs_callback(model, p, k_supply, errors, pos=None):
+    """fun(t, z) for the integrators: dz/dt of the state in the integrator's order (z[pos[i]] =
+    y[i]), NaN (and the status appended to ``errors``) outside the domain.
 
     With a supply output the state is extended by its integral W (W' = supply), so
     that the energy balance is checked on the integrator's own quadrature.
     """
     ext = model.extension
     ny = model.ny
-    if k_supply is None:
-        rhs = ext.rhs if ext is not None else model.rhs
+    if ext is not None and k_supply is None and pos is None:
+        rhs = ext.rhs
 
         def fun(t, y):
             f, s = rhs(t, y, p, with_status=True)
@@ -623,29 +694,37 @@ def _rhs_callback(model, p, k_supply, errors):
                 errors.append((t, s))
             return f
         return fun
-    if ext is not None:
-        rhs_supply = ext.rhs_supply         # f and the output in one C call
+    if ext is not None:                     # reordered and extended in one C call
+        ode_rhs, k = ext.ode_rhs, -1 if k_supply is None else k_supply
 
-        def fun(t, y):
-            f, s = rhs_supply(t, y, p, k_supply)
+        def fun(t, z):
+            f, s = ode_rhs(t, z, p, pos, k)
             if s:
                 errors.append((t, s))
             return f
         return fun
 
-    def fun(t, y):
-        f, s = model.rhs(t, y[:ny], p, with_status=True)
-        if not s:
-            o, s = model.outputs(t, y[:ny], p, with_status=True)
+    def fun(t, z):
+        y = z[:ny] if pos is None else z[pos]
+        f, s = model.rhs(t, y, p, with_status=True)
+        if not s and k_supply is not None:
+            o, s = model.outputs(t, y, p, with_status=True)
         if s:
             errors.append((t, s))
-            return np.full(y.shape, np.nan)
-        return np.append(f, o[k_supply])
+            return np.full(z.shape, np.nan)
+        dz = np.empty(z.shape)
+        if pos is None:
+            dz[:ny] = f
+        else:
+            dz[pos] = f
+        if k_supply is not None:
+            dz[ny] = o[k_supply]
+        return dz
     return fun
 
 
-def _jacobian_callback(model, p, k_supply, method):
-    """(jac(t, y), layout): layout ("dense",), ("sparse", shape) or ("banded", lower, upper).
+def _jacobian_callback(model, p, k_supply, layout: JacobianLayout):
+    """jac(t, z) in ``layout`` for the state in the integrator's order (``layout.pos``).
 
     With a supply integral W the extended Jacobian is [[J, 0], [d supply/dy, 0]].  Its
     last row is left zero: no derivative depends on W (its column is zero), so an
@@ -657,34 +736,34 @@ def _jacobian_callback(model, p, k_supply, method):
     ny, ext = model.ny, model.extension
     nya = ny + (k_supply is not None)
     nnz = model.jac_nnz
-    sparse_ok = ny >= SPARSE_JACOBIAN_MIN_NY and 0 < nnz and "jac_sparse" in model.meta.get(
-        "functions", ())
-    jac_sparse = ext.jac_sparse if ext is not None else model.jac_sparse
+    kind, pos = layout.kind, layout.pos
+    jac_sparse = (ext.jac_sparse if ext is not None else model.jac_sparse) \
+        if kind != "dense" else None
     jac_dense = ext.jac if ext is not None else model.jac
 
     def failed(t, s):
         raise SimulationError(f"{model.name}: the Jacobian is not defined at t = {_fmt(t)} "
                               f"({model.status_names.get(s, s)})")
 
-    rows = model.jac_csc_indices.astype(np.intp)
-    cols = np.repeat(np.arange(ny), np.diff(model.jac_csc_indptr))
-    if method == "LSODA" and sparse_ok:
-        lower = int(np.max(rows - cols, initial=0))
-        upper = int(np.max(cols - rows, initial=0))
-        if 3 * (lower + upper + 1) <= ny:
-            # LSODA's packed band storage: packed[upper + i - j, j] = J[i, j]
-            flat = (upper + rows - cols) * nya + cols
-            shape = (lower + upper + 1, nya)
+    if kind == "banded":
+        # LSODA's packed band storage: packed[upper + i - j, j] = J[i, j], in z's order
+        rows, cols = _pattern(model)
+        if pos is not None:
+            rows, cols = pos[rows], pos[cols]
+        flat = (layout.upper + rows - cols) * nya + cols
+        shape = (layout.lower + layout.upper + 1, nya)
 
-            def jac(t, y):
-                v, s = jac_sparse(t, y[:ny], p, with_status=True)
-                if s:
-                    failed(t, s)
-                packed = np.zeros(shape)
-                packed.flat[flat] = v
-                return packed
-            return jac, ("banded", lower, upper)
-    if method != "LSODA" and sparse_ok and nnz * 8 <= ny * ny:
+        def jac(t, z):
+            v, s = jac_sparse(t, z[:ny] if pos is None else z[pos], p, with_status=True)
+            if s:
+                failed(t, s)
+            packed = np.zeros(shape)
+            packed.flat[flat] = v
+            return packed
+        return jac
+    if pos is not None:
+        raise ValueError(f"a reordered state needs the banded layout, not {kind}")
+    if kind == "sparse":
         from scipy.sparse import csc_matrix
         indptr = np.append(model.jac_csc_indptr, [nnz] * (nya - ny)).astype(np.int32)
         indices = model.jac_csc_indices
@@ -694,7 +773,7 @@ def _jacobian_callback(model, p, k_supply, method):
             if s:
                 failed(t, s)
             return csc_matrix((v, indices, indptr), shape=(nya, nya))
-        return jac, ("sparse", (nya, nya))
+        return jac
 
     def jac(t, y):
         J, s = jac_dense(t, y[:ny], p, with_status=True)
@@ -705,7 +784,7 @@ def _jacobian_callback(model, p, k_supply, method):
         Ja = np.zeros((nya, nya))
         Ja[:ny, :ny] = J
         return Ja
-    return jac, ("dense",)
+    return jac
 
 
 def _solve_ivp(model, fun, jac, ya0, t_eval, method, rtol, atol, max_step, errors):
@@ -740,8 +819,7 @@ def _lsoda(fun, jac, layout, ya0, t_eval, rtol, atol, max_step, errors):
     """
     import warnings
     from scipy.integrate import ODEintWarning, odeint
-    kind = layout[0]
-    band = {"ml": layout[1], "mu": layout[2]} if kind == "banded" else {}
+    band = {"ml": layout.lower, "mu": layout.upper} if layout.kind == "banded" else {}
     hmax = 0.0 if not math.isfinite(max_step) else float(max_step)
     tcrit = np.array([t_eval[-1]])
     with warnings.catch_warnings():
