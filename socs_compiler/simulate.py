@@ -14,11 +14,15 @@
    added; the generated ``NAME_init`` then finds the state, and an
    :class:`InitError` says when none matches (inconsistent values, or values
    outside the declared domains);
-3. **integration**: ``scipy.integrate.solve_ivp`` with a stiff method (Radau,
-   BDF or LSODA) and the generated Jacobian; a state outside the model's
-   domain makes the trial step fail (NaN derivatives) so that the step is
-   retried smaller, and an integration that cannot go on raises
-   :class:`SimulationError` naming the time and the generated status;
+3. **integration**: ``scipy.integrate.solve_ivp`` with Radau or BDF, or
+   ODEPACK's LSODA through ``scipy.integrate.odeint`` (LSODA interpolates the
+   output points itself: no Python work per step), with the generated Jacobian
+   (:func:`jacobian_layout`: dense, sparse, or banded for LSODA); the callbacks
+   call the C extension directly on the C backend.  A state outside the
+   model's domain makes the trial step fail (NaN derivatives) so that Radau's
+   and BDF's step is retried smaller (LSODA does not reject NaN: its result
+   ends before the first NaN point), and an integration that cannot go on
+   raises :class:`SimulationError` naming the time and the generated status;
 4. **result** (:class:`SimulationResult`): named arrays at ``points`` equally
    spaced times: ``t``, every coordinate, every velocity (``x'``), every
    output, and the invariants' residuals; :meth:`SimulationResult.summary`.
@@ -146,7 +150,10 @@ class _RowSpace:
     1e-7 * max(1, s_max) <= 1e-7 sqrt(rows)) or clearly zero (< 1e-10) is decided
     so; only a remainder in between falls back to _rank's SVD of every row.
     Without this, the rank test of each spec value was an SVD of all the rows
-    (about NY SVDs of NY x NY matrices at NY = 400: seconds).
+    (about NY SVDs of NY x NY matrices at NY = 400: seconds).  The decisions are
+    that test's, but after a borderline row has been taken: the SVD's threshold,
+    relative to the largest singular value, could later drop that row's singular
+    value, and then turn down an independent row; the basis keeps it.
     """
 
     def __init__(self, rows: Sequence[np.ndarray], width: int):
@@ -850,6 +857,7 @@ _LSODA_MXSTEP = 10 ** 9                     # steps per output interval: no limi
 
 def _lsoda_stepwise(fun, jac, band, ya0, t_eval, rtol, atol, hmax, tcrit):
     """The output points that LSODA reaches one at a time: (count, stats)."""
+    import warnings
     from scipy.integrate import ode
     counts = {"nfev": 0, "njev": 0}
 
@@ -864,11 +872,13 @@ def _lsoda_stepwise(fun, jac, band, ya0, t_eval, rtol, atol, hmax, tcrit):
                                       max_step=hmax, lband=band.get("ml"), uband=band.get("mu"))
     solver.set_initial_value(ya0, t_eval[0])
     n = 1
-    for t in t_eval[1:]:
-        solver.integrate(t)
-        if not solver.successful():
-            break
-        n += 1
+    with warnings.catch_warnings():         # the failure is reported by the caller
+        warnings.simplefilter("ignore", UserWarning)
+        for t in t_eval[1:]:
+            solver.integrate(t)
+            if not solver.successful():
+                break
+            n += 1
     return n, counts
 
 

@@ -234,3 +234,147 @@ def test_the_commands_of_docs_simulate_md_run(capsys, tmp_path, monkeypatch):
     assert (tmp_path / "piston_dissipative_temperatures.png").is_file()
     assert (tmp_path / "piston_dissipative_entropies.png").is_file()
     assert (tmp_path / "wagon.csv").is_file()
+
+
+# --------------------------------------------------------------------------
+# the integrators' call path (docs/simulate.md, "Python call path")
+# --------------------------------------------------------------------------
+def _model(name="wagon_bath", backend=None):
+    import socs_compiler
+    return socs_compiler.load(SPECS_DIR / f"{name}.socs").compile(backend)
+
+
+FREE_FALL = """\
+system drop "a free particle on the half line x > 0"
+coordinates M:
+    x > 0               "position"
+parameters:
+    m > 0 = 1           "mass"
+lagrangian:
+    L = m*x'^2/2
+initial:
+    x = 1
+    x' = -1
+"""
+
+
+@pytest.mark.parametrize("backend", [pytest.param("c", marks=needs_cc), "numpy"])
+def test_lsoda_leaving_the_domain_is_a_simulation_error(backend):
+    """LSODA takes NaN derivatives without rejecting the step: the result stops before the
+    first NaN output point, with the time the domain was left."""
+    import socs_compiler
+    from socs_compiler.simulate import SimulationError
+    m = socs_compiler.load(FREE_FALL).compile(backend)
+    with pytest.raises(SimulationError, match=r"stopped before t = 2 .*left the model's domain "
+                                              r"near t = 1(\.\d*)? \(ERR_STATE_DOMAIN\)") as exc:
+        m.simulate(2, method="LSODA")
+    part = exc.value.result
+    assert part is not None and 0.5 < part.t[-1] <= 1.0
+    np.testing.assert_allclose(part["x"], 1 - part.t, atol=1e-9)
+
+
+def test_lsoda_failure_keeps_the_points_it_reached(monkeypatch):
+    from socs_compiler import simulate as S
+    m = _model("piston_dissipative")
+    full = m.simulate(20, method="LSODA", points=41)
+    monkeypatch.setattr(S, "_LSODA_MXSTEP", 25)             # too little work per output interval
+    with pytest.raises(S.SimulationError, match="LSODA: Excess work") as exc:
+        m.simulate(20, method="LSODA", points=41)
+    part = exc.value.result
+    k = part.t.size
+    assert 1 <= k < 41
+    np.testing.assert_allclose(part.y, full.y[:, :k], rtol=1e-6, atol=1e-8)
+
+
+@pytest.mark.parametrize("name", ["wagon_bath", "pendulum_cartesian"])
+@pytest.mark.parametrize("method, kind", [("LSODA", "banded"), ("BDF", "sparse"),
+                                          ("Radau", "sparse")])
+def test_every_jacobian_layout_gives_the_dense_results(monkeypatch, name, method, kind):
+    """The sparse and banded layouts (and a reordered state) change only the rounding of the
+    integrators' linear algebra; wagon_bath has a supply output (the extended state)."""
+    from socs_compiler import simulate as S
+    m = _model(name)
+    dense = m.simulate(5, method=method, points=11)
+    assert dense.stats["jacobian"] == "dense"
+    real = S.jacobian_layout
+
+    def forced(model, method):
+        if kind == "sparse":
+            return S.JacobianLayout("sparse")
+        rows, cols = S._pattern(model)
+        pos = np.arange(model.ny)[::-1].copy()              # any order: here reversed
+        r, c = pos[rows], pos[cols]
+        return S.JacobianLayout("banded", pos, int(max(0, (r - c).max())),
+                                int(max(0, (c - r).max())))
+    monkeypatch.setattr(S, "jacobian_layout", forced)
+    other = m.simulate(5, method=method, points=11)
+    monkeypatch.setattr(S, "jacobian_layout", real)
+    assert other.stats["jacobian"] == kind + (" (reordered)" if kind == "banded" else "")
+    np.testing.assert_allclose(other.y, dense.y, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(other.out, dense.out, rtol=1e-12, atol=1e-12)
+    if dense.supply_integral is not None:
+        np.testing.assert_allclose(other.supply_integral, dense.supply_integral, rtol=1e-12,
+                                   atol=1e-12)
+        assert other.summary().energy_error == pytest.approx(dense.summary().energy_error,
+                                                             rel=1e-6, abs=1e-12)
+
+
+def _fake_model(rows, cols, ny):
+    """A stand-in with the Jacobian pattern (rows, cols) for jacobian_layout."""
+    import types
+    order = np.lexsort((rows, cols))
+    rows, cols = np.asarray(rows)[order], np.asarray(cols)[order]
+    indptr = np.searchsorted(cols, np.arange(ny + 1))
+    return types.SimpleNamespace(ny=ny, jac_nnz=rows.size, jac_csc_indices=rows.astype(np.int32),
+                                 jac_csc_indptr=indptr.astype(np.int32),
+                                 meta={"functions": ["rhs", "jac", "jac_sparse"]})
+
+
+def test_jacobian_layout_finds_a_band_under_a_permutation():
+    from socs_compiler.simulate import SPARSE_JACOBIAN_MIN_NY, jacobian_layout
+    ny = 200
+    rng = np.random.default_rng(3)
+    perm = rng.permutation(ny)                             # a tridiagonal matrix, shuffled
+    i = np.concatenate([np.arange(ny), np.arange(ny - 1), np.arange(1, ny)])
+    j = np.concatenate([np.arange(ny), np.arange(1, ny), np.arange(ny - 1)])
+    m = _fake_model(perm[i], perm[j], ny)
+    lay = jacobian_layout(m, "LSODA")
+    assert lay.kind == "banded" and lay.pos is not None
+    rows, cols = lay.pos[perm[i]], lay.pos[perm[j]]
+    assert lay.lower + lay.upper <= 4 and np.all(np.abs(rows - cols) <= max(lay.lower, lay.upper))
+    assert sorted(lay.pos) == list(range(ny))
+    assert jacobian_layout(m, "BDF").kind == "sparse" and jacobian_layout(m, "Radau").pos is None
+    full = _fake_model(*np.divmod(np.arange(ny * ny), ny), ny)
+    assert jacobian_layout(full, "LSODA").kind == "dense"
+    assert jacobian_layout(full, "BDF").kind == "dense"
+    k = SPARSE_JACOBIAN_MIN_NY - 1
+    assert jacobian_layout(_fake_model(np.arange(k), np.arange(k), k), "BDF").kind == "dense"
+
+
+def test_row_space_decides_as_the_svd_rank():
+    """_RowSpace.add against the test it replaces (the SVD rank of the rows taken and the
+    row, against the rank so far), on dependent, independent and nearly dependent rows;
+    the borderline rows (remainders 1e-7, 1e-6) come last: once one is taken, the SVD's
+    relative threshold can drop it again as rows are added, and the old test then turned
+    down independent rows."""
+    from socs_compiler.simulate import _RowSpace, _rank
+    rng = np.random.default_rng(4)
+    n = 30
+    base = rng.standard_normal((12, n))
+    candidates = list(base[:6])
+    candidates += [base[0] + 2 * base[1], 3 * base[2], np.zeros(n)]          # dependent
+    candidates += [base[0] + 1e-12 * base[7], base[1] + 1e-3 * base[11]]     # near, and not
+    candidates += list(base[6:9]) + list(rng.standard_normal((12, n)))
+    candidates += [base[0] + 1e-7 * base[9], base[1] + 1e-6 * base[10]]      # borderline
+    for first in (0, 3):
+        space = _RowSpace(candidates[:first], n)
+        taken = list(candidates[:first])
+        rank = _rank(taken)
+        for row in candidates[first:]:
+            r = _rank(taken + [row])
+            assert space.add(row) == (r > rank)
+            if r > rank:
+                taken.append(row)
+                rank = r
+            assert space.rank == rank
+    assert space.rank >= 22
