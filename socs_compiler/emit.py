@@ -635,6 +635,7 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         jac_nnz=len(fns.sparsity),
         **_block_tables(plan, fns.chain, fns.zrow, jac_csc),
         solve_chunks=_solve_chunks(_solve_steps(plan), chunk_statements),
+        dz_chunks=_solve_chunks(_dz_steps(plan), chunk_statements, _dz_cost),
         init_nwork=_init_work_size(ny, nq, ninv, fns.init_jac_size), init_niwork=max(ny, 1),
         init_stack_limit=INIT_STACK_DOUBLES,
     )
@@ -803,41 +804,110 @@ def _solve_steps(plan: BlockSolve) -> list[dict]:
     return steps
 
 
-def _solve_chunks(steps: list[dict], chunk_statements: int | None) -> list[list]:
+def _dz_steps(plan: BlockSolve) -> list[dict]:
+    """The block solve of dz/dy (rows of block B: A_BB^{-1} (R_B - sum A_BK dz_K)) as
+    steps for the template, like :func:`_solve_steps`: a block of one unknown is
+    straight-line code ("one": its diagonal entry and, per value, the products to
+    subtract), repeated runs of them loops ("loop"), larger blocks "big" (their
+    couplings as products, then a dense solve per column)."""
+    def sym(array, i):
+        return sp.Symbol(f"{array}[{i}]")
+
+    blocks = plan.blocks
+
+    def products(blk):
+        """dz position in blk -> [(entry of a, dz position of the source)]."""
+        pos = {c: i for i, c in enumerate(blk.columns)}
+        out: dict[int, list] = {}
+        for e, k, kb, kk in blk.couplings:
+            src = blocks[kb]
+            for i, c in enumerate(src.columns):
+                dst = blk.dz + k * blk.width + pos[c]
+                out.setdefault(dst, []).append((e, src.dz + kk * src.width + i))
+        return out
+
+    def one(blk):
+        prods = products(blk)
+        entries = [sp.Tuple(sym("dz", q), *[sym("a", e) * sym("dz", r) for e, r in prods.get(q, ())])
+                   for q in range(blk.dz, blk.dz + blk.width)]
+        return sp.Tuple(sym("a", blk.diagonal[0][0]), *entries)
+
+    def texts(t, text):
+        ad, *entries = t.args
+        out = []
+        for entry in entries:
+            target, *terms = entry.args
+            pairs = []
+            for term in terms:
+                a_part = [f for f in term.args if text(f).startswith("a[")]
+                d_part = [f for f in term.args if text(f).startswith("dz[")]
+                pairs.append((text(a_part[0]), text(d_part[0])))
+            out.append((text(target), pairs))
+        return {"a": text(ad), "entries": out}
+
+    exprs = [one(b) if b.size == 1 else sp.Tuple(sp.Symbol(f"big[{k}]"))
+             for k, b in enumerate(blocks)]
+    runs = {r.start: r for r in find_sequence_runs(exprs, lambda x: x.name, fixed=("big",))}
+    steps, k = [], 0
+    while k < len(blocks):
+        if k in runs:
+            r = runs[k]
+            where = {sl.symbol: sl.text("c_") for sl in r.slots}
+            steps.append({"kind": "loop", "count": r.count, "first": k,
+                          "unit": [texts(t, lambda x: where[x]) for t in r.templates]})
+            k += r.count * r.period
+            continue
+        blk = blocks[k]
+        if blk.size == 1:
+            steps.append({"kind": "one", "first": k, "one": texts(one(blk), lambda x: x.name)})
+        else:
+            prods = products(blk)
+            steps.append({"kind": "big", "first": k, "blk": blk,
+                          "products": sorted(prods.items())})
+        k += 1
+    return steps
+
+
+def _dz_cost(step: dict) -> int:
+    if step["kind"] == "one":
+        return 1 + len(step["one"]["entries"])
+    if step["kind"] == "loop":
+        return 2 + sum(1 + len(u["entries"]) for u in step["unit"])
+    return len(step["products"]) + 6
+
+
+def _solve_cost(step: dict) -> int:
+    if step["kind"] == "one":
+        return 2
+    if step["kind"] == "loop":
+        return 2 * len(step["unit"]) + 2
+    blk = step["blk"]
+    return len(blk.diagonal) + 2 * blk.size + 4
+
+
+def _solve_chunks(steps: list[dict], chunk_statements: int | None, cost=_solve_cost
+                  ) -> list[list]:
     """The solve steps in runs of at most about ``chunk_statements`` statements (one
     static helper each; a single run is printed inline)."""
     chunks: list[list] = [[]]
     count = 0
     for step in steps:
-        if step["kind"] == "one":
-            cost = 2
-        elif step["kind"] == "loop":
-            cost = 2 * len(step["unit"]) + 2
-        else:
-            blk = step["blk"]
-            cost = len(blk.diagonal) + 2 * blk.size + 4
-        if chunk_statements and chunks[-1] and count + cost > chunk_statements:
+        cost_ = cost(step)
+        if chunk_statements and chunks[-1] and count + cost_ > chunk_statements:
             chunks.append([])
             count = 0
         chunks[-1].append(step)
-        count += cost
+        count += cost_
     return chunks
 
 
 def _block_tables(plan: BlockSolve, chain, zrow, jac_csc) -> dict:
-    """The template's view of the block solve: blocks for the straight-line solve of
-    A z = b, and the index tables of the loops that form dz/dy (see block_solve)."""
+    """The template's view of the block solve: the sizes, and the index tables that
+    scatter the block rows of dz/dy into J and jac_sparse (see block_solve)."""
     blocks = plan.blocks
     jrow_of_z = {j: r for r, j in zrow}
-    cpl, cmap, cpl_ptr, cols, cols_ptr, jrow = [], [], [0], [], [0], []
+    cols, cols_ptr, jrow = [], [0], []
     for blk in blocks:
-        for a, k, kb, kk in blk.couplings:
-            src = blocks[kb]
-            position = {c: i for i, c in enumerate(blk.columns)}
-            cpl.append((a, blk.dz + k * blk.width, src.dz + kk * src.width, src.width,
-                        len(cmap)))
-            cmap.extend(position[c] for c in src.columns)
-        cpl_ptr.append(len(cpl))
         cols.extend(blk.columns)
         cols_ptr.append(len(cols))
         jrow.extend(jrow_of_z[j] for j in blk.cols)
@@ -850,11 +920,9 @@ def _block_tables(plan: BlockSolve, chain, zrow, jac_csc) -> dict:
     return dict(
         blocks=blocks, nb=len(blocks), na=len(plan.a_entries), nlu=plan.nlu, ndz=plan.ndz,
         max_block=plan.max_size,
-        blk_size=[b.size for b in blocks],
-        blk_lu=[b.lu if b.size > 1 else b.diagonal[0][0] for b in blocks],
-        blk_piv=[b.piv for b in blocks], blk_dz=[b.dz for b in blocks],
-        blk_cpl=cpl_ptr, blk_cols=cols_ptr, cpl=[v for e in cpl for v in e], ncpl=len(cpl),
-        cmap=cmap, dz_cols=cols, jrow=jrow, jac_source=source)
+        blk_size=[b.size for b in blocks], blk_piv=[b.piv for b in blocks],
+        blk_dz=[b.dz for b in blocks], blk_cols=cols_ptr, dz_cols=cols, jrow=jrow,
+        jac_source=source)
 
 
 def jacobian_csc(ny: int, sparsity, chain, zrow):

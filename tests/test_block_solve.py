@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from socs_compiler.block_solve import StructurallySingular, plan_block_solve
-from socs_compiler.emit import _block_tables
 
 
 def _random_system(rng, nz, ny, density):
@@ -27,8 +26,8 @@ def _random_system(rng, nz, ny, density):
     return entries, r_pattern, {(i, int(perm[i])) for i in range(nz)}
 
 
-def _run_tables(plan, t, a, b, R):
-    """The generated C's algorithm (highest + dz_dy) on the plan and its tables."""
+def _run_tables(plan, a, b, R):
+    """The generated C's algorithm (highest + dz_dy) on the plan."""
     nz = plan.nz
     z = np.zeros(nz)
     factors = []
@@ -46,19 +45,15 @@ def _run_tables(plan, t, a, b, R):
     dz = np.zeros(max(plan.ndz, 1))
     for (row, col), v in R.items():
         dz[plan.r_position(row, col)] = v
-    cpl = np.array(t["cpl"]).reshape(-1, 5)
     for bi, blk in enumerate(plan.blocks):
-        m, w = blk.size, t["blk_cols"][bi + 1] - t["blk_cols"][bi]
-        base = t["blk_dz"][bi]
-        for k in range(t["blk_cpl"][bi], t["blk_cpl"][bi + 1]):
-            e, dst, src, width, cmap = cpl[k]
-            for c in range(width):
-                dz[dst + t["cmap"][cmap + c]] -= a[e] * dz[src + c]
-        M = factors[bi]
-        if m == 1:                       # the table points at A's entry itself
-            assert M[0, 0] == a[t["blk_lu"][bi]]
-        block = dz[base:base + m * w].reshape(m, w)
-        dz[base:base + m * w] = np.linalg.solve(M, block).ravel()
+        m, w = blk.size, blk.width
+        pos = {c: i for i, c in enumerate(blk.columns)}
+        for e, k, kb, kk in blk.couplings:          # the template's products
+            src = plan.blocks[kb]
+            for i, c in enumerate(src.columns):
+                dz[blk.dz + k * w + pos[c]] -= a[e] * dz[src.dz + kk * src.width + i]
+        block = dz[blk.dz:blk.dz + m * w].reshape(m, w)
+        dz[blk.dz:blk.dz + m * w] = np.linalg.solve(factors[bi], block).ravel()
     return z, dz
 
 
@@ -87,10 +82,7 @@ def test_tables_solve_a_and_dz_dy_like_a_dense_solve(seed):
     for (i, c), v in R.items():
         Rd[i, c] = v
     assert np.linalg.cond(A) < 1e8
-    # the template's tables, for a J whose every row is a z row
-    zrow = [(j, j) for j in range(nz)]
-    t = _block_tables(plan, [], zrow, ([0] * (ny + 1), [], []))
-    z, dz = _run_tables(plan, t, a, b, R)
+    z, dz = _run_tables(plan, a, b, R)
     assert np.allclose(z, np.linalg.solve(A, b), rtol=1e-9, atol=1e-9)
     X = np.linalg.solve(A, Rd)
     for j in range(nz):

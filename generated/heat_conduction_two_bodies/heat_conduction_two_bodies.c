@@ -101,28 +101,21 @@ static void heat_conduction_two_bodies_lu_solve(const double *a, const int *piv,
    A's structural pattern has a block-triangular form, found at compile time: 2
    diagonal blocks of at most 1 unknown, each depending on earlier blocks
    only.  a[heat_conduction_two_bodies_NA_] holds the structural nonzeros of A, lu[] the dense LU factors
-   of the diagonal blocks of m > 1 unknowns (m*m doubles from BLK_LU[B], row-major;
-   pivots from BLK_PIV[B]); a block of one unknown is the entry a[BLK_LU[B]].
+   of the diagonal blocks of m > 1 unknowns (m*m doubles, row-major, pivots from
+   BLK_PIV[B]); a block of one unknown is its entry of a[].
    BLK_PIV[B] is also the number of unknowns in the blocks before B (the position of
    B's unknowns in JROW).  dz/dy is formed block by block in dz[]: block B holds
    m rows of w = BLK_COLS[B+1] - BLK_COLS[B] values from BLK_DZ[B], the columns
    (states) DZ_COLS[BLK_COLS[B]..]; rows are equations before the block solve and
-   unknowns (in the block's order) after it.  CPL lists, per block, the products
-   A_BK dz_K/dy subtracted before the solve: (entry of a[], first value of the
-   destination row, first value of the source row, source width, offset in CMAP of
-   the destination positions of the source columns). */
+   unknowns (in the block's order) after it. */
 #define heat_conduction_two_bodies_NA_ 3
 #define heat_conduction_two_bodies_NLU_ 1
 #define heat_conduction_two_bodies_NDZ_ 4
 #define heat_conduction_two_bodies_NB_ 2
 static const int heat_conduction_two_bodies_BLK_SIZE_[2] = { 1, 1 };
-static const int heat_conduction_two_bodies_BLK_LU_[2] = { 2, 1 };
 static const int heat_conduction_two_bodies_BLK_PIV_[2] = { 0, 1 };
 static const int heat_conduction_two_bodies_BLK_DZ_[2] = { 0, 2 };
-static const int heat_conduction_two_bodies_BLK_CPL_[3] = { 0, 0, 1 };
 static const int heat_conduction_two_bodies_BLK_COLS_[3] = { 0, 2, 4 };
-static const int heat_conduction_two_bodies_CPL_[5] = { 0, 2, 0, 2, 0 };
-static const int heat_conduction_two_bodies_CMAP_[2] = { 0, 1 };
 static const int heat_conduction_two_bodies_DZ_COLS_[4] = { 0, 1, 0, 1 };
 /* the row of J (the state whose derivative is z_j) of each unknown, in block order */
 static const int heat_conduction_two_bodies_JROW_[2] = { 0, 1 };
@@ -164,13 +157,17 @@ static int heat_conduction_two_bodies_highest(double t, const double *y, const d
     return heat_conduction_two_bodies_OK;
 }
 
+
 /* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
-   heat_conduction_two_bodies_highest: R block by block, minus the couplings to earlier blocks, then the
-   block solve column by column */
+   heat_conduction_two_bodies_highest: R block by block, then each block in dependency order: minus the
+   couplings to earlier blocks, times the inverse of its diagonal block */
 static int heat_conduction_two_bodies_dz_dy(double t, const double *y, const double *p, const double *z,
                          const double *a, const double *lu, const int *piv, double *dz)
 {
-    int blk, k, c;
+    int k;
+    (void)lu;
+    (void)piv;
+
     (void)t;
     (void)y;
     (void)p;
@@ -182,24 +179,17 @@ static int heat_conduction_two_bodies_dz_dy(double t, const double *y, const dou
         dz[k] = 0.0;
     dz[0] = -p[1]*p[2];  /* R[1,0] */
     dz[1] = p[0]*p[2];  /* R[1,1] */
-    for (blk = 0; blk < heat_conduction_two_bodies_NB_; ++blk) {
-        const int m = heat_conduction_two_bodies_BLK_SIZE_[blk], w = heat_conduction_two_bodies_BLK_COLS_[blk + 1] - heat_conduction_two_bodies_BLK_COLS_[blk];
-        double *row = dz + heat_conduction_two_bodies_BLK_DZ_[blk];
-        for (k = heat_conduction_two_bodies_BLK_CPL_[blk]; k < heat_conduction_two_bodies_BLK_CPL_[blk + 1]; ++k) {
-            const int *e = heat_conduction_two_bodies_CPL_ + 5 * k;
-            const double f = a[e[0]];
-            const double *src = dz + e[2];
-            double *dst = dz + e[1];
-            const int *map = heat_conduction_two_bodies_CMAP_ + e[4];
-            for (c = 0; c < e[3]; ++c)
-                dst[map[c]] -= f * src[c];
-        }
-        if (m == 1) {
-            const double d = a[heat_conduction_two_bodies_BLK_LU_[blk]];
-            for (c = 0; c < w; ++c)
-                row[c] /= d;
-        }
+    {
+        const double r = 1.0 / a[2];      /* one division per block */
+        dz[0] = dz[0] * r;
+        dz[1] = dz[1] * r;
     }
+    {
+        const double r = 1.0 / a[1];      /* one division per block */
+        dz[2] = (dz[2] - a[0] * dz[0]) * r;
+        dz[3] = (dz[3] - a[0] * dz[1]) * r;
+    }
+
     for (k = 0; k < heat_conduction_two_bodies_NDZ_; ++k)
         if (!isfinite(dz[k]))
             return heat_conduction_two_bodies_ERR_NONFINITE;

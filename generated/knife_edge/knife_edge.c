@@ -91,22 +91,18 @@ static void knife_edge_lu_solve(const double *a, const int *piv, double *x, cons
    A's structural pattern has a block-triangular form, found at compile time: 2
    diagonal blocks of at most 2 unknowns, each depending on earlier blocks
    only.  a[knife_edge_NA_] holds the structural nonzeros of A, lu[] the dense LU factors
-   of the diagonal blocks of m > 1 unknowns (m*m doubles from BLK_LU[B], row-major;
-   pivots from BLK_PIV[B]); a block of one unknown is the entry a[BLK_LU[B]].
+   of the diagonal blocks of m > 1 unknowns (m*m doubles, row-major, pivots from
+   BLK_PIV[B]); a block of one unknown is its entry of a[].
    BLK_PIV[B] is also the number of unknowns in the blocks before B (the position of
    B's unknowns in JROW).  dz/dy is formed block by block in dz[]: block B holds
    m rows of w = BLK_COLS[B+1] - BLK_COLS[B] values from BLK_DZ[B], the columns
    (states) DZ_COLS[BLK_COLS[B]..]; rows are equations before the block solve and
-   unknowns (in the block's order) after it.  CPL lists, per block, the products
-   A_BK dz_K/dy subtracted before the solve: (entry of a[], first value of the
-   destination row, first value of the source row, source width, offset in CMAP of
-   the destination positions of the source columns). */
+   unknowns (in the block's order) after it. */
 #define knife_edge_NA_ 5
 #define knife_edge_NLU_ 4
 #define knife_edge_NDZ_ 8
 #define knife_edge_NB_ 2
 static const int knife_edge_BLK_SIZE_[2] = { 2, 1 };
-static const int knife_edge_BLK_LU_[2] = { 0, 2 };
 static const int knife_edge_BLK_PIV_[2] = { 0, 2 };
 static const int knife_edge_BLK_DZ_[2] = { 0, 8 };
 static const int knife_edge_BLK_COLS_[3] = { 0, 4, 4 };
@@ -167,15 +163,17 @@ static int knife_edge_highest(double t, const double *y, const double *p, double
     return knife_edge_OK;
 }
 
+
 /* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
-   knife_edge_highest: R block by block, minus the couplings to earlier blocks, then the
-   block solve column by column */
+   knife_edge_highest: R block by block, then each block in dependency order: minus the
+   couplings to earlier blocks, times the inverse of its diagonal block */
 static int knife_edge_dz_dy(double t, const double *y, const double *p, const double *z,
                          const double *a, const double *lu, const int *piv, double *dz)
 {
+    int k;
     double v[2];
-    int i;
-    int blk, k, c;
+    int i, c;
+
     (void)t;
     (void)y;
     (void)p;
@@ -193,23 +191,15 @@ static int knife_edge_dz_dy(double t, const double *y, const double *p, const do
     dz[2] = -tmp0*z[1] + tmp2*z[0];  /* R[0,4] */
     dz[6] = y[5]*tmp2*y[1] - tmp0*z[0] - tmp1*y[3] - tmp2*z[1];  /* R[2,4] */
     dz[7] = -tmp0*y[1] - tmp2*y[3];  /* R[2,5] */
-    for (blk = 0; blk < knife_edge_NB_; ++blk) {
-        const int m = knife_edge_BLK_SIZE_[blk], w = knife_edge_BLK_COLS_[blk + 1] - knife_edge_BLK_COLS_[blk];
-        double *row = dz + knife_edge_BLK_DZ_[blk];
-        if (m == 1) {
-            const double d = a[knife_edge_BLK_LU_[blk]];
-            for (c = 0; c < w; ++c)
-                row[c] /= d;
-        } else {
-            for (c = 0; c < w; ++c) {
-                for (i = 0; i < m; ++i)
-                    v[i] = row[i * w + c];
-                knife_edge_lu_solve(lu + knife_edge_BLK_LU_[blk], piv + knife_edge_BLK_PIV_[blk], v, m);
-                for (i = 0; i < m; ++i)
-                    row[i * w + c] = v[i];
-            }
-        }
+    /* block 0: 2 unknowns, 4 columns */
+    for (c = 0; c < 4; ++c) {
+        for (i = 0; i < 2; ++i)
+            v[i] = dz[0 + i * 4 + c];
+        knife_edge_lu_solve(lu + 0, piv + 0, v, 2);
+        for (i = 0; i < 2; ++i)
+            dz[0 + i * 4 + c] = v[i];
     }
+
     for (k = 0; k < knife_edge_NDZ_; ++k)
         if (!isfinite(dz[k]))
             return knife_edge_ERR_NONFINITE;

@@ -93,22 +93,18 @@ static void pendulum_cartesian_lu_solve(const double *a, const int *piv, double 
    A's structural pattern has a block-triangular form, found at compile time: 1
    diagonal block of at most 2 unknowns, each depending on earlier blocks
    only.  a[pendulum_cartesian_NA_] holds the structural nonzeros of A, lu[] the dense LU factors
-   of the diagonal blocks of m > 1 unknowns (m*m doubles from BLK_LU[B], row-major;
-   pivots from BLK_PIV[B]); a block of one unknown is the entry a[BLK_LU[B]].
+   of the diagonal blocks of m > 1 unknowns (m*m doubles, row-major, pivots from
+   BLK_PIV[B]); a block of one unknown is its entry of a[].
    BLK_PIV[B] is also the number of unknowns in the blocks before B (the position of
    B's unknowns in JROW).  dz/dy is formed block by block in dz[]: block B holds
    m rows of w = BLK_COLS[B+1] - BLK_COLS[B] values from BLK_DZ[B], the columns
    (states) DZ_COLS[BLK_COLS[B]..]; rows are equations before the block solve and
-   unknowns (in the block's order) after it.  CPL lists, per block, the products
-   A_BK dz_K/dy subtracted before the solve: (entry of a[], first value of the
-   destination row, first value of the source row, source width, offset in CMAP of
-   the destination positions of the source columns). */
+   unknowns (in the block's order) after it. */
 #define pendulum_cartesian_NA_ 4
 #define pendulum_cartesian_NLU_ 4
 #define pendulum_cartesian_NDZ_ 8
 #define pendulum_cartesian_NB_ 1
 static const int pendulum_cartesian_BLK_SIZE_[1] = { 2 };
-static const int pendulum_cartesian_BLK_LU_[1] = { 0 };
 static const int pendulum_cartesian_BLK_PIV_[1] = { 0 };
 static const int pendulum_cartesian_BLK_DZ_[1] = { 0 };
 static const int pendulum_cartesian_BLK_COLS_[2] = { 0, 4 };
@@ -161,15 +157,17 @@ static int pendulum_cartesian_highest(double t, const double *y, const double *p
     return pendulum_cartesian_OK;
 }
 
+
 /* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
-   pendulum_cartesian_highest: R block by block, minus the couplings to earlier blocks, then the
-   block solve column by column */
+   pendulum_cartesian_highest: R block by block, then each block in dependency order: minus the
+   couplings to earlier blocks, times the inverse of its diagonal block */
 static int pendulum_cartesian_dz_dy(double t, const double *y, const double *p, const double *z,
                          const double *a, const double *lu, const int *piv, double *dz)
 {
+    int k;
     double v[2];
-    int i;
-    int blk, k, c;
+    int i, c;
+
     (void)t;
     (void)y;
     (void)p;
@@ -185,23 +183,15 @@ static int pendulum_cartesian_dz_dy(double t, const double *y, const double *p, 
     dz[2] = z[0];  /* R[0,2] */
     dz[6] = -2*z[1];  /* R[1,2] */
     dz[7] = -4*y[3];  /* R[1,3] */
-    for (blk = 0; blk < pendulum_cartesian_NB_; ++blk) {
-        const int m = pendulum_cartesian_BLK_SIZE_[blk], w = pendulum_cartesian_BLK_COLS_[blk + 1] - pendulum_cartesian_BLK_COLS_[blk];
-        double *row = dz + pendulum_cartesian_BLK_DZ_[blk];
-        if (m == 1) {
-            const double d = a[pendulum_cartesian_BLK_LU_[blk]];
-            for (c = 0; c < w; ++c)
-                row[c] /= d;
-        } else {
-            for (c = 0; c < w; ++c) {
-                for (i = 0; i < m; ++i)
-                    v[i] = row[i * w + c];
-                pendulum_cartesian_lu_solve(lu + pendulum_cartesian_BLK_LU_[blk], piv + pendulum_cartesian_BLK_PIV_[blk], v, m);
-                for (i = 0; i < m; ++i)
-                    row[i * w + c] = v[i];
-            }
-        }
+    /* block 0: 2 unknowns, 4 columns */
+    for (c = 0; c < 4; ++c) {
+        for (i = 0; i < 2; ++i)
+            v[i] = dz[0 + i * 4 + c];
+        pendulum_cartesian_lu_solve(lu + 0, piv + 0, v, 2);
+        for (i = 0; i < 2; ++i)
+            dz[0 + i * 4 + c] = v[i];
     }
+
     for (k = 0; k < pendulum_cartesian_NDZ_; ++k)
         if (!isfinite(dz[k]))
             return pendulum_cartesian_ERR_NONFINITE;

@@ -111,28 +111,21 @@ static void piston_adiabatic_energy_lu_solve(const double *a, const int *piv, do
    A's structural pattern has a block-triangular form, found at compile time: 2
    diagonal blocks of at most 1 unknown, each depending on earlier blocks
    only.  a[piston_adiabatic_energy_NA_] holds the structural nonzeros of A, lu[] the dense LU factors
-   of the diagonal blocks of m > 1 unknowns (m*m doubles from BLK_LU[B], row-major;
-   pivots from BLK_PIV[B]); a block of one unknown is the entry a[BLK_LU[B]].
+   of the diagonal blocks of m > 1 unknowns (m*m doubles, row-major, pivots from
+   BLK_PIV[B]); a block of one unknown is its entry of a[].
    BLK_PIV[B] is also the number of unknowns in the blocks before B (the position of
    B's unknowns in JROW).  dz/dy is formed block by block in dz[]: block B holds
    m rows of w = BLK_COLS[B+1] - BLK_COLS[B] values from BLK_DZ[B], the columns
    (states) DZ_COLS[BLK_COLS[B]..]; rows are equations before the block solve and
-   unknowns (in the block's order) after it.  CPL lists, per block, the products
-   A_BK dz_K/dy subtracted before the solve: (entry of a[], first value of the
-   destination row, first value of the source row, source width, offset in CMAP of
-   the destination positions of the source columns). */
+   unknowns (in the block's order) after it. */
 #define piston_adiabatic_energy_NA_ 3
 #define piston_adiabatic_energy_NLU_ 1
 #define piston_adiabatic_energy_NDZ_ 3
 #define piston_adiabatic_energy_NB_ 2
 static const int piston_adiabatic_energy_BLK_SIZE_[2] = { 1, 1 };
-static const int piston_adiabatic_energy_BLK_LU_[2] = { 0, 2 };
 static const int piston_adiabatic_energy_BLK_PIV_[2] = { 0, 1 };
 static const int piston_adiabatic_energy_BLK_DZ_[2] = { 0, 1 };
-static const int piston_adiabatic_energy_BLK_CPL_[3] = { 0, 0, 1 };
 static const int piston_adiabatic_energy_BLK_COLS_[3] = { 0, 1, 3 };
-static const int piston_adiabatic_energy_CPL_[5] = { 1, 1, 0, 1, 0 };
-static const int piston_adiabatic_energy_CMAP_[1] = { 1 };
 static const int piston_adiabatic_energy_DZ_COLS_[3] = { 2, 1, 2 };
 /* the row of J (the state whose derivative is z_j) of each unknown, in block order */
 static const int piston_adiabatic_energy_JROW_[2] = { 1, 2 };
@@ -176,13 +169,17 @@ static int piston_adiabatic_energy_highest(double t, const double *y, const doub
     return piston_adiabatic_energy_OK;
 }
 
+
 /* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
-   piston_adiabatic_energy_highest: R block by block, minus the couplings to earlier blocks, then the
-   block solve column by column */
+   piston_adiabatic_energy_highest: R block by block, then each block in dependency order: minus the
+   couplings to earlier blocks, times the inverse of its diagonal block */
 static int piston_adiabatic_energy_dz_dy(double t, const double *y, const double *p, const double *z,
                          const double *a, const double *lu, const int *piv, double *dz)
 {
-    int blk, k, c;
+    int k;
+    (void)lu;
+    (void)piv;
+
     (void)t;
     (void)y;
     (void)p;
@@ -200,24 +197,16 @@ static int piston_adiabatic_energy_dz_dy(double t, const double *y, const double
     dz[1] = -y[2]*tmp1*z[0] - y[2]*tmp2;  /* R[1,1] */
     dz[0] = -tmp2 - tmp4 - z[0]*(tmp1 + tmp3);  /* R[0,2] */
     dz[2] = -tmp2*y[1] - tmp4*y[1] - z[0]*(tmp1*y[1] + tmp3*y[1]);  /* R[1,2] */
-    for (blk = 0; blk < piston_adiabatic_energy_NB_; ++blk) {
-        const int m = piston_adiabatic_energy_BLK_SIZE_[blk], w = piston_adiabatic_energy_BLK_COLS_[blk + 1] - piston_adiabatic_energy_BLK_COLS_[blk];
-        double *row = dz + piston_adiabatic_energy_BLK_DZ_[blk];
-        for (k = piston_adiabatic_energy_BLK_CPL_[blk]; k < piston_adiabatic_energy_BLK_CPL_[blk + 1]; ++k) {
-            const int *e = piston_adiabatic_energy_CPL_ + 5 * k;
-            const double f = a[e[0]];
-            const double *src = dz + e[2];
-            double *dst = dz + e[1];
-            const int *map = piston_adiabatic_energy_CMAP_ + e[4];
-            for (c = 0; c < e[3]; ++c)
-                dst[map[c]] -= f * src[c];
-        }
-        if (m == 1) {
-            const double d = a[piston_adiabatic_energy_BLK_LU_[blk]];
-            for (c = 0; c < w; ++c)
-                row[c] /= d;
-        }
+    {
+        const double r = 1.0 / a[0];      /* one division per block */
+        dz[0] = dz[0] * r;
     }
+    {
+        const double r = 1.0 / a[2];      /* one division per block */
+        dz[1] = dz[1] * r;
+        dz[2] = (dz[2] - a[1] * dz[0]) * r;
+    }
+
     for (k = 0; k < piston_adiabatic_energy_NDZ_; ++k)
         if (!isfinite(dz[k]))
             return piston_adiabatic_energy_ERR_NONFINITE;

@@ -129,28 +129,21 @@ static void piston_dissipative_physical_lu_solve(const double *a, const int *piv
    A's structural pattern has a block-triangular form, found at compile time: 3
    diagonal blocks of at most 1 unknown, each depending on earlier blocks
    only.  a[piston_dissipative_physical_NA_] holds the structural nonzeros of A, lu[] the dense LU factors
-   of the diagonal blocks of m > 1 unknowns (m*m doubles from BLK_LU[B], row-major;
-   pivots from BLK_PIV[B]); a block of one unknown is the entry a[BLK_LU[B]].
+   of the diagonal blocks of m > 1 unknowns (m*m doubles, row-major, pivots from
+   BLK_PIV[B]); a block of one unknown is its entry of a[].
    BLK_PIV[B] is also the number of unknowns in the blocks before B (the position of
    B's unknowns in JROW).  dz/dy is formed block by block in dz[]: block B holds
    m rows of w = BLK_COLS[B+1] - BLK_COLS[B] values from BLK_DZ[B], the columns
    (states) DZ_COLS[BLK_COLS[B]..]; rows are equations before the block solve and
-   unknowns (in the block's order) after it.  CPL lists, per block, the products
-   A_BK dz_K/dy subtracted before the solve: (entry of a[], first value of the
-   destination row, first value of the source row, source width, offset in CMAP of
-   the destination positions of the source columns). */
+   unknowns (in the block's order) after it. */
 #define piston_dissipative_physical_NA_ 5
 #define piston_dissipative_physical_NLU_ 1
 #define piston_dissipative_physical_NDZ_ 11
 #define piston_dissipative_physical_NB_ 3
 static const int piston_dissipative_physical_BLK_SIZE_[3] = { 1, 1, 1 };
-static const int piston_dissipative_physical_BLK_LU_[3] = { 0, 4, 3 };
 static const int piston_dissipative_physical_BLK_PIV_[3] = { 0, 1, 2 };
 static const int piston_dissipative_physical_BLK_DZ_[3] = { 0, 3, 7 };
-static const int piston_dissipative_physical_BLK_CPL_[4] = { 0, 0, 0, 2 };
 static const int piston_dissipative_physical_BLK_COLS_[4] = { 0, 3, 7, 11 };
-static const int piston_dissipative_physical_CPL_[10] = { 1, 7, 0, 3, 0, 2, 7, 3, 4, 3 };
-static const int piston_dissipative_physical_CMAP_[7] = { 0, 1, 2, 0, 1, 2, 3 };
 static const int piston_dissipative_physical_DZ_COLS_[11] = { 0, 1, 2, 0, 1, 2, 3, 0, 1, 2, 3 };
 /* the row of J (the state whose derivative is z_j) of each unknown, in block order */
 static const int piston_dissipative_physical_JROW_[3] = { 1, 2, 3 };
@@ -208,13 +201,17 @@ static int piston_dissipative_physical_highest(double t, const double *y, const 
     return piston_dissipative_physical_OK;
 }
 
+
 /* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
-   piston_dissipative_physical_highest: R block by block, minus the couplings to earlier blocks, then the
-   block solve column by column */
+   piston_dissipative_physical_highest: R block by block, then each block in dependency order: minus the
+   couplings to earlier blocks, times the inverse of its diagonal block */
 static int piston_dissipative_physical_dz_dy(double t, const double *y, const double *p, const double *z,
                          const double *a, const double *lu, const int *piv, double *dz)
 {
-    int blk, k, c;
+    int k;
+    (void)lu;
+    (void)piv;
+
     (void)t;
     (void)y;
     (void)p;
@@ -245,24 +242,27 @@ static int piston_dissipative_physical_dz_dy(double t, const double *y, const do
     dz[5] = -tmp10*tmp3 - tmp5*y[1];  /* R[2,2] */
     dz[10] = -z[2]*tmp11;  /* R[1,3] */
     dz[6] = p[7]*tmp10*tmp11*tmp4;  /* R[2,3] */
-    for (blk = 0; blk < piston_dissipative_physical_NB_; ++blk) {
-        const int m = piston_dissipative_physical_BLK_SIZE_[blk], w = piston_dissipative_physical_BLK_COLS_[blk + 1] - piston_dissipative_physical_BLK_COLS_[blk];
-        double *row = dz + piston_dissipative_physical_BLK_DZ_[blk];
-        for (k = piston_dissipative_physical_BLK_CPL_[blk]; k < piston_dissipative_physical_BLK_CPL_[blk + 1]; ++k) {
-            const int *e = piston_dissipative_physical_CPL_ + 5 * k;
-            const double f = a[e[0]];
-            const double *src = dz + e[2];
-            double *dst = dz + e[1];
-            const int *map = piston_dissipative_physical_CMAP_ + e[4];
-            for (c = 0; c < e[3]; ++c)
-                dst[map[c]] -= f * src[c];
-        }
-        if (m == 1) {
-            const double d = a[piston_dissipative_physical_BLK_LU_[blk]];
-            for (c = 0; c < w; ++c)
-                row[c] /= d;
-        }
+    {
+        const double r = 1.0 / a[0];      /* one division per block */
+        dz[0] = dz[0] * r;
+        dz[1] = dz[1] * r;
+        dz[2] = dz[2] * r;
     }
+    {
+        const double r = 1.0 / a[4];      /* one division per block */
+        dz[3] = dz[3] * r;
+        dz[4] = dz[4] * r;
+        dz[5] = dz[5] * r;
+        dz[6] = dz[6] * r;
+    }
+    {
+        const double r = 1.0 / a[3];      /* one division per block */
+        dz[7] = (dz[7] - a[1] * dz[0] - a[2] * dz[3]) * r;
+        dz[8] = (dz[8] - a[1] * dz[1] - a[2] * dz[4]) * r;
+        dz[9] = (dz[9] - a[1] * dz[2] - a[2] * dz[5]) * r;
+        dz[10] = (dz[10] - a[2] * dz[6]) * r;
+    }
+
     for (k = 0; k < piston_dissipative_physical_NDZ_; ++k)
         if (!isfinite(dz[k]))
             return piston_dissipative_physical_ERR_NONFINITE;

@@ -111,22 +111,18 @@ static void piston_isothermal_lu_solve(const double *a, const int *piv, double *
    A's structural pattern has a block-triangular form, found at compile time: 1
    diagonal block of at most 1 unknown, each depending on earlier blocks
    only.  a[piston_isothermal_NA_] holds the structural nonzeros of A, lu[] the dense LU factors
-   of the diagonal blocks of m > 1 unknowns (m*m doubles from BLK_LU[B], row-major;
-   pivots from BLK_PIV[B]); a block of one unknown is the entry a[BLK_LU[B]].
+   of the diagonal blocks of m > 1 unknowns (m*m doubles, row-major, pivots from
+   BLK_PIV[B]); a block of one unknown is its entry of a[].
    BLK_PIV[B] is also the number of unknowns in the blocks before B (the position of
    B's unknowns in JROW).  dz/dy is formed block by block in dz[]: block B holds
    m rows of w = BLK_COLS[B+1] - BLK_COLS[B] values from BLK_DZ[B], the columns
    (states) DZ_COLS[BLK_COLS[B]..]; rows are equations before the block solve and
-   unknowns (in the block's order) after it.  CPL lists, per block, the products
-   A_BK dz_K/dy subtracted before the solve: (entry of a[], first value of the
-   destination row, first value of the source row, source width, offset in CMAP of
-   the destination positions of the source columns). */
+   unknowns (in the block's order) after it. */
 #define piston_isothermal_NA_ 1
 #define piston_isothermal_NLU_ 1
 #define piston_isothermal_NDZ_ 1
 #define piston_isothermal_NB_ 1
 static const int piston_isothermal_BLK_SIZE_[1] = { 1 };
-static const int piston_isothermal_BLK_LU_[1] = { 0 };
 static const int piston_isothermal_BLK_PIV_[1] = { 0 };
 static const int piston_isothermal_BLK_DZ_[1] = { 0 };
 static const int piston_isothermal_BLK_COLS_[2] = { 0, 1 };
@@ -165,13 +161,17 @@ static int piston_isothermal_highest(double t, const double *y, const double *p,
     return piston_isothermal_OK;
 }
 
+
 /* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
-   piston_isothermal_highest: R block by block, minus the couplings to earlier blocks, then the
-   block solve column by column */
+   piston_isothermal_highest: R block by block, then each block in dependency order: minus the
+   couplings to earlier blocks, times the inverse of its diagonal block */
 static int piston_isothermal_dz_dy(double t, const double *y, const double *p, const double *z,
                          const double *a, const double *lu, const int *piv, double *dz)
 {
-    int blk, k, c;
+    int k;
+    (void)lu;
+    (void)piv;
+
     (void)t;
     (void)y;
     (void)p;
@@ -182,15 +182,11 @@ static int piston_isothermal_dz_dy(double t, const double *y, const double *p, c
     for (k = 0; k < piston_isothermal_NDZ_; ++k)          /* the structural nonzeros only */
         dz[k] = 0.0;
     dz[0] = -p[1]*p[0] - p[0]*z[0];  /* R[0,0] */
-    for (blk = 0; blk < piston_isothermal_NB_; ++blk) {
-        const int m = piston_isothermal_BLK_SIZE_[blk], w = piston_isothermal_BLK_COLS_[blk + 1] - piston_isothermal_BLK_COLS_[blk];
-        double *row = dz + piston_isothermal_BLK_DZ_[blk];
-        if (m == 1) {
-            const double d = a[piston_isothermal_BLK_LU_[blk]];
-            for (c = 0; c < w; ++c)
-                row[c] /= d;
-        }
+    {
+        const double r = 1.0 / a[0];      /* one division per block */
+        dz[0] = dz[0] * r;
     }
+
     for (k = 0; k < piston_isothermal_NDZ_; ++k)
         if (!isfinite(dz[k]))
             return piston_isothermal_ERR_NONFINITE;

@@ -131,28 +131,21 @@ static void piston_two_gases_lu_solve(const double *a, const int *piv, double *x
    A's structural pattern has a block-triangular form, found at compile time: 3
    diagonal blocks of at most 1 unknown, each depending on earlier blocks
    only.  a[piston_two_gases_NA_] holds the structural nonzeros of A, lu[] the dense LU factors
-   of the diagonal blocks of m > 1 unknowns (m*m doubles from BLK_LU[B], row-major;
-   pivots from BLK_PIV[B]); a block of one unknown is the entry a[BLK_LU[B]].
+   of the diagonal blocks of m > 1 unknowns (m*m doubles, row-major, pivots from
+   BLK_PIV[B]); a block of one unknown is its entry of a[].
    BLK_PIV[B] is also the number of unknowns in the blocks before B (the position of
    B's unknowns in JROW).  dz/dy is formed block by block in dz[]: block B holds
    m rows of w = BLK_COLS[B+1] - BLK_COLS[B] values from BLK_DZ[B], the columns
    (states) DZ_COLS[BLK_COLS[B]..]; rows are equations before the block solve and
-   unknowns (in the block's order) after it.  CPL lists, per block, the products
-   A_BK dz_K/dy subtracted before the solve: (entry of a[], first value of the
-   destination row, first value of the source row, source width, offset in CMAP of
-   the destination positions of the source columns). */
+   unknowns (in the block's order) after it. */
 #define piston_two_gases_NA_ 5
 #define piston_two_gases_NLU_ 1
 #define piston_two_gases_NDZ_ 12
 #define piston_two_gases_NB_ 3
 static const int piston_two_gases_BLK_SIZE_[3] = { 1, 1, 1 };
-static const int piston_two_gases_BLK_LU_[3] = { 0, 4, 3 };
 static const int piston_two_gases_BLK_PIV_[3] = { 0, 1, 2 };
 static const int piston_two_gases_BLK_DZ_[3] = { 0, 4, 8 };
-static const int piston_two_gases_BLK_CPL_[4] = { 0, 0, 0, 2 };
 static const int piston_two_gases_BLK_COLS_[4] = { 0, 4, 8, 12 };
-static const int piston_two_gases_CPL_[10] = { 1, 8, 0, 4, 0, 2, 8, 4, 4, 4 };
-static const int piston_two_gases_CMAP_[8] = { 0, 1, 2, 3, 0, 1, 2, 3 };
 static const int piston_two_gases_DZ_COLS_[12] = { 0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3 };
 /* the row of J (the state whose derivative is z_j) of each unknown, in block order */
 static const int piston_two_gases_JROW_[3] = { 1, 2, 3 };
@@ -208,13 +201,17 @@ static int piston_two_gases_highest(double t, const double *y, const double *p, 
     return piston_two_gases_OK;
 }
 
+
 /* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
-   piston_two_gases_highest: R block by block, minus the couplings to earlier blocks, then the
-   block solve column by column */
+   piston_two_gases_highest: R block by block, then each block in dependency order: minus the
+   couplings to earlier blocks, times the inverse of its diagonal block */
 static int piston_two_gases_dz_dy(double t, const double *y, const double *p, const double *z,
                          const double *a, const double *lu, const int *piv, double *dz)
 {
-    int blk, k, c;
+    int k;
+    (void)lu;
+    (void)piv;
+
     (void)t;
     (void)y;
     (void)p;
@@ -245,24 +242,28 @@ static int piston_two_gases_dz_dy(double t, const double *y, const double *p, co
     dz[3] = -tmp8;  /* R[0,3] */
     dz[11] = tmp0*y[1];  /* R[1,3] */
     dz[7] = p[2]*tmp8*tmp9 - tmp0*tmp9*(y[0]*y[0]);  /* R[2,3] */
-    for (blk = 0; blk < piston_two_gases_NB_; ++blk) {
-        const int m = piston_two_gases_BLK_SIZE_[blk], w = piston_two_gases_BLK_COLS_[blk + 1] - piston_two_gases_BLK_COLS_[blk];
-        double *row = dz + piston_two_gases_BLK_DZ_[blk];
-        for (k = piston_two_gases_BLK_CPL_[blk]; k < piston_two_gases_BLK_CPL_[blk + 1]; ++k) {
-            const int *e = piston_two_gases_CPL_ + 5 * k;
-            const double f = a[e[0]];
-            const double *src = dz + e[2];
-            double *dst = dz + e[1];
-            const int *map = piston_two_gases_CMAP_ + e[4];
-            for (c = 0; c < e[3]; ++c)
-                dst[map[c]] -= f * src[c];
-        }
-        if (m == 1) {
-            const double d = a[piston_two_gases_BLK_LU_[blk]];
-            for (c = 0; c < w; ++c)
-                row[c] /= d;
-        }
+    {
+        const double r = 1.0 / a[0];      /* one division per block */
+        dz[0] = dz[0] * r;
+        dz[1] = dz[1] * r;
+        dz[2] = dz[2] * r;
+        dz[3] = dz[3] * r;
     }
+    {
+        const double r = 1.0 / a[4];      /* one division per block */
+        dz[4] = dz[4] * r;
+        dz[5] = dz[5] * r;
+        dz[6] = dz[6] * r;
+        dz[7] = dz[7] * r;
+    }
+    {
+        const double r = 1.0 / a[3];      /* one division per block */
+        dz[8] = (dz[8] - a[1] * dz[0] - a[2] * dz[4]) * r;
+        dz[9] = (dz[9] - a[1] * dz[1] - a[2] * dz[5]) * r;
+        dz[10] = (dz[10] - a[1] * dz[2] - a[2] * dz[6]) * r;
+        dz[11] = (dz[11] - a[1] * dz[3] - a[2] * dz[7]) * r;
+    }
+
     for (k = 0; k < piston_two_gases_NDZ_; ++k)
         if (!isfinite(dz[k]))
             return piston_two_gases_ERR_NONFINITE;

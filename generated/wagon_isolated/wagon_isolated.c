@@ -98,28 +98,21 @@ static void wagon_isolated_lu_solve(const double *a, const int *piv, double *x, 
    A's structural pattern has a block-triangular form, found at compile time: 2
    diagonal blocks of at most 1 unknown, each depending on earlier blocks
    only.  a[wagon_isolated_NA_] holds the structural nonzeros of A, lu[] the dense LU factors
-   of the diagonal blocks of m > 1 unknowns (m*m doubles from BLK_LU[B], row-major;
-   pivots from BLK_PIV[B]); a block of one unknown is the entry a[BLK_LU[B]].
+   of the diagonal blocks of m > 1 unknowns (m*m doubles, row-major, pivots from
+   BLK_PIV[B]); a block of one unknown is its entry of a[].
    BLK_PIV[B] is also the number of unknowns in the blocks before B (the position of
    B's unknowns in JROW).  dz/dy is formed block by block in dz[]: block B holds
    m rows of w = BLK_COLS[B+1] - BLK_COLS[B] values from BLK_DZ[B], the columns
    (states) DZ_COLS[BLK_COLS[B]..]; rows are equations before the block solve and
-   unknowns (in the block's order) after it.  CPL lists, per block, the products
-   A_BK dz_K/dy subtracted before the solve: (entry of a[], first value of the
-   destination row, first value of the source row, source width, offset in CMAP of
-   the destination positions of the source columns). */
+   unknowns (in the block's order) after it. */
 #define wagon_isolated_NA_ 3
 #define wagon_isolated_NLU_ 1
 #define wagon_isolated_NDZ_ 2
 #define wagon_isolated_NB_ 2
 static const int wagon_isolated_BLK_SIZE_[2] = { 1, 1 };
-static const int wagon_isolated_BLK_LU_[2] = { 0, 2 };
 static const int wagon_isolated_BLK_PIV_[2] = { 0, 1 };
 static const int wagon_isolated_BLK_DZ_[2] = { 0, 1 };
-static const int wagon_isolated_BLK_CPL_[3] = { 0, 0, 1 };
 static const int wagon_isolated_BLK_COLS_[3] = { 0, 1, 2 };
-static const int wagon_isolated_CPL_[5] = { 1, 1, 0, 1, 0 };
-static const int wagon_isolated_CMAP_[1] = { 0 };
 static const int wagon_isolated_DZ_COLS_[2] = { 1, 1 };
 /* the row of J (the state whose derivative is z_j) of each unknown, in block order */
 static const int wagon_isolated_JROW_[2] = { 1, 2 };
@@ -161,13 +154,17 @@ static int wagon_isolated_highest(double t, const double *y, const double *p, do
     return wagon_isolated_OK;
 }
 
+
 /* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
-   wagon_isolated_highest: R block by block, minus the couplings to earlier blocks, then the
-   block solve column by column */
+   wagon_isolated_highest: R block by block, then each block in dependency order: minus the
+   couplings to earlier blocks, times the inverse of its diagonal block */
 static int wagon_isolated_dz_dy(double t, const double *y, const double *p, const double *z,
                          const double *a, const double *lu, const int *piv, double *dz)
 {
-    int blk, k, c;
+    int k;
+    (void)lu;
+    (void)piv;
+
     (void)t;
     (void)y;
     (void)p;
@@ -179,24 +176,15 @@ static int wagon_isolated_dz_dy(double t, const double *y, const double *p, cons
         dz[k] = 0.0;
     dz[0] = -p[1];  /* R[0,1] */
     dz[1] = -p[0]*z[0];  /* R[1,1] */
-    for (blk = 0; blk < wagon_isolated_NB_; ++blk) {
-        const int m = wagon_isolated_BLK_SIZE_[blk], w = wagon_isolated_BLK_COLS_[blk + 1] - wagon_isolated_BLK_COLS_[blk];
-        double *row = dz + wagon_isolated_BLK_DZ_[blk];
-        for (k = wagon_isolated_BLK_CPL_[blk]; k < wagon_isolated_BLK_CPL_[blk + 1]; ++k) {
-            const int *e = wagon_isolated_CPL_ + 5 * k;
-            const double f = a[e[0]];
-            const double *src = dz + e[2];
-            double *dst = dz + e[1];
-            const int *map = wagon_isolated_CMAP_ + e[4];
-            for (c = 0; c < e[3]; ++c)
-                dst[map[c]] -= f * src[c];
-        }
-        if (m == 1) {
-            const double d = a[wagon_isolated_BLK_LU_[blk]];
-            for (c = 0; c < w; ++c)
-                row[c] /= d;
-        }
+    {
+        const double r = 1.0 / a[0];      /* one division per block */
+        dz[0] = dz[0] * r;
     }
+    {
+        const double r = 1.0 / a[2];      /* one division per block */
+        dz[1] = (dz[1] - a[1] * dz[0]) * r;
+    }
+
     for (k = 0; k < wagon_isolated_NDZ_; ++k)
         if (!isfinite(dz[k]))
             return wagon_isolated_ERR_NONFINITE;
