@@ -165,3 +165,21 @@ def test_rolled_code_does_not_grow_with_the_chain():
                          and not line.lstrip()[:1].isdigit())
         sizes[n] = len(body)
     assert sizes[12] < 1.3 * sizes[6], sizes
+
+
+def test_rolled_output_is_the_same_under_other_hash_seeds(tmp_path):
+    import os
+    import subprocess
+    spec = tmp_path / "chain_5.socs"
+    spec.write_text(chain.chain_spec(5))
+    texts = []
+    for seed in ("0", "4242"):
+        out = tmp_path / f"out{seed}"
+        env = {**os.environ, "PYTHONHASHSEED": seed}
+        proc = subprocess.run([sys.executable, "-m", "socs_compiler.cli", "compile", str(spec),
+                               "-o", str(out)], capture_output=True, text=True, env=env)
+        assert proc.returncode == 0, proc.stderr
+        c = (out / "chain_5" / "chain_5.c").read_text()
+        assert "for (int c_ = 0;" in c
+        texts.append(c)
+    assert texts[0] == texts[1]
