@@ -590,15 +590,17 @@ def item_e2e(ctx) -> dict:
             return np.array(y), {"nfev": int(backend.nfev), "njev": int(backend.njev)}
     else:
         raise ValueError(path)
-    times = []
+    times, inner = [], []
     t0 = time.perf_counter()
     final, stats = run()
     first = time.perf_counter() - t0
     start = time.perf_counter()
     while len(times) < 5 and time.perf_counter() - start + first < ctx["budget"] * 5:
         t0 = time.perf_counter()
-        run()
+        inner.append(run()[1].get("integration_s"))
         times.append(time.perf_counter() - t0)
+    if "integration_s" in stats:        # the part of m.simulate spent in solve_ivp, same runs
+        stats["integration_s"] = statistics.median(inner if times else [stats["integration_s"]])
     return {"ms": 1e3 * statistics.median(times or [first]), "ms_first": 1e3 * first,
             "repeats": len(times) or 1, "final": np.asarray(final).tolist(), "atol": DEFAULT_ATOL,
             "build": build, **stats}
