@@ -1122,6 +1122,12 @@ def _num(x, digits=3) -> str:
     return f"{x:.{digits}g}"
 
 
+def _short(error: str) -> str:
+    """An error message for a table cell: one line, at most about 100 characters."""
+    text = " ".join(error.replace("|", "/").split())
+    return text if len(text) <= 100 else text[:45] + " ... " + text[-50:]
+
+
 def _sci(x: float) -> str:
     """1e-06 -> 1e-6 (other values as %g)."""
     mant, exp = f"{x:e}".split("e")
@@ -1148,7 +1154,7 @@ def _cell(d, *keys, field="ns", scale=1.0) -> str:
     if not isinstance(d, dict):
         return "-"
     if "error" in d:
-        return d["error"].replace("|", "/")
+        return _short(d["error"])
     text = _num(d[field] * scale)
     return text + ("*" if d.get("stack_crash") else "")
 
@@ -1189,14 +1195,19 @@ def render(results: dict) -> str:
         b = runs[n]["builds"]
 
         def bc(impl, field):
+            """the field, else the error if it is the step that failed, else -"""
             d = b.get(impl)
             if d is None:
                 return "-"
-            if "error" in d:
-                return d["error"].replace("|", "/")
-            return _num(d.get(field))
+            if d.get(field) is not None:
+                return _num(d[field])
+            first = {"socs": "pipeline_s", "casadi": "build_s", "jitcode": "build_s"}.get(impl)
+            failed_here = (field == first) if first and d.get(first) is None else \
+                field == "gcc_s"
+            return _short(d["error"]) if "error" in d and failed_here else "-"
         cas = b.get("casadi", {})
-        cas_build = _num(cas["build_s"] + cas.get("codegen_s", 0)) if "build_s" in cas else bc("casadi", "build_s")
+        cas_build = _num(cas["build_s"] + cas.get("codegen_s", 0)) if "build_s" in cas \
+            else bc("casadi", "build_s")
         lines.append(f"| {n} | {bc('socs', 'pipeline_s')} | {bc('socs', 'gcc_s')} | "
                      f"{bc('socs', 'c_kb')} | {bc('handwritten', 'gcc_s')} | {cas_build} | "
                      f"{bc('casadi', 'gcc_s')} | {bc('casadi', 'c_kb')} | {bc('jitcode', 'build_s')} |")
@@ -1221,15 +1232,18 @@ def render(results: dict) -> str:
     # Python calls
     lines += ["", "One rhs call from Python, us (timeit, median of 7):", "",
               "| N | socs API `m.rhs(t, y, p)` | raw ctypes, generated | ctypes, hand-written "
-              "| lambdify | JiTCODE `f(t, y)` | CasADi `F(y, p)` | socs API / JiTCODE |",
-              "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+              "| lambdify | JiTCODE `f(t, y)` | CasADi `F(y, p)` | socs API / JiTCODE "
+              "| socs API minus the C loop's rhs |",
+              "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for n in sizes:
         pc = runs[n]["python_call"]
+        api, c_rhs = _get(pc, "socs_api", field="us"), _get(runs[n]["c_loop"], "socs", "rhs")
+        over = _num(api - 1e-3 * c_rhs) if api is not None and c_rhs is not None else "-"
         lines.append(
             f"| {n} | {_cell(pc, 'socs_api', field='us')} | {_cell(pc, 'socs_ctypes', field='us')} | "
             f"{_cell(pc, 'handwritten_ctypes', field='us')} | {_cell(pc, 'lambdify', field='us')} | "
             f"{_cell(pc, 'jitcode', field='us')} | {_cell(pc, 'casadi', field='us')} | "
-            f"{_ratio(_get(pc, 'socs_api', field='us'), _get(pc, 'jitcode', field='us'))} |")
+            f"{_ratio(_get(pc, 'socs_api', field='us'), _get(pc, 'jitcode', field='us'))} | {over} |")
     # end to end
     e2e_sizes = [n for n in sizes if "end_to_end" in runs[n]]
     if e2e_sizes:
@@ -1254,7 +1268,7 @@ def render(results: dict) -> str:
                     continue
                 d = e[path]
                 if "error" in d:
-                    lines.append(f"| {n} | {label} | {d['error']} | | | | |")
+                    lines.append(f"| {n} | {label} | {_short(d['error'])} | | | | |")
                     continue
                 extra = f" ({_num(1e3 * d['integration_s'])} in solve_ivp)" \
                     if d.get("integration_s") else ""
@@ -1284,9 +1298,9 @@ def render(results: dict) -> str:
 def targets(runs: dict) -> list[list[str]]:
     rows = []
 
-    def add(name, n, value, limit, unit):
+    def add(name, n, value, limit, unit, failed=None):
         if value is None:
-            rows.append([name, str(n), "not measured", "-"])
+            rows.append([name, str(n), _short(failed) if failed else "not measured", "-"])
         else:
             met = value <= limit
             rows.append([name, str(n), f"{value:.3g}{unit}",
@@ -1295,21 +1309,27 @@ def targets(runs: dict) -> list[list[str]]:
         if n in runs:
             c = runs[n]["c_loop"]
             a, b = _get(c, "socs", "rhs"), _get(c, "handwritten", "rhs")
-            add("rhs within 1.1x of hand-written C", n, a / b if a and b else None, 1.1, "x")
+            err = (runs[n]["builds"].get("socs") or {}).get("error")
+            add("rhs within 1.1x of hand-written C", n, a / b if a and b else None, 1.1, "x",
+                f"socs: {err}" if err else None)
     for n in sorted(runs):
         c = runs[n]["c_loop"]
         a, b = _get(c, "socs", "jac_sparse"), _get(c, "casadi_c", "jac_sparse")
+        why = [f"{k}: {_short(v['error'])}" for k, v in runs[n]["builds"].items()
+               if k in ("socs", "casadi") and "error" in v]
         add("sparse Jacobian within 2x of CasADi's nonzeros-only C", n, a / b if a and b else None,
-            2.0, "x")
+            2.0, "x", "; ".join(why) or None)
     for n in sorted(runs):
+        err = (runs[n]["builds"].get("socs") or {}).get("error")
         add("Python call of the rhs under 0.5 us", n,
-            _get(runs[n]["python_call"], "socs_api", field="us"), 0.5, " us")
+            _get(runs[n]["python_call"], "socs_api", field="us"), 0.5, " us",
+            f"socs: {err}" if err else None)
     for n in (1, 100):
         if n in runs and "end_to_end" in runs[n]:
             e = runs[n]["end_to_end"]
             a, b = _get(e, "socs_simulate", field="ms"), _get(e, "jitcode", field="ms")
             add("socs simulate at least as fast as JiTCODE + LSODA", n, a / b if a and b else None,
-                1.0, "x")
+                1.0, "x", (e.get("socs_simulate") or {}).get("error"))
     return rows
 
 
