@@ -2,7 +2,7 @@
 instead: hand-written C, CasADi (generated C and its SX virtual machine), sympy lambdify, JiTCODE.
 
     .venv/bin/python benchmarks/runtime.py [--sizes 1 100 1000] [--e2e-sizes 1 100] [--readme]
-                                           [--at-commit REV] [--limit S] [--from-json]
+                                           [--at-commit REV] [--limit S] [--from-json] [--json FILE]
 
 For each chain size N (state size 4N):
 
@@ -60,7 +60,7 @@ from __future__ import annotations
 import argparse
 import ctypes
 import hashlib
-import importlib.util
+import importlib
 import inspect
 import json
 import os
@@ -1359,6 +1359,23 @@ def export_commit(rev: str) -> Path:
     return dest
 
 
+def optional_packages() -> dict[str, bool]:
+    """Which optional tools can be imported; a one-line message for each that cannot."""
+    have = {}
+    for key, module in OPTIONAL.items():
+        try:
+            importlib.import_module(module)
+            have[key] = True
+        except ImportError as exc:
+            have[key] = False
+            say(f"{module} is not installed or cannot be imported ({exc}); pip install -e "
+                f"'.[bench]'; skipping the {key} columns")
+    if have["jitcode"] and not have["symengine"]:
+        have["jitcode"] = False
+        say("jitcode needs symengine: skipping the jitcode columns")
+    return have
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 100, 1000])
@@ -1381,22 +1398,17 @@ def main(argv=None) -> int:
                     help="rounds of the C loop (every kernel once per round, interleaved)")
     ap.add_argument("--dense-max", type=int, default=1000,
                     help="largest N at which the generated dense Jacobian is timed")
+    ap.add_argument("--json", type=Path, default=RESULTS, metavar="FILE",
+                    help=f"results file (default {RESULTS.relative_to(ROOT)})")
     ap.add_argument("--item", help=argparse.SUPPRESS)
     ap.add_argument("--context", help=argparse.SUPPRESS)
     ap.add_argument("--out", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.item:
         return item_main(args.item, args.context, args.out)
-    results = json.loads(RESULTS.read_text()) if RESULTS.is_file() else {"runs": {}}
+    results = json.loads(args.json.read_text()) if args.json.is_file() else {"runs": {}}
     if not args.from_json:
-        have = {}
-        for key, module in OPTIONAL.items():
-            have[key] = importlib.util.find_spec(module) is not None
-        if have["jitcode"] and not have["symengine"]:
-            have["jitcode"] = False
-        for key, ok in have.items():
-            if not ok:
-                say(f"{key} is not installed (pip install -e '.[bench]'): skipping its columns")
+        have = optional_packages()
         src = export_commit(args.at_commit) if args.at_commit else ROOT
         env = environment(src, args.at_commit)
         say(f"socs_compiler at commit {env['commit']}"
@@ -1408,8 +1420,8 @@ def main(argv=None) -> int:
             res["seconds"] = time.perf_counter() - t0
             results["runs"][str(n)] = res
             results["runs"] = dict(sorted(results["runs"].items(), key=lambda kv: int(kv[0])))
-            RESULTS.write_text(json.dumps(results, indent=1) + "\n")
-            say(f"N={n}: done in {res['seconds']:.0f} s; results in {RESULTS.relative_to(ROOT)}")
+            args.json.write_text(json.dumps(results, indent=1) + "\n")
+            say(f"N={n}: done in {res['seconds']:.0f} s; results in {args.json}")
     for run in results["runs"].values():     # results of runs before socs_commit was recorded
         env = run["environment"]
         if "socs_commit" not in env:
