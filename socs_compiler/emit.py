@@ -43,7 +43,7 @@ from .expression_ir import (STATUS_NAMES, STATUS_NONFINITE, STATUS_PARAMETER_DOM
                             STATUS_STATE_DOMAIN, Accessors, Assignment, Block, CFormatter, Check,
                             NumpyFormatter, build_block)
 from .block_solve import BlockSolve, StructurallySingular, plan_block_solve
-from .cell_loops import find_runs, find_sequence_runs, parse_element
+from .cell_loops import MIN_RUN, Run, find_runs, find_sequence_runs, parse_element
 from .jet import TIME, JetSpace
 from .reduction import EquationsOfMotion
 
@@ -670,11 +670,22 @@ def _cell_loops(block: Block, target, fmt: CFormatter, status_prefix: str, seria
             return None
         items.append((*element, e))
     runs, rest = find_runs(items, fmt.accessors) if items else ([], [])
+    # sums over the cells (a total energy, a total entropy): their repeated terms
+    # are accumulated in loops after the rest of the sum is assigned
+    sums = []                            # (output k, target text, runs of its terms)
+    outputs = list(outputs)
+    for k in rest:
+        e = outputs[k][1]
+        if isinstance(e, sp.Add) and len(e.args) >= 2 * MIN_RUN:
+            term_runs, kept = _sum_runs(e, fmt)
+            if term_runs:
+                outputs[k] = (outputs[k][0], sp.Add(*[e.args[i] for i in kept]))
+                sums.append((k, tfun(k), term_runs))
     relation = {c.relation: sp.Symbol(c.relation) for c in checks}
     check_runs = find_sequence_runs(
         [sp.Tuple(c.expr, c.bound, relation[c.relation], sp.Integer(c.status)) for c in checks],
         fmt.accessors, max_period=8) if checks else []
-    if not runs and not check_runs:
+    if not runs and not check_runs and not sums:
         return None
     in_runs = {r.start + i for r in check_runs for i in range(r.count * r.period)}
     kept_checks = [c for i, c in enumerate(checks) if i not in in_runs]
@@ -700,7 +711,32 @@ def _cell_loops(block: Block, target, fmt: CFormatter, status_prefix: str, seria
         lines += _loop_lines(fmt, outs, [], [sl for r in group for sl in r.slots], count,
                              [r.target_text("c_") for r in group], status_prefix, invariant,
                              next(serial))
+    for k, text, term_runs in sums:
+        for r in term_runs:
+            lines += _loop_lines(fmt, [(outputs[k][0] + f", its terms for c_ = 0..{r.count - 1}",
+                                        r.template)], [], r.slots, r.count, [text],
+                                 status_prefix, invariant, next(serial), accumulate=True)
     return rest_block, (lambda j: tfun(rest[j])), lines
+
+
+def _sum_runs(e: sp.Add, fmt: CFormatter):
+    """(runs among the terms of the sum e, positions of the terms left out of them):
+    the terms in order of their shape and first array element, so that the terms of
+    one kind from consecutive cells are consecutive."""
+    args = e.args
+
+    def key(a):
+        idx = [parse_element(fmt.accessors(s)) for s in a.free_symbols
+               if not str(s).startswith("tmp")]
+        idx = sorted((x[0], x[1]) for x in idx if x is not None and x[0] != "p")
+        return (sp.srepr(a.xreplace({s: sp.Symbol("_") for s in a.free_symbols})), idx)
+
+    order = sorted(range(len(args)), key=lambda i: key(args[i]))
+    items = [("sum", pos, args[i]) for pos, i in enumerate(order)]
+    runs, rest = find_runs(items, fmt.accessors)
+    mapped = [Run(tuple(order[m] for m in r.members), r.target, r.base, r.stride, r.template,
+                  r.slots) for r in runs]
+    return mapped, sorted(order[m] for m in rest)
 
 
 def _invariant_symbols(fmt: CFormatter) -> set:
@@ -729,7 +765,7 @@ def _hoist(expr: sp.Expr, invariant: set, hoisted: dict) -> sp.Expr:
 
 
 def _loop_lines(fmt: CFormatter, outputs, checks, slots, count: int, targets, status_prefix,
-                invariant, serial: int):
+                invariant, serial: int, accumulate: bool = False):
     """``for (int c_ = 0; c_ < count; ++c_) { body }`` with the slots indexed by c_, after
     the cell-independent parts of the body, computed once."""
     hoisted: dict = {}
@@ -756,6 +792,9 @@ def _loop_lines(fmt: CFormatter, outputs, checks, slots, count: int, targets, st
                                         indent="        ")
     inner_lines = [re.sub(r"^(\s*const double )(tmp\d+)", r"\1c\2", line)
                    for line in inner_lines]
+    if accumulate:                          # target += term (the sum's other terms first)
+        inner_lines = [line.replace(f"{t} = ", f"{t} += ", 1) if line.lstrip().startswith(t + " = ")
+                       else line for line in inner_lines for t in targets[:1]]
     return lines + [f"    for (int c_ = 0; c_ < {count}; ++c_) {{"] + inner_lines + ["    }"]
 
 
