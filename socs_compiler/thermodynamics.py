@@ -70,21 +70,47 @@ class OnTrajectory:
 
     def __init__(self, eom: EquationsOfMotion):
         self.eom = eom
-        jet = eom.jet
+        self.jet = eom.jet
         if eom.z_explicit is not None:
             z = list(eom.z_explicit)
         else:
             z = list(sp.Matrix(eom.A).LUsolve(sp.Matrix(eom.b)))
         self.z = {zj: tidy(v) for zj, v in zip(eom.highest, z)}
-        self.table: dict[sp.Symbol, sp.Expr] = {}
-        for a in eom.algebraic:
-            cur = a.expr
+        # the derivatives of the algebraic coordinates (orders 0..2) and of the unknowns
+        # beyond the highest ones, formed on first use only: a check reads a few of
+        # them, and a chain of N cells has O(N) of each, every one a total derivative
+        self._algebraic = {a.name: a.expr for a in eom.algebraic}
+        self._beyond = {self.jet.symbol(u, d + 1): zj
+                        for u, d, zj in zip(eom.unknowns, eom.orders, eom.highest)}
+        self._memo: dict[sp.Symbol, sp.Expr] = {}
+
+    def _entry(self, sym: sp.Symbol) -> sp.Expr | None:
+        """The value of a derived symbol along trajectories (None: not derived)."""
+        if sym in self._memo:
+            return self._memo[sym]
+        hit = self.jet.split(sym)
+        if hit is None:
+            return None
+        name, k = hit
+        if name in self._algebraic and k <= 2:
+            cur = self._algebraic[name] if k == 0 else \
+                self.reduce(self.jet.total_derivative(self._entry(self.jet.symbol(name, k - 1))))
+        elif sym in self._beyond:
+            cur = self.reduce(self.jet.total_derivative(self.z[self._beyond[sym]]))
+        else:
+            return None
+        self._memo[sym] = cur
+        return cur
+
+    @property
+    def table(self) -> dict[sp.Symbol, sp.Expr]:
+        """Every derived symbol and its value (all formed: for inspection)."""
+        for name in self._algebraic:
             for k in range(3):
-                self.table[jet.symbol(a.name, k)] = cur
-                cur = self.reduce(jet.total_derivative(cur))
-        # derivatives of the unknowns beyond the highest ones (through z)
-        for u, d, zj in zip(eom.unknowns, eom.orders, eom.highest):
-            self.table.setdefault(jet.symbol(u, d + 1), self.reduce(jet.total_derivative(self.z[zj])))
+                self._entry(self.jet.symbol(name, k))
+        for sym in self._beyond:
+            self._entry(sym)
+        return dict(self._memo)
 
     def reduce(self, expr: sp.Expr) -> sp.Expr:
         for _ in range(3):
@@ -95,7 +121,13 @@ class OnTrajectory:
         return expr
 
     def __call__(self, expr: sp.Expr) -> sp.Expr:
-        return self.reduce(expr.xreplace(self.table))
+        sub = {}
+        for s in expr.free_symbols:
+            if isinstance(s, sp.Symbol) and s not in self.z:
+                v = self._entry(s)
+                if v is not None:
+                    sub[s] = v
+        return self.reduce(expr.xreplace(sub))
 
 
 def _is_zero(expr: sp.Expr) -> bool:
