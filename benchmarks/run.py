@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parent.parent
 README = Path(__file__).resolve().parent / "README.md"
 BEGIN, END = "<!-- run.py: begin -->", "<!-- run.py: end -->"
 DEFAULT_N = (1, 2, 5, 10, 20, 50, 100)
-FRONT = ("parse", "model", "legendre", "variational", "structure", "reduction")
+FRONT = ("parse", "model", "legendre", "variational", "structure", "reduction", "thermodynamics")
 ALL = FRONT + ("emit", "gcc")
 
 
@@ -50,7 +50,7 @@ def worker(n: int, do_emit: bool, do_gcc: bool) -> int:
         print(json.dumps(kw), flush=True)
 
     text = chain_spec(n)
-    comp = run(Source(f"chain_{n}.socs", text), until="reduction")
+    comp = run(Source(f"chain_{n}.socs", text), until="thermodynamics")
     if comp.reduction is None:
         say(error="; ".join(d.message for d in comp.diagnostics if d.severity == "error"))
         return 1
@@ -175,7 +175,7 @@ def _cell(result: dict, stage: str, timeout: float) -> str:
 
 
 def _through(r: dict) -> float | None:
-    """Seconds from the text to the equations of motion (every driver stage)."""
+    """Seconds from the text to the checked equations of motion (every stage before emit)."""
     if "reduction" not in r["stages"]:
         return None
     return sum(v for s, v in r["stages"].items() if s not in ("emit", "gcc"))
@@ -183,7 +183,7 @@ def _through(r: dict) -> float | None:
 
 def tables(results: dict[int, dict], args) -> str:
     ns = sorted(results)
-    lines = ["| N | DOF | " + " | ".join(ALL) + " | through reduction | C size (KB) | repeats |",
+    lines = ["| N | DOF | " + " | ".join(ALL) + " | before emit | C size (KB) | repeats |",
              "|---:|---:|" + "---:|" * (len(ALL) + 3)]
     for n in ns:
         r = results[n]
@@ -198,7 +198,7 @@ def tables(results: dict[int, dict], args) -> str:
     base = results.get(min(ns))
     if base is not None and min(ns) == 1:
         lines = ["", "", "Ratios to N = 1 (time of N cells / time of one cell; linear growth is N):", "",
-                 "| N | " + " | ".join(ALL) + " | through reduction | C size |",
+                 "| N | " + " | ".join(ALL) + " | before emit | C size |",
                  "|---:|" + "---:|" * (len(ALL) + 2)]
 
         def ratio(a, b):
@@ -214,7 +214,7 @@ def tables(results: dict[int, dict], args) -> str:
     if pairs:
         lines = ["", "", "Growth exponents k of t ~ N^k between consecutive sizes (1 = linear, "
                  "2 = quadratic):", "",
-                 "| N | " + " | ".join(ALL) + " | through reduction | C size |",
+                 "| N | " + " | ".join(ALL) + " | before emit | C size |",
                  "|---:|" + "---:|" * (len(ALL) + 2)]
 
         def exponent(x, y, a, b):
