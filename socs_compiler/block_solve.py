@@ -172,3 +172,24 @@ def plan_block_solve(nz: int, ny: int, a_entries: Sequence[tuple[int, int]],
         dz += blk.size * blk.width
     return BlockSolve(nz, ny, a_entries, tuple(blocks), lu, dz,
                       max((blk.size for blk in blocks), default=0))
+
+
+def solve_by_blocks(A, b) -> list:
+    """z with A z = b, symbolically, block by block in the order of the block-triangular
+    form of A's pattern (a dense symbolic LU of a large sparse A is O(n^3) and its
+    entries swell); sympy's LU inside blocks of more than one unknown."""
+    import sympy as sp
+    nz = A.shape[0]
+    entries = sorted((i, j) for (i, j), v in A.todok().items() if v != 0)
+    plan = plan_block_solve(nz, 0, entries, [[] for _ in range(nz)])
+    z: list = [None] * nz
+    for blk in plan.blocks:
+        rhs = [b[i] - sp.Add(*[A[i, j] * z[j] for _, j in blk.off[k]])
+               for k, i in enumerate(blk.rows)]
+        if blk.size == 1:
+            z[blk.cols[0]] = rhs[0] / A[blk.rows[0], blk.cols[0]]
+            continue
+        M = sp.Matrix(blk.size, blk.size, lambda r, c: A[blk.rows[r], blk.cols[c]])
+        for j, v in zip(blk.cols, M.LUsolve(sp.Matrix(rhs))):
+            z[j] = v
+    return z

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from .algebra import solve_linear, tidy
+from .block_solve import solve_by_blocks
 from .diagnostics import Diagnostics, Location
 from .jet import JetSpace, expand_terms
 from .model import SOCS, variation_coefficients
@@ -74,7 +75,7 @@ class OnTrajectory:
         if eom.z_explicit is not None:
             z = list(eom.z_explicit)
         else:
-            z = list(sp.Matrix(eom.A).LUsolve(sp.Matrix(eom.b)))
+            z = solve_by_blocks(sp.SparseMatrix(eom.A), eom.b)
         self.z = {zj: tidy(v) for zj, v in zip(eom.highest, z)}
         # the derivatives of the algebraic coordinates (orders 0..2) and of the unknowns
         # beyond the highest ones, formed on first use only: a check reads a few of

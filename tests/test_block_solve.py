@@ -108,3 +108,20 @@ def test_chain_like_pattern_has_blocks_of_one_unknown():
 def test_structurally_singular_pattern_is_refused():
     with pytest.raises(StructurallySingular, match="structurally singular"):
         plan_block_solve(2, 1, [(0, 0), (1, 0)], [[0], [0]])
+
+
+def test_symbolic_solve_by_blocks_is_the_lu_solution():
+    import sympy as sp
+    from socs_compiler.block_solve import solve_by_blocks
+    x, y, k = sp.symbols("x y k", positive=True)
+    rng = np.random.default_rng(7)
+    for _ in range(4):
+        n = 6
+        entries, _, matched = _random_system(rng, n, 1, 0.2)
+        A = sp.zeros(n, n)
+        for i, j in entries:
+            A[i, j] = (x + 2 if (i, j) in matched else k * y) + int(rng.integers(1, 4))
+        b = sp.Matrix([x ** i + y for i in range(n)])
+        z = solve_by_blocks(sp.SparseMatrix(A), list(b))
+        ref = A.LUsolve(b)
+        assert all(sp.cancel(u - v) == 0 for u, v in zip(z, ref))
