@@ -820,9 +820,17 @@ def _solve_steps(plan: BlockSolve) -> list[dict]:
             pairs.append((text(a_part[0]), text(z_part[0])))
         return {"z": text(zt), "a": text(at), "b": text(bt), "terms": pairs}
 
-    blocks = plan.blocks
-    exprs = [one(b) if b.size == 1 else sp.Tuple(sp.Symbol(f"big[{k}]")) for k, b in
-             enumerate(blocks)]
+    return _block_steps(plan.blocks, one, texts,
+                        lambda blk: {"name": blk.cols[0], "row": blk.rows[0]}, lambda blk: {})
+
+
+def _block_steps(blocks, one, texts, one_extra, big_extra) -> list[dict]:
+    """The steps of a solve over ``blocks`` in their order: "loop" for a run of repeated
+    blocks of one unknown (cell_loops.find_sequence_runs on their ``one`` tuples), "one"
+    for any other block of one unknown, "big" for larger blocks; ``texts`` turns a tuple
+    into the template's texts, ``*_extra`` add fields to a step."""
+    exprs = [one(b) if b.size == 1 else sp.Tuple(sp.Symbol(f"big[{k}]"))
+             for k, b in enumerate(blocks)]
     runs = {r.start: r for r in find_sequence_runs(exprs, lambda x: x.name, fixed=("big",))}
     steps, k = [], 0
     while k < len(blocks):
@@ -836,9 +844,9 @@ def _solve_steps(plan: BlockSolve) -> list[dict]:
         blk = blocks[k]
         if blk.size == 1:
             steps.append({"kind": "one", "first": k, "one": texts(one(blk), lambda x: x.name),
-                          "name": blk.cols[0], "row": blk.rows[0]})
+                          **one_extra(blk)})
         else:
-            steps.append({"kind": "big", "first": k, "blk": blk})
+            steps.append({"kind": "big", "first": k, "blk": blk, **big_extra(blk)})
         k += 1
     return steps
 
@@ -884,27 +892,8 @@ def _dz_steps(plan: BlockSolve) -> list[dict]:
             out.append((text(target), pairs))
         return {"a": text(ad), "entries": out}
 
-    exprs = [one(b) if b.size == 1 else sp.Tuple(sp.Symbol(f"big[{k}]"))
-             for k, b in enumerate(blocks)]
-    runs = {r.start: r for r in find_sequence_runs(exprs, lambda x: x.name, fixed=("big",))}
-    steps, k = [], 0
-    while k < len(blocks):
-        if k in runs:
-            r = runs[k]
-            where = {sl.symbol: sl.text("c_") for sl in r.slots}
-            steps.append({"kind": "loop", "count": r.count, "first": k,
-                          "unit": [texts(t, lambda x: where[x]) for t in r.templates]})
-            k += r.count * r.period
-            continue
-        blk = blocks[k]
-        if blk.size == 1:
-            steps.append({"kind": "one", "first": k, "one": texts(one(blk), lambda x: x.name)})
-        else:
-            prods = products(blk)
-            steps.append({"kind": "big", "first": k, "blk": blk,
-                          "products": sorted(prods.items())})
-        k += 1
-    return steps
+    return _block_steps(blocks, one, texts, lambda blk: {},
+                        lambda blk: {"products": sorted(products(blk).items())})
 
 
 def _dz_cost(step: dict) -> int:
