@@ -1405,3 +1405,28 @@ def test_init_work_with_caller_arrays_and_the_stack_limit(outdir, tmp_path, monk
     assert f(0.0, _ptr(target), mask.ctypes.data_as(IP), _ptr(ref.p), _ptr(y), _ptr(work),
              iwork.ctypes.data_as(IP)) == 0
     assert np.array_equal(y, y_ref)
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["piston_dissipative", "pendulum_cartesian"])
+def test_unchecked_build_gives_the_same_numbers_without_the_domain_checks(name, outdir, tmp_path):
+    """-DNAME_UNCHECKED drops the domain checks and finiteness sweeps only: the same
+    numbers inside the domain, no STATE_DOMAIN status outside it."""
+    m = build(name, outdir)
+    lib_path = tmp_path / f"lib{name}_unchecked.so"
+    cmd = [CC, *CFLAGS, f"-D{name}_UNCHECKED", "-o", str(lib_path),
+           str(m.folder / f"{name}.c"), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0 and not proc.stderr.strip(), proc.stderr
+    fast = CModel(ctypes.CDLL(str(lib_path)), name, m.meta)
+    for y in m.random_states(4):
+        for fn in ("rhs", "jac", "jac_sparse", "outputs"):
+            a, b = getattr(m.c, fn)(0.0, y, m.p), getattr(fast, fn)(0.0, y, m.p)
+            assert a[0] == b[0] == 0
+            assert np.array_equal(a[1], b[1]), fn
+    if name == "piston_dissipative":                 # x > 0 is declared; y[0] = x
+        bad = np.array(m.py.INITIAL_STATE, dtype=float)
+        bad[0] = -abs(bad[0]) - 1.0
+        domain = m.meta["status_codes"]["ERR_STATE_DOMAIN"]
+        assert m.c.rhs(0.0, bad, m.p)[0] == domain
+        assert fast.rhs(0.0, bad, m.p)[0] != domain

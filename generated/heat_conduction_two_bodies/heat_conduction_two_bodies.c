@@ -15,6 +15,9 @@ static int heat_conduction_two_bodies_domain(double t, const double *y, const do
     (void)t;
     (void)y;
     (void)p;
+#ifdef heat_conduction_two_bodies_UNCHECKED
+    return heat_conduction_two_bodies_OK;          /* built without the domain checks (see heat_conduction_two_bodies.h) */
+#endif
     if (!(p[0] > 0)) return heat_conduction_two_bodies_ERR_PARAMETER_DOMAIN;  /* parameter domain C_1 > 0 */
     if (!(p[1] > 0)) return heat_conduction_two_bodies_ERR_PARAMETER_DOMAIN;  /* parameter domain C_2 > 0 */
     if (!(p[2] > 0)) return heat_conduction_two_bodies_ERR_PARAMETER_DOMAIN;  /* parameter domain kappa > 0 */
@@ -32,6 +35,9 @@ static int heat_conduction_two_bodies_domain_q(double t, const double *q, const 
     (void)t;
     (void)q;
     (void)p;
+#ifdef heat_conduction_two_bodies_UNCHECKED
+    return heat_conduction_two_bodies_OK;          /* built without the domain checks (see heat_conduction_two_bodies.h) */
+#endif
     if (!(p[0] > 0)) return heat_conduction_two_bodies_ERR_PARAMETER_DOMAIN;  /* parameter domain C_1 > 0 */
     if (!(p[1] > 0)) return heat_conduction_two_bodies_ERR_PARAMETER_DOMAIN;  /* parameter domain C_2 > 0 */
     if (!(p[2] > 0)) return heat_conduction_two_bodies_ERR_PARAMETER_DOMAIN;  /* parameter domain kappa > 0 */
@@ -151,9 +157,13 @@ static int heat_conduction_two_bodies_highest(double t, const double *y, const d
         return heat_conduction_two_bodies_ERR_SINGULAR;
     z[1] = (b[0] - a[0] * z[0]) / a[1];
 
+#ifndef heat_conduction_two_bodies_UNCHECKED
     for (k = 0; k < heat_conduction_two_bodies_NZ; ++k)
         if (!isfinite(z[k]))
             return heat_conduction_two_bodies_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return heat_conduction_two_bodies_OK;
 }
 
@@ -190,11 +200,16 @@ static int heat_conduction_two_bodies_dz_dy(double t, const double *y, const dou
         dz[3] = (dz[3] - a[0] * dz[1]) * r;
     }
 
+#ifndef heat_conduction_two_bodies_UNCHECKED
     for (k = 0; k < heat_conduction_two_bodies_NDZ_; ++k)
         if (!isfinite(dz[k]))
             return heat_conduction_two_bodies_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return heat_conduction_two_bodies_OK;
 }
+
 
 int heat_conduction_two_bodies_rhs(double t, const double *y, const double *p, double *dydt)
 {
@@ -212,9 +227,13 @@ int heat_conduction_two_bodies_rhs(double t, const double *y, const double *p, d
         return status;
     dydt[0] = z[0];  /* U_1' */
     dydt[1] = z[1];  /* U_2' */
+#ifndef heat_conduction_two_bodies_UNCHECKED
     for (k = 0; k < heat_conduction_two_bodies_NY; ++k)
         if (!isfinite(dydt[k]))
             return heat_conduction_two_bodies_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return heat_conduction_two_bodies_OK;
 }
 
@@ -250,9 +269,13 @@ int heat_conduction_two_bodies_jac(double t, const double *y, const double *p, d
                 Jrow[cols[c]] = row[c];
         }
     }
+#ifndef heat_conduction_two_bodies_UNCHECKED
     for (k = 0; k < heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NY; ++k)
         if (!isfinite(J[k]))
             return heat_conduction_two_bodies_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return heat_conduction_two_bodies_OK;
 }
 
@@ -316,12 +339,20 @@ int heat_conduction_two_bodies_coordinates(double t, const double *y, const doub
     qd[3] = z[1]*tmp3;  /* T_2' */
     qd[4] = p[1]*z[1]/y[1];  /* S_2' */
     qd[5] = z[1];  /* U_2' */
+#ifndef heat_conduction_two_bodies_UNCHECKED
     for (k = 0; k < heat_conduction_two_bodies_NQ; ++k)
         if (!isfinite(q[k]))
             return heat_conduction_two_bodies_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef heat_conduction_two_bodies_UNCHECKED
     for (k = 0; k < heat_conduction_two_bodies_NQ; ++k)
         if (!isfinite(qd[k]))
             return heat_conduction_two_bodies_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return heat_conduction_two_bodies_OK;
 }
 
@@ -359,9 +390,13 @@ int heat_conduction_two_bodies_outputs(double t, const double *y, const double *
     out[1] = tmp0;  /* energy */
     out[2] = p[0]*log(tmp2) + p[1]*log(tmp3);  /* entropy */
     out[3] = p[0]*z[0]/y[0] + p[1]*z[1]/y[1];  /* entropy_production */
+#ifndef heat_conduction_two_bodies_UNCHECKED
     for (k = 0; k < heat_conduction_two_bodies_NOUT; ++k)
         if (!isfinite(out[k]))
             return heat_conduction_two_bodies_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return heat_conduction_two_bodies_OK;
 }
 
@@ -374,9 +409,13 @@ int heat_conduction_two_bodies_residual(double t, const double *y, const double 
         return status;
     r[0] = yd[0] + yd[1];  /* G[0] */
     r[1] = p[0]*p[1]*yd[0] - p[0]*y[1]*p[2] + p[1]*y[0]*p[2];  /* G[1] */
+#ifndef heat_conduction_two_bodies_UNCHECKED
     for (k = 0; k < heat_conduction_two_bodies_NY; ++k)
         if (!isfinite(r[k]))
             return heat_conduction_two_bodies_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return heat_conduction_two_bodies_OK;
 }
 
@@ -398,12 +437,20 @@ int heat_conduction_two_bodies_residual_jac(double t, const double *y, const dou
     dGdyd[0] = 1;  /* dG[0]/dU_1' */
     dGdyd[1] = 1;  /* dG[0]/dU_2' */
     dGdyd[2] = p[0]*p[1];  /* dG[1]/dU_1' */
+#ifndef heat_conduction_two_bodies_UNCHECKED
     for (k = 0; k < heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NY; ++k)
         if (!isfinite(dGdy[k]))
             return heat_conduction_two_bodies_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef heat_conduction_two_bodies_UNCHECKED
     for (k = 0; k < heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NY; ++k)
         if (!isfinite(dGdyd[k]))
             return heat_conduction_two_bodies_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return heat_conduction_two_bodies_OK;
 }
 
@@ -425,9 +472,13 @@ int heat_conduction_two_bodies_socs_residual(double t, const double *q, const do
     r[3] = -p[1]*log(tmp2) + q[4];  /* entropy_law_2 */
     r[4] = qd[2] + qd[5];  /* energy_balance */
     r[5] = q[0]*p[2] - q[3]*p[2] + qd[2];  /* first_law_body_1 */
+#ifndef heat_conduction_two_bodies_UNCHECKED
     for (k = 0; k < heat_conduction_two_bodies_NSOCS; ++k)
         if (!isfinite(r[k]))
             return heat_conduction_two_bodies_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return heat_conduction_two_bodies_OK;
 }
 
@@ -459,15 +510,27 @@ int heat_conduction_two_bodies_socs_residual_jac(double t, const double *q, cons
     dqd[26] = 1;  /* denergy_balance/dU_1' */
     dqd[29] = 1;  /* denergy_balance/dU_2' */
     dqd[32] = 1;  /* dfirst_law_body_1/dU_1' */
+#ifndef heat_conduction_two_bodies_UNCHECKED
     for (k = 0; k < heat_conduction_two_bodies_NSOCS * heat_conduction_two_bodies_NQ; ++k)
         if (!isfinite(dq[k]))
             return heat_conduction_two_bodies_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef heat_conduction_two_bodies_UNCHECKED
     for (k = 0; k < heat_conduction_two_bodies_NSOCS * heat_conduction_two_bodies_NQ; ++k)
         if (!isfinite(dqd[k]))
             return heat_conduction_two_bodies_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef heat_conduction_two_bodies_UNCHECKED
     for (k = 0; k < heat_conduction_two_bodies_NSOCS * heat_conduction_two_bodies_NQ; ++k)
         if (!isfinite(dqdd[k]))
             return heat_conduction_two_bodies_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return heat_conduction_two_bodies_OK;
 }
 

@@ -15,6 +15,9 @@ static int knife_edge_domain(double t, const double *y, const double *p)
     (void)t;
     (void)y;
     (void)p;
+#ifdef knife_edge_UNCHECKED
+    return knife_edge_OK;          /* built without the domain checks (see knife_edge.h) */
+#endif
     if (!(p[0] > 0)) return knife_edge_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[1] > 0)) return knife_edge_ERR_PARAMETER_DOMAIN;  /* parameter domain J > 0 */
     return knife_edge_OK;
@@ -26,6 +29,9 @@ static int knife_edge_domain_q(double t, const double *q, const double *p)
     (void)t;
     (void)q;
     (void)p;
+#ifdef knife_edge_UNCHECKED
+    return knife_edge_OK;          /* built without the domain checks (see knife_edge.h) */
+#endif
     if (!(p[0] > 0)) return knife_edge_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[1] > 0)) return knife_edge_ERR_PARAMETER_DOMAIN;  /* parameter domain J > 0 */
     return knife_edge_OK;
@@ -157,9 +163,13 @@ static int knife_edge_highest(double t, const double *y, const double *p, double
         return knife_edge_ERR_SINGULAR;
     z[2] = (b[1]) / a[2];
 
+#ifndef knife_edge_UNCHECKED
     for (k = 0; k < knife_edge_NZ; ++k)
         if (!isfinite(z[k]))
             return knife_edge_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return knife_edge_OK;
 }
 
@@ -200,11 +210,16 @@ static int knife_edge_dz_dy(double t, const double *y, const double *p, const do
             dz[0 + i * 4 + c] = v[i];
     }
 
+#ifndef knife_edge_UNCHECKED
     for (k = 0; k < knife_edge_NDZ_; ++k)
         if (!isfinite(dz[k]))
             return knife_edge_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return knife_edge_OK;
 }
+
 
 int knife_edge_rhs(double t, const double *y, const double *p, double *dydt)
 {
@@ -226,9 +241,13 @@ int knife_edge_rhs(double t, const double *y, const double *p, double *dydt)
     dydt[3] = z[1];  /* y'' */
     dydt[4] = y[5];  /* theta' */
     dydt[5] = z[2];  /* theta'' */
+#ifndef knife_edge_UNCHECKED
     for (k = 0; k < knife_edge_NY; ++k)
         if (!isfinite(dydt[k]))
             return knife_edge_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return knife_edge_OK;
 }
 
@@ -267,9 +286,13 @@ int knife_edge_jac(double t, const double *y, const double *p, double *J)
                 Jrow[cols[c]] = row[c];
         }
     }
+#ifndef knife_edge_UNCHECKED
     for (k = 0; k < knife_edge_NY * knife_edge_NY; ++k)
         if (!isfinite(J[k]))
             return knife_edge_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return knife_edge_OK;
 }
 
@@ -310,12 +333,20 @@ int knife_edge_coordinates(double t, const double *y, const double *p, double *q
     qd[0] = y[1];  /* x' */
     qd[1] = y[3];  /* y' */
     qd[2] = y[5];  /* theta' */
+#ifndef knife_edge_UNCHECKED
     for (k = 0; k < knife_edge_NQ; ++k)
         if (!isfinite(q[k]))
             return knife_edge_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef knife_edge_UNCHECKED
     for (k = 0; k < knife_edge_NQ; ++k)
         if (!isfinite(qd[k]))
             return knife_edge_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return knife_edge_OK;
 }
 
@@ -327,9 +358,13 @@ int knife_edge_invariants(double t, const double *y, const double *p, double *r)
     if (status != knife_edge_OK)
         return status;
     r[0] = y[1]*sin(y[4]) - y[3]*cos(y[4]);  /* no_slip */
+#ifndef knife_edge_UNCHECKED
     for (k = 0; k < knife_edge_NINV; ++k)
         if (!isfinite(r[k]))
             return knife_edge_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return knife_edge_OK;
 }
 
@@ -346,9 +381,13 @@ int knife_edge_outputs(double t, const double *y, const double *p, double *out)
     out[0] = tmp0 + tmp1*tmp2 + tmp2*tmp3;  /* lagrangian_energy */
     out[1] = tmp0 + tmp2*(tmp1 + tmp3);  /* energy */
     out[2] = y[1]*cos(y[4]) + y[3]*sin(y[4]);  /* speed */
+#ifndef knife_edge_UNCHECKED
     for (k = 0; k < knife_edge_NOUT; ++k)
         if (!isfinite(out[k]))
             return knife_edge_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return knife_edge_OK;
 }
 
@@ -367,9 +406,13 @@ int knife_edge_residual(double t, const double *y, const double *yd, const doubl
     r[3] = yd[5];  /* G[3] */
     r[4] = -y[5] + yd[4];  /* G[4] */
     r[5] = y[5]*tmp0*y[1] + y[5]*tmp1*y[3] - tmp0*yd[3] + tmp1*yd[1];  /* G[5] */
+#ifndef knife_edge_UNCHECKED
     for (k = 0; k < knife_edge_NY; ++k)
         if (!isfinite(r[k]))
             return knife_edge_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return knife_edge_OK;
 }
 
@@ -406,12 +449,20 @@ int knife_edge_residual_jac(double t, const double *y, const double *yd, const d
     dGdyd[28] = 1;  /* dG[4]/dtheta' */
     dGdyd[31] = tmp0;  /* dG[5]/dx'' */
     dGdyd[33] = -tmp1;  /* dG[5]/dy'' */
+#ifndef knife_edge_UNCHECKED
     for (k = 0; k < knife_edge_NY * knife_edge_NY; ++k)
         if (!isfinite(dGdy[k]))
             return knife_edge_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef knife_edge_UNCHECKED
     for (k = 0; k < knife_edge_NY * knife_edge_NY; ++k)
         if (!isfinite(dGdyd[k]))
             return knife_edge_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return knife_edge_OK;
 }
 
@@ -429,9 +480,13 @@ int knife_edge_socs_residual(double t, const double *q, const double *qd, const 
     r[0] = tmp0*qdd[0] + tmp1*qdd[1];  /* glde[\u03b4y] */
     r[1] = qdd[2];  /* glde[\u03b4theta] */
     r[2] = -tmp0*qd[1] + tmp1*qd[0];  /* no_slip */
+#ifndef knife_edge_UNCHECKED
     for (k = 0; k < knife_edge_NSOCS; ++k)
         if (!isfinite(r[k]))
             return knife_edge_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return knife_edge_OK;
 }
 
@@ -459,15 +514,27 @@ int knife_edge_socs_residual_jac(double t, const double *q, const double *qd, co
     dqdd[0] = tmp1;  /* dglde[\u03b4y]/dx'' */
     dqdd[1] = tmp0;  /* dglde[\u03b4y]/dy'' */
     dqdd[5] = 1;  /* dglde[\u03b4theta]/dtheta'' */
+#ifndef knife_edge_UNCHECKED
     for (k = 0; k < knife_edge_NSOCS * knife_edge_NQ; ++k)
         if (!isfinite(dq[k]))
             return knife_edge_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef knife_edge_UNCHECKED
     for (k = 0; k < knife_edge_NSOCS * knife_edge_NQ; ++k)
         if (!isfinite(dqd[k]))
             return knife_edge_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef knife_edge_UNCHECKED
     for (k = 0; k < knife_edge_NSOCS * knife_edge_NQ; ++k)
         if (!isfinite(dqdd[k]))
             return knife_edge_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return knife_edge_OK;
 }
 

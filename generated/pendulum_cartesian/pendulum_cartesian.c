@@ -15,6 +15,9 @@ static int pendulum_cartesian_domain(double t, const double *y, const double *p)
     (void)t;
     (void)y;
     (void)p;
+#ifdef pendulum_cartesian_UNCHECKED
+    return pendulum_cartesian_OK;          /* built without the domain checks (see pendulum_cartesian.h) */
+#endif
     if (!(p[0] > 0)) return pendulum_cartesian_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[1] > 0)) return pendulum_cartesian_ERR_PARAMETER_DOMAIN;  /* parameter domain g > 0 */
     if (!(p[2] > 0)) return pendulum_cartesian_ERR_PARAMETER_DOMAIN;  /* parameter domain l > 0 */
@@ -27,6 +30,9 @@ static int pendulum_cartesian_domain_q(double t, const double *q, const double *
     (void)t;
     (void)q;
     (void)p;
+#ifdef pendulum_cartesian_UNCHECKED
+    return pendulum_cartesian_OK;          /* built without the domain checks (see pendulum_cartesian.h) */
+#endif
     if (!(p[0] > 0)) return pendulum_cartesian_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[1] > 0)) return pendulum_cartesian_ERR_PARAMETER_DOMAIN;  /* parameter domain g > 0 */
     if (!(p[2] > 0)) return pendulum_cartesian_ERR_PARAMETER_DOMAIN;  /* parameter domain l > 0 */
@@ -151,9 +157,13 @@ static int pendulum_cartesian_highest(double t, const double *y, const double *p
     z[0] = w[0];
     z[1] = w[1];
 
+#ifndef pendulum_cartesian_UNCHECKED
     for (k = 0; k < pendulum_cartesian_NZ; ++k)
         if (!isfinite(z[k]))
             return pendulum_cartesian_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return pendulum_cartesian_OK;
 }
 
@@ -192,11 +202,16 @@ static int pendulum_cartesian_dz_dy(double t, const double *y, const double *p, 
             dz[0 + i * 4 + c] = v[i];
     }
 
+#ifndef pendulum_cartesian_UNCHECKED
     for (k = 0; k < pendulum_cartesian_NDZ_; ++k)
         if (!isfinite(dz[k]))
             return pendulum_cartesian_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return pendulum_cartesian_OK;
 }
+
 
 int pendulum_cartesian_rhs(double t, const double *y, const double *p, double *dydt)
 {
@@ -216,9 +231,13 @@ int pendulum_cartesian_rhs(double t, const double *y, const double *p, double *d
     dydt[1] = z[0];  /* x'' */
     dydt[2] = y[3];  /* y' */
     dydt[3] = z[1];  /* y'' */
+#ifndef pendulum_cartesian_UNCHECKED
     for (k = 0; k < pendulum_cartesian_NY; ++k)
         if (!isfinite(dydt[k]))
             return pendulum_cartesian_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return pendulum_cartesian_OK;
 }
 
@@ -256,9 +275,13 @@ int pendulum_cartesian_jac(double t, const double *y, const double *p, double *J
                 Jrow[cols[c]] = row[c];
         }
     }
+#ifndef pendulum_cartesian_UNCHECKED
     for (k = 0; k < pendulum_cartesian_NY * pendulum_cartesian_NY; ++k)
         if (!isfinite(J[k]))
             return pendulum_cartesian_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return pendulum_cartesian_OK;
 }
 
@@ -297,12 +320,20 @@ int pendulum_cartesian_coordinates(double t, const double *y, const double *p, d
     q[1] = y[2];  /* y */
     qd[0] = y[1];  /* x' */
     qd[1] = y[3];  /* y' */
+#ifndef pendulum_cartesian_UNCHECKED
     for (k = 0; k < pendulum_cartesian_NQ; ++k)
         if (!isfinite(q[k]))
             return pendulum_cartesian_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef pendulum_cartesian_UNCHECKED
     for (k = 0; k < pendulum_cartesian_NQ; ++k)
         if (!isfinite(qd[k]))
             return pendulum_cartesian_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return pendulum_cartesian_OK;
 }
 
@@ -315,9 +346,13 @@ int pendulum_cartesian_invariants(double t, const double *y, const double *p, do
         return status;
     r[0] = -(p[2]*p[2]) + (y[0]*y[0]) + (y[2]*y[2]);  /* rod */
     r[1] = 2*y[0]*y[1] + 2*y[2]*y[3];  /* rod' */
+#ifndef pendulum_cartesian_UNCHECKED
     for (k = 0; k < pendulum_cartesian_NINV; ++k)
         if (!isfinite(r[k]))
             return pendulum_cartesian_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return pendulum_cartesian_OK;
 }
 
@@ -333,9 +368,13 @@ int pendulum_cartesian_outputs(double t, const double *y, const double *p, doubl
     const double tmp3 = (y[3]*y[3]);
     out[0] = tmp0 + tmp1*tmp2 + tmp2*tmp3;  /* lagrangian_energy */
     out[1] = tmp0 + tmp2*(tmp1 + tmp3);  /* energy */
+#ifndef pendulum_cartesian_UNCHECKED
     for (k = 0; k < pendulum_cartesian_NOUT; ++k)
         if (!isfinite(out[k]))
             return pendulum_cartesian_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return pendulum_cartesian_OK;
 }
 
@@ -350,9 +389,13 @@ int pendulum_cartesian_residual(double t, const double *y, const double *yd, con
     r[1] = p[1]*y[0] + y[0]*yd[3] - y[2]*yd[1];  /* G[1] */
     r[2] = -y[3] + yd[2];  /* G[2] */
     r[3] = 2*y[0]*yd[1] + 2*(y[1]*y[1]) + 2*y[2]*yd[3] + 2*(y[3]*y[3]);  /* G[3] */
+#ifndef pendulum_cartesian_UNCHECKED
     for (k = 0; k < pendulum_cartesian_NY; ++k)
         if (!isfinite(r[k]))
             return pendulum_cartesian_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return pendulum_cartesian_OK;
 }
 
@@ -383,12 +426,20 @@ int pendulum_cartesian_residual_jac(double t, const double *y, const double *yd,
     dGdyd[10] = 1;  /* dG[2]/dy' */
     dGdyd[13] = 2*y[0];  /* dG[3]/dx'' */
     dGdyd[15] = 2*y[2];  /* dG[3]/dy'' */
+#ifndef pendulum_cartesian_UNCHECKED
     for (k = 0; k < pendulum_cartesian_NY * pendulum_cartesian_NY; ++k)
         if (!isfinite(dGdy[k]))
             return pendulum_cartesian_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef pendulum_cartesian_UNCHECKED
     for (k = 0; k < pendulum_cartesian_NY * pendulum_cartesian_NY; ++k)
         if (!isfinite(dGdyd[k]))
             return pendulum_cartesian_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return pendulum_cartesian_OK;
 }
 
@@ -403,9 +454,13 @@ int pendulum_cartesian_socs_residual(double t, const double *q, const double *qd
         return status;
     r[0] = p[1]*q[0] + q[0]*qdd[1] - qdd[0]*q[1];  /* glde[\u03b4y] */
     r[1] = -(p[2]*p[2]) + (q[0]*q[0]) + (q[1]*q[1]);  /* rod */
+#ifndef pendulum_cartesian_UNCHECKED
     for (k = 0; k < pendulum_cartesian_NSOCS; ++k)
         if (!isfinite(r[k]))
             return pendulum_cartesian_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return pendulum_cartesian_OK;
 }
 
@@ -430,15 +485,27 @@ int pendulum_cartesian_socs_residual_jac(double t, const double *q, const double
     dq[3] = 2*q[1];  /* drod/dy */
     dqdd[0] = -q[1];  /* dglde[\u03b4y]/dx'' */
     dqdd[1] = q[0];  /* dglde[\u03b4y]/dy'' */
+#ifndef pendulum_cartesian_UNCHECKED
     for (k = 0; k < pendulum_cartesian_NSOCS * pendulum_cartesian_NQ; ++k)
         if (!isfinite(dq[k]))
             return pendulum_cartesian_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef pendulum_cartesian_UNCHECKED
     for (k = 0; k < pendulum_cartesian_NSOCS * pendulum_cartesian_NQ; ++k)
         if (!isfinite(dqd[k]))
             return pendulum_cartesian_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef pendulum_cartesian_UNCHECKED
     for (k = 0; k < pendulum_cartesian_NSOCS * pendulum_cartesian_NQ; ++k)
         if (!isfinite(dqdd[k]))
             return pendulum_cartesian_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return pendulum_cartesian_OK;
 }
 

@@ -15,6 +15,9 @@ static int piston_adiabatic_domain(double t, const double *y, const double *p)
     (void)t;
     (void)y;
     (void)p;
+#ifdef piston_adiabatic_UNCHECKED
+    return piston_adiabatic_OK;          /* built without the domain checks (see piston_adiabatic.h) */
+#endif
     if (!(p[0] > 0)) return piston_adiabatic_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[1] > 0)) return piston_adiabatic_ERR_PARAMETER_DOMAIN;  /* parameter domain g > 0 */
     if (!(p[2] > 0)) return piston_adiabatic_ERR_PARAMETER_DOMAIN;  /* parameter domain A > 0 */
@@ -40,6 +43,9 @@ static int piston_adiabatic_domain_q(double t, const double *q, const double *p)
     (void)t;
     (void)q;
     (void)p;
+#ifdef piston_adiabatic_UNCHECKED
+    return piston_adiabatic_OK;          /* built without the domain checks (see piston_adiabatic.h) */
+#endif
     if (!(p[0] > 0)) return piston_adiabatic_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[1] > 0)) return piston_adiabatic_ERR_PARAMETER_DOMAIN;  /* parameter domain g > 0 */
     if (!(p[2] > 0)) return piston_adiabatic_ERR_PARAMETER_DOMAIN;  /* parameter domain A > 0 */
@@ -158,9 +164,13 @@ static int piston_adiabatic_highest(double t, const double *y, const double *p, 
         return piston_adiabatic_ERR_SINGULAR;
     z[0] = (b[0]) / a[0];
 
+#ifndef piston_adiabatic_UNCHECKED
     for (k = 0; k < piston_adiabatic_NZ; ++k)
         if (!isfinite(z[k]))
             return piston_adiabatic_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_adiabatic_OK;
 }
 
@@ -193,11 +203,16 @@ static int piston_adiabatic_dz_dy(double t, const double *y, const double *p, co
         dz[0] = dz[0] * r;
     }
 
+#ifndef piston_adiabatic_UNCHECKED
     for (k = 0; k < piston_adiabatic_NDZ_; ++k)
         if (!isfinite(dz[k]))
             return piston_adiabatic_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_adiabatic_OK;
 }
+
 
 int piston_adiabatic_rhs(double t, const double *y, const double *p, double *dydt)
 {
@@ -215,9 +230,13 @@ int piston_adiabatic_rhs(double t, const double *y, const double *p, double *dyd
         return status;
     dydt[0] = y[1];  /* x' */
     dydt[1] = z[0];  /* x'' */
+#ifndef piston_adiabatic_UNCHECKED
     for (k = 0; k < piston_adiabatic_NY; ++k)
         if (!isfinite(dydt[k]))
             return piston_adiabatic_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_adiabatic_OK;
 }
 
@@ -254,9 +273,13 @@ int piston_adiabatic_jac(double t, const double *y, const double *p, double *J)
                 Jrow[cols[c]] = row[c];
         }
     }
+#ifndef piston_adiabatic_UNCHECKED
     for (k = 0; k < piston_adiabatic_NY * piston_adiabatic_NY; ++k)
         if (!isfinite(J[k]))
             return piston_adiabatic_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_adiabatic_OK;
 }
 
@@ -310,12 +333,20 @@ int piston_adiabatic_coordinates(double t, const double *y, const double *p, dou
     qd[3] = p[2]*y[1];  /* V' */
     qd[4] = 0;  /* S' */
     qd[5] = -tmp2*tmp6;  /* U' */
+#ifndef piston_adiabatic_UNCHECKED
     for (k = 0; k < piston_adiabatic_NQ; ++k)
         if (!isfinite(q[k]))
             return piston_adiabatic_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_adiabatic_UNCHECKED
     for (k = 0; k < piston_adiabatic_NQ; ++k)
         if (!isfinite(qd[k]))
             return piston_adiabatic_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_adiabatic_OK;
 }
 
@@ -342,9 +373,13 @@ int piston_adiabatic_outputs(double t, const double *y, const double *p, double 
     out[1] = tmp2;  /* energy */
     out[2] = p[7];  /* entropy */
     out[3] = tmp1/y[0];  /* pressure_force */
+#ifndef piston_adiabatic_UNCHECKED
     for (k = 0; k < piston_adiabatic_NOUT; ++k)
         if (!isfinite(out[k]))
             return piston_adiabatic_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_adiabatic_OK;
 }
 
@@ -359,9 +394,13 @@ int piston_adiabatic_residual(double t, const double *y, const double *yd, const
     const double tmp1 = pow(p[2], tmp0)*p[0]*y[0]*pow(y[0], tmp0);
     r[0] = -y[1] + yd[0];  /* G[0] */
     r[1] = p[1]*tmp1 - p[4] + tmp1*yd[1];  /* G[1] */
+#ifndef piston_adiabatic_UNCHECKED
     for (k = 0; k < piston_adiabatic_NY; ++k)
         if (!isfinite(r[k]))
             return piston_adiabatic_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_adiabatic_OK;
 }
 
@@ -386,12 +425,20 @@ int piston_adiabatic_residual_jac(double t, const double *y, const double *yd, c
     dGdy[2] = tmp0*tmp2 + tmp0*tmp3 + tmp2 + tmp3;  /* dG[1]/dx */
     dGdyd[0] = 1;  /* dG[0]/dx' */
     dGdyd[3] = tmp1*y[0];  /* dG[1]/dx'' */
+#ifndef piston_adiabatic_UNCHECKED
     for (k = 0; k < piston_adiabatic_NY * piston_adiabatic_NY; ++k)
         if (!isfinite(dGdy[k]))
             return piston_adiabatic_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_adiabatic_UNCHECKED
     for (k = 0; k < piston_adiabatic_NY * piston_adiabatic_NY; ++k)
         if (!isfinite(dGdyd[k]))
             return piston_adiabatic_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_adiabatic_OK;
 }
 
@@ -411,9 +458,13 @@ int piston_adiabatic_socs_residual(double t, const double *q, const double *qd, 
     r[3] = p[2]*q[0] - q[3];  /* geometry */
     r[4] = q[4] - p[7];  /* isentropic */
     r[5] = q[1]*pow(q[3], 1 + (1.0/(p[3]))) - p[4];  /* adiabat */
+#ifndef piston_adiabatic_UNCHECKED
     for (k = 0; k < piston_adiabatic_NSOCS; ++k)
         if (!isfinite(r[k]))
             return piston_adiabatic_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_adiabatic_OK;
 }
 
@@ -447,15 +498,27 @@ int piston_adiabatic_socs_residual_jac(double t, const double *q, const double *
     dq[31] = tmp2;  /* dadiabat/dP */
     dq[33] = q[1]*tmp1*tmp2/q[3];  /* dadiabat/dV */
     dqdd[0] = p[0];  /* dglde[\u03b4x]/dx'' */
+#ifndef piston_adiabatic_UNCHECKED
     for (k = 0; k < piston_adiabatic_NSOCS * piston_adiabatic_NQ; ++k)
         if (!isfinite(dq[k]))
             return piston_adiabatic_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_adiabatic_UNCHECKED
     for (k = 0; k < piston_adiabatic_NSOCS * piston_adiabatic_NQ; ++k)
         if (!isfinite(dqd[k]))
             return piston_adiabatic_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_adiabatic_UNCHECKED
     for (k = 0; k < piston_adiabatic_NSOCS * piston_adiabatic_NQ; ++k)
         if (!isfinite(dqdd[k]))
             return piston_adiabatic_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_adiabatic_OK;
 }
 

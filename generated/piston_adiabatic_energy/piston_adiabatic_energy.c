@@ -15,6 +15,9 @@ static int piston_adiabatic_energy_domain(double t, const double *y, const doubl
     (void)t;
     (void)y;
     (void)p;
+#ifdef piston_adiabatic_energy_UNCHECKED
+    return piston_adiabatic_energy_OK;          /* built without the domain checks (see piston_adiabatic_energy.h) */
+#endif
     if (!(p[0] > 0)) return piston_adiabatic_energy_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[1] > 0)) return piston_adiabatic_energy_ERR_PARAMETER_DOMAIN;  /* parameter domain g > 0 */
     if (!(p[2] > 0)) return piston_adiabatic_energy_ERR_PARAMETER_DOMAIN;  /* parameter domain A > 0 */
@@ -38,6 +41,9 @@ static int piston_adiabatic_energy_domain_q(double t, const double *q, const dou
     (void)t;
     (void)q;
     (void)p;
+#ifdef piston_adiabatic_energy_UNCHECKED
+    return piston_adiabatic_energy_OK;          /* built without the domain checks (see piston_adiabatic_energy.h) */
+#endif
     if (!(p[0] > 0)) return piston_adiabatic_energy_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[1] > 0)) return piston_adiabatic_energy_ERR_PARAMETER_DOMAIN;  /* parameter domain g > 0 */
     if (!(p[2] > 0)) return piston_adiabatic_energy_ERR_PARAMETER_DOMAIN;  /* parameter domain A > 0 */
@@ -163,9 +169,13 @@ static int piston_adiabatic_energy_highest(double t, const double *y, const doub
         return piston_adiabatic_energy_ERR_SINGULAR;
     z[1] = (b[1] - a[1] * z[0]) / a[2];
 
+#ifndef piston_adiabatic_energy_UNCHECKED
     for (k = 0; k < piston_adiabatic_energy_NZ; ++k)
         if (!isfinite(z[k]))
             return piston_adiabatic_energy_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_adiabatic_energy_OK;
 }
 
@@ -207,11 +217,16 @@ static int piston_adiabatic_energy_dz_dy(double t, const double *y, const double
         dz[2] = (dz[2] - a[1] * dz[0]) * r;
     }
 
+#ifndef piston_adiabatic_energy_UNCHECKED
     for (k = 0; k < piston_adiabatic_energy_NDZ_; ++k)
         if (!isfinite(dz[k]))
             return piston_adiabatic_energy_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_adiabatic_energy_OK;
 }
+
 
 int piston_adiabatic_energy_rhs(double t, const double *y, const double *p, double *dydt)
 {
@@ -230,9 +245,13 @@ int piston_adiabatic_energy_rhs(double t, const double *y, const double *p, doub
     dydt[0] = y[1];  /* x' */
     dydt[1] = z[0];  /* x'' */
     dydt[2] = z[1];  /* V' */
+#ifndef piston_adiabatic_energy_UNCHECKED
     for (k = 0; k < piston_adiabatic_energy_NY; ++k)
         if (!isfinite(dydt[k]))
             return piston_adiabatic_energy_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_adiabatic_energy_OK;
 }
 
@@ -269,9 +288,13 @@ int piston_adiabatic_energy_jac(double t, const double *y, const double *p, doub
                 Jrow[cols[c]] = row[c];
         }
     }
+#ifndef piston_adiabatic_energy_UNCHECKED
     for (k = 0; k < piston_adiabatic_energy_NY * piston_adiabatic_energy_NY; ++k)
         if (!isfinite(J[k]))
             return piston_adiabatic_energy_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_adiabatic_energy_OK;
 }
 
@@ -332,12 +355,20 @@ int piston_adiabatic_energy_coordinates(double t, const double *y, const double 
     qd[3] = z[1];  /* V' */
     qd[4] = 0;  /* S' */
     qd[5] = -tmp5;  /* U' */
+#ifndef piston_adiabatic_energy_UNCHECKED
     for (k = 0; k < piston_adiabatic_energy_NQ; ++k)
         if (!isfinite(q[k]))
             return piston_adiabatic_energy_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_adiabatic_energy_UNCHECKED
     for (k = 0; k < piston_adiabatic_energy_NQ; ++k)
         if (!isfinite(qd[k]))
             return piston_adiabatic_energy_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_adiabatic_energy_OK;
 }
 
@@ -362,9 +393,13 @@ int piston_adiabatic_energy_outputs(double t, const double *y, const double *p, 
     out[1] = tmp0;  /* energy */
     out[2] = p[7];  /* entropy */
     out[3] = -p[2]*y[0] + y[2];  /* geometry_defect */
+#ifndef piston_adiabatic_energy_UNCHECKED
     for (k = 0; k < piston_adiabatic_energy_NOUT; ++k)
         if (!isfinite(out[k]))
             return piston_adiabatic_energy_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_adiabatic_energy_OK;
 }
 
@@ -381,9 +416,13 @@ int piston_adiabatic_energy_residual(double t, const double *y, const double *yd
     r[0] = -y[1] + yd[0];  /* G[0] */
     r[1] = -p[2]*p[4] + tmp1 + tmp2;  /* G[1] */
     r[2] = -p[4]*yd[2] + tmp1*y[1] + tmp2*y[1];  /* G[2] */
+#ifndef piston_adiabatic_energy_UNCHECKED
     for (k = 0; k < piston_adiabatic_energy_NY; ++k)
         if (!isfinite(r[k]))
             return piston_adiabatic_energy_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_adiabatic_energy_OK;
 }
 
@@ -415,12 +454,20 @@ int piston_adiabatic_energy_residual_jac(double t, const double *y, const double
     dGdyd[4] = tmp6;  /* dG[1]/dx'' */
     dGdyd[7] = tmp6*y[1];  /* dG[2]/dx'' */
     dGdyd[8] = -p[4];  /* dG[2]/dV' */
+#ifndef piston_adiabatic_energy_UNCHECKED
     for (k = 0; k < piston_adiabatic_energy_NY * piston_adiabatic_energy_NY; ++k)
         if (!isfinite(dGdy[k]))
             return piston_adiabatic_energy_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_adiabatic_energy_UNCHECKED
     for (k = 0; k < piston_adiabatic_energy_NY * piston_adiabatic_energy_NY; ++k)
         if (!isfinite(dGdyd[k]))
             return piston_adiabatic_energy_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_adiabatic_energy_OK;
 }
 
@@ -442,9 +489,13 @@ int piston_adiabatic_energy_socs_residual(double t, const double *q, const doubl
     r[3] = qd[5] + tmp0*qd[0] + tmp1*qd[0];  /* energy */
     r[4] = q[4] - p[7];  /* isentropic */
     r[5] = q[1]*pow(q[3], 1 + (1.0/(p[3]))) - p[4];  /* adiabat */
+#ifndef piston_adiabatic_energy_UNCHECKED
     for (k = 0; k < piston_adiabatic_energy_NSOCS; ++k)
         if (!isfinite(r[k]))
             return piston_adiabatic_energy_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_adiabatic_energy_OK;
 }
 
@@ -479,15 +530,27 @@ int piston_adiabatic_energy_socs_residual_jac(double t, const double *q, const d
     dqd[23] = 1;  /* denergy/dU' */
     dqdd[0] = p[0];  /* dglde[\u03b4x]/dx'' */
     dqdd[18] = p[0]*qd[0];  /* denergy/dx'' */
+#ifndef piston_adiabatic_energy_UNCHECKED
     for (k = 0; k < piston_adiabatic_energy_NSOCS * piston_adiabatic_energy_NQ; ++k)
         if (!isfinite(dq[k]))
             return piston_adiabatic_energy_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_adiabatic_energy_UNCHECKED
     for (k = 0; k < piston_adiabatic_energy_NSOCS * piston_adiabatic_energy_NQ; ++k)
         if (!isfinite(dqd[k]))
             return piston_adiabatic_energy_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_adiabatic_energy_UNCHECKED
     for (k = 0; k < piston_adiabatic_energy_NSOCS * piston_adiabatic_energy_NQ; ++k)
         if (!isfinite(dqdd[k]))
             return piston_adiabatic_energy_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_adiabatic_energy_OK;
 }
 

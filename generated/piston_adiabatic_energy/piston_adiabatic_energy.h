@@ -61,6 +61,11 @@
  * dense LU with partial pivoting inside blocks of more than one unknown; the
  * Jacobian dz/dy = A^{-1}(db/dy - (dA/dy) z) is formed block row by block row.
  *
+ * Built with -Dpiston_adiabatic_energy_UNCHECKED, piston_adiabatic_energy.c skips the checks of the declared
+ * domains of coordinates and parameters and the finiteness sweeps over the
+ * results (faster; for callers who keep the state inside the domain): the guards
+ * on the arguments of log/sqrt/pow and the singularity tests of A stay.
+ *
  * Every function returns an int status: piston_adiabatic_energy_OK (0) or a nonzero error code
  * (piston_adiabatic_energy_ERR_*): a coordinate or parameter outside its declared domain, the
  * argument of log/sqrt/pow outside its domain, a singular A, or a result that

@@ -15,6 +15,9 @@ static int piston_dissipative_domain(double t, const double *y, const double *p)
     (void)t;
     (void)y;
     (void)p;
+#ifdef piston_dissipative_UNCHECKED
+    return piston_dissipative_OK;          /* built without the domain checks (see piston_dissipative.h) */
+#endif
     if (!(p[0] > 0)) return piston_dissipative_ERR_PARAMETER_DOMAIN;  /* parameter domain g > 0 */
     if (!(p[1] > 0)) return piston_dissipative_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[2] > 0)) return piston_dissipative_ERR_PARAMETER_DOMAIN;  /* parameter domain kappa > 0 */
@@ -47,6 +50,9 @@ static int piston_dissipative_domain_q(double t, const double *q, const double *
     (void)t;
     (void)q;
     (void)p;
+#ifdef piston_dissipative_UNCHECKED
+    return piston_dissipative_OK;          /* built without the domain checks (see piston_dissipative.h) */
+#endif
     if (!(p[0] > 0)) return piston_dissipative_ERR_PARAMETER_DOMAIN;  /* parameter domain g > 0 */
     if (!(p[1] > 0)) return piston_dissipative_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[2] > 0)) return piston_dissipative_ERR_PARAMETER_DOMAIN;  /* parameter domain kappa > 0 */
@@ -191,9 +197,13 @@ static int piston_dissipative_highest(double t, const double *y, const double *p
         return piston_dissipative_ERR_SINGULAR;
     z[1] = (b[2] - a[3] * z[0] - a[5] * z[2]) / a[4];
 
+#ifndef piston_dissipative_UNCHECKED
     for (k = 0; k < piston_dissipative_NZ; ++k)
         if (!isfinite(z[k]))
             return piston_dissipative_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_OK;
 }
 
@@ -255,11 +265,16 @@ static int piston_dissipative_dz_dy(double t, const double *y, const double *p, 
         dz[10] = (dz[10] - a[5] * dz[6]) * r;
     }
 
+#ifndef piston_dissipative_UNCHECKED
     for (k = 0; k < piston_dissipative_NDZ_; ++k)
         if (!isfinite(dz[k]))
             return piston_dissipative_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_OK;
 }
+
 
 int piston_dissipative_rhs(double t, const double *y, const double *p, double *dydt)
 {
@@ -279,9 +294,13 @@ int piston_dissipative_rhs(double t, const double *y, const double *p, double *d
     dydt[1] = z[0];  /* x'' */
     dydt[2] = z[1];  /* U' */
     dydt[3] = z[2];  /* U_c' */
+#ifndef piston_dissipative_UNCHECKED
     for (k = 0; k < piston_dissipative_NY; ++k)
         if (!isfinite(dydt[k]))
             return piston_dissipative_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_OK;
 }
 
@@ -318,9 +337,13 @@ int piston_dissipative_jac(double t, const double *y, const double *p, double *J
                 Jrow[cols[c]] = row[c];
         }
     }
+#ifndef piston_dissipative_UNCHECKED
     for (k = 0; k < piston_dissipative_NY * piston_dissipative_NY; ++k)
         if (!isfinite(J[k]))
             return piston_dissipative_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_OK;
 }
 
@@ -396,12 +419,20 @@ int piston_dissipative_coordinates(double t, const double *y, const double *p, d
     qd[6] = z[2]*tmp8;  /* T_c' */
     qd[7] = z[2]*p[4]/y[3];  /* S_c' */
     qd[8] = z[2];  /* U_c' */
+#ifndef piston_dissipative_UNCHECKED
     for (k = 0; k < piston_dissipative_NQ; ++k)
         if (!isfinite(q[k]))
             return piston_dissipative_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_dissipative_UNCHECKED
     for (k = 0; k < piston_dissipative_NQ; ++k)
         if (!isfinite(qd[k]))
             return piston_dissipative_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_OK;
 }
 
@@ -442,9 +473,13 @@ int piston_dissipative_outputs(double t, const double *y, const double *p, doubl
     out[4] = tmp7;  /* entropy_container */
     out[5] = tmp0;  /* mechanical_energy */
     out[6] = p[9]*p[2]*y[0]*(y[2]*tmp2*tmp3*tmp4 - tmp6);  /* heat_flow */
+#ifndef piston_dissipative_UNCHECKED
     for (k = 0; k < piston_dissipative_NOUT; ++k)
         if (!isfinite(out[k]))
             return piston_dissipative_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_OK;
 }
 
@@ -467,9 +502,13 @@ int piston_dissipative_residual(double t, const double *y, const double *yd, con
     r[1] = -y[2] + p[0]*tmp1 + p[3]*tmp0*y[1] + tmp1*yd[1];  /* G[1] */
     r[2] = -y[2]*p[4]*tmp4*y[0] + y[3]*tmp0*tmp2*tmp4 + tmp3*tmp6 + tmp3*tmp7 + tmp3*yd[3];  /* G[2] */
     r[3] = tmp6 + tmp7 + yd[2] + yd[3];  /* G[3] */
+#ifndef piston_dissipative_UNCHECKED
     for (k = 0; k < piston_dissipative_NY; ++k)
         if (!isfinite(r[k]))
             return piston_dissipative_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_OK;
 }
 
@@ -515,12 +554,20 @@ int piston_dissipative_residual_jac(double t, const double *y, const double *yd,
     dGdyd[13] = tmp11;  /* dG[3]/dx'' */
     dGdyd[14] = 1;  /* dG[3]/dU' */
     dGdyd[15] = 1;  /* dG[3]/dU_c' */
+#ifndef piston_dissipative_UNCHECKED
     for (k = 0; k < piston_dissipative_NY * piston_dissipative_NY; ++k)
         if (!isfinite(dGdy[k]))
             return piston_dissipative_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_dissipative_UNCHECKED
     for (k = 0; k < piston_dissipative_NY * piston_dissipative_NY; ++k)
         if (!isfinite(dGdyd[k]))
             return piston_dissipative_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_OK;
 }
 
@@ -550,9 +597,13 @@ int piston_dissipative_socs_residual(double t, const double *q, const double *qd
     r[6] = q[7] - p[14] - p[4]*log(tmp7);  /* container_entropy */
     r[7] = -q[2]*tmp4 + q[6]*tmp4 + tmp5;  /* fourier */
     r[8] = qd[5] + tmp5;  /* energy */
+#ifndef piston_dissipative_UNCHECKED
     for (k = 0; k < piston_dissipative_NSOCS; ++k)
         if (!isfinite(r[k]))
             return piston_dissipative_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_OK;
 }
 
@@ -604,15 +655,27 @@ int piston_dissipative_socs_residual_jac(double t, const double *q, const double
     dqdd[0] = p[1];  /* dglde[\u03b4x]/dx'' */
     dqdd[63] = tmp5;  /* dfourier/dx'' */
     dqdd[72] = tmp5;  /* denergy/dx'' */
+#ifndef piston_dissipative_UNCHECKED
     for (k = 0; k < piston_dissipative_NSOCS * piston_dissipative_NQ; ++k)
         if (!isfinite(dq[k]))
             return piston_dissipative_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_dissipative_UNCHECKED
     for (k = 0; k < piston_dissipative_NSOCS * piston_dissipative_NQ; ++k)
         if (!isfinite(dqd[k]))
             return piston_dissipative_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_dissipative_UNCHECKED
     for (k = 0; k < piston_dissipative_NSOCS * piston_dissipative_NQ; ++k)
         if (!isfinite(dqdd[k]))
             return piston_dissipative_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_OK;
 }
 

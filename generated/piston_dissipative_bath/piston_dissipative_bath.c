@@ -15,6 +15,9 @@ static int piston_dissipative_bath_domain(double t, const double *y, const doubl
     (void)t;
     (void)y;
     (void)p;
+#ifdef piston_dissipative_bath_UNCHECKED
+    return piston_dissipative_bath_OK;          /* built without the domain checks (see piston_dissipative_bath.h) */
+#endif
     if (!(p[0] > 0)) return piston_dissipative_bath_ERR_PARAMETER_DOMAIN;  /* parameter domain g > 0 */
     if (!(p[1] > 0)) return piston_dissipative_bath_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[2] > 0)) return piston_dissipative_bath_ERR_PARAMETER_DOMAIN;  /* parameter domain mu > 0 */
@@ -50,6 +53,9 @@ static int piston_dissipative_bath_domain_q(double t, const double *q, const dou
     (void)t;
     (void)q;
     (void)p;
+#ifdef piston_dissipative_bath_UNCHECKED
+    return piston_dissipative_bath_OK;          /* built without the domain checks (see piston_dissipative_bath.h) */
+#endif
     if (!(p[0] > 0)) return piston_dissipative_bath_ERR_PARAMETER_DOMAIN;  /* parameter domain g > 0 */
     if (!(p[1] > 0)) return piston_dissipative_bath_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[2] > 0)) return piston_dissipative_bath_ERR_PARAMETER_DOMAIN;  /* parameter domain mu > 0 */
@@ -195,9 +201,13 @@ static int piston_dissipative_bath_highest(double t, const double *y, const doub
         return piston_dissipative_bath_ERR_SINGULAR;
     z[2] = (b[1] - a[1] * z[0] - a[2] * z[1]) / a[3];
 
+#ifndef piston_dissipative_bath_UNCHECKED
     for (k = 0; k < piston_dissipative_bath_NZ; ++k)
         if (!isfinite(z[k]))
             return piston_dissipative_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_bath_OK;
 }
 
@@ -255,11 +265,16 @@ static int piston_dissipative_bath_dz_dy(double t, const double *y, const double
         dz[9] = (dz[9] - a[2] * dz[5]) * r;
     }
 
+#ifndef piston_dissipative_bath_UNCHECKED
     for (k = 0; k < piston_dissipative_bath_NDZ_; ++k)
         if (!isfinite(dz[k]))
             return piston_dissipative_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_bath_OK;
 }
+
 
 int piston_dissipative_bath_rhs(double t, const double *y, const double *p, double *dydt)
 {
@@ -279,9 +294,13 @@ int piston_dissipative_bath_rhs(double t, const double *y, const double *p, doub
     dydt[1] = z[0];  /* x'' */
     dydt[2] = z[1];  /* U' */
     dydt[3] = z[2];  /* U_c' */
+#ifndef piston_dissipative_bath_UNCHECKED
     for (k = 0; k < piston_dissipative_bath_NY; ++k)
         if (!isfinite(dydt[k]))
             return piston_dissipative_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_bath_OK;
 }
 
@@ -318,9 +337,13 @@ int piston_dissipative_bath_jac(double t, const double *y, const double *p, doub
                 Jrow[cols[c]] = row[c];
         }
     }
+#ifndef piston_dissipative_bath_UNCHECKED
     for (k = 0; k < piston_dissipative_bath_NY * piston_dissipative_bath_NY; ++k)
         if (!isfinite(J[k]))
             return piston_dissipative_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_bath_OK;
 }
 
@@ -396,12 +419,20 @@ int piston_dissipative_bath_coordinates(double t, const double *y, const double 
     qd[6] = z[2]*tmp8;  /* T_c' */
     qd[7] = z[2]*p[3]/y[3];  /* S_c' */
     qd[8] = z[2];  /* U_c' */
+#ifndef piston_dissipative_bath_UNCHECKED
     for (k = 0; k < piston_dissipative_bath_NQ; ++k)
         if (!isfinite(q[k]))
             return piston_dissipative_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_dissipative_bath_UNCHECKED
     for (k = 0; k < piston_dissipative_bath_NQ; ++k)
         if (!isfinite(qd[k]))
             return piston_dissipative_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_bath_OK;
 }
 
@@ -453,9 +484,13 @@ int piston_dissipative_bath_outputs(double t, const double *y, const double *p, 
     out[5] = tmp8;  /* heat_from_bath */
     out[6] = p[16]*p[15]*y[0]*(y[2]*tmp1*tmp2*tmp3 - tmp6);  /* heat_gas_to_container */
     out[7] = z[2]*tmp9 + tmp4*y[1]/y[0] - tmp8*tmp9 + z[1]*p[6]*tmp4/y[2];  /* entropy_production */
+#ifndef piston_dissipative_bath_UNCHECKED
     for (k = 0; k < piston_dissipative_bath_NOUT; ++k)
         if (!isfinite(out[k]))
             return piston_dissipative_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_bath_OK;
 }
 
@@ -477,9 +512,13 @@ int piston_dissipative_bath_residual(double t, const double *y, const double *yd
     r[1] = -y[2] + p[0]*tmp1 + p[2]*tmp0*y[1] + tmp1*yd[1];  /* G[1] */
     r[2] = -p[17]*p[3]*tmp3 + y[3]*tmp3 + p[0]*tmp4 + p[3]*yd[3] + tmp2 + tmp4*yd[1];  /* G[2] */
     r[3] = y[2]*p[3]*tmp6*y[0] - y[3]*tmp0*tmp5*tmp6 + p[6]*tmp2*tmp5;  /* G[3] */
+#ifndef piston_dissipative_bath_UNCHECKED
     for (k = 0; k < piston_dissipative_bath_NY; ++k)
         if (!isfinite(r[k]))
             return piston_dissipative_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_bath_OK;
 }
 
@@ -517,12 +556,20 @@ int piston_dissipative_bath_residual_jac(double t, const double *y, const double
     dGdyd[10] = p[3];  /* dG[2]/dU' */
     dGdyd[11] = p[3];  /* dG[2]/dU_c' */
     dGdyd[14] = p[3]*tmp4;  /* dG[3]/dU' */
+#ifndef piston_dissipative_bath_UNCHECKED
     for (k = 0; k < piston_dissipative_bath_NY * piston_dissipative_bath_NY; ++k)
         if (!isfinite(dGdy[k]))
             return piston_dissipative_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_dissipative_bath_UNCHECKED
     for (k = 0; k < piston_dissipative_bath_NY * piston_dissipative_bath_NY; ++k)
         if (!isfinite(dGdyd[k]))
             return piston_dissipative_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_bath_OK;
 }
 
@@ -552,9 +599,13 @@ int piston_dissipative_bath_socs_residual(double t, const double *q, const doubl
     r[6] = -p[17]*tmp4 + q[6]*tmp4 + qd[5] + qd[8] + tmp0*qd[0] + tmp1*qd[0];  /* energy */
     r[7] = p[7]*q[0] - q[3];  /* geometry */
     r[8] = q[2]*tmp5 - q[6]*tmp5 + qd[5];  /* fourier */
+#ifndef piston_dissipative_bath_UNCHECKED
     for (k = 0; k < piston_dissipative_bath_NSOCS; ++k)
         if (!isfinite(r[k]))
             return piston_dissipative_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_bath_OK;
 }
 
@@ -603,15 +654,27 @@ int piston_dissipative_bath_socs_residual_jac(double t, const double *q, const d
     dqd[77] = 1;  /* dfourier/dU' */
     dqdd[0] = p[1];  /* dglde[\u03b4x]/dx'' */
     dqdd[54] = p[1]*qd[0];  /* denergy/dx'' */
+#ifndef piston_dissipative_bath_UNCHECKED
     for (k = 0; k < piston_dissipative_bath_NSOCS * piston_dissipative_bath_NQ; ++k)
         if (!isfinite(dq[k]))
             return piston_dissipative_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_dissipative_bath_UNCHECKED
     for (k = 0; k < piston_dissipative_bath_NSOCS * piston_dissipative_bath_NQ; ++k)
         if (!isfinite(dqd[k]))
             return piston_dissipative_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_dissipative_bath_UNCHECKED
     for (k = 0; k < piston_dissipative_bath_NSOCS * piston_dissipative_bath_NQ; ++k)
         if (!isfinite(dqdd[k]))
             return piston_dissipative_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_bath_OK;
 }
 

@@ -15,6 +15,9 @@ static int piston_dissipative_physical_domain(double t, const double *y, const d
     (void)t;
     (void)y;
     (void)p;
+#ifdef piston_dissipative_physical_UNCHECKED
+    return piston_dissipative_physical_OK;          /* built without the domain checks (see piston_dissipative_physical.h) */
+#endif
     if (!(p[0] > 0)) return piston_dissipative_physical_ERR_PARAMETER_DOMAIN;  /* parameter domain g > 0 */
     if (!(p[1] > 0)) return piston_dissipative_physical_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[2] > 0)) return piston_dissipative_physical_ERR_PARAMETER_DOMAIN;  /* parameter domain kappa > 0 */
@@ -48,6 +51,9 @@ static int piston_dissipative_physical_domain_q(double t, const double *q, const
     (void)t;
     (void)q;
     (void)p;
+#ifdef piston_dissipative_physical_UNCHECKED
+    return piston_dissipative_physical_OK;          /* built without the domain checks (see piston_dissipative_physical.h) */
+#endif
     if (!(p[0] > 0)) return piston_dissipative_physical_ERR_PARAMETER_DOMAIN;  /* parameter domain g > 0 */
     if (!(p[1] > 0)) return piston_dissipative_physical_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[2] > 0)) return piston_dissipative_physical_ERR_PARAMETER_DOMAIN;  /* parameter domain kappa > 0 */
@@ -195,9 +201,13 @@ static int piston_dissipative_physical_highest(double t, const double *y, const 
         return piston_dissipative_physical_ERR_SINGULAR;
     z[2] = (b[1] - a[1] * z[0] - a[2] * z[1]) / a[3];
 
+#ifndef piston_dissipative_physical_UNCHECKED
     for (k = 0; k < piston_dissipative_physical_NZ; ++k)
         if (!isfinite(z[k]))
             return piston_dissipative_physical_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_physical_OK;
 }
 
@@ -263,11 +273,16 @@ static int piston_dissipative_physical_dz_dy(double t, const double *y, const do
         dz[10] = (dz[10] - a[2] * dz[6]) * r;
     }
 
+#ifndef piston_dissipative_physical_UNCHECKED
     for (k = 0; k < piston_dissipative_physical_NDZ_; ++k)
         if (!isfinite(dz[k]))
             return piston_dissipative_physical_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_physical_OK;
 }
+
 
 int piston_dissipative_physical_rhs(double t, const double *y, const double *p, double *dydt)
 {
@@ -287,9 +302,13 @@ int piston_dissipative_physical_rhs(double t, const double *y, const double *p, 
     dydt[1] = z[0];  /* x'' */
     dydt[2] = z[1];  /* U' */
     dydt[3] = z[2];  /* S_c' */
+#ifndef piston_dissipative_physical_UNCHECKED
     for (k = 0; k < piston_dissipative_physical_NY; ++k)
         if (!isfinite(dydt[k]))
             return piston_dissipative_physical_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_physical_OK;
 }
 
@@ -326,9 +345,13 @@ int piston_dissipative_physical_jac(double t, const double *y, const double *p, 
                 Jrow[cols[c]] = row[c];
         }
     }
+#ifndef piston_dissipative_physical_UNCHECKED
     for (k = 0; k < piston_dissipative_physical_NY * piston_dissipative_physical_NY; ++k)
         if (!isfinite(J[k]))
             return piston_dissipative_physical_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_physical_OK;
 }
 
@@ -403,12 +426,20 @@ int piston_dissipative_physical_coordinates(double t, const double *y, const dou
     qd[6] = tmp10*tmp8;  /* T_c' */
     qd[7] = z[2];  /* S_c' */
     qd[8] = tmp10;  /* U_c' */
+#ifndef piston_dissipative_physical_UNCHECKED
     for (k = 0; k < piston_dissipative_physical_NQ; ++k)
         if (!isfinite(q[k]))
             return piston_dissipative_physical_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_dissipative_physical_UNCHECKED
     for (k = 0; k < piston_dissipative_physical_NQ; ++k)
         if (!isfinite(qd[k]))
             return piston_dissipative_physical_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_physical_OK;
 }
 
@@ -450,9 +481,13 @@ int piston_dissipative_physical_outputs(double t, const double *y, const double 
     out[3] = tmp3;  /* entropy_gas */
     out[4] = y[3];  /* entropy_container */
     out[5] = z[2] + tmp2*y[1]/y[0] + z[1]*p[7]*tmp2/y[2];  /* entropy_production */
+#ifndef piston_dissipative_physical_UNCHECKED
     for (k = 0; k < piston_dissipative_physical_NOUT; ++k)
         if (!isfinite(out[k]))
             return piston_dissipative_physical_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_physical_OK;
 }
 
@@ -477,9 +512,13 @@ int piston_dissipative_physical_residual(double t, const double *y, const double
     r[1] = -y[2] + p[0]*tmp1 + p[3]*tmp0*y[1] + tmp1*yd[1];  /* G[1] */
     r[2] = p[0]*tmp7 + tmp4 + tmp5*yd[3] + tmp7*yd[1];  /* G[2] */
     r[3] = y[2]*tmp3*tmp9 + y[2]*tmp6*tmp8 - p[7]*tmp5*tmp8*tmp9 + tmp0*tmp4*tmp8;  /* G[3] */
+#ifndef piston_dissipative_physical_UNCHECKED
     for (k = 0; k < piston_dissipative_physical_NY; ++k)
         if (!isfinite(r[k]))
             return piston_dissipative_physical_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_physical_OK;
 }
 
@@ -527,12 +566,20 @@ int piston_dissipative_physical_residual_jac(double t, const double *y, const do
     dGdyd[10] = tmp3;  /* dG[2]/dU' */
     dGdyd[11] = tmp5;  /* dG[2]/dS_c' */
     dGdyd[14] = tmp9*y[0];  /* dG[3]/dU' */
+#ifndef piston_dissipative_physical_UNCHECKED
     for (k = 0; k < piston_dissipative_physical_NY * piston_dissipative_physical_NY; ++k)
         if (!isfinite(dGdy[k]))
             return piston_dissipative_physical_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_dissipative_physical_UNCHECKED
     for (k = 0; k < piston_dissipative_physical_NY * piston_dissipative_physical_NY; ++k)
         if (!isfinite(dGdyd[k]))
             return piston_dissipative_physical_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_physical_OK;
 }
 
@@ -563,9 +610,13 @@ int piston_dissipative_physical_socs_residual(double t, const double *q, const d
     r[6] = p[8]*q[0] - q[5];  /* geometry */
     r[7] = qd[3] + qd[8] + tmp0*qd[0] + tmp1*qd[0];  /* energy_balance */
     r[8] = q[1]*tmp7 - q[6]*tmp7 + qd[3] + tmp2*qd[0];  /* first_law_gas */
+#ifndef piston_dissipative_physical_UNCHECKED
     for (k = 0; k < piston_dissipative_physical_NSOCS; ++k)
         if (!isfinite(r[k]))
             return piston_dissipative_physical_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_physical_OK;
 }
 
@@ -617,15 +668,27 @@ int piston_dissipative_physical_socs_residual_jac(double t, const double *q, con
     dqd[75] = 1;  /* dfirst_law_gas/dU' */
     dqdd[0] = p[1];  /* dglde[\u03b4x]/dx'' */
     dqdd[63] = p[1]*qd[0];  /* denergy_balance/dx'' */
+#ifndef piston_dissipative_physical_UNCHECKED
     for (k = 0; k < piston_dissipative_physical_NSOCS * piston_dissipative_physical_NQ; ++k)
         if (!isfinite(dq[k]))
             return piston_dissipative_physical_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_dissipative_physical_UNCHECKED
     for (k = 0; k < piston_dissipative_physical_NSOCS * piston_dissipative_physical_NQ; ++k)
         if (!isfinite(dqd[k]))
             return piston_dissipative_physical_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_dissipative_physical_UNCHECKED
     for (k = 0; k < piston_dissipative_physical_NSOCS * piston_dissipative_physical_NQ; ++k)
         if (!isfinite(dqdd[k]))
             return piston_dissipative_physical_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_dissipative_physical_OK;
 }
 

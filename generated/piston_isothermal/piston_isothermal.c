@@ -15,6 +15,9 @@ static int piston_isothermal_domain(double t, const double *y, const double *p)
     (void)t;
     (void)y;
     (void)p;
+#ifdef piston_isothermal_UNCHECKED
+    return piston_isothermal_OK;          /* built without the domain checks (see piston_isothermal.h) */
+#endif
     if (!(p[0] > 0)) return piston_isothermal_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[1] > 0)) return piston_isothermal_ERR_PARAMETER_DOMAIN;  /* parameter domain g > 0 */
     if (!(p[2] > 0)) return piston_isothermal_ERR_PARAMETER_DOMAIN;  /* parameter domain A > 0 */
@@ -37,6 +40,9 @@ static int piston_isothermal_domain_q(double t, const double *q, const double *p
     (void)t;
     (void)q;
     (void)p;
+#ifdef piston_isothermal_UNCHECKED
+    return piston_isothermal_OK;          /* built without the domain checks (see piston_isothermal.h) */
+#endif
     if (!(p[0] > 0)) return piston_isothermal_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[1] > 0)) return piston_isothermal_ERR_PARAMETER_DOMAIN;  /* parameter domain g > 0 */
     if (!(p[2] > 0)) return piston_isothermal_ERR_PARAMETER_DOMAIN;  /* parameter domain A > 0 */
@@ -155,9 +161,13 @@ static int piston_isothermal_highest(double t, const double *y, const double *p,
         return piston_isothermal_ERR_SINGULAR;
     z[0] = (b[0]) / a[0];
 
+#ifndef piston_isothermal_UNCHECKED
     for (k = 0; k < piston_isothermal_NZ; ++k)
         if (!isfinite(z[k]))
             return piston_isothermal_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_isothermal_OK;
 }
 
@@ -187,11 +197,16 @@ static int piston_isothermal_dz_dy(double t, const double *y, const double *p, c
         dz[0] = dz[0] * r;
     }
 
+#ifndef piston_isothermal_UNCHECKED
     for (k = 0; k < piston_isothermal_NDZ_; ++k)
         if (!isfinite(dz[k]))
             return piston_isothermal_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_isothermal_OK;
 }
+
 
 int piston_isothermal_rhs(double t, const double *y, const double *p, double *dydt)
 {
@@ -209,9 +224,13 @@ int piston_isothermal_rhs(double t, const double *y, const double *p, double *dy
         return status;
     dydt[0] = y[1];  /* x' */
     dydt[1] = z[0];  /* x'' */
+#ifndef piston_isothermal_UNCHECKED
     for (k = 0; k < piston_isothermal_NY; ++k)
         if (!isfinite(dydt[k]))
             return piston_isothermal_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_isothermal_OK;
 }
 
@@ -248,9 +267,13 @@ int piston_isothermal_jac(double t, const double *y, const double *p, double *J)
                 Jrow[cols[c]] = row[c];
         }
     }
+#ifndef piston_isothermal_UNCHECKED
     for (k = 0; k < piston_isothermal_NY * piston_isothermal_NY; ++k)
         if (!isfinite(J[k]))
             return piston_isothermal_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_isothermal_OK;
 }
 
@@ -303,12 +326,20 @@ int piston_isothermal_coordinates(double t, const double *y, const double *p, do
     qd[3] = p[2]*y[1];  /* V' */
     qd[4] = tmp0*tmp1*y[1];  /* S' */
     qd[5] = 0;  /* U' */
+#ifndef piston_isothermal_UNCHECKED
     for (k = 0; k < piston_isothermal_NQ; ++k)
         if (!isfinite(q[k]))
             return piston_isothermal_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_isothermal_UNCHECKED
     for (k = 0; k < piston_isothermal_NQ; ++k)
         if (!isfinite(qd[k]))
             return piston_isothermal_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_isothermal_OK;
 }
 
@@ -336,9 +367,13 @@ int piston_isothermal_outputs(double t, const double *y, const double *p, double
     out[1] = tmp2;  /* energy */
     out[2] = p[8] + tmp0*log(tmp3);  /* entropy */
     out[3] = tmp1*y[1]/y[0];  /* heat_rate */
+#ifndef piston_isothermal_UNCHECKED
     for (k = 0; k < piston_isothermal_NOUT; ++k)
         if (!isfinite(out[k]))
             return piston_isothermal_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_isothermal_OK;
 }
 
@@ -352,9 +387,13 @@ int piston_isothermal_residual(double t, const double *y, const double *yd, cons
     const double tmp0 = p[0]*y[0];
     r[0] = -y[1] + yd[0];  /* G[0] */
     r[1] = -p[4]*p[5]*p[6] + p[1]*tmp0 + tmp0*yd[1];  /* G[1] */
+#ifndef piston_isothermal_UNCHECKED
     for (k = 0; k < piston_isothermal_NY; ++k)
         if (!isfinite(r[k]))
             return piston_isothermal_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_isothermal_OK;
 }
 
@@ -375,12 +414,20 @@ int piston_isothermal_residual_jac(double t, const double *y, const double *yd, 
     dGdy[2] = p[1]*p[0] + p[0]*yd[1];  /* dG[1]/dx */
     dGdyd[0] = 1;  /* dG[0]/dx' */
     dGdyd[3] = p[0]*y[0];  /* dG[1]/dx'' */
+#ifndef piston_isothermal_UNCHECKED
     for (k = 0; k < piston_isothermal_NY * piston_isothermal_NY; ++k)
         if (!isfinite(dGdy[k]))
             return piston_isothermal_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_isothermal_UNCHECKED
     for (k = 0; k < piston_isothermal_NY * piston_isothermal_NY; ++k)
         if (!isfinite(dGdyd[k]))
             return piston_isothermal_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_isothermal_OK;
 }
 
@@ -403,9 +450,13 @@ int piston_isothermal_socs_residual(double t, const double *q, const double *qd,
     r[3] = q[4] - p[8] - tmp0*log(tmp3);  /* entropy */
     r[4] = q[2] - p[6];  /* isothermal */
     r[5] = -qd[4]*q[2] + qd[5] + p[1]*tmp2 + tmp2*qdd[0];  /* energy */
+#ifndef piston_isothermal_UNCHECKED
     for (k = 0; k < piston_isothermal_NSOCS; ++k)
         if (!isfinite(r[k]))
             return piston_isothermal_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_isothermal_OK;
 }
 
@@ -442,15 +493,27 @@ int piston_isothermal_socs_residual_jac(double t, const double *q, const double 
     dqd[34] = -q[2];  /* denergy/dS' */
     dqd[35] = 1;  /* denergy/dU' */
     dqdd[30] = p[0]*qd[0];  /* denergy/dx'' */
+#ifndef piston_isothermal_UNCHECKED
     for (k = 0; k < piston_isothermal_NSOCS * piston_isothermal_NQ; ++k)
         if (!isfinite(dq[k]))
             return piston_isothermal_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_isothermal_UNCHECKED
     for (k = 0; k < piston_isothermal_NSOCS * piston_isothermal_NQ; ++k)
         if (!isfinite(dqd[k]))
             return piston_isothermal_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_isothermal_UNCHECKED
     for (k = 0; k < piston_isothermal_NSOCS * piston_isothermal_NQ; ++k)
         if (!isfinite(dqdd[k]))
             return piston_isothermal_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_isothermal_OK;
 }
 

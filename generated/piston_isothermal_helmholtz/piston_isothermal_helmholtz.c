@@ -15,6 +15,9 @@ static int piston_isothermal_helmholtz_domain(double t, const double *y, const d
     (void)t;
     (void)y;
     (void)p;
+#ifdef piston_isothermal_helmholtz_UNCHECKED
+    return piston_isothermal_helmholtz_OK;          /* built without the domain checks (see piston_isothermal_helmholtz.h) */
+#endif
     if (!(p[0] > 0)) return piston_isothermal_helmholtz_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[1] > 0)) return piston_isothermal_helmholtz_ERR_PARAMETER_DOMAIN;  /* parameter domain g > 0 */
     if (!(p[2] > 0)) return piston_isothermal_helmholtz_ERR_PARAMETER_DOMAIN;  /* parameter domain A > 0 */
@@ -37,6 +40,9 @@ static int piston_isothermal_helmholtz_domain_q(double t, const double *q, const
     (void)t;
     (void)q;
     (void)p;
+#ifdef piston_isothermal_helmholtz_UNCHECKED
+    return piston_isothermal_helmholtz_OK;          /* built without the domain checks (see piston_isothermal_helmholtz.h) */
+#endif
     if (!(p[0] > 0)) return piston_isothermal_helmholtz_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[1] > 0)) return piston_isothermal_helmholtz_ERR_PARAMETER_DOMAIN;  /* parameter domain g > 0 */
     if (!(p[2] > 0)) return piston_isothermal_helmholtz_ERR_PARAMETER_DOMAIN;  /* parameter domain A > 0 */
@@ -155,9 +161,13 @@ static int piston_isothermal_helmholtz_highest(double t, const double *y, const 
         return piston_isothermal_helmholtz_ERR_SINGULAR;
     z[0] = (b[0]) / a[0];
 
+#ifndef piston_isothermal_helmholtz_UNCHECKED
     for (k = 0; k < piston_isothermal_helmholtz_NZ; ++k)
         if (!isfinite(z[k]))
             return piston_isothermal_helmholtz_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_isothermal_helmholtz_OK;
 }
 
@@ -187,11 +197,16 @@ static int piston_isothermal_helmholtz_dz_dy(double t, const double *y, const do
         dz[0] = dz[0] * r;
     }
 
+#ifndef piston_isothermal_helmholtz_UNCHECKED
     for (k = 0; k < piston_isothermal_helmholtz_NDZ_; ++k)
         if (!isfinite(dz[k]))
             return piston_isothermal_helmholtz_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_isothermal_helmholtz_OK;
 }
+
 
 int piston_isothermal_helmholtz_rhs(double t, const double *y, const double *p, double *dydt)
 {
@@ -209,9 +224,13 @@ int piston_isothermal_helmholtz_rhs(double t, const double *y, const double *p, 
         return status;
     dydt[0] = y[1];  /* x' */
     dydt[1] = z[0];  /* x'' */
+#ifndef piston_isothermal_helmholtz_UNCHECKED
     for (k = 0; k < piston_isothermal_helmholtz_NY; ++k)
         if (!isfinite(dydt[k]))
             return piston_isothermal_helmholtz_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_isothermal_helmholtz_OK;
 }
 
@@ -248,9 +267,13 @@ int piston_isothermal_helmholtz_jac(double t, const double *y, const double *p, 
                 Jrow[cols[c]] = row[c];
         }
     }
+#ifndef piston_isothermal_helmholtz_UNCHECKED
     for (k = 0; k < piston_isothermal_helmholtz_NY * piston_isothermal_helmholtz_NY; ++k)
         if (!isfinite(J[k]))
             return piston_isothermal_helmholtz_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_isothermal_helmholtz_OK;
 }
 
@@ -303,12 +326,20 @@ int piston_isothermal_helmholtz_coordinates(double t, const double *y, const dou
     qd[3] = p[2]*y[1];  /* V' */
     qd[4] = tmp0*tmp1*y[1];  /* S' */
     qd[5] = 0;  /* U' */
+#ifndef piston_isothermal_helmholtz_UNCHECKED
     for (k = 0; k < piston_isothermal_helmholtz_NQ; ++k)
         if (!isfinite(q[k]))
             return piston_isothermal_helmholtz_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_isothermal_helmholtz_UNCHECKED
     for (k = 0; k < piston_isothermal_helmholtz_NQ; ++k)
         if (!isfinite(qd[k]))
             return piston_isothermal_helmholtz_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_isothermal_helmholtz_OK;
 }
 
@@ -338,9 +369,13 @@ int piston_isothermal_helmholtz_outputs(double t, const double *y, const double 
     out[1] = tmp1 + tmp4;  /* energy */
     out[2] = tmp2;  /* entropy */
     out[3] = tmp3;  /* free_energy */
+#ifndef piston_isothermal_helmholtz_UNCHECKED
     for (k = 0; k < piston_isothermal_helmholtz_NOUT; ++k)
         if (!isfinite(out[k]))
             return piston_isothermal_helmholtz_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_isothermal_helmholtz_OK;
 }
 
@@ -354,9 +389,13 @@ int piston_isothermal_helmholtz_residual(double t, const double *y, const double
     const double tmp0 = p[0]*y[0];
     r[0] = -y[1] + yd[0];  /* G[0] */
     r[1] = -p[4]*p[5]*p[6] + p[1]*tmp0 + tmp0*yd[1];  /* G[1] */
+#ifndef piston_isothermal_helmholtz_UNCHECKED
     for (k = 0; k < piston_isothermal_helmholtz_NY; ++k)
         if (!isfinite(r[k]))
             return piston_isothermal_helmholtz_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_isothermal_helmholtz_OK;
 }
 
@@ -377,12 +416,20 @@ int piston_isothermal_helmholtz_residual_jac(double t, const double *y, const do
     dGdy[2] = p[1]*p[0] + p[0]*yd[1];  /* dG[1]/dx */
     dGdyd[0] = 1;  /* dG[0]/dx' */
     dGdyd[3] = p[0]*y[0];  /* dG[1]/dx'' */
+#ifndef piston_isothermal_helmholtz_UNCHECKED
     for (k = 0; k < piston_isothermal_helmholtz_NY * piston_isothermal_helmholtz_NY; ++k)
         if (!isfinite(dGdy[k]))
             return piston_isothermal_helmholtz_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_isothermal_helmholtz_UNCHECKED
     for (k = 0; k < piston_isothermal_helmholtz_NY * piston_isothermal_helmholtz_NY; ++k)
         if (!isfinite(dGdyd[k]))
             return piston_isothermal_helmholtz_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_isothermal_helmholtz_OK;
 }
 
@@ -405,9 +452,13 @@ int piston_isothermal_helmholtz_socs_residual(double t, const double *q, const d
     r[3] = p[2]*q[0] - q[3];  /* geometry */
     r[4] = q[4] - p[8] - tmp1*log(tmp3);  /* entropy */
     r[5] = q[2] - p[6];  /* isothermal */
+#ifndef piston_isothermal_helmholtz_UNCHECKED
     for (k = 0; k < piston_isothermal_helmholtz_NSOCS; ++k)
         if (!isfinite(r[k]))
             return piston_isothermal_helmholtz_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_isothermal_helmholtz_OK;
 }
 
@@ -442,15 +493,27 @@ int piston_isothermal_helmholtz_socs_residual_jac(double t, const double *q, con
     dq[28] = 1;  /* dentropy/dS */
     dq[32] = 1;  /* disothermal/dT */
     dqdd[0] = q[3]*p[0];  /* dglde[\u03b4x]/dx'' */
+#ifndef piston_isothermal_helmholtz_UNCHECKED
     for (k = 0; k < piston_isothermal_helmholtz_NSOCS * piston_isothermal_helmholtz_NQ; ++k)
         if (!isfinite(dq[k]))
             return piston_isothermal_helmholtz_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_isothermal_helmholtz_UNCHECKED
     for (k = 0; k < piston_isothermal_helmholtz_NSOCS * piston_isothermal_helmholtz_NQ; ++k)
         if (!isfinite(dqd[k]))
             return piston_isothermal_helmholtz_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_isothermal_helmholtz_UNCHECKED
     for (k = 0; k < piston_isothermal_helmholtz_NSOCS * piston_isothermal_helmholtz_NQ; ++k)
         if (!isfinite(dqdd[k]))
             return piston_isothermal_helmholtz_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_isothermal_helmholtz_OK;
 }
 

@@ -15,6 +15,9 @@ static int piston_two_gases_domain(double t, const double *y, const double *p)
     (void)t;
     (void)y;
     (void)p;
+#ifdef piston_two_gases_UNCHECKED
+    return piston_two_gases_OK;          /* built without the domain checks (see piston_two_gases.h) */
+#endif
     if (!(p[0] > 0)) return piston_two_gases_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[1] > 0)) return piston_two_gases_ERR_PARAMETER_DOMAIN;  /* parameter domain A > 0 */
     if (!(p[2] > 0)) return piston_two_gases_ERR_PARAMETER_DOMAIN;  /* parameter domain l > 0 */
@@ -50,6 +53,9 @@ static int piston_two_gases_domain_q(double t, const double *q, const double *p)
     (void)t;
     (void)q;
     (void)p;
+#ifdef piston_two_gases_UNCHECKED
+    return piston_two_gases_OK;          /* built without the domain checks (see piston_two_gases.h) */
+#endif
     if (!(p[0] > 0)) return piston_two_gases_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[1] > 0)) return piston_two_gases_ERR_PARAMETER_DOMAIN;  /* parameter domain A > 0 */
     if (!(p[2] > 0)) return piston_two_gases_ERR_PARAMETER_DOMAIN;  /* parameter domain l > 0 */
@@ -195,9 +201,13 @@ static int piston_two_gases_highest(double t, const double *y, const double *p, 
         return piston_two_gases_ERR_SINGULAR;
     z[2] = (b[1] - a[1] * z[0] - a[2] * z[1]) / a[3];
 
+#ifndef piston_two_gases_UNCHECKED
     for (k = 0; k < piston_two_gases_NZ; ++k)
         if (!isfinite(z[k]))
             return piston_two_gases_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_two_gases_OK;
 }
 
@@ -264,11 +274,16 @@ static int piston_two_gases_dz_dy(double t, const double *y, const double *p, co
         dz[11] = (dz[11] - a[1] * dz[3] - a[2] * dz[7]) * r;
     }
 
+#ifndef piston_two_gases_UNCHECKED
     for (k = 0; k < piston_two_gases_NDZ_; ++k)
         if (!isfinite(dz[k]))
             return piston_two_gases_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_two_gases_OK;
 }
+
 
 int piston_two_gases_rhs(double t, const double *y, const double *p, double *dydt)
 {
@@ -288,9 +303,13 @@ int piston_two_gases_rhs(double t, const double *y, const double *p, double *dyd
     dydt[1] = z[0];  /* x'' */
     dydt[2] = z[1];  /* U_1' */
     dydt[3] = z[2];  /* P_2' */
+#ifndef piston_two_gases_UNCHECKED
     for (k = 0; k < piston_two_gases_NY; ++k)
         if (!isfinite(dydt[k]))
             return piston_two_gases_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_two_gases_OK;
 }
 
@@ -327,9 +346,13 @@ int piston_two_gases_jac(double t, const double *y, const double *p, double *J)
                 Jrow[cols[c]] = row[c];
         }
     }
+#ifndef piston_two_gases_UNCHECKED
     for (k = 0; k < piston_two_gases_NY * piston_two_gases_NY; ++k)
         if (!isfinite(J[k]))
             return piston_two_gases_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_two_gases_OK;
 }
 
@@ -434,12 +457,20 @@ int piston_two_gases_coordinates(double t, const double *y, const double *p, dou
     qd[8] = z[2]*tmp27 - p[5]*tmp24;  /* U_2' */
     qd[9] = z[2];  /* P_2' */
     qd[10] = -tmp23;  /* V_2' */
+#ifndef piston_two_gases_UNCHECKED
     for (k = 0; k < piston_two_gases_NQ; ++k)
         if (!isfinite(q[k]))
             return piston_two_gases_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_two_gases_UNCHECKED
     for (k = 0; k < piston_two_gases_NQ; ++k)
         if (!isfinite(qd[k]))
             return piston_two_gases_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_two_gases_OK;
 }
 
@@ -498,9 +529,13 @@ int piston_two_gases_outputs(double t, const double *y, const double *p, double 
     out[1] = tmp4;  /* energy */
     out[2] = tmp13*log(tmp12) + tmp9*log(tmp22);  /* entropy */
     out[3] = z[2]*tmp17*(tmp1*tmp16 - tmp16*tmp2) + tmp17*y[1]*(-y[3]*p[2]*tmp15*tmp18*tmp19 + y[3]*tmp10*tmp14*tmp18*tmp19*tmp6*tmp7*y[0] - tmp11) + tmp9*y[1]/y[0] + z[1]*p[5]*tmp9/y[2];  /* entropy_production */
+#ifndef piston_two_gases_UNCHECKED
     for (k = 0; k < piston_two_gases_NOUT; ++k)
         if (!isfinite(out[k]))
             return piston_two_gases_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_two_gases_OK;
 }
 
@@ -527,9 +562,13 @@ int piston_two_gases_residual(double t, const double *y, const double *yd, const
     r[1] = y[3]*tmp1 - y[2] + tmp2*tmp3 + tmp4*y[1];  /* G[1] */
     r[2] = tmp2*y[1] - tmp5*y[1] + yd[2] + yd[3]*(-tmp1 + tmp6);  /* G[2] */
     r[3] = -p[8]*tmp10*tmp4*(y[1]*y[1]) - y[3]*tmp11*tmp6*tmp9 + p[4]*tmp11*tmp5*(y[0]*y[0]) + tmp10*tmp3*tmp7*yd[2] + tmp10*tmp8*y[1] + tmp8*tmp9;  /* G[3] */
+#ifndef piston_two_gases_UNCHECKED
     for (k = 0; k < piston_two_gases_NY; ++k)
         if (!isfinite(r[k]))
             return piston_two_gases_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_two_gases_OK;
 }
 
@@ -576,12 +615,20 @@ int piston_two_gases_residual_jac(double t, const double *y, const double *yd, c
     dGdyd[10] = 1;  /* dG[2]/dU_1' */
     dGdyd[11] = p[2]*tmp0 - tmp4;  /* dG[2]/dP_2' */
     dGdyd[14] = tmp11*tmp8;  /* dG[3]/dU_1' */
+#ifndef piston_two_gases_UNCHECKED
     for (k = 0; k < piston_two_gases_NY * piston_two_gases_NY; ++k)
         if (!isfinite(dGdy[k]))
             return piston_two_gases_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_two_gases_UNCHECKED
     for (k = 0; k < piston_two_gases_NY * piston_two_gases_NY; ++k)
         if (!isfinite(dGdyd[k]))
             return piston_two_gases_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_two_gases_OK;
 }
 
@@ -615,9 +662,13 @@ int piston_two_gases_socs_residual(double t, const double *q, const double *qd, 
     r[8] = -p[1]*p[2] + q[10] + tmp7;  /* geometry_2 */
     r[9] = qd[3] + qd[8] + tmp0*qd[0];  /* energy_balance */
     r[10] = q[1]*p[4] - q[6]*p[4] + qd[3] - 1.0/2.0*p[3]*(qd[0]*qd[0]) + tmp1*qd[0];  /* first_law_gas_1 */
+#ifndef piston_two_gases_UNCHECKED
     for (k = 0; k < piston_two_gases_NSOCS; ++k)
         if (!isfinite(r[k]))
             return piston_two_gases_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_two_gases_OK;
 }
 
@@ -674,15 +725,27 @@ int piston_two_gases_socs_residual_jac(double t, const double *q, const double *
     dqd[113] = 1;  /* dfirst_law_gas_1/dU_1' */
     dqdd[0] = p[0];  /* dglde[\u03b4x]/dx'' */
     dqdd[99] = p[0]*qd[0];  /* denergy_balance/dx'' */
+#ifndef piston_two_gases_UNCHECKED
     for (k = 0; k < piston_two_gases_NSOCS * piston_two_gases_NQ; ++k)
         if (!isfinite(dq[k]))
             return piston_two_gases_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_two_gases_UNCHECKED
     for (k = 0; k < piston_two_gases_NSOCS * piston_two_gases_NQ; ++k)
         if (!isfinite(dqd[k]))
             return piston_two_gases_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef piston_two_gases_UNCHECKED
     for (k = 0; k < piston_two_gases_NSOCS * piston_two_gases_NQ; ++k)
         if (!isfinite(dqdd[k]))
             return piston_two_gases_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return piston_two_gases_OK;
 }
 

@@ -15,6 +15,9 @@ static int wagon_bath_domain(double t, const double *y, const double *p)
     (void)t;
     (void)y;
     (void)p;
+#ifdef wagon_bath_UNCHECKED
+    return wagon_bath_OK;          /* built without the domain checks (see wagon_bath.h) */
+#endif
     if (!(p[0] > 0)) return wagon_bath_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[1] > 0)) return wagon_bath_ERR_PARAMETER_DOMAIN;  /* parameter domain mu > 0 */
     if (!(p[2] > 0)) return wagon_bath_ERR_PARAMETER_DOMAIN;  /* parameter domain nu > 0 */
@@ -32,6 +35,9 @@ static int wagon_bath_domain_q(double t, const double *q, const double *p)
     (void)t;
     (void)q;
     (void)p;
+#ifdef wagon_bath_UNCHECKED
+    return wagon_bath_OK;          /* built without the domain checks (see wagon_bath.h) */
+#endif
     if (!(p[0] > 0)) return wagon_bath_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[1] > 0)) return wagon_bath_ERR_PARAMETER_DOMAIN;  /* parameter domain mu > 0 */
     if (!(p[2] > 0)) return wagon_bath_ERR_PARAMETER_DOMAIN;  /* parameter domain nu > 0 */
@@ -152,9 +158,13 @@ static int wagon_bath_highest(double t, const double *y, const double *p, double
         return wagon_bath_ERR_SINGULAR;
     z[1] = (b[1] - a[1] * z[0]) / a[2];
 
+#ifndef wagon_bath_UNCHECKED
     for (k = 0; k < wagon_bath_NZ; ++k)
         if (!isfinite(z[k]))
             return wagon_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return wagon_bath_OK;
 }
 
@@ -191,11 +201,16 @@ static int wagon_bath_dz_dy(double t, const double *y, const double *p, const do
         dz[2] = dz[2] * r;
     }
 
+#ifndef wagon_bath_UNCHECKED
     for (k = 0; k < wagon_bath_NDZ_; ++k)
         if (!isfinite(dz[k]))
             return wagon_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return wagon_bath_OK;
 }
+
 
 int wagon_bath_rhs(double t, const double *y, const double *p, double *dydt)
 {
@@ -214,9 +229,13 @@ int wagon_bath_rhs(double t, const double *y, const double *p, double *dydt)
     dydt[0] = y[1];  /* x' */
     dydt[1] = z[0];  /* x'' */
     dydt[2] = z[1];  /* U' */
+#ifndef wagon_bath_UNCHECKED
     for (k = 0; k < wagon_bath_NY; ++k)
         if (!isfinite(dydt[k]))
             return wagon_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return wagon_bath_OK;
 }
 
@@ -253,9 +272,13 @@ int wagon_bath_jac(double t, const double *y, const double *p, double *J)
                 Jrow[cols[c]] = row[c];
         }
     }
+#ifndef wagon_bath_UNCHECKED
     for (k = 0; k < wagon_bath_NY * wagon_bath_NY; ++k)
         if (!isfinite(J[k]))
             return wagon_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return wagon_bath_OK;
 }
 
@@ -310,12 +333,20 @@ int wagon_bath_coordinates(double t, const double *y, const double *p, double *q
     qd[1] = z[1]*tmp0;  /* T' */
     qd[2] = z[1]*p[2]/y[2];  /* S' */
     qd[3] = z[1];  /* U' */
+#ifndef wagon_bath_UNCHECKED
     for (k = 0; k < wagon_bath_NQ; ++k)
         if (!isfinite(q[k]))
             return wagon_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef wagon_bath_UNCHECKED
     for (k = 0; k < wagon_bath_NQ; ++k)
         if (!isfinite(qd[k]))
             return wagon_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return wagon_bath_OK;
 }
 
@@ -354,9 +385,13 @@ int wagon_bath_outputs(double t, const double *y, const double *p, double *out)
     out[2] = p[4] + p[2]*log(tmp4);  /* entropy */
     out[3] = tmp2;  /* heat_rate */
     out[4] = z[1]*tmp3 - tmp2*tmp3;  /* entropy_production */
+#ifndef wagon_bath_UNCHECKED
     for (k = 0; k < wagon_bath_NOUT; ++k)
         if (!isfinite(out[k]))
             return wagon_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return wagon_bath_OK;
 }
 
@@ -371,9 +406,13 @@ int wagon_bath_residual(double t, const double *y, const double *yd, const doubl
     r[0] = -y[1] + yd[0];  /* G[0] */
     r[1] = p[1]*y[1] + tmp0;  /* G[1] */
     r[2] = -p[6]*p[5]*p[2] + y[2]*p[5] + p[2]*tmp0*y[1] + p[2]*yd[2];  /* G[2] */
+#ifndef wagon_bath_UNCHECKED
     for (k = 0; k < wagon_bath_NY; ++k)
         if (!isfinite(r[k]))
             return wagon_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return wagon_bath_OK;
 }
 
@@ -399,12 +438,20 @@ int wagon_bath_residual_jac(double t, const double *y, const double *yd, const d
     dGdyd[4] = p[0];  /* dG[1]/dx'' */
     dGdyd[7] = tmp0*y[1];  /* dG[2]/dx'' */
     dGdyd[8] = p[2];  /* dG[2]/dU' */
+#ifndef wagon_bath_UNCHECKED
     for (k = 0; k < wagon_bath_NY * wagon_bath_NY; ++k)
         if (!isfinite(dGdy[k]))
             return wagon_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef wagon_bath_UNCHECKED
     for (k = 0; k < wagon_bath_NY * wagon_bath_NY; ++k)
         if (!isfinite(dGdyd[k]))
             return wagon_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return wagon_bath_OK;
 }
 
@@ -423,9 +470,13 @@ int wagon_bath_socs_residual(double t, const double *q, const double *qd, const 
     r[1] = -q[1]*p[2] + q[3];  /* internal_energy */
     r[2] = q[2] - p[4] - p[2]*log(tmp1);  /* entropy */
     r[3] = q[1]*p[5] - p[6]*p[5] + qd[3] + tmp0*qd[0];  /* fourier */
+#ifndef wagon_bath_UNCHECKED
     for (k = 0; k < wagon_bath_NSOCS; ++k)
         if (!isfinite(r[k]))
             return wagon_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return wagon_bath_OK;
 }
 
@@ -454,15 +505,27 @@ int wagon_bath_socs_residual_jac(double t, const double *q, const double *qd, co
     dqd[15] = 1;  /* dfourier/dU' */
     dqdd[0] = p[0];  /* dglde[\u03b4x]/dx'' */
     dqdd[12] = p[0]*qd[0];  /* dfourier/dx'' */
+#ifndef wagon_bath_UNCHECKED
     for (k = 0; k < wagon_bath_NSOCS * wagon_bath_NQ; ++k)
         if (!isfinite(dq[k]))
             return wagon_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef wagon_bath_UNCHECKED
     for (k = 0; k < wagon_bath_NSOCS * wagon_bath_NQ; ++k)
         if (!isfinite(dqd[k]))
             return wagon_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef wagon_bath_UNCHECKED
     for (k = 0; k < wagon_bath_NSOCS * wagon_bath_NQ; ++k)
         if (!isfinite(dqdd[k]))
             return wagon_bath_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return wagon_bath_OK;
 }
 

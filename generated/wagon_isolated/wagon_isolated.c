@@ -15,6 +15,9 @@ static int wagon_isolated_domain(double t, const double *y, const double *p)
     (void)t;
     (void)y;
     (void)p;
+#ifdef wagon_isolated_UNCHECKED
+    return wagon_isolated_OK;          /* built without the domain checks (see wagon_isolated.h) */
+#endif
     if (!(p[0] > 0)) return wagon_isolated_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[1] > 0)) return wagon_isolated_ERR_PARAMETER_DOMAIN;  /* parameter domain mu > 0 */
     if (!(p[2] > 0)) return wagon_isolated_ERR_PARAMETER_DOMAIN;  /* parameter domain nu > 0 */
@@ -30,6 +33,9 @@ static int wagon_isolated_domain_q(double t, const double *q, const double *p)
     (void)t;
     (void)q;
     (void)p;
+#ifdef wagon_isolated_UNCHECKED
+    return wagon_isolated_OK;          /* built without the domain checks (see wagon_isolated.h) */
+#endif
     if (!(p[0] > 0)) return wagon_isolated_ERR_PARAMETER_DOMAIN;  /* parameter domain m > 0 */
     if (!(p[1] > 0)) return wagon_isolated_ERR_PARAMETER_DOMAIN;  /* parameter domain mu > 0 */
     if (!(p[2] > 0)) return wagon_isolated_ERR_PARAMETER_DOMAIN;  /* parameter domain nu > 0 */
@@ -148,9 +154,13 @@ static int wagon_isolated_highest(double t, const double *y, const double *p, do
         return wagon_isolated_ERR_SINGULAR;
     z[1] = (b[1] - a[1] * z[0]) / a[2];
 
+#ifndef wagon_isolated_UNCHECKED
     for (k = 0; k < wagon_isolated_NZ; ++k)
         if (!isfinite(z[k]))
             return wagon_isolated_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return wagon_isolated_OK;
 }
 
@@ -185,11 +195,16 @@ static int wagon_isolated_dz_dy(double t, const double *y, const double *p, cons
         dz[1] = (dz[1] - a[1] * dz[0]) * r;
     }
 
+#ifndef wagon_isolated_UNCHECKED
     for (k = 0; k < wagon_isolated_NDZ_; ++k)
         if (!isfinite(dz[k]))
             return wagon_isolated_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return wagon_isolated_OK;
 }
+
 
 int wagon_isolated_rhs(double t, const double *y, const double *p, double *dydt)
 {
@@ -208,9 +223,13 @@ int wagon_isolated_rhs(double t, const double *y, const double *p, double *dydt)
     dydt[0] = y[1];  /* x' */
     dydt[1] = z[0];  /* x'' */
     dydt[2] = z[1];  /* U' */
+#ifndef wagon_isolated_UNCHECKED
     for (k = 0; k < wagon_isolated_NY; ++k)
         if (!isfinite(dydt[k]))
             return wagon_isolated_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return wagon_isolated_OK;
 }
 
@@ -247,9 +266,13 @@ int wagon_isolated_jac(double t, const double *y, const double *p, double *J)
                 Jrow[cols[c]] = row[c];
         }
     }
+#ifndef wagon_isolated_UNCHECKED
     for (k = 0; k < wagon_isolated_NY * wagon_isolated_NY; ++k)
         if (!isfinite(J[k]))
             return wagon_isolated_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return wagon_isolated_OK;
 }
 
@@ -304,12 +327,20 @@ int wagon_isolated_coordinates(double t, const double *y, const double *p, doubl
     qd[1] = z[1]*tmp0;  /* T' */
     qd[2] = z[1]*p[2]/y[2];  /* S' */
     qd[3] = z[1];  /* U' */
+#ifndef wagon_isolated_UNCHECKED
     for (k = 0; k < wagon_isolated_NQ; ++k)
         if (!isfinite(q[k]))
             return wagon_isolated_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef wagon_isolated_UNCHECKED
     for (k = 0; k < wagon_isolated_NQ; ++k)
         if (!isfinite(qd[k]))
             return wagon_isolated_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return wagon_isolated_OK;
 }
 
@@ -339,9 +370,13 @@ int wagon_isolated_outputs(double t, const double *y, const double *p, double *o
     out[2] = p[4] + p[2]*log(tmp3);  /* entropy */
     out[3] = tmp1;  /* mechanical_energy */
     out[4] = p[1]*tmp0;  /* friction_power */
+#ifndef wagon_isolated_UNCHECKED
     for (k = 0; k < wagon_isolated_NOUT; ++k)
         if (!isfinite(out[k]))
             return wagon_isolated_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return wagon_isolated_OK;
 }
 
@@ -356,9 +391,13 @@ int wagon_isolated_residual(double t, const double *y, const double *yd, const d
     r[0] = -y[1] + yd[0];  /* G[0] */
     r[1] = p[1]*y[1] + tmp0;  /* G[1] */
     r[2] = tmp0*y[1] + yd[2];  /* G[2] */
+#ifndef wagon_isolated_UNCHECKED
     for (k = 0; k < wagon_isolated_NY; ++k)
         if (!isfinite(r[k]))
             return wagon_isolated_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return wagon_isolated_OK;
 }
 
@@ -382,12 +421,20 @@ int wagon_isolated_residual_jac(double t, const double *y, const double *yd, con
     dGdyd[4] = p[0];  /* dG[1]/dx'' */
     dGdyd[7] = p[0]*y[1];  /* dG[2]/dx'' */
     dGdyd[8] = 1;  /* dG[2]/dU' */
+#ifndef wagon_isolated_UNCHECKED
     for (k = 0; k < wagon_isolated_NY * wagon_isolated_NY; ++k)
         if (!isfinite(dGdy[k]))
             return wagon_isolated_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef wagon_isolated_UNCHECKED
     for (k = 0; k < wagon_isolated_NY * wagon_isolated_NY; ++k)
         if (!isfinite(dGdyd[k]))
             return wagon_isolated_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return wagon_isolated_OK;
 }
 
@@ -406,9 +453,13 @@ int wagon_isolated_socs_residual(double t, const double *q, const double *qd, co
     r[1] = -q[1]*p[2] + q[3];  /* internal_energy */
     r[2] = q[2] - p[4] - p[2]*log(tmp1);  /* entropy */
     r[3] = qd[3] + tmp0*qd[0];  /* energy */
+#ifndef wagon_isolated_UNCHECKED
     for (k = 0; k < wagon_isolated_NSOCS; ++k)
         if (!isfinite(r[k]))
             return wagon_isolated_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return wagon_isolated_OK;
 }
 
@@ -436,15 +487,27 @@ int wagon_isolated_socs_residual_jac(double t, const double *q, const double *qd
     dqd[15] = 1;  /* denergy/dU' */
     dqdd[0] = p[0];  /* dglde[\u03b4x]/dx'' */
     dqdd[12] = p[0]*qd[0];  /* denergy/dx'' */
+#ifndef wagon_isolated_UNCHECKED
     for (k = 0; k < wagon_isolated_NSOCS * wagon_isolated_NQ; ++k)
         if (!isfinite(dq[k]))
             return wagon_isolated_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef wagon_isolated_UNCHECKED
     for (k = 0; k < wagon_isolated_NSOCS * wagon_isolated_NQ; ++k)
         if (!isfinite(dqd[k]))
             return wagon_isolated_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
+#ifndef wagon_isolated_UNCHECKED
     for (k = 0; k < wagon_isolated_NSOCS * wagon_isolated_NQ; ++k)
         if (!isfinite(dqdd[k]))
             return wagon_isolated_ERR_NONFINITE;
+#else
+    (void)k;
+#endif
     return wagon_isolated_OK;
 }
 
