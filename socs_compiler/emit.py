@@ -946,7 +946,7 @@ def _block_tables(plan: BlockSolve, chain, zrow, jac_csc) -> dict:
             source.append(-1 if src[k] < 0 else plan.dz_position(src[k], c))
     assert all(v is not None for v in source)
     return dict(
-        blocks=blocks, nb=len(blocks), na=len(plan.a_entries), nlu=plan.nlu, ndz=plan.ndz,
+        nb=len(blocks), na=len(plan.a_entries), nlu=plan.nlu, ndz=plan.ndz,
         max_block=plan.max_size,
         blk_size=[b.size for b in blocks], blk_piv=[b.piv for b in blocks],
         blk_dz=[b.dz for b in blocks], blk_cols=cols_ptr, dz_cols=cols, jrow=jrow,
