@@ -193,3 +193,58 @@ def solve_by_blocks(A, b) -> list:
         for j, v in zip(blk.cols, M.LUsolve(sp.Matrix(rhs))):
             z[j] = v
     return z
+
+
+# the closed form of an unknown may be this many times the size of its equation
+# (b_i and the entries of A in row i), plus a constant, before the numeric solve is kept
+CLOSED_GROWTH = 2
+CLOSED_SLACK = 16
+
+
+def closed_forms(plan: BlockSolve, A, b, unknowns: Sequence) -> dict[int, object]:
+    """unknown j -> its closed form z_j(t, y), for the blocks of one unknown that
+    need no numeric solve; the others are solved numerically.
+
+    A block of one unknown j (row i) has the closed form
+    z_j = (b_i - sum_l A_il z_l) / A_ij when its pivot A_ij is nonzero on the
+    declared domains (the symbols' assumptions: positive parameters and
+    coordinates, nonzero numbers) and every earlier unknown z_l it couples to has
+    a closed form itself.  The earlier closed forms are substituted and every term
+    is divided by the pivot separately, so that terms cancel as they do in a
+    derivation by hand (for the piston, U' = -(m x'' + m g) x' - U_c' loses the
+    work terms of x'' and U_c').  The pivot is then never tested at run time: it
+    cannot vanish inside the domain, which the generated code checks first (or
+    the caller promises, in an unchecked build).  A form that grows beyond
+    CLOSED_GROWTH times its equation plus CLOSED_SLACK operations is not taken, so
+    that closed forms never swell along a chain of dependencies.
+    """
+    import sympy as sp
+
+    def terms(e):
+        out = []
+        for t in sp.Add.make_args(e):
+            out.extend(sp.Add.make_args(sp.expand(t, deep=False, power_exp=False,
+                                                  power_base=False, log=False)))
+        return out
+
+    closed: dict[int, object] = {}
+    for blk in plan.blocks:
+        if blk.size != 1:
+            continue
+        i, j = blk.rows[0], blk.cols[0]
+        pivot = A[i, j]
+        if pivot.is_nonzero is not True:
+            continue
+        if any(l not in closed for _, l in blk.off[0]):
+            continue
+        budget = sp.count_ops(b[i]) + sum(sp.count_ops(A[i, l]) + 2 for _, l in blk.off[0])
+        budget = CLOSED_GROWTH * budget + CLOSED_SLACK
+        parts = terms(b[i])
+        for _, l in blk.off[0]:
+            parts.extend(-t for t in terms(A[i, l] * closed[l]))
+        if len(parts) > budget:
+            continue
+        form = sp.Add(*[t / pivot for t in parts])
+        if sp.count_ops(form) <= budget:
+            closed[j] = form
+    return closed

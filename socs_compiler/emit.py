@@ -42,7 +42,7 @@ from . import __version__
 from .expression_ir import (STATUS_NAMES, STATUS_NONFINITE, STATUS_PARAMETER_DOMAIN,
                             STATUS_STATE_DOMAIN, Accessors, Assignment, Block, CFormatter, Check,
                             NumpyFormatter, build_block)
-from .block_solve import BlockSolve, StructurallySingular, plan_block_solve
+from .block_solve import BlockSolve, StructurallySingular, closed_forms, plan_block_solve
 from .cell_loops import MIN_RUN, Run, find_runs, find_sequence_runs, parse_element
 from .jet import TIME, JetSpace
 from .reduction import EquationsOfMotion
@@ -263,6 +263,11 @@ class _Functions:
     zsolve: Block                 # structural nonzeros of A (row-major), then b
     a_index: tuple[int, ...]      # flat row-major index i*NZ + j of each A output
     plan: BlockSolve              # the block-triangular solve of A z = b and of dz/dy
+    closed: frozenset             # unknowns j with a closed form (block_solve.closed_forms)
+    c_zsolve: Block               # C: closed z_j, then A's entries and b of the other rows
+    c_zsolve_targets: tuple[str, ...]
+    c_dz: Block                   # C: d z_j/dy of the closed z_j, then R of the other rows
+    c_dz_targets: tuple[str, ...]
     rhs: Block
     jac: Block                    # structural nonzeros of R = ∂b/∂y - (∂A/∂y) z in CSC order
     r_csc: tuple[tuple[int, ...], tuple[int, ...]]     # column pointers, row indices of R
@@ -323,7 +328,7 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
             if d != 0:
                 r_entries[(state_index[s], j)] = d
     # the structural nonzeros of R column by column (CSC), for both Jacobians
-    r_colptr, r_rows, r_list = [0], [], []
+    r_colptr, r_rows, r_list, r_cols_of = [0], [], [], []
     m_rows: list[list[int]] = [[] for _ in range(nz)]   # row j of R -> its columns
     keys = sorted(r_entries)
     k = 0
@@ -332,6 +337,7 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
             j = keys[k][1]
             r_rows.append(j)
             r_list.append((f"R[{j},{i}]", r_entries[keys[k]]))
+            r_cols_of.append((j, i))
             m_rows[j].append(i)
             k += 1
         r_colptr.append(len(r_rows))
@@ -340,6 +346,36 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
         plan = plan_block_solve(nz, ny, a_nz, m_rows)
     except StructurallySingular as exc:   # the reduction only hands over a regular A
         raise EmitError(str(exc)) from None
+    # the C solves blocks of one unknown in closed form where that stays small; the
+    # numpy module keeps the dense solve of A z = b, an independent check of it
+    closed = closed_forms(plan, eom.A, eom.b, z)
+    numeric_rows = {i for blk in plan.blocks if not (blk.size == 1 and blk.cols[0] in closed)
+                    for i in blk.rows}
+    cz = [(str(z[j]), closed[j]) for j in sorted(closed)]
+    cz_targets = [f"z[{j}]" for j in sorted(closed)]
+    for k, (i, j) in enumerate(a_nz):
+        if i in numeric_rows:
+            cz.append((f"A[{i},{j}]", eom.A[i, j]))
+            cz_targets.append(f"a[{k}]")
+    for i in sorted(numeric_rows):
+        cz.append((f"b[{i}]", eom.b[i]))
+        cz_targets.append(f"b[{i}]")
+    cdz, cdz_targets = [], []
+    for blk in plan.blocks:
+        if blk.size == 1 and blk.cols[0] in closed:
+            j = blk.cols[0]
+            form = closed[j]
+            for c, col in enumerate(blk.columns):
+                if states[col] in form.free_symbols:
+                    d = sp.diff(form, states[col])
+                    if d != 0:
+                        cdz.append((f"d{z[j]}/d{states[col]}", d))
+                        cdz_targets.append(f"dz[{blk.dz + c}]")
+    for k, (label, e) in enumerate(r_list):
+        i, c = r_cols_of[k]
+        if i in numeric_rows:
+            cdz.append((label, e))
+            cdz_targets.append(f"dz[{plan.r_position(i, c)}]")
     # dz/dy: the rows of a block share the union of their patterns
     pattern_rows = {l: set(cols) for l, cols in plan.pattern().items()}
     sparsity = sorted(set(chain) | {(r, i) for r, j in zrow for i in pattern_rows.get(j, ())})
@@ -395,7 +431,9 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
     assert offset == nq * (2 * ny + nz) + ninv * (ny + nz)
     return _Functions(domain, domain_q, residual, residual_jac, tuple(rj_index),
                       socs_residual, socs_jac, tuple(sj_index), init_jac, tuple(ij_index),
-                      offset, zsolve, tuple(i * nz + j for i, j in a_nz), plan, rhs, jac,
+                      offset, zsolve, tuple(i * nz + j for i, j in a_nz), plan,
+                      frozenset(closed), build_block(cz), tuple(cz_targets),
+                      build_block(cdz), tuple(cdz_targets), rhs, jac,
                       (tuple(r_colptr), tuple(r_rows)),
                       coords, invariants, outputs, explicit, tuple(chain), tuple(zrow),
                       tuple(sparsity))
@@ -405,7 +443,8 @@ def _check_symbols(fns: _Functions, layout: _Layout) -> None:
     allowed = set(layout.states) | set(layout.highest) | set(layout.params) | {TIME}
     phase = set(_phase_accessors(layout).table)
     yd = set(_yd_symbols(len(layout.states)))
-    for name in ("domain", "zsolve", "rhs", "jac", "coordinates", "invariants",
+    for name in ("domain", "zsolve", "c_zsolve", "rhs", "jac", "c_dz", "coordinates",
+                 "invariants",
                  "outputs",
                  "residual", "residual_jac", "domain_q", "socs_residual", "socs_jac",
                  "init_jac"):
@@ -541,8 +580,7 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
     }
     a_index = fns.a_index
     A_entries = len(a_index)
-    c_z = c_lines(fns.zsolve, lambda k: (f"a[{k}]" if k < A_entries
-                                         else f"b[{k - A_entries}]"), "highest")
+    c_z = c_lines(fns.c_zsolve, lambda k: fns.c_zsolve_targets[k], "highest")
     py_z = py_lines(fns.zsolve, lambda k: (f"A[:, {a_index[k] // nz}, {a_index[k] % nz}]"
                                            if k < A_entries else f"b[{k - A_entries}]"))
     r_rows = fns.r_csc[1]
@@ -590,7 +628,7 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         chain=fns.chain, zrow=fns.zrow, uses_z=funcs,
         c_domain=c_lines(fns.domain, "unused", "domain"),
         c_z=c_z, c_rhs=c_lines(fns.rhs, "dydt", "rhs"),
-        c_dz=c_lines(fns.jac, lambda k: f"dz[{plan.r_position(r_rows[k], r_cols[k])}]", "dz_dy"),
+        c_dz=c_lines(fns.c_dz, lambda k: fns.c_dz_targets[k], "dz_dy"),
         c_coordinates=c_lines(fns.coordinates, lambda k: f"q[{k}]" if k < nq else f"qd[{k - nq}]",
                               "coordinates"),
         c_invariants=c_lines(fns.invariants, "r", "invariants"),
@@ -634,8 +672,8 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         jac_csc=jac_csc,
         jac_nnz=len(fns.sparsity),
         **_block_tables(plan, fns.chain, fns.zrow, jac_csc),
-        solve_chunks=_solve_chunks(_solve_steps(plan), chunk_statements),
-        dz_chunks=_solve_chunks(_dz_steps(plan), chunk_statements, _dz_cost),
+        solve_chunks=_solve_chunks(_solve_steps(plan, fns.closed), chunk_statements),
+        dz_chunks=_solve_chunks(_dz_steps(plan, fns.closed), chunk_statements, _dz_cost),
         init_nwork=_init_work_size(ny, nq, ninv, fns.init_jac_size), init_niwork=max(ny, 1),
         init_stack_limit=INIT_STACK_DOUBLES,
     )
@@ -798,7 +836,12 @@ def _loop_lines(fmt: CFormatter, outputs, checks, slots, count: int, targets, st
     return lines + [f"    for (int c_ = 0; c_ < {count}; ++c_) {{"] + inner_lines + ["    }"]
 
 
-def _solve_steps(plan: BlockSolve) -> list[dict]:
+def _numeric_blocks(plan: BlockSolve, closed) -> list:
+    """The blocks solved at run time: all but those of one closed-form unknown."""
+    return [blk for blk in plan.blocks if not (blk.size == 1 and blk.cols[0] in closed)]
+
+
+def _solve_steps(plan: BlockSolve, closed=frozenset()) -> list[dict]:
     """The straight-line solve of A z = b as steps for the template: a block of one
     unknown ("one": the texts of z, its diagonal entry, b and the products with
     earlier unknowns), a larger block ("big": the SolveBlock), or a loop over a run
@@ -820,7 +863,7 @@ def _solve_steps(plan: BlockSolve) -> list[dict]:
             pairs.append((text(a_part[0]), text(z_part[0])))
         return {"z": text(zt), "a": text(at), "b": text(bt), "terms": pairs}
 
-    return _block_steps(plan.blocks, one, texts,
+    return _block_steps(_numeric_blocks(plan, closed), one, texts,
                         lambda blk: {"name": blk.cols[0], "row": blk.rows[0]}, lambda blk: {})
 
 
@@ -851,7 +894,7 @@ def _block_steps(blocks, one, texts, one_extra, big_extra) -> list[dict]:
     return steps
 
 
-def _dz_steps(plan: BlockSolve) -> list[dict]:
+def _dz_steps(plan: BlockSolve, closed=frozenset()) -> list[dict]:
     """The block solve of dz/dy (rows of block B: A_BB^{-1} (R_B - sum A_BK dz_K)) as
     steps for the template, like :func:`_solve_steps`: a block of one unknown is
     straight-line code ("one": its diagonal entry and, per value, the products to
@@ -892,7 +935,7 @@ def _dz_steps(plan: BlockSolve) -> list[dict]:
             out.append((text(target), pairs))
         return {"a": text(ad), "entries": out}
 
-    return _block_steps(blocks, one, texts, lambda blk: {},
+    return _block_steps(_numeric_blocks(plan, closed), one, texts, lambda blk: {},
                         lambda blk: {"products": sorted(products(blk).items())})
 
 

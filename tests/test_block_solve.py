@@ -125,3 +125,63 @@ def test_symbolic_solve_by_blocks_is_the_lu_solution():
         z = solve_by_blocks(sp.SparseMatrix(A), list(b))
         ref = A.LUsolve(b)
         assert all(sp.cancel(u - v) == 0 for u, v in zip(z, ref))
+
+
+def _plan_of(A):
+    nz = A.shape[0]
+    entries = sorted((i, j) for i in range(nz) for j in range(nz) if A[i, j] != 0)
+    return plan_block_solve(nz, 0, entries, [[] for _ in range(nz)])
+
+
+def test_closed_forms_solve_a_z_b_and_cancel_like_a_derivation_by_hand():
+    import sympy as sp
+    from socs_compiler.block_solve import closed_forms
+    # the dissipative piston's A z = b (chain_1): x'' from its row, then U_c', then U'
+    m, g, mu, al, nu, n0, r, k, ah = sp.symbols("m g mu alpha nu N0 R kappa a_h", positive=True)
+    x = sp.Symbol("x", positive=True)
+    v, U, Uc = sp.symbols("v U U_c", real=True)
+    A = sp.Matrix([[al * m * x, 0, 0], [n0 * r * al * m * nu * v, 0, n0 * r * al * nu],
+                   [m * v, 1, 1]])
+    b = sp.Matrix([U - g * m * al * x - mu * al * x * v,
+                   k * ah * x * (U * nu - Uc * al * n0 * r) - al * nu * n0 * r * m * g * v,
+                   -m * g * v])
+    closed = closed_forms(_plan_of(A), A, b, sp.symbols("z0:3"))
+    assert sorted(closed) == [0, 1, 2]
+    ref = A.LUsolve(b)
+    assert all(sp.cancel(closed[j] - ref[j]) == 0 for j in range(3))
+    # U' = -kappa A_h (T - T_c): the work terms of x'' and U_c' cancel, no division by x
+    assert closed[1] == sp.expand(-k * ah * x * (U / (n0 * r * al) - Uc / nu))
+
+
+def test_closed_forms_only_where_the_pivot_cannot_vanish_in_the_domain():
+    import sympy as sp
+    from socs_compiler.block_solve import closed_forms
+    p = sp.Symbol("p", positive=True)
+    u, w = sp.symbols("u w", real=True)       # no sign: u may vanish
+    A = sp.Matrix([[u, 0, 0], [1, p, 0], [0, 1, 2]])
+    b = sp.Matrix([1, w, w])
+    closed = closed_forms(_plan_of(A), A, b, sp.symbols("z0:3"))
+    # z0 needs a run-time test of u; z1 and z2 depend on it, so they are solved numerically too
+    assert closed == {}
+    A[0, 0] = p
+    closed = closed_forms(_plan_of(A), A, b, sp.symbols("z0:3"))
+    assert closed == {0: 1 / p, 1: w / p - 1 / p ** 2, 2: w / 2 - w / (2 * p) + 1 / (2 * p ** 2)}
+
+
+def test_closed_forms_do_not_swell_along_a_chain_of_dependencies():
+    import sympy as sp
+    from socs_compiler.block_solve import CLOSED_GROWTH, CLOSED_SLACK, closed_forms
+    # z_k = (1 + x) z_{k-1} + x: substituted and expanded, z_k is a polynomial of degree k
+    x = sp.Symbol("x", positive=True)
+    n = 12
+    A = sp.zeros(n, n)
+    for i in range(n):
+        A[i, i] = 1
+        if i:
+            A[i, i - 1] = -(1 + x)
+    b = sp.Matrix([x] * n)
+    closed = closed_forms(_plan_of(A), A, b, sp.symbols(f"z0:{n}"))
+    assert 0 < len(closed) < n and sorted(closed) == list(range(len(closed)))
+    for j, form in closed.items():
+        row = sp.count_ops(b[j]) + sum(sp.count_ops(A[j, l]) + 2 for l in range(j))
+        assert sp.count_ops(form) <= CLOSED_GROWTH * row + CLOSED_SLACK

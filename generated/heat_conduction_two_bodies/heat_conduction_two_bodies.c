@@ -142,20 +142,11 @@ static int heat_conduction_two_bodies_highest(double t, const double *y, const d
     (void)t;
     (void)y;
     (void)p;
+    (void)a;
     (void)b;
-    a[0] = 1;  /* A[0,0] */
-    a[1] = 1;  /* A[0,1] */
-    a[2] = p[0]*p[1];  /* A[1,0] */
-    b[0] = 0;  /* b[0] */
-    b[1] = p[0]*y[1]*p[2] - p[1]*y[0]*p[2];  /* b[1] */
-    /* U_1' from row 1 */
-    if (a[2] == 0.0 || !isfinite(a[2]))
-        return heat_conduction_two_bodies_ERR_SINGULAR;
-    z[0] = (b[1]) / a[2];
-    /* U_2' from row 0 */
-    if (a[1] == 0.0 || !isfinite(a[1]))
-        return heat_conduction_two_bodies_ERR_SINGULAR;
-    z[1] = (b[0] - a[0] * z[0]) / a[1];
+    const double tmp0 = y[1]*p[2]/p[1] - y[0]*p[2]/p[0];
+    z[0] = tmp0;  /* U_1' */
+    z[1] = -tmp0;  /* U_2' */
 
 #ifndef heat_conduction_two_bodies_UNCHECKED
     for (k = 0; k < heat_conduction_two_bodies_NZ; ++k)
@@ -187,18 +178,12 @@ static int heat_conduction_two_bodies_dz_dy(double t, const double *y, const dou
     (void)piv;
     for (k = 0; k < heat_conduction_two_bodies_NDZ_; ++k)          /* the structural nonzeros only */
         dz[k] = 0.0;
-    dz[0] = -p[1]*p[2];  /* R[1,0] */
-    dz[1] = p[0]*p[2];  /* R[1,1] */
-    {
-        const double r = 1.0 / a[2];      /* one division per block */
-        dz[0] = dz[0] * r;
-        dz[1] = dz[1] * r;
-    }
-    {
-        const double r = 1.0 / a[1];      /* one division per block */
-        dz[2] = (dz[2] - a[0] * dz[0]) * r;
-        dz[3] = (dz[3] - a[0] * dz[1]) * r;
-    }
+    const double tmp0 = p[2]/p[0];
+    const double tmp1 = p[2]/p[1];
+    dz[0] = -tmp0;  /* dU_1'/dU_1 */
+    dz[1] = tmp1;  /* dU_1'/dU_2 */
+    dz[2] = tmp0;  /* dU_2'/dU_1 */
+    dz[3] = -tmp1;  /* dU_2'/dU_2 */
 
 #ifndef heat_conduction_two_bodies_UNCHECKED
     for (k = 0; k < heat_conduction_two_bodies_NDZ_; ++k)

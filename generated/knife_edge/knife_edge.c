@@ -132,16 +132,16 @@ static int knife_edge_highest(double t, const double *y, const double *p, double
     (void)t;
     (void)y;
     (void)p;
+    (void)a;
     (void)b;
     const double tmp0 = cos(y[4]);
     const double tmp1 = sin(y[4]);
+    z[2] = 0;  /* theta'' */
     a[0] = tmp0;  /* A[0,0] */
     a[1] = tmp1;  /* A[0,1] */
-    a[2] = 1;  /* A[1,2] */
     a[3] = tmp1;  /* A[2,0] */
     a[4] = -tmp0;  /* A[2,1] */
     b[0] = 0;  /* b[0] */
-    b[1] = 0;  /* b[1] */
     b[2] = -y[5]*tmp0*y[1] - y[5]*tmp1*y[3];  /* b[2] */
     /* x'', y'' from rows 0, 2 */
     for (k = 0; k < 4; ++k)
@@ -158,10 +158,6 @@ static int knife_edge_highest(double t, const double *y, const double *p, double
     knife_edge_lu_solve(lu + 0, piv + 0, w, 2);
     z[0] = w[0];
     z[1] = w[1];
-    /* theta'' from row 1 */
-    if (a[2] == 0.0 || !isfinite(a[2]))
-        return knife_edge_ERR_SINGULAR;
-    z[2] = (b[1]) / a[2];
 
 #ifndef knife_edge_UNCHECKED
     for (k = 0; k < knife_edge_NZ; ++k)

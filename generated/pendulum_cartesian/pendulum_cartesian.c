@@ -134,6 +134,7 @@ static int pendulum_cartesian_highest(double t, const double *y, const double *p
     (void)t;
     (void)y;
     (void)p;
+    (void)a;
     (void)b;
     a[0] = -y[2];  /* A[0,0] */
     a[1] = y[0];  /* A[0,1] */

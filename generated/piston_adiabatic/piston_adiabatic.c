@@ -154,15 +154,10 @@ static int piston_adiabatic_highest(double t, const double *y, const double *p, 
     (void)t;
     (void)y;
     (void)p;
+    (void)a;
     (void)b;
     const double tmp0 = (1.0/(p[3]));
-    const double tmp1 = pow(p[2], tmp0)*p[0]*y[0]*pow(y[0], tmp0);
-    a[0] = tmp1;  /* A[0,0] */
-    b[0] = -p[1]*tmp1 + p[4];  /* b[0] */
-    /* x'' from row 0 */
-    if (a[0] == 0.0 || !isfinite(a[0]))
-        return piston_adiabatic_ERR_SINGULAR;
-    z[0] = (b[0]) / a[0];
+    z[0] = -p[1] + pow(p[2], -tmp0)*p[4]*pow(y[0], -tmp0)/(p[0]*y[0]);  /* x'' */
 
 #ifndef piston_adiabatic_UNCHECKED
     for (k = 0; k < piston_adiabatic_NZ; ++k)
@@ -195,13 +190,8 @@ static int piston_adiabatic_dz_dy(double t, const double *y, const double *p, co
     for (k = 0; k < piston_adiabatic_NDZ_; ++k)          /* the structural nonzeros only */
         dz[k] = 0.0;
     const double tmp0 = (1.0/(p[3]));
-    const double tmp1 = pow(p[2], tmp0)*p[0]*pow(y[0], tmp0);
-    const double tmp2 = tmp0*tmp1;
-    dz[0] = -p[1]*tmp1 - p[1]*tmp2 - z[0]*(tmp1 + tmp2);  /* R[0,0] */
-    {
-        const double r = 1.0 / a[0];      /* one division per block */
-        dz[0] = dz[0] * r;
-    }
+    const double tmp1 = pow(p[2], -tmp0)*p[4]*pow(y[0], -tmp0)/(p[0]*(y[0]*y[0]));
+    dz[0] = -tmp0*tmp1 - tmp1;  /* dx''/dx */
 
 #ifndef piston_adiabatic_UNCHECKED
     for (k = 0; k < piston_adiabatic_NDZ_; ++k)

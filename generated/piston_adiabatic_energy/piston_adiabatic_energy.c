@@ -152,22 +152,10 @@ static int piston_adiabatic_energy_highest(double t, const double *y, const doub
     (void)t;
     (void)y;
     (void)p;
+    (void)a;
     (void)b;
-    const double tmp0 = y[2]*pow(y[2], (1.0/(p[3])))*p[0];
-    const double tmp1 = tmp0*y[1];
-    a[0] = tmp0;  /* A[0,0] */
-    a[1] = tmp1;  /* A[1,0] */
-    a[2] = -p[4];  /* A[1,1] */
-    b[0] = p[2]*p[4] - p[1]*tmp0;  /* b[0] */
-    b[1] = -p[1]*tmp1;  /* b[1] */
-    /* x'' from row 0 */
-    if (a[0] == 0.0 || !isfinite(a[0]))
-        return piston_adiabatic_energy_ERR_SINGULAR;
-    z[0] = (b[0]) / a[0];
-    /* V' from row 1 */
-    if (a[2] == 0.0 || !isfinite(a[2]))
-        return piston_adiabatic_energy_ERR_SINGULAR;
-    z[1] = (b[1] - a[1] * z[0]) / a[2];
+    z[0] = p[2]*pow(y[2], -1/p[3])*p[4]/(y[2]*p[0]) - p[1];  /* x'' */
+    z[1] = p[2]*y[1];  /* V' */
 
 #ifndef piston_adiabatic_energy_UNCHECKED
     for (k = 0; k < piston_adiabatic_energy_NZ; ++k)
@@ -200,22 +188,9 @@ static int piston_adiabatic_energy_dz_dy(double t, const double *y, const double
     for (k = 0; k < piston_adiabatic_energy_NDZ_; ++k)          /* the structural nonzeros only */
         dz[k] = 0.0;
     const double tmp0 = (1.0/(p[3]));
-    const double tmp1 = pow(y[2], tmp0)*p[0];
-    const double tmp2 = p[1]*tmp1;
-    const double tmp3 = tmp0*tmp1;
-    const double tmp4 = p[1]*tmp3;
-    dz[1] = -y[2]*tmp1*z[0] - y[2]*tmp2;  /* R[1,1] */
-    dz[0] = -tmp2 - tmp4 - z[0]*(tmp1 + tmp3);  /* R[0,2] */
-    dz[2] = -tmp2*y[1] - tmp4*y[1] - z[0]*(tmp1*y[1] + tmp3*y[1]);  /* R[1,2] */
-    {
-        const double r = 1.0 / a[0];      /* one division per block */
-        dz[0] = dz[0] * r;
-    }
-    {
-        const double r = 1.0 / a[2];      /* one division per block */
-        dz[1] = dz[1] * r;
-        dz[2] = (dz[2] - a[1] * dz[0]) * r;
-    }
+    const double tmp1 = p[2]*pow(y[2], -tmp0)*p[4]/((y[2]*y[2])*p[0]);
+    dz[0] = -tmp0*tmp1 - tmp1;  /* dx''/dV */
+    dz[1] = p[2];  /* dV'/dx' */
 
 #ifndef piston_adiabatic_energy_UNCHECKED
     for (k = 0; k < piston_adiabatic_energy_NDZ_; ++k)

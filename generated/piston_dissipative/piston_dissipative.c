@@ -168,34 +168,17 @@ static int piston_dissipative_highest(double t, const double *y, const double *p
     (void)t;
     (void)y;
     (void)p;
+    (void)a;
     (void)b;
-    const double tmp0 = p[7]*y[0];
-    const double tmp1 = p[1]*tmp0;
-    const double tmp2 = p[1]*y[1];
-    const double tmp3 = p[5]*p[6];
-    const double tmp4 = p[7]*p[4]*tmp3;
-    const double tmp5 = p[0]*tmp2;
-    a[0] = tmp1;  /* A[0,0] */
-    a[1] = tmp2*tmp4;  /* A[1,0] */
-    a[2] = tmp4;  /* A[1,2] */
-    a[3] = tmp2;  /* A[2,0] */
-    a[4] = 1;  /* A[2,1] */
-    a[5] = 1;  /* A[2,2] */
-    b[0] = y[2] - p[0]*tmp1 - p[3]*tmp0*y[1];  /* b[0] */
-    b[1] = y[2]*p[9]*p[2]*p[4]*y[0] - y[3]*p[9]*p[2]*tmp0*tmp3 - tmp4*tmp5;  /* b[1] */
-    b[2] = -tmp5;  /* b[2] */
-    /* x'' from row 0 */
-    if (a[0] == 0.0 || !isfinite(a[0]))
-        return piston_dissipative_ERR_SINGULAR;
-    z[0] = (b[0]) / a[0];
-    /* U_c' from row 1 */
-    if (a[2] == 0.0 || !isfinite(a[2]))
-        return piston_dissipative_ERR_SINGULAR;
-    z[2] = (b[1] - a[1] * z[0]) / a[2];
-    /* U' from row 2 */
-    if (a[4] == 0.0 || !isfinite(a[4]))
-        return piston_dissipative_ERR_SINGULAR;
-    z[1] = (b[2] - a[3] * z[0] - a[5] * z[2]) / a[4];
+    const double tmp0 = (1.0/(p[1]));
+    const double tmp1 = (1.0/(p[7]));
+    const double tmp2 = (1.0/(y[0]));
+    const double tmp3 = p[9]*p[2]*y[0];
+    const double tmp4 = y[2]*tmp1;
+    const double tmp5 = y[3]*tmp3/p[4] - tmp3*tmp4/(p[5]*p[6]);
+    z[0] = y[2]*tmp0*tmp1*tmp2 - p[0] - p[3]*tmp0*y[1];  /* x'' */
+    z[1] = tmp5;  /* U' */
+    z[2] = p[3]*(y[1]*y[1]) - tmp2*tmp4*y[1] - tmp5;  /* U_c' */
 
 #ifndef piston_dissipative_UNCHECKED
     for (k = 0; k < piston_dissipative_NZ; ++k)
@@ -227,43 +210,28 @@ static int piston_dissipative_dz_dy(double t, const double *y, const double *p, 
     (void)piv;
     for (k = 0; k < piston_dissipative_NDZ_; ++k)          /* the structural nonzeros only */
         dz[k] = 0.0;
-    const double tmp0 = p[0]*p[1];
-    const double tmp1 = p[7]*tmp0;
-    const double tmp2 = p[1]*z[0];
-    const double tmp3 = p[7]*tmp2;
-    const double tmp4 = p[7]*p[3];
+    const double tmp0 = (1.0/(p[1]));
+    const double tmp1 = (1.0/(p[7]));
+    const double tmp2 = y[2]*tmp1;
+    const double tmp3 = tmp2/(y[0]*y[0]);
+    const double tmp4 = tmp1/y[0];
     const double tmp5 = p[9]*p[2];
-    const double tmp6 = p[5]*p[6];
-    const double tmp7 = p[7]*tmp5*tmp6;
-    const double tmp8 = p[4]*tmp6;
-    dz[0] = -tmp1 - tmp3 - tmp4*y[1];  /* R[0,0] */
-    dz[3] = y[2]*p[9]*p[2]*p[4] - y[3]*tmp7;  /* R[1,0] */
-    dz[1] = -tmp4*y[0];  /* R[0,1] */
-    dz[4] = -tmp1*tmp8 - tmp3*tmp8;  /* R[1,1] */
-    dz[8] = -tmp0 - tmp2;  /* R[2,1] */
-    dz[2] = 1;  /* R[0,2] */
-    dz[5] = p[4]*tmp5*y[0];  /* R[1,2] */
-    dz[6] = -tmp7*y[0];  /* R[1,3] */
-    {
-        const double r = 1.0 / a[0];      /* one division per block */
-        dz[0] = dz[0] * r;
-        dz[1] = dz[1] * r;
-        dz[2] = dz[2] * r;
-    }
-    {
-        const double r = 1.0 / a[2];      /* one division per block */
-        dz[3] = (dz[3] - a[1] * dz[0]) * r;
-        dz[4] = (dz[4] - a[1] * dz[1]) * r;
-        dz[5] = (dz[5] - a[1] * dz[2]) * r;
-        dz[6] = dz[6] * r;
-    }
-    {
-        const double r = 1.0 / a[4];      /* one division per block */
-        dz[7] = (dz[7] - a[3] * dz[0] - a[5] * dz[3]) * r;
-        dz[8] = (dz[8] - a[3] * dz[1] - a[5] * dz[4]) * r;
-        dz[9] = (dz[9] - a[3] * dz[2] - a[5] * dz[5]) * r;
-        dz[10] = (dz[10] - a[5] * dz[6]) * r;
-    }
+    const double tmp6 = tmp5/p[4];
+    const double tmp7 = y[3]*tmp6;
+    const double tmp8 = tmp5/(p[5]*p[6]);
+    const double tmp9 = tmp2*tmp8;
+    const double tmp10 = -tmp1*tmp8*y[0];
+    const double tmp11 = tmp6*y[0];
+    dz[0] = -tmp0*tmp3;  /* dx''/dx */
+    dz[1] = -p[3]*tmp0;  /* dx''/dx' */
+    dz[2] = tmp0*tmp4;  /* dx''/dU */
+    dz[3] = tmp3*y[1] - tmp7 + tmp9;  /* dU_c'/dx */
+    dz[4] = -y[2]*tmp4 + 2*p[3]*y[1];  /* dU_c'/dx' */
+    dz[5] = -tmp10 - tmp4*y[1];  /* dU_c'/dU */
+    dz[6] = -tmp11;  /* dU_c'/dU_c */
+    dz[7] = tmp7 - tmp9;  /* dU'/dx */
+    dz[9] = tmp10;  /* dU'/dU */
+    dz[10] = tmp11;  /* dU'/dU_c */
 
 #ifndef piston_dissipative_UNCHECKED
     for (k = 0; k < piston_dissipative_NDZ_; ++k)

@@ -174,32 +174,20 @@ static int piston_dissipative_bath_highest(double t, const double *y, const doub
     (void)t;
     (void)y;
     (void)p;
+    (void)a;
     (void)b;
-    const double tmp0 = p[6]*y[0];
-    const double tmp1 = p[1]*tmp0;
-    const double tmp2 = p[1]*p[3]*y[1];
-    const double tmp3 = p[4]*p[5];
-    const double tmp4 = p[16]*p[15];
-    a[0] = tmp1;  /* A[0,0] */
-    a[1] = tmp2;  /* A[1,0] */
-    a[2] = p[3];  /* A[1,1] */
-    a[3] = p[3];  /* A[1,2] */
-    a[4] = p[6]*p[3]*tmp3;  /* A[2,1] */
-    b[0] = y[2] - p[0]*tmp1 - p[2]*tmp0*y[1];  /* b[0] */
-    b[1] = p[14]*p[17]*p[13]*p[3] - p[14]*y[3]*p[13] - p[0]*tmp2;  /* b[1] */
-    b[2] = -y[2]*p[3]*tmp4*y[0] + y[3]*tmp0*tmp3*tmp4;  /* b[2] */
-    /* x'' from row 0 */
-    if (a[0] == 0.0 || !isfinite(a[0]))
-        return piston_dissipative_bath_ERR_SINGULAR;
-    z[0] = (b[0]) / a[0];
-    /* U' from row 2 */
-    if (a[4] == 0.0 || !isfinite(a[4]))
-        return piston_dissipative_bath_ERR_SINGULAR;
-    z[1] = (b[2]) / a[4];
-    /* U_c' from row 1 */
-    if (a[3] == 0.0 || !isfinite(a[3]))
-        return piston_dissipative_bath_ERR_SINGULAR;
-    z[2] = (b[1] - a[1] * z[0] - a[2] * z[1]) / a[3];
+    const double tmp0 = (1.0/(p[1]));
+    const double tmp1 = (1.0/(p[6]));
+    const double tmp2 = (1.0/(y[0]));
+    const double tmp3 = y[3]/p[3];
+    const double tmp4 = p[16]*p[15]*y[0];
+    const double tmp5 = tmp3*tmp4;
+    const double tmp6 = y[2]*tmp1;
+    const double tmp7 = tmp4*tmp6/(p[4]*p[5]);
+    const double tmp8 = p[14]*p[13];
+    z[0] = y[2]*tmp0*tmp1*tmp2 - p[0] - p[2]*tmp0*y[1];  /* x'' */
+    z[1] = tmp5 - tmp7;  /* U' */
+    z[2] = p[17]*tmp8 + p[2]*(y[1]*y[1]) - tmp2*tmp6*y[1] - tmp3*tmp8 - tmp5 + tmp7;  /* U_c' */
 
 #ifndef piston_dissipative_bath_UNCHECKED
     for (k = 0; k < piston_dissipative_bath_NZ; ++k)
@@ -231,39 +219,29 @@ static int piston_dissipative_bath_dz_dy(double t, const double *y, const double
     (void)piv;
     for (k = 0; k < piston_dissipative_bath_NDZ_; ++k)          /* the structural nonzeros only */
         dz[k] = 0.0;
-    const double tmp0 = p[6]*p[1];
-    const double tmp1 = p[6]*p[2];
-    const double tmp2 = p[16]*p[15];
-    const double tmp3 = p[3]*tmp2;
-    const double tmp4 = p[4]*p[5]*p[6]*tmp2;
-    const double tmp5 = p[1]*p[3];
-    dz[0] = -p[0]*tmp0 - tmp0*z[0] - tmp1*y[1];  /* R[0,0] */
-    dz[3] = -y[2]*tmp3 + y[3]*tmp4;  /* R[2,0] */
-    dz[1] = -tmp1*y[0];  /* R[0,1] */
-    dz[7] = -p[0]*tmp5 - tmp5*z[0];  /* R[1,1] */
-    dz[2] = 1;  /* R[0,2] */
-    dz[4] = -tmp3*y[0];  /* R[2,2] */
-    dz[9] = -p[14]*p[13];  /* R[1,3] */
-    dz[5] = tmp4*y[0];  /* R[2,3] */
-    {
-        const double r = 1.0 / a[0];      /* one division per block */
-        dz[0] = dz[0] * r;
-        dz[1] = dz[1] * r;
-        dz[2] = dz[2] * r;
-    }
-    {
-        const double r = 1.0 / a[4];      /* one division per block */
-        dz[3] = dz[3] * r;
-        dz[4] = dz[4] * r;
-        dz[5] = dz[5] * r;
-    }
-    {
-        const double r = 1.0 / a[3];      /* one division per block */
-        dz[6] = (dz[6] - a[1] * dz[0] - a[2] * dz[3]) * r;
-        dz[7] = (dz[7] - a[1] * dz[1]) * r;
-        dz[8] = (dz[8] - a[1] * dz[2] - a[2] * dz[4]) * r;
-        dz[9] = (dz[9] - a[2] * dz[5]) * r;
-    }
+    const double tmp0 = (1.0/(p[1]));
+    const double tmp1 = (1.0/(p[6]));
+    const double tmp2 = y[2]*tmp1;
+    const double tmp3 = tmp2/(y[0]*y[0]);
+    const double tmp4 = tmp1/y[0];
+    const double tmp5 = (1.0/(p[3]));
+    const double tmp6 = p[16]*p[15];
+    const double tmp7 = tmp5*tmp6;
+    const double tmp8 = y[3]*tmp7;
+    const double tmp9 = tmp6/(p[4]*p[5]);
+    const double tmp10 = tmp2*tmp9;
+    const double tmp11 = -tmp1*tmp9*y[0];
+    const double tmp12 = tmp7*y[0];
+    dz[0] = -tmp0*tmp3;  /* dx''/dx */
+    dz[1] = -p[2]*tmp0;  /* dx''/dx' */
+    dz[2] = tmp0*tmp4;  /* dx''/dU */
+    dz[3] = -tmp10 + tmp8;  /* dU'/dx */
+    dz[4] = tmp11;  /* dU'/dU */
+    dz[5] = tmp12;  /* dU'/dU_c */
+    dz[6] = tmp10 + tmp3*y[1] - tmp8;  /* dU_c'/dx */
+    dz[7] = -y[2]*tmp4 + 2*p[2]*y[1];  /* dU_c'/dx' */
+    dz[8] = -tmp11 - tmp4*y[1];  /* dU_c'/dU */
+    dz[9] = -p[14]*p[13]*tmp5 - tmp12;  /* dU_c'/dU_c */
 
 #ifndef piston_dissipative_bath_UNCHECKED
     for (k = 0; k < piston_dissipative_bath_NDZ_; ++k)

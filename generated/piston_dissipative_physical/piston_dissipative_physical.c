@@ -170,36 +170,21 @@ static int piston_dissipative_physical_highest(double t, const double *y, const 
     (void)t;
     (void)y;
     (void)p;
+    (void)a;
     (void)b;
-    const double tmp0 = p[7]*y[0];
-    const double tmp1 = p[1]*tmp0;
-    const double tmp2 = (1.0/(p[4]));
-    const double tmp3 = exp(p[14]*tmp2);
-    const double tmp4 = tmp3*y[1];
-    const double tmp5 = p[1]*tmp4;
-    const double tmp6 = exp(y[3]*tmp2);
-    const double tmp7 = p[5]*p[6];
-    const double tmp8 = (y[0]*y[0]);
-    a[0] = tmp1;  /* A[0,0] */
-    a[1] = tmp5;  /* A[1,0] */
-    a[2] = tmp3;  /* A[1,1] */
-    a[3] = p[13]*tmp6;  /* A[1,2] */
-    a[4] = tmp0*tmp3*tmp7;  /* A[2,1] */
-    b[0] = y[2] - p[0]*tmp1 - p[3]*tmp0*y[1];  /* b[0] */
-    b[1] = -p[0]*tmp5;  /* b[1] */
-    b[2] = p[5]*p[6]*p[13]*p[9]*p[7]*p[2]*tmp6*tmp8 - y[2]*p[9]*p[2]*tmp3*tmp8 - y[2]*tmp4*tmp7;  /* b[2] */
-    /* x'' from row 0 */
-    if (a[0] == 0.0 || !isfinite(a[0]))
-        return piston_dissipative_physical_ERR_SINGULAR;
-    z[0] = (b[0]) / a[0];
-    /* U' from row 2 */
-    if (a[4] == 0.0 || !isfinite(a[4]))
-        return piston_dissipative_physical_ERR_SINGULAR;
-    z[1] = (b[2]) / a[4];
-    /* S_c' from row 1 */
-    if (a[3] == 0.0 || !isfinite(a[3]))
-        return piston_dissipative_physical_ERR_SINGULAR;
-    z[2] = (b[1] - a[1] * z[0] - a[2] * z[1]) / a[3];
+    const double tmp0 = (1.0/(p[1]));
+    const double tmp1 = (1.0/(p[7]));
+    const double tmp2 = (1.0/(y[0]));
+    const double tmp3 = y[2]*tmp1;
+    const double tmp4 = p[9]*p[2]*y[0];
+    const double tmp5 = tmp3*tmp4/(p[5]*p[6]);
+    const double tmp6 = (1.0/(p[4]));
+    const double tmp7 = y[3]*tmp6;
+    const double tmp8 = p[14]*tmp6;
+    const double tmp9 = exp(-tmp7)*exp(tmp8)/p[13];
+    z[0] = y[2]*tmp0*tmp1*tmp2 - p[0] - p[3]*tmp0*y[1];  /* x'' */
+    z[1] = p[13]*p[9]*p[2]*y[0]*exp(tmp7)*exp(-tmp8) - tmp2*tmp3*y[1] - tmp5;  /* U' */
+    z[2] = p[3]*tmp9*(y[1]*y[1]) - tmp4 + tmp5*tmp9;  /* S_c' */
 
 #ifndef piston_dissipative_physical_UNCHECKED
     for (k = 0; k < piston_dissipative_physical_NZ; ++k)
@@ -231,47 +216,38 @@ static int piston_dissipative_physical_dz_dy(double t, const double *y, const do
     (void)piv;
     for (k = 0; k < piston_dissipative_physical_NDZ_; ++k)          /* the structural nonzeros only */
         dz[k] = 0.0;
-    const double tmp0 = p[7]*p[1];
-    const double tmp1 = p[7]*p[3];
-    const double tmp2 = (1.0/(p[4]));
-    const double tmp3 = exp(p[14]*tmp2);
-    const double tmp4 = p[5]*p[6];
-    const double tmp5 = tmp3*tmp4;
-    const double tmp6 = y[2]*tmp3;
+    const double tmp0 = (1.0/(p[1]));
+    const double tmp1 = (1.0/(p[7]));
+    const double tmp2 = y[2]*tmp1;
+    const double tmp3 = tmp2/(y[0]*y[0]);
+    const double tmp4 = tmp1/y[0];
+    const double tmp5 = (1.0/(p[5]));
+    const double tmp6 = (1.0/(p[6]));
     const double tmp7 = p[9]*p[2];
-    const double tmp8 = exp(y[3]*tmp2);
-    const double tmp9 = p[1]*tmp3;
-    const double tmp10 = tmp7*(y[0]*y[0]);
-    const double tmp11 = p[13]*tmp2*tmp8;
-    dz[0] = -p[0]*tmp0 - tmp0*z[0] - tmp1*y[1];  /* R[0,0] */
-    dz[3] = 2*p[5]*p[6]*p[13]*p[9]*p[7]*p[2]*tmp8*y[0] - z[1]*p[7]*tmp5 - 2*tmp6*tmp7*y[0];  /* R[2,0] */
-    dz[1] = -tmp1*y[0];  /* R[0,1] */
-    dz[8] = -p[0]*tmp9 - tmp9*z[0];  /* R[1,1] */
-    dz[4] = -tmp4*tmp6;  /* R[2,1] */
-    dz[2] = 1;  /* R[0,2] */
-    dz[5] = -tmp10*tmp3 - tmp5*y[1];  /* R[2,2] */
-    dz[10] = -z[2]*tmp11;  /* R[1,3] */
-    dz[6] = p[7]*tmp10*tmp11*tmp4;  /* R[2,3] */
-    {
-        const double r = 1.0 / a[0];      /* one division per block */
-        dz[0] = dz[0] * r;
-        dz[1] = dz[1] * r;
-        dz[2] = dz[2] * r;
-    }
-    {
-        const double r = 1.0 / a[4];      /* one division per block */
-        dz[3] = dz[3] * r;
-        dz[4] = dz[4] * r;
-        dz[5] = dz[5] * r;
-        dz[6] = dz[6] * r;
-    }
-    {
-        const double r = 1.0 / a[3];      /* one division per block */
-        dz[7] = (dz[7] - a[1] * dz[0] - a[2] * dz[3]) * r;
-        dz[8] = (dz[8] - a[1] * dz[1] - a[2] * dz[4]) * r;
-        dz[9] = (dz[9] - a[1] * dz[2] - a[2] * dz[5]) * r;
-        dz[10] = (dz[10] - a[2] * dz[6]) * r;
-    }
+    const double tmp8 = tmp5*tmp6*tmp7;
+    const double tmp9 = tmp2*tmp8;
+    const double tmp10 = (1.0/(p[4]));
+    const double tmp11 = y[3]*tmp10;
+    const double tmp12 = p[14]*tmp10;
+    const double tmp13 = p[13]*tmp7*exp(tmp11)*exp(-tmp12);
+    const double tmp14 = tmp1*tmp8*y[0];
+    const double tmp15 = tmp10*y[0];
+    const double tmp16 = (1.0/(p[13]));
+    const double tmp17 = exp(tmp12);
+    const double tmp18 = exp(-tmp11);
+    const double tmp19 = tmp16*tmp17*tmp18;
+    const double tmp20 = p[3]*tmp19;
+    dz[0] = -tmp0*tmp3;  /* dx''/dx */
+    dz[1] = -p[3]*tmp0;  /* dx''/dx' */
+    dz[2] = tmp0*tmp4;  /* dx''/dU */
+    dz[3] = tmp13 + tmp3*y[1] - tmp9;  /* dU'/dx */
+    dz[4] = -y[2]*tmp4;  /* dU'/dx' */
+    dz[5] = -tmp14 - tmp4*y[1];  /* dU'/dU */
+    dz[6] = tmp13*tmp15;  /* dU'/dS_c */
+    dz[7] = y[2]*p[9]*p[2]*tmp1*tmp16*tmp17*tmp18*tmp5*tmp6 - tmp7;  /* dS_c'/dx */
+    dz[8] = 2*tmp20*y[1];  /* dS_c'/dx' */
+    dz[9] = tmp14*tmp19;  /* dS_c'/dU */
+    dz[10] = -tmp10*tmp20*(y[1]*y[1]) - tmp15*tmp19*tmp9;  /* dS_c'/dS_c */
 
 #ifndef piston_dissipative_physical_UNCHECKED
     for (k = 0; k < piston_dissipative_physical_NDZ_; ++k)

@@ -152,14 +152,9 @@ static int piston_isothermal_highest(double t, const double *y, const double *p,
     (void)t;
     (void)y;
     (void)p;
+    (void)a;
     (void)b;
-    const double tmp0 = p[0]*y[0];
-    a[0] = tmp0;  /* A[0,0] */
-    b[0] = p[4]*p[5]*p[6] - p[1]*tmp0;  /* b[0] */
-    /* x'' from row 0 */
-    if (a[0] == 0.0 || !isfinite(a[0]))
-        return piston_isothermal_ERR_SINGULAR;
-    z[0] = (b[0]) / a[0];
+    z[0] = p[4]*p[5]*p[6]/(p[0]*y[0]) - p[1];  /* x'' */
 
 #ifndef piston_isothermal_UNCHECKED
     for (k = 0; k < piston_isothermal_NZ; ++k)
@@ -191,11 +186,7 @@ static int piston_isothermal_dz_dy(double t, const double *y, const double *p, c
     (void)piv;
     for (k = 0; k < piston_isothermal_NDZ_; ++k)          /* the structural nonzeros only */
         dz[k] = 0.0;
-    dz[0] = -p[1]*p[0] - p[0]*z[0];  /* R[0,0] */
-    {
-        const double r = 1.0 / a[0];      /* one division per block */
-        dz[0] = dz[0] * r;
-    }
+    dz[0] = -p[4]*p[5]*p[6]/(p[0]*(y[0]*y[0]));  /* dx''/dx */
 
 #ifndef piston_isothermal_UNCHECKED
     for (k = 0; k < piston_isothermal_NDZ_; ++k)

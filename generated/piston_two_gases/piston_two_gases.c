@@ -172,30 +172,23 @@ static int piston_two_gases_highest(double t, const double *y, const double *p, 
     (void)t;
     (void)y;
     (void)p;
+    (void)a;
     (void)b;
-    const double tmp0 = p[5]*y[0];
-    const double tmp1 = p[1]*p[5];
-    const double tmp2 = p[1]*tmp0;
-    const double tmp3 = 2*p[8];
-    const double tmp4 = p[7]*p[6];
-    const double tmp5 = y[3]*tmp1;
-    const double tmp6 = y[2]*tmp3;
-    a[0] = p[0]*tmp0;  /* A[0,0] */
+    const double tmp0 = (1.0/(p[0]));
+    const double tmp1 = p[1]*y[3];
+    const double tmp2 = (1.0/(p[5]));
+    const double tmp3 = (1.0/(y[0]));
+    const double tmp4 = y[2]*tmp2;
+    const double tmp5 = (1.0/(p[8]));
+    const double tmp6 = (1.0/(p[6]));
+    const double tmp7 = p[4]*tmp6;
+    const double tmp8 = p[1]*p[5];
+    z[0] = y[2]*tmp0*tmp2*tmp3 - p[3]*tmp0*y[1] - tmp0*tmp1;  /* x'' */
+    z[1] = p[1]*y[3]*p[4]*p[2]*tmp5*tmp6 + (1.0/2.0)*p[3]*(y[1]*y[1]) - tmp1*tmp5*tmp7*y[0] - tmp3*tmp4*y[1] - tmp4*tmp7/p[7];  /* U_1' */
     a[1] = p[0]*y[1];  /* A[1,0] */
     a[2] = 1;  /* A[1,1] */
-    a[3] = p[2]*tmp1 - tmp2;  /* A[1,2] */
-    a[4] = tmp0*tmp3*tmp4;  /* A[2,1] */
-    b[0] = -y[3]*tmp2 + y[2] - p[3]*tmp0*y[1];  /* b[0] */
-    b[1] = tmp5*y[1];  /* b[1] */
-    b[2] = 2*p[1]*p[7]*y[3]*p[5]*p[4]*p[2]*y[0] + p[7]*p[8]*p[6]*p[5]*p[3]*y[0]*(y[1]*y[1]) - 2*p[7]*p[4]*tmp5*(y[0]*y[0]) - p[4]*tmp6*y[0] - tmp4*tmp6*y[1];  /* b[2] */
-    /* x'' from row 0 */
-    if (a[0] == 0.0 || !isfinite(a[0]))
-        return piston_two_gases_ERR_SINGULAR;
-    z[0] = (b[0]) / a[0];
-    /* U_1' from row 2 */
-    if (a[4] == 0.0 || !isfinite(a[4]))
-        return piston_two_gases_ERR_SINGULAR;
-    z[1] = (b[2]) / a[4];
+    a[3] = p[2]*tmp8 - tmp8*y[0];  /* A[1,2] */
+    b[1] = p[5]*tmp1*y[1];  /* b[1] */
     /* P_2' from row 1 */
     if (a[3] == 0.0 || !isfinite(a[3]))
         return piston_two_gases_ERR_SINGULAR;
@@ -231,41 +224,24 @@ static int piston_two_gases_dz_dy(double t, const double *y, const double *p, co
     (void)piv;
     for (k = 0; k < piston_two_gases_NDZ_; ++k)          /* the structural nonzeros only */
         dz[k] = 0.0;
-    const double tmp0 = p[1]*p[5];
-    const double tmp1 = y[3]*tmp0;
-    const double tmp2 = p[0]*z[0];
-    const double tmp3 = p[5]*p[3];
-    const double tmp4 = 2*p[8];
-    const double tmp5 = p[4]*tmp4;
-    const double tmp6 = p[7]*p[6]*tmp4;
-    const double tmp7 = p[7]*p[4];
-    const double tmp8 = tmp0*y[0];
-    const double tmp9 = 2*tmp7;
-    dz[0] = -p[5]*tmp2 - tmp1 - tmp3*y[1];  /* R[0,0] */
-    dz[8] = z[2]*tmp0;  /* R[1,0] */
-    dz[4] = 2*p[1]*p[7]*y[3]*p[5]*p[4]*p[2] + p[7]*p[8]*p[6]*p[5]*p[3]*(y[1]*y[1]) - y[2]*tmp5 - z[1]*p[5]*tmp6 - 4*tmp1*tmp7*y[0];  /* R[2,0] */
-    dz[1] = -tmp3*y[0];  /* R[0,1] */
-    dz[9] = tmp1 - tmp2;  /* R[1,1] */
-    dz[5] = 2*p[7]*p[8]*p[6]*p[5]*p[3]*y[0]*y[1] - y[2]*tmp6;  /* R[2,1] */
-    dz[2] = 1;  /* R[0,2] */
-    dz[6] = -tmp5*y[0] - tmp6*y[1];  /* R[2,2] */
-    dz[3] = -tmp8;  /* R[0,3] */
-    dz[11] = tmp0*y[1];  /* R[1,3] */
-    dz[7] = p[2]*tmp8*tmp9 - tmp0*tmp9*(y[0]*y[0]);  /* R[2,3] */
-    {
-        const double r = 1.0 / a[0];      /* one division per block */
-        dz[0] = dz[0] * r;
-        dz[1] = dz[1] * r;
-        dz[2] = dz[2] * r;
-        dz[3] = dz[3] * r;
-    }
-    {
-        const double r = 1.0 / a[4];      /* one division per block */
-        dz[4] = dz[4] * r;
-        dz[5] = dz[5] * r;
-        dz[6] = dz[6] * r;
-        dz[7] = dz[7] * r;
-    }
+    const double tmp0 = (1.0/(p[0]));
+    const double tmp1 = (1.0/(p[5]));
+    const double tmp2 = (1.0/(y[0]*y[0]));
+    const double tmp3 = tmp1/y[0];
+    const double tmp4 = p[4]/p[6];
+    const double tmp5 = p[1]*tmp4/p[8];
+    const double tmp6 = p[1]*p[5];
+    dz[0] = -y[2]*tmp0*tmp1*tmp2;  /* dx''/dx */
+    dz[1] = -p[3]*tmp0;  /* dx''/dx' */
+    dz[2] = tmp0*tmp3;  /* dx''/dU_1 */
+    dz[3] = -p[1]*tmp0;  /* dx''/dP_2 */
+    dz[4] = -y[3]*tmp5 + y[2]*tmp1*tmp2*y[1];  /* dU_1'/dx */
+    dz[5] = -y[2]*tmp3 + p[3]*y[1];  /* dU_1'/dx' */
+    dz[6] = -tmp3*y[1] - tmp1*tmp4/p[7];  /* dU_1'/dU_1 */
+    dz[7] = p[2]*tmp5 - tmp5*y[0];  /* dU_1'/dP_2 */
+    dz[8] = z[2]*tmp6;  /* R[1,0] */
+    dz[9] = y[3]*tmp6 - p[0]*z[0];  /* R[1,1] */
+    dz[11] = tmp6*y[1];  /* R[1,3] */
     {
         const double r = 1.0 / a[3];      /* one division per block */
         dz[8] = (dz[8] - a[1] * dz[0] - a[2] * dz[4]) * r;

@@ -143,20 +143,10 @@ static int wagon_bath_highest(double t, const double *y, const double *p, double
     (void)t;
     (void)y;
     (void)p;
+    (void)a;
     (void)b;
-    a[0] = p[0];  /* A[0,0] */
-    a[1] = p[0]*p[2]*y[1];  /* A[1,0] */
-    a[2] = p[2];  /* A[1,1] */
-    b[0] = -p[1]*y[1];  /* b[0] */
-    b[1] = p[6]*p[5]*p[2] - y[2]*p[5];  /* b[1] */
-    /* x'' from row 0 */
-    if (a[0] == 0.0 || !isfinite(a[0]))
-        return wagon_bath_ERR_SINGULAR;
-    z[0] = (b[0]) / a[0];
-    /* U' from row 1 */
-    if (a[2] == 0.0 || !isfinite(a[2]))
-        return wagon_bath_ERR_SINGULAR;
-    z[1] = (b[1] - a[1] * z[0]) / a[2];
+    z[0] = -p[1]*y[1]/p[0];  /* x'' */
+    z[1] = p[6]*p[5] - y[2]*p[5]/p[2] + p[1]*(y[1]*y[1]);  /* U' */
 
 #ifndef wagon_bath_UNCHECKED
     for (k = 0; k < wagon_bath_NZ; ++k)
@@ -188,18 +178,9 @@ static int wagon_bath_dz_dy(double t, const double *y, const double *p, const do
     (void)piv;
     for (k = 0; k < wagon_bath_NDZ_; ++k)          /* the structural nonzeros only */
         dz[k] = 0.0;
-    dz[0] = -p[1];  /* R[0,1] */
-    dz[1] = -p[0]*p[2]*z[0];  /* R[1,1] */
-    dz[2] = -p[5];  /* R[1,2] */
-    {
-        const double r = 1.0 / a[0];      /* one division per block */
-        dz[0] = dz[0] * r;
-    }
-    {
-        const double r = 1.0 / a[2];      /* one division per block */
-        dz[1] = (dz[1] - a[1] * dz[0]) * r;
-        dz[2] = dz[2] * r;
-    }
+    dz[0] = -p[1]/p[0];  /* dx''/dx' */
+    dz[1] = 2*p[1]*y[1];  /* dU'/dx' */
+    dz[2] = -p[5]/p[2];  /* dU'/dU */
 
 #ifndef wagon_bath_UNCHECKED
     for (k = 0; k < wagon_bath_NDZ_; ++k)

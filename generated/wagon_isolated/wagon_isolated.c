@@ -139,20 +139,10 @@ static int wagon_isolated_highest(double t, const double *y, const double *p, do
     (void)t;
     (void)y;
     (void)p;
+    (void)a;
     (void)b;
-    a[0] = p[0];  /* A[0,0] */
-    a[1] = p[0]*y[1];  /* A[1,0] */
-    a[2] = 1;  /* A[1,1] */
-    b[0] = -p[1]*y[1];  /* b[0] */
-    b[1] = 0;  /* b[1] */
-    /* x'' from row 0 */
-    if (a[0] == 0.0 || !isfinite(a[0]))
-        return wagon_isolated_ERR_SINGULAR;
-    z[0] = (b[0]) / a[0];
-    /* U' from row 1 */
-    if (a[2] == 0.0 || !isfinite(a[2]))
-        return wagon_isolated_ERR_SINGULAR;
-    z[1] = (b[1] - a[1] * z[0]) / a[2];
+    z[0] = -p[1]*y[1]/p[0];  /* x'' */
+    z[1] = p[1]*(y[1]*y[1]);  /* U' */
 
 #ifndef wagon_isolated_UNCHECKED
     for (k = 0; k < wagon_isolated_NZ; ++k)
@@ -184,16 +174,8 @@ static int wagon_isolated_dz_dy(double t, const double *y, const double *p, cons
     (void)piv;
     for (k = 0; k < wagon_isolated_NDZ_; ++k)          /* the structural nonzeros only */
         dz[k] = 0.0;
-    dz[0] = -p[1];  /* R[0,1] */
-    dz[1] = -p[0]*z[0];  /* R[1,1] */
-    {
-        const double r = 1.0 / a[0];      /* one division per block */
-        dz[0] = dz[0] * r;
-    }
-    {
-        const double r = 1.0 / a[2];      /* one division per block */
-        dz[1] = (dz[1] - a[1] * dz[0]) * r;
-    }
+    dz[0] = -p[1]/p[0];  /* dx''/dx' */
+    dz[1] = 2*p[1]*y[1];  /* dU'/dx' */
 
 #ifndef wagon_isolated_UNCHECKED
     for (k = 0; k < wagon_isolated_NDZ_; ++k)
