@@ -214,18 +214,63 @@ def output_list(eom: EquationsOfMotion) -> list[tuple[str, str, sp.Expr]]:
     return out
 
 
+_FLIPPED = {">": "<", "<": ">", ">=": "<=", "<=": ">="}
+
+
+def _positive_by(relation: str, bound: sp.Expr) -> bool:
+    """Whether ``s relation bound`` makes s positive."""
+    return (relation == ">" and bound >= 0) or (relation == ">=" and bound > 0)
+
+
+def _sign_reduced(expr: sp.Expr, relation: str, positive: set) -> tuple[sp.Expr, str]:
+    """``expr relation 0`` with the factors of expr known to be positive left out (and
+    a negative number factor turned into a flipped relation): the same condition
+    once those factors are checked, without their divisions and products."""
+    kept = []
+    for f in sp.Mul.make_args(expr):
+        base = f.base if isinstance(f, sp.Pow) and f.exp.is_real else f
+        if base in positive or (f.is_number and f.is_positive):
+            continue
+        if f.is_number and f.is_negative:
+            relation = _FLIPPED[relation]
+            continue
+        kept.append(f)
+    return sp.Mul(*kept), relation
+
+
 def _domain_checks(eom: EquationsOfMotion, formulas: dict | None = None) -> list[Check]:
+    """The checks of the declared domains: the parameters', then the coordinates' in
+    the order of the spec.  On the states y (``formulas`` None), a coordinate's
+    condition against 0 drops the factors of its formula that earlier checks
+    already made positive: P = U/(alpha A x) > 0 is checked as U > 0 once alpha,
+    A and x are, and T = U/(alpha N0 R) > 0 is then already checked."""
     checks = []
+    positive: set = set()
     for prm in eom.socs.parameters:
         if prm.domain is not None:
             checks.append(Check(prm.symbol, prm.domain.relation, prm.domain.bound,
                                 STATUS_PARAMETER_DOMAIN,
                                 f"parameter domain {prm.domain.text(prm.name)}"))
+            if _positive_by(prm.domain.relation, prm.domain.bound):
+                positive.add(prm.symbol)
+    reduce = formulas is None
     formulas = eom.coordinate_formulas() if formulas is None else formulas
+    done = set()
     for c in eom.socs.coordinates:
-        if c.domain is not None:
-            checks.append(Check(formulas[c.name], c.domain.relation, c.domain.bound,
-                                STATUS_STATE_DOMAIN, f"coordinate domain {c.domain.text(c.name)}"))
+        if c.domain is None:
+            continue
+        expr, relation, bound = formulas[c.name], c.domain.relation, c.domain.bound
+        if reduce and bound == 0 and relation in _FLIPPED:
+            expr, relation = _sign_reduced(expr, relation, positive)
+            if expr == 1:
+                continue                # every factor is already positive: 1 > 0
+        if (expr, relation, bound) in done:
+            continue
+        done.add((expr, relation, bound))
+        checks.append(Check(expr, relation, bound, STATUS_STATE_DOMAIN,
+                            f"coordinate domain {c.domain.text(c.name)}"))
+        if isinstance(expr, sp.Symbol) and _positive_by(relation, bound):
+            positive.add(expr)
     return checks
 
 
@@ -268,6 +313,7 @@ class _Functions:
     c_zsolve_targets: tuple[str, ...]
     c_dz: Block                   # C: d z_j/dy of the closed z_j, then R of the other rows
     c_dz_targets: tuple[str, ...]
+    c_jac_values: Block | None    # C: the nonzeros of df/dy when every z_j is closed
     rhs: Block
     jac: Block                    # structural nonzeros of R = ∂b/∂y - (∂A/∂y) z in CSC order
     r_csc: tuple[tuple[int, ...], tuple[int, ...]]     # column pointers, row indices of R
@@ -361,6 +407,7 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
         cz.append((f"b[{i}]", eom.b[i]))
         cz_targets.append(f"b[{i}]")
     cdz, cdz_targets = [], []
+    closed_dz: dict[tuple[int, int], sp.Expr] = {}      # (j, state) -> d z_j / d y
     for blk in plan.blocks:
         if blk.size == 1 and blk.cols[0] in closed:
             j = blk.cols[0]
@@ -369,6 +416,7 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
                 if states[col] in form.free_symbols:
                     d = sp.diff(form, states[col])
                     if d != 0:
+                        closed_dz[(j, col)] = d
                         cdz.append((f"d{z[j]}/d{states[col]}", d))
                         cdz_targets.append(f"dz[{blk.dz + c}]")
     for k, (label, e) in enumerate(r_list):
@@ -379,6 +427,17 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
     # dz/dy: the rows of a block share the union of their patterns
     pattern_rows = {l: set(cols) for l, cols in plan.pattern().items()}
     sparsity = sorted(set(chain) | {(r, i) for r, j in zrow for i in pattern_rows.get(j, ())})
+    # every unknown in closed form: jac_sparse writes its nonzeros directly (CSC order)
+    c_jac_values = None
+    if len(closed) == nz:
+        indptr, indices, source = jacobian_csc(ny, sparsity, chain, zrow)
+        vals = []
+        for col in range(ny):
+            for k in range(indptr[col], indptr[col + 1]):
+                j = source[k]
+                vals.append((f"df[{indices[k]}]/d{states[col]}",
+                             sp.S.One if j < 0 else closed_dz.get((j, col), sp.S.Zero)))
+        c_jac_values = build_block(vals)
     table = _velocity_table(eom)
     names = eom.jet.names
     coords = build_block([(n, table[n][0]) for n in names] +
@@ -433,7 +492,8 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
                       socs_residual, socs_jac, tuple(sj_index), init_jac, tuple(ij_index),
                       offset, zsolve, tuple(i * nz + j for i, j in a_nz), plan,
                       frozenset(closed), build_block(cz), tuple(cz_targets),
-                      build_block(cdz), tuple(cdz_targets), rhs, jac,
+                      build_block(cdz if c_jac_values is None else []), tuple(cdz_targets),
+                      c_jac_values, rhs, jac,
                       (tuple(r_colptr), tuple(r_rows)),
                       coords, invariants, outputs, explicit, tuple(chain), tuple(zrow),
                       tuple(sparsity))
@@ -443,12 +503,14 @@ def _check_symbols(fns: _Functions, layout: _Layout) -> None:
     allowed = set(layout.states) | set(layout.highest) | set(layout.params) | {TIME}
     phase = set(_phase_accessors(layout).table)
     yd = set(_yd_symbols(len(layout.states)))
-    for name in ("domain", "zsolve", "c_zsolve", "rhs", "jac", "c_dz", "coordinates",
-                 "invariants",
+    for name in ("domain", "zsolve", "c_zsolve", "rhs", "jac", "c_dz", "c_jac_values",
+                 "coordinates", "invariants",
                  "outputs",
                  "residual", "residual_jac", "domain_q", "socs_residual", "socs_jac",
                  "init_jac"):
         block: Block = getattr(fns, name)
+        if block is None:
+            continue
         ok = phase if name in ("domain_q", "socs_residual", "socs_jac") else allowed
         if name.startswith("residual"):
             ok = (allowed - set(layout.highest)) | yd
@@ -628,7 +690,10 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         chain=fns.chain, zrow=fns.zrow, uses_z=funcs,
         c_domain=c_lines(fns.domain, "unused", "domain"),
         c_z=c_z, c_rhs=c_lines(fns.rhs, "dydt", "rhs"),
-        c_dz=c_lines(fns.c_dz, lambda k: fns.c_dz_targets[k], "dz_dy"),
+        c_dz=(c_lines(fns.c_dz, lambda k: fns.c_dz_targets[k], "dz_dy")
+              if fns.c_jac_values is None else []),
+        c_jac_values=(c_lines(fns.c_jac_values, "values", "jac_sparse")
+                      if fns.c_jac_values is not None else None),
         c_coordinates=c_lines(fns.coordinates, lambda k: f"q[{k}]" if k < nq else f"qd[{k - nq}]",
                               "coordinates"),
         c_invariants=c_lines(fns.invariants, "r", "invariants"),

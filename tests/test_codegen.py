@@ -641,7 +641,7 @@ def test_c_has_no_globals_and_prefixed_symbols(model):
     for line in c.splitlines():
         if line and not line[0].isspace() and "(" in line and not line.startswith(("/*", " *", "#")):
             assert line.startswith(("int " + model.name + "_", "static int " + model.name + "_",
-                                    "static void " + model.name + "_",
+                                    "static void " + model.name + "_", "static inline int " + model.name + "_",
                                     "static double " + model.name + "_")), line
     for tok in ("malloc", "printf", "errno"):
         assert tok not in c
@@ -1187,7 +1187,7 @@ def _statement_counts(c_text: str) -> dict[str, int]:
     name = None
     stmt = re.compile(r"^    (const double tmp\d+ = |if \(!\(|w_\[\d+\] = |[A-Za-z]\w*\[\d+\] = )")
     for line in c_text.splitlines():
-        m = re.match(r"^(?:static )?(?:int|void|double) (\w+)\(", line)
+        m = re.match(r"^(?:static )?(?:inline )?(?:int|void|double) (\w+)\(", line)
         if m:
             name = m.group(1)
             counts[name] = 0
@@ -1430,3 +1430,20 @@ def test_unchecked_build_gives_the_same_numbers_without_the_domain_checks(name, 
         domain = m.meta["status_codes"]["ERR_STATE_DOMAIN"]
         assert m.c.rhs(0.0, bad, m.p)[0] == domain
         assert fast.rhs(0.0, bad, m.p)[0] != domain
+
+
+def test_domain_checks_leave_out_factors_already_checked_positive():
+    """P = U/(alpha A x) > 0 is checked as U > 0 once alpha, A and x are; T = U/(alpha N0 R)
+    > 0 is then implied, and V = A x > 0 too: no division is left in the state checks."""
+    from socs_compiler.emit import _domain_checks
+    from socs_compiler.expression_ir import STATUS_STATE_DOMAIN
+    comp = run(str(SPECS / "piston_dissipative.socs"))
+    eom = comp.reduction
+    checks = [c for c in _domain_checks(eom) if c.status == STATUS_STATE_DOMAIN]
+    sym = {str(s): s for s in eom.states}
+    assert [(c.expr, c.relation) for c in checks] == [(sym["x"], ">"), (sym["U"], ">"),
+                                                       (sym["U_c"], ">")]
+    # on q itself nothing is reduced: every coordinate keeps its own check
+    q_checks = [c for c in _domain_checks(eom, {n: sp.Symbol(n) for n in eom.jet.names})
+                if c.status == STATUS_STATE_DOMAIN]
+    assert len(q_checks) == len([c for c in eom.socs.coordinates if c.domain is not None])

@@ -8,6 +8,26 @@
 #include <math.h>
 
 #include "heat_conduction_two_bodies.h"
+#ifndef heat_conduction_two_bodies_UNCHECKED
+
+/* 1 if v[0..n) are all finite: x * 0 is 0 for a finite x and NaN for an infinite
+   or NaN one, and a sum with a NaN is NaN; four sums keep the adds independent,
+   without the branch per value of an isfinite() loop */
+static int heat_conduction_two_bodies_finite_(const double *v, int n)
+{
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    int k;
+    for (k = 0; k + 4 <= n; k += 4) {
+        s0 += v[k] * 0.0;
+        s1 += v[k + 1] * 0.0;
+        s2 += v[k + 2] * 0.0;
+        s3 += v[k + 3] * 0.0;
+    }
+    for (; k < n; ++k)
+        s0 += v[k] * 0.0;
+    return (s0 + s1) + (s2 + s3) == 0.0;
+}
+#endif
 
 /* coordinates and parameters inside their declared domains */
 static int heat_conduction_two_bodies_domain(double t, const double *y, const double *p)
@@ -22,10 +42,8 @@ static int heat_conduction_two_bodies_domain(double t, const double *y, const do
     if (!(p[1] > 0)) return heat_conduction_two_bodies_ERR_PARAMETER_DOMAIN;  /* parameter domain C_2 > 0 */
     if (!(p[2] > 0)) return heat_conduction_two_bodies_ERR_PARAMETER_DOMAIN;  /* parameter domain kappa > 0 */
     if (!(p[3] > 0)) return heat_conduction_two_bodies_ERR_PARAMETER_DOMAIN;  /* parameter domain T0 > 0 */
-    const double tmp0 = y[0]/p[0];
-    if (!(tmp0 > 0)) return heat_conduction_two_bodies_ERR_STATE_DOMAIN;  /* coordinate domain T_1 > 0 */
-    const double tmp1 = y[1]/p[1];
-    if (!(tmp1 > 0)) return heat_conduction_two_bodies_ERR_STATE_DOMAIN;  /* coordinate domain T_2 > 0 */
+    if (!(y[0] > 0)) return heat_conduction_two_bodies_ERR_STATE_DOMAIN;  /* coordinate domain T_1 > 0 */
+    if (!(y[1] > 0)) return heat_conduction_two_bodies_ERR_STATE_DOMAIN;  /* coordinate domain T_2 > 0 */
     return heat_conduction_two_bodies_OK;
 }
 
@@ -118,20 +136,11 @@ static void heat_conduction_two_bodies_lu_solve(const double *a, const int *piv,
 #define heat_conduction_two_bodies_NLU_ 1
 #define heat_conduction_two_bodies_NDZ_ 4
 #define heat_conduction_two_bodies_NB_ 2
-static const int heat_conduction_two_bodies_BLK_SIZE_[2] = { 1, 1 };
-static const int heat_conduction_two_bodies_BLK_PIV_[2] = { 0, 1 };
-static const int heat_conduction_two_bodies_BLK_DZ_[2] = { 0, 2 };
-static const int heat_conduction_two_bodies_BLK_COLS_[3] = { 0, 2, 4 };
-static const int heat_conduction_two_bodies_DZ_COLS_[4] = { 0, 1, 0, 1 };
-/* the row of J (the state whose derivative is z_j) of each unknown, in block order */
-static const int heat_conduction_two_bodies_JROW_[2] = { 0, 1 };
-/* per nonzero of jac_sparse: -1 for a unit entry of a chain row, else its place in dz */
-static const int heat_conduction_two_bodies_JAC_SOURCE_[4] = { 0, 2, 1, 3 };
 
 
 /* the highest derivatives z from A(t, y) z = b(t, y), block after block in dependency
    order; the factors stay in lu and piv for dz/dy */
-static int heat_conduction_two_bodies_highest(double t, const double *y, const double *p, double *z, double *a,
+static inline int heat_conduction_two_bodies_highest(double t, const double *y, const double *p, double *z, double *a,
                            double *lu, int *piv)
 {
     double b[2];
@@ -148,52 +157,10 @@ static int heat_conduction_two_bodies_highest(double t, const double *y, const d
     z[0] = tmp0;  /* U_1' */
     z[1] = -tmp0;  /* U_2' */
 
-#ifndef heat_conduction_two_bodies_UNCHECKED
-    for (k = 0; k < heat_conduction_two_bodies_NZ; ++k)
-        if (!isfinite(z[k]))
-            return heat_conduction_two_bodies_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
+    (void)k;            /* z is checked through the results of the callers (dydt, dz, q, ...) */
     return heat_conduction_two_bodies_OK;
 }
 
-
-/* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
-   heat_conduction_two_bodies_highest: R block by block, then each block in dependency order: minus the
-   couplings to earlier blocks, times the inverse of its diagonal block */
-static int heat_conduction_two_bodies_dz_dy(double t, const double *y, const double *p, const double *z,
-                         const double *a, const double *lu, const int *piv, double *dz)
-{
-    int k;
-    (void)lu;
-    (void)piv;
-
-    (void)t;
-    (void)y;
-    (void)p;
-    (void)z;
-    (void)a;
-    (void)lu;
-    (void)piv;
-    for (k = 0; k < heat_conduction_two_bodies_NDZ_; ++k)          /* the structural nonzeros only */
-        dz[k] = 0.0;
-    const double tmp0 = p[2]/p[0];
-    const double tmp1 = p[2]/p[1];
-    dz[0] = -tmp0;  /* dU_1'/dU_1 */
-    dz[1] = tmp1;  /* dU_1'/dU_2 */
-    dz[2] = tmp0;  /* dU_2'/dU_1 */
-    dz[3] = -tmp1;  /* dU_2'/dU_2 */
-
-#ifndef heat_conduction_two_bodies_UNCHECKED
-    for (k = 0; k < heat_conduction_two_bodies_NDZ_; ++k)
-        if (!isfinite(dz[k]))
-            return heat_conduction_two_bodies_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
-    return heat_conduction_two_bodies_OK;
-}
 
 
 int heat_conduction_two_bodies_rhs(double t, const double *y, const double *p, double *dydt)
@@ -213,79 +180,51 @@ int heat_conduction_two_bodies_rhs(double t, const double *y, const double *p, d
     dydt[0] = z[0];  /* U_1' */
     dydt[1] = z[1];  /* U_2' */
 #ifndef heat_conduction_two_bodies_UNCHECKED
-    for (k = 0; k < heat_conduction_two_bodies_NY; ++k)
-        if (!isfinite(dydt[k]))
-            return heat_conduction_two_bodies_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!heat_conduction_two_bodies_finite_(dydt, heat_conduction_two_bodies_NY))
+        return heat_conduction_two_bodies_ERR_NONFINITE;
 #endif
+    (void)k;
     return heat_conduction_two_bodies_OK;
 }
 
-int heat_conduction_two_bodies_jac(double t, const double *y, const double *p, double *J)
-{
-    double z[2];
-    double a[heat_conduction_two_bodies_NA_];
-    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
-    int piv[1] = {0};
-
-    double dz[heat_conduction_two_bodies_NDZ_];
-    int blk, i, k, c, status;
-    status = heat_conduction_two_bodies_domain(t, y, p);
-    if (status != heat_conduction_two_bodies_OK)
-        return status;
-    status = heat_conduction_two_bodies_highest(t, y, p, z, a, lu, piv);
-    if (status != heat_conduction_two_bodies_OK)
-        return status;
-    status = heat_conduction_two_bodies_dz_dy(t, y, p, z, a, lu, piv, dz);
-    if (status != heat_conduction_two_bodies_OK)
-        return status;
-    for (k = 0; k < heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NY; ++k)
-        J[k] = 0.0;
-    /* chain rows u^(k)' = u^(k+1) */
-    /* rows of the highest derivatives: the rows of dz/dy */
-    for (blk = 0; blk < heat_conduction_two_bodies_NB_; ++blk) {
-        const int w = heat_conduction_two_bodies_BLK_COLS_[blk + 1] - heat_conduction_two_bodies_BLK_COLS_[blk];
-        const int *cols = heat_conduction_two_bodies_DZ_COLS_ + heat_conduction_two_bodies_BLK_COLS_[blk];
-        for (i = 0; i < heat_conduction_two_bodies_BLK_SIZE_[blk]; ++i) {
-            const double *row = dz + heat_conduction_two_bodies_BLK_DZ_[blk] + i * w;
-            double *Jrow = J + heat_conduction_two_bodies_JROW_[heat_conduction_two_bodies_BLK_PIV_[blk] + i] * heat_conduction_two_bodies_NY;
-            for (c = 0; c < w; ++c)
-                Jrow[cols[c]] = row[c];
-        }
-    }
-#ifndef heat_conduction_two_bodies_UNCHECKED
-    for (k = 0; k < heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NY; ++k)
-        if (!isfinite(J[k]))
-            return heat_conduction_two_bodies_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
-    return heat_conduction_two_bodies_OK;
-}
-
-/* the nonzeros of df/dy in the order of heat_conduction_two_bodies_JAC_CSC_COLPTR / _ROWIND, read off the
-   block rows of dz/dy (never the dense NY x NY matrix) */
+/* the nonzeros of df/dy in the order of heat_conduction_two_bodies_JAC_CSC_COLPTR / _ROWIND: every highest
+   derivative has a closed form, differentiated at compile time, so no solve is needed */
 int heat_conduction_two_bodies_jac_sparse(double t, const double *y, const double *p, double *values)
 {
-    double z[2];
-    double a[heat_conduction_two_bodies_NA_];
-    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
-    int piv[1] = {0};
-
-    double dz[heat_conduction_two_bodies_NDZ_];
     int k, status;
     status = heat_conduction_two_bodies_domain(t, y, p);
     if (status != heat_conduction_two_bodies_OK)
         return status;
-    status = heat_conduction_two_bodies_highest(t, y, p, z, a, lu, piv);
+    const double tmp0 = p[2]/p[0];
+    const double tmp1 = p[2]/p[1];
+    values[0] = -tmp0;  /* df[0]/dU_1 */
+    values[1] = tmp0;  /* df[1]/dU_1 */
+    values[2] = tmp1;  /* df[0]/dU_2 */
+    values[3] = -tmp1;  /* df[1]/dU_2 */
+#ifndef heat_conduction_two_bodies_UNCHECKED
+    if (!heat_conduction_two_bodies_finite_(values, heat_conduction_two_bodies_JAC_NNZ))
+        return heat_conduction_two_bodies_ERR_NONFINITE;
+#endif
+    (void)k;
+    return heat_conduction_two_bodies_OK;
+}
+
+static const int heat_conduction_two_bodies_JAC_COLPTR_[heat_conduction_two_bodies_NY + 1] = heat_conduction_two_bodies_JAC_CSC_COLPTR;
+static const int heat_conduction_two_bodies_JAC_ROWIND_[heat_conduction_two_bodies_JAC_NNZ > 0 ? heat_conduction_two_bodies_JAC_NNZ : 1] = heat_conduction_two_bodies_JAC_CSC_ROWIND;
+
+/* the dense df/dy (row-major), scattered from heat_conduction_two_bodies_jac_sparse */
+int heat_conduction_two_bodies_jac(double t, const double *y, const double *p, double *J)
+{
+    double values[heat_conduction_two_bodies_JAC_NNZ > 0 ? heat_conduction_two_bodies_JAC_NNZ : 1];
+    int k, c, status;
+    status = heat_conduction_two_bodies_jac_sparse(t, y, p, values);
     if (status != heat_conduction_two_bodies_OK)
         return status;
-    status = heat_conduction_two_bodies_dz_dy(t, y, p, z, a, lu, piv, dz);
-    if (status != heat_conduction_two_bodies_OK)
-        return status;
-    for (k = 0; k < heat_conduction_two_bodies_JAC_NNZ; ++k)
-        values[k] = heat_conduction_two_bodies_JAC_SOURCE_[k] < 0 ? 1.0 : dz[heat_conduction_two_bodies_JAC_SOURCE_[k]];
+    for (k = 0; k < heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NY; ++k)
+        J[k] = 0.0;
+    for (c = 0; c < heat_conduction_two_bodies_NY; ++c)
+        for (k = heat_conduction_two_bodies_JAC_COLPTR_[c]; k < heat_conduction_two_bodies_JAC_COLPTR_[c + 1]; ++k)
+            J[heat_conduction_two_bodies_JAC_ROWIND_[k] * heat_conduction_two_bodies_NY + c] = values[k];
     return heat_conduction_two_bodies_OK;
 }
 
@@ -325,19 +264,15 @@ int heat_conduction_two_bodies_coordinates(double t, const double *y, const doub
     qd[4] = p[1]*z[1]/y[1];  /* S_2' */
     qd[5] = z[1];  /* U_2' */
 #ifndef heat_conduction_two_bodies_UNCHECKED
-    for (k = 0; k < heat_conduction_two_bodies_NQ; ++k)
-        if (!isfinite(q[k]))
-            return heat_conduction_two_bodies_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!heat_conduction_two_bodies_finite_(q, heat_conduction_two_bodies_NQ))
+        return heat_conduction_two_bodies_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef heat_conduction_two_bodies_UNCHECKED
-    for (k = 0; k < heat_conduction_two_bodies_NQ; ++k)
-        if (!isfinite(qd[k]))
-            return heat_conduction_two_bodies_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!heat_conduction_two_bodies_finite_(qd, heat_conduction_two_bodies_NQ))
+        return heat_conduction_two_bodies_ERR_NONFINITE;
 #endif
+    (void)k;
     return heat_conduction_two_bodies_OK;
 }
 
@@ -376,12 +311,10 @@ int heat_conduction_two_bodies_outputs(double t, const double *y, const double *
     out[2] = p[0]*log(tmp2) + p[1]*log(tmp3);  /* entropy */
     out[3] = p[0]*z[0]/y[0] + p[1]*z[1]/y[1];  /* entropy_production */
 #ifndef heat_conduction_two_bodies_UNCHECKED
-    for (k = 0; k < heat_conduction_two_bodies_NOUT; ++k)
-        if (!isfinite(out[k]))
-            return heat_conduction_two_bodies_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!heat_conduction_two_bodies_finite_(out, heat_conduction_two_bodies_NOUT))
+        return heat_conduction_two_bodies_ERR_NONFINITE;
 #endif
+    (void)k;
     return heat_conduction_two_bodies_OK;
 }
 
@@ -395,12 +328,10 @@ int heat_conduction_two_bodies_residual(double t, const double *y, const double 
     r[0] = yd[0] + yd[1];  /* G[0] */
     r[1] = p[0]*p[1]*yd[0] - p[0]*y[1]*p[2] + p[1]*y[0]*p[2];  /* G[1] */
 #ifndef heat_conduction_two_bodies_UNCHECKED
-    for (k = 0; k < heat_conduction_two_bodies_NY; ++k)
-        if (!isfinite(r[k]))
-            return heat_conduction_two_bodies_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!heat_conduction_two_bodies_finite_(r, heat_conduction_two_bodies_NY))
+        return heat_conduction_two_bodies_ERR_NONFINITE;
 #endif
+    (void)k;
     return heat_conduction_two_bodies_OK;
 }
 
@@ -423,19 +354,15 @@ int heat_conduction_two_bodies_residual_jac(double t, const double *y, const dou
     dGdyd[1] = 1;  /* dG[0]/dU_2' */
     dGdyd[2] = p[0]*p[1];  /* dG[1]/dU_1' */
 #ifndef heat_conduction_two_bodies_UNCHECKED
-    for (k = 0; k < heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NY; ++k)
-        if (!isfinite(dGdy[k]))
-            return heat_conduction_two_bodies_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!heat_conduction_two_bodies_finite_(dGdy, heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NY))
+        return heat_conduction_two_bodies_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef heat_conduction_two_bodies_UNCHECKED
-    for (k = 0; k < heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NY; ++k)
-        if (!isfinite(dGdyd[k]))
-            return heat_conduction_two_bodies_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!heat_conduction_two_bodies_finite_(dGdyd, heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NY))
+        return heat_conduction_two_bodies_ERR_NONFINITE;
 #endif
+    (void)k;
     return heat_conduction_two_bodies_OK;
 }
 
@@ -458,12 +385,10 @@ int heat_conduction_two_bodies_socs_residual(double t, const double *q, const do
     r[4] = qd[2] + qd[5];  /* energy_balance */
     r[5] = q[0]*p[2] - q[3]*p[2] + qd[2];  /* first_law_body_1 */
 #ifndef heat_conduction_two_bodies_UNCHECKED
-    for (k = 0; k < heat_conduction_two_bodies_NSOCS; ++k)
-        if (!isfinite(r[k]))
-            return heat_conduction_two_bodies_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!heat_conduction_two_bodies_finite_(r, heat_conduction_two_bodies_NSOCS))
+        return heat_conduction_two_bodies_ERR_NONFINITE;
 #endif
+    (void)k;
     return heat_conduction_two_bodies_OK;
 }
 
@@ -496,26 +421,20 @@ int heat_conduction_two_bodies_socs_residual_jac(double t, const double *q, cons
     dqd[29] = 1;  /* denergy_balance/dU_2' */
     dqd[32] = 1;  /* dfirst_law_body_1/dU_1' */
 #ifndef heat_conduction_two_bodies_UNCHECKED
-    for (k = 0; k < heat_conduction_two_bodies_NSOCS * heat_conduction_two_bodies_NQ; ++k)
-        if (!isfinite(dq[k]))
-            return heat_conduction_two_bodies_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!heat_conduction_two_bodies_finite_(dq, heat_conduction_two_bodies_NSOCS * heat_conduction_two_bodies_NQ))
+        return heat_conduction_two_bodies_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef heat_conduction_two_bodies_UNCHECKED
-    for (k = 0; k < heat_conduction_two_bodies_NSOCS * heat_conduction_two_bodies_NQ; ++k)
-        if (!isfinite(dqd[k]))
-            return heat_conduction_two_bodies_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!heat_conduction_two_bodies_finite_(dqd, heat_conduction_two_bodies_NSOCS * heat_conduction_two_bodies_NQ))
+        return heat_conduction_two_bodies_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef heat_conduction_two_bodies_UNCHECKED
-    for (k = 0; k < heat_conduction_two_bodies_NSOCS * heat_conduction_two_bodies_NQ; ++k)
-        if (!isfinite(dqdd[k]))
-            return heat_conduction_two_bodies_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!heat_conduction_two_bodies_finite_(dqdd, heat_conduction_two_bodies_NSOCS * heat_conduction_two_bodies_NQ))
+        return heat_conduction_two_bodies_ERR_NONFINITE;
 #endif
+    (void)k;
     return heat_conduction_two_bodies_OK;
 }
 

@@ -90,10 +90,8 @@ def _domain(t, y, p, status):
     _flag(status, numpy.greater(p[1], 0), ERR_PARAMETER_DOMAIN)  # parameter domain C_2 > 0
     _flag(status, numpy.greater(p[2], 0), ERR_PARAMETER_DOMAIN)  # parameter domain kappa > 0
     _flag(status, numpy.greater(p[3], 0), ERR_PARAMETER_DOMAIN)  # parameter domain T0 > 0
-    tmp0 = y[0]/p[0]
-    _flag(status, numpy.greater(tmp0, 0), ERR_STATE_DOMAIN)  # coordinate domain T_1 > 0
-    tmp1 = y[1]/p[1]
-    _flag(status, numpy.greater(tmp1, 0), ERR_STATE_DOMAIN)  # coordinate domain T_2 > 0
+    _flag(status, numpy.greater(y[0], 0), ERR_STATE_DOMAIN)  # coordinate domain T_1 > 0
+    _flag(status, numpy.greater(y[1], 0), ERR_STATE_DOMAIN)  # coordinate domain T_2 > 0
     return None
 
 

@@ -8,6 +8,26 @@
 #include <math.h>
 
 #include "knife_edge.h"
+#ifndef knife_edge_UNCHECKED
+
+/* 1 if v[0..n) are all finite: x * 0 is 0 for a finite x and NaN for an infinite
+   or NaN one, and a sum with a NaN is NaN; four sums keep the adds independent,
+   without the branch per value of an isfinite() loop */
+static int knife_edge_finite_(const double *v, int n)
+{
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    int k;
+    for (k = 0; k + 4 <= n; k += 4) {
+        s0 += v[k] * 0.0;
+        s1 += v[k + 1] * 0.0;
+        s2 += v[k + 2] * 0.0;
+        s3 += v[k + 3] * 0.0;
+    }
+    for (; k < n; ++k)
+        s0 += v[k] * 0.0;
+    return (s0 + s1) + (s2 + s3) == 0.0;
+}
+#endif
 
 /* coordinates and parameters inside their declared domains */
 static int knife_edge_domain(double t, const double *y, const double *p)
@@ -121,7 +141,7 @@ static const int knife_edge_JAC_SOURCE_[11] = { -1, 0, 4, 1, -1, 5, 2, 6, 3, 7, 
 
 /* the highest derivatives z from A(t, y) z = b(t, y), block after block in dependency
    order; the factors stay in lu and piv for dz/dy */
-static int knife_edge_highest(double t, const double *y, const double *p, double *z, double *a,
+static inline int knife_edge_highest(double t, const double *y, const double *p, double *z, double *a,
                            double *lu, int *piv)
 {
     double b[3];
@@ -159,13 +179,7 @@ static int knife_edge_highest(double t, const double *y, const double *p, double
     z[0] = w[0];
     z[1] = w[1];
 
-#ifndef knife_edge_UNCHECKED
-    for (k = 0; k < knife_edge_NZ; ++k)
-        if (!isfinite(z[k]))
-            return knife_edge_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
+    (void)k;            /* z is checked through the results of the callers (dydt, dz, q, ...) */
     return knife_edge_OK;
 }
 
@@ -207,12 +221,10 @@ static int knife_edge_dz_dy(double t, const double *y, const double *p, const do
     }
 
 #ifndef knife_edge_UNCHECKED
-    for (k = 0; k < knife_edge_NDZ_; ++k)
-        if (!isfinite(dz[k]))
-            return knife_edge_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!knife_edge_finite_(dz, knife_edge_NDZ_))
+        return knife_edge_ERR_NONFINITE;
 #endif
+    (void)k;
     return knife_edge_OK;
 }
 
@@ -238,12 +250,10 @@ int knife_edge_rhs(double t, const double *y, const double *p, double *dydt)
     dydt[4] = y[5];  /* theta' */
     dydt[5] = z[2];  /* theta'' */
 #ifndef knife_edge_UNCHECKED
-    for (k = 0; k < knife_edge_NY; ++k)
-        if (!isfinite(dydt[k]))
-            return knife_edge_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!knife_edge_finite_(dydt, knife_edge_NY))
+        return knife_edge_ERR_NONFINITE;
 #endif
+    (void)k;
     return knife_edge_OK;
 }
 
@@ -283,12 +293,10 @@ int knife_edge_jac(double t, const double *y, const double *p, double *J)
         }
     }
 #ifndef knife_edge_UNCHECKED
-    for (k = 0; k < knife_edge_NY * knife_edge_NY; ++k)
-        if (!isfinite(J[k]))
-            return knife_edge_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!knife_edge_finite_(J, knife_edge_NY * knife_edge_NY))
+        return knife_edge_ERR_NONFINITE;
 #endif
+    (void)k;
     return knife_edge_OK;
 }
 
@@ -330,19 +338,15 @@ int knife_edge_coordinates(double t, const double *y, const double *p, double *q
     qd[1] = y[3];  /* y' */
     qd[2] = y[5];  /* theta' */
 #ifndef knife_edge_UNCHECKED
-    for (k = 0; k < knife_edge_NQ; ++k)
-        if (!isfinite(q[k]))
-            return knife_edge_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!knife_edge_finite_(q, knife_edge_NQ))
+        return knife_edge_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef knife_edge_UNCHECKED
-    for (k = 0; k < knife_edge_NQ; ++k)
-        if (!isfinite(qd[k]))
-            return knife_edge_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!knife_edge_finite_(qd, knife_edge_NQ))
+        return knife_edge_ERR_NONFINITE;
 #endif
+    (void)k;
     return knife_edge_OK;
 }
 
@@ -355,12 +359,10 @@ int knife_edge_invariants(double t, const double *y, const double *p, double *r)
         return status;
     r[0] = y[1]*sin(y[4]) - y[3]*cos(y[4]);  /* no_slip */
 #ifndef knife_edge_UNCHECKED
-    for (k = 0; k < knife_edge_NINV; ++k)
-        if (!isfinite(r[k]))
-            return knife_edge_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!knife_edge_finite_(r, knife_edge_NINV))
+        return knife_edge_ERR_NONFINITE;
 #endif
+    (void)k;
     return knife_edge_OK;
 }
 
@@ -378,12 +380,10 @@ int knife_edge_outputs(double t, const double *y, const double *p, double *out)
     out[1] = tmp0 + tmp2*(tmp1 + tmp3);  /* energy */
     out[2] = y[1]*cos(y[4]) + y[3]*sin(y[4]);  /* speed */
 #ifndef knife_edge_UNCHECKED
-    for (k = 0; k < knife_edge_NOUT; ++k)
-        if (!isfinite(out[k]))
-            return knife_edge_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!knife_edge_finite_(out, knife_edge_NOUT))
+        return knife_edge_ERR_NONFINITE;
 #endif
+    (void)k;
     return knife_edge_OK;
 }
 
@@ -403,12 +403,10 @@ int knife_edge_residual(double t, const double *y, const double *yd, const doubl
     r[4] = -y[5] + yd[4];  /* G[4] */
     r[5] = y[5]*tmp0*y[1] + y[5]*tmp1*y[3] - tmp0*yd[3] + tmp1*yd[1];  /* G[5] */
 #ifndef knife_edge_UNCHECKED
-    for (k = 0; k < knife_edge_NY; ++k)
-        if (!isfinite(r[k]))
-            return knife_edge_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!knife_edge_finite_(r, knife_edge_NY))
+        return knife_edge_ERR_NONFINITE;
 #endif
+    (void)k;
     return knife_edge_OK;
 }
 
@@ -446,19 +444,15 @@ int knife_edge_residual_jac(double t, const double *y, const double *yd, const d
     dGdyd[31] = tmp0;  /* dG[5]/dx'' */
     dGdyd[33] = -tmp1;  /* dG[5]/dy'' */
 #ifndef knife_edge_UNCHECKED
-    for (k = 0; k < knife_edge_NY * knife_edge_NY; ++k)
-        if (!isfinite(dGdy[k]))
-            return knife_edge_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!knife_edge_finite_(dGdy, knife_edge_NY * knife_edge_NY))
+        return knife_edge_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef knife_edge_UNCHECKED
-    for (k = 0; k < knife_edge_NY * knife_edge_NY; ++k)
-        if (!isfinite(dGdyd[k]))
-            return knife_edge_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!knife_edge_finite_(dGdyd, knife_edge_NY * knife_edge_NY))
+        return knife_edge_ERR_NONFINITE;
 #endif
+    (void)k;
     return knife_edge_OK;
 }
 
@@ -477,12 +471,10 @@ int knife_edge_socs_residual(double t, const double *q, const double *qd, const 
     r[1] = qdd[2];  /* glde[\u03b4theta] */
     r[2] = -tmp0*qd[1] + tmp1*qd[0];  /* no_slip */
 #ifndef knife_edge_UNCHECKED
-    for (k = 0; k < knife_edge_NSOCS; ++k)
-        if (!isfinite(r[k]))
-            return knife_edge_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!knife_edge_finite_(r, knife_edge_NSOCS))
+        return knife_edge_ERR_NONFINITE;
 #endif
+    (void)k;
     return knife_edge_OK;
 }
 
@@ -511,26 +503,20 @@ int knife_edge_socs_residual_jac(double t, const double *q, const double *qd, co
     dqdd[1] = tmp0;  /* dglde[\u03b4y]/dy'' */
     dqdd[5] = 1;  /* dglde[\u03b4theta]/dtheta'' */
 #ifndef knife_edge_UNCHECKED
-    for (k = 0; k < knife_edge_NSOCS * knife_edge_NQ; ++k)
-        if (!isfinite(dq[k]))
-            return knife_edge_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!knife_edge_finite_(dq, knife_edge_NSOCS * knife_edge_NQ))
+        return knife_edge_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef knife_edge_UNCHECKED
-    for (k = 0; k < knife_edge_NSOCS * knife_edge_NQ; ++k)
-        if (!isfinite(dqd[k]))
-            return knife_edge_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!knife_edge_finite_(dqd, knife_edge_NSOCS * knife_edge_NQ))
+        return knife_edge_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef knife_edge_UNCHECKED
-    for (k = 0; k < knife_edge_NSOCS * knife_edge_NQ; ++k)
-        if (!isfinite(dqdd[k]))
-            return knife_edge_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!knife_edge_finite_(dqdd, knife_edge_NSOCS * knife_edge_NQ))
+        return knife_edge_ERR_NONFINITE;
 #endif
+    (void)k;
     return knife_edge_OK;
 }
 

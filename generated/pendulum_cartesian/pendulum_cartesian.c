@@ -8,6 +8,26 @@
 #include <math.h>
 
 #include "pendulum_cartesian.h"
+#ifndef pendulum_cartesian_UNCHECKED
+
+/* 1 if v[0..n) are all finite: x * 0 is 0 for a finite x and NaN for an infinite
+   or NaN one, and a sum with a NaN is NaN; four sums keep the adds independent,
+   without the branch per value of an isfinite() loop */
+static int pendulum_cartesian_finite_(const double *v, int n)
+{
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    int k;
+    for (k = 0; k + 4 <= n; k += 4) {
+        s0 += v[k] * 0.0;
+        s1 += v[k + 1] * 0.0;
+        s2 += v[k + 2] * 0.0;
+        s3 += v[k + 3] * 0.0;
+    }
+    for (; k < n; ++k)
+        s0 += v[k] * 0.0;
+    return (s0 + s1) + (s2 + s3) == 0.0;
+}
+#endif
 
 /* coordinates and parameters inside their declared domains */
 static int pendulum_cartesian_domain(double t, const double *y, const double *p)
@@ -123,7 +143,7 @@ static const int pendulum_cartesian_JAC_SOURCE_[10] = { 0, 4, -1, 1, 5, 2, 6, 3,
 
 /* the highest derivatives z from A(t, y) z = b(t, y), block after block in dependency
    order; the factors stay in lu and piv for dz/dy */
-static int pendulum_cartesian_highest(double t, const double *y, const double *p, double *z, double *a,
+static inline int pendulum_cartesian_highest(double t, const double *y, const double *p, double *z, double *a,
                            double *lu, int *piv)
 {
     double b[2];
@@ -158,13 +178,7 @@ static int pendulum_cartesian_highest(double t, const double *y, const double *p
     z[0] = w[0];
     z[1] = w[1];
 
-#ifndef pendulum_cartesian_UNCHECKED
-    for (k = 0; k < pendulum_cartesian_NZ; ++k)
-        if (!isfinite(z[k]))
-            return pendulum_cartesian_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
+    (void)k;            /* z is checked through the results of the callers (dydt, dz, q, ...) */
     return pendulum_cartesian_OK;
 }
 
@@ -204,12 +218,10 @@ static int pendulum_cartesian_dz_dy(double t, const double *y, const double *p, 
     }
 
 #ifndef pendulum_cartesian_UNCHECKED
-    for (k = 0; k < pendulum_cartesian_NDZ_; ++k)
-        if (!isfinite(dz[k]))
-            return pendulum_cartesian_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!pendulum_cartesian_finite_(dz, pendulum_cartesian_NDZ_))
+        return pendulum_cartesian_ERR_NONFINITE;
 #endif
+    (void)k;
     return pendulum_cartesian_OK;
 }
 
@@ -233,12 +245,10 @@ int pendulum_cartesian_rhs(double t, const double *y, const double *p, double *d
     dydt[2] = y[3];  /* y' */
     dydt[3] = z[1];  /* y'' */
 #ifndef pendulum_cartesian_UNCHECKED
-    for (k = 0; k < pendulum_cartesian_NY; ++k)
-        if (!isfinite(dydt[k]))
-            return pendulum_cartesian_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!pendulum_cartesian_finite_(dydt, pendulum_cartesian_NY))
+        return pendulum_cartesian_ERR_NONFINITE;
 #endif
+    (void)k;
     return pendulum_cartesian_OK;
 }
 
@@ -277,12 +287,10 @@ int pendulum_cartesian_jac(double t, const double *y, const double *p, double *J
         }
     }
 #ifndef pendulum_cartesian_UNCHECKED
-    for (k = 0; k < pendulum_cartesian_NY * pendulum_cartesian_NY; ++k)
-        if (!isfinite(J[k]))
-            return pendulum_cartesian_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!pendulum_cartesian_finite_(J, pendulum_cartesian_NY * pendulum_cartesian_NY))
+        return pendulum_cartesian_ERR_NONFINITE;
 #endif
+    (void)k;
     return pendulum_cartesian_OK;
 }
 
@@ -322,19 +330,15 @@ int pendulum_cartesian_coordinates(double t, const double *y, const double *p, d
     qd[0] = y[1];  /* x' */
     qd[1] = y[3];  /* y' */
 #ifndef pendulum_cartesian_UNCHECKED
-    for (k = 0; k < pendulum_cartesian_NQ; ++k)
-        if (!isfinite(q[k]))
-            return pendulum_cartesian_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!pendulum_cartesian_finite_(q, pendulum_cartesian_NQ))
+        return pendulum_cartesian_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef pendulum_cartesian_UNCHECKED
-    for (k = 0; k < pendulum_cartesian_NQ; ++k)
-        if (!isfinite(qd[k]))
-            return pendulum_cartesian_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!pendulum_cartesian_finite_(qd, pendulum_cartesian_NQ))
+        return pendulum_cartesian_ERR_NONFINITE;
 #endif
+    (void)k;
     return pendulum_cartesian_OK;
 }
 
@@ -348,12 +352,10 @@ int pendulum_cartesian_invariants(double t, const double *y, const double *p, do
     r[0] = -(p[2]*p[2]) + (y[0]*y[0]) + (y[2]*y[2]);  /* rod */
     r[1] = 2*y[0]*y[1] + 2*y[2]*y[3];  /* rod' */
 #ifndef pendulum_cartesian_UNCHECKED
-    for (k = 0; k < pendulum_cartesian_NINV; ++k)
-        if (!isfinite(r[k]))
-            return pendulum_cartesian_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!pendulum_cartesian_finite_(r, pendulum_cartesian_NINV))
+        return pendulum_cartesian_ERR_NONFINITE;
 #endif
+    (void)k;
     return pendulum_cartesian_OK;
 }
 
@@ -370,12 +372,10 @@ int pendulum_cartesian_outputs(double t, const double *y, const double *p, doubl
     out[0] = tmp0 + tmp1*tmp2 + tmp2*tmp3;  /* lagrangian_energy */
     out[1] = tmp0 + tmp2*(tmp1 + tmp3);  /* energy */
 #ifndef pendulum_cartesian_UNCHECKED
-    for (k = 0; k < pendulum_cartesian_NOUT; ++k)
-        if (!isfinite(out[k]))
-            return pendulum_cartesian_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!pendulum_cartesian_finite_(out, pendulum_cartesian_NOUT))
+        return pendulum_cartesian_ERR_NONFINITE;
 #endif
+    (void)k;
     return pendulum_cartesian_OK;
 }
 
@@ -391,12 +391,10 @@ int pendulum_cartesian_residual(double t, const double *y, const double *yd, con
     r[2] = -y[3] + yd[2];  /* G[2] */
     r[3] = 2*y[0]*yd[1] + 2*(y[1]*y[1]) + 2*y[2]*yd[3] + 2*(y[3]*y[3]);  /* G[3] */
 #ifndef pendulum_cartesian_UNCHECKED
-    for (k = 0; k < pendulum_cartesian_NY; ++k)
-        if (!isfinite(r[k]))
-            return pendulum_cartesian_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!pendulum_cartesian_finite_(r, pendulum_cartesian_NY))
+        return pendulum_cartesian_ERR_NONFINITE;
 #endif
+    (void)k;
     return pendulum_cartesian_OK;
 }
 
@@ -428,19 +426,15 @@ int pendulum_cartesian_residual_jac(double t, const double *y, const double *yd,
     dGdyd[13] = 2*y[0];  /* dG[3]/dx'' */
     dGdyd[15] = 2*y[2];  /* dG[3]/dy'' */
 #ifndef pendulum_cartesian_UNCHECKED
-    for (k = 0; k < pendulum_cartesian_NY * pendulum_cartesian_NY; ++k)
-        if (!isfinite(dGdy[k]))
-            return pendulum_cartesian_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!pendulum_cartesian_finite_(dGdy, pendulum_cartesian_NY * pendulum_cartesian_NY))
+        return pendulum_cartesian_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef pendulum_cartesian_UNCHECKED
-    for (k = 0; k < pendulum_cartesian_NY * pendulum_cartesian_NY; ++k)
-        if (!isfinite(dGdyd[k]))
-            return pendulum_cartesian_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!pendulum_cartesian_finite_(dGdyd, pendulum_cartesian_NY * pendulum_cartesian_NY))
+        return pendulum_cartesian_ERR_NONFINITE;
 #endif
+    (void)k;
     return pendulum_cartesian_OK;
 }
 
@@ -456,12 +450,10 @@ int pendulum_cartesian_socs_residual(double t, const double *q, const double *qd
     r[0] = p[1]*q[0] + q[0]*qdd[1] - qdd[0]*q[1];  /* glde[\u03b4y] */
     r[1] = -(p[2]*p[2]) + (q[0]*q[0]) + (q[1]*q[1]);  /* rod */
 #ifndef pendulum_cartesian_UNCHECKED
-    for (k = 0; k < pendulum_cartesian_NSOCS; ++k)
-        if (!isfinite(r[k]))
-            return pendulum_cartesian_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!pendulum_cartesian_finite_(r, pendulum_cartesian_NSOCS))
+        return pendulum_cartesian_ERR_NONFINITE;
 #endif
+    (void)k;
     return pendulum_cartesian_OK;
 }
 
@@ -487,26 +479,20 @@ int pendulum_cartesian_socs_residual_jac(double t, const double *q, const double
     dqdd[0] = -q[1];  /* dglde[\u03b4y]/dx'' */
     dqdd[1] = q[0];  /* dglde[\u03b4y]/dy'' */
 #ifndef pendulum_cartesian_UNCHECKED
-    for (k = 0; k < pendulum_cartesian_NSOCS * pendulum_cartesian_NQ; ++k)
-        if (!isfinite(dq[k]))
-            return pendulum_cartesian_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!pendulum_cartesian_finite_(dq, pendulum_cartesian_NSOCS * pendulum_cartesian_NQ))
+        return pendulum_cartesian_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef pendulum_cartesian_UNCHECKED
-    for (k = 0; k < pendulum_cartesian_NSOCS * pendulum_cartesian_NQ; ++k)
-        if (!isfinite(dqd[k]))
-            return pendulum_cartesian_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!pendulum_cartesian_finite_(dqd, pendulum_cartesian_NSOCS * pendulum_cartesian_NQ))
+        return pendulum_cartesian_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef pendulum_cartesian_UNCHECKED
-    for (k = 0; k < pendulum_cartesian_NSOCS * pendulum_cartesian_NQ; ++k)
-        if (!isfinite(dqdd[k]))
-            return pendulum_cartesian_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!pendulum_cartesian_finite_(dqdd, pendulum_cartesian_NSOCS * pendulum_cartesian_NQ))
+        return pendulum_cartesian_ERR_NONFINITE;
 #endif
+    (void)k;
     return pendulum_cartesian_OK;
 }
 

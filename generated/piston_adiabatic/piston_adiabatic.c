@@ -8,6 +8,26 @@
 #include <math.h>
 
 #include "piston_adiabatic.h"
+#ifndef piston_adiabatic_UNCHECKED
+
+/* 1 if v[0..n) are all finite: x * 0 is 0 for a finite x and NaN for an infinite
+   or NaN one, and a sum with a NaN is NaN; four sums keep the adds independent,
+   without the branch per value of an isfinite() loop */
+static int piston_adiabatic_finite_(const double *v, int n)
+{
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    int k;
+    for (k = 0; k + 4 <= n; k += 4) {
+        s0 += v[k] * 0.0;
+        s1 += v[k + 1] * 0.0;
+        s2 += v[k + 2] * 0.0;
+        s3 += v[k + 3] * 0.0;
+    }
+    for (; k < n; ++k)
+        s0 += v[k] * 0.0;
+    return (s0 + s1) + (s2 + s3) == 0.0;
+}
+#endif
 
 /* coordinates and parameters inside their declared domains */
 static int piston_adiabatic_domain(double t, const double *y, const double *p)
@@ -26,14 +46,6 @@ static int piston_adiabatic_domain(double t, const double *y, const double *p)
     if (!(p[5] > 0)) return piston_adiabatic_ERR_PARAMETER_DOMAIN;  /* parameter domain N0 > 0 */
     if (!(p[6] > 0)) return piston_adiabatic_ERR_PARAMETER_DOMAIN;  /* parameter domain R > 0 */
     if (!(y[0] > 0)) return piston_adiabatic_ERR_STATE_DOMAIN;  /* coordinate domain x > 0 */
-    const double tmp0 = (1.0/(p[3]));
-    const double tmp1 = pow(p[2], -tmp0)*p[4]*pow(y[0], -tmp0);
-    const double tmp2 = tmp1/(p[2]*y[0]);
-    if (!(tmp2 > 0)) return piston_adiabatic_ERR_STATE_DOMAIN;  /* coordinate domain P > 0 */
-    const double tmp3 = tmp1/(p[5]*p[6]);
-    if (!(tmp3 > 0)) return piston_adiabatic_ERR_STATE_DOMAIN;  /* coordinate domain T > 0 */
-    const double tmp4 = p[2]*y[0];
-    if (!(tmp4 > 0)) return piston_adiabatic_ERR_STATE_DOMAIN;  /* coordinate domain V > 0 */
     return piston_adiabatic_OK;
 }
 
@@ -130,20 +142,11 @@ static void piston_adiabatic_lu_solve(const double *a, const int *piv, double *x
 #define piston_adiabatic_NLU_ 1
 #define piston_adiabatic_NDZ_ 1
 #define piston_adiabatic_NB_ 1
-static const int piston_adiabatic_BLK_SIZE_[1] = { 1 };
-static const int piston_adiabatic_BLK_PIV_[1] = { 0 };
-static const int piston_adiabatic_BLK_DZ_[1] = { 0 };
-static const int piston_adiabatic_BLK_COLS_[2] = { 0, 1 };
-static const int piston_adiabatic_DZ_COLS_[1] = { 0 };
-/* the row of J (the state whose derivative is z_j) of each unknown, in block order */
-static const int piston_adiabatic_JROW_[1] = { 1 };
-/* per nonzero of jac_sparse: -1 for a unit entry of a chain row, else its place in dz */
-static const int piston_adiabatic_JAC_SOURCE_[2] = { 0, -1 };
 
 
 /* the highest derivatives z from A(t, y) z = b(t, y), block after block in dependency
    order; the factors stay in lu and piv for dz/dy */
-static int piston_adiabatic_highest(double t, const double *y, const double *p, double *z, double *a,
+static inline int piston_adiabatic_highest(double t, const double *y, const double *p, double *z, double *a,
                            double *lu, int *piv)
 {
     double b[1];
@@ -159,49 +162,10 @@ static int piston_adiabatic_highest(double t, const double *y, const double *p, 
     const double tmp0 = (1.0/(p[3]));
     z[0] = -p[1] + pow(p[2], -tmp0)*p[4]*pow(y[0], -tmp0)/(p[0]*y[0]);  /* x'' */
 
-#ifndef piston_adiabatic_UNCHECKED
-    for (k = 0; k < piston_adiabatic_NZ; ++k)
-        if (!isfinite(z[k]))
-            return piston_adiabatic_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
+    (void)k;            /* z is checked through the results of the callers (dydt, dz, q, ...) */
     return piston_adiabatic_OK;
 }
 
-
-/* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
-   piston_adiabatic_highest: R block by block, then each block in dependency order: minus the
-   couplings to earlier blocks, times the inverse of its diagonal block */
-static int piston_adiabatic_dz_dy(double t, const double *y, const double *p, const double *z,
-                         const double *a, const double *lu, const int *piv, double *dz)
-{
-    int k;
-    (void)lu;
-    (void)piv;
-
-    (void)t;
-    (void)y;
-    (void)p;
-    (void)z;
-    (void)a;
-    (void)lu;
-    (void)piv;
-    for (k = 0; k < piston_adiabatic_NDZ_; ++k)          /* the structural nonzeros only */
-        dz[k] = 0.0;
-    const double tmp0 = (1.0/(p[3]));
-    const double tmp1 = pow(p[2], -tmp0)*p[4]*pow(y[0], -tmp0)/(p[0]*(y[0]*y[0]));
-    dz[0] = -tmp0*tmp1 - tmp1;  /* dx''/dx */
-
-#ifndef piston_adiabatic_UNCHECKED
-    for (k = 0; k < piston_adiabatic_NDZ_; ++k)
-        if (!isfinite(dz[k]))
-            return piston_adiabatic_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
-    return piston_adiabatic_OK;
-}
 
 
 int piston_adiabatic_rhs(double t, const double *y, const double *p, double *dydt)
@@ -221,80 +185,49 @@ int piston_adiabatic_rhs(double t, const double *y, const double *p, double *dyd
     dydt[0] = y[1];  /* x' */
     dydt[1] = z[0];  /* x'' */
 #ifndef piston_adiabatic_UNCHECKED
-    for (k = 0; k < piston_adiabatic_NY; ++k)
-        if (!isfinite(dydt[k]))
-            return piston_adiabatic_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_adiabatic_finite_(dydt, piston_adiabatic_NY))
+        return piston_adiabatic_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_adiabatic_OK;
 }
 
-int piston_adiabatic_jac(double t, const double *y, const double *p, double *J)
-{
-    double z[1];
-    double a[piston_adiabatic_NA_];
-    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
-    int piv[1] = {0};
-
-    double dz[piston_adiabatic_NDZ_];
-    int blk, i, k, c, status;
-    status = piston_adiabatic_domain(t, y, p);
-    if (status != piston_adiabatic_OK)
-        return status;
-    status = piston_adiabatic_highest(t, y, p, z, a, lu, piv);
-    if (status != piston_adiabatic_OK)
-        return status;
-    status = piston_adiabatic_dz_dy(t, y, p, z, a, lu, piv, dz);
-    if (status != piston_adiabatic_OK)
-        return status;
-    for (k = 0; k < piston_adiabatic_NY * piston_adiabatic_NY; ++k)
-        J[k] = 0.0;
-    /* chain rows u^(k)' = u^(k+1) */
-    J[1] = 1.0;
-    /* rows of the highest derivatives: the rows of dz/dy */
-    for (blk = 0; blk < piston_adiabatic_NB_; ++blk) {
-        const int w = piston_adiabatic_BLK_COLS_[blk + 1] - piston_adiabatic_BLK_COLS_[blk];
-        const int *cols = piston_adiabatic_DZ_COLS_ + piston_adiabatic_BLK_COLS_[blk];
-        for (i = 0; i < piston_adiabatic_BLK_SIZE_[blk]; ++i) {
-            const double *row = dz + piston_adiabatic_BLK_DZ_[blk] + i * w;
-            double *Jrow = J + piston_adiabatic_JROW_[piston_adiabatic_BLK_PIV_[blk] + i] * piston_adiabatic_NY;
-            for (c = 0; c < w; ++c)
-                Jrow[cols[c]] = row[c];
-        }
-    }
-#ifndef piston_adiabatic_UNCHECKED
-    for (k = 0; k < piston_adiabatic_NY * piston_adiabatic_NY; ++k)
-        if (!isfinite(J[k]))
-            return piston_adiabatic_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
-    return piston_adiabatic_OK;
-}
-
-/* the nonzeros of df/dy in the order of piston_adiabatic_JAC_CSC_COLPTR / _ROWIND, read off the
-   block rows of dz/dy (never the dense NY x NY matrix) */
+/* the nonzeros of df/dy in the order of piston_adiabatic_JAC_CSC_COLPTR / _ROWIND: every highest
+   derivative has a closed form, differentiated at compile time, so no solve is needed */
 int piston_adiabatic_jac_sparse(double t, const double *y, const double *p, double *values)
 {
-    double z[1];
-    double a[piston_adiabatic_NA_];
-    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
-    int piv[1] = {0};
-
-    double dz[piston_adiabatic_NDZ_];
     int k, status;
     status = piston_adiabatic_domain(t, y, p);
     if (status != piston_adiabatic_OK)
         return status;
-    status = piston_adiabatic_highest(t, y, p, z, a, lu, piv);
+    const double tmp0 = (1.0/(p[3]));
+    const double tmp1 = pow(p[2], -tmp0)*p[4]*pow(y[0], -tmp0)/(p[0]*(y[0]*y[0]));
+    values[0] = -tmp0*tmp1 - tmp1;  /* df[1]/dx */
+    values[1] = 1;  /* df[0]/dx' */
+#ifndef piston_adiabatic_UNCHECKED
+    if (!piston_adiabatic_finite_(values, piston_adiabatic_JAC_NNZ))
+        return piston_adiabatic_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_adiabatic_OK;
+}
+
+static const int piston_adiabatic_JAC_COLPTR_[piston_adiabatic_NY + 1] = piston_adiabatic_JAC_CSC_COLPTR;
+static const int piston_adiabatic_JAC_ROWIND_[piston_adiabatic_JAC_NNZ > 0 ? piston_adiabatic_JAC_NNZ : 1] = piston_adiabatic_JAC_CSC_ROWIND;
+
+/* the dense df/dy (row-major), scattered from piston_adiabatic_jac_sparse */
+int piston_adiabatic_jac(double t, const double *y, const double *p, double *J)
+{
+    double values[piston_adiabatic_JAC_NNZ > 0 ? piston_adiabatic_JAC_NNZ : 1];
+    int k, c, status;
+    status = piston_adiabatic_jac_sparse(t, y, p, values);
     if (status != piston_adiabatic_OK)
         return status;
-    status = piston_adiabatic_dz_dy(t, y, p, z, a, lu, piv, dz);
-    if (status != piston_adiabatic_OK)
-        return status;
-    for (k = 0; k < piston_adiabatic_JAC_NNZ; ++k)
-        values[k] = piston_adiabatic_JAC_SOURCE_[k] < 0 ? 1.0 : dz[piston_adiabatic_JAC_SOURCE_[k]];
+    for (k = 0; k < piston_adiabatic_NY * piston_adiabatic_NY; ++k)
+        J[k] = 0.0;
+    for (c = 0; c < piston_adiabatic_NY; ++c)
+        for (k = piston_adiabatic_JAC_COLPTR_[c]; k < piston_adiabatic_JAC_COLPTR_[c + 1]; ++k)
+            J[piston_adiabatic_JAC_ROWIND_[k] * piston_adiabatic_NY + c] = values[k];
     return piston_adiabatic_OK;
 }
 
@@ -324,19 +257,15 @@ int piston_adiabatic_coordinates(double t, const double *y, const double *p, dou
     qd[4] = 0;  /* S' */
     qd[5] = -tmp2*tmp6;  /* U' */
 #ifndef piston_adiabatic_UNCHECKED
-    for (k = 0; k < piston_adiabatic_NQ; ++k)
-        if (!isfinite(q[k]))
-            return piston_adiabatic_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_adiabatic_finite_(q, piston_adiabatic_NQ))
+        return piston_adiabatic_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_adiabatic_UNCHECKED
-    for (k = 0; k < piston_adiabatic_NQ; ++k)
-        if (!isfinite(qd[k]))
-            return piston_adiabatic_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_adiabatic_finite_(qd, piston_adiabatic_NQ))
+        return piston_adiabatic_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_adiabatic_OK;
 }
 
@@ -364,12 +293,10 @@ int piston_adiabatic_outputs(double t, const double *y, const double *p, double 
     out[2] = p[7];  /* entropy */
     out[3] = tmp1/y[0];  /* pressure_force */
 #ifndef piston_adiabatic_UNCHECKED
-    for (k = 0; k < piston_adiabatic_NOUT; ++k)
-        if (!isfinite(out[k]))
-            return piston_adiabatic_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_adiabatic_finite_(out, piston_adiabatic_NOUT))
+        return piston_adiabatic_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_adiabatic_OK;
 }
 
@@ -385,12 +312,10 @@ int piston_adiabatic_residual(double t, const double *y, const double *yd, const
     r[0] = -y[1] + yd[0];  /* G[0] */
     r[1] = p[1]*tmp1 - p[4] + tmp1*yd[1];  /* G[1] */
 #ifndef piston_adiabatic_UNCHECKED
-    for (k = 0; k < piston_adiabatic_NY; ++k)
-        if (!isfinite(r[k]))
-            return piston_adiabatic_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_adiabatic_finite_(r, piston_adiabatic_NY))
+        return piston_adiabatic_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_adiabatic_OK;
 }
 
@@ -416,19 +341,15 @@ int piston_adiabatic_residual_jac(double t, const double *y, const double *yd, c
     dGdyd[0] = 1;  /* dG[0]/dx' */
     dGdyd[3] = tmp1*y[0];  /* dG[1]/dx'' */
 #ifndef piston_adiabatic_UNCHECKED
-    for (k = 0; k < piston_adiabatic_NY * piston_adiabatic_NY; ++k)
-        if (!isfinite(dGdy[k]))
-            return piston_adiabatic_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_adiabatic_finite_(dGdy, piston_adiabatic_NY * piston_adiabatic_NY))
+        return piston_adiabatic_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_adiabatic_UNCHECKED
-    for (k = 0; k < piston_adiabatic_NY * piston_adiabatic_NY; ++k)
-        if (!isfinite(dGdyd[k]))
-            return piston_adiabatic_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_adiabatic_finite_(dGdyd, piston_adiabatic_NY * piston_adiabatic_NY))
+        return piston_adiabatic_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_adiabatic_OK;
 }
 
@@ -449,12 +370,10 @@ int piston_adiabatic_socs_residual(double t, const double *q, const double *qd, 
     r[4] = q[4] - p[7];  /* isentropic */
     r[5] = q[1]*pow(q[3], 1 + (1.0/(p[3]))) - p[4];  /* adiabat */
 #ifndef piston_adiabatic_UNCHECKED
-    for (k = 0; k < piston_adiabatic_NSOCS; ++k)
-        if (!isfinite(r[k]))
-            return piston_adiabatic_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_adiabatic_finite_(r, piston_adiabatic_NSOCS))
+        return piston_adiabatic_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_adiabatic_OK;
 }
 
@@ -489,26 +408,20 @@ int piston_adiabatic_socs_residual_jac(double t, const double *q, const double *
     dq[33] = q[1]*tmp1*tmp2/q[3];  /* dadiabat/dV */
     dqdd[0] = p[0];  /* dglde[\u03b4x]/dx'' */
 #ifndef piston_adiabatic_UNCHECKED
-    for (k = 0; k < piston_adiabatic_NSOCS * piston_adiabatic_NQ; ++k)
-        if (!isfinite(dq[k]))
-            return piston_adiabatic_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_adiabatic_finite_(dq, piston_adiabatic_NSOCS * piston_adiabatic_NQ))
+        return piston_adiabatic_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_adiabatic_UNCHECKED
-    for (k = 0; k < piston_adiabatic_NSOCS * piston_adiabatic_NQ; ++k)
-        if (!isfinite(dqd[k]))
-            return piston_adiabatic_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_adiabatic_finite_(dqd, piston_adiabatic_NSOCS * piston_adiabatic_NQ))
+        return piston_adiabatic_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_adiabatic_UNCHECKED
-    for (k = 0; k < piston_adiabatic_NSOCS * piston_adiabatic_NQ; ++k)
-        if (!isfinite(dqdd[k]))
-            return piston_adiabatic_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_adiabatic_finite_(dqdd, piston_adiabatic_NSOCS * piston_adiabatic_NQ))
+        return piston_adiabatic_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_adiabatic_OK;
 }
 

@@ -94,14 +94,6 @@ def _domain(t, y, p, status):
     _flag(status, numpy.greater(p[5], 0), ERR_PARAMETER_DOMAIN)  # parameter domain N0 > 0
     _flag(status, numpy.greater(p[6], 0), ERR_PARAMETER_DOMAIN)  # parameter domain R > 0
     _flag(status, numpy.greater(y[0], 0), ERR_STATE_DOMAIN)  # coordinate domain x > 0
-    tmp0 = p[3]**(-1.0)
-    tmp1 = p[2]**(-tmp0)*p[4]*y[0]**(-tmp0)
-    tmp2 = tmp1/(p[2]*y[0])
-    _flag(status, numpy.greater(tmp2, 0), ERR_STATE_DOMAIN)  # coordinate domain P > 0
-    tmp3 = tmp1/(p[5]*p[6])
-    _flag(status, numpy.greater(tmp3, 0), ERR_STATE_DOMAIN)  # coordinate domain T > 0
-    tmp4 = p[2]*y[0]
-    _flag(status, numpy.greater(tmp4, 0), ERR_STATE_DOMAIN)  # coordinate domain V > 0
     return None
 
 

@@ -94,11 +94,10 @@ def _domain(t, y, p, status):
     _flag(status, numpy.greater(p[5], 0), ERR_PARAMETER_DOMAIN)  # parameter domain N0 > 0
     _flag(status, numpy.greater(p[6], 0), ERR_PARAMETER_DOMAIN)  # parameter domain R > 0
     _flag(status, numpy.greater(y[0], 0), ERR_STATE_DOMAIN)  # coordinate domain x > 0
-    tmp0 = y[2]**(-1/p[3])*p[4]
+    tmp0 = y[2]**(-1/p[3])
     tmp1 = tmp0/y[2]
     _flag(status, numpy.greater(tmp1, 0), ERR_STATE_DOMAIN)  # coordinate domain P > 0
-    tmp2 = tmp0/(p[5]*p[6])
-    _flag(status, numpy.greater(tmp2, 0), ERR_STATE_DOMAIN)  # coordinate domain T > 0
+    _flag(status, numpy.greater(tmp0, 0), ERR_STATE_DOMAIN)  # coordinate domain T > 0
     _flag(status, numpy.greater(y[2], 0), ERR_STATE_DOMAIN)  # coordinate domain V > 0
     return None
 

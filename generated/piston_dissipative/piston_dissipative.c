@@ -8,6 +8,26 @@
 #include <math.h>
 
 #include "piston_dissipative.h"
+#ifndef piston_dissipative_UNCHECKED
+
+/* 1 if v[0..n) are all finite: x * 0 is 0 for a finite x and NaN for an infinite
+   or NaN one, and a sum with a NaN is NaN; four sums keep the adds independent,
+   without the branch per value of an isfinite() loop */
+static int piston_dissipative_finite_(const double *v, int n)
+{
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    int k;
+    for (k = 0; k + 4 <= n; k += 4) {
+        s0 += v[k] * 0.0;
+        s1 += v[k + 1] * 0.0;
+        s2 += v[k + 2] * 0.0;
+        s3 += v[k + 3] * 0.0;
+    }
+    for (; k < n; ++k)
+        s0 += v[k] * 0.0;
+    return (s0 + s1) + (s2 + s3) == 0.0;
+}
+#endif
 
 /* coordinates and parameters inside their declared domains */
 static int piston_dissipative_domain(double t, const double *y, const double *p)
@@ -32,15 +52,8 @@ static int piston_dissipative_domain(double t, const double *y, const double *p)
     if (!(p[11] > 0)) return piston_dissipative_ERR_PARAMETER_DOMAIN;  /* parameter domain V0 > 0 */
     if (!(p[13] > 0)) return piston_dissipative_ERR_PARAMETER_DOMAIN;  /* parameter domain T_c0 > 0 */
     if (!(y[0] > 0)) return piston_dissipative_ERR_STATE_DOMAIN;  /* coordinate domain x > 0 */
-    const double tmp0 = y[2]/p[7];
-    const double tmp1 = tmp0/(p[8]*y[0]);
-    if (!(tmp1 > 0)) return piston_dissipative_ERR_STATE_DOMAIN;  /* coordinate domain P > 0 */
-    const double tmp2 = tmp0/(p[5]*p[6]);
-    if (!(tmp2 > 0)) return piston_dissipative_ERR_STATE_DOMAIN;  /* coordinate domain T > 0 */
-    const double tmp3 = p[8]*y[0];
-    if (!(tmp3 > 0)) return piston_dissipative_ERR_STATE_DOMAIN;  /* coordinate domain V > 0 */
-    const double tmp4 = y[3]/p[4];
-    if (!(tmp4 > 0)) return piston_dissipative_ERR_STATE_DOMAIN;  /* coordinate domain T_c > 0 */
+    if (!(y[2] > 0)) return piston_dissipative_ERR_STATE_DOMAIN;  /* coordinate domain P > 0 */
+    if (!(y[3] > 0)) return piston_dissipative_ERR_STATE_DOMAIN;  /* coordinate domain T_c > 0 */
     return piston_dissipative_OK;
 }
 
@@ -144,20 +157,11 @@ static void piston_dissipative_lu_solve(const double *a, const int *piv, double 
 #define piston_dissipative_NLU_ 1
 #define piston_dissipative_NDZ_ 11
 #define piston_dissipative_NB_ 3
-static const int piston_dissipative_BLK_SIZE_[3] = { 1, 1, 1 };
-static const int piston_dissipative_BLK_PIV_[3] = { 0, 1, 2 };
-static const int piston_dissipative_BLK_DZ_[3] = { 0, 3, 7 };
-static const int piston_dissipative_BLK_COLS_[4] = { 0, 3, 7, 11 };
-static const int piston_dissipative_DZ_COLS_[11] = { 0, 1, 2, 0, 1, 2, 3, 0, 1, 2, 3 };
-/* the row of J (the state whose derivative is z_j) of each unknown, in block order */
-static const int piston_dissipative_JROW_[3] = { 1, 3, 2 };
-/* per nonzero of jac_sparse: -1 for a unit entry of a chain row, else its place in dz */
-static const int piston_dissipative_JAC_SOURCE_[12] = { 0, 7, 3, -1, 1, 8, 4, 2, 9, 5, 10, 6 };
 
 
 /* the highest derivatives z from A(t, y) z = b(t, y), block after block in dependency
    order; the factors stay in lu and piv for dz/dy */
-static int piston_dissipative_highest(double t, const double *y, const double *p, double *z, double *a,
+static inline int piston_dissipative_highest(double t, const double *y, const double *p, double *z, double *a,
                            double *lu, int *piv)
 {
     double b[3];
@@ -180,68 +184,10 @@ static int piston_dissipative_highest(double t, const double *y, const double *p
     z[1] = tmp5;  /* U' */
     z[2] = p[3]*(y[1]*y[1]) - tmp2*tmp4*y[1] - tmp5;  /* U_c' */
 
-#ifndef piston_dissipative_UNCHECKED
-    for (k = 0; k < piston_dissipative_NZ; ++k)
-        if (!isfinite(z[k]))
-            return piston_dissipative_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
+    (void)k;            /* z is checked through the results of the callers (dydt, dz, q, ...) */
     return piston_dissipative_OK;
 }
 
-
-/* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
-   piston_dissipative_highest: R block by block, then each block in dependency order: minus the
-   couplings to earlier blocks, times the inverse of its diagonal block */
-static int piston_dissipative_dz_dy(double t, const double *y, const double *p, const double *z,
-                         const double *a, const double *lu, const int *piv, double *dz)
-{
-    int k;
-    (void)lu;
-    (void)piv;
-
-    (void)t;
-    (void)y;
-    (void)p;
-    (void)z;
-    (void)a;
-    (void)lu;
-    (void)piv;
-    for (k = 0; k < piston_dissipative_NDZ_; ++k)          /* the structural nonzeros only */
-        dz[k] = 0.0;
-    const double tmp0 = (1.0/(p[1]));
-    const double tmp1 = (1.0/(p[7]));
-    const double tmp2 = y[2]*tmp1;
-    const double tmp3 = tmp2/(y[0]*y[0]);
-    const double tmp4 = tmp1/y[0];
-    const double tmp5 = p[9]*p[2];
-    const double tmp6 = tmp5/p[4];
-    const double tmp7 = y[3]*tmp6;
-    const double tmp8 = tmp5/(p[5]*p[6]);
-    const double tmp9 = tmp2*tmp8;
-    const double tmp10 = -tmp1*tmp8*y[0];
-    const double tmp11 = tmp6*y[0];
-    dz[0] = -tmp0*tmp3;  /* dx''/dx */
-    dz[1] = -p[3]*tmp0;  /* dx''/dx' */
-    dz[2] = tmp0*tmp4;  /* dx''/dU */
-    dz[3] = tmp3*y[1] - tmp7 + tmp9;  /* dU_c'/dx */
-    dz[4] = -y[2]*tmp4 + 2*p[3]*y[1];  /* dU_c'/dx' */
-    dz[5] = -tmp10 - tmp4*y[1];  /* dU_c'/dU */
-    dz[6] = -tmp11;  /* dU_c'/dU_c */
-    dz[7] = tmp7 - tmp9;  /* dU'/dx */
-    dz[9] = tmp10;  /* dU'/dU */
-    dz[10] = tmp11;  /* dU'/dU_c */
-
-#ifndef piston_dissipative_UNCHECKED
-    for (k = 0; k < piston_dissipative_NDZ_; ++k)
-        if (!isfinite(dz[k]))
-            return piston_dissipative_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
-    return piston_dissipative_OK;
-}
 
 
 int piston_dissipative_rhs(double t, const double *y, const double *p, double *dydt)
@@ -263,80 +209,69 @@ int piston_dissipative_rhs(double t, const double *y, const double *p, double *d
     dydt[2] = z[1];  /* U' */
     dydt[3] = z[2];  /* U_c' */
 #ifndef piston_dissipative_UNCHECKED
-    for (k = 0; k < piston_dissipative_NY; ++k)
-        if (!isfinite(dydt[k]))
-            return piston_dissipative_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_finite_(dydt, piston_dissipative_NY))
+        return piston_dissipative_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_dissipative_OK;
 }
 
-int piston_dissipative_jac(double t, const double *y, const double *p, double *J)
-{
-    double z[3];
-    double a[piston_dissipative_NA_];
-    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
-    int piv[1] = {0};
-
-    double dz[piston_dissipative_NDZ_];
-    int blk, i, k, c, status;
-    status = piston_dissipative_domain(t, y, p);
-    if (status != piston_dissipative_OK)
-        return status;
-    status = piston_dissipative_highest(t, y, p, z, a, lu, piv);
-    if (status != piston_dissipative_OK)
-        return status;
-    status = piston_dissipative_dz_dy(t, y, p, z, a, lu, piv, dz);
-    if (status != piston_dissipative_OK)
-        return status;
-    for (k = 0; k < piston_dissipative_NY * piston_dissipative_NY; ++k)
-        J[k] = 0.0;
-    /* chain rows u^(k)' = u^(k+1) */
-    J[1] = 1.0;
-    /* rows of the highest derivatives: the rows of dz/dy */
-    for (blk = 0; blk < piston_dissipative_NB_; ++blk) {
-        const int w = piston_dissipative_BLK_COLS_[blk + 1] - piston_dissipative_BLK_COLS_[blk];
-        const int *cols = piston_dissipative_DZ_COLS_ + piston_dissipative_BLK_COLS_[blk];
-        for (i = 0; i < piston_dissipative_BLK_SIZE_[blk]; ++i) {
-            const double *row = dz + piston_dissipative_BLK_DZ_[blk] + i * w;
-            double *Jrow = J + piston_dissipative_JROW_[piston_dissipative_BLK_PIV_[blk] + i] * piston_dissipative_NY;
-            for (c = 0; c < w; ++c)
-                Jrow[cols[c]] = row[c];
-        }
-    }
-#ifndef piston_dissipative_UNCHECKED
-    for (k = 0; k < piston_dissipative_NY * piston_dissipative_NY; ++k)
-        if (!isfinite(J[k]))
-            return piston_dissipative_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
-    return piston_dissipative_OK;
-}
-
-/* the nonzeros of df/dy in the order of piston_dissipative_JAC_CSC_COLPTR / _ROWIND, read off the
-   block rows of dz/dy (never the dense NY x NY matrix) */
+/* the nonzeros of df/dy in the order of piston_dissipative_JAC_CSC_COLPTR / _ROWIND: every highest
+   derivative has a closed form, differentiated at compile time, so no solve is needed */
 int piston_dissipative_jac_sparse(double t, const double *y, const double *p, double *values)
 {
-    double z[3];
-    double a[piston_dissipative_NA_];
-    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
-    int piv[1] = {0};
-
-    double dz[piston_dissipative_NDZ_];
     int k, status;
     status = piston_dissipative_domain(t, y, p);
     if (status != piston_dissipative_OK)
         return status;
-    status = piston_dissipative_highest(t, y, p, z, a, lu, piv);
+    const double tmp0 = (1.0/(p[1]));
+    const double tmp1 = (1.0/(p[7]));
+    const double tmp2 = y[2]*tmp1;
+    const double tmp3 = tmp2/(y[0]*y[0]);
+    const double tmp4 = p[9]*p[2];
+    const double tmp5 = tmp4/p[4];
+    const double tmp6 = y[3]*tmp5;
+    const double tmp7 = tmp4/(p[5]*p[6]);
+    const double tmp8 = tmp2*tmp7;
+    const double tmp9 = tmp1/y[0];
+    const double tmp10 = -tmp1*tmp7*y[0];
+    const double tmp11 = tmp5*y[0];
+    values[0] = -tmp0*tmp3;  /* df[1]/dx */
+    values[1] = tmp6 - tmp8;  /* df[2]/dx */
+    values[2] = tmp3*y[1] - tmp6 + tmp8;  /* df[3]/dx */
+    values[3] = 1;  /* df[0]/dx' */
+    values[4] = -p[3]*tmp0;  /* df[1]/dx' */
+    values[5] = 0;  /* df[2]/dx' */
+    values[6] = -y[2]*tmp9 + 2*p[3]*y[1];  /* df[3]/dx' */
+    values[7] = tmp0*tmp9;  /* df[1]/dU */
+    values[8] = tmp10;  /* df[2]/dU */
+    values[9] = -tmp10 - tmp9*y[1];  /* df[3]/dU */
+    values[10] = tmp11;  /* df[2]/dU_c */
+    values[11] = -tmp11;  /* df[3]/dU_c */
+#ifndef piston_dissipative_UNCHECKED
+    if (!piston_dissipative_finite_(values, piston_dissipative_JAC_NNZ))
+        return piston_dissipative_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_dissipative_OK;
+}
+
+static const int piston_dissipative_JAC_COLPTR_[piston_dissipative_NY + 1] = piston_dissipative_JAC_CSC_COLPTR;
+static const int piston_dissipative_JAC_ROWIND_[piston_dissipative_JAC_NNZ > 0 ? piston_dissipative_JAC_NNZ : 1] = piston_dissipative_JAC_CSC_ROWIND;
+
+/* the dense df/dy (row-major), scattered from piston_dissipative_jac_sparse */
+int piston_dissipative_jac(double t, const double *y, const double *p, double *J)
+{
+    double values[piston_dissipative_JAC_NNZ > 0 ? piston_dissipative_JAC_NNZ : 1];
+    int k, c, status;
+    status = piston_dissipative_jac_sparse(t, y, p, values);
     if (status != piston_dissipative_OK)
         return status;
-    status = piston_dissipative_dz_dy(t, y, p, z, a, lu, piv, dz);
-    if (status != piston_dissipative_OK)
-        return status;
-    for (k = 0; k < piston_dissipative_JAC_NNZ; ++k)
-        values[k] = piston_dissipative_JAC_SOURCE_[k] < 0 ? 1.0 : dz[piston_dissipative_JAC_SOURCE_[k]];
+    for (k = 0; k < piston_dissipative_NY * piston_dissipative_NY; ++k)
+        J[k] = 0.0;
+    for (c = 0; c < piston_dissipative_NY; ++c)
+        for (k = piston_dissipative_JAC_COLPTR_[c]; k < piston_dissipative_JAC_COLPTR_[c + 1]; ++k)
+            J[piston_dissipative_JAC_ROWIND_[k] * piston_dissipative_NY + c] = values[k];
     return piston_dissipative_OK;
 }
 
@@ -388,19 +323,15 @@ int piston_dissipative_coordinates(double t, const double *y, const double *p, d
     qd[7] = z[2]*p[4]/y[3];  /* S_c' */
     qd[8] = z[2];  /* U_c' */
 #ifndef piston_dissipative_UNCHECKED
-    for (k = 0; k < piston_dissipative_NQ; ++k)
-        if (!isfinite(q[k]))
-            return piston_dissipative_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_finite_(q, piston_dissipative_NQ))
+        return piston_dissipative_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_dissipative_UNCHECKED
-    for (k = 0; k < piston_dissipative_NQ; ++k)
-        if (!isfinite(qd[k]))
-            return piston_dissipative_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_finite_(qd, piston_dissipative_NQ))
+        return piston_dissipative_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_dissipative_OK;
 }
 
@@ -442,12 +373,10 @@ int piston_dissipative_outputs(double t, const double *y, const double *p, doubl
     out[5] = tmp0;  /* mechanical_energy */
     out[6] = p[9]*p[2]*y[0]*(y[2]*tmp2*tmp3*tmp4 - tmp6);  /* heat_flow */
 #ifndef piston_dissipative_UNCHECKED
-    for (k = 0; k < piston_dissipative_NOUT; ++k)
-        if (!isfinite(out[k]))
-            return piston_dissipative_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_finite_(out, piston_dissipative_NOUT))
+        return piston_dissipative_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_dissipative_OK;
 }
 
@@ -471,12 +400,10 @@ int piston_dissipative_residual(double t, const double *y, const double *yd, con
     r[2] = -y[2]*p[4]*tmp4*y[0] + y[3]*tmp0*tmp2*tmp4 + tmp3*tmp6 + tmp3*tmp7 + tmp3*yd[3];  /* G[2] */
     r[3] = tmp6 + tmp7 + yd[2] + yd[3];  /* G[3] */
 #ifndef piston_dissipative_UNCHECKED
-    for (k = 0; k < piston_dissipative_NY; ++k)
-        if (!isfinite(r[k]))
-            return piston_dissipative_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_finite_(r, piston_dissipative_NY))
+        return piston_dissipative_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_dissipative_OK;
 }
 
@@ -523,19 +450,15 @@ int piston_dissipative_residual_jac(double t, const double *y, const double *yd,
     dGdyd[14] = 1;  /* dG[3]/dU' */
     dGdyd[15] = 1;  /* dG[3]/dU_c' */
 #ifndef piston_dissipative_UNCHECKED
-    for (k = 0; k < piston_dissipative_NY * piston_dissipative_NY; ++k)
-        if (!isfinite(dGdy[k]))
-            return piston_dissipative_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_finite_(dGdy, piston_dissipative_NY * piston_dissipative_NY))
+        return piston_dissipative_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_dissipative_UNCHECKED
-    for (k = 0; k < piston_dissipative_NY * piston_dissipative_NY; ++k)
-        if (!isfinite(dGdyd[k]))
-            return piston_dissipative_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_finite_(dGdyd, piston_dissipative_NY * piston_dissipative_NY))
+        return piston_dissipative_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_dissipative_OK;
 }
 
@@ -566,12 +489,10 @@ int piston_dissipative_socs_residual(double t, const double *q, const double *qd
     r[7] = -q[2]*tmp4 + q[6]*tmp4 + tmp5;  /* fourier */
     r[8] = qd[5] + tmp5;  /* energy */
 #ifndef piston_dissipative_UNCHECKED
-    for (k = 0; k < piston_dissipative_NSOCS; ++k)
-        if (!isfinite(r[k]))
-            return piston_dissipative_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_finite_(r, piston_dissipative_NSOCS))
+        return piston_dissipative_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_dissipative_OK;
 }
 
@@ -624,26 +545,20 @@ int piston_dissipative_socs_residual_jac(double t, const double *q, const double
     dqdd[63] = tmp5;  /* dfourier/dx'' */
     dqdd[72] = tmp5;  /* denergy/dx'' */
 #ifndef piston_dissipative_UNCHECKED
-    for (k = 0; k < piston_dissipative_NSOCS * piston_dissipative_NQ; ++k)
-        if (!isfinite(dq[k]))
-            return piston_dissipative_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_finite_(dq, piston_dissipative_NSOCS * piston_dissipative_NQ))
+        return piston_dissipative_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_dissipative_UNCHECKED
-    for (k = 0; k < piston_dissipative_NSOCS * piston_dissipative_NQ; ++k)
-        if (!isfinite(dqd[k]))
-            return piston_dissipative_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_finite_(dqd, piston_dissipative_NSOCS * piston_dissipative_NQ))
+        return piston_dissipative_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_dissipative_UNCHECKED
-    for (k = 0; k < piston_dissipative_NSOCS * piston_dissipative_NQ; ++k)
-        if (!isfinite(dqdd[k]))
-            return piston_dissipative_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_finite_(dqdd, piston_dissipative_NSOCS * piston_dissipative_NQ))
+        return piston_dissipative_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_dissipative_OK;
 }
 

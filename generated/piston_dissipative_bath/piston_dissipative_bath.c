@@ -8,6 +8,26 @@
 #include <math.h>
 
 #include "piston_dissipative_bath.h"
+#ifndef piston_dissipative_bath_UNCHECKED
+
+/* 1 if v[0..n) are all finite: x * 0 is 0 for a finite x and NaN for an infinite
+   or NaN one, and a sum with a NaN is NaN; four sums keep the adds independent,
+   without the branch per value of an isfinite() loop */
+static int piston_dissipative_bath_finite_(const double *v, int n)
+{
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    int k;
+    for (k = 0; k + 4 <= n; k += 4) {
+        s0 += v[k] * 0.0;
+        s1 += v[k + 1] * 0.0;
+        s2 += v[k + 2] * 0.0;
+        s3 += v[k + 3] * 0.0;
+    }
+    for (; k < n; ++k)
+        s0 += v[k] * 0.0;
+    return (s0 + s1) + (s2 + s3) == 0.0;
+}
+#endif
 
 /* coordinates and parameters inside their declared domains */
 static int piston_dissipative_bath_domain(double t, const double *y, const double *p)
@@ -35,15 +55,8 @@ static int piston_dissipative_bath_domain(double t, const double *y, const doubl
     if (!(p[16] > 0)) return piston_dissipative_bath_ERR_PARAMETER_DOMAIN;  /* parameter domain a_i > 0 */
     if (!(p[17] > 0)) return piston_dissipative_bath_ERR_PARAMETER_DOMAIN;  /* parameter domain T_b > 0 */
     if (!(y[0] > 0)) return piston_dissipative_bath_ERR_STATE_DOMAIN;  /* coordinate domain x > 0 */
-    const double tmp0 = y[2]/p[6];
-    const double tmp1 = tmp0/(p[7]*y[0]);
-    if (!(tmp1 > 0)) return piston_dissipative_bath_ERR_STATE_DOMAIN;  /* coordinate domain P > 0 */
-    const double tmp2 = tmp0/(p[4]*p[5]);
-    if (!(tmp2 > 0)) return piston_dissipative_bath_ERR_STATE_DOMAIN;  /* coordinate domain T > 0 */
-    const double tmp3 = p[7]*y[0];
-    if (!(tmp3 > 0)) return piston_dissipative_bath_ERR_STATE_DOMAIN;  /* coordinate domain V > 0 */
-    const double tmp4 = y[3]/p[3];
-    if (!(tmp4 > 0)) return piston_dissipative_bath_ERR_STATE_DOMAIN;  /* coordinate domain T_c > 0 */
+    if (!(y[2] > 0)) return piston_dissipative_bath_ERR_STATE_DOMAIN;  /* coordinate domain P > 0 */
+    if (!(y[3] > 0)) return piston_dissipative_bath_ERR_STATE_DOMAIN;  /* coordinate domain T_c > 0 */
     return piston_dissipative_bath_OK;
 }
 
@@ -150,20 +163,11 @@ static void piston_dissipative_bath_lu_solve(const double *a, const int *piv, do
 #define piston_dissipative_bath_NLU_ 1
 #define piston_dissipative_bath_NDZ_ 10
 #define piston_dissipative_bath_NB_ 3
-static const int piston_dissipative_bath_BLK_SIZE_[3] = { 1, 1, 1 };
-static const int piston_dissipative_bath_BLK_PIV_[3] = { 0, 1, 2 };
-static const int piston_dissipative_bath_BLK_DZ_[3] = { 0, 3, 6 };
-static const int piston_dissipative_bath_BLK_COLS_[4] = { 0, 3, 6, 10 };
-static const int piston_dissipative_bath_DZ_COLS_[10] = { 0, 1, 2, 0, 2, 3, 0, 1, 2, 3 };
-/* the row of J (the state whose derivative is z_j) of each unknown, in block order */
-static const int piston_dissipative_bath_JROW_[3] = { 1, 2, 3 };
-/* per nonzero of jac_sparse: -1 for a unit entry of a chain row, else its place in dz */
-static const int piston_dissipative_bath_JAC_SOURCE_[11] = { 0, 3, 6, -1, 1, 7, 2, 4, 8, 5, 9 };
 
 
 /* the highest derivatives z from A(t, y) z = b(t, y), block after block in dependency
    order; the factors stay in lu and piv for dz/dy */
-static int piston_dissipative_bath_highest(double t, const double *y, const double *p, double *z, double *a,
+static inline int piston_dissipative_bath_highest(double t, const double *y, const double *p, double *z, double *a,
                            double *lu, int *piv)
 {
     double b[3];
@@ -189,69 +193,10 @@ static int piston_dissipative_bath_highest(double t, const double *y, const doub
     z[1] = tmp5 - tmp7;  /* U' */
     z[2] = p[17]*tmp8 + p[2]*(y[1]*y[1]) - tmp2*tmp6*y[1] - tmp3*tmp8 - tmp5 + tmp7;  /* U_c' */
 
-#ifndef piston_dissipative_bath_UNCHECKED
-    for (k = 0; k < piston_dissipative_bath_NZ; ++k)
-        if (!isfinite(z[k]))
-            return piston_dissipative_bath_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
+    (void)k;            /* z is checked through the results of the callers (dydt, dz, q, ...) */
     return piston_dissipative_bath_OK;
 }
 
-
-/* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
-   piston_dissipative_bath_highest: R block by block, then each block in dependency order: minus the
-   couplings to earlier blocks, times the inverse of its diagonal block */
-static int piston_dissipative_bath_dz_dy(double t, const double *y, const double *p, const double *z,
-                         const double *a, const double *lu, const int *piv, double *dz)
-{
-    int k;
-    (void)lu;
-    (void)piv;
-
-    (void)t;
-    (void)y;
-    (void)p;
-    (void)z;
-    (void)a;
-    (void)lu;
-    (void)piv;
-    for (k = 0; k < piston_dissipative_bath_NDZ_; ++k)          /* the structural nonzeros only */
-        dz[k] = 0.0;
-    const double tmp0 = (1.0/(p[1]));
-    const double tmp1 = (1.0/(p[6]));
-    const double tmp2 = y[2]*tmp1;
-    const double tmp3 = tmp2/(y[0]*y[0]);
-    const double tmp4 = tmp1/y[0];
-    const double tmp5 = (1.0/(p[3]));
-    const double tmp6 = p[16]*p[15];
-    const double tmp7 = tmp5*tmp6;
-    const double tmp8 = y[3]*tmp7;
-    const double tmp9 = tmp6/(p[4]*p[5]);
-    const double tmp10 = tmp2*tmp9;
-    const double tmp11 = -tmp1*tmp9*y[0];
-    const double tmp12 = tmp7*y[0];
-    dz[0] = -tmp0*tmp3;  /* dx''/dx */
-    dz[1] = -p[2]*tmp0;  /* dx''/dx' */
-    dz[2] = tmp0*tmp4;  /* dx''/dU */
-    dz[3] = -tmp10 + tmp8;  /* dU'/dx */
-    dz[4] = tmp11;  /* dU'/dU */
-    dz[5] = tmp12;  /* dU'/dU_c */
-    dz[6] = tmp10 + tmp3*y[1] - tmp8;  /* dU_c'/dx */
-    dz[7] = -y[2]*tmp4 + 2*p[2]*y[1];  /* dU_c'/dx' */
-    dz[8] = -tmp11 - tmp4*y[1];  /* dU_c'/dU */
-    dz[9] = -p[14]*p[13]*tmp5 - tmp12;  /* dU_c'/dU_c */
-
-#ifndef piston_dissipative_bath_UNCHECKED
-    for (k = 0; k < piston_dissipative_bath_NDZ_; ++k)
-        if (!isfinite(dz[k]))
-            return piston_dissipative_bath_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
-    return piston_dissipative_bath_OK;
-}
 
 
 int piston_dissipative_bath_rhs(double t, const double *y, const double *p, double *dydt)
@@ -273,80 +218,69 @@ int piston_dissipative_bath_rhs(double t, const double *y, const double *p, doub
     dydt[2] = z[1];  /* U' */
     dydt[3] = z[2];  /* U_c' */
 #ifndef piston_dissipative_bath_UNCHECKED
-    for (k = 0; k < piston_dissipative_bath_NY; ++k)
-        if (!isfinite(dydt[k]))
-            return piston_dissipative_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_bath_finite_(dydt, piston_dissipative_bath_NY))
+        return piston_dissipative_bath_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_dissipative_bath_OK;
 }
 
-int piston_dissipative_bath_jac(double t, const double *y, const double *p, double *J)
-{
-    double z[3];
-    double a[piston_dissipative_bath_NA_];
-    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
-    int piv[1] = {0};
-
-    double dz[piston_dissipative_bath_NDZ_];
-    int blk, i, k, c, status;
-    status = piston_dissipative_bath_domain(t, y, p);
-    if (status != piston_dissipative_bath_OK)
-        return status;
-    status = piston_dissipative_bath_highest(t, y, p, z, a, lu, piv);
-    if (status != piston_dissipative_bath_OK)
-        return status;
-    status = piston_dissipative_bath_dz_dy(t, y, p, z, a, lu, piv, dz);
-    if (status != piston_dissipative_bath_OK)
-        return status;
-    for (k = 0; k < piston_dissipative_bath_NY * piston_dissipative_bath_NY; ++k)
-        J[k] = 0.0;
-    /* chain rows u^(k)' = u^(k+1) */
-    J[1] = 1.0;
-    /* rows of the highest derivatives: the rows of dz/dy */
-    for (blk = 0; blk < piston_dissipative_bath_NB_; ++blk) {
-        const int w = piston_dissipative_bath_BLK_COLS_[blk + 1] - piston_dissipative_bath_BLK_COLS_[blk];
-        const int *cols = piston_dissipative_bath_DZ_COLS_ + piston_dissipative_bath_BLK_COLS_[blk];
-        for (i = 0; i < piston_dissipative_bath_BLK_SIZE_[blk]; ++i) {
-            const double *row = dz + piston_dissipative_bath_BLK_DZ_[blk] + i * w;
-            double *Jrow = J + piston_dissipative_bath_JROW_[piston_dissipative_bath_BLK_PIV_[blk] + i] * piston_dissipative_bath_NY;
-            for (c = 0; c < w; ++c)
-                Jrow[cols[c]] = row[c];
-        }
-    }
-#ifndef piston_dissipative_bath_UNCHECKED
-    for (k = 0; k < piston_dissipative_bath_NY * piston_dissipative_bath_NY; ++k)
-        if (!isfinite(J[k]))
-            return piston_dissipative_bath_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
-    return piston_dissipative_bath_OK;
-}
-
-/* the nonzeros of df/dy in the order of piston_dissipative_bath_JAC_CSC_COLPTR / _ROWIND, read off the
-   block rows of dz/dy (never the dense NY x NY matrix) */
+/* the nonzeros of df/dy in the order of piston_dissipative_bath_JAC_CSC_COLPTR / _ROWIND: every highest
+   derivative has a closed form, differentiated at compile time, so no solve is needed */
 int piston_dissipative_bath_jac_sparse(double t, const double *y, const double *p, double *values)
 {
-    double z[3];
-    double a[piston_dissipative_bath_NA_];
-    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
-    int piv[1] = {0};
-
-    double dz[piston_dissipative_bath_NDZ_];
     int k, status;
     status = piston_dissipative_bath_domain(t, y, p);
     if (status != piston_dissipative_bath_OK)
         return status;
-    status = piston_dissipative_bath_highest(t, y, p, z, a, lu, piv);
+    const double tmp0 = (1.0/(p[1]));
+    const double tmp1 = (1.0/(p[6]));
+    const double tmp2 = y[2]*tmp1;
+    const double tmp3 = tmp2/(y[0]*y[0]);
+    const double tmp4 = (1.0/(p[3]));
+    const double tmp5 = p[16]*p[15];
+    const double tmp6 = tmp4*tmp5;
+    const double tmp7 = y[3]*tmp6;
+    const double tmp8 = tmp5/(p[4]*p[5]);
+    const double tmp9 = tmp2*tmp8;
+    const double tmp10 = tmp1/y[0];
+    const double tmp11 = -tmp1*tmp8*y[0];
+    const double tmp12 = tmp6*y[0];
+    values[0] = -tmp0*tmp3;  /* df[1]/dx */
+    values[1] = tmp7 - tmp9;  /* df[2]/dx */
+    values[2] = tmp3*y[1] - tmp7 + tmp9;  /* df[3]/dx */
+    values[3] = 1;  /* df[0]/dx' */
+    values[4] = -p[2]*tmp0;  /* df[1]/dx' */
+    values[5] = -y[2]*tmp10 + 2*p[2]*y[1];  /* df[3]/dx' */
+    values[6] = tmp0*tmp10;  /* df[1]/dU */
+    values[7] = tmp11;  /* df[2]/dU */
+    values[8] = -tmp10*y[1] - tmp11;  /* df[3]/dU */
+    values[9] = tmp12;  /* df[2]/dU_c */
+    values[10] = -p[14]*p[13]*tmp4 - tmp12;  /* df[3]/dU_c */
+#ifndef piston_dissipative_bath_UNCHECKED
+    if (!piston_dissipative_bath_finite_(values, piston_dissipative_bath_JAC_NNZ))
+        return piston_dissipative_bath_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_dissipative_bath_OK;
+}
+
+static const int piston_dissipative_bath_JAC_COLPTR_[piston_dissipative_bath_NY + 1] = piston_dissipative_bath_JAC_CSC_COLPTR;
+static const int piston_dissipative_bath_JAC_ROWIND_[piston_dissipative_bath_JAC_NNZ > 0 ? piston_dissipative_bath_JAC_NNZ : 1] = piston_dissipative_bath_JAC_CSC_ROWIND;
+
+/* the dense df/dy (row-major), scattered from piston_dissipative_bath_jac_sparse */
+int piston_dissipative_bath_jac(double t, const double *y, const double *p, double *J)
+{
+    double values[piston_dissipative_bath_JAC_NNZ > 0 ? piston_dissipative_bath_JAC_NNZ : 1];
+    int k, c, status;
+    status = piston_dissipative_bath_jac_sparse(t, y, p, values);
     if (status != piston_dissipative_bath_OK)
         return status;
-    status = piston_dissipative_bath_dz_dy(t, y, p, z, a, lu, piv, dz);
-    if (status != piston_dissipative_bath_OK)
-        return status;
-    for (k = 0; k < piston_dissipative_bath_JAC_NNZ; ++k)
-        values[k] = piston_dissipative_bath_JAC_SOURCE_[k] < 0 ? 1.0 : dz[piston_dissipative_bath_JAC_SOURCE_[k]];
+    for (k = 0; k < piston_dissipative_bath_NY * piston_dissipative_bath_NY; ++k)
+        J[k] = 0.0;
+    for (c = 0; c < piston_dissipative_bath_NY; ++c)
+        for (k = piston_dissipative_bath_JAC_COLPTR_[c]; k < piston_dissipative_bath_JAC_COLPTR_[c + 1]; ++k)
+            J[piston_dissipative_bath_JAC_ROWIND_[k] * piston_dissipative_bath_NY + c] = values[k];
     return piston_dissipative_bath_OK;
 }
 
@@ -398,19 +332,15 @@ int piston_dissipative_bath_coordinates(double t, const double *y, const double 
     qd[7] = z[2]*p[3]/y[3];  /* S_c' */
     qd[8] = z[2];  /* U_c' */
 #ifndef piston_dissipative_bath_UNCHECKED
-    for (k = 0; k < piston_dissipative_bath_NQ; ++k)
-        if (!isfinite(q[k]))
-            return piston_dissipative_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_bath_finite_(q, piston_dissipative_bath_NQ))
+        return piston_dissipative_bath_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_dissipative_bath_UNCHECKED
-    for (k = 0; k < piston_dissipative_bath_NQ; ++k)
-        if (!isfinite(qd[k]))
-            return piston_dissipative_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_bath_finite_(qd, piston_dissipative_bath_NQ))
+        return piston_dissipative_bath_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_dissipative_bath_OK;
 }
 
@@ -463,12 +393,10 @@ int piston_dissipative_bath_outputs(double t, const double *y, const double *p, 
     out[6] = p[16]*p[15]*y[0]*(y[2]*tmp1*tmp2*tmp3 - tmp6);  /* heat_gas_to_container */
     out[7] = z[2]*tmp9 + tmp4*y[1]/y[0] - tmp8*tmp9 + z[1]*p[6]*tmp4/y[2];  /* entropy_production */
 #ifndef piston_dissipative_bath_UNCHECKED
-    for (k = 0; k < piston_dissipative_bath_NOUT; ++k)
-        if (!isfinite(out[k]))
-            return piston_dissipative_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_bath_finite_(out, piston_dissipative_bath_NOUT))
+        return piston_dissipative_bath_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_dissipative_bath_OK;
 }
 
@@ -491,12 +419,10 @@ int piston_dissipative_bath_residual(double t, const double *y, const double *yd
     r[2] = -p[17]*p[3]*tmp3 + y[3]*tmp3 + p[0]*tmp4 + p[3]*yd[3] + tmp2 + tmp4*yd[1];  /* G[2] */
     r[3] = y[2]*p[3]*tmp6*y[0] - y[3]*tmp0*tmp5*tmp6 + p[6]*tmp2*tmp5;  /* G[3] */
 #ifndef piston_dissipative_bath_UNCHECKED
-    for (k = 0; k < piston_dissipative_bath_NY; ++k)
-        if (!isfinite(r[k]))
-            return piston_dissipative_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_bath_finite_(r, piston_dissipative_bath_NY))
+        return piston_dissipative_bath_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_dissipative_bath_OK;
 }
 
@@ -535,19 +461,15 @@ int piston_dissipative_bath_residual_jac(double t, const double *y, const double
     dGdyd[11] = p[3];  /* dG[2]/dU_c' */
     dGdyd[14] = p[3]*tmp4;  /* dG[3]/dU' */
 #ifndef piston_dissipative_bath_UNCHECKED
-    for (k = 0; k < piston_dissipative_bath_NY * piston_dissipative_bath_NY; ++k)
-        if (!isfinite(dGdy[k]))
-            return piston_dissipative_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_bath_finite_(dGdy, piston_dissipative_bath_NY * piston_dissipative_bath_NY))
+        return piston_dissipative_bath_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_dissipative_bath_UNCHECKED
-    for (k = 0; k < piston_dissipative_bath_NY * piston_dissipative_bath_NY; ++k)
-        if (!isfinite(dGdyd[k]))
-            return piston_dissipative_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_bath_finite_(dGdyd, piston_dissipative_bath_NY * piston_dissipative_bath_NY))
+        return piston_dissipative_bath_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_dissipative_bath_OK;
 }
 
@@ -578,12 +500,10 @@ int piston_dissipative_bath_socs_residual(double t, const double *q, const doubl
     r[7] = p[7]*q[0] - q[3];  /* geometry */
     r[8] = q[2]*tmp5 - q[6]*tmp5 + qd[5];  /* fourier */
 #ifndef piston_dissipative_bath_UNCHECKED
-    for (k = 0; k < piston_dissipative_bath_NSOCS; ++k)
-        if (!isfinite(r[k]))
-            return piston_dissipative_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_bath_finite_(r, piston_dissipative_bath_NSOCS))
+        return piston_dissipative_bath_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_dissipative_bath_OK;
 }
 
@@ -633,26 +553,20 @@ int piston_dissipative_bath_socs_residual_jac(double t, const double *q, const d
     dqdd[0] = p[1];  /* dglde[\u03b4x]/dx'' */
     dqdd[54] = p[1]*qd[0];  /* denergy/dx'' */
 #ifndef piston_dissipative_bath_UNCHECKED
-    for (k = 0; k < piston_dissipative_bath_NSOCS * piston_dissipative_bath_NQ; ++k)
-        if (!isfinite(dq[k]))
-            return piston_dissipative_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_bath_finite_(dq, piston_dissipative_bath_NSOCS * piston_dissipative_bath_NQ))
+        return piston_dissipative_bath_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_dissipative_bath_UNCHECKED
-    for (k = 0; k < piston_dissipative_bath_NSOCS * piston_dissipative_bath_NQ; ++k)
-        if (!isfinite(dqd[k]))
-            return piston_dissipative_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_bath_finite_(dqd, piston_dissipative_bath_NSOCS * piston_dissipative_bath_NQ))
+        return piston_dissipative_bath_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_dissipative_bath_UNCHECKED
-    for (k = 0; k < piston_dissipative_bath_NSOCS * piston_dissipative_bath_NQ; ++k)
-        if (!isfinite(dqdd[k]))
-            return piston_dissipative_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_bath_finite_(dqdd, piston_dissipative_bath_NSOCS * piston_dissipative_bath_NQ))
+        return piston_dissipative_bath_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_dissipative_bath_OK;
 }
 

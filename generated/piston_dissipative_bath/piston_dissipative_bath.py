@@ -103,15 +103,8 @@ def _domain(t, y, p, status):
     _flag(status, numpy.greater(p[16], 0), ERR_PARAMETER_DOMAIN)  # parameter domain a_i > 0
     _flag(status, numpy.greater(p[17], 0), ERR_PARAMETER_DOMAIN)  # parameter domain T_b > 0
     _flag(status, numpy.greater(y[0], 0), ERR_STATE_DOMAIN)  # coordinate domain x > 0
-    tmp0 = y[2]/p[6]
-    tmp1 = tmp0/(p[7]*y[0])
-    _flag(status, numpy.greater(tmp1, 0), ERR_STATE_DOMAIN)  # coordinate domain P > 0
-    tmp2 = tmp0/(p[4]*p[5])
-    _flag(status, numpy.greater(tmp2, 0), ERR_STATE_DOMAIN)  # coordinate domain T > 0
-    tmp3 = p[7]*y[0]
-    _flag(status, numpy.greater(tmp3, 0), ERR_STATE_DOMAIN)  # coordinate domain V > 0
-    tmp4 = y[3]/p[3]
-    _flag(status, numpy.greater(tmp4, 0), ERR_STATE_DOMAIN)  # coordinate domain T_c > 0
+    _flag(status, numpy.greater(y[2], 0), ERR_STATE_DOMAIN)  # coordinate domain P > 0
+    _flag(status, numpy.greater(y[3], 0), ERR_STATE_DOMAIN)  # coordinate domain T_c > 0
     return None
 
 

@@ -8,6 +8,26 @@
 #include <math.h>
 
 #include "piston_dissipative_physical.h"
+#ifndef piston_dissipative_physical_UNCHECKED
+
+/* 1 if v[0..n) are all finite: x * 0 is 0 for a finite x and NaN for an infinite
+   or NaN one, and a sum with a NaN is NaN; four sums keep the adds independent,
+   without the branch per value of an isfinite() loop */
+static int piston_dissipative_physical_finite_(const double *v, int n)
+{
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    int k;
+    for (k = 0; k + 4 <= n; k += 4) {
+        s0 += v[k] * 0.0;
+        s1 += v[k + 1] * 0.0;
+        s2 += v[k + 2] * 0.0;
+        s3 += v[k + 3] * 0.0;
+    }
+    for (; k < n; ++k)
+        s0 += v[k] * 0.0;
+    return (s0 + s1) + (s2 + s3) == 0.0;
+}
+#endif
 
 /* coordinates and parameters inside their declared domains */
 static int piston_dissipative_physical_domain(double t, const double *y, const double *p)
@@ -32,16 +52,10 @@ static int piston_dissipative_physical_domain(double t, const double *y, const d
     if (!(p[11] > 0)) return piston_dissipative_physical_ERR_PARAMETER_DOMAIN;  /* parameter domain V0 > 0 */
     if (!(p[13] > 0)) return piston_dissipative_physical_ERR_PARAMETER_DOMAIN;  /* parameter domain T_c0 > 0 */
     if (!(y[0] > 0)) return piston_dissipative_physical_ERR_STATE_DOMAIN;  /* coordinate domain x > 0 */
-    const double tmp0 = y[2]/p[7];
-    const double tmp2 = tmp0/(p[5]*p[6]);
-    if (!(tmp2 > 0)) return piston_dissipative_physical_ERR_STATE_DOMAIN;  /* coordinate domain T > 0 */
-    const double tmp3 = tmp0/(p[8]*y[0]);
-    if (!(tmp3 > 0)) return piston_dissipative_physical_ERR_STATE_DOMAIN;  /* coordinate domain P > 0 */
-    const double tmp4 = p[8]*y[0];
-    if (!(tmp4 > 0)) return piston_dissipative_physical_ERR_STATE_DOMAIN;  /* coordinate domain V > 0 */
-    const double tmp1 = (1.0/(p[4]));
-    const double tmp5 = p[13]*exp(y[3]*tmp1)*exp(-p[14]*tmp1);
-    if (!(tmp5 > 0)) return piston_dissipative_physical_ERR_STATE_DOMAIN;  /* coordinate domain T_c > 0 */
+    if (!(y[2] > 0)) return piston_dissipative_physical_ERR_STATE_DOMAIN;  /* coordinate domain T > 0 */
+    const double tmp0 = (1.0/(p[4]));
+    const double tmp1 = exp(y[3]*tmp0)*exp(-p[14]*tmp0);
+    if (!(tmp1 > 0)) return piston_dissipative_physical_ERR_STATE_DOMAIN;  /* coordinate domain T_c > 0 */
     return piston_dissipative_physical_OK;
 }
 
@@ -146,20 +160,11 @@ static void piston_dissipative_physical_lu_solve(const double *a, const int *piv
 #define piston_dissipative_physical_NLU_ 1
 #define piston_dissipative_physical_NDZ_ 11
 #define piston_dissipative_physical_NB_ 3
-static const int piston_dissipative_physical_BLK_SIZE_[3] = { 1, 1, 1 };
-static const int piston_dissipative_physical_BLK_PIV_[3] = { 0, 1, 2 };
-static const int piston_dissipative_physical_BLK_DZ_[3] = { 0, 3, 7 };
-static const int piston_dissipative_physical_BLK_COLS_[4] = { 0, 3, 7, 11 };
-static const int piston_dissipative_physical_DZ_COLS_[11] = { 0, 1, 2, 0, 1, 2, 3, 0, 1, 2, 3 };
-/* the row of J (the state whose derivative is z_j) of each unknown, in block order */
-static const int piston_dissipative_physical_JROW_[3] = { 1, 2, 3 };
-/* per nonzero of jac_sparse: -1 for a unit entry of a chain row, else its place in dz */
-static const int piston_dissipative_physical_JAC_SOURCE_[12] = { 0, 3, 7, -1, 1, 4, 8, 2, 5, 9, 6, 10 };
 
 
 /* the highest derivatives z from A(t, y) z = b(t, y), block after block in dependency
    order; the factors stay in lu and piv for dz/dy */
-static int piston_dissipative_physical_highest(double t, const double *y, const double *p, double *z, double *a,
+static inline int piston_dissipative_physical_highest(double t, const double *y, const double *p, double *z, double *a,
                            double *lu, int *piv)
 {
     double b[3];
@@ -186,78 +191,10 @@ static int piston_dissipative_physical_highest(double t, const double *y, const 
     z[1] = p[13]*p[9]*p[2]*y[0]*exp(tmp7)*exp(-tmp8) - tmp2*tmp3*y[1] - tmp5;  /* U' */
     z[2] = p[3]*tmp9*(y[1]*y[1]) - tmp4 + tmp5*tmp9;  /* S_c' */
 
-#ifndef piston_dissipative_physical_UNCHECKED
-    for (k = 0; k < piston_dissipative_physical_NZ; ++k)
-        if (!isfinite(z[k]))
-            return piston_dissipative_physical_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
+    (void)k;            /* z is checked through the results of the callers (dydt, dz, q, ...) */
     return piston_dissipative_physical_OK;
 }
 
-
-/* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
-   piston_dissipative_physical_highest: R block by block, then each block in dependency order: minus the
-   couplings to earlier blocks, times the inverse of its diagonal block */
-static int piston_dissipative_physical_dz_dy(double t, const double *y, const double *p, const double *z,
-                         const double *a, const double *lu, const int *piv, double *dz)
-{
-    int k;
-    (void)lu;
-    (void)piv;
-
-    (void)t;
-    (void)y;
-    (void)p;
-    (void)z;
-    (void)a;
-    (void)lu;
-    (void)piv;
-    for (k = 0; k < piston_dissipative_physical_NDZ_; ++k)          /* the structural nonzeros only */
-        dz[k] = 0.0;
-    const double tmp0 = (1.0/(p[1]));
-    const double tmp1 = (1.0/(p[7]));
-    const double tmp2 = y[2]*tmp1;
-    const double tmp3 = tmp2/(y[0]*y[0]);
-    const double tmp4 = tmp1/y[0];
-    const double tmp5 = (1.0/(p[5]));
-    const double tmp6 = (1.0/(p[6]));
-    const double tmp7 = p[9]*p[2];
-    const double tmp8 = tmp5*tmp6*tmp7;
-    const double tmp9 = tmp2*tmp8;
-    const double tmp10 = (1.0/(p[4]));
-    const double tmp11 = y[3]*tmp10;
-    const double tmp12 = p[14]*tmp10;
-    const double tmp13 = p[13]*tmp7*exp(tmp11)*exp(-tmp12);
-    const double tmp14 = tmp1*tmp8*y[0];
-    const double tmp15 = tmp10*y[0];
-    const double tmp16 = (1.0/(p[13]));
-    const double tmp17 = exp(tmp12);
-    const double tmp18 = exp(-tmp11);
-    const double tmp19 = tmp16*tmp17*tmp18;
-    const double tmp20 = p[3]*tmp19;
-    dz[0] = -tmp0*tmp3;  /* dx''/dx */
-    dz[1] = -p[3]*tmp0;  /* dx''/dx' */
-    dz[2] = tmp0*tmp4;  /* dx''/dU */
-    dz[3] = tmp13 + tmp3*y[1] - tmp9;  /* dU'/dx */
-    dz[4] = -y[2]*tmp4;  /* dU'/dx' */
-    dz[5] = -tmp14 - tmp4*y[1];  /* dU'/dU */
-    dz[6] = tmp13*tmp15;  /* dU'/dS_c */
-    dz[7] = y[2]*p[9]*p[2]*tmp1*tmp16*tmp17*tmp18*tmp5*tmp6 - tmp7;  /* dS_c'/dx */
-    dz[8] = 2*tmp20*y[1];  /* dS_c'/dx' */
-    dz[9] = tmp14*tmp19;  /* dS_c'/dU */
-    dz[10] = -tmp10*tmp20*(y[1]*y[1]) - tmp15*tmp19*tmp9;  /* dS_c'/dS_c */
-
-#ifndef piston_dissipative_physical_UNCHECKED
-    for (k = 0; k < piston_dissipative_physical_NDZ_; ++k)
-        if (!isfinite(dz[k]))
-            return piston_dissipative_physical_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
-    return piston_dissipative_physical_OK;
-}
 
 
 int piston_dissipative_physical_rhs(double t, const double *y, const double *p, double *dydt)
@@ -279,80 +216,78 @@ int piston_dissipative_physical_rhs(double t, const double *y, const double *p, 
     dydt[2] = z[1];  /* U' */
     dydt[3] = z[2];  /* S_c' */
 #ifndef piston_dissipative_physical_UNCHECKED
-    for (k = 0; k < piston_dissipative_physical_NY; ++k)
-        if (!isfinite(dydt[k]))
-            return piston_dissipative_physical_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_physical_finite_(dydt, piston_dissipative_physical_NY))
+        return piston_dissipative_physical_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_dissipative_physical_OK;
 }
 
-int piston_dissipative_physical_jac(double t, const double *y, const double *p, double *J)
-{
-    double z[3];
-    double a[piston_dissipative_physical_NA_];
-    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
-    int piv[1] = {0};
-
-    double dz[piston_dissipative_physical_NDZ_];
-    int blk, i, k, c, status;
-    status = piston_dissipative_physical_domain(t, y, p);
-    if (status != piston_dissipative_physical_OK)
-        return status;
-    status = piston_dissipative_physical_highest(t, y, p, z, a, lu, piv);
-    if (status != piston_dissipative_physical_OK)
-        return status;
-    status = piston_dissipative_physical_dz_dy(t, y, p, z, a, lu, piv, dz);
-    if (status != piston_dissipative_physical_OK)
-        return status;
-    for (k = 0; k < piston_dissipative_physical_NY * piston_dissipative_physical_NY; ++k)
-        J[k] = 0.0;
-    /* chain rows u^(k)' = u^(k+1) */
-    J[1] = 1.0;
-    /* rows of the highest derivatives: the rows of dz/dy */
-    for (blk = 0; blk < piston_dissipative_physical_NB_; ++blk) {
-        const int w = piston_dissipative_physical_BLK_COLS_[blk + 1] - piston_dissipative_physical_BLK_COLS_[blk];
-        const int *cols = piston_dissipative_physical_DZ_COLS_ + piston_dissipative_physical_BLK_COLS_[blk];
-        for (i = 0; i < piston_dissipative_physical_BLK_SIZE_[blk]; ++i) {
-            const double *row = dz + piston_dissipative_physical_BLK_DZ_[blk] + i * w;
-            double *Jrow = J + piston_dissipative_physical_JROW_[piston_dissipative_physical_BLK_PIV_[blk] + i] * piston_dissipative_physical_NY;
-            for (c = 0; c < w; ++c)
-                Jrow[cols[c]] = row[c];
-        }
-    }
-#ifndef piston_dissipative_physical_UNCHECKED
-    for (k = 0; k < piston_dissipative_physical_NY * piston_dissipative_physical_NY; ++k)
-        if (!isfinite(J[k]))
-            return piston_dissipative_physical_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
-    return piston_dissipative_physical_OK;
-}
-
-/* the nonzeros of df/dy in the order of piston_dissipative_physical_JAC_CSC_COLPTR / _ROWIND, read off the
-   block rows of dz/dy (never the dense NY x NY matrix) */
+/* the nonzeros of df/dy in the order of piston_dissipative_physical_JAC_CSC_COLPTR / _ROWIND: every highest
+   derivative has a closed form, differentiated at compile time, so no solve is needed */
 int piston_dissipative_physical_jac_sparse(double t, const double *y, const double *p, double *values)
 {
-    double z[3];
-    double a[piston_dissipative_physical_NA_];
-    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
-    int piv[1] = {0};
-
-    double dz[piston_dissipative_physical_NDZ_];
     int k, status;
     status = piston_dissipative_physical_domain(t, y, p);
     if (status != piston_dissipative_physical_OK)
         return status;
-    status = piston_dissipative_physical_highest(t, y, p, z, a, lu, piv);
+    const double tmp0 = (1.0/(p[1]));
+    const double tmp1 = (1.0/(p[7]));
+    const double tmp2 = y[2]*tmp1;
+    const double tmp3 = tmp2/(y[0]*y[0]);
+    const double tmp4 = (1.0/(p[5]));
+    const double tmp5 = (1.0/(p[6]));
+    const double tmp6 = p[9]*p[2];
+    const double tmp7 = tmp4*tmp5*tmp6;
+    const double tmp8 = tmp2*tmp7;
+    const double tmp9 = (1.0/(p[4]));
+    const double tmp10 = y[3]*tmp9;
+    const double tmp11 = p[14]*tmp9;
+    const double tmp12 = p[13]*tmp6*exp(tmp10)*exp(-tmp11);
+    const double tmp13 = (1.0/(p[13]));
+    const double tmp14 = exp(tmp11);
+    const double tmp15 = exp(-tmp10);
+    const double tmp16 = tmp1/y[0];
+    const double tmp17 = tmp13*tmp14*tmp15;
+    const double tmp18 = p[3]*tmp17;
+    const double tmp19 = tmp1*tmp7*y[0];
+    const double tmp20 = tmp9*y[0];
+    values[0] = -tmp0*tmp3;  /* df[1]/dx */
+    values[1] = tmp12 + tmp3*y[1] - tmp8;  /* df[2]/dx */
+    values[2] = y[2]*p[9]*p[2]*tmp1*tmp13*tmp14*tmp15*tmp4*tmp5 - tmp6;  /* df[3]/dx */
+    values[3] = 1;  /* df[0]/dx' */
+    values[4] = -p[3]*tmp0;  /* df[1]/dx' */
+    values[5] = -y[2]*tmp16;  /* df[2]/dx' */
+    values[6] = 2*tmp18*y[1];  /* df[3]/dx' */
+    values[7] = tmp0*tmp16;  /* df[1]/dU */
+    values[8] = -tmp16*y[1] - tmp19;  /* df[2]/dU */
+    values[9] = tmp17*tmp19;  /* df[3]/dU */
+    values[10] = tmp12*tmp20;  /* df[2]/dS_c */
+    values[11] = -tmp17*tmp20*tmp8 - tmp18*tmp9*(y[1]*y[1]);  /* df[3]/dS_c */
+#ifndef piston_dissipative_physical_UNCHECKED
+    if (!piston_dissipative_physical_finite_(values, piston_dissipative_physical_JAC_NNZ))
+        return piston_dissipative_physical_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_dissipative_physical_OK;
+}
+
+static const int piston_dissipative_physical_JAC_COLPTR_[piston_dissipative_physical_NY + 1] = piston_dissipative_physical_JAC_CSC_COLPTR;
+static const int piston_dissipative_physical_JAC_ROWIND_[piston_dissipative_physical_JAC_NNZ > 0 ? piston_dissipative_physical_JAC_NNZ : 1] = piston_dissipative_physical_JAC_CSC_ROWIND;
+
+/* the dense df/dy (row-major), scattered from piston_dissipative_physical_jac_sparse */
+int piston_dissipative_physical_jac(double t, const double *y, const double *p, double *J)
+{
+    double values[piston_dissipative_physical_JAC_NNZ > 0 ? piston_dissipative_physical_JAC_NNZ : 1];
+    int k, c, status;
+    status = piston_dissipative_physical_jac_sparse(t, y, p, values);
     if (status != piston_dissipative_physical_OK)
         return status;
-    status = piston_dissipative_physical_dz_dy(t, y, p, z, a, lu, piv, dz);
-    if (status != piston_dissipative_physical_OK)
-        return status;
-    for (k = 0; k < piston_dissipative_physical_JAC_NNZ; ++k)
-        values[k] = piston_dissipative_physical_JAC_SOURCE_[k] < 0 ? 1.0 : dz[piston_dissipative_physical_JAC_SOURCE_[k]];
+    for (k = 0; k < piston_dissipative_physical_NY * piston_dissipative_physical_NY; ++k)
+        J[k] = 0.0;
+    for (c = 0; c < piston_dissipative_physical_NY; ++c)
+        for (k = piston_dissipative_physical_JAC_COLPTR_[c]; k < piston_dissipative_physical_JAC_COLPTR_[c + 1]; ++k)
+            J[piston_dissipative_physical_JAC_ROWIND_[k] * piston_dissipative_physical_NY + c] = values[k];
     return piston_dissipative_physical_OK;
 }
 
@@ -403,19 +338,15 @@ int piston_dissipative_physical_coordinates(double t, const double *y, const dou
     qd[7] = z[2];  /* S_c' */
     qd[8] = tmp10;  /* U_c' */
 #ifndef piston_dissipative_physical_UNCHECKED
-    for (k = 0; k < piston_dissipative_physical_NQ; ++k)
-        if (!isfinite(q[k]))
-            return piston_dissipative_physical_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_physical_finite_(q, piston_dissipative_physical_NQ))
+        return piston_dissipative_physical_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_dissipative_physical_UNCHECKED
-    for (k = 0; k < piston_dissipative_physical_NQ; ++k)
-        if (!isfinite(qd[k]))
-            return piston_dissipative_physical_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_physical_finite_(qd, piston_dissipative_physical_NQ))
+        return piston_dissipative_physical_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_dissipative_physical_OK;
 }
 
@@ -458,12 +389,10 @@ int piston_dissipative_physical_outputs(double t, const double *y, const double 
     out[4] = y[3];  /* entropy_container */
     out[5] = z[2] + tmp2*y[1]/y[0] + z[1]*p[7]*tmp2/y[2];  /* entropy_production */
 #ifndef piston_dissipative_physical_UNCHECKED
-    for (k = 0; k < piston_dissipative_physical_NOUT; ++k)
-        if (!isfinite(out[k]))
-            return piston_dissipative_physical_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_physical_finite_(out, piston_dissipative_physical_NOUT))
+        return piston_dissipative_physical_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_dissipative_physical_OK;
 }
 
@@ -489,12 +418,10 @@ int piston_dissipative_physical_residual(double t, const double *y, const double
     r[2] = p[0]*tmp7 + tmp4 + tmp5*yd[3] + tmp7*yd[1];  /* G[2] */
     r[3] = y[2]*tmp3*tmp9 + y[2]*tmp6*tmp8 - p[7]*tmp5*tmp8*tmp9 + tmp0*tmp4*tmp8;  /* G[3] */
 #ifndef piston_dissipative_physical_UNCHECKED
-    for (k = 0; k < piston_dissipative_physical_NY; ++k)
-        if (!isfinite(r[k]))
-            return piston_dissipative_physical_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_physical_finite_(r, piston_dissipative_physical_NY))
+        return piston_dissipative_physical_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_dissipative_physical_OK;
 }
 
@@ -543,19 +470,15 @@ int piston_dissipative_physical_residual_jac(double t, const double *y, const do
     dGdyd[11] = tmp5;  /* dG[2]/dS_c' */
     dGdyd[14] = tmp9*y[0];  /* dG[3]/dU' */
 #ifndef piston_dissipative_physical_UNCHECKED
-    for (k = 0; k < piston_dissipative_physical_NY * piston_dissipative_physical_NY; ++k)
-        if (!isfinite(dGdy[k]))
-            return piston_dissipative_physical_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_physical_finite_(dGdy, piston_dissipative_physical_NY * piston_dissipative_physical_NY))
+        return piston_dissipative_physical_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_dissipative_physical_UNCHECKED
-    for (k = 0; k < piston_dissipative_physical_NY * piston_dissipative_physical_NY; ++k)
-        if (!isfinite(dGdyd[k]))
-            return piston_dissipative_physical_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_physical_finite_(dGdyd, piston_dissipative_physical_NY * piston_dissipative_physical_NY))
+        return piston_dissipative_physical_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_dissipative_physical_OK;
 }
 
@@ -587,12 +510,10 @@ int piston_dissipative_physical_socs_residual(double t, const double *q, const d
     r[7] = qd[3] + qd[8] + tmp0*qd[0] + tmp1*qd[0];  /* energy_balance */
     r[8] = q[1]*tmp7 - q[6]*tmp7 + qd[3] + tmp2*qd[0];  /* first_law_gas */
 #ifndef piston_dissipative_physical_UNCHECKED
-    for (k = 0; k < piston_dissipative_physical_NSOCS; ++k)
-        if (!isfinite(r[k]))
-            return piston_dissipative_physical_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_physical_finite_(r, piston_dissipative_physical_NSOCS))
+        return piston_dissipative_physical_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_dissipative_physical_OK;
 }
 
@@ -645,26 +566,20 @@ int piston_dissipative_physical_socs_residual_jac(double t, const double *q, con
     dqdd[0] = p[1];  /* dglde[\u03b4x]/dx'' */
     dqdd[63] = p[1]*qd[0];  /* denergy_balance/dx'' */
 #ifndef piston_dissipative_physical_UNCHECKED
-    for (k = 0; k < piston_dissipative_physical_NSOCS * piston_dissipative_physical_NQ; ++k)
-        if (!isfinite(dq[k]))
-            return piston_dissipative_physical_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_physical_finite_(dq, piston_dissipative_physical_NSOCS * piston_dissipative_physical_NQ))
+        return piston_dissipative_physical_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_dissipative_physical_UNCHECKED
-    for (k = 0; k < piston_dissipative_physical_NSOCS * piston_dissipative_physical_NQ; ++k)
-        if (!isfinite(dqd[k]))
-            return piston_dissipative_physical_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_physical_finite_(dqd, piston_dissipative_physical_NSOCS * piston_dissipative_physical_NQ))
+        return piston_dissipative_physical_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_dissipative_physical_UNCHECKED
-    for (k = 0; k < piston_dissipative_physical_NSOCS * piston_dissipative_physical_NQ; ++k)
-        if (!isfinite(dqdd[k]))
-            return piston_dissipative_physical_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_dissipative_physical_finite_(dqdd, piston_dissipative_physical_NSOCS * piston_dissipative_physical_NQ))
+        return piston_dissipative_physical_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_dissipative_physical_OK;
 }
 

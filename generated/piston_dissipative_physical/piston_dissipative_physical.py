@@ -100,16 +100,10 @@ def _domain(t, y, p, status):
     _flag(status, numpy.greater(p[11], 0), ERR_PARAMETER_DOMAIN)  # parameter domain V0 > 0
     _flag(status, numpy.greater(p[13], 0), ERR_PARAMETER_DOMAIN)  # parameter domain T_c0 > 0
     _flag(status, numpy.greater(y[0], 0), ERR_STATE_DOMAIN)  # coordinate domain x > 0
-    tmp0 = y[2]/p[7]
-    tmp2 = tmp0/(p[5]*p[6])
-    _flag(status, numpy.greater(tmp2, 0), ERR_STATE_DOMAIN)  # coordinate domain T > 0
-    tmp3 = tmp0/(p[8]*y[0])
-    _flag(status, numpy.greater(tmp3, 0), ERR_STATE_DOMAIN)  # coordinate domain P > 0
-    tmp4 = p[8]*y[0]
-    _flag(status, numpy.greater(tmp4, 0), ERR_STATE_DOMAIN)  # coordinate domain V > 0
-    tmp1 = p[4]**(-1.0)
-    tmp5 = p[13]*numpy.exp(y[3]*tmp1)*numpy.exp(-p[14]*tmp1)
-    _flag(status, numpy.greater(tmp5, 0), ERR_STATE_DOMAIN)  # coordinate domain T_c > 0
+    _flag(status, numpy.greater(y[2], 0), ERR_STATE_DOMAIN)  # coordinate domain T > 0
+    tmp0 = p[4]**(-1.0)
+    tmp1 = numpy.exp(y[3]*tmp0)*numpy.exp(-p[14]*tmp0)
+    _flag(status, numpy.greater(tmp1, 0), ERR_STATE_DOMAIN)  # coordinate domain T_c > 0
     return None
 
 

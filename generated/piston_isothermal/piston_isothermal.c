@@ -8,6 +8,26 @@
 #include <math.h>
 
 #include "piston_isothermal.h"
+#ifndef piston_isothermal_UNCHECKED
+
+/* 1 if v[0..n) are all finite: x * 0 is 0 for a finite x and NaN for an infinite
+   or NaN one, and a sum with a NaN is NaN; four sums keep the adds independent,
+   without the branch per value of an isfinite() loop */
+static int piston_isothermal_finite_(const double *v, int n)
+{
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    int k;
+    for (k = 0; k + 4 <= n; k += 4) {
+        s0 += v[k] * 0.0;
+        s1 += v[k + 1] * 0.0;
+        s2 += v[k + 2] * 0.0;
+        s3 += v[k + 3] * 0.0;
+    }
+    for (; k < n; ++k)
+        s0 += v[k] * 0.0;
+    return (s0 + s1) + (s2 + s3) == 0.0;
+}
+#endif
 
 /* coordinates and parameters inside their declared domains */
 static int piston_isothermal_domain(double t, const double *y, const double *p)
@@ -27,10 +47,6 @@ static int piston_isothermal_domain(double t, const double *y, const double *p)
     if (!(p[6] > 0)) return piston_isothermal_ERR_PARAMETER_DOMAIN;  /* parameter domain T0 > 0 */
     if (!(p[7] > 0)) return piston_isothermal_ERR_PARAMETER_DOMAIN;  /* parameter domain V0 > 0 */
     if (!(y[0] > 0)) return piston_isothermal_ERR_STATE_DOMAIN;  /* coordinate domain x > 0 */
-    const double tmp0 = p[4]*p[5]*p[6]/(p[2]*y[0]);
-    if (!(tmp0 > 0)) return piston_isothermal_ERR_STATE_DOMAIN;  /* coordinate domain P > 0 */
-    const double tmp1 = p[2]*y[0];
-    if (!(tmp1 > 0)) return piston_isothermal_ERR_STATE_DOMAIN;  /* coordinate domain V > 0 */
     return piston_isothermal_OK;
 }
 
@@ -128,20 +144,11 @@ static void piston_isothermal_lu_solve(const double *a, const int *piv, double *
 #define piston_isothermal_NLU_ 1
 #define piston_isothermal_NDZ_ 1
 #define piston_isothermal_NB_ 1
-static const int piston_isothermal_BLK_SIZE_[1] = { 1 };
-static const int piston_isothermal_BLK_PIV_[1] = { 0 };
-static const int piston_isothermal_BLK_DZ_[1] = { 0 };
-static const int piston_isothermal_BLK_COLS_[2] = { 0, 1 };
-static const int piston_isothermal_DZ_COLS_[1] = { 0 };
-/* the row of J (the state whose derivative is z_j) of each unknown, in block order */
-static const int piston_isothermal_JROW_[1] = { 1 };
-/* per nonzero of jac_sparse: -1 for a unit entry of a chain row, else its place in dz */
-static const int piston_isothermal_JAC_SOURCE_[2] = { 0, -1 };
 
 
 /* the highest derivatives z from A(t, y) z = b(t, y), block after block in dependency
    order; the factors stay in lu and piv for dz/dy */
-static int piston_isothermal_highest(double t, const double *y, const double *p, double *z, double *a,
+static inline int piston_isothermal_highest(double t, const double *y, const double *p, double *z, double *a,
                            double *lu, int *piv)
 {
     double b[1];
@@ -156,47 +163,10 @@ static int piston_isothermal_highest(double t, const double *y, const double *p,
     (void)b;
     z[0] = p[4]*p[5]*p[6]/(p[0]*y[0]) - p[1];  /* x'' */
 
-#ifndef piston_isothermal_UNCHECKED
-    for (k = 0; k < piston_isothermal_NZ; ++k)
-        if (!isfinite(z[k]))
-            return piston_isothermal_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
+    (void)k;            /* z is checked through the results of the callers (dydt, dz, q, ...) */
     return piston_isothermal_OK;
 }
 
-
-/* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
-   piston_isothermal_highest: R block by block, then each block in dependency order: minus the
-   couplings to earlier blocks, times the inverse of its diagonal block */
-static int piston_isothermal_dz_dy(double t, const double *y, const double *p, const double *z,
-                         const double *a, const double *lu, const int *piv, double *dz)
-{
-    int k;
-    (void)lu;
-    (void)piv;
-
-    (void)t;
-    (void)y;
-    (void)p;
-    (void)z;
-    (void)a;
-    (void)lu;
-    (void)piv;
-    for (k = 0; k < piston_isothermal_NDZ_; ++k)          /* the structural nonzeros only */
-        dz[k] = 0.0;
-    dz[0] = -p[4]*p[5]*p[6]/(p[0]*(y[0]*y[0]));  /* dx''/dx */
-
-#ifndef piston_isothermal_UNCHECKED
-    for (k = 0; k < piston_isothermal_NDZ_; ++k)
-        if (!isfinite(dz[k]))
-            return piston_isothermal_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
-    return piston_isothermal_OK;
-}
 
 
 int piston_isothermal_rhs(double t, const double *y, const double *p, double *dydt)
@@ -216,80 +186,47 @@ int piston_isothermal_rhs(double t, const double *y, const double *p, double *dy
     dydt[0] = y[1];  /* x' */
     dydt[1] = z[0];  /* x'' */
 #ifndef piston_isothermal_UNCHECKED
-    for (k = 0; k < piston_isothermal_NY; ++k)
-        if (!isfinite(dydt[k]))
-            return piston_isothermal_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_isothermal_finite_(dydt, piston_isothermal_NY))
+        return piston_isothermal_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_isothermal_OK;
 }
 
-int piston_isothermal_jac(double t, const double *y, const double *p, double *J)
-{
-    double z[1];
-    double a[piston_isothermal_NA_];
-    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
-    int piv[1] = {0};
-
-    double dz[piston_isothermal_NDZ_];
-    int blk, i, k, c, status;
-    status = piston_isothermal_domain(t, y, p);
-    if (status != piston_isothermal_OK)
-        return status;
-    status = piston_isothermal_highest(t, y, p, z, a, lu, piv);
-    if (status != piston_isothermal_OK)
-        return status;
-    status = piston_isothermal_dz_dy(t, y, p, z, a, lu, piv, dz);
-    if (status != piston_isothermal_OK)
-        return status;
-    for (k = 0; k < piston_isothermal_NY * piston_isothermal_NY; ++k)
-        J[k] = 0.0;
-    /* chain rows u^(k)' = u^(k+1) */
-    J[1] = 1.0;
-    /* rows of the highest derivatives: the rows of dz/dy */
-    for (blk = 0; blk < piston_isothermal_NB_; ++blk) {
-        const int w = piston_isothermal_BLK_COLS_[blk + 1] - piston_isothermal_BLK_COLS_[blk];
-        const int *cols = piston_isothermal_DZ_COLS_ + piston_isothermal_BLK_COLS_[blk];
-        for (i = 0; i < piston_isothermal_BLK_SIZE_[blk]; ++i) {
-            const double *row = dz + piston_isothermal_BLK_DZ_[blk] + i * w;
-            double *Jrow = J + piston_isothermal_JROW_[piston_isothermal_BLK_PIV_[blk] + i] * piston_isothermal_NY;
-            for (c = 0; c < w; ++c)
-                Jrow[cols[c]] = row[c];
-        }
-    }
-#ifndef piston_isothermal_UNCHECKED
-    for (k = 0; k < piston_isothermal_NY * piston_isothermal_NY; ++k)
-        if (!isfinite(J[k]))
-            return piston_isothermal_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
-    return piston_isothermal_OK;
-}
-
-/* the nonzeros of df/dy in the order of piston_isothermal_JAC_CSC_COLPTR / _ROWIND, read off the
-   block rows of dz/dy (never the dense NY x NY matrix) */
+/* the nonzeros of df/dy in the order of piston_isothermal_JAC_CSC_COLPTR / _ROWIND: every highest
+   derivative has a closed form, differentiated at compile time, so no solve is needed */
 int piston_isothermal_jac_sparse(double t, const double *y, const double *p, double *values)
 {
-    double z[1];
-    double a[piston_isothermal_NA_];
-    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
-    int piv[1] = {0};
-
-    double dz[piston_isothermal_NDZ_];
     int k, status;
     status = piston_isothermal_domain(t, y, p);
     if (status != piston_isothermal_OK)
         return status;
-    status = piston_isothermal_highest(t, y, p, z, a, lu, piv);
+    values[0] = -p[4]*p[5]*p[6]/(p[0]*(y[0]*y[0]));  /* df[1]/dx */
+    values[1] = 1;  /* df[0]/dx' */
+#ifndef piston_isothermal_UNCHECKED
+    if (!piston_isothermal_finite_(values, piston_isothermal_JAC_NNZ))
+        return piston_isothermal_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_isothermal_OK;
+}
+
+static const int piston_isothermal_JAC_COLPTR_[piston_isothermal_NY + 1] = piston_isothermal_JAC_CSC_COLPTR;
+static const int piston_isothermal_JAC_ROWIND_[piston_isothermal_JAC_NNZ > 0 ? piston_isothermal_JAC_NNZ : 1] = piston_isothermal_JAC_CSC_ROWIND;
+
+/* the dense df/dy (row-major), scattered from piston_isothermal_jac_sparse */
+int piston_isothermal_jac(double t, const double *y, const double *p, double *J)
+{
+    double values[piston_isothermal_JAC_NNZ > 0 ? piston_isothermal_JAC_NNZ : 1];
+    int k, c, status;
+    status = piston_isothermal_jac_sparse(t, y, p, values);
     if (status != piston_isothermal_OK)
         return status;
-    status = piston_isothermal_dz_dy(t, y, p, z, a, lu, piv, dz);
-    if (status != piston_isothermal_OK)
-        return status;
-    for (k = 0; k < piston_isothermal_JAC_NNZ; ++k)
-        values[k] = piston_isothermal_JAC_SOURCE_[k] < 0 ? 1.0 : dz[piston_isothermal_JAC_SOURCE_[k]];
+    for (k = 0; k < piston_isothermal_NY * piston_isothermal_NY; ++k)
+        J[k] = 0.0;
+    for (c = 0; c < piston_isothermal_NY; ++c)
+        for (k = piston_isothermal_JAC_COLPTR_[c]; k < piston_isothermal_JAC_COLPTR_[c + 1]; ++k)
+            J[piston_isothermal_JAC_ROWIND_[k] * piston_isothermal_NY + c] = values[k];
     return piston_isothermal_OK;
 }
 
@@ -318,19 +255,15 @@ int piston_isothermal_coordinates(double t, const double *y, const double *p, do
     qd[4] = tmp0*tmp1*y[1];  /* S' */
     qd[5] = 0;  /* U' */
 #ifndef piston_isothermal_UNCHECKED
-    for (k = 0; k < piston_isothermal_NQ; ++k)
-        if (!isfinite(q[k]))
-            return piston_isothermal_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_isothermal_finite_(q, piston_isothermal_NQ))
+        return piston_isothermal_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_isothermal_UNCHECKED
-    for (k = 0; k < piston_isothermal_NQ; ++k)
-        if (!isfinite(qd[k]))
-            return piston_isothermal_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_isothermal_finite_(qd, piston_isothermal_NQ))
+        return piston_isothermal_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_isothermal_OK;
 }
 
@@ -359,12 +292,10 @@ int piston_isothermal_outputs(double t, const double *y, const double *p, double
     out[2] = p[8] + tmp0*log(tmp3);  /* entropy */
     out[3] = tmp1*y[1]/y[0];  /* heat_rate */
 #ifndef piston_isothermal_UNCHECKED
-    for (k = 0; k < piston_isothermal_NOUT; ++k)
-        if (!isfinite(out[k]))
-            return piston_isothermal_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_isothermal_finite_(out, piston_isothermal_NOUT))
+        return piston_isothermal_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_isothermal_OK;
 }
 
@@ -379,12 +310,10 @@ int piston_isothermal_residual(double t, const double *y, const double *yd, cons
     r[0] = -y[1] + yd[0];  /* G[0] */
     r[1] = -p[4]*p[5]*p[6] + p[1]*tmp0 + tmp0*yd[1];  /* G[1] */
 #ifndef piston_isothermal_UNCHECKED
-    for (k = 0; k < piston_isothermal_NY; ++k)
-        if (!isfinite(r[k]))
-            return piston_isothermal_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_isothermal_finite_(r, piston_isothermal_NY))
+        return piston_isothermal_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_isothermal_OK;
 }
 
@@ -406,19 +335,15 @@ int piston_isothermal_residual_jac(double t, const double *y, const double *yd, 
     dGdyd[0] = 1;  /* dG[0]/dx' */
     dGdyd[3] = p[0]*y[0];  /* dG[1]/dx'' */
 #ifndef piston_isothermal_UNCHECKED
-    for (k = 0; k < piston_isothermal_NY * piston_isothermal_NY; ++k)
-        if (!isfinite(dGdy[k]))
-            return piston_isothermal_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_isothermal_finite_(dGdy, piston_isothermal_NY * piston_isothermal_NY))
+        return piston_isothermal_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_isothermal_UNCHECKED
-    for (k = 0; k < piston_isothermal_NY * piston_isothermal_NY; ++k)
-        if (!isfinite(dGdyd[k]))
-            return piston_isothermal_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_isothermal_finite_(dGdyd, piston_isothermal_NY * piston_isothermal_NY))
+        return piston_isothermal_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_isothermal_OK;
 }
 
@@ -442,12 +367,10 @@ int piston_isothermal_socs_residual(double t, const double *q, const double *qd,
     r[4] = q[2] - p[6];  /* isothermal */
     r[5] = -qd[4]*q[2] + qd[5] + p[1]*tmp2 + tmp2*qdd[0];  /* energy */
 #ifndef piston_isothermal_UNCHECKED
-    for (k = 0; k < piston_isothermal_NSOCS; ++k)
-        if (!isfinite(r[k]))
-            return piston_isothermal_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_isothermal_finite_(r, piston_isothermal_NSOCS))
+        return piston_isothermal_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_isothermal_OK;
 }
 
@@ -485,26 +408,20 @@ int piston_isothermal_socs_residual_jac(double t, const double *q, const double 
     dqd[35] = 1;  /* denergy/dU' */
     dqdd[30] = p[0]*qd[0];  /* denergy/dx'' */
 #ifndef piston_isothermal_UNCHECKED
-    for (k = 0; k < piston_isothermal_NSOCS * piston_isothermal_NQ; ++k)
-        if (!isfinite(dq[k]))
-            return piston_isothermal_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_isothermal_finite_(dq, piston_isothermal_NSOCS * piston_isothermal_NQ))
+        return piston_isothermal_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_isothermal_UNCHECKED
-    for (k = 0; k < piston_isothermal_NSOCS * piston_isothermal_NQ; ++k)
-        if (!isfinite(dqd[k]))
-            return piston_isothermal_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_isothermal_finite_(dqd, piston_isothermal_NSOCS * piston_isothermal_NQ))
+        return piston_isothermal_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_isothermal_UNCHECKED
-    for (k = 0; k < piston_isothermal_NSOCS * piston_isothermal_NQ; ++k)
-        if (!isfinite(dqdd[k]))
-            return piston_isothermal_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_isothermal_finite_(dqdd, piston_isothermal_NSOCS * piston_isothermal_NQ))
+        return piston_isothermal_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_isothermal_OK;
 }
 

@@ -95,10 +95,6 @@ def _domain(t, y, p, status):
     _flag(status, numpy.greater(p[6], 0), ERR_PARAMETER_DOMAIN)  # parameter domain T0 > 0
     _flag(status, numpy.greater(p[7], 0), ERR_PARAMETER_DOMAIN)  # parameter domain V0 > 0
     _flag(status, numpy.greater(y[0], 0), ERR_STATE_DOMAIN)  # coordinate domain x > 0
-    tmp0 = p[4]*p[5]*p[6]/(p[2]*y[0])
-    _flag(status, numpy.greater(tmp0, 0), ERR_STATE_DOMAIN)  # coordinate domain P > 0
-    tmp1 = p[2]*y[0]
-    _flag(status, numpy.greater(tmp1, 0), ERR_STATE_DOMAIN)  # coordinate domain V > 0
     return None
 
 

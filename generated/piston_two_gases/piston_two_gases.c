@@ -8,6 +8,26 @@
 #include <math.h>
 
 #include "piston_two_gases.h"
+#ifndef piston_two_gases_UNCHECKED
+
+/* 1 if v[0..n) are all finite: x * 0 is 0 for a finite x and NaN for an infinite
+   or NaN one, and a sum with a NaN is NaN; four sums keep the adds independent,
+   without the branch per value of an isfinite() loop */
+static int piston_two_gases_finite_(const double *v, int n)
+{
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    int k;
+    for (k = 0; k + 4 <= n; k += 4) {
+        s0 += v[k] * 0.0;
+        s1 += v[k + 1] * 0.0;
+        s2 += v[k + 2] * 0.0;
+        s3 += v[k + 3] * 0.0;
+    }
+    for (; k < n; ++k)
+        s0 += v[k] * 0.0;
+    return (s0 + s1) + (s2 + s3) == 0.0;
+}
+#endif
 
 /* coordinates and parameters inside their declared domains */
 static int piston_two_gases_domain(double t, const double *y, const double *p)
@@ -30,20 +50,14 @@ static int piston_two_gases_domain(double t, const double *y, const double *p)
     if (!(p[9] > 0)) return piston_two_gases_ERR_PARAMETER_DOMAIN;  /* parameter domain T0 > 0 */
     if (!(p[10] > 0)) return piston_two_gases_ERR_PARAMETER_DOMAIN;  /* parameter domain V0 > 0 */
     if (!(y[0] > 0)) return piston_two_gases_ERR_STATE_DOMAIN;  /* coordinate domain x > 0 */
-    const double tmp0 = (1.0/(p[6]));
-    const double tmp1 = y[2]/p[5];
-    const double tmp4 = tmp0*tmp1/p[7];
-    if (!(tmp4 > 0)) return piston_two_gases_ERR_STATE_DOMAIN;  /* coordinate domain T_1 > 0 */
-    const double tmp5 = tmp1/(p[1]*y[0]);
-    if (!(tmp5 > 0)) return piston_two_gases_ERR_STATE_DOMAIN;  /* coordinate domain P_1 > 0 */
-    const double tmp2 = p[1]*y[0];
-    if (!(tmp2 > 0)) return piston_two_gases_ERR_STATE_DOMAIN;  /* coordinate domain V_1 > 0 */
-    const double tmp3 = p[1]*p[2];
-    const double tmp6 = tmp0*(-y[3]*tmp2 + y[3]*tmp3)/p[8];
-    if (!(tmp6 > 0)) return piston_two_gases_ERR_STATE_DOMAIN;  /* coordinate domain T_2 > 0 */
+    if (!(y[2] > 0)) return piston_two_gases_ERR_STATE_DOMAIN;  /* coordinate domain T_1 > 0 */
+    const double tmp0 = p[1]*p[2];
+    const double tmp1 = p[1]*y[0];
+    const double tmp2 = y[3]*tmp0 - y[3]*tmp1;
+    if (!(tmp2 > 0)) return piston_two_gases_ERR_STATE_DOMAIN;  /* coordinate domain T_2 > 0 */
     if (!(y[3] > 0)) return piston_two_gases_ERR_STATE_DOMAIN;  /* coordinate domain P_2 > 0 */
-    const double tmp7 = -tmp2 + tmp3;
-    if (!(tmp7 > 0)) return piston_two_gases_ERR_STATE_DOMAIN;  /* coordinate domain V_2 > 0 */
+    const double tmp3 = tmp0 - tmp1;
+    if (!(tmp3 > 0)) return piston_two_gases_ERR_STATE_DOMAIN;  /* coordinate domain V_2 > 0 */
     return piston_two_gases_OK;
 }
 
@@ -161,7 +175,7 @@ static const int piston_two_gases_JAC_SOURCE_[13] = { 0, 4, 8, -1, 1, 5, 9, 2, 6
 
 /* the highest derivatives z from A(t, y) z = b(t, y), block after block in dependency
    order; the factors stay in lu and piv for dz/dy */
-static int piston_two_gases_highest(double t, const double *y, const double *p, double *z, double *a,
+static inline int piston_two_gases_highest(double t, const double *y, const double *p, double *z, double *a,
                            double *lu, int *piv)
 {
     double b[3];
@@ -194,13 +208,7 @@ static int piston_two_gases_highest(double t, const double *y, const double *p, 
         return piston_two_gases_ERR_SINGULAR;
     z[2] = (b[1] - a[1] * z[0] - a[2] * z[1]) / a[3];
 
-#ifndef piston_two_gases_UNCHECKED
-    for (k = 0; k < piston_two_gases_NZ; ++k)
-        if (!isfinite(z[k]))
-            return piston_two_gases_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
+    (void)k;            /* z is checked through the results of the callers (dydt, dz, q, ...) */
     return piston_two_gases_OK;
 }
 
@@ -251,12 +259,10 @@ static int piston_two_gases_dz_dy(double t, const double *y, const double *p, co
     }
 
 #ifndef piston_two_gases_UNCHECKED
-    for (k = 0; k < piston_two_gases_NDZ_; ++k)
-        if (!isfinite(dz[k]))
-            return piston_two_gases_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_two_gases_finite_(dz, piston_two_gases_NDZ_))
+        return piston_two_gases_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_two_gases_OK;
 }
 
@@ -280,12 +286,10 @@ int piston_two_gases_rhs(double t, const double *y, const double *p, double *dyd
     dydt[2] = z[1];  /* U_1' */
     dydt[3] = z[2];  /* P_2' */
 #ifndef piston_two_gases_UNCHECKED
-    for (k = 0; k < piston_two_gases_NY; ++k)
-        if (!isfinite(dydt[k]))
-            return piston_two_gases_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_two_gases_finite_(dydt, piston_two_gases_NY))
+        return piston_two_gases_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_two_gases_OK;
 }
 
@@ -323,12 +327,10 @@ int piston_two_gases_jac(double t, const double *y, const double *p, double *J)
         }
     }
 #ifndef piston_two_gases_UNCHECKED
-    for (k = 0; k < piston_two_gases_NY * piston_two_gases_NY; ++k)
-        if (!isfinite(J[k]))
-            return piston_two_gases_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_two_gases_finite_(J, piston_two_gases_NY * piston_two_gases_NY))
+        return piston_two_gases_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_two_gases_OK;
 }
 
@@ -434,19 +436,15 @@ int piston_two_gases_coordinates(double t, const double *y, const double *p, dou
     qd[9] = z[2];  /* P_2' */
     qd[10] = -tmp23;  /* V_2' */
 #ifndef piston_two_gases_UNCHECKED
-    for (k = 0; k < piston_two_gases_NQ; ++k)
-        if (!isfinite(q[k]))
-            return piston_two_gases_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_two_gases_finite_(q, piston_two_gases_NQ))
+        return piston_two_gases_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_two_gases_UNCHECKED
-    for (k = 0; k < piston_two_gases_NQ; ++k)
-        if (!isfinite(qd[k]))
-            return piston_two_gases_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_two_gases_finite_(qd, piston_two_gases_NQ))
+        return piston_two_gases_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_two_gases_OK;
 }
 
@@ -506,12 +504,10 @@ int piston_two_gases_outputs(double t, const double *y, const double *p, double 
     out[2] = tmp13*log(tmp12) + tmp9*log(tmp22);  /* entropy */
     out[3] = z[2]*tmp17*(tmp1*tmp16 - tmp16*tmp2) + tmp17*y[1]*(-y[3]*p[2]*tmp15*tmp18*tmp19 + y[3]*tmp10*tmp14*tmp18*tmp19*tmp6*tmp7*y[0] - tmp11) + tmp9*y[1]/y[0] + z[1]*p[5]*tmp9/y[2];  /* entropy_production */
 #ifndef piston_two_gases_UNCHECKED
-    for (k = 0; k < piston_two_gases_NOUT; ++k)
-        if (!isfinite(out[k]))
-            return piston_two_gases_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_two_gases_finite_(out, piston_two_gases_NOUT))
+        return piston_two_gases_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_two_gases_OK;
 }
 
@@ -539,12 +535,10 @@ int piston_two_gases_residual(double t, const double *y, const double *yd, const
     r[2] = tmp2*y[1] - tmp5*y[1] + yd[2] + yd[3]*(-tmp1 + tmp6);  /* G[2] */
     r[3] = -p[8]*tmp10*tmp4*(y[1]*y[1]) - y[3]*tmp11*tmp6*tmp9 + p[4]*tmp11*tmp5*(y[0]*y[0]) + tmp10*tmp3*tmp7*yd[2] + tmp10*tmp8*y[1] + tmp8*tmp9;  /* G[3] */
 #ifndef piston_two_gases_UNCHECKED
-    for (k = 0; k < piston_two_gases_NY; ++k)
-        if (!isfinite(r[k]))
-            return piston_two_gases_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_two_gases_finite_(r, piston_two_gases_NY))
+        return piston_two_gases_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_two_gases_OK;
 }
 
@@ -592,19 +586,15 @@ int piston_two_gases_residual_jac(double t, const double *y, const double *yd, c
     dGdyd[11] = p[2]*tmp0 - tmp4;  /* dG[2]/dP_2' */
     dGdyd[14] = tmp11*tmp8;  /* dG[3]/dU_1' */
 #ifndef piston_two_gases_UNCHECKED
-    for (k = 0; k < piston_two_gases_NY * piston_two_gases_NY; ++k)
-        if (!isfinite(dGdy[k]))
-            return piston_two_gases_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_two_gases_finite_(dGdy, piston_two_gases_NY * piston_two_gases_NY))
+        return piston_two_gases_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_two_gases_UNCHECKED
-    for (k = 0; k < piston_two_gases_NY * piston_two_gases_NY; ++k)
-        if (!isfinite(dGdyd[k]))
-            return piston_two_gases_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_two_gases_finite_(dGdyd, piston_two_gases_NY * piston_two_gases_NY))
+        return piston_two_gases_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_two_gases_OK;
 }
 
@@ -639,12 +629,10 @@ int piston_two_gases_socs_residual(double t, const double *q, const double *qd, 
     r[9] = qd[3] + qd[8] + tmp0*qd[0];  /* energy_balance */
     r[10] = q[1]*p[4] - q[6]*p[4] + qd[3] - 1.0/2.0*p[3]*(qd[0]*qd[0]) + tmp1*qd[0];  /* first_law_gas_1 */
 #ifndef piston_two_gases_UNCHECKED
-    for (k = 0; k < piston_two_gases_NSOCS; ++k)
-        if (!isfinite(r[k]))
-            return piston_two_gases_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_two_gases_finite_(r, piston_two_gases_NSOCS))
+        return piston_two_gases_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_two_gases_OK;
 }
 
@@ -702,26 +690,20 @@ int piston_two_gases_socs_residual_jac(double t, const double *q, const double *
     dqdd[0] = p[0];  /* dglde[\u03b4x]/dx'' */
     dqdd[99] = p[0]*qd[0];  /* denergy_balance/dx'' */
 #ifndef piston_two_gases_UNCHECKED
-    for (k = 0; k < piston_two_gases_NSOCS * piston_two_gases_NQ; ++k)
-        if (!isfinite(dq[k]))
-            return piston_two_gases_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_two_gases_finite_(dq, piston_two_gases_NSOCS * piston_two_gases_NQ))
+        return piston_two_gases_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_two_gases_UNCHECKED
-    for (k = 0; k < piston_two_gases_NSOCS * piston_two_gases_NQ; ++k)
-        if (!isfinite(dqd[k]))
-            return piston_two_gases_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_two_gases_finite_(dqd, piston_two_gases_NSOCS * piston_two_gases_NQ))
+        return piston_two_gases_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef piston_two_gases_UNCHECKED
-    for (k = 0; k < piston_two_gases_NSOCS * piston_two_gases_NQ; ++k)
-        if (!isfinite(dqdd[k]))
-            return piston_two_gases_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!piston_two_gases_finite_(dqdd, piston_two_gases_NSOCS * piston_two_gases_NQ))
+        return piston_two_gases_ERR_NONFINITE;
 #endif
+    (void)k;
     return piston_two_gases_OK;
 }
 

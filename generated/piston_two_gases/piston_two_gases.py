@@ -98,20 +98,14 @@ def _domain(t, y, p, status):
     _flag(status, numpy.greater(p[9], 0), ERR_PARAMETER_DOMAIN)  # parameter domain T0 > 0
     _flag(status, numpy.greater(p[10], 0), ERR_PARAMETER_DOMAIN)  # parameter domain V0 > 0
     _flag(status, numpy.greater(y[0], 0), ERR_STATE_DOMAIN)  # coordinate domain x > 0
-    tmp0 = p[6]**(-1.0)
-    tmp1 = y[2]/p[5]
-    tmp4 = tmp0*tmp1/p[7]
-    _flag(status, numpy.greater(tmp4, 0), ERR_STATE_DOMAIN)  # coordinate domain T_1 > 0
-    tmp5 = tmp1/(p[1]*y[0])
-    _flag(status, numpy.greater(tmp5, 0), ERR_STATE_DOMAIN)  # coordinate domain P_1 > 0
-    tmp2 = p[1]*y[0]
-    _flag(status, numpy.greater(tmp2, 0), ERR_STATE_DOMAIN)  # coordinate domain V_1 > 0
-    tmp3 = p[1]*p[2]
-    tmp6 = tmp0*(-y[3]*tmp2 + y[3]*tmp3)/p[8]
-    _flag(status, numpy.greater(tmp6, 0), ERR_STATE_DOMAIN)  # coordinate domain T_2 > 0
+    _flag(status, numpy.greater(y[2], 0), ERR_STATE_DOMAIN)  # coordinate domain T_1 > 0
+    tmp0 = p[1]*p[2]
+    tmp1 = p[1]*y[0]
+    tmp2 = y[3]*tmp0 - y[3]*tmp1
+    _flag(status, numpy.greater(tmp2, 0), ERR_STATE_DOMAIN)  # coordinate domain T_2 > 0
     _flag(status, numpy.greater(y[3], 0), ERR_STATE_DOMAIN)  # coordinate domain P_2 > 0
-    tmp7 = -tmp2 + tmp3
-    _flag(status, numpy.greater(tmp7, 0), ERR_STATE_DOMAIN)  # coordinate domain V_2 > 0
+    tmp3 = tmp0 - tmp1
+    _flag(status, numpy.greater(tmp3, 0), ERR_STATE_DOMAIN)  # coordinate domain V_2 > 0
     return None
 
 

@@ -8,6 +8,26 @@
 #include <math.h>
 
 #include "wagon_bath.h"
+#ifndef wagon_bath_UNCHECKED
+
+/* 1 if v[0..n) are all finite: x * 0 is 0 for a finite x and NaN for an infinite
+   or NaN one, and a sum with a NaN is NaN; four sums keep the adds independent,
+   without the branch per value of an isfinite() loop */
+static int wagon_bath_finite_(const double *v, int n)
+{
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    int k;
+    for (k = 0; k + 4 <= n; k += 4) {
+        s0 += v[k] * 0.0;
+        s1 += v[k + 1] * 0.0;
+        s2 += v[k + 2] * 0.0;
+        s3 += v[k + 3] * 0.0;
+    }
+    for (; k < n; ++k)
+        s0 += v[k] * 0.0;
+    return (s0 + s1) + (s2 + s3) == 0.0;
+}
+#endif
 
 /* coordinates and parameters inside their declared domains */
 static int wagon_bath_domain(double t, const double *y, const double *p)
@@ -24,8 +44,7 @@ static int wagon_bath_domain(double t, const double *y, const double *p)
     if (!(p[3] > 0)) return wagon_bath_ERR_PARAMETER_DOMAIN;  /* parameter domain T0 > 0 */
     if (!(p[5] > 0)) return wagon_bath_ERR_PARAMETER_DOMAIN;  /* parameter domain kappa > 0 */
     if (!(p[6] > 0)) return wagon_bath_ERR_PARAMETER_DOMAIN;  /* parameter domain T_b > 0 */
-    const double tmp0 = y[2]/p[2];
-    if (!(tmp0 > 0)) return wagon_bath_ERR_STATE_DOMAIN;  /* coordinate domain T > 0 */
+    if (!(y[2] > 0)) return wagon_bath_ERR_STATE_DOMAIN;  /* coordinate domain T > 0 */
     return wagon_bath_OK;
 }
 
@@ -119,20 +138,11 @@ static void wagon_bath_lu_solve(const double *a, const int *piv, double *x, cons
 #define wagon_bath_NLU_ 1
 #define wagon_bath_NDZ_ 3
 #define wagon_bath_NB_ 2
-static const int wagon_bath_BLK_SIZE_[2] = { 1, 1 };
-static const int wagon_bath_BLK_PIV_[2] = { 0, 1 };
-static const int wagon_bath_BLK_DZ_[2] = { 0, 1 };
-static const int wagon_bath_BLK_COLS_[3] = { 0, 1, 3 };
-static const int wagon_bath_DZ_COLS_[3] = { 1, 1, 2 };
-/* the row of J (the state whose derivative is z_j) of each unknown, in block order */
-static const int wagon_bath_JROW_[2] = { 1, 2 };
-/* per nonzero of jac_sparse: -1 for a unit entry of a chain row, else its place in dz */
-static const int wagon_bath_JAC_SOURCE_[4] = { -1, 0, 1, 2 };
 
 
 /* the highest derivatives z from A(t, y) z = b(t, y), block after block in dependency
    order; the factors stay in lu and piv for dz/dy */
-static int wagon_bath_highest(double t, const double *y, const double *p, double *z, double *a,
+static inline int wagon_bath_highest(double t, const double *y, const double *p, double *z, double *a,
                            double *lu, int *piv)
 {
     double b[2];
@@ -148,49 +158,10 @@ static int wagon_bath_highest(double t, const double *y, const double *p, double
     z[0] = -p[1]*y[1]/p[0];  /* x'' */
     z[1] = p[6]*p[5] - y[2]*p[5]/p[2] + p[1]*(y[1]*y[1]);  /* U' */
 
-#ifndef wagon_bath_UNCHECKED
-    for (k = 0; k < wagon_bath_NZ; ++k)
-        if (!isfinite(z[k]))
-            return wagon_bath_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
+    (void)k;            /* z is checked through the results of the callers (dydt, dz, q, ...) */
     return wagon_bath_OK;
 }
 
-
-/* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
-   wagon_bath_highest: R block by block, then each block in dependency order: minus the
-   couplings to earlier blocks, times the inverse of its diagonal block */
-static int wagon_bath_dz_dy(double t, const double *y, const double *p, const double *z,
-                         const double *a, const double *lu, const int *piv, double *dz)
-{
-    int k;
-    (void)lu;
-    (void)piv;
-
-    (void)t;
-    (void)y;
-    (void)p;
-    (void)z;
-    (void)a;
-    (void)lu;
-    (void)piv;
-    for (k = 0; k < wagon_bath_NDZ_; ++k)          /* the structural nonzeros only */
-        dz[k] = 0.0;
-    dz[0] = -p[1]/p[0];  /* dx''/dx' */
-    dz[1] = 2*p[1]*y[1];  /* dU'/dx' */
-    dz[2] = -p[5]/p[2];  /* dU'/dU */
-
-#ifndef wagon_bath_UNCHECKED
-    for (k = 0; k < wagon_bath_NDZ_; ++k)
-        if (!isfinite(dz[k]))
-            return wagon_bath_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
-    return wagon_bath_OK;
-}
 
 
 int wagon_bath_rhs(double t, const double *y, const double *p, double *dydt)
@@ -211,80 +182,49 @@ int wagon_bath_rhs(double t, const double *y, const double *p, double *dydt)
     dydt[1] = z[0];  /* x'' */
     dydt[2] = z[1];  /* U' */
 #ifndef wagon_bath_UNCHECKED
-    for (k = 0; k < wagon_bath_NY; ++k)
-        if (!isfinite(dydt[k]))
-            return wagon_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_bath_finite_(dydt, wagon_bath_NY))
+        return wagon_bath_ERR_NONFINITE;
 #endif
+    (void)k;
     return wagon_bath_OK;
 }
 
-int wagon_bath_jac(double t, const double *y, const double *p, double *J)
-{
-    double z[2];
-    double a[wagon_bath_NA_];
-    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
-    int piv[1] = {0};
-
-    double dz[wagon_bath_NDZ_];
-    int blk, i, k, c, status;
-    status = wagon_bath_domain(t, y, p);
-    if (status != wagon_bath_OK)
-        return status;
-    status = wagon_bath_highest(t, y, p, z, a, lu, piv);
-    if (status != wagon_bath_OK)
-        return status;
-    status = wagon_bath_dz_dy(t, y, p, z, a, lu, piv, dz);
-    if (status != wagon_bath_OK)
-        return status;
-    for (k = 0; k < wagon_bath_NY * wagon_bath_NY; ++k)
-        J[k] = 0.0;
-    /* chain rows u^(k)' = u^(k+1) */
-    J[1] = 1.0;
-    /* rows of the highest derivatives: the rows of dz/dy */
-    for (blk = 0; blk < wagon_bath_NB_; ++blk) {
-        const int w = wagon_bath_BLK_COLS_[blk + 1] - wagon_bath_BLK_COLS_[blk];
-        const int *cols = wagon_bath_DZ_COLS_ + wagon_bath_BLK_COLS_[blk];
-        for (i = 0; i < wagon_bath_BLK_SIZE_[blk]; ++i) {
-            const double *row = dz + wagon_bath_BLK_DZ_[blk] + i * w;
-            double *Jrow = J + wagon_bath_JROW_[wagon_bath_BLK_PIV_[blk] + i] * wagon_bath_NY;
-            for (c = 0; c < w; ++c)
-                Jrow[cols[c]] = row[c];
-        }
-    }
-#ifndef wagon_bath_UNCHECKED
-    for (k = 0; k < wagon_bath_NY * wagon_bath_NY; ++k)
-        if (!isfinite(J[k]))
-            return wagon_bath_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
-    return wagon_bath_OK;
-}
-
-/* the nonzeros of df/dy in the order of wagon_bath_JAC_CSC_COLPTR / _ROWIND, read off the
-   block rows of dz/dy (never the dense NY x NY matrix) */
+/* the nonzeros of df/dy in the order of wagon_bath_JAC_CSC_COLPTR / _ROWIND: every highest
+   derivative has a closed form, differentiated at compile time, so no solve is needed */
 int wagon_bath_jac_sparse(double t, const double *y, const double *p, double *values)
 {
-    double z[2];
-    double a[wagon_bath_NA_];
-    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
-    int piv[1] = {0};
-
-    double dz[wagon_bath_NDZ_];
     int k, status;
     status = wagon_bath_domain(t, y, p);
     if (status != wagon_bath_OK)
         return status;
-    status = wagon_bath_highest(t, y, p, z, a, lu, piv);
+    values[0] = 1;  /* df[0]/dx' */
+    values[1] = -p[1]/p[0];  /* df[1]/dx' */
+    values[2] = 2*p[1]*y[1];  /* df[2]/dx' */
+    values[3] = -p[5]/p[2];  /* df[2]/dU */
+#ifndef wagon_bath_UNCHECKED
+    if (!wagon_bath_finite_(values, wagon_bath_JAC_NNZ))
+        return wagon_bath_ERR_NONFINITE;
+#endif
+    (void)k;
+    return wagon_bath_OK;
+}
+
+static const int wagon_bath_JAC_COLPTR_[wagon_bath_NY + 1] = wagon_bath_JAC_CSC_COLPTR;
+static const int wagon_bath_JAC_ROWIND_[wagon_bath_JAC_NNZ > 0 ? wagon_bath_JAC_NNZ : 1] = wagon_bath_JAC_CSC_ROWIND;
+
+/* the dense df/dy (row-major), scattered from wagon_bath_jac_sparse */
+int wagon_bath_jac(double t, const double *y, const double *p, double *J)
+{
+    double values[wagon_bath_JAC_NNZ > 0 ? wagon_bath_JAC_NNZ : 1];
+    int k, c, status;
+    status = wagon_bath_jac_sparse(t, y, p, values);
     if (status != wagon_bath_OK)
         return status;
-    status = wagon_bath_dz_dy(t, y, p, z, a, lu, piv, dz);
-    if (status != wagon_bath_OK)
-        return status;
-    for (k = 0; k < wagon_bath_JAC_NNZ; ++k)
-        values[k] = wagon_bath_JAC_SOURCE_[k] < 0 ? 1.0 : dz[wagon_bath_JAC_SOURCE_[k]];
+    for (k = 0; k < wagon_bath_NY * wagon_bath_NY; ++k)
+        J[k] = 0.0;
+    for (c = 0; c < wagon_bath_NY; ++c)
+        for (k = wagon_bath_JAC_COLPTR_[c]; k < wagon_bath_JAC_COLPTR_[c + 1]; ++k)
+            J[wagon_bath_JAC_ROWIND_[k] * wagon_bath_NY + c] = values[k];
     return wagon_bath_OK;
 }
 
@@ -315,19 +255,15 @@ int wagon_bath_coordinates(double t, const double *y, const double *p, double *q
     qd[2] = z[1]*p[2]/y[2];  /* S' */
     qd[3] = z[1];  /* U' */
 #ifndef wagon_bath_UNCHECKED
-    for (k = 0; k < wagon_bath_NQ; ++k)
-        if (!isfinite(q[k]))
-            return wagon_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_bath_finite_(q, wagon_bath_NQ))
+        return wagon_bath_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef wagon_bath_UNCHECKED
-    for (k = 0; k < wagon_bath_NQ; ++k)
-        if (!isfinite(qd[k]))
-            return wagon_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_bath_finite_(qd, wagon_bath_NQ))
+        return wagon_bath_ERR_NONFINITE;
 #endif
+    (void)k;
     return wagon_bath_OK;
 }
 
@@ -367,12 +303,10 @@ int wagon_bath_outputs(double t, const double *y, const double *p, double *out)
     out[3] = tmp2;  /* heat_rate */
     out[4] = z[1]*tmp3 - tmp2*tmp3;  /* entropy_production */
 #ifndef wagon_bath_UNCHECKED
-    for (k = 0; k < wagon_bath_NOUT; ++k)
-        if (!isfinite(out[k]))
-            return wagon_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_bath_finite_(out, wagon_bath_NOUT))
+        return wagon_bath_ERR_NONFINITE;
 #endif
+    (void)k;
     return wagon_bath_OK;
 }
 
@@ -388,12 +322,10 @@ int wagon_bath_residual(double t, const double *y, const double *yd, const doubl
     r[1] = p[1]*y[1] + tmp0;  /* G[1] */
     r[2] = -p[6]*p[5]*p[2] + y[2]*p[5] + p[2]*tmp0*y[1] + p[2]*yd[2];  /* G[2] */
 #ifndef wagon_bath_UNCHECKED
-    for (k = 0; k < wagon_bath_NY; ++k)
-        if (!isfinite(r[k]))
-            return wagon_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_bath_finite_(r, wagon_bath_NY))
+        return wagon_bath_ERR_NONFINITE;
 #endif
+    (void)k;
     return wagon_bath_OK;
 }
 
@@ -420,19 +352,15 @@ int wagon_bath_residual_jac(double t, const double *y, const double *yd, const d
     dGdyd[7] = tmp0*y[1];  /* dG[2]/dx'' */
     dGdyd[8] = p[2];  /* dG[2]/dU' */
 #ifndef wagon_bath_UNCHECKED
-    for (k = 0; k < wagon_bath_NY * wagon_bath_NY; ++k)
-        if (!isfinite(dGdy[k]))
-            return wagon_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_bath_finite_(dGdy, wagon_bath_NY * wagon_bath_NY))
+        return wagon_bath_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef wagon_bath_UNCHECKED
-    for (k = 0; k < wagon_bath_NY * wagon_bath_NY; ++k)
-        if (!isfinite(dGdyd[k]))
-            return wagon_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_bath_finite_(dGdyd, wagon_bath_NY * wagon_bath_NY))
+        return wagon_bath_ERR_NONFINITE;
 #endif
+    (void)k;
     return wagon_bath_OK;
 }
 
@@ -452,12 +380,10 @@ int wagon_bath_socs_residual(double t, const double *q, const double *qd, const 
     r[2] = q[2] - p[4] - p[2]*log(tmp1);  /* entropy */
     r[3] = q[1]*p[5] - p[6]*p[5] + qd[3] + tmp0*qd[0];  /* fourier */
 #ifndef wagon_bath_UNCHECKED
-    for (k = 0; k < wagon_bath_NSOCS; ++k)
-        if (!isfinite(r[k]))
-            return wagon_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_bath_finite_(r, wagon_bath_NSOCS))
+        return wagon_bath_ERR_NONFINITE;
 #endif
+    (void)k;
     return wagon_bath_OK;
 }
 
@@ -487,26 +413,20 @@ int wagon_bath_socs_residual_jac(double t, const double *q, const double *qd, co
     dqdd[0] = p[0];  /* dglde[\u03b4x]/dx'' */
     dqdd[12] = p[0]*qd[0];  /* dfourier/dx'' */
 #ifndef wagon_bath_UNCHECKED
-    for (k = 0; k < wagon_bath_NSOCS * wagon_bath_NQ; ++k)
-        if (!isfinite(dq[k]))
-            return wagon_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_bath_finite_(dq, wagon_bath_NSOCS * wagon_bath_NQ))
+        return wagon_bath_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef wagon_bath_UNCHECKED
-    for (k = 0; k < wagon_bath_NSOCS * wagon_bath_NQ; ++k)
-        if (!isfinite(dqd[k]))
-            return wagon_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_bath_finite_(dqd, wagon_bath_NSOCS * wagon_bath_NQ))
+        return wagon_bath_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef wagon_bath_UNCHECKED
-    for (k = 0; k < wagon_bath_NSOCS * wagon_bath_NQ; ++k)
-        if (!isfinite(dqdd[k]))
-            return wagon_bath_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_bath_finite_(dqdd, wagon_bath_NSOCS * wagon_bath_NQ))
+        return wagon_bath_ERR_NONFINITE;
 #endif
+    (void)k;
     return wagon_bath_OK;
 }
 

@@ -8,6 +8,26 @@
 #include <math.h>
 
 #include "wagon_isolated.h"
+#ifndef wagon_isolated_UNCHECKED
+
+/* 1 if v[0..n) are all finite: x * 0 is 0 for a finite x and NaN for an infinite
+   or NaN one, and a sum with a NaN is NaN; four sums keep the adds independent,
+   without the branch per value of an isfinite() loop */
+static int wagon_isolated_finite_(const double *v, int n)
+{
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    int k;
+    for (k = 0; k + 4 <= n; k += 4) {
+        s0 += v[k] * 0.0;
+        s1 += v[k + 1] * 0.0;
+        s2 += v[k + 2] * 0.0;
+        s3 += v[k + 3] * 0.0;
+    }
+    for (; k < n; ++k)
+        s0 += v[k] * 0.0;
+    return (s0 + s1) + (s2 + s3) == 0.0;
+}
+#endif
 
 /* coordinates and parameters inside their declared domains */
 static int wagon_isolated_domain(double t, const double *y, const double *p)
@@ -22,8 +42,7 @@ static int wagon_isolated_domain(double t, const double *y, const double *p)
     if (!(p[1] > 0)) return wagon_isolated_ERR_PARAMETER_DOMAIN;  /* parameter domain mu > 0 */
     if (!(p[2] > 0)) return wagon_isolated_ERR_PARAMETER_DOMAIN;  /* parameter domain nu > 0 */
     if (!(p[3] > 0)) return wagon_isolated_ERR_PARAMETER_DOMAIN;  /* parameter domain T0 > 0 */
-    const double tmp0 = y[2]/p[2];
-    if (!(tmp0 > 0)) return wagon_isolated_ERR_STATE_DOMAIN;  /* coordinate domain T > 0 */
+    if (!(y[2] > 0)) return wagon_isolated_ERR_STATE_DOMAIN;  /* coordinate domain T > 0 */
     return wagon_isolated_OK;
 }
 
@@ -115,20 +134,11 @@ static void wagon_isolated_lu_solve(const double *a, const int *piv, double *x, 
 #define wagon_isolated_NLU_ 1
 #define wagon_isolated_NDZ_ 2
 #define wagon_isolated_NB_ 2
-static const int wagon_isolated_BLK_SIZE_[2] = { 1, 1 };
-static const int wagon_isolated_BLK_PIV_[2] = { 0, 1 };
-static const int wagon_isolated_BLK_DZ_[2] = { 0, 1 };
-static const int wagon_isolated_BLK_COLS_[3] = { 0, 1, 2 };
-static const int wagon_isolated_DZ_COLS_[2] = { 1, 1 };
-/* the row of J (the state whose derivative is z_j) of each unknown, in block order */
-static const int wagon_isolated_JROW_[2] = { 1, 2 };
-/* per nonzero of jac_sparse: -1 for a unit entry of a chain row, else its place in dz */
-static const int wagon_isolated_JAC_SOURCE_[3] = { -1, 0, 1 };
 
 
 /* the highest derivatives z from A(t, y) z = b(t, y), block after block in dependency
    order; the factors stay in lu and piv for dz/dy */
-static int wagon_isolated_highest(double t, const double *y, const double *p, double *z, double *a,
+static inline int wagon_isolated_highest(double t, const double *y, const double *p, double *z, double *a,
                            double *lu, int *piv)
 {
     double b[2];
@@ -144,48 +154,10 @@ static int wagon_isolated_highest(double t, const double *y, const double *p, do
     z[0] = -p[1]*y[1]/p[0];  /* x'' */
     z[1] = p[1]*(y[1]*y[1]);  /* U' */
 
-#ifndef wagon_isolated_UNCHECKED
-    for (k = 0; k < wagon_isolated_NZ; ++k)
-        if (!isfinite(z[k]))
-            return wagon_isolated_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
+    (void)k;            /* z is checked through the results of the callers (dydt, dz, q, ...) */
     return wagon_isolated_OK;
 }
 
-
-/* dz/dy = A^{-1} (db/dy - (dA/dy) z) into dz (layout above), from the factors of
-   wagon_isolated_highest: R block by block, then each block in dependency order: minus the
-   couplings to earlier blocks, times the inverse of its diagonal block */
-static int wagon_isolated_dz_dy(double t, const double *y, const double *p, const double *z,
-                         const double *a, const double *lu, const int *piv, double *dz)
-{
-    int k;
-    (void)lu;
-    (void)piv;
-
-    (void)t;
-    (void)y;
-    (void)p;
-    (void)z;
-    (void)a;
-    (void)lu;
-    (void)piv;
-    for (k = 0; k < wagon_isolated_NDZ_; ++k)          /* the structural nonzeros only */
-        dz[k] = 0.0;
-    dz[0] = -p[1]/p[0];  /* dx''/dx' */
-    dz[1] = 2*p[1]*y[1];  /* dU'/dx' */
-
-#ifndef wagon_isolated_UNCHECKED
-    for (k = 0; k < wagon_isolated_NDZ_; ++k)
-        if (!isfinite(dz[k]))
-            return wagon_isolated_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
-    return wagon_isolated_OK;
-}
 
 
 int wagon_isolated_rhs(double t, const double *y, const double *p, double *dydt)
@@ -206,80 +178,48 @@ int wagon_isolated_rhs(double t, const double *y, const double *p, double *dydt)
     dydt[1] = z[0];  /* x'' */
     dydt[2] = z[1];  /* U' */
 #ifndef wagon_isolated_UNCHECKED
-    for (k = 0; k < wagon_isolated_NY; ++k)
-        if (!isfinite(dydt[k]))
-            return wagon_isolated_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_isolated_finite_(dydt, wagon_isolated_NY))
+        return wagon_isolated_ERR_NONFINITE;
 #endif
+    (void)k;
     return wagon_isolated_OK;
 }
 
-int wagon_isolated_jac(double t, const double *y, const double *p, double *J)
-{
-    double z[2];
-    double a[wagon_isolated_NA_];
-    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
-    int piv[1] = {0};
-
-    double dz[wagon_isolated_NDZ_];
-    int blk, i, k, c, status;
-    status = wagon_isolated_domain(t, y, p);
-    if (status != wagon_isolated_OK)
-        return status;
-    status = wagon_isolated_highest(t, y, p, z, a, lu, piv);
-    if (status != wagon_isolated_OK)
-        return status;
-    status = wagon_isolated_dz_dy(t, y, p, z, a, lu, piv, dz);
-    if (status != wagon_isolated_OK)
-        return status;
-    for (k = 0; k < wagon_isolated_NY * wagon_isolated_NY; ++k)
-        J[k] = 0.0;
-    /* chain rows u^(k)' = u^(k+1) */
-    J[1] = 1.0;
-    /* rows of the highest derivatives: the rows of dz/dy */
-    for (blk = 0; blk < wagon_isolated_NB_; ++blk) {
-        const int w = wagon_isolated_BLK_COLS_[blk + 1] - wagon_isolated_BLK_COLS_[blk];
-        const int *cols = wagon_isolated_DZ_COLS_ + wagon_isolated_BLK_COLS_[blk];
-        for (i = 0; i < wagon_isolated_BLK_SIZE_[blk]; ++i) {
-            const double *row = dz + wagon_isolated_BLK_DZ_[blk] + i * w;
-            double *Jrow = J + wagon_isolated_JROW_[wagon_isolated_BLK_PIV_[blk] + i] * wagon_isolated_NY;
-            for (c = 0; c < w; ++c)
-                Jrow[cols[c]] = row[c];
-        }
-    }
-#ifndef wagon_isolated_UNCHECKED
-    for (k = 0; k < wagon_isolated_NY * wagon_isolated_NY; ++k)
-        if (!isfinite(J[k]))
-            return wagon_isolated_ERR_NONFINITE;
-#else
-    (void)k;
-#endif
-    return wagon_isolated_OK;
-}
-
-/* the nonzeros of df/dy in the order of wagon_isolated_JAC_CSC_COLPTR / _ROWIND, read off the
-   block rows of dz/dy (never the dense NY x NY matrix) */
+/* the nonzeros of df/dy in the order of wagon_isolated_JAC_CSC_COLPTR / _ROWIND: every highest
+   derivative has a closed form, differentiated at compile time, so no solve is needed */
 int wagon_isolated_jac_sparse(double t, const double *y, const double *p, double *values)
 {
-    double z[2];
-    double a[wagon_isolated_NA_];
-    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
-    int piv[1] = {0};
-
-    double dz[wagon_isolated_NDZ_];
     int k, status;
     status = wagon_isolated_domain(t, y, p);
     if (status != wagon_isolated_OK)
         return status;
-    status = wagon_isolated_highest(t, y, p, z, a, lu, piv);
+    values[0] = 1;  /* df[0]/dx' */
+    values[1] = -p[1]/p[0];  /* df[1]/dx' */
+    values[2] = 2*p[1]*y[1];  /* df[2]/dx' */
+#ifndef wagon_isolated_UNCHECKED
+    if (!wagon_isolated_finite_(values, wagon_isolated_JAC_NNZ))
+        return wagon_isolated_ERR_NONFINITE;
+#endif
+    (void)k;
+    return wagon_isolated_OK;
+}
+
+static const int wagon_isolated_JAC_COLPTR_[wagon_isolated_NY + 1] = wagon_isolated_JAC_CSC_COLPTR;
+static const int wagon_isolated_JAC_ROWIND_[wagon_isolated_JAC_NNZ > 0 ? wagon_isolated_JAC_NNZ : 1] = wagon_isolated_JAC_CSC_ROWIND;
+
+/* the dense df/dy (row-major), scattered from wagon_isolated_jac_sparse */
+int wagon_isolated_jac(double t, const double *y, const double *p, double *J)
+{
+    double values[wagon_isolated_JAC_NNZ > 0 ? wagon_isolated_JAC_NNZ : 1];
+    int k, c, status;
+    status = wagon_isolated_jac_sparse(t, y, p, values);
     if (status != wagon_isolated_OK)
         return status;
-    status = wagon_isolated_dz_dy(t, y, p, z, a, lu, piv, dz);
-    if (status != wagon_isolated_OK)
-        return status;
-    for (k = 0; k < wagon_isolated_JAC_NNZ; ++k)
-        values[k] = wagon_isolated_JAC_SOURCE_[k] < 0 ? 1.0 : dz[wagon_isolated_JAC_SOURCE_[k]];
+    for (k = 0; k < wagon_isolated_NY * wagon_isolated_NY; ++k)
+        J[k] = 0.0;
+    for (c = 0; c < wagon_isolated_NY; ++c)
+        for (k = wagon_isolated_JAC_COLPTR_[c]; k < wagon_isolated_JAC_COLPTR_[c + 1]; ++k)
+            J[wagon_isolated_JAC_ROWIND_[k] * wagon_isolated_NY + c] = values[k];
     return wagon_isolated_OK;
 }
 
@@ -310,19 +250,15 @@ int wagon_isolated_coordinates(double t, const double *y, const double *p, doubl
     qd[2] = z[1]*p[2]/y[2];  /* S' */
     qd[3] = z[1];  /* U' */
 #ifndef wagon_isolated_UNCHECKED
-    for (k = 0; k < wagon_isolated_NQ; ++k)
-        if (!isfinite(q[k]))
-            return wagon_isolated_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_isolated_finite_(q, wagon_isolated_NQ))
+        return wagon_isolated_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef wagon_isolated_UNCHECKED
-    for (k = 0; k < wagon_isolated_NQ; ++k)
-        if (!isfinite(qd[k]))
-            return wagon_isolated_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_isolated_finite_(qd, wagon_isolated_NQ))
+        return wagon_isolated_ERR_NONFINITE;
 #endif
+    (void)k;
     return wagon_isolated_OK;
 }
 
@@ -353,12 +289,10 @@ int wagon_isolated_outputs(double t, const double *y, const double *p, double *o
     out[3] = tmp1;  /* mechanical_energy */
     out[4] = p[1]*tmp0;  /* friction_power */
 #ifndef wagon_isolated_UNCHECKED
-    for (k = 0; k < wagon_isolated_NOUT; ++k)
-        if (!isfinite(out[k]))
-            return wagon_isolated_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_isolated_finite_(out, wagon_isolated_NOUT))
+        return wagon_isolated_ERR_NONFINITE;
 #endif
+    (void)k;
     return wagon_isolated_OK;
 }
 
@@ -374,12 +308,10 @@ int wagon_isolated_residual(double t, const double *y, const double *yd, const d
     r[1] = p[1]*y[1] + tmp0;  /* G[1] */
     r[2] = tmp0*y[1] + yd[2];  /* G[2] */
 #ifndef wagon_isolated_UNCHECKED
-    for (k = 0; k < wagon_isolated_NY; ++k)
-        if (!isfinite(r[k]))
-            return wagon_isolated_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_isolated_finite_(r, wagon_isolated_NY))
+        return wagon_isolated_ERR_NONFINITE;
 #endif
+    (void)k;
     return wagon_isolated_OK;
 }
 
@@ -404,19 +336,15 @@ int wagon_isolated_residual_jac(double t, const double *y, const double *yd, con
     dGdyd[7] = p[0]*y[1];  /* dG[2]/dx'' */
     dGdyd[8] = 1;  /* dG[2]/dU' */
 #ifndef wagon_isolated_UNCHECKED
-    for (k = 0; k < wagon_isolated_NY * wagon_isolated_NY; ++k)
-        if (!isfinite(dGdy[k]))
-            return wagon_isolated_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_isolated_finite_(dGdy, wagon_isolated_NY * wagon_isolated_NY))
+        return wagon_isolated_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef wagon_isolated_UNCHECKED
-    for (k = 0; k < wagon_isolated_NY * wagon_isolated_NY; ++k)
-        if (!isfinite(dGdyd[k]))
-            return wagon_isolated_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_isolated_finite_(dGdyd, wagon_isolated_NY * wagon_isolated_NY))
+        return wagon_isolated_ERR_NONFINITE;
 #endif
+    (void)k;
     return wagon_isolated_OK;
 }
 
@@ -436,12 +364,10 @@ int wagon_isolated_socs_residual(double t, const double *q, const double *qd, co
     r[2] = q[2] - p[4] - p[2]*log(tmp1);  /* entropy */
     r[3] = qd[3] + tmp0*qd[0];  /* energy */
 #ifndef wagon_isolated_UNCHECKED
-    for (k = 0; k < wagon_isolated_NSOCS; ++k)
-        if (!isfinite(r[k]))
-            return wagon_isolated_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_isolated_finite_(r, wagon_isolated_NSOCS))
+        return wagon_isolated_ERR_NONFINITE;
 #endif
+    (void)k;
     return wagon_isolated_OK;
 }
 
@@ -470,26 +396,20 @@ int wagon_isolated_socs_residual_jac(double t, const double *q, const double *qd
     dqdd[0] = p[0];  /* dglde[\u03b4x]/dx'' */
     dqdd[12] = p[0]*qd[0];  /* denergy/dx'' */
 #ifndef wagon_isolated_UNCHECKED
-    for (k = 0; k < wagon_isolated_NSOCS * wagon_isolated_NQ; ++k)
-        if (!isfinite(dq[k]))
-            return wagon_isolated_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_isolated_finite_(dq, wagon_isolated_NSOCS * wagon_isolated_NQ))
+        return wagon_isolated_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef wagon_isolated_UNCHECKED
-    for (k = 0; k < wagon_isolated_NSOCS * wagon_isolated_NQ; ++k)
-        if (!isfinite(dqd[k]))
-            return wagon_isolated_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_isolated_finite_(dqd, wagon_isolated_NSOCS * wagon_isolated_NQ))
+        return wagon_isolated_ERR_NONFINITE;
 #endif
+    (void)k;
 #ifndef wagon_isolated_UNCHECKED
-    for (k = 0; k < wagon_isolated_NSOCS * wagon_isolated_NQ; ++k)
-        if (!isfinite(dqdd[k]))
-            return wagon_isolated_ERR_NONFINITE;
-#else
-    (void)k;
+    if (!wagon_isolated_finite_(dqdd, wagon_isolated_NSOCS * wagon_isolated_NQ))
+        return wagon_isolated_ERR_NONFINITE;
 #endif
+    (void)k;
     return wagon_isolated_OK;
 }
 

@@ -90,8 +90,7 @@ def _domain(t, y, p, status):
     _flag(status, numpy.greater(p[1], 0), ERR_PARAMETER_DOMAIN)  # parameter domain mu > 0
     _flag(status, numpy.greater(p[2], 0), ERR_PARAMETER_DOMAIN)  # parameter domain nu > 0
     _flag(status, numpy.greater(p[3], 0), ERR_PARAMETER_DOMAIN)  # parameter domain T0 > 0
-    tmp0 = y[2]/p[2]
-    _flag(status, numpy.greater(tmp0, 0), ERR_STATE_DOMAIN)  # coordinate domain T > 0
+    _flag(status, numpy.greater(y[2], 0), ERR_STATE_DOMAIN)  # coordinate domain T > 0
     return None
 
 
