@@ -898,7 +898,7 @@ def measure(args, n: int, src: Path, have: dict) -> dict:
                              "jac_sparse": (f"chain_{n}_jac_sparse(0.0, y, P, out)", nnz - 1, nnz),
                              "jac": (f"chain_{n}_jac(0.0, y, P, out)", ny * ny - 1, ny * ny)})
     if ctx.hw_dir:
-        nnz = 16 * n - 4 if n > 1 else 12
+        nnz = 13 * n - 2 if n > 1 else 11
         impls["handwritten"] = (f'#include "{hw_dir / "chain.h"}"', "static void setup(void) {}\n",
                                 hw_dir / "chain.o", f"{ny} * {ny}", {
                                     "rhs": (f"chain_rhs({n}, 0.0, y, P, out)", ny - 1, ny),

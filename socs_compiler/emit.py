@@ -430,6 +430,9 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
     # every unknown in closed form: jac_sparse writes its nonzeros directly (CSC order)
     c_jac_values = None
     if len(closed) == nz:
+        # the pattern of the closed forms themselves: entries that cancel are left out
+        row_of = {j: r for r, j in zrow}
+        sparsity = sorted(set(chain) | {(row_of[j], col) for j, col in closed_dz})
         indptr, indices, source = jacobian_csc(ny, sparsity, chain, zrow)
         vals = []
         for col in range(ny):

@@ -10,7 +10,7 @@ int chain_ny(int n) { return 4 * n; }
 
 int chain_np(int n) { return n > 1 ? 16 : 15; }
 
-int chain_jac_nnz(int n) { return n > 1 ? 16 * n - 4 : 12; }
+int chain_jac_nnz(int n) { return n > 1 ? 13 * n - 2 : 11; }
 
 /* the constants of f, from the parameter vector */
 struct chain_consts {
@@ -72,7 +72,6 @@ void chain_jac_pattern(int n, int *colptr, int *rowind)
         colptr[2 * i + 1] = nz;
         rowind[nz++] = 2 * i;
         rowind[nz++] = 2 * i + 1;
-        rowind[nz++] = 2 * n + 2 * i;
         rowind[nz++] = 2 * n + 2 * i + 1;
         colptr[2 * i + 2] = nz;
     }
@@ -84,7 +83,8 @@ void chain_jac_pattern(int n, int *colptr, int *rowind)
         for (j = i - 1; j <= i + 1; ++j) {
             if (j < 0 || j >= n)
                 continue;
-            rowind[nz++] = 2 * n + 2 * j;
+            if (j == i)
+                rowind[nz++] = 2 * n + 2 * j;
             rowind[nz++] = 2 * n + 2 * j + 1;
         }
         colptr[2 * n + 2 * i + 2] = nz;
@@ -109,7 +109,6 @@ int chain_jac_sparse(int n, double t, const double *y, const double *p, double *
         *w++ = k.c * dtemp + pa * v * inv_x;         /* d U_c_i' / d x_i */
         *w++ = 1.0;                                  /* d x_i' / d x_i' */
         *w++ = -k.mu * k.inv_m;                      /* d x_i'' / d x_i' */
-        *w++ = 0.0;                                  /* d U_i' / d x_i' (structural zero) */
         *w++ = 2.0 * k.mu * v - pa;                  /* d U_c_i' / d x_i' */
     }
     for (i = 0; i < n; ++i) {               /* columns U_i, U_c_i */
@@ -121,13 +120,11 @@ int chain_jac_sparse(int n, double t, const double *y, const double *p, double *
         *w++ = -cxt;                                 /* d U_i' / d U_i */
         *w++ = cxt - v * inv_ax;                     /* d U_c_i' / d U_i */
         if (i > 0) {
-            *w++ = 0.0;                              /* d U_{i-1}' / d U_c_i (structural zero) */
             *w++ = kc;                               /* d U_c_{i-1}' / d U_c_i */
         }
         *w++ = cxtc;                                 /* d U_i' / d U_c_i */
         *w++ = -cxtc - neighbours * kc;              /* d U_c_i' / d U_c_i */
         if (i + 1 < n) {
-            *w++ = 0.0;                              /* d U_{i+1}' / d U_c_i (structural zero) */
             *w++ = kc;                               /* d U_c_{i+1}' / d U_c_i */
         }
     }

@@ -24,12 +24,12 @@
  * generated chain_N_JAC_CSC_COLPTR / _ROWIND (as emitted when this file was
  * written): rows ascending in each column,
  *   column x_i:   rows x_i', U_i, U_c_i
- *   column x_i':  rows x_i, x_i', U_i, U_c_i
+ *   column x_i':  rows x_i, x_i', U_c_i
  *   column U_i:   rows x_i', U_i, U_c_i
- *   column U_c_i: rows U_j, U_c_j for the cells j = i-1, i, i+1 that exist
- * (16n - 4 entries for n > 1, 12 for n = 1).  The generated pattern is
- * structural: it also holds the entries dU_i'/dx_i' and dU_j'/dU_c_i (j != i),
- * which are identically zero; they are stored here as explicit zeros.
+ *   column U_c_i: rows U_i, U_c_i, and U_c_j for the neighbours j = i-1, i+1 that exist
+ * (13n - 2 entries for n > 1, 11 for n = 1): the exact nonzeros, as the generated
+ * code has them since its closed forms are differentiated (dU_i'/dx_i' and
+ * dU_j'/dU_c_i for j != i cancel).
  *
  * No function checks domains or finiteness (unlike the generated code, which
  * checks x > 0, P > 0, T > 0, T_c > 0, the parameter domains and that every
@@ -44,7 +44,7 @@ extern "C" {
 
 int chain_ny(int n);        /* 4n */
 int chain_np(int n);        /* 15 for n == 1, else 16 */
-int chain_jac_nnz(int n);   /* 12 for n == 1, else 16n - 4 */
+int chain_jac_nnz(int n);   /* 11 for n == 1, else 13n - 2 */
 /* colptr[4n + 1], rowind[chain_jac_nnz(n)] */
 void chain_jac_pattern(int n, int *colptr, int *rowind);
 int chain_rhs(int n, double t, const double *y, const double *p, double *dydt);

@@ -211,7 +211,6 @@ int piston_adiabatic_energy_jac_sparse(double t, const double *y, const double *
     values[0] = 1;  /* df[0]/dx' */
     values[1] = p[2];  /* df[2]/dx' */
     values[2] = -tmp0*tmp1 - tmp1;  /* df[1]/dV */
-    values[3] = 0;  /* df[2]/dV */
 #ifndef piston_adiabatic_energy_UNCHECKED
     if (!piston_adiabatic_energy_finite_(values, piston_adiabatic_energy_JAC_NNZ))
         return piston_adiabatic_energy_ERR_NONFINITE;

@@ -101,7 +101,7 @@
 #define piston_adiabatic_energy_NINV 0
 #define piston_adiabatic_energy_NSOCS 6
 #define piston_adiabatic_energy_DOF 3
-#define piston_adiabatic_energy_JAC_NNZ 4
+#define piston_adiabatic_energy_JAC_NNZ 3
 /* work arrays of piston_adiabatic_energy_init_work (doubles, ints); piston_adiabatic_energy_init puts them on the stack */
 #define piston_adiabatic_energy_INIT_NWORK 168
 #define piston_adiabatic_energy_INIT_NIWORK 3
@@ -153,8 +153,8 @@
 /* structural nonzeros of df/dy, compressed sparse column (CSC) as piston_adiabatic_energy_jac_sparse
    returns them: column c holds values[COLPTR[c]] .. values[COLPTR[c+1] - 1], in the
    rows ROWIND[COLPTR[c]] .. (ascending); piston_adiabatic_energy_JAC_NNZ values in all */
-#define piston_adiabatic_energy_JAC_CSC_COLPTR { 0, 0, 2, 4 }
-#define piston_adiabatic_energy_JAC_CSC_ROWIND { 0, 2, 1, 2 }
+#define piston_adiabatic_energy_JAC_CSC_COLPTR { 0, 0, 2, 3 }
+#define piston_adiabatic_energy_JAC_CSC_ROWIND { 0, 2, 1 }
 
 /* parameter defaults (piston_adiabatic_energy_NP values) */
 #define piston_adiabatic_energy_PARAMETER_DEFAULTS { 1.0, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 0.0 }

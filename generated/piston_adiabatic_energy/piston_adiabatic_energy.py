@@ -35,9 +35,9 @@ INVARIANT_NAMES = ()
 SOCS_RESIDUAL_NAMES = ("glde[δx]", "gas_law", "internal_energy", "energy", "isentropic", "adiabat", )
 
 # structural nonzeros of df/dy, compressed sparse column (as jac_sparse returns them)
-JAC_NNZ = 4
-JAC_CSC_INDPTR = numpy.array([0, 0, 2, 4], dtype=numpy.int64)
-JAC_CSC_INDICES = numpy.array([0, 2, 1, 2], dtype=numpy.int64)
+JAC_NNZ = 3
+JAC_CSC_INDPTR = numpy.array([0, 0, 2, 3], dtype=numpy.int64)
+JAC_CSC_INDICES = numpy.array([0, 2, 1], dtype=numpy.int64)
 _JAC_COLUMNS = numpy.repeat(numpy.arange(NY), numpy.diff(JAC_CSC_INDPTR))
 
 PARAMETER_DEFAULTS = numpy.array([1.0, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 0.0], dtype=float)

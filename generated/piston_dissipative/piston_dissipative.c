@@ -241,13 +241,12 @@ int piston_dissipative_jac_sparse(double t, const double *y, const double *p, do
     values[2] = tmp3*y[1] - tmp6 + tmp8;  /* df[3]/dx */
     values[3] = 1;  /* df[0]/dx' */
     values[4] = -p[3]*tmp0;  /* df[1]/dx' */
-    values[5] = 0;  /* df[2]/dx' */
-    values[6] = -y[2]*tmp9 + 2*p[3]*y[1];  /* df[3]/dx' */
-    values[7] = tmp0*tmp9;  /* df[1]/dU */
-    values[8] = tmp10;  /* df[2]/dU */
-    values[9] = -tmp10 - tmp9*y[1];  /* df[3]/dU */
-    values[10] = tmp11;  /* df[2]/dU_c */
-    values[11] = -tmp11;  /* df[3]/dU_c */
+    values[5] = -y[2]*tmp9 + 2*p[3]*y[1];  /* df[3]/dx' */
+    values[6] = tmp0*tmp9;  /* df[1]/dU */
+    values[7] = tmp10;  /* df[2]/dU */
+    values[8] = -tmp10 - tmp9*y[1];  /* df[3]/dU */
+    values[9] = tmp11;  /* df[2]/dU_c */
+    values[10] = -tmp11;  /* df[3]/dU_c */
 #ifndef piston_dissipative_UNCHECKED
     if (!piston_dissipative_finite_(values, piston_dissipative_JAC_NNZ))
         return piston_dissipative_ERR_NONFINITE;

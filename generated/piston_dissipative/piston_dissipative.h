@@ -109,7 +109,7 @@
 #define piston_dissipative_NINV 0
 #define piston_dissipative_NSOCS 9
 #define piston_dissipative_DOF 4
-#define piston_dissipative_JAC_NNZ 12
+#define piston_dissipative_JAC_NNZ 11
 /* work arrays of piston_dissipative_init_work (doubles, ints); piston_dissipative_init puts them on the stack */
 #define piston_dissipative_INIT_NWORK 319
 #define piston_dissipative_INIT_NIWORK 4
@@ -176,8 +176,8 @@
 /* structural nonzeros of df/dy, compressed sparse column (CSC) as piston_dissipative_jac_sparse
    returns them: column c holds values[COLPTR[c]] .. values[COLPTR[c+1] - 1], in the
    rows ROWIND[COLPTR[c]] .. (ascending); piston_dissipative_JAC_NNZ values in all */
-#define piston_dissipative_JAC_CSC_COLPTR { 0, 3, 7, 10, 12 }
-#define piston_dissipative_JAC_CSC_ROWIND { 1, 2, 3, 0, 1, 2, 3, 1, 2, 3, 2, 3 }
+#define piston_dissipative_JAC_CSC_COLPTR { 0, 3, 6, 9, 11 }
+#define piston_dissipative_JAC_CSC_ROWIND { 1, 2, 3, 0, 1, 3, 1, 2, 3, 2, 3 }
 
 /* parameter defaults (piston_dissipative_NP values) */
 #define piston_dissipative_PARAMETER_DEFAULTS { 9.0, 1.0, 0.2, 0.8, 0.5, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 0.0 }

@@ -35,9 +35,9 @@ INVARIANT_NAMES = ()
 SOCS_RESIDUAL_NAMES = ("glde[δx]", "gas_law", "internal_energy", "geometry", "entropy", "container_energy", "container_entropy", "fourier", "energy", )
 
 # structural nonzeros of df/dy, compressed sparse column (as jac_sparse returns them)
-JAC_NNZ = 12
-JAC_CSC_INDPTR = numpy.array([0, 3, 7, 10, 12], dtype=numpy.int64)
-JAC_CSC_INDICES = numpy.array([1, 2, 3, 0, 1, 2, 3, 1, 2, 3, 2, 3], dtype=numpy.int64)
+JAC_NNZ = 11
+JAC_CSC_INDPTR = numpy.array([0, 3, 6, 9, 11], dtype=numpy.int64)
+JAC_CSC_INDICES = numpy.array([1, 2, 3, 0, 1, 3, 1, 2, 3, 2, 3], dtype=numpy.int64)
 _JAC_COLUMNS = numpy.repeat(numpy.arange(NY), numpy.diff(JAC_CSC_INDPTR))
 
 PARAMETER_DEFAULTS = numpy.array([9.0, 1.0, 0.2, 0.8, 0.5, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 0.0], dtype=float)
