@@ -267,3 +267,97 @@ def find_sequence_runs(exprs: Sequence[sp.Basic], storage: Callable[[sp.Symbol],
         runs.append(SequenceRun(i, period, count, tuple(run.template.args), run.slots))
         i += count * period
     return runs
+
+
+PEEL_MAX = 4                     # iterations a run may lose to join a loop over other cells
+
+
+def _cell_shift(ref_slots: Sequence[tuple[str, int, int]], count: int, run: Run) -> int | None:
+    """d such that iteration c of ``run`` is iteration c + d of a loop of ``count``
+    iterations reading ``ref_slots`` (array, base, stride): the shift most of their
+    slots agree on (same array, same stride, bases a whole number of strides apart),
+    the smallest such shift on a tie; None without one."""
+    votes: dict[int, int] = defaultdict(int)
+    for array, base, stride in ref_slots:
+        for sb in run.slots:
+            if array == sb.array and stride == sb.stride != 0 \
+                    and (sb.base - base) % stride == 0:
+                d = (sb.base - base) // stride
+                if -count < d < count:
+                    votes[d] += 1
+    if not votes:
+        return None
+    return max(votes, key=lambda d: (votes[d], -abs(d), -d))
+
+
+def _rebased(run: Run, start: int) -> Run:
+    """run from its iteration ``start`` on (slots and target moved by start strides)."""
+    slots = tuple(Slot(sl.symbol, sl.array, sl.base + sl.stride * start, sl.stride)
+                  for sl in run.slots)
+    return Run(run.members[start:], run.target, run.base + run.stride * start, run.stride,
+               run.template, slots)
+
+
+@dataclass(frozen=True)
+class FusedLoop:
+    """Runs over the same cells in one loop of ``count`` iterations: each run rebased to
+    the loop's first cell, its slots shared where they are the same element, so that
+    one body computes a cell's common subexpressions (1/x, ...) once."""
+
+    runs: tuple[Run, ...]
+    count: int
+    slots: tuple[Slot, ...]
+
+
+def fuse_runs(runs: Sequence[Run], min_run: int = MIN_RUN, peel_max: int = PEEL_MAX
+              ) -> tuple[list[FusedLoop], list[int]]:
+    """(loops, positions of the outputs peeled off them) for ``runs`` of independent
+    outputs (from :func:`find_runs`).
+
+    Runs whose reads are aligned by a shift of whole cells share one loop over the
+    cells they all cover; a run joins only if neither it nor the loop loses more
+    than ``peel_max`` iterations (the end cells of a chain differ from the
+    interior ones), and the iterations outside the common cells are returned to
+    be printed unrolled.  A run without slots, or aligned with no other, is a loop
+    of its own."""
+    loops: list[FusedLoop] = []
+    peeled: list[int] = []
+    remaining = sorted(runs, key=lambda r: (-r.count, r.members[0]))
+    while remaining:
+        ref = remaining.pop(0)
+        group, lo, hi = [(ref, 0)], 0, ref.count
+        # the group's reads in the cells of ref: iteration c of a run of shift d reads
+        # base + stride*(c - d)
+        known = {(sl.array, sl.base, sl.stride) for sl in ref.slots}
+        if ref.slots:
+            for r in list(remaining):
+                d = _cell_shift(sorted(known), ref.count, r) if r.slots else None
+                if d is None:
+                    continue
+                nlo, nhi = max(lo, d), min(hi, d + r.count)
+                if nhi - nlo >= min_run and ref.count - (nhi - nlo) <= peel_max \
+                        and r.count - (nhi - nlo) <= peel_max:
+                    group.append((r, d))
+                    lo, hi = nlo, nhi
+                    known |= {(sl.array, sl.base - sl.stride * d, sl.stride) for sl in r.slots}
+                    remaining.remove(r)
+        parts, canonical, slots = [], {}, []
+        for r, d in group:
+            start = lo - d
+            peeled.extend(r.members[:start] + r.members[start + hi - lo:])
+            based = _rebased(r, start)
+            based = Run(based.members[:hi - lo], based.target, based.base, based.stride,
+                        based.template, based.slots)
+            sub = {}
+            for sl in based.slots:
+                key = (sl.array, sl.base, sl.stride)
+                if key not in canonical:
+                    canonical[key] = sl
+                    slots.append(sl)
+                sub[sl.symbol] = canonical[key].symbol
+            parts.append(Run(based.members, based.target, based.base, based.stride,
+                             based.template.xreplace(sub),
+                             tuple(canonical[(s.array, s.base, s.stride)] for s in based.slots)))
+        loops.append(FusedLoop(tuple(parts), hi - lo, tuple(slots)))
+    loops.sort(key=lambda lp: min(r.members[0] for r in lp.runs))
+    return loops, sorted(peeled)

@@ -43,7 +43,7 @@ from .expression_ir import (STATUS_NAMES, STATUS_NONFINITE, STATUS_PARAMETER_DOM
                             STATUS_STATE_DOMAIN, Accessors, Assignment, Block, CFormatter, Check,
                             NumpyFormatter, build_block)
 from .block_solve import BlockSolve, StructurallySingular, closed_forms, plan_block_solve
-from .cell_loops import MIN_RUN, Run, find_runs, find_sequence_runs, parse_element
+from .cell_loops import fuse_runs, MIN_RUN, Run, find_runs, find_sequence_runs, parse_element
 from .jet import TIME, JetSpace
 from .reduction import EquationsOfMotion
 
@@ -309,6 +309,7 @@ class _Functions:
     a_index: tuple[int, ...]      # flat row-major index i*NZ + j of each A output
     plan: BlockSolve              # the block-triangular solve of A z = b and of dz/dy
     closed: frozenset             # unknowns j with a closed form (block_solve.closed_forms)
+    closed_z: dict                # z_j symbol -> its closed form
     c_zsolve: Block               # C: closed z_j, then A's entries and b of the other rows
     c_zsolve_targets: tuple[str, ...]
     c_dz: Block                   # C: d z_j/dy of the closed z_j, then R of the other rows
@@ -494,7 +495,8 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
     return _Functions(domain, domain_q, residual, residual_jac, tuple(rj_index),
                       socs_residual, socs_jac, tuple(sj_index), init_jac, tuple(ij_index),
                       offset, zsolve, tuple(i * nz + j for i, j in a_nz), plan,
-                      frozenset(closed), build_block(cz), tuple(cz_targets),
+                      frozenset(closed), {z[j]: f for j, f in closed.items()},
+                      build_block(cz), tuple(cz_targets),
                       build_block(cdz if c_jac_values is None else []), tuple(cdz_targets),
                       c_jac_values, rhs, jac,
                       (tuple(r_colptr), tuple(r_rows)),
@@ -692,7 +694,12 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         macros=macros,
         chain=fns.chain, zrow=fns.zrow, uses_z=funcs,
         c_domain=c_lines(fns.domain, "unused", "domain"),
-        c_z=c_z, c_rhs=c_lines(fns.rhs, "dydt", "rhs"),
+        c_z=c_z,
+        # every z_j in closed form: the rhs is one block in y, with no z array
+        c_rhs_closed=fns.c_jac_values is not None,
+        c_rhs=(c_lines(build_block([(label, e.xreplace(fns.closed_z)) for label, e in
+                                    fns.rhs.source[0]]), "dydt", "rhs")
+               if fns.c_jac_values is not None else c_lines(fns.rhs, "dydt", "rhs")),
         c_dz=(c_lines(fns.c_dz, lambda k: fns.c_dz_targets[k], "dz_dy")
               if fns.c_jac_values is None else []),
         c_jac_values=(c_lines(fns.c_jac_values, "values", "jac_sparse")
@@ -776,6 +783,9 @@ def _cell_loops(block: Block, target, fmt: CFormatter, status_prefix: str, seria
             return None
         items.append((*element, e))
     runs, rest = find_runs(items, fmt.accessors) if items else ([], [])
+    # the runs over the same cells share a loop; its end cells are printed unrolled
+    fused, peeled = fuse_runs(runs)
+    rest = sorted(rest + peeled)
     # sums over the cells (a total energy, a total entropy): their repeated terms
     # are accumulated in loops after the rest of the sum is assigned
     sums = []                            # (output k, target text, runs of its terms)
@@ -791,7 +801,7 @@ def _cell_loops(block: Block, target, fmt: CFormatter, status_prefix: str, seria
     check_runs = find_sequence_runs(
         [sp.Tuple(c.expr, c.bound, relation[c.relation], sp.Integer(c.status)) for c in checks],
         fmt.accessors, max_period=8) if checks else []
-    if not runs and not check_runs and not sums:
+    if not fused and not check_runs and not sums:
         return None
     in_runs = {r.start + i for r in check_runs for i in range(r.count * r.period)}
     kept_checks = [c for i, c in enumerate(checks) if i not in in_runs]
@@ -806,16 +816,14 @@ def _cell_loops(block: Block, target, fmt: CFormatter, status_prefix: str, seria
                               f"{first.message}, for c_ = 0..{r.count - 1}"))
         lines += _loop_lines(fmt, [], unit, r.slots, r.count, [], status_prefix, invariant,
                              next(serial))
-    # outputs are independent of each other: the runs of one length share one loop
-    # (and its common subexpressions)
-    by_count: dict[int, list] = {}
-    for r in runs:
-        by_count.setdefault(r.count, []).append(r)
-    for count, group in by_count.items():
+    # outputs are independent of each other: the runs over the same cells share one
+    # loop (and its common subexpressions)
+    for loop in fused:
+        count = loop.count
         outs = [(outputs[r.members[0]][0] + f", for c_ = 0..{count - 1}", r.template)
-                for r in group]
-        lines += _loop_lines(fmt, outs, [], [sl for r in group for sl in r.slots], count,
-                             [r.target_text("c_") for r in group], status_prefix, invariant,
+                for r in loop.runs]
+        lines += _loop_lines(fmt, outs, [], loop.slots, count,
+                             [r.target_text("c_") for r in loop.runs], status_prefix, invariant,
                              next(serial))
     for k, text, term_runs in sums:
         for r in term_runs:

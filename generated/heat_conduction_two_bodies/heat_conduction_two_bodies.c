@@ -13,7 +13,7 @@
 /* 1 if v[0..n) are all finite: x * 0 is 0 for a finite x and NaN for an infinite
    or NaN one, and a sum with a NaN is NaN; four sums keep the adds independent,
    without the branch per value of an isfinite() loop */
-static int heat_conduction_two_bodies_finite_(const double *v, int n)
+static inline int heat_conduction_two_bodies_finite_(const double *v, int n)
 {
     double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
     int k;
@@ -30,7 +30,7 @@ static int heat_conduction_two_bodies_finite_(const double *v, int n)
 #endif
 
 /* coordinates and parameters inside their declared domains */
-static int heat_conduction_two_bodies_domain(double t, const double *y, const double *p)
+static inline int heat_conduction_two_bodies_domain(double t, const double *y, const double *p)
 {
     (void)t;
     (void)y;
@@ -165,20 +165,13 @@ static inline int heat_conduction_two_bodies_highest(double t, const double *y, 
 
 int heat_conduction_two_bodies_rhs(double t, const double *y, const double *p, double *dydt)
 {
-    double z[2];
-    double a[heat_conduction_two_bodies_NA_];
-    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
-    int piv[1] = {0};
-
     int k, status;
     status = heat_conduction_two_bodies_domain(t, y, p);
     if (status != heat_conduction_two_bodies_OK)
         return status;
-    status = heat_conduction_two_bodies_highest(t, y, p, z, a, lu, piv);
-    if (status != heat_conduction_two_bodies_OK)
-        return status;
-    dydt[0] = z[0];  /* U_1' */
-    dydt[1] = z[1];  /* U_2' */
+    const double tmp0 = y[1]*p[2]/p[1] - y[0]*p[2]/p[0];
+    dydt[0] = tmp0;  /* U_1' */
+    dydt[1] = -tmp0;  /* U_2' */
 #ifndef heat_conduction_two_bodies_UNCHECKED
     if (!heat_conduction_two_bodies_finite_(dydt, heat_conduction_two_bodies_NY))
         return heat_conduction_two_bodies_ERR_NONFINITE;

@@ -13,7 +13,7 @@
 /* 1 if v[0..n) are all finite: x * 0 is 0 for a finite x and NaN for an infinite
    or NaN one, and a sum with a NaN is NaN; four sums keep the adds independent,
    without the branch per value of an isfinite() loop */
-static int piston_adiabatic_finite_(const double *v, int n)
+static inline int piston_adiabatic_finite_(const double *v, int n)
 {
     double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
     int k;
@@ -30,7 +30,7 @@ static int piston_adiabatic_finite_(const double *v, int n)
 #endif
 
 /* coordinates and parameters inside their declared domains */
-static int piston_adiabatic_domain(double t, const double *y, const double *p)
+static inline int piston_adiabatic_domain(double t, const double *y, const double *p)
 {
     (void)t;
     (void)y;
@@ -170,20 +170,13 @@ static inline int piston_adiabatic_highest(double t, const double *y, const doub
 
 int piston_adiabatic_rhs(double t, const double *y, const double *p, double *dydt)
 {
-    double z[1];
-    double a[piston_adiabatic_NA_];
-    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
-    int piv[1] = {0};
-
     int k, status;
     status = piston_adiabatic_domain(t, y, p);
     if (status != piston_adiabatic_OK)
         return status;
-    status = piston_adiabatic_highest(t, y, p, z, a, lu, piv);
-    if (status != piston_adiabatic_OK)
-        return status;
+    const double tmp0 = (1.0/(p[3]));
     dydt[0] = y[1];  /* x' */
-    dydt[1] = z[0];  /* x'' */
+    dydt[1] = -p[1] + pow(p[2], -tmp0)*p[4]*pow(y[0], -tmp0)/(p[0]*y[0]);  /* x'' */
 #ifndef piston_adiabatic_UNCHECKED
     if (!piston_adiabatic_finite_(dydt, piston_adiabatic_NY))
         return piston_adiabatic_ERR_NONFINITE;

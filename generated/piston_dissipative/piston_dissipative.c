@@ -13,7 +13,7 @@
 /* 1 if v[0..n) are all finite: x * 0 is 0 for a finite x and NaN for an infinite
    or NaN one, and a sum with a NaN is NaN; four sums keep the adds independent,
    without the branch per value of an isfinite() loop */
-static int piston_dissipative_finite_(const double *v, int n)
+static inline int piston_dissipative_finite_(const double *v, int n)
 {
     double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
     int k;
@@ -30,7 +30,7 @@ static int piston_dissipative_finite_(const double *v, int n)
 #endif
 
 /* coordinates and parameters inside their declared domains */
-static int piston_dissipative_domain(double t, const double *y, const double *p)
+static inline int piston_dissipative_domain(double t, const double *y, const double *p)
 {
     (void)t;
     (void)y;
@@ -192,22 +192,20 @@ static inline int piston_dissipative_highest(double t, const double *y, const do
 
 int piston_dissipative_rhs(double t, const double *y, const double *p, double *dydt)
 {
-    double z[3];
-    double a[piston_dissipative_NA_];
-    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
-    int piv[1] = {0};
-
     int k, status;
     status = piston_dissipative_domain(t, y, p);
     if (status != piston_dissipative_OK)
         return status;
-    status = piston_dissipative_highest(t, y, p, z, a, lu, piv);
-    if (status != piston_dissipative_OK)
-        return status;
+    const double tmp0 = (1.0/(p[1]));
+    const double tmp1 = (1.0/(p[7]));
+    const double tmp2 = (1.0/(y[0]));
+    const double tmp3 = p[9]*p[2]*y[0];
+    const double tmp4 = y[2]*tmp1;
+    const double tmp5 = y[3]*tmp3/p[4] - tmp3*tmp4/(p[5]*p[6]);
     dydt[0] = y[1];  /* x' */
-    dydt[1] = z[0];  /* x'' */
-    dydt[2] = z[1];  /* U' */
-    dydt[3] = z[2];  /* U_c' */
+    dydt[1] = y[2]*tmp0*tmp1*tmp2 - p[0] - p[3]*tmp0*y[1];  /* x'' */
+    dydt[2] = tmp5;  /* U' */
+    dydt[3] = p[3]*(y[1]*y[1]) - tmp2*tmp4*y[1] - tmp5;  /* U_c' */
 #ifndef piston_dissipative_UNCHECKED
     if (!piston_dissipative_finite_(dydt, piston_dissipative_NY))
         return piston_dissipative_ERR_NONFINITE;

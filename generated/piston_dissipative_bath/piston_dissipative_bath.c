@@ -13,7 +13,7 @@
 /* 1 if v[0..n) are all finite: x * 0 is 0 for a finite x and NaN for an infinite
    or NaN one, and a sum with a NaN is NaN; four sums keep the adds independent,
    without the branch per value of an isfinite() loop */
-static int piston_dissipative_bath_finite_(const double *v, int n)
+static inline int piston_dissipative_bath_finite_(const double *v, int n)
 {
     double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
     int k;
@@ -30,7 +30,7 @@ static int piston_dissipative_bath_finite_(const double *v, int n)
 #endif
 
 /* coordinates and parameters inside their declared domains */
-static int piston_dissipative_bath_domain(double t, const double *y, const double *p)
+static inline int piston_dissipative_bath_domain(double t, const double *y, const double *p)
 {
     (void)t;
     (void)y;
@@ -201,22 +201,23 @@ static inline int piston_dissipative_bath_highest(double t, const double *y, con
 
 int piston_dissipative_bath_rhs(double t, const double *y, const double *p, double *dydt)
 {
-    double z[3];
-    double a[piston_dissipative_bath_NA_];
-    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
-    int piv[1] = {0};
-
     int k, status;
     status = piston_dissipative_bath_domain(t, y, p);
     if (status != piston_dissipative_bath_OK)
         return status;
-    status = piston_dissipative_bath_highest(t, y, p, z, a, lu, piv);
-    if (status != piston_dissipative_bath_OK)
-        return status;
+    const double tmp0 = (1.0/(p[1]));
+    const double tmp1 = (1.0/(p[6]));
+    const double tmp2 = (1.0/(y[0]));
+    const double tmp3 = y[3]/p[3];
+    const double tmp4 = p[16]*p[15]*y[0];
+    const double tmp5 = tmp3*tmp4;
+    const double tmp6 = y[2]*tmp1;
+    const double tmp7 = tmp4*tmp6/(p[4]*p[5]);
+    const double tmp8 = p[14]*p[13];
     dydt[0] = y[1];  /* x' */
-    dydt[1] = z[0];  /* x'' */
-    dydt[2] = z[1];  /* U' */
-    dydt[3] = z[2];  /* U_c' */
+    dydt[1] = y[2]*tmp0*tmp1*tmp2 - p[0] - p[2]*tmp0*y[1];  /* x'' */
+    dydt[2] = tmp5 - tmp7;  /* U' */
+    dydt[3] = p[17]*tmp8 + p[2]*(y[1]*y[1]) - tmp2*tmp6*y[1] - tmp3*tmp8 - tmp5 + tmp7;  /* U_c' */
 #ifndef piston_dissipative_bath_UNCHECKED
     if (!piston_dissipative_bath_finite_(dydt, piston_dissipative_bath_NY))
         return piston_dissipative_bath_ERR_NONFINITE;

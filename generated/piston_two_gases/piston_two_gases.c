@@ -13,7 +13,7 @@
 /* 1 if v[0..n) are all finite: x * 0 is 0 for a finite x and NaN for an infinite
    or NaN one, and a sum with a NaN is NaN; four sums keep the adds independent,
    without the branch per value of an isfinite() loop */
-static int piston_two_gases_finite_(const double *v, int n)
+static inline int piston_two_gases_finite_(const double *v, int n)
 {
     double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
     int k;
@@ -30,7 +30,7 @@ static int piston_two_gases_finite_(const double *v, int n)
 #endif
 
 /* coordinates and parameters inside their declared domains */
-static int piston_two_gases_domain(double t, const double *y, const double *p)
+static inline int piston_two_gases_domain(double t, const double *y, const double *p)
 {
     (void)t;
     (void)y;

@@ -13,7 +13,7 @@
 /* 1 if v[0..n) are all finite: x * 0 is 0 for a finite x and NaN for an infinite
    or NaN one, and a sum with a NaN is NaN; four sums keep the adds independent,
    without the branch per value of an isfinite() loop */
-static int wagon_isolated_finite_(const double *v, int n)
+static inline int wagon_isolated_finite_(const double *v, int n)
 {
     double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
     int k;
@@ -30,7 +30,7 @@ static int wagon_isolated_finite_(const double *v, int n)
 #endif
 
 /* coordinates and parameters inside their declared domains */
-static int wagon_isolated_domain(double t, const double *y, const double *p)
+static inline int wagon_isolated_domain(double t, const double *y, const double *p)
 {
     (void)t;
     (void)y;
@@ -162,21 +162,13 @@ static inline int wagon_isolated_highest(double t, const double *y, const double
 
 int wagon_isolated_rhs(double t, const double *y, const double *p, double *dydt)
 {
-    double z[2];
-    double a[wagon_isolated_NA_];
-    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
-    int piv[1] = {0};
-
     int k, status;
     status = wagon_isolated_domain(t, y, p);
     if (status != wagon_isolated_OK)
         return status;
-    status = wagon_isolated_highest(t, y, p, z, a, lu, piv);
-    if (status != wagon_isolated_OK)
-        return status;
     dydt[0] = y[1];  /* x' */
-    dydt[1] = z[0];  /* x'' */
-    dydt[2] = z[1];  /* U' */
+    dydt[1] = -p[1]*y[1]/p[0];  /* x'' */
+    dydt[2] = p[1]*(y[1]*y[1]);  /* U' */
 #ifndef wagon_isolated_UNCHECKED
     if (!wagon_isolated_finite_(dydt, wagon_isolated_NY))
         return wagon_isolated_ERR_NONFINITE;
