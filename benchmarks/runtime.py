@@ -63,6 +63,7 @@ import hashlib
 import importlib
 import inspect
 import json
+import shutil
 import os
 import pickle
 import platform
@@ -850,6 +851,15 @@ def measure(args, n: int, src: Path, have: dict) -> dict:
         info.update(gcc)
         if "error" not in gcc:
             ctx.socs_dir = folder
+            # the same C built with -Dchain_N_UNCHECKED: no domain checks or finiteness
+            # sweeps, as in the hand-written code
+            unchecked = folder / "unchecked"
+            unchecked.mkdir(exist_ok=True)
+            for f in (f"chain_{n}.c", f"chain_{n}.h"):
+                if not (unchecked / f).is_file():
+                    shutil.copyfile(folder / f, unchecked / f)
+            builds["socs_unchecked"] = gcc_object(unchecked / f"chain_{n}.c", unchecked,
+                                                  args.gcc_limit, (f"-Dchain_{n}_UNCHECKED",))
     progress("socs build", _fmt_build(builds["socs"], "pipeline_s"))
     # -- hand-written C
     hw_src = {f: (HERE / "handwritten" / f).read_text() for f in ("chain.c", "chain.h")}
@@ -897,6 +907,12 @@ def measure(args, n: int, src: Path, have: dict) -> dict:
                              "rhs": (f"chain_{n}_rhs(0.0, y, P, out)", ny - 1, ny),
                              "jac_sparse": (f"chain_{n}_jac_sparse(0.0, y, P, out)", nnz - 1, nnz),
                              "jac": (f"chain_{n}_jac(0.0, y, P, out)", ny * ny - 1, ny * ny)})
+        if "error" not in builds.get("socs_unchecked", {"error": "not built"}):
+            impls["socs_unchecked"] = (
+                pro, "static void setup(void) {}\n", ctx.socs_dir / "unchecked" / f"chain_{n}.o",
+                f"{ny} * {ny}", {
+                    "rhs": (f"chain_{n}_rhs(0.0, y, P, out)", ny - 1, ny),
+                    "jac_sparse": (f"chain_{n}_jac_sparse(0.0, y, P, out)", nnz - 1, nnz)})
     if ctx.hw_dir:
         nnz = 13 * n - 2 if n > 1 else 11
         impls["handwritten"] = (f'#include "{hw_dir / "chain.h"}"', "static void setup(void) {}\n",
@@ -1229,6 +1245,20 @@ def render(results: dict) -> str:
             f"{_cell(c, 'casadi_c', 'jac_sparse')} | {_cell(c, 'casadi_vm', 'jac_sparse')} | "
             f"{_cell(c, 'socs', 'jac')} | "
             f"{_ratio(_get(c, 'socs', 'jac_sparse'), _get(c, 'casadi_c', 'jac_sparse'))} |")
+    lines += ["", "The same generated C built with `-Dchain_N_UNCHECKED` (no domain checks, no "
+              "finiteness sweeps, like the hand-written code), ns per call in the same rounds:", "",
+              "| N | rhs: socs unchecked | unchecked / hand | checked / unchecked "
+              "| Jacobian: socs unchecked sparse | unchecked / hand | unchecked / CasADi C |",
+              "|---:|---:|---:|---:|---:|---:|---:|"]
+    for n in sizes:
+        c = runs[n]["c_loop"]
+        lines.append(
+            f"| {n} | {_cell(c, 'socs_unchecked', 'rhs')} | "
+            f"{_ratio(_get(c, 'socs_unchecked', 'rhs'), _get(c, 'handwritten', 'rhs'))} | "
+            f"{_ratio(_get(c, 'socs', 'rhs'), _get(c, 'socs_unchecked', 'rhs'))} | "
+            f"{_cell(c, 'socs_unchecked', 'jac_sparse')} | "
+            f"{_ratio(_get(c, 'socs_unchecked', 'jac_sparse'), _get(c, 'handwritten', 'jac_sparse'))} | "
+            f"{_ratio(_get(c, 'socs_unchecked', 'jac_sparse'), _get(c, 'casadi_c', 'jac_sparse'))} |")
     # Python calls
     lines += ["", "One rhs call from Python, us (timeit, median of 7):", "",
               "| N | socs API `m.rhs(t, y, p)` | raw ctypes, generated | ctypes, hand-written "
@@ -1305,13 +1335,16 @@ def targets(runs: dict) -> list[list[str]]:
             met = value <= limit
             rows.append([name, str(n), f"{value:.3g}{unit}",
                          "yes" if met else f"no ({value / limit:.3g}x the target)"])
-    for n in (1, 1000):
+    for n in (1, 100, 1000):
         if n in runs:
             c = runs[n]["c_loop"]
             a, b = _get(c, "socs", "rhs"), _get(c, "handwritten", "rhs")
             err = (runs[n]["builds"].get("socs") or {}).get("error")
             add("rhs within 1.1x of hand-written C", n, a / b if a and b else None, 1.1, "x",
                 f"socs: {err}" if err else None)
+            a = _get(c, "socs_unchecked", "rhs")
+            add("rhs within 1.1x of hand-written C, unchecked build", n,
+                a / b if a and b else None, 1.1, "x", f"socs: {err}" if err else None)
     for n in sorted(runs):
         c = runs[n]["c_loop"]
         a, b = _get(c, "socs", "jac_sparse"), _get(c, "casadi_c", "jac_sparse")
@@ -1319,6 +1352,9 @@ def targets(runs: dict) -> list[list[str]]:
                if k in ("socs", "casadi") and "error" in v]
         add("sparse Jacobian within 2x of CasADi's nonzeros-only C", n, a / b if a and b else None,
             2.0, "x", "; ".join(why) or None)
+        a = _get(c, "socs_unchecked", "jac_sparse")
+        add("sparse Jacobian within 2x of CasADi's nonzeros-only C, unchecked build", n,
+            a / b if a and b else None, 2.0, "x", "; ".join(why) or None)
     for n in sorted(runs):
         err = (runs[n]["builds"].get("socs") or {}).get("error")
         add("Python call of the rhs under 0.5 us", n,
