@@ -287,7 +287,10 @@ def _cell_shift(ref_slots: Sequence[tuple[str, int, int]], count: int, run: Run)
                     votes[d] += 1
     if not votes:
         return None
-    return max(votes, key=lambda d: (votes[d], -abs(d), -d))
+    # on a tie (a run reading its neighbours' elements), the shift that centres the
+    # shorter run: a chain's interior cells lose one cell at each end
+    centre = (count - run.count) / 2
+    return max(votes, key=lambda d: (votes[d], -abs(d - centre), -abs(d), -d))
 
 
 def _rebased(run: Run, start: int) -> Run:
@@ -329,7 +332,9 @@ def fuse_runs(runs: Sequence[Run], min_run: int = MIN_RUN, peel_max: int = PEEL_
         # the group's reads in the cells of ref: iteration c of a run of shift d reads
         # base + stride*(c - d)
         known = {(sl.array, sl.base, sl.stride) for sl in ref.slots}
-        if ref.slots:
+        grew = bool(ref.slots)
+        while grew:                 # again after a run joins: its reads may align others
+            grew = False
             for r in list(remaining):
                 d = _cell_shift(sorted(known), ref.count, r) if r.slots else None
                 if d is None:
@@ -341,6 +346,7 @@ def fuse_runs(runs: Sequence[Run], min_run: int = MIN_RUN, peel_max: int = PEEL_
                     lo, hi = nlo, nhi
                     known |= {(sl.array, sl.base - sl.stride * d, sl.stride) for sl in r.slots}
                     remaining.remove(r)
+                    grew = True
         parts, canonical, slots = [], {}, []
         for r, d in group:
             start = lo - d

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from socs_compiler.cell_loops import MIN_RUN, find_runs, find_sequence_runs
+from socs_compiler.cell_loops import MIN_RUN, PEEL_MAX, find_runs, find_sequence_runs, fuse_runs
 from socs_compiler.diagnostics import Source
 from socs_compiler.driver import run
 from socs_compiler.emit import emit, write_model
@@ -54,6 +54,47 @@ def test_interleaved_runs_with_their_own_strides_and_boundaries():
         for c, k in enumerate(r.members):
             sub = {sl.symbol: Y[sl.base + sl.stride * c] for sl in r.slots}
             assert r.template.xreplace(sub) == items[k][2]
+
+
+def test_runs_over_the_same_cells_share_one_loop_and_peel_the_end_cells():
+    n = 8
+    items = []
+    for c in range(n):                       # dydt[2c] = y[2c+1] y[2c]
+        items.append(("d", 2 * c, Y[2 * c + 1] * Y[2 * c]))
+    for c in range(n):                       # dydt[2c+1] = p0/y[2c] + neighbour coupling
+        left = Y[2 * c - 2] if c > 0 else 0
+        right = Y[2 * c + 2] if c < n - 1 else 0
+        items.append(("d", 2 * c + 1, P[0] / Y[2 * c] + P[1] * (left + right - 2 * Y[2 * c])))
+    for c in range(n):                       # e[c] = 1/y[2c]: reads only the even elements
+        items.append(("e", c, 1 / Y[2 * c]))
+    runs, rest = find_runs(items, storage)
+    loops, peeled = fuse_runs(runs)
+    # one loop over the interior cells 1..n-2: the counts 8, 6 and 8 are aligned by the
+    # reads y[2c] (shift 1 for the interior run); cells 0 and n-1 of the long runs peeled
+    assert [lp.count for lp in loops] == [n - 2]
+    assert sorted(items[k][:2] for k in peeled) == [("d", 0), ("d", 2 * n - 2), ("e", 0),
+                                                     ("e", n - 1)]
+    (loop,) = loops
+    covered = sorted(k for r in loop.runs for k in r.members)
+    assert sorted(covered + peeled + rest) == list(range(len(items)))
+    # every rebased run at loop iteration c is the output of the same cell; the loop's
+    # slots are shared: y[2c+2] (x of the cell) is one slot for all three runs
+    for r in loop.runs:
+        for c, k in enumerate(r.members):
+            sub = {sl.symbol: Y[sl.base + sl.stride * c] for sl in loop.slots}
+            assert r.template.xreplace(sub) == items[k][2]
+            assert r.base + r.stride * c == items[k][1]
+    assert len({(sl.array, sl.base, sl.stride) for sl in loop.slots}) == len(loop.slots)
+    assert ("y", 2, 2) in {(sl.array, sl.base, sl.stride) for sl in loop.slots}
+
+
+def test_runs_that_would_lose_many_cells_are_not_fused():
+    n = 4 + PEEL_MAX + 2
+    items = [("d", c, Y[2 * c]) for c in range(n)]              # all n cells
+    items += [("e", c, 2 * Y[2 * c]) for c in range(4)]          # the first 4 only
+    runs, _ = find_runs(items, storage)
+    loops, peeled = fuse_runs(runs)
+    assert sorted(lp.count for lp in loops) == [4, n] and peeled == []
 
 
 def test_no_run_when_the_expressions_differ_or_the_indices_are_not_affine():
