@@ -696,7 +696,7 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         c_domain=c_lines(fns.domain, "unused", "domain"),
         c_z=c_z,
         # every z_j in closed form: the rhs is one block in y, with no z array
-        c_rhs_closed=fns.c_jac_values is not None,
+        c_rhs_closed=fns.c_jac_values is not None, nclosed=len(fns.closed),
         c_rhs=(c_lines(build_block([(label, e.xreplace(fns.closed_z)) for label, e in
                                     fns.rhs.source[0]]), "dydt", "rhs")
                if fns.c_jac_values is not None else c_lines(fns.rhs, "dydt", "rhs")),

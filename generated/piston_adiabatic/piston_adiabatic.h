@@ -57,10 +57,13 @@
  *
  * Internally the highest derivatives z[piston_adiabatic_NZ] solve A(t, y) z = b(t, y)
  * block by block: the diagonal blocks of the block-triangular form of A's
- * structural pattern (1 block of at most 1 unknown), in dependency order, with a
- * dense LU with partial pivoting inside blocks of more than one unknown; the
- * Jacobian dz/dy = A^{-1}(db/dy - (dA/dy) z) is formed block row by block row.
- *
+ * structural pattern (1 block of at most 1 unknown), in dependency order.  A block
+ * of one unknown whose pivot cannot vanish on the declared domains is solved in
+ * closed form at compile time (1 of 1 unknowns); the others numerically, with a
+ * dense LU with partial pivoting inside blocks of more than one unknown, and the
+ * Jacobian dz/dy = A^{-1}(db/dy - (dA/dy) z) block row by block row.  With every
+ * unknown in closed form, piston_adiabatic_jac_sparse writes the derivatives of the closed
+ * forms directly and piston_adiabatic_jac scatters them. *
  * Built with -Dpiston_adiabatic_UNCHECKED, piston_adiabatic.c skips the checks of the declared
  * domains of coordinates and parameters and the finiteness sweeps over the
  * results (faster; for callers who keep the state inside the domain): the guards
