@@ -308,8 +308,7 @@ class _Functions:
     zsolve: Block                 # structural nonzeros of A (row-major), then b
     a_index: tuple[int, ...]      # flat row-major index i*NZ + j of each A output
     plan: BlockSolve              # the block-triangular solve of A z = b and of dz/dy
-    closed: frozenset             # unknowns j with a closed form (block_solve.closed_forms)
-    closed_z: dict                # z_j symbol -> its closed form
+    closed: dict                  # unknown j -> its closed form (block_solve.closed_forms)
     c_zsolve: Block               # C: closed z_j, then A's entries and b of the other rows
     c_zsolve_targets: tuple[str, ...]
     c_dz: Block                   # C: d z_j/dy of the closed z_j, then R of the other rows
@@ -375,7 +374,7 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
             if d != 0:
                 r_entries[(state_index[s], j)] = d
     # the structural nonzeros of R column by column (CSC), for both Jacobians
-    r_colptr, r_rows, r_list, r_cols_of = [0], [], [], []
+    r_colptr, r_rows, r_list = [0], [], []
     m_rows: list[list[int]] = [[] for _ in range(nz)]   # row j of R -> its columns
     keys = sorted(r_entries)
     k = 0
@@ -384,7 +383,6 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
             j = keys[k][1]
             r_rows.append(j)
             r_list.append((f"R[{j},{i}]", r_entries[keys[k]]))
-            r_cols_of.append((j, i))
             m_rows[j].append(i)
             k += 1
         r_colptr.append(len(r_rows))
@@ -396,8 +394,8 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
     # the C solves blocks of one unknown in closed form where that stays small; the
     # numpy module keeps the dense solve of A z = b, an independent check of it
     closed = closed_forms(plan, eom.A, eom.b, z)
-    numeric_rows = {i for blk in plan.blocks if not (blk.size == 1 and blk.cols[0] in closed)
-                    for i in blk.rows}
+    numeric_rows = {i for blk in _numeric_blocks(plan, closed) for i in blk.rows}
+    all_closed = len(closed) == nz
     cz = [(str(z[j]), closed[j]) for j in sorted(closed)]
     cz_targets = [f"z[{j}]" for j in sorted(closed)]
     for k, (i, j) in enumerate(a_nz):
@@ -420,17 +418,18 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
                         closed_dz[(j, col)] = d
                         cdz.append((f"d{z[j]}/d{states[col]}", d))
                         cdz_targets.append(f"dz[{blk.dz + c}]")
-    for k, (label, e) in enumerate(r_list):
-        i, c = r_cols_of[k]
+    for (c, i), e in sorted(r_entries.items()):           # the order of r_list
         if i in numeric_rows:
-            cdz.append((label, e))
+            cdz.append((f"R[{i},{c}]", e))
             cdz_targets.append(f"dz[{plan.r_position(i, c)}]")
+    if all_closed:                  # jac_sparse below needs neither dz nor its layout
+        cdz, cdz_targets = [], []
     # dz/dy: the rows of a block share the union of their patterns
     pattern_rows = {l: set(cols) for l, cols in plan.pattern().items()}
     sparsity = sorted(set(chain) | {(r, i) for r, j in zrow for i in pattern_rows.get(j, ())})
     # every unknown in closed form: jac_sparse writes its nonzeros directly (CSC order)
     c_jac_values = None
-    if len(closed) == nz:
+    if all_closed:
         # the pattern of the closed forms themselves: entries that cancel are left out
         row_of = {j: r for r, j in zrow}
         sparsity = sorted(set(chain) | {(row_of[j], col) for j, col in closed_dz})
@@ -495,10 +494,8 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
     return _Functions(domain, domain_q, residual, residual_jac, tuple(rj_index),
                       socs_residual, socs_jac, tuple(sj_index), init_jac, tuple(ij_index),
                       offset, zsolve, tuple(i * nz + j for i, j in a_nz), plan,
-                      frozenset(closed), {z[j]: f for j, f in closed.items()},
-                      build_block(cz), tuple(cz_targets),
-                      build_block(cdz if c_jac_values is None else []), tuple(cdz_targets),
-                      c_jac_values, rhs, jac,
+                      dict(closed), build_block(cz), tuple(cz_targets),
+                      build_block(cdz), tuple(cdz_targets), c_jac_values, rhs, jac,
                       (tuple(r_colptr), tuple(r_rows)),
                       coords, invariants, outputs, explicit, tuple(chain), tuple(zrow),
                       tuple(sparsity))
@@ -647,6 +644,8 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
     }
     a_index = fns.a_index
     A_entries = len(a_index)
+    all_closed = fns.c_jac_values is not None        # every z_j has a closed form
+    closed_z = {layout.highest[j]: f for j, f in fns.closed.items()}
     c_z = c_lines(fns.c_zsolve, lambda k: fns.c_zsolve_targets[k], "highest")
     py_z = py_lines(fns.zsolve, lambda k: (f"A[:, {a_index[k] // nz}, {a_index[k] % nz}]"
                                            if k < A_entries else f"b[{k - A_entries}]"))
@@ -696,14 +695,13 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         c_domain=c_lines(fns.domain, "unused", "domain"),
         c_z=c_z,
         # every z_j in closed form: the rhs is one block in y, with no z array
-        c_rhs_closed=fns.c_jac_values is not None, nclosed=len(fns.closed),
-        c_rhs=(c_lines(build_block([(label, e.xreplace(fns.closed_z)) for label, e in
+        all_closed=all_closed, nclosed=len(fns.closed),
+        c_rhs=(c_lines(build_block([(label, e.xreplace(closed_z)) for label, e in
                                     fns.rhs.source[0]]), "dydt", "rhs")
-               if fns.c_jac_values is not None else c_lines(fns.rhs, "dydt", "rhs")),
-        c_dz=(c_lines(fns.c_dz, lambda k: fns.c_dz_targets[k], "dz_dy")
-              if fns.c_jac_values is None else []),
+               if all_closed else c_lines(fns.rhs, "dydt", "rhs")),
+        c_dz=c_lines(fns.c_dz, lambda k: fns.c_dz_targets[k], "dz_dy"),
         c_jac_values=(c_lines(fns.c_jac_values, "values", "jac_sparse")
-                      if fns.c_jac_values is not None else None),
+                      if all_closed else None),
         c_coordinates=c_lines(fns.coordinates, lambda k: f"q[{k}]" if k < nq else f"qd[{k - nq}]",
                               "coordinates"),
         c_invariants=c_lines(fns.invariants, "r", "invariants"),
