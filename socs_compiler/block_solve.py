@@ -174,15 +174,19 @@ def plan_block_solve(nz: int, ny: int, a_entries: Sequence[tuple[int, int]],
                       max((blk.size for blk in blocks), default=0))
 
 
+def _symbolic_plan(A) -> BlockSolve:
+    nz = A.shape[0]
+    entries = sorted((i, j) for (i, j), v in A.todok().items() if v != 0)
+    return plan_block_solve(nz, 0, entries, [[] for _ in range(nz)])
+
+
 def solve_by_blocks(A, b) -> list:
     """z with A z = b, symbolically, block by block in the order of the block-triangular
     form of A's pattern (a dense symbolic LU of a large sparse A is O(n^3) and its
     entries swell); sympy's LU inside blocks of more than one unknown."""
     import sympy as sp
-    nz = A.shape[0]
-    entries = sorted((i, j) for (i, j), v in A.todok().items() if v != 0)
-    plan = plan_block_solve(nz, 0, entries, [[] for _ in range(nz)])
-    z: list = [None] * nz
+    plan = _symbolic_plan(A)
+    z: list = [None] * A.shape[0]
     for blk in plan.blocks:
         rhs = [b[i] - sp.Add(*[A[i, j] * z[j] for _, j in blk.off[k]])
                for k, i in enumerate(blk.rows)]
@@ -248,3 +252,9 @@ def closed_forms(plan: BlockSolve, A, b, unknowns: Sequence) -> dict[int, object
         if sp.count_ops(form) <= budget:
             closed[j] = form
     return closed
+
+
+def closed_forms_of(A, b, unknowns: Sequence) -> dict[int, object]:
+    """:func:`closed_forms` of A z = b on the block plan of A's pattern alone."""
+    import sympy as sp
+    return closed_forms(_symbolic_plan(sp.SparseMatrix(A)), A, b, unknowns)

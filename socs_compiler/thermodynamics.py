@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from .algebra import solve_linear, tidy
-from .block_solve import solve_by_blocks
+from .block_solve import closed_forms_of, solve_by_blocks
 from .diagnostics import Diagnostics, Location
 from .jet import JetSpace, expand_terms
 from .model import SOCS, variation_coefficients
@@ -72,11 +72,16 @@ class OnTrajectory:
     def __init__(self, eom: EquationsOfMotion):
         self.eom = eom
         self.jet = eom.jet
-        if eom.z_explicit is not None:
-            z = list(eom.z_explicit)
-        else:
-            z = solve_by_blocks(sp.SparseMatrix(eom.A), eom.b)
-        self.z = {zj: tidy(v) for zj, v in zip(eom.highest, z)}
+        # the closed forms of block_solve where they exist: sums of terms each divided
+        # by its pivot, in which the terms of a balance cancel on expansion (a
+        # cancel() of a chain's total energy rate over one common denominator is
+        # quadratic in N); the other unknowns from the explicit or block solve
+        closed = closed_forms_of(eom.A, eom.b, eom.highest)
+        if len(closed) < len(eom.highest):
+            z = list(eom.z_explicit) if eom.z_explicit is not None else \
+                solve_by_blocks(sp.SparseMatrix(eom.A), eom.b)
+        self.z = {zj: closed[j] if j in closed else tidy(z[j])
+                  for j, zj in enumerate(eom.highest)}
         # the derivatives of the algebraic coordinates (orders 0..2) and of the unknowns
         # beyond the highest ones, formed on first use only: a check reads a few of
         # them, and a chain of N cells has O(N) of each, every one a total derivative
@@ -443,7 +448,7 @@ def check_thermodynamics(eom: EquationsOfMotion, diags: Diagnostics,
         legendre = check_structure(socs, diags)
     on = OnTrajectory(eom)
     where: Location | None = socs.lagrangian_location
-    energy_rate = tidy(on(jet.total_derivative(eom.energy)))
+    energy_rate = tidy(expand_terms(on(jet.total_derivative(eom.energy))))
     thermo = socs.thermo
     heat = None
     balance_ok = None

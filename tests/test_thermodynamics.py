@@ -376,3 +376,21 @@ def test_physical_piston_differs_from_the_papers_by_the_gas_work_only():
     Uc = next(s for s in mb["U"].free_symbols if str(s) == "U_c")
     diff = ma["U"] - mb["U"].xreplace({Uc: fa["U_c"]}) + fa["P"] * A * xd
     assert sp.simplify(diff) == 0
+
+
+def test_on_trajectory_uses_the_closed_forms_of_the_highest_derivatives():
+    """U_1' of two conducting bodies is the heat flow as derived by hand (block_solve
+    closed forms, one term per heat path), and the energy rate of a chain cancels on
+    expansion to exactly 0."""
+    comp = run(str(SPECS / "heat_conduction_two_bodies.socs"), until="reduction")
+    eom = comp.reduction
+    on = OnTrajectory(eom)
+    s = {str(v): v for v in eom.states}
+    p = {q.name: q.symbol for q in eom.socs.parameters}
+    (u1d,) = [z for z in eom.highest if str(z) == "U_1'"]
+    assert on.z[u1d] == sp.expand(p["kappa"] * (s["U_2"] / p["C_2"] - s["U_1"] / p["C_1"]))
+    import sys
+    sys.path.insert(0, str(SPECS.parent / "benchmarks"))
+    import chain
+    comp = run(Source("chain_6.socs", chain.chain_spec(6)), until="thermodynamics")
+    assert comp.ok and comp.thermodynamics.energy_rate == 0
