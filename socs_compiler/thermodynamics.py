@@ -448,7 +448,10 @@ def check_thermodynamics(eom: EquationsOfMotion, diags: Diagnostics,
         legendre = check_structure(socs, diags)
     on = OnTrajectory(eom)
     where: Location | None = socs.lagrangian_location
-    energy_rate = tidy(expand_terms(on(jet.total_derivative(eom.energy))))
+    # term by term: E of a chain has O(N) terms, and D E as one expression would be
+    # differentiated once per symbol of every cell
+    energy_rate = tidy(expand_terms(on(sp.Add(*[jet.total_derivative(t)
+                                                for t in sp.Add.make_args(eom.energy)]))))
     thermo = socs.thermo
     heat = None
     balance_ok = None
