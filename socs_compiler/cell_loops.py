@@ -293,12 +293,15 @@ def _cell_shift(ref_slots: Sequence[tuple[str, int, int]], count: int, run: Run)
     return max(votes, key=lambda d: (votes[d], -abs(d - centre), -abs(d), -d))
 
 
-def _rebased(run: Run, start: int) -> Run:
-    """run from its iteration ``start`` on (slots and target moved by start strides)."""
-    slots = tuple(Slot(sl.symbol, sl.array, sl.base + sl.stride * start, sl.stride)
+def _window(run: Run, start: int, count: int, slot_of) -> Run:
+    """Iterations start .. start+count-1 of run as a run of its own (target and slots
+    moved by ``start`` strides); ``slot_of(array, base, stride)`` gives the slot to use
+    for each, so that runs of one loop share the slots of the same elements."""
+    slots = tuple(slot_of(sl.array, sl.base + sl.stride * start, sl.stride, sl.symbol)
                   for sl in run.slots)
-    return Run(run.members[start:], run.target, run.base + run.stride * start, run.stride,
-               run.template, slots)
+    sub = {old.symbol: new.symbol for old, new in zip(run.slots, slots)}
+    return Run(run.members[start:start + count], run.target, run.base + run.stride * start,
+               run.stride, run.template.xreplace(sub), slots)
 
 
 @dataclass(frozen=True)
@@ -347,23 +350,18 @@ def fuse_runs(runs: Sequence[Run], min_run: int = MIN_RUN, peel_max: int = PEEL_
                     known |= {(sl.array, sl.base - sl.stride * d, sl.stride) for sl in r.slots}
                     remaining.remove(r)
                     grew = True
-        parts, canonical, slots = [], {}, []
+        canonical: dict[tuple[str, int, int], Slot] = {}
+
+        def slot_of(array, base, stride, symbol):
+            if (array, base, stride) not in canonical:
+                canonical[(array, base, stride)] = Slot(symbol, array, base, stride)
+            return canonical[(array, base, stride)]
+        parts = []
         for r, d in group:
             start = lo - d
             peeled.extend(r.members[:start] + r.members[start + hi - lo:])
-            based = _rebased(r, start)
-            based = Run(based.members[:hi - lo], based.target, based.base, based.stride,
-                        based.template, based.slots)
-            sub = {}
-            for sl in based.slots:
-                key = (sl.array, sl.base, sl.stride)
-                if key not in canonical:
-                    canonical[key] = sl
-                    slots.append(sl)
-                sub[sl.symbol] = canonical[key].symbol
-            parts.append(Run(based.members, based.target, based.base, based.stride,
-                             based.template.xreplace(sub),
-                             tuple(canonical[(s.array, s.base, s.stride)] for s in based.slots)))
+            parts.append(_window(r, start, hi - lo, slot_of))
+        slots = list(canonical.values())
         loops.append(FusedLoop(tuple(parts), hi - lo, tuple(slots)))
     loops.sort(key=lambda lp: min(r.members[0] for r in lp.runs))
     return loops, sorted(peeled)
