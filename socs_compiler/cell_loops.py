@@ -293,6 +293,23 @@ def _cell_shift(ref_slots: Sequence[tuple[str, int, int]], count: int, run: Run)
     return max(votes, key=lambda d: (votes[d], -abs(d - centre), -abs(d), -d))
 
 
+def _target_shift(ref_targets: Sequence[tuple[str, int, int]], count: int, run: Run
+                  ) -> int | None:
+    """The shift of a run that reads no array element (a constant written in every
+    cell): the cell of the loop whose outputs in the same array, with the same stride,
+    lie just before it, so that one pass over the output array writes both (a loop
+    of its own would be another pass over it); None without such outputs."""
+    best = None
+    for array, base, stride in ref_targets:
+        if array == run.target and stride == run.stride != 0:
+            d = (run.base - base) // abs(stride) if stride > 0 else None
+            if d is not None and -count < d < count:
+                gap = run.base - base - d * stride
+                if best is None or gap < best[0]:
+                    best = (gap, d)
+    return None if best is None else best[1]
+
+
 def _window(run: Run, start: int, count: int, slot_of) -> Run:
     """Iterations start .. start+count-1 of run as a run of its own (target and slots
     moved by ``start`` strides); ``slot_of(array, base, stride)`` gives the slot to use
@@ -324,22 +341,25 @@ def fuse_runs(runs: Sequence[Run], min_run: int = MIN_RUN, peel_max: int = PEEL_
     cells they all cover; a run joins only if neither it nor the loop loses more
     than ``peel_max`` iterations (the end cells of a chain differ from the
     interior ones), and the iterations outside the common cells are returned to
-    be printed unrolled.  A run without slots, or aligned with no other, is a loop
-    of its own."""
+    be printed unrolled.  A run that reads no element (a constant in every cell)
+    joins the loop whose outputs in the same array it lies between; a run aligned
+    with no other is a loop of its own."""
     loops: list[FusedLoop] = []
     peeled: list[int] = []
-    remaining = sorted(runs, key=lambda r: (-r.count, r.members[0]))
+    remaining = sorted(runs, key=lambda r: (not r.slots, -r.count, r.members[0]))
     while remaining:
         ref = remaining.pop(0)
         group, lo, hi = [(ref, 0)], 0, ref.count
         # the group's reads in the cells of ref: iteration c of a run of shift d reads
         # base + stride*(c - d)
         known = {(sl.array, sl.base, sl.stride) for sl in ref.slots}
+        targets = {(ref.target, ref.base, ref.stride)}      # likewise, the outputs
         grew = bool(ref.slots)
         while grew:                 # again after a run joins: its reads may align others
             grew = False
             for r in list(remaining):
-                d = _cell_shift(sorted(known), ref.count, r) if r.slots else None
+                d = _cell_shift(sorted(known), ref.count, r) if r.slots else \
+                    _target_shift(sorted(targets), ref.count, r)
                 if d is None:
                     continue
                 nlo, nhi = max(lo, d), min(hi, d + r.count)
@@ -348,6 +368,7 @@ def fuse_runs(runs: Sequence[Run], min_run: int = MIN_RUN, peel_max: int = PEEL_
                     group.append((r, d))
                     lo, hi = nlo, nhi
                     known |= {(sl.array, sl.base - sl.stride * d, sl.stride) for sl in r.slots}
+                    targets.add((r.target, r.base - r.stride * d, r.stride))
                     remaining.remove(r)
                     grew = True
         canonical: dict[tuple[str, int, int], Slot] = {}

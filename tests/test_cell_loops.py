@@ -88,6 +88,21 @@ def test_runs_over_the_same_cells_share_one_loop_and_peel_the_end_cells():
     assert ("y", 2, 2) in {(sl.array, sl.base, sl.stride) for sl in loop.slots}
 
 
+def test_a_constant_run_joins_the_loop_that_writes_the_same_array():
+    # v[3c] = 1/y[2c], v[3c+1] = 1 (reads nothing), v[3c+2] = 2: one pass over v
+    n = 8
+    items = []
+    for c in range(n):
+        items += [("v", 3 * c, 1 / Y[2 * c]), ("v", 3 * c + 1, sp.Integer(1)),
+                  ("v", 3 * c + 2, sp.Integer(2))]
+    runs, rest = find_runs(items, storage)
+    assert len(runs) == 3 and rest == []
+    loops, peeled = fuse_runs(runs)
+    assert [lp.count for lp in loops] == [n] and peeled == []
+    (loop,) = loops
+    assert sorted((r.base, r.stride) for r in loop.runs) == [(0, 3), (1, 3), (2, 3)]
+
+
 def test_runs_that_would_lose_many_cells_are_not_fused():
     n = 4 + PEEL_MAX + 2
     items = [("d", c, Y[2 * c]) for c in range(n)]              # all n cells
