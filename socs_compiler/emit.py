@@ -44,6 +44,7 @@ from .expression_ir import (STATUS_NAMES, STATUS_NONFINITE, STATUS_PARAMETER_DOM
                             NumpyFormatter, build_block)
 from .block_solve import BlockSolve, StructurallySingular, closed_forms, plan_block_solve
 from .cell_loops import fuse_runs, MIN_RUN, Run, find_runs, find_sequence_runs, parse_element
+from .cell_partials import CellPartials
 from .jet import TIME, JetSpace
 from .reduction import EquationsOfMotion
 
@@ -178,8 +179,10 @@ def _phase_accessors(layout: _Layout) -> Accessors:
     return Accessors(table)
 
 
-def _velocity_table(eom: EquationsOfMotion) -> dict[str, tuple[sp.Expr, sp.Expr]]:
-    """name -> (q, q') as expressions in t, y and z."""
+def _velocity_table(eom: EquationsOfMotion, partials: CellPartials
+                    ) -> dict[str, tuple[sp.Expr, sp.Expr]]:
+    """name -> (q, q') as expressions in t, y and z: q' is the total derivative of
+    q's formula (d/dt + the sum of q^(k+1) d/dq^(k)), its partials shared by cells."""
     jet = eom.jet
     formulas = eom.coordinate_formulas()
     out = {}
@@ -187,14 +190,24 @@ def _velocity_table(eom: EquationsOfMotion) -> dict[str, tuple[sp.Expr, sp.Expr]
         f = formulas[n]
         if n in eom.unknowns:
             out[n] = (f, jet.symbol(n, 1))
-        else:
-            out[n] = (f, jet.total_derivative(f))
+            continue
+        syms = sorted((s for s in f.free_symbols if s == TIME or jet.split(s) is not None),
+                      key=sp.default_sort_key)
+        terms = []
+        for s, d in zip(syms, partials.partials(f, syms)):
+            if s == TIME:
+                terms.append(d)
+            else:
+                name, k = jet.split(s)
+                terms.append(d * jet.symbol(name, k + 1))
+        out[n] = (f, sp.Add(*terms))
     return out
 
 
-def _phase_substitution(eom: EquationsOfMotion) -> dict[sp.Symbol, sp.Expr]:
+def _phase_substitution(eom: EquationsOfMotion, table: dict[str, tuple[sp.Expr, sp.Expr]]
+                        ) -> dict[sp.Symbol, sp.Expr]:
+    """q -> its formula in y and z, q' -> the total derivative of that (``table``)."""
     jet = eom.jet
-    table = _velocity_table(eom)
     subs = {}
     for n, (q, qd) in table.items():
         subs[jet.symbol(n, 0)] = q
@@ -274,19 +287,20 @@ def _domain_checks(eom: EquationsOfMotion, formulas: dict | None = None) -> list
     return checks
 
 
-def _sparse_derivatives(exprs: Sequence[sp.Expr], symbols: Sequence[sp.Symbol]
-                        ) -> list[tuple[int, int, sp.Expr]]:
+def _sparse_derivatives(exprs: Sequence[sp.Expr], symbols: Sequence[sp.Symbol],
+                        partials: CellPartials) -> list[tuple[int, int, sp.Expr]]:
     """(row, column, d exprs[row] / d symbols[column]) for the structural nonzeros only.
 
     Only the symbols that occur in an expression are differentiated (the pattern
     is read off the free symbols), row by row, columns ascending: never the
-    dense len(exprs) x len(symbols) matrix.
+    dense len(exprs) x len(symbols) matrix.  The cells of a chain share their
+    derivatives through ``partials``.
     """
     col = {s: i for i, s in enumerate(symbols)}
     out = []
     for r, e in enumerate(exprs):
-        for i in sorted(col[s] for s in e.free_symbols if s in col):
-            d = sp.diff(e, symbols[i])
+        cols = sorted(col[s] for s in e.free_symbols if s in col)
+        for i, d in zip(cols, partials.partials(e, [symbols[i] for i in cols])):
             if d != 0:
                 out.append((r, i, d))
     return out
@@ -361,16 +375,19 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
             raise EmitError(f"state derivative {e} is neither a state nor a highest derivative")
     # R = db/dy - (dA/dy) z, differentiated only where a state occurs
     r_entries: dict[tuple[int, int], sp.Expr] = {}      # (column i, row j) -> entry
+    partials = CellPartials(layout.accessors())
     for j in range(nz):
         syms = {s for s in eom.b[j].free_symbols if s in state_index}
         for l in a_rows[j]:
             syms |= {s for s in eom.A[j, l].free_symbols if s in state_index}
-        for s in sorted(syms, key=state_index.__getitem__):
-            d = sp.diff(eom.b[j], s)
+        syms = sorted(syms, key=state_index.__getitem__)
+        db = partials.partials(eom.b[j], syms)
+        dA = {l: partials.partials(eom.A[j, l], syms) for l in a_rows[j]}
+        for k, s in enumerate(syms):
+            d = db[k]
             for l in a_rows[j]:
-                dA = sp.diff(eom.A[j, l], s)
-                if dA != 0:
-                    d -= dA * z[l]
+                if dA[l][k] != 0:
+                    d -= dA[l][k] * z[l]
             if d != 0:
                 r_entries[(state_index[s], j)] = d
     # the structural nonzeros of R column by column (CSC), for both Jacobians
@@ -411,9 +428,10 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
         if blk.size == 1 and blk.cols[0] in closed:
             j = blk.cols[0]
             form = closed[j]
+            dform = partials.partials(form, [states[col] for col in blk.columns])
             for c, col in enumerate(blk.columns):
                 if states[col] in form.free_symbols:
-                    d = sp.diff(form, states[col])
+                    d = dform[c]
                     if d != 0:
                         closed_dz[(j, col)] = d
                         cdz.append((f"d{z[j]}/d{states[col]}", d))
@@ -441,12 +459,12 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
                 vals.append((f"df[{indices[k]}]/d{states[col]}",
                              sp.S.One if j < 0 else closed_dz.get((j, col), sp.S.Zero)))
         c_jac_values = build_block(vals)
-    table = _velocity_table(eom)
+    table = _velocity_table(eom, partials)
     names = eom.jet.names
     coords = build_block([(n, table[n][0]) for n in names] +
                          [(f"{n}'", table[n][1]) for n in names])
     invariants = build_block([(iv.label, iv.expr) for iv in eom.invariants])
-    subs = _phase_substitution(eom)
+    subs = _phase_substitution(eom, table)
     outputs = build_block([(n, e.xreplace(subs)) for n, _, e in output_list(eom)])
     # implicit form: chain rows yd_r - y_c, then the rows of A yd - b
     yd = _yd_symbols(ny)
@@ -459,7 +477,7 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
     residual = build_block([(f"G[{r}]", g) for r, g in enumerate(G)])
     rj, rj_index = [], []
     for which, syms, mark in ((0, states, ""), (1, yd, "'")):
-        for r, i, d in _sparse_derivatives(G, syms):
+        for r, i, d in _sparse_derivatives(G, syms, partials):
             rj.append((f"dG[{r}]/d{states[i]}{mark}", d))
             rj_index.append((which, r, i))
     residual_jac = build_block(rj)
@@ -467,10 +485,12 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
     q_formulas = {n: jet.symbol(n) for n in names}
     domain_q = build_block([], _domain_checks(eom, q_formulas))
     socs_res = [e.residual for e in eom.socs_residual]
+    phase_partials = CellPartials(_phase_accessors(layout))
     socs_residual = build_block([(e.label, e.residual) for e in eom.socs_residual])
     sj, sj_index = [], []
     for k, what in ((0, ""), (1, "'"), (2, "''")):
-        for r, i, d in _sparse_derivatives(socs_res, [jet.symbol(n, k) for n in names]):
+        for r, i, d in _sparse_derivatives(socs_res, [jet.symbol(n, k) for n in names],
+                                           phase_partials):
             sj.append((f"d{eom.socs_residual[r].label}/d{names[i]}{what}", d))
             sj_index.append((k, r, i))
     socs_jac = build_block(sj)
@@ -485,7 +505,7 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
             ([table[n][1] for n in names], [f"{n}'" for n in names], z, nz),
             (inv_exprs, inv_labels, states, ny),
             (inv_exprs, inv_labels, z, nz)):
-        for r, i, d in _sparse_derivatives(exprs, syms):
+        for r, i, d in _sparse_derivatives(exprs, syms, partials):
             ij.append((f"d{labels[r]}/d{syms[i]}", d))
             ij_index.append(offset + r * width + i)
         offset += len(exprs) * width
