@@ -19,7 +19,8 @@ from __future__ import annotations
 
 import heapq
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import cached_property
 from typing import Iterable, Sequence
 
 import sympy as sp
@@ -63,13 +64,26 @@ class Guard:
 
 @dataclass(frozen=True)
 class Block:
-    """Straight-line code: ``assignments`` (temporaries and guards) then ``outputs``."""
+    """Straight-line code: ``assignments`` (temporaries and guards) then ``outputs``.
 
-    assignments: tuple[Assignment | Guard, ...]
-    outputs: tuple[Assignment, ...]
-    # what it was built from: ((label, expr) outputs, checks), for printers that lay the
-    # same expressions out differently (loops over cells in the C backend)
-    source: tuple = field(default=((), ()), compare=False, repr=False)
+    Built from ``source``, ((label, expr) outputs, checks), on first use: printers
+    that lay the same expressions out differently (the loops over cells of the C
+    backend) read ``source`` and never pay for the cse of the whole block.
+    """
+
+    source: tuple
+
+    @cached_property
+    def _code(self) -> tuple[tuple[Assignment | Guard, ...], tuple[Assignment, ...]]:
+        return _cse_block(*self.source)
+
+    @property
+    def assignments(self) -> tuple[Assignment | Guard, ...]:
+        return self._code[0]
+
+    @property
+    def outputs(self) -> tuple[Assignment, ...]:
+        return self._code[1]
 
     def free_symbols(self) -> set[sp.Symbol]:
         temps = {sp.Symbol(a.target) for a in self.assignments if isinstance(a, Assignment)}
@@ -221,15 +235,21 @@ def _as_expr(value) -> sp.Expr:
     raise TypeError(f"a sympy expression is expected, not {type(value).__name__}")
 
 
-def build_block(outputs: Sequence[tuple[str, sp.Expr]], checks: Sequence[Check] = (),
-                prove_guards: bool = True) -> Block:
-    """cse the outputs (and the checked expressions) into one Block.
+def build_block(outputs: Sequence[tuple[str, sp.Expr]], checks: Sequence[Check] = ()) -> Block:
+    """cse the outputs (and the checked expressions) into one Block (on first use).
 
     ``checks`` come first, in order, each right after the temporaries it needs,
     so that (for instance) a domain check on x > 0 runs before any temporary
     that needs it; then the remaining temporaries, then the outputs.
     """
-    exprs = [_as_expr(c.expr) for c in checks] + [_as_expr(e) for _, e in outputs]
+    outputs = tuple((label, _as_expr(e)) for label, e in outputs)
+    checks = tuple(Check(_as_expr(c.expr), c.relation, c.bound, c.status, c.message)
+                   for c in checks)
+    return Block((outputs, checks))
+
+
+def _cse_block(outputs: tuple[tuple[str, sp.Expr], ...], checks: tuple[Check, ...]):
+    exprs = [c.expr for c in checks] + [e for _, e in outputs]
     names = sp.numbered_symbols("tmp")
     temps, reduced = sp.cse(exprs, symbols=names, order="canonical") if exprs else ([], [])
     b = _Builder(list(temps), len(temps))
@@ -241,7 +261,7 @@ def build_block(outputs: Sequence[tuple[str, sp.Expr]], checks: Sequence[Check] 
     outs = []
     for (label, _), value in zip(outputs, reduced[len(checks):]):
         outs.append(Assignment(label, b.guard_expr(value)))
-    return Block(tuple(b.statements), tuple(outs), (tuple(outputs), tuple(checks)))
+    return tuple(b.statements), tuple(outs)
 
 
 # --------------------------------------------------------------------------
