@@ -23,7 +23,7 @@ from __future__ import annotations
 import re
 from collections import defaultdict
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Callable, Iterable, Sequence
 
 import sympy as sp
 
@@ -73,12 +73,17 @@ def parse_element(text: str) -> tuple[str, int] | None:
     return (m.group(1), int(m.group(2))) if m else None
 
 
-class _Indexed:
-    """The array elements an expression reads, per array, sorted by index."""
+class Elements:
+    """The array elements an expression reads, per array, sorted by index.
 
-    def __init__(self, storage: Callable[[sp.Symbol], str], fixed: frozenset[str]):
+    ``storage(symbol)`` is the symbol's text in the generated code (``'y[3]'``,
+    ``'t'``), KeyError for a symbol without one; the arrays in ``fixed`` (the
+    parameters) are the same in every cell and are never remapped.
+    """
+
+    def __init__(self, storage: Callable[[sp.Symbol], str], fixed: Iterable[str] = ("p",)):
         self.storage = storage
-        self.fixed = fixed
+        self.fixed = frozenset(fixed)
         self.memo: dict[sp.Symbol, tuple[str, int] | None] = {}
 
     def element(self, sym: sp.Symbol) -> tuple[str, int] | None:
@@ -100,18 +105,21 @@ class _Indexed:
             v.sort(key=lambda t: t[0])
         return out
 
+    def shape(self, expr: sp.Expr, reads: dict | None = None
+              ) -> tuple[sp.Expr, dict[sp.Symbol, sp.Symbol]]:
+        """(expr with the k-th element it reads of each array renamed to that array's
+        k-th placeholder, with the element's assumptions; symbol -> placeholder).
+        Two expressions have the same shape iff one is the other with each array's
+        k-th element moved to the other's k-th."""
+        forward = {}
+        for arr, elements in (self.reads(expr) if reads is None else reads).items():
+            for k, (_, s) in enumerate(elements):
+                # '{' never occurs in a jet or storage name: no clash with kept symbols
+                forward[s] = sp.Symbol(f"{arr}{{{k}}}", **s.assumptions0)
+        return expr.xreplace(forward), forward
 
-def _shape(expr: sp.Expr, indexed: _Indexed) -> sp.Expr:
-    """expr with every remappable element replaced by its array's name: a hash key."""
-    sub = {}
-    for s in expr.free_symbols:
-        e = indexed.element(s)
-        if e is not None:
-            sub[s] = sp.Symbol(f"{e[0]}[]")
-    return expr.xreplace(sub)
 
-
-def _shift(a: sp.Expr, b: sp.Expr, indexed: _Indexed):
+def _shift(a: sp.Expr, b: sp.Expr, indexed: Elements):
     """The slot map taking a to b (k-th element of each array to k-th), or None."""
     ra, rb = indexed.reads(a), indexed.reads(b)
     if ra.keys() != rb.keys():
@@ -129,6 +137,12 @@ def _shift(a: sp.Expr, b: sp.Expr, indexed: _Indexed):
     return tuple(deltas)
 
 
+def _deltas(ra: dict, rb: dict) -> tuple[tuple[str, int, int], ...]:
+    """(array, index in a, shift) of each slot, for the reads of two equal shapes."""
+    return tuple((arr, ia, ib - ia) for arr in sorted(ra)
+                 for (ia, _), (ib, _) in zip(ra[arr], rb[arr]))
+
+
 def find_runs(items: Sequence[tuple[str, int, sp.Expr]],
               storage: Callable[[sp.Symbol], str],
               fixed: Sequence[str] = ("p",), min_run: int = MIN_RUN
@@ -140,10 +154,14 @@ def find_runs(items: Sequence[tuple[str, int, sp.Expr]],
     arrays in ``fixed`` are the same in every cell.  Every output is in exactly
     one run or in the rest; runs are returned in the order of their first member.
     """
-    indexed = _Indexed(storage, frozenset(fixed))
+    indexed = Elements(storage, fixed)
+    # outputs of one shape are shifted copies of each other: a run is found in a bucket
+    # by the shifts of the elements they read, with no expression compared
     buckets: dict[tuple, dict[int, int]] = defaultdict(dict)     # key -> target index -> k
+    reads = []
     for k, (arr, idx, expr) in enumerate(items):
-        buckets[(arr, _shape(expr, indexed))][idx] = k
+        reads.append(indexed.reads(expr))
+        buckets[(arr, indexed.shape(expr, reads[k])[0])][idx] = k
     taken = [False] * len(items)
     runs: list[Run] = []
     for (arr, _), by_index in buckets.items():
@@ -159,16 +177,13 @@ def find_runs(items: Sequence[tuple[str, int, sp.Expr]],
                 k1 = by_index[i1]
                 if taken[k1]:
                     continue
-                d0 = _shift(items[k0][2], items[k1][2], indexed)
-                if d0 is None:
-                    continue
-                stride, members, prev, deltas = i1 - i0, [k0, k1], k1, d0
+                deltas = [x[2] for x in _deltas(reads[k0], reads[k1])]
+                stride, members, prev = i1 - i0, [k0, k1], k1
                 nxt = i1 + stride
                 while nxt in by_index and not taken[by_index[nxt]]:
                     kn = by_index[nxt]
-                    d = _shift(items[prev][2], items[kn][2], indexed)
                     # every slot moves by the same amount each time: affine in c
-                    if d is None or [x[2] for x in d] != [x[2] for x in deltas]:
+                    if [x[2] for x in _deltas(reads[prev], reads[kn])] != deltas:
                         break
                     members.append(kn)
                     prev, nxt = kn, nxt + stride
@@ -186,7 +201,7 @@ def find_runs(items: Sequence[tuple[str, int, sp.Expr]],
     return runs, rest
 
 
-def _template(items, members, indexed: _Indexed, arr: str, i0: int) -> Run | None:
+def _template(items, members, indexed: Elements, arr: str, i0: int) -> Run | None:
     """The run's loop body, checked against every member (None if one differs)."""
     first, second = items[members[0]][2], items[members[1]][2]
     ra, rb = indexed.reads(first), indexed.reads(second)
@@ -235,7 +250,7 @@ def find_sequence_runs(exprs: Sequence[sp.Basic], storage: Callable[[sp.Symbol],
     contiguous repetitions of a unit of up to ``max_period`` elements, shifted
     copies of each other (checked as in :func:`find_runs`); a loop over the
     repetitions executes the elements in their original order."""
-    indexed = _Indexed(storage, frozenset(fixed))
+    indexed = Elements(storage, fixed)
     n = len(exprs)
     runs: list[SequenceRun] = []
     i = 0

@@ -21,12 +21,11 @@ entry.
 
 from __future__ import annotations
 
-from collections import defaultdict
 from typing import Callable, Iterable, Sequence
 
 import sympy as sp
 
-from .cell_loops import parse_element
+from .cell_loops import Elements
 
 
 class CellPartials:
@@ -37,43 +36,17 @@ class CellPartials:
     """
 
     def __init__(self, storage: Callable[[sp.Symbol], str], fixed: Iterable[str] = ("p",)):
-        self._storage = storage
-        self._fixed = frozenset(fixed)
-        self._element: dict[sp.Symbol, tuple[str, int] | None] = {}
+        self._elements = Elements(storage, fixed)
         self._memo: dict[tuple[sp.Expr, sp.Symbol], sp.Expr] = {}
         self.hits = 0
         self.misses = 0
-
-    def _element_of(self, s: sp.Symbol) -> tuple[str, int] | None:
-        if s not in self._element:
-            try:
-                e = parse_element(self._storage(s))
-            except KeyError:
-                e = None
-            self._element[s] = None if e is None or e[0] in self._fixed else e
-        return self._element[s]
-
-    def shape(self, expr: sp.Expr) -> tuple[sp.Expr, dict[sp.Symbol, sp.Symbol]]:
-        """(expr with its elements renamed to placeholders, symbol -> placeholder)."""
-        per_array: dict[str, list[tuple[int, sp.Symbol]]] = defaultdict(list)
-        for s in expr.free_symbols:
-            e = self._element_of(s)
-            if e is not None:
-                per_array[e[0]].append((e[1], s))
-        forward = {}
-        for arr, elements in per_array.items():
-            elements.sort(key=lambda t: t[0])
-            for k, (_, s) in enumerate(elements):
-                # '{' never occurs in a jet or storage name: no clash with kept symbols
-                forward[s] = sp.Symbol(f"{arr}{{{k}}}", **s.assumptions0)
-        return expr.xreplace(forward), forward
 
     def partials(self, expr: sp.Expr, symbols: Sequence[sp.Symbol]) -> list[sp.Expr]:
         """[d expr / d s for s in symbols], each 0 where s does not occur."""
         free = expr.free_symbols
         if not any(s in free for s in symbols):
             return [sp.S.Zero] * len(symbols)
-        shaped, forward = self.shape(expr)
+        shaped, forward = self._elements.shape(expr)
         inverse = {v: k for k, v in forward.items()}
         out = []
         for s in symbols:

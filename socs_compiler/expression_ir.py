@@ -86,12 +86,14 @@ class Block:
         return self._code[1]
 
     def free_symbols(self) -> set[sp.Symbol]:
-        temps = {sp.Symbol(a.target) for a in self.assignments if isinstance(a, Assignment)}
+        """The inputs the block reads (from its source: no cse needed)."""
+        outputs, checks = self.source
         out: set[sp.Symbol] = set()
-        for s in self.assignments + self.outputs:
-            expr = s.expr if isinstance(s, Assignment) else s.condition
+        for _, expr in outputs:
             out |= expr.free_symbols
-        return out - temps
+        for c in checks:
+            out |= c.expr.free_symbols | c.bound.free_symbols
+        return out
 
     def uses(self, symbols: Iterable[sp.Symbol]) -> bool:
         free = self.free_symbols()
@@ -243,7 +245,7 @@ def build_block(outputs: Sequence[tuple[str, sp.Expr]], checks: Sequence[Check] 
     that needs it; then the remaining temporaries, then the outputs.
     """
     outputs = tuple((label, _as_expr(e)) for label, e in outputs)
-    checks = tuple(Check(_as_expr(c.expr), c.relation, c.bound, c.status, c.message)
+    checks = tuple(Check(_as_expr(c.expr), c.relation, _as_expr(c.bound), c.status, c.message)
                    for c in checks)
     return Block((outputs, checks))
 
