@@ -20,16 +20,16 @@ order in which independent outputs are evaluated changes.
 
 from __future__ import annotations
 
-import re
 from collections import defaultdict
 from dataclasses import dataclass
-from typing import Callable, Iterable, Sequence
+from typing import Callable, Sequence
 
 import sympy as sp
 
+from .cell_shapes import Elements
+
 MIN_RUN = 4                      # shorter runs are printed unrolled
 _WINDOW = 6                      # successors tried per output when a run starts
-_ELEMENT = re.compile(r"^([A-Za-z_]\w*)\[(\d+)\]$")
 
 
 @dataclass(frozen=True)
@@ -65,58 +65,6 @@ class Run:
 
     def target_text(self, counter: str) -> str:
         return Slot(sp.Dummy(), self.target, self.base, self.stride).text(counter)
-
-
-def parse_element(text: str) -> tuple[str, int] | None:
-    """'y[12]' -> ('y', 12); anything else (a scalar such as 't') -> None."""
-    m = _ELEMENT.match(text)
-    return (m.group(1), int(m.group(2))) if m else None
-
-
-class Elements:
-    """The array elements an expression reads, per array, sorted by index.
-
-    ``storage(symbol)`` is the symbol's text in the generated code (``'y[3]'``,
-    ``'t'``), KeyError for a symbol without one; the arrays in ``fixed`` (the
-    parameters) are the same in every cell and are never remapped.
-    """
-
-    def __init__(self, storage: Callable[[sp.Symbol], str], fixed: Iterable[str] = ("p",)):
-        self.storage = storage
-        self.fixed = frozenset(fixed)
-        self.memo: dict[sp.Symbol, tuple[str, int] | None] = {}
-
-    def element(self, sym: sp.Symbol) -> tuple[str, int] | None:
-        if sym not in self.memo:
-            try:
-                e = parse_element(self.storage(sym))
-            except KeyError:
-                e = None
-            self.memo[sym] = None if e is None or e[0] in self.fixed else e
-        return self.memo[sym]
-
-    def reads(self, expr: sp.Expr) -> dict[str, list[tuple[int, sp.Symbol]]]:
-        out: dict[str, list[tuple[int, sp.Symbol]]] = defaultdict(list)
-        for s in expr.free_symbols:
-            e = self.element(s)
-            if e is not None:
-                out[e[0]].append((e[1], s))
-        for v in out.values():
-            v.sort(key=lambda t: t[0])
-        return out
-
-    def shape(self, expr: sp.Expr, reads: dict | None = None
-              ) -> tuple[sp.Expr, dict[sp.Symbol, sp.Symbol]]:
-        """(expr with the k-th element it reads of each array renamed to that array's
-        k-th placeholder, with the element's assumptions; symbol -> placeholder).
-        Two expressions have the same shape iff one is the other with each array's
-        k-th element moved to the other's k-th."""
-        forward = {}
-        for arr, elements in (self.reads(expr) if reads is None else reads).items():
-            for k, (_, s) in enumerate(elements):
-                # '{' never occurs in a jet or storage name: no clash with kept symbols
-                forward[s] = sp.Symbol(f"{arr}{{{k}}}", **s.assumptions0)
-        return expr.xreplace(forward), forward
 
 
 def _shift(a: sp.Expr, b: sp.Expr, indexed: Elements):

@@ -43,8 +43,8 @@ from .expression_ir import (STATUS_NAMES, STATUS_NONFINITE, STATUS_PARAMETER_DOM
                             STATUS_STATE_DOMAIN, Accessors, Assignment, Block, CFormatter, Check,
                             NumpyFormatter, build_block)
 from .block_solve import BlockSolve, StructurallySingular, closed_forms, plan_block_solve
-from .cell_loops import fuse_runs, MIN_RUN, Run, find_runs, find_sequence_runs, parse_element
-from .cell_partials import CellPartials
+from .cell_loops import fuse_runs, MIN_RUN, Run, find_runs, find_sequence_runs
+from .cell_shapes import CellPartials, Elements, parse_element
 from .jet import TIME, JetSpace
 from .reduction import EquationsOfMotion
 
@@ -375,7 +375,7 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
             raise EmitError(f"state derivative {e} is neither a state nor a highest derivative")
     # R = db/dy - (dA/dy) z, differentiated only where a state occurs
     r_entries: dict[tuple[int, int], sp.Expr] = {}      # (column i, row j) -> entry
-    partials = CellPartials(layout.accessors())
+    partials = CellPartials(Elements(layout.accessors()))
     for j in range(nz):
         syms = {s for s in eom.b[j].free_symbols if s in state_index}
         for l in a_rows[j]:
@@ -485,7 +485,7 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
     q_formulas = {n: jet.symbol(n) for n in names}
     domain_q = build_block([], _domain_checks(eom, q_formulas))
     socs_res = [e.residual for e in eom.socs_residual]
-    phase_partials = CellPartials(_phase_accessors(layout))
+    phase_partials = CellPartials(Elements(_phase_accessors(layout)))
     socs_residual = build_block([(e.label, e.residual) for e in eom.socs_residual])
     sj, sj_index = [], []
     for k, what in ((0, ""), (1, "'"), (2, "''")):

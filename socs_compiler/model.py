@@ -18,6 +18,7 @@ from typing import Callable, Iterable
 
 import sympy as sp
 
+from .cell_shapes import ShapeMemo, jet_elements
 from .diagnostics import Diagnostics, Location, did_you_mean
 from .jet import TIME, JetSpace, derivative_name
 from .syntax import ast
@@ -627,6 +628,7 @@ class _Builder:
                               and sec.group is not None]
         roles = [self._subsystem_roles(sec) for sec in subsystem_sections]
         self.jet = jet_space(self.coordinates)
+        self._shapes = ShapeMemo(jet_elements(self.jet))
         for sec, st in each("parameters"):
             self._guard(self._parameter, st)
         for sec, st in each("definitions"):
@@ -1015,14 +1017,19 @@ class _Builder:
         else:
             if self._deltas is None:
                 self._deltas = {self.jet.variation(n): n for n in self.jet.names}
-            _, problem = variation_coefficients(residual, self.jet, self._deltas)
-            if problem:
+            # the verdict once per shape (the cells of a chain); the message, naming
+            # the offending variation, is made for the equation itself
+            if not self._shapes.apply("linear in the variations", self._linear, residual):
+                _, problem = variation_coefficients(residual, self.jet, self._deltas)
                 self.diags.error(f"variational constraint {problem}", st.span("body"))
                 raise _Abort()
-        if vanishes_identically(residual):
+        if self._shapes.apply("vanishes identically", vanishes_identically, residual):
             self.diags.warning("this equation holds identically (both sides are equal)",
                                st.span("body"))
         return eq
+
+    def _linear(self, residual: sp.Expr) -> bool:
+        return variation_coefficients(residual, self.jet, self._deltas)[1] is None
 
     def _default_labels(self, kinematic: list[Equation], variational: list[Equation]) -> None:
         for eqs, prefix in ((kinematic, "C_K"), (variational, "C_V")):

@@ -21,11 +21,13 @@ Stage ``reduction``: StructuralAnalysis -> :class:`EquationsOfMotion`.
 
 from __future__ import annotations
 
+import functools
 import heapq
 from dataclasses import dataclass
 
 import sympy as sp
 
+from .cell_shapes import CellPartials, ShapeMemo, jet_elements
 from .diagnostics import Diagnostics, Location
 from .jet import JetSpace, expand_terms
 from .model import SOCS
@@ -156,6 +158,8 @@ def _eliminate_algebraic(eqs: list[SystemEquation], unknowns: list[str], jet: Je
     solution_of: dict[tuple[sp.Expr, str], tuple | None] = {}
     occurrences: dict[str, dict[int, int]] = {u: {} for u in unknowns}   # u -> {id: order}
     heap: list[tuple] = []
+    # the equations of the cells of a chain have one shape: solved once
+    partials, memo = CellPartials(jet_elements(jet)), ShapeMemo(jet_elements(jet))
 
     def orders(expr):
         o = orders_of.get(expr)
@@ -176,7 +180,8 @@ def _eliminate_algebraic(eqs: list[SystemEquation], unknowns: list[str], jet: Je
                 continue
             bare = bare_of.get((expr, u))
             if bare is None:
-                bare = bare_of[(expr, u)] = 0 if diff_terms(expr, jet.symbol(u)) in (1, -1) else 1
+                slope = partials.partials(expr, [jet.symbol(u)])[0]
+                bare = bare_of[(expr, u)] = 0 if slope in (1, -1) else 1
             known = solution_of.get((expr, u), False)
             if known is None:
                 continue                        # not solvable for u
@@ -215,7 +220,7 @@ def _eliminate_algebraic(eqs: list[SystemEquation], unknowns: list[str], jet: Je
                 continue                        # stale
             expr = alive[k].residual
             if ops == -1:                       # solve now; back with its real size
-                sol = solve_linear(expr, jet.symbol(u))
+                sol = memo.apply("solve_linear", solve_linear, expr, jet.symbol(u))
                 solution_of[(expr, u)] = None if sol is None else (sol, sp.count_ops(sol))
                 if sol is not None:
                     heapq.heappush(heap, (order, bare, solution_of[(expr, u)][1], k, j, ver, u))
@@ -262,32 +267,43 @@ def _eliminate_algebraic(eqs: list[SystemEquation], unknowns: list[str], jet: Je
         index_solution(len(solutions) - 1, sol)
 
 
+def _factored(residual: sp.Expr, jet: JetSpace):
+    """(body, factors dropped, the equation kept) of one residual: its numerator with
+    the factors nonzero on the domain removed, then the factors that can vanish and
+    are of lower order than the equation dropped (if any other factor is left)."""
+    body, _nonzero = cancel_nonvanishing(residual)
+    top = jet.max_order(body)
+    kept = []
+    dropped = []
+    for f, mult in factors(body):
+        if can_vanish(f) and jet.max_order(f) < top:
+            dropped.append(f)
+        else:
+            kept.append(f ** mult)
+    if not (dropped and kept):
+        return body, (), body
+    coeff = factor_list(body)[0] if body.free_symbols else 1
+    new = expand_terms(coeff * sp.Mul(*kept))
+    if new.could_extract_minus_sign():
+        new = expand_terms(-new)
+    return body, tuple(dropped), new
+
+
 def _remove_factors(eqs: list[SystemEquation], jet: JetSpace, diags: Diagnostics):
     removed: list[RemovedFactor] = []
     out = []
+    # the cells of a chain are factored once (their equations have one shape)
+    memo = ShapeMemo(jet_elements(jet))
+    factored = functools.partial(_factored, jet=jet)
     for e in eqs:
-        body, _nonzero = cancel_nonvanishing(e.residual)
-        top = jet.max_order(body)
-        kept = []
-        dropped = []
-        for f, mult in factors(body):
-            if can_vanish(f) and jet.max_order(f) < top:
-                dropped.append(f)
-            else:
-                kept.append(f ** mult)
-        if dropped and kept:
-            coeff = factor_list(body)[0] if body.free_symbols else 1
-            new = expand_terms(coeff * sp.Mul(*kept))
-            if new.could_extract_minus_sign():
-                new = expand_terms(-new)
-            for f in dropped:
-                removed.append(RemovedFactor(e.label, f, body, new))
-                diags.note(f"equation {e.label} factors as ({sp.sstr(f)}) * ({sp.sstr(new)}) "
-                           f"after substituting the constraints; the factor {sp.sstr(f)} can "
-                           f"vanish, so the equation kept is {sp.sstr(new)} = 0, regular where "
-                           f"{sp.sstr(f)} = 0", e.location)
-            body = new
-        out.append(SystemEquation(e.label, body, e.kind, e.location, e.sources))
+        body, dropped, new = memo.apply("factored", factored, e.residual)
+        for f in dropped:
+            removed.append(RemovedFactor(e.label, f, body, new))
+            diags.note(f"equation {e.label} factors as ({sp.sstr(f)}) * ({sp.sstr(new)}) "
+                       f"after substituting the constraints; the factor {sp.sstr(f)} can "
+                       f"vanish, so the equation kept is {sp.sstr(new)} = 0, regular where "
+                       f"{sp.sstr(f)} = 0", e.location)
+        out.append(SystemEquation(e.label, new, e.kind, e.location, e.sources))
     return out, removed
 
 

@@ -24,11 +24,12 @@ import numpy as np
 import scipy.sparse
 import sympy as sp
 
+from .cell_shapes import CellPartials, jet_elements
 from .diagnostics import Diagnostics, Location
 from .jet import JetSpace, derivative_name, expand_terms
 from .model import SOCS
 from .signature_matrix import (PryceResult, block_triangular, dulmage_mendelsohn, pryce)
-from .algebra import can_vanish, diff_terms, factors
+from .algebra import can_vanish, factors
 from .variational import VariationalElimination
 
 DETERMINED = "determined"
@@ -106,13 +107,13 @@ def system_jacobian(residuals, unknowns, jet: JetSpace, sigma, c, d) -> sp.Immut
     n = len(unknowns)
     column = {u: j for j, u in enumerate(unknowns)}
     entries = {}
+    partials = CellPartials(jet_elements(jet))      # the cells of a chain share them
     for i, r in enumerate(residuals):
-        for u, s in jet.orders(r).items():
-            j = column.get(u)
-            if j is not None and d[j] - c[i] == s:
-                e = diff_terms(r, jet.symbol(u, s))
-                if e != 0:
-                    entries[(i, j)] = e
+        at = [(u, s, column[u]) for u, s in sorted(jet.orders(r).items())
+              if u in column and d[column[u]] - c[i] == s]
+        for (u, s, j), e in zip(at, partials.partials(r, [jet.symbol(u, s) for u, s, _ in at])):
+            if e != 0:
+                entries[(i, j)] = e
     return sp.ImmutableSparseMatrix(len(residuals), n, entries)
 
 

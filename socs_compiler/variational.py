@@ -22,6 +22,7 @@ chain of N cells the stage costs about N times one cell (benchmarks/README.md).
 
 from __future__ import annotations
 
+import functools
 import heapq
 import math
 from dataclasses import dataclass
@@ -32,6 +33,7 @@ import sympy as sp
 from sympy.polys.polyerrors import PolificationFailed
 from sympy.polys.polytools import parallel_poly_from_expr
 
+from .cell_shapes import ShapeMemo, jet_elements
 from .diagnostics import Diagnostics, Location
 from .jet import JetSpace, expand_terms
 from .algebra import can_vanish, cancel_nonvanishing, factors
@@ -188,7 +190,24 @@ def _clear_and_normalise(vec: dict[int, sp.Expr]) -> tuple[dict[int, sp.Expr], l
     return out, removed
 
 
-def _null_space_rows(rows: list[dict[int, sp.Expr]], n: int, prefer_free: tuple[bool, ...] | None):
+def _normalised_by_shape(vec: dict[int, sp.Expr], memo: ShapeMemo, jet: JetSpace
+                         ) -> tuple[dict[int, sp.Expr], list[sp.Expr]]:
+    """_clear_and_normalise(vec) through ``memo``: vec is keyed by its linear form
+    sum vec[j] δq_j (the entries are free of variations, so the form determines vec)."""
+    deltas = jet.variations()
+    form = sp.Add(*[e * deltas[j] for j, e in vec.items()])
+    column = {d: j for j, d in enumerate(deltas)}
+
+    def by_variation(_form):
+        out, removed = _clear_and_normalise(vec)
+        return tuple((deltas[j], e) for j, e in out.items()), tuple(removed)
+
+    pairs, removed = memo.apply("normalise", by_variation, form)
+    return dict(sorted((column[d], e) for d, e in pairs)), list(removed)
+
+
+def _null_space_rows(rows: list[dict[int, sp.Expr]], n: int, prefer_free: tuple[bool, ...] | None,
+                     cancel=sp.cancel, normalise=None):
     """Fraction-free Gauss-Jordan on sparse rows; the pivot rule of :func:`null_space`.
 
     Each step takes the entry with the smallest key (score class, free bias,
@@ -197,7 +216,10 @@ def _null_space_rows(rows: list[dict[int, sp.Expr]], n: int, prefer_free: tuple[
     its row moved or changed), and only the rows with an entry in the pivot
     column are updated: on a sparse V the cost is about linear in its size.
     Returns (basis as sparse vectors, rank, pivot columns, rows dependent, pivots).
+    ``cancel`` and ``normalise`` (default :func:`_clear_and_normalise`) may be
+    memoised versions of the same functions (one computation per cell of a chain).
     """
+    normalise = normalise or _clear_and_normalise
     r = len(rows)
     M = [dict(row) for row in rows]                 # M[pos]: the row now at position pos
     row_ids = list(range(r))
@@ -259,7 +281,7 @@ def _null_space_rows(rows: list[dict[int, sp.Expr]], n: int, prefer_free: tuple[
             row_ids[top], row_ids[i] = row_ids[i], row_ids[top]
             push(i)
         p = M[top][j]
-        set_row(top, {c: sp.cancel(e / p) for c, e in M[top].items()})
+        set_row(top, {c: cancel(e / p) for c, e in M[top].items()})
         prow = M[top]
         for k in sorted(col_rows.get(j, ())):
             if k == top:
@@ -267,7 +289,7 @@ def _null_space_rows(rows: list[dict[int, sp.Expr]], n: int, prefer_free: tuple[
             f = M[k][j]
             new = {}
             for c in sorted(M[k].keys() | prow.keys()):
-                e = sp.cancel(M[k].get(c, sp.S.Zero) - f * prow.get(c, sp.S.Zero))
+                e = cancel(M[k].get(c, sp.S.Zero) - f * prow.get(c, sp.S.Zero))
                 if e != 0:
                     new[c] = e
             set_row(k, new)
@@ -286,7 +308,7 @@ def _null_space_rows(rows: list[dict[int, sp.Expr]], n: int, prefer_free: tuple[
         for pos in sorted(col_rows.get(f, ())):
             if pos < rank:
                 vec[pivcols[pos]] = -M[pos][f]
-        vec, _ = _clear_and_normalise(vec)
+        vec, _ = normalise(vec)
         basis.append(vec)
     return basis, rank, pivcols, dependent, pivots
 
@@ -343,11 +365,14 @@ def eliminate_variations(socs: SOCS, diags: Diagnostics) -> VariationalEliminati
     jet = socs.jet
     n = len(jet.names)
     EL = euler_lagrange(socs.lagrangian, jet)
+    memo = ShapeMemo(jet_elements(jet))          # the cells of a chain: once per shape
     if socs.variational:
         rows = _variation_rows(socs.variational, jet)
         V = _sparse(rows, n)
         mechanical = tuple(c.group == "M" for c in socs.coordinates)
-        basis, rank, pivcols, dependent, pivots = _null_space_rows(rows, n, mechanical)
+        basis, rank, pivcols, dependent, pivots = _null_space_rows(
+            rows, n, mechanical, lambda e: memo.apply("cancel", sp.cancel, e),
+            functools.partial(_normalised_by_shape, memo=memo, jet=jet))
     else:
         V = sp.ImmutableSparseMatrix(0, n, {})
         basis = [{j: sp.S.One} for j in range(n)]
@@ -363,7 +388,7 @@ def eliminate_variations(socs: SOCS, diags: Diagnostics) -> VariationalEliminati
     free_cols = [j for j in range(n) if socs.variational == () or j not in pivcols]
     for vec, f in zip(basis, free_cols):
         total = sp.Add(*[vec[j] * EL[j] for j in sorted(vec)])
-        body, removed = cancel_nonvanishing(total)
+        body, removed = memo.apply("cancel_nonvanishing", cancel_nonvanishing, total)
         name = jet.names[f]
         projected.append(ProjectedEquation(
             f"glde[δ{name}]", body, name, removed, tuple(labels) + ("L",),
