@@ -17,6 +17,7 @@ Stage ``thermodynamics``: EquationsOfMotion -> :class:`ThermodynamicReport`.
 
 from __future__ import annotations
 
+import functools
 import random
 from dataclasses import dataclass
 
@@ -24,6 +25,7 @@ import sympy as sp
 
 from .algebra import solve_linear, tidy
 from .block_solve import closed_forms_of, solve_by_blocks
+from .cell_shapes import ShapeMemo, jet_elements
 from .diagnostics import Diagnostics, Location
 from .jet import JetSpace, expand_terms
 from .model import SOCS, variation_coefficients
@@ -148,33 +150,65 @@ def _is_zero(expr: sp.Expr) -> bool:
 # ---------------------------------------------------------------------------
 # consistency lint
 # ---------------------------------------------------------------------------
+def _row(residual: sp.Expr, jet: JetSpace, deltas: dict):
+    """The C_V row of a residual as (δq, coefficient) pairs, None if it is not linear."""
+    coeffs, problem = variation_coefficients(residual, jet, deltas)
+    if problem:
+        return None
+    by_name = {n: d for d, n in deltas.items()}
+    return tuple((by_name[n], c) for n, c in coeffs.items())
+
+
+def _linearisation(ke: sp.Expr, jet: JetSpace) -> tuple:
+    """(coordinate, d ke / d coordinate) of an algebraic state equation, nonzero ones."""
+    orders = jet.orders(ke)
+    lin = ((jet.symbol(n), sp.diff(ke, jet.symbol(n))) for n in orders)
+    return tuple((q, c) for q, c in lin if c != 0)
+
+
+def _is_linearisation_of(pair: sp.Tuple, jet: JetSpace, deltas: dict) -> bool:
+    """Whether the C_V row pair[1] is a multiple of the linearisation of pair[0]."""
+    ke, ve = pair.args
+    coeffs = dict(_row(ve, jet, deltas))
+    lin = {jet.split(q)[0]: c for q, c in _linearisation(ke, jet)}
+    by_name = {deltas[d]: c for d, c in coeffs.items()}
+    support = sorted(lin)
+    ratio = tidy(by_name[support[0]] / lin[support[0]])
+    return all(_is_zero(by_name[n] - ratio * lin[n]) for n in support)
+
+
 def consistency_lint(socs: SOCS, diags: Diagnostics) -> None:
     """Each C_V row over the variations of a state equation must be its linearisation.
 
     Rows are indexed by their set of variations, so the lint is linear in the
-    number of equations (a chain of N cells has O(N) of each).
+    number of equations (a chain of N cells has O(N) of each); the rows, the
+    linearisations and the verdicts are found once per shape (the cells of a
+    chain have one).
     """
     jet = socs.jet
     names = jet.names
     deltas = {jet.variation(n): n for n in names}
+    memo = ShapeMemo(jet_elements(jet))
     rows: dict[frozenset, list] = {}
     for eq in socs.variational:
-        coeffs, problem = variation_coefficients(eq.residual, jet, deltas)
-        if not problem:
-            rows.setdefault(frozenset(coeffs), []).append((eq, coeffs))
+        row = memo.apply("row", functools.partial(_row, jet=jet, deltas=deltas), eq.residual)
+        if row is not None:
+            rows.setdefault(frozenset(deltas[d] for d, _ in row), []).append(eq)
     for ke in socs.kinematic:
         orders = jet.orders(ke.residual)
         if not orders or max(orders.values()) > 0:
             continue
-        lin = {n: sp.diff(ke.residual, jet.symbol(n)) for n in orders}
-        lin = {n: c for n, c in lin.items() if c != 0}
-        support = set(lin)
-        for ve, coeffs in rows.get(frozenset(support), ()):
-            ref = next(iter(sorted(support)))
-            ratio = tidy(coeffs[ref] / lin[ref])
-            if all(_is_zero(coeffs[n] - ratio * lin[n]) for n in support):
+        lin = memo.apply("linearisation", functools.partial(_linearisation, jet=jet),
+                         ke.residual)
+        support = frozenset(jet.split(q)[0] for q, _ in lin)
+        for ve in rows.get(support, ()):
+            if memo.apply("is linearisation", functools.partial(
+                    _is_linearisation_of, jet=jet, deltas=deltas),
+                    sp.Tuple(ke.residual, ve.residual)):
                 continue
-            expected = " + ".join(f"({sp.sstr(lin[n])})*δ{n}" for n in sorted(support, key=names.index))
+            by_name = {jet.split(q)[0]: c for q, c in lin}
+            expected = " + ".join(f"({sp.sstr(by_name[n])})*δ{n}"
+                                  for n in sorted(support, key=names.index))
             diags.error(f"variational constraint {ve.label} is not the linearisation of the state "
                         f"equation {ke.label} (a sign slip?): linearising {ke.text()} gives "
                         f"{expected} = 0", ve.location,

@@ -272,3 +272,15 @@ def test_sparse_null_space_chooses_the_pivots_of_the_dense_one():
 def test_chain_of_twenty_through_reduction():
     comp = compile_chain(20)
     assert comp.reduction.dof == 80 and len(comp.reduction.algebraic) == 120
+
+
+def test_a_sign_slip_in_one_cell_is_reported_for_that_cell_only():
+    # the cells share their lint verdicts by shape: the slipped cell has another shape
+    text = chain.chain_spec(6).replace("δP_4*V_4 + P_4*δV_4 = N0*R*δT_4",
+                                       "δP_4*V_4 - P_4*δV_4 = N0*R*δT_4")
+    comp = run(Source("chain_6.socs", text), until="variational")
+    errors = [d for d in comp.diagnostics if d.severity == "error"]
+    assert len(errors) == 1, "\n".join(d.render() for d in comp.diagnostics)
+    assert "variational constraint gas_law_var_4 is not the linearisation" in errors[0].message
+    assert errors[0].message.endswith(
+        "linearising P_4*V_4 = N0*R*T_4 gives (V_4)*δP_4 + (-N0*R)*δT_4 + (P_4)*δV_4 = 0")
