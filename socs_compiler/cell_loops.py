@@ -139,7 +139,8 @@ def find_runs(items: Sequence[tuple[str, int, sp.Expr]],
                     best = members
                 if len(best) >= min_run:
                     break                  # the nearest successor that makes a run decides
-            run = _template(items, best, indexed, arr, i0) if len(best) >= min_run else None
+            run = _template(items, best, indexed, arr, i0, reads) if len(best) >= min_run \
+                else None
             if run is not None:
                 for k in best:
                     taken[k] = True
@@ -149,10 +150,19 @@ def find_runs(items: Sequence[tuple[str, int, sp.Expr]],
     return runs, rest
 
 
-def _template(items, members, indexed: Elements, arr: str, i0: int) -> Run | None:
-    """The run's loop body, checked against every member (None if one differs)."""
-    first, second = items[members[0]][2], items[members[1]][2]
-    ra, rb = indexed.reads(first), indexed.reads(second)
+def _template(items, members, indexed: Elements, arr: str, i0: int, reads=None) -> Run | None:
+    """The run's loop body (None unless every slot is affine in c).
+
+    The members are shifted copies of each other (one shape, or checked pair by
+    pair by :func:`_shift`), so the template at c is member c once each slot
+    reads element base + stride*c of its array there; that is checked on the
+    indices, with no substitution.  ``reads[k]``: indexed.reads of item k, if known.
+    """
+    def reads_of(k):
+        return reads[k] if reads is not None else indexed.reads(items[k][2])
+
+    first = items[members[0]][2]
+    ra, rb = reads_of(members[0]), reads_of(members[1])
     slots, sub = [], {}
     for name in sorted(ra):
         for (ia, sa), (ib, _) in zip(ra[name], rb[name]):
@@ -160,22 +170,11 @@ def _template(items, members, indexed: Elements, arr: str, i0: int) -> Run | Non
             slots.append(Slot(ph, name, ia, ib - ia))
             sub[sa] = ph
     stride = items[members[1]][1] - items[members[0]][1]
-    template = first.xreplace(sub)
-    # the template at c must be member c exactly (slots affine in c)
-    element = {}
-    for k in members:
-        for sym in items[k][2].free_symbols:
-            e = indexed.element(sym)
-            if e is not None:
-                element[e] = sym
     for c, k in enumerate(members):
-        try:
-            at_c = {sl.symbol: element[(sl.array, sl.base + sl.stride * c)] for sl in slots}
-        except KeyError:
+        at = [i for name in sorted(ra) for i, _ in reads_of(k)[name]]
+        if at != [sl.base + sl.stride * c for sl in slots]:
             return None
-        if template.xreplace(at_c) != items[k][2]:
-            return None
-    return Run(tuple(members), arr, i0, stride, template, tuple(slots))
+    return Run(tuple(members), arr, i0, stride, first.xreplace(sub), tuple(slots))
 
 
 @dataclass(frozen=True)
