@@ -42,11 +42,12 @@ from typing import Any, TypeAlias
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.optimize import linear_sum_assignment
+from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 
 __all__ = [
     "NO_ENTRY",
     "Sigma",
+    "SignatureRow",
     "PryceResult",
     "DulmageMendelsohn",
     "highest_value_transversal",
@@ -62,7 +63,7 @@ NO_ENTRY = None
 
 _is_entry = partial(is_not, NO_ENTRY)       # _is_entry(v): v is not None
 
-Sigma: TypeAlias = tuple[tuple[int | None, ...], ...]
+Sigma: TypeAlias = tuple[Sequence[int | None], ...]     # rows: tuples or SignatureRow
 BoolPattern: TypeAlias = tuple[tuple[bool, ...], ...]
 Block: TypeAlias = tuple[tuple[int, ...], tuple[int, ...]]
 
@@ -72,19 +73,75 @@ Block: TypeAlias = tuple[tuple[int, ...], tuple[int, ...]]
 # ----------------------------------------------------------------------------------
 
 
+class SignatureRow(Sequence):
+    """A row of a signature matrix stored sparsely, {column: order}, read as the tuple
+    of ``int | None`` it stands for (and equal to it).  A chain of N cells has rows of
+    9N entries with a handful of orders each: dense rows would be O(N^2) memory."""
+
+    __slots__ = ("_n", "_entries")
+
+    def __init__(self, n: int, entries: dict[int, int]):
+        for j, v in entries.items():
+            if not (0 <= j < n):
+                raise ValueError(f"column {j} is outside a row of {n} unknowns")
+            if type(v) is not int or v < 0:
+                raise TypeError(f"sigma entry {v!r}: expected a nonnegative int")
+        self._n = n
+        self._entries = dict(sorted(entries.items()))
+
+    @property
+    def entries(self) -> dict[int, int]:
+        """{column: order} of the finite entries, columns increasing."""
+        return dict(self._entries)
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __getitem__(self, j):
+        if isinstance(j, slice):
+            return tuple(self)[j]
+        if j < 0:
+            j += self._n
+        if not 0 <= j < self._n:
+            raise IndexError("signature row index out of range")
+        return self._entries.get(j)
+
+    def __iter__(self):
+        get = self._entries.get
+        return (get(j) for j in range(self._n))
+
+    def __eq__(self, other):
+        if isinstance(other, SignatureRow):
+            return self._n == other._n and self._entries == other._entries
+        if isinstance(other, tuple):
+            return tuple(self) == other
+        return NotImplemented
+
+    def __hash__(self):
+        return hash(tuple(self))             # equal rows and tuples hash alike
+
+    def __repr__(self):
+        return f"SignatureRow({self._n}, {self._entries!r})"
+
+
 def _finite_columns(row: Sequence[Any]) -> list[int]:
     """Indices j with row[j] not None (C-speed loops: rows of large systems are long)."""
+    if isinstance(row, SignatureRow):
+        return list(row._entries)
     return list(compress(range(len(row)), map(_is_entry, row)))
 
 
 def _normalize_sigma(sigma: Sequence[Sequence[int | None]], *, square: bool = True) -> Sigma:
     """Validate ``sigma`` and return it as a tuple of tuples of ``int | None``."""
-    rows = tuple(tuple(row) for row in sigma)
+    rows = tuple(row if isinstance(row, SignatureRow) else tuple(row) for row in sigma)
     n_cols = len(rows[0]) if rows else 0
-    out: list[tuple[int | None, ...]] = []
+    out: list[Sequence[int | None]] = []
     for i, row in enumerate(rows):
         if len(row) != n_cols:
             raise ValueError(f"signature matrix is ragged: row {i} has {len(row)} entries, row 0 has {n_cols}")
+        if isinstance(row, SignatureRow):       # validated when it was made
+            out.append(row)
+            continue
         # the usual case, checked on the finite entries only: plain nonnegative ints
         if all(type(v) is int and v >= 0 for v in row if v is not None):
             out.append(row)
@@ -110,33 +167,32 @@ def highest_value_transversal(sigma: Sequence[Sequence[int | None]]) -> tuple[in
     """Column assigned to each row in a highest-value transversal of a square ``sigma``.
 
     Returns ``None`` when every transversal contains a −∞ entry, i.e. the system is
-    structurally singular.  The result is deterministic (scipy's assignment solver is a
-    deterministic shortest-augmenting-path method); which HVT is returned among ties
-    does not matter for the offsets, the smallest offsets are the same for every HVT
-    (Pryce 2001).
+    structurally singular.  Sparse: scipy's maximum-weight perfect bipartite matching
+    (LAPJVsp, deterministic) on the finite entries only, O(nnz) memory, so systems
+    of 10^4 unknowns and more are fine.  Which HVT is returned among ties does not
+    matter for the offsets: the smallest offsets are the same for every HVT (Pryce 2001).
     """
     s = _normalize_sigma(sigma)
     n = len(s)
     if n == 0:
         return ()
     cols_of = [_finite_columns(row) for row in s]
-    finite = [s[i][j] for i, cols in enumerate(cols_of) for j in cols]
-    if not finite:
+    if not any(cols_of):
         return None
-    lo, hi = min(finite), max(finite)
-    # Any transversal using an absent entry must lose against any transversal that
-    # uses none: (n-1)*hi + absent < n*lo  <=>  absent < n*lo - (n-1)*hi.
-    absent = n * lo - (n - 1) * hi - 1
-    weights = np.full((n, n), absent, dtype=np.int64)
-    for i, cols in enumerate(cols_of):
-        if cols:
-            weights[i, cols] = [s[i][j] for j in cols]
-    rows, cols = linear_sum_assignment(weights, maximize=True)
+    # a maximum-weight perfect matching of the bipartite graph of the finite entries,
+    # with weights sigma + 1 (a sparse matrix cannot hold an edge of weight 0): every
+    # perfect matching has n edges, so the heaviest one is a highest-value transversal
+    indptr = np.cumsum([0] + [len(c) for c in cols_of])
+    indices = np.fromiter((j for c in cols_of for j in c), dtype=np.int64, count=int(indptr[-1]))
+    weights = np.fromiter((s[i][j] + 1 for i, c in enumerate(cols_of) for j in c),
+                          dtype=np.float64, count=int(indptr[-1]))
+    graph = sp.csr_array((weights, indices, indptr), shape=(n, n))
+    try:
+        rows, cols = min_weight_full_bipartite_matching(graph, maximize=True)
+    except ValueError:                       # no perfect matching: structurally singular
+        return None
     transversal = [0] * n
     for i, j in zip(rows.tolist(), cols.tolist()):
-        if s[i][j] is None:
-            # The optimum had to use a -inf entry: no finite transversal exists.
-            return None
         transversal[i] = j
     return tuple(transversal)
 

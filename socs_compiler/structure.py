@@ -28,7 +28,8 @@ from .cell_shapes import CellPartials, jet_elements
 from .diagnostics import Diagnostics, Location
 from .jet import JetSpace, derivative_name, expand_terms
 from .model import SOCS
-from .signature_matrix import (PryceResult, block_triangular, dulmage_mendelsohn, pryce)
+from .signature_matrix import (PryceResult, SignatureRow, block_triangular, dulmage_mendelsohn,
+                               pryce)
 from .algebra import can_vanish, factors
 from .variational import VariationalElimination
 
@@ -55,7 +56,7 @@ class StructuralAnalysis:
     variational: VariationalElimination
     equations: tuple[SystemEquation, ...]
     unknowns: tuple[str, ...]
-    sigma: tuple[tuple[int | None, ...], ...]
+    sigma: tuple[SignatureRow, ...]           # rows read as tuples of int | None
     verdict: str
     pryce: PryceResult | None
     free_unknowns: tuple[str, ...] = ()
@@ -78,12 +79,8 @@ def signature_matrix(residuals, unknowns: tuple[str, ...], jet: JetSpace):
     column = {u: j for j, u in enumerate(unknowns)}
     rows = []
     for r in residuals:
-        row: list[int | None] = [None] * len(unknowns)
-        for u, k in jet.orders(r).items():
-            j = column.get(u)
-            if j is not None:
-                row[j] = k
-        rows.append(tuple(row))
+        entries = {column[u]: k for u, k in jet.orders(r).items() if u in column}
+        rows.append(SignatureRow(len(unknowns), entries))   # sparse: O(N) for N cells
     return tuple(rows)
 
 
@@ -93,7 +90,8 @@ def _sparse_pattern(sigma) -> scipy.sparse.csr_array:
     n = len(sigma[0]) if m else 0
     rows, cols = [], []
     for i, row in enumerate(sigma):
-        js = list(compress(range(n), map(partial(is_not, None), row)))
+        js = list(row.entries) if isinstance(row, SignatureRow) else \
+            list(compress(range(n), map(partial(is_not, None), row)))
         rows += [i] * len(js)
         cols += js
     return scipy.sparse.csr_array((np.ones(len(rows), dtype=bool), (rows, cols)), shape=(m, n))

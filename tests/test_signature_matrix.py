@@ -16,6 +16,7 @@ from socs_compiler.signature_matrix import (
     NO_ENTRY,
     DulmageMendelsohn,
     PryceResult,
+    SignatureRow,
     block_triangular,
     dulmage_mendelsohn,
     highest_value_transversal,
@@ -456,3 +457,63 @@ def test_dm_10k_long_augmenting_paths():
     pattern = sp.csr_array((np.ones(rows.size, dtype=bool), (rows, cols)), shape=(n, n))
     dm = dulmage_mendelsohn(pattern)
     assert len(dm.matching) == n and dm.is_well_determined
+
+
+# ----------------------------------------------------------------------------------
+# Sparse rows: large systems without O(n^2) memory
+# ----------------------------------------------------------------------------------
+def _sparse(sigma):
+    return tuple(SignatureRow(len(row), {j: v for j, v in enumerate(row) if v is not None})
+                 for row in sigma)
+
+
+def test_a_signature_row_reads_and_compares_as_its_tuple():
+    row = SignatureRow(4, {2: 1, 0: 0})
+    assert row == (0, None, 1, None) and (0, None, 1, None) == row
+    assert tuple(row) == (0, None, 1, None) and len(row) == 4
+    assert row[2] == 1 and row[-1] is None and row[1:3] == (None, 1)
+    assert hash(row) == hash((0, None, 1, None))
+    assert row.entries == {0: 0, 2: 1} and list(row.entries) == [0, 2]
+    assert row != (0, None, 1) and row == SignatureRow(4, {0: 0, 2: 1})
+    with pytest.raises(IndexError):
+        row[4]
+    with pytest.raises(ValueError, match="outside"):
+        SignatureRow(2, {2: 0})
+    with pytest.raises(TypeError):
+        SignatureRow(2, {0: -1})
+    with pytest.raises(TypeError):
+        SignatureRow(2, {0: True})
+
+
+def test_sparse_rows_give_the_offsets_of_the_dense_matrix():
+    rng = np.random.default_rng(7)
+    for trial in range(200):
+        n = int(rng.integers(1, 7))
+        vals = rng.integers(0, 4, size=(n, n))
+        mask = rng.random((n, n)) < 0.5
+        sigma = tuple(tuple(int(v) if keep else None for v, keep in zip(vr, mr))
+                      for vr, mr in zip(vals, mask))
+        dense, sparse = pryce(sigma), pryce(_sparse(sigma))
+        if dense is None:
+            assert sparse is None
+            continue
+        assert (sparse.c, sparse.d, sparse.value, sparse.index) == \
+            (dense.c, dense.d, dense.value, dense.index)
+        assert sparse.sigma == dense.sigma
+
+
+def test_a_large_sparse_system_is_analysed_without_dense_storage():
+    # 20000 pendulum-like blocks in a row (60000 unknowns): a dense sigma or weight
+    # matrix would need 3.6e9 entries; the sparse rows need about 7 per block
+    blocks = 20000
+    n = 3 * blocks
+    rows = []
+    for b in range(blocks):
+        x, y, lam = 3 * b, 3 * b + 1, 3 * b + 2
+        rows.append(SignatureRow(n, {x: 2, lam: 0}))      # x'' + lam x = 0
+        rows.append(SignatureRow(n, {y: 2, lam: 0}))      # y'' + lam y = g
+        rows.append(SignatureRow(n, {x: 0, y: 0}))        # x^2 + y^2 = l^2
+    r = pryce(tuple(rows))
+    assert r is not None
+    assert r.c == (0, 0, 2) * blocks and r.d == (2, 2, 0) * blocks
+    assert r.dof == 2 * blocks and r.index == 3
