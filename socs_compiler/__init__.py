@@ -29,6 +29,13 @@ stage (module.function)            input                       output
 
 ``socs_compiler.driver.run(path)`` runs them all, times each, and returns a
 ``Compilation`` holding every IR and every diagnostic.
+
+Shared by the stages, not a stage: ``cell_shapes`` (work done once per shape
+of repeated cells: differentiation, cancel, factoring, solving; a chain of N
+cells pays for about one cell), ``algebra`` (targeted cancel/factor, no
+blanket simplify), ``signature_matrix`` (the combinatorics of the Σ-method,
+sparse), ``block_solve`` and ``cell_loops`` (the emit stage's block solve
+and loops over cells).
 """
 
 __version__ = "0.1.0"
