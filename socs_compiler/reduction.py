@@ -246,7 +246,8 @@ def _eliminate_algebraic(eqs: list[SystemEquation], unknowns: list[str], jet: Je
         for i in users:
             old = alive[i]
             unindex(i, old)
-            new = SystemEquation(old.label, expand_terms(old.residual.xreplace(subs)), old.kind,
+            new = SystemEquation(old.label, memo.apply("expand", expand_terms,
+                                                       old.residual.xreplace(subs)), old.kind,
                                  old.location, old.sources)
             alive[i] = new
             version[i] += 1
@@ -260,7 +261,7 @@ def _eliminate_algebraic(eqs: list[SystemEquation], unknowns: list[str], jet: Je
                         push(i, only=w)
         for k2 in sorted(in_solutions.pop(u, ())):
             a = solutions[k2]
-            new_expr = tidy(a.expr.xreplace(subs))
+            new_expr = memo.apply("tidy", tidy, a.expr.xreplace(subs))
             solutions[k2] = AlgebraicSolution(a.name, new_expr, a.equation, a.location)
             index_solution(k2, new_expr)
         solutions.append(AlgebraicSolution(u, sol, eq.label, eq.location))

@@ -24,7 +24,7 @@ import numpy as np
 import scipy.sparse
 import sympy as sp
 
-from .cell_shapes import CellPartials, jet_elements
+from .cell_shapes import CellPartials, ShapeMemo, jet_elements
 from .diagnostics import Diagnostics, Location
 from .jet import JetSpace, derivative_name, expand_terms
 from .model import SOCS
@@ -157,7 +157,9 @@ def analyse_structure(var: VariationalElimination, diags: Diagnostics) -> Struct
     jet = socs.jet
     eqs = [SystemEquation(p.label, p.residual, "glde", p.location, p.sources)
            for p in var.projected if p.residual != 0]
-    eqs += [SystemEquation(e.label, expand_terms(e.residual), "kinematic", e.location, (e.label,))
+    memo = ShapeMemo(jet_elements(jet))            # the cells of a chain: once per shape
+    eqs += [SystemEquation(e.label, memo.apply("expand", expand_terms, e.residual), "kinematic",
+                           e.location, (e.label,))
             for e in socs.kinematic]
     unknowns = jet.names
     residuals = [e.residual for e in eqs]

@@ -89,31 +89,41 @@ def euler_lagrange(L: sp.Expr, jet: JetSpace) -> tuple[sp.Expr, ...]:
     return tuple(out)
 
 
+def _variation_row(residual: sp.Expr, deltas: dict) -> tuple[tuple, bool]:
+    """((δq_j, V_ij) for the nonzero coefficients, doubtful): doubtful when the residual
+    is not evidently linear and homogeneous in the variations (the model decides)."""
+    present = residual.free_symbols & deltas.keys()
+    row = []
+    linear = True
+    for dsym in sorted(present, key=deltas.__getitem__):
+        c = sp.diff(residual, dsym)
+        if c.free_symbols & deltas.keys():
+            linear = False
+            break
+        c = sp.cancel(c)
+        if c != 0:
+            row.append((dsym, c))
+    doubtful = not present or not linear or residual.xreplace({d: 0 for d in present}) != 0
+    return tuple(row), doubtful
+
+
 def _variation_rows(equations: tuple[Equation, ...], jet: JetSpace) -> list[dict[int, sp.Expr]]:
-    """Nonzero coefficients of the δq_j in each C_V equation: row i is {j: V_ij}."""
+    """Nonzero coefficients of the δq_j in each C_V equation: row i is {j: V_ij}
+    (once per shape: the cells of a chain have one)."""
     deltas = {jet.variation(n): j for j, n in enumerate(jet.names)}
+    memo = ShapeMemo(jet_elements(jet))
+    row_of = functools.partial(_variation_row, deltas=deltas)
     rows = []
     for eq in equations:
-        present = eq.residual.free_symbols & deltas.keys()
-        if not present:                  # the model stage has already rejected these
-            _coeffs, problem = variation_coefficients(eq.residual, jet)
-            raise ValueError(f"{eq.label}: {problem}")
-        row = {}
-        linear = True
-        for dsym in sorted(present, key=deltas.__getitem__):
-            c = sp.diff(eq.residual, dsym)
-            if c.free_symbols & deltas.keys():
-                linear = False
-                break
-            c = sp.cancel(c)
-            if c != 0:
-                row[deltas[dsym]] = c
-        if not linear or eq.residual.xreplace({d: 0 for d in present}) != 0:
-            # the model's own check decides (and explains) the doubtful cases
+        row, doubtful = memo.apply("row", row_of, eq.residual)
+        if doubtful:
+            # the model's own check decides (and explains): no variation at all (the
+            # model stage has already rejected these), not linear, or a rest that
+            # vanishes only after expansion
             _coeffs, problem = variation_coefficients(eq.residual, jet)
             if problem:
                 raise ValueError(f"{eq.label}: {problem}")
-        rows.append(row)
+        rows.append(dict(sorted((deltas[d], c) for d, c in row)))
     return rows
 
 
