@@ -205,7 +205,7 @@ CLOSED_GROWTH = 2
 CLOSED_SLACK = 16
 
 
-def closed_forms(plan: BlockSolve, A, b, unknowns: Sequence) -> dict[int, object]:
+def closed_forms(plan: BlockSolve, A, b, unknowns: Sequence, memo=None) -> dict[int, object]:
     """unknown j -> its closed form z_j(t, y), for the blocks of one unknown that
     need no numeric solve; the others are solved numerically.
 
@@ -220,16 +220,11 @@ def closed_forms(plan: BlockSolve, A, b, unknowns: Sequence) -> dict[int, object
     cannot vanish inside the domain, which the generated code checks first (or
     the caller promises, in an unchecked build).  A form that grows beyond
     CLOSED_GROWTH times its equation plus CLOSED_SLACK operations is not taken, so
-    that closed forms never swell along a chain of dependencies.
+    that closed forms never swell along a chain of dependencies.  ``memo`` (a
+    cell_shapes.ShapeMemo) finds the form once per shape of (pivot, b_i, the
+    couplings and the earlier forms): the cells of a chain share it.
     """
     import sympy as sp
-
-    def terms(e):
-        out = []
-        for t in sp.Add.make_args(e):
-            out.extend(sp.Add.make_args(sp.expand(t, deep=False, power_exp=False,
-                                                  power_base=False, log=False)))
-        return out
 
     closed: dict[int, object] = {}
     for blk in plan.blocks:
@@ -241,20 +236,40 @@ def closed_forms(plan: BlockSolve, A, b, unknowns: Sequence) -> dict[int, object
             continue
         if any(l not in closed for _, l in blk.off[0]):
             continue
-        budget = sp.count_ops(b[i]) + sum(sp.count_ops(A[i, l]) + 2 for _, l in blk.off[0])
-        budget = CLOSED_GROWTH * budget + CLOSED_SLACK
-        parts = terms(b[i])
-        for _, l in blk.off[0]:
-            parts.extend(-t for t in terms(A[i, l] * closed[l]))
-        if len(parts) > budget:
-            continue
-        form = sp.Add(*[t / pivot for t in parts])
-        if sp.count_ops(form) <= budget:
+        row = sp.Tuple(pivot, b[i], *[x for _, l in blk.off[0] for x in (A[i, l], closed[l])])
+        form = memo.apply("closed form", _closed_form, row) if memo is not None \
+            else _closed_form(row)
+        if form is not None:
             closed[j] = form
     return closed
 
 
-def closed_forms_of(A, b, unknowns: Sequence) -> dict[int, object]:
+def _closed_form(row):
+    """(b_i - sum_l A_il z_l) / pivot, term by term, for row = (pivot, b_i, A_il, z_l, ...);
+    None when it grows beyond the budget of :func:`closed_forms`."""
+    import sympy as sp
+
+    def terms(e):
+        out = []
+        for t in sp.Add.make_args(e):
+            out.extend(sp.Add.make_args(sp.expand(t, deep=False, power_exp=False,
+                                                  power_base=False, log=False)))
+        return out
+
+    pivot, bi, *rest = row.args
+    couplings = list(zip(rest[::2], rest[1::2]))
+    budget = sp.count_ops(bi) + sum(sp.count_ops(a) + 2 for a, _ in couplings)
+    budget = CLOSED_GROWTH * budget + CLOSED_SLACK
+    parts = terms(bi)
+    for a, z in couplings:
+        parts.extend(-t for t in terms(a * z))
+    if len(parts) > budget:
+        return None
+    form = sp.Add(*[t / pivot for t in parts])
+    return form if sp.count_ops(form) <= budget else None
+
+
+def closed_forms_of(A, b, unknowns: Sequence, memo=None) -> dict[int, object]:
     """:func:`closed_forms` of A z = b on the block plan of A's pattern alone."""
     import sympy as sp
-    return closed_forms(_symbolic_plan(sp.SparseMatrix(A)), A, b, unknowns)
+    return closed_forms(_symbolic_plan(sp.SparseMatrix(A)), A, b, unknowns, memo)

@@ -44,7 +44,7 @@ from .expression_ir import (STATUS_NAMES, STATUS_NONFINITE, STATUS_PARAMETER_DOM
                             NumpyFormatter, build_block)
 from .block_solve import BlockSolve, StructurallySingular, closed_forms, plan_block_solve
 from .cell_loops import fuse_runs, MIN_RUN, Run, find_runs, find_sequence_runs
-from .cell_shapes import CellPartials, Elements, parse_element
+from .cell_shapes import CellPartials, Elements, ShapeMemo, parse_element
 from .jet import TIME, JetSpace
 from .reduction import EquationsOfMotion
 
@@ -410,7 +410,7 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
         raise EmitError(str(exc)) from None
     # the C solves blocks of one unknown in closed form where that stays small; the
     # numpy module keeps the dense solve of A z = b, an independent check of it
-    closed = closed_forms(plan, eom.A, eom.b, z)
+    closed = closed_forms(plan, eom.A, eom.b, z, ShapeMemo(Elements(layout.accessors())))
     numeric_rows = {i for blk in _numeric_blocks(plan, closed) for i in blk.rows}
     all_closed = len(closed) == nz
     cz = [(str(z[j]), closed[j]) for j in sorted(closed)]

@@ -376,7 +376,7 @@ def reduce_equations(s: StructuralAnalysis, diags: Diagnostics) -> EquationsOfMo
     zero_z = {zj: 0 for zj in z}
     b = sp.Matrix([-expand_terms(g.xreplace(zero_z)) for g in top])
     J = system_jacobian(residuals, tuple(unknowns), jet, sigma, result.c, result.d)
-    det_factors, zero = jacobian_determinant_factors(J)
+    det_factors, zero = jacobian_determinant_factors(J, ShapeMemo(jet_elements(jet)))
     if zero:
         diags.error("the reduced system's Jacobian is identically singular: the highest "
                     f"derivatives {', '.join(map(str, z))} are not determined", where)

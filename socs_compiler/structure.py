@@ -115,11 +115,24 @@ def system_jacobian(residuals, unknowns, jet: JetSpace, sigma, c, d) -> sp.Immut
     return sp.ImmutableSparseMatrix(len(residuals), n, entries)
 
 
-def jacobian_determinant_factors(J: sp.MatrixBase) -> tuple[list[sp.Expr], bool]:
+def _determinant_factors(det: sp.Expr) -> tuple[sp.Expr, ...] | None:
+    """The irreducible factors of a block's determinant; None if it vanishes."""
+    det = sp.cancel(det)
+    if det == 0:
+        return None
+    num = sp.fraction(sp.together(det))[0]
+    if num.has(sp.sin, sp.cos, sp.tan, sp.sinh, sp.cosh) and sp.count_ops(num) < 200:
+        num = sp.trigsimp(num)              # sin^2 + cos^2 is not a singular locus
+    return tuple(f for f, _ in factors(num))
+
+
+def jacobian_determinant_factors(J: sp.MatrixBase, memo: ShapeMemo | None = None
+                                 ) -> tuple[list[sp.Expr], bool]:
     """Irreducible factors of det J via its block-triangular form; (factors, identically_zero).
 
     Only the nonzero entries are visited (J may be sparse), and a determinant is
-    formed per diagonal block of the block-triangular form, never of J itself.
+    formed per diagonal block of the block-triangular form, never of J itself;
+    ``memo`` factors the blocks of one entry once per shape (the cells of a chain).
     """
     n = J.shape[0]
     nonzero = {k: e for k, e in J.todok().items() if e != 0}
@@ -136,15 +149,14 @@ def jacobian_determinant_factors(J: sp.MatrixBase) -> tuple[list[sp.Expr], bool]
         if len(rows) > 1:
             block = sp.Matrix(len(rows), len(cols),
                               lambda a, b: nonzero.get((rows[a], cols[b]), sp.S.Zero))
-            det = sp.cancel(block.det(method="berkowitz"))
+            fs = _determinant_factors(block.det(method="berkowitz"))
         else:
-            det = sp.cancel(nonzero.get((rows[0], cols[0]), sp.S.Zero))
-        if det == 0:
+            entry = nonzero.get((rows[0], cols[0]), sp.S.Zero)
+            fs = memo.apply("det factors", _determinant_factors, entry) if memo is not None \
+                else _determinant_factors(entry)
+        if fs is None:
             return [], True
-        num = sp.fraction(sp.together(det))[0]
-        if num.has(sp.sin, sp.cos, sp.tan, sp.sinh, sp.cosh) and sp.count_ops(num) < 200:
-            num = sp.trigsimp(num)              # sin^2 + cos^2 is not a singular locus
-        for f, _ in factors(num):
+        for f in fs:
             if f not in seen:
                 seen.add(f)
                 out.append(f)
@@ -180,7 +192,7 @@ def analyse_structure(var: VariationalElimination, diags: Diagnostics) -> Struct
                     "matrix", where)
         return StructuralAnalysis(socs, var, tuple(eqs), unknowns, sigma, SINGULAR, None)
     J = system_jacobian(residuals, unknowns, jet, sigma, result.c, result.d)
-    det_factors, zero = jacobian_determinant_factors(J)
+    det_factors, zero = jacobian_determinant_factors(J, memo)
     if zero:
         diags.error("the system Jacobian of Pryce's method is identically singular: the "
                     "equations hide a dependency (the structure promises "

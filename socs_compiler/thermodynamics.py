@@ -78,7 +78,7 @@ class OnTrajectory:
         # by its pivot, in which the terms of a balance cancel on expansion (a
         # cancel() of a chain's total energy rate over one common denominator is
         # quadratic in N); the other unknowns from the explicit or block solve
-        closed = closed_forms_of(eom.A, eom.b, eom.highest)
+        closed = closed_forms_of(eom.A, eom.b, eom.highest, ShapeMemo(jet_elements(eom.jet)))
         if len(closed) < len(eom.highest):
             z = list(eom.z_explicit) if eom.z_explicit is not None else \
                 solve_by_blocks(sp.SparseMatrix(eom.A), eom.b)
