@@ -43,7 +43,7 @@ from .expression_ir import (STATUS_NAMES, STATUS_NONFINITE, STATUS_PARAMETER_DOM
                             STATUS_STATE_DOMAIN, Accessors, Assignment, Block, CFormatter, Check,
                             NumpyFormatter, build_block)
 from .block_solve import BlockSolve, StructurallySingular, closed_forms, plan_block_solve
-from .cell_loops import fuse_runs, MIN_RUN, Run, find_runs, find_sequence_runs
+from .cell_loops import fuse_runs, MIN_RUN, Run, Slot, find_runs, find_sequence_runs
 from .cell_shapes import CellPartials, Elements, ShapeMemo, parse_element
 from .jet import TIME, JetSpace
 from .reduction import EquationsOfMotion
@@ -631,12 +631,13 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
 
     c_helpers: list[str] = []                 # static helpers of chunked bodies, in order
     loop_serial = itertools.count()           # names the hoisted values of the cell loops
+    run_serial = itertools.count()            # names the temporaries of the numpy cell runs
 
     def cq_lines(block, target, key):
         return c_lines(block, target, key, cfmt_q)
 
-    def pyq_lines(block, target):
-        return pfmt_q.statement_lines(block, target)
+    def pyq_lines(block, target, flat=None):
+        return py_lines(block, target, flat, pfmt_q)
     status_prefix = f"{prefix}_"
 
     def c_lines(block, array, key, fmt=None):
@@ -650,8 +651,17 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         c_helpers.extend(helpers)
         return lines + (loops if rolled is not None else [])
 
-    def py_lines(block, target):
-        return pfmt.statement_lines(block, target)
+    def py_lines(block, target, flat=None, fmt=None):
+        """numpy lines of block; with ``flat`` = (view, k -> flat index) the runs of
+        repeated outputs (the cells of a chain) are computed for every cell at once
+        through ``view``, a flat view of the output array (see _numpy_cell_runs)."""
+        fmt = fmt or pfmt
+        rolled = _numpy_cell_runs(block, target, flat, fmt, run_serial) \
+            if roll_cells and flat is not None else None
+        if rolled is None:
+            return fmt.statement_lines(block, target)
+        rest_block, rest_target, lines = rolled
+        return fmt.statement_lines(rest_block, rest_target) + lines
 
     def uses_z(*blocks):
         return any(b.uses(layout.highest) for b in blocks)
@@ -728,11 +738,12 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         c_outputs=c_lines(fns.outputs, "out", "outputs"),
         py_domain=py_lines(fns.domain, None),
         py_z=py_z,
-        py_rhs=py_lines(fns.rhs, lambda k: f"out[{k}]"),
-        py_jac=py_lines(fns.jac, lambda k: f"R[{r_rows[k]}, {r_cols[k]}]"),
-        py_coordinates=py_lines(fns.coordinates, lambda k: f"out[{k}]"),
-        py_invariants=py_lines(fns.invariants, lambda k: f"out[{k}]"),
-        py_outputs=py_lines(fns.outputs, lambda k: f"out[{k}]"),
+        py_rhs=py_lines(fns.rhs, lambda k: f"out[{k}]", ("out", int)),
+        py_jac=py_lines(fns.jac, lambda k: f"R[{r_rows[k]}, {r_cols[k]}]",
+                        ("R", lambda k: r_rows[k] * ny + r_cols[k])),
+        py_coordinates=py_lines(fns.coordinates, lambda k: f"out[{k}]", ("out", int)),
+        py_invariants=py_lines(fns.invariants, lambda k: f"out[{k}]", ("out", int)),
+        py_outputs=py_lines(fns.outputs, lambda k: f"out[{k}]", ("out", int)),
         py_names=lambda names: "(" + "".join(json.dumps(n, ensure_ascii=False) + ", "
                                               for n in names) + ")",
         sparsity=fns.sparsity,
@@ -749,18 +760,23 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
                             lambda k: (("dq", "dqd", "dqdd")[sj_index[k][0]]
                                        + f"[{sj_index[k][1] * nq + sj_index[k][2]}]"),
                             "socs_residual_jac"),
-        py_residual=py_lines(fns.residual, lambda k: f"out[{k}]"),
+        py_residual=py_lines(fns.residual, lambda k: f"out[{k}]", ("out", int)),
         py_residual_jac=py_lines(fns.residual_jac,
                                  lambda k: (f"out[{rj_index[k][0] * ny + rj_index[k][1]}, "
-                                            f"{rj_index[k][2]}]")),
+                                            f"{rj_index[k][2]}]"),
+                                 ("out", lambda k: (rj_index[k][0] * ny + rj_index[k][1]) * ny
+                                  + rj_index[k][2])),
         py_domain_q=pyq_lines(fns.domain_q, None),
         c_init_jac=c_lines(fns.init_jac, lambda k: f"D[{ij_index[k]}]", "init_jac"),
-        py_init_jac=py_lines(fns.init_jac, lambda k: f"out[{ij_index[k]}]"),
+        py_init_jac=py_lines(fns.init_jac, lambda k: f"out[{ij_index[k]}]",
+                             ("out", lambda k: ij_index[k])),
         nd=fns.init_jac_size,
-        py_socs_residual=pyq_lines(fns.socs_residual, lambda k: f"out[{k}]"),
+        py_socs_residual=pyq_lines(fns.socs_residual, lambda k: f"out[{k}]", ("out", int)),
         py_socs_jac=pyq_lines(fns.socs_jac,
                               lambda k: (f"out[{sj_index[k][0] * nsocs + sj_index[k][1]}, "
-                                         f"{sj_index[k][2]}]")),
+                                         f"{sj_index[k][2]}]"),
+                              ("out", lambda k: (sj_index[k][0] * nsocs + sj_index[k][1]) * nq
+                               + sj_index[k][2])),
         nonfinite=STATUS_NONFINITE,
         jac_csc=jac_csc,
         jac_nnz=len(fns.sparsity),
@@ -779,6 +795,46 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
     js = json.dumps(meta, indent=2, sort_keys=True, ensure_ascii=False) + "\n"
     files = {f"{name}.h": h, f"{name}.c": c, f"{name}.py": py, f"{name}.json": js}
     return GeneratedModel(name, tuple(sorted(files.items())))
+
+
+def _numpy_cell_runs(block: Block, target, flat, fmt: NumpyFormatter, serial):
+    """(the block of the outputs left as they are, their targets, the lines of the runs)
+    for the numpy module, None without runs.  A run of repeated outputs (the cells
+    of a chain, found as for the C loops) is one vectorised statement group: every
+    element a slot reads is a strided slice of its array, shape (count, N), and
+    the results go to a strided slice of ``view``, the output array flattened to
+    (size, N) (``flat`` = (array, k -> flat index of output k in it))."""
+    outputs, checks = block.source
+    array, index = flat
+    view = f"{array}_flat"
+    items = [(view, index(k), e) for k, (_, e) in enumerate(outputs)]
+    runs, rest = find_runs(items, fmt.accessors) if items else ([], [])
+    if not runs:
+        return None
+    lines = [f"    {view} = {array}.reshape(-1, {array}.shape[-1])   # a view: runs of cells"]
+    for r in runs:
+        n = next(serial)
+        slots = {sl.symbol: _numpy_slice(sl, r.count) for sl in r.slots}
+        body = build_block([(outputs[r.members[0]][0] + f", for c_ = 0..{r.count - 1}",
+                             r.template)])
+        cell_fmt = NumpyFormatter(Accessors({**fmt.accessors.table, **slots}))
+        out = _numpy_slice(Slot(sp.Dummy(), view, r.base, r.stride), r.count)
+        lines += cell_fmt.cell_lines(body, out, r.count, f"v{n}_")
+    rest_block = build_block([outputs[k] for k in rest], checks)
+    tfun = (lambda k: f"{target}[{k}]") if isinstance(target, str) else target
+    return rest_block, (lambda k: tfun(rest[k])), lines
+
+
+def _numpy_slice(slot: Slot, count: int) -> str:
+    """array[base + stride*c] for c = 0..count-1 as numpy indexing (a view when the
+    stride is positive)."""
+    if slot.stride == 0:
+        return f"{slot.array}[{slot.base}]"
+    if slot.stride > 0:
+        stop = slot.base + slot.stride * (count - 1) + 1
+        step = "" if slot.stride == 1 else f":{slot.stride}"
+        return f"{slot.array}[{slot.base}:{stop}{step}]"
+    return f"{slot.array}[{slot.base} + ({slot.stride}) * numpy.arange({count})]"
 
 
 def _init_work_size(ny: int, nq: int, ninv: int, nd: int) -> int:

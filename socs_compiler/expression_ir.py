@@ -508,6 +508,8 @@ class NumpyFormatter(NumPyPrinter):
     def _print_Symbol(self, expr):
         return self.accessors(expr)
 
+    _print_Dummy = _print_Symbol          # the slots of runs over cells (cell_loops)
+
     def _print_NumberSymbol(self, expr):
         return _number_text(expr)
 
@@ -540,6 +542,33 @@ class NumpyFormatter(NumPyPrinter):
         for k, o in enumerate(block.outputs):
             lines.append(f"{indent}{out_target(k)} = {self.doprint(o.expr)}  # {o.target}")
         return lines
+
+
+    def cell_lines(self, block: Block, out_text: str, count: int, prefix: str,
+                   indent: str = "    ") -> list[str]:
+        """Lines of Python computing every cell of a run at once: the block's slots
+        are read as arrays of shape (count, N) (``self.accessors`` holds their
+        slices), its temporaries are named ``prefix + tmpK``, its one output is
+        assigned to the slice ``out_text``, and a guard holds when it holds in
+        every cell (a condition free of the slots broadcasts)."""
+        saved = self.accessors
+        names = {sp.Symbol(a.target): prefix + a.target for a in block.assignments
+                 if isinstance(a, Assignment)}
+        self.accessors = Accessors({**saved.table, **names})
+        try:
+            lines = []
+            for s in block.assignments:
+                if isinstance(s, Guard):
+                    lines.append(f"{indent}_flag(status, numpy.broadcast_to("
+                                 f"{self.doprint(s.condition)}, ({count},) + status.shape)"
+                                 f".all(axis=0), {_status_name(s.status)})  # {s.message}")
+                else:
+                    lines.append(f"{indent}{prefix}{s.target} = {self.doprint(s.expr)}")
+            (o,) = block.outputs
+            lines.append(f"{indent}{out_text} = {self.doprint(o.expr)}  # {o.target}")
+            return lines
+        finally:
+            self.accessors = saved
 
 
 def _c_comment(s: str) -> str:

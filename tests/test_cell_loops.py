@@ -210,6 +210,42 @@ def test_rolled_chain_statuses_match(chain6):
         assert rolled.jac_sparse(0.0, bad, p)[0] == unrolled.jac_sparse(0.0, bad, p)[0] != 0
 
 
+@needs_cc
+def test_vectorised_numpy_chain_gives_the_numbers_of_the_unrolled(chain6):
+    # the numpy module computes a run of cells at once on slices (the fixture also
+    # builds the C; only the numpy modules are compared here)
+    (gen_r, _, py_r, meta), (gen_u, _, py_u, _) = chain6
+    text_r, text_u = gen_r.text("chain_6.py"), gen_u.text("chain_6.py")
+    assert text_r.count("_flat[") >= 20 and "_flat" not in text_u
+    assert len(text_r) < 0.7 * len(text_u)
+    rng = np.random.default_rng(5)
+    y0 = np.array(py_r.INITIAL_STATE)
+    ny, nq = meta["sizes"]["ny"], meta["sizes"]["nq"]
+    Y = y0[:, None] * (1 + 0.05 * rng.uniform(-1, 1, (ny, 4)))      # a batch of 4 states
+    YD = rng.normal(size=(ny, 4))
+    for fn, args in (("rhs", (Y,)), ("jac", (Y,)), ("jac_sparse", (Y,)), ("coordinates", (Y,)),
+                     ("invariants", (Y,)), ("outputs", (Y,)), ("residual", (Y, YD)),
+                     ("residual_jac", (Y, YD)), ("rhs", (y0,))):
+        a, b = getattr(py_r, fn)(0.0, *args), getattr(py_u, fn)(0.0, *args)
+        for u, v in zip(a if isinstance(a, tuple) else (a,), b if isinstance(b, tuple) else (b,)):
+            np.testing.assert_allclose(u, v, rtol=1e-13, atol=1e-13, err_msg=fn)
+    q, qd = py_r.coordinates(0.0, Y)
+    qdd = rng.normal(size=(nq, 4))
+    for fn in ("socs_residual", "socs_residual_jac"):
+        a, b = getattr(py_r, fn)(0.0, q, qd, qdd), getattr(py_u, fn)(0.0, q, qd, qdd)
+        for u, v in zip(a if isinstance(a, tuple) else (a,), b if isinstance(b, tuple) else (b,)):
+            np.testing.assert_allclose(u, v, rtol=1e-12, atol=1e-12, err_msg=fn)
+    D = [m._call("init", m._init_jac, m._domain, 0.0, [("y", Y, ny)], None, True)[0]
+         for m in (py_r, py_u)]
+    np.testing.assert_allclose(D[0], D[1], rtol=1e-13, atol=1e-13)
+    # a state outside the domain in one cell flags that state of the batch only
+    bad = Y.copy()
+    bad[4, 2] = -abs(bad[4, 2]) - 1.0
+    for m in (py_r, py_u):
+        _, status = m.rhs(0.0, bad, with_status=True)
+        assert list(status != 0) == [False, False, True, False]
+
+
 def test_rolled_code_does_not_grow_with_the_chain():
     sizes = {}
     for n in (6, 12):
