@@ -179,13 +179,19 @@ def test_input_validation():
         pryce(((True,),))
 
 
-def test_deterministic_and_hvt_is_optimal_on_random_matrices():
-    rng = np.random.default_rng(12345)
-    for trial in range(200):
+def _random_sigmas(seed: int, trials: int = 200):
+    """Random square signature matrices of size 1..6, about half their entries -inf."""
+    rng = np.random.default_rng(seed)
+    for _trial in range(trials):
         n = int(rng.integers(1, 7))
         vals = rng.integers(0, 4, size=(n, n))
         mask = rng.random((n, n)) < 0.5
-        sigma = tuple(tuple(int(v) if keep else None for v, keep in zip(vr, mr)) for vr, mr in zip(vals, mask))
+        yield n, tuple(tuple(int(v) if keep else None for v, keep in zip(vr, mr))
+                       for vr, mr in zip(vals, mask))
+
+
+def test_deterministic_and_hvt_is_optimal_on_random_matrices():
+    for n, sigma in _random_sigmas(12345):
         t = highest_value_transversal(sigma)
         assert all(highest_value_transversal(sigma) == t for _ in range(3))
         best = _brute_force_best(sigma)
@@ -486,13 +492,7 @@ def test_a_signature_row_reads_and_compares_as_its_tuple():
 
 
 def test_sparse_rows_give_the_offsets_of_the_dense_matrix():
-    rng = np.random.default_rng(7)
-    for trial in range(200):
-        n = int(rng.integers(1, 7))
-        vals = rng.integers(0, 4, size=(n, n))
-        mask = rng.random((n, n)) < 0.5
-        sigma = tuple(tuple(int(v) if keep else None for v, keep in zip(vr, mr))
-                      for vr, mr in zip(vals, mask))
+    for _n, sigma in _random_sigmas(7):
         dense, sparse = pryce(sigma), pryce(_sparse(sigma))
         if dense is None:
             assert sparse is None
