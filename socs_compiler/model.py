@@ -875,11 +875,13 @@ class _Builder:
         return lagrangian, ck, cv, outputs
 
     def _guard(self, fn, *args):
-        before = set(self.declared)
+        # names are only ever added to declared (in order): those of this statement are
+        # the ones after the mark (a copy of the set per statement was O(N^2) on a chain)
+        mark = len(self.declared)
         try:
             return fn(*args)
         except _Abort:
-            self.failed |= set(self.declared) - before
+            self.failed |= set(list(self.declared)[mark:])
             return None
         except (ArithmeticError, TypeError, ValueError, AttributeError, RecursionError,
                 MemoryError) as exc:
@@ -888,7 +890,7 @@ class _Builder:
             st = next((a for a in args if isinstance(a, ast.Statement)), None)
             self.diags.error(f"cannot evaluate this statement ({_brief(exc)})",
                              st.location if st is not None else None)
-            self.failed |= set(self.declared) - before
+            self.failed |= set(list(self.declared)[mark:])
             return None
 
     def _declare(self, name: str, what: str, loc: Location) -> bool:
