@@ -71,6 +71,10 @@ class JetSpace:
         """Position of a coordinate in ``names``."""
         return self._cache()["index"][name]
 
+    def __contains__(self, name: str) -> bool:
+        """Whether name is a coordinate (a dict lookup: ``names`` is long on a chain)."""
+        return name in self._cache()["index"]
+
     def variation(self, name: str) -> sp.Symbol:
         memo = self._cache()["variation"]
         sym = memo.get(name)

@@ -365,7 +365,7 @@ class _Builder:
                 self.diags.error("time t cannot appear in a constant expression", node.location)
                 raise _Abort()
             return TIME
-        if self.jet is not None and n in self.jet.names:
+        if self.jet is not None and n in self.jet:
             if ctx == "constant":
                 self.diags.error(f"coordinate '{n}' cannot appear in a constant expression "
                                  "(defaults and domain bounds are numbers and parameters)",
@@ -502,7 +502,7 @@ class _Builder:
                 self.diags.error(f"derivative of parameter '{n}': parameters are constant "
                                  "(declare it as a coordinate if it varies)", node.location)
                 raise _Abort()
-            if self.jet is not None and n in self.jet.names:
+            if self.jet is not None and n in self.jet:
                 self._check_derivative_order(node.order, ctx, node.location, n)
                 self.used.add(n)
                 return self.jet.symbol(n, node.order)
@@ -569,7 +569,7 @@ class _Builder:
         operand = node.operand
         if isinstance(operand, ast.Name):
             n = operand.id
-            if self.jet is not None and n in self.jet.names:
+            if self.jet is not None and n in self.jet:
                 self.used.add(n)
                 return self.jet.variation(n)
             if any(p.name == n for p in self.parameters):
@@ -1048,7 +1048,7 @@ class _Builder:
             self.diags.error("expected 'x = value' or \"x' = value\" in the initial section",
                              st.location)
             raise _Abort()
-        if target.id not in self.jet.names:
+        if target.id not in self.jet:
             known = list(self.jet.names)
             self.diags.error(f"initial value of '{target.id}', which is not a coordinate"
                              f"{did_you_mean(target.id, known)}", target.location)
@@ -1062,7 +1062,7 @@ class _Builder:
         if value.free_symbols or not value.is_real:
             self.diags.error("initial value is not a real number", st.span("value"))
             raise _Abort()
-        coord = next(c for c in self.coordinates if c.name == target.id)
+        coord = self.coordinates[self.jet.index(target.id)]
         if order == 0 and coord.domain is not None and not coord.domain.contains(float(value)):
             self.diags.error(f"initial value {sp.sstr(value)} is outside the domain "
                              f"{coord.domain.text(coord.name)}", st.span("value"))
