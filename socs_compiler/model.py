@@ -163,7 +163,7 @@ class SOCS:
         return jet_space(self.coordinates)
 
     def coordinate(self, name: str) -> Coordinate:
-        return next(c for c in self.coordinates if c.name == name)
+        return self.coordinates[self.jet.index(name)]       # jet order = coordinates order
 
     def group(self, group: str) -> tuple[Coordinate, ...]:
         return tuple(c for c in self.coordinates if c.group == group)
