@@ -86,7 +86,10 @@ class JetSpace:
         return tuple(self.symbol(n, order) for n in self.names)
 
     def variations(self) -> tuple[sp.Symbol, ...]:
-        return tuple(self.variation(n) for n in self.names)
+        memo = self._cache()
+        if "variations" not in memo:
+            memo["variations"] = tuple(self.variation(n) for n in self.names)
+        return memo["variations"]
 
     def _table(self, max_order: int) -> dict[sp.Symbol, tuple[str, int]]:
         tables = self._cache()["table"]

@@ -81,7 +81,7 @@ class EquationsOfMotion:
     orders: tuple[int, ...]                       # d_j: order of each unknown
     states: tuple[sp.Symbol, ...]                 # y: u_j^(k), k < d_j
     highest: tuple[sp.Symbol, ...]                # z: u_j^(d_j)
-    A: sp.ImmutableMatrix                         # A(t, y) z = b(t, y)
+    A: sp.ImmutableSparseMatrix                   # A(t, y) z = b(t, y), sparse
     b: sp.ImmutableMatrix
     z_explicit: sp.ImmutableMatrix | None         # A^{-1} b when A is triangular
     algebraic: tuple[AlgebraicSolution, ...]
@@ -308,9 +308,10 @@ def _remove_factors(eqs: list[SystemEquation], jet: JetSpace, diags: Diagnostics
     return out, removed
 
 
-def _is_triangular(A: sp.Matrix) -> bool:
-    n = A.shape[0]
-    return all(A[i, j] == 0 for i in range(n) for j in range(i + 1, n))
+def _is_triangular(A: sp.MatrixBase) -> bool:
+    """Lower triangular: no nonzero entry above the diagonal (only the stored entries
+    of a sparse A are visited)."""
+    return all(j <= i or e == 0 for (i, j), e in A.todok().items())
 
 
 def energy_function(L: sp.Expr, jet: JetSpace) -> sp.Expr:
@@ -365,11 +366,14 @@ def reduce_equations(s: StructuralAnalysis, diags: Diagnostics) -> EquationsOfMo
     # A_ij = dg_i/dz_j, differentiated only where z_j occurs in g_i (A is sparse)
     zset = set(z)
     zcol = {zj: j for j, zj in enumerate(z)}
-    A = sp.zeros(len(top), len(z))
+    entries = {}
     for i, g in enumerate(top):
         for zj in sorted(g.free_symbols & zset, key=zcol.__getitem__):
-            A[i, zcol[zj]] = diff_terms(g, zj)
-    if any(A[i, j].free_symbols & zset for (i, j) in A.todok()):
+            e = diff_terms(g, zj)
+            if e != 0:
+                entries[(i, zcol[zj])] = e
+    A = sp.ImmutableSparseMatrix(len(top), len(z), entries)     # O(nnz), not n^2
+    if any(e.free_symbols & zset for e in entries.values()):
         diags.error("the equations are not linear in the highest derivatives "
                     f"{', '.join(map(str, z))}; they cannot be brought to the form A z = b", where)
         return None
@@ -387,15 +391,19 @@ def reduce_equations(s: StructuralAnalysis, diags: Diagnostics) -> EquationsOfMo
                       "(the matrix A of A z = b is singular there)", where)
     z_explicit = None
     if _is_triangular(A):
+        below: dict[int, list[int]] = {}
+        for (i, j) in sorted(entries):
+            if j < i:
+                below.setdefault(i, []).append(j)
         sol = []
         for i in range(A.shape[0]):
-            acc = b[i] - sum((A[i, j] * sol[j] for j in range(i)), sp.S.Zero)
+            acc = b[i] - sum((A[i, j] * sol[j] for j in below.get(i, ())), sp.S.Zero)
             sol.append(sp.cancel(acc / A[i, i]))
         z_explicit = sp.ImmutableMatrix(sol)
     outputs = tuple((o.name, o.expr) for o in socs.outputs)
     return EquationsOfMotion(
         socs, tuple(unknowns), tuple(result.d), tuple(states), tuple(z),
-        sp.ImmutableMatrix(A), sp.ImmutableMatrix(b), z_explicit, tuple(solutions),
+        A, sp.ImmutableMatrix(b), z_explicit, tuple(solutions),
         tuple(reduced), tuple(invariants), tuple(removed), result, locus, s.equations,
         energy_function(socs.lagrangian, jet), outputs)
 
