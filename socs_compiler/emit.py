@@ -1179,6 +1179,7 @@ def _metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
     for r in rows:
         indices.extend(r)
         indptr.append(len(indices))
+    chain_rows = {row for row, _ in fns.chain}
     return {
         "name": socs.name,
         "description": socs.description,
@@ -1218,8 +1219,7 @@ def _metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
         "socs_residual": [{"label": e.label, "kind": e.kind, "expr": sp.sstr(e.residual)}
                           for e in eom.socs_residual],
         "implicit_residual": {
-            "rows": ["chain" if r in {row for row, _ in fns.chain} else "A yd - b"
-                     for r in range(ny)],
+            "rows": ["chain" if r in chain_rows else "A yd - b" for r in range(ny)],
             "algebraic": [False] * ny,
             "index": 0 if ny else None},
         "names": {"states": [str(s) for s in eom.states], "coordinates": list(eom.jet.names),
