@@ -191,16 +191,7 @@ def _velocity_table(eom: EquationsOfMotion, partials: CellPartials
         if n in eom.unknowns:
             out[n] = (f, jet.symbol(n, 1))
             continue
-        syms = sorted((s for s in f.free_symbols if s == TIME or jet.split(s) is not None),
-                      key=sp.default_sort_key)
-        terms = []
-        for s, d in zip(syms, partials.partials(f, syms)):
-            if s == TIME:
-                terms.append(d)
-            else:
-                name, k = jet.split(s)
-                terms.append(d * jet.symbol(name, k + 1))
-        out[n] = (f, sp.Add(*terms))
+        out[n] = (f, jet.total_derivative(f, partials=partials.partials))
     return out
 
 

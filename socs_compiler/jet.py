@@ -117,13 +117,24 @@ class JetSpace:
     def max_order(self, expr: sp.Expr) -> int:
         return max(self.orders(expr).values(), default=-1)
 
-    def total_derivative(self, expr: sp.Expr, times: int = 1) -> sp.Expr:
-        """D^times expr, D = d/dt + sum q^(k+1) d/dq^(k) (along a trajectory)."""
+    def total_derivative(self, expr: sp.Expr, times: int = 1, partials=None) -> sp.Expr:
+        """D^times expr, D = d/dt + sum q^(k+1) d/dq^(k) (along a trajectory).
+
+        ``partials(expr, symbols)`` -> [d expr / d s for s in symbols] may stand in
+        for sympy's diff (cell_shapes.CellPartials.partials: once per cell shape).
+        """
         for _ in range(times):
             table = self._table(self.max_order(expr) + 1)
-            result = sp.diff(expr, TIME) if TIME in expr.free_symbols else sp.S.Zero
-            for s in sorted(expr.free_symbols & table.keys(), key=sp.default_sort_key):
-                n, k = table[s]
-                result += sp.diff(expr, s) * self.symbol(n, k + 1)
-            expr = result
+            syms = sorted(expr.free_symbols & table.keys(), key=sp.default_sort_key)
+            if TIME in expr.free_symbols:
+                syms.insert(0, TIME)
+            ds = partials(expr, syms) if partials is not None else [sp.diff(expr, s) for s in syms]
+            terms = []
+            for s, d in zip(syms, ds):
+                if s == TIME:
+                    terms.append(d)
+                else:
+                    n, k = table[s]
+                    terms.append(d * self.symbol(n, k + 1))
+            expr = sp.Add(*terms)
         return expr
