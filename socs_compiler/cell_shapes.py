@@ -183,7 +183,12 @@ def _mapped(result, move: dict):
 
 def jet_elements(jet) -> Elements:
     """Elements of the jet: q^(k) of coordinate i is element i of array ``q<k>``,
-    its variation element i of ``dq``; parameters and time are kept."""
+    its variation element i of ``dq``; parameters and time are kept.  One per jet
+    space, shared by the stages (its memo of elements is built once)."""
+    return jet.derived("cell_shapes.elements", lambda: _new_jet_elements(jet))
+
+
+def _new_jet_elements(jet) -> Elements:
     index = {n: i for i, n in enumerate(jet.names)}
     variation = {jet.variation(n): n for n in jet.names}
 

@@ -366,7 +366,8 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
             raise EmitError(f"state derivative {e} is neither a state nor a highest derivative")
     # R = db/dy - (dA/dy) z, differentiated only where a state occurs
     r_entries: dict[tuple[int, int], sp.Expr] = {}      # (column i, row j) -> entry
-    partials = CellPartials(Elements(layout.accessors()))
+    elements = Elements(layout.accessors())        # shared by the memos of this stage
+    partials = CellPartials(elements)
     for j in range(nz):
         syms = {s for s in eom.b[j].free_symbols if s in state_index}
         for l in a_rows[j]:
@@ -401,7 +402,7 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
         raise EmitError(str(exc)) from None
     # the C solves blocks of one unknown in closed form where that stays small; the
     # numpy module keeps the dense solve of A z = b, an independent check of it
-    closed = closed_forms(plan, eom.A, eom.b, z, ShapeMemo(Elements(layout.accessors())))
+    closed = closed_forms(plan, eom.A, eom.b, z, ShapeMemo(elements))
     numeric_rows = {i for blk in _numeric_blocks(plan, closed) for i in blk.rows}
     all_closed = len(closed) == nz
     cz = [(str(z[j]), closed[j]) for j in sorted(closed)]

@@ -71,6 +71,14 @@ class JetSpace:
         """Position of a coordinate in ``names``."""
         return self._cache()["index"][name]
 
+    def derived(self, key: str, build):
+        """A table other modules derive from this jet space, built once by ``build()``
+        and kept with the jet's own memos (e.g. cell_shapes.jet_elements)."""
+        memo = self._cache()
+        if key not in memo:
+            memo[key] = build()
+        return memo[key]
+
     def __contains__(self, name: str) -> bool:
         """Whether name is a coordinate (a dict lookup: ``names`` is long on a chain)."""
         return name in self._cache()["index"]

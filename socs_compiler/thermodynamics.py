@@ -169,9 +169,8 @@ def _linearisation(ke: sp.Expr, jet: JetSpace) -> tuple:
 def _is_linearisation_of(pair: sp.Tuple, jet: JetSpace, deltas: dict) -> bool:
     """Whether the C_V row pair[1] is a multiple of the linearisation of pair[0]."""
     ke, ve = pair.args
-    coeffs = dict(_row(ve, jet, deltas))
     lin = {jet.split(q)[0]: c for q, c in _linearisation(ke, jet)}
-    by_name = {deltas[d]: c for d, c in coeffs.items()}
+    by_name = {deltas[d]: c for d, c in _row(ve, jet, deltas)}
     support = sorted(lin)
     ratio = tidy(by_name[support[0]] / lin[support[0]])
     return all(_is_zero(by_name[n] - ratio * lin[n]) for n in support)
