@@ -46,6 +46,7 @@ from .block_solve import BlockSolve, StructurallySingular, closed_forms, plan_bl
 from .cell_loops import fuse_runs, MIN_RUN, Run, Slot, find_runs, find_sequence_runs
 from .cell_shapes import CellPartials, Elements, ShapeMemo, parse_element
 from .jet import TIME, JetSpace
+from .normal_equations import NormalEquations, normal_equations
 from .reduction import EquationsOfMotion
 
 LAGRANGIAN_ENERGY = "lagrangian_energy"
@@ -674,6 +675,9 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
     r_rows = fns.r_csc[1]
     plan = fns.plan
     jac_csc = jacobian_csc(ny, fns.sparsity, fns.chain, fns.zrow)
+    normal = normal_equations(ny, nq, nz, ninv, fns.init_jac_index, fns.zrow, jac_csc)
+    solve_chunks = _solve_chunks(_solve_steps(plan, fns.closed), chunk_statements)
+    dz_chunks = _solve_chunks(_dz_steps(plan, fns.closed), chunk_statements, _dz_cost)
     r_cols = [i for i in range(ny) for _ in range(fns.r_csc[0][i], fns.r_csc[0][i + 1])]
     rj_index = fns.residual_jac_index
     sj_index = fns.socs_jac_index
@@ -759,10 +763,11 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
                                  ("out", lambda k: (rj_index[k][0] * ny + rj_index[k][1]) * ny
                                   + rj_index[k][2])),
         py_domain_q=pyq_lines(fns.domain_q, None),
-        c_init_jac=c_lines(fns.init_jac, lambda k: f"D[{ij_index[k]}]", "init_jac"),
+        c_init_jac=c_lines(fns.init_jac, lambda k: f"D[{k}]", "init_jac"),
         py_init_jac=py_lines(fns.init_jac, lambda k: f"out[{ij_index[k]}]",
                              ("out", lambda k: ij_index[k])),
-        nd=fns.init_jac_size,
+        nd=len(ij_index), nd_dense=fns.init_jac_size,
+        **normal.context(),
         py_socs_residual=pyq_lines(fns.socs_residual, lambda k: f"out[{k}]", ("out", int)),
         py_socs_jac=pyq_lines(fns.socs_jac,
                               lambda k: (f"out[{sj_index[k][0] * nsocs + sj_index[k][1]}, "
@@ -773,9 +778,12 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         jac_csc=jac_csc,
         jac_nnz=len(fns.sparsity),
         **_block_tables(plan, fns.chain, fns.zrow, jac_csc),
-        solve_chunks=_solve_chunks(_solve_steps(plan, fns.closed), chunk_statements),
-        dz_chunks=_solve_chunks(_dz_steps(plan, fns.closed), chunk_statements, _dz_cost),
-        init_nwork=_init_work_size(ny, nq, ninv, fns.init_jac_size), init_niwork=max(ny, 1),
+        solve_chunks=solve_chunks, dz_chunks=dz_chunks,
+        # the LU helpers only where a block of more than one unknown needs them
+        uses_lu=any(step["kind"] == "big" for chunk in solve_chunks + dz_chunks
+                    for step in chunk),
+        init_nwork=_init_work_size(ny, normal, len(ij_index), len(fns.sparsity)),
+        init_niwork=1,
         init_stack_limit=INIT_STACK_DOUBLES,
     )
     context["c_helpers"] = c_helpers          # complete only now: every body is printed
@@ -829,10 +837,10 @@ def _numpy_slice(slot: Slot, count: int) -> str:
     return f"{slot.array}[{slot.base} + ({slot.stride}) * numpy.arange({count})]"
 
 
-def _init_work_size(ny: int, nq: int, ninv: int, nd: int) -> int:
+def _init_work_size(ny: int, normal: NormalEquations, nd: int, jac_nnz: int) -> int:
     """Doubles of NAME_init_work's work array (its layout is in the template)."""
-    neq = 2 * nq + ninv
-    return 2 * ny * ny + max(nd, 1) + 2 * neq * (1 + ny) + 2 * ny
+    return (max(jac_nnz, 1) + max(nd, 1) + 2 * normal.neq + 2 * max(normal.ng, 1)
+            + max(normal.ne, 1) + 2 * ny)
 
 
 def _cell_loops(block: Block, target, fmt: CFormatter, status_prefix: str, serial):

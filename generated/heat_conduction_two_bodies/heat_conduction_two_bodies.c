@@ -65,61 +65,6 @@ static int heat_conduction_two_bodies_domain_q(double t, const double *q, const 
     return heat_conduction_two_bodies_OK;
 }
 
-/* LU factorisation with partial pivoting of the row-major n x n matrix a, in place */
-static int heat_conduction_two_bodies_lu_factor(double *a, int *piv, const int n)
-{
-    int i, j, k;
-    for (k = 0; k < n; ++k) {
-        int imax = k;
-        double amax = fabs(a[k * n + k]);
-        for (i = k + 1; i < n; ++i) {
-            const double v = fabs(a[i * n + k]);
-            if (v > amax) {
-                amax = v;
-                imax = i;
-            }
-        }
-        if (!(amax > 0.0) || !isfinite(amax))
-            return heat_conduction_two_bodies_ERR_SINGULAR;
-        piv[k] = imax;
-        if (imax != k) {
-            for (j = 0; j < n; ++j) {
-                const double s = a[k * n + j];
-                a[k * n + j] = a[imax * n + j];
-                a[imax * n + j] = s;
-            }
-        }
-        for (i = k + 1; i < n; ++i) {
-            const double l = a[i * n + k] / a[k * n + k];
-            a[i * n + k] = l;
-            for (j = k + 1; j < n; ++j)
-                a[i * n + j] -= l * a[k * n + j];
-        }
-    }
-    return heat_conduction_two_bodies_OK;
-}
-
-/* solve (LU) x = b in place, x holding b on entry */
-static void heat_conduction_two_bodies_lu_solve(const double *a, const int *piv, double *x, const int n)
-{
-    int i, j, k;
-    for (k = 0; k < n; ++k) {
-        const int r = piv[k];           /* k <= r < n by construction */
-        if (r > k && r < n) {
-            const double s = x[k];
-            x[k] = x[r];
-            x[r] = s;
-        }
-    }
-    for (i = 1; i < n; ++i)
-        for (j = 0; j < i; ++j)
-            x[i] -= a[i * n + j] * x[j];
-    for (i = n - 1; i >= 0; --i) {
-        for (j = i + 1; j < n; ++j)
-            x[i] -= a[i * n + j] * x[j];
-        x[i] /= a[i * n + i];
-    }
-}
 
 /* ---- the block-triangular solve of A z = b (layout of the tables below) ----
    A's structural pattern has a block-triangular form, found at compile time: 2
@@ -433,12 +378,35 @@ int heat_conduction_two_bodies_socs_residual_jac(double t, const double *q, cons
 
 /* ---- consistent initial state ------------------------------------------ */
 #define heat_conduction_two_bodies_NEQ_ (2 * heat_conduction_two_bodies_NQ + heat_conduction_two_bodies_NINV)
+#define heat_conduction_two_bodies_NG_ 18
+#define heat_conduction_two_bodies_NE_ 3
 
-/* F: the given coordinates/velocities minus their targets, then the invariants;
-   G = dF/dy (row-major, *m rows of NY) */
+/* The sparse normal equations of heat_conduction_two_bodies_init, tables from the compiler
+   (socs_compiler/normal_equations.py).  Candidate row k of F (k < NQ: q_k,
+   k < 2 NQ: q'_(k-NQ), then the invariants) has its entries of G = dF/dy at
+   G_COL_[G_PTR_[k] .. G_PTR_[k+1]); entry e is the sum over t in
+   T_PTR_[e] .. T_PTR_[e+1] of D[T_D_[t]] * (T_J_[t] < 0 ? 1 : Jv[T_J_[t]]),
+   with D the nonzeros of dq/dy, dq'/dy, dq'/dz, dr/dy, dr/dz and Jv those of
+   heat_conduction_two_bodies_jac_sparse (dz/dy are rows of df/dy).  The normal matrix is kept in
+   envelope storage after a reverse Cuthill-McKee ordering: column i of G is
+   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on. */
+static const int heat_conduction_two_bodies_G_PTR_[heat_conduction_two_bodies_NEQ_ + 1] = { 0, 1, 2, 3, 4, 5, 6, 8, 10, 12, 14, 16, 18 };
+static const int heat_conduction_two_bodies_G_COL_[heat_conduction_two_bodies_NG_] = { 0, 0, 0, 1, 1, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1,
+ 0, 1 };
+static const int heat_conduction_two_bodies_T_PTR_[heat_conduction_two_bodies_NG_ + 1] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 11, 12, 13, 14, 15, 16,
+ 18, 19, 20 };
+static const int heat_conduction_two_bodies_T_D_[20] = { 0, 1, 2, 3, 4, 5, 8, 8, 6, 9, 9, 10, 10, 11, 11, 12,
+ 7, 12, 13, 13 };
+static const int heat_conduction_two_bodies_T_J_[20] = { -1, -1, -1, -1, -1, -1, 0, 2, -1, 0, 2, 0, 2, 1, 3, 1,
+ -1, 3, 1, 3 };
+static const int heat_conduction_two_bodies_N_POS_[heat_conduction_two_bodies_NY] = { 1, 0 };
+static const int heat_conduction_two_bodies_N_FIRST_[heat_conduction_two_bodies_NY] = { 0, 0 };
+static const int heat_conduction_two_bodies_N_PTR_[heat_conduction_two_bodies_NY + 1] = { 0, 1, 3 };
+
+/* F[k]: given coordinate/velocity k minus its target, or invariant k - 2 NQ, for the
+   rows that count (mask; 0 for the others); G: their entries of dF/dy (see above) */
 static int heat_conduction_two_bodies_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, int *m, double *J,
-                               double *D)
+                               const int *mask, double *F, double *G, double *Jv, double *D)
 {
     double q[heat_conduction_two_bodies_NQ], qd[heat_conduction_two_bodies_NQ], r[heat_conduction_two_bodies_NINV > 0 ? heat_conduction_two_bodies_NINV : 1];
     double z[2];
@@ -446,17 +414,17 @@ static int heat_conduction_two_bodies_init_system(double t, const double *y, con
     double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
     int piv[1] = {0};
 
-    int i, k, row = 0, status;
+    int k, e, u, status;
     status = heat_conduction_two_bodies_coordinates(t, y, p, q, qd);
     if (status == heat_conduction_two_bodies_OK)
         status = heat_conduction_two_bodies_invariants(t, y, p, r);
     if (status == heat_conduction_two_bodies_OK)
-        status = heat_conduction_two_bodies_jac(t, y, p, J);
+        status = heat_conduction_two_bodies_jac_sparse(t, y, p, Jv);
     if (status == heat_conduction_two_bodies_OK)
         status = heat_conduction_two_bodies_highest(t, y, p, z, a, lu, piv);
     if (status != heat_conduction_two_bodies_OK)
         return status;
-    for (k = 0; k < 36; ++k)       /* the structural nonzeros only */
+    for (k = 0; k < 14; ++k)
         D[k] = 0.0;
     {
         const double tmp0 = (1.0/(p[0]));
@@ -464,56 +432,40 @@ static int heat_conduction_two_bodies_init_system(double t, const double *y, con
         const double tmp2 = (1.0/(p[1]));
         const double tmp3 = p[1]/y[1];
         D[0] = tmp0;  /* dT_1/dU_1 */
-        D[2] = tmp1;  /* dS_1/dU_1 */
-        D[4] = 1;  /* dU_1/dU_1 */
-        D[7] = tmp2;  /* dT_2/dU_2 */
-        D[9] = tmp3;  /* dS_2/dU_2 */
-        D[11] = 1;  /* dU_2/dU_2 */
-        D[14] = -p[0]*z[0]/(y[0]*y[0]);  /* dS_1'/dU_1 */
-        D[21] = -p[1]*z[1]/(y[1]*y[1]);  /* dS_2'/dU_2 */
-        D[24] = tmp0;  /* dT_1'/dU_1' */
-        D[26] = tmp1;  /* dS_1'/dU_1' */
-        D[28] = 1;  /* dU_1'/dU_1' */
-        D[31] = tmp2;  /* dT_2'/dU_2' */
-        D[33] = tmp3;  /* dS_2'/dU_2' */
-        D[35] = 1;  /* dU_2'/dU_2' */
+        D[1] = tmp1;  /* dS_1/dU_1 */
+        D[2] = 1;  /* dU_1/dU_1 */
+        D[3] = tmp2;  /* dT_2/dU_2 */
+        D[4] = tmp3;  /* dS_2/dU_2 */
+        D[5] = 1;  /* dU_2/dU_2 */
+        D[6] = -p[0]*z[0]/(y[0]*y[0]);  /* dS_1'/dU_1 */
+        D[7] = -p[1]*z[1]/(y[1]*y[1]);  /* dS_2'/dU_2 */
+        D[8] = tmp0;  /* dT_1'/dU_1' */
+        D[9] = tmp1;  /* dS_1'/dU_1' */
+        D[10] = 1;  /* dU_1'/dU_1' */
+        D[11] = tmp2;  /* dT_2'/dU_2' */
+        D[12] = tmp3;  /* dS_2'/dU_2' */
+        D[13] = 1;  /* dU_2'/dU_2' */
     }
-    for (k = 0; k < 36; ++k)
+    for (k = 0; k < 14; ++k)
         if (!isfinite(D[k]))
             return heat_conduction_two_bodies_ERR_NONFINITE;
-    /* D: dq/dy [NQ*NY], dqd/dy [NQ*NY], dqd/dz [NQ*NZ], dr/dy [NINV*NY], dr/dz [NINV*NZ];
-       dz/dy is row j of J for the state whose derivative is z_j */
     for (k = 0; k < heat_conduction_two_bodies_NEQ_; ++k) {
-        const int isq = k < heat_conduction_two_bodies_NQ, isqd = !isq && k < 2 * heat_conduction_two_bodies_NQ;
-        const int c = isq ? k : (isqd ? k - heat_conduction_two_bodies_NQ : k - 2 * heat_conduction_two_bodies_NQ);
-        const double *dy, *dz;
-        if (k < 2 * heat_conduction_two_bodies_NQ && !mask[k])
+        if (k < 2 * heat_conduction_two_bodies_NQ && !mask[k]) {
+            F[k] = 0.0;
+            for (e = heat_conduction_two_bodies_G_PTR_[k]; e < heat_conduction_two_bodies_G_PTR_[k + 1]; ++e)
+                G[e] = 0.0;
             continue;
-        if (isq) {
-            F[row] = q[c] - given[k];
-            dy = D + c * heat_conduction_two_bodies_NY;
-            dz = 0;
-        } else if (isqd) {
-            F[row] = qd[c] - given[k];
-            dy = D + heat_conduction_two_bodies_NQ * heat_conduction_two_bodies_NY + c * heat_conduction_two_bodies_NY;
-            dz = D + 2 * heat_conduction_two_bodies_NQ * heat_conduction_two_bodies_NY + c * heat_conduction_two_bodies_NZ;
-        } else {
-            F[row] = r[c];
-            dy = D + heat_conduction_two_bodies_NQ * (2 * heat_conduction_two_bodies_NY + heat_conduction_two_bodies_NZ) + c * heat_conduction_two_bodies_NY;
-            dz = D + heat_conduction_two_bodies_NQ * (2 * heat_conduction_two_bodies_NY + heat_conduction_two_bodies_NZ) + heat_conduction_two_bodies_NINV * heat_conduction_two_bodies_NY
-                 + c * heat_conduction_two_bodies_NZ;
         }
-        for (i = 0; i < heat_conduction_two_bodies_NY; ++i) {
-            double v = dy[i];
-            if (dz != 0) {
-                v += dz[0] * J[0 + i];  /* dU_1'/dy */
-                v += dz[1] * J[2 + i];  /* dU_2'/dy */
-            }
-            G[row * heat_conduction_two_bodies_NY + i] = v;
+        F[k] = k < heat_conduction_two_bodies_NQ ? q[k] - given[k]
+             : k < 2 * heat_conduction_two_bodies_NQ ? qd[k - heat_conduction_two_bodies_NQ] - given[k] : r[k - 2 * heat_conduction_two_bodies_NQ];
+        for (e = heat_conduction_two_bodies_G_PTR_[k]; e < heat_conduction_two_bodies_G_PTR_[k + 1]; ++e) {
+            double v = 0.0;
+            for (u = heat_conduction_two_bodies_T_PTR_[e]; u < heat_conduction_two_bodies_T_PTR_[e + 1]; ++u)
+                v += heat_conduction_two_bodies_T_J_[u] < 0 ? D[heat_conduction_two_bodies_T_D_[u]]
+                                         : D[heat_conduction_two_bodies_T_D_[u]] * Jv[heat_conduction_two_bodies_T_J_[u]];
+            G[e] = v;
         }
-        ++row;
     }
-    *m = row;
     return heat_conduction_two_bodies_OK;
 }
 
@@ -526,67 +478,114 @@ static double heat_conduction_two_bodies_norm2(const double *v, int n)
     return s;
 }
 
+/* (G^T G + mu (diag + 1)) x = -G^T F in the envelope L (Cholesky in place, then the two
+   triangular solves); x in the ordering of N_POS_.  ERR_SINGULAR if a pivot is not
+   positive (rounding, with mu too small for a rank-deficient G) */
+static int heat_conduction_two_bodies_init_step(const int *mask, const double *F, const double *G, double mu,
+                             double *L, double *x)
+{
+    const int *first = heat_conduction_two_bodies_N_FIRST_, *ptr = heat_conduction_two_bodies_N_PTR_;
+    int a, b, c, k, e, f;
+    for (k = 0; k < heat_conduction_two_bodies_NE_; ++k)
+        L[k] = 0.0;
+    for (a = 0; a < heat_conduction_two_bodies_NY; ++a)
+        x[a] = 0.0;
+    for (k = 0; k < heat_conduction_two_bodies_NEQ_; ++k) {
+        if (k < 2 * heat_conduction_two_bodies_NQ && !mask[k])
+            continue;
+        for (e = heat_conduction_two_bodies_G_PTR_[k]; e < heat_conduction_two_bodies_G_PTR_[k + 1]; ++e) {
+            a = heat_conduction_two_bodies_N_POS_[heat_conduction_two_bodies_G_COL_[e]];
+            x[a] -= G[e] * F[k];
+            for (f = heat_conduction_two_bodies_G_PTR_[k]; f < heat_conduction_two_bodies_G_PTR_[k + 1]; ++f) {
+                b = heat_conduction_two_bodies_N_POS_[heat_conduction_two_bodies_G_COL_[f]];
+                if (b <= a)
+                    L[ptr[a] + b - first[a]] += G[e] * G[f];
+            }
+        }
+    }
+    for (a = 0; a < heat_conduction_two_bodies_NY; ++a) {
+        double *const d = &L[ptr[a] + a - first[a]];
+        *d += mu * (*d + 1.0);
+    }
+    for (a = 0; a < heat_conduction_two_bodies_NY; ++a) {              /* L L^T, row by row */
+        const int ra = ptr[a] - first[a];
+        double s;
+        for (b = first[a]; b < a; ++b) {
+            const int rb = ptr[b] - first[b];
+            s = L[ra + b];
+            for (c = first[a] > first[b] ? first[a] : first[b]; c < b; ++c)
+                s -= L[ra + c] * L[rb + c];
+            L[ra + b] = s / L[rb + b];
+        }
+        s = L[ra + a];
+        for (c = first[a]; c < a; ++c)
+            s -= L[ra + c] * L[ra + c];
+        if (!(s > 0.0) || !isfinite(s))
+            return heat_conduction_two_bodies_ERR_SINGULAR;
+        L[ra + a] = sqrt(s);
+    }
+    for (a = 0; a < heat_conduction_two_bodies_NY; ++a) {              /* L w = -G^T F */
+        const int ra = ptr[a] - first[a];
+        double s = x[a];
+        for (c = first[a]; c < a; ++c)
+            s -= L[ra + c] * x[c];
+        x[a] = s / L[ra + a];
+    }
+    for (a = heat_conduction_two_bodies_NY - 1; a >= 0; --a) {         /* L^T x = w */
+        const int ra = ptr[a] - first[a];
+        x[a] /= L[ra + a];
+        for (c = first[a]; c < a; ++c)
+            x[c] -= L[ra + c] * x[a];
+    }
+    return heat_conduction_two_bodies_OK;
+}
+
 int heat_conduction_two_bodies_init_work(double t, const double *given, const int *mask, const double *p, double *y,
                      double *work, int *iwork)
 {
-    /* the work arrays, in this order (INIT_NWORK doubles, INIT_NIWORK ints) */
-    double *const J = work;                                  /* NY*NY: df/dy */
-    double *const D = J + heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NY;            /* the derivatives of q, q', r */
-    double *const F = D + 36;          /* NEQ: residuals */
-    double *const G = F + heat_conduction_two_bodies_NEQ_;                       /* NEQ*NY: dF/dy */
-    double *const Ft = G + heat_conduction_two_bodies_NEQ_ * heat_conduction_two_bodies_NY;         /* the trial point's F, G */
+    /* the work arrays, in this order (INIT_NWORK doubles; iwork is not used) */
+    double *const Jv = work;                                 /* JAC_NNZ: df/dy */
+    double *const D = Jv + 4;   /* the derivatives of q, q', r */
+    double *const F = D + 14;          /* NEQ: residuals */
+    double *const G = F + heat_conduction_two_bodies_NEQ_;                       /* NG: dF/dy */
+    double *const Ft = G + heat_conduction_two_bodies_NG_;                       /* the trial point's F, G */
     double *const Gt = Ft + heat_conduction_two_bodies_NEQ_;
-    double *const N = Gt + heat_conduction_two_bodies_NEQ_ * heat_conduction_two_bodies_NY;         /* NY*NY: G^T G + mu diag */
-    double *const d = N + heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NY;            /* NY: the step */
+    double *const L = Gt + heat_conduction_two_bodies_NG_;                       /* NE: the normal matrix */
+    double *const d = L + heat_conduction_two_bodies_NE_;                        /* NY: the step (N_POS_ order) */
     double *const yt = d + heat_conduction_two_bodies_NY;                        /* NY: the trial point */
-    int *const piv = iwork;                                   /* NY */
-    double scale = 1.0, f0, mu = 1e-10;
-    int it, i, j, k, m, mt, status;
+    double scale = 1.0, f0, mu;
+    int it, i, k, status;
+    (void)iwork;
     for (k = 0; k < 2 * heat_conduction_two_bodies_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = heat_conduction_two_bodies_init_system(t, y, p, given, mask, F, G, &m, J, D);
+    status = heat_conduction_two_bodies_init_system(t, y, p, given, mask, F, G, Jv, D);
     if (status != heat_conduction_two_bodies_OK)
         return status;
-    f0 = heat_conduction_two_bodies_norm2(F, m);
+    f0 = heat_conduction_two_bodies_norm2(F, heat_conduction_two_bodies_NEQ_);
     for (it = 0; it < 100; ++it) {
         double lambda = 1.0;
         int accepted = 0;
         if (sqrt(f0) <= 1e-13 * scale)
             return heat_conduction_two_bodies_OK;
-        /* Levenberg-Marquardt step (G^T G + mu diag) d = -G^T F */
-        for (i = 0; i < heat_conduction_two_bodies_NY; ++i) {
-            double g = 0.0;
-            for (j = 0; j < heat_conduction_two_bodies_NY; ++j) {
-                double s = 0.0;
-                for (k = 0; k < m; ++k)
-                    s += G[k * heat_conduction_two_bodies_NY + i] * G[k * heat_conduction_two_bodies_NY + j];
-                N[i * heat_conduction_two_bodies_NY + j] = s;
-            }
-            for (k = 0; k < m; ++k)
-                g -= G[k * heat_conduction_two_bodies_NY + i] * F[k];
-            d[i] = g;
-        }
-        for (i = 0; i < heat_conduction_two_bodies_NY; ++i)
-            N[i * heat_conduction_two_bodies_NY + i] += mu * (N[i * heat_conduction_two_bodies_NY + i] + 1.0);
-        if (heat_conduction_two_bodies_lu_factor(N, piv, heat_conduction_two_bodies_NY) != heat_conduction_two_bodies_OK)
-            return heat_conduction_two_bodies_ERR_INIT;
-        heat_conduction_two_bodies_lu_solve(N, piv, d, heat_conduction_two_bodies_NY);
+        /* Levenberg-Marquardt step; a larger mu if rounding makes the matrix indefinite */
+        for (mu = 1e-10; heat_conduction_two_bodies_init_step(mask, F, G, mu, L, d) != heat_conduction_two_bodies_OK; mu *= 1e3)
+            if (mu > 1.0)
+                return heat_conduction_two_bodies_ERR_INIT;
         /* backtracking: halve the step until the residual decreases */
         while (lambda > 1e-12) {
             for (i = 0; i < heat_conduction_two_bodies_NY; ++i)
-                yt[i] = y[i] + lambda * d[i];
-            status = heat_conduction_two_bodies_init_system(t, yt, p, given, mask, Ft, Gt, &mt, J, D);
+                yt[i] = y[i] + lambda * d[heat_conduction_two_bodies_N_POS_[i]];
+            status = heat_conduction_two_bodies_init_system(t, yt, p, given, mask, Ft, Gt, Jv, D);
             if (status == heat_conduction_two_bodies_OK) {
-                const double ft = heat_conduction_two_bodies_norm2(Ft, mt);
+                const double ft = heat_conduction_two_bodies_norm2(Ft, heat_conduction_two_bodies_NEQ_);
                 if (ft < f0) {
                     for (i = 0; i < heat_conduction_two_bodies_NY; ++i)
                         y[i] = yt[i];
-                    for (k = 0; k < mt; ++k)
+                    for (k = 0; k < heat_conduction_two_bodies_NEQ_; ++k)
                         F[k] = Ft[k];
-                    for (k = 0; k < mt * heat_conduction_two_bodies_NY; ++k)
+                    for (k = 0; k < heat_conduction_two_bodies_NG_; ++k)
                         G[k] = Gt[k];
-                    m = mt;
                     f0 = ft;
                     accepted = 1;
                     break;
@@ -607,3 +606,5 @@ int heat_conduction_two_bodies_init(double t, const double *given, const int *ma
     return heat_conduction_two_bodies_init_work(t, given, mask, p, y, work, iwork);
 }
 #undef heat_conduction_two_bodies_NEQ_
+#undef heat_conduction_two_bodies_NG_
+#undef heat_conduction_two_bodies_NE_

@@ -522,12 +522,31 @@ int knife_edge_socs_residual_jac(double t, const double *q, const double *qd, co
 
 /* ---- consistent initial state ------------------------------------------ */
 #define knife_edge_NEQ_ (2 * knife_edge_NQ + knife_edge_NINV)
+#define knife_edge_NG_ 9
+#define knife_edge_NE_ 9
 
-/* F: the given coordinates/velocities minus their targets, then the invariants;
-   G = dF/dy (row-major, *m rows of NY) */
+/* The sparse normal equations of knife_edge_init, tables from the compiler
+   (socs_compiler/normal_equations.py).  Candidate row k of F (k < NQ: q_k,
+   k < 2 NQ: q'_(k-NQ), then the invariants) has its entries of G = dF/dy at
+   G_COL_[G_PTR_[k] .. G_PTR_[k+1]); entry e is the sum over t in
+   T_PTR_[e] .. T_PTR_[e+1] of D[T_D_[t]] * (T_J_[t] < 0 ? 1 : Jv[T_J_[t]]),
+   with D the nonzeros of dq/dy, dq'/dy, dq'/dz, dr/dy, dr/dz and Jv those of
+   knife_edge_jac_sparse (dz/dy are rows of df/dy).  The normal matrix is kept in
+   envelope storage after a reverse Cuthill-McKee ordering: column i of G is
+   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on. */
+static const int knife_edge_G_PTR_[knife_edge_NEQ_ + 1] = { 0, 1, 2, 3, 4, 5, 6, 9 };
+static const int knife_edge_G_COL_[knife_edge_NG_] = { 0, 2, 4, 1, 3, 5, 1, 3, 4 };
+static const int knife_edge_T_PTR_[knife_edge_NG_ + 1] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9 };
+static const int knife_edge_T_D_[9] = { 0, 1, 2, 3, 4, 5, 6, 7, 8 };
+static const int knife_edge_T_J_[9] = { -1, -1, -1, -1, -1, -1, -1, -1, -1 };
+static const int knife_edge_N_POS_[knife_edge_NY] = { 5, 2, 4, 1, 0, 3 };
+static const int knife_edge_N_FIRST_[knife_edge_NY] = { 0, 0, 0, 3, 4, 5 };
+static const int knife_edge_N_PTR_[knife_edge_NY + 1] = { 0, 1, 3, 6, 7, 8, 9 };
+
+/* F[k]: given coordinate/velocity k minus its target, or invariant k - 2 NQ, for the
+   rows that count (mask; 0 for the others); G: their entries of dF/dy (see above) */
 static int knife_edge_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, int *m, double *J,
-                               double *D)
+                               const int *mask, double *F, double *G, double *Jv, double *D)
 {
     double q[knife_edge_NQ], qd[knife_edge_NQ], r[knife_edge_NINV > 0 ? knife_edge_NINV : 1];
     double z[3];
@@ -535,68 +554,48 @@ static int knife_edge_init_system(double t, const double *y, const double *p, co
     double lu[knife_edge_NLU_];
     int piv[3];
 
-    int i, k, row = 0, status;
+    int k, e, u, status;
     status = knife_edge_coordinates(t, y, p, q, qd);
     if (status == knife_edge_OK)
         status = knife_edge_invariants(t, y, p, r);
     if (status == knife_edge_OK)
-        status = knife_edge_jac(t, y, p, J);
+        status = knife_edge_jac_sparse(t, y, p, Jv);
     if (status == knife_edge_OK)
         status = knife_edge_highest(t, y, p, z, a, lu, piv);
     if (status != knife_edge_OK)
         return status;
-    for (k = 0; k < 54; ++k)       /* the structural nonzeros only */
+    for (k = 0; k < 9; ++k)
         D[k] = 0.0;
     {
         const double tmp0 = sin(y[4]);
         const double tmp1 = cos(y[4]);
-        D[0] = 1;  /* dx/dx */
-        D[8] = 1;  /* dy/dy */
-        D[16] = 1;  /* dtheta/dtheta */
-        D[19] = 1;  /* dx'/dx' */
-        D[27] = 1;  /* dy'/dy' */
-        D[35] = 1;  /* dtheta'/dtheta' */
-        D[46] = tmp0;  /* dno_slip/dx' */
-        D[48] = -tmp1;  /* dno_slip/dy' */
-        D[49] = tmp0*y[3] + tmp1*y[1];  /* dno_slip/dtheta */
+        D[6] = tmp0;  /* dno_slip/dx' */
+        D[7] = -tmp1;  /* dno_slip/dy' */
+        D[8] = tmp0*y[3] + tmp1*y[1];  /* dno_slip/dtheta */
+        for (int c_ = 0; c_ < 6; ++c_) {
+            D[c_] = 1;  /* dx/dx, for c_ = 0..5 */
+        }
     }
-    for (k = 0; k < 54; ++k)
+    for (k = 0; k < 9; ++k)
         if (!isfinite(D[k]))
             return knife_edge_ERR_NONFINITE;
-    /* D: dq/dy [NQ*NY], dqd/dy [NQ*NY], dqd/dz [NQ*NZ], dr/dy [NINV*NY], dr/dz [NINV*NZ];
-       dz/dy is row j of J for the state whose derivative is z_j */
     for (k = 0; k < knife_edge_NEQ_; ++k) {
-        const int isq = k < knife_edge_NQ, isqd = !isq && k < 2 * knife_edge_NQ;
-        const int c = isq ? k : (isqd ? k - knife_edge_NQ : k - 2 * knife_edge_NQ);
-        const double *dy, *dz;
-        if (k < 2 * knife_edge_NQ && !mask[k])
+        if (k < 2 * knife_edge_NQ && !mask[k]) {
+            F[k] = 0.0;
+            for (e = knife_edge_G_PTR_[k]; e < knife_edge_G_PTR_[k + 1]; ++e)
+                G[e] = 0.0;
             continue;
-        if (isq) {
-            F[row] = q[c] - given[k];
-            dy = D + c * knife_edge_NY;
-            dz = 0;
-        } else if (isqd) {
-            F[row] = qd[c] - given[k];
-            dy = D + knife_edge_NQ * knife_edge_NY + c * knife_edge_NY;
-            dz = D + 2 * knife_edge_NQ * knife_edge_NY + c * knife_edge_NZ;
-        } else {
-            F[row] = r[c];
-            dy = D + knife_edge_NQ * (2 * knife_edge_NY + knife_edge_NZ) + c * knife_edge_NY;
-            dz = D + knife_edge_NQ * (2 * knife_edge_NY + knife_edge_NZ) + knife_edge_NINV * knife_edge_NY
-                 + c * knife_edge_NZ;
         }
-        for (i = 0; i < knife_edge_NY; ++i) {
-            double v = dy[i];
-            if (dz != 0) {
-                v += dz[0] * J[6 + i];  /* dx''/dy */
-                v += dz[1] * J[18 + i];  /* dy''/dy */
-                v += dz[2] * J[30 + i];  /* dtheta''/dy */
-            }
-            G[row * knife_edge_NY + i] = v;
+        F[k] = k < knife_edge_NQ ? q[k] - given[k]
+             : k < 2 * knife_edge_NQ ? qd[k - knife_edge_NQ] - given[k] : r[k - 2 * knife_edge_NQ];
+        for (e = knife_edge_G_PTR_[k]; e < knife_edge_G_PTR_[k + 1]; ++e) {
+            double v = 0.0;
+            for (u = knife_edge_T_PTR_[e]; u < knife_edge_T_PTR_[e + 1]; ++u)
+                v += knife_edge_T_J_[u] < 0 ? D[knife_edge_T_D_[u]]
+                                         : D[knife_edge_T_D_[u]] * Jv[knife_edge_T_J_[u]];
+            G[e] = v;
         }
-        ++row;
     }
-    *m = row;
     return knife_edge_OK;
 }
 
@@ -609,67 +608,114 @@ static double knife_edge_norm2(const double *v, int n)
     return s;
 }
 
+/* (G^T G + mu (diag + 1)) x = -G^T F in the envelope L (Cholesky in place, then the two
+   triangular solves); x in the ordering of N_POS_.  ERR_SINGULAR if a pivot is not
+   positive (rounding, with mu too small for a rank-deficient G) */
+static int knife_edge_init_step(const int *mask, const double *F, const double *G, double mu,
+                             double *L, double *x)
+{
+    const int *first = knife_edge_N_FIRST_, *ptr = knife_edge_N_PTR_;
+    int a, b, c, k, e, f;
+    for (k = 0; k < knife_edge_NE_; ++k)
+        L[k] = 0.0;
+    for (a = 0; a < knife_edge_NY; ++a)
+        x[a] = 0.0;
+    for (k = 0; k < knife_edge_NEQ_; ++k) {
+        if (k < 2 * knife_edge_NQ && !mask[k])
+            continue;
+        for (e = knife_edge_G_PTR_[k]; e < knife_edge_G_PTR_[k + 1]; ++e) {
+            a = knife_edge_N_POS_[knife_edge_G_COL_[e]];
+            x[a] -= G[e] * F[k];
+            for (f = knife_edge_G_PTR_[k]; f < knife_edge_G_PTR_[k + 1]; ++f) {
+                b = knife_edge_N_POS_[knife_edge_G_COL_[f]];
+                if (b <= a)
+                    L[ptr[a] + b - first[a]] += G[e] * G[f];
+            }
+        }
+    }
+    for (a = 0; a < knife_edge_NY; ++a) {
+        double *const d = &L[ptr[a] + a - first[a]];
+        *d += mu * (*d + 1.0);
+    }
+    for (a = 0; a < knife_edge_NY; ++a) {              /* L L^T, row by row */
+        const int ra = ptr[a] - first[a];
+        double s;
+        for (b = first[a]; b < a; ++b) {
+            const int rb = ptr[b] - first[b];
+            s = L[ra + b];
+            for (c = first[a] > first[b] ? first[a] : first[b]; c < b; ++c)
+                s -= L[ra + c] * L[rb + c];
+            L[ra + b] = s / L[rb + b];
+        }
+        s = L[ra + a];
+        for (c = first[a]; c < a; ++c)
+            s -= L[ra + c] * L[ra + c];
+        if (!(s > 0.0) || !isfinite(s))
+            return knife_edge_ERR_SINGULAR;
+        L[ra + a] = sqrt(s);
+    }
+    for (a = 0; a < knife_edge_NY; ++a) {              /* L w = -G^T F */
+        const int ra = ptr[a] - first[a];
+        double s = x[a];
+        for (c = first[a]; c < a; ++c)
+            s -= L[ra + c] * x[c];
+        x[a] = s / L[ra + a];
+    }
+    for (a = knife_edge_NY - 1; a >= 0; --a) {         /* L^T x = w */
+        const int ra = ptr[a] - first[a];
+        x[a] /= L[ra + a];
+        for (c = first[a]; c < a; ++c)
+            x[c] -= L[ra + c] * x[a];
+    }
+    return knife_edge_OK;
+}
+
 int knife_edge_init_work(double t, const double *given, const int *mask, const double *p, double *y,
                      double *work, int *iwork)
 {
-    /* the work arrays, in this order (INIT_NWORK doubles, INIT_NIWORK ints) */
-    double *const J = work;                                  /* NY*NY: df/dy */
-    double *const D = J + knife_edge_NY * knife_edge_NY;            /* the derivatives of q, q', r */
-    double *const F = D + 54;          /* NEQ: residuals */
-    double *const G = F + knife_edge_NEQ_;                       /* NEQ*NY: dF/dy */
-    double *const Ft = G + knife_edge_NEQ_ * knife_edge_NY;         /* the trial point's F, G */
+    /* the work arrays, in this order (INIT_NWORK doubles; iwork is not used) */
+    double *const Jv = work;                                 /* JAC_NNZ: df/dy */
+    double *const D = Jv + 11;   /* the derivatives of q, q', r */
+    double *const F = D + 9;          /* NEQ: residuals */
+    double *const G = F + knife_edge_NEQ_;                       /* NG: dF/dy */
+    double *const Ft = G + knife_edge_NG_;                       /* the trial point's F, G */
     double *const Gt = Ft + knife_edge_NEQ_;
-    double *const N = Gt + knife_edge_NEQ_ * knife_edge_NY;         /* NY*NY: G^T G + mu diag */
-    double *const d = N + knife_edge_NY * knife_edge_NY;            /* NY: the step */
+    double *const L = Gt + knife_edge_NG_;                       /* NE: the normal matrix */
+    double *const d = L + knife_edge_NE_;                        /* NY: the step (N_POS_ order) */
     double *const yt = d + knife_edge_NY;                        /* NY: the trial point */
-    int *const piv = iwork;                                   /* NY */
-    double scale = 1.0, f0, mu = 1e-10;
-    int it, i, j, k, m, mt, status;
+    double scale = 1.0, f0, mu;
+    int it, i, k, status;
+    (void)iwork;
     for (k = 0; k < 2 * knife_edge_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = knife_edge_init_system(t, y, p, given, mask, F, G, &m, J, D);
+    status = knife_edge_init_system(t, y, p, given, mask, F, G, Jv, D);
     if (status != knife_edge_OK)
         return status;
-    f0 = knife_edge_norm2(F, m);
+    f0 = knife_edge_norm2(F, knife_edge_NEQ_);
     for (it = 0; it < 100; ++it) {
         double lambda = 1.0;
         int accepted = 0;
         if (sqrt(f0) <= 1e-13 * scale)
             return knife_edge_OK;
-        /* Levenberg-Marquardt step (G^T G + mu diag) d = -G^T F */
-        for (i = 0; i < knife_edge_NY; ++i) {
-            double g = 0.0;
-            for (j = 0; j < knife_edge_NY; ++j) {
-                double s = 0.0;
-                for (k = 0; k < m; ++k)
-                    s += G[k * knife_edge_NY + i] * G[k * knife_edge_NY + j];
-                N[i * knife_edge_NY + j] = s;
-            }
-            for (k = 0; k < m; ++k)
-                g -= G[k * knife_edge_NY + i] * F[k];
-            d[i] = g;
-        }
-        for (i = 0; i < knife_edge_NY; ++i)
-            N[i * knife_edge_NY + i] += mu * (N[i * knife_edge_NY + i] + 1.0);
-        if (knife_edge_lu_factor(N, piv, knife_edge_NY) != knife_edge_OK)
-            return knife_edge_ERR_INIT;
-        knife_edge_lu_solve(N, piv, d, knife_edge_NY);
+        /* Levenberg-Marquardt step; a larger mu if rounding makes the matrix indefinite */
+        for (mu = 1e-10; knife_edge_init_step(mask, F, G, mu, L, d) != knife_edge_OK; mu *= 1e3)
+            if (mu > 1.0)
+                return knife_edge_ERR_INIT;
         /* backtracking: halve the step until the residual decreases */
         while (lambda > 1e-12) {
             for (i = 0; i < knife_edge_NY; ++i)
-                yt[i] = y[i] + lambda * d[i];
-            status = knife_edge_init_system(t, yt, p, given, mask, Ft, Gt, &mt, J, D);
+                yt[i] = y[i] + lambda * d[knife_edge_N_POS_[i]];
+            status = knife_edge_init_system(t, yt, p, given, mask, Ft, Gt, Jv, D);
             if (status == knife_edge_OK) {
-                const double ft = knife_edge_norm2(Ft, mt);
+                const double ft = knife_edge_norm2(Ft, knife_edge_NEQ_);
                 if (ft < f0) {
                     for (i = 0; i < knife_edge_NY; ++i)
                         y[i] = yt[i];
-                    for (k = 0; k < mt; ++k)
+                    for (k = 0; k < knife_edge_NEQ_; ++k)
                         F[k] = Ft[k];
-                    for (k = 0; k < mt * knife_edge_NY; ++k)
+                    for (k = 0; k < knife_edge_NG_; ++k)
                         G[k] = Gt[k];
-                    m = mt;
                     f0 = ft;
                     accepted = 1;
                     break;
@@ -690,3 +736,5 @@ int knife_edge_init(double t, const double *given, const int *mask, const double
     return knife_edge_init_work(t, given, mask, p, y, work, iwork);
 }
 #undef knife_edge_NEQ_
+#undef knife_edge_NG_
+#undef knife_edge_NE_

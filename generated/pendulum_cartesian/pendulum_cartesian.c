@@ -498,12 +498,31 @@ int pendulum_cartesian_socs_residual_jac(double t, const double *q, const double
 
 /* ---- consistent initial state ------------------------------------------ */
 #define pendulum_cartesian_NEQ_ (2 * pendulum_cartesian_NQ + pendulum_cartesian_NINV)
+#define pendulum_cartesian_NG_ 10
+#define pendulum_cartesian_NE_ 10
 
-/* F: the given coordinates/velocities minus their targets, then the invariants;
-   G = dF/dy (row-major, *m rows of NY) */
+/* The sparse normal equations of pendulum_cartesian_init, tables from the compiler
+   (socs_compiler/normal_equations.py).  Candidate row k of F (k < NQ: q_k,
+   k < 2 NQ: q'_(k-NQ), then the invariants) has its entries of G = dF/dy at
+   G_COL_[G_PTR_[k] .. G_PTR_[k+1]); entry e is the sum over t in
+   T_PTR_[e] .. T_PTR_[e+1] of D[T_D_[t]] * (T_J_[t] < 0 ? 1 : Jv[T_J_[t]]),
+   with D the nonzeros of dq/dy, dq'/dy, dq'/dz, dr/dy, dr/dz and Jv those of
+   pendulum_cartesian_jac_sparse (dz/dy are rows of df/dy).  The normal matrix is kept in
+   envelope storage after a reverse Cuthill-McKee ordering: column i of G is
+   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on. */
+static const int pendulum_cartesian_G_PTR_[pendulum_cartesian_NEQ_ + 1] = { 0, 1, 2, 3, 4, 6, 10 };
+static const int pendulum_cartesian_G_COL_[pendulum_cartesian_NG_] = { 0, 2, 1, 3, 0, 2, 0, 1, 2, 3 };
+static const int pendulum_cartesian_T_PTR_[pendulum_cartesian_NG_ + 1] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10 };
+static const int pendulum_cartesian_T_D_[10] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9 };
+static const int pendulum_cartesian_T_J_[10] = { -1, -1, -1, -1, -1, -1, -1, -1, -1, -1 };
+static const int pendulum_cartesian_N_POS_[pendulum_cartesian_NY] = { 3, 2, 1, 0 };
+static const int pendulum_cartesian_N_FIRST_[pendulum_cartesian_NY] = { 0, 0, 0, 0 };
+static const int pendulum_cartesian_N_PTR_[pendulum_cartesian_NY + 1] = { 0, 1, 3, 6, 10 };
+
+/* F[k]: given coordinate/velocity k minus its target, or invariant k - 2 NQ, for the
+   rows that count (mask; 0 for the others); G: their entries of dF/dy (see above) */
 static int pendulum_cartesian_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, int *m, double *J,
-                               double *D)
+                               const int *mask, double *F, double *G, double *Jv, double *D)
 {
     double q[pendulum_cartesian_NQ], qd[pendulum_cartesian_NQ], r[pendulum_cartesian_NINV > 0 ? pendulum_cartesian_NINV : 1];
     double z[2];
@@ -511,68 +530,51 @@ static int pendulum_cartesian_init_system(double t, const double *y, const doubl
     double lu[pendulum_cartesian_NLU_];
     int piv[2];
 
-    int i, k, row = 0, status;
+    int k, e, u, status;
     status = pendulum_cartesian_coordinates(t, y, p, q, qd);
     if (status == pendulum_cartesian_OK)
         status = pendulum_cartesian_invariants(t, y, p, r);
     if (status == pendulum_cartesian_OK)
-        status = pendulum_cartesian_jac(t, y, p, J);
+        status = pendulum_cartesian_jac_sparse(t, y, p, Jv);
     if (status == pendulum_cartesian_OK)
         status = pendulum_cartesian_highest(t, y, p, z, a, lu, piv);
     if (status != pendulum_cartesian_OK)
         return status;
-    for (k = 0; k < 32; ++k)       /* the structural nonzeros only */
+    for (k = 0; k < 10; ++k)
         D[k] = 0.0;
     {
         const double tmp0 = 2*y[0];
         const double tmp1 = 2*y[2];
-        D[0] = 1;  /* dx/dx */
-        D[6] = 1;  /* dy/dy */
-        D[9] = 1;  /* dx'/dx' */
-        D[15] = 1;  /* dy'/dy' */
-        D[20] = tmp0;  /* drod/dx */
-        D[22] = tmp1;  /* drod/dy */
-        D[24] = 2*y[1];  /* drod'/dx */
-        D[25] = tmp0;  /* drod'/dx' */
-        D[26] = 2*y[3];  /* drod'/dy */
-        D[27] = tmp1;  /* drod'/dy' */
+        D[4] = tmp0;  /* drod/dx */
+        D[5] = tmp1;  /* drod/dy */
+        D[6] = 2*y[1];  /* drod'/dx */
+        D[7] = tmp0;  /* drod'/dx' */
+        D[8] = 2*y[3];  /* drod'/dy */
+        D[9] = tmp1;  /* drod'/dy' */
+        for (int c_ = 0; c_ < 4; ++c_) {
+            D[c_] = 1;  /* dx/dx, for c_ = 0..3 */
+        }
     }
-    for (k = 0; k < 32; ++k)
+    for (k = 0; k < 10; ++k)
         if (!isfinite(D[k]))
             return pendulum_cartesian_ERR_NONFINITE;
-    /* D: dq/dy [NQ*NY], dqd/dy [NQ*NY], dqd/dz [NQ*NZ], dr/dy [NINV*NY], dr/dz [NINV*NZ];
-       dz/dy is row j of J for the state whose derivative is z_j */
     for (k = 0; k < pendulum_cartesian_NEQ_; ++k) {
-        const int isq = k < pendulum_cartesian_NQ, isqd = !isq && k < 2 * pendulum_cartesian_NQ;
-        const int c = isq ? k : (isqd ? k - pendulum_cartesian_NQ : k - 2 * pendulum_cartesian_NQ);
-        const double *dy, *dz;
-        if (k < 2 * pendulum_cartesian_NQ && !mask[k])
+        if (k < 2 * pendulum_cartesian_NQ && !mask[k]) {
+            F[k] = 0.0;
+            for (e = pendulum_cartesian_G_PTR_[k]; e < pendulum_cartesian_G_PTR_[k + 1]; ++e)
+                G[e] = 0.0;
             continue;
-        if (isq) {
-            F[row] = q[c] - given[k];
-            dy = D + c * pendulum_cartesian_NY;
-            dz = 0;
-        } else if (isqd) {
-            F[row] = qd[c] - given[k];
-            dy = D + pendulum_cartesian_NQ * pendulum_cartesian_NY + c * pendulum_cartesian_NY;
-            dz = D + 2 * pendulum_cartesian_NQ * pendulum_cartesian_NY + c * pendulum_cartesian_NZ;
-        } else {
-            F[row] = r[c];
-            dy = D + pendulum_cartesian_NQ * (2 * pendulum_cartesian_NY + pendulum_cartesian_NZ) + c * pendulum_cartesian_NY;
-            dz = D + pendulum_cartesian_NQ * (2 * pendulum_cartesian_NY + pendulum_cartesian_NZ) + pendulum_cartesian_NINV * pendulum_cartesian_NY
-                 + c * pendulum_cartesian_NZ;
         }
-        for (i = 0; i < pendulum_cartesian_NY; ++i) {
-            double v = dy[i];
-            if (dz != 0) {
-                v += dz[0] * J[4 + i];  /* dx''/dy */
-                v += dz[1] * J[12 + i];  /* dy''/dy */
-            }
-            G[row * pendulum_cartesian_NY + i] = v;
+        F[k] = k < pendulum_cartesian_NQ ? q[k] - given[k]
+             : k < 2 * pendulum_cartesian_NQ ? qd[k - pendulum_cartesian_NQ] - given[k] : r[k - 2 * pendulum_cartesian_NQ];
+        for (e = pendulum_cartesian_G_PTR_[k]; e < pendulum_cartesian_G_PTR_[k + 1]; ++e) {
+            double v = 0.0;
+            for (u = pendulum_cartesian_T_PTR_[e]; u < pendulum_cartesian_T_PTR_[e + 1]; ++u)
+                v += pendulum_cartesian_T_J_[u] < 0 ? D[pendulum_cartesian_T_D_[u]]
+                                         : D[pendulum_cartesian_T_D_[u]] * Jv[pendulum_cartesian_T_J_[u]];
+            G[e] = v;
         }
-        ++row;
     }
-    *m = row;
     return pendulum_cartesian_OK;
 }
 
@@ -585,67 +587,114 @@ static double pendulum_cartesian_norm2(const double *v, int n)
     return s;
 }
 
+/* (G^T G + mu (diag + 1)) x = -G^T F in the envelope L (Cholesky in place, then the two
+   triangular solves); x in the ordering of N_POS_.  ERR_SINGULAR if a pivot is not
+   positive (rounding, with mu too small for a rank-deficient G) */
+static int pendulum_cartesian_init_step(const int *mask, const double *F, const double *G, double mu,
+                             double *L, double *x)
+{
+    const int *first = pendulum_cartesian_N_FIRST_, *ptr = pendulum_cartesian_N_PTR_;
+    int a, b, c, k, e, f;
+    for (k = 0; k < pendulum_cartesian_NE_; ++k)
+        L[k] = 0.0;
+    for (a = 0; a < pendulum_cartesian_NY; ++a)
+        x[a] = 0.0;
+    for (k = 0; k < pendulum_cartesian_NEQ_; ++k) {
+        if (k < 2 * pendulum_cartesian_NQ && !mask[k])
+            continue;
+        for (e = pendulum_cartesian_G_PTR_[k]; e < pendulum_cartesian_G_PTR_[k + 1]; ++e) {
+            a = pendulum_cartesian_N_POS_[pendulum_cartesian_G_COL_[e]];
+            x[a] -= G[e] * F[k];
+            for (f = pendulum_cartesian_G_PTR_[k]; f < pendulum_cartesian_G_PTR_[k + 1]; ++f) {
+                b = pendulum_cartesian_N_POS_[pendulum_cartesian_G_COL_[f]];
+                if (b <= a)
+                    L[ptr[a] + b - first[a]] += G[e] * G[f];
+            }
+        }
+    }
+    for (a = 0; a < pendulum_cartesian_NY; ++a) {
+        double *const d = &L[ptr[a] + a - first[a]];
+        *d += mu * (*d + 1.0);
+    }
+    for (a = 0; a < pendulum_cartesian_NY; ++a) {              /* L L^T, row by row */
+        const int ra = ptr[a] - first[a];
+        double s;
+        for (b = first[a]; b < a; ++b) {
+            const int rb = ptr[b] - first[b];
+            s = L[ra + b];
+            for (c = first[a] > first[b] ? first[a] : first[b]; c < b; ++c)
+                s -= L[ra + c] * L[rb + c];
+            L[ra + b] = s / L[rb + b];
+        }
+        s = L[ra + a];
+        for (c = first[a]; c < a; ++c)
+            s -= L[ra + c] * L[ra + c];
+        if (!(s > 0.0) || !isfinite(s))
+            return pendulum_cartesian_ERR_SINGULAR;
+        L[ra + a] = sqrt(s);
+    }
+    for (a = 0; a < pendulum_cartesian_NY; ++a) {              /* L w = -G^T F */
+        const int ra = ptr[a] - first[a];
+        double s = x[a];
+        for (c = first[a]; c < a; ++c)
+            s -= L[ra + c] * x[c];
+        x[a] = s / L[ra + a];
+    }
+    for (a = pendulum_cartesian_NY - 1; a >= 0; --a) {         /* L^T x = w */
+        const int ra = ptr[a] - first[a];
+        x[a] /= L[ra + a];
+        for (c = first[a]; c < a; ++c)
+            x[c] -= L[ra + c] * x[a];
+    }
+    return pendulum_cartesian_OK;
+}
+
 int pendulum_cartesian_init_work(double t, const double *given, const int *mask, const double *p, double *y,
                      double *work, int *iwork)
 {
-    /* the work arrays, in this order (INIT_NWORK doubles, INIT_NIWORK ints) */
-    double *const J = work;                                  /* NY*NY: df/dy */
-    double *const D = J + pendulum_cartesian_NY * pendulum_cartesian_NY;            /* the derivatives of q, q', r */
-    double *const F = D + 32;          /* NEQ: residuals */
-    double *const G = F + pendulum_cartesian_NEQ_;                       /* NEQ*NY: dF/dy */
-    double *const Ft = G + pendulum_cartesian_NEQ_ * pendulum_cartesian_NY;         /* the trial point's F, G */
+    /* the work arrays, in this order (INIT_NWORK doubles; iwork is not used) */
+    double *const Jv = work;                                 /* JAC_NNZ: df/dy */
+    double *const D = Jv + 10;   /* the derivatives of q, q', r */
+    double *const F = D + 10;          /* NEQ: residuals */
+    double *const G = F + pendulum_cartesian_NEQ_;                       /* NG: dF/dy */
+    double *const Ft = G + pendulum_cartesian_NG_;                       /* the trial point's F, G */
     double *const Gt = Ft + pendulum_cartesian_NEQ_;
-    double *const N = Gt + pendulum_cartesian_NEQ_ * pendulum_cartesian_NY;         /* NY*NY: G^T G + mu diag */
-    double *const d = N + pendulum_cartesian_NY * pendulum_cartesian_NY;            /* NY: the step */
+    double *const L = Gt + pendulum_cartesian_NG_;                       /* NE: the normal matrix */
+    double *const d = L + pendulum_cartesian_NE_;                        /* NY: the step (N_POS_ order) */
     double *const yt = d + pendulum_cartesian_NY;                        /* NY: the trial point */
-    int *const piv = iwork;                                   /* NY */
-    double scale = 1.0, f0, mu = 1e-10;
-    int it, i, j, k, m, mt, status;
+    double scale = 1.0, f0, mu;
+    int it, i, k, status;
+    (void)iwork;
     for (k = 0; k < 2 * pendulum_cartesian_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = pendulum_cartesian_init_system(t, y, p, given, mask, F, G, &m, J, D);
+    status = pendulum_cartesian_init_system(t, y, p, given, mask, F, G, Jv, D);
     if (status != pendulum_cartesian_OK)
         return status;
-    f0 = pendulum_cartesian_norm2(F, m);
+    f0 = pendulum_cartesian_norm2(F, pendulum_cartesian_NEQ_);
     for (it = 0; it < 100; ++it) {
         double lambda = 1.0;
         int accepted = 0;
         if (sqrt(f0) <= 1e-13 * scale)
             return pendulum_cartesian_OK;
-        /* Levenberg-Marquardt step (G^T G + mu diag) d = -G^T F */
-        for (i = 0; i < pendulum_cartesian_NY; ++i) {
-            double g = 0.0;
-            for (j = 0; j < pendulum_cartesian_NY; ++j) {
-                double s = 0.0;
-                for (k = 0; k < m; ++k)
-                    s += G[k * pendulum_cartesian_NY + i] * G[k * pendulum_cartesian_NY + j];
-                N[i * pendulum_cartesian_NY + j] = s;
-            }
-            for (k = 0; k < m; ++k)
-                g -= G[k * pendulum_cartesian_NY + i] * F[k];
-            d[i] = g;
-        }
-        for (i = 0; i < pendulum_cartesian_NY; ++i)
-            N[i * pendulum_cartesian_NY + i] += mu * (N[i * pendulum_cartesian_NY + i] + 1.0);
-        if (pendulum_cartesian_lu_factor(N, piv, pendulum_cartesian_NY) != pendulum_cartesian_OK)
-            return pendulum_cartesian_ERR_INIT;
-        pendulum_cartesian_lu_solve(N, piv, d, pendulum_cartesian_NY);
+        /* Levenberg-Marquardt step; a larger mu if rounding makes the matrix indefinite */
+        for (mu = 1e-10; pendulum_cartesian_init_step(mask, F, G, mu, L, d) != pendulum_cartesian_OK; mu *= 1e3)
+            if (mu > 1.0)
+                return pendulum_cartesian_ERR_INIT;
         /* backtracking: halve the step until the residual decreases */
         while (lambda > 1e-12) {
             for (i = 0; i < pendulum_cartesian_NY; ++i)
-                yt[i] = y[i] + lambda * d[i];
-            status = pendulum_cartesian_init_system(t, yt, p, given, mask, Ft, Gt, &mt, J, D);
+                yt[i] = y[i] + lambda * d[pendulum_cartesian_N_POS_[i]];
+            status = pendulum_cartesian_init_system(t, yt, p, given, mask, Ft, Gt, Jv, D);
             if (status == pendulum_cartesian_OK) {
-                const double ft = pendulum_cartesian_norm2(Ft, mt);
+                const double ft = pendulum_cartesian_norm2(Ft, pendulum_cartesian_NEQ_);
                 if (ft < f0) {
                     for (i = 0; i < pendulum_cartesian_NY; ++i)
                         y[i] = yt[i];
-                    for (k = 0; k < mt; ++k)
+                    for (k = 0; k < pendulum_cartesian_NEQ_; ++k)
                         F[k] = Ft[k];
-                    for (k = 0; k < mt * pendulum_cartesian_NY; ++k)
+                    for (k = 0; k < pendulum_cartesian_NG_; ++k)
                         G[k] = Gt[k];
-                    m = mt;
                     f0 = ft;
                     accepted = 1;
                     break;
@@ -666,3 +715,5 @@ int pendulum_cartesian_init(double t, const double *given, const int *mask, cons
     return pendulum_cartesian_init_work(t, given, mask, p, y, work, iwork);
 }
 #undef pendulum_cartesian_NEQ_
+#undef pendulum_cartesian_NG_
+#undef pendulum_cartesian_NE_

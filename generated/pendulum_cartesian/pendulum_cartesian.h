@@ -10,7 +10,9 @@
  * use no mutable globals (only read-only index tables, static const), no heap
  * and no I/O, and need only <math.h> (C99).  Stack use is O(NZ + nonzeros of
  * dz/dy) in rhs, jac and jac_sparse (no NY x NY or NZ x NZ arrays); init holds
- * its O(NY^2) work arrays on the stack only when they are small (else see init_work).
+ * its work arrays (sparse: O(nonzeros of dF/dy and of the envelope of its normal
+ * matrix), 70 doubles here) on the stack only when they are small
+ * (else see init_work).
  *
  * Functions (prototypes at the end of this header; the arrays are described below):
  *   pendulum_cartesian_rhs(t, y, p, dydt): the reduced first-order ODE y' = f(t, y)
@@ -51,7 +53,9 @@
  *                    layout of q, qd), mask[2*pendulum_cartesian_NQ] is nonzero where a target is
  *                    given; y holds a guess on entry (e.g. pendulum_cartesian_INITIAL_STATE) and a
  *                    state matching the targets and the invariants on exit, found by
- *                    damped Gauss-Newton (Levenberg-Marquardt with backtracking);
+ *                    damped Gauss-Newton (Levenberg-Marquardt with backtracking,
+ *                    sparse normal equations: a Cholesky factor in the envelope of
+ *                    a bandwidth-reducing ordering, tables from the compiler);
  *                    states the targets do not fix stay near the guess;
  *                    pendulum_cartesian_ERR_INIT if no such state is found
  *
@@ -100,8 +104,8 @@
 #define pendulum_cartesian_DOF 2
 #define pendulum_cartesian_JAC_NNZ 10
 /* work arrays of pendulum_cartesian_init_work (doubles, ints); pendulum_cartesian_init puts them on the stack */
-#define pendulum_cartesian_INIT_NWORK 132
-#define pendulum_cartesian_INIT_NIWORK 4
+#define pendulum_cartesian_INIT_NWORK 70
+#define pendulum_cartesian_INIT_NIWORK 1
 
 /* status codes */
 #define pendulum_cartesian_OK 0

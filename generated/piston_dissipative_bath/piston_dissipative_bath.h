@@ -10,7 +10,9 @@
  * use no mutable globals (only read-only index tables, static const), no heap
  * and no I/O, and need only <math.h> (C99).  Stack use is O(NZ + nonzeros of
  * dz/dy) in rhs, jac and jac_sparse (no NY x NY or NZ x NZ arrays); init holds
- * its O(NY^2) work arrays on the stack only when they are small (else see init_work).
+ * its work arrays (sparse: O(nonzeros of dF/dy and of the envelope of its normal
+ * matrix), 170 doubles here) on the stack only when they are small
+ * (else see init_work).
  *
  * Functions (prototypes at the end of this header; the arrays are described below):
  *   piston_dissipative_bath_rhs(t, y, p, dydt): the reduced first-order ODE y' = f(t, y)
@@ -51,7 +53,9 @@
  *                    layout of q, qd), mask[2*piston_dissipative_bath_NQ] is nonzero where a target is
  *                    given; y holds a guess on entry (e.g. piston_dissipative_bath_INITIAL_STATE) and a
  *                    state matching the targets and the invariants on exit, found by
- *                    damped Gauss-Newton (Levenberg-Marquardt with backtracking);
+ *                    damped Gauss-Newton (Levenberg-Marquardt with backtracking,
+ *                    sparse normal equations: a Cholesky factor in the envelope of
+ *                    a bandwidth-reducing ordering, tables from the compiler);
  *                    states the targets do not fix stay near the guess;
  *                    piston_dissipative_bath_ERR_INIT if no such state is found
  *
@@ -117,8 +121,8 @@
 #define piston_dissipative_bath_DOF 4
 #define piston_dissipative_bath_JAC_NNZ 11
 /* work arrays of piston_dissipative_bath_init_work (doubles, ints); piston_dissipative_bath_init puts them on the stack */
-#define piston_dissipative_bath_INIT_NWORK 319
-#define piston_dissipative_bath_INIT_NIWORK 4
+#define piston_dissipative_bath_INIT_NWORK 170
+#define piston_dissipative_bath_INIT_NIWORK 1
 
 /* status codes */
 #define piston_dissipative_bath_OK 0

@@ -73,61 +73,6 @@ static int piston_isothermal_domain_q(double t, const double *q, const double *p
     return piston_isothermal_OK;
 }
 
-/* LU factorisation with partial pivoting of the row-major n x n matrix a, in place */
-static int piston_isothermal_lu_factor(double *a, int *piv, const int n)
-{
-    int i, j, k;
-    for (k = 0; k < n; ++k) {
-        int imax = k;
-        double amax = fabs(a[k * n + k]);
-        for (i = k + 1; i < n; ++i) {
-            const double v = fabs(a[i * n + k]);
-            if (v > amax) {
-                amax = v;
-                imax = i;
-            }
-        }
-        if (!(amax > 0.0) || !isfinite(amax))
-            return piston_isothermal_ERR_SINGULAR;
-        piv[k] = imax;
-        if (imax != k) {
-            for (j = 0; j < n; ++j) {
-                const double s = a[k * n + j];
-                a[k * n + j] = a[imax * n + j];
-                a[imax * n + j] = s;
-            }
-        }
-        for (i = k + 1; i < n; ++i) {
-            const double l = a[i * n + k] / a[k * n + k];
-            a[i * n + k] = l;
-            for (j = k + 1; j < n; ++j)
-                a[i * n + j] -= l * a[k * n + j];
-        }
-    }
-    return piston_isothermal_OK;
-}
-
-/* solve (LU) x = b in place, x holding b on entry */
-static void piston_isothermal_lu_solve(const double *a, const int *piv, double *x, const int n)
-{
-    int i, j, k;
-    for (k = 0; k < n; ++k) {
-        const int r = piv[k];           /* k <= r < n by construction */
-        if (r > k && r < n) {
-            const double s = x[k];
-            x[k] = x[r];
-            x[r] = s;
-        }
-    }
-    for (i = 1; i < n; ++i)
-        for (j = 0; j < i; ++j)
-            x[i] -= a[i * n + j] * x[j];
-    for (i = n - 1; i >= 0; --i) {
-        for (j = i + 1; j < n; ++j)
-            x[i] -= a[i * n + j] * x[j];
-        x[i] /= a[i * n + i];
-    }
-}
 
 /* ---- the block-triangular solve of A z = b (layout of the tables below) ----
    A's structural pattern has a block-triangular form, found at compile time: 1
@@ -419,12 +364,31 @@ int piston_isothermal_socs_residual_jac(double t, const double *q, const double 
 
 /* ---- consistent initial state ------------------------------------------ */
 #define piston_isothermal_NEQ_ (2 * piston_isothermal_NQ + piston_isothermal_NINV)
+#define piston_isothermal_NG_ 10
+#define piston_isothermal_NE_ 3
 
-/* F: the given coordinates/velocities minus their targets, then the invariants;
-   G = dF/dy (row-major, *m rows of NY) */
+/* The sparse normal equations of piston_isothermal_init, tables from the compiler
+   (socs_compiler/normal_equations.py).  Candidate row k of F (k < NQ: q_k,
+   k < 2 NQ: q'_(k-NQ), then the invariants) has its entries of G = dF/dy at
+   G_COL_[G_PTR_[k] .. G_PTR_[k+1]); entry e is the sum over t in
+   T_PTR_[e] .. T_PTR_[e+1] of D[T_D_[t]] * (T_J_[t] < 0 ? 1 : Jv[T_J_[t]]),
+   with D the nonzeros of dq/dy, dq'/dy, dq'/dz, dr/dy, dr/dz and Jv those of
+   piston_isothermal_jac_sparse (dz/dy are rows of df/dy).  The normal matrix is kept in
+   envelope storage after a reverse Cuthill-McKee ordering: column i of G is
+   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on. */
+static const int piston_isothermal_G_PTR_[piston_isothermal_NEQ_ + 1] = { 0, 1, 2, 2, 3, 4, 4, 5, 7, 7, 8, 10, 10 };
+static const int piston_isothermal_G_COL_[piston_isothermal_NG_] = { 0, 0, 0, 0, 1, 0, 1, 1, 0, 1 };
+static const int piston_isothermal_T_PTR_[piston_isothermal_NG_ + 1] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10 };
+static const int piston_isothermal_T_D_[10] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9 };
+static const int piston_isothermal_T_J_[10] = { -1, -1, -1, -1, -1, -1, -1, -1, -1, -1 };
+static const int piston_isothermal_N_POS_[piston_isothermal_NY] = { 1, 0 };
+static const int piston_isothermal_N_FIRST_[piston_isothermal_NY] = { 0, 0 };
+static const int piston_isothermal_N_PTR_[piston_isothermal_NY + 1] = { 0, 1, 3 };
+
+/* F[k]: given coordinate/velocity k minus its target, or invariant k - 2 NQ, for the
+   rows that count (mask; 0 for the others); G: their entries of dF/dy (see above) */
 static int piston_isothermal_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, int *m, double *J,
-                               double *D)
+                               const int *mask, double *F, double *G, double *Jv, double *D)
 {
     double q[piston_isothermal_NQ], qd[piston_isothermal_NQ], r[piston_isothermal_NINV > 0 ? piston_isothermal_NINV : 1];
     double z[1];
@@ -432,17 +396,17 @@ static int piston_isothermal_init_system(double t, const double *y, const double
     double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
     int piv[1] = {0};
 
-    int i, k, row = 0, status;
+    int k, e, u, status;
     status = piston_isothermal_coordinates(t, y, p, q, qd);
     if (status == piston_isothermal_OK)
         status = piston_isothermal_invariants(t, y, p, r);
     if (status == piston_isothermal_OK)
-        status = piston_isothermal_jac(t, y, p, J);
+        status = piston_isothermal_jac_sparse(t, y, p, Jv);
     if (status == piston_isothermal_OK)
         status = piston_isothermal_highest(t, y, p, z, a, lu, piv);
     if (status != piston_isothermal_OK)
         return status;
-    for (k = 0; k < 30; ++k)       /* the structural nonzeros only */
+    for (k = 0; k < 10; ++k)
         D[k] = 0.0;
     {
         const double tmp0 = p[4]*p[5];
@@ -451,51 +415,36 @@ static int piston_isothermal_init_system(double t, const double *y, const double
         const double tmp3 = -tmp1*tmp2;
         const double tmp4 = tmp0/y[0];
         D[0] = 1;  /* dx/dx */
-        D[2] = tmp3;  /* dP/dx */
-        D[6] = p[2];  /* dV/dx */
-        D[8] = tmp4;  /* dS/dx */
-        D[13] = 1;  /* dx'/dx' */
-        D[14] = 2*tmp0*tmp2*y[1]/(y[0]*y[0]*y[0]);  /* dP'/dx */
-        D[15] = tmp3;  /* dP'/dx' */
-        D[19] = p[2];  /* dV'/dx' */
-        D[20] = -tmp1*y[1];  /* dS'/dx */
-        D[21] = tmp4;  /* dS'/dx' */
+        D[1] = tmp3;  /* dP/dx */
+        D[2] = p[2];  /* dV/dx */
+        D[3] = tmp4;  /* dS/dx */
+        D[4] = 1;  /* dx'/dx' */
+        D[5] = 2*tmp0*tmp2*y[1]/(y[0]*y[0]*y[0]);  /* dP'/dx */
+        D[6] = tmp3;  /* dP'/dx' */
+        D[7] = p[2];  /* dV'/dx' */
+        D[8] = -tmp1*y[1];  /* dS'/dx */
+        D[9] = tmp4;  /* dS'/dx' */
     }
-    for (k = 0; k < 30; ++k)
+    for (k = 0; k < 10; ++k)
         if (!isfinite(D[k]))
             return piston_isothermal_ERR_NONFINITE;
-    /* D: dq/dy [NQ*NY], dqd/dy [NQ*NY], dqd/dz [NQ*NZ], dr/dy [NINV*NY], dr/dz [NINV*NZ];
-       dz/dy is row j of J for the state whose derivative is z_j */
     for (k = 0; k < piston_isothermal_NEQ_; ++k) {
-        const int isq = k < piston_isothermal_NQ, isqd = !isq && k < 2 * piston_isothermal_NQ;
-        const int c = isq ? k : (isqd ? k - piston_isothermal_NQ : k - 2 * piston_isothermal_NQ);
-        const double *dy, *dz;
-        if (k < 2 * piston_isothermal_NQ && !mask[k])
+        if (k < 2 * piston_isothermal_NQ && !mask[k]) {
+            F[k] = 0.0;
+            for (e = piston_isothermal_G_PTR_[k]; e < piston_isothermal_G_PTR_[k + 1]; ++e)
+                G[e] = 0.0;
             continue;
-        if (isq) {
-            F[row] = q[c] - given[k];
-            dy = D + c * piston_isothermal_NY;
-            dz = 0;
-        } else if (isqd) {
-            F[row] = qd[c] - given[k];
-            dy = D + piston_isothermal_NQ * piston_isothermal_NY + c * piston_isothermal_NY;
-            dz = D + 2 * piston_isothermal_NQ * piston_isothermal_NY + c * piston_isothermal_NZ;
-        } else {
-            F[row] = r[c];
-            dy = D + piston_isothermal_NQ * (2 * piston_isothermal_NY + piston_isothermal_NZ) + c * piston_isothermal_NY;
-            dz = D + piston_isothermal_NQ * (2 * piston_isothermal_NY + piston_isothermal_NZ) + piston_isothermal_NINV * piston_isothermal_NY
-                 + c * piston_isothermal_NZ;
         }
-        for (i = 0; i < piston_isothermal_NY; ++i) {
-            double v = dy[i];
-            if (dz != 0) {
-                v += dz[0] * J[2 + i];  /* dx''/dy */
-            }
-            G[row * piston_isothermal_NY + i] = v;
+        F[k] = k < piston_isothermal_NQ ? q[k] - given[k]
+             : k < 2 * piston_isothermal_NQ ? qd[k - piston_isothermal_NQ] - given[k] : r[k - 2 * piston_isothermal_NQ];
+        for (e = piston_isothermal_G_PTR_[k]; e < piston_isothermal_G_PTR_[k + 1]; ++e) {
+            double v = 0.0;
+            for (u = piston_isothermal_T_PTR_[e]; u < piston_isothermal_T_PTR_[e + 1]; ++u)
+                v += piston_isothermal_T_J_[u] < 0 ? D[piston_isothermal_T_D_[u]]
+                                         : D[piston_isothermal_T_D_[u]] * Jv[piston_isothermal_T_J_[u]];
+            G[e] = v;
         }
-        ++row;
     }
-    *m = row;
     return piston_isothermal_OK;
 }
 
@@ -508,67 +457,114 @@ static double piston_isothermal_norm2(const double *v, int n)
     return s;
 }
 
+/* (G^T G + mu (diag + 1)) x = -G^T F in the envelope L (Cholesky in place, then the two
+   triangular solves); x in the ordering of N_POS_.  ERR_SINGULAR if a pivot is not
+   positive (rounding, with mu too small for a rank-deficient G) */
+static int piston_isothermal_init_step(const int *mask, const double *F, const double *G, double mu,
+                             double *L, double *x)
+{
+    const int *first = piston_isothermal_N_FIRST_, *ptr = piston_isothermal_N_PTR_;
+    int a, b, c, k, e, f;
+    for (k = 0; k < piston_isothermal_NE_; ++k)
+        L[k] = 0.0;
+    for (a = 0; a < piston_isothermal_NY; ++a)
+        x[a] = 0.0;
+    for (k = 0; k < piston_isothermal_NEQ_; ++k) {
+        if (k < 2 * piston_isothermal_NQ && !mask[k])
+            continue;
+        for (e = piston_isothermal_G_PTR_[k]; e < piston_isothermal_G_PTR_[k + 1]; ++e) {
+            a = piston_isothermal_N_POS_[piston_isothermal_G_COL_[e]];
+            x[a] -= G[e] * F[k];
+            for (f = piston_isothermal_G_PTR_[k]; f < piston_isothermal_G_PTR_[k + 1]; ++f) {
+                b = piston_isothermal_N_POS_[piston_isothermal_G_COL_[f]];
+                if (b <= a)
+                    L[ptr[a] + b - first[a]] += G[e] * G[f];
+            }
+        }
+    }
+    for (a = 0; a < piston_isothermal_NY; ++a) {
+        double *const d = &L[ptr[a] + a - first[a]];
+        *d += mu * (*d + 1.0);
+    }
+    for (a = 0; a < piston_isothermal_NY; ++a) {              /* L L^T, row by row */
+        const int ra = ptr[a] - first[a];
+        double s;
+        for (b = first[a]; b < a; ++b) {
+            const int rb = ptr[b] - first[b];
+            s = L[ra + b];
+            for (c = first[a] > first[b] ? first[a] : first[b]; c < b; ++c)
+                s -= L[ra + c] * L[rb + c];
+            L[ra + b] = s / L[rb + b];
+        }
+        s = L[ra + a];
+        for (c = first[a]; c < a; ++c)
+            s -= L[ra + c] * L[ra + c];
+        if (!(s > 0.0) || !isfinite(s))
+            return piston_isothermal_ERR_SINGULAR;
+        L[ra + a] = sqrt(s);
+    }
+    for (a = 0; a < piston_isothermal_NY; ++a) {              /* L w = -G^T F */
+        const int ra = ptr[a] - first[a];
+        double s = x[a];
+        for (c = first[a]; c < a; ++c)
+            s -= L[ra + c] * x[c];
+        x[a] = s / L[ra + a];
+    }
+    for (a = piston_isothermal_NY - 1; a >= 0; --a) {         /* L^T x = w */
+        const int ra = ptr[a] - first[a];
+        x[a] /= L[ra + a];
+        for (c = first[a]; c < a; ++c)
+            x[c] -= L[ra + c] * x[a];
+    }
+    return piston_isothermal_OK;
+}
+
 int piston_isothermal_init_work(double t, const double *given, const int *mask, const double *p, double *y,
                      double *work, int *iwork)
 {
-    /* the work arrays, in this order (INIT_NWORK doubles, INIT_NIWORK ints) */
-    double *const J = work;                                  /* NY*NY: df/dy */
-    double *const D = J + piston_isothermal_NY * piston_isothermal_NY;            /* the derivatives of q, q', r */
-    double *const F = D + 30;          /* NEQ: residuals */
-    double *const G = F + piston_isothermal_NEQ_;                       /* NEQ*NY: dF/dy */
-    double *const Ft = G + piston_isothermal_NEQ_ * piston_isothermal_NY;         /* the trial point's F, G */
+    /* the work arrays, in this order (INIT_NWORK doubles; iwork is not used) */
+    double *const Jv = work;                                 /* JAC_NNZ: df/dy */
+    double *const D = Jv + 2;   /* the derivatives of q, q', r */
+    double *const F = D + 10;          /* NEQ: residuals */
+    double *const G = F + piston_isothermal_NEQ_;                       /* NG: dF/dy */
+    double *const Ft = G + piston_isothermal_NG_;                       /* the trial point's F, G */
     double *const Gt = Ft + piston_isothermal_NEQ_;
-    double *const N = Gt + piston_isothermal_NEQ_ * piston_isothermal_NY;         /* NY*NY: G^T G + mu diag */
-    double *const d = N + piston_isothermal_NY * piston_isothermal_NY;            /* NY: the step */
+    double *const L = Gt + piston_isothermal_NG_;                       /* NE: the normal matrix */
+    double *const d = L + piston_isothermal_NE_;                        /* NY: the step (N_POS_ order) */
     double *const yt = d + piston_isothermal_NY;                        /* NY: the trial point */
-    int *const piv = iwork;                                   /* NY */
-    double scale = 1.0, f0, mu = 1e-10;
-    int it, i, j, k, m, mt, status;
+    double scale = 1.0, f0, mu;
+    int it, i, k, status;
+    (void)iwork;
     for (k = 0; k < 2 * piston_isothermal_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = piston_isothermal_init_system(t, y, p, given, mask, F, G, &m, J, D);
+    status = piston_isothermal_init_system(t, y, p, given, mask, F, G, Jv, D);
     if (status != piston_isothermal_OK)
         return status;
-    f0 = piston_isothermal_norm2(F, m);
+    f0 = piston_isothermal_norm2(F, piston_isothermal_NEQ_);
     for (it = 0; it < 100; ++it) {
         double lambda = 1.0;
         int accepted = 0;
         if (sqrt(f0) <= 1e-13 * scale)
             return piston_isothermal_OK;
-        /* Levenberg-Marquardt step (G^T G + mu diag) d = -G^T F */
-        for (i = 0; i < piston_isothermal_NY; ++i) {
-            double g = 0.0;
-            for (j = 0; j < piston_isothermal_NY; ++j) {
-                double s = 0.0;
-                for (k = 0; k < m; ++k)
-                    s += G[k * piston_isothermal_NY + i] * G[k * piston_isothermal_NY + j];
-                N[i * piston_isothermal_NY + j] = s;
-            }
-            for (k = 0; k < m; ++k)
-                g -= G[k * piston_isothermal_NY + i] * F[k];
-            d[i] = g;
-        }
-        for (i = 0; i < piston_isothermal_NY; ++i)
-            N[i * piston_isothermal_NY + i] += mu * (N[i * piston_isothermal_NY + i] + 1.0);
-        if (piston_isothermal_lu_factor(N, piv, piston_isothermal_NY) != piston_isothermal_OK)
-            return piston_isothermal_ERR_INIT;
-        piston_isothermal_lu_solve(N, piv, d, piston_isothermal_NY);
+        /* Levenberg-Marquardt step; a larger mu if rounding makes the matrix indefinite */
+        for (mu = 1e-10; piston_isothermal_init_step(mask, F, G, mu, L, d) != piston_isothermal_OK; mu *= 1e3)
+            if (mu > 1.0)
+                return piston_isothermal_ERR_INIT;
         /* backtracking: halve the step until the residual decreases */
         while (lambda > 1e-12) {
             for (i = 0; i < piston_isothermal_NY; ++i)
-                yt[i] = y[i] + lambda * d[i];
-            status = piston_isothermal_init_system(t, yt, p, given, mask, Ft, Gt, &mt, J, D);
+                yt[i] = y[i] + lambda * d[piston_isothermal_N_POS_[i]];
+            status = piston_isothermal_init_system(t, yt, p, given, mask, Ft, Gt, Jv, D);
             if (status == piston_isothermal_OK) {
-                const double ft = piston_isothermal_norm2(Ft, mt);
+                const double ft = piston_isothermal_norm2(Ft, piston_isothermal_NEQ_);
                 if (ft < f0) {
                     for (i = 0; i < piston_isothermal_NY; ++i)
                         y[i] = yt[i];
-                    for (k = 0; k < mt; ++k)
+                    for (k = 0; k < piston_isothermal_NEQ_; ++k)
                         F[k] = Ft[k];
-                    for (k = 0; k < mt * piston_isothermal_NY; ++k)
+                    for (k = 0; k < piston_isothermal_NG_; ++k)
                         G[k] = Gt[k];
-                    m = mt;
                     f0 = ft;
                     accepted = 1;
                     break;
@@ -589,3 +585,5 @@ int piston_isothermal_init(double t, const double *given, const int *mask, const
     return piston_isothermal_init_work(t, given, mask, p, y, work, iwork);
 }
 #undef piston_isothermal_NEQ_
+#undef piston_isothermal_NG_
+#undef piston_isothermal_NE_

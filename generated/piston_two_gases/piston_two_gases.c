@@ -91,61 +91,6 @@ static int piston_two_gases_domain_q(double t, const double *q, const double *p)
     return piston_two_gases_OK;
 }
 
-/* LU factorisation with partial pivoting of the row-major n x n matrix a, in place */
-static int piston_two_gases_lu_factor(double *a, int *piv, const int n)
-{
-    int i, j, k;
-    for (k = 0; k < n; ++k) {
-        int imax = k;
-        double amax = fabs(a[k * n + k]);
-        for (i = k + 1; i < n; ++i) {
-            const double v = fabs(a[i * n + k]);
-            if (v > amax) {
-                amax = v;
-                imax = i;
-            }
-        }
-        if (!(amax > 0.0) || !isfinite(amax))
-            return piston_two_gases_ERR_SINGULAR;
-        piv[k] = imax;
-        if (imax != k) {
-            for (j = 0; j < n; ++j) {
-                const double s = a[k * n + j];
-                a[k * n + j] = a[imax * n + j];
-                a[imax * n + j] = s;
-            }
-        }
-        for (i = k + 1; i < n; ++i) {
-            const double l = a[i * n + k] / a[k * n + k];
-            a[i * n + k] = l;
-            for (j = k + 1; j < n; ++j)
-                a[i * n + j] -= l * a[k * n + j];
-        }
-    }
-    return piston_two_gases_OK;
-}
-
-/* solve (LU) x = b in place, x holding b on entry */
-static void piston_two_gases_lu_solve(const double *a, const int *piv, double *x, const int n)
-{
-    int i, j, k;
-    for (k = 0; k < n; ++k) {
-        const int r = piv[k];           /* k <= r < n by construction */
-        if (r > k && r < n) {
-            const double s = x[k];
-            x[k] = x[r];
-            x[r] = s;
-        }
-    }
-    for (i = 1; i < n; ++i)
-        for (j = 0; j < i; ++j)
-            x[i] -= a[i * n + j] * x[j];
-    for (i = n - 1; i >= 0; --i) {
-        for (j = i + 1; j < n; ++j)
-            x[i] -= a[i * n + j] * x[j];
-        x[i] /= a[i * n + i];
-    }
-}
 
 /* ---- the block-triangular solve of A z = b (layout of the tables below) ----
    A's structural pattern has a block-triangular form, found at compile time: 3
@@ -709,12 +654,46 @@ int piston_two_gases_socs_residual_jac(double t, const double *q, const double *
 
 /* ---- consistent initial state ------------------------------------------ */
 #define piston_two_gases_NEQ_ (2 * piston_two_gases_NQ + piston_two_gases_NINV)
+#define piston_two_gases_NG_ 51
+#define piston_two_gases_NE_ 10
 
-/* F: the given coordinates/velocities minus their targets, then the invariants;
-   G = dF/dy (row-major, *m rows of NY) */
+/* The sparse normal equations of piston_two_gases_init, tables from the compiler
+   (socs_compiler/normal_equations.py).  Candidate row k of F (k < NQ: q_k,
+   k < 2 NQ: q'_(k-NQ), then the invariants) has its entries of G = dF/dy at
+   G_COL_[G_PTR_[k] .. G_PTR_[k+1]); entry e is the sum over t in
+   T_PTR_[e] .. T_PTR_[e+1] of D[T_D_[t]] * (T_J_[t] < 0 ? 1 : Jv[T_J_[t]]),
+   with D the nonzeros of dq/dy, dq'/dy, dq'/dz, dr/dy, dr/dz and Jv those of
+   piston_two_gases_jac_sparse (dz/dy are rows of df/dy).  The normal matrix is kept in
+   envelope storage after a reverse Cuthill-McKee ordering: column i of G is
+   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on. */
+static const int piston_two_gases_G_PTR_[piston_two_gases_NEQ_ + 1] = { 0, 1, 2, 4, 5, 7, 8, 10, 12, 14, 15, 16, 17, 21, 25, 29,
+ 33, 34, 38, 42, 46, 50, 51 };
+static const int piston_two_gases_G_COL_[piston_two_gases_NG_] = { 0, 2, 0, 2, 2, 0, 2, 0, 0, 3, 0, 3, 0, 3, 3, 0,
+ 1, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2,
+ 3, 1, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1,
+ 2, 3, 1 };
+static const int piston_two_gases_T_PTR_[piston_two_gases_NG_ + 1] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15,
+ 16, 17, 18, 19, 20, 21, 23, 25, 27, 28, 29, 30, 31, 32, 34, 36,
+ 38, 39, 40, 42, 44, 45, 47, 49, 51, 52, 54, 56, 58, 59, 61, 62,
+ 63, 64, 65, 66 };
+static const int piston_two_gases_T_D_[66] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15,
+ 16, 34, 34, 34, 34, 17, 35, 18, 35, 19, 35, 35, 36, 36, 36, 36,
+ 20, 37, 21, 37, 22, 37, 37, 23, 24, 38, 25, 38, 38, 26, 38, 27,
+ 39, 28, 39, 39, 29, 39, 30, 40, 31, 40, 40, 32, 40, 41, 41, 41,
+ 41, 33 };
+static const int piston_two_gases_T_J_[66] = { -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1,
+ -1, 1, 5, 8, 11, -1, 1, -1, 5, -1, 8, 11, 1, 5, 8, 11,
+ -1, 1, -1, 5, -1, 8, 11, -1, -1, 2, -1, 6, 9, -1, 12, -1,
+ 2, -1, 6, 9, -1, 12, -1, 2, -1, 6, 9, -1, 12, 2, 6, 9,
+ 12, -1 };
+static const int piston_two_gases_N_POS_[piston_two_gases_NY] = { 3, 2, 1, 0 };
+static const int piston_two_gases_N_FIRST_[piston_two_gases_NY] = { 0, 0, 0, 0 };
+static const int piston_two_gases_N_PTR_[piston_two_gases_NY + 1] = { 0, 1, 3, 6, 10 };
+
+/* F[k]: given coordinate/velocity k minus its target, or invariant k - 2 NQ, for the
+   rows that count (mask; 0 for the others); G: their entries of dF/dy (see above) */
 static int piston_two_gases_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, int *m, double *J,
-                               double *D)
+                               const int *mask, double *F, double *G, double *Jv, double *D)
 {
     double q[piston_two_gases_NQ], qd[piston_two_gases_NQ], r[piston_two_gases_NINV > 0 ? piston_two_gases_NINV : 1];
     double z[3];
@@ -722,17 +701,17 @@ static int piston_two_gases_init_system(double t, const double *y, const double 
     double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
     int piv[1] = {0};
 
-    int i, k, row = 0, status;
+    int k, e, u, status;
     status = piston_two_gases_coordinates(t, y, p, q, qd);
     if (status == piston_two_gases_OK)
         status = piston_two_gases_invariants(t, y, p, r);
     if (status == piston_two_gases_OK)
-        status = piston_two_gases_jac(t, y, p, J);
+        status = piston_two_gases_jac_sparse(t, y, p, Jv);
     if (status == piston_two_gases_OK)
         status = piston_two_gases_highest(t, y, p, z, a, lu, piv);
     if (status != piston_two_gases_OK)
         return status;
-    for (k = 0; k < 121; ++k)       /* the structural nonzeros only */
+    for (k = 0; k < 42; ++k)
         D[k] = 0.0;
     {
         const double tmp0 = (1.0/(p[6]));
@@ -809,85 +788,68 @@ static int piston_two_gases_init_system(double t, const double *y, const double 
         const double tmp69 = -tmp43;
         const double tmp70 = tmp43*tmp56*tmp69;
         D[0] = 1;  /* dx/dx */
-        D[6] = tmp3;  /* dT_1/dU_1 */
-        D[8] = tmp6;  /* dS_1/dx */
-        D[10] = tmp8;  /* dS_1/dU_1 */
-        D[14] = 1;  /* dU_1/dU_1 */
-        D[16] = tmp12;  /* dP_1/dx */
-        D[18] = tmp13;  /* dP_1/dU_1 */
-        D[20] = p[1];  /* dV_1/dx */
-        D[24] = tmp17;  /* dT_2/dx */
-        D[27] = tmp20;  /* dT_2/dP_2 */
-        D[28] = tmp42;  /* dS_2/dx */
-        D[31] = tmp46;  /* dS_2/dP_2 */
-        D[32] = tmp48;  /* dU_2/dx */
-        D[35] = tmp43;  /* dU_2/dP_2 */
-        D[39] = 1;  /* dP_2/dP_2 */
-        D[40] = tmp49;  /* dV_2/dx */
-        D[45] = 1;  /* dx'/dx' */
-        D[52] = -tmp5*tmp9*y[1];  /* dS_1'/dx */
-        D[53] = tmp6;  /* dS_1'/dx' */
-        D[54] = -z[1]*tmp7/(y[2]*y[2]);  /* dS_1'/dU_1 */
-        D[60] = 2*y[2]*tmp10*y[1]/(y[0]*y[0]*y[0]) - z[1]*tmp11;  /* dP_1'/dx */
-        D[61] = tmp12;  /* dP_1'/dx' */
-        D[62] = -tmp11*y[1];  /* dP_1'/dU_1 */
-        D[65] = p[1];  /* dV_1'/dx' */
-        D[68] = -z[2]*tmp16;  /* dT_2'/dx */
-        D[69] = tmp17;  /* dT_2'/dx' */
-        D[71] = -tmp16*y[1];  /* dT_2'/dP_2 */
-        D[72] = tmp51*tmp52 + tmp51*tmp63 + tmp62*(2*y[3]*tmp33 + tmp53*tmp58 - tmp53*tmp61 - tmp58*tmp59 + tmp59*tmp61) + tmp66*(y[3]*p[2]*tmp21*tmp22*tmp26*tmp30*tmp31*tmp43*tmp55 - tmp32*tmp57*tmp64 - tmp65);  /* dS_2'/dx */
-        D[73] = tmp42;  /* dS_2'/dx' */
-        D[75] = tmp52*tmp67 + tmp62*(y[3]*tmp21*tmp22*tmp26*tmp30*tmp31*tmp55*tmp69*y[0] - y[3]*tmp32*tmp60*tmp69 - tmp65) + tmp63*tmp67 + tmp66*(tmp23*tmp70 - tmp24*tmp70 + tmp37*tmp68 - tmp38*tmp68);  /* dS_2'/dP_2 */
-        D[76] = -z[2]*tmp47;  /* dU_2'/dx */
-        D[77] = tmp48;  /* dU_2'/dx' */
-        D[79] = -tmp47*y[1];  /* dU_2'/dP_2 */
-        D[85] = tmp49;  /* dV_2'/dx' */
-        D[92] = tmp3;  /* dT_1'/dU_1' */
-        D[95] = tmp8;  /* dS_1'/dU_1' */
-        D[98] = 1;  /* dU_1'/dU_1' */
-        D[101] = tmp13;  /* dP_1'/dU_1' */
-        D[108] = tmp20;  /* dT_2'/dP_2' */
-        D[111] = tmp46;  /* dS_2'/dP_2' */
-        D[114] = tmp43;  /* dU_2'/dP_2' */
-        D[117] = 1;  /* dP_2'/dP_2' */
+        D[1] = tmp3;  /* dT_1/dU_1 */
+        D[2] = tmp6;  /* dS_1/dx */
+        D[3] = tmp8;  /* dS_1/dU_1 */
+        D[4] = 1;  /* dU_1/dU_1 */
+        D[5] = tmp12;  /* dP_1/dx */
+        D[6] = tmp13;  /* dP_1/dU_1 */
+        D[7] = p[1];  /* dV_1/dx */
+        D[8] = tmp17;  /* dT_2/dx */
+        D[9] = tmp20;  /* dT_2/dP_2 */
+        D[10] = tmp42;  /* dS_2/dx */
+        D[11] = tmp46;  /* dS_2/dP_2 */
+        D[12] = tmp48;  /* dU_2/dx */
+        D[13] = tmp43;  /* dU_2/dP_2 */
+        D[14] = 1;  /* dP_2/dP_2 */
+        D[15] = tmp49;  /* dV_2/dx */
+        D[16] = 1;  /* dx'/dx' */
+        D[17] = -tmp5*tmp9*y[1];  /* dS_1'/dx */
+        D[18] = tmp6;  /* dS_1'/dx' */
+        D[19] = -z[1]*tmp7/(y[2]*y[2]);  /* dS_1'/dU_1 */
+        D[20] = 2*y[2]*tmp10*y[1]/(y[0]*y[0]*y[0]) - z[1]*tmp11;  /* dP_1'/dx */
+        D[21] = tmp12;  /* dP_1'/dx' */
+        D[22] = -tmp11*y[1];  /* dP_1'/dU_1 */
+        D[23] = p[1];  /* dV_1'/dx' */
+        D[24] = -z[2]*tmp16;  /* dT_2'/dx */
+        D[25] = tmp17;  /* dT_2'/dx' */
+        D[26] = -tmp16*y[1];  /* dT_2'/dP_2 */
+        D[27] = tmp51*tmp52 + tmp51*tmp63 + tmp62*(2*y[3]*tmp33 + tmp53*tmp58 - tmp53*tmp61 - tmp58*tmp59 + tmp59*tmp61) + tmp66*(y[3]*p[2]*tmp21*tmp22*tmp26*tmp30*tmp31*tmp43*tmp55 - tmp32*tmp57*tmp64 - tmp65);  /* dS_2'/dx */
+        D[28] = tmp42;  /* dS_2'/dx' */
+        D[29] = tmp52*tmp67 + tmp62*(y[3]*tmp21*tmp22*tmp26*tmp30*tmp31*tmp55*tmp69*y[0] - y[3]*tmp32*tmp60*tmp69 - tmp65) + tmp63*tmp67 + tmp66*(tmp23*tmp70 - tmp24*tmp70 + tmp37*tmp68 - tmp38*tmp68);  /* dS_2'/dP_2 */
+        D[30] = -z[2]*tmp47;  /* dU_2'/dx */
+        D[31] = tmp48;  /* dU_2'/dx' */
+        D[32] = -tmp47*y[1];  /* dU_2'/dP_2 */
+        D[33] = tmp49;  /* dV_2'/dx' */
+        D[34] = tmp3;  /* dT_1'/dU_1' */
+        D[35] = tmp8;  /* dS_1'/dU_1' */
+        D[36] = 1;  /* dU_1'/dU_1' */
+        D[37] = tmp13;  /* dP_1'/dU_1' */
+        D[38] = tmp20;  /* dT_2'/dP_2' */
+        D[39] = tmp46;  /* dS_2'/dP_2' */
+        D[40] = tmp43;  /* dU_2'/dP_2' */
+        D[41] = 1;  /* dP_2'/dP_2' */
     }
-    for (k = 0; k < 121; ++k)
+    for (k = 0; k < 42; ++k)
         if (!isfinite(D[k]))
             return piston_two_gases_ERR_NONFINITE;
-    /* D: dq/dy [NQ*NY], dqd/dy [NQ*NY], dqd/dz [NQ*NZ], dr/dy [NINV*NY], dr/dz [NINV*NZ];
-       dz/dy is row j of J for the state whose derivative is z_j */
     for (k = 0; k < piston_two_gases_NEQ_; ++k) {
-        const int isq = k < piston_two_gases_NQ, isqd = !isq && k < 2 * piston_two_gases_NQ;
-        const int c = isq ? k : (isqd ? k - piston_two_gases_NQ : k - 2 * piston_two_gases_NQ);
-        const double *dy, *dz;
-        if (k < 2 * piston_two_gases_NQ && !mask[k])
+        if (k < 2 * piston_two_gases_NQ && !mask[k]) {
+            F[k] = 0.0;
+            for (e = piston_two_gases_G_PTR_[k]; e < piston_two_gases_G_PTR_[k + 1]; ++e)
+                G[e] = 0.0;
             continue;
-        if (isq) {
-            F[row] = q[c] - given[k];
-            dy = D + c * piston_two_gases_NY;
-            dz = 0;
-        } else if (isqd) {
-            F[row] = qd[c] - given[k];
-            dy = D + piston_two_gases_NQ * piston_two_gases_NY + c * piston_two_gases_NY;
-            dz = D + 2 * piston_two_gases_NQ * piston_two_gases_NY + c * piston_two_gases_NZ;
-        } else {
-            F[row] = r[c];
-            dy = D + piston_two_gases_NQ * (2 * piston_two_gases_NY + piston_two_gases_NZ) + c * piston_two_gases_NY;
-            dz = D + piston_two_gases_NQ * (2 * piston_two_gases_NY + piston_two_gases_NZ) + piston_two_gases_NINV * piston_two_gases_NY
-                 + c * piston_two_gases_NZ;
         }
-        for (i = 0; i < piston_two_gases_NY; ++i) {
-            double v = dy[i];
-            if (dz != 0) {
-                v += dz[0] * J[4 + i];  /* dx''/dy */
-                v += dz[1] * J[8 + i];  /* dU_1'/dy */
-                v += dz[2] * J[12 + i];  /* dP_2'/dy */
-            }
-            G[row * piston_two_gases_NY + i] = v;
+        F[k] = k < piston_two_gases_NQ ? q[k] - given[k]
+             : k < 2 * piston_two_gases_NQ ? qd[k - piston_two_gases_NQ] - given[k] : r[k - 2 * piston_two_gases_NQ];
+        for (e = piston_two_gases_G_PTR_[k]; e < piston_two_gases_G_PTR_[k + 1]; ++e) {
+            double v = 0.0;
+            for (u = piston_two_gases_T_PTR_[e]; u < piston_two_gases_T_PTR_[e + 1]; ++u)
+                v += piston_two_gases_T_J_[u] < 0 ? D[piston_two_gases_T_D_[u]]
+                                         : D[piston_two_gases_T_D_[u]] * Jv[piston_two_gases_T_J_[u]];
+            G[e] = v;
         }
-        ++row;
     }
-    *m = row;
     return piston_two_gases_OK;
 }
 
@@ -900,67 +862,114 @@ static double piston_two_gases_norm2(const double *v, int n)
     return s;
 }
 
+/* (G^T G + mu (diag + 1)) x = -G^T F in the envelope L (Cholesky in place, then the two
+   triangular solves); x in the ordering of N_POS_.  ERR_SINGULAR if a pivot is not
+   positive (rounding, with mu too small for a rank-deficient G) */
+static int piston_two_gases_init_step(const int *mask, const double *F, const double *G, double mu,
+                             double *L, double *x)
+{
+    const int *first = piston_two_gases_N_FIRST_, *ptr = piston_two_gases_N_PTR_;
+    int a, b, c, k, e, f;
+    for (k = 0; k < piston_two_gases_NE_; ++k)
+        L[k] = 0.0;
+    for (a = 0; a < piston_two_gases_NY; ++a)
+        x[a] = 0.0;
+    for (k = 0; k < piston_two_gases_NEQ_; ++k) {
+        if (k < 2 * piston_two_gases_NQ && !mask[k])
+            continue;
+        for (e = piston_two_gases_G_PTR_[k]; e < piston_two_gases_G_PTR_[k + 1]; ++e) {
+            a = piston_two_gases_N_POS_[piston_two_gases_G_COL_[e]];
+            x[a] -= G[e] * F[k];
+            for (f = piston_two_gases_G_PTR_[k]; f < piston_two_gases_G_PTR_[k + 1]; ++f) {
+                b = piston_two_gases_N_POS_[piston_two_gases_G_COL_[f]];
+                if (b <= a)
+                    L[ptr[a] + b - first[a]] += G[e] * G[f];
+            }
+        }
+    }
+    for (a = 0; a < piston_two_gases_NY; ++a) {
+        double *const d = &L[ptr[a] + a - first[a]];
+        *d += mu * (*d + 1.0);
+    }
+    for (a = 0; a < piston_two_gases_NY; ++a) {              /* L L^T, row by row */
+        const int ra = ptr[a] - first[a];
+        double s;
+        for (b = first[a]; b < a; ++b) {
+            const int rb = ptr[b] - first[b];
+            s = L[ra + b];
+            for (c = first[a] > first[b] ? first[a] : first[b]; c < b; ++c)
+                s -= L[ra + c] * L[rb + c];
+            L[ra + b] = s / L[rb + b];
+        }
+        s = L[ra + a];
+        for (c = first[a]; c < a; ++c)
+            s -= L[ra + c] * L[ra + c];
+        if (!(s > 0.0) || !isfinite(s))
+            return piston_two_gases_ERR_SINGULAR;
+        L[ra + a] = sqrt(s);
+    }
+    for (a = 0; a < piston_two_gases_NY; ++a) {              /* L w = -G^T F */
+        const int ra = ptr[a] - first[a];
+        double s = x[a];
+        for (c = first[a]; c < a; ++c)
+            s -= L[ra + c] * x[c];
+        x[a] = s / L[ra + a];
+    }
+    for (a = piston_two_gases_NY - 1; a >= 0; --a) {         /* L^T x = w */
+        const int ra = ptr[a] - first[a];
+        x[a] /= L[ra + a];
+        for (c = first[a]; c < a; ++c)
+            x[c] -= L[ra + c] * x[a];
+    }
+    return piston_two_gases_OK;
+}
+
 int piston_two_gases_init_work(double t, const double *given, const int *mask, const double *p, double *y,
                      double *work, int *iwork)
 {
-    /* the work arrays, in this order (INIT_NWORK doubles, INIT_NIWORK ints) */
-    double *const J = work;                                  /* NY*NY: df/dy */
-    double *const D = J + piston_two_gases_NY * piston_two_gases_NY;            /* the derivatives of q, q', r */
-    double *const F = D + 121;          /* NEQ: residuals */
-    double *const G = F + piston_two_gases_NEQ_;                       /* NEQ*NY: dF/dy */
-    double *const Ft = G + piston_two_gases_NEQ_ * piston_two_gases_NY;         /* the trial point's F, G */
+    /* the work arrays, in this order (INIT_NWORK doubles; iwork is not used) */
+    double *const Jv = work;                                 /* JAC_NNZ: df/dy */
+    double *const D = Jv + 13;   /* the derivatives of q, q', r */
+    double *const F = D + 42;          /* NEQ: residuals */
+    double *const G = F + piston_two_gases_NEQ_;                       /* NG: dF/dy */
+    double *const Ft = G + piston_two_gases_NG_;                       /* the trial point's F, G */
     double *const Gt = Ft + piston_two_gases_NEQ_;
-    double *const N = Gt + piston_two_gases_NEQ_ * piston_two_gases_NY;         /* NY*NY: G^T G + mu diag */
-    double *const d = N + piston_two_gases_NY * piston_two_gases_NY;            /* NY: the step */
+    double *const L = Gt + piston_two_gases_NG_;                       /* NE: the normal matrix */
+    double *const d = L + piston_two_gases_NE_;                        /* NY: the step (N_POS_ order) */
     double *const yt = d + piston_two_gases_NY;                        /* NY: the trial point */
-    int *const piv = iwork;                                   /* NY */
-    double scale = 1.0, f0, mu = 1e-10;
-    int it, i, j, k, m, mt, status;
+    double scale = 1.0, f0, mu;
+    int it, i, k, status;
+    (void)iwork;
     for (k = 0; k < 2 * piston_two_gases_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = piston_two_gases_init_system(t, y, p, given, mask, F, G, &m, J, D);
+    status = piston_two_gases_init_system(t, y, p, given, mask, F, G, Jv, D);
     if (status != piston_two_gases_OK)
         return status;
-    f0 = piston_two_gases_norm2(F, m);
+    f0 = piston_two_gases_norm2(F, piston_two_gases_NEQ_);
     for (it = 0; it < 100; ++it) {
         double lambda = 1.0;
         int accepted = 0;
         if (sqrt(f0) <= 1e-13 * scale)
             return piston_two_gases_OK;
-        /* Levenberg-Marquardt step (G^T G + mu diag) d = -G^T F */
-        for (i = 0; i < piston_two_gases_NY; ++i) {
-            double g = 0.0;
-            for (j = 0; j < piston_two_gases_NY; ++j) {
-                double s = 0.0;
-                for (k = 0; k < m; ++k)
-                    s += G[k * piston_two_gases_NY + i] * G[k * piston_two_gases_NY + j];
-                N[i * piston_two_gases_NY + j] = s;
-            }
-            for (k = 0; k < m; ++k)
-                g -= G[k * piston_two_gases_NY + i] * F[k];
-            d[i] = g;
-        }
-        for (i = 0; i < piston_two_gases_NY; ++i)
-            N[i * piston_two_gases_NY + i] += mu * (N[i * piston_two_gases_NY + i] + 1.0);
-        if (piston_two_gases_lu_factor(N, piv, piston_two_gases_NY) != piston_two_gases_OK)
-            return piston_two_gases_ERR_INIT;
-        piston_two_gases_lu_solve(N, piv, d, piston_two_gases_NY);
+        /* Levenberg-Marquardt step; a larger mu if rounding makes the matrix indefinite */
+        for (mu = 1e-10; piston_two_gases_init_step(mask, F, G, mu, L, d) != piston_two_gases_OK; mu *= 1e3)
+            if (mu > 1.0)
+                return piston_two_gases_ERR_INIT;
         /* backtracking: halve the step until the residual decreases */
         while (lambda > 1e-12) {
             for (i = 0; i < piston_two_gases_NY; ++i)
-                yt[i] = y[i] + lambda * d[i];
-            status = piston_two_gases_init_system(t, yt, p, given, mask, Ft, Gt, &mt, J, D);
+                yt[i] = y[i] + lambda * d[piston_two_gases_N_POS_[i]];
+            status = piston_two_gases_init_system(t, yt, p, given, mask, Ft, Gt, Jv, D);
             if (status == piston_two_gases_OK) {
-                const double ft = piston_two_gases_norm2(Ft, mt);
+                const double ft = piston_two_gases_norm2(Ft, piston_two_gases_NEQ_);
                 if (ft < f0) {
                     for (i = 0; i < piston_two_gases_NY; ++i)
                         y[i] = yt[i];
-                    for (k = 0; k < mt; ++k)
+                    for (k = 0; k < piston_two_gases_NEQ_; ++k)
                         F[k] = Ft[k];
-                    for (k = 0; k < mt * piston_two_gases_NY; ++k)
+                    for (k = 0; k < piston_two_gases_NG_; ++k)
                         G[k] = Gt[k];
-                    m = mt;
                     f0 = ft;
                     accepted = 1;
                     break;
@@ -981,3 +990,5 @@ int piston_two_gases_init(double t, const double *given, const int *mask, const 
     return piston_two_gases_init_work(t, given, mask, p, y, work, iwork);
 }
 #undef piston_two_gases_NEQ_
+#undef piston_two_gases_NG_
+#undef piston_two_gases_NE_

@@ -10,7 +10,9 @@
  * use no mutable globals (only read-only index tables, static const), no heap
  * and no I/O, and need only <math.h> (C99).  Stack use is O(NZ + nonzeros of
  * dz/dy) in rhs, jac and jac_sparse (no NY x NY or NZ x NZ arrays); init holds
- * its O(NY^2) work arrays on the stack only when they are small (else see init_work).
+ * its work arrays (sparse: O(nonzeros of dF/dy and of the envelope of its normal
+ * matrix), 219 doubles here) on the stack only when they are small
+ * (else see init_work).
  *
  * Functions (prototypes at the end of this header; the arrays are described below):
  *   piston_two_gases_rhs(t, y, p, dydt): the reduced first-order ODE y' = f(t, y)
@@ -51,7 +53,9 @@
  *                    layout of q, qd), mask[2*piston_two_gases_NQ] is nonzero where a target is
  *                    given; y holds a guess on entry (e.g. piston_two_gases_INITIAL_STATE) and a
  *                    state matching the targets and the invariants on exit, found by
- *                    damped Gauss-Newton (Levenberg-Marquardt with backtracking);
+ *                    damped Gauss-Newton (Levenberg-Marquardt with backtracking,
+ *                    sparse normal equations: a Cholesky factor in the envelope of
+ *                    a bandwidth-reducing ordering, tables from the compiler);
  *                    states the targets do not fix stay near the guess;
  *                    piston_two_gases_ERR_INIT if no such state is found
  *
@@ -108,8 +112,8 @@
 #define piston_two_gases_DOF 4
 #define piston_two_gases_JAC_NNZ 13
 /* work arrays of piston_two_gases_init_work (doubles, ints); piston_two_gases_init puts them on the stack */
-#define piston_two_gases_INIT_NWORK 381
-#define piston_two_gases_INIT_NIWORK 4
+#define piston_two_gases_INIT_NWORK 219
+#define piston_two_gases_INIT_NIWORK 1
 
 /* status codes */
 #define piston_two_gases_OK 0

@@ -67,61 +67,6 @@ static int wagon_bath_domain_q(double t, const double *q, const double *p)
     return wagon_bath_OK;
 }
 
-/* LU factorisation with partial pivoting of the row-major n x n matrix a, in place */
-static int wagon_bath_lu_factor(double *a, int *piv, const int n)
-{
-    int i, j, k;
-    for (k = 0; k < n; ++k) {
-        int imax = k;
-        double amax = fabs(a[k * n + k]);
-        for (i = k + 1; i < n; ++i) {
-            const double v = fabs(a[i * n + k]);
-            if (v > amax) {
-                amax = v;
-                imax = i;
-            }
-        }
-        if (!(amax > 0.0) || !isfinite(amax))
-            return wagon_bath_ERR_SINGULAR;
-        piv[k] = imax;
-        if (imax != k) {
-            for (j = 0; j < n; ++j) {
-                const double s = a[k * n + j];
-                a[k * n + j] = a[imax * n + j];
-                a[imax * n + j] = s;
-            }
-        }
-        for (i = k + 1; i < n; ++i) {
-            const double l = a[i * n + k] / a[k * n + k];
-            a[i * n + k] = l;
-            for (j = k + 1; j < n; ++j)
-                a[i * n + j] -= l * a[k * n + j];
-        }
-    }
-    return wagon_bath_OK;
-}
-
-/* solve (LU) x = b in place, x holding b on entry */
-static void wagon_bath_lu_solve(const double *a, const int *piv, double *x, const int n)
-{
-    int i, j, k;
-    for (k = 0; k < n; ++k) {
-        const int r = piv[k];           /* k <= r < n by construction */
-        if (r > k && r < n) {
-            const double s = x[k];
-            x[k] = x[r];
-            x[r] = s;
-        }
-    }
-    for (i = 1; i < n; ++i)
-        for (j = 0; j < i; ++j)
-            x[i] -= a[i * n + j] * x[j];
-    for (i = n - 1; i >= 0; --i) {
-        for (j = i + 1; j < n; ++j)
-            x[i] -= a[i * n + j] * x[j];
-        x[i] /= a[i * n + i];
-    }
-}
 
 /* ---- the block-triangular solve of A z = b (layout of the tables below) ----
    A's structural pattern has a block-triangular form, found at compile time: 2
@@ -424,12 +369,31 @@ int wagon_bath_socs_residual_jac(double t, const double *q, const double *qd, co
 
 /* ---- consistent initial state ------------------------------------------ */
 #define wagon_bath_NEQ_ (2 * wagon_bath_NQ + wagon_bath_NINV)
+#define wagon_bath_NG_ 11
+#define wagon_bath_NE_ 4
 
-/* F: the given coordinates/velocities minus their targets, then the invariants;
-   G = dF/dy (row-major, *m rows of NY) */
+/* The sparse normal equations of wagon_bath_init, tables from the compiler
+   (socs_compiler/normal_equations.py).  Candidate row k of F (k < NQ: q_k,
+   k < 2 NQ: q'_(k-NQ), then the invariants) has its entries of G = dF/dy at
+   G_COL_[G_PTR_[k] .. G_PTR_[k+1]); entry e is the sum over t in
+   T_PTR_[e] .. T_PTR_[e+1] of D[T_D_[t]] * (T_J_[t] < 0 ? 1 : Jv[T_J_[t]]),
+   with D the nonzeros of dq/dy, dq'/dy, dq'/dz, dr/dy, dr/dz and Jv those of
+   wagon_bath_jac_sparse (dz/dy are rows of df/dy).  The normal matrix is kept in
+   envelope storage after a reverse Cuthill-McKee ordering: column i of G is
+   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on. */
+static const int wagon_bath_G_PTR_[wagon_bath_NEQ_ + 1] = { 0, 1, 2, 3, 4, 5, 7, 9, 11 };
+static const int wagon_bath_G_COL_[wagon_bath_NG_] = { 0, 2, 2, 2, 1, 1, 2, 1, 2, 1, 2 };
+static const int wagon_bath_T_PTR_[wagon_bath_NG_ + 1] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 11, 12 };
+static const int wagon_bath_T_D_[12] = { 0, 1, 2, 3, 4, 6, 6, 7, 5, 7, 8, 8 };
+static const int wagon_bath_T_J_[12] = { -1, -1, -1, -1, -1, 2, 3, 2, -1, 3, 2, 3 };
+static const int wagon_bath_N_POS_[wagon_bath_NY] = { 2, 1, 0 };
+static const int wagon_bath_N_FIRST_[wagon_bath_NY] = { 0, 0, 2 };
+static const int wagon_bath_N_PTR_[wagon_bath_NY + 1] = { 0, 1, 3, 4 };
+
+/* F[k]: given coordinate/velocity k minus its target, or invariant k - 2 NQ, for the
+   rows that count (mask; 0 for the others); G: their entries of dF/dy (see above) */
 static int wagon_bath_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, int *m, double *J,
-                               double *D)
+                               const int *mask, double *F, double *G, double *Jv, double *D)
 {
     double q[wagon_bath_NQ], qd[wagon_bath_NQ], r[wagon_bath_NINV > 0 ? wagon_bath_NINV : 1];
     double z[2];
@@ -437,67 +401,51 @@ static int wagon_bath_init_system(double t, const double *y, const double *p, co
     double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
     int piv[1] = {0};
 
-    int i, k, row = 0, status;
+    int k, e, u, status;
     status = wagon_bath_coordinates(t, y, p, q, qd);
     if (status == wagon_bath_OK)
         status = wagon_bath_invariants(t, y, p, r);
     if (status == wagon_bath_OK)
-        status = wagon_bath_jac(t, y, p, J);
+        status = wagon_bath_jac_sparse(t, y, p, Jv);
     if (status == wagon_bath_OK)
         status = wagon_bath_highest(t, y, p, z, a, lu, piv);
     if (status != wagon_bath_OK)
         return status;
-    for (k = 0; k < 32; ++k)       /* the structural nonzeros only */
+    for (k = 0; k < 9; ++k)
         D[k] = 0.0;
     {
         const double tmp0 = (1.0/(p[2]));
         const double tmp1 = p[2]/y[2];
         D[0] = 1;  /* dx/dx */
-        D[5] = tmp0;  /* dT/dU */
-        D[8] = tmp1;  /* dS/dU */
-        D[11] = 1;  /* dU/dU */
-        D[13] = 1;  /* dx'/dx' */
-        D[20] = -z[1]*p[2]/(y[2]*y[2]);  /* dS'/dU */
-        D[27] = tmp0;  /* dT'/dU' */
-        D[29] = tmp1;  /* dS'/dU' */
-        D[31] = 1;  /* dU'/dU' */
+        D[1] = tmp0;  /* dT/dU */
+        D[2] = tmp1;  /* dS/dU */
+        D[3] = 1;  /* dU/dU */
+        D[4] = 1;  /* dx'/dx' */
+        D[5] = -z[1]*p[2]/(y[2]*y[2]);  /* dS'/dU */
+        D[6] = tmp0;  /* dT'/dU' */
+        D[7] = tmp1;  /* dS'/dU' */
+        D[8] = 1;  /* dU'/dU' */
     }
-    for (k = 0; k < 32; ++k)
+    for (k = 0; k < 9; ++k)
         if (!isfinite(D[k]))
             return wagon_bath_ERR_NONFINITE;
-    /* D: dq/dy [NQ*NY], dqd/dy [NQ*NY], dqd/dz [NQ*NZ], dr/dy [NINV*NY], dr/dz [NINV*NZ];
-       dz/dy is row j of J for the state whose derivative is z_j */
     for (k = 0; k < wagon_bath_NEQ_; ++k) {
-        const int isq = k < wagon_bath_NQ, isqd = !isq && k < 2 * wagon_bath_NQ;
-        const int c = isq ? k : (isqd ? k - wagon_bath_NQ : k - 2 * wagon_bath_NQ);
-        const double *dy, *dz;
-        if (k < 2 * wagon_bath_NQ && !mask[k])
+        if (k < 2 * wagon_bath_NQ && !mask[k]) {
+            F[k] = 0.0;
+            for (e = wagon_bath_G_PTR_[k]; e < wagon_bath_G_PTR_[k + 1]; ++e)
+                G[e] = 0.0;
             continue;
-        if (isq) {
-            F[row] = q[c] - given[k];
-            dy = D + c * wagon_bath_NY;
-            dz = 0;
-        } else if (isqd) {
-            F[row] = qd[c] - given[k];
-            dy = D + wagon_bath_NQ * wagon_bath_NY + c * wagon_bath_NY;
-            dz = D + 2 * wagon_bath_NQ * wagon_bath_NY + c * wagon_bath_NZ;
-        } else {
-            F[row] = r[c];
-            dy = D + wagon_bath_NQ * (2 * wagon_bath_NY + wagon_bath_NZ) + c * wagon_bath_NY;
-            dz = D + wagon_bath_NQ * (2 * wagon_bath_NY + wagon_bath_NZ) + wagon_bath_NINV * wagon_bath_NY
-                 + c * wagon_bath_NZ;
         }
-        for (i = 0; i < wagon_bath_NY; ++i) {
-            double v = dy[i];
-            if (dz != 0) {
-                v += dz[0] * J[3 + i];  /* dx''/dy */
-                v += dz[1] * J[6 + i];  /* dU'/dy */
-            }
-            G[row * wagon_bath_NY + i] = v;
+        F[k] = k < wagon_bath_NQ ? q[k] - given[k]
+             : k < 2 * wagon_bath_NQ ? qd[k - wagon_bath_NQ] - given[k] : r[k - 2 * wagon_bath_NQ];
+        for (e = wagon_bath_G_PTR_[k]; e < wagon_bath_G_PTR_[k + 1]; ++e) {
+            double v = 0.0;
+            for (u = wagon_bath_T_PTR_[e]; u < wagon_bath_T_PTR_[e + 1]; ++u)
+                v += wagon_bath_T_J_[u] < 0 ? D[wagon_bath_T_D_[u]]
+                                         : D[wagon_bath_T_D_[u]] * Jv[wagon_bath_T_J_[u]];
+            G[e] = v;
         }
-        ++row;
     }
-    *m = row;
     return wagon_bath_OK;
 }
 
@@ -510,67 +458,114 @@ static double wagon_bath_norm2(const double *v, int n)
     return s;
 }
 
+/* (G^T G + mu (diag + 1)) x = -G^T F in the envelope L (Cholesky in place, then the two
+   triangular solves); x in the ordering of N_POS_.  ERR_SINGULAR if a pivot is not
+   positive (rounding, with mu too small for a rank-deficient G) */
+static int wagon_bath_init_step(const int *mask, const double *F, const double *G, double mu,
+                             double *L, double *x)
+{
+    const int *first = wagon_bath_N_FIRST_, *ptr = wagon_bath_N_PTR_;
+    int a, b, c, k, e, f;
+    for (k = 0; k < wagon_bath_NE_; ++k)
+        L[k] = 0.0;
+    for (a = 0; a < wagon_bath_NY; ++a)
+        x[a] = 0.0;
+    for (k = 0; k < wagon_bath_NEQ_; ++k) {
+        if (k < 2 * wagon_bath_NQ && !mask[k])
+            continue;
+        for (e = wagon_bath_G_PTR_[k]; e < wagon_bath_G_PTR_[k + 1]; ++e) {
+            a = wagon_bath_N_POS_[wagon_bath_G_COL_[e]];
+            x[a] -= G[e] * F[k];
+            for (f = wagon_bath_G_PTR_[k]; f < wagon_bath_G_PTR_[k + 1]; ++f) {
+                b = wagon_bath_N_POS_[wagon_bath_G_COL_[f]];
+                if (b <= a)
+                    L[ptr[a] + b - first[a]] += G[e] * G[f];
+            }
+        }
+    }
+    for (a = 0; a < wagon_bath_NY; ++a) {
+        double *const d = &L[ptr[a] + a - first[a]];
+        *d += mu * (*d + 1.0);
+    }
+    for (a = 0; a < wagon_bath_NY; ++a) {              /* L L^T, row by row */
+        const int ra = ptr[a] - first[a];
+        double s;
+        for (b = first[a]; b < a; ++b) {
+            const int rb = ptr[b] - first[b];
+            s = L[ra + b];
+            for (c = first[a] > first[b] ? first[a] : first[b]; c < b; ++c)
+                s -= L[ra + c] * L[rb + c];
+            L[ra + b] = s / L[rb + b];
+        }
+        s = L[ra + a];
+        for (c = first[a]; c < a; ++c)
+            s -= L[ra + c] * L[ra + c];
+        if (!(s > 0.0) || !isfinite(s))
+            return wagon_bath_ERR_SINGULAR;
+        L[ra + a] = sqrt(s);
+    }
+    for (a = 0; a < wagon_bath_NY; ++a) {              /* L w = -G^T F */
+        const int ra = ptr[a] - first[a];
+        double s = x[a];
+        for (c = first[a]; c < a; ++c)
+            s -= L[ra + c] * x[c];
+        x[a] = s / L[ra + a];
+    }
+    for (a = wagon_bath_NY - 1; a >= 0; --a) {         /* L^T x = w */
+        const int ra = ptr[a] - first[a];
+        x[a] /= L[ra + a];
+        for (c = first[a]; c < a; ++c)
+            x[c] -= L[ra + c] * x[a];
+    }
+    return wagon_bath_OK;
+}
+
 int wagon_bath_init_work(double t, const double *given, const int *mask, const double *p, double *y,
                      double *work, int *iwork)
 {
-    /* the work arrays, in this order (INIT_NWORK doubles, INIT_NIWORK ints) */
-    double *const J = work;                                  /* NY*NY: df/dy */
-    double *const D = J + wagon_bath_NY * wagon_bath_NY;            /* the derivatives of q, q', r */
-    double *const F = D + 32;          /* NEQ: residuals */
-    double *const G = F + wagon_bath_NEQ_;                       /* NEQ*NY: dF/dy */
-    double *const Ft = G + wagon_bath_NEQ_ * wagon_bath_NY;         /* the trial point's F, G */
+    /* the work arrays, in this order (INIT_NWORK doubles; iwork is not used) */
+    double *const Jv = work;                                 /* JAC_NNZ: df/dy */
+    double *const D = Jv + 4;   /* the derivatives of q, q', r */
+    double *const F = D + 9;          /* NEQ: residuals */
+    double *const G = F + wagon_bath_NEQ_;                       /* NG: dF/dy */
+    double *const Ft = G + wagon_bath_NG_;                       /* the trial point's F, G */
     double *const Gt = Ft + wagon_bath_NEQ_;
-    double *const N = Gt + wagon_bath_NEQ_ * wagon_bath_NY;         /* NY*NY: G^T G + mu diag */
-    double *const d = N + wagon_bath_NY * wagon_bath_NY;            /* NY: the step */
+    double *const L = Gt + wagon_bath_NG_;                       /* NE: the normal matrix */
+    double *const d = L + wagon_bath_NE_;                        /* NY: the step (N_POS_ order) */
     double *const yt = d + wagon_bath_NY;                        /* NY: the trial point */
-    int *const piv = iwork;                                   /* NY */
-    double scale = 1.0, f0, mu = 1e-10;
-    int it, i, j, k, m, mt, status;
+    double scale = 1.0, f0, mu;
+    int it, i, k, status;
+    (void)iwork;
     for (k = 0; k < 2 * wagon_bath_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = wagon_bath_init_system(t, y, p, given, mask, F, G, &m, J, D);
+    status = wagon_bath_init_system(t, y, p, given, mask, F, G, Jv, D);
     if (status != wagon_bath_OK)
         return status;
-    f0 = wagon_bath_norm2(F, m);
+    f0 = wagon_bath_norm2(F, wagon_bath_NEQ_);
     for (it = 0; it < 100; ++it) {
         double lambda = 1.0;
         int accepted = 0;
         if (sqrt(f0) <= 1e-13 * scale)
             return wagon_bath_OK;
-        /* Levenberg-Marquardt step (G^T G + mu diag) d = -G^T F */
-        for (i = 0; i < wagon_bath_NY; ++i) {
-            double g = 0.0;
-            for (j = 0; j < wagon_bath_NY; ++j) {
-                double s = 0.0;
-                for (k = 0; k < m; ++k)
-                    s += G[k * wagon_bath_NY + i] * G[k * wagon_bath_NY + j];
-                N[i * wagon_bath_NY + j] = s;
-            }
-            for (k = 0; k < m; ++k)
-                g -= G[k * wagon_bath_NY + i] * F[k];
-            d[i] = g;
-        }
-        for (i = 0; i < wagon_bath_NY; ++i)
-            N[i * wagon_bath_NY + i] += mu * (N[i * wagon_bath_NY + i] + 1.0);
-        if (wagon_bath_lu_factor(N, piv, wagon_bath_NY) != wagon_bath_OK)
-            return wagon_bath_ERR_INIT;
-        wagon_bath_lu_solve(N, piv, d, wagon_bath_NY);
+        /* Levenberg-Marquardt step; a larger mu if rounding makes the matrix indefinite */
+        for (mu = 1e-10; wagon_bath_init_step(mask, F, G, mu, L, d) != wagon_bath_OK; mu *= 1e3)
+            if (mu > 1.0)
+                return wagon_bath_ERR_INIT;
         /* backtracking: halve the step until the residual decreases */
         while (lambda > 1e-12) {
             for (i = 0; i < wagon_bath_NY; ++i)
-                yt[i] = y[i] + lambda * d[i];
-            status = wagon_bath_init_system(t, yt, p, given, mask, Ft, Gt, &mt, J, D);
+                yt[i] = y[i] + lambda * d[wagon_bath_N_POS_[i]];
+            status = wagon_bath_init_system(t, yt, p, given, mask, Ft, Gt, Jv, D);
             if (status == wagon_bath_OK) {
-                const double ft = wagon_bath_norm2(Ft, mt);
+                const double ft = wagon_bath_norm2(Ft, wagon_bath_NEQ_);
                 if (ft < f0) {
                     for (i = 0; i < wagon_bath_NY; ++i)
                         y[i] = yt[i];
-                    for (k = 0; k < mt; ++k)
+                    for (k = 0; k < wagon_bath_NEQ_; ++k)
                         F[k] = Ft[k];
-                    for (k = 0; k < mt * wagon_bath_NY; ++k)
+                    for (k = 0; k < wagon_bath_NG_; ++k)
                         G[k] = Gt[k];
-                    m = mt;
                     f0 = ft;
                     accepted = 1;
                     break;
@@ -591,3 +586,5 @@ int wagon_bath_init(double t, const double *given, const int *mask, const double
     return wagon_bath_init_work(t, given, mask, p, y, work, iwork);
 }
 #undef wagon_bath_NEQ_
+#undef wagon_bath_NG_
+#undef wagon_bath_NE_
