@@ -95,13 +95,31 @@ def _values_text(d: Mapping[str, float]) -> str:
 _FD_CHUNK = 256                 # columns of one batch of finite differences
 
 
-def _value_jacobian(model, t, y, p) -> np.ndarray | None:
+class _ValueJacobian:
+    """d(q, qd, invariants)/dy, its nonzeros only (columns scaled, see below); ``row(i)`` a
+    dense row.  A value that does not read y_j gives a difference of exactly zero."""
+
+    def __init__(self, matrix):
+        self.matrix = matrix.tocsr()
+
+    def row(self, i) -> np.ndarray:
+        return self.matrix.getrow(i).toarray().ravel()
+
+    def rows(self, start) -> list[np.ndarray]:
+        return [self.row(i) for i in range(start, self.matrix.shape[0])]
+
+
+def _value_jacobian(model, t, y, p) -> _ValueJacobian | None:
     """d(q, qd, invariants)/dy by central differences (one-sided at a domain edge).
 
     The 2 NY shifted states are evaluated as batches (one call per function and
     chunk of columns, looped in C on the C backend), each column the state
-    ``y`` with one entry moved by h_j, as one evaluation at a time would do.
+    ``y`` with one entry moved by h_j, as one evaluation at a time would do; each
+    chunk keeps its nonzeros only (a dense D is 2 NQ x NY: 0.5 GB for a chain of
+    1000 cells).
     """
+    from scipy import sparse
+
     def values(yy):
         (q, qd), s1 = model.coordinates(t, yy, p, with_status=True)
         if not model.ninv:                  # no invariant: its status is the domain check, as q's
@@ -114,7 +132,9 @@ def _value_jacobian(model, t, y, p) -> np.ndarray | None:
         return None
     ny = model.ny
     h = 1e-6 * np.maximum(1.0, np.abs(y))
-    D = np.empty((v0.size, ny))
+    # columns relative to the size of the state, so that the rank is scale-free
+    scale = np.maximum(1.0, np.abs(y))
+    rows, cols_, vals = [], [], []
     for start in range(0, ny, _FD_CHUNK):
         cols = np.arange(start, min(ny, start + _FD_CHUNK))
         shift = np.zeros((ny, cols.size))
@@ -125,12 +145,18 @@ def _value_jacobian(model, t, y, p) -> np.ndarray | None:
             return None
         hc = h[cols]
         if np.all(okp & okm):               # inside the domain: central differences only
-            D[:, cols] = (vp - vm) / (2 * hc)
+            block = (vp - vm) / (2 * hc)
         else:
-            D[:, cols] = np.where(okp & okm, (vp - vm) / (2 * hc),
-                                  np.where(okp, (vp - v0[:, None]) / hc, (v0[:, None] - vm) / hc))
-    # columns relative to the size of the state, so that the rank is scale-free
-    return D * np.maximum(1.0, np.abs(y))[None, :]
+            block = np.where(okp & okm, (vp - vm) / (2 * hc),
+                             np.where(okp, (vp - v0[:, None]) / hc, (v0[:, None] - vm) / hc))
+        r, c = np.nonzero(block)
+        rows.append(r)
+        cols_.append(cols[c])
+        vals.append(block[r, c] * scale[cols[c]])
+    matrix = sparse.coo_matrix((np.concatenate(vals), (np.concatenate(rows),
+                                                       np.concatenate(cols_))),
+                               shape=(v0.size, ny))
+    return _ValueJacobian(matrix)
 
 
 def _rank(rows: Sequence[np.ndarray]) -> int:
@@ -196,6 +222,107 @@ class _RowSpace:
         return raises
 
 
+class _SparseRowSpace:
+    """:class:`_RowSpace` split by the columns the rows touch: rows with disjoint
+    supports are independent of each other, so the rank is the sum of the ranks of
+    the groups of rows connected through shared columns, and a row raises it iff it
+    raises the rank of its group.  Each group keeps a :class:`_RowSpace` over its own
+    columns only: a chain of N cells whose given values each read one cell costs O(N)
+    instead of the dense basis's O(NY^3) time and O(NY^2) memory.
+
+    ``candidates``: rows that may be added later; their columns join the groups up front,
+    so that adding them never merges groups (a row joining groups rebuilds one space
+    from the groups' rows).
+    """
+
+    def __init__(self, rows: Sequence[np.ndarray], width: int,
+                 candidates: Sequence[np.ndarray] = ()):
+        self.width = width
+        parent = list(range(width))
+
+        def find(c):
+            while parent[c] != c:
+                parent[c] = parent[parent[c]]
+                c = parent[c]
+            return c
+        for r in list(rows) + list(candidates):
+            cols = np.flatnonzero(r)
+            for c in cols[1:]:
+                a, b = find(int(cols[0])), find(int(c))
+                if a != b:
+                    parent[max(a, b)] = min(a, b)
+        groups: dict[int, list[int]] = {}
+        for c in range(width):
+            groups.setdefault(find(c), []).append(c)
+        self._group_of = [0] * width          # column -> key of its group
+        self._cols: dict[int, np.ndarray] = {}
+        self._rows: dict[int, list[np.ndarray]] = {}
+        for key, cols in groups.items():
+            for c in cols:
+                self._group_of[c] = key
+            self._cols[key] = np.array(cols)
+            self._rows[key] = []
+        for r in rows:
+            cols = np.flatnonzero(r)
+            if cols.size:
+                self._rows[self._merged(cols)].append(r)
+        self._spaces = {key: _RowSpace([r[self._cols[key]] for r in rs], len(self._cols[key]))
+                        for key, rs in self._rows.items() if rs}
+
+    @property
+    def rank(self) -> int:
+        return sum(s.rank for s in self._spaces.values())
+
+    def _merged(self, cols) -> int:
+        """The key of the one group holding ``cols``, merging groups if they span several."""
+        keys = sorted({self._group_of[int(c)] for c in cols})
+        key = keys[0]
+        if len(keys) > 1:
+            allc = np.concatenate([self._cols[k] for k in keys])
+            allc.sort()
+            rows = []
+            for k in keys:
+                rows += self._rows.pop(k)
+                self._spaces.pop(k, None)
+                if k != key:
+                    del self._cols[k]
+            for c in allc:
+                self._group_of[int(c)] = key
+            self._cols[key] = allc
+            self._rows[key] = rows
+            if rows:
+                self._spaces[key] = _RowSpace([r[allc] for r in rows], allc.size)
+        return key
+
+    def _space(self, key) -> _RowSpace:
+        if key not in self._spaces:
+            self._spaces[key] = _RowSpace([], len(self._cols[key]))
+        return self._spaces[key]
+
+    def adds(self, row) -> bool:
+        cols = np.flatnonzero(row)
+        if not cols.size:
+            return False
+        keys = {self._group_of[int(c)] for c in cols}
+        if len(keys) > 1:                   # test on the union, without merging the groups
+            allc = np.sort(np.concatenate([self._cols[k] for k in keys]))
+            rows = [r for k in keys for r in self._rows[k]]
+            return _RowSpace([r[allc] for r in rows], allc.size).adds(row[allc])
+        key = keys.pop()
+        return self._space(key).adds(row[self._cols[key]])
+
+    def add(self, row) -> bool:
+        """Take the row if it raises the rank; whether it did."""
+        cols = np.flatnonzero(row)
+        if not cols.size:
+            return False
+        key = self._merged(cols)
+        if self._space(key).add(row[self._cols[key]]):
+            self._rows[key].append(row)
+            return True
+        return False
+
+
 def _domain_violations(model, p, values: Mapping[str, float]) -> list[str]:
     """Given coordinate values outside their declared domain (bounds that are numbers or
     parameters only)."""
@@ -253,16 +380,17 @@ def initial_state(model, init: Mapping[str, float] | None = None, p=None, t0: fl
             break
     else:
         guess = guesses[0]
-    ninv_rows = [] if D is None else list(D[2 * model.nq:])
+    ninv_rows = [] if D is None else D.rows(2 * model.nq)
 
     index = {k: i for i, k in enumerate(names)}
 
     def row(name):
-        return D[index[name]]
+        return D.row(index[name])
 
     implied: list[str] = []
     if D is not None:
-        space = _RowSpace(ninv_rows + [row(k) for k in given], model.ny)
+        space = _SparseRowSpace(ninv_rows + [row(k) for k in given], model.ny,
+                                [row(k) for k in spec_values])
         kept = {}
         for k, v in spec_values.items():
             if space.add(row(k)):
@@ -292,11 +420,11 @@ def initial_state(model, init: Mapping[str, float] | None = None, p=None, t0: fl
     if D is None:                                   # no rank test at the guess: do it here
         D = _value_jacobian(model, t0, y, p)
         if D is not None:
-            space = _RowSpace(list(D[2 * model.nq:]) + [D[names.index(k)] for k in used],
-                              model.ny)
+            space = _SparseRowSpace(D.rows(2 * model.nq) + [D.row(names.index(k)) for k in used],
+                                    model.ny)
             if space.rank < model.ny:
                 _not_determined(model, given, spec_values, space,
-                                lambda k: D[names.index(k)], names)
+                                lambda k: D.row(names.index(k)), names)
     return InitialValues(y, given, spec_values, tuple(implied))
 
 

@@ -378,3 +378,32 @@ def test_row_space_decides_as_the_svd_rank():
                 rank = r
             assert space.rank == rank
     assert space.rank >= 22
+
+
+def test_sparse_row_space_decides_as_the_dense_one():
+    """_SparseRowSpace (groups of rows connected through their columns) against _RowSpace on
+    rows in disjoint blocks of columns, dependent rows inside a block, rows joining blocks
+    (candidates given up front, and not), and zero rows."""
+    from socs_compiler.simulate import _RowSpace, _SparseRowSpace
+    rng = np.random.default_rng(7)
+    n, blocks = 40, [(0, 6), (6, 9), (9, 20), (20, 31), (31, 40)]
+
+    def block_row(b):
+        r = np.zeros(n)
+        lo, hi = blocks[b]
+        cols = rng.choice(np.arange(lo, hi), size=min(3, hi - lo), replace=False)
+        r[cols] = rng.standard_normal(cols.size)
+        return r
+    rows = [block_row(b % 5) for b in range(14)]
+    rows += [rows[0] + 2 * rows[5], 3 * rows[2], np.zeros(n)]            # dependent
+    joined = rows[1] + rows[3]                                            # two blocks
+    rows += [joined, joined + 1e-3 * block_row(4), block_row(1) + block_row(2)]
+    rows += [block_row(b) for b in range(5) for _ in range(3)]
+    for first, candidates in ((0, rows), (4, rows[:10]), (6, ())):
+        dense, sparse = _RowSpace(rows[:first], n), _SparseRowSpace(rows[:first], n, candidates)
+        assert sparse.rank == dense.rank
+        for row in rows[first:]:
+            assert sparse.adds(row) == dense.adds(row)
+            assert sparse.add(row) == dense.add(row)
+            assert sparse.rank == dense.rank
+    assert dense.rank >= 25
