@@ -1357,8 +1357,14 @@ def targets(runs: dict) -> list[list[str]]:
             a / b if a and b else None, 2.0, "x", "; ".join(why) or None)
     for n in sorted(runs):
         err = (runs[n]["builds"].get("socs") or {}).get("error")
-        add("Python call of the rhs under 0.5 us", n,
-            _get(runs[n]["python_call"], "socs_api", field="us"), 0.5, " us",
+        api = _get(runs[n]["python_call"], "socs_api", field="us")
+        add("Python call of the rhs under 0.5 us", n, api, 0.5, " us",
+            f"socs: {err}" if err else None)
+        # the call's own cost: the call minus the C loop's rhs (another process, so a
+        # large rhs leaves noise of either sign)
+        c_rhs = _get(runs[n]["c_loop"], "socs", "rhs")
+        add("Python call overhead (call minus the C loop's rhs) under 0.5 us", n,
+            api - 1e-3 * c_rhs if api is not None and c_rhs is not None else None, 0.5, " us",
             f"socs: {err}" if err else None)
     for n in (1, 100):
         if n in runs and "end_to_end" in runs[n]:
