@@ -52,6 +52,10 @@ class JetSpace:
             object.__setattr__(self, "_memo", memo)
             return memo
 
+    def __getstate__(self):
+        # the memo is a cache, and derived tables may hold closures: not pickled, rebuilt
+        return {k: v for k, v in self.__dict__.items() if k != "_memo"}
+
     def symbol(self, name: str, order: int = 0) -> sp.Symbol:
         memo = self._cache()["symbol"]
         key = (name, order)

@@ -346,3 +346,20 @@ def test_numpy_backend_imports_the_generated_module_from_the_cache(cache_dir):
     assert cache_dir in path.parents and path.name == "wagon_isolated.py"
     assert path.read_text() == spec("wagon_isolated").generated.text("wagon_isolated.py")
     assert m._impl.module.__file__ == str(path)
+
+
+def test_a_loaded_spec_pickles():
+    """A Spec (every IR, and the memos the stages keep on the jet space) survives pickle,
+    e.g. to another process: the memos, which may hold closures, are rebuilt there."""
+    import pickle
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import chain
+    from socs_compiler.diagnostics import Source
+    spec = socs_compiler.load(Source("chain_3.socs", chain.chain_spec(3)))
+    again = pickle.loads(pickle.dumps(spec))
+    a, b = spec.compile("numpy"), again.compile("numpy")
+    y = a.initial_state
+    np.testing.assert_array_equal(a.rhs(0.0, y), b.rhs(0.0, y))
+    assert again.compilation.reduction.jet.names == spec.compilation.reduction.jet.names
