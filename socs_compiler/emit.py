@@ -767,7 +767,7 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         py_init_jac=py_lines(fns.init_jac, lambda k: f"out[{ij_index[k]}]",
                              ("out", lambda k: ij_index[k])),
         nd=len(ij_index), nd_dense=fns.init_jac_size,
-        **normal.context(),
+        **normal.context(), value_sparsity=normal.value_sparsity(),
         py_socs_residual=pyq_lines(fns.socs_residual, lambda k: f"out[{k}]", ("out", int)),
         py_socs_jac=pyq_lines(fns.socs_jac,
                               lambda k: (f"out[{sj_index[k][0] * nsocs + sj_index[k][1]}, "
@@ -1214,6 +1214,9 @@ def _metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
                               "csr_indptr": indptr, "csr_indices": indices,
                               "csc_indptr": ctx["jac_csc"][0], "csc_indices": ctx["jac_csc"][1],
                               "jac_sparse_order": "csc"},
+        # the structural pattern of the derivatives of q, q' and the invariants with respect
+        # to y (NAME_init's dF/dy), for finite differences of grouped columns (simulate)
+        "value_jacobian_sparsity": ctx["value_sparsity"],
         "explicit_highest_derivatives": fns.explicit,
         "status_codes": {n: c for n, c in STATUS_NAMES},
         "socs_residual": [{"label": e.label, "kind": e.kind, "expr": sp.sstr(e.residual)}

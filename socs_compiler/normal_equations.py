@@ -52,6 +52,7 @@ class NormalEquations:
     n_pos: tuple[int, ...]
     n_first: tuple[int, ...]
     n_ptr: tuple[int, ...]
+    complete: bool = True       # every dF/dz_j term reached y (z_j has a row of J)
 
     @property
     def ng(self) -> int:
@@ -62,6 +63,14 @@ class NormalEquations:
     def ne(self) -> int:
         """Length of the envelope of the normal matrix."""
         return self.n_ptr[-1]
+
+    def value_sparsity(self) -> dict | None:
+        """The pattern of d(q, q', invariants)/dy (CSR, rows as F's candidate rows) for the
+        metadata, None if some dF/dz_j could not be followed to y."""
+        if not self.complete:
+            return None
+        return {"shape": [self.neq, self.ny], "csr_indptr": list(self.g_ptr),
+                "csr_indices": list(self.g_col), "rows": "coordinates, velocities, invariants"}
 
     def context(self) -> dict:
         """The template's names for the tables."""
@@ -89,6 +98,7 @@ def normal_equations(ny: int, nq: int, nz: int, ninv: int, d_index: Sequence[int
     terms: list[dict[int, list[tuple[int, int]]]] = [{} for _ in range(neq)]
     parts = ((nq, ny, 0, False), (nq, ny, nq, False), (nq, nz, nq, True),
              (ninv, ny, 2 * nq, False), (ninv, nz, 2 * nq, True))
+    complete = True
     bounds, start = [], 0
     for rows, width, first_row, through_z in parts:
         bounds.append((start, start + rows * width, width, first_row, through_z))
@@ -105,6 +115,8 @@ def normal_equations(ny: int, nq: int, nz: int, ninv: int, d_index: Sequence[int
         elif col in row_of_z:          # dF_k/dz_j times the row of dz_j/dy
             for c, e in jac_row.get(row_of_z[col], ()):
                 terms[k].setdefault(c, []).append((slot, e))
+        else:
+            complete = False
     g_ptr, g_col, t_ptr, t_d, t_j = [0], [], [0], [], []
     for row in terms:
         for col in sorted(row):
@@ -116,7 +128,7 @@ def normal_equations(ny: int, nq: int, nz: int, ninv: int, d_index: Sequence[int
         g_ptr.append(len(g_col))
     n_pos, n_first, n_ptr = _envelope(ny, g_ptr, g_col)
     return NormalEquations(ny, neq, tuple(g_ptr), tuple(g_col), tuple(t_ptr), tuple(t_d),
-                           tuple(t_j), n_pos, n_first, n_ptr)
+                           tuple(t_j), n_pos, n_first, n_ptr, complete)
 
 
 def _envelope(ny: int, g_ptr, g_col):

@@ -109,14 +109,32 @@ class _ValueJacobian:
         return [self.row(i) for i in range(start, self.matrix.shape[0])]
 
 
-def _value_jacobian(model, t, y, p) -> _ValueJacobian | None:
+def _column_groups(indptr, indices, shape) -> np.ndarray:
+    """A group (colour) per column such that no row has two columns of one group:
+    greedy, columns in order, over the pattern's column-intersection graph."""
+    from scipy import sparse
+    nrows, ncols = shape
+    P = sparse.csr_matrix((np.ones(len(indices)), indices, indptr), shape=(nrows, ncols))
+    C = (P.T @ P).tocsr()
+    group = np.full(ncols, -1)
+    for j in range(ncols):
+        taken = set(group[C.indices[C.indptr[j]:C.indptr[j + 1]]].tolist())
+        g = 0
+        while g in taken:
+            g += 1
+        group[j] = g
+    return group
+
+
+def _value_jacobian(model, t, y, p, *, grouped: bool = True) -> _ValueJacobian | None:
     """d(q, qd, invariants)/dy by central differences (one-sided at a domain edge).
 
-    The 2 NY shifted states are evaluated as batches (one call per function and
-    chunk of columns, looped in C on the C backend), each column the state
-    ``y`` with one entry moved by h_j, as one evaluation at a time would do; each
-    chunk keeps its nonzeros only (a dense D is 2 NQ x NY: 0.5 GB for a chain of
-    1000 cells).
+    The shifted states are evaluated as batches (one call per function and chunk
+    of columns, looped in C on the C backend).  With the structural pattern of
+    these derivatives in the metadata (``value_jacobian_sparsity``), columns that
+    share no row are shifted together (Curtis-Powell-Reid): a chain of N cells
+    needs a few dozen shifted states instead of 2 NY.  Each chunk keeps its
+    nonzeros only (a dense D is 2 NQ x NY: 0.5 GB for a chain of 1000 cells).
     """
     from scipy import sparse
 
@@ -134,28 +152,44 @@ def _value_jacobian(model, t, y, p) -> _ValueJacobian | None:
     h = 1e-6 * np.maximum(1.0, np.abs(y))
     # columns relative to the size of the state, so that the rank is scale-free
     scale = np.maximum(1.0, np.abs(y))
+    pattern = (model.meta.get("value_jacobian_sparsity") or None) if grouped else None
+    if pattern is not None and pattern["shape"] != [v0.size, ny]:
+        pattern = None
+    if pattern is not None:
+        indptr = np.asarray(pattern["csr_indptr"])
+        indices = np.asarray(pattern["csr_indices"], dtype=int)
+        group = _column_groups(indptr, indices, (v0.size, ny))
+        ngroups = int(group.max()) + 1 if ny else 0
+        entry_rows = np.repeat(np.arange(v0.size), np.diff(indptr))
+    else:
+        group, ngroups = np.arange(ny), ny
     rows, cols_, vals = [], [], []
-    for start in range(0, ny, _FD_CHUNK):
-        cols = np.arange(start, min(ny, start + _FD_CHUNK))
-        shift = np.zeros((ny, cols.size))
-        shift[cols, np.arange(cols.size)] = h[cols]
+    for start in range(0, ngroups, _FD_CHUNK):
+        gs = np.arange(start, min(ngroups, start + _FD_CHUNK))
+        shift = np.zeros((ny, gs.size))
+        members = np.flatnonzero((group >= gs[0]) & (group <= gs[-1]))
+        shift[members, group[members] - gs[0]] = h[members]
         vp, okp = values(y[:, None] + shift)
         vm, okm = values(y[:, None] - shift)
         if not np.all(okp | okm):
             return None
-        hc = h[cols]
-        if np.all(okp & okm):               # inside the domain: central differences only
-            block = (vp - vm) / (2 * hc)
+        if pattern is not None:            # entry (i, j) of the pattern from column group[j]
+            sel = (group[indices] >= gs[0]) & (group[indices] <= gs[-1])
+            r, c = entry_rows[sel], indices[sel]
+            k = group[c] - gs[0]
         else:
-            block = np.where(okp & okm, (vp - vm) / (2 * hc),
-                             np.where(okp, (vp - v0[:, None]) / hc, (v0[:, None] - vm) / hc))
-        r, c = np.nonzero(block)
+            r, k = np.nonzero(vp != vm)    # a value that does not read y_j: exactly equal
+            c = gs[k]
+        hc = h[c]
+        both, plus = okp[k] & okm[k], okp[k]
+        d = np.where(both, (vp[r, k] - vm[r, k]) / (2 * hc),
+                     np.where(plus, (vp[r, k] - v0[r]) / hc, (v0[r] - vm[r, k]) / hc))
         rows.append(r)
-        cols_.append(cols[c])
-        vals.append(block[r, c] * scale[cols[c]])
-    matrix = sparse.coo_matrix((np.concatenate(vals), (np.concatenate(rows),
-                                                       np.concatenate(cols_))),
-                               shape=(v0.size, ny))
+        cols_.append(c)
+        vals.append(d * scale[c])
+    if rows:
+        rows, cols_, vals = np.concatenate(rows), np.concatenate(cols_), np.concatenate(vals)
+    matrix = sparse.coo_matrix((vals, (rows, cols_)), shape=(v0.size, ny))
     return _ValueJacobian(matrix)
 
 

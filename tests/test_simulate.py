@@ -407,3 +407,43 @@ def test_sparse_row_space_decides_as_the_dense_one():
             assert sparse.add(row) == dense.add(row)
             assert sparse.rank == dense.rank
     assert dense.rank >= 25
+
+
+@pytest.mark.parametrize("name", ["pendulum_cartesian", "piston_dissipative", "knife_edge",
+                                  "piston_two_gases", "chain_5"])
+def test_grouped_value_jacobian_equals_the_column_by_column_one(name):
+    """simulate's d(q, q', r)/dy by differences of grouped columns (the pattern from the
+    metadata) against one column at a time, at the spec's state and at a state next to it."""
+    import socs_compiler
+    from socs_compiler.diagnostics import Source
+    from socs_compiler.simulate import _value_jacobian
+    if name.startswith("chain_"):
+        sys.path.insert(0, str(REPO / "benchmarks"))
+        import chain
+        spec = socs_compiler.load(Source(f"{name}.socs", chain.chain_spec(int(name[6:]))))
+    else:
+        spec = socs_compiler.load(SPECS_DIR / f"{name}.socs")
+    m = spec.compile("numpy")
+    assert m.meta["value_jacobian_sparsity"] is not None
+    y = np.array(m.initial_state if m.initial_state is not None else np.ones(m.ny))
+    for state in (y, np.where(np.abs(y) > 0, y, 1.0) * (1 + 1e-9)):
+        a = _value_jacobian(m, 0.0, state, m.parameter_defaults)
+        b = _value_jacobian(m, 0.0, state, m.parameter_defaults, grouped=False)
+        if a is None or b is None:
+            assert a is None and b is None
+            continue
+        A, B = a.matrix.toarray(), b.matrix.toarray()
+        # off the pattern, one column at a time finds rounding only (a value computed
+        # through a common subexpression that reads y_j and cancels it)
+        tol = 1e-7 * max(1.0, np.abs(B).max())
+        assert np.all(np.abs(B[A == 0]) <= tol)
+        np.testing.assert_allclose(A, B, rtol=1e-5, atol=tol)
+    pattern = m.meta["value_jacobian_sparsity"]
+    from socs_compiler.simulate import _column_groups
+    group = _column_groups(np.asarray(pattern["csr_indptr"]), np.asarray(pattern["csr_indices"]),
+                           tuple(pattern["shape"]))
+    if name == "chain_5":
+        assert group.max() + 1 < m.ny             # fewer shifted states than columns
+    for i in range(pattern["shape"][0]):           # no row has two columns of one group
+        cols = pattern["csr_indices"][pattern["csr_indptr"][i]:pattern["csr_indptr"][i + 1]]
+        assert len(set(group[cols].tolist())) == len(cols)
