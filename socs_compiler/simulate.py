@@ -103,7 +103,11 @@ class _ValueJacobian:
         self.matrix = matrix.tocsr()
 
     def row(self, i) -> np.ndarray:
-        return self.matrix.getrow(i).toarray().ravel()
+        m = self.matrix                     # by hand: scipy's getrow costs ~50 us a row
+        out = np.zeros(m.shape[1])
+        a, b = m.indptr[i], m.indptr[i + 1]
+        out[m.indices[a:b]] = m.data[a:b]
+        return out
 
     def rows(self, start) -> list[np.ndarray]:
         return [self.row(i) for i in range(start, self.matrix.shape[0])]
