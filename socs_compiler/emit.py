@@ -783,9 +783,11 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         uses_lu=any(step["kind"] == "big" for chunk in solve_chunks + dz_chunks
                     for step in chunk),
         init_nwork=_init_work_size(ny, normal, len(ij_index), len(fns.sparsity)),
-        init_niwork=1,
         init_stack_limit=INIT_STACK_DOUBLES,
     )
+    # NAME_init puts work (doubles) and iwork (ints) on the stack below the limit
+    context["init_on_stack"] = (context["init_nwork"] + (context["init_niwork"] + 1) // 2
+                                <= INIT_STACK_DOUBLES)
     context["c_helpers"] = c_helpers          # complete only now: every body is printed
     env = _environment()
     h = env.get_template("model.h.j2").render(**context)

@@ -72,12 +72,22 @@ class NormalEquations:
         return {"shape": [self.neq, self.ny], "csr_indptr": list(self.g_ptr),
                 "csr_indices": list(self.g_col), "rows": "coordinates, velocities, invariants"}
 
+    def tables(self) -> tuple[tuple[str, tuple[int, ...]], ...]:
+        """(name, values) of each table, in their order in NAME_init_work's iwork."""
+        return (("G_PTR", self.g_ptr), ("G_COL", self.g_col), ("T_PTR", self.t_ptr),
+                ("T_D", self.t_d), ("T_J", self.t_j), ("N_POS", self.n_pos),
+                ("N_FIRST", self.n_first), ("N_PTR", self.n_ptr))
+
     def context(self) -> dict:
-        """The template's names for the tables."""
-        return dict(init_g_ptr=self.g_ptr, init_g_col=self.g_col, init_t_ptr=self.t_ptr,
-                    init_t_d=self.t_d, init_t_j=self.t_j, init_n_pos=self.n_pos,
-                    init_n_first=self.n_first, init_n_ptr=self.n_ptr, init_ng=self.ng,
-                    init_nt=len(self.t_d), init_ne=self.ne)
+        """The template's names: the offsets of the tables in iwork, their length, and
+        their run-length code."""
+        offsets, start, values = [], 0, []
+        for name, table in self.tables():
+            offsets.append((name, start))
+            start += len(table)
+            values.extend(table)
+        return dict(init_tables=offsets, init_niwork=max(start, 1),
+                    init_code=run_length_code(values), init_ng=self.ng, init_ne=self.ne)
 
 
 def normal_equations(ny: int, nq: int, nz: int, ninv: int, d_index: Sequence[int],
@@ -156,3 +166,69 @@ def _envelope(ny: int, g_ptr, g_col):
     for a in range(ny):
         ptr.append(ptr[-1] + a - first[a] + 1)
     return tuple(pos), tuple(first), tuple(ptr)
+
+
+# The tables in the C are run-length coded: a chain repeats its cells, so each table is
+# mostly blocks that repeat with constant steps (row k + 1 of a cell is row k shifted by
+# the cell's width).  A segment is (w, c, base[w], then step[w] if c > 1): c blocks of
+# w values, value j of block i being base[j] + i * step[j]; NAME_init_work expands them
+# into iwork.  For a chain of N cells the code is a few hundred ints whatever N.
+RUN_WIDTHS = 64          # the widest block looked for
+_MIN_BLOCKS = 3          # a run has at least this many blocks
+
+
+def run_length_code(values: Sequence[int]) -> list[int]:
+    """The segments of ``values`` (see above); :func:`run_length_decode` inverts it."""
+    a = np.asarray(values, dtype=np.int64)
+    n = a.size
+    # runs[w][k]: how many consecutive k' >= k have a[k'+2w] - a[k'+w] == a[k'+w] - a[k'],
+    # so that blocks of width w from k repeat with a constant step for 2 + runs // w blocks
+    runs = {}
+    for w in range(1, min(RUN_WIDTHS, n // _MIN_BLOCKS) + 1):
+        d = a[w:] - a[:-w]
+        same = d[w:] == d[:-w]                      # length n - 2w
+        m = same.size
+        nxt = np.where(same, m, np.arange(m))       # index of the next False at or after k
+        nxt = np.minimum.accumulate(nxt[::-1])[::-1]
+        runs[w] = nxt - np.arange(m)
+    code: list[int] = []
+    literal: list[int] = []
+
+    def flush():
+        if literal:
+            code.extend([len(literal), 1, *literal])
+            literal.clear()
+    pos = 0
+    while pos < n:
+        best_w, best_c = 0, 0
+        for w, r in runs.items():
+            if pos + _MIN_BLOCKS * w > n:
+                break
+            c = 2 + int(r[pos]) // w
+            if c >= _MIN_BLOCKS and c * w > best_c * best_w:
+                best_w, best_c = w, c
+        if best_w:
+            flush()
+            w, c = best_w, best_c
+            base = a[pos:pos + w]
+            code.extend([w, c, *base.tolist(), *(a[pos + w:pos + 2 * w] - base).tolist()])
+            pos += w * c
+        else:
+            literal.append(int(a[pos]))
+            pos += 1
+    flush()
+    return code
+
+
+def run_length_decode(code: Sequence[int]) -> list[int]:
+    """The values of a run-length code (what the C does)."""
+    out: list[int] = []
+    s = 0
+    while s < len(code):
+        w, c = code[s], code[s + 1]
+        base = code[s + 2:s + 2 + w]
+        step = code[s + 2 + w:s + 2 + 2 * w] if c > 1 else [0] * w
+        for i in range(c):
+            out.extend(b + i * d for b, d in zip(base, step))
+        s += 2 + (2 * w if c > 1 else w)
+    return out

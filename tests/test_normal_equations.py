@@ -12,7 +12,8 @@ import pytest
 from socs_compiler.diagnostics import Source
 from socs_compiler.driver import run
 from socs_compiler.emit import emit, write_model
-from socs_compiler.normal_equations import _envelope, normal_equations
+from socs_compiler.normal_equations import (_envelope, normal_equations, run_length_code,
+                                            run_length_decode)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -88,6 +89,26 @@ def test_a_chain_has_a_banded_envelope():
     assert max(a - first[a] for a in range(ny)) <= 4
 
 
+@pytest.mark.parametrize("seed", range(10))
+def test_run_length_code_round_trips(seed):
+    rng = np.random.default_rng(seed)
+    parts = []
+    for _ in range(int(rng.integers(0, 8))):
+        kind = rng.integers(0, 3)
+        if kind == 0:                     # noise
+            parts.append(rng.integers(-9, 9, size=int(rng.integers(0, 20))).tolist())
+        else:                             # blocks repeating with constant steps
+            w, c = int(rng.integers(1, 12)), int(rng.integers(1, 30))
+            base, step = rng.integers(-50, 50, size=w), rng.integers(-5, 5, size=w)
+            parts.append([int(b + i * d) for i in range(c) for b, d in zip(base, step)])
+    values = [v for p in parts for v in p]
+    code = run_length_code(values)
+    assert run_length_decode(code) == values
+    structured = [4 * i + j for i in range(500) for j in (0, 1, 3)] + [7, -1, 7]
+    assert run_length_decode(run_length_code(structured)) == structured
+    assert len(run_length_code(structured)) < 20
+
+
 def _chain(n, folder):
     comp = run(Source(f"chain_{n}.socs", chain.chain_spec(n)))
     gen = emit(comp.reduction, comp.source.text)
@@ -95,17 +116,21 @@ def _chain(n, folder):
     name = f"chain_{n}"
     meta = json.loads(gen.text(f"{name}.json"))
     lib = ctypes.CDLL(str(compile_c(out, name)))
-    return CModel(lib, name, meta), import_module(out / f"{name}.py"), meta
+    return CModel(lib, name, meta), import_module(out / f"{name}.py"), meta, gen.text(f"{name}.c")
 
 
 @needs_cc
 def test_chain_init_is_sparse_and_agrees_with_numpy(tmp_path):
-    small, _, meta_small = _chain(8, tmp_path / "a")
-    c, py, meta = _chain(16, tmp_path / "b")
+    small, _, meta_small, text8 = _chain(8, tmp_path / "a")
+    c, py, meta, text16 = _chain(16, tmp_path / "b")
     # the work arrays grow linearly with the cells (they were O(NY^2): NY x NY matrices)
     w8, w16 = meta_small["sizes"]["init_nwork"], meta["sizes"]["init_nwork"]
     assert w16 < 2.2 * w8
     assert w16 < meta["sizes"]["ny"] ** 2
+    # the tables are coded in a size that does not grow with the cells
+    code8, code16 = (int(t.split("_INIT_CODE_[")[1].split("]")[0]) for t in (text8, text16))
+    assert meta["sizes"]["init_niwork"] > 1.8 * meta_small["sizes"]["init_niwork"]
+    assert code16 < 1.2 * code8 < meta_small["sizes"]["init_niwork"]
     y0 = np.array(py.INITIAL_STATE)
     p = np.array(py.PARAMETER_DEFAULTS)
     # heights, temperatures and velocities given away from the spec's state, a guess off

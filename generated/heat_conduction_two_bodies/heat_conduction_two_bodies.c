@@ -389,24 +389,46 @@ int heat_conduction_two_bodies_socs_residual_jac(double t, const double *q, cons
    with D the nonzeros of dq/dy, dq'/dy, dq'/dz, dr/dy, dr/dz and Jv those of
    heat_conduction_two_bodies_jac_sparse (dz/dy are rows of df/dy).  The normal matrix is kept in
    envelope storage after a reverse Cuthill-McKee ordering: column i of G is
-   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on. */
-static const int heat_conduction_two_bodies_G_PTR_[heat_conduction_two_bodies_NEQ_ + 1] = { 0, 1, 2, 3, 4, 5, 6, 8, 10, 12, 14, 16, 18 };
-static const int heat_conduction_two_bodies_G_COL_[heat_conduction_two_bodies_NG_] = { 0, 0, 0, 1, 1, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1,
- 0, 1 };
-static const int heat_conduction_two_bodies_T_PTR_[heat_conduction_two_bodies_NG_ + 1] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 11, 12, 13, 14, 15, 16,
- 18, 19, 20 };
-static const int heat_conduction_two_bodies_T_D_[20] = { 0, 1, 2, 3, 4, 5, 8, 8, 6, 9, 9, 10, 10, 11, 11, 12,
- 7, 12, 13, 13 };
-static const int heat_conduction_two_bodies_T_J_[20] = { -1, -1, -1, -1, -1, -1, 0, 2, -1, 0, 2, 0, 2, 1, 3, 1,
- -1, 3, 1, 3 };
-static const int heat_conduction_two_bodies_N_POS_[heat_conduction_two_bodies_NY] = { 1, 0 };
-static const int heat_conduction_two_bodies_N_FIRST_[heat_conduction_two_bodies_NY] = { 0, 0 };
-static const int heat_conduction_two_bodies_N_PTR_[heat_conduction_two_bodies_NY + 1] = { 0, 1, 3 };
+   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on.
+   The tables live in iwork (``tab``), expanded from INIT_CODE_ by
+   heat_conduction_two_bodies_init_tables_: segments (w, c, base[w], then step[w] if c > 1) of c
+   blocks of w values, value j of block i being base[j] + i * step[j] (the
+   cells of a chain repeat with constant steps, so the code stays small). */
+static const int heat_conduction_two_bodies_INIT_CODE_[88] = { 1, 7, 0, 1, 1, 6, 8, 2, 1, 3, 0, 0, 1, 3, 1, 0,
+ 2, 7, 0, 1, 0, 0, 1, 7, 2, 1, 1, 7, 10, 1, 1, 3,
+ 18, 1, 1, 6, 0, 1, 3, 1, 8, 8, 6, 2, 3, 9, 9, 1,
+ 1, 5, 1, 12, 7, 12, 13, 13, 1, 6, -1, 0, 8, 1, 0, 2,
+ -1, 0, 2, 0, 2, 1, 1, 3, 3, -2, 4, 1, 3, 1, 3, 1,
+ 1, 4, 0, 0, 2, 1, 1, 3 };
+#define heat_conduction_two_bodies_G_PTR_ (tab + 0)
+#define heat_conduction_two_bodies_G_COL_ (tab + 13)
+#define heat_conduction_two_bodies_T_PTR_ (tab + 31)
+#define heat_conduction_two_bodies_T_D_ (tab + 50)
+#define heat_conduction_two_bodies_T_J_ (tab + 70)
+#define heat_conduction_two_bodies_N_POS_ (tab + 90)
+#define heat_conduction_two_bodies_N_FIRST_ (tab + 92)
+#define heat_conduction_two_bodies_N_PTR_ (tab + 94)
+
+static void heat_conduction_two_bodies_init_tables_(int *tab)
+{
+    const int *s = heat_conduction_two_bodies_INIT_CODE_;
+    const int *const end = s + 88;
+    while (s < end) {
+        const int w = s[0], c = s[1];
+        const int *const base = s + 2, *const step = base + w;
+        int i, j;
+        for (i = 0; i < c; ++i)
+            for (j = 0; j < w; ++j)
+                *tab++ = c > 1 ? base[j] + i * step[j] : base[j];
+        s = base + (c > 1 ? 2 * w : w);
+    }
+}
 
 /* F[k]: given coordinate/velocity k minus its target, or invariant k - 2 NQ, for the
    rows that count (mask; 0 for the others); G: their entries of dF/dy (see above) */
 static int heat_conduction_two_bodies_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, double *Jv, double *D)
+                               const int *mask, const int *tab, double *F, double *G,
+                               double *Jv, double *D)
 {
     double q[heat_conduction_two_bodies_NQ], qd[heat_conduction_two_bodies_NQ], r[heat_conduction_two_bodies_NINV > 0 ? heat_conduction_two_bodies_NINV : 1];
     double z[2];
@@ -481,8 +503,8 @@ static double heat_conduction_two_bodies_norm2(const double *v, int n)
 /* (G^T G + mu (diag + 1)) x = -G^T F in the envelope L (Cholesky in place, then the two
    triangular solves); x in the ordering of N_POS_.  ERR_SINGULAR if a pivot is not
    positive (rounding, with mu too small for a rank-deficient G) */
-static int heat_conduction_two_bodies_init_step(const int *mask, const double *F, const double *G, double mu,
-                             double *L, double *x)
+static int heat_conduction_two_bodies_init_step(const int *mask, const int *tab, const double *F, const double *G,
+                             double mu, double *L, double *x)
 {
     const int *first = heat_conduction_two_bodies_N_FIRST_, *ptr = heat_conduction_two_bodies_N_PTR_;
     int a, b, c, k, e, f;
@@ -543,7 +565,8 @@ static int heat_conduction_two_bodies_init_step(const int *mask, const double *F
 int heat_conduction_two_bodies_init_work(double t, const double *given, const int *mask, const double *p, double *y,
                      double *work, int *iwork)
 {
-    /* the work arrays, in this order (INIT_NWORK doubles; iwork is not used) */
+    /* the work arrays, in this order (INIT_NWORK doubles); iwork: the tables */
+    const int *const tab = iwork;
     double *const Jv = work;                                 /* JAC_NNZ: df/dy */
     double *const D = Jv + 4;   /* the derivatives of q, q', r */
     double *const F = D + 14;          /* NEQ: residuals */
@@ -555,11 +578,11 @@ int heat_conduction_two_bodies_init_work(double t, const double *given, const in
     double *const yt = d + heat_conduction_two_bodies_NY;                        /* NY: the trial point */
     double scale = 1.0, f0, mu;
     int it, i, k, status;
-    (void)iwork;
+    heat_conduction_two_bodies_init_tables_(iwork);
     for (k = 0; k < 2 * heat_conduction_two_bodies_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = heat_conduction_two_bodies_init_system(t, y, p, given, mask, F, G, Jv, D);
+    status = heat_conduction_two_bodies_init_system(t, y, p, given, mask, tab, F, G, Jv, D);
     if (status != heat_conduction_two_bodies_OK)
         return status;
     f0 = heat_conduction_two_bodies_norm2(F, heat_conduction_two_bodies_NEQ_);
@@ -569,14 +592,14 @@ int heat_conduction_two_bodies_init_work(double t, const double *given, const in
         if (sqrt(f0) <= 1e-13 * scale)
             return heat_conduction_two_bodies_OK;
         /* Levenberg-Marquardt step; a larger mu if rounding makes the matrix indefinite */
-        for (mu = 1e-10; heat_conduction_two_bodies_init_step(mask, F, G, mu, L, d) != heat_conduction_two_bodies_OK; mu *= 1e3)
+        for (mu = 1e-10; heat_conduction_two_bodies_init_step(mask, tab, F, G, mu, L, d) != heat_conduction_two_bodies_OK; mu *= 1e3)
             if (mu > 1.0)
                 return heat_conduction_two_bodies_ERR_INIT;
         /* backtracking: halve the step until the residual decreases */
         while (lambda > 1e-12) {
             for (i = 0; i < heat_conduction_two_bodies_NY; ++i)
                 yt[i] = y[i] + lambda * d[heat_conduction_two_bodies_N_POS_[i]];
-            status = heat_conduction_two_bodies_init_system(t, yt, p, given, mask, Ft, Gt, Jv, D);
+            status = heat_conduction_two_bodies_init_system(t, yt, p, given, mask, tab, Ft, Gt, Jv, D);
             if (status == heat_conduction_two_bodies_OK) {
                 const double ft = heat_conduction_two_bodies_norm2(Ft, heat_conduction_two_bodies_NEQ_);
                 if (ft < f0) {
@@ -598,7 +621,7 @@ int heat_conduction_two_bodies_init_work(double t, const double *given, const in
     }
     return sqrt(f0) <= 1e-9 * scale ? heat_conduction_two_bodies_OK : heat_conduction_two_bodies_ERR_INIT;
 }
-/* the work arrays on the stack when they are small (INIT_NWORK <= 32768) */
+/* the work arrays on the stack when they are small (INIT_NWORK + INIT_NIWORK / 2 <= 32768) */
 int heat_conduction_two_bodies_init(double t, const double *given, const int *mask, const double *p, double *y)
 {
     double work[heat_conduction_two_bodies_INIT_NWORK];
@@ -608,3 +631,11 @@ int heat_conduction_two_bodies_init(double t, const double *given, const int *ma
 #undef heat_conduction_two_bodies_NEQ_
 #undef heat_conduction_two_bodies_NG_
 #undef heat_conduction_two_bodies_NE_
+#undef heat_conduction_two_bodies_G_PTR_
+#undef heat_conduction_two_bodies_G_COL_
+#undef heat_conduction_two_bodies_T_PTR_
+#undef heat_conduction_two_bodies_T_D_
+#undef heat_conduction_two_bodies_T_J_
+#undef heat_conduction_two_bodies_N_POS_
+#undef heat_conduction_two_bodies_N_FIRST_
+#undef heat_conduction_two_bodies_N_PTR_

@@ -106,7 +106,7 @@
 #define heat_conduction_two_bodies_JAC_NNZ 4
 /* work arrays of heat_conduction_two_bodies_init_work (doubles, ints); heat_conduction_two_bodies_init puts them on the stack */
 #define heat_conduction_two_bodies_INIT_NWORK 85
-#define heat_conduction_two_bodies_INIT_NIWORK 1
+#define heat_conduction_two_bodies_INIT_NIWORK 97
 
 /* status codes */
 #define heat_conduction_two_bodies_OK 0

@@ -533,20 +533,44 @@ int knife_edge_socs_residual_jac(double t, const double *q, const double *qd, co
    with D the nonzeros of dq/dy, dq'/dy, dq'/dz, dr/dy, dr/dz and Jv those of
    knife_edge_jac_sparse (dz/dy are rows of df/dy).  The normal matrix is kept in
    envelope storage after a reverse Cuthill-McKee ordering: column i of G is
-   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on. */
-static const int knife_edge_G_PTR_[knife_edge_NEQ_ + 1] = { 0, 1, 2, 3, 4, 5, 6, 9 };
-static const int knife_edge_G_COL_[knife_edge_NG_] = { 0, 2, 4, 1, 3, 5, 1, 3, 4 };
-static const int knife_edge_T_PTR_[knife_edge_NG_ + 1] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9 };
-static const int knife_edge_T_D_[9] = { 0, 1, 2, 3, 4, 5, 6, 7, 8 };
-static const int knife_edge_T_J_[9] = { -1, -1, -1, -1, -1, -1, -1, -1, -1 };
-static const int knife_edge_N_POS_[knife_edge_NY] = { 5, 2, 4, 1, 0, 3 };
-static const int knife_edge_N_FIRST_[knife_edge_NY] = { 0, 0, 0, 3, 4, 5 };
-static const int knife_edge_N_PTR_[knife_edge_NY + 1] = { 0, 1, 3, 6, 7, 8, 9 };
+   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on.
+   The tables live in iwork (``tab``), expanded from INIT_CODE_ by
+   knife_edge_init_tables_: segments (w, c, base[w], then step[w] if c > 1) of c
+   blocks of w values, value j of block i being base[j] + i * step[j] (the
+   cells of a chain repeat with constant steps, so the code stays small). */
+static const int knife_edge_INIT_CODE_[57] = { 1, 7, 0, 1, 1, 1, 9, 1, 3, 0, 2, 1, 3, 1, 2, 3,
+ 1, 1, 3, 4, 1, 10, 0, 1, 1, 9, 0, 1, 1, 9, -1, 0,
+ 6, 1, 5, 2, 4, 1, 0, 3, 1, 3, 0, 0, 1, 3, 3, 1,
+ 3, 1, 0, 1, 3, 1, 4, 6, 1 };
+#define knife_edge_G_PTR_ (tab + 0)
+#define knife_edge_G_COL_ (tab + 8)
+#define knife_edge_T_PTR_ (tab + 17)
+#define knife_edge_T_D_ (tab + 27)
+#define knife_edge_T_J_ (tab + 36)
+#define knife_edge_N_POS_ (tab + 45)
+#define knife_edge_N_FIRST_ (tab + 51)
+#define knife_edge_N_PTR_ (tab + 57)
+
+static void knife_edge_init_tables_(int *tab)
+{
+    const int *s = knife_edge_INIT_CODE_;
+    const int *const end = s + 57;
+    while (s < end) {
+        const int w = s[0], c = s[1];
+        const int *const base = s + 2, *const step = base + w;
+        int i, j;
+        for (i = 0; i < c; ++i)
+            for (j = 0; j < w; ++j)
+                *tab++ = c > 1 ? base[j] + i * step[j] : base[j];
+        s = base + (c > 1 ? 2 * w : w);
+    }
+}
 
 /* F[k]: given coordinate/velocity k minus its target, or invariant k - 2 NQ, for the
    rows that count (mask; 0 for the others); G: their entries of dF/dy (see above) */
 static int knife_edge_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, double *Jv, double *D)
+                               const int *mask, const int *tab, double *F, double *G,
+                               double *Jv, double *D)
 {
     double q[knife_edge_NQ], qd[knife_edge_NQ], r[knife_edge_NINV > 0 ? knife_edge_NINV : 1];
     double z[3];
@@ -611,8 +635,8 @@ static double knife_edge_norm2(const double *v, int n)
 /* (G^T G + mu (diag + 1)) x = -G^T F in the envelope L (Cholesky in place, then the two
    triangular solves); x in the ordering of N_POS_.  ERR_SINGULAR if a pivot is not
    positive (rounding, with mu too small for a rank-deficient G) */
-static int knife_edge_init_step(const int *mask, const double *F, const double *G, double mu,
-                             double *L, double *x)
+static int knife_edge_init_step(const int *mask, const int *tab, const double *F, const double *G,
+                             double mu, double *L, double *x)
 {
     const int *first = knife_edge_N_FIRST_, *ptr = knife_edge_N_PTR_;
     int a, b, c, k, e, f;
@@ -673,7 +697,8 @@ static int knife_edge_init_step(const int *mask, const double *F, const double *
 int knife_edge_init_work(double t, const double *given, const int *mask, const double *p, double *y,
                      double *work, int *iwork)
 {
-    /* the work arrays, in this order (INIT_NWORK doubles; iwork is not used) */
+    /* the work arrays, in this order (INIT_NWORK doubles); iwork: the tables */
+    const int *const tab = iwork;
     double *const Jv = work;                                 /* JAC_NNZ: df/dy */
     double *const D = Jv + 11;   /* the derivatives of q, q', r */
     double *const F = D + 9;          /* NEQ: residuals */
@@ -685,11 +710,11 @@ int knife_edge_init_work(double t, const double *given, const int *mask, const d
     double *const yt = d + knife_edge_NY;                        /* NY: the trial point */
     double scale = 1.0, f0, mu;
     int it, i, k, status;
-    (void)iwork;
+    knife_edge_init_tables_(iwork);
     for (k = 0; k < 2 * knife_edge_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = knife_edge_init_system(t, y, p, given, mask, F, G, Jv, D);
+    status = knife_edge_init_system(t, y, p, given, mask, tab, F, G, Jv, D);
     if (status != knife_edge_OK)
         return status;
     f0 = knife_edge_norm2(F, knife_edge_NEQ_);
@@ -699,14 +724,14 @@ int knife_edge_init_work(double t, const double *given, const int *mask, const d
         if (sqrt(f0) <= 1e-13 * scale)
             return knife_edge_OK;
         /* Levenberg-Marquardt step; a larger mu if rounding makes the matrix indefinite */
-        for (mu = 1e-10; knife_edge_init_step(mask, F, G, mu, L, d) != knife_edge_OK; mu *= 1e3)
+        for (mu = 1e-10; knife_edge_init_step(mask, tab, F, G, mu, L, d) != knife_edge_OK; mu *= 1e3)
             if (mu > 1.0)
                 return knife_edge_ERR_INIT;
         /* backtracking: halve the step until the residual decreases */
         while (lambda > 1e-12) {
             for (i = 0; i < knife_edge_NY; ++i)
                 yt[i] = y[i] + lambda * d[knife_edge_N_POS_[i]];
-            status = knife_edge_init_system(t, yt, p, given, mask, Ft, Gt, Jv, D);
+            status = knife_edge_init_system(t, yt, p, given, mask, tab, Ft, Gt, Jv, D);
             if (status == knife_edge_OK) {
                 const double ft = knife_edge_norm2(Ft, knife_edge_NEQ_);
                 if (ft < f0) {
@@ -728,7 +753,7 @@ int knife_edge_init_work(double t, const double *given, const int *mask, const d
     }
     return sqrt(f0) <= 1e-9 * scale ? knife_edge_OK : knife_edge_ERR_INIT;
 }
-/* the work arrays on the stack when they are small (INIT_NWORK <= 32768) */
+/* the work arrays on the stack when they are small (INIT_NWORK + INIT_NIWORK / 2 <= 32768) */
 int knife_edge_init(double t, const double *given, const int *mask, const double *p, double *y)
 {
     double work[knife_edge_INIT_NWORK];
@@ -738,3 +763,11 @@ int knife_edge_init(double t, const double *given, const int *mask, const double
 #undef knife_edge_NEQ_
 #undef knife_edge_NG_
 #undef knife_edge_NE_
+#undef knife_edge_G_PTR_
+#undef knife_edge_G_COL_
+#undef knife_edge_T_PTR_
+#undef knife_edge_T_D_
+#undef knife_edge_T_J_
+#undef knife_edge_N_POS_
+#undef knife_edge_N_FIRST_
+#undef knife_edge_N_PTR_

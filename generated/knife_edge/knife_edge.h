@@ -106,7 +106,7 @@
 #define knife_edge_JAC_NNZ 11
 /* work arrays of knife_edge_init_work (doubles, ints); knife_edge_init puts them on the stack */
 #define knife_edge_INIT_NWORK 73
-#define knife_edge_INIT_NIWORK 1
+#define knife_edge_INIT_NIWORK 64
 
 /* status codes */
 #define knife_edge_OK 0

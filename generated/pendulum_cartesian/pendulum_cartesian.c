@@ -509,20 +509,43 @@ int pendulum_cartesian_socs_residual_jac(double t, const double *q, const double
    with D the nonzeros of dq/dy, dq'/dy, dq'/dz, dr/dy, dr/dz and Jv those of
    pendulum_cartesian_jac_sparse (dz/dy are rows of df/dy).  The normal matrix is kept in
    envelope storage after a reverse Cuthill-McKee ordering: column i of G is
-   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on. */
-static const int pendulum_cartesian_G_PTR_[pendulum_cartesian_NEQ_ + 1] = { 0, 1, 2, 3, 4, 6, 10 };
-static const int pendulum_cartesian_G_COL_[pendulum_cartesian_NG_] = { 0, 2, 1, 3, 0, 2, 0, 1, 2, 3 };
-static const int pendulum_cartesian_T_PTR_[pendulum_cartesian_NG_ + 1] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10 };
-static const int pendulum_cartesian_T_D_[10] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9 };
-static const int pendulum_cartesian_T_J_[10] = { -1, -1, -1, -1, -1, -1, -1, -1, -1, -1 };
-static const int pendulum_cartesian_N_POS_[pendulum_cartesian_NY] = { 3, 2, 1, 0 };
-static const int pendulum_cartesian_N_FIRST_[pendulum_cartesian_NY] = { 0, 0, 0, 0 };
-static const int pendulum_cartesian_N_PTR_[pendulum_cartesian_NY + 1] = { 0, 1, 3, 6, 10 };
+   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on.
+   The tables live in iwork (``tab``), expanded from INIT_CODE_ by
+   pendulum_cartesian_init_tables_: segments (w, c, base[w], then step[w] if c > 1) of c
+   blocks of w values, value j of block i being base[j] + i * step[j] (the
+   cells of a chain repeat with constant steps, so the code stays small). */
+static const int pendulum_cartesian_INIT_CODE_[44] = { 1, 5, 0, 1, 8, 1, 6, 10, 0, 2, 1, 3, 0, 2, 1, 4,
+ 0, 1, 1, 11, 0, 1, 1, 10, 0, 1, 1, 10, -1, 0, 1, 4,
+ 3, -1, 1, 5, 0, 0, 4, 1, 1, 3, 6, 10 };
+#define pendulum_cartesian_G_PTR_ (tab + 0)
+#define pendulum_cartesian_G_COL_ (tab + 7)
+#define pendulum_cartesian_T_PTR_ (tab + 17)
+#define pendulum_cartesian_T_D_ (tab + 28)
+#define pendulum_cartesian_T_J_ (tab + 38)
+#define pendulum_cartesian_N_POS_ (tab + 48)
+#define pendulum_cartesian_N_FIRST_ (tab + 52)
+#define pendulum_cartesian_N_PTR_ (tab + 56)
+
+static void pendulum_cartesian_init_tables_(int *tab)
+{
+    const int *s = pendulum_cartesian_INIT_CODE_;
+    const int *const end = s + 44;
+    while (s < end) {
+        const int w = s[0], c = s[1];
+        const int *const base = s + 2, *const step = base + w;
+        int i, j;
+        for (i = 0; i < c; ++i)
+            for (j = 0; j < w; ++j)
+                *tab++ = c > 1 ? base[j] + i * step[j] : base[j];
+        s = base + (c > 1 ? 2 * w : w);
+    }
+}
 
 /* F[k]: given coordinate/velocity k minus its target, or invariant k - 2 NQ, for the
    rows that count (mask; 0 for the others); G: their entries of dF/dy (see above) */
 static int pendulum_cartesian_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, double *Jv, double *D)
+                               const int *mask, const int *tab, double *F, double *G,
+                               double *Jv, double *D)
 {
     double q[pendulum_cartesian_NQ], qd[pendulum_cartesian_NQ], r[pendulum_cartesian_NINV > 0 ? pendulum_cartesian_NINV : 1];
     double z[2];
@@ -590,8 +613,8 @@ static double pendulum_cartesian_norm2(const double *v, int n)
 /* (G^T G + mu (diag + 1)) x = -G^T F in the envelope L (Cholesky in place, then the two
    triangular solves); x in the ordering of N_POS_.  ERR_SINGULAR if a pivot is not
    positive (rounding, with mu too small for a rank-deficient G) */
-static int pendulum_cartesian_init_step(const int *mask, const double *F, const double *G, double mu,
-                             double *L, double *x)
+static int pendulum_cartesian_init_step(const int *mask, const int *tab, const double *F, const double *G,
+                             double mu, double *L, double *x)
 {
     const int *first = pendulum_cartesian_N_FIRST_, *ptr = pendulum_cartesian_N_PTR_;
     int a, b, c, k, e, f;
@@ -652,7 +675,8 @@ static int pendulum_cartesian_init_step(const int *mask, const double *F, const 
 int pendulum_cartesian_init_work(double t, const double *given, const int *mask, const double *p, double *y,
                      double *work, int *iwork)
 {
-    /* the work arrays, in this order (INIT_NWORK doubles; iwork is not used) */
+    /* the work arrays, in this order (INIT_NWORK doubles); iwork: the tables */
+    const int *const tab = iwork;
     double *const Jv = work;                                 /* JAC_NNZ: df/dy */
     double *const D = Jv + 10;   /* the derivatives of q, q', r */
     double *const F = D + 10;          /* NEQ: residuals */
@@ -664,11 +688,11 @@ int pendulum_cartesian_init_work(double t, const double *given, const int *mask,
     double *const yt = d + pendulum_cartesian_NY;                        /* NY: the trial point */
     double scale = 1.0, f0, mu;
     int it, i, k, status;
-    (void)iwork;
+    pendulum_cartesian_init_tables_(iwork);
     for (k = 0; k < 2 * pendulum_cartesian_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = pendulum_cartesian_init_system(t, y, p, given, mask, F, G, Jv, D);
+    status = pendulum_cartesian_init_system(t, y, p, given, mask, tab, F, G, Jv, D);
     if (status != pendulum_cartesian_OK)
         return status;
     f0 = pendulum_cartesian_norm2(F, pendulum_cartesian_NEQ_);
@@ -678,14 +702,14 @@ int pendulum_cartesian_init_work(double t, const double *given, const int *mask,
         if (sqrt(f0) <= 1e-13 * scale)
             return pendulum_cartesian_OK;
         /* Levenberg-Marquardt step; a larger mu if rounding makes the matrix indefinite */
-        for (mu = 1e-10; pendulum_cartesian_init_step(mask, F, G, mu, L, d) != pendulum_cartesian_OK; mu *= 1e3)
+        for (mu = 1e-10; pendulum_cartesian_init_step(mask, tab, F, G, mu, L, d) != pendulum_cartesian_OK; mu *= 1e3)
             if (mu > 1.0)
                 return pendulum_cartesian_ERR_INIT;
         /* backtracking: halve the step until the residual decreases */
         while (lambda > 1e-12) {
             for (i = 0; i < pendulum_cartesian_NY; ++i)
                 yt[i] = y[i] + lambda * d[pendulum_cartesian_N_POS_[i]];
-            status = pendulum_cartesian_init_system(t, yt, p, given, mask, Ft, Gt, Jv, D);
+            status = pendulum_cartesian_init_system(t, yt, p, given, mask, tab, Ft, Gt, Jv, D);
             if (status == pendulum_cartesian_OK) {
                 const double ft = pendulum_cartesian_norm2(Ft, pendulum_cartesian_NEQ_);
                 if (ft < f0) {
@@ -707,7 +731,7 @@ int pendulum_cartesian_init_work(double t, const double *given, const int *mask,
     }
     return sqrt(f0) <= 1e-9 * scale ? pendulum_cartesian_OK : pendulum_cartesian_ERR_INIT;
 }
-/* the work arrays on the stack when they are small (INIT_NWORK <= 32768) */
+/* the work arrays on the stack when they are small (INIT_NWORK + INIT_NIWORK / 2 <= 32768) */
 int pendulum_cartesian_init(double t, const double *given, const int *mask, const double *p, double *y)
 {
     double work[pendulum_cartesian_INIT_NWORK];
@@ -717,3 +741,11 @@ int pendulum_cartesian_init(double t, const double *given, const int *mask, cons
 #undef pendulum_cartesian_NEQ_
 #undef pendulum_cartesian_NG_
 #undef pendulum_cartesian_NE_
+#undef pendulum_cartesian_G_PTR_
+#undef pendulum_cartesian_G_COL_
+#undef pendulum_cartesian_T_PTR_
+#undef pendulum_cartesian_T_D_
+#undef pendulum_cartesian_T_J_
+#undef pendulum_cartesian_N_POS_
+#undef pendulum_cartesian_N_FIRST_
+#undef pendulum_cartesian_N_PTR_

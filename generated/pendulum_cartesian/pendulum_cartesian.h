@@ -105,7 +105,7 @@
 #define pendulum_cartesian_JAC_NNZ 10
 /* work arrays of pendulum_cartesian_init_work (doubles, ints); pendulum_cartesian_init puts them on the stack */
 #define pendulum_cartesian_INIT_NWORK 70
-#define pendulum_cartesian_INIT_NIWORK 1
+#define pendulum_cartesian_INIT_NIWORK 61
 
 /* status codes */
 #define pendulum_cartesian_OK 0

@@ -110,7 +110,7 @@
 #define piston_adiabatic_JAC_NNZ 2
 /* work arrays of piston_adiabatic_init_work (doubles, ints); piston_adiabatic_init puts them on the stack */
 #define piston_adiabatic_INIT_NWORK 72
-#define piston_adiabatic_INIT_NIWORK 1
+#define piston_adiabatic_INIT_NIWORK 73
 
 /* status codes */
 #define piston_adiabatic_OK 0

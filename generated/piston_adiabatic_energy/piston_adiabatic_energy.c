@@ -399,20 +399,45 @@ int piston_adiabatic_energy_socs_residual_jac(double t, const double *q, const d
    with D the nonzeros of dq/dy, dq'/dy, dq'/dz, dr/dy, dr/dz and Jv those of
    piston_adiabatic_energy_jac_sparse (dz/dy are rows of df/dy).  The normal matrix is kept in
    envelope storage after a reverse Cuthill-McKee ordering: column i of G is
-   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on. */
-static const int piston_adiabatic_energy_G_PTR_[piston_adiabatic_energy_NEQ_ + 1] = { 0, 1, 2, 3, 4, 4, 5, 6, 8, 10, 11, 11, 13 };
-static const int piston_adiabatic_energy_G_COL_[piston_adiabatic_energy_NG_] = { 0, 2, 2, 2, 2, 1, 1, 2, 1, 2, 1, 1, 2 };
-static const int piston_adiabatic_energy_T_PTR_[piston_adiabatic_energy_NG_ + 1] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13 };
-static const int piston_adiabatic_energy_T_D_[13] = { 0, 1, 2, 3, 4, 5, 9, 6, 10, 7, 11, 12, 8 };
-static const int piston_adiabatic_energy_T_J_[13] = { -1, -1, -1, -1, -1, -1, 1, -1, 1, -1, 1, 1, -1 };
-static const int piston_adiabatic_energy_N_POS_[piston_adiabatic_energy_NY] = { 2, 1, 0 };
-static const int piston_adiabatic_energy_N_FIRST_[piston_adiabatic_energy_NY] = { 0, 0, 2 };
-static const int piston_adiabatic_energy_N_PTR_[piston_adiabatic_energy_NY + 1] = { 0, 1, 3, 4 };
+   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on.
+   The tables live in iwork (``tab``), expanded from INIT_CODE_ by
+   piston_adiabatic_energy_init_tables_: segments (w, c, base[w], then step[w] if c > 1) of c
+   blocks of w values, value j of block i being base[j] + i * step[j] (the
+   cells of a chain repeat with constant steps, so the code stays small). */
+static const int piston_adiabatic_energy_INIT_CODE_[75] = { 1, 5, 0, 1, 1, 3, 4, 1, 6, 1, 8, 10, 11, 11, 13, 0,
+ 1, 4, 2, 0, 2, 1, 1, 1, 3, 3, 2, 1, 2, -1, 0, 0,
+ 1, 11, 3, 1, 1, 6, 0, 1, 7, 1, 9, 6, 10, 7, 11, 12,
+ 8, 1, 6, -1, 0, 7, 1, 1, -1, 1, -1, 1, 1, -1, 1, 3,
+ 2, -1, 7, 1, 0, 0, 2, 0, 1, 3, 4 };
+#define piston_adiabatic_energy_G_PTR_ (tab + 0)
+#define piston_adiabatic_energy_G_COL_ (tab + 13)
+#define piston_adiabatic_energy_T_PTR_ (tab + 26)
+#define piston_adiabatic_energy_T_D_ (tab + 40)
+#define piston_adiabatic_energy_T_J_ (tab + 53)
+#define piston_adiabatic_energy_N_POS_ (tab + 66)
+#define piston_adiabatic_energy_N_FIRST_ (tab + 69)
+#define piston_adiabatic_energy_N_PTR_ (tab + 72)
+
+static void piston_adiabatic_energy_init_tables_(int *tab)
+{
+    const int *s = piston_adiabatic_energy_INIT_CODE_;
+    const int *const end = s + 75;
+    while (s < end) {
+        const int w = s[0], c = s[1];
+        const int *const base = s + 2, *const step = base + w;
+        int i, j;
+        for (i = 0; i < c; ++i)
+            for (j = 0; j < w; ++j)
+                *tab++ = c > 1 ? base[j] + i * step[j] : base[j];
+        s = base + (c > 1 ? 2 * w : w);
+    }
+}
 
 /* F[k]: given coordinate/velocity k minus its target, or invariant k - 2 NQ, for the
    rows that count (mask; 0 for the others); G: their entries of dF/dy (see above) */
 static int piston_adiabatic_energy_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, double *Jv, double *D)
+                               const int *mask, const int *tab, double *F, double *G,
+                               double *Jv, double *D)
 {
     double q[piston_adiabatic_energy_NQ], qd[piston_adiabatic_energy_NQ], r[piston_adiabatic_energy_NINV > 0 ? piston_adiabatic_energy_NINV : 1];
     double z[2];
@@ -495,8 +520,8 @@ static double piston_adiabatic_energy_norm2(const double *v, int n)
 /* (G^T G + mu (diag + 1)) x = -G^T F in the envelope L (Cholesky in place, then the two
    triangular solves); x in the ordering of N_POS_.  ERR_SINGULAR if a pivot is not
    positive (rounding, with mu too small for a rank-deficient G) */
-static int piston_adiabatic_energy_init_step(const int *mask, const double *F, const double *G, double mu,
-                             double *L, double *x)
+static int piston_adiabatic_energy_init_step(const int *mask, const int *tab, const double *F, const double *G,
+                             double mu, double *L, double *x)
 {
     const int *first = piston_adiabatic_energy_N_FIRST_, *ptr = piston_adiabatic_energy_N_PTR_;
     int a, b, c, k, e, f;
@@ -557,7 +582,8 @@ static int piston_adiabatic_energy_init_step(const int *mask, const double *F, c
 int piston_adiabatic_energy_init_work(double t, const double *given, const int *mask, const double *p, double *y,
                      double *work, int *iwork)
 {
-    /* the work arrays, in this order (INIT_NWORK doubles; iwork is not used) */
+    /* the work arrays, in this order (INIT_NWORK doubles); iwork: the tables */
+    const int *const tab = iwork;
     double *const Jv = work;                                 /* JAC_NNZ: df/dy */
     double *const D = Jv + 3;   /* the derivatives of q, q', r */
     double *const F = D + 13;          /* NEQ: residuals */
@@ -569,11 +595,11 @@ int piston_adiabatic_energy_init_work(double t, const double *given, const int *
     double *const yt = d + piston_adiabatic_energy_NY;                        /* NY: the trial point */
     double scale = 1.0, f0, mu;
     int it, i, k, status;
-    (void)iwork;
+    piston_adiabatic_energy_init_tables_(iwork);
     for (k = 0; k < 2 * piston_adiabatic_energy_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = piston_adiabatic_energy_init_system(t, y, p, given, mask, F, G, Jv, D);
+    status = piston_adiabatic_energy_init_system(t, y, p, given, mask, tab, F, G, Jv, D);
     if (status != piston_adiabatic_energy_OK)
         return status;
     f0 = piston_adiabatic_energy_norm2(F, piston_adiabatic_energy_NEQ_);
@@ -583,14 +609,14 @@ int piston_adiabatic_energy_init_work(double t, const double *given, const int *
         if (sqrt(f0) <= 1e-13 * scale)
             return piston_adiabatic_energy_OK;
         /* Levenberg-Marquardt step; a larger mu if rounding makes the matrix indefinite */
-        for (mu = 1e-10; piston_adiabatic_energy_init_step(mask, F, G, mu, L, d) != piston_adiabatic_energy_OK; mu *= 1e3)
+        for (mu = 1e-10; piston_adiabatic_energy_init_step(mask, tab, F, G, mu, L, d) != piston_adiabatic_energy_OK; mu *= 1e3)
             if (mu > 1.0)
                 return piston_adiabatic_energy_ERR_INIT;
         /* backtracking: halve the step until the residual decreases */
         while (lambda > 1e-12) {
             for (i = 0; i < piston_adiabatic_energy_NY; ++i)
                 yt[i] = y[i] + lambda * d[piston_adiabatic_energy_N_POS_[i]];
-            status = piston_adiabatic_energy_init_system(t, yt, p, given, mask, Ft, Gt, Jv, D);
+            status = piston_adiabatic_energy_init_system(t, yt, p, given, mask, tab, Ft, Gt, Jv, D);
             if (status == piston_adiabatic_energy_OK) {
                 const double ft = piston_adiabatic_energy_norm2(Ft, piston_adiabatic_energy_NEQ_);
                 if (ft < f0) {
@@ -612,7 +638,7 @@ int piston_adiabatic_energy_init_work(double t, const double *given, const int *
     }
     return sqrt(f0) <= 1e-9 * scale ? piston_adiabatic_energy_OK : piston_adiabatic_energy_ERR_INIT;
 }
-/* the work arrays on the stack when they are small (INIT_NWORK <= 32768) */
+/* the work arrays on the stack when they are small (INIT_NWORK + INIT_NIWORK / 2 <= 32768) */
 int piston_adiabatic_energy_init(double t, const double *given, const int *mask, const double *p, double *y)
 {
     double work[piston_adiabatic_energy_INIT_NWORK];
@@ -622,3 +648,11 @@ int piston_adiabatic_energy_init(double t, const double *given, const int *mask,
 #undef piston_adiabatic_energy_NEQ_
 #undef piston_adiabatic_energy_NG_
 #undef piston_adiabatic_energy_NE_
+#undef piston_adiabatic_energy_G_PTR_
+#undef piston_adiabatic_energy_G_COL_
+#undef piston_adiabatic_energy_T_PTR_
+#undef piston_adiabatic_energy_T_D_
+#undef piston_adiabatic_energy_T_J_
+#undef piston_adiabatic_energy_N_POS_
+#undef piston_adiabatic_energy_N_FIRST_
+#undef piston_adiabatic_energy_N_PTR_

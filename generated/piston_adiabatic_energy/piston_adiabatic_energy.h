@@ -111,7 +111,7 @@
 #define piston_adiabatic_energy_JAC_NNZ 3
 /* work arrays of piston_adiabatic_energy_init_work (doubles, ints); piston_adiabatic_energy_init puts them on the stack */
 #define piston_adiabatic_energy_INIT_NWORK 76
-#define piston_adiabatic_energy_INIT_NIWORK 1
+#define piston_adiabatic_energy_INIT_NIWORK 76
 
 /* status codes */
 #define piston_adiabatic_energy_OK 0

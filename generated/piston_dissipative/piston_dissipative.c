@@ -517,29 +517,53 @@ int piston_dissipative_socs_residual_jac(double t, const double *q, const double
    with D the nonzeros of dq/dy, dq'/dy, dq'/dz, dr/dy, dr/dz and Jv those of
    piston_dissipative_jac_sparse (dz/dy are rows of df/dy).  The normal matrix is kept in
    envelope storage after a reverse Cuthill-McKee ordering: column i of G is
-   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on. */
-static const int piston_dissipative_G_PTR_[piston_dissipative_NEQ_ + 1] = { 0, 1, 3, 4, 5, 7, 8, 9, 10, 11, 12, 16, 19, 20, 24, 27,
- 31, 35, 39 };
-static const int piston_dissipative_G_COL_[piston_dissipative_NG_] = { 0, 0, 2, 2, 0, 0, 2, 2, 3, 3, 3, 1, 0, 1, 2, 3,
- 0, 2, 3, 1, 0, 1, 2, 3, 0, 2, 3, 0, 1, 2, 3, 0,
- 1, 2, 3, 0, 1, 2, 3 };
-static const int piston_dissipative_T_PTR_[piston_dissipative_NG_ + 1] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 14, 15, 17,
- 18, 19, 20, 21, 22, 24, 25, 27, 28, 29, 30, 31, 32, 33, 34, 35,
- 36, 37, 38, 40, 41, 42, 43, 44 };
-static const int piston_dissipative_T_D_[44] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 20, 13, 14,
- 20, 20, 21, 21, 21, 15, 16, 22, 17, 18, 22, 22, 23, 23, 23, 24,
- 24, 24, 24, 25, 25, 25, 19, 25, 26, 26, 26, 26 };
-static const int piston_dissipative_T_J_[44] = { -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, 1, -1, -1,
- 7, 9, 1, 7, 9, -1, -1, 1, -1, -1, 7, 9, 1, 7, 9, 2,
- 5, 8, 10, 2, 5, 8, -1, 10, 2, 5, 8, 10 };
-static const int piston_dissipative_N_POS_[piston_dissipative_NY] = { 3, 2, 1, 0 };
-static const int piston_dissipative_N_FIRST_[piston_dissipative_NY] = { 0, 0, 0, 0 };
-static const int piston_dissipative_N_PTR_[piston_dissipative_NY + 1] = { 0, 1, 3, 6, 10 };
+   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on.
+   The tables live in iwork (``tab``), expanded from INIT_CODE_ by
+   piston_dissipative_init_tables_: segments (w, c, base[w], then step[w] if c > 1) of c
+   blocks of w values, value j of block i being base[j] + i * step[j] (the
+   cells of a chain repeat with constant steps, so the code stays small). */
+static const int piston_dissipative_INIT_CODE_[194] = { 2, 1, 0, 1, 1, 3, 3, 1, 1, 6, 7, 1, 4, 1, 16, 19,
+ 20, 24, 1, 4, 27, 4, 8, 1, 0, 0, 2, 2, 0, 0, 2, 2,
+ 1, 3, 3, 0, 1, 1, 1, 1, 4, 0, 1, 4, 1, 0, 2, 3,
+ 1, 1, 4, 0, 1, 1, 1, 0, 4, 4, 2, 3, 0, 1, 0, 0,
+ 0, 0, 1, 11, 2, 1, 2, 1, 14, 15, 1, 6, 17, 1, 2, 1,
+ 24, 25, 1, 12, 27, 1, 1, 5, 40, 1, 1, 13, 0, 1, 5, 1,
+ 20, 13, 14, 20, 20, 1, 3, 21, 0, 7, 1, 15, 16, 22, 17, 18,
+ 22, 22, 1, 3, 23, 0, 1, 4, 24, 0, 1, 3, 25, 0, 2, 1,
+ 19, 25, 1, 4, 26, 0, 1, 13, -1, 0, 18, 1, 1, -1, -1, 7,
+ 9, 1, 7, 9, -1, -1, 1, -1, -1, 7, 9, 1, 7, 9, 1, 3,
+ 2, 3, 1, 1, 10, 1, 3, 2, 3, 2, 1, -1, 10, 1, 3, 2,
+ 3, 1, 1, 10, 1, 4, 3, -1, 1, 5, 0, 0, 4, 1, 1, 3,
+ 6, 10 };
+#define piston_dissipative_G_PTR_ (tab + 0)
+#define piston_dissipative_G_COL_ (tab + 19)
+#define piston_dissipative_T_PTR_ (tab + 58)
+#define piston_dissipative_T_D_ (tab + 98)
+#define piston_dissipative_T_J_ (tab + 142)
+#define piston_dissipative_N_POS_ (tab + 186)
+#define piston_dissipative_N_FIRST_ (tab + 190)
+#define piston_dissipative_N_PTR_ (tab + 194)
+
+static void piston_dissipative_init_tables_(int *tab)
+{
+    const int *s = piston_dissipative_INIT_CODE_;
+    const int *const end = s + 194;
+    while (s < end) {
+        const int w = s[0], c = s[1];
+        const int *const base = s + 2, *const step = base + w;
+        int i, j;
+        for (i = 0; i < c; ++i)
+            for (j = 0; j < w; ++j)
+                *tab++ = c > 1 ? base[j] + i * step[j] : base[j];
+        s = base + (c > 1 ? 2 * w : w);
+    }
+}
 
 /* F[k]: given coordinate/velocity k minus its target, or invariant k - 2 NQ, for the
    rows that count (mask; 0 for the others); G: their entries of dF/dy (see above) */
 static int piston_dissipative_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, double *Jv, double *D)
+                               const int *mask, const int *tab, double *F, double *G,
+                               double *Jv, double *D)
 {
     double q[piston_dissipative_NQ], qd[piston_dissipative_NQ], r[piston_dissipative_NINV > 0 ? piston_dissipative_NINV : 1];
     double z[3];
@@ -637,8 +661,8 @@ static double piston_dissipative_norm2(const double *v, int n)
 /* (G^T G + mu (diag + 1)) x = -G^T F in the envelope L (Cholesky in place, then the two
    triangular solves); x in the ordering of N_POS_.  ERR_SINGULAR if a pivot is not
    positive (rounding, with mu too small for a rank-deficient G) */
-static int piston_dissipative_init_step(const int *mask, const double *F, const double *G, double mu,
-                             double *L, double *x)
+static int piston_dissipative_init_step(const int *mask, const int *tab, const double *F, const double *G,
+                             double mu, double *L, double *x)
 {
     const int *first = piston_dissipative_N_FIRST_, *ptr = piston_dissipative_N_PTR_;
     int a, b, c, k, e, f;
@@ -699,7 +723,8 @@ static int piston_dissipative_init_step(const int *mask, const double *F, const 
 int piston_dissipative_init_work(double t, const double *given, const int *mask, const double *p, double *y,
                      double *work, int *iwork)
 {
-    /* the work arrays, in this order (INIT_NWORK doubles; iwork is not used) */
+    /* the work arrays, in this order (INIT_NWORK doubles); iwork: the tables */
+    const int *const tab = iwork;
     double *const Jv = work;                                 /* JAC_NNZ: df/dy */
     double *const D = Jv + 11;   /* the derivatives of q, q', r */
     double *const F = D + 27;          /* NEQ: residuals */
@@ -711,11 +736,11 @@ int piston_dissipative_init_work(double t, const double *given, const int *mask,
     double *const yt = d + piston_dissipative_NY;                        /* NY: the trial point */
     double scale = 1.0, f0, mu;
     int it, i, k, status;
-    (void)iwork;
+    piston_dissipative_init_tables_(iwork);
     for (k = 0; k < 2 * piston_dissipative_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = piston_dissipative_init_system(t, y, p, given, mask, F, G, Jv, D);
+    status = piston_dissipative_init_system(t, y, p, given, mask, tab, F, G, Jv, D);
     if (status != piston_dissipative_OK)
         return status;
     f0 = piston_dissipative_norm2(F, piston_dissipative_NEQ_);
@@ -725,14 +750,14 @@ int piston_dissipative_init_work(double t, const double *given, const int *mask,
         if (sqrt(f0) <= 1e-13 * scale)
             return piston_dissipative_OK;
         /* Levenberg-Marquardt step; a larger mu if rounding makes the matrix indefinite */
-        for (mu = 1e-10; piston_dissipative_init_step(mask, F, G, mu, L, d) != piston_dissipative_OK; mu *= 1e3)
+        for (mu = 1e-10; piston_dissipative_init_step(mask, tab, F, G, mu, L, d) != piston_dissipative_OK; mu *= 1e3)
             if (mu > 1.0)
                 return piston_dissipative_ERR_INIT;
         /* backtracking: halve the step until the residual decreases */
         while (lambda > 1e-12) {
             for (i = 0; i < piston_dissipative_NY; ++i)
                 yt[i] = y[i] + lambda * d[piston_dissipative_N_POS_[i]];
-            status = piston_dissipative_init_system(t, yt, p, given, mask, Ft, Gt, Jv, D);
+            status = piston_dissipative_init_system(t, yt, p, given, mask, tab, Ft, Gt, Jv, D);
             if (status == piston_dissipative_OK) {
                 const double ft = piston_dissipative_norm2(Ft, piston_dissipative_NEQ_);
                 if (ft < f0) {
@@ -754,7 +779,7 @@ int piston_dissipative_init_work(double t, const double *given, const int *mask,
     }
     return sqrt(f0) <= 1e-9 * scale ? piston_dissipative_OK : piston_dissipative_ERR_INIT;
 }
-/* the work arrays on the stack when they are small (INIT_NWORK <= 32768) */
+/* the work arrays on the stack when they are small (INIT_NWORK + INIT_NIWORK / 2 <= 32768) */
 int piston_dissipative_init(double t, const double *given, const int *mask, const double *p, double *y)
 {
     double work[piston_dissipative_INIT_NWORK];
@@ -764,3 +789,11 @@ int piston_dissipative_init(double t, const double *given, const int *mask, cons
 #undef piston_dissipative_NEQ_
 #undef piston_dissipative_NG_
 #undef piston_dissipative_NE_
+#undef piston_dissipative_G_PTR_
+#undef piston_dissipative_G_COL_
+#undef piston_dissipative_T_PTR_
+#undef piston_dissipative_T_D_
+#undef piston_dissipative_T_J_
+#undef piston_dissipative_N_POS_
+#undef piston_dissipative_N_FIRST_
+#undef piston_dissipative_N_PTR_

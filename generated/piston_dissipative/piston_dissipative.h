@@ -119,7 +119,7 @@
 #define piston_dissipative_JAC_NNZ 11
 /* work arrays of piston_dissipative_init_work (doubles, ints); piston_dissipative_init puts them on the stack */
 #define piston_dissipative_INIT_NWORK 170
-#define piston_dissipative_INIT_NIWORK 1
+#define piston_dissipative_INIT_NIWORK 199
 
 /* status codes */
 #define piston_dissipative_OK 0

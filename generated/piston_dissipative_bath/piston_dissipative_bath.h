@@ -122,7 +122,7 @@
 #define piston_dissipative_bath_JAC_NNZ 11
 /* work arrays of piston_dissipative_bath_init_work (doubles, ints); piston_dissipative_bath_init puts them on the stack */
 #define piston_dissipative_bath_INIT_NWORK 170
-#define piston_dissipative_bath_INIT_NIWORK 1
+#define piston_dissipative_bath_INIT_NIWORK 199
 
 /* status codes */
 #define piston_dissipative_bath_OK 0

@@ -543,31 +543,53 @@ int piston_dissipative_physical_socs_residual_jac(double t, const double *q, con
    with D the nonzeros of dq/dy, dq'/dy, dq'/dz, dr/dy, dr/dz and Jv those of
    piston_dissipative_physical_jac_sparse (dz/dy are rows of df/dy).  The normal matrix is kept in
    envelope storage after a reverse Cuthill-McKee ordering: column i of G is
-   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on. */
-static const int piston_dissipative_physical_G_PTR_[piston_dissipative_physical_NEQ_ + 1] = { 0, 1, 2, 4, 5, 7, 8, 9, 10, 11, 12, 16, 20, 24, 28, 29,
- 33, 37, 41 };
-static const int piston_dissipative_physical_G_COL_[piston_dissipative_physical_NG_] = { 0, 2, 0, 2, 2, 0, 2, 0, 3, 3, 3, 1, 0, 1, 2, 3,
- 0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3, 1, 0, 1, 2,
- 3, 0, 1, 2, 3, 0, 1, 2, 3 };
-static const int piston_dissipative_physical_T_PTR_[piston_dissipative_physical_NG_ + 1] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15,
- 16, 18, 20, 22, 23, 24, 25, 26, 27, 29, 31, 33, 34, 35, 36, 37,
- 38, 40, 41, 42, 43, 44, 45, 46, 47, 49 };
-static const int piston_dissipative_physical_T_D_[49] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 21, 21, 21, 21,
- 12, 22, 13, 22, 14, 22, 22, 23, 23, 23, 23, 15, 24, 16, 24, 17,
- 24, 24, 18, 25, 25, 25, 19, 25, 26, 26, 26, 26, 27, 27, 27, 20,
- 27 };
-static const int piston_dissipative_physical_T_J_[49] = { -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, 1, 5, 8, 10,
- -1, 1, -1, 5, -1, 8, 10, 1, 5, 8, 10, -1, 1, -1, 5, -1,
- 8, 10, -1, 2, 6, 9, -1, 11, 2, 6, 9, 11, 2, 6, 9, -1,
- 11 };
-static const int piston_dissipative_physical_N_POS_[piston_dissipative_physical_NY] = { 3, 2, 1, 0 };
-static const int piston_dissipative_physical_N_FIRST_[piston_dissipative_physical_NY] = { 0, 0, 0, 0 };
-static const int piston_dissipative_physical_N_PTR_[piston_dissipative_physical_NY + 1] = { 0, 1, 3, 6, 10 };
+   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on.
+   The tables live in iwork (``tab``), expanded from INIT_CODE_ by
+   piston_dissipative_physical_init_tables_: segments (w, c, base[w], then step[w] if c > 1) of c
+   blocks of w values, value j of block i being base[j] + i * step[j] (the
+   cells of a chain repeat with constant steps, so the code stays small). */
+static const int piston_dissipative_physical_INIT_CODE_[195] = { 1, 3, 0, 1, 2, 1, 4, 5, 1, 6, 7, 1, 1, 4, 16, 4,
+ 1, 4, 29, 4, 8, 1, 0, 2, 0, 2, 2, 0, 2, 0, 1, 3,
+ 3, 0, 1, 1, 1, 4, 4, 0, 1, 2, 3, 0, 0, 0, 0, 1,
+ 1, 1, 4, 4, 0, 1, 2, 3, 0, 0, 0, 0, 1, 13, 4, 1,
+ 1, 3, 18, 2, 1, 5, 23, 1, 1, 3, 29, 2, 1, 5, 34, 1,
+ 1, 8, 40, 1, 1, 1, 49, 1, 12, 0, 1, 1, 4, 21, 0, 2,
+ 3, 12, 22, 1, 0, 1, 1, 22, 1, 4, 23, 0, 2, 3, 15, 24,
+ 1, 0, 2, 1, 24, 18, 1, 3, 25, 0, 2, 1, 19, 25, 1, 4,
+ 26, 0, 1, 3, 27, 0, 2, 1, 20, 27, 1, 12, -1, 0, 37, 1,
+ 1, 5, 8, 10, -1, 1, -1, 5, -1, 8, 10, 1, 5, 8, 10, -1,
+ 1, -1, 5, -1, 8, 10, -1, 2, 6, 9, -1, 11, 2, 6, 9, 11,
+ 2, 6, 9, -1, 11, 1, 4, 3, -1, 1, 5, 0, 0, 4, 1, 1,
+ 3, 6, 10 };
+#define piston_dissipative_physical_G_PTR_ (tab + 0)
+#define piston_dissipative_physical_G_COL_ (tab + 19)
+#define piston_dissipative_physical_T_PTR_ (tab + 60)
+#define piston_dissipative_physical_T_D_ (tab + 102)
+#define piston_dissipative_physical_T_J_ (tab + 151)
+#define piston_dissipative_physical_N_POS_ (tab + 200)
+#define piston_dissipative_physical_N_FIRST_ (tab + 204)
+#define piston_dissipative_physical_N_PTR_ (tab + 208)
+
+static void piston_dissipative_physical_init_tables_(int *tab)
+{
+    const int *s = piston_dissipative_physical_INIT_CODE_;
+    const int *const end = s + 195;
+    while (s < end) {
+        const int w = s[0], c = s[1];
+        const int *const base = s + 2, *const step = base + w;
+        int i, j;
+        for (i = 0; i < c; ++i)
+            for (j = 0; j < w; ++j)
+                *tab++ = c > 1 ? base[j] + i * step[j] : base[j];
+        s = base + (c > 1 ? 2 * w : w);
+    }
+}
 
 /* F[k]: given coordinate/velocity k minus its target, or invariant k - 2 NQ, for the
    rows that count (mask; 0 for the others); G: their entries of dF/dy (see above) */
 static int piston_dissipative_physical_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, double *Jv, double *D)
+                               const int *mask, const int *tab, double *F, double *G,
+                               double *Jv, double *D)
 {
     double q[piston_dissipative_physical_NQ], qd[piston_dissipative_physical_NQ], r[piston_dissipative_physical_NINV > 0 ? piston_dissipative_physical_NINV : 1];
     double z[3];
@@ -667,8 +689,8 @@ static double piston_dissipative_physical_norm2(const double *v, int n)
 /* (G^T G + mu (diag + 1)) x = -G^T F in the envelope L (Cholesky in place, then the two
    triangular solves); x in the ordering of N_POS_.  ERR_SINGULAR if a pivot is not
    positive (rounding, with mu too small for a rank-deficient G) */
-static int piston_dissipative_physical_init_step(const int *mask, const double *F, const double *G, double mu,
-                             double *L, double *x)
+static int piston_dissipative_physical_init_step(const int *mask, const int *tab, const double *F, const double *G,
+                             double mu, double *L, double *x)
 {
     const int *first = piston_dissipative_physical_N_FIRST_, *ptr = piston_dissipative_physical_N_PTR_;
     int a, b, c, k, e, f;
@@ -729,7 +751,8 @@ static int piston_dissipative_physical_init_step(const int *mask, const double *
 int piston_dissipative_physical_init_work(double t, const double *given, const int *mask, const double *p, double *y,
                      double *work, int *iwork)
 {
-    /* the work arrays, in this order (INIT_NWORK doubles; iwork is not used) */
+    /* the work arrays, in this order (INIT_NWORK doubles); iwork: the tables */
+    const int *const tab = iwork;
     double *const Jv = work;                                 /* JAC_NNZ: df/dy */
     double *const D = Jv + 12;   /* the derivatives of q, q', r */
     double *const F = D + 28;          /* NEQ: residuals */
@@ -741,11 +764,11 @@ int piston_dissipative_physical_init_work(double t, const double *given, const i
     double *const yt = d + piston_dissipative_physical_NY;                        /* NY: the trial point */
     double scale = 1.0, f0, mu;
     int it, i, k, status;
-    (void)iwork;
+    piston_dissipative_physical_init_tables_(iwork);
     for (k = 0; k < 2 * piston_dissipative_physical_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = piston_dissipative_physical_init_system(t, y, p, given, mask, F, G, Jv, D);
+    status = piston_dissipative_physical_init_system(t, y, p, given, mask, tab, F, G, Jv, D);
     if (status != piston_dissipative_physical_OK)
         return status;
     f0 = piston_dissipative_physical_norm2(F, piston_dissipative_physical_NEQ_);
@@ -755,14 +778,14 @@ int piston_dissipative_physical_init_work(double t, const double *given, const i
         if (sqrt(f0) <= 1e-13 * scale)
             return piston_dissipative_physical_OK;
         /* Levenberg-Marquardt step; a larger mu if rounding makes the matrix indefinite */
-        for (mu = 1e-10; piston_dissipative_physical_init_step(mask, F, G, mu, L, d) != piston_dissipative_physical_OK; mu *= 1e3)
+        for (mu = 1e-10; piston_dissipative_physical_init_step(mask, tab, F, G, mu, L, d) != piston_dissipative_physical_OK; mu *= 1e3)
             if (mu > 1.0)
                 return piston_dissipative_physical_ERR_INIT;
         /* backtracking: halve the step until the residual decreases */
         while (lambda > 1e-12) {
             for (i = 0; i < piston_dissipative_physical_NY; ++i)
                 yt[i] = y[i] + lambda * d[piston_dissipative_physical_N_POS_[i]];
-            status = piston_dissipative_physical_init_system(t, yt, p, given, mask, Ft, Gt, Jv, D);
+            status = piston_dissipative_physical_init_system(t, yt, p, given, mask, tab, Ft, Gt, Jv, D);
             if (status == piston_dissipative_physical_OK) {
                 const double ft = piston_dissipative_physical_norm2(Ft, piston_dissipative_physical_NEQ_);
                 if (ft < f0) {
@@ -784,7 +807,7 @@ int piston_dissipative_physical_init_work(double t, const double *given, const i
     }
     return sqrt(f0) <= 1e-9 * scale ? piston_dissipative_physical_OK : piston_dissipative_physical_ERR_INIT;
 }
-/* the work arrays on the stack when they are small (INIT_NWORK <= 32768) */
+/* the work arrays on the stack when they are small (INIT_NWORK + INIT_NIWORK / 2 <= 32768) */
 int piston_dissipative_physical_init(double t, const double *given, const int *mask, const double *p, double *y)
 {
     double work[piston_dissipative_physical_INIT_NWORK];
@@ -794,3 +817,11 @@ int piston_dissipative_physical_init(double t, const double *given, const int *m
 #undef piston_dissipative_physical_NEQ_
 #undef piston_dissipative_physical_NG_
 #undef piston_dissipative_physical_NE_
+#undef piston_dissipative_physical_G_PTR_
+#undef piston_dissipative_physical_G_COL_
+#undef piston_dissipative_physical_T_PTR_
+#undef piston_dissipative_physical_T_D_
+#undef piston_dissipative_physical_T_J_
+#undef piston_dissipative_physical_N_POS_
+#undef piston_dissipative_physical_N_FIRST_
+#undef piston_dissipative_physical_N_PTR_

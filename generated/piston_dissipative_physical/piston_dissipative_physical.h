@@ -119,7 +119,7 @@
 #define piston_dissipative_physical_JAC_NNZ 12
 /* work arrays of piston_dissipative_physical_init_work (doubles, ints); piston_dissipative_physical_init puts them on the stack */
 #define piston_dissipative_physical_INIT_NWORK 176
-#define piston_dissipative_physical_INIT_NIWORK 1
+#define piston_dissipative_physical_INIT_NIWORK 213
 
 /* status codes */
 #define piston_dissipative_physical_OK 0

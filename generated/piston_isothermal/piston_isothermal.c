@@ -375,20 +375,44 @@ int piston_isothermal_socs_residual_jac(double t, const double *q, const double 
    with D the nonzeros of dq/dy, dq'/dy, dq'/dz, dr/dy, dr/dz and Jv those of
    piston_isothermal_jac_sparse (dz/dy are rows of df/dy).  The normal matrix is kept in
    envelope storage after a reverse Cuthill-McKee ordering: column i of G is
-   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on. */
-static const int piston_isothermal_G_PTR_[piston_isothermal_NEQ_ + 1] = { 0, 1, 2, 2, 3, 4, 4, 5, 7, 7, 8, 10, 10 };
-static const int piston_isothermal_G_COL_[piston_isothermal_NG_] = { 0, 0, 0, 0, 1, 0, 1, 1, 0, 1 };
-static const int piston_isothermal_T_PTR_[piston_isothermal_NG_ + 1] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10 };
-static const int piston_isothermal_T_D_[10] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9 };
-static const int piston_isothermal_T_J_[10] = { -1, -1, -1, -1, -1, -1, -1, -1, -1, -1 };
-static const int piston_isothermal_N_POS_[piston_isothermal_NY] = { 1, 0 };
-static const int piston_isothermal_N_FIRST_[piston_isothermal_NY] = { 0, 0 };
-static const int piston_isothermal_N_PTR_[piston_isothermal_NY + 1] = { 0, 1, 3 };
+   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on.
+   The tables live in iwork (``tab``), expanded from INIT_CODE_ by
+   piston_isothermal_init_tables_: segments (w, c, base[w], then step[w] if c > 1) of c
+   blocks of w values, value j of block i being base[j] + i * step[j] (the
+   cells of a chain repeat with constant steps, so the code stays small). */
+static const int piston_isothermal_INIT_CODE_[52] = { 1, 3, 0, 1, 1, 3, 2, 1, 7, 1, 4, 5, 7, 7, 8, 10,
+ 10, 1, 4, 0, 0, 6, 1, 1, 0, 1, 1, 0, 1, 1, 11, 0,
+ 1, 1, 10, 0, 1, 1, 10, -1, 0, 1, 1, 1, 1, 4, 0, 0,
+ 2, 1, 1, 3 };
+#define piston_isothermal_G_PTR_ (tab + 0)
+#define piston_isothermal_G_COL_ (tab + 13)
+#define piston_isothermal_T_PTR_ (tab + 23)
+#define piston_isothermal_T_D_ (tab + 34)
+#define piston_isothermal_T_J_ (tab + 44)
+#define piston_isothermal_N_POS_ (tab + 54)
+#define piston_isothermal_N_FIRST_ (tab + 56)
+#define piston_isothermal_N_PTR_ (tab + 58)
+
+static void piston_isothermal_init_tables_(int *tab)
+{
+    const int *s = piston_isothermal_INIT_CODE_;
+    const int *const end = s + 52;
+    while (s < end) {
+        const int w = s[0], c = s[1];
+        const int *const base = s + 2, *const step = base + w;
+        int i, j;
+        for (i = 0; i < c; ++i)
+            for (j = 0; j < w; ++j)
+                *tab++ = c > 1 ? base[j] + i * step[j] : base[j];
+        s = base + (c > 1 ? 2 * w : w);
+    }
+}
 
 /* F[k]: given coordinate/velocity k minus its target, or invariant k - 2 NQ, for the
    rows that count (mask; 0 for the others); G: their entries of dF/dy (see above) */
 static int piston_isothermal_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, double *Jv, double *D)
+                               const int *mask, const int *tab, double *F, double *G,
+                               double *Jv, double *D)
 {
     double q[piston_isothermal_NQ], qd[piston_isothermal_NQ], r[piston_isothermal_NINV > 0 ? piston_isothermal_NINV : 1];
     double z[1];
@@ -460,8 +484,8 @@ static double piston_isothermal_norm2(const double *v, int n)
 /* (G^T G + mu (diag + 1)) x = -G^T F in the envelope L (Cholesky in place, then the two
    triangular solves); x in the ordering of N_POS_.  ERR_SINGULAR if a pivot is not
    positive (rounding, with mu too small for a rank-deficient G) */
-static int piston_isothermal_init_step(const int *mask, const double *F, const double *G, double mu,
-                             double *L, double *x)
+static int piston_isothermal_init_step(const int *mask, const int *tab, const double *F, const double *G,
+                             double mu, double *L, double *x)
 {
     const int *first = piston_isothermal_N_FIRST_, *ptr = piston_isothermal_N_PTR_;
     int a, b, c, k, e, f;
@@ -522,7 +546,8 @@ static int piston_isothermal_init_step(const int *mask, const double *F, const d
 int piston_isothermal_init_work(double t, const double *given, const int *mask, const double *p, double *y,
                      double *work, int *iwork)
 {
-    /* the work arrays, in this order (INIT_NWORK doubles; iwork is not used) */
+    /* the work arrays, in this order (INIT_NWORK doubles); iwork: the tables */
+    const int *const tab = iwork;
     double *const Jv = work;                                 /* JAC_NNZ: df/dy */
     double *const D = Jv + 2;   /* the derivatives of q, q', r */
     double *const F = D + 10;          /* NEQ: residuals */
@@ -534,11 +559,11 @@ int piston_isothermal_init_work(double t, const double *given, const int *mask, 
     double *const yt = d + piston_isothermal_NY;                        /* NY: the trial point */
     double scale = 1.0, f0, mu;
     int it, i, k, status;
-    (void)iwork;
+    piston_isothermal_init_tables_(iwork);
     for (k = 0; k < 2 * piston_isothermal_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = piston_isothermal_init_system(t, y, p, given, mask, F, G, Jv, D);
+    status = piston_isothermal_init_system(t, y, p, given, mask, tab, F, G, Jv, D);
     if (status != piston_isothermal_OK)
         return status;
     f0 = piston_isothermal_norm2(F, piston_isothermal_NEQ_);
@@ -548,14 +573,14 @@ int piston_isothermal_init_work(double t, const double *given, const int *mask, 
         if (sqrt(f0) <= 1e-13 * scale)
             return piston_isothermal_OK;
         /* Levenberg-Marquardt step; a larger mu if rounding makes the matrix indefinite */
-        for (mu = 1e-10; piston_isothermal_init_step(mask, F, G, mu, L, d) != piston_isothermal_OK; mu *= 1e3)
+        for (mu = 1e-10; piston_isothermal_init_step(mask, tab, F, G, mu, L, d) != piston_isothermal_OK; mu *= 1e3)
             if (mu > 1.0)
                 return piston_isothermal_ERR_INIT;
         /* backtracking: halve the step until the residual decreases */
         while (lambda > 1e-12) {
             for (i = 0; i < piston_isothermal_NY; ++i)
                 yt[i] = y[i] + lambda * d[piston_isothermal_N_POS_[i]];
-            status = piston_isothermal_init_system(t, yt, p, given, mask, Ft, Gt, Jv, D);
+            status = piston_isothermal_init_system(t, yt, p, given, mask, tab, Ft, Gt, Jv, D);
             if (status == piston_isothermal_OK) {
                 const double ft = piston_isothermal_norm2(Ft, piston_isothermal_NEQ_);
                 if (ft < f0) {
@@ -577,7 +602,7 @@ int piston_isothermal_init_work(double t, const double *given, const int *mask, 
     }
     return sqrt(f0) <= 1e-9 * scale ? piston_isothermal_OK : piston_isothermal_ERR_INIT;
 }
-/* the work arrays on the stack when they are small (INIT_NWORK <= 32768) */
+/* the work arrays on the stack when they are small (INIT_NWORK + INIT_NIWORK / 2 <= 32768) */
 int piston_isothermal_init(double t, const double *given, const int *mask, const double *p, double *y)
 {
     double work[piston_isothermal_INIT_NWORK];
@@ -587,3 +612,11 @@ int piston_isothermal_init(double t, const double *given, const int *mask, const
 #undef piston_isothermal_NEQ_
 #undef piston_isothermal_NG_
 #undef piston_isothermal_NE_
+#undef piston_isothermal_G_PTR_
+#undef piston_isothermal_G_COL_
+#undef piston_isothermal_T_PTR_
+#undef piston_isothermal_T_D_
+#undef piston_isothermal_T_J_
+#undef piston_isothermal_N_POS_
+#undef piston_isothermal_N_FIRST_
+#undef piston_isothermal_N_PTR_

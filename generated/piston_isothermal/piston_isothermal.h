@@ -111,7 +111,7 @@
 #define piston_isothermal_JAC_NNZ 2
 /* work arrays of piston_isothermal_init_work (doubles, ints); piston_isothermal_init puts them on the stack */
 #define piston_isothermal_INIT_NWORK 63
-#define piston_isothermal_INIT_NIWORK 1
+#define piston_isothermal_INIT_NIWORK 61
 
 /* status codes */
 #define piston_isothermal_OK 0

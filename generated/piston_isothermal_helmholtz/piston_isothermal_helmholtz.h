@@ -111,7 +111,7 @@
 #define piston_isothermal_helmholtz_JAC_NNZ 2
 /* work arrays of piston_isothermal_helmholtz_init_work (doubles, ints); piston_isothermal_helmholtz_init puts them on the stack */
 #define piston_isothermal_helmholtz_INIT_NWORK 63
-#define piston_isothermal_helmholtz_INIT_NIWORK 1
+#define piston_isothermal_helmholtz_INIT_NIWORK 61
 
 /* status codes */
 #define piston_isothermal_helmholtz_OK 0

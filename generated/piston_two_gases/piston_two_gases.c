@@ -665,35 +665,55 @@ int piston_two_gases_socs_residual_jac(double t, const double *q, const double *
    with D the nonzeros of dq/dy, dq'/dy, dq'/dz, dr/dy, dr/dz and Jv those of
    piston_two_gases_jac_sparse (dz/dy are rows of df/dy).  The normal matrix is kept in
    envelope storage after a reverse Cuthill-McKee ordering: column i of G is
-   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on. */
-static const int piston_two_gases_G_PTR_[piston_two_gases_NEQ_ + 1] = { 0, 1, 2, 4, 5, 7, 8, 10, 12, 14, 15, 16, 17, 21, 25, 29,
- 33, 34, 38, 42, 46, 50, 51 };
-static const int piston_two_gases_G_COL_[piston_two_gases_NG_] = { 0, 2, 0, 2, 2, 0, 2, 0, 0, 3, 0, 3, 0, 3, 3, 0,
- 1, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2,
- 3, 1, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1,
- 2, 3, 1 };
-static const int piston_two_gases_T_PTR_[piston_two_gases_NG_ + 1] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15,
- 16, 17, 18, 19, 20, 21, 23, 25, 27, 28, 29, 30, 31, 32, 34, 36,
- 38, 39, 40, 42, 44, 45, 47, 49, 51, 52, 54, 56, 58, 59, 61, 62,
- 63, 64, 65, 66 };
-static const int piston_two_gases_T_D_[66] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15,
- 16, 34, 34, 34, 34, 17, 35, 18, 35, 19, 35, 35, 36, 36, 36, 36,
- 20, 37, 21, 37, 22, 37, 37, 23, 24, 38, 25, 38, 38, 26, 38, 27,
- 39, 28, 39, 39, 29, 39, 30, 40, 31, 40, 40, 32, 40, 41, 41, 41,
- 41, 33 };
-static const int piston_two_gases_T_J_[66] = { -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1,
- -1, 1, 5, 8, 11, -1, 1, -1, 5, -1, 8, 11, 1, 5, 8, 11,
- -1, 1, -1, 5, -1, 8, 11, -1, -1, 2, -1, 6, 9, -1, 12, -1,
- 2, -1, 6, 9, -1, 12, -1, 2, -1, 6, 9, -1, 12, 2, 6, 9,
- 12, -1 };
-static const int piston_two_gases_N_POS_[piston_two_gases_NY] = { 3, 2, 1, 0 };
-static const int piston_two_gases_N_FIRST_[piston_two_gases_NY] = { 0, 0, 0, 0 };
-static const int piston_two_gases_N_PTR_[piston_two_gases_NY + 1] = { 0, 1, 3, 6, 10 };
+   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on.
+   The tables live in iwork (``tab``), expanded from INIT_CODE_ by
+   piston_two_gases_init_tables_: segments (w, c, base[w], then step[w] if c > 1) of c
+   blocks of w values, value j of block i being base[j] + i * step[j] (the
+   cells of a chain repeat with constant steps, so the code stays small). */
+static const int piston_two_gases_INIT_CODE_[235] = { 1, 3, 0, 1, 3, 1, 4, 5, 7, 1, 4, 8, 2, 1, 3, 15,
+ 1, 1, 4, 21, 4, 1, 5, 34, 4, 9, 1, 51, 0, 2, 0, 2,
+ 2, 0, 2, 0, 2, 3, 0, 3, 0, 0, 3, 1, 3, 0, 1, 4,
+ 4, 0, 1, 2, 3, 0, 0, 0, 0, 1, 1, 1, 4, 4, 0, 1,
+ 2, 3, 0, 0, 0, 0, 1, 1, 1, 1, 22, 0, 1, 1, 3, 23,
+ 2, 1, 5, 28, 1, 1, 3, 34, 2, 1, 1, 39, 4, 3, 40, 42,
+ 44, 45, 7, 7, 7, 7, 1, 6, 61, 1, 1, 17, 0, 1, 1, 4,
+ 34, 0, 2, 3, 17, 35, 1, 0, 1, 1, 35, 1, 4, 36, 0, 2,
+ 3, 20, 37, 1, 0, 2, 1, 37, 23, 7, 3, 24, 38, 25, 38, 38,
+ 26, 38, 3, 1, 3, 1, 1, 3, 1, 1, 4, 41, 0, 1, 1, 33,
+ 1, 17, -1, 0, 1, 1, 1, 1, 3, 5, 3, 8, 1, -1, 1, -1,
+ 5, -1, 8, 11, 1, 1, 3, 5, 3, 8, 1, -1, 1, -1, 5, -1,
+ 8, 11, -1, 7, 3, -1, 2, -1, 6, 9, -1, 12, 0, 0, 0, 0,
+ 0, 0, 0, 1, 1, 2, 1, 3, 6, 3, 1, 1, -1, 1, 4, 3,
+ -1, 1, 5, 0, 0, 4, 1, 1, 3, 6, 10 };
+#define piston_two_gases_G_PTR_ (tab + 0)
+#define piston_two_gases_G_COL_ (tab + 23)
+#define piston_two_gases_T_PTR_ (tab + 74)
+#define piston_two_gases_T_D_ (tab + 126)
+#define piston_two_gases_T_J_ (tab + 192)
+#define piston_two_gases_N_POS_ (tab + 258)
+#define piston_two_gases_N_FIRST_ (tab + 262)
+#define piston_two_gases_N_PTR_ (tab + 266)
+
+static void piston_two_gases_init_tables_(int *tab)
+{
+    const int *s = piston_two_gases_INIT_CODE_;
+    const int *const end = s + 235;
+    while (s < end) {
+        const int w = s[0], c = s[1];
+        const int *const base = s + 2, *const step = base + w;
+        int i, j;
+        for (i = 0; i < c; ++i)
+            for (j = 0; j < w; ++j)
+                *tab++ = c > 1 ? base[j] + i * step[j] : base[j];
+        s = base + (c > 1 ? 2 * w : w);
+    }
+}
 
 /* F[k]: given coordinate/velocity k minus its target, or invariant k - 2 NQ, for the
    rows that count (mask; 0 for the others); G: their entries of dF/dy (see above) */
 static int piston_two_gases_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, double *Jv, double *D)
+                               const int *mask, const int *tab, double *F, double *G,
+                               double *Jv, double *D)
 {
     double q[piston_two_gases_NQ], qd[piston_two_gases_NQ], r[piston_two_gases_NINV > 0 ? piston_two_gases_NINV : 1];
     double z[3];
@@ -865,8 +885,8 @@ static double piston_two_gases_norm2(const double *v, int n)
 /* (G^T G + mu (diag + 1)) x = -G^T F in the envelope L (Cholesky in place, then the two
    triangular solves); x in the ordering of N_POS_.  ERR_SINGULAR if a pivot is not
    positive (rounding, with mu too small for a rank-deficient G) */
-static int piston_two_gases_init_step(const int *mask, const double *F, const double *G, double mu,
-                             double *L, double *x)
+static int piston_two_gases_init_step(const int *mask, const int *tab, const double *F, const double *G,
+                             double mu, double *L, double *x)
 {
     const int *first = piston_two_gases_N_FIRST_, *ptr = piston_two_gases_N_PTR_;
     int a, b, c, k, e, f;
@@ -927,7 +947,8 @@ static int piston_two_gases_init_step(const int *mask, const double *F, const do
 int piston_two_gases_init_work(double t, const double *given, const int *mask, const double *p, double *y,
                      double *work, int *iwork)
 {
-    /* the work arrays, in this order (INIT_NWORK doubles; iwork is not used) */
+    /* the work arrays, in this order (INIT_NWORK doubles); iwork: the tables */
+    const int *const tab = iwork;
     double *const Jv = work;                                 /* JAC_NNZ: df/dy */
     double *const D = Jv + 13;   /* the derivatives of q, q', r */
     double *const F = D + 42;          /* NEQ: residuals */
@@ -939,11 +960,11 @@ int piston_two_gases_init_work(double t, const double *given, const int *mask, c
     double *const yt = d + piston_two_gases_NY;                        /* NY: the trial point */
     double scale = 1.0, f0, mu;
     int it, i, k, status;
-    (void)iwork;
+    piston_two_gases_init_tables_(iwork);
     for (k = 0; k < 2 * piston_two_gases_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = piston_two_gases_init_system(t, y, p, given, mask, F, G, Jv, D);
+    status = piston_two_gases_init_system(t, y, p, given, mask, tab, F, G, Jv, D);
     if (status != piston_two_gases_OK)
         return status;
     f0 = piston_two_gases_norm2(F, piston_two_gases_NEQ_);
@@ -953,14 +974,14 @@ int piston_two_gases_init_work(double t, const double *given, const int *mask, c
         if (sqrt(f0) <= 1e-13 * scale)
             return piston_two_gases_OK;
         /* Levenberg-Marquardt step; a larger mu if rounding makes the matrix indefinite */
-        for (mu = 1e-10; piston_two_gases_init_step(mask, F, G, mu, L, d) != piston_two_gases_OK; mu *= 1e3)
+        for (mu = 1e-10; piston_two_gases_init_step(mask, tab, F, G, mu, L, d) != piston_two_gases_OK; mu *= 1e3)
             if (mu > 1.0)
                 return piston_two_gases_ERR_INIT;
         /* backtracking: halve the step until the residual decreases */
         while (lambda > 1e-12) {
             for (i = 0; i < piston_two_gases_NY; ++i)
                 yt[i] = y[i] + lambda * d[piston_two_gases_N_POS_[i]];
-            status = piston_two_gases_init_system(t, yt, p, given, mask, Ft, Gt, Jv, D);
+            status = piston_two_gases_init_system(t, yt, p, given, mask, tab, Ft, Gt, Jv, D);
             if (status == piston_two_gases_OK) {
                 const double ft = piston_two_gases_norm2(Ft, piston_two_gases_NEQ_);
                 if (ft < f0) {
@@ -982,7 +1003,7 @@ int piston_two_gases_init_work(double t, const double *given, const int *mask, c
     }
     return sqrt(f0) <= 1e-9 * scale ? piston_two_gases_OK : piston_two_gases_ERR_INIT;
 }
-/* the work arrays on the stack when they are small (INIT_NWORK <= 32768) */
+/* the work arrays on the stack when they are small (INIT_NWORK + INIT_NIWORK / 2 <= 32768) */
 int piston_two_gases_init(double t, const double *given, const int *mask, const double *p, double *y)
 {
     double work[piston_two_gases_INIT_NWORK];
@@ -992,3 +1013,11 @@ int piston_two_gases_init(double t, const double *given, const int *mask, const 
 #undef piston_two_gases_NEQ_
 #undef piston_two_gases_NG_
 #undef piston_two_gases_NE_
+#undef piston_two_gases_G_PTR_
+#undef piston_two_gases_G_COL_
+#undef piston_two_gases_T_PTR_
+#undef piston_two_gases_T_D_
+#undef piston_two_gases_T_J_
+#undef piston_two_gases_N_POS_
+#undef piston_two_gases_N_FIRST_
+#undef piston_two_gases_N_PTR_

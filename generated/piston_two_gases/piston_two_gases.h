@@ -113,7 +113,7 @@
 #define piston_two_gases_JAC_NNZ 13
 /* work arrays of piston_two_gases_init_work (doubles, ints); piston_two_gases_init puts them on the stack */
 #define piston_two_gases_INIT_NWORK 219
-#define piston_two_gases_INIT_NIWORK 1
+#define piston_two_gases_INIT_NIWORK 271
 
 /* status codes */
 #define piston_two_gases_OK 0

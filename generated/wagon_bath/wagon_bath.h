@@ -110,7 +110,7 @@
 #define wagon_bath_JAC_NNZ 4
 /* work arrays of wagon_bath_init_work (doubles, ints); wagon_bath_init puts them on the stack */
 #define wagon_bath_INIT_NWORK 61
-#define wagon_bath_INIT_NIWORK 1
+#define wagon_bath_INIT_NIWORK 66
 
 /* status codes */
 #define wagon_bath_OK 0

@@ -363,20 +363,44 @@ int wagon_isolated_socs_residual_jac(double t, const double *q, const double *qd
    with D the nonzeros of dq/dy, dq'/dy, dq'/dz, dr/dy, dr/dz and Jv those of
    wagon_isolated_jac_sparse (dz/dy are rows of df/dy).  The normal matrix is kept in
    envelope storage after a reverse Cuthill-McKee ordering: column i of G is
-   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on. */
-static const int wagon_isolated_G_PTR_[wagon_isolated_NEQ_ + 1] = { 0, 1, 2, 3, 4, 5, 6, 8, 9 };
-static const int wagon_isolated_G_COL_[wagon_isolated_NG_] = { 0, 2, 2, 2, 1, 1, 1, 2, 1 };
-static const int wagon_isolated_T_PTR_[wagon_isolated_NG_ + 1] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9 };
-static const int wagon_isolated_T_D_[9] = { 0, 1, 2, 3, 4, 6, 7, 5, 8 };
-static const int wagon_isolated_T_J_[9] = { -1, -1, -1, -1, -1, 2, 2, -1, 2 };
-static const int wagon_isolated_N_POS_[wagon_isolated_NY] = { 2, 1, 0 };
-static const int wagon_isolated_N_FIRST_[wagon_isolated_NY] = { 0, 0, 2 };
-static const int wagon_isolated_N_PTR_[wagon_isolated_NY + 1] = { 0, 1, 3, 4 };
+   row N_POS_[i]; row a holds columns N_FIRST_[a] .. a from N_PTR_[a] on.
+   The tables live in iwork (``tab``), expanded from INIT_CODE_ by
+   wagon_isolated_init_tables_: segments (w, c, base[w], then step[w] if c > 1) of c
+   blocks of w values, value j of block i being base[j] + i * step[j] (the
+   cells of a chain repeat with constant steps, so the code stays small). */
+static const int wagon_isolated_INIT_CODE_[58] = { 1, 7, 0, 1, 3, 1, 8, 9, 0, 1, 3, 2, 0, 1, 3, 1,
+ 0, 1, 3, 2, -1, 1, 9, 1, 1, 1, 5, 0, 1, 4, 1, 6,
+ 7, 5, 8, 1, 5, -1, 0, 4, 1, 2, 2, -1, 2, 1, 3, 2,
+ -1, 7, 1, 0, 0, 2, 0, 1, 3, 4 };
+#define wagon_isolated_G_PTR_ (tab + 0)
+#define wagon_isolated_G_COL_ (tab + 9)
+#define wagon_isolated_T_PTR_ (tab + 18)
+#define wagon_isolated_T_D_ (tab + 28)
+#define wagon_isolated_T_J_ (tab + 37)
+#define wagon_isolated_N_POS_ (tab + 46)
+#define wagon_isolated_N_FIRST_ (tab + 49)
+#define wagon_isolated_N_PTR_ (tab + 52)
+
+static void wagon_isolated_init_tables_(int *tab)
+{
+    const int *s = wagon_isolated_INIT_CODE_;
+    const int *const end = s + 58;
+    while (s < end) {
+        const int w = s[0], c = s[1];
+        const int *const base = s + 2, *const step = base + w;
+        int i, j;
+        for (i = 0; i < c; ++i)
+            for (j = 0; j < w; ++j)
+                *tab++ = c > 1 ? base[j] + i * step[j] : base[j];
+        s = base + (c > 1 ? 2 * w : w);
+    }
+}
 
 /* F[k]: given coordinate/velocity k minus its target, or invariant k - 2 NQ, for the
    rows that count (mask; 0 for the others); G: their entries of dF/dy (see above) */
 static int wagon_isolated_init_system(double t, const double *y, const double *p, const double *given,
-                               const int *mask, double *F, double *G, double *Jv, double *D)
+                               const int *mask, const int *tab, double *F, double *G,
+                               double *Jv, double *D)
 {
     double q[wagon_isolated_NQ], qd[wagon_isolated_NQ], r[wagon_isolated_NINV > 0 ? wagon_isolated_NINV : 1];
     double z[2];
@@ -444,8 +468,8 @@ static double wagon_isolated_norm2(const double *v, int n)
 /* (G^T G + mu (diag + 1)) x = -G^T F in the envelope L (Cholesky in place, then the two
    triangular solves); x in the ordering of N_POS_.  ERR_SINGULAR if a pivot is not
    positive (rounding, with mu too small for a rank-deficient G) */
-static int wagon_isolated_init_step(const int *mask, const double *F, const double *G, double mu,
-                             double *L, double *x)
+static int wagon_isolated_init_step(const int *mask, const int *tab, const double *F, const double *G,
+                             double mu, double *L, double *x)
 {
     const int *first = wagon_isolated_N_FIRST_, *ptr = wagon_isolated_N_PTR_;
     int a, b, c, k, e, f;
@@ -506,7 +530,8 @@ static int wagon_isolated_init_step(const int *mask, const double *F, const doub
 int wagon_isolated_init_work(double t, const double *given, const int *mask, const double *p, double *y,
                      double *work, int *iwork)
 {
-    /* the work arrays, in this order (INIT_NWORK doubles; iwork is not used) */
+    /* the work arrays, in this order (INIT_NWORK doubles); iwork: the tables */
+    const int *const tab = iwork;
     double *const Jv = work;                                 /* JAC_NNZ: df/dy */
     double *const D = Jv + 3;   /* the derivatives of q, q', r */
     double *const F = D + 9;          /* NEQ: residuals */
@@ -518,11 +543,11 @@ int wagon_isolated_init_work(double t, const double *given, const int *mask, con
     double *const yt = d + wagon_isolated_NY;                        /* NY: the trial point */
     double scale = 1.0, f0, mu;
     int it, i, k, status;
-    (void)iwork;
+    wagon_isolated_init_tables_(iwork);
     for (k = 0; k < 2 * wagon_isolated_NQ; ++k)
         if (mask[k] && fabs(given[k]) > scale)
             scale = fabs(given[k]);
-    status = wagon_isolated_init_system(t, y, p, given, mask, F, G, Jv, D);
+    status = wagon_isolated_init_system(t, y, p, given, mask, tab, F, G, Jv, D);
     if (status != wagon_isolated_OK)
         return status;
     f0 = wagon_isolated_norm2(F, wagon_isolated_NEQ_);
@@ -532,14 +557,14 @@ int wagon_isolated_init_work(double t, const double *given, const int *mask, con
         if (sqrt(f0) <= 1e-13 * scale)
             return wagon_isolated_OK;
         /* Levenberg-Marquardt step; a larger mu if rounding makes the matrix indefinite */
-        for (mu = 1e-10; wagon_isolated_init_step(mask, F, G, mu, L, d) != wagon_isolated_OK; mu *= 1e3)
+        for (mu = 1e-10; wagon_isolated_init_step(mask, tab, F, G, mu, L, d) != wagon_isolated_OK; mu *= 1e3)
             if (mu > 1.0)
                 return wagon_isolated_ERR_INIT;
         /* backtracking: halve the step until the residual decreases */
         while (lambda > 1e-12) {
             for (i = 0; i < wagon_isolated_NY; ++i)
                 yt[i] = y[i] + lambda * d[wagon_isolated_N_POS_[i]];
-            status = wagon_isolated_init_system(t, yt, p, given, mask, Ft, Gt, Jv, D);
+            status = wagon_isolated_init_system(t, yt, p, given, mask, tab, Ft, Gt, Jv, D);
             if (status == wagon_isolated_OK) {
                 const double ft = wagon_isolated_norm2(Ft, wagon_isolated_NEQ_);
                 if (ft < f0) {
@@ -561,7 +586,7 @@ int wagon_isolated_init_work(double t, const double *given, const int *mask, con
     }
     return sqrt(f0) <= 1e-9 * scale ? wagon_isolated_OK : wagon_isolated_ERR_INIT;
 }
-/* the work arrays on the stack when they are small (INIT_NWORK <= 32768) */
+/* the work arrays on the stack when they are small (INIT_NWORK + INIT_NIWORK / 2 <= 32768) */
 int wagon_isolated_init(double t, const double *given, const int *mask, const double *p, double *y)
 {
     double work[wagon_isolated_INIT_NWORK];
@@ -571,3 +596,11 @@ int wagon_isolated_init(double t, const double *given, const int *mask, const do
 #undef wagon_isolated_NEQ_
 #undef wagon_isolated_NG_
 #undef wagon_isolated_NE_
+#undef wagon_isolated_G_PTR_
+#undef wagon_isolated_G_COL_
+#undef wagon_isolated_T_PTR_
+#undef wagon_isolated_T_D_
+#undef wagon_isolated_T_J_
+#undef wagon_isolated_N_POS_
+#undef wagon_isolated_N_FIRST_
+#undef wagon_isolated_N_PTR_

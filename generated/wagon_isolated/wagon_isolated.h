@@ -108,7 +108,7 @@
 #define wagon_isolated_JAC_NNZ 3
 /* work arrays of wagon_isolated_init_work (doubles, ints); wagon_isolated_init puts them on the stack */
 #define wagon_isolated_INIT_NWORK 56
-#define wagon_isolated_INIT_NIWORK 1
+#define wagon_isolated_INIT_NIWORK 56
 
 /* status codes */
 #define wagon_isolated_OK 0
