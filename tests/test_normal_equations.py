@@ -1,24 +1,19 @@
 """NAME_init's sparse normal equations (socs_compiler.normal_equations): the tables on
 small inputs, the envelope on random patterns, and the generated init on a chain."""
 
-import ctypes
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from socs_compiler.diagnostics import Source
-from socs_compiler.driver import run
-from socs_compiler.emit import emit, write_model
 from socs_compiler.normal_equations import (_envelope, normal_equations, run_length_code,
                                             run_length_decode)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import chain  # noqa: E402
-from test_codegen import CC, CModel, compile_c, import_module  # noqa: E402
+from test_cell_loops import _build  # noqa: E402  (chain N compiled, as there)
+from test_codegen import CC  # noqa: E402
 
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler")
 
@@ -109,20 +104,11 @@ def test_run_length_code_round_trips(seed):
     assert len(run_length_code(structured)) < 20
 
 
-def _chain(n, folder):
-    comp = run(Source(f"chain_{n}.socs", chain.chain_spec(n)))
-    gen = emit(comp.reduction, comp.source.text)
-    (out,) = write_model(gen, folder)
-    name = f"chain_{n}"
-    meta = json.loads(gen.text(f"{name}.json"))
-    lib = ctypes.CDLL(str(compile_c(out, name)))
-    return CModel(lib, name, meta), import_module(out / f"{name}.py"), meta, gen.text(f"{name}.c")
-
-
 @needs_cc
 def test_chain_init_is_sparse_and_agrees_with_numpy(tmp_path):
-    small, _, meta_small, text8 = _chain(8, tmp_path / "a")
-    c, py, meta, text16 = _chain(16, tmp_path / "b")
+    gen8, small, _, meta_small = _build(8, True, tmp_path / "a")
+    gen16, c, py, meta = _build(16, True, tmp_path / "b")
+    text8, text16 = gen8.text("chain_8.c"), gen16.text("chain_16.c")
     # the work arrays grow linearly with the cells (they were O(NY^2): NY x NY matrices)
     w8, w16 = meta_small["sizes"]["init_nwork"], meta["sizes"]["init_nwork"]
     assert w16 < 2.2 * w8
