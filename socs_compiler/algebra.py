@@ -87,7 +87,20 @@ def factor_list(expr: sp.Expr) -> tuple[sp.Expr, list[tuple[sp.Expr, int]]]:
         got = _evidently_irreducible(expr)
     except sp.PolynomialError:                  # e.g. a generator 1/d: not a polynomial
         got = None
-    return got if got is not None else sp.factor_list(expr)
+    if got is not None:
+        return got
+    try:
+        return sp.factor_list(expr)
+    except TypeError:
+        # sympy sorts the factors by their exponents and cannot order symbolic ones
+        # (V**(1/alpha): "cannot determine truth value of Relational: 1/alpha < 1");
+        # the factors of factor_terms are a coarser factorisation, still exact
+        coeff, rest = sp.factor_terms(expr).as_coeff_Mul()
+        out = []
+        for f in sp.Mul.make_args(rest):
+            base, exp = f.as_base_exp()
+            out.append((base, int(exp)) if exp.is_Integer and exp > 0 else (f, 1))
+        return coeff, out
 
 
 def diff_terms(expr: sp.Expr, sym: sp.Symbol) -> sp.Expr:

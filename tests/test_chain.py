@@ -153,6 +153,26 @@ def test_factor_list_is_sympys():
         assert factor_list(p) == sp.factor_list(p), p
 
 
+def test_factor_list_of_symbolic_exponents_where_sympy_cannot_sort():
+    # found by tests/test_fuzz.py (specs/piston_adiabatic_energy.socs without V > 0):
+    # sympy's factor_list raises "cannot determine truth value of Relational"
+    V, P, k, alpha = sp.symbols("V P k alpha")
+    expr = 3 * P * V ** ((alpha + 1) / alpha) * (P - k) ** 2
+    with pytest.raises(TypeError):
+        sp.factor_list(expr)
+    coeff, got = factor_list(expr)
+    assert sp.expand(coeff * sp.Mul(*[f ** j for f, j in got]) - expr) == 0
+    assert (P - k, 2) in got and coeff == 3
+
+
+def test_spec_whose_factors_sympy_cannot_sort_gets_a_diagnostic(tmp_path):
+    from socs_compiler import cli
+    text = (REPO / "specs" / "piston_adiabatic_energy.socs").read_text()
+    path = tmp_path / "energy.socs"
+    path.write_text(text.replace("    V > 0 ", "    V     "))
+    assert cli.main(["check", "-q", str(path)]) == 1        # an error, not an internal error (3)
+
+
 def test_factor_list_keeps_sympys_order_of_equal_looking_factors():
     # nu and exp(S_c/nu) have the same dense representation in their own generators;
     # sympy keeps them in the order of the product (piston_dissipative_physical's glde)
