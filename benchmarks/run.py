@@ -1,11 +1,13 @@
 """Compile time per stage of the N-piston chain (benchmarks/chain.py), N = 1, 2, 5, ...
 
     python benchmarks/run.py [N ...] [--repeat 3] [--cheap 20] [--timeout 600]
-                             [--no-emit] [--no-gcc] [--readme] [--json FILE]
+                             [--no-emit] [--no-gcc] [--rolled] [--readme] [--json FILE]
 
-For each N the chain's spec goes through the driver up to the reduction
-(read, parse, model, legendre, variational, structure, reduction: the driver's
-own timings), then socs_compiler.emit.emit, then gcc on the generated C with
+For each N the chain's spec (with --rolled its form with indexed families,
+which unrolls to the same equations and C) goes through the driver up to the
+reduction (read, parse, model, legendre, variational, structure, reduction:
+the driver's own timings; "parse" includes the families stage, which unrolls
+the rolled form and does nothing on the unrolled one), then socs_compiler.emit.emit, then gcc on the generated C with
 the flags of the C backend (socs_compiler.api.CFLAGS: -std=c99 -O2 -fPIC
 -shared).  Every run is a fresh subprocess (cold sympy caches, comparable
 runs) killed after --timeout seconds; the stages it did not finish are shown
@@ -39,22 +41,24 @@ ALL = FRONT + ("emit", "gcc")
 # --------------------------------------------------------------------------
 # worker: one N, one run, one JSON object per line on stdout as stages finish
 # --------------------------------------------------------------------------
-def worker(n: int, do_emit: bool, do_gcc: bool) -> int:
+def worker(n: int, do_emit: bool, do_gcc: bool, rolled: bool = False) -> int:
     sys.path.insert(0, str(ROOT))
     sys.path.insert(0, str(ROOT / "benchmarks"))
-    from chain import chain_spec
+    from chain import chain_spec, rolled_chain_spec
     from socs_compiler.diagnostics import Source
     from socs_compiler.driver import run
 
     def say(**kw):
         print(json.dumps(kw), flush=True)
 
-    text = chain_spec(n)
+    text = rolled_chain_spec(n) if rolled else chain_spec(n)
     comp = run(Source(f"chain_{n}.socs", text), until="thermodynamics")
     if comp.reduction is None:
         say(error="; ".join(d.message for d in comp.diagnostics if d.severity == "error"))
         return 1
-    for name, seconds in comp.timings:
+    timings = dict(comp.timings)
+    timings["parse"] = timings.get("parse", 0.0) + timings.pop("families", 0.0)
+    for name, seconds in timings.items():
         say(stage=name, seconds=seconds)
     say(dof=comp.reduction.dof, states=len(comp.reduction.states),
         coordinates=len(comp.model.coordinates), spec_bytes=len(text.encode()))
@@ -97,6 +101,8 @@ def one_run(n: int, args) -> dict:
         cmd.append("--no-emit")
     if args.no_gcc:
         cmd.append("--no-gcc")
+    if args.rolled:
+        cmd.append("--rolled")
     out: dict = {"stages": {}, "timed_out": False}
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             cwd=str(ROOT))
@@ -234,7 +240,9 @@ def _header(machine: str, args) -> str:
     return (f"Machine: {machine}.  Seconds per stage, median of up to {args.repeat} runs "
             f"(fresh process each; sizes whose first run exceeds {args.cheap:g} s are run once); "
             f"each run is stopped after {args.timeout:.0f} s.  `gcc` is "
-            "`gcc -std=c99 -O2 -fPIC -shared` on the generated NAME.c.")
+            "`gcc -std=c99 -O2 -fPIC -shared` on the generated NAME.c."
+            + ("  The chain's rolled form (`chain.py --rolled N`, indexed families; `parse` "
+               "includes their unrolling)." if getattr(args, "rolled", False) else ""))
 
 
 def write_readme(text: str) -> None:
@@ -258,13 +266,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--timeout", type=float, default=600.0, help="seconds per run (default 600)")
     ap.add_argument("--no-emit", action="store_true", help="stop after the reduction")
     ap.add_argument("--no-gcc", action="store_true", help="do not compile the generated C")
+    ap.add_argument("--rolled", action="store_true",
+                    help="compile the chain's rolled form (indexed families, chain.py --rolled)")
     ap.add_argument("--readme", action="store_true", help="write the tables into benchmarks/README.md")
     ap.add_argument("--json", help="also write the raw figures to this file")
     ap.add_argument("--from-json", help="render the tables of an earlier --json run instead of measuring")
     ap.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker is not None:
-        return worker(args.worker, not args.no_emit, not args.no_gcc)
+        return worker(args.worker, not args.no_emit, not args.no_gcc, args.rolled)
     if args.from_json:
         saved = json.loads(Path(args.from_json).read_text())
         results = {int(n): r for n, r in saved["results"].items()}

@@ -3,18 +3,21 @@
 The compiler is a pipeline of stages; each is a function from one immutable
 IR to the next, and :func:`socs_compiler.driver.run` returns every IR.
 
-=================================  ==========================  =================================
-stage (module.function)            input                       output
-=================================  ==========================  =================================
-``syntax.parse``                   spec text (``Source``)      ``syntax.ast.SpecAST``
-``model.build_model``              ``SpecAST``                 ``model.SOCS``
-``variational.eliminate_variations``  ``SOCS``                 ``VariationalElimination``
-``structure.analyse_structure``    ``VariationalElimination``  ``StructuralAnalysis``
-``reduction.reduce_equations``     ``StructuralAnalysis``      ``EquationsOfMotion``
-``emit.emit``                      ``EquationsOfMotion``       ``emit.GeneratedModel`` (files)
-=================================  ==========================  =================================
+====================================  ==========================  ===============================
+stage (module.function)               input                       output
+====================================  ==========================  ===============================
+``syntax.parse``                      spec text (``Source``)      ``syntax.ast.SpecAST``
+``syntax.families.expand_families``   ``SpecAST``                 ``SpecAST`` (families unrolled)
+``model.build_model``                 ``SpecAST``                 ``model.SOCS``
+``variational.eliminate_variations``  ``SOCS``                    ``VariationalElimination``
+``structure.analyse_structure``       ``VariationalElimination``  ``StructuralAnalysis``
+``reduction.reduce_equations``        ``StructuralAnalysis``      ``EquationsOfMotion``
+``emit.emit``                         ``EquationsOfMotion``       ``emit.GeneratedModel`` (files)
+====================================  ==========================  ===============================
 
 - parse: lexer + Pratt parser; spec text never reaches eval/sympify.
+- families: indexed families (``for i in 1..N:``, ``x[i]``, ``sum(...)``)
+  unrolled into the flat spec a user would write by hand.
 - model: names resolved, sympy expressions built node by node, every rule of
   docs/spec-language.md checked (Definition "dsocs" of the paper).
 - variational: EL_i = d/dt dL/dq'^i - dL/dq^i projected on a fraction-free

@@ -111,11 +111,12 @@ class ModelError(ValueError):
 # --------------------------------------------------------------------------
 # loading
 # --------------------------------------------------------------------------
-def load(spec: str | os.PathLike | Source) -> "Spec":
+def load(spec: str | os.PathLike | Source, sizes: dict[str, int] | None = None) -> "Spec":
     """Load a spec from a path, or from its text (a string with a newline).
 
-    Runs every stage of the compiler; raises :class:`LoadError` when the spec
-    has errors or its motion is not determined.
+    ``sizes`` overrides sizes of the spec's 'sizes' section (indexed families), e.g.
+    ``load("chain.socs", sizes={"N": 100})``.  Runs every stage of the compiler;
+    raises :class:`LoadError` when the spec has errors or its motion is not determined.
     """
     from .driver import run
     if isinstance(spec, Source):
@@ -124,7 +125,7 @@ def load(spec: str | os.PathLike | Source) -> "Spec":
         source, path = Source("<string>", spec), None
     else:
         source, path = None, os.fspath(spec)
-    comp = run(source if source is not None else path, until="emit")
+    comp = run(source if source is not None else path, until="emit", sizes=sizes)
     errors = [d for d in comp.diagnostics if d.severity == "error"]
     if errors or comp.generated is None:
         lines = [d.render() for d in sorted(comp.diagnostics, key=sort_key)]

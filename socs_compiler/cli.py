@@ -19,6 +19,7 @@ from .emit import write_model
 from .report import check_report
 from .simulate import add_arguments as add_simulate_arguments, command as cmd_simulate
 from .spec_text import spec_text
+from .syntax.families import size_overrides
 
 EXIT_OK, EXIT_ERRORS, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
 
@@ -41,6 +42,8 @@ def _parser() -> argparse.ArgumentParser:
     chk.add_argument("specs", nargs="+", metavar="SPEC", help="a .socs file")
     chk.add_argument("--latex", action="store_true", help="also print the equations in LaTeX")
     chk.add_argument("--quiet", "-q", action="store_true", help="print diagnostics only")
+    chk.add_argument("--size", action="append", default=[], metavar="NAME=N",
+                     help="set a size of the spec's 'sizes' section (repeatable), e.g. --size N=100")
     chk.add_argument("--expand", action="store_true",
                      help="print the SOCS triple (L, C_K, C_V) as a plain spec: for a spec in "
                           "thermodynamic form, the triple the compiler built from its subsystems, "
@@ -56,6 +59,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="output folder (created if missing)")
     cmp.add_argument("--quiet", "-q", action="store_true",
                      help="print diagnostics only, not the folders written")
+    cmp.add_argument("--size", action="append", default=[], metavar="NAME=N",
+                     help="set a size of the spec's 'sizes' section (repeatable), e.g. --size N=100")
     cmp.add_argument("--target", choices=("c", "fmu"), default="c",
                      help="c (default): DIR/NAME/ with C, numpy and metadata; fmu: DIR/NAME.fmu, "
                           "an FMI 2.0 Model Exchange FMU built with the FMI headers of the "
@@ -76,10 +81,22 @@ def _print_diagnostics(items, stream) -> None:
         print(d.render(), file=stream)
 
 
+def _sizes(args) -> dict[str, int] | None:
+    """The --size options; None (after a message) when one is malformed."""
+    try:
+        return size_overrides(args.size)
+    except ValueError as exc:
+        print(f"socs: error: {exc}", file=sys.stderr)
+        return None
+
+
 def cmd_check(args) -> int:
     status = EXIT_OK
+    sizes = _sizes(args)
+    if sizes is None:
+        return EXIT_USAGE
     for path in args.specs:
-        comp = run(path, until="thermodynamics")
+        comp = run(path, until="thermodynamics", sizes=sizes)
         if args.expand and comp.model is not None:
             print(spec_text(comp.model))
         elif not args.quiet and comp.model is not None:
@@ -101,13 +118,16 @@ def _report_counts(path, diagnostics) -> bool:
 
 
 def cmd_compile(args) -> int:
+    sizes = _sizes(args)
+    if sizes is None:
+        return EXIT_USAGE
     if args.target == "fmu":
         from .fmu import command
-        return command(args)
+        return command(args, sizes)
     comps = []
     failed = False
     for path in args.specs:
-        comp = run(path, until="emit")
+        comp = run(path, until="emit", sizes=sizes)
         _print_diagnostics(comp.diagnostics, sys.stderr)
         failed |= _report_counts(path, comp.diagnostics) or comp.generated is None
         comps.append(comp)

@@ -14,18 +14,20 @@ from .diagnostics import CompileError, Diagnostic, Diagnostics, Source
 from .emit import EmitError, GeneratedModel, emit
 from .model import SOCS, build_model
 from .syntax import SpecAST, parse, read_source
+from .syntax.families import expand_families
 from .reduction import EquationsOfMotion, reduce_equations
 from .structure import StructuralAnalysis, analyse_structure
 from .thermodynamics import ThermodynamicReport, check_structure, check_thermodynamics
 from .variational import VariationalElimination, eliminate_variations
 
-STAGES = ("parse", "model", "variational", "structure", "reduction", "thermodynamics", "emit")
+STAGES = ("parse", "families", "model", "variational", "structure", "reduction", "thermodynamics", "emit")
 
 
 @dataclass(frozen=True)
 class Compilation:
     source: Source | None
-    ast: SpecAST | None = None
+    ast: SpecAST | None = None          # as parsed, families and all
+    unrolled: SpecAST | None = None     # families unrolled: the model stage's input
     model: SOCS | None = None
     variational: VariationalElimination | None = None
     structure: StructuralAnalysis | None = None
@@ -60,19 +62,21 @@ def _emit(eom: EquationsOfMotion, source: Source | None, diags: Diagnostics):
         return None
 
 
-def run(spec: str | Source | SOCS, until: str = "reduction") -> Compilation:
+def run(spec: str | Source | SOCS, until: str = "reduction",
+        sizes: dict[str, int] | None = None) -> Compilation:
     """Run the stages up to ``until`` on a path, a Source or a SOCS from the API.
 
+    ``sizes`` overrides sizes of the spec's 'sizes' section (indexed families).
     Bad input never raises: the diagnostics are in the result.
     """
     diags = Diagnostics()
     timer = _Timer()
     stop = STAGES.index(until)
-    source = ast = model = None
+    source = ast = unrolled = model = None
     state: dict[str, object] = {}
 
     def result() -> Compilation:
-        return Compilation(source, ast, model, state.get("variational"), state.get("structure"),
+        return Compilation(source, ast, unrolled, model, state.get("variational"), state.get("structure"),
                            state.get("reduction"), state.get("thermodynamics"),
                            state.get("generated"), tuple(timer.timings),
                            diags.items)
@@ -85,9 +89,12 @@ def run(spec: str | Source | SOCS, until: str = "reduction") -> Compilation:
             ast = timer("parse", parse, source, diags)
             if stop == 0:
                 return result()
+            unrolled = timer("families", expand_families, ast, diags, sizes)
+            if unrolled is None or stop == 1:
+                return result()
             # the model stage runs after syntax errors too, to report all errors at once
-            model = timer("model", build_model, ast, diags)
-            if model is None or diags.has_errors or stop == 1:
+            model = timer("model", build_model, unrolled, diags)
+            if model is None or diags.has_errors or stop == 2:
                 return result()
         # consistency lint and Legendre need only the model (part of the
         # thermodynamics stage, run early so their errors explain later ones)
@@ -95,17 +102,17 @@ def run(spec: str | Source | SOCS, until: str = "reduction") -> Compilation:
         if diags.has_errors:
             return result()
         state["variational"] = timer("variational", eliminate_variations, model, diags)
-        if diags.has_errors or stop == 2:
-            return result()
-        state["structure"] = timer("structure", analyse_structure, state["variational"], diags)
         if diags.has_errors or stop == 3:
             return result()
-        state["reduction"] = timer("reduction", reduce_equations, state["structure"], diags)
+        state["structure"] = timer("structure", analyse_structure, state["variational"], diags)
         if diags.has_errors or stop == 4:
+            return result()
+        state["reduction"] = timer("reduction", reduce_equations, state["structure"], diags)
+        if diags.has_errors or stop == 5:
             return result()
         state["thermodynamics"] = timer("thermodynamics", check_thermodynamics,
                                         state["reduction"], diags, state["legendre"])
-        if diags.has_errors or stop == 5:
+        if diags.has_errors or stop == 6:
             return result()
         state["generated"] = timer("emit", _emit, state["reduction"], source, diags)
     except CompileError as exc:

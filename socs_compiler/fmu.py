@@ -263,14 +263,15 @@ def build_fmu(generated, outdir: str | os.PathLike, *, cc: str | None = None) ->
     return final
 
 
-def command(args) -> int:
-    """``socs compile --target fmu SPEC... -o DIR``: every FMU, or none (exit 1)."""
+def command(args, sizes: dict[str, int] | None = None) -> int:
+    """``socs compile --target fmu SPEC... -o DIR``: every FMU, or none (exit 1);
+    sizes: the --size options."""
     from .api import LoadError, load
     from .diagnostics import sort_key
     specs, failed = [], False
     for path in args.specs:
         try:
-            spec = load(path)
+            spec = load(path, sizes=sizes)
         except LoadError as exc:
             for d in sorted(exc.diagnostics, key=sort_key):
                 print(d.render(), file=sys.stderr)

@@ -463,6 +463,36 @@ SYSTEMS: tuple[System, ...] = (
               r"+\frac{\kappa(T_{1}-T_{2})^{2}}{T_{1}T_{2}}",
               lambda s: s("mu") * s("x", 1) ** 2 * (1 / s("T_1") + 1 / s("T_2")) / 2
               + s("kappa") * (s("T_1") - s("T_2")) ** 2 / (s("T_1") * s("T_2")), kind="sigma"))),
+    System("piston_chain", "Chain of three dissipative pistons whose containers conduct heat to "
+           "their neighbours (indexed families)", "new", "on Sec. 2.3, 3.3.4",
+           "(enm), (ce), (Fl), (Ec:ECF2), cell by cell",
+           (E("(enm), each cell", "m x_i'' = -m g + N0 R T_i/x_i - mu x_i'  (i = 1, 2, 3)",
+              r"m\ddot{x}_{i}=-mg+\frac{N_{0}RT_{i}}{x_{i}}-\mu\dot{x}_{i}",
+              lambda s: tuple(s("m") * s(f"x_{i}", 2) + s("m") * s("g")
+                              - s("N0") * s("R") * s(f"T_{i}") / s(f"x_{i}")
+                              + s("mu") * s(f"x_{i}", 1) for i in (1, 2, 3))),
+            E("(Ec:ECF2), each cell", "T_i' = kappa a_h x_i/(alpha N0 R) (T_c_i - T_i)",
+              r"\dot{T}_{i}=\frac{\kappa a_{h}x_{i}}{\alpha N_{0}R}\left(T_{c,i}-T_{i}\right)",
+              lambda s: tuple(s(f"T_{i}", 1) - s("kappa") * s("a_h") * s(f"x_{i}")
+                              / (s("alpha") * s("N0") * s("R")) * (s(f"T_c_{i}") - s(f"T_{i}"))
+                              for i in (1, 2, 3))),
+            E("(Fl), middle cell", "(m x_2'' + m g) x_2' + nu T_c_2' = kappa a_h x_2 (T_2 - T_c_2) "
+              "+ kappa_n (T_c_1 - T_c_2) - kappa_n (T_c_2 - T_c_3)",
+              r"\left(m\ddot{x}_{2}+mg\right)\dot{x}_{2}+\nu\dot{T}_{c,2}=\kappa a_{h}x_{2}"
+              r"\left(T_{2}-T_{c,2}\right)+\kappa_{n}\left(T_{c,1}-T_{c,2}\right)"
+              r"-\kappa_{n}\left(T_{c,2}-T_{c,3}\right)",
+              lambda s: (s("m") * s("x_2", 2) + s("m") * s("g")) * s("x_2", 1)
+              + s("nu") * s("T_c_2", 1) - s("kappa") * s("a_h") * s("x_2") * (s("T_2") - s("T_c_2"))
+              - s("kappa_n") * (s("T_c_1") - s("T_c_2")) + s("kappa_n") * (s("T_c_2") - s("T_c_3"))),
+            E("spec header", "E = sum_i (m x_i'^2/2 + m g x_i + alpha N0 R T_i + nu T_c_i) is conserved",
+              r"E=\sum_{i}\left(\frac{m\dot{x}_{i}^{2}}{2}+mgx_{i}+\alpha N_{0}RT_{i}+\nu T_{c,i}\right)",
+              lambda s: sum(s("m") * s(f"x_{i}", 1) ** 2 / 2 + s("m") * s("g") * s(f"x_{i}")
+                            + s("alpha") * s("N0") * s("R") * s(f"T_{i}") + s("nu") * s(f"T_c_{i}")
+                            for i in (1, 2, 3)), kind="conserved")),
+           counterparts=("piston_dissipative",),
+           remark="Written once with indexed families (docs/spec-language.md, sec. 9) and unrolled "
+                  "by the compiler; `--size N=...` compiles any length. The neighbours' fluxes "
+                  "telescope, so the total energy is conserved."),
     System("heat_conduction_two_bodies", "Two bodies exchanging heat by Fourier's law", "new",
            "not in the paper", "",
            (E("spec header", "U_1 + U_2 is conserved", r"\frac{d}{dt}\left(U_{1}+U_{2}\right)=0",

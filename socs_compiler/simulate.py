@@ -1177,6 +1177,8 @@ def add_arguments(ap) -> None:
                     help="start time (default 0)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="set a parameter (repeatable); the others keep the spec's defaults")
+    ap.add_argument("--size", action="append", default=[], metavar="NAME=N",
+                    help="set a size of the spec's 'sizes' section (repeatable), e.g. --size N=100")
     ap.add_argument("--init", action="append", default=[], metavar="NAME=VALUE",
                     help="initial value of a coordinate (x=15, T=25) or velocity (\"x'=0\") "
                          "(repeatable); the spec's initial values fill the rest, and the state "
@@ -1260,13 +1262,15 @@ def command(args, stdout=None, stderr=None) -> int:
         print(f"socs: error: {msg}", file=stderr)
         return code
 
+    from .syntax.families import size_overrides
     try:
         params = _assignments(args.set, "--set")
         init = _assignments(args.init, "--init")
+        sizes = size_overrides(args.size)
     except ValueError as exc:
         return error(exc, 2)
     try:
-        spec = load(args.spec)
+        spec = load(args.spec, sizes=sizes)
     except LoadError as exc:
         print(str(exc).split("\n", 1)[1] if "\n" in str(exc) else exc, file=stderr)
         n = sum(d.severity == "error" for d in exc.diagnostics)

@@ -485,7 +485,8 @@ def test_socs_residual_vanishes_on_the_wagon_closed_form(outdir):
 # status codes
 # --------------------------------------------------------------------------
 OUTSIDE = {name: ("x", -1.0) for name in DETERMINED if name.startswith("piston")}
-OUTSIDE.update({"wagon_isolated": ("U", -1.0), "wagon_bath": ("U", -1.0)})
+OUTSIDE.update({"wagon_isolated": ("U", -1.0), "wagon_bath": ("U", -1.0),
+                "piston_chain": ("x_2", -1.0)})
 
 
 @needs_cc

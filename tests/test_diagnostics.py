@@ -132,13 +132,11 @@ def test_unterminated_string(compile_text):
     assert at(d) == (3, 9)
 
 
-def test_reserved_indexed_syntax_is_not_supported_yet(compile_text):
+def test_index_on_a_name_that_is_no_family(compile_text):
+    # x[i] was reserved syntax; families are tested in test_families.py
     d = the_error(compile_text(edit(BASE_SPEC, ck_state="    state: U[1] = nu*T")))
-    assert "not supported yet" in d.message
-    assert at(d) == (14, 13)
-    d = errors(compile_text(edit(BASE_SPEC, ck_state="    for i in 1..N:")))[0]
-    assert "not supported yet" in d.message
-    assert at(d) == (14, 5)
+    assert d.message == "'U' is not an indexed family: write U without an index"
+    assert at(d) == (14, 12)
 
 
 def test_bad_header(compile_text):

@@ -65,10 +65,28 @@ class Variation(Expr):
 
 @dataclass(frozen=True)
 class Indexed(Expr):
-    """x[i]: reserved for indexed families (docs/spec-language.md)."""
+    """x[i], x[i + 1], x[i, j]: an element of an indexed family (docs/spec-language.md, sec. 9)."""
     base: str
-    index: Expr
-    location: Location
+    indices: tuple[Expr, ...]
+    location: Location          # from the name to the closing ']'
+
+
+@dataclass(frozen=True)
+class Range:
+    """'for i in first..last': the index and its bounds, integer expressions of sizes."""
+    index: str
+    index_location: Location
+    first: Expr
+    last: Expr
+    location: Location          # of 'for'
+
+
+@dataclass(frozen=True)
+class Sum(Expr):
+    """sum(body for i in first..last)."""
+    body: Expr
+    range: Range
+    location: Location          # of 'sum'
 
 
 @dataclass(frozen=True)
@@ -108,10 +126,19 @@ class Statement:
 
 
 @dataclass(frozen=True)
+class Family:
+    """'for i in first..last:' and the statements indented under it (families nest)."""
+    range: Range
+    statements: tuple["Statement | Family", ...]
+    location: Location          # of 'for'
+    broken: int = 0             # statements of the body that had a syntax error
+
+
+@dataclass(frozen=True)
 class Section:
     kind: str                   # coordinates parameters definitions lagrangian kinematic ...
     group: str | None           # 'M' or 'T' for coordinates, the name for a subsystem
-    statements: tuple[Statement, ...]
+    statements: tuple[Statement | Family, ...]   # families only before the families stage
     location: Location
     # statements under the header that had a syntax error (already reported):
     # the section is not "empty", its statements are broken
@@ -128,3 +155,6 @@ class SpecAST:
     # names whose declaring statement had a syntax error: later stages do not
     # report them as unknown, which would only repeat the first error
     broken_names: frozenset[str] = frozenset()
+    # the spec uses indexed families (a 'sizes' section, 'for', x[i] or sum(...)):
+    # the families stage has work to do; without them it passes the tree through
+    families: bool = False

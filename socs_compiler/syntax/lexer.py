@@ -20,7 +20,9 @@ MAX_LITERAL_EXPONENT = 308
 SECTION_WORDS = ("coordinates", "parameters", "definitions", "lagrangian",
                  "kinematic", "variational", "initial", "outputs",
                  # thermodynamic form (docs/thermodynamic-form.md, paper Sec. 3.4)
-                 "subsystem", "forces", "heat")
+                 "subsystem", "forces", "heat",
+                 # indexed families (docs/spec-language.md, sec. 9)
+                 "sizes")
 
 _SECTION_LINE = re.compile(
     r"^[ \t]*(?:%s)\b[^#\n]*:[ \t]*(?:#.*)?$" % "|".join(SECTION_WORDS))

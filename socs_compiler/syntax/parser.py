@@ -31,6 +31,7 @@ class Parser:
         self.tokens: list[Token] = tokenize(source, diags)
         self.pos = 0
         self.broken: set[str] = set()
+        self.families = False           # a 'sizes' section, 'for', x[i] or sum(... for ...)
 
     # -- token helpers ---------------------------------------------------
     @property
@@ -112,7 +113,7 @@ class Parser:
                         f"':'), found {self.describe(tok)}", tok.location)
                 self.skip_line()
         return ast.SpecAST(self.source, name, name_loc, desc, tuple(sections),
-                           frozenset(self.broken))
+                           frozenset(self.broken), self.families)
 
     def parse_header(self):
         tok = self.tok
@@ -165,7 +166,15 @@ class Parser:
             self.diags.error(f"unexpected {self.describe(self.tok)} after section header; "
                              "statements go on the following lines", self.tok.location)
         self.skip_line()
-        statements: list[ast.Statement] = []
+        if head.text == "sizes":
+            self.families = True
+        statements, broken = self.parse_items(None)
+        return ast.Section(head.text, group, tuple(statements), head.location, broken)
+
+    def parse_items(self, for_tok: Token | None):
+        """The statements of a section, or of a family's body: the lines indented
+        deeper than its 'for' (for_tok); a syntax error costs one statement."""
+        items: list[ast.Statement | ast.Family] = []
         broken = 0
         while True:
             self.skip_blank()
@@ -173,21 +182,73 @@ class Parser:
                 break
             if self.tok.kind == "IDENT" and self.tok.text == "system":
                 break
+            if for_tok is not None and self.tok.location.col <= for_tok.location.col:
+                break
             start = self.tok
+            if start.kind == "IDENT" and start.text == "for":
+                family = self.parse_family()
+                if family is None:
+                    broken += 1
+                else:
+                    items.append(family)
+                continue
             try:
-                statements.append(self.parse_statement())
+                items.append(self.parse_statement())
             except _Abort:
                 broken += 1
                 if start.kind == "IDENT":
                     self.broken.add(start.text)
                 self.skip_line()
-        return ast.Section(head.text, group, tuple(statements), head.location, broken)
+        return items, broken
+
+    # -- indexed families (docs/spec-language.md, sec. 9) --------------------
+    def parse_range(self, for_tok: Token) -> ast.Range:
+        """'i in first..last' after 'for'."""
+        if self.tok.kind != "IDENT":
+            self.fail(f"expected the index after 'for', as in 'for i in 1..N', "
+                      f"found {self.describe(self.tok)}")
+        index = self.advance()
+        if not (self.tok.kind == "IDENT" and self.tok.text == "in"):
+            self.fail(f"expected 'in' after 'for {index.text}', as in 'for {index.text} in 1..N', "
+                      f"found {self.describe(self.tok)}")
+        self.advance()
+        first = self.parse_expression(0)
+        self.expect_op("..", "between the first and the last index, as in 'for i in 1..N'")
+        last = self.parse_expression(0)
+        return ast.Range(index.text, index.location, first, last, for_tok.location)
+
+    def parse_family(self) -> ast.Family | None:
+        """'for i in first..last:' and its indented body; None after a broken header
+        (the body is skipped: its indices would only give more errors)."""
+        self.families = True
+        for_tok = self.advance()
+        try:
+            rng = self.parse_range(for_tok)
+            self.expect_op(":", "at the end of 'for ... in first..last'")
+            if self.tok.kind not in ("NEWLINE", "EOF"):
+                self.fail(f"unexpected {self.describe(self.tok)} after 'for ...:'; the family's "
+                          "statements go on the following lines, indented")
+        except _Abort:
+            self.skip_line()
+            while True:
+                self.skip_blank()
+                if (self.tok.kind == "EOF" or self.at_section_header()
+                        or self.tok.location.col <= for_tok.location.col):
+                    return None
+                if self.tok.kind == "IDENT":
+                    self.broken.add(self.tok.text)  # declared in the skipped body
+                self.skip_line()
+        self.skip_line()
+        body, broken = self.parse_items(for_tok)
+        if not body and not broken:
+            self.diags.error("empty family: indent its statements under 'for ...:'",
+                             for_tok.location)
+            broken = 1                          # its section is not "empty": it is broken
+        return ast.Family(rng, tuple(body), for_tok.location, broken)
 
     # -- statements ------------------------------------------------------
     def parse_statement(self) -> ast.Statement:
         first = self.tok
-        if first.kind == "IDENT" and first.text == "for":
-            self.fail("indexed families ('for i in 1..N') are reserved syntax, not supported yet")
         label = label_loc = None
         if first.kind == "IDENT" and self.peek().is_op(":"):
             label, label_loc = first.text, first.location
@@ -238,7 +299,8 @@ class Parser:
             tok = self.tok
             if tok.kind == "PRIME":
                 self.advance()
-                loc = left.location.to(tok.location) if isinstance(left, ast.Name) else tok.location
+                loc = (left.location.to(tok.location) if isinstance(left, (ast.Name, ast.Indexed))
+                       else tok.location)
                 left = self.derivative(left, len(tok.text), loc)
                 continue
             if tok.kind == "OP" and tok.text in _INFIX:
@@ -253,6 +315,8 @@ class Parser:
                     right = self.parse_expression(lbp)
                     left = ast.BinOp(tok.text, left, right, tok.location)
                 continue
+            if tok.kind == "IDENT" and tok.text == "for":
+                break                       # sum(body for i in ...)
             if tok.kind in ("IDENT", "NUMBER", "DELTA") or tok.is_op("("):
                 self.fail(f"missing operator before {self.describe(tok)}")
             break
@@ -273,12 +337,15 @@ class Parser:
             if self.tok.is_op("("):
                 return self.parse_call(tok)
             if self.tok.is_op("["):
-                self.fail("indexed families (x[i]) are reserved syntax, not supported yet",
-                          self.tok)
+                return self.parse_indexed(tok)
             return ast.Name(tok.text, tok.location)
         if tok.kind == "DELTA":
             self.advance()
             nxt = self.tok
+            if nxt.kind == "IDENT" and self.peek().is_op("["):
+                self.advance()
+                inner = self.parse_indexed(nxt)
+                return ast.Variation(inner, tok.location.to(inner.location))
             if nxt.kind == "IDENT" and not self.peek().is_op("("):
                 self.advance()
                 return ast.Variation(ast.Name(nxt.text, nxt.location), tok.location.to(nxt.location))
@@ -318,8 +385,41 @@ class Parser:
         self.fail(f"expected an expression, found {self.describe(tok)}")
         raise AssertionError  # unreachable
 
+    def parse_indexed(self, name_tok: Token) -> ast.Indexed:
+        """x[i], x[i + 1], x[i, j], at the '['."""
+        self.families = True
+        open_tok = self.advance()
+        if self.tok.is_op("]"):
+            self.fail(f"empty index: write {name_tok.text}[i]")
+        indices = [self.parse_expression(0)]
+        while self.tok.is_op(","):
+            self.advance()
+            indices.append(self.parse_expression(0))
+        if not self.tok.is_op("]"):
+            if self.diags.has_error_at(open_tok.location):
+                raise _Abort()
+            self.fail(f"expected ']' to close {name_tok.text}[, found {self.describe(self.tok)}",
+                      notes=[("to match this '['", open_tok.location)])
+        close = self.advance()
+        return ast.Indexed(name_tok.text, tuple(indices), name_tok.location.to(close.location))
+
+    def parse_sum(self, name_tok: Token) -> ast.Expr:
+        """sum(body for i in first..last), after 'sum('."""
+        self.families = True
+        body = self.parse_expression(0)
+        if not (self.tok.kind == "IDENT" and self.tok.text == "for"):
+            self.fail(f"expected 'for' in sum(): write sum(body for i in first..last), "
+                      f"found {self.describe(self.tok)}")
+        rng = self.parse_range(self.advance())
+        if not self.tok.is_op(")"):
+            self.fail(f"expected ')' to close sum(, found {self.describe(self.tok)}")
+        self.advance()
+        return ast.Sum(body, rng, name_tok.location)
+
     def parse_call(self, name_tok: Token) -> ast.Expr:
         open_tok = self.advance()  # '('
+        if name_tok.text == "sum":
+            return self.parse_sum(name_tok)
         args: list[ast.Expr] = []
         if not self.tok.is_op(")"):
             while True:

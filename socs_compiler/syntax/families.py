@@ -1,0 +1,424 @@
+"""Stage ``families``: indexed families unrolled, SpecAST -> SpecAST without families.
+
+A chain of N cells is written once, as families over an index (docs/spec-language.md,
+sec. 9):
+
+    sizes:
+        N = 1000
+    coordinates M:
+        for i in 1..N:
+            x[i] > 0    "height of piston {i}"
+    lagrangian:
+        L = sum(m*x[i]'^2/2 - m*g*x[i] for i in 1..N)
+
+This stage gives every element its own name (``x[3]`` is ``x_3``, ``y[2, 5]`` is
+``y_2_5``), repeats a family's statements once per index value (labels get the
+index as a suffix, ``{i}`` in a description becomes the value), writes ``sum``
+out as a sum of terms and replaces indices and sizes by numbers.  The model stage
+then sees a flat spec, the one the user would have written by hand: both compile
+to the same equations.  Locations stay those of the family's text, so a message
+about element 7 points at the line that wrote it.
+
+Checked here: sizes are non-negative integers; an index is an integer expression
+of indices and sizes (+, -, * and mod(a, b), which is folded to a number wherever
+it appears, e.g. in an initial value); every element used is declared (a coordinate,
+parameter or definition family covers the index); no flat name is also the name
+of an element; the unrolled spec has at most MAX_ELEMENTS statements and terms.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from ..diagnostics import Diagnostics, Location
+from ..thermodynamic_form import ROLES
+from . import ast
+
+# A guard against 'for i in 1..10^9': the unrolled statements and sum terms.
+MAX_ELEMENTS = 1_000_000
+
+# sections whose statements declare names (the head of the statement)
+_DECLARING = ("coordinates", "parameters", "definitions", "subsystem", "outputs")
+_SUBSYSTEM_DECLARING = ("temperature", "entropy", "energy", "intensive", "extensive")
+
+
+class _Stop(Exception):
+    """Abandon the unrolling after the element budget is exhausted (reported once)."""
+
+
+def element_name(base: str, values: tuple[int, ...]) -> str:
+    """The flat name of an element: x[3] -> x_3, y[2, 5] -> y_2_5."""
+    return base + "".join(f"_{v}" for v in values)
+
+
+def _ranges(values: list[int]) -> str:
+    """1, 2, 3, 5 -> '1..3, 5'."""
+    out: list[str] = []
+    values = sorted(set(values))
+    start = prev = values[0]
+    for v in values[1:] + [None]:
+        if v is not None and v == prev + 1:
+            prev = v
+            continue
+        out.append(str(start) if start == prev else f"{start}..{prev}")
+        if v is not None:
+            start = prev = v
+    return ", ".join(out)
+
+
+@dataclasses.dataclass
+class _Reference:
+    base: str
+    values: tuple[int, ...]
+    location: Location
+
+
+class _Unroller:
+    def __init__(self, spec: ast.SpecAST, diags: Diagnostics, overrides: dict[str, int]):
+        self.spec = spec
+        self.diags = diags
+        self.overrides = dict(overrides)
+        self.sizes: dict[str, int] = {}
+        self.size_locations: dict[str, Location] = {}
+        self.budget = MAX_ELEMENTS
+        self.references: list[_Reference] = []
+        # declared elements: base -> {index values: location}; flat declared names
+        self.declared: dict[str, dict[tuple[int, ...], Location]] = {}
+        self.flat: dict[str, Location] = {}
+        self.broken = set(spec.broken_names)
+        self.broken_sizes: set[str] = set()
+        # a family or sum whose range could not be evaluated was left out (reported):
+        # the references are not checked then, every error would be a repeat
+        self.dropped = False
+        self.uses: dict[int, set[str]] = {}      # id of a flat statement -> families it uses
+
+    # -- sizes -------------------------------------------------------------
+    def read_sizes(self, section: ast.Section) -> None:
+        for st in section.statements:
+            if isinstance(st, ast.Family):
+                self.diags.error("a 'sizes' section holds 'NAME = integer' lines, not families",
+                                 st.location)
+                continue
+            if (not isinstance(st.expr, ast.Name) or st.value is None or st.relation is not None
+                    or st.label is not None or st.target is not None):
+                self.diags.error("a size is declared as 'N = 10' (a name and a non-negative "
+                                 "integer)", st.location)
+                continue
+            name = st.expr.id
+            self.broken_sizes.add(name)              # until its value is known
+            if name in self.sizes:
+                self.diags.error(f"size '{name}' declared twice", st.expr.location,
+                                 notes=[("first here", self.size_locations[name])])
+                continue
+            value = self.overrides.pop(name, None)
+            if value is None:
+                value = self.integer(st.value, {}, what="a size")
+            elif value < 0:
+                self.diags.error(f"size '{name}' set to {value}: a size is a non-negative "
+                                 "integer", st.expr.location)
+                continue
+            if value is None:
+                continue
+            if value < 0:
+                self.diags.error(f"size '{name}' is {value}: a size is a non-negative integer",
+                                 st.span("value"))
+                continue
+            self.sizes[name] = value
+            self.size_locations[name] = st.expr.location
+            self.broken_sizes.discard(name)
+
+    # -- integer expressions: indices and sizes ------------------------------
+    def integer(self, expr: ast.Expr, env: dict[str, int], what: str = "an index") -> int | None:
+        """The value of an integer expression of indices and sizes, or None (reported)."""
+        def bad(node: ast.Expr, why: str) -> None:
+            self.diags.error(f"{what} is an integer expression of family indices and sizes "
+                             f"(+, -, *): {why}", node.location)
+
+        def value(node: ast.Expr) -> int | None:
+            if isinstance(node, ast.Name) and node.id in self.broken_sizes and node.id not in env:
+                return None                     # its own error is enough
+            if isinstance(node, ast.Number):
+                if not node.text.isdigit():
+                    bad(node, f"'{node.text}' is not an integer")
+                    return None
+                return int(node.text)
+            if isinstance(node, ast.Name):
+                if node.id in env:
+                    return env[node.id]
+                if node.id in self.sizes:
+                    return self.sizes[node.id]
+                bad(node, f"'{node.id}' is neither an index of an enclosing 'for' nor a size")
+                return None
+            if isinstance(node, ast.Neg):
+                v = value(node.operand)
+                return None if v is None else -v
+            if isinstance(node, ast.Call) and node.func == "mod":
+                if len(node.args) != 2:
+                    bad(node, "mod() takes two arguments, mod(a, b)")
+                    return None
+                a, b = value(node.args[0]), value(node.args[1])
+                if a is None or b is None:
+                    return None
+                if b <= 0:
+                    bad(node, f"mod(a, b) needs b > 0, here b = {b}")
+                    return None
+                return a % b                    # in 0..b-1, as for a periodic chain
+            if isinstance(node, ast.BinOp) and node.op in "+-*":
+                a, b = value(node.left), value(node.right)
+                if a is None or b is None:
+                    return None
+                return a + b if node.op == "+" else a - b if node.op == "-" else a * b
+            bad(node, "this is not one")
+            return None
+
+        return value(expr)
+
+    def each_value(self, rng: ast.Range, env: dict[str, int]) -> list[int] | None:
+        if rng.index in env:
+            self.diags.error(f"index '{rng.index}' is already the index of an enclosing 'for'",
+                             rng.index_location)
+            return None
+        if rng.index in self.sizes:
+            self.diags.error(f"index '{rng.index}' is also the name of a size",
+                             rng.index_location, notes=[("declared here", self.size_locations[rng.index])])
+            return None
+        first = self.integer(rng.first, env, "the first index")
+        last = self.integer(rng.last, env, "the last index")
+        if first is None or last is None:
+            self.dropped = True
+            return None
+        return list(range(first, last + 1))     # empty when last < first
+
+    def spend(self, n: int, loc: Location) -> None:
+        self.budget -= n
+        if self.budget < 0:
+            self.diags.error(f"the families unroll to more than {MAX_ELEMENTS} statements and "
+                             "terms; the compiler's limit", loc)
+            raise _Stop()
+
+    # -- expressions ---------------------------------------------------------
+    def expr(self, node: ast.Expr, env: dict[str, int]) -> ast.Expr:
+        e = self.expr
+        if isinstance(node, ast.Indexed):
+            values = [self.integer(i, env) for i in node.indices]
+            if any(v is None for v in values):
+                # reported; later stages must not call the placeholder unknown
+                self.broken.add(node.base + "_")
+                return ast.Name(node.base + "_", node.location)
+            vals = tuple(values)
+            if any(v < 0 for v in vals):
+                self.diags.error(f"{node.base}[{', '.join(map(str, vals))}]: an index is not "
+                                 "negative", node.location)
+            self.references.append(_Reference(node.base, vals, node.location))
+            return ast.Name(element_name(node.base, vals), node.location)
+        if isinstance(node, ast.Name):
+            if node.id in env:
+                return self.number(env[node.id], node.location)
+            if node.id in self.sizes:
+                return self.number(self.sizes[node.id], node.location)
+            return node
+        if isinstance(node, ast.Sum):
+            values = self.each_value(node.range, env)
+            if not values:
+                return ast.Number("0", node.location)
+            self.spend(len(values), node.location)
+            terms = [e(node.body, {**env, node.range.index: v}) for v in values]
+            out = terms[0]
+            for term in terms[1:]:
+                out = ast.BinOp("+", out, term, node.location)
+            return out
+        if isinstance(node, ast.BinOp):
+            return ast.BinOp(node.op, e(node.left, env), e(node.right, env), node.location)
+        if isinstance(node, ast.Neg):
+            return ast.Neg(e(node.operand, env), node.location)
+        if isinstance(node, ast.Call) and node.func == "mod":
+            # mod() belongs to the index language: folded to a number here
+            v = self.integer(node, env, "an argument of mod()")
+            return self.number(0 if v is None else v, node.location)
+        if isinstance(node, ast.Call):
+            return ast.Call(node.func, tuple(e(a, env) for a in node.args), node.location)
+        if isinstance(node, ast.Derivative):
+            return ast.Derivative(e(node.operand, env), node.order, node.location)
+        if isinstance(node, ast.Variation):
+            return ast.Variation(e(node.operand, env), node.location)
+        return node                                     # Number
+
+    @staticmethod
+    def number(value: int, loc: Location) -> ast.Expr:
+        if value < 0:
+            return ast.Neg(ast.Number(str(-value), loc), loc)
+        return ast.Number(str(value), loc)
+
+    # -- statements ------------------------------------------------------------
+    def statements(self, section: ast.Section, items, env: dict[str, int], suffix: str):
+        out: list[ast.Statement] = []
+        for item in items:
+            if isinstance(item, ast.Family):
+                values = self.each_value(item.range, env)
+                if values is None:
+                    self.dropped_in_section = True
+                    continue
+                self.spend(len(values), item.location)
+                for v in values:
+                    out += self.statements(section, item.statements, {**env, item.range.index: v},
+                                           f"{suffix}_{v}")
+                continue
+            flat = self.statement(section, item, env, suffix)
+            if flat is None:
+                self.dropped_in_section = True
+            else:
+                out.append(flat)
+        return out
+
+    def statement(self, section: ast.Section, st: ast.Statement, env: dict[str, int],
+                  suffix: str) -> ast.Statement | None:
+        e = lambda node: None if node is None else self.expr(node, env)  # noqa: E731
+        label = st.label
+        role_line = section.kind == "subsystem" and label in ROLES
+        if label is not None and suffix and not role_line:
+            label = label + suffix                       # gas_law -> gas_law_3
+        description = st.description
+        if description is not None:
+            for name, v in env.items():
+                description = description.replace("{" + name + "}", str(v))
+        declares = section.kind in _DECLARING and (section.kind != "subsystem"
+                                                  or st.label in _SUBSYSTEM_DECLARING)
+        before = len(self.references)
+        head = e(st.expr)
+        if declares and isinstance(st.expr, ast.Indexed):
+            if len(self.references) == before:           # its index was wrong (reported):
+                self.broken.add(st.expr.base)            # leave it out, and quiet its uses
+                return None
+            ref = self.references.pop()                  # the head declares, it does not use
+            self.declared.setdefault(ref.base, {}).setdefault(ref.values, ref.location)
+        elif declares and isinstance(st.expr, ast.Name) and isinstance(head, ast.Name):
+            self.flat.setdefault(head.id, head.location)
+        flat = dataclasses.replace(st, label=label, expr=head, bound=e(st.bound),
+                                   value=e(st.value), target=e(st.target),
+                                   description=description)
+        self.uses[id(flat)] = {ref.base for ref in self.references[before:]}
+        return flat
+
+    # -- the whole tree --------------------------------------------------------
+    def run(self) -> ast.SpecAST:
+        spec = self.spec
+        for section in spec.sections:
+            if section.kind == "sizes":
+                self.read_sizes(section)
+        where = next((sec.location for sec in spec.sections if sec.kind == "sizes"),
+                     spec.name_location)
+        for name in sorted(self.overrides):
+            self.diags.error(f"no size '{name}' in the spec's 'sizes' section "
+                             f"(sizes: {', '.join(self.sizes) or 'none'})", where)
+        sections: list[ast.Section] = []
+        try:
+            for section in spec.sections:
+                if section.kind == "sizes":
+                    continue
+                self.dropped_in_section = False
+                flat = self.statements(section, section.statements, {}, "")
+                broken = section.broken + sum(f.broken for f in _families(section.statements))
+                broken += self.dropped_in_section       # not "empty": its family was left out
+                sections.append(dataclasses.replace(section, statements=tuple(flat),
+                                                    broken=broken))
+        except _Stop:
+            return None
+        self.check_references()
+        # a statement using a family whose declaration had an error is left out: the
+        # model stage would only report its elements as unknown
+        lost = {b for b in self.broken if b not in self.declared}
+        kept = []
+        for section in sections:
+            statements = tuple(st for st in section.statements
+                               if not (self.uses.get(id(st), set()) & lost))
+            dropped = len(section.statements) - len(statements)
+            kept.append(dataclasses.replace(section, statements=statements,
+                                            broken=section.broken + dropped)
+                        if dropped else section)
+        return dataclasses.replace(spec, sections=tuple(kept),
+                                   broken_names=frozenset(self.broken), families=False)
+
+    def check_references(self) -> None:
+        if self.dropped:
+            self.broken.update(element_name(r.base, r.values) for r in self.references)
+            return
+        for name, loc in self.flat.items():
+            if name in self.sizes:
+                self.diags.error(f"'{name}' is the name of a size and cannot be declared again",
+                                 loc, notes=[("size declared here", self.size_locations[name])])
+        elements = {element_name(base, values): (base, values, loc)
+                    for base, got in self.declared.items() for values, loc in got.items()}
+        for name, loc in self.flat.items():
+            if name in elements:
+                base, values, at = elements[name]
+                self.diags.error(f"'{name}' is also the name of the element "
+                                 f"{base}[{', '.join(map(str, values))}]; rename one of them",
+                                 loc, notes=[("element declared here", at)])
+        for ref in self.references:
+            got = self.declared.get(ref.base)
+            shown = f"{ref.base}[{', '.join(map(str, ref.values))}]"
+            if got is None:
+                if ref.base in self.broken:         # its declaration had a syntax error
+                    self.broken.add(element_name(ref.base, ref.values))
+                    continue
+                if ref.base in self.flat:
+                    self.diags.error(f"'{ref.base}' is not an indexed family: write {ref.base} "
+                                     "without an index", ref.location,
+                                     notes=[("declared here", self.flat[ref.base])])
+                else:
+                    self.diags.error(f"unknown indexed family '{ref.base}' in {shown}",
+                                     ref.location)
+                continue
+            if ref.values in got:
+                continue
+            arity = {len(v) for v in got}
+            if len(ref.values) not in arity:
+                self.diags.error(f"{shown}: the family {ref.base} takes {min(arity)} "
+                                 f"ind{'ex' if min(arity) == 1 else 'ices'}", ref.location,
+                                 notes=[("declared here", next(iter(got.values())))])
+                continue
+            if arity == {1}:
+                have = f"its elements are {ref.base}[{_ranges([v[0] for v in got])}]"
+            else:
+                have = f"it has {len(got)} elements"
+            self.diags.error(f"{shown} is not declared: {have}", ref.location,
+                             notes=[("declared here", next(iter(got.values())))])
+
+
+def _families(items) -> list[ast.Family]:
+    out = []
+    for item in items:
+        if isinstance(item, ast.Family):
+            out.append(item)
+            out += _families(item.statements)
+    return out
+
+
+def size_overrides(items, option: str = "--size") -> dict[str, int]:
+    """'N=100' strings (a command line's --size options) as {name: value}; ValueError if
+    one is malformed."""
+    out: dict[str, int] = {}
+    for item in items:
+        name, eq, value = item.partition("=")
+        name, value = name.strip(), value.strip()
+        if not eq or not name or not value:
+            raise ValueError(f"{option} {item!r}: expected NAME=INTEGER, e.g. {option} N=100")
+        if not value.isdigit():
+            raise ValueError(f"{option} {name}={value}: a size is a non-negative integer")
+        out[name] = int(value)
+    return out
+
+
+def expand_families(spec: ast.SpecAST, diags: Diagnostics,
+                    sizes: dict[str, int] | None = None) -> ast.SpecAST | None:
+    """Stage ``families``: the spec with its families unrolled (sizes: overrides of
+    the 'sizes' section, e.g. from ``socs compile --size N=100``); None when the
+    unrolled spec would exceed MAX_ELEMENTS (reported)."""
+    if not spec.families:
+        if sizes:
+            diags.error(f"no size '{sorted(sizes)[0]}': the spec has no 'sizes' section",
+                        spec.name_location)
+        return spec
+    return _Unroller(spec, diags, sizes or {}).run()
+
+
+__all__ = ["MAX_ELEMENTS", "element_name", "expand_families", "size_overrides"]
