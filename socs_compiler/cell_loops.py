@@ -20,6 +20,7 @@ order in which independent outputs are evaluated changes.
 
 from __future__ import annotations
 
+import weakref
 from collections import defaultdict
 from dataclasses import dataclass
 from typing import Callable, Sequence
@@ -29,6 +30,21 @@ import sympy as sp
 from .cell_shapes import Elements
 
 MIN_RUN = 4                      # shorter runs are printed unrolled
+# one Elements (and its memo of reads and shapes) per storage and fixed arrays: the
+# emit stage looks for runs in the same expressions for C and numpy, and differentiates them
+_ELEMENTS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def elements_for(storage: Callable[[sp.Symbol], str], fixed: Sequence[str] = ("p",)) -> Elements:
+    """The shared :class:`Elements` of a storage (an Accessors object: weakly held)."""
+    try:
+        by_fixed = _ELEMENTS.setdefault(storage, {})
+    except TypeError:                    # not weakly referenceable: a memo of its own
+        return Elements(storage, fixed)
+    key = tuple(fixed)
+    if key not in by_fixed:
+        by_fixed[key] = Elements(storage, fixed)
+    return by_fixed[key]
 _WINDOW = 6                      # successors tried per output when a run starts
 
 
@@ -102,7 +118,7 @@ def find_runs(items: Sequence[tuple[str, int, sp.Expr]],
     arrays in ``fixed`` are the same in every cell.  Every output is in exactly
     one run or in the rest; runs are returned in the order of their first member.
     """
-    indexed = Elements(storage, fixed)
+    indexed = elements_for(storage, fixed)
     # outputs of one shape are shifted copies of each other: a run is found in a bucket
     # by the shifts of the elements they read, with no expression compared
     buckets: dict[tuple, dict[int, int]] = defaultdict(dict)     # key -> target index -> k
@@ -197,7 +213,7 @@ def find_sequence_runs(exprs: Sequence[sp.Basic], storage: Callable[[sp.Symbol],
     contiguous repetitions of a unit of up to ``max_period`` elements, shifted
     copies of each other (checked as in :func:`find_runs`); a loop over the
     repetitions executes the elements in their original order."""
-    indexed = Elements(storage, fixed)
+    indexed = elements_for(storage, fixed)
     n = len(exprs)
     runs: list[SequenceRun] = []
     i = 0

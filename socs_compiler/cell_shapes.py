@@ -28,7 +28,6 @@ read the same arrays in the same pattern simply share an entry.
 from __future__ import annotations
 
 import re
-from collections import defaultdict
 from typing import Any, Callable, Iterable, Sequence
 
 import sympy as sp
@@ -54,6 +53,10 @@ class Elements:
         self.storage = storage
         self.fixed = frozenset(fixed)
         self.memo: dict[sp.Symbol, tuple[str, int] | None] = {}
+        # per expression: the emit stage looks at the same expressions for the C loops,
+        # the numpy runs and the partials (read only: callers never mutate the results)
+        self._reads: dict[sp.Expr, dict[str, list[tuple[int, sp.Symbol]]]] = {}
+        self._shapes: dict[sp.Expr, tuple[sp.Expr, dict[sp.Symbol, sp.Symbol]]] = {}
 
     def element(self, sym: sp.Symbol) -> tuple[str, int] | None:
         if sym not in self.memo:
@@ -65,13 +68,17 @@ class Elements:
         return self.memo[sym]
 
     def reads(self, expr: sp.Expr) -> dict[str, list[tuple[int, sp.Symbol]]]:
-        out: dict[str, list[tuple[int, sp.Symbol]]] = defaultdict(list)
+        got = self._reads.get(expr)
+        if got is not None:
+            return got
+        out: dict[str, list[tuple[int, sp.Symbol]]] = {}
         for s in expr.free_symbols:
             e = self.element(s)
             if e is not None:
-                out[e[0]].append((e[1], s))
+                out.setdefault(e[0], []).append((e[1], s))
         for v in out.values():
             v.sort(key=lambda t: t[0])
+        self._reads[expr] = out
         return out
 
     def shape(self, expr: sp.Expr, reads: dict | None = None
@@ -80,12 +87,16 @@ class Elements:
         k-th placeholder, with the element's assumptions; symbol -> placeholder).
         Two expressions have the same shape iff one is the other with each array's
         k-th element moved to the other's k-th."""
+        got = self._shapes.get(expr)
+        if got is not None:
+            return got
         forward = {}
         for arr, elements in (self.reads(expr) if reads is None else reads).items():
             for k, (_, s) in enumerate(elements):
                 # '{' never occurs in a jet or storage name: no clash with kept symbols
                 forward[s] = sp.Symbol(f"{arr}{{{k}}}", **s.assumptions0)
-        return expr.xreplace(forward), forward
+        got = self._shapes[expr] = (expr.xreplace(forward), forward)
+        return got
 
 
 

@@ -32,7 +32,7 @@ import os
 import re
 import shutil
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
@@ -43,8 +43,9 @@ from .expression_ir import (STATUS_NAMES, STATUS_NONFINITE, STATUS_PARAMETER_DOM
                             STATUS_STATE_DOMAIN, Accessors, Assignment, Block, CFormatter, Check,
                             NumpyFormatter, build_block)
 from .block_solve import BlockSolve, StructurallySingular, closed_forms, plan_block_solve
-from .cell_loops import fuse_runs, MIN_RUN, Run, Slot, find_runs, find_sequence_runs
-from .cell_shapes import CellPartials, Elements, ShapeMemo, parse_element
+from .cell_loops import (fuse_runs, MIN_RUN, Run, Slot, elements_for, find_runs,
+                         find_sequence_runs)
+from .cell_shapes import CellPartials, ShapeMemo, parse_element
 from .jet import TIME, JetSpace
 from .normal_equations import NormalEquations, normal_equations
 from .reduction import EquationsOfMotion
@@ -154,8 +155,17 @@ class _Layout:
     states: tuple[sp.Symbol, ...]
     highest: tuple[sp.Symbol, ...]
     params: tuple[sp.Symbol, ...]
+    # one Accessors object per argument set: the memos of cell_loops.elements_for are
+    # kept per object, so the C and numpy formatters share theirs
+    _made: dict = field(default_factory=dict, compare=False, repr=False)
 
     def accessors(self, y="y", p="p", z="z", t="t") -> Accessors:
+        key = (y, p, z, t)
+        if key not in self._made:
+            self._made[key] = self._new_accessors(y, p, z, t)
+        return self._made[key]
+
+    def _new_accessors(self, y, p, z, t) -> Accessors:
         table = {s: f"{y}[{i}]" for i, s in enumerate(self.states)}
         table.update({s: f"{z}[{j}]" for j, s in enumerate(self.highest)})
         table.update({s: f"{p}[{k}]" for k, s in enumerate(self.params)})
@@ -170,7 +180,14 @@ def _yd_symbols(n: int) -> tuple[sp.Symbol, ...]:
 
 
 def _phase_accessors(layout: _Layout) -> Accessors:
-    """q[i], qd[i], qdd[i] for the coordinates and their derivatives, p[k], t."""
+    """q[i], qd[i], qdd[i] for the coordinates and their derivatives, p[k], t
+    (one object per layout, as layout.accessors())."""
+    if "phase" not in layout._made:
+        layout._made["phase"] = _new_phase_accessors(layout)
+    return layout._made["phase"]
+
+
+def _new_phase_accessors(layout: _Layout) -> Accessors:
     table = {}
     for i, n in enumerate(layout.jet.names):
         for k, arr in enumerate(("q", "qd", "qdd")):
@@ -367,7 +384,7 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
             raise EmitError(f"state derivative {e} is neither a state nor a highest derivative")
     # R = db/dy - (dA/dy) z, differentiated only where a state occurs
     r_entries: dict[tuple[int, int], sp.Expr] = {}      # (column i, row j) -> entry
-    elements = Elements(layout.accessors())        # shared by the memos of this stage
+    elements = elements_for(layout.accessors())     # shared by the memos of this stage
     partials = CellPartials(elements)
     for j in range(nz):
         syms = {s for s in eom.b[j].free_symbols if s in state_index}
@@ -478,7 +495,7 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
     q_formulas = {n: jet.symbol(n) for n in names}
     domain_q = build_block([], _domain_checks(eom, q_formulas))
     socs_res = [e.residual for e in eom.socs_residual]
-    phase_partials = CellPartials(Elements(_phase_accessors(layout)))
+    phase_partials = CellPartials(elements_for(_phase_accessors(layout)))
     socs_residual = build_block([(e.label, e.residual) for e in eom.socs_residual])
     sj, sj_index = [], []
     for k, what in ((0, ""), (1, "'"), (2, "''")):
@@ -595,12 +612,13 @@ def default_initial_state(eom: EquationsOfMotion) -> tuple[float, ...] | None:
     missing = [s for s in eom.states if s not in values]
     if missing:
         formulas = eom.coordinate_formulas()
+        states, unknown = set(eom.states), set(missing)
         eqs = []
         for iv in eom.socs.initial:
-            if iv.order != 0 or jet.symbol(iv.name) in eom.states:
+            if iv.order != 0 or jet.symbol(iv.name) in states:
                 continue
             eq = (formulas[iv.name] - iv.value).xreplace(defaults).xreplace(values)
-            if eq.free_symbols & set(missing):
+            if not eq.free_symbols.isdisjoint(unknown):
                 eqs.append(eq)
         if not eqs:
             return None
@@ -852,9 +870,15 @@ def _numpy_cell_runs(block: Block, target, flat, fmt: NumpyFormatter, serial):
     view = f"{array}_flat"
     items = [(view, index(k), e) for k, (_, e) in enumerate(outputs)]
     runs, rest = find_runs(items, fmt.accessors) if items else ([], [])
-    if not runs:
+    tfun = (lambda k: f"{target}[{k}]") if isinstance(target, str) else target
+    # sums over the cells (a total energy, a total entropy): their repeated terms are
+    # summed over slices after the rest of the sum is assigned, as the C loops do
+    outputs, sums = _split_sums(outputs, rest, fmt)
+    if not runs and not sums:
         return None
-    lines = [f"    {view} = {array}.reshape(-1, {array}.shape[-1])   # a view: runs of cells"]
+    lines = []
+    if runs:
+        lines.append(f"    {view} = {array}.reshape(-1, {array}.shape[-1])   # a view: runs of cells")
     for r in runs:
         n = next(serial)
         slots = {sl.symbol: _numpy_slice(sl, r.count) for sl in r.slots}
@@ -863,8 +887,15 @@ def _numpy_cell_runs(block: Block, target, flat, fmt: NumpyFormatter, serial):
         cell_fmt = NumpyFormatter(Accessors({**fmt.accessors.table, **slots}))
         out = _numpy_slice(Slot(sp.Dummy(), view, r.base, r.stride), r.count)
         lines += cell_fmt.cell_lines(body, out, r.count, f"v{n}_")
+    for k, term_runs in sums:
+        for r in term_runs:
+            n = next(serial)
+            slots = {sl.symbol: _numpy_slice(sl, r.count) for sl in r.slots}
+            body = build_block([(outputs[k][0] + f", its terms for c_ = 0..{r.count - 1}",
+                                 r.template)])
+            cell_fmt = NumpyFormatter(Accessors({**fmt.accessors.table, **slots}))
+            lines += cell_fmt.cell_lines(body, tfun(k), r.count, f"v{n}_", accumulate=True)
     rest_block = build_block([outputs[k] for k in rest], checks)
-    tfun = (lambda k: f"{target}[{k}]") if isinstance(target, str) else target
     return rest_block, (lambda k: tfun(rest[k])), lines
 
 
@@ -905,15 +936,7 @@ def _cell_loops(block: Block, target, fmt: CFormatter, status_prefix: str, seria
     rest = sorted(rest + peeled)
     # sums over the cells (a total energy, a total entropy): their repeated terms
     # are accumulated in loops after the rest of the sum is assigned
-    sums = []                            # (output k, target text, runs of its terms)
-    outputs = list(outputs)
-    for k in rest:
-        e = outputs[k][1]
-        if isinstance(e, sp.Add) and len(e.args) >= 2 * MIN_RUN:
-            term_runs, kept = _sum_runs(e, fmt)
-            if term_runs:
-                outputs[k] = (outputs[k][0], sp.Add(*[e.args[i] for i in kept]))
-                sums.append((k, tfun(k), term_runs))
+    outputs, sums = _split_sums(outputs, rest, fmt)
     relation = {c.relation: sp.Symbol(c.relation) for c in checks}
     check_runs = find_sequence_runs(
         [sp.Tuple(c.expr, c.bound, relation[c.relation], sp.Integer(c.status)) for c in checks],
@@ -942,15 +965,31 @@ def _cell_loops(block: Block, target, fmt: CFormatter, status_prefix: str, seria
         lines += _loop_lines(fmt, outs, [], loop.slots, count,
                              [r.target_text("c_") for r in loop.runs], status_prefix, invariant,
                              next(serial))
-    for k, text, term_runs in sums:
+    for k, term_runs in sums:
         for r in term_runs:
             lines += _loop_lines(fmt, [(outputs[k][0] + f", its terms for c_ = 0..{r.count - 1}",
-                                        r.template)], [], r.slots, r.count, [text],
+                                        r.template)], [], r.slots, r.count, [tfun(k)],
                                  status_prefix, invariant, next(serial), accumulate=True)
     return rest_block, (lambda j: tfun(rest[j])), lines
 
 
-def _sum_runs(e: sp.Add, fmt: CFormatter):
+def _split_sums(outputs, rest, fmt):
+    """(the outputs with the repeated terms of their sums left out, [(output k, runs of
+    those terms)]) for the outputs at positions ``rest``: the loops (C) or slices
+    (numpy) add the runs' terms after the rest of each sum is assigned."""
+    outputs = list(outputs)
+    sums = []
+    for k in rest:
+        e = outputs[k][1]
+        if isinstance(e, sp.Add) and len(e.args) >= 2 * MIN_RUN:
+            term_runs, kept = _sum_runs(e, fmt)
+            if term_runs:
+                outputs[k] = (outputs[k][0], sp.Add(*[e.args[i] for i in kept]))
+                sums.append((k, term_runs))
+    return outputs, sums
+
+
+def _sum_runs(e: sp.Add, fmt):
     """(runs among the terms of the sum e, positions of the terms left out of them):
     the terms in order of their shape and first array element, so that the terms of
     one kind from consecutive cells are consecutive."""

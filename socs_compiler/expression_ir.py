@@ -545,12 +545,13 @@ class NumpyFormatter(NumPyPrinter):
 
 
     def cell_lines(self, block: Block, out_text: str, count: int, prefix: str,
-                   indent: str = "    ") -> list[str]:
+                   indent: str = "    ", accumulate: bool = False) -> list[str]:
         """Lines of Python computing every cell of a run at once: the block's slots
         are read as arrays of shape (count, N) (``self.accessors`` holds their
         slices), its temporaries are named ``prefix + tmpK``, its one output is
-        assigned to the slice ``out_text``, and a guard holds when it holds in
-        every cell (a condition free of the slots broadcasts)."""
+        assigned to the slice ``out_text`` (with ``accumulate``: its sum over the
+        cells is added to ``out_text``), and a guard holds when it holds in every
+        cell (a condition free of the slots broadcasts)."""
         saved = self.accessors
         names = {sp.Symbol(a.target): prefix + a.target for a in block.assignments
                  if isinstance(a, Assignment)}
@@ -565,7 +566,11 @@ class NumpyFormatter(NumPyPrinter):
                 else:
                     lines.append(f"{indent}{prefix}{s.target} = {self.doprint(s.expr)}")
             (o,) = block.outputs
-            lines.append(f"{indent}{out_text} = {self.doprint(o.expr)}  # {o.target}")
+            if accumulate:
+                lines.append(f"{indent}{out_text} += numpy.broadcast_to({self.doprint(o.expr)}, "
+                             f"({count},) + status.shape).sum(axis=0)  # {o.target}")
+            else:
+                lines.append(f"{indent}{out_text} = {self.doprint(o.expr)}  # {o.target}")
             return lines
         finally:
             self.accessors = saved

@@ -218,6 +218,8 @@ def test_vectorised_numpy_chain_gives_the_numbers_of_the_unrolled(chain6):
     text_r, text_u = gen_r.text("chain_6.py"), gen_u.text("chain_6.py")
     assert text_r.count("_flat[") >= 20 and "_flat" not in text_u
     assert len(text_r) < 0.7 * len(text_u)
+    # the sums over the cells (total energy, total entropy) add their terms on slices
+    assert text_r.count("its terms for c_ = 0..") >= 3 and "its terms" not in text_u
     rng = np.random.default_rng(5)
     y0 = np.array(py_r.INITIAL_STATE)
     ny, nq = meta["sizes"]["ny"], meta["sizes"]["nq"]

@@ -402,7 +402,7 @@ def _outputs(t, y, p, status):
     out = numpy.empty((NOUT, status.shape[0]))
     tmp0 = p[0]*p[1]
     tmp1 = ((1/2))*p[1]
-    tmp2 = y[6] + y[8] + y[10] + y[7] + y[9] + y[11] + tmp0*y[0] + tmp0*y[2] + tmp0*y[4] + tmp1*y[1]**2 + tmp1*y[3]**2 + tmp1*y[5]**2
+    tmp2 = tmp0*y[0] + tmp0*y[2] + tmp0*y[4] + tmp1*y[1]**2 + tmp1*y[3]**2 + tmp1*y[5]**2
     tmp3 = p[14]**(-1.0)
     tmp4 = p[5]**(-1.0)
     tmp5 = y[7]*tmp4
@@ -434,6 +434,8 @@ def _outputs(t, y, p, status):
     out[2] = 3*p[13] + 3*p[15] + p[5]*numpy.log(tmp17) + p[5]*numpy.log(tmp18) + p[5]*numpy.log(tmp19) + tmp9*numpy.log(tmp12) + tmp9*numpy.log(tmp14) + tmp9*numpy.log(tmp16)  # entropy
     out[3] = tmp9*y[5]/y[4] + tmp9*y[3]/y[2] + tmp9*y[1]/y[0] + z[8]*p[5]/y[11] + z[6]*p[5]/y[9] + z[4]*p[5]/y[7] + z[7]*tmp10/y[10] + z[5]*tmp10/y[8] + z[3]*tmp10/y[6]  # entropy_production
     out[4] = p[3]*(tmp5 - tmp6)  # heat_1_to_2
+    out[0] += numpy.broadcast_to(y[6:12], (6,) + status.shape).sum(axis=0)  # lagrangian_energy, its terms for c_ = 0..5
+    out[1] += numpy.broadcast_to(y[6:12], (6,) + status.shape).sum(axis=0)  # energy, its terms for c_ = 0..5
     return out
 
 
