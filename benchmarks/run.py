@@ -43,6 +43,14 @@ ALL = FRONT + ("emit", "gcc")
 # --------------------------------------------------------------------------
 def worker(n: int, do_emit: bool, do_gcc: bool, rolled: bool = False) -> int:
     sys.path.insert(0, str(ROOT))
+    from socs_compiler.driver import rare_collections
+    # emit is called on its own below (its time reported before gcc runs): under the
+    # driver's garbage-collector settings, as in a compilation through run()
+    with rare_collections():
+        return _worker(n, do_emit, do_gcc, rolled)
+
+
+def _worker(n: int, do_emit: bool, do_gcc: bool, rolled: bool) -> int:
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from chain import chain_spec, rolled_chain_spec
     from socs_compiler.diagnostics import Source

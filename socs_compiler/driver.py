@@ -7,7 +7,9 @@ calls; tests and users can look at any intermediate IR in the returned
 
 from __future__ import annotations
 
+import gc
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 from .diagnostics import CompileError, Diagnostic, Diagnostics, Source
@@ -62,6 +64,23 @@ def _emit(eom: EquationsOfMotion, source: Source | None, diags: Diagnostics):
         return None
 
 
+@contextmanager
+def rare_collections():
+    """The cyclic garbage collector's thresholds raised for the time of a compilation.
+
+    The stages allocate millions of small sympy objects, most of which live until the
+    end (the IRs); with the default thresholds the collector traverses all of them
+    again at every full collection.  Chain of 300 cells, end to end: 34.3 s with the
+    defaults, 29.3 s with these (28.1 s with no collection at all), 13% more memory.
+    The previous thresholds are restored afterwards."""
+    old = gc.get_threshold()
+    gc.set_threshold(max(old[0], 100_000), max(old[1], 50), max(old[2], 100))
+    try:
+        yield
+    finally:
+        gc.set_threshold(*old)
+
+
 def run(spec: str | Source | SOCS, until: str = "reduction",
         sizes: dict[str, int] | None = None) -> Compilation:
     """Run the stages up to ``until`` on a path, a Source or a SOCS from the API.
@@ -69,6 +88,11 @@ def run(spec: str | Source | SOCS, until: str = "reduction",
     ``sizes`` overrides sizes of the spec's 'sizes' section (indexed families).
     Bad input never raises: the diagnostics are in the result.
     """
+    with rare_collections():
+        return _run(spec, until, sizes)
+
+
+def _run(spec, until, sizes) -> Compilation:
     diags = Diagnostics()
     timer = _Timer()
     stop = STAGES.index(until)

@@ -76,3 +76,27 @@ def test_identically_singular_jacobian_detected():
     J = sp.Matrix([[x, y], [2 * x, 2 * y]])
     _, zero = jacobian_determinant_factors(J)
     assert zero
+
+
+def test_the_driver_raises_the_collector_thresholds_only_while_it_compiles():
+    import gc
+
+    from conftest import SPECS_DIR
+    from socs_compiler import driver
+    seen = []
+    real = driver.analyse_structure
+
+    def spy(*args):
+        seen.append(gc.get_threshold())
+        return real(*args)
+
+    old = gc.get_threshold()
+    try:
+        gc.set_threshold(500, 7, 9)
+        driver.analyse_structure = spy
+        comp = driver.run(str(SPECS_DIR / "wagon_isolated.socs"))
+        assert comp.ok and seen == [(100_000, 50, 100)]
+        assert gc.get_threshold() == (500, 7, 9)
+    finally:
+        driver.analyse_structure = real
+        gc.set_threshold(*old)
