@@ -348,6 +348,15 @@ def test_family_errors_reach_the_command_line(tmp_path, capsys):
     assert not (tmp_path / "out").exists()
 
 
+def test_an_indexed_label_is_explained():
+    text = _edit("outputs:\n    for i in 1..N:\n        p[i] = m*x[i]'",
+                 "outputs:\n    for i in 1..N:\n        mom[i]: p[i] = m*x[i]'")
+    d = _the_error(_run(text))
+    assert d.message == ("a label is a plain name: in a family, 'mom:' labels the statements "
+                         "mom_1, mom_2, ... (the index is added)")
+    assert _at(d) == (21, 9)
+
+
 def test_a_family_on_the_header_line_is_one_error():
     # found by tests/test_fuzz.py: the body's x[i] has no enclosing 'for'
     text = _edit("coordinates M:\n    for i in 1..N:", "coordinates M:    for i in 1..N:")

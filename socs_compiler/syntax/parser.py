@@ -256,6 +256,11 @@ class Parser:
             self.advance()
         body_start = self.tok
         expr, expr_span = self.parse_spanned()
+        if self.tok.is_op(":") and isinstance(expr, ast.Indexed):
+            self.diags.error(f"a label is a plain name: in a family, '{expr.base}:' labels the "
+                             f"statements {expr.base}_1, {expr.base}_2, ... (the index is added)",
+                             expr.location)
+            raise _Abort()
         target = arrow_loc = None
         if self.tok.is_op("->"):
             # 'source -> target = rate' (heat), 'subsystem -> coordinate = force' (forces)
