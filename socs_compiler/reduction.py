@@ -324,11 +324,11 @@ def energy_function(L: sp.Expr, jet: JetSpace) -> sp.Expr:
     for term in sp.Add.make_args(L):
         for sym in term.free_symbols:
             containing.setdefault(sym, []).append(term)
-    total = sp.S.Zero
+    terms = []                          # one Add at the end: 'total +=' was quadratic
     for n in jet.names:
         v = jet.symbol(n, 1)
-        total += v * sp.Add(*[sp.diff(term, v) for term in containing.get(v, ())])
-    return expand_terms(total - L)
+        terms.append(v * sp.Add(*[sp.diff(term, v) for term in containing.get(v, ())]))
+    return expand_terms(sp.Add(*terms) - L)
 
 
 def reduce_equations(s: StructuralAnalysis, diags: Diagnostics) -> EquationsOfMotion | None:

@@ -206,7 +206,9 @@ def _normalised_by_shape(vec: dict[int, sp.Expr], memo: ShapeMemo, jet: JetSpace
     sum vec[j] δq_j (the entries are free of variations, so the form determines vec)."""
     deltas = jet.variations()
     form = sp.Add(*[e * deltas[j] for j, e in vec.items()])
-    column = {d: j for j, d in enumerate(deltas)}
+    # once per jet: built per vector, this table made the null space O(n^2)
+    column = jet.derived("variational.variation_column",
+                         lambda: {d: j for j, d in enumerate(deltas)})
 
     def by_variation(_form):
         out, removed = _clear_and_normalise(vec)
@@ -395,7 +397,8 @@ def eliminate_variations(socs: SOCS, diags: Diagnostics) -> VariationalEliminati
         diags.warning(f"variational constraint {eq.label} is implied by the others "
                       f"(rank of C_V is {rank} for {len(labels)} equations)", eq.location)
     projected = []
-    free_cols = [j for j in range(n) if socs.variational == () or j not in pivcols]
+    pivot_set = set(pivcols)          # a list here made this O(n * rank)
+    free_cols = [j for j in range(n) if socs.variational == () or j not in pivot_set]
     for vec, f in zip(basis, free_cols):
         total = sp.Add(*[vec[j] * EL[j] for j in sorted(vec)])
         body, removed = memo.apply("cancel_nonvanishing", cancel_nonvanishing, total)
