@@ -879,22 +879,19 @@ def _numpy_cell_runs(block: Block, target, flat, fmt: NumpyFormatter, serial):
     lines = []
     if runs:
         lines.append(f"    {view} = {array}.reshape(-1, {array}.shape[-1])   # a view: runs of cells")
-    for r in runs:
-        n = next(serial)
+    def run_lines(r: Run, label: str, out: str, accumulate: bool = False) -> list[str]:
         slots = {sl.symbol: _numpy_slice(sl, r.count) for sl in r.slots}
-        body = build_block([(outputs[r.members[0]][0] + f", for c_ = 0..{r.count - 1}",
-                             r.template)])
         cell_fmt = NumpyFormatter(Accessors({**fmt.accessors.table, **slots}))
-        out = _numpy_slice(Slot(sp.Dummy(), view, r.base, r.stride), r.count)
-        lines += cell_fmt.cell_lines(body, out, r.count, f"v{n}_")
+        return cell_fmt.cell_lines(build_block([(label, r.template)]), out, r.count,
+                                   f"v{next(serial)}_", accumulate=accumulate)
+
+    for r in runs:
+        lines += run_lines(r, outputs[r.members[0]][0] + f", for c_ = 0..{r.count - 1}",
+                           _numpy_slice(Slot(sp.Dummy(), view, r.base, r.stride), r.count))
     for k, term_runs in sums:
         for r in term_runs:
-            n = next(serial)
-            slots = {sl.symbol: _numpy_slice(sl, r.count) for sl in r.slots}
-            body = build_block([(outputs[k][0] + f", its terms for c_ = 0..{r.count - 1}",
-                                 r.template)])
-            cell_fmt = NumpyFormatter(Accessors({**fmt.accessors.table, **slots}))
-            lines += cell_fmt.cell_lines(body, tfun(k), r.count, f"v{n}_", accumulate=True)
+            lines += run_lines(r, outputs[k][0] + f", its terms for c_ = 0..{r.count - 1}",
+                               tfun(k), accumulate=True)
     rest_block = build_block([outputs[k] for k in rest], checks)
     return rest_block, (lambda k: tfun(rest[k])), lines
 

@@ -397,8 +397,8 @@ def eliminate_variations(socs: SOCS, diags: Diagnostics) -> VariationalEliminati
         diags.warning(f"variational constraint {eq.label} is implied by the others "
                       f"(rank of C_V is {rank} for {len(labels)} equations)", eq.location)
     projected = []
-    pivot_set = set(pivcols)          # a list here made this O(n * rank)
-    free_cols = [j for j in range(n) if socs.variational == () or j not in pivot_set]
+    pivot_set = set(pivcols) if socs.variational else set()   # a list made this O(n * rank)
+    free_cols = [j for j in range(n) if j not in pivot_set]
     for vec, f in zip(basis, free_cols):
         total = sp.Add(*[vec[j] * EL[j] for j in sorted(vec)])
         body, removed = memo.apply("cancel_nonvanishing", cancel_nonvanishing, total)

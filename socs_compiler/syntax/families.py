@@ -89,6 +89,7 @@ class _Unroller:
         # a family or sum whose range could not be evaluated was left out (reported):
         # the references are not checked then, every error would be a repeat
         self.dropped = False
+        self.dropped_in_section = False           # the same, in the section being unrolled
         self.uses: dict[int, set[str]] = {}      # id of a flat statement -> families it uses
 
     # -- sizes -------------------------------------------------------------
