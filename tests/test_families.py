@@ -366,3 +366,11 @@ def test_a_family_on_the_header_line_is_one_error():
         ("an index is an integer expression of family indices and sizes (+, -, *): 'i' is "
          "neither an index of an enclosing 'for' nor a size", (5, 11))]
     assert not [d for d in _run(text).diagnostics if "x_" in d.message]   # no placeholder
+
+
+def test_a_huge_size_is_refused_before_anything_is_unrolled():
+    # the ranges are lazy: the limit is checked before a list of 10^30 indices is built
+    d = _the_error(_run(BEADS, sizes={"N": 10 ** 30}))
+    assert d.message == (f"the families unroll to more than {MAX_ELEMENTS} statements and "
+                         "terms; the compiler's limit")
+    assert _at(d) == (5, 5)

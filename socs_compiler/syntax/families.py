@@ -173,7 +173,7 @@ class _Unroller:
 
         return value(expr)
 
-    def each_value(self, rng: ast.Range, env: dict[str, int]) -> list[int] | None:
+    def each_value(self, rng: ast.Range, env: dict[str, int]) -> range | None:
         if rng.index in env:
             self.diags.error(f"index '{rng.index}' is already the index of an enclosing 'for'",
                              rng.index_location)
@@ -187,7 +187,7 @@ class _Unroller:
         if first is None or last is None:
             self.dropped = True
             return None
-        return list(range(first, last + 1))     # empty when last < first
+        return range(first, last + 1)           # lazy (spend() bounds it first); empty when last < first
 
     def spend(self, n: int, loc: Location) -> None:
         self.budget -= n
@@ -221,7 +221,7 @@ class _Unroller:
             values = self.each_value(node.range, env)
             if not values:
                 return ast.Number("0", node.location)
-            self.spend(len(values), node.location)
+            self.spend(max(0, values.stop - values.start), node.location)
             terms = [e(node.body, {**env, node.range.index: v}) for v in values]
             out = terms[0]
             for term in terms[1:]:
@@ -258,7 +258,7 @@ class _Unroller:
                 if values is None:
                     self.dropped_in_section = True
                     continue
-                self.spend(len(values), item.location)
+                self.spend(max(0, values.stop - values.start), item.location)
                 for v in values:
                     out += self.statements(section, item.statements, {**env, item.range.index: v},
                                            f"{suffix}_{v}")
