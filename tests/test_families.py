@@ -374,3 +374,10 @@ def test_a_huge_size_is_refused_before_anything_is_unrolled():
     assert d.message == (f"the families unroll to more than {MAX_ELEMENTS} statements and "
                          "terms; the compiler's limit")
     assert _at(d) == (5, 5)
+
+
+def test_families_without_elements_leave_a_section_with_no_statement():
+    errs = _errors(_run(BEADS, sizes={"N": 0}))
+    assert (errs[0].message, _at(errs[0])) == (
+        "section 'coordinates M' has no statement once its families are unrolled (N = 0)", (4, 1))
+    assert not any("empty section" in d.message for d in errs)

@@ -319,6 +319,13 @@ class _Unroller:
                 flat = self.statements(section, section.statements, {}, "")
                 broken = section.broken + sum(f.broken for f in _families(section.statements))
                 broken += self.dropped_in_section       # not "empty": its family was left out
+                if not flat and not broken and section.statements:
+                    sizes = ", ".join(f"{k} = {v}" for k, v in self.sizes.items())
+                    self.diags.error(f"section '{section.kind}"
+                                     f"{' ' + section.group if section.group else ''}' has no "
+                                     f"statement once its families are unrolled ({sizes})",
+                                     section.location)
+                    broken = 1                          # reported: not "empty section" again
                 sections.append(dataclasses.replace(section, statements=tuple(flat),
                                                     broken=broken))
         except _Stop:
