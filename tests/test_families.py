@@ -334,6 +334,10 @@ def test_sizes_section_errors():
     d = _the_error(_run(_edit("    N = 3               \"number of beads\"",
                               "    N = 3\n    N = 4")))
     assert d.message == "size 'N' declared twice" and _at(d) == (4, 5)
+    comp = _run(_edit("    N = 3               \"number of beads\"", "    N = 3\n    N = 4"),
+                until="families")
+    coords = next(s for s in comp.unrolled.sections if s.kind == "coordinates")
+    assert len(coords.statements) == 3                 # the first declaration stands
     comp = _run(BEADS_FLAT, sizes={"N": 2})
     assert _the_error(comp).message == "no size 'N': the spec has no 'sizes' section"
 

@@ -105,23 +105,20 @@ class _Unroller:
                                  "integer)", st.location)
                 continue
             name = st.expr.id
-            self.broken_sizes.add(name)              # until its value is known
             if name in self.sizes:
                 self.diags.error(f"size '{name}' declared twice", st.expr.location,
                                  notes=[("first here", self.size_locations[name])])
-                continue
-            value = self.overrides.pop(name, None)
-            if value is None:
-                value = self.integer(st.value, {}, what="a size")
-            elif value < 0:
-                self.diags.error(f"size '{name}' set to {value}: a size is a non-negative "
-                                 "integer", st.expr.location)
-                continue
+                continue                             # the first declaration stands
+            self.broken_sizes.add(name)              # until its value is known
+            overridden = name in self.overrides
+            value = (self.overrides.pop(name) if overridden
+                     else self.integer(st.value, {}, what="a size"))
             if value is None:
                 continue
             if value < 0:
-                self.diags.error(f"size '{name}' is {value}: a size is a non-negative integer",
-                                 st.span("value"))
+                self.diags.error(f"size '{name}' {'set to' if overridden else 'is'} {value}: "
+                                 "a size is a non-negative integer",
+                                 st.expr.location if overridden else st.span("value"))
                 continue
             self.sizes[name] = value
             self.size_locations[name] = st.expr.location
