@@ -39,6 +39,11 @@ cells pays for about one cell), ``algebra`` (targeted cancel/factor, no
 blanket simplify), ``signature_matrix`` (the combinatorics of the Σ-method,
 sparse), ``block_solve`` and ``cell_loops`` (the emit stage's block solve
 and loops over cells).
+
+Around the driver, not a stage: ``compile_cache`` keeps the generated files of
+every compilation without errors under a hash of the spec and of the compiler,
+so that ``load`` and ``socs compile``/``simulate`` of an unchanged spec skip
+the stages (``$SOCS_COMPILE_CACHE=0`` turns it off).
 """
 
 __version__ = "0.1.0"

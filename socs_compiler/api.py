@@ -7,7 +7,8 @@
     >>> result = model.simulate(t_end=50, init={"T": 30}, params={"mu": 0.5})
     >>> result.t, result["x"], result["x'"], result["entropy"]
 
-:func:`load` runs the compiler pipeline up to code generation; a spec with
+:func:`load` runs the compiler pipeline up to code generation (or takes its
+files from the compile cache, :mod:`socs_compiler.compile_cache`); a spec with
 errors, or whose motion is not determined, raises :class:`LoadError` holding
 the diagnostics.  :meth:`Spec.compile` gives a :class:`CompiledModel` with
 the same functions, signatures and errors on both backends (those of the
@@ -111,45 +112,59 @@ class ModelError(ValueError):
 # --------------------------------------------------------------------------
 # loading
 # --------------------------------------------------------------------------
-def load(spec: str | os.PathLike | Source, sizes: dict[str, int] | None = None) -> "Spec":
+def load(spec: str | os.PathLike | Source, sizes: dict[str, int] | None = None, *,
+         cache: bool | None = None) -> "Spec":
     """Load a spec from a path, or from its text (a string with a newline).
 
     ``sizes`` overrides sizes of the spec's 'sizes' section (indexed families), e.g.
-    ``load("chain.socs", sizes={"N": 100})``.  Runs every stage of the compiler;
-    raises :class:`LoadError` when the spec has errors or its motion is not determined.
+    ``load("chain.socs", sizes={"N": 100})``.  Runs every stage of the compiler, or
+    takes the generated files of an earlier identical compilation from the cache
+    (``socs_compiler.compile_cache``; ``cache=False`` or ``$SOCS_COMPILE_CACHE=0``
+    turns it off); raises :class:`LoadError` when the spec has errors or its motion
+    is not determined.
     """
-    from .driver import run
+    from .compile_cache import compile_spec
     if isinstance(spec, Source):
         source, path = spec, spec.path
     elif isinstance(spec, str) and "\n" in spec:
         source, path = Source("<string>", spec), None
     else:
         source, path = None, os.fspath(spec)
-    comp = run(source if source is not None else path, until="emit", sizes=sizes)
-    errors = [d for d in comp.diagnostics if d.severity == "error"]
-    if errors or comp.generated is None:
-        lines = [d.render() for d in sorted(comp.diagnostics, key=sort_key)]
+    got = compile_spec(source if source is not None else path, sizes, cache=cache)
+    errors = [d for d in got.diagnostics if d.severity == "error"]
+    if errors or got.generated is None:
+        lines = [d.render() for d in sorted(got.diagnostics, key=sort_key)]
         where = path or "<string>"
         if not errors:
             lines.append(f"{where}: no code generated")
-        raise LoadError(f"{where}: cannot compile the spec\n" + "\n".join(lines), comp.diagnostics)
-    return Spec(comp, path)
+        raise LoadError(f"{where}: cannot compile the spec\n" + "\n".join(lines), got.diagnostics)
+    return Spec(got, path, sizes)
 
 
 class Spec:
-    """A compiled spec: the pipeline's IRs (``compilation``), the generated files, the metadata."""
+    """A compiled spec: the generated files, the metadata, the diagnostics, and the
+    pipeline's IRs (``compilation``; after a cache hit the pipeline runs again the
+    first time they are asked for)."""
 
-    def __init__(self, compilation, path: str | None = None):
-        self.compilation = compilation
+    def __init__(self, compiled, path: str | None = None, sizes: dict[str, int] | None = None):
+        self._compilation = compiled.compilation
+        self._source = compiled.source
+        self._sizes = dict(sizes) if sizes else None
+        self.from_cache = compiled.from_cache
         self.path = path
-        self.generated = compilation.generated
+        self.generated = compiled.generated
+        self.diagnostics = compiled.diagnostics
         self.name = self.generated.name
         self.meta = json.loads(self.generated.text(f"{self.name}.json"))
         self._compiled: dict[str, CompiledModel] = {}
 
     @property
-    def diagnostics(self):
-        return self.compilation.diagnostics
+    def compilation(self):
+        """The driver's Compilation: every IR of the pipeline and its timings."""
+        if self._compilation is None:
+            from .driver import run
+            self._compilation = run(self._source, until="emit", sizes=self._sizes)
+        return self._compilation
 
     def compile(self, backend: str | None = None, *, cache_dir: str | os.PathLike | None = None,
                 extension: bool | None = None) -> "CompiledModel":

@@ -14,6 +14,7 @@ import traceback
 
 from . import __version__
 from .diagnostics import sort_key
+from .compile_cache import compile_spec
 from .driver import run
 from .emit import write_model
 from .report import check_report
@@ -65,6 +66,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="c (default): DIR/NAME/ with C, numpy and metadata; fmu: DIR/NAME.fmu, "
                           "an FMI 2.0 Model Exchange FMU built with the FMI headers of the "
                           "installed FMPy (pip install 'socs-compiler[fmu]')")
+    cmp.add_argument("--no-cache", action="store_true",
+                     help="compile even if an identical compilation is in the cache "
+                          "(see $SOCS_COMPILE_CACHE in docs/simulate.md)")
     sim = sub.add_parser(
         "simulate", help="integrate a spec from consistent initial values; CSV, plots, summary",
         description="Compile SPEC (C if a compiler is found, else numpy), find a consistent "
@@ -127,7 +131,7 @@ def cmd_compile(args) -> int:
     comps = []
     failed = False
     for path in args.specs:
-        comp = run(path, until="emit", sizes=sizes)
+        comp = compile_spec(path, sizes, cache=False if args.no_cache else None)
         _print_diagnostics(comp.diagnostics, sys.stderr)
         failed |= _report_counts(path, comp.diagnostics) or comp.generated is None
         comps.append(comp)

@@ -271,7 +271,7 @@ def command(args, sizes: dict[str, int] | None = None) -> int:
     specs, failed = [], False
     for path in args.specs:
         try:
-            spec = load(path, sizes=sizes)
+            spec = load(path, sizes=sizes, cache=False if getattr(args, "no_cache", False) else None)
         except LoadError as exc:
             for d in sorted(exc.diagnostics, key=sort_key):
                 print(d.render(), file=sys.stderr)

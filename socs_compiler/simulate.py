@@ -1195,6 +1195,9 @@ def add_arguments(ap) -> None:
     ap.add_argument("--backend", choices=("c", "numpy"), default=None,
                     help="generated code to run: C (the default when a C compiler is found; "
                          "the library is cached by a hash of the code) or numpy")
+    ap.add_argument("--no-cache", action="store_true",
+                    help="compile the spec even if an identical compilation is in the cache "
+                         "(see $SOCS_COMPILE_CACHE in docs/simulate.md)")
     ap.add_argument("--csv", metavar="FILE",
                     help="write t, every coordinate, every velocity (x'), every output, one row "
                          "per output point ('-': standard output, the summary then goes to "
@@ -1270,7 +1273,7 @@ def command(args, stdout=None, stderr=None) -> int:
     except ValueError as exc:
         return error(exc, 2)
     try:
-        spec = load(args.spec, sizes=sizes)
+        spec = load(args.spec, sizes=sizes, cache=False if args.no_cache else None)
     except LoadError as exc:
         print(str(exc).split("\n", 1)[1] if "\n" in str(exc) else exc, file=stderr)
         n = sum(d.severity == "error" for d in exc.diagnostics)

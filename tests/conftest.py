@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -10,6 +11,10 @@ import pytest
 REPO = Path(__file__).resolve().parent.parent
 SPECS_DIR = REPO / "specs"
 SPEC_PATHS = sorted(SPECS_DIR.glob("*.socs"))
+
+# the tests exercise the compiler, not earlier results: the compile cache is off (its own
+# tests turn it on, with a folder of their own); subprocesses inherit this
+os.environ["SOCS_COMPILE_CACHE"] = "0"
 
 # the package is importable from a clean clone even without an install
 if str(REPO) not in sys.path:
