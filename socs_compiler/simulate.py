@@ -88,8 +88,20 @@ def _fmt(v: float) -> str:
     return f"{v:.10g}"
 
 
-def _values_text(d: Mapping[str, float]) -> str:
-    return ", ".join(f"{k}={_fmt(v)}" for k, v in d.items())
+def _values_text(d: Mapping[str, float], full: bool = True) -> str:
+    return _listed([f"{k}={_fmt(v)}" for k, v in d.items()], full)
+
+
+# a summary of a long chain lists its first and last cells only (--csv has every value)
+SUMMARY_ITEMS = 64              # items of one line (initial values, outputs) listed in full
+SUMMARY_ROWS = 40               # rows of the final-state table listed in full
+
+
+def _listed(items: list[str], full: bool = True) -> str:
+    """items joined by ', '; past SUMMARY_ITEMS (unless full) the first 24 and the last 8."""
+    if full or len(items) <= SUMMARY_ITEMS:
+        return ", ".join(items)
+    return ", ".join(items[:24] + [f"... ({len(items) - 32} more) ..."] + items[-8:])
 
 
 _FD_CHUNK = 256                 # columns of one batch of finite differences
@@ -466,12 +478,12 @@ def initial_state(model, init: Mapping[str, float] | None = None, p=None, t0: fl
     return InitialValues(y, given, spec_values, tuple(implied))
 
 
-def _describe(given, spec_values) -> str:
+def _describe(given, spec_values, full: bool = True) -> str:
     parts = []
     if given:
-        parts.append(f"{_values_text(given)} (given)")
+        parts.append(f"{_values_text(given, full)} (given)")
     if spec_values:
-        parts.append(f"{_values_text(spec_values)} (from the spec)")
+        parts.append(f"{_values_text(spec_values, full)} (from the spec)")
     return " and ".join(parts) if parts else "(none)"
 
 
@@ -625,7 +637,10 @@ class SimulationResult:
                        self.state() if self.t.size else {}, outs, drift, e_name,
                        supply if e_name else None, e_err, e_scale, second)
 
-    def summary_text(self) -> str:
+    def summary_text(self, full: bool = False) -> str:
+        """What ``socs simulate`` prints.  A large model's lists and final-state table
+        show its first and last entries only, unless ``full`` (``--full-summary``):
+        ``to_csv`` and ``state()`` have every value."""
         m, s = self.model, self.summary()
         st = self.stats
         lines = [f"{m.name}: t = {_fmt(self.t[0])} .. {_fmt(s.t_final)}, {m.backend} backend, "
@@ -633,26 +648,35 @@ class SimulationResult:
                  f"{st.get('nfev', 0)} rhs and {st.get('njev', 0)} Jacobian evaluations, "
                  f"{st.get('seconds', 0.0):.3g} s"]
         if self.params:
-            lines.append(f"parameters set: {_values_text(self.params)}")
+            lines.append(f"parameters set: {_values_text(self.params, full)}")
         ini = self.initial
-        lines.append(f"initial values: {_describe(ini.given, ini.from_spec)}"
-                     + (f"; implied, not used: {', '.join(ini.implied)}" if ini.implied else ""))
-        lines.append("initial state: " + ", ".join(
-            f"{n} = {_fmt(v)}" for n, v in zip(m.state_names, ini.y0)))
+        lines.append(f"initial values: {_describe(ini.given, ini.from_spec, full)}"
+                     + (f"; implied, not used: {_listed(list(ini.implied), full)}"
+                        if ini.implied else ""))
+        lines.append("initial state: " + _listed(
+            [f"{n} = {_fmt(v)}" for n, v in zip(m.state_names, ini.y0)], full))
         lines.append(f"final state at t = {_fmt(s.t_final)}:")
-        width = max(len(n) for n in m.coordinate_names)
-        for i, n in enumerate(m.coordinate_names):
-            lines.append(f"  {n:<{width}} = {self.q[i, -1]:<+18.10g} "
+        names = m.coordinate_names
+        rows = range(len(names))
+        if not full and len(names) > SUMMARY_ROWS:
+            rows = [*range(20), None, *range(len(names) - 10, len(names))]
+        width = max(len(names[i]) for i in rows if i is not None)
+        for i in rows:
+            if i is None:
+                lines.append(f"  ... ({len(names) - 30} coordinates more: --csv FILE or "
+                             "--full-summary lists every one)")
+                continue
+            lines.append(f"  {names[i]:<{width}} = {self.q[i, -1]:<+18.10g} "
                          f"{m.velocity_names[i]:<{width + 1}} = {self.qd[i, -1]:+.10g}")
         if s.final_outputs:
-            lines.append("outputs at t = " + _fmt(s.t_final) + ": " + ", ".join(
-                f"{n} = {_fmt(v)}" for n, v in s.final_outputs.items()))
+            lines.append("outputs at t = " + _fmt(s.t_final) + ": " + _listed(
+                [f"{n} = {_fmt(v)}" for n, v in s.final_outputs.items()], full))
         worst = s.max_invariant_drift
         if worst is None:
             lines.append("invariant drift: no invariants")
         else:
             lines.append(f"invariant drift: largest max|{worst[0]}| = {worst[1]:.3e} ("
-                         + ", ".join(f"{k}: {v:.3e}" for k, v in s.invariant_drift.items())
+                         + _listed([f"{k}: {v:.3e}" for k, v in s.invariant_drift.items()], full)
                          + ")")
         if s.energy_output is None:
             lines.append("energy balance: no energy output")
@@ -673,8 +697,8 @@ class SimulationResult:
             head = (f"second law: min {sl['output']} = {sl['min']:.4g} at t = "
                     f"{_fmt(sl['t_min'])}; ")
             if sl["intervals"]:
-                lines.append(head + f"NEGATIVE (< -{sl['tol']:.1e}) on " + ", ".join(
-                    f"[{_fmt(a)}, {_fmt(b)}]" for a, b in sl["intervals"]))
+                lines.append(head + f"NEGATIVE (< -{sl['tol']:.1e}) on " + _listed(
+                    [f"[{_fmt(a)}, {_fmt(b)}]" for a, b in sl["intervals"]], full))
             else:
                 lines.append(head + f"never negative (beyond -{sl['tol']:.1e})")
         return "\n".join(lines)
@@ -1195,6 +1219,11 @@ def add_arguments(ap) -> None:
     ap.add_argument("--backend", choices=("c", "numpy"), default=None,
                     help="generated code to run: C (the default when a C compiler is found; "
                          "the library is cached by a hash of the code) or numpy")
+    ap.add_argument("--full-summary", action="store_true",
+                    help=f"list every coordinate and value in the summary (by default a model "
+                         f"with more than {SUMMARY_ROWS} coordinates shows its first 20 and "
+                         f"last 10, and lists of more than {SUMMARY_ITEMS} values their first "
+                         f"24 and last 8)")
     ap.add_argument("--no-cache", action="store_true",
                     help="compile the spec even if an identical compilation is in the cache "
                          "(see $SOCS_COMPILE_CACHE in docs/simulate.md)")
@@ -1316,7 +1345,7 @@ def command(args, stdout=None, stderr=None) -> int:
         except OSError as exc:
             return error(f"cannot write {args.plot}: {exc.strerror or exc}")
     if not args.quiet:
-        print(result.summary_text(), file=summary_stream)
+        print(result.summary_text(full=args.full_summary), file=summary_stream)
         if args.csv and args.csv != "-":
             print(f"wrote {args.csv} ({result.t.size} rows)", file=summary_stream)
         for f in written:

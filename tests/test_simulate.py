@@ -101,6 +101,26 @@ def test_second_law_summary(capsys):
     assert "energy balance: max|E(t) - E(0) - int heat_rate dt|" in out
 
 
+def test_the_summary_of_a_long_chain_lists_its_ends(capsys, tmp_path):
+    """A chain of 20 cells (180 coordinates): the first 20 and last 10 rows, the long
+    lines elided; --full-summary and the CSV have every value."""
+    chain = SPECS_DIR / "piston_chain.socs"
+    args = ("simulate", chain, "--size", "N=20", "--t-end", 1, "--backend", "numpy")
+    code, out, _ = socs(capsys, *args, "--csv", tmp_path / "run.csv")
+    assert code == 0
+    rows = [line for line in out.splitlines() if line.startswith("  ")]
+    assert len(rows) == 31 and "(150 coordinates more: --csv FILE or --full-summary" in rows[20]
+    assert rows[0].split()[0] == "x_1" and rows[-1].split()[0] == "U_c_20"
+    state = next(line for line in out.splitlines() if line.startswith("initial state:"))
+    assert "... (48 more) ..." in state and state.count(" = ") == 32     # 80 states
+    code, full, _ = socs(capsys, *args, "--full-summary")
+    assert code == 0 and "more" not in full
+    full_rows = [line for line in full.splitlines() if line.startswith("  ")]
+    assert len(full_rows) == 180 and full_rows[:20] == rows[:20] and full_rows[-10:] == rows[-10:]
+    header, _ = read_csv((tmp_path / "run.csv").read_text())
+    assert len(header) > 1 + 2 * 180 and "U_c_11" in header and "x_11'" in header
+
+
 def test_quiet_prints_nothing(capsys):
     code, out, err = socs(capsys, "simulate", WAGON, "--t-end", 1, "-q")
     assert code == 0 and out == "" and err == ""
