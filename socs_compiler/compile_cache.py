@@ -34,6 +34,7 @@ import os
 import shutil
 import sys
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -171,7 +172,9 @@ def _store(where: Path, k: str, result: Compiled) -> None:
     tmp = None
     try:
         where.mkdir(parents=True, exist_ok=True)
+        _remove_abandoned(where)
         tmp = Path(tempfile.mkdtemp(prefix=".tmp-", dir=where))
+        tmp.chmod(0o755)                    # readable like the files in it (mkdtemp: 0700)
         for name, text in gen.files:
             (tmp / name).write_bytes(text.encode("utf-8"))
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n",
@@ -186,6 +189,18 @@ def _store(where: Path, k: str, result: Compiled) -> None:
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _remove_abandoned(where: Path, age: float = 3600.0) -> None:
+    """Temporary folders of writers that were killed (older than ``age`` seconds: a live
+    writer renames its folder within the time of one compilation's writing)."""
+    now = time.time()
+    for tmp in where.glob(".tmp-*"):
+        try:
+            if now - tmp.stat().st_mtime > age:
+                shutil.rmtree(tmp, ignore_errors=True)
+        except OSError:
+            pass
 
 
 def _encoded_location(loc: Location | None, source: Source | None):

@@ -199,5 +199,16 @@ def test_socs_simulate_no_cache(cache, tmp_path, monkeypatch, capsys):
     assert "wagon_isolated" in capsys.readouterr().out
 
 
+def test_folders_of_killed_writers_are_removed(cache, tmp_path):
+    cache.mkdir(parents=True)
+    old, fresh = cache / ".tmp-old", cache / ".tmp-fresh"
+    for d in (old, fresh):
+        d.mkdir()
+        (d / "x.c").write_text("half", encoding="utf-8")
+    os.utime(old, (0, 0))
+    load(copy_spec(tmp_path, "wagon_isolated"))
+    assert not old.exists() and fresh.exists()      # fresh: perhaps a live writer's
+
+
 def test_cache_root_is_shared_with_the_shared_libraries(cache):
     assert compile_cache.folder() == api.cache_root() / "compilations"
