@@ -180,8 +180,10 @@ def _store(where: Path, k: str, result: Compiled) -> None:
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n",
                                     encoding="utf-8")
         final = where / k
-        if final.exists():                  # a damaged entry (a good one would have hit)
-            shutil.rmtree(final, ignore_errors=True)
+        if final.exists():
+            if _lookup(final, k, result.source) is not None:
+                return                      # another process wrote it meanwhile: keep theirs
+            shutil.rmtree(final, ignore_errors=True)       # a damaged entry
         os.rename(tmp, final)
         tmp = None
     except OSError:

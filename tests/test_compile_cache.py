@@ -199,6 +199,27 @@ def test_socs_simulate_no_cache(cache, tmp_path, monkeypatch, capsys):
     assert "wagon_isolated" in capsys.readouterr().out
 
 
+def test_an_entry_written_meanwhile_by_another_process_is_kept(cache, tmp_path, monkeypatch):
+    path = copy_spec(tmp_path, "wagon_isolated")
+    load(path)
+    (entry,) = cache.iterdir()
+    mtime = (entry / compile_cache.MANIFEST).stat().st_mtime_ns
+    # a second writer that missed before the first one renamed its entry into place:
+    # its lookup finds nothing, its check before the rename finds the entry
+    real, calls = compile_cache._lookup, []
+
+    def late(*args):
+        calls.append(args)
+        return None if len(calls) == 1 else real(*args)
+    with monkeypatch.context() as m:
+        m.setattr(compile_cache, "_lookup", late)
+        assert not load(path).from_cache
+    assert len(calls) == 2
+    assert (entry / compile_cache.MANIFEST).stat().st_mtime_ns == mtime
+    assert not [p for p in cache.iterdir() if p.name.startswith(".tmp-")]
+    assert load(path).from_cache
+
+
 def test_folders_of_killed_writers_are_removed(cache, tmp_path):
     cache.mkdir(parents=True)
     old, fresh = cache / ".tmp-old", cache / ".tmp-fresh"
