@@ -113,7 +113,7 @@ class ModelError(ValueError):
 # loading
 # --------------------------------------------------------------------------
 def load(spec: str | os.PathLike | Source, sizes: dict[str, int] | None = None, *,
-         cache: bool | None = None) -> "Spec":
+         cache: bool | None = None, progress=None) -> "Spec":
     """Load a spec from a path, or from its text (a string with a newline).
 
     ``sizes`` overrides sizes of the spec's 'sizes' section (indexed families), e.g.
@@ -121,7 +121,7 @@ def load(spec: str | os.PathLike | Source, sizes: dict[str, int] | None = None, 
     takes the generated files of an earlier identical compilation from the cache
     (``socs_compiler.compile_cache``; ``cache=False`` or ``$SOCS_COMPILE_CACHE=0``
     turns it off); raises :class:`LoadError` when the spec has errors or its motion
-    is not determined.
+    is not determined.  ``progress(stage)`` is called as each stage starts.
     """
     from .compile_cache import compile_spec
     if isinstance(spec, Source):
@@ -130,7 +130,8 @@ def load(spec: str | os.PathLike | Source, sizes: dict[str, int] | None = None, 
         source, path = Source("<string>", spec), None
     else:
         source, path = None, os.fspath(spec)
-    got = compile_spec(source if source is not None else path, sizes, cache=cache)
+    got = compile_spec(source if source is not None else path, sizes, cache=cache,
+                       progress=progress)
     errors = [d for d in got.diagnostics if d.severity == "error"]
     if errors or got.generated is None:
         lines = [d.render() for d in sorted(got.diagnostics, key=sort_key)]

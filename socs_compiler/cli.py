@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 import traceback
 
 from . import __version__
@@ -94,13 +95,44 @@ def _sizes(args) -> dict[str, int] | None:
         return None
 
 
+class CompileProgress:
+    """``socs: compiling PATH: STAGE (12 s)`` on a terminal while a long compilation runs.
+
+    Called by the driver as each stage starts.  Silent when ``stream`` (standard
+    error) is not a terminal, and during the first ``delay`` seconds (small specs
+    compile in less); ``close`` clears the line before any message is printed."""
+
+    def __init__(self, path, stream=None, delay: float = 1.0):
+        self.stream = sys.stderr if stream is None else stream
+        self.path, self.delay = path, delay
+        self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.start = time.monotonic()
+        self.shown = False
+
+    def __call__(self, stage: str) -> None:
+        elapsed = time.monotonic() - self.start
+        if not self.enabled or elapsed < self.delay:
+            return
+        self.stream.write(f"\r\033[Ksocs: compiling {self.path}: {stage} ({elapsed:.0f} s)")
+        self.stream.flush()
+        self.shown = True
+
+    def close(self) -> None:
+        if self.shown:
+            self.stream.write("\r\033[K")
+            self.stream.flush()
+            self.shown = False
+
+
 def cmd_check(args) -> int:
     status = EXIT_OK
     sizes = _sizes(args)
     if sizes is None:
         return EXIT_USAGE
     for path in args.specs:
-        comp = run(path, until="thermodynamics", sizes=sizes)
+        progress = CompileProgress(path)
+        comp = run(path, until="thermodynamics", sizes=sizes, progress=progress)
+        progress.close()
         if args.expand and comp.model is not None:
             print(spec_text(comp.model))
         elif not args.quiet and comp.model is not None:
@@ -131,7 +163,10 @@ def cmd_compile(args) -> int:
     comps = []
     failed = False
     for path in args.specs:
-        comp = compile_spec(path, sizes, cache=False if args.no_cache else None)
+        progress = CompileProgress(path)
+        comp = compile_spec(path, sizes, cache=False if args.no_cache else None,
+                            progress=progress)
+        progress.close()
         _print_diagnostics(comp.diagnostics, sys.stderr)
         failed |= _report_counts(path, comp.diagnostics) or comp.generated is None
         comps.append(comp)

@@ -104,11 +104,12 @@ def folder(cache_dir: str | os.PathLike | None = None) -> Path:
 
 
 def compile_spec(spec: str | os.PathLike | Source, sizes: dict[str, int] | None = None, *,
-                 cache: bool | None = None, cache_dir: str | os.PathLike | None = None
-                 ) -> Compiled:
+                 cache: bool | None = None, cache_dir: str | os.PathLike | None = None,
+                 progress=None) -> Compiled:
     """Compile a spec (a path or a Source) up to code generation, through the cache.
 
-    Bad input never raises: the diagnostics are in the result, as from the driver."""
+    ``progress`` is the driver's (called as each stage starts; not on a hit).  Bad
+    input never raises: the diagnostics are in the result, as from the driver."""
     from .driver import run
     from .syntax import read_source
 
@@ -125,7 +126,8 @@ def compile_spec(spec: str | os.PathLike | Source, sizes: dict[str, int] | None 
         hit = _lookup(where / k, k, source)
         if hit is not None:
             return hit
-    comp = run(source if source is not None else os.fspath(spec), until="emit", sizes=sizes)
+    comp = run(source if source is not None else os.fspath(spec), until="emit", sizes=sizes,
+               progress=progress)
     result = Compiled(comp.generated, tuple(comp.diagnostics), comp, comp.source)
     if k is not None and comp.generated is not None \
             and not any(d.severity == "error" for d in comp.diagnostics):

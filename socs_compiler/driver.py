@@ -45,10 +45,13 @@ class Compilation:
 
 
 class _Timer:
-    def __init__(self):
+    def __init__(self, progress=None):
         self.timings: list[tuple[str, float]] = []
+        self.progress = progress
 
     def __call__(self, name, fn, *args):
+        if self.progress is not None:
+            self.progress(name)
         t0 = time.perf_counter()
         try:
             return fn(*args)
@@ -82,19 +85,20 @@ def rare_collections():
 
 
 def run(spec: str | Source | SOCS, until: str = "reduction",
-        sizes: dict[str, int] | None = None) -> Compilation:
+        sizes: dict[str, int] | None = None, progress=None) -> Compilation:
     """Run the stages up to ``until`` on a path, a Source or a SOCS from the API.
 
-    ``sizes`` overrides sizes of the spec's 'sizes' section (indexed families).
-    Bad input never raises: the diagnostics are in the result.
+    ``sizes`` overrides sizes of the spec's 'sizes' section (indexed families);
+    ``progress(stage)``, if given, is called as each stage starts (the CLI shows it
+    on a terminal).  Bad input never raises: the diagnostics are in the result.
     """
     with rare_collections():
-        return _run(spec, until, sizes)
+        return _run(spec, until, sizes, progress)
 
 
-def _run(spec, until, sizes) -> Compilation:
+def _run(spec, until, sizes, progress=None) -> Compilation:
     diags = Diagnostics()
-    timer = _Timer()
+    timer = _Timer(progress)
     stop = STAGES.index(until)
     source = ast = unrolled = model = None
     state: dict[str, object] = {}

@@ -267,12 +267,16 @@ def command(args, sizes: dict[str, int] | None = None) -> int:
     """``socs compile --target fmu SPEC... -o DIR``: every FMU, or none (exit 1);
     sizes: the --size options."""
     from .api import LoadError, load
+    from .cli import CompileProgress
     from .diagnostics import sort_key
     specs, failed = [], False
     for path in args.specs:
+        compiling = CompileProgress(path)
         try:
-            spec = load(path, sizes=sizes, cache=False if getattr(args, "no_cache", False) else None)
+            spec = load(path, sizes=sizes, cache=False if getattr(args, "no_cache", False) else None,
+                        progress=compiling)
         except LoadError as exc:
+            compiling.close()
             for d in sorted(exc.diagnostics, key=sort_key):
                 print(d.render(), file=sys.stderr)
             n = sum(d.severity == "error" for d in exc.diagnostics)
@@ -282,6 +286,7 @@ def command(args, sizes: dict[str, int] | None = None) -> int:
                 print(str(exc), file=sys.stderr)
             failed = True
             continue
+        compiling.close()
         for d in sorted(spec.diagnostics, key=sort_key):
             print(d.render(), file=sys.stderr)
         specs.append(spec)

@@ -1301,13 +1301,18 @@ def command(args, stdout=None, stderr=None) -> int:
         sizes = size_overrides(args.size)
     except ValueError as exc:
         return error(exc, 2)
+    from .cli import CompileProgress
+    compiling = CompileProgress(args.spec, stderr)
     try:
-        spec = load(args.spec, sizes=sizes, cache=False if args.no_cache else None)
+        spec = load(args.spec, sizes=sizes, cache=False if args.no_cache else None,
+                    progress=compiling)
     except LoadError as exc:
+        compiling.close()
         print(str(exc).split("\n", 1)[1] if "\n" in str(exc) else exc, file=stderr)
         n = sum(d.severity == "error" for d in exc.diagnostics)
         return error(f"{args.spec}: cannot simulate ({n} error{'s' * (n != 1)})" if n else
                      f"{args.spec}: cannot simulate")
+    compiling.close()
     for d in sorted(spec.diagnostics, key=_sort_key()):
         print(d.render(), file=stderr)
     try:

@@ -187,3 +187,53 @@ def test_a_closed_pipe_is_not_an_internal_error():
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=300) == 0
     assert "internal error" not in err and "Traceback" not in err
+
+
+class _Terminal:
+    """A stand-in for a terminal's standard error: keeps what is written."""
+
+    def __init__(self, tty=True):
+        self.text, self.tty = "", tty
+
+    def write(self, s):
+        self.text += s
+
+    def flush(self):
+        pass
+
+    def isatty(self):
+        return self.tty
+
+
+def test_a_long_compilation_shows_its_stage_on_a_terminal_and_clears_it(tmp_path, monkeypatch):
+    term = _Terminal()
+    monkeypatch.setattr(sys, "stderr", term)
+    path = REPO / "specs" / "wagon_isolated.socs"
+    stages = []
+    progress = cli.CompileProgress(path, delay=0.0)
+    from socs_compiler.driver import run
+    comp = run(str(path), until="emit", progress=lambda s: (stages.append(s), progress(s)))
+    progress.close()
+    assert comp.generated is not None
+    assert stages == ["read", "parse", "families", "model", "legendre", "variational",
+                      "structure", "reduction", "thermodynamics", "emit"]
+    assert f"\rsocs: compiling {path}: emit (" in term.text.replace("\033[K", "")
+    assert term.text.endswith("\r\033[K")                       # cleared before any message
+    # not a terminal, or a compilation shorter than the delay: nothing is written
+    for stream, delay in ((_Terminal(tty=False), 0.0), (_Terminal(), 60.0)):
+        quiet = cli.CompileProgress(path, stream, delay=delay)
+        run(str(path), until="emit", progress=quiet)
+        quiet.close()
+        assert stream.text == ""
+
+
+def test_socs_compile_clears_its_progress_before_the_messages(tmp_path, monkeypatch):
+    term = _Terminal()
+    monkeypatch.setattr(sys, "stderr", term)
+    eager = cli.CompileProgress
+    monkeypatch.setattr(cli, "CompileProgress", lambda path, stream=None: eager(path, stream, 0.0))
+    assert cli.main(["compile", str(REPO / "specs" / "pendulum_cartesian.socs"),
+                     "-o", str(tmp_path / "out"), "-q"]) == 0
+    shown, _, rest = term.text.rpartition("\r\033[K")
+    assert "socs: compiling" in shown and "warning: the equations of motion are singular" in rest
+    assert "socs: compiling" not in rest
