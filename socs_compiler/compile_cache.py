@@ -6,8 +6,10 @@ The pipeline is deterministic (its files are byte-identical across runs and
 * the spec's text and path (the path is in the messages and in NAME.json),
 * the sizes given for its indexed families,
 * the compiler itself: every ``.py`` file of the package and every template,
-* the versions of sympy (which builds and prints the expressions), jinja2
-  (which lays out the files) and Python.
+* the versions of sympy (which builds and prints the expressions), scipy and
+  numpy (whose orderings and matchings place the nonzeros: reverse
+  Cuthill-McKee, block-triangular forms), jinja2 (which lays out the files)
+  and Python.
 
 The SHA-256 of all of them is the key of an entry: a folder
 ``compilations/<key>/`` in the cache folder of the shared libraries
@@ -66,8 +68,10 @@ def enabled(cache: bool | None) -> bool:
 @functools.lru_cache(maxsize=None)
 def fingerprint() -> str:
     """SHA-256 of the compiler: its version, every .py file of the package, every
-    template, and the versions of Python, sympy and jinja2."""
+    template, and the versions of Python, sympy, scipy, numpy and jinja2."""
     import jinja2
+    import numpy
+    import scipy
     import sympy
 
     from . import __version__
@@ -75,6 +79,7 @@ def fingerprint() -> str:
 
     h = hashlib.sha256()
     h.update(f"format {FORMAT}\nsocs-compiler {__version__}\nsympy {sympy.__version__}\n"
+             f"scipy {scipy.__version__}\nnumpy {numpy.__version__}\n"
              f"jinja2 {jinja2.__version__}\npython {sys.version}\n".encode())
     package = Path(__file__).resolve().parent
     templates = template_dir()

@@ -10,6 +10,7 @@ import stat
 
 import numpy as np
 import pytest
+import scipy
 
 from conftest import SPECS_DIR
 from socs_compiler import api, compile_cache, driver, emit
@@ -89,6 +90,7 @@ def test_the_compiler_itself_is_in_the_key(cache, tmp_path, monkeypatch):
     """A change of any template (or .py file) of the compiler changes the fingerprint."""
     before = compile_cache.fingerprint.__wrapped__()
     assert before == compile_cache.fingerprint()
+    real_template_dir = emit.template_dir
     templates = tmp_path / "templates"
     shutil.copytree(emit.template_dir(), templates)
     monkeypatch.setattr(emit, "template_dir", lambda: templates)
@@ -96,6 +98,11 @@ def test_the_compiler_itself_is_in_the_key(cache, tmp_path, monkeypatch):
     model_c = templates / "model.c.j2"
     model_c.write_text(model_c.read_text(encoding="utf-8") + "\n", encoding="utf-8")
     assert compile_cache.fingerprint.__wrapped__() != before
+    monkeypatch.setattr(emit, "template_dir", real_template_dir)
+    assert compile_cache.fingerprint.__wrapped__() == before
+    with monkeypatch.context() as m:
+        m.setattr(scipy, "__version__", "0.0-another")   # the libraries' versions too
+        assert compile_cache.fingerprint.__wrapped__() != before
     # and a different fingerprint misses
     path = copy_spec(tmp_path, "wagon_isolated")
     load(path)
