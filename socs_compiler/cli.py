@@ -44,6 +44,11 @@ def _parser() -> argparse.ArgumentParser:
     chk.add_argument("specs", nargs="+", metavar="SPEC", help="a .socs file")
     chk.add_argument("--latex", action="store_true", help="also print the equations in LaTeX")
     chk.add_argument("--quiet", "-q", action="store_true", help="print diagnostics only")
+    chk.add_argument("--full", action="store_true",
+                     help="print every equation and the signature matrix of a large model "
+                          "(by default a section of more than 60 items shows its first 30 "
+                          "and last 10, a list of more than 64 its first 24 and last 8, and "
+                          "a signature matrix of more than 40 unknowns its size)")
     chk.add_argument("--size", action="append", default=[], metavar="NAME=N",
                      help="set a size of the spec's 'sizes' section (repeatable), e.g. --size N=100")
     chk.add_argument("--expand", action="store_true",
@@ -136,7 +141,7 @@ def cmd_check(args) -> int:
         if args.expand and comp.model is not None:
             print(spec_text(comp.model))
         elif not args.quiet and comp.model is not None:
-            print(check_report(comp, latex=args.latex))
+            print(check_report(comp, latex=args.latex, full=args.full))
         _print_diagnostics(comp.diagnostics, sys.stderr)
         if _report_counts(path, comp.diagnostics):
             status = EXIT_ERRORS

@@ -18,7 +18,73 @@ def _latex(expr) -> str:
     return sp.latex(expr)
 
 
-def check_report(comp: Compilation, latex: bool = False) -> str:
+# a report of a long chain lists the first and last of its items (--full: every one)
+MATRIX_MAX = 40                 # unknowns of a signature matrix printed in full
+LIST_MAX = 64                   # items of a comma-separated list printed in full
+SECTION_MAX = 60                # lines (with their sub-lines) of one section printed in full
+LINE_MAX = 2000                 # characters of one line printed in full
+
+
+def _shortened_line(line: str) -> str:
+    """A list of more than LIST_MAX items: its first 24 and last 8; then a line of more
+    than LINE_MAX characters (a sum of thousands of terms): its start and its end."""
+    head, sep, body = line.partition(": ")
+    if not sep:
+        head, body = "", line
+    parts = body.split(", ")
+    if len(parts) > LIST_MAX:
+        body = ", ".join(parts[:24] + [f"... ({len(parts) - 32} more) ..."] + parts[-8:])
+        line = head + sep + body
+    if len(line) > LINE_MAX:
+        cut, tail = line.rfind(" ", 0, 1200), line.find(" ", len(line) - 300)
+        cut = cut if cut > 0 else 1200
+        tail = tail if tail > 0 else len(line) - 300
+        line = f"{line[:cut]} ... ({tail - cut} characters more) ...{line[tail:]}"
+    return line
+
+
+def _indent(line: str) -> int:
+    return len(line) - len(line.lstrip(" "))
+
+
+def _shortened(lines: list[str], first: int = 0, end: int | None = None) -> list[str]:
+    """lines[first:end] with every section of more than SECTION_MAX items (a line with
+    the deeper-indented lines under it) cut to its first 30 and last 10 items."""
+    end = len(lines) if end is None else end
+    out: list[str] = []
+    k = first
+    while k < end:
+        level = _indent(lines[k])
+        items = []                                  # [start, stop) of each item at this level
+        while k < end and _indent(lines[k]) == level:
+            j = k + 1
+            while j < end and _indent(lines[j]) > level:
+                j += 1
+            items.append((k, j))
+            k = j
+        shown = items if len(items) <= SECTION_MAX else items[:30] + [None] + items[-10:]
+        for item in shown:
+            if item is None:
+                out.append(" " * level + f"... ({len(items) - 40} more; socs check --full "
+                           "prints every one)")
+                continue
+            a, b = item
+            out.append(_shortened_line(lines[a]))
+            out.extend(_shortened(lines, a + 1, b))
+        if k < end and _indent(lines[k]) < level:
+            out.extend(_shortened(lines, k, end))
+            break
+    return out
+
+
+def check_report(comp: Compilation, latex: bool = False, full: bool = False) -> str:
+    """What ``socs check`` prints.  A large model's long lists and sections show their
+    first and last items, and its signature matrix its size only, unless ``full``."""
+    lines = _report(comp, latex, full)
+    return "\n".join(lines if full else _shortened(lines))
+
+
+def _report(comp: Compilation, latex: bool, full: bool) -> list[str]:
     m = comp.model
     jet = m.jet
     out = [f"{m.name}: {m.description or ''}".rstrip(": ")]
@@ -63,9 +129,9 @@ def check_report(comp: Compilation, latex: bool = False) -> str:
             out.append("  projected Lagrange-d'Alembert equations: none (every variation vanishes; "
                        "the motion comes from C_K alone)")
     if comp.structure is not None:
-        out.extend(structure_lines(comp.structure))
+        out.extend(structure_lines(comp.structure, None if full else MATRIX_MAX))
     if comp.reduction is not None:
         out.extend(reduction_lines(comp.reduction, latex=latex))
     if comp.thermodynamics is not None:
         out.extend(thermodynamics_lines(comp.thermodynamics))
-    return "\n".join(out)
+    return out

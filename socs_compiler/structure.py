@@ -238,7 +238,9 @@ def _report_not_determined(verdict, eqs, unknowns, dm, socs, diags) -> None:
     diags.error(msg, where, notes)
 
 
-def report_lines(s: StructuralAnalysis) -> list[str]:
+def report_lines(s: StructuralAnalysis, max_matrix: int | None = None) -> list[str]:
+    """The lines of ``socs check``; the signature matrix only up to ``max_matrix``
+    unknowns (None: always)."""
     out = [f"  structure: {len(s.equations)} equations in {len(s.unknowns)} unknowns "
            f"({', '.join(s.unknowns)}): {s.verdict}"]
     if s.free_unknowns:
@@ -247,10 +249,17 @@ def report_lines(s: StructuralAnalysis) -> list[str]:
         out.append(f"    redundant: {', '.join(s.redundant_equations)}")
     if s.pryce is not None:
         p = s.pryce
-        out.append("    signature matrix (rows: equations, columns: " + ", ".join(s.unknowns) + "):")
-        for e, row in zip(s.equations, s.sigma):
-            cells = " ".join(f"{'-' if v is None else v:>2}" for v in row)
-            out.append(f"      {cells}   {e.label}")
+        if max_matrix is None or len(s.unknowns) <= max_matrix:
+            out.append("    signature matrix (rows: equations, columns: "
+                       + ", ".join(s.unknowns) + "):")
+            for e, row in zip(s.equations, s.sigma):
+                cells = " ".join(f"{'-' if v is None else v:>2}" for v in row)
+                out.append(f"      {cells}   {e.label}")
+        else:
+            entries = sum(len(row.entries) for row in s.sigma)
+            out.append(f"    signature matrix: {len(s.equations)} x {len(s.unknowns)}, {entries} "
+                       f"finite entries (printed up to {max_matrix} unknowns; "
+                       "socs check --full prints it)")
         out.append("    offsets: c = (" + ", ".join(map(str, p.c)) + "), d = ("
                    + ", ".join(map(str, p.d)) + ")")
         diffs = [f"{e.label} x{c}" for e, c in zip(s.equations, p.c) if c]

@@ -237,3 +237,29 @@ def test_socs_compile_clears_its_progress_before_the_messages(tmp_path, monkeypa
     shown, _, rest = term.text.rpartition("\r\033[K")
     assert "socs: compiling" in shown and "warning: the equations of motion are singular" in rest
     assert "socs: compiling" not in rest
+
+
+def test_check_of_a_long_chain_shows_the_ends_of_its_sections(capsys):
+    """piston_chain at N = 20 (180 coordinates, 180 x 180 signature matrix): sections and
+    lists cut to their first and last items, the matrix to its size; --full prints all."""
+    chain = str(REPO / "specs" / "piston_chain.socs")
+    assert cli.main(["check", chain, "--size", "N=20"]) == 0
+    short = capsys.readouterr().out.splitlines()
+    assert cli.main(["check", chain, "--size", "N=20", "--full"]) == 0
+    full = capsys.readouterr().out.splitlines()
+    assert len(full) > 500 and len(short) < 300
+    assert any("signature matrix: 180 x 180, " in line and "--full prints it" in line
+               for line in short)
+    assert any(line.startswith("    signature matrix (rows: equations") for line in full)
+    cut = [k for k, line in enumerate(short) if "more; socs check --full prints every one" in line]
+    assert cut
+    k = cut[0]                          # the 30 items before the cut are the full report's
+    start = full.index(short[k - 30])
+    assert full[start:start + 30] == short[k - 30:k]
+    coords = next(line for line in short if line.startswith("  coordinates T"))
+    assert "... (128 more) ..." in coords and coords.endswith("U_c_20")   # 160 of them
+    # the verdicts are there in both
+    for text in (short, full):
+        assert "    degrees of freedom: 80" in text
+        assert any(line.startswith("  structure: 180 equations in 180 unknowns") and
+                   line.endswith(": determined") for line in text)
