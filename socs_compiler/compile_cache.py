@@ -96,7 +96,10 @@ def key(source: Source, sizes: dict[str, int] | None) -> str:
     """The key of a compilation of ``source`` with ``sizes`` by this compiler."""
     h = hashlib.sha256()
     h.update(fingerprint().encode())
-    for part in (source.path, source.text, json.dumps(sorted((sizes or {}).items()))):
+    # repr: any value can be in the key (a size that is not an int is the families
+    # stage's error, and errors are never stored)
+    given = repr(sorted((str(name), repr(value)) for name, value in (sizes or {}).items()))
+    for part in (source.path, source.text, given):
         data = part.encode("utf-8", "surrogatepass")
         h.update(f"\n{len(data)}\n".encode())
         h.update(data)

@@ -155,6 +155,19 @@ def test_sizes_can_be_overridden():
     assert comp.ast.families and not comp.unrolled.families
 
 
+@pytest.mark.parametrize("value", [2.5, "3", None, True])
+def test_an_api_size_that_is_not_an_integer_is_an_error(value):
+    """load(..., sizes=...) takes any object: a float, a string or a bool is refused with
+    a message (it raised TypeError inside the stage), a numpy integer is an integer."""
+    comp = _run(BEADS, sizes={"N": value})
+    assert not comp.ok and comp.model is None
+    (d,) = [d for d in comp.diagnostics if d.severity == "error"]
+    assert d.message == f"size 'N' set to {value!r}: a size is a non-negative integer"
+    assert d.location is not None and d.location.line == 3
+    ok = _run(BEADS, sizes={"N": np.int64(4)})
+    assert ok.ok and len(ok.model.coordinates) == 4
+
+
 def test_nested_families_two_indices_and_empty_ranges():
     text = """\
 system grid "a 2 x 3 grid of masses"

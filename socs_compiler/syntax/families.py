@@ -29,6 +29,8 @@ of an element; the unrolled spec has at most MAX_ELEMENTS statements and terms.
 from __future__ import annotations
 
 import dataclasses
+import operator
+
 from ..diagnostics import Diagnostics, Location
 from ..thermodynamic_form import ROLES
 from . import ast
@@ -113,6 +115,15 @@ class _Unroller:
             overridden = name in self.overrides
             value = (self.overrides.pop(name) if overridden
                      else self.integer(st.value, {}, what="a size"))
+            if overridden:                           # from the API: any object
+                try:
+                    if isinstance(value, bool):
+                        raise TypeError
+                    value = operator.index(value)    # int, numpy integers
+                except TypeError:
+                    self.diags.error(f"size '{name}' set to {value!r}: a size is a non-negative "
+                                     "integer", st.expr.location)
+                    continue
             if value is None:
                 continue
             if value < 0:
