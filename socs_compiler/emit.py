@@ -418,8 +418,9 @@ def _build_functions(eom: EquationsOfMotion, layout: _Layout) -> _Functions:
         plan = plan_block_solve(nz, ny, a_nz, m_rows)
     except StructurallySingular as exc:   # the reduction only hands over a regular A
         raise EmitError(str(exc)) from None
-    # the C solves blocks of one unknown in closed form where that stays small; the
-    # numpy module keeps the dense solve of A z = b, an independent check of it
+    # blocks of one unknown are solved in closed form where that stays small; when every
+    # unknown is, both backends use the closed forms, else the numpy module solves
+    # A z = b densely (the C by blocks)
     closed = closed_forms(plan, eom.A, eom.b, z, ShapeMemo(elements))
     numeric_rows = {i for blk in _numeric_blocks(plan, closed) for i in blk.rows}
     all_closed = len(closed) == nz
@@ -729,8 +730,14 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
     all_closed = fns.c_jac_values is not None        # every z_j has a closed form
     closed_z = {layout.highest[j]: f for j, f in fns.closed.items()}
     c_z = c_lines(fns.c_zsolve, lambda k: fns.c_zsolve_targets[k], "highest")
-    py_z = py_lines(fns.zsolve, lambda k: (f"A[:, {a_index[k] // nz}, {a_index[k] % nz}]"
-                                           if k < A_entries else f"b[{k - A_entries}]"))
+    if all_closed:
+        # every z_j in closed form: the numpy module computes them as NAME.c does, cell
+        # runs on slices, with no NZ x NZ solve per state (1 s per rhs at N = 1000)
+        assert fns.c_zsolve_targets == tuple(f"z[{j}]" for j in range(nz))
+        py_z = py_lines(fns.c_zsolve, lambda k: f"z[{k}]", ("z", int))
+    else:
+        py_z = py_lines(fns.zsolve, lambda k: (f"A[:, {a_index[k] // nz}, {a_index[k] % nz}]"
+                                               if k < A_entries else f"b[{k - A_entries}]"))
     r_rows = fns.r_csc[1]
     plan = fns.plan
     jac_csc = jacobian_csc(ny, fns.sparsity, fns.chain, fns.zrow)
@@ -794,8 +801,11 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         py_domain=py_lines(fns.domain, None),
         py_z=py_z,
         py_rhs=py_lines(fns.rhs, lambda k: f"out[{k}]", ("out", int)),
-        py_jac=py_lines(fns.jac, lambda k: f"R[{r_rows[k]}, {r_cols[k]}]",
-                        ("R", lambda k: r_rows[k] * ny + r_cols[k])),
+        py_jac=(None if all_closed else
+                py_lines(fns.jac, lambda k: f"R[{r_rows[k]}, {r_cols[k]}]",
+                         ("R", lambda k: r_rows[k] * ny + r_cols[k]))),
+        py_jac_values=(py_lines(fns.c_jac_values, lambda k: f"values[{k}]", ("values", int))
+                       if all_closed else None),
         py_coordinates=py_lines(fns.coordinates, lambda k: f"out[{k}]", ("out", int)),
         py_invariants=py_lines(fns.invariants, lambda k: f"out[{k}]", ("out", int)),
         py_outputs=py_lines(fns.outputs, lambda k: f"out[{k}]", ("out", int)),

@@ -147,64 +147,38 @@ def _domain_q(t, q, p, status):
 
 
 def _highest(t, y, p, status):
-    """The highest derivatives z (NZ, N) from A(t, y) z = b(t, y); and A."""
-    n = status.shape[0]
-    A = numpy.zeros((n, NZ, NZ))          # structural nonzeros only
-    b = numpy.empty((NZ, n))
-    tmp0 = p[8]*p[1]
-    tmp1 = tmp0*y[0]
-    tmp2 = tmp0*y[2]
-    tmp3 = tmp0*y[4]
-    tmp4 = p[6]*p[7]*p[5]*tmp0
-    tmp5 = tmp4*y[1]
-    tmp6 = p[6]*p[7]*p[8]
-    tmp7 = p[5]*tmp6
-    tmp8 = p[1]*p[5]
-    tmp9 = tmp8*y[1]
-    tmp10 = tmp4*y[3]
-    tmp11 = tmp8*y[3]
-    tmp12 = tmp4*y[5]
-    tmp13 = tmp8*y[5]
-    tmp14 = p[8]*p[4]
-    tmp15 = y[7]*p[3]
-    tmp16 = tmp15*tmp6
-    tmp17 = -p[6]*p[7]*y[9]*p[8]*p[3]
-    tmp18 = p[10]*p[2]
-    tmp19 = tmp18*tmp6
-    tmp20 = -y[9]*p[3]
-    tmp21 = y[11]*p[3]
-    tmp22 = tmp21*tmp6
-    tmp23 = 2*y[9]*p[3]
-    A[:, 0, 0] = tmp1  # A[0,0]
-    A[:, 1, 1] = tmp2  # A[1,1]
-    A[:, 2, 2] = tmp3  # A[2,2]
-    A[:, 3, 0] = tmp5  # A[3,0]
-    A[:, 3, 4] = tmp7  # A[3,4]
-    A[:, 4, 0] = tmp9  # A[4,0]
-    A[:, 4, 3] = p[5]  # A[4,3]
-    A[:, 4, 4] = p[5]  # A[4,4]
-    A[:, 5, 1] = tmp10  # A[5,1]
-    A[:, 5, 6] = tmp7  # A[5,6]
-    A[:, 6, 1] = tmp11  # A[6,1]
-    A[:, 6, 5] = p[5]  # A[6,5]
-    A[:, 6, 6] = p[5]  # A[6,6]
-    A[:, 7, 2] = tmp12  # A[7,2]
-    A[:, 7, 8] = tmp7  # A[7,8]
-    A[:, 8, 2] = tmp13  # A[8,2]
-    A[:, 8, 7] = p[5]  # A[8,7]
-    A[:, 8, 8] = p[5]  # A[8,8]
-    b[0] = y[6] - p[0]*tmp1 - tmp14*y[0]*y[1]  # b[0]
-    b[1] = y[8] - p[0]*tmp2 - tmp14*y[2]*y[3]  # b[1]
-    b[2] = y[10] - p[0]*tmp3 - tmp14*y[4]*y[5]  # b[2]
-    b[3] = y[6]*p[10]*p[2]*p[5]*y[0] - y[7]*tmp19*y[0] - p[0]*tmp5 - tmp16 - tmp17  # b[3]
-    b[4] = -p[0]*tmp9 - tmp15 - tmp20  # b[4]
-    b[5] = y[8]*p[5]*tmp18*y[2] - y[9]*tmp19*y[2] - p[0]*tmp10 + tmp16 + tmp22 - tmp23*tmp6  # b[5]
-    b[6] = -p[0]*tmp11 + tmp15 + tmp21 - tmp23  # b[6]
-    b[7] = y[10]*p[10]*p[2]*p[5]*y[4] - y[11]*tmp19*y[4] - p[0]*tmp12 - tmp17 - tmp22  # b[7]
-    b[8] = -p[0]*tmp13 - tmp20 - tmp21  # b[8]
-    z = _solve(A, b.T[:, :, None], status)[:, :, 0].T
+    """The highest derivatives z (NZ, N), each in closed form (as in NAME.c: no A z = b
+    is solved); and None for A."""
+    z = numpy.empty((NZ, status.shape[0]))
+    tmp0 = p[1]**(-1.0)
+    tmp1 = p[4]*tmp0
+    tmp2 = p[8]**(-1.0)
+    tmp3 = y[0]**(-1.0)
+    tmp4 = y[2]**(-1.0)
+    tmp5 = y[4]**(-1.0)
+    tmp6 = p[5]**(-1.0)
+    tmp7 = p[10]*p[2]
+    tmp8 = tmp6*tmp7
+    tmp9 = tmp2*tmp7/(p[6]*p[7])
+    tmp10 = -y[6]*tmp9*y[0] + y[7]*tmp8*y[0]
+    tmp11 = p[3]*tmp6
+    tmp12 = y[7]*tmp11
+    tmp13 = -y[9]*p[3]*tmp6
+    tmp14 = y[9]*tmp8*y[2]
+    tmp15 = y[8]*tmp9*y[2]
+    tmp16 = y[11]*tmp11
+    tmp17 = -y[10]*tmp9*y[4] + y[11]*tmp8*y[4]
+    z[0] = y[6]*tmp0*tmp2*tmp3 - p[0] - tmp1*y[1]  # x_1''
+    z[1] = y[8]*tmp0*tmp2*tmp4 - p[0] - tmp1*y[3]  # x_2''
+    z[2] = y[10]*tmp0*tmp2*tmp5 - p[0] - tmp1*y[5]  # x_3''
+    z[3] = tmp10  # U_1'
+    z[4] = -y[6]*tmp2*tmp3*y[1] + p[4]*y[1]**2 - tmp10 - tmp12 - tmp13  # U_c_1'
+    z[5] = tmp14 - tmp15  # U_2'
+    z[6] = -y[8]*tmp2*tmp4*y[3] - 2*y[9]*tmp11 + p[4]*y[3]**2 + tmp12 - tmp14 + tmp15 + tmp16  # U_c_2'
+    z[7] = tmp17  # U_3'
+    z[8] = -y[10]*tmp2*tmp5*y[5] + p[4]*y[5]**2 - tmp13 - tmp16 - tmp17  # U_c_3'
     _flag(status, numpy.isfinite(z).all(axis=0), ERR_NONFINITE)
-    return z, A
+    return z, None
 
 
 def _rhs(t, y, p, status):
@@ -220,77 +194,80 @@ def _rhs(t, y, p, status):
     return out
 
 
+def _jac_values(t, y, p, status):
+    """The nonzeros of df/dy in CSC order, (JAC_NNZ, N): the derivatives of the closed
+    forms, differentiated at compile time (as NAME_jac_sparse)."""
+    values = numpy.empty((JAC_NNZ, status.shape[0]))
+    tmp0 = p[1]**(-1.0)
+    tmp1 = p[8]**(-1.0)
+    tmp2 = tmp0*tmp1
+    tmp3 = y[6]/y[0]**2
+    tmp4 = p[5]**(-1.0)
+    tmp5 = p[10]*p[2]
+    tmp6 = tmp4*tmp5
+    tmp7 = y[7]*tmp6
+    tmp8 = tmp1*tmp5/(p[6]*p[7])
+    tmp9 = y[6]*tmp8
+    tmp10 = -p[4]*tmp0
+    tmp11 = tmp1/y[0]
+    tmp12 = y[8]/y[2]**2
+    tmp13 = y[9]*tmp6
+    tmp14 = y[8]*tmp8
+    tmp15 = tmp1/y[2]
+    tmp16 = y[10]/y[4]**2
+    tmp17 = y[11]*tmp6
+    tmp18 = y[10]*tmp8
+    tmp19 = tmp1/y[4]
+    tmp20 = -tmp8*y[0]
+    tmp21 = tmp6*y[0]
+    tmp22 = p[3]*tmp4
+    tmp23 = -tmp8*y[2]
+    tmp24 = tmp6*y[2]
+    tmp25 = -tmp8*y[4]
+    tmp26 = tmp6*y[4]
+    values[0] = -tmp2*tmp3  # df[1]/dx_1
+    values[1] = tmp7 - tmp9  # df[6]/dx_1
+    values[2] = tmp1*tmp3*y[1] - tmp7 + tmp9  # df[7]/dx_1
+    values[3] = 1  # df[0]/dx_1'
+    values[4] = tmp10  # df[1]/dx_1'
+    values[5] = -y[6]*tmp11 + 2*p[4]*y[1]  # df[7]/dx_1'
+    values[6] = -tmp12*tmp2  # df[3]/dx_2
+    values[7] = tmp13 - tmp14  # df[8]/dx_2
+    values[8] = tmp1*tmp12*y[3] - tmp13 + tmp14  # df[9]/dx_2
+    values[9] = 1  # df[2]/dx_2'
+    values[10] = tmp10  # df[3]/dx_2'
+    values[11] = -y[8]*tmp15 + 2*p[4]*y[3]  # df[9]/dx_2'
+    values[12] = -tmp16*tmp2  # df[5]/dx_3
+    values[13] = tmp17 - tmp18  # df[10]/dx_3
+    values[14] = tmp1*tmp16*y[5] - tmp17 + tmp18  # df[11]/dx_3
+    values[15] = 1  # df[4]/dx_3'
+    values[16] = tmp10  # df[5]/dx_3'
+    values[17] = -y[10]*tmp19 + 2*p[4]*y[5]  # df[11]/dx_3'
+    values[18] = tmp0*tmp11  # df[1]/dU_1
+    values[19] = tmp20  # df[6]/dU_1
+    values[20] = -tmp11*y[1] - tmp20  # df[7]/dU_1
+    values[21] = tmp21  # df[6]/dU_c_1
+    values[22] = -tmp21 - tmp22  # df[7]/dU_c_1
+    values[23] = tmp22  # df[9]/dU_c_1
+    values[24] = tmp0*tmp15  # df[3]/dU_2
+    values[25] = tmp23  # df[8]/dU_2
+    values[26] = -tmp15*y[3] - tmp23  # df[9]/dU_2
+    values[27] = tmp22  # df[7]/dU_c_2
+    values[28] = tmp24  # df[8]/dU_c_2
+    values[29] = -2*tmp22 - tmp24  # df[9]/dU_c_2
+    values[30] = tmp22  # df[11]/dU_c_2
+    values[31] = tmp0*tmp19  # df[5]/dU_3
+    values[32] = tmp25  # df[10]/dU_3
+    values[33] = -tmp19*y[5] - tmp25  # df[11]/dU_3
+    values[34] = tmp22  # df[9]/dU_c_3
+    values[35] = tmp26  # df[10]/dU_c_3
+    values[36] = -tmp22 - tmp26  # df[11]/dU_c_3
+    return values
+
+
 def _jac(t, y, p, status):
-    n = status.shape[0]
-    z, A = _highest(t, y, p, status)
-    R = numpy.zeros((NZ, NY, n))          # structural nonzeros only
-    tmp0 = p[8]*p[1]
-    tmp1 = p[0]*tmp0
-    tmp2 = tmp0*z[0]
-    tmp3 = p[8]*p[4]
-    tmp4 = p[10]*p[2]
-    tmp5 = p[6]*p[7]
-    tmp6 = p[8]*tmp5
-    tmp7 = tmp4*tmp6
-    tmp8 = p[5]*tmp5
-    tmp9 = tmp1*tmp8
-    tmp10 = p[1]*p[5]
-    tmp11 = p[0]*tmp10
-    tmp12 = tmp0*z[1]
-    tmp13 = tmp0*z[2]
-    tmp14 = p[5]*tmp4
-    tmp15 = p[3]*tmp6
-    tmp16 = -p[3]
-    tmp17 = 2*p[3]
-    R[0, 0] = -tmp1 - tmp2 - tmp3*y[1]  # R[0,0]
-    R[3, 0] = y[6]*p[10]*p[2]*p[5] - y[7]*tmp7  # R[3,0]
-    R[0, 1] = -tmp3*y[0]  # R[0,1]
-    R[3, 1] = -tmp2*tmp8 - tmp9  # R[3,1]
-    R[4, 1] = -tmp10*z[0] - tmp11  # R[4,1]
-    R[1, 2] = -tmp1 - tmp12 - tmp3*y[3]  # R[1,2]
-    R[5, 2] = y[8]*p[10]*p[2]*p[5] - y[9]*tmp7  # R[5,2]
-    R[1, 3] = -tmp3*y[2]  # R[1,3]
-    R[5, 3] = -tmp12*tmp8 - tmp9  # R[5,3]
-    R[6, 3] = -tmp10*z[1] - tmp11  # R[6,3]
-    R[2, 4] = -tmp1 - tmp13 - tmp3*y[5]  # R[2,4]
-    R[7, 4] = y[10]*p[10]*p[2]*p[5] - y[11]*tmp7  # R[7,4]
-    R[2, 5] = -tmp3*y[4]  # R[2,5]
-    R[7, 5] = -tmp13*tmp8 - tmp9  # R[7,5]
-    R[8, 5] = -tmp10*z[2] - tmp11  # R[8,5]
-    R[0, 6] = 1  # R[0,6]
-    R[3, 6] = tmp14*y[0]  # R[3,6]
-    R[3, 7] = -tmp15 - tmp7*y[0]  # R[3,7]
-    R[4, 7] = tmp16  # R[4,7]
-    R[5, 7] = tmp15  # R[5,7]
-    R[6, 7] = p[3]  # R[6,7]
-    R[1, 8] = 1  # R[1,8]
-    R[5, 8] = tmp14*y[2]  # R[5,8]
-    R[3, 9] = tmp15  # R[3,9]
-    R[4, 9] = p[3]  # R[4,9]
-    R[5, 9] = -tmp17*tmp6 - tmp7*y[2]  # R[5,9]
-    R[6, 9] = -tmp17  # R[6,9]
-    R[7, 9] = tmp15  # R[7,9]
-    R[8, 9] = p[3]  # R[8,9]
-    R[2, 10] = 1  # R[2,10]
-    R[7, 10] = tmp14*y[4]  # R[7,10]
-    R[5, 11] = tmp15  # R[5,11]
-    R[6, 11] = p[3]  # R[6,11]
-    R[7, 11] = -tmp15 - tmp7*y[4]  # R[7,11]
-    R[8, 11] = tmp16  # R[8,11]
-    X = _solve(A, R.transpose(2, 0, 1), status).transpose(1, 2, 0)
-    J = numpy.zeros((NY, NY, n))
-    J[0, 1] = 1.0
-    J[2, 3] = 1.0
-    J[4, 5] = 1.0
-    J[1] = X[0]
-    J[3] = X[1]
-    J[5] = X[2]
-    J[6] = X[3]
-    J[7] = X[4]
-    J[8] = X[5]
-    J[9] = X[6]
-    J[10] = X[7]
-    J[11] = X[8]
+    J = numpy.zeros((NY, NY, status.shape[0]))
+    J[JAC_CSC_INDICES, _JAC_COLUMNS] = _jac_values(t, y, p, status)
     return J
 
 
@@ -922,10 +899,7 @@ def jac(t, y, p=None, *, with_status=False):
 def jac_sparse(t, y, p=None, *, with_status=False):
     """The nonzeros of df/dy in CSC order: (JAC_NNZ,) or (JAC_NNZ, N), e.g.
     scipy.sparse.csc_matrix((jac_sparse(t, y), JAC_CSC_INDICES, JAC_CSC_INDPTR), (NY, NY))."""
-    res = jac(t, y, p, with_status=with_status)
-    J, status = res if with_status else (res, None)
-    values = J[JAC_CSC_INDICES, _JAC_COLUMNS]
-    return (values, status) if with_status else values
+    return _call("jac_sparse", _jac_values, _domain, t, [("y", y, NY)], p, with_status)
 
 
 def coordinates(t, y, p=None, *, with_status=False):

@@ -135,26 +135,23 @@ def _domain_q(t, q, p, status):
 
 
 def _highest(t, y, p, status):
-    """The highest derivatives z (NZ, N) from A(t, y) z = b(t, y); and A."""
-    n = status.shape[0]
-    A = numpy.zeros((n, NZ, NZ))          # structural nonzeros only
-    b = numpy.empty((NZ, n))
-    tmp0 = p[6]*y[0]
-    tmp1 = p[1]*tmp0
-    tmp2 = p[1]*p[3]*y[1]
-    tmp3 = p[4]*p[5]
-    tmp4 = p[16]*p[15]
-    A[:, 0, 0] = tmp1  # A[0,0]
-    A[:, 1, 0] = tmp2  # A[1,0]
-    A[:, 1, 1] = p[3]  # A[1,1]
-    A[:, 1, 2] = p[3]  # A[1,2]
-    A[:, 2, 1] = p[6]*p[3]*tmp3  # A[2,1]
-    b[0] = y[2] - p[0]*tmp1 - p[2]*tmp0*y[1]  # b[0]
-    b[1] = p[14]*p[17]*p[13]*p[3] - p[14]*y[3]*p[13] - p[0]*tmp2  # b[1]
-    b[2] = -y[2]*p[3]*tmp4*y[0] + y[3]*tmp0*tmp3*tmp4  # b[2]
-    z = _solve(A, b.T[:, :, None], status)[:, :, 0].T
+    """The highest derivatives z (NZ, N), each in closed form (as in NAME.c: no A z = b
+    is solved); and None for A."""
+    z = numpy.empty((NZ, status.shape[0]))
+    tmp0 = p[1]**(-1.0)
+    tmp1 = p[6]**(-1.0)
+    tmp2 = y[0]**(-1.0)
+    tmp3 = y[3]/p[3]
+    tmp4 = p[16]*p[15]*y[0]
+    tmp5 = tmp3*tmp4
+    tmp6 = y[2]*tmp1
+    tmp7 = tmp4*tmp6/(p[4]*p[5])
+    tmp8 = p[14]*p[13]
+    z[0] = y[2]*tmp0*tmp1*tmp2 - p[0] - p[2]*tmp0*y[1]  # x''
+    z[1] = tmp5 - tmp7  # U'
+    z[2] = p[17]*tmp8 + p[2]*y[1]**2 - tmp2*tmp6*y[1] - tmp3*tmp8 - tmp5 + tmp7  # U_c'
     _flag(status, numpy.isfinite(z).all(axis=0), ERR_NONFINITE)
-    return z, A
+    return z, None
 
 
 def _rhs(t, y, p, status):
@@ -167,30 +164,40 @@ def _rhs(t, y, p, status):
     return out
 
 
+def _jac_values(t, y, p, status):
+    """The nonzeros of df/dy in CSC order, (JAC_NNZ, N): the derivatives of the closed
+    forms, differentiated at compile time (as NAME_jac_sparse)."""
+    values = numpy.empty((JAC_NNZ, status.shape[0]))
+    tmp0 = p[1]**(-1.0)
+    tmp1 = p[6]**(-1.0)
+    tmp2 = y[2]*tmp1
+    tmp3 = tmp2/y[0]**2
+    tmp4 = p[3]**(-1.0)
+    tmp5 = p[16]*p[15]
+    tmp6 = tmp4*tmp5
+    tmp7 = y[3]*tmp6
+    tmp8 = tmp5/(p[4]*p[5])
+    tmp9 = tmp2*tmp8
+    tmp10 = tmp1/y[0]
+    tmp11 = -tmp1*tmp8*y[0]
+    tmp12 = tmp6*y[0]
+    values[0] = -tmp0*tmp3  # df[1]/dx
+    values[1] = tmp7 - tmp9  # df[2]/dx
+    values[2] = tmp3*y[1] - tmp7 + tmp9  # df[3]/dx
+    values[3] = 1  # df[0]/dx'
+    values[4] = -p[2]*tmp0  # df[1]/dx'
+    values[5] = -y[2]*tmp10 + 2*p[2]*y[1]  # df[3]/dx'
+    values[6] = tmp0*tmp10  # df[1]/dU
+    values[7] = tmp11  # df[2]/dU
+    values[8] = -tmp10*y[1] - tmp11  # df[3]/dU
+    values[9] = tmp12  # df[2]/dU_c
+    values[10] = -p[14]*p[13]*tmp4 - tmp12  # df[3]/dU_c
+    return values
+
+
 def _jac(t, y, p, status):
-    n = status.shape[0]
-    z, A = _highest(t, y, p, status)
-    R = numpy.zeros((NZ, NY, n))          # structural nonzeros only
-    tmp0 = p[6]*p[1]
-    tmp1 = p[6]*p[2]
-    tmp2 = p[16]*p[15]
-    tmp3 = p[3]*tmp2
-    tmp4 = p[4]*p[5]*p[6]*tmp2
-    tmp5 = p[1]*p[3]
-    R[0, 0] = -p[0]*tmp0 - tmp0*z[0] - tmp1*y[1]  # R[0,0]
-    R[2, 0] = -y[2]*tmp3 + y[3]*tmp4  # R[2,0]
-    R[0, 1] = -tmp1*y[0]  # R[0,1]
-    R[1, 1] = -p[0]*tmp5 - tmp5*z[0]  # R[1,1]
-    R[0, 2] = 1  # R[0,2]
-    R[2, 2] = -tmp3*y[0]  # R[2,2]
-    R[1, 3] = -p[14]*p[13]  # R[1,3]
-    R[2, 3] = tmp4*y[0]  # R[2,3]
-    X = _solve(A, R.transpose(2, 0, 1), status).transpose(1, 2, 0)
-    J = numpy.zeros((NY, NY, n))
-    J[0, 1] = 1.0
-    J[1] = X[0]
-    J[2] = X[1]
-    J[3] = X[2]
+    J = numpy.zeros((NY, NY, status.shape[0]))
+    J[JAC_CSC_INDICES, _JAC_COLUMNS] = _jac_values(t, y, p, status)
     return J
 
 
@@ -470,10 +477,7 @@ def jac(t, y, p=None, *, with_status=False):
 def jac_sparse(t, y, p=None, *, with_status=False):
     """The nonzeros of df/dy in CSC order: (JAC_NNZ,) or (JAC_NNZ, N), e.g.
     scipy.sparse.csc_matrix((jac_sparse(t, y), JAC_CSC_INDICES, JAC_CSC_INDPTR), (NY, NY))."""
-    res = jac(t, y, p, with_status=with_status)
-    J, status = res if with_status else (res, None)
-    values = J[JAC_CSC_INDICES, _JAC_COLUMNS]
-    return (values, status) if with_status else values
+    return _call("jac_sparse", _jac_values, _domain, t, [("y", y, NY)], p, with_status)
 
 
 def coordinates(t, y, p=None, *, with_status=False):

@@ -131,30 +131,24 @@ def _domain_q(t, q, p, status):
 
 
 def _highest(t, y, p, status):
-    """The highest derivatives z (NZ, N) from A(t, y) z = b(t, y); and A."""
-    n = status.shape[0]
-    A = numpy.zeros((n, NZ, NZ))          # structural nonzeros only
-    b = numpy.empty((NZ, n))
-    tmp0 = p[7]*y[0]
-    tmp1 = p[1]*tmp0
-    tmp2 = p[4]**(-1.0)
-    tmp3 = numpy.exp(p[14]*tmp2)
-    tmp4 = tmp3*y[1]
-    tmp5 = p[1]*tmp4
-    tmp6 = numpy.exp(y[3]*tmp2)
-    tmp7 = p[5]*p[6]
-    tmp8 = y[0]**2
-    A[:, 0, 0] = tmp1  # A[0,0]
-    A[:, 1, 0] = tmp5  # A[1,0]
-    A[:, 1, 1] = tmp3  # A[1,1]
-    A[:, 1, 2] = p[13]*tmp6  # A[1,2]
-    A[:, 2, 1] = tmp0*tmp3*tmp7  # A[2,1]
-    b[0] = y[2] - p[0]*tmp1 - p[3]*tmp0*y[1]  # b[0]
-    b[1] = -p[0]*tmp5  # b[1]
-    b[2] = p[5]*p[6]*p[13]*p[9]*p[7]*p[2]*tmp6*tmp8 - y[2]*p[9]*p[2]*tmp3*tmp8 - y[2]*tmp4*tmp7  # b[2]
-    z = _solve(A, b.T[:, :, None], status)[:, :, 0].T
+    """The highest derivatives z (NZ, N), each in closed form (as in NAME.c: no A z = b
+    is solved); and None for A."""
+    z = numpy.empty((NZ, status.shape[0]))
+    tmp0 = p[1]**(-1.0)
+    tmp1 = p[7]**(-1.0)
+    tmp2 = y[0]**(-1.0)
+    tmp3 = y[2]*tmp1
+    tmp4 = p[9]*p[2]*y[0]
+    tmp5 = tmp3*tmp4/(p[5]*p[6])
+    tmp6 = p[4]**(-1.0)
+    tmp7 = y[3]*tmp6
+    tmp8 = p[14]*tmp6
+    tmp9 = numpy.exp(-tmp7)*numpy.exp(tmp8)/p[13]
+    z[0] = y[2]*tmp0*tmp1*tmp2 - p[0] - p[3]*tmp0*y[1]  # x''
+    z[1] = p[13]*p[9]*p[2]*y[0]*numpy.exp(tmp7)*numpy.exp(-tmp8) - tmp2*tmp3*y[1] - tmp5  # U'
+    z[2] = p[3]*tmp9*y[1]**2 - tmp4 + tmp5*tmp9  # S_c'
     _flag(status, numpy.isfinite(z).all(axis=0), ERR_NONFINITE)
-    return z, A
+    return z, None
 
 
 def _rhs(t, y, p, status):
@@ -167,37 +161,49 @@ def _rhs(t, y, p, status):
     return out
 
 
+def _jac_values(t, y, p, status):
+    """The nonzeros of df/dy in CSC order, (JAC_NNZ, N): the derivatives of the closed
+    forms, differentiated at compile time (as NAME_jac_sparse)."""
+    values = numpy.empty((JAC_NNZ, status.shape[0]))
+    tmp0 = p[1]**(-1.0)
+    tmp1 = p[7]**(-1.0)
+    tmp2 = y[2]*tmp1
+    tmp3 = tmp2/y[0]**2
+    tmp4 = p[5]**(-1.0)
+    tmp5 = p[6]**(-1.0)
+    tmp6 = p[9]*p[2]
+    tmp7 = tmp4*tmp5*tmp6
+    tmp8 = tmp2*tmp7
+    tmp9 = p[4]**(-1.0)
+    tmp10 = y[3]*tmp9
+    tmp11 = p[14]*tmp9
+    tmp12 = p[13]*tmp6*numpy.exp(tmp10)*numpy.exp(-tmp11)
+    tmp13 = p[13]**(-1.0)
+    tmp14 = numpy.exp(tmp11)
+    tmp15 = numpy.exp(-tmp10)
+    tmp16 = tmp1/y[0]
+    tmp17 = tmp13*tmp14*tmp15
+    tmp18 = p[3]*tmp17
+    tmp19 = tmp1*tmp7*y[0]
+    tmp20 = tmp9*y[0]
+    values[0] = -tmp0*tmp3  # df[1]/dx
+    values[1] = tmp12 + tmp3*y[1] - tmp8  # df[2]/dx
+    values[2] = y[2]*p[9]*p[2]*tmp1*tmp13*tmp14*tmp15*tmp4*tmp5 - tmp6  # df[3]/dx
+    values[3] = 1  # df[0]/dx'
+    values[4] = -p[3]*tmp0  # df[1]/dx'
+    values[5] = -y[2]*tmp16  # df[2]/dx'
+    values[6] = 2*tmp18*y[1]  # df[3]/dx'
+    values[7] = tmp0*tmp16  # df[1]/dU
+    values[8] = -tmp16*y[1] - tmp19  # df[2]/dU
+    values[9] = tmp17*tmp19  # df[3]/dU
+    values[10] = tmp12*tmp20  # df[2]/dS_c
+    values[11] = -tmp17*tmp20*tmp8 - tmp18*tmp9*y[1]**2  # df[3]/dS_c
+    return values
+
+
 def _jac(t, y, p, status):
-    n = status.shape[0]
-    z, A = _highest(t, y, p, status)
-    R = numpy.zeros((NZ, NY, n))          # structural nonzeros only
-    tmp0 = p[7]*p[1]
-    tmp1 = p[7]*p[3]
-    tmp2 = p[4]**(-1.0)
-    tmp3 = numpy.exp(p[14]*tmp2)
-    tmp4 = p[5]*p[6]
-    tmp5 = tmp3*tmp4
-    tmp6 = y[2]*tmp3
-    tmp7 = p[9]*p[2]
-    tmp8 = numpy.exp(y[3]*tmp2)
-    tmp9 = p[1]*tmp3
-    tmp10 = tmp7*y[0]**2
-    tmp11 = p[13]*tmp2*tmp8
-    R[0, 0] = -p[0]*tmp0 - tmp0*z[0] - tmp1*y[1]  # R[0,0]
-    R[2, 0] = 2*p[5]*p[6]*p[13]*p[9]*p[7]*p[2]*tmp8*y[0] - z[1]*p[7]*tmp5 - 2*tmp6*tmp7*y[0]  # R[2,0]
-    R[0, 1] = -tmp1*y[0]  # R[0,1]
-    R[1, 1] = -p[0]*tmp9 - tmp9*z[0]  # R[1,1]
-    R[2, 1] = -tmp4*tmp6  # R[2,1]
-    R[0, 2] = 1  # R[0,2]
-    R[2, 2] = -tmp10*tmp3 - tmp5*y[1]  # R[2,2]
-    R[1, 3] = -z[2]*tmp11  # R[1,3]
-    R[2, 3] = p[7]*tmp10*tmp11*tmp4  # R[2,3]
-    X = _solve(A, R.transpose(2, 0, 1), status).transpose(1, 2, 0)
-    J = numpy.zeros((NY, NY, n))
-    J[0, 1] = 1.0
-    J[1] = X[0]
-    J[2] = X[1]
-    J[3] = X[2]
+    J = numpy.zeros((NY, NY, status.shape[0]))
+    J[JAC_CSC_INDICES, _JAC_COLUMNS] = _jac_values(t, y, p, status)
     return J
 
 
@@ -485,10 +491,7 @@ def jac(t, y, p=None, *, with_status=False):
 def jac_sparse(t, y, p=None, *, with_status=False):
     """The nonzeros of df/dy in CSC order: (JAC_NNZ,) or (JAC_NNZ, N), e.g.
     scipy.sparse.csc_matrix((jac_sparse(t, y), JAC_CSC_INDICES, JAC_CSC_INDPTR), (NY, NY))."""
-    res = jac(t, y, p, with_status=with_status)
-    J, status = res if with_status else (res, None)
-    values = J[JAC_CSC_INDICES, _JAC_COLUMNS]
-    return (values, status) if with_status else values
+    return _call("jac_sparse", _jac_values, _domain, t, [("y", y, NY)], p, with_status)
 
 
 def coordinates(t, y, p=None, *, with_status=False):

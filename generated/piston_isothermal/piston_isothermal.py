@@ -116,16 +116,12 @@ def _domain_q(t, q, p, status):
 
 
 def _highest(t, y, p, status):
-    """The highest derivatives z (NZ, N) from A(t, y) z = b(t, y); and A."""
-    n = status.shape[0]
-    A = numpy.zeros((n, NZ, NZ))          # structural nonzeros only
-    b = numpy.empty((NZ, n))
-    tmp0 = p[0]*y[0]
-    A[:, 0, 0] = tmp0  # A[0,0]
-    b[0] = p[4]*p[5]*p[6] - p[1]*tmp0  # b[0]
-    z = _solve(A, b.T[:, :, None], status)[:, :, 0].T
+    """The highest derivatives z (NZ, N), each in closed form (as in NAME.c: no A z = b
+    is solved); and None for A."""
+    z = numpy.empty((NZ, status.shape[0]))
+    z[0] = p[4]*p[5]*p[6]/(p[0]*y[0]) - p[1]  # x''
     _flag(status, numpy.isfinite(z).all(axis=0), ERR_NONFINITE)
-    return z, A
+    return z, None
 
 
 def _rhs(t, y, p, status):
@@ -136,15 +132,18 @@ def _rhs(t, y, p, status):
     return out
 
 
+def _jac_values(t, y, p, status):
+    """The nonzeros of df/dy in CSC order, (JAC_NNZ, N): the derivatives of the closed
+    forms, differentiated at compile time (as NAME_jac_sparse)."""
+    values = numpy.empty((JAC_NNZ, status.shape[0]))
+    values[0] = -p[4]*p[5]*p[6]/(p[0]*y[0]**2)  # df[1]/dx
+    values[1] = 1  # df[0]/dx'
+    return values
+
+
 def _jac(t, y, p, status):
-    n = status.shape[0]
-    z, A = _highest(t, y, p, status)
-    R = numpy.zeros((NZ, NY, n))          # structural nonzeros only
-    R[0, 0] = -p[1]*p[0] - p[0]*z[0]  # R[0,0]
-    X = _solve(A, R.transpose(2, 0, 1), status).transpose(1, 2, 0)
-    J = numpy.zeros((NY, NY, n))
-    J[0, 1] = 1.0
-    J[1] = X[0]
+    J = numpy.zeros((NY, NY, status.shape[0]))
+    J[JAC_CSC_INDICES, _JAC_COLUMNS] = _jac_values(t, y, p, status)
     return J
 
 
@@ -321,10 +320,7 @@ def jac(t, y, p=None, *, with_status=False):
 def jac_sparse(t, y, p=None, *, with_status=False):
     """The nonzeros of df/dy in CSC order: (JAC_NNZ,) or (JAC_NNZ, N), e.g.
     scipy.sparse.csc_matrix((jac_sparse(t, y), JAC_CSC_INDICES, JAC_CSC_INDPTR), (NY, NY))."""
-    res = jac(t, y, p, with_status=with_status)
-    J, status = res if with_status else (res, None)
-    values = J[JAC_CSC_INDICES, _JAC_COLUMNS]
-    return (values, status) if with_status else values
+    return _call("jac_sparse", _jac_values, _domain, t, [("y", y, NY)], p, with_status)
 
 
 def coordinates(t, y, p=None, *, with_status=False):
