@@ -798,7 +798,7 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
                               "coordinates"),
         c_invariants=c_lines(fns.invariants, "r", "invariants"),
         c_outputs=c_lines(fns.outputs, "out", "outputs"),
-        py_domain=py_lines(fns.domain, None),
+        py_domain=py_lines(fns.domain, None, ("unused", int)),
         py_z=py_z,
         py_rhs=py_lines(fns.rhs, lambda k: f"out[{k}]", ("out", int)),
         py_jac=(None if all_closed else
@@ -831,7 +831,7 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
                                             f"{rj_index[k][2]}]"),
                                  ("out", lambda k: (rj_index[k][0] * ny + rj_index[k][1]) * ny
                                   + rj_index[k][2])),
-        py_domain_q=pyq_lines(fns.domain_q, None),
+        py_domain_q=pyq_lines(fns.domain_q, None, ("unused", int)),
         c_init_jac=c_lines(fns.init_jac, lambda k: f"D[{k}]", "init_jac"),
         py_init_jac=py_lines(fns.init_jac, lambda k: f"out[{ij_index[k]}]",
                              ("out", lambda k: ij_index[k])),
@@ -884,7 +884,8 @@ def _numpy_cell_runs(block: Block, target, flat, fmt: NumpyFormatter, serial):
     # sums over the cells (a total energy, a total entropy): their repeated terms are
     # summed over slices after the rest of the sum is assigned, as the C loops do
     outputs, sums = _split_sums(outputs, rest, fmt)
-    if not runs and not sums:
+    check_runs = _same_status_runs(checks, fmt)
+    if not runs and not sums and not check_runs:
         return None
     lines = []
     if runs:
@@ -895,6 +896,20 @@ def _numpy_cell_runs(block: Block, target, flat, fmt: NumpyFormatter, serial):
         return cell_fmt.cell_lines(build_block([(label, r.template)]), out, r.count,
                                    f"v{next(serial)}_", accumulate=accumulate)
 
+    # the checks of repeated cells (a domain x_i > 0 for every cell): one test on slices,
+    # after the other checks, as the C loops come after the unrolled checks
+    in_runs = {r.start + i for r in check_runs for i in range(r.count * r.period)}
+    checks = [c for i, c in enumerate(checks) if i not in in_runs]
+    for r in check_runs:
+        slots = {sl.symbol: _numpy_slice(sl, r.count) for sl in r.slots}
+        cell_fmt = NumpyFormatter(Accessors({**fmt.accessors.table, **slots}))
+        unit = []
+        for k, t in enumerate(r.templates):
+            (expr, bound, _, _), first = t.args, block.source[1][r.start + k]
+            unit.append(Check(expr, first.relation, bound, first.status,
+                              f"{first.message}, for c_ = 0..{r.count - 1}"))
+        lines += cell_fmt.cell_lines(build_block([], unit), "", r.count, f"v{next(serial)}_")
+
     for r in runs:
         lines += run_lines(r, outputs[r.members[0]][0] + f", for c_ = 0..{r.count - 1}",
                            _numpy_slice(Slot(sp.Dummy(), view, r.base, r.stride), r.count))
@@ -904,6 +919,19 @@ def _numpy_cell_runs(block: Block, target, flat, fmt: NumpyFormatter, serial):
                                tfun(k), accumulate=True)
     rest_block = build_block([outputs[k] for k in rest], checks)
     return rest_block, (lambda k: tfun(rest[k])), lines
+
+
+def _same_status_runs(checks, fmt) -> list:
+    """The runs of repeated checks (as the C loops find them) whose checks all have one
+    status: a state that fails several of them gets that status whichever fails first,
+    so the numpy module may test them in any order and still agree with the C."""
+    if not checks:
+        return []
+    relation = {c.relation: sp.Symbol(c.relation) for c in checks}
+    runs = find_sequence_runs(
+        [sp.Tuple(c.expr, c.bound, relation[c.relation], sp.Integer(c.status)) for c in checks],
+        fmt.accessors, max_period=8)
+    return [r for r in runs if len({checks[r.start + k].status for k in range(r.period)}) == 1]
 
 
 def _numpy_slice(slot: Slot, count: int) -> str:

@@ -550,8 +550,9 @@ class NumpyFormatter(NumPyPrinter):
         are read as arrays of shape (count, N) (``self.accessors`` holds their
         slices), its temporaries are named ``prefix + tmpK``, its one output is
         assigned to the slice ``out_text`` (with ``accumulate``: its sum over the
-        cells is added to ``out_text``), and a guard holds when it holds in every
-        cell (a condition free of the slots broadcasts)."""
+        cells is added to ``out_text``; a block of checks only has no output), and a
+        guard holds when it holds in every cell (a condition free of the slots
+        broadcasts)."""
         saved = self.accessors
         names = {sp.Symbol(a.target): prefix + a.target for a in block.assignments
                  if isinstance(a, Assignment)}
@@ -565,6 +566,8 @@ class NumpyFormatter(NumPyPrinter):
                                  f".all(axis=0), {_status_name(s.status)})  # {s.message}")
                 else:
                     lines.append(f"{indent}{prefix}{s.target} = {self.doprint(s.expr)}")
+            if not block.outputs:                 # checks only (a domain)
+                return lines
             (o,) = block.outputs
             if accumulate:
                 lines.append(f"{indent}{out_text} += numpy.broadcast_to({self.doprint(o.expr)}, "

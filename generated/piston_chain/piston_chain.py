@@ -100,15 +100,8 @@ def _domain(t, y, p, status):
     _flag(status, numpy.greater(p[11], 0), ERR_PARAMETER_DOMAIN)  # parameter domain T0 > 0
     _flag(status, numpy.greater(p[12], 0), ERR_PARAMETER_DOMAIN)  # parameter domain V0 > 0
     _flag(status, numpy.greater(p[14], 0), ERR_PARAMETER_DOMAIN)  # parameter domain T_c0 > 0
-    _flag(status, numpy.greater(y[0], 0), ERR_STATE_DOMAIN)  # coordinate domain x_1 > 0
-    _flag(status, numpy.greater(y[2], 0), ERR_STATE_DOMAIN)  # coordinate domain x_2 > 0
-    _flag(status, numpy.greater(y[4], 0), ERR_STATE_DOMAIN)  # coordinate domain x_3 > 0
-    _flag(status, numpy.greater(y[6], 0), ERR_STATE_DOMAIN)  # coordinate domain P_1 > 0
-    _flag(status, numpy.greater(y[7], 0), ERR_STATE_DOMAIN)  # coordinate domain T_c_1 > 0
-    _flag(status, numpy.greater(y[8], 0), ERR_STATE_DOMAIN)  # coordinate domain P_2 > 0
-    _flag(status, numpy.greater(y[9], 0), ERR_STATE_DOMAIN)  # coordinate domain T_c_2 > 0
-    _flag(status, numpy.greater(y[10], 0), ERR_STATE_DOMAIN)  # coordinate domain P_3 > 0
-    _flag(status, numpy.greater(y[11], 0), ERR_STATE_DOMAIN)  # coordinate domain T_c_3 > 0
+    _flag(status, numpy.broadcast_to(numpy.greater(y[0:7:2], 0), (4,) + status.shape).all(axis=0), ERR_STATE_DOMAIN)  # coordinate domain x_1 > 0, for c_ = 0..3
+    _flag(status, numpy.broadcast_to(numpy.greater(y[7:12], 0), (5,) + status.shape).all(axis=0), ERR_STATE_DOMAIN)  # coordinate domain T_c_1 > 0, for c_ = 0..4
     return None
 
 
@@ -128,12 +121,6 @@ def _domain_q(t, q, p, status):
     _flag(status, numpy.greater(p[11], 0), ERR_PARAMETER_DOMAIN)  # parameter domain T0 > 0
     _flag(status, numpy.greater(p[12], 0), ERR_PARAMETER_DOMAIN)  # parameter domain V0 > 0
     _flag(status, numpy.greater(p[14], 0), ERR_PARAMETER_DOMAIN)  # parameter domain T_c0 > 0
-    _flag(status, numpy.greater(q[0], 0), ERR_STATE_DOMAIN)  # coordinate domain x_1 > 0
-    _flag(status, numpy.greater(q[1], 0), ERR_STATE_DOMAIN)  # coordinate domain x_2 > 0
-    _flag(status, numpy.greater(q[2], 0), ERR_STATE_DOMAIN)  # coordinate domain x_3 > 0
-    _flag(status, numpy.greater(q[3], 0), ERR_STATE_DOMAIN)  # coordinate domain P_1 > 0
-    _flag(status, numpy.greater(q[4], 0), ERR_STATE_DOMAIN)  # coordinate domain T_1 > 0
-    _flag(status, numpy.greater(q[5], 0), ERR_STATE_DOMAIN)  # coordinate domain V_1 > 0
     _flag(status, numpy.greater(q[8], 0), ERR_STATE_DOMAIN)  # coordinate domain T_c_1 > 0
     _flag(status, numpy.greater(q[11], 0), ERR_STATE_DOMAIN)  # coordinate domain P_2 > 0
     _flag(status, numpy.greater(q[12], 0), ERR_STATE_DOMAIN)  # coordinate domain T_2 > 0
@@ -143,6 +130,7 @@ def _domain_q(t, q, p, status):
     _flag(status, numpy.greater(q[20], 0), ERR_STATE_DOMAIN)  # coordinate domain T_3 > 0
     _flag(status, numpy.greater(q[21], 0), ERR_STATE_DOMAIN)  # coordinate domain V_3 > 0
     _flag(status, numpy.greater(q[24], 0), ERR_STATE_DOMAIN)  # coordinate domain T_c_3 > 0
+    _flag(status, numpy.broadcast_to(numpy.greater(q[0:6], 0), (6,) + status.shape).all(axis=0), ERR_STATE_DOMAIN)  # coordinate domain x_1 > 0, for c_ = 0..5
     return None
 
 

@@ -126,11 +126,8 @@ def _domain_q(t, q, p, status):
     _flag(status, numpy.greater(p[15], 0), ERR_PARAMETER_DOMAIN)  # parameter domain kappa_i > 0
     _flag(status, numpy.greater(p[16], 0), ERR_PARAMETER_DOMAIN)  # parameter domain a_i > 0
     _flag(status, numpy.greater(p[17], 0), ERR_PARAMETER_DOMAIN)  # parameter domain T_b > 0
-    _flag(status, numpy.greater(q[0], 0), ERR_STATE_DOMAIN)  # coordinate domain x > 0
-    _flag(status, numpy.greater(q[1], 0), ERR_STATE_DOMAIN)  # coordinate domain P > 0
-    _flag(status, numpy.greater(q[2], 0), ERR_STATE_DOMAIN)  # coordinate domain T > 0
-    _flag(status, numpy.greater(q[3], 0), ERR_STATE_DOMAIN)  # coordinate domain V > 0
     _flag(status, numpy.greater(q[6], 0), ERR_STATE_DOMAIN)  # coordinate domain T_c > 0
+    _flag(status, numpy.broadcast_to(numpy.greater(q[0:4], 0), (4,) + status.shape).all(axis=0), ERR_STATE_DOMAIN)  # coordinate domain x > 0, for c_ = 0..3
     return None
 
 

@@ -108,10 +108,7 @@ def _domain_q(t, q, p, status):
     _flag(status, numpy.greater(p[5], 0), ERR_PARAMETER_DOMAIN)  # parameter domain R > 0
     _flag(status, numpy.greater(p[6], 0), ERR_PARAMETER_DOMAIN)  # parameter domain T0 > 0
     _flag(status, numpy.greater(p[7], 0), ERR_PARAMETER_DOMAIN)  # parameter domain V0 > 0
-    _flag(status, numpy.greater(q[0], 0), ERR_STATE_DOMAIN)  # coordinate domain x > 0
-    _flag(status, numpy.greater(q[1], 0), ERR_STATE_DOMAIN)  # coordinate domain P > 0
-    _flag(status, numpy.greater(q[2], 0), ERR_STATE_DOMAIN)  # coordinate domain T > 0
-    _flag(status, numpy.greater(q[3], 0), ERR_STATE_DOMAIN)  # coordinate domain V > 0
+    _flag(status, numpy.broadcast_to(numpy.greater(q[0:4], 0), (4,) + status.shape).all(axis=0), ERR_STATE_DOMAIN)  # coordinate domain x > 0, for c_ = 0..3
     return None
 
 
