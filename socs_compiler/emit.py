@@ -884,7 +884,10 @@ def _numpy_cell_runs(block: Block, target, flat, fmt: NumpyFormatter, serial):
     # sums over the cells (a total energy, a total entropy): their repeated terms are
     # summed over slices after the rest of the sum is assigned, as the C loops do
     outputs, sums = _split_sums(outputs, rest, fmt)
-    check_runs = _same_status_runs(checks, fmt)
+    # only runs whose checks share one status: a state that fails several of them gets
+    # that status whichever fails first, so numpy may test them in any order (as the C)
+    check_runs = [r for r in _check_runs(checks, fmt)
+                  if len({checks[r.start + k].status for k in range(r.period)}) == 1]
     if not runs and not sums and not check_runs:
         return None
     lines = []
@@ -898,17 +901,13 @@ def _numpy_cell_runs(block: Block, target, flat, fmt: NumpyFormatter, serial):
 
     # the checks of repeated cells (a domain x_i > 0 for every cell): one test on slices,
     # after the other checks, as the C loops come after the unrolled checks
-    in_runs = {r.start + i for r in check_runs for i in range(r.count * r.period)}
-    checks = [c for i, c in enumerate(checks) if i not in in_runs]
     for r in check_runs:
         slots = {sl.symbol: _numpy_slice(sl, r.count) for sl in r.slots}
         cell_fmt = NumpyFormatter(Accessors({**fmt.accessors.table, **slots}))
-        unit = []
-        for k, t in enumerate(r.templates):
-            (expr, bound, _, _), first = t.args, block.source[1][r.start + k]
-            unit.append(Check(expr, first.relation, bound, first.status,
-                              f"{first.message}, for c_ = 0..{r.count - 1}"))
-        lines += cell_fmt.cell_lines(build_block([], unit), "", r.count, f"v{next(serial)}_")
+        lines += cell_fmt.cell_lines(build_block([], _cell_checks(r, checks)), "", r.count,
+                                     f"v{next(serial)}_")
+    in_runs = {r.start + i for r in check_runs for i in range(r.count * r.period)}
+    checks = [c for i, c in enumerate(checks) if i not in in_runs]
 
     for r in runs:
         lines += run_lines(r, outputs[r.members[0]][0] + f", for c_ = 0..{r.count - 1}",
@@ -921,17 +920,25 @@ def _numpy_cell_runs(block: Block, target, flat, fmt: NumpyFormatter, serial):
     return rest_block, (lambda k: tfun(rest[k])), lines
 
 
-def _same_status_runs(checks, fmt) -> list:
-    """The runs of repeated checks (as the C loops find them) whose checks all have one
-    status: a state that fails several of them gets that status whichever fails first,
-    so the numpy module may test them in any order and still agree with the C."""
+def _check_runs(checks, fmt) -> list:
+    """The runs of repeated checks of a block (the domains of the cells of a chain): a
+    unit of ``period`` checks per cell, the C loops' and the numpy slices'."""
     if not checks:
         return []
     relation = {c.relation: sp.Symbol(c.relation) for c in checks}
-    runs = find_sequence_runs(
+    return find_sequence_runs(
         [sp.Tuple(c.expr, c.bound, relation[c.relation], sp.Integer(c.status)) for c in checks],
         fmt.accessors, max_period=8)
-    return [r for r in runs if len({checks[r.start + k].status for k in range(r.period)}) == 1]
+
+
+def _cell_checks(r, checks) -> list[Check]:
+    """The checks of one cell of the check run ``r``, their messages naming the cells."""
+    unit = []
+    for k, t in enumerate(r.templates):
+        (expr, bound, _, _), first = t.args, checks[r.start + k]
+        unit.append(Check(expr, first.relation, bound, first.status,
+                          f"{first.message}, for c_ = 0..{r.count - 1}"))
+    return unit
 
 
 def _numpy_slice(slot: Slot, count: int) -> str:
@@ -972,10 +979,7 @@ def _cell_loops(block: Block, target, fmt: CFormatter, status_prefix: str, seria
     # sums over the cells (a total energy, a total entropy): their repeated terms
     # are accumulated in loops after the rest of the sum is assigned
     outputs, sums = _split_sums(outputs, rest, fmt)
-    relation = {c.relation: sp.Symbol(c.relation) for c in checks}
-    check_runs = find_sequence_runs(
-        [sp.Tuple(c.expr, c.bound, relation[c.relation], sp.Integer(c.status)) for c in checks],
-        fmt.accessors, max_period=8) if checks else []
+    check_runs = _check_runs(checks, fmt)
     if not fused and not check_runs and not sums:
         return None
     in_runs = {r.start + i for r in check_runs for i in range(r.count * r.period)}
@@ -984,13 +988,8 @@ def _cell_loops(block: Block, target, fmt: CFormatter, status_prefix: str, seria
     lines = []
     invariant = _invariant_symbols(fmt)
     for r in check_runs:                   # in order: a unit of r.period checks per cell
-        unit = []
-        for k, t in enumerate(r.templates):
-            (expr, bound, _, _), first = t.args, checks[r.start + k]
-            unit.append(Check(expr, first.relation, bound, first.status,
-                              f"{first.message}, for c_ = 0..{r.count - 1}"))
-        lines += _loop_lines(fmt, [], unit, r.slots, r.count, [], status_prefix, invariant,
-                             next(serial))
+        lines += _loop_lines(fmt, [], _cell_checks(r, checks), r.slots, r.count, [],
+                             status_prefix, invariant, next(serial))
     # outputs are independent of each other: the runs over the same cells share one
     # loop (and its common subexpressions)
     for loop in fused:

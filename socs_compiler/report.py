@@ -5,6 +5,7 @@ from __future__ import annotations
 import sympy as sp
 
 from .driver import Compilation
+from .elision import listed
 from .reduction import report_lines as reduction_lines
 from .structure import report_lines as structure_lines
 from .thermodynamics import report_lines as thermodynamics_lines
@@ -20,21 +21,17 @@ def _latex(expr) -> str:
 
 # a report of a long chain lists the first and last of its items (--full: every one)
 MATRIX_MAX = 40                 # unknowns of a signature matrix printed in full
-LIST_MAX = 64                   # items of a comma-separated list printed in full
 SECTION_MAX = 60                # lines (with their sub-lines) of one section printed in full
 LINE_MAX = 2000                 # characters of one line printed in full
 
 
 def _shortened_line(line: str) -> str:
-    """A list of more than LIST_MAX items: its first 24 and last 8; then a line of more
+    """A long comma-separated list cut as ``elision.listed`` cuts it; then a line of more
     than LINE_MAX characters (a sum of thousands of terms): its start and its end."""
     head, sep, body = line.partition(": ")
     if not sep:
         head, body = "", line
-    parts = body.split(", ")
-    if len(parts) > LIST_MAX:
-        body = ", ".join(parts[:24] + [f"... ({len(parts) - 32} more) ..."] + parts[-8:])
-        line = head + sep + body
+    line = head + sep + listed(body.split(", "))
     if len(line) > LINE_MAX:
         cut, tail = line.rfind(" ", 0, 1200), line.find(" ", len(line) - 300)
         cut = cut if cut > 0 else 1200

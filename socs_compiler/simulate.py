@@ -51,6 +51,8 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
+from .elision import LIST_HEAD, LIST_MAX, LIST_TAIL, listed as _listed
+
 METHODS = ("Radau", "BDF", "LSODA")
 SUPPLY_OUTPUTS = ("power_in", "energy_supply", "heat_rate", "heat_in", "heat_from_bath")
 ENTROPY_PRODUCTION_OUTPUTS = ("sigma", "entropy_production", "second_law_margin")
@@ -93,15 +95,7 @@ def _values_text(d: Mapping[str, float], full: bool = True) -> str:
 
 
 # a summary of a long chain lists its first and last cells only (--csv has every value)
-SUMMARY_ITEMS = 64              # items of one line (initial values, outputs) listed in full
 SUMMARY_ROWS = 40               # rows of the final-state table listed in full
-
-
-def _listed(items: list[str], full: bool = True) -> str:
-    """items joined by ', '; past SUMMARY_ITEMS (unless full) the first 24 and the last 8."""
-    if full or len(items) <= SUMMARY_ITEMS:
-        return ", ".join(items)
-    return ", ".join(items[:24] + [f"... ({len(items) - 32} more) ..."] + items[-8:])
 
 
 _FD_CHUNK = 256                 # columns of one batch of finite differences
@@ -1222,8 +1216,8 @@ def add_arguments(ap) -> None:
     ap.add_argument("--full-summary", action="store_true",
                     help=f"list every coordinate and value in the summary (by default a model "
                          f"with more than {SUMMARY_ROWS} coordinates shows its first 20 and "
-                         f"last 10, and lists of more than {SUMMARY_ITEMS} values their first "
-                         f"24 and last 8)")
+                         f"last 10, and lists of more than {LIST_MAX} values their first "
+                         f"{LIST_HEAD} and last {LIST_TAIL})")
     ap.add_argument("--no-cache", action="store_true",
                     help="compile the spec even if an identical compilation is in the cache "
                          "(see $SOCS_COMPILE_CACHE in docs/simulate.md)")
