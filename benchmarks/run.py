@@ -72,7 +72,7 @@ def _worker(n: int, do_emit: bool, do_gcc: bool, rolled: bool) -> int:
         coordinates=len(comp.model.coordinates), spec_bytes=len(text.encode()))
     if not do_emit:
         return 0
-    from socs_compiler.emit import emit
+    from socs_compiler.codegen.emit import emit
     t0 = time.perf_counter()
     generated = emit(comp.reduction, text)
     say(stage="emit", seconds=time.perf_counter() - t0)
@@ -82,7 +82,7 @@ def _worker(n: int, do_emit: bool, do_gcc: bool, rolled: bool) -> int:
         py_bytes=len(generated.text(f"{generated.name}.py").encode()))
     if not do_gcc:
         return 0
-    from socs_compiler.api import CFLAGS, c_compiler
+    from socs_compiler.runtime.api import CFLAGS, c_compiler
     cc = c_compiler()
     if cc is None:
         say(gcc_error="no C compiler")

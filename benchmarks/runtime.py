@@ -531,7 +531,7 @@ def item_e2e(ctx) -> dict:
     """One end-to-end path (ctx["path"]): LSODA over [0, T_END]; wall time, final state."""
     import numpy as np
     from scipy.integrate import solve_ivp
-    from socs_compiler.simulate import DEFAULT_ATOL
+    from socs_compiler.runtime.simulate import DEFAULT_ATOL
     n, path = ctx["n"], ctx["path"]
     _, params = _load_states(ctx["states"])
     p = params.copy()

@@ -47,4 +47,16 @@ the stages (``$SOCS_COMPILE_CACHE=0`` turns it off).
 """
 
 __version__ = "0.1.0"
-from .api import load  # noqa: E402,F401  (socs_compiler.load(path_or_text), see api.py)
+
+# The public entry points, imported when first used: importing a stage (say
+# socs_compiler.frontend.syntax) must not import the runtime above it.
+_PUBLIC = {"load": "socs_compiler.runtime.api", "SOCSBuilder": "socs_compiler.frontend.model",
+           "run": "socs_compiler.driver"}
+__all__ = ["__version__", *_PUBLIC]
+
+
+def __getattr__(name):
+    if name in _PUBLIC:
+        import importlib
+        return getattr(importlib.import_module(_PUBLIC[name]), name)
+    raise AttributeError(f"module 'socs_compiler' has no attribute {name!r}")

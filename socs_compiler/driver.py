@@ -13,14 +13,14 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 from .diagnostics import CompileError, Diagnostic, Diagnostics, Source
-from .emit import EmitError, GeneratedModel, emit
-from .model import SOCS, build_model
-from .syntax import SpecAST, parse, read_source
-from .syntax.families import expand_families
-from .reduction import EquationsOfMotion, reduce_equations
-from .structure import StructuralAnalysis, analyse_structure
-from .thermodynamics import ThermodynamicReport, check_structure, check_thermodynamics
-from .variational import VariationalElimination, eliminate_variations
+from .codegen.emit import EmitError, GeneratedModel, emit
+from .frontend.model import SOCS, build_model
+from .frontend.syntax import SpecAST, parse, read_source
+from .frontend.families import expand_families
+from .analysis.reduction import EquationsOfMotion, reduce_equations
+from .analysis.structure import StructuralAnalysis, analyse_structure
+from .analysis.thermodynamics import ThermodynamicReport, check_structure, check_thermodynamics
+from .analysis.variational import VariationalElimination, eliminate_variations
 
 STAGES = ("parse", "families", "model", "variational", "structure", "reduction", "thermodynamics", "emit")
 

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 import socs_compiler
-from socs_compiler.api import LoadError, ModelError, UnknownNameError, c_compiler
-from socs_compiler.simulate import InitError, SimulationError
+from socs_compiler.runtime.api import LoadError, ModelError, UnknownNameError, c_compiler
+from socs_compiler.runtime.simulate import InitError, SimulationError
 
 from conftest import SPECS_DIR
 
@@ -37,7 +37,7 @@ def cache_dir(tmp_path_factory):
         os.environ["SOCS_CACHE_DIR"] = old
 
 
-_SPECS: dict[str, socs_compiler.api.Spec] = {}
+_SPECS: dict[str, socs_compiler.runtime.api.Spec] = {}
 
 
 def spec(name: str):
@@ -139,10 +139,10 @@ def test_shared_library_cache(cache_dir, tmp_path):
 
 
 def test_no_compiler_falls_back_to_numpy(monkeypatch):
-    monkeypatch.setattr(socs_compiler.api, "c_compiler", lambda: None)
+    monkeypatch.setattr(socs_compiler.runtime.api, "c_compiler", lambda: None)
     fresh = socs_compiler.load(SPECS_DIR / "wagon_isolated.socs")
     assert fresh.compile().backend == "numpy"
-    with pytest.raises(socs_compiler.api.BuildError, match="no C compiler"):
+    with pytest.raises(socs_compiler.runtime.api.BuildError, match="no C compiler"):
         fresh.compile("c")
 
 
@@ -214,7 +214,7 @@ def test_second_law_margin_summary():
 
 
 def test_negative_intervals():
-    from socs_compiler.simulate import _negative_intervals
+    from socs_compiler.runtime.simulate import _negative_intervals
     t = np.linspace(0, 4, 5)
     assert _negative_intervals(t, np.array([1.0, -1.0, -1.0, 1.0, 1.0]), 0.0) == [(0.5, 2.5)]
     assert _negative_intervals(t, np.array([-1.0, 1.0, 1.0, 1.0, -1.0]), 0.0) == [(0.0, 0.5),

@@ -9,7 +9,7 @@ and sympy on every spec in test_codegen.py.
 import numpy as np
 import pytest
 
-from socs_compiler.block_solve import StructurallySingular, plan_block_solve
+from socs_compiler.analysis.block_solve import StructurallySingular, plan_block_solve
 
 
 def _random_system(rng, nz, ny, density):
@@ -112,7 +112,7 @@ def test_structurally_singular_pattern_is_refused():
 
 def test_symbolic_solve_by_blocks_is_the_lu_solution():
     import sympy as sp
-    from socs_compiler.block_solve import solve_by_blocks
+    from socs_compiler.analysis.block_solve import solve_by_blocks
     x, y, k = sp.symbols("x y k", positive=True)
     rng = np.random.default_rng(7)
     for _ in range(4):
@@ -135,7 +135,7 @@ def _plan_of(A):
 
 def test_closed_forms_solve_a_z_b_and_cancel_like_a_derivation_by_hand():
     import sympy as sp
-    from socs_compiler.block_solve import closed_forms
+    from socs_compiler.analysis.block_solve import closed_forms
     # the dissipative piston's A z = b (chain_1): x'' from its row, then U_c', then U'
     m, g, mu, al, nu, n0, r, k, ah = sp.symbols("m g mu alpha nu N0 R kappa a_h", positive=True)
     x = sp.Symbol("x", positive=True)
@@ -155,7 +155,7 @@ def test_closed_forms_solve_a_z_b_and_cancel_like_a_derivation_by_hand():
 
 def test_closed_forms_only_where_the_pivot_cannot_vanish_in_the_domain():
     import sympy as sp
-    from socs_compiler.block_solve import closed_forms
+    from socs_compiler.analysis.block_solve import closed_forms
     p = sp.Symbol("p", positive=True)
     u, w = sp.symbols("u w", real=True)       # no sign: u may vanish
     A = sp.Matrix([[u, 0, 0], [1, p, 0], [0, 1, 2]])
@@ -170,7 +170,7 @@ def test_closed_forms_only_where_the_pivot_cannot_vanish_in_the_domain():
 
 def test_closed_forms_do_not_swell_along_a_chain_of_dependencies():
     import sympy as sp
-    from socs_compiler.block_solve import CLOSED_GROWTH, CLOSED_SLACK, closed_forms
+    from socs_compiler.analysis.block_solve import CLOSED_GROWTH, CLOSED_SLACK, closed_forms
     # z_k = (1 + x) z_{k-1} + x: substituted and expanded, z_k is a polynomial of degree k
     x = sp.Symbol("x", positive=True)
     n = 12

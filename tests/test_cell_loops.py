@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from socs_compiler.cell_loops import MIN_RUN, PEEL_MAX, find_runs, find_sequence_runs, fuse_runs
+from socs_compiler.codegen.cell_loops import MIN_RUN, PEEL_MAX, find_runs, find_sequence_runs, fuse_runs
 from socs_compiler.diagnostics import Source
 from socs_compiler.driver import run
-from socs_compiler.emit import emit, write_model
+from socs_compiler.codegen.emit import emit, write_model
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))

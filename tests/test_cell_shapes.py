@@ -2,9 +2,9 @@
 
 import sympy as sp
 
-from socs_compiler.cell_shapes import CellPartials, Elements, ShapeMemo, jet_elements
-from socs_compiler.jet import JetSpace
-from socs_compiler.expression_ir import Accessors
+from socs_compiler.symbolic.cell_shapes import CellPartials, Elements, ShapeMemo, jet_elements
+from socs_compiler.symbolic.jet import JetSpace
+from socs_compiler.codegen.expression_ir import Accessors
 
 N = 6
 Y = sp.symbols(f"y0:{2 * N}", positive=True)

@@ -18,10 +18,10 @@ from pathlib import Path
 import pytest
 import sympy as sp
 
-from socs_compiler.algebra import factor_list
+from socs_compiler.symbolic.algebra import factor_list
 from socs_compiler.diagnostics import Source
 from socs_compiler.driver import run
-from socs_compiler.variational import _clear_and_normalise, _content, _lcm, _pivot_score, null_space
+from socs_compiler.analysis.variational import _clear_and_normalise, _content, _lcm, _pivot_score, null_space
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -26,8 +26,8 @@ import pytest
 import sympy as sp
 
 from socs_compiler.driver import run
-from socs_compiler.emit import GeneratedModel, c_identifier, emit, write_model
-from socs_compiler.jet import TIME
+from socs_compiler.codegen.emit import GeneratedModel, c_identifier, emit, write_model
+from socs_compiler.symbolic.jet import TIME
 
 ROOT = Path(__file__).resolve().parent.parent
 SPECS = ROOT / "specs"
@@ -803,8 +803,8 @@ def test_write_model_is_atomic(tmp_path):
 
 _DIGEST = """
 import hashlib, sys
-sys.path.insert(0, {root!r})
-from socs_compiler.golden import golden_models
+sys.path.insert(0, {tools!r})
+from golden import golden_models
 h = hashlib.sha256()
 for m in golden_models():
     for name, text in m.files:
@@ -818,14 +818,15 @@ def test_output_is_independent_of_the_hash_seed():
     digests = set()
     for seed in ("0", "4242"):
         env = dict(os.environ, PYTHONHASHSEED=seed)
-        proc = subprocess.run([sys.executable, "-c", _DIGEST.format(root=str(ROOT))], env=env,
+        proc = subprocess.run([sys.executable, "-c", _DIGEST.format(tools=str(ROOT / "tools"))], env=env,
                               capture_output=True, text=True, check=True)
         digests.add(proc.stdout.strip())
     assert len(digests) == 1
 
 
 def test_goldens_are_up_to_date(tmp_path):
-    from socs_compiler.golden import COMMAND, golden_models
+    sys.path.insert(0, str(ROOT / "tools"))
+    from golden import COMMAND, golden_models
     write_model(golden_models(), tmp_path)
     problems = []
     names = sorted(p.name for p in tmp_path.iterdir())
@@ -959,7 +960,7 @@ def test_c_driver_under_sanitizers_matches_numpy(model, tmp_path):
 
 
 def test_compile_specs_writes_all_or_nothing(tmp_path):
-    from socs_compiler.emit import compile_specs
+    from socs_compiler.codegen.emit import compile_specs
     good = [str(SPECS / "wagon_isolated.socs"), str(SPECS / "pendulum_cartesian.socs")]
     folders, comps = compile_specs(good, tmp_path / "out")
     assert [f.name for f in folders] == ["wagon_isolated", "pendulum_cartesian"]
@@ -980,7 +981,7 @@ def test_compile_specs_writes_all_or_nothing(tmp_path):
 def test_every_builtin_function(tmp_path):
     """A model using every function of the spec language compiles warning-free, and
     C, numpy and sympy agree on rhs, jac (incl. d sign/dx) and outputs."""
-    from socs_compiler.model import SOCSBuilder
+    from socs_compiler.frontend.model import SOCSBuilder
     b = SOCSBuilder("funcs", "every built-in function")
     x = b.coordinate("x", "M", domain=(">", -1))
     m = b.parameter("m", 1, domain=(">", 0))
@@ -1198,7 +1199,7 @@ def _statement_counts(c_text: str) -> dict[str, int]:
 
 
 def test_default_chunking_bounds_every_golden_function(model):
-    from socs_compiler.emit import CHUNK_STATEMENTS
+    from socs_compiler.codegen.emit import CHUNK_STATEMENTS
     counts = _statement_counts(model.generated.text(f"{model.name}.c"))
     assert counts and max(counts.values()) <= CHUNK_STATEMENTS, \
         sorted(counts.items(), key=lambda kv: -kv[1])[:3]
@@ -1207,7 +1208,7 @@ def test_default_chunking_bounds_every_golden_function(model):
 def test_chunked_lines_split_and_share_temporaries():
     """Small chunks: helper sizes bounded, temporaries crossing chunks go to w_
     (slots reused once dead), guards return their status through the caller."""
-    from socs_compiler.expression_ir import Accessors, CFormatter, build_block
+    from socs_compiler.codegen.expression_ir import Accessors, CFormatter, build_block
     x, y_, a = sp.symbols("x y a", positive=True)
     xs = sp.Symbol("x0", real=True)
     outs = [(f"o{k}", sp.sin(x + k) * sp.log(xs) + (x + y_) ** 2 * k) for k in range(12)]
@@ -1375,7 +1376,7 @@ def test_goldens_compile_with_clang(tmp_path):
 def test_init_work_with_caller_arrays_and_the_stack_limit(outdir, tmp_path, monkeypatch):
     """NAME_init_work with caller-provided arrays gives NAME_init's state; a model whose
     work arrays exceed the stack limit has NAME_init return ERR_WORKSPACE (no overflow)."""
-    import socs_compiler.emit as emit_module
+    import socs_compiler.codegen.emit as emit_module
     name = "pendulum_cartesian"
     ref = build(name, outdir)
     monkeypatch.setattr(emit_module, "INIT_STACK_DOUBLES", 0)
@@ -1436,8 +1437,8 @@ def test_unchecked_build_gives_the_same_numbers_without_the_domain_checks(name, 
 def test_domain_checks_leave_out_factors_already_checked_positive():
     """P = U/(alpha A x) > 0 is checked as U > 0 once alpha, A and x are; T = U/(alpha N0 R)
     > 0 is then implied, and V = A x > 0 too: no division is left in the state checks."""
-    from socs_compiler.emit import _domain_checks
-    from socs_compiler.expression_ir import STATUS_STATE_DOMAIN
+    from socs_compiler.codegen.emit import _domain_checks
+    from socs_compiler.codegen.expression_ir import STATUS_STATE_DOMAIN
     comp = run(str(SPECS / "piston_dissipative.socs"))
     eom = comp.reduction
     checks = [c for c in _domain_checks(eom) if c.status == STATUS_STATE_DOMAIN]

@@ -13,8 +13,10 @@ import pytest
 import scipy
 
 from conftest import SPECS_DIR
-from socs_compiler import api, compile_cache, driver, emit
-from socs_compiler.api import LoadError, load
+from socs_compiler.runtime import api, compile_cache
+from socs_compiler import driver
+from socs_compiler.codegen import emit
+from socs_compiler.runtime.api import LoadError, load
 from socs_compiler.cli import main
 
 

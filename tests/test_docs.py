@@ -1,7 +1,7 @@
 """The documentation is true: docs/paper-reproduction.md is up to date, and every shell
 command of the README runs.
 
-- ``docs/paper-reproduction.md`` is what ``python -m socs_compiler.paper_reproduction``
+- ``docs/paper-reproduction.md`` is what ``python tools/paper_reproduction.py``
   writes (in this process, and in a fresh interpreter with another hash seed), and each
   transcription of the paper gives the result recorded with it.
 - Every command of the README's ```sh blocks, except the quick-start block (CI runs it),
@@ -23,12 +23,13 @@ from pathlib import Path
 
 import pytest
 
-from socs_compiler import paper_reproduction as pr
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+import paper_reproduction as pr  # noqa: E402  (tools/, not part of the package)
 
 REPO = Path(__file__).resolve().parent.parent
 README = REPO / "README.md"
 DOC = REPO / "docs" / "paper-reproduction.md"
-REFRESH = "python -m socs_compiler.paper_reproduction"
+REFRESH = "python tools/paper_reproduction.py"
 QUICK_START = [
     "python3 -m venv .venv && .venv/bin/pip install -q -e . && .venv/bin/socs check specs/piston_dissipative.socs",
     "python3 -m venv .venv && .venv/bin/pip install -q -e '.[test]' && .venv/bin/python -m pytest -q",
@@ -50,7 +51,7 @@ def test_paper_reproduction_is_up_to_date():
 @pytest.mark.slow
 def test_paper_reproduction_check_with_another_hash_seed():
     env = dict(os.environ, PYTHONHASHSEED="4242", PYTHONPATH=str(REPO))
-    proc = subprocess.run([sys.executable, "-m", "socs_compiler.paper_reproduction", "--check"],
+    proc = subprocess.run([sys.executable, str(REPO / "tools" / "paper_reproduction.py"), "--check"],
                           cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr + f"\n(refresh with `{REFRESH}`)"
     assert "up to date" in proc.stdout

@@ -17,12 +17,13 @@ import numpy as np
 import pytest
 
 from conftest import REPO, SPECS_DIR
-from socs_compiler import cli, load
+from socs_compiler import cli
+from socs_compiler import load
 from socs_compiler.diagnostics import Diagnostics, Source
 from socs_compiler.driver import run
-from socs_compiler.spec_text import spec_text
-from socs_compiler.syntax import ast, parse
-from socs_compiler.syntax.families import MAX_ELEMENTS, element_name, expand_families
+from socs_compiler.frontend.spec_text import spec_text
+from socs_compiler.frontend.syntax import ast, parse
+from socs_compiler.frontend.families import MAX_ELEMENTS, element_name, expand_families
 
 _spec = importlib.util.spec_from_file_location("chain", REPO / "benchmarks" / "chain.py")
 chain = importlib.util.module_from_spec(_spec)

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import socs_compiler
-from socs_compiler.api import LoadError, c_compiler
+from socs_compiler.runtime.api import LoadError, c_compiler
 
 from conftest import SPEC_PATHS
 

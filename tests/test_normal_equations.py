@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from socs_compiler.normal_equations import (_envelope, normal_equations, run_length_code,
+from socs_compiler.codegen.normal_equations import (_envelope, normal_equations, run_length_code,
                                             run_length_decode)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

@@ -12,8 +12,8 @@ import sympy as sp
 
 from conftest import BASE_SPEC, REPO, edit
 from socs_compiler.diagnostics import Diagnostics, Source
-from socs_compiler.syntax import ast, parse
-from socs_compiler.syntax.lexer import tokenize
+from socs_compiler.frontend.syntax import ast, parse
+from socs_compiler.frontend.syntax.lexer import tokenize
 
 
 def parse_text(text: str):

@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 import socs_compiler
-from socs_compiler import api
-from socs_compiler.api import ExtensionWarning, ModelError, c_compiler
+from socs_compiler.runtime import api
+from socs_compiler.runtime.api import ExtensionWarning, ModelError, c_compiler
 
 from conftest import SPECS_DIR
 
@@ -40,7 +40,7 @@ def cache_dir(tmp_path_factory):
         os.environ["SOCS_CACHE_DIR"] = old
 
 
-_SPECS: dict[str, socs_compiler.api.Spec] = {}
+_SPECS: dict[str, socs_compiler.runtime.api.Spec] = {}
 
 
 def spec(name):

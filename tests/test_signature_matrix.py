@@ -12,7 +12,7 @@ import pytest
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, maximum_bipartite_matching
 
-from socs_compiler.signature_matrix import (
+from socs_compiler.analysis.signature_matrix import (
     NO_ENTRY,
     DulmageMendelsohn,
     PryceResult,

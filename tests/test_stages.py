@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import sympy as sp
 
-from socs_compiler.jet import TIME, JetSpace
-from socs_compiler.structure import jacobian_determinant_factors, signature_matrix, system_jacobian
-from socs_compiler.algebra import cancel_nonvanishing, can_vanish
-from socs_compiler.variational import euler_lagrange, null_space, rank_drop_locus
+from socs_compiler.symbolic.jet import TIME, JetSpace
+from socs_compiler.analysis.structure import jacobian_determinant_factors, signature_matrix, system_jacobian
+from socs_compiler.symbolic.algebra import cancel_nonvanishing, can_vanish
+from socs_compiler.analysis.variational import euler_lagrange, null_space, rank_drop_locus
 
 JET = JetSpace(("x", "y", "T"), ((("real", True),), (("real", True),),
                                  (("positive", True), ("real", True))))

@@ -15,8 +15,8 @@ import sympy as sp
 
 from socs_compiler.diagnostics import Source
 from socs_compiler.driver import run
-from socs_compiler.spec_text import spec_text
-from socs_compiler.thermodynamics import NOT_PROVED, OnTrajectory, PROVED, VIOLATED
+from socs_compiler.frontend.spec_text import spec_text
+from socs_compiler.analysis.thermodynamics import NOT_PROVED, OnTrajectory, PROVED, VIOLATED
 
 SPECS = Path(__file__).resolve().parent.parent / "specs"
 TD = SPECS / "thermodynamic"

@@ -27,7 +27,7 @@ from typing import Callable, Sequence
 
 import sympy as sp
 
-from .cell_shapes import Elements
+from ..symbolic.cell_shapes import Elements
 
 MIN_RUN = 4                      # shorter runs are printed unrolled
 # one Elements (and its memo of reads and shapes) per storage and fixed arrays: the

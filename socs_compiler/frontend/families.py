@@ -32,8 +32,8 @@ import dataclasses
 import operator
 
 from ..diagnostics import Diagnostics, Location
-from ..thermodynamic_form import ROLES
-from . import ast
+from .thermodynamic_form import ROLES
+from .syntax import ast
 
 # A guard against 'for i in 1..10^9': the unrolled statements and sum terms.
 MAX_ELEMENTS = 1_000_000

@@ -33,11 +33,11 @@ import sympy as sp
 from sympy.polys.polyerrors import PolificationFailed
 from sympy.polys.polytools import parallel_poly_from_expr
 
-from .cell_shapes import ShapeMemo, jet_elements
-from .diagnostics import Diagnostics, Location
-from .jet import JetSpace, expand_terms
-from .algebra import can_vanish, cancel_nonvanishing, factors
-from .model import SOCS, Equation, variation_coefficients
+from ..symbolic.cell_shapes import ShapeMemo, jet_elements
+from ..diagnostics import Diagnostics, Location
+from ..symbolic.jet import JetSpace, expand_terms
+from ..symbolic.algebra import can_vanish, cancel_nonvanishing, factors
+from ..frontend.model import SOCS, Equation, variation_coefficients
 
 MAX_MINORS = 64          # beyond this the rank-drop locus is reported from the pivots only
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from ..diagnostics import Diagnostics, Location, Source
+from ...diagnostics import Diagnostics, Location, Source
 
 # Bounds that keep hostile literals from hanging the compiler (issue: a
 # 5000-digit literal must not hang).  Physical constants never need more.

@@ -23,14 +23,14 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from .algebra import solve_linear, tidy
+from ..symbolic.algebra import solve_linear, tidy
 from .block_solve import closed_forms_of, solve_by_blocks
-from .cell_shapes import ShapeMemo, jet_elements
-from .diagnostics import Diagnostics, Location
-from .jet import JetSpace, expand_terms
-from .model import SOCS, variation_coefficients
+from ..symbolic.cell_shapes import ShapeMemo, jet_elements
+from ..diagnostics import Diagnostics, Location
+from ..symbolic.jet import JetSpace, expand_terms
+from ..frontend.model import SOCS, variation_coefficients
 from .reduction import EquationsOfMotion
-from . import thermodynamic_form as tf
+from ..frontend import thermodynamic_form as tf
 
 PROVED, NOT_PROVED, VIOLATED = "proved", "not proved", "violated"
 SAMPLES = 400

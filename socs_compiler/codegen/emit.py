@@ -38,17 +38,17 @@ from typing import Sequence
 
 import sympy as sp
 
-from . import __version__
+from .. import __version__
 from .expression_ir import (STATUS_NAMES, STATUS_NONFINITE, STATUS_PARAMETER_DOMAIN,
                             STATUS_STATE_DOMAIN, Accessors, Assignment, Block, CFormatter, Check,
                             NumpyFormatter, build_block)
-from .block_solve import BlockSolve, StructurallySingular, closed_forms, plan_block_solve
+from ..analysis.block_solve import BlockSolve, StructurallySingular, closed_forms, plan_block_solve
 from .cell_loops import (fuse_runs, MIN_RUN, Run, Slot, elements_for, find_runs,
                          find_sequence_runs)
-from .cell_shapes import CellPartials, ShapeMemo, parse_element
-from .jet import TIME, JetSpace
+from ..symbolic.cell_shapes import CellPartials, ShapeMemo, parse_element
+from ..symbolic.jet import TIME, JetSpace
 from .normal_equations import NormalEquations, normal_equations
-from .reduction import EquationsOfMotion
+from ..analysis.reduction import EquationsOfMotion
 
 LAGRANGIAN_ENERGY = "lagrangian_energy"
 # C function bodies of more statements are split into static helpers of at most
@@ -89,7 +89,7 @@ def template_dir() -> Path:
             return Path(str(res))
     except (ModuleNotFoundError, TypeError):       # pragma: no cover
         pass
-    return Path(__file__).resolve().parent.parent / "templates"
+    return Path(__file__).resolve().parents[2] / "templates"
 
 
 def _environment():
@@ -1410,7 +1410,7 @@ def compile_specs(paths: Sequence[str], outdir: str | Path):
     Returns (written folders, compilations).  Nothing is written unless every
     spec compiles (a spec with errors, or not determined, writes nothing).
     """
-    from .driver import run
+    from ..driver import run
     comps = [run(p) for p in paths]
     bad = [c for c in comps if not c.ok or c.reduction is None]
     if bad:

@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 
 import sympy as sp
 
-from .diagnostics import Location
-from .jet import JetSpace
+from ..diagnostics import Location
+from ..symbolic.jet import JetSpace
 
 BATH = "bath"
 ROLES = ("temperature", "entropy", "energy", "intensive", "extensive", "fundamental")

@@ -1,6 +1,6 @@
 """docs/paper-reproduction.md: the paper's systems, the compiler's equations beside the paper's.
 
-    python -m socs_compiler.paper_reproduction [--output FILE] [--check]
+    python tools/paper_reproduction.py [--output FILE] [--check]
 
 For every system of the paper (*Finite dimensional thermo-mechanical systems
 and second order constrained systems*, Cendra, Grillo and Palacios Amaya) and
@@ -38,16 +38,16 @@ from typing import Callable
 
 import sympy as sp
 
-from .algebra import tidy
-from .diagnostics import Source
-from .driver import Compilation, run
-from .jet import TIME
-from .thermodynamics import (OnTrajectory, _is_zero, _prove_through_coordinates, _readable,
+from socs_compiler.symbolic.algebra import tidy
+from socs_compiler.diagnostics import Source
+from socs_compiler.driver import Compilation, run
+from socs_compiler.symbolic.jet import TIME
+from socs_compiler.analysis.thermodynamics import (OnTrajectory, _is_zero, _prove_through_coordinates, _readable,
                              _sample_negative, in_domain_coordinates, prove_nonnegative)
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUTPUT = ROOT / "docs" / "paper-reproduction.md"
-COMMAND = "python -m socs_compiler.paper_reproduction"
+COMMAND = "python tools/paper_reproduction.py"
 PAPER = ("*Finite dimensional thermo-mechanical systems and second order constraints*, "
          "H. Cendra, S. Grillo and M. Palacios Amaya")
 SECOND_LAW_OUTPUTS = ("sigma", "entropy_production", "second_law_margin")
@@ -934,7 +934,7 @@ def _g4(x: float) -> str:
 
 
 def _figures(analysed) -> list[str]:
-    from . import api
+    from socs_compiler.runtime import api
     p = {q.name: float(q.default) for q in analysed["piston_dissipative"].comp.model.parameters}
     model = api.load(str(ROOT / "specs" / "piston_dissipative.socs")).compile("numpy")
     r = model.simulate(t_end=50)
@@ -1038,7 +1038,7 @@ def _evidence_tt(analysed):
     x1 = sp.diff(_xt(s), TIME)
     left = sp.factor(sp.simplify(nu * sp.diff(_tt(s), TIME) - mu * x1 ** 2 + kappa * (_tt(s) - Tb)))
     # the numbers: the spec's defaults, x'(0) = 1, T(0) = 1, at t = 10
-    from . import api
+    from socs_compiler.runtime import api
     r = api.load(str(ROOT / "specs" / "wagon_bath.socs")).compile("numpy").simulate(t_end=10)
     defaults = comp.model.parameter_defaults()
     at = {**defaults, V0_DOT: sp.Float(r["x'"][0]), T_INIT: sp.Float(r["T"][0]), TIME: 10, X0: 0}
@@ -1241,7 +1241,7 @@ def build() -> Reproduction:
            "# The paper, reproduced", "",
            f"The reference of this project is {PAPER}. This page sets, for each of its systems and for the "
            "other specs of `specs/`, the equations of motion the compiler derives beside the paper's own "
-           "equations (transcribed by hand, with the paper's labels, in `socs_compiler/paper_reproduction.py`), "
+           "equations (transcribed by hand, with the paper's labels, in `tools/paper_reproduction.py`), "
            "the verdicts of the structural and thermodynamic checks, the figures, and every discrepancy found "
            "in the paper.", "",
            "Each of the paper's equations is checked symbolically on the compiler's trajectories: the algebraic "

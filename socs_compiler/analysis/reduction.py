@@ -27,14 +27,14 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from .cell_shapes import CellPartials, ShapeMemo, jet_elements
-from .diagnostics import Diagnostics, Location
-from .jet import JetSpace, expand_terms
-from .model import SOCS
+from ..symbolic.cell_shapes import CellPartials, ShapeMemo, jet_elements
+from ..diagnostics import Diagnostics, Location
+from ..symbolic.jet import JetSpace, expand_terms
+from ..frontend.model import SOCS
 from .signature_matrix import PryceResult, pryce
 from .structure import (StructuralAnalysis, SystemEquation, jacobian_determinant_factors,
                         signature_matrix, system_jacobian)
-from .algebra import (can_vanish, cancel_nonvanishing, diff_terms, factor_list, factors,
+from ..symbolic.algebra import (can_vanish, cancel_nonvanishing, diff_terms, factor_list, factors,
                       solve_linear, tidy)
 
 

@@ -40,7 +40,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .diagnostics import CompileError, Diagnostic, Location, Source
+from ..diagnostics import CompileError, Diagnostic, Location, Source
 
 FORMAT = 1                      # of the manifest; a change invalidates every entry
 MANIFEST = "manifest.json"
@@ -74,14 +74,14 @@ def fingerprint() -> str:
     import scipy
     import sympy
 
-    from . import __version__
-    from .emit import template_dir
+    from .. import __version__
+    from ..codegen.emit import template_dir
 
     h = hashlib.sha256()
     h.update(f"format {FORMAT}\nsocs-compiler {__version__}\nsympy {sympy.__version__}\n"
              f"scipy {scipy.__version__}\nnumpy {numpy.__version__}\n"
              f"jinja2 {jinja2.__version__}\npython {sys.version}\n".encode())
-    package = Path(__file__).resolve().parent
+    package = Path(__file__).resolve().parents[1]
     templates = template_dir()
     files = [("socs_compiler", p.relative_to(package)) for p in package.rglob("*.py")]
     files += [("templates", p.relative_to(templates)) for p in templates.rglob("*") if p.is_file()]
@@ -118,8 +118,8 @@ def compile_spec(spec: str | os.PathLike | Source, sizes: dict[str, int] | None 
 
     ``progress`` is the driver's (called as each stage starts; not on a hit).  Bad
     input never raises: the diagnostics are in the result, as from the driver."""
-    from .driver import run
-    from .syntax import read_source
+    from ..driver import run
+    from ..frontend.syntax import read_source
 
     source = spec if isinstance(spec, Source) else None
     use = enabled(cache)
@@ -147,7 +147,7 @@ def compile_spec(spec: str | os.PathLike | Source, sizes: dict[str, int] | None 
 # entries
 # --------------------------------------------------------------------------
 def _lookup(entry: Path, k: str, source: Source) -> Compiled | None:
-    from .emit import GeneratedModel
+    from ..codegen.emit import GeneratedModel
     try:
         manifest = json.loads((entry / MANIFEST).read_text(encoding="utf-8"))
         if manifest.get("format") != FORMAT or manifest.get("key") != k:

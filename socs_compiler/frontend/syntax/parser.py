@@ -7,7 +7,7 @@ parse_expr: this module only builds plain syntax trees.
 
 from __future__ import annotations
 
-from ..diagnostics import Diagnostics, Location, Source
+from ...diagnostics import Diagnostics, Location, Source
 from . import ast
 from .lexer import SECTION_WORDS, Token, tokenize
 

@@ -37,7 +37,7 @@ import uuid
 import zipfile
 from pathlib import Path
 
-from . import __version__
+from .. import __version__
 
 FMI2_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 FMI2_LAYER = "socs_fmi2.c"
@@ -226,7 +226,7 @@ def fmu_sources(generated) -> dict[str, str]:
 def build_fmu(generated, outdir: str | os.PathLike, *, cc: str | None = None) -> Path:
     """Build DIR/NAME.fmu (written atomically) and return its path."""
     import json
-    from .api import c_compiler
+    from ..runtime.api import c_compiler
     name = generated.name
     meta = json.loads(generated.text(f"{name}.json"))
     include = fmi2_include_dir()
@@ -266,9 +266,9 @@ def build_fmu(generated, outdir: str | os.PathLike, *, cc: str | None = None) ->
 def command(args, sizes: dict[str, int] | None = None) -> int:
     """``socs compile --target fmu SPEC... -o DIR``: every FMU, or none (exit 1);
     sizes: the --size options."""
-    from .api import LoadError, load
-    from .cli import CompileProgress
-    from .diagnostics import sort_key
+    from ..runtime.api import LoadError, load
+    from ..cli import CompileProgress
+    from ..diagnostics import sort_key
     specs, failed = [], False
     for path in args.specs:
         compiling = CompileProgress(path)

@@ -13,15 +13,15 @@ import sys
 import time
 import traceback
 
-from . import __version__
-from .diagnostics import sort_key
-from .compile_cache import compile_spec
-from .driver import run
-from .emit import write_model
+from .. import __version__
+from ..diagnostics import sort_key
+from ..runtime.compile_cache import compile_spec
+from ..driver import run
+from ..codegen.emit import write_model
 from .report import check_report
-from .simulate import add_arguments as add_simulate_arguments, command as cmd_simulate
-from .spec_text import spec_text
-from .syntax.families import size_overrides
+from ..runtime.simulate import add_arguments as add_simulate_arguments, command as cmd_simulate
+from ..frontend.spec_text import spec_text
+from ..frontend.families import size_overrides
 
 EXIT_OK, EXIT_ERRORS, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
 
@@ -163,7 +163,7 @@ def cmd_compile(args) -> int:
     if sizes is None:
         return EXIT_USAGE
     if args.target == "fmu":
-        from .fmu import command
+        from ..codegen.fmu import command
         return command(args, sizes)
     comps = []
     failed = False

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from ..diagnostics import CompileError, Diagnostic, ERROR, Location, Source
+from ...diagnostics import CompileError, Diagnostic, ERROR, Location, Source
 from .ast import SpecAST
 from .parser import parse
 

@@ -18,9 +18,9 @@ from typing import Callable, Iterable
 
 import sympy as sp
 
-from .cell_shapes import ShapeMemo, jet_elements
-from .diagnostics import Diagnostics, Location, did_you_mean
-from .jet import TIME, JetSpace, derivative_name
+from ..symbolic.cell_shapes import ShapeMemo, jet_elements
+from ..diagnostics import Diagnostics, Location, did_you_mean
+from ..symbolic.jet import TIME, JetSpace, derivative_name
 from .syntax import ast
 from . import thermodynamic_form as tf
 from .syntax.lexer import MAX_LITERAL_DIGITS, MAX_LITERAL_EXPONENT, SECTION_WORDS

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..diagnostics import Location, Source
+from ...diagnostics import Location, Source
 
 
 class Expr:

@@ -562,7 +562,7 @@ class SimulationResult:
             if name in names:
                 return arr[names.index(name)]
         from .api import UnknownNameError
-        from .diagnostics import did_you_mean
+        from ..diagnostics import did_you_mean
         raise UnknownNameError(f"no column '{name}' in the result of {m.name}"
                                f"{did_you_mean(name, self.columns)}")
 
@@ -1288,14 +1288,14 @@ def command(args, stdout=None, stderr=None) -> int:
         print(f"socs: error: {msg}", file=stderr)
         return code
 
-    from .syntax.families import size_overrides
+    from ..frontend.families import size_overrides
     try:
         params = _assignments(args.set, "--set")
         init = _assignments(args.init, "--init")
         sizes = size_overrides(args.size)
     except ValueError as exc:
         return error(exc, 2)
-    from .cli import CompileProgress
+    from ..cli import CompileProgress
     compiling = CompileProgress(args.spec, stderr)
     try:
         spec = load(args.spec, sizes=sizes, cache=False if args.no_cache else None,
@@ -1353,5 +1353,5 @@ def command(args, stdout=None, stderr=None) -> int:
 
 
 def _sort_key():
-    from .diagnostics import sort_key
+    from ..diagnostics import sort_key
     return sort_key

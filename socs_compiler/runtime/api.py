@@ -50,7 +50,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .diagnostics import Source, did_you_mean, sort_key
+from ..diagnostics import Source, did_you_mean, sort_key
 
 BACKENDS = ("c", "numpy")
 CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared")
@@ -163,7 +163,7 @@ class Spec:
     def compilation(self):
         """The driver's Compilation: every IR of the pipeline and its timings."""
         if self._compilation is None:
-            from .driver import run
+            from ..driver import run
             self._compilation = run(self._source, until="emit", sizes=self._sizes)
         return self._compilation
 
@@ -331,8 +331,8 @@ _DOCS = {
 def extension_source(generated, meta: dict) -> tuple[str, str]:
     """(module name, C text) of the CPython extension that wraps the ABI of NAME.h."""
     import jinja2
-    from . import __version__
-    from .emit import template_dir
+    from .. import __version__
+    from ..codegen.emit import template_dir
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(template_dir())),
                              undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
                              trim_blocks=True, lstrip_blocks=True, autoescape=False)

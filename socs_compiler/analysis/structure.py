@@ -24,13 +24,13 @@ import numpy as np
 import scipy.sparse
 import sympy as sp
 
-from .cell_shapes import CellPartials, ShapeMemo, jet_elements
-from .diagnostics import Diagnostics, Location
-from .jet import JetSpace, derivative_name, expand_terms
-from .model import SOCS
+from ..symbolic.cell_shapes import CellPartials, ShapeMemo, jet_elements
+from ..diagnostics import Diagnostics, Location
+from ..symbolic.jet import JetSpace, derivative_name, expand_terms
+from ..frontend.model import SOCS
 from .signature_matrix import (PryceResult, SignatureRow, block_triangular, dulmage_mendelsohn,
                                pryce)
-from .algebra import can_vanish, factors
+from ..symbolic.algebra import can_vanish, factors
 from .variational import VariationalElimination
 
 DETERMINED = "determined"

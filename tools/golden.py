@@ -1,4 +1,4 @@
-"""Regenerate the golden files: ``python -m socs_compiler.golden [DIR]``.
+"""Regenerate the golden files: ``python tools/golden.py [DIR]``.
 
 Writes ``generated/NAME/`` (NAME.h, NAME.c, NAME.py, NAME.json) for every
 spec in ``specs/`` whose equations of motion are determined; the test suite
@@ -13,13 +13,13 @@ import shutil
 import sys
 from pathlib import Path
 
-from .driver import run
-from .emit import GeneratedModel, emit, write_model
+from socs_compiler.driver import run
+from socs_compiler.codegen.emit import GeneratedModel, emit, write_model
 
 ROOT = Path(__file__).resolve().parent.parent
 SPECS = ROOT / "specs"
 GENERATED = ROOT / "generated"
-COMMAND = "python -m socs_compiler.golden"
+COMMAND = "python tools/golden.py"
 
 
 def golden_models(specs: Path = SPECS) -> list[GeneratedModel]:

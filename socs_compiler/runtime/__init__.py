@@ -1,0 +1,8 @@
+"""The runtime: load a spec, build and call the generated code, simulate it.
+
+- ``api``: ``load``, ``Spec``, ``CompiledModel``;
+- ``compile_cache``: compilations kept under a hash of the spec and the compiler;
+- ``simulate``: consistent initial values, integration, summary, plots.
+
+May import: everything below it (``driver`` and the stages); never the CLI.
+"""

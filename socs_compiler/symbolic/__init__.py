@@ -1,0 +1,9 @@
+"""The symbolic toolkit under every stage: jet coordinates, targeted algebra, cell shapes.
+
+- ``jet``: t, q, q', q'', ... as plain sympy symbols and the total derivative D.
+- ``algebra``: targeted cancel/factor/solve, never a blanket ``simplify()``.
+- ``cell_shapes``: work done once per shape of repeated cells (a chain of N
+  cells pays for about one).
+
+May import: ``socs_compiler.diagnostics`` only (and sympy).
+"""
