@@ -82,7 +82,7 @@ def _worker(n: int, do_emit: bool, do_gcc: bool, rolled: bool) -> int:
         py_bytes=len(generated.text(f"{generated.name}.py").encode()))
     if not do_gcc:
         return 0
-    from socs_compiler.runtime.api import CFLAGS, c_compiler
+    from socs_compiler.runtime.build import CFLAGS, c_compiler
     cc = c_compiler()
     if cc is None:
         say(gcc_error="no C compiler")

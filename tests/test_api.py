@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 
 import socs_compiler
-from socs_compiler.runtime.api import LoadError, ModelError, UnknownNameError, c_compiler
-from socs_compiler.runtime.simulate import InitError, SimulationError
+from socs_compiler.runtime.errors import BuildError, LoadError, ModelError, UnknownNameError
+from socs_compiler.runtime.build import c_compiler
+from socs_compiler.runtime.errors import InitError, SimulationError
 
 from conftest import SPECS_DIR
 
@@ -138,11 +139,12 @@ def test_shared_library_cache(cache_dir, tmp_path):
     assert (tmp_path / "own") in own.library.parents
 
 
-def test_no_compiler_falls_back_to_numpy(monkeypatch):
-    monkeypatch.setattr(socs_compiler.runtime.api, "c_compiler", lambda: None)
+def test_no_compiler_falls_back_to_numpy(monkeypatch, tmp_path):
+    monkeypatch.delenv("CC", raising=False)
+    monkeypatch.setenv("PATH", str(tmp_path))        # no gcc, no cc
     fresh = socs_compiler.load(SPECS_DIR / "wagon_isolated.socs")
     assert fresh.compile().backend == "numpy"
-    with pytest.raises(socs_compiler.runtime.api.BuildError, match="no C compiler"):
+    with pytest.raises(BuildError, match="no C compiler"):
         fresh.compile("c")
 
 
@@ -214,7 +216,7 @@ def test_second_law_margin_summary():
 
 
 def test_negative_intervals():
-    from socs_compiler.runtime.simulate import _negative_intervals
+    from socs_compiler.runtime.result import _negative_intervals
     t = np.linspace(0, 4, 5)
     assert _negative_intervals(t, np.array([1.0, -1.0, -1.0, 1.0, 1.0]), 0.0) == [(0.5, 2.5)]
     assert _negative_intervals(t, np.array([-1.0, 1.0, 1.0, 1.0, -1.0]), 0.0) == [(0.0, 0.5),

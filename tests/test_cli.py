@@ -10,6 +10,8 @@ import pytest
 
 from conftest import BASE_SPEC, REPO, edit
 from socs_compiler import cli
+from socs_compiler.cli import compile as cli_compile
+from socs_compiler.cli.progress import CompileProgress
 
 
 def socs(*args: str, cwd=REPO) -> subprocess.CompletedProcess:
@@ -210,7 +212,7 @@ def test_a_long_compilation_shows_its_stage_on_a_terminal_and_clears_it(tmp_path
     monkeypatch.setattr(sys, "stderr", term)
     path = REPO / "specs" / "wagon_isolated.socs"
     stages = []
-    progress = cli.CompileProgress(path, delay=0.0)
+    progress = CompileProgress(path, delay=0.0)
     from socs_compiler.driver import run
     comp = run(str(path), until="emit", progress=lambda s: (stages.append(s), progress(s)))
     progress.close()
@@ -221,7 +223,7 @@ def test_a_long_compilation_shows_its_stage_on_a_terminal_and_clears_it(tmp_path
     assert term.text.endswith("\r\033[K")                       # cleared before any message
     # not a terminal, or a compilation shorter than the delay: nothing is written
     for stream, delay in ((_Terminal(tty=False), 0.0), (_Terminal(), 60.0)):
-        quiet = cli.CompileProgress(path, stream, delay=delay)
+        quiet = CompileProgress(path, stream, delay=delay)
         run(str(path), until="emit", progress=quiet)
         quiet.close()
         assert stream.text == ""
@@ -230,8 +232,8 @@ def test_a_long_compilation_shows_its_stage_on_a_terminal_and_clears_it(tmp_path
 def test_socs_compile_clears_its_progress_before_the_messages(tmp_path, monkeypatch):
     term = _Terminal()
     monkeypatch.setattr(sys, "stderr", term)
-    eager = cli.CompileProgress
-    monkeypatch.setattr(cli, "CompileProgress", lambda path, stream=None: eager(path, stream, 0.0))
+    eager = CompileProgress
+    monkeypatch.setattr(cli_compile, "CompileProgress", lambda path, stream=None: eager(path, stream, 0.0))
     assert cli.main(["compile", str(REPO / "specs" / "pendulum_cartesian.socs"),
                      "-o", str(tmp_path / "out"), "-q"]) == 0
     shown, _, rest = term.text.rpartition("\r\033[K")

@@ -13,10 +13,11 @@ import pytest
 import scipy
 
 from conftest import SPECS_DIR
-from socs_compiler.runtime import api, compile_cache
+from socs_compiler.runtime import build, compile_cache
 from socs_compiler import driver
 from socs_compiler.codegen import emit
-from socs_compiler.runtime.api import LoadError, load
+from socs_compiler.runtime.errors import LoadError
+from socs_compiler.runtime.api import load
 from socs_compiler.cli import main
 
 
@@ -241,4 +242,4 @@ def test_folders_of_killed_writers_are_removed(cache, tmp_path):
 
 
 def test_cache_root_is_shared_with_the_shared_libraries(cache):
-    assert compile_cache.folder() == api.cache_root() / "compilations"
+    assert compile_cache.folder() == build.cache_root() / "compilations"

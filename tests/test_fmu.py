@@ -21,7 +21,8 @@ import numpy as np
 import pytest
 
 import socs_compiler
-from socs_compiler.runtime.api import LoadError, c_compiler
+from socs_compiler.runtime.errors import LoadError
+from socs_compiler.runtime.build import c_compiler
 from socs_compiler.cli import main
 from socs_compiler.codegen.fmu import ME_FUNCTIONS, platform_folder
 
@@ -265,7 +266,8 @@ def test_without_fmpy_a_clear_error(tmp_path, capsys, monkeypatch):
 
 def test_the_fmu_is_reproducible(tmp_path):
     """The same generated code gives the same modelDescription.xml, GUID and sources."""
-    from socs_compiler.codegen.fmu import build_fmu, guid
+    from socs_compiler.runtime.fmu import build_fmu
+    from socs_compiler.codegen.fmu import guid
     gen = SPECS["wagon_isolated"].generated
     one, two = build_fmu(gen, tmp_path / "1"), build_fmu(gen, tmp_path / "2")
     with zipfile.ZipFile(one) as a, zipfile.ZipFile(two) as b:

@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 import socs_compiler
-from socs_compiler.runtime.api import LoadError, c_compiler
+from socs_compiler.runtime.errors import LoadError
+from socs_compiler.runtime.build import c_compiler
 
 from conftest import SPEC_PATHS
 

@@ -17,8 +17,9 @@ import numpy as np
 import pytest
 
 import socs_compiler
-from socs_compiler.runtime import api
-from socs_compiler.runtime.api import ExtensionWarning, ModelError, c_compiler
+from socs_compiler.runtime import build
+from socs_compiler.runtime.errors import BuildError, ExtensionWarning, ModelError
+from socs_compiler.runtime.build import c_compiler
 
 from conftest import SPECS_DIR
 
@@ -227,7 +228,7 @@ def test_fallback_by_keyword_and_environment(monkeypatch):
 
 
 def test_missing_headers_fall_back_with_one_warning(monkeypatch, tmp_path):
-    monkeypatch.setattr(api.sysconfig, "get_paths", lambda: {"include": str(tmp_path)})
+    monkeypatch.setattr(build.sysconfig, "get_paths", lambda: {"include": str(tmp_path)})
     with pytest.warns(ExtensionWarning, match="Python.h") as record:
         m = fresh().compile("c")
     assert len(record) == 1 and "ctypes" in str(record[0].message)
@@ -238,21 +239,22 @@ def test_missing_headers_fall_back_with_one_warning(monkeypatch, tmp_path):
 
 
 def test_build_failure_falls_back_with_one_warning(monkeypatch):
-    real = api.extension_source
+    real = build.extension_source
 
     def broken(generated, meta):
         module, text = real(generated, meta)
         return module, text + "\nthis is not C;\n"
-    monkeypatch.setattr(api, "extension_source", broken)
+    monkeypatch.setattr(build, "extension_source", broken)
     with pytest.warns(ExtensionWarning, match="compiler failed") as record:
         m = fresh().compile("c")
     assert len(record) == 1
     assert m.extension is None and m.rhs(0.0, m.initial_state).shape == (m.ny,)
 
 
-def test_no_compiler_is_still_an_error(monkeypatch):
-    monkeypatch.setattr(api, "c_compiler", lambda: None)
-    with pytest.raises(api.BuildError, match="no C compiler"):
+def test_no_compiler_is_still_an_error(monkeypatch, tmp_path):
+    monkeypatch.delenv("CC", raising=False)
+    monkeypatch.setenv("PATH", str(tmp_path))        # no gcc, no cc
+    with pytest.raises(BuildError, match="no C compiler"):
         fresh().compile("c")
 
 
@@ -261,16 +263,16 @@ def test_no_compiler_is_still_an_error(monkeypatch):
 # --------------------------------------------------------------------------
 def test_cache_follows_the_generated_code(cache_dir):
     s = spec("wagon_isolated")
-    path, module = api.build_python_extension(s.generated, s.meta)
+    path, module = build.build_python_extension(s.generated, s.meta)
     assert cache_dir in path.parents and path.name.startswith(module)
     mtime = path.stat().st_mtime_ns
-    assert api.build_python_extension(s.generated, s.meta)[0] == path     # not rebuilt
+    assert build.build_python_extension(s.generated, s.meta)[0] == path     # not rebuilt
     # a change of the generated C: a new module, the old one untouched
     name = s.name
     files = tuple((f, t + "\n/* changed */\n" if f == f"{name}.c" else t)
                   for f, t in s.generated.files)
     changed = dataclasses.replace(s.generated, files=files)
-    other, _ = api.build_python_extension(changed, s.meta)
+    other, _ = build.build_python_extension(changed, s.meta)
     assert other != path and other.is_file() and path.stat().st_mtime_ns == mtime
     # a change of the equations: both modules live in one process, each with its own code
     text = (SPECS_DIR / "wagon_isolated.socs").read_text().replace(
@@ -283,7 +285,7 @@ def test_cache_follows_the_generated_code(cache_dir):
     k = m1.state_names.index("x'")
     np.testing.assert_allclose(f2[k], 2 * f1[k], rtol=1e-14)
     # the wrapper's text (template, Python and numpy versions) is in the key
-    module, wrapper = api.extension_source(s.generated, s.meta)
+    module, wrapper = build.extension_source(s.generated, s.meta)
     assert np.__version__ in wrapper and f"PyInit_{module}" in wrapper
 
 
@@ -305,10 +307,10 @@ def test_metadata_without_the_newer_functions():
     s = spec("piston_dissipative")
     meta = dict(s.meta, functions=[f for f in s.meta["functions"]
                                    if f not in ("init_work", "jac_sparse")])
-    module, text = api.extension_source(s.generated, meta)
+    module, text = build.extension_source(s.generated, meta)
     assert f"{s.name}_init_work(" not in text and f"{s.name}_init(" in text
-    path, module = api.build_python_extension(s.generated, meta)
-    old = api.import_extension(path, module)
+    path, module = build.build_python_extension(s.generated, meta)
+    old = build.import_extension(path, module)
     assert not hasattr(old, "jac_sparse")
     m = s.compile("c")
     target = np.full(2 * m.nq, np.nan)

@@ -13,9 +13,9 @@ import sys
 import numpy as np
 import pytest
 
-from socs_compiler.runtime.api import c_compiler
+from socs_compiler.runtime.build import c_compiler
 from socs_compiler.cli import main
-from socs_compiler.runtime.simulate import _Progress
+from socs_compiler.cli.simulate import _Progress
 
 from conftest import REPO, SPECS_DIR
 
@@ -217,7 +217,7 @@ def test_plot_one_file_and_panels(capsys, tmp_path):
 def test_panels_follow_the_paper():
     """Figure G3: x, T, T_c; Figure G4: S, S_c and the total S + S_c (red)."""
     import socs_compiler
-    from socs_compiler.runtime.simulate import panels
+    from socs_compiler.runtime.plot import panels
     r = socs_compiler.load(PISTON).simulate(1, points=5)
     (k1, _, c1), (k2, _, c2) = panels(r)
     assert k1 == "temperatures" and [c[0] for c in c1] == ["x", "T", "T_c"]
@@ -283,7 +283,7 @@ def test_lsoda_leaving_the_domain_is_a_simulation_error(backend):
     """LSODA takes NaN derivatives without rejecting the step: the result stops before the
     first NaN output point, with the time the domain was left."""
     import socs_compiler
-    from socs_compiler.runtime.simulate import SimulationError
+    from socs_compiler.runtime.errors import SimulationError
     m = socs_compiler.load(FREE_FALL).compile(backend)
     with pytest.raises(SimulationError, match=r"stopped before t = 2 .*left the model's domain "
                                               r"near t = 1(\.\d*)? \(ERR_STATE_DOMAIN\)") as exc:
@@ -377,7 +377,7 @@ def test_row_space_decides_as_the_svd_rank():
     the borderline rows (remainders 1e-7, 1e-6) come last: once one is taken, the SVD's
     relative threshold can drop it again as rows are added, and the old test then turned
     down independent rows."""
-    from socs_compiler.runtime.simulate import _RowSpace, _rank
+    from socs_compiler.runtime.initial_state import _RowSpace, _rank
     rng = np.random.default_rng(4)
     n = 30
     base = rng.standard_normal((12, n))
@@ -404,7 +404,7 @@ def test_sparse_row_space_decides_as_the_dense_one():
     """_SparseRowSpace (groups of rows connected through their columns) against _RowSpace on
     rows in disjoint blocks of columns, dependent rows inside a block, rows joining blocks
     (candidates given up front, and not), and zero rows."""
-    from socs_compiler.runtime.simulate import _RowSpace, _SparseRowSpace
+    from socs_compiler.runtime.initial_state import _RowSpace, _SparseRowSpace
     rng = np.random.default_rng(7)
     n, blocks = 40, [(0, 6), (6, 9), (9, 20), (20, 31), (31, 40)]
 
@@ -436,7 +436,7 @@ def test_grouped_value_jacobian_equals_the_column_by_column_one(name):
     metadata) against one column at a time, at the spec's state and at a state next to it."""
     import socs_compiler
     from socs_compiler.diagnostics import Source
-    from socs_compiler.runtime.simulate import _value_jacobian
+    from socs_compiler.runtime.initial_state import _value_jacobian
     if name.startswith("chain_"):
         sys.path.insert(0, str(REPO / "benchmarks"))
         import chain
@@ -459,7 +459,7 @@ def test_grouped_value_jacobian_equals_the_column_by_column_one(name):
         assert np.all(np.abs(B[A == 0]) <= tol)
         np.testing.assert_allclose(A, B, rtol=1e-5, atol=tol)
     pattern = m.meta["value_jacobian_sparsity"]
-    from socs_compiler.runtime.simulate import _column_groups
+    from socs_compiler.runtime.initial_state import _column_groups
     group = _column_groups(np.asarray(pattern["csr_indptr"]), np.asarray(pattern["csr_indices"]),
                            tuple(pattern["shape"]))
     if name == "chain_5":

@@ -10,20 +10,13 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 import traceback
 
 from .. import __version__
-from ..diagnostics import sort_key
-from ..runtime.compile_cache import compile_spec
-from ..driver import run
-from ..codegen.emit import write_model
-from .report import check_report
-from ..runtime.simulate import add_arguments as add_simulate_arguments, command as cmd_simulate
-from ..frontend.spec_text import spec_text
-from ..frontend.families import size_overrides
-
-EXIT_OK, EXIT_ERRORS, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
+from .check import cmd_check
+from .compile import cmd_compile
+from .messages import EXIT_INTERNAL, EXIT_OK
+from .simulate import add_arguments as add_simulate_arguments, command as cmd_simulate
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -84,116 +77,6 @@ def _parser() -> argparse.ArgumentParser:
                     "See docs/simulate.md.")
     add_simulate_arguments(sim)
     return ap
-
-
-def _print_diagnostics(items, stream) -> None:
-    for d in sorted(items, key=sort_key):
-        print(d.render(), file=stream)
-
-
-def _sizes(args) -> dict[str, int] | None:
-    """The --size options; None (after a message) when one is malformed."""
-    try:
-        return size_overrides(args.size)
-    except ValueError as exc:
-        print(f"socs: error: {exc}", file=sys.stderr)
-        return None
-
-
-class CompileProgress:
-    """``socs: compiling PATH: STAGE (12 s)`` on a terminal while a long compilation runs.
-
-    Called by the driver as each stage starts.  Silent when ``stream`` (standard
-    error) is not a terminal, and during the first ``delay`` seconds (small specs
-    compile in less); ``close`` clears the line before any message is printed."""
-
-    def __init__(self, path, stream=None, delay: float = 1.0):
-        self.stream = sys.stderr if stream is None else stream
-        self.path, self.delay = path, delay
-        self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.start = time.monotonic()
-        self.shown = False
-
-    def __call__(self, stage: str) -> None:
-        elapsed = time.monotonic() - self.start
-        if not self.enabled or elapsed < self.delay:
-            return
-        self.stream.write(f"\r\033[Ksocs: compiling {self.path}: {stage} ({elapsed:.0f} s)")
-        self.stream.flush()
-        self.shown = True
-
-    def close(self) -> None:
-        if self.shown:
-            self.stream.write("\r\033[K")
-            self.stream.flush()
-            self.shown = False
-
-
-def cmd_check(args) -> int:
-    status = EXIT_OK
-    sizes = _sizes(args)
-    if sizes is None:
-        return EXIT_USAGE
-    for path in args.specs:
-        progress = CompileProgress(path)
-        comp = run(path, until="thermodynamics", sizes=sizes, progress=progress)
-        progress.close()
-        if args.expand and comp.model is not None:
-            print(spec_text(comp.model))
-        elif not args.quiet and comp.model is not None:
-            print(check_report(comp, latex=args.latex, full=args.full))
-        _print_diagnostics(comp.diagnostics, sys.stderr)
-        if _report_counts(path, comp.diagnostics):
-            status = EXIT_ERRORS
-    return status
-
-
-def _report_counts(path, diagnostics) -> bool:
-    """Print the error/warning count of a spec with errors; True if it has errors."""
-    errors = sum(d.severity == "error" for d in diagnostics)
-    warnings = sum(d.severity == "warning" for d in diagnostics)
-    if errors:
-        print(f"{path}: {errors} error{'s' * (errors != 1)}, "
-              f"{warnings} warning{'s' * (warnings != 1)}", file=sys.stderr)
-    return bool(errors)
-
-
-def cmd_compile(args) -> int:
-    sizes = _sizes(args)
-    if sizes is None:
-        return EXIT_USAGE
-    if args.target == "fmu":
-        from ..codegen.fmu import command
-        return command(args, sizes)
-    comps = []
-    failed = False
-    for path in args.specs:
-        progress = CompileProgress(path)
-        comp = compile_spec(path, sizes, cache=False if args.no_cache else None,
-                            progress=progress)
-        progress.close()
-        _print_diagnostics(comp.diagnostics, sys.stderr)
-        failed |= _report_counts(path, comp.diagnostics) or comp.generated is None
-        comps.append(comp)
-    if failed:
-        print(f"socs: nothing written to {args.output}", file=sys.stderr)
-        return EXIT_ERRORS
-    names = [c.generated.name for c in comps]
-    twice = sorted({n for n in names if names.count(n) > 1})
-    if twice:
-        print(f"socs: error: several specs define the system {', '.join(twice)}; "
-              f"nothing written to {args.output}", file=sys.stderr)
-        return EXIT_ERRORS
-    try:
-        folders = write_model([c.generated for c in comps], args.output)
-    except OSError as exc:
-        print(f"socs: error: cannot write {args.output}: {exc.strerror or exc}; "
-              "nothing written", file=sys.stderr)
-        return EXIT_ERRORS
-    if not args.quiet:
-        for folder, comp in zip(folders, comps):
-            print(f"{folder}/  ({', '.join(comp.generated.filenames)})")
-    return EXIT_OK
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import sympy as sp
 
-from ..driver import Compilation
-from ..runtime.elision import listed
 from ..analysis.reduction import report_lines as reduction_lines
 from ..analysis.structure import report_lines as structure_lines
 from ..analysis.thermodynamics import report_lines as thermodynamics_lines
+from ..driver import Compilation
+from ..runtime.elision import listed
 
 
 def _s(expr) -> str:

@@ -28,13 +28,8 @@ is reproducible.
 from __future__ import annotations
 
 import hashlib
-import os
-import shutil
-import subprocess
 import sys
-import tempfile
 import uuid
-import zipfile
 from pathlib import Path
 
 from .. import __version__
@@ -42,7 +37,6 @@ from .. import __version__
 FMI2_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 FMI2_LAYER = "socs_fmi2.c"
 FMI2_GLUE = "socs_fmi2_model.h"
-CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden")
 
 #: the 35 functions of FMI 2.0 Model Exchange (common functions, then ME-specific)
 ME_FUNCTIONS = (
@@ -78,21 +72,6 @@ def platform_folder() -> str:
     if sys.platform.startswith("win"):
         return f"win{bits}"
     return f"{sys.platform}{bits}"
-
-
-def fmi2_include_dir() -> Path:
-    """The folder of the FMI 2.0 headers shipped by the installed FMPy package."""
-    try:
-        import fmpy
-    except ImportError:
-        raise FmuError("FMU export needs the FMI 2.0 headers of FMPy: "
-                       "pip install 'socs-compiler[fmu]' (or pip install fmpy)") from None
-    folder = Path(fmpy.__file__).resolve().parent / "c-code"
-    missing = [h for h in FMI2_HEADERS if not (folder / h).is_file()]
-    if missing:
-        raise FmuError(f"the installed FMPy ({folder}) lacks the FMI 2.0 headers "
-                       f"{', '.join(missing)}")
-    return folder
 
 
 def _template_dir() -> Path:
@@ -221,111 +200,3 @@ def fmu_sources(generated) -> dict[str, str]:
     return {f"{name}.c": generated.text(f"{name}.c"), f"{name}.h": generated.text(f"{name}.h"),
             FMI2_LAYER: (_template_dir() / FMI2_LAYER).read_text(encoding="utf-8"),
             FMI2_GLUE: glue_header(generated, meta, g)}
-
-
-def build_fmu(generated, outdir: str | os.PathLike, *, cc: str | None = None) -> Path:
-    """Build DIR/NAME.fmu (written atomically) and return its path."""
-    import json
-    from ..runtime.api import c_compiler
-    name = generated.name
-    meta = json.loads(generated.text(f"{name}.json"))
-    include = fmi2_include_dir()
-    cc = cc or c_compiler()
-    if cc is None:
-        raise FmuError("no C compiler found (set CC, or install gcc): an FMU needs a binary")
-    g = guid(generated)
-    sources = fmu_sources(generated)
-    xml = model_description(generated, meta, g)
-    outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix=f".{name}-fmu-") as tmp:
-        tmp = Path(tmp)
-        for fname, text in sources.items():
-            (tmp / fname).write_text(text, encoding="utf-8")
-        lib = tmp / f"{name}.so"
-        cmd = [cc, *CFLAGS, "-I", str(tmp), "-I", str(include), "-o", str(lib),
-               str(tmp / FMI2_LAYER), str(tmp / f"{name}.c"), "-lm"]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise FmuError(f"the C compiler failed on the FMU sources of {name}:\n"
-                           f"{' '.join(cmd)}\n{proc.stderr.strip()}")
-        archive = tmp / f"{name}.fmu"
-        with zipfile.ZipFile(archive, "w", zipfile.ZIP_DEFLATED) as zf:
-            zf.writestr("modelDescription.xml", xml)
-            for fname in sorted(sources):
-                zf.writestr(f"sources/{fname}", sources[fname])
-            zf.write(lib, f"binaries/{platform_folder()}/{name}.so")
-            zf.writestr(f"documentation/{name}.json", generated.text(f"{name}.json"))
-        staged = Path(tempfile.mkstemp(prefix=f".{name}.fmu.", dir=outdir)[1])
-        shutil.copyfile(archive, staged)
-    final = outdir / f"{name}.fmu"
-    os.replace(staged, final)
-    return final
-
-
-def command(args, sizes: dict[str, int] | None = None) -> int:
-    """``socs compile --target fmu SPEC... -o DIR``: every FMU, or none (exit 1);
-    sizes: the --size options."""
-    from ..runtime.api import LoadError, load
-    from ..cli import CompileProgress
-    from ..diagnostics import sort_key
-    specs, failed = [], False
-    for path in args.specs:
-        compiling = CompileProgress(path)
-        try:
-            spec = load(path, sizes=sizes, cache=False if getattr(args, "no_cache", False) else None,
-                        progress=compiling)
-        except LoadError as exc:
-            compiling.close()
-            for d in sorted(exc.diagnostics, key=sort_key):
-                print(d.render(), file=sys.stderr)
-            n = sum(d.severity == "error" for d in exc.diagnostics)
-            if n:
-                print(f"{path}: {n} error{'s' * (n != 1)}", file=sys.stderr)
-            else:
-                print(str(exc), file=sys.stderr)
-            failed = True
-            continue
-        compiling.close()
-        for d in sorted(spec.diagnostics, key=sort_key):
-            print(d.render(), file=sys.stderr)
-        specs.append(spec)
-    if failed:
-        print(f"socs: nothing written to {args.output}", file=sys.stderr)
-        return 1
-    names = [s.name for s in specs]
-    twice = sorted({n for n in names if names.count(n) > 1})
-    if twice:
-        print(f"socs: error: several specs define the system {', '.join(twice)}; "
-              f"nothing written to {args.output}", file=sys.stderr)
-        return 1
-    out = Path(args.output)
-    created = not out.exists()
-    with tempfile.TemporaryDirectory(prefix=".socs-fmu-") as stage:
-        try:
-            built = [build_fmu(s.generated, stage) for s in specs]
-        except FmuError as exc:
-            print(f"socs: error: {exc}; nothing written to {args.output}", file=sys.stderr)
-            return 1
-        finals: list[tuple[Path, Path]] = []
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-            for b in built:
-                tmp = Path(tempfile.mkstemp(prefix=f".{b.name}.", dir=out)[1])
-                shutil.copyfile(b, tmp)
-                finals.append((tmp, out / b.name))
-            for tmp, final in finals:
-                os.replace(tmp, final)
-        except OSError as exc:
-            for tmp, _ in finals:
-                if tmp.exists():
-                    tmp.unlink()
-            if created:
-                shutil.rmtree(out, ignore_errors=True)
-            print(f"socs: error: cannot write {args.output}: {exc.strerror or exc}; "
-                  "nothing written", file=sys.stderr)
-            return 1
-    if not getattr(args, "quiet", False):
-        for _, final in finals:
-            print(f"{final}  (FMI 2.0 Model Exchange, {platform_folder()})")
-    return 0

@@ -107,7 +107,7 @@ def key(source: Source, sizes: dict[str, int] | None) -> str:
 
 
 def folder(cache_dir: str | os.PathLike | None = None) -> Path:
-    from .api import cache_root
+    from .build import cache_root
     return cache_root(cache_dir) / "compilations"
 
 

@@ -1,0 +1,81 @@
+"""``socs compile --target fmu SPEC... -o DIR``: every FMU, or none."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+from ..codegen.fmu import FmuError, platform_folder
+from ..runtime.fmu import build_fmu
+
+
+def command(args, sizes: dict[str, int] | None = None) -> int:
+    """``socs compile --target fmu SPEC... -o DIR``: every FMU, or none (exit 1);
+    sizes: the --size options."""
+    from ..diagnostics import sort_key
+    from ..runtime.api import load
+    from ..runtime.errors import LoadError
+    from .progress import CompileProgress
+    specs, failed = [], False
+    for path in args.specs:
+        compiling = CompileProgress(path)
+        try:
+            spec = load(path, sizes=sizes, cache=False if getattr(args, "no_cache", False) else None,
+                        progress=compiling)
+        except LoadError as exc:
+            compiling.close()
+            for d in sorted(exc.diagnostics, key=sort_key):
+                print(d.render(), file=sys.stderr)
+            n = sum(d.severity == "error" for d in exc.diagnostics)
+            if n:
+                print(f"{path}: {n} error{'s' * (n != 1)}", file=sys.stderr)
+            else:
+                print(str(exc), file=sys.stderr)
+            failed = True
+            continue
+        compiling.close()
+        for d in sorted(spec.diagnostics, key=sort_key):
+            print(d.render(), file=sys.stderr)
+        specs.append(spec)
+    if failed:
+        print(f"socs: nothing written to {args.output}", file=sys.stderr)
+        return 1
+    names = [s.name for s in specs]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        print(f"socs: error: several specs define the system {', '.join(twice)}; "
+              f"nothing written to {args.output}", file=sys.stderr)
+        return 1
+    out = Path(args.output)
+    created = not out.exists()
+    with tempfile.TemporaryDirectory(prefix=".socs-fmu-") as stage:
+        try:
+            built = [build_fmu(s.generated, stage) for s in specs]
+        except FmuError as exc:
+            print(f"socs: error: {exc}; nothing written to {args.output}", file=sys.stderr)
+            return 1
+        finals: list[tuple[Path, Path]] = []
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            for b in built:
+                tmp = Path(tempfile.mkstemp(prefix=f".{b.name}.", dir=out)[1])
+                shutil.copyfile(b, tmp)
+                finals.append((tmp, out / b.name))
+            for tmp, final in finals:
+                os.replace(tmp, final)
+        except OSError as exc:
+            for tmp, _ in finals:
+                if tmp.exists():
+                    tmp.unlink()
+            if created:
+                shutil.rmtree(out, ignore_errors=True)
+            print(f"socs: error: cannot write {args.output}: {exc.strerror or exc}; "
+                  "nothing written", file=sys.stderr)
+            return 1
+    if not getattr(args, "quiet", False):
+        for _, final in finals:
+            print(f"{final}  (FMI 2.0 Model Exchange, {platform_folder()})")
+    return 0

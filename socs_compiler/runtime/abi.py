@@ -1,0 +1,57 @@
+"""The generated functions as Python calls them: names, input arrays, result shapes (NAME.h)."""
+
+from __future__ import annotations
+
+FUNCTIONS = ("rhs", "jac", "jac_sparse", "coordinates", "invariants", "outputs", "residual",
+              "residual_jac", "socs_residual", "socs_residual_jac", "init")
+# the generated functions but init: their input arrays (label, size) between t and p, and the
+# shapes of their results, sizes named as in NAME.json's "sizes" (and "nnz", the Jacobian's
+# structural nonzeros)
+SIGNATURES = {
+    "rhs": ((("y", "ny"),), (("ny",),)),
+    "jac": ((("y", "ny"),), (("ny", "ny"),)),
+    "jac_sparse": ((("y", "ny"),), (("nnz",),)),
+    "coordinates": ((("y", "ny"),), (("nq",), ("nq",))),
+    "invariants": ((("y", "ny"),), (("ninv",),)),
+    "outputs": ((("y", "ny"),), (("nout",),)),
+    "residual": ((("y", "ny"), ("yd", "ny")), (("ny",),)),
+    "residual_jac": ((("y", "ny"), ("yd", "ny")), (("ny", "ny"), ("ny", "ny"))),
+    "socs_residual": ((("q", "nq"), ("qd", "nq"), ("qdd", "nq")), (("nsocs",),)),
+    "socs_residual_jac": ((("q", "nq"), ("qd", "nq"), ("qdd", "nq")),
+                          (("nsocs", "nq"), ("nsocs", "nq"), ("nsocs", "nq"))),
+}
+
+
+def array_sizes(meta: dict) -> dict[str, int]:
+    sizes = dict(meta["sizes"])
+    sizes["nnz"] = int((meta.get("jacobian_sparsity") or {}).get("nnz", 0))
+    return sizes
+
+
+def wrapped_functions(meta: dict) -> tuple[str, ...]:
+    """The generated functions of SIGNATURES that this model has (all but init)."""
+    have = meta.get("functions")
+    return tuple(fn for fn in SIGNATURES if have is None or fn in have)
+
+
+def init_work_sizes(meta: dict) -> dict | None:
+    """{"nwork", "niwork"} when the model has NAME_init_work (init's work arrays from the
+    caller; NAME_init keeps them on the stack only when they are small), else None."""
+    if "init_work" not in (meta.get("functions") or ()):
+        return None
+    s = meta["sizes"]
+    return {"nwork": int(s["init_nwork"]), "niwork": int(s["init_niwork"])}
+
+
+DOCS = {
+    "rhs": "f(t, y): dy/dt.",
+    "jac": "df/dy, J[i, j] = df_i/dy_j.",
+    "jac_sparse": "df/dy at its structural nonzeros, in compressed sparse column order.",
+    "coordinates": "(q, qd): every coordinate and its velocity.",
+    "invariants": "Residuals of the constraints kept as invariants.",
+    "outputs": "The Lagrangian's energy, then the spec's outputs.",
+    "residual": "G(t, y, y') of the implicit form.",
+    "residual_jac": "(dG/dy, dG/dy').",
+    "socs_residual": "The original SOCS equations at a point of the second-order jet.",
+    "socs_residual_jac": "(d/dq, d/dq', d/dq'') of socs_residual.",
+}
