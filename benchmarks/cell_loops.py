@@ -72,7 +72,8 @@ int main(int argc, char **argv)
 def measure(n: int, repeat: int) -> dict:
     from socs_compiler.diagnostics import Source
     from socs_compiler.driver import run
-    from socs_compiler.codegen.emit import emit, write_model
+    from socs_compiler.codegen.emit import emit
+    from socs_compiler.runtime.output import write_model
     from sympy.core.cache import clear_cache
 
     name = f"chain_{n}"

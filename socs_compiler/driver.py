@@ -12,15 +12,16 @@ import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
-from .diagnostics import CompileError, Diagnostic, Diagnostics, Source
-from .codegen.emit import EmitError, GeneratedModel, emit
-from .frontend.model import SOCS, build_model
-from .frontend.syntax import SpecAST, parse, read_source
-from .frontend.families import expand_families
 from .analysis.reduction import EquationsOfMotion, reduce_equations
 from .analysis.structure import StructuralAnalysis, analyse_structure
 from .analysis.thermodynamics import ThermodynamicReport, check_structure, check_thermodynamics
 from .analysis.variational import VariationalElimination, eliminate_variations
+from .codegen.emit import emit
+from .codegen.generated import EmitError, GeneratedModel
+from .diagnostics import CompileError, Diagnostic, Diagnostics, Source
+from .frontend.families import expand_families
+from .frontend.model import SOCS, build_model
+from .frontend.syntax import SpecAST, parse, read_source
 
 STAGES = ("parse", "families", "model", "variational", "structure", "reduction", "thermodynamics", "emit")
 

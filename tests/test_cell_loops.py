@@ -17,7 +17,8 @@ import sympy as sp
 from socs_compiler.codegen.cell_loops import MIN_RUN, PEEL_MAX, find_runs, find_sequence_runs, fuse_runs
 from socs_compiler.diagnostics import Source
 from socs_compiler.driver import run
-from socs_compiler.codegen.emit import emit, write_model
+from socs_compiler.codegen.emit import emit
+from socs_compiler.runtime.output import write_model
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))

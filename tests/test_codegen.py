@@ -26,7 +26,10 @@ import pytest
 import sympy as sp
 
 from socs_compiler.driver import run
-from socs_compiler.codegen.emit import GeneratedModel, c_identifier, emit, write_model
+from socs_compiler.codegen.generated import GeneratedModel
+from socs_compiler.codegen.escape import c_identifier
+from socs_compiler.codegen.emit import emit
+from socs_compiler.runtime.output import write_model
 from socs_compiler.symbolic.jet import TIME
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -960,7 +963,7 @@ def test_c_driver_under_sanitizers_matches_numpy(model, tmp_path):
 
 
 def test_compile_specs_writes_all_or_nothing(tmp_path):
-    from socs_compiler.codegen.emit import compile_specs
+    from socs_compiler.runtime.output import compile_specs
     good = [str(SPECS / "wagon_isolated.socs"), str(SPECS / "pendulum_cartesian.socs")]
     folders, comps = compile_specs(good, tmp_path / "out")
     assert [f.name for f in folders] == ["wagon_isolated", "pendulum_cartesian"]
@@ -1376,7 +1379,7 @@ def test_goldens_compile_with_clang(tmp_path):
 def test_init_work_with_caller_arrays_and_the_stack_limit(outdir, tmp_path, monkeypatch):
     """NAME_init_work with caller-provided arrays gives NAME_init's state; a model whose
     work arrays exceed the stack limit has NAME_init return ERR_WORKSPACE (no overflow)."""
-    import socs_compiler.codegen.emit as emit_module
+    import socs_compiler.codegen.c_code as emit_module
     name = "pendulum_cartesian"
     ref = build(name, outdir)
     monkeypatch.setattr(emit_module, "INIT_STACK_DOUBLES", 0)
@@ -1437,7 +1440,7 @@ def test_unchecked_build_gives_the_same_numbers_without_the_domain_checks(name, 
 def test_domain_checks_leave_out_factors_already_checked_positive():
     """P = U/(alpha A x) > 0 is checked as U > 0 once alpha, A and x are; T = U/(alpha N0 R)
     > 0 is then implied, and V = A x > 0 too: no division is left in the state checks."""
-    from socs_compiler.codegen.emit import _domain_checks
+    from socs_compiler.codegen.functions import _domain_checks
     from socs_compiler.codegen.expression_ir import STATUS_STATE_DOMAIN
     comp = run(str(SPECS / "piston_dissipative.socs"))
     eom = comp.reduction

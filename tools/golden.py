@@ -14,7 +14,9 @@ import sys
 from pathlib import Path
 
 from socs_compiler.driver import run
-from socs_compiler.codegen.emit import GeneratedModel, emit, write_model
+from socs_compiler.codegen.generated import GeneratedModel
+from socs_compiler.codegen.emit import emit
+from socs_compiler.runtime.output import write_model
 
 ROOT = Path(__file__).resolve().parent.parent
 SPECS = ROOT / "specs"

@@ -3,6 +3,14 @@
 Exit status: 0 success (warnings allowed), 1 errors in a spec, 2 usage errors.
 No input produces a Python traceback: an unexpected exception is reported as
 an internal error with exit status 3 (and is a bug to report).
+
+The top of the program: one module per command (``check``, ``compile``,
+``fmu``, ``simulate``), what they print (``messages``, ``report``) and the
+progress line (``progress``, given to the runtime as a callback).  Nothing in
+the package imports the CLI.
+
+May import: everything below it (``socs_compiler.runtime``, ``socs_compiler.driver``
+and the stages).
 """
 
 from __future__ import annotations

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import sys
 
-from ..codegen.emit import write_model
 from ..runtime.compile_cache import compile_spec
+from ..runtime.output import write_model
 from .messages import EXIT_ERRORS, EXIT_OK, EXIT_USAGE, print_diagnostics, report_counts, size_options
 from .progress import CompileProgress
 

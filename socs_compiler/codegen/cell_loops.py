@@ -27,7 +27,8 @@ from typing import Callable, Sequence
 
 import sympy as sp
 
-from ..symbolic.cell_shapes import Elements
+from ..symbolic.cell_shapes import Elements, parse_element
+from .expression_ir import Check
 
 MIN_RUN = 4                      # shorter runs are printed unrolled
 # one Elements (and its memo of reads and shapes) per storage and fixed arrays: the
@@ -364,3 +365,63 @@ def fuse_runs(runs: Sequence[Run], min_run: int = MIN_RUN, peel_max: int = PEEL_
         loops.append(FusedLoop(tuple(parts), hi - lo, tuple(slots)))
     loops.sort(key=lambda lp: min(r.members[0] for r in lp.runs))
     return loops, sorted(peeled)
+
+
+# --------------------------------------------------------------------------
+# runs of checks and sums over cells, shared by the C loops and the numpy slices
+# --------------------------------------------------------------------------
+def check_runs(checks, fmt) -> list:
+    """The runs of repeated checks of a block (the domains of the cells of a chain): a
+    unit of ``period`` checks per cell, the C loops' and the numpy slices'."""
+    if not checks:
+        return []
+    relation = {c.relation: sp.Symbol(c.relation) for c in checks}
+    return find_sequence_runs(
+        [sp.Tuple(c.expr, c.bound, relation[c.relation], sp.Integer(c.status)) for c in checks],
+        fmt.accessors, max_period=8)
+
+
+def cell_checks(r, checks) -> list[Check]:
+    """The checks of one cell of the check run ``r``, their messages naming the cells."""
+    unit = []
+    for k, t in enumerate(r.templates):
+        (expr, bound, _, _), first = t.args, checks[r.start + k]
+        unit.append(Check(expr, first.relation, bound, first.status,
+                          f"{first.message}, for c_ = 0..{r.count - 1}"))
+    return unit
+
+
+def split_sums(outputs, rest, fmt):
+    """(the outputs with the repeated terms of their sums left out, [(output k, runs of
+    those terms)]) for the outputs at positions ``rest``: the loops (C) or slices
+    (numpy) add the runs' terms after the rest of each sum is assigned."""
+    outputs = list(outputs)
+    sums = []
+    for k in rest:
+        e = outputs[k][1]
+        if isinstance(e, sp.Add) and len(e.args) >= 2 * MIN_RUN:
+            term_runs, kept = _sum_runs(e, fmt)
+            if term_runs:
+                outputs[k] = (outputs[k][0], sp.Add(*[e.args[i] for i in kept]))
+                sums.append((k, term_runs))
+    return outputs, sums
+
+
+def _sum_runs(e: sp.Add, fmt):
+    """(runs among the terms of the sum e, positions of the terms left out of them):
+    the terms in order of their shape and first array element, so that the terms of
+    one kind from consecutive cells are consecutive."""
+    args = e.args
+
+    def key(a):
+        idx = [parse_element(fmt.accessors(s)) for s in a.free_symbols
+               if not str(s).startswith("tmp")]
+        idx = sorted((x[0], x[1]) for x in idx if x is not None and x[0] != "p")
+        return (sp.srepr(a.xreplace({s: sp.Symbol("_") for s in a.free_symbols})), idx)
+
+    order = sorted(range(len(args)), key=lambda i: key(args[i]))
+    items = [("sum", pos, args[i]) for pos, i in enumerate(order)]
+    runs, rest = find_runs(items, fmt.accessors)
+    mapped = [Run(tuple(order[m] for m in r.members), r.target, r.base, r.stride, r.template,
+                  r.slots) for r in runs]
+    return mapped, sorted(order[m] for m in rest)

@@ -147,7 +147,7 @@ def compile_spec(spec: str | os.PathLike | Source, sizes: dict[str, int] | None 
 # entries
 # --------------------------------------------------------------------------
 def _lookup(entry: Path, k: str, source: Source) -> Compiled | None:
-    from ..codegen.emit import GeneratedModel
+    from ..codegen.generated import GeneratedModel
     try:
         manifest = json.loads((entry / MANIFEST).read_text(encoding="utf-8"))
         if manifest.get("format") != FORMAT or manifest.get("key") != k:
