@@ -42,8 +42,8 @@ from socs_compiler.symbolic.algebra import tidy
 from socs_compiler.diagnostics import Source
 from socs_compiler.driver import Compilation, run
 from socs_compiler.symbolic.jet import TIME
-from socs_compiler.analysis.thermodynamics import (OnTrajectory, _is_zero, _prove_through_coordinates, _readable,
-                             _sample_negative, in_domain_coordinates, prove_nonnegative)
+from socs_compiler.analysis.thermodynamics import (OnTrajectory, in_domain_coordinates, is_identically_zero,
+                                                   readable_form, second_law_of)
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUTPUT = ROOT / "docs" / "paper-reproduction.md"
@@ -544,7 +544,7 @@ def _shown(expr, eom) -> sp.Expr:
     if eom is not None:
         expr = in_domain_coordinates(expr, eom)
     if sp.count_ops(expr) < 400:
-        expr = _readable(expr)
+        expr = readable_form(expr)
     return expr
 
 
@@ -588,9 +588,9 @@ def _on_invariants(value, eom):
 
 def _vanishes(value, eom) -> tuple[bool, str]:
     """(zero, how): identically, or on the invariant manifold of the reduced system."""
-    if _is_zero(value):
+    if is_identically_zero(value):
         return True, ""
-    if eom.invariants and _is_zero(_on_invariants(value, eom)):
+    if eom.invariants and is_identically_zero(_on_invariants(value, eom)):
         names = ", ".join(inv.label for inv in eom.invariants)
         return True, f"on the invariant manifold ({names} = 0)"
     return False, ""
@@ -653,7 +653,7 @@ def check_equation(eq: PaperEquation, comp: Compilation, on: OnTrajectory | None
         th = comp.thermodynamics
         if th is None or th.second_law is None:
             return Result(None, "the compiler computes no entropy production for this spec")
-        if _is_zero(on(th.second_law.sigma - built)):
+        if is_identically_zero(on(th.second_law.sigma - built)):
             return Result(True, "equals the compiler's sigma")
         return Result(False, f"differs from the compiler's sigma by `{_s(_shown(on(th.second_law.sigma - built), eom))}`")
     raise ValueError(f"unknown kind {eq.kind!r}")
@@ -670,20 +670,8 @@ class SecondLawOfOutput:
 
 def second_law_of_output(eom, on: OnTrajectory, name: str, expr: sp.Expr) -> SecondLawOfOutput:
     """The checks of ``thermodynamics.check_thermodynamics`` on an output of a hand-written spec."""
-    states = tidy(on(expr))
-    sigma = _readable(in_domain_coordinates(states, eom))
-    socs = eom.socs
-    rates = tuple(sorted((p.symbol for p in socs.parameters if p.domain is not None and p.symbol.is_positive),
-                         key=sp.default_sort_key))
-    ok, terms = prove_nonnegative(sigma, rates)
-    if not ok:
-        ok, terms, sigma = _prove_through_coordinates(sigma, eom, rates)
-    if ok:
-        return SecondLawOfOutput(name, "proved", sigma, terms)
-    witness = _sample_negative(states, eom)
-    if witness:
-        return SecondLawOfOutput(name, "violated", sigma, (), witness)
-    return SecondLawOfOutput(name, "not proved", sigma)
+    law = second_law_of(tidy(on(expr)), eom)
+    return SecondLawOfOutput(name, law.verdict, law.sigma, law.terms, law.witness)
 
 
 # ---------------------------------------------------------------------------

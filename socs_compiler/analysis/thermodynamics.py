@@ -138,7 +138,8 @@ class OnTrajectory:
         return self.reduce(expr.xreplace(sub))
 
 
-def _is_zero(expr: sp.Expr) -> bool:
+def is_identically_zero(expr: sp.Expr) -> bool:
+    """expr = 0 identically (its numerator expands to zero, logs expanded); no False positive."""
     e = tidy(expr)
     if e == 0:
         return True
@@ -173,7 +174,7 @@ def _is_linearisation_of(pair: sp.Tuple, jet: JetSpace, deltas: dict) -> bool:
     by_name = {deltas[d]: c for d, c in _row(ve, jet, deltas)}
     support = sorted(lin)
     ratio = tidy(by_name[support[0]] / lin[support[0]])
-    return all(_is_zero(by_name[n] - ratio * lin[n]) for n in support)
+    return all(is_identically_zero(by_name[n] - ratio * lin[n]) for n in support)
 
 
 def consistency_lint(socs: SOCS, diags: Diagnostics) -> None:
@@ -258,7 +259,7 @@ def legendre_check(socs: SOCS, subsystem, jet: JetSpace) -> LegendreCheck:
             full[subsystem.entropy], s)
         for xi, yi in subsystem.pairs:
             coeff += full[xi] * sp.diff(full[yi], s)
-        if not _is_zero(coeff):
+        if not is_identically_zero(coeff):
             leftover.append(tidy(coeff))
     return LegendreCheck(subsystem.name, dimension_ok, not leftover and not pending, tuple(leftover))
 
@@ -379,7 +380,7 @@ def _first_laws(thermo, eom: EquationsOfMotion, on: OnTrajectory, diags: Diagnos
     for sub in thermo.subsystems:
         rate = tidy(on(jet.symbol(sub.energy, 1)))
         expected = tidy(on(tf.heat_into(thermo, sub.name) - tf.power_of_forces(thermo, sub.name, jet)))
-        if not _is_zero(rate - expected):
+        if not is_identically_zero(rate - expected):
             out.append((sub.name, rate, expected))
             diags.warning(f"first law of subsystem {sub.name} fails: along trajectories "
                           f"{sub.energy}' = {sp.sstr(rate)}, but its heat flows and the forces it "
@@ -411,14 +412,14 @@ def _prove_through_coordinates(sigma: sp.Expr, eom: EquationsOfMotion, rates):
         expr = sigma
         for sub in subs:
             expr = expr.xreplace(sub)
-        expr = _readable(tidy(expr))
+        expr = readable_form(tidy(expr))
         ok, terms = prove_nonnegative(expr, rates)
         if ok:
             return True, terms, expr
     return False, (), sigma
 
 
-def _readable(expr: sp.Expr) -> sp.Expr:
+def readable_form(expr: sp.Expr) -> sp.Expr:
     """exp(a log T) -> T^a and the like, on the (small) entropy production only."""
     expr = expr.replace(sp.exp, lambda a: sp.exp(sp.expand(a)))
     expr = sp.powsimp(sp.expand_power_exp(expr), force=True)
@@ -468,6 +469,28 @@ def check_structure(socs: SOCS, diags: Diagnostics) -> tuple[LegendreCheck, ...]
     return tuple(legendre)
 
 
+def second_law_of(sigma_states: sp.Expr, eom: EquationsOfMotion) -> SecondLaw:
+    """The Second-Law verdict (eq. cond) of an entropy production given on the states.
+
+    *proved* with the nonnegative terms it is the sum of (in the coordinates
+    that carry a domain, T rather than U, and through them if need be),
+    *violated* with a state of the domain where it is negative, or *not proved*.
+    """
+    sigma = readable_form(in_domain_coordinates(sigma_states, eom))
+    rates = tuple(sorted((p.symbol for p in eom.socs.parameters
+                          if p.domain is not None and p.symbol.is_positive),
+                         key=sp.default_sort_key))
+    ok, terms = prove_nonnegative(sigma, rates)
+    if not ok:
+        ok, terms, sigma = _prove_through_coordinates(sigma, eom, rates)
+    if ok:
+        return SecondLaw(PROVED, sigma, terms)
+    witness = _sample_negative(sigma_states, eom)
+    if witness:
+        return SecondLaw(VIOLATED, sigma, (), witness)
+    return SecondLaw(NOT_PROVED, sigma)
+
+
 def check_thermodynamics(eom: EquationsOfMotion, diags: Diagnostics,
                          legendre: tuple[LegendreCheck, ...] | None = None) -> ThermodynamicReport:
     """Stage ``thermodynamics``: energy (ECP) and Second-Law checks on the reduced system.
@@ -491,36 +514,23 @@ def check_thermodynamics(eom: EquationsOfMotion, diags: Diagnostics,
     second = None
     if thermo is not None:
         heat = tidy(on(tf.heat_into(thermo, tf.BATH)))
-        balance_ok = _is_zero(energy_rate - heat)
+        balance_ok = is_identically_zero(energy_rate - heat)
         if not balance_ok:
             diags.error("energy balance (ECP, eq. cke) fails: along trajectories dE/dt = "
                         f"{sp.sstr(energy_rate)} but the heat supplied is {sp.sstr(heat)}", where)
         failures = _first_laws(thermo, eom, on, diags) if thermo.forces else ()
-        sigma_states = entropy_production(eom, on)
-        sigma = _readable(in_domain_coordinates(sigma_states, eom))
-        rates = tuple(sorted((p.symbol for p in socs.parameters
-                              if p.domain is not None and p.symbol.is_positive),
-                             key=sp.default_sort_key))
-        ok, terms = prove_nonnegative(sigma, rates)
-        if not ok:
-            ok, terms, sigma = _prove_through_coordinates(sigma, eom, rates)
-        if ok:
-            second = SecondLaw(PROVED, sigma, terms)
-        else:
-            witness = _sample_negative(sigma_states, eom)
-            if witness:
-                second = SecondLaw(VIOLATED, sigma, (), witness)
-                shown = ", ".join(f"{n} = {v:.6g}" for n, v in witness)
-                # a warning: the paper keeps such models and discards the
-                # trajectories along which sigma < 0 (Sec. 3.4.5)
-                diags.warning("the Second Law (eq. cond) is violated: the entropy production "
-                              f"sigma = {sp.sstr(sigma)} is negative at {shown}; trajectories "
-                              "through such states must be discarded", where)
-            else:
-                second = SecondLaw(NOT_PROVED, sigma)
-                diags.warning("the Second Law (eq. cond) could not be proved: sigma = "
-                              f"{sp.sstr(sigma)} (no state with sigma < 0 was found either); "
-                              "trajectories where it is negative must be discarded", where)
+        second = second_law_of(entropy_production(eom, on), eom)
+        if second.verdict == VIOLATED:
+            shown = ", ".join(f"{n} = {v:.6g}" for n, v in second.witness)
+            # a warning: the paper keeps such models and discards the
+            # trajectories along which sigma < 0 (Sec. 3.4.5)
+            diags.warning("the Second Law (eq. cond) is violated: the entropy production "
+                          f"sigma = {sp.sstr(second.sigma)} is negative at {shown}; trajectories "
+                          "through such states must be discarded", where)
+        elif second.verdict == NOT_PROVED:
+            diags.warning("the Second Law (eq. cond) could not be proved: sigma = "
+                          f"{sp.sstr(second.sigma)} (no state with sigma < 0 was found either); "
+                          "trajectories where it is negative must be discarded", where)
     return ThermodynamicReport(eom, tuple(legendre), energy_rate, heat, balance_ok, second,
                                tuple(failures) if thermo is not None else ())
 
@@ -546,5 +556,6 @@ def report_lines(r: ThermodynamicReport) -> list[str]:
     return out
 
 
-__all__ = ["check_structure", "check_thermodynamics", "consistency_lint", "legendre_check", "prove_nonnegative",
-           "ThermodynamicReport"]
+__all__ = ["check_structure", "check_thermodynamics", "consistency_lint", "in_domain_coordinates",
+           "is_identically_zero", "legendre_check", "OnTrajectory", "prove_nonnegative", "readable_form",
+           "second_law_of", "SecondLaw", "ThermodynamicReport"]
