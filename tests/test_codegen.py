@@ -14,8 +14,8 @@ import filecmp
 import importlib.util
 import json
 import math
-import re
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -25,10 +25,10 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from socs_compiler.driver import run
-from socs_compiler.codegen.generated import GeneratedModel
-from socs_compiler.codegen.escape import c_identifier
 from socs_compiler.codegen.emit import emit
+from socs_compiler.codegen.escape import c_identifier
+from socs_compiler.codegen.generated import GeneratedModel
+from socs_compiler.driver import run
 from socs_compiler.runtime.output import write_model
 from socs_compiler.symbolic.jet import TIME
 
@@ -1211,7 +1211,8 @@ def test_default_chunking_bounds_every_golden_function(model):
 def test_chunked_lines_split_and_share_temporaries():
     """Small chunks: helper sizes bounded, temporaries crossing chunks go to w_
     (slots reused once dead), guards return their status through the caller."""
-    from socs_compiler.codegen.expression_ir import Accessors, CFormatter, build_block
+    from socs_compiler.codegen.c_formatter import CFormatter
+    from socs_compiler.codegen.expression_ir import Accessors, build_block
     x, y_, a = sp.symbols("x y a", positive=True)
     xs = sp.Symbol("x0", real=True)
     outs = [(f"o{k}", sp.sin(x + k) * sp.log(xs) + (x + y_) ** 2 * k) for k in range(12)]
@@ -1440,8 +1441,8 @@ def test_unchecked_build_gives_the_same_numbers_without_the_domain_checks(name, 
 def test_domain_checks_leave_out_factors_already_checked_positive():
     """P = U/(alpha A x) > 0 is checked as U > 0 once alpha, A and x are; T = U/(alpha N0 R)
     > 0 is then implied, and V = A x > 0 too: no division is left in the state checks."""
-    from socs_compiler.codegen.functions import _domain_checks
     from socs_compiler.codegen.expression_ir import STATUS_STATE_DOMAIN
+    from socs_compiler.codegen.functions import _domain_checks
     comp = run(str(SPECS / "piston_dissipative.socs"))
     eom = comp.reduction
     checks = [c for c in _domain_checks(eom) if c.status == STATUS_STATE_DOMAIN]

@@ -15,9 +15,10 @@ import sympy as sp
 
 from ..analysis.block_solve import BlockSolve
 from ..symbolic.cell_shapes import parse_element
+from .c_formatter import CFormatter
 from .cell_loops import cell_checks, check_runs, find_runs, find_sequence_runs, fuse_runs, split_sums
 from .escape import c_comment, c_string
-from .expression_ir import Accessors, Assignment, Block, CFormatter, Check, build_block
+from .expression_ir import Accessors, Assignment, Block, Check, build_block
 from .functions import Functions, Layout, numeric_blocks, phase_accessors
 from .normal_equations import NormalEquations
 

@@ -35,7 +35,7 @@ import sympy as sp
 from .. import __version__
 from ..analysis.reduction import EquationsOfMotion
 from .c_code import c_context
-from .escape import c_comment, c_double, index_macros
+from .escape import c_comment, double_literal, index_macros
 from .expression_ir import STATUS_NAMES, STATUS_NONFINITE
 from .functions import Layout, build_functions, check_symbols, jacobian_csc, output_list
 from .generated import GeneratedModel
@@ -116,8 +116,8 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         state_names=names["state"], z_names=names["z"], coord_names=names["coord"],
         vel_names=names["vel"], param_names=names["param"], out_names=names["out"],
         inv_names=names["inv"],
-        param_defaults=[c_double(p.default) for p in socs.parameters],
-        params=[(p.name, c_double(p.default), c_comment(p.domain.text(p.name)) if p.domain else "",
+        param_defaults=[double_literal(p.default) for p in socs.parameters],
+        params=[(p.name, double_literal(p.default), c_comment(p.domain.text(p.name)) if p.domain else "",
                  c_comment(p.description or "")) for p in socs.parameters],
         initial_state=[repr(v) for v in init] if init is not None else None,
         macros={kind: index_macros(prefix, kind, names[key]) for kind, key in

@@ -51,6 +51,10 @@ def c_comment(s: str) -> str:
     return s.encode("ascii", "backslashreplace").decode("ascii")
 
 
-def c_double(value) -> str:
+def double_literal(value: sp.Expr) -> str:
+    """A correctly rounded double literal of an exact constant, valid in C and Python."""
     f = float(sp.N(value, 30))
-    return repr(f)
+    text = repr(f)
+    if "e" not in text and "." not in text and "inf" not in text and "nan" not in text:
+        text += ".0"
+    return text

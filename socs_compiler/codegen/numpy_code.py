@@ -14,8 +14,9 @@ import json
 import sympy as sp
 
 from .cell_loops import Run, Slot, cell_checks, check_runs, find_runs, split_sums
-from .expression_ir import Accessors, Block, NumpyFormatter, build_block
+from .expression_ir import Accessors, Block, build_block
 from .functions import Functions, Layout, phase_accessors
+from .numpy_formatter import NumpyFormatter
 
 
 def numpy_cell_runs(block: Block, target, flat, fmt: NumpyFormatter, serial):
