@@ -8,7 +8,7 @@ stage (module.function)               input                       output
 ====================================  ==========================  ===============================
 ``syntax.parse``                      spec text (``Source``)      ``syntax.ast.SpecAST``
 ``syntax.families.expand_families``   ``SpecAST``                 ``SpecAST`` (families unrolled)
-``model.build_model``                 ``SpecAST``                 ``model.SOCS``
+``model.build_model``                 ``SpecAST``                 ``socs.SOCS``
 ``variational.eliminate_variations``  ``SOCS``                    ``VariationalElimination``
 ``structure.analyse_structure``       ``VariationalElimination``  ``StructuralAnalysis``
 ``reduction.reduce_equations``        ``StructuralAnalysis``      ``EquationsOfMotion``
@@ -50,7 +50,7 @@ __version__ = "0.1.0"
 
 # The public entry points, imported when first used: importing a stage (say
 # socs_compiler.frontend.syntax) must not import the runtime above it.
-_PUBLIC = {"load": "socs_compiler.runtime.api", "SOCSBuilder": "socs_compiler.frontend.model",
+_PUBLIC = {"load": "socs_compiler.runtime.api", "SOCSBuilder": "socs_compiler.frontend.builder",
            "run": "socs_compiler.driver"}
 __all__ = ["__version__", *_PUBLIC]
 

@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 
 from .diagnostics import CompileError, Diagnostic, Diagnostics, Source
 from .codegen.emit import EmitError, GeneratedModel, emit
-from .frontend.model import SOCS, build_model
+from .frontend.model import build_model
+from .frontend.socs import SOCS
 from .frontend.syntax import SpecAST, parse, read_source
 from .frontend.families import expand_families
 from .analysis.reduction import EquationsOfMotion, reduce_equations

@@ -981,7 +981,7 @@ def test_compile_specs_writes_all_or_nothing(tmp_path):
 def test_every_builtin_function(tmp_path):
     """A model using every function of the spec language compiles warning-free, and
     C, numpy and sympy agree on rhs, jac (incl. d sign/dx) and outputs."""
-    from socs_compiler.frontend.model import SOCSBuilder
+    from socs_compiler.frontend.builder import SOCSBuilder
     b = SOCSBuilder("funcs", "every built-in function")
     x = b.coordinate("x", "M", domain=(">", -1))
     m = b.parameter("m", 1, domain=(">", 0))

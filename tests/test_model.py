@@ -10,7 +10,8 @@ import sympy as sp
 from conftest import SPEC_PATHS
 from socs_compiler.diagnostics import CompileError
 from socs_compiler.driver import run
-from socs_compiler.frontend.model import SOCS, Domain, SOCSBuilder
+from socs_compiler.frontend.builder import SOCSBuilder
+from socs_compiler.frontend.socs import SOCS, Domain
 
 EXPECTED_SPECS = {
     "wagon_isolated", "wagon_bath", "wagon_bath_no_fourier", "piston_adiabatic",

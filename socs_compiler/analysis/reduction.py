@@ -30,7 +30,7 @@ import sympy as sp
 from ..symbolic.cell_shapes import CellPartials, ShapeMemo, jet_elements
 from ..diagnostics import Diagnostics, Location
 from ..symbolic.jet import JetSpace, expand_terms
-from ..frontend.model import SOCS
+from ..frontend.socs import SOCS
 from .signature_matrix import PryceResult, pryce
 from .structure import (StructuralAnalysis, SystemEquation, jacobian_determinant_factors,
                         signature_matrix, system_jacobian)

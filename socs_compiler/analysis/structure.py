@@ -27,7 +27,7 @@ import sympy as sp
 from ..symbolic.cell_shapes import CellPartials, ShapeMemo, jet_elements
 from ..diagnostics import Diagnostics, Location
 from ..symbolic.jet import JetSpace, derivative_name, expand_terms
-from ..frontend.model import SOCS
+from ..frontend.socs import SOCS
 from .signature_matrix import (PryceResult, SignatureRow, block_triangular, dulmage_mendelsohn,
                                pryce)
 from ..symbolic.algebra import can_vanish, factors

@@ -28,7 +28,7 @@ from .block_solve import closed_forms_of, solve_by_blocks
 from ..symbolic.cell_shapes import ShapeMemo, jet_elements
 from ..diagnostics import Diagnostics, Location
 from ..symbolic.jet import JetSpace, expand_terms
-from ..frontend.model import SOCS, variation_coefficients
+from ..frontend.socs import SOCS, variation_coefficients
 from .reduction import EquationsOfMotion
 from ..frontend import thermodynamic_form as tf
 

@@ -37,7 +37,7 @@ from ..symbolic.cell_shapes import ShapeMemo, jet_elements
 from ..diagnostics import Diagnostics, Location
 from ..symbolic.jet import JetSpace, expand_terms
 from ..symbolic.algebra import can_vanish, cancel_nonvanishing, factors
-from ..frontend.model import SOCS, Equation, variation_coefficients
+from ..frontend.socs import SOCS, Equation, variation_coefficients
 
 MAX_MINORS = 64          # beyond this the rank-drop locus is reported from the pivots only
 

@@ -13,7 +13,7 @@ import re
 import sympy as sp
 from sympy.printing.str import StrPrinter
 
-from .model import SOCS
+from .socs import SOCS
 
 _LABEL = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 
