@@ -20,7 +20,8 @@ from .codegen.emit import emit
 from .codegen.generated import EmitError, GeneratedModel
 from .diagnostics import CompileError, Diagnostic, Diagnostics, Source
 from .frontend.families import expand_families
-from .frontend.model import SOCS, build_model
+from .frontend.model import build_model
+from .frontend.socs import SOCS
 from .frontend.syntax import SpecAST, parse, read_source
 
 STAGES = ("parse", "families", "model", "variational", "structure", "reduction", "thermodynamics", "emit")
