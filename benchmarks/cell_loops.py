@@ -4,7 +4,7 @@
 
 For each chain size N (benchmarks/chain.py) the symbolic stages run once; then
 the emit stage runs twice (sympy's cache cleared before each), with `roll_cells=True` (the default: runs of repeated
-cells become loops, socs_compiler/cell_loops.py) and `roll_cells=False`
+cells become loops, socs_compiler/codegen/cell_loops.py) and `roll_cells=False`
 (one straight-line body per cell); both C files are compiled with gcc -O2 and a
 small C driver times NAME_rhs and NAME_jac_sparse on perturbed states (median of
 K rounds, the two variants interleaved round by round so that the machine's load

@@ -7,8 +7,8 @@ For each N the chain's spec (with --rolled its form with indexed families,
 which unrolls to the same equations and C) goes through the driver up to the
 reduction (read, parse, model, legendre, variational, structure, reduction:
 the driver's own timings; "parse" includes the families stage, which unrolls
-the rolled form and does nothing on the unrolled one), then socs_compiler.emit.emit, then gcc on the generated C with
-the flags of the C backend (socs_compiler.api.CFLAGS: -std=c99 -O2 -fPIC
+the rolled form and does nothing on the unrolled one), then socs_compiler.codegen.emit.emit, then gcc on the generated C with
+the flags of the C backend (socs_compiler.runtime.build.CFLAGS: -std=c99 -O2 -fPIC
 -shared).  Every run is a fresh subprocess (cold sympy caches, comparable
 runs) killed after --timeout seconds; the stages it did not finish are shown
 as "> timeout".  A size is measured with --repeat runs when one run takes less

@@ -1,49 +1,47 @@
 """socs-compiler: second order constrained systems (L, C_K, C_V) to C and numpy.
 
-The compiler is a pipeline of stages; each is a function from one immutable
-IR to the next, and :func:`socs_compiler.driver.run` returns every IR.
+The compiler is a pipeline of stages; each is a function from one frozen IR
+to the next.  :func:`socs_compiler.driver.run` calls them in order, times
+each, and returns a ``Compilation`` holding every IR and every diagnostic.
 
-====================================  ==========================  ===============================
-stage (module.function)               input                       output
-====================================  ==========================  ===============================
-``syntax.parse``                      spec text (``Source``)      ``syntax.ast.SpecAST``
-``syntax.families.expand_families``   ``SpecAST``                 ``SpecAST`` (families unrolled)
-``model.build_model``                 ``SpecAST``                 ``socs.SOCS``
-``variational.eliminate_variations``  ``SOCS``                    ``VariationalElimination``
-``structure.analyse_structure``       ``VariationalElimination``  ``StructuralAnalysis``
-``reduction.reduce_equations``        ``StructuralAnalysis``      ``EquationsOfMotion``
-``emit.emit``                         ``EquationsOfMotion``       ``emit.GeneratedModel`` (files)
-====================================  ==========================  ===============================
+===============================================  ==========================  ==================================
+stage (module.function)                          input                       output
+===============================================  ==========================  ==================================
+``frontend.syntax.parse``                        spec text (``Source``)      ``frontend.syntax.ast.SpecAST``
+``frontend.families.expand_families``            ``SpecAST``                 ``SpecAST`` (families unrolled)
+``frontend.model.build_model``                   ``SpecAST``                 ``frontend.socs.SOCS``
+``analysis.thermodynamics.check_structure``      ``SOCS``                    ``LegendreCheck`` (lint, Legendre)
+``analysis.variational.eliminate_variations``    ``SOCS``                    ``VariationalElimination``
+``analysis.structure.analyse_structure``         ``VariationalElimination``  ``StructuralAnalysis``
+``analysis.reduction.reduce_equations``          ``StructuralAnalysis``      ``EquationsOfMotion``
+``analysis.thermodynamics.check_thermodynamics`` ``EquationsOfMotion``       ``ThermodynamicReport``
+``codegen.emit.emit``                            ``EquationsOfMotion``       ``codegen.generated.GeneratedModel``
+===============================================  ==========================  ==================================
 
 - parse: lexer + Pratt parser; spec text never reaches eval/sympify.
 - families: indexed families (``for i in 1..N:``, ``x[i]``, ``sum(...)``)
   unrolled into the flat spec a user would write by hand.
 - model: names resolved, sympy expressions built node by node, every rule of
-  docs/spec-language.md checked (Definition "dsocs" of the paper).
+  docs/spec-language.md checked (Definition "dsocs" of the paper); triples
+  built from thermodynamic data (Sec. 3.4).
 - variational: EL_i = d/dt dL/dq'^i - dL/dq^i projected on a fraction-free
   basis of ker V (eq. glde).
 - structure: Pryce's Σ-method on N^T EL = 0 and C_K; Dulmage-Mendelsohn
   verdicts (under-/over-determined); singular locus of the system Jacobian.
 - reduction: explicit elimination of algebraic coordinates, removable
   factors, index reduction, A(y) z = b(y) for the highest derivatives.
-- emit: one expression IR (``expression_ir``) printed by a C99 and a numpy
-  formatter into Jinja2 templates (``templates/``): NAME.h, NAME.c, NAME.py,
-  NAME.json.
+- thermodynamics: energy balance (ECP), first laws, Second Law (σ ≥ 0).
+- emit: one expression IR (``codegen.expression_ir``) printed by a C99 and a
+  numpy formatter into Jinja2 templates (``templates/``): NAME.h, NAME.c,
+  NAME.py, NAME.json.
 
-``socs_compiler.driver.run(path)`` runs them all, times each, and returns a
-``Compilation`` holding every IR and every diagnostic.
+The folders are layers; a module imports only its own layer and those below
+(``tests/test_layering.py``; docs/architecture.md):
 
-Shared by the stages, not a stage: ``cell_shapes`` (work done once per shape
-of repeated cells: differentiation, cancel, factoring, solving; a chain of N
-cells pays for about one cell), ``algebra`` (targeted cancel/factor, no
-blanket simplify), ``signature_matrix`` (the combinatorics of the Σ-method,
-sparse), ``block_solve`` and ``cell_loops`` (the emit stage's block solve
-and loops over cells).
-
-Around the driver, not a stage: ``compile_cache`` keeps the generated files of
-every compilation without errors under a hash of the spec and of the compiler,
-so that ``load`` and ``socs compile``/``simulate`` of an unchanged spec skip
-the stages (``$SOCS_COMPILE_CACHE=0`` turns it off).
+``diagnostics`` < ``symbolic/`` (jet, algebra, cell shapes) < ``frontend/`` <
+``analysis/`` < ``codegen/`` < ``driver`` < ``runtime/`` (load, build, compile
+cache, simulate) < ``cli/``.  This root module holds the version and the
+public entry points, imported when first used.
 """
 
 __version__ = "0.1.0"
@@ -51,7 +49,10 @@ __version__ = "0.1.0"
 # The public entry points, imported when first used: importing a stage (say
 # socs_compiler.frontend.syntax) must not import the runtime above it.
 _PUBLIC = {"load": "socs_compiler.runtime.api", "SOCSBuilder": "socs_compiler.frontend.builder",
-           "run": "socs_compiler.driver"}
+           "run": "socs_compiler.driver",
+           **{error: "socs_compiler.runtime.errors" for error in (
+               "LoadError", "BuildError", "ExtensionWarning", "UnknownNameError", "ModelError",
+               "SimulationError", "InitError")}}
 __all__ = ["__version__", *_PUBLIC]
 
 

@@ -1,12 +1,14 @@
 """Code generation: EquationsOfMotion -> standalone C99 and numpy.
 
-Stage ``emit``: :class:`~socs_compiler.reduction.EquationsOfMotion` ->
-:class:`GeneratedModel`, the text of ``NAME.h``, ``NAME.c``, ``NAME.py`` and
-``NAME.json``.  Python builds the expressions (one
-:class:`~socs_compiler.expression_ir.Block` per function, printed by the C and
-the numpy formatter of :mod:`socs_compiler.expression_ir`); the Jinja2
-templates in ``templates/`` lay the files out.  :func:`write_model` writes
-``DIR/NAME/`` atomically.
+Stage ``emit``: :class:`~socs_compiler.analysis.reduction.EquationsOfMotion` ->
+:class:`~socs_compiler.codegen.generated.GeneratedModel`, the text of
+``NAME.h``, ``NAME.c``, ``NAME.py`` and ``NAME.json``.  Python builds the
+expressions once (one :class:`~socs_compiler.codegen.expression_ir.Block` per
+function, :mod:`~socs_compiler.codegen.functions`); each target prints them
+(:mod:`~socs_compiler.codegen.c_code`, :mod:`~socs_compiler.codegen.numpy_code`,
+:mod:`~socs_compiler.codegen.metadata`) and the Jinja2 templates in
+``templates/`` lay the files out.
+:func:`socs_compiler.runtime.output.write_model` writes ``DIR/NAME/``.
 
 Storage (the ABI, also documented in the generated header):
 

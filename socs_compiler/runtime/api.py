@@ -8,7 +8,7 @@
     >>> result.t, result["x"], result["x'"], result["entropy"]
 
 :func:`load` runs the compiler pipeline up to code generation (or takes its
-files from the compile cache, :mod:`socs_compiler.compile_cache`); a spec with
+files from the compile cache, :mod:`socs_compiler.runtime.compile_cache`); a spec with
 errors, or whose motion is not determined, raises :class:`LoadError` holding
 the diagnostics.  :meth:`Spec.compile` gives a :class:`CompiledModel` with
 the same functions, signatures and errors on both backends (those of the
@@ -58,7 +58,7 @@ def load(spec: str | os.PathLike | Source, sizes: dict[str, int] | None = None, 
     ``sizes`` overrides sizes of the spec's 'sizes' section (indexed families), e.g.
     ``load("chain.socs", sizes={"N": 100})``.  Runs every stage of the compiler, or
     takes the generated files of an earlier identical compilation from the cache
-    (``socs_compiler.compile_cache``; ``cache=False`` or ``$SOCS_COMPILE_CACHE=0``
+    (``socs_compiler.runtime.compile_cache``; ``cache=False`` or ``$SOCS_COMPILE_CACHE=0``
     turns it off); raises :class:`LoadError` when the spec has errors or its motion
     is not determined.  ``progress(stage)`` is called as each stage starts.
     """
@@ -304,7 +304,7 @@ class CompiledModel:
 
         This is the generated NAME_init alone (damped Gauss-Newton from ``guess``):
         it does not check that ``given`` determines the state; :meth:`simulate`
-        (:func:`socs_compiler.simulate.initial_state`) does.
+        (:func:`socs_compiler.runtime.initial_state.initial_state`) does.
         """
         target = np.full(2 * self.nq, np.nan)
         if isinstance(given, Mapping):
@@ -334,6 +334,6 @@ class CompiledModel:
 
     # -- simulation -----------------------------------------------------
     def simulate(self, t_end: float, **options):
-        """Integrate from consistent initial values; see :func:`socs_compiler.simulate.simulate`."""
+        """Integrate from consistent initial values; see :func:`socs_compiler.runtime.simulate.simulate`."""
         from .simulate import simulate
         return simulate(self, t_end, **options)

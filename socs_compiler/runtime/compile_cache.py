@@ -22,7 +22,7 @@ never sees half of one; an entry whose files do not match its manifest is
 ignored (and replaced by the next compilation).
 
 A hit gives the generated files and the diagnostics, not the intermediate IRs:
-:class:`socs_compiler.api.Spec` runs the pipeline again when they are asked
+:class:`socs_compiler.runtime.api.Spec` runs the pipeline again when they are asked
 for.  ``$SOCS_COMPILE_CACHE=0`` (or ``load(..., cache=False)``, ``socs compile
 --no-cache``, ``socs simulate --no-cache``) turns the cache off.
 """

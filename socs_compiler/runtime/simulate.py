@@ -47,7 +47,7 @@ def simulate(model, t_end: float, *, init: Mapping[str, float] | None = None,
              points: int = DEFAULT_POINTS, method: str = "Radau",
              max_step: float = np.inf,
              progress: Callable[[float], None] | None = None) -> SimulationResult:
-    """Integrate ``model`` (a :class:`~socs_compiler.api.CompiledModel`) from ``t_start`` to
+    """Integrate ``model`` (a :class:`~socs_compiler.runtime.api.CompiledModel`) from ``t_start`` to
     ``t_end``; results at ``points`` equally spaced times (both ends included)."""
     if method not in METHODS:
         raise SimulationError(f"unknown method {method!r}: choose one of {', '.join(METHODS)} "

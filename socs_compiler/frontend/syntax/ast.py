@@ -1,7 +1,7 @@
 """Syntax tree of a .socs file: the output IR of the parse stage.
 
 Pure data: frozen dataclasses with source locations, no sympy.  The model
-stage (socs_compiler.model) gives the names their meaning.
+stage (socs_compiler.frontend.model) gives the names their meaning.
 """
 
 from __future__ import annotations
