@@ -510,7 +510,7 @@ int piston_dissipative_socs_residual_jac(double t, const double *q, const double
 #define piston_dissipative_NE_ 10
 
 /* The sparse normal equations of piston_dissipative_init, tables from the compiler
-   (socs_compiler/normal_equations.py).  Candidate row k of F (k < NQ: q_k,
+   (socs_compiler/codegen/normal_equations.py).  Candidate row k of F (k < NQ: q_k,
    k < 2 NQ: q'_(k-NQ), then the invariants) has its entries of G = dF/dy at
    G_COL_[G_PTR_[k] .. G_PTR_[k+1]); entry e is the sum over t in
    T_PTR_[e] .. T_PTR_[e+1] of D[T_D_[t]] * (T_J_[t] < 0 ? 1 : Jv[T_J_[t]]),
