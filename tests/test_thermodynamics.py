@@ -16,7 +16,7 @@ import sympy as sp
 from socs_compiler.diagnostics import Source
 from socs_compiler.driver import run
 from socs_compiler.frontend.spec_text import spec_text
-from socs_compiler.analysis.thermodynamics import NOT_PROVED, OnTrajectory, PROVED, VIOLATED
+from socs_compiler.analysis.thermodynamics import NOT_PROVED, OnTrajectory, PROVED, VIOLATED, energy_rate
 
 SPECS = Path(__file__).resolve().parent.parent / "specs"
 TD = SPECS / "thermodynamic"
@@ -393,4 +393,4 @@ def test_on_trajectory_uses_the_closed_forms_of_the_highest_derivatives():
     sys.path.insert(0, str(SPECS.parent / "benchmarks"))
     import chain
     comp = run(Source("chain_6.socs", chain.chain_spec(6)), until="thermodynamics")
-    assert comp.ok and comp.thermodynamics.energy_rate == 0
+    assert comp.ok and energy_rate(comp.reduction) == 0

@@ -42,7 +42,7 @@ from socs_compiler.symbolic.algebra import tidy
 from socs_compiler.diagnostics import Source
 from socs_compiler.driver import Compilation, run
 from socs_compiler.symbolic.jet import TIME
-from socs_compiler.analysis.thermodynamics import (OnTrajectory, in_domain_coordinates, is_identically_zero,
+from socs_compiler.analysis.thermodynamics import (OnTrajectory, energy_rate, in_domain_coordinates, is_identically_zero,
                                                    readable_form, second_law_of)
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -798,7 +798,7 @@ def _thermo_lines(a: Analysed) -> list[str]:
     if th is None:
         return ["- **Thermodynamics**: not checked (no equations of motion)"]
     socs = comp.model
-    rate = _shown(th.energy_rate, eom)
+    rate = _shown(th.energy_rate if th.energy_rate is not None else energy_rate(eom, a.on), eom)
     zero, how = _vanishes(rate, eom)
     out = [f"- **Energy**: E = ⟨FL(v), v⟩ − L = `{_s(eom.energy)}`; along trajectories "
            + (f"dE/dt = 0 {how}".rstrip() if zero else f"dE/dt = `{_s(rate)}`")]
@@ -902,7 +902,8 @@ def _verdict_cells(a: Analysed) -> tuple[str, str, str]:
         if law == "violated":
             law = "**violated**"
     else:
-        rate = _shown(th.energy_rate, comp.reduction)
+        rate = _shown(th.energy_rate if th.energy_rate is not None else energy_rate(comp.reduction, a.on),
+                      comp.reduction)
         zero, how = _vanishes(rate, comp.reduction)
         energy = f"dE/dt = `{_s(rate)}`" if not zero else "dE/dt = 0" + (" on the invariants" if how else "")
         if a.output_law is not None:

@@ -32,7 +32,9 @@ from ..diagnostics import Diagnostics, Location
 from ..symbolic.jet import JetSpace, expand_terms
 from ..frontend.socs import SOCS
 from .signature_matrix import PryceResult, pryce
-from .structure import (StructuralAnalysis, SystemEquation, jacobian_determinant_factors,
+from .variational import Multiplier
+from .structure import (StructuralAnalysis, SystemEquation, impossible_on, jacobian_singularity,
+                        readable_factor,
                         signature_matrix, system_jacobian)
 from ..symbolic.algebra import (can_vanish, cancel_nonvanishing, diff_terms, factor_list, factors,
                       solve_linear, tidy)
@@ -93,6 +95,8 @@ class EquationsOfMotion:
     socs_residual: tuple[SystemEquation, ...]     # projected glde + C_K in (q, q', q'')
     energy: sp.Expr                               # E = <FL(v), v> - L
     outputs: tuple[tuple[str, sp.Expr], ...]
+    multipliers: tuple[Multiplier, ...] = ()      # the Lagrange multipliers among the unknowns
+    unknowns_jet: JetSpace | None = None          # coordinates and multipliers (None: none)
 
     @property
     def dof(self) -> int:
@@ -100,11 +104,17 @@ class EquationsOfMotion:
 
     @property
     def jet(self) -> JetSpace:
+        """The coordinates' jet (the multipliers, unknowns of order 0, are not in it)."""
         return self.socs.jet
+
+    @property
+    def ujet(self) -> JetSpace:
+        """The jet of the unknowns: the coordinates, then the multipliers."""
+        return self.unknowns_jet if self.unknowns_jet is not None else self.socs.jet
 
     def state_derivatives(self) -> tuple[sp.Expr, ...]:
         """y' as expressions in y and z: the chain u^(k)' = u^(k+1)."""
-        jet = self.jet
+        jet = self.ujet
         out = []
         for u, d in zip(self.unknowns, self.orders):
             for k in range(d):
@@ -114,7 +124,7 @@ class EquationsOfMotion:
     def coordinate_formulas(self) -> dict[str, sp.Expr]:
         """Every coordinate as an expression in t and the states."""
         jet = self.jet
-        table = {u: jet.symbol(u) for u in self.unknowns}
+        table = {u: jet.symbol(u) for u in self.unknowns if u in jet}
         for a in self.algebraic:
             table[a.name] = a.expr
         return {n: table[n] for n in jet.names}
@@ -331,10 +341,40 @@ def energy_function(L: sp.Expr, jet: JetSpace) -> sp.Expr:
     return expand_terms(sp.Add(*terms) - L)
 
 
+def second_derivative(name: str, unknowns, orders, solutions, jet: JetSpace) -> sp.Expr | None:
+    """name'' in t, the states and the highest derivatives z, None when the equations of
+    motion do not give it (name, or an unknown its formula reads, is of first order)."""
+    order = dict(zip(unknowns, orders))
+    if name in order:
+        return jet.symbol(name, 2) if order[name] >= 2 else None
+    formula = next(a.expr for a in solutions if a.name == name)
+    out = jet.total_derivative(formula, 2)
+    for u, k in jet.orders(out).items():
+        if u in order and k > order[u]:
+            return None
+    return out
+
+
+def _accelerations_available(socs: SOCS, unknowns, orders, solutions, diags) -> bool:
+    """Outputs may read accelerations x'' (and multipliers): an error for each x'' that the
+    equations of motion do not give."""
+    jet = socs.jet
+    ok = True
+    for o in socs.outputs:
+        for n, k in jet.orders(o.expr).items():
+            if k == 2 and second_derivative(n, unknowns, orders, solutions, jet) is None:
+                diags.error(f"output {o.name} reads {n}'', which the equations of motion do "
+                            f"not give ({n} or a coordinate its formula reads is of first order "
+                            "in them); outputs may read the accelerations of coordinates of "
+                            "second order only", o.location)
+                ok = False
+    return ok
+
+
 def reduce_equations(s: StructuralAnalysis, diags: Diagnostics) -> EquationsOfMotion | None:
     """Stage ``reduction``: eliminate, cancel removable factors, reduce the index."""
     socs = s.socs
-    jet = socs.jet
+    jet = s.jet                     # the coordinates, and the multipliers of C_V rows if any
     if not s.determined:
         return None
     eqs, unknowns, solutions = _eliminate_algebraic(list(s.equations), list(s.unknowns), jet)
@@ -380,14 +420,16 @@ def reduce_equations(s: StructuralAnalysis, diags: Diagnostics) -> EquationsOfMo
     zero_z = {zj: 0 for zj in z}
     b = sp.Matrix([-expand_terms(g.xreplace(zero_z)) for g in top])
     J = system_jacobian(residuals, tuple(unknowns), jet, sigma, result.c, result.d)
-    det_factors, zero = jacobian_determinant_factors(J, ShapeMemo(jet_elements(jet)))
+    found = jacobian_singularity(J, ShapeMemo(jet_elements(jet)))
+    det_factors, zero = found.factors, found.identically_singular
     if zero:
         diags.error("the reduced system's Jacobian is identically singular: the highest "
                     f"derivatives {', '.join(map(str, z))} are not determined", where)
         return None
-    locus = tuple(f for f in det_factors if can_vanish(f))
+    constraints = [inv.expr for inv in invariants]
+    locus = tuple(f for f in det_factors if can_vanish(f) and not impossible_on(f, constraints))
     for f in locus:
-        diags.warning(f"the equations of motion are singular where {sp.sstr(f)} = 0 "
+        diags.warning(f"the equations of motion are singular where {readable_factor(f)} = 0 "
                       "(the matrix A of A z = b is singular there)", where)
     z_explicit = None
     if _is_triangular(A):
@@ -401,11 +443,14 @@ def reduce_equations(s: StructuralAnalysis, diags: Diagnostics) -> EquationsOfMo
             sol.append(sp.cancel(acc / A[i, i]))
         z_explicit = sp.ImmutableMatrix(sol)
     outputs = tuple((o.name, o.expr) for o in socs.outputs)
+    if not _accelerations_available(socs, unknowns, result.d, solutions, diags):
+        return None
     return EquationsOfMotion(
         socs, tuple(unknowns), tuple(result.d), tuple(states), tuple(z),
         A, sp.ImmutableMatrix(b), z_explicit, tuple(solutions),
         tuple(reduced), tuple(invariants), tuple(removed), result, locus, s.equations,
-        energy_function(socs.lagrangian, jet), outputs)
+        energy_function(socs.lagrangian, socs.jet), outputs,
+        s.variational.multipliers, s.variational.unknowns_jet)
 
 
 def report_lines(eom: EquationsOfMotion, latex: bool = False) -> list[str]:

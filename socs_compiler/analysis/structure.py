@@ -31,7 +31,19 @@ from ..frontend.socs import SOCS
 from .signature_matrix import (PryceResult, SignatureRow, block_triangular, dulmage_mendelsohn,
                                pryce)
 from ..symbolic.algebra import can_vanish, factors
+from .consistency import generic_rank_and_points
 from .variational import VariationalElimination
+
+# a block of the system Jacobian whose determinant is expanded and factored: at most
+# this many unknowns and this many operations in its entries (else: a numeric rank test)
+SYMBOLIC_MAX_BLOCK = 4
+SYMBOLIC_MAX_OPS = 400
+# a singular factor printed longer than this is named, not printed
+READABLE_FACTOR = 160
+# a factor of a singular locus is tested against the constraints (a Groebner basis) when
+# it and they are polynomials of at most this degree, at most this many of them
+MANIFOLD_MAX_DEGREE = 4
+MANIFOLD_MAX_POLYNOMIALS = 8
 
 DETERMINED = "determined"
 UNDER = "under-determined"
@@ -64,14 +76,67 @@ class StructuralAnalysis:
     jacobian: sp.ImmutableSparseMatrix | None = None
     jacobian_det_factors: tuple[sp.Expr, ...] = ()
     singular_locus: tuple[sp.Expr, ...] = ()       # factors of det J that can vanish on the domain
+    numeric_blocks: int = 0                         # blocks of J found regular numerically
 
     @property
     def dof(self) -> int | None:
         return self.pryce.dof if self.pryce else None
 
     @property
+    def jet(self) -> JetSpace:
+        """The jet of the unknowns: the coordinates, then the multipliers."""
+        return self.variational.jet
+
+    @property
     def determined(self) -> bool:
         return self.verdict == DETERMINED
+
+
+def readable_factor(f: sp.Expr) -> str:
+    """A factor of a singular locus as printed: itself, or (if longer than
+    :data:`READABLE_FACTOR` characters) what it is a polynomial in."""
+    text = sp.sstr(f)
+    if len(text) <= READABLE_FACTOR:
+        return text
+    names = ", ".join(sorted(map(str, f.free_symbols)))
+    return f"<an expression of {len(text)} characters in {names}>"
+
+
+def impossible_on(f: sp.Expr, constraints) -> bool:
+    """True when f = 0 has no solution on the constraints = 0 (their Groebner basis with f
+    is [1]: no complex, hence no real, solution); False when it may have one or the test
+    does not apply (not polynomials, or too large: see MANIFOLD_MAX_*).  A singular
+    locus must be about the trajectories, not about points no trajectory reaches
+    (y^2 + y z + z^2 = 0 on a great circle of the unit sphere)."""
+    symbols = set(f.free_symbols)
+    chosen: list[sp.Expr] = []
+    pending = [c for c in constraints if c != 0]
+    grew = True
+    while grew:                           # the constraints connected to f through symbols
+        grew = False
+        for c in list(pending):
+            if c.free_symbols & symbols:
+                chosen.append(c)
+                symbols |= c.free_symbols
+                pending.remove(c)
+                grew = True
+    if not chosen or len(chosen) + 1 > MANIFOLD_MAX_POLYNOMIALS:
+        return False
+    gens = sorted(symbols, key=sp.default_sort_key)
+    polys = []
+    for e in [f, *chosen]:
+        num = sp.fraction(sp.together(e))[0]
+        if not num.is_polynomial(*gens):
+            return False
+        poly = sp.Poly(num, *gens)
+        if poly.total_degree() > MANIFOLD_MAX_DEGREE or not poly.domain.is_Exact:
+            return False
+        polys.append(poly.as_expr())
+    try:
+        basis = sp.groebner(polys, *gens, order="grevlex")
+    except (sp.PolynomialError, NotImplementedError):          # pragma: no cover
+        return False
+    return list(basis.exprs) == [1]
 
 
 def signature_matrix(residuals, unknowns: tuple[str, ...], jet: JetSpace):
@@ -126,14 +191,9 @@ def _determinant_factors(det: sp.Expr) -> tuple[sp.Expr, ...] | None:
     return tuple(f for f, _ in factors(num))
 
 
-def jacobian_determinant_factors(J: sp.MatrixBase, memo: ShapeMemo | None = None
-                                 ) -> tuple[list[sp.Expr], bool]:
-    """Irreducible factors of det J via its block-triangular form; (factors, identically_zero).
-
-    Only the nonzero entries are visited (J may be sparse), and a determinant is
-    formed per diagonal block of the block-triangular form, never of J itself;
-    ``memo`` factors the blocks of one entry once per shape (the cells of a chain).
-    """
+def _btf_blocks(J: sp.MatrixBase):
+    """(nonzero entries, diagonal blocks of the block-triangular form) of J; None when J
+    has no perfect matching (structurally singular)."""
     n = J.shape[0]
     nonzero = {k: e for k, e in J.todok().items() if e != 0}
     keys = sorted(nonzero)
@@ -142,31 +202,94 @@ def jacobian_determinant_factors(J: sp.MatrixBase, memo: ShapeMemo | None = None
         shape=(n, n)) if keys else scipy.sparse.csr_array((n, n), dtype=bool)
     dm = dulmage_mendelsohn(pattern)
     if len(dm.matching) < n:
-        return [], True
+        return nonzero, None
+    return nonzero, block_triangular(pattern, dm.matching)
+
+
+def jacobian_determinant_factors(J: sp.MatrixBase, memo: ShapeMemo | None = None
+                                 ) -> tuple[list[sp.Expr], bool]:
+    """Irreducible factors of det J via its block-triangular form; (factors, identically_zero).
+
+    Only the nonzero entries are visited (J may be sparse), and a determinant is
+    formed per diagonal block of the block-triangular form, never of J itself;
+    ``memo`` factors the blocks of one entry once per shape (the cells of a chain).
+    """
+    found = jacobian_singularity(J, memo, numeric=False)
+    return list(found.factors), found.identically_singular
+
+
+@dataclass(frozen=True)
+class Singularity:
+    """What is known of det J = 0 on the domain.
+
+    ``factors``: the irreducible factors of the determinants of the blocks decided
+    symbolically; ``numeric_blocks``: the blocks too large for that (more than
+    :data:`SYMBOLIC_MAX_BLOCK` unknowns, or entries with more than
+    :data:`SYMBOLIC_MAX_OPS` operations), found of full rank at a random point of
+    the domain (their singular locus, if any, is not computed)."""
+
+    factors: tuple[sp.Expr, ...] = ()
+    identically_singular: bool = False
+    numeric_blocks: int = 0
+    points: int = 0
+
+
+def _symbolic_block(block: sp.MatrixBase) -> bool:
+    """Whether a determinant of this block is cheap enough to expand and factor."""
+    if block.shape[0] > SYMBOLIC_MAX_BLOCK:
+        return False
+    return sum(sp.count_ops(e) for e in block if e != 0) <= SYMBOLIC_MAX_OPS
+
+
+def jacobian_singularity(J: sp.MatrixBase, memo: ShapeMemo | None = None, *,
+                         numeric: bool = True) -> Singularity:
+    """det J on the domain, block by block of the block-triangular form of J.
+
+    A small block's determinant is expanded and factored (the factors that can
+    vanish are a singular locus to report).  A larger block (a linkage's
+    [M V^T; G 0], 13 x 13 for Andrews' mechanism) is decided by its rank at random
+    points of the domain (:func:`~socs_compiler.analysis.consistency.generic_rank`):
+    full rank at one point proves det J is not identically zero; a block found
+    singular at every point is reported identically singular, wrongly only if each
+    random point lies on the zero set of a nonzero analytic det (probability zero,
+    up to the 30-digit rounding of the test).  ``numeric=False`` forces the symbolic
+    way for every block.
+    """
+    nonzero, blocks = _btf_blocks(J)
+    if blocks is None:
+        return Singularity((), True)
     out: list[sp.Expr] = []
     seen: set[sp.Expr] = set()
-    for rows, cols in block_triangular(pattern, dm.matching):
+    numeric_blocks, points = 0, 0
+    for rows, cols in blocks:
         if len(rows) > 1:
             block = sp.Matrix(len(rows), len(cols),
                               lambda a, b: nonzero.get((rows[a], cols[b]), sp.S.Zero))
+            if numeric and not _symbolic_block(block):
+                rank, tried = generic_rank_and_points(block.tolist())
+                numeric_blocks += 1
+                points = max(points, tried)
+                if rank < len(rows):
+                    return Singularity(tuple(out), True, numeric_blocks, points)
+                continue
             fs = _determinant_factors(block.det(method="berkowitz"))
         else:
             entry = nonzero.get((rows[0], cols[0]), sp.S.Zero)
             fs = memo.apply("det factors", _determinant_factors, entry) if memo is not None \
                 else _determinant_factors(entry)
         if fs is None:
-            return [], True
+            return Singularity(tuple(out), True, numeric_blocks, points)
         for f in fs:
             if f not in seen:
                 seen.add(f)
                 out.append(f)
-    return out, False
+    return Singularity(tuple(out), False, numeric_blocks, points)
 
 
 def analyse_structure(var: VariationalElimination, diags: Diagnostics) -> StructuralAnalysis:
     """Stage ``structure``: Pryce's Σ-method on N^T EL = 0 together with C_K."""
     socs = var.socs
-    jet = socs.jet
+    jet = var.jet                   # the coordinates, and the multipliers of C_V rows if any
     eqs = [SystemEquation(p.label, p.residual, "glde", p.location, p.sources)
            for p in var.projected if p.residual != 0]
     memo = ShapeMemo(jet_elements(jet))            # the cells of a chain: once per shape
@@ -192,7 +315,8 @@ def analyse_structure(var: VariationalElimination, diags: Diagnostics) -> Struct
                     "matrix", where)
         return StructuralAnalysis(socs, var, tuple(eqs), unknowns, sigma, SINGULAR, None)
     J = system_jacobian(residuals, unknowns, jet, sigma, result.c, result.d)
-    det_factors, zero = jacobian_determinant_factors(J, memo)
+    found = jacobian_singularity(J, memo)
+    det_factors, zero = list(found.factors), found.identically_singular
     if zero:
         diags.error("the system Jacobian of Pryce's method is identically singular: the "
                     "equations hide a dependency (the structure promises "
@@ -200,9 +324,10 @@ def analyse_structure(var: VariationalElimination, diags: Diagnostics) -> Struct
                     "highest derivatives); reformulate the constraints", where)
         return StructuralAnalysis(socs, var, tuple(eqs), unknowns, sigma, SINGULAR, result,
                                   jacobian=J)
-    locus = tuple(f for f in det_factors if can_vanish(f))
+    constraints = [e.residual for e in eqs if e.kind == "kinematic"]
+    locus = tuple(f for f in det_factors if can_vanish(f) and not impossible_on(f, constraints))
     return StructuralAnalysis(socs, var, tuple(eqs), unknowns, sigma, DETERMINED, result,
-                              (), (), J, tuple(det_factors), locus)
+                              (), (), J, tuple(det_factors), locus, found.numeric_blocks)
 
 
 def _report_not_determined(verdict, eqs, unknowns, dm, socs, diags) -> None:
@@ -269,7 +394,11 @@ def report_lines(s: StructuralAnalysis, max_matrix: int | None = None) -> list[s
         out.append(f"    degrees of freedom: {p.dof}; structural index {p.index}")
         if s.singular_locus:
             out.append("    system Jacobian singular where "
-                       + " or ".join(f"{sp.sstr(f)} = 0" for f in s.singular_locus))
-        else:
+                       + " or ".join(f"{readable_factor(f)} = 0" for f in s.singular_locus))
+        if s.numeric_blocks:
+            out.append(f"    system Jacobian: {s.numeric_blocks} block{'s' * (s.numeric_blocks != 1)} "
+                       "of full rank at random points of the domain (numeric test; where "
+                       "such a block is singular is not computed)")
+        elif not s.singular_locus:
             out.append("    system Jacobian nonsingular on the domain")
     return out

@@ -2,10 +2,8 @@
 
 Stage ``thermodynamics``: EquationsOfMotion -> :class:`ThermodynamicReport`.
 
-- consistency lint: a variational constraint over the same variations as a
-  state equation (an order-0 kinematic constraint) must be its linearisation
-  (paper Sec. 3.4.4: "each state equation gives rise, by derivation, to a
-  variational constraint"); a sign slip is an error naming both lines.
+- consistency lint (:mod:`.consistency`): the variational constraints over
+  the variations of state equations must be their linearisations;
 - Legendre (Appendix, eq. ee): the state equations of each subsystem define a
   submanifold N of dimension d of its (2d+1)-dimensional phase space on which
   theta = dU - T dS + sum x_i dy_i vanishes.
@@ -17,20 +15,20 @@ Stage ``thermodynamics``: EquationsOfMotion -> :class:`ThermodynamicReport`.
 
 from __future__ import annotations
 
-import functools
 import random
 from dataclasses import dataclass
 
 import sympy as sp
 
-from ..symbolic.algebra import solve_linear, tidy
-from .block_solve import closed_forms_of, solve_by_blocks
-from ..symbolic.cell_shapes import ShapeMemo, jet_elements
 from ..diagnostics import Diagnostics, Location
-from ..symbolic.jet import JetSpace, expand_terms
-from ..frontend.socs import SOCS, variation_coefficients
-from .reduction import EquationsOfMotion
 from ..frontend import thermodynamic_form as tf
+from ..frontend.socs import SOCS
+from ..symbolic.algebra import is_identically_zero, solve_linear, tidy
+from ..symbolic.cell_shapes import ShapeMemo, jet_elements
+from ..symbolic.jet import JetSpace, expand_terms
+from .block_solve import closed_forms_of, solve_by_blocks
+from .consistency import consistency_lint
+from .reduction import EquationsOfMotion
 
 PROVED, NOT_PROVED, VIOLATED = "proved", "not proved", "violated"
 SAMPLES = 400
@@ -56,7 +54,8 @@ class SecondLaw:
 class ThermodynamicReport:
     eom: EquationsOfMotion
     legendre: tuple[LegendreCheck, ...]
-    energy_rate: sp.Expr                   # dE/dt along trajectories (in t, states)
+    energy_rate: sp.Expr | None            # dE/dt along trajectories (None: no thermodynamic
+                                           # structure given, see energy_rate())
     heat_supplied: sp.Expr | None          # <đQ, v> when the spec gives đQ
     energy_balance_ok: bool | None
     second_law: SecondLaw | None
@@ -73,7 +72,7 @@ class OnTrajectory:
 
     def __init__(self, eom: EquationsOfMotion):
         self.eom = eom
-        self.jet = eom.jet
+        self.jet = eom.ujet
         # the closed forms of block_solve where they exist: sums of terms each divided
         # by its pivot, in which the terms of a balance cancel on expansion (a
         # cancel() of a chain's total energy rate over one common denominator is
@@ -138,81 +137,6 @@ class OnTrajectory:
         return self.reduce(expr.xreplace(sub))
 
 
-def is_identically_zero(expr: sp.Expr) -> bool:
-    """expr = 0 identically (its numerator expands to zero, logs expanded); no False positive."""
-    e = tidy(expr)
-    if e == 0:
-        return True
-    e = sp.expand_log(sp.together(e), force=True)
-    num = sp.fraction(sp.together(e))[0]
-    return expand_terms(num) == 0 or sp.simplify(num) == 0
-
-
-# ---------------------------------------------------------------------------
-# consistency lint
-# ---------------------------------------------------------------------------
-def _row(residual: sp.Expr, jet: JetSpace, deltas: dict):
-    """The C_V row of a residual as (δq, coefficient) pairs, None if it is not linear."""
-    coeffs, problem = variation_coefficients(residual, jet, deltas)
-    if problem:
-        return None
-    by_name = {n: d for d, n in deltas.items()}
-    return tuple((by_name[n], c) for n, c in coeffs.items())
-
-
-def _linearisation(ke: sp.Expr, jet: JetSpace) -> tuple:
-    """(coordinate, d ke / d coordinate) of an algebraic state equation, nonzero ones."""
-    orders = jet.orders(ke)
-    lin = ((jet.symbol(n), sp.diff(ke, jet.symbol(n))) for n in orders)
-    return tuple((q, c) for q, c in lin if c != 0)
-
-
-def _is_linearisation_of(pair: sp.Tuple, jet: JetSpace, deltas: dict) -> bool:
-    """Whether the C_V row pair[1] is a multiple of the linearisation of pair[0]."""
-    ke, ve = pair.args
-    lin = {jet.split(q)[0]: c for q, c in _linearisation(ke, jet)}
-    by_name = {deltas[d]: c for d, c in _row(ve, jet, deltas)}
-    support = sorted(lin)
-    ratio = tidy(by_name[support[0]] / lin[support[0]])
-    return all(is_identically_zero(by_name[n] - ratio * lin[n]) for n in support)
-
-
-def consistency_lint(socs: SOCS, diags: Diagnostics) -> None:
-    """Each C_V row over the variations of a state equation must be its linearisation.
-
-    Rows are indexed by their set of variations, so the lint is linear in the
-    number of equations (a chain of N cells has O(N) of each); the rows, the
-    linearisations and the verdicts are found once per shape (the cells of a
-    chain have one).
-    """
-    jet = socs.jet
-    names = jet.names
-    deltas = {jet.variation(n): n for n in names}
-    memo = ShapeMemo(jet_elements(jet))
-    rows: dict[frozenset, list] = {}
-    for eq in socs.variational:
-        row = memo.apply("row", functools.partial(_row, jet=jet, deltas=deltas), eq.residual)
-        if row is not None:
-            rows.setdefault(frozenset(deltas[d] for d, _ in row), []).append(eq)
-    for ke in socs.kinematic:
-        orders = jet.orders(ke.residual)
-        if not orders or max(orders.values()) > 0:
-            continue
-        lin = memo.apply("linearisation", functools.partial(_linearisation, jet=jet),
-                         ke.residual)
-        support = frozenset(jet.split(q)[0] for q, _ in lin)
-        for ve in rows.get(support, ()):
-            if memo.apply("is linearisation", functools.partial(
-                    _is_linearisation_of, jet=jet, deltas=deltas),
-                    sp.Tuple(ke.residual, ve.residual)):
-                continue
-            by_name = {jet.split(q)[0]: c for q, c in lin}
-            expected = " + ".join(f"({sp.sstr(by_name[n])})*δ{n}"
-                                  for n in sorted(support, key=names.index))
-            diags.error(f"variational constraint {ve.label} is not the linearisation of the state "
-                        f"equation {ke.label} (a sign slip?): linearising {ke.text()} gives "
-                        f"{expected} = 0", ve.location,
-                        notes=[(f"state equation {ke.label} is here", ke.location)])
 
 
 # ---------------------------------------------------------------------------
@@ -491,6 +415,15 @@ def second_law_of(sigma_states: sp.Expr, eom: EquationsOfMotion) -> SecondLaw:
     return SecondLaw(NOT_PROVED, sigma)
 
 
+def energy_rate(eom: EquationsOfMotion, on: OnTrajectory | None = None) -> sp.Expr:
+    """dE/dt along trajectories, E = <FL(v), v> - L (``on``: an OnTrajectory of eom)."""
+    on = on or OnTrajectory(eom)
+    # term by term: E of a chain has O(N) terms, and D E as one expression would be
+    # differentiated once per symbol of every cell
+    return tidy(expand_terms(on(sp.Add(*[eom.jet.total_derivative(t)
+                                         for t in sp.Add.make_args(eom.energy)]))))
+
+
 def check_thermodynamics(eom: EquationsOfMotion, diags: Diagnostics,
                          legendre: tuple[LegendreCheck, ...] | None = None) -> ThermodynamicReport:
     """Stage ``thermodynamics``: energy (ECP) and Second-Law checks on the reduced system.
@@ -499,40 +432,37 @@ def check_thermodynamics(eom: EquationsOfMotion, diags: Diagnostics,
     after the model stage; otherwise it runs here.
     """
     socs = eom.socs
-    jet = eom.jet
     if legendre is None:
         legendre = check_structure(socs, diags)
+    thermo = socs.thermo
+    if thermo is None:
+        # a triple written by hand: nothing says which coordinates are temperatures and
+        # entropies, so there is no balance to check (energy_rate(eom) gives dE/dt);
+        # evaluating along trajectories would solve A z = b symbolically for nothing
+        return ThermodynamicReport(eom, tuple(legendre), None, None, None, None, ())
     on = OnTrajectory(eom)
     where: Location | None = socs.lagrangian_location
-    # term by term: E of a chain has O(N) terms, and D E as one expression would be
-    # differentiated once per symbol of every cell
-    energy_rate = tidy(expand_terms(on(sp.Add(*[jet.total_derivative(t)
-                                                for t in sp.Add.make_args(eom.energy)]))))
-    thermo = socs.thermo
-    heat = None
-    balance_ok = None
-    second = None
-    if thermo is not None:
-        heat = tidy(on(tf.heat_into(thermo, tf.BATH)))
-        balance_ok = is_identically_zero(energy_rate - heat)
-        if not balance_ok:
-            diags.error("energy balance (ECP, eq. cke) fails: along trajectories dE/dt = "
-                        f"{sp.sstr(energy_rate)} but the heat supplied is {sp.sstr(heat)}", where)
-        failures = _first_laws(thermo, eom, on, diags) if thermo.forces else ()
-        second = second_law_of(entropy_production(eom, on), eom)
-        if second.verdict == VIOLATED:
-            shown = ", ".join(f"{n} = {v:.6g}" for n, v in second.witness)
-            # a warning: the paper keeps such models and discards the
-            # trajectories along which sigma < 0 (Sec. 3.4.5)
-            diags.warning("the Second Law (eq. cond) is violated: the entropy production "
-                          f"sigma = {sp.sstr(second.sigma)} is negative at {shown}; trajectories "
-                          "through such states must be discarded", where)
-        elif second.verdict == NOT_PROVED:
-            diags.warning("the Second Law (eq. cond) could not be proved: sigma = "
-                          f"{sp.sstr(second.sigma)} (no state with sigma < 0 was found either); "
-                          "trajectories where it is negative must be discarded", where)
-    return ThermodynamicReport(eom, tuple(legendre), energy_rate, heat, balance_ok, second,
-                               tuple(failures) if thermo is not None else ())
+    rate = energy_rate(eom, on)
+    heat = tidy(on(tf.heat_into(thermo, tf.BATH)))
+    balance_ok = is_identically_zero(rate - heat)
+    if not balance_ok:
+        diags.error("energy balance (ECP, eq. cke) fails: along trajectories dE/dt = "
+                    f"{sp.sstr(rate)} but the heat supplied is {sp.sstr(heat)}", where)
+    failures = _first_laws(thermo, eom, on, diags) if thermo.forces else ()
+    second = second_law_of(entropy_production(eom, on), eom)
+    if second.verdict == VIOLATED:
+        shown = ", ".join(f"{n} = {v:.6g}" for n, v in second.witness)
+        # a warning: the paper keeps such models and discards the
+        # trajectories along which sigma < 0 (Sec. 3.4.5)
+        diags.warning("the Second Law (eq. cond) is violated: the entropy production "
+                      f"sigma = {sp.sstr(second.sigma)} is negative at {shown}; trajectories "
+                      "through such states must be discarded", where)
+    elif second.verdict == NOT_PROVED:
+        diags.warning("the Second Law (eq. cond) could not be proved: sigma = "
+                      f"{sp.sstr(second.sigma)} (no state with sigma < 0 was found either); "
+                      "trajectories where it is negative must be discarded", where)
+    return ThermodynamicReport(eom, tuple(legendre), rate, heat, balance_ok, second,
+                               tuple(failures))
 
 
 def report_lines(r: ThermodynamicReport) -> list[str]:
@@ -556,6 +486,7 @@ def report_lines(r: ThermodynamicReport) -> list[str]:
     return out
 
 
-__all__ = ["check_structure", "check_thermodynamics", "consistency_lint", "in_domain_coordinates",
+__all__ = ["check_structure", "check_thermodynamics", "consistency_lint", "energy_rate",
+           "in_domain_coordinates",
            "is_identically_zero", "legendre_check", "OnTrajectory", "prove_nonnegative", "readable_form",
            "second_law_of", "SecondLaw", "ThermodynamicReport"]

@@ -25,7 +25,7 @@ from __future__ import annotations
 import functools
 import heapq
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import reduce
 from itertools import combinations
 
@@ -37,7 +37,8 @@ from ..symbolic.cell_shapes import ShapeMemo, jet_elements
 from ..diagnostics import Diagnostics, Location
 from ..symbolic.jet import JetSpace, expand_terms
 from ..symbolic.algebra import can_vanish, cancel_nonvanishing, factors
-from ..frontend.socs import SOCS, Equation, variation_coefficients
+from ..frontend.socs import SOCS, Equation, multiplier_symbol, variation_coefficients
+from .consistency import generic_rank
 
 MAX_MINORS = 64          # beyond this the rank-drop locus is reported from the pivots only
 
@@ -55,6 +56,18 @@ class ProjectedEquation:
 
 
 @dataclass(frozen=True)
+class Multiplier:
+    """The Lagrange multiplier of one C_V row kept in multiplier form (see
+    :func:`eliminate_variations`): EL + sum_k lambda_k V_k = 0, so the generalised
+    constraint force on q_j is -sum_k lambda_k V_kj."""
+
+    name: str                        # λ_<label of the row>
+    row: str                         # the label of the C_V row
+    coefficients: tuple[tuple[str, sp.Expr], ...] = ()   # (coordinate, V_kj) of the row
+    location: Location | None = field(default=None, compare=False)
+
+
+@dataclass(frozen=True)
 class VariationalElimination:
     socs: SOCS
     euler_lagrange: tuple[sp.Expr, ...]      # EL_i, one per coordinate, in q, q', q''
@@ -64,6 +77,13 @@ class VariationalElimination:
     projected: tuple[ProjectedEquation, ...]
     rank_drop: tuple[sp.Expr, ...]            # factors whose zeros on the domain drop rank V
     dependent_rows: tuple[str, ...]           # labels of C_V rows implied by the others
+    multipliers: tuple[Multiplier, ...] = ()  # rows kept in multiplier form
+    unknowns_jet: JetSpace | None = None      # coordinates and multipliers (None: no multiplier)
+
+    @property
+    def jet(self) -> JetSpace:
+        """The jet of the unknowns: the coordinates, then the multipliers."""
+        return self.unknowns_jet if self.unknowns_jet is not None else self.socs.jet
 
 
 def euler_lagrange(L: sp.Expr, jet: JetSpace) -> tuple[sp.Expr, ...]:
@@ -372,43 +392,137 @@ def rank_drop_locus(V: sp.Matrix, rank: int, pivots: list[sp.Expr]) -> tuple[sp.
 
 
 
+def _components(rows: list[dict[int, sp.Expr]]) -> list[list[int]]:
+    """The rows of V grouped by shared columns (connected components), in row order."""
+    parent = list(range(len(rows)))
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    first: dict[int, int] = {}                     # column -> first row with an entry
+    for i, row in enumerate(rows):
+        for j in row:
+            if j in first:
+                a, b = find(i), find(first[j])
+                if a != b:
+                    parent[max(a, b)] = min(a, b)
+            else:
+                first[j] = i
+    groups: dict[int, list[int]] = {}
+    for i in range(len(rows)):
+        groups.setdefault(find(i), []).append(i)
+    return list(groups.values())
+
+
+def multiplier_rows(socs: SOCS, rows: list[dict[int, sp.Expr]]) -> list[int]:
+    """The C_V rows kept in multiplier form: those of a coupled group of two or more
+    rows over mechanical coordinates only (the loops of a linkage), and those whose
+    multiplier an output asks for.
+
+    Over such a group a fraction-free basis of ker V has entries that are minors of
+    V (products of trigonometric expressions for a linkage), and the projected
+    equations inherit the pivots of the basis as spurious singular factors; the
+    multiplier form EL + V^T lambda = 0 is equivalent (N^T EL = 0 for a basis N of
+    ker V iff EL lies in the row space of V) and keeps V as it is.  Single rows and
+    rows over thermodynamic coordinates keep the projection, whose symbolic form
+    proves things (removable factors, regularity at rest)."""
+    asked = set(socs.multiplier_outputs)
+    mechanical = [c.group == "M" for c in socs.coordinates]
+    out = set()
+    for group in _components(rows):
+        columns = {j for i in group for j in rows[i]}
+        if (len(group) >= 2 and all(mechanical[j] for j in columns)) or \
+                any(socs.variational[i].label in asked for i in group):
+            out.update(group)
+    return sorted(out)
+
+
+def _numeric_rank(rows: list[dict[int, sp.Expr]], n: int) -> int:
+    """The generic rank of some rows of V, at random points (30 digits)."""
+    return generic_rank([[row.get(j, sp.S.Zero) for j in range(n)] for row in rows])
+
+
 def eliminate_variations(socs: SOCS, diags: Diagnostics) -> VariationalElimination:
-    """Stage ``variational``: project EL onto the null space of V (eq. glde)."""
+    """Stage ``variational``: project EL onto the null space of V (eq. glde).
+
+    Rows of V over coupled mechanical coordinates (:func:`multiplier_rows`) are kept
+    in multiplier form instead: their coordinates get EL_j + sum_k lambda_k V_kj = 0,
+    the multipliers lambda_k being unknowns of the system (determined with the
+    accelerations by the differentiated constraints; the generated code solves for
+    them numerically).  Both forms express eq. glde.
+    """
     jet = socs.jet
     n = len(jet.names)
     EL = euler_lagrange(socs.lagrangian, jet)
     memo = ShapeMemo(jet_elements(jet))          # the cells of a chain: once per shape
+    labels = [e.label for e in socs.variational]
+    mult: list[int] = []
     if socs.variational:
         rows = _variation_rows(socs.variational, jet)
         V = _sparse(rows, n)
+        mult = multiplier_rows(socs, rows)
+        kept = [i for i in range(len(rows)) if i not in set(mult)]
         mechanical = tuple(c.group == "M" for c in socs.coordinates)
         basis, rank, pivcols, dependent, pivots = _null_space_rows(
-            rows, n, mechanical, lambda e: memo.apply("cancel", sp.cancel, e),
+            [rows[i] for i in kept], n, mechanical, lambda e: memo.apply("cancel", sp.cancel, e),
             functools.partial(_normalised_by_shape, memo=memo, jet=jet))
+        dependent = [kept[i] for i in dependent]
+        if mult:
+            mult_rank = _numeric_rank([rows[i] for i in mult], n)
+            rank += mult_rank
     else:
         V = sp.ImmutableSparseMatrix(0, n, {})
+        rows = []
         basis = [{j: sp.S.One} for j in range(n)]
-        rank, dependent, pivots = 0, [], []
-    drop = rank_drop_locus(V, rank, pivots) if socs.variational else ()
-    labels = [e.label for e in socs.variational]
+        rank, dependent, pivots, pivcols, kept = 0, [], [], [], []
+    drop = rank_drop_locus(_sparse([rows[i] for i in kept], n), len(pivots), pivots) \
+        if kept else ()
     dep_labels = tuple(labels[i] for i in dependent)
     for i in dependent:
         eq = socs.variational[i]
         diags.warning(f"variational constraint {eq.label} is implied by the others "
                       f"(rank of C_V is {rank} for {len(labels)} equations)", eq.location)
+    if mult and rank - len(pivots) < len(mult):
+        diags.error(f"the variational constraints {', '.join(labels[i] for i in mult)} are "
+                    f"dependent (rank {rank - len(pivots)} for {len(mult)} rows, at random "
+                    "points): their multipliers would not be determined; drop the implied ones",
+                    socs.variational[mult[0]].location)
+    multipliers = tuple(Multiplier(multiplier_symbol(labels[i]).name, labels[i],
+                                   tuple((jet.names[j], e) for j, e in sorted(rows[i].items())),
+                                   socs.variational[i].location) for i in mult)
+    unknowns_jet = None
+    if multipliers:
+        unknowns_jet = JetSpace(jet.names + tuple(m.name for m in multipliers),
+                                jet.assumptions + ((("real", True),),) * len(multipliers))
+    force: dict[int, list[sp.Expr]] = {}         # column -> sum_k lambda_k V_kj terms
+    for m, i in zip(multipliers, mult):
+        lam = unknowns_jet.symbol(m.name)
+        for j, e in rows[i].items():
+            force.setdefault(j, []).append(lam * e)
     projected = []
-    pivot_set = set(pivcols) if socs.variational else set()   # a list made this O(n * rank)
+    pivot_set = set(pivcols)                   # a list made this O(n * rank)
     free_cols = [j for j in range(n) if j not in pivot_set]
     for vec, f in zip(basis, free_cols):
-        total = sp.Add(*[vec[j] * EL[j] for j in sorted(vec)])
-        body, removed = memo.apply("cancel_nonvanishing", cancel_nonvanishing, total)
         name = jet.names[f]
+        if f in force:
+            # a coordinate of a multiplier group: no other row has an entry in its column,
+            # so its basis vector is the unit vector (eq. glde with multipliers)
+            body = expand_terms(EL[f] + sp.Add(*force[f]))
+            removed = ()
+            sources = tuple(labels[i] for i in mult if f in rows[i]) + ("L",)
+        else:
+            total = sp.Add(*[vec[j] * EL[j] for j in sorted(vec)])
+            body, removed = memo.apply("cancel_nonvanishing", cancel_nonvanishing, total)
+            sources = tuple(labels) + ("L",)
         projected.append(ProjectedEquation(
-            f"glde[δ{name}]", body, name, removed, tuple(labels) + ("L",),
-            socs.lagrangian_location))
+            f"glde[δ{name}]", body, name, removed, sources, socs.lagrangian_location))
         if body == 0:
             diags.warning(f"the Lagrange-d'Alembert equation along δ{name} vanishes identically",
                           socs.lagrangian_location)
     N = sp.ImmutableSparseMatrix(n, len(basis), {(i, k): e for k, vec in enumerate(basis)
                                                  for i, e in vec.items()})
-    return VariationalElimination(socs, EL, V, rank, N, tuple(projected), drop, dep_labels)
+    return VariationalElimination(socs, EL, V, rank, N, tuple(projected), drop, dep_labels,
+                                  multipliers, unknowns_jet)

@@ -113,7 +113,15 @@ def _report(comp: Compilation, latex: bool, full: bool) -> list[str]:
                    f"null space of dimension {n - v.rank}")
         if v.rank_drop:
             out.append("    rank drops where " + " or ".join(f"{_s(f)} = 0" for f in v.rank_drop))
-        if v.projected:
+        if v.multipliers:
+            out.append(f"    in multiplier form ({len(v.multipliers)} row"
+                       f"{'s' * (len(v.multipliers) != 1)} over coupled mechanical coordinates): "
+                       "EL + sum of λ_k times row k = 0, the multipliers "
+                       + ", ".join(mu.name for mu in v.multipliers) + " unknowns")
+        if v.projected and v.multipliers:
+            out.append("  Lagrange-d'Alembert equations, projected N^T EL = 0 or with "
+                       "multipliers (eq. glde):")
+        elif v.projected:
             out.append("  projected Lagrange-d'Alembert equations N^T EL = 0 (eq. glde):")
             for p in v.projected:
                 note = ""

@@ -282,7 +282,8 @@ def block_tables(plan: BlockSolve, chain, zrow, jac_csc) -> dict:
     for blk in blocks:
         cols.extend(blk.columns)
         cols_ptr.append(len(cols))
-        jrow.extend(jrow_of_z[j] for j in blk.cols)
+        # -1: a Lagrange multiplier, a z_j that is not the derivative of a state
+        jrow.extend(jrow_of_z.get(j, -1) for j in blk.cols)
     source = []
     indptr, indices, src = jac_csc
     for c in range(len(indptr) - 1):
@@ -364,6 +365,13 @@ def c_context(fns: Functions, layout: Layout, prefix: str, names: dict, normal: 
                    + f"[{sj_index[k][1] * nq + sj_index[k][2]}]"),
         "socs_residual_jac", phase=True)
     ctx["c_init_jac"] = body.lines(fns.init_jac, lambda k: f"D[{k}]", "init_jac")
+    mrows = fns.multiplier_rows
+    if mrows is not None:
+        ctx["c_socs_V"] = body.lines(mrows.V, lambda k: f"V[{mrows.V_index[k]}]", "socs_V",
+                                     phase=True)
+        ctx["c_socs_dV"] = body.lines(mrows.dV, "dv", "socs_dV", phase=True)
+        ctx["ndv"] = len(mrows.dV_index)
+        ctx["dv_index"] = [v for entry in mrows.dV_index for v in entry]
     plan = fns.plan
     solve = solve_chunks(solve_steps(plan, fns.closed), chunk_statements)
     dz = solve_chunks(dz_steps(plan, fns.closed), chunk_statements, dz_cost)
@@ -374,7 +382,8 @@ def c_context(fns: Functions, layout: Layout, prefix: str, names: dict, normal: 
         **block_tables(plan, fns.chain, fns.zrow, jac_csc),
         solve_chunks=solve, dz_chunks=dz,
         # the LU helpers only where a block of more than one unknown needs them
-        uses_lu=any(step["kind"] == "big" for chunk in solve + dz for step in chunk),
+        uses_lu=any(step["kind"] == "big" for chunk in solve + dz for step in chunk)
+        or mrows is not None,
         init_nwork=init_work_size(ny, normal, len(fns.init_jac_index), len(fns.sparsity)),
         init_stack_limit=INIT_STACK_DOUBLES,
     )

@@ -132,6 +132,11 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         nd=len(fns.init_jac_index), nd_dense=fns.init_jac_size,
         **normal_tables, value_sparsity=normal.value_sparsity(),
         nonfinite=STATUS_NONFINITE, jac_csc=jac_csc, jac_nnz=len(fns.sparsity),
+        # C_V rows in multiplier form: G = y' - f, socs_residual's least-squares multipliers
+        ode_residual=fns.ode_residual,
+        nmult=fns.multiplier_rows.count if fns.multiplier_rows is not None else 0,
+        glde_row=list(fns.multiplier_rows.glde_row) if fns.multiplier_rows is not None else [],
+        multiplier_names=[m.name for m in eom.multipliers],
     )
     context.update(c_context(fns, layout, prefix, names, normal, normal_tables, jac_csc,
                              chunk_statements=chunk_statements, roll_cells=roll_cells))

@@ -15,7 +15,7 @@ from typing import Sequence
 import sympy as sp
 
 from ..analysis.block_solve import BlockSolve, StructurallySingular, closed_forms, plan_block_solve
-from ..analysis.reduction import EquationsOfMotion
+from ..analysis.reduction import EquationsOfMotion, second_derivative
 from ..symbolic.cell_shapes import CellPartials, ShapeMemo
 from ..symbolic.jet import TIME, JetSpace
 from .cell_loops import elements_for
@@ -73,6 +73,8 @@ def _new_phase_accessors(layout: Layout) -> Accessors:
         for k, arr in enumerate(("q", "qd", "qdd")):
             table[layout.jet.symbol(n, k)] = f"{arr}[{i}]"
     table.update({s: f"p[{k}]" for k, s in enumerate(layout.params)})
+    for k, m in enumerate(layout.eom.multipliers):      # socs_residual's multipliers
+        table[layout.eom.ujet.symbol(m.name)] = f"lam[{k}]"
     table[TIME] = "t"
     return Accessors(table)
 
@@ -227,6 +229,34 @@ class Functions:
     chain: tuple[tuple[int, int], ...]      # (row, column) unit entries of J
     zrow: tuple[tuple[int, int], ...]       # (row of J, index j of z)
     sparsity: tuple[tuple[int, int], ...]
+    # Lagrange multipliers (C_V rows in multiplier form): z holds them beside the
+    # accelerations, so G(t, y, y') is y' - f(t, y), and socs_residual projects the
+    # rows of eq. glde on ker V at run time (see MultiplierRows)
+    multiplier_rows: "MultiplierRows | None" = None
+
+    @property
+    def ode_residual(self) -> bool:
+        return self.multiplier_rows is not None
+
+
+@dataclass(frozen=True)
+class MultiplierRows:
+    """What NAME_socs_residual needs where C_V rows are in multiplier form.
+
+    The rows of eq. glde of those coordinates are EL_i + sum_k lam_k V_ki with the
+    multipliers as inputs (``lam[k]``).  At a point of the jet the residual takes the
+    lam that minimise it: (V V^T) lam = -V EL, so that it is the component of EL
+    outside the row space of V (zero iff N^T EL = 0 for a basis N of ker V,
+    eq. glde).  Its derivative along a direction s of (q, q', q'') is
+    w + V^T dlam with w the derivative at fixed lam and
+    (V V^T) dlam = -(dV/ds) r - V w (V does not depend on q'')."""
+
+    count: int                                  # NMULT
+    glde_row: tuple[int, ...]                   # per coordinate: its row in socs_residual, or -1
+    V: Block                                    # the entries of V (row k, coordinate i)
+    V_index: tuple[int, ...]                    # k * NQ + i of each
+    dV: Block                                   # d V_ki / d q_j, then d V_ki / d q'_j
+    dV_index: tuple[tuple[int, int, int, int], ...]   # (0 q | 1 q', k, i, j) of each
 
 
 def build_functions(eom: EquationsOfMotion, layout: Layout) -> Functions:
@@ -356,27 +386,40 @@ def build_functions(eom: EquationsOfMotion, layout: Layout) -> Functions:
                          [(f"{n}'", table[n][1]) for n in names])
     invariants = build_block([(iv.label, iv.expr) for iv in eom.invariants])
     subs = _phase_substitution(eom, table)
-    outputs = build_block([(n, e.xreplace(subs)) for n, _, e in output_list(eom)])
+    outputs_list = output_list(eom)
+    jet = eom.jet
+    for n in sorted({n for _, _, e in outputs_list for n, k in jet.orders(e).items() if k == 2}):
+        # x'' of an output: z itself for an unknown of second order, else the second
+        # derivative of x's formula (the reduction checked that the equations give it)
+        subs[jet.symbol(n, 2)] = second_derivative(n, eom.unknowns, eom.orders, eom.algebraic,
+                                                   eom.ujet)
+    outputs = build_block([(n, e.xreplace(subs)) for n, _, e in outputs_list])
     # implicit form: chain rows yd_r - y_c, then the rows of A yd - b
     yd = _yd_symbols(ny)
     zcol = {j: r for r, j in zrow}
     G = [sp.S.Zero] * ny
     for r, c in chain:
         G[r] = yd[r] - states[c]
-    for i, (r, _) in enumerate(sorted(zrow)):
+    for i, (r, _) in enumerate(sorted(zrow) if not eom.multipliers else ()):
         G[r] = sp.Add(*[eom.A[i, l] * yd[zcol[l]] for l in a_rows[i]]) - eom.b[i]
-    residual = build_block([(f"G[{r}]", g) for r, g in enumerate(G)])
-    rj, rj_index = [], []
-    for which, syms, mark in ((0, states, ""), (1, yd, "'")):
-        for r, i, d in _sparse_derivatives(G, syms, partials):
-            rj.append((f"dG[{r}]/d{states[i]}{mark}", d))
-            rj_index.append((which, r, i))
-    residual_jac = build_block(rj)
+    if eom.multipliers:
+        # the multipliers are in z but not derivatives of states: G = y' - f(t, y), which
+        # the templates compute from NAME_rhs and NAME_jac
+        residual, residual_jac, rj_index = build_block([]), build_block([]), []
+    else:
+        residual = build_block([(f"G[{r}]", g) for r, g in enumerate(G)])
+        rj, rj_index = [], []
+        for which, syms, mark in ((0, states, ""), (1, yd, "'")):
+            for r, i, d in _sparse_derivatives(G, syms, partials):
+                rj.append((f"dG[{r}]/d{states[i]}{mark}", d))
+                rj_index.append((which, r, i))
+        residual_jac = build_block(rj)
     jet = eom.jet
     q_formulas = {n: jet.symbol(n) for n in names}
     domain_q = build_block([], _domain_checks(eom, q_formulas))
     socs_res = [e.residual for e in eom.socs_residual]
     phase_partials = CellPartials(elements_for(phase_accessors(layout)))
+    multiplier_rows = _multiplier_rows(eom, names, phase_partials) if eom.multipliers else None
     socs_residual = build_block([(e.label, e.residual) for e in eom.socs_residual])
     sj, sj_index = [], []
     for k, what in ((0, ""), (1, "'"), (2, "''")):
@@ -409,19 +452,50 @@ def build_functions(eom: EquationsOfMotion, layout: Layout) -> Functions:
                       build_block(cdz), tuple(cdz_targets), c_jac_values, rhs, jac,
                       (tuple(r_colptr), tuple(r_rows)),
                       coords, invariants, outputs, explicit, tuple(chain), tuple(zrow),
-                      tuple(sparsity))
+                      tuple(sparsity), multiplier_rows)
+
+
+def _multiplier_rows(eom: EquationsOfMotion, names, partials: CellPartials) -> MultiplierRows:
+    jet = eom.jet
+    column = {n: i for i, n in enumerate(names)}
+    glde = [-1] * len(names)
+    mult_columns = {n for m in eom.multipliers for n, _ in m.coefficients}
+    label_of = {f"glde[δ{n}]": n for n in mult_columns}     # the labels of variational.py
+    for r, e in enumerate(eom.socs_residual):
+        if e.kind == "glde" and e.label in label_of:
+            glde[column[label_of[e.label]]] = r
+    v, v_index, dv, dv_index = [], [], [], []
+    for k, m in enumerate(eom.multipliers):
+        for n, e in m.coefficients:
+            v.append((f"V[{m.row}, {n}]", e))
+            v_index.append(k * len(names) + column[n])
+    for which in (0, 1):
+        syms = [jet.symbol(n, which) for n in names]
+        for k, m in enumerate(eom.multipliers):
+            exprs = [e for _, e in m.coefficients]
+            for r, j, d in _sparse_derivatives(exprs, syms, partials):
+                n = m.coefficients[r][0]
+                dv.append((f"dV[{m.row}, {n}]/d{names[j]}{chr(39) * which}", d))
+                dv_index.append((which, k, column[n], j))
+    return MultiplierRows(len(eom.multipliers), tuple(glde), build_block(v), tuple(v_index),
+                          build_block(dv), tuple(dv_index))
 
 
 def check_symbols(fns: Functions, layout: Layout) -> None:
     allowed = set(layout.states) | set(layout.highest) | set(layout.params) | {TIME}
     phase = set(phase_accessors(layout).table)
     yd = set(_yd_symbols(len(layout.states)))
+    mrows = fns.multiplier_rows
     for name in ("domain", "zsolve", "c_zsolve", "rhs", "jac", "c_dz", "c_jac_values",
                  "coordinates", "invariants",
                  "outputs",
                  "residual", "residual_jac", "domain_q", "socs_residual", "socs_jac",
-                 "init_jac"):
-        block: Block = getattr(fns, name)
+                 "init_jac", "socs_V", "socs_dV"):
+        if name in ("socs_V", "socs_dV"):
+            block = None if mrows is None else (mrows.V if name == "socs_V" else mrows.dV)
+            name = "socs_jac"                        # functions of (q, q') only
+        else:
+            block = getattr(fns, name)
         if block is None:
             continue
         ok = phase if name in ("domain_q", "socs_residual", "socs_jac") else allowed

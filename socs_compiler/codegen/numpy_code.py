@@ -153,6 +153,12 @@ def numpy_context(fns: Functions, layout: Layout, *, roll_cells: bool) -> dict:
         lambda k: f"out[{sj_index[k][0] * nsocs + sj_index[k][1]}, {sj_index[k][2]}]",
         ("out", lambda k: (sj_index[k][0] * nsocs + sj_index[k][1]) * nq + sj_index[k][2]),
         phase=True)
+    mrows = fns.multiplier_rows
+    if mrows is not None:
+        ctx["py_socs_V"] = body.lines(mrows.V, lambda k: f"V[{mrows.V_index[k]}]", phase=True)
+        ctx["py_socs_dV"] = body.lines(
+            mrows.dV, lambda k: (f"out[{(mrows.dV_index[k][0] * mrows.count + mrows.dV_index[k][1]) * nq + mrows.dV_index[k][2]}, "
+                                 f"{mrows.dV_index[k][3]}]"), phase=True)
     ctx["py_names"] = lambda names: "(" + "".join(json.dumps(n, ensure_ascii=False) + ", "
                                                   for n in names) + ")"
     return ctx

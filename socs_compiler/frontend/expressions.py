@@ -18,8 +18,8 @@ import sympy as sp
 from ..diagnostics import Diagnostics, Location, did_you_mean
 from ..symbolic.jet import TIME, JetSpace, derivative_name
 from .rules import (CONSTANTS, CONTEXT_LIMIT, CONTEXT_WHAT, FUNCTIONS, MAX_DERIVATIVE_ORDER,
-                    MAX_NUMBER_DIGITS, MAX_SYMBOLIC_EXPONENT, Abort, brief)
-from .socs import Coordinate, Definition, Parameter, has_variation
+                    MAX_NUMBER_DIGITS, MAX_SYMBOLIC_EXPONENT, Abort, brief, SPECIAL_FUNCTIONS)
+from .socs import Coordinate, Definition, Parameter, has_variation, multiplier_symbol
 from .syntax import ast
 from .syntax.lexer import MAX_LITERAL_DIGITS, MAX_LITERAL_EXPONENT
 
@@ -42,6 +42,7 @@ class Scope:
     # are not reported again as unknown
     failed: set[str] = field(default_factory=set)
     jet: JetSpace | None = None            # once the coordinates are declared
+    variational_labels: tuple[str, ...] = ()   # once the C_V rows are labelled
 
 
 class ExpressionBuilder:
@@ -208,7 +209,29 @@ class ExpressionBuilder:
             raise Abort()
         return sp.Pow(base, exp)
 
+    def _multiplier(self, node: ast.Call, ctx: str) -> sp.Expr:
+        """multiplier(label): the Lagrange multiplier of the C_V row ``label``."""
+        if ctx != "output":
+            self.diags.error("multiplier(...) is the Lagrange multiplier of a variational "
+                             "constraint: it can only appear in an output", node.location)
+            raise Abort()
+        labels = self.scope.variational_labels
+        if len(node.args) != 1 or not isinstance(node.args[0], ast.Name):
+            self.diags.error("multiplier() takes the label of a variational constraint, "
+                             "e.g. multiplier(rod_var)", node.location)
+            raise Abort()
+        label = node.args[0].id
+        if label not in labels:
+            known = ", ".join(labels) if labels else "none"
+            self.diags.error(f"multiplier({label}): '{label}' is not the label of a "
+                             f"variational constraint{did_you_mean(label, list(labels))} "
+                             f"(labels: {known})", node.args[0].location)
+            raise Abort()
+        return multiplier_symbol(label)
+
     def _call(self, node: ast.Call, ctx: str) -> sp.Expr:
+        if node.func in SPECIAL_FUNCTIONS:
+            return self._multiplier(node, ctx)
         if node.func not in FUNCTIONS:
             for_names = [c.name for c in self.scope.coordinates] + [p.name for p in self.scope.parameters]
             if node.func in for_names or node.func in self.scope.definitions:

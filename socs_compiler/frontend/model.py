@@ -109,6 +109,7 @@ class ModelBuilder:
         variational = [e for sec, st in each("variational")
                        if (e := self.guard(self.equation, st, "variational")) is not None]
         self._default_labels(kinematic, variational)
+        self.scope.variational_labels = tuple(e.label for e in variational)
         initial = [v for sec, st in each("initial") if (v := self.guard(self._initial, st)) is not None]
         outputs = [o for sec, st in each("outputs") if (o := self.guard(self._output, st)) is not None]
         self._check_duplicate_initial(initial)

@@ -26,6 +26,9 @@ FUNCTIONS: dict[str, tuple[Callable, tuple[int, ...]]] = {
     "atan2": (sp.atan2, (2,)), "abs": (sp.Abs, (1,)), "sign": (sp.sign, (1,)),
 }
 CONSTANTS = {"pi": sp.pi}
+# functions with a meaning of their own, not a sympy function: multiplier(label) is the
+# Lagrange multiplier of a variational constraint, in outputs (analysis.variational)
+SPECIAL_FUNCTIONS = ("multiplier",)
 RESERVED = {"t", "der", "delta", "L", "for", "in", "system"} | set(SECTION_WORDS)
 GROUPS = ("M", "T")
 
@@ -39,7 +42,7 @@ _ORDER_OF_SECTIONS = ("coordinates", "parameters", "definitions", "lagrangian",
                       "kinematic", "variational", "initial", "outputs")
 # the highest derivative order an expression may hold in each context
 CONTEXT_LIMIT = {"lagrangian": 1, "kinematic": 2, "variational": 1, "definition": 2,
-                 "output": 1, "delta": 0, "state": 0, "heat": 1, "force": 1}
+                 "output": 2, "delta": 0, "state": 0, "heat": 1, "force": 1}
 # how the messages name each context
 CONTEXT_WHAT = {"lagrangian": "the Lagrangian", "kinematic": "a kinematic constraint",
                 "state": "a state equation (it relates coordinates, not rates)",
@@ -59,8 +62,8 @@ def check_name(name: str, what: str, loc: Location | None, diags: Diagnostics) -
         diags.error(f"{what} name '{name}' must be an ASCII identifier "
                     "(letters, digits, underscore; it names C variables)", loc)
         return False
-    if name in FUNCTIONS or name in CONSTANTS:
-        kind = "function" if name in FUNCTIONS else "constant"
+    if name in FUNCTIONS or name in CONSTANTS or name in SPECIAL_FUNCTIONS:
+        kind = "constant" if name in CONSTANTS else "function"
         diags.error(f"{what} '{name}' shadows the built-in {kind} '{name}'", loc)
         return False
     if name in RESERVED:

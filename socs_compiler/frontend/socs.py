@@ -135,6 +135,14 @@ class SOCS:
         # JetSpace per access made repeated lookups quadratic on long chains
         return jet_space(self.coordinates)
 
+    @functools.cached_property
+    def multiplier_outputs(self) -> tuple[str, ...]:
+        """The labels of the C_V rows whose multiplier an output reads (multiplier(label))."""
+        labels = {e.label for e in self.variational}
+        asked = {s.name[len(MULTIPLIER_PREFIX):] for o in self.outputs for s in o.expr.free_symbols
+                 if isinstance(s, sp.Symbol) and s.name.startswith(MULTIPLIER_PREFIX)}
+        return tuple(sorted(asked & labels))
+
     def coordinate(self, name: str) -> Coordinate:
         return self.coordinates[self.jet.index(name)]       # jet order = coordinates order
 
@@ -147,6 +155,14 @@ class SOCS:
 
     def parameter_defaults(self) -> dict[sp.Symbol, sp.Expr]:
         return {p.symbol: p.default for p in self.parameters}
+
+
+MULTIPLIER_PREFIX = "λ_"          # the multiplier of C_V row 'rod' is the symbol λ_rod
+
+
+def multiplier_symbol(label: str) -> sp.Symbol:
+    """The Lagrange multiplier of the C_V row ``label`` (see analysis.variational)."""
+    return sp.Symbol(MULTIPLIER_PREFIX + label, real=True)
 
 
 def jet_space(coordinates: Iterable[Coordinate]) -> JetSpace:

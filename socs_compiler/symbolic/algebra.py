@@ -181,3 +181,13 @@ def solve_linear(residual: sp.Expr, sym: sp.Symbol) -> sp.Expr | None:
     if sp.count_ops(sol) > MAX_SOLVE_OPS:
         return None
     return sol
+
+
+def is_identically_zero(expr: sp.Expr) -> bool:
+    """expr = 0 identically (its numerator expands to zero, logs expanded); no False positive."""
+    e = tidy(expr)
+    if e == 0:
+        return True
+    e = sp.expand_log(sp.together(e), force=True)
+    num = sp.fraction(sp.together(e))[0]
+    return expand_terms(num) == 0 or sp.simplify(num) == 0
