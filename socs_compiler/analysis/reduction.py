@@ -41,6 +41,9 @@ from ..symbolic.algebra import (can_vanish, cancel_nonvanishing, diff_terms, fac
 
 
 
+REMOVABLE_MAX_OPS = 200      # equations searched for removable factors: at most this size
+
+
 @dataclass(frozen=True)
 class AlgebraicSolution:
     """An eliminated coordinate: name = expr(t, remaining coordinates)."""
@@ -281,7 +284,14 @@ def _eliminate_algebraic(eqs: list[SystemEquation], unknowns: list[str], jet: Je
 def _factored(residual: sp.Expr, jet: JetSpace):
     """(body, factors dropped, the equation kept) of one residual: its numerator with
     the factors nonzero on the domain removed, then the factors that can vanish and
-    are of lower order than the equation dropped (if any other factor is left)."""
+    are of lower order than the equation dropped (if any other factor is left).
+
+    A residual of more than REMOVABLE_MAX_OPS operations is kept as it is: factoring
+    the equations of a linkage (trigonometric polynomials of hundreds of terms) costs
+    seconds each and finds nothing; the removable factors of the paper's systems sit
+    in equations of a few terms (x' in the isothermal piston's energy balance)."""
+    if sp.count_ops(residual) > REMOVABLE_MAX_OPS:
+        return residual, (), residual
     body, _nonzero = cancel_nonvanishing(residual)
     top = jet.max_order(body)
     kept = []

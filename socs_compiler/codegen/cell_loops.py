@@ -108,6 +108,40 @@ def _deltas(ra: dict, rb: dict) -> tuple[tuple[str, int, int], ...]:
                  for (ia, _), (ib, _) in zip(ra[arr], rb[arr]))
 
 
+def _anonymous(expr: sp.Basic, memo: dict) -> object:
+    """The structure of expr with every symbol one placeholder, sums and products as
+    multisets: equal for two expressions of one shape (shape() renames symbols one to
+    one), so a shape shared by min_run outputs needs a key shared by as many; cheap
+    (memoised on subexpressions), it spares the shapes of outputs that cannot form a
+    run (a linkage's hundred-term equations)."""
+    got = memo.get(expr)
+    if got is None:
+        if expr.is_Symbol:
+            got = "_"
+        elif not expr.args:
+            got = expr
+        else:
+            keys = [_anonymous(a, memo) for a in expr.args]
+            if expr.is_Add or expr.is_Mul:
+                keys.sort(key=repr)
+            got = (type(expr).__name__, tuple(keys))
+        memo[expr] = got
+    return got
+
+
+def could_run(exprs, min_run: int = MIN_RUN, groups=None) -> bool:
+    """Whether min_run of ``exprs`` (with the same group, if ``groups`` is given) have one
+    anonymous structure: a necessary condition for a run of them."""
+    memo: dict = {}
+    counts: dict = defaultdict(int)
+    for k, e in enumerate(exprs):
+        key = (groups[k] if groups is not None else None, _anonymous(e, memo))
+        counts[key] += 1
+        if counts[key] >= min_run:
+            return True
+    return False
+
+
 def find_runs(items: Sequence[tuple[str, int, sp.Expr]],
               storage: Callable[[sp.Symbol], str],
               fixed: Sequence[str] = ("p",), min_run: int = MIN_RUN
@@ -119,6 +153,8 @@ def find_runs(items: Sequence[tuple[str, int, sp.Expr]],
     arrays in ``fixed`` are the same in every cell.  Every output is in exactly
     one run or in the rest; runs are returned in the order of their first member.
     """
+    if not could_run([e for _, _, e in items], min_run, [arr for arr, _, _ in items]):
+        return [], list(range(len(items)))
     indexed = elements_for(storage, fixed)
     # outputs of one shape are shifted copies of each other: a run is found in a bucket
     # by the shifts of the elements they read, with no expression compared
@@ -412,6 +448,8 @@ def _sum_runs(e: sp.Add, fmt):
     the terms in order of their shape and first array element, so that the terms of
     one kind from consecutive cells are consecutive."""
     args = e.args
+    if not could_run(args):
+        return [], list(range(len(args)))
 
     def key(a):
         idx = [parse_element(fmt.accessors(s)) for s in a.free_symbols
