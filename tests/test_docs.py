@@ -73,6 +73,7 @@ def test_check_flag_exit_status(tmp_path, monkeypatch, capsys):
 def test_every_spec_has_an_entry():
     specs = sorted(p.relative_to(REPO / "specs").with_suffix("").as_posix()
                    for p in (REPO / "specs").rglob("*.socs"))
+    specs = [s for s in specs if not s.startswith(pr.NOT_ON_THE_PAGE)]   # the multibody benchmarks
     assert sorted(s.spec for s in pr.SYSTEMS) == specs
 
 

@@ -1206,10 +1206,16 @@ class Reproduction:
     surprises: list[str]
 
 
+# specs/multibody/ holds the multibody benchmarks of issue 16 (Bari test set and
+# textbook mechanisms), not systems of the paper; they are verified by
+# benchmarks/multibody_reference.py and tests/test_multibody_specs.py
+NOT_ON_THE_PAGE = ("multibody/",)
+
+
 def _spec_names() -> list[str]:
     specs = sorted(p.relative_to(ROOT / "specs").with_suffix("").as_posix()
                    for p in (ROOT / "specs").rglob("*.socs"))
-    return specs
+    return [s for s in specs if not s.startswith(NOT_ON_THE_PAGE)]
 
 
 def build() -> Reproduction:
