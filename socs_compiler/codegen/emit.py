@@ -37,7 +37,7 @@ import sympy as sp
 from .. import __version__
 from ..analysis.reduction import EquationsOfMotion
 from .c_code import c_context
-from .escape import c_comment, double_literal, index_macros
+from .escape import c_comment, double_literal, index_macros, python_docstring
 from .expression_ir import STATUS_NAMES, STATUS_NONFINITE
 from .functions import Layout, build_functions, check_symbols, jacobian_csc, output_list
 from .generated import GeneratedModel
@@ -110,6 +110,9 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
 
     context = dict(
         name=name, P=prefix, description=c_comment(socs.description or ""),
+        # the same texts in NAME.py's docstring (codegen/escape.py: one escape per target)
+        py_description=python_docstring(socs.description or ""),
+        py_spec_file=python_docstring(os.path.basename(socs.path)) if socs.path else None,
         compiler_version=__version__, sympy_version=sp.__version__,
         spec_file=os.path.basename(socs.path) if socs.path else None,
         spec_sha256=hashlib.sha256(source_text.encode("utf-8")).hexdigest() if source_text else None,

@@ -34,21 +34,68 @@ def index_macros(prefix: str, kind: str, names: Sequence[str]) -> list[tuple[str
 
 
 def c_string(s: str) -> str:
+    """A C string literal of s: quotes and backslashes escaped, '?' too (no trigraph),
+    anything but printable ASCII as octal escapes of its UTF-8 bytes."""
     out = []
     for ch in s:
-        if ch in '\\"':
+        if ch in '\\"?':
             out.append("\\" + ch)
         elif 32 <= ord(ch) < 127:
             out.append(ch)
         else:
-            out.extend(f"\\{b:03o}" for b in ch.encode("utf-8"))
+            out.extend(f"\\{b:03o}" for b in ch.encode("utf-8", "surrogatepass"))
     return '"' + "".join(out) + '"'
 
 
 def c_comment(s: str) -> str:
-    """Text safe inside a C block comment, ASCII only."""
-    s = s.replace("*/", "* /")
+    """Text safe inside a C block comment, ASCII only: no end or start of a comment, no trigraph
+    (C99 replaces ??/ and the others even in comments, and -Wall -Werror rejects them)."""
+    s = s.replace("*/", "* /").replace("/*", "/ *")       # no end, no nested start (-Wcomment)
+    while "??" in s:
+        s = s.replace("??", "? ?")
+    s = "".join(f"\\x{ord(ch):02x}" if ord(ch) < 32 or ord(ch) == 127 else ch for ch in s)
     return s.encode("ascii", "backslashreplace").decode("ascii")
+
+
+def python_docstring(s: str) -> str:
+    """Text safe inside a triple-quoted (not raw) Python docstring, on one line: every
+    backslash, double quote and control character escaped, so that no text can end the
+    string (a description holding three double quotes would otherwise run code when
+    NAME.py is imported)."""
+    out = []
+    for ch in s:
+        code = ord(ch)
+        if ch == "\\" or ch == '"':
+            out.append("\\" + ch)
+        elif code < 32 or code == 127:
+            out.append(f"\\x{code:02x}")
+        elif 0xD800 <= code <= 0xDFFF:                 # a lone surrogate: not UTF-8
+            out.append(f"\\u{code:04x}")
+        else:
+            out.append(ch)
+    return "".join(out)
+
+
+def xml_attribute(s: str) -> str:
+    """Text safe inside a double-quoted XML 1.0 attribute: markup characters as entities,
+    tabs and line ends as character references (an attribute value normalises them
+    away), characters XML 1.0 cannot hold (other controls, lone surrogates, U+FFFE,
+    U+FFFF) as U+FFFD."""
+    out = []
+    for ch in s:
+        code = ord(ch)
+        if ch in _XML_ENTITIES:
+            out.append(_XML_ENTITIES[ch])
+        elif ch in "\t\n\r":
+            out.append(f"&#{code};")
+        elif code < 32 or 0xD800 <= code <= 0xDFFF or code in (0xFFFE, 0xFFFF):
+            out.append("\ufffd")
+        else:
+            out.append(ch)
+    return "".join(out)
+
+
+_XML_ENTITIES = {"&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&apos;"}
 
 
 def double_literal(value: sp.Expr) -> str:

@@ -33,6 +33,7 @@ import uuid
 from pathlib import Path
 
 from .. import __version__
+from .escape import xml_attribute
 
 FMI2_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 FMI2_LAYER = "socs_fmi2.c"
@@ -81,9 +82,11 @@ def _template_dir() -> Path:
 
 def _environment():
     import jinja2
-    return jinja2.Environment(loader=jinja2.FileSystemLoader(str(_template_dir())),
-                              undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
-                              trim_blocks=True, lstrip_blocks=True, autoescape=False)
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(_template_dir())),
+                             undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
+                             trim_blocks=True, lstrip_blocks=True, autoescape=False)
+    env.filters["xml"] = xml_attribute           # every text of modelDescription.xml
+    return env
 
 
 def _real(v: float) -> str:
