@@ -139,7 +139,6 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         ode_residual=fns.ode_residual,
         nmult=fns.multiplier_rows.count if fns.multiplier_rows is not None else 0,
         glde_row=list(fns.multiplier_rows.glde_row) if fns.multiplier_rows is not None else [],
-        multiplier_names=[m.name for m in eom.multipliers],
     )
     context.update(c_context(fns, layout, prefix, names, normal, normal_tables, jac_csc,
                              chunk_statements=chunk_statements, roll_cells=roll_cells))
