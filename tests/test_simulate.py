@@ -97,7 +97,9 @@ def test_backends_agree(capsys, tmp_path):
 def test_second_law_summary(capsys):
     code, out, _ = socs(capsys, "simulate", SPECS_DIR / "wagon_bath.socs", "--t-end", 5)
     assert code == 0
-    assert re.search(r"second law: min entropy_production = \S+ at t = \S+; never negative", out)
+    # wagon_bath is a hand-written triple: its entropy_production is the spec's formula
+    assert re.search(r"second law: min entropy_production \(the spec's own formula: the "
+                     r"compiler did not derive it\) = \S+ at t = \S+; never negative", out)
     assert "energy balance: max|E(t) - E(0) - int heat_rate dt|" in out
 
 

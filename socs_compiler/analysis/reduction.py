@@ -455,6 +455,11 @@ def reduce_equations(s: StructuralAnalysis, diags: Diagnostics) -> EquationsOfMo
     outputs = tuple((o.name, o.expr) for o in socs.outputs)
     if not _accelerations_available(socs, unknowns, result.d, solutions, diags):
         return None
+    if not states:
+        # nothing moves: every unknown is fixed by algebraic equations (e.g. L without a
+        # kinetic term); compiled, but there is no state to integrate
+        diags.warning("the system has no degrees of freedom: the equations fix every "
+                      "coordinate at every time, so there is no state to integrate", where)
     return EquationsOfMotion(
         socs, tuple(unknowns), tuple(result.d), tuple(states), tuple(z),
         A, sp.ImmutableMatrix(b), z_explicit, tuple(solutions),

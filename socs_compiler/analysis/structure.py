@@ -49,6 +49,9 @@ DETERMINED = "determined"
 UNDER = "under-determined"
 OVER = "over-determined"
 SINGULAR = "structurally singular"
+# The structure has a transversal but det J = 0 everywhere: one verdict for the
+# error and the report, so that stdout and stderr never disagree (issue 17, class 5).
+JACOBIAN_SINGULAR = "singular (identically singular system Jacobian)"
 
 
 @dataclass(frozen=True)
@@ -322,8 +325,8 @@ def analyse_structure(var: VariationalElimination, diags: Diagnostics) -> Struct
                     "equations hide a dependency (the structure promises "
                     f"{result.dof} degrees of freedom, but the equations do not determine the "
                     "highest derivatives); reformulate the constraints", where)
-        return StructuralAnalysis(socs, var, tuple(eqs), unknowns, sigma, SINGULAR, result,
-                                  jacobian=J)
+        return StructuralAnalysis(socs, var, tuple(eqs), unknowns, sigma, JACOBIAN_SINGULAR,
+                                  result, jacobian=J)
     constraints = [e.residual for e in eqs if e.kind == "kinematic"]
     locus = tuple(f for f in det_factors if can_vanish(f) and not impossible_on(f, constraints))
     return StructuralAnalysis(socs, var, tuple(eqs), unknowns, sigma, DETERMINED, result,
@@ -392,10 +395,15 @@ def report_lines(s: StructuralAnalysis, max_matrix: int | None = None) -> list[s
         orders = [derivative_name(u, k) for u, k in zip(s.unknowns, p.d)]
         out.append("    highest derivatives: " + ", ".join(orders))
         out.append(f"    degrees of freedom: {p.dof}; structural index {p.index}")
-        if s.singular_locus:
+        if s.verdict == JACOBIAN_SINGULAR:
+            out.append("    system Jacobian identically singular: the equations do not "
+                       "determine the highest derivatives")
+        elif s.singular_locus:
             out.append("    system Jacobian singular where "
                        + " or ".join(f"{readable_factor(f)} = 0" for f in s.singular_locus))
-        if s.numeric_blocks:
+        if s.verdict == JACOBIAN_SINGULAR:
+            pass
+        elif s.numeric_blocks:
             out.append(f"    system Jacobian: {s.numeric_blocks} block{'s' * (s.numeric_blocks != 1)} "
                        "of full rank at random points of the domain (numeric test; where "
                        "such a block is singular is not computed)")

@@ -465,8 +465,36 @@ def check_thermodynamics(eom: EquationsOfMotion, diags: Diagnostics,
                                tuple(failures))
 
 
+NOT_CHECKED = ("no energy-balance or Second-Law check ran: the spec is a triple "
+               "(L, C_K, C_V) written by hand, so nothing says which coordinates are "
+               "temperatures and entropies; write it in the thermodynamic form ('subsystem' "
+               "sections, docs/thermodynamic-form.md) to have both checked")
+
+
+def strict_violations(r: ThermodynamicReport) -> list[tuple[str, Location | None]]:
+    """What ``--strict`` refuses (like -Werror for the thermodynamic checks): a failing
+    energy balance or first law, a Second Law violated or not proved, and thermodynamic
+    coordinates that no check looked at."""
+    socs = r.eom.socs
+    where = socs.lagrangian_location
+    out: list[tuple[str, Location | None]] = []
+    if socs.thermo is None:
+        if socs.group("T"):
+            out.append((f"--strict: {NOT_CHECKED}", where))
+        return out
+    if r.energy_balance_ok is False:
+        out.append(("--strict: the energy balance (eq. cke) fails", where))
+    for name, _, _ in r.first_law_failures:
+        out.append((f"--strict: the first law of subsystem {name} fails", where))
+    if r.second_law is not None and r.second_law.verdict != PROVED:
+        out.append((f"--strict: the Second Law (eq. cond) is {r.second_law.verdict}", where))
+    return out
+
+
 def report_lines(r: ThermodynamicReport) -> list[str]:
     if r.eom.socs.thermo is None:
+        if r.eom.socs.group("T"):
+            return ["  thermodynamics: not checked", f"    {NOT_CHECKED}"]
         return []          # a mechanical spec: only the consistency lint ran
     out = ["  thermodynamics:"]
     out.append(f"    dE/dt along trajectories = {sp.sstr(r.energy_rate)}")
@@ -489,4 +517,4 @@ def report_lines(r: ThermodynamicReport) -> list[str]:
 __all__ = ["check_structure", "check_thermodynamics", "consistency_lint", "energy_rate",
            "in_domain_coordinates",
            "is_identically_zero", "legendre_check", "OnTrajectory", "prove_nonnegative", "readable_form",
-           "second_law_of", "SecondLaw", "ThermodynamicReport"]
+           "second_law_of", "SecondLaw", "strict_violations", "ThermodynamicReport"]

@@ -445,6 +445,24 @@ def _numeric_rank(rows: list[dict[int, sp.Expr]], n: int) -> int:
     return generic_rank([[row.get(j, sp.S.Zero) for j in range(n)] for row in rows])
 
 
+def _lint_kinetic_terms(socs: SOCS, diags: Diagnostics) -> None:
+    """A mechanical coordinate whose velocity is not in L has an algebraic
+    Euler-Lagrange row (d/dt dL/dq' = 0): not an equation of motion, which is
+    seldom meant (``L = -k x^2/2`` fixes x = 0).  Said, not refused: a Lagrange
+    multiplier written as a coordinate is legitimate."""
+    jet = socs.jet
+    missing = [c.name for c in socs.group("M")
+               if not socs.lagrangian.has(jet.symbol(c.name, 1))]
+    if missing:
+        which = ", ".join(f"{n}'" for n in missing)
+        one = len(missing) == 1
+        diags.warning(f"the Lagrangian has no kinetic term in {which}: "
+                      + ("its Lagrange-d'Alembert row is an algebraic equation for "
+                         if one else "their Lagrange-d'Alembert rows are algebraic equations "
+                         "for ") + ", ".join(missing) + ", not an equation of motion",
+                      socs.lagrangian_location)
+
+
 def eliminate_variations(socs: SOCS, diags: Diagnostics) -> VariationalElimination:
     """Stage ``variational``: project EL onto the null space of V (eq. glde).
 
@@ -457,6 +475,7 @@ def eliminate_variations(socs: SOCS, diags: Diagnostics) -> VariationalEliminati
     jet = socs.jet
     n = len(jet.names)
     EL = euler_lagrange(socs.lagrangian, jet)
+    _lint_kinetic_terms(socs, diags)
     memo = ShapeMemo(jet_elements(jet))          # the cells of a chain: once per shape
     labels = [e.label for e in socs.variational]
     mult: list[int] = []

@@ -56,6 +56,11 @@ def _parser() -> argparse.ArgumentParser:
                      help="print the SOCS triple (L, C_K, C_V) as a plain spec: for a spec in "
                           "thermodynamic form, the triple the compiler built from its subsystems, "
                           "forces and heat flows")
+    chk.add_argument("--strict", action="store_true",
+                     help="exit 1 unless the thermodynamic checks pass (like -Werror): a "
+                          "failing energy balance or first law, a Second Law violated or "
+                          "not proved, or thermodynamic coordinates in a hand-written triple "
+                          "that no check looked at, become errors")
     cmp = sub.add_parser(
         "compile", help="generate C and numpy code for specs",
         description="Compile each SPEC into DIR/NAME/ holding NAME.h, NAME.c (C99), NAME.py "

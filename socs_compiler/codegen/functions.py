@@ -16,13 +16,13 @@ import sympy as sp
 
 from ..analysis.block_solve import BlockSolve, StructurallySingular, closed_forms, plan_block_solve
 from ..analysis.reduction import EquationsOfMotion, second_derivative
+from ..frontend.socs import LAGRANGIAN_ENERGY
 from ..symbolic.cell_shapes import CellPartials, ShapeMemo
 from ..symbolic.jet import TIME, JetSpace
 from .cell_loops import elements_for
 from .expression_ir import STATUS_PARAMETER_DOMAIN, STATUS_STATE_DOMAIN, Accessors, Block, Check, build_block
 from .generated import EmitError
 
-LAGRANGIAN_ENERGY = "lagrangian_energy"
 
 
 # --------------------------------------------------------------------------
@@ -109,10 +109,7 @@ def _phase_substitution(eom: EquationsOfMotion, table: dict[str, tuple[sp.Expr, 
 def output_list(eom: EquationsOfMotion) -> list[tuple[str, str, sp.Expr]]:
     """(name, description, expr in q, q'): the Lagrangian's energy first, then the spec's."""
     descr = {o.name: o.description for o in eom.socs.outputs}
-    name = LAGRANGIAN_ENERGY
-    while name in descr:
-        name += "_"
-    out = [(name, "energy of the Lagrangian, E = <FL(v), v> - L", eom.energy)]
+    out = [(LAGRANGIAN_ENERGY, "energy of the Lagrangian, E = <FL(v), v> - L", eom.energy)]
     for n, e in eom.outputs:
         out.append((n, descr.get(n) or "", e))
     return out

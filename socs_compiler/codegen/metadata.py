@@ -6,6 +6,7 @@ import sympy as sp
 
 from .. import __version__
 from .expression_ir import STATUS_NAMES
+from ..frontend.socs import LAGRANGIAN_ENERGY
 
 
 # --------------------------------------------------------------------------
@@ -32,6 +33,7 @@ def model_metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
         indices.extend(r)
         indptr.append(len(indices))
     chain_rows = {row for row, _ in fns.chain}
+    derived = {LAGRANGIAN_ENERGY} | {o.name for o in socs.outputs if o.derived}
     return {
         "name": socs.name,
         "description": socs.description,
@@ -59,7 +61,10 @@ def model_metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
                         "description": p.description} for p in socs.parameters],
         "initial_values": {iv.key: float(sp.N(iv.value, 30)) for iv in socs.initial},
         "initial_state": list(init) if init is not None else None,
-        "outputs": [{"name": n, "description": d, "expr": sp.sstr(e)} for n, d, e in outputs],
+        # derived: the compiler's own quantity (E of L, the entropy production of the
+        # thermodynamic form), which checks may trust; else the spec's formula
+        "outputs": [{"name": n, "description": d, "expr": sp.sstr(e), "derived": n in derived}
+                    for n, d, e in outputs],
         "invariants": [{"label": i.label, "expr": sp.sstr(i.expr)} for i in eom.invariants],
         "jacobian_sparsity": {"shape": [ny, ny], "nonzeros": [list(x) for x in fns.sparsity],
                               "nnz": len(fns.sparsity),

@@ -13,7 +13,7 @@ import sympy as sp
 from ..diagnostics import Diagnostics
 from ..symbolic.jet import JetSpace
 from .rules import C_IDENT, GROUPS, MAX_DERIVATIVE_ORDER, check_name
-from .socs import (SOCS, Coordinate, Definition, Domain, Equation, InitialValue, Output, Parameter,
+from .socs import (SOCS, reserved_output, Coordinate, Definition, Domain, Equation, InitialValue, Output, Parameter,
                    has_variation, jet_space, parameter_symbol, variation_coefficients)
 
 
@@ -165,6 +165,9 @@ class SOCSBuilder:
 
     def output(self, name: str, expr: sp.Expr, description: str | None = None) -> None:
         self._declare(name, "output")
+        why = reserved_output(name, False)
+        if why is not None:
+            self._diags.error(f"output name '{name}' is reserved: {why}")
         self._outputs.append(Output(name, _as_expr(expr), description))
 
     def build(self) -> SOCS:

@@ -22,7 +22,7 @@ from .syntax import ast
 from . import thermodynamic_form as tf
 from .expressions import ExpressionBuilder, Scope
 from .rules import C_IDENT, Abort, brief, check_name
-from .socs import (SOCS, Coordinate, Definition, Domain, Equation, InitialValue, Output, Parameter,
+from .socs import (SOCS, reserved_output, Coordinate, Definition, Domain, Equation, InitialValue, Output, Parameter,
                    jet_space, variation_coefficients, vanishes_identically)
 from .thermodynamic_assembly import ThermodynamicAssembly
 
@@ -111,7 +111,7 @@ class ModelBuilder:
         self._default_labels(kinematic, variational)
         self.scope.variational_labels = tuple(e.label for e in variational)
         initial = [v for sec, st in each("initial") if (v := self.guard(self._initial, st)) is not None]
-        outputs = [o for sec, st in each("outputs") if (o := self.guard(self._output, st)) is not None]
+        outputs = [o for sec, st in each("outputs") if (o := self.guard(self._output, st, bool(subsystem_sections))) is not None]
         self._check_duplicate_initial(initial)
         self._warn_unused()
         if self.diags.has_errors or lagrangian is None or name is None:
@@ -335,12 +335,16 @@ class ModelBuilder:
                                  notes=[("first here", seen[v.key].location)])
             seen[v.key] = v
 
-    def _output(self, st: ast.Statement) -> Output:
+    def _output(self, st: ast.Statement, thermodynamic_form: bool) -> Output:
         name = self._simple_name(st, "output")
         if st.value is None:
             self.diags.error(f"expected '{name} = expression'", st.expr.location)
             raise Abort()
         if not self._declare(name, "output", st.expr.location):
+            raise Abort()
+        why = reserved_output(name, thermodynamic_form)
+        if why is not None:
+            self.diags.error(f"output name '{name}' is reserved: {why}", st.expr.location)
             raise Abort()
         return Output(name, self.expressions.expr(st.value, "output"), st.description,
                       st.expr.location)

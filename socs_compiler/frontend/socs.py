@@ -108,6 +108,25 @@ class Output:
     expr: sp.Expr
     description: str | None = None
     location: Location | None = field(default=None, compare=False, repr=False)
+    derived: bool = False             # by the compiler (thermodynamic form), not the spec
+
+
+# Outputs the compiler provides itself; a spec's output of the same name would pass
+# its own formula for the compiler's (issue 17, class 5), so the names are reserved.
+LAGRANGIAN_ENERGY = "lagrangian_energy"           # E = <FL(v), v> - L, every model
+ENTROPY_PRODUCTION = "entropy_production"         # eq. cond, the thermodynamic form
+
+
+def reserved_output(name: str, thermodynamic_form: bool) -> str | None:
+    """Why ``name`` cannot be a spec's output, or None."""
+    if name == LAGRANGIAN_ENERGY:
+        return ("the compiler provides the Lagrangian's energy E = <FL(v), v> - L under "
+                "that name")
+    if name == ENTROPY_PRODUCTION and thermodynamic_form:
+        return ("in the thermodynamic form the compiler derives the entropy production "
+                "(eq. cond) from the subsystems under that name; give yours another name "
+                "to compare them")
+    return None
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ import sympy as sp
 from ..diagnostics import Location, did_you_mean
 from . import thermodynamic_form as tf
 from .rules import Abort
-from .socs import Equation, Output
+from .socs import ENTROPY_PRODUCTION, Equation, Output
 from .syntax import ast
 
 if TYPE_CHECKING:
@@ -223,9 +223,9 @@ class ThermodynamicAssembly:
         else:
             ck += list(kinematic)
         cv += list(variational)
-        if not any(o.name == "entropy_production" for o in outputs):
-            outputs = list(outputs) + [Output(
-                "entropy_production", tf.entropy_production(thermo, jet),
-                "sigma = sum S_k' - sum (heat from the bath)/T_k (eq. cond): must stay >= 0",
-                sections[0].location)]
+        # the spec's outputs cannot take this name (reserved_output)
+        outputs = list(outputs) + [Output(
+            ENTROPY_PRODUCTION, tf.entropy_production(thermo, jet),
+            "sigma = sum S_k' - sum (heat from the bath)/T_k (eq. cond): must stay >= 0",
+            sections[0].location, derived=True)]
         return lagrangian, ck, cv, outputs

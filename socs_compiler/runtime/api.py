@@ -175,6 +175,8 @@ class CompiledModel:
         self.velocity_names = tuple(names["velocities"])
         self.parameter_names = tuple(names["parameters"])
         self.output_names = tuple(names["outputs"])
+        # the compiler's own outputs (NAME.json "derived"): the checks of simulate trust these
+        self.derived_outputs = frozenset(o["name"] for o in meta["outputs"] if o.get("derived"))
         self.invariant_names = tuple(names["invariants"])
         self.parameter_defaults = np.array([p["default"] for p in meta["parameters"]], dtype=float)
         init = meta.get("initial_state")

@@ -148,13 +148,14 @@ class SimulationResult:
             e_err = float(np.max(np.abs(E - E[0] - W)))
             e_scale = float(np.max(np.abs(E)))
         second = None
-        s_name = next((n for n in ENTROPY_PRODUCTION_OUTPUTS if n in m.output_names), None)
+        s_name = _entropy_production_output(m)
         if s_name is not None and self.t.size:
             sigma = self[s_name]
             tol = self.rtol * float(np.max(np.abs(sigma))) + self.atol
             k = int(np.argmin(sigma))
             second = {"output": s_name, "min": float(sigma[k]), "t_min": float(self.t[k]),
-                      "tol": tol, "intervals": _negative_intervals(self.t, sigma, tol)}
+                      "tol": tol, "intervals": _negative_intervals(self.t, sigma, tol),
+                      "derived": s_name in m.derived_outputs}
         outs = {n: float(self.out[i, -1]) for i, n in enumerate(m.output_names)} \
             if self.t.size else {}
         return Summary(float(self.t[-1]) if self.t.size else float("nan"),
@@ -218,7 +219,9 @@ class SimulationResult:
                          f"({'/'.join(ENTROPY_PRODUCTION_OUTPUTS)})")
         else:
             sl = s.second_law
-            head = (f"second law: min {sl['output']} = {sl['min']:.4g} at t = "
+            whose = ("derived by the compiler from the thermodynamic form" if sl["derived"]
+                     else "the spec's own formula: the compiler did not derive it")
+            head = (f"second law: min {sl['output']} ({whose}) = {sl['min']:.4g} at t = "
                     f"{_fmt(sl['t_min'])}; ")
             if sl["intervals"]:
                 lines.append(head + f"NEGATIVE (< -{sl['tol']:.1e}) on " + _listed(
@@ -226,6 +229,15 @@ class SimulationResult:
             else:
                 lines.append(head + f"never negative (beyond -{sl['tol']:.1e})")
         return "\n".join(lines)
+
+
+def _entropy_production_output(m) -> str | None:
+    """The compiler's entropy production if it derived one, else the spec's output of
+    one of the conventional names (shown as the spec's in the summary)."""
+    derived = [n for n in ENTROPY_PRODUCTION_OUTPUTS if n in m.derived_outputs]
+    if derived:
+        return derived[0]
+    return next((n for n in ENTROPY_PRODUCTION_OUTPUTS if n in m.output_names), None)
 
 
 def _supply_output(m) -> str | None:

@@ -61,6 +61,10 @@ def simulate(model, t_end: float, *, init: Mapping[str, float] | None = None,
     points = int(points)
     if points < 2:
         raise SimulationError(f"points must be at least 2, not {points}")
+    if model.ny == 0:
+        raise SimulationError(f"{model.name}: nothing to integrate: the system has no degrees "
+                              "of freedom (its state vector is empty; the equations fix every "
+                              "coordinate, see `socs check`)")
     params = dict(params or {})
     p = model.parameters(params)
     st = model.rhs(t_start, model.initial_state, p, with_status=True)[1] \
