@@ -16,6 +16,19 @@ SPEC_PATHS = sorted(SPECS_DIR.glob("*.socs"))
 # tests turn it on, with a folder of their own); subprocesses inherit this
 os.environ["SOCS_COMPILE_CACHE"] = "0"
 
+
+@pytest.fixture(scope="session", autouse=True)
+def _cache_root(tmp_path_factory):
+    """Shared libraries are built under pytest's tmp paths, never in the user's
+    ~/.cache/socs-compiler (one folder per xdist worker; subprocesses inherit it)."""
+    old = os.environ.get("SOCS_CACHE_DIR")
+    os.environ["SOCS_CACHE_DIR"] = str(tmp_path_factory.mktemp("socs-cache"))
+    yield
+    if old is None:
+        os.environ.pop("SOCS_CACHE_DIR", None)
+    else:
+        os.environ["SOCS_CACHE_DIR"] = old
+
 # the package is importable from a clean clone even without an install
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))

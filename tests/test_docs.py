@@ -8,7 +8,11 @@ command of the README runs.
   runs in a copy of ``specs/`` and ``examples/`` in a temporary folder, with ``socs`` and
   ``python`` the interpreter running the tests, and exits 0, or N when its line ends with
   the comment ``# exit status N``.  A ```text block right after a ```sh block is an
-  excerpt of its output: each of its lines (but ``...``) must occur in it.
+  excerpt of the output of the last command of that block (the command right above
+  it): each of its lines (but ``...``) must occur in it.
+- With ``$SOCS_QUICKSTART_VENV`` (set by .ci/run to a venv made by the README's first
+  quick-start command, as written), the walkthrough runs with that venv's ``socs`` and
+  ``python`` and no command may be skipped: the first command installs all it needs.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ README = REPO / "README.md"
 DOC = REPO / "docs" / "paper-reproduction.md"
 REFRESH = "python tools/paper_reproduction.py"
 QUICK_START = [
-    "python3 -m venv .venv && .venv/bin/pip install -q -e . && .venv/bin/socs check specs/piston_dissipative.socs",
+    "python3 -m venv .venv && .venv/bin/pip install -q -e '.[plot,fmu]' && .venv/bin/socs check specs/piston_dissipative.socs",
     "python3 -m venv .venv && .venv/bin/pip install -q -e '.[test]' && .venv/bin/python -m pytest -q",
 ]
 
@@ -160,6 +164,10 @@ def test_quick_start_is_the_two_ci_commands():
     blocks, sh = _readme_blocks()
     quick = [b for _, b in sh if b[2] == "Quick start"]
     assert len(quick) == 1 and quick[0][1].split("\n") == QUICK_START
+    # CI runs both: the first in a venv of its own, which the walkthrough test then uses
+    ci = (REPO / ".ci" / "run").read_text(encoding="utf-8").split("\n")
+    assert QUICK_START[1] in ci
+    assert QUICK_START[0].replace(".venv", ".venv-quickstart") + " > /dev/null" in ci
 
 
 def test_readme_links_the_paper_reproduction():
@@ -169,14 +177,20 @@ def test_readme_links_the_paper_reproduction():
         assert (REPO / link).exists(), link
 
 
-def _tool_missing(command: str) -> str | None:
+def _has_module(python: str, module: str) -> bool:
+    if python == sys.executable:
+        return importlib.util.find_spec(module) is not None
+    return subprocess.run([python, "-c", f"import {module}"], capture_output=True).returncode == 0
+
+
+def _tool_missing(command: str, python: str = sys.executable) -> str | None:
     if ("make " in command or "cc " in command) and (shutil.which("make") is None
                                                      or shutil.which("cc") is None):
         return "make and cc"
-    if ("fmu" in command or "fmpy" in command) and (importlib.util.find_spec("fmpy") is None
+    if ("fmu" in command or "fmpy" in command) and (not _has_module(python, "fmpy")
                                                     or shutil.which("cc") is None):
         return "FMPy and cc"
-    if "--plot" in command and importlib.util.find_spec("matplotlib") is None:
+    if "--plot" in command and not _has_module(python, "matplotlib"):
         return "matplotlib"
     return None
 
@@ -192,21 +206,27 @@ def test_every_readme_command_runs(tmp_path):
                     ignore=shutil.ignore_patterns("build", "*.o", "__pycache__"))
     shims = tmp_path / "bin"
     shims.mkdir()
-    for name, target in (("socs", f'"{sys.executable}" -m socs_compiler.cli'),
-                         ("python", f'"{sys.executable}"')):
+    venv = os.environ.get("SOCS_QUICKSTART_VENV")
+    python = str(Path(venv) / "bin" / "python") if venv else sys.executable
+    for name, target in (("socs", f'"{python}" -m socs_compiler.cli'),
+                         ("python", f'"{python}"')):
         shim = shims / name
         shim.write_text(f'#!/bin/sh\nexec {target} "$@"\n')
         shim.chmod(0o755)
     env = dict(os.environ, PATH=f"{shims}{os.pathsep}{os.environ.get('PATH', '')}",
-               PYTHONPATH=str(REPO), MPLBACKEND="Agg")
+               MPLBACKEND="Agg")
+    if not venv:
+        env["PYTHONPATH"] = str(REPO)
     ran = skipped = 0
     for k, (lang, body, heading, start, end) in sh:
         if heading == "Quick start":
             continue
         output = []
         for command, status, at in _commands(body):
-            missing = _tool_missing(command)
+            missing = _tool_missing(command, python)
             if missing:
+                assert not venv, (f"README line {start + at + 2}: `{command}` needs {missing}, "
+                                  "which the first quick-start command does not install")
                 skipped += 1
                 continue
             proc = subprocess.run(["bash", "-c", command], cwd=work, env=env, capture_output=True,
@@ -219,9 +239,9 @@ def test_every_readme_command_runs(tmp_path):
         excerpt = blocks[k + 1] if k + 1 < len(blocks) else None
         if excerpt is not None and excerpt[0] == "text" and output and \
                 not any(line.strip() for line in lines[end + 1:excerpt[3]]):
-            seen = "\n".join(output)
+            seen = output[-1]          # the excerpt shows what the command right above prints
             for line in excerpt[1].split("\n"):
                 if line.strip() and line.strip() != "...":
                     assert line.strip() in seen, \
-                        f"README line {excerpt[3] + 1}: `{line.strip()}` is not in the output of the commands above"
+                        f"README line {excerpt[3] + 1}: `{line.strip()}` is not in the output of the command above"
     assert ran >= 10, f"only {ran} README commands ran ({skipped} skipped)"

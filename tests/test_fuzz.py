@@ -13,7 +13,6 @@ from __future__ import annotations
 import contextlib
 import io
 import os
-import tempfile
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -75,9 +74,8 @@ def mutants(draw) -> str:
 
 
 @pytest.fixture(scope="module")
-def workdir():
-    with tempfile.TemporaryDirectory(prefix="socs-fuzz-") as d:
-        yield d
+def workdir(tmp_path_factory):
+    return str(tmp_path_factory.mktemp("fuzz"))
 
 
 def _write(workdir: str, text: str) -> str:
