@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import difflib
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Iterable
 
 ERROR = "error"
@@ -19,19 +20,48 @@ WARNING = "warning"
 NOTE = "note"
 
 
+# At most this many errors are kept for one compilation; the rest are counted
+# out (a file of 4 MB of stray characters must not print 4 million errors).
+MAX_ERRORS = 100
+# A source line longer than this is shown as a window around the caret.
+SHOWN_LINE_WIDTH = 160
+
+
+def normalize_newlines(text: str) -> str:
+    """CRLF (Windows) and lone CR (old Mac OS) line ends as LF; a leading UTF-8 BOM
+    dropped, so that it does not shift the columns of line 1."""
+    if text.startswith("\ufeff"):
+        text = text[1:]
+    if "\r" in text:
+        text = text.replace("\r\n", "\n").replace("\r", "\n")
+    return text
+
+
 @dataclass(frozen=True)
 class Source:
-    """The text of one spec file, kept to print source lines under messages."""
+    """The text of one spec file, kept to print source lines under messages.
+
+    The text is kept with its line ends normalized (:func:`normalize_newlines`):
+    every stage, and the line numbers of the messages, see LF-terminated lines."""
 
     path: str
     text: str
 
-    def line(self, lineno: int) -> str:
+    def __post_init__(self) -> None:
+        normal = normalize_newlines(self.text)
+        if normal is not self.text:
+            object.__setattr__(self, "text", normal)
+
+    @cached_property
+    def _lines(self) -> list[str]:
         # split on '\n' only, as the lexer counts lines (str.splitlines would
         # also split on '\f', '\x1c', '\u2028', ... and shift the lines)
-        lines = self.text.split("\n")
+        return self.text.split("\n")
+
+    def line(self, lineno: int) -> str:
+        lines = self._lines
         if 1 <= lineno <= len(lines):
-            return lines[lineno - 1].rstrip("\r")
+            return lines[lineno - 1]
         return ""
 
 
@@ -83,9 +113,21 @@ def _render_one(severity: str, message: str, loc: Location | None) -> list[str]:
         if src:
             # Tabs become spaces so the caret lines up under the token.
             shown = src.expandtabs(1)
+            col = loc.col
+            if len(shown) > SHOWN_LINE_WIDTH:
+                # a window of the line around the caret, marked with '...'
+                start = max(0, min(col - 1 - SHOWN_LINE_WIDTH // 2, len(shown) - SHOWN_LINE_WIDTH))
+                window = shown[start:start + SHOWN_LINE_WIDTH]
+                head = "..." if start > 0 else ""
+                tail = "..." if start + SHOWN_LINE_WIDTH < len(shown) else ""
+                shown = head + window + tail
+                col = col - start + len(head)
+                limit = len(head) + len(window)
+            else:
+                limit = len(shown)
             lines.append("    " + shown)
-            width = max(1, min(loc.length, max(1, len(shown) - loc.col + 1)))
-            lines.append("    " + " " * (loc.col - 1) + "^" + "~" * (width - 1))
+            width = max(1, min(loc.length, max(1, limit - col + 1)))
+            lines.append("    " + " " * (col - 1) + "^" + "~" * (width - 1))
     return lines
 
 
@@ -94,6 +136,13 @@ class Diagnostics:
 
     def __init__(self) -> None:
         self._items: list[Diagnostic] = []
+        self._error_at: set[tuple[str, int, int]] = set()
+        self._errors = 0
+
+    @property
+    def saturated(self) -> bool:
+        """Whether MAX_ERRORS errors are kept: later ones are dropped (a stage may stop)."""
+        return self._errors >= MAX_ERRORS
 
     def error(self, message: str, location: Location | None = None,
               notes: Iterable[tuple[str, Location | None]] = (), *,
@@ -104,14 +153,19 @@ class Diagnostics:
         # place (a missing section at 1:1), not a repeat.
         if location is not None and not same_place_ok and self.has_error_at(location):
             return
+        if self._errors >= MAX_ERRORS:
+            return
+        self._errors += 1
+        if self._errors == MAX_ERRORS:
+            notes = tuple(notes) + ((f"too many errors ({MAX_ERRORS}); the rest are not shown",
+                                     None),)
         self._items.append(Diagnostic(ERROR, message, location, tuple(notes)))
+        if location is not None:
+            self._error_at.add((location.path, location.line, location.col))
 
     def has_error_at(self, location: Location) -> bool:
         """Whether an error was already reported at the start of location."""
-        key = (location.path, location.line, location.col)
-        return any(d.severity == ERROR and d.location is not None
-                   and (d.location.path, d.location.line, d.location.col) == key
-                   for d in self._items)
+        return (location.path, location.line, location.col) in self._error_at
 
     def warning(self, message: str, location: Location | None = None,
                 notes: Iterable[tuple[str, Location | None]] = ()) -> None:
@@ -121,7 +175,13 @@ class Diagnostics:
         self._items.append(Diagnostic(NOTE, message, location))
 
     def extend(self, items: Iterable[Diagnostic]) -> None:
-        self._items.extend(items)
+        for d in items:
+            self._items.append(d)
+            if d.severity == ERROR:
+                self._errors += 1
+                if d.location is not None:
+                    loc = d.location
+                    self._error_at.add((loc.path, loc.line, loc.col))
 
     @property
     def items(self) -> tuple[Diagnostic, ...]:

@@ -19,6 +19,13 @@ _INFIX = {"+": 10, "-": 10, "*": 20, "/": 20, "^": 30, "**": 30}
 _UNARY = 25
 _POWER_RIGHT = 29            # right associative: a^b^c = a^(b^c)
 
+# Nesting of expressions: parentheses, calls, unary signs, the exponents of
+# a^b^c, the right operands of binary operators (docs/spec-language.md,
+# "Limits").  The parser and the stages after it recurse once or a few times
+# per level (sympy's diff six frames per level): 100 levels stay well inside
+# Python's recursion limit, and no physical formula comes near it.
+MAX_NESTING_DEPTH = 100
+
 
 class _Abort(Exception):
     """Raised to abandon the current statement after an error was reported."""
@@ -30,6 +37,7 @@ class Parser:
         self.diags = diags
         self.tokens: list[Token] = tokenize(source, diags)
         self.pos = 0
+        self.depth = 0                  # of parse_expression calls (MAX_NESTING_DEPTH)
         self.broken: set[str] = set()
         self.families = False           # a 'sizes' section, 'for', x[i] or sum(... for ...)
 
@@ -101,7 +109,9 @@ class Parser:
             self.skip_blank()
             if self.tok.kind == "EOF":
                 break
-            if self.at_section_header():
+            if self.tok.kind == "ERROR":
+                self.skip_line()                # reported by the lexer
+            elif self.at_section_header():
                 sections.append(self.parse_section())
             else:
                 tok = self.tok
@@ -117,6 +127,8 @@ class Parser:
 
     def parse_header(self):
         tok = self.tok
+        if tok.kind == "ERROR":
+            raise _Abort()                      # reported by the lexer
         if not (tok.kind == "IDENT" and tok.text == "system"):
             self.fail(f"a spec starts with 'system NAME \"description\"', found {self.describe(tok)}")
         self.advance()
@@ -185,6 +197,10 @@ class Parser:
             if for_tok is not None and self.tok.location.col <= for_tok.location.col:
                 break
             start = self.tok
+            if start.kind == "ERROR":
+                broken += 1                     # a line the lexer could not read (reported)
+                self.skip_line()
+                continue
             if start.kind == "IDENT" and start.text == "for":
                 family = self.parse_family()
                 if family is None:
@@ -299,6 +315,16 @@ class Parser:
 
     # -- expressions (Pratt) -----------------------------------------------
     def parse_expression(self, rbp: int) -> ast.Expr:
+        if self.depth >= MAX_NESTING_DEPTH:
+            self.fail(f"expression nested too deeply (more than {MAX_NESTING_DEPTH} levels of "
+                      "parentheses, calls, signs and powers); split it with definitions")
+        self.depth += 1
+        try:
+            return self._parse_expression(rbp)
+        finally:
+            self.depth -= 1
+
+    def _parse_expression(self, rbp: int) -> ast.Expr:
         left = self.parse_prefix()
         while True:
             tok = self.tok
