@@ -13,6 +13,7 @@ import math
 import re
 from dataclasses import dataclass, field
 
+import mpmath
 import sympy as sp
 
 from ..diagnostics import Diagnostics, Location, did_you_mean
@@ -21,6 +22,7 @@ from .rules import (CONSTANTS, CONTEXT_LIMIT, CONTEXT_WHAT, FUNCTIONS, MAX_DERIV
                     MAX_NUMBER_DIGITS, MAX_SYMBOLIC_EXPONENT, Abort, brief, SPECIAL_FUNCTIONS)
 from .socs import Coordinate, Definition, Parameter, has_variation, multiplier_symbol
 from .syntax import ast
+from .syntax.confusables import name_hint
 from .syntax.lexer import MAX_LITERAL_DIGITS, MAX_LITERAL_EXPONENT
 
 
@@ -42,6 +44,9 @@ class Scope:
     # are not reported again as unknown
     failed: set[str] = field(default_factory=set)
     jet: JetSpace | None = None            # once the coordinates are declared
+    # every name the spec declares (section kind, location): a use before its
+    # declaration is "declared later", not "unknown"
+    ahead: dict[str, tuple[str, Location]] = field(default_factory=dict)
     variational_labels: tuple[str, ...] = ()   # once the C_V rows are labelled
 
 
@@ -53,6 +58,18 @@ class ExpressionBuilder:
     def __init__(self, scope: Scope, diags: Diagnostics):
         self.scope = scope
         self.diags = diags
+        self.defaults = False       # parameters stand for their defaults (see value())
+
+    def value(self, node: ast.Expr) -> sp.Expr:
+        """A parameter's default or an initial value: a constant expression in which
+        the parameters declared so far stand for their defaults, so that a division
+        by zero (1/(m - 1) at m = 1) is found at its '/' and every exact number is
+        bounded as it is built (not after a substitution)."""
+        self.defaults = True
+        try:
+            return self.expr(node, "constant")
+        finally:
+            self.defaults = False
 
     def expr(self, node: ast.Expr, context: str) -> sp.Expr:
         out = self._expr(node, context)
@@ -77,6 +94,8 @@ class ExpressionBuilder:
         if isinstance(node, ast.BinOp):
             if node.op in ("+", "-"):
                 return self._sum(node, ctx)
+            if node.op in ("*", "/"):
+                return self._product(node, ctx)
             left, right = self._each((node.left, node.right), ctx)
             return self._binop(node, left, right)
         if isinstance(node, ast.Call):
@@ -124,7 +143,7 @@ class ExpressionBuilder:
         for p in self.scope.parameters:
             if p.name == n:
                 self.scope.used.add(n)
-                return p.symbol
+                return p.default if self.defaults else p.symbol
         if n in self.scope.definitions:
             if ctx == "constant":
                 self.diags.error(f"definition '{n}' cannot appear in a constant expression",
@@ -144,8 +163,17 @@ class ExpressionBuilder:
         elif n in self.scope.declared:
             self.diags.error(f"'{n}' is not available here (it is declared later or in another "
                              "section)", node.location, notes=[("declared here", self.scope.declared[n])])
+        elif n in self.scope.ahead:
+            kind, where = self.scope.ahead[n]
+            if ctx == "constant" and kind == "parameters":
+                why = "a default may use only the parameters declared before it"
+            else:
+                why = "a name can be used only after its declaration"
+            self.diags.error(f"'{n}' is declared later, at line {where.line}: {why}",
+                             node.location, notes=[(f"'{n}' is declared here", where)])
         else:
-            self.diags.error(f"unknown name '{n}'{did_you_mean(n, known)}", node.location)
+            hint = name_hint(n, known) or did_you_mean(n, known)
+            self.diags.error(f"unknown name '{n}'{hint}", node.location)
         raise Abort()
 
     def _sum(self, node: ast.BinOp, ctx: str) -> sp.Expr:
@@ -161,11 +189,32 @@ class ExpressionBuilder:
         terms.reverse()
         values = self._each([t for _, t in terms], ctx)
         out = sp.Add(*[v if k > 0 else -v for (k, _), v in zip(terms, values)])
-        if out.is_Rational and _digits(out) > MAX_NUMBER_DIGITS:
-            self.diags.error(f"number too large (more than {MAX_NUMBER_DIGITS} digits)",
-                             node.location)
-            raise Abort()
+        self._too_big(out, node.location)
         return out
+
+    def _product(self, node: ast.BinOp, ctx: str) -> sp.Expr:
+        """a*b/c*...: the left spine of products and quotients walked in a loop, not
+        by recursion (a product of a thousand factors is a tree a thousand deep); the
+        same operations, in the same order, as the recursion would do."""
+        spine: list[ast.BinOp] = []
+        cur: ast.Expr = node
+        while isinstance(cur, ast.BinOp) and cur.op in ("*", "/"):
+            spine.append(cur)
+            cur = cur.left
+        spine.reverse()
+        values = self._each([cur] + [n.right for n in spine], ctx)
+        out = values[0]
+        for op_node, right in zip(spine, values[1:]):
+            out = self._binop(op_node, out, right)
+        return out
+
+    def _too_big(self, out: sp.Expr, loc: Location) -> None:
+        """A located error if an exact number in out (its value, a coefficient, a
+        term's coefficient) has more than MAX_NUMBER_DIGITS digits."""
+        if _largest_digits(out) > MAX_NUMBER_DIGITS:
+            self.diags.error(f"number too large (more than {MAX_NUMBER_DIGITS} digits, the "
+                             "limit of exact numbers)", loc)
+            raise Abort()
 
     def _binop(self, node: ast.BinOp, left: sp.Expr, right: sp.Expr) -> sp.Expr:
         op = node.op
@@ -182,10 +231,7 @@ class ExpressionBuilder:
             out = left / right
         else:
             out = self._power(node, left, right)
-        if out.is_Rational and _digits(out) > MAX_NUMBER_DIGITS:
-            self.diags.error(f"number too large (more than {MAX_NUMBER_DIGITS} digits)",
-                             node.location)
-            raise Abort()
+        self._too_big(out, node.location)
         return out
 
     def _power(self, node: ast.BinOp, base: sp.Expr, exp: sp.Expr) -> sp.Expr:
@@ -194,10 +240,11 @@ class ExpressionBuilder:
         if base.is_Number and exp.is_Number:
             if exp.is_Rational and base.is_Rational and abs(base) not in (0, 1):
                 # digits of base^exp ~ |exp| * log10|base|: refuse before computing it
-                est = abs(float(exp)) * max(_digits(base), 1)
+                est = _magnitude(exp) * max(math.log10(abs(int(base.p))), math.log10(int(base.q)))
                 if est > MAX_NUMBER_DIGITS:
-                    self.diags.error(f"number too large: {sp.sstr(base)}^{_short(exp)} has about "
-                                     f"{est:.3g} digits", node.location)
+                    self.diags.error(f"number too large: {_short(base)}^{_short(exp)} has "
+                                     f"{_about(est)} digits (at most {MAX_NUMBER_DIGITS})",
+                                     node.location)
                     raise Abort()
             if base == 0 and exp.is_negative:
                 self.diags.error("division by zero (0 to a negative power)", node.location)
@@ -207,6 +254,14 @@ class ExpressionBuilder:
             self.diags.error(f"exponent too large ({_short(exp)}; at most {MAX_SYMBOLIC_EXPONENT})",
                              node.location)
             raise Abort()
+        if exp.is_Rational and base.is_number:
+            # a constant base that is not a plain number (sqrt(10^999)): sympy may
+            # compute the power exactly, (sqrt(10^999))^1000 = 10^499500
+            est = _magnitude(exp) * _log10_size(base)
+            if est > MAX_NUMBER_DIGITS:
+                self.diags.error(f"number too large: this power has {_about(est)} digits "
+                                 f"(at most {MAX_NUMBER_DIGITS})", node.location)
+                raise Abort()
         return sp.Pow(base, exp)
 
     def _multiplier(self, node: ast.Call, ctx: str) -> sp.Expr:
@@ -249,6 +304,13 @@ class ExpressionBuilder:
                              node.location)
             raise Abort()
         args = self._each(node.args, ctx)
+        if node.func == "exp" and args[0].is_number:
+            # exp(k*log(b)) is b^k, computed exactly: bound it before it is
+            est = _log10_size(args[0], exponent=True)
+            if est > MAX_NUMBER_DIGITS:
+                self.diags.error(f"number too large: exp() of this argument has "
+                                 f"{_about(est)} digits (at most {MAX_NUMBER_DIGITS})", node.location)
+                raise Abort()
         try:
             out = fn(*args)
         except Exception as exc:          # sympy fails on some hostile constant arguments
@@ -259,6 +321,7 @@ class ExpressionBuilder:
             self.diags.error(f"{node.func}() is undefined or complex at this argument",
                              node.location)
             raise Abort()
+        self._too_big(out, node.location)
         return out
 
     def _derivative(self, node: ast.Derivative, ctx: str) -> sp.Expr:
@@ -380,6 +443,48 @@ def _literal_value(text: str) -> sp.Rational | None:
 
 def _digits(x: sp.Rational) -> int:
     return int(max(abs(int(x.p)).bit_length(), int(x.q).bit_length()) * math.log10(2)) + 1
+
+
+def _largest_digits(e: sp.Expr) -> int:
+    """The digits of the largest exact number at the top of e: e itself, its
+    arguments, their coefficients (a sum's terms).  Deeper numbers were checked
+    when the operations below were built."""
+    if e.is_Rational:
+        return _digits(e)
+    best = 0
+    for a in e.args:
+        if a.is_Mul or a.is_Pow:
+            a = a.args[0]
+        if a.is_Rational:
+            best = max(best, _digits(a))
+    return best
+
+
+def _magnitude(x: sp.Rational) -> float:
+    """|x| as a float, inf past the range of a double."""
+    try:
+        return abs(float(x))
+    except OverflowError:
+        return math.inf
+
+
+def _log10_size(x: sp.Expr, exponent: bool = False) -> float:
+    """|log10 |x||, or with exponent=True |Re x|/ln 10 (the digits of exp(x)): how
+    many digits a power of the constant x may take; 0 if it cannot be told."""
+    try:
+        v = sp.N(sp.Abs(sp.re(x)) if exponent else sp.Abs(x), 15)
+        if not v.is_Float:
+            return 0.0
+        m = mpmath.mpf(v._mpf_)            # no overflow: mpmath exponents are unbounded
+        if exponent:
+            return float(m / mpmath.log(10))
+        return abs(float(mpmath.log10(m))) if m != 0 else 0.0
+    except (TypeError, ValueError, ArithmeticError, RecursionError, AttributeError):
+        return 0.0
+
+
+def _about(est: float) -> str:
+    return f"about {est:.3g}" if math.isfinite(est) else "too many"
 
 
 def _short(x: sp.Expr) -> str:

@@ -34,7 +34,7 @@ class ModelBuilder:
         self.spec = spec
         self.diags = diags
         # the names declared so far, shared with the expressions and the thermodynamic form
-        self.scope = Scope(spec.broken_names)
+        self.scope = Scope(spec.broken_names, ahead=_declarations(spec))
         self.expressions = ExpressionBuilder(self.scope, diags)
         self.assembly = ThermodynamicAssembly(self)
         self.labels: dict[str, Location | None] = {}
@@ -203,9 +203,8 @@ class ModelBuilder:
         if domain is not None and domain.bound.free_symbols:
             self.diags.error("a parameter's domain bound must be a number", st.span("bound"))
             raise Abort()
-        value = self.expressions.expr(st.value, "constant")
-        # defaults may use earlier parameters: substitute their defaults
-        value = value.subs({p.symbol: p.default for p in self.scope.parameters})
+        # defaults may use earlier parameters: they stand for their defaults
+        value = self.expressions.value(st.value)
         if value.free_symbols or not value.is_real:
             self.diags.error(f"default of '{name}' is not a real number", st.span("value"))
             raise Abort()
@@ -315,8 +314,7 @@ class ModelBuilder:
             self.diags.error("initial values are given for coordinates and velocities only",
                              st.expr.location)
             raise Abort()
-        value = self.expressions.expr(st.value, "constant")
-        value = value.subs({p.symbol: p.default for p in self.scope.parameters})
+        value = self.expressions.value(st.value)
         if value.free_symbols or not value.is_real:
             self.diags.error("initial value is not a real number", st.span("value"))
             raise Abort()
@@ -354,6 +352,22 @@ class ModelBuilder:
         for p in self.scope.parameters:
             if p.name not in self.scope.used:
                 self.diags.warning(f"parameter '{p.name}' is used nowhere", p.location)
+
+
+def _declarations(spec: ast.SpecAST) -> dict[str, tuple[str, Location]]:
+    """The names the statements of spec declare, with their section and location
+    (the first declaration of each)."""
+    out: dict[str, tuple[str, Location]] = {}
+    for sec in spec.sections:
+        if sec.kind not in ("coordinates", "parameters", "definitions", "outputs", "subsystem"):
+            continue
+        for st in sec.statements:
+            if not isinstance(st, ast.Statement) or not isinstance(st.expr, ast.Name):
+                continue
+            if sec.kind == "subsystem" and (st.label not in tf.ROLES or st.value is not None):
+                continue
+            out.setdefault(st.expr.id, (sec.kind, st.expr.location))
+    return out
 
 
 def build_model(spec: ast.SpecAST, diags: Diagnostics) -> SOCS | None:

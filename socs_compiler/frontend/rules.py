@@ -14,6 +14,7 @@ from typing import Callable
 import sympy as sp
 
 from ..diagnostics import Diagnostics, Location
+from .syntax.confusables import unconfused
 from .syntax.lexer import SECTION_WORDS
 
 # name -> (sympy function, allowed numbers of arguments)
@@ -33,7 +34,10 @@ RESERVED = {"t", "der", "delta", "L", "for", "in", "system"} | set(SECTION_WORDS
 GROUPS = ("M", "T")
 
 MAX_DERIVATIVE_ORDER = 2          # SOCS: constraints in q, q', q''
-MAX_NUMBER_DIGITS = 10000         # bound on any exact number built from literals
+# bound on the digits of any exact number built by arithmetic on literals (10^999,
+# (10^99)^10): checked before a power is computed, well below the 4300 digits
+# past which Python refuses to print an integer
+MAX_NUMBER_DIGITS = 1000
 MAX_SYMBOLIC_EXPONENT = 1000      # x^n with larger integer n would make expand() hang
 
 C_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -59,8 +63,10 @@ class Abort(Exception):
 
 def check_name(name: str, what: str, loc: Location | None, diags: Diagnostics) -> bool:
     if not C_IDENT.match(name):
+        got = unconfused(name)
+        hint = f"; did you mean '{got[0]}'? ({'; '.join(got[1])})" if got else ""
         diags.error(f"{what} name '{name}' must be an ASCII identifier "
-                    "(letters, digits, underscore; it names C variables)", loc)
+                    f"(letters, digits, underscore; it names C variables){hint}", loc)
         return False
     if name in FUNCTIONS or name in CONSTANTS or name in SPECIAL_FUNCTIONS:
         kind = "constant" if name in CONSTANTS else "function"

@@ -10,6 +10,7 @@ equations located at the lines they come from.
 
 from __future__ import annotations
 
+import difflib
 from typing import TYPE_CHECKING
 
 import sympy as sp
@@ -50,6 +51,20 @@ class ThermodynamicAssembly:
             if role == "fundamental":
                 got["fundamental"] = st
                 continue
+            if role is not None and role not in tf.ROLES and st.value is None \
+                    and isinstance(st.expr, ast.Name):
+                # 'entropie: S': a role line (a state equation has its '='), misspelt
+                close = difflib.get_close_matches(role, tf.ROLES[:-1], n=1, cutoff=0.7)
+                if close:
+                    self.diags.error(f"unknown role '{role}'; did you mean '{close[0]}'?",
+                                     st.label_location)
+                    role = close[0]         # read as meant: no follow-on errors
+                else:
+                    self.diags.error(f"unknown role '{role}' (a subsystem line is "
+                                     f"'ROLE: NAME' with ROLE one of {', '.join(tf.ROLES[:-1])}, "
+                                     "or a state equation 'label: lhs = rhs')",
+                                     st.label_location)
+                    continue
             if role not in tf.ROLES:
                 got["equations"].append(st)
                 continue

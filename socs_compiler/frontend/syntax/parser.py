@@ -7,6 +7,8 @@ parse_expr: this module only builds plain syntax trees.
 
 from __future__ import annotations
 
+import difflib
+
 from ...diagnostics import Diagnostics, Location, Source
 from . import ast
 from .lexer import SECTION_WORDS, Token, tokenize
@@ -113,6 +115,8 @@ class Parser:
                 self.skip_line()                # reported by the lexer
             elif self.at_section_header():
                 sections.append(self.parse_section())
+            elif (meant := self.misspelt_section_header()) is not None:
+                sections.append(self.parse_section(meant))
             else:
                 tok = self.tok
                 if tok.kind == "IDENT" and tok.text == "system":
@@ -152,8 +156,33 @@ class Parser:
             return True
         return nxt.kind == "IDENT" and self.peek(2).is_op(":")
 
-    def parse_section(self) -> ast.Section:
+    def misspelt_section_word(self) -> str | None:
+        """At a line 'WORD:' or 'WORD NAME:' whose WORD is close to a section word
+        (paramters:, kinematc:, coordinats M:): the section word meant, else None.
+        Such a line is never a statement (a label without its equation)."""
+        tok = self.tok
+        if tok.kind != "IDENT" or tok.text in SECTION_WORDS:
+            return None
+        nxt = self.peek()
+        k = 1 if nxt.is_op(":") else 2 if nxt.kind == "IDENT" and self.peek(2).is_op(":") else 0
+        if not k or self.peek(k + 1).kind not in ("NEWLINE", "EOF"):
+            return None
+        close = difflib.get_close_matches(tok.text.lower(), SECTION_WORDS, n=1, cutoff=0.75)
+        return close[0] if close else None
+
+    def misspelt_section_header(self) -> str | None:
+        """A misspelt section header here, reported: the section word meant (the
+        section is then read as that one, without follow-on errors), else None."""
+        meant = self.misspelt_section_word()
+        if meant is not None:
+            self.diags.error(f"unknown section '{self.tok.text}'; did you mean '{meant}'?",
+                             self.tok.location)
+        return meant
+
+    def parse_section(self, meant: str | None = None) -> ast.Section:
         head = self.advance()
+        if meant is not None:               # a misspelt header, reported: read as meant
+            head = Token(head.kind, meant, head.location)
         group = None
         if head.text == "subsystem":
             # 'subsystem NAME:': the name goes in Section.group
@@ -191,6 +220,8 @@ class Parser:
         while True:
             self.skip_blank()
             if self.tok.kind == "EOF" or self.at_section_header():
+                break
+            if self.misspelt_section_word() is not None:
                 break
             if self.tok.kind == "IDENT" and self.tok.text == "system":
                 break
