@@ -8,6 +8,7 @@ calls; tests and users can look at any intermediate IR in the returned
 from __future__ import annotations
 
 import gc
+import sys
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -48,10 +49,12 @@ class Compilation:
 
 class _Timer:
     def __init__(self, progress=None):
+        self.current = "read"
         self.timings: list[tuple[str, float]] = []
         self.progress = progress
 
     def __call__(self, name, fn, *args):
+        self.current = name
         if self.progress is not None:
             self.progress(name)
         t0 = time.perf_counter()
@@ -94,8 +97,25 @@ def run(spec: str | Source | SOCS, until: str = "reduction",
     ``progress(stage)``, if given, is called as each stage starts (the CLI shows it
     on a terminal).  Bad input never raises: the diagnostics are in the result.
     """
-    with rare_collections():
+    with rare_collections(), recursion_headroom():
         return _run(spec, until, sizes, progress)
+
+
+# sympy recurses several frames per level of an expression (diff six): the parser
+# bounds the nesting (frontend.syntax.parser.MAX_NESTING_DEPTH) and the stages run
+# with this much room; what still goes past it is a located error, not a crash
+RECURSION_LIMIT = 4000
+
+
+@contextmanager
+def recursion_headroom():
+    """Python's recursion limit raised to RECURSION_LIMIT for a compilation, then restored."""
+    old = sys.getrecursionlimit()
+    sys.setrecursionlimit(max(old, RECURSION_LIMIT))
+    try:
+        yield
+    finally:
+        sys.setrecursionlimit(old)
 
 
 def _run(spec, until, sizes, progress=None) -> Compilation:
@@ -147,4 +167,8 @@ def _run(spec, until, sizes, progress=None) -> Compilation:
         state["generated"] = timer("emit", _emit, state["reduction"], source, diags)
     except CompileError as exc:
         diags.extend(exc.diagnostics)
+    except RecursionError:
+        where = model.lagrangian_location if model is not None else None
+        diags.error(f"the model is nested too deeply for the {timer.current} stage (past "
+                    "Python's recursion limit); split deep expressions with definitions", where)
     return result()

@@ -293,9 +293,9 @@ class ExpressionBuilder:
                 self.diags.error(f"'{node.func}' is not a function; write '{node.func}*(...)' "
                                  "for a product", node.location)
             else:
-                self.diags.error(f"unknown function '{node.func}'"
-                                 f"{did_you_mean(node.func, list(FUNCTIONS) + ['der', 'delta'])}",
-                                 node.location)
+                known = list(FUNCTIONS) + ["der", "delta"]
+                hint = name_hint(node.func, known) or did_you_mean(node.func, known)
+                self.diags.error(f"unknown function '{node.func}'{hint}", node.location)
             raise Abort()
         fn, arities = FUNCTIONS[node.func]
         if len(node.args) not in arities:

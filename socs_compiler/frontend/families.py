@@ -37,6 +37,9 @@ from .syntax import ast
 
 # A guard against 'for i in 1..10^9': the unrolled statements and sum terms.
 MAX_ELEMENTS = 1_000_000
+# bound on the integers of index expressions and sizes (a product of many
+# factors must not build a number too long to print)
+MAX_INTEGER = 10 ** 12
 
 # sections whose statements declare names (the head of the statement)
 _DECLARING = ("coordinates", "parameters", "definitions", "subsystem", "outputs")
@@ -172,14 +175,30 @@ class _Unroller:
                     return None
                 return a % b                    # in 0..b-1, as for a periodic chain
             if isinstance(node, ast.BinOp) and node.op in "+-*":
-                a, b = value(node.left), value(node.right)
-                if a is None or b is None:
+                # the left spine of a + b - c * d ... in a loop (it may be long)
+                spine = []
+                while isinstance(node, ast.BinOp) and node.op in "+-*":
+                    spine.append(node)
+                    node = node.left
+                values = [value(node)] + [value(n.right) for n in reversed(spine)]
+                if any(v is None for v in values):
                     return None
-                return a + b if node.op == "+" else a - b if node.op == "-" else a * b
+                acc = values[0]
+                for op_node, b in zip(reversed(spine), values[1:]):
+                    op = op_node.op
+                    acc = acc + b if op == "+" else acc - b if op == "-" else acc * b
+                    if abs(acc) > MAX_INTEGER:
+                        bad(op_node, f"its value is past {MAX_INTEGER:.0e}")
+                        return None
+                return acc
             bad(node, "this is not one")
             return None
 
-        return value(expr)
+        got = value(expr)
+        if got is not None and abs(got) > MAX_INTEGER:
+            bad(expr, f"its value is past {MAX_INTEGER:.0e}")
+            return None
+        return got
 
     def each_value(self, rng: ast.Range, env: dict[str, int]) -> range | None:
         if rng.index in env:
@@ -236,7 +255,15 @@ class _Unroller:
                 out = ast.BinOp("+", out, term, node.location)
             return out
         if isinstance(node, ast.BinOp):
-            return ast.BinOp(node.op, e(node.left, env), e(node.right, env), node.location)
+            # the left spine in a loop: an unrolled sum is a chain as long as its family
+            spine = []
+            while isinstance(node, ast.BinOp):
+                spine.append(node)
+                node = node.left
+            out = e(node, env)
+            for op_node in reversed(spine):
+                out = ast.BinOp(op_node.op, out, e(op_node.right, env), op_node.location)
+            return out
         if isinstance(node, ast.Neg):
             return ast.Neg(e(node.operand, env), node.location)
         if isinstance(node, ast.Call) and node.func == "mod":

@@ -28,6 +28,8 @@ _LOOKS_LIKE = {
     "Ο": "O", "Ρ": "P", "Τ": "T", "Υ": "Y", "Χ": "X",
     # Latin look-alikes
     "ı": "i", "ȷ": "j", "ℓ": "l",
+    # the variation sign (other deltas are found by their Unicode names)
+    "∆": VARIATION_SIGN,          # U+2206 INCREMENT
 }
 
 
