@@ -256,7 +256,7 @@ def test_index_integers_are_bounded(compile_text):
     text = """\
 system fam "a family"
 sizes:
-    N = 1000000*1000000*10
+    N = 1000000000000000000000000000000000000000000000000000000000000*1000000000000000000000000000000000000000000000000000000000000
 coordinates M:
     for i in 1..N:
         x[i]
@@ -266,7 +266,7 @@ lagrangian:
     L = m*x[1]'^2/2
 """
     comp = compile_text(text)
-    assert any("past 1e+12" in d.message and d.location.line == 3 for d in errors(comp)), \
+    assert any("past 1e+100" in d.message and d.location.line == 3 for d in errors(comp)), \
         [d.render() for d in comp.diagnostics]
 
 

@@ -39,7 +39,7 @@ from .syntax import ast
 MAX_ELEMENTS = 1_000_000
 # bound on the integers of index expressions and sizes (a product of many
 # factors must not build a number too long to print)
-MAX_INTEGER = 10 ** 12
+MAX_INTEGER = 10 ** 100
 
 # sections whose statements declare names (the head of the statement)
 _DECLARING = ("coordinates", "parameters", "definitions", "subsystem", "outputs")
