@@ -424,3 +424,32 @@ def test_read_source_normalizes(tmp_path):
     path = tmp_path / "a.socs"
     path.write_bytes(b"\xef\xbb\xbfsystem a\r\nb\rc\n")
     assert read_source(str(path)).text == "system a\nb\nc\n"
+
+
+def test_a_recursion_error_in_a_stage_is_a_located_error(monkeypatch, write_spec, capsys):
+    """The last net under the depth limit: a stage that still runs past Python's
+    recursion limit gives a located error and exit 1, not exit 3."""
+    import socs_compiler.driver as driver
+
+    def too_deep(*args):
+        raise RecursionError("maximum recursion depth exceeded")
+    monkeypatch.setattr(driver, "eliminate_variations", too_deep)
+    status, err = check_exit(write_spec, capsys, BASE_SPEC)
+    assert status == 1
+    assert "demo.socs:12:5: error: the model is nested too deeply for the variational stage" in err
+
+
+def test_stages_run_with_recursion_headroom(monkeypatch):
+    import socs_compiler.driver as driver
+    seen = []
+    monkeypatch.setattr(driver, "parse", lambda *a: seen.append(sys.getrecursionlimit()) or None)
+    before = sys.getrecursionlimit()
+    driver.run(Source("t.socs", "system a\n"), until="parse")
+    assert seen == [max(before, driver.RECURSION_LIMIT)]
+    assert sys.getrecursionlimit() == before
+
+
+def test_a_non_ascii_digit_exits_1(write_spec, capsys):
+    status, err = check_exit(write_spec, capsys, edit(BASE_SPEC, lagrangian="    L = m*x'²/2 - U"))
+    assert status == 1
+    assert "demo.socs:12:13: error: non-ASCII digit '²' (U+00B2 SUPERSCRIPT TWO); write ^2" in err
