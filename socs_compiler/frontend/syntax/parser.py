@@ -7,6 +7,8 @@ parse_expr: this module only builds plain syntax trees.
 
 from __future__ import annotations
 
+import difflib
+
 from ...diagnostics import Diagnostics, Location, Source
 from . import ast
 from .lexer import SECTION_WORDS, Token, tokenize
@@ -19,6 +21,13 @@ _INFIX = {"+": 10, "-": 10, "*": 20, "/": 20, "^": 30, "**": 30}
 _UNARY = 25
 _POWER_RIGHT = 29            # right associative: a^b^c = a^(b^c)
 
+# Nesting of expressions: parentheses, calls, unary signs, the exponents of
+# a^b^c, the right operands of binary operators (docs/spec-language.md,
+# "Limits").  The parser and the stages after it recurse once or a few times
+# per level (sympy's diff six frames per level): 100 levels stay well inside
+# Python's recursion limit, and no physical formula comes near it.
+MAX_NESTING_DEPTH = 100
+
 
 class _Abort(Exception):
     """Raised to abandon the current statement after an error was reported."""
@@ -30,6 +39,7 @@ class Parser:
         self.diags = diags
         self.tokens: list[Token] = tokenize(source, diags)
         self.pos = 0
+        self.depth = 0                  # of parse_expression calls (MAX_NESTING_DEPTH)
         self.broken: set[str] = set()
         self.families = False           # a 'sizes' section, 'for', x[i] or sum(... for ...)
 
@@ -101,8 +111,12 @@ class Parser:
             self.skip_blank()
             if self.tok.kind == "EOF":
                 break
-            if self.at_section_header():
+            if self.tok.kind == "ERROR":
+                self.skip_line()                # reported by the lexer
+            elif self.at_section_header():
                 sections.append(self.parse_section())
+            elif (meant := self.misspelt_section_header()) is not None:
+                sections.append(self.parse_section(meant))
             else:
                 tok = self.tok
                 if tok.kind == "IDENT" and tok.text == "system":
@@ -117,6 +131,8 @@ class Parser:
 
     def parse_header(self):
         tok = self.tok
+        if tok.kind == "ERROR":
+            raise _Abort()                      # reported by the lexer
         if not (tok.kind == "IDENT" and tok.text == "system"):
             self.fail(f"a spec starts with 'system NAME \"description\"', found {self.describe(tok)}")
         self.advance()
@@ -140,8 +156,33 @@ class Parser:
             return True
         return nxt.kind == "IDENT" and self.peek(2).is_op(":")
 
-    def parse_section(self) -> ast.Section:
+    def misspelt_section_word(self) -> str | None:
+        """At a line 'WORD:' or 'WORD NAME:' whose WORD is close to a section word
+        (paramters:, kinematc:, coordinats M:): the section word meant, else None.
+        Such a line is never a statement (a label without its equation)."""
+        tok = self.tok
+        if tok.kind != "IDENT" or tok.text in SECTION_WORDS:
+            return None
+        nxt = self.peek()
+        k = 1 if nxt.is_op(":") else 2 if nxt.kind == "IDENT" and self.peek(2).is_op(":") else 0
+        if not k or self.peek(k + 1).kind not in ("NEWLINE", "EOF"):
+            return None
+        close = difflib.get_close_matches(tok.text.lower(), SECTION_WORDS, n=1, cutoff=0.75)
+        return close[0] if close else None
+
+    def misspelt_section_header(self) -> str | None:
+        """A misspelt section header here, reported: the section word meant (the
+        section is then read as that one, without follow-on errors), else None."""
+        meant = self.misspelt_section_word()
+        if meant is not None:
+            self.diags.error(f"unknown section '{self.tok.text}'; did you mean '{meant}'?",
+                             self.tok.location)
+        return meant
+
+    def parse_section(self, meant: str | None = None) -> ast.Section:
         head = self.advance()
+        if meant is not None:               # a misspelt header, reported: read as meant
+            head = Token(head.kind, meant, head.location)
         group = None
         if head.text == "subsystem":
             # 'subsystem NAME:': the name goes in Section.group
@@ -180,11 +221,17 @@ class Parser:
             self.skip_blank()
             if self.tok.kind == "EOF" or self.at_section_header():
                 break
+            if self.misspelt_section_word() is not None:
+                break
             if self.tok.kind == "IDENT" and self.tok.text == "system":
                 break
             if for_tok is not None and self.tok.location.col <= for_tok.location.col:
                 break
             start = self.tok
+            if start.kind == "ERROR":
+                broken += 1                     # a line the lexer could not read (reported)
+                self.skip_line()
+                continue
             if start.kind == "IDENT" and start.text == "for":
                 family = self.parse_family()
                 if family is None:
@@ -299,6 +346,16 @@ class Parser:
 
     # -- expressions (Pratt) -----------------------------------------------
     def parse_expression(self, rbp: int) -> ast.Expr:
+        if self.depth >= MAX_NESTING_DEPTH:
+            self.fail(f"expression nested too deeply (more than {MAX_NESTING_DEPTH} levels of "
+                      "parentheses, calls, signs and powers); split it with definitions")
+        self.depth += 1
+        try:
+            return self._parse_expression(rbp)
+        finally:
+            self.depth -= 1
+
+    def _parse_expression(self, rbp: int) -> ast.Expr:
         left = self.parse_prefix()
         while True:
             tok = self.tok
