@@ -101,6 +101,15 @@ def test_help_exits_0_and_explains_usage(args):
         assert "check" in r.stdout
 
 
+@pytest.mark.parametrize("command", ["check", "compile", "simulate", None])
+def test_help_lists_the_exit_statuses(capsys, command):
+    assert cli.main([command, "--help"] if command else ["--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert ("Exit status: 0 success; 1 errors in a spec or its inputs (reported as "
+            "path:line:col: error: ..., nothing written); 2 a usage error of the command "
+            "line; 3 an internal error") in text
+
+
 def test_version():
     r = socs("--version")
     assert r.returncode == 0

@@ -23,7 +23,7 @@ import traceback
 from .. import __version__
 from .check import cmd_check
 from .compile import cmd_compile
-from .messages import EXIT_INTERNAL, EXIT_OK
+from .messages import EXIT_ERRORS, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE
 from .simulate import add_arguments as add_simulate_arguments, command as cmd_simulate
 
 
@@ -89,7 +89,16 @@ def _parser() -> argparse.ArgumentParser:
                     "final state, invariant drift, energy balance, Second-Law margin. "
                     "See docs/simulate.md.")
     add_simulate_arguments(sim)
+    for command in (chk, cmp, sim):
+        command.epilog = EXIT_STATUS_HELP
+    ap.epilog += " " + EXIT_STATUS_HELP
     return ap
+
+
+EXIT_STATUS_HELP = (f"Exit status: {EXIT_OK} success; {EXIT_ERRORS} errors in a spec or its "
+                    f"inputs (reported as path:line:col: error: ..., nothing written); "
+                    f"{EXIT_USAGE} a usage error of the command line; {EXIT_INTERNAL} an "
+                    "internal error of the compiler (a bug: please report it with the spec).")
 
 
 def main(argv: list[str] | None = None) -> int:
