@@ -14,7 +14,8 @@ import re
 import sympy as sp
 from sympy.printing.c import C99CodePrinter
 
-from .escape import c_comment, double_literal
+from .escape import c_comment, double_literal, not_a_double
+from .generated import EmitError
 from .expression_ir import SCRATCH, Accessors, Assignment, Block, Guard, status_name
 
 MAX_MUL_POWER = 6              # x**n, |n| <= this, is printed as repeated multiplication
@@ -56,6 +57,12 @@ class CFormatter(C99CodePrinter):
 
     def _print_DiracDelta(self, expr):
         return "0.0"              # derivative of sign(): zero almost everywhere
+
+    def _print_not_a_double(self, expr):
+        raise EmitError(not_a_double(expr))   # C99 would print I, INFINITY or NAN: never
+
+    _print_ImaginaryUnit = _print_Infinity = _print_NegativeInfinity = _print_ComplexInfinity = \
+        _print_NaN = _print_not_a_double
 
     def _print_Pow(self, expr):
         base, e = expr.args

@@ -40,7 +40,7 @@ from .c_code import c_context
 from .escape import c_comment, double_literal, index_macros, python_docstring
 from .expression_ir import STATUS_NAMES, STATUS_NONFINITE
 from .functions import Layout, build_functions, check_symbols, jacobian_csc, output_list
-from .generated import GeneratedModel
+from .generated import EmitError, GeneratedModel
 from .initial_values import default_initial_state
 from .metadata import model_metadata
 from .normal_equations import normal_equations
@@ -148,6 +148,9 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
     c = env.get_template("model.c.j2").render(**context)
     py = env.get_template("model.py.j2").render(**context)
     meta = model_metadata(eom, fns, outputs, init, defaults, context)
-    js = json.dumps(meta, indent=2, sort_keys=True, ensure_ascii=False) + "\n"
+    try:        # strict JSON: no Infinity, no NaN (double_literal has refused them already)
+        js = json.dumps(meta, indent=2, sort_keys=True, ensure_ascii=False, allow_nan=False) + "\n"
+    except ValueError as exc:
+        raise EmitError(f"NAME.json would not be JSON ({exc})") from None
     files = {f"{name}.h": h, f"{name}.c": c, f"{name}.py": py, f"{name}.json": js}
     return GeneratedModel(name, tuple(sorted(files.items())))

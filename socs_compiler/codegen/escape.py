@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 from typing import Sequence
 
@@ -99,9 +100,31 @@ _XML_ENTITIES = {"&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&a
 
 
 def double_literal(value: sp.Expr) -> str:
-    """A correctly rounded double literal of an exact constant, valid in C and Python."""
-    f = float(sp.N(value, 30))
+    """A correctly rounded double literal of an exact constant, valid in C and Python.
+
+    A constant that is not a finite real double (1e400, I, oo) raises EmitError: C has no
+    literal for it (``inf`` is undeclared, ``I`` needs complex.h) and neither has Python.
+    """
+    try:
+        f = float(sp.N(value, 30))
+    except (OverflowError, TypeError, ValueError):     # a huge integer, a complex number
+        f = None
+    if f is None or not math.isfinite(f):
+        raise EmitError(not_a_double(value))
     text = repr(f)
-    if "e" not in text and "." not in text and "inf" not in text and "nan" not in text:
+    if "e" not in text and "." not in text:
         text += ".0"
     return text
+
+
+def not_a_double(value) -> str:
+    """The message of EmitError on a constant that is not a finite real double."""
+    text = sp.sstr(value)
+    text = text if len(text) <= 40 else text[:20] + "..." + text[-8:]
+    try:
+        v = sp.N(value, 15)
+        kind = ("is undefined" if v.has(sp.nan) else
+                "is complex" if v.has(sp.I, sp.zoo) or v.is_real is False else "overflows a double")
+    except (ArithmeticError, TypeError, ValueError):
+        kind = "is not a finite real double"
+    return f"the constant {text} {kind}, and the generated code computes in doubles"

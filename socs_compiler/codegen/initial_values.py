@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import math
+
 import sympy as sp
 
 from ..analysis.reduction import EquationsOfMotion
+from .escape import not_a_double
+from .generated import EmitError
 
 
 # --------------------------------------------------------------------------
@@ -91,5 +95,11 @@ def default_initial_state(eom: EquationsOfMotion) -> tuple[float, ...] | None:
         v = sp.S(values[s]).xreplace(defaults)
         if not v.is_number:
             return None
-        out.append(float(sp.N(v, 30)))
+        try:
+            f = float(sp.N(v, 30))
+        except (OverflowError, TypeError, ValueError):     # huge, or complex
+            f = None
+        if f is None or not math.isfinite(f):
+            raise EmitError(f"the initial state {s} = {not_a_double(v).removeprefix('the constant ')}")
+        out.append(f)
     return tuple(out)

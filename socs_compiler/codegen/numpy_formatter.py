@@ -9,7 +9,8 @@ from __future__ import annotations
 import sympy as sp
 from sympy.printing.numpy import NumPyPrinter
 
-from .escape import double_literal
+from .escape import double_literal, not_a_double
+from .generated import EmitError
 from .expression_ir import Accessors, Assignment, Block, Guard, status_name
 
 
@@ -41,6 +42,12 @@ class NumpyFormatter(NumPyPrinter):
 
     def _print_DiracDelta(self, expr):
         return "0.0"              # derivative of sign(): zero almost everywhere
+
+    def _print_not_a_double(self, expr):
+        raise EmitError(not_a_double(expr))   # 1j, numpy.inf, numpy.nan: never in a model
+
+    _print_ImaginaryUnit = _print_Infinity = _print_NegativeInfinity = _print_ComplexInfinity = \
+        _print_NaN = _print_not_a_double
 
     def _print_Float(self, expr):
         return double_literal(expr)

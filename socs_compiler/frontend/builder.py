@@ -12,7 +12,8 @@ import sympy as sp
 
 from ..diagnostics import Diagnostics
 from ..symbolic.jet import JetSpace
-from .rules import C_IDENT, GROUPS, MAX_DERIVATIVE_ORDER, check_name
+from .rules import (GROUPS, MAX_DERIVATIVE_ORDER, bad_constant, check_name, double_problem,
+                    short_value, system_name_problem)
 from .socs import (SOCS, reserved_output, Coordinate, Definition, Domain, Equation, InitialValue, Output, Parameter,
                    has_variation, jet_space, parameter_symbol, variation_coefficients)
 
@@ -66,8 +67,8 @@ class SOCSBuilder:
         self._initial: list[InitialValue] = []
         self._outputs: list[Output] = []
         self._diags = Diagnostics()
-        if not C_IDENT.match(name):
-            self._diags.error(f"system name '{name}' must be an ASCII identifier")
+        if (problem := system_name_problem(name)) is not None:
+            self._diags.error(problem)
 
     def _jet(self) -> JetSpace:
         return jet_space(self._coordinates)
@@ -94,6 +95,9 @@ class SOCSBuilder:
         self._declare(name, "parameter")
         dom = Domain(domain[0], _as_number(domain[1])) if domain else None
         value = _as_number(default)
+        if (why := double_problem(value)) is not None:
+            self._diags.error(f"default of '{name}' is not a finite double ({short_value(value)} {why})")
+            value = sp.Integer(1)       # reported: a stand-in, so that later checks run
         if dom is not None and not dom.contains(float(value)):
             self._diags.error(f"default {value} of '{name}' is outside its domain {dom.text(name)}")
         self._parameters.append(Parameter(name, value, dom, description))
@@ -161,7 +165,11 @@ class SOCSBuilder:
         order = len(key) - len(name)
         if name not in self._jet().names or order > 1:
             self._diags.error(f"initial value of '{key}', which is not a coordinate or velocity")
-        self._initial.append(InitialValue(name, order, _as_number(value)))
+        value = _as_number(value)
+        if (why := double_problem(value)) is not None:
+            self._diags.error(f"initial value of '{key}' is not a finite double "
+                              f"({short_value(value)} {why})")
+        self._initial.append(InitialValue(name, order, value))
 
     def output(self, name: str, expr: sp.Expr, description: str | None = None) -> None:
         self._declare(name, "output")
@@ -170,11 +178,25 @@ class SOCSBuilder:
             self._diags.error(f"output name '{name}' is reserved: {why}")
         self._outputs.append(Output(name, _as_expr(expr), description))
 
+    def _expressions(self):
+        if self._lagrangian is not None:
+            yield "the Lagrangian", self._lagrangian
+        for e in self._kinematic + self._variational:
+            yield f"constraint {e.label}", e.residual
+        for d in self._definitions:
+            yield f"definition {d.name}", d.expr
+        for o in self._outputs:
+            yield f"output {o.name}", o.expr
+
     def build(self) -> SOCS:
         if self._lagrangian is None:
             self._diags.error("no Lagrangian: call lagrangian(...)")
         if not self._coordinates:
             self._diags.error("no coordinates")
+        for what, expr in self._expressions():
+            if (bad := bad_constant(expr)) is not None:
+                self._diags.error(f"{what} holds the constant {short_value(bad[0])}, which {bad[1]} "
+                                  "(the generated code computes in doubles)")
         self._diags.raise_if_errors()
         return SOCS(self.name, self.description, tuple(self._coordinates), tuple(self._parameters),
                     tuple(self._definitions), self._lagrangian, tuple(self._kinematic),

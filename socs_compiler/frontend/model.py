@@ -21,10 +21,44 @@ from ..diagnostics import Diagnostics, Location, did_you_mean
 from .syntax import ast
 from . import thermodynamic_form as tf
 from .expressions import ExpressionBuilder, Scope
-from .rules import C_IDENT, Abort, brief, check_name
+from .rules import (C_IDENT, Abort, bad_constant, brief, check_name, double_problem, short_value,
+                    system_name_problem)
 from .socs import (SOCS, reserved_output, Coordinate, Definition, Domain, Equation, InitialValue, Output, Parameter,
                    jet_space, variation_coefficients, vanishes_identically)
 from .thermodynamic_assembly import ThermodynamicAssembly
+
+
+class _DoubleExpressions(ExpressionBuilder):
+    """Expressions whose constants the generated code can hold: every constant
+    subexpression a finite real double (a constant expression, a default or an
+    initial value, is checked as a whole by its statement)."""
+
+    def expr(self, node: ast.Expr, context: str) -> sp.Expr:
+        out = super().expr(node, context)
+        if context != "constant" and (bad := bad_constant(out)) is not None:
+            value, why = bad
+            self.diags.error(f"this expression holds the constant {short_value(value)}, which "
+                             f"{why} (the generated code computes in doubles)", _extent(node))
+            raise Abort()
+        return out
+
+
+def _extent(node: ast.Expr) -> Location:
+    """The span of an expression's tokens on its first line (an operator node's own
+    location is its operator's)."""
+    first = last = node.location
+    todo = [node]
+    while todo:
+        n = todo.pop()
+        loc = getattr(n, "location", None)
+        if isinstance(loc, Location) and loc.line == node.location.line:
+            first = min(first, loc, key=lambda x: x.col)
+            last = max(last, loc, key=lambda x: x.col + x.length)
+        for value in vars(n).values():
+            for v in value if isinstance(value, (tuple, list)) else (value,):
+                if isinstance(v, ast.Expr):
+                    todo.append(v)
+    return first.to(last)
 
 
 class ModelBuilder:
@@ -35,7 +69,7 @@ class ModelBuilder:
         self.diags = diags
         # the names declared so far, shared with the expressions and the thermodynamic form
         self.scope = Scope(spec.broken_names, ahead=_declarations(spec))
-        self.expressions = ExpressionBuilder(self.scope, diags)
+        self.expressions = _DoubleExpressions(self.scope, diags)
         self.assembly = ThermodynamicAssembly(self)
         self.labels: dict[str, Location | None] = {}
         self._deltas: dict | None = None          # δq symbol -> name, built once
@@ -45,9 +79,8 @@ class ModelBuilder:
         name = spec.name
         if name is None and not spec.sections:
             return None      # an empty file, or only a broken header: the parser said so
-        if name is not None and not C_IDENT.match(name):
-            self.diags.error(f"system name '{name}' must be an ASCII identifier (it prefixes "
-                             "every generated C symbol)", spec.name_location)
+        if name is not None and (problem := system_name_problem(name)) is not None:
+            self.diags.error(problem, spec.name_location)
         sections: dict[str, list[ast.Section]] = {}
         for sec in spec.sections:
             key = sec.kind if sec.kind not in ("coordinates", "subsystem") \
@@ -174,6 +207,10 @@ class ModelBuilder:
         if st.relation is None:
             return None
         bound = self.expressions.expr(st.bound, "constant")
+        if not bound.free_symbols and (why := double_problem(bound)) is not None:
+            self.diags.error(f"the domain bound is not a finite double ({short_value(bound)} {why})",
+                             st.span("bound"))
+            raise Abort()
         return Domain(st.relation, bound)
 
     def coordinate(self, sec: ast.Section, st: ast.Statement) -> None:
@@ -207,6 +244,10 @@ class ModelBuilder:
         value = self.expressions.value(st.value)
         if value.free_symbols or not value.is_real:
             self.diags.error(f"default of '{name}' is not a real number", st.span("value"))
+            raise Abort()
+        if (why := double_problem(value)) is not None:
+            self.diags.error(f"default of '{name}' is not a finite double ({short_value(value)} "
+                             f"{why})", st.span("value"))
             raise Abort()
         if domain is not None and not domain.contains(float(value)):
             self.diags.error(f"default {sp.sstr(value)} of '{name}' is outside its domain "
@@ -317,6 +358,10 @@ class ModelBuilder:
         value = self.expressions.value(st.value)
         if value.free_symbols or not value.is_real:
             self.diags.error("initial value is not a real number", st.span("value"))
+            raise Abort()
+        if (why := double_problem(value)) is not None:
+            self.diags.error(f"initial value is not a finite double ({short_value(value)} {why})",
+                             st.span("value"))
             raise Abort()
         coord = self.scope.coordinates[self.scope.jet.index(target.id)]
         if order == 0 and coord.domain is not None and not coord.domain.contains(float(value)):

@@ -8,7 +8,10 @@ expression with the highest derivative each allows, and the rule on names
 
 from __future__ import annotations
 
+import keyword
+import math
 import re
+import sys
 from typing import Callable
 
 import sympy as sp
@@ -76,6 +79,152 @@ def check_name(name: str, what: str, loc: Location | None, diags: Diagnostics) -
         diags.error(f"'{name}' is a reserved word and cannot name a {what}", loc)
         return False
     return True
+
+
+# --------------------------------------------------------------------------
+# Constants in generated code: finite real doubles only
+# --------------------------------------------------------------------------
+def short_value(value: sp.Expr) -> str:
+    """A constant in a few characters: 10^400 as 1.0e+400, not as its 401 digits."""
+    text = sp.sstr(value) if not (value.is_Rational and _big(value)) else ""
+    if text and len(text) <= 24:
+        return text
+    try:
+        return sp.sstr(sp.N(value, 2)).replace("*I", "i")
+    except (ArithmeticError, TypeError, ValueError, RecursionError):
+        return text[:12] + "..." + text[-6:]
+
+
+def _big(x: sp.Rational) -> bool:
+    return max(abs(int(x.p)).bit_length(), int(x.q).bit_length()) > 80
+
+
+def double_problem(value: sp.Expr) -> str | None:
+    """Why a constant (no free symbols) is not a finite real double, in words
+    ('overflows a double', 'is complex', 'is undefined'), or None when it is one or
+    cannot be told (an expression sympy does not evaluate)."""
+    if value in (sp.oo, -sp.oo, sp.zoo):
+        return "is infinite"
+    if value is sp.nan:
+        return "is undefined"
+    if value.is_Rational:
+        try:
+            return None if math.isfinite(float(value)) else "overflows a double"
+        except OverflowError:
+            return "overflows a double"
+    try:
+        v = sp.N(value, 20)
+    except (ArithmeticError, TypeError, ValueError, RecursionError):
+        return "cannot be evaluated"
+    if v.has(sp.nan, sp.zoo):
+        return "is undefined"
+    if v.has(sp.I) or v.is_real is False:
+        return "is complex"
+    if not v.is_Number:
+        return None
+    try:
+        f = float(v)
+    except (OverflowError, TypeError):
+        return "overflows a double"
+    if math.isnan(f):
+        return "is undefined"
+    return None if math.isfinite(f) else "overflows a double"
+
+
+def bad_constant(expr: sp.Expr) -> tuple[sp.Expr, str] | None:
+    """(the constant, why) for a constant subexpression of ``expr`` that the generated
+    code could not hold as a finite real double (1e400, exp(1000), I*pi), or None.
+
+    Every constant subexpression is looked at, the outermost first: a complex one is
+    reported whole (log(-k) is log(k) + I*pi: I*pi), an overflowing one at its
+    innermost overflowing part (2*exp(1000): exp(1000)).
+    """
+    seen: set = set()
+    constant: dict = {}
+
+    def is_constant(e) -> bool:
+        # iteratively, children first (no recursion on deep trees)
+        todo = [(e, False)]
+        while todo:
+            node, ready = todo.pop()
+            if node in constant:
+                continue
+            if node.is_Atom:
+                constant[node] = not node.free_symbols
+            elif ready:
+                constant[node] = all(constant[a] for a in node.args)
+            else:
+                todo.append((node, True))
+                todo.extend((a, False) for a in node.args if a not in constant)
+        return constant[e]
+
+    def search(e) -> tuple[sp.Expr, str] | None:
+        todo = [e]
+        while todo:
+            node = todo.pop()
+            if node in seen:
+                continue
+            seen.add(node)
+            if isinstance(node, sp.Expr) and is_constant(node) \
+                    and not (node.is_Atom and node.is_NumberSymbol):
+                why = double_problem(node)
+                if why == "is complex":
+                    return node, why
+                if why is not None:
+                    return next((inner for a in node.args
+                                 if (inner := search(a)) is not None), (node, why))
+            todo.extend(reversed(node.args))
+        return None
+
+    return search(expr)
+
+
+# --------------------------------------------------------------------------
+# The system's name: it names files beside standard headers and modules
+# --------------------------------------------------------------------------
+C_HEADERS = frozenset(
+    "assert complex ctype errno fenv float inttypes iso646 limits locale math setjmp signal "
+    "stdarg stdbool stddef stdint stdio stdlib string tgmath time wchar wctype "     # C99
+    "stdalign stdatomic stdnoreturn threads uchar".split())                          # C11
+C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto if "
+    "inline int long register restrict return short signed sizeof static struct switch typedef "
+    "union unsigned void volatile while _Bool _Complex _Imaginary _Alignas _Alignof _Atomic "
+    "_Generic _Noreturn _Static_assert _Thread_local".split())
+# the other files that generated code includes or imports, and those beside it in an FMU
+OTHER_FILES = {"numpy": "the Python module numpy", "scipy": "the Python module scipy",
+               "sympy": "the Python module sympy", "Python": "the C header Python.h",
+               "fmi2Functions": "the FMI header fmi2Functions.h",
+               "fmi2FunctionTypes": "the FMI header fmi2FunctionTypes.h",
+               "fmi2TypesPlatform": "the FMI header fmi2TypesPlatform.h",
+               "socs_fmi2": "the FMU's source socs_fmi2.c",
+               "socs_fmi2_model": "the FMU's header socs_fmi2_model.h"}
+
+
+def system_name_problem(name: str) -> str | None:
+    """Why ``name`` cannot name a system, or None.  NAME.h, NAME.c and NAME.py sit
+    beside (and are found before) the standard C headers and Python modules, so a
+    system may not be named like one of them (C headers without case: file systems
+    that ignore case find Math.h for math.h), nor like a Python or C keyword."""
+    if not C_IDENT.match(name):
+        return (f"system name '{name}' must be an ASCII identifier (it prefixes every "
+                "generated C symbol)")
+    clashes = []
+    if name.lower() in C_HEADERS:
+        clashes.append(f"the C header {name.lower()}.h")
+    if name in sys.stdlib_module_names:
+        clashes.append(f"the Python module {name}")
+    other = {k.lower(): v for k, v in OTHER_FILES.items()}.get(name.lower())
+    if other is not None:
+        clashes.append(other)
+    if clashes:
+        return f"system name '{name}' would shadow {' / '.join(clashes)}; choose another"
+    if keyword.iskeyword(name) or name in C_KEYWORDS:
+        return f"system name '{name}' is a {'Python' if keyword.iskeyword(name) else 'C'} keyword; choose another"
+    if name.startswith("__") or re.match(r"_[A-Z]", name):
+        return (f"system name '{name}' is reserved in C (a leading '__' or '_' and a capital "
+                "letter); choose another")
+    return None
 
 
 def brief(exc: BaseException) -> str:
