@@ -830,7 +830,7 @@ def test_output_is_independent_of_the_hash_seed():
 def test_goldens_are_up_to_date(tmp_path):
     sys.path.insert(0, str(ROOT / "tools"))
     from golden import COMMAND, golden_models
-    write_model(golden_models(), tmp_path)
+    write_model(golden_models(), tmp_path, manifest=False)     # as tools/golden.py writes them
     problems = []
     names = sorted(p.name for p in tmp_path.iterdir())
     committed = sorted(p.name for p in GENERATED.iterdir() if p.is_dir()) if GENERATED.is_dir() else []
@@ -968,7 +968,8 @@ def test_compile_specs_writes_all_or_nothing(tmp_path):
     folders, comps = compile_specs(good, tmp_path / "out")
     assert [f.name for f in folders] == ["wagon_isolated", "pendulum_cartesian"]
     assert sorted(p.name for p in (tmp_path / "out" / "wagon_isolated").iterdir()) == \
-        ["wagon_isolated.c", "wagon_isolated.h", "wagon_isolated.json", "wagon_isolated.py"]
+        [".socs-manifest", "wagon_isolated.c", "wagon_isolated.h", "wagon_isolated.json",
+         "wagon_isolated.py"]
     before = sorted(str(p) for p in (tmp_path / "out").rglob("*"))
     folders, comps = compile_specs(good + [str(SPECS / "wagon_bath_no_fourier.socs")],
                                    tmp_path / "out")

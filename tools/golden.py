@@ -39,7 +39,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     outdir = Path(argv[0]) if argv else GENERATED
     models = golden_models()
-    for folder in write_model(models, outdir):
+    # generated/ holds nothing but the goldens: no manifest (the goldens are the four files)
+    for folder in write_model(models, outdir, manifest=False):
         print(f"wrote {folder}")
     # folders of specs that are gone (or no longer determined): NAME/NAME.json marks ours
     names = {m.name for m in models}

@@ -66,10 +66,15 @@ def _parser() -> argparse.ArgumentParser:
         description="Compile each SPEC into DIR/NAME/ holding NAME.h, NAME.c (C99), NAME.py "
                     "(numpy) and NAME.json (metadata). Nothing is written unless every spec "
                     "compiles: a spec with errors, or whose motion is not determined "
-                    "(under-/over-determined), leaves DIR as it was.")
+                    "(under-/over-determined), leaves DIR as it was. DIR/NAME/.socs-manifest "
+                    "lists the files the compiler wrote: a later compile replaces only those "
+                    "and leaves your other files in DIR/NAME/ alone; a DIR/NAME/ that is not "
+                    "empty and has no manifest is refused (exit 1), never deleted. With "
+                    "--target fmu only DIR/NAME.fmu is replaced.")
     cmp.add_argument("specs", nargs="+", metavar="SPEC", help="a .socs file")
     cmp.add_argument("-o", "--output", required=True, metavar="DIR",
-                     help="output folder (created if missing)")
+                     help="output folder (created if missing): each spec writes DIR/NAME/ (or "
+                          "DIR/NAME.fmu), replacing only the files an earlier compile wrote")
     cmp.add_argument("--quiet", "-q", action="store_true",
                      help="print diagnostics only, not the folders written")
     cmp.add_argument("--size", action="append", default=[], metavar="NAME=N",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 
 from ..runtime.compile_cache import compile_spec
-from ..runtime.output import write_model
+from ..runtime.output import OutputFolderError, write_model
 from .messages import EXIT_ERRORS, EXIT_OK, EXIT_USAGE, print_diagnostics, report_counts, size_options
 from .progress import CompileProgress
 
@@ -38,6 +38,9 @@ def cmd_compile(args) -> int:
         return EXIT_ERRORS
     try:
         folders = write_model([c.generated for c in comps], args.output)
+    except OutputFolderError as exc:
+        print(f"socs: error: {exc}; nothing written", file=sys.stderr)
+        return EXIT_ERRORS
     except OSError as exc:
         print(f"socs: error: cannot write {args.output}: {exc.strerror or exc}; "
               "nothing written", file=sys.stderr)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from ..codegen.fmu import FmuError, platform_folder
 from ..runtime.fmu import build_fmu
+from ..runtime.output import staged_copy
 
 
 def command(args, sizes: dict[str, int] | None = None) -> int:
@@ -61,9 +62,7 @@ def command(args, sizes: dict[str, int] | None = None) -> int:
         try:
             out.mkdir(parents=True, exist_ok=True)
             for b in built:
-                tmp = Path(tempfile.mkstemp(prefix=f".{b.name}.", dir=out)[1])
-                shutil.copyfile(b, tmp)
-                finals.append((tmp, out / b.name))
+                finals.append((staged_copy(b, out), out / b.name))    # 0666 & ~umask
             for tmp, final in finals:
                 os.replace(tmp, final)
         except OSError as exc:

@@ -14,7 +14,7 @@ import re
 import sympy as sp
 from sympy.printing.c import C99CodePrinter
 
-from .escape import c_comment, double_literal, not_a_double
+from .escape import c_comment, check_constants, double_literal, not_a_double
 from .generated import EmitError
 from .expression_ir import SCRATCH, Accessors, Assignment, Block, Guard, status_name
 
@@ -57,6 +57,10 @@ class CFormatter(C99CodePrinter):
 
     def _print_DiracDelta(self, expr):
         return "0.0"              # derivative of sign(): zero almost everywhere
+
+    def doprint(self, expr, assign_to=None):
+        check_constants(expr)                 # no inf, nan or complex constant reaches the code
+        return super().doprint(expr, assign_to)
 
     def _print_not_a_double(self, expr):
         raise EmitError(not_a_double(expr))   # C99 would print I, INFINITY or NAN: never

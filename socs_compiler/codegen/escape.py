@@ -8,6 +8,7 @@ from typing import Sequence
 
 import sympy as sp
 
+from ..frontend.rules import bad_constant
 from .generated import EmitError
 
 
@@ -115,6 +116,14 @@ def double_literal(value: sp.Expr) -> str:
     if "e" not in text and "." not in text:
         text += ".0"
     return text
+
+
+def check_constants(expr: sp.Basic) -> None:
+    """EmitError if a constant subexpression of ``expr`` is not a finite real double
+    (the printers call it on every expression: exp(1000) would print as exp(1000))."""
+    bad = bad_constant(expr)
+    if bad is not None:
+        raise EmitError(not_a_double(bad[0]))
 
 
 def not_a_double(value) -> str:

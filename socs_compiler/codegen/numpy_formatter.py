@@ -9,7 +9,7 @@ from __future__ import annotations
 import sympy as sp
 from sympy.printing.numpy import NumPyPrinter
 
-from .escape import double_literal, not_a_double
+from .escape import check_constants, double_literal, not_a_double
 from .generated import EmitError
 from .expression_ir import Accessors, Assignment, Block, Guard, status_name
 
@@ -42,6 +42,10 @@ class NumpyFormatter(NumPyPrinter):
 
     def _print_DiracDelta(self, expr):
         return "0.0"              # derivative of sign(): zero almost everywhere
+
+    def doprint(self, expr, assign_to=None):
+        check_constants(expr)                 # no inf, nan or complex constant reaches the code
+        return super().doprint(expr, assign_to)
 
     def _print_not_a_double(self, expr):
         raise EmitError(not_a_double(expr))   # 1j, numpy.inf, numpy.nan: never in a model

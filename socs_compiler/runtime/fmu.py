@@ -10,9 +10,10 @@ renamed into place.
 from __future__ import annotations
 
 import os
-import shutil
+import stat
 import subprocess
 import tempfile
+import time
 import zipfile
 from pathlib import Path
 
@@ -25,6 +26,7 @@ from ..codegen.fmu import (
     model_description,
     platform_folder,
 )
+from .output import staged_copy
 
 CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden")
 
@@ -42,6 +44,14 @@ def fmi2_include_dir() -> Path:
         raise FmuError(f"the installed FMPy ({folder}) lacks the FMI 2.0 headers "
                        f"{', '.join(missing)}")
     return folder
+
+
+def _add(zf: zipfile.ZipFile, arcname: str, data: str | bytes, mode: int = 0o644) -> None:
+    """An entry of a regular file readable by all (writestr alone gives 0600)."""
+    info = zipfile.ZipInfo(arcname, date_time=time.localtime(time.time())[:6])
+    info.compress_type = zipfile.ZIP_DEFLATED
+    info.external_attr = (stat.S_IFREG | mode) << 16
+    zf.writestr(info, data)
 
 
 def build_fmu(generated, outdir: str | os.PathLike, *, cc: str | None = None) -> Path:
@@ -73,13 +83,12 @@ def build_fmu(generated, outdir: str | os.PathLike, *, cc: str | None = None) ->
                            f"{' '.join(cmd)}\n{proc.stderr.strip()}")
         archive = tmp / f"{name}.fmu"
         with zipfile.ZipFile(archive, "w", zipfile.ZIP_DEFLATED) as zf:
-            zf.writestr("modelDescription.xml", xml)
+            _add(zf, "modelDescription.xml", xml)
             for fname in sorted(sources):
-                zf.writestr(f"sources/{fname}", sources[fname])
-            zf.write(lib, f"binaries/{platform_folder()}/{name}.so")
-            zf.writestr(f"documentation/{name}.json", generated.text(f"{name}.json"))
-        staged = Path(tempfile.mkstemp(prefix=f".{name}.fmu.", dir=outdir)[1])
-        shutil.copyfile(archive, staged)
+                _add(zf, f"sources/{fname}", sources[fname])
+            _add(zf, f"binaries/{platform_folder()}/{name}.so", lib.read_bytes(), 0o755)
+            _add(zf, f"documentation/{name}.json", generated.text(f"{name}.json"))
+        staged = staged_copy(archive, outdir)
     final = outdir / f"{name}.fmu"
     os.replace(staged, final)
     return final
