@@ -237,6 +237,15 @@ def test_the_api_refuses_a_reserved_name_and_an_overflowing_default():
     text = info.value.render()
     assert "would shadow" in text and "default of 'k' is not a finite double" in text
     assert "the Lagrangian holds the constant exp(1000)" in text
+    b = SOCSBuilder("w")
+    x = b.coordinate("x", domain=("<", sp.Integer(10) ** 400))
+    b.initial("x'", sp.Float("1e400"))
+    b.lagrangian(b.der(x) ** 2 / 2)
+    with pytest.raises(CompileError) as info:
+        b.build()
+    text = info.value.render()
+    assert "the domain bound of 'x' is not a finite double (1.0e+400 overflows a double)" in text
+    assert "initial value of 'x'' is not a finite double" in text
 
 
 def test_the_file_name_does_not_name_the_system(write_spec, tmp_path, capsys):

@@ -15,8 +15,8 @@ import sympy as sp
 from sympy.printing.c import C99CodePrinter
 
 from .escape import c_comment, check_constants, double_literal, not_a_double
-from .generated import EmitError
 from .expression_ir import SCRATCH, Accessors, Assignment, Block, Guard, status_name
+from .generated import EmitError
 
 MAX_MUL_POWER = 6              # x**n, |n| <= this, is printed as repeated multiplication
 

@@ -10,8 +10,8 @@ import sympy as sp
 from sympy.printing.numpy import NumPyPrinter
 
 from .escape import check_constants, double_literal, not_a_double
-from .generated import EmitError
 from .expression_ir import Accessors, Assignment, Block, Guard, status_name
+from .generated import EmitError
 
 
 class NumpyFormatter(NumPyPrinter):

@@ -70,6 +70,16 @@ class SOCSBuilder:
         if (problem := system_name_problem(name)) is not None:
             self._diags.error(problem)
 
+    def _domain(self, name: str, domain: tuple[str, object] | None) -> Domain | None:
+        if not domain:
+            return None
+        bound = _as_number(domain[1])
+        if (why := double_problem(bound)) is not None:
+            self._diags.error(f"the domain bound of '{name}' is not a finite double "
+                              f"({short_value(bound)} {why})")
+            return None
+        return Domain(domain[0], bound)
+
     def _jet(self) -> JetSpace:
         return jet_space(self._coordinates)
 
@@ -86,14 +96,14 @@ class SOCSBuilder:
         if group not in GROUPS:
             self._diags.error(f"coordinate group must be M or T, not {group!r}")
         self._declare(name, "coordinate")
-        dom = Domain(domain[0], _as_number(domain[1])) if domain else None
+        dom = self._domain(name, domain)
         self._coordinates.append(Coordinate(name, group, dom, description))
         return self._jet().symbol(name)
 
     def parameter(self, name: str, default, domain: tuple[str, object] | None = None,
                   description: str | None = None) -> sp.Symbol:
         self._declare(name, "parameter")
-        dom = Domain(domain[0], _as_number(domain[1])) if domain else None
+        dom = self._domain(name, domain)
         value = _as_number(default)
         if (why := double_problem(value)) is not None:
             self._diags.error(f"default of '{name}' is not a finite double ({short_value(value)} {why})")
