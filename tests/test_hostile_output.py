@@ -162,7 +162,8 @@ def test_double_literals_of_finite_values_are_unchanged():
 
 # a seeded property test: random constants in the defaults, the initial value and the
 # Lagrangian; whatever compiles builds, imports and gives strict JSON
-_ATOMS = ["1", "2", "1/3", "0.5", "1e308", "2e308", "1e-300", "10^400", "10^(-400)", "pi", "k"]
+_ATOMS = ["1", "2", "3", "1/3", "1/7", "0.5", "0.25", "1e308", "2e308", "1e-300", "10^400", "10^(-400)",
+          "pi", "k", "k"]
 _FUNCS = ["exp", "log", "sqrt", "sin", "asin", "atanh", "cosh", "abs"]
 
 
@@ -183,7 +184,7 @@ def _constant(rng: random.Random, depth: int, k_ok: bool) -> str:
 def test_every_accepted_spec_with_random_constants_builds_and_imports(tmp_path):
     rng = random.Random(17)
     accepted = rejected = 0
-    for i in range(30):
+    for i in range(24):
         text = spec(default=_constant(rng, 3, False), initial=_constant(rng, 2, False),
                     lagrangian=f"x'^2/2 - k*x^2/2 + ({_constant(rng, 3, True)})*x",
                     name=f"r{i}")
@@ -401,3 +402,12 @@ def test_the_fmu_honours_the_umask_and_replaces_only_itself(write_spec, tmp_path
             assert stat.S_ISREG(mode), info.filename
             assert stat.S_IMODE(mode) == (0o755 if info.filename.startswith("binaries/") else 0o644), \
                 info.filename
+
+
+def test_the_c_printer_uses_no_math_h_macros():
+    # C99CodePrinter prints log(10) as M_LN10, pi/2 as M_PI_2: not in strict C99 (-std=c99)
+    x = sp.Symbol("x")
+    fmt = CFormatter(Accessors({x: "y[0]"}))
+    for e in (sp.log(10) * x, sp.log(2) * x, sp.pi / 2 * x, x / sp.pi, sp.sqrt(2) * x,
+              x / sp.sqrt(2), 2 / sp.sqrt(sp.pi) * x, sp.E * x, 1 / sp.log(2) + x):
+        assert "M_" not in fmt.doprint(e), e

@@ -24,6 +24,9 @@ MAX_MUL_POWER = 6              # x**n, |n| <= this, is printed as repeated multi
 class CFormatter(C99CodePrinter):
     """C99: doubles, integer powers as products, no M_PI (not in strict C99)."""
 
+    # no math.h macros (M_LN10 for log(10), M_PI_2 for pi/2, M_SQRT2, ...): strict C99 has none
+    math_macros: dict = {}
+
     def __init__(self, accessors: Accessors):
         super().__init__()
         self.accessors = accessors

@@ -8,7 +8,7 @@ from typing import Sequence
 
 import sympy as sp
 
-from ..frontend.rules import bad_constant
+from ..frontend.rules import bad_constant, short_value
 from .generated import EmitError
 
 
@@ -108,7 +108,7 @@ def double_literal(value: sp.Expr) -> str:
     """
     try:
         f = float(sp.N(value, 30))
-    except (OverflowError, TypeError, ValueError):     # a huge integer, a complex number
+    except Exception:            # noqa: BLE001 - a huge integer, a complex number, sympy failing
         f = None
     if f is None or not math.isfinite(f):
         raise EmitError(not_a_double(value))
@@ -128,12 +128,11 @@ def check_constants(expr: sp.Basic) -> None:
 
 def not_a_double(value) -> str:
     """The message of EmitError on a constant that is not a finite real double."""
-    text = sp.sstr(value)
-    text = text if len(text) <= 40 else text[:20] + "..." + text[-8:]
+    text = short_value(value)
     try:
         v = sp.N(value, 15)
         kind = ("is undefined" if v.has(sp.nan) else
                 "is complex" if v.has(sp.I, sp.zoo) or v.is_real is False else "overflows a double")
-    except (ArithmeticError, TypeError, ValueError):
+    except Exception:            # noqa: BLE001 - sympy on a hostile constant
         kind = "is not a finite real double"
     return f"the constant {text} {kind}, and the generated code computes in doubles"

@@ -86,13 +86,16 @@ def check_name(name: str, what: str, loc: Location | None, diags: Diagnostics) -
 # --------------------------------------------------------------------------
 def short_value(value: sp.Expr) -> str:
     """A constant in a few characters: 10^400 as 1.0e+400, not as its 401 digits."""
-    text = sp.sstr(value) if not (value.is_Rational and _big(value)) else ""
+    try:
+        text = sp.sstr(value) if not (value.is_Rational and _big(value)) else ""
+    except ValueError:           # an integer past Python's 4300-digit str limit
+        text = ""
     if text and len(text) <= 24:
         return text
     try:
         return sp.sstr(sp.N(value, 2)).replace("*I", "i")
-    except (ArithmeticError, TypeError, ValueError, RecursionError):
-        return text[:12] + "..." + text[-6:]
+    except Exception:            # noqa: BLE001 - sympy on a hostile constant
+        return text[:12] + "..." + text[-6:] if text else "a huge constant"
 
 
 def _big(x: sp.Rational) -> bool:
@@ -112,9 +115,12 @@ def double_problem(value: sp.Expr) -> str | None:
             return None if math.isfinite(float(value)) else "overflows a double"
         except OverflowError:
             return "overflows a double"
+    if not value.is_Atom and any(double_problem(a) is not None
+                                 for a in value.atoms(sp.Rational, sp.Float)):
+        return "holds a number that overflows a double"      # and sp.N might not return
     try:
         v = sp.N(value, 20)
-    except (ArithmeticError, TypeError, ValueError, RecursionError):
+    except Exception:            # noqa: BLE001 - sympy on a hostile constant (KeyError seen)
         return "cannot be evaluated"
     if v.has(sp.nan, sp.zoo):
         return "is undefined"
@@ -157,6 +163,12 @@ def bad_constant(expr: sp.Expr) -> tuple[sp.Expr, str] | None:
                 todo.append((node, True))
                 todo.extend((a, False) for a in node.args if a not in constant)
         return constant[e]
+
+    # a number that overflows is reported first, and no constant holding one is evaluated
+    # (sp.N(exp(10^9999)) would not return)
+    for atom in expr.atoms(sp.Rational, sp.Float):
+        if (why := double_problem(atom)) is not None:
+            return atom, why
 
     def search(e) -> tuple[sp.Expr, str] | None:
         todo = [e]
