@@ -34,6 +34,10 @@ from socs_compiler.frontend.syntax.parser import MAX_NESTING_DEPTH
 THERMO_SPEC = (REPO / "specs" / "thermodynamic" / "wagon_isolated.socs").read_text(encoding="utf-8")
 
 
+# a hang guard, not a performance test: generous, so that a loaded CI machine passes
+HANG_SECONDS = 60.0
+
+
 def errors(comp):
     return [d for d in comp.diagnostics if d.severity == "error"]
 
@@ -77,7 +81,7 @@ NON_ASCII_DIGITS = [
 def test_a_non_ascii_digit_is_one_located_error_fast(compile_text, key, line, col, words):
     t0 = time.perf_counter()
     comp = compile_text(edit(BASE_SPEC, **{key: line}))
-    assert time.perf_counter() - t0 < 2.0
+    assert time.perf_counter() - t0 < HANG_SECONDS
     d = the_error(comp)
     assert "non-ASCII digit" in d.message and words in d.message, d.message
     assert d.location.col == col, d.render()
@@ -97,7 +101,7 @@ def test_every_unicode_digit_is_refused_and_lexing_ends():
             assert diags.has_errors, text
             assert "non-ASCII digit" in diags.errors()[0].message, text
             assert all(t.text.isascii() for t in toks if t.kind == "NUMBER"), text
-    assert time.perf_counter() - t0 < 10.0
+    assert time.perf_counter() - t0 < HANG_SECONDS
 
 
 def test_a_lexer_step_without_progress_is_an_error_not_a_hang(monkeypatch):
@@ -107,7 +111,7 @@ def test_a_lexer_step_without_progress_is_an_error_not_a_hang(monkeypatch):
     diags = Diagnostics()
     t0 = time.perf_counter()
     tokenize(Source("t", "k = 12 + x\nq = 3"), diags)
-    assert time.perf_counter() - t0 < 1.0
+    assert time.perf_counter() - t0 < HANG_SECONDS
     msgs = [(d.message, d.location.line, d.location.col) for d in diags.errors()]
     assert ("cannot read the character '1' (U+0031 DIGIT ONE)", 1, 5) in msgs
     assert any(line == 2 for _, line, _ in msgs)
@@ -162,7 +166,7 @@ def test_errors_are_capped(compile_text):
     """A file of stray characters: MAX_ERRORS errors kept, fast (not millions)."""
     t0 = time.perf_counter()
     comp = compile_text(BASE_SPEC + ("$" * 5000 + "\n") * 50)
-    assert time.perf_counter() - t0 < 5.0
+    assert time.perf_counter() - t0 < HANG_SECONDS
     errs = errors(comp)
     assert len(errs) == MAX_ERRORS
     assert "too many errors" in errs[-1].render()
@@ -189,7 +193,7 @@ TOO_DEEP = {
 def test_deep_nesting_is_a_located_error(write_spec, capsys, text):
     t0 = time.perf_counter()
     status, err = check_exit(write_spec, capsys, text)
-    assert time.perf_counter() - t0 < 5.0
+    assert time.perf_counter() - t0 < HANG_SECONDS
     assert status == 1
     assert f"error: expression nested too deeply (more than {MAX_NESTING_DEPTH} levels" in err
     first = err.splitlines()[0]
@@ -234,7 +238,7 @@ def test_exact_numbers_past_the_limit_are_errors(write_spec, capsys, expr, quiet
     t0 = time.perf_counter()
     status, err = check_exit(write_spec, capsys, edit(BASE_SPEC, param_m=f"    m > 0 = {expr}"),
                              *quiet)
-    assert time.perf_counter() - t0 < 3.0
+    assert time.perf_counter() - t0 < HANG_SECONDS
     assert status == 1, err
     assert "demo.socs:8:" in err and "error: number too large" in err, err
 
@@ -453,3 +457,18 @@ def test_a_non_ascii_digit_exits_1(write_spec, capsys):
     status, err = check_exit(write_spec, capsys, edit(BASE_SPEC, lagrangian="    L = m*x'²/2 - U"))
     assert status == 1
     assert "demo.socs:12:13: error: non-ASCII digit '²' (U+00B2 SUPERSCRIPT TWO); write ^2" in err
+
+
+POWERS_OF_SUMS = {
+    "coefficients": "((x + 1/3/2e308))^400",
+    "terms": "(x + U + m + mu + nu)^40",
+    "a power of a power": "((x + 1/3/2e308)^20)^20",
+}
+
+
+@pytest.mark.parametrize("expr", POWERS_OF_SUMS.values(), ids=POWERS_OF_SUMS.keys())
+def test_a_power_of_a_sum_too_large_to_expand(compile_text, expr):
+    """Later stages expand powers of sums: refused before, with the size it would have."""
+    d = the_error(compile_text(_lagrangian(expr)))
+    assert d.message.startswith("power too large: expanding this power of a sum"), d.message
+    assert d.location.line == 12

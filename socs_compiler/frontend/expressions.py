@@ -19,7 +19,7 @@ import sympy as sp
 from ..diagnostics import Diagnostics, Location, did_you_mean
 from ..symbolic.jet import TIME, JetSpace, derivative_name
 from .rules import (CONSTANTS, CONTEXT_LIMIT, CONTEXT_WHAT, FUNCTIONS, MAX_DERIVATIVE_ORDER,
-                    MAX_NUMBER_DIGITS, MAX_SYMBOLIC_EXPONENT, Abort, brief, SPECIAL_FUNCTIONS)
+                    MAX_EXPANDED_TERMS, MAX_NUMBER_DIGITS, MAX_SYMBOLIC_EXPONENT, Abort, brief, SPECIAL_FUNCTIONS)
 from .socs import Coordinate, Definition, Parameter, has_variation, multiplier_symbol
 from .syntax import ast
 from .syntax.confusables import name_hint
@@ -254,6 +254,8 @@ class ExpressionBuilder:
             self.diags.error(f"exponent too large ({_short(exp)}; at most {MAX_SYMBOLIC_EXPONENT})",
                              node.location)
             raise Abort()
+        if exp.is_Integer and abs(exp) > 1:
+            self._check_expansion(node, base, int(abs(exp)))
         if exp.is_Rational and base.is_number:
             # a constant base that is not a plain number (sqrt(10^999)): sympy may
             # compute the power exactly, (sqrt(10^999))^1000 = 10^499500
@@ -263,6 +265,27 @@ class ExpressionBuilder:
                                  f"(at most {MAX_NUMBER_DIGITS})", node.location)
                 raise Abort()
         return sp.Pow(base, exp)
+
+    def _check_expansion(self, node, base: sp.Expr, n: int) -> None:
+        """A power of a sum is expanded by later stages (euler_lagrange, expand_terms):
+        refuse one whose expansion has too many terms or too large coefficients,
+        ((k + 1/3/2e308))^400 would otherwise build 400 coefficients of 10^5 digits."""
+        if base.is_Pow and base.exp.is_Integer:
+            base, n = base.base, n * int(abs(base.exp))
+        if not base.is_Add or base.is_number:
+            return
+        m = len(base.args)
+        terms = math.comb(n + m - 1, m - 1)
+        coefficients = [t.as_coeff_Mul()[0] for t in base.args]
+        digits = n * max(_digits(c) if c.is_Rational else 17 for c in coefficients) \
+            + n * math.log10(m)
+        if terms > MAX_EXPANDED_TERMS or digits > MAX_NUMBER_DIGITS:
+            what = (f"{_about(terms)} terms (at most {MAX_EXPANDED_TERMS})"
+                    if terms > MAX_EXPANDED_TERMS else
+                    f"coefficients of {_about(digits)} digits (at most {MAX_NUMBER_DIGITS})")
+            self.diags.error(f"power too large: expanding this power of a sum of {m} terms "
+                             f"to the {n} gives {what}", node.location)
+            raise Abort()
 
     def _multiplier(self, node: ast.Call, ctx: str) -> sp.Expr:
         """multiplier(label): the Lagrange multiplier of the C_V row ``label``."""

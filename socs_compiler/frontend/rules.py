@@ -42,6 +42,7 @@ MAX_DERIVATIVE_ORDER = 2          # SOCS: constraints in q, q', q''
 # past which Python refuses to print an integer
 MAX_NUMBER_DIGITS = 1000
 MAX_SYMBOLIC_EXPONENT = 1000      # x^n with larger integer n would make expand() hang
+MAX_EXPANDED_TERMS = 10_000          # terms of an expanded power of a sum ((a+b+c)^n)
 
 C_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
