@@ -63,6 +63,8 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--specs", choices=("small", "all"), default="small")
     ap.add_argument("--limit", type=float, default=120.0, help="seconds per mutant")
+    ap.add_argument("--max-seconds", type=float, default=None,
+                    help="stop after this long; the counts say how many mutants ran")
     ap.add_argument("--out", default=str(REPO / "benchmarks" / "results_fuzz.json"))
     args = ap.parse_args(argv)
     specs = _specs(args.specs)
@@ -71,6 +73,7 @@ def main(argv=None) -> int:
     counts = collections.Counter()
     failures = []
     clock = time.perf_counter()
+    ran = 0
     with multiprocessing.Pool(args.jobs, initializer=_init) as pool:
         for k, (seed, spec, ops, o) in enumerate(pool.imap_unordered(_one, jobs, chunksize=4)):
             counts[f"exit {o.status}"] += 1
@@ -83,10 +86,15 @@ def main(argv=None) -> int:
                 failures.append({"seed": seed, "spec": spec, "edits": list(ops),
                                  "status": o.status, "built": o.built,
                                  "imported": o.imported, "detail": o.detail[-600:]})
-            if (k + 1) % 500 == 0:
-                print(f"{k + 1} mutants, {time.perf_counter() - clock:.0f} s: {dict(counts)}",
+            ran = k + 1
+            if ran % 500 == 0:
+                print(f"{ran} mutants, {time.perf_counter() - clock:.0f} s: {dict(counts)}",
                       flush=True)
-    result = {"mutants": args.mutants, "first_seed": args.first_seed, "specs": args.specs,
+            if args.max_seconds is not None and time.perf_counter() - clock > args.max_seconds:
+                pool.terminate()
+                break
+    result = {"mutants": ran, "asked": args.mutants, "first_seed": args.first_seed,
+              "specs": args.specs,
               "jobs": args.jobs, "seconds": round(time.perf_counter() - clock, 1),
               "counts": dict(sorted(counts.items())), "failures": failures}
     Path(args.out).write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
