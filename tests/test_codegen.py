@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ctypes
 import filecmp
+import hashlib
 import importlib.util
 import json
 import math
@@ -804,27 +805,27 @@ def test_write_model_is_atomic(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m"]
 
 
-_DIGEST = """
-import hashlib, sys
+_DIGESTS = """
+import hashlib, json, sys
 sys.path.insert(0, {tools!r})
 from golden import golden_models
-h = hashlib.sha256()
-for m in golden_models():
-    for name, text in m.files:
-        h.update(name.encode()); h.update(text.encode())
-print(h.hexdigest())
+print(json.dumps({{f"{{m.name}}/{{name}}": hashlib.sha256(text.encode()).hexdigest()
+                  for m in golden_models() for name, text in m.files}}))
 """
 
 
 @pytest.mark.slow
 def test_output_is_independent_of_the_hash_seed():
-    digests = set()
-    for seed in ("0", "4242"):
-        env = dict(os.environ, PYTHONHASHSEED=seed)
-        proc = subprocess.run([sys.executable, "-c", _DIGEST.format(tools=str(ROOT / "tools"))], env=env,
-                              capture_output=True, text=True, check=True)
-        digests.add(proc.stdout.strip())
-    assert len(digests) == 1
+    """The goldens built in a fresh interpreter with another hash seed are the committed
+    files (test_goldens_are_up_to_date builds them with this process's seed)."""
+    env = dict(os.environ, PYTHONHASHSEED="4242")
+    proc = subprocess.run([sys.executable, "-c", _DIGESTS.format(tools=str(ROOT / "tools"))],
+                          env=env, capture_output=True, text=True, check=True)
+    built = json.loads(proc.stdout)
+    committed = {p.relative_to(GENERATED).as_posix():
+                 hashlib.sha256(p.read_text(encoding="utf-8").encode()).hexdigest()
+                 for p in sorted(GENERATED.glob("*/*")) if p.is_file()}
+    assert built == committed
 
 
 def test_goldens_are_up_to_date(tmp_path):

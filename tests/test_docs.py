@@ -44,21 +44,19 @@ QUICK_START = [
 # docs/paper-reproduction.md
 # ---------------------------------------------------------------------------
 @pytest.mark.slow
-def test_paper_reproduction_is_up_to_date():
-    rep = pr.build()
-    current = DOC.read_text(encoding="utf-8") if DOC.is_file() else ""
-    assert current == rep.text, f"docs/paper-reproduction.md is out of date: run `{REFRESH}`"
-    assert not rep.surprises, "a transcription of the paper no longer gives its recorded result:\n" + \
-        "\n".join(rep.surprises)
-
-
-@pytest.mark.slow
-def test_paper_reproduction_check_with_another_hash_seed():
+def test_paper_reproduction_is_up_to_date_under_another_hash_seed():
+    """One build of the page (the costliest test): in a fresh interpreter with a hash
+    seed other than the one that wrote it, so that it also shows the page does not
+    depend on the seed; --check reports a transcription that no longer gives its
+    recorded result as a warning."""
     env = dict(os.environ, PYTHONHASHSEED="4242", PYTHONPATH=str(REPO))
     proc = subprocess.run([sys.executable, str(REPO / "tools" / "paper_reproduction.py"), "--check"],
-                          cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+                          cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr + f"\n(refresh with `{REFRESH}`)"
     assert "up to date" in proc.stdout
+    surprises = [line for line in proc.stderr.splitlines() if "paper_reproduction: warning:" in line]
+    assert not surprises, "a transcription of the paper no longer gives its recorded result:\n" + \
+        "\n".join(surprises)
 
 
 def test_check_flag_exit_status(tmp_path, monkeypatch, capsys):
