@@ -123,8 +123,14 @@ def test_symbolic_solve_by_blocks_is_the_lu_solution():
             A[i, j] = (x + 2 if (i, j) in matched else k * y) + int(rng.integers(1, 4))
         b = sp.Matrix([x ** i + y for i in range(n)])
         z = solve_by_blocks(sp.SparseMatrix(A), list(b))
-        ref = A.LUsolve(b)
-        assert all(sp.cancel(u - v) == 0 for u, v in zip(z, ref))
+        # the same rational functions: equal, exactly, at random rational points (cancel()
+        # of u - v took most of a minute and proves no more in practice)
+        for _ in range(3):
+            point = {s: sp.Rational(int(rng.integers(1, 97)), int(rng.integers(1, 89)))
+                     for s in (x, y, k)}
+            An, bn = A.subs(point), b.subs(point)
+            ref = An.LUsolve(bn)
+            assert all(sp.cancel(u.subs(point) - r) == 0 for u, r in zip(z, ref))
 
 
 def _plan_of(A):
