@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import ctypes
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -56,17 +55,6 @@ def fmus(tmp_path_factory):
                  *[str(SPECS_DIR / f"{n}.socs") for n in NAMES]])
     assert code == 0
     return {n: out / f"{n}.fmu" for n in NAMES}
-
-
-@pytest.fixture(scope="module", autouse=True)
-def cache_dir(tmp_path_factory):
-    old = os.environ.get("SOCS_CACHE_DIR")
-    os.environ["SOCS_CACHE_DIR"] = str(tmp_path_factory.mktemp("socs-cache"))
-    yield
-    if old is None:
-        os.environ.pop("SOCS_CACHE_DIR", None)
-    else:
-        os.environ["SOCS_CACHE_DIR"] = old
 
 
 def test_the_paper_systems_are_exported():

@@ -10,7 +10,6 @@ ODE y' = f(t, y) integrated by scipy (socs_compiler.simulate).
 
 from __future__ import annotations
 
-import os
 
 import numpy as np
 import pytest
@@ -38,17 +37,6 @@ def _determined():
 
 
 SPECS = _determined()          # every spec of specs/ whose motion is determined
-
-
-@pytest.fixture(scope="module", autouse=True)
-def cache_dir(tmp_path_factory):
-    old = os.environ.get("SOCS_CACHE_DIR")
-    os.environ["SOCS_CACHE_DIR"] = str(tmp_path_factory.mktemp("socs-cache"))
-    yield
-    if old is None:
-        os.environ.pop("SOCS_CACHE_DIR", None)
-    else:
-        os.environ["SOCS_CACHE_DIR"] = old
 
 
 def integrate_with_ida(model, t, y0, p, rtol=1e-10, atol=1e-12):
