@@ -268,6 +268,9 @@ def test_cli_size_option(tmp_path, capsys):
     assert '"x_6"' in meta and '"x_7"' not in meta
     assert cli.main(["check", "-q", "--size", "N=two", spec]) == 2
     assert "--size N=two: a size is a non-negative integer" in capsys.readouterr().err
+    for odd in ("\u0664", "\uff13", "9" * 13):          # Arabic-Indic 4, full-width 3, too long
+        assert cli.main(["check", "-q", "--size", f"N={odd}", spec]) == 2
+        assert "of ASCII digits (at most 12)" in capsys.readouterr().err
     assert cli.main(["check", "-q", "--size", "M=2", spec]) == 1
     assert "error: no size 'M' in the spec's 'sizes' section (sizes: N)" in capsys.readouterr().err
 

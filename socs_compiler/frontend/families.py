@@ -445,8 +445,10 @@ def size_overrides(items, option: str = "--size") -> dict[str, int]:
         name, value = name.strip(), value.strip()
         if not eq or not name or not value:
             raise ValueError(f"{option} {item!r}: expected NAME=INTEGER, e.g. {option} N=100")
-        if not value.isdigit():
-            raise ValueError(f"{option} {name}={value}: a size is a non-negative integer")
+        # ASCII digits only, as in specs ('٤'.isdigit() is true), and a bounded length
+        if not (value.isascii() and value.isdigit()) or len(value) > 12:
+            raise ValueError(f"{option} {name}={value}: a size is a non-negative integer "
+                             "of ASCII digits (at most 12)")
         out[name] = int(value)
     return out
 
