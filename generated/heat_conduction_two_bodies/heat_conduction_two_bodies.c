@@ -166,6 +166,35 @@ int heat_conduction_two_bodies_jac(double t, const double *y, const double *p, d
     return heat_conduction_two_bodies_OK;
 }
 
+/* ---- df/dp: the chain rows are zero, the rows of the highest derivatives are
+   dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
+/* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
+   differentiated at compile time, so no solve is needed */
+int heat_conduction_two_bodies_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    int k, status;
+    status = heat_conduction_two_bodies_domain(t, y, p);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    for (k = 0; k < heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NP; ++k)      /* the structural nonzeros only */
+        dfdp[k] = 0.0;
+    const double tmp0 = y[0]*p[2]/(p[0]*p[0]);
+    const double tmp1 = y[1]*p[2]/(p[1]*p[1]);
+    const double tmp2 = y[1]/p[1] - y[0]/p[0];
+    dfdp[0] = tmp0;  /* df[0]/dC_1 */
+    dfdp[1] = -tmp1;  /* df[0]/dC_2 */
+    dfdp[2] = tmp2;  /* df[0]/dkappa */
+    dfdp[4] = -tmp0;  /* df[1]/dC_1 */
+    dfdp[5] = tmp1;  /* df[1]/dC_2 */
+    dfdp[6] = -tmp2;  /* df[1]/dkappa */
+#ifndef heat_conduction_two_bodies_UNCHECKED
+    if (!heat_conduction_two_bodies_finite_(dfdp, heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NP))
+        return heat_conduction_two_bodies_ERR_NONFINITE;
+#endif
+    (void)k;
+    return heat_conduction_two_bodies_OK;
+}
+
 int heat_conduction_two_bodies_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     double z[2];

@@ -9,7 +9,8 @@
  * All arrays are caller-allocated doubles; the functions are reentrant,
  * use no mutable globals (only read-only index tables, static const), no heap
  * and no I/O, and need only <math.h> (C99).  Stack use is O(NZ + nonzeros of
- * dz/dy) in rhs, jac and jac_sparse (no NY x NY or NZ x NZ arrays); init holds
+ * dz/dy) in rhs, jac and jac_sparse, O(NZ + nonzeros of dz/dp) in jac_p (no
+ * NY x NY or NZ x NZ arrays); init holds
  * its work arrays (sparse: O(nonzeros of dF/dy and of the envelope of its normal
  * matrix), 85 doubles here) on the stack only when they are small
  * (else see init_work).
@@ -18,6 +19,7 @@
  *   heat_conduction_two_bodies_rhs(t, y, p, dydt): the reduced first-order ODE y' = f(t, y)
  *   heat_conduction_two_bodies_jac(t, y, p, J): df/dy, dense
  *   heat_conduction_two_bodies_jac_sparse(t, y, p, values): df/dy, compressed sparse column
+ *   heat_conduction_two_bodies_jac_p(t, y, p, dfdp): df/dp, dense (the parameter Jacobian, for sensitivities)
  *   heat_conduction_two_bodies_coordinates(t, y, p, q, qd): every coordinate and velocity from the state
  *   heat_conduction_two_bodies_invariants(t, y, p, r): residuals of the original constraints (drift monitor)
  *   heat_conduction_two_bodies_outputs(t, y, p, out): the Lagrangian's energy, then the spec's outputs
@@ -39,6 +41,10 @@
  *   values[heat_conduction_two_bodies_JAC_NNZ]  jac_sparse: the structural nonzeros of df/dy, compressed sparse
  *                    column (CSC) with the pattern heat_conduction_two_bodies_JAC_CSC_COLPTR, _ROWIND (for
  *                    large systems: no NY x NY storage); entries outside it are zero
+ *   dfdp[heat_conduction_two_bodies_NY*heat_conduction_two_bodies_NP]  jac_p: df/dp, dense, row-major: dfdp[i*heat_conduction_two_bodies_NP + k] = df_i/dp_k
+ *                    (the chain rows are zero; the rows of the highest derivatives are
+ *                    dz/dp = A^{-1}(db/dp - (dA/dp) z), with the factors of A z = b);
+ *                    forward sensitivities S = dy/dp solve S' = J S + dfdp
  *   q[heat_conduction_two_bodies_NQ], qd[heat_conduction_two_bodies_NQ]  every coordinate and its velocity
  *   r[heat_conduction_two_bodies_NINV]    residuals of the constraints kept as invariants (0 on exact solutions)
  *   out[heat_conduction_two_bodies_NOUT]  outputs: the Lagrangian's energy first, then the spec's outputs
@@ -78,6 +84,58 @@
  * argument of log/sqrt/pow outside its domain, a singular A, or a result that
  * is not finite.  On error the output arrays are incomplete: never use them.
  *
+ * Status codes: recoverable ones come from the state (an integrator rejects the
+ * step and retries a smaller one; FMI: fmi2Discard); fatal ones from the
+ * parameters or the call (no step size helps: stop and report).  A recoverable
+ * status at a state the integrator has already accepted is fatal too.
+ * The statuses (heat_conduction_two_bodies_ and the name), with heat_conduction_two_bodies.json's "status_kinds":
+ *   name                  value kind         meaning
+ *   OK                    0     ok           success
+ *   ERR_STATE_DOMAIN      1     recoverable  a coordinate computed from y is outside its declared domain
+ *   ERR_PARAMETER_DOMAIN  2     fatal        a parameter is outside its declared domain
+ *   ERR_ARGUMENT          3     recoverable  the argument of log/sqrt/pow/asin/... is outside its domain
+ *   ERR_SINGULAR          4     recoverable  A of A(t, y) z = b(t, y) (or a pivot) is singular at this state
+ *   ERR_NONFINITE         5     recoverable  a result (or an input) is inf or NaN
+ *   ERR_INIT              6     fatal        init: no consistent state found from this guess
+ *   ERR_WORKSPACE         7     fatal        init: the work arrays would not fit on the stack (use init_work)
+ *
+ * The nonzero statuses each function can return (at most these):
+ *   heat_conduction_two_bodies_rhs, heat_conduction_two_bodies_jac, heat_conduction_two_bodies_jac_sparse, heat_conduction_two_bodies_jac_p:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   heat_conduction_two_bodies_coordinates:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   heat_conduction_two_bodies_invariants:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT
+ *   heat_conduction_two_bodies_outputs:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   heat_conduction_two_bodies_residual, heat_conduction_two_bodies_residual_jac:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   heat_conduction_two_bodies_socs_residual, heat_conduction_two_bodies_socs_residual_jac:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   heat_conduction_two_bodies_init:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE, ERR_INIT
+ *   heat_conduction_two_bodies_init_work:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE, ERR_INIT
+ *
+ * Compiler flags: do not build heat_conduction_two_bodies.c with -ffast-math (nor -Ofast, nor
+ * -ffinite-math-only, which -ffast-math implies).  The compiler then assumes
+ * that no value is NaN or inf: it folds isfinite() to true and the finiteness
+ * sweeps (x * 0 == 0) to "finite", and drops the NaN branch of the domain
+ * checks, so NaN/inf inputs and overflowing results return heat_conduction_two_bodies_OK silently.
+ * Measured with gcc 12 (-O3 -ffast-math, -O2 -ffinite-math-only, -Ofast): a
+ * NaN or inf state and a NaN parameter return OK (without these flags:
+ * ERR_STATE_DOMAIN, ERR_NONFINITE, ERR_PARAMETER_DOMAIN); a finite state
+ * outside its domain still returns ERR_STATE_DOMAIN.  Such a build defines
+ * __FINITE_MATH_ONLY__ to 1 (gcc, clang), which a build can test.  -O2 and -O3
+ * alone keep every check.
+ *
+ * ABI version: heat_conduction_two_bodies_ABI_VERSION (1) is bumped on any incompatible change of
+ * the functions' signatures, the layout of their arrays or the meaning of the
+ * status codes; a program can check it, e.g.
+ *   #if heat_conduction_two_bodies_ABI_VERSION != 1
+ *   #error "heat_conduction_two_bodies.h: regenerate, or adapt to the new ABI"
+ *   #endif
+ *
  * Names: the macros heat_conduction_two_bodies_*_NAMES expand to brace initialisers of string
  * literals, terminated by a null pointer (so that an empty list is valid C),
  * e.g.  static const char *const names[] = heat_conduction_two_bodies_STATE_NAMES;
@@ -95,6 +153,9 @@
 #ifndef heat_conduction_two_bodies_H_INCLUDED
 #define heat_conduction_two_bodies_H_INCLUDED
 
+/* the version of this interface (see "ABI version" above) */
+#define heat_conduction_two_bodies_ABI_VERSION 1
+
 #define heat_conduction_two_bodies_NY 2
 #define heat_conduction_two_bodies_NZ 2
 #define heat_conduction_two_bodies_NQ 6
@@ -108,7 +169,7 @@
 #define heat_conduction_two_bodies_INIT_NWORK 85
 #define heat_conduction_two_bodies_INIT_NIWORK 97
 
-/* status codes */
+/* status codes (recoverable or fatal: see the table above) */
 #define heat_conduction_two_bodies_OK 0
 #define heat_conduction_two_bodies_ERR_STATE_DOMAIN 1
 #define heat_conduction_two_bodies_ERR_PARAMETER_DOMAIN 2
@@ -166,6 +227,7 @@ extern "C" {
 int heat_conduction_two_bodies_rhs(double t, const double *y, const double *p, double *dydt);
 int heat_conduction_two_bodies_jac(double t, const double *y, const double *p, double *J);
 int heat_conduction_two_bodies_jac_sparse(double t, const double *y, const double *p, double *values);
+int heat_conduction_two_bodies_jac_p(double t, const double *y, const double *p, double *dfdp);
 int heat_conduction_two_bodies_coordinates(double t, const double *y, const double *p, double *q, double *qd);
 int heat_conduction_two_bodies_invariants(double t, const double *y, const double *p, double *r);
 int heat_conduction_two_bodies_outputs(double t, const double *y, const double *p, double *out);

@@ -144,6 +144,23 @@ def _jac(t, y, p, status):
     return J
 
 
+def _jac_p(t, y, p, status):
+    """df/dp (NY, NP, N): zero in the chain rows, dz/dp = A^{-1} (db/dp - (dA/dp) z)
+    in the rows of the highest derivatives (here the derivatives of their closed forms)."""
+    n = status.shape[0]
+    out = numpy.zeros((NY, NP, n))
+    tmp0 = y[0]*p[2]/p[0]**2
+    tmp1 = y[1]*p[2]/p[1]**2
+    tmp2 = y[1]/p[1] - y[0]/p[0]
+    out[0, 0] = tmp0  # df[0]/dC_1
+    out[0, 1] = -tmp1  # df[0]/dC_2
+    out[0, 2] = tmp2  # df[0]/dkappa
+    out[1, 0] = -tmp0  # df[1]/dC_1
+    out[1, 1] = tmp1  # df[1]/dC_2
+    out[1, 2] = -tmp2  # df[1]/dkappa
+    return out
+
+
 def _coordinates(t, y, p, status):
     z, A = _highest(t, y, p, status)
     out = numpy.empty((2 * NQ, status.shape[0]))
@@ -316,6 +333,11 @@ def rhs(t, y, p=None, *, with_status=False):
 def jac(t, y, p=None, *, with_status=False):
     """df/dy: shape (NY, NY) or (NY, NY, N), J[i, j] = df_i/dy_j."""
     return _call("jac", _jac, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p(t, y, p=None, *, with_status=False):
+    """df/dp: shape (NY, NP) or (NY, NP, N), dfdp[i, k] = df_i/dp_k."""
+    return _call("jac_p", _jac_p, _domain, t, [("y", y, NY)], p, with_status)
 
 
 def jac_sparse(t, y, p=None, *, with_status=False):

@@ -325,6 +325,76 @@ int knife_edge_jac_sparse(double t, const double *y, const double *p, double *va
     return knife_edge_OK;
 }
 
+/* ---- df/dp: the chain rows are zero, the rows of the highest derivatives are
+   dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
+/* dz/dp is stored as dz/dy (see the block-triangular solve above) with the parameters
+   as columns: knife_edge_NDZP_ values; JACP_DEST_[k] = r * NP + k' of dfdp receives
+   dzp[JACP_SRC_[k]] */
+#define knife_edge_NDZP_ 1
+#define knife_edge_JACP_N_ 0
+static const int knife_edge_JACP_DEST_[1] = { 0 };
+static const int knife_edge_JACP_SRC_[1] = { 0 };
+
+/* dz/dp = A^{-1} (db/dp - (dA/dp) z) into dz, as knife_edge_dz_dy does for dz/dy */
+static int knife_edge_dz_dp(double t, const double *y, const double *p, const double *z,
+                         const double *a, const double *lu, const int *piv, double *dz)
+{
+    int k;
+    double v[2];
+    int i, c;
+
+    (void)t;
+    (void)y;
+    (void)p;
+    (void)z;
+    (void)a;
+    (void)lu;
+    (void)piv;
+    for (k = 0; k < knife_edge_NDZP_; ++k)         /* the structural nonzeros only */
+        dz[k] = 0.0;
+    /* block 0: 2 unknowns, 0 columns */
+    for (c = 0; c < 0; ++c) {
+        for (i = 0; i < 2; ++i)
+            v[i] = dz[0 + i * 0 + c];
+        knife_edge_lu_solve(lu + 0, piv + 0, v, 2);
+        for (i = 0; i < 2; ++i)
+            dz[0 + i * 0 + c] = v[i];
+    }
+
+#ifndef knife_edge_UNCHECKED
+    if (!knife_edge_finite_(dz, knife_edge_NDZP_))
+        return knife_edge_ERR_NONFINITE;
+#endif
+    (void)k;
+    return knife_edge_OK;
+}
+
+/* the dense df/dp (row-major, NY x NP) */
+int knife_edge_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    double z[3];
+    double a[knife_edge_NA_];
+    double lu[knife_edge_NLU_];
+    int piv[3];
+
+    double dzp[knife_edge_NDZP_];
+    int k, status;
+    status = knife_edge_domain(t, y, p);
+    if (status != knife_edge_OK)
+        return status;
+    status = knife_edge_highest(t, y, p, z, a, lu, piv);
+    if (status != knife_edge_OK)
+        return status;
+    status = knife_edge_dz_dp(t, y, p, z, a, lu, piv, dzp);
+    if (status != knife_edge_OK)
+        return status;
+    for (k = 0; k < knife_edge_NY * knife_edge_NP; ++k)
+        dfdp[k] = 0.0;
+    for (k = 0; k < knife_edge_JACP_N_; ++k)
+        dfdp[knife_edge_JACP_DEST_[k]] = dzp[knife_edge_JACP_SRC_[k]];
+    return knife_edge_OK;
+}
+
 int knife_edge_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     int k, status;

@@ -153,6 +153,20 @@ def _jac(t, y, p, status):
     return J
 
 
+def _jac_p(t, y, p, status):
+    """df/dp (NY, NP, N): zero in the chain rows, dz/dp = A^{-1} (db/dp - (dA/dp) z)
+    in the rows of the highest derivatives."""
+    n = status.shape[0]
+    z, A = _highest(t, y, p, status)
+    Rp = numpy.zeros((NZ, NP, n))         # structural nonzeros only
+    X = _solve(A, Rp.transpose(2, 0, 1), status).transpose(1, 2, 0)
+    out = numpy.zeros((NY, NP, n))
+    out[1] = X[0]
+    out[3] = X[1]
+    out[5] = X[2]
+    return out
+
+
 def _coordinates(t, y, p, status):
     out = numpy.empty((2 * NQ, status.shape[0]))
     out[0] = y[0]  # x
@@ -312,6 +326,11 @@ def rhs(t, y, p=None, *, with_status=False):
 def jac(t, y, p=None, *, with_status=False):
     """df/dy: shape (NY, NY) or (NY, NY, N), J[i, j] = df_i/dy_j."""
     return _call("jac", _jac, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p(t, y, p=None, *, with_status=False):
+    """df/dp: shape (NY, NP) or (NY, NP, N), dfdp[i, k] = df_i/dp_k."""
+    return _call("jac_p", _jac_p, _domain, t, [("y", y, NY)], p, with_status)
 
 
 def jac_sparse(t, y, p=None, *, with_status=False):

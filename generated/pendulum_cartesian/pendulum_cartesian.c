@@ -319,6 +319,77 @@ int pendulum_cartesian_jac_sparse(double t, const double *y, const double *p, do
     return pendulum_cartesian_OK;
 }
 
+/* ---- df/dp: the chain rows are zero, the rows of the highest derivatives are
+   dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
+/* dz/dp is stored as dz/dy (see the block-triangular solve above) with the parameters
+   as columns: pendulum_cartesian_NDZP_ values; JACP_DEST_[k] = r * NP + k' of dfdp receives
+   dzp[JACP_SRC_[k]] */
+#define pendulum_cartesian_NDZP_ 2
+#define pendulum_cartesian_JACP_N_ 2
+static const int pendulum_cartesian_JACP_DEST_[2] = { 4, 10 };
+static const int pendulum_cartesian_JACP_SRC_[2] = { 0, 1 };
+
+/* dz/dp = A^{-1} (db/dp - (dA/dp) z) into dz, as pendulum_cartesian_dz_dy does for dz/dy */
+static int pendulum_cartesian_dz_dp(double t, const double *y, const double *p, const double *z,
+                         const double *a, const double *lu, const int *piv, double *dz)
+{
+    int k;
+    double v[2];
+    int i, c;
+
+    (void)t;
+    (void)y;
+    (void)p;
+    (void)z;
+    (void)a;
+    (void)lu;
+    (void)piv;
+    for (k = 0; k < pendulum_cartesian_NDZP_; ++k)         /* the structural nonzeros only */
+        dz[k] = 0.0;
+    dz[0] = -y[0];  /* Rp[0,g] */
+    /* block 0: 2 unknowns, 1 columns */
+    for (c = 0; c < 1; ++c) {
+        for (i = 0; i < 2; ++i)
+            v[i] = dz[0 + i * 1 + c];
+        pendulum_cartesian_lu_solve(lu + 0, piv + 0, v, 2);
+        for (i = 0; i < 2; ++i)
+            dz[0 + i * 1 + c] = v[i];
+    }
+
+#ifndef pendulum_cartesian_UNCHECKED
+    if (!pendulum_cartesian_finite_(dz, pendulum_cartesian_NDZP_))
+        return pendulum_cartesian_ERR_NONFINITE;
+#endif
+    (void)k;
+    return pendulum_cartesian_OK;
+}
+
+/* the dense df/dp (row-major, NY x NP) */
+int pendulum_cartesian_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    double z[2];
+    double a[pendulum_cartesian_NA_];
+    double lu[pendulum_cartesian_NLU_];
+    int piv[2];
+
+    double dzp[pendulum_cartesian_NDZP_];
+    int k, status;
+    status = pendulum_cartesian_domain(t, y, p);
+    if (status != pendulum_cartesian_OK)
+        return status;
+    status = pendulum_cartesian_highest(t, y, p, z, a, lu, piv);
+    if (status != pendulum_cartesian_OK)
+        return status;
+    status = pendulum_cartesian_dz_dp(t, y, p, z, a, lu, piv, dzp);
+    if (status != pendulum_cartesian_OK)
+        return status;
+    for (k = 0; k < pendulum_cartesian_NY * pendulum_cartesian_NP; ++k)
+        dfdp[k] = 0.0;
+    for (k = 0; k < pendulum_cartesian_JACP_N_; ++k)
+        dfdp[pendulum_cartesian_JACP_DEST_[k]] = dzp[pendulum_cartesian_JACP_SRC_[k]];
+    return pendulum_cartesian_OK;
+}
+
 int pendulum_cartesian_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     int k, status;

@@ -169,6 +169,36 @@ int piston_adiabatic_jac(double t, const double *y, const double *p, double *J)
     return piston_adiabatic_OK;
 }
 
+/* ---- df/dp: the chain rows are zero, the rows of the highest derivatives are
+   dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
+/* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
+   differentiated at compile time, so no solve is needed */
+int piston_adiabatic_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    int k, status;
+    status = piston_adiabatic_domain(t, y, p);
+    if (status != piston_adiabatic_OK)
+        return status;
+    for (k = 0; k < piston_adiabatic_NY * piston_adiabatic_NP; ++k)      /* the structural nonzeros only */
+        dfdp[k] = 0.0;
+    const double tmp0 = (1.0/(p[3]));
+    const double tmp1 = pow(p[2], -tmp0)*pow(y[0], -tmp0)/y[0];
+    const double tmp2 = tmp1/p[0];
+    const double tmp3 = p[4]*tmp2;
+    const double tmp4 = tmp3/(p[3]*p[3]);
+    dfdp[8] = -p[4]*tmp1/(p[0]*p[0]);  /* df[1]/dm */
+    dfdp[9] = -1;  /* df[1]/dg */
+    dfdp[10] = -tmp0*tmp3/p[2];  /* df[1]/dA */
+    dfdp[11] = tmp4*log(p[2]) + tmp4*log(y[0]);  /* df[1]/dalpha */
+    dfdp[12] = tmp2;  /* df[1]/dk */
+#ifndef piston_adiabatic_UNCHECKED
+    if (!piston_adiabatic_finite_(dfdp, piston_adiabatic_NY * piston_adiabatic_NP))
+        return piston_adiabatic_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_adiabatic_OK;
+}
+
 int piston_adiabatic_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     int k, status;

@@ -145,6 +145,24 @@ def _jac(t, y, p, status):
     return J
 
 
+def _jac_p(t, y, p, status):
+    """df/dp (NY, NP, N): zero in the chain rows, dz/dp = A^{-1} (db/dp - (dA/dp) z)
+    in the rows of the highest derivatives (here the derivatives of their closed forms)."""
+    n = status.shape[0]
+    out = numpy.zeros((NY, NP, n))
+    tmp0 = p[3]**(-1.0)
+    tmp1 = p[2]**(-tmp0)*y[0]**(-tmp0)/y[0]
+    tmp2 = tmp1/p[0]
+    tmp3 = p[4]*tmp2
+    tmp4 = tmp3/p[3]**2
+    out[1, 0] = -p[4]*tmp1/p[0]**2  # df[1]/dm
+    out[1, 1] = -1  # df[1]/dg
+    out[1, 2] = -tmp0*tmp3/p[2]  # df[1]/dA
+    out[1, 3] = tmp4*numpy.log(p[2]) + tmp4*numpy.log(y[0])  # df[1]/dalpha
+    out[1, 4] = tmp2  # df[1]/dk
+    return out
+
+
 def _coordinates(t, y, p, status):
     out = numpy.empty((2 * NQ, status.shape[0]))
     tmp0 = y[0]**(-1.0)
@@ -324,6 +342,11 @@ def rhs(t, y, p=None, *, with_status=False):
 def jac(t, y, p=None, *, with_status=False):
     """df/dy: shape (NY, NY) or (NY, NY, N), J[i, j] = df_i/dy_j."""
     return _call("jac", _jac, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p(t, y, p=None, *, with_status=False):
+    """df/dp: shape (NY, NP) or (NY, NP, N), dfdp[i, k] = df_i/dp_k."""
+    return _call("jac_p", _jac_p, _domain, t, [("y", y, NY)], p, with_status)
 
 
 def jac_sparse(t, y, p=None, *, with_status=False):

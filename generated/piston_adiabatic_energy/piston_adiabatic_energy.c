@@ -175,6 +175,36 @@ int piston_adiabatic_energy_jac(double t, const double *y, const double *p, doub
     return piston_adiabatic_energy_OK;
 }
 
+/* ---- df/dp: the chain rows are zero, the rows of the highest derivatives are
+   dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
+/* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
+   differentiated at compile time, so no solve is needed */
+int piston_adiabatic_energy_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    int k, status;
+    status = piston_adiabatic_energy_domain(t, y, p);
+    if (status != piston_adiabatic_energy_OK)
+        return status;
+    for (k = 0; k < piston_adiabatic_energy_NY * piston_adiabatic_energy_NP; ++k)      /* the structural nonzeros only */
+        dfdp[k] = 0.0;
+    const double tmp0 = (1.0/(y[2]));
+    const double tmp1 = pow(y[2], -1/p[3]);
+    const double tmp2 = tmp0*tmp1/p[0];
+    const double tmp3 = p[4]*tmp2;
+    dfdp[8] = -p[2]*p[4]*tmp0*tmp1/(p[0]*p[0]);  /* df[1]/dm */
+    dfdp[9] = -1;  /* df[1]/dg */
+    dfdp[10] = tmp3;  /* df[1]/dA */
+    dfdp[11] = p[2]*tmp3*log(y[2])/(p[3]*p[3]);  /* df[1]/dalpha */
+    dfdp[12] = p[2]*tmp2;  /* df[1]/dk */
+    dfdp[18] = y[1];  /* df[2]/dA */
+#ifndef piston_adiabatic_energy_UNCHECKED
+    if (!piston_adiabatic_energy_finite_(dfdp, piston_adiabatic_energy_NY * piston_adiabatic_energy_NP))
+        return piston_adiabatic_energy_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_adiabatic_energy_OK;
+}
+
 int piston_adiabatic_energy_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     double z[2];

@@ -9,7 +9,8 @@
  * All arrays are caller-allocated doubles; the functions are reentrant,
  * use no mutable globals (only read-only index tables, static const), no heap
  * and no I/O, and need only <math.h> (C99).  Stack use is O(NZ + nonzeros of
- * dz/dy) in rhs, jac and jac_sparse (no NY x NY or NZ x NZ arrays); init holds
+ * dz/dy) in rhs, jac and jac_sparse, O(NZ + nonzeros of dz/dp) in jac_p (no
+ * NY x NY or NZ x NZ arrays); init holds
  * its work arrays (sparse: O(nonzeros of dF/dy and of the envelope of its normal
  * matrix), 76 doubles here) on the stack only when they are small
  * (else see init_work).
@@ -18,6 +19,7 @@
  *   piston_adiabatic_energy_rhs(t, y, p, dydt): the reduced first-order ODE y' = f(t, y)
  *   piston_adiabatic_energy_jac(t, y, p, J): df/dy, dense
  *   piston_adiabatic_energy_jac_sparse(t, y, p, values): df/dy, compressed sparse column
+ *   piston_adiabatic_energy_jac_p(t, y, p, dfdp): df/dp, dense (the parameter Jacobian, for sensitivities)
  *   piston_adiabatic_energy_coordinates(t, y, p, q, qd): every coordinate and velocity from the state
  *   piston_adiabatic_energy_invariants(t, y, p, r): residuals of the original constraints (drift monitor)
  *   piston_adiabatic_energy_outputs(t, y, p, out): the Lagrangian's energy, then the spec's outputs
@@ -39,6 +41,10 @@
  *   values[piston_adiabatic_energy_JAC_NNZ]  jac_sparse: the structural nonzeros of df/dy, compressed sparse
  *                    column (CSC) with the pattern piston_adiabatic_energy_JAC_CSC_COLPTR, _ROWIND (for
  *                    large systems: no NY x NY storage); entries outside it are zero
+ *   dfdp[piston_adiabatic_energy_NY*piston_adiabatic_energy_NP]  jac_p: df/dp, dense, row-major: dfdp[i*piston_adiabatic_energy_NP + k] = df_i/dp_k
+ *                    (the chain rows are zero; the rows of the highest derivatives are
+ *                    dz/dp = A^{-1}(db/dp - (dA/dp) z), with the factors of A z = b);
+ *                    forward sensitivities S = dy/dp solve S' = J S + dfdp
  *   q[piston_adiabatic_energy_NQ], qd[piston_adiabatic_energy_NQ]  every coordinate and its velocity
  *   r[piston_adiabatic_energy_NINV]    residuals of the constraints kept as invariants (0 on exact solutions)
  *   out[piston_adiabatic_energy_NOUT]  outputs: the Lagrangian's energy first, then the spec's outputs
@@ -78,6 +84,58 @@
  * argument of log/sqrt/pow outside its domain, a singular A, or a result that
  * is not finite.  On error the output arrays are incomplete: never use them.
  *
+ * Status codes: recoverable ones come from the state (an integrator rejects the
+ * step and retries a smaller one; FMI: fmi2Discard); fatal ones from the
+ * parameters or the call (no step size helps: stop and report).  A recoverable
+ * status at a state the integrator has already accepted is fatal too.
+ * The statuses (piston_adiabatic_energy_ and the name), with piston_adiabatic_energy.json's "status_kinds":
+ *   name                  value kind         meaning
+ *   OK                    0     ok           success
+ *   ERR_STATE_DOMAIN      1     recoverable  a coordinate computed from y is outside its declared domain
+ *   ERR_PARAMETER_DOMAIN  2     fatal        a parameter is outside its declared domain
+ *   ERR_ARGUMENT          3     recoverable  the argument of log/sqrt/pow/asin/... is outside its domain
+ *   ERR_SINGULAR          4     recoverable  A of A(t, y) z = b(t, y) (or a pivot) is singular at this state
+ *   ERR_NONFINITE         5     recoverable  a result (or an input) is inf or NaN
+ *   ERR_INIT              6     fatal        init: no consistent state found from this guess
+ *   ERR_WORKSPACE         7     fatal        init: the work arrays would not fit on the stack (use init_work)
+ *
+ * The nonzero statuses each function can return (at most these):
+ *   piston_adiabatic_energy_rhs, piston_adiabatic_energy_jac, piston_adiabatic_energy_jac_sparse, piston_adiabatic_energy_jac_p:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   piston_adiabatic_energy_coordinates:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   piston_adiabatic_energy_invariants:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT
+ *   piston_adiabatic_energy_outputs:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   piston_adiabatic_energy_residual, piston_adiabatic_energy_residual_jac:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   piston_adiabatic_energy_socs_residual, piston_adiabatic_energy_socs_residual_jac:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   piston_adiabatic_energy_init:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE, ERR_INIT
+ *   piston_adiabatic_energy_init_work:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE, ERR_INIT
+ *
+ * Compiler flags: do not build piston_adiabatic_energy.c with -ffast-math (nor -Ofast, nor
+ * -ffinite-math-only, which -ffast-math implies).  The compiler then assumes
+ * that no value is NaN or inf: it folds isfinite() to true and the finiteness
+ * sweeps (x * 0 == 0) to "finite", and drops the NaN branch of the domain
+ * checks, so NaN/inf inputs and overflowing results return piston_adiabatic_energy_OK silently.
+ * Measured with gcc 12 (-O3 -ffast-math, -O2 -ffinite-math-only, -Ofast): a
+ * NaN or inf state and a NaN parameter return OK (without these flags:
+ * ERR_STATE_DOMAIN, ERR_NONFINITE, ERR_PARAMETER_DOMAIN); a finite state
+ * outside its domain still returns ERR_STATE_DOMAIN.  Such a build defines
+ * __FINITE_MATH_ONLY__ to 1 (gcc, clang), which a build can test.  -O2 and -O3
+ * alone keep every check.
+ *
+ * ABI version: piston_adiabatic_energy_ABI_VERSION (1) is bumped on any incompatible change of
+ * the functions' signatures, the layout of their arrays or the meaning of the
+ * status codes; a program can check it, e.g.
+ *   #if piston_adiabatic_energy_ABI_VERSION != 1
+ *   #error "piston_adiabatic_energy.h: regenerate, or adapt to the new ABI"
+ *   #endif
+ *
  * Names: the macros piston_adiabatic_energy_*_NAMES expand to brace initialisers of string
  * literals, terminated by a null pointer (so that an empty list is valid C),
  * e.g.  static const char *const names[] = piston_adiabatic_energy_STATE_NAMES;
@@ -100,6 +158,9 @@
 #ifndef piston_adiabatic_energy_H_INCLUDED
 #define piston_adiabatic_energy_H_INCLUDED
 
+/* the version of this interface (see "ABI version" above) */
+#define piston_adiabatic_energy_ABI_VERSION 1
+
 #define piston_adiabatic_energy_NY 3
 #define piston_adiabatic_energy_NZ 2
 #define piston_adiabatic_energy_NQ 6
@@ -113,7 +174,7 @@
 #define piston_adiabatic_energy_INIT_NWORK 76
 #define piston_adiabatic_energy_INIT_NIWORK 76
 
-/* status codes */
+/* status codes (recoverable or fatal: see the table above) */
 #define piston_adiabatic_energy_OK 0
 #define piston_adiabatic_energy_ERR_STATE_DOMAIN 1
 #define piston_adiabatic_energy_ERR_PARAMETER_DOMAIN 2
@@ -176,6 +237,7 @@ extern "C" {
 int piston_adiabatic_energy_rhs(double t, const double *y, const double *p, double *dydt);
 int piston_adiabatic_energy_jac(double t, const double *y, const double *p, double *J);
 int piston_adiabatic_energy_jac_sparse(double t, const double *y, const double *p, double *values);
+int piston_adiabatic_energy_jac_p(double t, const double *y, const double *p, double *dfdp);
 int piston_adiabatic_energy_coordinates(double t, const double *y, const double *p, double *q, double *qd);
 int piston_adiabatic_energy_invariants(double t, const double *y, const double *p, double *r);
 int piston_adiabatic_energy_outputs(double t, const double *y, const double *p, double *out);

@@ -309,6 +309,141 @@ int piston_chain_jac(double t, const double *y, const double *p, double *J)
     return piston_chain_OK;
 }
 
+/* ---- df/dp: the chain rows are zero, the rows of the highest derivatives are
+   dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
+/* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
+   differentiated at compile time, so no solve is needed */
+int piston_chain_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    int k, status;
+    status = piston_chain_domain(t, y, p);
+    if (status != piston_chain_OK)
+        return status;
+    for (k = 0; k < piston_chain_NY * piston_chain_NP; ++k)      /* the structural nonzeros only */
+        dfdp[k] = 0.0;
+    const double tmp0 = (1.0/(p[1]*p[1]));
+    const double tmp1 = y[6]/y[0];
+    const double tmp2 = (1.0/(p[8]));
+    const double tmp3 = tmp0*tmp2;
+    const double tmp4 = (1.0/(p[1]));
+    const double tmp5 = (1.0/(p[8]*p[8]));
+    const double tmp6 = tmp4*tmp5;
+    const double tmp7 = y[8]/y[2];
+    const double tmp8 = y[10]/y[4];
+    const double tmp9 = (1.0/(p[5]));
+    const double tmp10 = y[7]*tmp9;
+    const double tmp11 = tmp10*y[0];
+    const double tmp12 = p[10]*y[0];
+    const double tmp13 = (1.0/(p[6]));
+    const double tmp14 = (1.0/(p[7]));
+    const double tmp15 = tmp14*tmp2;
+    const double tmp16 = tmp13*tmp15;
+    const double tmp17 = y[6]*tmp16;
+    const double tmp18 = p[10]*tmp11 - tmp12*tmp17;
+    const double tmp19 = (1.0/(p[5]*p[5]));
+    const double tmp20 = p[2]*tmp19;
+    const double tmp21 = y[7]*tmp12*tmp20;
+    const double tmp22 = y[6]*p[2]*tmp12;
+    const double tmp23 = tmp15/(p[6]*p[6]);
+    const double tmp24 = tmp22*tmp23;
+    const double tmp25 = tmp13*tmp22;
+    const double tmp26 = tmp2/(p[7]*p[7]);
+    const double tmp27 = tmp25*tmp26;
+    const double tmp28 = tmp14*tmp5;
+    const double tmp29 = tmp25*tmp28;
+    const double tmp30 = p[2]*tmp11 - p[2]*tmp17*y[0];
+    const double tmp31 = p[3]*tmp19;
+    const double tmp32 = y[7]*tmp31;
+    const double tmp33 = -y[9]*tmp31;
+    const double tmp34 = y[9]*tmp9;
+    const double tmp35 = tmp34*y[2];
+    const double tmp36 = p[10]*tmp16;
+    const double tmp37 = y[8]*y[2];
+    const double tmp38 = p[10]*tmp35 - tmp36*tmp37;
+    const double tmp39 = p[10]*tmp20;
+    const double tmp40 = -y[9]*tmp39*y[2];
+    const double tmp41 = p[10]*p[2];
+    const double tmp42 = tmp37*tmp41;
+    const double tmp43 = tmp23*tmp42;
+    const double tmp44 = tmp13*tmp42;
+    const double tmp45 = tmp26*tmp44;
+    const double tmp46 = tmp28*tmp44;
+    const double tmp47 = p[2]*tmp16;
+    const double tmp48 = p[2]*tmp35 - tmp37*tmp47;
+    const double tmp49 = y[11]*tmp9;
+    const double tmp50 = y[11]*tmp31;
+    const double tmp51 = tmp49*y[4];
+    const double tmp52 = y[10]*y[4];
+    const double tmp53 = p[10]*tmp51 - tmp36*tmp52;
+    const double tmp54 = y[11]*tmp39*y[4];
+    const double tmp55 = tmp41*tmp52;
+    const double tmp56 = tmp23*tmp55;
+    const double tmp57 = tmp13*tmp55;
+    const double tmp58 = tmp26*tmp57;
+    const double tmp59 = tmp28*tmp57;
+    const double tmp60 = p[2]*tmp51 - tmp47*tmp52;
+    dfdp[16] = -1;  /* df[1]/dg */
+    dfdp[17] = p[4]*tmp0*y[1] - tmp1*tmp3;  /* df[1]/dm */
+    dfdp[20] = -tmp4*y[1];  /* df[1]/dmu */
+    dfdp[24] = -tmp1*tmp6;  /* df[1]/dalpha */
+    dfdp[48] = -1;  /* df[3]/dg */
+    dfdp[49] = p[4]*tmp0*y[3] - tmp3*tmp7;  /* df[3]/dm */
+    dfdp[52] = -tmp4*y[3];  /* df[3]/dmu */
+    dfdp[56] = -tmp6*tmp7;  /* df[3]/dalpha */
+    dfdp[80] = -1;  /* df[5]/dg */
+    dfdp[81] = p[4]*tmp0*y[5] - tmp3*tmp8;  /* df[5]/dm */
+    dfdp[84] = -tmp4*y[5];  /* df[5]/dmu */
+    dfdp[88] = -tmp6*tmp8;  /* df[5]/dalpha */
+    dfdp[98] = tmp18;  /* df[6]/dkappa */
+    dfdp[101] = -tmp21;  /* df[6]/dnu */
+    dfdp[102] = tmp24;  /* df[6]/dN0 */
+    dfdp[103] = tmp27;  /* df[6]/dR */
+    dfdp[104] = tmp29;  /* df[6]/dalpha */
+    dfdp[106] = tmp30;  /* df[6]/da_h */
+    dfdp[114] = -tmp18;  /* df[7]/dkappa */
+    dfdp[115] = y[9]*tmp9 - tmp10;  /* df[7]/dkappa_n */
+    dfdp[116] = (y[1]*y[1]);  /* df[7]/dmu */
+    dfdp[117] = tmp21 + tmp32 + tmp33;  /* df[7]/dnu */
+    dfdp[118] = -tmp24;  /* df[7]/dN0 */
+    dfdp[119] = -tmp27;  /* df[7]/dR */
+    dfdp[120] = tmp1*tmp5*y[1] - tmp29;  /* df[7]/dalpha */
+    dfdp[122] = -tmp30;  /* df[7]/da_h */
+    dfdp[130] = tmp38;  /* df[8]/dkappa */
+    dfdp[133] = tmp40;  /* df[8]/dnu */
+    dfdp[134] = tmp43;  /* df[8]/dN0 */
+    dfdp[135] = tmp45;  /* df[8]/dR */
+    dfdp[136] = tmp46;  /* df[8]/dalpha */
+    dfdp[138] = tmp48;  /* df[8]/da_h */
+    dfdp[146] = -tmp38;  /* df[9]/dkappa */
+    dfdp[147] = tmp10 - 2*tmp34 + tmp49;  /* df[9]/dkappa_n */
+    dfdp[148] = (y[3]*y[3]);  /* df[9]/dmu */
+    dfdp[149] = 2*y[9]*p[3]*tmp19 - tmp32 - tmp40 - tmp50;  /* df[9]/dnu */
+    dfdp[150] = -tmp43;  /* df[9]/dN0 */
+    dfdp[151] = -tmp45;  /* df[9]/dR */
+    dfdp[152] = -tmp46 + tmp5*tmp7*y[3];  /* df[9]/dalpha */
+    dfdp[154] = -tmp48;  /* df[9]/da_h */
+    dfdp[162] = tmp53;  /* df[10]/dkappa */
+    dfdp[165] = -tmp54;  /* df[10]/dnu */
+    dfdp[166] = tmp56;  /* df[10]/dN0 */
+    dfdp[167] = tmp58;  /* df[10]/dR */
+    dfdp[168] = tmp59;  /* df[10]/dalpha */
+    dfdp[170] = tmp60;  /* df[10]/da_h */
+    dfdp[178] = -tmp53;  /* df[11]/dkappa */
+    dfdp[179] = tmp34 - tmp49;  /* df[11]/dkappa_n */
+    dfdp[180] = (y[5]*y[5]);  /* df[11]/dmu */
+    dfdp[181] = tmp33 + tmp50 + tmp54;  /* df[11]/dnu */
+    dfdp[182] = -tmp56;  /* df[11]/dN0 */
+    dfdp[183] = -tmp58;  /* df[11]/dR */
+    dfdp[184] = tmp5*tmp8*y[5] - tmp59;  /* df[11]/dalpha */
+    dfdp[186] = -tmp60;  /* df[11]/da_h */
+#ifndef piston_chain_UNCHECKED
+    if (!piston_chain_finite_(dfdp, piston_chain_NY * piston_chain_NP))
+        return piston_chain_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_chain_OK;
+}
+
 int piston_chain_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     double z[9];

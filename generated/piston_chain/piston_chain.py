@@ -259,6 +259,129 @@ def _jac(t, y, p, status):
     return J
 
 
+def _jac_p(t, y, p, status):
+    """df/dp (NY, NP, N): zero in the chain rows, dz/dp = A^{-1} (db/dp - (dA/dp) z)
+    in the rows of the highest derivatives (here the derivatives of their closed forms)."""
+    n = status.shape[0]
+    out = numpy.zeros((NY, NP, n))
+    tmp0 = p[1]**(-2.0)
+    tmp1 = y[6]/y[0]
+    tmp2 = p[8]**(-1.0)
+    tmp3 = tmp0*tmp2
+    tmp4 = p[1]**(-1.0)
+    tmp5 = p[8]**(-2.0)
+    tmp6 = tmp4*tmp5
+    tmp7 = y[8]/y[2]
+    tmp8 = y[10]/y[4]
+    tmp9 = p[5]**(-1.0)
+    tmp10 = y[7]*tmp9
+    tmp11 = tmp10*y[0]
+    tmp12 = p[10]*y[0]
+    tmp13 = p[6]**(-1.0)
+    tmp14 = p[7]**(-1.0)
+    tmp15 = tmp14*tmp2
+    tmp16 = tmp13*tmp15
+    tmp17 = y[6]*tmp16
+    tmp18 = p[10]*tmp11 - tmp12*tmp17
+    tmp19 = p[5]**(-2.0)
+    tmp20 = p[2]*tmp19
+    tmp21 = y[7]*tmp12*tmp20
+    tmp22 = y[6]*p[2]*tmp12
+    tmp23 = tmp15/p[6]**2
+    tmp24 = tmp22*tmp23
+    tmp25 = tmp13*tmp22
+    tmp26 = tmp2/p[7]**2
+    tmp27 = tmp25*tmp26
+    tmp28 = tmp14*tmp5
+    tmp29 = tmp25*tmp28
+    tmp30 = p[2]*tmp11 - p[2]*tmp17*y[0]
+    tmp31 = p[3]*tmp19
+    tmp32 = y[7]*tmp31
+    tmp33 = -y[9]*tmp31
+    tmp34 = y[9]*tmp9
+    tmp35 = tmp34*y[2]
+    tmp36 = p[10]*tmp16
+    tmp37 = y[8]*y[2]
+    tmp38 = p[10]*tmp35 - tmp36*tmp37
+    tmp39 = p[10]*tmp20
+    tmp40 = -y[9]*tmp39*y[2]
+    tmp41 = p[10]*p[2]
+    tmp42 = tmp37*tmp41
+    tmp43 = tmp23*tmp42
+    tmp44 = tmp13*tmp42
+    tmp45 = tmp26*tmp44
+    tmp46 = tmp28*tmp44
+    tmp47 = p[2]*tmp16
+    tmp48 = p[2]*tmp35 - tmp37*tmp47
+    tmp49 = y[11]*tmp9
+    tmp50 = y[11]*tmp31
+    tmp51 = tmp49*y[4]
+    tmp52 = y[10]*y[4]
+    tmp53 = p[10]*tmp51 - tmp36*tmp52
+    tmp54 = y[11]*tmp39*y[4]
+    tmp55 = tmp41*tmp52
+    tmp56 = tmp23*tmp55
+    tmp57 = tmp13*tmp55
+    tmp58 = tmp26*tmp57
+    tmp59 = tmp28*tmp57
+    tmp60 = p[2]*tmp51 - tmp47*tmp52
+    out[1, 0] = -1  # df[1]/dg
+    out[1, 1] = p[4]*tmp0*y[1] - tmp1*tmp3  # df[1]/dm
+    out[1, 4] = -tmp4*y[1]  # df[1]/dmu
+    out[1, 8] = -tmp1*tmp6  # df[1]/dalpha
+    out[3, 0] = -1  # df[3]/dg
+    out[3, 1] = p[4]*tmp0*y[3] - tmp3*tmp7  # df[3]/dm
+    out[3, 4] = -tmp4*y[3]  # df[3]/dmu
+    out[3, 8] = -tmp6*tmp7  # df[3]/dalpha
+    out[5, 0] = -1  # df[5]/dg
+    out[5, 1] = p[4]*tmp0*y[5] - tmp3*tmp8  # df[5]/dm
+    out[5, 4] = -tmp4*y[5]  # df[5]/dmu
+    out[5, 8] = -tmp6*tmp8  # df[5]/dalpha
+    out[6, 2] = tmp18  # df[6]/dkappa
+    out[6, 5] = -tmp21  # df[6]/dnu
+    out[6, 6] = tmp24  # df[6]/dN0
+    out[6, 7] = tmp27  # df[6]/dR
+    out[6, 8] = tmp29  # df[6]/dalpha
+    out[6, 10] = tmp30  # df[6]/da_h
+    out[7, 2] = -tmp18  # df[7]/dkappa
+    out[7, 3] = y[9]*tmp9 - tmp10  # df[7]/dkappa_n
+    out[7, 4] = y[1]**2  # df[7]/dmu
+    out[7, 5] = tmp21 + tmp32 + tmp33  # df[7]/dnu
+    out[7, 6] = -tmp24  # df[7]/dN0
+    out[7, 7] = -tmp27  # df[7]/dR
+    out[7, 8] = tmp1*tmp5*y[1] - tmp29  # df[7]/dalpha
+    out[7, 10] = -tmp30  # df[7]/da_h
+    out[8, 2] = tmp38  # df[8]/dkappa
+    out[8, 5] = tmp40  # df[8]/dnu
+    out[8, 6] = tmp43  # df[8]/dN0
+    out[8, 7] = tmp45  # df[8]/dR
+    out[8, 8] = tmp46  # df[8]/dalpha
+    out[8, 10] = tmp48  # df[8]/da_h
+    out[9, 2] = -tmp38  # df[9]/dkappa
+    out[9, 3] = tmp10 - 2*tmp34 + tmp49  # df[9]/dkappa_n
+    out[9, 4] = y[3]**2  # df[9]/dmu
+    out[9, 5] = 2*y[9]*p[3]*tmp19 - tmp32 - tmp40 - tmp50  # df[9]/dnu
+    out[9, 6] = -tmp43  # df[9]/dN0
+    out[9, 7] = -tmp45  # df[9]/dR
+    out[9, 8] = -tmp46 + tmp5*tmp7*y[3]  # df[9]/dalpha
+    out[9, 10] = -tmp48  # df[9]/da_h
+    out[10, 2] = tmp53  # df[10]/dkappa
+    out[10, 5] = -tmp54  # df[10]/dnu
+    out[10, 6] = tmp56  # df[10]/dN0
+    out[10, 7] = tmp58  # df[10]/dR
+    out[10, 8] = tmp59  # df[10]/dalpha
+    out[10, 10] = tmp60  # df[10]/da_h
+    out[11, 2] = -tmp53  # df[11]/dkappa
+    out[11, 3] = tmp34 - tmp49  # df[11]/dkappa_n
+    out[11, 4] = y[5]**2  # df[11]/dmu
+    out[11, 5] = tmp33 + tmp50 + tmp54  # df[11]/dnu
+    out[11, 6] = -tmp56  # df[11]/dN0
+    out[11, 7] = -tmp58  # df[11]/dR
+    out[11, 8] = tmp5*tmp8*y[5] - tmp59  # df[11]/dalpha
+    out[11, 10] = -tmp60  # df[11]/da_h
+    return out
+
+
 def _coordinates(t, y, p, status):
     z, A = _highest(t, y, p, status)
     out = numpy.empty((2 * NQ, status.shape[0]))
@@ -882,6 +1005,11 @@ def rhs(t, y, p=None, *, with_status=False):
 def jac(t, y, p=None, *, with_status=False):
     """df/dy: shape (NY, NY) or (NY, NY, N), J[i, j] = df_i/dy_j."""
     return _call("jac", _jac, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p(t, y, p=None, *, with_status=False):
+    """df/dp: shape (NY, NP) or (NY, NP, N), dfdp[i, k] = df_i/dp_k."""
+    return _call("jac_p", _jac_p, _domain, t, [("y", y, NY)], p, with_status)
 
 
 def jac_sparse(t, y, p=None, *, with_status=False):

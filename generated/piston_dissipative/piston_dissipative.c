@@ -217,6 +217,64 @@ int piston_dissipative_jac(double t, const double *y, const double *p, double *J
     return piston_dissipative_OK;
 }
 
+/* ---- df/dp: the chain rows are zero, the rows of the highest derivatives are
+   dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
+/* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
+   differentiated at compile time, so no solve is needed */
+int piston_dissipative_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    int k, status;
+    status = piston_dissipative_domain(t, y, p);
+    if (status != piston_dissipative_OK)
+        return status;
+    for (k = 0; k < piston_dissipative_NY * piston_dissipative_NP; ++k)      /* the structural nonzeros only */
+        dfdp[k] = 0.0;
+    const double tmp0 = (1.0/(p[1]*p[1]));
+    const double tmp1 = (1.0/(p[7]));
+    const double tmp2 = y[2]/y[0];
+    const double tmp3 = (1.0/(p[1]));
+    const double tmp4 = (1.0/(p[7]*p[7]));
+    const double tmp5 = tmp2*tmp4;
+    const double tmp6 = p[9]*y[0];
+    const double tmp7 = y[3]/p[4];
+    const double tmp8 = (1.0/(p[5]));
+    const double tmp9 = (1.0/(p[6]));
+    const double tmp10 = y[2]*tmp1*tmp9;
+    const double tmp11 = tmp10*tmp8;
+    const double tmp12 = -tmp11*tmp6 + tmp6*tmp7;
+    const double tmp13 = p[2]*tmp6;
+    const double tmp14 = y[3]*tmp13/(p[4]*p[4]);
+    const double tmp15 = tmp10*tmp13/(p[5]*p[5]);
+    const double tmp16 = y[2]*tmp13*tmp8;
+    const double tmp17 = tmp1*tmp16/(p[6]*p[6]);
+    const double tmp18 = tmp16*tmp4*tmp9;
+    const double tmp19 = p[2]*y[0];
+    const double tmp20 = -tmp11*tmp19 + tmp19*tmp7;
+    dfdp[15] = -1;  /* df[1]/dg */
+    dfdp[16] = p[3]*tmp0*y[1] - tmp0*tmp1*tmp2;  /* df[1]/dm */
+    dfdp[18] = -tmp3*y[1];  /* df[1]/dmu */
+    dfdp[22] = -tmp3*tmp5;  /* df[1]/dalpha */
+    dfdp[32] = tmp12;  /* df[2]/dkappa */
+    dfdp[34] = -tmp14;  /* df[2]/dnu */
+    dfdp[35] = tmp15;  /* df[2]/dN0 */
+    dfdp[36] = tmp17;  /* df[2]/dR */
+    dfdp[37] = tmp18;  /* df[2]/dalpha */
+    dfdp[39] = tmp20;  /* df[2]/da_h */
+    dfdp[47] = -tmp12;  /* df[3]/dkappa */
+    dfdp[48] = (y[1]*y[1]);  /* df[3]/dmu */
+    dfdp[49] = tmp14;  /* df[3]/dnu */
+    dfdp[50] = -tmp15;  /* df[3]/dN0 */
+    dfdp[51] = -tmp17;  /* df[3]/dR */
+    dfdp[52] = -tmp18 + tmp5*y[1];  /* df[3]/dalpha */
+    dfdp[54] = -tmp20;  /* df[3]/da_h */
+#ifndef piston_dissipative_UNCHECKED
+    if (!piston_dissipative_finite_(dfdp, piston_dissipative_NY * piston_dissipative_NP))
+        return piston_dissipative_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_dissipative_OK;
+}
+
 int piston_dissipative_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     double z[3];

@@ -188,6 +188,52 @@ def _jac(t, y, p, status):
     return J
 
 
+def _jac_p(t, y, p, status):
+    """df/dp (NY, NP, N): zero in the chain rows, dz/dp = A^{-1} (db/dp - (dA/dp) z)
+    in the rows of the highest derivatives (here the derivatives of their closed forms)."""
+    n = status.shape[0]
+    out = numpy.zeros((NY, NP, n))
+    tmp0 = p[1]**(-2.0)
+    tmp1 = p[7]**(-1.0)
+    tmp2 = y[2]/y[0]
+    tmp3 = p[1]**(-1.0)
+    tmp4 = p[7]**(-2.0)
+    tmp5 = tmp2*tmp4
+    tmp6 = p[9]*y[0]
+    tmp7 = y[3]/p[4]
+    tmp8 = p[5]**(-1.0)
+    tmp9 = p[6]**(-1.0)
+    tmp10 = y[2]*tmp1*tmp9
+    tmp11 = tmp10*tmp8
+    tmp12 = -tmp11*tmp6 + tmp6*tmp7
+    tmp13 = p[2]*tmp6
+    tmp14 = y[3]*tmp13/p[4]**2
+    tmp15 = tmp10*tmp13/p[5]**2
+    tmp16 = y[2]*tmp13*tmp8
+    tmp17 = tmp1*tmp16/p[6]**2
+    tmp18 = tmp16*tmp4*tmp9
+    tmp19 = p[2]*y[0]
+    tmp20 = -tmp11*tmp19 + tmp19*tmp7
+    out[1, 0] = -1  # df[1]/dg
+    out[1, 1] = p[3]*tmp0*y[1] - tmp0*tmp1*tmp2  # df[1]/dm
+    out[1, 3] = -tmp3*y[1]  # df[1]/dmu
+    out[1, 7] = -tmp3*tmp5  # df[1]/dalpha
+    out[2, 2] = tmp12  # df[2]/dkappa
+    out[2, 4] = -tmp14  # df[2]/dnu
+    out[2, 5] = tmp15  # df[2]/dN0
+    out[2, 6] = tmp17  # df[2]/dR
+    out[2, 7] = tmp18  # df[2]/dalpha
+    out[2, 9] = tmp20  # df[2]/da_h
+    out[3, 2] = -tmp12  # df[3]/dkappa
+    out[3, 3] = y[1]**2  # df[3]/dmu
+    out[3, 4] = tmp14  # df[3]/dnu
+    out[3, 5] = -tmp15  # df[3]/dN0
+    out[3, 6] = -tmp17  # df[3]/dR
+    out[3, 7] = -tmp18 + tmp5*y[1]  # df[3]/dalpha
+    out[3, 9] = -tmp20  # df[3]/da_h
+    return out
+
+
 def _coordinates(t, y, p, status):
     z, A = _highest(t, y, p, status)
     out = numpy.empty((2 * NQ, status.shape[0]))
@@ -467,6 +513,11 @@ def rhs(t, y, p=None, *, with_status=False):
 def jac(t, y, p=None, *, with_status=False):
     """df/dy: shape (NY, NY) or (NY, NY, N), J[i, j] = df_i/dy_j."""
     return _call("jac", _jac, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p(t, y, p=None, *, with_status=False):
+    """df/dp: shape (NY, NP) or (NY, NP, N), dfdp[i, k] = df_i/dp_k."""
+    return _call("jac_p", _jac_p, _domain, t, [("y", y, NY)], p, with_status)
 
 
 def jac_sparse(t, y, p=None, *, with_status=False):

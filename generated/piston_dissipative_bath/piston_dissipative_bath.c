@@ -230,6 +230,69 @@ int piston_dissipative_bath_jac(double t, const double *y, const double *p, doub
     return piston_dissipative_bath_OK;
 }
 
+/* ---- df/dp: the chain rows are zero, the rows of the highest derivatives are
+   dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
+/* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
+   differentiated at compile time, so no solve is needed */
+int piston_dissipative_bath_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    int k, status;
+    status = piston_dissipative_bath_domain(t, y, p);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    for (k = 0; k < piston_dissipative_bath_NY * piston_dissipative_bath_NP; ++k)      /* the structural nonzeros only */
+        dfdp[k] = 0.0;
+    const double tmp0 = (1.0/(p[1]*p[1]));
+    const double tmp1 = (1.0/(p[6]));
+    const double tmp2 = y[2]/y[0];
+    const double tmp3 = (1.0/(p[1]));
+    const double tmp4 = (1.0/(p[6]*p[6]));
+    const double tmp5 = tmp2*tmp4;
+    const double tmp6 = y[3]/(p[3]*p[3]);
+    const double tmp7 = p[16]*y[0];
+    const double tmp8 = p[15]*tmp7;
+    const double tmp9 = tmp6*tmp8;
+    const double tmp10 = (1.0/(p[5]));
+    const double tmp11 = y[2]*tmp1*tmp10;
+    const double tmp12 = tmp11*tmp8/(p[4]*p[4]);
+    const double tmp13 = (1.0/(p[4]));
+    const double tmp14 = y[2]*tmp13*tmp8;
+    const double tmp15 = tmp1*tmp14/(p[5]*p[5]);
+    const double tmp16 = tmp10*tmp14*tmp4;
+    const double tmp17 = y[3]/p[3];
+    const double tmp18 = tmp17*y[0];
+    const double tmp19 = tmp11*tmp13;
+    const double tmp20 = p[16]*tmp18 - tmp19*tmp7;
+    const double tmp21 = p[15]*tmp18 - p[15]*tmp19*y[0];
+    const double tmp22 = p[14]*p[13];
+    dfdp[18] = -1;  /* df[1]/dg */
+    dfdp[19] = p[2]*tmp0*y[1] - tmp0*tmp1*tmp2;  /* df[1]/dm */
+    dfdp[20] = -tmp3*y[1];  /* df[1]/dmu */
+    dfdp[24] = -tmp3*tmp5;  /* df[1]/dalpha */
+    dfdp[39] = -tmp9;  /* df[2]/dnu */
+    dfdp[40] = tmp12;  /* df[2]/dN0 */
+    dfdp[41] = tmp15;  /* df[2]/dR */
+    dfdp[42] = tmp16;  /* df[2]/dalpha */
+    dfdp[51] = tmp20;  /* df[2]/dkappa_i */
+    dfdp[52] = tmp21;  /* df[2]/da_i */
+    dfdp[56] = (y[1]*y[1]);  /* df[3]/dmu */
+    dfdp[57] = tmp22*tmp6 + tmp9;  /* df[3]/dnu */
+    dfdp[58] = -tmp12;  /* df[3]/dN0 */
+    dfdp[59] = -tmp15;  /* df[3]/dR */
+    dfdp[60] = -tmp16 + tmp5*y[1];  /* df[3]/dalpha */
+    dfdp[67] = p[14]*p[17] - p[14]*tmp17;  /* df[3]/dkappa_e */
+    dfdp[68] = p[17]*p[13] - p[13]*tmp17;  /* df[3]/dA_e */
+    dfdp[69] = -tmp20;  /* df[3]/dkappa_i */
+    dfdp[70] = -tmp21;  /* df[3]/da_i */
+    dfdp[71] = tmp22;  /* df[3]/dT_b */
+#ifndef piston_dissipative_bath_UNCHECKED
+    if (!piston_dissipative_bath_finite_(dfdp, piston_dissipative_bath_NY * piston_dissipative_bath_NP))
+        return piston_dissipative_bath_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_dissipative_bath_OK;
+}
+
 int piston_dissipative_bath_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     double z[3];

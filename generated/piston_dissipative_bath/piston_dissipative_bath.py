@@ -198,6 +198,57 @@ def _jac(t, y, p, status):
     return J
 
 
+def _jac_p(t, y, p, status):
+    """df/dp (NY, NP, N): zero in the chain rows, dz/dp = A^{-1} (db/dp - (dA/dp) z)
+    in the rows of the highest derivatives (here the derivatives of their closed forms)."""
+    n = status.shape[0]
+    out = numpy.zeros((NY, NP, n))
+    tmp0 = p[1]**(-2.0)
+    tmp1 = p[6]**(-1.0)
+    tmp2 = y[2]/y[0]
+    tmp3 = p[1]**(-1.0)
+    tmp4 = p[6]**(-2.0)
+    tmp5 = tmp2*tmp4
+    tmp6 = y[3]/p[3]**2
+    tmp7 = p[16]*y[0]
+    tmp8 = p[15]*tmp7
+    tmp9 = tmp6*tmp8
+    tmp10 = p[5]**(-1.0)
+    tmp11 = y[2]*tmp1*tmp10
+    tmp12 = tmp11*tmp8/p[4]**2
+    tmp13 = p[4]**(-1.0)
+    tmp14 = y[2]*tmp13*tmp8
+    tmp15 = tmp1*tmp14/p[5]**2
+    tmp16 = tmp10*tmp14*tmp4
+    tmp17 = y[3]/p[3]
+    tmp18 = tmp17*y[0]
+    tmp19 = tmp11*tmp13
+    tmp20 = p[16]*tmp18 - tmp19*tmp7
+    tmp21 = p[15]*tmp18 - p[15]*tmp19*y[0]
+    tmp22 = p[14]*p[13]
+    out[1, 0] = -1  # df[1]/dg
+    out[1, 1] = p[2]*tmp0*y[1] - tmp0*tmp1*tmp2  # df[1]/dm
+    out[1, 2] = -tmp3*y[1]  # df[1]/dmu
+    out[1, 6] = -tmp3*tmp5  # df[1]/dalpha
+    out[2, 3] = -tmp9  # df[2]/dnu
+    out[2, 4] = tmp12  # df[2]/dN0
+    out[2, 5] = tmp15  # df[2]/dR
+    out[2, 6] = tmp16  # df[2]/dalpha
+    out[2, 15] = tmp20  # df[2]/dkappa_i
+    out[2, 16] = tmp21  # df[2]/da_i
+    out[3, 2] = y[1]**2  # df[3]/dmu
+    out[3, 3] = tmp22*tmp6 + tmp9  # df[3]/dnu
+    out[3, 4] = -tmp12  # df[3]/dN0
+    out[3, 5] = -tmp15  # df[3]/dR
+    out[3, 6] = -tmp16 + tmp5*y[1]  # df[3]/dalpha
+    out[3, 13] = p[14]*p[17] - p[14]*tmp17  # df[3]/dkappa_e
+    out[3, 14] = p[17]*p[13] - p[13]*tmp17  # df[3]/dA_e
+    out[3, 15] = -tmp20  # df[3]/dkappa_i
+    out[3, 16] = -tmp21  # df[3]/da_i
+    out[3, 17] = tmp22  # df[3]/dT_b
+    return out
+
+
 def _coordinates(t, y, p, status):
     z, A = _highest(t, y, p, status)
     out = numpy.empty((2 * NQ, status.shape[0]))
@@ -469,6 +520,11 @@ def rhs(t, y, p=None, *, with_status=False):
 def jac(t, y, p=None, *, with_status=False):
     """df/dy: shape (NY, NY) or (NY, NY, N), J[i, j] = df_i/dy_j."""
     return _call("jac", _jac, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p(t, y, p=None, *, with_status=False):
+    """df/dp: shape (NY, NP) or (NY, NP, N), dfdp[i, k] = df_i/dp_k."""
+    return _call("jac_p", _jac_p, _domain, t, [("y", y, NY)], p, with_status)
 
 
 def jac_sparse(t, y, p=None, *, with_status=False):

@@ -238,6 +238,86 @@ int piston_dissipative_physical_jac(double t, const double *y, const double *p, 
     return piston_dissipative_physical_OK;
 }
 
+/* ---- df/dp: the chain rows are zero, the rows of the highest derivatives are
+   dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
+/* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
+   differentiated at compile time, so no solve is needed */
+int piston_dissipative_physical_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    int k, status;
+    status = piston_dissipative_physical_domain(t, y, p);
+    if (status != piston_dissipative_physical_OK)
+        return status;
+    for (k = 0; k < piston_dissipative_physical_NY * piston_dissipative_physical_NP; ++k)      /* the structural nonzeros only */
+        dfdp[k] = 0.0;
+    const double tmp0 = (1.0/(p[1]*p[1]));
+    const double tmp1 = (1.0/(p[7]));
+    const double tmp2 = y[2]/y[0];
+    const double tmp3 = (1.0/(p[1]));
+    const double tmp4 = (1.0/(p[7]*p[7]));
+    const double tmp5 = tmp2*tmp4;
+    const double tmp6 = p[9]*y[0];
+    const double tmp7 = (1.0/(p[5]));
+    const double tmp8 = (1.0/(p[6]));
+    const double tmp9 = y[2]*tmp1*tmp8;
+    const double tmp10 = tmp7*tmp9;
+    const double tmp11 = (1.0/(p[4]));
+    const double tmp12 = y[3]*tmp11;
+    const double tmp13 = exp(tmp12);
+    const double tmp14 = p[14]*tmp11;
+    const double tmp15 = exp(-tmp14);
+    const double tmp16 = p[13]*tmp13*tmp15;
+    const double tmp17 = tmp16*tmp6;
+    const double tmp18 = (1.0/(p[4]*p[4]));
+    const double tmp19 = p[2]*tmp17;
+    const double tmp20 = p[2]*tmp6;
+    const double tmp21 = tmp20*tmp9/(p[5]*p[5]);
+    const double tmp22 = y[2]*tmp20*tmp7;
+    const double tmp23 = tmp1*tmp22/(p[6]*p[6]);
+    const double tmp24 = tmp22*tmp4*tmp8;
+    const double tmp25 = p[2]*y[0];
+    const double tmp26 = (1.0/(p[13]));
+    const double tmp27 = exp(tmp14);
+    const double tmp28 = exp(-tmp12);
+    const double tmp29 = tmp27*tmp28;
+    const double tmp30 = tmp29*(y[1]*y[1]);
+    const double tmp31 = tmp26*tmp30;
+    const double tmp32 = p[3]*tmp31;
+    const double tmp33 = tmp18*tmp32;
+    const double tmp34 = tmp26*tmp29;
+    const double tmp35 = tmp10*tmp20;
+    const double tmp36 = tmp34*tmp35;
+    const double tmp37 = tmp18*tmp36;
+    const double tmp38 = (1.0/(p[13]*p[13]));
+    dfdp[15] = -1;  /* df[1]/dg */
+    dfdp[16] = p[3]*tmp0*y[1] - tmp0*tmp1*tmp2;  /* df[1]/dm */
+    dfdp[18] = -tmp3*y[1];  /* df[1]/dmu */
+    dfdp[22] = -tmp3*tmp5;  /* df[1]/dalpha */
+    dfdp[32] = -tmp10*tmp6 + tmp17;  /* df[2]/dkappa */
+    dfdp[34] = -y[3]*tmp18*tmp19 + p[14]*p[13]*p[9]*p[2]*tmp13*tmp15*tmp18*y[0];  /* df[2]/dnu */
+    dfdp[35] = tmp21;  /* df[2]/dN0 */
+    dfdp[36] = tmp23;  /* df[2]/dR */
+    dfdp[37] = tmp24 + tmp5*y[1];  /* df[2]/dalpha */
+    dfdp[39] = -tmp10*tmp25 + tmp16*tmp25;  /* df[2]/da_h */
+    dfdp[43] = tmp13*tmp15*tmp20;  /* df[2]/dT_c0 */
+    dfdp[44] = -tmp11*tmp19;  /* df[2]/dS_c0 */
+    dfdp[47] = y[2]*p[9]*tmp1*tmp26*tmp27*tmp28*tmp7*tmp8*y[0] - tmp6;  /* df[3]/dkappa */
+    dfdp[48] = tmp31;  /* df[3]/dmu */
+    dfdp[49] = y[3]*tmp33 + y[3]*tmp37 - p[14]*tmp33 - p[14]*tmp37;  /* df[3]/dnu */
+    dfdp[50] = -tmp21*tmp34;  /* df[3]/dN0 */
+    dfdp[51] = -tmp23*tmp34;  /* df[3]/dR */
+    dfdp[52] = -tmp24*tmp34;  /* df[3]/dalpha */
+    dfdp[54] = y[2]*p[2]*tmp1*tmp26*tmp27*tmp28*tmp7*tmp8*y[0] - tmp25;  /* df[3]/da_h */
+    dfdp[58] = -p[3]*tmp30*tmp38 - tmp29*tmp35*tmp38;  /* df[3]/dT_c0 */
+    dfdp[59] = tmp11*tmp32 + tmp11*tmp36;  /* df[3]/dS_c0 */
+#ifndef piston_dissipative_physical_UNCHECKED
+    if (!piston_dissipative_physical_finite_(dfdp, piston_dissipative_physical_NY * piston_dissipative_physical_NP))
+        return piston_dissipative_physical_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_dissipative_physical_OK;
+}
+
 int piston_dissipative_physical_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     double z[3];

@@ -207,6 +207,74 @@ def _jac(t, y, p, status):
     return J
 
 
+def _jac_p(t, y, p, status):
+    """df/dp (NY, NP, N): zero in the chain rows, dz/dp = A^{-1} (db/dp - (dA/dp) z)
+    in the rows of the highest derivatives (here the derivatives of their closed forms)."""
+    n = status.shape[0]
+    out = numpy.zeros((NY, NP, n))
+    tmp0 = p[1]**(-2.0)
+    tmp1 = p[7]**(-1.0)
+    tmp2 = y[2]/y[0]
+    tmp3 = p[1]**(-1.0)
+    tmp4 = p[7]**(-2.0)
+    tmp5 = tmp2*tmp4
+    tmp6 = p[9]*y[0]
+    tmp7 = p[5]**(-1.0)
+    tmp8 = p[6]**(-1.0)
+    tmp9 = y[2]*tmp1*tmp8
+    tmp10 = tmp7*tmp9
+    tmp11 = p[4]**(-1.0)
+    tmp12 = y[3]*tmp11
+    tmp13 = numpy.exp(tmp12)
+    tmp14 = p[14]*tmp11
+    tmp15 = numpy.exp(-tmp14)
+    tmp16 = p[13]*tmp13*tmp15
+    tmp17 = tmp16*tmp6
+    tmp18 = p[4]**(-2.0)
+    tmp19 = p[2]*tmp17
+    tmp20 = p[2]*tmp6
+    tmp21 = tmp20*tmp9/p[5]**2
+    tmp22 = y[2]*tmp20*tmp7
+    tmp23 = tmp1*tmp22/p[6]**2
+    tmp24 = tmp22*tmp4*tmp8
+    tmp25 = p[2]*y[0]
+    tmp26 = p[13]**(-1.0)
+    tmp27 = numpy.exp(tmp14)
+    tmp28 = numpy.exp(-tmp12)
+    tmp29 = tmp27*tmp28
+    tmp30 = tmp29*y[1]**2
+    tmp31 = tmp26*tmp30
+    tmp32 = p[3]*tmp31
+    tmp33 = tmp18*tmp32
+    tmp34 = tmp26*tmp29
+    tmp35 = tmp10*tmp20
+    tmp36 = tmp34*tmp35
+    tmp37 = tmp18*tmp36
+    tmp38 = p[13]**(-2.0)
+    out[1, 0] = -1  # df[1]/dg
+    out[1, 1] = p[3]*tmp0*y[1] - tmp0*tmp1*tmp2  # df[1]/dm
+    out[1, 3] = -tmp3*y[1]  # df[1]/dmu
+    out[1, 7] = -tmp3*tmp5  # df[1]/dalpha
+    out[2, 2] = -tmp10*tmp6 + tmp17  # df[2]/dkappa
+    out[2, 4] = -y[3]*tmp18*tmp19 + p[14]*p[13]*p[9]*p[2]*tmp13*tmp15*tmp18*y[0]  # df[2]/dnu
+    out[2, 5] = tmp21  # df[2]/dN0
+    out[2, 6] = tmp23  # df[2]/dR
+    out[2, 7] = tmp24 + tmp5*y[1]  # df[2]/dalpha
+    out[2, 9] = -tmp10*tmp25 + tmp16*tmp25  # df[2]/da_h
+    out[2, 13] = tmp13*tmp15*tmp20  # df[2]/dT_c0
+    out[2, 14] = -tmp11*tmp19  # df[2]/dS_c0
+    out[3, 2] = y[2]*p[9]*tmp1*tmp26*tmp27*tmp28*tmp7*tmp8*y[0] - tmp6  # df[3]/dkappa
+    out[3, 3] = tmp31  # df[3]/dmu
+    out[3, 4] = y[3]*tmp33 + y[3]*tmp37 - p[14]*tmp33 - p[14]*tmp37  # df[3]/dnu
+    out[3, 5] = -tmp21*tmp34  # df[3]/dN0
+    out[3, 6] = -tmp23*tmp34  # df[3]/dR
+    out[3, 7] = -tmp24*tmp34  # df[3]/dalpha
+    out[3, 9] = y[2]*p[2]*tmp1*tmp26*tmp27*tmp28*tmp7*tmp8*y[0] - tmp25  # df[3]/da_h
+    out[3, 13] = -p[3]*tmp30*tmp38 - tmp29*tmp35*tmp38  # df[3]/dT_c0
+    out[3, 14] = tmp11*tmp32 + tmp11*tmp36  # df[3]/dS_c0
+    return out
+
+
 def _coordinates(t, y, p, status):
     z, A = _highest(t, y, p, status)
     out = numpy.empty((2 * NQ, status.shape[0]))
@@ -486,6 +554,11 @@ def rhs(t, y, p=None, *, with_status=False):
 def jac(t, y, p=None, *, with_status=False):
     """df/dy: shape (NY, NY) or (NY, NY, N), J[i, j] = df_i/dy_j."""
     return _call("jac", _jac, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p(t, y, p=None, *, with_status=False):
+    """df/dp: shape (NY, NP) or (NY, NP, N), dfdp[i, k] = df_i/dp_k."""
+    return _call("jac_p", _jac_p, _domain, t, [("y", y, NY)], p, with_status)
 
 
 def jac_sparse(t, y, p=None, *, with_status=False):

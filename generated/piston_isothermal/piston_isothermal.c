@@ -167,6 +167,35 @@ int piston_isothermal_jac(double t, const double *y, const double *p, double *J)
     return piston_isothermal_OK;
 }
 
+/* ---- df/dp: the chain rows are zero, the rows of the highest derivatives are
+   dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
+/* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
+   differentiated at compile time, so no solve is needed */
+int piston_isothermal_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    int k, status;
+    status = piston_isothermal_domain(t, y, p);
+    if (status != piston_isothermal_OK)
+        return status;
+    for (k = 0; k < piston_isothermal_NY * piston_isothermal_NP; ++k)      /* the structural nonzeros only */
+        dfdp[k] = 0.0;
+    const double tmp0 = (1.0/(y[0]));
+    const double tmp1 = p[4]*p[5]*tmp0;
+    const double tmp2 = (1.0/(p[0]));
+    const double tmp3 = p[6]*tmp0*tmp2;
+    dfdp[9] = -p[6]*tmp1/(p[0]*p[0]);  /* df[1]/dm */
+    dfdp[10] = -1;  /* df[1]/dg */
+    dfdp[13] = p[5]*tmp3;  /* df[1]/dN0 */
+    dfdp[14] = p[4]*tmp3;  /* df[1]/dR */
+    dfdp[15] = tmp1*tmp2;  /* df[1]/dT0 */
+#ifndef piston_isothermal_UNCHECKED
+    if (!piston_isothermal_finite_(dfdp, piston_isothermal_NY * piston_isothermal_NP))
+        return piston_isothermal_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_isothermal_OK;
+}
+
 int piston_isothermal_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     int k, status;

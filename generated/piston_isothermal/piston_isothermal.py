@@ -144,6 +144,23 @@ def _jac(t, y, p, status):
     return J
 
 
+def _jac_p(t, y, p, status):
+    """df/dp (NY, NP, N): zero in the chain rows, dz/dp = A^{-1} (db/dp - (dA/dp) z)
+    in the rows of the highest derivatives (here the derivatives of their closed forms)."""
+    n = status.shape[0]
+    out = numpy.zeros((NY, NP, n))
+    tmp0 = y[0]**(-1.0)
+    tmp1 = p[4]*p[5]*tmp0
+    tmp2 = p[0]**(-1.0)
+    tmp3 = p[6]*tmp0*tmp2
+    out[1, 0] = -p[6]*tmp1/p[0]**2  # df[1]/dm
+    out[1, 1] = -1  # df[1]/dg
+    out[1, 4] = p[5]*tmp3  # df[1]/dN0
+    out[1, 5] = p[4]*tmp3  # df[1]/dR
+    out[1, 6] = tmp1*tmp2  # df[1]/dT0
+    return out
+
+
 def _coordinates(t, y, p, status):
     out = numpy.empty((2 * NQ, status.shape[0]))
     tmp0 = y[0]**(-1.0)
@@ -312,6 +329,11 @@ def rhs(t, y, p=None, *, with_status=False):
 def jac(t, y, p=None, *, with_status=False):
     """df/dy: shape (NY, NY) or (NY, NY, N), J[i, j] = df_i/dy_j."""
     return _call("jac", _jac, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p(t, y, p=None, *, with_status=False):
+    """df/dp: shape (NY, NP) or (NY, NP, N), dfdp[i, k] = df_i/dp_k."""
+    return _call("jac_p", _jac_p, _domain, t, [("y", y, NY)], p, with_status)
 
 
 def jac_sparse(t, y, p=None, *, with_status=False):

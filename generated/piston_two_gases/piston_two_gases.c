@@ -304,6 +304,119 @@ int piston_two_gases_jac_sparse(double t, const double *y, const double *p, doub
     return piston_two_gases_OK;
 }
 
+/* ---- df/dp: the chain rows are zero, the rows of the highest derivatives are
+   dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
+/* dz/dp is stored as dz/dy (see the block-triangular solve above) with the parameters
+   as columns: piston_two_gases_NDZP_ values; JACP_DEST_[k] = r * NP + k' of dfdp receives
+   dzp[JACP_SRC_[k]] */
+#define piston_two_gases_NDZP_ 21
+#define piston_two_gases_JACP_N_ 21
+static const int piston_two_gases_JACP_DEST_[21] = { 11, 12, 14, 16, 23, 24, 25, 26, 27, 28, 29, 30, 33, 34, 35, 36,
+ 37, 38, 39, 40, 41 };
+static const int piston_two_gases_JACP_SRC_[21] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15,
+ 16, 17, 18, 19, 20 };
+
+/* dz/dp = A^{-1} (db/dp - (dA/dp) z) into dz, as piston_two_gases_dz_dy does for dz/dy */
+static int piston_two_gases_dz_dp(double t, const double *y, const double *p, const double *z,
+                         const double *a, const double *lu, const int *piv, double *dz)
+{
+    int k;
+    (void)lu;
+    (void)piv;
+
+    (void)t;
+    (void)y;
+    (void)p;
+    (void)z;
+    (void)a;
+    (void)lu;
+    (void)piv;
+    for (k = 0; k < piston_two_gases_NDZP_; ++k)         /* the structural nonzeros only */
+        dz[k] = 0.0;
+    const double tmp0 = (1.0/(p[0]*p[0]));
+    const double tmp1 = p[1]*y[3];
+    const double tmp2 = (1.0/(p[5]));
+    const double tmp3 = y[2]/y[0];
+    const double tmp4 = (1.0/(p[0]));
+    const double tmp5 = (1.0/(p[5]*p[5]));
+    const double tmp6 = tmp3*tmp5;
+    const double tmp7 = (1.0/(p[8]));
+    const double tmp8 = (1.0/(p[6]));
+    const double tmp9 = p[4]*tmp8;
+    const double tmp10 = tmp7*tmp9;
+    const double tmp11 = y[3]*tmp10;
+    const double tmp12 = p[1]*y[0];
+    const double tmp13 = y[3]*tmp7;
+    const double tmp14 = (1.0/(p[7]));
+    const double tmp15 = y[2]*tmp14*tmp8;
+    const double tmp16 = p[4]/(p[6]*p[6]);
+    const double tmp17 = tmp13*tmp16;
+    const double tmp18 = y[2]*tmp2;
+    const double tmp19 = p[1]*p[2];
+    const double tmp20 = (1.0/(p[8]*p[8]));
+    dz[0] = p[3]*tmp0*y[1] + tmp0*tmp1 - tmp0*tmp2*tmp3;  /* dx''/dm */
+    dz[1] = -y[3]*tmp4;  /* dx''/dA */
+    dz[2] = -tmp4*y[1];  /* dx''/dmu */
+    dz[3] = -tmp4*tmp6;  /* dx''/dalpha */
+    dz[4] = p[2]*tmp11 - tmp11*y[0];  /* dU_1'/dA */
+    dz[5] = tmp1*tmp10;  /* dU_1'/dl */
+    dz[6] = (1.0/2.0)*(y[1]*y[1]);  /* dU_1'/dmu */
+    dz[7] = p[1]*y[3]*p[2]*tmp7*tmp8 - tmp12*tmp13*tmp8 - tmp15*tmp2;  /* dU_1'/dkappa */
+    dz[8] = p[4]*tmp15*tmp5 + tmp6*y[1];  /* dU_1'/dalpha */
+    dz[9] = tmp12*tmp17 + tmp14*tmp16*tmp18 - tmp17*tmp19;  /* dU_1'/dR */
+    dz[10] = tmp18*tmp9/(p[7]*p[7]);  /* dU_1'/dN_1 */
+    dz[11] = p[1]*y[3]*p[4]*tmp20*tmp8*y[0] - y[3]*tmp19*tmp20*tmp9;  /* dU_1'/dN_2 */
+    dz[12] = -y[1]*z[0];  /* Rp[1,m] */
+    dz[13] = y[3]*p[5]*y[1] - z[2]*(p[5]*p[2] - p[5]*y[0]);  /* Rp[1,A] */
+    dz[14] = -p[1]*z[2]*p[5];  /* Rp[1,l] */
+    dz[17] = -z[2]*(-tmp12 + tmp19) + tmp1*y[1];  /* Rp[1,alpha] */
+    {
+        const double r = 1.0 / a[3];      /* one division per block */
+        dz[12] = (dz[12] - a[1] * dz[0]) * r;
+        dz[13] = (dz[13] - a[1] * dz[1] - a[2] * dz[4]) * r;
+        dz[14] = (dz[14] - a[2] * dz[5]) * r;
+        dz[15] = (dz[15] - a[1] * dz[2] - a[2] * dz[6]) * r;
+        dz[16] = (dz[16] - a[2] * dz[7]) * r;
+        dz[17] = (dz[17] - a[1] * dz[3] - a[2] * dz[8]) * r;
+        dz[18] = (dz[18] - a[2] * dz[9]) * r;
+        dz[19] = (dz[19] - a[2] * dz[10]) * r;
+        dz[20] = (dz[20] - a[2] * dz[11]) * r;
+    }
+
+#ifndef piston_two_gases_UNCHECKED
+    if (!piston_two_gases_finite_(dz, piston_two_gases_NDZP_))
+        return piston_two_gases_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_two_gases_OK;
+}
+
+/* the dense df/dp (row-major, NY x NP) */
+int piston_two_gases_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    double z[3];
+    double a[piston_two_gases_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    double dzp[piston_two_gases_NDZP_];
+    int k, status;
+    status = piston_two_gases_domain(t, y, p);
+    if (status != piston_two_gases_OK)
+        return status;
+    status = piston_two_gases_highest(t, y, p, z, a, lu, piv);
+    if (status != piston_two_gases_OK)
+        return status;
+    status = piston_two_gases_dz_dp(t, y, p, z, a, lu, piv, dzp);
+    if (status != piston_two_gases_OK)
+        return status;
+    for (k = 0; k < piston_two_gases_NY * piston_two_gases_NP; ++k)
+        dfdp[k] = 0.0;
+    for (k = 0; k < piston_two_gases_JACP_N_; ++k)
+        dfdp[piston_two_gases_JACP_DEST_[k]] = dzp[piston_two_gases_JACP_SRC_[k]];
+    return piston_two_gases_OK;
+}
+
 int piston_two_gases_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     double z[3];

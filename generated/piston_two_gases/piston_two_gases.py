@@ -201,6 +201,60 @@ def _jac(t, y, p, status):
     return J
 
 
+def _jac_p(t, y, p, status):
+    """df/dp (NY, NP, N): zero in the chain rows, dz/dp = A^{-1} (db/dp - (dA/dp) z)
+    in the rows of the highest derivatives."""
+    n = status.shape[0]
+    z, A = _highest(t, y, p, status)
+    Rp = numpy.zeros((NZ, NP, n))         # structural nonzeros only
+    tmp0 = p[5]*y[0]
+    tmp1 = y[3]*tmp0
+    tmp2 = p[1]*y[0]
+    tmp3 = p[3]*y[0]
+    tmp4 = y[3]*y[1]
+    tmp5 = p[5]*p[2]
+    tmp6 = p[1]*p[5]
+    tmp7 = p[1]*p[2]
+    tmp8 = 2*p[7]
+    tmp9 = p[4]*tmp8
+    tmp10 = y[3]*tmp9*y[0]
+    tmp11 = y[3]*y[0]**2
+    tmp12 = tmp11*tmp9
+    tmp13 = y[1]**2
+    tmp14 = p[7]*p[8]
+    tmp15 = p[6]*tmp14
+    tmp16 = tmp13*tmp15
+    tmp17 = 2*y[2]
+    tmp18 = tmp17*y[0]
+    tmp19 = tmp11*tmp6
+    tmp20 = 2*z[1]
+    tmp21 = tmp17*y[1]
+    tmp22 = p[6]*tmp21
+    tmp23 = p[6]*tmp0
+    Rp[0, 0] = -tmp0*z[0]  # Rp[0,m]
+    Rp[0, 1] = -tmp1  # Rp[0,A]
+    Rp[0, 3] = -tmp0*y[1]  # Rp[0,mu]
+    Rp[0, 5] = -y[3]*tmp2 - p[0]*y[0]*z[0] - tmp3*y[1]  # Rp[0,alpha]
+    Rp[1, 0] = -y[1]*z[0]  # Rp[1,m]
+    Rp[1, 1] = -z[2]*(-tmp0 + tmp5) + p[5]*tmp4  # Rp[1,A]
+    Rp[1, 2] = -z[2]*tmp6  # Rp[1,l]
+    Rp[1, 5] = p[1]*tmp4 - z[2]*(-tmp2 + tmp7)  # Rp[1,alpha]
+    Rp[2, 1] = -p[5]*tmp12 + tmp10*tmp5  # Rp[2,A]
+    Rp[2, 2] = p[1]*tmp1*tmp9  # Rp[2,l]
+    Rp[2, 3] = tmp0*tmp16  # Rp[2,mu]
+    Rp[2, 4] = 2*p[1]*p[7]*y[3]*p[5]*p[2]*y[0] - p[8]*tmp18 - tmp19*tmp8  # Rp[2,kappa]
+    Rp[2, 5] = -p[1]*tmp12 + tmp10*tmp7 - tmp15*tmp20*y[0] + tmp16*tmp3  # Rp[2,alpha]
+    Rp[2, 6] = p[7]*p[8]*p[5]*p[3]*tmp13*y[0] - tmp0*tmp14*tmp20 - tmp14*tmp21  # Rp[2,R]
+    Rp[2, 7] = 2*p[1]*y[3]*p[5]*p[4]*p[2]*y[0] + p[8]*p[6]*p[5]*p[3]*tmp13*y[0] - p[8]*tmp20*tmp23 - p[8]*tmp22 - 2*p[4]*tmp19  # Rp[2,N_1]
+    Rp[2, 8] = p[7]*p[6]*p[5]*p[3]*tmp13*y[0] - p[7]*tmp22 - z[1]*tmp23*tmp8 - p[4]*tmp18  # Rp[2,N_2]
+    X = _solve(A, Rp.transpose(2, 0, 1), status).transpose(1, 2, 0)
+    out = numpy.zeros((NY, NP, n))
+    out[1] = X[0]
+    out[2] = X[1]
+    out[3] = X[2]
+    return out
+
+
 def _coordinates(t, y, p, status):
     z, A = _highest(t, y, p, status)
     out = numpy.empty((2 * NQ, status.shape[0]))
@@ -608,6 +662,11 @@ def rhs(t, y, p=None, *, with_status=False):
 def jac(t, y, p=None, *, with_status=False):
     """df/dy: shape (NY, NY) or (NY, NY, N), J[i, j] = df_i/dy_j."""
     return _call("jac", _jac, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p(t, y, p=None, *, with_status=False):
+    """df/dp: shape (NY, NP) or (NY, NP, N), dfdp[i, k] = df_i/dp_k."""
+    return _call("jac_p", _jac_p, _domain, t, [("y", y, NY)], p, with_status)
 
 
 def jac_sparse(t, y, p=None, *, with_status=False):

@@ -165,6 +165,32 @@ int wagon_bath_jac(double t, const double *y, const double *p, double *J)
     return wagon_bath_OK;
 }
 
+/* ---- df/dp: the chain rows are zero, the rows of the highest derivatives are
+   dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
+/* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
+   differentiated at compile time, so no solve is needed */
+int wagon_bath_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    int k, status;
+    status = wagon_bath_domain(t, y, p);
+    if (status != wagon_bath_OK)
+        return status;
+    for (k = 0; k < wagon_bath_NY * wagon_bath_NP; ++k)      /* the structural nonzeros only */
+        dfdp[k] = 0.0;
+    dfdp[7] = p[1]*y[1]/(p[0]*p[0]);  /* df[1]/dm */
+    dfdp[8] = -y[1]/p[0];  /* df[1]/dmu */
+    dfdp[15] = (y[1]*y[1]);  /* df[2]/dmu */
+    dfdp[16] = y[2]*p[5]/(p[2]*p[2]);  /* df[2]/dnu */
+    dfdp[19] = p[6] - y[2]/p[2];  /* df[2]/dkappa */
+    dfdp[20] = p[5];  /* df[2]/dT_b */
+#ifndef wagon_bath_UNCHECKED
+    if (!wagon_bath_finite_(dfdp, wagon_bath_NY * wagon_bath_NP))
+        return wagon_bath_ERR_NONFINITE;
+#endif
+    (void)k;
+    return wagon_bath_OK;
+}
+
 int wagon_bath_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     double z[2];

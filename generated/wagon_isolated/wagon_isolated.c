@@ -160,6 +160,29 @@ int wagon_isolated_jac(double t, const double *y, const double *p, double *J)
     return wagon_isolated_OK;
 }
 
+/* ---- df/dp: the chain rows are zero, the rows of the highest derivatives are
+   dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
+/* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
+   differentiated at compile time, so no solve is needed */
+int wagon_isolated_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    int k, status;
+    status = wagon_isolated_domain(t, y, p);
+    if (status != wagon_isolated_OK)
+        return status;
+    for (k = 0; k < wagon_isolated_NY * wagon_isolated_NP; ++k)      /* the structural nonzeros only */
+        dfdp[k] = 0.0;
+    dfdp[5] = p[1]*y[1]/(p[0]*p[0]);  /* df[1]/dm */
+    dfdp[6] = -y[1]/p[0];  /* df[1]/dmu */
+    dfdp[11] = (y[1]*y[1]);  /* df[2]/dmu */
+#ifndef wagon_isolated_UNCHECKED
+    if (!wagon_isolated_finite_(dfdp, wagon_isolated_NY * wagon_isolated_NP))
+        return wagon_isolated_ERR_NONFINITE;
+#endif
+    (void)k;
+    return wagon_isolated_OK;
+}
+
 int wagon_isolated_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     double z[2];

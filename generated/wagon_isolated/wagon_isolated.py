@@ -139,6 +139,17 @@ def _jac(t, y, p, status):
     return J
 
 
+def _jac_p(t, y, p, status):
+    """df/dp (NY, NP, N): zero in the chain rows, dz/dp = A^{-1} (db/dp - (dA/dp) z)
+    in the rows of the highest derivatives (here the derivatives of their closed forms)."""
+    n = status.shape[0]
+    out = numpy.zeros((NY, NP, n))
+    out[1, 0] = p[1]*y[1]/p[0]**2  # df[1]/dm
+    out[1, 1] = -y[1]/p[0]  # df[1]/dmu
+    out[2, 1] = y[1]**2  # df[2]/dmu
+    return out
+
+
 def _coordinates(t, y, p, status):
     z, A = _highest(t, y, p, status)
     out = numpy.empty((2 * NQ, status.shape[0]))
@@ -291,6 +302,11 @@ def rhs(t, y, p=None, *, with_status=False):
 def jac(t, y, p=None, *, with_status=False):
     """df/dy: shape (NY, NY) or (NY, NY, N), J[i, j] = df_i/dy_j."""
     return _call("jac", _jac, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p(t, y, p=None, *, with_status=False):
+    """df/dp: shape (NY, NP) or (NY, NP, N), dfdp[i, k] = df_i/dp_k."""
+    return _call("jac_p", _jac_p, _domain, t, [("y", y, NY)], p, with_status)
 
 
 def jac_sparse(t, y, p=None, *, with_status=False):

@@ -387,6 +387,19 @@ def c_context(fns: Functions, layout: Layout, prefix: str, names: dict, normal: 
         init_nwork=init_work_size(ny, normal, len(fns.init_jac_index), len(fns.sparsity)),
         init_stack_limit=INIT_STACK_DOUBLES,
     )
+    # NAME_jac_p: df/dp, printed last (the helpers and loop numbers of the other bodies
+    # stay as they were)
+    jp = fns.jac_p
+    npar = len(layout.params)
+    ctx["c_jac_p_values"] = (body.lines(jp.closed_values,
+                                        lambda k: f"dfdp[{jp.closed_index[k]}]", "jac_p")
+                             if all_closed else None)
+    ctx["c_dzp"] = body.lines(jp.c_dzp, lambda k: jp.c_dzp_targets[k], "dz_dp")
+    ctx["dzp_chunks"] = solve_chunks(dz_steps(jp.plan, fns.closed), chunk_statements, dz_cost)
+    ctx["ndzp"] = jp.plan.ndz
+    ctx["jacp_dest"] = [d for d, _ in jp.scatter]
+    ctx["jacp_src"] = [s for _, s in jp.scatter]
+    ctx["jac_p_nnz"] = len(jp.closed_index) if all_closed else len(jp.scatter)
     # NAME_init puts work (doubles) and iwork (ints) on the stack below the limit
     ctx["init_on_stack"] = (ctx["init_nwork"] + (normal_tables["init_niwork"] + 1) // 2
                             <= INIT_STACK_DOUBLES)

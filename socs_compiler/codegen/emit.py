@@ -36,6 +36,7 @@ import sympy as sp
 
 from .. import __version__
 from ..analysis.reduction import EquationsOfMotion
+from .abi_doc import ABI_VERSION, function_statuses, status_table
 from .c_code import c_context
 from .escape import c_comment, double_literal, index_macros, python_docstring
 from .expression_ir import STATUS_NAMES, STATUS_NONFINITE
@@ -143,6 +144,10 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
     context.update(c_context(fns, layout, prefix, names, normal, normal_tables, jac_csc,
                              chunk_statements=chunk_statements, roll_cells=roll_cells))
     context.update(numpy_context(fns, layout, roll_cells=roll_cells))
+    context.update(abi_version=ABI_VERSION, status_table=status_table(),
+                   function_statuses=function_statuses(
+                       fns, uses_z=context["uses_z"], ninv=ninv,
+                       init_on_stack=context["init_on_stack"]))
     env = _environment()
     h = env.get_template("model.h.j2").render(**context)
     c = env.get_template("model.c.j2").render(**context)

@@ -37,6 +37,12 @@ STATUS_NAMES = (("OK", STATUS_OK), ("ERR_STATE_DOMAIN", STATUS_STATE_DOMAIN),
                 ("ERR_ARGUMENT", STATUS_ARGUMENT), ("ERR_SINGULAR", STATUS_SINGULAR),
                 ("ERR_NONFINITE", STATUS_NONFINITE), ("ERR_INIT", STATUS_INIT),
                 ("ERR_WORKSPACE", STATUS_WORKSPACE))
+# what a caller does with each (the header's table; NAME.json "status_kinds"): a
+# recoverable status comes from the state (reject the step and retry a smaller one),
+# a fatal one from the parameters or the call (no step size helps)
+STATUS_KINDS = {"OK": "ok", "ERR_STATE_DOMAIN": "recoverable", "ERR_PARAMETER_DOMAIN": "fatal",
+                "ERR_ARGUMENT": "recoverable", "ERR_SINGULAR": "recoverable",
+                "ERR_NONFINITE": "recoverable", "ERR_INIT": "fatal", "ERR_WORKSPACE": "fatal"}
 
 
 @dataclass(frozen=True)

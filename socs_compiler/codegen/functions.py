@@ -22,6 +22,7 @@ from ..symbolic.jet import TIME, JetSpace
 from .cell_loops import elements_for
 from .expression_ir import STATUS_PARAMETER_DOMAIN, STATUS_STATE_DOMAIN, Accessors, Block, Check, build_block
 from .generated import EmitError
+from .param_jacobian import ParamJacobian, build_param_jacobian
 
 
 
@@ -230,6 +231,7 @@ class Functions:
     # accelerations, so G(t, y, y') is y' - f(t, y), and socs_residual projects the
     # rows of eq. glde on ker V at run time (see MultiplierRows)
     multiplier_rows: "MultiplierRows | None" = None
+    jac_p: ParamJacobian | None = None      # df/dp (NAME_jac_p)
 
     @property
     def ode_residual(self) -> bool:
@@ -441,6 +443,8 @@ def build_functions(eom: EquationsOfMotion, layout: Layout) -> Functions:
             ij_index.append(offset + r * width + i)
         offset += len(exprs) * width
     init_jac = build_block(ij)
+    jac_p = build_param_jacobian(eom.A, eom.b, a_rows, a_nz, z, layout.params, closed,
+                                 numeric_rows, zrow, partials)
     assert offset == nq * (2 * ny + nz) + ninv * (ny + nz)
     return Functions(domain, domain_q, residual, residual_jac, tuple(rj_index),
                       socs_residual, socs_jac, tuple(sj_index), init_jac, tuple(ij_index),
@@ -449,7 +453,7 @@ def build_functions(eom: EquationsOfMotion, layout: Layout) -> Functions:
                       build_block(cdz), tuple(cdz_targets), c_jac_values, rhs, jac,
                       (tuple(r_colptr), tuple(r_rows)),
                       coords, invariants, outputs, explicit, tuple(chain), tuple(zrow),
-                      tuple(sparsity), multiplier_rows)
+                      tuple(sparsity), multiplier_rows, jac_p)
 
 
 def _multiplier_rows(eom: EquationsOfMotion, names, partials: CellPartials) -> MultiplierRows:
@@ -487,8 +491,12 @@ def check_symbols(fns: Functions, layout: Layout) -> None:
                  "coordinates", "invariants",
                  "outputs",
                  "residual", "residual_jac", "domain_q", "socs_residual", "socs_jac",
-                 "init_jac", "socs_V", "socs_dV"):
-        if name in ("socs_V", "socs_dV"):
+                 "init_jac", "socs_V", "socs_dV", "jac_p_rp", "jac_p_dz", "jac_p_closed"):
+        if name.startswith("jac_p_"):
+            jp = fns.jac_p
+            block = None if jp is None else {"jac_p_rp": jp.rp, "jac_p_dz": jp.c_dzp,
+                                             "jac_p_closed": jp.closed_values}[name]
+        elif name in ("socs_V", "socs_dV"):
             block = None if mrows is None else (mrows.V if name == "socs_V" else mrows.dV)
             name = "socs_jac"                        # functions of (q, q') only
         else:

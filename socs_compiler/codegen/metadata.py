@@ -5,7 +5,7 @@ from __future__ import annotations
 import sympy as sp
 
 from .. import __version__
-from .expression_ir import STATUS_NAMES
+from .expression_ir import STATUS_KINDS, STATUS_NAMES
 from ..frontend.socs import LAGRANGIAN_ENERGY
 
 
@@ -76,6 +76,9 @@ def model_metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
         "value_jacobian_sparsity": ctx["value_sparsity"],
         "explicit_highest_derivatives": fns.explicit,
         "status_codes": {n: c for n, c in STATUS_NAMES},
+        # recoverable: reject the step and retry a smaller one; fatal: no step size helps
+        "status_kinds": {n: STATUS_KINDS[n] for n, _ in STATUS_NAMES},
+        "abi_version": ctx["abi_version"],
         "socs_residual": [{"label": e.label, "kind": e.kind, "expr": sp.sstr(e.residual)}
                           for e in eom.socs_residual],
         "implicit_residual": {
@@ -88,6 +91,6 @@ def model_metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
                   "highest_derivatives": [str(s) for s in eom.highest],
                   "invariants": [i.label for i in eom.invariants],
                   "socs_residual": [e.label for e in eom.socs_residual]},
-        "functions": ["rhs", "jac", "jac_sparse", "coordinates", "invariants", "outputs", "residual",
-                      "residual_jac", "socs_residual", "socs_residual_jac", "init", "init_work"],
+        "functions": ["rhs", "jac", "jac_sparse", "jac_p", "coordinates", "invariants", "outputs",
+                      "residual", "residual_jac", "socs_residual", "socs_residual_jac", "init", "init_work"],
     }

@@ -159,6 +159,17 @@ def numpy_context(fns: Functions, layout: Layout, *, roll_cells: bool) -> dict:
         ctx["py_socs_dV"] = body.lines(
             mrows.dV, lambda k: (f"out[{(mrows.dV_index[k][0] * mrows.count + mrows.dV_index[k][1]) * nq + mrows.dV_index[k][2]}, "
                                  f"{mrows.dV_index[k][3]}]"), phase=True)
+    # NAME_jac_p, printed last (the numbering of the other bodies' runs stays)
+    jp, npar = fns.jac_p, len(layout.params)
+    if all_closed:
+        ci = jp.closed_index
+        ctx["py_jac_p"] = body.lines(jp.closed_values,
+                                     lambda k: f"out[{ci[k] // npar}, {ci[k] % npar}]",
+                                     ("out", lambda k: ci[k]))
+    else:
+        ri = jp.rp_index
+        ctx["py_jac_p"] = body.lines(jp.rp, lambda k: f"Rp[{ri[k][0]}, {ri[k][1]}]",
+                                     ("Rp", lambda k: ri[k][0] * npar + ri[k][1]))
     ctx["py_names"] = lambda names: "(" + "".join(json.dumps(n, ensure_ascii=False) + ", "
                                                   for n in names) + ")"
     return ctx

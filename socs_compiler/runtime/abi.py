@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-FUNCTIONS = ("rhs", "jac", "jac_sparse", "coordinates", "invariants", "outputs", "residual",
+FUNCTIONS = ("rhs", "jac", "jac_sparse", "jac_p", "coordinates", "invariants", "outputs", "residual",
               "residual_jac", "socs_residual", "socs_residual_jac", "init")
 # the generated functions but init: their input arrays (label, size) between t and p, and the
 # shapes of their results, sizes named as in NAME.json's "sizes" (and "nnz", the Jacobian's
@@ -11,6 +11,7 @@ SIGNATURES = {
     "rhs": ((("y", "ny"),), (("ny",),)),
     "jac": ((("y", "ny"),), (("ny", "ny"),)),
     "jac_sparse": ((("y", "ny"),), (("nnz",),)),
+    "jac_p": ((("y", "ny"),), (("ny", "np"),)),
     "coordinates": ((("y", "ny"),), (("nq",), ("nq",))),
     "invariants": ((("y", "ny"),), (("ninv",),)),
     "outputs": ((("y", "ny"),), (("nout",),)),
@@ -47,6 +48,7 @@ DOCS = {
     "rhs": "f(t, y): dy/dt.",
     "jac": "df/dy, J[i, j] = df_i/dy_j.",
     "jac_sparse": "df/dy at its structural nonzeros, in compressed sparse column order.",
+    "jac_p": "df/dp, dfdp[i, k] = df_i/dp_k.",
     "coordinates": "(q, qd): every coordinate and its velocity.",
     "invariants": "Residuals of the constraints kept as invariants.",
     "outputs": "The Lagrangian's energy, then the spec's outputs.",

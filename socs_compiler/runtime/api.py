@@ -268,6 +268,10 @@ class CompiledModel:
         ``scipy.sparse.csc_matrix((values, jac_csc_indices, jac_csc_indptr), (ny, ny))``."""
         return self._call("jac_sparse", t, [("y", y, self.ny)], p, with_status, 1)
 
+    def jac_p(self, t, y, p=None, *, with_status=False):
+        """df/dp, of shape (ny, np): dfdp[i, k] = df_i/dp_k (zero in the chain rows)."""
+        return self._call("jac_p", t, [("y", y, self.ny)], p, with_status, 1)
+
     def coordinates(self, t, y, p=None, *, with_status=False):
         """(q, qd): every coordinate and its velocity."""
         return self._call("coordinates", t, [("y", y, self.ny)], p, with_status, 2)
