@@ -59,7 +59,7 @@ class CModel:
         s = meta["sizes"]
         self.ny, self.nq, self.np_, self.nout, self.ninv = s["ny"], s["nq"], s["np"], s["nout"], s["ninv"]
         self.nsocs = s["nsocs"]
-        for fn, nargs in (("rhs", 4), ("jac", 4), ("jac_sparse", 4), ("coordinates", 5),
+        for fn, nargs in (("rhs", 4), ("jac", 4), ("jac_sparse", 4), ("jac_p", 4), ("coordinates", 5),
                           ("invariants", 4),
                           ("outputs", 4), ("residual", 5), ("residual_jac", 6),
                           ("socs_residual", 6), ("socs_residual_jac", 8)):
@@ -95,6 +95,10 @@ class CModel:
     def jac_sparse(self, t, y, p):
         s, (v,) = self._call("jac_sparse", t, y, p, self.meta["jacobian_sparsity"]["nnz"])
         return s, v
+
+    def jac_p(self, t, y, p):
+        s, (J,) = self._call("jac_p", t, y, p, self.ny * self.np_)
+        return s, J.reshape(self.ny, self.np_)
 
     def coordinates(self, t, y, p):
         s, (q, qd) = self._call("coordinates", t, y, p, self.nq, self.nq)
@@ -885,6 +889,7 @@ int main(void)
     double J[NY * NY], J2[NY * NY], q[NQ], qd[NQ], qdd[NQ], f[NY];
     double r[@N@_NINV > 0 ? @N@_NINV : 1], out[@N@_NOUT], g[NY];
     double sr[NS], d1[NS * NQ], d2[NS * NQ], d3[NS * NQ], vs[@N@_JAC_NNZ];
+    double fp[NY * (@N@_NP > 0 ? @N@_NP : 1)];
     const char *const names[] = @N@_STATE_NAMES;
     double given[2 * NQ], y0[NY];
     int mask[2 * NQ];
@@ -908,6 +913,7 @@ int main(void)
         s = step(t, 0.01, y, p);
         if (s == 0) s = @N@_jac(t, y, p, J);
         if (s == 0) s = @N@_jac_sparse(t, y, p, vs);
+        if (s == 0) s = @N@_jac_p(t, y, p, fp);
         if (s == 0) s = @N@_coordinates(t, y, p, q, qd);
         if (s == 0) s = @N@_invariants(t, y, p, r);
         if (s == 0) s = @N@_outputs(t, y, p, out);
@@ -1270,8 +1276,8 @@ def test_chunked_c_gives_the_numbers_of_the_unchunked(name, outdir, tmp_path):
     p = ref.p
     for y in ref.random_states(3, seed=11):
         yd = rng.standard_normal(y.size)
-        for fn, args in (("rhs", ()), ("jac", ()), ("jac_sparse", ()), ("coordinates", ()),
-                         ("invariants", ()),
+        for fn, args in (("rhs", ()), ("jac", ()), ("jac_sparse", ()), ("jac_p", ()),
+                         ("coordinates", ()), ("invariants", ()),
                          ("outputs", ()), ("residual", (yd,)), ("residual_jac", (yd,))):
             a = getattr(c, fn)(0.3, y, *args, p) if args else getattr(c, fn)(0.3, y, p)
             b = getattr(ch, fn)(0.3, y, *args, p) if args else getattr(ch, fn)(0.3, y, p)
@@ -1297,8 +1303,9 @@ def test_chunked_c_gives_the_numbers_of_the_unchunked(name, outdir, tmp_path):
     # the same statuses outside the domain
     bad = np.zeros(ref.meta["sizes"]["ny"])
     assert c.rhs(0.0, bad, p)[0] != 0       # x = 0 outside x > 0, or the singular pendulum
-    for fn in ("rhs", "jac", "jac_sparse", "coordinates", "outputs"):
+    for fn in ("rhs", "jac", "jac_sparse", "jac_p", "coordinates", "outputs"):
         assert getattr(ch, fn)(0.0, bad, p)[0] == getattr(c, fn)(0.0, bad, p)[0]
+    assert ch.jac_p(0.0, bad, p)[0] == c.jac(0.0, bad, p)[0]
     pbad = p.copy()
     pbad[ref.py.PARAMETER_NAMES.index("m")] = -1.0
     assert ch.rhs(0.0, ref.py.INITIAL_STATE, pbad)[0] == ref.py.ERR_PARAMETER_DOMAIN
