@@ -170,3 +170,50 @@ def test_header_abi_version_and_a_strict_c99_program(tmp_path):
     out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()
     assert out[:2] == ["1", "0"]
     assert abs(float(out[2]) - want[row, col]) <= 1e-12 * abs(want[row, col])
+
+
+_NO_PARAMETERS = """system nop "a wagon without parameters"
+
+coordinates M:
+    x                   "position"
+
+coordinates T:
+    T > 0               "temperature"
+    S                   "entropy"
+    U                   "internal energy"
+
+lagrangian:
+    L = x'^2/2 - U
+
+kinematic:
+    internal_energy: U = 2*T
+    entropy:         S = 2*log(T)
+    energy:          x''*x' + U' = 0
+
+variational:
+    internal_energy_var: δU = 2*δT
+    entropy_var:         δS = 2*δT/T
+    friction_work:       x'*δx = δU
+
+initial:
+    x = 0
+    x' = 1
+    T = 1
+"""
+
+
+@needs_cc
+def test_jac_p_without_parameters(tmp_path):
+    """NP = 0: an empty (NY, 0) matrix on both backends, and the C compiles strictly."""
+    spec = socs_compiler.load(_NO_PARAMETERS)
+    for ext in ("h", "c"):
+        (tmp_path / f"nop.{ext}").write_text(spec.generated.text(f"nop.{ext}"), encoding="utf-8")
+    proc = subprocess.run([CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-c",
+                           "-o", str(tmp_path / "nop.o"), str(tmp_path / "nop.c")],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0 and not proc.stderr, proc.stderr
+    assert spec.meta["sizes"]["np"] == 0
+    for m in (spec.compile("c"), spec.compile("numpy")):
+        y = m.initial_state
+        assert m.jac_p(0.0, y).shape == (m.ny, 0)
+        assert m.jac_p(0.0, np.stack([y, y], axis=1)).shape == (m.ny, 0, 2)
