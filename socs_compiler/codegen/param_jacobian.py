@@ -38,6 +38,9 @@ def build_param_jacobian(A, b, a_rows, a_nz, highest, params, closed, numeric_ro
     nz, npar = len(highest), len(params)
     index = {s: k for k, s in enumerate(params)}
     entries: dict[tuple[int, int], sp.Expr] = {}        # (row j, parameter k) -> R_p entry
+    all_closed = len(closed) == nz
+    if all_closed:          # no R_p: every target differentiates the closed forms
+        return _all_closed(highest, params, closed, zrow, partials, a_nz)
     for j in range(nz):
         syms = {s for s in b[j].free_symbols if s in index}
         for l in a_rows[j]:
@@ -78,15 +81,23 @@ def build_param_jacobian(A, b, a_rows, a_nz, highest, params, closed, numeric_ro
     for r, j in sorted(zrow):
         for k in plan.pattern().get(j, ()):
             scatter.append((r * npar + k, plan.dz_position(j, k)))
-    closed_values, closed_index = None, ()
-    if len(closed) == nz:
-        vals, where = [], []
-        for r, j in sorted(zrow):
-            for k in range(npar):
-                if (j, k) in closed_dz:
-                    vals.append((f"df[{r}]/d{params[k]}", closed_dz[(j, k)]))
-                    where.append(r * npar + k)
-        closed_values, closed_index = build_block(vals), tuple(where)
-        cdz, cdz_targets, scatter = [], [], []
     return ParamJacobian(rp, tuple(keys), plan, build_block(cdz), tuple(cdz_targets),
-                         tuple(scatter), closed_values, closed_index)
+                         tuple(scatter), None, ())
+
+
+def _all_closed(highest, params, closed, zrow, partials: CellPartials, a_nz) -> ParamJacobian:
+    """Every z_j in closed form (a function of t, y, p): df/dp is their derivatives,
+    taken in the parameters that occur in each."""
+    nz, npar = len(highest), len(params)
+    index = {s: k for k, s in enumerate(params)}
+    vals, where = [], []
+    for r, j in sorted(zrow):
+        form = closed[j]
+        ks = sorted(index[s] for s in form.free_symbols if s in index)
+        for k, d in zip(ks, partials.partials(form, [params[k] for k in ks])):
+            if d != 0:
+                vals.append((f"df[{r}]/d{params[k]}", d))
+                where.append(r * npar + k)
+    plan = plan_block_solve(nz, npar, a_nz, [[] for _ in range(nz)])
+    return ParamJacobian(build_block([]), (), plan, build_block([]), (), (), build_block(vals),
+                         tuple(where))
