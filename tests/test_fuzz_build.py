@@ -39,6 +39,18 @@ def test_every_mutant_is_refused_or_builds_and_imports(tmp_path):
     assert exit0 >= SEEDS // 8            # the mutants reach the code generator, too
 
 
+@pytest.mark.parametrize("seed, spec", [(8643, "piston_adiabatic.socs"),
+                                        (6469, "multibody/double_pendulum.socs")])
+def test_mutants_the_long_run_found_are_plain_errors(tmp_path, seed, spec):
+    """benchmarks/fuzz.py found these exiting 3: a domain 'alpha > 3/7' that leaves T
+    in A z = b beside x'' (KeyError in the implicit residual), and a multiplier-form
+    spec with a loop constraint dropped (KeyError naming a multiplier)."""
+    text, _ = mutant((SPECS_DIR / spec).read_text(encoding="utf-8"), seed)
+    o = outcome(text, tmp_path, limit=120.0)
+    assert o.allowed and not o.traceback, o.detail
+    assert o.status == 1
+
+
 def test_mutants_are_deterministic():
     text = SMALL[0].read_text(encoding="utf-8")
     assert [mutant(text, s) for s in range(20)] == [mutant(text, s) for s in range(20)]

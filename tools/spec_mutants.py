@@ -197,8 +197,9 @@ class Outcome:
         return self.status == 1 or (bool(self.built) and bool(self.imported))
 
 
-class _Timeout(Exception):
-    pass
+class _Timeout(BaseException):
+    """Not an Exception: the command's own handler of unexpected errors must not
+    turn the time limit into an internal error."""
 
 
 def _alarm(signum, frame):

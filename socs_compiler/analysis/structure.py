@@ -345,7 +345,8 @@ def _report_not_determined(verdict, eqs, unknowns, dm, socs, diags) -> None:
                f"{', '.join(free)} {'is' if len(free) == 1 else 'are'} not determined "
                f"({k} of them can be prescribed freely"
                + (f"; they enter only {', '.join(rows)}" if rows else "") + ")")
-        thermal = [u for u in free if socs.coordinate(u).group == "T"]
+        coordinates = set(socs.jet.names)        # not the multipliers of C_V rows
+        thermal = [u for u in free if u in coordinates and socs.coordinate(u).group == "T"]
         if thermal:
             notes.append(("no heat law fixes the thermodynamic quantities "
                           f"{', '.join(thermal)}: add an energy balance with the heat exchanged "

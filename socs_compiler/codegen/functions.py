@@ -232,10 +232,13 @@ class Functions:
     # rows of eq. glde on ker V at run time (see MultiplierRows)
     multiplier_rows: "MultiplierRows | None" = None
     jac_p: ParamJacobian | None = None      # df/dp (NAME_jac_p)
+    # z holds an unknown that is no state's derivative (an algebraic coordinate solved
+    # with the accelerations): the implicit form is G = y' - f(t, y) as well
+    z_beyond_states: bool = False
 
     @property
     def ode_residual(self) -> bool:
-        return self.multiplier_rows is not None
+        return self.multiplier_rows is not None or self.z_beyond_states
 
 
 @dataclass(frozen=True)
@@ -399,9 +402,12 @@ def build_functions(eom: EquationsOfMotion, layout: Layout) -> Functions:
     G = [sp.S.Zero] * ny
     for r, c in chain:
         G[r] = yd[r] - states[c]
-    for i, (r, _) in enumerate(sorted(zrow) if not eom.multipliers else ()):
+    # A z = b gives G row by row only when every z is the derivative of a state
+    z_beyond_states = any(j not in zcol for j in range(nz))
+    ode_form = bool(eom.multipliers) or z_beyond_states
+    for i, (r, _) in enumerate(sorted(zrow) if not ode_form else ()):
         G[r] = sp.Add(*[eom.A[i, l] * yd[zcol[l]] for l in a_rows[i]]) - eom.b[i]
-    if eom.multipliers:
+    if ode_form:
         # the multipliers are in z but not derivatives of states: G = y' - f(t, y), which
         # the templates compute from NAME_rhs and NAME_jac
         residual, residual_jac, rj_index = build_block([]), build_block([]), []
@@ -453,7 +459,7 @@ def build_functions(eom: EquationsOfMotion, layout: Layout) -> Functions:
                       build_block(cdz), tuple(cdz_targets), c_jac_values, rhs, jac,
                       (tuple(r_colptr), tuple(r_rows)),
                       coords, invariants, outputs, explicit, tuple(chain), tuple(zrow),
-                      tuple(sparsity), multiplier_rows, jac_p)
+                      tuple(sparsity), multiplier_rows, jac_p, z_beyond_states)
 
 
 def _multiplier_rows(eom: EquationsOfMotion, names, partials: CellPartials) -> MultiplierRows:
