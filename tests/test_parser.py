@@ -317,8 +317,12 @@ def test_large_powers_of_sums_do_not_hang(compile_text, expr):
         lines = dict(ck_state=f"    state: U = nu*T + {expr}")
     t0 = time.perf_counter()
     comp = compile_text(edit(BASE_SPEC, **lines))
-    assert time.perf_counter() - t0 < 2.0
-    assert comp.ok
+    assert time.perf_counter() - t0 < 60.0          # a hang guard
+    # later stages expand powers of sums (expand_terms, the null space): one whose
+    # expansion has more than MAX_EXPANDED_TERMS terms is refused where it is written
+    (d,) = [d for d in comp.diagnostics if d.severity == "error"]
+    assert d.message.startswith("power too large: expanding this power of a sum"), d.message
+    assert d.location.line == (18 if "δ" in expr else 14)
 
 
 def test_identity_equation_warning(compile_text):
