@@ -139,8 +139,7 @@ int piston_adiabatic_jac_sparse(double t, const double *y, const double *p, doub
     if (status != piston_adiabatic_OK)
         return status;
     const double tmp0 = (1.0/(p[3]));
-    const double tmp1 = pow(p[2], -tmp0)*p[4]*pow(y[0], -tmp0)/(p[0]*(y[0]*y[0]));
-    values[0] = -tmp0*tmp1 - tmp1;  /* df[1]/dx */
+    values[0] = pow(p[2], -tmp0)*p[4]*pow(y[0], -tmp0 - 2)*(-tmp0 - 1)/p[0];  /* df[1]/dx */
     values[1] = 1;  /* df[0]/dx' */
 #ifndef piston_adiabatic_UNCHECKED
     if (!piston_adiabatic_finite_(values, piston_adiabatic_JAC_NNZ))
@@ -182,15 +181,17 @@ int piston_adiabatic_jac_p(double t, const double *y, const double *p, double *d
     for (k = 0; k < piston_adiabatic_NY * piston_adiabatic_NP; ++k)      /* the structural nonzeros only */
         dfdp[k] = 0.0;
     const double tmp0 = (1.0/(p[3]));
-    const double tmp1 = pow(p[2], -tmp0)*pow(y[0], -tmp0)/y[0];
-    const double tmp2 = tmp1/p[0];
-    const double tmp3 = p[4]*tmp2;
-    const double tmp4 = tmp3/(p[3]*p[3]);
-    dfdp[8] = -p[4]*tmp1/(p[0]*p[0]);  /* df[1]/dm */
+    const double tmp1 = tmp0 + 1;
+    const double tmp2 = pow(y[0], -tmp1);
+    const double tmp3 = pow(p[2], -tmp0)*tmp2;
+    const double tmp4 = (1.0/(p[0]));
+    const double tmp5 = tmp3*tmp4;
+    const double tmp6 = p[4]*tmp5/(p[3]*p[3]);
+    dfdp[8] = -p[4]*tmp3/(p[0]*p[0]);  /* df[1]/dm */
     dfdp[9] = -1;  /* df[1]/dg */
-    dfdp[10] = -tmp0*tmp3/p[2];  /* df[1]/dA */
-    dfdp[11] = tmp4*log(p[2]) + tmp4*log(y[0]);  /* df[1]/dalpha */
-    dfdp[12] = tmp2;  /* df[1]/dk */
+    dfdp[10] = -pow(p[2], -tmp1)*p[4]*tmp0*tmp2*tmp4;  /* df[1]/dA */
+    dfdp[11] = tmp6*log(p[2]) + tmp6*log(y[0]);  /* df[1]/dalpha */
+    dfdp[12] = tmp5;  /* df[1]/dk */
 #ifndef piston_adiabatic_UNCHECKED
     if (!piston_adiabatic_finite_(dfdp, piston_adiabatic_NY * piston_adiabatic_NP))
         return piston_adiabatic_ERR_NONFINITE;
@@ -205,25 +206,24 @@ int piston_adiabatic_coordinates(double t, const double *y, const double *p, dou
     status = piston_adiabatic_domain(t, y, p);
     if (status != piston_adiabatic_OK)
         return status;
-    const double tmp0 = (1.0/(y[0]));
-    const double tmp1 = (1.0/(p[3]));
-    const double tmp2 = pow(p[2], -tmp1)*p[4]*pow(y[0], -tmp1);
-    const double tmp3 = tmp2/p[2];
-    const double tmp4 = tmp2/(p[5]*p[6]);
-    const double tmp5 = tmp3/(y[0]*y[0]);
-    const double tmp6 = tmp0*y[1];
+    const double tmp0 = (1.0/(p[3]));
+    const double tmp1 = pow(p[2], -tmp0)*p[4];
+    const double tmp2 = tmp1*pow(y[0], -tmp0);
+    const double tmp3 = 1/(p[5]*p[6]);
+    const double tmp4 = tmp0 + 1;
+    const double tmp5 = tmp1*pow(y[0], -tmp4)*y[1];
     q[0] = y[0];  /* x */
-    q[1] = tmp0*tmp3;  /* P */
-    q[2] = tmp4;  /* T */
+    q[1] = tmp2/(p[2]*y[0]);  /* P */
+    q[2] = tmp2*tmp3;  /* T */
     q[3] = p[2]*y[0];  /* V */
     q[4] = p[7];  /* S */
     q[5] = p[3]*tmp2;  /* U */
     qd[0] = y[1];  /* x' */
-    qd[1] = y[1]*(-tmp1*tmp5 - tmp5);  /* P' */
-    qd[2] = -tmp1*tmp4*tmp6;  /* T' */
+    qd[1] = -pow(p[2], -tmp4)*p[4]*tmp4*pow(y[0], -tmp0 - 2)*y[1];  /* P' */
+    qd[2] = -tmp0*tmp3*tmp5;  /* T' */
     qd[3] = p[2]*y[1];  /* V' */
     qd[4] = 0;  /* S' */
-    qd[5] = -tmp2*tmp6;  /* U' */
+    qd[5] = -tmp5;  /* U' */
 #ifndef piston_adiabatic_UNCHECKED
     if (!piston_adiabatic_finite_(q, piston_adiabatic_NQ))
         return piston_adiabatic_ERR_NONFINITE;
@@ -301,13 +301,13 @@ int piston_adiabatic_residual_jac(double t, const double *y, const double *yd, c
         dGdyd[k] = 0.0;
     }
     const double tmp0 = (1.0/(p[3]));
-    const double tmp1 = pow(p[2], tmp0)*p[0]*pow(y[0], tmp0);
-    const double tmp2 = p[1]*tmp1;
-    const double tmp3 = tmp1*yd[1];
+    const double tmp1 = tmp0 + 1;
+    const double tmp2 = pow(p[2], tmp0)*p[0];
+    const double tmp3 = tmp1*tmp2*pow(y[0], tmp0);
     dGdy[1] = -1;  /* dG[0]/dx' */
-    dGdy[2] = tmp0*tmp2 + tmp0*tmp3 + tmp2 + tmp3;  /* dG[1]/dx */
+    dGdy[2] = p[1]*tmp3 + tmp3*yd[1];  /* dG[1]/dx */
     dGdyd[0] = 1;  /* dG[0]/dx' */
-    dGdyd[3] = tmp1*y[0];  /* dG[1]/dx'' */
+    dGdyd[3] = tmp2*pow(y[0], tmp1);  /* dG[1]/dx'' */
 #ifndef piston_adiabatic_UNCHECKED
     if (!piston_adiabatic_finite_(dGdy, piston_adiabatic_NY * piston_adiabatic_NY))
         return piston_adiabatic_ERR_NONFINITE;
@@ -361,8 +361,8 @@ int piston_adiabatic_socs_residual_jac(double t, const double *q, const double *
         dqdd[k] = 0.0;
     }
     const double tmp0 = p[5]*p[6];
-    const double tmp1 = 1 + (1.0/(p[3]));
-    const double tmp2 = pow(q[3], tmp1);
+    const double tmp1 = (1.0/(p[3]));
+    const double tmp2 = tmp1 + 1;
     dq[1] = -p[2];  /* dglde[\u03b4x]/dP */
     dq[7] = q[3];  /* dgas_law/dP */
     dq[8] = -tmp0;  /* dgas_law/dT */
@@ -372,8 +372,8 @@ int piston_adiabatic_socs_residual_jac(double t, const double *q, const double *
     dq[18] = p[2];  /* dgeometry/dx */
     dq[21] = -1;  /* dgeometry/dV */
     dq[28] = 1;  /* disentropic/dS */
-    dq[31] = tmp2;  /* dadiabat/dP */
-    dq[33] = q[1]*tmp1*tmp2/q[3];  /* dadiabat/dV */
+    dq[31] = pow(q[3], tmp2);  /* dadiabat/dP */
+    dq[33] = q[1]*pow(q[3], tmp1)*tmp2;  /* dadiabat/dV */
     dqdd[0] = p[0];  /* dglde[\u03b4x]/dx'' */
 #ifndef piston_adiabatic_UNCHECKED
     if (!piston_adiabatic_finite_(dq, piston_adiabatic_NSOCS * piston_adiabatic_NQ))
@@ -464,33 +464,32 @@ static int piston_adiabatic_init_system(double t, const double *y, const double 
     for (k = 0; k < 13; ++k)
         D[k] = 0.0;
     {
-        const double tmp0 = (1.0/(p[2]));
-        const double tmp1 = (1.0/(p[3]));
-        const double tmp2 = pow(p[2], -tmp1)*p[4]*pow(y[0], -tmp1);
-        const double tmp3 = tmp2/(y[0]*y[0]);
-        const double tmp4 = tmp0*tmp3;
-        const double tmp5 = -tmp1*tmp4 - tmp4;
-        const double tmp6 = tmp2/y[0];
-        const double tmp7 = 1/(p[5]*p[6]);
-        const double tmp8 = -tmp1*tmp6*tmp7;
-        const double tmp9 = -tmp6;
-        const double tmp10 = tmp0*tmp2/(y[0]*y[0]*y[0]);
-        const double tmp11 = (1.0/(p[3]*p[3]));
-        const double tmp12 = tmp3*y[1];
-        const double tmp13 = tmp1*tmp12;
+        const double tmp0 = (1.0/(p[3]));
+        const double tmp1 = tmp0 + 2;
+        const double tmp2 = tmp0 + 1;
+        const double tmp3 = -tmp2;
+        const double tmp4 = tmp3*pow(y[0], -tmp1);
+        const double tmp5 = pow(p[2], -tmp2)*p[4];
+        const double tmp6 = tmp4*tmp5;
+        const double tmp7 = pow(p[2], -tmp0)*p[4];
+        const double tmp8 = tmp7*pow(y[0], -tmp2);
+        const double tmp9 = tmp0/(p[5]*p[6]);
+        const double tmp10 = -tmp8*tmp9;
+        const double tmp11 = -tmp8;
+        const double tmp12 = tmp4*tmp7*y[1];
         D[0] = 1;  /* dx/dx */
-        D[1] = tmp5;  /* dP/dx */
-        D[2] = tmp8;  /* dT/dx */
+        D[1] = tmp6;  /* dP/dx */
+        D[2] = tmp10;  /* dT/dx */
         D[3] = p[2];  /* dV/dx */
-        D[4] = tmp9;  /* dU/dx */
+        D[4] = tmp11;  /* dU/dx */
         D[5] = 1;  /* dx'/dx' */
-        D[6] = y[1]*(3*tmp1*tmp10 + tmp10*tmp11 + 2*tmp10);  /* dP'/dx */
-        D[7] = tmp5;  /* dP'/dx' */
-        D[8] = tmp11*tmp12*tmp7 + tmp13*tmp7;  /* dT'/dx */
-        D[9] = tmp8;  /* dT'/dx' */
+        D[6] = -tmp1*tmp3*tmp5*pow(y[0], -tmp0 - 3)*y[1];  /* dP'/dx */
+        D[7] = tmp6;  /* dP'/dx' */
+        D[8] = -tmp12*tmp9;  /* dT'/dx */
+        D[9] = tmp10;  /* dT'/dx' */
         D[10] = p[2];  /* dV'/dx' */
-        D[11] = tmp12 + tmp13;  /* dU'/dx */
-        D[12] = tmp9;  /* dU'/dx' */
+        D[11] = -tmp12;  /* dU'/dx */
+        D[12] = tmp11;  /* dU'/dx' */
     }
     for (k = 0; k < 13; ++k)
         if (!isfinite(D[k]))

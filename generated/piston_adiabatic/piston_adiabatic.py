@@ -133,8 +133,7 @@ def _jac_values(t, y, p, status):
     forms, differentiated at compile time (as NAME_jac_sparse)."""
     values = numpy.empty((JAC_NNZ, status.shape[0]))
     tmp0 = p[3]**(-1.0)
-    tmp1 = p[2]**(-tmp0)*p[4]*y[0]**(-tmp0)/(p[0]*y[0]**2)
-    values[0] = -tmp0*tmp1 - tmp1  # df[1]/dx
+    values[0] = p[2]**(-tmp0)*p[4]*y[0]**(-tmp0 - 2)*(-tmp0 - 1)/p[0]  # df[1]/dx
     values[1] = 1  # df[0]/dx'
     return values
 
@@ -151,39 +150,40 @@ def _jac_p(t, y, p, status):
     n = status.shape[0]
     out = numpy.zeros((NY, NP, n))
     tmp0 = p[3]**(-1.0)
-    tmp1 = p[2]**(-tmp0)*y[0]**(-tmp0)/y[0]
-    tmp2 = tmp1/p[0]
-    tmp3 = p[4]*tmp2
-    tmp4 = tmp3/p[3]**2
-    out[1, 0] = -p[4]*tmp1/p[0]**2  # df[1]/dm
+    tmp1 = tmp0 + 1
+    tmp2 = y[0]**(-tmp1)
+    tmp3 = p[2]**(-tmp0)*tmp2
+    tmp4 = p[0]**(-1.0)
+    tmp5 = tmp3*tmp4
+    tmp6 = p[4]*tmp5/p[3]**2
+    out[1, 0] = -p[4]*tmp3/p[0]**2  # df[1]/dm
     out[1, 1] = -1  # df[1]/dg
-    out[1, 2] = -tmp0*tmp3/p[2]  # df[1]/dA
-    out[1, 3] = tmp4*numpy.log(p[2]) + tmp4*numpy.log(y[0])  # df[1]/dalpha
-    out[1, 4] = tmp2  # df[1]/dk
+    out[1, 2] = -p[2]**(-tmp1)*p[4]*tmp0*tmp2*tmp4  # df[1]/dA
+    out[1, 3] = tmp6*numpy.log(p[2]) + tmp6*numpy.log(y[0])  # df[1]/dalpha
+    out[1, 4] = tmp5  # df[1]/dk
     return out
 
 
 def _coordinates(t, y, p, status):
     out = numpy.empty((2 * NQ, status.shape[0]))
-    tmp0 = y[0]**(-1.0)
-    tmp1 = p[3]**(-1.0)
-    tmp2 = p[2]**(-tmp1)*p[4]*y[0]**(-tmp1)
-    tmp3 = tmp2/p[2]
-    tmp4 = tmp2/(p[5]*p[6])
-    tmp5 = tmp3/y[0]**2
-    tmp6 = tmp0*y[1]
+    tmp0 = p[3]**(-1.0)
+    tmp1 = p[2]**(-tmp0)*p[4]
+    tmp2 = tmp1*y[0]**(-tmp0)
+    tmp3 = 1/(p[5]*p[6])
+    tmp4 = tmp0 + 1
+    tmp5 = tmp1*y[0]**(-tmp4)*y[1]
     out[0] = y[0]  # x
-    out[1] = tmp0*tmp3  # P
-    out[2] = tmp4  # T
+    out[1] = tmp2/(p[2]*y[0])  # P
+    out[2] = tmp2*tmp3  # T
     out[3] = p[2]*y[0]  # V
     out[4] = p[7]  # S
     out[5] = p[3]*tmp2  # U
     out[6] = y[1]  # x'
-    out[7] = y[1]*(-tmp1*tmp5 - tmp5)  # P'
-    out[8] = -tmp1*tmp4*tmp6  # T'
+    out[7] = -p[2]**(-tmp4)*p[4]*tmp4*y[0]**(-tmp0 - 2)*y[1]  # P'
+    out[8] = -tmp0*tmp3*tmp5  # T'
     out[9] = p[2]*y[1]  # V'
     out[10] = 0  # S'
-    out[11] = -tmp2*tmp6  # U'
+    out[11] = -tmp5  # U'
     return out
 
 
@@ -216,13 +216,13 @@ def _residual(t, y, yd, p, status):
 def _residual_jac(t, y, yd, p, status):
     out = numpy.zeros((2 * NY, NY, status.shape[0]))      # structural nonzeros only
     tmp0 = p[3]**(-1.0)
-    tmp1 = p[2]**tmp0*p[0]*y[0]**tmp0
-    tmp2 = p[1]*tmp1
-    tmp3 = tmp1*yd[1]
+    tmp1 = tmp0 + 1
+    tmp2 = p[2]**tmp0*p[0]
+    tmp3 = tmp1*tmp2*y[0]**tmp0
     out[0, 1] = -1  # dG[0]/dx'
-    out[1, 0] = tmp0*tmp2 + tmp0*tmp3 + tmp2 + tmp3  # dG[1]/dx
+    out[1, 0] = p[1]*tmp3 + tmp3*yd[1]  # dG[1]/dx
     out[2, 0] = 1  # dG[0]/dx'
-    out[3, 1] = tmp1*y[0]  # dG[1]/dx''
+    out[3, 1] = tmp2*y[0]**tmp1  # dG[1]/dx''
     return out
 
 
@@ -241,8 +241,8 @@ def _socs_residual(t, q, qd, qdd, p, status):
 def _socs_residual_jac(t, q, qd, qdd, p, status):
     out = numpy.zeros((3 * NSOCS, NQ, status.shape[0]))   # structural nonzeros only
     tmp0 = p[5]*p[6]
-    tmp1 = 1 + p[3]**(-1.0)
-    tmp2 = q[3]**tmp1
+    tmp1 = p[3]**(-1.0)
+    tmp2 = tmp1 + 1
     out[0, 1] = -p[2]  # dglde[δx]/dP
     out[1, 1] = q[3]  # dgas_law/dP
     out[1, 2] = -tmp0  # dgas_law/dT
@@ -252,8 +252,8 @@ def _socs_residual_jac(t, q, qd, qdd, p, status):
     out[3, 0] = p[2]  # dgeometry/dx
     out[3, 3] = -1  # dgeometry/dV
     out[4, 4] = 1  # disentropic/dS
-    out[5, 1] = tmp2  # dadiabat/dP
-    out[5, 3] = q[1]*tmp1*tmp2/q[3]  # dadiabat/dV
+    out[5, 1] = q[3]**tmp2  # dadiabat/dP
+    out[5, 3] = q[1]*q[3]**tmp1*tmp2  # dadiabat/dV
     out[12, 0] = p[0]  # dglde[δx]/dx''
     return out
 
@@ -262,33 +262,32 @@ def _init_jac(t, y, p, status):
     """dq/dy, dqd/dy, dqd/dz, dr/dy, dr/dz, flattened row-major."""
     z, A = _highest(t, y, p, status)
     out = numpy.zeros((30, status.shape[0]))        # structural nonzeros only
-    tmp0 = p[2]**(-1.0)
-    tmp1 = p[3]**(-1.0)
-    tmp2 = p[2]**(-tmp1)*p[4]*y[0]**(-tmp1)
-    tmp3 = tmp2/y[0]**2
-    tmp4 = tmp0*tmp3
-    tmp5 = -tmp1*tmp4 - tmp4
-    tmp6 = tmp2/y[0]
-    tmp7 = 1/(p[5]*p[6])
-    tmp8 = -tmp1*tmp6*tmp7
-    tmp9 = -tmp6
-    tmp10 = tmp0*tmp2/y[0]**3
-    tmp11 = p[3]**(-2.0)
-    tmp12 = tmp3*y[1]
-    tmp13 = tmp1*tmp12
+    tmp0 = p[3]**(-1.0)
+    tmp1 = tmp0 + 2
+    tmp2 = tmp0 + 1
+    tmp3 = -tmp2
+    tmp4 = tmp3*y[0]**(-tmp1)
+    tmp5 = p[2]**(-tmp2)*p[4]
+    tmp6 = tmp4*tmp5
+    tmp7 = p[2]**(-tmp0)*p[4]
+    tmp8 = tmp7*y[0]**(-tmp2)
+    tmp9 = tmp0/(p[5]*p[6])
+    tmp10 = -tmp8*tmp9
+    tmp11 = -tmp8
+    tmp12 = tmp4*tmp7*y[1]
     out[0] = 1  # dx/dx
-    out[2] = tmp5  # dP/dx
-    out[4] = tmp8  # dT/dx
+    out[2] = tmp6  # dP/dx
+    out[4] = tmp10  # dT/dx
     out[6] = p[2]  # dV/dx
-    out[10] = tmp9  # dU/dx
+    out[10] = tmp11  # dU/dx
     out[13] = 1  # dx'/dx'
-    out[14] = y[1]*(3*tmp1*tmp10 + tmp10*tmp11 + 2*tmp10)  # dP'/dx
-    out[15] = tmp5  # dP'/dx'
-    out[16] = tmp11*tmp12*tmp7 + tmp13*tmp7  # dT'/dx
-    out[17] = tmp8  # dT'/dx'
+    out[14] = -tmp1*tmp3*tmp5*y[0]**(-tmp0 - 3)*y[1]  # dP'/dx
+    out[15] = tmp6  # dP'/dx'
+    out[16] = -tmp12*tmp9  # dT'/dx
+    out[17] = tmp10  # dT'/dx'
     out[19] = p[2]  # dV'/dx'
-    out[22] = tmp12 + tmp13  # dU'/dx
-    out[23] = tmp9  # dU'/dx'
+    out[22] = -tmp12  # dU'/dx
+    out[23] = tmp11  # dU'/dx'
     return out
 
 

@@ -144,10 +144,9 @@ int piston_adiabatic_energy_jac_sparse(double t, const double *y, const double *
     if (status != piston_adiabatic_energy_OK)
         return status;
     const double tmp0 = (1.0/(p[3]));
-    const double tmp1 = p[2]*pow(y[2], -tmp0)*p[4]/((y[2]*y[2])*p[0]);
     values[0] = 1;  /* df[0]/dx' */
     values[1] = p[2];  /* df[2]/dx' */
-    values[2] = -tmp0*tmp1 - tmp1;  /* df[1]/dV */
+    values[2] = p[2]*pow(y[2], -tmp0 - 2)*p[4]*(-tmp0 - 1)/p[0];  /* df[1]/dV */
 #ifndef piston_adiabatic_energy_UNCHECKED
     if (!piston_adiabatic_energy_finite_(values, piston_adiabatic_energy_JAC_NNZ))
         return piston_adiabatic_energy_ERR_NONFINITE;
@@ -187,15 +186,14 @@ int piston_adiabatic_energy_jac_p(double t, const double *y, const double *p, do
         return status;
     for (k = 0; k < piston_adiabatic_energy_NY * piston_adiabatic_energy_NP; ++k)      /* the structural nonzeros only */
         dfdp[k] = 0.0;
-    const double tmp0 = (1.0/(y[2]));
-    const double tmp1 = pow(y[2], -1/p[3]);
-    const double tmp2 = tmp0*tmp1/p[0];
-    const double tmp3 = p[4]*tmp2;
-    dfdp[8] = -p[2]*p[4]*tmp0*tmp1/(p[0]*p[0]);  /* df[1]/dm */
+    const double tmp0 = pow(y[2], -1 - 1/p[3]);
+    const double tmp1 = tmp0/p[0];
+    const double tmp2 = p[4]*tmp1;
+    dfdp[8] = -p[2]*p[4]*tmp0/(p[0]*p[0]);  /* df[1]/dm */
     dfdp[9] = -1;  /* df[1]/dg */
-    dfdp[10] = tmp3;  /* df[1]/dA */
-    dfdp[11] = p[2]*tmp3*log(y[2])/(p[3]*p[3]);  /* df[1]/dalpha */
-    dfdp[12] = p[2]*tmp2;  /* df[1]/dk */
+    dfdp[10] = tmp2;  /* df[1]/dA */
+    dfdp[11] = p[2]*tmp2*log(y[2])/(p[3]*p[3]);  /* df[1]/dalpha */
+    dfdp[12] = p[2]*tmp1;  /* df[1]/dk */
     dfdp[18] = y[1];  /* df[2]/dA */
 #ifndef piston_adiabatic_energy_UNCHECKED
     if (!piston_adiabatic_energy_finite_(dfdp, piston_adiabatic_energy_NY * piston_adiabatic_energy_NP))
@@ -221,19 +219,19 @@ int piston_adiabatic_energy_coordinates(double t, const double *y, const double 
         return status;
     const double tmp0 = (1.0/(p[3]));
     const double tmp1 = pow(y[2], -tmp0)*p[4];
-    const double tmp2 = tmp1/y[2];
-    const double tmp3 = 1/(p[5]*p[6]);
-    const double tmp4 = tmp1/(y[2]*y[2]);
-    const double tmp5 = z[1]*tmp2;
+    const double tmp2 = 1/(p[5]*p[6]);
+    const double tmp3 = tmp0 + 1;
+    const double tmp4 = z[1]*p[4];
+    const double tmp5 = pow(y[2], -tmp3)*tmp4;
     q[0] = y[0];  /* x */
-    q[1] = tmp2;  /* P */
-    q[2] = tmp1*tmp3;  /* T */
+    q[1] = tmp1/y[2];  /* P */
+    q[2] = tmp1*tmp2;  /* T */
     q[3] = y[2];  /* V */
     q[4] = p[7];  /* S */
     q[5] = p[3]*tmp1;  /* U */
     qd[0] = y[1];  /* x' */
-    qd[1] = z[1]*(-tmp0*tmp4 - tmp4);  /* P' */
-    qd[2] = -tmp0*tmp3*tmp5;  /* T' */
+    qd[1] = -pow(y[2], -tmp0 - 2)*tmp3*tmp4;  /* P' */
+    qd[2] = -tmp0*tmp2*tmp5;  /* T' */
     qd[3] = z[1];  /* V' */
     qd[4] = 0;  /* S' */
     qd[5] = -tmp5;  /* U' */
@@ -314,19 +312,18 @@ int piston_adiabatic_energy_residual_jac(double t, const double *y, const double
         dGdyd[k] = 0.0;
     }
     const double tmp0 = (1.0/(p[3]));
-    const double tmp1 = pow(y[2], tmp0)*p[0];
-    const double tmp2 = p[1]*tmp1;
-    const double tmp3 = tmp1*yd[1];
-    const double tmp4 = tmp0*tmp2;
-    const double tmp5 = tmp0*tmp3;
-    const double tmp6 = y[2]*tmp1;
+    const double tmp1 = tmp0 + 1;
+    const double tmp2 = pow(y[2], tmp0)*p[0]*tmp1;
+    const double tmp3 = p[1]*tmp2;
+    const double tmp4 = tmp2*yd[1];
+    const double tmp5 = pow(y[2], tmp1)*p[0];
     dGdy[1] = -1;  /* dG[0]/dx' */
-    dGdy[5] = tmp2 + tmp3 + tmp4 + tmp5;  /* dG[1]/dV */
-    dGdy[7] = y[2]*tmp2 + y[2]*tmp3;  /* dG[2]/dx' */
-    dGdy[8] = tmp2*y[1] + tmp3*y[1] + tmp4*y[1] + tmp5*y[1];  /* dG[2]/dV */
+    dGdy[5] = tmp3 + tmp4;  /* dG[1]/dV */
+    dGdy[7] = p[1]*tmp5 + tmp5*yd[1];  /* dG[2]/dx' */
+    dGdy[8] = tmp3*y[1] + tmp4*y[1];  /* dG[2]/dV */
     dGdyd[0] = 1;  /* dG[0]/dx' */
-    dGdyd[4] = tmp6;  /* dG[1]/dx'' */
-    dGdyd[7] = tmp6*y[1];  /* dG[2]/dx'' */
+    dGdyd[4] = tmp5;  /* dG[1]/dx'' */
+    dGdyd[7] = tmp5*y[1];  /* dG[2]/dx'' */
     dGdyd[8] = -p[4];  /* dG[2]/dV' */
 #ifndef piston_adiabatic_energy_UNCHECKED
     if (!piston_adiabatic_energy_finite_(dGdy, piston_adiabatic_energy_NY * piston_adiabatic_energy_NY))
@@ -383,8 +380,8 @@ int piston_adiabatic_energy_socs_residual_jac(double t, const double *q, const d
         dqdd[k] = 0.0;
     }
     const double tmp0 = p[5]*p[6];
-    const double tmp1 = 1 + (1.0/(p[3]));
-    const double tmp2 = pow(q[3], tmp1);
+    const double tmp1 = (1.0/(p[3]));
+    const double tmp2 = tmp1 + 1;
     dq[1] = -p[2];  /* dglde[\u03b4x]/dP */
     dq[7] = q[3];  /* dgas_law/dP */
     dq[8] = -tmp0;  /* dgas_law/dT */
@@ -392,8 +389,8 @@ int piston_adiabatic_energy_socs_residual_jac(double t, const double *q, const d
     dq[14] = -p[3]*tmp0;  /* dinternal_energy/dT */
     dq[17] = 1;  /* dinternal_energy/dU */
     dq[28] = 1;  /* disentropic/dS */
-    dq[31] = tmp2;  /* dadiabat/dP */
-    dq[33] = q[1]*tmp1*tmp2/q[3];  /* dadiabat/dV */
+    dq[31] = pow(q[3], tmp2);  /* dadiabat/dP */
+    dq[33] = q[1]*pow(q[3], tmp1)*tmp2;  /* dadiabat/dV */
     dqd[18] = p[1]*p[0] + p[0]*qdd[0];  /* denergy/dx' */
     dqd[23] = 1;  /* denergy/dU' */
     dqdd[0] = p[0];  /* dglde[\u03b4x]/dx'' */
@@ -489,27 +486,24 @@ static int piston_adiabatic_energy_init_system(double t, const double *y, const 
         D[k] = 0.0;
     {
         const double tmp0 = (1.0/(p[3]));
-        const double tmp1 = pow(y[2], -tmp0)*p[4];
-        const double tmp2 = tmp1/(y[2]*y[2]);
-        const double tmp3 = tmp0*tmp2;
-        const double tmp4 = -tmp2 - tmp3;
-        const double tmp5 = tmp1/y[2];
-        const double tmp6 = 1/(p[5]*p[6]);
-        const double tmp7 = -tmp0*tmp5*tmp6;
+        const double tmp1 = tmp0 + 2;
+        const double tmp2 = tmp0 + 1;
+        const double tmp3 = -p[4]*tmp2;
+        const double tmp4 = pow(y[2], -tmp1)*tmp3;
+        const double tmp5 = pow(y[2], -tmp2)*p[4];
+        const double tmp6 = tmp0/(p[5]*p[6]);
+        const double tmp7 = -tmp5*tmp6;
         const double tmp8 = -tmp5;
-        const double tmp9 = tmp1/(y[2]*y[2]*y[2]);
-        const double tmp10 = (1.0/(p[3]*p[3]));
-        const double tmp11 = z[1]*tmp2;
-        const double tmp12 = z[1]*tmp3;
+        const double tmp9 = z[1]*tmp4;
         D[0] = 1;  /* dx/dx */
         D[1] = tmp4;  /* dP/dV */
         D[2] = tmp7;  /* dT/dV */
         D[3] = 1;  /* dV/dV */
         D[4] = tmp8;  /* dU/dV */
         D[5] = 1;  /* dx'/dx' */
-        D[6] = z[1]*(3*tmp0*tmp9 + tmp10*tmp9 + 2*tmp9);  /* dP'/dV */
-        D[7] = tmp10*tmp11*tmp6 + tmp12*tmp6;  /* dT'/dV */
-        D[8] = tmp11 + tmp12;  /* dU'/dV */
+        D[6] = -pow(y[2], -tmp0 - 3)*z[1]*tmp1*tmp3;  /* dP'/dV */
+        D[7] = -tmp6*tmp9;  /* dT'/dV */
+        D[8] = -tmp9;  /* dU'/dV */
         D[9] = tmp4;  /* dP'/dV' */
         D[10] = tmp7;  /* dT'/dV' */
         D[11] = 1;  /* dV'/dV' */

@@ -139,10 +139,9 @@ def _jac_values(t, y, p, status):
     forms, differentiated at compile time (as NAME_jac_sparse)."""
     values = numpy.empty((JAC_NNZ, status.shape[0]))
     tmp0 = p[3]**(-1.0)
-    tmp1 = p[2]*y[2]**(-tmp0)*p[4]/(y[2]**2*p[0])
     values[0] = 1  # df[0]/dx'
     values[1] = p[2]  # df[2]/dx'
-    values[2] = -tmp0*tmp1 - tmp1  # df[1]/dV
+    values[2] = p[2]*y[2]**(-tmp0 - 2)*p[4]*(-tmp0 - 1)/p[0]  # df[1]/dV
     return values
 
 
@@ -157,15 +156,14 @@ def _jac_p(t, y, p, status):
     in the rows of the highest derivatives (here the derivatives of their closed forms)."""
     n = status.shape[0]
     out = numpy.zeros((NY, NP, n))
-    tmp0 = y[2]**(-1.0)
-    tmp1 = y[2]**(-1/p[3])
-    tmp2 = tmp0*tmp1/p[0]
-    tmp3 = p[4]*tmp2
-    out[1, 0] = -p[2]*p[4]*tmp0*tmp1/p[0]**2  # df[1]/dm
+    tmp0 = y[2]**(-1 - 1/p[3])
+    tmp1 = tmp0/p[0]
+    tmp2 = p[4]*tmp1
+    out[1, 0] = -p[2]*p[4]*tmp0/p[0]**2  # df[1]/dm
     out[1, 1] = -1  # df[1]/dg
-    out[1, 2] = tmp3  # df[1]/dA
-    out[1, 3] = p[2]*tmp3*numpy.log(y[2])/p[3]**2  # df[1]/dalpha
-    out[1, 4] = p[2]*tmp2  # df[1]/dk
+    out[1, 2] = tmp2  # df[1]/dA
+    out[1, 3] = p[2]*tmp2*numpy.log(y[2])/p[3]**2  # df[1]/dalpha
+    out[1, 4] = p[2]*tmp1  # df[1]/dk
     out[2, 2] = y[1]  # df[2]/dA
     return out
 
@@ -175,19 +173,19 @@ def _coordinates(t, y, p, status):
     out = numpy.empty((2 * NQ, status.shape[0]))
     tmp0 = p[3]**(-1.0)
     tmp1 = y[2]**(-tmp0)*p[4]
-    tmp2 = tmp1/y[2]
-    tmp3 = 1/(p[5]*p[6])
-    tmp4 = tmp1/y[2]**2
-    tmp5 = z[1]*tmp2
+    tmp2 = 1/(p[5]*p[6])
+    tmp3 = tmp0 + 1
+    tmp4 = z[1]*p[4]
+    tmp5 = y[2]**(-tmp3)*tmp4
     out[0] = y[0]  # x
-    out[1] = tmp2  # P
-    out[2] = tmp1*tmp3  # T
+    out[1] = tmp1/y[2]  # P
+    out[2] = tmp1*tmp2  # T
     out[3] = y[2]  # V
     out[4] = p[7]  # S
     out[5] = p[3]*tmp1  # U
     out[6] = y[1]  # x'
-    out[7] = z[1]*(-tmp0*tmp4 - tmp4)  # P'
-    out[8] = -tmp0*tmp3*tmp5  # T'
+    out[7] = -y[2]**(-tmp0 - 2)*tmp3*tmp4  # P'
+    out[8] = -tmp0*tmp2*tmp5  # T'
     out[9] = z[1]  # V'
     out[10] = 0  # S'
     out[11] = -tmp5  # U'
@@ -223,19 +221,18 @@ def _residual(t, y, yd, p, status):
 def _residual_jac(t, y, yd, p, status):
     out = numpy.zeros((2 * NY, NY, status.shape[0]))      # structural nonzeros only
     tmp0 = p[3]**(-1.0)
-    tmp1 = y[2]**tmp0*p[0]
-    tmp2 = p[1]*tmp1
-    tmp3 = tmp1*yd[1]
-    tmp4 = tmp0*tmp2
-    tmp5 = tmp0*tmp3
-    tmp6 = y[2]*tmp1
+    tmp1 = tmp0 + 1
+    tmp2 = y[2]**tmp0*p[0]*tmp1
+    tmp3 = p[1]*tmp2
+    tmp4 = tmp2*yd[1]
+    tmp5 = y[2]**tmp1*p[0]
     out[0, 1] = -1  # dG[0]/dx'
-    out[1, 2] = tmp2 + tmp3 + tmp4 + tmp5  # dG[1]/dV
-    out[2, 1] = y[2]*tmp2 + y[2]*tmp3  # dG[2]/dx'
-    out[2, 2] = tmp2*y[1] + tmp3*y[1] + tmp4*y[1] + tmp5*y[1]  # dG[2]/dV
+    out[1, 2] = tmp3 + tmp4  # dG[1]/dV
+    out[2, 1] = p[1]*tmp5 + tmp5*yd[1]  # dG[2]/dx'
+    out[2, 2] = tmp3*y[1] + tmp4*y[1]  # dG[2]/dV
     out[3, 0] = 1  # dG[0]/dx'
-    out[4, 1] = tmp6  # dG[1]/dx''
-    out[5, 1] = tmp6*y[1]  # dG[2]/dx''
+    out[4, 1] = tmp5  # dG[1]/dx''
+    out[5, 1] = tmp5*y[1]  # dG[2]/dx''
     out[5, 2] = -p[4]  # dG[2]/dV'
     return out
 
@@ -257,8 +254,8 @@ def _socs_residual(t, q, qd, qdd, p, status):
 def _socs_residual_jac(t, q, qd, qdd, p, status):
     out = numpy.zeros((3 * NSOCS, NQ, status.shape[0]))   # structural nonzeros only
     tmp0 = p[5]*p[6]
-    tmp1 = 1 + p[3]**(-1.0)
-    tmp2 = q[3]**tmp1
+    tmp1 = p[3]**(-1.0)
+    tmp2 = tmp1 + 1
     out[0, 1] = -p[2]  # dglde[δx]/dP
     out[1, 1] = q[3]  # dgas_law/dP
     out[1, 2] = -tmp0  # dgas_law/dT
@@ -266,8 +263,8 @@ def _socs_residual_jac(t, q, qd, qdd, p, status):
     out[2, 2] = -p[3]*tmp0  # dinternal_energy/dT
     out[2, 5] = 1  # dinternal_energy/dU
     out[4, 4] = 1  # disentropic/dS
-    out[5, 1] = tmp2  # dadiabat/dP
-    out[5, 3] = q[1]*tmp1*tmp2/q[3]  # dadiabat/dV
+    out[5, 1] = q[3]**tmp2  # dadiabat/dP
+    out[5, 3] = q[1]*q[3]**tmp1*tmp2  # dadiabat/dV
     out[9, 0] = p[1]*p[0] + p[0]*qdd[0]  # denergy/dx'
     out[9, 5] = 1  # denergy/dU'
     out[12, 0] = p[0]  # dglde[δx]/dx''
@@ -280,27 +277,24 @@ def _init_jac(t, y, p, status):
     z, A = _highest(t, y, p, status)
     out = numpy.zeros((48, status.shape[0]))        # structural nonzeros only
     tmp0 = p[3]**(-1.0)
-    tmp1 = y[2]**(-tmp0)*p[4]
-    tmp2 = tmp1/y[2]**2
-    tmp3 = tmp0*tmp2
-    tmp4 = -tmp2 - tmp3
-    tmp5 = tmp1/y[2]
-    tmp6 = 1/(p[5]*p[6])
-    tmp7 = -tmp0*tmp5*tmp6
+    tmp1 = tmp0 + 2
+    tmp2 = tmp0 + 1
+    tmp3 = -p[4]*tmp2
+    tmp4 = y[2]**(-tmp1)*tmp3
+    tmp5 = y[2]**(-tmp2)*p[4]
+    tmp6 = tmp0/(p[5]*p[6])
+    tmp7 = -tmp5*tmp6
     tmp8 = -tmp5
-    tmp9 = tmp1/y[2]**3
-    tmp10 = p[3]**(-2.0)
-    tmp11 = z[1]*tmp2
-    tmp12 = z[1]*tmp3
+    tmp9 = z[1]*tmp4
     out[0] = 1  # dx/dx
     out[5] = tmp4  # dP/dV
     out[8] = tmp7  # dT/dV
     out[11] = 1  # dV/dV
     out[17] = tmp8  # dU/dV
     out[19] = 1  # dx'/dx'
-    out[23] = z[1]*(3*tmp0*tmp9 + tmp10*tmp9 + 2*tmp9)  # dP'/dV
-    out[26] = tmp10*tmp11*tmp6 + tmp12*tmp6  # dT'/dV
-    out[35] = tmp11 + tmp12  # dU'/dV
+    out[23] = -y[2]**(-tmp0 - 3)*z[1]*tmp1*tmp3  # dP'/dV
+    out[26] = -tmp6*tmp9  # dT'/dV
+    out[35] = -tmp9  # dU'/dV
     out[39] = tmp4  # dP'/dV'
     out[41] = tmp7  # dT'/dV'
     out[43] = 1  # dV'/dV'

@@ -32,6 +32,8 @@ from typing import Any, Callable, Iterable, Sequence
 
 import sympy as sp
 
+from .derivatives import partial_derivatives
+
 _ELEMENT = re.compile(r"^([A-Za-z_]\w*)\[(\d+)\]$")
 
 
@@ -116,19 +118,19 @@ class CellPartials:
             return [sp.S.Zero] * len(symbols)
         shaped, forward = self._elements.shape(expr)
         inverse = {v: k for k, v in forward.items()}
+        keys = [(shaped, forward.get(s, s)) if s in free else None for s in symbols]
+        missing = [k[1] for k in keys if k is not None and k not in self._memo]
+        if missing:             # one conversion of the shape for all of its partials
+            self.misses += len(missing)
+            for s, d in zip(missing, partial_derivatives(shaped, missing)):
+                self._memo[(shaped, s)] = d
+        self.hits += sum(k is not None for k in keys) - len(missing)
         out = []
-        for s in symbols:
-            if s not in free:
+        for k in keys:
+            if k is None:
                 out.append(sp.S.Zero)
                 continue
-            key = (shaped, forward.get(s, s))
-            d = self._memo.get(key)
-            if d is None:
-                self.misses += 1
-                d = sp.diff(*key)
-                self._memo[key] = d
-            else:
-                self.hits += 1
+            d = self._memo[k]
             out.append(d.xreplace(inverse) if inverse else d)
         return out
 
