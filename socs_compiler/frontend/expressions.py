@@ -19,7 +19,8 @@ import sympy as sp
 from ..diagnostics import Diagnostics, Location, did_you_mean
 from ..symbolic.jet import TIME, JetSpace, derivative_name
 from .rules import (CONSTANTS, CONTEXT_LIMIT, CONTEXT_WHAT, FUNCTIONS, MAX_DERIVATIVE_ORDER,
-                    MAX_EXPANDED_TERMS, MAX_NUMBER_DIGITS, MAX_SYMBOLIC_EXPONENT, Abort, brief, SPECIAL_FUNCTIONS)
+                    MAX_EXPANDED_TERMS, MAX_NUMBER_DIGITS, MAX_SYMBOLIC_EXPONENT, Abort, brief, SPECIAL_FUNCTIONS,
+                    FAMILY_FUNCTIONS)
 from .socs import Coordinate, Definition, Parameter, has_variation, multiplier_symbol
 from .syntax import ast
 from .syntax.confusables import name_hint
@@ -316,7 +317,7 @@ class ExpressionBuilder:
                 self.diags.error(f"'{node.func}' is not a function; write '{node.func}*(...)' "
                                  "for a product", node.location)
             else:
-                known = list(FUNCTIONS) + ["der", "delta"]
+                known = list(FUNCTIONS) + ["der", "delta", *FAMILY_FUNCTIONS]
                 hint = name_hint(node.func, known) or did_you_mean(node.func, known)
                 self.diags.error(f"unknown function '{node.func}'{hint}", node.location)
             raise Abort()

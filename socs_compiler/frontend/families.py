@@ -32,6 +32,7 @@ import dataclasses
 import operator
 
 from ..diagnostics import Diagnostics, Location
+from . import quadratic_form
 from .thermodynamic_form import ROLES
 from .syntax import ast
 
@@ -96,6 +97,13 @@ class _Unroller:
         self.dropped = False
         self.dropped_in_section = False           # the same, in the section being unrolled
         self.uses: dict[int, set[str]] = {}      # id of a flat statement -> families it uses
+        self.kinds: dict[str, set[str]] = {}     # family -> the sections declaring its elements
+        # quadratic_form(M, [...]): the calls of the statement being unrolled (None: one
+        # of them is wrong, reported), the flat statements holding calls, to be expanded
+        # once every element is declared
+        self.quads: list[quadratic_form.Pending] | None = []
+        self.pending: set[int] = set()
+        self.reported: set = set()               # (matrix, index values) reported once
 
     # -- sizes -------------------------------------------------------------
     def read_sizes(self, section: ast.Section) -> None:
@@ -266,6 +274,17 @@ class _Unroller:
             return out
         if isinstance(node, ast.Neg):
             return ast.Neg(e(node.operand, env), node.location)
+        if isinstance(node, ast.Call) and node.func == quadratic_form.QUADRATIC_FORM:
+            if not quadratic_form.check_call(node, self.diags):
+                self.quads = None
+                return ast.Number("0", node.location)
+            matrix, vector = node.args
+            self.spend(len(vector.items) * (len(vector.items) + 1) // 2, node.location)
+            q = quadratic_form.Pending(matrix.id, matrix.location,
+                                       tuple(e(v, env) for v in vector.items), node.location)
+            if self.quads is not None:
+                self.quads.append(q)
+            return q
         if isinstance(node, ast.Call) and node.func == "mod":
             # mod() belongs to the index language: folded to a number here
             v = self.integer(node, env, "an argument of mod()")
@@ -319,6 +338,7 @@ class _Unroller:
         declares = section.kind in _DECLARING and (section.kind != "subsystem"
                                                   or st.label in _SUBSYSTEM_DECLARING)
         before = len(self.references)
+        self.quads = []
         head = e(st.expr)
         if declares and isinstance(st.expr, ast.Indexed):
             if len(self.references) == before:           # its index was wrong (reported):
@@ -326,12 +346,20 @@ class _Unroller:
                 return None
             ref = self.references.pop()                  # the head declares, it does not use
             self.declared.setdefault(ref.base, {}).setdefault(ref.values, ref.location)
+            self.kinds.setdefault(ref.base, set()).add(section.kind)
         elif declares and isinstance(st.expr, ast.Name) and isinstance(head, ast.Name):
             self.flat.setdefault(head.id, head.location)
         flat = dataclasses.replace(st, label=label, expr=head, bound=e(st.bound),
                                    value=e(st.value), target=e(st.target),
                                    description=description)
         self.uses[id(flat)] = {ref.base for ref in self.references[before:]}
+        if self.quads is None:                           # a wrong quadratic_form() (reported)
+            if isinstance(head, ast.Name):
+                self.broken.add(head.id)
+            return None
+        if self.quads:
+            self.uses[id(flat)] |= {q.matrix for q in self.quads}
+            self.pending.add(id(flat))
         return flat
 
     # -- the whole tree --------------------------------------------------------
@@ -373,12 +401,41 @@ class _Unroller:
         for section in sections:
             statements = tuple(st for st in section.statements
                                if not (self.uses.get(id(st), set()) & lost))
+            statements = self.expand_quadratic_forms(statements)
             dropped = len(section.statements) - len(statements)
             kept.append(dataclasses.replace(section, statements=statements,
                                             broken=section.broken + dropped)
-                        if dropped else section)
+                        if len(statements) != len(section.statements)
+                        or any(a is not b for a, b in zip(statements, section.statements))
+                        else section)
         return dataclasses.replace(spec, sections=tuple(kept),
                                    broken_names=frozenset(self.broken), families=False)
+
+    def expand_quadratic_forms(self, statements):
+        """The statements with their quadratic_form() calls written out; a statement
+        whose call is wrong is left out (reported)."""
+        if not self.pending:
+            return statements
+        out = []
+
+        def one(q: quadratic_form.Pending):
+            if self.dropped and q.matrix not in self.declared:
+                return None                     # its family was left out (reported)
+            return quadratic_form.expand(q, self.declared.get(q.matrix),
+                                         self.kinds.get(q.matrix, set()),
+                                         self.flat.get(q.matrix), self.diags, self.reported)
+        for st in statements:
+            if id(st) not in self.pending:
+                out.append(st)
+                continue
+            parts = {part: getattr(st, part) for part in ("expr", "bound", "value", "target")}
+            got = {part: quadratic_form.resolve(node, one) for part, node in parts.items()}
+            if any(got[part] is None for part, node in parts.items() if node is not None):
+                if isinstance(st.expr, ast.Name):
+                    self.broken.add(st.expr.id)     # quiet its uses
+                continue
+            out.append(dataclasses.replace(st, **got))
+        return tuple(out)
 
     def check_references(self) -> None:
         if self.dropped:

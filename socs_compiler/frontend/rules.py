@@ -33,6 +33,9 @@ CONSTANTS = {"pi": sp.pi}
 # functions with a meaning of their own, not a sympy function: multiplier(label) is the
 # Lagrange multiplier of a variational constraint, in outputs (analysis.variational)
 SPECIAL_FUNCTIONS = ("multiplier",)
+# a function of the families stage, written out before the model stage sees the spec
+# (docs/spec-language.md, sec. 9): quadratic_form(M, [v1, ..., vn])
+FAMILY_FUNCTIONS = ("quadratic_form",)
 RESERVED = {"t", "der", "delta", "L", "for", "in", "system"} | set(SECTION_WORDS)
 GROUPS = ("M", "T")
 
@@ -72,7 +75,7 @@ def check_name(name: str, what: str, loc: Location | None, diags: Diagnostics) -
         diags.error(f"{what} name '{name}' must be an ASCII identifier "
                     f"(letters, digits, underscore; it names C variables){hint}", loc)
         return False
-    if name in FUNCTIONS or name in CONSTANTS or name in SPECIAL_FUNCTIONS:
+    if name in FUNCTIONS or name in CONSTANTS or name in SPECIAL_FUNCTIONS or name in FAMILY_FUNCTIONS:
         kind = "constant" if name in CONSTANTS else "function"
         diags.error(f"{what} '{name}' shadows the built-in {kind} '{name}'", loc)
         return False

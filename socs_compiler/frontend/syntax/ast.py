@@ -90,6 +90,13 @@ class Sum(Expr):
 
 
 @dataclass(frozen=True)
+class ListExpr(Expr):
+    """[v1, v2, ..., vn]: only as the second argument of quadratic_form(M, [...])."""
+    items: tuple[Expr, ...]
+    location: Location          # from '[' to ']'
+
+
+@dataclass(frozen=True)
 class Statement:
     """The common shape of every statement; sections check which parts they allow.
 
@@ -155,6 +162,7 @@ class SpecAST:
     # names whose declaring statement had a syntax error: later stages do not
     # report them as unknown, which would only repeat the first error
     broken_names: frozenset[str] = frozenset()
-    # the spec uses indexed families (a 'sizes' section, 'for', x[i] or sum(...)):
+    # the spec uses indexed families (a 'sizes' section, 'for', x[i], sum(...) or
+    # quadratic_form(...)):
     # the families stage has work to do; without them it passes the tree through
     families: bool = False

@@ -28,6 +28,10 @@ _POWER_RIGHT = 29            # right associative: a^b^c = a^(b^c)
 # Python's recursion limit, and no physical formula comes near it.
 MAX_NESTING_DEPTH = 100
 
+# quadratic_form(M, [v1, ..., vn]): the one call whose argument may be a list
+# (docs/spec-language.md, sec. 9; expanded by the families stage)
+QUADRATIC_FORM = "quadratic_form"
+
 
 class _Abort(Exception):
     """Raised to abandon the current statement after an error was reported."""
@@ -442,6 +446,9 @@ class Parser:
             self.fail(f"expected an expression, found {self.describe(tok)}")
         if tok.kind == "PRIME":
             self.fail("a derivative mark ' must follow a name or a closing parenthesis")
+        if tok.is_op("["):
+            self.fail(f"a list [ ... ] is only allowed as the second argument of {QUADRATIC_FORM}, "
+                      f"as in {QUADRATIC_FORM}(M, [x', y'])")
         if tok.kind == "STRING":
             self.fail("a string is not an expression (descriptions go at the end of a line)")
         self.fail(f"expected an expression, found {self.describe(tok)}")
@@ -465,6 +472,33 @@ class Parser:
         close = self.advance()
         return ast.Indexed(name_tok.text, tuple(indices), name_tok.location.to(close.location))
 
+    def parse_list(self, name_tok: Token) -> ast.ListExpr:
+        """[v1, ..., vn], the second argument of quadratic_form(M, [...]), at the '['."""
+        open_tok = self.tok
+        if name_tok.text != QUADRATIC_FORM:
+            hint = (f"; did you mean '{QUADRATIC_FORM}'?"
+                    if difflib.get_close_matches(name_tok.text, [QUADRATIC_FORM], n=1, cutoff=0.75)
+                    else "")
+            self.fail(f"a list [ ... ] is only allowed as the second argument of {QUADRATIC_FORM}, "
+                      f"not of {name_tok.text}(){hint}")
+        self.advance()
+        if self.tok.is_op("]"):
+            self.fail(f"empty list: {QUADRATIC_FORM}(M, [v1, ..., vn]) takes n >= 1 entries")
+        items = [self.parse_expression(0)]
+        while self.tok.is_op(","):
+            self.advance()
+            items.append(self.parse_expression(0))
+        if not self.tok.is_op("]"):
+            if self.diags.has_error_at(open_tok.location):
+                raise _Abort()
+            self.fail(f"expected ',' or ']' in the list of {QUADRATIC_FORM}(), "
+                      f"found {self.describe(self.tok)}", notes=[("to match this '['", open_tok.location)])
+        close = self.advance()
+        if not self.tok.is_op(",", ")"):
+            self.fail(f"the list [ ... ] is the whole second argument of {QUADRATIC_FORM}(M, [...]), "
+                      f"found {self.describe(self.tok)} after it")
+        return ast.ListExpr(tuple(items), open_tok.location.to(close.location))
+
     def parse_sum(self, name_tok: Token) -> ast.Expr:
         """sum(body for i in first..last), after 'sum('."""
         self.families = True
@@ -483,9 +517,14 @@ class Parser:
         if name_tok.text == "sum":
             return self.parse_sum(name_tok)
         args: list[ast.Expr] = []
+        if name_tok.text == QUADRATIC_FORM:
+            self.families = True        # expanded by the families stage
         if not self.tok.is_op(")"):
             while True:
-                args.append(self.parse_expression(0))
+                if len(args) == 1 and self.tok.is_op("["):
+                    args.append(self.parse_list(name_tok))
+                else:
+                    args.append(self.parse_expression(0))
                 if self.tok.is_op(","):
                     self.advance()
                     continue
