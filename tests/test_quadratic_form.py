@@ -144,6 +144,9 @@ def test_andrews_squeezer_keeps_its_lagrangian(tmp_path):
     energy = {o.name: o.expr for o in new_model.outputs}["energy"]
     old_energy = {o.name: o.expr for o in old_model.outputs}["energy"]
     assert _same(energy, old_energy)
+    # the very same sympy expressions (2*v_i*v_j*M[i,j] keeps sympy from distributing
+    # the 2 over M[i,j]'s terms), so the generated code is the same as before
+    assert new_model.lagrangian == old_model.lagrangian and energy == old_energy
 
 
 # ---------------------------------------------------------------------------

@@ -120,9 +120,11 @@ def expand(q: Pending, declared: dict[tuple[int, ...], Location] | None, kinds: 
                 terms.append(ast.BinOp("*", entry, ast.BinOp("^", vi, ast.Number("2", loc), loc),
                                        loc))
             else:
-                twice = ast.BinOp("*", ast.Number("2", loc), entry, loc)
-                terms.append(ast.BinOp("*", ast.BinOp("*", twice, vi, loc), q.vector[j - 1],
-                                       loc))
+                # 2*v_i*v_j*M[i,j]: the 2 not next to the entry alone, which sympy would
+                # distribute over the entry's terms (2*(a + b) = 2*a + 2*b)
+                twice = ast.BinOp("*", ast.BinOp("*", ast.Number("2", loc), vi, loc),
+                                  q.vector[j - 1], loc)
+                terms.append(ast.BinOp("*", twice, entry, loc))
     out = terms[0]
     for term in terms[1:]:
         out = ast.BinOp("+", out, term, loc)
