@@ -215,3 +215,17 @@ def test_a_misspelt_call_and_a_shadowing_name(capsys):
                until="model")
     assert any("shadows the built-in function 'quadratic_form'" in d.message
                for d in comp.diagnostics)
+
+
+def test_a_call_inside_the_list_and_in_the_lagrangian():
+    text = TWO.replace("    M[2, 2] = m2\n", "    M[2, 2] = m2\n    W[1, 1] = 3\n").replace(
+        "L = T_kin - x^2/2", "L = T_kin + quadratic_form(M, [x, quadratic_form(W, [y])]) - x^2/2")
+    model, by_hand = _model(text), _model(TWO_BY_HAND)
+    x, y = model.jet.symbol("x"), model.jet.symbol("y")
+    m1, m2, c = (sp.Symbol(n) for n in ("m1", "m2", "c"))
+    extra = (m1 + m2)*x**2 + 2*c*sp.cos(x - y)*x*(3*y**2) + m2*(3*y**2)**2
+    assert _same(model.lagrangian.subs({s: sp.Symbol(s.name) for s in model.lagrangian.free_symbols
+                                        if s.name in ("m1", "m2", "c")}),
+                 by_hand.lagrangian.subs({s: sp.Symbol(s.name)
+                                          for s in by_hand.lagrangian.free_symbols
+                                          if s.name in ("m1", "m2", "c")}) + extra)

@@ -279,7 +279,7 @@ class _Unroller:
                 self.quads = None
                 return ast.Number("0", node.location)
             matrix, vector = node.args
-            self.spend(len(vector.items) * (len(vector.items) + 1) // 2, node.location)
+            self.spend(len(vector.items), node.location)  # its terms: at expansion
             q = quadratic_form.Pending(matrix.id, matrix.location,
                                        tuple(e(v, env) for v in vector.items), node.location)
             if self.quads is not None:
@@ -421,6 +421,12 @@ class _Unroller:
         def one(q: quadratic_form.Pending):
             if self.dropped and q.matrix not in self.declared:
                 return None                     # its family was left out (reported)
+            self.budget -= len(self.declared.get(q.matrix, ()))
+            if self.budget < 0:
+                if self.budget + len(self.declared[q.matrix]) >= 0:     # reported once
+                    self.diags.error(f"the families unroll to more than {MAX_ELEMENTS} "
+                                     "statements and terms; the compiler's limit", q.location)
+                return None
             return quadratic_form.expand(q, self.declared.get(q.matrix),
                                          self.kinds.get(q.matrix, set()),
                                          self.flat.get(q.matrix), self.diags, self.reported)

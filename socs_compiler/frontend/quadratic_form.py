@@ -21,6 +21,7 @@ declaration is known (:func:`expand`, :func:`resolve`).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Callable
 
@@ -110,21 +111,18 @@ def expand(q: Pending, declared: dict[tuple[int, ...], Location] | None, kinds: 
     if not ok:
         return None
     terms: list[ast.Expr] = []
-    for i in range(1, n + 1):
+    for i, j in sorted(declared):                       # an undeclared entry is zero
         vi = q.vector[i - 1]
-        for j in range(1, i + 1):
-            if (i, j) not in declared:
-                continue                                # an undeclared entry is zero
-            entry = ast.Name(f"{name}_{i}_{j}", loc)
-            if i == j:
-                terms.append(ast.BinOp("*", entry, ast.BinOp("^", vi, ast.Number("2", loc), loc),
-                                       loc))
-            else:
-                # 2*v_i*v_j*M[i,j]: the 2 not next to the entry alone, which sympy would
-                # distribute over the entry's terms (2*(a + b) = 2*a + 2*b)
-                twice = ast.BinOp("*", ast.BinOp("*", ast.Number("2", loc), vi, loc),
-                                  q.vector[j - 1], loc)
-                terms.append(ast.BinOp("*", twice, entry, loc))
+        entry = ast.Name(f"{name}_{i}_{j}", loc)
+        if i == j:
+            terms.append(ast.BinOp("*", entry, ast.BinOp("^", vi, ast.Number("2", loc), loc),
+                                   loc))
+        else:
+            # 2*v_i*v_j*M[i,j]: the 2 not next to the entry alone, which sympy would
+            # distribute over the entry's terms (2*(a + b) = 2*a + 2*b)
+            twice = ast.BinOp("*", ast.BinOp("*", ast.Number("2", loc), vi, loc),
+                              q.vector[j - 1], loc)
+            terms.append(ast.BinOp("*", twice, entry, loc))
     out = terms[0]
     for term in terms[1:]:
         out = ast.BinOp("+", out, term, loc)
@@ -137,7 +135,10 @@ def resolve(node: ast.Expr | None, fn: Callable[[Pending], ast.Expr | None]) -> 
         return None
     r = lambda sub: resolve(sub, fn)  # noqa: E731
     if isinstance(node, Pending):
-        return fn(node)
+        vector = [r(v) for v in node.vector]            # a call inside the list
+        if any(v is None for v in vector):
+            return None
+        return fn(dataclasses.replace(node, vector=tuple(vector)))
     if isinstance(node, ast.BinOp):
         # the left spine in a loop: an unrolled sum is a chain as long as its family
         spine = []
