@@ -14,7 +14,9 @@ sec. 9):
 This stage gives every element its own name (``x[3]`` is ``x_3``, ``y[2, 5]`` is
 ``y_2_5``), repeats a family's statements once per index value (labels get the
 index as a suffix, ``{i}`` in a description becomes the value), writes ``sum``
-out as a sum of terms and replaces indices and sizes by numbers.  The model stage
+out as a sum of terms, writes ``quadratic_form(M, [v1, ..., vn])`` out as the sum
+of its terms (frontend/quadratic_form.py, once every element of M is declared)
+and replaces indices and sizes by numbers.  The model stage
 then sees a flat spec, the one the user would have written by hand: both compile
 to the same equations.  Locations stay those of the family's text, so a message
 about element 7 points at the line that wrote it.
