@@ -125,11 +125,16 @@ def worker_ours(spec: Parsed, calls: int) -> dict:
         index = {n: i for i, n in enumerate(model.state_names)}
         y = np.zeros(model.ny)
         for n, a, b in zip(spec.names, spec.q0, spec.qd0):
-            y[index[n]], y[index[n + "'"]] = a, b
+            if n in index:
+                y[index[n]], y[index[n + "'"]] = a, b
         dy = model.rhs(0.0, y)
-        qdd = [float(dy[index[n + "'"]]) for n in spec.names]
+        # a coordinate the compiler eliminated (slider_crank's x3 = L1 cos(phi1) + L2 cos(phi2))
+        # is no state: its q'' is not compared
+        qdd = [float(dy[index[n + "'"]]) if n in index else None for n in spec.names]
+        eliminated = [n for n in spec.names if n not in index]
         rhs_s = per_call(lambda: model.rhs(0.0, y), calls)
-    return {"compile": compile_s, "gcc": gcc_s, "rhs": rhs_s, "qdd": qdd, "via": via}
+    return {"compile": compile_s, "gcc": gcc_s, "rhs": rhs_s, "qdd": qdd, "via": via,
+            "eliminated": eliminated}
 
 
 # ---------------------------------------------------------------------------
@@ -349,12 +354,14 @@ def main() -> None:
         diff = "-"
         if len(got) > 1:
             import numpy as np
-            vals = list(got.values())
+            keep = [k for k in range(len(next(iter(got.values()))))
+                    if all(v[k] is not None for v in got.values())]
+            vals = [np.array([v[k] for k in keep], float) for v in got.values()]
             scale = max(float(np.max(np.abs(v))) for v in vals) or 1.0
             worst, pair = 0.0, None
             for i in range(len(vals)):
                 for j in range(i + 1, len(vals)):
-                    d = float(np.max(np.abs(np.array(vals[i]) - np.array(vals[j])))) / scale
+                    d = float(np.max(np.abs(vals[i] - vals[j]))) / scale
                     if d >= worst:
                         worst, pair = d, (list(got)[i], list(got)[j])
             diff = f"{worst:.1e}" + (f" ({len(got)} tools)" if len(got) < 3 else "")
@@ -372,6 +379,9 @@ def main() -> None:
         if "qdd_c_diff" in c and c["qdd_c_diff"] > 1e-10 * max(1.0, max(map(abs, c["qdd"]))):
             notes.append(f"{name}: casadi's generated C differs from its SX Function by "
                          f"{c['qdd_c_diff']:.1e}")
+        if o.get("eliminated"):
+            notes.append(f"{name}: {', '.join(o['eliminated'])} eliminated by the compiler (no "
+                         "state of ours): q'' compared on the other coordinates")
         if o.get("via") == "ctypes":
             notes.append(f"{name}: ours called through ctypes (the extension did not build)")
     for line in notes:
