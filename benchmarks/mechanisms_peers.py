@@ -2,8 +2,9 @@
 
     PYTHONPATH=. python benchmarks/mechanisms_peers.py [NAME ...] [--limit 300] [--calls 10000]
 
-For each spec, each tool in a fresh process (``--worker TOOL NAME``, killed after
-``--limit`` seconds, reported as "> LIMIT s"):
+For each spec, each tool in a fresh process (``--worker TOOL NAME``, killed with its
+children after ``--limit`` seconds, reported as "> LIMIT s"; the limit counts the whole
+worker, its untimed parse and, for ours, the second load included):
 
 * **ours**: the wall time of ``socs compile --no-cache -q SPEC -o TMPDIR`` in a fresh
   process (as benchmarks/mechanisms.py), then, after the spec is loaded again
@@ -51,6 +52,7 @@ import json
 import os
 import platform
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -295,20 +297,24 @@ def measure(tool: str, name: str, limit: float, calls: int) -> dict:
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     cmd = [sys.executable, __file__, "--worker", tool, name, "--calls", str(calls)]
+    # its own process group, so that a timeout also ends the worker's `socs compile`
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env, cwd=ROOT, start_new_session=True)
     try:
-        done = subprocess.run(cmd, capture_output=True, text=True, timeout=limit, env=env, cwd=ROOT,
-                              start_new_session=True)
+        stdout, stderr = proc.communicate(timeout=limit)
     except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
         return {"timeout": limit}
-    for line in reversed(done.stdout.splitlines()):
+    for line in reversed(stdout.splitlines()):
         if line.startswith("RESULT "):
             return json.loads(line[len("RESULT "):])
-    return {"error": (done.stderr.strip().splitlines() or ["no output"])[-1]}
+    return {"error": (stderr.strip().splitlines() or ["no output"])[-1]}
 
 
 def fmt_s(r: dict, key: str, limit: float) -> str:
     if "timeout" in r:
-        return f"> {limit:.0f} s"
+        return f"> {limit:g} s"
     if "error" in r:
         return "error"
     return f"{r[key]:.3f}" if r.get(key) is not None else "-"
@@ -338,7 +344,7 @@ def main() -> None:
     from socs_compiler import __version__
     print(f"socs-compiler {__version__}, sympy {sympy.__version__}, casadi {casadi.__version__}, "
           f"numpy {numpy.__version__}, Python {platform.python_version()}, {platform.machine()}, "
-          f"{os.cpu_count()} cores; seconds, µs per rhs call; limit {args.limit:.0f} s per tool")
+          f"{os.cpu_count()} cores; seconds, µs per rhs call; limit {args.limit:g} s per tool")
     print()
     print("| spec | ours compile | ours gcc | ours rhs µs | sympy derive | sympy lambdify "
           "| sympy rhs µs | casadi build | casadi C gen+gcc | casadi rhs µs (SX / C / map) "
