@@ -72,6 +72,7 @@ if str(ROOT) not in sys.path:
 class Parsed:
     def __init__(self, name: str):
         import sympy as sp
+
         from socs_compiler.driver import run
         self.name = name
         self.path = ROOT / "specs" / "multibody" / f"{name}.socs"
@@ -112,6 +113,7 @@ def per_call(fn, calls: int, budget: float = 2.0) -> float:
 # ---------------------------------------------------------------------------
 def worker_ours(spec: Parsed, calls: int) -> dict:
     import numpy as np
+
     from socs_compiler.runtime.api import load
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
@@ -341,6 +343,7 @@ def main() -> None:
     import casadi
     import numpy
     import sympy
+
     from socs_compiler import __version__
     print(f"socs-compiler {__version__}, sympy {sympy.__version__}, casadi {casadi.__version__}, "
           f"numpy {numpy.__version__}, Python {platform.python_version()}, {platform.machine()}, "
