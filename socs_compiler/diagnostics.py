@@ -11,9 +11,11 @@ collected so far.
 from __future__ import annotations
 
 import difflib
+from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Iterable
+from typing import Callable, Iterable, Iterator
 
 ERROR = "error"
 WARNING = "warning"
@@ -232,3 +234,30 @@ def sort_key(d: Diagnostic) -> tuple:
     if d.location is None:
         return (1, "", 0, 0)
     return (0, d.location.path, d.location.line, d.location.col)
+
+
+# --------------------------------------------------------------------------
+# Activity: what a long stage is working on, for whoever watches the compilation
+# --------------------------------------------------------------------------
+# A stage that can take seconds on a real system (a linkage's reduction, the
+# Jacobians of emit) says which equation or function it is on; the CLI shows it
+# beside the stage on a terminal (issue 16).  Nobody watching: one lookup, no cost.
+_WATCHER: ContextVar[Callable[[str], None] | None] = ContextVar("socs_activity", default=None)
+
+
+def working_on(what: str, location: Location | None = None) -> None:
+    """Say that the current stage is now on ``what`` (``equation g2``; with
+    ``location``, its line is added: ``equation g2 (line 14)``)."""
+    watcher = _WATCHER.get()
+    if watcher is not None:
+        watcher(what if location is None else f"{what} (line {location.line})")
+
+
+@contextmanager
+def watched(watcher: Callable[[str], None] | None) -> Iterator[None]:
+    """``working_on`` calls inside the block go to ``watcher`` (None: nowhere)."""
+    token = _WATCHER.set(watcher)
+    try:
+        yield
+    finally:
+        _WATCHER.reset(token)

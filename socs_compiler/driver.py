@@ -19,7 +19,7 @@ from .analysis.thermodynamics import ThermodynamicReport, check_structure, check
 from .analysis.variational import VariationalElimination, eliminate_variations
 from .codegen.emit import emit
 from .codegen.generated import EmitError, GeneratedModel
-from .diagnostics import CompileError, Diagnostic, Diagnostics, Source
+from .diagnostics import CompileError, Diagnostic, Diagnostics, Source, watched
 from .frontend.families import expand_families
 from .frontend.model import build_model
 from .frontend.socs import SOCS
@@ -95,9 +95,11 @@ def run(spec: str | Source | SOCS, until: str = "reduction",
 
     ``sizes`` overrides sizes of the spec's 'sizes' section (indexed families);
     ``progress(stage)``, if given, is called as each stage starts (the CLI shows it
-    on a terminal).  Bad input never raises: the diagnostics are in the result.
+    on a terminal); if it has a method ``detail(text)``, that gets what a stage is
+    working on (``equation g2 (line 14)``, see diagnostics.working_on).  Bad input
+    never raises: the diagnostics are in the result.
     """
-    with rare_collections(), recursion_headroom():
+    with rare_collections(), recursion_headroom(), watched(getattr(progress, "detail", None)):
         return _run(spec, until, sizes, progress)
 
 

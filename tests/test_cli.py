@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -236,6 +237,37 @@ def test_a_long_compilation_shows_its_stage_on_a_terminal_and_clears_it(tmp_path
         run(str(path), until="emit", progress=quiet)
         quiet.close()
         assert stream.text == ""
+
+
+def test_the_progress_line_says_which_equation_a_stage_is_on(monkeypatch):
+    """Issue 16: a long stage names the equation (with its line) or the function it is
+    working on, and the line keeps counting while one step takes long."""
+    term = _Terminal()
+    path = REPO / "specs" / "multibody" / "slider_crank.socs"
+    progress = CompileProgress(path, term, delay=0.0, refresh=0.0)
+    from socs_compiler.driver import run
+    details = []
+    progress_detail = progress.detail
+    monkeypatch.setattr(progress, "detail", lambda w: (details.append(w), progress_detail(w)))
+    assert run(str(path), until="emit", progress=progress).generated is not None
+    progress.close()
+    shown = term.text.replace("\033[K", "")
+    assert any(d.startswith("differentiating equation ") and "(line " in d for d in details)
+    assert any(d.startswith("factors of equation ") for d in details)
+    assert "the Jacobian df/dp" in details and "the C code of slider_crank_dz_dy" in details, details
+    assert f"socs: compiling {path}: reduction: differentiating equation " in shown
+    # the redraw thread: the time keeps counting between two calls, and close() stops it
+    slow = _Terminal()
+    ticking = CompileProgress(path, slow, delay=0.0, refresh=0.02)
+    ticking("reduction")
+    ticking.detail("equation g2 (line 14)")
+    time.sleep(0.2)
+    ticking.close()
+    assert slow.text.count("reduction: equation g2 (line 14) (") >= 3
+    assert slow.text.endswith("\r\033[K") and ticking._thread is None
+    after = len(slow.text)
+    time.sleep(0.05)
+    assert len(slow.text) == after
 
 
 def test_socs_compile_clears_its_progress_before_the_messages(tmp_path, monkeypatch):

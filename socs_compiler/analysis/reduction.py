@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from ..symbolic.cell_shapes import CellPartials, ShapeMemo, jet_elements
-from ..diagnostics import Diagnostics, Location
+from ..diagnostics import Diagnostics, Location, working_on
 from ..symbolic.jet import JetSpace, expand_terms
 from ..frontend.socs import SOCS
 from .signature_matrix import PryceResult, pryce
@@ -244,6 +244,7 @@ def _eliminate_algebraic(eqs: list[SystemEquation], unknowns: list[str], jet: Je
             return list(alive.values()), unknowns, solutions
         k, u, sol = best
         eq = alive.pop(k)
+        working_on(f"eliminating {u} by equation {eq.label}", eq.location)
         users = sorted(i for i in occurrences[u] if i != k)
         affected = set(orders(eq.residual))
         for i in users:
@@ -317,6 +318,7 @@ def _remove_factors(eqs: list[SystemEquation], jet: JetSpace, diags: Diagnostics
     memo = ShapeMemo(jet_elements(jet))
     factored = functools.partial(_factored, jet=jet)
     for e in eqs:
+        working_on(f"factors of equation {e.label}", e.location)
         body, dropped, new = memo.apply("factored", factored, e.residual)
         for f in dropped:
             removed.append(RemovedFactor(e.label, f, body, new))
@@ -406,6 +408,8 @@ def reduce_equations(s: StructuralAnalysis, diags: Diagnostics) -> EquationsOfMo
     reduced: list[ReducedEquation] = []
     for e, c in zip(eqs, result.c):
         cur = e.residual
+        if c:
+            working_on(f"differentiating equation {e.label}", e.location)
         for k in range(c):
             invariants.append(Invariant(e.label if k == 0 else f"{e.label}{chr(39) * k}", cur))
             cur = expand_terms(jet.total_derivative(cur))

@@ -25,7 +25,7 @@ import scipy.sparse
 import sympy as sp
 
 from ..symbolic.cell_shapes import CellPartials, ShapeMemo, jet_elements
-from ..diagnostics import Diagnostics, Location
+from ..diagnostics import Diagnostics, Location, working_on
 from ..symbolic.jet import JetSpace, derivative_name, expand_terms
 from ..frontend.socs import SOCS
 from .signature_matrix import (PryceResult, SignatureRow, block_triangular, dulmage_mendelsohn,
@@ -174,6 +174,7 @@ def system_jacobian(residuals, unknowns, jet: JetSpace, sigma, c, d) -> sp.Immut
     column = {u: j for j, u in enumerate(unknowns)}
     entries = {}
     partials = CellPartials(jet_elements(jet))      # the cells of a chain share them
+    working_on("the system Jacobian")
     for i, r in enumerate(residuals):
         at = [(u, s, column[u]) for u, s in sorted(jet.orders(r).items())
               if u in column and d[column[u]] - c[i] == s]

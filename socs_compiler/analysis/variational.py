@@ -34,7 +34,7 @@ from sympy.polys.polyerrors import PolificationFailed
 from sympy.polys.polytools import parallel_poly_from_expr
 
 from ..symbolic.cell_shapes import ShapeMemo, jet_elements
-from ..diagnostics import Diagnostics, Location
+from ..diagnostics import Diagnostics, Location, working_on
 from ..symbolic.jet import JetSpace, expand_terms
 from ..symbolic.algebra import can_vanish, cancel_nonvanishing, factors
 from ..frontend.socs import SOCS, Equation, multiplier_symbol, variation_coefficients
@@ -474,6 +474,7 @@ def eliminate_variations(socs: SOCS, diags: Diagnostics) -> VariationalEliminati
     """
     jet = socs.jet
     n = len(jet.names)
+    working_on("the Euler-Lagrange expressions of L", socs.lagrangian_location)
     EL = euler_lagrange(socs.lagrangian, jet)
     _lint_kinetic_terms(socs, diags)
     memo = ShapeMemo(jet_elements(jet))          # the cells of a chain: once per shape
@@ -526,6 +527,7 @@ def eliminate_variations(socs: SOCS, diags: Diagnostics) -> VariationalEliminati
     free_cols = [j for j in range(n) if j not in pivot_set]
     for vec, f in zip(basis, free_cols):
         name = jet.names[f]
+        working_on(f"projecting the Lagrange-d'Alembert equation along δ{name}")
         if f in force:
             # a coordinate of a multiplier group: no other row has an entry in its column,
             # so its basis vector is the unit vector (eq. glde with multipliers)

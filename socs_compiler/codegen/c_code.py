@@ -13,6 +13,7 @@ import re
 
 import sympy as sp
 
+from ..diagnostics import working_on
 from ..analysis.block_solve import BlockSolve
 from ..symbolic.cell_shapes import parse_element
 from .c_formatter import CFormatter
@@ -316,6 +317,7 @@ class CBodies:
         self.loop_serial = itertools.count()
 
     def lines(self, block: Block, array, key: str, phase: bool = False) -> list[str]:
+        working_on(f"the C code of {self.prefix}_{key}")
         fmt = self.fmt_q if phase else self.fmt
         rolled = (c_cell_loops(block, array, fmt, self.status_prefix, self.loop_serial)
                   if self.roll_cells else None)

@@ -16,6 +16,7 @@ import sympy as sp
 
 from ..analysis.block_solve import BlockSolve, StructurallySingular, closed_forms, plan_block_solve
 from ..analysis.reduction import EquationsOfMotion, second_derivative
+from ..diagnostics import working_on
 from ..frontend.socs import LAGRANGIAN_ENERGY
 from ..symbolic.cell_shapes import CellPartials, ShapeMemo
 from ..symbolic.jet import TIME, JetSpace
@@ -298,6 +299,7 @@ def build_functions(eom: EquationsOfMotion, layout: Layout) -> Functions:
     r_entries: dict[tuple[int, int], sp.Expr] = {}      # (column i, row j) -> entry
     elements = elements_for(layout.accessors())     # shared by the memos of this stage
     partials = CellPartials(elements)
+    working_on("the Jacobian df/dy")
     for j in range(nz):
         syms = {s for s in eom.b[j].free_symbols if s in state_index}
         for l in a_rows[j]:
@@ -426,6 +428,7 @@ def build_functions(eom: EquationsOfMotion, layout: Layout) -> Functions:
     phase_partials = CellPartials(elements_for(phase_accessors(layout)))
     multiplier_rows = _multiplier_rows(eom, names, phase_partials) if eom.multipliers else None
     socs_residual = build_block([(e.label, e.residual) for e in eom.socs_residual])
+    working_on("the Jacobians of the SOCS residual")
     sj, sj_index = [], []
     for k, what in ((0, ""), (1, "'"), (2, "''")):
         for r, i, d in _sparse_derivatives(socs_res, [jet.symbol(n, k) for n in names],
@@ -449,6 +452,7 @@ def build_functions(eom: EquationsOfMotion, layout: Layout) -> Functions:
             ij_index.append(offset + r * width + i)
         offset += len(exprs) * width
     init_jac = build_block(ij)
+    working_on("the Jacobian df/dp")
     jac_p = build_param_jacobian(eom.A, eom.b, a_rows, a_nz, z, layout.params, closed,
                                  numeric_rows, zrow, partials)
     assert offset == nq * (2 * ny + nz) + ninv * (ny + nz)

@@ -13,6 +13,7 @@ import json
 
 import sympy as sp
 
+from ..diagnostics import working_on
 from .cell_loops import Run, Slot, cell_checks, check_runs, find_runs, split_sums
 from .expression_ir import Accessors, Block, build_block
 from .functions import Functions, Layout, phase_accessors
@@ -111,6 +112,7 @@ class NumpyBodies:
 
 def numpy_context(fns: Functions, layout: Layout, *, roll_cells: bool) -> dict:
     """The template variables of NAME.py: the bodies of its functions."""
+    working_on("the numpy code (NAME.py)")
     ny, nz = len(layout.states), len(layout.highest)
     nsocs, nq = len(layout.eom.socs_residual), len(layout.eom.jet.names)
     body = NumpyBodies(layout, roll_cells)
