@@ -87,7 +87,7 @@ def _numeric_rank(rows: list[list[sp.Expr]]) -> int | None:
     return rank
 
 
-def _point(symbols, rng: random.Random) -> dict:
+def random_point(symbols, rng: random.Random) -> dict:
     """Random values, positive for the symbols declared positive."""
     values = {}
     for s in sorted(symbols, key=sp.default_sort_key):
@@ -107,7 +107,7 @@ def generic_rank_and_points(matrix: list[list[sp.Expr]], points: int = SPAN_POIN
     rng = random.Random(rows * 1000 + cols)
     best, tried = 0, 0
     for _ in range(3 * points):
-        at = _point(symbols, rng)
+        at = random_point(symbols, rng)
         rank = _numeric_rank([[sp.N(e.xreplace(at), SPAN_DIGITS) for e in row] for row in matrix])
         if rank is None:
             continue                                  # outside the domain of an entry
@@ -131,7 +131,7 @@ def in_span(row: dict[str, sp.Expr], span: list[dict[str, sp.Expr]], support: li
     rng = random.Random(len(support))
     decided = False
     for _ in range(SPAN_POINTS):
-        at = _point(symbols, rng)
+        at = random_point(symbols, rng)
         value = [[sp.N(r.get(n, sp.S.Zero).xreplace(at), SPAN_DIGITS) for n in support]
                  for r in span]
         base = _numeric_rank(value)

@@ -33,6 +33,7 @@ from ..symbolic.jet import JetSpace, expand_terms
 from ..frontend.socs import SOCS
 from .signature_matrix import PryceResult, pryce
 from .variational import Multiplier
+from .dead_points import DeadPoints, dead_points
 from .structure import (StructuralAnalysis, SystemEquation, impossible_on, jacobian_singularity,
                         readable_factor,
                         signature_matrix, system_jacobian)
@@ -442,9 +443,14 @@ def reduce_equations(s: StructuralAnalysis, diags: Diagnostics) -> EquationsOfMo
         return None
     constraints = [inv.expr for inv in invariants]
     locus = tuple(f for f in det_factors if can_vanish(f) and not impossible_on(f, constraints))
-    for f in locus:
-        diags.warning(f"the equations of motion are singular where {readable_factor(f)} = 0 "
-                      "(the matrix A of A z = b is singular there)", where)
+    dead = dead_points(s.variational) if locus and s.variational.multipliers else None
+    if dead is not None:
+        # a linkage: det A vanishes exactly where its constraint rows become dependent
+        _warn_dead_points(dead, where, diags)
+    else:
+        for f in locus:
+            diags.warning(f"the equations of motion are singular where {readable_factor(f)} = 0 "
+                          "(the matrix A of A z = b is singular there)", where)
     z_explicit = None
     if _is_triangular(A):
         below: dict[int, list[int]] = {}
@@ -470,6 +476,20 @@ def reduce_equations(s: StructuralAnalysis, diags: Diagnostics) -> EquationsOfMo
         tuple(reduced), tuple(invariants), tuple(removed), result, locus, s.equations,
         energy_function(socs.lagrangian, socs.jet), outputs,
         s.variational.multipliers, s.variational.unknowns_jet)
+
+
+def _warn_dead_points(dead: DeadPoints, where: Location | None, diags: Diagnostics) -> None:
+    if not dead.minors:          # a maximal minor of V that cannot vanish: never dependent
+        return
+    rows = ", ".join(dead.rows)
+    text = [readable_factor(f) for f in dead.minors]
+    vanish = f"{text[0]} = 0" if len(text) == 1 else \
+        ", ".join(text[:-1]) + f" and {text[-1]} all vanish"
+    diags.warning(f"the equations of motion are singular at the dead points of the mechanism, "
+                  f"where the constraint rows {rows} of C_V are linearly dependent: where {vanish} "
+                  f"(their maximal minors); the mass matrix is positive definite at {dead.points} "
+                  "random configurations (parameters at their values), so A of A z = b is "
+                  "singular exactly there", where)
 
 
 def report_lines(eom: EquationsOfMotion, latex: bool = False) -> list[str]:
