@@ -132,6 +132,44 @@ initial:
     assert _same(got, want)
 
 
+def test_a_list_of_a_family_written_as_a_range():
+    """[x[i]' for i in 1..N] is [x[1]', ..., x[N]']: an N-body chain at any N."""
+    spelled = CHAIN.replace("[x[i]' for i in 1..N]", "[x[1]', x[2]', x[3]']")
+    assert spelled != CHAIN
+    a, b = _model(CHAIN), _model(spelled)
+    assert a.lagrangian == b.lagrangian
+    assert {s.name for s in a.lagrangian.free_symbols} >= {"x_3'", "x_1'"}
+
+
+def test_a_list_over_an_empty_range_is_an_error(capsys, tmp_path):
+    path = tmp_path / "empty.socs"
+    path.write_text(CHAIN.replace("for i in 1..N]", "for i in 1..0]"), encoding="utf-8")
+    assert cli.main(["check", str(path)]) == 1
+    err = capsys.readouterr().err
+    assert "empty.socs:14:27: error: the list of quadratic_form(M, [v1, ..., vn]) is empty" in err
+    assert err.count("error:") == 1, err
+
+
+CHAIN = """\
+system chain3 "three masses, a tridiagonal mass matrix"
+sizes:
+    N = 3
+coordinates M:
+    for i in 1..N:
+        x[i]
+parameters:
+    m > 0 = 1
+definitions:
+    for i in 1..N:
+        K[i, i] = m*(1 + i)
+    for i in 2..N:
+        K[i, i - 1] = m/4
+    T = quadratic_form(K, [x[i]' for i in 1..N])/2
+lagrangian:
+    L = T - sum(x[i]^2/2 for i in 1..N)
+"""
+
+
 def test_andrews_squeezer_keeps_its_lagrangian(tmp_path):
     path = REPO / "specs" / "multibody" / "andrews_squeezer.socs"
     text = path.read_text(encoding="utf-8")

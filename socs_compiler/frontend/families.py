@@ -281,9 +281,24 @@ class _Unroller:
                 self.quads = None
                 return ast.Number("0", node.location)
             matrix, vector = node.args
-            self.spend(len(vector.items), node.location)  # its terms: at expansion
-            q = quadratic_form.Pending(matrix.id, matrix.location,
-                                       tuple(e(v, env) for v in vector.items), node.location)
+            entries = []
+            for v in vector.items:
+                if isinstance(v, ast.ListFor):              # [body for i in a..b]
+                    values = self.each_value(v.range, env)
+                    if values is None:                      # reported
+                        self.quads = None
+                        return ast.Number("0", node.location)
+                    self.spend(max(0, values.stop - values.start), v.location)
+                    entries += [e(v.body, {**env, v.range.index: k}) for k in values]
+                else:
+                    entries.append(e(v, env))
+            if not entries:
+                self.diags.error(f"the list of {quadratic_form.USAGE} is empty (its range has "
+                                 "no index)", vector.location)
+                self.quads = None
+                return ast.Number("0", node.location)
+            self.spend(len(entries), node.location)  # its terms: at expansion
+            q = quadratic_form.Pending(matrix.id, matrix.location, tuple(entries), node.location)
             if self.quads is not None:
                 self.quads.append(q)
             return q

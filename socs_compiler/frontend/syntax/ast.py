@@ -91,9 +91,18 @@ class Sum(Expr):
 
 @dataclass(frozen=True)
 class ListExpr(Expr):
-    """[v1, v2, ..., vn]: only as the second argument of quadratic_form(M, [...])."""
+    """[v1, v2, ..., vn] or [body for i in first..last] (one ``ListFor`` item): only as
+    the second argument of quadratic_form(M, [...])."""
     items: tuple[Expr, ...]
     location: Location          # from '[' to ']'
+
+
+@dataclass(frozen=True)
+class ListFor(Expr):
+    """The entries body(i) for i in first..last of a list [body for i in first..last]."""
+    body: Expr
+    range: Range
+    location: Location          # of the body
 
 
 @dataclass(frozen=True)

@@ -485,7 +485,12 @@ class Parser:
         if self.tok.is_op("]"):
             self.fail(f"empty list: {QUADRATIC_FORM}(M, [v1, ..., vn]) takes n >= 1 entries")
         items = [self.parse_expression(0)]
-        while self.tok.is_op(","):
+        if self.tok.kind == "IDENT" and self.tok.text == "for":
+            # [body for i in first..last]: the entries of a family (expanded by families)
+            self.families = True
+            body = items[0]
+            items = [ast.ListFor(body, self.parse_range(self.advance()), body.location)]
+        while self.tok.is_op(",") and not isinstance(items[0], ast.ListFor):
             self.advance()
             items.append(self.parse_expression(0))
         if not self.tok.is_op("]"):
