@@ -24,8 +24,9 @@ from typing import Sequence
 
 import sympy as sp
 
-try:
+try:    # the converters of sympy objects (never of text: spec text reaches no parser here)
     import symengine as _se
+    from symengine.lib.symengine_wrapper import sympy2symengine as _to_symengine
 except ImportError:                        # pragma: no cover - a core dependency
     _se = None
 
@@ -46,7 +47,7 @@ def partial_derivatives(expr: sp.Expr, symbols: Sequence[sp.Symbol]) -> list[sp.
 
 
 def _by_symengine(expr: sp.Expr, free: set, wanted: list) -> dict | None:
-    if _se is None:                        # pragma: no cover
+    if _se is None or not isinstance(expr, sp.Basic):      # pragma: no cover
         return None
     by_name = {s.name: s for s in free}
     if len(by_name) != len(free):          # a Dummy and a Symbol of one name
@@ -54,11 +55,11 @@ def _by_symengine(expr: sp.Expr, free: set, wanted: list) -> dict | None:
     if expr.has(*_NOT_PLAIN):
         return None
     try:
-        se_expr = _se.sympify(expr)
+        se_expr = _to_symengine(expr)
         back = {sp.Symbol(n): s for n, s in by_name.items()}
         out = {}
         for s in wanted:
-            d = sp.sympify(_se.diff(se_expr, _se.Symbol(s.name))).xreplace(back)
+            d = _se.diff(se_expr, _se.Symbol(s.name))._sympy_().xreplace(back)
             if d.has(*_NOT_PLAIN) or not d.free_symbols <= free:
                 return None
             out[s] = d
