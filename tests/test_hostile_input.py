@@ -217,6 +217,40 @@ def test_legal_depth_goes_through_every_check_stage(write_spec, capsys, text):
     assert status == 0, err
 
 
+GROWING = {
+    # legal, but the later stages differentiate, expand and cancel them: minutes before
+    "L to the 30th": (edit(BASE_SPEC, lagrangian="    L = (m*x'^2/2 - U)^30"),
+                      "power too large: expanding this power of a sum to the 30 gives a "
+                      "polynomial of degree 90 (at most 32)"),
+    "a power of a quotient": (_lagrangian("((x + 1)/x)^600"),
+                              "expanding this power of a sum to the 600 gives a polynomial of "
+                              "degree 600"),
+    "sin of x' nested 17 deep": (_lagrangian("sin(" * 17 + "m*x'^2" + ")" * 17),
+                                 "functions of velocities nested too deeply: 17 calls"),
+    "through a definition": (edit(BASE_SPEC, lagrangian="    L = m*x'^2/2 - U + " + "sin(" * 8
+                                  + "w" + ")" * 8).replace(
+        "lagrangian:", "definitions:\n    w = " + "sin(" * 9 + "x'" + ")" * 9 + "\nlagrangian:"),
+                             "functions of velocities nested too deeply: 17 calls"),
+}
+
+
+@pytest.mark.parametrize("key", GROWING)
+def test_fast_growing_expressions_are_refused_at_once(write_spec, capsys, key):
+    text, message = GROWING[key]
+    t0 = time.perf_counter()
+    status, err = check_exit(write_spec, capsys, text)
+    assert time.perf_counter() - t0 < 10
+    assert status == 1 and message in err, err
+    assert err.count("error:") == 1, err
+
+
+def test_growth_up_to_the_limits_is_fine(write_spec, capsys):
+    """Degree 32 and 16 levels around a velocity: compiled (no budget on positions)."""
+    text = _lagrangian("(x^2 + 1)^16 + " + "sin(" * 16 + "x'" + ")" * 16)
+    status, err = check_exit(write_spec, capsys, text, "-q")
+    assert status == 0, err
+
+
 HUGE_NUMBERS = {
     "10^4400": "10^4400",
     "(10^99)^50": "(10^99)^50",

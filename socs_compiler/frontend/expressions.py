@@ -19,7 +19,7 @@ import sympy as sp
 from ..diagnostics import Diagnostics, Location, did_you_mean
 from ..symbolic.jet import TIME, JetSpace, derivative_name
 from .rules import (CONSTANTS, CONTEXT_LIMIT, CONTEXT_WHAT, FUNCTIONS, MAX_DERIVATIVE_ORDER,
-                    MAX_EXPANDED_TERMS, MAX_NUMBER_DIGITS, MAX_SYMBOLIC_EXPONENT, Abort, brief, SPECIAL_FUNCTIONS,
+                    MAX_EXPANDED_DEGREE, MAX_EXPANDED_TERMS, MAX_FUNCTION_NESTING, MAX_NUMBER_DIGITS, MAX_SYMBOLIC_EXPONENT, Abort, brief, SPECIAL_FUNCTIONS,
                     FAMILY_FUNCTIONS)
 from .socs import Coordinate, Definition, Parameter, has_variation, multiplier_symbol
 from .syntax import ast
@@ -60,6 +60,7 @@ class ExpressionBuilder:
         self.scope = scope
         self.diags = diags
         self.defaults = False       # parameters stand for their defaults (see value())
+        self._depths: dict = {}     # memo of _function_depth over the expressions built
 
     def value(self, node: ast.Expr) -> sp.Expr:
         """A parameter's default or an initial value: a constant expression in which
@@ -273,8 +274,20 @@ class ExpressionBuilder:
         ((k + 1/3/2e308))^400 would otherwise build 400 coefficients of 10^5 digits."""
         if base.is_Pow and base.exp.is_Integer:
             base, n = base.base, n * int(abs(base.exp))
+        if base.is_Mul:                 # ((a + 1)/a)^600 = (a + 1)^600/a^600 when expanded
+            for factor in base.args:
+                if factor.is_Add or (factor.is_Pow and factor.exp.is_Integer):
+                    self._check_expansion(node, factor, n)
+            return
         if not base.is_Add or base.is_number:
             return
+        degree = n * _degree(base)
+        if degree > MAX_EXPANDED_DEGREE:
+            self.diags.error(f"power too large: expanding this power of a sum to the {n} gives a "
+                             f"polynomial of degree {degree} (at most {MAX_EXPANDED_DEGREE}), "
+                             "too large for the derivatives and eliminations of the later "
+                             "stages", node.location)
+            raise Abort()
         m = len(base.args)
         terms = math.comb(n + m - 1, m - 1)
         coefficients = [t.as_coeff_Mul()[0] for t in base.args]
@@ -341,6 +354,13 @@ class ExpressionBuilder:
             self.diags.error(f"cannot evaluate {node.func}() at this argument ({brief(exc)})",
                              node.location)
             raise Abort() from None
+        depth = _function_depth(out, self._depths)
+        if depth > MAX_FUNCTION_NESTING and _has_velocity(out):
+            self.diags.error(f"functions of velocities nested too deeply: {depth} calls in one "
+                             f"another (definitions included; at most {MAX_FUNCTION_NESTING}); "
+                             "every level multiplies the size of the Euler-Lagrange "
+                             "expressions", node.location)
+            raise Abort()
         if out.has(sp.zoo, sp.nan, sp.I) and not any(a.has(sp.I) for a in args):
             self.diags.error(f"{node.func}() is undefined or complex at this argument",
                              node.location)
@@ -514,3 +534,35 @@ def _about(est: float) -> str:
 def _short(x: sp.Expr) -> str:
     s = sp.sstr(x)
     return s if len(s) < 30 else s[:12] + "..." + s[-6:]
+
+
+def _degree(expr: sp.Expr) -> int:
+    """The total degree of expr as a polynomial in its symbols, counting a function or a
+    non-integer power as one symbol (a bound on what expand() makes of a power of it)."""
+    if expr.is_Symbol:
+        return 1
+    if expr.is_number:
+        return 0
+    if expr.is_Add:
+        return max(_degree(a) for a in expr.args)
+    if expr.is_Mul:
+        return sum(_degree(a) for a in expr.args)
+    if expr.is_Pow and expr.exp.is_Integer and expr.exp > 0:
+        return int(expr.exp) * _degree(expr.base)
+    return 1
+
+
+def _function_depth(expr: sp.Basic, memo: dict) -> int:
+    """How many function calls are nested in one another in expr (sin(cos(x)): 2)."""
+    got = memo.get(expr)
+    if got is None:
+        inner = max((_function_depth(a, memo) for a in expr.args), default=0)
+        got = inner + 1 if isinstance(expr, sp.Function) else inner
+        memo[expr] = got
+    return got
+
+
+def _has_velocity(expr: sp.Expr) -> bool:
+    """Whether expr reads a derivative of a coordinate (x', x''): what d/dt of dL/dx'
+    differentiates once more, through every level of a composition."""
+    return any("'" in s.name or "^(" in s.name for s in expr.free_symbols)

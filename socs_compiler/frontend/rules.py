@@ -46,6 +46,11 @@ MAX_DERIVATIVE_ORDER = 2          # SOCS: constraints in q, q', q''
 MAX_NUMBER_DIGITS = 1000
 MAX_SYMBOLIC_EXPONENT = 1000      # x^n with larger integer n would make expand() hang
 MAX_EXPANDED_TERMS = 10_000          # terms of an expanded power of a sum ((a+b+c)^n)
+# the later stages differentiate, expand and cancel: a polynomial of degree 90 in the
+# velocities ((m*(x'^2 + y'^2)/2 - m*g*y)^30 as L) or sin() nested 30 deep took
+# minutes there (issue 17's fuzz); the shipped specs stay below 4 and 3
+MAX_EXPANDED_DEGREE = 32          # degree of an expanded integer power of a sum
+MAX_FUNCTION_NESTING = 16         # calls nested in one another around a velocity (x')
 
 C_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
