@@ -340,8 +340,6 @@ static int knife_edge_dz_dp(double t, const double *y, const double *p, const do
                          const double *a, const double *lu, const int *piv, double *dz)
 {
     int k;
-    double v[2];
-    int i, c;
 
     (void)t;
     (void)y;
@@ -352,14 +350,6 @@ static int knife_edge_dz_dp(double t, const double *y, const double *p, const do
     (void)piv;
     for (k = 0; k < knife_edge_NDZP_; ++k)         /* the structural nonzeros only */
         dz[k] = 0.0;
-    /* block 0: 2 unknowns, 0 columns */
-    for (c = 0; c < 0; ++c) {
-        for (i = 0; i < 2; ++i)
-            v[i] = dz[0 + i * 0 + c];
-        knife_edge_lu_solve(lu + 0, piv + 0, v, 2);
-        for (i = 0; i < 2; ++i)
-            dz[0 + i * 0 + c] = v[i];
-    }
 
 #ifndef knife_edge_UNCHECKED
     if (!knife_edge_finite_(dz, knife_edge_NDZP_))

@@ -321,8 +321,6 @@ static int piston_two_gases_dz_dp(double t, const double *y, const double *p, co
                          const double *a, const double *lu, const int *piv, double *dz)
 {
     int k;
-    (void)lu;
-    (void)piv;
 
     (void)t;
     (void)y;
