@@ -139,6 +139,10 @@ class Spec:
         """``self.compile(backend).simulate(t_end, **options)``."""
         return self.compile(backend).simulate(t_end, **options)
 
+    def sweep(self, t_end: float, *, backend: str | None = "c", **options):
+        """``self.compile(backend).sweep(t_end, **options)``: a parameter sweep on Dask."""
+        return self.compile(backend).sweep(t_end, **options)
+
     def __repr__(self):
         return f"<socs_compiler.Spec {self.name} ({self.path or '<string>'})>"
 
@@ -343,3 +347,9 @@ class CompiledModel:
         """Integrate from consistent initial values; see :func:`socs_compiler.runtime.simulate.simulate`."""
         from .simulate import simulate
         return simulate(self, t_end, **options)
+
+    def sweep(self, t_end: float, **options):
+        """Simulate over a grid or samples of parameters on Dask, into a Zarr store; the
+        xarray Dataset.  See :func:`socs_compiler.runtime.sweep.sweep`."""
+        from .sweep import sweep
+        return sweep(self, t_end, **options)
