@@ -5,7 +5,7 @@ No input produces a Python traceback: an unexpected exception is reported as
 an internal error with exit status 3 (and is a bug to report).
 
 The top of the program: one module per command (``check``, ``compile``,
-``fmu``, ``simulate``), what they print (``messages``, ``report``) and the
+``fmu``, ``simulate``, ``sweep``), what they print (``messages``, ``report``) and the
 progress line (``progress``, given to the runtime as a callback).  Nothing in
 the package imports the CLI.
 
@@ -25,6 +25,7 @@ from .check import cmd_check
 from .compile import cmd_compile
 from .messages import EXIT_ERRORS, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE
 from .simulate import add_arguments as add_simulate_arguments, command as cmd_simulate
+from .sweep import add_arguments as add_sweep_arguments, command as cmd_sweep
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -94,7 +95,15 @@ def _parser() -> argparse.ArgumentParser:
                     "final state, invariant drift, energy balance, Second-Law margin. "
                     "See docs/simulate.md.")
     add_simulate_arguments(sim)
-    for command in (chk, cmp, sim):
+    swp = sub.add_parser(
+        "sweep", help="simulate a spec over a grid or samples of parameters on Dask, into Zarr",
+        description="Compile SPEC once and simulate it for every point of the --grid product "
+                    "and of the --sample draws, in batches on a Dask cluster (a local one by "
+                    "default, or --scheduler), writing every run's final state, outputs, "
+                    "checks and status to a Zarr store; an interrupted sweep resumes when run "
+                    "again. Needs pip install 'socs-compiler[sweep]'. See docs/sweep.md.")
+    add_sweep_arguments(swp)
+    for command in (chk, cmp, sim, swp):
         command.epilog = EXIT_STATUS_HELP
     ap.epilog += " " + EXIT_STATUS_HELP
     return ap
@@ -113,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     try:
         return {"check": cmd_check, "compile": cmd_compile,
-                "simulate": cmd_simulate}[args.command](args)
+                "simulate": cmd_simulate, "sweep": cmd_sweep}[args.command](args)
     except KeyboardInterrupt:
         print("socs: interrupted", file=sys.stderr)
         return 130

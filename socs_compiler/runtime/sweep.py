@@ -81,7 +81,9 @@ def model_payload(model) -> dict:
         h.update(name.encode() + b"\0" + text.encode() + b"\0")
     from .build import cache_root
     return {"name": spec.name, "files": files, "path": spec.path, "backend": model.backend,
-            "how": how, "hash": h.hexdigest(), "cache_dir": str(cache_root())}
+            "how": how, "hash": h.hexdigest(), "cache_dir": str(cache_root()),
+            # the classes to rebuild (pickled by reference: this module does not import api)
+            "classes": (type(spec), type(model))}
 
 
 _MODELS: dict = {}
@@ -100,10 +102,10 @@ def worker_model(payload: dict):
 
 def _rebuild(payload: dict):
     from ..codegen.generated import GeneratedModel
-    from .api import CompiledModel, Spec
     from .bindings import CFunctions, ExtensionFunctions
     from .build import import_extension
     from .compile_cache import Compiled
+    Spec, CompiledModel = payload["classes"]
     generated = GeneratedModel(payload["name"], tuple(tuple(f) for f in payload["files"]))
     spec = Spec(Compiled(generated, ()), payload["path"])
     how = payload["how"]
@@ -287,6 +289,7 @@ def _prepare_store(out: Path, definition: dict, overwrite: bool, make_template):
     out.parent.mkdir(parents=True, exist_ok=True)
     tmpl = make_template()
     tmpl.attrs[ATTR] = json.dumps(definition, sort_keys=True)
+    tmpl.attrs["model"] = definition["model"]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")     # the object dtype of the status template
         tmpl.to_zarr(str(partial), compute=False, mode="w", consolidated=False)
