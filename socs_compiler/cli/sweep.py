@@ -37,7 +37,8 @@ def add_arguments(ap) -> None:
     ap.add_argument("--size", action="append", default=[], metavar="NAME=N",
                     help="set a size of the spec's 'sizes' section (repeatable)")
     ap.add_argument("--outputs", default="", metavar="A,B",
-                    help="outputs stored at every output point (dims run, time); the final "
+                    help="outputs (or coordinates, velocities) stored at every output point "
+                         "(dims run, time); the final "
                          "state, the final outputs and the checks are always stored")
     ap.add_argument("--out", required=True, metavar="STORE.zarr",
                     help="the Zarr store to write (run again to resume an interrupted sweep)")
@@ -123,7 +124,8 @@ def command(args, stdout=None, stderr=None) -> int:
         except SweepError as exc:
             return error(exc)
     reused = []
-    progress = getattr(stderr, "isatty", lambda: False)() and not args.quiet
+    # Dask's text bar writes to standard output: only on a terminal
+    progress = getattr(stdout, "isatty", lambda: False)() and not args.quiet
     try:
         ds = sweep(model, args.t_end, grid=grid, samples=args.sample, dist=dist, seed=args.seed,
                    params=params, init=init, outputs=outputs, out=out, batch=batch,

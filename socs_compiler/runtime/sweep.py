@@ -131,9 +131,15 @@ def run_batch(payload: dict, names: Sequence[str], values: np.ndarray, options: 
     """Simulate every row of ``values`` (parameters ``names``): the batch's arrays."""
     hooks = hooks or {}
     marker = hooks.get("kill_once")
-    if marker and not os.path.exists(marker):   # tests: this worker dies once, mid-sweep
-        Path(marker).write_text(str(os.getpid()))
-        os._exit(1)
+    if marker:                              # tests: one worker dies once, mid-sweep
+        try:
+            fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            pass
+        else:
+            os.write(fd, str(os.getpid()).encode())
+            os.close(fd)
+            os._exit(1)
     model = worker_model(payload)
     n = values.shape[0]
     nq = model.nq
@@ -395,18 +401,19 @@ def validate(model, t_end, *, grid, samples, dist, seed, params, init, outputs, 
         if name not in model.coordinate_names + model.velocity_names:
             raise UnknownNameError(unknown_name_message(name, "coordinate or velocity", model))
     outputs = list(dict.fromkeys(outputs or ()))
+    columns = model.coordinate_names + model.velocity_names + model.output_names
     for o in outputs:
-        if o not in model.output_names:
+        if o not in columns:
             from ..diagnostics import did_you_mean
-            raise UnknownNameError(f"{model.name} has no output '{o}'"
-                                   f"{did_you_mean(o, model.output_names)}; the outputs are: "
+            raise UnknownNameError(f"{model.name} has no output, coordinate or velocity '{o}'"
+                                   f"{did_you_mean(o, columns)}; the outputs are: "
                                    f"{', '.join(model.output_names) or 'none'}")
-    taken = set(pts.names) & (set(outputs) | {"run", "state", "output", "time", "done",
-                                              "status", "seconds", "nfev", "t_final",
-                                              "final_state", "final_output", *CHECKS})
+    reserved = {"run", "state", "output", "time", "done", "status", "seconds", "nfev",
+                "t_final", "final_state", "final_output", *CHECKS}
+    taken = (set(pts.names) & (set(outputs) | reserved)) | (set(outputs) & reserved)
     if taken:
-        raise SweepError(f"the parameter name {sorted(taken)[0]!r} is also a variable of the "
-                         "sweep store: cannot sweep it")
+        raise SweepError(f"the name {sorted(taken)[0]!r} is also a variable of the sweep "
+                         "store: cannot sweep or store it")
     if int(batch) != batch or batch < 1:
         raise SweepError(f"the batch size must be a positive whole number, not {batch}")
     t_start, t_end = float(t_start), float(t_end)
