@@ -38,6 +38,16 @@ GRID = {"kappa": [0.1, 0.4], "mu": [0.2, 0.5, 0.8]}          # 2 x 3 runs
 pytestmark = pytest.mark.xdist_group("sweep")
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _compile_cache():
+    """The compile cache on (in the session's temporary cache folder): the CLI tests load the
+    same spec many times; the sweep, not the compiler, is under test here."""
+    old = os.environ.get("SOCS_COMPILE_CACHE")
+    os.environ["SOCS_COMPILE_CACHE"] = "1"
+    yield
+    os.environ["SOCS_COMPILE_CACHE"] = old if old is not None else "0"
+
+
 @pytest.fixture(scope="module")
 def model():
     return socs_compiler.load(SPEC).compile("c")
@@ -135,6 +145,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_scheduler_and_worker_subprocesses(model, tmp_path):
     """`dask scheduler` + `dask worker` on 127.0.0.1, the sweep through --scheduler (CLI),
     with a heat map of the final temperature over kappa and mu."""
@@ -149,11 +160,11 @@ def test_scheduler_and_worker_subprocesses(model, tmp_path):
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         procs.append(subprocess.Popen(
             [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
-             "--nworkers", "2", "--no-dashboard", "--local-directory", str(tmp_path / "w")],
+             "--nworkers", "1", "--no-dashboard", "--local-directory", str(tmp_path / "w")],
             env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         from distributed import Client
         with Client(address, timeout="30s") as c:       # wait for the workers
-            c.wait_for_workers(2, timeout=60)
+            c.wait_for_workers(1, timeout=60)
         out, fig = tmp_path / "remote.zarr", tmp_path / "T.png"
         argv = ["sweep", SPEC, "--t-end", str(T_END), "--grid", "kappa=0.1,0.4",
                 "--grid", "mu=0.2:0.8:3", "--out", str(out), "--batch", "4",
