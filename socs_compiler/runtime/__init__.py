@@ -2,7 +2,8 @@
 
 - ``api``: ``load``, ``Spec``, ``CompiledModel``;
 - ``compile_cache``: compilations kept under a hash of the spec and the compiler;
-- ``simulate``: consistent initial values, integration, summary, plots.
+- ``simulate``: consistent initial values, integration, summary, plots;
+- ``sweep`` (with ``sweep_points``, ``sweep_plot``): parameter sweeps on Dask into Zarr.
 
 May import: everything below it (``driver`` and the stages); never the CLI.
 """
