@@ -281,3 +281,24 @@ def test_cli_line_plot_through_a_scheduler(client, tmp_path, capsys):
     text = capsys.readouterr().out
     assert "8 runs (8 ok, 0 failed)" in text and f"wrote {fig}" in text
     assert fig.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_cli_samples(client, tmp_path, capsys):
+    """--sample/--dist/--seed: the runs are the seeded draws; a rerun resumes (computes
+    nothing), another seed is another sweep."""
+    out = tmp_path / "samples.zarr"
+    argv = ["sweep", SPEC, "--t-end", "0.5", "--sample", "3", "--dist", "kappa=uniform(0.05,0.5)",
+            "--dist", "mu=loguniform(0.1,1)", "--seed", "7", "--out", str(out), "--scheduler",
+            client.scheduler.address, "--batch", "2"]
+    assert main(argv) == 0
+    assert "3 runs (3 ok, 0 failed), 2 batches computed now" in capsys.readouterr().out
+    from socs_compiler.runtime.sweep import open_sweep
+    ds = open_sweep(out).load()
+    pts = sweep_points(samples=3, dist={"kappa": "uniform(0.05,0.5)", "mu": "loguniform(0.1,1)"},
+                       seed=7)
+    assert ds["kappa"].values.tolist() == pts.values[:, 0].tolist()
+    assert ds["mu"].values.tolist() == pts.values[:, 1].tolist()
+    assert main(argv) == 0
+    assert "0 batches computed now" in capsys.readouterr().out
+    assert main([*argv[:-4], "--seed", "8", *argv[-4:]]) == 1
+    assert "differs in: points_sha256, seed" in capsys.readouterr().err

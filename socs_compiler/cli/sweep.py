@@ -28,8 +28,9 @@ def add_arguments(ap) -> None:
     ap.add_argument("--dist", action="append", default=[], metavar="NAME=DIST",
                     help="a sampled parameter (repeatable): NAME=uniform(a,b), "
                          "NAME=normal(mu,sigma) or NAME=loguniform(a,b)")
-    ap.add_argument("--seed", type=int, default=None, metavar="S",
-                    help="seed of the samples (numpy.random.default_rng)")
+    ap.add_argument("--seed", type=int, default=0, metavar="S",
+                    help="seed of the samples (numpy.random.default_rng; default 0: a rerun "
+                         "draws the same runs, and resumes)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="set a parameter for every run (repeatable)")
     ap.add_argument("--init", action="append", default=[], metavar="NAME=VALUE",
@@ -123,7 +124,7 @@ def command(args, stdout=None, stderr=None) -> int:
                        model.coordinate_names + model.velocity_names, model.output_names)
         except SweepError as exc:
             return error(exc)
-    reused = []
+    computed = []
     # Dask's text bar writes to standard output: only on a terminal
     progress = getattr(stdout, "isatty", lambda: False)() and not args.quiet
     try:
@@ -132,7 +133,7 @@ def command(args, stdout=None, stderr=None) -> int:
                    workers=args.workers, scheduler=args.scheduler, overwrite=args.overwrite,
                    progress=progress, t_start=args.t_start, rtol=args.rtol, atol=args.atol,
                    points=args.points, method=args.method,
-                   _hooks={"on_batch": reused.append})
+                   _hooks={"on_batch": computed.append})
     except (SweepError, UnknownNameError, SimulationError) as exc:
         return error(exc)
     except OSError as exc:
@@ -147,7 +148,7 @@ def command(args, stdout=None, stderr=None) -> int:
     if not args.quiet:
         runs = status.size
         print(f"wrote {args.out}: {runs} runs ({ok} ok, {runs - ok} failed), "
-              f"{len(reused)} batches computed now", file=stdout)
+              f"{len(computed)} batches computed now", file=stdout)
     if args.plot:
         try:
             plot_sweep(ds, args.plot, args.x, args.z, args.y, [*grid, *dist])

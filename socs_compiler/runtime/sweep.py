@@ -185,6 +185,8 @@ def _definition(model, payload, points, options, batch) -> dict:
             "spec_hash": payload["hash"], "backend": model.backend,
             "parameters": list(points.names), **points.definition,
             "runs": points.runs, "batch": int(batch),
+            "points_sha256": hashlib.sha256(np.ascontiguousarray(points.values,
+                                                                 dtype="<f8").tobytes()).hexdigest(),
             **{k: options[k] for k in ("t_start", "t_end", "points", "rtol", "atol", "method",
                                        "outputs")},
             "set": dict(options["params"]), "init": dict(options["init"] or {})}
@@ -347,7 +349,7 @@ def _dask_client(client=None, scheduler: str | None = None, workers: int | None 
 
 
 def sweep(model, t_end: float, *, grid: Mapping[str, Sequence[float]] | None = None,
-          samples: int | None = None, dist: Mapping | None = None, seed: int | None = None,
+          samples: int | None = None, dist: Mapping | None = None, seed: int | None = 0,
           params: Mapping[str, float] | None = None, init: Mapping[str, float] | None = None,
           outputs: Sequence[str] = (), out: str | os.PathLike | None = None,
           batch: int = DEFAULT_BATCH, workers: int | None = None, scheduler: str | None = None,
@@ -360,7 +362,8 @@ def sweep(model, t_end: float, *, grid: Mapping[str, Sequence[float]] | None = N
     None keeps it in a temporary folder and returns the Dataset loaded in memory.
     ``client``: an existing ``distributed.Client`` (else ``scheduler``/``$SOCS_SCHEDULER``,
     else a LocalCluster of ``workers`` processes).  The other options are those of
-    :meth:`CompiledModel.simulate`, the same for every run.
+    :meth:`CompiledModel.simulate`, the same for every run.  ``seed`` (default 0) draws the
+    samples: the same seed gives the same runs, which resuming a sweep needs.
     """
     require_dependencies()
     from .simulate import DEFAULT_ATOL, DEFAULT_POINTS, DEFAULT_RTOL

@@ -95,7 +95,10 @@ def plot_sweep(ds, path: str, x: str, z: str, y: str | None = None, swept=()) ->
         fig.colorbar(mesh, ax=ax, label=z)
         ax.set_xlabel(x)
         ax.set_ylabel(y)
-    ax.set_title(f"{model}: final {z}" if z not in PER_RUN else f"{model}: {z}")
+    import json
+    t_end = json.loads(ds.attrs.get("socs_sweep", "{}")).get("t_end")
+    when = f" at t = {t_end:g}" if t_end is not None else ""
+    ax.set_title(f"{model}: {z}{when}" if z not in PER_RUN else f"{model}: {z}")
     fig.savefig(path)
     return path
 
