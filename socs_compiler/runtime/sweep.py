@@ -276,32 +276,39 @@ def partial_path(out: Path) -> Path:
     return out.with_name(out.name + ".partial")
 
 
-def _prepare_store(out: Path, definition: dict, overwrite: bool, make_template):
-    """(store to write, batches already done or None for a new store)."""
-    partial = partial_path(out)
-    if overwrite:
-        _remove_store(out)
-        _remove_store(partial)
-    for where in (out, partial):
+def _existing_store(out: Path, definition: dict, overwrite: bool) -> Path | None:
+    """The store of this very sweep at ``out`` or ``OUT.partial``, if any (None with
+    ``overwrite``); SweepError when one holds another sweep.  Changes nothing."""
+    for where in (out, partial_path(out)):
         if not where.exists():
             continue
         old = _stored_definition(where)
         if old is None:
             raise SweepError(f"{where} exists and is not a sweep store (use another --out)")
+        if overwrite:
+            continue
         diff = _differences(old, definition)
         if diff:
             raise SweepError(f"{where} holds another sweep (it differs in: {', '.join(diff)}); "
                              "rerun that sweep to resume it, or use --overwrite to replace it "
                              "or another --out")
-        return where, True
+        return where
+    return None
+
+
+def _new_store(out: Path, definition: dict, template) -> Path:
+    """Remove what is at ``out`` and ``OUT.partial`` (sweep stores only) and write the
+    template of a new store to ``OUT.partial``."""
+    partial = partial_path(out)
+    _remove_store(out)
+    _remove_store(partial)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmpl = make_template()
-    tmpl.attrs[ATTR] = json.dumps(definition, sort_keys=True)
-    tmpl.attrs["model"] = definition["model"]
+    template.attrs[ATTR] = json.dumps(definition, sort_keys=True)
+    template.attrs["model"] = definition["model"]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")     # the object dtype of the status template
-        tmpl.to_zarr(str(partial), compute=False, mode="w", consolidated=False)
-    return partial, False
+        template.to_zarr(str(partial), compute=False, mode="w", consolidated=False)
+    return partial
 
 
 def _done_batches(store: Path, runs: int, batch: int) -> set[int]:
@@ -439,14 +446,16 @@ def _run(model, pts, options, out: Path, batch, workers, scheduler, client, over
     hooks = dict(hooks or {})
     payload = model_payload(model)
     definition = _definition(model, payload, pts, options, batch)
-    store, resumed = _prepare_store(out, definition, overwrite,
-                                    lambda: _template(model, pts, options, batch))
+    store = _existing_store(out, definition, overwrite)
     nbatch = (pts.runs + batch - 1) // batch
-    done = _done_batches(store, pts.runs, batch) if resumed else set()
+    done = _done_batches(store, pts.runs, batch) if store is not None else set()
     todo = [i for i in range(nbatch) if i not in done]
     on_batch, stop_after = hooks.pop("on_batch", None), hooks.pop("stop_after", None)
     if todo:
+        # the cluster first: a scheduler that cannot be reached leaves nothing on disk
         with _dask_client(client, scheduler, workers) as c:
+            if store is None:
+                store = _new_store(out, definition, _template(model, pts, options, batch))
             _compute(c, payload, pts, options, batch, store, todo, progress, hooks,
                      on_batch, stop_after)
     if store != out:
