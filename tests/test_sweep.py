@@ -39,6 +39,26 @@ pytestmark = pytest.mark.xdist_group("sweep")
 
 
 @pytest.fixture(scope="module", autouse=True)
+def _dask_scratch(tmp_path_factory):
+    """The workers' scratch folders (dask-scratch-space) and the temporary stores of
+    sweeps without ``out`` go under pytest's temporary folder."""
+    import tempfile
+
+    import dask
+    tmp = tmp_path_factory.mktemp("dask")
+    old = tempfile.tempdir, os.environ.get("DASK_TEMPORARY_DIRECTORY")
+    tempfile.tempdir = str(tmp)
+    os.environ["DASK_TEMPORARY_DIRECTORY"] = str(tmp)      # subprocesses, spawned workers
+    with dask.config.set({"temporary-directory": str(tmp)}):
+        yield
+    tempfile.tempdir = old[0]
+    if old[1] is None:
+        os.environ.pop("DASK_TEMPORARY_DIRECTORY", None)
+    else:
+        os.environ["DASK_TEMPORARY_DIRECTORY"] = old[1]
+
+
+@pytest.fixture(scope="module", autouse=True)
 def _compile_cache():
     """The compile cache on (in the session's temporary cache folder): the CLI tests load the
     same spec many times; the sweep, not the compiler, is under test here."""
