@@ -19,7 +19,6 @@ import time
 
 import numpy as np
 import pytest
-
 from conftest import REPO
 
 pytest.importorskip("distributed")
@@ -76,8 +75,9 @@ def model():
 @pytest.fixture(scope="module")
 def client():
     """A LocalCluster of 2 worker processes shared by the module's tests."""
-    from distributed import Client, LocalCluster
     import logging
+
+    from distributed import Client, LocalCluster
     cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                            dashboard_address=None, silence_logs=logging.ERROR)
     c = Client(cluster)

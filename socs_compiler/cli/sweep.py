@@ -105,6 +105,8 @@ def command(args, stdout=None, stderr=None) -> int:
             raise SweepError(f"--workers must be at least 1, not {args.workers}")
         if args.plot is None and (args.x or args.y or args.z):
             raise SweepError("--x, --y and --z go with --plot FIG.png")
+        if args.plot and not os.path.isdir(os.path.dirname(os.path.abspath(args.plot))):
+            raise SweepError(f"--plot {args.plot}: its folder does not exist")
     except ValueError as exc:               # SweepError too
         return error(exc)
     out = os.path.abspath(args.out)
