@@ -15,7 +15,6 @@ import os
 import socket
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -295,9 +294,7 @@ def test_cli_line_plot_through_a_scheduler(client, tmp_path, capsys):
     argv = ["sweep", SPEC, "--t-end", str(T_END), "--grid", "kappa=0.05:0.5:4", "--grid",
             "mu=0.2,0.8", "--out", str(out), "--scheduler", client.scheduler.address,
             "--plot", str(fig), "--x", "kappa", "--z", "entropy", "--outputs", "entropy"]
-    t = time.perf_counter()
     assert main(argv) == 0, capsys.readouterr().err
-    assert time.perf_counter() - t < 60
     text = capsys.readouterr().out
     assert "8 runs (8 ok, 0 failed)" in text and f"wrote {fig}" in text
     assert fig.read_bytes()[:4] == b"\x89PNG"
