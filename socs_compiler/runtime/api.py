@@ -339,7 +339,20 @@ class CompiledModel:
         return y
 
     # -- simulation -----------------------------------------------------
-    def simulate(self, t_end: float, **options):
-        """Integrate from consistent initial values; see :func:`socs_compiler.runtime.simulate.simulate`."""
+    def simulate(self, t_end: float, *, sensitivities=None, **options):
+        """Integrate from consistent initial values; see :func:`socs_compiler.runtime.simulate.simulate`.
+
+        ``sensitivities`` (parameter names): also integrate dy/dp of those parameters
+        (``result.sensitivities``, (points, NY, m)); see :mod:`socs_compiler.runtime.sensitivity`.
+        """
+        if sensitivities:
+            from .sensitivity import simulate_with_sensitivities
+            return simulate_with_sensitivities(self, t_end, list(sensitivities), **options)
         from .simulate import simulate
         return simulate(self, t_end, **options)
+
+    def fit(self, data, fit, **options):
+        """Least-squares estimates of the parameters ``fit`` from ``data`` (a CSV path or
+        name -> array with "t"); see :func:`socs_compiler.runtime.fit.fit`."""
+        from .fit import fit as _fit
+        return _fit(self, data, fit, **options)

@@ -72,12 +72,19 @@ class SimulationResult:
     rtol: float
     atol: float
     stats: dict = field(default_factory=dict)
+    # with simulate(sensitivities=[...]) (runtime/sensitivity.py): dy/dp (points, NY, m), the
+    # parameters' names, and "d c/d p" -> (points,) for every column c
+    sensitivities: np.ndarray | None = None
+    sensitivity_names: tuple = ()
+    sensitivity_columns: dict = field(default_factory=dict)
 
     @property
     def columns(self) -> list[str]:
-        """The CSV header: t, coordinates, velocities, outputs."""
+        """The CSV header: t, coordinates, velocities, outputs (then "d c/d p" columns of
+        the sensitivities, if any)."""
         m = self.model
-        return ["t", *m.coordinate_names, *m.velocity_names, *m.output_names]
+        return ["t", *m.coordinate_names, *m.velocity_names, *m.output_names,
+                *self.sensitivity_columns]
 
     @property
     def names(self) -> list[str]:
@@ -91,6 +98,8 @@ class SimulationResult:
                            (m.output_names, self.out)):
             if name in names:
                 return arr[names.index(name)]
+        if name in self.sensitivity_columns:
+            return self.sensitivity_columns[name]
         from ..diagnostics import did_you_mean
         from .errors import UnknownNameError
         raise UnknownNameError(f"no column '{name}' in the result of {m.name}"
@@ -116,8 +125,9 @@ class SimulationResult:
     def to_csv(self, path_or_file=None) -> str | None:
         """Write (or return, without an argument) the CSV: header, one row per output point."""
         cols = self.columns
-        data = np.vstack([self.t, self.q, self.qd, self.out]) if self.t.size else \
-            np.zeros((len(cols), 0))
+        data = np.vstack([self.t, self.q, self.qd, self.out,
+                          *[v[None, :] for v in self.sensitivity_columns.values()]]) \
+            if self.t.size else np.zeros((len(cols), 0))
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(cols)

@@ -46,9 +46,17 @@ def simulate(model, t_end: float, *, init: Mapping[str, float] | None = None,
              rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL,
              points: int = DEFAULT_POINTS, method: str = "Radau",
              max_step: float = np.inf,
-             progress: Callable[[float], None] | None = None) -> SimulationResult:
+             progress: Callable[[float], None] | None = None,
+             times=None, augment=None) -> SimulationResult:
     """Integrate ``model`` (a :class:`~socs_compiler.runtime.api.CompiledModel`) from ``t_start`` to
-    ``t_end``; results at ``points`` equally spaced times (both ends included)."""
+    ``t_end``; results at ``points`` equally spaced times (both ends included), or at
+    ``times`` (increasing, in [t_start, t_end]; t_start is added if missing).
+
+    ``augment`` (for :mod:`socs_compiler.runtime.sensitivity`) integrates more equations
+    beside the state: ``augment.system(model, p, ini, t_start, k_supply, errors)`` gives
+    (fun, jac, z0) of the whole system, whose first rows are the state (and the supply
+    integral), and ``augment.attach(result, z)`` receives its solution.
+    """
     if method not in METHODS:
         raise SimulationError(f"unknown method {method!r}: choose one of {', '.join(METHODS)} "
                               "(stiff methods that use the generated Jacobian)")
@@ -58,6 +66,12 @@ def simulate(model, t_end: float, *, init: Mapping[str, float] | None = None,
                               f"{_fmt(t_start)}, not {t_end}")
     if not (rtol > 0 and atol > 0):
         raise SimulationError(f"rtol and atol must be positive, not {rtol}, {atol}")
+    if times is not None:
+        times = np.unique(np.append(np.asarray(times, dtype=float), t_start))
+        if not np.all(np.isfinite(times)) or times[0] < t_start or times[-1] > t_end:
+            raise SimulationError(f"the output times must be finite and in [{_fmt(t_start)}, "
+                                  f"{_fmt(t_end)}]")
+        points = times.size
     points = int(points)
     if points < 2:
         raise SimulationError(f"points must be at least 2, not {points}")
@@ -82,22 +96,26 @@ def simulate(model, t_end: float, *, init: Mapping[str, float] | None = None,
     k_supply = model.output_names.index(supply) if supply else None
     errors: list = []                       # (t, status) of every evaluation outside the domain
     clock = time.perf_counter()
-    layout = jacobian_layout(model, method)
+    layout = jacobian_layout(model, method) if augment is None else JacobianLayout("dense")
     pos = layout.pos
-    fun = _rhs_callback(model, p, k_supply, errors, pos)
+    if augment is None:
+        fun = _rhs_callback(model, p, k_supply, errors, pos)
+    else:
+        fun, jac, za0 = augment.system(model, p, ini, t_start, k_supply, errors)
     if progress is not None:
         inner = fun
 
         def fun(t, y):
             progress(t)
             return inner(t, y)
-    jac = _jacobian_callback(model, p, k_supply, layout)
-    t_eval = np.linspace(t_start, t_end, points)
-    za0 = y0.copy() if pos is None else np.empty(model.ny)
-    if pos is not None:
-        za0[pos] = y0
-    if k_supply is not None:
-        za0 = np.append(za0, 0.0)
+    t_eval = np.linspace(t_start, t_end, points) if times is None else times
+    if augment is None:
+        jac = _jacobian_callback(model, p, k_supply, layout)
+        za0 = y0.copy() if pos is None else np.empty(model.ny)
+        if pos is not None:
+            za0[pos] = y0
+        if k_supply is not None:
+            za0 = np.append(za0, 0.0)
     if method == "LSODA":
         t, za, status, message, stats, last_error = _lsoda(fun, jac, layout, za0, t_eval, rtol,
                                                            atol, max_step, errors)
@@ -108,6 +126,8 @@ def simulate(model, t_end: float, *, init: Mapping[str, float] | None = None,
     ya = za if pos is None else np.vstack([za[pos], za[model.ny:]])
     seconds = time.perf_counter() - clock
     result = _result(model, t, ya, p, params, ini, method, rtol, atol, k_supply)
+    if augment is not None:
+        augment.attach(result, za)
     result.stats = {**stats, "seconds": seconds, "status": status, "message": message,
                     "jacobian": layout.kind + (" (reordered)" if pos is not None else "")}
     if status != 0:
