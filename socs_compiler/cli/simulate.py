@@ -56,6 +56,11 @@ def add_arguments(ap) -> None:
                     help="draw the coordinates and temperatures, and the entropies (needs "
                          "matplotlib); a FILE containing {panel} gets one file per panel, "
                          "{panel} replaced by temperatures (or coordinates) and entropies")
+    ap.add_argument("--sensitivities", metavar="P1,P2,...",
+                    help="also integrate the forward sensitivities dy/dp of these parameters "
+                         "(S' = J_y S + J_p, see docs/simulate.md): the summary lists them at "
+                         "the end time, and --csv gets a column 'd c/d p' for every column c "
+                         "and parameter p")
     ap.add_argument("--quiet", "-q", action="store_true", help="print no summary")
 
 
@@ -144,10 +149,14 @@ def command(args, stdout=None, stderr=None) -> int:
         return error(exc)
     isatty = getattr(stderr, "isatty", lambda: False)()
     progress = _Progress(model.name, args.t_start, args.t_end, stderr) if isatty else None
+    sens = [n.strip() for n in (args.sensitivities or "").split(",") if n.strip()]
+    if args.sensitivities is not None and not sens:
+        return error("--sensitivities: expected parameter names separated by commas", 2)
     try:
         result = model.simulate(args.t_end, init=init, params=params, t_start=args.t_start,
                                 rtol=args.rtol, atol=args.atol, points=args.points,
-                                method=args.method, progress=progress)
+                                method=args.method, progress=progress,
+                                sensitivities=sens or None)
     except UnknownNameError as exc:
         return error(f"{exc}")
     except SimulationError as exc:
@@ -174,11 +183,26 @@ def command(args, stdout=None, stderr=None) -> int:
             return error(f"cannot write {args.plot}: {exc.strerror or exc}")
     if not args.quiet:
         print(result.summary_text(full=args.full_summary), file=summary_stream)
+        if sens:
+            print(sensitivity_summary(result), file=summary_stream)
         if args.csv and args.csv != "-":
             print(f"wrote {args.csv} ({result.t.size} rows)", file=summary_stream)
         for f in written:
             print(f"wrote {f}", file=summary_stream)
     return 0
+
+
+def sensitivity_summary(result) -> str:
+    """The sensitivities dy/dp of the state at the end time, one line per parameter."""
+    m = result.model
+    lines = [f"sensitivities dy/dp at t = {result.t[-1]:.10g} (state {', '.join(m.state_names)}):"]
+    for j, pname in enumerate(result.sensitivity_names):
+        vals = ", ".join(f"d {n}/d {pname} = {v:+.6g}"
+                         for n, v in zip(m.state_names, result.sensitivities[-1, :, j]))
+        lines.append(f"  {pname}: {vals}" if m.ny <= 12 else
+                     f"  {pname}: max |dy/d {pname}| = "
+                     f"{abs(result.sensitivities[-1, :, j]).max():.6g} (--csv has every value)")
+    return "\n".join(lines)
 
 
 def _sort_key():
