@@ -5,7 +5,7 @@ No input produces a Python traceback: an unexpected exception is reported as
 an internal error with exit status 3 (and is a bug to report).
 
 The top of the program: one module per command (``check``, ``compile``,
-``fmu``, ``simulate``), what they print (``messages``, ``report``) and the
+``fmu``, ``simulate``, ``fit``), what they print (``messages``, ``report``) and the
 progress line (``progress``, given to the runtime as a callback).  Nothing in
 the package imports the CLI.
 
@@ -24,6 +24,8 @@ from .. import __version__
 from .check import cmd_check
 from .compile import cmd_compile
 from .messages import EXIT_ERRORS, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE
+from .fit import DESCRIPTION as FIT_DESCRIPTION, add_arguments as add_fit_arguments, \
+    command as cmd_fit
 from .simulate import add_arguments as add_simulate_arguments, command as cmd_simulate
 
 
@@ -94,7 +96,10 @@ def _parser() -> argparse.ArgumentParser:
                     "final state, invariant drift, energy balance, Second-Law margin. "
                     "See docs/simulate.md.")
     add_simulate_arguments(sim)
-    for command in (chk, cmp, sim):
+    fit = sub.add_parser("fit", help="least-squares fit of parameters to a CSV of measurements",
+                         description=FIT_DESCRIPTION)
+    add_fit_arguments(fit)
+    for command in (chk, cmp, sim, fit):
         command.epilog = EXIT_STATUS_HELP
     ap.epilog += " " + EXIT_STATUS_HELP
     return ap
@@ -113,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     try:
         return {"check": cmd_check, "compile": cmd_compile,
-                "simulate": cmd_simulate}[args.command](args)
+                "simulate": cmd_simulate, "fit": cmd_fit}[args.command](args)
     except KeyboardInterrupt:
         print("socs: interrupted", file=sys.stderr)
         return 130
