@@ -23,9 +23,9 @@ import traceback
 from .. import __version__
 from .check import cmd_check
 from .compile import cmd_compile
+from .fit import DESCRIPTION as FIT_DESCRIPTION, add_arguments as add_fit_arguments
+from .fit import command as cmd_fit
 from .messages import EXIT_ERRORS, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE
-from .fit import DESCRIPTION as FIT_DESCRIPTION, add_arguments as add_fit_arguments, \
-    command as cmd_fit
 from .simulate import add_arguments as add_simulate_arguments, command as cmd_simulate
 
 
