@@ -2,7 +2,9 @@
 
 - ``api``: ``load``, ``Spec``, ``CompiledModel``;
 - ``compile_cache``: compilations kept under a hash of the spec and the compiler;
-- ``simulate``: consistent initial values, integration, summary, plots.
+- ``simulate``: consistent initial values, integration, summary, plots;
+- ``sensitivity``: forward sensitivities dy/dp integrated with the state;
+- ``fit``: least-squares fit of parameters to measurements, with the sensitivities.
 
 May import: everything below it (``driver`` and the stages); never the CLI.
 """
