@@ -5,7 +5,7 @@ No input produces a Python traceback: an unexpected exception is reported as
 an internal error with exit status 3 (and is a bug to report).
 
 The top of the program: one module per command (``check``, ``compile``,
-``fmu``, ``simulate``, ``sweep``), what they print (``messages``, ``report``) and the
+``fmu``, ``simulate``, ``sweep``, ``fit``), what they print (``messages``, ``report``) and the
 progress line (``progress``, given to the runtime as a callback).  Nothing in
 the package imports the CLI.
 
@@ -23,6 +23,8 @@ import traceback
 from .. import __version__
 from .check import cmd_check
 from .compile import cmd_compile
+from .fit import DESCRIPTION as FIT_DESCRIPTION, add_arguments as add_fit_arguments
+from .fit import command as cmd_fit
 from .messages import EXIT_ERRORS, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE
 from .simulate import add_arguments as add_simulate_arguments, command as cmd_simulate
 from .sweep import add_arguments as add_sweep_arguments, command as cmd_sweep
@@ -103,7 +105,10 @@ def _parser() -> argparse.ArgumentParser:
                     "checks and status to a Zarr store; an interrupted sweep resumes when run "
                     "again. Needs pip install 'socs-compiler[sweep]'. See docs/sweep.md.")
     add_sweep_arguments(swp)
-    for command in (chk, cmp, sim, swp):
+    fit = sub.add_parser("fit", help="least-squares fit of parameters to a CSV of measurements",
+                         description=FIT_DESCRIPTION)
+    add_fit_arguments(fit)
+    for command in (chk, cmp, sim, swp, fit):
         command.epilog = EXIT_STATUS_HELP
     ap.epilog += " " + EXIT_STATUS_HELP
     return ap
@@ -122,7 +127,8 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     try:
         return {"check": cmd_check, "compile": cmd_compile,
-                "simulate": cmd_simulate, "sweep": cmd_sweep}[args.command](args)
+                "simulate": cmd_simulate, "sweep": cmd_sweep,
+                "fit": cmd_fit}[args.command](args)
     except KeyboardInterrupt:
         print("socs: interrupted", file=sys.stderr)
         return 130
