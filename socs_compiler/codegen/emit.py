@@ -44,6 +44,7 @@ from .functions import Layout, build_functions, check_symbols, jacobian_csc, out
 from .generated import EmitError, GeneratedModel
 from .initial_values import default_initial_state
 from .metadata import model_metadata
+from ..frontend.units import unit_table
 from .normal_equations import normal_equations
 from .numpy_code import numpy_context
 
@@ -100,6 +101,7 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
     jac_csc = jacobian_csc(ny, fns.sparsity, fns.chain, fns.zrow)
     normal = normal_equations(ny, nq, nz, ninv, fns.init_jac_index, fns.zrow, jac_csc)
     normal_tables = normal.context()
+    units = unit_table(socs) or {}
     names = {"state": [str(s) for s in layout.states], "z": [str(s) for s in layout.highest],
              "coord": list(jet.names), "vel": [f"{n}'" for n in jet.names],
              "param": [p.name for p in socs.parameters], "out": [o[0] for o in outputs],
@@ -125,6 +127,9 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         param_defaults=[double_literal(p.default) for p in socs.parameters],
         params=[(p.name, double_literal(p.default), c_comment(p.domain.text(p.name)) if p.domain else "",
                  c_comment(p.description or "")) for p in socs.parameters],
+        # units (a spec with units): " [m]" after a name in the header's comments, else ""
+        state_units=[_unit_comment(units, n) for n in names["state"]],
+        param_units=[_unit_comment(units, n) for n in names["param"]],
         initial_state=[repr(v) for v in init] if init is not None else None,
         macros={kind: index_macros(prefix, kind, names[key]) for kind, key in
                 (("Y", "state"), ("Z", "z"), ("P", "param"), ("Q", "coord"), ("OUT", "out"))},
@@ -159,3 +164,8 @@ def emit(eom: EquationsOfMotion, source_text: str | None = None, *,
         raise EmitError(f"NAME.json would not be JSON ({exc})") from None
     files = {f"{name}.h": h, f"{name}.c": c, f"{name}.py": py, f"{name}.json": js}
     return GeneratedModel(name, tuple(sorted(files.items())))
+
+
+def _unit_comment(units: dict, name: str) -> str:
+    unit = units.get(name)
+    return f" [{c_comment(unit)}]" if unit else ""

@@ -7,6 +7,7 @@ import sympy as sp
 from .. import __version__
 from .expression_ir import STATUS_KINDS, STATUS_NAMES
 from ..frontend.socs import LAGRANGIAN_ENERGY
+from ..frontend.units import unit_table
 
 
 # --------------------------------------------------------------------------
@@ -34,7 +35,7 @@ def model_metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
         indptr.append(len(indices))
     chain_rows = {row for row, _ in fns.chain}
     derived = {LAGRANGIAN_ENERGY} | {o.name for o in socs.outputs if o.derived}
-    return {
+    meta = {
         "name": socs.name,
         "description": socs.description,
         "compiler": {"name": "socs-compiler", "version": __version__,
@@ -94,3 +95,19 @@ def model_metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
         "functions": ["rhs", "jac", "jac_sparse", "jac_p", "coordinates", "invariants", "outputs",
                       "residual", "residual_jac", "socs_residual", "socs_residual_jac", "init", "init_work"],
     }
+    units = unit_table(socs)
+    if units is not None:           # a model without units keeps its NAME.json as it was
+        _add_units(meta, units)
+    return meta
+
+
+def _add_units(meta: dict, units: dict) -> None:
+    """"unit" (text as in the spec, or null) on every state, coordinate, parameter and
+    output, "time_unit", and "units": name -> unit of every column (velocities too)."""
+    for key in ("states", "coordinates", "parameters", "outputs"):
+        for entry in meta[key]:
+            entry["unit"] = units.get(entry["name"])
+    meta["time_unit"] = units["t"]
+    meta["units"] = {n: units.get(n) for n in ["t", *meta["names"]["coordinates"],
+                                               *meta["velocities"], *meta["names"]["parameters"],
+                                               *meta["names"]["outputs"]]}

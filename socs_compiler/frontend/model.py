@@ -26,6 +26,7 @@ from .rules import (C_IDENT, Abort, bad_constant, brief, check_name, double_prob
 from .socs import (SOCS, reserved_output, Coordinate, Definition, Domain, Equation, InitialValue, Output, Parameter,
                    jet_space, variation_coefficients, vanishes_identically)
 from .thermodynamic_assembly import ThermodynamicAssembly
+from .units import check_units, declared_unit
 
 
 class _DoubleExpressions(ExpressionBuilder):
@@ -160,10 +161,13 @@ class ModelBuilder:
                 lag_loc, subsystem_sections)
             if self.diags.has_errors:
                 return None
-        return SOCS(name, spec.description, tuple(self.scope.coordinates),
+        time_unit = declared_unit(spec.time_unit, self.diags)
+        socs = SOCS(name, spec.description, tuple(self.scope.coordinates),
                     tuple(self.scope.parameters), tuple(self.scope.definitions.values()),
                     lagrangian, tuple(kinematic), tuple(variational), tuple(initial),
-                    tuple(outputs), lag_loc, spec.source.path, thermo)
+                    tuple(outputs), lag_loc, spec.source.path, thermo, time_unit)
+        check_units(socs, self.diags)
+        return None if self.diags.has_errors else socs
 
     def guard(self, fn, *args):
         # names are only ever added to declared (in order): those of this statement are
@@ -226,7 +230,8 @@ class ModelBuilder:
             self.diags.error("a coordinate's domain bound must be a number", st.span("bound"))
             raise Abort()
         self.scope.coordinates.append(Coordinate(name, sec.group or "M", domain, st.description,
-                                                 st.expr.location))
+                                                 st.expr.location,
+                                                 declared_unit(st.unit, self.diags)))
 
     def _parameter(self, st: ast.Statement) -> None:
         name = self._simple_name(st, "parameter")
@@ -253,7 +258,8 @@ class ModelBuilder:
             self.diags.error(f"default {sp.sstr(value)} of '{name}' is outside its domain "
                              f"{domain.text(name)}", st.span("value"))
             raise Abort()
-        self.scope.parameters.append(Parameter(name, value, domain, st.description, st.expr.location))
+        self.scope.parameters.append(Parameter(name, value, domain, st.description, st.expr.location,
+                                               declared_unit(st.unit, self.diags)))
 
     def _definition(self, st: ast.Statement) -> None:
         name = self._simple_name(st, "definition")
@@ -266,7 +272,8 @@ class ModelBuilder:
         if not self._declare(name, "definition", st.expr.location):
             raise Abort()
         value = self.expressions.expr(st.value, "definition")
-        self.scope.definitions[name] = Definition(name, value, st.description, st.expr.location)
+        self.scope.definitions[name] = Definition(name, value, st.description, st.expr.location,
+                                                  declared_unit(st.unit, self.diags))
 
     def _lagrangian(self, st: ast.Statement, thermodynamic: bool = False) -> tuple[str, sp.Expr]:
         """('L', L) or, with subsystems, ('L_mec', L_mec): L = L_mec - sum U_k is built."""
@@ -390,7 +397,7 @@ class ModelBuilder:
             self.diags.error(f"output name '{name}' is reserved: {why}", st.expr.location)
             raise Abort()
         return Output(name, self.expressions.expr(st.value, "output"), st.description,
-                      st.expr.location)
+                      st.expr.location, unit=declared_unit(st.unit, self.diags))
 
     def _warn_unused(self) -> None:
         # used in equations/L/outputs: collected by the expressions; initial values alone

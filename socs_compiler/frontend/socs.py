@@ -49,6 +49,7 @@ class Coordinate:
     domain: Domain | None = None
     description: str | None = None
     location: Location | None = field(default=None, compare=False, repr=False)
+    unit: str | None = None           # '[m]' of the spec, as written without spaces
 
 
 @dataclass(frozen=True)
@@ -58,6 +59,7 @@ class Parameter:
     domain: Domain | None = None
     description: str | None = None
     location: Location | None = field(default=None, compare=False, repr=False)
+    unit: str | None = None
 
     @property
     def symbol(self) -> sp.Symbol:
@@ -70,6 +72,7 @@ class Definition:
     expr: sp.Expr
     description: str | None = None
     location: Location | None = field(default=None, compare=False, repr=False)
+    unit: str | None = None
 
 
 @dataclass(frozen=True)
@@ -109,6 +112,7 @@ class Output:
     description: str | None = None
     location: Location | None = field(default=None, compare=False, repr=False)
     derived: bool = False             # by the compiler (thermodynamic form), not the spec
+    unit: str | None = None
 
 
 # Outputs the compiler provides itself; a spec's output of the same name would pass
@@ -147,6 +151,7 @@ class SOCS:
     path: str | None = field(default=None, compare=False)
     # thermodynamic structure (subsystems, đQ, forces), when the spec gives it
     thermo: tf.Thermodynamics | None = None
+    time_unit: str | None = None      # 'time [h]'; None: seconds, or a spec without units
 
     @functools.cached_property
     def jet(self) -> JetSpace:

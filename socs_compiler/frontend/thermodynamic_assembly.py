@@ -80,7 +80,7 @@ class ThermodynamicAssembly:
             first.setdefault(role, st)
             tmp = ast.Statement(None, None, st.expr, st.relation, st.bound, st.relation_location,
                                 None, None, st.description, st.expr.location, st.expr_span,
-                                st.bound_span)
+                                st.bound_span, unit=st.unit)
             fake = ast.Section("coordinates", "T", (), sec.location)
             before = len(self.scope.coordinates)
             self.model.guard(self.model.coordinate, fake, tmp)

@@ -97,6 +97,15 @@ class ListExpr(Expr):
 
 
 @dataclass(frozen=True)
+class Unit:
+    """'[W/(m^2*K)]' at the end of a declaration, or in 'time [h]': the text between
+    the brackets, as written, and the location of its first character (the text
+    is parsed by frontend/unit_text.py, never evaluated)."""
+    text: str
+    location: Location          # of the text inside the brackets (of '[' when empty)
+
+
+@dataclass(frozen=True)
 class Statement:
     """The common shape of every statement; sections check which parts they allow.
 
@@ -122,6 +131,8 @@ class Statement:
     # 'a -> b' (heat and forces sections): b and the location of '->'
     target: Expr | None = None
     arrow_location: Location | None = None
+    # '[m]' after the declaration head (and value), before the description
+    unit: Unit | None = None
 
     def span(self, part: str) -> Location:
         """Span of 'expr', 'bound', 'value' or 'body', falling back on a node location."""
@@ -166,3 +177,5 @@ class SpecAST:
     # quadratic_form(...)):
     # the families stage has work to do; without them it passes the tree through
     families: bool = False
+    # 'time [h]': the unit of t (seconds when not given)
+    time_unit: Unit | None = None

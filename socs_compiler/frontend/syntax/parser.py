@@ -12,6 +12,8 @@ import difflib
 from ...diagnostics import Diagnostics, Location, Source
 from . import ast
 from .lexer import SECTION_WORDS, Token, tokenize
+from .unit_brackets import (UNIT_SECTIONS, is_unit_bracket, read_unit, time_unit_line,
+                            unit_after_description)
 
 GROUPS = ("M", "T")
 RELATIONS = (">", ">=", "<", "<=")
@@ -46,6 +48,8 @@ class Parser:
         self.depth = 0                  # of parse_expression calls (MAX_NESTING_DEPTH)
         self.broken: set[str] = set()
         self.families = False           # a 'sizes' section, 'for', x[i] or sum(... for ...)
+        self.units = False              # statements of this section may end with a unit
+        self.time_unit: ast.Unit | None = None
 
     # -- token helpers ---------------------------------------------------
     @property
@@ -119,6 +123,8 @@ class Parser:
                 self.skip_line()                # reported by the lexer
             elif self.at_section_header():
                 sections.append(self.parse_section())
+            elif self.tok.kind == "IDENT" and self.tok.text == "time" and self.peek().is_op("["):
+                time_unit_line(self, _Abort)
             elif (meant := self.misspelt_section_header()) is not None:
                 sections.append(self.parse_section(meant))
             else:
@@ -131,7 +137,7 @@ class Parser:
                         f"':'), found {self.describe(tok)}", tok.location)
                 self.skip_line()
         return ast.SpecAST(self.source, name, name_loc, desc, tuple(sections),
-                           frozenset(self.broken), self.families)
+                           frozenset(self.broken), self.families, self.time_unit)
 
     def parse_header(self):
         tok = self.tok
@@ -213,7 +219,9 @@ class Parser:
         self.skip_line()
         if head.text == "sizes":
             self.families = True
+        self.units = head.text in UNIT_SECTIONS
         statements, broken = self.parse_items(None)
+        self.units = False
         return ast.Section(head.text, group, tuple(statements), head.location, broken)
 
     def parse_items(self, for_tok: Token | None):
@@ -332,15 +340,23 @@ class Parser:
             if self.tok.is_op("="):
                 self.fail("an equation has a single '='")
         body_span = body_start.location.to(self.tokens[self.pos - 1].location)
+        unit = None
+        if self.tok.is_op("[") and self.units:
+            unit = read_unit(self)
+        elif self.tok.is_op("["):
+            self.fail("a unit [...] is given only in a declaration (a coordinate, parameter, "
+                      "definition or output)")
         desc = None
         if self.tok.kind == "STRING":
             desc = self.advance().text
+        if self.tok.is_op("[") and self.units:
+            unit_after_description(self)
         if self.tok.kind not in ("NEWLINE", "EOF"):
             self.fail(f"unexpected {self.describe(self.tok)}; expected end of line")
         self.skip_line()
         return ast.Statement(label, label_loc, expr, relation, bound, rel_loc, value, eq_loc,
                              desc, first.location, expr_span, bound_span, value_span, body_span,
-                             target, arrow_loc)
+                             target, arrow_loc, unit)
 
     def parse_spanned(self) -> tuple[ast.Expr, Location]:
         """An expression and the span of its tokens (on its first line)."""
@@ -402,7 +418,7 @@ class Parser:
             self.advance()
             if self.tok.is_op("("):
                 return self.parse_call(tok)
-            if self.tok.is_op("["):
+            if self.tok.is_op("[") and not (self.units and is_unit_bracket(self.tokens, self.pos)):
                 return self.parse_indexed(tok)
             return ast.Name(tok.text, tok.location)
         if tok.kind == "DELTA":
