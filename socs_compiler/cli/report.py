@@ -88,11 +88,15 @@ def _report(comp: Compilation, latex: bool, full: bool) -> list[str]:
     for group, title in (("M", "mechanical"), ("T", "thermodynamic")):
         coords = m.group(group)
         if coords:
-            shown = ", ".join(c.domain.text(c.name) if c.domain else c.name for c in coords)
+            shown = ", ".join((c.domain.text(c.name) if c.domain else c.name)
+                              + (f" [{c.unit}]" if c.unit else "") for c in coords)
             out.append(f"  coordinates {group} ({title}): {shown}")
     if m.parameters:
         out.append("  parameters: " + ", ".join(
-            f"{p.name} = {_s(p.default)}" for p in m.parameters))
+            f"{p.name} = {_s(p.default)}" + (f" [{p.unit}]" if p.unit else "")
+            for p in m.parameters))
+    if m.time_unit is not None:
+        out.append(f"  time [{m.time_unit}]")
     out.append(f"  Lagrangian: L = {_s(m.lagrangian)}")
     if m.kinematic:
         out.append(f"  kinematic constraints C_K ({len(m.kinematic)}):")

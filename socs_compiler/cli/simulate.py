@@ -21,7 +21,9 @@ def add_arguments(ap) -> None:
     ap.add_argument("--t-start", type=float, default=0.0, metavar="T0",
                     help="start time (default 0)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                    help="set a parameter (repeatable); the others keep the spec's defaults")
+                    help="set a parameter (repeatable); the others keep the spec's defaults; "
+                         "in a spec with units a value may carry one, kappa=0.3[W/(m^2*K)], "
+                         "converted to the spec's unit")
     ap.add_argument("--size", action="append", default=[], metavar="NAME=N",
                     help="set a size of the spec's 'sizes' section (repeatable), e.g. --size N=100")
     ap.add_argument("--init", action="append", default=[], metavar="NAME=VALUE",
@@ -85,14 +87,22 @@ class _Progress:
             self.stream.flush()
 
 
-def _assignments(items, option) -> dict[str, float]:
+def _assignments(items, option, units=None) -> dict[str, float]:
+    """NAME=VALUE items; VALUE[UNIT] puts UNIT in ``units`` (converted after loading)."""
     from fractions import Fraction
+
+    from ..frontend.unit_text import split_value
     out = {}
     for item in items:
         name, eq, value = item.partition("=")
         name, value = name.strip(), value.strip()
         if not eq or not name or not value:
             raise ValueError(f"{option} {item!r}: expected NAME=VALUE")
+        value, unit = split_value(value)
+        if unit is not None:
+            if units is None or not unit:
+                raise ValueError(f"{option} {item!r}: expected NAME=VALUE or NAME=VALUE[UNIT]")
+            units[name] = unit
         try:
             out[name] = float(value)
         except ValueError:
@@ -119,8 +129,10 @@ def command(args, stdout=None, stderr=None) -> int:
 
     from ..frontend.families import size_overrides
     try:
-        params = _assignments(args.set, "--set")
-        init = _assignments(args.init, "--init")
+        param_units: dict[str, str] = {}
+        init_units: dict[str, str] = {}
+        params = _assignments(args.set, "--set", param_units)
+        init = _assignments(args.init, "--init", init_units)
         sizes = size_overrides(args.size)
     except ValueError as exc:
         return error(exc, 2)
@@ -138,6 +150,12 @@ def command(args, stdout=None, stderr=None) -> int:
     compiling.close()
     for d in sorted(spec.diagnostics, key=_sort_key()):
         print(d.render(), file=stderr)
+    from ..runtime.units import convert_all
+    try:
+        convert_all(spec.meta, params, param_units, "--set")
+        convert_all(spec.meta, init, init_units, "--init")
+    except ValueError as exc:
+        return error(exc)
     try:
         model = spec.compile(args.backend)
     except BuildError as exc:

@@ -143,6 +143,14 @@ def variables(meta: dict) -> list[dict]:
     for i, p in enumerate(meta["parameters"]):
         add(p["name"], VR_PARAMETER, i, "parameter", "fixed", "exact", _real(p["default"]),
             p.get("description") or "")
+    units = meta.get("units")
+    if units is not None:               # a model with units (issue 21)
+        from ..frontend.units import per_time
+        time = units.get("t") or "s"
+        for v in out:
+            base = v["name"][4:-1] if v["kind"] == VR_DERIVATIVE else v["name"]
+            unit = units.get(base)
+            v["unit"] = (per_time(unit, time) if unit and v["kind"] == VR_DERIVATIVE else unit)
     seen: dict[str, dict] = {}
     for v in out:
         if v["name"] in seen:
@@ -171,10 +179,37 @@ def model_description(generated, meta: dict, the_guid: str | None = None) -> str
                               if (v["causality"] == "output" and v["initial"] == "calculated")
                               or v["kind"] == VR_DERIVATIVE)
     name = generated.name
+    unit_definitions = _unit_definitions(vs)
     return _environment().get_template("modelDescription.xml.j2").render(
+        unit_definitions=unit_definitions,
         name=name, guid=the_guid or guid(generated), description=meta.get("description") or "",
         version=__version__, c_sources=[FMI2_LAYER, f"{name}.c"], variables=vs,
         outputs=outputs, derivatives=derivatives, initial_unknowns=initial_unknowns)
+
+
+_BASE_UNITS = (("kilogram", "kg"), ("meter", "m"), ("second", "s"), ("ampere", "A"),
+               ("kelvin", "K"), ("mole", "mol"), ("candela", "cd"))
+
+
+def _unit_definitions(vs: list[dict]) -> list[dict]:
+    """<UnitDefinitions>: each unit of a variable with its SI base-unit exponents, factor
+    and offset (value in SI = factor * value + offset), from pint."""
+    from ..frontend.unit_text import parse_unit
+    out = []
+    for unit in sorted({v["unit"] for v in vs if v.get("unit")}):
+        q = parse_unit(unit)
+        zero = q.__class__(0.0 * q.magnitude, q.units).to_base_units()
+        one = q.__class__(1.0 * q.magnitude, q.units).to_base_units()
+        exps = {str(u): e for u, e in one.unit_items()}
+        base = [(attr, exps.pop(pname)) for pname, attr in _BASE_UNITS if pname in exps]
+        base = [(a, int(e) if float(e).is_integer() else e) for a, e in base]
+        if exps or any(not isinstance(e, int) for _, e in base):
+            base = []               # a base unit FMI 2.0 has no attribute for: the name alone
+        factor, offset = one.magnitude - zero.magnitude, zero.magnitude
+        out.append({"name": unit, "base": base,
+                    "factor": _real(factor) if factor != 1 else None,
+                    "offset": _real(offset) if offset != 0 else None})
+    return out
 
 
 def glue_header(generated, meta: dict, the_guid: str | None = None) -> str:

@@ -15,6 +15,8 @@ A spec with no unit at all is not looked at (pint is not even imported).
 
 from __future__ import annotations
 
+import re
+
 import sympy as sp
 
 from ..diagnostics import Diagnostics, Location
@@ -254,10 +256,18 @@ def derivative_unit(unit: str | None, time_unit: str | None, order: int) -> str 
     """The unit of the order-th time derivative of a quantity of unit ``unit``:
     m, 1 -> m/s; J, 2 with time [h] -> J/h^2 (appending '/t' is right whatever the
     unit's text: division is left associative)."""
-    if unit is None or order == 0:
-        return unit
     t = time_unit or "s"
-    return f"{unit}/{t}" if order == 1 else f"{unit}/{t}^{order}"
+    for _ in range(order if unit is not None else 0):
+        unit = per_time(unit, t)
+    return unit
+
+
+def per_time(unit: str, t: str) -> str:
+    """unit/t, written m/s^2 rather than m/s/s."""
+    m = re.fullmatch(rf"(.*)/{re.escape(t)}(?:\^(\d+))?", unit)
+    if m and "(" not in unit[len(m.group(1)):]:
+        return f"{m.group(1)}/{t}^{int(m.group(2) or 1) + 1}"
+    return f"{unit}/{t}"
 
 
 def unit_table(socs) -> dict[str, str | None] | None:

@@ -39,10 +39,10 @@ def panels(result: SimulationResult) -> list[tuple[str, str, list[tuple[str, str
     coords = m.meta["coordinates"]
     first = []
     for i, c in enumerate(c for c in coords if c["group"] == "M"):
-        first.append((c["name"], _label(c), result[c["name"]], _BLUES[i % len(_BLUES)]))
+        first.append((c["name"], _label(c, m), result[c["name"]], _BLUES[i % len(_BLUES)]))
     temps = [c for c in coords if _is_temperature(c)]
     for i, c in enumerate(temps):
-        first.append((c["name"], _label(c), result[c["name"]], _WARM[i % len(_WARM)]))
+        first.append((c["name"], _label(c, m), result[c["name"]], _WARM[i % len(_WARM)]))
     out = []
     if first:
         key = "temperatures" if temps else "coordinates"
@@ -52,7 +52,7 @@ def panels(result: SimulationResult) -> list[tuple[str, str, list[tuple[str, str
     colours = iter(("tab:blue", "goldenrod", "tab:green", "tab:purple", "tab:cyan", "tab:brown"))
     for c in coords:
         if _is_entropy(c):
-            ent.append((c["name"], _label(c), result[c["name"]], next(colours, "black")))
+            ent.append((c["name"], _label(c, m), result[c["name"]], next(colours, "black")))
     descr = {o["name"]: o.get("description", "") for o in m.meta["outputs"]}
     for name in m.output_names:
         if "entropy" not in name or name in ENTROPY_PRODUCTION_OUTPUTS or "production" in name:
@@ -61,15 +61,31 @@ def panels(result: SimulationResult) -> list[tuple[str, str, list[tuple[str, str
         if any(np.allclose(v, w, rtol=1e-12, atol=1e-12) for _, _, w, _ in ent):
             continue
         colour = "tab:red" if name == "entropy" else next(colours, "black")
-        ent.append((name, f"{name}: {descr.get(name, '')}".rstrip(": "), v, colour))
+        ent.append((name, f"{_named(name, m)}: {descr.get(name, '')}".rstrip(": "), v, colour))
     if ent:
         out.append(("entropies", f"{m.name}: entropies", ent))
     return out
 
 
-def _label(c) -> str:
+def _named(name: str, m) -> str:
+    """'x [m]' in a model with units, else 'x'."""
+    unit = (m.meta.get("units") or {}).get(name)
+    return f"{name} [{unit}]" if unit else name
+
+
+def _label(c, m=None) -> str:
     d = c.get("description")
-    return f"{c['name']}: {d}" if d else c["name"]
+    name = _named(c["name"], m) if m is not None else c["name"]
+    return f"{name}: {d}" if d else name
+
+
+def _y_label(result: SimulationResult, curves) -> str | None:
+    """The unit of a panel whose curves share one (a model with units), else None."""
+    units = result.model.meta.get("units")
+    if not units:
+        return None
+    got = {units.get(name) for name, _, _, _ in curves}
+    return f"[{got.pop()}]" if len(got) == 1 and None not in got else None
 
 
 def plot(result: SimulationResult, path: str) -> list[str]:
@@ -89,7 +105,9 @@ def plot(result: SimulationResult, path: str) -> list[str]:
         for _, label, v, colour in curves:
             ax.plot(result.t, v, label=label, color=colour, linewidth=1.6)
         ax.set_title(title)
-        ax.set_xlabel("t")
+        ax.set_xlabel(_named("t", result.model))
+        if (ylabel := _y_label(result, curves)) is not None:
+            ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize="small")
 

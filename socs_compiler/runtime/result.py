@@ -120,7 +120,9 @@ class SimulationResult:
             np.zeros((len(cols), 0))
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
-        w.writerow(cols)
+        units = self.model.meta.get("units")
+        # a model with units: 'x [m]' in the header (a model without keeps bare names)
+        w.writerow([f"{c} [{units[c]}]" if units and units.get(c) else c for c in cols])
         for k in range(data.shape[1]):
             w.writerow([repr(float(v)) for v in data[:, k]])
         text = buf.getvalue()
