@@ -114,7 +114,7 @@ def variables(meta: dict) -> list[dict]:
             derivative=None):
         out.append({"name": name, "kind": kind, "i": i, "causality": causality,
                     "variability": variability, "initial": initial, "start": start,
-                    "description": description, "derivative": derivative,
+                    "description": description, "derivative": derivative, "unit": None,
                     "index": len(out) + 1, "vr": len(out)})
 
     for i, s in enumerate(states):

@@ -1,4 +1,4 @@
-"""Unit text -> a pint quantity, without eval (docs/spec-language.md, sec. 4.10).
+"""Unit text -> a pint quantity, never evaluated (docs/spec-language.md, sec. 4.10).
 
 The text of ``[W/(m^2*K)]`` (and of ``--set kappa=0.3[W/(m^2*K)]``) is
 tokenized here into names, numbers, ``* / ^ ** ( )`` and parsed by recursive
