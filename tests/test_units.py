@@ -13,7 +13,7 @@ from socs_compiler.cli import main
 
 from conftest import SPECS_DIR
 
-UNITS_SPEC = SPECS_DIR / "piston_dissipative_units.socs"
+UNITS_SPEC = SPECS_DIR / "units" / "piston_dissipative_units.socs"
 
 # a mass on a spring with a heat bath: every class of unit error is one edit of it
 SPRING = """\
@@ -247,3 +247,16 @@ def test_fmu_has_units(tmp_path, capsys):
     base = {u.name: u.baseUnit for u in md.unitDefinitions}
     assert (base["J"].kg, base["J"].m, base["J"].s) == (1, 2, -2)
     assert (base["W/(m^2*K)"].kg, base["W/(m^2*K)"].s, base["W/(m^2*K)"].K) == (1, -3, -1)
+
+
+def test_plot_labels_and_axes_show_units():
+    from socs_compiler import load
+    from socs_compiler.runtime.plot import _named, _y_label, panels
+    model = load(str(UNITS_SPEC)).compile("numpy")
+    result = model.simulate(1.0, points=3)
+    groups = {key: curves for key, _, curves in panels(result)}
+    labels = [label for _, label, _, _ in groups["temperatures"]]
+    assert labels[0].startswith("x [m]") and labels[1].startswith("T [K]")
+    assert _y_label(result, groups["entropies"]) == "[J/K]"
+    assert _y_label(result, groups["temperatures"]) is None        # m and K: no common unit
+    assert _named("t", model) == "t [s]"

@@ -1209,8 +1209,9 @@ class Reproduction:
 
 # specs/multibody/ holds the multibody benchmarks of issue 16 (Bari test set and
 # textbook mechanisms), not systems of the paper; they are verified by
-# benchmarks/multibody_reference.py and tests/test_multibody_specs.py
-NOT_ON_THE_PAGE = ("multibody/",)
+# benchmarks/multibody_reference.py and tests/test_multibody_specs.py; specs/units/ holds
+# specs of the page with physical units (issue 21), verified by tests/test_units.py
+NOT_ON_THE_PAGE = ("multibody/", "units/")
 
 
 def _spec_names() -> list[str]:

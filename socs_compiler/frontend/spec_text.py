@@ -36,6 +36,10 @@ def _desc(text: str | None) -> str:
     return f'  "{text}"' if text else ""
 
 
+def _unit(x) -> str:
+    return f" [{x.unit}]" if getattr(x, "unit", None) else ""
+
+
 def _domain(c) -> str:
     return f" {c.domain.relation} {expression_text(c.domain.bound)}" if c.domain else ""
 
@@ -43,15 +47,17 @@ def _domain(c) -> str:
 def spec_text(socs: SOCS) -> str:
     """A spec whose model is ``socs`` (definitions inlined, subsystems expanded)."""
     out = [f'system {socs.name}' + (f' "{socs.description}"' if socs.description else ""), ""]
+    if socs.time_unit is not None:
+        out += [f"time [{socs.time_unit}]", ""]
     for group in ("M", "T"):
         coords = socs.group(group)
         if coords:
             out.append(f"coordinates {group}:")
-            out += [f"    {c.name}{_domain(c)}{_desc(c.description)}" for c in coords]
+            out += [f"    {c.name}{_domain(c)}{_unit(c)}{_desc(c.description)}" for c in coords]
             out.append("")
     if socs.parameters:
         out.append("parameters:")
-        out += [f"    {p.name}{_domain(p)} = {expression_text(p.default)}{_desc(p.description)}"
+        out += [f"    {p.name}{_domain(p)} = {expression_text(p.default)}{_unit(p)}{_desc(p.description)}"
                 for p in socs.parameters]
         out.append("")
     out += ["lagrangian:", f"    L = {expression_text(socs.lagrangian)}", ""]
@@ -68,7 +74,7 @@ def spec_text(socs: SOCS) -> str:
         out.append("")
     if socs.outputs:
         out.append("outputs:")
-        out += [f"    {o.name} = {expression_text(o.expr)}{_desc(o.description)}"
+        out += [f"    {o.name} = {expression_text(o.expr)}{_unit(o)}{_desc(o.description)}"
                 for o in socs.outputs]
         out.append("")
     return "\n".join(out)

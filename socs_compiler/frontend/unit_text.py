@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from fractions import Fraction
 
 MAX_UNIT_LENGTH = 200
+MAX_EXPONENT = 64
 
 _TOKEN = re.compile(r"\s*(?:(?P<num>\d+(?:\.\d+)?(?:[eE][+-]?\d+)?)|(?P<name>[^\W\d]\w*)"
                     r"|(?P<op>\*\*|[*/^()+\-]))")
@@ -122,7 +123,10 @@ class _Parser:
             self.k += 1
         if self.tok.kind != "num":
             self.fail("an exponent in a unit is a number, as in m^2, s^-1 or m^(1/2)")
-        value = Fraction(self.tok.text)
+        num = self.tok
+        value = Fraction(num.text)
+        if abs(value) > MAX_EXPONENT:
+            self.fail(f"exponent of a unit too large (at most {MAX_EXPONENT})", num)
         self.k += 1
         if paren and self.tok.text == "/":
             self.k += 1

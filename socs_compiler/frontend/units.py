@@ -218,6 +218,8 @@ def check_units(socs, diags: Diagnostics) -> None:
             fn()
         except UnitMismatch as exc:
             diags.error(f"dimensions do not match: {exc}", loc)
+        except (ArithmeticError, TypeError, ValueError, AttributeError, RecursionError) as exc:
+            diags.warning(f"the units of this statement could not be checked ({exc})", loc)
 
     def lagrangian():
         for term in sp.Add.make_args(socs.lagrangian):
