@@ -196,49 +196,52 @@ def read_csv(text):
 
 
 def test_set_and_init_with_units_convert(capsys, tmp_path):
-    base = ["simulate", UNITS_SPEC, "--t-end", 1, "--points", 5, "--csv", "-", "-q",
+    path = tmp_path / "spring.socs"
+    path.write_text(SPRING, encoding="utf-8")
+    base = ["simulate", path, "--t-end", 1, "--points", 5, "--csv", "-", "-q",
             "--backend", "numpy"]
-    code, plain, err = socs(capsys, *base, "--set", "kappa=0.3", "--init", "T=30")
+    code, plain, err = socs(capsys, *base, "--set", "k=4", "--init", "x=0.5")
     assert code == 0, err
-    code, converted, err = socs(capsys, *base, "--set", "kappa=0.003[W/(dm^2*K)]",
-                                "--init", "T=30000[mK]")
+    code, converted, err = socs(capsys, *base, "--set", "k=0.04[N/cm]", "--init", "x=500[mm]")
     assert code == 0, err
     header, a = read_csv(plain)
     _, b = read_csv(converted)
-    assert "x [m]" in header and "t [s]" in header and "x' [m/s]" in header
+    assert header[:3] == ["t [s]", "x [m]", "y [m]"] and "x' [m/s]" in header
     for h in header:
         assert a[h] == pytest.approx(b[h], rel=1e-9, abs=1e-12), h
     # incompatible, unknown, or a name without unit: refused
-    code, _, err = socs(capsys, *base, "--set", "kappa=0.3[W]")
-    assert code == 1 and "cannot convert W" in err and "[W/(m^2*K)]" in err
-    code, _, err = socs(capsys, *base, "--init", "T=3[Kelvn]")
-    assert code == 1 and "unknown unit 'Kelvn'" in err
+    code, _, err = socs(capsys, *base, "--set", "k=0.3[W]")
+    assert code == 1 and "cannot convert W" in err and "[N/m]" in err
+    code, _, err = socs(capsys, *base, "--init", "x=3[metre2]")
+    assert code == 1 and "unknown unit 'metre2'" in err
 
 
-def test_metadata_and_header_carry_the_units(tmp_path, capsys):
-    code, _, err = socs(capsys, "compile", UNITS_SPEC, "-o", tmp_path)
-    assert code == 0, err
-    folder = tmp_path / "piston_dissipative_units"
-    meta = json.loads((folder / "piston_dissipative_units.json").read_text())
+@pytest.fixture(scope="module")
+def units_spec():
+    from socs_compiler import load
+    return load(str(UNITS_SPEC), cache=False)
+
+
+def test_metadata_and_header_carry_the_units(units_spec):
+    meta = json.loads(units_spec.generated.text("piston_dissipative_units.json"))
     assert meta["time_unit"] == "s"
     coords = {c["name"]: c["unit"] for c in meta["coordinates"]}
     assert coords["T"] == "K" and coords["S"] == "J/K" and coords["x"] == "m"
     assert {p["name"]: p["unit"] for p in meta["parameters"]}["kappa"] == "W/(m^2*K)"
     assert {s["name"]: s["unit"] for s in meta["states"]}["x'"] == "m/s"
     assert {o["name"]: o["unit"] for o in meta["outputs"]}["energy"] == "J"
-    header = (folder / "piston_dissipative_units.h").read_text()
+    header = units_spec.generated.text("piston_dissipative_units.h")
     assert " *   y[1] = x' [m/s]" in header and "p[2] = kappa [W/(m^2*K)]" in header
 
 
-def test_fmu_has_units(tmp_path, capsys):
+def test_fmu_has_units(tmp_path, units_spec):
     fmpy = pytest.importorskip("fmpy")
     from fmpy.validation import validate_fmu
     from socs_compiler.runtime.build import c_compiler
     if c_compiler() is None:
         pytest.skip("no C compiler")
-    code, _, err = socs(capsys, "compile", "--target", "fmu", UNITS_SPEC, "-o", tmp_path)
-    assert code == 0, err
-    fmu = str(tmp_path / "piston_dissipative_units.fmu")
+    from socs_compiler.runtime.fmu import build_fmu
+    fmu = str(build_fmu(units_spec.generated, tmp_path))
     assert validate_fmu(fmu) == []
     md = fmpy.read_model_description(fmu)
     units = {v.name: v.unit for v in md.modelVariables}
@@ -249,10 +252,9 @@ def test_fmu_has_units(tmp_path, capsys):
     assert (base["W/(m^2*K)"].kg, base["W/(m^2*K)"].s, base["W/(m^2*K)"].K) == (1, -3, -1)
 
 
-def test_plot_labels_and_axes_show_units():
-    from socs_compiler import load
+def test_plot_labels_and_axes_show_units(units_spec):
     from socs_compiler.runtime.plot import _named, _y_label, panels
-    model = load(str(UNITS_SPEC)).compile("numpy")
+    model = units_spec.compile("numpy")
     result = model.simulate(1.0, points=3)
     groups = {key: curves for key, _, curves in panels(result)}
     labels = [label for _, label, _, _ in groups["temperatures"]]
