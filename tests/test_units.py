@@ -161,6 +161,13 @@ def test_unit_syntax(capsys, tmp_path):
     code, _, err = check(capsys, tmp_path, edited('x [m]                       "position of',
                                                   'x "position" [m] "of'))
     assert code == 1 and "the unit goes before the description" in err, err
+    # a unit on an equation, or in a subsystem's state equation: an error
+    code, _, err = check(capsys, tmp_path, edited("link: x = y", "link: x - y = 0 [m]"))
+    assert code == 1 and "a unit [...] is given only in a declaration" in err, err
+    text = UNITS_SPEC.read_text(encoding="utf-8").replace("gas_law:         P*V = N0*R*T",
+                                                          "gas_law:         P*V = N0*R*T [J]")
+    code, _, err = check(capsys, tmp_path, text)
+    assert code == 1 and "a state equation takes no unit" in err, err
     # the time line, and a family's elements with units
     family = """\
 system chain "two masses"

@@ -295,6 +295,10 @@ class ModelBuilder:
     def equation(self, st: ast.Statement, kind: str, context: str | None = None) -> Equation:
         what = {"kinematic": "kinematic constraint", "variational": "variational constraint",
                 "state": "state equation"}[context or kind]
+        if st.unit is not None:
+            self.diags.error(f"a {what} takes no unit; units are declared with the names "
+                             "(coordinates, parameters, definitions, outputs)", st.unit.location)
+            raise Abort()
         if st.relation is not None:
             self.diags.error(f"a {what} is an equation; '{st.relation}' is only for domains",
                              st.relation_location)

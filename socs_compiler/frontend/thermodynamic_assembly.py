@@ -50,6 +50,9 @@ class ThermodynamicAssembly:
             role = st.label
             if role == "fundamental":
                 got["fundamental"] = st
+                if st.unit is not None:
+                    self.diags.error("a fundamental equation takes no unit; its energy "
+                                     "coordinate has it", st.unit.location)
                 continue
             if role is not None and role not in tf.ROLES and st.value is None \
                     and isinstance(st.expr, ast.Name):
