@@ -269,3 +269,27 @@ def test_plot_labels_and_axes_show_units(units_spec):
     assert _y_label(result, groups["entropies"]) == "[J/K]"
     assert _y_label(result, groups["temperatures"]) is None        # m and K: no common unit
     assert _named("t", model) == "t [s]"
+
+
+def test_units_of_one_dimension_but_different_scales_warn(capsys, tmp_path):
+    text = """\
+system scaled "km and m"
+coordinates M:
+    x [km]         "position"
+parameters:
+    m > 0 = 2 [kg]
+    k > 0 = 3 [N/m]
+    d > 0 = 1 [m]
+lagrangian:
+    L = m*x'^2/2 - k*x^2/2
+outputs:
+    shifted = x + d [m]
+    e = m*x'^2/2 [kJ]
+"""
+    code, _, err = check(capsys, tmp_path, text)
+    assert code == 0, err
+    warnings = [line for line in err.splitlines() if ": warning: " in line]
+    assert len(warnings) == 2, err
+    assert "spec.socs:11:5: warning: in a sum: the terms 'd' and 'x' have one dimension but " \
+           "units of different scales (factor 0.001)" in warnings[0]
+    assert "spec.socs:12:5: warning: output 'e' is declared [kJ]" in warnings[1]

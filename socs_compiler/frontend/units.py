@@ -99,8 +99,45 @@ def show(d: Dim | None) -> str:
 class Dimensions:
     """The dimension of every name of one model, and the walk."""
 
-    def __init__(self, table: dict[sp.Symbol, Dim | None]):
+    def __init__(self, table: dict[sp.Symbol, Dim | None], scales: dict | None = None):
         self.table = table
+        self.scales = scales or {}      # symbol -> its unit in SI base units (km: 1000)
+        self.scale_notes: list[str] = []
+
+    def scale(self, e: sp.Expr) -> float | None:
+        """The factor of e's unit to SI (coherent units: 1), None when unknown."""
+        if e.is_Number or e.is_NumberSymbol:
+            return 1.0
+        if e.is_Symbol:
+            return self.scales.get(e)
+        if e.is_Add:
+            return next((k for a in e.args if (k := self.scale(a)) is not None), None)
+        if e.is_Mul:
+            out = 1.0
+            for a in e.args:
+                k = self.scale(a)
+                if k is None:
+                    return None
+                out *= k
+            return out
+        if e.is_Pow:
+            k = self.scale(e.args[0])
+            if k is None or k == 1.0:
+                return k
+            return k ** float(e.args[1]) if e.args[1].is_Number else None
+        if isinstance(e, (sp.Abs, sp.Min, sp.Max)):
+            return self.scale(e.args[0])
+        return 1.0 if isinstance(e, (*_DIMENSIONLESS_ARGS, sp.sign, sp.atan2)) else None
+
+    def same_scale(self, a: sp.Expr, b: sp.Expr, what: str) -> None:
+        """A note (warned once per statement) when two terms of one dimension have
+        units of different scales (km and m): the code computes with the numbers."""
+        ka, kb = self.scale(a), self.scale(b)
+        if ka is not None and kb is not None and abs(ka - kb) > 1e-9 * max(abs(ka), abs(kb)):
+            self.scale_notes.append(
+                f"in {what}: the terms '{sp.sstr(a)}' and '{sp.sstr(b)}' have one dimension "
+                f"but units of different scales (factor {ka / kb:.6g}); the generated code "
+                "adds the numbers as they are")
 
     def of(self, e: sp.Expr) -> Dim | None:
         if e.is_Number or e.is_NumberSymbol or e in (sp.E, sp.pi):
@@ -162,6 +199,8 @@ class Dimensions:
             elif not _equal(d, first[1]):
                 raise UnitMismatch(f"in {what}: the term '{sp.sstr(term)}' is {show(d)} but "
                                    f"'{sp.sstr(first[0])}' is {show(first[1])}")
+            elif not self.scale_notes:
+                self.same_scale(term, first[0], what)
         return first[1] if first is not None else None
 
 
@@ -211,11 +250,26 @@ def check_units(socs, diags: Diagnostics) -> None:
         table[jet.variation(c.name)] = d
     for p in socs.parameters:
         table[p.symbol] = dimension(p.unit) if p.unit is not None else None
-    dims = Dimensions(table)
+    scales: dict = {}
+    tscale = _scale(socs.time_unit or "s")
+    for c in socs.coordinates:
+        if c.unit is not None:
+            k = _scale(c.unit)
+            for j in range(3):
+                scales[jet.symbol(c.name, j)] = k / tscale ** j
+            scales[jet.variation(c.name)] = k
+    for p in socs.parameters:
+        if p.unit is not None:
+            scales[p.symbol] = _scale(p.unit)
+    scales[TIME] = tscale
+    dims = Dimensions(table, scales)
 
     def run(loc, fn):
+        dims.scale_notes = []
         try:
             fn()
+            if dims.scale_notes:
+                diags.warning(dims.scale_notes[0], loc)
         except UnitMismatch as exc:
             diags.error(f"dimensions do not match: {exc}", loc)
         except (ArithmeticError, TypeError, ValueError, AttributeError, RecursionError) as exc:
@@ -227,6 +281,7 @@ def check_units(socs, diags: Diagnostics) -> None:
             if d is not None and not _equal(d, ENERGY):
                 raise UnitMismatch(f"the Lagrangian is an energy, {show(ENERGY)}, but its term "
                                    f"'{sp.sstr(term)}' is {show(d)}")
+        dims.homogeneous(sp.Add.make_args(socs.lagrangian), "the Lagrangian")
     run(socs.lagrangian_location, lagrangian)
     for eq in (*socs.kinematic, *socs.variational):
         what = f"{'C_K' if eq.kind == 'kinematic' else 'C_V'} row '{eq.label}'"
@@ -247,11 +302,25 @@ def check_units(socs, diags: Diagnostics) -> None:
                                 f"{show(want)}", c.location)
 
 
+def _scale(unit_text: str) -> float:
+    """The factor of a unit to SI base units (km: 1000.0, h: 3600.0)."""
+    q = parse_unit(unit_text)
+    one = q.__class__(q.magnitude, q.units).to_base_units().magnitude
+    two = q.__class__(2 * q.magnitude, q.units).to_base_units().magnitude
+    return float(two - one)             # a slope: degC is the size of a kelvin
+
+
 def _declared(dims: Dimensions, expr, unit, what: str) -> None:
     d = dims.of(expr)
     if unit is not None and d is not None and not _equal(d, dimension(unit)):
         raise UnitMismatch(f"{what} is declared [{unit}], {show(dimension(unit))}, but its "
                            f"expression '{sp.sstr(expr)}' is {show(d)}")
+    k = dims.scale(expr)
+    if unit is not None and d is not None and k is not None \
+            and abs(k - _scale(unit)) > 1e-9 * max(abs(k), abs(_scale(unit))):
+        dims.scale_notes.append(f"{what} is declared [{unit}], but its expression "
+                                f"'{sp.sstr(expr)}' is in a unit {k / _scale(unit):.6g} times "
+                                "as large; the generated code does not convert it")
 
 
 def derivative_unit(unit: str | None, time_unit: str | None, order: int) -> str | None:
