@@ -50,6 +50,9 @@ class ThermodynamicAssembly:
             role = st.label
             if role == "fundamental":
                 got["fundamental"] = st
+                if st.unit is not None:
+                    self.diags.error("a fundamental equation takes no unit; its energy "
+                                     "coordinate has it", st.unit.location)
                 continue
             if role is not None and role not in tf.ROLES and st.value is None \
                     and isinstance(st.expr, ast.Name):
@@ -80,7 +83,7 @@ class ThermodynamicAssembly:
             first.setdefault(role, st)
             tmp = ast.Statement(None, None, st.expr, st.relation, st.bound, st.relation_location,
                                 None, None, st.description, st.expr.location, st.expr_span,
-                                st.bound_span)
+                                st.bound_span, unit=st.unit)
             fake = ast.Section("coordinates", "T", (), sec.location)
             before = len(self.scope.coordinates)
             self.model.guard(self.model.coordinate, fake, tmp)
