@@ -10,8 +10,9 @@ sympy's caches are cleared before every run so that the runs are comparable.
 in a temporary git worktree) side by side: for every spec of specs/ present in
 both, every stage up to emit, one fresh process per tree and repetition, the two
 trees alternating (old, new, old, new, ...) so that a change of the machine's
-load falls on both; it prints the medians, their ratio new/old, and flags a
-stage slower by more than 10 % (issue 16) when it takes at least 10 ms.
+load falls on both, each stage timed by its process's CPU time (``--wall``: wall
+time); it prints the medians, their ratio new/old, and flags a stage slower by
+more than 10 % (issue 16) when it takes at least 10 ms.
 """
 
 from __future__ import annotations
@@ -49,8 +50,12 @@ def measure(path: Path, repeat: int) -> dict[str, float]:
 
 # one repetition in a fresh process, for the tree on PYTHONPATH: {spec: {stage: seconds}}
 _WORKER = """
-import json, sys, sympy
+import json, sys, time, sympy
+import socs_compiler.driver as driver
 from socs_compiler.driver import run
+if sys.argv.pop(1) == "cpu":    # the stages' own timer reads this process's CPU time
+    driver.time = type(sys)("cpu_clock")
+    driver.time.perf_counter = time.process_time
 out = {}
 run(sys.argv[1], until="emit")      # warm-up: lazy imports, templates (not timed)
 for spec in sys.argv[1:]:
@@ -67,14 +72,14 @@ def _specs(root: Path) -> list[str]:
     return [str(p.relative_to(root)) for p in paths]
 
 
-def _repetition(tree: Path, specs: list[str]) -> dict[str, dict[str, float]]:
+def _repetition(tree: Path, specs: list[str], clock: str) -> dict[str, dict[str, float]]:
     env = dict(os.environ, PYTHONPATH=str(tree), SOCS_CACHE_DIR=tempfile.mkdtemp())
-    done = subprocess.run([sys.executable, "-c", _WORKER, *specs], cwd=tree, env=env,
+    done = subprocess.run([sys.executable, "-c", _WORKER, clock, *specs], cwd=tree, env=env,
                           capture_output=True, text=True, check=True)
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def compare(rev: str, repeat: int) -> None:
+def compare(rev: str, repeat: int, clock: str = "cpu") -> None:
     with tempfile.TemporaryDirectory() as tmp:
         old = Path(tmp) / "old"
         subprocess.run(["git", "worktree", "add", "--detach", "-q", str(old), rev], cwd=ROOT,
@@ -83,8 +88,8 @@ def compare(rev: str, repeat: int) -> None:
             specs = [s for s in _specs(ROOT) if s in set(_specs(old))]
             samples = {"old": [], "new": []}
             for _ in range(repeat):
-                samples["old"].append(_repetition(old, specs))
-                samples["new"].append(_repetition(ROOT, specs))
+                samples["old"].append(_repetition(old, specs, clock))
+                samples["new"].append(_repetition(ROOT, specs, clock))
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", str(old)], cwd=ROOT, check=True)
     stages = [s for s in ("read", "parse", "families", "model", "legendre", "variational",
@@ -95,7 +100,7 @@ def compare(rev: str, repeat: int) -> None:
     print(f"socs-compiler {__version__}, sympy {sympy.__version__}, Python "
           f"{platform.python_version()}, {platform.machine()}; {rev} (old) against the working "
           f"tree at {head} (new); median of {repeat} alternating fresh processes each; "
-          "seconds, new/old")
+          f"{'CPU' if clock == 'cpu' else 'wall'} seconds, new/old")
     print()
     print("| spec | " + " | ".join(stages) + " | total |")
     print("|---|" + "---:|" * (len(stages) + 1))
@@ -129,9 +134,12 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--markdown", action="store_true", help="print a Markdown table")
     ap.add_argument("--compare", metavar="REV", help="against commit REV, side by side")
+    ap.add_argument("--wall", action="store_true",
+                    help="with --compare: wall time (default: each process's CPU time, which "
+                         "another load on the machine disturbs less)")
     args = ap.parse_args()
     if args.compare:
-        compare(args.compare, args.repeat)
+        compare(args.compare, args.repeat, "wall" if args.wall else "cpu")
         return
     rows = []
     for path in sorted((ROOT / "specs").glob("*.socs")) + sorted((ROOT / "specs").glob("*/*.socs")):
