@@ -26,6 +26,7 @@ cancel()ed, which can make it far larger than A and b.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.resources
 import json
@@ -67,7 +68,10 @@ def template_dir() -> Path:
     return Path(__file__).resolve().parents[2] / "templates"
 
 
+@functools.lru_cache(maxsize=None)
 def _environment():
+    """One Jinja2 environment per process: it keeps the compiled templates (compiling
+    NAME.c's template took about 0.3 s, once per emit with a new environment)."""
     import jinja2
     return jinja2.Environment(loader=jinja2.FileSystemLoader(str(template_dir())),
                               undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
