@@ -108,6 +108,9 @@ def _deltas(ra: dict, rb: dict) -> tuple[tuple[str, int, int], ...]:
                  for (ia, _), (ib, _) in zip(ra[arr], rb[arr]))
 
 
+_INTERNED = object()         # the key of the table of structures in _anonymous's memo
+
+
 def _anonymous(expr: sp.Basic, memo: dict) -> object:
     """The structure of expr with every symbol one placeholder, sums and products as
     multisets: equal for two expressions of one shape (shape() renames symbols one to
@@ -117,14 +120,18 @@ def _anonymous(expr: sp.Basic, memo: dict) -> object:
     got = memo.get(expr)
     if got is None:
         if expr.is_Symbol:
-            got = "_"
+            key = "_"
         elif not expr.args:
-            got = expr
+            key = expr
         else:
             keys = [_anonymous(a, memo) for a in expr.args]
             if expr.is_Add or expr.is_Mul:
-                keys.sort(key=repr)
-            got = (type(expr).__name__, tuple(keys))
+                keys.sort()
+            key = (type(expr).__name__, tuple(keys))
+        # each structure interned as a small int (memo[key]): equal structures get equal
+        # ints, so sorting and comparing the keys above is integer work, not repr()
+        interned = memo.setdefault(_INTERNED, {})
+        got = interned.setdefault(key, len(interned))
         memo[expr] = got
     return got
 
