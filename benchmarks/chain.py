@@ -45,6 +45,22 @@ PARAMETERS = [
 ]
 
 
+def _sum_lines(terms, indent: str = "        ") -> str:
+    """terms joined by ' + ', in parentheses and broken over lines of about 100
+    characters (a line end inside parentheses is ignored; a spec's lines are at most
+    10 000 characters, frontend.syntax.lexer.MAX_LINE_LENGTH)."""
+    lines, line = [], ""
+    for term in terms:
+        piece = term if not line else f" + {term}"
+        if line and len(line) + len(piece) > 100:
+            lines.append(line)
+            piece = f"+ {term}"
+            line = ""
+        line += piece
+    lines.append(line)
+    return "(" + f"\n{indent}".join(lines) + ")"
+
+
 def chain_spec(n: int) -> str:
     """The .socs text of a chain of n >= 1 dissipative pistons."""
     if n < 1:
@@ -73,7 +89,7 @@ def chain_spec(n: int) -> str:
     out += [f'    {decl:<18} "{doc}"' for decl, doc in params]
     out += ["", "definitions:"]
     out += [f'    A_h_{i} = a_h*x_{i}    "heat-exchange area of cell {i}"' for i in cells]
-    lagrangian = " + ".join(f"m*x_{i}'^2/2 - m*g*x_{i} - U_{i} - U_c_{i}" for i in cells)
+    lagrangian = _sum_lines(f"m*x_{i}'^2/2 - m*g*x_{i} - U_{i} - U_c_{i}" for i in cells)
     out += ["", "lagrangian:", f"    L = {lagrangian}", "", "kinematic:"]
     for i in cells:
         neighbours = [f"kappa_n*(T_c_{j} - T_c_{i})" for j in (i - 1, i + 1) if 1 <= j <= n]
@@ -103,9 +119,9 @@ def chain_spec(n: int) -> str:
         # with other heights and gas temperatures, so that heat flows along the chain
         out += [f"    x_{i} = {15 - (i - 1) % 5}", f"    x_{i}' = 0",
                 f"    T_{i} = {25 + (i - 1) % 7}", f"    T_c_{i} = 20"]
-    energy = " + ".join(f"m*x_{i}'^2/2 + m*g*x_{i} + U_{i} + U_c_{i}" for i in cells)
-    entropy = " + ".join(f"S_{i} + S_c_{i}" for i in cells)
-    mechanical = " + ".join(f"m*x_{i}'^2/2 + m*g*x_{i}" for i in cells)
+    energy = _sum_lines(f"m*x_{i}'^2/2 + m*g*x_{i} + U_{i} + U_c_{i}" for i in cells)
+    entropy = _sum_lines(f"S_{i} + S_c_{i}" for i in cells)
+    mechanical = _sum_lines(f"m*x_{i}'^2/2 + m*g*x_{i}" for i in cells)
     out += ["", "outputs:",
             f'    energy = {energy}    "total energy (conserved)"',
             f'    entropy = {entropy}    "total entropy"',
