@@ -55,6 +55,11 @@ def shared_compile_cache():
 # the specs of specs/ whose motion is not determined (test_codegen checks the list)
 UNDETERMINED = {"wagon_bath_no_fourier"}
 DETERMINED = sorted(p.stem for p in SPEC_PATHS if p.stem not in UNDETERMINED)
+# the determined specs that the costliest runtime comparisons (FMPy, IDA, sanitizers) run:
+# one or more of each kind of generated code, not every variant of the closed-form piston
+# (test_codegen checks that each kind among DETERMINED is here; issue 22)
+RUNTIME = ["heat_conduction_two_bodies", "knife_edge", "pendulum_cartesian", "piston_chain",
+           "piston_dissipative", "piston_two_gases", "wagon_bath"]
 
 
 class LazySpecs(dict):

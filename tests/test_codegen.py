@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from conftest import DETERMINED
+from conftest import DETERMINED, RUNTIME
 from socs_compiler.codegen.emit import emit
 from socs_compiler.codegen.escape import c_identifier
 from socs_compiler.codegen.generated import GeneratedModel
@@ -257,6 +257,23 @@ def assert_close(a, b, rtol, what="", scale=None):
 def test_determined_specs_are_the_expected_ones():
     got = sorted(p.stem for p in SPECS.glob("*.socs") if run(str(p)).reduction is not None)
     assert got == DETERMINED
+
+
+def _kind(name: str) -> tuple:
+    """What shapes a spec's generated code: a numeric solve of A z = b (else closed forms),
+    invariants, chain rows, coordinate domains (checks), a triangular A."""
+    meta = json.loads((GENERATED / name / f"{name}.json").read_text())
+    c = (GENERATED / name / f"{name}.c").read_text()
+    return ("dz_dy" in c, meta["sizes"]["ninv"] > 0, "chain" in meta["implicit_residual"]["rows"],
+            any(x["domain"] for x in meta["coordinates"]), meta["explicit_highest_derivatives"])
+
+
+def test_the_runtime_specs_have_every_kind_of_generated_code():
+    """conftest.RUNTIME (the specs that FMPy, IDA and the sanitizers run) has a spec of each
+    kind among the determined ones: a new kind of spec must join it."""
+    assert set(RUNTIME) <= set(DETERMINED)
+    missing = {_kind(n) for n in DETERMINED} - {_kind(n) for n in RUNTIME}
+    assert not missing, [n for n in DETERMINED if _kind(n) in missing]
 
 
 # --------------------------------------------------------------------------
@@ -562,12 +579,9 @@ def _integrate(m: Built, y0, t_span, t_eval=None, events=None, rtol=1e-11, atol=
         assert s == 0, s
         return d
 
-    def jac(t, y):
-        s, J = m.c.jac(t, y, m.p)
-        assert s == 0, s
-        return J
-
-    sol = solve_ivp(f, t_span, np.array(y0, float), method="Radau", jac=jac, rtol=rtol,
+    # these closed-form checks are not stiff: DOP853 takes a twentieth of Radau's
+    # evaluations at this tolerance (the Jacobian is checked on its own elsewhere)
+    sol = solve_ivp(f, t_span, np.array(y0, float), method="DOP853", rtol=rtol,
                     atol=atol, t_eval=t_eval, events=events)
     assert sol.success, sol.message
     return sol
@@ -939,8 +953,11 @@ int main(void)
 
 
 @needs_cc
-def test_c_driver_under_sanitizers_matches_numpy(model, tmp_path):
-    name = model.name
+@pytest.mark.parametrize("name", RUNTIME)       # a spec of each kind of generated code
+def test_c_driver_under_sanitizers_matches_numpy(name, outdir, tmp_path):
+    """Every function of the model, called by a C driver, runs clean under ASan, UBSan
+    and LeakSanitizer, and its RK4 steps are the numpy module's."""
+    model = build(name, outdir)
     src = tmp_path / "driver.c"
     src.write_text(DRIVER.replace("@N@", name))
     exe = tmp_path / "driver"
@@ -1010,6 +1027,9 @@ def test_every_builtin_function(tmp_path):
     b.initial("x'", 1)
     comp = run(b.build())
     eom = comp.reduction
+    # the row keeps its denominators (asin, acosh, atanh, 1/(1 + x^2)...): clearing them
+    # multiplied it 25-fold (A became m times a polynomial of 8 square roots)
+    assert sp.Matrix(eom.A) == sp.Matrix([[m]]) and sp.count_ops(eom.b[0]) < 150
     gen = emit(eom)
     (folder,) = write_model(gen, tmp_path)
     c = CModel(ctypes.CDLL(str(compile_c(folder, "funcs"))), "funcs",

@@ -150,12 +150,10 @@ def test_makefile_builds_the_selected_model(tmp_path):
     assert not (EXAMPLE / "build").exists()
 
 
-ALL_MODELS = sorted(p.name for p in GENERATED.iterdir() if (p / f"{p.name}.h").is_file())
-
-
-@pytest.mark.parametrize("name", ALL_MODELS)
+@pytest.mark.parametrize("name", MODELS)
 def test_example_under_sanitizers(name, tmp_path):
-    """Every committed model, driven by the example, runs clean under ASan and UBSan."""
+    """The example, driving committed models, runs clean under ASan and UBSan (every
+    function of a model of each kind runs under them in test_codegen's C driver)."""
     folder = GENERATED / name
     exe = tmp_path / "rk4"
     cmd = [CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-g", "-O1",

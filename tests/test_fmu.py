@@ -1,6 +1,6 @@
 """FMI 2.0 Model Exchange export: socs compile --target fmu, checked with FMPy.
 
-Every determined spec of specs/ is exported; each FMU passes
+A spec of each kind of generated code (conftest.RUNTIME) is exported; each FMU passes
 fmpy.validate_fmu, exports the 35 Model Exchange functions (nm -D: FMPy's
 validator reads only the XML), records every coordinate and output, and
 simulated by FMPy (fmi_type='ModelExchange', its CVode) matches
@@ -23,7 +23,7 @@ from socs_compiler.runtime.build import c_compiler
 from socs_compiler.cli import main
 from socs_compiler.codegen.fmu import ME_FUNCTIONS, platform_folder
 
-from conftest import DETERMINED, SPECS_DIR, LazySpecs
+from conftest import RUNTIME, SPECS_DIR, LazySpecs
 
 fmpy = pytest.importorskip("fmpy", reason="FMPy not installed")
 from fmpy.validation import validate_fmu  # noqa: E402
@@ -34,8 +34,10 @@ pytestmark = [pytest.mark.skipif(c_compiler() is None, reason="no C compiler"),
               pytest.mark.xdist_group("fmu")]
 
 
-SPECS = LazySpecs(DETERMINED)    # every spec of specs/ whose motion is determined
-NAMES = DETERMINED
+# a spec of each kind of generated code (conftest.RUNTIME; the FMI wrapper is one template):
+# building every variant of the piston into an FMU took a minute of the suite (issue 22)
+SPECS = LazySpecs(RUNTIME)
+NAMES = RUNTIME
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +51,7 @@ def fmus(tmp_path_factory):
 
 
 def test_the_paper_systems_are_exported():
-    assert {"piston_dissipative", "pendulum_cartesian", "wagon_isolated"} <= set(NAMES)
+    assert {"piston_dissipative", "pendulum_cartesian", "wagon_bath"} <= set(NAMES)
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -102,7 +104,8 @@ def test_binary_exports_the_35_model_exchange_functions(fmus, name, tmp_path):
 
 def _compare(name, fmu, t_end, params=None, rtol=1e-5):
     model = SPECS[name].compile()
-    ref = model.simulate(t_end, points=21, params=params, rtol=1e-10, atol=1e-12)
+    # LSODA: Radau's Python steps took 100 times as long for the same reference
+    ref = model.simulate(t_end, points=21, params=params, rtol=1e-10, atol=1e-12, method="LSODA")
     res = fmpy.simulate_fmu(str(fmu), fmi_type="ModelExchange", stop_time=t_end,
                             output_interval=t_end / 20, relative_tolerance=1e-10,
                             start_values=params or {})
@@ -247,7 +250,7 @@ def test_the_fmu_is_reproducible(tmp_path):
     """The same generated code gives the same modelDescription.xml, GUID and sources."""
     from socs_compiler.runtime.fmu import build_fmu
     from socs_compiler.codegen.fmu import guid
-    gen = SPECS["wagon_isolated"].generated
+    gen = SPECS["wagon_bath"].generated
     one, two = build_fmu(gen, tmp_path / "1"), build_fmu(gen, tmp_path / "2")
     with zipfile.ZipFile(one) as a, zipfile.ZipFile(two) as b:
         assert a.namelist() == b.namelist()
@@ -255,5 +258,5 @@ def test_the_fmu_is_reproducible(tmp_path):
             if not f.startswith("binaries/"):
                 assert a.read(f) == b.read(f), f
         assert guid(gen).encode() in a.read("modelDescription.xml")
-        meta = json.loads(a.read("documentation/wagon_isolated.json"))
-    assert meta["name"] == "wagon_isolated"
+        meta = json.loads(a.read("documentation/wagon_bath.json"))
+    assert meta["name"] == "wagon_bath"

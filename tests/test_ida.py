@@ -16,7 +16,7 @@ import pytest
 
 from socs_compiler.runtime.build import c_compiler
 
-from conftest import DETERMINED, LazySpecs
+from conftest import RUNTIME, LazySpecs
 
 ida = pytest.importorskip("sksundae.ida", reason="scikit-sundae (SUNDIALS IDA) not installed")
 pytestmark = [pytest.mark.skipif(c_compiler() is None, reason="no C compiler"),
@@ -25,7 +25,7 @@ pytestmark = [pytest.mark.skipif(c_compiler() is None, reason="no C compiler"),
 T_END = {"piston_dissipative": 20.0, "pendulum_cartesian": 5.0}
 
 
-SPECS = LazySpecs(DETERMINED)  # every spec of specs/ whose motion is determined
+SPECS = LazySpecs(RUNTIME)  # a spec of each kind of generated code (conftest)
 
 
 def integrate_with_ida(model, t, y0, p, rtol=1e-10, atol=1e-12):
@@ -49,13 +49,13 @@ def integrate_with_ida(model, t, y0, p, rtol=1e-10, atol=1e-12):
     return sol, calls
 
 
-@pytest.mark.parametrize("name", ["piston_dissipative", "pendulum_cartesian"] +
-                         sorted(set(DETERMINED) - {"piston_dissipative", "pendulum_cartesian"}))
+@pytest.mark.parametrize("name", RUNTIME)
 def test_ida_matches_the_ode(name):
     model = SPECS[name].compile("c")
     assert model.backend == "c" and model.library.is_file()      # the generated C, via ctypes
     t_end = T_END.get(name, 5.0)
-    ode = model.simulate(t_end, points=21, rtol=1e-10, atol=1e-12)
+    # LSODA: Radau's Python steps took 100 times as long for the same reference
+    ode = model.simulate(t_end, points=21, rtol=1e-10, atol=1e-12, method="LSODA")
     p = model.parameter_defaults
     sol, calls = integrate_with_ida(model, ode.t, ode.y[:, 0], p)
     assert sol.success, sol.message

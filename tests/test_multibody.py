@@ -1,7 +1,8 @@
 """The multibody benchmarks of specs/multibody/ (issue 16) compiled and simulated.
 
 Each spec is compiled by the whole pipeline (the C_V rows of its loops in
-multiplier form), simulated with Radau at rtol 1e-10 from its initial values,
+multiplier form), simulated with LSODA at rtol = atol = 1e-12 from its initial values
+(Radau at 1e-10 gave the same positions to 1e-8 in 50 times the time),
 and its positions compared at t_end with the published reference (Bari test
 set: car axis, Andrews' squeezer) or with the minimal-coordinate solution of
 benchmarks/multibody_reference.py (double pendulum, four-bar, slider crank):
@@ -44,7 +45,7 @@ REF = _reference()
 def _simulate(name: str):
     case = REF.CASES[name]
     model = socs_compiler.load(MULTIBODY / f"{name}.socs").compile()
-    result = model.simulate(t_end=case.t_end, rtol=1e-10, atol=1e-10, points=3)
+    result = model.simulate(t_end=case.t_end, rtol=1e-12, atol=1e-12, points=3, method="LSODA")
     return case, model, result
 
 
@@ -72,7 +73,7 @@ def test_car_axis_multipliers_are_baris():
     assert np.max(np.abs(-ours - np.array(REF.CAR_LAMBDA)) / np.abs(REF.CAR_LAMBDA)) < 1e-5
 
 
-@pytest.mark.slow
+@pytest.mark.slow               # its compile: 10 s
 def test_andrews_squeezer_matches_andsoln():
     case, model, result = _simulate("andrews_squeezer")
     assert _position_error(case, model, result) <= 1e-7

@@ -13,6 +13,7 @@ from .jet import expand_terms
 
 MAX_FACTOR_OPS = 400     # factor() only below this size; factor_terms() above
 MAX_SOLVE_OPS = 2000
+CLEAR_GROWTH = 4         # cancel_nonvanishing keeps the denominators past this growth
 
 
 # --------------------------------------------------------------------------
@@ -134,11 +135,20 @@ def can_vanish(factor: sp.Expr) -> bool:
 
 
 def cancel_nonvanishing(expr: sp.Expr) -> tuple[sp.Expr, tuple[sp.Expr, ...]]:
-    """Numerator of expr with the factors that are nonzero on the domain removed."""
+    """Numerator of expr with the factors that are nonzero on the domain removed.
+
+    Where clearing the denominators multiplies the terms out of all proportion (each
+    term times every other denominator: asin, acosh, 1/(1 + x^2)... in one row grew
+    25-fold and made code generation cost a minute), expr's own terms are kept
+    instead: its denominators are nonzero wherever it is defined, which is why the
+    numerator may stand for it, so either form is the same equation."""
     num, _den = sp.fraction(sp.together(expr))   # the denominator is nonzero where expr is defined
     num = expand_terms(num)
     if num == 0:
         return num, ()
+    if _den != 1 and len(sp.Add.make_args(num)) > CLEAR_GROWTH * len(sp.Add.make_args(expr)) + 8:
+        body = expand_terms(expr)
+        return (expand_terms(-body) if body.could_extract_minus_sign() else body), ()
     if sp.count_ops(num) <= MAX_FACTOR_OPS:
         coeff, parts = factor_list(num)
     else:
