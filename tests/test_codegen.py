@@ -689,7 +689,8 @@ int main(void)
     static const char *const st[] = @N@_STATE_NAMES, *const co[] = @N@_COORDINATE_NAMES,
         *const ve[] = @N@_VELOCITY_NAMES, *const pa[] = @N@_PARAMETER_NAMES,
         *const ou[] = @N@_OUTPUT_NAMES, *const iv[] = @N@_INVARIANT_NAMES,
-        *const so[] = @N@_SOCS_RESIDUAL_NAMES;
+        *const so[] = @N@_SOCS_RESIDUAL_NAMES, *const da[] = @N@_DAE_VARIABLE_NAMES;
+    const int dae_alg[] = @N@_DAE_ALGEBRAIC, dae_sizes[] = { @N@_NDAE, @N@_NDAE_ALG };
     const double pd[] = @N@_PARAMETER_DEFAULTS;
     const int colptr[] = @N@_JAC_CSC_COLPTR, rowind[] = @N@_JAC_CSC_ROWIND;
     const int status[] = { @N@_OK, @N@_ERR_STATE_DOMAIN, @N@_ERR_PARAMETER_DOMAIN,
@@ -707,6 +708,9 @@ int main(void)
     names("outputs", ou);
     names("invariants", iv);
     names("socs_residual", so);
+    names("dae_variables", da);
+    ints("dae_algebraic", dae_alg, @N@_NDAE);
+    ints("dae_sizes", dae_sizes, 2);
     printf("defaults");
     for (i = 0; i < @N@_NP; ++i)
         printf("|%.17g", pd[i]);
@@ -758,6 +762,10 @@ def test_header_abi_matches_the_metadata(model, tmp_path):
     for key in ("states", "coordinates", "velocities", "parameters", "outputs", "invariants",
                 "socs_residual"):
         assert rows[key] == list(names[key]), key
+    dae = meta["dae_residual"]
+    assert rows["dae_variables"] == dae["variables"]
+    assert [bool(int(v)) for v in rows["dae_algebraic"]] == dae["algebraic"]
+    assert [int(v) for v in rows["dae_sizes"]] == [sz["ndae"], sum(dae["algebraic"])]
     assert [float(v) for v in rows["defaults"]] == [prm["default"] for prm in meta["parameters"]]
     if meta["initial_state"] is not None:
         assert [float(v) for v in rows["initial"]] == meta["initial_state"]
@@ -777,7 +785,7 @@ def test_header_abi_matches_the_metadata(model, tmp_path):
     h = model.generated.text(f"{name}.h")
     doc = h[:h.index("*/")]
     protos = re.findall(rf"^int ({name}_\w+)\(", h, re.M)
-    assert len(protos) == len(meta["functions"]) == 16
+    assert len(protos) == len(meta["functions"]) == 19
     assert sorted(protos) == sorted(f"{name}_{f}" for f in meta["functions"])
     for fn in protos:
         assert f" *   {fn}(" in doc, fn

@@ -345,6 +345,31 @@ int heat_conduction_two_bodies_residual_jac(double t, const double *y, const dou
     return heat_conduction_two_bodies_OK;
 }
 
+/* the DAE form: no entry of z is beyond the states' derivatives (NDAE = NY), so it
+   is the implicit residual itself */
+int heat_conduction_two_bodies_dae_residual(double t, const double *y, const double *yd, const double *p, double *r)
+{
+    return heat_conduction_two_bodies_residual(t, y, yd, p, r);
+}
+
+int heat_conduction_two_bodies_dae_residual_jac(double t, const double *y, const double *yd, const double *p,
+                             double *dFdY, double *dFdYd)
+{
+    return heat_conduction_two_bodies_residual_jac(t, y, yd, p, dFdY, dFdYd);
+}
+
+/* Y = y, Y' = f(t, y) */
+int heat_conduction_two_bodies_dae_init(double t, const double *y, const double *p, double *Y, double *Yd)
+{
+    int k;
+    const int status = heat_conduction_two_bodies_rhs(t, y, p, Yd);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    for (k = 0; k < heat_conduction_two_bodies_NY; ++k)
+        Y[k] = y[k];
+    return heat_conduction_two_bodies_OK;
+}
+
 int heat_conduction_two_bodies_socs_residual(double t, const double *q, const double *qd, const double *qdd,
                           const double *p, double *r)
 {

@@ -26,6 +26,9 @@
  *   heat_conduction_two_bodies_outputs(t, y, p, out): the Lagrangian's energy, then the spec's outputs
  *   heat_conduction_two_bodies_residual(t, y, yd, p, r): the implicit form G(t, y, y') = 0
  *   heat_conduction_two_bodies_residual_jac(t, y, yd, p, dGdy, dGdyd): dG/dy and dG/dy'
+ *   heat_conduction_two_bodies_dae_residual(t, Y, Yd, p, r): the DAE form F(t, Y, Y') = 0, index 1
+ *   heat_conduction_two_bodies_dae_residual_jac(t, Y, Yd, p, dFdY, dFdYd): dF/dY and dF/dY'
+ *   heat_conduction_two_bodies_dae_init(t, y, p, Y, Yd): the consistent (Y, Y') of a state y
  *   heat_conduction_two_bodies_socs_residual(t, q, qd, qdd, p, r): the original SOCS equations
  *   heat_conduction_two_bodies_socs_residual_jac(t, q, qd, qdd, p, dq, dqd, dqdd): their d/dq, d/dq', d/dq''
  *   heat_conduction_two_bodies_init(t, given, mask, p, y): a consistent state from partial initial values
@@ -68,6 +71,24 @@
  *                    rows u^(k)' - u^(k+1) of the chains and the rows of A(t, y) z - b(t, y),
  *                    with z read from yd; dG/dy and dG/dy' are NY*NY, row-major
  *                    (an implicit solver forms dG/dy + cj dG/dy'); no row is algebraic
+ *   Y[heat_conduction_two_bodies_NDAE], Yd[heat_conduction_two_bodies_NDAE]  the DAE form's variables Y = (y, w) and Y':
+ *                    the NY states, then the heat_conduction_two_bodies_NDAE_ALG entries of z that are no
+ *                    state's derivative (Lagrange multipliers, algebraic coordinates), in
+ *                    z's order (names: heat_conduction_two_bodies_DAE_VARIABLE_NAMES); r[heat_conduction_two_bodies_NDAE]: the
+ *                    chain rows Y'_r - Y_c, then the rows of A(t, y) [y'_highest ; w] -
+ *                    b(t, y) = 0 (the reduced, acceleration-level constraints and the
+ *                    multipliers as they are, not solved); dFdY and dFdYd are
+ *                    NDAE*NDAE, row-major; heat_conduction_two_bodies_DAE_ALGEBRAIC flags the w (their w'
+ *                    appears nowhere in F).  Here NDAE_ALG = 0: the DAE form is
+ *                    heat_conduction_two_bodies_residual itself (its rows "A yd - b"), and the functions
+ *                    call it (kept for a uniform ABI).
+ *                    Index 1: the matrix [dF/dY' on the columns of y | dF/dY on those
+ *                    of w] is, up to a permutation of rows and columns, diag(I, A(t, y))
+ *                    (I on the chain rows), nonsingular iff A is, which the ODE form
+ *                    needs anyway.  dae_init: Y[:NY] = y, w from the solve of A z = b
+ *                    that heat_conduction_two_bodies_rhs does, Y'[:NY] = f(t, y) and Y'[NY:] = 0 (an
+ *                    index-1 solver does not need w', e.g. IDA with the w as its
+ *                    algebraic components)
  *   q, qd, qdd[heat_conduction_two_bodies_NQ]  a point of the second-order jet, for the original SOCS
  *                    equations (projected Lagrange-d'Alembert + C_K), r[heat_conduction_two_bodies_NSOCS];
  *                    their Jacobians d/dq, d/dq', d/dq'' are NSOCS*NQ, row-major
@@ -129,6 +150,10 @@
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
  *   heat_conduction_two_bodies_socs_residual, heat_conduction_two_bodies_socs_residual_jac:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   heat_conduction_two_bodies_dae_residual, heat_conduction_two_bodies_dae_residual_jac:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   heat_conduction_two_bodies_dae_init:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
  *   heat_conduction_two_bodies_init:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE, ERR_INIT
  *   heat_conduction_two_bodies_init_work:
@@ -186,6 +211,9 @@
 #define heat_conduction_two_bodies_NSOCS 6
 #define heat_conduction_two_bodies_DOF 2
 #define heat_conduction_two_bodies_JAC_NNZ 4
+/* the DAE form: NDAE variables Y = (y, w), NDAE_ALG of them algebraic (the w) */
+#define heat_conduction_two_bodies_NDAE 2
+#define heat_conduction_two_bodies_NDAE_ALG 0
 /* work arrays of heat_conduction_two_bodies_init_work (doubles, ints); heat_conduction_two_bodies_init puts them on the stack */
 #define heat_conduction_two_bodies_INIT_NWORK 85
 #define heat_conduction_two_bodies_INIT_NIWORK 97
@@ -231,6 +259,11 @@
 #define heat_conduction_two_bodies_OUTPUT_NAMES { "lagrangian_energy", "energy", "entropy", "entropy_production", 0 }
 #define heat_conduction_two_bodies_INVARIANT_NAMES { 0 }
 #define heat_conduction_two_bodies_SOCS_RESIDUAL_NAMES { "energy_law_1", "entropy_law_1", "energy_law_2", "entropy_law_2", "energy_balance", "first_law_body_1", 0 }
+#define heat_conduction_two_bodies_DAE_VARIABLE_NAMES { "U_1", "U_2", 0 }
+
+/* per variable of the DAE form: 1 where it is algebraic (its derivative appears
+   nowhere in F: IDA's id vector is 1 - this), 0 for the states */
+#define heat_conduction_two_bodies_DAE_ALGEBRAIC { 0, 0 }
 
 /* structural nonzeros of df/dy, compressed sparse column (CSC) as heat_conduction_two_bodies_jac_sparse
    returns them: column c holds values[COLPTR[c]] .. values[COLPTR[c+1] - 1], in the
@@ -259,6 +292,10 @@ int heat_conduction_two_bodies_outputs(double t, const double *y, const double *
 int heat_conduction_two_bodies_residual(double t, const double *y, const double *yd, const double *p, double *r);
 int heat_conduction_two_bodies_residual_jac(double t, const double *y, const double *yd, const double *p,
                          double *dGdy, double *dGdyd);
+int heat_conduction_two_bodies_dae_residual(double t, const double *Y, const double *Yd, const double *p, double *r);
+int heat_conduction_two_bodies_dae_residual_jac(double t, const double *Y, const double *Yd, const double *p,
+                             double *dFdY, double *dFdYd);
+int heat_conduction_two_bodies_dae_init(double t, const double *y, const double *p, double *Y, double *Yd);
 int heat_conduction_two_bodies_socs_residual(double t, const double *q, const double *qd, const double *qdd,
                           const double *p, double *r);
 int heat_conduction_two_bodies_socs_residual_jac(double t, const double *q, const double *qd, const double *qdd,

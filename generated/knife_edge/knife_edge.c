@@ -539,6 +539,31 @@ int knife_edge_residual_jac(double t, const double *y, const double *yd, const d
     return knife_edge_OK;
 }
 
+/* the DAE form: no entry of z is beyond the states' derivatives (NDAE = NY), so it
+   is the implicit residual itself */
+int knife_edge_dae_residual(double t, const double *y, const double *yd, const double *p, double *r)
+{
+    return knife_edge_residual(t, y, yd, p, r);
+}
+
+int knife_edge_dae_residual_jac(double t, const double *y, const double *yd, const double *p,
+                             double *dFdY, double *dFdYd)
+{
+    return knife_edge_residual_jac(t, y, yd, p, dFdY, dFdYd);
+}
+
+/* Y = y, Y' = f(t, y) */
+int knife_edge_dae_init(double t, const double *y, const double *p, double *Y, double *Yd)
+{
+    int k;
+    const int status = knife_edge_rhs(t, y, p, Yd);
+    if (status != knife_edge_OK)
+        return status;
+    for (k = 0; k < knife_edge_NY; ++k)
+        Y[k] = y[k];
+    return knife_edge_OK;
+}
+
 int knife_edge_socs_residual(double t, const double *q, const double *qd, const double *qdd,
                           const double *p, double *r)
 {

@@ -26,6 +26,9 @@
  *   knife_edge_outputs(t, y, p, out): the Lagrangian's energy, then the spec's outputs
  *   knife_edge_residual(t, y, yd, p, r): the implicit form G(t, y, y') = 0
  *   knife_edge_residual_jac(t, y, yd, p, dGdy, dGdyd): dG/dy and dG/dy'
+ *   knife_edge_dae_residual(t, Y, Yd, p, r): the DAE form F(t, Y, Y') = 0, index 1
+ *   knife_edge_dae_residual_jac(t, Y, Yd, p, dFdY, dFdYd): dF/dY and dF/dY'
+ *   knife_edge_dae_init(t, y, p, Y, Yd): the consistent (Y, Y') of a state y
  *   knife_edge_socs_residual(t, q, qd, qdd, p, r): the original SOCS equations
  *   knife_edge_socs_residual_jac(t, q, qd, qdd, p, dq, dqd, dqdd): their d/dq, d/dq', d/dq''
  *   knife_edge_init(t, given, mask, p, y): a consistent state from partial initial values
@@ -68,6 +71,24 @@
  *                    rows u^(k)' - u^(k+1) of the chains and the rows of A(t, y) z - b(t, y),
  *                    with z read from yd; dG/dy and dG/dy' are NY*NY, row-major
  *                    (an implicit solver forms dG/dy + cj dG/dy'); no row is algebraic
+ *   Y[knife_edge_NDAE], Yd[knife_edge_NDAE]  the DAE form's variables Y = (y, w) and Y':
+ *                    the NY states, then the knife_edge_NDAE_ALG entries of z that are no
+ *                    state's derivative (Lagrange multipliers, algebraic coordinates), in
+ *                    z's order (names: knife_edge_DAE_VARIABLE_NAMES); r[knife_edge_NDAE]: the
+ *                    chain rows Y'_r - Y_c, then the rows of A(t, y) [y'_highest ; w] -
+ *                    b(t, y) = 0 (the reduced, acceleration-level constraints and the
+ *                    multipliers as they are, not solved); dFdY and dFdYd are
+ *                    NDAE*NDAE, row-major; knife_edge_DAE_ALGEBRAIC flags the w (their w'
+ *                    appears nowhere in F).  Here NDAE_ALG = 0: the DAE form is
+ *                    knife_edge_residual itself (its rows "A yd - b"), and the functions
+ *                    call it (kept for a uniform ABI).
+ *                    Index 1: the matrix [dF/dY' on the columns of y | dF/dY on those
+ *                    of w] is, up to a permutation of rows and columns, diag(I, A(t, y))
+ *                    (I on the chain rows), nonsingular iff A is, which the ODE form
+ *                    needs anyway.  dae_init: Y[:NY] = y, w from the solve of A z = b
+ *                    that knife_edge_rhs does, Y'[:NY] = f(t, y) and Y'[NY:] = 0 (an
+ *                    index-1 solver does not need w', e.g. IDA with the w as its
+ *                    algebraic components)
  *   q, qd, qdd[knife_edge_NQ]  a point of the second-order jet, for the original SOCS
  *                    equations (projected Lagrange-d'Alembert + C_K), r[knife_edge_NSOCS];
  *                    their Jacobians d/dq, d/dq', d/dq'' are NSOCS*NQ, row-major
@@ -127,6 +148,10 @@
  *       ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
  *   knife_edge_socs_residual, knife_edge_socs_residual_jac:
  *       ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   knife_edge_dae_residual, knife_edge_dae_residual_jac:
+ *       ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   knife_edge_dae_init:
+ *       ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_SINGULAR, ERR_NONFINITE
  *   knife_edge_init:
  *       ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_SINGULAR, ERR_NONFINITE, ERR_INIT
  *   knife_edge_init_work:
@@ -186,6 +211,9 @@
 #define knife_edge_NSOCS 3
 #define knife_edge_DOF 5
 #define knife_edge_JAC_NNZ 11
+/* the DAE form: NDAE variables Y = (y, w), NDAE_ALG of them algebraic (the w) */
+#define knife_edge_NDAE 6
+#define knife_edge_NDAE_ALG 0
 /* work arrays of knife_edge_init_work (doubles, ints); knife_edge_init puts them on the stack */
 #define knife_edge_INIT_NWORK 73
 #define knife_edge_INIT_NIWORK 64
@@ -230,6 +258,11 @@
 #define knife_edge_OUTPUT_NAMES { "lagrangian_energy", "energy", "speed", 0 }
 #define knife_edge_INVARIANT_NAMES { "no_slip", 0 }
 #define knife_edge_SOCS_RESIDUAL_NAMES { "glde[\316\264y]", "glde[\316\264theta]", "no_slip", 0 }
+#define knife_edge_DAE_VARIABLE_NAMES { "x", "x'", "y", "y'", "theta", "theta'", 0 }
+
+/* per variable of the DAE form: 1 where it is algebraic (its derivative appears
+   nowhere in F: IDA's id vector is 1 - this), 0 for the states */
+#define knife_edge_DAE_ALGEBRAIC { 0, 0, 0, 0, 0, 0 }
 
 /* structural nonzeros of df/dy, compressed sparse column (CSC) as knife_edge_jac_sparse
    returns them: column c holds values[COLPTR[c]] .. values[COLPTR[c+1] - 1], in the
@@ -258,6 +291,10 @@ int knife_edge_outputs(double t, const double *y, const double *p, double *out);
 int knife_edge_residual(double t, const double *y, const double *yd, const double *p, double *r);
 int knife_edge_residual_jac(double t, const double *y, const double *yd, const double *p,
                          double *dGdy, double *dGdyd);
+int knife_edge_dae_residual(double t, const double *Y, const double *Yd, const double *p, double *r);
+int knife_edge_dae_residual_jac(double t, const double *Y, const double *Yd, const double *p,
+                             double *dFdY, double *dFdYd);
+int knife_edge_dae_init(double t, const double *y, const double *p, double *Y, double *Yd);
 int knife_edge_socs_residual(double t, const double *q, const double *qd, const double *qdd,
                           const double *p, double *r);
 int knife_edge_socs_residual_jac(double t, const double *q, const double *qd, const double *qdd,

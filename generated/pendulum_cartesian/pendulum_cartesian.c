@@ -535,6 +535,31 @@ int pendulum_cartesian_residual_jac(double t, const double *y, const double *yd,
     return pendulum_cartesian_OK;
 }
 
+/* the DAE form: no entry of z is beyond the states' derivatives (NDAE = NY), so it
+   is the implicit residual itself */
+int pendulum_cartesian_dae_residual(double t, const double *y, const double *yd, const double *p, double *r)
+{
+    return pendulum_cartesian_residual(t, y, yd, p, r);
+}
+
+int pendulum_cartesian_dae_residual_jac(double t, const double *y, const double *yd, const double *p,
+                             double *dFdY, double *dFdYd)
+{
+    return pendulum_cartesian_residual_jac(t, y, yd, p, dFdY, dFdYd);
+}
+
+/* Y = y, Y' = f(t, y) */
+int pendulum_cartesian_dae_init(double t, const double *y, const double *p, double *Y, double *Yd)
+{
+    int k;
+    const int status = pendulum_cartesian_rhs(t, y, p, Yd);
+    if (status != pendulum_cartesian_OK)
+        return status;
+    for (k = 0; k < pendulum_cartesian_NY; ++k)
+        Y[k] = y[k];
+    return pendulum_cartesian_OK;
+}
+
 int pendulum_cartesian_socs_residual(double t, const double *q, const double *qd, const double *qdd,
                           const double *p, double *r)
 {

@@ -26,6 +26,9 @@
  *   pendulum_cartesian_outputs(t, y, p, out): the Lagrangian's energy, then the spec's outputs
  *   pendulum_cartesian_residual(t, y, yd, p, r): the implicit form G(t, y, y') = 0
  *   pendulum_cartesian_residual_jac(t, y, yd, p, dGdy, dGdyd): dG/dy and dG/dy'
+ *   pendulum_cartesian_dae_residual(t, Y, Yd, p, r): the DAE form F(t, Y, Y') = 0, index 1
+ *   pendulum_cartesian_dae_residual_jac(t, Y, Yd, p, dFdY, dFdYd): dF/dY and dF/dY'
+ *   pendulum_cartesian_dae_init(t, y, p, Y, Yd): the consistent (Y, Y') of a state y
  *   pendulum_cartesian_socs_residual(t, q, qd, qdd, p, r): the original SOCS equations
  *   pendulum_cartesian_socs_residual_jac(t, q, qd, qdd, p, dq, dqd, dqdd): their d/dq, d/dq', d/dq''
  *   pendulum_cartesian_init(t, given, mask, p, y): a consistent state from partial initial values
@@ -68,6 +71,24 @@
  *                    rows u^(k)' - u^(k+1) of the chains and the rows of A(t, y) z - b(t, y),
  *                    with z read from yd; dG/dy and dG/dy' are NY*NY, row-major
  *                    (an implicit solver forms dG/dy + cj dG/dy'); no row is algebraic
+ *   Y[pendulum_cartesian_NDAE], Yd[pendulum_cartesian_NDAE]  the DAE form's variables Y = (y, w) and Y':
+ *                    the NY states, then the pendulum_cartesian_NDAE_ALG entries of z that are no
+ *                    state's derivative (Lagrange multipliers, algebraic coordinates), in
+ *                    z's order (names: pendulum_cartesian_DAE_VARIABLE_NAMES); r[pendulum_cartesian_NDAE]: the
+ *                    chain rows Y'_r - Y_c, then the rows of A(t, y) [y'_highest ; w] -
+ *                    b(t, y) = 0 (the reduced, acceleration-level constraints and the
+ *                    multipliers as they are, not solved); dFdY and dFdYd are
+ *                    NDAE*NDAE, row-major; pendulum_cartesian_DAE_ALGEBRAIC flags the w (their w'
+ *                    appears nowhere in F).  Here NDAE_ALG = 0: the DAE form is
+ *                    pendulum_cartesian_residual itself (its rows "A yd - b"), and the functions
+ *                    call it (kept for a uniform ABI).
+ *                    Index 1: the matrix [dF/dY' on the columns of y | dF/dY on those
+ *                    of w] is, up to a permutation of rows and columns, diag(I, A(t, y))
+ *                    (I on the chain rows), nonsingular iff A is, which the ODE form
+ *                    needs anyway.  dae_init: Y[:NY] = y, w from the solve of A z = b
+ *                    that pendulum_cartesian_rhs does, Y'[:NY] = f(t, y) and Y'[NY:] = 0 (an
+ *                    index-1 solver does not need w', e.g. IDA with the w as its
+ *                    algebraic components)
  *   q, qd, qdd[pendulum_cartesian_NQ]  a point of the second-order jet, for the original SOCS
  *                    equations (projected Lagrange-d'Alembert + C_K), r[pendulum_cartesian_NSOCS];
  *                    their Jacobians d/dq, d/dq', d/dq'' are NSOCS*NQ, row-major
@@ -127,6 +148,10 @@
  *       ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
  *   pendulum_cartesian_socs_residual, pendulum_cartesian_socs_residual_jac:
  *       ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   pendulum_cartesian_dae_residual, pendulum_cartesian_dae_residual_jac:
+ *       ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   pendulum_cartesian_dae_init:
+ *       ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_SINGULAR, ERR_NONFINITE
  *   pendulum_cartesian_init:
  *       ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_SINGULAR, ERR_NONFINITE, ERR_INIT
  *   pendulum_cartesian_init_work:
@@ -185,6 +210,9 @@
 #define pendulum_cartesian_NSOCS 2
 #define pendulum_cartesian_DOF 2
 #define pendulum_cartesian_JAC_NNZ 10
+/* the DAE form: NDAE variables Y = (y, w), NDAE_ALG of them algebraic (the w) */
+#define pendulum_cartesian_NDAE 4
+#define pendulum_cartesian_NDAE_ALG 0
 /* work arrays of pendulum_cartesian_init_work (doubles, ints); pendulum_cartesian_init puts them on the stack */
 #define pendulum_cartesian_INIT_NWORK 70
 #define pendulum_cartesian_INIT_NIWORK 61
@@ -225,6 +253,11 @@
 #define pendulum_cartesian_OUTPUT_NAMES { "lagrangian_energy", "energy", 0 }
 #define pendulum_cartesian_INVARIANT_NAMES { "rod", "rod'", 0 }
 #define pendulum_cartesian_SOCS_RESIDUAL_NAMES { "glde[\316\264y]", "rod", 0 }
+#define pendulum_cartesian_DAE_VARIABLE_NAMES { "x", "x'", "y", "y'", 0 }
+
+/* per variable of the DAE form: 1 where it is algebraic (its derivative appears
+   nowhere in F: IDA's id vector is 1 - this), 0 for the states */
+#define pendulum_cartesian_DAE_ALGEBRAIC { 0, 0, 0, 0 }
 
 /* structural nonzeros of df/dy, compressed sparse column (CSC) as pendulum_cartesian_jac_sparse
    returns them: column c holds values[COLPTR[c]] .. values[COLPTR[c+1] - 1], in the
@@ -253,6 +286,10 @@ int pendulum_cartesian_outputs(double t, const double *y, const double *p, doubl
 int pendulum_cartesian_residual(double t, const double *y, const double *yd, const double *p, double *r);
 int pendulum_cartesian_residual_jac(double t, const double *y, const double *yd, const double *p,
                          double *dGdy, double *dGdyd);
+int pendulum_cartesian_dae_residual(double t, const double *Y, const double *Yd, const double *p, double *r);
+int pendulum_cartesian_dae_residual_jac(double t, const double *Y, const double *Yd, const double *p,
+                             double *dFdY, double *dFdYd);
+int pendulum_cartesian_dae_init(double t, const double *y, const double *p, double *Y, double *Yd);
 int pendulum_cartesian_socs_residual(double t, const double *q, const double *qd, const double *qdd,
                           const double *p, double *r);
 int pendulum_cartesian_socs_residual_jac(double t, const double *q, const double *qd, const double *qdd,

@@ -333,6 +333,31 @@ int piston_adiabatic_residual_jac(double t, const double *y, const double *yd, c
     return piston_adiabatic_OK;
 }
 
+/* the DAE form: no entry of z is beyond the states' derivatives (NDAE = NY), so it
+   is the implicit residual itself */
+int piston_adiabatic_dae_residual(double t, const double *y, const double *yd, const double *p, double *r)
+{
+    return piston_adiabatic_residual(t, y, yd, p, r);
+}
+
+int piston_adiabatic_dae_residual_jac(double t, const double *y, const double *yd, const double *p,
+                             double *dFdY, double *dFdYd)
+{
+    return piston_adiabatic_residual_jac(t, y, yd, p, dFdY, dFdYd);
+}
+
+/* Y = y, Y' = f(t, y) */
+int piston_adiabatic_dae_init(double t, const double *y, const double *p, double *Y, double *Yd)
+{
+    int k;
+    const int status = piston_adiabatic_rhs(t, y, p, Yd);
+    if (status != piston_adiabatic_OK)
+        return status;
+    for (k = 0; k < piston_adiabatic_NY; ++k)
+        Y[k] = y[k];
+    return piston_adiabatic_OK;
+}
+
 int piston_adiabatic_socs_residual(double t, const double *q, const double *qd, const double *qdd,
                           const double *p, double *r)
 {

@@ -24,6 +24,8 @@ NOUT = 4
 NINV = 0
 NSOCS = 6
 DOF = 3
+NDAE = 3
+NDAE_ALG = 0
 
 STATE_NAMES = ("x", "x'", "V", )
 HIGHEST_NAMES = ("x''", "V'", )
@@ -33,6 +35,8 @@ PARAMETER_NAMES = ("m", "g", "A", "alpha", "k", "N0", "R", "S0", )
 OUTPUT_NAMES = ("lagrangian_energy", "energy", "entropy", "geometry_defect", )
 INVARIANT_NAMES = ()
 SOCS_RESIDUAL_NAMES = ("glde[δx]", "gas_law", "internal_energy", "energy", "isentropic", "adiabat", )
+DAE_VARIABLE_NAMES = ("x", "x'", "V", )
+DAE_ALGEBRAIC = numpy.array([0, 0, 0], dtype=bool)
 
 # structural nonzeros of df/dy, compressed sparse column (as jac_sparse returns them)
 JAC_NNZ = 3
@@ -244,6 +248,16 @@ def _residual_jac(t, y, yd, p, status):
     return out
 
 
+# the DAE form: no entry of z is beyond the states' derivatives (NDAE = NY), so it is
+# the implicit residual itself
+_dae_residual, _dae_residual_jac = _residual, _residual_jac
+
+
+def _dae_init(t, y, p, status):
+    return numpy.concatenate([numpy.broadcast_to(y, (NY, status.shape[0])),
+                              _rhs(t, y, p, status)])
+
+
 def _socs_residual(t, q, qd, qdd, p, status):
     out = numpy.empty((NSOCS, status.shape[0]))
     tmp0 = p[1]*p[0]
@@ -404,6 +418,25 @@ def residual_jac(t, y, yd, p=None, *, with_status=False):
     res = _call("residual_jac", _residual_jac, _domain, t, [("y", y, NY), ("yd", yd, NY)], p,
                 with_status)
     return _split(res, with_status, NY, NY)
+
+
+def dae_residual(t, Y, Yd, p=None, *, with_status=False):
+    """F(t, Y, Y') of the DAE form, Y = (y, w): (NDAE,) or (NDAE, N)."""
+    return _call("dae_residual", _dae_residual, _domain, t, [("Y", Y, NDAE), ("Yd", Yd, NDAE)],
+                 p, with_status)
+
+
+def dae_residual_jac(t, Y, Yd, p=None, *, with_status=False):
+    """(dF/dY, dF/dY'), each of shape (NDAE, NDAE) or (NDAE, NDAE, N)."""
+    res = _call("dae_residual_jac", _dae_residual_jac, _domain, t,
+                [("Y", Y, NDAE), ("Yd", Yd, NDAE)], p, with_status)
+    return _split(res, with_status, NDAE, NDAE)
+
+
+def dae_init(t, y, p=None, *, with_status=False):
+    """(Y, Y'): the consistent DAE variables of the state y (w' is 0: not needed)."""
+    res = _call("dae_init", _dae_init, _domain, t, [("y", y, NY)], p, with_status)
+    return _split(res, with_status, NDAE, NDAE)
 
 
 def socs_residual(t, q, qd, qdd, p=None, *, with_status=False):

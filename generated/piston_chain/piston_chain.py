@@ -24,6 +24,8 @@ NOUT = 5
 NINV = 0
 NSOCS = 27
 DOF = 12
+NDAE = 12
+NDAE_ALG = 0
 
 STATE_NAMES = ("x_1", "x_1'", "x_2", "x_2'", "x_3", "x_3'", "U_1", "U_c_1", "U_2", "U_c_2", "U_3", "U_c_3", )
 HIGHEST_NAMES = ("x_1''", "x_2''", "x_3''", "U_1'", "U_c_1'", "U_2'", "U_c_2'", "U_3'", "U_c_3'", )
@@ -33,6 +35,8 @@ PARAMETER_NAMES = ("g", "m", "kappa", "kappa_n", "mu", "nu", "N0", "R", "alpha",
 OUTPUT_NAMES = ("lagrangian_energy", "energy", "entropy", "entropy_production", "heat_1_to_2", )
 INVARIANT_NAMES = ()
 SOCS_RESIDUAL_NAMES = ("glde[δx_1]", "glde[δx_2]", "glde[δx_3]", "gas_law_1", "internal_energy_1", "geometry_1", "entropy_1", "container_energy_1", "container_entropy_1", "fourier_1", "energy_1", "gas_law_2", "internal_energy_2", "geometry_2", "entropy_2", "container_energy_2", "container_entropy_2", "fourier_2", "energy_2", "gas_law_3", "internal_energy_3", "geometry_3", "entropy_3", "container_energy_3", "container_entropy_3", "fourier_3", "energy_3", )
+DAE_VARIABLE_NAMES = ("x_1", "x_1'", "x_2", "x_2'", "x_3", "x_3'", "U_1", "U_c_1", "U_2", "U_c_2", "U_3", "U_c_3", )
+DAE_ALGEBRAIC = numpy.array([0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0], dtype=bool)
 
 # structural nonzeros of df/dy, compressed sparse column (as jac_sparse returns them)
 JAC_NNZ = 37
@@ -668,6 +672,16 @@ def _residual_jac(t, y, yd, p, status):
     return out
 
 
+# the DAE form: no entry of z is beyond the states' derivatives (NDAE = NY), so it is
+# the implicit residual itself
+_dae_residual, _dae_residual_jac = _residual, _residual_jac
+
+
+def _dae_init(t, y, p, status):
+    return numpy.concatenate([numpy.broadcast_to(y, (NY, status.shape[0])),
+                              _rhs(t, y, p, status)])
+
+
 def _socs_residual(t, q, qd, qdd, p, status):
     out = numpy.empty((NSOCS, status.shape[0]))
     tmp0 = p[0]*p[1]
@@ -1057,6 +1071,25 @@ def residual_jac(t, y, yd, p=None, *, with_status=False):
     res = _call("residual_jac", _residual_jac, _domain, t, [("y", y, NY), ("yd", yd, NY)], p,
                 with_status)
     return _split(res, with_status, NY, NY)
+
+
+def dae_residual(t, Y, Yd, p=None, *, with_status=False):
+    """F(t, Y, Y') of the DAE form, Y = (y, w): (NDAE,) or (NDAE, N)."""
+    return _call("dae_residual", _dae_residual, _domain, t, [("Y", Y, NDAE), ("Yd", Yd, NDAE)],
+                 p, with_status)
+
+
+def dae_residual_jac(t, Y, Yd, p=None, *, with_status=False):
+    """(dF/dY, dF/dY'), each of shape (NDAE, NDAE) or (NDAE, NDAE, N)."""
+    res = _call("dae_residual_jac", _dae_residual_jac, _domain, t,
+                [("Y", Y, NDAE), ("Yd", Yd, NDAE)], p, with_status)
+    return _split(res, with_status, NDAE, NDAE)
+
+
+def dae_init(t, y, p=None, *, with_status=False):
+    """(Y, Y'): the consistent DAE variables of the state y (w' is 0: not needed)."""
+    res = _call("dae_init", _dae_init, _domain, t, [("y", y, NY)], p, with_status)
+    return _split(res, with_status, NDAE, NDAE)
 
 
 def socs_residual(t, q, qd, qdd, p=None, *, with_status=False):

@@ -494,6 +494,31 @@ int piston_dissipative_bath_residual_jac(double t, const double *y, const double
     return piston_dissipative_bath_OK;
 }
 
+/* the DAE form: no entry of z is beyond the states' derivatives (NDAE = NY), so it
+   is the implicit residual itself */
+int piston_dissipative_bath_dae_residual(double t, const double *y, const double *yd, const double *p, double *r)
+{
+    return piston_dissipative_bath_residual(t, y, yd, p, r);
+}
+
+int piston_dissipative_bath_dae_residual_jac(double t, const double *y, const double *yd, const double *p,
+                             double *dFdY, double *dFdYd)
+{
+    return piston_dissipative_bath_residual_jac(t, y, yd, p, dFdY, dFdYd);
+}
+
+/* Y = y, Y' = f(t, y) */
+int piston_dissipative_bath_dae_init(double t, const double *y, const double *p, double *Y, double *Yd)
+{
+    int k;
+    const int status = piston_dissipative_bath_rhs(t, y, p, Yd);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    for (k = 0; k < piston_dissipative_bath_NY; ++k)
+        Y[k] = y[k];
+    return piston_dissipative_bath_OK;
+}
+
 int piston_dissipative_bath_socs_residual(double t, const double *q, const double *qd, const double *qdd,
                           const double *p, double *r)
 {

@@ -26,6 +26,9 @@
  *   piston_dissipative_physical_outputs(t, y, p, out): the Lagrangian's energy, then the spec's outputs
  *   piston_dissipative_physical_residual(t, y, yd, p, r): the implicit form G(t, y, y') = 0
  *   piston_dissipative_physical_residual_jac(t, y, yd, p, dGdy, dGdyd): dG/dy and dG/dy'
+ *   piston_dissipative_physical_dae_residual(t, Y, Yd, p, r): the DAE form F(t, Y, Y') = 0, index 1
+ *   piston_dissipative_physical_dae_residual_jac(t, Y, Yd, p, dFdY, dFdYd): dF/dY and dF/dY'
+ *   piston_dissipative_physical_dae_init(t, y, p, Y, Yd): the consistent (Y, Y') of a state y
  *   piston_dissipative_physical_socs_residual(t, q, qd, qdd, p, r): the original SOCS equations
  *   piston_dissipative_physical_socs_residual_jac(t, q, qd, qdd, p, dq, dqd, dqdd): their d/dq, d/dq', d/dq''
  *   piston_dissipative_physical_init(t, given, mask, p, y): a consistent state from partial initial values
@@ -68,6 +71,24 @@
  *                    rows u^(k)' - u^(k+1) of the chains and the rows of A(t, y) z - b(t, y),
  *                    with z read from yd; dG/dy and dG/dy' are NY*NY, row-major
  *                    (an implicit solver forms dG/dy + cj dG/dy'); no row is algebraic
+ *   Y[piston_dissipative_physical_NDAE], Yd[piston_dissipative_physical_NDAE]  the DAE form's variables Y = (y, w) and Y':
+ *                    the NY states, then the piston_dissipative_physical_NDAE_ALG entries of z that are no
+ *                    state's derivative (Lagrange multipliers, algebraic coordinates), in
+ *                    z's order (names: piston_dissipative_physical_DAE_VARIABLE_NAMES); r[piston_dissipative_physical_NDAE]: the
+ *                    chain rows Y'_r - Y_c, then the rows of A(t, y) [y'_highest ; w] -
+ *                    b(t, y) = 0 (the reduced, acceleration-level constraints and the
+ *                    multipliers as they are, not solved); dFdY and dFdYd are
+ *                    NDAE*NDAE, row-major; piston_dissipative_physical_DAE_ALGEBRAIC flags the w (their w'
+ *                    appears nowhere in F).  Here NDAE_ALG = 0: the DAE form is
+ *                    piston_dissipative_physical_residual itself (its rows "A yd - b"), and the functions
+ *                    call it (kept for a uniform ABI).
+ *                    Index 1: the matrix [dF/dY' on the columns of y | dF/dY on those
+ *                    of w] is, up to a permutation of rows and columns, diag(I, A(t, y))
+ *                    (I on the chain rows), nonsingular iff A is, which the ODE form
+ *                    needs anyway.  dae_init: Y[:NY] = y, w from the solve of A z = b
+ *                    that piston_dissipative_physical_rhs does, Y'[:NY] = f(t, y) and Y'[NY:] = 0 (an
+ *                    index-1 solver does not need w', e.g. IDA with the w as its
+ *                    algebraic components)
  *   q, qd, qdd[piston_dissipative_physical_NQ]  a point of the second-order jet, for the original SOCS
  *                    equations (projected Lagrange-d'Alembert + C_K), r[piston_dissipative_physical_NSOCS];
  *                    their Jacobians d/dq, d/dq', d/dq'' are NSOCS*NQ, row-major
@@ -128,6 +149,10 @@
  *   piston_dissipative_physical_residual, piston_dissipative_physical_residual_jac:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
  *   piston_dissipative_physical_socs_residual, piston_dissipative_physical_socs_residual_jac:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   piston_dissipative_physical_dae_residual, piston_dissipative_physical_dae_residual_jac:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   piston_dissipative_physical_dae_init:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
  *   piston_dissipative_physical_init:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE, ERR_INIT
@@ -199,6 +224,9 @@
 #define piston_dissipative_physical_NSOCS 9
 #define piston_dissipative_physical_DOF 4
 #define piston_dissipative_physical_JAC_NNZ 12
+/* the DAE form: NDAE variables Y = (y, w), NDAE_ALG of them algebraic (the w) */
+#define piston_dissipative_physical_NDAE 4
+#define piston_dissipative_physical_NDAE_ALG 0
 /* work arrays of piston_dissipative_physical_init_work (doubles, ints); piston_dissipative_physical_init puts them on the stack */
 #define piston_dissipative_physical_INIT_NWORK 176
 #define piston_dissipative_physical_INIT_NIWORK 213
@@ -263,6 +291,11 @@
 #define piston_dissipative_physical_OUTPUT_NAMES { "lagrangian_energy", "energy", "entropy", "entropy_gas", "entropy_container", "entropy_production", 0 }
 #define piston_dissipative_physical_INVARIANT_NAMES { 0 }
 #define piston_dissipative_physical_SOCS_RESIDUAL_NAMES { "glde[\316\264x]", "gas_law", "internal_energy", "entropy_law", "container_fundamental", "container_temperature", "geometry", "energy_balance", "first_law_gas", 0 }
+#define piston_dissipative_physical_DAE_VARIABLE_NAMES { "x", "x'", "U", "S_c", 0 }
+
+/* per variable of the DAE form: 1 where it is algebraic (its derivative appears
+   nowhere in F: IDA's id vector is 1 - this), 0 for the states */
+#define piston_dissipative_physical_DAE_ALGEBRAIC { 0, 0, 0, 0 }
 
 /* structural nonzeros of df/dy, compressed sparse column (CSC) as piston_dissipative_physical_jac_sparse
    returns them: column c holds values[COLPTR[c]] .. values[COLPTR[c+1] - 1], in the
@@ -291,6 +324,10 @@ int piston_dissipative_physical_outputs(double t, const double *y, const double 
 int piston_dissipative_physical_residual(double t, const double *y, const double *yd, const double *p, double *r);
 int piston_dissipative_physical_residual_jac(double t, const double *y, const double *yd, const double *p,
                          double *dGdy, double *dGdyd);
+int piston_dissipative_physical_dae_residual(double t, const double *Y, const double *Yd, const double *p, double *r);
+int piston_dissipative_physical_dae_residual_jac(double t, const double *Y, const double *Yd, const double *p,
+                             double *dFdY, double *dFdYd);
+int piston_dissipative_physical_dae_init(double t, const double *y, const double *p, double *Y, double *Yd);
 int piston_dissipative_physical_socs_residual(double t, const double *q, const double *qd, const double *qdd,
                           const double *p, double *r);
 int piston_dissipative_physical_socs_residual_jac(double t, const double *q, const double *qd, const double *qdd,

@@ -325,6 +325,31 @@ int piston_isothermal_residual_jac(double t, const double *y, const double *yd, 
     return piston_isothermal_OK;
 }
 
+/* the DAE form: no entry of z is beyond the states' derivatives (NDAE = NY), so it
+   is the implicit residual itself */
+int piston_isothermal_dae_residual(double t, const double *y, const double *yd, const double *p, double *r)
+{
+    return piston_isothermal_residual(t, y, yd, p, r);
+}
+
+int piston_isothermal_dae_residual_jac(double t, const double *y, const double *yd, const double *p,
+                             double *dFdY, double *dFdYd)
+{
+    return piston_isothermal_residual_jac(t, y, yd, p, dFdY, dFdYd);
+}
+
+/* Y = y, Y' = f(t, y) */
+int piston_isothermal_dae_init(double t, const double *y, const double *p, double *Y, double *Yd)
+{
+    int k;
+    const int status = piston_isothermal_rhs(t, y, p, Yd);
+    if (status != piston_isothermal_OK)
+        return status;
+    for (k = 0; k < piston_isothermal_NY; ++k)
+        Y[k] = y[k];
+    return piston_isothermal_OK;
+}
+
 int piston_isothermal_socs_residual(double t, const double *q, const double *qd, const double *qdd,
                           const double *p, double *r)
 {

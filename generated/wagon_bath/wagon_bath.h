@@ -26,6 +26,9 @@
  *   wagon_bath_outputs(t, y, p, out): the Lagrangian's energy, then the spec's outputs
  *   wagon_bath_residual(t, y, yd, p, r): the implicit form G(t, y, y') = 0
  *   wagon_bath_residual_jac(t, y, yd, p, dGdy, dGdyd): dG/dy and dG/dy'
+ *   wagon_bath_dae_residual(t, Y, Yd, p, r): the DAE form F(t, Y, Y') = 0, index 1
+ *   wagon_bath_dae_residual_jac(t, Y, Yd, p, dFdY, dFdYd): dF/dY and dF/dY'
+ *   wagon_bath_dae_init(t, y, p, Y, Yd): the consistent (Y, Y') of a state y
  *   wagon_bath_socs_residual(t, q, qd, qdd, p, r): the original SOCS equations
  *   wagon_bath_socs_residual_jac(t, q, qd, qdd, p, dq, dqd, dqdd): their d/dq, d/dq', d/dq''
  *   wagon_bath_init(t, given, mask, p, y): a consistent state from partial initial values
@@ -68,6 +71,24 @@
  *                    rows u^(k)' - u^(k+1) of the chains and the rows of A(t, y) z - b(t, y),
  *                    with z read from yd; dG/dy and dG/dy' are NY*NY, row-major
  *                    (an implicit solver forms dG/dy + cj dG/dy'); no row is algebraic
+ *   Y[wagon_bath_NDAE], Yd[wagon_bath_NDAE]  the DAE form's variables Y = (y, w) and Y':
+ *                    the NY states, then the wagon_bath_NDAE_ALG entries of z that are no
+ *                    state's derivative (Lagrange multipliers, algebraic coordinates), in
+ *                    z's order (names: wagon_bath_DAE_VARIABLE_NAMES); r[wagon_bath_NDAE]: the
+ *                    chain rows Y'_r - Y_c, then the rows of A(t, y) [y'_highest ; w] -
+ *                    b(t, y) = 0 (the reduced, acceleration-level constraints and the
+ *                    multipliers as they are, not solved); dFdY and dFdYd are
+ *                    NDAE*NDAE, row-major; wagon_bath_DAE_ALGEBRAIC flags the w (their w'
+ *                    appears nowhere in F).  Here NDAE_ALG = 0: the DAE form is
+ *                    wagon_bath_residual itself (its rows "A yd - b"), and the functions
+ *                    call it (kept for a uniform ABI).
+ *                    Index 1: the matrix [dF/dY' on the columns of y | dF/dY on those
+ *                    of w] is, up to a permutation of rows and columns, diag(I, A(t, y))
+ *                    (I on the chain rows), nonsingular iff A is, which the ODE form
+ *                    needs anyway.  dae_init: Y[:NY] = y, w from the solve of A z = b
+ *                    that wagon_bath_rhs does, Y'[:NY] = f(t, y) and Y'[NY:] = 0 (an
+ *                    index-1 solver does not need w', e.g. IDA with the w as its
+ *                    algebraic components)
  *   q, qd, qdd[wagon_bath_NQ]  a point of the second-order jet, for the original SOCS
  *                    equations (projected Lagrange-d'Alembert + C_K), r[wagon_bath_NSOCS];
  *                    their Jacobians d/dq, d/dq', d/dq'' are NSOCS*NQ, row-major
@@ -128,6 +149,10 @@
  *   wagon_bath_residual, wagon_bath_residual_jac:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
  *   wagon_bath_socs_residual, wagon_bath_socs_residual_jac:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   wagon_bath_dae_residual, wagon_bath_dae_residual_jac:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   wagon_bath_dae_init:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
  *   wagon_bath_init:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE, ERR_INIT
@@ -190,6 +215,9 @@
 #define wagon_bath_NSOCS 4
 #define wagon_bath_DOF 3
 #define wagon_bath_JAC_NNZ 4
+/* the DAE form: NDAE variables Y = (y, w), NDAE_ALG of them algebraic (the w) */
+#define wagon_bath_NDAE 3
+#define wagon_bath_NDAE_ALG 0
 /* work arrays of wagon_bath_init_work (doubles, ints); wagon_bath_init puts them on the stack */
 #define wagon_bath_INIT_NWORK 61
 #define wagon_bath_INIT_NIWORK 66
@@ -238,6 +266,11 @@
 #define wagon_bath_OUTPUT_NAMES { "lagrangian_energy", "energy", "entropy", "heat_rate", "entropy_production", 0 }
 #define wagon_bath_INVARIANT_NAMES { 0 }
 #define wagon_bath_SOCS_RESIDUAL_NAMES { "glde[\316\264x]", "internal_energy", "entropy", "fourier", 0 }
+#define wagon_bath_DAE_VARIABLE_NAMES { "x", "x'", "U", 0 }
+
+/* per variable of the DAE form: 1 where it is algebraic (its derivative appears
+   nowhere in F: IDA's id vector is 1 - this), 0 for the states */
+#define wagon_bath_DAE_ALGEBRAIC { 0, 0, 0 }
 
 /* structural nonzeros of df/dy, compressed sparse column (CSC) as wagon_bath_jac_sparse
    returns them: column c holds values[COLPTR[c]] .. values[COLPTR[c+1] - 1], in the
@@ -266,6 +299,10 @@ int wagon_bath_outputs(double t, const double *y, const double *p, double *out);
 int wagon_bath_residual(double t, const double *y, const double *yd, const double *p, double *r);
 int wagon_bath_residual_jac(double t, const double *y, const double *yd, const double *p,
                          double *dGdy, double *dGdyd);
+int wagon_bath_dae_residual(double t, const double *Y, const double *Yd, const double *p, double *r);
+int wagon_bath_dae_residual_jac(double t, const double *Y, const double *Yd, const double *p,
+                             double *dFdY, double *dFdYd);
+int wagon_bath_dae_init(double t, const double *y, const double *p, double *Y, double *Yd);
 int wagon_bath_socs_residual(double t, const double *q, const double *qd, const double *qdd,
                           const double *p, double *r);
 int wagon_bath_socs_residual_jac(double t, const double *q, const double *qd, const double *qdd,

@@ -320,6 +320,31 @@ int wagon_isolated_residual_jac(double t, const double *y, const double *yd, con
     return wagon_isolated_OK;
 }
 
+/* the DAE form: no entry of z is beyond the states' derivatives (NDAE = NY), so it
+   is the implicit residual itself */
+int wagon_isolated_dae_residual(double t, const double *y, const double *yd, const double *p, double *r)
+{
+    return wagon_isolated_residual(t, y, yd, p, r);
+}
+
+int wagon_isolated_dae_residual_jac(double t, const double *y, const double *yd, const double *p,
+                             double *dFdY, double *dFdYd)
+{
+    return wagon_isolated_residual_jac(t, y, yd, p, dFdY, dFdYd);
+}
+
+/* Y = y, Y' = f(t, y) */
+int wagon_isolated_dae_init(double t, const double *y, const double *p, double *Y, double *Yd)
+{
+    int k;
+    const int status = wagon_isolated_rhs(t, y, p, Yd);
+    if (status != wagon_isolated_OK)
+        return status;
+    for (k = 0; k < wagon_isolated_NY; ++k)
+        Y[k] = y[k];
+    return wagon_isolated_OK;
+}
+
 int wagon_isolated_socs_residual(double t, const double *q, const double *qd, const double *qdd,
                           const double *p, double *r)
 {

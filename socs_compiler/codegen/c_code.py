@@ -18,6 +18,7 @@ from ..analysis.block_solve import BlockSolve
 from ..symbolic.cell_shapes import parse_element
 from .c_formatter import CFormatter
 from .cell_loops import cell_checks, check_runs, find_runs, find_sequence_runs, fuse_runs, split_sums
+from .dae_form import build_dae_form, dae_c_context
 from .escape import c_comment, c_string
 from .expression_ir import Accessors, Assignment, Block, Check, build_block
 from .functions import Functions, Layout, numeric_blocks, phase_accessors
@@ -418,5 +419,9 @@ def c_context(fns: Functions, layout: Layout, prefix: str, names: dict, normal: 
     # NAME_init puts work (doubles) and iwork (ints) on the stack below the limit
     ctx["init_on_stack"] = (ctx["init_nwork"] + (normal_tables["init_niwork"] + 1) // 2
                             <= INIT_STACK_DOUBLES)
+    # the DAE form's bodies (none where NW = 0), printed after the others for the same reason
+    dae = build_dae_form(fns, layout)
+    ctx.update(dae_c_context(dae, fns, body))
+    ctx["dae_names_c"] = [c_string(s) for s in dae.names]
     ctx["c_helpers"] = body.helpers           # complete only now: every body is printed
     return ctx

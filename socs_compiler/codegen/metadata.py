@@ -45,7 +45,7 @@ def model_metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
         "sizes": {"ny": ny, "nz": ctx["nz"], "nq": ctx["nq"], "np": ctx["np"],
                   "nout": ctx["nout"], "ninv": ctx["ninv"], "nsocs": ctx["nsocs"],
                   "init_nwork": ctx["init_nwork"], "init_niwork": ctx["init_niwork"],
-                  "project_nwork": ctx["project_nwork"]},
+                  "project_nwork": ctx["project_nwork"], "ndae": ctx["ndae"]},
         "states": [{"name": str(s), "coordinate": n, "order": k}
                    for s, (n, k) in zip(eom.states, map(jet.split, eom.states))],
         "highest_derivatives": [str(s) for s in eom.highest],
@@ -87,6 +87,11 @@ def model_metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
             "rows": ["chain" if r in chain_rows else "A yd - b" for r in range(ny)],
             "algebraic": [False] * ny,
             "index": 0 if ny else None},
+        # the DAE form (NAME_dae_residual): Y = (y, w), the w algebraic, index 1 where A is
+        # nonsingular (as the ODE form needs)
+        "dae_residual": {"variables": ctx["dae_names"],
+                         "algebraic": [bool(a) for a in ctx["dae_algebraic"]],
+                         "index": 1},
         "names": {"states": [str(s) for s in eom.states], "coordinates": list(eom.jet.names),
                   "velocities": ctx["vel_names"], "parameters": [p.name for p in socs.parameters],
                   "outputs": [n for n, _, _ in outputs],
@@ -95,7 +100,8 @@ def model_metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
                   "socs_residual": [e.label for e in eom.socs_residual]},
         "functions": ["rhs", "jac", "jac_sparse", "jac_p", "coordinates", "invariants",
                       "invariants_jac", "outputs", "residual", "residual_jac", "socs_residual",
-                      "socs_residual_jac", "init", "init_work", "project", "project_work"],
+                      "socs_residual_jac", "dae_residual", "dae_residual_jac", "dae_init", "init",
+                      "init_work", "project", "project_work"],
     }
     units = unit_table(socs)
     if units is not None:           # a model without units keeps its NAME.json as it was

@@ -15,6 +15,7 @@ import sympy as sp
 
 from ..diagnostics import working_on
 from .cell_loops import Run, Slot, cell_checks, check_runs, find_runs, split_sums
+from .dae_form import build_dae_form, dae_numpy_context
 from .expression_ir import Accessors, Block, build_block
 from .functions import Functions, Layout, phase_accessors
 from .numpy_formatter import NumpyFormatter
@@ -177,6 +178,10 @@ def numpy_context(fns: Functions, layout: Layout, *, roll_cells: bool) -> dict:
     ctx["py_invariants_jac"] = body.lines(fns.invariants_jac,
                                           lambda k: f"out[{ii[k] // ny}, {ii[k] % ny}]",
                                           ("out", lambda k: ii[k]))
+    # the DAE form's bodies (none where NW = 0), printed last for the same reason
+    dae = build_dae_form(fns, layout)
+    ctx.update(dae_numpy_context(dae, fns, body))
+    ctx["dae_names"] = list(dae.names)
     ctx["py_names"] = lambda names: "(" + "".join(json.dumps(n, ensure_ascii=False) + ", "
                                                   for n in names) + ")"
     return ctx

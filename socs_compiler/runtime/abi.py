@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 FUNCTIONS = ("rhs", "jac", "jac_sparse", "jac_p", "coordinates", "invariants", "invariants_jac",
-             "outputs", "residual", "residual_jac", "socs_residual", "socs_residual_jac", "init",
+             "outputs", "residual", "residual_jac", "socs_residual", "socs_residual_jac",
+             "dae_residual", "dae_residual_jac", "dae_init", "init",
              "project")
 # the generated functions but init: their input arrays (label, size) between t and p, and the
 # shapes of their results, sizes named as in NAME.json's "sizes" (and "nnz", the Jacobian's
@@ -22,6 +23,9 @@ SIGNATURES = {
     "socs_residual": ((("q", "nq"), ("qd", "nq"), ("qdd", "nq")), (("nsocs",),)),
     "socs_residual_jac": ((("q", "nq"), ("qd", "nq"), ("qdd", "nq")),
                           (("nsocs", "nq"), ("nsocs", "nq"), ("nsocs", "nq"))),
+    "dae_residual": ((("Y", "ndae"), ("Yd", "ndae")), (("ndae",),)),
+    "dae_residual_jac": ((("Y", "ndae"), ("Yd", "ndae")), (("ndae", "ndae"), ("ndae", "ndae"))),
+    "dae_init": ((("y", "ny"),), (("ndae",), ("ndae",))),
     "project": ((("y", "ny"),), (("ny",),)),
 }
 
@@ -60,5 +64,8 @@ DOCS = {
     "residual_jac": "(dG/dy, dG/dy').",
     "socs_residual": "The original SOCS equations at a point of the second-order jet.",
     "socs_residual_jac": "(d/dq, d/dq', d/dq'') of socs_residual.",
+    "dae_residual": "F(t, Y, Y') of the DAE form, Y = (y, w).",
+    "dae_residual_jac": "(dF/dY, dF/dY') of the DAE form.",
+    "dae_init": "(Y, Y'): the consistent DAE variables of a state y.",
     "project": "The state nearest to y on the invariants' manifold (r = 0).",
 }

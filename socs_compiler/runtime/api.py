@@ -307,6 +307,21 @@ class CompiledModel:
         return self._call("residual_jac", t, [("y", y, self.ny), ("yd", yd, self.ny)], p,
                           with_status, 2)
 
+    def dae_residual(self, t, Y, Yd, p=None, *, with_status=False):
+        """F(t, Y, Y') of the DAE form: Y = (y, w), w the entries of z that are no state's
+        derivative (``meta["dae_residual"]`` names them and flags the algebraic ones)."""
+        n = self._sizes["ndae"]
+        return self._call("dae_residual", t, [("Y", Y, n), ("Yd", Yd, n)], p, with_status, 1)
+
+    def dae_residual_jac(self, t, Y, Yd, p=None, *, with_status=False):
+        """(dF/dY, dF/dY') of the DAE form, each (ndae, ndae)."""
+        n = self._sizes["ndae"]
+        return self._call("dae_residual_jac", t, [("Y", Y, n), ("Yd", Yd, n)], p, with_status, 2)
+
+    def dae_init(self, t, y, p=None, *, with_status=False):
+        """(Y, Y'): the consistent DAE variables of the state ``y`` (w' is returned as 0)."""
+        return self._call("dae_init", t, [("y", y, self.ny)], p, with_status, 2)
+
     def socs_residual(self, t, q, qd, qdd, p=None, *, with_status=False):
         """The original SOCS equations at a point of the second-order jet."""
         return self._call("socs_residual", t, [("q", q, self.nq), ("qd", qd, self.nq),
