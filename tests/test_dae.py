@@ -53,6 +53,12 @@ def test_sizes_and_flags(models):
     assert dae["algebraic"] == [False] * c.ny + [True] * nw
     assert dae["index"] == 1
     assert dae["variables"][:c.ny] == list(c.state_names)
+    rows = dae["rows"]            # chain rows, then one per row of A z = b
+    assert len(rows) == c.ny + nw
+    assert sum(r == "chain" for r in rows) == c.ny + nw - c.nz
+    assert len({r for r in rows if r.startswith("A z - b: ")}) == c.nz
+    assert [r == "chain" for r in rows[:c.ny]] == \
+        [r == "chain" for r in meta["implicit_residual"]["rows"]]
     w_names = [z for z in meta["highest_derivatives"] if z in dae["variables"][c.ny:]]
     assert w_names == dae["variables"][c.ny:]          # in z's order
 

@@ -77,7 +77,10 @@
  *                    z's order (names: heat_conduction_two_bodies_DAE_VARIABLE_NAMES); r[heat_conduction_two_bodies_NDAE]: the
  *                    chain rows Y'_r - Y_c, then the rows of A(t, y) [y'_highest ; w] -
  *                    b(t, y) = 0 (the reduced, acceleration-level constraints and the
- *                    multipliers as they are, not solved); dFdY and dFdYd are
+ *                    multipliers as they are, not solved): rows 0..NY-1 are laid out as in
+ *                    heat_conduction_two_bodies_residual (a chain row at its state, rows 0, 1, .. of A z = b at the
+ *                    states of the highest derivatives, ascending), the rest of A z = b's
+ *                    rows follow at NY, NY+1, .. (the rows below); dFdY and dFdYd are
  *                    NDAE*NDAE, row-major; heat_conduction_two_bodies_DAE_ALGEBRAIC flags the w (their w'
  *                    appears nowhere in F).  Here NDAE_ALG = 0: the DAE form is
  *                    heat_conduction_two_bodies_residual itself (its rows "A yd - b"), and the functions
@@ -89,6 +92,10 @@
  *                    that heat_conduction_two_bodies_rhs does, Y'[:NY] = f(t, y) and Y'[NY:] = 0 (an
  *                    index-1 solver does not need w', e.g. IDA with the w as its
  *                    algebraic components)
+ *                    Rows of F (heat_conduction_two_bodies.json's dae_residual.rows; "A z - b: g''" is the
+ *                    row of A z = b of equation g, differentiated twice):
+ *                      r[0]: A z - b: energy_balance
+ *                      r[1]: A z - b: first_law_body_1
  *   q, qd, qdd[heat_conduction_two_bodies_NQ]  a point of the second-order jet, for the original SOCS
  *                    equations (projected Lagrange-d'Alembert + C_K), r[heat_conduction_two_bodies_NSOCS];
  *                    their Jacobians d/dq, d/dq', d/dq'' are NSOCS*NQ, row-major

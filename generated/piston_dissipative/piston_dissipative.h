@@ -77,7 +77,10 @@
  *                    z's order (names: piston_dissipative_DAE_VARIABLE_NAMES); r[piston_dissipative_NDAE]: the
  *                    chain rows Y'_r - Y_c, then the rows of A(t, y) [y'_highest ; w] -
  *                    b(t, y) = 0 (the reduced, acceleration-level constraints and the
- *                    multipliers as they are, not solved); dFdY and dFdYd are
+ *                    multipliers as they are, not solved): rows 0..NY-1 are laid out as in
+ *                    piston_dissipative_residual (a chain row at its state, rows 0, 1, .. of A z = b at the
+ *                    states of the highest derivatives, ascending), the rest of A z = b's
+ *                    rows follow at NY, NY+1, .. (the rows below); dFdY and dFdYd are
  *                    NDAE*NDAE, row-major; piston_dissipative_DAE_ALGEBRAIC flags the w (their w'
  *                    appears nowhere in F).  Here NDAE_ALG = 0: the DAE form is
  *                    piston_dissipative_residual itself (its rows "A yd - b"), and the functions
@@ -89,6 +92,12 @@
  *                    that piston_dissipative_rhs does, Y'[:NY] = f(t, y) and Y'[NY:] = 0 (an
  *                    index-1 solver does not need w', e.g. IDA with the w as its
  *                    algebraic components)
+ *                    Rows of F (piston_dissipative.json's dae_residual.rows; "A z - b: g''" is the
+ *                    row of A z = b of equation g, differentiated twice):
+ *                      r[0]: chain
+ *                      r[1]: A z - b: glde[\u03b4x]
+ *                      r[2]: A z - b: fourier
+ *                      r[3]: A z - b: energy
  *   q, qd, qdd[piston_dissipative_NQ]  a point of the second-order jet, for the original SOCS
  *                    equations (projected Lagrange-d'Alembert + C_K), r[piston_dissipative_NSOCS];
  *                    their Jacobians d/dq, d/dq', d/dq'' are NSOCS*NQ, row-major

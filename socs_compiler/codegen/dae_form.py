@@ -33,6 +33,7 @@ class DaeForm:
     chain: tuple[tuple[int, int], ...]        # (row r, state c): F_r = Y'_r - Y_c
     names: tuple[str, ...]        # of Y
     algebraic: tuple[bool, ...]   # per Y: w' appears nowhere in F
+    labels: tuple[str, ...]       # per row i of A z = b: its equation, differentiated c_i times
 
     @property
     def ndae(self) -> int:
@@ -52,14 +53,29 @@ def build_dae_form(fns: Functions, layout: Layout) -> DaeForm:
     colptr, rows = fns.r_csc
     r_entries = tuple((rows[k], s) for s in range(ny) for k in range(colptr[s], colptr[s + 1]))
     names = tuple(str(s) for s in layout.states) + tuple(str(layout.highest[j]) for j in w)
+    eqs = layout.eom.equations              # row i of A z = b is reduced equation i
+    labels = tuple(e.label + "'" * e.differentiations for e in eqs) if len(eqs) == nz else \
+        tuple(f"row {i}" for i in range(nz))
     return DaeForm(ny, len(w), w, zcol, arow, a_entries, r_entries, tuple(fns.chain), names,
-                   (False,) * ny + (True,) * len(w))
+                   (False,) * ny + (True,) * len(w), labels)
+
+
+def dae_rows(dae: DaeForm) -> list[str]:
+    """What each row of F is: "chain" (Y'_r - Y_c) or "A z - b: " and the equation of
+    row i of A z = b (its label, a ' per differentiation)."""
+    rows = [""] * dae.ndae
+    for r, _ in dae.chain:
+        rows[r] = "chain"
+    for i, r in enumerate(dae.arow):
+        rows[r] = f"A z - b: {dae.labels[i]}"
+    return rows
 
 
 def dae_c_context(dae: DaeForm, fns: Functions, body) -> dict:
     """NAME.c's bodies and tables of the DAE form (``body``: c_code.CBodies; nothing
     is printed where NW = 0)."""
-    ctx = {"ndae": dae.ndae, "ndae_alg": dae.nw, "dae_algebraic": [int(a) for a in dae.algebraic]}
+    ctx = {"ndae": dae.ndae, "ndae_alg": dae.nw, "dae_algebraic": [int(a) for a in dae.algebraic],
+           "dae_rows": dae_rows(dae)}
     if not dae.nw:
         return ctx
     na = len(dae.a_entries)

@@ -89,7 +89,7 @@ def model_metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
             "index": 0 if ny else None},
         # the DAE form (NAME_dae_residual): Y = (y, w), the w algebraic, index 1 where A is
         # nonsingular (as the ODE form needs)
-        "dae_residual": {"variables": ctx["dae_names"],
+        "dae_residual": {"variables": ctx["dae_names"], "rows": ctx["dae_rows"],
                          "algebraic": [bool(a) for a in ctx["dae_algebraic"]],
                          "index": 1},
         "names": {"states": [str(s) for s in eom.states], "coordinates": list(eom.jet.names),
