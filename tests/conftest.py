@@ -52,6 +52,17 @@ def shared_compile_cache():
         yield
 
 
+def pytest_collection_modifyitems(config, items):
+    """The tests marked slow run first (a stable sort, the same in every xdist worker):
+    a long test that starts last keeps one core busy after the other has finished, so
+    longest first evens the workers out (issue 22); ``slow(seconds=...)``, a rough
+    duration, puts the longest ahead of the others."""
+    def order(item):
+        slow = item.get_closest_marker("slow")
+        return (slow is None, -(slow.kwargs.get("seconds", 0) if slow else 0))
+    items.sort(key=order)
+
+
 # the specs of specs/ whose motion is not determined (test_codegen checks the list)
 UNDETERMINED = {"wagon_bath_no_fourier"}
 DETERMINED = sorted(p.stem for p in SPEC_PATHS if p.stem not in UNDETERMINED)

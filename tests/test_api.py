@@ -177,8 +177,9 @@ def test_wagon_isolated_closed_form(backend):
 
 @needs_cc
 def test_backends_agree_on_a_simulation():
-    a = spec("piston_dissipative").simulate(20, backend="c", points=41)
-    b = spec("piston_dissipative").simulate(20, backend="numpy", points=41)
+    # LSODA: the numpy module under Radau's Python steps took most of this test
+    a = spec("piston_dissipative").simulate(20, backend="c", points=41, method="LSODA")
+    b = spec("piston_dissipative").simulate(20, backend="numpy", points=41, method="LSODA")
     for k in a.columns:
         np.testing.assert_allclose(a[k], b[k], rtol=1e-9, atol=1e-9, err_msg=k)
 

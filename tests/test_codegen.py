@@ -856,6 +856,7 @@ def test_output_is_independent_of_the_hash_seed():
     assert built == committed
 
 
+@pytest.mark.slow
 def test_goldens_are_up_to_date(tmp_path):
     sys.path.insert(0, str(ROOT / "tools"))
     from golden import COMMAND, golden_models

@@ -43,7 +43,7 @@ QUICK_START = [
 # ---------------------------------------------------------------------------
 # docs/paper-reproduction.md
 # ---------------------------------------------------------------------------
-@pytest.mark.slow
+@pytest.mark.slow(seconds=40)
 def test_paper_reproduction_is_up_to_date_under_another_hash_seed():
     """One build of the page (the costliest test): in a fresh interpreter with a hash
     seed other than the one that wrote it, so that it also shows the page does not
@@ -193,7 +193,7 @@ def _tool_missing(command: str, python: str = sys.executable) -> str | None:
     return None
 
 
-@pytest.mark.slow
+@pytest.mark.slow(seconds=60)
 def test_every_readme_command_runs(tmp_path):
     blocks, sh = _readme_blocks()
     lines = README.read_text(encoding="utf-8").split("\n")

@@ -249,7 +249,7 @@ def test_piston_chain_of_one_is_the_dissipative_piston():
 
 def test_piston_chain_conserves_energy_and_produces_entropy():
     m = load(SPECS_DIR / "piston_chain.socs", sizes={"N": 4}).compile(backend="numpy")
-    res = m.simulate(20.0, points=41)
+    res = m.simulate(20.0, points=41, method="LSODA")       # Radau's Python steps: 20 s
     energy = res["energy"]
     assert np.max(np.abs(energy - energy[0])) < 1e-6 * abs(energy[0])
     assert np.all(res["entropy_production"] > -1e-8)

@@ -85,6 +85,7 @@ def _write(workdir: str, text: str) -> str:
     return path
 
 
+@pytest.mark.slow
 @_settings
 @given(text=mutants())
 def test_socs_check_never_fails_internally(workdir, text):
@@ -99,6 +100,7 @@ def test_socs_check_never_fails_internally(workdir, text):
         assert "error" in err.getvalue()
 
 
+@pytest.mark.slow
 @_settings
 @given(text=mutants())
 def test_the_driver_never_raises(workdir, text):

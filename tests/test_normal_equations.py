@@ -104,6 +104,7 @@ def test_run_length_code_round_trips(seed):
     assert len(run_length_code(structured)) < 20
 
 
+@pytest.mark.slow
 @needs_cc
 def test_chain_init_is_sparse_and_agrees_with_numpy(tmp_path):
     gen8, small, _, meta_small = _build(8, True, tmp_path / "a")

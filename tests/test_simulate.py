@@ -88,7 +88,7 @@ def test_backends_agree(capsys, tmp_path):
     for backend in ("c", "numpy"):
         f = tmp_path / f"{backend}.csv"
         code, _, err = socs(capsys, "simulate", PISTON, "--t-end", 10, "--points", 21,
-                            "--csv", f, "--backend", backend, "-q")
+                            "--csv", f, "--backend", backend, "--method", "LSODA", "-q")
         assert code == 0, err
         cols.append(read_csv(f.read_text()))
     (h1, a), (h2, b) = cols
@@ -110,7 +110,9 @@ def test_the_summary_of_a_long_chain_lists_its_ends(capsys, tmp_path):
     """A chain of 20 cells (180 coordinates): the first 20 and last 10 rows, the long
     lines elided; --full-summary and the CSV have every value."""
     chain = SPECS_DIR / "piston_chain.socs"
-    args = ("simulate", chain, "--size", "N=20", "--t-end", 1, "--backend", "numpy")
+    # LSODA: the numpy module under Radau's Python steps took most of this test
+    args = ("simulate", chain, "--size", "N=20", "--t-end", 1, "--backend", "numpy",
+            "--method", "LSODA")
     code, out, _ = socs(capsys, *args, "--csv", tmp_path / "run.csv")
     assert code == 0
     rows = [line for line in out.splitlines() if line.startswith("  ")]
@@ -237,6 +239,7 @@ def test_plot_without_matplotlib(capsys, tmp_path, monkeypatch):
     assert code == 1 and "plotting needs matplotlib" in err and "[plot]" in err
 
 
+@pytest.mark.slow
 def test_the_commands_of_docs_simulate_md_run(capsys, tmp_path, monkeypatch):
     """Every `socs simulate` / `socs compile` line of docs/simulate.md runs, its files written
     to tmp_path."""

@@ -313,6 +313,9 @@ def _first_laws(thermo, eom: EquationsOfMotion, on: OnTrajectory, diags: Diagnos
     return out
 
 
+PAIR_REWRITE_OPS = 150
+
+
 def _prove_through_coordinates(sigma: sp.Expr, eom: EquationsOfMotion, rates):
     """Try sigma >= 0 after trading a state for a declared coordinate (T_2 for P_2, ...).
 
@@ -330,8 +333,12 @@ def _prove_through_coordinates(sigma: sp.Expr, eom: EquationsOfMotion, rates):
             inverse = _invert(jet.symbol(a.name) - a.expr, st)
             if inverse is not None:
                 candidates.append({st: inverse})
-    tries = [[c] for c in candidates] + [[c, d] for i, c in enumerate(candidates)
-                                         for d in candidates[i + 1:] if set(c) != set(d)]
+    tries = [[c] for c in candidates]
+    # pairs of rewrites only on a small sigma: on a chain of three pistons (270
+    # operations, 15 candidates) 40 tries cost 40 s and none proved it
+    if sp.count_ops(sigma) <= PAIR_REWRITE_OPS:
+        tries += [[c, d] for i, c in enumerate(candidates)
+                  for d in candidates[i + 1:] if set(c) != set(d)]
     for subs in tries[:40]:
         expr = sigma
         for sub in subs:
