@@ -799,7 +799,7 @@ def test_header_abi_matches_the_metadata(model, tmp_path):
     h = model.generated.text(f"{name}.h")
     doc = h[:h.index("*/")]
     protos = re.findall(rf"^int ({name}_\w+)\(", h, re.M)
-    assert len(protos) == len(meta["functions"]) == 19
+    assert len(protos) == len(meta["functions"]) == 22
     assert sorted(protos) == sorted(f"{name}_{f}" for f in meta["functions"])
     for fn in protos:
         assert f" *   {fn}(" in doc, fn

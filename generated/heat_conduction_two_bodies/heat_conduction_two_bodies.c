@@ -170,30 +170,202 @@ int heat_conduction_two_bodies_jac(double t, const double *y, const double *p, d
    dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
 /* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
    differentiated at compile time, so no solve is needed */
-int heat_conduction_two_bodies_jac_p(double t, const double *y, const double *p, double *dfdp)
+int heat_conduction_two_bodies_jac_p_sparse(double t, const double *y, const double *p, double *values)
 {
     int k, status;
     status = heat_conduction_two_bodies_domain(t, y, p);
     if (status != heat_conduction_two_bodies_OK)
         return status;
-    for (k = 0; k < heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NP; ++k)      /* the structural nonzeros only */
-        dfdp[k] = 0.0;
     const double tmp0 = y[0]*p[2]/(p[0]*p[0]);
     const double tmp1 = y[1]*p[2]/(p[1]*p[1]);
     const double tmp2 = y[1]/p[1] - y[0]/p[0];
-    dfdp[0] = tmp0;  /* df[0]/dC_1 */
-    dfdp[1] = -tmp1;  /* df[0]/dC_2 */
-    dfdp[2] = tmp2;  /* df[0]/dkappa */
-    dfdp[4] = -tmp0;  /* df[1]/dC_1 */
-    dfdp[5] = tmp1;  /* df[1]/dC_2 */
-    dfdp[6] = -tmp2;  /* df[1]/dkappa */
+    values[0] = tmp0;  /* df[0]/dC_1 */
+    values[2] = -tmp1;  /* df[0]/dC_2 */
+    values[4] = tmp2;  /* df[0]/dkappa */
+    values[1] = -tmp0;  /* df[1]/dC_1 */
+    values[3] = tmp1;  /* df[1]/dC_2 */
+    values[5] = -tmp2;  /* df[1]/dkappa */
 #ifndef heat_conduction_two_bodies_UNCHECKED
-    if (!heat_conduction_two_bodies_finite_(dfdp, heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NP))
+    if (!heat_conduction_two_bodies_finite_(values, heat_conduction_two_bodies_JAC_P_NNZ))
         return heat_conduction_two_bodies_ERR_NONFINITE;
 #endif
     (void)k;
     return heat_conduction_two_bodies_OK;
 }
+
+static const int heat_conduction_two_bodies_JAC_P_COLPTR_[heat_conduction_two_bodies_NP + 1] = heat_conduction_two_bodies_JAC_P_CSC_COLPTR;
+static const int heat_conduction_two_bodies_JAC_P_ROWIND_[heat_conduction_two_bodies_JAC_P_NNZ > 0 ? heat_conduction_two_bodies_JAC_P_NNZ : 1] = heat_conduction_two_bodies_JAC_P_CSC_ROWIND;
+
+/* the dense df/dp, scattered from heat_conduction_two_bodies_jac_p_sparse */
+int heat_conduction_two_bodies_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    double values[heat_conduction_two_bodies_JAC_P_NNZ > 0 ? heat_conduction_two_bodies_JAC_P_NNZ : 1];
+    int k, c, status;
+    status = heat_conduction_two_bodies_jac_p_sparse(t, y, p, values);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    for (k = 0; k < heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NP; ++k)
+        dfdp[k] = 0.0;
+    for (c = 0; c < heat_conduction_two_bodies_NP; ++c)
+        for (k = heat_conduction_two_bodies_JAC_P_COLPTR_[c]; k < heat_conduction_two_bodies_JAC_P_COLPTR_[c + 1]; ++k)
+            dfdp[heat_conduction_two_bodies_JAC_P_ROWIND_[k] * heat_conduction_two_bodies_NP + c] = values[k];
+    return heat_conduction_two_bodies_OK;
+}
+
+
+/* d out/dy and d out/dp: d/dy (row-major heat_conduction_two_bodies_NOUT x NY) and d/dp (row-major heat_conduction_two_bodies_NOUT x NP) */
+int heat_conduction_two_bodies_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
+{
+    int k, status;
+    status = heat_conduction_two_bodies_domain(t, y, p);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    for (k = 0; k < heat_conduction_two_bodies_NOUT * heat_conduction_two_bodies_NY; ++k)      /* the structural nonzeros only */
+        dody[k] = 0.0;
+    for (k = 0; k < heat_conduction_two_bodies_NOUT * heat_conduction_two_bodies_NP; ++k)
+        dodp[k] = 0.0;
+    {
+    const double tmp0 = (1.0/(y[0]));
+    const double tmp1 = p[0]*tmp0;
+    const double tmp2 = (1.0/(y[1]));
+    const double tmp3 = p[1]*tmp2;
+    const double tmp4 = (1.0/(p[0]));
+    const double tmp5 = (1.0/(p[1]));
+    const double tmp6 = p[2]*tmp5;
+    const double tmp7 = p[2]*tmp4;
+    const double tmp8 = -y[0]*tmp7 + y[1]*tmp6;
+    const double tmp9 = -tmp8;
+    const double tmp10 = (1.0/(p[3]));
+    const double tmp11 = y[0]*tmp4;
+    const double tmp12 = y[1]*tmp5;
+    const double tmp13 = -tmp11 + tmp12;
+    const double tmp14 = tmp10*tmp11;
+    if (!(tmp14 > 0)) return heat_conduction_two_bodies_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp15 = tmp10*tmp12;
+    if (!(tmp15 > 0)) return heat_conduction_two_bodies_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dody[4] = tmp1;  /* dentropy/dU_1 */
+    dody[5] = tmp3;  /* dentropy/dU_2 */
+    dody[6] = -p[0]*tmp8/(y[0]*y[0]) + p[1]*p[2]*tmp2*tmp4 - p[2]*tmp0;  /* dentropy_production/dU_1 */
+    dody[7] = p[0]*p[2]*tmp0*tmp5 - p[1]*tmp9/(y[1]*y[1]) - p[2]*tmp2;  /* dentropy_production/dU_2 */
+    dodp[8] = log(tmp14) - 1;  /* dentropy/dC_1 */
+    dodp[9] = log(tmp15) - 1;  /* dentropy/dC_2 */
+    dodp[11] = -p[0]*tmp10 - p[1]*tmp10;  /* dentropy/dT0 */
+    dodp[12] = tmp0*tmp8 + tmp7 - y[0]*p[2]*tmp3/(p[0]*p[0]);  /* dentropy_production/dC_1 */
+    dodp[13] = tmp2*tmp9 + tmp6 - y[1]*p[2]*tmp1/(p[1]*p[1]);  /* dentropy_production/dC_2 */
+    dodp[14] = tmp1*tmp13 - tmp13*tmp3;  /* dentropy_production/dkappa */
+    for (int c_ = 0; c_ < 4; ++c_) {
+        dody[c_] = 1;  /* dlagrangian_energy/dU_1, for c_ = 0..3 */
+    }
+    }
+#ifndef heat_conduction_two_bodies_UNCHECKED
+    if (!heat_conduction_two_bodies_finite_(dody, heat_conduction_two_bodies_NOUT * heat_conduction_two_bodies_NY))
+        return heat_conduction_two_bodies_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef heat_conduction_two_bodies_UNCHECKED
+    if (!heat_conduction_two_bodies_finite_(dodp, heat_conduction_two_bodies_NOUT * heat_conduction_two_bodies_NP))
+        return heat_conduction_two_bodies_ERR_NONFINITE;
+#endif
+    (void)k;
+    return heat_conduction_two_bodies_OK;
+}
+
+
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * heat_conduction_two_bodies_NQ x NY) and d/dp (row-major 2 * heat_conduction_two_bodies_NQ x NP) */
+int heat_conduction_two_bodies_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
+{
+    int k, status;
+    status = heat_conduction_two_bodies_domain(t, y, p);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    for (k = 0; k < 2 * heat_conduction_two_bodies_NQ * heat_conduction_two_bodies_NY; ++k)      /* the structural nonzeros only */
+        dcdy[k] = 0.0;
+    for (k = 0; k < 2 * heat_conduction_two_bodies_NQ * heat_conduction_two_bodies_NP; ++k)
+        dcdp[k] = 0.0;
+    {
+    const double tmp0 = (1.0/(p[0]));
+    const double tmp1 = (1.0/(y[0]));
+    const double tmp2 = p[0]*tmp1;
+    const double tmp3 = (1.0/(p[1]));
+    const double tmp4 = (1.0/(y[1]));
+    const double tmp5 = p[1]*tmp4;
+    const double tmp6 = (1.0/(p[0]*p[0]));
+    const double tmp7 = p[2]*tmp6;
+    const double tmp8 = p[2]*tmp0;
+    const double tmp9 = tmp3*tmp8;
+    const double tmp10 = p[2]*tmp3;
+    const double tmp11 = -y[0]*tmp8 + y[1]*tmp10;
+    const double tmp12 = (1.0/(p[1]*p[1]));
+    const double tmp13 = p[2]*tmp12;
+    const double tmp14 = -tmp11;
+    const double tmp15 = (1.0/(p[3]));
+    const double tmp16 = y[0]*tmp0;
+    const double tmp17 = y[1]*tmp12;
+    const double tmp18 = y[1]*tmp3;
+    const double tmp19 = -tmp16 + tmp18;
+    const double tmp20 = y[1]*tmp13;
+    const double tmp21 = y[0]*tmp7;
+    const double tmp22 = -tmp19;
+    const double tmp23 = tmp15*tmp16;
+    if (!(tmp23 > 0)) return heat_conduction_two_bodies_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp24 = tmp15*tmp18;
+    if (!(tmp24 > 0)) return heat_conduction_two_bodies_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dcdy[0] = tmp0;  /* dT_1/dU_1 */
+    dcdy[2] = tmp2;  /* dS_1/dU_1 */
+    dcdy[4] = 1;  /* dU_1/dU_1 */
+    dcdy[7] = tmp3;  /* dT_2/dU_2 */
+    dcdy[9] = tmp5;  /* dS_2/dU_2 */
+    dcdy[11] = 1;  /* dU_2/dU_2 */
+    dcdy[12] = -tmp7;  /* dT_1'/dU_1 */
+    dcdy[13] = tmp9;  /* dT_1'/dU_2 */
+    dcdy[14] = -p[0]*tmp11/(y[0]*y[0]) - p[2]*tmp1;  /* dS_1'/dU_1 */
+    dcdy[15] = tmp10*tmp2;  /* dS_1'/dU_2 */
+    dcdy[16] = -tmp8;  /* dU_1'/dU_1 */
+    dcdy[17] = tmp10;  /* dU_1'/dU_2 */
+    dcdy[18] = tmp9;  /* dT_2'/dU_1 */
+    dcdy[19] = -tmp13;  /* dT_2'/dU_2 */
+    dcdy[20] = tmp5*tmp8;  /* dS_2'/dU_1 */
+    dcdy[21] = -p[1]*tmp14/(y[1]*y[1]) - p[2]*tmp4;  /* dS_2'/dU_2 */
+    dcdy[22] = tmp8;  /* dU_2'/dU_1 */
+    dcdy[23] = -tmp10;  /* dU_2'/dU_2 */
+    dcdp[0] = -y[0]*tmp6;  /* dT_1/dC_1 */
+    dcdp[4] = log(tmp23) - 1;  /* dS_1/dC_1 */
+    dcdp[7] = -p[0]*tmp15;  /* dS_1/dT0 */
+    dcdp[13] = -tmp17;  /* dT_2/dC_2 */
+    dcdp[17] = log(tmp24) - 1;  /* dS_2/dC_2 */
+    dcdp[19] = -p[1]*tmp15;  /* dS_2/dT0 */
+    dcdp[24] = -tmp11*tmp6 + y[0]*p[2]/(p[0]*p[0]*p[0]);  /* dT_1'/dC_1 */
+    dcdp[25] = -tmp17*tmp8;  /* dT_1'/dC_2 */
+    dcdp[26] = tmp0*tmp19;  /* dT_1'/dkappa */
+    dcdp[28] = tmp1*tmp11 + tmp8;  /* dS_1'/dC_1 */
+    dcdp[29] = -tmp2*tmp20;  /* dS_1'/dC_2 */
+    dcdp[30] = tmp19*tmp2;  /* dS_1'/dkappa */
+    dcdp[32] = tmp21;  /* dU_1'/dC_1 */
+    dcdp[33] = -tmp20;  /* dU_1'/dC_2 */
+    dcdp[34] = tmp19;  /* dU_1'/dkappa */
+    dcdp[36] = -tmp21*tmp3;  /* dT_2'/dC_1 */
+    dcdp[37] = -tmp12*tmp14 + y[1]*p[2]/(p[1]*p[1]*p[1]);  /* dT_2'/dC_2 */
+    dcdp[38] = tmp22*tmp3;  /* dT_2'/dkappa */
+    dcdp[40] = -tmp21*tmp5;  /* dS_2'/dC_1 */
+    dcdp[41] = tmp10 + tmp14*tmp4;  /* dS_2'/dC_2 */
+    dcdp[42] = tmp22*tmp5;  /* dS_2'/dkappa */
+    dcdp[44] = -tmp21;  /* dU_2'/dC_1 */
+    dcdp[45] = tmp20;  /* dU_2'/dC_2 */
+    dcdp[46] = tmp22;  /* dU_2'/dkappa */
+    }
+#ifndef heat_conduction_two_bodies_UNCHECKED
+    if (!heat_conduction_two_bodies_finite_(dcdy, 2 * heat_conduction_two_bodies_NQ * heat_conduction_two_bodies_NY))
+        return heat_conduction_two_bodies_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef heat_conduction_two_bodies_UNCHECKED
+    if (!heat_conduction_two_bodies_finite_(dcdp, 2 * heat_conduction_two_bodies_NQ * heat_conduction_two_bodies_NP))
+        return heat_conduction_two_bodies_ERR_NONFINITE;
+#endif
+    (void)k;
+    return heat_conduction_two_bodies_OK;
+}
+
 
 int heat_conduction_two_bodies_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {

@@ -9,8 +9,9 @@
  * All arrays are caller-allocated doubles; the functions are reentrant,
  * use no mutable globals (only read-only index tables, static const), no heap
  * and no I/O, and need only <math.h> (C99).  Stack use is O(NZ + nonzeros of
- * dz/dy) in rhs, jac and jac_sparse, O(NZ + nonzeros of dz/dp) in jac_p (no
- * NY x NY or NZ x NZ arrays); init holds
+ * dz/dy) in rhs, jac and jac_sparse, O(NZ + nonzeros of dz/dp) in jac_p and
+ * jac_p_sparse, of both in outputs_jac and coordinates_jac (no NY x NY or NZ x NZ
+ * arrays); init holds
  * its work arrays (sparse: O(nonzeros of dF/dy and of the envelope of its normal
  * matrix), 85 doubles here) on the stack only when they are small
  * (else see init_work).
@@ -20,10 +21,13 @@
  *   heat_conduction_two_bodies_jac(t, y, p, J): df/dy, dense
  *   heat_conduction_two_bodies_jac_sparse(t, y, p, values): df/dy, compressed sparse column
  *   heat_conduction_two_bodies_jac_p(t, y, p, dfdp): df/dp, dense (the parameter Jacobian, for sensitivities)
+ *   heat_conduction_two_bodies_jac_p_sparse(t, y, p, values): df/dp, compressed sparse column
  *   heat_conduction_two_bodies_coordinates(t, y, p, q, qd): every coordinate and velocity from the state
  *   heat_conduction_two_bodies_invariants(t, y, p, r): residuals of the original constraints (drift monitor)
  *   heat_conduction_two_bodies_invariants_jac(t, y, p, dr): dr/dy of the invariants, dense
  *   heat_conduction_two_bodies_outputs(t, y, p, out): the Lagrangian's energy, then the spec's outputs
+ *   heat_conduction_two_bodies_outputs_jac(t, y, p, dody, dodp): d out/dy and d out/dp, dense
+ *   heat_conduction_two_bodies_coordinates_jac(t, y, p, dcdy, dcdp): d(q, qd)/dy and d(q, qd)/dp, dense
  *   heat_conduction_two_bodies_residual(t, y, yd, p, r): the implicit form G(t, y, y') = 0
  *   heat_conduction_two_bodies_residual_jac(t, y, yd, p, dGdy, dGdyd): dG/dy and dG/dy'
  *   heat_conduction_two_bodies_dae_residual(t, Y, Yd, p, r): the DAE form F(t, Y, Y') = 0, index 1
@@ -53,6 +57,9 @@
  *                    (the chain rows are zero; the rows of the highest derivatives are
  *                    dz/dp = A^{-1}(db/dp - (dA/dp) z), with the factors of A z = b);
  *                    forward sensitivities S = dy/dp solve S' = J S + dfdp
+ *   values[heat_conduction_two_bodies_JAC_P_NNZ]  jac_p_sparse: the structural nonzeros of df/dp, compressed
+ *                    sparse column with the pattern heat_conduction_two_bodies_JAC_P_CSC_COLPTR (NP + 1
+ *                    values), _ROWIND; scattered, they are exactly jac_p's dfdp
  *   q[heat_conduction_two_bodies_NQ], qd[heat_conduction_two_bodies_NQ]  every coordinate and its velocity
  *   r[heat_conduction_two_bodies_NINV]    residuals of the constraints kept as invariants (0 on exact solutions)
  *   dr[heat_conduction_two_bodies_NINV*heat_conduction_two_bodies_NY]  invariants_jac: dr/dy, dense, row-major:
@@ -67,6 +74,14 @@
  *                    heat_conduction_two_bodies_ERR_SINGULAR if dr/dy loses rank; y_out must not
  *                    overlap y
  *   out[heat_conduction_two_bodies_NOUT]  outputs: the Lagrangian's energy first, then the spec's outputs
+ *   dody[heat_conduction_two_bodies_NOUT*heat_conduction_two_bodies_NY], dodp[heat_conduction_two_bodies_NOUT*heat_conduction_two_bodies_NP]  outputs_jac, row-major:
+ *                    dody[i*heat_conduction_two_bodies_NY + j] = dout_i/dy_j, dodp[i*heat_conduction_two_bodies_NP + k] = dout_i/dp_k;
+ *                    an output that reads the highest derivatives z (accelerations)
+ *                    has the terms (dout/dz) dz/dy and (dout/dz) dz/dp, with dz/dy and
+ *                    dz/dp from the factors of A z = b (as in jac and jac_p)
+ *   dcdy[2*heat_conduction_two_bodies_NQ*heat_conduction_two_bodies_NY], dcdp[2*heat_conduction_two_bodies_NQ*heat_conduction_two_bodies_NP]  coordinates_jac, row-major,
+ *                    rows q then qd (the layout of coordinates): dcdy[i*heat_conduction_two_bodies_NY + j]
+ *                    = dq_i/dy_j for i < NQ, dqd_(i-NQ)/dy_j after (dcdp alike)
  *   yd[heat_conduction_two_bodies_NY]     y' in the implicit residual G(t, y, y') = 0, r[heat_conduction_two_bodies_NY]:
  *                    rows u^(k)' - u^(k+1) of the chains and the rows of A(t, y) z - b(t, y),
  *                    with z read from yd; dG/dy and dG/dy' are NY*NY, row-major
@@ -145,13 +160,17 @@
  *   ERR_PROJECT           8     recoverable  project: Gauss-Newton did not reach the invariants' manifold from y
  *
  * The nonzero statuses each function can return (at most these):
- *   heat_conduction_two_bodies_rhs, heat_conduction_two_bodies_jac, heat_conduction_two_bodies_jac_sparse, heat_conduction_two_bodies_jac_p:
+ *   heat_conduction_two_bodies_rhs, heat_conduction_two_bodies_jac, heat_conduction_two_bodies_jac_sparse, heat_conduction_two_bodies_jac_p, heat_conduction_two_bodies_jac_p_sparse:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
  *   heat_conduction_two_bodies_coordinates:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
  *   heat_conduction_two_bodies_invariants, heat_conduction_two_bodies_invariants_jac:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT
  *   heat_conduction_two_bodies_outputs:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   heat_conduction_two_bodies_outputs_jac:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   heat_conduction_two_bodies_coordinates_jac:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
  *   heat_conduction_two_bodies_residual, heat_conduction_two_bodies_residual_jac:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
@@ -278,6 +297,13 @@
 #define heat_conduction_two_bodies_JAC_CSC_COLPTR { 0, 2, 4 }
 #define heat_conduction_two_bodies_JAC_CSC_ROWIND { 0, 1, 0, 1 }
 
+/* structural nonzeros of df/dp, compressed sparse column as heat_conduction_two_bodies_jac_p_sparse returns
+   them: column (parameter) k holds values[COLPTR[k]] .. values[COLPTR[k+1] - 1], in the
+   rows ROWIND[COLPTR[k]] .. (ascending); heat_conduction_two_bodies_JAC_P_NNZ values in all */
+#define heat_conduction_two_bodies_JAC_P_NNZ 6
+#define heat_conduction_two_bodies_JAC_P_CSC_COLPTR { 0, 2, 4, 6, 6 }
+#define heat_conduction_two_bodies_JAC_P_CSC_ROWIND { 0, 1, 0, 1, 0, 1 }
+
 /* parameter defaults (heat_conduction_two_bodies_NP values) */
 #define heat_conduction_two_bodies_PARAMETER_DEFAULTS { 1.0, 2.0, 0.5, 1.0 }
 /* the state given by the spec's initial values */
@@ -292,10 +318,14 @@ int heat_conduction_two_bodies_rhs(double t, const double *y, const double *p, d
 int heat_conduction_two_bodies_jac(double t, const double *y, const double *p, double *J);
 int heat_conduction_two_bodies_jac_sparse(double t, const double *y, const double *p, double *values);
 int heat_conduction_two_bodies_jac_p(double t, const double *y, const double *p, double *dfdp);
+int heat_conduction_two_bodies_jac_p_sparse(double t, const double *y, const double *p, double *values);
 int heat_conduction_two_bodies_coordinates(double t, const double *y, const double *p, double *q, double *qd);
 int heat_conduction_two_bodies_invariants(double t, const double *y, const double *p, double *r);
 int heat_conduction_two_bodies_invariants_jac(double t, const double *y, const double *p, double *dr);
 int heat_conduction_two_bodies_outputs(double t, const double *y, const double *p, double *out);
+int heat_conduction_two_bodies_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp);
+int heat_conduction_two_bodies_coordinates_jac(double t, const double *y, const double *p, double *dcdy,
+                            double *dcdp);
 int heat_conduction_two_bodies_residual(double t, const double *y, const double *yd, const double *p, double *r);
 int heat_conduction_two_bodies_residual_jac(double t, const double *y, const double *yd, const double *p,
                          double *dGdy, double *dGdyd);

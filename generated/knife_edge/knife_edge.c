@@ -385,6 +385,114 @@ int knife_edge_jac_p(double t, const double *y, const double *p, double *dfdp)
     return knife_edge_OK;
 }
 
+/* per nonzero of jac_p_sparse (CSC order): its place in dzp */
+static const int knife_edge_JACP_CSC_SRC_[1] = { 0 };
+
+/* the nonzeros of df/dp in the order of knife_edge_JAC_P_CSC_COLPTR / _ROWIND */
+int knife_edge_jac_p_sparse(double t, const double *y, const double *p, double *values)
+{
+    double z[3];
+    double a[knife_edge_NA_];
+    double lu[knife_edge_NLU_];
+    int piv[3];
+
+    double dzp[knife_edge_NDZP_];
+    int k, status;
+    status = knife_edge_domain(t, y, p);
+    if (status != knife_edge_OK)
+        return status;
+    status = knife_edge_highest(t, y, p, z, a, lu, piv);
+    if (status != knife_edge_OK)
+        return status;
+    status = knife_edge_dz_dp(t, y, p, z, a, lu, piv, dzp);
+    if (status != knife_edge_OK)
+        return status;
+    for (k = 0; k < knife_edge_JAC_P_NNZ; ++k)
+        values[k] = dzp[knife_edge_JACP_CSC_SRC_[k]];
+    return knife_edge_OK;
+}
+
+
+/* d out/dy and d out/dp: d/dy (row-major knife_edge_NOUT x NY) and d/dp (row-major knife_edge_NOUT x NP) */
+int knife_edge_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
+{
+    int k, status;
+    status = knife_edge_domain(t, y, p);
+    if (status != knife_edge_OK)
+        return status;
+    for (k = 0; k < knife_edge_NOUT * knife_edge_NY; ++k)      /* the structural nonzeros only */
+        dody[k] = 0.0;
+    for (k = 0; k < knife_edge_NOUT * knife_edge_NP; ++k)
+        dodp[k] = 0.0;
+    {
+    const double tmp0 = p[0]*y[1];
+    const double tmp1 = p[0]*y[3];
+    const double tmp2 = p[1]*y[5];
+    const double tmp3 = cos(y[4]);
+    const double tmp4 = sin(y[4]);
+    const double tmp5 = (1.0/2.0)*(y[1]*y[1]) + (1.0/2.0)*(y[3]*y[3]);
+    const double tmp6 = (1.0/2.0)*(y[5]*y[5]);
+    dody[1] = tmp0;  /* dlagrangian_energy/dx' */
+    dody[3] = tmp1;  /* dlagrangian_energy/dy' */
+    dody[5] = tmp2;  /* dlagrangian_energy/dtheta' */
+    dody[7] = tmp0;  /* denergy/dx' */
+    dody[9] = tmp1;  /* denergy/dy' */
+    dody[11] = tmp2;  /* denergy/dtheta' */
+    dody[13] = tmp3;  /* dspeed/dx' */
+    dody[15] = tmp4;  /* dspeed/dy' */
+    dody[16] = tmp3*y[3] - tmp4*y[1];  /* dspeed/dtheta */
+    dodp[0] = tmp5;  /* dlagrangian_energy/dm */
+    dodp[1] = tmp6;  /* dlagrangian_energy/dJ */
+    dodp[2] = tmp5;  /* denergy/dm */
+    dodp[3] = tmp6;  /* denergy/dJ */
+    }
+#ifndef knife_edge_UNCHECKED
+    if (!knife_edge_finite_(dody, knife_edge_NOUT * knife_edge_NY))
+        return knife_edge_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef knife_edge_UNCHECKED
+    if (!knife_edge_finite_(dodp, knife_edge_NOUT * knife_edge_NP))
+        return knife_edge_ERR_NONFINITE;
+#endif
+    (void)k;
+    return knife_edge_OK;
+}
+
+
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * knife_edge_NQ x NY) and d/dp (row-major 2 * knife_edge_NQ x NP) */
+int knife_edge_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
+{
+    int k, status;
+    status = knife_edge_domain(t, y, p);
+    if (status != knife_edge_OK)
+        return status;
+    for (k = 0; k < 2 * knife_edge_NQ * knife_edge_NY; ++k)      /* the structural nonzeros only */
+        dcdy[k] = 0.0;
+    for (k = 0; k < 2 * knife_edge_NQ * knife_edge_NP; ++k)
+        dcdp[k] = 0.0;
+    {
+    dcdy[0] = 1;  /* dx/dx */
+    dcdy[8] = 1;  /* dy/dy */
+    dcdy[16] = 1;  /* dtheta/dtheta */
+    dcdy[19] = 1;  /* dx'/dx' */
+    dcdy[27] = 1;  /* dy'/dy' */
+    dcdy[35] = 1;  /* dtheta'/dtheta' */
+    }
+#ifndef knife_edge_UNCHECKED
+    if (!knife_edge_finite_(dcdy, 2 * knife_edge_NQ * knife_edge_NY))
+        return knife_edge_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef knife_edge_UNCHECKED
+    if (!knife_edge_finite_(dcdp, 2 * knife_edge_NQ * knife_edge_NP))
+        return knife_edge_ERR_NONFINITE;
+#endif
+    (void)k;
+    return knife_edge_OK;
+}
+
+
 int knife_edge_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     int k, status;

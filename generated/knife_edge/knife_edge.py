@@ -44,6 +44,12 @@ JAC_CSC_INDPTR = numpy.array([0, 0, 3, 3, 6, 8, 11], dtype=numpy.int64)
 JAC_CSC_INDICES = numpy.array([0, 1, 3, 1, 2, 3, 1, 3, 1, 3, 4], dtype=numpy.int64)
 _JAC_COLUMNS = numpy.repeat(numpy.arange(NY), numpy.diff(JAC_CSC_INDPTR))
 
+# structural nonzeros of df/dp, compressed sparse column (as jac_p_sparse returns them)
+JAC_P_NNZ = 0
+JAC_P_CSC_INDPTR = numpy.array([0, 0, 0], dtype=numpy.int64)
+JAC_P_CSC_INDICES = numpy.array([], dtype=numpy.int64)
+_JAC_P_COLUMNS = numpy.repeat(numpy.arange(NP), numpy.diff(JAC_P_CSC_INDPTR))
+
 PARAMETER_DEFAULTS = numpy.array([1.0, 1.0], dtype=float)
 INITIAL_STATE = numpy.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.5], dtype=float)
 
@@ -135,7 +141,8 @@ def _rhs(t, y, p, status):
     return out
 
 
-def _jac(t, y, p, status):
+def _dz_dy(t, y, p, status):
+    """dz/dy (NZ, NY, N) = A^{-1} (db/dy - (dA/dy) z)."""
     n = status.shape[0]
     z, A = _highest(t, y, p, status)
     R = numpy.zeros((NZ, NY, n))          # structural nonzeros only
@@ -147,8 +154,12 @@ def _jac(t, y, p, status):
     R[0, 4] = -tmp0*z[1] + tmp2*z[0]  # R[0,4]
     R[2, 4] = y[5]*tmp2*y[1] - tmp0*z[0] - tmp1*y[3] - tmp2*z[1]  # R[2,4]
     R[2, 5] = -tmp0*y[1] - tmp2*y[3]  # R[2,5]
-    X = _solve(A, R.transpose(2, 0, 1), status).transpose(1, 2, 0)
-    J = numpy.zeros((NY, NY, n))
+    return _solve(A, R.transpose(2, 0, 1), status).transpose(1, 2, 0)
+
+
+def _jac(t, y, p, status):
+    X = _dz_dy(t, y, p, status)
+    J = numpy.zeros((NY, NY, status.shape[0]))
     J[0, 1] = 1.0
     J[2, 3] = 1.0
     J[4, 5] = 1.0
@@ -162,14 +173,62 @@ def _jac_p(t, y, p, status):
     """df/dp (NY, NP, N): zero in the chain rows, dz/dp = A^{-1} (db/dp - (dA/dp) z)
     in the rows of the highest derivatives."""
     n = status.shape[0]
-    z, A = _highest(t, y, p, status)
-    Rp = numpy.zeros((NZ, NP, n))         # structural nonzeros only
-    X = _solve(A, Rp.transpose(2, 0, 1), status).transpose(1, 2, 0)
+    X = _dz_dp(t, y, p, status)
     out = numpy.zeros((NY, NP, n))
     out[1] = X[0]
     out[3] = X[1]
     out[5] = X[2]
     return out
+
+
+def _dz_dp(t, y, p, status):
+    """dz/dp (NZ, NP, N) = A^{-1} (db/dp - (dA/dp) z)."""
+    n = status.shape[0]
+    z, A = _highest(t, y, p, status)
+    Rp = numpy.zeros((NZ, NP, n))         # structural nonzeros only
+    return _solve(A, Rp.transpose(2, 0, 1), status).transpose(1, 2, 0)
+
+
+def _outputs_jac(t, y, p, status):
+    """d out/dy and d out/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    out = numpy.zeros((NOUT, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[0]*y[1]
+    tmp1 = p[0]*y[3]
+    tmp2 = p[1]*y[5]
+    tmp3 = numpy.cos(y[4])
+    tmp4 = numpy.sin(y[4])
+    tmp5 = ((1/2))*y[1]**2 + ((1/2))*y[3]**2
+    tmp6 = ((1/2))*y[5]**2
+    out[0, 1] = tmp0  # dlagrangian_energy/dx'
+    out[0, 3] = tmp1  # dlagrangian_energy/dy'
+    out[0, 5] = tmp2  # dlagrangian_energy/dtheta'
+    out[1, 1] = tmp0  # denergy/dx'
+    out[1, 3] = tmp1  # denergy/dy'
+    out[1, 5] = tmp2  # denergy/dtheta'
+    out[2, 1] = tmp3  # dspeed/dx'
+    out[2, 3] = tmp4  # dspeed/dy'
+    out[2, 4] = tmp3*y[3] - tmp4*y[1]  # dspeed/dtheta
+    out[0, 6] = tmp5  # dlagrangian_energy/dm
+    out[0, 7] = tmp6  # dlagrangian_energy/dJ
+    out[1, 6] = tmp5  # denergy/dm
+    out[1, 7] = tmp6  # denergy/dJ
+    return out[:, :NY + NP]
+
+
+
+def _coordinates_jac(t, y, p, status):
+    """d(q, qd)/dy and d(q, qd)/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    out = numpy.zeros((2 * NQ, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    out[0, 0] = 1  # dx/dx
+    out[1, 2] = 1  # dy/dy
+    out[2, 4] = 1  # dtheta/dtheta
+    out[3, 1] = 1  # dx'/dx'
+    out[4, 3] = 1  # dy'/dy'
+    out[5, 5] = 1  # dtheta'/dtheta'
+    return out[:, :NY + NP]
+
 
 
 def _coordinates(t, y, p, status):
@@ -366,6 +425,34 @@ def jac_sparse(t, y, p=None, *, with_status=False):
     J, status = res if with_status else (res, None)
     values = J[JAC_CSC_INDICES, _JAC_COLUMNS]
     return (values, status) if with_status else values
+
+
+def jac_p_sparse(t, y, p=None, *, with_status=False):
+    """The nonzeros of df/dp in CSC order: (JAC_P_NNZ,) or (JAC_P_NNZ, N), e.g.
+    scipy.sparse.csc_matrix((jac_p_sparse(t, y), JAC_P_CSC_INDICES, JAC_P_CSC_INDPTR), (NY, NP))."""
+    res = jac_p(t, y, p, with_status=with_status)
+    J, status = res if with_status else (res, None)
+    values = J[JAC_P_CSC_INDICES, _JAC_P_COLUMNS]
+    return (values, status) if with_status else values
+
+
+def _split_columns(res, with_status):
+    """(d/dy, d/dp) from the (rows, NY + NP, ...) result of a value Jacobian."""
+    value, status = res if with_status else (res, None)
+    parts = (value[:, :NY], value[:, NY:])
+    return (parts, status) if with_status else parts
+
+
+def outputs_jac(t, y, p=None, *, with_status=False):
+    """(d out/dy, d out/dp): shapes (NOUT, NY) and (NOUT, NP), or with a last axis N."""
+    res = _call("outputs_jac", _outputs_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
+
+
+def coordinates_jac(t, y, p=None, *, with_status=False):
+    """(d(q, qd)/dy, d(q, qd)/dp): shapes (2 NQ, NY) and (2 NQ, NP), rows q then qd."""
+    res = _call("coordinates_jac", _coordinates_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
 
 
 def coordinates(t, y, p=None, *, with_status=False):

@@ -390,6 +390,107 @@ int pendulum_cartesian_jac_p(double t, const double *y, const double *p, double 
     return pendulum_cartesian_OK;
 }
 
+/* per nonzero of jac_p_sparse (CSC order): its place in dzp */
+static const int pendulum_cartesian_JACP_CSC_SRC_[2] = { 0, 1 };
+
+/* the nonzeros of df/dp in the order of pendulum_cartesian_JAC_P_CSC_COLPTR / _ROWIND */
+int pendulum_cartesian_jac_p_sparse(double t, const double *y, const double *p, double *values)
+{
+    double z[2];
+    double a[pendulum_cartesian_NA_];
+    double lu[pendulum_cartesian_NLU_];
+    int piv[2];
+
+    double dzp[pendulum_cartesian_NDZP_];
+    int k, status;
+    status = pendulum_cartesian_domain(t, y, p);
+    if (status != pendulum_cartesian_OK)
+        return status;
+    status = pendulum_cartesian_highest(t, y, p, z, a, lu, piv);
+    if (status != pendulum_cartesian_OK)
+        return status;
+    status = pendulum_cartesian_dz_dp(t, y, p, z, a, lu, piv, dzp);
+    if (status != pendulum_cartesian_OK)
+        return status;
+    for (k = 0; k < pendulum_cartesian_JAC_P_NNZ; ++k)
+        values[k] = dzp[pendulum_cartesian_JACP_CSC_SRC_[k]];
+    return pendulum_cartesian_OK;
+}
+
+
+/* d out/dy and d out/dp: d/dy (row-major pendulum_cartesian_NOUT x NY) and d/dp (row-major pendulum_cartesian_NOUT x NP) */
+int pendulum_cartesian_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
+{
+    int k, status;
+    status = pendulum_cartesian_domain(t, y, p);
+    if (status != pendulum_cartesian_OK)
+        return status;
+    for (k = 0; k < pendulum_cartesian_NOUT * pendulum_cartesian_NY; ++k)      /* the structural nonzeros only */
+        dody[k] = 0.0;
+    for (k = 0; k < pendulum_cartesian_NOUT * pendulum_cartesian_NP; ++k)
+        dodp[k] = 0.0;
+    {
+    const double tmp0 = p[0]*y[1];
+    const double tmp1 = p[1]*p[0];
+    const double tmp2 = p[0]*y[3];
+    const double tmp3 = p[1]*y[2] + (1.0/2.0)*(y[1]*y[1]) + (1.0/2.0)*(y[3]*y[3]);
+    const double tmp4 = p[0]*y[2];
+    dody[1] = tmp0;  /* dlagrangian_energy/dx' */
+    dody[2] = tmp1;  /* dlagrangian_energy/dy */
+    dody[3] = tmp2;  /* dlagrangian_energy/dy' */
+    dody[5] = tmp0;  /* denergy/dx' */
+    dody[6] = tmp1;  /* denergy/dy */
+    dody[7] = tmp2;  /* denergy/dy' */
+    dodp[0] = tmp3;  /* dlagrangian_energy/dm */
+    dodp[1] = tmp4;  /* dlagrangian_energy/dg */
+    dodp[3] = tmp3;  /* denergy/dm */
+    dodp[4] = tmp4;  /* denergy/dg */
+    }
+#ifndef pendulum_cartesian_UNCHECKED
+    if (!pendulum_cartesian_finite_(dody, pendulum_cartesian_NOUT * pendulum_cartesian_NY))
+        return pendulum_cartesian_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef pendulum_cartesian_UNCHECKED
+    if (!pendulum_cartesian_finite_(dodp, pendulum_cartesian_NOUT * pendulum_cartesian_NP))
+        return pendulum_cartesian_ERR_NONFINITE;
+#endif
+    (void)k;
+    return pendulum_cartesian_OK;
+}
+
+
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * pendulum_cartesian_NQ x NY) and d/dp (row-major 2 * pendulum_cartesian_NQ x NP) */
+int pendulum_cartesian_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
+{
+    int k, status;
+    status = pendulum_cartesian_domain(t, y, p);
+    if (status != pendulum_cartesian_OK)
+        return status;
+    for (k = 0; k < 2 * pendulum_cartesian_NQ * pendulum_cartesian_NY; ++k)      /* the structural nonzeros only */
+        dcdy[k] = 0.0;
+    for (k = 0; k < 2 * pendulum_cartesian_NQ * pendulum_cartesian_NP; ++k)
+        dcdp[k] = 0.0;
+    {
+    dcdy[0] = 1;  /* dx/dx */
+    dcdy[6] = 1;  /* dy/dy */
+    dcdy[9] = 1;  /* dx'/dx' */
+    dcdy[15] = 1;  /* dy'/dy' */
+    }
+#ifndef pendulum_cartesian_UNCHECKED
+    if (!pendulum_cartesian_finite_(dcdy, 2 * pendulum_cartesian_NQ * pendulum_cartesian_NY))
+        return pendulum_cartesian_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef pendulum_cartesian_UNCHECKED
+    if (!pendulum_cartesian_finite_(dcdp, 2 * pendulum_cartesian_NQ * pendulum_cartesian_NP))
+        return pendulum_cartesian_ERR_NONFINITE;
+#endif
+    (void)k;
+    return pendulum_cartesian_OK;
+}
+
+
 int pendulum_cartesian_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
     int k, status;

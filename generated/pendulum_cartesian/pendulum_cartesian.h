@@ -9,8 +9,9 @@
  * All arrays are caller-allocated doubles; the functions are reentrant,
  * use no mutable globals (only read-only index tables, static const), no heap
  * and no I/O, and need only <math.h> (C99).  Stack use is O(NZ + nonzeros of
- * dz/dy) in rhs, jac and jac_sparse, O(NZ + nonzeros of dz/dp) in jac_p (no
- * NY x NY or NZ x NZ arrays); init holds
+ * dz/dy) in rhs, jac and jac_sparse, O(NZ + nonzeros of dz/dp) in jac_p and
+ * jac_p_sparse, of both in outputs_jac and coordinates_jac (no NY x NY or NZ x NZ
+ * arrays); init holds
  * its work arrays (sparse: O(nonzeros of dF/dy and of the envelope of its normal
  * matrix), 70 doubles here) on the stack only when they are small
  * (else see init_work).
@@ -20,10 +21,13 @@
  *   pendulum_cartesian_jac(t, y, p, J): df/dy, dense
  *   pendulum_cartesian_jac_sparse(t, y, p, values): df/dy, compressed sparse column
  *   pendulum_cartesian_jac_p(t, y, p, dfdp): df/dp, dense (the parameter Jacobian, for sensitivities)
+ *   pendulum_cartesian_jac_p_sparse(t, y, p, values): df/dp, compressed sparse column
  *   pendulum_cartesian_coordinates(t, y, p, q, qd): every coordinate and velocity from the state
  *   pendulum_cartesian_invariants(t, y, p, r): residuals of the original constraints (drift monitor)
  *   pendulum_cartesian_invariants_jac(t, y, p, dr): dr/dy of the invariants, dense
  *   pendulum_cartesian_outputs(t, y, p, out): the Lagrangian's energy, then the spec's outputs
+ *   pendulum_cartesian_outputs_jac(t, y, p, dody, dodp): d out/dy and d out/dp, dense
+ *   pendulum_cartesian_coordinates_jac(t, y, p, dcdy, dcdp): d(q, qd)/dy and d(q, qd)/dp, dense
  *   pendulum_cartesian_residual(t, y, yd, p, r): the implicit form G(t, y, y') = 0
  *   pendulum_cartesian_residual_jac(t, y, yd, p, dGdy, dGdyd): dG/dy and dG/dy'
  *   pendulum_cartesian_dae_residual(t, Y, Yd, p, r): the DAE form F(t, Y, Y') = 0, index 1
@@ -53,6 +57,9 @@
  *                    (the chain rows are zero; the rows of the highest derivatives are
  *                    dz/dp = A^{-1}(db/dp - (dA/dp) z), with the factors of A z = b);
  *                    forward sensitivities S = dy/dp solve S' = J S + dfdp
+ *   values[pendulum_cartesian_JAC_P_NNZ]  jac_p_sparse: the structural nonzeros of df/dp, compressed
+ *                    sparse column with the pattern pendulum_cartesian_JAC_P_CSC_COLPTR (NP + 1
+ *                    values), _ROWIND; scattered, they are exactly jac_p's dfdp
  *   q[pendulum_cartesian_NQ], qd[pendulum_cartesian_NQ]  every coordinate and its velocity
  *   r[pendulum_cartesian_NINV]    residuals of the constraints kept as invariants (0 on exact solutions)
  *   dr[pendulum_cartesian_NINV*pendulum_cartesian_NY]  invariants_jac: dr/dy, dense, row-major:
@@ -67,6 +74,14 @@
  *                    pendulum_cartesian_ERR_SINGULAR if dr/dy loses rank; y_out must not
  *                    overlap y
  *   out[pendulum_cartesian_NOUT]  outputs: the Lagrangian's energy first, then the spec's outputs
+ *   dody[pendulum_cartesian_NOUT*pendulum_cartesian_NY], dodp[pendulum_cartesian_NOUT*pendulum_cartesian_NP]  outputs_jac, row-major:
+ *                    dody[i*pendulum_cartesian_NY + j] = dout_i/dy_j, dodp[i*pendulum_cartesian_NP + k] = dout_i/dp_k;
+ *                    an output that reads the highest derivatives z (accelerations)
+ *                    has the terms (dout/dz) dz/dy and (dout/dz) dz/dp, with dz/dy and
+ *                    dz/dp from the factors of A z = b (as in jac and jac_p)
+ *   dcdy[2*pendulum_cartesian_NQ*pendulum_cartesian_NY], dcdp[2*pendulum_cartesian_NQ*pendulum_cartesian_NP]  coordinates_jac, row-major,
+ *                    rows q then qd (the layout of coordinates): dcdy[i*pendulum_cartesian_NY + j]
+ *                    = dq_i/dy_j for i < NQ, dqd_(i-NQ)/dy_j after (dcdp alike)
  *   yd[pendulum_cartesian_NY]     y' in the implicit residual G(t, y, y') = 0, r[pendulum_cartesian_NY]:
  *                    rows u^(k)' - u^(k+1) of the chains and the rows of A(t, y) z - b(t, y),
  *                    with z read from yd; dG/dy and dG/dy' are NY*NY, row-major
@@ -145,13 +160,17 @@
  *   ERR_PROJECT           8     recoverable  project: Gauss-Newton did not reach the invariants' manifold from y
  *
  * The nonzero statuses each function can return (at most these):
- *   pendulum_cartesian_rhs, pendulum_cartesian_jac, pendulum_cartesian_jac_sparse, pendulum_cartesian_jac_p:
+ *   pendulum_cartesian_rhs, pendulum_cartesian_jac, pendulum_cartesian_jac_sparse, pendulum_cartesian_jac_p, pendulum_cartesian_jac_p_sparse:
  *       ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_SINGULAR, ERR_NONFINITE
  *   pendulum_cartesian_coordinates:
  *       ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
  *   pendulum_cartesian_invariants, pendulum_cartesian_invariants_jac:
  *       ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
  *   pendulum_cartesian_outputs:
+ *       ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   pendulum_cartesian_outputs_jac:
+ *       ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   pendulum_cartesian_coordinates_jac:
  *       ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
  *   pendulum_cartesian_residual, pendulum_cartesian_residual_jac:
  *       ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
@@ -274,6 +293,13 @@
 #define pendulum_cartesian_JAC_CSC_COLPTR { 0, 2, 5, 7, 10 }
 #define pendulum_cartesian_JAC_CSC_ROWIND { 1, 3, 0, 1, 3, 1, 3, 1, 2, 3 }
 
+/* structural nonzeros of df/dp, compressed sparse column as pendulum_cartesian_jac_p_sparse returns
+   them: column (parameter) k holds values[COLPTR[k]] .. values[COLPTR[k+1] - 1], in the
+   rows ROWIND[COLPTR[k]] .. (ascending); pendulum_cartesian_JAC_P_NNZ values in all */
+#define pendulum_cartesian_JAC_P_NNZ 2
+#define pendulum_cartesian_JAC_P_CSC_COLPTR { 0, 0, 2, 2 }
+#define pendulum_cartesian_JAC_P_CSC_ROWIND { 1, 3 }
+
 /* parameter defaults (pendulum_cartesian_NP values) */
 #define pendulum_cartesian_PARAMETER_DEFAULTS { 1.0, 9.81, 1.0 }
 /* the state given by the spec's initial values */
@@ -288,10 +314,14 @@ int pendulum_cartesian_rhs(double t, const double *y, const double *p, double *d
 int pendulum_cartesian_jac(double t, const double *y, const double *p, double *J);
 int pendulum_cartesian_jac_sparse(double t, const double *y, const double *p, double *values);
 int pendulum_cartesian_jac_p(double t, const double *y, const double *p, double *dfdp);
+int pendulum_cartesian_jac_p_sparse(double t, const double *y, const double *p, double *values);
 int pendulum_cartesian_coordinates(double t, const double *y, const double *p, double *q, double *qd);
 int pendulum_cartesian_invariants(double t, const double *y, const double *p, double *r);
 int pendulum_cartesian_invariants_jac(double t, const double *y, const double *p, double *dr);
 int pendulum_cartesian_outputs(double t, const double *y, const double *p, double *out);
+int pendulum_cartesian_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp);
+int pendulum_cartesian_coordinates_jac(double t, const double *y, const double *p, double *dcdy,
+                            double *dcdp);
 int pendulum_cartesian_residual(double t, const double *y, const double *yd, const double *p, double *r);
 int pendulum_cartesian_residual_jac(double t, const double *y, const double *yd, const double *p,
                          double *dGdy, double *dGdyd);

@@ -44,6 +44,12 @@ JAC_CSC_INDPTR = numpy.array([0, 2, 5, 7, 10], dtype=numpy.int64)
 JAC_CSC_INDICES = numpy.array([1, 3, 0, 1, 3, 1, 3, 1, 2, 3], dtype=numpy.int64)
 _JAC_COLUMNS = numpy.repeat(numpy.arange(NY), numpy.diff(JAC_CSC_INDPTR))
 
+# structural nonzeros of df/dp, compressed sparse column (as jac_p_sparse returns them)
+JAC_P_NNZ = 2
+JAC_P_CSC_INDPTR = numpy.array([0, 0, 2, 2], dtype=numpy.int64)
+JAC_P_CSC_INDICES = numpy.array([1, 3], dtype=numpy.int64)
+_JAC_P_COLUMNS = numpy.repeat(numpy.arange(NP), numpy.diff(JAC_P_CSC_INDPTR))
+
 PARAMETER_DEFAULTS = numpy.array([1.0, 9.81, 1.0], dtype=float)
 INITIAL_STATE = numpy.array([0.09983341664682815, 0.0, -0.9950041652780258, 0.0], dtype=float)
 
@@ -131,7 +137,8 @@ def _rhs(t, y, p, status):
     return out
 
 
-def _jac(t, y, p, status):
+def _dz_dy(t, y, p, status):
+    """dz/dy (NZ, NY, N) = A^{-1} (db/dy - (dA/dy) z)."""
     n = status.shape[0]
     z, A = _highest(t, y, p, status)
     R = numpy.zeros((NZ, NY, n))          # structural nonzeros only
@@ -141,8 +148,12 @@ def _jac(t, y, p, status):
     R[0, 2] = z[0]  # R[0,2]
     R[1, 2] = -2*z[1]  # R[1,2]
     R[1, 3] = -4*y[3]  # R[1,3]
-    X = _solve(A, R.transpose(2, 0, 1), status).transpose(1, 2, 0)
-    J = numpy.zeros((NY, NY, n))
+    return _solve(A, R.transpose(2, 0, 1), status).transpose(1, 2, 0)
+
+
+def _jac(t, y, p, status):
+    X = _dz_dy(t, y, p, status)
+    J = numpy.zeros((NY, NY, status.shape[0]))
     J[0, 1] = 1.0
     J[2, 3] = 1.0
     J[1] = X[0]
@@ -154,14 +165,55 @@ def _jac_p(t, y, p, status):
     """df/dp (NY, NP, N): zero in the chain rows, dz/dp = A^{-1} (db/dp - (dA/dp) z)
     in the rows of the highest derivatives."""
     n = status.shape[0]
-    z, A = _highest(t, y, p, status)
-    Rp = numpy.zeros((NZ, NP, n))         # structural nonzeros only
-    Rp[0, 1] = -y[0]  # Rp[0,g]
-    X = _solve(A, Rp.transpose(2, 0, 1), status).transpose(1, 2, 0)
+    X = _dz_dp(t, y, p, status)
     out = numpy.zeros((NY, NP, n))
     out[1] = X[0]
     out[3] = X[1]
     return out
+
+
+def _dz_dp(t, y, p, status):
+    """dz/dp (NZ, NP, N) = A^{-1} (db/dp - (dA/dp) z)."""
+    n = status.shape[0]
+    z, A = _highest(t, y, p, status)
+    Rp = numpy.zeros((NZ, NP, n))         # structural nonzeros only
+    Rp[0, 1] = -y[0]  # Rp[0,g]
+    return _solve(A, Rp.transpose(2, 0, 1), status).transpose(1, 2, 0)
+
+
+def _outputs_jac(t, y, p, status):
+    """d out/dy and d out/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    out = numpy.zeros((NOUT, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[0]*y[1]
+    tmp1 = p[1]*p[0]
+    tmp2 = p[0]*y[3]
+    tmp3 = p[1]*y[2] + ((1/2))*y[1]**2 + ((1/2))*y[3]**2
+    tmp4 = p[0]*y[2]
+    out[0, 1] = tmp0  # dlagrangian_energy/dx'
+    out[0, 2] = tmp1  # dlagrangian_energy/dy
+    out[0, 3] = tmp2  # dlagrangian_energy/dy'
+    out[1, 1] = tmp0  # denergy/dx'
+    out[1, 2] = tmp1  # denergy/dy
+    out[1, 3] = tmp2  # denergy/dy'
+    out[0, 4] = tmp3  # dlagrangian_energy/dm
+    out[0, 5] = tmp4  # dlagrangian_energy/dg
+    out[1, 4] = tmp3  # denergy/dm
+    out[1, 5] = tmp4  # denergy/dg
+    return out[:, :NY + NP]
+
+
+
+def _coordinates_jac(t, y, p, status):
+    """d(q, qd)/dy and d(q, qd)/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    out = numpy.zeros((2 * NQ, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    out[0, 0] = 1  # dx/dx
+    out[1, 2] = 1  # dy/dy
+    out[2, 1] = 1  # dx'/dx'
+    out[3, 3] = 1  # dy'/dy'
+    return out[:, :NY + NP]
+
 
 
 def _coordinates(t, y, p, status):
@@ -344,6 +396,34 @@ def jac_sparse(t, y, p=None, *, with_status=False):
     J, status = res if with_status else (res, None)
     values = J[JAC_CSC_INDICES, _JAC_COLUMNS]
     return (values, status) if with_status else values
+
+
+def jac_p_sparse(t, y, p=None, *, with_status=False):
+    """The nonzeros of df/dp in CSC order: (JAC_P_NNZ,) or (JAC_P_NNZ, N), e.g.
+    scipy.sparse.csc_matrix((jac_p_sparse(t, y), JAC_P_CSC_INDICES, JAC_P_CSC_INDPTR), (NY, NP))."""
+    res = jac_p(t, y, p, with_status=with_status)
+    J, status = res if with_status else (res, None)
+    values = J[JAC_P_CSC_INDICES, _JAC_P_COLUMNS]
+    return (values, status) if with_status else values
+
+
+def _split_columns(res, with_status):
+    """(d/dy, d/dp) from the (rows, NY + NP, ...) result of a value Jacobian."""
+    value, status = res if with_status else (res, None)
+    parts = (value[:, :NY], value[:, NY:])
+    return (parts, status) if with_status else parts
+
+
+def outputs_jac(t, y, p=None, *, with_status=False):
+    """(d out/dy, d out/dp): shapes (NOUT, NY) and (NOUT, NP), or with a last axis N."""
+    res = _call("outputs_jac", _outputs_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
+
+
+def coordinates_jac(t, y, p=None, *, with_status=False):
+    """(d(q, qd)/dy, d(q, qd)/dp): shapes (2 NQ, NY) and (2 NQ, NP), rows q then qd."""
+    res = _call("coordinates_jac", _coordinates_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
 
 
 def coordinates(t, y, p=None, *, with_status=False):

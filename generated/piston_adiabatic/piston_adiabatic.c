@@ -172,14 +172,12 @@ int piston_adiabatic_jac(double t, const double *y, const double *p, double *J)
    dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
 /* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
    differentiated at compile time, so no solve is needed */
-int piston_adiabatic_jac_p(double t, const double *y, const double *p, double *dfdp)
+int piston_adiabatic_jac_p_sparse(double t, const double *y, const double *p, double *values)
 {
     int k, status;
     status = piston_adiabatic_domain(t, y, p);
     if (status != piston_adiabatic_OK)
         return status;
-    for (k = 0; k < piston_adiabatic_NY * piston_adiabatic_NP; ++k)      /* the structural nonzeros only */
-        dfdp[k] = 0.0;
     const double tmp0 = (1.0/(p[3]));
     const double tmp1 = tmp0 + 1;
     const double tmp2 = pow(y[0], -tmp1);
@@ -187,18 +185,214 @@ int piston_adiabatic_jac_p(double t, const double *y, const double *p, double *d
     const double tmp4 = (1.0/(p[0]));
     const double tmp5 = tmp3*tmp4;
     const double tmp6 = p[4]*tmp5/(p[3]*p[3]);
-    dfdp[8] = -p[4]*tmp3/(p[0]*p[0]);  /* df[1]/dm */
-    dfdp[9] = -1;  /* df[1]/dg */
-    dfdp[10] = -pow(p[2], -tmp1)*p[4]*tmp0*tmp2*tmp4;  /* df[1]/dA */
-    dfdp[11] = tmp6*log(p[2]) + tmp6*log(y[0]);  /* df[1]/dalpha */
-    dfdp[12] = tmp5;  /* df[1]/dk */
+    values[0] = -p[4]*tmp3/(p[0]*p[0]);  /* df[1]/dm */
+    values[1] = -1;  /* df[1]/dg */
+    values[2] = -pow(p[2], -tmp1)*p[4]*tmp0*tmp2*tmp4;  /* df[1]/dA */
+    values[3] = tmp6*log(p[2]) + tmp6*log(y[0]);  /* df[1]/dalpha */
+    values[4] = tmp5;  /* df[1]/dk */
 #ifndef piston_adiabatic_UNCHECKED
-    if (!piston_adiabatic_finite_(dfdp, piston_adiabatic_NY * piston_adiabatic_NP))
+    if (!piston_adiabatic_finite_(values, piston_adiabatic_JAC_P_NNZ))
         return piston_adiabatic_ERR_NONFINITE;
 #endif
     (void)k;
     return piston_adiabatic_OK;
 }
+
+static const int piston_adiabatic_JAC_P_COLPTR_[piston_adiabatic_NP + 1] = piston_adiabatic_JAC_P_CSC_COLPTR;
+static const int piston_adiabatic_JAC_P_ROWIND_[piston_adiabatic_JAC_P_NNZ > 0 ? piston_adiabatic_JAC_P_NNZ : 1] = piston_adiabatic_JAC_P_CSC_ROWIND;
+
+/* the dense df/dp, scattered from piston_adiabatic_jac_p_sparse */
+int piston_adiabatic_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    double values[piston_adiabatic_JAC_P_NNZ > 0 ? piston_adiabatic_JAC_P_NNZ : 1];
+    int k, c, status;
+    status = piston_adiabatic_jac_p_sparse(t, y, p, values);
+    if (status != piston_adiabatic_OK)
+        return status;
+    for (k = 0; k < piston_adiabatic_NY * piston_adiabatic_NP; ++k)
+        dfdp[k] = 0.0;
+    for (c = 0; c < piston_adiabatic_NP; ++c)
+        for (k = piston_adiabatic_JAC_P_COLPTR_[c]; k < piston_adiabatic_JAC_P_COLPTR_[c + 1]; ++k)
+            dfdp[piston_adiabatic_JAC_P_ROWIND_[k] * piston_adiabatic_NP + c] = values[k];
+    return piston_adiabatic_OK;
+}
+
+
+/* d out/dy and d out/dp: d/dy (row-major piston_adiabatic_NOUT x NY) and d/dp (row-major piston_adiabatic_NOUT x NP) */
+int piston_adiabatic_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
+{
+    int k, status;
+    status = piston_adiabatic_domain(t, y, p);
+    if (status != piston_adiabatic_OK)
+        return status;
+    for (k = 0; k < piston_adiabatic_NOUT * piston_adiabatic_NY; ++k)      /* the structural nonzeros only */
+        dody[k] = 0.0;
+    for (k = 0; k < piston_adiabatic_NOUT * piston_adiabatic_NP; ++k)
+        dodp[k] = 0.0;
+    {
+    const double tmp0 = (1.0/(p[3]));
+    const double tmp1 = pow(p[2], -tmp0);
+    const double tmp2 = tmp0 + 1;
+    const double tmp3 = pow(y[0], -tmp2);
+    const double tmp4 = tmp1*tmp3;
+    const double tmp5 = p[4]*tmp4;
+    const double tmp6 = p[1]*p[0] - tmp5;
+    const double tmp7 = p[0]*y[1];
+    const double tmp8 = p[1]*y[0] + (1.0/2.0)*(y[1]*y[1]);
+    const double tmp9 = p[0]*y[0];
+    const double tmp10 = pow(p[2], -tmp2);
+    const double tmp11 = pow(y[0], -tmp0);
+    const double tmp12 = p[4]*tmp11;
+    const double tmp13 = -tmp10*tmp12;
+    const double tmp14 = tmp1*tmp12;
+    const double tmp15 = log(p[2]);
+    const double tmp16 = tmp0*tmp14;
+    const double tmp17 = log(y[0]);
+    const double tmp18 = tmp14 + tmp15*tmp16 + tmp16*tmp17;
+    const double tmp19 = p[3]*tmp1*tmp11;
+    const double tmp20 = tmp5/(p[3]*p[3]);
+    dody[0] = tmp6;  /* dlagrangian_energy/dx */
+    dody[1] = tmp7;  /* dlagrangian_energy/dx' */
+    dody[2] = tmp6;  /* denergy/dx */
+    dody[3] = tmp7;  /* denergy/dx' */
+    dody[6] = -p[4]*tmp1*tmp2*pow(y[0], -tmp0 - 2);  /* dpressure_force/dx */
+    dodp[0] = tmp8;  /* dlagrangian_energy/dm */
+    dodp[1] = tmp9;  /* dlagrangian_energy/dg */
+    dodp[2] = tmp13;  /* dlagrangian_energy/dA */
+    dodp[3] = tmp18;  /* dlagrangian_energy/dalpha */
+    dodp[4] = tmp19;  /* dlagrangian_energy/dk */
+    dodp[8] = tmp8;  /* denergy/dm */
+    dodp[9] = tmp9;  /* denergy/dg */
+    dodp[10] = tmp13;  /* denergy/dA */
+    dodp[11] = tmp18;  /* denergy/dalpha */
+    dodp[12] = tmp19;  /* denergy/dk */
+    dodp[23] = 1;  /* dentropy/dS0 */
+    dodp[26] = -p[4]*tmp0*tmp10*tmp3;  /* dpressure_force/dA */
+    dodp[27] = tmp15*tmp20 + tmp17*tmp20;  /* dpressure_force/dalpha */
+    dodp[28] = tmp4;  /* dpressure_force/dk */
+    }
+#ifndef piston_adiabatic_UNCHECKED
+    if (!piston_adiabatic_finite_(dody, piston_adiabatic_NOUT * piston_adiabatic_NY))
+        return piston_adiabatic_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_adiabatic_UNCHECKED
+    if (!piston_adiabatic_finite_(dodp, piston_adiabatic_NOUT * piston_adiabatic_NP))
+        return piston_adiabatic_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_adiabatic_OK;
+}
+
+
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_adiabatic_NQ x NY) and d/dp (row-major 2 * piston_adiabatic_NQ x NP) */
+int piston_adiabatic_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
+{
+    int k, status;
+    status = piston_adiabatic_domain(t, y, p);
+    if (status != piston_adiabatic_OK)
+        return status;
+    for (k = 0; k < 2 * piston_adiabatic_NQ * piston_adiabatic_NY; ++k)      /* the structural nonzeros only */
+        dcdy[k] = 0.0;
+    for (k = 0; k < 2 * piston_adiabatic_NQ * piston_adiabatic_NP; ++k)
+        dcdp[k] = 0.0;
+    {
+    const double tmp0 = (1.0/(p[3]));
+    const double tmp1 = tmp0 + 1;
+    const double tmp2 = pow(p[2], -tmp1);
+    const double tmp3 = p[4]*tmp2;
+    const double tmp4 = tmp0 + 2;
+    const double tmp5 = pow(y[0], -tmp4);
+    const double tmp6 = -tmp1;
+    const double tmp7 = tmp5*tmp6;
+    const double tmp8 = tmp3*tmp7;
+    const double tmp9 = pow(y[0], -tmp1);
+    const double tmp10 = pow(p[2], -tmp0);
+    const double tmp11 = p[4]*tmp10;
+    const double tmp12 = tmp11*tmp9;
+    const double tmp13 = (1.0/(p[5]));
+    const double tmp14 = (1.0/(p[6]));
+    const double tmp15 = tmp13*tmp14;
+    const double tmp16 = tmp0*tmp15;
+    const double tmp17 = -tmp12*tmp16;
+    const double tmp18 = -tmp12;
+    const double tmp19 = tmp7*y[1];
+    const double tmp20 = tmp11*tmp19;
+    const double tmp21 = pow(p[2], -tmp4)*p[4];
+    const double tmp22 = tmp2*tmp9;
+    const double tmp23 = p[4]*tmp22;
+    const double tmp24 = (1.0/(p[3]*p[3]));
+    const double tmp25 = log(p[2]);
+    const double tmp26 = tmp24*tmp25;
+    const double tmp27 = log(y[0]);
+    const double tmp28 = tmp24*tmp27;
+    const double tmp29 = pow(y[0], -tmp0);
+    const double tmp30 = tmp29*tmp3;
+    const double tmp31 = tmp11*tmp29;
+    const double tmp32 = tmp15*tmp31;
+    const double tmp33 = tmp10*tmp29;
+    const double tmp34 = tmp14/(p[5]*p[5]);
+    const double tmp35 = tmp13/(p[6]*p[6]);
+    const double tmp36 = tmp0*tmp31;
+    const double tmp37 = tmp5*y[1];
+    const double tmp38 = tmp8*y[1];
+    const double tmp39 = tmp23*y[1];
+    const double tmp40 = tmp12*y[1];
+    const double tmp41 = tmp15*tmp40/(p[3]*p[3]*p[3]);
+    const double tmp42 = tmp10*tmp9*y[1];
+    const double tmp43 = tmp0*tmp40;
+    dcdy[0] = 1;  /* dx/dx */
+    dcdy[2] = tmp8;  /* dP/dx */
+    dcdy[4] = tmp17;  /* dT/dx */
+    dcdy[6] = p[2];  /* dV/dx */
+    dcdy[10] = tmp18;  /* dU/dx */
+    dcdy[13] = 1;  /* dx'/dx' */
+    dcdy[14] = -tmp3*tmp4*tmp6*pow(y[0], -tmp0 - 3)*y[1];  /* dP'/dx */
+    dcdy[15] = tmp8;  /* dP'/dx' */
+    dcdy[16] = -tmp16*tmp20;  /* dT'/dx */
+    dcdy[17] = tmp17;  /* dT'/dx' */
+    dcdy[19] = p[2];  /* dV'/dx' */
+    dcdy[22] = -tmp20;  /* dU'/dx */
+    dcdy[23] = tmp18;  /* dU'/dx' */
+    dcdp[10] = tmp21*tmp6*tmp9;  /* dP/dA */
+    dcdp[11] = tmp23*tmp26 + tmp23*tmp28;  /* dP/dalpha */
+    dcdp[12] = tmp22;  /* dP/dk */
+    dcdp[18] = -tmp16*tmp30;  /* dT/dA */
+    dcdp[19] = tmp26*tmp32 + tmp28*tmp32;  /* dT/dalpha */
+    dcdp[20] = tmp15*tmp33;  /* dT/dk */
+    dcdp[21] = -tmp31*tmp34;  /* dT/dN0 */
+    dcdp[22] = -tmp31*tmp35;  /* dT/dR */
+    dcdp[26] = y[0];  /* dV/dA */
+    dcdp[39] = 1;  /* dS/dS0 */
+    dcdp[42] = -tmp30;  /* dU/dA */
+    dcdp[43] = tmp25*tmp36 + tmp27*tmp36 + tmp31;  /* dU/dalpha */
+    dcdp[44] = p[3]*tmp33;  /* dU/dk */
+    dcdp[58] = tmp21*tmp37*(tmp6*tmp6);  /* dP'/dA */
+    dcdp[59] = tmp24*tmp3*tmp37 + tmp26*tmp38 + tmp28*tmp38;  /* dP'/dalpha */
+    dcdp[60] = tmp19*tmp2;  /* dP'/dk */
+    dcdp[66] = tmp15*tmp24*tmp39;  /* dT'/dA */
+    dcdp[67] = p[4]*tmp10*tmp13*tmp14*tmp24*tmp9*y[1] - tmp25*tmp41 - tmp27*tmp41;  /* dT'/dalpha */
+    dcdp[68] = -tmp16*tmp42;  /* dT'/dk */
+    dcdp[69] = tmp34*tmp43;  /* dT'/dN0 */
+    dcdp[70] = tmp35*tmp43;  /* dT'/dR */
+    dcdp[74] = y[1];  /* dV'/dA */
+    dcdp[90] = tmp0*tmp39;  /* dU'/dA */
+    dcdp[91] = -tmp26*tmp40 - tmp28*tmp40;  /* dU'/dalpha */
+    dcdp[92] = -tmp42;  /* dU'/dk */
+    }
+#ifndef piston_adiabatic_UNCHECKED
+    if (!piston_adiabatic_finite_(dcdy, 2 * piston_adiabatic_NQ * piston_adiabatic_NY))
+        return piston_adiabatic_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_adiabatic_UNCHECKED
+    if (!piston_adiabatic_finite_(dcdp, 2 * piston_adiabatic_NQ * piston_adiabatic_NP))
+        return piston_adiabatic_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_adiabatic_OK;
+}
+
 
 int piston_adiabatic_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {

@@ -44,6 +44,12 @@ JAC_CSC_INDPTR = numpy.array([0, 1, 2], dtype=numpy.int64)
 JAC_CSC_INDICES = numpy.array([1, 0], dtype=numpy.int64)
 _JAC_COLUMNS = numpy.repeat(numpy.arange(NY), numpy.diff(JAC_CSC_INDPTR))
 
+# structural nonzeros of df/dp, compressed sparse column (as jac_p_sparse returns them)
+JAC_P_NNZ = 5
+JAC_P_CSC_INDPTR = numpy.array([0, 1, 2, 3, 4, 5, 5, 5, 5], dtype=numpy.int64)
+JAC_P_CSC_INDICES = numpy.array([1, 1, 1, 1, 1], dtype=numpy.int64)
+_JAC_P_COLUMNS = numpy.repeat(numpy.arange(NP), numpy.diff(JAC_P_CSC_INDPTR))
+
 PARAMETER_DEFAULTS = numpy.array([1.0, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 0.0], dtype=float)
 INITIAL_STATE = numpy.array([1.2, 0.0], dtype=float)
 
@@ -167,6 +173,144 @@ def _jac_p(t, y, p, status):
     out[1, 3] = tmp6*numpy.log(p[2]) + tmp6*numpy.log(y[0])  # df[1]/dalpha
     out[1, 4] = tmp5  # df[1]/dk
     return out
+
+
+def _outputs_jac(t, y, p, status):
+    """d out/dy and d out/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    out = numpy.zeros((NOUT, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[3]**(-1.0)
+    tmp1 = p[2]**(-tmp0)
+    tmp2 = tmp0 + 1
+    tmp3 = y[0]**(-tmp2)
+    tmp4 = tmp1*tmp3
+    tmp5 = p[4]*tmp4
+    tmp6 = p[1]*p[0] - tmp5
+    tmp7 = p[0]*y[1]
+    tmp8 = p[1]*y[0] + ((1/2))*y[1]**2
+    tmp9 = p[0]*y[0]
+    tmp10 = p[2]**(-tmp2)
+    tmp11 = y[0]**(-tmp0)
+    tmp12 = p[4]*tmp11
+    tmp13 = -tmp10*tmp12
+    tmp14 = tmp1*tmp12
+    tmp15 = numpy.log(p[2])
+    tmp16 = tmp0*tmp14
+    tmp17 = numpy.log(y[0])
+    tmp18 = tmp14 + tmp15*tmp16 + tmp16*tmp17
+    tmp19 = p[3]*tmp1*tmp11
+    tmp20 = tmp5/p[3]**2
+    out[0, 0] = tmp6  # dlagrangian_energy/dx
+    out[0, 1] = tmp7  # dlagrangian_energy/dx'
+    out[1, 0] = tmp6  # denergy/dx
+    out[1, 1] = tmp7  # denergy/dx'
+    out[3, 0] = -p[4]*tmp1*tmp2*y[0]**(-tmp0 - 2)  # dpressure_force/dx
+    out[0, 2] = tmp8  # dlagrangian_energy/dm
+    out[0, 3] = tmp9  # dlagrangian_energy/dg
+    out[0, 4] = tmp13  # dlagrangian_energy/dA
+    out[0, 5] = tmp18  # dlagrangian_energy/dalpha
+    out[0, 6] = tmp19  # dlagrangian_energy/dk
+    out[1, 2] = tmp8  # denergy/dm
+    out[1, 3] = tmp9  # denergy/dg
+    out[1, 4] = tmp13  # denergy/dA
+    out[1, 5] = tmp18  # denergy/dalpha
+    out[1, 6] = tmp19  # denergy/dk
+    out[2, 9] = 1  # dentropy/dS0
+    out[3, 4] = -p[4]*tmp0*tmp10*tmp3  # dpressure_force/dA
+    out[3, 5] = tmp15*tmp20 + tmp17*tmp20  # dpressure_force/dalpha
+    out[3, 6] = tmp4  # dpressure_force/dk
+    return out[:, :NY + NP]
+
+
+
+def _coordinates_jac(t, y, p, status):
+    """d(q, qd)/dy and d(q, qd)/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    out = numpy.zeros((2 * NQ, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[3]**(-1.0)
+    tmp1 = tmp0 + 1
+    tmp2 = p[2]**(-tmp1)
+    tmp3 = p[4]*tmp2
+    tmp4 = tmp0 + 2
+    tmp5 = y[0]**(-tmp4)
+    tmp6 = -tmp1
+    tmp7 = tmp5*tmp6
+    tmp8 = tmp3*tmp7
+    tmp9 = y[0]**(-tmp1)
+    tmp10 = p[2]**(-tmp0)
+    tmp11 = p[4]*tmp10
+    tmp12 = tmp11*tmp9
+    tmp13 = p[5]**(-1.0)
+    tmp14 = p[6]**(-1.0)
+    tmp15 = tmp13*tmp14
+    tmp16 = tmp0*tmp15
+    tmp17 = -tmp12*tmp16
+    tmp18 = -tmp12
+    tmp19 = tmp7*y[1]
+    tmp20 = tmp11*tmp19
+    tmp21 = p[2]**(-tmp4)*p[4]
+    tmp22 = tmp2*tmp9
+    tmp23 = p[4]*tmp22
+    tmp24 = p[3]**(-2.0)
+    tmp25 = numpy.log(p[2])
+    tmp26 = tmp24*tmp25
+    tmp27 = numpy.log(y[0])
+    tmp28 = tmp24*tmp27
+    tmp29 = y[0]**(-tmp0)
+    tmp30 = tmp29*tmp3
+    tmp31 = tmp11*tmp29
+    tmp32 = tmp15*tmp31
+    tmp33 = tmp10*tmp29
+    tmp34 = tmp14/p[5]**2
+    tmp35 = tmp13/p[6]**2
+    tmp36 = tmp0*tmp31
+    tmp37 = tmp5*y[1]
+    tmp38 = tmp8*y[1]
+    tmp39 = tmp23*y[1]
+    tmp40 = tmp12*y[1]
+    tmp41 = tmp15*tmp40/p[3]**3
+    tmp42 = tmp10*tmp9*y[1]
+    tmp43 = tmp0*tmp40
+    out[0, 0] = 1  # dx/dx
+    out[1, 0] = tmp8  # dP/dx
+    out[2, 0] = tmp17  # dT/dx
+    out[3, 0] = p[2]  # dV/dx
+    out[5, 0] = tmp18  # dU/dx
+    out[6, 1] = 1  # dx'/dx'
+    out[7, 0] = -tmp3*tmp4*tmp6*y[0]**(-tmp0 - 3)*y[1]  # dP'/dx
+    out[7, 1] = tmp8  # dP'/dx'
+    out[8, 0] = -tmp16*tmp20  # dT'/dx
+    out[8, 1] = tmp17  # dT'/dx'
+    out[9, 1] = p[2]  # dV'/dx'
+    out[11, 0] = -tmp20  # dU'/dx
+    out[11, 1] = tmp18  # dU'/dx'
+    out[1, 4] = tmp21*tmp6*tmp9  # dP/dA
+    out[1, 5] = tmp23*tmp26 + tmp23*tmp28  # dP/dalpha
+    out[1, 6] = tmp22  # dP/dk
+    out[2, 4] = -tmp16*tmp30  # dT/dA
+    out[2, 5] = tmp26*tmp32 + tmp28*tmp32  # dT/dalpha
+    out[2, 6] = tmp15*tmp33  # dT/dk
+    out[2, 7] = -tmp31*tmp34  # dT/dN0
+    out[2, 8] = -tmp31*tmp35  # dT/dR
+    out[3, 4] = y[0]  # dV/dA
+    out[4, 9] = 1  # dS/dS0
+    out[5, 4] = -tmp30  # dU/dA
+    out[5, 5] = tmp25*tmp36 + tmp27*tmp36 + tmp31  # dU/dalpha
+    out[5, 6] = p[3]*tmp33  # dU/dk
+    out[7, 4] = tmp21*tmp37*tmp6**2  # dP'/dA
+    out[7, 5] = tmp24*tmp3*tmp37 + tmp26*tmp38 + tmp28*tmp38  # dP'/dalpha
+    out[7, 6] = tmp19*tmp2  # dP'/dk
+    out[8, 4] = tmp15*tmp24*tmp39  # dT'/dA
+    out[8, 5] = p[4]*tmp10*tmp13*tmp14*tmp24*tmp9*y[1] - tmp25*tmp41 - tmp27*tmp41  # dT'/dalpha
+    out[8, 6] = -tmp16*tmp42  # dT'/dk
+    out[8, 7] = tmp34*tmp43  # dT'/dN0
+    out[8, 8] = tmp35*tmp43  # dT'/dR
+    out[9, 4] = y[1]  # dV'/dA
+    out[11, 4] = tmp0*tmp39  # dU'/dA
+    out[11, 5] = -tmp26*tmp40 - tmp28*tmp40  # dU'/dalpha
+    out[11, 6] = -tmp42  # dU'/dk
+    return out[:, :NY + NP]
+
 
 
 def _coordinates(t, y, p, status):
@@ -373,6 +517,34 @@ def jac_sparse(t, y, p=None, *, with_status=False):
     """The nonzeros of df/dy in CSC order: (JAC_NNZ,) or (JAC_NNZ, N), e.g.
     scipy.sparse.csc_matrix((jac_sparse(t, y), JAC_CSC_INDICES, JAC_CSC_INDPTR), (NY, NY))."""
     return _call("jac_sparse", _jac_values, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p_sparse(t, y, p=None, *, with_status=False):
+    """The nonzeros of df/dp in CSC order: (JAC_P_NNZ,) or (JAC_P_NNZ, N), e.g.
+    scipy.sparse.csc_matrix((jac_p_sparse(t, y), JAC_P_CSC_INDICES, JAC_P_CSC_INDPTR), (NY, NP))."""
+    res = jac_p(t, y, p, with_status=with_status)
+    J, status = res if with_status else (res, None)
+    values = J[JAC_P_CSC_INDICES, _JAC_P_COLUMNS]
+    return (values, status) if with_status else values
+
+
+def _split_columns(res, with_status):
+    """(d/dy, d/dp) from the (rows, NY + NP, ...) result of a value Jacobian."""
+    value, status = res if with_status else (res, None)
+    parts = (value[:, :NY], value[:, NY:])
+    return (parts, status) if with_status else parts
+
+
+def outputs_jac(t, y, p=None, *, with_status=False):
+    """(d out/dy, d out/dp): shapes (NOUT, NY) and (NOUT, NP), or with a last axis N."""
+    res = _call("outputs_jac", _outputs_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
+
+
+def coordinates_jac(t, y, p=None, *, with_status=False):
+    """(d(q, qd)/dy, d(q, qd)/dp): shapes (2 NQ, NY) and (2 NQ, NP), rows q then qd."""
+    res = _call("coordinates_jac", _coordinates_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
 
 
 def coordinates(t, y, p=None, *, with_status=False):

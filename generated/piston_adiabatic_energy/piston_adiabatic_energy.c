@@ -178,30 +178,193 @@ int piston_adiabatic_energy_jac(double t, const double *y, const double *p, doub
    dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
 /* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
    differentiated at compile time, so no solve is needed */
-int piston_adiabatic_energy_jac_p(double t, const double *y, const double *p, double *dfdp)
+int piston_adiabatic_energy_jac_p_sparse(double t, const double *y, const double *p, double *values)
 {
     int k, status;
     status = piston_adiabatic_energy_domain(t, y, p);
     if (status != piston_adiabatic_energy_OK)
         return status;
-    for (k = 0; k < piston_adiabatic_energy_NY * piston_adiabatic_energy_NP; ++k)      /* the structural nonzeros only */
-        dfdp[k] = 0.0;
     const double tmp0 = pow(y[2], -1 - 1/p[3]);
     const double tmp1 = tmp0/p[0];
     const double tmp2 = p[4]*tmp1;
-    dfdp[8] = -p[2]*p[4]*tmp0/(p[0]*p[0]);  /* df[1]/dm */
-    dfdp[9] = -1;  /* df[1]/dg */
-    dfdp[10] = tmp2;  /* df[1]/dA */
-    dfdp[11] = p[2]*tmp2*log(y[2])/(p[3]*p[3]);  /* df[1]/dalpha */
-    dfdp[12] = p[2]*tmp1;  /* df[1]/dk */
-    dfdp[18] = y[1];  /* df[2]/dA */
+    values[0] = -p[2]*p[4]*tmp0/(p[0]*p[0]);  /* df[1]/dm */
+    values[1] = -1;  /* df[1]/dg */
+    values[2] = tmp2;  /* df[1]/dA */
+    values[4] = p[2]*tmp2*log(y[2])/(p[3]*p[3]);  /* df[1]/dalpha */
+    values[5] = p[2]*tmp1;  /* df[1]/dk */
+    values[3] = y[1];  /* df[2]/dA */
 #ifndef piston_adiabatic_energy_UNCHECKED
-    if (!piston_adiabatic_energy_finite_(dfdp, piston_adiabatic_energy_NY * piston_adiabatic_energy_NP))
+    if (!piston_adiabatic_energy_finite_(values, piston_adiabatic_energy_JAC_P_NNZ))
         return piston_adiabatic_energy_ERR_NONFINITE;
 #endif
     (void)k;
     return piston_adiabatic_energy_OK;
 }
+
+static const int piston_adiabatic_energy_JAC_P_COLPTR_[piston_adiabatic_energy_NP + 1] = piston_adiabatic_energy_JAC_P_CSC_COLPTR;
+static const int piston_adiabatic_energy_JAC_P_ROWIND_[piston_adiabatic_energy_JAC_P_NNZ > 0 ? piston_adiabatic_energy_JAC_P_NNZ : 1] = piston_adiabatic_energy_JAC_P_CSC_ROWIND;
+
+/* the dense df/dp, scattered from piston_adiabatic_energy_jac_p_sparse */
+int piston_adiabatic_energy_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    double values[piston_adiabatic_energy_JAC_P_NNZ > 0 ? piston_adiabatic_energy_JAC_P_NNZ : 1];
+    int k, c, status;
+    status = piston_adiabatic_energy_jac_p_sparse(t, y, p, values);
+    if (status != piston_adiabatic_energy_OK)
+        return status;
+    for (k = 0; k < piston_adiabatic_energy_NY * piston_adiabatic_energy_NP; ++k)
+        dfdp[k] = 0.0;
+    for (c = 0; c < piston_adiabatic_energy_NP; ++c)
+        for (k = piston_adiabatic_energy_JAC_P_COLPTR_[c]; k < piston_adiabatic_energy_JAC_P_COLPTR_[c + 1]; ++k)
+            dfdp[piston_adiabatic_energy_JAC_P_ROWIND_[k] * piston_adiabatic_energy_NP + c] = values[k];
+    return piston_adiabatic_energy_OK;
+}
+
+
+/* d out/dy and d out/dp: d/dy (row-major piston_adiabatic_energy_NOUT x NY) and d/dp (row-major piston_adiabatic_energy_NOUT x NP) */
+int piston_adiabatic_energy_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
+{
+    int k, status;
+    status = piston_adiabatic_energy_domain(t, y, p);
+    if (status != piston_adiabatic_energy_OK)
+        return status;
+    for (k = 0; k < piston_adiabatic_energy_NOUT * piston_adiabatic_energy_NY; ++k)      /* the structural nonzeros only */
+        dody[k] = 0.0;
+    for (k = 0; k < piston_adiabatic_energy_NOUT * piston_adiabatic_energy_NP; ++k)
+        dodp[k] = 0.0;
+    {
+    const double tmp0 = p[1]*p[0];
+    const double tmp1 = p[0]*y[1];
+    const double tmp2 = (1.0/(p[3]));
+    const double tmp3 = -pow(y[2], -tmp2 - 1)*p[4];
+    const double tmp4 = p[1]*y[0] + (1.0/2.0)*(y[1]*y[1]);
+    const double tmp5 = p[0]*y[0];
+    const double tmp6 = pow(y[2], -tmp2);
+    const double tmp7 = p[4]*tmp6;
+    const double tmp8 = tmp2*tmp7*log(y[2]) + tmp7;
+    const double tmp9 = p[3]*tmp6;
+    dody[0] = tmp0;  /* dlagrangian_energy/dx */
+    dody[1] = tmp1;  /* dlagrangian_energy/dx' */
+    dody[2] = tmp3;  /* dlagrangian_energy/dV */
+    dody[3] = tmp0;  /* denergy/dx */
+    dody[4] = tmp1;  /* denergy/dx' */
+    dody[5] = tmp3;  /* denergy/dV */
+    dody[9] = -p[2];  /* dgeometry_defect/dx */
+    dody[11] = 1;  /* dgeometry_defect/dV */
+    dodp[0] = tmp4;  /* dlagrangian_energy/dm */
+    dodp[1] = tmp5;  /* dlagrangian_energy/dg */
+    dodp[3] = tmp8;  /* dlagrangian_energy/dalpha */
+    dodp[4] = tmp9;  /* dlagrangian_energy/dk */
+    dodp[8] = tmp4;  /* denergy/dm */
+    dodp[9] = tmp5;  /* denergy/dg */
+    dodp[11] = tmp8;  /* denergy/dalpha */
+    dodp[12] = tmp9;  /* denergy/dk */
+    dodp[23] = 1;  /* dentropy/dS0 */
+    dodp[26] = -y[0];  /* dgeometry_defect/dA */
+    }
+#ifndef piston_adiabatic_energy_UNCHECKED
+    if (!piston_adiabatic_energy_finite_(dody, piston_adiabatic_energy_NOUT * piston_adiabatic_energy_NY))
+        return piston_adiabatic_energy_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_adiabatic_energy_UNCHECKED
+    if (!piston_adiabatic_energy_finite_(dodp, piston_adiabatic_energy_NOUT * piston_adiabatic_energy_NP))
+        return piston_adiabatic_energy_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_adiabatic_energy_OK;
+}
+
+
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_adiabatic_energy_NQ x NY) and d/dp (row-major 2 * piston_adiabatic_energy_NQ x NP) */
+int piston_adiabatic_energy_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
+{
+    int k, status;
+    status = piston_adiabatic_energy_domain(t, y, p);
+    if (status != piston_adiabatic_energy_OK)
+        return status;
+    for (k = 0; k < 2 * piston_adiabatic_energy_NQ * piston_adiabatic_energy_NY; ++k)      /* the structural nonzeros only */
+        dcdy[k] = 0.0;
+    for (k = 0; k < 2 * piston_adiabatic_energy_NQ * piston_adiabatic_energy_NP; ++k)
+        dcdp[k] = 0.0;
+    {
+    const double tmp0 = (1.0/(p[3]));
+    const double tmp1 = tmp0 + 2;
+    const double tmp2 = pow(y[2], -tmp1);
+    const double tmp3 = tmp0 + 1;
+    const double tmp4 = -tmp3;
+    const double tmp5 = tmp2*tmp4;
+    const double tmp6 = p[4]*tmp5;
+    const double tmp7 = pow(y[2], -tmp3);
+    const double tmp8 = p[4]*tmp7;
+    const double tmp9 = (1.0/(p[5]));
+    const double tmp10 = (1.0/(p[6]));
+    const double tmp11 = tmp10*tmp9;
+    const double tmp12 = tmp0*tmp11;
+    const double tmp13 = p[2]*y[1];
+    const double tmp14 = p[4]*tmp13;
+    const double tmp15 = p[2]*tmp8;
+    const double tmp16 = tmp13*tmp6;
+    const double tmp17 = (1.0/(p[3]*p[3]));
+    const double tmp18 = log(y[2]);
+    const double tmp19 = tmp17*tmp18;
+    const double tmp20 = pow(y[2], -tmp0);
+    const double tmp21 = p[4]*tmp20;
+    const double tmp22 = tmp10/(p[5]*p[5]);
+    const double tmp23 = tmp9/(p[6]*p[6]);
+    const double tmp24 = tmp8*y[1];
+    const double tmp25 = tmp15*y[1];
+    const double tmp26 = tmp11*tmp25;
+    const double tmp27 = tmp13*tmp7;
+    const double tmp28 = tmp0*tmp25;
+    dcdy[0] = 1;  /* dx/dx */
+    dcdy[5] = tmp6;  /* dP/dV */
+    dcdy[8] = -tmp12*tmp8;  /* dT/dV */
+    dcdy[11] = 1;  /* dV/dV */
+    dcdy[17] = -tmp8;  /* dU/dV */
+    dcdy[19] = 1;  /* dx'/dx' */
+    dcdy[22] = p[2]*tmp6;  /* dP'/dx' */
+    dcdy[23] = -pow(y[2], -tmp0 - 3)*tmp1*tmp14*tmp4;  /* dP'/dV */
+    dcdy[25] = -tmp12*tmp15;  /* dT'/dx' */
+    dcdy[26] = -tmp12*tmp16;  /* dT'/dV */
+    dcdy[28] = p[2];  /* dV'/dx' */
+    dcdy[34] = -tmp15;  /* dU'/dx' */
+    dcdy[35] = -tmp16;  /* dU'/dV */
+    dcdp[11] = tmp19*tmp8;  /* dP/dalpha */
+    dcdp[12] = tmp7;  /* dP/dk */
+    dcdp[19] = tmp11*tmp19*tmp21;  /* dT/dalpha */
+    dcdp[20] = tmp11*tmp20;  /* dT/dk */
+    dcdp[21] = -tmp21*tmp22;  /* dT/dN0 */
+    dcdp[22] = -tmp21*tmp23;  /* dT/dR */
+    dcdp[39] = 1;  /* dS/dS0 */
+    dcdp[43] = tmp0*tmp18*tmp21 + tmp21;  /* dU/dalpha */
+    dcdp[44] = p[3]*tmp20;  /* dU/dk */
+    dcdp[58] = tmp6*y[1];  /* dP'/dA */
+    dcdp[59] = tmp14*tmp17*tmp2 + tmp16*tmp19;  /* dP'/dalpha */
+    dcdp[60] = tmp13*tmp5;  /* dP'/dk */
+    dcdp[66] = -tmp12*tmp24;  /* dT'/dA */
+    dcdp[67] = tmp17*tmp26 - tmp18*tmp26/(p[3]*p[3]*p[3]);  /* dT'/dalpha */
+    dcdp[68] = -tmp12*tmp27;  /* dT'/dk */
+    dcdp[69] = tmp22*tmp28;  /* dT'/dN0 */
+    dcdp[70] = tmp23*tmp28;  /* dT'/dR */
+    dcdp[74] = y[1];  /* dV'/dA */
+    dcdp[90] = -tmp24;  /* dU'/dA */
+    dcdp[91] = -tmp19*tmp25;  /* dU'/dalpha */
+    dcdp[92] = -tmp27;  /* dU'/dk */
+    }
+#ifndef piston_adiabatic_energy_UNCHECKED
+    if (!piston_adiabatic_energy_finite_(dcdy, 2 * piston_adiabatic_energy_NQ * piston_adiabatic_energy_NY))
+        return piston_adiabatic_energy_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_adiabatic_energy_UNCHECKED
+    if (!piston_adiabatic_energy_finite_(dcdp, 2 * piston_adiabatic_energy_NQ * piston_adiabatic_energy_NP))
+        return piston_adiabatic_energy_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_adiabatic_energy_OK;
+}
+
 
 int piston_adiabatic_energy_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {

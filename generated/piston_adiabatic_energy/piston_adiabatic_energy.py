@@ -44,6 +44,12 @@ JAC_CSC_INDPTR = numpy.array([0, 0, 2, 3], dtype=numpy.int64)
 JAC_CSC_INDICES = numpy.array([0, 2, 1], dtype=numpy.int64)
 _JAC_COLUMNS = numpy.repeat(numpy.arange(NY), numpy.diff(JAC_CSC_INDPTR))
 
+# structural nonzeros of df/dp, compressed sparse column (as jac_p_sparse returns them)
+JAC_P_NNZ = 6
+JAC_P_CSC_INDPTR = numpy.array([0, 1, 2, 4, 5, 6, 6, 6, 6], dtype=numpy.int64)
+JAC_P_CSC_INDICES = numpy.array([1, 1, 1, 2, 1, 1], dtype=numpy.int64)
+_JAC_P_COLUMNS = numpy.repeat(numpy.arange(NP), numpy.diff(JAC_P_CSC_INDPTR))
+
 PARAMETER_DEFAULTS = numpy.array([1.0, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 0.0], dtype=float)
 INITIAL_STATE = numpy.array([1.2, 0.0, 1.2], dtype=float)
 
@@ -171,6 +177,113 @@ def _jac_p(t, y, p, status):
     out[1, 4] = p[2]*tmp1  # df[1]/dk
     out[2, 2] = y[1]  # df[2]/dA
     return out
+
+
+def _outputs_jac(t, y, p, status):
+    """d out/dy and d out/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    out = numpy.zeros((NOUT, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[1]*p[0]
+    tmp1 = p[0]*y[1]
+    tmp2 = p[3]**(-1.0)
+    tmp3 = -y[2]**(-tmp2 - 1)*p[4]
+    tmp4 = p[1]*y[0] + ((1/2))*y[1]**2
+    tmp5 = p[0]*y[0]
+    tmp6 = y[2]**(-tmp2)
+    tmp7 = p[4]*tmp6
+    tmp8 = tmp2*tmp7*numpy.log(y[2]) + tmp7
+    tmp9 = p[3]*tmp6
+    out[0, 0] = tmp0  # dlagrangian_energy/dx
+    out[0, 1] = tmp1  # dlagrangian_energy/dx'
+    out[0, 2] = tmp3  # dlagrangian_energy/dV
+    out[1, 0] = tmp0  # denergy/dx
+    out[1, 1] = tmp1  # denergy/dx'
+    out[1, 2] = tmp3  # denergy/dV
+    out[3, 0] = -p[2]  # dgeometry_defect/dx
+    out[3, 2] = 1  # dgeometry_defect/dV
+    out[0, 3] = tmp4  # dlagrangian_energy/dm
+    out[0, 4] = tmp5  # dlagrangian_energy/dg
+    out[0, 6] = tmp8  # dlagrangian_energy/dalpha
+    out[0, 7] = tmp9  # dlagrangian_energy/dk
+    out[1, 3] = tmp4  # denergy/dm
+    out[1, 4] = tmp5  # denergy/dg
+    out[1, 6] = tmp8  # denergy/dalpha
+    out[1, 7] = tmp9  # denergy/dk
+    out[2, 10] = 1  # dentropy/dS0
+    out[3, 5] = -y[0]  # dgeometry_defect/dA
+    return out[:, :NY + NP]
+
+
+
+def _coordinates_jac(t, y, p, status):
+    """d(q, qd)/dy and d(q, qd)/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    out = numpy.zeros((2 * NQ, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[3]**(-1.0)
+    tmp1 = tmp0 + 2
+    tmp2 = y[2]**(-tmp1)
+    tmp3 = tmp0 + 1
+    tmp4 = -tmp3
+    tmp5 = tmp2*tmp4
+    tmp6 = p[4]*tmp5
+    tmp7 = y[2]**(-tmp3)
+    tmp8 = p[4]*tmp7
+    tmp9 = p[5]**(-1.0)
+    tmp10 = p[6]**(-1.0)
+    tmp11 = tmp10*tmp9
+    tmp12 = tmp0*tmp11
+    tmp13 = p[2]*y[1]
+    tmp14 = p[4]*tmp13
+    tmp15 = p[2]*tmp8
+    tmp16 = tmp13*tmp6
+    tmp17 = p[3]**(-2.0)
+    tmp18 = numpy.log(y[2])
+    tmp19 = tmp17*tmp18
+    tmp20 = y[2]**(-tmp0)
+    tmp21 = p[4]*tmp20
+    tmp22 = tmp10/p[5]**2
+    tmp23 = tmp9/p[6]**2
+    tmp24 = tmp8*y[1]
+    tmp25 = tmp15*y[1]
+    tmp26 = tmp11*tmp25
+    tmp27 = tmp13*tmp7
+    tmp28 = tmp0*tmp25
+    out[0, 0] = 1  # dx/dx
+    out[1, 2] = tmp6  # dP/dV
+    out[2, 2] = -tmp12*tmp8  # dT/dV
+    out[3, 2] = 1  # dV/dV
+    out[5, 2] = -tmp8  # dU/dV
+    out[6, 1] = 1  # dx'/dx'
+    out[7, 1] = p[2]*tmp6  # dP'/dx'
+    out[7, 2] = -y[2]**(-tmp0 - 3)*tmp1*tmp14*tmp4  # dP'/dV
+    out[8, 1] = -tmp12*tmp15  # dT'/dx'
+    out[8, 2] = -tmp12*tmp16  # dT'/dV
+    out[9, 1] = p[2]  # dV'/dx'
+    out[11, 1] = -tmp15  # dU'/dx'
+    out[11, 2] = -tmp16  # dU'/dV
+    out[1, 6] = tmp19*tmp8  # dP/dalpha
+    out[1, 7] = tmp7  # dP/dk
+    out[2, 6] = tmp11*tmp19*tmp21  # dT/dalpha
+    out[2, 7] = tmp11*tmp20  # dT/dk
+    out[2, 8] = -tmp21*tmp22  # dT/dN0
+    out[2, 9] = -tmp21*tmp23  # dT/dR
+    out[4, 10] = 1  # dS/dS0
+    out[5, 6] = tmp0*tmp18*tmp21 + tmp21  # dU/dalpha
+    out[5, 7] = p[3]*tmp20  # dU/dk
+    out[7, 5] = tmp6*y[1]  # dP'/dA
+    out[7, 6] = tmp14*tmp17*tmp2 + tmp16*tmp19  # dP'/dalpha
+    out[7, 7] = tmp13*tmp5  # dP'/dk
+    out[8, 5] = -tmp12*tmp24  # dT'/dA
+    out[8, 6] = tmp17*tmp26 - tmp18*tmp26/p[3]**3  # dT'/dalpha
+    out[8, 7] = -tmp12*tmp27  # dT'/dk
+    out[8, 8] = tmp22*tmp28  # dT'/dN0
+    out[8, 9] = tmp23*tmp28  # dT'/dR
+    out[9, 5] = y[1]  # dV'/dA
+    out[11, 5] = -tmp24  # dU'/dA
+    out[11, 6] = -tmp19*tmp25  # dU'/dalpha
+    out[11, 7] = -tmp27  # dU'/dk
+    return out[:, :NY + NP]
+
 
 
 def _coordinates(t, y, p, status):
@@ -384,6 +497,34 @@ def jac_sparse(t, y, p=None, *, with_status=False):
     """The nonzeros of df/dy in CSC order: (JAC_NNZ,) or (JAC_NNZ, N), e.g.
     scipy.sparse.csc_matrix((jac_sparse(t, y), JAC_CSC_INDICES, JAC_CSC_INDPTR), (NY, NY))."""
     return _call("jac_sparse", _jac_values, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p_sparse(t, y, p=None, *, with_status=False):
+    """The nonzeros of df/dp in CSC order: (JAC_P_NNZ,) or (JAC_P_NNZ, N), e.g.
+    scipy.sparse.csc_matrix((jac_p_sparse(t, y), JAC_P_CSC_INDICES, JAC_P_CSC_INDPTR), (NY, NP))."""
+    res = jac_p(t, y, p, with_status=with_status)
+    J, status = res if with_status else (res, None)
+    values = J[JAC_P_CSC_INDICES, _JAC_P_COLUMNS]
+    return (values, status) if with_status else values
+
+
+def _split_columns(res, with_status):
+    """(d/dy, d/dp) from the (rows, NY + NP, ...) result of a value Jacobian."""
+    value, status = res if with_status else (res, None)
+    parts = (value[:, :NY], value[:, NY:])
+    return (parts, status) if with_status else parts
+
+
+def outputs_jac(t, y, p=None, *, with_status=False):
+    """(d out/dy, d out/dp): shapes (NOUT, NY) and (NOUT, NP), or with a last axis N."""
+    res = _call("outputs_jac", _outputs_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
+
+
+def coordinates_jac(t, y, p=None, *, with_status=False):
+    """(d(q, qd)/dy, d(q, qd)/dp): shapes (2 NQ, NY) and (2 NQ, NP), rows q then qd."""
+    res = _call("coordinates_jac", _coordinates_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
 
 
 def coordinates(t, y, p=None, *, with_status=False):

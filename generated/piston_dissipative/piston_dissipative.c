@@ -221,14 +221,12 @@ int piston_dissipative_jac(double t, const double *y, const double *p, double *J
    dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
 /* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
    differentiated at compile time, so no solve is needed */
-int piston_dissipative_jac_p(double t, const double *y, const double *p, double *dfdp)
+int piston_dissipative_jac_p_sparse(double t, const double *y, const double *p, double *values)
 {
     int k, status;
     status = piston_dissipative_domain(t, y, p);
     if (status != piston_dissipative_OK)
         return status;
-    for (k = 0; k < piston_dissipative_NY * piston_dissipative_NP; ++k)      /* the structural nonzeros only */
-        dfdp[k] = 0.0;
     const double tmp0 = (1.0/(p[1]*p[1]));
     const double tmp1 = (1.0/(p[7]));
     const double tmp2 = y[2]/y[0];
@@ -250,30 +248,386 @@ int piston_dissipative_jac_p(double t, const double *y, const double *p, double 
     const double tmp18 = tmp16*tmp4*tmp9;
     const double tmp19 = p[2]*y[0];
     const double tmp20 = -tmp11*tmp19 + tmp19*tmp7;
-    dfdp[15] = -1;  /* df[1]/dg */
-    dfdp[16] = p[3]*tmp0*y[1] - tmp0*tmp1*tmp2;  /* df[1]/dm */
-    dfdp[18] = -tmp3*y[1];  /* df[1]/dmu */
-    dfdp[22] = -tmp3*tmp5;  /* df[1]/dalpha */
-    dfdp[32] = tmp12;  /* df[2]/dkappa */
-    dfdp[34] = -tmp14;  /* df[2]/dnu */
-    dfdp[35] = tmp15;  /* df[2]/dN0 */
-    dfdp[36] = tmp17;  /* df[2]/dR */
-    dfdp[37] = tmp18;  /* df[2]/dalpha */
-    dfdp[39] = tmp20;  /* df[2]/da_h */
-    dfdp[47] = -tmp12;  /* df[3]/dkappa */
-    dfdp[48] = (y[1]*y[1]);  /* df[3]/dmu */
-    dfdp[49] = tmp14;  /* df[3]/dnu */
-    dfdp[50] = -tmp15;  /* df[3]/dN0 */
-    dfdp[51] = -tmp17;  /* df[3]/dR */
-    dfdp[52] = -tmp18 + tmp5*y[1];  /* df[3]/dalpha */
-    dfdp[54] = -tmp20;  /* df[3]/da_h */
+    values[0] = -1;  /* df[1]/dg */
+    values[1] = p[3]*tmp0*y[1] - tmp0*tmp1*tmp2;  /* df[1]/dm */
+    values[4] = -tmp3*y[1];  /* df[1]/dmu */
+    values[12] = -tmp3*tmp5;  /* df[1]/dalpha */
+    values[2] = tmp12;  /* df[2]/dkappa */
+    values[6] = -tmp14;  /* df[2]/dnu */
+    values[8] = tmp15;  /* df[2]/dN0 */
+    values[10] = tmp17;  /* df[2]/dR */
+    values[13] = tmp18;  /* df[2]/dalpha */
+    values[15] = tmp20;  /* df[2]/da_h */
+    values[3] = -tmp12;  /* df[3]/dkappa */
+    values[5] = (y[1]*y[1]);  /* df[3]/dmu */
+    values[7] = tmp14;  /* df[3]/dnu */
+    values[9] = -tmp15;  /* df[3]/dN0 */
+    values[11] = -tmp17;  /* df[3]/dR */
+    values[14] = -tmp18 + tmp5*y[1];  /* df[3]/dalpha */
+    values[16] = -tmp20;  /* df[3]/da_h */
 #ifndef piston_dissipative_UNCHECKED
-    if (!piston_dissipative_finite_(dfdp, piston_dissipative_NY * piston_dissipative_NP))
+    if (!piston_dissipative_finite_(values, piston_dissipative_JAC_P_NNZ))
         return piston_dissipative_ERR_NONFINITE;
 #endif
     (void)k;
     return piston_dissipative_OK;
 }
+
+static const int piston_dissipative_JAC_P_COLPTR_[piston_dissipative_NP + 1] = piston_dissipative_JAC_P_CSC_COLPTR;
+static const int piston_dissipative_JAC_P_ROWIND_[piston_dissipative_JAC_P_NNZ > 0 ? piston_dissipative_JAC_P_NNZ : 1] = piston_dissipative_JAC_P_CSC_ROWIND;
+
+/* the dense df/dp, scattered from piston_dissipative_jac_p_sparse */
+int piston_dissipative_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    double values[piston_dissipative_JAC_P_NNZ > 0 ? piston_dissipative_JAC_P_NNZ : 1];
+    int k, c, status;
+    status = piston_dissipative_jac_p_sparse(t, y, p, values);
+    if (status != piston_dissipative_OK)
+        return status;
+    for (k = 0; k < piston_dissipative_NY * piston_dissipative_NP; ++k)
+        dfdp[k] = 0.0;
+    for (c = 0; c < piston_dissipative_NP; ++c)
+        for (k = piston_dissipative_JAC_P_COLPTR_[c]; k < piston_dissipative_JAC_P_COLPTR_[c + 1]; ++k)
+            dfdp[piston_dissipative_JAC_P_ROWIND_[k] * piston_dissipative_NP + c] = values[k];
+    return piston_dissipative_OK;
+}
+
+
+/* d out/dy and d out/dp: d/dy (row-major piston_dissipative_NOUT x NY) and d/dp (row-major piston_dissipative_NOUT x NP) */
+int piston_dissipative_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
+{
+    int k, status;
+    status = piston_dissipative_domain(t, y, p);
+    if (status != piston_dissipative_OK)
+        return status;
+    for (k = 0; k < piston_dissipative_NOUT * piston_dissipative_NY; ++k)      /* the structural nonzeros only */
+        dody[k] = 0.0;
+    for (k = 0; k < piston_dissipative_NOUT * piston_dissipative_NP; ++k)
+        dodp[k] = 0.0;
+    {
+    const double tmp0 = p[0]*p[1];
+    const double tmp1 = p[1]*y[1];
+    const double tmp2 = p[5]*p[6];
+    const double tmp3 = tmp2/y[0];
+    const double tmp4 = p[6]*p[7];
+    const double tmp5 = p[5]*tmp4;
+    const double tmp6 = tmp5/y[2];
+    const double tmp7 = p[4]/y[3];
+    const double tmp8 = (1.0/(p[4]));
+    const double tmp9 = y[3]*tmp8;
+    const double tmp10 = (1.0/(p[5]));
+    const double tmp11 = (1.0/(p[6]));
+    const double tmp12 = (1.0/(p[7]));
+    const double tmp13 = y[2]*tmp10*tmp11*tmp12 - tmp9;
+    const double tmp14 = p[9]*tmp13;
+    const double tmp15 = tmp10*tmp11*tmp12;
+    const double tmp16 = p[2]*y[0];
+    const double tmp17 = p[9]*tmp16;
+    const double tmp18 = p[1]*y[0];
+    const double tmp19 = p[0]*y[0] + (1.0/2.0)*(y[1]*y[1]);
+    const double tmp20 = (1.0/(p[13]));
+    const double tmp37 = tmp20*tmp9;
+    if (!(tmp37 > 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp21 = log(tmp37) - 1;
+    const double tmp22 = (1.0/(p[11]));
+    const double tmp23 = pow(p[10], p[7]);
+    const double tmp24 = y[2]*tmp15;
+    if (!(tmp24 >= 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp25 = pow(tmp24, p[7]);
+    const double tmp26 = p[8]*tmp22*tmp25*y[0]/tmp23;
+    if (!(tmp26 > 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp27 = log(tmp26);
+    const double tmp28 = p[6]*tmp27 - tmp4;
+    const double tmp29 = -p[5]*p[7] + p[5]*tmp27;
+    const double tmp30 = (1.0/(p[8]));
+    if (!(tmp24 > 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp31 = p[11]*tmp23*tmp3*tmp30*(tmp26*(log(tmp24) - 1) - tmp26*log(p[10]))/tmp25;
+    const double tmp32 = tmp2*tmp30;
+    const double tmp33 = -tmp5/p[10];
+    const double tmp34 = -tmp2*tmp22;
+    const double tmp35 = -p[4]*tmp20;
+    const double tmp36 = y[2]*tmp12*tmp17;
+    dody[0] = tmp0;  /* dlagrangian_energy/dx */
+    dody[1] = tmp1;  /* dlagrangian_energy/dx' */
+    dody[2] = 1;  /* dlagrangian_energy/dU */
+    dody[3] = 1;  /* dlagrangian_energy/dU_c */
+    dody[4] = tmp0;  /* denergy/dx */
+    dody[5] = tmp1;  /* denergy/dx' */
+    dody[6] = 1;  /* denergy/dU */
+    dody[7] = 1;  /* denergy/dU_c */
+    dody[8] = tmp3;  /* dentropy/dx */
+    dody[10] = tmp6;  /* dentropy/dU */
+    dody[11] = tmp7;  /* dentropy/dU_c */
+    dody[12] = tmp3;  /* dentropy_gas/dx */
+    dody[14] = tmp6;  /* dentropy_gas/dU */
+    dody[19] = tmp7;  /* dentropy_container/dU_c */
+    dody[20] = tmp0;  /* dmechanical_energy/dx */
+    dody[21] = tmp1;  /* dmechanical_energy/dx' */
+    dody[24] = p[2]*tmp14;  /* dheat_flow/dx */
+    dody[26] = tmp15*tmp17;  /* dheat_flow/dU */
+    dody[27] = -tmp17*tmp8;  /* dheat_flow/dU_c */
+    dodp[0] = tmp18;  /* dlagrangian_energy/dg */
+    dodp[1] = tmp19;  /* dlagrangian_energy/dm */
+    dodp[15] = tmp18;  /* denergy/dg */
+    dodp[16] = tmp19;  /* denergy/dm */
+    dodp[34] = tmp21;  /* dentropy/dnu */
+    dodp[35] = tmp28;  /* dentropy/dN0 */
+    dodp[36] = tmp29;  /* dentropy/dR */
+    dodp[37] = tmp31;  /* dentropy/dalpha */
+    dodp[38] = tmp32;  /* dentropy/dA */
+    dodp[40] = tmp33;  /* dentropy/dT0 */
+    dodp[41] = tmp34;  /* dentropy/dV0 */
+    dodp[42] = 1;  /* dentropy/dS0 */
+    dodp[43] = tmp35;  /* dentropy/dT_c0 */
+    dodp[44] = 1;  /* dentropy/dS_c0 */
+    dodp[50] = tmp28;  /* dentropy_gas/dN0 */
+    dodp[51] = tmp29;  /* dentropy_gas/dR */
+    dodp[52] = tmp31;  /* dentropy_gas/dalpha */
+    dodp[53] = tmp32;  /* dentropy_gas/dA */
+    dodp[55] = tmp33;  /* dentropy_gas/dT0 */
+    dodp[56] = tmp34;  /* dentropy_gas/dV0 */
+    dodp[57] = 1;  /* dentropy_gas/dS0 */
+    dodp[64] = tmp21;  /* dentropy_container/dnu */
+    dodp[73] = tmp35;  /* dentropy_container/dT_c0 */
+    dodp[74] = 1;  /* dentropy_container/dS_c0 */
+    dodp[75] = tmp18;  /* dmechanical_energy/dg */
+    dodp[76] = tmp19;  /* dmechanical_energy/dm */
+    dodp[92] = tmp14*y[0];  /* dheat_flow/dkappa */
+    dodp[94] = y[3]*tmp17/(p[4]*p[4]);  /* dheat_flow/dnu */
+    dodp[95] = -tmp11*tmp36/(p[5]*p[5]);  /* dheat_flow/dN0 */
+    dodp[96] = -tmp10*tmp36/(p[6]*p[6]);  /* dheat_flow/dR */
+    dodp[97] = -y[2]*tmp10*tmp11*tmp17/(p[7]*p[7]);  /* dheat_flow/dalpha */
+    dodp[99] = tmp13*tmp16;  /* dheat_flow/da_h */
+    }
+#ifndef piston_dissipative_UNCHECKED
+    if (!piston_dissipative_finite_(dody, piston_dissipative_NOUT * piston_dissipative_NY))
+        return piston_dissipative_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_dissipative_UNCHECKED
+    if (!piston_dissipative_finite_(dodp, piston_dissipative_NOUT * piston_dissipative_NP))
+        return piston_dissipative_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_dissipative_OK;
+}
+
+
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_dissipative_NQ x NY) and d/dp (row-major 2 * piston_dissipative_NQ x NP) */
+int piston_dissipative_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
+{
+    int k, status;
+    status = piston_dissipative_domain(t, y, p);
+    if (status != piston_dissipative_OK)
+        return status;
+    for (k = 0; k < 2 * piston_dissipative_NQ * piston_dissipative_NY; ++k)      /* the structural nonzeros only */
+        dcdy[k] = 0.0;
+    for (k = 0; k < 2 * piston_dissipative_NQ * piston_dissipative_NP; ++k)
+        dcdp[k] = 0.0;
+    {
+    const double tmp0 = (1.0/(p[8]));
+    const double tmp1 = y[2]*tmp0;
+    const double tmp2 = (1.0/(p[7]));
+    const double tmp3 = (1.0/(y[0]*y[0]));
+    const double tmp4 = tmp2*tmp3;
+    const double tmp5 = -tmp1*tmp4;
+    const double tmp6 = (1.0/(y[0]));
+    const double tmp7 = tmp2*tmp6;
+    const double tmp8 = tmp0*tmp7;
+    const double tmp9 = (1.0/(p[5]));
+    const double tmp10 = (1.0/(p[6]));
+    const double tmp11 = tmp10*tmp2;
+    const double tmp12 = tmp11*tmp9;
+    const double tmp13 = p[5]*p[6];
+    const double tmp14 = tmp13*tmp6;
+    const double tmp15 = (1.0/(y[2]));
+    const double tmp16 = p[6]*p[7];
+    const double tmp17 = p[5]*tmp16;
+    const double tmp18 = tmp15*tmp17;
+    const double tmp19 = (1.0/(p[4]));
+    const double tmp20 = (1.0/(y[3]));
+    const double tmp21 = p[4]*tmp20;
+    const double tmp22 = y[3]*tmp19;
+    const double tmp23 = p[9]*p[2];
+    const double tmp24 = tmp22*tmp23;
+    const double tmp25 = y[2]*tmp12;
+    const double tmp26 = tmp23*tmp25;
+    const double tmp27 = tmp24 - tmp26;
+    const double tmp28 = tmp23*y[0];
+    const double tmp29 = tmp24*y[0] - tmp25*tmp28;
+    const double tmp30 = tmp0*tmp4;
+    const double tmp31 = (1.0/(p[7]*p[7]));
+    const double tmp32 = tmp10*tmp31;
+    const double tmp33 = tmp0*tmp23;
+    const double tmp34 = tmp2*tmp33;
+    const double tmp35 = (1.0/(p[5]*p[5]));
+    const double tmp36 = (1.0/(p[6]*p[6]));
+    const double tmp37 = tmp19*tmp28;
+    const double tmp38 = tmp3*y[1];
+    const double tmp39 = -tmp12*tmp28;
+    const double tmp40 = y[2]*tmp4*y[1];
+    const double tmp41 = -tmp24 + tmp26 + tmp40;
+    const double tmp42 = y[2]*tmp7;
+    const double tmp43 = 2*p[3]*y[1] - tmp42;
+    const double tmp44 = -tmp39 - tmp7*y[1];
+    const double tmp45 = (1.0/(p[4]*p[4]));
+    const double tmp46 = (y[1]*y[1]);
+    const double tmp47 = p[3]*tmp46 - tmp29 - tmp42*y[1];
+    const double tmp48 = tmp31*tmp6;
+    const double tmp49 = (1.0/(p[8]*p[8]));
+    const double tmp50 = tmp11*tmp35;
+    const double tmp51 = y[2]*tmp50;
+    const double tmp52 = y[2]*tmp9;
+    const double tmp53 = tmp2*tmp36;
+    const double tmp54 = tmp52*tmp53;
+    const double tmp55 = tmp32*tmp52;
+    const double tmp56 = (1.0/(p[11]));
+    const double tmp57 = pow(p[10], p[7]);
+    if (!(tmp25 >= 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp58 = pow(tmp25, p[7]);
+    const double tmp59 = p[8]*tmp56*tmp58*y[0]/tmp57;
+    if (!(tmp59 > 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp60 = log(tmp59);
+    const double tmp61 = p[5]*p[7];
+    const double tmp62 = y[3]*tmp45;
+    const double tmp63 = (1.0/(p[13]));
+    const double tmp64 = tmp22*y[0];
+    const double tmp65 = tmp25*y[0];
+    const double tmp66 = p[9]*tmp64 - p[9]*tmp65;
+    const double tmp67 = tmp1*tmp23;
+    const double tmp68 = tmp1*tmp31;
+    const double tmp69 = (1.0/(p[7]*p[7]*p[7]));
+    const double tmp70 = p[2]*tmp64 - p[2]*tmp65;
+    const double tmp71 = tmp28*tmp62;
+    const double tmp72 = tmp29*tmp9;
+    const double tmp73 = tmp6*y[1];
+    const double tmp74 = tmp15*tmp29;
+    const double tmp75 = tmp28*tmp51;
+    const double tmp76 = tmp28*tmp54;
+    const double tmp77 = tmp28*tmp55;
+    const double tmp78 = -tmp66;
+    const double tmp79 = y[2]*tmp31*tmp73 - tmp77;
+    const double tmp80 = -tmp70;
+    if (!(tmp25 > 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp81 = tmp22*tmp63;
+    if (!(tmp81 > 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dcdy[0] = 1;  /* dx/dx */
+    dcdy[4] = tmp5;  /* dP/dx */
+    dcdy[6] = tmp8;  /* dP/dU */
+    dcdy[10] = tmp12;  /* dT/dU */
+    dcdy[12] = p[8];  /* dV/dx */
+    dcdy[16] = tmp14;  /* dS/dx */
+    dcdy[18] = tmp18;  /* dS/dU */
+    dcdy[22] = 1;  /* dU/dU */
+    dcdy[27] = tmp19;  /* dT_c/dU_c */
+    dcdy[31] = tmp21;  /* dS_c/dU_c */
+    dcdy[35] = 1;  /* dU_c/dU_c */
+    dcdy[37] = 1;  /* dx'/dx' */
+    dcdy[40] = 2*tmp1*tmp2*y[1]/(y[0]*y[0]*y[0]) + tmp27*tmp8 - tmp29*tmp30;  /* dP'/dx */
+    dcdy[41] = tmp5;  /* dP'/dx' */
+    dcdy[42] = -tmp30*y[1] - tmp32*tmp33*tmp9;  /* dP'/dU */
+    dcdy[43] = tmp19*tmp34;  /* dP'/dU_c */
+    dcdy[44] = tmp12*tmp27;  /* dT'/dx */
+    dcdy[46] = -tmp28*tmp31*tmp35*tmp36;  /* dT'/dU */
+    dcdy[47] = tmp12*tmp37;  /* dT'/dU_c */
+    dcdy[49] = p[8];  /* dV'/dx' */
+    dcdy[52] = p[5]*p[6]*p[7]*tmp15*tmp27 - tmp13*tmp38;  /* dS'/dx */
+    dcdy[53] = tmp14;  /* dS'/dx' */
+    dcdy[54] = -tmp15*tmp28 - tmp17*tmp29/(y[2]*y[2]);  /* dS'/dU */
+    dcdy[55] = tmp18*tmp37;  /* dS'/dU_c */
+    dcdy[56] = tmp27;  /* dU'/dx */
+    dcdy[58] = tmp39;  /* dU'/dU */
+    dcdy[59] = tmp37;  /* dU'/dU_c */
+    dcdy[60] = tmp19*tmp41;  /* dT_c'/dx */
+    dcdy[61] = tmp19*tmp43;  /* dT_c'/dx' */
+    dcdy[62] = tmp19*tmp44;  /* dT_c'/dU */
+    dcdy[63] = -tmp28*tmp45;  /* dT_c'/dU_c */
+    dcdy[64] = tmp21*tmp41;  /* dS_c'/dx */
+    dcdy[65] = tmp21*tmp43;  /* dS_c'/dx' */
+    dcdy[66] = tmp21*tmp44;  /* dS_c'/dU */
+    dcdy[67] = -tmp20*tmp28 - p[4]*tmp47/(y[3]*y[3]);  /* dS_c'/dU_c */
+    dcdy[68] = tmp41;  /* dU_c'/dx */
+    dcdy[69] = tmp43;  /* dU_c'/dx' */
+    dcdy[70] = tmp44;  /* dU_c'/dU */
+    dcdy[71] = -tmp37;  /* dU_c'/dU_c */
+    dcdp[22] = -tmp1*tmp48;  /* dP/dalpha */
+    dcdp[23] = -tmp42*tmp49;  /* dP/dA */
+    dcdp[35] = -tmp51;  /* dT/dN0 */
+    dcdp[36] = -tmp54;  /* dT/dR */
+    dcdp[37] = -tmp55;  /* dT/dalpha */
+    dcdp[53] = y[0];  /* dV/dA */
+    dcdp[65] = p[6]*tmp60 - tmp16;  /* dS/dN0 */
+    dcdp[66] = p[5]*tmp60 - tmp61;  /* dS/dR */
+    dcdp[67] = p[11]*tmp0*tmp14*tmp57*(tmp59*(log(tmp25) - 1) - tmp59*log(p[10]))/tmp58;  /* dS/dalpha */
+    dcdp[68] = tmp0*tmp13;  /* dS/dA */
+    dcdp[70] = -tmp17/p[10];  /* dS/dT0 */
+    dcdp[71] = -tmp13*tmp56;  /* dS/dV0 */
+    dcdp[72] = 1;  /* dS/dS0 */
+    dcdp[94] = -tmp62;  /* dT_c/dnu */
+    dcdp[109] = log(tmp81) - 1;  /* dS_c/dnu */
+    dcdp[118] = -p[4]*tmp63;  /* dS_c/dT_c0 */
+    dcdp[119] = 1;  /* dS_c/dS_c0 */
+    dcdp[152] = tmp66*tmp8;  /* dP'/dkappa */
+    dcdp[154] = -tmp34*tmp62;  /* dP'/dnu */
+    dcdp[155] = tmp32*tmp35*tmp67;  /* dP'/dN0 */
+    dcdp[156] = tmp23*tmp36*tmp68*tmp9;  /* dP'/dR */
+    dcdp[157] = -tmp0*tmp29*tmp48 + tmp10*tmp67*tmp69*tmp9 + tmp38*tmp68;  /* dP'/dalpha */
+    dcdp[158] = -tmp29*tmp49*tmp7 + tmp40*tmp49;  /* dP'/dA */
+    dcdp[159] = tmp70*tmp8;  /* dP'/da_h */
+    dcdp[167] = tmp12*tmp66;  /* dT'/dkappa */
+    dcdp[169] = -tmp12*tmp71;  /* dT'/dnu */
+    dcdp[170] = -tmp29*tmp50 + y[2]*p[9]*p[2]*tmp31*tmp36*y[0]/(p[5]*p[5]*p[5]);  /* dT'/dN0 */
+    dcdp[171] = -tmp53*tmp72 + y[2]*p[9]*p[2]*tmp31*tmp35*y[0]/(p[6]*p[6]*p[6]);  /* dT'/dR */
+    dcdp[172] = y[2]*p[9]*p[2]*tmp35*tmp36*tmp69*y[0] - tmp32*tmp72;  /* dT'/dalpha */
+    dcdp[174] = tmp12*tmp70;  /* dT'/da_h */
+    dcdp[188] = y[1];  /* dV'/dA */
+    dcdp[197] = tmp18*tmp66;  /* dS'/dkappa */
+    dcdp[199] = -tmp18*tmp71;  /* dS'/dnu */
+    dcdp[200] = p[6]*tmp73 + tmp16*tmp74 + tmp28*tmp9;  /* dS'/dN0 */
+    dcdp[201] = p[5]*tmp73 + tmp10*tmp28 + tmp61*tmp74;  /* dS'/dR */
+    dcdp[202] = tmp13*tmp74 + tmp2*tmp28;  /* dS'/dalpha */
+    dcdp[204] = tmp18*tmp70;  /* dS'/da_h */
+    dcdp[212] = tmp66;  /* dU'/dkappa */
+    dcdp[214] = -tmp71;  /* dU'/dnu */
+    dcdp[215] = tmp75;  /* dU'/dN0 */
+    dcdp[216] = tmp76;  /* dU'/dR */
+    dcdp[217] = tmp77;  /* dU'/dalpha */
+    dcdp[219] = tmp70;  /* dU'/da_h */
+    dcdp[227] = tmp19*tmp78;  /* dT_c'/dkappa */
+    dcdp[228] = tmp19*tmp46;  /* dT_c'/dmu */
+    dcdp[229] = y[3]*tmp28/(p[4]*p[4]*p[4]) - tmp45*tmp47;  /* dT_c'/dnu */
+    dcdp[230] = -tmp37*tmp51;  /* dT_c'/dN0 */
+    dcdp[231] = -tmp37*tmp54;  /* dT_c'/dR */
+    dcdp[232] = tmp19*tmp79;  /* dT_c'/dalpha */
+    dcdp[234] = tmp19*tmp80;  /* dT_c'/da_h */
+    dcdp[242] = tmp21*tmp78;  /* dS_c'/dkappa */
+    dcdp[243] = tmp21*tmp46;  /* dS_c'/dmu */
+    dcdp[244] = tmp20*tmp47 + tmp37;  /* dS_c'/dnu */
+    dcdp[245] = -tmp21*tmp75;  /* dS_c'/dN0 */
+    dcdp[246] = -tmp21*tmp76;  /* dS_c'/dR */
+    dcdp[247] = tmp21*tmp79;  /* dS_c'/dalpha */
+    dcdp[249] = tmp21*tmp80;  /* dS_c'/da_h */
+    dcdp[257] = tmp78;  /* dU_c'/dkappa */
+    dcdp[258] = tmp46;  /* dU_c'/dmu */
+    dcdp[259] = tmp71;  /* dU_c'/dnu */
+    dcdp[260] = -tmp75;  /* dU_c'/dN0 */
+    dcdp[261] = -tmp76;  /* dU_c'/dR */
+    dcdp[262] = tmp79;  /* dU_c'/dalpha */
+    dcdp[264] = tmp80;  /* dU_c'/da_h */
+    }
+#ifndef piston_dissipative_UNCHECKED
+    if (!piston_dissipative_finite_(dcdy, 2 * piston_dissipative_NQ * piston_dissipative_NY))
+        return piston_dissipative_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_dissipative_UNCHECKED
+    if (!piston_dissipative_finite_(dcdp, 2 * piston_dissipative_NQ * piston_dissipative_NP))
+        return piston_dissipative_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_dissipative_OK;
+}
+
 
 int piston_dissipative_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {

@@ -44,6 +44,12 @@ JAC_CSC_INDPTR = numpy.array([0, 3, 6, 9, 11], dtype=numpy.int64)
 JAC_CSC_INDICES = numpy.array([1, 2, 3, 0, 1, 3, 1, 2, 3, 2, 3], dtype=numpy.int64)
 _JAC_COLUMNS = numpy.repeat(numpy.arange(NY), numpy.diff(JAC_CSC_INDPTR))
 
+# structural nonzeros of df/dp, compressed sparse column (as jac_p_sparse returns them)
+JAC_P_NNZ = 17
+JAC_P_CSC_INDPTR = numpy.array([0, 1, 2, 4, 6, 8, 10, 12, 15, 15, 17, 17, 17, 17, 17, 17], dtype=numpy.int64)
+JAC_P_CSC_INDICES = numpy.array([1, 1, 2, 3, 1, 3, 2, 3, 2, 3, 2, 3, 1, 2, 3, 2, 3], dtype=numpy.int64)
+_JAC_P_COLUMNS = numpy.repeat(numpy.arange(NP), numpy.diff(JAC_P_CSC_INDPTR))
+
 PARAMETER_DEFAULTS = numpy.array([9.0, 1.0, 0.2, 0.8, 0.5, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 0.0], dtype=float)
 INITIAL_STATE = numpy.array([15.0, 0.0, 37.5, 10.0], dtype=float)
 
@@ -237,6 +243,304 @@ def _jac_p(t, y, p, status):
     out[3, 7] = -tmp18 + tmp5*y[1]  # df[3]/dalpha
     out[3, 9] = -tmp20  # df[3]/da_h
     return out
+
+
+def _outputs_jac(t, y, p, status):
+    """d out/dy and d out/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    out = numpy.zeros((NOUT, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[0]*p[1]
+    tmp1 = p[1]*y[1]
+    tmp2 = p[5]*p[6]
+    tmp3 = tmp2/y[0]
+    tmp4 = p[6]*p[7]
+    tmp5 = p[5]*tmp4
+    tmp6 = tmp5/y[2]
+    tmp7 = p[4]/y[3]
+    tmp8 = p[4]**(-1.0)
+    tmp9 = y[3]*tmp8
+    tmp10 = p[5]**(-1.0)
+    tmp11 = p[6]**(-1.0)
+    tmp12 = p[7]**(-1.0)
+    tmp13 = y[2]*tmp10*tmp11*tmp12 - tmp9
+    tmp14 = p[9]*tmp13
+    tmp15 = tmp10*tmp11*tmp12
+    tmp16 = p[2]*y[0]
+    tmp17 = p[9]*tmp16
+    tmp18 = p[1]*y[0]
+    tmp19 = p[0]*y[0] + ((1/2))*y[1]**2
+    tmp20 = p[13]**(-1.0)
+    tmp37 = tmp20*tmp9
+    _flag(status, numpy.greater(tmp37, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp21 = numpy.log(tmp37) - 1
+    tmp22 = p[11]**(-1.0)
+    tmp23 = p[10]**p[7]
+    tmp24 = y[2]*tmp15
+    _flag(status, numpy.greater_equal(tmp24, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp25 = tmp24**p[7]
+    tmp26 = p[8]*tmp22*tmp25*y[0]/tmp23
+    _flag(status, numpy.greater(tmp26, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp27 = numpy.log(tmp26)
+    tmp28 = p[6]*tmp27 - tmp4
+    tmp29 = -p[5]*p[7] + p[5]*tmp27
+    tmp30 = p[8]**(-1.0)
+    _flag(status, numpy.greater(tmp24, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp31 = p[11]*tmp23*tmp3*tmp30*(tmp26*(numpy.log(tmp24) - 1) - tmp26*numpy.log(p[10]))/tmp25
+    tmp32 = tmp2*tmp30
+    tmp33 = -tmp5/p[10]
+    tmp34 = -tmp2*tmp22
+    tmp35 = -p[4]*tmp20
+    tmp36 = y[2]*tmp12*tmp17
+    out[0, 0] = tmp0  # dlagrangian_energy/dx
+    out[0, 1] = tmp1  # dlagrangian_energy/dx'
+    out[0, 2] = 1  # dlagrangian_energy/dU
+    out[0, 3] = 1  # dlagrangian_energy/dU_c
+    out[1, 0] = tmp0  # denergy/dx
+    out[1, 1] = tmp1  # denergy/dx'
+    out[1, 2] = 1  # denergy/dU
+    out[1, 3] = 1  # denergy/dU_c
+    out[2, 0] = tmp3  # dentropy/dx
+    out[2, 2] = tmp6  # dentropy/dU
+    out[2, 3] = tmp7  # dentropy/dU_c
+    out[3, 0] = tmp3  # dentropy_gas/dx
+    out[3, 2] = tmp6  # dentropy_gas/dU
+    out[4, 3] = tmp7  # dentropy_container/dU_c
+    out[5, 0] = tmp0  # dmechanical_energy/dx
+    out[5, 1] = tmp1  # dmechanical_energy/dx'
+    out[6, 0] = p[2]*tmp14  # dheat_flow/dx
+    out[6, 2] = tmp15*tmp17  # dheat_flow/dU
+    out[6, 3] = -tmp17*tmp8  # dheat_flow/dU_c
+    out[0, 4] = tmp18  # dlagrangian_energy/dg
+    out[0, 5] = tmp19  # dlagrangian_energy/dm
+    out[1, 4] = tmp18  # denergy/dg
+    out[1, 5] = tmp19  # denergy/dm
+    out[2, 8] = tmp21  # dentropy/dnu
+    out[2, 9] = tmp28  # dentropy/dN0
+    out[2, 10] = tmp29  # dentropy/dR
+    out[2, 11] = tmp31  # dentropy/dalpha
+    out[2, 12] = tmp32  # dentropy/dA
+    out[2, 14] = tmp33  # dentropy/dT0
+    out[2, 15] = tmp34  # dentropy/dV0
+    out[2, 16] = 1  # dentropy/dS0
+    out[2, 17] = tmp35  # dentropy/dT_c0
+    out[2, 18] = 1  # dentropy/dS_c0
+    out[3, 9] = tmp28  # dentropy_gas/dN0
+    out[3, 10] = tmp29  # dentropy_gas/dR
+    out[3, 11] = tmp31  # dentropy_gas/dalpha
+    out[3, 12] = tmp32  # dentropy_gas/dA
+    out[3, 14] = tmp33  # dentropy_gas/dT0
+    out[3, 15] = tmp34  # dentropy_gas/dV0
+    out[3, 16] = 1  # dentropy_gas/dS0
+    out[4, 8] = tmp21  # dentropy_container/dnu
+    out[4, 17] = tmp35  # dentropy_container/dT_c0
+    out[4, 18] = 1  # dentropy_container/dS_c0
+    out[5, 4] = tmp18  # dmechanical_energy/dg
+    out[5, 5] = tmp19  # dmechanical_energy/dm
+    out[6, 6] = tmp14*y[0]  # dheat_flow/dkappa
+    out[6, 8] = y[3]*tmp17/p[4]**2  # dheat_flow/dnu
+    out[6, 9] = -tmp11*tmp36/p[5]**2  # dheat_flow/dN0
+    out[6, 10] = -tmp10*tmp36/p[6]**2  # dheat_flow/dR
+    out[6, 11] = -y[2]*tmp10*tmp11*tmp17/p[7]**2  # dheat_flow/dalpha
+    out[6, 13] = tmp13*tmp16  # dheat_flow/da_h
+    return out[:, :NY + NP]
+
+
+
+def _coordinates_jac(t, y, p, status):
+    """d(q, qd)/dy and d(q, qd)/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    out = numpy.zeros((2 * NQ, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[8]**(-1.0)
+    tmp1 = y[2]*tmp0
+    tmp2 = p[7]**(-1.0)
+    tmp3 = y[0]**(-2.0)
+    tmp4 = tmp2*tmp3
+    tmp5 = -tmp1*tmp4
+    tmp6 = y[0]**(-1.0)
+    tmp7 = tmp2*tmp6
+    tmp8 = tmp0*tmp7
+    tmp9 = p[5]**(-1.0)
+    tmp10 = p[6]**(-1.0)
+    tmp11 = tmp10*tmp2
+    tmp12 = tmp11*tmp9
+    tmp13 = p[5]*p[6]
+    tmp14 = tmp13*tmp6
+    tmp15 = y[2]**(-1.0)
+    tmp16 = p[6]*p[7]
+    tmp17 = p[5]*tmp16
+    tmp18 = tmp15*tmp17
+    tmp19 = p[4]**(-1.0)
+    tmp20 = y[3]**(-1.0)
+    tmp21 = p[4]*tmp20
+    tmp22 = y[3]*tmp19
+    tmp23 = p[9]*p[2]
+    tmp24 = tmp22*tmp23
+    tmp25 = y[2]*tmp12
+    tmp26 = tmp23*tmp25
+    tmp27 = tmp24 - tmp26
+    tmp28 = tmp23*y[0]
+    tmp29 = tmp24*y[0] - tmp25*tmp28
+    tmp30 = tmp0*tmp4
+    tmp31 = p[7]**(-2.0)
+    tmp32 = tmp10*tmp31
+    tmp33 = tmp0*tmp23
+    tmp34 = tmp2*tmp33
+    tmp35 = p[5]**(-2.0)
+    tmp36 = p[6]**(-2.0)
+    tmp37 = tmp19*tmp28
+    tmp38 = tmp3*y[1]
+    tmp39 = -tmp12*tmp28
+    tmp40 = y[2]*tmp4*y[1]
+    tmp41 = -tmp24 + tmp26 + tmp40
+    tmp42 = y[2]*tmp7
+    tmp43 = 2*p[3]*y[1] - tmp42
+    tmp44 = -tmp39 - tmp7*y[1]
+    tmp45 = p[4]**(-2.0)
+    tmp46 = y[1]**2
+    tmp47 = p[3]*tmp46 - tmp29 - tmp42*y[1]
+    tmp48 = tmp31*tmp6
+    tmp49 = p[8]**(-2.0)
+    tmp50 = tmp11*tmp35
+    tmp51 = y[2]*tmp50
+    tmp52 = y[2]*tmp9
+    tmp53 = tmp2*tmp36
+    tmp54 = tmp52*tmp53
+    tmp55 = tmp32*tmp52
+    tmp56 = p[11]**(-1.0)
+    tmp57 = p[10]**p[7]
+    _flag(status, numpy.greater_equal(tmp25, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp58 = tmp25**p[7]
+    tmp59 = p[8]*tmp56*tmp58*y[0]/tmp57
+    _flag(status, numpy.greater(tmp59, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp60 = numpy.log(tmp59)
+    tmp61 = p[5]*p[7]
+    tmp62 = y[3]*tmp45
+    tmp63 = p[13]**(-1.0)
+    tmp64 = tmp22*y[0]
+    tmp65 = tmp25*y[0]
+    tmp66 = p[9]*tmp64 - p[9]*tmp65
+    tmp67 = tmp1*tmp23
+    tmp68 = tmp1*tmp31
+    tmp69 = p[7]**(-3.0)
+    tmp70 = p[2]*tmp64 - p[2]*tmp65
+    tmp71 = tmp28*tmp62
+    tmp72 = tmp29*tmp9
+    tmp73 = tmp6*y[1]
+    tmp74 = tmp15*tmp29
+    tmp75 = tmp28*tmp51
+    tmp76 = tmp28*tmp54
+    tmp77 = tmp28*tmp55
+    tmp78 = -tmp66
+    tmp79 = y[2]*tmp31*tmp73 - tmp77
+    tmp80 = -tmp70
+    _flag(status, numpy.greater(tmp25, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp81 = tmp22*tmp63
+    _flag(status, numpy.greater(tmp81, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    out[0, 0] = 1  # dx/dx
+    out[1, 0] = tmp5  # dP/dx
+    out[1, 2] = tmp8  # dP/dU
+    out[2, 2] = tmp12  # dT/dU
+    out[3, 0] = p[8]  # dV/dx
+    out[4, 0] = tmp14  # dS/dx
+    out[4, 2] = tmp18  # dS/dU
+    out[5, 2] = 1  # dU/dU
+    out[6, 3] = tmp19  # dT_c/dU_c
+    out[7, 3] = tmp21  # dS_c/dU_c
+    out[8, 3] = 1  # dU_c/dU_c
+    out[9, 1] = 1  # dx'/dx'
+    out[10, 0] = 2*tmp1*tmp2*y[1]/y[0]**3 + tmp27*tmp8 - tmp29*tmp30  # dP'/dx
+    out[10, 1] = tmp5  # dP'/dx'
+    out[10, 2] = -tmp30*y[1] - tmp32*tmp33*tmp9  # dP'/dU
+    out[10, 3] = tmp19*tmp34  # dP'/dU_c
+    out[11, 0] = tmp12*tmp27  # dT'/dx
+    out[11, 2] = -tmp28*tmp31*tmp35*tmp36  # dT'/dU
+    out[11, 3] = tmp12*tmp37  # dT'/dU_c
+    out[12, 1] = p[8]  # dV'/dx'
+    out[13, 0] = p[5]*p[6]*p[7]*tmp15*tmp27 - tmp13*tmp38  # dS'/dx
+    out[13, 1] = tmp14  # dS'/dx'
+    out[13, 2] = -tmp15*tmp28 - tmp17*tmp29/y[2]**2  # dS'/dU
+    out[13, 3] = tmp18*tmp37  # dS'/dU_c
+    out[14, 0] = tmp27  # dU'/dx
+    out[14, 2] = tmp39  # dU'/dU
+    out[14, 3] = tmp37  # dU'/dU_c
+    out[15, 0] = tmp19*tmp41  # dT_c'/dx
+    out[15, 1] = tmp19*tmp43  # dT_c'/dx'
+    out[15, 2] = tmp19*tmp44  # dT_c'/dU
+    out[15, 3] = -tmp28*tmp45  # dT_c'/dU_c
+    out[16, 0] = tmp21*tmp41  # dS_c'/dx
+    out[16, 1] = tmp21*tmp43  # dS_c'/dx'
+    out[16, 2] = tmp21*tmp44  # dS_c'/dU
+    out[16, 3] = -tmp20*tmp28 - p[4]*tmp47/y[3]**2  # dS_c'/dU_c
+    out[17, 0] = tmp41  # dU_c'/dx
+    out[17, 1] = tmp43  # dU_c'/dx'
+    out[17, 2] = tmp44  # dU_c'/dU
+    out[17, 3] = -tmp37  # dU_c'/dU_c
+    out[1, 11] = -tmp1*tmp48  # dP/dalpha
+    out[1, 12] = -tmp42*tmp49  # dP/dA
+    out[2, 9] = -tmp51  # dT/dN0
+    out[2, 10] = -tmp54  # dT/dR
+    out[2, 11] = -tmp55  # dT/dalpha
+    out[3, 12] = y[0]  # dV/dA
+    out[4, 9] = p[6]*tmp60 - tmp16  # dS/dN0
+    out[4, 10] = p[5]*tmp60 - tmp61  # dS/dR
+    out[4, 11] = p[11]*tmp0*tmp14*tmp57*(tmp59*(numpy.log(tmp25) - 1) - tmp59*numpy.log(p[10]))/tmp58  # dS/dalpha
+    out[4, 12] = tmp0*tmp13  # dS/dA
+    out[4, 14] = -tmp17/p[10]  # dS/dT0
+    out[4, 15] = -tmp13*tmp56  # dS/dV0
+    out[4, 16] = 1  # dS/dS0
+    out[6, 8] = -tmp62  # dT_c/dnu
+    out[7, 8] = numpy.log(tmp81) - 1  # dS_c/dnu
+    out[7, 17] = -p[4]*tmp63  # dS_c/dT_c0
+    out[7, 18] = 1  # dS_c/dS_c0
+    out[10, 6] = tmp66*tmp8  # dP'/dkappa
+    out[10, 8] = -tmp34*tmp62  # dP'/dnu
+    out[10, 9] = tmp32*tmp35*tmp67  # dP'/dN0
+    out[10, 10] = tmp23*tmp36*tmp68*tmp9  # dP'/dR
+    out[10, 11] = -tmp0*tmp29*tmp48 + tmp10*tmp67*tmp69*tmp9 + tmp38*tmp68  # dP'/dalpha
+    out[10, 12] = -tmp29*tmp49*tmp7 + tmp40*tmp49  # dP'/dA
+    out[10, 13] = tmp70*tmp8  # dP'/da_h
+    out[11, 6] = tmp12*tmp66  # dT'/dkappa
+    out[11, 8] = -tmp12*tmp71  # dT'/dnu
+    out[11, 9] = -tmp29*tmp50 + y[2]*p[9]*p[2]*tmp31*tmp36*y[0]/p[5]**3  # dT'/dN0
+    out[11, 10] = -tmp53*tmp72 + y[2]*p[9]*p[2]*tmp31*tmp35*y[0]/p[6]**3  # dT'/dR
+    out[11, 11] = y[2]*p[9]*p[2]*tmp35*tmp36*tmp69*y[0] - tmp32*tmp72  # dT'/dalpha
+    out[11, 13] = tmp12*tmp70  # dT'/da_h
+    out[12, 12] = y[1]  # dV'/dA
+    out[13, 6] = tmp18*tmp66  # dS'/dkappa
+    out[13, 8] = -tmp18*tmp71  # dS'/dnu
+    out[13, 9] = p[6]*tmp73 + tmp16*tmp74 + tmp28*tmp9  # dS'/dN0
+    out[13, 10] = p[5]*tmp73 + tmp10*tmp28 + tmp61*tmp74  # dS'/dR
+    out[13, 11] = tmp13*tmp74 + tmp2*tmp28  # dS'/dalpha
+    out[13, 13] = tmp18*tmp70  # dS'/da_h
+    out[14, 6] = tmp66  # dU'/dkappa
+    out[14, 8] = -tmp71  # dU'/dnu
+    out[14, 9] = tmp75  # dU'/dN0
+    out[14, 10] = tmp76  # dU'/dR
+    out[14, 11] = tmp77  # dU'/dalpha
+    out[14, 13] = tmp70  # dU'/da_h
+    out[15, 6] = tmp19*tmp78  # dT_c'/dkappa
+    out[15, 7] = tmp19*tmp46  # dT_c'/dmu
+    out[15, 8] = y[3]*tmp28/p[4]**3 - tmp45*tmp47  # dT_c'/dnu
+    out[15, 9] = -tmp37*tmp51  # dT_c'/dN0
+    out[15, 10] = -tmp37*tmp54  # dT_c'/dR
+    out[15, 11] = tmp19*tmp79  # dT_c'/dalpha
+    out[15, 13] = tmp19*tmp80  # dT_c'/da_h
+    out[16, 6] = tmp21*tmp78  # dS_c'/dkappa
+    out[16, 7] = tmp21*tmp46  # dS_c'/dmu
+    out[16, 8] = tmp20*tmp47 + tmp37  # dS_c'/dnu
+    out[16, 9] = -tmp21*tmp75  # dS_c'/dN0
+    out[16, 10] = -tmp21*tmp76  # dS_c'/dR
+    out[16, 11] = tmp21*tmp79  # dS_c'/dalpha
+    out[16, 13] = tmp21*tmp80  # dS_c'/da_h
+    out[17, 6] = tmp78  # dU_c'/dkappa
+    out[17, 7] = tmp46  # dU_c'/dmu
+    out[17, 8] = tmp71  # dU_c'/dnu
+    out[17, 9] = -tmp75  # dU_c'/dN0
+    out[17, 10] = -tmp76  # dU_c'/dR
+    out[17, 11] = tmp79  # dU_c'/dalpha
+    out[17, 13] = tmp80  # dU_c'/da_h
+    return out[:, :NY + NP]
+
 
 
 def _coordinates(t, y, p, status):
@@ -545,6 +849,34 @@ def jac_sparse(t, y, p=None, *, with_status=False):
     """The nonzeros of df/dy in CSC order: (JAC_NNZ,) or (JAC_NNZ, N), e.g.
     scipy.sparse.csc_matrix((jac_sparse(t, y), JAC_CSC_INDICES, JAC_CSC_INDPTR), (NY, NY))."""
     return _call("jac_sparse", _jac_values, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p_sparse(t, y, p=None, *, with_status=False):
+    """The nonzeros of df/dp in CSC order: (JAC_P_NNZ,) or (JAC_P_NNZ, N), e.g.
+    scipy.sparse.csc_matrix((jac_p_sparse(t, y), JAC_P_CSC_INDICES, JAC_P_CSC_INDPTR), (NY, NP))."""
+    res = jac_p(t, y, p, with_status=with_status)
+    J, status = res if with_status else (res, None)
+    values = J[JAC_P_CSC_INDICES, _JAC_P_COLUMNS]
+    return (values, status) if with_status else values
+
+
+def _split_columns(res, with_status):
+    """(d/dy, d/dp) from the (rows, NY + NP, ...) result of a value Jacobian."""
+    value, status = res if with_status else (res, None)
+    parts = (value[:, :NY], value[:, NY:])
+    return (parts, status) if with_status else parts
+
+
+def outputs_jac(t, y, p=None, *, with_status=False):
+    """(d out/dy, d out/dp): shapes (NOUT, NY) and (NOUT, NP), or with a last axis N."""
+    res = _call("outputs_jac", _outputs_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
+
+
+def coordinates_jac(t, y, p=None, *, with_status=False):
+    """(d(q, qd)/dy, d(q, qd)/dp): shapes (2 NQ, NY) and (2 NQ, NP), rows q then qd."""
+    res = _call("coordinates_jac", _coordinates_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
 
 
 def coordinates(t, y, p=None, *, with_status=False):

@@ -29,6 +29,237 @@ static inline int piston_dissipative_bath_finite_(const double *v, int n)
 }
 #endif
 
+/* ---- chunks of the large function bodies (static helpers, in call order) ---- */
+
+/* kept out of line: an inliner merging the chunks back would undo the split */
+#if defined(__GNUC__)
+#define piston_dissipative_bath_NOINLINE_ __attribute__((noinline))
+#elif defined(_MSC_VER)
+#define piston_dissipative_bath_NOINLINE_ __declspec(noinline)
+#else
+#define piston_dissipative_bath_NOINLINE_
+#endif
+
+/* statements 1-104 of 207 */
+piston_dissipative_bath_NOINLINE_
+static int piston_dissipative_bath_coordinates_jac_part0(const double *p, const double *y, double *dcdy, double *w_)
+{
+    w_[0] = (1.0/(p[7]));  /* tmp0 */
+    w_[1] = y[2]*w_[0];  /* tmp1 */
+    w_[2] = (1.0/(p[6]));  /* tmp2 */
+    const double tmp3 = (1.0/(y[0]*y[0]));
+    const double tmp4 = w_[2]*tmp3;
+    w_[3] = -w_[1]*tmp4;  /* tmp5 */
+    const double tmp6 = (1.0/(y[0]));
+    w_[4] = w_[2]*tmp6;  /* tmp7 */
+    w_[5] = w_[0]*w_[4];  /* tmp8 */
+    w_[6] = (1.0/(p[4]));  /* tmp9 */
+    w_[7] = (1.0/(p[5]));  /* tmp10 */
+    const double tmp11 = w_[7]*w_[2];
+    w_[8] = tmp11*w_[6];  /* tmp12 */
+    w_[9] = p[4]*p[5];  /* tmp13 */
+    w_[10] = w_[9]*tmp6;  /* tmp14 */
+    w_[11] = (1.0/(y[2]));  /* tmp15 */
+    w_[12] = p[5]*p[6];  /* tmp16 */
+    w_[13] = p[4]*w_[12];  /* tmp17 */
+    w_[14] = w_[11]*w_[13];  /* tmp18 */
+    w_[15] = (1.0/(p[3]));  /* tmp19 */
+    w_[16] = (1.0/(y[3]));  /* tmp20 */
+    w_[17] = p[3]*w_[16];  /* tmp21 */
+    const double tmp22 = y[3]*w_[15];
+    w_[18] = p[16]*p[15];  /* tmp23 */
+    const double tmp24 = tmp22*w_[18];
+    w_[19] = y[2]*w_[8];  /* tmp25 */
+    const double tmp26 = w_[18]*w_[19];
+    w_[20] = tmp24 - tmp26;  /* tmp27 */
+    const double tmp28 = tmp24*y[0];
+    w_[21] = w_[18]*y[0];  /* tmp29 */
+    const double tmp30 = w_[19]*w_[21];
+    w_[22] = tmp28 - tmp30;  /* tmp31 */
+    w_[23] = w_[0]*tmp4;  /* tmp32 */
+    w_[24] = (1.0/(p[6]*p[6]));  /* tmp33 */
+    w_[25] = w_[7]*w_[24];  /* tmp34 */
+    w_[26] = w_[0]*w_[18];  /* tmp35 */
+    w_[27] = w_[2]*w_[26];  /* tmp36 */
+    w_[28] = (1.0/(p[4]*p[4]));  /* tmp37 */
+    w_[29] = (1.0/(p[5]*p[5]));  /* tmp38 */
+    w_[30] = w_[15]*w_[21];  /* tmp39 */
+    w_[31] = tmp3*y[1];  /* tmp40 */
+    w_[32] = -w_[8]*w_[21];  /* tmp41 */
+    w_[33] = y[2]*tmp4*y[1];  /* tmp42 */
+    w_[34] = -tmp24 + tmp26 + w_[33];  /* tmp43 */
+    w_[35] = y[2]*w_[4];  /* tmp44 */
+    w_[36] = 2*p[2]*y[1] - w_[35];  /* tmp45 */
+    w_[37] = -w_[32] - w_[4]*y[1];  /* tmp46 */
+    w_[38] = p[14]*p[13];  /* tmp47 */
+    w_[39] = w_[15]*w_[38];  /* tmp48 */
+    w_[40] = -w_[30] - w_[39];  /* tmp49 */
+    const double tmp50 = p[14]*p[17];
+    w_[41] = (y[1]*y[1]);  /* tmp51 */
+    w_[42] = -y[3]*w_[39] + p[13]*tmp50 + p[2]*w_[41] - tmp28 + tmp30 - w_[35]*y[1];  /* tmp52 */
+    w_[43] = w_[24]*tmp6;  /* tmp53 */
+    w_[44] = (1.0/(p[7]*p[7]));  /* tmp54 */
+    w_[45] = tmp11*w_[28];  /* tmp55 */
+    w_[46] = y[2]*w_[45];  /* tmp56 */
+    const double tmp57 = y[2]*w_[6];
+    w_[47] = w_[2]*w_[29];  /* tmp58 */
+    w_[48] = tmp57*w_[47];  /* tmp59 */
+    w_[49] = w_[25]*tmp57;  /* tmp60 */
+    w_[50] = (1.0/(p[9]));  /* tmp61 */
+    w_[51] = pow(p[8], p[6]);  /* tmp62 */
+    if (!(w_[19] >= 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    w_[52] = pow(w_[19], p[6]);  /* tmp63 */
+    w_[53] = p[7]*w_[50]*w_[52]*y[0]/w_[51];  /* tmp64 */
+    if (!(w_[53] > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    w_[54] = log(w_[53]);  /* tmp65 */
+    w_[55] = p[4]*p[6];  /* tmp66 */
+    w_[56] = (1.0/(p[3]*p[3]));  /* tmp67 */
+    w_[57] = y[3]*w_[56];  /* tmp68 */
+    w_[58] = (1.0/(p[11]));  /* tmp69 */
+    w_[59] = w_[1]*w_[18];  /* tmp70 */
+    w_[60] = w_[1]*w_[24];  /* tmp71 */
+    w_[61] = (1.0/(p[6]*p[6]*p[6]));  /* tmp72 */
+    const double tmp73 = tmp22*y[0];
+    const double tmp74 = w_[19]*y[0];
+    w_[62] = p[16]*tmp73 - p[16]*tmp74;  /* tmp75 */
+    w_[63] = p[15]*tmp73 - p[15]*tmp74;  /* tmp76 */
+    w_[64] = w_[21]*w_[57];  /* tmp77 */
+    w_[65] = w_[22]*w_[6];  /* tmp78 */
+    w_[66] = tmp6*y[1];  /* tmp79 */
+    w_[67] = w_[11]*w_[22];  /* tmp80 */
+    w_[68] = w_[21]*w_[46];  /* tmp81 */
+    w_[69] = w_[21]*w_[48];  /* tmp82 */
+    w_[70] = w_[21]*w_[49];  /* tmp83 */
+    w_[71] = w_[38]*w_[57] + w_[64];  /* tmp84 */
+    w_[72] = y[2]*w_[24]*w_[66] - w_[70];  /* tmp85 */
+    w_[73] = -p[14]*tmp22 + tmp50;  /* tmp86 */
+    w_[74] = p[17]*p[13] - p[13]*tmp22;  /* tmp87 */
+    w_[75] = -w_[62];  /* tmp88 */
+    w_[76] = -w_[63];  /* tmp89 */
+    if (!(w_[19] > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    w_[77] = tmp22*w_[58];  /* tmp90 */
+    if (!(w_[77] > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dcdy[0] = 1;  /* dx/dx */
+    dcdy[4] = w_[3];  /* dP/dx */
+    dcdy[6] = w_[5];  /* dP/dU */
+    dcdy[10] = w_[8];  /* dT/dU */
+    dcdy[12] = p[7];  /* dV/dx */
+    dcdy[16] = w_[10];  /* dS/dx */
+    dcdy[18] = w_[14];  /* dS/dU */
+    dcdy[22] = 1;  /* dU/dU */
+    dcdy[27] = w_[15];  /* dT_c/dU_c */
+    return piston_dissipative_bath_OK;
+}
+
+/* statements 105-207 of 207 */
+piston_dissipative_bath_NOINLINE_
+static void piston_dissipative_bath_coordinates_jac_part1(const double *p, const double *y, double *dcdp, double *dcdy, double *w_)
+{
+    dcdy[31] = w_[17];  /* dS_c/dU_c */
+    dcdy[35] = 1;  /* dU_c/dU_c */
+    dcdy[37] = 1;  /* dx'/dx' */
+    dcdy[40] = 2*w_[1]*w_[2]*y[1]/(y[0]*y[0]*y[0]) + w_[20]*w_[5] - w_[22]*w_[23];  /* dP'/dx */
+    dcdy[41] = w_[3];  /* dP'/dx' */
+    dcdy[42] = -w_[23]*y[1] - w_[25]*w_[26]*w_[6];  /* dP'/dU */
+    dcdy[43] = w_[15]*w_[27];  /* dP'/dU_c */
+    dcdy[44] = w_[8]*w_[20];  /* dT'/dx */
+    dcdy[46] = -w_[21]*w_[24]*w_[28]*w_[29];  /* dT'/dU */
+    dcdy[47] = w_[8]*w_[30];  /* dT'/dU_c */
+    dcdy[49] = p[7];  /* dV'/dx' */
+    dcdy[52] = p[4]*p[5]*p[6]*w_[11]*w_[20] - w_[9]*w_[31];  /* dS'/dx */
+    dcdy[53] = w_[10];  /* dS'/dx' */
+    dcdy[54] = -w_[11]*w_[21] - w_[13]*w_[22]/(y[2]*y[2]);  /* dS'/dU */
+    dcdy[55] = w_[14]*w_[30];  /* dS'/dU_c */
+    dcdy[56] = w_[20];  /* dU'/dx */
+    dcdy[58] = w_[32];  /* dU'/dU */
+    dcdy[59] = w_[30];  /* dU'/dU_c */
+    dcdy[60] = w_[15]*w_[34];  /* dT_c'/dx */
+    dcdy[61] = w_[15]*w_[36];  /* dT_c'/dx' */
+    dcdy[62] = w_[15]*w_[37];  /* dT_c'/dU */
+    dcdy[63] = w_[15]*w_[40];  /* dT_c'/dU_c */
+    dcdy[64] = w_[17]*w_[34];  /* dS_c'/dx */
+    dcdy[65] = w_[17]*w_[36];  /* dS_c'/dx' */
+    dcdy[66] = w_[17]*w_[37];  /* dS_c'/dU */
+    dcdy[67] = w_[17]*w_[40] - p[3]*w_[42]/(y[3]*y[3]);  /* dS_c'/dU_c */
+    dcdy[68] = w_[34];  /* dU_c'/dx */
+    dcdy[69] = w_[36];  /* dU_c'/dx' */
+    dcdy[70] = w_[37];  /* dU_c'/dU */
+    dcdy[71] = w_[40];  /* dU_c'/dU_c */
+    dcdp[24] = -w_[1]*w_[43];  /* dP/dalpha */
+    dcdp[25] = -w_[35]*w_[44];  /* dP/dA */
+    dcdp[40] = -w_[46];  /* dT/dN0 */
+    dcdp[41] = -w_[48];  /* dT/dR */
+    dcdp[42] = -w_[49];  /* dT/dalpha */
+    dcdp[61] = y[0];  /* dV/dA */
+    dcdp[76] = p[5]*w_[54] - w_[12];  /* dS/dN0 */
+    dcdp[77] = p[4]*w_[54] - w_[55];  /* dS/dR */
+    dcdp[78] = p[9]*w_[0]*w_[10]*w_[51]*(w_[53]*(log(w_[19]) - 1) - w_[53]*log(p[8]))/w_[52];  /* dS/dalpha */
+    dcdp[79] = w_[0]*w_[9];  /* dS/dA */
+    dcdp[80] = -w_[13]/p[8];  /* dS/dT0 */
+    dcdp[81] = -w_[9]*w_[50];  /* dS/dV0 */
+    dcdp[82] = 1;  /* dS/dS0 */
+    dcdp[111] = -w_[57];  /* dT_c/dnu */
+    dcdp[129] = log(w_[77]) - 1;  /* dS_c/dnu */
+    dcdp[137] = -p[3]*w_[58];  /* dS_c/dT_c0 */
+    dcdp[138] = 1;  /* dS_c/dS_c0 */
+    dcdp[183] = -w_[27]*w_[57];  /* dP'/dnu */
+    dcdp[184] = w_[25]*w_[28]*w_[59];  /* dP'/dN0 */
+    dcdp[185] = w_[18]*w_[29]*w_[60]*w_[6];  /* dP'/dR */
+    dcdp[186] = -w_[0]*w_[22]*w_[43] + w_[7]*w_[59]*w_[61]*w_[6] + w_[31]*w_[60];  /* dP'/dalpha */
+    dcdp[187] = -w_[22]*w_[44]*w_[4] + w_[33]*w_[44];  /* dP'/dA */
+    dcdp[195] = w_[62]*w_[5];  /* dP'/dkappa_i */
+    dcdp[196] = w_[63]*w_[5];  /* dP'/da_i */
+    dcdp[201] = -w_[8]*w_[64];  /* dT'/dnu */
+    dcdp[202] = -w_[22]*w_[45] + y[2]*p[16]*p[15]*w_[24]*w_[29]*y[0]/(p[4]*p[4]*p[4]);  /* dT'/dN0 */
+    dcdp[203] = -w_[47]*w_[65] + y[2]*p[16]*p[15]*w_[24]*w_[28]*y[0]/(p[5]*p[5]*p[5]);  /* dT'/dR */
+    dcdp[204] = y[2]*p[16]*p[15]*w_[28]*w_[29]*w_[61]*y[0] - w_[25]*w_[65];  /* dT'/dalpha */
+    dcdp[213] = w_[8]*w_[62];  /* dT'/dkappa_i */
+    dcdp[214] = w_[8]*w_[63];  /* dT'/da_i */
+    dcdp[223] = y[1];  /* dV'/dA */
+    dcdp[237] = -w_[14]*w_[64];  /* dS'/dnu */
+    dcdp[238] = p[5]*w_[66] + w_[12]*w_[67] + w_[21]*w_[6];  /* dS'/dN0 */
+    dcdp[239] = p[4]*w_[66] + w_[7]*w_[21] + w_[55]*w_[67];  /* dS'/dR */
+    dcdp[240] = w_[9]*w_[67] + w_[2]*w_[21];  /* dS'/dalpha */
+    dcdp[249] = w_[14]*w_[62];  /* dS'/dkappa_i */
+    dcdp[250] = w_[14]*w_[63];  /* dS'/da_i */
+    dcdp[255] = -w_[64];  /* dU'/dnu */
+    dcdp[256] = w_[68];  /* dU'/dN0 */
+    dcdp[257] = w_[69];  /* dU'/dR */
+    dcdp[258] = w_[70];  /* dU'/dalpha */
+    dcdp[267] = w_[62];  /* dU'/dkappa_i */
+    dcdp[268] = w_[63];  /* dU'/da_i */
+    dcdp[272] = w_[15]*w_[41];  /* dT_c'/dmu */
+    dcdp[273] = w_[15]*w_[71] - w_[42]*w_[56];  /* dT_c'/dnu */
+    dcdp[274] = -w_[30]*w_[46];  /* dT_c'/dN0 */
+    dcdp[275] = -w_[30]*w_[48];  /* dT_c'/dR */
+    dcdp[276] = w_[15]*w_[72];  /* dT_c'/dalpha */
+    dcdp[283] = w_[15]*w_[73];  /* dT_c'/dkappa_e */
+    dcdp[284] = w_[15]*w_[74];  /* dT_c'/dA_e */
+    dcdp[285] = w_[15]*w_[75];  /* dT_c'/dkappa_i */
+    dcdp[286] = w_[15]*w_[76];  /* dT_c'/da_i */
+    dcdp[287] = w_[39];  /* dT_c'/dT_b */
+    dcdp[290] = w_[17]*w_[41];  /* dS_c'/dmu */
+    dcdp[291] = w_[16]*w_[42] + w_[17]*w_[71];  /* dS_c'/dnu */
+    dcdp[292] = -w_[17]*w_[68];  /* dS_c'/dN0 */
+    dcdp[293] = -w_[17]*w_[69];  /* dS_c'/dR */
+    dcdp[294] = w_[17]*w_[72];  /* dS_c'/dalpha */
+    dcdp[301] = w_[17]*w_[73];  /* dS_c'/dkappa_e */
+    dcdp[302] = w_[17]*w_[74];  /* dS_c'/dA_e */
+    dcdp[303] = w_[17]*w_[75];  /* dS_c'/dkappa_i */
+    dcdp[304] = w_[17]*w_[76];  /* dS_c'/da_i */
+    dcdp[305] = w_[17]*w_[38];  /* dS_c'/dT_b */
+    dcdp[308] = w_[41];  /* dU_c'/dmu */
+    dcdp[309] = w_[71];  /* dU_c'/dnu */
+    dcdp[310] = -w_[68];  /* dU_c'/dN0 */
+    dcdp[311] = -w_[69];  /* dU_c'/dR */
+    dcdp[312] = w_[72];  /* dU_c'/dalpha */
+    dcdp[319] = w_[73];  /* dU_c'/dkappa_e */
+    dcdp[320] = w_[74];  /* dU_c'/dA_e */
+    dcdp[321] = w_[75];  /* dU_c'/dkappa_i */
+    dcdp[322] = w_[76];  /* dU_c'/da_i */
+    dcdp[323] = w_[38];  /* dU_c'/dT_b */
+}
+
 /* coordinates and parameters inside their declared domains */
 static inline int piston_dissipative_bath_domain(double t, const double *y, const double *p)
 {
@@ -234,14 +465,12 @@ int piston_dissipative_bath_jac(double t, const double *y, const double *p, doub
    dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
 /* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
    differentiated at compile time, so no solve is needed */
-int piston_dissipative_bath_jac_p(double t, const double *y, const double *p, double *dfdp)
+int piston_dissipative_bath_jac_p_sparse(double t, const double *y, const double *p, double *values)
 {
     int k, status;
     status = piston_dissipative_bath_domain(t, y, p);
     if (status != piston_dissipative_bath_OK)
         return status;
-    for (k = 0; k < piston_dissipative_bath_NY * piston_dissipative_bath_NP; ++k)      /* the structural nonzeros only */
-        dfdp[k] = 0.0;
     const double tmp0 = (1.0/(p[1]*p[1]));
     const double tmp1 = (1.0/(p[6]));
     const double tmp2 = y[2]/y[0];
@@ -265,33 +494,254 @@ int piston_dissipative_bath_jac_p(double t, const double *y, const double *p, do
     const double tmp20 = p[16]*tmp18 - tmp19*tmp7;
     const double tmp21 = p[15]*tmp18 - p[15]*tmp19*y[0];
     const double tmp22 = p[14]*p[13];
-    dfdp[18] = -1;  /* df[1]/dg */
-    dfdp[19] = p[2]*tmp0*y[1] - tmp0*tmp1*tmp2;  /* df[1]/dm */
-    dfdp[20] = -tmp3*y[1];  /* df[1]/dmu */
-    dfdp[24] = -tmp3*tmp5;  /* df[1]/dalpha */
-    dfdp[39] = -tmp9;  /* df[2]/dnu */
-    dfdp[40] = tmp12;  /* df[2]/dN0 */
-    dfdp[41] = tmp15;  /* df[2]/dR */
-    dfdp[42] = tmp16;  /* df[2]/dalpha */
-    dfdp[51] = tmp20;  /* df[2]/dkappa_i */
-    dfdp[52] = tmp21;  /* df[2]/da_i */
-    dfdp[56] = (y[1]*y[1]);  /* df[3]/dmu */
-    dfdp[57] = tmp22*tmp6 + tmp9;  /* df[3]/dnu */
-    dfdp[58] = -tmp12;  /* df[3]/dN0 */
-    dfdp[59] = -tmp15;  /* df[3]/dR */
-    dfdp[60] = -tmp16 + tmp5*y[1];  /* df[3]/dalpha */
-    dfdp[67] = p[14]*p[17] - p[14]*tmp17;  /* df[3]/dkappa_e */
-    dfdp[68] = p[17]*p[13] - p[13]*tmp17;  /* df[3]/dA_e */
-    dfdp[69] = -tmp20;  /* df[3]/dkappa_i */
-    dfdp[70] = -tmp21;  /* df[3]/da_i */
-    dfdp[71] = tmp22;  /* df[3]/dT_b */
+    values[0] = -1;  /* df[1]/dg */
+    values[1] = p[2]*tmp0*y[1] - tmp0*tmp1*tmp2;  /* df[1]/dm */
+    values[2] = -tmp3*y[1];  /* df[1]/dmu */
+    values[10] = -tmp3*tmp5;  /* df[1]/dalpha */
+    values[4] = -tmp9;  /* df[2]/dnu */
+    values[6] = tmp12;  /* df[2]/dN0 */
+    values[8] = tmp15;  /* df[2]/dR */
+    values[11] = tmp16;  /* df[2]/dalpha */
+    values[15] = tmp20;  /* df[2]/dkappa_i */
+    values[17] = tmp21;  /* df[2]/da_i */
+    values[3] = (y[1]*y[1]);  /* df[3]/dmu */
+    values[5] = tmp22*tmp6 + tmp9;  /* df[3]/dnu */
+    values[7] = -tmp12;  /* df[3]/dN0 */
+    values[9] = -tmp15;  /* df[3]/dR */
+    values[12] = -tmp16 + tmp5*y[1];  /* df[3]/dalpha */
+    values[13] = p[14]*p[17] - p[14]*tmp17;  /* df[3]/dkappa_e */
+    values[14] = p[17]*p[13] - p[13]*tmp17;  /* df[3]/dA_e */
+    values[16] = -tmp20;  /* df[3]/dkappa_i */
+    values[18] = -tmp21;  /* df[3]/da_i */
+    values[19] = tmp22;  /* df[3]/dT_b */
 #ifndef piston_dissipative_bath_UNCHECKED
-    if (!piston_dissipative_bath_finite_(dfdp, piston_dissipative_bath_NY * piston_dissipative_bath_NP))
+    if (!piston_dissipative_bath_finite_(values, piston_dissipative_bath_JAC_P_NNZ))
         return piston_dissipative_bath_ERR_NONFINITE;
 #endif
     (void)k;
     return piston_dissipative_bath_OK;
 }
+
+static const int piston_dissipative_bath_JAC_P_COLPTR_[piston_dissipative_bath_NP + 1] = piston_dissipative_bath_JAC_P_CSC_COLPTR;
+static const int piston_dissipative_bath_JAC_P_ROWIND_[piston_dissipative_bath_JAC_P_NNZ > 0 ? piston_dissipative_bath_JAC_P_NNZ : 1] = piston_dissipative_bath_JAC_P_CSC_ROWIND;
+
+/* the dense df/dp, scattered from piston_dissipative_bath_jac_p_sparse */
+int piston_dissipative_bath_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    double values[piston_dissipative_bath_JAC_P_NNZ > 0 ? piston_dissipative_bath_JAC_P_NNZ : 1];
+    int k, c, status;
+    status = piston_dissipative_bath_jac_p_sparse(t, y, p, values);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    for (k = 0; k < piston_dissipative_bath_NY * piston_dissipative_bath_NP; ++k)
+        dfdp[k] = 0.0;
+    for (c = 0; c < piston_dissipative_bath_NP; ++c)
+        for (k = piston_dissipative_bath_JAC_P_COLPTR_[c]; k < piston_dissipative_bath_JAC_P_COLPTR_[c + 1]; ++k)
+            dfdp[piston_dissipative_bath_JAC_P_ROWIND_[k] * piston_dissipative_bath_NP + c] = values[k];
+    return piston_dissipative_bath_OK;
+}
+
+
+/* d out/dy and d out/dp: d/dy (row-major piston_dissipative_bath_NOUT x NY) and d/dp (row-major piston_dissipative_bath_NOUT x NP) */
+int piston_dissipative_bath_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
+{
+    int k, status;
+    status = piston_dissipative_bath_domain(t, y, p);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    for (k = 0; k < piston_dissipative_bath_NOUT * piston_dissipative_bath_NY; ++k)      /* the structural nonzeros only */
+        dody[k] = 0.0;
+    for (k = 0; k < piston_dissipative_bath_NOUT * piston_dissipative_bath_NP; ++k)
+        dodp[k] = 0.0;
+    {
+    const double tmp0 = p[0]*p[1];
+    const double tmp1 = p[1]*y[1];
+    const double tmp2 = (1.0/(y[0]));
+    const double tmp3 = p[4]*p[5];
+    const double tmp4 = tmp2*tmp3;
+    const double tmp5 = (1.0/(y[2]));
+    const double tmp6 = p[5]*p[6];
+    const double tmp7 = p[4]*tmp6;
+    const double tmp8 = tmp5*tmp7;
+    const double tmp9 = (1.0/(y[3]));
+    const double tmp10 = p[3]*tmp9;
+    const double tmp11 = (1.0/(p[3]));
+    const double tmp12 = p[14]*p[13];
+    const double tmp13 = tmp11*tmp12;
+    const double tmp14 = y[3]*tmp11;
+    const double tmp15 = (1.0/(p[4]));
+    const double tmp16 = (1.0/(p[5]));
+    const double tmp17 = (1.0/(p[6]));
+    const double tmp18 = y[2]*tmp15*tmp16*tmp17 - tmp14;
+    const double tmp19 = p[16]*tmp18;
+    const double tmp20 = tmp15*tmp16;
+    const double tmp21 = p[15]*y[0];
+    const double tmp22 = p[16]*tmp21;
+    const double tmp23 = tmp17*tmp22;
+    const double tmp24 = tmp11*tmp22;
+    const double tmp25 = y[1]/(y[0]*y[0]);
+    const double tmp26 = p[16]*tmp14;
+    const double tmp27 = p[15]*tmp26;
+    const double tmp28 = y[2]*tmp17;
+    const double tmp29 = tmp20*tmp28;
+    const double tmp30 = p[16]*p[15]*tmp29;
+    const double tmp31 = tmp17*tmp2;
+    const double tmp32 = y[2]*tmp31;
+    const double tmp33 = tmp14*tmp22;
+    const double tmp34 = tmp22*tmp29;
+    const double tmp35 = tmp33 - tmp34;
+    const double tmp36 = p[3]/(y[3]*y[3]);
+    const double tmp37 = p[17] - tmp14;
+    const double tmp38 = p[14]*tmp37;
+    const double tmp39 = p[13]*tmp38;
+    const double tmp40 = (y[1]*y[1]);
+    const double tmp41 = p[17]*tmp12 + p[2]*tmp40 - tmp12*tmp14 - tmp32*y[1] - tmp33 + tmp34;
+    const double tmp42 = p[1]*y[0];
+    const double tmp43 = p[0]*y[0] + (1.0/2.0)*tmp40;
+    const double tmp44 = (1.0/(p[11]));
+    const double tmp74 = tmp14*tmp44;
+    if (!(tmp74 > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp45 = log(tmp74) - 1;
+    const double tmp46 = (1.0/(p[9]));
+    const double tmp47 = pow(p[8], p[6]);
+    if (!(tmp29 >= 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp48 = pow(tmp29, p[6]);
+    const double tmp49 = p[7]*tmp46*tmp48*y[0]/tmp47;
+    if (!(tmp49 > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp50 = log(tmp49);
+    const double tmp51 = p[5]*tmp50 - tmp6;
+    const double tmp52 = p[4]*p[6];
+    const double tmp53 = p[4]*tmp50 - tmp52;
+    const double tmp54 = (1.0/(p[7]));
+    if (!(tmp29 > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp55 = p[9]*tmp4*tmp47*tmp54*(tmp49*(log(tmp29) - 1) - tmp49*log(p[8]))/tmp48;
+    const double tmp56 = tmp3*tmp54;
+    const double tmp57 = -tmp7/p[8];
+    const double tmp58 = -tmp3*tmp46;
+    const double tmp59 = -p[3]*tmp44;
+    const double tmp60 = y[3]/(p[3]*p[3]);
+    const double tmp61 = tmp12*tmp60;
+    const double tmp62 = p[13]*tmp37;
+    const double tmp63 = tmp22*tmp60;
+    const double tmp64 = tmp16*tmp22;
+    const double tmp65 = tmp28*tmp64/(p[4]*p[4]);
+    const double tmp66 = tmp15*tmp22;
+    const double tmp67 = tmp28*tmp66/(p[5]*p[5]);
+    const double tmp68 = y[2]/(p[6]*p[6]);
+    const double tmp69 = -tmp20*tmp22*tmp68;
+    const double tmp70 = tmp2*y[1];
+    const double tmp71 = tmp35*tmp5;
+    const double tmp72 = -y[2]*p[16]*tmp15*tmp16*tmp17*y[0] + tmp26*y[0];
+    const double tmp73 = -y[2]*p[15]*tmp15*tmp16*tmp17*y[0] + tmp14*tmp21;
+    dody[0] = tmp0;  /* dlagrangian_energy/dx */
+    dody[1] = tmp1;  /* dlagrangian_energy/dx' */
+    dody[2] = 1;  /* dlagrangian_energy/dU */
+    dody[3] = 1;  /* dlagrangian_energy/dU_c */
+    dody[4] = tmp0;  /* denergy/dx */
+    dody[5] = tmp1;  /* denergy/dx' */
+    dody[6] = 1;  /* denergy/dU */
+    dody[7] = 1;  /* denergy/dU_c */
+    dody[8] = tmp4;  /* dentropy/dx */
+    dody[10] = tmp8;  /* dentropy/dU */
+    dody[11] = tmp10;  /* dentropy/dU_c */
+    dody[12] = tmp4;  /* dentropy_gas/dx */
+    dody[14] = tmp8;  /* dentropy_gas/dU */
+    dody[19] = tmp10;  /* dentropy_container/dU_c */
+    dody[23] = -tmp13;  /* dheat_from_bath/dU_c */
+    dody[24] = p[15]*tmp19;  /* dheat_gas_to_container/dx */
+    dody[26] = tmp20*tmp23;  /* dheat_gas_to_container/dU */
+    dody[27] = -tmp24;  /* dheat_gas_to_container/dU_c */
+    dody[28] = tmp10*(tmp25*tmp28 - tmp27 + tmp30) - tmp25*tmp3 + tmp8*(tmp27 - tmp30);  /* dentropy_production/dx */
+    dody[29] = tmp10*(2*p[2]*y[1] - tmp32) + tmp4;  /* dentropy_production/dx' */
+    dody[30] = p[3]*tmp9*(p[16]*p[15]*tmp15*tmp16*tmp17*y[0] - tmp31*y[1]) - tmp22*tmp5 - tmp35*tmp7/(y[2]*y[2]);  /* dentropy_production/dU */
+    dody[31] = tmp10*(-tmp13 - tmp24) + tmp12*tmp9 + tmp24*tmp8 + tmp36*tmp39 - tmp36*tmp41;  /* dentropy_production/dU_c */
+    dodp[0] = tmp42;  /* dlagrangian_energy/dg */
+    dodp[1] = tmp43;  /* dlagrangian_energy/dm */
+    dodp[18] = tmp42;  /* denergy/dg */
+    dodp[19] = tmp43;  /* denergy/dm */
+    dodp[39] = tmp45;  /* dentropy/dnu */
+    dodp[40] = tmp51;  /* dentropy/dN0 */
+    dodp[41] = tmp53;  /* dentropy/dR */
+    dodp[42] = tmp55;  /* dentropy/dalpha */
+    dodp[43] = tmp56;  /* dentropy/dA */
+    dodp[44] = tmp57;  /* dentropy/dT0 */
+    dodp[45] = tmp58;  /* dentropy/dV0 */
+    dodp[46] = 1;  /* dentropy/dS0 */
+    dodp[47] = tmp59;  /* dentropy/dT_c0 */
+    dodp[48] = 1;  /* dentropy/dS_c0 */
+    dodp[58] = tmp51;  /* dentropy_gas/dN0 */
+    dodp[59] = tmp53;  /* dentropy_gas/dR */
+    dodp[60] = tmp55;  /* dentropy_gas/dalpha */
+    dodp[61] = tmp56;  /* dentropy_gas/dA */
+    dodp[62] = tmp57;  /* dentropy_gas/dT0 */
+    dodp[63] = tmp58;  /* dentropy_gas/dV0 */
+    dodp[64] = 1;  /* dentropy_gas/dS0 */
+    dodp[75] = tmp45;  /* dentropy_container/dnu */
+    dodp[83] = tmp59;  /* dentropy_container/dT_c0 */
+    dodp[84] = 1;  /* dentropy_container/dS_c0 */
+    dodp[93] = tmp61;  /* dheat_from_bath/dnu */
+    dodp[103] = tmp38;  /* dheat_from_bath/dkappa_e */
+    dodp[104] = tmp62;  /* dheat_from_bath/dA_e */
+    dodp[107] = tmp12;  /* dheat_from_bath/dT_b */
+    dodp[111] = tmp63;  /* dheat_gas_to_container/dnu */
+    dodp[112] = -tmp65;  /* dheat_gas_to_container/dN0 */
+    dodp[113] = -tmp67;  /* dheat_gas_to_container/dR */
+    dodp[114] = tmp69;  /* dheat_gas_to_container/dalpha */
+    dodp[123] = tmp19*y[0];  /* dheat_gas_to_container/dkappa_i */
+    dodp[124] = tmp18*tmp21;  /* dheat_gas_to_container/da_i */
+    dodp[128] = tmp10*tmp40;  /* dentropy_production/dmu */
+    dodp[129] = p[3]*tmp9*(tmp61 + tmp63) - tmp13 - tmp39*tmp9 + tmp41*tmp9 - tmp63*tmp8;  /* dentropy_production/dnu */
+    dodp[130] = p[5]*tmp70 - tmp10*tmp65 + tmp6*tmp71 + tmp66;  /* dentropy_production/dN0 */
+    dodp[131] = p[4]*tmp70 - tmp10*tmp67 + tmp52*tmp71 + tmp64;  /* dentropy_production/dR */
+    dodp[132] = tmp10*(tmp68*tmp70 + tmp69) + tmp23 + tmp3*tmp71;  /* dentropy_production/dalpha */
+    dodp[139] = p[3]*tmp9*(p[14]*p[17] - p[14]*tmp14) - tmp10*tmp38;  /* dentropy_production/dkappa_e */
+    dodp[140] = p[3]*tmp9*(p[17]*p[13] - p[13]*tmp14) - tmp10*tmp62;  /* dentropy_production/dA_e */
+    dodp[141] = -tmp10*tmp72 + tmp72*tmp8;  /* dentropy_production/dkappa_i */
+    dodp[142] = -tmp10*tmp73 + tmp73*tmp8;  /* dentropy_production/da_i */
+    }
+#ifndef piston_dissipative_bath_UNCHECKED
+    if (!piston_dissipative_bath_finite_(dody, piston_dissipative_bath_NOUT * piston_dissipative_bath_NY))
+        return piston_dissipative_bath_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_dissipative_bath_UNCHECKED
+    if (!piston_dissipative_bath_finite_(dodp, piston_dissipative_bath_NOUT * piston_dissipative_bath_NP))
+        return piston_dissipative_bath_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_dissipative_bath_OK;
+}
+
+
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_dissipative_bath_NQ x NY) and d/dp (row-major 2 * piston_dissipative_bath_NQ x NP) */
+int piston_dissipative_bath_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
+{
+    int k, status;
+    status = piston_dissipative_bath_domain(t, y, p);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    for (k = 0; k < 2 * piston_dissipative_bath_NQ * piston_dissipative_bath_NY; ++k)      /* the structural nonzeros only */
+        dcdy[k] = 0.0;
+    for (k = 0; k < 2 * piston_dissipative_bath_NQ * piston_dissipative_bath_NP; ++k)
+        dcdp[k] = 0.0;
+    {
+    double w_[78];  /* temporaries shared by the chunks */
+    { const int s_ = piston_dissipative_bath_coordinates_jac_part0(p, y, dcdy, w_); if (s_ != piston_dissipative_bath_OK) return s_; }
+    piston_dissipative_bath_coordinates_jac_part1(p, y, dcdp, dcdy, w_);
+    }
+#ifndef piston_dissipative_bath_UNCHECKED
+    if (!piston_dissipative_bath_finite_(dcdy, 2 * piston_dissipative_bath_NQ * piston_dissipative_bath_NY))
+        return piston_dissipative_bath_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_dissipative_bath_UNCHECKED
+    if (!piston_dissipative_bath_finite_(dcdp, 2 * piston_dissipative_bath_NQ * piston_dissipative_bath_NP))
+        return piston_dissipative_bath_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_dissipative_bath_OK;
+}
+
 
 int piston_dissipative_bath_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {

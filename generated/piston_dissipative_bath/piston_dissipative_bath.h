@@ -9,8 +9,9 @@
  * All arrays are caller-allocated doubles; the functions are reentrant,
  * use no mutable globals (only read-only index tables, static const), no heap
  * and no I/O, and need only <math.h> (C99).  Stack use is O(NZ + nonzeros of
- * dz/dy) in rhs, jac and jac_sparse, O(NZ + nonzeros of dz/dp) in jac_p (no
- * NY x NY or NZ x NZ arrays); init holds
+ * dz/dy) in rhs, jac and jac_sparse, O(NZ + nonzeros of dz/dp) in jac_p and
+ * jac_p_sparse, of both in outputs_jac and coordinates_jac (no NY x NY or NZ x NZ
+ * arrays); init holds
  * its work arrays (sparse: O(nonzeros of dF/dy and of the envelope of its normal
  * matrix), 170 doubles here) on the stack only when they are small
  * (else see init_work).
@@ -20,10 +21,13 @@
  *   piston_dissipative_bath_jac(t, y, p, J): df/dy, dense
  *   piston_dissipative_bath_jac_sparse(t, y, p, values): df/dy, compressed sparse column
  *   piston_dissipative_bath_jac_p(t, y, p, dfdp): df/dp, dense (the parameter Jacobian, for sensitivities)
+ *   piston_dissipative_bath_jac_p_sparse(t, y, p, values): df/dp, compressed sparse column
  *   piston_dissipative_bath_coordinates(t, y, p, q, qd): every coordinate and velocity from the state
  *   piston_dissipative_bath_invariants(t, y, p, r): residuals of the original constraints (drift monitor)
  *   piston_dissipative_bath_invariants_jac(t, y, p, dr): dr/dy of the invariants, dense
  *   piston_dissipative_bath_outputs(t, y, p, out): the Lagrangian's energy, then the spec's outputs
+ *   piston_dissipative_bath_outputs_jac(t, y, p, dody, dodp): d out/dy and d out/dp, dense
+ *   piston_dissipative_bath_coordinates_jac(t, y, p, dcdy, dcdp): d(q, qd)/dy and d(q, qd)/dp, dense
  *   piston_dissipative_bath_residual(t, y, yd, p, r): the implicit form G(t, y, y') = 0
  *   piston_dissipative_bath_residual_jac(t, y, yd, p, dGdy, dGdyd): dG/dy and dG/dy'
  *   piston_dissipative_bath_dae_residual(t, Y, Yd, p, r): the DAE form F(t, Y, Y') = 0, index 1
@@ -53,6 +57,9 @@
  *                    (the chain rows are zero; the rows of the highest derivatives are
  *                    dz/dp = A^{-1}(db/dp - (dA/dp) z), with the factors of A z = b);
  *                    forward sensitivities S = dy/dp solve S' = J S + dfdp
+ *   values[piston_dissipative_bath_JAC_P_NNZ]  jac_p_sparse: the structural nonzeros of df/dp, compressed
+ *                    sparse column with the pattern piston_dissipative_bath_JAC_P_CSC_COLPTR (NP + 1
+ *                    values), _ROWIND; scattered, they are exactly jac_p's dfdp
  *   q[piston_dissipative_bath_NQ], qd[piston_dissipative_bath_NQ]  every coordinate and its velocity
  *   r[piston_dissipative_bath_NINV]    residuals of the constraints kept as invariants (0 on exact solutions)
  *   dr[piston_dissipative_bath_NINV*piston_dissipative_bath_NY]  invariants_jac: dr/dy, dense, row-major:
@@ -67,6 +74,14 @@
  *                    piston_dissipative_bath_ERR_SINGULAR if dr/dy loses rank; y_out must not
  *                    overlap y
  *   out[piston_dissipative_bath_NOUT]  outputs: the Lagrangian's energy first, then the spec's outputs
+ *   dody[piston_dissipative_bath_NOUT*piston_dissipative_bath_NY], dodp[piston_dissipative_bath_NOUT*piston_dissipative_bath_NP]  outputs_jac, row-major:
+ *                    dody[i*piston_dissipative_bath_NY + j] = dout_i/dy_j, dodp[i*piston_dissipative_bath_NP + k] = dout_i/dp_k;
+ *                    an output that reads the highest derivatives z (accelerations)
+ *                    has the terms (dout/dz) dz/dy and (dout/dz) dz/dp, with dz/dy and
+ *                    dz/dp from the factors of A z = b (as in jac and jac_p)
+ *   dcdy[2*piston_dissipative_bath_NQ*piston_dissipative_bath_NY], dcdp[2*piston_dissipative_bath_NQ*piston_dissipative_bath_NP]  coordinates_jac, row-major,
+ *                    rows q then qd (the layout of coordinates): dcdy[i*piston_dissipative_bath_NY + j]
+ *                    = dq_i/dy_j for i < NQ, dqd_(i-NQ)/dy_j after (dcdp alike)
  *   yd[piston_dissipative_bath_NY]     y' in the implicit residual G(t, y, y') = 0, r[piston_dissipative_bath_NY]:
  *                    rows u^(k)' - u^(k+1) of the chains and the rows of A(t, y) z - b(t, y),
  *                    with z read from yd; dG/dy and dG/dy' are NY*NY, row-major
@@ -147,13 +162,17 @@
  *   ERR_PROJECT           8     recoverable  project: Gauss-Newton did not reach the invariants' manifold from y
  *
  * The nonzero statuses each function can return (at most these):
- *   piston_dissipative_bath_rhs, piston_dissipative_bath_jac, piston_dissipative_bath_jac_sparse, piston_dissipative_bath_jac_p:
+ *   piston_dissipative_bath_rhs, piston_dissipative_bath_jac, piston_dissipative_bath_jac_sparse, piston_dissipative_bath_jac_p, piston_dissipative_bath_jac_p_sparse:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
  *   piston_dissipative_bath_coordinates:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
  *   piston_dissipative_bath_invariants, piston_dissipative_bath_invariants_jac:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT
  *   piston_dissipative_bath_outputs:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   piston_dissipative_bath_outputs_jac:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   piston_dissipative_bath_coordinates_jac:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
  *   piston_dissipative_bath_residual, piston_dissipative_bath_residual_jac:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
@@ -320,6 +339,13 @@
 #define piston_dissipative_bath_JAC_CSC_COLPTR { 0, 3, 6, 9, 11 }
 #define piston_dissipative_bath_JAC_CSC_ROWIND { 1, 2, 3, 0, 1, 3, 1, 2, 3, 2, 3 }
 
+/* structural nonzeros of df/dp, compressed sparse column as piston_dissipative_bath_jac_p_sparse returns
+   them: column (parameter) k holds values[COLPTR[k]] .. values[COLPTR[k+1] - 1], in the
+   rows ROWIND[COLPTR[k]] .. (ascending); piston_dissipative_bath_JAC_P_NNZ values in all */
+#define piston_dissipative_bath_JAC_P_NNZ 20
+#define piston_dissipative_bath_JAC_P_CSC_COLPTR { 0, 1, 2, 4, 6, 8, 10, 13, 13, 13, 13, 13, 13, 13, 14, 15, 17, 19, 20 }
+#define piston_dissipative_bath_JAC_P_CSC_ROWIND { 1, 1, 1, 3, 2, 3, 2, 3, 2, 3, 1, 2, 3, 3, 3, 2, 3, 2, 3, 3 }
+
 /* parameter defaults (piston_dissipative_bath_NP values) */
 #define piston_dissipative_bath_PARAMETER_DEFAULTS { 9.0, 1.0, 0.8, 0.5, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 0.0, 1.0, 0.0, 0.1, 1.0, 0.2, 1.0, 15.0 }
 /* the state given by the spec's initial values */
@@ -334,10 +360,14 @@ int piston_dissipative_bath_rhs(double t, const double *y, const double *p, doub
 int piston_dissipative_bath_jac(double t, const double *y, const double *p, double *J);
 int piston_dissipative_bath_jac_sparse(double t, const double *y, const double *p, double *values);
 int piston_dissipative_bath_jac_p(double t, const double *y, const double *p, double *dfdp);
+int piston_dissipative_bath_jac_p_sparse(double t, const double *y, const double *p, double *values);
 int piston_dissipative_bath_coordinates(double t, const double *y, const double *p, double *q, double *qd);
 int piston_dissipative_bath_invariants(double t, const double *y, const double *p, double *r);
 int piston_dissipative_bath_invariants_jac(double t, const double *y, const double *p, double *dr);
 int piston_dissipative_bath_outputs(double t, const double *y, const double *p, double *out);
+int piston_dissipative_bath_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp);
+int piston_dissipative_bath_coordinates_jac(double t, const double *y, const double *p, double *dcdy,
+                            double *dcdp);
 int piston_dissipative_bath_residual(double t, const double *y, const double *yd, const double *p, double *r);
 int piston_dissipative_bath_residual_jac(double t, const double *y, const double *yd, const double *p,
                          double *dGdy, double *dGdyd);

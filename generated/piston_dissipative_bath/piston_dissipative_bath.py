@@ -44,6 +44,12 @@ JAC_CSC_INDPTR = numpy.array([0, 3, 6, 9, 11], dtype=numpy.int64)
 JAC_CSC_INDICES = numpy.array([1, 2, 3, 0, 1, 3, 1, 2, 3, 2, 3], dtype=numpy.int64)
 _JAC_COLUMNS = numpy.repeat(numpy.arange(NY), numpy.diff(JAC_CSC_INDPTR))
 
+# structural nonzeros of df/dp, compressed sparse column (as jac_p_sparse returns them)
+JAC_P_NNZ = 20
+JAC_P_CSC_INDPTR = numpy.array([0, 1, 2, 4, 6, 8, 10, 13, 13, 13, 13, 13, 13, 13, 14, 15, 17, 19, 20], dtype=numpy.int64)
+JAC_P_CSC_INDICES = numpy.array([1, 1, 1, 3, 2, 3, 2, 3, 2, 3, 1, 2, 3, 3, 3, 2, 3, 2, 3, 3], dtype=numpy.int64)
+_JAC_P_COLUMNS = numpy.repeat(numpy.arange(NP), numpy.diff(JAC_P_CSC_INDPTR))
+
 PARAMETER_DEFAULTS = numpy.array([9.0, 1.0, 0.8, 0.5, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 0.0, 1.0, 0.0, 0.1, 1.0, 0.2, 1.0, 15.0], dtype=float)
 INITIAL_STATE = numpy.array([15.0, 0.0, 37.5, 10.0], dtype=float)
 
@@ -252,6 +258,373 @@ def _jac_p(t, y, p, status):
     out[3, 16] = -tmp21  # df[3]/da_i
     out[3, 17] = tmp22  # df[3]/dT_b
     return out
+
+
+def _outputs_jac(t, y, p, status):
+    """d out/dy and d out/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    out = numpy.zeros((NOUT, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[0]*p[1]
+    tmp1 = p[1]*y[1]
+    tmp2 = y[0]**(-1.0)
+    tmp3 = p[4]*p[5]
+    tmp4 = tmp2*tmp3
+    tmp5 = y[2]**(-1.0)
+    tmp6 = p[5]*p[6]
+    tmp7 = p[4]*tmp6
+    tmp8 = tmp5*tmp7
+    tmp9 = y[3]**(-1.0)
+    tmp10 = p[3]*tmp9
+    tmp11 = p[3]**(-1.0)
+    tmp12 = p[14]*p[13]
+    tmp13 = tmp11*tmp12
+    tmp14 = y[3]*tmp11
+    tmp15 = p[4]**(-1.0)
+    tmp16 = p[5]**(-1.0)
+    tmp17 = p[6]**(-1.0)
+    tmp18 = y[2]*tmp15*tmp16*tmp17 - tmp14
+    tmp19 = p[16]*tmp18
+    tmp20 = tmp15*tmp16
+    tmp21 = p[15]*y[0]
+    tmp22 = p[16]*tmp21
+    tmp23 = tmp17*tmp22
+    tmp24 = tmp11*tmp22
+    tmp25 = y[1]/y[0]**2
+    tmp26 = p[16]*tmp14
+    tmp27 = p[15]*tmp26
+    tmp28 = y[2]*tmp17
+    tmp29 = tmp20*tmp28
+    tmp30 = p[16]*p[15]*tmp29
+    tmp31 = tmp17*tmp2
+    tmp32 = y[2]*tmp31
+    tmp33 = tmp14*tmp22
+    tmp34 = tmp22*tmp29
+    tmp35 = tmp33 - tmp34
+    tmp36 = p[3]/y[3]**2
+    tmp37 = p[17] - tmp14
+    tmp38 = p[14]*tmp37
+    tmp39 = p[13]*tmp38
+    tmp40 = y[1]**2
+    tmp41 = p[17]*tmp12 + p[2]*tmp40 - tmp12*tmp14 - tmp32*y[1] - tmp33 + tmp34
+    tmp42 = p[1]*y[0]
+    tmp43 = p[0]*y[0] + ((1/2))*tmp40
+    tmp44 = p[11]**(-1.0)
+    tmp74 = tmp14*tmp44
+    _flag(status, numpy.greater(tmp74, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp45 = numpy.log(tmp74) - 1
+    tmp46 = p[9]**(-1.0)
+    tmp47 = p[8]**p[6]
+    _flag(status, numpy.greater_equal(tmp29, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp48 = tmp29**p[6]
+    tmp49 = p[7]*tmp46*tmp48*y[0]/tmp47
+    _flag(status, numpy.greater(tmp49, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp50 = numpy.log(tmp49)
+    tmp51 = p[5]*tmp50 - tmp6
+    tmp52 = p[4]*p[6]
+    tmp53 = p[4]*tmp50 - tmp52
+    tmp54 = p[7]**(-1.0)
+    _flag(status, numpy.greater(tmp29, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp55 = p[9]*tmp4*tmp47*tmp54*(tmp49*(numpy.log(tmp29) - 1) - tmp49*numpy.log(p[8]))/tmp48
+    tmp56 = tmp3*tmp54
+    tmp57 = -tmp7/p[8]
+    tmp58 = -tmp3*tmp46
+    tmp59 = -p[3]*tmp44
+    tmp60 = y[3]/p[3]**2
+    tmp61 = tmp12*tmp60
+    tmp62 = p[13]*tmp37
+    tmp63 = tmp22*tmp60
+    tmp64 = tmp16*tmp22
+    tmp65 = tmp28*tmp64/p[4]**2
+    tmp66 = tmp15*tmp22
+    tmp67 = tmp28*tmp66/p[5]**2
+    tmp68 = y[2]/p[6]**2
+    tmp69 = -tmp20*tmp22*tmp68
+    tmp70 = tmp2*y[1]
+    tmp71 = tmp35*tmp5
+    tmp72 = -y[2]*p[16]*tmp15*tmp16*tmp17*y[0] + tmp26*y[0]
+    tmp73 = -y[2]*p[15]*tmp15*tmp16*tmp17*y[0] + tmp14*tmp21
+    out[0, 0] = tmp0  # dlagrangian_energy/dx
+    out[0, 1] = tmp1  # dlagrangian_energy/dx'
+    out[0, 2] = 1  # dlagrangian_energy/dU
+    out[0, 3] = 1  # dlagrangian_energy/dU_c
+    out[1, 0] = tmp0  # denergy/dx
+    out[1, 1] = tmp1  # denergy/dx'
+    out[1, 2] = 1  # denergy/dU
+    out[1, 3] = 1  # denergy/dU_c
+    out[2, 0] = tmp4  # dentropy/dx
+    out[2, 2] = tmp8  # dentropy/dU
+    out[2, 3] = tmp10  # dentropy/dU_c
+    out[3, 0] = tmp4  # dentropy_gas/dx
+    out[3, 2] = tmp8  # dentropy_gas/dU
+    out[4, 3] = tmp10  # dentropy_container/dU_c
+    out[5, 3] = -tmp13  # dheat_from_bath/dU_c
+    out[6, 0] = p[15]*tmp19  # dheat_gas_to_container/dx
+    out[6, 2] = tmp20*tmp23  # dheat_gas_to_container/dU
+    out[6, 3] = -tmp24  # dheat_gas_to_container/dU_c
+    out[7, 0] = tmp10*(tmp25*tmp28 - tmp27 + tmp30) - tmp25*tmp3 + tmp8*(tmp27 - tmp30)  # dentropy_production/dx
+    out[7, 1] = tmp10*(2*p[2]*y[1] - tmp32) + tmp4  # dentropy_production/dx'
+    out[7, 2] = p[3]*tmp9*(p[16]*p[15]*tmp15*tmp16*tmp17*y[0] - tmp31*y[1]) - tmp22*tmp5 - tmp35*tmp7/y[2]**2  # dentropy_production/dU
+    out[7, 3] = tmp10*(-tmp13 - tmp24) + tmp12*tmp9 + tmp24*tmp8 + tmp36*tmp39 - tmp36*tmp41  # dentropy_production/dU_c
+    out[0, 4] = tmp42  # dlagrangian_energy/dg
+    out[0, 5] = tmp43  # dlagrangian_energy/dm
+    out[1, 4] = tmp42  # denergy/dg
+    out[1, 5] = tmp43  # denergy/dm
+    out[2, 7] = tmp45  # dentropy/dnu
+    out[2, 8] = tmp51  # dentropy/dN0
+    out[2, 9] = tmp53  # dentropy/dR
+    out[2, 10] = tmp55  # dentropy/dalpha
+    out[2, 11] = tmp56  # dentropy/dA
+    out[2, 12] = tmp57  # dentropy/dT0
+    out[2, 13] = tmp58  # dentropy/dV0
+    out[2, 14] = 1  # dentropy/dS0
+    out[2, 15] = tmp59  # dentropy/dT_c0
+    out[2, 16] = 1  # dentropy/dS_c0
+    out[3, 8] = tmp51  # dentropy_gas/dN0
+    out[3, 9] = tmp53  # dentropy_gas/dR
+    out[3, 10] = tmp55  # dentropy_gas/dalpha
+    out[3, 11] = tmp56  # dentropy_gas/dA
+    out[3, 12] = tmp57  # dentropy_gas/dT0
+    out[3, 13] = tmp58  # dentropy_gas/dV0
+    out[3, 14] = 1  # dentropy_gas/dS0
+    out[4, 7] = tmp45  # dentropy_container/dnu
+    out[4, 15] = tmp59  # dentropy_container/dT_c0
+    out[4, 16] = 1  # dentropy_container/dS_c0
+    out[5, 7] = tmp61  # dheat_from_bath/dnu
+    out[5, 17] = tmp38  # dheat_from_bath/dkappa_e
+    out[5, 18] = tmp62  # dheat_from_bath/dA_e
+    out[5, 21] = tmp12  # dheat_from_bath/dT_b
+    out[6, 7] = tmp63  # dheat_gas_to_container/dnu
+    out[6, 8] = -tmp65  # dheat_gas_to_container/dN0
+    out[6, 9] = -tmp67  # dheat_gas_to_container/dR
+    out[6, 10] = tmp69  # dheat_gas_to_container/dalpha
+    out[6, 19] = tmp19*y[0]  # dheat_gas_to_container/dkappa_i
+    out[6, 20] = tmp18*tmp21  # dheat_gas_to_container/da_i
+    out[7, 6] = tmp10*tmp40  # dentropy_production/dmu
+    out[7, 7] = p[3]*tmp9*(tmp61 + tmp63) - tmp13 - tmp39*tmp9 + tmp41*tmp9 - tmp63*tmp8  # dentropy_production/dnu
+    out[7, 8] = p[5]*tmp70 - tmp10*tmp65 + tmp6*tmp71 + tmp66  # dentropy_production/dN0
+    out[7, 9] = p[4]*tmp70 - tmp10*tmp67 + tmp52*tmp71 + tmp64  # dentropy_production/dR
+    out[7, 10] = tmp10*(tmp68*tmp70 + tmp69) + tmp23 + tmp3*tmp71  # dentropy_production/dalpha
+    out[7, 17] = p[3]*tmp9*(p[14]*p[17] - p[14]*tmp14) - tmp10*tmp38  # dentropy_production/dkappa_e
+    out[7, 18] = p[3]*tmp9*(p[17]*p[13] - p[13]*tmp14) - tmp10*tmp62  # dentropy_production/dA_e
+    out[7, 19] = -tmp10*tmp72 + tmp72*tmp8  # dentropy_production/dkappa_i
+    out[7, 20] = -tmp10*tmp73 + tmp73*tmp8  # dentropy_production/da_i
+    return out[:, :NY + NP]
+
+
+
+def _coordinates_jac(t, y, p, status):
+    """d(q, qd)/dy and d(q, qd)/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    out = numpy.zeros((2 * NQ, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[7]**(-1.0)
+    tmp1 = y[2]*tmp0
+    tmp2 = p[6]**(-1.0)
+    tmp3 = y[0]**(-2.0)
+    tmp4 = tmp2*tmp3
+    tmp5 = -tmp1*tmp4
+    tmp6 = y[0]**(-1.0)
+    tmp7 = tmp2*tmp6
+    tmp8 = tmp0*tmp7
+    tmp9 = p[4]**(-1.0)
+    tmp10 = p[5]**(-1.0)
+    tmp11 = tmp10*tmp2
+    tmp12 = tmp11*tmp9
+    tmp13 = p[4]*p[5]
+    tmp14 = tmp13*tmp6
+    tmp15 = y[2]**(-1.0)
+    tmp16 = p[5]*p[6]
+    tmp17 = p[4]*tmp16
+    tmp18 = tmp15*tmp17
+    tmp19 = p[3]**(-1.0)
+    tmp20 = y[3]**(-1.0)
+    tmp21 = p[3]*tmp20
+    tmp22 = y[3]*tmp19
+    tmp23 = p[16]*p[15]
+    tmp24 = tmp22*tmp23
+    tmp25 = y[2]*tmp12
+    tmp26 = tmp23*tmp25
+    tmp27 = tmp24 - tmp26
+    tmp28 = tmp24*y[0]
+    tmp29 = tmp23*y[0]
+    tmp30 = tmp25*tmp29
+    tmp31 = tmp28 - tmp30
+    tmp32 = tmp0*tmp4
+    tmp33 = p[6]**(-2.0)
+    tmp34 = tmp10*tmp33
+    tmp35 = tmp0*tmp23
+    tmp36 = tmp2*tmp35
+    tmp37 = p[4]**(-2.0)
+    tmp38 = p[5]**(-2.0)
+    tmp39 = tmp19*tmp29
+    tmp40 = tmp3*y[1]
+    tmp41 = -tmp12*tmp29
+    tmp42 = y[2]*tmp4*y[1]
+    tmp43 = -tmp24 + tmp26 + tmp42
+    tmp44 = y[2]*tmp7
+    tmp45 = 2*p[2]*y[1] - tmp44
+    tmp46 = -tmp41 - tmp7*y[1]
+    tmp47 = p[14]*p[13]
+    tmp48 = tmp19*tmp47
+    tmp49 = -tmp39 - tmp48
+    tmp50 = p[14]*p[17]
+    tmp51 = y[1]**2
+    tmp52 = -y[3]*tmp48 + p[13]*tmp50 + p[2]*tmp51 - tmp28 + tmp30 - tmp44*y[1]
+    tmp53 = tmp33*tmp6
+    tmp54 = p[7]**(-2.0)
+    tmp55 = tmp11*tmp37
+    tmp56 = y[2]*tmp55
+    tmp57 = y[2]*tmp9
+    tmp58 = tmp2*tmp38
+    tmp59 = tmp57*tmp58
+    tmp60 = tmp34*tmp57
+    tmp61 = p[9]**(-1.0)
+    tmp62 = p[8]**p[6]
+    _flag(status, numpy.greater_equal(tmp25, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp63 = tmp25**p[6]
+    tmp64 = p[7]*tmp61*tmp63*y[0]/tmp62
+    _flag(status, numpy.greater(tmp64, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp65 = numpy.log(tmp64)
+    tmp66 = p[4]*p[6]
+    tmp67 = p[3]**(-2.0)
+    tmp68 = y[3]*tmp67
+    tmp69 = p[11]**(-1.0)
+    tmp70 = tmp1*tmp23
+    tmp71 = tmp1*tmp33
+    tmp72 = p[6]**(-3.0)
+    tmp73 = tmp22*y[0]
+    tmp74 = tmp25*y[0]
+    tmp75 = p[16]*tmp73 - p[16]*tmp74
+    tmp76 = p[15]*tmp73 - p[15]*tmp74
+    tmp77 = tmp29*tmp68
+    tmp78 = tmp31*tmp9
+    tmp79 = tmp6*y[1]
+    tmp80 = tmp15*tmp31
+    tmp81 = tmp29*tmp56
+    tmp82 = tmp29*tmp59
+    tmp83 = tmp29*tmp60
+    tmp84 = tmp47*tmp68 + tmp77
+    tmp85 = y[2]*tmp33*tmp79 - tmp83
+    tmp86 = -p[14]*tmp22 + tmp50
+    tmp87 = p[17]*p[13] - p[13]*tmp22
+    tmp88 = -tmp75
+    tmp89 = -tmp76
+    _flag(status, numpy.greater(tmp25, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp90 = tmp22*tmp69
+    _flag(status, numpy.greater(tmp90, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    out[0, 0] = 1  # dx/dx
+    out[1, 0] = tmp5  # dP/dx
+    out[1, 2] = tmp8  # dP/dU
+    out[2, 2] = tmp12  # dT/dU
+    out[3, 0] = p[7]  # dV/dx
+    out[4, 0] = tmp14  # dS/dx
+    out[4, 2] = tmp18  # dS/dU
+    out[5, 2] = 1  # dU/dU
+    out[6, 3] = tmp19  # dT_c/dU_c
+    out[7, 3] = tmp21  # dS_c/dU_c
+    out[8, 3] = 1  # dU_c/dU_c
+    out[9, 1] = 1  # dx'/dx'
+    out[10, 0] = 2*tmp1*tmp2*y[1]/y[0]**3 + tmp27*tmp8 - tmp31*tmp32  # dP'/dx
+    out[10, 1] = tmp5  # dP'/dx'
+    out[10, 2] = -tmp32*y[1] - tmp34*tmp35*tmp9  # dP'/dU
+    out[10, 3] = tmp19*tmp36  # dP'/dU_c
+    out[11, 0] = tmp12*tmp27  # dT'/dx
+    out[11, 2] = -tmp29*tmp33*tmp37*tmp38  # dT'/dU
+    out[11, 3] = tmp12*tmp39  # dT'/dU_c
+    out[12, 1] = p[7]  # dV'/dx'
+    out[13, 0] = p[4]*p[5]*p[6]*tmp15*tmp27 - tmp13*tmp40  # dS'/dx
+    out[13, 1] = tmp14  # dS'/dx'
+    out[13, 2] = -tmp15*tmp29 - tmp17*tmp31/y[2]**2  # dS'/dU
+    out[13, 3] = tmp18*tmp39  # dS'/dU_c
+    out[14, 0] = tmp27  # dU'/dx
+    out[14, 2] = tmp41  # dU'/dU
+    out[14, 3] = tmp39  # dU'/dU_c
+    out[15, 0] = tmp19*tmp43  # dT_c'/dx
+    out[15, 1] = tmp19*tmp45  # dT_c'/dx'
+    out[15, 2] = tmp19*tmp46  # dT_c'/dU
+    out[15, 3] = tmp19*tmp49  # dT_c'/dU_c
+    out[16, 0] = tmp21*tmp43  # dS_c'/dx
+    out[16, 1] = tmp21*tmp45  # dS_c'/dx'
+    out[16, 2] = tmp21*tmp46  # dS_c'/dU
+    out[16, 3] = tmp21*tmp49 - p[3]*tmp52/y[3]**2  # dS_c'/dU_c
+    out[17, 0] = tmp43  # dU_c'/dx
+    out[17, 1] = tmp45  # dU_c'/dx'
+    out[17, 2] = tmp46  # dU_c'/dU
+    out[17, 3] = tmp49  # dU_c'/dU_c
+    out[1, 10] = -tmp1*tmp53  # dP/dalpha
+    out[1, 11] = -tmp44*tmp54  # dP/dA
+    out[2, 8] = -tmp56  # dT/dN0
+    out[2, 9] = -tmp59  # dT/dR
+    out[2, 10] = -tmp60  # dT/dalpha
+    out[3, 11] = y[0]  # dV/dA
+    out[4, 8] = p[5]*tmp65 - tmp16  # dS/dN0
+    out[4, 9] = p[4]*tmp65 - tmp66  # dS/dR
+    out[4, 10] = p[9]*tmp0*tmp14*tmp62*(tmp64*(numpy.log(tmp25) - 1) - tmp64*numpy.log(p[8]))/tmp63  # dS/dalpha
+    out[4, 11] = tmp0*tmp13  # dS/dA
+    out[4, 12] = -tmp17/p[8]  # dS/dT0
+    out[4, 13] = -tmp13*tmp61  # dS/dV0
+    out[4, 14] = 1  # dS/dS0
+    out[6, 7] = -tmp68  # dT_c/dnu
+    out[7, 7] = numpy.log(tmp90) - 1  # dS_c/dnu
+    out[7, 15] = -p[3]*tmp69  # dS_c/dT_c0
+    out[7, 16] = 1  # dS_c/dS_c0
+    out[10, 7] = -tmp36*tmp68  # dP'/dnu
+    out[10, 8] = tmp34*tmp37*tmp70  # dP'/dN0
+    out[10, 9] = tmp23*tmp38*tmp71*tmp9  # dP'/dR
+    out[10, 10] = -tmp0*tmp31*tmp53 + tmp10*tmp70*tmp72*tmp9 + tmp40*tmp71  # dP'/dalpha
+    out[10, 11] = -tmp31*tmp54*tmp7 + tmp42*tmp54  # dP'/dA
+    out[10, 19] = tmp75*tmp8  # dP'/dkappa_i
+    out[10, 20] = tmp76*tmp8  # dP'/da_i
+    out[11, 7] = -tmp12*tmp77  # dT'/dnu
+    out[11, 8] = -tmp31*tmp55 + y[2]*p[16]*p[15]*tmp33*tmp38*y[0]/p[4]**3  # dT'/dN0
+    out[11, 9] = -tmp58*tmp78 + y[2]*p[16]*p[15]*tmp33*tmp37*y[0]/p[5]**3  # dT'/dR
+    out[11, 10] = y[2]*p[16]*p[15]*tmp37*tmp38*tmp72*y[0] - tmp34*tmp78  # dT'/dalpha
+    out[11, 19] = tmp12*tmp75  # dT'/dkappa_i
+    out[11, 20] = tmp12*tmp76  # dT'/da_i
+    out[12, 11] = y[1]  # dV'/dA
+    out[13, 7] = -tmp18*tmp77  # dS'/dnu
+    out[13, 8] = p[5]*tmp79 + tmp16*tmp80 + tmp29*tmp9  # dS'/dN0
+    out[13, 9] = p[4]*tmp79 + tmp10*tmp29 + tmp66*tmp80  # dS'/dR
+    out[13, 10] = tmp13*tmp80 + tmp2*tmp29  # dS'/dalpha
+    out[13, 19] = tmp18*tmp75  # dS'/dkappa_i
+    out[13, 20] = tmp18*tmp76  # dS'/da_i
+    out[14, 7] = -tmp77  # dU'/dnu
+    out[14, 8] = tmp81  # dU'/dN0
+    out[14, 9] = tmp82  # dU'/dR
+    out[14, 10] = tmp83  # dU'/dalpha
+    out[14, 19] = tmp75  # dU'/dkappa_i
+    out[14, 20] = tmp76  # dU'/da_i
+    out[15, 6] = tmp19*tmp51  # dT_c'/dmu
+    out[15, 7] = tmp19*tmp84 - tmp52*tmp67  # dT_c'/dnu
+    out[15, 8] = -tmp39*tmp56  # dT_c'/dN0
+    out[15, 9] = -tmp39*tmp59  # dT_c'/dR
+    out[15, 10] = tmp19*tmp85  # dT_c'/dalpha
+    out[15, 17] = tmp19*tmp86  # dT_c'/dkappa_e
+    out[15, 18] = tmp19*tmp87  # dT_c'/dA_e
+    out[15, 19] = tmp19*tmp88  # dT_c'/dkappa_i
+    out[15, 20] = tmp19*tmp89  # dT_c'/da_i
+    out[15, 21] = tmp48  # dT_c'/dT_b
+    out[16, 6] = tmp21*tmp51  # dS_c'/dmu
+    out[16, 7] = tmp20*tmp52 + tmp21*tmp84  # dS_c'/dnu
+    out[16, 8] = -tmp21*tmp81  # dS_c'/dN0
+    out[16, 9] = -tmp21*tmp82  # dS_c'/dR
+    out[16, 10] = tmp21*tmp85  # dS_c'/dalpha
+    out[16, 17] = tmp21*tmp86  # dS_c'/dkappa_e
+    out[16, 18] = tmp21*tmp87  # dS_c'/dA_e
+    out[16, 19] = tmp21*tmp88  # dS_c'/dkappa_i
+    out[16, 20] = tmp21*tmp89  # dS_c'/da_i
+    out[16, 21] = tmp21*tmp47  # dS_c'/dT_b
+    out[17, 6] = tmp51  # dU_c'/dmu
+    out[17, 7] = tmp84  # dU_c'/dnu
+    out[17, 8] = -tmp81  # dU_c'/dN0
+    out[17, 9] = -tmp82  # dU_c'/dR
+    out[17, 10] = tmp85  # dU_c'/dalpha
+    out[17, 17] = tmp86  # dU_c'/dkappa_e
+    out[17, 18] = tmp87  # dU_c'/dA_e
+    out[17, 19] = tmp88  # dU_c'/dkappa_i
+    out[17, 20] = tmp89  # dU_c'/da_i
+    out[17, 21] = tmp47  # dU_c'/dT_b
+    return out[:, :NY + NP]
+
 
 
 def _coordinates(t, y, p, status):
@@ -552,6 +925,34 @@ def jac_sparse(t, y, p=None, *, with_status=False):
     """The nonzeros of df/dy in CSC order: (JAC_NNZ,) or (JAC_NNZ, N), e.g.
     scipy.sparse.csc_matrix((jac_sparse(t, y), JAC_CSC_INDICES, JAC_CSC_INDPTR), (NY, NY))."""
     return _call("jac_sparse", _jac_values, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p_sparse(t, y, p=None, *, with_status=False):
+    """The nonzeros of df/dp in CSC order: (JAC_P_NNZ,) or (JAC_P_NNZ, N), e.g.
+    scipy.sparse.csc_matrix((jac_p_sparse(t, y), JAC_P_CSC_INDICES, JAC_P_CSC_INDPTR), (NY, NP))."""
+    res = jac_p(t, y, p, with_status=with_status)
+    J, status = res if with_status else (res, None)
+    values = J[JAC_P_CSC_INDICES, _JAC_P_COLUMNS]
+    return (values, status) if with_status else values
+
+
+def _split_columns(res, with_status):
+    """(d/dy, d/dp) from the (rows, NY + NP, ...) result of a value Jacobian."""
+    value, status = res if with_status else (res, None)
+    parts = (value[:, :NY], value[:, NY:])
+    return (parts, status) if with_status else parts
+
+
+def outputs_jac(t, y, p=None, *, with_status=False):
+    """(d out/dy, d out/dp): shapes (NOUT, NY) and (NOUT, NP), or with a last axis N."""
+    res = _call("outputs_jac", _outputs_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
+
+
+def coordinates_jac(t, y, p=None, *, with_status=False):
+    """(d(q, qd)/dy, d(q, qd)/dp): shapes (2 NQ, NY) and (2 NQ, NP), rows q then qd."""
+    res = _call("coordinates_jac", _coordinates_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
 
 
 def coordinates(t, y, p=None, *, with_status=False):

@@ -29,6 +29,258 @@ static inline int piston_dissipative_physical_finite_(const double *v, int n)
 }
 #endif
 
+/* ---- chunks of the large function bodies (static helpers, in call order) ---- */
+
+/* kept out of line: an inliner merging the chunks back would undo the split */
+#if defined(__GNUC__)
+#define piston_dissipative_physical_NOINLINE_ __attribute__((noinline))
+#elif defined(_MSC_VER)
+#define piston_dissipative_physical_NOINLINE_ __declspec(noinline)
+#else
+#define piston_dissipative_physical_NOINLINE_
+#endif
+
+/* statements 1-114 of 228 */
+piston_dissipative_physical_NOINLINE_
+static int piston_dissipative_physical_coordinates_jac_part0(const double *p, const double *y, double *dcdy, double *w_)
+{
+    w_[0] = (1.0/(p[5]));  /* tmp0 */
+    w_[1] = (1.0/(p[6]));  /* tmp1 */
+    w_[2] = (1.0/(p[7]));  /* tmp2 */
+    const double tmp3 = w_[1]*w_[2];
+    w_[3] = w_[0]*tmp3;  /* tmp4 */
+    w_[4] = (1.0/(y[0]));  /* tmp5 */
+    w_[5] = p[5]*p[6];  /* tmp6 */
+    w_[6] = w_[4]*w_[5];  /* tmp7 */
+    w_[7] = (1.0/(y[2]));  /* tmp8 */
+    w_[8] = p[6]*p[7];  /* tmp9 */
+    w_[9] = p[5]*w_[8];  /* tmp10 */
+    w_[10] = w_[9]*w_[7];  /* tmp11 */
+    w_[11] = (1.0/(p[8]));  /* tmp12 */
+    const double tmp13 = (1.0/(y[0]*y[0]));
+    w_[12] = y[2]*w_[2];  /* tmp14 */
+    const double tmp15 = tmp13*w_[12];
+    w_[13] = w_[11]*tmp15;  /* tmp16 */
+    w_[14] = w_[2]*w_[4];  /* tmp17 */
+    w_[15] = w_[11]*w_[14];  /* tmp18 */
+    w_[16] = (1.0/(p[4]));  /* tmp19 */
+    const double tmp20 = y[3]*w_[16] - p[14]*w_[16];
+    w_[17] = exp(tmp20);  /* tmp21 */
+    w_[18] = p[13]*w_[17];  /* tmp22 */
+    w_[19] = w_[16]*w_[18];  /* tmp23 */
+    w_[20] = tmp15*y[1];  /* tmp24 */
+    const double tmp25 = p[9]*p[2];
+    w_[21] = y[2]*w_[3];  /* tmp26 */
+    w_[22] = w_[18]*tmp25 + w_[20] - tmp25*w_[21];  /* tmp27 */
+    w_[23] = (1.0/(p[7]*p[7]));  /* tmp28 */
+    w_[24] = y[2]*w_[23];  /* tmp29 */
+    w_[25] = w_[0]*w_[1];  /* tmp30 */
+    w_[26] = w_[24]*w_[25];  /* tmp31 */
+    const double tmp32 = w_[14]*y[1];
+    w_[27] = tmp25*y[0];  /* tmp33 */
+    w_[28] = w_[27]*w_[3];  /* tmp34 */
+    w_[29] = -tmp32 - w_[28];  /* tmp35 */
+    w_[30] = w_[19]*w_[28];  /* tmp36 */
+    w_[31] = tmp13*y[1];  /* tmp37 */
+    const double tmp38 = w_[21]*w_[27];
+    w_[32] = p[13]*p[9]*p[2]*w_[17]*y[0] - y[2]*tmp32 - tmp38;  /* tmp39 */
+    w_[33] = w_[19]*w_[27];  /* tmp40 */
+    w_[34] = w_[10]*w_[33];  /* tmp41 */
+    w_[35] = y[2]*w_[14];  /* tmp42 */
+    w_[36] = 2*y[1];  /* tmp43 */
+    w_[37] = w_[11]*tmp13;  /* tmp44 */
+    w_[38] = w_[2]*w_[32];  /* tmp45 */
+    w_[39] = w_[11]*w_[31];  /* tmp46 */
+    const double tmp47 = w_[11]*tmp25;
+    w_[40] = w_[2]*tmp47;  /* tmp48 */
+    w_[41] = w_[19]*w_[40];  /* tmp49 */
+    const double tmp50 = (1.0/(p[13]));
+    const double tmp51 = exp(-tmp20);
+    w_[42] = y[2]*p[9]*p[2]*w_[0]*w_[1]*w_[2]*tmp50*tmp51 - tmp25;  /* tmp52 */
+    w_[43] = p[3]*w_[36];  /* tmp53 */
+    const double tmp54 = (1.0/(p[4]*p[4]));
+    w_[44] = (y[1]*y[1]);  /* tmp55 */
+    const double tmp56 = tmp51*w_[44];
+    w_[45] = tmp50*tmp56;  /* tmp57 */
+    const double tmp58 = p[3]*w_[45];
+    w_[46] = tmp50*tmp51;  /* tmp59 */
+    const double tmp60 = tmp38*w_[46];
+    w_[47] = -w_[27] + tmp58 + tmp60;  /* tmp61 */
+    w_[48] = w_[18]*tmp54*w_[47];  /* tmp62 */
+    w_[49] = w_[16]*w_[44];  /* tmp63 */
+    w_[50] = p[3]*w_[46]*w_[49] + w_[16]*tmp60;  /* tmp64 */
+    w_[51] = -w_[50];  /* tmp65 */
+    w_[52] = w_[19]*w_[47];  /* tmp66 */
+    w_[53] = (1.0/(p[5]*p[5]));  /* tmp67 */
+    w_[54] = tmp3*w_[53];  /* tmp68 */
+    w_[55] = y[2]*w_[54];  /* tmp69 */
+    w_[56] = (1.0/(p[6]*p[6]));  /* tmp70 */
+    w_[57] = w_[0]*w_[56];  /* tmp71 */
+    w_[58] = w_[12]*w_[57];  /* tmp72 */
+    w_[59] = (1.0/(p[11]));  /* tmp73 */
+    w_[60] = pow(p[10], p[7]);  /* tmp74 */
+    if (!(w_[21] >= 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    w_[61] = pow(w_[21], p[7]);  /* tmp75 */
+    w_[62] = p[8]*w_[59]*w_[61]*y[0]/w_[60];  /* tmp76 */
+    if (!(w_[62] > 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    w_[63] = log(w_[62]);  /* tmp77 */
+    w_[64] = p[5]*p[7];  /* tmp78 */
+    w_[65] = w_[11]*w_[4];  /* tmp79 */
+    w_[66] = (1.0/(p[8]*p[8]));  /* tmp80 */
+    const double tmp81 = y[3]*tmp54 - p[14]*tmp54;
+    w_[67] = -tmp81;  /* tmp82 */
+    w_[68] = w_[18]*w_[67];  /* tmp83 */
+    const double tmp84 = p[9]*y[0];
+    w_[69] = w_[18]*tmp84 - w_[21]*tmp84;  /* tmp85 */
+    w_[70] = w_[4]*y[1];  /* tmp86 */
+    w_[71] = w_[26]*w_[27];  /* tmp87 */
+    w_[72] = w_[24]*w_[70] + w_[71];  /* tmp88 */
+    w_[73] = w_[23]*w_[32];  /* tmp89 */
+    const double tmp90 = p[2]*y[0];
+    w_[74] = w_[18]*tmp90 - w_[21]*tmp90;  /* tmp91 */
+    w_[75] = w_[17]*w_[27];  /* tmp92 */
+    w_[76] = w_[27]*w_[68];  /* tmp93 */
+    w_[77] = w_[32]*w_[7];  /* tmp94 */
+    w_[78] = w_[27]*w_[55];  /* tmp95 */
+    w_[79] = w_[27]*w_[58];  /* tmp96 */
+    w_[80] = w_[24]*tmp47;  /* tmp97 */
+    w_[81] = y[2]*p[9]*w_[0]*w_[1]*w_[2]*tmp50*tmp51*y[0] - tmp84;  /* tmp98 */
+    w_[82] = -w_[48];  /* tmp99 */
+    w_[83] = tmp58*tmp81 + tmp60*tmp81;  /* tmp100 */
+    w_[84] = y[2]*p[2]*w_[0]*w_[1]*w_[2]*tmp50*tmp51*y[0] - tmp90;  /* tmp101 */
+    const double tmp102 = (1.0/(p[13]*p[13]));
+    w_[85] = -p[3]*tmp102*tmp56 - tmp102*tmp38*tmp51;  /* tmp103 */
+    w_[86] = w_[17]*w_[47];  /* tmp104 */
+    if (!(w_[21] > 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dcdy[0] = 1;  /* dx/dx */
+    dcdy[6] = w_[3];  /* dT/dU */
+    dcdy[8] = w_[6];  /* dS/dx */
+    dcdy[10] = w_[10];  /* dS/dU */
+    dcdy[14] = 1;  /* dU/dU */
+    dcdy[16] = -w_[13];  /* dP/dx */
+    return piston_dissipative_physical_OK;
+}
+
+/* statements 115-228 of 228 */
+piston_dissipative_physical_NOINLINE_
+static void piston_dissipative_physical_coordinates_jac_part1(const double *p, const double *y, double *dcdp, double *dcdy, double *w_)
+{
+    dcdy[18] = w_[15];  /* dP/dU */
+    dcdy[20] = p[8];  /* dV/dx */
+    dcdy[27] = w_[19];  /* dT_c/dS_c */
+    dcdy[31] = 1;  /* dS_c/dS_c */
+    dcdy[35] = w_[18];  /* dU_c/dS_c */
+    dcdy[37] = 1;  /* dx'/dx' */
+    dcdy[40] = w_[22]*w_[3];  /* dT'/dx */
+    dcdy[41] = -w_[26]*w_[4];  /* dT'/dx' */
+    dcdy[42] = w_[29]*w_[3];  /* dT'/dU */
+    dcdy[43] = w_[30];  /* dT'/dS_c */
+    dcdy[44] = p[5]*p[6]*p[7]*w_[22]*w_[7] - w_[31]*w_[5];  /* dS'/dx */
+    dcdy[46] = w_[10]*w_[29] - w_[9]*w_[32]/(y[2]*y[2]);  /* dS'/dU */
+    dcdy[47] = w_[34];  /* dS'/dS_c */
+    dcdy[48] = w_[22];  /* dU'/dx */
+    dcdy[49] = -w_[35];  /* dU'/dx' */
+    dcdy[50] = w_[29];  /* dU'/dU */
+    dcdy[51] = w_[33];  /* dU'/dS_c */
+    dcdy[52] = w_[11]*w_[12]*w_[36]/(y[0]*y[0]*y[0]) + w_[15]*w_[22] - w_[37]*w_[38];  /* dP'/dx */
+    dcdy[53] = -w_[13] - w_[24]*w_[37];  /* dP'/dx' */
+    dcdy[54] = w_[15]*w_[29] - w_[2]*w_[39];  /* dP'/dU */
+    dcdy[55] = w_[41];  /* dP'/dS_c */
+    dcdy[57] = p[8];  /* dV'/dx' */
+    dcdy[60] = w_[19]*w_[42];  /* dT_c'/dx */
+    dcdy[61] = w_[16]*w_[43];  /* dT_c'/dx' */
+    dcdy[62] = w_[16]*w_[28];  /* dT_c'/dU */
+    dcdy[63] = w_[19]*w_[51] + w_[48];  /* dT_c'/dS_c */
+    dcdy[64] = w_[42];  /* dS_c'/dx */
+    dcdy[65] = w_[43]*w_[46];  /* dS_c'/dx' */
+    dcdy[66] = w_[28]*w_[46];  /* dS_c'/dU */
+    dcdy[67] = w_[51];  /* dS_c'/dS_c */
+    dcdy[68] = w_[18]*w_[42];  /* dU_c'/dx */
+    dcdy[69] = w_[43];  /* dU_c'/dx' */
+    dcdy[70] = w_[28];  /* dU_c'/dU */
+    dcdy[71] = w_[18]*w_[51] + w_[52];  /* dU_c'/dS_c */
+    dcdp[20] = -w_[55];  /* dT/dN0 */
+    dcdp[21] = -w_[58];  /* dT/dR */
+    dcdp[22] = -w_[26];  /* dT/dalpha */
+    dcdp[35] = p[6]*w_[63] - w_[8];  /* dS/dN0 */
+    dcdp[36] = p[5]*w_[63] - w_[64];  /* dS/dR */
+    dcdp[37] = p[11]*w_[11]*w_[6]*w_[60]*(w_[62]*(log(w_[21]) - 1) - w_[62]*log(p[10]))/w_[61];  /* dS/dalpha */
+    dcdp[38] = w_[11]*w_[5];  /* dS/dA */
+    dcdp[40] = -w_[9]/p[10];  /* dS/dT0 */
+    dcdp[41] = -w_[5]*w_[59];  /* dS/dV0 */
+    dcdp[42] = 1;  /* dS/dS0 */
+    dcdp[67] = -w_[24]*w_[65];  /* dP/dalpha */
+    dcdp[68] = -w_[35]*w_[66];  /* dP/dA */
+    dcdp[83] = y[0];  /* dV/dA */
+    dcdp[94] = w_[68];  /* dT_c/dnu */
+    dcdp[103] = w_[17];  /* dT_c/dT_c0 */
+    dcdp[104] = -w_[19];  /* dT_c/dS_c0 */
+    dcdp[124] = p[4]*w_[68] + w_[18];  /* dU_c/dnu */
+    dcdp[133] = p[4]*w_[17];  /* dU_c/dT_c0 */
+    dcdp[134] = -w_[18];  /* dU_c/dS_c0 */
+    dcdp[152] = w_[3]*w_[69];  /* dT'/dkappa */
+    dcdp[154] = w_[28]*w_[68];  /* dT'/dnu */
+    dcdp[155] = -w_[32]*w_[54] + y[2]*p[9]*p[2]*w_[23]*w_[56]*y[0]/(p[5]*p[5]*p[5]);  /* dT'/dN0 */
+    dcdp[156] = -w_[38]*w_[57] + y[2]*p[9]*p[2]*w_[23]*w_[53]*y[0]/(p[6]*p[6]*p[6]);  /* dT'/dR */
+    dcdp[157] = -w_[25]*w_[73] + w_[3]*w_[72];  /* dT'/dalpha */
+    dcdp[159] = w_[3]*w_[74];  /* dT'/da_h */
+    dcdp[163] = w_[3]*w_[75];  /* dT'/dT_c0 */
+    dcdp[164] = -w_[30];  /* dT'/dS_c0 */
+    dcdp[167] = w_[10]*w_[69];  /* dS'/dkappa */
+    dcdp[169] = w_[10]*w_[76];  /* dS'/dnu */
+    dcdp[170] = p[6]*w_[70] + w_[0]*w_[27] + w_[8]*w_[77];  /* dS'/dN0 */
+    dcdp[171] = p[5]*w_[70] + w_[1]*w_[27] + w_[64]*w_[77];  /* dS'/dR */
+    dcdp[172] = w_[10]*w_[72] + w_[5]*w_[77];  /* dS'/dalpha */
+    dcdp[174] = w_[10]*w_[74];  /* dS'/da_h */
+    dcdp[178] = w_[10]*w_[75];  /* dS'/dT_c0 */
+    dcdp[179] = -w_[34];  /* dS'/dS_c0 */
+    dcdp[182] = w_[69];  /* dU'/dkappa */
+    dcdp[184] = w_[76];  /* dU'/dnu */
+    dcdp[185] = w_[78];  /* dU'/dN0 */
+    dcdp[186] = w_[79];  /* dU'/dR */
+    dcdp[187] = w_[72];  /* dU'/dalpha */
+    dcdp[189] = w_[74];  /* dU'/da_h */
+    dcdp[193] = w_[75];  /* dU'/dT_c0 */
+    dcdp[194] = -w_[33];  /* dU'/dS_c0 */
+    dcdp[197] = w_[15]*w_[69];  /* dP'/dkappa */
+    dcdp[199] = w_[40]*w_[68];  /* dP'/dnu */
+    dcdp[200] = w_[1]*w_[53]*w_[80];  /* dP'/dN0 */
+    dcdp[201] = w_[57]*w_[80];  /* dP'/dR */
+    dcdp[202] = w_[15]*w_[72] + w_[24]*w_[39] - w_[65]*w_[73];  /* dP'/dalpha */
+    dcdp[203] = -w_[14]*w_[32]*w_[66] + w_[20]*w_[66];  /* dP'/dA */
+    dcdp[204] = w_[15]*w_[74];  /* dP'/da_h */
+    dcdp[208] = w_[17]*w_[40];  /* dP'/dT_c0 */
+    dcdp[209] = -w_[41];  /* dP'/dS_c0 */
+    dcdp[218] = y[1];  /* dV'/dA */
+    dcdp[227] = w_[19]*w_[81];  /* dT_c'/dkappa */
+    dcdp[228] = w_[49];  /* dT_c'/dmu */
+    dcdp[229] = w_[83]*w_[19] + w_[52]*w_[67] + w_[82];  /* dT_c'/dnu */
+    dcdp[230] = -w_[16]*w_[78];  /* dT_c'/dN0 */
+    dcdp[231] = -w_[16]*w_[79];  /* dT_c'/dR */
+    dcdp[232] = -w_[16]*w_[71];  /* dT_c'/dalpha */
+    dcdp[234] = w_[84]*w_[19];  /* dT_c'/da_h */
+    dcdp[238] = w_[85]*w_[19] + w_[86]*w_[16];  /* dT_c'/dT_c0 */
+    dcdp[239] = w_[19]*w_[50] + w_[82];  /* dT_c'/dS_c0 */
+    dcdp[242] = w_[81];  /* dS_c'/dkappa */
+    dcdp[243] = w_[45];  /* dS_c'/dmu */
+    dcdp[244] = w_[83];  /* dS_c'/dnu */
+    dcdp[245] = -w_[46]*w_[78];  /* dS_c'/dN0 */
+    dcdp[246] = -w_[46]*w_[79];  /* dS_c'/dR */
+    dcdp[247] = -w_[46]*w_[71];  /* dS_c'/dalpha */
+    dcdp[249] = w_[84];  /* dS_c'/da_h */
+    dcdp[253] = w_[85];  /* dS_c'/dT_c0 */
+    dcdp[254] = w_[50];  /* dS_c'/dS_c0 */
+    dcdp[257] = w_[18]*w_[81];  /* dU_c'/dkappa */
+    dcdp[258] = w_[44];  /* dU_c'/dmu */
+    dcdp[259] = w_[83]*w_[18] + w_[47]*w_[68];  /* dU_c'/dnu */
+    dcdp[260] = -w_[78];  /* dU_c'/dN0 */
+    dcdp[261] = -w_[79];  /* dU_c'/dR */
+    dcdp[262] = -w_[71];  /* dU_c'/dalpha */
+    dcdp[264] = w_[84]*w_[18];  /* dU_c'/da_h */
+    dcdp[268] = w_[85]*w_[18] + w_[86];  /* dU_c'/dT_c0 */
+    dcdp[269] = w_[18]*w_[50] - w_[52];  /* dU_c'/dS_c0 */
+}
+
 /* coordinates and parameters inside their declared domains */
 static inline int piston_dissipative_physical_domain(double t, const double *y, const double *p)
 {
@@ -240,14 +492,12 @@ int piston_dissipative_physical_jac(double t, const double *y, const double *p, 
    dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
 /* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
    differentiated at compile time, so no solve is needed */
-int piston_dissipative_physical_jac_p(double t, const double *y, const double *p, double *dfdp)
+int piston_dissipative_physical_jac_p_sparse(double t, const double *y, const double *p, double *values)
 {
     int k, status;
     status = piston_dissipative_physical_domain(t, y, p);
     if (status != piston_dissipative_physical_OK)
         return status;
-    for (k = 0; k < piston_dissipative_physical_NY * piston_dissipative_physical_NP; ++k)      /* the structural nonzeros only */
-        dfdp[k] = 0.0;
     const double tmp0 = (1.0/(p[1]*p[1]));
     const double tmp1 = (1.0/(p[7]));
     const double tmp2 = y[2]/y[0];
@@ -282,34 +532,235 @@ int piston_dissipative_physical_jac_p(double t, const double *y, const double *p
     const double tmp31 = tmp10*tmp19;
     const double tmp32 = tmp30*tmp31;
     const double tmp33 = (1.0/(p[13]*p[13]));
-    dfdp[15] = -1;  /* df[1]/dg */
-    dfdp[16] = p[3]*tmp0*y[1] - tmp0*tmp1*tmp2;  /* df[1]/dm */
-    dfdp[18] = -tmp3*y[1];  /* df[1]/dmu */
-    dfdp[22] = -tmp3*tmp5;  /* df[1]/dalpha */
-    dfdp[32] = -tmp10*tmp6 + tmp15;  /* df[2]/dkappa */
-    dfdp[34] = -tmp17*tmp18;  /* df[2]/dnu */
-    dfdp[35] = tmp20;  /* df[2]/dN0 */
-    dfdp[36] = tmp22;  /* df[2]/dR */
-    dfdp[37] = tmp23 + tmp5*y[1];  /* df[2]/dalpha */
-    dfdp[39] = -tmp10*tmp24 + tmp14*tmp24;  /* df[2]/da_h */
-    dfdp[43] = tmp13*tmp19;  /* df[2]/dT_c0 */
-    dfdp[44] = -tmp11*tmp18;  /* df[2]/dS_c0 */
-    dfdp[47] = y[2]*p[9]*tmp1*tmp25*tmp26*tmp7*tmp8*y[0] - tmp6;  /* df[3]/dkappa */
-    dfdp[48] = tmp28;  /* df[3]/dmu */
-    dfdp[49] = tmp17*tmp29 + tmp17*tmp32;  /* df[3]/dnu */
-    dfdp[50] = -tmp20*tmp30;  /* df[3]/dN0 */
-    dfdp[51] = -tmp22*tmp30;  /* df[3]/dR */
-    dfdp[52] = -tmp23*tmp30;  /* df[3]/dalpha */
-    dfdp[54] = y[2]*p[2]*tmp1*tmp25*tmp26*tmp7*tmp8*y[0] - tmp24;  /* df[3]/da_h */
-    dfdp[58] = -p[3]*tmp27*tmp33 - tmp26*tmp31*tmp33;  /* df[3]/dT_c0 */
-    dfdp[59] = tmp11*tmp29 + tmp11*tmp32;  /* df[3]/dS_c0 */
+    values[0] = -1;  /* df[1]/dg */
+    values[1] = p[3]*tmp0*y[1] - tmp0*tmp1*tmp2;  /* df[1]/dm */
+    values[4] = -tmp3*y[1];  /* df[1]/dmu */
+    values[12] = -tmp3*tmp5;  /* df[1]/dalpha */
+    values[2] = -tmp10*tmp6 + tmp15;  /* df[2]/dkappa */
+    values[6] = -tmp17*tmp18;  /* df[2]/dnu */
+    values[8] = tmp20;  /* df[2]/dN0 */
+    values[10] = tmp22;  /* df[2]/dR */
+    values[13] = tmp23 + tmp5*y[1];  /* df[2]/dalpha */
+    values[15] = -tmp10*tmp24 + tmp14*tmp24;  /* df[2]/da_h */
+    values[17] = tmp13*tmp19;  /* df[2]/dT_c0 */
+    values[19] = -tmp11*tmp18;  /* df[2]/dS_c0 */
+    values[3] = y[2]*p[9]*tmp1*tmp25*tmp26*tmp7*tmp8*y[0] - tmp6;  /* df[3]/dkappa */
+    values[5] = tmp28;  /* df[3]/dmu */
+    values[7] = tmp17*tmp29 + tmp17*tmp32;  /* df[3]/dnu */
+    values[9] = -tmp20*tmp30;  /* df[3]/dN0 */
+    values[11] = -tmp22*tmp30;  /* df[3]/dR */
+    values[14] = -tmp23*tmp30;  /* df[3]/dalpha */
+    values[16] = y[2]*p[2]*tmp1*tmp25*tmp26*tmp7*tmp8*y[0] - tmp24;  /* df[3]/da_h */
+    values[18] = -p[3]*tmp27*tmp33 - tmp26*tmp31*tmp33;  /* df[3]/dT_c0 */
+    values[20] = tmp11*tmp29 + tmp11*tmp32;  /* df[3]/dS_c0 */
 #ifndef piston_dissipative_physical_UNCHECKED
-    if (!piston_dissipative_physical_finite_(dfdp, piston_dissipative_physical_NY * piston_dissipative_physical_NP))
+    if (!piston_dissipative_physical_finite_(values, piston_dissipative_physical_JAC_P_NNZ))
         return piston_dissipative_physical_ERR_NONFINITE;
 #endif
     (void)k;
     return piston_dissipative_physical_OK;
 }
+
+static const int piston_dissipative_physical_JAC_P_COLPTR_[piston_dissipative_physical_NP + 1] = piston_dissipative_physical_JAC_P_CSC_COLPTR;
+static const int piston_dissipative_physical_JAC_P_ROWIND_[piston_dissipative_physical_JAC_P_NNZ > 0 ? piston_dissipative_physical_JAC_P_NNZ : 1] = piston_dissipative_physical_JAC_P_CSC_ROWIND;
+
+/* the dense df/dp, scattered from piston_dissipative_physical_jac_p_sparse */
+int piston_dissipative_physical_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    double values[piston_dissipative_physical_JAC_P_NNZ > 0 ? piston_dissipative_physical_JAC_P_NNZ : 1];
+    int k, c, status;
+    status = piston_dissipative_physical_jac_p_sparse(t, y, p, values);
+    if (status != piston_dissipative_physical_OK)
+        return status;
+    for (k = 0; k < piston_dissipative_physical_NY * piston_dissipative_physical_NP; ++k)
+        dfdp[k] = 0.0;
+    for (c = 0; c < piston_dissipative_physical_NP; ++c)
+        for (k = piston_dissipative_physical_JAC_P_COLPTR_[c]; k < piston_dissipative_physical_JAC_P_COLPTR_[c + 1]; ++k)
+            dfdp[piston_dissipative_physical_JAC_P_ROWIND_[k] * piston_dissipative_physical_NP + c] = values[k];
+    return piston_dissipative_physical_OK;
+}
+
+
+/* d out/dy and d out/dp: d/dy (row-major piston_dissipative_physical_NOUT x NY) and d/dp (row-major piston_dissipative_physical_NOUT x NP) */
+int piston_dissipative_physical_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
+{
+    int k, status;
+    status = piston_dissipative_physical_domain(t, y, p);
+    if (status != piston_dissipative_physical_OK)
+        return status;
+    for (k = 0; k < piston_dissipative_physical_NOUT * piston_dissipative_physical_NY; ++k)      /* the structural nonzeros only */
+        dody[k] = 0.0;
+    for (k = 0; k < piston_dissipative_physical_NOUT * piston_dissipative_physical_NP; ++k)
+        dodp[k] = 0.0;
+    {
+    const double tmp0 = p[0]*p[1];
+    const double tmp1 = p[1]*y[1];
+    const double tmp2 = (1.0/(p[4]));
+    const double tmp3 = y[3]*tmp2 - p[14]*tmp2;
+    const double tmp4 = exp(tmp3);
+    const double tmp5 = p[13]*tmp4;
+    const double tmp6 = (1.0/(y[0]));
+    const double tmp7 = p[5]*p[6];
+    const double tmp8 = tmp6*tmp7;
+    const double tmp9 = (1.0/(y[2]));
+    const double tmp10 = p[6]*p[7];
+    const double tmp11 = p[5]*tmp10;
+    const double tmp12 = tmp11*tmp9;
+    const double tmp13 = p[9]*p[2];
+    const double tmp14 = y[1]/(y[0]*y[0]);
+    const double tmp15 = (1.0/(p[5]));
+    const double tmp16 = (1.0/(p[6]));
+    const double tmp17 = (1.0/(p[13]));
+    const double tmp18 = (1.0/(p[7]));
+    const double tmp19 = exp(-tmp3);
+    const double tmp20 = y[2]*tmp18;
+    const double tmp21 = tmp15*tmp16;
+    const double tmp22 = tmp20*tmp21;
+    const double tmp23 = tmp13*tmp5;
+    const double tmp24 = tmp17*tmp19;
+    const double tmp25 = tmp13*y[0];
+    const double tmp26 = tmp21*tmp25;
+    const double tmp27 = tmp18*tmp26;
+    const double tmp28 = tmp6*y[1];
+    const double tmp29 = tmp18*tmp28;
+    const double tmp30 = tmp22*tmp25;
+    const double tmp31 = p[13]*p[9]*p[2]*tmp4*y[0] - y[2]*tmp29 - tmp30;
+    const double tmp32 = (y[1]*y[1]);
+    const double tmp33 = tmp19*tmp32;
+    const double tmp34 = tmp17*tmp33;
+    const double tmp35 = p[3]*tmp34;
+    const double tmp36 = tmp24*tmp30;
+    const double tmp37 = -p[5]*p[6]*p[13]*p[9]*p[7]*p[2]*tmp2*tmp4*tmp9*y[0] + tmp2*tmp35 + tmp2*tmp36;
+    const double tmp38 = p[1]*y[0];
+    const double tmp39 = p[0]*y[0] + (1.0/2.0)*tmp32;
+    const double tmp40 = (1.0/(p[4]*p[4]));
+    const double tmp41 = y[3]*tmp40 - p[14]*tmp40;
+    const double tmp42 = -tmp41;
+    const double tmp43 = p[4]*tmp42*tmp5 + tmp5;
+    const double tmp44 = p[4]*tmp4;
+    const double tmp45 = -tmp5;
+    const double tmp46 = (1.0/(p[11]));
+    const double tmp47 = pow(p[10], p[7]);
+    if (!(tmp22 >= 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp48 = pow(tmp22, p[7]);
+    const double tmp49 = p[8]*tmp46*tmp48*y[0]/tmp47;
+    if (!(tmp49 > 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp50 = log(tmp49);
+    const double tmp51 = p[6]*tmp50 - tmp10;
+    const double tmp52 = p[5]*p[7];
+    const double tmp53 = p[5]*tmp50 - tmp52;
+    const double tmp54 = (1.0/(p[8]));
+    if (!(tmp22 > 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp55 = p[11]*tmp47*tmp54*tmp8*(tmp49*(log(tmp22) - 1) - tmp49*log(p[10]))/tmp48;
+    const double tmp56 = tmp54*tmp7;
+    const double tmp57 = -tmp11/p[10];
+    const double tmp58 = -tmp46*tmp7;
+    const double tmp59 = p[9]*y[0];
+    const double tmp60 = tmp22*tmp59;
+    const double tmp61 = tmp15*tmp25;
+    const double tmp62 = tmp16*tmp25;
+    const double tmp63 = tmp20*tmp24;
+    const double tmp64 = tmp31*tmp9;
+    const double tmp65 = y[2]/(p[7]*p[7]);
+    const double tmp66 = tmp26*tmp65;
+    const double tmp67 = p[2]*y[0];
+    const double tmp68 = tmp22*tmp67;
+    const double tmp69 = (1.0/(p[13]*p[13]));
+    dody[0] = tmp0;  /* dlagrangian_energy/dx */
+    dody[1] = tmp1;  /* dlagrangian_energy/dx' */
+    dody[2] = 1;  /* dlagrangian_energy/dU */
+    dody[3] = tmp5;  /* dlagrangian_energy/dS_c */
+    dody[4] = tmp0;  /* denergy/dx */
+    dody[5] = tmp1;  /* denergy/dx' */
+    dody[6] = 1;  /* denergy/dU */
+    dody[7] = tmp5;  /* denergy/dS_c */
+    dody[8] = tmp8;  /* dentropy/dx */
+    dody[10] = tmp12;  /* dentropy/dU */
+    dody[11] = 1;  /* dentropy/dS_c */
+    dody[12] = tmp8;  /* dentropy_gas/dx */
+    dody[14] = tmp12;  /* dentropy_gas/dU */
+    dody[19] = 1;  /* dentropy_container/dS_c */
+    dody[20] = p[5]*p[6]*p[7]*tmp9*(-tmp13*tmp22 + tmp14*tmp20 + tmp23) + y[2]*p[9]*p[2]*tmp15*tmp16*tmp17*tmp18*tmp19 - tmp13 - tmp14*tmp7;  /* dentropy_production/dx */
+    dody[21] = 2*p[3]*tmp24*y[1];  /* dentropy_production/dx' */
+    dody[22] = tmp12*(-tmp27 - tmp29) + tmp24*tmp27 - tmp11*tmp31/(y[2]*y[2]);  /* dentropy_production/dU */
+    dody[23] = -tmp37;  /* dentropy_production/dS_c */
+    dodp[0] = tmp38;  /* dlagrangian_energy/dg */
+    dodp[1] = tmp39;  /* dlagrangian_energy/dm */
+    dodp[4] = tmp43;  /* dlagrangian_energy/dnu */
+    dodp[13] = tmp44;  /* dlagrangian_energy/dT_c0 */
+    dodp[14] = tmp45;  /* dlagrangian_energy/dS_c0 */
+    dodp[15] = tmp38;  /* denergy/dg */
+    dodp[16] = tmp39;  /* denergy/dm */
+    dodp[19] = tmp43;  /* denergy/dnu */
+    dodp[28] = tmp44;  /* denergy/dT_c0 */
+    dodp[29] = tmp45;  /* denergy/dS_c0 */
+    dodp[35] = tmp51;  /* dentropy/dN0 */
+    dodp[36] = tmp53;  /* dentropy/dR */
+    dodp[37] = tmp55;  /* dentropy/dalpha */
+    dodp[38] = tmp56;  /* dentropy/dA */
+    dodp[40] = tmp57;  /* dentropy/dT0 */
+    dodp[41] = tmp58;  /* dentropy/dV0 */
+    dodp[42] = 1;  /* dentropy/dS0 */
+    dodp[50] = tmp51;  /* dentropy_gas/dN0 */
+    dodp[51] = tmp53;  /* dentropy_gas/dR */
+    dodp[52] = tmp55;  /* dentropy_gas/dalpha */
+    dodp[53] = tmp56;  /* dentropy_gas/dA */
+    dodp[55] = tmp57;  /* dentropy_gas/dT0 */
+    dodp[56] = tmp58;  /* dentropy_gas/dV0 */
+    dodp[57] = 1;  /* dentropy_gas/dS0 */
+    dodp[77] = tmp12*(tmp5*tmp59 - tmp60) + tmp24*tmp60 - tmp59;  /* dentropy_production/dkappa */
+    dodp[78] = tmp34;  /* dentropy_production/dmu */
+    dodp[79] = tmp12*tmp23*tmp42*y[0] + tmp35*tmp41 + tmp36*tmp41;  /* dentropy_production/dnu */
+    dodp[80] = p[6]*tmp28 + tmp10*tmp64 + tmp61 - tmp62*tmp63/(p[5]*p[5]);  /* dentropy_production/dN0 */
+    dodp[81] = p[5]*tmp28 + tmp52*tmp64 + tmp62 - tmp61*tmp63/(p[6]*p[6]);  /* dentropy_production/dR */
+    dodp[82] = tmp12*(tmp28*tmp65 + tmp66) - tmp24*tmp66 + tmp64*tmp7;  /* dentropy_production/dalpha */
+    dodp[84] = tmp12*(tmp5*tmp67 - tmp68) + tmp24*tmp68 - tmp67;  /* dentropy_production/da_h */
+    dodp[88] = p[5]*p[6]*p[9]*p[7]*p[2]*tmp4*tmp9*y[0] - p[3]*tmp33*tmp69 - tmp19*tmp30*tmp69;  /* dentropy_production/dT_c0 */
+    dodp[89] = tmp37;  /* dentropy_production/dS_c0 */
+    }
+#ifndef piston_dissipative_physical_UNCHECKED
+    if (!piston_dissipative_physical_finite_(dody, piston_dissipative_physical_NOUT * piston_dissipative_physical_NY))
+        return piston_dissipative_physical_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_dissipative_physical_UNCHECKED
+    if (!piston_dissipative_physical_finite_(dodp, piston_dissipative_physical_NOUT * piston_dissipative_physical_NP))
+        return piston_dissipative_physical_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_dissipative_physical_OK;
+}
+
+
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_dissipative_physical_NQ x NY) and d/dp (row-major 2 * piston_dissipative_physical_NQ x NP) */
+int piston_dissipative_physical_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
+{
+    int k, status;
+    status = piston_dissipative_physical_domain(t, y, p);
+    if (status != piston_dissipative_physical_OK)
+        return status;
+    for (k = 0; k < 2 * piston_dissipative_physical_NQ * piston_dissipative_physical_NY; ++k)      /* the structural nonzeros only */
+        dcdy[k] = 0.0;
+    for (k = 0; k < 2 * piston_dissipative_physical_NQ * piston_dissipative_physical_NP; ++k)
+        dcdp[k] = 0.0;
+    {
+    double w_[87];  /* temporaries shared by the chunks */
+    { const int s_ = piston_dissipative_physical_coordinates_jac_part0(p, y, dcdy, w_); if (s_ != piston_dissipative_physical_OK) return s_; }
+    piston_dissipative_physical_coordinates_jac_part1(p, y, dcdp, dcdy, w_);
+    }
+#ifndef piston_dissipative_physical_UNCHECKED
+    if (!piston_dissipative_physical_finite_(dcdy, 2 * piston_dissipative_physical_NQ * piston_dissipative_physical_NY))
+        return piston_dissipative_physical_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_dissipative_physical_UNCHECKED
+    if (!piston_dissipative_physical_finite_(dcdp, 2 * piston_dissipative_physical_NQ * piston_dissipative_physical_NP))
+        return piston_dissipative_physical_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_dissipative_physical_OK;
+}
+
 
 int piston_dissipative_physical_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {

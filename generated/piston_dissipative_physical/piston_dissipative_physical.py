@@ -44,6 +44,12 @@ JAC_CSC_INDPTR = numpy.array([0, 3, 7, 10, 12], dtype=numpy.int64)
 JAC_CSC_INDICES = numpy.array([1, 2, 3, 0, 1, 2, 3, 1, 2, 3, 2, 3], dtype=numpy.int64)
 _JAC_COLUMNS = numpy.repeat(numpy.arange(NY), numpy.diff(JAC_CSC_INDPTR))
 
+# structural nonzeros of df/dp, compressed sparse column (as jac_p_sparse returns them)
+JAC_P_NNZ = 21
+JAC_P_CSC_INDPTR = numpy.array([0, 1, 2, 4, 6, 8, 10, 12, 15, 15, 17, 17, 17, 17, 19, 21], dtype=numpy.int64)
+JAC_P_CSC_INDICES = numpy.array([1, 1, 2, 3, 1, 3, 2, 3, 2, 3, 2, 3, 1, 2, 3, 2, 3, 2, 3, 2, 3], dtype=numpy.int64)
+_JAC_P_COLUMNS = numpy.repeat(numpy.arange(NP), numpy.diff(JAC_P_CSC_INDPTR))
+
 PARAMETER_DEFAULTS = numpy.array([9.0, 1.0, 0.2, 0.8, 0.5, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 0.0], dtype=float)
 INITIAL_STATE = numpy.array([15.0, 0.0, 37.5, 1.4978661367769954], dtype=float)
 
@@ -271,6 +277,374 @@ def _jac_p(t, y, p, status):
     out[3, 13] = -p[3]*tmp27*tmp33 - tmp26*tmp31*tmp33  # df[3]/dT_c0
     out[3, 14] = tmp11*tmp29 + tmp11*tmp32  # df[3]/dS_c0
     return out
+
+
+def _outputs_jac(t, y, p, status):
+    """d out/dy and d out/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    out = numpy.zeros((NOUT, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[0]*p[1]
+    tmp1 = p[1]*y[1]
+    tmp2 = p[4]**(-1.0)
+    tmp3 = y[3]*tmp2 - p[14]*tmp2
+    tmp4 = numpy.exp(tmp3)
+    tmp5 = p[13]*tmp4
+    tmp6 = y[0]**(-1.0)
+    tmp7 = p[5]*p[6]
+    tmp8 = tmp6*tmp7
+    tmp9 = y[2]**(-1.0)
+    tmp10 = p[6]*p[7]
+    tmp11 = p[5]*tmp10
+    tmp12 = tmp11*tmp9
+    tmp13 = p[9]*p[2]
+    tmp14 = y[1]/y[0]**2
+    tmp15 = p[5]**(-1.0)
+    tmp16 = p[6]**(-1.0)
+    tmp17 = p[13]**(-1.0)
+    tmp18 = p[7]**(-1.0)
+    tmp19 = numpy.exp(-tmp3)
+    tmp20 = y[2]*tmp18
+    tmp21 = tmp15*tmp16
+    tmp22 = tmp20*tmp21
+    tmp23 = tmp13*tmp5
+    tmp24 = tmp17*tmp19
+    tmp25 = tmp13*y[0]
+    tmp26 = tmp21*tmp25
+    tmp27 = tmp18*tmp26
+    tmp28 = tmp6*y[1]
+    tmp29 = tmp18*tmp28
+    tmp30 = tmp22*tmp25
+    tmp31 = p[13]*p[9]*p[2]*tmp4*y[0] - y[2]*tmp29 - tmp30
+    tmp32 = y[1]**2
+    tmp33 = tmp19*tmp32
+    tmp34 = tmp17*tmp33
+    tmp35 = p[3]*tmp34
+    tmp36 = tmp24*tmp30
+    tmp37 = -p[5]*p[6]*p[13]*p[9]*p[7]*p[2]*tmp2*tmp4*tmp9*y[0] + tmp2*tmp35 + tmp2*tmp36
+    tmp38 = p[1]*y[0]
+    tmp39 = p[0]*y[0] + ((1/2))*tmp32
+    tmp40 = p[4]**(-2.0)
+    tmp41 = y[3]*tmp40 - p[14]*tmp40
+    tmp42 = -tmp41
+    tmp43 = p[4]*tmp42*tmp5 + tmp5
+    tmp44 = p[4]*tmp4
+    tmp45 = -tmp5
+    tmp46 = p[11]**(-1.0)
+    tmp47 = p[10]**p[7]
+    _flag(status, numpy.greater_equal(tmp22, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp48 = tmp22**p[7]
+    tmp49 = p[8]*tmp46*tmp48*y[0]/tmp47
+    _flag(status, numpy.greater(tmp49, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp50 = numpy.log(tmp49)
+    tmp51 = p[6]*tmp50 - tmp10
+    tmp52 = p[5]*p[7]
+    tmp53 = p[5]*tmp50 - tmp52
+    tmp54 = p[8]**(-1.0)
+    _flag(status, numpy.greater(tmp22, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp55 = p[11]*tmp47*tmp54*tmp8*(tmp49*(numpy.log(tmp22) - 1) - tmp49*numpy.log(p[10]))/tmp48
+    tmp56 = tmp54*tmp7
+    tmp57 = -tmp11/p[10]
+    tmp58 = -tmp46*tmp7
+    tmp59 = p[9]*y[0]
+    tmp60 = tmp22*tmp59
+    tmp61 = tmp15*tmp25
+    tmp62 = tmp16*tmp25
+    tmp63 = tmp20*tmp24
+    tmp64 = tmp31*tmp9
+    tmp65 = y[2]/p[7]**2
+    tmp66 = tmp26*tmp65
+    tmp67 = p[2]*y[0]
+    tmp68 = tmp22*tmp67
+    tmp69 = p[13]**(-2.0)
+    out[0, 0] = tmp0  # dlagrangian_energy/dx
+    out[0, 1] = tmp1  # dlagrangian_energy/dx'
+    out[0, 2] = 1  # dlagrangian_energy/dU
+    out[0, 3] = tmp5  # dlagrangian_energy/dS_c
+    out[1, 0] = tmp0  # denergy/dx
+    out[1, 1] = tmp1  # denergy/dx'
+    out[1, 2] = 1  # denergy/dU
+    out[1, 3] = tmp5  # denergy/dS_c
+    out[2, 0] = tmp8  # dentropy/dx
+    out[2, 2] = tmp12  # dentropy/dU
+    out[2, 3] = 1  # dentropy/dS_c
+    out[3, 0] = tmp8  # dentropy_gas/dx
+    out[3, 2] = tmp12  # dentropy_gas/dU
+    out[4, 3] = 1  # dentropy_container/dS_c
+    out[5, 0] = p[5]*p[6]*p[7]*tmp9*(-tmp13*tmp22 + tmp14*tmp20 + tmp23) + y[2]*p[9]*p[2]*tmp15*tmp16*tmp17*tmp18*tmp19 - tmp13 - tmp14*tmp7  # dentropy_production/dx
+    out[5, 1] = 2*p[3]*tmp24*y[1]  # dentropy_production/dx'
+    out[5, 2] = tmp12*(-tmp27 - tmp29) + tmp24*tmp27 - tmp11*tmp31/y[2]**2  # dentropy_production/dU
+    out[5, 3] = -tmp37  # dentropy_production/dS_c
+    out[0, 4] = tmp38  # dlagrangian_energy/dg
+    out[0, 5] = tmp39  # dlagrangian_energy/dm
+    out[0, 8] = tmp43  # dlagrangian_energy/dnu
+    out[0, 17] = tmp44  # dlagrangian_energy/dT_c0
+    out[0, 18] = tmp45  # dlagrangian_energy/dS_c0
+    out[1, 4] = tmp38  # denergy/dg
+    out[1, 5] = tmp39  # denergy/dm
+    out[1, 8] = tmp43  # denergy/dnu
+    out[1, 17] = tmp44  # denergy/dT_c0
+    out[1, 18] = tmp45  # denergy/dS_c0
+    out[2, 9] = tmp51  # dentropy/dN0
+    out[2, 10] = tmp53  # dentropy/dR
+    out[2, 11] = tmp55  # dentropy/dalpha
+    out[2, 12] = tmp56  # dentropy/dA
+    out[2, 14] = tmp57  # dentropy/dT0
+    out[2, 15] = tmp58  # dentropy/dV0
+    out[2, 16] = 1  # dentropy/dS0
+    out[3, 9] = tmp51  # dentropy_gas/dN0
+    out[3, 10] = tmp53  # dentropy_gas/dR
+    out[3, 11] = tmp55  # dentropy_gas/dalpha
+    out[3, 12] = tmp56  # dentropy_gas/dA
+    out[3, 14] = tmp57  # dentropy_gas/dT0
+    out[3, 15] = tmp58  # dentropy_gas/dV0
+    out[3, 16] = 1  # dentropy_gas/dS0
+    out[5, 6] = tmp12*(tmp5*tmp59 - tmp60) + tmp24*tmp60 - tmp59  # dentropy_production/dkappa
+    out[5, 7] = tmp34  # dentropy_production/dmu
+    out[5, 8] = tmp12*tmp23*tmp42*y[0] + tmp35*tmp41 + tmp36*tmp41  # dentropy_production/dnu
+    out[5, 9] = p[6]*tmp28 + tmp10*tmp64 + tmp61 - tmp62*tmp63/p[5]**2  # dentropy_production/dN0
+    out[5, 10] = p[5]*tmp28 + tmp52*tmp64 + tmp62 - tmp61*tmp63/p[6]**2  # dentropy_production/dR
+    out[5, 11] = tmp12*(tmp28*tmp65 + tmp66) - tmp24*tmp66 + tmp64*tmp7  # dentropy_production/dalpha
+    out[5, 13] = tmp12*(tmp5*tmp67 - tmp68) + tmp24*tmp68 - tmp67  # dentropy_production/da_h
+    out[5, 17] = p[5]*p[6]*p[9]*p[7]*p[2]*tmp4*tmp9*y[0] - p[3]*tmp33*tmp69 - tmp19*tmp30*tmp69  # dentropy_production/dT_c0
+    out[5, 18] = tmp37  # dentropy_production/dS_c0
+    return out[:, :NY + NP]
+
+
+
+def _coordinates_jac(t, y, p, status):
+    """d(q, qd)/dy and d(q, qd)/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    out = numpy.zeros((2 * NQ, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[5]**(-1.0)
+    tmp1 = p[6]**(-1.0)
+    tmp2 = p[7]**(-1.0)
+    tmp3 = tmp1*tmp2
+    tmp4 = tmp0*tmp3
+    tmp5 = y[0]**(-1.0)
+    tmp6 = p[5]*p[6]
+    tmp7 = tmp5*tmp6
+    tmp8 = y[2]**(-1.0)
+    tmp9 = p[6]*p[7]
+    tmp10 = p[5]*tmp9
+    tmp11 = tmp10*tmp8
+    tmp12 = p[8]**(-1.0)
+    tmp13 = y[0]**(-2.0)
+    tmp14 = y[2]*tmp2
+    tmp15 = tmp13*tmp14
+    tmp16 = tmp12*tmp15
+    tmp17 = tmp2*tmp5
+    tmp18 = tmp12*tmp17
+    tmp19 = p[4]**(-1.0)
+    tmp20 = y[3]*tmp19 - p[14]*tmp19
+    tmp21 = numpy.exp(tmp20)
+    tmp22 = p[13]*tmp21
+    tmp23 = tmp19*tmp22
+    tmp24 = tmp15*y[1]
+    tmp25 = p[9]*p[2]
+    tmp26 = y[2]*tmp4
+    tmp27 = tmp22*tmp25 + tmp24 - tmp25*tmp26
+    tmp28 = p[7]**(-2.0)
+    tmp29 = y[2]*tmp28
+    tmp30 = tmp0*tmp1
+    tmp31 = tmp29*tmp30
+    tmp32 = tmp17*y[1]
+    tmp33 = tmp25*y[0]
+    tmp34 = tmp33*tmp4
+    tmp35 = -tmp32 - tmp34
+    tmp36 = tmp23*tmp34
+    tmp37 = tmp13*y[1]
+    tmp38 = tmp26*tmp33
+    tmp39 = p[13]*p[9]*p[2]*tmp21*y[0] - y[2]*tmp32 - tmp38
+    tmp40 = tmp23*tmp33
+    tmp41 = tmp11*tmp40
+    tmp42 = y[2]*tmp17
+    tmp43 = 2*y[1]
+    tmp44 = tmp12*tmp13
+    tmp45 = tmp2*tmp39
+    tmp46 = tmp12*tmp37
+    tmp47 = tmp12*tmp25
+    tmp48 = tmp2*tmp47
+    tmp49 = tmp23*tmp48
+    tmp50 = p[13]**(-1.0)
+    tmp51 = numpy.exp(-tmp20)
+    tmp52 = y[2]*p[9]*p[2]*tmp0*tmp1*tmp2*tmp50*tmp51 - tmp25
+    tmp53 = p[3]*tmp43
+    tmp54 = p[4]**(-2.0)
+    tmp55 = y[1]**2
+    tmp56 = tmp51*tmp55
+    tmp57 = tmp50*tmp56
+    tmp58 = p[3]*tmp57
+    tmp59 = tmp50*tmp51
+    tmp60 = tmp38*tmp59
+    tmp61 = -tmp33 + tmp58 + tmp60
+    tmp62 = tmp22*tmp54*tmp61
+    tmp63 = tmp19*tmp55
+    tmp64 = p[3]*tmp59*tmp63 + tmp19*tmp60
+    tmp65 = -tmp64
+    tmp66 = tmp23*tmp61
+    tmp67 = p[5]**(-2.0)
+    tmp68 = tmp3*tmp67
+    tmp69 = y[2]*tmp68
+    tmp70 = p[6]**(-2.0)
+    tmp71 = tmp0*tmp70
+    tmp72 = tmp14*tmp71
+    tmp73 = p[11]**(-1.0)
+    tmp74 = p[10]**p[7]
+    _flag(status, numpy.greater_equal(tmp26, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp75 = tmp26**p[7]
+    tmp76 = p[8]*tmp73*tmp75*y[0]/tmp74
+    _flag(status, numpy.greater(tmp76, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp77 = numpy.log(tmp76)
+    tmp78 = p[5]*p[7]
+    tmp79 = tmp12*tmp5
+    tmp80 = p[8]**(-2.0)
+    tmp81 = y[3]*tmp54 - p[14]*tmp54
+    tmp82 = -tmp81
+    tmp83 = tmp22*tmp82
+    tmp84 = p[9]*y[0]
+    tmp85 = tmp22*tmp84 - tmp26*tmp84
+    tmp86 = tmp5*y[1]
+    tmp87 = tmp31*tmp33
+    tmp88 = tmp29*tmp86 + tmp87
+    tmp89 = tmp28*tmp39
+    tmp90 = p[2]*y[0]
+    tmp91 = tmp22*tmp90 - tmp26*tmp90
+    tmp92 = tmp21*tmp33
+    tmp93 = tmp33*tmp83
+    tmp94 = tmp39*tmp8
+    tmp95 = tmp33*tmp69
+    tmp96 = tmp33*tmp72
+    tmp97 = tmp29*tmp47
+    tmp98 = y[2]*p[9]*tmp0*tmp1*tmp2*tmp50*tmp51*y[0] - tmp84
+    tmp99 = -tmp62
+    tmp100 = tmp58*tmp81 + tmp60*tmp81
+    tmp101 = y[2]*p[2]*tmp0*tmp1*tmp2*tmp50*tmp51*y[0] - tmp90
+    tmp102 = p[13]**(-2.0)
+    tmp103 = -p[3]*tmp102*tmp56 - tmp102*tmp38*tmp51
+    tmp104 = tmp21*tmp61
+    _flag(status, numpy.greater(tmp26, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    out[0, 0] = 1  # dx/dx
+    out[1, 2] = tmp4  # dT/dU
+    out[2, 0] = tmp7  # dS/dx
+    out[2, 2] = tmp11  # dS/dU
+    out[3, 2] = 1  # dU/dU
+    out[4, 0] = -tmp16  # dP/dx
+    out[4, 2] = tmp18  # dP/dU
+    out[5, 0] = p[8]  # dV/dx
+    out[6, 3] = tmp23  # dT_c/dS_c
+    out[7, 3] = 1  # dS_c/dS_c
+    out[8, 3] = tmp22  # dU_c/dS_c
+    out[9, 1] = 1  # dx'/dx'
+    out[10, 0] = tmp27*tmp4  # dT'/dx
+    out[10, 1] = -tmp31*tmp5  # dT'/dx'
+    out[10, 2] = tmp35*tmp4  # dT'/dU
+    out[10, 3] = tmp36  # dT'/dS_c
+    out[11, 0] = p[5]*p[6]*p[7]*tmp27*tmp8 - tmp37*tmp6  # dS'/dx
+    out[11, 2] = tmp11*tmp35 - tmp10*tmp39/y[2]**2  # dS'/dU
+    out[11, 3] = tmp41  # dS'/dS_c
+    out[12, 0] = tmp27  # dU'/dx
+    out[12, 1] = -tmp42  # dU'/dx'
+    out[12, 2] = tmp35  # dU'/dU
+    out[12, 3] = tmp40  # dU'/dS_c
+    out[13, 0] = tmp12*tmp14*tmp43/y[0]**3 + tmp18*tmp27 - tmp44*tmp45  # dP'/dx
+    out[13, 1] = -tmp16 - tmp29*tmp44  # dP'/dx'
+    out[13, 2] = tmp18*tmp35 - tmp2*tmp46  # dP'/dU
+    out[13, 3] = tmp49  # dP'/dS_c
+    out[14, 1] = p[8]  # dV'/dx'
+    out[15, 0] = tmp23*tmp52  # dT_c'/dx
+    out[15, 1] = tmp19*tmp53  # dT_c'/dx'
+    out[15, 2] = tmp19*tmp34  # dT_c'/dU
+    out[15, 3] = tmp23*tmp65 + tmp62  # dT_c'/dS_c
+    out[16, 0] = tmp52  # dS_c'/dx
+    out[16, 1] = tmp53*tmp59  # dS_c'/dx'
+    out[16, 2] = tmp34*tmp59  # dS_c'/dU
+    out[16, 3] = tmp65  # dS_c'/dS_c
+    out[17, 0] = tmp22*tmp52  # dU_c'/dx
+    out[17, 1] = tmp53  # dU_c'/dx'
+    out[17, 2] = tmp34  # dU_c'/dU
+    out[17, 3] = tmp22*tmp65 + tmp66  # dU_c'/dS_c
+    out[1, 9] = -tmp69  # dT/dN0
+    out[1, 10] = -tmp72  # dT/dR
+    out[1, 11] = -tmp31  # dT/dalpha
+    out[2, 9] = p[6]*tmp77 - tmp9  # dS/dN0
+    out[2, 10] = p[5]*tmp77 - tmp78  # dS/dR
+    out[2, 11] = p[11]*tmp12*tmp7*tmp74*(tmp76*(numpy.log(tmp26) - 1) - tmp76*numpy.log(p[10]))/tmp75  # dS/dalpha
+    out[2, 12] = tmp12*tmp6  # dS/dA
+    out[2, 14] = -tmp10/p[10]  # dS/dT0
+    out[2, 15] = -tmp6*tmp73  # dS/dV0
+    out[2, 16] = 1  # dS/dS0
+    out[4, 11] = -tmp29*tmp79  # dP/dalpha
+    out[4, 12] = -tmp42*tmp80  # dP/dA
+    out[5, 12] = y[0]  # dV/dA
+    out[6, 8] = tmp83  # dT_c/dnu
+    out[6, 17] = tmp21  # dT_c/dT_c0
+    out[6, 18] = -tmp23  # dT_c/dS_c0
+    out[8, 8] = p[4]*tmp83 + tmp22  # dU_c/dnu
+    out[8, 17] = p[4]*tmp21  # dU_c/dT_c0
+    out[8, 18] = -tmp22  # dU_c/dS_c0
+    out[10, 6] = tmp4*tmp85  # dT'/dkappa
+    out[10, 8] = tmp34*tmp83  # dT'/dnu
+    out[10, 9] = -tmp39*tmp68 + y[2]*p[9]*p[2]*tmp28*tmp70*y[0]/p[5]**3  # dT'/dN0
+    out[10, 10] = -tmp45*tmp71 + y[2]*p[9]*p[2]*tmp28*tmp67*y[0]/p[6]**3  # dT'/dR
+    out[10, 11] = -tmp30*tmp89 + tmp4*tmp88  # dT'/dalpha
+    out[10, 13] = tmp4*tmp91  # dT'/da_h
+    out[10, 17] = tmp4*tmp92  # dT'/dT_c0
+    out[10, 18] = -tmp36  # dT'/dS_c0
+    out[11, 6] = tmp11*tmp85  # dS'/dkappa
+    out[11, 8] = tmp11*tmp93  # dS'/dnu
+    out[11, 9] = p[6]*tmp86 + tmp0*tmp33 + tmp9*tmp94  # dS'/dN0
+    out[11, 10] = p[5]*tmp86 + tmp1*tmp33 + tmp78*tmp94  # dS'/dR
+    out[11, 11] = tmp11*tmp88 + tmp6*tmp94  # dS'/dalpha
+    out[11, 13] = tmp11*tmp91  # dS'/da_h
+    out[11, 17] = tmp11*tmp92  # dS'/dT_c0
+    out[11, 18] = -tmp41  # dS'/dS_c0
+    out[12, 6] = tmp85  # dU'/dkappa
+    out[12, 8] = tmp93  # dU'/dnu
+    out[12, 9] = tmp95  # dU'/dN0
+    out[12, 10] = tmp96  # dU'/dR
+    out[12, 11] = tmp88  # dU'/dalpha
+    out[12, 13] = tmp91  # dU'/da_h
+    out[12, 17] = tmp92  # dU'/dT_c0
+    out[12, 18] = -tmp40  # dU'/dS_c0
+    out[13, 6] = tmp18*tmp85  # dP'/dkappa
+    out[13, 8] = tmp48*tmp83  # dP'/dnu
+    out[13, 9] = tmp1*tmp67*tmp97  # dP'/dN0
+    out[13, 10] = tmp71*tmp97  # dP'/dR
+    out[13, 11] = tmp18*tmp88 + tmp29*tmp46 - tmp79*tmp89  # dP'/dalpha
+    out[13, 12] = -tmp17*tmp39*tmp80 + tmp24*tmp80  # dP'/dA
+    out[13, 13] = tmp18*tmp91  # dP'/da_h
+    out[13, 17] = tmp21*tmp48  # dP'/dT_c0
+    out[13, 18] = -tmp49  # dP'/dS_c0
+    out[14, 12] = y[1]  # dV'/dA
+    out[15, 6] = tmp23*tmp98  # dT_c'/dkappa
+    out[15, 7] = tmp63  # dT_c'/dmu
+    out[15, 8] = tmp100*tmp23 + tmp66*tmp82 + tmp99  # dT_c'/dnu
+    out[15, 9] = -tmp19*tmp95  # dT_c'/dN0
+    out[15, 10] = -tmp19*tmp96  # dT_c'/dR
+    out[15, 11] = -tmp19*tmp87  # dT_c'/dalpha
+    out[15, 13] = tmp101*tmp23  # dT_c'/da_h
+    out[15, 17] = tmp103*tmp23 + tmp104*tmp19  # dT_c'/dT_c0
+    out[15, 18] = tmp23*tmp64 + tmp99  # dT_c'/dS_c0
+    out[16, 6] = tmp98  # dS_c'/dkappa
+    out[16, 7] = tmp57  # dS_c'/dmu
+    out[16, 8] = tmp100  # dS_c'/dnu
+    out[16, 9] = -tmp59*tmp95  # dS_c'/dN0
+    out[16, 10] = -tmp59*tmp96  # dS_c'/dR
+    out[16, 11] = -tmp59*tmp87  # dS_c'/dalpha
+    out[16, 13] = tmp101  # dS_c'/da_h
+    out[16, 17] = tmp103  # dS_c'/dT_c0
+    out[16, 18] = tmp64  # dS_c'/dS_c0
+    out[17, 6] = tmp22*tmp98  # dU_c'/dkappa
+    out[17, 7] = tmp55  # dU_c'/dmu
+    out[17, 8] = tmp100*tmp22 + tmp61*tmp83  # dU_c'/dnu
+    out[17, 9] = -tmp95  # dU_c'/dN0
+    out[17, 10] = -tmp96  # dU_c'/dR
+    out[17, 11] = -tmp87  # dU_c'/dalpha
+    out[17, 13] = tmp101*tmp22  # dU_c'/da_h
+    out[17, 17] = tmp103*tmp22 + tmp104  # dU_c'/dT_c0
+    out[17, 18] = tmp22*tmp64 - tmp66  # dU_c'/dS_c0
+    return out[:, :NY + NP]
+
 
 
 def _coordinates(t, y, p, status):
@@ -581,6 +955,34 @@ def jac_sparse(t, y, p=None, *, with_status=False):
     """The nonzeros of df/dy in CSC order: (JAC_NNZ,) or (JAC_NNZ, N), e.g.
     scipy.sparse.csc_matrix((jac_sparse(t, y), JAC_CSC_INDICES, JAC_CSC_INDPTR), (NY, NY))."""
     return _call("jac_sparse", _jac_values, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p_sparse(t, y, p=None, *, with_status=False):
+    """The nonzeros of df/dp in CSC order: (JAC_P_NNZ,) or (JAC_P_NNZ, N), e.g.
+    scipy.sparse.csc_matrix((jac_p_sparse(t, y), JAC_P_CSC_INDICES, JAC_P_CSC_INDPTR), (NY, NP))."""
+    res = jac_p(t, y, p, with_status=with_status)
+    J, status = res if with_status else (res, None)
+    values = J[JAC_P_CSC_INDICES, _JAC_P_COLUMNS]
+    return (values, status) if with_status else values
+
+
+def _split_columns(res, with_status):
+    """(d/dy, d/dp) from the (rows, NY + NP, ...) result of a value Jacobian."""
+    value, status = res if with_status else (res, None)
+    parts = (value[:, :NY], value[:, NY:])
+    return (parts, status) if with_status else parts
+
+
+def outputs_jac(t, y, p=None, *, with_status=False):
+    """(d out/dy, d out/dp): shapes (NOUT, NY) and (NOUT, NP), or with a last axis N."""
+    res = _call("outputs_jac", _outputs_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
+
+
+def coordinates_jac(t, y, p=None, *, with_status=False):
+    """(d(q, qd)/dy, d(q, qd)/dp): shapes (2 NQ, NY) and (2 NQ, NP), rows q then qd."""
+    res = _call("coordinates_jac", _coordinates_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
 
 
 def coordinates(t, y, p=None, *, with_status=False):

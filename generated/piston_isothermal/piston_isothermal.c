@@ -171,30 +171,196 @@ int piston_isothermal_jac(double t, const double *y, const double *p, double *J)
    dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
 /* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
    differentiated at compile time, so no solve is needed */
-int piston_isothermal_jac_p(double t, const double *y, const double *p, double *dfdp)
+int piston_isothermal_jac_p_sparse(double t, const double *y, const double *p, double *values)
 {
     int k, status;
     status = piston_isothermal_domain(t, y, p);
     if (status != piston_isothermal_OK)
         return status;
-    for (k = 0; k < piston_isothermal_NY * piston_isothermal_NP; ++k)      /* the structural nonzeros only */
-        dfdp[k] = 0.0;
     const double tmp0 = (1.0/(y[0]));
     const double tmp1 = p[4]*p[5]*tmp0;
     const double tmp2 = (1.0/(p[0]));
     const double tmp3 = p[6]*tmp0*tmp2;
-    dfdp[9] = -p[6]*tmp1/(p[0]*p[0]);  /* df[1]/dm */
-    dfdp[10] = -1;  /* df[1]/dg */
-    dfdp[13] = p[5]*tmp3;  /* df[1]/dN0 */
-    dfdp[14] = p[4]*tmp3;  /* df[1]/dR */
-    dfdp[15] = tmp1*tmp2;  /* df[1]/dT0 */
+    values[0] = -p[6]*tmp1/(p[0]*p[0]);  /* df[1]/dm */
+    values[1] = -1;  /* df[1]/dg */
+    values[2] = p[5]*tmp3;  /* df[1]/dN0 */
+    values[3] = p[4]*tmp3;  /* df[1]/dR */
+    values[4] = tmp1*tmp2;  /* df[1]/dT0 */
 #ifndef piston_isothermal_UNCHECKED
-    if (!piston_isothermal_finite_(dfdp, piston_isothermal_NY * piston_isothermal_NP))
+    if (!piston_isothermal_finite_(values, piston_isothermal_JAC_P_NNZ))
         return piston_isothermal_ERR_NONFINITE;
 #endif
     (void)k;
     return piston_isothermal_OK;
 }
+
+static const int piston_isothermal_JAC_P_COLPTR_[piston_isothermal_NP + 1] = piston_isothermal_JAC_P_CSC_COLPTR;
+static const int piston_isothermal_JAC_P_ROWIND_[piston_isothermal_JAC_P_NNZ > 0 ? piston_isothermal_JAC_P_NNZ : 1] = piston_isothermal_JAC_P_CSC_ROWIND;
+
+/* the dense df/dp, scattered from piston_isothermal_jac_p_sparse */
+int piston_isothermal_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    double values[piston_isothermal_JAC_P_NNZ > 0 ? piston_isothermal_JAC_P_NNZ : 1];
+    int k, c, status;
+    status = piston_isothermal_jac_p_sparse(t, y, p, values);
+    if (status != piston_isothermal_OK)
+        return status;
+    for (k = 0; k < piston_isothermal_NY * piston_isothermal_NP; ++k)
+        dfdp[k] = 0.0;
+    for (c = 0; c < piston_isothermal_NP; ++c)
+        for (k = piston_isothermal_JAC_P_COLPTR_[c]; k < piston_isothermal_JAC_P_COLPTR_[c + 1]; ++k)
+            dfdp[piston_isothermal_JAC_P_ROWIND_[k] * piston_isothermal_NP + c] = values[k];
+    return piston_isothermal_OK;
+}
+
+
+/* d out/dy and d out/dp: d/dy (row-major piston_isothermal_NOUT x NY) and d/dp (row-major piston_isothermal_NOUT x NP) */
+int piston_isothermal_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
+{
+    int k, status;
+    status = piston_isothermal_domain(t, y, p);
+    if (status != piston_isothermal_OK)
+        return status;
+    for (k = 0; k < piston_isothermal_NOUT * piston_isothermal_NY; ++k)      /* the structural nonzeros only */
+        dody[k] = 0.0;
+    for (k = 0; k < piston_isothermal_NOUT * piston_isothermal_NP; ++k)
+        dodp[k] = 0.0;
+    {
+    const double tmp0 = p[1]*p[0];
+    const double tmp1 = p[0]*y[1];
+    const double tmp2 = (1.0/(y[0]));
+    const double tmp3 = p[4]*p[5];
+    const double tmp4 = tmp2*tmp3;
+    const double tmp5 = p[6]*tmp3;
+    const double tmp6 = p[1]*y[0] + (1.0/2.0)*(y[1]*y[1]);
+    const double tmp7 = p[0]*y[0];
+    const double tmp8 = p[6]*p[3];
+    const double tmp9 = p[5]*tmp8;
+    const double tmp10 = p[4]*tmp8;
+    const double tmp11 = p[3]*tmp3;
+    const double tmp12 = (1.0/(p[7]));
+    const double tmp15 = p[2]*tmp12*y[0];
+    const double tmp13 = log(tmp15);
+    const double tmp14 = p[6]*tmp2*y[1];
+    dody[0] = tmp0;  /* dlagrangian_energy/dx */
+    dody[1] = tmp1;  /* dlagrangian_energy/dx' */
+    dody[2] = tmp0;  /* denergy/dx */
+    dody[3] = tmp1;  /* denergy/dx' */
+    dody[4] = tmp4;  /* dentropy/dx */
+    dody[6] = -tmp5*y[1]/(y[0]*y[0]);  /* dheat_rate/dx */
+    dody[7] = p[6]*tmp4;  /* dheat_rate/dx' */
+    dodp[0] = tmp6;  /* dlagrangian_energy/dm */
+    dodp[1] = tmp7;  /* dlagrangian_energy/dg */
+    dodp[3] = tmp5;  /* dlagrangian_energy/dalpha */
+    dodp[4] = tmp9;  /* dlagrangian_energy/dN0 */
+    dodp[5] = tmp10;  /* dlagrangian_energy/dR */
+    dodp[6] = tmp11;  /* dlagrangian_energy/dT0 */
+    dodp[9] = tmp6;  /* denergy/dm */
+    dodp[10] = tmp7;  /* denergy/dg */
+    dodp[12] = tmp5;  /* denergy/dalpha */
+    dodp[13] = tmp9;  /* denergy/dN0 */
+    dodp[14] = tmp10;  /* denergy/dR */
+    dodp[15] = tmp11;  /* denergy/dT0 */
+    dodp[20] = tmp3/p[2];  /* dentropy/dA */
+    dodp[22] = p[5]*tmp13;  /* dentropy/dN0 */
+    dodp[23] = p[4]*tmp13;  /* dentropy/dR */
+    dodp[25] = -tmp12*tmp3;  /* dentropy/dV0 */
+    dodp[26] = 1;  /* dentropy/dS0 */
+    dodp[31] = p[5]*tmp14;  /* dheat_rate/dN0 */
+    dodp[32] = p[4]*tmp14;  /* dheat_rate/dR */
+    dodp[33] = tmp4*y[1];  /* dheat_rate/dT0 */
+    }
+#ifndef piston_isothermal_UNCHECKED
+    if (!piston_isothermal_finite_(dody, piston_isothermal_NOUT * piston_isothermal_NY))
+        return piston_isothermal_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_isothermal_UNCHECKED
+    if (!piston_isothermal_finite_(dodp, piston_isothermal_NOUT * piston_isothermal_NP))
+        return piston_isothermal_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_isothermal_OK;
+}
+
+
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_isothermal_NQ x NY) and d/dp (row-major 2 * piston_isothermal_NQ x NP) */
+int piston_isothermal_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
+{
+    int k, status;
+    status = piston_isothermal_domain(t, y, p);
+    if (status != piston_isothermal_OK)
+        return status;
+    for (k = 0; k < 2 * piston_isothermal_NQ * piston_isothermal_NY; ++k)      /* the structural nonzeros only */
+        dcdy[k] = 0.0;
+    for (k = 0; k < 2 * piston_isothermal_NQ * piston_isothermal_NP; ++k)
+        dcdp[k] = 0.0;
+    {
+    const double tmp0 = (1.0/(y[0]*y[0]));
+    const double tmp1 = (1.0/(p[2]));
+    const double tmp2 = p[4]*p[5];
+    const double tmp3 = tmp1*tmp2;
+    const double tmp4 = p[6]*tmp3;
+    const double tmp5 = -tmp0*tmp4;
+    const double tmp6 = (1.0/(y[0]));
+    const double tmp7 = tmp2*tmp6;
+    const double tmp8 = tmp0*y[1];
+    const double tmp9 = (1.0/(p[2]*p[2]));
+    const double tmp10 = p[6]*tmp1;
+    const double tmp11 = tmp10*tmp6;
+    const double tmp12 = (1.0/(p[7]));
+    const double tmp18 = p[2]*tmp12*y[0];
+    const double tmp13 = log(tmp18);
+    const double tmp14 = p[6]*tmp2;
+    const double tmp15 = p[6]*p[3];
+    const double tmp16 = tmp10*tmp8;
+    const double tmp17 = tmp6*y[1];
+    dcdy[0] = 1;  /* dx/dx */
+    dcdy[2] = tmp5;  /* dP/dx */
+    dcdy[6] = p[2];  /* dV/dx */
+    dcdy[8] = tmp7;  /* dS/dx */
+    dcdy[13] = 1;  /* dx'/dx' */
+    dcdy[14] = 2*tmp4*y[1]/(y[0]*y[0]*y[0]);  /* dP'/dx */
+    dcdy[15] = tmp5;  /* dP'/dx' */
+    dcdy[19] = p[2];  /* dV'/dx' */
+    dcdy[20] = -tmp2*tmp8;  /* dS'/dx */
+    dcdy[21] = tmp7;  /* dS'/dx' */
+    dcdp[11] = -p[6]*tmp7*tmp9;  /* dP/dA */
+    dcdp[13] = p[5]*tmp11;  /* dP/dN0 */
+    dcdp[14] = p[4]*tmp11;  /* dP/dR */
+    dcdp[15] = tmp1*tmp7;  /* dP/dT0 */
+    dcdp[24] = 1;  /* dT/dT0 */
+    dcdp[29] = y[0];  /* dV/dA */
+    dcdp[38] = tmp3;  /* dS/dA */
+    dcdp[40] = p[5]*tmp13;  /* dS/dN0 */
+    dcdp[41] = p[4]*tmp13;  /* dS/dR */
+    dcdp[43] = -tmp12*tmp2;  /* dS/dV0 */
+    dcdp[44] = 1;  /* dS/dS0 */
+    dcdp[48] = tmp14;  /* dU/dalpha */
+    dcdp[49] = p[5]*tmp15;  /* dU/dN0 */
+    dcdp[50] = p[4]*tmp15;  /* dU/dR */
+    dcdp[51] = p[3]*tmp2;  /* dU/dT0 */
+    dcdp[65] = tmp14*tmp8*tmp9;  /* dP'/dA */
+    dcdp[67] = -p[5]*tmp16;  /* dP'/dN0 */
+    dcdp[68] = -p[4]*tmp16;  /* dP'/dR */
+    dcdp[69] = -tmp3*tmp8;  /* dP'/dT0 */
+    dcdp[83] = y[1];  /* dV'/dA */
+    dcdp[94] = p[5]*tmp17;  /* dS'/dN0 */
+    dcdp[95] = p[4]*tmp17;  /* dS'/dR */
+    }
+#ifndef piston_isothermal_UNCHECKED
+    if (!piston_isothermal_finite_(dcdy, 2 * piston_isothermal_NQ * piston_isothermal_NY))
+        return piston_isothermal_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_isothermal_UNCHECKED
+    if (!piston_isothermal_finite_(dcdp, 2 * piston_isothermal_NQ * piston_isothermal_NP))
+        return piston_isothermal_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_isothermal_OK;
+}
+
 
 int piston_isothermal_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {

@@ -44,6 +44,12 @@ JAC_CSC_INDPTR = numpy.array([0, 1, 2], dtype=numpy.int64)
 JAC_CSC_INDICES = numpy.array([1, 0], dtype=numpy.int64)
 _JAC_COLUMNS = numpy.repeat(numpy.arange(NY), numpy.diff(JAC_CSC_INDPTR))
 
+# structural nonzeros of df/dp, compressed sparse column (as jac_p_sparse returns them)
+JAC_P_NNZ = 5
+JAC_P_CSC_INDPTR = numpy.array([0, 1, 2, 2, 2, 3, 4, 5, 5, 5], dtype=numpy.int64)
+JAC_P_CSC_INDICES = numpy.array([1, 1, 1, 1, 1], dtype=numpy.int64)
+_JAC_P_COLUMNS = numpy.repeat(numpy.arange(NP), numpy.diff(JAC_P_CSC_INDPTR))
+
 PARAMETER_DEFAULTS = numpy.array([1.0, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 1.0, 0.0], dtype=float)
 INITIAL_STATE = numpy.array([1.5, 0.0], dtype=float)
 
@@ -164,6 +170,116 @@ def _jac_p(t, y, p, status):
     out[1, 5] = p[4]*tmp3  # df[1]/dR
     out[1, 6] = tmp1*tmp2  # df[1]/dT0
     return out
+
+
+def _outputs_jac(t, y, p, status):
+    """d out/dy and d out/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    out = numpy.zeros((NOUT, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[1]*p[0]
+    tmp1 = p[0]*y[1]
+    tmp2 = y[0]**(-1.0)
+    tmp3 = p[4]*p[5]
+    tmp4 = tmp2*tmp3
+    tmp5 = p[6]*tmp3
+    tmp6 = p[1]*y[0] + ((1/2))*y[1]**2
+    tmp7 = p[0]*y[0]
+    tmp8 = p[6]*p[3]
+    tmp9 = p[5]*tmp8
+    tmp10 = p[4]*tmp8
+    tmp11 = p[3]*tmp3
+    tmp12 = p[7]**(-1.0)
+    tmp15 = p[2]*tmp12*y[0]
+    tmp13 = numpy.log(tmp15)
+    tmp14 = p[6]*tmp2*y[1]
+    out[0, 0] = tmp0  # dlagrangian_energy/dx
+    out[0, 1] = tmp1  # dlagrangian_energy/dx'
+    out[1, 0] = tmp0  # denergy/dx
+    out[1, 1] = tmp1  # denergy/dx'
+    out[2, 0] = tmp4  # dentropy/dx
+    out[3, 0] = -tmp5*y[1]/y[0]**2  # dheat_rate/dx
+    out[3, 1] = p[6]*tmp4  # dheat_rate/dx'
+    out[0, 2] = tmp6  # dlagrangian_energy/dm
+    out[0, 3] = tmp7  # dlagrangian_energy/dg
+    out[0, 5] = tmp5  # dlagrangian_energy/dalpha
+    out[0, 6] = tmp9  # dlagrangian_energy/dN0
+    out[0, 7] = tmp10  # dlagrangian_energy/dR
+    out[0, 8] = tmp11  # dlagrangian_energy/dT0
+    out[1, 2] = tmp6  # denergy/dm
+    out[1, 3] = tmp7  # denergy/dg
+    out[1, 5] = tmp5  # denergy/dalpha
+    out[1, 6] = tmp9  # denergy/dN0
+    out[1, 7] = tmp10  # denergy/dR
+    out[1, 8] = tmp11  # denergy/dT0
+    out[2, 4] = tmp3/p[2]  # dentropy/dA
+    out[2, 6] = p[5]*tmp13  # dentropy/dN0
+    out[2, 7] = p[4]*tmp13  # dentropy/dR
+    out[2, 9] = -tmp12*tmp3  # dentropy/dV0
+    out[2, 10] = 1  # dentropy/dS0
+    out[3, 6] = p[5]*tmp14  # dheat_rate/dN0
+    out[3, 7] = p[4]*tmp14  # dheat_rate/dR
+    out[3, 8] = tmp4*y[1]  # dheat_rate/dT0
+    return out[:, :NY + NP]
+
+
+
+def _coordinates_jac(t, y, p, status):
+    """d(q, qd)/dy and d(q, qd)/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    out = numpy.zeros((2 * NQ, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = y[0]**(-2.0)
+    tmp1 = p[2]**(-1.0)
+    tmp2 = p[4]*p[5]
+    tmp3 = tmp1*tmp2
+    tmp4 = p[6]*tmp3
+    tmp5 = -tmp0*tmp4
+    tmp6 = y[0]**(-1.0)
+    tmp7 = tmp2*tmp6
+    tmp8 = tmp0*y[1]
+    tmp9 = p[2]**(-2.0)
+    tmp10 = p[6]*tmp1
+    tmp11 = tmp10*tmp6
+    tmp12 = p[7]**(-1.0)
+    tmp18 = p[2]*tmp12*y[0]
+    tmp13 = numpy.log(tmp18)
+    tmp14 = p[6]*tmp2
+    tmp15 = p[6]*p[3]
+    tmp16 = tmp10*tmp8
+    tmp17 = tmp6*y[1]
+    out[0, 0] = 1  # dx/dx
+    out[1, 0] = tmp5  # dP/dx
+    out[3, 0] = p[2]  # dV/dx
+    out[4, 0] = tmp7  # dS/dx
+    out[6, 1] = 1  # dx'/dx'
+    out[7, 0] = 2*tmp4*y[1]/y[0]**3  # dP'/dx
+    out[7, 1] = tmp5  # dP'/dx'
+    out[9, 1] = p[2]  # dV'/dx'
+    out[10, 0] = -tmp2*tmp8  # dS'/dx
+    out[10, 1] = tmp7  # dS'/dx'
+    out[1, 4] = -p[6]*tmp7*tmp9  # dP/dA
+    out[1, 6] = p[5]*tmp11  # dP/dN0
+    out[1, 7] = p[4]*tmp11  # dP/dR
+    out[1, 8] = tmp1*tmp7  # dP/dT0
+    out[2, 8] = 1  # dT/dT0
+    out[3, 4] = y[0]  # dV/dA
+    out[4, 4] = tmp3  # dS/dA
+    out[4, 6] = p[5]*tmp13  # dS/dN0
+    out[4, 7] = p[4]*tmp13  # dS/dR
+    out[4, 9] = -tmp12*tmp2  # dS/dV0
+    out[4, 10] = 1  # dS/dS0
+    out[5, 5] = tmp14  # dU/dalpha
+    out[5, 6] = p[5]*tmp15  # dU/dN0
+    out[5, 7] = p[4]*tmp15  # dU/dR
+    out[5, 8] = p[3]*tmp2  # dU/dT0
+    out[7, 4] = tmp14*tmp8*tmp9  # dP'/dA
+    out[7, 6] = -p[5]*tmp16  # dP'/dN0
+    out[7, 7] = -p[4]*tmp16  # dP'/dR
+    out[7, 8] = -tmp3*tmp8  # dP'/dT0
+    out[9, 4] = y[1]  # dV'/dA
+    out[10, 6] = p[5]*tmp17  # dS'/dN0
+    out[10, 7] = p[4]*tmp17  # dS'/dR
+    return out[:, :NY + NP]
+
 
 
 def _coordinates(t, y, p, status):
@@ -361,6 +477,34 @@ def jac_sparse(t, y, p=None, *, with_status=False):
     """The nonzeros of df/dy in CSC order: (JAC_NNZ,) or (JAC_NNZ, N), e.g.
     scipy.sparse.csc_matrix((jac_sparse(t, y), JAC_CSC_INDICES, JAC_CSC_INDPTR), (NY, NY))."""
     return _call("jac_sparse", _jac_values, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p_sparse(t, y, p=None, *, with_status=False):
+    """The nonzeros of df/dp in CSC order: (JAC_P_NNZ,) or (JAC_P_NNZ, N), e.g.
+    scipy.sparse.csc_matrix((jac_p_sparse(t, y), JAC_P_CSC_INDICES, JAC_P_CSC_INDPTR), (NY, NP))."""
+    res = jac_p(t, y, p, with_status=with_status)
+    J, status = res if with_status else (res, None)
+    values = J[JAC_P_CSC_INDICES, _JAC_P_COLUMNS]
+    return (values, status) if with_status else values
+
+
+def _split_columns(res, with_status):
+    """(d/dy, d/dp) from the (rows, NY + NP, ...) result of a value Jacobian."""
+    value, status = res if with_status else (res, None)
+    parts = (value[:, :NY], value[:, NY:])
+    return (parts, status) if with_status else parts
+
+
+def outputs_jac(t, y, p=None, *, with_status=False):
+    """(d out/dy, d out/dp): shapes (NOUT, NY) and (NOUT, NP), or with a last axis N."""
+    res = _call("outputs_jac", _outputs_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
+
+
+def coordinates_jac(t, y, p=None, *, with_status=False):
+    """(d(q, qd)/dy, d(q, qd)/dp): shapes (2 NQ, NY) and (2 NQ, NP), rows q then qd."""
+    res = _call("coordinates_jac", _coordinates_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
 
 
 def coordinates(t, y, p=None, *, with_status=False):

@@ -171,30 +171,208 @@ int piston_isothermal_helmholtz_jac(double t, const double *y, const double *p, 
    dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
 /* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
    differentiated at compile time, so no solve is needed */
-int piston_isothermal_helmholtz_jac_p(double t, const double *y, const double *p, double *dfdp)
+int piston_isothermal_helmholtz_jac_p_sparse(double t, const double *y, const double *p, double *values)
 {
     int k, status;
     status = piston_isothermal_helmholtz_domain(t, y, p);
     if (status != piston_isothermal_helmholtz_OK)
         return status;
-    for (k = 0; k < piston_isothermal_helmholtz_NY * piston_isothermal_helmholtz_NP; ++k)      /* the structural nonzeros only */
-        dfdp[k] = 0.0;
     const double tmp0 = (1.0/(y[0]));
     const double tmp1 = p[4]*p[5]*tmp0;
     const double tmp2 = (1.0/(p[0]));
     const double tmp3 = p[6]*tmp0*tmp2;
-    dfdp[9] = -p[6]*tmp1/(p[0]*p[0]);  /* df[1]/dm */
-    dfdp[10] = -1;  /* df[1]/dg */
-    dfdp[13] = p[5]*tmp3;  /* df[1]/dN0 */
-    dfdp[14] = p[4]*tmp3;  /* df[1]/dR */
-    dfdp[15] = tmp1*tmp2;  /* df[1]/dT0 */
+    values[0] = -p[6]*tmp1/(p[0]*p[0]);  /* df[1]/dm */
+    values[1] = -1;  /* df[1]/dg */
+    values[2] = p[5]*tmp3;  /* df[1]/dN0 */
+    values[3] = p[4]*tmp3;  /* df[1]/dR */
+    values[4] = tmp1*tmp2;  /* df[1]/dT0 */
 #ifndef piston_isothermal_helmholtz_UNCHECKED
-    if (!piston_isothermal_helmholtz_finite_(dfdp, piston_isothermal_helmholtz_NY * piston_isothermal_helmholtz_NP))
+    if (!piston_isothermal_helmholtz_finite_(values, piston_isothermal_helmholtz_JAC_P_NNZ))
         return piston_isothermal_helmholtz_ERR_NONFINITE;
 #endif
     (void)k;
     return piston_isothermal_helmholtz_OK;
 }
+
+static const int piston_isothermal_helmholtz_JAC_P_COLPTR_[piston_isothermal_helmholtz_NP + 1] = piston_isothermal_helmholtz_JAC_P_CSC_COLPTR;
+static const int piston_isothermal_helmholtz_JAC_P_ROWIND_[piston_isothermal_helmholtz_JAC_P_NNZ > 0 ? piston_isothermal_helmholtz_JAC_P_NNZ : 1] = piston_isothermal_helmholtz_JAC_P_CSC_ROWIND;
+
+/* the dense df/dp, scattered from piston_isothermal_helmholtz_jac_p_sparse */
+int piston_isothermal_helmholtz_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    double values[piston_isothermal_helmholtz_JAC_P_NNZ > 0 ? piston_isothermal_helmholtz_JAC_P_NNZ : 1];
+    int k, c, status;
+    status = piston_isothermal_helmholtz_jac_p_sparse(t, y, p, values);
+    if (status != piston_isothermal_helmholtz_OK)
+        return status;
+    for (k = 0; k < piston_isothermal_helmholtz_NY * piston_isothermal_helmholtz_NP; ++k)
+        dfdp[k] = 0.0;
+    for (c = 0; c < piston_isothermal_helmholtz_NP; ++c)
+        for (k = piston_isothermal_helmholtz_JAC_P_COLPTR_[c]; k < piston_isothermal_helmholtz_JAC_P_COLPTR_[c + 1]; ++k)
+            dfdp[piston_isothermal_helmholtz_JAC_P_ROWIND_[k] * piston_isothermal_helmholtz_NP + c] = values[k];
+    return piston_isothermal_helmholtz_OK;
+}
+
+
+/* d out/dy and d out/dp: d/dy (row-major piston_isothermal_helmholtz_NOUT x NY) and d/dp (row-major piston_isothermal_helmholtz_NOUT x NP) */
+int piston_isothermal_helmholtz_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
+{
+    int k, status;
+    status = piston_isothermal_helmholtz_domain(t, y, p);
+    if (status != piston_isothermal_helmholtz_OK)
+        return status;
+    for (k = 0; k < piston_isothermal_helmholtz_NOUT * piston_isothermal_helmholtz_NY; ++k)      /* the structural nonzeros only */
+        dody[k] = 0.0;
+    for (k = 0; k < piston_isothermal_helmholtz_NOUT * piston_isothermal_helmholtz_NP; ++k)
+        dodp[k] = 0.0;
+    {
+    const double tmp0 = p[4]*p[5];
+    const double tmp1 = tmp0/y[0];
+    const double tmp2 = p[6]*tmp1;
+    const double tmp3 = p[0]*y[1];
+    const double tmp4 = p[1]*y[0] + (1.0/2.0)*(y[1]*y[1]);
+    const double tmp5 = p[0]*y[0];
+    const double tmp6 = (1.0/(p[2]));
+    const double tmp7 = p[6]*tmp0;
+    const double tmp8 = -tmp6*tmp7;
+    const double tmp9 = p[6]*p[3];
+    const double tmp10 = p[5]*tmp9;
+    const double tmp11 = (1.0/(p[7]));
+    const double tmp21 = p[2]*tmp11*y[0];
+    const double tmp12 = log(tmp21);
+    const double tmp13 = p[5]*tmp12;
+    const double tmp14 = -p[6]*tmp13 + tmp10;
+    const double tmp15 = p[4]*tmp9;
+    const double tmp16 = p[4]*tmp12;
+    const double tmp17 = -p[6]*tmp16 + tmp15;
+    const double tmp18 = p[4]*p[5]*p[3] - p[4]*tmp13 - p[8];
+    const double tmp19 = tmp11*tmp7;
+    const double tmp20 = -p[6];
+    dody[0] = p[1]*p[0] - tmp2;  /* dlagrangian_energy/dx */
+    dody[1] = tmp3;  /* dlagrangian_energy/dx' */
+    dody[2] = p[1]*p[0];  /* denergy/dx */
+    dody[3] = tmp3;  /* denergy/dx' */
+    dody[4] = tmp1;  /* dentropy/dx */
+    dody[6] = -tmp2;  /* dfree_energy/dx */
+    dodp[0] = tmp4;  /* dlagrangian_energy/dm */
+    dodp[1] = tmp5;  /* dlagrangian_energy/dg */
+    dodp[2] = tmp8;  /* dlagrangian_energy/dA */
+    dodp[3] = tmp7;  /* dlagrangian_energy/dalpha */
+    dodp[4] = tmp14;  /* dlagrangian_energy/dN0 */
+    dodp[5] = tmp17;  /* dlagrangian_energy/dR */
+    dodp[6] = tmp18;  /* dlagrangian_energy/dT0 */
+    dodp[7] = tmp19;  /* dlagrangian_energy/dV0 */
+    dodp[8] = tmp20;  /* dlagrangian_energy/dS0 */
+    dodp[9] = tmp4;  /* denergy/dm */
+    dodp[10] = tmp5;  /* denergy/dg */
+    dodp[12] = tmp7;  /* denergy/dalpha */
+    dodp[13] = tmp10;  /* denergy/dN0 */
+    dodp[14] = tmp15;  /* denergy/dR */
+    dodp[15] = p[3]*tmp0;  /* denergy/dT0 */
+    dodp[20] = tmp0*tmp6;  /* dentropy/dA */
+    dodp[22] = tmp13;  /* dentropy/dN0 */
+    dodp[23] = tmp16;  /* dentropy/dR */
+    dodp[25] = -tmp0*tmp11;  /* dentropy/dV0 */
+    dodp[26] = 1;  /* dentropy/dS0 */
+    dodp[29] = tmp8;  /* dfree_energy/dA */
+    dodp[30] = tmp7;  /* dfree_energy/dalpha */
+    dodp[31] = tmp14;  /* dfree_energy/dN0 */
+    dodp[32] = tmp17;  /* dfree_energy/dR */
+    dodp[33] = tmp18;  /* dfree_energy/dT0 */
+    dodp[34] = tmp19;  /* dfree_energy/dV0 */
+    dodp[35] = tmp20;  /* dfree_energy/dS0 */
+    }
+#ifndef piston_isothermal_helmholtz_UNCHECKED
+    if (!piston_isothermal_helmholtz_finite_(dody, piston_isothermal_helmholtz_NOUT * piston_isothermal_helmholtz_NY))
+        return piston_isothermal_helmholtz_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_isothermal_helmholtz_UNCHECKED
+    if (!piston_isothermal_helmholtz_finite_(dodp, piston_isothermal_helmholtz_NOUT * piston_isothermal_helmholtz_NP))
+        return piston_isothermal_helmholtz_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_isothermal_helmholtz_OK;
+}
+
+
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_isothermal_helmholtz_NQ x NY) and d/dp (row-major 2 * piston_isothermal_helmholtz_NQ x NP) */
+int piston_isothermal_helmholtz_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
+{
+    int k, status;
+    status = piston_isothermal_helmholtz_domain(t, y, p);
+    if (status != piston_isothermal_helmholtz_OK)
+        return status;
+    for (k = 0; k < 2 * piston_isothermal_helmholtz_NQ * piston_isothermal_helmholtz_NY; ++k)      /* the structural nonzeros only */
+        dcdy[k] = 0.0;
+    for (k = 0; k < 2 * piston_isothermal_helmholtz_NQ * piston_isothermal_helmholtz_NP; ++k)
+        dcdp[k] = 0.0;
+    {
+    const double tmp0 = (1.0/(y[0]*y[0]));
+    const double tmp1 = (1.0/(p[2]));
+    const double tmp2 = p[4]*p[5];
+    const double tmp3 = tmp1*tmp2;
+    const double tmp4 = p[6]*tmp3;
+    const double tmp5 = -tmp0*tmp4;
+    const double tmp6 = (1.0/(y[0]));
+    const double tmp7 = tmp2*tmp6;
+    const double tmp8 = tmp0*y[1];
+    const double tmp9 = (1.0/(p[2]*p[2]));
+    const double tmp10 = p[6]*tmp1;
+    const double tmp11 = tmp10*tmp6;
+    const double tmp12 = (1.0/(p[7]));
+    const double tmp18 = p[2]*tmp12*y[0];
+    const double tmp13 = log(tmp18);
+    const double tmp14 = p[6]*tmp2;
+    const double tmp15 = p[6]*p[3];
+    const double tmp16 = tmp10*tmp8;
+    const double tmp17 = tmp6*y[1];
+    dcdy[0] = 1;  /* dx/dx */
+    dcdy[2] = tmp5;  /* dP/dx */
+    dcdy[6] = p[2];  /* dV/dx */
+    dcdy[8] = tmp7;  /* dS/dx */
+    dcdy[13] = 1;  /* dx'/dx' */
+    dcdy[14] = 2*tmp4*y[1]/(y[0]*y[0]*y[0]);  /* dP'/dx */
+    dcdy[15] = tmp5;  /* dP'/dx' */
+    dcdy[19] = p[2];  /* dV'/dx' */
+    dcdy[20] = -tmp2*tmp8;  /* dS'/dx */
+    dcdy[21] = tmp7;  /* dS'/dx' */
+    dcdp[11] = -p[6]*tmp7*tmp9;  /* dP/dA */
+    dcdp[13] = p[5]*tmp11;  /* dP/dN0 */
+    dcdp[14] = p[4]*tmp11;  /* dP/dR */
+    dcdp[15] = tmp1*tmp7;  /* dP/dT0 */
+    dcdp[24] = 1;  /* dT/dT0 */
+    dcdp[29] = y[0];  /* dV/dA */
+    dcdp[38] = tmp3;  /* dS/dA */
+    dcdp[40] = p[5]*tmp13;  /* dS/dN0 */
+    dcdp[41] = p[4]*tmp13;  /* dS/dR */
+    dcdp[43] = -tmp12*tmp2;  /* dS/dV0 */
+    dcdp[44] = 1;  /* dS/dS0 */
+    dcdp[48] = tmp14;  /* dU/dalpha */
+    dcdp[49] = p[5]*tmp15;  /* dU/dN0 */
+    dcdp[50] = p[4]*tmp15;  /* dU/dR */
+    dcdp[51] = p[3]*tmp2;  /* dU/dT0 */
+    dcdp[65] = tmp14*tmp8*tmp9;  /* dP'/dA */
+    dcdp[67] = -p[5]*tmp16;  /* dP'/dN0 */
+    dcdp[68] = -p[4]*tmp16;  /* dP'/dR */
+    dcdp[69] = -tmp3*tmp8;  /* dP'/dT0 */
+    dcdp[83] = y[1];  /* dV'/dA */
+    dcdp[94] = p[5]*tmp17;  /* dS'/dN0 */
+    dcdp[95] = p[4]*tmp17;  /* dS'/dR */
+    }
+#ifndef piston_isothermal_helmholtz_UNCHECKED
+    if (!piston_isothermal_helmholtz_finite_(dcdy, 2 * piston_isothermal_helmholtz_NQ * piston_isothermal_helmholtz_NY))
+        return piston_isothermal_helmholtz_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_isothermal_helmholtz_UNCHECKED
+    if (!piston_isothermal_helmholtz_finite_(dcdp, 2 * piston_isothermal_helmholtz_NQ * piston_isothermal_helmholtz_NP))
+        return piston_isothermal_helmholtz_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_isothermal_helmholtz_OK;
+}
+
 
 int piston_isothermal_helmholtz_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {

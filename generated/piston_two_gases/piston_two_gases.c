@@ -29,6 +29,297 @@ static inline int piston_two_gases_finite_(const double *v, int n)
 }
 #endif
 
+/* ---- chunks of the large function bodies (static helpers, in call order) ---- */
+
+/* kept out of line: an inliner merging the chunks back would undo the split */
+#if defined(__GNUC__)
+#define piston_two_gases_NOINLINE_ __attribute__((noinline))
+#elif defined(_MSC_VER)
+#define piston_two_gases_NOINLINE_ __declspec(noinline)
+#else
+#define piston_two_gases_NOINLINE_
+#endif
+
+/* statements 1-133 of 266 */
+piston_two_gases_NOINLINE_
+static int piston_two_gases_coordinates_jac_part0(const double *p, const double *y, const double *z, double *w_)
+{
+    w_[0] = (1.0/(p[7]));  /* tmp0 */
+    w_[1] = (1.0/(p[6]));  /* tmp1 */
+    const double tmp2 = (1.0/(p[5]));
+    const double tmp3 = w_[1]*tmp2;
+    w_[2] = w_[0]*tmp3;  /* tmp4 */
+    w_[3] = (1.0/(y[0]));  /* tmp5 */
+    w_[4] = p[7]*p[6];  /* tmp6 */
+    w_[5] = w_[3]*w_[4];  /* tmp7 */
+    w_[6] = (1.0/(y[2]));  /* tmp8 */
+    w_[7] = p[7]*p[5];  /* tmp9 */
+    w_[8] = p[6]*w_[7];  /* tmp10 */
+    w_[9] = w_[8]*w_[6];  /* tmp11 */
+    const double tmp12 = (1.0/(y[0]*y[0]));
+    w_[10] = (1.0/(p[1]));  /* tmp13 */
+    w_[11] = w_[10]*tmp2;  /* tmp14 */
+    w_[12] = tmp12*w_[11];  /* tmp15 */
+    w_[13] = -y[2]*w_[12];  /* tmp16 */
+    w_[14] = w_[11]*w_[3];  /* tmp17 */
+    w_[15] = (1.0/(p[8]));  /* tmp18 */
+    w_[16] = w_[1]*w_[15];  /* tmp19 */
+    w_[17] = p[1]*w_[16];  /* tmp20 */
+    w_[18] = y[3]*w_[17];  /* tmp21 */
+    w_[19] = -w_[18];  /* tmp22 */
+    w_[20] = p[1]*p[2];  /* tmp23 */
+    const double tmp24 = p[1]*y[0];
+    w_[21] = w_[20] - tmp24;  /* tmp25 */
+    w_[22] = w_[16]*w_[21];  /* tmp26 */
+    w_[23] = (1.0/(p[10]));  /* tmp27 */
+    w_[24] = pow(p[9], p[5]);  /* tmp28 */
+    w_[25] = (1.0/(w_[24]));  /* tmp29 */
+    w_[26] = p[5]*w_[20];  /* tmp30 */
+    const double tmp31 = p[5]*tmp24;
+    const double tmp32 = y[3]*w_[26] - y[3]*tmp31;
+    const double tmp33 = w_[15]*tmp3*tmp32;
+    if (!(tmp33 >= 0)) return piston_two_gases_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    w_[27] = pow(tmp33, p[5]);  /* tmp34 */
+    w_[28] = w_[25]*w_[27];  /* tmp35 */
+    w_[29] = w_[23]*w_[28];  /* tmp36 */
+    w_[30] = p[1]*w_[29];  /* tmp37 */
+    w_[31] = y[3]*p[2];  /* tmp38 */
+    w_[32] = (p[1]*p[1]);  /* tmp39 */
+    w_[33] = (p[5]*p[5]);  /* tmp40 */
+    w_[34] = (1.0/(tmp32));  /* tmp41 */
+    w_[35] = w_[33]*w_[34];  /* tmp42 */
+    w_[36] = w_[32]*w_[35];  /* tmp43 */
+    w_[37] = w_[29]*w_[36];  /* tmp44 */
+    w_[38] = w_[31]*w_[37];  /* tmp45 */
+    w_[39] = -y[3]*w_[23]*w_[25]*w_[27]*w_[32]*w_[33]*w_[34]*y[0] + w_[30] + w_[38];  /* tmp46 */
+    w_[40] = -w_[39];  /* tmp47 */
+    w_[41] = w_[20]*w_[29];  /* tmp48 */
+    w_[42] = tmp24*w_[29];  /* tmp49 */
+    const double tmp50 = w_[41] - w_[42];
+    w_[43] = (1.0/(tmp50));  /* tmp51 */
+    w_[44] = p[8]*w_[43];  /* tmp52 */
+    w_[45] = p[6]*w_[44];  /* tmp53 */
+    w_[46] = w_[40]*w_[45];  /* tmp54 */
+    w_[47] = w_[26] - tmp31;  /* tmp55 */
+    w_[48] = w_[34]*w_[47];  /* tmp56 */
+    w_[49] = w_[29]*w_[48];  /* tmp57 */
+    w_[50] = w_[26]*w_[49];  /* tmp58 */
+    w_[51] = tmp31*w_[49];  /* tmp59 */
+    w_[52] = w_[50] - w_[51];  /* tmp60 */
+    w_[53] = w_[45]*w_[52];  /* tmp61 */
+    w_[54] = p[1]*p[5];  /* tmp62 */
+    w_[55] = y[3]*w_[54];  /* tmp63 */
+    w_[56] = -w_[55];  /* tmp64 */
+    w_[57] = -p[1];  /* tmp65 */
+    w_[58] = tmp12*y[1];  /* tmp66 */
+    w_[59] = z[2]*w_[17];  /* tmp67 */
+    const double tmp68 = p[8]*p[6];
+    w_[60] = tmp68/(tmp50*tmp50);  /* tmp69 */
+    w_[61] = z[2]*w_[52];  /* tmp70 */
+    w_[62] = w_[60]*w_[61];  /* tmp71 */
+    w_[63] = (p[5]*p[5]*p[5]);  /* tmp72 */
+    const double tmp73 = w_[29]*y[0];
+    w_[64] = (1.0/(tmp32*tmp32));  /* tmp74 */
+    const double tmp75 = (p[1]*p[1]*p[1])*(y[3]*y[3])*w_[64];
+    const double tmp76 = tmp73*tmp75;
+    const double tmp77 = (p[5]*p[5]*p[5]*p[5]);
+    const double tmp78 = p[2]*w_[29];
+    const double tmp79 = tmp75*tmp78;
+    w_[65] = 2*y[3]*w_[37] + w_[63]*tmp76 - w_[63]*tmp79 - tmp76*tmp77 + tmp77*tmp79;  /* tmp80 */
+    w_[66] = w_[45]*y[1];  /* tmp81 */
+    w_[67] = w_[29]*w_[54];  /* tmp82 */
+    w_[68] = y[3]*y[0];  /* tmp83 */
+    w_[69] = w_[32]*w_[68];  /* tmp84 */
+    w_[70] = w_[47]*w_[64];  /* tmp85 */
+    const double tmp86 = w_[29]*w_[70];
+    w_[71] = w_[31]*w_[32];  /* tmp87 */
+    w_[72] = w_[63]*w_[71];  /* tmp88 */
+    w_[73] = -y[3]*p[2]*w_[23]*w_[25]*w_[27]*w_[32]*w_[33]*w_[47]*w_[64] - y[3]*w_[23]*w_[25]*w_[27]*w_[32]*w_[47]*w_[63]*w_[64]*y[0] - w_[23]*w_[25]*w_[27]*w_[32]*w_[33]*w_[34]*y[0] + w_[33]*w_[69]*tmp86 + w_[36]*tmp78 + w_[48]*w_[67] + tmp86*w_[72];  /* tmp89 */
+    w_[74] = -w_[73];  /* tmp90 */
+    w_[75] = z[2]*w_[45];  /* tmp91 */
+    w_[76] = (w_[47]*w_[47])*w_[64];  /* tmp92 */
+    w_[77] = tmp31*w_[29];  /* tmp93 */
+    w_[78] = w_[26]*w_[29];  /* tmp94 */
+    w_[79] = w_[33]*w_[76];  /* tmp95 */
+    w_[80] = w_[40]*y[1];  /* tmp96 */
+    w_[81] = w_[60]*w_[80];  /* tmp97 */
+    w_[82] = z[2]*w_[54];  /* tmp98 */
+    w_[83] = y[2]*w_[0];  /* tmp99 */
+    const double tmp100 = (1.0/(w_[33]));
+    w_[84] = w_[1]*tmp100;  /* tmp101 */
+    w_[85] = (1.0/(p[6]*p[6]));  /* tmp102 */
+    w_[86] = w_[85]*tmp2;  /* tmp103 */
+    w_[87] = tmp3/(p[7]*p[7]);  /* tmp104 */
+    w_[88] = y[2]*w_[2];  /* tmp105 */
+    if (!(w_[88] >= 0)) return piston_two_gases_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    w_[89] = pow(w_[88], p[5]);  /* tmp106 */
+    w_[90] = log(p[9]);  /* tmp107 */
+    w_[91] = w_[89]*tmp24*w_[23]*w_[25];  /* tmp108 */
+    if (!(w_[91] > 0)) return piston_two_gases_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    w_[92] = log(w_[91]);  /* tmp109 */
+    w_[93] = p[6]*p[5];  /* tmp110 */
+    w_[94] = y[2]*w_[3];  /* tmp111 */
+    w_[95] = tmp2/w_[32];  /* tmp112 */
+    w_[96] = tmp100*w_[10];  /* tmp113 */
+    w_[97] = y[3]*w_[20];  /* tmp114 */
+    w_[98] = -y[3]*tmp24 + w_[97];  /* tmp115 */
+    w_[99] = w_[98]*w_[15];  /* tmp116 */
+    w_[100] = w_[1]/(p[8]*p[8]);  /* tmp117 */
+    w_[101] = p[5]*w_[31];  /* tmp118 */
+    w_[102] = p[5]*w_[68];  /* tmp119 */
+    w_[103] = w_[101] - w_[102];  /* tmp120 */
+    w_[104] = w_[103]*w_[34];  /* tmp121 */
+    w_[105] = -w_[104]*w_[77] + w_[104]*w_[78] - tmp73 + tmp78;  /* tmp122 */
+    if (!(tmp33 > 0)) return piston_two_gases_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    w_[106] = w_[35]*tmp68*(-tmp100*w_[16]*tmp32 + w_[99]*tmp3) + log(tmp33);  /* tmp123 */
+    w_[107] = -w_[90]*w_[41] + w_[90]*w_[42] + w_[106]*w_[41] - w_[106]*w_[42];  /* tmp124 */
+    if (!(tmp50 > 0)) return piston_two_gases_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    w_[108] = log(tmp50);  /* tmp125 */
+    w_[109] = w_[1]*w_[29];  /* tmp126 */
+    w_[110] = p[1]*p[5]*w_[1]*w_[23]*w_[25]*w_[27]*y[0] - w_[109]*w_[26];  /* tmp127 */
+    return piston_two_gases_OK;
+}
+
+/* statements 134-266 of 266 */
+piston_two_gases_NOINLINE_
+static int piston_two_gases_coordinates_jac_part1(const double *p, const double *y, const double *z, double *dcdp, double *dcdy, double *oz, double *w_)
+{
+    const double tmp128 = w_[15]*w_[29];
+    const double tmp129 = p[1]*p[5]*w_[15]*w_[23]*w_[25]*w_[27]*y[0] - tmp128*w_[26];
+    const double tmp130 = pow(p[9], -p[5] - 1);
+    const double tmp131 = tmp130*w_[23]*w_[27];
+    const double tmp132 = p[1]*p[5]*tmp130*w_[23]*w_[27]*y[0] - tmp131*w_[26];
+    const double tmp133 = (1.0/(p[10]*p[10]));
+    const double tmp134 = tmp133*w_[28];
+    const double tmp135 = p[1]*tmp133*w_[25]*w_[27]*y[0] - tmp134*w_[20];
+    const double tmp136 = p[2] - y[0];
+    const double tmp137 = z[1]*w_[0];
+    const double tmp138 = z[1]*w_[6];
+    const double tmp139 = w_[3]*y[1];
+    const double tmp140 = z[1]*w_[3];
+    const double tmp141 = y[2]*w_[58];
+    const double tmp142 = y[3]*y[1];
+    const double tmp143 = p[1]*tmp142;
+    const double tmp144 = w_[85]*w_[15];
+    const double tmp145 = z[2]*w_[21];
+    const double tmp146 = 2*w_[29];
+    const double tmp147 = w_[103]*w_[29]*w_[64];
+    const double tmp148 = p[5]*p[2];
+    const double tmp149 = p[5]*y[0];
+    const double tmp150 = tmp148 - tmp149;
+    const double tmp151 = tmp150*w_[34];
+    const double tmp152 = w_[103]*w_[70];
+    const double tmp153 = tmp152*w_[33];
+    const double tmp154 = w_[21]*w_[34];
+    const double tmp155 = w_[98]*w_[70];
+    const double tmp156 = tmp146*w_[32]*w_[34];
+    const double tmp157 = w_[37]*w_[68];
+    const double tmp158 = w_[98]*w_[29]*w_[33]*w_[64];
+    const double tmp159 = w_[35]*w_[47];
+    const double tmp160 = w_[109]*w_[34];
+    const double tmp161 = w_[63]*w_[69];
+    const double tmp162 = p[6]*w_[43];
+    const double tmp163 = tmp128*w_[34];
+    const double tmp164 = tmp131*w_[34];
+    const double tmp165 = tmp134*w_[36];
+    if (!(w_[88] > 0)) return piston_two_gases_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dcdy[0] = 1;  /* dx/dx */
+    dcdy[6] = w_[2];  /* dT_1/dU_1 */
+    dcdy[8] = w_[5];  /* dS_1/dx */
+    dcdy[10] = w_[9];  /* dS_1/dU_1 */
+    dcdy[14] = 1;  /* dU_1/dU_1 */
+    dcdy[16] = w_[13];  /* dP_1/dx */
+    dcdy[18] = w_[14];  /* dP_1/dU_1 */
+    dcdy[20] = p[1];  /* dV_1/dx */
+    dcdy[24] = w_[19];  /* dT_2/dx */
+    dcdy[27] = w_[22];  /* dT_2/dP_2 */
+    dcdy[28] = w_[46];  /* dS_2/dx */
+    dcdy[31] = w_[53];  /* dS_2/dP_2 */
+    dcdy[32] = w_[56];  /* dU_2/dx */
+    dcdy[35] = w_[47];  /* dU_2/dP_2 */
+    dcdy[39] = 1;  /* dP_2/dP_2 */
+    dcdy[40] = w_[57];  /* dV_2/dx */
+    dcdy[45] = 1;  /* dx'/dx' */
+    dcdy[52] = -w_[4]*w_[58];  /* dS_1'/dx */
+    dcdy[53] = w_[5];  /* dS_1'/dx' */
+    dcdy[54] = -z[1]*w_[8]/(y[2]*y[2]);  /* dS_1'/dU_1 */
+    dcdy[60] = 2*y[2]*w_[11]*y[1]/(y[0]*y[0]*y[0]) - z[1]*w_[12];  /* dP_1'/dx */
+    dcdy[61] = w_[13];  /* dP_1'/dx' */
+    dcdy[62] = -w_[12]*y[1];  /* dP_1'/dU_1 */
+    dcdy[65] = p[1];  /* dV_1'/dx' */
+    dcdy[68] = -w_[59];  /* dT_2'/dx */
+    dcdy[69] = w_[19];  /* dT_2'/dx' */
+    dcdy[71] = -w_[17]*y[1];  /* dT_2'/dP_2 */
+    dcdy[72] = -(w_[40]*w_[40])*w_[60]*y[1] - w_[40]*w_[62] + w_[65]*w_[66] + w_[74]*w_[75];  /* dS_2'/dx */
+    dcdy[73] = w_[46];  /* dS_2'/dx' */
+    dcdy[75] = -z[2]*(w_[52]*w_[52])*w_[60] - w_[52]*w_[81] + w_[66]*w_[74] + w_[75]*(w_[41]*w_[79] - w_[42]*w_[79] + w_[76]*w_[77] - w_[76]*w_[78]);  /* dS_2'/dP_2 */
+    dcdy[76] = -w_[82];  /* dU_2'/dx */
+    dcdy[77] = w_[56];  /* dU_2'/dx' */
+    dcdy[79] = -w_[54]*y[1];  /* dU_2'/dP_2 */
+    dcdy[85] = w_[57];  /* dV_2'/dx' */
+    dcdp[16] = -w_[84]*w_[83];  /* dT_1/dalpha */
+    dcdp[17] = -w_[86]*w_[83];  /* dT_1/dR */
+    dcdp[18] = -y[2]*w_[87];  /* dT_1/dN_1 */
+    dcdp[23] = w_[10]*w_[4];  /* dS_1/dA */
+    dcdp[27] = p[10]*w_[10]*w_[24]*w_[5]*(-w_[90]*w_[91] + w_[91]*(log(w_[88]) - 1))/w_[89];  /* dS_1/dalpha */
+    dcdp[28] = p[7]*w_[92] - w_[7];  /* dS_1/dR */
+    dcdp[29] = p[6]*w_[92] - w_[93];  /* dS_1/dN_1 */
+    dcdp[31] = -w_[8]/p[9];  /* dS_1/dT0 */
+    dcdp[32] = -w_[23]*w_[4];  /* dS_1/dV0 */
+    dcdp[45] = -w_[94]*w_[95];  /* dP_1/dA */
+    dcdp[49] = -w_[94]*w_[96];  /* dP_1/dalpha */
+    dcdp[56] = y[0];  /* dV_1/dA */
+    dcdp[67] = w_[16]*(w_[31] - w_[68]);  /* dT_2/dA */
+    dcdp[68] = w_[18];  /* dT_2/dl */
+    dcdp[72] = -w_[85]*w_[99];  /* dT_2/dR */
+    dcdp[74] = -w_[98]*w_[100];  /* dT_2/dN_2 */
+    dcdp[78] = w_[105]*w_[45];  /* dS_2/dA */
+    dcdp[79] = w_[39]*w_[45];  /* dS_2/dl */
+    dcdp[82] = w_[107]*w_[45];  /* dS_2/dalpha */
+    dcdp[83] = p[8]*w_[108] + w_[110]*w_[45];  /* dS_2/dR */
+    dcdp[85] = p[6]*w_[108] + tmp129*w_[45];  /* dS_2/dN_2 */
+    dcdp[86] = tmp132*w_[45];  /* dS_2/dT0 */
+    dcdp[87] = tmp135*w_[45];  /* dS_2/dV0 */
+    dcdp[89] = w_[103];  /* dU_2/dA */
+    dcdp[90] = w_[55];  /* dU_2/dl */
+    dcdp[93] = w_[98];  /* dU_2/dalpha */
+    dcdp[111] = tmp136;  /* dV_2/dA */
+    dcdp[112] = p[1];  /* dV_2/dl */
+    dcdp[137] = -w_[84]*tmp137;  /* dT_1'/dalpha */
+    dcdp[138] = -w_[86]*tmp137;  /* dT_1'/dR */
+    dcdp[139] = -z[1]*w_[87];  /* dT_1'/dN_1 */
+    dcdp[148] = tmp138*w_[4];  /* dS_1'/dalpha */
+    dcdp[149] = p[7]*tmp139 + tmp138*w_[7];  /* dS_1'/dR */
+    dcdp[150] = p[6]*tmp139 + w_[93]*tmp138;  /* dS_1'/dN_1 */
+    dcdp[166] = -w_[95]*tmp140 + w_[95]*tmp141;  /* dP_1'/dA */
+    dcdp[170] = -w_[96]*tmp140 + w_[96]*tmp141;  /* dP_1'/dalpha */
+    dcdp[177] = y[1];  /* dV_1'/dA */
+    dcdp[188] = z[2]*w_[1]*tmp136*w_[15] - tmp142*w_[16];  /* dT_2'/dA */
+    dcdp[189] = w_[59];  /* dT_2'/dl */
+    dcdp[193] = tmp143*tmp144 - tmp144*tmp145;  /* dT_2'/dR */
+    dcdp[195] = w_[100]*tmp143 - w_[100]*tmp145;  /* dT_2'/dN_2 */
+    dcdp[199] = -w_[105]*w_[62] - w_[105]*w_[81] + w_[66]*(2*p[1]*y[3]*w_[23]*w_[25]*w_[27]*w_[33]*w_[34]*y[0] + y[3]*p[2]*w_[103]*w_[23]*w_[25]*w_[27]*w_[32]*w_[33]*w_[64] + y[3]*w_[103]*w_[23]*w_[25]*w_[27]*w_[32]*w_[63]*w_[64]*y[0] - w_[97]*tmp146*w_[35] - w_[104]*w_[67] - tmp147*w_[33]*w_[69] - tmp147*w_[72] - w_[29]) + w_[75]*(tmp148*w_[49] - tmp149*w_[49] - tmp151*w_[77] + tmp151*w_[78] + tmp152*w_[77] - tmp152*w_[78] + tmp153*w_[41] - tmp153*w_[42]);  /* dS_2'/dA */
+    dcdp[200] = -w_[39]*w_[62] - w_[39]*w_[81] - w_[65]*w_[66] + w_[73]*w_[75];  /* dS_2'/dl */
+    dcdp[203] = -w_[107]*w_[62] - w_[107]*w_[81] + w_[66]*(-w_[90]*tmp157 + w_[90]*w_[30] + w_[90]*w_[38] - w_[101]*tmp156 + w_[102]*tmp156 + w_[106]*tmp157 - w_[106]*w_[30] - w_[106]*w_[38] - tmp158*w_[69] + tmp158*w_[71]) + w_[75]*(-w_[90]*w_[50] + w_[90]*w_[51] + w_[106]*w_[50] - w_[106]*w_[51] - tmp154*w_[77] + tmp154*w_[78] + tmp155*w_[77] - tmp155*w_[78] + w_[41]*w_[48] - w_[42]*w_[48]);  /* dS_2'/dalpha */
+    dcdp[204] = -w_[110]*w_[62] - w_[110]*w_[81] + w_[44]*w_[61] + w_[44]*w_[80] + w_[66]*(w_[1]*w_[67] - tmp160*tmp161 + tmp160*w_[72]) + w_[75]*(p[1]*w_[1]*w_[23]*w_[25]*w_[27]*w_[33]*w_[34]*w_[47]*y[0] - w_[1]*tmp159*w_[41]);  /* dS_2'/dR */
+    dcdp[206] = -tmp129*w_[62] - tmp129*w_[81] + tmp162*w_[61] + tmp162*w_[80] + w_[66]*(-tmp161*tmp163 + tmp163*w_[72] + w_[15]*w_[67]) + w_[75]*(p[1]*w_[15]*w_[23]*w_[25]*w_[27]*w_[33]*w_[34]*w_[47]*y[0] - tmp159*w_[15]*w_[41]);  /* dS_2'/dN_2 */
+    dcdp[207] = -tmp132*w_[62] - tmp132*w_[81] + w_[66]*(tmp131*w_[54] - tmp161*tmp164 + tmp164*w_[72]) + w_[75]*(p[1]*tmp130*w_[23]*w_[27]*w_[33]*w_[34]*w_[47]*y[0] - tmp131*tmp159*w_[20]);  /* dS_2'/dT0 */
+    dcdp[208] = p[8]*z[2]*p[6]*w_[43]*(p[1]*p[5]*tmp133*w_[25]*w_[27]*w_[34]*w_[47]*y[0] - tmp134*w_[26]*w_[48]) + p[8]*p[6]*w_[43]*y[1]*(p[1]*tmp134 + tmp165*w_[31] - tmp165*w_[68]) - tmp135*w_[62] - tmp135*w_[81];  /* dS_2'/dV0 */
+    dcdp[210] = z[2]*tmp150 - p[5]*tmp142;  /* dU_2'/dA */
+    dcdp[211] = w_[82];  /* dU_2'/dl */
+    dcdp[214] = z[2]*w_[21] - tmp143;  /* dU_2'/dalpha */
+    dcdp[232] = -y[1];  /* dV_2'/dA */
+    oz[0] = w_[2];  /* dT_1'/dU_1' */
+    oz[1] = w_[9];  /* dS_1'/dU_1' */
+    oz[2] = 1;  /* dU_1'/dU_1' */
+    oz[3] = w_[14];  /* dP_1'/dU_1' */
+    oz[4] = w_[22];  /* dT_2'/dP_2' */
+    oz[5] = w_[53];  /* dS_2'/dP_2' */
+    oz[6] = w_[47];  /* dU_2'/dP_2' */
+    oz[7] = 1;  /* dP_2'/dP_2' */
+    return piston_two_gases_OK;
+}
+
 /* coordinates and parameters inside their declared domains */
 static inline int piston_two_gases_domain(double t, const double *y, const double *p)
 {
@@ -414,6 +705,338 @@ int piston_two_gases_jac_p(double t, const double *y, const double *p, double *d
         dfdp[piston_two_gases_JACP_DEST_[k]] = dzp[piston_two_gases_JACP_SRC_[k]];
     return piston_two_gases_OK;
 }
+
+/* per nonzero of jac_p_sparse (CSC order): its place in dzp */
+static const int piston_two_gases_JACP_CSC_SRC_[21] = { 0, 12, 1, 4, 13, 5, 14, 2, 6, 15, 7, 16, 3, 8, 17, 9,
+ 18, 10, 19, 11, 20 };
+
+/* the nonzeros of df/dp in the order of piston_two_gases_JAC_P_CSC_COLPTR / _ROWIND */
+int piston_two_gases_jac_p_sparse(double t, const double *y, const double *p, double *values)
+{
+    double z[3];
+    double a[piston_two_gases_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    double dzp[piston_two_gases_NDZP_];
+    int k, status;
+    status = piston_two_gases_domain(t, y, p);
+    if (status != piston_two_gases_OK)
+        return status;
+    status = piston_two_gases_highest(t, y, p, z, a, lu, piv);
+    if (status != piston_two_gases_OK)
+        return status;
+    status = piston_two_gases_dz_dp(t, y, p, z, a, lu, piv, dzp);
+    if (status != piston_two_gases_OK)
+        return status;
+    for (k = 0; k < piston_two_gases_JAC_P_NNZ; ++k)
+        values[k] = dzp[piston_two_gases_JACP_CSC_SRC_[k]];
+    return piston_two_gases_OK;
+}
+
+/* (row * NY + column of dody, entry of oz, place in dz) of each product with dz/dy */
+static const int piston_two_gases_OUTJ_DY_[24] = { 12, 0, 4, 13, 0, 5, 14, 0, 6, 15, 0, 7, 12, 1, 8, 13,
+ 1, 9, 14, 1, 10, 15, 1, 11 };
+/* (row * NP + column of dodp, entry of oz, place in dzp) of each product with dz/dp */
+static const int piston_two_gases_OUTJ_DP_[51] = { 34, 0, 4, 35, 0, 5, 36, 0, 6, 37, 0, 7, 38, 0, 8, 39,
+ 0, 9, 40, 0, 10, 41, 0, 11, 33, 1, 12, 34, 1, 13, 35, 1,
+ 14, 36, 1, 15, 37, 1, 16, 38, 1, 17, 39, 1, 18, 40, 1, 19,
+ 41, 1, 20 };
+
+/* d out/dy and d out/dp: d/dy (row-major piston_two_gases_NOUT x NY) and d/dp (row-major piston_two_gases_NOUT x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from the factors of A z = b, as in piston_two_gases_jac and piston_two_gases_jac_p */
+int piston_two_gases_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
+{
+    double z[3];
+    double a[piston_two_gases_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    double dz[piston_two_gases_NDZ_], dzp[piston_two_gases_NDZP_], oz[2];
+    int k, status;
+    status = piston_two_gases_domain(t, y, p);
+    if (status != piston_two_gases_OK)
+        return status;
+    status = piston_two_gases_highest(t, y, p, z, a, lu, piv);
+    if (status != piston_two_gases_OK)
+        return status;
+    status = piston_two_gases_dz_dy(t, y, p, z, a, lu, piv, dz);
+    if (status != piston_two_gases_OK)
+        return status;
+    status = piston_two_gases_dz_dp(t, y, p, z, a, lu, piv, dzp);
+    if (status != piston_two_gases_OK)
+        return status;
+    for (k = 0; k < piston_two_gases_NOUT * piston_two_gases_NY; ++k)      /* the structural nonzeros only */
+        dody[k] = 0.0;
+    for (k = 0; k < piston_two_gases_NOUT * piston_two_gases_NP; ++k)
+        dodp[k] = 0.0;
+    {
+    const double tmp0 = p[1]*y[3];
+    const double tmp1 = p[5]*tmp0;
+    const double tmp2 = -tmp1;
+    const double tmp3 = p[0]*y[1];
+    const double tmp4 = p[5]*p[2];
+    const double tmp5 = p[1]*tmp4;
+    const double tmp6 = p[5]*y[0];
+    const double tmp7 = p[1]*tmp6;
+    const double tmp8 = tmp5 - tmp7;
+    const double tmp9 = (1.0/(y[0]));
+    const double tmp10 = p[7]*p[6];
+    const double tmp11 = tmp10*tmp9;
+    const double tmp12 = (1.0/(p[10]));
+    const double tmp13 = pow(p[9], p[5]);
+    const double tmp14 = (1.0/(tmp13));
+    const double tmp15 = tmp0*tmp4 - tmp0*tmp6;
+    const double tmp16 = (1.0/(p[8]));
+    const double tmp17 = (1.0/(p[6]));
+    const double tmp18 = tmp17/p[5];
+    const double tmp19 = tmp16*tmp18;
+    const double tmp20 = tmp15*tmp19;
+    if (!(tmp20 >= 0)) return piston_two_gases_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp21 = pow(tmp20, p[5]);
+    const double tmp22 = tmp14*tmp21;
+    const double tmp23 = tmp12*tmp22;
+    const double tmp24 = p[1]*tmp23;
+    const double tmp25 = p[2]*tmp23;
+    const double tmp26 = (p[1]*p[1]);
+    const double tmp27 = (p[5]*p[5]);
+    const double tmp28 = (1.0/(tmp15));
+    const double tmp29 = tmp27*tmp28;
+    const double tmp30 = tmp26*tmp29;
+    const double tmp31 = tmp25*tmp30;
+    const double tmp32 = y[3]*tmp31;
+    const double tmp33 = -y[3]*tmp12*tmp14*tmp21*tmp26*tmp27*tmp28*y[0] + tmp24 + tmp32;
+    const double tmp34 = -tmp33;
+    const double tmp35 = p[1]*p[2];
+    const double tmp36 = tmp23*tmp35;
+    const double tmp37 = p[1]*y[0];
+    const double tmp38 = tmp23*tmp37;
+    const double tmp39 = tmp36 - tmp38;
+    const double tmp40 = (1.0/(tmp39));
+    const double tmp41 = p[8]*tmp40;
+    const double tmp42 = p[6]*tmp41;
+    const double tmp43 = tmp11 + tmp34*tmp42;
+    const double tmp44 = (1.0/(y[2]));
+    const double tmp45 = p[7]*p[5];
+    const double tmp46 = p[6]*tmp45;
+    const double tmp47 = tmp44*tmp46;
+    const double tmp48 = tmp28*tmp8;
+    const double tmp49 = tmp23*tmp48;
+    const double tmp50 = tmp49*tmp5;
+    const double tmp51 = tmp49*tmp7;
+    const double tmp52 = tmp50 - tmp51;
+    const double tmp53 = tmp42*tmp52;
+    const double tmp54 = p[8]*p[6];
+    const double tmp55 = tmp54/(tmp39*tmp39);
+    const double tmp56 = z[2]*tmp52;
+    const double tmp57 = tmp55*tmp56;
+    const double tmp58 = y[3]*tmp30;
+    const double tmp59 = 2*tmp23;
+    const double tmp60 = (p[5]*p[5]*p[5]);
+    const double tmp61 = (p[1]*p[1]*p[1])*(y[3]*y[3]);
+    const double tmp62 = (1.0/(tmp15*tmp15));
+    const double tmp63 = tmp23*y[0];
+    const double tmp64 = tmp62*tmp63;
+    const double tmp65 = tmp61*tmp64;
+    const double tmp66 = (p[5]*p[5]*p[5]*p[5]);
+    const double tmp67 = tmp25*tmp62;
+    const double tmp68 = tmp61*tmp67;
+    const double tmp69 = tmp58*tmp59 + tmp60*tmp65 - tmp60*tmp68 - tmp65*tmp66 + tmp66*tmp68;
+    const double tmp70 = p[5]*tmp24;
+    const double tmp71 = y[3]*tmp26;
+    const double tmp72 = tmp27*tmp71;
+    const double tmp73 = tmp60*tmp71;
+    const double tmp74 = -y[3]*p[2]*tmp12*tmp14*tmp21*tmp26*tmp27*tmp62*tmp8 - y[3]*tmp12*tmp14*tmp21*tmp26*tmp60*tmp62*tmp8*y[0] - tmp12*tmp14*tmp21*tmp26*tmp27*tmp28*y[0] + tmp31 + tmp48*tmp70 + tmp64*tmp72*tmp8 + tmp67*tmp73*tmp8;
+    const double tmp75 = -tmp74;
+    const double tmp76 = tmp62*(tmp8*tmp8);
+    const double tmp77 = tmp23*tmp7;
+    const double tmp78 = tmp23*tmp5;
+    const double tmp79 = tmp27*tmp76;
+    const double tmp80 = z[2]*tmp42;
+    const double tmp81 = tmp34*y[1];
+    const double tmp82 = tmp55*tmp81;
+    const double tmp83 = tmp42*y[1];
+    const double tmp84 = (1.0/2.0)*(y[1]*y[1]);
+    const double tmp85 = y[3]*tmp4;
+    const double tmp86 = y[3]*tmp6;
+    const double tmp87 = tmp85 - tmp86;
+    const double tmp88 = y[3]*tmp35;
+    const double tmp89 = -y[3]*tmp37 + tmp88;
+    const double tmp90 = (1.0/(p[1]));
+    const double tmp91 = tmp28*tmp87;
+    const double tmp92 = tmp25 - tmp63 - tmp77*tmp91 + tmp78*tmp91;
+    const double tmp93 = y[2]*tmp18/p[7];
+    if (!(tmp93 >= 0)) return piston_two_gases_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp94 = pow(tmp93, p[5]);
+    const double tmp95 = log(p[9]);
+    const double tmp96 = tmp12*tmp14*tmp37*tmp94;
+    if (!(tmp20 > 0)) return piston_two_gases_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp97 = tmp29*tmp54*(-tmp15*tmp16*tmp17/tmp27 + tmp19*tmp89) + log(tmp20);
+    const double tmp98 = -tmp36*tmp95 + tmp36*tmp97 + tmp38*tmp95 - tmp38*tmp97;
+    if (!(tmp96 > 0)) return piston_two_gases_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp99 = log(tmp96);
+    if (!(tmp39 > 0)) return piston_two_gases_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp100 = log(tmp39);
+    const double tmp101 = p[1]*p[5]*tmp12*tmp14*tmp17*tmp21*y[0] - tmp17*tmp23*tmp5;
+    const double tmp102 = p[6]*p[5];
+    const double tmp103 = p[1]*p[5]*tmp12*tmp14*tmp16*tmp21*y[0] - tmp16*tmp23*tmp5;
+    const double tmp104 = pow(p[9], -p[5] - 1);
+    const double tmp105 = tmp104*tmp12*tmp21;
+    const double tmp106 = p[1]*p[5]*tmp104*tmp12*tmp21*y[0] - tmp105*tmp5;
+    const double tmp107 = (1.0/(p[10]*p[10]));
+    const double tmp108 = tmp107*tmp22;
+    const double tmp109 = p[1]*tmp107*tmp14*tmp21*y[0] - tmp108*tmp35;
+    const double tmp110 = tmp28*(tmp4 - tmp6);
+    const double tmp111 = tmp62*tmp8;
+    const double tmp112 = tmp111*tmp87;
+    const double tmp113 = tmp112*tmp27;
+    const double tmp114 = z[1]*tmp44;
+    const double tmp115 = tmp28*(tmp35 - tmp37);
+    const double tmp116 = tmp111*tmp89;
+    const double tmp117 = tmp26*tmp28*tmp59;
+    const double tmp118 = y[3]*tmp30*tmp63;
+    const double tmp119 = tmp72*tmp89;
+    const double tmp120 = tmp9*y[1];
+    const double tmp121 = tmp29*tmp8;
+    const double tmp122 = tmp28*tmp73;
+    const double tmp123 = tmp122*tmp17;
+    const double tmp124 = p[6]*tmp40;
+    const double tmp125 = tmp122*tmp16;
+    const double tmp126 = tmp105*tmp122;
+    const double tmp127 = tmp108*tmp58;
+    if (!(tmp93 > 0)) return piston_two_gases_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dody[0] = tmp2;  /* dlagrangian_energy/dx */
+    dody[1] = tmp3;  /* dlagrangian_energy/dx' */
+    dody[2] = 1;  /* dlagrangian_energy/dU_1 */
+    dody[3] = tmp8;  /* dlagrangian_energy/dP_2 */
+    dody[4] = tmp2;  /* denergy/dx */
+    dody[5] = tmp3;  /* denergy/dx' */
+    dody[6] = 1;  /* denergy/dU_1 */
+    dody[7] = tmp8;  /* denergy/dP_2 */
+    dody[8] = tmp43;  /* dentropy/dx */
+    dody[10] = tmp47;  /* dentropy/dU_1 */
+    dody[11] = tmp53;  /* dentropy/dP_2 */
+    dody[12] = p[8]*z[2]*p[6]*tmp40*tmp75 + p[8]*p[6]*tmp40*tmp69*y[1] - tmp10*y[1]/(y[0]*y[0]) - (tmp34*tmp34)*tmp55*y[1] - tmp34*tmp57;  /* dentropy_production/dx */
+    dody[13] = tmp43;  /* dentropy_production/dx' */
+    dody[14] = -z[1]*tmp46/(y[2]*y[2]);  /* dentropy_production/dU_1 */
+    dody[15] = -z[2]*(tmp52*tmp52)*tmp55 - tmp52*tmp82 + tmp75*tmp83 + tmp80*(tmp36*tmp79 - tmp38*tmp79 + tmp76*tmp77 - tmp76*tmp78);  /* dentropy_production/dP_2 */
+    dodp[0] = tmp84;  /* dlagrangian_energy/dm */
+    dodp[1] = tmp87;  /* dlagrangian_energy/dA */
+    dodp[2] = tmp1;  /* dlagrangian_energy/dl */
+    dodp[5] = tmp89;  /* dlagrangian_energy/dalpha */
+    dodp[11] = tmp84;  /* denergy/dm */
+    dodp[12] = tmp87;  /* denergy/dA */
+    dodp[13] = tmp1;  /* denergy/dl */
+    dodp[16] = tmp89;  /* denergy/dalpha */
+    dodp[23] = tmp10*tmp90 + tmp42*tmp92;  /* dentropy/dA */
+    dodp[24] = tmp33*tmp42;  /* dentropy/dl */
+    dodp[27] = p[10]*tmp11*tmp13*tmp90*(-tmp95*tmp96 + tmp96*(log(tmp93) - 1))/tmp94 + tmp42*tmp98;  /* dentropy/dalpha */
+    dodp[28] = p[7]*tmp99 + p[8]*tmp100 + tmp101*tmp42 - tmp45;  /* dentropy/dR */
+    dodp[29] = p[6]*tmp99 - tmp102;  /* dentropy/dN_1 */
+    dodp[30] = p[6]*tmp100 + tmp103*tmp42;  /* dentropy/dN_2 */
+    dodp[31] = p[8]*p[6]*tmp106*tmp40 - tmp46/p[9];  /* dentropy/dT0 */
+    dodp[32] = p[8]*p[6]*tmp109*tmp40 - tmp10*tmp12;  /* dentropy/dV0 */
+    dodp[34] = -tmp57*tmp92 + tmp80*(-tmp110*tmp77 + tmp110*tmp78 + tmp112*tmp77 - tmp112*tmp78 + tmp113*tmp36 - tmp113*tmp38 + tmp4*tmp49 - tmp49*tmp6) - tmp82*tmp92 + tmp83*(2*p[1]*y[3]*tmp12*tmp14*tmp21*tmp27*tmp28*y[0] + y[3]*p[2]*tmp12*tmp14*tmp21*tmp26*tmp27*tmp62*tmp87 + y[3]*tmp12*tmp14*tmp21*tmp26*tmp60*tmp62*tmp87*y[0] - tmp23 - tmp29*tmp59*tmp88 - tmp64*tmp72*tmp87 - tmp67*tmp73*tmp87 - tmp70*tmp91);  /* dentropy_production/dA */
+    dodp[35] = -tmp33*tmp57 - tmp33*tmp82 - tmp69*tmp83 + tmp74*tmp80;  /* dentropy_production/dl */
+    dodp[38] = tmp10*tmp114 - tmp57*tmp98 + tmp80*(-tmp115*tmp77 + tmp115*tmp78 + tmp116*tmp77 - tmp116*tmp78 + tmp36*tmp48 - tmp38*tmp48 - tmp50*tmp95 + tmp50*tmp97 + tmp51*tmp95 - tmp51*tmp97) - tmp82*tmp98 + tmp83*(-tmp117*tmp85 + tmp117*tmp86 - tmp118*tmp95 + tmp118*tmp97 - tmp119*tmp64 + tmp119*tmp67 + tmp24*tmp95 - tmp24*tmp97 + tmp32*tmp95 - tmp32*tmp97);  /* dentropy_production/dalpha */
+    dodp[39] = p[7]*tmp120 - tmp101*tmp57 - tmp101*tmp82 + tmp114*tmp45 + tmp41*tmp56 + tmp41*tmp81 + tmp80*(p[1]*tmp12*tmp14*tmp17*tmp21*tmp27*tmp28*tmp8*y[0] - tmp121*tmp17*tmp36) + tmp83*(tmp123*tmp25 - tmp123*tmp63 + tmp17*tmp70);  /* dentropy_production/dR */
+    dodp[40] = p[6]*tmp120 + tmp102*tmp114;  /* dentropy_production/dN_1 */
+    dodp[41] = -tmp103*tmp57 - tmp103*tmp82 + tmp124*tmp56 + tmp124*tmp81 + tmp80*(p[1]*tmp12*tmp14*tmp16*tmp21*tmp27*tmp28*tmp8*y[0] - tmp121*tmp16*tmp36) + tmp83*(tmp125*tmp25 - tmp125*tmp63 + tmp16*tmp70);  /* dentropy_production/dN_2 */
+    dodp[42] = -tmp106*tmp57 - tmp106*tmp82 + tmp80*(p[1]*tmp104*tmp12*tmp21*tmp27*tmp28*tmp8*y[0] - tmp105*tmp121*tmp35) + tmp83*(p[1]*p[5]*tmp105 + p[2]*tmp126 - tmp126*y[0]);  /* dentropy_production/dT0 */
+    dodp[43] = p[8]*z[2]*p[6]*tmp40*(p[1]*p[5]*tmp107*tmp14*tmp21*tmp28*tmp8*y[0] - tmp108*tmp48*tmp5) + p[8]*p[6]*tmp40*y[1]*(p[1]*tmp108 + p[2]*tmp127 - tmp127*y[0]) - tmp109*tmp57 - tmp109*tmp82;  /* dentropy_production/dV0 */
+    oz[0] = tmp47;  /* dentropy_production/dU_1' */
+    oz[1] = tmp53;  /* dentropy_production/dP_2' */
+    }
+    for (k = 0; k < 24; k += 3)
+        dody[piston_two_gases_OUTJ_DY_[k]] += oz[piston_two_gases_OUTJ_DY_[k + 1]] * dz[piston_two_gases_OUTJ_DY_[k + 2]];
+    for (k = 0; k < 51; k += 3)
+        dodp[piston_two_gases_OUTJ_DP_[k]] += oz[piston_two_gases_OUTJ_DP_[k + 1]] * dzp[piston_two_gases_OUTJ_DP_[k + 2]];
+#ifndef piston_two_gases_UNCHECKED
+    if (!piston_two_gases_finite_(dody, piston_two_gases_NOUT * piston_two_gases_NY))
+        return piston_two_gases_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_two_gases_UNCHECKED
+    if (!piston_two_gases_finite_(dodp, piston_two_gases_NOUT * piston_two_gases_NP))
+        return piston_two_gases_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_two_gases_OK;
+}
+
+/* (row * NY + column of dcdy, entry of oz, place in dz) of each product with dz/dy */
+static const int piston_two_gases_COORDJ_DY_[96] = { 48, 0, 4, 49, 0, 5, 50, 0, 6, 51, 0, 7, 52, 1, 4, 53,
+ 1, 5, 54, 1, 6, 55, 1, 7, 56, 2, 4, 57, 2, 5, 58, 2,
+ 6, 59, 2, 7, 60, 3, 4, 61, 3, 5, 62, 3, 6, 63, 3, 7,
+ 68, 4, 8, 69, 4, 9, 70, 4, 10, 71, 4, 11, 72, 5, 8, 73,
+ 5, 9, 74, 5, 10, 75, 5, 11, 76, 6, 8, 77, 6, 9, 78, 6,
+ 10, 79, 6, 11, 80, 7, 8, 81, 7, 9, 82, 7, 10, 83, 7, 11 };
+/* (row * NP + column of dcdp, entry of oz, place in dzp) of each product with dz/dp */
+static const int piston_two_gases_COORDJ_DP_[204] = { 133, 0, 4, 134, 0, 5, 135, 0, 6, 136, 0, 7, 137, 0, 8, 138,
+ 0, 9, 139, 0, 10, 140, 0, 11, 144, 1, 4, 145, 1, 5, 146, 1,
+ 6, 147, 1, 7, 148, 1, 8, 149, 1, 9, 150, 1, 10, 151, 1, 11,
+ 155, 2, 4, 156, 2, 5, 157, 2, 6, 158, 2, 7, 159, 2, 8, 160,
+ 2, 9, 161, 2, 10, 162, 2, 11, 166, 3, 4, 167, 3, 5, 168, 3,
+ 6, 169, 3, 7, 170, 3, 8, 171, 3, 9, 172, 3, 10, 173, 3, 11,
+ 187, 4, 12, 188, 4, 13, 189, 4, 14, 190, 4, 15, 191, 4, 16, 192,
+ 4, 17, 193, 4, 18, 194, 4, 19, 195, 4, 20, 198, 5, 12, 199, 5,
+ 13, 200, 5, 14, 201, 5, 15, 202, 5, 16, 203, 5, 17, 204, 5, 18,
+ 205, 5, 19, 206, 5, 20, 209, 6, 12, 210, 6, 13, 211, 6, 14, 212,
+ 6, 15, 213, 6, 16, 214, 6, 17, 215, 6, 18, 216, 6, 19, 217, 6,
+ 20, 220, 7, 12, 221, 7, 13, 222, 7, 14, 223, 7, 15, 224, 7, 16,
+ 225, 7, 17, 226, 7, 18, 227, 7, 19, 228, 7, 20 };
+
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_two_gases_NQ x NY) and d/dp (row-major 2 * piston_two_gases_NQ x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from the factors of A z = b, as in piston_two_gases_jac and piston_two_gases_jac_p */
+int piston_two_gases_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
+{
+    double z[3];
+    double a[piston_two_gases_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    double dz[piston_two_gases_NDZ_], dzp[piston_two_gases_NDZP_], oz[8];
+    int k, status;
+    status = piston_two_gases_domain(t, y, p);
+    if (status != piston_two_gases_OK)
+        return status;
+    status = piston_two_gases_highest(t, y, p, z, a, lu, piv);
+    if (status != piston_two_gases_OK)
+        return status;
+    status = piston_two_gases_dz_dy(t, y, p, z, a, lu, piv, dz);
+    if (status != piston_two_gases_OK)
+        return status;
+    status = piston_two_gases_dz_dp(t, y, p, z, a, lu, piv, dzp);
+    if (status != piston_two_gases_OK)
+        return status;
+    for (k = 0; k < 2 * piston_two_gases_NQ * piston_two_gases_NY; ++k)      /* the structural nonzeros only */
+        dcdy[k] = 0.0;
+    for (k = 0; k < 2 * piston_two_gases_NQ * piston_two_gases_NP; ++k)
+        dcdp[k] = 0.0;
+    {
+    double w_[111];  /* temporaries shared by the chunks */
+    { const int s_ = piston_two_gases_coordinates_jac_part0(p, y, z, w_); if (s_ != piston_two_gases_OK) return s_; }
+    { const int s_ = piston_two_gases_coordinates_jac_part1(p, y, z, dcdp, dcdy, oz, w_); if (s_ != piston_two_gases_OK) return s_; }
+    }
+    for (k = 0; k < 96; k += 3)
+        dcdy[piston_two_gases_COORDJ_DY_[k]] += oz[piston_two_gases_COORDJ_DY_[k + 1]] * dz[piston_two_gases_COORDJ_DY_[k + 2]];
+    for (k = 0; k < 204; k += 3)
+        dcdp[piston_two_gases_COORDJ_DP_[k]] += oz[piston_two_gases_COORDJ_DP_[k + 1]] * dzp[piston_two_gases_COORDJ_DP_[k + 2]];
+#ifndef piston_two_gases_UNCHECKED
+    if (!piston_two_gases_finite_(dcdy, 2 * piston_two_gases_NQ * piston_two_gases_NY))
+        return piston_two_gases_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_two_gases_UNCHECKED
+    if (!piston_two_gases_finite_(dcdp, 2 * piston_two_gases_NQ * piston_two_gases_NP))
+        return piston_two_gases_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_two_gases_OK;
+}
+
 
 int piston_two_gases_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {

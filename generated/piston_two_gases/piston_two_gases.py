@@ -44,6 +44,12 @@ JAC_CSC_INDPTR = numpy.array([0, 3, 7, 10, 13], dtype=numpy.int64)
 JAC_CSC_INDICES = numpy.array([1, 2, 3, 0, 1, 2, 3, 1, 2, 3, 1, 2, 3], dtype=numpy.int64)
 _JAC_COLUMNS = numpy.repeat(numpy.arange(NY), numpy.diff(JAC_CSC_INDPTR))
 
+# structural nonzeros of df/dp, compressed sparse column (as jac_p_sparse returns them)
+JAC_P_NNZ = 21
+JAC_P_CSC_INDPTR = numpy.array([0, 2, 5, 7, 10, 12, 15, 17, 19, 21, 21, 21], dtype=numpy.int64)
+JAC_P_CSC_INDICES = numpy.array([1, 3, 1, 2, 3, 2, 3, 1, 2, 3, 2, 3, 1, 2, 3, 2, 3, 2, 3, 2, 3], dtype=numpy.int64)
+_JAC_P_COLUMNS = numpy.repeat(numpy.arange(NP), numpy.diff(JAC_P_CSC_INDPTR))
+
 PARAMETER_DEFAULTS = numpy.array([1.0, 1.0, 2.0, 0.5, 0.1, 1.5, 1.0, 1.0, 1.0, 1.0, 1.0], dtype=float)
 INITIAL_STATE = numpy.array([0.5, 0.0, 3.0, 0.6666666666666666], dtype=float)
 
@@ -172,7 +178,8 @@ def _rhs(t, y, p, status):
     return out
 
 
-def _jac(t, y, p, status):
+def _dz_dy(t, y, p, status):
+    """dz/dy (NZ, NY, N) = A^{-1} (db/dy - (dA/dy) z)."""
     n = status.shape[0]
     z, A = _highest(t, y, p, status)
     R = numpy.zeros((NZ, NY, n))          # structural nonzeros only
@@ -197,8 +204,12 @@ def _jac(t, y, p, status):
     R[0, 3] = -tmp8  # R[0,3]
     R[1, 3] = tmp0*y[1]  # R[1,3]
     R[2, 3] = p[2]*tmp8*tmp9 - tmp0*tmp9*y[0]**2  # R[2,3]
-    X = _solve(A, R.transpose(2, 0, 1), status).transpose(1, 2, 0)
-    J = numpy.zeros((NY, NY, n))
+    return _solve(A, R.transpose(2, 0, 1), status).transpose(1, 2, 0)
+
+
+def _jac(t, y, p, status):
+    X = _dz_dy(t, y, p, status)
+    J = numpy.zeros((NY, NY, status.shape[0]))
     J[0, 1] = 1.0
     J[1] = X[0]
     J[2] = X[1]
@@ -209,6 +220,17 @@ def _jac(t, y, p, status):
 def _jac_p(t, y, p, status):
     """df/dp (NY, NP, N): zero in the chain rows, dz/dp = A^{-1} (db/dp - (dA/dp) z)
     in the rows of the highest derivatives."""
+    n = status.shape[0]
+    X = _dz_dp(t, y, p, status)
+    out = numpy.zeros((NY, NP, n))
+    out[1] = X[0]
+    out[2] = X[1]
+    out[3] = X[2]
+    return out
+
+
+def _dz_dp(t, y, p, status):
+    """dz/dp (NZ, NP, N) = A^{-1} (db/dp - (dA/dp) z)."""
     n = status.shape[0]
     z, A = _highest(t, y, p, status)
     Rp = numpy.zeros((NZ, NP, n))         # structural nonzeros only
@@ -252,12 +274,474 @@ def _jac_p(t, y, p, status):
     Rp[2, 6] = p[7]*p[8]*p[5]*p[3]*tmp13*y[0] - tmp0*tmp14*tmp20 - tmp14*tmp21  # Rp[2,R]
     Rp[2, 7] = 2*p[1]*y[3]*p[5]*p[4]*p[2]*y[0] + p[8]*p[6]*p[5]*p[3]*tmp13*y[0] - p[8]*tmp20*tmp23 - p[8]*tmp22 - 2*p[4]*tmp19  # Rp[2,N_1]
     Rp[2, 8] = p[7]*p[6]*p[5]*p[3]*tmp13*y[0] - p[7]*tmp22 - z[1]*tmp23*tmp8 - p[4]*tmp18  # Rp[2,N_2]
-    X = _solve(A, Rp.transpose(2, 0, 1), status).transpose(1, 2, 0)
-    out = numpy.zeros((NY, NP, n))
-    out[1] = X[0]
-    out[2] = X[1]
-    out[3] = X[2]
-    return out
+    return _solve(A, Rp.transpose(2, 0, 1), status).transpose(1, 2, 0)
+
+
+def _outputs_jac(t, y, p, status):
+    """d out/dy and d out/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    z, A = _highest(t, y, p, status)
+    out = numpy.zeros((NOUT, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[1]*y[3]
+    tmp1 = p[5]*tmp0
+    tmp2 = -tmp1
+    tmp3 = p[0]*y[1]
+    tmp4 = p[5]*p[2]
+    tmp5 = p[1]*tmp4
+    tmp6 = p[5]*y[0]
+    tmp7 = p[1]*tmp6
+    tmp8 = tmp5 - tmp7
+    tmp9 = y[0]**(-1.0)
+    tmp10 = p[7]*p[6]
+    tmp11 = tmp10*tmp9
+    tmp12 = p[10]**(-1.0)
+    tmp13 = p[9]**p[5]
+    tmp14 = tmp13**(-1.0)
+    tmp15 = tmp0*tmp4 - tmp0*tmp6
+    tmp16 = p[8]**(-1.0)
+    tmp17 = p[6]**(-1.0)
+    tmp18 = tmp17/p[5]
+    tmp19 = tmp16*tmp18
+    tmp20 = tmp15*tmp19
+    _flag(status, numpy.greater_equal(tmp20, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp21 = tmp20**p[5]
+    tmp22 = tmp14*tmp21
+    tmp23 = tmp12*tmp22
+    tmp24 = p[1]*tmp23
+    tmp25 = p[2]*tmp23
+    tmp26 = p[1]**2
+    tmp27 = p[5]**2
+    tmp28 = tmp15**(-1.0)
+    tmp29 = tmp27*tmp28
+    tmp30 = tmp26*tmp29
+    tmp31 = tmp25*tmp30
+    tmp32 = y[3]*tmp31
+    tmp33 = -y[3]*tmp12*tmp14*tmp21*tmp26*tmp27*tmp28*y[0] + tmp24 + tmp32
+    tmp34 = -tmp33
+    tmp35 = p[1]*p[2]
+    tmp36 = tmp23*tmp35
+    tmp37 = p[1]*y[0]
+    tmp38 = tmp23*tmp37
+    tmp39 = tmp36 - tmp38
+    tmp40 = tmp39**(-1.0)
+    tmp41 = p[8]*tmp40
+    tmp42 = p[6]*tmp41
+    tmp43 = tmp11 + tmp34*tmp42
+    tmp44 = y[2]**(-1.0)
+    tmp45 = p[7]*p[5]
+    tmp46 = p[6]*tmp45
+    tmp47 = tmp44*tmp46
+    tmp48 = tmp28*tmp8
+    tmp49 = tmp23*tmp48
+    tmp50 = tmp49*tmp5
+    tmp51 = tmp49*tmp7
+    tmp52 = tmp50 - tmp51
+    tmp53 = tmp42*tmp52
+    tmp54 = p[8]*p[6]
+    tmp55 = tmp54/tmp39**2
+    tmp56 = z[2]*tmp52
+    tmp57 = tmp55*tmp56
+    tmp58 = y[3]*tmp30
+    tmp59 = 2*tmp23
+    tmp60 = p[5]**3
+    tmp61 = p[1]**3*y[3]**2
+    tmp62 = tmp15**(-2.0)
+    tmp63 = tmp23*y[0]
+    tmp64 = tmp62*tmp63
+    tmp65 = tmp61*tmp64
+    tmp66 = p[5]**4
+    tmp67 = tmp25*tmp62
+    tmp68 = tmp61*tmp67
+    tmp69 = tmp58*tmp59 + tmp60*tmp65 - tmp60*tmp68 - tmp65*tmp66 + tmp66*tmp68
+    tmp70 = p[5]*tmp24
+    tmp71 = y[3]*tmp26
+    tmp72 = tmp27*tmp71
+    tmp73 = tmp60*tmp71
+    tmp74 = -y[3]*p[2]*tmp12*tmp14*tmp21*tmp26*tmp27*tmp62*tmp8 - y[3]*tmp12*tmp14*tmp21*tmp26*tmp60*tmp62*tmp8*y[0] - tmp12*tmp14*tmp21*tmp26*tmp27*tmp28*y[0] + tmp31 + tmp48*tmp70 + tmp64*tmp72*tmp8 + tmp67*tmp73*tmp8
+    tmp75 = -tmp74
+    tmp76 = tmp62*tmp8**2
+    tmp77 = tmp23*tmp7
+    tmp78 = tmp23*tmp5
+    tmp79 = tmp27*tmp76
+    tmp80 = z[2]*tmp42
+    tmp81 = tmp34*y[1]
+    tmp82 = tmp55*tmp81
+    tmp83 = tmp42*y[1]
+    tmp84 = ((1/2))*y[1]**2
+    tmp85 = y[3]*tmp4
+    tmp86 = y[3]*tmp6
+    tmp87 = tmp85 - tmp86
+    tmp88 = y[3]*tmp35
+    tmp89 = -y[3]*tmp37 + tmp88
+    tmp90 = p[1]**(-1.0)
+    tmp91 = tmp28*tmp87
+    tmp92 = tmp25 - tmp63 - tmp77*tmp91 + tmp78*tmp91
+    tmp93 = y[2]*tmp18/p[7]
+    _flag(status, numpy.greater_equal(tmp93, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp94 = tmp93**p[5]
+    tmp95 = numpy.log(p[9])
+    tmp96 = tmp12*tmp14*tmp37*tmp94
+    _flag(status, numpy.greater(tmp20, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp97 = tmp29*tmp54*(-tmp15*tmp16*tmp17/tmp27 + tmp19*tmp89) + numpy.log(tmp20)
+    tmp98 = -tmp36*tmp95 + tmp36*tmp97 + tmp38*tmp95 - tmp38*tmp97
+    _flag(status, numpy.greater(tmp96, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp99 = numpy.log(tmp96)
+    _flag(status, numpy.greater(tmp39, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp100 = numpy.log(tmp39)
+    tmp101 = p[1]*p[5]*tmp12*tmp14*tmp17*tmp21*y[0] - tmp17*tmp23*tmp5
+    tmp102 = p[6]*p[5]
+    tmp103 = p[1]*p[5]*tmp12*tmp14*tmp16*tmp21*y[0] - tmp16*tmp23*tmp5
+    tmp104 = p[9]**(-p[5] - 1)
+    tmp105 = tmp104*tmp12*tmp21
+    tmp106 = p[1]*p[5]*tmp104*tmp12*tmp21*y[0] - tmp105*tmp5
+    tmp107 = p[10]**(-2.0)
+    tmp108 = tmp107*tmp22
+    tmp109 = p[1]*tmp107*tmp14*tmp21*y[0] - tmp108*tmp35
+    tmp110 = tmp28*(tmp4 - tmp6)
+    tmp111 = tmp62*tmp8
+    tmp112 = tmp111*tmp87
+    tmp113 = tmp112*tmp27
+    tmp114 = z[1]*tmp44
+    tmp115 = tmp28*(tmp35 - tmp37)
+    tmp116 = tmp111*tmp89
+    tmp117 = tmp26*tmp28*tmp59
+    tmp118 = y[3]*tmp30*tmp63
+    tmp119 = tmp72*tmp89
+    tmp120 = tmp9*y[1]
+    tmp121 = tmp29*tmp8
+    tmp122 = tmp28*tmp73
+    tmp123 = tmp122*tmp17
+    tmp124 = p[6]*tmp40
+    tmp125 = tmp122*tmp16
+    tmp126 = tmp105*tmp122
+    tmp127 = tmp108*tmp58
+    _flag(status, numpy.greater(tmp93, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    out[0, 0] = tmp2  # dlagrangian_energy/dx
+    out[0, 1] = tmp3  # dlagrangian_energy/dx'
+    out[0, 2] = 1  # dlagrangian_energy/dU_1
+    out[0, 3] = tmp8  # dlagrangian_energy/dP_2
+    out[1, 0] = tmp2  # denergy/dx
+    out[1, 1] = tmp3  # denergy/dx'
+    out[1, 2] = 1  # denergy/dU_1
+    out[1, 3] = tmp8  # denergy/dP_2
+    out[2, 0] = tmp43  # dentropy/dx
+    out[2, 2] = tmp47  # dentropy/dU_1
+    out[2, 3] = tmp53  # dentropy/dP_2
+    out[3, 0] = p[8]*z[2]*p[6]*tmp40*tmp75 + p[8]*p[6]*tmp40*tmp69*y[1] - tmp10*y[1]/y[0]**2 - tmp34**2*tmp55*y[1] - tmp34*tmp57  # dentropy_production/dx
+    out[3, 1] = tmp43  # dentropy_production/dx'
+    out[3, 2] = -z[1]*tmp46/y[2]**2  # dentropy_production/dU_1
+    out[3, 3] = -z[2]*tmp52**2*tmp55 - tmp52*tmp82 + tmp75*tmp83 + tmp80*(tmp36*tmp79 - tmp38*tmp79 + tmp76*tmp77 - tmp76*tmp78)  # dentropy_production/dP_2
+    out[0, 4] = tmp84  # dlagrangian_energy/dm
+    out[0, 5] = tmp87  # dlagrangian_energy/dA
+    out[0, 6] = tmp1  # dlagrangian_energy/dl
+    out[0, 9] = tmp89  # dlagrangian_energy/dalpha
+    out[1, 4] = tmp84  # denergy/dm
+    out[1, 5] = tmp87  # denergy/dA
+    out[1, 6] = tmp1  # denergy/dl
+    out[1, 9] = tmp89  # denergy/dalpha
+    out[2, 5] = tmp10*tmp90 + tmp42*tmp92  # dentropy/dA
+    out[2, 6] = tmp33*tmp42  # dentropy/dl
+    out[2, 9] = p[10]*tmp11*tmp13*tmp90*(-tmp95*tmp96 + tmp96*(numpy.log(tmp93) - 1))/tmp94 + tmp42*tmp98  # dentropy/dalpha
+    out[2, 10] = p[7]*tmp99 + p[8]*tmp100 + tmp101*tmp42 - tmp45  # dentropy/dR
+    out[2, 11] = p[6]*tmp99 - tmp102  # dentropy/dN_1
+    out[2, 12] = p[6]*tmp100 + tmp103*tmp42  # dentropy/dN_2
+    out[2, 13] = p[8]*p[6]*tmp106*tmp40 - tmp46/p[9]  # dentropy/dT0
+    out[2, 14] = p[8]*p[6]*tmp109*tmp40 - tmp10*tmp12  # dentropy/dV0
+    out[3, 5] = -tmp57*tmp92 + tmp80*(-tmp110*tmp77 + tmp110*tmp78 + tmp112*tmp77 - tmp112*tmp78 + tmp113*tmp36 - tmp113*tmp38 + tmp4*tmp49 - tmp49*tmp6) - tmp82*tmp92 + tmp83*(2*p[1]*y[3]*tmp12*tmp14*tmp21*tmp27*tmp28*y[0] + y[3]*p[2]*tmp12*tmp14*tmp21*tmp26*tmp27*tmp62*tmp87 + y[3]*tmp12*tmp14*tmp21*tmp26*tmp60*tmp62*tmp87*y[0] - tmp23 - tmp29*tmp59*tmp88 - tmp64*tmp72*tmp87 - tmp67*tmp73*tmp87 - tmp70*tmp91)  # dentropy_production/dA
+    out[3, 6] = -tmp33*tmp57 - tmp33*tmp82 - tmp69*tmp83 + tmp74*tmp80  # dentropy_production/dl
+    out[3, 9] = tmp10*tmp114 - tmp57*tmp98 + tmp80*(-tmp115*tmp77 + tmp115*tmp78 + tmp116*tmp77 - tmp116*tmp78 + tmp36*tmp48 - tmp38*tmp48 - tmp50*tmp95 + tmp50*tmp97 + tmp51*tmp95 - tmp51*tmp97) - tmp82*tmp98 + tmp83*(-tmp117*tmp85 + tmp117*tmp86 - tmp118*tmp95 + tmp118*tmp97 - tmp119*tmp64 + tmp119*tmp67 + tmp24*tmp95 - tmp24*tmp97 + tmp32*tmp95 - tmp32*tmp97)  # dentropy_production/dalpha
+    out[3, 10] = p[7]*tmp120 - tmp101*tmp57 - tmp101*tmp82 + tmp114*tmp45 + tmp41*tmp56 + tmp41*tmp81 + tmp80*(p[1]*tmp12*tmp14*tmp17*tmp21*tmp27*tmp28*tmp8*y[0] - tmp121*tmp17*tmp36) + tmp83*(tmp123*tmp25 - tmp123*tmp63 + tmp17*tmp70)  # dentropy_production/dR
+    out[3, 11] = p[6]*tmp120 + tmp102*tmp114  # dentropy_production/dN_1
+    out[3, 12] = -tmp103*tmp57 - tmp103*tmp82 + tmp124*tmp56 + tmp124*tmp81 + tmp80*(p[1]*tmp12*tmp14*tmp16*tmp21*tmp27*tmp28*tmp8*y[0] - tmp121*tmp16*tmp36) + tmp83*(tmp125*tmp25 - tmp125*tmp63 + tmp16*tmp70)  # dentropy_production/dN_2
+    out[3, 13] = -tmp106*tmp57 - tmp106*tmp82 + tmp80*(p[1]*tmp104*tmp12*tmp21*tmp27*tmp28*tmp8*y[0] - tmp105*tmp121*tmp35) + tmp83*(p[1]*p[5]*tmp105 + p[2]*tmp126 - tmp126*y[0])  # dentropy_production/dT0
+    out[3, 14] = p[8]*z[2]*p[6]*tmp40*(p[1]*p[5]*tmp107*tmp14*tmp21*tmp28*tmp8*y[0] - tmp108*tmp48*tmp5) + p[8]*p[6]*tmp40*y[1]*(p[1]*tmp108 + p[2]*tmp127 - tmp127*y[0]) - tmp109*tmp57 - tmp109*tmp82  # dentropy_production/dV0
+    out[3, 16] = tmp47  # dentropy_production/dU_1'
+    out[3, 17] = tmp53  # dentropy_production/dP_2'
+    # the terms through z: (de/dz) dz/dy and (de/dz) dz/dp
+    Oz = out[:, NY + NP:]
+    out[:, :NY] += numpy.einsum("rjn,jcn->rcn", Oz, _dz_dy(t, y, p, status))
+    out[:, NY:NY + NP] += numpy.einsum("rjn,jkn->rkn", Oz, _dz_dp(t, y, p, status))
+    return out[:, :NY + NP]
+
+
+
+def _coordinates_jac(t, y, p, status):
+    """d(q, qd)/dy and d(q, qd)/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    z, A = _highest(t, y, p, status)
+    out = numpy.zeros((2 * NQ, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[7]**(-1.0)
+    tmp1 = p[6]**(-1.0)
+    tmp2 = p[5]**(-1.0)
+    tmp3 = tmp1*tmp2
+    tmp4 = tmp0*tmp3
+    tmp5 = y[0]**(-1.0)
+    tmp6 = p[7]*p[6]
+    tmp7 = tmp5*tmp6
+    tmp8 = y[2]**(-1.0)
+    tmp9 = p[7]*p[5]
+    tmp10 = p[6]*tmp9
+    tmp11 = tmp10*tmp8
+    tmp12 = y[0]**(-2.0)
+    tmp13 = p[1]**(-1.0)
+    tmp14 = tmp13*tmp2
+    tmp15 = tmp12*tmp14
+    tmp16 = -y[2]*tmp15
+    tmp17 = tmp14*tmp5
+    tmp18 = p[8]**(-1.0)
+    tmp19 = tmp1*tmp18
+    tmp20 = p[1]*tmp19
+    tmp21 = y[3]*tmp20
+    tmp22 = -tmp21
+    tmp23 = p[1]*p[2]
+    tmp24 = p[1]*y[0]
+    tmp25 = tmp23 - tmp24
+    tmp26 = tmp19*tmp25
+    tmp27 = p[10]**(-1.0)
+    tmp28 = p[9]**p[5]
+    tmp29 = tmp28**(-1.0)
+    tmp30 = p[5]*tmp23
+    tmp31 = p[5]*tmp24
+    tmp32 = y[3]*tmp30 - y[3]*tmp31
+    tmp33 = tmp18*tmp3*tmp32
+    _flag(status, numpy.greater_equal(tmp33, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp34 = tmp33**p[5]
+    tmp35 = tmp29*tmp34
+    tmp36 = tmp27*tmp35
+    tmp37 = p[1]*tmp36
+    tmp38 = y[3]*p[2]
+    tmp39 = p[1]**2
+    tmp40 = p[5]**2
+    tmp41 = tmp32**(-1.0)
+    tmp42 = tmp40*tmp41
+    tmp43 = tmp39*tmp42
+    tmp44 = tmp36*tmp43
+    tmp45 = tmp38*tmp44
+    tmp46 = -y[3]*tmp27*tmp29*tmp34*tmp39*tmp40*tmp41*y[0] + tmp37 + tmp45
+    tmp47 = -tmp46
+    tmp48 = tmp23*tmp36
+    tmp49 = tmp24*tmp36
+    tmp50 = tmp48 - tmp49
+    tmp51 = tmp50**(-1.0)
+    tmp52 = p[8]*tmp51
+    tmp53 = p[6]*tmp52
+    tmp54 = tmp47*tmp53
+    tmp55 = tmp30 - tmp31
+    tmp56 = tmp41*tmp55
+    tmp57 = tmp36*tmp56
+    tmp58 = tmp30*tmp57
+    tmp59 = tmp31*tmp57
+    tmp60 = tmp58 - tmp59
+    tmp61 = tmp53*tmp60
+    tmp62 = p[1]*p[5]
+    tmp63 = y[3]*tmp62
+    tmp64 = -tmp63
+    tmp65 = -p[1]
+    tmp66 = tmp12*y[1]
+    tmp67 = z[2]*tmp20
+    tmp68 = p[8]*p[6]
+    tmp69 = tmp68/tmp50**2
+    tmp70 = z[2]*tmp60
+    tmp71 = tmp69*tmp70
+    tmp72 = p[5]**3
+    tmp73 = tmp36*y[0]
+    tmp74 = tmp32**(-2.0)
+    tmp75 = p[1]**3*y[3]**2*tmp74
+    tmp76 = tmp73*tmp75
+    tmp77 = p[5]**4
+    tmp78 = p[2]*tmp36
+    tmp79 = tmp75*tmp78
+    tmp80 = 2*y[3]*tmp44 + tmp72*tmp76 - tmp72*tmp79 - tmp76*tmp77 + tmp77*tmp79
+    tmp81 = tmp53*y[1]
+    tmp82 = tmp36*tmp62
+    tmp83 = y[3]*y[0]
+    tmp84 = tmp39*tmp83
+    tmp85 = tmp55*tmp74
+    tmp86 = tmp36*tmp85
+    tmp87 = tmp38*tmp39
+    tmp88 = tmp72*tmp87
+    tmp89 = -y[3]*p[2]*tmp27*tmp29*tmp34*tmp39*tmp40*tmp55*tmp74 - y[3]*tmp27*tmp29*tmp34*tmp39*tmp55*tmp72*tmp74*y[0] - tmp27*tmp29*tmp34*tmp39*tmp40*tmp41*y[0] + tmp40*tmp84*tmp86 + tmp43*tmp78 + tmp56*tmp82 + tmp86*tmp88
+    tmp90 = -tmp89
+    tmp91 = z[2]*tmp53
+    tmp92 = tmp55**2*tmp74
+    tmp93 = tmp31*tmp36
+    tmp94 = tmp30*tmp36
+    tmp95 = tmp40*tmp92
+    tmp96 = tmp47*y[1]
+    tmp97 = tmp69*tmp96
+    tmp98 = z[2]*tmp62
+    tmp99 = y[2]*tmp0
+    tmp100 = tmp40**(-1.0)
+    tmp101 = tmp1*tmp100
+    tmp102 = p[6]**(-2.0)
+    tmp103 = tmp102*tmp2
+    tmp104 = tmp3/p[7]**2
+    tmp105 = y[2]*tmp4
+    _flag(status, numpy.greater_equal(tmp105, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp106 = tmp105**p[5]
+    tmp107 = numpy.log(p[9])
+    tmp108 = tmp106*tmp24*tmp27*tmp29
+    _flag(status, numpy.greater(tmp108, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp109 = numpy.log(tmp108)
+    tmp110 = p[6]*p[5]
+    tmp111 = y[2]*tmp5
+    tmp112 = tmp2/tmp39
+    tmp113 = tmp100*tmp13
+    tmp114 = y[3]*tmp23
+    tmp115 = -y[3]*tmp24 + tmp114
+    tmp116 = tmp115*tmp18
+    tmp117 = tmp1/p[8]**2
+    tmp118 = p[5]*tmp38
+    tmp119 = p[5]*tmp83
+    tmp120 = tmp118 - tmp119
+    tmp121 = tmp120*tmp41
+    tmp122 = -tmp121*tmp93 + tmp121*tmp94 - tmp73 + tmp78
+    _flag(status, numpy.greater(tmp33, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp123 = tmp42*tmp68*(-tmp100*tmp19*tmp32 + tmp116*tmp3) + numpy.log(tmp33)
+    tmp124 = -tmp107*tmp48 + tmp107*tmp49 + tmp123*tmp48 - tmp123*tmp49
+    _flag(status, numpy.greater(tmp50, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp125 = numpy.log(tmp50)
+    tmp126 = tmp1*tmp36
+    tmp127 = p[1]*p[5]*tmp1*tmp27*tmp29*tmp34*y[0] - tmp126*tmp30
+    tmp128 = tmp18*tmp36
+    tmp129 = p[1]*p[5]*tmp18*tmp27*tmp29*tmp34*y[0] - tmp128*tmp30
+    tmp130 = p[9]**(-p[5] - 1)
+    tmp131 = tmp130*tmp27*tmp34
+    tmp132 = p[1]*p[5]*tmp130*tmp27*tmp34*y[0] - tmp131*tmp30
+    tmp133 = p[10]**(-2.0)
+    tmp134 = tmp133*tmp35
+    tmp135 = p[1]*tmp133*tmp29*tmp34*y[0] - tmp134*tmp23
+    tmp136 = p[2] - y[0]
+    tmp137 = z[1]*tmp0
+    tmp138 = z[1]*tmp8
+    tmp139 = tmp5*y[1]
+    tmp140 = z[1]*tmp5
+    tmp141 = y[2]*tmp66
+    tmp142 = y[3]*y[1]
+    tmp143 = p[1]*tmp142
+    tmp144 = tmp102*tmp18
+    tmp145 = z[2]*tmp25
+    tmp146 = 2*tmp36
+    tmp147 = tmp120*tmp36*tmp74
+    tmp148 = p[5]*p[2]
+    tmp149 = p[5]*y[0]
+    tmp150 = tmp148 - tmp149
+    tmp151 = tmp150*tmp41
+    tmp152 = tmp120*tmp85
+    tmp153 = tmp152*tmp40
+    tmp154 = tmp25*tmp41
+    tmp155 = tmp115*tmp85
+    tmp156 = tmp146*tmp39*tmp41
+    tmp157 = tmp44*tmp83
+    tmp158 = tmp115*tmp36*tmp40*tmp74
+    tmp159 = tmp42*tmp55
+    tmp160 = tmp126*tmp41
+    tmp161 = tmp72*tmp84
+    tmp162 = p[6]*tmp51
+    tmp163 = tmp128*tmp41
+    tmp164 = tmp131*tmp41
+    tmp165 = tmp134*tmp43
+    _flag(status, numpy.greater(tmp105, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    out[0, 0] = 1  # dx/dx
+    out[1, 2] = tmp4  # dT_1/dU_1
+    out[2, 0] = tmp7  # dS_1/dx
+    out[2, 2] = tmp11  # dS_1/dU_1
+    out[3, 2] = 1  # dU_1/dU_1
+    out[4, 0] = tmp16  # dP_1/dx
+    out[4, 2] = tmp17  # dP_1/dU_1
+    out[5, 0] = p[1]  # dV_1/dx
+    out[6, 0] = tmp22  # dT_2/dx
+    out[6, 3] = tmp26  # dT_2/dP_2
+    out[7, 0] = tmp54  # dS_2/dx
+    out[7, 3] = tmp61  # dS_2/dP_2
+    out[8, 0] = tmp64  # dU_2/dx
+    out[8, 3] = tmp55  # dU_2/dP_2
+    out[9, 3] = 1  # dP_2/dP_2
+    out[10, 0] = tmp65  # dV_2/dx
+    out[11, 1] = 1  # dx'/dx'
+    out[13, 0] = -tmp6*tmp66  # dS_1'/dx
+    out[13, 1] = tmp7  # dS_1'/dx'
+    out[13, 2] = -z[1]*tmp10/y[2]**2  # dS_1'/dU_1
+    out[15, 0] = 2*y[2]*tmp14*y[1]/y[0]**3 - z[1]*tmp15  # dP_1'/dx
+    out[15, 1] = tmp16  # dP_1'/dx'
+    out[15, 2] = -tmp15*y[1]  # dP_1'/dU_1
+    out[16, 1] = p[1]  # dV_1'/dx'
+    out[17, 0] = -tmp67  # dT_2'/dx
+    out[17, 1] = tmp22  # dT_2'/dx'
+    out[17, 3] = -tmp20*y[1]  # dT_2'/dP_2
+    out[18, 0] = -tmp47**2*tmp69*y[1] - tmp47*tmp71 + tmp80*tmp81 + tmp90*tmp91  # dS_2'/dx
+    out[18, 1] = tmp54  # dS_2'/dx'
+    out[18, 3] = -z[2]*tmp60**2*tmp69 - tmp60*tmp97 + tmp81*tmp90 + tmp91*(tmp48*tmp95 - tmp49*tmp95 + tmp92*tmp93 - tmp92*tmp94)  # dS_2'/dP_2
+    out[19, 0] = -tmp98  # dU_2'/dx
+    out[19, 1] = tmp64  # dU_2'/dx'
+    out[19, 3] = -tmp62*y[1]  # dU_2'/dP_2
+    out[21, 1] = tmp65  # dV_2'/dx'
+    out[1, 9] = -tmp101*tmp99  # dT_1/dalpha
+    out[1, 10] = -tmp103*tmp99  # dT_1/dR
+    out[1, 11] = -y[2]*tmp104  # dT_1/dN_1
+    out[2, 5] = tmp13*tmp6  # dS_1/dA
+    out[2, 9] = p[10]*tmp13*tmp28*tmp7*(-tmp107*tmp108 + tmp108*(numpy.log(tmp105) - 1))/tmp106  # dS_1/dalpha
+    out[2, 10] = p[7]*tmp109 - tmp9  # dS_1/dR
+    out[2, 11] = p[6]*tmp109 - tmp110  # dS_1/dN_1
+    out[2, 13] = -tmp10/p[9]  # dS_1/dT0
+    out[2, 14] = -tmp27*tmp6  # dS_1/dV0
+    out[4, 5] = -tmp111*tmp112  # dP_1/dA
+    out[4, 9] = -tmp111*tmp113  # dP_1/dalpha
+    out[5, 5] = y[0]  # dV_1/dA
+    out[6, 5] = tmp19*(tmp38 - tmp83)  # dT_2/dA
+    out[6, 6] = tmp21  # dT_2/dl
+    out[6, 10] = -tmp102*tmp116  # dT_2/dR
+    out[6, 12] = -tmp115*tmp117  # dT_2/dN_2
+    out[7, 5] = tmp122*tmp53  # dS_2/dA
+    out[7, 6] = tmp46*tmp53  # dS_2/dl
+    out[7, 9] = tmp124*tmp53  # dS_2/dalpha
+    out[7, 10] = p[8]*tmp125 + tmp127*tmp53  # dS_2/dR
+    out[7, 12] = p[6]*tmp125 + tmp129*tmp53  # dS_2/dN_2
+    out[7, 13] = tmp132*tmp53  # dS_2/dT0
+    out[7, 14] = tmp135*tmp53  # dS_2/dV0
+    out[8, 5] = tmp120  # dU_2/dA
+    out[8, 6] = tmp63  # dU_2/dl
+    out[8, 9] = tmp115  # dU_2/dalpha
+    out[10, 5] = tmp136  # dV_2/dA
+    out[10, 6] = p[1]  # dV_2/dl
+    out[12, 9] = -tmp101*tmp137  # dT_1'/dalpha
+    out[12, 10] = -tmp103*tmp137  # dT_1'/dR
+    out[12, 11] = -z[1]*tmp104  # dT_1'/dN_1
+    out[13, 9] = tmp138*tmp6  # dS_1'/dalpha
+    out[13, 10] = p[7]*tmp139 + tmp138*tmp9  # dS_1'/dR
+    out[13, 11] = p[6]*tmp139 + tmp110*tmp138  # dS_1'/dN_1
+    out[15, 5] = -tmp112*tmp140 + tmp112*tmp141  # dP_1'/dA
+    out[15, 9] = -tmp113*tmp140 + tmp113*tmp141  # dP_1'/dalpha
+    out[16, 5] = y[1]  # dV_1'/dA
+    out[17, 5] = z[2]*tmp1*tmp136*tmp18 - tmp142*tmp19  # dT_2'/dA
+    out[17, 6] = tmp67  # dT_2'/dl
+    out[17, 10] = tmp143*tmp144 - tmp144*tmp145  # dT_2'/dR
+    out[17, 12] = tmp117*tmp143 - tmp117*tmp145  # dT_2'/dN_2
+    out[18, 5] = -tmp122*tmp71 - tmp122*tmp97 + tmp81*(2*p[1]*y[3]*tmp27*tmp29*tmp34*tmp40*tmp41*y[0] + y[3]*p[2]*tmp120*tmp27*tmp29*tmp34*tmp39*tmp40*tmp74 + y[3]*tmp120*tmp27*tmp29*tmp34*tmp39*tmp72*tmp74*y[0] - tmp114*tmp146*tmp42 - tmp121*tmp82 - tmp147*tmp40*tmp84 - tmp147*tmp88 - tmp36) + tmp91*(tmp148*tmp57 - tmp149*tmp57 - tmp151*tmp93 + tmp151*tmp94 + tmp152*tmp93 - tmp152*tmp94 + tmp153*tmp48 - tmp153*tmp49)  # dS_2'/dA
+    out[18, 6] = -tmp46*tmp71 - tmp46*tmp97 - tmp80*tmp81 + tmp89*tmp91  # dS_2'/dl
+    out[18, 9] = -tmp124*tmp71 - tmp124*tmp97 + tmp81*(-tmp107*tmp157 + tmp107*tmp37 + tmp107*tmp45 - tmp118*tmp156 + tmp119*tmp156 + tmp123*tmp157 - tmp123*tmp37 - tmp123*tmp45 - tmp158*tmp84 + tmp158*tmp87) + tmp91*(-tmp107*tmp58 + tmp107*tmp59 + tmp123*tmp58 - tmp123*tmp59 - tmp154*tmp93 + tmp154*tmp94 + tmp155*tmp93 - tmp155*tmp94 + tmp48*tmp56 - tmp49*tmp56)  # dS_2'/dalpha
+    out[18, 10] = -tmp127*tmp71 - tmp127*tmp97 + tmp52*tmp70 + tmp52*tmp96 + tmp81*(tmp1*tmp82 - tmp160*tmp161 + tmp160*tmp88) + tmp91*(p[1]*tmp1*tmp27*tmp29*tmp34*tmp40*tmp41*tmp55*y[0] - tmp1*tmp159*tmp48)  # dS_2'/dR
+    out[18, 12] = -tmp129*tmp71 - tmp129*tmp97 + tmp162*tmp70 + tmp162*tmp96 + tmp81*(-tmp161*tmp163 + tmp163*tmp88 + tmp18*tmp82) + tmp91*(p[1]*tmp18*tmp27*tmp29*tmp34*tmp40*tmp41*tmp55*y[0] - tmp159*tmp18*tmp48)  # dS_2'/dN_2
+    out[18, 13] = -tmp132*tmp71 - tmp132*tmp97 + tmp81*(tmp131*tmp62 - tmp161*tmp164 + tmp164*tmp88) + tmp91*(p[1]*tmp130*tmp27*tmp34*tmp40*tmp41*tmp55*y[0] - tmp131*tmp159*tmp23)  # dS_2'/dT0
+    out[18, 14] = p[8]*z[2]*p[6]*tmp51*(p[1]*p[5]*tmp133*tmp29*tmp34*tmp41*tmp55*y[0] - tmp134*tmp30*tmp56) + p[8]*p[6]*tmp51*y[1]*(p[1]*tmp134 + tmp165*tmp38 - tmp165*tmp83) - tmp135*tmp71 - tmp135*tmp97  # dS_2'/dV0
+    out[19, 5] = z[2]*tmp150 - p[5]*tmp142  # dU_2'/dA
+    out[19, 6] = tmp98  # dU_2'/dl
+    out[19, 9] = z[2]*tmp25 - tmp143  # dU_2'/dalpha
+    out[21, 5] = -y[1]  # dV_2'/dA
+    out[12, 16] = tmp4  # dT_1'/dU_1'
+    out[13, 16] = tmp11  # dS_1'/dU_1'
+    out[14, 16] = 1  # dU_1'/dU_1'
+    out[15, 16] = tmp17  # dP_1'/dU_1'
+    out[17, 17] = tmp26  # dT_2'/dP_2'
+    out[18, 17] = tmp61  # dS_2'/dP_2'
+    out[19, 17] = tmp55  # dU_2'/dP_2'
+    out[20, 17] = 1  # dP_2'/dP_2'
+    # the terms through z: (de/dz) dz/dy and (de/dz) dz/dp
+    Oz = out[:, NY + NP:]
+    out[:, :NY] += numpy.einsum("rjn,jcn->rcn", Oz, _dz_dy(t, y, p, status))
+    out[:, NY:NY + NP] += numpy.einsum("rjn,jkn->rkn", Oz, _dz_dp(t, y, p, status))
+    return out[:, :NY + NP]
+
 
 
 def _coordinates(t, y, p, status):
@@ -695,6 +1179,34 @@ def jac_sparse(t, y, p=None, *, with_status=False):
     J, status = res if with_status else (res, None)
     values = J[JAC_CSC_INDICES, _JAC_COLUMNS]
     return (values, status) if with_status else values
+
+
+def jac_p_sparse(t, y, p=None, *, with_status=False):
+    """The nonzeros of df/dp in CSC order: (JAC_P_NNZ,) or (JAC_P_NNZ, N), e.g.
+    scipy.sparse.csc_matrix((jac_p_sparse(t, y), JAC_P_CSC_INDICES, JAC_P_CSC_INDPTR), (NY, NP))."""
+    res = jac_p(t, y, p, with_status=with_status)
+    J, status = res if with_status else (res, None)
+    values = J[JAC_P_CSC_INDICES, _JAC_P_COLUMNS]
+    return (values, status) if with_status else values
+
+
+def _split_columns(res, with_status):
+    """(d/dy, d/dp) from the (rows, NY + NP, ...) result of a value Jacobian."""
+    value, status = res if with_status else (res, None)
+    parts = (value[:, :NY], value[:, NY:])
+    return (parts, status) if with_status else parts
+
+
+def outputs_jac(t, y, p=None, *, with_status=False):
+    """(d out/dy, d out/dp): shapes (NOUT, NY) and (NOUT, NP), or with a last axis N."""
+    res = _call("outputs_jac", _outputs_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
+
+
+def coordinates_jac(t, y, p=None, *, with_status=False):
+    """(d(q, qd)/dy, d(q, qd)/dp): shapes (2 NQ, NY) and (2 NQ, NP), rows q then qd."""
+    res = _call("coordinates_jac", _coordinates_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
 
 
 def coordinates(t, y, p=None, *, with_status=False):

@@ -169,27 +169,173 @@ int wagon_bath_jac(double t, const double *y, const double *p, double *J)
    dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
 /* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
    differentiated at compile time, so no solve is needed */
-int wagon_bath_jac_p(double t, const double *y, const double *p, double *dfdp)
+int wagon_bath_jac_p_sparse(double t, const double *y, const double *p, double *values)
 {
     int k, status;
     status = wagon_bath_domain(t, y, p);
     if (status != wagon_bath_OK)
         return status;
-    for (k = 0; k < wagon_bath_NY * wagon_bath_NP; ++k)      /* the structural nonzeros only */
-        dfdp[k] = 0.0;
-    dfdp[7] = p[1]*y[1]/(p[0]*p[0]);  /* df[1]/dm */
-    dfdp[8] = -y[1]/p[0];  /* df[1]/dmu */
-    dfdp[15] = (y[1]*y[1]);  /* df[2]/dmu */
-    dfdp[16] = y[2]*p[5]/(p[2]*p[2]);  /* df[2]/dnu */
-    dfdp[19] = p[6] - y[2]/p[2];  /* df[2]/dkappa */
-    dfdp[20] = p[5];  /* df[2]/dT_b */
+    values[0] = p[1]*y[1]/(p[0]*p[0]);  /* df[1]/dm */
+    values[1] = -y[1]/p[0];  /* df[1]/dmu */
+    values[2] = (y[1]*y[1]);  /* df[2]/dmu */
+    values[3] = y[2]*p[5]/(p[2]*p[2]);  /* df[2]/dnu */
+    values[4] = p[6] - y[2]/p[2];  /* df[2]/dkappa */
+    values[5] = p[5];  /* df[2]/dT_b */
 #ifndef wagon_bath_UNCHECKED
-    if (!wagon_bath_finite_(dfdp, wagon_bath_NY * wagon_bath_NP))
+    if (!wagon_bath_finite_(values, wagon_bath_JAC_P_NNZ))
         return wagon_bath_ERR_NONFINITE;
 #endif
     (void)k;
     return wagon_bath_OK;
 }
+
+static const int wagon_bath_JAC_P_COLPTR_[wagon_bath_NP + 1] = wagon_bath_JAC_P_CSC_COLPTR;
+static const int wagon_bath_JAC_P_ROWIND_[wagon_bath_JAC_P_NNZ > 0 ? wagon_bath_JAC_P_NNZ : 1] = wagon_bath_JAC_P_CSC_ROWIND;
+
+/* the dense df/dp, scattered from wagon_bath_jac_p_sparse */
+int wagon_bath_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    double values[wagon_bath_JAC_P_NNZ > 0 ? wagon_bath_JAC_P_NNZ : 1];
+    int k, c, status;
+    status = wagon_bath_jac_p_sparse(t, y, p, values);
+    if (status != wagon_bath_OK)
+        return status;
+    for (k = 0; k < wagon_bath_NY * wagon_bath_NP; ++k)
+        dfdp[k] = 0.0;
+    for (c = 0; c < wagon_bath_NP; ++c)
+        for (k = wagon_bath_JAC_P_COLPTR_[c]; k < wagon_bath_JAC_P_COLPTR_[c + 1]; ++k)
+            dfdp[wagon_bath_JAC_P_ROWIND_[k] * wagon_bath_NP + c] = values[k];
+    return wagon_bath_OK;
+}
+
+
+/* d out/dy and d out/dp: d/dy (row-major wagon_bath_NOUT x NY) and d/dp (row-major wagon_bath_NOUT x NP) */
+int wagon_bath_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
+{
+    int k, status;
+    status = wagon_bath_domain(t, y, p);
+    if (status != wagon_bath_OK)
+        return status;
+    for (k = 0; k < wagon_bath_NOUT * wagon_bath_NY; ++k)      /* the structural nonzeros only */
+        dody[k] = 0.0;
+    for (k = 0; k < wagon_bath_NOUT * wagon_bath_NP; ++k)
+        dodp[k] = 0.0;
+    {
+    const double tmp0 = p[0]*y[1];
+    const double tmp1 = (1.0/(y[2]));
+    const double tmp2 = p[2]*tmp1;
+    const double tmp3 = (1.0/(p[2]));
+    const double tmp4 = p[5]*tmp3;
+    const double tmp5 = p[2]/(y[2]*y[2]);
+    const double tmp6 = y[2]*tmp3;
+    const double tmp7 = p[6] - tmp6;
+    const double tmp8 = p[5]*tmp7;
+    const double tmp9 = (y[1]*y[1]);
+    const double tmp10 = p[6]*p[5] - y[2]*tmp4 + p[1]*tmp9;
+    const double tmp11 = (1.0/2.0)*tmp9;
+    const double tmp12 = (1.0/(p[3]));
+    const double tmp13 = tmp12*tmp6;
+    if (!(tmp13 > 0)) return wagon_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dody[1] = tmp0;  /* dlagrangian_energy/dx' */
+    dody[2] = 1;  /* dlagrangian_energy/dU */
+    dody[4] = tmp0;  /* denergy/dx' */
+    dody[5] = 1;  /* denergy/dU */
+    dody[8] = tmp2;  /* dentropy/dU */
+    dody[11] = -tmp4;  /* dheat_rate/dU */
+    dody[13] = 2*p[1]*tmp2*y[1];  /* dentropy_production/dx' */
+    dody[14] = -tmp10*tmp5 + tmp5*tmp8;  /* dentropy_production/dU */
+    dodp[0] = tmp11;  /* dlagrangian_energy/dm */
+    dodp[7] = tmp11;  /* denergy/dm */
+    dodp[16] = log(tmp13) - 1;  /* dentropy/dnu */
+    dodp[17] = -p[2]*tmp12;  /* dentropy/dT0 */
+    dodp[18] = 1;  /* dentropy/dS0 */
+    dodp[23] = y[2]*p[5]/(p[2]*p[2]);  /* dheat_rate/dnu */
+    dodp[26] = tmp7;  /* dheat_rate/dkappa */
+    dodp[27] = p[5];  /* dheat_rate/dT_b */
+    dodp[29] = tmp2*tmp9;  /* dentropy_production/dmu */
+    dodp[30] = tmp1*tmp10 - tmp1*tmp8;  /* dentropy_production/dnu */
+    }
+#ifndef wagon_bath_UNCHECKED
+    if (!wagon_bath_finite_(dody, wagon_bath_NOUT * wagon_bath_NY))
+        return wagon_bath_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef wagon_bath_UNCHECKED
+    if (!wagon_bath_finite_(dodp, wagon_bath_NOUT * wagon_bath_NP))
+        return wagon_bath_ERR_NONFINITE;
+#endif
+    (void)k;
+    return wagon_bath_OK;
+}
+
+
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * wagon_bath_NQ x NY) and d/dp (row-major 2 * wagon_bath_NQ x NP) */
+int wagon_bath_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
+{
+    int k, status;
+    status = wagon_bath_domain(t, y, p);
+    if (status != wagon_bath_OK)
+        return status;
+    for (k = 0; k < 2 * wagon_bath_NQ * wagon_bath_NY; ++k)      /* the structural nonzeros only */
+        dcdy[k] = 0.0;
+    for (k = 0; k < 2 * wagon_bath_NQ * wagon_bath_NP; ++k)
+        dcdp[k] = 0.0;
+    {
+    const double tmp0 = (1.0/(p[2]));
+    const double tmp1 = (1.0/(y[2]));
+    const double tmp2 = p[2]*tmp1;
+    const double tmp3 = 2*p[1]*y[1];
+    const double tmp4 = (1.0/(p[2]*p[2]));
+    const double tmp5 = p[5]*tmp4;
+    const double tmp6 = (y[1]*y[1]);
+    const double tmp7 = p[5]*tmp0;
+    const double tmp8 = p[6]*p[5] - y[2]*tmp7 + p[1]*tmp6;
+    const double tmp9 = (1.0/(p[3]));
+    const double tmp10 = y[2]*tmp0;
+    const double tmp11 = p[6] - tmp10;
+    const double tmp12 = tmp10*tmp9;
+    if (!(tmp12 > 0)) return wagon_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dcdy[0] = 1;  /* dx/dx */
+    dcdy[5] = tmp0;  /* dT/dU */
+    dcdy[8] = tmp2;  /* dS/dU */
+    dcdy[11] = 1;  /* dU/dU */
+    dcdy[13] = 1;  /* dx'/dx' */
+    dcdy[16] = tmp0*tmp3;  /* dT'/dx' */
+    dcdy[17] = -tmp5;  /* dT'/dU */
+    dcdy[19] = tmp2*tmp3;  /* dS'/dx' */
+    dcdy[20] = -p[5]*tmp1 - p[2]*tmp8/(y[2]*y[2]);  /* dS'/dU */
+    dcdy[22] = tmp3;  /* dU'/dx' */
+    dcdy[23] = -tmp7;  /* dU'/dU */
+    dcdp[9] = -y[2]*tmp4;  /* dT/dnu */
+    dcdp[16] = log(tmp12) - 1;  /* dS/dnu */
+    dcdp[17] = -p[2]*tmp9;  /* dS/dT0 */
+    dcdp[18] = 1;  /* dS/dS0 */
+    dcdp[36] = tmp0*tmp6;  /* dT'/dmu */
+    dcdp[37] = y[2]*p[5]/(p[2]*p[2]*p[2]) - tmp4*tmp8;  /* dT'/dnu */
+    dcdp[40] = tmp0*tmp11;  /* dT'/dkappa */
+    dcdp[41] = tmp7;  /* dT'/dT_b */
+    dcdp[43] = tmp2*tmp6;  /* dS'/dmu */
+    dcdp[44] = tmp1*tmp8 + tmp7;  /* dS'/dnu */
+    dcdp[47] = tmp11*tmp2;  /* dS'/dkappa */
+    dcdp[48] = p[5]*tmp2;  /* dS'/dT_b */
+    dcdp[50] = tmp6;  /* dU'/dmu */
+    dcdp[51] = y[2]*tmp5;  /* dU'/dnu */
+    dcdp[54] = tmp11;  /* dU'/dkappa */
+    dcdp[55] = p[5];  /* dU'/dT_b */
+    }
+#ifndef wagon_bath_UNCHECKED
+    if (!wagon_bath_finite_(dcdy, 2 * wagon_bath_NQ * wagon_bath_NY))
+        return wagon_bath_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef wagon_bath_UNCHECKED
+    if (!wagon_bath_finite_(dcdp, 2 * wagon_bath_NQ * wagon_bath_NP))
+        return wagon_bath_ERR_NONFINITE;
+#endif
+    (void)k;
+    return wagon_bath_OK;
+}
+
 
 int wagon_bath_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {

@@ -164,24 +164,144 @@ int wagon_isolated_jac(double t, const double *y, const double *p, double *J)
    dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
 /* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
    differentiated at compile time, so no solve is needed */
-int wagon_isolated_jac_p(double t, const double *y, const double *p, double *dfdp)
+int wagon_isolated_jac_p_sparse(double t, const double *y, const double *p, double *values)
 {
     int k, status;
     status = wagon_isolated_domain(t, y, p);
     if (status != wagon_isolated_OK)
         return status;
-    for (k = 0; k < wagon_isolated_NY * wagon_isolated_NP; ++k)      /* the structural nonzeros only */
-        dfdp[k] = 0.0;
-    dfdp[5] = p[1]*y[1]/(p[0]*p[0]);  /* df[1]/dm */
-    dfdp[6] = -y[1]/p[0];  /* df[1]/dmu */
-    dfdp[11] = (y[1]*y[1]);  /* df[2]/dmu */
+    values[0] = p[1]*y[1]/(p[0]*p[0]);  /* df[1]/dm */
+    values[1] = -y[1]/p[0];  /* df[1]/dmu */
+    values[2] = (y[1]*y[1]);  /* df[2]/dmu */
 #ifndef wagon_isolated_UNCHECKED
-    if (!wagon_isolated_finite_(dfdp, wagon_isolated_NY * wagon_isolated_NP))
+    if (!wagon_isolated_finite_(values, wagon_isolated_JAC_P_NNZ))
         return wagon_isolated_ERR_NONFINITE;
 #endif
     (void)k;
     return wagon_isolated_OK;
 }
+
+static const int wagon_isolated_JAC_P_COLPTR_[wagon_isolated_NP + 1] = wagon_isolated_JAC_P_CSC_COLPTR;
+static const int wagon_isolated_JAC_P_ROWIND_[wagon_isolated_JAC_P_NNZ > 0 ? wagon_isolated_JAC_P_NNZ : 1] = wagon_isolated_JAC_P_CSC_ROWIND;
+
+/* the dense df/dp, scattered from wagon_isolated_jac_p_sparse */
+int wagon_isolated_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    double values[wagon_isolated_JAC_P_NNZ > 0 ? wagon_isolated_JAC_P_NNZ : 1];
+    int k, c, status;
+    status = wagon_isolated_jac_p_sparse(t, y, p, values);
+    if (status != wagon_isolated_OK)
+        return status;
+    for (k = 0; k < wagon_isolated_NY * wagon_isolated_NP; ++k)
+        dfdp[k] = 0.0;
+    for (c = 0; c < wagon_isolated_NP; ++c)
+        for (k = wagon_isolated_JAC_P_COLPTR_[c]; k < wagon_isolated_JAC_P_COLPTR_[c + 1]; ++k)
+            dfdp[wagon_isolated_JAC_P_ROWIND_[k] * wagon_isolated_NP + c] = values[k];
+    return wagon_isolated_OK;
+}
+
+
+/* d out/dy and d out/dp: d/dy (row-major wagon_isolated_NOUT x NY) and d/dp (row-major wagon_isolated_NOUT x NP) */
+int wagon_isolated_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
+{
+    int k, status;
+    status = wagon_isolated_domain(t, y, p);
+    if (status != wagon_isolated_OK)
+        return status;
+    for (k = 0; k < wagon_isolated_NOUT * wagon_isolated_NY; ++k)      /* the structural nonzeros only */
+        dody[k] = 0.0;
+    for (k = 0; k < wagon_isolated_NOUT * wagon_isolated_NP; ++k)
+        dodp[k] = 0.0;
+    {
+    const double tmp0 = p[0]*y[1];
+    const double tmp1 = (y[1]*y[1]);
+    const double tmp2 = (1.0/2.0)*tmp1;
+    const double tmp3 = (1.0/(p[3]));
+    const double tmp4 = y[2]*tmp3/p[2];
+    if (!(tmp4 > 0)) return wagon_isolated_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dody[1] = tmp0;  /* dlagrangian_energy/dx' */
+    dody[2] = 1;  /* dlagrangian_energy/dU */
+    dody[4] = tmp0;  /* denergy/dx' */
+    dody[5] = 1;  /* denergy/dU */
+    dody[8] = p[2]/y[2];  /* dentropy/dU */
+    dody[10] = tmp0;  /* dmechanical_energy/dx' */
+    dody[13] = 2*p[1]*y[1];  /* dfriction_power/dx' */
+    dodp[0] = tmp2;  /* dlagrangian_energy/dm */
+    dodp[5] = tmp2;  /* denergy/dm */
+    dodp[12] = log(tmp4) - 1;  /* dentropy/dnu */
+    dodp[13] = -p[2]*tmp3;  /* dentropy/dT0 */
+    dodp[14] = 1;  /* dentropy/dS0 */
+    dodp[15] = tmp2;  /* dmechanical_energy/dm */
+    dodp[21] = tmp1;  /* dfriction_power/dmu */
+    }
+#ifndef wagon_isolated_UNCHECKED
+    if (!wagon_isolated_finite_(dody, wagon_isolated_NOUT * wagon_isolated_NY))
+        return wagon_isolated_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef wagon_isolated_UNCHECKED
+    if (!wagon_isolated_finite_(dodp, wagon_isolated_NOUT * wagon_isolated_NP))
+        return wagon_isolated_ERR_NONFINITE;
+#endif
+    (void)k;
+    return wagon_isolated_OK;
+}
+
+
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * wagon_isolated_NQ x NY) and d/dp (row-major 2 * wagon_isolated_NQ x NP) */
+int wagon_isolated_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
+{
+    int k, status;
+    status = wagon_isolated_domain(t, y, p);
+    if (status != wagon_isolated_OK)
+        return status;
+    for (k = 0; k < 2 * wagon_isolated_NQ * wagon_isolated_NY; ++k)      /* the structural nonzeros only */
+        dcdy[k] = 0.0;
+    for (k = 0; k < 2 * wagon_isolated_NQ * wagon_isolated_NP; ++k)
+        dcdp[k] = 0.0;
+    {
+    const double tmp0 = (1.0/(p[2]));
+    const double tmp1 = (1.0/(y[2]));
+    const double tmp2 = p[2]*tmp1;
+    const double tmp3 = 2*p[1]*y[1];
+    const double tmp4 = (y[1]*y[1]);
+    const double tmp5 = p[1]*tmp4;
+    const double tmp6 = (1.0/(p[2]*p[2]));
+    const double tmp7 = (1.0/(p[3]));
+    const double tmp8 = y[2]*tmp0*tmp7;
+    if (!(tmp8 > 0)) return wagon_isolated_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dcdy[0] = 1;  /* dx/dx */
+    dcdy[5] = tmp0;  /* dT/dU */
+    dcdy[8] = tmp2;  /* dS/dU */
+    dcdy[11] = 1;  /* dU/dU */
+    dcdy[13] = 1;  /* dx'/dx' */
+    dcdy[16] = tmp0*tmp3;  /* dT'/dx' */
+    dcdy[19] = tmp2*tmp3;  /* dS'/dx' */
+    dcdy[20] = -p[2]*tmp5/(y[2]*y[2]);  /* dS'/dU */
+    dcdy[22] = tmp3;  /* dU'/dx' */
+    dcdp[7] = -y[2]*tmp6;  /* dT/dnu */
+    dcdp[12] = log(tmp8) - 1;  /* dS/dnu */
+    dcdp[13] = -p[2]*tmp7;  /* dS/dT0 */
+    dcdp[14] = 1;  /* dS/dS0 */
+    dcdp[26] = tmp0*tmp4;  /* dT'/dmu */
+    dcdp[27] = -tmp5*tmp6;  /* dT'/dnu */
+    dcdp[31] = tmp2*tmp4;  /* dS'/dmu */
+    dcdp[32] = tmp1*tmp5;  /* dS'/dnu */
+    dcdp[36] = tmp4;  /* dU'/dmu */
+    }
+#ifndef wagon_isolated_UNCHECKED
+    if (!wagon_isolated_finite_(dcdy, 2 * wagon_isolated_NQ * wagon_isolated_NY))
+        return wagon_isolated_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef wagon_isolated_UNCHECKED
+    if (!wagon_isolated_finite_(dcdp, 2 * wagon_isolated_NQ * wagon_isolated_NP))
+        return wagon_isolated_ERR_NONFINITE;
+#endif
+    (void)k;
+    return wagon_isolated_OK;
+}
+
 
 int wagon_isolated_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {

@@ -9,8 +9,9 @@
  * All arrays are caller-allocated doubles; the functions are reentrant,
  * use no mutable globals (only read-only index tables, static const), no heap
  * and no I/O, and need only <math.h> (C99).  Stack use is O(NZ + nonzeros of
- * dz/dy) in rhs, jac and jac_sparse, O(NZ + nonzeros of dz/dp) in jac_p (no
- * NY x NY or NZ x NZ arrays); init holds
+ * dz/dy) in rhs, jac and jac_sparse, O(NZ + nonzeros of dz/dp) in jac_p and
+ * jac_p_sparse, of both in outputs_jac and coordinates_jac (no NY x NY or NZ x NZ
+ * arrays); init holds
  * its work arrays (sparse: O(nonzeros of dF/dy and of the envelope of its normal
  * matrix), 56 doubles here) on the stack only when they are small
  * (else see init_work).
@@ -20,10 +21,13 @@
  *   wagon_isolated_jac(t, y, p, J): df/dy, dense
  *   wagon_isolated_jac_sparse(t, y, p, values): df/dy, compressed sparse column
  *   wagon_isolated_jac_p(t, y, p, dfdp): df/dp, dense (the parameter Jacobian, for sensitivities)
+ *   wagon_isolated_jac_p_sparse(t, y, p, values): df/dp, compressed sparse column
  *   wagon_isolated_coordinates(t, y, p, q, qd): every coordinate and velocity from the state
  *   wagon_isolated_invariants(t, y, p, r): residuals of the original constraints (drift monitor)
  *   wagon_isolated_invariants_jac(t, y, p, dr): dr/dy of the invariants, dense
  *   wagon_isolated_outputs(t, y, p, out): the Lagrangian's energy, then the spec's outputs
+ *   wagon_isolated_outputs_jac(t, y, p, dody, dodp): d out/dy and d out/dp, dense
+ *   wagon_isolated_coordinates_jac(t, y, p, dcdy, dcdp): d(q, qd)/dy and d(q, qd)/dp, dense
  *   wagon_isolated_residual(t, y, yd, p, r): the implicit form G(t, y, y') = 0
  *   wagon_isolated_residual_jac(t, y, yd, p, dGdy, dGdyd): dG/dy and dG/dy'
  *   wagon_isolated_dae_residual(t, Y, Yd, p, r): the DAE form F(t, Y, Y') = 0, index 1
@@ -53,6 +57,9 @@
  *                    (the chain rows are zero; the rows of the highest derivatives are
  *                    dz/dp = A^{-1}(db/dp - (dA/dp) z), with the factors of A z = b);
  *                    forward sensitivities S = dy/dp solve S' = J S + dfdp
+ *   values[wagon_isolated_JAC_P_NNZ]  jac_p_sparse: the structural nonzeros of df/dp, compressed
+ *                    sparse column with the pattern wagon_isolated_JAC_P_CSC_COLPTR (NP + 1
+ *                    values), _ROWIND; scattered, they are exactly jac_p's dfdp
  *   q[wagon_isolated_NQ], qd[wagon_isolated_NQ]  every coordinate and its velocity
  *   r[wagon_isolated_NINV]    residuals of the constraints kept as invariants (0 on exact solutions)
  *   dr[wagon_isolated_NINV*wagon_isolated_NY]  invariants_jac: dr/dy, dense, row-major:
@@ -67,6 +74,14 @@
  *                    wagon_isolated_ERR_SINGULAR if dr/dy loses rank; y_out must not
  *                    overlap y
  *   out[wagon_isolated_NOUT]  outputs: the Lagrangian's energy first, then the spec's outputs
+ *   dody[wagon_isolated_NOUT*wagon_isolated_NY], dodp[wagon_isolated_NOUT*wagon_isolated_NP]  outputs_jac, row-major:
+ *                    dody[i*wagon_isolated_NY + j] = dout_i/dy_j, dodp[i*wagon_isolated_NP + k] = dout_i/dp_k;
+ *                    an output that reads the highest derivatives z (accelerations)
+ *                    has the terms (dout/dz) dz/dy and (dout/dz) dz/dp, with dz/dy and
+ *                    dz/dp from the factors of A z = b (as in jac and jac_p)
+ *   dcdy[2*wagon_isolated_NQ*wagon_isolated_NY], dcdp[2*wagon_isolated_NQ*wagon_isolated_NP]  coordinates_jac, row-major,
+ *                    rows q then qd (the layout of coordinates): dcdy[i*wagon_isolated_NY + j]
+ *                    = dq_i/dy_j for i < NQ, dqd_(i-NQ)/dy_j after (dcdp alike)
  *   yd[wagon_isolated_NY]     y' in the implicit residual G(t, y, y') = 0, r[wagon_isolated_NY]:
  *                    rows u^(k)' - u^(k+1) of the chains and the rows of A(t, y) z - b(t, y),
  *                    with z read from yd; dG/dy and dG/dy' are NY*NY, row-major
@@ -146,13 +161,17 @@
  *   ERR_PROJECT           8     recoverable  project: Gauss-Newton did not reach the invariants' manifold from y
  *
  * The nonzero statuses each function can return (at most these):
- *   wagon_isolated_rhs, wagon_isolated_jac, wagon_isolated_jac_sparse, wagon_isolated_jac_p:
+ *   wagon_isolated_rhs, wagon_isolated_jac, wagon_isolated_jac_sparse, wagon_isolated_jac_p, wagon_isolated_jac_p_sparse:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
  *   wagon_isolated_coordinates:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
  *   wagon_isolated_invariants, wagon_isolated_invariants_jac:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT
  *   wagon_isolated_outputs:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   wagon_isolated_outputs_jac:
+ *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
+ *   wagon_isolated_coordinates_jac:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
  *   wagon_isolated_residual, wagon_isolated_residual_jac:
  *       ERR_STATE_DOMAIN, ERR_PARAMETER_DOMAIN, ERR_ARGUMENT, ERR_NONFINITE
@@ -282,6 +301,13 @@
 #define wagon_isolated_JAC_CSC_COLPTR { 0, 0, 3, 3 }
 #define wagon_isolated_JAC_CSC_ROWIND { 0, 1, 2 }
 
+/* structural nonzeros of df/dp, compressed sparse column as wagon_isolated_jac_p_sparse returns
+   them: column (parameter) k holds values[COLPTR[k]] .. values[COLPTR[k+1] - 1], in the
+   rows ROWIND[COLPTR[k]] .. (ascending); wagon_isolated_JAC_P_NNZ values in all */
+#define wagon_isolated_JAC_P_NNZ 3
+#define wagon_isolated_JAC_P_CSC_COLPTR { 0, 1, 3, 3, 3, 3 }
+#define wagon_isolated_JAC_P_CSC_ROWIND { 1, 1, 2 }
+
 /* parameter defaults (wagon_isolated_NP values) */
 #define wagon_isolated_PARAMETER_DEFAULTS { 1.0, 0.5, 2.0, 1.0, 0.0 }
 /* the state given by the spec's initial values */
@@ -296,10 +322,14 @@ int wagon_isolated_rhs(double t, const double *y, const double *p, double *dydt)
 int wagon_isolated_jac(double t, const double *y, const double *p, double *J);
 int wagon_isolated_jac_sparse(double t, const double *y, const double *p, double *values);
 int wagon_isolated_jac_p(double t, const double *y, const double *p, double *dfdp);
+int wagon_isolated_jac_p_sparse(double t, const double *y, const double *p, double *values);
 int wagon_isolated_coordinates(double t, const double *y, const double *p, double *q, double *qd);
 int wagon_isolated_invariants(double t, const double *y, const double *p, double *r);
 int wagon_isolated_invariants_jac(double t, const double *y, const double *p, double *dr);
 int wagon_isolated_outputs(double t, const double *y, const double *p, double *out);
+int wagon_isolated_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp);
+int wagon_isolated_coordinates_jac(double t, const double *y, const double *p, double *dcdy,
+                            double *dcdp);
 int wagon_isolated_residual(double t, const double *y, const double *yd, const double *p, double *r);
 int wagon_isolated_residual_jac(double t, const double *y, const double *yd, const double *p,
                          double *dGdy, double *dGdyd);

@@ -44,6 +44,12 @@ JAC_CSC_INDPTR = numpy.array([0, 0, 3, 3], dtype=numpy.int64)
 JAC_CSC_INDICES = numpy.array([0, 1, 2], dtype=numpy.int64)
 _JAC_COLUMNS = numpy.repeat(numpy.arange(NY), numpy.diff(JAC_CSC_INDPTR))
 
+# structural nonzeros of df/dp, compressed sparse column (as jac_p_sparse returns them)
+JAC_P_NNZ = 3
+JAC_P_CSC_INDPTR = numpy.array([0, 1, 3, 3, 3, 3], dtype=numpy.int64)
+JAC_P_CSC_INDICES = numpy.array([1, 1, 2], dtype=numpy.int64)
+_JAC_P_COLUMNS = numpy.repeat(numpy.arange(NP), numpy.diff(JAC_P_CSC_INDPTR))
+
 PARAMETER_DEFAULTS = numpy.array([1.0, 0.5, 2.0, 1.0, 0.0], dtype=float)
 INITIAL_STATE = numpy.array([0.0, 1.0, 2.0], dtype=float)
 
@@ -153,6 +159,70 @@ def _jac_p(t, y, p, status):
     out[1, 1] = -y[1]/p[0]  # df[1]/dmu
     out[2, 1] = y[1]**2  # df[2]/dmu
     return out
+
+
+def _outputs_jac(t, y, p, status):
+    """d out/dy and d out/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    out = numpy.zeros((NOUT, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[0]*y[1]
+    tmp1 = y[1]**2
+    tmp2 = ((1/2))*tmp1
+    tmp3 = p[3]**(-1.0)
+    tmp4 = y[2]*tmp3/p[2]
+    _flag(status, numpy.greater(tmp4, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    out[0, 1] = tmp0  # dlagrangian_energy/dx'
+    out[0, 2] = 1  # dlagrangian_energy/dU
+    out[1, 1] = tmp0  # denergy/dx'
+    out[1, 2] = 1  # denergy/dU
+    out[2, 2] = p[2]/y[2]  # dentropy/dU
+    out[3, 1] = tmp0  # dmechanical_energy/dx'
+    out[4, 1] = 2*p[1]*y[1]  # dfriction_power/dx'
+    out[0, 3] = tmp2  # dlagrangian_energy/dm
+    out[1, 3] = tmp2  # denergy/dm
+    out[2, 5] = numpy.log(tmp4) - 1  # dentropy/dnu
+    out[2, 6] = -p[2]*tmp3  # dentropy/dT0
+    out[2, 7] = 1  # dentropy/dS0
+    out[3, 3] = tmp2  # dmechanical_energy/dm
+    out[4, 4] = tmp1  # dfriction_power/dmu
+    return out[:, :NY + NP]
+
+
+
+def _coordinates_jac(t, y, p, status):
+    """d(q, qd)/dy and d(q, qd)/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    out = numpy.zeros((2 * NQ, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[2]**(-1.0)
+    tmp1 = y[2]**(-1.0)
+    tmp2 = p[2]*tmp1
+    tmp3 = 2*p[1]*y[1]
+    tmp4 = y[1]**2
+    tmp5 = p[1]*tmp4
+    tmp6 = p[2]**(-2.0)
+    tmp7 = p[3]**(-1.0)
+    tmp8 = y[2]*tmp0*tmp7
+    _flag(status, numpy.greater(tmp8, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    out[0, 0] = 1  # dx/dx
+    out[1, 2] = tmp0  # dT/dU
+    out[2, 2] = tmp2  # dS/dU
+    out[3, 2] = 1  # dU/dU
+    out[4, 1] = 1  # dx'/dx'
+    out[5, 1] = tmp0*tmp3  # dT'/dx'
+    out[6, 1] = tmp2*tmp3  # dS'/dx'
+    out[6, 2] = -p[2]*tmp5/y[2]**2  # dS'/dU
+    out[7, 1] = tmp3  # dU'/dx'
+    out[1, 5] = -y[2]*tmp6  # dT/dnu
+    out[2, 5] = numpy.log(tmp8) - 1  # dS/dnu
+    out[2, 6] = -p[2]*tmp7  # dS/dT0
+    out[2, 7] = 1  # dS/dS0
+    out[5, 4] = tmp0*tmp4  # dT'/dmu
+    out[5, 5] = -tmp5*tmp6  # dT'/dnu
+    out[6, 4] = tmp2*tmp4  # dS'/dmu
+    out[6, 5] = tmp1*tmp5  # dS'/dnu
+    out[7, 4] = tmp4  # dU'/dmu
+    return out[:, :NY + NP]
+
 
 
 def _coordinates(t, y, p, status):
@@ -334,6 +404,34 @@ def jac_sparse(t, y, p=None, *, with_status=False):
     """The nonzeros of df/dy in CSC order: (JAC_NNZ,) or (JAC_NNZ, N), e.g.
     scipy.sparse.csc_matrix((jac_sparse(t, y), JAC_CSC_INDICES, JAC_CSC_INDPTR), (NY, NY))."""
     return _call("jac_sparse", _jac_values, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p_sparse(t, y, p=None, *, with_status=False):
+    """The nonzeros of df/dp in CSC order: (JAC_P_NNZ,) or (JAC_P_NNZ, N), e.g.
+    scipy.sparse.csc_matrix((jac_p_sparse(t, y), JAC_P_CSC_INDICES, JAC_P_CSC_INDPTR), (NY, NP))."""
+    res = jac_p(t, y, p, with_status=with_status)
+    J, status = res if with_status else (res, None)
+    values = J[JAC_P_CSC_INDICES, _JAC_P_COLUMNS]
+    return (values, status) if with_status else values
+
+
+def _split_columns(res, with_status):
+    """(d/dy, d/dp) from the (rows, NY + NP, ...) result of a value Jacobian."""
+    value, status = res if with_status else (res, None)
+    parts = (value[:, :NY], value[:, NY:])
+    return (parts, status) if with_status else parts
+
+
+def outputs_jac(t, y, p=None, *, with_status=False):
+    """(d out/dy, d out/dp): shapes (NOUT, NY) and (NOUT, NP), or with a last axis N."""
+    res = _call("outputs_jac", _outputs_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
+
+
+def coordinates_jac(t, y, p=None, *, with_status=False):
+    """(d(q, qd)/dy, d(q, qd)/dp): shapes (2 NQ, NY) and (2 NQ, NP), rows q then qd."""
+    res = _call("coordinates_jac", _coordinates_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
 
 
 def coordinates(t, y, p=None, *, with_status=False):

@@ -6,8 +6,12 @@ signatures, the layout of their arrays or the meaning of the status codes.
 
 from __future__ import annotations
 
-from .expression_ir import (STATUS_PARAMETER_DOMAIN, STATUS_STATE_DOMAIN, STATUS_KINDS,
-                            STATUS_NAMES)
+from .expression_ir import (
+    STATUS_KINDS,
+    STATUS_NAMES,
+    STATUS_PARAMETER_DOMAIN,
+    STATUS_STATE_DOMAIN,
+)
 
 ABI_VERSION = 1
 
@@ -54,10 +58,12 @@ def function_statuses(fns, *, uses_z: dict, ninv: int, init_on_stack: bool,
     mult = fns.multiplier_rows is not None
     socs = tuple(domain(fns.domain_q) + (["ERR_SINGULAR"] if mult else []) + ["ERR_NONFINITE"])
     rows = [
-        (("rhs", "jac", "jac_sparse", "jac_p"), of_y(True)),
+        (("rhs", "jac", "jac_sparse", "jac_p", "jac_p_sparse"), of_y(True)),
         (("coordinates",), of_y(uses_z["coordinates"])),
         (("invariants", "invariants_jac"), of_y(uses_z["invariants"], finite=ninv > 0)),
         (("outputs",), of_y(uses_z["outputs"])),
+        (("outputs_jac",), of_y(fns.outputs_jac.needs_z)),
+        (("coordinates_jac",), of_y(fns.coordinates_jac.needs_z)),
         (("residual", "residual_jac"), of_y(fns.ode_residual)),
         (("socs_residual", "socs_residual_jac"), socs),
         # the DAE form reads z from (Y, Y'): no solve of A z = b (NDAE = NY: the residual's)

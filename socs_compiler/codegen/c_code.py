@@ -13,16 +13,24 @@ import re
 
 import sympy as sp
 
-from ..diagnostics import working_on
 from ..analysis.block_solve import BlockSolve
+from ..diagnostics import working_on
 from ..symbolic.cell_shapes import parse_element
 from .c_formatter import CFormatter
-from .cell_loops import cell_checks, check_runs, find_runs, find_sequence_runs, fuse_runs, split_sums
+from .cell_loops import (
+    cell_checks,
+    check_runs,
+    find_runs,
+    find_sequence_runs,
+    fuse_runs,
+    split_sums,
+)
 from .dae_form import build_dae_form, dae_c_context
 from .escape import c_comment, c_string
 from .expression_ir import Accessors, Assignment, Block, Check, build_block
 from .functions import Functions, Layout, numeric_blocks, phase_accessors
 from .normal_equations import NormalEquations
+from .value_jacobian import ValueJacobian, csc_pattern
 
 # NAME_init keeps its work arrays on the stack up to this many doubles (256 KiB);
 # larger models need NAME_init_work with caller-provided arrays
@@ -190,7 +198,8 @@ def _block_steps(blocks, one, texts, one_extra, big_extra) -> list[dict]:
             r = runs[k]
             where = {sl.symbol: sl.text("c_") for sl in r.slots}
             steps.append({"kind": "loop", "count": r.count, "first": k,
-                          "unit": [texts(t, lambda x: where[x]) for t in r.templates]})
+                          "unit": [texts(t, lambda x, where=where: where[x])
+                                   for t in r.templates]})
             k += r.count * r.period
             continue
         blk = blocks[k]
@@ -293,17 +302,16 @@ def block_tables(plan: BlockSolve, chain, zrow, jac_csc) -> dict:
         # -1: a Lagrange multiplier, a z_j that is not the derivative of a state
         jrow.extend(jrow_of_z.get(j, -1) for j in blk.cols)
     source = []
-    indptr, indices, src = jac_csc
+    indptr, _indices, src = jac_csc
     for c in range(len(indptr) - 1):
         for k in range(indptr[c], indptr[c + 1]):
             source.append(-1 if src[k] < 0 else plan.dz_position(src[k], c))
     assert all(v is not None for v in source)
-    return dict(
-        nb=len(blocks), na=len(plan.a_entries), nlu=plan.nlu, ndz=plan.ndz,
-        max_block=plan.max_size,
-        blk_size=[b.size for b in blocks], blk_piv=[b.piv for b in blocks],
-        blk_dz=[b.dz for b in blocks], blk_cols=cols_ptr, dz_cols=cols, jrow=jrow,
-        jac_source=source)
+    return {"nb": len(blocks), "na": len(plan.a_entries), "nlu": plan.nlu, "ndz": plan.ndz,
+            "max_block": plan.max_size,
+            "blk_size": [b.size for b in blocks], "blk_piv": [b.piv for b in blocks],
+            "blk_dz": [b.dz for b in blocks], "blk_cols": cols_ptr, "dz_cols": cols,
+            "jrow": jrow, "jac_source": source}
 
 
 # --------------------------------------------------------------------------
@@ -335,6 +343,16 @@ class CBodies:
                                            attribute=f"{self.prefix}_NOINLINE_")
         self.helpers.extend(helpers)
         return lines + (loops if rolled is not None else [])
+
+
+def _value_jacobian(body: CBodies, vj: ValueJacobian, key: str, arrays) -> dict:
+    """The body and tables of one NAME_*_jac (see value_jacobian and model.c.j2)."""
+    ay, ap = arrays
+    return {"values": body.lines(vj.values, lambda k: vj.target(k, ay, ap, "oz"), key),
+            "noz": len(vj.dz_index),
+            "dy_terms": [v for term in vj.dy_terms for v in term],
+            "dp_terms": [v for term in vj.dp_terms for v in term],
+            "needs_z": vj.needs_z, "ay": ay, "ap": ap}
 
 
 def c_context(fns: Functions, layout: Layout, prefix: str, names: dict, normal: NormalEquations,
@@ -400,9 +418,6 @@ def c_context(fns: Functions, layout: Layout, prefix: str, names: dict, normal: 
     # stay as they were)
     jp = fns.jac_p
     npar = len(layout.params)
-    ctx["c_jac_p_values"] = (body.lines(jp.closed_values,
-                                        lambda k: f"dfdp[{jp.closed_index[k]}]", "jac_p")
-                             if all_closed else None)
     ctx["c_dzp"] = body.lines(jp.c_dzp, lambda k: jp.c_dzp_targets[k], "dz_dp")
     ctx["dzp_chunks"] = solve_chunks(dz_steps(jp.plan, fns.closed), chunk_statements, dz_cost)
     ctx["ndzp"] = jp.plan.ndz
@@ -416,6 +431,20 @@ def c_context(fns: Functions, layout: Layout, prefix: str, names: dict, normal: 
                                          "invariants_jac")
     ctx["project_nwork"] = project_work_size(ny, len(layout.eom.invariants))
     ctx["project_on_stack"] = ctx["project_nwork"] <= INIT_STACK_DOUBLES
+    # NAME_jac_p_sparse: the same nonzeros in compressed sparse column order
+    dest = jp.closed_index if all_closed else [d for d, _ in jp.scatter]
+    colptr, rowind, entries = csc_pattern(npar, {(d // npar, d % npar) for d in dest})
+    csc_pos = {r * npar + k: i for i, (r, k) in enumerate(entries)}
+    ctx["jac_p_csc"] = (colptr, rowind)
+    ctx["c_jac_p_sparse_values"] = (body.lines(jp.closed_values,
+                                               lambda k: f"values[{csc_pos[jp.closed_index[k]]}]",
+                                               "jac_p_sparse") if all_closed else None)
+    src = dict(jp.scatter)
+    ctx["jacp_csc_source"] = [] if all_closed else [src[r * npar + k] for r, k in entries]
+    # NAME_outputs_jac, NAME_coordinates_jac
+    for key, vj, arrays in (("outputs_jac", fns.outputs_jac, ("dody", "dodp")),
+                            ("coordinates_jac", fns.coordinates_jac, ("dcdy", "dcdp"))):
+        ctx[f"c_{key}"] = _value_jacobian(body, vj, key, arrays)
     # NAME_init puts work (doubles) and iwork (ints) on the stack below the limit
     ctx["init_on_stack"] = (ctx["init_nwork"] + (normal_tables["init_niwork"] + 1) // 2
                             <= INIT_STACK_DOUBLES)

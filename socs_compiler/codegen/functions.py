@@ -9,22 +9,34 @@ needs.  The C and numpy emitters print the same blocks.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import sympy as sp
 
-from ..analysis.block_solve import BlockSolve, StructurallySingular, closed_forms, plan_block_solve
+from ..analysis.block_solve import (
+    BlockSolve,
+    StructurallySingular,
+    closed_forms,
+    plan_block_solve,
+)
 from ..analysis.reduction import EquationsOfMotion, second_derivative
 from ..diagnostics import working_on
 from ..frontend.socs import LAGRANGIAN_ENERGY
 from ..symbolic.cell_shapes import CellPartials, ShapeMemo
 from ..symbolic.jet import TIME, JetSpace
 from .cell_loops import elements_for
-from .expression_ir import STATUS_PARAMETER_DOMAIN, STATUS_STATE_DOMAIN, Accessors, Block, Check, build_block
+from .expression_ir import (
+    STATUS_PARAMETER_DOMAIN,
+    STATUS_STATE_DOMAIN,
+    Accessors,
+    Block,
+    Check,
+    build_block,
+)
 from .generated import EmitError
 from .param_jacobian import ParamJacobian, build_param_jacobian
-
+from .value_jacobian import ValueJacobian, build_value_jacobian
 
 
 # --------------------------------------------------------------------------
@@ -231,7 +243,7 @@ class Functions:
     # Lagrange multipliers (C_V rows in multiplier form): z holds them beside the
     # accelerations, so G(t, y, y') is y' - f(t, y), and socs_residual projects the
     # rows of eq. glde on ker V at run time (see MultiplierRows)
-    multiplier_rows: "MultiplierRows | None" = None
+    multiplier_rows: MultiplierRows | None = None
     jac_p: ParamJacobian | None = None      # df/dp (NAME_jac_p)
     # z holds an unknown that is no state's derivative (an algebraic coordinate solved
     # with the accelerations): the implicit form is G = y' - f(t, y) as well
@@ -240,6 +252,8 @@ class Functions:
     # its flat row-major index r * NY + i (the invariants never read z: see build_functions)
     invariants_jac: Block = field(default_factory=lambda: build_block([]))
     invariants_jac_index: tuple[int, ...] = ()
+    outputs_jac: ValueJacobian | None = None        # d out/dy, d out/dp (NAME_outputs_jac)
+    coordinates_jac: ValueJacobian | None = None    # d(q, qd)/dy, d(q, qd)/dp
 
     @property
     def ode_residual(self) -> bool:
@@ -469,6 +483,11 @@ def build_functions(eom: EquationsOfMotion, layout: Layout) -> Functions:
     jac_p = build_param_jacobian(eom.A, eom.b, a_rows, a_nz, z, layout.params, closed,
                                  numeric_rows, zrow, partials)
     assert offset == nq * (2 * ny + nz) + ninv * (ny + nz)
+    working_on("the Jacobians of the outputs and coordinates")
+    pplan = None if all_closed else jac_p.plan
+    value_jacs = [build_value_jacobian([lab for lab, _ in b.source[0]], [e for _, e in b.source[0]],
+                                       states, z, layout.params, closed, plan, pplan, partials)
+                  for b in (outputs, coords)]
     return Functions(domain, domain_q, residual, residual_jac, tuple(rj_index),
                       socs_residual, socs_jac, tuple(sj_index), init_jac, tuple(ij_index),
                       offset, zsolve, tuple(i * nz + j for i, j in a_nz), plan,
@@ -477,7 +496,7 @@ def build_functions(eom: EquationsOfMotion, layout: Layout) -> Functions:
                       (tuple(r_colptr), tuple(r_rows)),
                       coords, invariants, outputs, explicit, tuple(chain), tuple(zrow),
                       tuple(sparsity), multiplier_rows, jac_p, z_beyond_states,
-                      build_block(inv_jac), tuple(inv_jac_index))
+                      build_block(inv_jac), tuple(inv_jac_index), *value_jacs)
 
 
 def _multiplier_rows(eom: EquationsOfMotion, names, partials: CellPartials) -> MultiplierRows:
@@ -515,8 +534,12 @@ def check_symbols(fns: Functions, layout: Layout) -> None:
                  "coordinates", "invariants", "invariants_jac",
                  "outputs",
                  "residual", "residual_jac", "domain_q", "socs_residual", "socs_jac",
-                 "init_jac", "socs_V", "socs_dV", "jac_p_rp", "jac_p_dz", "jac_p_closed"):
-        if name.startswith("jac_p_"):
+                 "init_jac", "socs_V", "socs_dV", "jac_p_rp", "jac_p_dz", "jac_p_closed",
+                 "outputs_jac", "coordinates_jac"):
+        if name in ("outputs_jac", "coordinates_jac"):      # a ValueJacobian's blocks
+            vj = getattr(fns, name)
+            block = None if vj is None else _Union(vj.blocks())
+        elif name.startswith("jac_p_"):
             jp = fns.jac_p
             block = None if jp is None else {"jac_p_rp": jp.rp, "jac_p_dz": jp.c_dzp,
                                              "jac_p_closed": jp.closed_values}[name]
@@ -534,6 +557,16 @@ def check_symbols(fns: Functions, layout: Layout) -> None:
         if extra:
             raise EmitError(f"{name}: symbols {', '.join(sorted(map(str, extra)))} have no "
                             "storage in the generated code")
+
+
+class _Union:
+    """The free symbols of several blocks (for check_symbols)."""
+
+    def __init__(self, blocks):
+        self.blocks = blocks
+
+    def free_symbols(self) -> set:
+        return set().union(*(b.free_symbols() for b in self.blocks))
 
 
 def jacobian_csc(ny: int, sparsity, chain, zrow):

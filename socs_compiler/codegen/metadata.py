@@ -5,9 +5,9 @@ from __future__ import annotations
 import sympy as sp
 
 from .. import __version__
-from .expression_ir import STATUS_KINDS, STATUS_NAMES
 from ..frontend.socs import LAGRANGIAN_ENERGY
 from ..frontend.units import unit_table
+from .expression_ir import STATUS_KINDS, STATUS_NAMES
 
 
 # --------------------------------------------------------------------------
@@ -18,6 +18,19 @@ def _domain_json(domain, params) -> dict | None:
         return None
     return {"relation": domain.relation, "bound": sp.sstr(domain.bound),
             "bound_default": float(sp.N(sp.S(domain.bound).xreplace(params), 30))}
+
+
+def _csr_pair(nrows: int, vj) -> dict:
+    """{"dy": ..., "dp": ...}, each {"csr_indptr", "csr_indices"} of a pattern of (row, col)."""
+    out = {}
+    for key, pattern in (("dy", vj.pattern_y), ("dp", vj.pattern_p)):
+        indptr = [0] * (nrows + 1)
+        for r, _ in pattern:
+            indptr[r + 1] += 1
+        for r in range(nrows):
+            indptr[r + 1] += indptr[r]
+        out[key] = {"csr_indptr": indptr, "csr_indices": [c for _, c in sorted(pattern)]}
+    return out
 
 
 def model_metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
@@ -73,6 +86,12 @@ def model_metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
                               "csr_indptr": indptr, "csr_indices": indices,
                               "csc_indptr": ctx["jac_csc"][0], "csc_indices": ctx["jac_csc"][1],
                               "jac_sparse_order": "csc"},
+        "jac_p_sparsity": {"shape": [ny, ctx["np"]], "nnz": ctx["jac_p_nnz"],
+                           "csc_indptr": ctx["jac_p_csc"][0], "csc_indices": ctx["jac_p_csc"][1]},
+        # the structural nonzeros of NAME_outputs_jac's and NAME_coordinates_jac's d/dy and
+        # d/dp, compressed sparse row (the FMU's ModelStructure)
+        "outputs_jacobian_sparsity": _csr_pair(ctx["nout"], fns.outputs_jac),
+        "coordinates_jacobian_sparsity": _csr_pair(2 * ctx["nq"], fns.coordinates_jac),
         # the structural pattern of the derivatives of q, q' and the invariants with respect
         # to y (NAME_init's dF/dy), for finite differences of grouped columns (simulate)
         "value_jacobian_sparsity": ctx["value_sparsity"],
@@ -98,9 +117,10 @@ def model_metadata(eom, fns, outputs, init, defaults, ctx) -> dict:
                   "highest_derivatives": [str(s) for s in eom.highest],
                   "invariants": [i.label for i in eom.invariants],
                   "socs_residual": [e.label for e in eom.socs_residual]},
-        "functions": ["rhs", "jac", "jac_sparse", "jac_p", "coordinates", "invariants",
-                      "invariants_jac", "outputs", "residual", "residual_jac", "socs_residual",
-                      "socs_residual_jac", "dae_residual", "dae_residual_jac", "dae_init", "init",
+        "functions": ["rhs", "jac", "jac_sparse", "jac_p", "jac_p_sparse", "coordinates",
+                      "coordinates_jac", "invariants", "invariants_jac", "outputs", "outputs_jac",
+                      "residual", "residual_jac", "socs_residual", "socs_residual_jac",
+                      "dae_residual", "dae_residual_jac", "dae_init", "init",
                       "init_work", "project", "project_work"],
     }
     units = unit_table(socs)

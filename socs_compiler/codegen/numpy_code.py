@@ -19,6 +19,7 @@ from .dae_form import build_dae_form, dae_numpy_context
 from .expression_ir import Accessors, Block, build_block
 from .functions import Functions, Layout, phase_accessors
 from .numpy_formatter import NumpyFormatter
+from .value_jacobian import ValueJacobian
 
 
 def numpy_cell_runs(block: Block, target, flat, fmt: NumpyFormatter, serial):
@@ -111,6 +112,23 @@ class NumpyBodies:
         return fmt.statement_lines(rest_block, rest_target) + lines
 
 
+def _value_jacobian(body: NumpyBodies, vj: ValueJacobian, ny: int, nz: int, npar: int) -> dict:
+    """The body of one value Jacobian into out (rows, NY + NP + NZ, N): d/dy, d/dp at fixed
+    z, then de/dz (one array: one flat view for the runs of cells)."""
+    w = ny + npar + nz
+
+    def at(r, c):
+        return (f"out[{r}, {c}]", r * w + c)
+
+    def where(k):
+        return vj.target(k, lambda i: at(i // ny, i % ny),
+                         lambda i: at(i // npar, ny + i % npar),
+                         lambda rj: at(rj[0], ny + npar + rj[1]))
+
+    return {"values": body.lines(vj.values, lambda k: where(k)[0], ("out", lambda k: where(k)[1])),
+            "dz": bool(vj.dz_index), "needs_z": vj.needs_z}
+
+
 def numpy_context(fns: Functions, layout: Layout, *, roll_cells: bool) -> dict:
     """The template variables of NAME.py: the bodies of its functions."""
     working_on("the numpy code (NAME.py)")
@@ -178,6 +196,9 @@ def numpy_context(fns: Functions, layout: Layout, *, roll_cells: bool) -> dict:
     ctx["py_invariants_jac"] = body.lines(fns.invariants_jac,
                                           lambda k: f"out[{ii[k] // ny}, {ii[k] % ny}]",
                                           ("out", lambda k: ii[k]))
+    # NAME_outputs_jac, NAME_coordinates_jac (in "out" (rows, NY + NP, N): d/dy, then d/dp)
+    ctx["py_outputs_jac"] = _value_jacobian(body, fns.outputs_jac, ny, nz, npar)
+    ctx["py_coordinates_jac"] = _value_jacobian(body, fns.coordinates_jac, ny, nz, npar)
     # the DAE form's bodies (none where NW = 0), printed last for the same reason
     dae = build_dae_form(fns, layout)
     ctx.update(dae_numpy_context(dae, fns, body))

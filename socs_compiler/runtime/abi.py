@@ -2,22 +2,25 @@
 
 from __future__ import annotations
 
-FUNCTIONS = ("rhs", "jac", "jac_sparse", "jac_p", "coordinates", "invariants", "invariants_jac",
-             "outputs", "residual", "residual_jac", "socs_residual", "socs_residual_jac",
-             "dae_residual", "dae_residual_jac", "dae_init", "init",
-             "project")
+FUNCTIONS = ("rhs", "jac", "jac_sparse", "jac_p", "jac_p_sparse", "coordinates", "coordinates_jac",
+             "invariants", "invariants_jac", "outputs", "outputs_jac", "residual", "residual_jac",
+             "socs_residual", "socs_residual_jac", "dae_residual", "dae_residual_jac", "dae_init",
+             "init", "project")
 # the generated functions but init: their input arrays (label, size) between t and p, and the
 # shapes of their results, sizes named as in NAME.json's "sizes" (and "nnz", the Jacobian's
-# structural nonzeros)
+# structural nonzeros; "nnzp", df/dp's; "nqqd", 2 NQ: the rows of q then qd)
 SIGNATURES = {
     "rhs": ((("y", "ny"),), (("ny",),)),
     "jac": ((("y", "ny"),), (("ny", "ny"),)),
     "jac_sparse": ((("y", "ny"),), (("nnz",),)),
     "jac_p": ((("y", "ny"),), (("ny", "np"),)),
+    "jac_p_sparse": ((("y", "ny"),), (("nnzp",),)),
     "coordinates": ((("y", "ny"),), (("nq",), ("nq",))),
+    "coordinates_jac": ((("y", "ny"),), (("nqqd", "ny"), ("nqqd", "np"))),
     "invariants": ((("y", "ny"),), (("ninv",),)),
     "invariants_jac": ((("y", "ny"),), (("ninv", "ny"),)),
     "outputs": ((("y", "ny"),), (("nout",),)),
+    "outputs_jac": ((("y", "ny"),), (("nout", "ny"), ("nout", "np"))),
     "residual": ((("y", "ny"), ("yd", "ny")), (("ny",),)),
     "residual_jac": ((("y", "ny"), ("yd", "ny")), (("ny", "ny"), ("ny", "ny"))),
     "socs_residual": ((("q", "nq"), ("qd", "nq"), ("qdd", "nq")), (("nsocs",),)),
@@ -33,6 +36,8 @@ SIGNATURES = {
 def array_sizes(meta: dict) -> dict[str, int]:
     sizes = dict(meta["sizes"])
     sizes["nnz"] = int((meta.get("jacobian_sparsity") or {}).get("nnz", 0))
+    sizes["nnzp"] = int((meta.get("jac_p_sparsity") or {}).get("nnz", 0))
+    sizes["nqqd"] = 2 * int(sizes["nq"])
     return sizes
 
 
@@ -56,6 +61,9 @@ DOCS = {
     "jac": "df/dy, J[i, j] = df_i/dy_j.",
     "jac_sparse": "df/dy at its structural nonzeros, in compressed sparse column order.",
     "jac_p": "df/dp, dfdp[i, k] = df_i/dp_k.",
+    "jac_p_sparse": "df/dp at its structural nonzeros, in compressed sparse column order.",
+    "coordinates_jac": "(d(q, qd)/dy, d(q, qd)/dp), rows q then qd.",
+    "outputs_jac": "(d out/dy, d out/dp).",
     "coordinates": "(q, qd): every coordinate and its velocity.",
     "invariants": "Residuals of the constraints kept as invariants.",
     "invariants_jac": "dr/dy of the invariants, dr[k, i] = dr_k/dy_i.",

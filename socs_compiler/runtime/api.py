@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import json
 import os
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -52,7 +52,7 @@ BACKENDS = ("c", "numpy")
 # loading
 # --------------------------------------------------------------------------
 def load(spec: str | os.PathLike | Source, sizes: dict[str, int] | None = None, *,
-         cache: bool | None = None, progress=None) -> "Spec":
+         cache: bool | None = None, progress=None) -> Spec:
     """Load a spec from a path, or from its text (a string with a newline).
 
     ``sizes`` overrides sizes of the spec's 'sizes' section (indexed families), e.g.
@@ -107,7 +107,7 @@ class Spec:
         return self._compilation
 
     def compile(self, backend: str | None = None, *, cache_dir: str | os.PathLike | None = None,
-                extension: bool | None = None) -> "CompiledModel":
+                extension: bool | None = None) -> CompiledModel:
         """The generated functions, callable: ``backend`` "c", "numpy" or None (C if possible).
 
         On the C backend, ``extension`` says how Python calls the C: True through the
@@ -193,6 +193,10 @@ class CompiledModel:
         self.jac_csc_indptr = np.array(sparsity.get("csc_indptr", [0] * (self.ny + 1)),
                                        dtype=np.int32)
         self.jac_csc_indices = np.array(sparsity.get("csc_indices", []), dtype=np.int32)
+        psparsity = meta.get("jac_p_sparsity") or {}
+        self.jac_p_csc_indptr = np.array(psparsity.get("csc_indptr", [0] * (self.np + 1)),
+                                         dtype=np.int32)
+        self.jac_p_csc_indices = np.array(psparsity.get("csc_indices", []), dtype=np.int32)
         self._sizes = array_sizes(meta)
         self._value_index = {k: i for i, k in enumerate(self.coordinate_names + self.velocity_names)}
         self.extension = getattr(impl, "ext", None)
@@ -275,6 +279,19 @@ class CompiledModel:
     def jac_p(self, t, y, p=None, *, with_status=False):
         """df/dp, of shape (ny, np): dfdp[i, k] = df_i/dp_k (zero in the chain rows)."""
         return self._call("jac_p", t, [("y", y, self.ny)], p, with_status, 1)
+
+    def jac_p_sparse(self, t, y, p=None, *, with_status=False):
+        """df/dp at its structural nonzeros, compressed sparse column: ``scipy.sparse.csc_matrix(
+        (values, jac_p_csc_indices, jac_p_csc_indptr), (ny, np))`` is jac_p."""
+        return self._call("jac_p_sparse", t, [("y", y, self.ny)], p, with_status, 1)
+
+    def outputs_jac(self, t, y, p=None, *, with_status=False):
+        """(d out/dy, d out/dp), of shapes (nout, ny) and (nout, np)."""
+        return self._call("outputs_jac", t, [("y", y, self.ny)], p, with_status, 2)
+
+    def coordinates_jac(self, t, y, p=None, *, with_status=False):
+        """(d(q, qd)/dy, d(q, qd)/dp), of shapes (2 nq, ny) and (2 nq, np): rows q, then qd."""
+        return self._call("coordinates_jac", t, [("y", y, self.ny)], p, with_status, 2)
 
     def coordinates(self, t, y, p=None, *, with_status=False):
         """(q, qd): every coordinate and its velocity."""
