@@ -1,4 +1,5 @@
-"""NAME_jac_p_sparse, NAME_outputs_jac and NAME_coordinates_jac.
+"""NAME_jac_p_sparse, NAME_outputs_jac, NAME_coordinates_jac and the FMU's directional
+derivatives.
 
 jac_p_sparse scattered by its CSC pattern is jac_p exactly (C through the extension
 and ctypes, numpy).  outputs_jac and coordinates_jac agree with central differences
@@ -168,3 +169,101 @@ def test_statuses_outside_the_domain():
                    "piston_dissipative_jac_p_sparse(t, y, p, values)",
                    "#define piston_dissipative_JAC_P_NNZ", "piston_dissipative_JAC_P_CSC_COLPTR"):
         assert needle in h
+
+
+# --------------------------------------------------------------------------
+# the FMU
+# --------------------------------------------------------------------------
+fmpy = pytest.importorskip("fmpy", reason="FMPy not installed")
+
+
+def _instance(spec, tmp_path):
+    from fmpy.fmi2 import FMU2Model
+
+    from socs_compiler.runtime.fmu import build_fmu
+    fmu = build_fmu(spec.generated, tmp_path / "fmu")
+    md = fmpy.read_model_description(str(fmu))
+    unzipped = fmpy.extract(str(fmu), unzipdir=str(tmp_path / "unzipped"))
+    m = FMU2Model(guid=md.guid, unzipDirectory=unzipped,
+                  modelIdentifier=md.modelExchange.modelIdentifier, instanceName="d")
+    m.instantiate(loggingOn=True, callbacks=None)
+    return fmu, md, m
+
+
+def _dependencies(md, unknowns):
+    """FMI index (1-based) of each unknown -> the indices it depends on."""
+    return {u.variable.name: {md.modelVariables.index(d) + 1 for d in u.dependencies}
+            for u in unknowns}
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["piston_two_gases", "piston_dissipative"])
+def test_fmu_directional_derivatives(name, tmp_path):
+    from fmpy.fmi1 import FMICallException
+    from fmpy.validation import validate_fmu
+    spec = socs_compiler.load(os.path.join(SPECS_DIR, f"{name}.socs"))
+    fmu, md, m = _instance(spec, tmp_path)
+    try:
+        assert validate_fmu(str(fmu)) == []
+        assert md.modelExchange.providesDirectionalDerivative
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        states = [vr[s] for s in spec.meta["names"]["states"]]
+        ders = [vr[f"der({s})"] for s in spec.meta["names"]["states"]]
+        outs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
+        params = [vr[p["name"]] for p in spec.meta["parameters"]]
+        unknowns = ders + outs
+        ny = len(states)
+
+        def directional(knowns):
+            cols = []
+            for j in range(len(knowns)):
+                e = [0.0] * len(knowns)
+                e[j] = 1.0
+                cols.append(m.getDirectionalDerivative(unknowns, knowns, e))
+            return np.array(cols).T
+
+        # Initialization Mode: the parameters are knowns (initial="exact")
+        m.setupExperiment(startTime=0.0)
+        m.enterInitializationMode()
+        p0 = np.array(m.getReal(params))
+        got_p = directional(params)
+
+        def values_at_p(p):
+            m.setReal(params, list(p))
+            return np.array(m.getReal(unknowns))
+
+        fd_p = _central(values_at_p, p0)
+        m.setReal(params, list(p0))
+        assert _rel(got_p, fd_p) <= 1e-6, _rel(got_p, fd_p)
+        m.exitInitializationMode()
+        m.enterContinuousTimeMode()
+        # Continuous-Time Mode: the states are the knowns, the parameters are not
+        y0 = np.array(m.getReal(states))
+        got_y = directional(states)
+
+        def values_at_y(y):
+            m.setContinuousStates((ctypes.c_double * ny)(*y), ny)
+            dx = (ctypes.c_double * ny)()
+            m.getDerivatives(dx, ny)
+            return np.concatenate([list(dx), m.getReal(outs)])
+
+        fd_y = _central(values_at_y, y0)
+        m.setContinuousStates((ctypes.c_double * ny)(*y0), ny)
+        assert _rel(got_y, fd_y) <= 1e-6, _rel(got_y, fd_y)
+        with pytest.raises(FMICallException):
+            m.getDirectionalDerivative(ders, [params[0]], [1.0])
+        with pytest.raises(FMICallException):
+            m.getDirectionalDerivative([params[0]], [states[0]], [1.0])
+        # the ModelStructure: every dependency the differences see is listed
+        index = {v.valueReference: md.modelVariables.index(v) + 1 for v in md.modelVariables}
+        name_of = {v.valueReference: v.name for v in md.modelVariables}
+        listed = _dependencies(md, md.derivatives) | _dependencies(md, md.outputs)
+        initial = _dependencies(md, md.initialUnknowns)
+        for r, u in enumerate(unknowns):
+            seen = {index[states[j]] for j in range(ny) if abs(got_y[r, j]) > 0}
+            assert seen <= listed[name_of[u]], name_of[u]
+            if name_of[u] in initial:
+                seen_p = {index[params[k]] for k in range(len(params)) if abs(got_p[r, k]) > 0}
+                assert seen | seen_p <= initial[name_of[u]], name_of[u]
+    finally:
+        m.freeInstance()

@@ -8,9 +8,12 @@ An FMU is a zip archive holding
   every coordinate by its spec name and every output (the Lagrangian's energy
   first, then the spec's outputs) as output variables, the velocities of the
   coordinates that are not states as local variables, the parameters (fixed,
-  started at the spec's defaults), and the ModelStructure (outputs,
-  derivatives with their state dependencies from the Jacobian's sparsity,
-  initial unknowns).  A state that is a coordinate is an output too.  The
+  started at the spec's defaults), and the ModelStructure (outputs and
+  derivatives with their state dependencies from the sparsity of NAME_jac,
+  NAME_outputs_jac and NAME_coordinates_jac; initial unknowns with their state
+  and parameter dependencies, adding NAME_jac_p's).  providesDirectionalDerivative
+  is true (socs_fmi2.c: the knowns are the states, and in Initialization Mode
+  the parameters too, as FMI 2.0 defines the knowns of each mode).  A state that is a coordinate is an output too.  The
   states start at the spec's initial state (``NAME_INITIAL_STATE``).
 * ``sources/``: the generated ``NAME.c`` and ``NAME.h``, the
   model-independent FMI layer ``socs_fmi2.c`` (``templates/fmi2/``) and the
@@ -203,10 +206,25 @@ def model_description(generated, meta: dict, the_guid: str | None = None,
     state_index = [v["index"] for v in vs if v["kind"] == VR_STATE]
     derivatives = [(v["index"], " ".join(str(state_index[j]) for j in sorted(deps[v["i"]])))
                    for v in vs if v["kind"] == VR_DERIVATIVE]
-    outputs = [v["index"] for v in vs if v["causality"] == "output"]
-    initial_unknowns = sorted(v["index"] for v in vs
-                              if (v["causality"] == "output" and v["initial"] == "calculated")
-                              or v["kind"] == VR_DERIVATIVE)
+    rows = _dependency_rows(meta, deps)
+    param_index = [v["index"] for v in vs if v["kind"] == VR_PARAMETER]
+
+    def dependencies(v, initial: bool) -> str | None:
+        """The knowns of v: states (Continuous-Time and Event Mode), and with ``initial``
+        the parameters too (Initialization Mode: the variables with initial="exact")."""
+        if v["kind"] == VR_STATE:
+            return str(v["index"])
+        got = rows.get((v["kind"], v["i"]))
+        if got is None:
+            return None             # an older NAME.json: "depends on every known"
+        dy, dp = got
+        known = [state_index[j] for j in dy] + ([param_index[k] for k in dp] if initial else [])
+        return " ".join(str(i) for i in sorted(known))
+
+    outputs = [(v["index"], dependencies(v, False)) for v in vs if v["causality"] == "output"]
+    initial_unknowns = [(v["index"], dependencies(v, True)) for v in vs
+                        if (v["causality"] == "output" and v["initial"] == "calculated")
+                        or v["kind"] == VR_DERIVATIVE]
     name = generated.name
     unit_definitions = _unit_definitions(vs)
     return _environment().get_template("modelDescription.xml.j2").render(
@@ -215,6 +233,32 @@ def model_description(generated, meta: dict, the_guid: str | None = None,
         version=__version__, c_sources=[layer(kind), f"{name}.c"], variables=vs,
         outputs=outputs, derivatives=derivatives, initial_unknowns=initial_unknowns,
         kind=kind, tolerance=_real(CS_DEFAULT_TOLERANCE))
+
+
+def _csr_rows(csr: dict, nrows: int) -> list[list[int]]:
+    ptr, ind = csr["csr_indptr"], csr["csr_indices"]
+    return [ind[ptr[r]:ptr[r + 1]] for r in range(nrows)]
+
+
+def _dependency_rows(meta: dict, deps) -> dict:
+    """(kind, i) -> (the states, the parameters) each unknown depends on, from the patterns
+    of NAME_jac, NAME_jac_p, NAME_outputs_jac and NAME_coordinates_jac in NAME.json."""
+    s = meta["sizes"]
+    ny, nq, npar = s["ny"], s["nq"], s["np"]
+    jp, oj = meta.get("jac_p_sparsity"), meta.get("outputs_jacobian_sparsity")
+    cj = meta.get("coordinates_jacobian_sparsity")
+    if jp is None or oj is None or cj is None:
+        return {}
+    fp: list[list[int]] = [[] for _ in range(ny)]
+    for k in range(npar):
+        for r in jp["csc_indices"][jp["csc_indptr"][k]:jp["csc_indptr"][k + 1]]:
+            fp[r].append(k)
+    out = {(VR_DERIVATIVE, i): (sorted(deps[i]), fp[i]) for i in range(ny)}
+    for i, (dy, dp) in enumerate(zip(_csr_rows(oj["dy"], s["nout"]), _csr_rows(oj["dp"], s["nout"]))):
+        out[(VR_OUTPUT, i)] = (dy, dp)
+    for i, (dy, dp) in enumerate(zip(_csr_rows(cj["dy"], 2 * nq), _csr_rows(cj["dp"], 2 * nq))):
+        out[(VR_COORDINATE if i < nq else VR_VELOCITY, i % nq)] = (dy, dp)
+    return out
 
 
 _BASE_UNITS = (("kilogram", "kg"), ("meter", "m"), ("second", "s"), ("ampere", "A"),

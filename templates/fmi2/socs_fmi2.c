@@ -16,8 +16,12 @@
  *   SOCS_VR_PARAMETER   p[i]            the parameters (fixed)
  *
  * Supported: everything Model Exchange needs, FMU state get/set/serialize,
- * and directional derivatives of the state derivatives with respect to the
- * states (from NAME_jac); other directional derivatives return fmi2Error.
+ * and directional derivatives (providesDirectionalDerivative="true") of the
+ * state derivatives, outputs, coordinates and velocities with respect to the
+ * states (NAME_jac, NAME_outputs_jac, NAME_coordinates_jac) and, in
+ * Initialization Mode only, the parameters (NAME_jac_p...): FMI 2.0's knowns
+ * are the states and inputs in Continuous-Time and Event Mode, the inputs and
+ * the variables with initial="exact" (states, parameters) in Initialization Mode.
  * There are no Integer, Boolean or String variables and no event indicators.
  * A nonzero status of the model is reported through the logger; a recoverable
  * one (SOCS_STATUS_RECOVERABLE: a state outside its declared domain, a
@@ -83,6 +87,11 @@ typedef struct {
     double J[SOCS_NY * SOCS_NY];
     fmi2Boolean tolerance_defined;      /* from fmi2SetupExperiment */
     double tolerance;
+    /* fmi2GetDirectionalDerivative: df/dp, d out/dy and d out/dp, d(q, qd)/dy and /dp
+       (one spare element each, so that NP = 0 is valid C) */
+    double Jp[SOCS_NY * SOCS_NP + 1];
+    double dody[SOCS_NOUT * SOCS_NY], dodp[SOCS_NOUT * SOCS_NP + 1];
+    double dcdy[2 * SOCS_NQ * SOCS_NY], dcdp[2 * SOCS_NQ * SOCS_NP + 1];
     SOCS_COMPONENT_EXTRA
 } socs_component;
 
@@ -467,34 +476,96 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serialized
 }
 
 /* --------------------------------------------------- directional derivative */
+/* which of the model's Jacobians the unknowns of a call need */
+enum { SOCS_NEED_F = 1, SOCS_NEED_OUT = 2, SOCS_NEED_COORD = 4 };
+
+static int socs_need(int kind)
+{
+    return kind == SOCS_VR_DERIVATIVE ? SOCS_NEED_F : kind == SOCS_VR_OUTPUT ? SOCS_NEED_OUT
+         : kind == SOCS_VR_COORDINATE || kind == SOCS_VR_VELOCITY ? SOCS_NEED_COORD : 0;
+}
+
+/* d unknown / d known from the Jacobians computed for the call; par: the known is p[j] */
+static double socs_partial(const socs_component *c, int kind, int i, int par, int j)
+{
+    switch (kind) {
+    case SOCS_VR_DERIVATIVE:
+        return par ? c->Jp[i * SOCS_NP + j] : c->J[i * SOCS_NY + j];
+    case SOCS_VR_OUTPUT:
+        return par ? c->dodp[i * SOCS_NP + j] : c->dody[i * SOCS_NY + j];
+    case SOCS_VR_VELOCITY:
+        i += SOCS_NQ;       /* rows q, then qd */
+        /* fall through */
+    case SOCS_VR_COORDINATE:
+        return par ? c->dcdp[i * SOCS_NP + j] : c->dcdy[i * SOCS_NY + j];
+    default:                /* a state that is an output: dy_i/dy_j */
+        return !par && i == j ? 1.0 : 0.0;
+    }
+}
+
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fmi2ValueReference vUnknown_ref[],
                                         size_t nUnknown, const fmi2ValueReference vKnown_ref[],
                                         size_t nKnown, const fmi2Real dvKnown[],
                                         fmi2Real dvUnknown[])
 {
+    static const char *const fn = "fmi2GetDirectionalDerivative";
     socs_component *c = (socs_component *)comp;
     size_t u, k;
-    int st;
-    SOCS_CHECK(c, "fmi2GetDirectionalDerivative");
-    for (u = 0; u < nUnknown; u++)
-        if (vUnknown_ref[u] >= SOCS_NVR || vr_kind[vUnknown_ref[u]] != SOCS_VR_DERIVATIVE)
-            return socs_error(c, "fmi2GetDirectionalDerivative",
-                              "only derivatives of state derivatives are supported");
-    for (k = 0; k < nKnown; k++)
-        if (vKnown_ref[k] >= SOCS_NVR || vr_kind[vKnown_ref[k]] != SOCS_VR_STATE)
-            return socs_error(c, "fmi2GetDirectionalDerivative",
-                              "only derivatives with respect to the states are supported");
-    st = SOCS_JAC(c->s.t, c->s.y, c->s.p, c->J);
+    int need = 0, params = 0, st = 0;
+    const char *which = "";
+    SOCS_CHECK(c, fn);
+    if ((nUnknown > 0 && (vUnknown_ref == NULL || dvUnknown == NULL))
+        || (nKnown > 0 && (vKnown_ref == NULL || dvKnown == NULL)))
+        return socs_error(c, fn, "null argument");
+    for (u = 0; u < nUnknown; u++) {
+        if (vUnknown_ref[u] >= SOCS_NVR || vr_kind[vUnknown_ref[u]] == SOCS_VR_PARAMETER)
+            return socs_error(c, fn, "an unknown must be a state derivative, an output "
+                              "(a coordinate, a spec output) or a velocity");
+        need |= socs_need(vr_kind[vUnknown_ref[u]]);
+    }
+    for (k = 0; k < nKnown; k++) {
+        int kind;
+        if (vKnown_ref[k] >= SOCS_NVR)
+            return socs_error(c, fn, "unknown value reference");
+        kind = vr_kind[vKnown_ref[k]];
+        if (kind == SOCS_VR_PARAMETER) {
+            if (c->s.mode != MODE_INITIALIZATION)
+                return socs_error(c, fn, "parameters are knowns in Initialization Mode only "
+                                  "(FMI 2.0: the knowns of Continuous-Time and Event Mode "
+                                  "are the states and inputs)");
+            params = 1;
+        } else if (kind != SOCS_VR_STATE) {
+            return socs_error(c, fn, "a known must be a state (or, in Initialization Mode, "
+                              "a parameter)");
+        }
+    }
+    if (need & SOCS_NEED_F) {
+        which = SOCS_NAME "_jac";
+        st = SOCS_JAC(c->s.t, c->s.y, c->s.p, c->J);
+        if (st == 0 && params) {
+            which = SOCS_NAME "_jac_p";
+            st = SOCS_JAC_P(c->s.t, c->s.y, c->s.p, c->Jp);
+        }
+    }
+    if (st == 0 && (need & SOCS_NEED_OUT)) {
+        which = SOCS_NAME "_outputs_jac";
+        st = SOCS_OUTPUTS_JAC(c->s.t, c->s.y, c->s.p, c->dody, c->dodp);
+    }
+    if (st == 0 && (need & SOCS_NEED_COORD)) {
+        which = SOCS_NAME "_coordinates_jac";
+        st = SOCS_COORDINATES_JAC(c->s.t, c->s.y, c->s.p, c->dcdy, c->dcdp);
+    }
     if (st != 0) {
-        socs_log(c, fmi2Error, "logStatusError", "fmi2GetDirectionalDerivative: %s_jac returned "
-                 "%s at t = %.17g", SOCS_NAME, socs_status_name(st), c->s.t);
+        socs_log(c, fmi2Error, "logStatusError", "%s: %s returned %s at t = %.17g", fn, which,
+                 socs_status_name(st), c->s.t);
         return fmi2Error;
     }
     for (u = 0; u < nUnknown; u++) {
-        int i = vr_index[vUnknown_ref[u]];
+        const int kind = vr_kind[vUnknown_ref[u]], i = vr_index[vUnknown_ref[u]];
         double acc = 0.0;
         for (k = 0; k < nKnown; k++)
-            acc += c->J[i * SOCS_NY + vr_index[vKnown_ref[k]]] * dvKnown[k];
+            acc += socs_partial(c, kind, i, vr_kind[vKnown_ref[k]] == SOCS_VR_PARAMETER,
+                                vr_index[vKnown_ref[k]]) * dvKnown[k];
         dvUnknown[u] = acc;
     }
     return fmi2OK;
