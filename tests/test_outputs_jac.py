@@ -5,7 +5,8 @@ jac_p_sparse scattered by its CSC pattern is jac_p exactly (C through the extens
 and ctypes, numpy).  outputs_jac and coordinates_jac agree with central differences
 of NAME_outputs and NAME_coordinates (relative 1e-6) on specs whose outputs are
 functions of the state alone, read the highest derivatives (piston_two_gases: the
-entropy production S_1' + S_2') or the Lagrange multipliers (multibody/car_axis), C
+entropy production S_1' + S_2'; piston_chain, every z in closed form: the sum over
+the cells) or the Lagrange multipliers (multibody/car_axis), C
 and numpy to 1e-12.  The FMU's fmi2GetDirectionalDerivative agrees with central
 differences of fmi2GetDerivatives and fmi2GetReal (states; parameters in
 Initialization Mode), its ModelStructure lists every dependency the differences
@@ -26,9 +27,10 @@ from socs_compiler.runtime.build import c_compiler
 
 needs_cc = pytest.mark.skipif(c_compiler() is None, reason="no C compiler")
 
-# (spec, sizes, what its outputs read)
+# (spec, sizes, what its outputs read); piston_chain: every z_j closed, dz/dy and dz/dp
+# from jac_sparse and jac_p_sparse (its entropy production reads the U_i')
 CASES = [("piston_dissipative.socs", None, "y"), ("pendulum_cartesian.socs", None, "y"),
-         ("piston_two_gases.socs", None, "z"), ("piston_chain.socs", {"N": 4}, "y"),
+         ("piston_two_gases.socs", None, "z"), ("piston_chain.socs", {"N": 4}, "z"),
          ("multibody/car_axis.socs", None, "multipliers")]
 
 

@@ -212,12 +212,36 @@ int heat_conduction_two_bodies_jac_p(double t, const double *y, const double *p,
     return heat_conduction_two_bodies_OK;
 }
 
+/* (row * NY + column of dody, entry of oz, place in dz) of each product with dz/dy */
+static const int heat_conduction_two_bodies_OUTJ_DY_[12] = { 6, 0, 0, 7, 0, 2, 6, 1, 1, 7, 1, 3 };
+/* (row * NP + column of dodp, entry of oz, place in dzp) of each product with dz/dp */
+static const int heat_conduction_two_bodies_OUTJ_DP_[18] = { 12, 0, 0, 13, 0, 2, 14, 0, 4, 12, 1, 1, 13, 1, 3, 14,
+ 1, 5 };
 
-/* d out/dy and d out/dp: d/dy (row-major heat_conduction_two_bodies_NOUT x NY) and d/dp (row-major heat_conduction_two_bodies_NOUT x NP) */
+/* d out/dy and d out/dp: d/dy (row-major heat_conduction_two_bodies_NOUT x NY) and d/dp (row-major heat_conduction_two_bodies_NOUT x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from heat_conduction_two_bodies_jac_sparse and heat_conduction_two_bodies_jac_p_sparse */
 int heat_conduction_two_bodies_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
 {
+    double z[2];
+    double a[heat_conduction_two_bodies_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[heat_conduction_two_bodies_JAC_NNZ > 0 ? heat_conduction_two_bodies_JAC_NNZ : 1];
+    double dzp[heat_conduction_two_bodies_JAC_P_NNZ > 0 ? heat_conduction_two_bodies_JAC_P_NNZ : 1], oz[2];
     int k, status;
     status = heat_conduction_two_bodies_domain(t, y, p);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    status = heat_conduction_two_bodies_highest(t, y, p, z, a, lu, piv);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    status = heat_conduction_two_bodies_jac_sparse(t, y, p, dz);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    status = heat_conduction_two_bodies_jac_p_sparse(t, y, p, dzp);
     if (status != heat_conduction_two_bodies_OK)
         return status;
     for (k = 0; k < heat_conduction_two_bodies_NOUT * heat_conduction_two_bodies_NY; ++k)      /* the structural nonzeros only */
@@ -229,34 +253,30 @@ int heat_conduction_two_bodies_outputs_jac(double t, const double *y, const doub
     const double tmp1 = p[0]*tmp0;
     const double tmp2 = (1.0/(y[1]));
     const double tmp3 = p[1]*tmp2;
-    const double tmp4 = (1.0/(p[0]));
-    const double tmp5 = (1.0/(p[1]));
-    const double tmp6 = p[2]*tmp5;
-    const double tmp7 = p[2]*tmp4;
-    const double tmp8 = -y[0]*tmp7 + y[1]*tmp6;
-    const double tmp9 = -tmp8;
-    const double tmp10 = (1.0/(p[3]));
-    const double tmp11 = y[0]*tmp4;
-    const double tmp12 = y[1]*tmp5;
-    const double tmp13 = -tmp11 + tmp12;
-    const double tmp14 = tmp10*tmp11;
-    if (!(tmp14 > 0)) return heat_conduction_two_bodies_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    const double tmp15 = tmp10*tmp12;
-    if (!(tmp15 > 0)) return heat_conduction_two_bodies_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp4 = (1.0/(p[3]));
+    const double tmp5 = y[0]*tmp4/p[0];
+    if (!(tmp5 > 0)) return heat_conduction_two_bodies_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp6 = y[1]*tmp4/p[1];
+    if (!(tmp6 > 0)) return heat_conduction_two_bodies_ERR_ARGUMENT;  /* argument of log must be > 0 */
     dody[4] = tmp1;  /* dentropy/dU_1 */
     dody[5] = tmp3;  /* dentropy/dU_2 */
-    dody[6] = -p[0]*tmp8/(y[0]*y[0]) + p[1]*p[2]*tmp2*tmp4 - p[2]*tmp0;  /* dentropy_production/dU_1 */
-    dody[7] = p[0]*p[2]*tmp0*tmp5 - p[1]*tmp9/(y[1]*y[1]) - p[2]*tmp2;  /* dentropy_production/dU_2 */
-    dodp[8] = log(tmp14) - 1;  /* dentropy/dC_1 */
-    dodp[9] = log(tmp15) - 1;  /* dentropy/dC_2 */
-    dodp[11] = -p[0]*tmp10 - p[1]*tmp10;  /* dentropy/dT0 */
-    dodp[12] = tmp0*tmp8 + tmp7 - y[0]*p[2]*tmp3/(p[0]*p[0]);  /* dentropy_production/dC_1 */
-    dodp[13] = tmp2*tmp9 + tmp6 - y[1]*p[2]*tmp1/(p[1]*p[1]);  /* dentropy_production/dC_2 */
-    dodp[14] = tmp1*tmp13 - tmp13*tmp3;  /* dentropy_production/dkappa */
+    dody[6] = -p[0]*z[0]/(y[0]*y[0]);  /* dentropy_production/dU_1 */
+    dody[7] = -p[1]*z[1]/(y[1]*y[1]);  /* dentropy_production/dU_2 */
+    dodp[8] = log(tmp5) - 1;  /* dentropy/dC_1 */
+    dodp[9] = log(tmp6) - 1;  /* dentropy/dC_2 */
+    dodp[11] = -p[0]*tmp4 - p[1]*tmp4;  /* dentropy/dT0 */
+    dodp[12] = z[0]*tmp0;  /* dentropy_production/dC_1 */
+    dodp[13] = z[1]*tmp2;  /* dentropy_production/dC_2 */
+    oz[0] = tmp1;  /* dentropy_production/dU_1' */
+    oz[1] = tmp3;  /* dentropy_production/dU_2' */
     for (int c_ = 0; c_ < 4; ++c_) {
         dody[c_] = 1;  /* dlagrangian_energy/dU_1, for c_ = 0..3 */
     }
     }
+    for (k = 0; k < 12; k += 3)
+        dody[heat_conduction_two_bodies_OUTJ_DY_[k]] += oz[heat_conduction_two_bodies_OUTJ_DY_[k + 1]] * dz[heat_conduction_two_bodies_OUTJ_DY_[k + 2]];
+    for (k = 0; k < 18; k += 3)
+        dodp[heat_conduction_two_bodies_OUTJ_DP_[k]] += oz[heat_conduction_two_bodies_OUTJ_DP_[k + 1]] * dzp[heat_conduction_two_bodies_OUTJ_DP_[k + 2]];
 #ifndef heat_conduction_two_bodies_UNCHECKED
     if (!heat_conduction_two_bodies_finite_(dody, heat_conduction_two_bodies_NOUT * heat_conduction_two_bodies_NY))
         return heat_conduction_two_bodies_ERR_NONFINITE;
@@ -270,12 +290,40 @@ int heat_conduction_two_bodies_outputs_jac(double t, const double *y, const doub
     return heat_conduction_two_bodies_OK;
 }
 
+/* (row * NY + column of dcdy, entry of oz, place in dz) of each product with dz/dy */
+static const int heat_conduction_two_bodies_COORDJ_DY_[36] = { 12, 0, 0, 13, 0, 2, 14, 1, 0, 15, 1, 2, 16, 2, 0, 17,
+ 2, 2, 18, 3, 1, 19, 3, 3, 20, 4, 1, 21, 4, 3, 22, 5,
+ 1, 23, 5, 3 };
+/* (row * NP + column of dcdp, entry of oz, place in dzp) of each product with dz/dp */
+static const int heat_conduction_two_bodies_COORDJ_DP_[54] = { 24, 0, 0, 25, 0, 2, 26, 0, 4, 28, 1, 0, 29, 1, 2, 30,
+ 1, 4, 32, 2, 0, 33, 2, 2, 34, 2, 4, 36, 3, 1, 37, 3,
+ 3, 38, 3, 5, 40, 4, 1, 41, 4, 3, 42, 4, 5, 44, 5, 1,
+ 45, 5, 3, 46, 5, 5 };
 
-/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * heat_conduction_two_bodies_NQ x NY) and d/dp (row-major 2 * heat_conduction_two_bodies_NQ x NP) */
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * heat_conduction_two_bodies_NQ x NY) and d/dp (row-major 2 * heat_conduction_two_bodies_NQ x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from heat_conduction_two_bodies_jac_sparse and heat_conduction_two_bodies_jac_p_sparse */
 int heat_conduction_two_bodies_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
 {
+    double z[2];
+    double a[heat_conduction_two_bodies_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[heat_conduction_two_bodies_JAC_NNZ > 0 ? heat_conduction_two_bodies_JAC_NNZ : 1];
+    double dzp[heat_conduction_two_bodies_JAC_P_NNZ > 0 ? heat_conduction_two_bodies_JAC_P_NNZ : 1], oz[6];
     int k, status;
     status = heat_conduction_two_bodies_domain(t, y, p);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    status = heat_conduction_two_bodies_highest(t, y, p, z, a, lu, piv);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    status = heat_conduction_two_bodies_jac_sparse(t, y, p, dz);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    status = heat_conduction_two_bodies_jac_p_sparse(t, y, p, dzp);
     if (status != heat_conduction_two_bodies_OK)
         return status;
     for (k = 0; k < 2 * heat_conduction_two_bodies_NQ * heat_conduction_two_bodies_NY; ++k)      /* the structural nonzeros only */
@@ -290,69 +338,41 @@ int heat_conduction_two_bodies_coordinates_jac(double t, const double *y, const 
     const double tmp4 = (1.0/(y[1]));
     const double tmp5 = p[1]*tmp4;
     const double tmp6 = (1.0/(p[0]*p[0]));
-    const double tmp7 = p[2]*tmp6;
-    const double tmp8 = p[2]*tmp0;
-    const double tmp9 = tmp3*tmp8;
-    const double tmp10 = p[2]*tmp3;
-    const double tmp11 = -y[0]*tmp8 + y[1]*tmp10;
-    const double tmp12 = (1.0/(p[1]*p[1]));
-    const double tmp13 = p[2]*tmp12;
-    const double tmp14 = -tmp11;
-    const double tmp15 = (1.0/(p[3]));
-    const double tmp16 = y[0]*tmp0;
-    const double tmp17 = y[1]*tmp12;
-    const double tmp18 = y[1]*tmp3;
-    const double tmp19 = -tmp16 + tmp18;
-    const double tmp20 = y[1]*tmp13;
-    const double tmp21 = y[0]*tmp7;
-    const double tmp22 = -tmp19;
-    const double tmp23 = tmp15*tmp16;
-    if (!(tmp23 > 0)) return heat_conduction_two_bodies_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    const double tmp24 = tmp15*tmp18;
-    if (!(tmp24 > 0)) return heat_conduction_two_bodies_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp7 = (1.0/(p[3]));
+    const double tmp8 = (1.0/(p[1]*p[1]));
+    const double tmp9 = y[0]*tmp0*tmp7;
+    if (!(tmp9 > 0)) return heat_conduction_two_bodies_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp10 = y[1]*tmp3*tmp7;
+    if (!(tmp10 > 0)) return heat_conduction_two_bodies_ERR_ARGUMENT;  /* argument of log must be > 0 */
     dcdy[0] = tmp0;  /* dT_1/dU_1 */
     dcdy[2] = tmp2;  /* dS_1/dU_1 */
     dcdy[4] = 1;  /* dU_1/dU_1 */
     dcdy[7] = tmp3;  /* dT_2/dU_2 */
     dcdy[9] = tmp5;  /* dS_2/dU_2 */
     dcdy[11] = 1;  /* dU_2/dU_2 */
-    dcdy[12] = -tmp7;  /* dT_1'/dU_1 */
-    dcdy[13] = tmp9;  /* dT_1'/dU_2 */
-    dcdy[14] = -p[0]*tmp11/(y[0]*y[0]) - p[2]*tmp1;  /* dS_1'/dU_1 */
-    dcdy[15] = tmp10*tmp2;  /* dS_1'/dU_2 */
-    dcdy[16] = -tmp8;  /* dU_1'/dU_1 */
-    dcdy[17] = tmp10;  /* dU_1'/dU_2 */
-    dcdy[18] = tmp9;  /* dT_2'/dU_1 */
-    dcdy[19] = -tmp13;  /* dT_2'/dU_2 */
-    dcdy[20] = tmp5*tmp8;  /* dS_2'/dU_1 */
-    dcdy[21] = -p[1]*tmp14/(y[1]*y[1]) - p[2]*tmp4;  /* dS_2'/dU_2 */
-    dcdy[22] = tmp8;  /* dU_2'/dU_1 */
-    dcdy[23] = -tmp10;  /* dU_2'/dU_2 */
+    dcdy[14] = -p[0]*z[0]/(y[0]*y[0]);  /* dS_1'/dU_1 */
+    dcdy[21] = -p[1]*z[1]/(y[1]*y[1]);  /* dS_2'/dU_2 */
     dcdp[0] = -y[0]*tmp6;  /* dT_1/dC_1 */
-    dcdp[4] = log(tmp23) - 1;  /* dS_1/dC_1 */
-    dcdp[7] = -p[0]*tmp15;  /* dS_1/dT0 */
-    dcdp[13] = -tmp17;  /* dT_2/dC_2 */
-    dcdp[17] = log(tmp24) - 1;  /* dS_2/dC_2 */
-    dcdp[19] = -p[1]*tmp15;  /* dS_2/dT0 */
-    dcdp[24] = -tmp11*tmp6 + y[0]*p[2]/(p[0]*p[0]*p[0]);  /* dT_1'/dC_1 */
-    dcdp[25] = -tmp17*tmp8;  /* dT_1'/dC_2 */
-    dcdp[26] = tmp0*tmp19;  /* dT_1'/dkappa */
-    dcdp[28] = tmp1*tmp11 + tmp8;  /* dS_1'/dC_1 */
-    dcdp[29] = -tmp2*tmp20;  /* dS_1'/dC_2 */
-    dcdp[30] = tmp19*tmp2;  /* dS_1'/dkappa */
-    dcdp[32] = tmp21;  /* dU_1'/dC_1 */
-    dcdp[33] = -tmp20;  /* dU_1'/dC_2 */
-    dcdp[34] = tmp19;  /* dU_1'/dkappa */
-    dcdp[36] = -tmp21*tmp3;  /* dT_2'/dC_1 */
-    dcdp[37] = -tmp12*tmp14 + y[1]*p[2]/(p[1]*p[1]*p[1]);  /* dT_2'/dC_2 */
-    dcdp[38] = tmp22*tmp3;  /* dT_2'/dkappa */
-    dcdp[40] = -tmp21*tmp5;  /* dS_2'/dC_1 */
-    dcdp[41] = tmp10 + tmp14*tmp4;  /* dS_2'/dC_2 */
-    dcdp[42] = tmp22*tmp5;  /* dS_2'/dkappa */
-    dcdp[44] = -tmp21;  /* dU_2'/dC_1 */
-    dcdp[45] = tmp20;  /* dU_2'/dC_2 */
-    dcdp[46] = tmp22;  /* dU_2'/dkappa */
+    dcdp[4] = log(tmp9) - 1;  /* dS_1/dC_1 */
+    dcdp[7] = -p[0]*tmp7;  /* dS_1/dT0 */
+    dcdp[13] = -y[1]*tmp8;  /* dT_2/dC_2 */
+    dcdp[17] = log(tmp10) - 1;  /* dS_2/dC_2 */
+    dcdp[19] = -p[1]*tmp7;  /* dS_2/dT0 */
+    dcdp[24] = -z[0]*tmp6;  /* dT_1'/dC_1 */
+    dcdp[28] = z[0]*tmp1;  /* dS_1'/dC_1 */
+    dcdp[37] = -z[1]*tmp8;  /* dT_2'/dC_2 */
+    dcdp[41] = z[1]*tmp4;  /* dS_2'/dC_2 */
+    oz[0] = tmp0;  /* dT_1'/dU_1' */
+    oz[1] = tmp2;  /* dS_1'/dU_1' */
+    oz[2] = 1;  /* dU_1'/dU_1' */
+    oz[3] = tmp3;  /* dT_2'/dU_2' */
+    oz[4] = tmp5;  /* dS_2'/dU_2' */
+    oz[5] = 1;  /* dU_2'/dU_2' */
     }
+    for (k = 0; k < 36; k += 3)
+        dcdy[heat_conduction_two_bodies_COORDJ_DY_[k]] += oz[heat_conduction_two_bodies_COORDJ_DY_[k + 1]] * dz[heat_conduction_two_bodies_COORDJ_DY_[k + 2]];
+    for (k = 0; k < 54; k += 3)
+        dcdp[heat_conduction_two_bodies_COORDJ_DP_[k]] += oz[heat_conduction_two_bodies_COORDJ_DP_[k + 1]] * dzp[heat_conduction_two_bodies_COORDJ_DP_[k + 2]];
 #ifndef heat_conduction_two_bodies_UNCHECKED
     if (!heat_conduction_two_bodies_finite_(dcdy, 2 * heat_conduction_two_bodies_NQ * heat_conduction_two_bodies_NY))
         return heat_conduction_two_bodies_ERR_NONFINITE;

@@ -172,42 +172,53 @@ def _jac_p(t, y, p, status):
     return out
 
 
+# every z_j closed: row of df/dy (and df/dp) of each z_j, whose derivatives they are
+_Z_ROWS = numpy.array([0, 1], dtype=numpy.int64)
+
+
+def _dz_dy(t, y, p, status):
+    """dz/dy (NZ, NY, N): the z_j rows of df/dy."""
+    return _jac(t, y, p, status)[_Z_ROWS]
+
+
+def _dz_dp(t, y, p, status):
+    """dz/dp (NZ, NP, N): the z_j rows of df/dp."""
+    return _jac_p(t, y, p, status)[_Z_ROWS]
+
+
 def _outputs_jac(t, y, p, status):
     """d out/dy and d out/dp: (rows, NY + NP, N), d/dy then d/dp."""
     n = status.shape[0]
+    z, A = _highest(t, y, p, status)
     out = numpy.zeros((NOUT, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
     tmp0 = y[0]**(-1.0)
     tmp1 = p[0]*tmp0
     tmp2 = y[1]**(-1.0)
     tmp3 = p[1]*tmp2
-    tmp4 = p[0]**(-1.0)
-    tmp5 = p[1]**(-1.0)
-    tmp6 = p[2]*tmp5
-    tmp7 = p[2]*tmp4
-    tmp8 = -y[0]*tmp7 + y[1]*tmp6
-    tmp9 = -tmp8
-    tmp10 = p[3]**(-1.0)
-    tmp11 = y[0]*tmp4
-    tmp12 = y[1]*tmp5
-    tmp13 = -tmp11 + tmp12
-    tmp14 = tmp10*tmp11
-    _flag(status, numpy.greater(tmp14, 0), ERR_ARGUMENT)  # argument of log must be > 0
-    tmp15 = tmp10*tmp12
-    _flag(status, numpy.greater(tmp15, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp4 = p[3]**(-1.0)
+    tmp5 = y[0]*tmp4/p[0]
+    _flag(status, numpy.greater(tmp5, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp6 = y[1]*tmp4/p[1]
+    _flag(status, numpy.greater(tmp6, 0), ERR_ARGUMENT)  # argument of log must be > 0
     out[0, 0] = 1  # dlagrangian_energy/dU_1
     out[0, 1] = 1  # dlagrangian_energy/dU_2
     out[1, 0] = 1  # denergy/dU_1
     out[1, 1] = 1  # denergy/dU_2
     out[2, 0] = tmp1  # dentropy/dU_1
     out[2, 1] = tmp3  # dentropy/dU_2
-    out[3, 0] = -p[0]*tmp8/y[0]**2 + p[1]*p[2]*tmp2*tmp4 - p[2]*tmp0  # dentropy_production/dU_1
-    out[3, 1] = p[0]*p[2]*tmp0*tmp5 - p[1]*tmp9/y[1]**2 - p[2]*tmp2  # dentropy_production/dU_2
-    out[2, 2] = numpy.log(tmp14) - 1  # dentropy/dC_1
-    out[2, 3] = numpy.log(tmp15) - 1  # dentropy/dC_2
-    out[2, 5] = -p[0]*tmp10 - p[1]*tmp10  # dentropy/dT0
-    out[3, 2] = tmp0*tmp8 + tmp7 - y[0]*p[2]*tmp3/p[0]**2  # dentropy_production/dC_1
-    out[3, 3] = tmp2*tmp9 + tmp6 - y[1]*p[2]*tmp1/p[1]**2  # dentropy_production/dC_2
-    out[3, 4] = tmp1*tmp13 - tmp13*tmp3  # dentropy_production/dkappa
+    out[3, 0] = -p[0]*z[0]/y[0]**2  # dentropy_production/dU_1
+    out[3, 1] = -p[1]*z[1]/y[1]**2  # dentropy_production/dU_2
+    out[2, 2] = numpy.log(tmp5) - 1  # dentropy/dC_1
+    out[2, 3] = numpy.log(tmp6) - 1  # dentropy/dC_2
+    out[2, 5] = -p[0]*tmp4 - p[1]*tmp4  # dentropy/dT0
+    out[3, 2] = z[0]*tmp0  # dentropy_production/dC_1
+    out[3, 3] = z[1]*tmp2  # dentropy_production/dC_2
+    out[3, 6] = tmp1  # dentropy_production/dU_1'
+    out[3, 7] = tmp3  # dentropy_production/dU_2'
+    # the terms through z: (de/dz) dz/dy and (de/dz) dz/dp
+    Oz = out[:, NY + NP:]
+    out[:, :NY] += numpy.einsum("rjn,jcn->rcn", Oz, _dz_dy(t, y, p, status))
+    out[:, NY:NY + NP] += numpy.einsum("rjn,jkn->rkn", Oz, _dz_dp(t, y, p, status))
     return out[:, :NY + NP]
 
 
@@ -215,6 +226,7 @@ def _outputs_jac(t, y, p, status):
 def _coordinates_jac(t, y, p, status):
     """d(q, qd)/dy and d(q, qd)/dp: (rows, NY + NP, N), d/dy then d/dp."""
     n = status.shape[0]
+    z, A = _highest(t, y, p, status)
     out = numpy.zeros((2 * NQ, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
     tmp0 = p[0]**(-1.0)
     tmp1 = y[0]**(-1.0)
@@ -223,68 +235,40 @@ def _coordinates_jac(t, y, p, status):
     tmp4 = y[1]**(-1.0)
     tmp5 = p[1]*tmp4
     tmp6 = p[0]**(-2.0)
-    tmp7 = p[2]*tmp6
-    tmp8 = p[2]*tmp0
-    tmp9 = tmp3*tmp8
-    tmp10 = p[2]*tmp3
-    tmp11 = -y[0]*tmp8 + y[1]*tmp10
-    tmp12 = p[1]**(-2.0)
-    tmp13 = p[2]*tmp12
-    tmp14 = -tmp11
-    tmp15 = p[3]**(-1.0)
-    tmp16 = y[0]*tmp0
-    tmp17 = y[1]*tmp12
-    tmp18 = y[1]*tmp3
-    tmp19 = -tmp16 + tmp18
-    tmp20 = y[1]*tmp13
-    tmp21 = y[0]*tmp7
-    tmp22 = -tmp19
-    tmp23 = tmp15*tmp16
-    _flag(status, numpy.greater(tmp23, 0), ERR_ARGUMENT)  # argument of log must be > 0
-    tmp24 = tmp15*tmp18
-    _flag(status, numpy.greater(tmp24, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp7 = p[3]**(-1.0)
+    tmp8 = p[1]**(-2.0)
+    tmp9 = y[0]*tmp0*tmp7
+    _flag(status, numpy.greater(tmp9, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp10 = y[1]*tmp3*tmp7
+    _flag(status, numpy.greater(tmp10, 0), ERR_ARGUMENT)  # argument of log must be > 0
     out[0, 0] = tmp0  # dT_1/dU_1
     out[1, 0] = tmp2  # dS_1/dU_1
     out[2, 0] = 1  # dU_1/dU_1
     out[3, 1] = tmp3  # dT_2/dU_2
     out[4, 1] = tmp5  # dS_2/dU_2
     out[5, 1] = 1  # dU_2/dU_2
-    out[6, 0] = -tmp7  # dT_1'/dU_1
-    out[6, 1] = tmp9  # dT_1'/dU_2
-    out[7, 0] = -p[0]*tmp11/y[0]**2 - p[2]*tmp1  # dS_1'/dU_1
-    out[7, 1] = tmp10*tmp2  # dS_1'/dU_2
-    out[8, 0] = -tmp8  # dU_1'/dU_1
-    out[8, 1] = tmp10  # dU_1'/dU_2
-    out[9, 0] = tmp9  # dT_2'/dU_1
-    out[9, 1] = -tmp13  # dT_2'/dU_2
-    out[10, 0] = tmp5*tmp8  # dS_2'/dU_1
-    out[10, 1] = -p[1]*tmp14/y[1]**2 - p[2]*tmp4  # dS_2'/dU_2
-    out[11, 0] = tmp8  # dU_2'/dU_1
-    out[11, 1] = -tmp10  # dU_2'/dU_2
+    out[7, 0] = -p[0]*z[0]/y[0]**2  # dS_1'/dU_1
+    out[10, 1] = -p[1]*z[1]/y[1]**2  # dS_2'/dU_2
     out[0, 2] = -y[0]*tmp6  # dT_1/dC_1
-    out[1, 2] = numpy.log(tmp23) - 1  # dS_1/dC_1
-    out[1, 5] = -p[0]*tmp15  # dS_1/dT0
-    out[3, 3] = -tmp17  # dT_2/dC_2
-    out[4, 3] = numpy.log(tmp24) - 1  # dS_2/dC_2
-    out[4, 5] = -p[1]*tmp15  # dS_2/dT0
-    out[6, 2] = -tmp11*tmp6 + y[0]*p[2]/p[0]**3  # dT_1'/dC_1
-    out[6, 3] = -tmp17*tmp8  # dT_1'/dC_2
-    out[6, 4] = tmp0*tmp19  # dT_1'/dkappa
-    out[7, 2] = tmp1*tmp11 + tmp8  # dS_1'/dC_1
-    out[7, 3] = -tmp2*tmp20  # dS_1'/dC_2
-    out[7, 4] = tmp19*tmp2  # dS_1'/dkappa
-    out[8, 2] = tmp21  # dU_1'/dC_1
-    out[8, 3] = -tmp20  # dU_1'/dC_2
-    out[8, 4] = tmp19  # dU_1'/dkappa
-    out[9, 2] = -tmp21*tmp3  # dT_2'/dC_1
-    out[9, 3] = -tmp12*tmp14 + y[1]*p[2]/p[1]**3  # dT_2'/dC_2
-    out[9, 4] = tmp22*tmp3  # dT_2'/dkappa
-    out[10, 2] = -tmp21*tmp5  # dS_2'/dC_1
-    out[10, 3] = tmp10 + tmp14*tmp4  # dS_2'/dC_2
-    out[10, 4] = tmp22*tmp5  # dS_2'/dkappa
-    out[11, 2] = -tmp21  # dU_2'/dC_1
-    out[11, 3] = tmp20  # dU_2'/dC_2
-    out[11, 4] = tmp22  # dU_2'/dkappa
+    out[1, 2] = numpy.log(tmp9) - 1  # dS_1/dC_1
+    out[1, 5] = -p[0]*tmp7  # dS_1/dT0
+    out[3, 3] = -y[1]*tmp8  # dT_2/dC_2
+    out[4, 3] = numpy.log(tmp10) - 1  # dS_2/dC_2
+    out[4, 5] = -p[1]*tmp7  # dS_2/dT0
+    out[6, 2] = -z[0]*tmp6  # dT_1'/dC_1
+    out[7, 2] = z[0]*tmp1  # dS_1'/dC_1
+    out[9, 3] = -z[1]*tmp8  # dT_2'/dC_2
+    out[10, 3] = z[1]*tmp4  # dS_2'/dC_2
+    out[6, 6] = tmp0  # dT_1'/dU_1'
+    out[7, 6] = tmp2  # dS_1'/dU_1'
+    out[8, 6] = 1  # dU_1'/dU_1'
+    out[9, 7] = tmp3  # dT_2'/dU_2'
+    out[10, 7] = tmp5  # dS_2'/dU_2'
+    out[11, 7] = 1  # dU_2'/dU_2'
+    # the terms through z: (de/dz) dz/dy and (de/dz) dz/dp
+    Oz = out[:, NY + NP:]
+    out[:, :NY] += numpy.einsum("rjn,jcn->rcn", Oz, _dz_dy(t, y, p, status))
+    out[:, NY:NY + NP] += numpy.einsum("rjn,jkn->rkn", Oz, _dz_dp(t, y, p, status))
     return out[:, :NY + NP]
 
 

@@ -275,12 +275,35 @@ int piston_adiabatic_energy_outputs_jac(double t, const double *y, const double 
     return piston_adiabatic_energy_OK;
 }
 
+/* (row * NY + column of dcdy, entry of oz, place in dz) of each product with dz/dy */
+static const int piston_adiabatic_energy_COORDJ_DY_[12] = { 22, 0, 1, 25, 1, 1, 28, 2, 1, 34, 3, 1 };
+/* (row * NP + column of dcdp, entry of oz, place in dzp) of each product with dz/dp */
+static const int piston_adiabatic_energy_COORDJ_DP_[12] = { 58, 0, 3, 66, 1, 3, 74, 2, 3, 90, 3, 3 };
 
-/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_adiabatic_energy_NQ x NY) and d/dp (row-major 2 * piston_adiabatic_energy_NQ x NP) */
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_adiabatic_energy_NQ x NY) and d/dp (row-major 2 * piston_adiabatic_energy_NQ x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from piston_adiabatic_energy_jac_sparse and piston_adiabatic_energy_jac_p_sparse */
 int piston_adiabatic_energy_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
 {
+    double z[2];
+    double a[piston_adiabatic_energy_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[piston_adiabatic_energy_JAC_NNZ > 0 ? piston_adiabatic_energy_JAC_NNZ : 1];
+    double dzp[piston_adiabatic_energy_JAC_P_NNZ > 0 ? piston_adiabatic_energy_JAC_P_NNZ : 1], oz[4];
     int k, status;
     status = piston_adiabatic_energy_domain(t, y, p);
+    if (status != piston_adiabatic_energy_OK)
+        return status;
+    status = piston_adiabatic_energy_highest(t, y, p, z, a, lu, piv);
+    if (status != piston_adiabatic_energy_OK)
+        return status;
+    status = piston_adiabatic_energy_jac_sparse(t, y, p, dz);
+    if (status != piston_adiabatic_energy_OK)
+        return status;
+    status = piston_adiabatic_energy_jac_p_sparse(t, y, p, dzp);
     if (status != piston_adiabatic_energy_OK)
         return status;
     for (k = 0; k < 2 * piston_adiabatic_energy_NQ * piston_adiabatic_energy_NY; ++k)      /* the structural nonzeros only */
@@ -301,57 +324,57 @@ int piston_adiabatic_energy_coordinates_jac(double t, const double *y, const dou
     const double tmp10 = (1.0/(p[6]));
     const double tmp11 = tmp10*tmp9;
     const double tmp12 = tmp0*tmp11;
-    const double tmp13 = p[2]*y[1];
-    const double tmp14 = p[4]*tmp13;
-    const double tmp15 = p[2]*tmp8;
-    const double tmp16 = tmp13*tmp6;
+    const double tmp13 = -tmp12*tmp8;
+    const double tmp14 = -tmp8;
+    const double tmp15 = z[1]*p[4];
+    const double tmp16 = z[1]*tmp6;
     const double tmp17 = (1.0/(p[3]*p[3]));
     const double tmp18 = log(y[2]);
     const double tmp19 = tmp17*tmp18;
-    const double tmp20 = pow(y[2], -tmp0);
-    const double tmp21 = p[4]*tmp20;
-    const double tmp22 = tmp10/(p[5]*p[5]);
-    const double tmp23 = tmp9/(p[6]*p[6]);
-    const double tmp24 = tmp8*y[1];
-    const double tmp25 = tmp15*y[1];
+    const double tmp20 = tmp19*tmp8;
+    const double tmp21 = pow(y[2], -tmp0);
+    const double tmp22 = p[4]*tmp21;
+    const double tmp23 = tmp10/(p[5]*p[5]);
+    const double tmp24 = tmp9/(p[6]*p[6]);
+    const double tmp25 = z[1]*tmp8;
     const double tmp26 = tmp11*tmp25;
-    const double tmp27 = tmp13*tmp7;
+    const double tmp27 = z[1]*tmp7;
     const double tmp28 = tmp0*tmp25;
     dcdy[0] = 1;  /* dx/dx */
     dcdy[5] = tmp6;  /* dP/dV */
-    dcdy[8] = -tmp12*tmp8;  /* dT/dV */
+    dcdy[8] = tmp13;  /* dT/dV */
     dcdy[11] = 1;  /* dV/dV */
-    dcdy[17] = -tmp8;  /* dU/dV */
+    dcdy[17] = tmp14;  /* dU/dV */
     dcdy[19] = 1;  /* dx'/dx' */
-    dcdy[22] = p[2]*tmp6;  /* dP'/dx' */
-    dcdy[23] = -pow(y[2], -tmp0 - 3)*tmp1*tmp14*tmp4;  /* dP'/dV */
-    dcdy[25] = -tmp12*tmp15;  /* dT'/dx' */
+    dcdy[23] = -pow(y[2], -tmp0 - 3)*tmp1*tmp15*tmp4;  /* dP'/dV */
     dcdy[26] = -tmp12*tmp16;  /* dT'/dV */
-    dcdy[28] = p[2];  /* dV'/dx' */
-    dcdy[34] = -tmp15;  /* dU'/dx' */
     dcdy[35] = -tmp16;  /* dU'/dV */
-    dcdp[11] = tmp19*tmp8;  /* dP/dalpha */
+    dcdp[11] = tmp20;  /* dP/dalpha */
     dcdp[12] = tmp7;  /* dP/dk */
-    dcdp[19] = tmp11*tmp19*tmp21;  /* dT/dalpha */
-    dcdp[20] = tmp11*tmp20;  /* dT/dk */
-    dcdp[21] = -tmp21*tmp22;  /* dT/dN0 */
-    dcdp[22] = -tmp21*tmp23;  /* dT/dR */
+    dcdp[19] = tmp11*tmp19*tmp22;  /* dT/dalpha */
+    dcdp[20] = tmp11*tmp21;  /* dT/dk */
+    dcdp[21] = -tmp22*tmp23;  /* dT/dN0 */
+    dcdp[22] = -tmp22*tmp24;  /* dT/dR */
     dcdp[39] = 1;  /* dS/dS0 */
-    dcdp[43] = tmp0*tmp18*tmp21 + tmp21;  /* dU/dalpha */
-    dcdp[44] = p[3]*tmp20;  /* dU/dk */
-    dcdp[58] = tmp6*y[1];  /* dP'/dA */
-    dcdp[59] = tmp14*tmp17*tmp2 + tmp16*tmp19;  /* dP'/dalpha */
-    dcdp[60] = tmp13*tmp5;  /* dP'/dk */
-    dcdp[66] = -tmp12*tmp24;  /* dT'/dA */
+    dcdp[43] = tmp0*tmp18*tmp22 + tmp22;  /* dU/dalpha */
+    dcdp[44] = p[3]*tmp21;  /* dU/dk */
+    dcdp[59] = tmp15*tmp17*tmp2 + tmp16*tmp19;  /* dP'/dalpha */
+    dcdp[60] = z[1]*tmp5;  /* dP'/dk */
     dcdp[67] = tmp17*tmp26 - tmp18*tmp26/(p[3]*p[3]*p[3]);  /* dT'/dalpha */
     dcdp[68] = -tmp12*tmp27;  /* dT'/dk */
-    dcdp[69] = tmp22*tmp28;  /* dT'/dN0 */
-    dcdp[70] = tmp23*tmp28;  /* dT'/dR */
-    dcdp[74] = y[1];  /* dV'/dA */
-    dcdp[90] = -tmp24;  /* dU'/dA */
-    dcdp[91] = -tmp19*tmp25;  /* dU'/dalpha */
+    dcdp[69] = tmp23*tmp28;  /* dT'/dN0 */
+    dcdp[70] = tmp24*tmp28;  /* dT'/dR */
+    dcdp[91] = -z[1]*tmp20;  /* dU'/dalpha */
     dcdp[92] = -tmp27;  /* dU'/dk */
+    oz[0] = tmp6;  /* dP'/dV' */
+    oz[1] = tmp13;  /* dT'/dV' */
+    oz[2] = 1;  /* dV'/dV' */
+    oz[3] = tmp14;  /* dU'/dV' */
     }
+    for (k = 0; k < 12; k += 3)
+        dcdy[piston_adiabatic_energy_COORDJ_DY_[k]] += oz[piston_adiabatic_energy_COORDJ_DY_[k + 1]] * dz[piston_adiabatic_energy_COORDJ_DY_[k + 2]];
+    for (k = 0; k < 12; k += 3)
+        dcdp[piston_adiabatic_energy_COORDJ_DP_[k]] += oz[piston_adiabatic_energy_COORDJ_DP_[k + 1]] * dzp[piston_adiabatic_energy_COORDJ_DP_[k + 2]];
 #ifndef piston_adiabatic_energy_UNCHECKED
     if (!piston_adiabatic_energy_finite_(dcdy, 2 * piston_adiabatic_energy_NQ * piston_adiabatic_energy_NY))
         return piston_adiabatic_energy_ERR_NONFINITE;

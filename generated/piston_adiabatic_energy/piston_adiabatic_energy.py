@@ -179,6 +179,20 @@ def _jac_p(t, y, p, status):
     return out
 
 
+# every z_j closed: row of df/dy (and df/dp) of each z_j, whose derivatives they are
+_Z_ROWS = numpy.array([1, 2], dtype=numpy.int64)
+
+
+def _dz_dy(t, y, p, status):
+    """dz/dy (NZ, NY, N): the z_j rows of df/dy."""
+    return _jac(t, y, p, status)[_Z_ROWS]
+
+
+def _dz_dp(t, y, p, status):
+    """dz/dp (NZ, NP, N): the z_j rows of df/dp."""
+    return _jac_p(t, y, p, status)[_Z_ROWS]
+
+
 def _outputs_jac(t, y, p, status):
     """d out/dy and d out/dp: (rows, NY + NP, N), d/dy then d/dp."""
     n = status.shape[0]
@@ -218,6 +232,7 @@ def _outputs_jac(t, y, p, status):
 def _coordinates_jac(t, y, p, status):
     """d(q, qd)/dy and d(q, qd)/dp: (rows, NY + NP, N), d/dy then d/dp."""
     n = status.shape[0]
+    z, A = _highest(t, y, p, status)
     out = numpy.zeros((2 * NQ, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
     tmp0 = p[3]**(-1.0)
     tmp1 = tmp0 + 2
@@ -232,56 +247,56 @@ def _coordinates_jac(t, y, p, status):
     tmp10 = p[6]**(-1.0)
     tmp11 = tmp10*tmp9
     tmp12 = tmp0*tmp11
-    tmp13 = p[2]*y[1]
-    tmp14 = p[4]*tmp13
-    tmp15 = p[2]*tmp8
-    tmp16 = tmp13*tmp6
+    tmp13 = -tmp12*tmp8
+    tmp14 = -tmp8
+    tmp15 = z[1]*p[4]
+    tmp16 = z[1]*tmp6
     tmp17 = p[3]**(-2.0)
     tmp18 = numpy.log(y[2])
     tmp19 = tmp17*tmp18
-    tmp20 = y[2]**(-tmp0)
-    tmp21 = p[4]*tmp20
-    tmp22 = tmp10/p[5]**2
-    tmp23 = tmp9/p[6]**2
-    tmp24 = tmp8*y[1]
-    tmp25 = tmp15*y[1]
+    tmp20 = tmp19*tmp8
+    tmp21 = y[2]**(-tmp0)
+    tmp22 = p[4]*tmp21
+    tmp23 = tmp10/p[5]**2
+    tmp24 = tmp9/p[6]**2
+    tmp25 = z[1]*tmp8
     tmp26 = tmp11*tmp25
-    tmp27 = tmp13*tmp7
+    tmp27 = z[1]*tmp7
     tmp28 = tmp0*tmp25
     out[0, 0] = 1  # dx/dx
     out[1, 2] = tmp6  # dP/dV
-    out[2, 2] = -tmp12*tmp8  # dT/dV
+    out[2, 2] = tmp13  # dT/dV
     out[3, 2] = 1  # dV/dV
-    out[5, 2] = -tmp8  # dU/dV
+    out[5, 2] = tmp14  # dU/dV
     out[6, 1] = 1  # dx'/dx'
-    out[7, 1] = p[2]*tmp6  # dP'/dx'
-    out[7, 2] = -y[2]**(-tmp0 - 3)*tmp1*tmp14*tmp4  # dP'/dV
-    out[8, 1] = -tmp12*tmp15  # dT'/dx'
+    out[7, 2] = -y[2]**(-tmp0 - 3)*tmp1*tmp15*tmp4  # dP'/dV
     out[8, 2] = -tmp12*tmp16  # dT'/dV
-    out[9, 1] = p[2]  # dV'/dx'
-    out[11, 1] = -tmp15  # dU'/dx'
     out[11, 2] = -tmp16  # dU'/dV
-    out[1, 6] = tmp19*tmp8  # dP/dalpha
+    out[1, 6] = tmp20  # dP/dalpha
     out[1, 7] = tmp7  # dP/dk
-    out[2, 6] = tmp11*tmp19*tmp21  # dT/dalpha
-    out[2, 7] = tmp11*tmp20  # dT/dk
-    out[2, 8] = -tmp21*tmp22  # dT/dN0
-    out[2, 9] = -tmp21*tmp23  # dT/dR
+    out[2, 6] = tmp11*tmp19*tmp22  # dT/dalpha
+    out[2, 7] = tmp11*tmp21  # dT/dk
+    out[2, 8] = -tmp22*tmp23  # dT/dN0
+    out[2, 9] = -tmp22*tmp24  # dT/dR
     out[4, 10] = 1  # dS/dS0
-    out[5, 6] = tmp0*tmp18*tmp21 + tmp21  # dU/dalpha
-    out[5, 7] = p[3]*tmp20  # dU/dk
-    out[7, 5] = tmp6*y[1]  # dP'/dA
-    out[7, 6] = tmp14*tmp17*tmp2 + tmp16*tmp19  # dP'/dalpha
-    out[7, 7] = tmp13*tmp5  # dP'/dk
-    out[8, 5] = -tmp12*tmp24  # dT'/dA
+    out[5, 6] = tmp0*tmp18*tmp22 + tmp22  # dU/dalpha
+    out[5, 7] = p[3]*tmp21  # dU/dk
+    out[7, 6] = tmp15*tmp17*tmp2 + tmp16*tmp19  # dP'/dalpha
+    out[7, 7] = z[1]*tmp5  # dP'/dk
     out[8, 6] = tmp17*tmp26 - tmp18*tmp26/p[3]**3  # dT'/dalpha
     out[8, 7] = -tmp12*tmp27  # dT'/dk
-    out[8, 8] = tmp22*tmp28  # dT'/dN0
-    out[8, 9] = tmp23*tmp28  # dT'/dR
-    out[9, 5] = y[1]  # dV'/dA
-    out[11, 5] = -tmp24  # dU'/dA
-    out[11, 6] = -tmp19*tmp25  # dU'/dalpha
+    out[8, 8] = tmp23*tmp28  # dT'/dN0
+    out[8, 9] = tmp24*tmp28  # dT'/dR
+    out[11, 6] = -z[1]*tmp20  # dU'/dalpha
     out[11, 7] = -tmp27  # dU'/dk
+    out[7, 12] = tmp6  # dP'/dV'
+    out[8, 12] = tmp13  # dT'/dV'
+    out[9, 12] = 1  # dV'/dV'
+    out[11, 12] = tmp14  # dU'/dV'
+    # the terms through z: (de/dz) dz/dy and (de/dz) dz/dp
+    Oz = out[:, NY + NP:]
+    out[:, :NY] += numpy.einsum("rjn,jcn->rcn", Oz, _dz_dy(t, y, p, status))
+    out[:, NY:NY + NP] += numpy.einsum("rjn,jkn->rkn", Oz, _dz_dp(t, y, p, status))
     return out[:, :NY + NP]
 
 

@@ -40,821 +40,294 @@ static inline int piston_chain_finite_(const double *v, int n)
 #define piston_chain_NOINLINE_
 #endif
 
-/* statements 1-106 of 212 */
+/* statements 1-139 of 277 */
 piston_chain_NOINLINE_
-static int piston_chain_outputs_jac_part0(const double *p, const double *y, double *w_)
-{
-    w_[0] = p[0]*p[1];  /* tmp0 */
-    w_[1] = p[1]*y[1];  /* tmp1 */
-    w_[2] = p[1]*y[3];  /* tmp2 */
-    w_[3] = p[1]*y[5];  /* tmp3 */
-    w_[4] = (1.0/(y[0]));  /* tmp4 */
-    w_[5] = p[6]*p[7];  /* tmp5 */
-    w_[6] = w_[4]*w_[5];  /* tmp6 */
-    w_[7] = (1.0/(y[2]));  /* tmp7 */
-    w_[8] = w_[5]*w_[7];  /* tmp8 */
-    w_[9] = (1.0/(y[4]));  /* tmp9 */
-    w_[10] = w_[5]*w_[9];  /* tmp10 */
-    w_[11] = (1.0/(y[6]));  /* tmp11 */
-    w_[12] = p[8]*w_[5];  /* tmp12 */
-    w_[13] = w_[11]*w_[12];  /* tmp13 */
-    w_[14] = (1.0/(y[7]));  /* tmp14 */
-    w_[15] = p[5]*w_[14];  /* tmp15 */
-    w_[16] = (1.0/(y[8]));  /* tmp16 */
-    w_[17] = w_[12]*w_[16];  /* tmp17 */
-    w_[18] = (1.0/(y[9]));  /* tmp18 */
-    w_[19] = p[5]*w_[18];  /* tmp19 */
-    w_[20] = (1.0/(y[10]));  /* tmp20 */
-    w_[21] = w_[12]*w_[20];  /* tmp21 */
-    w_[22] = (1.0/(y[11]));  /* tmp22 */
-    w_[23] = p[5]*w_[22];  /* tmp23 */
-    w_[24] = y[1]/(y[0]*y[0]);  /* tmp24 */
-    w_[25] = (1.0/(p[5]));  /* tmp25 */
-    w_[26] = y[7]*w_[25];  /* tmp26 */
-    const double tmp27 = p[10]*p[2];
-    w_[27] = w_[26]*tmp27;  /* tmp28 */
-    w_[28] = (1.0/(p[8]));  /* tmp29 */
-    w_[29] = y[6]*w_[28];  /* tmp30 */
-    w_[30] = (1.0/(p[6]));  /* tmp31 */
-    w_[31] = (1.0/(p[7]));  /* tmp32 */
-    w_[32] = w_[30]*w_[31];  /* tmp33 */
-    w_[33] = w_[29]*w_[32];  /* tmp34 */
-    w_[34] = tmp27*w_[33];  /* tmp35 */
-    w_[35] = w_[28]*w_[4];  /* tmp36 */
-    w_[36] = y[6]*w_[35];  /* tmp37 */
-    w_[37] = y[3]/(y[2]*y[2]);  /* tmp38 */
-    w_[38] = y[9]*w_[25];  /* tmp39 */
-    w_[39] = tmp27*w_[38];  /* tmp40 */
-    w_[40] = y[8]*w_[28];  /* tmp41 */
-    w_[41] = w_[32]*w_[40];  /* tmp42 */
-    w_[42] = tmp27*w_[41];  /* tmp43 */
-    w_[43] = w_[28]*w_[7];  /* tmp44 */
-    w_[44] = y[8]*w_[43];  /* tmp45 */
-    w_[45] = y[5]/(y[4]*y[4]);  /* tmp46 */
-    w_[46] = y[11]*w_[25];  /* tmp47 */
-    w_[47] = tmp27*w_[46];  /* tmp48 */
-    w_[48] = y[10]*w_[28];  /* tmp49 */
-    w_[49] = w_[32]*w_[48];  /* tmp50 */
-    w_[50] = tmp27*w_[49];  /* tmp51 */
-    w_[51] = w_[28]*w_[9];  /* tmp52 */
-    w_[52] = y[10]*w_[51];  /* tmp53 */
-    w_[53] = tmp27*y[0];  /* tmp54 */
-    w_[54] = w_[27]*y[0] - w_[33]*w_[53];  /* tmp55 */
-    w_[55] = p[3]*w_[18];  /* tmp56 */
-    w_[56] = w_[25]*w_[53];  /* tmp57 */
-    w_[57] = p[3]*w_[25];  /* tmp58 */
-    w_[58] = (y[1]*y[1]);  /* tmp59 */
-    const double tmp60 = y[7]*w_[57];
-    const double tmp61 = -y[9]*p[3]*w_[25];
-    w_[59] = p[4]*w_[58] - w_[36]*y[1] - w_[54] - tmp60 - tmp61;  /* tmp62 */
-    w_[60] = tmp27*y[2];  /* tmp63 */
-    const double tmp64 = w_[39]*y[2];
-    const double tmp65 = w_[41]*w_[60];
-    w_[61] = tmp64 - tmp65;  /* tmp66 */
-    w_[62] = w_[25]*w_[60];  /* tmp67 */
-    w_[63] = (y[3]*y[3]);  /* tmp68 */
-    const double tmp69 = y[11]*w_[57];
-    w_[64] = -2*y[9]*w_[57] + p[4]*w_[63] - w_[44]*y[3] + tmp60 - tmp64 + tmp65 + tmp69;  /* tmp70 */
-    w_[65] = tmp27*y[4];  /* tmp71 */
-    w_[66] = w_[47]*y[4] - w_[49]*w_[65];  /* tmp72 */
-    w_[67] = w_[25]*w_[65];  /* tmp73 */
-    w_[68] = (y[5]*y[5]);  /* tmp74 */
-    w_[69] = p[4]*w_[68] - w_[52]*y[5] - tmp61 - tmp69 - w_[66];  /* tmp75 */
-    w_[70] = p[1]*y[0] + p[1]*y[2] + p[1]*y[4];  /* tmp76 */
-    w_[71] = p[0]*y[0] + p[0]*y[2] + p[0]*y[4] + (1.0/2.0)*w_[58] + (1.0/2.0)*w_[63] + (1.0/2.0)*w_[68];  /* tmp77 */
-    w_[72] = (1.0/(p[14]));  /* tmp78 */
-    w_[73] = 3*p[8];  /* tmp79 */
-    if (!(w_[33] >= 0)) return piston_chain_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
-    w_[74] = pow(w_[33], p[8]);  /* tmp80 */
-    w_[75] = (1.0/(p[12]));  /* tmp81 */
-    const double tmp82 = pow(p[11], p[8]);
-    const double tmp83 = p[9]*w_[75]/tmp82;
-    w_[76] = w_[74]*tmp83*y[0];  /* tmp84 */
-    if (!(w_[76] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    w_[77] = log(w_[76]);  /* tmp85 */
-    if (!(w_[41] >= 0)) return piston_chain_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
-    w_[78] = pow(w_[41], p[8]);  /* tmp86 */
-    w_[79] = tmp83*w_[78]*y[2];  /* tmp87 */
-    if (!(w_[79] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    w_[80] = log(w_[79]);  /* tmp88 */
-    if (!(w_[49] >= 0)) return piston_chain_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
-    w_[81] = pow(w_[49], p[8]);  /* tmp89 */
-    w_[82] = tmp83*w_[81]*y[4];  /* tmp90 */
-    if (!(w_[82] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    w_[83] = log(w_[82]);  /* tmp91 */
-    w_[84] = log(p[11]);  /* tmp92 */
-    w_[85] = (1.0/(p[9]));  /* tmp93 */
-    w_[86] = p[12]*tmp82*w_[85];  /* tmp94 */
-    w_[87] = 3*w_[5];  /* tmp95 */
-    w_[88] = w_[26]*y[0];  /* tmp96 */
-    w_[89] = -y[6]*p[10]*w_[28]*w_[30]*w_[31]*y[0] + p[10]*w_[88];  /* tmp97 */
-    w_[90] = w_[38]*y[2];  /* tmp98 */
-    w_[91] = -y[8]*p[10]*w_[28]*w_[30]*w_[31]*y[2] + p[10]*w_[90];  /* tmp99 */
-    return piston_chain_OK;
-}
-
-/* statements 107-212 of 212 */
-piston_chain_NOINLINE_
-static int piston_chain_outputs_jac_part1(const double *p, const double *y, double *dodp, double *dody, double *w_)
-{
-    const double tmp100 = w_[46]*y[4];
-    const double tmp101 = -y[10]*p[10]*w_[28]*w_[30]*w_[31]*y[4] + p[10]*tmp100;
-    const double tmp102 = -y[9]*w_[25] + w_[26];
-    const double tmp103 = (1.0/(p[5]*p[5]));
-    const double tmp104 = y[7]*tmp103;
-    const double tmp105 = tmp104*w_[53];
-    const double tmp106 = y[9]*tmp103;
-    const double tmp107 = y[11]*tmp103;
-    const double tmp108 = tmp107*w_[65];
-    const double tmp109 = p[3]*tmp104;
-    const double tmp110 = -p[3]*tmp106;
-    const double tmp111 = p[3]*tmp107;
-    const double tmp112 = w_[4]*y[1];
-    const double tmp113 = w_[7]*y[3];
-    const double tmp114 = w_[9]*y[5];
-    const double tmp115 = w_[30]*w_[53];
-    const double tmp116 = w_[30]*w_[60];
-    const double tmp117 = w_[30]*w_[65];
-    const double tmp118 = (1.0/(p[6]*p[6]));
-    const double tmp119 = w_[31]*w_[53];
-    const double tmp120 = w_[15]*w_[29];
-    const double tmp121 = w_[31]*w_[60];
-    const double tmp122 = w_[19]*w_[40];
-    const double tmp123 = w_[31]*w_[65];
-    const double tmp124 = w_[23]*w_[48];
-    const double tmp125 = p[7]*p[8];
-    const double tmp126 = w_[11]*w_[54];
-    const double tmp127 = w_[16]*w_[61];
-    const double tmp128 = w_[20]*w_[66];
-    const double tmp129 = (1.0/(p[7]*p[7]));
-    const double tmp130 = p[6]*p[8];
-    const double tmp131 = (1.0/(p[8]*p[8]));
-    const double tmp132 = y[6]*tmp131;
-    const double tmp133 = y[8]*tmp131;
-    const double tmp134 = y[10]*tmp131;
-    const double tmp135 = -y[6]*p[2]*w_[28]*w_[30]*w_[31]*y[0] + p[2]*w_[88];
-    const double tmp136 = -y[8]*p[2]*w_[28]*w_[30]*w_[31]*y[2] + p[2]*w_[90];
-    const double tmp137 = -y[10]*p[2]*w_[28]*w_[30]*w_[31]*y[4] + p[2]*tmp100;
-    const double tmp138 = w_[26]*w_[72];
-    if (!(tmp138 > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    const double tmp139 = w_[38]*w_[72];
-    if (!(tmp139 > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    const double tmp140 = w_[46]*w_[72];
-    if (!(tmp140 > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    if (!(w_[49] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    if (!(w_[33] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    if (!(w_[41] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    dody[0] = w_[0];  /* dlagrangian_energy/dx_1 */
-    dody[1] = w_[1];  /* dlagrangian_energy/dx_1' */
-    dody[2] = w_[0];  /* dlagrangian_energy/dx_2 */
-    dody[3] = w_[2];  /* dlagrangian_energy/dx_2' */
-    dody[4] = w_[0];  /* dlagrangian_energy/dx_3 */
-    dody[5] = w_[3];  /* dlagrangian_energy/dx_3' */
-    dody[12] = w_[0];  /* denergy/dx_1 */
-    dody[13] = w_[1];  /* denergy/dx_1' */
-    dody[14] = w_[0];  /* denergy/dx_2 */
-    dody[15] = w_[2];  /* denergy/dx_2' */
-    dody[16] = w_[0];  /* denergy/dx_3 */
-    dody[17] = w_[3];  /* denergy/dx_3' */
-    dody[24] = w_[6];  /* dentropy/dx_1 */
-    dody[26] = w_[8];  /* dentropy/dx_2 */
-    dody[28] = w_[10];  /* dentropy/dx_3 */
-    dody[30] = w_[13];  /* dentropy/dU_1 */
-    dody[31] = w_[15];  /* dentropy/dU_c_1 */
-    dody[32] = w_[17];  /* dentropy/dU_2 */
-    dody[33] = w_[19];  /* dentropy/dU_c_2 */
-    dody[34] = w_[21];  /* dentropy/dU_3 */
-    dody[35] = w_[23];  /* dentropy/dU_c_3 */
-    dody[36] = w_[13]*(w_[27] - w_[34]) + w_[15]*(w_[24]*w_[29] - w_[27] + w_[34]) - w_[24]*w_[5];  /* dentropy_production/dx_1 */
-    dody[37] = w_[15]*(2*p[4]*y[1] - w_[36]) + w_[6];  /* dentropy_production/dx_1' */
-    dody[38] = w_[17]*(w_[39] - w_[42]) + w_[19]*(w_[37]*w_[40] - w_[39] + w_[42]) - w_[37]*w_[5];  /* dentropy_production/dx_2 */
-    dody[39] = w_[19]*(2*p[4]*y[3] - w_[44]) + w_[8];  /* dentropy_production/dx_2' */
-    dody[40] = w_[21]*(w_[47] - w_[50]) + w_[23]*(w_[45]*w_[48] - w_[47] + w_[50]) - w_[45]*w_[5];  /* dentropy_production/dx_3 */
-    dody[41] = w_[10] + w_[23]*(2*p[4]*y[5] - w_[52]);  /* dentropy_production/dx_3' */
-    dody[42] = p[5]*w_[14]*(p[10]*p[2]*w_[28]*w_[30]*w_[31]*y[0] - w_[35]*y[1]) - w_[11]*w_[53] - w_[12]*w_[54]/(y[6]*y[6]);  /* dentropy_production/dU_1 */
-    dody[43] = w_[13]*w_[56] + w_[15]*(-w_[56] - w_[57]) + w_[55] - p[5]*w_[59]/(y[7]*y[7]);  /* dentropy_production/dU_c_1 */
-    dody[44] = p[5]*w_[18]*(p[10]*p[2]*w_[28]*w_[30]*w_[31]*y[2] - w_[43]*y[3]) - w_[16]*w_[60] - w_[12]*w_[61]/(y[8]*y[8]);  /* dentropy_production/dU_2 */
-    dody[45] = p[3]*w_[14] + p[3]*w_[22] + w_[17]*w_[62] + w_[19]*(-2*w_[57] - w_[62]) - p[5]*w_[64]/(y[9]*y[9]);  /* dentropy_production/dU_c_2 */
-    dody[46] = p[5]*w_[22]*(p[10]*p[2]*w_[28]*w_[30]*w_[31]*y[4] - w_[51]*y[5]) - w_[20]*w_[65] - w_[12]*w_[66]/(y[10]*y[10]);  /* dentropy_production/dU_3 */
-    dody[47] = w_[21]*w_[67] + w_[23]*(-w_[57] - w_[67]) + w_[55] - p[5]*w_[69]/(y[11]*y[11]);  /* dentropy_production/dU_c_3 */
-    dody[55] = w_[57];  /* dheat_1_to_2/dU_c_1 */
-    dody[57] = -w_[57];  /* dheat_1_to_2/dU_c_2 */
-    dodp[0] = w_[70];  /* dlagrangian_energy/dg */
-    dodp[1] = w_[71];  /* dlagrangian_energy/dm */
-    dodp[16] = w_[70];  /* denergy/dg */
-    dodp[17] = w_[71];  /* denergy/dm */
-    dodp[37] = log(tmp138) + log(tmp139) + log(tmp140) - 3;  /* dentropy/dnu */
-    dodp[38] = -p[7]*w_[73] + p[7]*w_[77] + p[7]*w_[80] + p[7]*w_[83];  /* dentropy/dN0 */
-    dodp[39] = -p[6]*w_[73] + p[6]*w_[77] + p[6]*w_[80] + p[6]*w_[83];  /* dentropy/dR */
-    dodp[40] = w_[10]*w_[86]*(-w_[82]*w_[84] + w_[82]*(log(w_[49]) - 1))/w_[81] + w_[6]*w_[86]*(-w_[76]*w_[84] + w_[76]*(log(w_[33]) - 1))/w_[74] + w_[8]*w_[86]*(-w_[79]*w_[84] + w_[79]*(log(w_[41]) - 1))/w_[78];  /* dentropy/dalpha */
-    dodp[41] = w_[85]*w_[87];  /* dentropy/dA */
-    dodp[43] = -w_[5]*w_[73]/p[11];  /* dentropy/dT0 */
-    dodp[44] = -w_[75]*w_[87];  /* dentropy/dV0 */
-    dodp[45] = 3;  /* dentropy/dS0 */
-    dodp[46] = -3*p[5]*w_[72];  /* dentropy/dT_c0 */
-    dodp[47] = 3;  /* dentropy/dS_c0 */
-    dodp[50] = tmp101*w_[21] - tmp101*w_[23] + w_[13]*w_[89] - w_[15]*w_[89] + w_[17]*w_[91] - w_[19]*w_[91];  /* dentropy_production/dkappa */
-    dodp[51] = -tmp102*w_[15] + w_[19]*(w_[26] - 2*w_[38] + w_[46]) + w_[23]*(w_[38] - w_[46]);  /* dentropy_production/dkappa_n */
-    dodp[52] = w_[15]*w_[58] + w_[19]*w_[63] + w_[23]*w_[68];  /* dentropy_production/dmu */
-    dodp[53] = -tmp105*w_[13] - tmp106*w_[17]*w_[60] - tmp108*w_[21] + w_[14]*w_[59] + w_[15]*(tmp105 + tmp109 + tmp110) + w_[18]*w_[64] + w_[19]*(y[9]*p[10]*p[2]*tmp103*y[2] + 2*y[9]*p[3]*tmp103 - tmp109 - tmp111) + w_[22]*w_[69] + w_[23]*(tmp108 + tmp110 + tmp111);  /* dentropy_production/dnu */
-    dodp[54] = p[7]*tmp112 + p[7]*tmp113 + p[7]*tmp114 + tmp115 + tmp116 + tmp117 - tmp118*tmp119*tmp120 - tmp118*tmp121*tmp122 - tmp118*tmp123*tmp124 + tmp125*tmp126 + tmp125*tmp127 + tmp125*tmp128;  /* dentropy_production/dN0 */
-    dodp[55] = p[6]*tmp112 + p[6]*tmp113 + p[6]*tmp114 - tmp115*tmp120*tmp129 - tmp116*tmp122*tmp129 - tmp117*tmp124*tmp129 + tmp119 + tmp121 + tmp123 + tmp126*tmp130 + tmp127*tmp130 + tmp128*tmp130;  /* dentropy_production/dR */
-    dodp[56] = tmp126*w_[5] + tmp127*w_[5] + tmp128*w_[5] + w_[15]*(tmp112*tmp132 - tmp132*w_[32]*w_[53]) + w_[19]*(tmp113*tmp133 - tmp133*w_[32]*w_[60]) + w_[23]*(tmp114*tmp134 - tmp134*w_[32]*w_[65]) + w_[28]*w_[53] + w_[28]*w_[60] + w_[28]*w_[65];  /* dentropy_production/dalpha */
-    dodp[58] = w_[13]*tmp135 - tmp135*w_[15] + tmp136*w_[17] - tmp136*w_[19] + tmp137*w_[21] - tmp137*w_[23];  /* dentropy_production/da_h */
-    dodp[67] = tmp102;  /* dheat_1_to_2/dkappa_n */
-    dodp[69] = p[3]*(y[9]*tmp103 - tmp104);  /* dheat_1_to_2/dnu */
-    return piston_chain_OK;
-}
-
-/* statements 1-191 of 571 */
-piston_chain_NOINLINE_
-static int piston_chain_coordinates_jac_part0(const double *p, const double *y, double *w_)
+static int piston_chain_coordinates_jac_part0(const double *p, const double *y, const double *z, double *dcdy, double *w_)
 {
     const double tmp0 = (1.0/(y[0]*y[0]));
-    w_[0] = (1.0/(p[9]));  /* tmp1 */
-    w_[1] = (1.0/(p[8]));  /* tmp2 */
-    const double tmp3 = w_[0]*w_[1];
-    w_[2] = tmp0*tmp3;  /* tmp4 */
-    w_[3] = -y[6]*w_[2];  /* tmp5 */
+    const double tmp1 = (1.0/(p[9]));
+    const double tmp2 = (1.0/(p[8]));
+    const double tmp3 = tmp1*tmp2;
+    w_[0] = tmp0*tmp3;  /* tmp4 */
+    w_[1] = -y[6]*w_[0];  /* tmp5 */
     const double tmp6 = (1.0/(y[0]));
-    w_[4] = tmp3*tmp6;  /* tmp7 */
-    w_[5] = (1.0/(p[6]));  /* tmp8 */
-    w_[6] = (1.0/(p[7]));  /* tmp9 */
-    const double tmp10 = w_[1]*w_[6];
-    w_[7] = tmp10*w_[5];  /* tmp11 */
-    w_[8] = p[6]*p[7];  /* tmp12 */
-    w_[9] = w_[8]*tmp6;  /* tmp13 */
-    w_[10] = (1.0/(y[6]));  /* tmp14 */
-    w_[11] = p[7]*p[8];  /* tmp15 */
-    w_[12] = p[6]*w_[11];  /* tmp16 */
-    w_[13] = w_[10]*w_[12];  /* tmp17 */
-    w_[14] = (1.0/(p[5]));  /* tmp18 */
-    w_[15] = (1.0/(y[7]));  /* tmp19 */
-    w_[16] = p[5]*w_[15];  /* tmp20 */
+    w_[2] = tmp3*tmp6;  /* tmp7 */
+    const double tmp8 = (1.0/(p[6]));
+    const double tmp9 = (1.0/(p[7]));
+    const double tmp10 = tmp2*tmp9;
+    w_[3] = tmp10*tmp8;  /* tmp11 */
+    w_[4] = p[6]*p[7];  /* tmp12 */
+    w_[5] = w_[4]*tmp6;  /* tmp13 */
+    const double tmp14 = (1.0/(y[6]));
+    w_[6] = p[7]*p[8];  /* tmp15 */
+    w_[7] = p[6]*w_[6];  /* tmp16 */
+    w_[8] = tmp14*w_[7];  /* tmp17 */
+    w_[9] = (1.0/(p[5]));  /* tmp18 */
+    w_[10] = (1.0/(y[7]));  /* tmp19 */
+    w_[11] = p[5]*w_[10];  /* tmp20 */
     const double tmp21 = (1.0/(y[2]*y[2]));
-    w_[17] = tmp21*tmp3;  /* tmp22 */
-    w_[18] = -y[8]*w_[17];  /* tmp23 */
-    w_[19] = (1.0/(y[2]));  /* tmp24 */
-    w_[20] = w_[19]*tmp3;  /* tmp25 */
-    w_[21] = w_[8]*w_[19];  /* tmp26 */
-    w_[22] = (1.0/(y[8]));  /* tmp27 */
-    w_[23] = w_[12]*w_[22];  /* tmp28 */
-    w_[24] = (1.0/(y[9]));  /* tmp29 */
-    w_[25] = p[5]*w_[24];  /* tmp30 */
+    w_[12] = tmp21*tmp3;  /* tmp22 */
+    w_[13] = -y[8]*w_[12];  /* tmp23 */
+    const double tmp24 = (1.0/(y[2]));
+    w_[14] = tmp24*tmp3;  /* tmp25 */
+    w_[15] = w_[4]*tmp24;  /* tmp26 */
+    const double tmp27 = (1.0/(y[8]));
+    w_[16] = w_[7]*tmp27;  /* tmp28 */
+    w_[17] = (1.0/(y[9]));  /* tmp29 */
+    w_[18] = p[5]*w_[17];  /* tmp30 */
     const double tmp31 = (1.0/(y[4]*y[4]));
-    w_[26] = tmp3*tmp31;  /* tmp32 */
-    w_[27] = -y[10]*w_[26];  /* tmp33 */
-    w_[28] = (1.0/(y[4]));  /* tmp34 */
-    w_[29] = tmp3*w_[28];  /* tmp35 */
-    w_[30] = w_[8]*w_[28];  /* tmp36 */
-    w_[31] = (1.0/(y[10]));  /* tmp37 */
-    w_[32] = w_[12]*w_[31];  /* tmp38 */
-    w_[33] = (1.0/(y[11]));  /* tmp39 */
-    w_[34] = p[5]*w_[33];  /* tmp40 */
-    w_[35] = 2*tmp3;  /* tmp41 */
-    w_[36] = y[7]*w_[14];  /* tmp42 */
-    w_[37] = p[10]*p[2];  /* tmp43 */
-    const double tmp44 = w_[36]*w_[37];
-    w_[38] = y[6]*w_[7];  /* tmp45 */
-    const double tmp46 = w_[37]*w_[38];
-    w_[39] = tmp44 - tmp46;  /* tmp47 */
-    w_[40] = w_[37]*y[0];  /* tmp48 */
-    w_[41] = tmp44*y[0] - w_[38]*w_[40];  /* tmp49 */
-    w_[42] = (1.0/(p[8]*p[8]));  /* tmp50 */
-    w_[43] = w_[5]*w_[6];  /* tmp51 */
-    w_[44] = w_[0]*w_[37]*w_[43];  /* tmp52 */
-    w_[45] = w_[42]*w_[44];  /* tmp53 */
-    w_[46] = tmp3*w_[37];  /* tmp54 */
-    w_[47] = w_[14]*w_[46];  /* tmp55 */
-    w_[48] = (1.0/(p[7]*p[7]));  /* tmp56 */
-    w_[49] = (1.0/(p[6]*p[6]));  /* tmp57 */
-    w_[50] = w_[42]*w_[49];  /* tmp58 */
-    w_[51] = w_[14]*w_[40];  /* tmp59 */
-    w_[52] = tmp0*y[1];  /* tmp60 */
-    w_[53] = -w_[7]*w_[40];  /* tmp61 */
-    const double tmp62 = y[6]*w_[1];
-    w_[54] = w_[52]*tmp62;  /* tmp63 */
-    w_[55] = -tmp44 + tmp46 + w_[54];  /* tmp64 */
-    w_[56] = w_[1]*tmp6;  /* tmp65 */
-    w_[57] = y[6]*w_[56];  /* tmp66 */
-    w_[58] = 2*p[4]*y[1] - w_[57];  /* tmp67 */
-    w_[59] = -w_[53] - w_[56]*y[1];  /* tmp68 */
-    w_[60] = p[3]*w_[14];  /* tmp69 */
-    w_[61] = -w_[51] - w_[60];  /* tmp70 */
-    w_[62] = (1.0/(p[5]*p[5]));  /* tmp71 */
-    w_[63] = p[3]*w_[62];  /* tmp72 */
-    w_[64] = (y[1]*y[1]);  /* tmp73 */
-    const double tmp74 = y[7]*w_[60];
-    const double tmp75 = -y[9]*p[3]*w_[14];
-    w_[65] = p[4]*w_[64] - w_[41] - w_[57]*y[1] - tmp74 - tmp75;  /* tmp76 */
-    w_[66] = y[9]*w_[14];  /* tmp77 */
-    const double tmp78 = w_[37]*w_[66];
-    w_[67] = y[8]*w_[7];  /* tmp79 */
-    const double tmp80 = w_[37]*w_[67];
-    w_[68] = tmp78 - tmp80;  /* tmp81 */
-    const double tmp82 = tmp78*y[2];
-    w_[69] = w_[37]*y[2];  /* tmp83 */
-    const double tmp84 = w_[67]*w_[69];
-    w_[70] = tmp82 - tmp84;  /* tmp85 */
-    w_[71] = w_[48]*w_[50];  /* tmp86 */
-    w_[72] = w_[14]*w_[69];  /* tmp87 */
-    w_[73] = tmp21*y[3];  /* tmp88 */
-    w_[74] = -w_[7]*w_[69];  /* tmp89 */
-    const double tmp90 = y[8]*w_[1];
-    w_[75] = w_[73]*tmp90;  /* tmp91 */
-    w_[76] = -tmp78 + tmp80 + w_[75];  /* tmp92 */
-    w_[77] = w_[1]*w_[19];  /* tmp93 */
-    w_[78] = y[8]*w_[77];  /* tmp94 */
-    w_[79] = 2*p[4]*y[3] - w_[78];  /* tmp95 */
-    w_[80] = -w_[74] - w_[77]*y[3];  /* tmp96 */
-    w_[81] = -2*w_[60] - w_[72];  /* tmp97 */
-    w_[82] = p[3]*w_[24];  /* tmp98 */
-    w_[83] = (y[3]*y[3]);  /* tmp99 */
-    const double tmp100 = y[11]*w_[60];
-    w_[84] = -2*y[9]*w_[60] + p[4]*w_[83] + tmp100 + tmp74 - tmp82 + tmp84 - w_[78]*y[3];  /* tmp101 */
-    w_[85] = y[11]*w_[14];  /* tmp102 */
-    const double tmp103 = w_[85]*w_[37];
-    w_[86] = y[10]*w_[7];  /* tmp104 */
-    const double tmp105 = w_[86]*w_[37];
-    w_[87] = tmp103 - tmp105;  /* tmp106 */
-    w_[88] = w_[37]*y[4];  /* tmp107 */
-    w_[89] = tmp103*y[4] - w_[86]*w_[88];  /* tmp108 */
-    w_[90] = w_[88]*w_[14];  /* tmp109 */
-    w_[91] = tmp31*y[5];  /* tmp110 */
-    w_[92] = -w_[88]*w_[7];  /* tmp111 */
-    const double tmp112 = y[10]*w_[1];
-    w_[93] = w_[91]*tmp112;  /* tmp113 */
-    w_[94] = -tmp103 + tmp105 + w_[93];  /* tmp114 */
-    w_[95] = w_[1]*w_[28];  /* tmp115 */
-    w_[96] = y[10]*w_[95];  /* tmp116 */
-    w_[97] = 2*p[4]*y[5] - w_[96];  /* tmp117 */
-    w_[98] = -w_[92] - w_[95]*y[5];  /* tmp118 */
-    w_[99] = -w_[90] - w_[60];  /* tmp119 */
-    w_[100] = (y[5]*y[5]);  /* tmp120 */
-    w_[101] = p[4]*w_[100] - tmp100 - w_[89] - w_[96]*y[5] - tmp75;  /* tmp121 */
-    w_[102] = y[6]*w_[42];  /* tmp122 */
-    w_[103] = w_[0]*tmp6;  /* tmp123 */
-    w_[104] = (1.0/(p[9]*p[9]));  /* tmp124 */
-    w_[105] = tmp10*w_[49];  /* tmp125 */
-    w_[106] = y[6]*w_[105];  /* tmp126 */
-    w_[107] = w_[48]*w_[5];  /* tmp127 */
-    w_[108] = w_[107]*tmp62;  /* tmp128 */
-    w_[109] = w_[102]*w_[43];  /* tmp129 */
-    if (!(w_[38] >= 0)) return piston_chain_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
-    w_[110] = pow(w_[38], p[8]);  /* tmp130 */
-    const double tmp131 = (1.0/(p[12]));
-    const double tmp132 = pow(p[11], p[8]);
-    const double tmp133 = p[9]*tmp131/tmp132;
-    w_[111] = w_[110]*tmp133*y[0];  /* tmp134 */
-    if (!(w_[111] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    w_[112] = log(w_[111]);  /* tmp135 */
-    w_[113] = p[6]*p[8];  /* tmp136 */
-    w_[114] = log(p[11]);  /* tmp137 */
-    w_[115] = p[12]*w_[0]*tmp132;  /* tmp138 */
-    w_[116] = w_[0]*w_[8];  /* tmp139 */
-    w_[117] = -w_[12]/p[11];  /* tmp140 */
-    w_[118] = -w_[8]*tmp131;  /* tmp141 */
-    w_[119] = y[7]*w_[62];  /* tmp142 */
-    w_[120] = (1.0/(p[14]));  /* tmp143 */
-    w_[121] = -p[5]*w_[120];  /* tmp144 */
-    w_[122] = y[8]*w_[42];  /* tmp145 */
-    w_[123] = w_[0]*w_[19];  /* tmp146 */
-    w_[124] = y[8]*w_[105];  /* tmp147 */
-    w_[125] = w_[107]*tmp90;  /* tmp148 */
-    w_[126] = w_[122]*w_[43];  /* tmp149 */
-    if (!(w_[67] >= 0)) return piston_chain_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
-    w_[127] = pow(w_[67], p[8]);  /* tmp150 */
-    w_[128] = tmp133*w_[127]*y[2];  /* tmp151 */
-    if (!(w_[128] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    w_[129] = log(w_[128]);  /* tmp152 */
-    w_[130] = y[9]*w_[62];  /* tmp153 */
-    w_[131] = y[10]*w_[42];  /* tmp154 */
-    w_[132] = w_[0]*w_[28];  /* tmp155 */
-    w_[133] = y[10]*w_[105];  /* tmp156 */
-    w_[134] = tmp112*w_[107];  /* tmp157 */
-    w_[135] = w_[131]*w_[43];  /* tmp158 */
-    if (!(w_[86] >= 0)) return piston_chain_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
-    w_[136] = pow(w_[86], p[8]);  /* tmp159 */
-    w_[137] = tmp133*w_[136]*y[4];  /* tmp160 */
-    if (!(w_[137] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    w_[138] = log(w_[137]);  /* tmp161 */
-    w_[139] = y[11]*w_[62];  /* tmp162 */
-    const double tmp163 = w_[36]*y[0];
-    const double tmp164 = w_[38]*y[0];
-    w_[140] = p[10]*tmp163 - p[10]*tmp164;  /* tmp165 */
-    w_[141] = w_[0]*w_[102];  /* tmp166 */
-    w_[142] = w_[141]*w_[37];  /* tmp167 */
-    w_[143] = w_[49]*w_[6];  /* tmp168 */
-    w_[144] = (1.0/(p[8]*p[8]*p[8]));  /* tmp169 */
-    w_[145] = w_[41]*w_[42];  /* tmp170 */
-    w_[146] = p[2]*tmp163 - p[2]*tmp164;  /* tmp171 */
-    w_[147] = w_[119]*w_[40];  /* tmp172 */
-    w_[148] = (1.0/(p[6]*p[6]*p[6]));  /* tmp173 */
-    w_[149] = (1.0/(p[7]*p[7]*p[7]));  /* tmp174 */
-    w_[150] = w_[107]*w_[1];  /* tmp175 */
-    w_[151] = tmp6*y[1];  /* tmp176 */
-    w_[152] = w_[10]*w_[41];  /* tmp177 */
-    w_[153] = w_[106]*w_[40];  /* tmp178 */
-    w_[154] = w_[108]*w_[40];  /* tmp179 */
-    w_[155] = w_[109]*w_[40];  /* tmp180 */
-    w_[156] = -w_[140];  /* tmp181 */
-    w_[157] = y[9]*w_[14] - w_[36];  /* tmp182 */
-    w_[158] = y[7]*w_[63];  /* tmp183 */
-    w_[159] = -y[9]*w_[63];  /* tmp184 */
-    return piston_chain_OK;
-}
-
-/* statements 192-382 of 571 */
-piston_chain_NOINLINE_
-static int piston_chain_coordinates_jac_part1(const double *p, const double *y, double *dcdp, double *dcdy, double *w_)
-{
-    w_[160] = w_[147] + w_[158] + w_[159];  /* tmp185 */
-    w_[161] = w_[102]*w_[151] - w_[155];  /* tmp186 */
-    w_[162] = -w_[146];  /* tmp187 */
-    const double tmp188 = w_[66]*y[2];
-    const double tmp189 = w_[67]*y[2];
-    w_[163] = p[10]*tmp188 - p[10]*tmp189;  /* tmp190 */
-    w_[164] = w_[0]*w_[122];  /* tmp191 */
-    w_[165] = w_[164]*w_[37];  /* tmp192 */
-    w_[166] = w_[42]*w_[70];  /* tmp193 */
-    w_[167] = p[2]*tmp188 - p[2]*tmp189;  /* tmp194 */
-    w_[168] = w_[130]*w_[69];  /* tmp195 */
-    w_[169] = w_[19]*y[3];  /* tmp196 */
-    w_[170] = w_[22]*w_[70];  /* tmp197 */
-    w_[171] = -w_[168];  /* tmp198 */
-    w_[172] = w_[124]*w_[69];  /* tmp199 */
-    w_[173] = w_[125]*w_[69];  /* tmp200 */
-    w_[174] = w_[126]*w_[69];  /* tmp201 */
-    w_[175] = -w_[163];  /* tmp202 */
-    w_[176] = w_[85] + w_[36] - 2*w_[66];  /* tmp203 */
-    const double tmp204 = y[11]*w_[63];
-    w_[177] = 2*y[9]*p[3]*w_[62] - w_[158] - w_[171] - tmp204;  /* tmp205 */
-    w_[178] = w_[122]*w_[169] - w_[174];  /* tmp206 */
-    w_[179] = -w_[167];  /* tmp207 */
-    const double tmp208 = w_[85]*y[4];
-    const double tmp209 = w_[86]*y[4];
-    w_[180] = p[10]*tmp208 - p[10]*tmp209;  /* tmp210 */
-    w_[181] = w_[0]*w_[131];  /* tmp211 */
-    w_[182] = w_[181]*w_[37];  /* tmp212 */
-    w_[183] = w_[89]*w_[42];  /* tmp213 */
-    w_[184] = p[2]*tmp208 - p[2]*tmp209;  /* tmp214 */
-    w_[185] = w_[88]*w_[139];  /* tmp215 */
-    w_[186] = w_[28]*y[5];  /* tmp216 */
-    w_[187] = w_[89]*w_[31];  /* tmp217 */
-    w_[188] = w_[88]*w_[133];  /* tmp218 */
-    w_[189] = w_[88]*w_[134];  /* tmp219 */
-    w_[190] = w_[88]*w_[135];  /* tmp220 */
-    w_[191] = -w_[180];  /* tmp221 */
-    w_[192] = -w_[85] + w_[66];  /* tmp222 */
-    w_[193] = w_[159] + tmp204 + w_[185];  /* tmp223 */
-    w_[194] = w_[131]*w_[186] - w_[190];  /* tmp224 */
-    w_[195] = -w_[184];  /* tmp225 */
-    if (!(w_[38] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    w_[196] = w_[120]*w_[36];  /* tmp226 */
-    if (!(w_[196] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    if (!(w_[67] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    w_[197] = w_[120]*w_[66];  /* tmp227 */
-    if (!(w_[197] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    if (!(w_[86] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    w_[198] = w_[85]*w_[120];  /* tmp228 */
-    if (!(w_[198] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    w_[19] = tmp3*tmp31;  /* tmp32 */
+    w_[20] = -y[10]*w_[19];  /* tmp33 */
+    const double tmp34 = (1.0/(y[4]));
+    w_[21] = tmp3*tmp34;  /* tmp35 */
+    w_[22] = w_[4]*tmp34;  /* tmp36 */
+    const double tmp37 = (1.0/(y[10]));
+    w_[23] = w_[7]*tmp37;  /* tmp38 */
+    w_[24] = (1.0/(y[11]));  /* tmp39 */
+    w_[25] = p[5]*w_[24];  /* tmp40 */
+    w_[26] = 2*tmp3;  /* tmp41 */
+    w_[27] = tmp0*y[1];  /* tmp42 */
+    w_[28] = tmp21*y[3];  /* tmp43 */
+    w_[29] = tmp31*y[5];  /* tmp44 */
+    w_[30] = y[6]*tmp6;  /* tmp45 */
+    const double tmp46 = (1.0/(p[8]*p[8]));
+    w_[31] = tmp1*tmp46;  /* tmp47 */
+    w_[32] = tmp2/(p[9]*p[9]);  /* tmp48 */
+    w_[33] = tmp10/(p[6]*p[6]);  /* tmp49 */
+    w_[34] = y[6]*tmp8;  /* tmp50 */
+    w_[35] = tmp2/(p[7]*p[7]);  /* tmp51 */
+    w_[36] = tmp46*tmp9;  /* tmp52 */
+    w_[37] = y[6]*w_[3];  /* tmp53 */
+    if (!(w_[37] >= 0)) return piston_chain_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    w_[38] = pow(w_[37], p[8]);  /* tmp54 */
+    const double tmp55 = (1.0/(p[12]));
+    const double tmp56 = pow(p[11], p[8]);
+    const double tmp57 = p[9]*tmp55/tmp56;
+    w_[39] = w_[38]*tmp57*y[0];  /* tmp58 */
+    if (!(w_[39] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    w_[40] = log(w_[39]);  /* tmp59 */
+    w_[41] = p[6]*p[8];  /* tmp60 */
+    w_[42] = log(p[11]);  /* tmp61 */
+    w_[43] = p[12]*tmp1*tmp56;  /* tmp62 */
+    w_[44] = tmp1*w_[4];  /* tmp63 */
+    w_[45] = -w_[7]/p[11];  /* tmp64 */
+    w_[46] = -w_[4]*tmp55;  /* tmp65 */
+    w_[47] = (1.0/(p[5]*p[5]));  /* tmp66 */
+    const double tmp67 = (1.0/(p[14]));
+    const double tmp68 = w_[9]*tmp67;
+    w_[48] = -p[5]*tmp67;  /* tmp69 */
+    w_[49] = y[8]*tmp24;  /* tmp70 */
+    w_[50] = y[8]*tmp8;  /* tmp71 */
+    w_[51] = y[8]*w_[3];  /* tmp72 */
+    if (!(w_[51] >= 0)) return piston_chain_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    w_[52] = pow(w_[51], p[8]);  /* tmp73 */
+    w_[53] = tmp57*w_[52]*y[2];  /* tmp74 */
+    if (!(w_[53] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    w_[54] = log(w_[53]);  /* tmp75 */
+    w_[55] = y[10]*tmp34;  /* tmp76 */
+    w_[56] = y[10]*tmp8;  /* tmp77 */
+    w_[57] = y[10]*w_[3];  /* tmp78 */
+    if (!(w_[57] >= 0)) return piston_chain_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    w_[58] = pow(w_[57], p[8]);  /* tmp79 */
+    w_[59] = tmp57*w_[58]*y[4];  /* tmp80 */
+    if (!(w_[59] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    w_[60] = log(w_[59]);  /* tmp81 */
+    w_[61] = z[3]*tmp6;  /* tmp82 */
+    w_[62] = y[6]*w_[27];  /* tmp83 */
+    w_[63] = z[3]*tmp8;  /* tmp84 */
+    w_[64] = tmp6*y[1];  /* tmp85 */
+    w_[65] = z[3]*tmp14;  /* tmp86 */
+    w_[66] = z[5]*tmp24;  /* tmp87 */
+    w_[67] = y[8]*w_[28];  /* tmp88 */
+    w_[68] = z[5]*tmp8;  /* tmp89 */
+    w_[69] = tmp24*y[3];  /* tmp90 */
+    w_[70] = z[5]*tmp27;  /* tmp91 */
+    w_[71] = z[7]*tmp34;  /* tmp92 */
+    w_[72] = y[10]*w_[29];  /* tmp93 */
+    w_[73] = z[7]*tmp8;  /* tmp94 */
+    w_[74] = tmp34*y[5];  /* tmp95 */
+    w_[75] = z[7]*tmp37;  /* tmp96 */
+    if (!(w_[37] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    w_[76] = y[7]*tmp68;  /* tmp97 */
+    if (!(w_[76] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    if (!(w_[51] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    w_[77] = y[9]*tmp68;  /* tmp98 */
+    if (!(w_[77] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    if (!(w_[57] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    w_[78] = y[11]*tmp68;  /* tmp99 */
+    if (!(w_[78] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
     dcdy[0] = 1;  /* dx_1/dx_1 */
     dcdy[14] = 1;  /* dx_2/dx_2 */
     dcdy[28] = 1;  /* dx_3/dx_3 */
-    dcdy[36] = w_[3];  /* dP_1/dx_1 */
-    dcdy[42] = w_[4];  /* dP_1/dU_1 */
-    dcdy[54] = w_[7];  /* dT_1/dU_1 */
+    dcdy[36] = w_[1];  /* dP_1/dx_1 */
+    dcdy[42] = w_[2];  /* dP_1/dU_1 */
+    dcdy[54] = w_[3];  /* dT_1/dU_1 */
     dcdy[60] = p[9];  /* dV_1/dx_1 */
-    dcdy[72] = w_[9];  /* dS_1/dx_1 */
-    dcdy[78] = w_[13];  /* dS_1/dU_1 */
+    dcdy[72] = w_[5];  /* dS_1/dx_1 */
+    dcdy[78] = w_[8];  /* dS_1/dU_1 */
     dcdy[90] = 1;  /* dU_1/dU_1 */
-    dcdy[103] = w_[14];  /* dT_c_1/dU_c_1 */
-    dcdy[115] = w_[16];  /* dS_c_1/dU_c_1 */
+    dcdy[103] = w_[9];  /* dT_c_1/dU_c_1 */
+    dcdy[115] = w_[11];  /* dS_c_1/dU_c_1 */
     dcdy[127] = 1;  /* dU_c_1/dU_c_1 */
-    dcdy[134] = w_[18];  /* dP_2/dx_2 */
-    dcdy[140] = w_[20];  /* dP_2/dU_2 */
-    dcdy[152] = w_[7];  /* dT_2/dU_2 */
+    dcdy[134] = w_[13];  /* dP_2/dx_2 */
+    dcdy[140] = w_[14];  /* dP_2/dU_2 */
+    dcdy[152] = w_[3];  /* dT_2/dU_2 */
     dcdy[158] = p[9];  /* dV_2/dx_2 */
-    dcdy[170] = w_[21];  /* dS_2/dx_2 */
-    dcdy[176] = w_[23];  /* dS_2/dU_2 */
+    dcdy[170] = w_[15];  /* dS_2/dx_2 */
+    dcdy[176] = w_[16];  /* dS_2/dU_2 */
     dcdy[188] = 1;  /* dU_2/dU_2 */
-    dcdy[201] = w_[14];  /* dT_c_2/dU_c_2 */
-    dcdy[213] = w_[25];  /* dS_c_2/dU_c_2 */
+    dcdy[201] = w_[9];  /* dT_c_2/dU_c_2 */
+    dcdy[213] = w_[18];  /* dS_c_2/dU_c_2 */
     dcdy[225] = 1;  /* dU_c_2/dU_c_2 */
-    dcdy[232] = w_[27];  /* dP_3/dx_3 */
-    dcdy[238] = w_[29];  /* dP_3/dU_3 */
-    dcdy[250] = w_[7];  /* dT_3/dU_3 */
+    dcdy[232] = w_[20];  /* dP_3/dx_3 */
+    dcdy[238] = w_[21];  /* dP_3/dU_3 */
+    dcdy[250] = w_[3];  /* dT_3/dU_3 */
     dcdy[256] = p[9];  /* dV_3/dx_3 */
-    dcdy[268] = w_[30];  /* dS_3/dx_3 */
-    dcdy[274] = w_[32];  /* dS_3/dU_3 */
+    return piston_chain_OK;
+}
+
+/* statements 140-277 of 277 */
+piston_chain_NOINLINE_
+static void piston_chain_coordinates_jac_part1(const double *p, const double *y, const double *z, double *dcdp, double *dcdy, double *oz, double *w_)
+{
+    dcdy[268] = w_[22];  /* dS_3/dx_3 */
+    dcdy[274] = w_[23];  /* dS_3/dU_3 */
     dcdy[286] = 1;  /* dU_3/dU_3 */
-    dcdy[299] = w_[14];  /* dT_c_3/dU_c_3 */
-    dcdy[311] = w_[34];  /* dS_c_3/dU_c_3 */
+    dcdy[299] = w_[9];  /* dT_c_3/dU_c_3 */
+    dcdy[311] = w_[25];  /* dS_c_3/dU_c_3 */
     dcdy[323] = 1;  /* dU_c_3/dU_c_3 */
     dcdy[325] = 1;  /* dx_1'/dx_1' */
     dcdy[339] = 1;  /* dx_2'/dx_2' */
     dcdy[353] = 1;  /* dx_3'/dx_3' */
-    dcdy[360] = y[6]*w_[35]*y[1]/(y[0]*y[0]*y[0]) - w_[2]*w_[41] + w_[39]*w_[4];  /* dP_1'/dx_1 */
-    dcdy[361] = w_[3];  /* dP_1'/dx_1' */
-    dcdy[366] = -w_[2]*y[1] - w_[45];  /* dP_1'/dU_1 */
-    dcdy[367] = w_[47];  /* dP_1'/dU_c_1 */
-    dcdy[372] = w_[7]*w_[39];  /* dT_1'/dx_1 */
-    dcdy[378] = -w_[40]*w_[48]*w_[50];  /* dT_1'/dU_1 */
-    dcdy[379] = w_[7]*w_[51];  /* dT_1'/dU_c_1 */
+    dcdy[360] = y[6]*w_[26]*y[1]/(y[0]*y[0]*y[0]) - z[3]*w_[0];  /* dP_1'/dx_1 */
+    dcdy[361] = w_[1];  /* dP_1'/dx_1' */
+    dcdy[366] = -w_[0]*y[1];  /* dP_1'/dU_1 */
     dcdy[385] = p[9];  /* dV_1'/dx_1' */
-    dcdy[396] = p[6]*p[7]*p[8]*w_[10]*w_[39] - w_[8]*w_[52];  /* dS_1'/dx_1 */
-    dcdy[397] = w_[9];  /* dS_1'/dx_1' */
-    dcdy[402] = -w_[10]*w_[40] - w_[12]*w_[41]/(y[6]*y[6]);  /* dS_1'/dU_1 */
-    dcdy[403] = w_[13]*w_[51];  /* dS_1'/dU_c_1 */
-    dcdy[408] = w_[39];  /* dU_1'/dx_1 */
-    dcdy[414] = w_[53];  /* dU_1'/dU_1 */
-    dcdy[415] = w_[51];  /* dU_1'/dU_c_1 */
-    dcdy[420] = w_[14]*w_[55];  /* dT_c_1'/dx_1 */
-    dcdy[421] = w_[14]*w_[58];  /* dT_c_1'/dx_1' */
-    dcdy[426] = w_[14]*w_[59];  /* dT_c_1'/dU_1 */
-    dcdy[427] = w_[14]*w_[61];  /* dT_c_1'/dU_c_1 */
-    dcdy[429] = w_[63];  /* dT_c_1'/dU_c_2 */
-    dcdy[432] = w_[16]*w_[55];  /* dS_c_1'/dx_1 */
-    dcdy[433] = w_[16]*w_[58];  /* dS_c_1'/dx_1' */
-    dcdy[438] = w_[16]*w_[59];  /* dS_c_1'/dU_1 */
-    dcdy[439] = w_[16]*w_[61] - p[5]*w_[65]/(y[7]*y[7]);  /* dS_c_1'/dU_c_1 */
-    dcdy[441] = p[3]*w_[15];  /* dS_c_1'/dU_c_2 */
-    dcdy[444] = w_[55];  /* dU_c_1'/dx_1 */
-    dcdy[445] = w_[58];  /* dU_c_1'/dx_1' */
-    dcdy[450] = w_[59];  /* dU_c_1'/dU_1 */
-    dcdy[451] = w_[61];  /* dU_c_1'/dU_c_1 */
-    dcdy[453] = w_[60];  /* dU_c_1'/dU_c_2 */
-    dcdy[458] = y[8]*w_[35]*y[3]/(y[2]*y[2]*y[2]) - w_[17]*w_[70] + w_[20]*w_[68];  /* dP_2'/dx_2 */
-    dcdy[459] = w_[18];  /* dP_2'/dx_2' */
-    dcdy[464] = -w_[17]*y[3] - w_[45];  /* dP_2'/dU_2 */
-    dcdy[465] = w_[47];  /* dP_2'/dU_c_2 */
-    dcdy[470] = w_[7]*w_[68];  /* dT_2'/dx_2 */
-    dcdy[476] = -w_[69]*w_[71];  /* dT_2'/dU_2 */
-    dcdy[477] = w_[7]*w_[72];  /* dT_2'/dU_c_2 */
+    dcdy[396] = -w_[4]*w_[27];  /* dS_1'/dx_1 */
+    dcdy[397] = w_[5];  /* dS_1'/dx_1' */
+    dcdy[402] = -z[3]*w_[7]/(y[6]*y[6]);  /* dS_1'/dU_1 */
+    dcdy[439] = -z[4]*p[5]/(y[7]*y[7]);  /* dS_c_1'/dU_c_1 */
+    dcdy[458] = y[8]*w_[26]*y[3]/(y[2]*y[2]*y[2]) - z[5]*w_[12];  /* dP_2'/dx_2 */
+    dcdy[459] = w_[13];  /* dP_2'/dx_2' */
+    dcdy[464] = -w_[12]*y[3];  /* dP_2'/dU_2 */
     dcdy[483] = p[9];  /* dV_2'/dx_2' */
-    dcdy[494] = p[6]*p[7]*p[8]*w_[22]*w_[68] - w_[8]*w_[73];  /* dS_2'/dx_2 */
-    dcdy[495] = w_[21];  /* dS_2'/dx_2' */
-    dcdy[500] = -w_[22]*w_[69] - w_[12]*w_[70]/(y[8]*y[8]);  /* dS_2'/dU_2 */
-    dcdy[501] = w_[23]*w_[72];  /* dS_2'/dU_c_2 */
-    dcdy[506] = w_[68];  /* dU_2'/dx_2 */
-    dcdy[512] = w_[74];  /* dU_2'/dU_2 */
-    dcdy[513] = w_[72];  /* dU_2'/dU_c_2 */
-    dcdy[518] = w_[14]*w_[76];  /* dT_c_2'/dx_2 */
-    dcdy[519] = w_[14]*w_[79];  /* dT_c_2'/dx_2' */
-    dcdy[523] = w_[63];  /* dT_c_2'/dU_c_1 */
-    dcdy[524] = w_[14]*w_[80];  /* dT_c_2'/dU_2 */
-    dcdy[525] = w_[14]*w_[81];  /* dT_c_2'/dU_c_2 */
-    dcdy[527] = w_[63];  /* dT_c_2'/dU_c_3 */
-    dcdy[530] = w_[25]*w_[76];  /* dS_c_2'/dx_2 */
-    dcdy[531] = w_[25]*w_[79];  /* dS_c_2'/dx_2' */
-    dcdy[535] = w_[82];  /* dS_c_2'/dU_c_1 */
-    dcdy[536] = w_[25]*w_[80];  /* dS_c_2'/dU_2 */
-    dcdy[537] = w_[25]*w_[81] - p[5]*w_[84]/(y[9]*y[9]);  /* dS_c_2'/dU_c_2 */
-    dcdy[539] = w_[82];  /* dS_c_2'/dU_c_3 */
-    dcdy[542] = w_[76];  /* dU_c_2'/dx_2 */
-    dcdy[543] = w_[79];  /* dU_c_2'/dx_2' */
-    dcdy[547] = w_[60];  /* dU_c_2'/dU_c_1 */
-    dcdy[548] = w_[80];  /* dU_c_2'/dU_2 */
-    dcdy[549] = w_[81];  /* dU_c_2'/dU_c_2 */
-    dcdy[551] = w_[60];  /* dU_c_2'/dU_c_3 */
-    dcdy[556] = y[10]*w_[35]*y[5]/(y[4]*y[4]*y[4]) + w_[87]*w_[29] - w_[89]*w_[26];  /* dP_3'/dx_3 */
-    dcdy[557] = w_[27];  /* dP_3'/dx_3' */
-    dcdy[562] = -w_[26]*y[5] - w_[45];  /* dP_3'/dU_3 */
-    dcdy[563] = w_[47];  /* dP_3'/dU_c_3 */
-    dcdy[568] = w_[87]*w_[7];  /* dT_3'/dx_3 */
-    dcdy[574] = -w_[88]*w_[71];  /* dT_3'/dU_3 */
-    dcdy[575] = w_[90]*w_[7];  /* dT_3'/dU_c_3 */
+    dcdy[494] = -w_[4]*w_[28];  /* dS_2'/dx_2 */
+    dcdy[495] = w_[15];  /* dS_2'/dx_2' */
+    dcdy[500] = -z[5]*w_[7]/(y[8]*y[8]);  /* dS_2'/dU_2 */
+    dcdy[537] = -z[6]*p[5]/(y[9]*y[9]);  /* dS_c_2'/dU_c_2 */
+    dcdy[556] = y[10]*w_[26]*y[5]/(y[4]*y[4]*y[4]) - z[7]*w_[19];  /* dP_3'/dx_3 */
+    dcdy[557] = w_[20];  /* dP_3'/dx_3' */
+    dcdy[562] = -w_[19]*y[5];  /* dP_3'/dU_3 */
     dcdy[581] = p[9];  /* dV_3'/dx_3' */
-    dcdy[592] = p[6]*p[7]*p[8]*w_[87]*w_[31] - w_[91]*w_[8];  /* dS_3'/dx_3 */
-    dcdy[593] = w_[30];  /* dS_3'/dx_3' */
-    dcdy[598] = -w_[88]*w_[31] - w_[89]*w_[12]/(y[10]*y[10]);  /* dS_3'/dU_3 */
-    dcdy[599] = w_[90]*w_[32];  /* dS_3'/dU_c_3 */
-    dcdy[604] = w_[87];  /* dU_3'/dx_3 */
-    dcdy[610] = w_[92];  /* dU_3'/dU_3 */
-    dcdy[611] = w_[90];  /* dU_3'/dU_c_3 */
-    dcdy[616] = w_[94]*w_[14];  /* dT_c_3'/dx_3 */
-    dcdy[617] = w_[97]*w_[14];  /* dT_c_3'/dx_3' */
-    dcdy[621] = w_[63];  /* dT_c_3'/dU_c_2 */
-    dcdy[622] = w_[98]*w_[14];  /* dT_c_3'/dU_3 */
-    dcdy[623] = w_[99]*w_[14];  /* dT_c_3'/dU_c_3 */
-    dcdy[628] = w_[94]*w_[34];  /* dS_c_3'/dx_3 */
-    dcdy[629] = w_[97]*w_[34];  /* dS_c_3'/dx_3' */
-    dcdy[633] = p[3]*w_[33];  /* dS_c_3'/dU_c_2 */
-    dcdy[634] = w_[98]*w_[34];  /* dS_c_3'/dU_3 */
-    dcdy[635] = w_[99]*w_[34] - p[5]*w_[101]/(y[11]*y[11]);  /* dS_c_3'/dU_c_3 */
-    dcdy[640] = w_[94];  /* dU_c_3'/dx_3 */
-    dcdy[641] = w_[97];  /* dU_c_3'/dx_3' */
-    dcdy[645] = w_[60];  /* dU_c_3'/dU_c_2 */
-    dcdy[646] = w_[98];  /* dU_c_3'/dU_3 */
-    dcdy[647] = w_[99];  /* dU_c_3'/dU_c_3 */
-    dcdp[56] = -w_[102]*w_[103];  /* dP_1/dalpha */
-    dcdp[57] = -w_[104]*w_[57];  /* dP_1/dA */
-    dcdp[70] = -w_[106];  /* dT_1/dN0 */
-    dcdp[71] = -w_[108];  /* dT_1/dR */
-    dcdp[72] = -w_[109];  /* dT_1/dalpha */
+    dcdy[592] = -w_[4]*w_[29];  /* dS_3'/dx_3 */
+    dcdy[593] = w_[22];  /* dS_3'/dx_3' */
+    dcdy[598] = -z[7]*w_[7]/(y[10]*y[10]);  /* dS_3'/dU_3 */
+    dcdy[635] = -z[8]*p[5]/(y[11]*y[11]);  /* dS_c_3'/dU_c_3 */
+    dcdp[56] = -w_[30]*w_[31];  /* dP_1/dalpha */
+    dcdp[57] = -w_[30]*w_[32];  /* dP_1/dA */
+    dcdp[70] = -y[6]*w_[33];  /* dT_1/dN0 */
+    dcdp[71] = -w_[34]*w_[35];  /* dT_1/dR */
+    dcdp[72] = -w_[34]*w_[36];  /* dT_1/dalpha */
     dcdp[89] = y[0];  /* dV_1/dA */
-    dcdp[102] = p[7]*w_[112] - w_[11];  /* dS_1/dN0 */
-    dcdp[103] = p[6]*w_[112] - w_[113];  /* dS_1/dR */
-    dcdp[104] = w_[9]*w_[115]*(-w_[111]*w_[114] + w_[111]*(log(w_[38]) - 1))/w_[110];  /* dS_1/dalpha */
-    dcdp[105] = w_[116];  /* dS_1/dA */
-    dcdp[107] = w_[117];  /* dS_1/dT0 */
-    dcdp[108] = w_[118];  /* dS_1/dV0 */
-    return piston_chain_OK;
-}
-
-/* statements 383-571 of 571 */
-piston_chain_NOINLINE_
-static void piston_chain_coordinates_jac_part2(const double *p, const double *y, double *dcdp, double *w_)
-{
+    dcdp[102] = p[7]*w_[40] - w_[6];  /* dS_1/dN0 */
+    dcdp[103] = p[6]*w_[40] - w_[41];  /* dS_1/dR */
+    dcdp[104] = w_[5]*w_[43]*(-w_[39]*w_[42] + w_[39]*(log(w_[37]) - 1))/w_[38];  /* dS_1/dalpha */
+    dcdp[105] = w_[44];  /* dS_1/dA */
+    dcdp[107] = w_[45];  /* dS_1/dT0 */
+    dcdp[108] = w_[46];  /* dS_1/dV0 */
     dcdp[109] = 1;  /* dS_1/dS0 */
-    dcdp[133] = -w_[119];  /* dT_c_1/dnu */
-    dcdp[149] = log(w_[196]) - 1;  /* dS_c_1/dnu */
-    dcdp[158] = w_[121];  /* dS_c_1/dT_c0 */
+    dcdp[133] = -y[7]*w_[47];  /* dT_c_1/dnu */
+    dcdp[149] = log(w_[76]) - 1;  /* dS_c_1/dnu */
+    dcdp[158] = w_[48];  /* dS_c_1/dT_c0 */
     dcdp[159] = 1;  /* dS_c_1/dS_c0 */
-    dcdp[184] = -w_[122]*w_[123];  /* dP_2/dalpha */
-    dcdp[185] = -w_[104]*w_[78];  /* dP_2/dA */
-    dcdp[198] = -w_[124];  /* dT_2/dN0 */
-    dcdp[199] = -w_[125];  /* dT_2/dR */
-    dcdp[200] = -w_[126];  /* dT_2/dalpha */
+    dcdp[184] = -w_[31]*w_[49];  /* dP_2/dalpha */
+    dcdp[185] = -w_[32]*w_[49];  /* dP_2/dA */
+    dcdp[198] = -y[8]*w_[33];  /* dT_2/dN0 */
+    dcdp[199] = -w_[35]*w_[50];  /* dT_2/dR */
+    dcdp[200] = -w_[36]*w_[50];  /* dT_2/dalpha */
     dcdp[217] = y[2];  /* dV_2/dA */
-    dcdp[230] = p[7]*w_[129] - w_[11];  /* dS_2/dN0 */
-    dcdp[231] = p[6]*w_[129] - w_[113];  /* dS_2/dR */
-    dcdp[232] = w_[115]*w_[21]*(-w_[114]*w_[128] + w_[128]*(log(w_[67]) - 1))/w_[127];  /* dS_2/dalpha */
-    dcdp[233] = w_[116];  /* dS_2/dA */
-    dcdp[235] = w_[117];  /* dS_2/dT0 */
-    dcdp[236] = w_[118];  /* dS_2/dV0 */
+    dcdp[230] = p[7]*w_[54] - w_[6];  /* dS_2/dN0 */
+    dcdp[231] = p[6]*w_[54] - w_[41];  /* dS_2/dR */
+    dcdp[232] = w_[15]*w_[43]*(-w_[42]*w_[53] + w_[53]*(log(w_[51]) - 1))/w_[52];  /* dS_2/dalpha */
+    dcdp[233] = w_[44];  /* dS_2/dA */
+    dcdp[235] = w_[45];  /* dS_2/dT0 */
+    dcdp[236] = w_[46];  /* dS_2/dV0 */
     dcdp[237] = 1;  /* dS_2/dS0 */
-    dcdp[261] = -w_[130];  /* dT_c_2/dnu */
-    dcdp[277] = log(w_[197]) - 1;  /* dS_c_2/dnu */
-    dcdp[286] = w_[121];  /* dS_c_2/dT_c0 */
+    dcdp[261] = -y[9]*w_[47];  /* dT_c_2/dnu */
+    dcdp[277] = log(w_[77]) - 1;  /* dS_c_2/dnu */
+    dcdp[286] = w_[48];  /* dS_c_2/dT_c0 */
     dcdp[287] = 1;  /* dS_c_2/dS_c0 */
-    dcdp[312] = -w_[131]*w_[132];  /* dP_3/dalpha */
-    dcdp[313] = -w_[96]*w_[104];  /* dP_3/dA */
-    dcdp[326] = -w_[133];  /* dT_3/dN0 */
-    dcdp[327] = -w_[134];  /* dT_3/dR */
-    dcdp[328] = -w_[135];  /* dT_3/dalpha */
+    dcdp[312] = -w_[31]*w_[55];  /* dP_3/dalpha */
+    dcdp[313] = -w_[32]*w_[55];  /* dP_3/dA */
+    dcdp[326] = -y[10]*w_[33];  /* dT_3/dN0 */
+    dcdp[327] = -w_[35]*w_[56];  /* dT_3/dR */
+    dcdp[328] = -w_[36]*w_[56];  /* dT_3/dalpha */
     dcdp[345] = y[4];  /* dV_3/dA */
-    dcdp[358] = p[7]*w_[138] - w_[11];  /* dS_3/dN0 */
-    dcdp[359] = p[6]*w_[138] - w_[113];  /* dS_3/dR */
-    dcdp[360] = w_[115]*w_[30]*(-w_[114]*w_[137] + w_[137]*(log(w_[86]) - 1))/w_[136];  /* dS_3/dalpha */
-    dcdp[361] = w_[116];  /* dS_3/dA */
-    dcdp[363] = w_[117];  /* dS_3/dT0 */
-    dcdp[364] = w_[118];  /* dS_3/dV0 */
+    dcdp[358] = p[7]*w_[60] - w_[6];  /* dS_3/dN0 */
+    dcdp[359] = p[6]*w_[60] - w_[41];  /* dS_3/dR */
+    dcdp[360] = w_[22]*w_[43]*(-w_[42]*w_[59] + w_[59]*(log(w_[57]) - 1))/w_[58];  /* dS_3/dalpha */
+    dcdp[361] = w_[44];  /* dS_3/dA */
+    dcdp[363] = w_[45];  /* dS_3/dT0 */
+    dcdp[364] = w_[46];  /* dS_3/dV0 */
     dcdp[365] = 1;  /* dS_3/dS0 */
-    dcdp[389] = -w_[139];  /* dT_c_3/dnu */
-    dcdp[405] = log(w_[198]) - 1;  /* dS_c_3/dnu */
-    dcdp[414] = w_[121];  /* dS_c_3/dT_c0 */
+    dcdp[389] = -y[11]*w_[47];  /* dT_c_3/dnu */
+    dcdp[405] = log(w_[78]) - 1;  /* dS_c_3/dnu */
+    dcdp[414] = w_[48];  /* dS_c_3/dT_c0 */
     dcdp[415] = 1;  /* dS_c_3/dS_c0 */
-    dcdp[482] = w_[140]*w_[4];  /* dP_1'/dkappa */
-    dcdp[485] = -w_[119]*w_[46];  /* dP_1'/dnu */
-    dcdp[486] = w_[142]*w_[143];  /* dP_1'/dN0 */
-    dcdp[487] = w_[107]*w_[142];  /* dP_1'/dR */
-    dcdp[488] = y[6]*w_[144]*w_[44] - w_[103]*w_[145] + w_[141]*w_[52];  /* dP_1'/dalpha */
-    dcdp[489] = -w_[104]*w_[41]*w_[56] + w_[104]*w_[54];  /* dP_1'/dA */
-    dcdp[490] = w_[146]*w_[4];  /* dP_1'/da_h */
-    dcdp[498] = w_[7]*w_[140];  /* dT_1'/dkappa */
-    dcdp[501] = -w_[7]*w_[147];  /* dT_1'/dnu */
-    dcdp[502] = y[6]*p[10]*p[2]*w_[148]*w_[42]*w_[48]*y[0] - w_[105]*w_[41];  /* dT_1'/dN0 */
-    dcdp[503] = y[6]*p[10]*p[2]*w_[149]*w_[42]*w_[49]*y[0] - w_[150]*w_[41];  /* dT_1'/dR */
-    dcdp[504] = y[6]*p[10]*p[2]*w_[144]*w_[48]*w_[49]*y[0] - w_[145]*w_[43];  /* dT_1'/dalpha */
-    dcdp[506] = w_[7]*w_[146];  /* dT_1'/da_h */
+    dcdp[488] = -w_[31]*w_[61] + w_[31]*w_[62];  /* dP_1'/dalpha */
+    dcdp[489] = -w_[32]*w_[61] + w_[32]*w_[62];  /* dP_1'/dA */
+    dcdp[502] = -z[3]*w_[33];  /* dT_1'/dN0 */
+    dcdp[503] = -w_[35]*w_[63];  /* dT_1'/dR */
+    dcdp[504] = -w_[36]*w_[63];  /* dT_1'/dalpha */
     dcdp[521] = y[1];  /* dV_1'/dA */
-    dcdp[530] = w_[140]*w_[13];  /* dS_1'/dkappa */
-    dcdp[533] = -w_[13]*w_[147];  /* dS_1'/dnu */
-    dcdp[534] = p[7]*w_[151] + w_[11]*w_[152] + w_[40]*w_[5];  /* dS_1'/dN0 */
-    dcdp[535] = p[6]*w_[151] + w_[113]*w_[152] + w_[40]*w_[6];  /* dS_1'/dR */
-    dcdp[536] = w_[8]*w_[152] + w_[1]*w_[40];  /* dS_1'/dalpha */
-    dcdp[538] = w_[13]*w_[146];  /* dS_1'/da_h */
-    dcdp[546] = w_[140];  /* dU_1'/dkappa */
-    dcdp[549] = -w_[147];  /* dU_1'/dnu */
-    dcdp[550] = w_[153];  /* dU_1'/dN0 */
-    dcdp[551] = w_[154];  /* dU_1'/dR */
-    dcdp[552] = w_[155];  /* dU_1'/dalpha */
-    dcdp[554] = w_[146];  /* dU_1'/da_h */
-    dcdp[562] = w_[14]*w_[156];  /* dT_c_1'/dkappa */
-    dcdp[563] = w_[14]*w_[157];  /* dT_c_1'/dkappa_n */
-    dcdp[564] = w_[14]*w_[64];  /* dT_c_1'/dmu */
-    dcdp[565] = w_[14]*w_[160] - w_[62]*w_[65];  /* dT_c_1'/dnu */
-    dcdp[566] = -w_[106]*w_[51];  /* dT_c_1'/dN0 */
-    dcdp[567] = -w_[108]*w_[51];  /* dT_c_1'/dR */
-    dcdp[568] = w_[14]*w_[161];  /* dT_c_1'/dalpha */
-    dcdp[570] = w_[14]*w_[162];  /* dT_c_1'/da_h */
-    dcdp[578] = w_[156]*w_[16];  /* dS_c_1'/dkappa */
-    dcdp[579] = w_[157]*w_[16];  /* dS_c_1'/dkappa_n */
-    dcdp[580] = w_[16]*w_[64];  /* dS_c_1'/dmu */
-    dcdp[581] = w_[160]*w_[16] + w_[15]*w_[65];  /* dS_c_1'/dnu */
-    dcdp[582] = -w_[153]*w_[16];  /* dS_c_1'/dN0 */
-    dcdp[583] = -w_[154]*w_[16];  /* dS_c_1'/dR */
-    dcdp[584] = w_[161]*w_[16];  /* dS_c_1'/dalpha */
-    dcdp[586] = w_[162]*w_[16];  /* dS_c_1'/da_h */
-    dcdp[594] = w_[156];  /* dU_c_1'/dkappa */
-    dcdp[595] = w_[157];  /* dU_c_1'/dkappa_n */
-    dcdp[596] = w_[64];  /* dU_c_1'/dmu */
-    dcdp[597] = w_[160];  /* dU_c_1'/dnu */
-    dcdp[598] = -w_[153];  /* dU_c_1'/dN0 */
-    dcdp[599] = -w_[154];  /* dU_c_1'/dR */
-    dcdp[600] = w_[161];  /* dU_c_1'/dalpha */
-    dcdp[602] = w_[162];  /* dU_c_1'/da_h */
-    dcdp[610] = w_[163]*w_[20];  /* dP_2'/dkappa */
-    dcdp[613] = -w_[130]*w_[46];  /* dP_2'/dnu */
-    dcdp[614] = w_[143]*w_[165];  /* dP_2'/dN0 */
-    dcdp[615] = w_[107]*w_[165];  /* dP_2'/dR */
-    dcdp[616] = y[8]*w_[144]*w_[44] - w_[123]*w_[166] + w_[164]*w_[73];  /* dP_2'/dalpha */
-    dcdp[617] = -w_[104]*w_[70]*w_[77] + w_[104]*w_[75];  /* dP_2'/dA */
-    dcdp[618] = w_[167]*w_[20];  /* dP_2'/da_h */
-    dcdp[626] = w_[7]*w_[163];  /* dT_2'/dkappa */
-    dcdp[629] = -w_[7]*w_[168];  /* dT_2'/dnu */
-    dcdp[630] = y[8]*p[10]*p[2]*w_[148]*w_[42]*w_[48]*y[2] - w_[105]*w_[70];  /* dT_2'/dN0 */
-    dcdp[631] = y[8]*p[10]*p[2]*w_[149]*w_[42]*w_[49]*y[2] - w_[150]*w_[70];  /* dT_2'/dR */
-    dcdp[632] = y[8]*p[10]*p[2]*w_[144]*w_[48]*w_[49]*y[2] - w_[166]*w_[43];  /* dT_2'/dalpha */
-    dcdp[634] = w_[7]*w_[167];  /* dT_2'/da_h */
+    dcdp[534] = p[7]*w_[64] + w_[6]*w_[65];  /* dS_1'/dN0 */
+    dcdp[535] = p[6]*w_[64] + w_[41]*w_[65];  /* dS_1'/dR */
+    dcdp[536] = w_[4]*w_[65];  /* dS_1'/dalpha */
+    dcdp[565] = -z[4]*w_[47];  /* dT_c_1'/dnu */
+    dcdp[581] = z[4]*w_[10];  /* dS_c_1'/dnu */
+    dcdp[616] = -w_[31]*w_[66] + w_[31]*w_[67];  /* dP_2'/dalpha */
+    dcdp[617] = -w_[32]*w_[66] + w_[32]*w_[67];  /* dP_2'/dA */
+    dcdp[630] = -z[5]*w_[33];  /* dT_2'/dN0 */
+    dcdp[631] = -w_[35]*w_[68];  /* dT_2'/dR */
+    dcdp[632] = -w_[36]*w_[68];  /* dT_2'/dalpha */
     dcdp[649] = y[3];  /* dV_2'/dA */
-    dcdp[658] = w_[163]*w_[23];  /* dS_2'/dkappa */
-    dcdp[661] = -w_[168]*w_[23];  /* dS_2'/dnu */
-    dcdp[662] = p[7]*w_[169] + w_[11]*w_[170] + w_[5]*w_[69];  /* dS_2'/dN0 */
-    dcdp[663] = p[6]*w_[169] + w_[113]*w_[170] + w_[69]*w_[6];  /* dS_2'/dR */
-    dcdp[664] = w_[8]*w_[170] + w_[1]*w_[69];  /* dS_2'/dalpha */
-    dcdp[666] = w_[167]*w_[23];  /* dS_2'/da_h */
-    dcdp[674] = w_[163];  /* dU_2'/dkappa */
-    dcdp[677] = w_[171];  /* dU_2'/dnu */
-    dcdp[678] = w_[172];  /* dU_2'/dN0 */
-    dcdp[679] = w_[173];  /* dU_2'/dR */
-    dcdp[680] = w_[174];  /* dU_2'/dalpha */
-    dcdp[682] = w_[167];  /* dU_2'/da_h */
-    dcdp[690] = w_[14]*w_[175];  /* dT_c_2'/dkappa */
-    dcdp[691] = w_[14]*w_[176];  /* dT_c_2'/dkappa_n */
-    dcdp[692] = w_[14]*w_[83];  /* dT_c_2'/dmu */
-    dcdp[693] = -w_[84]*w_[62] + w_[14]*w_[177];  /* dT_c_2'/dnu */
-    dcdp[694] = -w_[124]*w_[72];  /* dT_c_2'/dN0 */
-    dcdp[695] = -w_[125]*w_[72];  /* dT_c_2'/dR */
-    dcdp[696] = w_[14]*w_[178];  /* dT_c_2'/dalpha */
-    dcdp[698] = w_[14]*w_[179];  /* dT_c_2'/da_h */
-    dcdp[706] = w_[175]*w_[25];  /* dS_c_2'/dkappa */
-    dcdp[707] = w_[176]*w_[25];  /* dS_c_2'/dkappa_n */
-    dcdp[708] = w_[25]*w_[83];  /* dS_c_2'/dmu */
-    dcdp[709] = w_[84]*w_[24] + w_[177]*w_[25];  /* dS_c_2'/dnu */
-    dcdp[710] = -w_[172]*w_[25];  /* dS_c_2'/dN0 */
-    dcdp[711] = -w_[173]*w_[25];  /* dS_c_2'/dR */
-    dcdp[712] = w_[178]*w_[25];  /* dS_c_2'/dalpha */
-    dcdp[714] = w_[179]*w_[25];  /* dS_c_2'/da_h */
-    dcdp[722] = w_[175];  /* dU_c_2'/dkappa */
-    dcdp[723] = w_[176];  /* dU_c_2'/dkappa_n */
-    dcdp[724] = w_[83];  /* dU_c_2'/dmu */
-    dcdp[725] = w_[177];  /* dU_c_2'/dnu */
-    dcdp[726] = -w_[172];  /* dU_c_2'/dN0 */
-    dcdp[727] = -w_[173];  /* dU_c_2'/dR */
-    dcdp[728] = w_[178];  /* dU_c_2'/dalpha */
-    dcdp[730] = w_[179];  /* dU_c_2'/da_h */
-    dcdp[738] = w_[180]*w_[29];  /* dP_3'/dkappa */
-    dcdp[741] = -w_[139]*w_[46];  /* dP_3'/dnu */
-    dcdp[742] = w_[143]*w_[182];  /* dP_3'/dN0 */
-    dcdp[743] = w_[107]*w_[182];  /* dP_3'/dR */
-    dcdp[744] = y[10]*w_[144]*w_[44] + w_[91]*w_[181] - w_[132]*w_[183];  /* dP_3'/dalpha */
-    dcdp[745] = -w_[89]*w_[95]*w_[104] + w_[93]*w_[104];  /* dP_3'/dA */
-    dcdp[746] = w_[184]*w_[29];  /* dP_3'/da_h */
-    dcdp[754] = w_[7]*w_[180];  /* dT_3'/dkappa */
-    dcdp[757] = -w_[7]*w_[185];  /* dT_3'/dnu */
-    dcdp[758] = y[10]*p[10]*p[2]*w_[148]*w_[42]*w_[48]*y[4] - w_[89]*w_[105];  /* dT_3'/dN0 */
-    dcdp[759] = y[10]*p[10]*p[2]*w_[149]*w_[42]*w_[49]*y[4] - w_[89]*w_[150];  /* dT_3'/dR */
-    dcdp[760] = y[10]*p[10]*p[2]*w_[144]*w_[48]*w_[49]*y[4] - w_[183]*w_[43];  /* dT_3'/dalpha */
-    dcdp[762] = w_[7]*w_[184];  /* dT_3'/da_h */
+    dcdp[662] = p[7]*w_[69] + w_[6]*w_[70];  /* dS_2'/dN0 */
+    dcdp[663] = p[6]*w_[69] + w_[41]*w_[70];  /* dS_2'/dR */
+    dcdp[664] = w_[4]*w_[70];  /* dS_2'/dalpha */
+    dcdp[693] = -z[6]*w_[47];  /* dT_c_2'/dnu */
+    dcdp[709] = z[6]*w_[17];  /* dS_c_2'/dnu */
+    dcdp[744] = -w_[31]*w_[71] + w_[31]*w_[72];  /* dP_3'/dalpha */
+    dcdp[745] = -w_[32]*w_[71] + w_[32]*w_[72];  /* dP_3'/dA */
+    dcdp[758] = -z[7]*w_[33];  /* dT_3'/dN0 */
+    dcdp[759] = -w_[35]*w_[73];  /* dT_3'/dR */
+    dcdp[760] = -w_[36]*w_[73];  /* dT_3'/dalpha */
     dcdp[777] = y[5];  /* dV_3'/dA */
-    dcdp[786] = w_[180]*w_[32];  /* dS_3'/dkappa */
-    dcdp[789] = -w_[185]*w_[32];  /* dS_3'/dnu */
-    dcdp[790] = p[7]*w_[186] + w_[88]*w_[5] + w_[11]*w_[187];  /* dS_3'/dN0 */
-    dcdp[791] = p[6]*w_[186] + w_[88]*w_[6] + w_[113]*w_[187];  /* dS_3'/dR */
-    dcdp[792] = w_[88]*w_[1] + w_[8]*w_[187];  /* dS_3'/dalpha */
-    dcdp[794] = w_[184]*w_[32];  /* dS_3'/da_h */
-    dcdp[802] = w_[180];  /* dU_3'/dkappa */
-    dcdp[805] = -w_[185];  /* dU_3'/dnu */
-    dcdp[806] = w_[188];  /* dU_3'/dN0 */
-    dcdp[807] = w_[189];  /* dU_3'/dR */
-    dcdp[808] = w_[190];  /* dU_3'/dalpha */
-    dcdp[810] = w_[184];  /* dU_3'/da_h */
-    dcdp[818] = w_[14]*w_[191];  /* dT_c_3'/dkappa */
-    dcdp[819] = w_[14]*w_[192];  /* dT_c_3'/dkappa_n */
-    dcdp[820] = w_[100]*w_[14];  /* dT_c_3'/dmu */
-    dcdp[821] = -w_[101]*w_[62] + w_[14]*w_[193];  /* dT_c_3'/dnu */
-    dcdp[822] = -w_[90]*w_[133];  /* dT_c_3'/dN0 */
-    dcdp[823] = -w_[90]*w_[134];  /* dT_c_3'/dR */
-    dcdp[824] = w_[14]*w_[194];  /* dT_c_3'/dalpha */
-    dcdp[826] = w_[14]*w_[195];  /* dT_c_3'/da_h */
-    dcdp[834] = w_[191]*w_[34];  /* dS_c_3'/dkappa */
-    dcdp[835] = w_[192]*w_[34];  /* dS_c_3'/dkappa_n */
-    dcdp[836] = w_[100]*w_[34];  /* dS_c_3'/dmu */
-    dcdp[837] = w_[101]*w_[33] + w_[193]*w_[34];  /* dS_c_3'/dnu */
-    dcdp[838] = -w_[188]*w_[34];  /* dS_c_3'/dN0 */
-    dcdp[839] = -w_[189]*w_[34];  /* dS_c_3'/dR */
-    dcdp[840] = w_[194]*w_[34];  /* dS_c_3'/dalpha */
-    dcdp[842] = w_[195]*w_[34];  /* dS_c_3'/da_h */
-    dcdp[850] = w_[191];  /* dU_c_3'/dkappa */
-    dcdp[851] = w_[192];  /* dU_c_3'/dkappa_n */
-    dcdp[852] = w_[100];  /* dU_c_3'/dmu */
-    dcdp[853] = w_[193];  /* dU_c_3'/dnu */
-    dcdp[854] = -w_[188];  /* dU_c_3'/dN0 */
-    dcdp[855] = -w_[189];  /* dU_c_3'/dR */
-    dcdp[856] = w_[194];  /* dU_c_3'/dalpha */
-    dcdp[858] = w_[195];  /* dU_c_3'/da_h */
+    dcdp[790] = p[7]*w_[74] + w_[6]*w_[75];  /* dS_3'/dN0 */
+    dcdp[791] = p[6]*w_[74] + w_[41]*w_[75];  /* dS_3'/dR */
+    dcdp[792] = w_[4]*w_[75];  /* dS_3'/dalpha */
+    dcdp[821] = -z[8]*w_[47];  /* dT_c_3'/dnu */
+    dcdp[837] = z[8]*w_[24];  /* dS_c_3'/dnu */
+    oz[0] = w_[2];  /* dP_1'/dU_1' */
+    oz[1] = w_[3];  /* dT_1'/dU_1' */
+    oz[2] = w_[8];  /* dS_1'/dU_1' */
+    oz[3] = 1;  /* dU_1'/dU_1' */
+    oz[4] = w_[9];  /* dT_c_1'/dU_c_1' */
+    oz[5] = w_[11];  /* dS_c_1'/dU_c_1' */
+    oz[6] = 1;  /* dU_c_1'/dU_c_1' */
+    oz[7] = w_[14];  /* dP_2'/dU_2' */
+    oz[8] = w_[3];  /* dT_2'/dU_2' */
+    oz[9] = w_[16];  /* dS_2'/dU_2' */
+    oz[10] = 1;  /* dU_2'/dU_2' */
+    oz[11] = w_[9];  /* dT_c_2'/dU_c_2' */
+    oz[12] = w_[18];  /* dS_c_2'/dU_c_2' */
+    oz[13] = 1;  /* dU_c_2'/dU_c_2' */
+    oz[14] = w_[21];  /* dP_3'/dU_3' */
+    oz[15] = w_[3];  /* dT_3'/dU_3' */
+    oz[16] = w_[23];  /* dS_3'/dU_3' */
+    oz[17] = 1;  /* dU_3'/dU_3' */
+    oz[18] = w_[9];  /* dT_c_3'/dU_c_3' */
+    oz[19] = w_[25];  /* dS_c_3'/dU_c_3' */
+    oz[20] = 1;  /* dU_c_3'/dU_c_3' */
 }
 
 /* coordinates and parameters inside their declared domains */
@@ -1289,12 +762,46 @@ int piston_chain_jac_p(double t, const double *y, const double *p, double *dfdp)
     return piston_chain_OK;
 }
 
+/* (row * NY + column of dody, entry of oz, place in dz) of each product with dz/dy */
+static const int piston_chain_OUTJ_DY_[75] = { 36, 0, 1, 42, 0, 19, 43, 0, 21, 36, 1, 2, 37, 1, 5, 42,
+ 1, 20, 43, 1, 22, 45, 1, 27, 38, 2, 7, 44, 2, 25, 45, 2,
+ 28, 38, 3, 8, 39, 3, 11, 43, 3, 23, 44, 3, 26, 45, 3, 29,
+ 47, 3, 34, 40, 4, 13, 46, 4, 32, 47, 4, 35, 40, 5, 14, 41,
+ 5, 17, 45, 5, 30, 46, 5, 33, 47, 5, 36 };
+/* (row * NP + column of dodp, entry of oz, place in dzp) of each product with dz/dp */
+static const int piston_chain_OUTJ_DP_[126] = { 50, 0, 6, 53, 0, 21, 54, 0, 27, 55, 0, 33, 56, 0, 42, 58,
+ 0, 48, 50, 1, 7, 51, 1, 12, 52, 1, 18, 53, 1, 22, 54, 1,
+ 28, 55, 1, 34, 56, 1, 43, 58, 1, 49, 50, 2, 8, 53, 2, 23,
+ 54, 2, 29, 55, 2, 35, 56, 2, 44, 58, 2, 50, 50, 3, 9, 51,
+ 3, 13, 52, 3, 19, 53, 3, 24, 54, 3, 30, 55, 3, 36, 56, 3,
+ 45, 58, 3, 51, 50, 4, 10, 53, 4, 25, 54, 4, 31, 55, 4, 37,
+ 56, 4, 46, 58, 4, 52, 50, 5, 11, 51, 5, 14, 52, 5, 20, 53,
+ 5, 26, 54, 5, 32, 55, 5, 38, 56, 5, 47, 58, 5, 53 };
 
-/* d out/dy and d out/dp: d/dy (row-major piston_chain_NOUT x NY) and d/dp (row-major piston_chain_NOUT x NP) */
+/* d out/dy and d out/dp: d/dy (row-major piston_chain_NOUT x NY) and d/dp (row-major piston_chain_NOUT x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from piston_chain_jac_sparse and piston_chain_jac_p_sparse */
 int piston_chain_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
 {
+    double z[9];
+    double a[piston_chain_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[piston_chain_JAC_NNZ > 0 ? piston_chain_JAC_NNZ : 1];
+    double dzp[piston_chain_JAC_P_NNZ > 0 ? piston_chain_JAC_P_NNZ : 1], oz[6];
     int k, status;
     status = piston_chain_domain(t, y, p);
+    if (status != piston_chain_OK)
+        return status;
+    status = piston_chain_highest(t, y, p, z, a, lu, piv);
+    if (status != piston_chain_OK)
+        return status;
+    status = piston_chain_jac_sparse(t, y, p, dz);
+    if (status != piston_chain_OK)
+        return status;
+    status = piston_chain_jac_p_sparse(t, y, p, dzp);
     if (status != piston_chain_OK)
         return status;
     for (k = 0; k < piston_chain_NOUT * piston_chain_NY; ++k)      /* the structural nonzeros only */
@@ -1302,9 +809,143 @@ int piston_chain_outputs_jac(double t, const double *y, const double *p, double 
     for (k = 0; k < piston_chain_NOUT * piston_chain_NP; ++k)
         dodp[k] = 0.0;
     {
-    double w_[92];  /* temporaries shared by the chunks */
-    { const int s_ = piston_chain_outputs_jac_part0(p, y, w_); if (s_ != piston_chain_OK) return s_; }
-    { const int s_ = piston_chain_outputs_jac_part1(p, y, dodp, dody, w_); if (s_ != piston_chain_OK) return s_; }
+    const double tmp0 = p[0]*p[1];
+    const double tmp1 = p[1]*y[1];
+    const double tmp2 = p[1]*y[3];
+    const double tmp3 = p[1]*y[5];
+    const double tmp4 = (1.0/(y[0]));
+    const double tmp5 = p[6]*p[7];
+    const double tmp6 = tmp4*tmp5;
+    const double tmp7 = (1.0/(y[2]));
+    const double tmp8 = tmp5*tmp7;
+    const double tmp9 = (1.0/(y[4]));
+    const double tmp10 = tmp5*tmp9;
+    const double tmp11 = (1.0/(y[6]));
+    const double tmp12 = p[8]*tmp5;
+    const double tmp13 = tmp11*tmp12;
+    const double tmp14 = (1.0/(y[7]));
+    const double tmp15 = p[5]*tmp14;
+    const double tmp16 = (1.0/(y[8]));
+    const double tmp17 = tmp12*tmp16;
+    const double tmp18 = (1.0/(y[9]));
+    const double tmp19 = p[5]*tmp18;
+    const double tmp20 = (1.0/(y[10]));
+    const double tmp21 = tmp12*tmp20;
+    const double tmp22 = (1.0/(y[11]));
+    const double tmp23 = p[5]*tmp22;
+    const double tmp24 = (1.0/(p[5]));
+    const double tmp25 = p[3]*tmp24;
+    const double tmp26 = p[1]*y[0] + p[1]*y[2] + p[1]*y[4];
+    const double tmp27 = p[0]*y[0] + p[0]*y[2] + p[0]*y[4] + (1.0/2.0)*(y[1]*y[1]) + (1.0/2.0)*(y[3]*y[3]) + (1.0/2.0)*(y[5]*y[5]);
+    const double tmp28 = (1.0/(p[14]));
+    const double tmp29 = y[7]*tmp24;
+    const double tmp30 = y[9]*tmp24;
+    const double tmp31 = 3*p[8];
+    const double tmp32 = 1/(p[6]*p[7]*p[8]);
+    const double tmp33 = y[6]*tmp32;
+    if (!(tmp33 >= 0)) return piston_chain_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp34 = pow(tmp33, p[8]);
+    const double tmp35 = (1.0/(p[12]));
+    const double tmp36 = pow(p[11], p[8]);
+    const double tmp37 = p[9]*tmp35/tmp36;
+    const double tmp38 = tmp34*tmp37*y[0];
+    if (!(tmp38 > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp39 = log(tmp38);
+    const double tmp40 = y[8]*tmp32;
+    if (!(tmp40 >= 0)) return piston_chain_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp41 = pow(tmp40, p[8]);
+    const double tmp42 = tmp37*tmp41*y[2];
+    if (!(tmp42 > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp43 = log(tmp42);
+    const double tmp44 = y[10]*tmp32;
+    if (!(tmp44 >= 0)) return piston_chain_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp45 = pow(tmp44, p[8]);
+    const double tmp46 = tmp37*tmp45*y[4];
+    if (!(tmp46 > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp47 = log(tmp46);
+    const double tmp48 = log(p[11]);
+    const double tmp49 = (1.0/(p[9]));
+    const double tmp50 = p[12]*tmp36*tmp49;
+    const double tmp51 = 3*tmp5;
+    const double tmp52 = tmp4*y[1];
+    const double tmp53 = tmp7*y[3];
+    const double tmp54 = tmp9*y[5];
+    const double tmp55 = p[7]*p[8];
+    const double tmp56 = z[3]*tmp11;
+    const double tmp57 = z[5]*tmp16;
+    const double tmp58 = z[7]*tmp20;
+    const double tmp59 = p[6]*p[8];
+    const double tmp60 = (1.0/(p[5]*p[5]));
+    const double tmp61 = tmp28*tmp29;
+    if (!(tmp61 > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp62 = tmp28*tmp30;
+    if (!(tmp62 > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp63 = y[11]*tmp24*tmp28;
+    if (!(tmp63 > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    if (!(tmp44 > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    if (!(tmp33 > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    if (!(tmp40 > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dody[0] = tmp0;  /* dlagrangian_energy/dx_1 */
+    dody[1] = tmp1;  /* dlagrangian_energy/dx_1' */
+    dody[2] = tmp0;  /* dlagrangian_energy/dx_2 */
+    dody[3] = tmp2;  /* dlagrangian_energy/dx_2' */
+    dody[4] = tmp0;  /* dlagrangian_energy/dx_3 */
+    dody[5] = tmp3;  /* dlagrangian_energy/dx_3' */
+    dody[12] = tmp0;  /* denergy/dx_1 */
+    dody[13] = tmp1;  /* denergy/dx_1' */
+    dody[14] = tmp0;  /* denergy/dx_2 */
+    dody[15] = tmp2;  /* denergy/dx_2' */
+    dody[16] = tmp0;  /* denergy/dx_3 */
+    dody[17] = tmp3;  /* denergy/dx_3' */
+    dody[24] = tmp6;  /* dentropy/dx_1 */
+    dody[26] = tmp8;  /* dentropy/dx_2 */
+    dody[28] = tmp10;  /* dentropy/dx_3 */
+    dody[30] = tmp13;  /* dentropy/dU_1 */
+    dody[31] = tmp15;  /* dentropy/dU_c_1 */
+    dody[32] = tmp17;  /* dentropy/dU_2 */
+    dody[33] = tmp19;  /* dentropy/dU_c_2 */
+    dody[34] = tmp21;  /* dentropy/dU_3 */
+    dody[35] = tmp23;  /* dentropy/dU_c_3 */
+    dody[36] = -tmp5*y[1]/(y[0]*y[0]);  /* dentropy_production/dx_1 */
+    dody[37] = tmp6;  /* dentropy_production/dx_1' */
+    dody[38] = -tmp5*y[3]/(y[2]*y[2]);  /* dentropy_production/dx_2 */
+    dody[39] = tmp8;  /* dentropy_production/dx_2' */
+    dody[40] = -tmp5*y[5]/(y[4]*y[4]);  /* dentropy_production/dx_3 */
+    dody[41] = tmp10;  /* dentropy_production/dx_3' */
+    dody[42] = -z[3]*tmp12/(y[6]*y[6]);  /* dentropy_production/dU_1 */
+    dody[43] = -z[4]*p[5]/(y[7]*y[7]);  /* dentropy_production/dU_c_1 */
+    dody[44] = -z[5]*tmp12/(y[8]*y[8]);  /* dentropy_production/dU_2 */
+    dody[45] = -z[6]*p[5]/(y[9]*y[9]);  /* dentropy_production/dU_c_2 */
+    dody[46] = -z[7]*tmp12/(y[10]*y[10]);  /* dentropy_production/dU_3 */
+    dody[47] = -z[8]*p[5]/(y[11]*y[11]);  /* dentropy_production/dU_c_3 */
+    dody[55] = tmp25;  /* dheat_1_to_2/dU_c_1 */
+    dody[57] = -tmp25;  /* dheat_1_to_2/dU_c_2 */
+    dodp[0] = tmp26;  /* dlagrangian_energy/dg */
+    dodp[1] = tmp27;  /* dlagrangian_energy/dm */
+    dodp[16] = tmp26;  /* denergy/dg */
+    dodp[17] = tmp27;  /* denergy/dm */
+    dodp[37] = log(tmp61) + log(tmp62) + log(tmp63) - 3;  /* dentropy/dnu */
+    dodp[38] = -p[7]*tmp31 + p[7]*tmp39 + p[7]*tmp43 + p[7]*tmp47;  /* dentropy/dN0 */
+    dodp[39] = -p[6]*tmp31 + p[6]*tmp39 + p[6]*tmp43 + p[6]*tmp47;  /* dentropy/dR */
+    dodp[40] = tmp10*tmp50*(-tmp46*tmp48 + tmp46*(log(tmp44) - 1))/tmp45 + tmp50*tmp8*(-tmp42*tmp48 + tmp42*(log(tmp40) - 1))/tmp41 + tmp50*tmp6*(-tmp38*tmp48 + tmp38*(log(tmp33) - 1))/tmp34;  /* dentropy/dalpha */
+    dodp[41] = tmp49*tmp51;  /* dentropy/dA */
+    dodp[43] = -tmp31*tmp5/p[11];  /* dentropy/dT0 */
+    dodp[44] = -tmp35*tmp51;  /* dentropy/dV0 */
+    dodp[45] = 3;  /* dentropy/dS0 */
+    dodp[46] = -3*p[5]*tmp28;  /* dentropy/dT_c0 */
+    dodp[47] = 3;  /* dentropy/dS_c0 */
+    dodp[53] = z[4]*tmp14 + z[6]*tmp18 + z[8]*tmp22;  /* dentropy_production/dnu */
+    dodp[54] = p[7]*tmp52 + p[7]*tmp53 + p[7]*tmp54 + tmp55*tmp56 + tmp55*tmp57 + tmp55*tmp58;  /* dentropy_production/dN0 */
+    dodp[55] = p[6]*tmp52 + p[6]*tmp53 + p[6]*tmp54 + tmp56*tmp59 + tmp57*tmp59 + tmp58*tmp59;  /* dentropy_production/dR */
+    dodp[56] = tmp5*tmp56 + tmp5*tmp57 + tmp5*tmp58;  /* dentropy_production/dalpha */
+    dodp[67] = tmp29 - tmp30;  /* dheat_1_to_2/dkappa_n */
+    dodp[69] = p[3]*(-y[7]*tmp60 + y[9]*tmp60);  /* dheat_1_to_2/dnu */
+    oz[0] = tmp13;  /* dentropy_production/dU_1' */
+    oz[1] = tmp15;  /* dentropy_production/dU_c_1' */
+    oz[2] = tmp17;  /* dentropy_production/dU_2' */
+    oz[3] = tmp19;  /* dentropy_production/dU_c_2' */
+    oz[4] = tmp21;  /* dentropy_production/dU_3' */
+    oz[5] = tmp23;  /* dentropy_production/dU_c_3' */
     for (int c_ = 0; c_ < 6; ++c_) {
         dody[6 + c_] = 1;  /* dlagrangian_energy/dU_1, for c_ = 0..5 */
     }
@@ -1312,6 +953,10 @@ int piston_chain_outputs_jac(double t, const double *y, const double *p, double 
         dody[18 + c_] = 1;  /* denergy/dU_1, for c_ = 0..5 */
     }
     }
+    for (k = 0; k < 75; k += 3)
+        dody[piston_chain_OUTJ_DY_[k]] += oz[piston_chain_OUTJ_DY_[k + 1]] * dz[piston_chain_OUTJ_DY_[k + 2]];
+    for (k = 0; k < 126; k += 3)
+        dodp[piston_chain_OUTJ_DP_[k]] += oz[piston_chain_OUTJ_DP_[k + 1]] * dzp[piston_chain_OUTJ_DP_[k + 2]];
 #ifndef piston_chain_UNCHECKED
     if (!piston_chain_finite_(dody, piston_chain_NOUT * piston_chain_NY))
         return piston_chain_ERR_NONFINITE;
@@ -1325,12 +970,76 @@ int piston_chain_outputs_jac(double t, const double *y, const double *p, double 
     return piston_chain_OK;
 }
 
+/* (row * NY + column of dcdy, entry of oz, place in dz) of each product with dz/dy */
+static const int piston_chain_COORDJ_DY_[252] = { 360, 0, 1, 366, 0, 19, 367, 0, 21, 372, 1, 1, 378, 1, 19, 379,
+ 1, 21, 396, 2, 1, 402, 2, 19, 403, 2, 21, 408, 3, 1, 414, 3,
+ 19, 415, 3, 21, 420, 4, 2, 421, 4, 5, 426, 4, 20, 427, 4, 22,
+ 429, 4, 27, 432, 5, 2, 433, 5, 5, 438, 5, 20, 439, 5, 22, 441,
+ 5, 27, 444, 6, 2, 445, 6, 5, 450, 6, 20, 451, 6, 22, 453, 6,
+ 27, 458, 7, 7, 464, 7, 25, 465, 7, 28, 470, 8, 7, 476, 8, 25,
+ 477, 8, 28, 494, 9, 7, 500, 9, 25, 501, 9, 28, 506, 10, 7, 512,
+ 10, 25, 513, 10, 28, 518, 11, 8, 519, 11, 11, 523, 11, 23, 524, 11,
+ 26, 525, 11, 29, 527, 11, 34, 530, 12, 8, 531, 12, 11, 535, 12, 23,
+ 536, 12, 26, 537, 12, 29, 539, 12, 34, 542, 13, 8, 543, 13, 11, 547,
+ 13, 23, 548, 13, 26, 549, 13, 29, 551, 13, 34, 556, 14, 13, 562, 14,
+ 32, 563, 14, 35, 568, 15, 13, 574, 15, 32, 575, 15, 35, 592, 16, 13,
+ 598, 16, 32, 599, 16, 35, 604, 17, 13, 610, 17, 32, 611, 17, 35, 616,
+ 18, 14, 617, 18, 17, 621, 18, 30, 622, 18, 33, 623, 18, 36, 628, 19,
+ 14, 629, 19, 17, 633, 19, 30, 634, 19, 33, 635, 19, 36, 640, 20, 14,
+ 641, 20, 17, 645, 20, 30, 646, 20, 33, 647, 20, 36 };
+/* (row * NP + column of dcdp, entry of oz, place in dzp) of each product with dz/dp */
+static const int piston_chain_COORDJ_DP_[432] = { 482, 0, 6, 485, 0, 21, 486, 0, 27, 487, 0, 33, 488, 0, 42, 490,
+ 0, 48, 498, 1, 6, 501, 1, 21, 502, 1, 27, 503, 1, 33, 504, 1,
+ 42, 506, 1, 48, 530, 2, 6, 533, 2, 21, 534, 2, 27, 535, 2, 33,
+ 536, 2, 42, 538, 2, 48, 546, 3, 6, 549, 3, 21, 550, 3, 27, 551,
+ 3, 33, 552, 3, 42, 554, 3, 48, 562, 4, 7, 563, 4, 12, 564, 4,
+ 18, 565, 4, 22, 566, 4, 28, 567, 4, 34, 568, 4, 43, 570, 4, 49,
+ 578, 5, 7, 579, 5, 12, 580, 5, 18, 581, 5, 22, 582, 5, 28, 583,
+ 5, 34, 584, 5, 43, 586, 5, 49, 594, 6, 7, 595, 6, 12, 596, 6,
+ 18, 597, 6, 22, 598, 6, 28, 599, 6, 34, 600, 6, 43, 602, 6, 49,
+ 610, 7, 8, 613, 7, 23, 614, 7, 29, 615, 7, 35, 616, 7, 44, 618,
+ 7, 50, 626, 8, 8, 629, 8, 23, 630, 8, 29, 631, 8, 35, 632, 8,
+ 44, 634, 8, 50, 658, 9, 8, 661, 9, 23, 662, 9, 29, 663, 9, 35,
+ 664, 9, 44, 666, 9, 50, 674, 10, 8, 677, 10, 23, 678, 10, 29, 679,
+ 10, 35, 680, 10, 44, 682, 10, 50, 690, 11, 9, 691, 11, 13, 692, 11,
+ 19, 693, 11, 24, 694, 11, 30, 695, 11, 36, 696, 11, 45, 698, 11, 51,
+ 706, 12, 9, 707, 12, 13, 708, 12, 19, 709, 12, 24, 710, 12, 30, 711,
+ 12, 36, 712, 12, 45, 714, 12, 51, 722, 13, 9, 723, 13, 13, 724, 13,
+ 19, 725, 13, 24, 726, 13, 30, 727, 13, 36, 728, 13, 45, 730, 13, 51,
+ 738, 14, 10, 741, 14, 25, 742, 14, 31, 743, 14, 37, 744, 14, 46, 746,
+ 14, 52, 754, 15, 10, 757, 15, 25, 758, 15, 31, 759, 15, 37, 760, 15,
+ 46, 762, 15, 52, 786, 16, 10, 789, 16, 25, 790, 16, 31, 791, 16, 37,
+ 792, 16, 46, 794, 16, 52, 802, 17, 10, 805, 17, 25, 806, 17, 31, 807,
+ 17, 37, 808, 17, 46, 810, 17, 52, 818, 18, 11, 819, 18, 14, 820, 18,
+ 20, 821, 18, 26, 822, 18, 32, 823, 18, 38, 824, 18, 47, 826, 18, 53,
+ 834, 19, 11, 835, 19, 14, 836, 19, 20, 837, 19, 26, 838, 19, 32, 839,
+ 19, 38, 840, 19, 47, 842, 19, 53, 850, 20, 11, 851, 20, 14, 852, 20,
+ 20, 853, 20, 26, 854, 20, 32, 855, 20, 38, 856, 20, 47, 858, 20, 53 };
 
-/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_chain_NQ x NY) and d/dp (row-major 2 * piston_chain_NQ x NP) */
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_chain_NQ x NY) and d/dp (row-major 2 * piston_chain_NQ x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from piston_chain_jac_sparse and piston_chain_jac_p_sparse */
 int piston_chain_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
 {
+    double z[9];
+    double a[piston_chain_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[piston_chain_JAC_NNZ > 0 ? piston_chain_JAC_NNZ : 1];
+    double dzp[piston_chain_JAC_P_NNZ > 0 ? piston_chain_JAC_P_NNZ : 1], oz[21];
     int k, status;
     status = piston_chain_domain(t, y, p);
+    if (status != piston_chain_OK)
+        return status;
+    status = piston_chain_highest(t, y, p, z, a, lu, piv);
+    if (status != piston_chain_OK)
+        return status;
+    status = piston_chain_jac_sparse(t, y, p, dz);
+    if (status != piston_chain_OK)
+        return status;
+    status = piston_chain_jac_p_sparse(t, y, p, dzp);
     if (status != piston_chain_OK)
         return status;
     for (k = 0; k < 2 * piston_chain_NQ * piston_chain_NY; ++k)      /* the structural nonzeros only */
@@ -1338,11 +1047,14 @@ int piston_chain_coordinates_jac(double t, const double *y, const double *p, dou
     for (k = 0; k < 2 * piston_chain_NQ * piston_chain_NP; ++k)
         dcdp[k] = 0.0;
     {
-    double w_[199];  /* temporaries shared by the chunks */
-    { const int s_ = piston_chain_coordinates_jac_part0(p, y, w_); if (s_ != piston_chain_OK) return s_; }
-    { const int s_ = piston_chain_coordinates_jac_part1(p, y, dcdp, dcdy, w_); if (s_ != piston_chain_OK) return s_; }
-    piston_chain_coordinates_jac_part2(p, y, dcdp, w_);
+    double w_[79];  /* temporaries shared by the chunks */
+    { const int s_ = piston_chain_coordinates_jac_part0(p, y, z, dcdy, w_); if (s_ != piston_chain_OK) return s_; }
+    piston_chain_coordinates_jac_part1(p, y, z, dcdp, dcdy, oz, w_);
     }
+    for (k = 0; k < 252; k += 3)
+        dcdy[piston_chain_COORDJ_DY_[k]] += oz[piston_chain_COORDJ_DY_[k + 1]] * dz[piston_chain_COORDJ_DY_[k + 2]];
+    for (k = 0; k < 432; k += 3)
+        dcdp[piston_chain_COORDJ_DP_[k]] += oz[piston_chain_COORDJ_DP_[k + 1]] * dzp[piston_chain_COORDJ_DP_[k + 2]];
 #ifndef piston_chain_UNCHECKED
     if (!piston_chain_finite_(dcdy, 2 * piston_chain_NQ * piston_chain_NY))
         return piston_chain_ERR_NONFINITE;

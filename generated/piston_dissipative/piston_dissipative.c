@@ -412,12 +412,47 @@ int piston_dissipative_outputs_jac(double t, const double *y, const double *p, d
     return piston_dissipative_OK;
 }
 
+/* (row * NY + column of dcdy, entry of oz, place in dz) of each product with dz/dy */
+static const int piston_dissipative_COORDJ_DY_[72] = { 40, 0, 1, 42, 0, 7, 43, 0, 9, 44, 1, 1, 46, 1, 7, 47,
+ 1, 9, 52, 2, 1, 54, 2, 7, 55, 2, 9, 56, 3, 1, 58, 3,
+ 7, 59, 3, 9, 60, 4, 2, 61, 4, 5, 62, 4, 8, 63, 4, 10,
+ 64, 5, 2, 65, 5, 5, 66, 5, 8, 67, 5, 10, 68, 6, 2, 69,
+ 6, 5, 70, 6, 8, 71, 6, 10 };
+/* (row * NP + column of dcdp, entry of oz, place in dzp) of each product with dz/dp */
+static const int piston_dissipative_COORDJ_DP_[135] = { 152, 0, 2, 154, 0, 6, 155, 0, 8, 156, 0, 10, 157, 0, 13, 159,
+ 0, 15, 167, 1, 2, 169, 1, 6, 170, 1, 8, 171, 1, 10, 172, 1,
+ 13, 174, 1, 15, 197, 2, 2, 199, 2, 6, 200, 2, 8, 201, 2, 10,
+ 202, 2, 13, 204, 2, 15, 212, 3, 2, 214, 3, 6, 215, 3, 8, 216,
+ 3, 10, 217, 3, 13, 219, 3, 15, 227, 4, 3, 228, 4, 5, 229, 4,
+ 7, 230, 4, 9, 231, 4, 11, 232, 4, 14, 234, 4, 16, 242, 5, 3,
+ 243, 5, 5, 244, 5, 7, 245, 5, 9, 246, 5, 11, 247, 5, 14, 249,
+ 5, 16, 257, 6, 3, 258, 6, 5, 259, 6, 7, 260, 6, 9, 261, 6,
+ 11, 262, 6, 14, 264, 6, 16 };
 
-/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_dissipative_NQ x NY) and d/dp (row-major 2 * piston_dissipative_NQ x NP) */
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_dissipative_NQ x NY) and d/dp (row-major 2 * piston_dissipative_NQ x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from piston_dissipative_jac_sparse and piston_dissipative_jac_p_sparse */
 int piston_dissipative_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
 {
+    double z[3];
+    double a[piston_dissipative_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[piston_dissipative_JAC_NNZ > 0 ? piston_dissipative_JAC_NNZ : 1];
+    double dzp[piston_dissipative_JAC_P_NNZ > 0 ? piston_dissipative_JAC_P_NNZ : 1], oz[7];
     int k, status;
     status = piston_dissipative_domain(t, y, p);
+    if (status != piston_dissipative_OK)
+        return status;
+    status = piston_dissipative_highest(t, y, p, z, a, lu, piv);
+    if (status != piston_dissipative_OK)
+        return status;
+    status = piston_dissipative_jac_sparse(t, y, p, dz);
+    if (status != piston_dissipative_OK)
+        return status;
+    status = piston_dissipative_jac_p_sparse(t, y, p, dzp);
     if (status != piston_dissipative_OK)
         return status;
     for (k = 0; k < 2 * piston_dissipative_NQ * piston_dissipative_NY; ++k)      /* the structural nonzeros only */
@@ -425,196 +460,115 @@ int piston_dissipative_coordinates_jac(double t, const double *y, const double *
     for (k = 0; k < 2 * piston_dissipative_NQ * piston_dissipative_NP; ++k)
         dcdp[k] = 0.0;
     {
-    const double tmp0 = (1.0/(p[8]));
-    const double tmp1 = y[2]*tmp0;
+    const double tmp0 = (1.0/(y[0]*y[0]));
+    const double tmp1 = (1.0/(p[8]));
     const double tmp2 = (1.0/(p[7]));
-    const double tmp3 = (1.0/(y[0]*y[0]));
-    const double tmp4 = tmp2*tmp3;
-    const double tmp5 = -tmp1*tmp4;
+    const double tmp3 = tmp1*tmp2;
+    const double tmp4 = tmp0*tmp3;
+    const double tmp5 = -y[2]*tmp4;
     const double tmp6 = (1.0/(y[0]));
-    const double tmp7 = tmp2*tmp6;
-    const double tmp8 = tmp0*tmp7;
-    const double tmp9 = (1.0/(p[5]));
-    const double tmp10 = (1.0/(p[6]));
-    const double tmp11 = tmp10*tmp2;
-    const double tmp12 = tmp11*tmp9;
-    const double tmp13 = p[5]*p[6];
-    const double tmp14 = tmp13*tmp6;
-    const double tmp15 = (1.0/(y[2]));
-    const double tmp16 = p[6]*p[7];
-    const double tmp17 = p[5]*tmp16;
-    const double tmp18 = tmp15*tmp17;
-    const double tmp19 = (1.0/(p[4]));
-    const double tmp20 = (1.0/(y[3]));
-    const double tmp21 = p[4]*tmp20;
-    const double tmp22 = y[3]*tmp19;
-    const double tmp23 = p[9]*p[2];
-    const double tmp24 = tmp22*tmp23;
-    const double tmp25 = y[2]*tmp12;
-    const double tmp26 = tmp23*tmp25;
-    const double tmp27 = tmp24 - tmp26;
-    const double tmp28 = tmp23*y[0];
-    const double tmp29 = tmp24*y[0] - tmp25*tmp28;
-    const double tmp30 = tmp0*tmp4;
-    const double tmp31 = (1.0/(p[7]*p[7]));
-    const double tmp32 = tmp10*tmp31;
-    const double tmp33 = tmp0*tmp23;
-    const double tmp34 = tmp2*tmp33;
-    const double tmp35 = (1.0/(p[5]*p[5]));
-    const double tmp36 = (1.0/(p[6]*p[6]));
-    const double tmp37 = tmp19*tmp28;
-    const double tmp38 = tmp3*y[1];
-    const double tmp39 = -tmp12*tmp28;
-    const double tmp40 = y[2]*tmp4*y[1];
-    const double tmp41 = -tmp24 + tmp26 + tmp40;
-    const double tmp42 = y[2]*tmp7;
-    const double tmp43 = 2*p[3]*y[1] - tmp42;
-    const double tmp44 = -tmp39 - tmp7*y[1];
-    const double tmp45 = (1.0/(p[4]*p[4]));
-    const double tmp46 = (y[1]*y[1]);
-    const double tmp47 = p[3]*tmp46 - tmp29 - tmp42*y[1];
-    const double tmp48 = tmp31*tmp6;
-    const double tmp49 = (1.0/(p[8]*p[8]));
-    const double tmp50 = tmp11*tmp35;
-    const double tmp51 = y[2]*tmp50;
-    const double tmp52 = y[2]*tmp9;
-    const double tmp53 = tmp2*tmp36;
-    const double tmp54 = tmp52*tmp53;
-    const double tmp55 = tmp32*tmp52;
-    const double tmp56 = (1.0/(p[11]));
-    const double tmp57 = pow(p[10], p[7]);
-    if (!(tmp25 >= 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
-    const double tmp58 = pow(tmp25, p[7]);
-    const double tmp59 = p[8]*tmp56*tmp58*y[0]/tmp57;
-    if (!(tmp59 > 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    const double tmp60 = log(tmp59);
-    const double tmp61 = p[5]*p[7];
-    const double tmp62 = y[3]*tmp45;
-    const double tmp63 = (1.0/(p[13]));
-    const double tmp64 = tmp22*y[0];
-    const double tmp65 = tmp25*y[0];
-    const double tmp66 = p[9]*tmp64 - p[9]*tmp65;
-    const double tmp67 = tmp1*tmp23;
-    const double tmp68 = tmp1*tmp31;
-    const double tmp69 = (1.0/(p[7]*p[7]*p[7]));
-    const double tmp70 = p[2]*tmp64 - p[2]*tmp65;
-    const double tmp71 = tmp28*tmp62;
-    const double tmp72 = tmp29*tmp9;
-    const double tmp73 = tmp6*y[1];
-    const double tmp74 = tmp15*tmp29;
-    const double tmp75 = tmp28*tmp51;
-    const double tmp76 = tmp28*tmp54;
-    const double tmp77 = tmp28*tmp55;
-    const double tmp78 = -tmp66;
-    const double tmp79 = y[2]*tmp31*tmp73 - tmp77;
-    const double tmp80 = -tmp70;
-    if (!(tmp25 > 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    const double tmp81 = tmp22*tmp63;
-    if (!(tmp81 > 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp7 = tmp3*tmp6;
+    const double tmp8 = (1.0/(p[5]));
+    const double tmp9 = (1.0/(p[6]));
+    const double tmp10 = tmp2*tmp9;
+    const double tmp11 = tmp10*tmp8;
+    const double tmp12 = p[5]*p[6];
+    const double tmp13 = tmp12*tmp6;
+    const double tmp14 = (1.0/(y[2]));
+    const double tmp15 = p[6]*p[7];
+    const double tmp16 = p[5]*tmp15;
+    const double tmp17 = tmp14*tmp16;
+    const double tmp18 = (1.0/(p[4]));
+    const double tmp19 = (1.0/(y[3]));
+    const double tmp20 = p[4]*tmp19;
+    const double tmp21 = tmp0*y[1];
+    const double tmp22 = y[2]*tmp6;
+    const double tmp23 = (1.0/(p[7]*p[7]));
+    const double tmp24 = tmp1*tmp23;
+    const double tmp25 = tmp2/(p[8]*p[8]);
+    const double tmp26 = tmp10/(p[5]*p[5]);
+    const double tmp27 = y[2]*tmp8;
+    const double tmp28 = tmp2/(p[6]*p[6]);
+    const double tmp29 = tmp23*tmp9;
+    const double tmp30 = (1.0/(p[11]));
+    const double tmp31 = pow(p[10], p[7]);
+    const double tmp32 = y[2]*tmp11;
+    if (!(tmp32 >= 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp33 = pow(tmp32, p[7]);
+    const double tmp34 = p[8]*tmp30*tmp33*y[0]/tmp31;
+    if (!(tmp34 > 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp35 = log(tmp34);
+    const double tmp36 = p[5]*p[7];
+    const double tmp37 = (1.0/(p[4]*p[4]));
+    const double tmp38 = (1.0/(p[13]));
+    const double tmp39 = z[1]*tmp6;
+    const double tmp40 = y[2]*tmp21;
+    const double tmp41 = z[1]*tmp8;
+    const double tmp42 = tmp6*y[1];
+    const double tmp43 = z[1]*tmp14;
+    if (!(tmp32 > 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp44 = y[3]*tmp18*tmp38;
+    if (!(tmp44 > 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of log must be > 0 */
     dcdy[0] = 1;  /* dx/dx */
     dcdy[4] = tmp5;  /* dP/dx */
-    dcdy[6] = tmp8;  /* dP/dU */
-    dcdy[10] = tmp12;  /* dT/dU */
+    dcdy[6] = tmp7;  /* dP/dU */
+    dcdy[10] = tmp11;  /* dT/dU */
     dcdy[12] = p[8];  /* dV/dx */
-    dcdy[16] = tmp14;  /* dS/dx */
-    dcdy[18] = tmp18;  /* dS/dU */
+    dcdy[16] = tmp13;  /* dS/dx */
+    dcdy[18] = tmp17;  /* dS/dU */
     dcdy[22] = 1;  /* dU/dU */
-    dcdy[27] = tmp19;  /* dT_c/dU_c */
-    dcdy[31] = tmp21;  /* dS_c/dU_c */
+    dcdy[27] = tmp18;  /* dT_c/dU_c */
+    dcdy[31] = tmp20;  /* dS_c/dU_c */
     dcdy[35] = 1;  /* dU_c/dU_c */
     dcdy[37] = 1;  /* dx'/dx' */
-    dcdy[40] = 2*tmp1*tmp2*y[1]/(y[0]*y[0]*y[0]) + tmp27*tmp8 - tmp29*tmp30;  /* dP'/dx */
+    dcdy[40] = 2*y[2]*tmp3*y[1]/(y[0]*y[0]*y[0]) - z[1]*tmp4;  /* dP'/dx */
     dcdy[41] = tmp5;  /* dP'/dx' */
-    dcdy[42] = -tmp30*y[1] - tmp32*tmp33*tmp9;  /* dP'/dU */
-    dcdy[43] = tmp19*tmp34;  /* dP'/dU_c */
-    dcdy[44] = tmp12*tmp27;  /* dT'/dx */
-    dcdy[46] = -tmp28*tmp31*tmp35*tmp36;  /* dT'/dU */
-    dcdy[47] = tmp12*tmp37;  /* dT'/dU_c */
+    dcdy[42] = -tmp4*y[1];  /* dP'/dU */
     dcdy[49] = p[8];  /* dV'/dx' */
-    dcdy[52] = p[5]*p[6]*p[7]*tmp15*tmp27 - tmp13*tmp38;  /* dS'/dx */
-    dcdy[53] = tmp14;  /* dS'/dx' */
-    dcdy[54] = -tmp15*tmp28 - tmp17*tmp29/(y[2]*y[2]);  /* dS'/dU */
-    dcdy[55] = tmp18*tmp37;  /* dS'/dU_c */
-    dcdy[56] = tmp27;  /* dU'/dx */
-    dcdy[58] = tmp39;  /* dU'/dU */
-    dcdy[59] = tmp37;  /* dU'/dU_c */
-    dcdy[60] = tmp19*tmp41;  /* dT_c'/dx */
-    dcdy[61] = tmp19*tmp43;  /* dT_c'/dx' */
-    dcdy[62] = tmp19*tmp44;  /* dT_c'/dU */
-    dcdy[63] = -tmp28*tmp45;  /* dT_c'/dU_c */
-    dcdy[64] = tmp21*tmp41;  /* dS_c'/dx */
-    dcdy[65] = tmp21*tmp43;  /* dS_c'/dx' */
-    dcdy[66] = tmp21*tmp44;  /* dS_c'/dU */
-    dcdy[67] = -tmp20*tmp28 - p[4]*tmp47/(y[3]*y[3]);  /* dS_c'/dU_c */
-    dcdy[68] = tmp41;  /* dU_c'/dx */
-    dcdy[69] = tmp43;  /* dU_c'/dx' */
-    dcdy[70] = tmp44;  /* dU_c'/dU */
-    dcdy[71] = -tmp37;  /* dU_c'/dU_c */
-    dcdp[22] = -tmp1*tmp48;  /* dP/dalpha */
-    dcdp[23] = -tmp42*tmp49;  /* dP/dA */
-    dcdp[35] = -tmp51;  /* dT/dN0 */
-    dcdp[36] = -tmp54;  /* dT/dR */
-    dcdp[37] = -tmp55;  /* dT/dalpha */
+    dcdy[52] = -tmp12*tmp21;  /* dS'/dx */
+    dcdy[53] = tmp13;  /* dS'/dx' */
+    dcdy[54] = -z[1]*tmp16/(y[2]*y[2]);  /* dS'/dU */
+    dcdy[67] = -z[2]*p[4]/(y[3]*y[3]);  /* dS_c'/dU_c */
+    dcdp[22] = -tmp22*tmp24;  /* dP/dalpha */
+    dcdp[23] = -tmp22*tmp25;  /* dP/dA */
+    dcdp[35] = -y[2]*tmp26;  /* dT/dN0 */
+    dcdp[36] = -tmp27*tmp28;  /* dT/dR */
+    dcdp[37] = -tmp27*tmp29;  /* dT/dalpha */
     dcdp[53] = y[0];  /* dV/dA */
-    dcdp[65] = p[6]*tmp60 - tmp16;  /* dS/dN0 */
-    dcdp[66] = p[5]*tmp60 - tmp61;  /* dS/dR */
-    dcdp[67] = p[11]*tmp0*tmp14*tmp57*(tmp59*(log(tmp25) - 1) - tmp59*log(p[10]))/tmp58;  /* dS/dalpha */
-    dcdp[68] = tmp0*tmp13;  /* dS/dA */
-    dcdp[70] = -tmp17/p[10];  /* dS/dT0 */
-    dcdp[71] = -tmp13*tmp56;  /* dS/dV0 */
+    dcdp[65] = p[6]*tmp35 - tmp15;  /* dS/dN0 */
+    dcdp[66] = p[5]*tmp35 - tmp36;  /* dS/dR */
+    dcdp[67] = p[11]*tmp1*tmp13*tmp31*(tmp34*(log(tmp32) - 1) - tmp34*log(p[10]))/tmp33;  /* dS/dalpha */
+    dcdp[68] = tmp1*tmp12;  /* dS/dA */
+    dcdp[70] = -tmp16/p[10];  /* dS/dT0 */
+    dcdp[71] = -tmp12*tmp30;  /* dS/dV0 */
     dcdp[72] = 1;  /* dS/dS0 */
-    dcdp[94] = -tmp62;  /* dT_c/dnu */
-    dcdp[109] = log(tmp81) - 1;  /* dS_c/dnu */
-    dcdp[118] = -p[4]*tmp63;  /* dS_c/dT_c0 */
+    dcdp[94] = -y[3]*tmp37;  /* dT_c/dnu */
+    dcdp[109] = log(tmp44) - 1;  /* dS_c/dnu */
+    dcdp[118] = -p[4]*tmp38;  /* dS_c/dT_c0 */
     dcdp[119] = 1;  /* dS_c/dS_c0 */
-    dcdp[152] = tmp66*tmp8;  /* dP'/dkappa */
-    dcdp[154] = -tmp34*tmp62;  /* dP'/dnu */
-    dcdp[155] = tmp32*tmp35*tmp67;  /* dP'/dN0 */
-    dcdp[156] = tmp23*tmp36*tmp68*tmp9;  /* dP'/dR */
-    dcdp[157] = -tmp0*tmp29*tmp48 + tmp10*tmp67*tmp69*tmp9 + tmp38*tmp68;  /* dP'/dalpha */
-    dcdp[158] = -tmp29*tmp49*tmp7 + tmp40*tmp49;  /* dP'/dA */
-    dcdp[159] = tmp70*tmp8;  /* dP'/da_h */
-    dcdp[167] = tmp12*tmp66;  /* dT'/dkappa */
-    dcdp[169] = -tmp12*tmp71;  /* dT'/dnu */
-    dcdp[170] = -tmp29*tmp50 + y[2]*p[9]*p[2]*tmp31*tmp36*y[0]/(p[5]*p[5]*p[5]);  /* dT'/dN0 */
-    dcdp[171] = -tmp53*tmp72 + y[2]*p[9]*p[2]*tmp31*tmp35*y[0]/(p[6]*p[6]*p[6]);  /* dT'/dR */
-    dcdp[172] = y[2]*p[9]*p[2]*tmp35*tmp36*tmp69*y[0] - tmp32*tmp72;  /* dT'/dalpha */
-    dcdp[174] = tmp12*tmp70;  /* dT'/da_h */
+    dcdp[157] = -tmp24*tmp39 + tmp24*tmp40;  /* dP'/dalpha */
+    dcdp[158] = -tmp25*tmp39 + tmp25*tmp40;  /* dP'/dA */
+    dcdp[170] = -z[1]*tmp26;  /* dT'/dN0 */
+    dcdp[171] = -tmp28*tmp41;  /* dT'/dR */
+    dcdp[172] = -tmp29*tmp41;  /* dT'/dalpha */
     dcdp[188] = y[1];  /* dV'/dA */
-    dcdp[197] = tmp18*tmp66;  /* dS'/dkappa */
-    dcdp[199] = -tmp18*tmp71;  /* dS'/dnu */
-    dcdp[200] = p[6]*tmp73 + tmp16*tmp74 + tmp28*tmp9;  /* dS'/dN0 */
-    dcdp[201] = p[5]*tmp73 + tmp10*tmp28 + tmp61*tmp74;  /* dS'/dR */
-    dcdp[202] = tmp13*tmp74 + tmp2*tmp28;  /* dS'/dalpha */
-    dcdp[204] = tmp18*tmp70;  /* dS'/da_h */
-    dcdp[212] = tmp66;  /* dU'/dkappa */
-    dcdp[214] = -tmp71;  /* dU'/dnu */
-    dcdp[215] = tmp75;  /* dU'/dN0 */
-    dcdp[216] = tmp76;  /* dU'/dR */
-    dcdp[217] = tmp77;  /* dU'/dalpha */
-    dcdp[219] = tmp70;  /* dU'/da_h */
-    dcdp[227] = tmp19*tmp78;  /* dT_c'/dkappa */
-    dcdp[228] = tmp19*tmp46;  /* dT_c'/dmu */
-    dcdp[229] = y[3]*tmp28/(p[4]*p[4]*p[4]) - tmp45*tmp47;  /* dT_c'/dnu */
-    dcdp[230] = -tmp37*tmp51;  /* dT_c'/dN0 */
-    dcdp[231] = -tmp37*tmp54;  /* dT_c'/dR */
-    dcdp[232] = tmp19*tmp79;  /* dT_c'/dalpha */
-    dcdp[234] = tmp19*tmp80;  /* dT_c'/da_h */
-    dcdp[242] = tmp21*tmp78;  /* dS_c'/dkappa */
-    dcdp[243] = tmp21*tmp46;  /* dS_c'/dmu */
-    dcdp[244] = tmp20*tmp47 + tmp37;  /* dS_c'/dnu */
-    dcdp[245] = -tmp21*tmp75;  /* dS_c'/dN0 */
-    dcdp[246] = -tmp21*tmp76;  /* dS_c'/dR */
-    dcdp[247] = tmp21*tmp79;  /* dS_c'/dalpha */
-    dcdp[249] = tmp21*tmp80;  /* dS_c'/da_h */
-    dcdp[257] = tmp78;  /* dU_c'/dkappa */
-    dcdp[258] = tmp46;  /* dU_c'/dmu */
-    dcdp[259] = tmp71;  /* dU_c'/dnu */
-    dcdp[260] = -tmp75;  /* dU_c'/dN0 */
-    dcdp[261] = -tmp76;  /* dU_c'/dR */
-    dcdp[262] = tmp79;  /* dU_c'/dalpha */
-    dcdp[264] = tmp80;  /* dU_c'/da_h */
+    dcdp[200] = p[6]*tmp42 + tmp15*tmp43;  /* dS'/dN0 */
+    dcdp[201] = p[5]*tmp42 + tmp36*tmp43;  /* dS'/dR */
+    dcdp[202] = tmp12*tmp43;  /* dS'/dalpha */
+    dcdp[229] = -z[2]*tmp37;  /* dT_c'/dnu */
+    dcdp[244] = z[2]*tmp19;  /* dS_c'/dnu */
+    oz[0] = tmp7;  /* dP'/dU' */
+    oz[1] = tmp11;  /* dT'/dU' */
+    oz[2] = tmp17;  /* dS'/dU' */
+    oz[3] = 1;  /* dU'/dU' */
+    oz[4] = tmp18;  /* dT_c'/dU_c' */
+    oz[5] = tmp20;  /* dS_c'/dU_c' */
+    oz[6] = 1;  /* dU_c'/dU_c' */
     }
+    for (k = 0; k < 72; k += 3)
+        dcdy[piston_dissipative_COORDJ_DY_[k]] += oz[piston_dissipative_COORDJ_DY_[k + 1]] * dz[piston_dissipative_COORDJ_DY_[k + 2]];
+    for (k = 0; k < 135; k += 3)
+        dcdp[piston_dissipative_COORDJ_DP_[k]] += oz[piston_dissipative_COORDJ_DP_[k + 1]] * dzp[piston_dissipative_COORDJ_DP_[k + 2]];
 #ifndef piston_dissipative_UNCHECKED
     if (!piston_dissipative_finite_(dcdy, 2 * piston_dissipative_NQ * piston_dissipative_NY))
         return piston_dissipative_ERR_NONFINITE;

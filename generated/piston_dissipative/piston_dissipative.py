@@ -245,6 +245,20 @@ def _jac_p(t, y, p, status):
     return out
 
 
+# every z_j closed: row of df/dy (and df/dp) of each z_j, whose derivatives they are
+_Z_ROWS = numpy.array([1, 2, 3], dtype=numpy.int64)
+
+
+def _dz_dy(t, y, p, status):
+    """dz/dy (NZ, NY, N): the z_j rows of df/dy."""
+    return _jac(t, y, p, status)[_Z_ROWS]
+
+
+def _dz_dp(t, y, p, status):
+    """dz/dp (NZ, NP, N): the z_j rows of df/dp."""
+    return _jac_p(t, y, p, status)[_Z_ROWS]
+
+
 def _outputs_jac(t, y, p, status):
     """d out/dy and d out/dp: (rows, NY + NP, N), d/dy then d/dp."""
     n = status.shape[0]
@@ -349,196 +363,116 @@ def _outputs_jac(t, y, p, status):
 def _coordinates_jac(t, y, p, status):
     """d(q, qd)/dy and d(q, qd)/dp: (rows, NY + NP, N), d/dy then d/dp."""
     n = status.shape[0]
+    z, A = _highest(t, y, p, status)
     out = numpy.zeros((2 * NQ, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
-    tmp0 = p[8]**(-1.0)
-    tmp1 = y[2]*tmp0
+    tmp0 = y[0]**(-2.0)
+    tmp1 = p[8]**(-1.0)
     tmp2 = p[7]**(-1.0)
-    tmp3 = y[0]**(-2.0)
-    tmp4 = tmp2*tmp3
-    tmp5 = -tmp1*tmp4
+    tmp3 = tmp1*tmp2
+    tmp4 = tmp0*tmp3
+    tmp5 = -y[2]*tmp4
     tmp6 = y[0]**(-1.0)
-    tmp7 = tmp2*tmp6
-    tmp8 = tmp0*tmp7
-    tmp9 = p[5]**(-1.0)
-    tmp10 = p[6]**(-1.0)
-    tmp11 = tmp10*tmp2
-    tmp12 = tmp11*tmp9
-    tmp13 = p[5]*p[6]
-    tmp14 = tmp13*tmp6
-    tmp15 = y[2]**(-1.0)
-    tmp16 = p[6]*p[7]
-    tmp17 = p[5]*tmp16
-    tmp18 = tmp15*tmp17
-    tmp19 = p[4]**(-1.0)
-    tmp20 = y[3]**(-1.0)
-    tmp21 = p[4]*tmp20
-    tmp22 = y[3]*tmp19
-    tmp23 = p[9]*p[2]
-    tmp24 = tmp22*tmp23
-    tmp25 = y[2]*tmp12
-    tmp26 = tmp23*tmp25
-    tmp27 = tmp24 - tmp26
-    tmp28 = tmp23*y[0]
-    tmp29 = tmp24*y[0] - tmp25*tmp28
-    tmp30 = tmp0*tmp4
-    tmp31 = p[7]**(-2.0)
-    tmp32 = tmp10*tmp31
-    tmp33 = tmp0*tmp23
-    tmp34 = tmp2*tmp33
-    tmp35 = p[5]**(-2.0)
-    tmp36 = p[6]**(-2.0)
-    tmp37 = tmp19*tmp28
-    tmp38 = tmp3*y[1]
-    tmp39 = -tmp12*tmp28
-    tmp40 = y[2]*tmp4*y[1]
-    tmp41 = -tmp24 + tmp26 + tmp40
-    tmp42 = y[2]*tmp7
-    tmp43 = 2*p[3]*y[1] - tmp42
-    tmp44 = -tmp39 - tmp7*y[1]
-    tmp45 = p[4]**(-2.0)
-    tmp46 = y[1]**2
-    tmp47 = p[3]*tmp46 - tmp29 - tmp42*y[1]
-    tmp48 = tmp31*tmp6
-    tmp49 = p[8]**(-2.0)
-    tmp50 = tmp11*tmp35
-    tmp51 = y[2]*tmp50
-    tmp52 = y[2]*tmp9
-    tmp53 = tmp2*tmp36
-    tmp54 = tmp52*tmp53
-    tmp55 = tmp32*tmp52
-    tmp56 = p[11]**(-1.0)
-    tmp57 = p[10]**p[7]
-    _flag(status, numpy.greater_equal(tmp25, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
-    tmp58 = tmp25**p[7]
-    tmp59 = p[8]*tmp56*tmp58*y[0]/tmp57
-    _flag(status, numpy.greater(tmp59, 0), ERR_ARGUMENT)  # argument of log must be > 0
-    tmp60 = numpy.log(tmp59)
-    tmp61 = p[5]*p[7]
-    tmp62 = y[3]*tmp45
-    tmp63 = p[13]**(-1.0)
-    tmp64 = tmp22*y[0]
-    tmp65 = tmp25*y[0]
-    tmp66 = p[9]*tmp64 - p[9]*tmp65
-    tmp67 = tmp1*tmp23
-    tmp68 = tmp1*tmp31
-    tmp69 = p[7]**(-3.0)
-    tmp70 = p[2]*tmp64 - p[2]*tmp65
-    tmp71 = tmp28*tmp62
-    tmp72 = tmp29*tmp9
-    tmp73 = tmp6*y[1]
-    tmp74 = tmp15*tmp29
-    tmp75 = tmp28*tmp51
-    tmp76 = tmp28*tmp54
-    tmp77 = tmp28*tmp55
-    tmp78 = -tmp66
-    tmp79 = y[2]*tmp31*tmp73 - tmp77
-    tmp80 = -tmp70
-    _flag(status, numpy.greater(tmp25, 0), ERR_ARGUMENT)  # argument of log must be > 0
-    tmp81 = tmp22*tmp63
-    _flag(status, numpy.greater(tmp81, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp7 = tmp3*tmp6
+    tmp8 = p[5]**(-1.0)
+    tmp9 = p[6]**(-1.0)
+    tmp10 = tmp2*tmp9
+    tmp11 = tmp10*tmp8
+    tmp12 = p[5]*p[6]
+    tmp13 = tmp12*tmp6
+    tmp14 = y[2]**(-1.0)
+    tmp15 = p[6]*p[7]
+    tmp16 = p[5]*tmp15
+    tmp17 = tmp14*tmp16
+    tmp18 = p[4]**(-1.0)
+    tmp19 = y[3]**(-1.0)
+    tmp20 = p[4]*tmp19
+    tmp21 = tmp0*y[1]
+    tmp22 = y[2]*tmp6
+    tmp23 = p[7]**(-2.0)
+    tmp24 = tmp1*tmp23
+    tmp25 = tmp2/p[8]**2
+    tmp26 = tmp10/p[5]**2
+    tmp27 = y[2]*tmp8
+    tmp28 = tmp2/p[6]**2
+    tmp29 = tmp23*tmp9
+    tmp30 = p[11]**(-1.0)
+    tmp31 = p[10]**p[7]
+    tmp32 = y[2]*tmp11
+    _flag(status, numpy.greater_equal(tmp32, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp33 = tmp32**p[7]
+    tmp34 = p[8]*tmp30*tmp33*y[0]/tmp31
+    _flag(status, numpy.greater(tmp34, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp35 = numpy.log(tmp34)
+    tmp36 = p[5]*p[7]
+    tmp37 = p[4]**(-2.0)
+    tmp38 = p[13]**(-1.0)
+    tmp39 = z[1]*tmp6
+    tmp40 = y[2]*tmp21
+    tmp41 = z[1]*tmp8
+    tmp42 = tmp6*y[1]
+    tmp43 = z[1]*tmp14
+    _flag(status, numpy.greater(tmp32, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp44 = y[3]*tmp18*tmp38
+    _flag(status, numpy.greater(tmp44, 0), ERR_ARGUMENT)  # argument of log must be > 0
     out[0, 0] = 1  # dx/dx
     out[1, 0] = tmp5  # dP/dx
-    out[1, 2] = tmp8  # dP/dU
-    out[2, 2] = tmp12  # dT/dU
+    out[1, 2] = tmp7  # dP/dU
+    out[2, 2] = tmp11  # dT/dU
     out[3, 0] = p[8]  # dV/dx
-    out[4, 0] = tmp14  # dS/dx
-    out[4, 2] = tmp18  # dS/dU
+    out[4, 0] = tmp13  # dS/dx
+    out[4, 2] = tmp17  # dS/dU
     out[5, 2] = 1  # dU/dU
-    out[6, 3] = tmp19  # dT_c/dU_c
-    out[7, 3] = tmp21  # dS_c/dU_c
+    out[6, 3] = tmp18  # dT_c/dU_c
+    out[7, 3] = tmp20  # dS_c/dU_c
     out[8, 3] = 1  # dU_c/dU_c
     out[9, 1] = 1  # dx'/dx'
-    out[10, 0] = 2*tmp1*tmp2*y[1]/y[0]**3 + tmp27*tmp8 - tmp29*tmp30  # dP'/dx
+    out[10, 0] = 2*y[2]*tmp3*y[1]/y[0]**3 - z[1]*tmp4  # dP'/dx
     out[10, 1] = tmp5  # dP'/dx'
-    out[10, 2] = -tmp30*y[1] - tmp32*tmp33*tmp9  # dP'/dU
-    out[10, 3] = tmp19*tmp34  # dP'/dU_c
-    out[11, 0] = tmp12*tmp27  # dT'/dx
-    out[11, 2] = -tmp28*tmp31*tmp35*tmp36  # dT'/dU
-    out[11, 3] = tmp12*tmp37  # dT'/dU_c
+    out[10, 2] = -tmp4*y[1]  # dP'/dU
     out[12, 1] = p[8]  # dV'/dx'
-    out[13, 0] = p[5]*p[6]*p[7]*tmp15*tmp27 - tmp13*tmp38  # dS'/dx
-    out[13, 1] = tmp14  # dS'/dx'
-    out[13, 2] = -tmp15*tmp28 - tmp17*tmp29/y[2]**2  # dS'/dU
-    out[13, 3] = tmp18*tmp37  # dS'/dU_c
-    out[14, 0] = tmp27  # dU'/dx
-    out[14, 2] = tmp39  # dU'/dU
-    out[14, 3] = tmp37  # dU'/dU_c
-    out[15, 0] = tmp19*tmp41  # dT_c'/dx
-    out[15, 1] = tmp19*tmp43  # dT_c'/dx'
-    out[15, 2] = tmp19*tmp44  # dT_c'/dU
-    out[15, 3] = -tmp28*tmp45  # dT_c'/dU_c
-    out[16, 0] = tmp21*tmp41  # dS_c'/dx
-    out[16, 1] = tmp21*tmp43  # dS_c'/dx'
-    out[16, 2] = tmp21*tmp44  # dS_c'/dU
-    out[16, 3] = -tmp20*tmp28 - p[4]*tmp47/y[3]**2  # dS_c'/dU_c
-    out[17, 0] = tmp41  # dU_c'/dx
-    out[17, 1] = tmp43  # dU_c'/dx'
-    out[17, 2] = tmp44  # dU_c'/dU
-    out[17, 3] = -tmp37  # dU_c'/dU_c
-    out[1, 11] = -tmp1*tmp48  # dP/dalpha
-    out[1, 12] = -tmp42*tmp49  # dP/dA
-    out[2, 9] = -tmp51  # dT/dN0
-    out[2, 10] = -tmp54  # dT/dR
-    out[2, 11] = -tmp55  # dT/dalpha
+    out[13, 0] = -tmp12*tmp21  # dS'/dx
+    out[13, 1] = tmp13  # dS'/dx'
+    out[13, 2] = -z[1]*tmp16/y[2]**2  # dS'/dU
+    out[16, 3] = -z[2]*p[4]/y[3]**2  # dS_c'/dU_c
+    out[1, 11] = -tmp22*tmp24  # dP/dalpha
+    out[1, 12] = -tmp22*tmp25  # dP/dA
+    out[2, 9] = -y[2]*tmp26  # dT/dN0
+    out[2, 10] = -tmp27*tmp28  # dT/dR
+    out[2, 11] = -tmp27*tmp29  # dT/dalpha
     out[3, 12] = y[0]  # dV/dA
-    out[4, 9] = p[6]*tmp60 - tmp16  # dS/dN0
-    out[4, 10] = p[5]*tmp60 - tmp61  # dS/dR
-    out[4, 11] = p[11]*tmp0*tmp14*tmp57*(tmp59*(numpy.log(tmp25) - 1) - tmp59*numpy.log(p[10]))/tmp58  # dS/dalpha
-    out[4, 12] = tmp0*tmp13  # dS/dA
-    out[4, 14] = -tmp17/p[10]  # dS/dT0
-    out[4, 15] = -tmp13*tmp56  # dS/dV0
+    out[4, 9] = p[6]*tmp35 - tmp15  # dS/dN0
+    out[4, 10] = p[5]*tmp35 - tmp36  # dS/dR
+    out[4, 11] = p[11]*tmp1*tmp13*tmp31*(tmp34*(numpy.log(tmp32) - 1) - tmp34*numpy.log(p[10]))/tmp33  # dS/dalpha
+    out[4, 12] = tmp1*tmp12  # dS/dA
+    out[4, 14] = -tmp16/p[10]  # dS/dT0
+    out[4, 15] = -tmp12*tmp30  # dS/dV0
     out[4, 16] = 1  # dS/dS0
-    out[6, 8] = -tmp62  # dT_c/dnu
-    out[7, 8] = numpy.log(tmp81) - 1  # dS_c/dnu
-    out[7, 17] = -p[4]*tmp63  # dS_c/dT_c0
+    out[6, 8] = -y[3]*tmp37  # dT_c/dnu
+    out[7, 8] = numpy.log(tmp44) - 1  # dS_c/dnu
+    out[7, 17] = -p[4]*tmp38  # dS_c/dT_c0
     out[7, 18] = 1  # dS_c/dS_c0
-    out[10, 6] = tmp66*tmp8  # dP'/dkappa
-    out[10, 8] = -tmp34*tmp62  # dP'/dnu
-    out[10, 9] = tmp32*tmp35*tmp67  # dP'/dN0
-    out[10, 10] = tmp23*tmp36*tmp68*tmp9  # dP'/dR
-    out[10, 11] = -tmp0*tmp29*tmp48 + tmp10*tmp67*tmp69*tmp9 + tmp38*tmp68  # dP'/dalpha
-    out[10, 12] = -tmp29*tmp49*tmp7 + tmp40*tmp49  # dP'/dA
-    out[10, 13] = tmp70*tmp8  # dP'/da_h
-    out[11, 6] = tmp12*tmp66  # dT'/dkappa
-    out[11, 8] = -tmp12*tmp71  # dT'/dnu
-    out[11, 9] = -tmp29*tmp50 + y[2]*p[9]*p[2]*tmp31*tmp36*y[0]/p[5]**3  # dT'/dN0
-    out[11, 10] = -tmp53*tmp72 + y[2]*p[9]*p[2]*tmp31*tmp35*y[0]/p[6]**3  # dT'/dR
-    out[11, 11] = y[2]*p[9]*p[2]*tmp35*tmp36*tmp69*y[0] - tmp32*tmp72  # dT'/dalpha
-    out[11, 13] = tmp12*tmp70  # dT'/da_h
+    out[10, 11] = -tmp24*tmp39 + tmp24*tmp40  # dP'/dalpha
+    out[10, 12] = -tmp25*tmp39 + tmp25*tmp40  # dP'/dA
+    out[11, 9] = -z[1]*tmp26  # dT'/dN0
+    out[11, 10] = -tmp28*tmp41  # dT'/dR
+    out[11, 11] = -tmp29*tmp41  # dT'/dalpha
     out[12, 12] = y[1]  # dV'/dA
-    out[13, 6] = tmp18*tmp66  # dS'/dkappa
-    out[13, 8] = -tmp18*tmp71  # dS'/dnu
-    out[13, 9] = p[6]*tmp73 + tmp16*tmp74 + tmp28*tmp9  # dS'/dN0
-    out[13, 10] = p[5]*tmp73 + tmp10*tmp28 + tmp61*tmp74  # dS'/dR
-    out[13, 11] = tmp13*tmp74 + tmp2*tmp28  # dS'/dalpha
-    out[13, 13] = tmp18*tmp70  # dS'/da_h
-    out[14, 6] = tmp66  # dU'/dkappa
-    out[14, 8] = -tmp71  # dU'/dnu
-    out[14, 9] = tmp75  # dU'/dN0
-    out[14, 10] = tmp76  # dU'/dR
-    out[14, 11] = tmp77  # dU'/dalpha
-    out[14, 13] = tmp70  # dU'/da_h
-    out[15, 6] = tmp19*tmp78  # dT_c'/dkappa
-    out[15, 7] = tmp19*tmp46  # dT_c'/dmu
-    out[15, 8] = y[3]*tmp28/p[4]**3 - tmp45*tmp47  # dT_c'/dnu
-    out[15, 9] = -tmp37*tmp51  # dT_c'/dN0
-    out[15, 10] = -tmp37*tmp54  # dT_c'/dR
-    out[15, 11] = tmp19*tmp79  # dT_c'/dalpha
-    out[15, 13] = tmp19*tmp80  # dT_c'/da_h
-    out[16, 6] = tmp21*tmp78  # dS_c'/dkappa
-    out[16, 7] = tmp21*tmp46  # dS_c'/dmu
-    out[16, 8] = tmp20*tmp47 + tmp37  # dS_c'/dnu
-    out[16, 9] = -tmp21*tmp75  # dS_c'/dN0
-    out[16, 10] = -tmp21*tmp76  # dS_c'/dR
-    out[16, 11] = tmp21*tmp79  # dS_c'/dalpha
-    out[16, 13] = tmp21*tmp80  # dS_c'/da_h
-    out[17, 6] = tmp78  # dU_c'/dkappa
-    out[17, 7] = tmp46  # dU_c'/dmu
-    out[17, 8] = tmp71  # dU_c'/dnu
-    out[17, 9] = -tmp75  # dU_c'/dN0
-    out[17, 10] = -tmp76  # dU_c'/dR
-    out[17, 11] = tmp79  # dU_c'/dalpha
-    out[17, 13] = tmp80  # dU_c'/da_h
+    out[13, 9] = p[6]*tmp42 + tmp15*tmp43  # dS'/dN0
+    out[13, 10] = p[5]*tmp42 + tmp36*tmp43  # dS'/dR
+    out[13, 11] = tmp12*tmp43  # dS'/dalpha
+    out[15, 8] = -z[2]*tmp37  # dT_c'/dnu
+    out[16, 8] = z[2]*tmp19  # dS_c'/dnu
+    out[10, 20] = tmp7  # dP'/dU'
+    out[11, 20] = tmp11  # dT'/dU'
+    out[13, 20] = tmp17  # dS'/dU'
+    out[14, 20] = 1  # dU'/dU'
+    out[15, 21] = tmp18  # dT_c'/dU_c'
+    out[16, 21] = tmp20  # dS_c'/dU_c'
+    out[17, 21] = 1  # dU_c'/dU_c'
+    # the terms through z: (de/dz) dz/dy and (de/dz) dz/dp
+    Oz = out[:, NY + NP:]
+    out[:, :NY] += numpy.einsum("rjn,jcn->rcn", Oz, _dz_dy(t, y, p, status))
+    out[:, NY:NY + NP] += numpy.einsum("rjn,jkn->rkn", Oz, _dz_dp(t, y, p, status))
     return out[:, :NY + NP]
 
 

@@ -29,237 +29,6 @@ static inline int piston_dissipative_bath_finite_(const double *v, int n)
 }
 #endif
 
-/* ---- chunks of the large function bodies (static helpers, in call order) ---- */
-
-/* kept out of line: an inliner merging the chunks back would undo the split */
-#if defined(__GNUC__)
-#define piston_dissipative_bath_NOINLINE_ __attribute__((noinline))
-#elif defined(_MSC_VER)
-#define piston_dissipative_bath_NOINLINE_ __declspec(noinline)
-#else
-#define piston_dissipative_bath_NOINLINE_
-#endif
-
-/* statements 1-104 of 207 */
-piston_dissipative_bath_NOINLINE_
-static int piston_dissipative_bath_coordinates_jac_part0(const double *p, const double *y, double *dcdy, double *w_)
-{
-    w_[0] = (1.0/(p[7]));  /* tmp0 */
-    w_[1] = y[2]*w_[0];  /* tmp1 */
-    w_[2] = (1.0/(p[6]));  /* tmp2 */
-    const double tmp3 = (1.0/(y[0]*y[0]));
-    const double tmp4 = w_[2]*tmp3;
-    w_[3] = -w_[1]*tmp4;  /* tmp5 */
-    const double tmp6 = (1.0/(y[0]));
-    w_[4] = w_[2]*tmp6;  /* tmp7 */
-    w_[5] = w_[0]*w_[4];  /* tmp8 */
-    w_[6] = (1.0/(p[4]));  /* tmp9 */
-    w_[7] = (1.0/(p[5]));  /* tmp10 */
-    const double tmp11 = w_[7]*w_[2];
-    w_[8] = tmp11*w_[6];  /* tmp12 */
-    w_[9] = p[4]*p[5];  /* tmp13 */
-    w_[10] = w_[9]*tmp6;  /* tmp14 */
-    w_[11] = (1.0/(y[2]));  /* tmp15 */
-    w_[12] = p[5]*p[6];  /* tmp16 */
-    w_[13] = p[4]*w_[12];  /* tmp17 */
-    w_[14] = w_[11]*w_[13];  /* tmp18 */
-    w_[15] = (1.0/(p[3]));  /* tmp19 */
-    w_[16] = (1.0/(y[3]));  /* tmp20 */
-    w_[17] = p[3]*w_[16];  /* tmp21 */
-    const double tmp22 = y[3]*w_[15];
-    w_[18] = p[16]*p[15];  /* tmp23 */
-    const double tmp24 = tmp22*w_[18];
-    w_[19] = y[2]*w_[8];  /* tmp25 */
-    const double tmp26 = w_[18]*w_[19];
-    w_[20] = tmp24 - tmp26;  /* tmp27 */
-    const double tmp28 = tmp24*y[0];
-    w_[21] = w_[18]*y[0];  /* tmp29 */
-    const double tmp30 = w_[19]*w_[21];
-    w_[22] = tmp28 - tmp30;  /* tmp31 */
-    w_[23] = w_[0]*tmp4;  /* tmp32 */
-    w_[24] = (1.0/(p[6]*p[6]));  /* tmp33 */
-    w_[25] = w_[7]*w_[24];  /* tmp34 */
-    w_[26] = w_[0]*w_[18];  /* tmp35 */
-    w_[27] = w_[2]*w_[26];  /* tmp36 */
-    w_[28] = (1.0/(p[4]*p[4]));  /* tmp37 */
-    w_[29] = (1.0/(p[5]*p[5]));  /* tmp38 */
-    w_[30] = w_[15]*w_[21];  /* tmp39 */
-    w_[31] = tmp3*y[1];  /* tmp40 */
-    w_[32] = -w_[8]*w_[21];  /* tmp41 */
-    w_[33] = y[2]*tmp4*y[1];  /* tmp42 */
-    w_[34] = -tmp24 + tmp26 + w_[33];  /* tmp43 */
-    w_[35] = y[2]*w_[4];  /* tmp44 */
-    w_[36] = 2*p[2]*y[1] - w_[35];  /* tmp45 */
-    w_[37] = -w_[32] - w_[4]*y[1];  /* tmp46 */
-    w_[38] = p[14]*p[13];  /* tmp47 */
-    w_[39] = w_[15]*w_[38];  /* tmp48 */
-    w_[40] = -w_[30] - w_[39];  /* tmp49 */
-    const double tmp50 = p[14]*p[17];
-    w_[41] = (y[1]*y[1]);  /* tmp51 */
-    w_[42] = -y[3]*w_[39] + p[13]*tmp50 + p[2]*w_[41] - tmp28 + tmp30 - w_[35]*y[1];  /* tmp52 */
-    w_[43] = w_[24]*tmp6;  /* tmp53 */
-    w_[44] = (1.0/(p[7]*p[7]));  /* tmp54 */
-    w_[45] = tmp11*w_[28];  /* tmp55 */
-    w_[46] = y[2]*w_[45];  /* tmp56 */
-    const double tmp57 = y[2]*w_[6];
-    w_[47] = w_[2]*w_[29];  /* tmp58 */
-    w_[48] = tmp57*w_[47];  /* tmp59 */
-    w_[49] = w_[25]*tmp57;  /* tmp60 */
-    w_[50] = (1.0/(p[9]));  /* tmp61 */
-    w_[51] = pow(p[8], p[6]);  /* tmp62 */
-    if (!(w_[19] >= 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
-    w_[52] = pow(w_[19], p[6]);  /* tmp63 */
-    w_[53] = p[7]*w_[50]*w_[52]*y[0]/w_[51];  /* tmp64 */
-    if (!(w_[53] > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    w_[54] = log(w_[53]);  /* tmp65 */
-    w_[55] = p[4]*p[6];  /* tmp66 */
-    w_[56] = (1.0/(p[3]*p[3]));  /* tmp67 */
-    w_[57] = y[3]*w_[56];  /* tmp68 */
-    w_[58] = (1.0/(p[11]));  /* tmp69 */
-    w_[59] = w_[1]*w_[18];  /* tmp70 */
-    w_[60] = w_[1]*w_[24];  /* tmp71 */
-    w_[61] = (1.0/(p[6]*p[6]*p[6]));  /* tmp72 */
-    const double tmp73 = tmp22*y[0];
-    const double tmp74 = w_[19]*y[0];
-    w_[62] = p[16]*tmp73 - p[16]*tmp74;  /* tmp75 */
-    w_[63] = p[15]*tmp73 - p[15]*tmp74;  /* tmp76 */
-    w_[64] = w_[21]*w_[57];  /* tmp77 */
-    w_[65] = w_[22]*w_[6];  /* tmp78 */
-    w_[66] = tmp6*y[1];  /* tmp79 */
-    w_[67] = w_[11]*w_[22];  /* tmp80 */
-    w_[68] = w_[21]*w_[46];  /* tmp81 */
-    w_[69] = w_[21]*w_[48];  /* tmp82 */
-    w_[70] = w_[21]*w_[49];  /* tmp83 */
-    w_[71] = w_[38]*w_[57] + w_[64];  /* tmp84 */
-    w_[72] = y[2]*w_[24]*w_[66] - w_[70];  /* tmp85 */
-    w_[73] = -p[14]*tmp22 + tmp50;  /* tmp86 */
-    w_[74] = p[17]*p[13] - p[13]*tmp22;  /* tmp87 */
-    w_[75] = -w_[62];  /* tmp88 */
-    w_[76] = -w_[63];  /* tmp89 */
-    if (!(w_[19] > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    w_[77] = tmp22*w_[58];  /* tmp90 */
-    if (!(w_[77] > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    dcdy[0] = 1;  /* dx/dx */
-    dcdy[4] = w_[3];  /* dP/dx */
-    dcdy[6] = w_[5];  /* dP/dU */
-    dcdy[10] = w_[8];  /* dT/dU */
-    dcdy[12] = p[7];  /* dV/dx */
-    dcdy[16] = w_[10];  /* dS/dx */
-    dcdy[18] = w_[14];  /* dS/dU */
-    dcdy[22] = 1;  /* dU/dU */
-    dcdy[27] = w_[15];  /* dT_c/dU_c */
-    return piston_dissipative_bath_OK;
-}
-
-/* statements 105-207 of 207 */
-piston_dissipative_bath_NOINLINE_
-static void piston_dissipative_bath_coordinates_jac_part1(const double *p, const double *y, double *dcdp, double *dcdy, double *w_)
-{
-    dcdy[31] = w_[17];  /* dS_c/dU_c */
-    dcdy[35] = 1;  /* dU_c/dU_c */
-    dcdy[37] = 1;  /* dx'/dx' */
-    dcdy[40] = 2*w_[1]*w_[2]*y[1]/(y[0]*y[0]*y[0]) + w_[20]*w_[5] - w_[22]*w_[23];  /* dP'/dx */
-    dcdy[41] = w_[3];  /* dP'/dx' */
-    dcdy[42] = -w_[23]*y[1] - w_[25]*w_[26]*w_[6];  /* dP'/dU */
-    dcdy[43] = w_[15]*w_[27];  /* dP'/dU_c */
-    dcdy[44] = w_[8]*w_[20];  /* dT'/dx */
-    dcdy[46] = -w_[21]*w_[24]*w_[28]*w_[29];  /* dT'/dU */
-    dcdy[47] = w_[8]*w_[30];  /* dT'/dU_c */
-    dcdy[49] = p[7];  /* dV'/dx' */
-    dcdy[52] = p[4]*p[5]*p[6]*w_[11]*w_[20] - w_[9]*w_[31];  /* dS'/dx */
-    dcdy[53] = w_[10];  /* dS'/dx' */
-    dcdy[54] = -w_[11]*w_[21] - w_[13]*w_[22]/(y[2]*y[2]);  /* dS'/dU */
-    dcdy[55] = w_[14]*w_[30];  /* dS'/dU_c */
-    dcdy[56] = w_[20];  /* dU'/dx */
-    dcdy[58] = w_[32];  /* dU'/dU */
-    dcdy[59] = w_[30];  /* dU'/dU_c */
-    dcdy[60] = w_[15]*w_[34];  /* dT_c'/dx */
-    dcdy[61] = w_[15]*w_[36];  /* dT_c'/dx' */
-    dcdy[62] = w_[15]*w_[37];  /* dT_c'/dU */
-    dcdy[63] = w_[15]*w_[40];  /* dT_c'/dU_c */
-    dcdy[64] = w_[17]*w_[34];  /* dS_c'/dx */
-    dcdy[65] = w_[17]*w_[36];  /* dS_c'/dx' */
-    dcdy[66] = w_[17]*w_[37];  /* dS_c'/dU */
-    dcdy[67] = w_[17]*w_[40] - p[3]*w_[42]/(y[3]*y[3]);  /* dS_c'/dU_c */
-    dcdy[68] = w_[34];  /* dU_c'/dx */
-    dcdy[69] = w_[36];  /* dU_c'/dx' */
-    dcdy[70] = w_[37];  /* dU_c'/dU */
-    dcdy[71] = w_[40];  /* dU_c'/dU_c */
-    dcdp[24] = -w_[1]*w_[43];  /* dP/dalpha */
-    dcdp[25] = -w_[35]*w_[44];  /* dP/dA */
-    dcdp[40] = -w_[46];  /* dT/dN0 */
-    dcdp[41] = -w_[48];  /* dT/dR */
-    dcdp[42] = -w_[49];  /* dT/dalpha */
-    dcdp[61] = y[0];  /* dV/dA */
-    dcdp[76] = p[5]*w_[54] - w_[12];  /* dS/dN0 */
-    dcdp[77] = p[4]*w_[54] - w_[55];  /* dS/dR */
-    dcdp[78] = p[9]*w_[0]*w_[10]*w_[51]*(w_[53]*(log(w_[19]) - 1) - w_[53]*log(p[8]))/w_[52];  /* dS/dalpha */
-    dcdp[79] = w_[0]*w_[9];  /* dS/dA */
-    dcdp[80] = -w_[13]/p[8];  /* dS/dT0 */
-    dcdp[81] = -w_[9]*w_[50];  /* dS/dV0 */
-    dcdp[82] = 1;  /* dS/dS0 */
-    dcdp[111] = -w_[57];  /* dT_c/dnu */
-    dcdp[129] = log(w_[77]) - 1;  /* dS_c/dnu */
-    dcdp[137] = -p[3]*w_[58];  /* dS_c/dT_c0 */
-    dcdp[138] = 1;  /* dS_c/dS_c0 */
-    dcdp[183] = -w_[27]*w_[57];  /* dP'/dnu */
-    dcdp[184] = w_[25]*w_[28]*w_[59];  /* dP'/dN0 */
-    dcdp[185] = w_[18]*w_[29]*w_[60]*w_[6];  /* dP'/dR */
-    dcdp[186] = -w_[0]*w_[22]*w_[43] + w_[7]*w_[59]*w_[61]*w_[6] + w_[31]*w_[60];  /* dP'/dalpha */
-    dcdp[187] = -w_[22]*w_[44]*w_[4] + w_[33]*w_[44];  /* dP'/dA */
-    dcdp[195] = w_[62]*w_[5];  /* dP'/dkappa_i */
-    dcdp[196] = w_[63]*w_[5];  /* dP'/da_i */
-    dcdp[201] = -w_[8]*w_[64];  /* dT'/dnu */
-    dcdp[202] = -w_[22]*w_[45] + y[2]*p[16]*p[15]*w_[24]*w_[29]*y[0]/(p[4]*p[4]*p[4]);  /* dT'/dN0 */
-    dcdp[203] = -w_[47]*w_[65] + y[2]*p[16]*p[15]*w_[24]*w_[28]*y[0]/(p[5]*p[5]*p[5]);  /* dT'/dR */
-    dcdp[204] = y[2]*p[16]*p[15]*w_[28]*w_[29]*w_[61]*y[0] - w_[25]*w_[65];  /* dT'/dalpha */
-    dcdp[213] = w_[8]*w_[62];  /* dT'/dkappa_i */
-    dcdp[214] = w_[8]*w_[63];  /* dT'/da_i */
-    dcdp[223] = y[1];  /* dV'/dA */
-    dcdp[237] = -w_[14]*w_[64];  /* dS'/dnu */
-    dcdp[238] = p[5]*w_[66] + w_[12]*w_[67] + w_[21]*w_[6];  /* dS'/dN0 */
-    dcdp[239] = p[4]*w_[66] + w_[7]*w_[21] + w_[55]*w_[67];  /* dS'/dR */
-    dcdp[240] = w_[9]*w_[67] + w_[2]*w_[21];  /* dS'/dalpha */
-    dcdp[249] = w_[14]*w_[62];  /* dS'/dkappa_i */
-    dcdp[250] = w_[14]*w_[63];  /* dS'/da_i */
-    dcdp[255] = -w_[64];  /* dU'/dnu */
-    dcdp[256] = w_[68];  /* dU'/dN0 */
-    dcdp[257] = w_[69];  /* dU'/dR */
-    dcdp[258] = w_[70];  /* dU'/dalpha */
-    dcdp[267] = w_[62];  /* dU'/dkappa_i */
-    dcdp[268] = w_[63];  /* dU'/da_i */
-    dcdp[272] = w_[15]*w_[41];  /* dT_c'/dmu */
-    dcdp[273] = w_[15]*w_[71] - w_[42]*w_[56];  /* dT_c'/dnu */
-    dcdp[274] = -w_[30]*w_[46];  /* dT_c'/dN0 */
-    dcdp[275] = -w_[30]*w_[48];  /* dT_c'/dR */
-    dcdp[276] = w_[15]*w_[72];  /* dT_c'/dalpha */
-    dcdp[283] = w_[15]*w_[73];  /* dT_c'/dkappa_e */
-    dcdp[284] = w_[15]*w_[74];  /* dT_c'/dA_e */
-    dcdp[285] = w_[15]*w_[75];  /* dT_c'/dkappa_i */
-    dcdp[286] = w_[15]*w_[76];  /* dT_c'/da_i */
-    dcdp[287] = w_[39];  /* dT_c'/dT_b */
-    dcdp[290] = w_[17]*w_[41];  /* dS_c'/dmu */
-    dcdp[291] = w_[16]*w_[42] + w_[17]*w_[71];  /* dS_c'/dnu */
-    dcdp[292] = -w_[17]*w_[68];  /* dS_c'/dN0 */
-    dcdp[293] = -w_[17]*w_[69];  /* dS_c'/dR */
-    dcdp[294] = w_[17]*w_[72];  /* dS_c'/dalpha */
-    dcdp[301] = w_[17]*w_[73];  /* dS_c'/dkappa_e */
-    dcdp[302] = w_[17]*w_[74];  /* dS_c'/dA_e */
-    dcdp[303] = w_[17]*w_[75];  /* dS_c'/dkappa_i */
-    dcdp[304] = w_[17]*w_[76];  /* dS_c'/da_i */
-    dcdp[305] = w_[17]*w_[38];  /* dS_c'/dT_b */
-    dcdp[308] = w_[41];  /* dU_c'/dmu */
-    dcdp[309] = w_[71];  /* dU_c'/dnu */
-    dcdp[310] = -w_[68];  /* dU_c'/dN0 */
-    dcdp[311] = -w_[69];  /* dU_c'/dR */
-    dcdp[312] = w_[72];  /* dU_c'/dalpha */
-    dcdp[319] = w_[73];  /* dU_c'/dkappa_e */
-    dcdp[320] = w_[74];  /* dU_c'/dA_e */
-    dcdp[321] = w_[75];  /* dU_c'/dkappa_i */
-    dcdp[322] = w_[76];  /* dU_c'/da_i */
-    dcdp[323] = w_[38];  /* dU_c'/dT_b */
-}
-
 /* coordinates and parameters inside their declared domains */
 static inline int piston_dissipative_bath_domain(double t, const double *y, const double *p)
 {
@@ -541,12 +310,38 @@ int piston_dissipative_bath_jac_p(double t, const double *y, const double *p, do
     return piston_dissipative_bath_OK;
 }
 
+/* (row * NY + column of dody, entry of oz, place in dz) of each product with dz/dy */
+static const int piston_dissipative_bath_OUTJ_DY_[21] = { 28, 0, 1, 30, 0, 7, 31, 0, 9, 28, 1, 2, 29, 1, 5, 30,
+ 1, 8, 31, 1, 10 };
+/* (row * NP + column of dodp, entry of oz, place in dzp) of each product with dz/dp */
+static const int piston_dissipative_bath_OUTJ_DP_[48] = { 129, 0, 4, 130, 0, 6, 131, 0, 8, 132, 0, 11, 141, 0, 15, 142,
+ 0, 17, 128, 1, 3, 129, 1, 5, 130, 1, 7, 131, 1, 9, 132, 1,
+ 12, 139, 1, 13, 140, 1, 14, 141, 1, 16, 142, 1, 18, 143, 1, 19 };
 
-/* d out/dy and d out/dp: d/dy (row-major piston_dissipative_bath_NOUT x NY) and d/dp (row-major piston_dissipative_bath_NOUT x NP) */
+/* d out/dy and d out/dp: d/dy (row-major piston_dissipative_bath_NOUT x NY) and d/dp (row-major piston_dissipative_bath_NOUT x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from piston_dissipative_bath_jac_sparse and piston_dissipative_bath_jac_p_sparse */
 int piston_dissipative_bath_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
 {
+    double z[3];
+    double a[piston_dissipative_bath_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[piston_dissipative_bath_JAC_NNZ > 0 ? piston_dissipative_bath_JAC_NNZ : 1];
+    double dzp[piston_dissipative_bath_JAC_P_NNZ > 0 ? piston_dissipative_bath_JAC_P_NNZ : 1], oz[2];
     int k, status;
     status = piston_dissipative_bath_domain(t, y, p);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    status = piston_dissipative_bath_highest(t, y, p, z, a, lu, piv);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    status = piston_dissipative_bath_jac_sparse(t, y, p, dz);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    status = piston_dissipative_bath_jac_p_sparse(t, y, p, dzp);
     if (status != piston_dissipative_bath_OK)
         return status;
     for (k = 0; k < piston_dissipative_bath_NOUT * piston_dissipative_bath_NY; ++k)      /* the structural nonzeros only */
@@ -574,65 +369,42 @@ int piston_dissipative_bath_outputs_jac(double t, const double *y, const double 
     const double tmp17 = (1.0/(p[6]));
     const double tmp18 = y[2]*tmp15*tmp16*tmp17 - tmp14;
     const double tmp19 = p[16]*tmp18;
-    const double tmp20 = tmp15*tmp16;
+    const double tmp20 = tmp15*tmp16*tmp17;
     const double tmp21 = p[15]*y[0];
     const double tmp22 = p[16]*tmp21;
-    const double tmp23 = tmp17*tmp22;
-    const double tmp24 = tmp11*tmp22;
-    const double tmp25 = y[1]/(y[0]*y[0]);
-    const double tmp26 = p[16]*tmp14;
-    const double tmp27 = p[15]*tmp26;
-    const double tmp28 = y[2]*tmp17;
-    const double tmp29 = tmp20*tmp28;
-    const double tmp30 = p[16]*p[15]*tmp29;
-    const double tmp31 = tmp17*tmp2;
-    const double tmp32 = y[2]*tmp31;
-    const double tmp33 = tmp14*tmp22;
-    const double tmp34 = tmp22*tmp29;
-    const double tmp35 = tmp33 - tmp34;
-    const double tmp36 = p[3]/(y[3]*y[3]);
-    const double tmp37 = p[17] - tmp14;
-    const double tmp38 = p[14]*tmp37;
-    const double tmp39 = p[13]*tmp38;
-    const double tmp40 = (y[1]*y[1]);
-    const double tmp41 = p[17]*tmp12 + p[2]*tmp40 - tmp12*tmp14 - tmp32*y[1] - tmp33 + tmp34;
-    const double tmp42 = p[1]*y[0];
-    const double tmp43 = p[0]*y[0] + (1.0/2.0)*tmp40;
-    const double tmp44 = (1.0/(p[11]));
-    const double tmp74 = tmp14*tmp44;
-    if (!(tmp74 > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    const double tmp45 = log(tmp74) - 1;
-    const double tmp46 = (1.0/(p[9]));
-    const double tmp47 = pow(p[8], p[6]);
-    if (!(tmp29 >= 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
-    const double tmp48 = pow(tmp29, p[6]);
-    const double tmp49 = p[7]*tmp46*tmp48*y[0]/tmp47;
-    if (!(tmp49 > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    const double tmp50 = log(tmp49);
-    const double tmp51 = p[5]*tmp50 - tmp6;
-    const double tmp52 = p[4]*p[6];
-    const double tmp53 = p[4]*tmp50 - tmp52;
-    const double tmp54 = (1.0/(p[7]));
-    if (!(tmp29 > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    const double tmp55 = p[9]*tmp4*tmp47*tmp54*(tmp49*(log(tmp29) - 1) - tmp49*log(p[8]))/tmp48;
-    const double tmp56 = tmp3*tmp54;
-    const double tmp57 = -tmp7/p[8];
-    const double tmp58 = -tmp3*tmp46;
-    const double tmp59 = -p[3]*tmp44;
-    const double tmp60 = y[3]/(p[3]*p[3]);
-    const double tmp61 = tmp12*tmp60;
-    const double tmp62 = p[13]*tmp37;
-    const double tmp63 = tmp22*tmp60;
-    const double tmp64 = tmp16*tmp22;
-    const double tmp65 = tmp28*tmp64/(p[4]*p[4]);
-    const double tmp66 = tmp15*tmp22;
-    const double tmp67 = tmp28*tmp66/(p[5]*p[5]);
-    const double tmp68 = y[2]/(p[6]*p[6]);
-    const double tmp69 = -tmp20*tmp22*tmp68;
-    const double tmp70 = tmp2*y[1];
-    const double tmp71 = tmp35*tmp5;
-    const double tmp72 = -y[2]*p[16]*tmp15*tmp16*tmp17*y[0] + tmp26*y[0];
-    const double tmp73 = -y[2]*p[15]*tmp15*tmp16*tmp17*y[0] + tmp14*tmp21;
+    const double tmp23 = p[3]/(y[3]*y[3]);
+    const double tmp24 = p[17] - tmp14;
+    const double tmp25 = p[14]*tmp24;
+    const double tmp26 = p[13]*tmp25;
+    const double tmp27 = p[1]*y[0];
+    const double tmp28 = p[0]*y[0] + (1.0/2.0)*(y[1]*y[1]);
+    const double tmp29 = (1.0/(p[11]));
+    const double tmp51 = tmp14*tmp29;
+    if (!(tmp51 > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp30 = log(tmp51) - 1;
+    const double tmp31 = (1.0/(p[9]));
+    const double tmp32 = pow(p[8], p[6]);
+    const double tmp33 = y[2]*tmp20;
+    if (!(tmp33 >= 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp34 = pow(tmp33, p[6]);
+    const double tmp35 = p[7]*tmp31*tmp34*y[0]/tmp32;
+    if (!(tmp35 > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp36 = log(tmp35);
+    const double tmp37 = p[5]*tmp36 - tmp6;
+    const double tmp38 = p[4]*p[6];
+    const double tmp39 = p[4]*tmp36 - tmp38;
+    const double tmp40 = (1.0/(p[7]));
+    if (!(tmp33 > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp41 = p[9]*tmp32*tmp4*tmp40*(tmp35*(log(tmp33) - 1) - tmp35*log(p[8]))/tmp34;
+    const double tmp42 = tmp3*tmp40;
+    const double tmp43 = -tmp7/p[8];
+    const double tmp44 = -tmp3*tmp31;
+    const double tmp45 = -p[3]*tmp29;
+    const double tmp46 = y[3]/(p[3]*p[3]);
+    const double tmp47 = p[13]*tmp24;
+    const double tmp48 = y[2]*tmp17*tmp22;
+    const double tmp49 = tmp2*y[1];
+    const double tmp50 = z[1]*tmp5;
     dody[0] = tmp0;  /* dlagrangian_energy/dx */
     dody[1] = tmp1;  /* dlagrangian_energy/dx' */
     dody[2] = 1;  /* dlagrangian_energy/dU */
@@ -649,56 +421,60 @@ int piston_dissipative_bath_outputs_jac(double t, const double *y, const double 
     dody[19] = tmp10;  /* dentropy_container/dU_c */
     dody[23] = -tmp13;  /* dheat_from_bath/dU_c */
     dody[24] = p[15]*tmp19;  /* dheat_gas_to_container/dx */
-    dody[26] = tmp20*tmp23;  /* dheat_gas_to_container/dU */
-    dody[27] = -tmp24;  /* dheat_gas_to_container/dU_c */
-    dody[28] = tmp10*(tmp25*tmp28 - tmp27 + tmp30) - tmp25*tmp3 + tmp8*(tmp27 - tmp30);  /* dentropy_production/dx */
-    dody[29] = tmp10*(2*p[2]*y[1] - tmp32) + tmp4;  /* dentropy_production/dx' */
-    dody[30] = p[3]*tmp9*(p[16]*p[15]*tmp15*tmp16*tmp17*y[0] - tmp31*y[1]) - tmp22*tmp5 - tmp35*tmp7/(y[2]*y[2]);  /* dentropy_production/dU */
-    dody[31] = tmp10*(-tmp13 - tmp24) + tmp12*tmp9 + tmp24*tmp8 + tmp36*tmp39 - tmp36*tmp41;  /* dentropy_production/dU_c */
-    dodp[0] = tmp42;  /* dlagrangian_energy/dg */
-    dodp[1] = tmp43;  /* dlagrangian_energy/dm */
-    dodp[18] = tmp42;  /* denergy/dg */
-    dodp[19] = tmp43;  /* denergy/dm */
-    dodp[39] = tmp45;  /* dentropy/dnu */
-    dodp[40] = tmp51;  /* dentropy/dN0 */
-    dodp[41] = tmp53;  /* dentropy/dR */
-    dodp[42] = tmp55;  /* dentropy/dalpha */
-    dodp[43] = tmp56;  /* dentropy/dA */
-    dodp[44] = tmp57;  /* dentropy/dT0 */
-    dodp[45] = tmp58;  /* dentropy/dV0 */
+    dody[26] = tmp20*tmp22;  /* dheat_gas_to_container/dU */
+    dody[27] = -tmp11*tmp22;  /* dheat_gas_to_container/dU_c */
+    dody[28] = -tmp3*y[1]/(y[0]*y[0]);  /* dentropy_production/dx */
+    dody[29] = tmp4;  /* dentropy_production/dx' */
+    dody[30] = -z[1]*tmp7/(y[2]*y[2]);  /* dentropy_production/dU */
+    dody[31] = -z[2]*tmp23 + tmp12*tmp9 + tmp23*tmp26;  /* dentropy_production/dU_c */
+    dodp[0] = tmp27;  /* dlagrangian_energy/dg */
+    dodp[1] = tmp28;  /* dlagrangian_energy/dm */
+    dodp[18] = tmp27;  /* denergy/dg */
+    dodp[19] = tmp28;  /* denergy/dm */
+    dodp[39] = tmp30;  /* dentropy/dnu */
+    dodp[40] = tmp37;  /* dentropy/dN0 */
+    dodp[41] = tmp39;  /* dentropy/dR */
+    dodp[42] = tmp41;  /* dentropy/dalpha */
+    dodp[43] = tmp42;  /* dentropy/dA */
+    dodp[44] = tmp43;  /* dentropy/dT0 */
+    dodp[45] = tmp44;  /* dentropy/dV0 */
     dodp[46] = 1;  /* dentropy/dS0 */
-    dodp[47] = tmp59;  /* dentropy/dT_c0 */
+    dodp[47] = tmp45;  /* dentropy/dT_c0 */
     dodp[48] = 1;  /* dentropy/dS_c0 */
-    dodp[58] = tmp51;  /* dentropy_gas/dN0 */
-    dodp[59] = tmp53;  /* dentropy_gas/dR */
-    dodp[60] = tmp55;  /* dentropy_gas/dalpha */
-    dodp[61] = tmp56;  /* dentropy_gas/dA */
-    dodp[62] = tmp57;  /* dentropy_gas/dT0 */
-    dodp[63] = tmp58;  /* dentropy_gas/dV0 */
+    dodp[58] = tmp37;  /* dentropy_gas/dN0 */
+    dodp[59] = tmp39;  /* dentropy_gas/dR */
+    dodp[60] = tmp41;  /* dentropy_gas/dalpha */
+    dodp[61] = tmp42;  /* dentropy_gas/dA */
+    dodp[62] = tmp43;  /* dentropy_gas/dT0 */
+    dodp[63] = tmp44;  /* dentropy_gas/dV0 */
     dodp[64] = 1;  /* dentropy_gas/dS0 */
-    dodp[75] = tmp45;  /* dentropy_container/dnu */
-    dodp[83] = tmp59;  /* dentropy_container/dT_c0 */
+    dodp[75] = tmp30;  /* dentropy_container/dnu */
+    dodp[83] = tmp45;  /* dentropy_container/dT_c0 */
     dodp[84] = 1;  /* dentropy_container/dS_c0 */
-    dodp[93] = tmp61;  /* dheat_from_bath/dnu */
-    dodp[103] = tmp38;  /* dheat_from_bath/dkappa_e */
-    dodp[104] = tmp62;  /* dheat_from_bath/dA_e */
+    dodp[93] = tmp12*tmp46;  /* dheat_from_bath/dnu */
+    dodp[103] = tmp25;  /* dheat_from_bath/dkappa_e */
+    dodp[104] = tmp47;  /* dheat_from_bath/dA_e */
     dodp[107] = tmp12;  /* dheat_from_bath/dT_b */
-    dodp[111] = tmp63;  /* dheat_gas_to_container/dnu */
-    dodp[112] = -tmp65;  /* dheat_gas_to_container/dN0 */
-    dodp[113] = -tmp67;  /* dheat_gas_to_container/dR */
-    dodp[114] = tmp69;  /* dheat_gas_to_container/dalpha */
+    dodp[111] = tmp22*tmp46;  /* dheat_gas_to_container/dnu */
+    dodp[112] = -tmp16*tmp48/(p[4]*p[4]);  /* dheat_gas_to_container/dN0 */
+    dodp[113] = -tmp15*tmp48/(p[5]*p[5]);  /* dheat_gas_to_container/dR */
+    dodp[114] = -y[2]*tmp15*tmp16*tmp22/(p[6]*p[6]);  /* dheat_gas_to_container/dalpha */
     dodp[123] = tmp19*y[0];  /* dheat_gas_to_container/dkappa_i */
     dodp[124] = tmp18*tmp21;  /* dheat_gas_to_container/da_i */
-    dodp[128] = tmp10*tmp40;  /* dentropy_production/dmu */
-    dodp[129] = p[3]*tmp9*(tmp61 + tmp63) - tmp13 - tmp39*tmp9 + tmp41*tmp9 - tmp63*tmp8;  /* dentropy_production/dnu */
-    dodp[130] = p[5]*tmp70 - tmp10*tmp65 + tmp6*tmp71 + tmp66;  /* dentropy_production/dN0 */
-    dodp[131] = p[4]*tmp70 - tmp10*tmp67 + tmp52*tmp71 + tmp64;  /* dentropy_production/dR */
-    dodp[132] = tmp10*(tmp68*tmp70 + tmp69) + tmp23 + tmp3*tmp71;  /* dentropy_production/dalpha */
-    dodp[139] = p[3]*tmp9*(p[14]*p[17] - p[14]*tmp14) - tmp10*tmp38;  /* dentropy_production/dkappa_e */
-    dodp[140] = p[3]*tmp9*(p[17]*p[13] - p[13]*tmp14) - tmp10*tmp62;  /* dentropy_production/dA_e */
-    dodp[141] = -tmp10*tmp72 + tmp72*tmp8;  /* dentropy_production/dkappa_i */
-    dodp[142] = -tmp10*tmp73 + tmp73*tmp8;  /* dentropy_production/da_i */
+    dodp[129] = z[2]*tmp9 - tmp13 - tmp26*tmp9;  /* dentropy_production/dnu */
+    dodp[130] = p[5]*tmp49 + tmp50*tmp6;  /* dentropy_production/dN0 */
+    dodp[131] = p[4]*tmp49 + tmp38*tmp50;  /* dentropy_production/dR */
+    dodp[132] = tmp3*tmp50;  /* dentropy_production/dalpha */
+    dodp[139] = -tmp10*tmp25;  /* dentropy_production/dkappa_e */
+    dodp[140] = -tmp10*tmp47;  /* dentropy_production/dA_e */
+    dodp[143] = -tmp10*tmp12;  /* dentropy_production/dT_b */
+    oz[0] = tmp8;  /* dentropy_production/dU' */
+    oz[1] = tmp10;  /* dentropy_production/dU_c' */
     }
+    for (k = 0; k < 21; k += 3)
+        dody[piston_dissipative_bath_OUTJ_DY_[k]] += oz[piston_dissipative_bath_OUTJ_DY_[k + 1]] * dz[piston_dissipative_bath_OUTJ_DY_[k + 2]];
+    for (k = 0; k < 48; k += 3)
+        dodp[piston_dissipative_bath_OUTJ_DP_[k]] += oz[piston_dissipative_bath_OUTJ_DP_[k + 1]] * dzp[piston_dissipative_bath_OUTJ_DP_[k + 2]];
 #ifndef piston_dissipative_bath_UNCHECKED
     if (!piston_dissipative_bath_finite_(dody, piston_dissipative_bath_NOUT * piston_dissipative_bath_NY))
         return piston_dissipative_bath_ERR_NONFINITE;
@@ -712,12 +488,49 @@ int piston_dissipative_bath_outputs_jac(double t, const double *y, const double 
     return piston_dissipative_bath_OK;
 }
 
+/* (row * NY + column of dcdy, entry of oz, place in dz) of each product with dz/dy */
+static const int piston_dissipative_bath_COORDJ_DY_[72] = { 40, 0, 1, 42, 0, 7, 43, 0, 9, 44, 1, 1, 46, 1, 7, 47,
+ 1, 9, 52, 2, 1, 54, 2, 7, 55, 2, 9, 56, 3, 1, 58, 3,
+ 7, 59, 3, 9, 60, 4, 2, 61, 4, 5, 62, 4, 8, 63, 4, 10,
+ 64, 5, 2, 65, 5, 5, 66, 5, 8, 67, 5, 10, 68, 6, 2, 69,
+ 6, 5, 70, 6, 8, 71, 6, 10 };
+/* (row * NP + column of dcdp, entry of oz, place in dzp) of each product with dz/dp */
+static const int piston_dissipative_bath_COORDJ_DP_[162] = { 183, 0, 4, 184, 0, 6, 185, 0, 8, 186, 0, 11, 195, 0, 15, 196,
+ 0, 17, 201, 1, 4, 202, 1, 6, 203, 1, 8, 204, 1, 11, 213, 1,
+ 15, 214, 1, 17, 237, 2, 4, 238, 2, 6, 239, 2, 8, 240, 2, 11,
+ 249, 2, 15, 250, 2, 17, 255, 3, 4, 256, 3, 6, 257, 3, 8, 258,
+ 3, 11, 267, 3, 15, 268, 3, 17, 272, 4, 3, 273, 4, 5, 274, 4,
+ 7, 275, 4, 9, 276, 4, 12, 283, 4, 13, 284, 4, 14, 285, 4, 16,
+ 286, 4, 18, 287, 4, 19, 290, 5, 3, 291, 5, 5, 292, 5, 7, 293,
+ 5, 9, 294, 5, 12, 301, 5, 13, 302, 5, 14, 303, 5, 16, 304, 5,
+ 18, 305, 5, 19, 308, 6, 3, 309, 6, 5, 310, 6, 7, 311, 6, 9,
+ 312, 6, 12, 319, 6, 13, 320, 6, 14, 321, 6, 16, 322, 6, 18, 323,
+ 6, 19 };
 
-/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_dissipative_bath_NQ x NY) and d/dp (row-major 2 * piston_dissipative_bath_NQ x NP) */
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_dissipative_bath_NQ x NY) and d/dp (row-major 2 * piston_dissipative_bath_NQ x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from piston_dissipative_bath_jac_sparse and piston_dissipative_bath_jac_p_sparse */
 int piston_dissipative_bath_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
 {
+    double z[3];
+    double a[piston_dissipative_bath_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[piston_dissipative_bath_JAC_NNZ > 0 ? piston_dissipative_bath_JAC_NNZ : 1];
+    double dzp[piston_dissipative_bath_JAC_P_NNZ > 0 ? piston_dissipative_bath_JAC_P_NNZ : 1], oz[7];
     int k, status;
     status = piston_dissipative_bath_domain(t, y, p);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    status = piston_dissipative_bath_highest(t, y, p, z, a, lu, piv);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    status = piston_dissipative_bath_jac_sparse(t, y, p, dz);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    status = piston_dissipative_bath_jac_p_sparse(t, y, p, dzp);
     if (status != piston_dissipative_bath_OK)
         return status;
     for (k = 0; k < 2 * piston_dissipative_bath_NQ * piston_dissipative_bath_NY; ++k)      /* the structural nonzeros only */
@@ -725,10 +538,115 @@ int piston_dissipative_bath_coordinates_jac(double t, const double *y, const dou
     for (k = 0; k < 2 * piston_dissipative_bath_NQ * piston_dissipative_bath_NP; ++k)
         dcdp[k] = 0.0;
     {
-    double w_[78];  /* temporaries shared by the chunks */
-    { const int s_ = piston_dissipative_bath_coordinates_jac_part0(p, y, dcdy, w_); if (s_ != piston_dissipative_bath_OK) return s_; }
-    piston_dissipative_bath_coordinates_jac_part1(p, y, dcdp, dcdy, w_);
+    const double tmp0 = (1.0/(y[0]*y[0]));
+    const double tmp1 = (1.0/(p[7]));
+    const double tmp2 = (1.0/(p[6]));
+    const double tmp3 = tmp1*tmp2;
+    const double tmp4 = tmp0*tmp3;
+    const double tmp5 = -y[2]*tmp4;
+    const double tmp6 = (1.0/(y[0]));
+    const double tmp7 = tmp3*tmp6;
+    const double tmp8 = (1.0/(p[4]));
+    const double tmp9 = (1.0/(p[5]));
+    const double tmp10 = tmp2*tmp9;
+    const double tmp11 = tmp10*tmp8;
+    const double tmp12 = p[4]*p[5];
+    const double tmp13 = tmp12*tmp6;
+    const double tmp14 = (1.0/(y[2]));
+    const double tmp15 = p[5]*p[6];
+    const double tmp16 = p[4]*tmp15;
+    const double tmp17 = tmp14*tmp16;
+    const double tmp18 = (1.0/(p[3]));
+    const double tmp19 = (1.0/(y[3]));
+    const double tmp20 = p[3]*tmp19;
+    const double tmp21 = tmp0*y[1];
+    const double tmp22 = y[2]*tmp6;
+    const double tmp23 = (1.0/(p[6]*p[6]));
+    const double tmp24 = tmp1*tmp23;
+    const double tmp25 = tmp2/(p[7]*p[7]);
+    const double tmp26 = tmp10/(p[4]*p[4]);
+    const double tmp27 = y[2]*tmp8;
+    const double tmp28 = tmp2/(p[5]*p[5]);
+    const double tmp29 = tmp23*tmp9;
+    const double tmp30 = (1.0/(p[9]));
+    const double tmp31 = pow(p[8], p[6]);
+    const double tmp32 = y[2]*tmp11;
+    if (!(tmp32 >= 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp33 = pow(tmp32, p[6]);
+    const double tmp34 = p[7]*tmp30*tmp33*y[0]/tmp31;
+    if (!(tmp34 > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp35 = log(tmp34);
+    const double tmp36 = p[4]*p[6];
+    const double tmp37 = (1.0/(p[3]*p[3]));
+    const double tmp38 = (1.0/(p[11]));
+    const double tmp39 = z[1]*tmp6;
+    const double tmp40 = y[2]*tmp21;
+    const double tmp41 = z[1]*tmp8;
+    const double tmp42 = tmp6*y[1];
+    const double tmp43 = z[1]*tmp14;
+    if (!(tmp32 > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp44 = y[3]*tmp18*tmp38;
+    if (!(tmp44 > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dcdy[0] = 1;  /* dx/dx */
+    dcdy[4] = tmp5;  /* dP/dx */
+    dcdy[6] = tmp7;  /* dP/dU */
+    dcdy[10] = tmp11;  /* dT/dU */
+    dcdy[12] = p[7];  /* dV/dx */
+    dcdy[16] = tmp13;  /* dS/dx */
+    dcdy[18] = tmp17;  /* dS/dU */
+    dcdy[22] = 1;  /* dU/dU */
+    dcdy[27] = tmp18;  /* dT_c/dU_c */
+    dcdy[31] = tmp20;  /* dS_c/dU_c */
+    dcdy[35] = 1;  /* dU_c/dU_c */
+    dcdy[37] = 1;  /* dx'/dx' */
+    dcdy[40] = 2*y[2]*tmp3*y[1]/(y[0]*y[0]*y[0]) - z[1]*tmp4;  /* dP'/dx */
+    dcdy[41] = tmp5;  /* dP'/dx' */
+    dcdy[42] = -tmp4*y[1];  /* dP'/dU */
+    dcdy[49] = p[7];  /* dV'/dx' */
+    dcdy[52] = -tmp12*tmp21;  /* dS'/dx */
+    dcdy[53] = tmp13;  /* dS'/dx' */
+    dcdy[54] = -z[1]*tmp16/(y[2]*y[2]);  /* dS'/dU */
+    dcdy[67] = -z[2]*p[3]/(y[3]*y[3]);  /* dS_c'/dU_c */
+    dcdp[24] = -tmp22*tmp24;  /* dP/dalpha */
+    dcdp[25] = -tmp22*tmp25;  /* dP/dA */
+    dcdp[40] = -y[2]*tmp26;  /* dT/dN0 */
+    dcdp[41] = -tmp27*tmp28;  /* dT/dR */
+    dcdp[42] = -tmp27*tmp29;  /* dT/dalpha */
+    dcdp[61] = y[0];  /* dV/dA */
+    dcdp[76] = p[5]*tmp35 - tmp15;  /* dS/dN0 */
+    dcdp[77] = p[4]*tmp35 - tmp36;  /* dS/dR */
+    dcdp[78] = p[9]*tmp1*tmp13*tmp31*(tmp34*(log(tmp32) - 1) - tmp34*log(p[8]))/tmp33;  /* dS/dalpha */
+    dcdp[79] = tmp1*tmp12;  /* dS/dA */
+    dcdp[80] = -tmp16/p[8];  /* dS/dT0 */
+    dcdp[81] = -tmp12*tmp30;  /* dS/dV0 */
+    dcdp[82] = 1;  /* dS/dS0 */
+    dcdp[111] = -y[3]*tmp37;  /* dT_c/dnu */
+    dcdp[129] = log(tmp44) - 1;  /* dS_c/dnu */
+    dcdp[137] = -p[3]*tmp38;  /* dS_c/dT_c0 */
+    dcdp[138] = 1;  /* dS_c/dS_c0 */
+    dcdp[186] = -tmp24*tmp39 + tmp24*tmp40;  /* dP'/dalpha */
+    dcdp[187] = -tmp25*tmp39 + tmp25*tmp40;  /* dP'/dA */
+    dcdp[202] = -z[1]*tmp26;  /* dT'/dN0 */
+    dcdp[203] = -tmp28*tmp41;  /* dT'/dR */
+    dcdp[204] = -tmp29*tmp41;  /* dT'/dalpha */
+    dcdp[223] = y[1];  /* dV'/dA */
+    dcdp[238] = p[5]*tmp42 + tmp15*tmp43;  /* dS'/dN0 */
+    dcdp[239] = p[4]*tmp42 + tmp36*tmp43;  /* dS'/dR */
+    dcdp[240] = tmp12*tmp43;  /* dS'/dalpha */
+    dcdp[273] = -z[2]*tmp37;  /* dT_c'/dnu */
+    dcdp[291] = z[2]*tmp19;  /* dS_c'/dnu */
+    oz[0] = tmp7;  /* dP'/dU' */
+    oz[1] = tmp11;  /* dT'/dU' */
+    oz[2] = tmp17;  /* dS'/dU' */
+    oz[3] = 1;  /* dU'/dU' */
+    oz[4] = tmp18;  /* dT_c'/dU_c' */
+    oz[5] = tmp20;  /* dS_c'/dU_c' */
+    oz[6] = 1;  /* dU_c'/dU_c' */
     }
+    for (k = 0; k < 72; k += 3)
+        dcdy[piston_dissipative_bath_COORDJ_DY_[k]] += oz[piston_dissipative_bath_COORDJ_DY_[k + 1]] * dz[piston_dissipative_bath_COORDJ_DY_[k + 2]];
+    for (k = 0; k < 162; k += 3)
+        dcdp[piston_dissipative_bath_COORDJ_DP_[k]] += oz[piston_dissipative_bath_COORDJ_DP_[k + 1]] * dzp[piston_dissipative_bath_COORDJ_DP_[k + 2]];
 #ifndef piston_dissipative_bath_UNCHECKED
     if (!piston_dissipative_bath_finite_(dcdy, 2 * piston_dissipative_bath_NQ * piston_dissipative_bath_NY))
         return piston_dissipative_bath_ERR_NONFINITE;

@@ -29,258 +29,6 @@ static inline int piston_dissipative_physical_finite_(const double *v, int n)
 }
 #endif
 
-/* ---- chunks of the large function bodies (static helpers, in call order) ---- */
-
-/* kept out of line: an inliner merging the chunks back would undo the split */
-#if defined(__GNUC__)
-#define piston_dissipative_physical_NOINLINE_ __attribute__((noinline))
-#elif defined(_MSC_VER)
-#define piston_dissipative_physical_NOINLINE_ __declspec(noinline)
-#else
-#define piston_dissipative_physical_NOINLINE_
-#endif
-
-/* statements 1-114 of 228 */
-piston_dissipative_physical_NOINLINE_
-static int piston_dissipative_physical_coordinates_jac_part0(const double *p, const double *y, double *dcdy, double *w_)
-{
-    w_[0] = (1.0/(p[5]));  /* tmp0 */
-    w_[1] = (1.0/(p[6]));  /* tmp1 */
-    w_[2] = (1.0/(p[7]));  /* tmp2 */
-    const double tmp3 = w_[1]*w_[2];
-    w_[3] = w_[0]*tmp3;  /* tmp4 */
-    w_[4] = (1.0/(y[0]));  /* tmp5 */
-    w_[5] = p[5]*p[6];  /* tmp6 */
-    w_[6] = w_[4]*w_[5];  /* tmp7 */
-    w_[7] = (1.0/(y[2]));  /* tmp8 */
-    w_[8] = p[6]*p[7];  /* tmp9 */
-    w_[9] = p[5]*w_[8];  /* tmp10 */
-    w_[10] = w_[9]*w_[7];  /* tmp11 */
-    w_[11] = (1.0/(p[8]));  /* tmp12 */
-    const double tmp13 = (1.0/(y[0]*y[0]));
-    w_[12] = y[2]*w_[2];  /* tmp14 */
-    const double tmp15 = tmp13*w_[12];
-    w_[13] = w_[11]*tmp15;  /* tmp16 */
-    w_[14] = w_[2]*w_[4];  /* tmp17 */
-    w_[15] = w_[11]*w_[14];  /* tmp18 */
-    w_[16] = (1.0/(p[4]));  /* tmp19 */
-    const double tmp20 = y[3]*w_[16] - p[14]*w_[16];
-    w_[17] = exp(tmp20);  /* tmp21 */
-    w_[18] = p[13]*w_[17];  /* tmp22 */
-    w_[19] = w_[16]*w_[18];  /* tmp23 */
-    w_[20] = tmp15*y[1];  /* tmp24 */
-    const double tmp25 = p[9]*p[2];
-    w_[21] = y[2]*w_[3];  /* tmp26 */
-    w_[22] = w_[18]*tmp25 + w_[20] - tmp25*w_[21];  /* tmp27 */
-    w_[23] = (1.0/(p[7]*p[7]));  /* tmp28 */
-    w_[24] = y[2]*w_[23];  /* tmp29 */
-    w_[25] = w_[0]*w_[1];  /* tmp30 */
-    w_[26] = w_[24]*w_[25];  /* tmp31 */
-    const double tmp32 = w_[14]*y[1];
-    w_[27] = tmp25*y[0];  /* tmp33 */
-    w_[28] = w_[27]*w_[3];  /* tmp34 */
-    w_[29] = -tmp32 - w_[28];  /* tmp35 */
-    w_[30] = w_[19]*w_[28];  /* tmp36 */
-    w_[31] = tmp13*y[1];  /* tmp37 */
-    const double tmp38 = w_[21]*w_[27];
-    w_[32] = p[13]*p[9]*p[2]*w_[17]*y[0] - y[2]*tmp32 - tmp38;  /* tmp39 */
-    w_[33] = w_[19]*w_[27];  /* tmp40 */
-    w_[34] = w_[10]*w_[33];  /* tmp41 */
-    w_[35] = y[2]*w_[14];  /* tmp42 */
-    w_[36] = 2*y[1];  /* tmp43 */
-    w_[37] = w_[11]*tmp13;  /* tmp44 */
-    w_[38] = w_[2]*w_[32];  /* tmp45 */
-    w_[39] = w_[11]*w_[31];  /* tmp46 */
-    const double tmp47 = w_[11]*tmp25;
-    w_[40] = w_[2]*tmp47;  /* tmp48 */
-    w_[41] = w_[19]*w_[40];  /* tmp49 */
-    const double tmp50 = (1.0/(p[13]));
-    const double tmp51 = exp(-tmp20);
-    w_[42] = y[2]*p[9]*p[2]*w_[0]*w_[1]*w_[2]*tmp50*tmp51 - tmp25;  /* tmp52 */
-    w_[43] = p[3]*w_[36];  /* tmp53 */
-    const double tmp54 = (1.0/(p[4]*p[4]));
-    w_[44] = (y[1]*y[1]);  /* tmp55 */
-    const double tmp56 = tmp51*w_[44];
-    w_[45] = tmp50*tmp56;  /* tmp57 */
-    const double tmp58 = p[3]*w_[45];
-    w_[46] = tmp50*tmp51;  /* tmp59 */
-    const double tmp60 = tmp38*w_[46];
-    w_[47] = -w_[27] + tmp58 + tmp60;  /* tmp61 */
-    w_[48] = w_[18]*tmp54*w_[47];  /* tmp62 */
-    w_[49] = w_[16]*w_[44];  /* tmp63 */
-    w_[50] = p[3]*w_[46]*w_[49] + w_[16]*tmp60;  /* tmp64 */
-    w_[51] = -w_[50];  /* tmp65 */
-    w_[52] = w_[19]*w_[47];  /* tmp66 */
-    w_[53] = (1.0/(p[5]*p[5]));  /* tmp67 */
-    w_[54] = tmp3*w_[53];  /* tmp68 */
-    w_[55] = y[2]*w_[54];  /* tmp69 */
-    w_[56] = (1.0/(p[6]*p[6]));  /* tmp70 */
-    w_[57] = w_[0]*w_[56];  /* tmp71 */
-    w_[58] = w_[12]*w_[57];  /* tmp72 */
-    w_[59] = (1.0/(p[11]));  /* tmp73 */
-    w_[60] = pow(p[10], p[7]);  /* tmp74 */
-    if (!(w_[21] >= 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
-    w_[61] = pow(w_[21], p[7]);  /* tmp75 */
-    w_[62] = p[8]*w_[59]*w_[61]*y[0]/w_[60];  /* tmp76 */
-    if (!(w_[62] > 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    w_[63] = log(w_[62]);  /* tmp77 */
-    w_[64] = p[5]*p[7];  /* tmp78 */
-    w_[65] = w_[11]*w_[4];  /* tmp79 */
-    w_[66] = (1.0/(p[8]*p[8]));  /* tmp80 */
-    const double tmp81 = y[3]*tmp54 - p[14]*tmp54;
-    w_[67] = -tmp81;  /* tmp82 */
-    w_[68] = w_[18]*w_[67];  /* tmp83 */
-    const double tmp84 = p[9]*y[0];
-    w_[69] = w_[18]*tmp84 - w_[21]*tmp84;  /* tmp85 */
-    w_[70] = w_[4]*y[1];  /* tmp86 */
-    w_[71] = w_[26]*w_[27];  /* tmp87 */
-    w_[72] = w_[24]*w_[70] + w_[71];  /* tmp88 */
-    w_[73] = w_[23]*w_[32];  /* tmp89 */
-    const double tmp90 = p[2]*y[0];
-    w_[74] = w_[18]*tmp90 - w_[21]*tmp90;  /* tmp91 */
-    w_[75] = w_[17]*w_[27];  /* tmp92 */
-    w_[76] = w_[27]*w_[68];  /* tmp93 */
-    w_[77] = w_[32]*w_[7];  /* tmp94 */
-    w_[78] = w_[27]*w_[55];  /* tmp95 */
-    w_[79] = w_[27]*w_[58];  /* tmp96 */
-    w_[80] = w_[24]*tmp47;  /* tmp97 */
-    w_[81] = y[2]*p[9]*w_[0]*w_[1]*w_[2]*tmp50*tmp51*y[0] - tmp84;  /* tmp98 */
-    w_[82] = -w_[48];  /* tmp99 */
-    w_[83] = tmp58*tmp81 + tmp60*tmp81;  /* tmp100 */
-    w_[84] = y[2]*p[2]*w_[0]*w_[1]*w_[2]*tmp50*tmp51*y[0] - tmp90;  /* tmp101 */
-    const double tmp102 = (1.0/(p[13]*p[13]));
-    w_[85] = -p[3]*tmp102*tmp56 - tmp102*tmp38*tmp51;  /* tmp103 */
-    w_[86] = w_[17]*w_[47];  /* tmp104 */
-    if (!(w_[21] > 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    dcdy[0] = 1;  /* dx/dx */
-    dcdy[6] = w_[3];  /* dT/dU */
-    dcdy[8] = w_[6];  /* dS/dx */
-    dcdy[10] = w_[10];  /* dS/dU */
-    dcdy[14] = 1;  /* dU/dU */
-    dcdy[16] = -w_[13];  /* dP/dx */
-    return piston_dissipative_physical_OK;
-}
-
-/* statements 115-228 of 228 */
-piston_dissipative_physical_NOINLINE_
-static void piston_dissipative_physical_coordinates_jac_part1(const double *p, const double *y, double *dcdp, double *dcdy, double *w_)
-{
-    dcdy[18] = w_[15];  /* dP/dU */
-    dcdy[20] = p[8];  /* dV/dx */
-    dcdy[27] = w_[19];  /* dT_c/dS_c */
-    dcdy[31] = 1;  /* dS_c/dS_c */
-    dcdy[35] = w_[18];  /* dU_c/dS_c */
-    dcdy[37] = 1;  /* dx'/dx' */
-    dcdy[40] = w_[22]*w_[3];  /* dT'/dx */
-    dcdy[41] = -w_[26]*w_[4];  /* dT'/dx' */
-    dcdy[42] = w_[29]*w_[3];  /* dT'/dU */
-    dcdy[43] = w_[30];  /* dT'/dS_c */
-    dcdy[44] = p[5]*p[6]*p[7]*w_[22]*w_[7] - w_[31]*w_[5];  /* dS'/dx */
-    dcdy[46] = w_[10]*w_[29] - w_[9]*w_[32]/(y[2]*y[2]);  /* dS'/dU */
-    dcdy[47] = w_[34];  /* dS'/dS_c */
-    dcdy[48] = w_[22];  /* dU'/dx */
-    dcdy[49] = -w_[35];  /* dU'/dx' */
-    dcdy[50] = w_[29];  /* dU'/dU */
-    dcdy[51] = w_[33];  /* dU'/dS_c */
-    dcdy[52] = w_[11]*w_[12]*w_[36]/(y[0]*y[0]*y[0]) + w_[15]*w_[22] - w_[37]*w_[38];  /* dP'/dx */
-    dcdy[53] = -w_[13] - w_[24]*w_[37];  /* dP'/dx' */
-    dcdy[54] = w_[15]*w_[29] - w_[2]*w_[39];  /* dP'/dU */
-    dcdy[55] = w_[41];  /* dP'/dS_c */
-    dcdy[57] = p[8];  /* dV'/dx' */
-    dcdy[60] = w_[19]*w_[42];  /* dT_c'/dx */
-    dcdy[61] = w_[16]*w_[43];  /* dT_c'/dx' */
-    dcdy[62] = w_[16]*w_[28];  /* dT_c'/dU */
-    dcdy[63] = w_[19]*w_[51] + w_[48];  /* dT_c'/dS_c */
-    dcdy[64] = w_[42];  /* dS_c'/dx */
-    dcdy[65] = w_[43]*w_[46];  /* dS_c'/dx' */
-    dcdy[66] = w_[28]*w_[46];  /* dS_c'/dU */
-    dcdy[67] = w_[51];  /* dS_c'/dS_c */
-    dcdy[68] = w_[18]*w_[42];  /* dU_c'/dx */
-    dcdy[69] = w_[43];  /* dU_c'/dx' */
-    dcdy[70] = w_[28];  /* dU_c'/dU */
-    dcdy[71] = w_[18]*w_[51] + w_[52];  /* dU_c'/dS_c */
-    dcdp[20] = -w_[55];  /* dT/dN0 */
-    dcdp[21] = -w_[58];  /* dT/dR */
-    dcdp[22] = -w_[26];  /* dT/dalpha */
-    dcdp[35] = p[6]*w_[63] - w_[8];  /* dS/dN0 */
-    dcdp[36] = p[5]*w_[63] - w_[64];  /* dS/dR */
-    dcdp[37] = p[11]*w_[11]*w_[6]*w_[60]*(w_[62]*(log(w_[21]) - 1) - w_[62]*log(p[10]))/w_[61];  /* dS/dalpha */
-    dcdp[38] = w_[11]*w_[5];  /* dS/dA */
-    dcdp[40] = -w_[9]/p[10];  /* dS/dT0 */
-    dcdp[41] = -w_[5]*w_[59];  /* dS/dV0 */
-    dcdp[42] = 1;  /* dS/dS0 */
-    dcdp[67] = -w_[24]*w_[65];  /* dP/dalpha */
-    dcdp[68] = -w_[35]*w_[66];  /* dP/dA */
-    dcdp[83] = y[0];  /* dV/dA */
-    dcdp[94] = w_[68];  /* dT_c/dnu */
-    dcdp[103] = w_[17];  /* dT_c/dT_c0 */
-    dcdp[104] = -w_[19];  /* dT_c/dS_c0 */
-    dcdp[124] = p[4]*w_[68] + w_[18];  /* dU_c/dnu */
-    dcdp[133] = p[4]*w_[17];  /* dU_c/dT_c0 */
-    dcdp[134] = -w_[18];  /* dU_c/dS_c0 */
-    dcdp[152] = w_[3]*w_[69];  /* dT'/dkappa */
-    dcdp[154] = w_[28]*w_[68];  /* dT'/dnu */
-    dcdp[155] = -w_[32]*w_[54] + y[2]*p[9]*p[2]*w_[23]*w_[56]*y[0]/(p[5]*p[5]*p[5]);  /* dT'/dN0 */
-    dcdp[156] = -w_[38]*w_[57] + y[2]*p[9]*p[2]*w_[23]*w_[53]*y[0]/(p[6]*p[6]*p[6]);  /* dT'/dR */
-    dcdp[157] = -w_[25]*w_[73] + w_[3]*w_[72];  /* dT'/dalpha */
-    dcdp[159] = w_[3]*w_[74];  /* dT'/da_h */
-    dcdp[163] = w_[3]*w_[75];  /* dT'/dT_c0 */
-    dcdp[164] = -w_[30];  /* dT'/dS_c0 */
-    dcdp[167] = w_[10]*w_[69];  /* dS'/dkappa */
-    dcdp[169] = w_[10]*w_[76];  /* dS'/dnu */
-    dcdp[170] = p[6]*w_[70] + w_[0]*w_[27] + w_[8]*w_[77];  /* dS'/dN0 */
-    dcdp[171] = p[5]*w_[70] + w_[1]*w_[27] + w_[64]*w_[77];  /* dS'/dR */
-    dcdp[172] = w_[10]*w_[72] + w_[5]*w_[77];  /* dS'/dalpha */
-    dcdp[174] = w_[10]*w_[74];  /* dS'/da_h */
-    dcdp[178] = w_[10]*w_[75];  /* dS'/dT_c0 */
-    dcdp[179] = -w_[34];  /* dS'/dS_c0 */
-    dcdp[182] = w_[69];  /* dU'/dkappa */
-    dcdp[184] = w_[76];  /* dU'/dnu */
-    dcdp[185] = w_[78];  /* dU'/dN0 */
-    dcdp[186] = w_[79];  /* dU'/dR */
-    dcdp[187] = w_[72];  /* dU'/dalpha */
-    dcdp[189] = w_[74];  /* dU'/da_h */
-    dcdp[193] = w_[75];  /* dU'/dT_c0 */
-    dcdp[194] = -w_[33];  /* dU'/dS_c0 */
-    dcdp[197] = w_[15]*w_[69];  /* dP'/dkappa */
-    dcdp[199] = w_[40]*w_[68];  /* dP'/dnu */
-    dcdp[200] = w_[1]*w_[53]*w_[80];  /* dP'/dN0 */
-    dcdp[201] = w_[57]*w_[80];  /* dP'/dR */
-    dcdp[202] = w_[15]*w_[72] + w_[24]*w_[39] - w_[65]*w_[73];  /* dP'/dalpha */
-    dcdp[203] = -w_[14]*w_[32]*w_[66] + w_[20]*w_[66];  /* dP'/dA */
-    dcdp[204] = w_[15]*w_[74];  /* dP'/da_h */
-    dcdp[208] = w_[17]*w_[40];  /* dP'/dT_c0 */
-    dcdp[209] = -w_[41];  /* dP'/dS_c0 */
-    dcdp[218] = y[1];  /* dV'/dA */
-    dcdp[227] = w_[19]*w_[81];  /* dT_c'/dkappa */
-    dcdp[228] = w_[49];  /* dT_c'/dmu */
-    dcdp[229] = w_[83]*w_[19] + w_[52]*w_[67] + w_[82];  /* dT_c'/dnu */
-    dcdp[230] = -w_[16]*w_[78];  /* dT_c'/dN0 */
-    dcdp[231] = -w_[16]*w_[79];  /* dT_c'/dR */
-    dcdp[232] = -w_[16]*w_[71];  /* dT_c'/dalpha */
-    dcdp[234] = w_[84]*w_[19];  /* dT_c'/da_h */
-    dcdp[238] = w_[85]*w_[19] + w_[86]*w_[16];  /* dT_c'/dT_c0 */
-    dcdp[239] = w_[19]*w_[50] + w_[82];  /* dT_c'/dS_c0 */
-    dcdp[242] = w_[81];  /* dS_c'/dkappa */
-    dcdp[243] = w_[45];  /* dS_c'/dmu */
-    dcdp[244] = w_[83];  /* dS_c'/dnu */
-    dcdp[245] = -w_[46]*w_[78];  /* dS_c'/dN0 */
-    dcdp[246] = -w_[46]*w_[79];  /* dS_c'/dR */
-    dcdp[247] = -w_[46]*w_[71];  /* dS_c'/dalpha */
-    dcdp[249] = w_[84];  /* dS_c'/da_h */
-    dcdp[253] = w_[85];  /* dS_c'/dT_c0 */
-    dcdp[254] = w_[50];  /* dS_c'/dS_c0 */
-    dcdp[257] = w_[18]*w_[81];  /* dU_c'/dkappa */
-    dcdp[258] = w_[44];  /* dU_c'/dmu */
-    dcdp[259] = w_[83]*w_[18] + w_[47]*w_[68];  /* dU_c'/dnu */
-    dcdp[260] = -w_[78];  /* dU_c'/dN0 */
-    dcdp[261] = -w_[79];  /* dU_c'/dR */
-    dcdp[262] = -w_[71];  /* dU_c'/dalpha */
-    dcdp[264] = w_[84]*w_[18];  /* dU_c'/da_h */
-    dcdp[268] = w_[85]*w_[18] + w_[86];  /* dU_c'/dT_c0 */
-    dcdp[269] = w_[18]*w_[50] - w_[52];  /* dU_c'/dS_c0 */
-}
-
 /* coordinates and parameters inside their declared domains */
 static inline int piston_dissipative_physical_domain(double t, const double *y, const double *p)
 {
@@ -580,12 +328,39 @@ int piston_dissipative_physical_jac_p(double t, const double *y, const double *p
     return piston_dissipative_physical_OK;
 }
 
+/* (row * NY + column of dody, entry of oz, place in dz) of each product with dz/dy */
+static const int piston_dissipative_physical_OUTJ_DY_[24] = { 20, 0, 1, 21, 0, 5, 22, 0, 8, 23, 0, 10, 20, 1, 2, 21,
+ 1, 6, 22, 1, 9, 23, 1, 11 };
+/* (row * NP + column of dodp, entry of oz, place in dzp) of each product with dz/dp */
+static const int piston_dissipative_physical_OUTJ_DP_[51] = { 77, 0, 2, 79, 0, 6, 80, 0, 8, 81, 0, 10, 82, 0, 13, 84,
+ 0, 15, 88, 0, 17, 89, 0, 19, 77, 1, 3, 78, 1, 5, 79, 1,
+ 7, 80, 1, 9, 81, 1, 11, 82, 1, 14, 84, 1, 16, 88, 1, 18,
+ 89, 1, 20 };
 
-/* d out/dy and d out/dp: d/dy (row-major piston_dissipative_physical_NOUT x NY) and d/dp (row-major piston_dissipative_physical_NOUT x NP) */
+/* d out/dy and d out/dp: d/dy (row-major piston_dissipative_physical_NOUT x NY) and d/dp (row-major piston_dissipative_physical_NOUT x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from piston_dissipative_physical_jac_sparse and piston_dissipative_physical_jac_p_sparse */
 int piston_dissipative_physical_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
 {
+    double z[3];
+    double a[piston_dissipative_physical_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[piston_dissipative_physical_JAC_NNZ > 0 ? piston_dissipative_physical_JAC_NNZ : 1];
+    double dzp[piston_dissipative_physical_JAC_P_NNZ > 0 ? piston_dissipative_physical_JAC_P_NNZ : 1], oz[2];
     int k, status;
     status = piston_dissipative_physical_domain(t, y, p);
+    if (status != piston_dissipative_physical_OK)
+        return status;
+    status = piston_dissipative_physical_highest(t, y, p, z, a, lu, piv);
+    if (status != piston_dissipative_physical_OK)
+        return status;
+    status = piston_dissipative_physical_jac_sparse(t, y, p, dz);
+    if (status != piston_dissipative_physical_OK)
+        return status;
+    status = piston_dissipative_physical_jac_p_sparse(t, y, p, dzp);
     if (status != piston_dissipative_physical_OK)
         return status;
     for (k = 0; k < piston_dissipative_physical_NOUT * piston_dissipative_physical_NY; ++k)      /* the structural nonzeros only */
@@ -596,128 +371,91 @@ int piston_dissipative_physical_outputs_jac(double t, const double *y, const dou
     const double tmp0 = p[0]*p[1];
     const double tmp1 = p[1]*y[1];
     const double tmp2 = (1.0/(p[4]));
-    const double tmp3 = y[3]*tmp2 - p[14]*tmp2;
-    const double tmp4 = exp(tmp3);
-    const double tmp5 = p[13]*tmp4;
-    const double tmp6 = (1.0/(y[0]));
-    const double tmp7 = p[5]*p[6];
-    const double tmp8 = tmp6*tmp7;
-    const double tmp9 = (1.0/(y[2]));
-    const double tmp10 = p[6]*p[7];
-    const double tmp11 = p[5]*tmp10;
-    const double tmp12 = tmp11*tmp9;
-    const double tmp13 = p[9]*p[2];
-    const double tmp14 = y[1]/(y[0]*y[0]);
-    const double tmp15 = (1.0/(p[5]));
-    const double tmp16 = (1.0/(p[6]));
-    const double tmp17 = (1.0/(p[13]));
-    const double tmp18 = (1.0/(p[7]));
-    const double tmp19 = exp(-tmp3);
-    const double tmp20 = y[2]*tmp18;
-    const double tmp21 = tmp15*tmp16;
-    const double tmp22 = tmp20*tmp21;
-    const double tmp23 = tmp13*tmp5;
-    const double tmp24 = tmp17*tmp19;
-    const double tmp25 = tmp13*y[0];
-    const double tmp26 = tmp21*tmp25;
-    const double tmp27 = tmp18*tmp26;
-    const double tmp28 = tmp6*y[1];
-    const double tmp29 = tmp18*tmp28;
-    const double tmp30 = tmp22*tmp25;
-    const double tmp31 = p[13]*p[9]*p[2]*tmp4*y[0] - y[2]*tmp29 - tmp30;
-    const double tmp32 = (y[1]*y[1]);
-    const double tmp33 = tmp19*tmp32;
-    const double tmp34 = tmp17*tmp33;
-    const double tmp35 = p[3]*tmp34;
-    const double tmp36 = tmp24*tmp30;
-    const double tmp37 = -p[5]*p[6]*p[13]*p[9]*p[7]*p[2]*tmp2*tmp4*tmp9*y[0] + tmp2*tmp35 + tmp2*tmp36;
-    const double tmp38 = p[1]*y[0];
-    const double tmp39 = p[0]*y[0] + (1.0/2.0)*tmp32;
-    const double tmp40 = (1.0/(p[4]*p[4]));
-    const double tmp41 = y[3]*tmp40 - p[14]*tmp40;
-    const double tmp42 = -tmp41;
-    const double tmp43 = p[4]*tmp42*tmp5 + tmp5;
-    const double tmp44 = p[4]*tmp4;
-    const double tmp45 = -tmp5;
-    const double tmp46 = (1.0/(p[11]));
-    const double tmp47 = pow(p[10], p[7]);
-    if (!(tmp22 >= 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
-    const double tmp48 = pow(tmp22, p[7]);
-    const double tmp49 = p[8]*tmp46*tmp48*y[0]/tmp47;
-    if (!(tmp49 > 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    const double tmp50 = log(tmp49);
-    const double tmp51 = p[6]*tmp50 - tmp10;
-    const double tmp52 = p[5]*p[7];
-    const double tmp53 = p[5]*tmp50 - tmp52;
-    const double tmp54 = (1.0/(p[8]));
+    const double tmp3 = exp(y[3]*tmp2 - p[14]*tmp2);
+    const double tmp4 = p[13]*tmp3;
+    const double tmp5 = (1.0/(y[0]));
+    const double tmp6 = p[5]*p[6];
+    const double tmp7 = tmp5*tmp6;
+    const double tmp8 = (1.0/(y[2]));
+    const double tmp9 = p[6]*p[7];
+    const double tmp10 = p[5]*tmp9;
+    const double tmp11 = tmp10*tmp8;
+    const double tmp12 = p[1]*y[0];
+    const double tmp13 = p[0]*y[0] + (1.0/2.0)*(y[1]*y[1]);
+    const double tmp14 = (1.0/(p[4]*p[4]));
+    const double tmp15 = p[4]*tmp4*(-y[3]*tmp14 + p[14]*tmp14) + tmp4;
+    const double tmp16 = p[4]*tmp3;
+    const double tmp17 = -tmp4;
+    const double tmp18 = (1.0/(p[11]));
+    const double tmp19 = pow(p[10], p[7]);
+    const double tmp20 = y[2]/(p[5]*p[6]*p[7]);
+    if (!(tmp20 >= 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp21 = pow(tmp20, p[7]);
+    const double tmp22 = p[8]*tmp18*tmp21*y[0]/tmp19;
     if (!(tmp22 > 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of log must be > 0 */
-    const double tmp55 = p[11]*tmp47*tmp54*tmp8*(tmp49*(log(tmp22) - 1) - tmp49*log(p[10]))/tmp48;
-    const double tmp56 = tmp54*tmp7;
-    const double tmp57 = -tmp11/p[10];
-    const double tmp58 = -tmp46*tmp7;
-    const double tmp59 = p[9]*y[0];
-    const double tmp60 = tmp22*tmp59;
-    const double tmp61 = tmp15*tmp25;
-    const double tmp62 = tmp16*tmp25;
-    const double tmp63 = tmp20*tmp24;
-    const double tmp64 = tmp31*tmp9;
-    const double tmp65 = y[2]/(p[7]*p[7]);
-    const double tmp66 = tmp26*tmp65;
-    const double tmp67 = p[2]*y[0];
-    const double tmp68 = tmp22*tmp67;
-    const double tmp69 = (1.0/(p[13]*p[13]));
+    const double tmp23 = log(tmp22);
+    const double tmp24 = p[6]*tmp23 - tmp9;
+    const double tmp25 = p[5]*p[7];
+    const double tmp26 = p[5]*tmp23 - tmp25;
+    const double tmp27 = (1.0/(p[8]));
+    if (!(tmp20 > 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp28 = p[11]*tmp19*tmp27*tmp7*(tmp22*(log(tmp20) - 1) - tmp22*log(p[10]))/tmp21;
+    const double tmp29 = tmp27*tmp6;
+    const double tmp30 = -tmp10/p[10];
+    const double tmp31 = -tmp18*tmp6;
+    const double tmp32 = tmp5*y[1];
+    const double tmp33 = z[1]*tmp8;
     dody[0] = tmp0;  /* dlagrangian_energy/dx */
     dody[1] = tmp1;  /* dlagrangian_energy/dx' */
     dody[2] = 1;  /* dlagrangian_energy/dU */
-    dody[3] = tmp5;  /* dlagrangian_energy/dS_c */
+    dody[3] = tmp4;  /* dlagrangian_energy/dS_c */
     dody[4] = tmp0;  /* denergy/dx */
     dody[5] = tmp1;  /* denergy/dx' */
     dody[6] = 1;  /* denergy/dU */
-    dody[7] = tmp5;  /* denergy/dS_c */
-    dody[8] = tmp8;  /* dentropy/dx */
-    dody[10] = tmp12;  /* dentropy/dU */
+    dody[7] = tmp4;  /* denergy/dS_c */
+    dody[8] = tmp7;  /* dentropy/dx */
+    dody[10] = tmp11;  /* dentropy/dU */
     dody[11] = 1;  /* dentropy/dS_c */
-    dody[12] = tmp8;  /* dentropy_gas/dx */
-    dody[14] = tmp12;  /* dentropy_gas/dU */
+    dody[12] = tmp7;  /* dentropy_gas/dx */
+    dody[14] = tmp11;  /* dentropy_gas/dU */
     dody[19] = 1;  /* dentropy_container/dS_c */
-    dody[20] = p[5]*p[6]*p[7]*tmp9*(-tmp13*tmp22 + tmp14*tmp20 + tmp23) + y[2]*p[9]*p[2]*tmp15*tmp16*tmp17*tmp18*tmp19 - tmp13 - tmp14*tmp7;  /* dentropy_production/dx */
-    dody[21] = 2*p[3]*tmp24*y[1];  /* dentropy_production/dx' */
-    dody[22] = tmp12*(-tmp27 - tmp29) + tmp24*tmp27 - tmp11*tmp31/(y[2]*y[2]);  /* dentropy_production/dU */
-    dody[23] = -tmp37;  /* dentropy_production/dS_c */
-    dodp[0] = tmp38;  /* dlagrangian_energy/dg */
-    dodp[1] = tmp39;  /* dlagrangian_energy/dm */
-    dodp[4] = tmp43;  /* dlagrangian_energy/dnu */
-    dodp[13] = tmp44;  /* dlagrangian_energy/dT_c0 */
-    dodp[14] = tmp45;  /* dlagrangian_energy/dS_c0 */
-    dodp[15] = tmp38;  /* denergy/dg */
-    dodp[16] = tmp39;  /* denergy/dm */
-    dodp[19] = tmp43;  /* denergy/dnu */
-    dodp[28] = tmp44;  /* denergy/dT_c0 */
-    dodp[29] = tmp45;  /* denergy/dS_c0 */
-    dodp[35] = tmp51;  /* dentropy/dN0 */
-    dodp[36] = tmp53;  /* dentropy/dR */
-    dodp[37] = tmp55;  /* dentropy/dalpha */
-    dodp[38] = tmp56;  /* dentropy/dA */
-    dodp[40] = tmp57;  /* dentropy/dT0 */
-    dodp[41] = tmp58;  /* dentropy/dV0 */
+    dody[20] = -tmp6*y[1]/(y[0]*y[0]);  /* dentropy_production/dx */
+    dody[21] = tmp7;  /* dentropy_production/dx' */
+    dody[22] = -z[1]*tmp10/(y[2]*y[2]);  /* dentropy_production/dU */
+    dodp[0] = tmp12;  /* dlagrangian_energy/dg */
+    dodp[1] = tmp13;  /* dlagrangian_energy/dm */
+    dodp[4] = tmp15;  /* dlagrangian_energy/dnu */
+    dodp[13] = tmp16;  /* dlagrangian_energy/dT_c0 */
+    dodp[14] = tmp17;  /* dlagrangian_energy/dS_c0 */
+    dodp[15] = tmp12;  /* denergy/dg */
+    dodp[16] = tmp13;  /* denergy/dm */
+    dodp[19] = tmp15;  /* denergy/dnu */
+    dodp[28] = tmp16;  /* denergy/dT_c0 */
+    dodp[29] = tmp17;  /* denergy/dS_c0 */
+    dodp[35] = tmp24;  /* dentropy/dN0 */
+    dodp[36] = tmp26;  /* dentropy/dR */
+    dodp[37] = tmp28;  /* dentropy/dalpha */
+    dodp[38] = tmp29;  /* dentropy/dA */
+    dodp[40] = tmp30;  /* dentropy/dT0 */
+    dodp[41] = tmp31;  /* dentropy/dV0 */
     dodp[42] = 1;  /* dentropy/dS0 */
-    dodp[50] = tmp51;  /* dentropy_gas/dN0 */
-    dodp[51] = tmp53;  /* dentropy_gas/dR */
-    dodp[52] = tmp55;  /* dentropy_gas/dalpha */
-    dodp[53] = tmp56;  /* dentropy_gas/dA */
-    dodp[55] = tmp57;  /* dentropy_gas/dT0 */
-    dodp[56] = tmp58;  /* dentropy_gas/dV0 */
+    dodp[50] = tmp24;  /* dentropy_gas/dN0 */
+    dodp[51] = tmp26;  /* dentropy_gas/dR */
+    dodp[52] = tmp28;  /* dentropy_gas/dalpha */
+    dodp[53] = tmp29;  /* dentropy_gas/dA */
+    dodp[55] = tmp30;  /* dentropy_gas/dT0 */
+    dodp[56] = tmp31;  /* dentropy_gas/dV0 */
     dodp[57] = 1;  /* dentropy_gas/dS0 */
-    dodp[77] = tmp12*(tmp5*tmp59 - tmp60) + tmp24*tmp60 - tmp59;  /* dentropy_production/dkappa */
-    dodp[78] = tmp34;  /* dentropy_production/dmu */
-    dodp[79] = tmp12*tmp23*tmp42*y[0] + tmp35*tmp41 + tmp36*tmp41;  /* dentropy_production/dnu */
-    dodp[80] = p[6]*tmp28 + tmp10*tmp64 + tmp61 - tmp62*tmp63/(p[5]*p[5]);  /* dentropy_production/dN0 */
-    dodp[81] = p[5]*tmp28 + tmp52*tmp64 + tmp62 - tmp61*tmp63/(p[6]*p[6]);  /* dentropy_production/dR */
-    dodp[82] = tmp12*(tmp28*tmp65 + tmp66) - tmp24*tmp66 + tmp64*tmp7;  /* dentropy_production/dalpha */
-    dodp[84] = tmp12*(tmp5*tmp67 - tmp68) + tmp24*tmp68 - tmp67;  /* dentropy_production/da_h */
-    dodp[88] = p[5]*p[6]*p[9]*p[7]*p[2]*tmp4*tmp9*y[0] - p[3]*tmp33*tmp69 - tmp19*tmp30*tmp69;  /* dentropy_production/dT_c0 */
-    dodp[89] = tmp37;  /* dentropy_production/dS_c0 */
+    dodp[80] = p[6]*tmp32 + tmp33*tmp9;  /* dentropy_production/dN0 */
+    dodp[81] = p[5]*tmp32 + tmp25*tmp33;  /* dentropy_production/dR */
+    dodp[82] = tmp33*tmp6;  /* dentropy_production/dalpha */
+    oz[0] = tmp11;  /* dentropy_production/dU' */
+    oz[1] = 1;  /* dentropy_production/dS_c' */
     }
+    for (k = 0; k < 24; k += 3)
+        dody[piston_dissipative_physical_OUTJ_DY_[k]] += oz[piston_dissipative_physical_OUTJ_DY_[k + 1]] * dz[piston_dissipative_physical_OUTJ_DY_[k + 2]];
+    for (k = 0; k < 51; k += 3)
+        dodp[piston_dissipative_physical_OUTJ_DP_[k]] += oz[piston_dissipative_physical_OUTJ_DP_[k + 1]] * dzp[piston_dissipative_physical_OUTJ_DP_[k + 2]];
 #ifndef piston_dissipative_physical_UNCHECKED
     if (!piston_dissipative_physical_finite_(dody, piston_dissipative_physical_NOUT * piston_dissipative_physical_NY))
         return piston_dissipative_physical_ERR_NONFINITE;
@@ -731,12 +469,51 @@ int piston_dissipative_physical_outputs_jac(double t, const double *y, const dou
     return piston_dissipative_physical_OK;
 }
 
+/* (row * NY + column of dcdy, entry of oz, place in dz) of each product with dz/dy */
+static const int piston_dissipative_physical_COORDJ_DY_[84] = { 40, 0, 1, 41, 0, 5, 42, 0, 8, 43, 0, 10, 44, 1, 1, 45,
+ 1, 5, 46, 1, 8, 47, 1, 10, 48, 2, 1, 49, 2, 5, 50, 2,
+ 8, 51, 2, 10, 52, 3, 1, 53, 3, 5, 54, 3, 8, 55, 3, 10,
+ 60, 4, 2, 61, 4, 6, 62, 4, 9, 63, 4, 11, 64, 5, 2, 65,
+ 5, 6, 66, 5, 9, 67, 5, 11, 68, 6, 2, 69, 6, 6, 70, 6,
+ 9, 71, 6, 11 };
+/* (row * NP + column of dcdp, entry of oz, place in dzp) of each product with dz/dp */
+static const int piston_dissipative_physical_COORDJ_DP_[177] = { 152, 0, 2, 154, 0, 6, 155, 0, 8, 156, 0, 10, 157, 0, 13, 159,
+ 0, 15, 163, 0, 17, 164, 0, 19, 167, 1, 2, 169, 1, 6, 170, 1,
+ 8, 171, 1, 10, 172, 1, 13, 174, 1, 15, 178, 1, 17, 179, 1, 19,
+ 182, 2, 2, 184, 2, 6, 185, 2, 8, 186, 2, 10, 187, 2, 13, 189,
+ 2, 15, 193, 2, 17, 194, 2, 19, 197, 3, 2, 199, 3, 6, 200, 3,
+ 8, 201, 3, 10, 202, 3, 13, 204, 3, 15, 208, 3, 17, 209, 3, 19,
+ 227, 4, 3, 228, 4, 5, 229, 4, 7, 230, 4, 9, 231, 4, 11, 232,
+ 4, 14, 234, 4, 16, 238, 4, 18, 239, 4, 20, 242, 5, 3, 243, 5,
+ 5, 244, 5, 7, 245, 5, 9, 246, 5, 11, 247, 5, 14, 249, 5, 16,
+ 253, 5, 18, 254, 5, 20, 257, 6, 3, 258, 6, 5, 259, 6, 7, 260,
+ 6, 9, 261, 6, 11, 262, 6, 14, 264, 6, 16, 268, 6, 18, 269, 6,
+ 20 };
 
-/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_dissipative_physical_NQ x NY) and d/dp (row-major 2 * piston_dissipative_physical_NQ x NP) */
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_dissipative_physical_NQ x NY) and d/dp (row-major 2 * piston_dissipative_physical_NQ x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from piston_dissipative_physical_jac_sparse and piston_dissipative_physical_jac_p_sparse */
 int piston_dissipative_physical_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
 {
+    double z[3];
+    double a[piston_dissipative_physical_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[piston_dissipative_physical_JAC_NNZ > 0 ? piston_dissipative_physical_JAC_NNZ : 1];
+    double dzp[piston_dissipative_physical_JAC_P_NNZ > 0 ? piston_dissipative_physical_JAC_P_NNZ : 1], oz[7];
     int k, status;
     status = piston_dissipative_physical_domain(t, y, p);
+    if (status != piston_dissipative_physical_OK)
+        return status;
+    status = piston_dissipative_physical_highest(t, y, p, z, a, lu, piv);
+    if (status != piston_dissipative_physical_OK)
+        return status;
+    status = piston_dissipative_physical_jac_sparse(t, y, p, dz);
+    if (status != piston_dissipative_physical_OK)
+        return status;
+    status = piston_dissipative_physical_jac_p_sparse(t, y, p, dzp);
     if (status != piston_dissipative_physical_OK)
         return status;
     for (k = 0; k < 2 * piston_dissipative_physical_NQ * piston_dissipative_physical_NY; ++k)      /* the structural nonzeros only */
@@ -744,10 +521,126 @@ int piston_dissipative_physical_coordinates_jac(double t, const double *y, const
     for (k = 0; k < 2 * piston_dissipative_physical_NQ * piston_dissipative_physical_NP; ++k)
         dcdp[k] = 0.0;
     {
-    double w_[87];  /* temporaries shared by the chunks */
-    { const int s_ = piston_dissipative_physical_coordinates_jac_part0(p, y, dcdy, w_); if (s_ != piston_dissipative_physical_OK) return s_; }
-    piston_dissipative_physical_coordinates_jac_part1(p, y, dcdp, dcdy, w_);
+    const double tmp0 = (1.0/(p[5]));
+    const double tmp1 = (1.0/(p[6]));
+    const double tmp2 = (1.0/(p[7]));
+    const double tmp3 = tmp1*tmp2;
+    const double tmp4 = tmp0*tmp3;
+    const double tmp5 = (1.0/(y[0]));
+    const double tmp6 = p[5]*p[6];
+    const double tmp7 = tmp5*tmp6;
+    const double tmp8 = (1.0/(y[2]));
+    const double tmp9 = p[6]*p[7];
+    const double tmp10 = p[5]*tmp9;
+    const double tmp11 = tmp10*tmp8;
+    const double tmp12 = (1.0/(y[0]*y[0]));
+    const double tmp13 = (1.0/(p[8]));
+    const double tmp14 = tmp13*tmp2;
+    const double tmp15 = tmp12*tmp14;
+    const double tmp16 = -y[2]*tmp15;
+    const double tmp17 = tmp14*tmp5;
+    const double tmp18 = (1.0/(p[4]));
+    const double tmp19 = exp(y[3]*tmp18 - p[14]*tmp18);
+    const double tmp20 = p[13]*tmp19;
+    const double tmp21 = tmp18*tmp20;
+    const double tmp22 = tmp12*y[1];
+    const double tmp23 = (1.0/(p[4]*p[4]));
+    const double tmp24 = z[2]*tmp20*tmp23;
+    const double tmp25 = z[2]*tmp21;
+    const double tmp26 = tmp3/(p[5]*p[5]);
+    const double tmp27 = y[2]*tmp0;
+    const double tmp28 = tmp2/(p[6]*p[6]);
+    const double tmp29 = (1.0/(p[7]*p[7]));
+    const double tmp30 = tmp1*tmp29;
+    const double tmp31 = (1.0/(p[11]));
+    const double tmp32 = pow(p[10], p[7]);
+    const double tmp33 = y[2]*tmp4;
+    if (!(tmp33 >= 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp34 = pow(tmp33, p[7]);
+    const double tmp35 = p[8]*tmp31*tmp34*y[0]/tmp32;
+    if (!(tmp35 > 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp36 = log(tmp35);
+    const double tmp37 = p[5]*p[7];
+    const double tmp38 = y[2]*tmp5;
+    const double tmp39 = tmp13*tmp29;
+    const double tmp40 = tmp2/(p[8]*p[8]);
+    const double tmp41 = -y[3]*tmp23 + p[14]*tmp23;
+    const double tmp42 = tmp20*tmp41;
+    const double tmp43 = z[1]*tmp0;
+    const double tmp44 = tmp5*y[1];
+    const double tmp45 = z[1]*tmp8;
+    const double tmp46 = z[1]*tmp5;
+    const double tmp47 = y[2]*tmp22;
+    const double tmp48 = -tmp24;
+    const double tmp49 = z[2]*tmp19;
+    if (!(tmp33 > 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dcdy[0] = 1;  /* dx/dx */
+    dcdy[6] = tmp4;  /* dT/dU */
+    dcdy[8] = tmp7;  /* dS/dx */
+    dcdy[10] = tmp11;  /* dS/dU */
+    dcdy[14] = 1;  /* dU/dU */
+    dcdy[16] = tmp16;  /* dP/dx */
+    dcdy[18] = tmp17;  /* dP/dU */
+    dcdy[20] = p[8];  /* dV/dx */
+    dcdy[27] = tmp21;  /* dT_c/dS_c */
+    dcdy[31] = 1;  /* dS_c/dS_c */
+    dcdy[35] = tmp20;  /* dU_c/dS_c */
+    dcdy[37] = 1;  /* dx'/dx' */
+    dcdy[44] = -tmp22*tmp6;  /* dS'/dx */
+    dcdy[45] = tmp7;  /* dS'/dx' */
+    dcdy[46] = -z[1]*tmp10/(y[2]*y[2]);  /* dS'/dU */
+    dcdy[52] = 2*y[2]*tmp14*y[1]/(y[0]*y[0]*y[0]) - z[1]*tmp15;  /* dP'/dx */
+    dcdy[53] = tmp16;  /* dP'/dx' */
+    dcdy[54] = -tmp15*y[1];  /* dP'/dU */
+    dcdy[57] = p[8];  /* dV'/dx' */
+    dcdy[63] = tmp24;  /* dT_c'/dS_c */
+    dcdy[71] = tmp25;  /* dU_c'/dS_c */
+    dcdp[20] = -y[2]*tmp26;  /* dT/dN0 */
+    dcdp[21] = -tmp27*tmp28;  /* dT/dR */
+    dcdp[22] = -tmp27*tmp30;  /* dT/dalpha */
+    dcdp[35] = p[6]*tmp36 - tmp9;  /* dS/dN0 */
+    dcdp[36] = p[5]*tmp36 - tmp37;  /* dS/dR */
+    dcdp[37] = p[11]*tmp13*tmp32*tmp7*(tmp35*(log(tmp33) - 1) - tmp35*log(p[10]))/tmp34;  /* dS/dalpha */
+    dcdp[38] = tmp13*tmp6;  /* dS/dA */
+    dcdp[40] = -tmp10/p[10];  /* dS/dT0 */
+    dcdp[41] = -tmp31*tmp6;  /* dS/dV0 */
+    dcdp[42] = 1;  /* dS/dS0 */
+    dcdp[67] = -tmp38*tmp39;  /* dP/dalpha */
+    dcdp[68] = -tmp38*tmp40;  /* dP/dA */
+    dcdp[83] = y[0];  /* dV/dA */
+    dcdp[94] = tmp42;  /* dT_c/dnu */
+    dcdp[103] = tmp19;  /* dT_c/dT_c0 */
+    dcdp[104] = -tmp21;  /* dT_c/dS_c0 */
+    dcdp[124] = p[4]*tmp42 + tmp20;  /* dU_c/dnu */
+    dcdp[133] = p[4]*tmp19;  /* dU_c/dT_c0 */
+    dcdp[134] = -tmp20;  /* dU_c/dS_c0 */
+    dcdp[155] = -z[1]*tmp26;  /* dT'/dN0 */
+    dcdp[156] = -tmp28*tmp43;  /* dT'/dR */
+    dcdp[157] = -tmp30*tmp43;  /* dT'/dalpha */
+    dcdp[170] = p[6]*tmp44 + tmp45*tmp9;  /* dS'/dN0 */
+    dcdp[171] = p[5]*tmp44 + tmp37*tmp45;  /* dS'/dR */
+    dcdp[172] = tmp45*tmp6;  /* dS'/dalpha */
+    dcdp[202] = -tmp39*tmp46 + tmp39*tmp47;  /* dP'/dalpha */
+    dcdp[203] = -tmp40*tmp46 + tmp40*tmp47;  /* dP'/dA */
+    dcdp[218] = y[1];  /* dV'/dA */
+    dcdp[229] = tmp25*tmp41 + tmp48;  /* dT_c'/dnu */
+    dcdp[238] = tmp18*tmp49;  /* dT_c'/dT_c0 */
+    dcdp[239] = tmp48;  /* dT_c'/dS_c0 */
+    dcdp[259] = z[2]*tmp42;  /* dU_c'/dnu */
+    dcdp[268] = tmp49;  /* dU_c'/dT_c0 */
+    dcdp[269] = -tmp25;  /* dU_c'/dS_c0 */
+    oz[0] = tmp4;  /* dT'/dU' */
+    oz[1] = tmp11;  /* dS'/dU' */
+    oz[2] = 1;  /* dU'/dU' */
+    oz[3] = tmp17;  /* dP'/dU' */
+    oz[4] = tmp21;  /* dT_c'/dS_c' */
+    oz[5] = 1;  /* dS_c'/dS_c' */
+    oz[6] = tmp20;  /* dU_c'/dS_c' */
     }
+    for (k = 0; k < 84; k += 3)
+        dcdy[piston_dissipative_physical_COORDJ_DY_[k]] += oz[piston_dissipative_physical_COORDJ_DY_[k + 1]] * dz[piston_dissipative_physical_COORDJ_DY_[k + 2]];
+    for (k = 0; k < 177; k += 3)
+        dcdp[piston_dissipative_physical_COORDJ_DP_[k]] += oz[piston_dissipative_physical_COORDJ_DP_[k + 1]] * dzp[piston_dissipative_physical_COORDJ_DP_[k + 2]];
 #ifndef piston_dissipative_physical_UNCHECKED
     if (!piston_dissipative_physical_finite_(dcdy, 2 * piston_dissipative_physical_NQ * piston_dissipative_physical_NY))
         return piston_dissipative_physical_ERR_NONFINITE;

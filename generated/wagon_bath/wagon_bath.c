@@ -208,12 +208,35 @@ int wagon_bath_jac_p(double t, const double *y, const double *p, double *dfdp)
     return wagon_bath_OK;
 }
 
+/* (row * NY + column of dody, entry of oz, place in dz) of each product with dz/dy */
+static const int wagon_bath_OUTJ_DY_[6] = { 13, 0, 2, 14, 0, 3 };
+/* (row * NP + column of dodp, entry of oz, place in dzp) of each product with dz/dp */
+static const int wagon_bath_OUTJ_DP_[12] = { 29, 0, 2, 30, 0, 3, 33, 0, 4, 34, 0, 5 };
 
-/* d out/dy and d out/dp: d/dy (row-major wagon_bath_NOUT x NY) and d/dp (row-major wagon_bath_NOUT x NP) */
+/* d out/dy and d out/dp: d/dy (row-major wagon_bath_NOUT x NY) and d/dp (row-major wagon_bath_NOUT x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from wagon_bath_jac_sparse and wagon_bath_jac_p_sparse */
 int wagon_bath_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
 {
+    double z[2];
+    double a[wagon_bath_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[wagon_bath_JAC_NNZ > 0 ? wagon_bath_JAC_NNZ : 1];
+    double dzp[wagon_bath_JAC_P_NNZ > 0 ? wagon_bath_JAC_P_NNZ : 1], oz[1];
     int k, status;
     status = wagon_bath_domain(t, y, p);
+    if (status != wagon_bath_OK)
+        return status;
+    status = wagon_bath_highest(t, y, p, z, a, lu, piv);
+    if (status != wagon_bath_OK)
+        return status;
+    status = wagon_bath_jac_sparse(t, y, p, dz);
+    if (status != wagon_bath_OK)
+        return status;
+    status = wagon_bath_jac_p_sparse(t, y, p, dzp);
     if (status != wagon_bath_OK)
         return status;
     for (k = 0; k < wagon_bath_NOUT * wagon_bath_NY; ++k)      /* the structural nonzeros only */
@@ -226,35 +249,38 @@ int wagon_bath_outputs_jac(double t, const double *y, const double *p, double *d
     const double tmp2 = p[2]*tmp1;
     const double tmp3 = (1.0/(p[2]));
     const double tmp4 = p[5]*tmp3;
-    const double tmp5 = p[2]/(y[2]*y[2]);
-    const double tmp6 = y[2]*tmp3;
-    const double tmp7 = p[6] - tmp6;
-    const double tmp8 = p[5]*tmp7;
-    const double tmp9 = (y[1]*y[1]);
-    const double tmp10 = p[6]*p[5] - y[2]*tmp4 + p[1]*tmp9;
-    const double tmp11 = (1.0/2.0)*tmp9;
-    const double tmp12 = (1.0/(p[3]));
-    const double tmp13 = tmp12*tmp6;
-    if (!(tmp13 > 0)) return wagon_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp5 = p[5]*tmp1;
+    const double tmp6 = p[2]/(y[2]*y[2]);
+    const double tmp7 = y[2]*tmp3;
+    const double tmp8 = p[6] - tmp7;
+    const double tmp9 = (1.0/2.0)*(y[1]*y[1]);
+    const double tmp10 = (1.0/(p[3]));
+    const double tmp11 = tmp10*tmp7;
+    if (!(tmp11 > 0)) return wagon_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
     dody[1] = tmp0;  /* dlagrangian_energy/dx' */
     dody[2] = 1;  /* dlagrangian_energy/dU */
     dody[4] = tmp0;  /* denergy/dx' */
     dody[5] = 1;  /* denergy/dU */
     dody[8] = tmp2;  /* dentropy/dU */
     dody[11] = -tmp4;  /* dheat_rate/dU */
-    dody[13] = 2*p[1]*tmp2*y[1];  /* dentropy_production/dx' */
-    dody[14] = -tmp10*tmp5 + tmp5*tmp8;  /* dentropy_production/dU */
-    dodp[0] = tmp11;  /* dlagrangian_energy/dm */
-    dodp[7] = tmp11;  /* denergy/dm */
-    dodp[16] = log(tmp13) - 1;  /* dentropy/dnu */
-    dodp[17] = -p[2]*tmp12;  /* dentropy/dT0 */
+    dody[14] = -z[1]*tmp6 + p[5]*tmp6*tmp8 + tmp5;  /* dentropy_production/dU */
+    dodp[0] = tmp9;  /* dlagrangian_energy/dm */
+    dodp[7] = tmp9;  /* denergy/dm */
+    dodp[16] = log(tmp11) - 1;  /* dentropy/dnu */
+    dodp[17] = -p[2]*tmp10;  /* dentropy/dT0 */
     dodp[18] = 1;  /* dentropy/dS0 */
     dodp[23] = y[2]*p[5]/(p[2]*p[2]);  /* dheat_rate/dnu */
-    dodp[26] = tmp7;  /* dheat_rate/dkappa */
+    dodp[26] = tmp8;  /* dheat_rate/dkappa */
     dodp[27] = p[5];  /* dheat_rate/dT_b */
-    dodp[29] = tmp2*tmp9;  /* dentropy_production/dmu */
-    dodp[30] = tmp1*tmp10 - tmp1*tmp8;  /* dentropy_production/dnu */
+    dodp[30] = z[1]*tmp1 - tmp4 - tmp5*tmp8;  /* dentropy_production/dnu */
+    dodp[33] = -tmp2*tmp8;  /* dentropy_production/dkappa */
+    dodp[34] = -p[5]*tmp2;  /* dentropy_production/dT_b */
+    oz[0] = tmp2;  /* dentropy_production/dU' */
     }
+    for (k = 0; k < 6; k += 3)
+        dody[wagon_bath_OUTJ_DY_[k]] += oz[wagon_bath_OUTJ_DY_[k + 1]] * dz[wagon_bath_OUTJ_DY_[k + 2]];
+    for (k = 0; k < 12; k += 3)
+        dodp[wagon_bath_OUTJ_DP_[k]] += oz[wagon_bath_OUTJ_DP_[k + 1]] * dzp[wagon_bath_OUTJ_DP_[k + 2]];
 #ifndef wagon_bath_UNCHECKED
     if (!wagon_bath_finite_(dody, wagon_bath_NOUT * wagon_bath_NY))
         return wagon_bath_ERR_NONFINITE;
@@ -268,12 +294,38 @@ int wagon_bath_outputs_jac(double t, const double *y, const double *p, double *d
     return wagon_bath_OK;
 }
 
+/* (row * NY + column of dcdy, entry of oz, place in dz) of each product with dz/dy */
+static const int wagon_bath_COORDJ_DY_[18] = { 16, 0, 2, 17, 0, 3, 19, 1, 2, 20, 1, 3, 22, 2, 2, 23,
+ 2, 3 };
+/* (row * NP + column of dcdp, entry of oz, place in dzp) of each product with dz/dp */
+static const int wagon_bath_COORDJ_DP_[36] = { 36, 0, 2, 37, 0, 3, 40, 0, 4, 41, 0, 5, 43, 1, 2, 44,
+ 1, 3, 47, 1, 4, 48, 1, 5, 50, 2, 2, 51, 2, 3, 54, 2,
+ 4, 55, 2, 5 };
 
-/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * wagon_bath_NQ x NY) and d/dp (row-major 2 * wagon_bath_NQ x NP) */
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * wagon_bath_NQ x NY) and d/dp (row-major 2 * wagon_bath_NQ x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from wagon_bath_jac_sparse and wagon_bath_jac_p_sparse */
 int wagon_bath_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
 {
+    double z[2];
+    double a[wagon_bath_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[wagon_bath_JAC_NNZ > 0 ? wagon_bath_JAC_NNZ : 1];
+    double dzp[wagon_bath_JAC_P_NNZ > 0 ? wagon_bath_JAC_P_NNZ : 1], oz[3];
     int k, status;
     status = wagon_bath_domain(t, y, p);
+    if (status != wagon_bath_OK)
+        return status;
+    status = wagon_bath_highest(t, y, p, z, a, lu, piv);
+    if (status != wagon_bath_OK)
+        return status;
+    status = wagon_bath_jac_sparse(t, y, p, dz);
+    if (status != wagon_bath_OK)
+        return status;
+    status = wagon_bath_jac_p_sparse(t, y, p, dzp);
     if (status != wagon_bath_OK)
         return status;
     for (k = 0; k < 2 * wagon_bath_NQ * wagon_bath_NY; ++k)      /* the structural nonzeros only */
@@ -284,45 +336,30 @@ int wagon_bath_coordinates_jac(double t, const double *y, const double *p, doubl
     const double tmp0 = (1.0/(p[2]));
     const double tmp1 = (1.0/(y[2]));
     const double tmp2 = p[2]*tmp1;
-    const double tmp3 = 2*p[1]*y[1];
-    const double tmp4 = (1.0/(p[2]*p[2]));
-    const double tmp5 = p[5]*tmp4;
-    const double tmp6 = (y[1]*y[1]);
-    const double tmp7 = p[5]*tmp0;
-    const double tmp8 = p[6]*p[5] - y[2]*tmp7 + p[1]*tmp6;
-    const double tmp9 = (1.0/(p[3]));
-    const double tmp10 = y[2]*tmp0;
-    const double tmp11 = p[6] - tmp10;
-    const double tmp12 = tmp10*tmp9;
-    if (!(tmp12 > 0)) return wagon_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp3 = (1.0/(p[2]*p[2]));
+    const double tmp4 = (1.0/(p[3]));
+    const double tmp5 = y[2]*tmp0*tmp4;
+    if (!(tmp5 > 0)) return wagon_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
     dcdy[0] = 1;  /* dx/dx */
     dcdy[5] = tmp0;  /* dT/dU */
     dcdy[8] = tmp2;  /* dS/dU */
     dcdy[11] = 1;  /* dU/dU */
     dcdy[13] = 1;  /* dx'/dx' */
-    dcdy[16] = tmp0*tmp3;  /* dT'/dx' */
-    dcdy[17] = -tmp5;  /* dT'/dU */
-    dcdy[19] = tmp2*tmp3;  /* dS'/dx' */
-    dcdy[20] = -p[5]*tmp1 - p[2]*tmp8/(y[2]*y[2]);  /* dS'/dU */
-    dcdy[22] = tmp3;  /* dU'/dx' */
-    dcdy[23] = -tmp7;  /* dU'/dU */
-    dcdp[9] = -y[2]*tmp4;  /* dT/dnu */
-    dcdp[16] = log(tmp12) - 1;  /* dS/dnu */
-    dcdp[17] = -p[2]*tmp9;  /* dS/dT0 */
+    dcdy[20] = -z[1]*p[2]/(y[2]*y[2]);  /* dS'/dU */
+    dcdp[9] = -y[2]*tmp3;  /* dT/dnu */
+    dcdp[16] = log(tmp5) - 1;  /* dS/dnu */
+    dcdp[17] = -p[2]*tmp4;  /* dS/dT0 */
     dcdp[18] = 1;  /* dS/dS0 */
-    dcdp[36] = tmp0*tmp6;  /* dT'/dmu */
-    dcdp[37] = y[2]*p[5]/(p[2]*p[2]*p[2]) - tmp4*tmp8;  /* dT'/dnu */
-    dcdp[40] = tmp0*tmp11;  /* dT'/dkappa */
-    dcdp[41] = tmp7;  /* dT'/dT_b */
-    dcdp[43] = tmp2*tmp6;  /* dS'/dmu */
-    dcdp[44] = tmp1*tmp8 + tmp7;  /* dS'/dnu */
-    dcdp[47] = tmp11*tmp2;  /* dS'/dkappa */
-    dcdp[48] = p[5]*tmp2;  /* dS'/dT_b */
-    dcdp[50] = tmp6;  /* dU'/dmu */
-    dcdp[51] = y[2]*tmp5;  /* dU'/dnu */
-    dcdp[54] = tmp11;  /* dU'/dkappa */
-    dcdp[55] = p[5];  /* dU'/dT_b */
+    dcdp[37] = -z[1]*tmp3;  /* dT'/dnu */
+    dcdp[44] = z[1]*tmp1;  /* dS'/dnu */
+    oz[0] = tmp0;  /* dT'/dU' */
+    oz[1] = tmp2;  /* dS'/dU' */
+    oz[2] = 1;  /* dU'/dU' */
     }
+    for (k = 0; k < 18; k += 3)
+        dcdy[wagon_bath_COORDJ_DY_[k]] += oz[wagon_bath_COORDJ_DY_[k + 1]] * dz[wagon_bath_COORDJ_DY_[k + 2]];
+    for (k = 0; k < 36; k += 3)
+        dcdp[wagon_bath_COORDJ_DP_[k]] += oz[wagon_bath_COORDJ_DP_[k + 1]] * dzp[wagon_bath_COORDJ_DP_[k + 2]];
 #ifndef wagon_bath_UNCHECKED
     if (!wagon_bath_finite_(dcdy, 2 * wagon_bath_NQ * wagon_bath_NY))
         return wagon_bath_ERR_NONFINITE;

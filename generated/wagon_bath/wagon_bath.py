@@ -169,43 +169,61 @@ def _jac_p(t, y, p, status):
     return out
 
 
+# every z_j closed: row of df/dy (and df/dp) of each z_j, whose derivatives they are
+_Z_ROWS = numpy.array([1, 2], dtype=numpy.int64)
+
+
+def _dz_dy(t, y, p, status):
+    """dz/dy (NZ, NY, N): the z_j rows of df/dy."""
+    return _jac(t, y, p, status)[_Z_ROWS]
+
+
+def _dz_dp(t, y, p, status):
+    """dz/dp (NZ, NP, N): the z_j rows of df/dp."""
+    return _jac_p(t, y, p, status)[_Z_ROWS]
+
+
 def _outputs_jac(t, y, p, status):
     """d out/dy and d out/dp: (rows, NY + NP, N), d/dy then d/dp."""
     n = status.shape[0]
+    z, A = _highest(t, y, p, status)
     out = numpy.zeros((NOUT, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
     tmp0 = p[0]*y[1]
     tmp1 = y[2]**(-1.0)
     tmp2 = p[2]*tmp1
     tmp3 = p[2]**(-1.0)
     tmp4 = p[5]*tmp3
-    tmp5 = p[2]/y[2]**2
-    tmp6 = y[2]*tmp3
-    tmp7 = p[6] - tmp6
-    tmp8 = p[5]*tmp7
-    tmp9 = y[1]**2
-    tmp10 = p[6]*p[5] - y[2]*tmp4 + p[1]*tmp9
-    tmp11 = ((1/2))*tmp9
-    tmp12 = p[3]**(-1.0)
-    tmp13 = tmp12*tmp6
-    _flag(status, numpy.greater(tmp13, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp5 = p[5]*tmp1
+    tmp6 = p[2]/y[2]**2
+    tmp7 = y[2]*tmp3
+    tmp8 = p[6] - tmp7
+    tmp9 = ((1/2))*y[1]**2
+    tmp10 = p[3]**(-1.0)
+    tmp11 = tmp10*tmp7
+    _flag(status, numpy.greater(tmp11, 0), ERR_ARGUMENT)  # argument of log must be > 0
     out[0, 1] = tmp0  # dlagrangian_energy/dx'
     out[0, 2] = 1  # dlagrangian_energy/dU
     out[1, 1] = tmp0  # denergy/dx'
     out[1, 2] = 1  # denergy/dU
     out[2, 2] = tmp2  # dentropy/dU
     out[3, 2] = -tmp4  # dheat_rate/dU
-    out[4, 1] = 2*p[1]*tmp2*y[1]  # dentropy_production/dx'
-    out[4, 2] = -tmp10*tmp5 + tmp5*tmp8  # dentropy_production/dU
-    out[0, 3] = tmp11  # dlagrangian_energy/dm
-    out[1, 3] = tmp11  # denergy/dm
-    out[2, 5] = numpy.log(tmp13) - 1  # dentropy/dnu
-    out[2, 6] = -p[2]*tmp12  # dentropy/dT0
+    out[4, 2] = -z[1]*tmp6 + p[5]*tmp6*tmp8 + tmp5  # dentropy_production/dU
+    out[0, 3] = tmp9  # dlagrangian_energy/dm
+    out[1, 3] = tmp9  # denergy/dm
+    out[2, 5] = numpy.log(tmp11) - 1  # dentropy/dnu
+    out[2, 6] = -p[2]*tmp10  # dentropy/dT0
     out[2, 7] = 1  # dentropy/dS0
     out[3, 5] = y[2]*p[5]/p[2]**2  # dheat_rate/dnu
-    out[3, 8] = tmp7  # dheat_rate/dkappa
+    out[3, 8] = tmp8  # dheat_rate/dkappa
     out[3, 9] = p[5]  # dheat_rate/dT_b
-    out[4, 4] = tmp2*tmp9  # dentropy_production/dmu
-    out[4, 5] = tmp1*tmp10 - tmp1*tmp8  # dentropy_production/dnu
+    out[4, 5] = z[1]*tmp1 - tmp4 - tmp5*tmp8  # dentropy_production/dnu
+    out[4, 8] = -tmp2*tmp8  # dentropy_production/dkappa
+    out[4, 9] = -p[5]*tmp2  # dentropy_production/dT_b
+    out[4, 11] = tmp2  # dentropy_production/dU'
+    # the terms through z: (de/dz) dz/dy and (de/dz) dz/dp
+    Oz = out[:, NY + NP:]
+    out[:, :NY] += numpy.einsum("rjn,jcn->rcn", Oz, _dz_dy(t, y, p, status))
+    out[:, NY:NY + NP] += numpy.einsum("rjn,jkn->rkn", Oz, _dz_dp(t, y, p, status))
     return out[:, :NY + NP]
 
 
@@ -213,48 +231,34 @@ def _outputs_jac(t, y, p, status):
 def _coordinates_jac(t, y, p, status):
     """d(q, qd)/dy and d(q, qd)/dp: (rows, NY + NP, N), d/dy then d/dp."""
     n = status.shape[0]
+    z, A = _highest(t, y, p, status)
     out = numpy.zeros((2 * NQ, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
     tmp0 = p[2]**(-1.0)
     tmp1 = y[2]**(-1.0)
     tmp2 = p[2]*tmp1
-    tmp3 = 2*p[1]*y[1]
-    tmp4 = p[2]**(-2.0)
-    tmp5 = p[5]*tmp4
-    tmp6 = y[1]**2
-    tmp7 = p[5]*tmp0
-    tmp8 = p[6]*p[5] - y[2]*tmp7 + p[1]*tmp6
-    tmp9 = p[3]**(-1.0)
-    tmp10 = y[2]*tmp0
-    tmp11 = p[6] - tmp10
-    tmp12 = tmp10*tmp9
-    _flag(status, numpy.greater(tmp12, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp3 = p[2]**(-2.0)
+    tmp4 = p[3]**(-1.0)
+    tmp5 = y[2]*tmp0*tmp4
+    _flag(status, numpy.greater(tmp5, 0), ERR_ARGUMENT)  # argument of log must be > 0
     out[0, 0] = 1  # dx/dx
     out[1, 2] = tmp0  # dT/dU
     out[2, 2] = tmp2  # dS/dU
     out[3, 2] = 1  # dU/dU
     out[4, 1] = 1  # dx'/dx'
-    out[5, 1] = tmp0*tmp3  # dT'/dx'
-    out[5, 2] = -tmp5  # dT'/dU
-    out[6, 1] = tmp2*tmp3  # dS'/dx'
-    out[6, 2] = -p[5]*tmp1 - p[2]*tmp8/y[2]**2  # dS'/dU
-    out[7, 1] = tmp3  # dU'/dx'
-    out[7, 2] = -tmp7  # dU'/dU
-    out[1, 5] = -y[2]*tmp4  # dT/dnu
-    out[2, 5] = numpy.log(tmp12) - 1  # dS/dnu
-    out[2, 6] = -p[2]*tmp9  # dS/dT0
+    out[6, 2] = -z[1]*p[2]/y[2]**2  # dS'/dU
+    out[1, 5] = -y[2]*tmp3  # dT/dnu
+    out[2, 5] = numpy.log(tmp5) - 1  # dS/dnu
+    out[2, 6] = -p[2]*tmp4  # dS/dT0
     out[2, 7] = 1  # dS/dS0
-    out[5, 4] = tmp0*tmp6  # dT'/dmu
-    out[5, 5] = y[2]*p[5]/p[2]**3 - tmp4*tmp8  # dT'/dnu
-    out[5, 8] = tmp0*tmp11  # dT'/dkappa
-    out[5, 9] = tmp7  # dT'/dT_b
-    out[6, 4] = tmp2*tmp6  # dS'/dmu
-    out[6, 5] = tmp1*tmp8 + tmp7  # dS'/dnu
-    out[6, 8] = tmp11*tmp2  # dS'/dkappa
-    out[6, 9] = p[5]*tmp2  # dS'/dT_b
-    out[7, 4] = tmp6  # dU'/dmu
-    out[7, 5] = y[2]*tmp5  # dU'/dnu
-    out[7, 8] = tmp11  # dU'/dkappa
-    out[7, 9] = p[5]  # dU'/dT_b
+    out[5, 5] = -z[1]*tmp3  # dT'/dnu
+    out[6, 5] = z[1]*tmp1  # dS'/dnu
+    out[5, 11] = tmp0  # dT'/dU'
+    out[6, 11] = tmp2  # dS'/dU'
+    out[7, 11] = 1  # dU'/dU'
+    # the terms through z: (de/dz) dz/dy and (de/dz) dz/dp
+    Oz = out[:, NY + NP:]
+    out[:, :NY] += numpy.einsum("rjn,jcn->rcn", Oz, _dz_dy(t, y, p, status))
+    out[:, NY:NY + NP] += numpy.einsum("rjn,jkn->rkn", Oz, _dz_dp(t, y, p, status))
     return out[:, :NY + NP]
 
 

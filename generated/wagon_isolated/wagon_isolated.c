@@ -247,12 +247,35 @@ int wagon_isolated_outputs_jac(double t, const double *y, const double *p, doubl
     return wagon_isolated_OK;
 }
 
+/* (row * NY + column of dcdy, entry of oz, place in dz) of each product with dz/dy */
+static const int wagon_isolated_COORDJ_DY_[9] = { 16, 0, 2, 19, 1, 2, 22, 2, 2 };
+/* (row * NP + column of dcdp, entry of oz, place in dzp) of each product with dz/dp */
+static const int wagon_isolated_COORDJ_DP_[9] = { 26, 0, 2, 31, 1, 2, 36, 2, 2 };
 
-/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * wagon_isolated_NQ x NY) and d/dp (row-major 2 * wagon_isolated_NQ x NP) */
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * wagon_isolated_NQ x NY) and d/dp (row-major 2 * wagon_isolated_NQ x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from wagon_isolated_jac_sparse and wagon_isolated_jac_p_sparse */
 int wagon_isolated_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
 {
+    double z[2];
+    double a[wagon_isolated_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[wagon_isolated_JAC_NNZ > 0 ? wagon_isolated_JAC_NNZ : 1];
+    double dzp[wagon_isolated_JAC_P_NNZ > 0 ? wagon_isolated_JAC_P_NNZ : 1], oz[3];
     int k, status;
     status = wagon_isolated_domain(t, y, p);
+    if (status != wagon_isolated_OK)
+        return status;
+    status = wagon_isolated_highest(t, y, p, z, a, lu, piv);
+    if (status != wagon_isolated_OK)
+        return status;
+    status = wagon_isolated_jac_sparse(t, y, p, dz);
+    if (status != wagon_isolated_OK)
+        return status;
+    status = wagon_isolated_jac_p_sparse(t, y, p, dzp);
     if (status != wagon_isolated_OK)
         return status;
     for (k = 0; k < 2 * wagon_isolated_NQ * wagon_isolated_NY; ++k)      /* the structural nonzeros only */
@@ -263,32 +286,30 @@ int wagon_isolated_coordinates_jac(double t, const double *y, const double *p, d
     const double tmp0 = (1.0/(p[2]));
     const double tmp1 = (1.0/(y[2]));
     const double tmp2 = p[2]*tmp1;
-    const double tmp3 = 2*p[1]*y[1];
-    const double tmp4 = (y[1]*y[1]);
-    const double tmp5 = p[1]*tmp4;
-    const double tmp6 = (1.0/(p[2]*p[2]));
-    const double tmp7 = (1.0/(p[3]));
-    const double tmp8 = y[2]*tmp0*tmp7;
-    if (!(tmp8 > 0)) return wagon_isolated_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp3 = (1.0/(p[2]*p[2]));
+    const double tmp4 = (1.0/(p[3]));
+    const double tmp5 = y[2]*tmp0*tmp4;
+    if (!(tmp5 > 0)) return wagon_isolated_ERR_ARGUMENT;  /* argument of log must be > 0 */
     dcdy[0] = 1;  /* dx/dx */
     dcdy[5] = tmp0;  /* dT/dU */
     dcdy[8] = tmp2;  /* dS/dU */
     dcdy[11] = 1;  /* dU/dU */
     dcdy[13] = 1;  /* dx'/dx' */
-    dcdy[16] = tmp0*tmp3;  /* dT'/dx' */
-    dcdy[19] = tmp2*tmp3;  /* dS'/dx' */
-    dcdy[20] = -p[2]*tmp5/(y[2]*y[2]);  /* dS'/dU */
-    dcdy[22] = tmp3;  /* dU'/dx' */
-    dcdp[7] = -y[2]*tmp6;  /* dT/dnu */
-    dcdp[12] = log(tmp8) - 1;  /* dS/dnu */
-    dcdp[13] = -p[2]*tmp7;  /* dS/dT0 */
+    dcdy[20] = -z[1]*p[2]/(y[2]*y[2]);  /* dS'/dU */
+    dcdp[7] = -y[2]*tmp3;  /* dT/dnu */
+    dcdp[12] = log(tmp5) - 1;  /* dS/dnu */
+    dcdp[13] = -p[2]*tmp4;  /* dS/dT0 */
     dcdp[14] = 1;  /* dS/dS0 */
-    dcdp[26] = tmp0*tmp4;  /* dT'/dmu */
-    dcdp[27] = -tmp5*tmp6;  /* dT'/dnu */
-    dcdp[31] = tmp2*tmp4;  /* dS'/dmu */
-    dcdp[32] = tmp1*tmp5;  /* dS'/dnu */
-    dcdp[36] = tmp4;  /* dU'/dmu */
+    dcdp[27] = -z[1]*tmp3;  /* dT'/dnu */
+    dcdp[32] = z[1]*tmp1;  /* dS'/dnu */
+    oz[0] = tmp0;  /* dT'/dU' */
+    oz[1] = tmp2;  /* dS'/dU' */
+    oz[2] = 1;  /* dU'/dU' */
     }
+    for (k = 0; k < 9; k += 3)
+        dcdy[wagon_isolated_COORDJ_DY_[k]] += oz[wagon_isolated_COORDJ_DY_[k + 1]] * dz[wagon_isolated_COORDJ_DY_[k + 2]];
+    for (k = 0; k < 9; k += 3)
+        dcdp[wagon_isolated_COORDJ_DP_[k]] += oz[wagon_isolated_COORDJ_DP_[k + 1]] * dzp[wagon_isolated_COORDJ_DP_[k + 2]];
 #ifndef wagon_isolated_UNCHECKED
     if (!wagon_isolated_finite_(dcdy, 2 * wagon_isolated_NQ * wagon_isolated_NY))
         return wagon_isolated_ERR_NONFINITE;

@@ -161,6 +161,20 @@ def _jac_p(t, y, p, status):
     return out
 
 
+# every z_j closed: row of df/dy (and df/dp) of each z_j, whose derivatives they are
+_Z_ROWS = numpy.array([1, 2], dtype=numpy.int64)
+
+
+def _dz_dy(t, y, p, status):
+    """dz/dy (NZ, NY, N): the z_j rows of df/dy."""
+    return _jac(t, y, p, status)[_Z_ROWS]
+
+
+def _dz_dp(t, y, p, status):
+    """dz/dp (NZ, NP, N): the z_j rows of df/dp."""
+    return _jac_p(t, y, p, status)[_Z_ROWS]
+
+
 def _outputs_jac(t, y, p, status):
     """d out/dy and d out/dp: (rows, NY + NP, N), d/dy then d/dp."""
     n = status.shape[0]
@@ -192,35 +206,34 @@ def _outputs_jac(t, y, p, status):
 def _coordinates_jac(t, y, p, status):
     """d(q, qd)/dy and d(q, qd)/dp: (rows, NY + NP, N), d/dy then d/dp."""
     n = status.shape[0]
+    z, A = _highest(t, y, p, status)
     out = numpy.zeros((2 * NQ, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
     tmp0 = p[2]**(-1.0)
     tmp1 = y[2]**(-1.0)
     tmp2 = p[2]*tmp1
-    tmp3 = 2*p[1]*y[1]
-    tmp4 = y[1]**2
-    tmp5 = p[1]*tmp4
-    tmp6 = p[2]**(-2.0)
-    tmp7 = p[3]**(-1.0)
-    tmp8 = y[2]*tmp0*tmp7
-    _flag(status, numpy.greater(tmp8, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp3 = p[2]**(-2.0)
+    tmp4 = p[3]**(-1.0)
+    tmp5 = y[2]*tmp0*tmp4
+    _flag(status, numpy.greater(tmp5, 0), ERR_ARGUMENT)  # argument of log must be > 0
     out[0, 0] = 1  # dx/dx
     out[1, 2] = tmp0  # dT/dU
     out[2, 2] = tmp2  # dS/dU
     out[3, 2] = 1  # dU/dU
     out[4, 1] = 1  # dx'/dx'
-    out[5, 1] = tmp0*tmp3  # dT'/dx'
-    out[6, 1] = tmp2*tmp3  # dS'/dx'
-    out[6, 2] = -p[2]*tmp5/y[2]**2  # dS'/dU
-    out[7, 1] = tmp3  # dU'/dx'
-    out[1, 5] = -y[2]*tmp6  # dT/dnu
-    out[2, 5] = numpy.log(tmp8) - 1  # dS/dnu
-    out[2, 6] = -p[2]*tmp7  # dS/dT0
+    out[6, 2] = -z[1]*p[2]/y[2]**2  # dS'/dU
+    out[1, 5] = -y[2]*tmp3  # dT/dnu
+    out[2, 5] = numpy.log(tmp5) - 1  # dS/dnu
+    out[2, 6] = -p[2]*tmp4  # dS/dT0
     out[2, 7] = 1  # dS/dS0
-    out[5, 4] = tmp0*tmp4  # dT'/dmu
-    out[5, 5] = -tmp5*tmp6  # dT'/dnu
-    out[6, 4] = tmp2*tmp4  # dS'/dmu
-    out[6, 5] = tmp1*tmp5  # dS'/dnu
-    out[7, 4] = tmp4  # dU'/dmu
+    out[5, 5] = -z[1]*tmp3  # dT'/dnu
+    out[6, 5] = z[1]*tmp1  # dS'/dnu
+    out[5, 9] = tmp0  # dT'/dU'
+    out[6, 9] = tmp2  # dS'/dU'
+    out[7, 9] = 1  # dU'/dU'
+    # the terms through z: (de/dz) dz/dy and (de/dz) dz/dp
+    Oz = out[:, NY + NP:]
+    out[:, :NY] += numpy.einsum("rjn,jcn->rcn", Oz, _dz_dy(t, y, p, status))
+    out[:, NY:NY + NP] += numpy.einsum("rjn,jkn->rkn", Oz, _dz_dp(t, y, p, status))
     return out[:, :NY + NP]
 
 

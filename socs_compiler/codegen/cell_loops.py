@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import weakref
 from collections import defaultdict
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Sequence
 
 import sympy as sp
 
@@ -33,7 +33,7 @@ from .expression_ir import Check
 MIN_RUN = 4                      # shorter runs are printed unrolled
 # one Elements (and its memo of reads and shapes) per storage and fixed arrays: the
 # emit stage looks for runs in the same expressions for C and numpy, and differentiates them
-_ELEMENTS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+_ELEMENTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def elements_for(storage: Callable[[sp.Symbol], str], fixed: Sequence[str] = ("p",)) -> Elements:
@@ -395,7 +395,7 @@ def fuse_runs(runs: Sequence[Run], min_run: int = MIN_RUN, peel_max: int = PEEL_
                     grew = True
         canonical: dict[tuple[str, int, int], Slot] = {}
 
-        def slot_of(array, base, stride, symbol):
+        def slot_of(array, base, stride, symbol, canonical=canonical):
             if (array, base, stride) not in canonical:
                 canonical[(array, base, stride)] = Slot(symbol, array, base, stride)
             return canonical[(array, base, stride)]
@@ -458,11 +458,15 @@ def _sum_runs(e: sp.Add, fmt):
     if not could_run(args):
         return [], list(range(len(args)))
 
+    memo: dict = {}
+
     def key(a):
         idx = [parse_element(fmt.accessors(s)) for s in a.free_symbols
                if not str(s).startswith("tmp")]
         idx = sorted((x[0], x[1]) for x in idx if x is not None and x[0] != "p")
-        return (sp.srepr(a.xreplace({s: sp.Symbol("_") for s in a.free_symbols})), idx)
+        # the anonymous structure (an int, memoised on subexpressions), not the srepr of
+        # a rebuilt copy: the sums of a chain's Jacobians have hundreds of terms
+        return (_anonymous(a, memo), idx)
 
     order = sorted(range(len(args)), key=lambda i: key(args[i]))
     items = [("sum", pos, args[i]) for pos, i in enumerate(order)]

@@ -36,7 +36,7 @@ from .expression_ir import (
 )
 from .generated import EmitError
 from .param_jacobian import ParamJacobian, build_param_jacobian
-from .value_jacobian import ValueJacobian, build_value_jacobian
+from .value_jacobian import ClosedDz, ValueJacobian, build_value_jacobian
 
 
 # --------------------------------------------------------------------------
@@ -484,9 +484,13 @@ def build_functions(eom: EquationsOfMotion, layout: Layout) -> Functions:
                                  numeric_rows, zrow, partials)
     assert offset == nq * (2 * ny + nz) + ninv * (ny + nz)
     working_on("the Jacobians of the outputs and coordinates")
-    pplan = None if all_closed else jac_p.plan
+    sources = (plan, jac_p.plan)
+    if all_closed:      # dz/dy, dz/dp: the z_j rows of NAME_jac_sparse, NAME_jac_p_sparse
+        row_of, npar = {j: r for r, j in zrow}, len(layout.params)
+        sources = (ClosedDz(sparsity, row_of, ny),
+                   ClosedDz({(d // npar, d % npar) for d in jac_p.closed_index}, row_of, npar))
     value_jacs = [build_value_jacobian([lab for lab, _ in b.source[0]], [e for _, e in b.source[0]],
-                                       states, z, layout.params, closed, plan, pplan, partials)
+                                       states, z, layout.params, *sources, partials)
                   for b in (outputs, coords)]
     return Functions(domain, domain_q, residual, residual_jac, tuple(rj_index),
                       socs_residual, socs_jac, tuple(sj_index), init_jac, tuple(ij_index),

@@ -199,6 +199,7 @@ def numpy_context(fns: Functions, layout: Layout, *, roll_cells: bool) -> dict:
     # NAME_outputs_jac, NAME_coordinates_jac (in "out" (rows, NY + NP, N): d/dy, then d/dp)
     ctx["py_outputs_jac"] = _value_jacobian(body, fns.outputs_jac, ny, nz, npar)
     ctx["py_coordinates_jac"] = _value_jacobian(body, fns.coordinates_jac, ny, nz, npar)
+    ctx["z_rows"] = [r for r, _ in sorted(fns.zrow, key=lambda rj: rj[1])]
     # the DAE form's bodies (none where NW = 0), printed last for the same reason
     dae = build_dae_form(fns, layout)
     ctx.update(dae_numpy_context(dae, fns, body))
