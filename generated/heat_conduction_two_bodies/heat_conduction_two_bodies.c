@@ -170,30 +170,222 @@ int heat_conduction_two_bodies_jac(double t, const double *y, const double *p, d
    dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
 /* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
    differentiated at compile time, so no solve is needed */
-int heat_conduction_two_bodies_jac_p(double t, const double *y, const double *p, double *dfdp)
+int heat_conduction_two_bodies_jac_p_sparse(double t, const double *y, const double *p, double *values)
 {
     int k, status;
     status = heat_conduction_two_bodies_domain(t, y, p);
     if (status != heat_conduction_two_bodies_OK)
         return status;
-    for (k = 0; k < heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NP; ++k)      /* the structural nonzeros only */
-        dfdp[k] = 0.0;
     const double tmp0 = y[0]*p[2]/(p[0]*p[0]);
     const double tmp1 = y[1]*p[2]/(p[1]*p[1]);
     const double tmp2 = y[1]/p[1] - y[0]/p[0];
-    dfdp[0] = tmp0;  /* df[0]/dC_1 */
-    dfdp[1] = -tmp1;  /* df[0]/dC_2 */
-    dfdp[2] = tmp2;  /* df[0]/dkappa */
-    dfdp[4] = -tmp0;  /* df[1]/dC_1 */
-    dfdp[5] = tmp1;  /* df[1]/dC_2 */
-    dfdp[6] = -tmp2;  /* df[1]/dkappa */
+    values[0] = tmp0;  /* df[0]/dC_1 */
+    values[2] = -tmp1;  /* df[0]/dC_2 */
+    values[4] = tmp2;  /* df[0]/dkappa */
+    values[1] = -tmp0;  /* df[1]/dC_1 */
+    values[3] = tmp1;  /* df[1]/dC_2 */
+    values[5] = -tmp2;  /* df[1]/dkappa */
 #ifndef heat_conduction_two_bodies_UNCHECKED
-    if (!heat_conduction_two_bodies_finite_(dfdp, heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NP))
+    if (!heat_conduction_two_bodies_finite_(values, heat_conduction_two_bodies_JAC_P_NNZ))
         return heat_conduction_two_bodies_ERR_NONFINITE;
 #endif
     (void)k;
     return heat_conduction_two_bodies_OK;
 }
+
+static const int heat_conduction_two_bodies_JAC_P_COLPTR_[heat_conduction_two_bodies_NP + 1] = heat_conduction_two_bodies_JAC_P_CSC_COLPTR;
+static const int heat_conduction_two_bodies_JAC_P_ROWIND_[heat_conduction_two_bodies_JAC_P_NNZ > 0 ? heat_conduction_two_bodies_JAC_P_NNZ : 1] = heat_conduction_two_bodies_JAC_P_CSC_ROWIND;
+
+/* the dense df/dp, scattered from heat_conduction_two_bodies_jac_p_sparse */
+int heat_conduction_two_bodies_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    double values[heat_conduction_two_bodies_JAC_P_NNZ > 0 ? heat_conduction_two_bodies_JAC_P_NNZ : 1];
+    int k, c, status;
+    status = heat_conduction_two_bodies_jac_p_sparse(t, y, p, values);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    for (k = 0; k < heat_conduction_two_bodies_NY * heat_conduction_two_bodies_NP; ++k)
+        dfdp[k] = 0.0;
+    for (c = 0; c < heat_conduction_two_bodies_NP; ++c)
+        for (k = heat_conduction_two_bodies_JAC_P_COLPTR_[c]; k < heat_conduction_two_bodies_JAC_P_COLPTR_[c + 1]; ++k)
+            dfdp[heat_conduction_two_bodies_JAC_P_ROWIND_[k] * heat_conduction_two_bodies_NP + c] = values[k];
+    return heat_conduction_two_bodies_OK;
+}
+
+/* (row * NY + column of dody, entry of oz, place in dz) of each product with dz/dy */
+static const int heat_conduction_two_bodies_OUTJ_DY_[12] = { 6, 0, 0, 7, 0, 2, 6, 1, 1, 7, 1, 3 };
+/* (row * NP + column of dodp, entry of oz, place in dzp) of each product with dz/dp */
+static const int heat_conduction_two_bodies_OUTJ_DP_[18] = { 12, 0, 0, 13, 0, 2, 14, 0, 4, 12, 1, 1, 13, 1, 3, 14,
+ 1, 5 };
+
+/* d out/dy and d out/dp: d/dy (row-major heat_conduction_two_bodies_NOUT x NY) and d/dp (row-major heat_conduction_two_bodies_NOUT x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from heat_conduction_two_bodies_jac_sparse and heat_conduction_two_bodies_jac_p_sparse */
+int heat_conduction_two_bodies_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
+{
+    double z[2];
+    double a[heat_conduction_two_bodies_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[heat_conduction_two_bodies_JAC_NNZ > 0 ? heat_conduction_two_bodies_JAC_NNZ : 1];
+    double dzp[heat_conduction_two_bodies_JAC_P_NNZ > 0 ? heat_conduction_two_bodies_JAC_P_NNZ : 1], oz[2];
+    int k, status;
+    status = heat_conduction_two_bodies_domain(t, y, p);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    status = heat_conduction_two_bodies_highest(t, y, p, z, a, lu, piv);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    status = heat_conduction_two_bodies_jac_sparse(t, y, p, dz);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    status = heat_conduction_two_bodies_jac_p_sparse(t, y, p, dzp);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    for (k = 0; k < heat_conduction_two_bodies_NOUT * heat_conduction_two_bodies_NY; ++k)      /* the structural nonzeros only */
+        dody[k] = 0.0;
+    for (k = 0; k < heat_conduction_two_bodies_NOUT * heat_conduction_two_bodies_NP; ++k)
+        dodp[k] = 0.0;
+    {
+    const double tmp0 = (1.0/(y[0]));
+    const double tmp1 = p[0]*tmp0;
+    const double tmp2 = (1.0/(y[1]));
+    const double tmp3 = p[1]*tmp2;
+    const double tmp4 = (1.0/(p[3]));
+    const double tmp5 = y[0]*tmp4/p[0];
+    if (!(tmp5 > 0)) return heat_conduction_two_bodies_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp6 = y[1]*tmp4/p[1];
+    if (!(tmp6 > 0)) return heat_conduction_two_bodies_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dody[4] = tmp1;  /* dentropy/dU_1 */
+    dody[5] = tmp3;  /* dentropy/dU_2 */
+    dody[6] = -p[0]*z[0]/(y[0]*y[0]);  /* dentropy_production/dU_1 */
+    dody[7] = -p[1]*z[1]/(y[1]*y[1]);  /* dentropy_production/dU_2 */
+    dodp[8] = log(tmp5) - 1;  /* dentropy/dC_1 */
+    dodp[9] = log(tmp6) - 1;  /* dentropy/dC_2 */
+    dodp[11] = -p[0]*tmp4 - p[1]*tmp4;  /* dentropy/dT0 */
+    dodp[12] = z[0]*tmp0;  /* dentropy_production/dC_1 */
+    dodp[13] = z[1]*tmp2;  /* dentropy_production/dC_2 */
+    oz[0] = tmp1;  /* dentropy_production/dU_1' */
+    oz[1] = tmp3;  /* dentropy_production/dU_2' */
+    for (int c_ = 0; c_ < 4; ++c_) {
+        dody[c_] = 1;  /* dlagrangian_energy/dU_1, for c_ = 0..3 */
+    }
+    }
+    for (k = 0; k < 12; k += 3)
+        dody[heat_conduction_two_bodies_OUTJ_DY_[k]] += oz[heat_conduction_two_bodies_OUTJ_DY_[k + 1]] * dz[heat_conduction_two_bodies_OUTJ_DY_[k + 2]];
+    for (k = 0; k < 18; k += 3)
+        dodp[heat_conduction_two_bodies_OUTJ_DP_[k]] += oz[heat_conduction_two_bodies_OUTJ_DP_[k + 1]] * dzp[heat_conduction_two_bodies_OUTJ_DP_[k + 2]];
+#ifndef heat_conduction_two_bodies_UNCHECKED
+    if (!heat_conduction_two_bodies_finite_(dody, heat_conduction_two_bodies_NOUT * heat_conduction_two_bodies_NY))
+        return heat_conduction_two_bodies_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef heat_conduction_two_bodies_UNCHECKED
+    if (!heat_conduction_two_bodies_finite_(dodp, heat_conduction_two_bodies_NOUT * heat_conduction_two_bodies_NP))
+        return heat_conduction_two_bodies_ERR_NONFINITE;
+#endif
+    (void)k;
+    return heat_conduction_two_bodies_OK;
+}
+
+/* (row * NY + column of dcdy, entry of oz, place in dz) of each product with dz/dy */
+static const int heat_conduction_two_bodies_COORDJ_DY_[36] = { 12, 0, 0, 13, 0, 2, 14, 1, 0, 15, 1, 2, 16, 2, 0, 17,
+ 2, 2, 18, 3, 1, 19, 3, 3, 20, 4, 1, 21, 4, 3, 22, 5,
+ 1, 23, 5, 3 };
+/* (row * NP + column of dcdp, entry of oz, place in dzp) of each product with dz/dp */
+static const int heat_conduction_two_bodies_COORDJ_DP_[54] = { 24, 0, 0, 25, 0, 2, 26, 0, 4, 28, 1, 0, 29, 1, 2, 30,
+ 1, 4, 32, 2, 0, 33, 2, 2, 34, 2, 4, 36, 3, 1, 37, 3,
+ 3, 38, 3, 5, 40, 4, 1, 41, 4, 3, 42, 4, 5, 44, 5, 1,
+ 45, 5, 3, 46, 5, 5 };
+
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * heat_conduction_two_bodies_NQ x NY) and d/dp (row-major 2 * heat_conduction_two_bodies_NQ x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from heat_conduction_two_bodies_jac_sparse and heat_conduction_two_bodies_jac_p_sparse */
+int heat_conduction_two_bodies_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
+{
+    double z[2];
+    double a[heat_conduction_two_bodies_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[heat_conduction_two_bodies_JAC_NNZ > 0 ? heat_conduction_two_bodies_JAC_NNZ : 1];
+    double dzp[heat_conduction_two_bodies_JAC_P_NNZ > 0 ? heat_conduction_two_bodies_JAC_P_NNZ : 1], oz[6];
+    int k, status;
+    status = heat_conduction_two_bodies_domain(t, y, p);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    status = heat_conduction_two_bodies_highest(t, y, p, z, a, lu, piv);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    status = heat_conduction_two_bodies_jac_sparse(t, y, p, dz);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    status = heat_conduction_two_bodies_jac_p_sparse(t, y, p, dzp);
+    if (status != heat_conduction_two_bodies_OK)
+        return status;
+    for (k = 0; k < 2 * heat_conduction_two_bodies_NQ * heat_conduction_two_bodies_NY; ++k)      /* the structural nonzeros only */
+        dcdy[k] = 0.0;
+    for (k = 0; k < 2 * heat_conduction_two_bodies_NQ * heat_conduction_two_bodies_NP; ++k)
+        dcdp[k] = 0.0;
+    {
+    const double tmp0 = (1.0/(p[0]));
+    const double tmp1 = (1.0/(y[0]));
+    const double tmp2 = p[0]*tmp1;
+    const double tmp3 = (1.0/(p[1]));
+    const double tmp4 = (1.0/(y[1]));
+    const double tmp5 = p[1]*tmp4;
+    const double tmp6 = (1.0/(p[0]*p[0]));
+    const double tmp7 = (1.0/(p[3]));
+    const double tmp8 = (1.0/(p[1]*p[1]));
+    const double tmp9 = y[0]*tmp0*tmp7;
+    if (!(tmp9 > 0)) return heat_conduction_two_bodies_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp10 = y[1]*tmp3*tmp7;
+    if (!(tmp10 > 0)) return heat_conduction_two_bodies_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dcdy[0] = tmp0;  /* dT_1/dU_1 */
+    dcdy[2] = tmp2;  /* dS_1/dU_1 */
+    dcdy[4] = 1;  /* dU_1/dU_1 */
+    dcdy[7] = tmp3;  /* dT_2/dU_2 */
+    dcdy[9] = tmp5;  /* dS_2/dU_2 */
+    dcdy[11] = 1;  /* dU_2/dU_2 */
+    dcdy[14] = -p[0]*z[0]/(y[0]*y[0]);  /* dS_1'/dU_1 */
+    dcdy[21] = -p[1]*z[1]/(y[1]*y[1]);  /* dS_2'/dU_2 */
+    dcdp[0] = -y[0]*tmp6;  /* dT_1/dC_1 */
+    dcdp[4] = log(tmp9) - 1;  /* dS_1/dC_1 */
+    dcdp[7] = -p[0]*tmp7;  /* dS_1/dT0 */
+    dcdp[13] = -y[1]*tmp8;  /* dT_2/dC_2 */
+    dcdp[17] = log(tmp10) - 1;  /* dS_2/dC_2 */
+    dcdp[19] = -p[1]*tmp7;  /* dS_2/dT0 */
+    dcdp[24] = -z[0]*tmp6;  /* dT_1'/dC_1 */
+    dcdp[28] = z[0]*tmp1;  /* dS_1'/dC_1 */
+    dcdp[37] = -z[1]*tmp8;  /* dT_2'/dC_2 */
+    dcdp[41] = z[1]*tmp4;  /* dS_2'/dC_2 */
+    oz[0] = tmp0;  /* dT_1'/dU_1' */
+    oz[1] = tmp2;  /* dS_1'/dU_1' */
+    oz[2] = 1;  /* dU_1'/dU_1' */
+    oz[3] = tmp3;  /* dT_2'/dU_2' */
+    oz[4] = tmp5;  /* dS_2'/dU_2' */
+    oz[5] = 1;  /* dU_2'/dU_2' */
+    }
+    for (k = 0; k < 36; k += 3)
+        dcdy[heat_conduction_two_bodies_COORDJ_DY_[k]] += oz[heat_conduction_two_bodies_COORDJ_DY_[k + 1]] * dz[heat_conduction_two_bodies_COORDJ_DY_[k + 2]];
+    for (k = 0; k < 54; k += 3)
+        dcdp[heat_conduction_two_bodies_COORDJ_DP_[k]] += oz[heat_conduction_two_bodies_COORDJ_DP_[k + 1]] * dzp[heat_conduction_two_bodies_COORDJ_DP_[k + 2]];
+#ifndef heat_conduction_two_bodies_UNCHECKED
+    if (!heat_conduction_two_bodies_finite_(dcdy, 2 * heat_conduction_two_bodies_NQ * heat_conduction_two_bodies_NY))
+        return heat_conduction_two_bodies_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef heat_conduction_two_bodies_UNCHECKED
+    if (!heat_conduction_two_bodies_finite_(dcdp, 2 * heat_conduction_two_bodies_NQ * heat_conduction_two_bodies_NP))
+        return heat_conduction_two_bodies_ERR_NONFINITE;
+#endif
+    (void)k;
+    return heat_conduction_two_bodies_OK;
+}
+
 
 int heat_conduction_two_bodies_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {

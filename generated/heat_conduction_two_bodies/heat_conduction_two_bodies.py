@@ -44,6 +44,12 @@ JAC_CSC_INDPTR = numpy.array([0, 2, 4], dtype=numpy.int64)
 JAC_CSC_INDICES = numpy.array([0, 1, 0, 1], dtype=numpy.int64)
 _JAC_COLUMNS = numpy.repeat(numpy.arange(NY), numpy.diff(JAC_CSC_INDPTR))
 
+# structural nonzeros of df/dp, compressed sparse column (as jac_p_sparse returns them)
+JAC_P_NNZ = 6
+JAC_P_CSC_INDPTR = numpy.array([0, 2, 4, 6, 6], dtype=numpy.int64)
+JAC_P_CSC_INDICES = numpy.array([0, 1, 0, 1, 0, 1], dtype=numpy.int64)
+_JAC_P_COLUMNS = numpy.repeat(numpy.arange(NP), numpy.diff(JAC_P_CSC_INDPTR))
+
 PARAMETER_DEFAULTS = numpy.array([1.0, 2.0, 0.5, 1.0], dtype=float)
 INITIAL_STATE = numpy.array([3.0, 2.0], dtype=float)
 
@@ -164,6 +170,107 @@ def _jac_p(t, y, p, status):
     out[1, 1] = tmp1  # df[1]/dC_2
     out[1, 2] = -tmp2  # df[1]/dkappa
     return out
+
+
+# every z_j closed: row of df/dy (and df/dp) of each z_j, whose derivatives they are
+_Z_ROWS = numpy.array([0, 1], dtype=numpy.int64)
+
+
+def _dz_dy(t, y, p, status):
+    """dz/dy (NZ, NY, N): the z_j rows of df/dy."""
+    return _jac(t, y, p, status)[_Z_ROWS]
+
+
+def _dz_dp(t, y, p, status):
+    """dz/dp (NZ, NP, N): the z_j rows of df/dp."""
+    return _jac_p(t, y, p, status)[_Z_ROWS]
+
+
+def _outputs_jac(t, y, p, status):
+    """d out/dy and d out/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    z, A = _highest(t, y, p, status)
+    out = numpy.zeros((NOUT, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = y[0]**(-1.0)
+    tmp1 = p[0]*tmp0
+    tmp2 = y[1]**(-1.0)
+    tmp3 = p[1]*tmp2
+    tmp4 = p[3]**(-1.0)
+    tmp5 = y[0]*tmp4/p[0]
+    _flag(status, numpy.greater(tmp5, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp6 = y[1]*tmp4/p[1]
+    _flag(status, numpy.greater(tmp6, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    out[0, 0] = 1  # dlagrangian_energy/dU_1
+    out[0, 1] = 1  # dlagrangian_energy/dU_2
+    out[1, 0] = 1  # denergy/dU_1
+    out[1, 1] = 1  # denergy/dU_2
+    out[2, 0] = tmp1  # dentropy/dU_1
+    out[2, 1] = tmp3  # dentropy/dU_2
+    out[3, 0] = -p[0]*z[0]/y[0]**2  # dentropy_production/dU_1
+    out[3, 1] = -p[1]*z[1]/y[1]**2  # dentropy_production/dU_2
+    out[2, 2] = numpy.log(tmp5) - 1  # dentropy/dC_1
+    out[2, 3] = numpy.log(tmp6) - 1  # dentropy/dC_2
+    out[2, 5] = -p[0]*tmp4 - p[1]*tmp4  # dentropy/dT0
+    out[3, 2] = z[0]*tmp0  # dentropy_production/dC_1
+    out[3, 3] = z[1]*tmp2  # dentropy_production/dC_2
+    out[3, 6] = tmp1  # dentropy_production/dU_1'
+    out[3, 7] = tmp3  # dentropy_production/dU_2'
+    # the terms through z: (de/dz) dz/dy and (de/dz) dz/dp
+    Oz = out[:, NY + NP:]
+    out[:, :NY] += numpy.einsum("rjn,jcn->rcn", Oz, _dz_dy(t, y, p, status))
+    out[:, NY:NY + NP] += numpy.einsum("rjn,jkn->rkn", Oz, _dz_dp(t, y, p, status))
+    return out[:, :NY + NP]
+
+
+
+def _coordinates_jac(t, y, p, status):
+    """d(q, qd)/dy and d(q, qd)/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    z, A = _highest(t, y, p, status)
+    out = numpy.zeros((2 * NQ, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[0]**(-1.0)
+    tmp1 = y[0]**(-1.0)
+    tmp2 = p[0]*tmp1
+    tmp3 = p[1]**(-1.0)
+    tmp4 = y[1]**(-1.0)
+    tmp5 = p[1]*tmp4
+    tmp6 = p[0]**(-2.0)
+    tmp7 = p[3]**(-1.0)
+    tmp8 = p[1]**(-2.0)
+    tmp9 = y[0]*tmp0*tmp7
+    _flag(status, numpy.greater(tmp9, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp10 = y[1]*tmp3*tmp7
+    _flag(status, numpy.greater(tmp10, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    out[0, 0] = tmp0  # dT_1/dU_1
+    out[1, 0] = tmp2  # dS_1/dU_1
+    out[2, 0] = 1  # dU_1/dU_1
+    out[3, 1] = tmp3  # dT_2/dU_2
+    out[4, 1] = tmp5  # dS_2/dU_2
+    out[5, 1] = 1  # dU_2/dU_2
+    out[7, 0] = -p[0]*z[0]/y[0]**2  # dS_1'/dU_1
+    out[10, 1] = -p[1]*z[1]/y[1]**2  # dS_2'/dU_2
+    out[0, 2] = -y[0]*tmp6  # dT_1/dC_1
+    out[1, 2] = numpy.log(tmp9) - 1  # dS_1/dC_1
+    out[1, 5] = -p[0]*tmp7  # dS_1/dT0
+    out[3, 3] = -y[1]*tmp8  # dT_2/dC_2
+    out[4, 3] = numpy.log(tmp10) - 1  # dS_2/dC_2
+    out[4, 5] = -p[1]*tmp7  # dS_2/dT0
+    out[6, 2] = -z[0]*tmp6  # dT_1'/dC_1
+    out[7, 2] = z[0]*tmp1  # dS_1'/dC_1
+    out[9, 3] = -z[1]*tmp8  # dT_2'/dC_2
+    out[10, 3] = z[1]*tmp4  # dS_2'/dC_2
+    out[6, 6] = tmp0  # dT_1'/dU_1'
+    out[7, 6] = tmp2  # dS_1'/dU_1'
+    out[8, 6] = 1  # dU_1'/dU_1'
+    out[9, 7] = tmp3  # dT_2'/dU_2'
+    out[10, 7] = tmp5  # dS_2'/dU_2'
+    out[11, 7] = 1  # dU_2'/dU_2'
+    # the terms through z: (de/dz) dz/dy and (de/dz) dz/dp
+    Oz = out[:, NY + NP:]
+    out[:, :NY] += numpy.einsum("rjn,jcn->rcn", Oz, _dz_dy(t, y, p, status))
+    out[:, NY:NY + NP] += numpy.einsum("rjn,jkn->rkn", Oz, _dz_dp(t, y, p, status))
+    return out[:, :NY + NP]
+
 
 
 def _coordinates(t, y, p, status):
@@ -365,6 +472,34 @@ def jac_sparse(t, y, p=None, *, with_status=False):
     """The nonzeros of df/dy in CSC order: (JAC_NNZ,) or (JAC_NNZ, N), e.g.
     scipy.sparse.csc_matrix((jac_sparse(t, y), JAC_CSC_INDICES, JAC_CSC_INDPTR), (NY, NY))."""
     return _call("jac_sparse", _jac_values, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p_sparse(t, y, p=None, *, with_status=False):
+    """The nonzeros of df/dp in CSC order: (JAC_P_NNZ,) or (JAC_P_NNZ, N), e.g.
+    scipy.sparse.csc_matrix((jac_p_sparse(t, y), JAC_P_CSC_INDICES, JAC_P_CSC_INDPTR), (NY, NP))."""
+    res = jac_p(t, y, p, with_status=with_status)
+    J, status = res if with_status else (res, None)
+    values = J[JAC_P_CSC_INDICES, _JAC_P_COLUMNS]
+    return (values, status) if with_status else values
+
+
+def _split_columns(res, with_status):
+    """(d/dy, d/dp) from the (rows, NY + NP, ...) result of a value Jacobian."""
+    value, status = res if with_status else (res, None)
+    parts = (value[:, :NY], value[:, NY:])
+    return (parts, status) if with_status else parts
+
+
+def outputs_jac(t, y, p=None, *, with_status=False):
+    """(d out/dy, d out/dp): shapes (NOUT, NY) and (NOUT, NP), or with a last axis N."""
+    res = _call("outputs_jac", _outputs_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
+
+
+def coordinates_jac(t, y, p=None, *, with_status=False):
+    """(d(q, qd)/dy, d(q, qd)/dp): shapes (2 NQ, NY) and (2 NQ, NP), rows q then qd."""
+    res = _call("coordinates_jac", _coordinates_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
 
 
 def coordinates(t, y, p=None, *, with_status=False):

@@ -29,6 +29,307 @@ static inline int piston_chain_finite_(const double *v, int n)
 }
 #endif
 
+/* ---- chunks of the large function bodies (static helpers, in call order) ---- */
+
+/* kept out of line: an inliner merging the chunks back would undo the split */
+#if defined(__GNUC__)
+#define piston_chain_NOINLINE_ __attribute__((noinline))
+#elif defined(_MSC_VER)
+#define piston_chain_NOINLINE_ __declspec(noinline)
+#else
+#define piston_chain_NOINLINE_
+#endif
+
+/* statements 1-139 of 277 */
+piston_chain_NOINLINE_
+static int piston_chain_coordinates_jac_part0(const double *p, const double *y, const double *z, double *dcdy, double *w_)
+{
+    const double tmp0 = (1.0/(y[0]*y[0]));
+    const double tmp1 = (1.0/(p[9]));
+    const double tmp2 = (1.0/(p[8]));
+    const double tmp3 = tmp1*tmp2;
+    w_[0] = tmp0*tmp3;  /* tmp4 */
+    w_[1] = -y[6]*w_[0];  /* tmp5 */
+    const double tmp6 = (1.0/(y[0]));
+    w_[2] = tmp3*tmp6;  /* tmp7 */
+    const double tmp8 = (1.0/(p[6]));
+    const double tmp9 = (1.0/(p[7]));
+    const double tmp10 = tmp2*tmp9;
+    w_[3] = tmp10*tmp8;  /* tmp11 */
+    w_[4] = p[6]*p[7];  /* tmp12 */
+    w_[5] = w_[4]*tmp6;  /* tmp13 */
+    const double tmp14 = (1.0/(y[6]));
+    w_[6] = p[7]*p[8];  /* tmp15 */
+    w_[7] = p[6]*w_[6];  /* tmp16 */
+    w_[8] = tmp14*w_[7];  /* tmp17 */
+    w_[9] = (1.0/(p[5]));  /* tmp18 */
+    w_[10] = (1.0/(y[7]));  /* tmp19 */
+    w_[11] = p[5]*w_[10];  /* tmp20 */
+    const double tmp21 = (1.0/(y[2]*y[2]));
+    w_[12] = tmp21*tmp3;  /* tmp22 */
+    w_[13] = -y[8]*w_[12];  /* tmp23 */
+    const double tmp24 = (1.0/(y[2]));
+    w_[14] = tmp24*tmp3;  /* tmp25 */
+    w_[15] = w_[4]*tmp24;  /* tmp26 */
+    const double tmp27 = (1.0/(y[8]));
+    w_[16] = w_[7]*tmp27;  /* tmp28 */
+    w_[17] = (1.0/(y[9]));  /* tmp29 */
+    w_[18] = p[5]*w_[17];  /* tmp30 */
+    const double tmp31 = (1.0/(y[4]*y[4]));
+    w_[19] = tmp3*tmp31;  /* tmp32 */
+    w_[20] = -y[10]*w_[19];  /* tmp33 */
+    const double tmp34 = (1.0/(y[4]));
+    w_[21] = tmp3*tmp34;  /* tmp35 */
+    w_[22] = w_[4]*tmp34;  /* tmp36 */
+    const double tmp37 = (1.0/(y[10]));
+    w_[23] = w_[7]*tmp37;  /* tmp38 */
+    w_[24] = (1.0/(y[11]));  /* tmp39 */
+    w_[25] = p[5]*w_[24];  /* tmp40 */
+    w_[26] = 2*tmp3;  /* tmp41 */
+    w_[27] = tmp0*y[1];  /* tmp42 */
+    w_[28] = tmp21*y[3];  /* tmp43 */
+    w_[29] = tmp31*y[5];  /* tmp44 */
+    w_[30] = y[6]*tmp6;  /* tmp45 */
+    const double tmp46 = (1.0/(p[8]*p[8]));
+    w_[31] = tmp1*tmp46;  /* tmp47 */
+    w_[32] = tmp2/(p[9]*p[9]);  /* tmp48 */
+    w_[33] = tmp10/(p[6]*p[6]);  /* tmp49 */
+    w_[34] = y[6]*tmp8;  /* tmp50 */
+    w_[35] = tmp2/(p[7]*p[7]);  /* tmp51 */
+    w_[36] = tmp46*tmp9;  /* tmp52 */
+    w_[37] = y[6]*w_[3];  /* tmp53 */
+    if (!(w_[37] >= 0)) return piston_chain_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    w_[38] = pow(w_[37], p[8]);  /* tmp54 */
+    const double tmp55 = (1.0/(p[12]));
+    const double tmp56 = pow(p[11], p[8]);
+    const double tmp57 = p[9]*tmp55/tmp56;
+    w_[39] = w_[38]*tmp57*y[0];  /* tmp58 */
+    if (!(w_[39] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    w_[40] = log(w_[39]);  /* tmp59 */
+    w_[41] = p[6]*p[8];  /* tmp60 */
+    w_[42] = log(p[11]);  /* tmp61 */
+    w_[43] = p[12]*tmp1*tmp56;  /* tmp62 */
+    w_[44] = tmp1*w_[4];  /* tmp63 */
+    w_[45] = -w_[7]/p[11];  /* tmp64 */
+    w_[46] = -w_[4]*tmp55;  /* tmp65 */
+    w_[47] = (1.0/(p[5]*p[5]));  /* tmp66 */
+    const double tmp67 = (1.0/(p[14]));
+    const double tmp68 = w_[9]*tmp67;
+    w_[48] = -p[5]*tmp67;  /* tmp69 */
+    w_[49] = y[8]*tmp24;  /* tmp70 */
+    w_[50] = y[8]*tmp8;  /* tmp71 */
+    w_[51] = y[8]*w_[3];  /* tmp72 */
+    if (!(w_[51] >= 0)) return piston_chain_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    w_[52] = pow(w_[51], p[8]);  /* tmp73 */
+    w_[53] = tmp57*w_[52]*y[2];  /* tmp74 */
+    if (!(w_[53] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    w_[54] = log(w_[53]);  /* tmp75 */
+    w_[55] = y[10]*tmp34;  /* tmp76 */
+    w_[56] = y[10]*tmp8;  /* tmp77 */
+    w_[57] = y[10]*w_[3];  /* tmp78 */
+    if (!(w_[57] >= 0)) return piston_chain_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    w_[58] = pow(w_[57], p[8]);  /* tmp79 */
+    w_[59] = tmp57*w_[58]*y[4];  /* tmp80 */
+    if (!(w_[59] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    w_[60] = log(w_[59]);  /* tmp81 */
+    w_[61] = z[3]*tmp6;  /* tmp82 */
+    w_[62] = y[6]*w_[27];  /* tmp83 */
+    w_[63] = z[3]*tmp8;  /* tmp84 */
+    w_[64] = tmp6*y[1];  /* tmp85 */
+    w_[65] = z[3]*tmp14;  /* tmp86 */
+    w_[66] = z[5]*tmp24;  /* tmp87 */
+    w_[67] = y[8]*w_[28];  /* tmp88 */
+    w_[68] = z[5]*tmp8;  /* tmp89 */
+    w_[69] = tmp24*y[3];  /* tmp90 */
+    w_[70] = z[5]*tmp27;  /* tmp91 */
+    w_[71] = z[7]*tmp34;  /* tmp92 */
+    w_[72] = y[10]*w_[29];  /* tmp93 */
+    w_[73] = z[7]*tmp8;  /* tmp94 */
+    w_[74] = tmp34*y[5];  /* tmp95 */
+    w_[75] = z[7]*tmp37;  /* tmp96 */
+    if (!(w_[37] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    w_[76] = y[7]*tmp68;  /* tmp97 */
+    if (!(w_[76] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    if (!(w_[51] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    w_[77] = y[9]*tmp68;  /* tmp98 */
+    if (!(w_[77] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    if (!(w_[57] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    w_[78] = y[11]*tmp68;  /* tmp99 */
+    if (!(w_[78] > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dcdy[0] = 1;  /* dx_1/dx_1 */
+    dcdy[14] = 1;  /* dx_2/dx_2 */
+    dcdy[28] = 1;  /* dx_3/dx_3 */
+    dcdy[36] = w_[1];  /* dP_1/dx_1 */
+    dcdy[42] = w_[2];  /* dP_1/dU_1 */
+    dcdy[54] = w_[3];  /* dT_1/dU_1 */
+    dcdy[60] = p[9];  /* dV_1/dx_1 */
+    dcdy[72] = w_[5];  /* dS_1/dx_1 */
+    dcdy[78] = w_[8];  /* dS_1/dU_1 */
+    dcdy[90] = 1;  /* dU_1/dU_1 */
+    dcdy[103] = w_[9];  /* dT_c_1/dU_c_1 */
+    dcdy[115] = w_[11];  /* dS_c_1/dU_c_1 */
+    dcdy[127] = 1;  /* dU_c_1/dU_c_1 */
+    dcdy[134] = w_[13];  /* dP_2/dx_2 */
+    dcdy[140] = w_[14];  /* dP_2/dU_2 */
+    dcdy[152] = w_[3];  /* dT_2/dU_2 */
+    dcdy[158] = p[9];  /* dV_2/dx_2 */
+    dcdy[170] = w_[15];  /* dS_2/dx_2 */
+    dcdy[176] = w_[16];  /* dS_2/dU_2 */
+    dcdy[188] = 1;  /* dU_2/dU_2 */
+    dcdy[201] = w_[9];  /* dT_c_2/dU_c_2 */
+    dcdy[213] = w_[18];  /* dS_c_2/dU_c_2 */
+    dcdy[225] = 1;  /* dU_c_2/dU_c_2 */
+    dcdy[232] = w_[20];  /* dP_3/dx_3 */
+    dcdy[238] = w_[21];  /* dP_3/dU_3 */
+    dcdy[250] = w_[3];  /* dT_3/dU_3 */
+    dcdy[256] = p[9];  /* dV_3/dx_3 */
+    return piston_chain_OK;
+}
+
+/* statements 140-277 of 277 */
+piston_chain_NOINLINE_
+static void piston_chain_coordinates_jac_part1(const double *p, const double *y, const double *z, double *dcdp, double *dcdy, double *oz, double *w_)
+{
+    dcdy[268] = w_[22];  /* dS_3/dx_3 */
+    dcdy[274] = w_[23];  /* dS_3/dU_3 */
+    dcdy[286] = 1;  /* dU_3/dU_3 */
+    dcdy[299] = w_[9];  /* dT_c_3/dU_c_3 */
+    dcdy[311] = w_[25];  /* dS_c_3/dU_c_3 */
+    dcdy[323] = 1;  /* dU_c_3/dU_c_3 */
+    dcdy[325] = 1;  /* dx_1'/dx_1' */
+    dcdy[339] = 1;  /* dx_2'/dx_2' */
+    dcdy[353] = 1;  /* dx_3'/dx_3' */
+    dcdy[360] = y[6]*w_[26]*y[1]/(y[0]*y[0]*y[0]) - z[3]*w_[0];  /* dP_1'/dx_1 */
+    dcdy[361] = w_[1];  /* dP_1'/dx_1' */
+    dcdy[366] = -w_[0]*y[1];  /* dP_1'/dU_1 */
+    dcdy[385] = p[9];  /* dV_1'/dx_1' */
+    dcdy[396] = -w_[4]*w_[27];  /* dS_1'/dx_1 */
+    dcdy[397] = w_[5];  /* dS_1'/dx_1' */
+    dcdy[402] = -z[3]*w_[7]/(y[6]*y[6]);  /* dS_1'/dU_1 */
+    dcdy[439] = -z[4]*p[5]/(y[7]*y[7]);  /* dS_c_1'/dU_c_1 */
+    dcdy[458] = y[8]*w_[26]*y[3]/(y[2]*y[2]*y[2]) - z[5]*w_[12];  /* dP_2'/dx_2 */
+    dcdy[459] = w_[13];  /* dP_2'/dx_2' */
+    dcdy[464] = -w_[12]*y[3];  /* dP_2'/dU_2 */
+    dcdy[483] = p[9];  /* dV_2'/dx_2' */
+    dcdy[494] = -w_[4]*w_[28];  /* dS_2'/dx_2 */
+    dcdy[495] = w_[15];  /* dS_2'/dx_2' */
+    dcdy[500] = -z[5]*w_[7]/(y[8]*y[8]);  /* dS_2'/dU_2 */
+    dcdy[537] = -z[6]*p[5]/(y[9]*y[9]);  /* dS_c_2'/dU_c_2 */
+    dcdy[556] = y[10]*w_[26]*y[5]/(y[4]*y[4]*y[4]) - z[7]*w_[19];  /* dP_3'/dx_3 */
+    dcdy[557] = w_[20];  /* dP_3'/dx_3' */
+    dcdy[562] = -w_[19]*y[5];  /* dP_3'/dU_3 */
+    dcdy[581] = p[9];  /* dV_3'/dx_3' */
+    dcdy[592] = -w_[4]*w_[29];  /* dS_3'/dx_3 */
+    dcdy[593] = w_[22];  /* dS_3'/dx_3' */
+    dcdy[598] = -z[7]*w_[7]/(y[10]*y[10]);  /* dS_3'/dU_3 */
+    dcdy[635] = -z[8]*p[5]/(y[11]*y[11]);  /* dS_c_3'/dU_c_3 */
+    dcdp[56] = -w_[30]*w_[31];  /* dP_1/dalpha */
+    dcdp[57] = -w_[30]*w_[32];  /* dP_1/dA */
+    dcdp[70] = -y[6]*w_[33];  /* dT_1/dN0 */
+    dcdp[71] = -w_[34]*w_[35];  /* dT_1/dR */
+    dcdp[72] = -w_[34]*w_[36];  /* dT_1/dalpha */
+    dcdp[89] = y[0];  /* dV_1/dA */
+    dcdp[102] = p[7]*w_[40] - w_[6];  /* dS_1/dN0 */
+    dcdp[103] = p[6]*w_[40] - w_[41];  /* dS_1/dR */
+    dcdp[104] = w_[5]*w_[43]*(-w_[39]*w_[42] + w_[39]*(log(w_[37]) - 1))/w_[38];  /* dS_1/dalpha */
+    dcdp[105] = w_[44];  /* dS_1/dA */
+    dcdp[107] = w_[45];  /* dS_1/dT0 */
+    dcdp[108] = w_[46];  /* dS_1/dV0 */
+    dcdp[109] = 1;  /* dS_1/dS0 */
+    dcdp[133] = -y[7]*w_[47];  /* dT_c_1/dnu */
+    dcdp[149] = log(w_[76]) - 1;  /* dS_c_1/dnu */
+    dcdp[158] = w_[48];  /* dS_c_1/dT_c0 */
+    dcdp[159] = 1;  /* dS_c_1/dS_c0 */
+    dcdp[184] = -w_[31]*w_[49];  /* dP_2/dalpha */
+    dcdp[185] = -w_[32]*w_[49];  /* dP_2/dA */
+    dcdp[198] = -y[8]*w_[33];  /* dT_2/dN0 */
+    dcdp[199] = -w_[35]*w_[50];  /* dT_2/dR */
+    dcdp[200] = -w_[36]*w_[50];  /* dT_2/dalpha */
+    dcdp[217] = y[2];  /* dV_2/dA */
+    dcdp[230] = p[7]*w_[54] - w_[6];  /* dS_2/dN0 */
+    dcdp[231] = p[6]*w_[54] - w_[41];  /* dS_2/dR */
+    dcdp[232] = w_[15]*w_[43]*(-w_[42]*w_[53] + w_[53]*(log(w_[51]) - 1))/w_[52];  /* dS_2/dalpha */
+    dcdp[233] = w_[44];  /* dS_2/dA */
+    dcdp[235] = w_[45];  /* dS_2/dT0 */
+    dcdp[236] = w_[46];  /* dS_2/dV0 */
+    dcdp[237] = 1;  /* dS_2/dS0 */
+    dcdp[261] = -y[9]*w_[47];  /* dT_c_2/dnu */
+    dcdp[277] = log(w_[77]) - 1;  /* dS_c_2/dnu */
+    dcdp[286] = w_[48];  /* dS_c_2/dT_c0 */
+    dcdp[287] = 1;  /* dS_c_2/dS_c0 */
+    dcdp[312] = -w_[31]*w_[55];  /* dP_3/dalpha */
+    dcdp[313] = -w_[32]*w_[55];  /* dP_3/dA */
+    dcdp[326] = -y[10]*w_[33];  /* dT_3/dN0 */
+    dcdp[327] = -w_[35]*w_[56];  /* dT_3/dR */
+    dcdp[328] = -w_[36]*w_[56];  /* dT_3/dalpha */
+    dcdp[345] = y[4];  /* dV_3/dA */
+    dcdp[358] = p[7]*w_[60] - w_[6];  /* dS_3/dN0 */
+    dcdp[359] = p[6]*w_[60] - w_[41];  /* dS_3/dR */
+    dcdp[360] = w_[22]*w_[43]*(-w_[42]*w_[59] + w_[59]*(log(w_[57]) - 1))/w_[58];  /* dS_3/dalpha */
+    dcdp[361] = w_[44];  /* dS_3/dA */
+    dcdp[363] = w_[45];  /* dS_3/dT0 */
+    dcdp[364] = w_[46];  /* dS_3/dV0 */
+    dcdp[365] = 1;  /* dS_3/dS0 */
+    dcdp[389] = -y[11]*w_[47];  /* dT_c_3/dnu */
+    dcdp[405] = log(w_[78]) - 1;  /* dS_c_3/dnu */
+    dcdp[414] = w_[48];  /* dS_c_3/dT_c0 */
+    dcdp[415] = 1;  /* dS_c_3/dS_c0 */
+    dcdp[488] = -w_[31]*w_[61] + w_[31]*w_[62];  /* dP_1'/dalpha */
+    dcdp[489] = -w_[32]*w_[61] + w_[32]*w_[62];  /* dP_1'/dA */
+    dcdp[502] = -z[3]*w_[33];  /* dT_1'/dN0 */
+    dcdp[503] = -w_[35]*w_[63];  /* dT_1'/dR */
+    dcdp[504] = -w_[36]*w_[63];  /* dT_1'/dalpha */
+    dcdp[521] = y[1];  /* dV_1'/dA */
+    dcdp[534] = p[7]*w_[64] + w_[6]*w_[65];  /* dS_1'/dN0 */
+    dcdp[535] = p[6]*w_[64] + w_[41]*w_[65];  /* dS_1'/dR */
+    dcdp[536] = w_[4]*w_[65];  /* dS_1'/dalpha */
+    dcdp[565] = -z[4]*w_[47];  /* dT_c_1'/dnu */
+    dcdp[581] = z[4]*w_[10];  /* dS_c_1'/dnu */
+    dcdp[616] = -w_[31]*w_[66] + w_[31]*w_[67];  /* dP_2'/dalpha */
+    dcdp[617] = -w_[32]*w_[66] + w_[32]*w_[67];  /* dP_2'/dA */
+    dcdp[630] = -z[5]*w_[33];  /* dT_2'/dN0 */
+    dcdp[631] = -w_[35]*w_[68];  /* dT_2'/dR */
+    dcdp[632] = -w_[36]*w_[68];  /* dT_2'/dalpha */
+    dcdp[649] = y[3];  /* dV_2'/dA */
+    dcdp[662] = p[7]*w_[69] + w_[6]*w_[70];  /* dS_2'/dN0 */
+    dcdp[663] = p[6]*w_[69] + w_[41]*w_[70];  /* dS_2'/dR */
+    dcdp[664] = w_[4]*w_[70];  /* dS_2'/dalpha */
+    dcdp[693] = -z[6]*w_[47];  /* dT_c_2'/dnu */
+    dcdp[709] = z[6]*w_[17];  /* dS_c_2'/dnu */
+    dcdp[744] = -w_[31]*w_[71] + w_[31]*w_[72];  /* dP_3'/dalpha */
+    dcdp[745] = -w_[32]*w_[71] + w_[32]*w_[72];  /* dP_3'/dA */
+    dcdp[758] = -z[7]*w_[33];  /* dT_3'/dN0 */
+    dcdp[759] = -w_[35]*w_[73];  /* dT_3'/dR */
+    dcdp[760] = -w_[36]*w_[73];  /* dT_3'/dalpha */
+    dcdp[777] = y[5];  /* dV_3'/dA */
+    dcdp[790] = p[7]*w_[74] + w_[6]*w_[75];  /* dS_3'/dN0 */
+    dcdp[791] = p[6]*w_[74] + w_[41]*w_[75];  /* dS_3'/dR */
+    dcdp[792] = w_[4]*w_[75];  /* dS_3'/dalpha */
+    dcdp[821] = -z[8]*w_[47];  /* dT_c_3'/dnu */
+    dcdp[837] = z[8]*w_[24];  /* dS_c_3'/dnu */
+    oz[0] = w_[2];  /* dP_1'/dU_1' */
+    oz[1] = w_[3];  /* dT_1'/dU_1' */
+    oz[2] = w_[8];  /* dS_1'/dU_1' */
+    oz[3] = 1;  /* dU_1'/dU_1' */
+    oz[4] = w_[9];  /* dT_c_1'/dU_c_1' */
+    oz[5] = w_[11];  /* dS_c_1'/dU_c_1' */
+    oz[6] = 1;  /* dU_c_1'/dU_c_1' */
+    oz[7] = w_[14];  /* dP_2'/dU_2' */
+    oz[8] = w_[3];  /* dT_2'/dU_2' */
+    oz[9] = w_[16];  /* dS_2'/dU_2' */
+    oz[10] = 1;  /* dU_2'/dU_2' */
+    oz[11] = w_[9];  /* dT_c_2'/dU_c_2' */
+    oz[12] = w_[18];  /* dS_c_2'/dU_c_2' */
+    oz[13] = 1;  /* dU_c_2'/dU_c_2' */
+    oz[14] = w_[21];  /* dP_3'/dU_3' */
+    oz[15] = w_[3];  /* dT_3'/dU_3' */
+    oz[16] = w_[23];  /* dS_3'/dU_3' */
+    oz[17] = 1;  /* dU_3'/dU_3' */
+    oz[18] = w_[9];  /* dT_c_3'/dU_c_3' */
+    oz[19] = w_[25];  /* dS_c_3'/dU_c_3' */
+    oz[20] = 1;  /* dU_c_3'/dU_c_3' */
+}
+
 /* coordinates and parameters inside their declared domains */
 static inline int piston_chain_domain(double t, const double *y, const double *p)
 {
@@ -313,14 +614,12 @@ int piston_chain_jac(double t, const double *y, const double *p, double *J)
    dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
 /* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
    differentiated at compile time, so no solve is needed */
-int piston_chain_jac_p(double t, const double *y, const double *p, double *dfdp)
+int piston_chain_jac_p_sparse(double t, const double *y, const double *p, double *values)
 {
     int k, status;
     status = piston_chain_domain(t, y, p);
     if (status != piston_chain_OK)
         return status;
-    for (k = 0; k < piston_chain_NY * piston_chain_NP; ++k)      /* the structural nonzeros only */
-        dfdp[k] = 0.0;
     const double tmp0 = (1.0/(p[1]*p[1]));
     const double tmp1 = y[6]/y[0];
     const double tmp2 = (1.0/(p[8]));
@@ -382,67 +681,393 @@ int piston_chain_jac_p(double t, const double *y, const double *p, double *dfdp)
     const double tmp58 = tmp26*tmp57;
     const double tmp59 = tmp28*tmp57;
     const double tmp60 = p[2]*tmp51 - tmp47*tmp52;
-    dfdp[16] = -1;  /* df[1]/dg */
-    dfdp[17] = p[4]*tmp0*y[1] - tmp1*tmp3;  /* df[1]/dm */
-    dfdp[20] = -tmp4*y[1];  /* df[1]/dmu */
-    dfdp[24] = -tmp1*tmp6;  /* df[1]/dalpha */
-    dfdp[48] = -1;  /* df[3]/dg */
-    dfdp[49] = p[4]*tmp0*y[3] - tmp3*tmp7;  /* df[3]/dm */
-    dfdp[52] = -tmp4*y[3];  /* df[3]/dmu */
-    dfdp[56] = -tmp6*tmp7;  /* df[3]/dalpha */
-    dfdp[80] = -1;  /* df[5]/dg */
-    dfdp[81] = p[4]*tmp0*y[5] - tmp3*tmp8;  /* df[5]/dm */
-    dfdp[84] = -tmp4*y[5];  /* df[5]/dmu */
-    dfdp[88] = -tmp6*tmp8;  /* df[5]/dalpha */
-    dfdp[98] = tmp18;  /* df[6]/dkappa */
-    dfdp[101] = -tmp21;  /* df[6]/dnu */
-    dfdp[102] = tmp24;  /* df[6]/dN0 */
-    dfdp[103] = tmp27;  /* df[6]/dR */
-    dfdp[104] = tmp29;  /* df[6]/dalpha */
-    dfdp[106] = tmp30;  /* df[6]/da_h */
-    dfdp[114] = -tmp18;  /* df[7]/dkappa */
-    dfdp[115] = y[9]*tmp9 - tmp10;  /* df[7]/dkappa_n */
-    dfdp[116] = (y[1]*y[1]);  /* df[7]/dmu */
-    dfdp[117] = tmp21 + tmp32 + tmp33;  /* df[7]/dnu */
-    dfdp[118] = -tmp24;  /* df[7]/dN0 */
-    dfdp[119] = -tmp27;  /* df[7]/dR */
-    dfdp[120] = tmp1*tmp5*y[1] - tmp29;  /* df[7]/dalpha */
-    dfdp[122] = -tmp30;  /* df[7]/da_h */
-    dfdp[130] = tmp38;  /* df[8]/dkappa */
-    dfdp[133] = tmp40;  /* df[8]/dnu */
-    dfdp[134] = tmp43;  /* df[8]/dN0 */
-    dfdp[135] = tmp45;  /* df[8]/dR */
-    dfdp[136] = tmp46;  /* df[8]/dalpha */
-    dfdp[138] = tmp48;  /* df[8]/da_h */
-    dfdp[146] = -tmp38;  /* df[9]/dkappa */
-    dfdp[147] = tmp10 - 2*tmp34 + tmp49;  /* df[9]/dkappa_n */
-    dfdp[148] = (y[3]*y[3]);  /* df[9]/dmu */
-    dfdp[149] = 2*y[9]*p[3]*tmp19 - tmp32 - tmp40 - tmp50;  /* df[9]/dnu */
-    dfdp[150] = -tmp43;  /* df[9]/dN0 */
-    dfdp[151] = -tmp45;  /* df[9]/dR */
-    dfdp[152] = -tmp46 + tmp5*tmp7*y[3];  /* df[9]/dalpha */
-    dfdp[154] = -tmp48;  /* df[9]/da_h */
-    dfdp[162] = tmp53;  /* df[10]/dkappa */
-    dfdp[165] = -tmp54;  /* df[10]/dnu */
-    dfdp[166] = tmp56;  /* df[10]/dN0 */
-    dfdp[167] = tmp58;  /* df[10]/dR */
-    dfdp[168] = tmp59;  /* df[10]/dalpha */
-    dfdp[170] = tmp60;  /* df[10]/da_h */
-    dfdp[178] = -tmp53;  /* df[11]/dkappa */
-    dfdp[179] = tmp34 - tmp49;  /* df[11]/dkappa_n */
-    dfdp[180] = (y[5]*y[5]);  /* df[11]/dmu */
-    dfdp[181] = tmp33 + tmp50 + tmp54;  /* df[11]/dnu */
-    dfdp[182] = -tmp56;  /* df[11]/dN0 */
-    dfdp[183] = -tmp58;  /* df[11]/dR */
-    dfdp[184] = tmp5*tmp8*y[5] - tmp59;  /* df[11]/dalpha */
-    dfdp[186] = -tmp60;  /* df[11]/da_h */
+    values[0] = -1;  /* df[1]/dg */
+    values[3] = p[4]*tmp0*y[1] - tmp1*tmp3;  /* df[1]/dm */
+    values[15] = -tmp4*y[1];  /* df[1]/dmu */
+    values[39] = -tmp1*tmp6;  /* df[1]/dalpha */
+    values[1] = -1;  /* df[3]/dg */
+    values[4] = p[4]*tmp0*y[3] - tmp3*tmp7;  /* df[3]/dm */
+    values[16] = -tmp4*y[3];  /* df[3]/dmu */
+    values[40] = -tmp6*tmp7;  /* df[3]/dalpha */
+    values[2] = -1;  /* df[5]/dg */
+    values[5] = p[4]*tmp0*y[5] - tmp3*tmp8;  /* df[5]/dm */
+    values[17] = -tmp4*y[5];  /* df[5]/dmu */
+    values[41] = -tmp6*tmp8;  /* df[5]/dalpha */
+    values[6] = tmp18;  /* df[6]/dkappa */
+    values[21] = -tmp21;  /* df[6]/dnu */
+    values[27] = tmp24;  /* df[6]/dN0 */
+    values[33] = tmp27;  /* df[6]/dR */
+    values[42] = tmp29;  /* df[6]/dalpha */
+    values[48] = tmp30;  /* df[6]/da_h */
+    values[7] = -tmp18;  /* df[7]/dkappa */
+    values[12] = y[9]*tmp9 - tmp10;  /* df[7]/dkappa_n */
+    values[18] = (y[1]*y[1]);  /* df[7]/dmu */
+    values[22] = tmp21 + tmp32 + tmp33;  /* df[7]/dnu */
+    values[28] = -tmp24;  /* df[7]/dN0 */
+    values[34] = -tmp27;  /* df[7]/dR */
+    values[43] = tmp1*tmp5*y[1] - tmp29;  /* df[7]/dalpha */
+    values[49] = -tmp30;  /* df[7]/da_h */
+    values[8] = tmp38;  /* df[8]/dkappa */
+    values[23] = tmp40;  /* df[8]/dnu */
+    values[29] = tmp43;  /* df[8]/dN0 */
+    values[35] = tmp45;  /* df[8]/dR */
+    values[44] = tmp46;  /* df[8]/dalpha */
+    values[50] = tmp48;  /* df[8]/da_h */
+    values[9] = -tmp38;  /* df[9]/dkappa */
+    values[13] = tmp10 - 2*tmp34 + tmp49;  /* df[9]/dkappa_n */
+    values[19] = (y[3]*y[3]);  /* df[9]/dmu */
+    values[24] = 2*y[9]*p[3]*tmp19 - tmp32 - tmp40 - tmp50;  /* df[9]/dnu */
+    values[30] = -tmp43;  /* df[9]/dN0 */
+    values[36] = -tmp45;  /* df[9]/dR */
+    values[45] = -tmp46 + tmp5*tmp7*y[3];  /* df[9]/dalpha */
+    values[51] = -tmp48;  /* df[9]/da_h */
+    values[10] = tmp53;  /* df[10]/dkappa */
+    values[25] = -tmp54;  /* df[10]/dnu */
+    values[31] = tmp56;  /* df[10]/dN0 */
+    values[37] = tmp58;  /* df[10]/dR */
+    values[46] = tmp59;  /* df[10]/dalpha */
+    values[52] = tmp60;  /* df[10]/da_h */
+    values[11] = -tmp53;  /* df[11]/dkappa */
+    values[14] = tmp34 - tmp49;  /* df[11]/dkappa_n */
+    values[20] = (y[5]*y[5]);  /* df[11]/dmu */
+    values[26] = tmp33 + tmp50 + tmp54;  /* df[11]/dnu */
+    values[32] = -tmp56;  /* df[11]/dN0 */
+    values[38] = -tmp58;  /* df[11]/dR */
+    values[47] = tmp5*tmp8*y[5] - tmp59;  /* df[11]/dalpha */
+    values[53] = -tmp60;  /* df[11]/da_h */
 #ifndef piston_chain_UNCHECKED
-    if (!piston_chain_finite_(dfdp, piston_chain_NY * piston_chain_NP))
+    if (!piston_chain_finite_(values, piston_chain_JAC_P_NNZ))
         return piston_chain_ERR_NONFINITE;
 #endif
     (void)k;
     return piston_chain_OK;
 }
+
+static const int piston_chain_JAC_P_COLPTR_[piston_chain_NP + 1] = piston_chain_JAC_P_CSC_COLPTR;
+static const int piston_chain_JAC_P_ROWIND_[piston_chain_JAC_P_NNZ > 0 ? piston_chain_JAC_P_NNZ : 1] = piston_chain_JAC_P_CSC_ROWIND;
+
+/* the dense df/dp, scattered from piston_chain_jac_p_sparse */
+int piston_chain_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    double values[piston_chain_JAC_P_NNZ > 0 ? piston_chain_JAC_P_NNZ : 1];
+    int k, c, status;
+    status = piston_chain_jac_p_sparse(t, y, p, values);
+    if (status != piston_chain_OK)
+        return status;
+    for (k = 0; k < piston_chain_NY * piston_chain_NP; ++k)
+        dfdp[k] = 0.0;
+    for (c = 0; c < piston_chain_NP; ++c)
+        for (k = piston_chain_JAC_P_COLPTR_[c]; k < piston_chain_JAC_P_COLPTR_[c + 1]; ++k)
+            dfdp[piston_chain_JAC_P_ROWIND_[k] * piston_chain_NP + c] = values[k];
+    return piston_chain_OK;
+}
+
+/* (row * NY + column of dody, entry of oz, place in dz) of each product with dz/dy */
+static const int piston_chain_OUTJ_DY_[75] = { 36, 0, 1, 42, 0, 19, 43, 0, 21, 36, 1, 2, 37, 1, 5, 42,
+ 1, 20, 43, 1, 22, 45, 1, 27, 38, 2, 7, 44, 2, 25, 45, 2,
+ 28, 38, 3, 8, 39, 3, 11, 43, 3, 23, 44, 3, 26, 45, 3, 29,
+ 47, 3, 34, 40, 4, 13, 46, 4, 32, 47, 4, 35, 40, 5, 14, 41,
+ 5, 17, 45, 5, 30, 46, 5, 33, 47, 5, 36 };
+/* (row * NP + column of dodp, entry of oz, place in dzp) of each product with dz/dp */
+static const int piston_chain_OUTJ_DP_[126] = { 50, 0, 6, 53, 0, 21, 54, 0, 27, 55, 0, 33, 56, 0, 42, 58,
+ 0, 48, 50, 1, 7, 51, 1, 12, 52, 1, 18, 53, 1, 22, 54, 1,
+ 28, 55, 1, 34, 56, 1, 43, 58, 1, 49, 50, 2, 8, 53, 2, 23,
+ 54, 2, 29, 55, 2, 35, 56, 2, 44, 58, 2, 50, 50, 3, 9, 51,
+ 3, 13, 52, 3, 19, 53, 3, 24, 54, 3, 30, 55, 3, 36, 56, 3,
+ 45, 58, 3, 51, 50, 4, 10, 53, 4, 25, 54, 4, 31, 55, 4, 37,
+ 56, 4, 46, 58, 4, 52, 50, 5, 11, 51, 5, 14, 52, 5, 20, 53,
+ 5, 26, 54, 5, 32, 55, 5, 38, 56, 5, 47, 58, 5, 53 };
+
+/* d out/dy and d out/dp: d/dy (row-major piston_chain_NOUT x NY) and d/dp (row-major piston_chain_NOUT x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from piston_chain_jac_sparse and piston_chain_jac_p_sparse */
+int piston_chain_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
+{
+    double z[9];
+    double a[piston_chain_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[piston_chain_JAC_NNZ > 0 ? piston_chain_JAC_NNZ : 1];
+    double dzp[piston_chain_JAC_P_NNZ > 0 ? piston_chain_JAC_P_NNZ : 1], oz[6];
+    int k, status;
+    status = piston_chain_domain(t, y, p);
+    if (status != piston_chain_OK)
+        return status;
+    status = piston_chain_highest(t, y, p, z, a, lu, piv);
+    if (status != piston_chain_OK)
+        return status;
+    status = piston_chain_jac_sparse(t, y, p, dz);
+    if (status != piston_chain_OK)
+        return status;
+    status = piston_chain_jac_p_sparse(t, y, p, dzp);
+    if (status != piston_chain_OK)
+        return status;
+    for (k = 0; k < piston_chain_NOUT * piston_chain_NY; ++k)      /* the structural nonzeros only */
+        dody[k] = 0.0;
+    for (k = 0; k < piston_chain_NOUT * piston_chain_NP; ++k)
+        dodp[k] = 0.0;
+    {
+    const double tmp0 = p[0]*p[1];
+    const double tmp1 = p[1]*y[1];
+    const double tmp2 = p[1]*y[3];
+    const double tmp3 = p[1]*y[5];
+    const double tmp4 = (1.0/(y[0]));
+    const double tmp5 = p[6]*p[7];
+    const double tmp6 = tmp4*tmp5;
+    const double tmp7 = (1.0/(y[2]));
+    const double tmp8 = tmp5*tmp7;
+    const double tmp9 = (1.0/(y[4]));
+    const double tmp10 = tmp5*tmp9;
+    const double tmp11 = (1.0/(y[6]));
+    const double tmp12 = p[8]*tmp5;
+    const double tmp13 = tmp11*tmp12;
+    const double tmp14 = (1.0/(y[7]));
+    const double tmp15 = p[5]*tmp14;
+    const double tmp16 = (1.0/(y[8]));
+    const double tmp17 = tmp12*tmp16;
+    const double tmp18 = (1.0/(y[9]));
+    const double tmp19 = p[5]*tmp18;
+    const double tmp20 = (1.0/(y[10]));
+    const double tmp21 = tmp12*tmp20;
+    const double tmp22 = (1.0/(y[11]));
+    const double tmp23 = p[5]*tmp22;
+    const double tmp24 = (1.0/(p[5]));
+    const double tmp25 = p[3]*tmp24;
+    const double tmp26 = p[1]*y[0] + p[1]*y[2] + p[1]*y[4];
+    const double tmp27 = p[0]*y[0] + p[0]*y[2] + p[0]*y[4] + (1.0/2.0)*(y[1]*y[1]) + (1.0/2.0)*(y[3]*y[3]) + (1.0/2.0)*(y[5]*y[5]);
+    const double tmp28 = (1.0/(p[14]));
+    const double tmp29 = y[7]*tmp24;
+    const double tmp30 = y[9]*tmp24;
+    const double tmp31 = 3*p[8];
+    const double tmp32 = 1/(p[6]*p[7]*p[8]);
+    const double tmp33 = y[6]*tmp32;
+    if (!(tmp33 >= 0)) return piston_chain_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp34 = pow(tmp33, p[8]);
+    const double tmp35 = (1.0/(p[12]));
+    const double tmp36 = pow(p[11], p[8]);
+    const double tmp37 = p[9]*tmp35/tmp36;
+    const double tmp38 = tmp34*tmp37*y[0];
+    if (!(tmp38 > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp39 = log(tmp38);
+    const double tmp40 = y[8]*tmp32;
+    if (!(tmp40 >= 0)) return piston_chain_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp41 = pow(tmp40, p[8]);
+    const double tmp42 = tmp37*tmp41*y[2];
+    if (!(tmp42 > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp43 = log(tmp42);
+    const double tmp44 = y[10]*tmp32;
+    if (!(tmp44 >= 0)) return piston_chain_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp45 = pow(tmp44, p[8]);
+    const double tmp46 = tmp37*tmp45*y[4];
+    if (!(tmp46 > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp47 = log(tmp46);
+    const double tmp48 = log(p[11]);
+    const double tmp49 = (1.0/(p[9]));
+    const double tmp50 = p[12]*tmp36*tmp49;
+    const double tmp51 = 3*tmp5;
+    const double tmp52 = tmp4*y[1];
+    const double tmp53 = tmp7*y[3];
+    const double tmp54 = tmp9*y[5];
+    const double tmp55 = p[7]*p[8];
+    const double tmp56 = z[3]*tmp11;
+    const double tmp57 = z[5]*tmp16;
+    const double tmp58 = z[7]*tmp20;
+    const double tmp59 = p[6]*p[8];
+    const double tmp60 = (1.0/(p[5]*p[5]));
+    const double tmp61 = tmp28*tmp29;
+    if (!(tmp61 > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp62 = tmp28*tmp30;
+    if (!(tmp62 > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp63 = y[11]*tmp24*tmp28;
+    if (!(tmp63 > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    if (!(tmp44 > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    if (!(tmp33 > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    if (!(tmp40 > 0)) return piston_chain_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dody[0] = tmp0;  /* dlagrangian_energy/dx_1 */
+    dody[1] = tmp1;  /* dlagrangian_energy/dx_1' */
+    dody[2] = tmp0;  /* dlagrangian_energy/dx_2 */
+    dody[3] = tmp2;  /* dlagrangian_energy/dx_2' */
+    dody[4] = tmp0;  /* dlagrangian_energy/dx_3 */
+    dody[5] = tmp3;  /* dlagrangian_energy/dx_3' */
+    dody[12] = tmp0;  /* denergy/dx_1 */
+    dody[13] = tmp1;  /* denergy/dx_1' */
+    dody[14] = tmp0;  /* denergy/dx_2 */
+    dody[15] = tmp2;  /* denergy/dx_2' */
+    dody[16] = tmp0;  /* denergy/dx_3 */
+    dody[17] = tmp3;  /* denergy/dx_3' */
+    dody[24] = tmp6;  /* dentropy/dx_1 */
+    dody[26] = tmp8;  /* dentropy/dx_2 */
+    dody[28] = tmp10;  /* dentropy/dx_3 */
+    dody[30] = tmp13;  /* dentropy/dU_1 */
+    dody[31] = tmp15;  /* dentropy/dU_c_1 */
+    dody[32] = tmp17;  /* dentropy/dU_2 */
+    dody[33] = tmp19;  /* dentropy/dU_c_2 */
+    dody[34] = tmp21;  /* dentropy/dU_3 */
+    dody[35] = tmp23;  /* dentropy/dU_c_3 */
+    dody[36] = -tmp5*y[1]/(y[0]*y[0]);  /* dentropy_production/dx_1 */
+    dody[37] = tmp6;  /* dentropy_production/dx_1' */
+    dody[38] = -tmp5*y[3]/(y[2]*y[2]);  /* dentropy_production/dx_2 */
+    dody[39] = tmp8;  /* dentropy_production/dx_2' */
+    dody[40] = -tmp5*y[5]/(y[4]*y[4]);  /* dentropy_production/dx_3 */
+    dody[41] = tmp10;  /* dentropy_production/dx_3' */
+    dody[42] = -z[3]*tmp12/(y[6]*y[6]);  /* dentropy_production/dU_1 */
+    dody[43] = -z[4]*p[5]/(y[7]*y[7]);  /* dentropy_production/dU_c_1 */
+    dody[44] = -z[5]*tmp12/(y[8]*y[8]);  /* dentropy_production/dU_2 */
+    dody[45] = -z[6]*p[5]/(y[9]*y[9]);  /* dentropy_production/dU_c_2 */
+    dody[46] = -z[7]*tmp12/(y[10]*y[10]);  /* dentropy_production/dU_3 */
+    dody[47] = -z[8]*p[5]/(y[11]*y[11]);  /* dentropy_production/dU_c_3 */
+    dody[55] = tmp25;  /* dheat_1_to_2/dU_c_1 */
+    dody[57] = -tmp25;  /* dheat_1_to_2/dU_c_2 */
+    dodp[0] = tmp26;  /* dlagrangian_energy/dg */
+    dodp[1] = tmp27;  /* dlagrangian_energy/dm */
+    dodp[16] = tmp26;  /* denergy/dg */
+    dodp[17] = tmp27;  /* denergy/dm */
+    dodp[37] = log(tmp61) + log(tmp62) + log(tmp63) - 3;  /* dentropy/dnu */
+    dodp[38] = -p[7]*tmp31 + p[7]*tmp39 + p[7]*tmp43 + p[7]*tmp47;  /* dentropy/dN0 */
+    dodp[39] = -p[6]*tmp31 + p[6]*tmp39 + p[6]*tmp43 + p[6]*tmp47;  /* dentropy/dR */
+    dodp[40] = tmp10*tmp50*(-tmp46*tmp48 + tmp46*(log(tmp44) - 1))/tmp45 + tmp50*tmp8*(-tmp42*tmp48 + tmp42*(log(tmp40) - 1))/tmp41 + tmp50*tmp6*(-tmp38*tmp48 + tmp38*(log(tmp33) - 1))/tmp34;  /* dentropy/dalpha */
+    dodp[41] = tmp49*tmp51;  /* dentropy/dA */
+    dodp[43] = -tmp31*tmp5/p[11];  /* dentropy/dT0 */
+    dodp[44] = -tmp35*tmp51;  /* dentropy/dV0 */
+    dodp[45] = 3;  /* dentropy/dS0 */
+    dodp[46] = -3*p[5]*tmp28;  /* dentropy/dT_c0 */
+    dodp[47] = 3;  /* dentropy/dS_c0 */
+    dodp[53] = z[4]*tmp14 + z[6]*tmp18 + z[8]*tmp22;  /* dentropy_production/dnu */
+    dodp[54] = p[7]*tmp52 + p[7]*tmp53 + p[7]*tmp54 + tmp55*tmp56 + tmp55*tmp57 + tmp55*tmp58;  /* dentropy_production/dN0 */
+    dodp[55] = p[6]*tmp52 + p[6]*tmp53 + p[6]*tmp54 + tmp56*tmp59 + tmp57*tmp59 + tmp58*tmp59;  /* dentropy_production/dR */
+    dodp[56] = tmp5*tmp56 + tmp5*tmp57 + tmp5*tmp58;  /* dentropy_production/dalpha */
+    dodp[67] = tmp29 - tmp30;  /* dheat_1_to_2/dkappa_n */
+    dodp[69] = p[3]*(-y[7]*tmp60 + y[9]*tmp60);  /* dheat_1_to_2/dnu */
+    oz[0] = tmp13;  /* dentropy_production/dU_1' */
+    oz[1] = tmp15;  /* dentropy_production/dU_c_1' */
+    oz[2] = tmp17;  /* dentropy_production/dU_2' */
+    oz[3] = tmp19;  /* dentropy_production/dU_c_2' */
+    oz[4] = tmp21;  /* dentropy_production/dU_3' */
+    oz[5] = tmp23;  /* dentropy_production/dU_c_3' */
+    for (int c_ = 0; c_ < 6; ++c_) {
+        dody[6 + c_] = 1;  /* dlagrangian_energy/dU_1, for c_ = 0..5 */
+    }
+    for (int c_ = 0; c_ < 6; ++c_) {
+        dody[18 + c_] = 1;  /* denergy/dU_1, for c_ = 0..5 */
+    }
+    }
+    for (k = 0; k < 75; k += 3)
+        dody[piston_chain_OUTJ_DY_[k]] += oz[piston_chain_OUTJ_DY_[k + 1]] * dz[piston_chain_OUTJ_DY_[k + 2]];
+    for (k = 0; k < 126; k += 3)
+        dodp[piston_chain_OUTJ_DP_[k]] += oz[piston_chain_OUTJ_DP_[k + 1]] * dzp[piston_chain_OUTJ_DP_[k + 2]];
+#ifndef piston_chain_UNCHECKED
+    if (!piston_chain_finite_(dody, piston_chain_NOUT * piston_chain_NY))
+        return piston_chain_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_chain_UNCHECKED
+    if (!piston_chain_finite_(dodp, piston_chain_NOUT * piston_chain_NP))
+        return piston_chain_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_chain_OK;
+}
+
+/* (row * NY + column of dcdy, entry of oz, place in dz) of each product with dz/dy */
+static const int piston_chain_COORDJ_DY_[252] = { 360, 0, 1, 366, 0, 19, 367, 0, 21, 372, 1, 1, 378, 1, 19, 379,
+ 1, 21, 396, 2, 1, 402, 2, 19, 403, 2, 21, 408, 3, 1, 414, 3,
+ 19, 415, 3, 21, 420, 4, 2, 421, 4, 5, 426, 4, 20, 427, 4, 22,
+ 429, 4, 27, 432, 5, 2, 433, 5, 5, 438, 5, 20, 439, 5, 22, 441,
+ 5, 27, 444, 6, 2, 445, 6, 5, 450, 6, 20, 451, 6, 22, 453, 6,
+ 27, 458, 7, 7, 464, 7, 25, 465, 7, 28, 470, 8, 7, 476, 8, 25,
+ 477, 8, 28, 494, 9, 7, 500, 9, 25, 501, 9, 28, 506, 10, 7, 512,
+ 10, 25, 513, 10, 28, 518, 11, 8, 519, 11, 11, 523, 11, 23, 524, 11,
+ 26, 525, 11, 29, 527, 11, 34, 530, 12, 8, 531, 12, 11, 535, 12, 23,
+ 536, 12, 26, 537, 12, 29, 539, 12, 34, 542, 13, 8, 543, 13, 11, 547,
+ 13, 23, 548, 13, 26, 549, 13, 29, 551, 13, 34, 556, 14, 13, 562, 14,
+ 32, 563, 14, 35, 568, 15, 13, 574, 15, 32, 575, 15, 35, 592, 16, 13,
+ 598, 16, 32, 599, 16, 35, 604, 17, 13, 610, 17, 32, 611, 17, 35, 616,
+ 18, 14, 617, 18, 17, 621, 18, 30, 622, 18, 33, 623, 18, 36, 628, 19,
+ 14, 629, 19, 17, 633, 19, 30, 634, 19, 33, 635, 19, 36, 640, 20, 14,
+ 641, 20, 17, 645, 20, 30, 646, 20, 33, 647, 20, 36 };
+/* (row * NP + column of dcdp, entry of oz, place in dzp) of each product with dz/dp */
+static const int piston_chain_COORDJ_DP_[432] = { 482, 0, 6, 485, 0, 21, 486, 0, 27, 487, 0, 33, 488, 0, 42, 490,
+ 0, 48, 498, 1, 6, 501, 1, 21, 502, 1, 27, 503, 1, 33, 504, 1,
+ 42, 506, 1, 48, 530, 2, 6, 533, 2, 21, 534, 2, 27, 535, 2, 33,
+ 536, 2, 42, 538, 2, 48, 546, 3, 6, 549, 3, 21, 550, 3, 27, 551,
+ 3, 33, 552, 3, 42, 554, 3, 48, 562, 4, 7, 563, 4, 12, 564, 4,
+ 18, 565, 4, 22, 566, 4, 28, 567, 4, 34, 568, 4, 43, 570, 4, 49,
+ 578, 5, 7, 579, 5, 12, 580, 5, 18, 581, 5, 22, 582, 5, 28, 583,
+ 5, 34, 584, 5, 43, 586, 5, 49, 594, 6, 7, 595, 6, 12, 596, 6,
+ 18, 597, 6, 22, 598, 6, 28, 599, 6, 34, 600, 6, 43, 602, 6, 49,
+ 610, 7, 8, 613, 7, 23, 614, 7, 29, 615, 7, 35, 616, 7, 44, 618,
+ 7, 50, 626, 8, 8, 629, 8, 23, 630, 8, 29, 631, 8, 35, 632, 8,
+ 44, 634, 8, 50, 658, 9, 8, 661, 9, 23, 662, 9, 29, 663, 9, 35,
+ 664, 9, 44, 666, 9, 50, 674, 10, 8, 677, 10, 23, 678, 10, 29, 679,
+ 10, 35, 680, 10, 44, 682, 10, 50, 690, 11, 9, 691, 11, 13, 692, 11,
+ 19, 693, 11, 24, 694, 11, 30, 695, 11, 36, 696, 11, 45, 698, 11, 51,
+ 706, 12, 9, 707, 12, 13, 708, 12, 19, 709, 12, 24, 710, 12, 30, 711,
+ 12, 36, 712, 12, 45, 714, 12, 51, 722, 13, 9, 723, 13, 13, 724, 13,
+ 19, 725, 13, 24, 726, 13, 30, 727, 13, 36, 728, 13, 45, 730, 13, 51,
+ 738, 14, 10, 741, 14, 25, 742, 14, 31, 743, 14, 37, 744, 14, 46, 746,
+ 14, 52, 754, 15, 10, 757, 15, 25, 758, 15, 31, 759, 15, 37, 760, 15,
+ 46, 762, 15, 52, 786, 16, 10, 789, 16, 25, 790, 16, 31, 791, 16, 37,
+ 792, 16, 46, 794, 16, 52, 802, 17, 10, 805, 17, 25, 806, 17, 31, 807,
+ 17, 37, 808, 17, 46, 810, 17, 52, 818, 18, 11, 819, 18, 14, 820, 18,
+ 20, 821, 18, 26, 822, 18, 32, 823, 18, 38, 824, 18, 47, 826, 18, 53,
+ 834, 19, 11, 835, 19, 14, 836, 19, 20, 837, 19, 26, 838, 19, 32, 839,
+ 19, 38, 840, 19, 47, 842, 19, 53, 850, 20, 11, 851, 20, 14, 852, 20,
+ 20, 853, 20, 26, 854, 20, 32, 855, 20, 38, 856, 20, 47, 858, 20, 53 };
+
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_chain_NQ x NY) and d/dp (row-major 2 * piston_chain_NQ x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from piston_chain_jac_sparse and piston_chain_jac_p_sparse */
+int piston_chain_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
+{
+    double z[9];
+    double a[piston_chain_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[piston_chain_JAC_NNZ > 0 ? piston_chain_JAC_NNZ : 1];
+    double dzp[piston_chain_JAC_P_NNZ > 0 ? piston_chain_JAC_P_NNZ : 1], oz[21];
+    int k, status;
+    status = piston_chain_domain(t, y, p);
+    if (status != piston_chain_OK)
+        return status;
+    status = piston_chain_highest(t, y, p, z, a, lu, piv);
+    if (status != piston_chain_OK)
+        return status;
+    status = piston_chain_jac_sparse(t, y, p, dz);
+    if (status != piston_chain_OK)
+        return status;
+    status = piston_chain_jac_p_sparse(t, y, p, dzp);
+    if (status != piston_chain_OK)
+        return status;
+    for (k = 0; k < 2 * piston_chain_NQ * piston_chain_NY; ++k)      /* the structural nonzeros only */
+        dcdy[k] = 0.0;
+    for (k = 0; k < 2 * piston_chain_NQ * piston_chain_NP; ++k)
+        dcdp[k] = 0.0;
+    {
+    double w_[79];  /* temporaries shared by the chunks */
+    { const int s_ = piston_chain_coordinates_jac_part0(p, y, z, dcdy, w_); if (s_ != piston_chain_OK) return s_; }
+    piston_chain_coordinates_jac_part1(p, y, z, dcdp, dcdy, oz, w_);
+    }
+    for (k = 0; k < 252; k += 3)
+        dcdy[piston_chain_COORDJ_DY_[k]] += oz[piston_chain_COORDJ_DY_[k + 1]] * dz[piston_chain_COORDJ_DY_[k + 2]];
+    for (k = 0; k < 432; k += 3)
+        dcdp[piston_chain_COORDJ_DP_[k]] += oz[piston_chain_COORDJ_DP_[k + 1]] * dzp[piston_chain_COORDJ_DP_[k + 2]];
+#ifndef piston_chain_UNCHECKED
+    if (!piston_chain_finite_(dcdy, 2 * piston_chain_NQ * piston_chain_NY))
+        return piston_chain_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_chain_UNCHECKED
+    if (!piston_chain_finite_(dcdp, 2 * piston_chain_NQ * piston_chain_NP))
+        return piston_chain_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_chain_OK;
+}
+
 
 int piston_chain_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {

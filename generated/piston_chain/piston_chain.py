@@ -44,6 +44,12 @@ JAC_CSC_INDPTR = numpy.array([0, 3, 6, 9, 12, 15, 18, 21, 24, 27, 31, 34, 37], d
 JAC_CSC_INDICES = numpy.array([1, 6, 7, 0, 1, 7, 3, 8, 9, 2, 3, 9, 5, 10, 11, 4, 5, 11, 1, 6, 7, 6, 7, 9, 3, 8, 9, 7, 8, 9, 11, 5, 10, 11, 9, 10, 11], dtype=numpy.int64)
 _JAC_COLUMNS = numpy.repeat(numpy.arange(NY), numpy.diff(JAC_CSC_INDPTR))
 
+# structural nonzeros of df/dp, compressed sparse column (as jac_p_sparse returns them)
+JAC_P_NNZ = 54
+JAC_P_CSC_INDPTR = numpy.array([0, 3, 6, 12, 15, 21, 27, 33, 39, 48, 48, 54, 54, 54, 54, 54, 54], dtype=numpy.int64)
+JAC_P_CSC_INDICES = numpy.array([1, 3, 5, 1, 3, 5, 6, 7, 8, 9, 10, 11, 7, 9, 11, 1, 3, 5, 7, 9, 11, 6, 7, 8, 9, 10, 11, 6, 7, 8, 9, 10, 11, 6, 7, 8, 9, 10, 11, 1, 3, 5, 6, 7, 8, 9, 10, 11, 6, 7, 8, 9, 10, 11], dtype=numpy.int64)
+_JAC_P_COLUMNS = numpy.repeat(numpy.arange(NP), numpy.diff(JAC_P_CSC_INDPTR))
+
 PARAMETER_DEFAULTS = numpy.array([9.0, 1.0, 0.2, 0.1, 0.8, 0.5, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 0.0], dtype=float)
 INITIAL_STATE = numpy.array([15.0, 0.0, 14.0, 0.0, 13.0, 0.0, 37.5, 10.0, 39.0, 10.0, 40.5, 10.0], dtype=float)
 
@@ -385,6 +391,463 @@ def _jac_p(t, y, p, status):
     out[11, 8] = tmp5*tmp8*y[5] - tmp59  # df[11]/dalpha
     out[11, 10] = -tmp60  # df[11]/da_h
     return out
+
+
+# every z_j closed: row of df/dy (and df/dp) of each z_j, whose derivatives they are
+_Z_ROWS = numpy.array([1, 3, 5, 6, 7, 8, 9, 10, 11], dtype=numpy.int64)
+
+
+def _dz_dy(t, y, p, status):
+    """dz/dy (NZ, NY, N): the z_j rows of df/dy."""
+    return _jac(t, y, p, status)[_Z_ROWS]
+
+
+def _dz_dp(t, y, p, status):
+    """dz/dp (NZ, NP, N): the z_j rows of df/dp."""
+    return _jac_p(t, y, p, status)[_Z_ROWS]
+
+
+def _outputs_jac(t, y, p, status):
+    """d out/dy and d out/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    z, A = _highest(t, y, p, status)
+    out = numpy.zeros((NOUT, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[0]*p[1]
+    tmp1 = p[1]*y[1]
+    tmp2 = p[1]*y[3]
+    tmp3 = p[1]*y[5]
+    tmp4 = y[0]**(-1.0)
+    tmp5 = p[6]*p[7]
+    tmp6 = tmp4*tmp5
+    tmp7 = y[2]**(-1.0)
+    tmp8 = tmp5*tmp7
+    tmp9 = y[4]**(-1.0)
+    tmp10 = tmp5*tmp9
+    tmp11 = y[6]**(-1.0)
+    tmp12 = p[8]*tmp5
+    tmp13 = tmp11*tmp12
+    tmp14 = y[7]**(-1.0)
+    tmp15 = p[5]*tmp14
+    tmp16 = y[8]**(-1.0)
+    tmp17 = tmp12*tmp16
+    tmp18 = y[9]**(-1.0)
+    tmp19 = p[5]*tmp18
+    tmp20 = y[10]**(-1.0)
+    tmp21 = tmp12*tmp20
+    tmp22 = y[11]**(-1.0)
+    tmp23 = p[5]*tmp22
+    tmp24 = p[5]**(-1.0)
+    tmp25 = p[3]*tmp24
+    tmp26 = p[1]*y[0] + p[1]*y[2] + p[1]*y[4]
+    tmp27 = p[0]*y[0] + p[0]*y[2] + p[0]*y[4] + ((1/2))*y[1]**2 + ((1/2))*y[3]**2 + ((1/2))*y[5]**2
+    tmp28 = p[14]**(-1.0)
+    tmp29 = y[7]*tmp24
+    tmp30 = y[9]*tmp24
+    tmp31 = 3*p[8]
+    tmp32 = 1/(p[6]*p[7]*p[8])
+    tmp33 = y[6]*tmp32
+    _flag(status, numpy.greater_equal(tmp33, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp34 = tmp33**p[8]
+    tmp35 = p[12]**(-1.0)
+    tmp36 = p[11]**p[8]
+    tmp37 = p[9]*tmp35/tmp36
+    tmp38 = tmp34*tmp37*y[0]
+    _flag(status, numpy.greater(tmp38, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp39 = numpy.log(tmp38)
+    tmp40 = y[8]*tmp32
+    _flag(status, numpy.greater_equal(tmp40, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp41 = tmp40**p[8]
+    tmp42 = tmp37*tmp41*y[2]
+    _flag(status, numpy.greater(tmp42, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp43 = numpy.log(tmp42)
+    tmp44 = y[10]*tmp32
+    _flag(status, numpy.greater_equal(tmp44, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp45 = tmp44**p[8]
+    tmp46 = tmp37*tmp45*y[4]
+    _flag(status, numpy.greater(tmp46, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp47 = numpy.log(tmp46)
+    tmp48 = numpy.log(p[11])
+    tmp49 = p[9]**(-1.0)
+    tmp50 = p[12]*tmp36*tmp49
+    tmp51 = 3*tmp5
+    tmp52 = tmp4*y[1]
+    tmp53 = tmp7*y[3]
+    tmp54 = tmp9*y[5]
+    tmp55 = p[7]*p[8]
+    tmp56 = z[3]*tmp11
+    tmp57 = z[5]*tmp16
+    tmp58 = z[7]*tmp20
+    tmp59 = p[6]*p[8]
+    tmp60 = p[5]**(-2.0)
+    tmp61 = tmp28*tmp29
+    _flag(status, numpy.greater(tmp61, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp62 = tmp28*tmp30
+    _flag(status, numpy.greater(tmp62, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp63 = y[11]*tmp24*tmp28
+    _flag(status, numpy.greater(tmp63, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    _flag(status, numpy.greater(tmp44, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    _flag(status, numpy.greater(tmp33, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    _flag(status, numpy.greater(tmp40, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    out[0, 0] = tmp0  # dlagrangian_energy/dx_1
+    out[0, 1] = tmp1  # dlagrangian_energy/dx_1'
+    out[0, 2] = tmp0  # dlagrangian_energy/dx_2
+    out[0, 3] = tmp2  # dlagrangian_energy/dx_2'
+    out[0, 4] = tmp0  # dlagrangian_energy/dx_3
+    out[0, 5] = tmp3  # dlagrangian_energy/dx_3'
+    out[1, 0] = tmp0  # denergy/dx_1
+    out[1, 1] = tmp1  # denergy/dx_1'
+    out[1, 2] = tmp0  # denergy/dx_2
+    out[1, 3] = tmp2  # denergy/dx_2'
+    out[1, 4] = tmp0  # denergy/dx_3
+    out[1, 5] = tmp3  # denergy/dx_3'
+    out[2, 0] = tmp6  # dentropy/dx_1
+    out[2, 2] = tmp8  # dentropy/dx_2
+    out[2, 4] = tmp10  # dentropy/dx_3
+    out[2, 6] = tmp13  # dentropy/dU_1
+    out[2, 7] = tmp15  # dentropy/dU_c_1
+    out[2, 8] = tmp17  # dentropy/dU_2
+    out[2, 9] = tmp19  # dentropy/dU_c_2
+    out[2, 10] = tmp21  # dentropy/dU_3
+    out[2, 11] = tmp23  # dentropy/dU_c_3
+    out[3, 0] = -tmp5*y[1]/y[0]**2  # dentropy_production/dx_1
+    out[3, 1] = tmp6  # dentropy_production/dx_1'
+    out[3, 2] = -tmp5*y[3]/y[2]**2  # dentropy_production/dx_2
+    out[3, 3] = tmp8  # dentropy_production/dx_2'
+    out[3, 4] = -tmp5*y[5]/y[4]**2  # dentropy_production/dx_3
+    out[3, 5] = tmp10  # dentropy_production/dx_3'
+    out[3, 6] = -z[3]*tmp12/y[6]**2  # dentropy_production/dU_1
+    out[3, 7] = -z[4]*p[5]/y[7]**2  # dentropy_production/dU_c_1
+    out[3, 8] = -z[5]*tmp12/y[8]**2  # dentropy_production/dU_2
+    out[3, 9] = -z[6]*p[5]/y[9]**2  # dentropy_production/dU_c_2
+    out[3, 10] = -z[7]*tmp12/y[10]**2  # dentropy_production/dU_3
+    out[3, 11] = -z[8]*p[5]/y[11]**2  # dentropy_production/dU_c_3
+    out[4, 7] = tmp25  # dheat_1_to_2/dU_c_1
+    out[4, 9] = -tmp25  # dheat_1_to_2/dU_c_2
+    out[0, 12] = tmp26  # dlagrangian_energy/dg
+    out[0, 13] = tmp27  # dlagrangian_energy/dm
+    out[1, 12] = tmp26  # denergy/dg
+    out[1, 13] = tmp27  # denergy/dm
+    out[2, 17] = numpy.log(tmp61) + numpy.log(tmp62) + numpy.log(tmp63) - 3  # dentropy/dnu
+    out[2, 18] = -p[7]*tmp31 + p[7]*tmp39 + p[7]*tmp43 + p[7]*tmp47  # dentropy/dN0
+    out[2, 19] = -p[6]*tmp31 + p[6]*tmp39 + p[6]*tmp43 + p[6]*tmp47  # dentropy/dR
+    out[2, 20] = tmp10*tmp50*(-tmp46*tmp48 + tmp46*(numpy.log(tmp44) - 1))/tmp45 + tmp50*tmp8*(-tmp42*tmp48 + tmp42*(numpy.log(tmp40) - 1))/tmp41 + tmp50*tmp6*(-tmp38*tmp48 + tmp38*(numpy.log(tmp33) - 1))/tmp34  # dentropy/dalpha
+    out[2, 21] = tmp49*tmp51  # dentropy/dA
+    out[2, 23] = -tmp31*tmp5/p[11]  # dentropy/dT0
+    out[2, 24] = -tmp35*tmp51  # dentropy/dV0
+    out[2, 25] = 3  # dentropy/dS0
+    out[2, 26] = -3*p[5]*tmp28  # dentropy/dT_c0
+    out[2, 27] = 3  # dentropy/dS_c0
+    out[3, 17] = z[4]*tmp14 + z[6]*tmp18 + z[8]*tmp22  # dentropy_production/dnu
+    out[3, 18] = p[7]*tmp52 + p[7]*tmp53 + p[7]*tmp54 + tmp55*tmp56 + tmp55*tmp57 + tmp55*tmp58  # dentropy_production/dN0
+    out[3, 19] = p[6]*tmp52 + p[6]*tmp53 + p[6]*tmp54 + tmp56*tmp59 + tmp57*tmp59 + tmp58*tmp59  # dentropy_production/dR
+    out[3, 20] = tmp5*tmp56 + tmp5*tmp57 + tmp5*tmp58  # dentropy_production/dalpha
+    out[4, 15] = tmp29 - tmp30  # dheat_1_to_2/dkappa_n
+    out[4, 17] = p[3]*(-y[7]*tmp60 + y[9]*tmp60)  # dheat_1_to_2/dnu
+    out[3, 31] = tmp13  # dentropy_production/dU_1'
+    out[3, 32] = tmp15  # dentropy_production/dU_c_1'
+    out[3, 33] = tmp17  # dentropy_production/dU_2'
+    out[3, 34] = tmp19  # dentropy_production/dU_c_2'
+    out[3, 35] = tmp21  # dentropy_production/dU_3'
+    out[3, 36] = tmp23  # dentropy_production/dU_c_3'
+    out_flat = out.reshape(-1, out.shape[-1])   # a view: runs of cells
+    out_flat[6:12] = 1  # dlagrangian_energy/dU_1, for c_ = 0..5
+    out_flat[43:49] = 1  # denergy/dU_1, for c_ = 0..5
+    # the terms through z: (de/dz) dz/dy and (de/dz) dz/dp
+    Oz = out[:, NY + NP:]
+    out[:, :NY] += numpy.einsum("rjn,jcn->rcn", Oz, _dz_dy(t, y, p, status))
+    out[:, NY:NY + NP] += numpy.einsum("rjn,jkn->rkn", Oz, _dz_dp(t, y, p, status))
+    return out[:, :NY + NP]
+
+
+
+def _coordinates_jac(t, y, p, status):
+    """d(q, qd)/dy and d(q, qd)/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    z, A = _highest(t, y, p, status)
+    out = numpy.zeros((2 * NQ, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = y[0]**(-2.0)
+    tmp1 = p[9]**(-1.0)
+    tmp2 = p[8]**(-1.0)
+    tmp3 = tmp1*tmp2
+    tmp4 = tmp0*tmp3
+    tmp5 = -y[6]*tmp4
+    tmp6 = y[0]**(-1.0)
+    tmp7 = tmp3*tmp6
+    tmp8 = p[6]**(-1.0)
+    tmp9 = p[7]**(-1.0)
+    tmp10 = tmp2*tmp9
+    tmp11 = tmp10*tmp8
+    tmp12 = p[6]*p[7]
+    tmp13 = tmp12*tmp6
+    tmp14 = y[6]**(-1.0)
+    tmp15 = p[7]*p[8]
+    tmp16 = p[6]*tmp15
+    tmp17 = tmp14*tmp16
+    tmp18 = p[5]**(-1.0)
+    tmp19 = y[7]**(-1.0)
+    tmp20 = p[5]*tmp19
+    tmp21 = y[2]**(-2.0)
+    tmp22 = tmp21*tmp3
+    tmp23 = -y[8]*tmp22
+    tmp24 = y[2]**(-1.0)
+    tmp25 = tmp24*tmp3
+    tmp26 = tmp12*tmp24
+    tmp27 = y[8]**(-1.0)
+    tmp28 = tmp16*tmp27
+    tmp29 = y[9]**(-1.0)
+    tmp30 = p[5]*tmp29
+    tmp31 = y[4]**(-2.0)
+    tmp32 = tmp3*tmp31
+    tmp33 = -y[10]*tmp32
+    tmp34 = y[4]**(-1.0)
+    tmp35 = tmp3*tmp34
+    tmp36 = tmp12*tmp34
+    tmp37 = y[10]**(-1.0)
+    tmp38 = tmp16*tmp37
+    tmp39 = y[11]**(-1.0)
+    tmp40 = p[5]*tmp39
+    tmp41 = 2*tmp3
+    tmp42 = tmp0*y[1]
+    tmp43 = tmp21*y[3]
+    tmp44 = tmp31*y[5]
+    tmp45 = y[6]*tmp6
+    tmp46 = p[8]**(-2.0)
+    tmp47 = tmp1*tmp46
+    tmp48 = tmp2/p[9]**2
+    tmp49 = tmp10/p[6]**2
+    tmp50 = y[6]*tmp8
+    tmp51 = tmp2/p[7]**2
+    tmp52 = tmp46*tmp9
+    tmp53 = y[6]*tmp11
+    _flag(status, numpy.greater_equal(tmp53, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp54 = tmp53**p[8]
+    tmp55 = p[12]**(-1.0)
+    tmp56 = p[11]**p[8]
+    tmp57 = p[9]*tmp55/tmp56
+    tmp58 = tmp54*tmp57*y[0]
+    _flag(status, numpy.greater(tmp58, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp59 = numpy.log(tmp58)
+    tmp60 = p[6]*p[8]
+    tmp61 = numpy.log(p[11])
+    tmp62 = p[12]*tmp1*tmp56
+    tmp63 = tmp1*tmp12
+    tmp64 = -tmp16/p[11]
+    tmp65 = -tmp12*tmp55
+    tmp66 = p[5]**(-2.0)
+    tmp67 = p[14]**(-1.0)
+    tmp68 = tmp18*tmp67
+    tmp69 = -p[5]*tmp67
+    tmp70 = y[8]*tmp24
+    tmp71 = y[8]*tmp8
+    tmp72 = y[8]*tmp11
+    _flag(status, numpy.greater_equal(tmp72, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp73 = tmp72**p[8]
+    tmp74 = tmp57*tmp73*y[2]
+    _flag(status, numpy.greater(tmp74, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp75 = numpy.log(tmp74)
+    tmp76 = y[10]*tmp34
+    tmp77 = y[10]*tmp8
+    tmp78 = y[10]*tmp11
+    _flag(status, numpy.greater_equal(tmp78, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp79 = tmp78**p[8]
+    tmp80 = tmp57*tmp79*y[4]
+    _flag(status, numpy.greater(tmp80, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp81 = numpy.log(tmp80)
+    tmp82 = z[3]*tmp6
+    tmp83 = y[6]*tmp42
+    tmp84 = z[3]*tmp8
+    tmp85 = tmp6*y[1]
+    tmp86 = z[3]*tmp14
+    tmp87 = z[5]*tmp24
+    tmp88 = y[8]*tmp43
+    tmp89 = z[5]*tmp8
+    tmp90 = tmp24*y[3]
+    tmp91 = z[5]*tmp27
+    tmp92 = z[7]*tmp34
+    tmp93 = y[10]*tmp44
+    tmp94 = z[7]*tmp8
+    tmp95 = tmp34*y[5]
+    tmp96 = z[7]*tmp37
+    _flag(status, numpy.greater(tmp53, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp97 = y[7]*tmp68
+    _flag(status, numpy.greater(tmp97, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    _flag(status, numpy.greater(tmp72, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp98 = y[9]*tmp68
+    _flag(status, numpy.greater(tmp98, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    _flag(status, numpy.greater(tmp78, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp99 = y[11]*tmp68
+    _flag(status, numpy.greater(tmp99, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    out[0, 0] = 1  # dx_1/dx_1
+    out[1, 2] = 1  # dx_2/dx_2
+    out[2, 4] = 1  # dx_3/dx_3
+    out[3, 0] = tmp5  # dP_1/dx_1
+    out[3, 6] = tmp7  # dP_1/dU_1
+    out[4, 6] = tmp11  # dT_1/dU_1
+    out[5, 0] = p[9]  # dV_1/dx_1
+    out[6, 0] = tmp13  # dS_1/dx_1
+    out[6, 6] = tmp17  # dS_1/dU_1
+    out[7, 6] = 1  # dU_1/dU_1
+    out[8, 7] = tmp18  # dT_c_1/dU_c_1
+    out[9, 7] = tmp20  # dS_c_1/dU_c_1
+    out[10, 7] = 1  # dU_c_1/dU_c_1
+    out[11, 2] = tmp23  # dP_2/dx_2
+    out[11, 8] = tmp25  # dP_2/dU_2
+    out[12, 8] = tmp11  # dT_2/dU_2
+    out[13, 2] = p[9]  # dV_2/dx_2
+    out[14, 2] = tmp26  # dS_2/dx_2
+    out[14, 8] = tmp28  # dS_2/dU_2
+    out[15, 8] = 1  # dU_2/dU_2
+    out[16, 9] = tmp18  # dT_c_2/dU_c_2
+    out[17, 9] = tmp30  # dS_c_2/dU_c_2
+    out[18, 9] = 1  # dU_c_2/dU_c_2
+    out[19, 4] = tmp33  # dP_3/dx_3
+    out[19, 10] = tmp35  # dP_3/dU_3
+    out[20, 10] = tmp11  # dT_3/dU_3
+    out[21, 4] = p[9]  # dV_3/dx_3
+    out[22, 4] = tmp36  # dS_3/dx_3
+    out[22, 10] = tmp38  # dS_3/dU_3
+    out[23, 10] = 1  # dU_3/dU_3
+    out[24, 11] = tmp18  # dT_c_3/dU_c_3
+    out[25, 11] = tmp40  # dS_c_3/dU_c_3
+    out[26, 11] = 1  # dU_c_3/dU_c_3
+    out[27, 1] = 1  # dx_1'/dx_1'
+    out[28, 3] = 1  # dx_2'/dx_2'
+    out[29, 5] = 1  # dx_3'/dx_3'
+    out[30, 0] = y[6]*tmp41*y[1]/y[0]**3 - z[3]*tmp4  # dP_1'/dx_1
+    out[30, 1] = tmp5  # dP_1'/dx_1'
+    out[30, 6] = -tmp4*y[1]  # dP_1'/dU_1
+    out[32, 1] = p[9]  # dV_1'/dx_1'
+    out[33, 0] = -tmp12*tmp42  # dS_1'/dx_1
+    out[33, 1] = tmp13  # dS_1'/dx_1'
+    out[33, 6] = -z[3]*tmp16/y[6]**2  # dS_1'/dU_1
+    out[36, 7] = -z[4]*p[5]/y[7]**2  # dS_c_1'/dU_c_1
+    out[38, 2] = y[8]*tmp41*y[3]/y[2]**3 - z[5]*tmp22  # dP_2'/dx_2
+    out[38, 3] = tmp23  # dP_2'/dx_2'
+    out[38, 8] = -tmp22*y[3]  # dP_2'/dU_2
+    out[40, 3] = p[9]  # dV_2'/dx_2'
+    out[41, 2] = -tmp12*tmp43  # dS_2'/dx_2
+    out[41, 3] = tmp26  # dS_2'/dx_2'
+    out[41, 8] = -z[5]*tmp16/y[8]**2  # dS_2'/dU_2
+    out[44, 9] = -z[6]*p[5]/y[9]**2  # dS_c_2'/dU_c_2
+    out[46, 4] = y[10]*tmp41*y[5]/y[4]**3 - z[7]*tmp32  # dP_3'/dx_3
+    out[46, 5] = tmp33  # dP_3'/dx_3'
+    out[46, 10] = -tmp32*y[5]  # dP_3'/dU_3
+    out[48, 5] = p[9]  # dV_3'/dx_3'
+    out[49, 4] = -tmp12*tmp44  # dS_3'/dx_3
+    out[49, 5] = tmp36  # dS_3'/dx_3'
+    out[49, 10] = -z[7]*tmp16/y[10]**2  # dS_3'/dU_3
+    out[52, 11] = -z[8]*p[5]/y[11]**2  # dS_c_3'/dU_c_3
+    out[3, 20] = -tmp45*tmp47  # dP_1/dalpha
+    out[3, 21] = -tmp45*tmp48  # dP_1/dA
+    out[4, 18] = -y[6]*tmp49  # dT_1/dN0
+    out[4, 19] = -tmp50*tmp51  # dT_1/dR
+    out[4, 20] = -tmp50*tmp52  # dT_1/dalpha
+    out[5, 21] = y[0]  # dV_1/dA
+    out[6, 18] = p[7]*tmp59 - tmp15  # dS_1/dN0
+    out[6, 19] = p[6]*tmp59 - tmp60  # dS_1/dR
+    out[6, 20] = tmp13*tmp62*(-tmp58*tmp61 + tmp58*(numpy.log(tmp53) - 1))/tmp54  # dS_1/dalpha
+    out[6, 21] = tmp63  # dS_1/dA
+    out[6, 23] = tmp64  # dS_1/dT0
+    out[6, 24] = tmp65  # dS_1/dV0
+    out[6, 25] = 1  # dS_1/dS0
+    out[8, 17] = -y[7]*tmp66  # dT_c_1/dnu
+    out[9, 17] = numpy.log(tmp97) - 1  # dS_c_1/dnu
+    out[9, 26] = tmp69  # dS_c_1/dT_c0
+    out[9, 27] = 1  # dS_c_1/dS_c0
+    out[11, 20] = -tmp47*tmp70  # dP_2/dalpha
+    out[11, 21] = -tmp48*tmp70  # dP_2/dA
+    out[12, 18] = -y[8]*tmp49  # dT_2/dN0
+    out[12, 19] = -tmp51*tmp71  # dT_2/dR
+    out[12, 20] = -tmp52*tmp71  # dT_2/dalpha
+    out[13, 21] = y[2]  # dV_2/dA
+    out[14, 18] = p[7]*tmp75 - tmp15  # dS_2/dN0
+    out[14, 19] = p[6]*tmp75 - tmp60  # dS_2/dR
+    out[14, 20] = tmp26*tmp62*(-tmp61*tmp74 + tmp74*(numpy.log(tmp72) - 1))/tmp73  # dS_2/dalpha
+    out[14, 21] = tmp63  # dS_2/dA
+    out[14, 23] = tmp64  # dS_2/dT0
+    out[14, 24] = tmp65  # dS_2/dV0
+    out[14, 25] = 1  # dS_2/dS0
+    out[16, 17] = -y[9]*tmp66  # dT_c_2/dnu
+    out[17, 17] = numpy.log(tmp98) - 1  # dS_c_2/dnu
+    out[17, 26] = tmp69  # dS_c_2/dT_c0
+    out[17, 27] = 1  # dS_c_2/dS_c0
+    out[19, 20] = -tmp47*tmp76  # dP_3/dalpha
+    out[19, 21] = -tmp48*tmp76  # dP_3/dA
+    out[20, 18] = -y[10]*tmp49  # dT_3/dN0
+    out[20, 19] = -tmp51*tmp77  # dT_3/dR
+    out[20, 20] = -tmp52*tmp77  # dT_3/dalpha
+    out[21, 21] = y[4]  # dV_3/dA
+    out[22, 18] = p[7]*tmp81 - tmp15  # dS_3/dN0
+    out[22, 19] = p[6]*tmp81 - tmp60  # dS_3/dR
+    out[22, 20] = tmp36*tmp62*(-tmp61*tmp80 + tmp80*(numpy.log(tmp78) - 1))/tmp79  # dS_3/dalpha
+    out[22, 21] = tmp63  # dS_3/dA
+    out[22, 23] = tmp64  # dS_3/dT0
+    out[22, 24] = tmp65  # dS_3/dV0
+    out[22, 25] = 1  # dS_3/dS0
+    out[24, 17] = -y[11]*tmp66  # dT_c_3/dnu
+    out[25, 17] = numpy.log(tmp99) - 1  # dS_c_3/dnu
+    out[25, 26] = tmp69  # dS_c_3/dT_c0
+    out[25, 27] = 1  # dS_c_3/dS_c0
+    out[30, 20] = -tmp47*tmp82 + tmp47*tmp83  # dP_1'/dalpha
+    out[30, 21] = -tmp48*tmp82 + tmp48*tmp83  # dP_1'/dA
+    out[31, 18] = -z[3]*tmp49  # dT_1'/dN0
+    out[31, 19] = -tmp51*tmp84  # dT_1'/dR
+    out[31, 20] = -tmp52*tmp84  # dT_1'/dalpha
+    out[32, 21] = y[1]  # dV_1'/dA
+    out[33, 18] = p[7]*tmp85 + tmp15*tmp86  # dS_1'/dN0
+    out[33, 19] = p[6]*tmp85 + tmp60*tmp86  # dS_1'/dR
+    out[33, 20] = tmp12*tmp86  # dS_1'/dalpha
+    out[35, 17] = -z[4]*tmp66  # dT_c_1'/dnu
+    out[36, 17] = z[4]*tmp19  # dS_c_1'/dnu
+    out[38, 20] = -tmp47*tmp87 + tmp47*tmp88  # dP_2'/dalpha
+    out[38, 21] = -tmp48*tmp87 + tmp48*tmp88  # dP_2'/dA
+    out[39, 18] = -z[5]*tmp49  # dT_2'/dN0
+    out[39, 19] = -tmp51*tmp89  # dT_2'/dR
+    out[39, 20] = -tmp52*tmp89  # dT_2'/dalpha
+    out[40, 21] = y[3]  # dV_2'/dA
+    out[41, 18] = p[7]*tmp90 + tmp15*tmp91  # dS_2'/dN0
+    out[41, 19] = p[6]*tmp90 + tmp60*tmp91  # dS_2'/dR
+    out[41, 20] = tmp12*tmp91  # dS_2'/dalpha
+    out[43, 17] = -z[6]*tmp66  # dT_c_2'/dnu
+    out[44, 17] = z[6]*tmp29  # dS_c_2'/dnu
+    out[46, 20] = -tmp47*tmp92 + tmp47*tmp93  # dP_3'/dalpha
+    out[46, 21] = -tmp48*tmp92 + tmp48*tmp93  # dP_3'/dA
+    out[47, 18] = -z[7]*tmp49  # dT_3'/dN0
+    out[47, 19] = -tmp51*tmp94  # dT_3'/dR
+    out[47, 20] = -tmp52*tmp94  # dT_3'/dalpha
+    out[48, 21] = y[5]  # dV_3'/dA
+    out[49, 18] = p[7]*tmp95 + tmp15*tmp96  # dS_3'/dN0
+    out[49, 19] = p[6]*tmp95 + tmp60*tmp96  # dS_3'/dR
+    out[49, 20] = tmp12*tmp96  # dS_3'/dalpha
+    out[51, 17] = -z[8]*tmp66  # dT_c_3'/dnu
+    out[52, 17] = z[8]*tmp39  # dS_c_3'/dnu
+    out[30, 31] = tmp7  # dP_1'/dU_1'
+    out[31, 31] = tmp11  # dT_1'/dU_1'
+    out[33, 31] = tmp17  # dS_1'/dU_1'
+    out[34, 31] = 1  # dU_1'/dU_1'
+    out[35, 32] = tmp18  # dT_c_1'/dU_c_1'
+    out[36, 32] = tmp20  # dS_c_1'/dU_c_1'
+    out[37, 32] = 1  # dU_c_1'/dU_c_1'
+    out[38, 33] = tmp25  # dP_2'/dU_2'
+    out[39, 33] = tmp11  # dT_2'/dU_2'
+    out[41, 33] = tmp28  # dS_2'/dU_2'
+    out[42, 33] = 1  # dU_2'/dU_2'
+    out[43, 34] = tmp18  # dT_c_2'/dU_c_2'
+    out[44, 34] = tmp30  # dS_c_2'/dU_c_2'
+    out[45, 34] = 1  # dU_c_2'/dU_c_2'
+    out[46, 35] = tmp35  # dP_3'/dU_3'
+    out[47, 35] = tmp11  # dT_3'/dU_3'
+    out[49, 35] = tmp38  # dS_3'/dU_3'
+    out[50, 35] = 1  # dU_3'/dU_3'
+    out[51, 36] = tmp18  # dT_c_3'/dU_c_3'
+    out[52, 36] = tmp40  # dS_c_3'/dU_c_3'
+    out[53, 36] = 1  # dU_c_3'/dU_c_3'
+    # the terms through z: (de/dz) dz/dy and (de/dz) dz/dp
+    Oz = out[:, NY + NP:]
+    out[:, :NY] += numpy.einsum("rjn,jcn->rcn", Oz, _dz_dy(t, y, p, status))
+    out[:, NY:NY + NP] += numpy.einsum("rjn,jkn->rkn", Oz, _dz_dp(t, y, p, status))
+    return out[:, :NY + NP]
+
 
 
 def _coordinates(t, y, p, status):
@@ -1037,6 +1500,34 @@ def jac_sparse(t, y, p=None, *, with_status=False):
     """The nonzeros of df/dy in CSC order: (JAC_NNZ,) or (JAC_NNZ, N), e.g.
     scipy.sparse.csc_matrix((jac_sparse(t, y), JAC_CSC_INDICES, JAC_CSC_INDPTR), (NY, NY))."""
     return _call("jac_sparse", _jac_values, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p_sparse(t, y, p=None, *, with_status=False):
+    """The nonzeros of df/dp in CSC order: (JAC_P_NNZ,) or (JAC_P_NNZ, N), e.g.
+    scipy.sparse.csc_matrix((jac_p_sparse(t, y), JAC_P_CSC_INDICES, JAC_P_CSC_INDPTR), (NY, NP))."""
+    res = jac_p(t, y, p, with_status=with_status)
+    J, status = res if with_status else (res, None)
+    values = J[JAC_P_CSC_INDICES, _JAC_P_COLUMNS]
+    return (values, status) if with_status else values
+
+
+def _split_columns(res, with_status):
+    """(d/dy, d/dp) from the (rows, NY + NP, ...) result of a value Jacobian."""
+    value, status = res if with_status else (res, None)
+    parts = (value[:, :NY], value[:, NY:])
+    return (parts, status) if with_status else parts
+
+
+def outputs_jac(t, y, p=None, *, with_status=False):
+    """(d out/dy, d out/dp): shapes (NOUT, NY) and (NOUT, NP), or with a last axis N."""
+    res = _call("outputs_jac", _outputs_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
+
+
+def coordinates_jac(t, y, p=None, *, with_status=False):
+    """(d(q, qd)/dy, d(q, qd)/dp): shapes (2 NQ, NY) and (2 NQ, NP), rows q then qd."""
+    res = _call("coordinates_jac", _coordinates_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
 
 
 def coordinates(t, y, p=None, *, with_status=False):

@@ -221,14 +221,12 @@ int piston_dissipative_jac(double t, const double *y, const double *p, double *J
    dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
 /* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
    differentiated at compile time, so no solve is needed */
-int piston_dissipative_jac_p(double t, const double *y, const double *p, double *dfdp)
+int piston_dissipative_jac_p_sparse(double t, const double *y, const double *p, double *values)
 {
     int k, status;
     status = piston_dissipative_domain(t, y, p);
     if (status != piston_dissipative_OK)
         return status;
-    for (k = 0; k < piston_dissipative_NY * piston_dissipative_NP; ++k)      /* the structural nonzeros only */
-        dfdp[k] = 0.0;
     const double tmp0 = (1.0/(p[1]*p[1]));
     const double tmp1 = (1.0/(p[7]));
     const double tmp2 = y[2]/y[0];
@@ -250,30 +248,340 @@ int piston_dissipative_jac_p(double t, const double *y, const double *p, double 
     const double tmp18 = tmp16*tmp4*tmp9;
     const double tmp19 = p[2]*y[0];
     const double tmp20 = -tmp11*tmp19 + tmp19*tmp7;
-    dfdp[15] = -1;  /* df[1]/dg */
-    dfdp[16] = p[3]*tmp0*y[1] - tmp0*tmp1*tmp2;  /* df[1]/dm */
-    dfdp[18] = -tmp3*y[1];  /* df[1]/dmu */
-    dfdp[22] = -tmp3*tmp5;  /* df[1]/dalpha */
-    dfdp[32] = tmp12;  /* df[2]/dkappa */
-    dfdp[34] = -tmp14;  /* df[2]/dnu */
-    dfdp[35] = tmp15;  /* df[2]/dN0 */
-    dfdp[36] = tmp17;  /* df[2]/dR */
-    dfdp[37] = tmp18;  /* df[2]/dalpha */
-    dfdp[39] = tmp20;  /* df[2]/da_h */
-    dfdp[47] = -tmp12;  /* df[3]/dkappa */
-    dfdp[48] = (y[1]*y[1]);  /* df[3]/dmu */
-    dfdp[49] = tmp14;  /* df[3]/dnu */
-    dfdp[50] = -tmp15;  /* df[3]/dN0 */
-    dfdp[51] = -tmp17;  /* df[3]/dR */
-    dfdp[52] = -tmp18 + tmp5*y[1];  /* df[3]/dalpha */
-    dfdp[54] = -tmp20;  /* df[3]/da_h */
+    values[0] = -1;  /* df[1]/dg */
+    values[1] = p[3]*tmp0*y[1] - tmp0*tmp1*tmp2;  /* df[1]/dm */
+    values[4] = -tmp3*y[1];  /* df[1]/dmu */
+    values[12] = -tmp3*tmp5;  /* df[1]/dalpha */
+    values[2] = tmp12;  /* df[2]/dkappa */
+    values[6] = -tmp14;  /* df[2]/dnu */
+    values[8] = tmp15;  /* df[2]/dN0 */
+    values[10] = tmp17;  /* df[2]/dR */
+    values[13] = tmp18;  /* df[2]/dalpha */
+    values[15] = tmp20;  /* df[2]/da_h */
+    values[3] = -tmp12;  /* df[3]/dkappa */
+    values[5] = (y[1]*y[1]);  /* df[3]/dmu */
+    values[7] = tmp14;  /* df[3]/dnu */
+    values[9] = -tmp15;  /* df[3]/dN0 */
+    values[11] = -tmp17;  /* df[3]/dR */
+    values[14] = -tmp18 + tmp5*y[1];  /* df[3]/dalpha */
+    values[16] = -tmp20;  /* df[3]/da_h */
 #ifndef piston_dissipative_UNCHECKED
-    if (!piston_dissipative_finite_(dfdp, piston_dissipative_NY * piston_dissipative_NP))
+    if (!piston_dissipative_finite_(values, piston_dissipative_JAC_P_NNZ))
         return piston_dissipative_ERR_NONFINITE;
 #endif
     (void)k;
     return piston_dissipative_OK;
 }
+
+static const int piston_dissipative_JAC_P_COLPTR_[piston_dissipative_NP + 1] = piston_dissipative_JAC_P_CSC_COLPTR;
+static const int piston_dissipative_JAC_P_ROWIND_[piston_dissipative_JAC_P_NNZ > 0 ? piston_dissipative_JAC_P_NNZ : 1] = piston_dissipative_JAC_P_CSC_ROWIND;
+
+/* the dense df/dp, scattered from piston_dissipative_jac_p_sparse */
+int piston_dissipative_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    double values[piston_dissipative_JAC_P_NNZ > 0 ? piston_dissipative_JAC_P_NNZ : 1];
+    int k, c, status;
+    status = piston_dissipative_jac_p_sparse(t, y, p, values);
+    if (status != piston_dissipative_OK)
+        return status;
+    for (k = 0; k < piston_dissipative_NY * piston_dissipative_NP; ++k)
+        dfdp[k] = 0.0;
+    for (c = 0; c < piston_dissipative_NP; ++c)
+        for (k = piston_dissipative_JAC_P_COLPTR_[c]; k < piston_dissipative_JAC_P_COLPTR_[c + 1]; ++k)
+            dfdp[piston_dissipative_JAC_P_ROWIND_[k] * piston_dissipative_NP + c] = values[k];
+    return piston_dissipative_OK;
+}
+
+
+/* d out/dy and d out/dp: d/dy (row-major piston_dissipative_NOUT x NY) and d/dp (row-major piston_dissipative_NOUT x NP) */
+int piston_dissipative_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
+{
+    int k, status;
+    status = piston_dissipative_domain(t, y, p);
+    if (status != piston_dissipative_OK)
+        return status;
+    for (k = 0; k < piston_dissipative_NOUT * piston_dissipative_NY; ++k)      /* the structural nonzeros only */
+        dody[k] = 0.0;
+    for (k = 0; k < piston_dissipative_NOUT * piston_dissipative_NP; ++k)
+        dodp[k] = 0.0;
+    {
+    const double tmp0 = p[0]*p[1];
+    const double tmp1 = p[1]*y[1];
+    const double tmp2 = p[5]*p[6];
+    const double tmp3 = tmp2/y[0];
+    const double tmp4 = p[6]*p[7];
+    const double tmp5 = p[5]*tmp4;
+    const double tmp6 = tmp5/y[2];
+    const double tmp7 = p[4]/y[3];
+    const double tmp8 = (1.0/(p[4]));
+    const double tmp9 = y[3]*tmp8;
+    const double tmp10 = (1.0/(p[5]));
+    const double tmp11 = (1.0/(p[6]));
+    const double tmp12 = (1.0/(p[7]));
+    const double tmp13 = y[2]*tmp10*tmp11*tmp12 - tmp9;
+    const double tmp14 = p[9]*tmp13;
+    const double tmp15 = tmp10*tmp11*tmp12;
+    const double tmp16 = p[2]*y[0];
+    const double tmp17 = p[9]*tmp16;
+    const double tmp18 = p[1]*y[0];
+    const double tmp19 = p[0]*y[0] + (1.0/2.0)*(y[1]*y[1]);
+    const double tmp20 = (1.0/(p[13]));
+    const double tmp37 = tmp20*tmp9;
+    if (!(tmp37 > 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp21 = log(tmp37) - 1;
+    const double tmp22 = (1.0/(p[11]));
+    const double tmp23 = pow(p[10], p[7]);
+    const double tmp24 = y[2]*tmp15;
+    if (!(tmp24 >= 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp25 = pow(tmp24, p[7]);
+    const double tmp26 = p[8]*tmp22*tmp25*y[0]/tmp23;
+    if (!(tmp26 > 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp27 = log(tmp26);
+    const double tmp28 = p[6]*tmp27 - tmp4;
+    const double tmp29 = -p[5]*p[7] + p[5]*tmp27;
+    const double tmp30 = (1.0/(p[8]));
+    if (!(tmp24 > 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp31 = p[11]*tmp23*tmp3*tmp30*(tmp26*(log(tmp24) - 1) - tmp26*log(p[10]))/tmp25;
+    const double tmp32 = tmp2*tmp30;
+    const double tmp33 = -tmp5/p[10];
+    const double tmp34 = -tmp2*tmp22;
+    const double tmp35 = -p[4]*tmp20;
+    const double tmp36 = y[2]*tmp12*tmp17;
+    dody[0] = tmp0;  /* dlagrangian_energy/dx */
+    dody[1] = tmp1;  /* dlagrangian_energy/dx' */
+    dody[2] = 1;  /* dlagrangian_energy/dU */
+    dody[3] = 1;  /* dlagrangian_energy/dU_c */
+    dody[4] = tmp0;  /* denergy/dx */
+    dody[5] = tmp1;  /* denergy/dx' */
+    dody[6] = 1;  /* denergy/dU */
+    dody[7] = 1;  /* denergy/dU_c */
+    dody[8] = tmp3;  /* dentropy/dx */
+    dody[10] = tmp6;  /* dentropy/dU */
+    dody[11] = tmp7;  /* dentropy/dU_c */
+    dody[12] = tmp3;  /* dentropy_gas/dx */
+    dody[14] = tmp6;  /* dentropy_gas/dU */
+    dody[19] = tmp7;  /* dentropy_container/dU_c */
+    dody[20] = tmp0;  /* dmechanical_energy/dx */
+    dody[21] = tmp1;  /* dmechanical_energy/dx' */
+    dody[24] = p[2]*tmp14;  /* dheat_flow/dx */
+    dody[26] = tmp15*tmp17;  /* dheat_flow/dU */
+    dody[27] = -tmp17*tmp8;  /* dheat_flow/dU_c */
+    dodp[0] = tmp18;  /* dlagrangian_energy/dg */
+    dodp[1] = tmp19;  /* dlagrangian_energy/dm */
+    dodp[15] = tmp18;  /* denergy/dg */
+    dodp[16] = tmp19;  /* denergy/dm */
+    dodp[34] = tmp21;  /* dentropy/dnu */
+    dodp[35] = tmp28;  /* dentropy/dN0 */
+    dodp[36] = tmp29;  /* dentropy/dR */
+    dodp[37] = tmp31;  /* dentropy/dalpha */
+    dodp[38] = tmp32;  /* dentropy/dA */
+    dodp[40] = tmp33;  /* dentropy/dT0 */
+    dodp[41] = tmp34;  /* dentropy/dV0 */
+    dodp[42] = 1;  /* dentropy/dS0 */
+    dodp[43] = tmp35;  /* dentropy/dT_c0 */
+    dodp[44] = 1;  /* dentropy/dS_c0 */
+    dodp[50] = tmp28;  /* dentropy_gas/dN0 */
+    dodp[51] = tmp29;  /* dentropy_gas/dR */
+    dodp[52] = tmp31;  /* dentropy_gas/dalpha */
+    dodp[53] = tmp32;  /* dentropy_gas/dA */
+    dodp[55] = tmp33;  /* dentropy_gas/dT0 */
+    dodp[56] = tmp34;  /* dentropy_gas/dV0 */
+    dodp[57] = 1;  /* dentropy_gas/dS0 */
+    dodp[64] = tmp21;  /* dentropy_container/dnu */
+    dodp[73] = tmp35;  /* dentropy_container/dT_c0 */
+    dodp[74] = 1;  /* dentropy_container/dS_c0 */
+    dodp[75] = tmp18;  /* dmechanical_energy/dg */
+    dodp[76] = tmp19;  /* dmechanical_energy/dm */
+    dodp[92] = tmp14*y[0];  /* dheat_flow/dkappa */
+    dodp[94] = y[3]*tmp17/(p[4]*p[4]);  /* dheat_flow/dnu */
+    dodp[95] = -tmp11*tmp36/(p[5]*p[5]);  /* dheat_flow/dN0 */
+    dodp[96] = -tmp10*tmp36/(p[6]*p[6]);  /* dheat_flow/dR */
+    dodp[97] = -y[2]*tmp10*tmp11*tmp17/(p[7]*p[7]);  /* dheat_flow/dalpha */
+    dodp[99] = tmp13*tmp16;  /* dheat_flow/da_h */
+    }
+#ifndef piston_dissipative_UNCHECKED
+    if (!piston_dissipative_finite_(dody, piston_dissipative_NOUT * piston_dissipative_NY))
+        return piston_dissipative_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_dissipative_UNCHECKED
+    if (!piston_dissipative_finite_(dodp, piston_dissipative_NOUT * piston_dissipative_NP))
+        return piston_dissipative_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_dissipative_OK;
+}
+
+/* (row * NY + column of dcdy, entry of oz, place in dz) of each product with dz/dy */
+static const int piston_dissipative_COORDJ_DY_[72] = { 40, 0, 1, 42, 0, 7, 43, 0, 9, 44, 1, 1, 46, 1, 7, 47,
+ 1, 9, 52, 2, 1, 54, 2, 7, 55, 2, 9, 56, 3, 1, 58, 3,
+ 7, 59, 3, 9, 60, 4, 2, 61, 4, 5, 62, 4, 8, 63, 4, 10,
+ 64, 5, 2, 65, 5, 5, 66, 5, 8, 67, 5, 10, 68, 6, 2, 69,
+ 6, 5, 70, 6, 8, 71, 6, 10 };
+/* (row * NP + column of dcdp, entry of oz, place in dzp) of each product with dz/dp */
+static const int piston_dissipative_COORDJ_DP_[135] = { 152, 0, 2, 154, 0, 6, 155, 0, 8, 156, 0, 10, 157, 0, 13, 159,
+ 0, 15, 167, 1, 2, 169, 1, 6, 170, 1, 8, 171, 1, 10, 172, 1,
+ 13, 174, 1, 15, 197, 2, 2, 199, 2, 6, 200, 2, 8, 201, 2, 10,
+ 202, 2, 13, 204, 2, 15, 212, 3, 2, 214, 3, 6, 215, 3, 8, 216,
+ 3, 10, 217, 3, 13, 219, 3, 15, 227, 4, 3, 228, 4, 5, 229, 4,
+ 7, 230, 4, 9, 231, 4, 11, 232, 4, 14, 234, 4, 16, 242, 5, 3,
+ 243, 5, 5, 244, 5, 7, 245, 5, 9, 246, 5, 11, 247, 5, 14, 249,
+ 5, 16, 257, 6, 3, 258, 6, 5, 259, 6, 7, 260, 6, 9, 261, 6,
+ 11, 262, 6, 14, 264, 6, 16 };
+
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_dissipative_NQ x NY) and d/dp (row-major 2 * piston_dissipative_NQ x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from piston_dissipative_jac_sparse and piston_dissipative_jac_p_sparse */
+int piston_dissipative_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
+{
+    double z[3];
+    double a[piston_dissipative_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[piston_dissipative_JAC_NNZ > 0 ? piston_dissipative_JAC_NNZ : 1];
+    double dzp[piston_dissipative_JAC_P_NNZ > 0 ? piston_dissipative_JAC_P_NNZ : 1], oz[7];
+    int k, status;
+    status = piston_dissipative_domain(t, y, p);
+    if (status != piston_dissipative_OK)
+        return status;
+    status = piston_dissipative_highest(t, y, p, z, a, lu, piv);
+    if (status != piston_dissipative_OK)
+        return status;
+    status = piston_dissipative_jac_sparse(t, y, p, dz);
+    if (status != piston_dissipative_OK)
+        return status;
+    status = piston_dissipative_jac_p_sparse(t, y, p, dzp);
+    if (status != piston_dissipative_OK)
+        return status;
+    for (k = 0; k < 2 * piston_dissipative_NQ * piston_dissipative_NY; ++k)      /* the structural nonzeros only */
+        dcdy[k] = 0.0;
+    for (k = 0; k < 2 * piston_dissipative_NQ * piston_dissipative_NP; ++k)
+        dcdp[k] = 0.0;
+    {
+    const double tmp0 = (1.0/(y[0]*y[0]));
+    const double tmp1 = (1.0/(p[8]));
+    const double tmp2 = (1.0/(p[7]));
+    const double tmp3 = tmp1*tmp2;
+    const double tmp4 = tmp0*tmp3;
+    const double tmp5 = -y[2]*tmp4;
+    const double tmp6 = (1.0/(y[0]));
+    const double tmp7 = tmp3*tmp6;
+    const double tmp8 = (1.0/(p[5]));
+    const double tmp9 = (1.0/(p[6]));
+    const double tmp10 = tmp2*tmp9;
+    const double tmp11 = tmp10*tmp8;
+    const double tmp12 = p[5]*p[6];
+    const double tmp13 = tmp12*tmp6;
+    const double tmp14 = (1.0/(y[2]));
+    const double tmp15 = p[6]*p[7];
+    const double tmp16 = p[5]*tmp15;
+    const double tmp17 = tmp14*tmp16;
+    const double tmp18 = (1.0/(p[4]));
+    const double tmp19 = (1.0/(y[3]));
+    const double tmp20 = p[4]*tmp19;
+    const double tmp21 = tmp0*y[1];
+    const double tmp22 = y[2]*tmp6;
+    const double tmp23 = (1.0/(p[7]*p[7]));
+    const double tmp24 = tmp1*tmp23;
+    const double tmp25 = tmp2/(p[8]*p[8]);
+    const double tmp26 = tmp10/(p[5]*p[5]);
+    const double tmp27 = y[2]*tmp8;
+    const double tmp28 = tmp2/(p[6]*p[6]);
+    const double tmp29 = tmp23*tmp9;
+    const double tmp30 = (1.0/(p[11]));
+    const double tmp31 = pow(p[10], p[7]);
+    const double tmp32 = y[2]*tmp11;
+    if (!(tmp32 >= 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp33 = pow(tmp32, p[7]);
+    const double tmp34 = p[8]*tmp30*tmp33*y[0]/tmp31;
+    if (!(tmp34 > 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp35 = log(tmp34);
+    const double tmp36 = p[5]*p[7];
+    const double tmp37 = (1.0/(p[4]*p[4]));
+    const double tmp38 = (1.0/(p[13]));
+    const double tmp39 = z[1]*tmp6;
+    const double tmp40 = y[2]*tmp21;
+    const double tmp41 = z[1]*tmp8;
+    const double tmp42 = tmp6*y[1];
+    const double tmp43 = z[1]*tmp14;
+    if (!(tmp32 > 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp44 = y[3]*tmp18*tmp38;
+    if (!(tmp44 > 0)) return piston_dissipative_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dcdy[0] = 1;  /* dx/dx */
+    dcdy[4] = tmp5;  /* dP/dx */
+    dcdy[6] = tmp7;  /* dP/dU */
+    dcdy[10] = tmp11;  /* dT/dU */
+    dcdy[12] = p[8];  /* dV/dx */
+    dcdy[16] = tmp13;  /* dS/dx */
+    dcdy[18] = tmp17;  /* dS/dU */
+    dcdy[22] = 1;  /* dU/dU */
+    dcdy[27] = tmp18;  /* dT_c/dU_c */
+    dcdy[31] = tmp20;  /* dS_c/dU_c */
+    dcdy[35] = 1;  /* dU_c/dU_c */
+    dcdy[37] = 1;  /* dx'/dx' */
+    dcdy[40] = 2*y[2]*tmp3*y[1]/(y[0]*y[0]*y[0]) - z[1]*tmp4;  /* dP'/dx */
+    dcdy[41] = tmp5;  /* dP'/dx' */
+    dcdy[42] = -tmp4*y[1];  /* dP'/dU */
+    dcdy[49] = p[8];  /* dV'/dx' */
+    dcdy[52] = -tmp12*tmp21;  /* dS'/dx */
+    dcdy[53] = tmp13;  /* dS'/dx' */
+    dcdy[54] = -z[1]*tmp16/(y[2]*y[2]);  /* dS'/dU */
+    dcdy[67] = -z[2]*p[4]/(y[3]*y[3]);  /* dS_c'/dU_c */
+    dcdp[22] = -tmp22*tmp24;  /* dP/dalpha */
+    dcdp[23] = -tmp22*tmp25;  /* dP/dA */
+    dcdp[35] = -y[2]*tmp26;  /* dT/dN0 */
+    dcdp[36] = -tmp27*tmp28;  /* dT/dR */
+    dcdp[37] = -tmp27*tmp29;  /* dT/dalpha */
+    dcdp[53] = y[0];  /* dV/dA */
+    dcdp[65] = p[6]*tmp35 - tmp15;  /* dS/dN0 */
+    dcdp[66] = p[5]*tmp35 - tmp36;  /* dS/dR */
+    dcdp[67] = p[11]*tmp1*tmp13*tmp31*(tmp34*(log(tmp32) - 1) - tmp34*log(p[10]))/tmp33;  /* dS/dalpha */
+    dcdp[68] = tmp1*tmp12;  /* dS/dA */
+    dcdp[70] = -tmp16/p[10];  /* dS/dT0 */
+    dcdp[71] = -tmp12*tmp30;  /* dS/dV0 */
+    dcdp[72] = 1;  /* dS/dS0 */
+    dcdp[94] = -y[3]*tmp37;  /* dT_c/dnu */
+    dcdp[109] = log(tmp44) - 1;  /* dS_c/dnu */
+    dcdp[118] = -p[4]*tmp38;  /* dS_c/dT_c0 */
+    dcdp[119] = 1;  /* dS_c/dS_c0 */
+    dcdp[157] = -tmp24*tmp39 + tmp24*tmp40;  /* dP'/dalpha */
+    dcdp[158] = -tmp25*tmp39 + tmp25*tmp40;  /* dP'/dA */
+    dcdp[170] = -z[1]*tmp26;  /* dT'/dN0 */
+    dcdp[171] = -tmp28*tmp41;  /* dT'/dR */
+    dcdp[172] = -tmp29*tmp41;  /* dT'/dalpha */
+    dcdp[188] = y[1];  /* dV'/dA */
+    dcdp[200] = p[6]*tmp42 + tmp15*tmp43;  /* dS'/dN0 */
+    dcdp[201] = p[5]*tmp42 + tmp36*tmp43;  /* dS'/dR */
+    dcdp[202] = tmp12*tmp43;  /* dS'/dalpha */
+    dcdp[229] = -z[2]*tmp37;  /* dT_c'/dnu */
+    dcdp[244] = z[2]*tmp19;  /* dS_c'/dnu */
+    oz[0] = tmp7;  /* dP'/dU' */
+    oz[1] = tmp11;  /* dT'/dU' */
+    oz[2] = tmp17;  /* dS'/dU' */
+    oz[3] = 1;  /* dU'/dU' */
+    oz[4] = tmp18;  /* dT_c'/dU_c' */
+    oz[5] = tmp20;  /* dS_c'/dU_c' */
+    oz[6] = 1;  /* dU_c'/dU_c' */
+    }
+    for (k = 0; k < 72; k += 3)
+        dcdy[piston_dissipative_COORDJ_DY_[k]] += oz[piston_dissipative_COORDJ_DY_[k + 1]] * dz[piston_dissipative_COORDJ_DY_[k + 2]];
+    for (k = 0; k < 135; k += 3)
+        dcdp[piston_dissipative_COORDJ_DP_[k]] += oz[piston_dissipative_COORDJ_DP_[k + 1]] * dzp[piston_dissipative_COORDJ_DP_[k + 2]];
+#ifndef piston_dissipative_UNCHECKED
+    if (!piston_dissipative_finite_(dcdy, 2 * piston_dissipative_NQ * piston_dissipative_NY))
+        return piston_dissipative_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_dissipative_UNCHECKED
+    if (!piston_dissipative_finite_(dcdp, 2 * piston_dissipative_NQ * piston_dissipative_NP))
+        return piston_dissipative_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_dissipative_OK;
+}
+
 
 int piston_dissipative_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {

@@ -44,6 +44,12 @@ JAC_CSC_INDPTR = numpy.array([0, 3, 6, 9, 11], dtype=numpy.int64)
 JAC_CSC_INDICES = numpy.array([1, 2, 3, 0, 1, 3, 1, 2, 3, 2, 3], dtype=numpy.int64)
 _JAC_COLUMNS = numpy.repeat(numpy.arange(NY), numpy.diff(JAC_CSC_INDPTR))
 
+# structural nonzeros of df/dp, compressed sparse column (as jac_p_sparse returns them)
+JAC_P_NNZ = 17
+JAC_P_CSC_INDPTR = numpy.array([0, 1, 2, 4, 6, 8, 10, 12, 15, 15, 17, 17, 17, 17, 17, 17], dtype=numpy.int64)
+JAC_P_CSC_INDICES = numpy.array([1, 1, 2, 3, 1, 3, 2, 3, 2, 3, 2, 3, 1, 2, 3, 2, 3], dtype=numpy.int64)
+_JAC_P_COLUMNS = numpy.repeat(numpy.arange(NP), numpy.diff(JAC_P_CSC_INDPTR))
+
 PARAMETER_DEFAULTS = numpy.array([9.0, 1.0, 0.2, 0.8, 0.5, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 0.0], dtype=float)
 INITIAL_STATE = numpy.array([15.0, 0.0, 37.5, 10.0], dtype=float)
 
@@ -237,6 +243,238 @@ def _jac_p(t, y, p, status):
     out[3, 7] = -tmp18 + tmp5*y[1]  # df[3]/dalpha
     out[3, 9] = -tmp20  # df[3]/da_h
     return out
+
+
+# every z_j closed: row of df/dy (and df/dp) of each z_j, whose derivatives they are
+_Z_ROWS = numpy.array([1, 2, 3], dtype=numpy.int64)
+
+
+def _dz_dy(t, y, p, status):
+    """dz/dy (NZ, NY, N): the z_j rows of df/dy."""
+    return _jac(t, y, p, status)[_Z_ROWS]
+
+
+def _dz_dp(t, y, p, status):
+    """dz/dp (NZ, NP, N): the z_j rows of df/dp."""
+    return _jac_p(t, y, p, status)[_Z_ROWS]
+
+
+def _outputs_jac(t, y, p, status):
+    """d out/dy and d out/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    out = numpy.zeros((NOUT, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[0]*p[1]
+    tmp1 = p[1]*y[1]
+    tmp2 = p[5]*p[6]
+    tmp3 = tmp2/y[0]
+    tmp4 = p[6]*p[7]
+    tmp5 = p[5]*tmp4
+    tmp6 = tmp5/y[2]
+    tmp7 = p[4]/y[3]
+    tmp8 = p[4]**(-1.0)
+    tmp9 = y[3]*tmp8
+    tmp10 = p[5]**(-1.0)
+    tmp11 = p[6]**(-1.0)
+    tmp12 = p[7]**(-1.0)
+    tmp13 = y[2]*tmp10*tmp11*tmp12 - tmp9
+    tmp14 = p[9]*tmp13
+    tmp15 = tmp10*tmp11*tmp12
+    tmp16 = p[2]*y[0]
+    tmp17 = p[9]*tmp16
+    tmp18 = p[1]*y[0]
+    tmp19 = p[0]*y[0] + ((1/2))*y[1]**2
+    tmp20 = p[13]**(-1.0)
+    tmp37 = tmp20*tmp9
+    _flag(status, numpy.greater(tmp37, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp21 = numpy.log(tmp37) - 1
+    tmp22 = p[11]**(-1.0)
+    tmp23 = p[10]**p[7]
+    tmp24 = y[2]*tmp15
+    _flag(status, numpy.greater_equal(tmp24, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp25 = tmp24**p[7]
+    tmp26 = p[8]*tmp22*tmp25*y[0]/tmp23
+    _flag(status, numpy.greater(tmp26, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp27 = numpy.log(tmp26)
+    tmp28 = p[6]*tmp27 - tmp4
+    tmp29 = -p[5]*p[7] + p[5]*tmp27
+    tmp30 = p[8]**(-1.0)
+    _flag(status, numpy.greater(tmp24, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp31 = p[11]*tmp23*tmp3*tmp30*(tmp26*(numpy.log(tmp24) - 1) - tmp26*numpy.log(p[10]))/tmp25
+    tmp32 = tmp2*tmp30
+    tmp33 = -tmp5/p[10]
+    tmp34 = -tmp2*tmp22
+    tmp35 = -p[4]*tmp20
+    tmp36 = y[2]*tmp12*tmp17
+    out[0, 0] = tmp0  # dlagrangian_energy/dx
+    out[0, 1] = tmp1  # dlagrangian_energy/dx'
+    out[0, 2] = 1  # dlagrangian_energy/dU
+    out[0, 3] = 1  # dlagrangian_energy/dU_c
+    out[1, 0] = tmp0  # denergy/dx
+    out[1, 1] = tmp1  # denergy/dx'
+    out[1, 2] = 1  # denergy/dU
+    out[1, 3] = 1  # denergy/dU_c
+    out[2, 0] = tmp3  # dentropy/dx
+    out[2, 2] = tmp6  # dentropy/dU
+    out[2, 3] = tmp7  # dentropy/dU_c
+    out[3, 0] = tmp3  # dentropy_gas/dx
+    out[3, 2] = tmp6  # dentropy_gas/dU
+    out[4, 3] = tmp7  # dentropy_container/dU_c
+    out[5, 0] = tmp0  # dmechanical_energy/dx
+    out[5, 1] = tmp1  # dmechanical_energy/dx'
+    out[6, 0] = p[2]*tmp14  # dheat_flow/dx
+    out[6, 2] = tmp15*tmp17  # dheat_flow/dU
+    out[6, 3] = -tmp17*tmp8  # dheat_flow/dU_c
+    out[0, 4] = tmp18  # dlagrangian_energy/dg
+    out[0, 5] = tmp19  # dlagrangian_energy/dm
+    out[1, 4] = tmp18  # denergy/dg
+    out[1, 5] = tmp19  # denergy/dm
+    out[2, 8] = tmp21  # dentropy/dnu
+    out[2, 9] = tmp28  # dentropy/dN0
+    out[2, 10] = tmp29  # dentropy/dR
+    out[2, 11] = tmp31  # dentropy/dalpha
+    out[2, 12] = tmp32  # dentropy/dA
+    out[2, 14] = tmp33  # dentropy/dT0
+    out[2, 15] = tmp34  # dentropy/dV0
+    out[2, 16] = 1  # dentropy/dS0
+    out[2, 17] = tmp35  # dentropy/dT_c0
+    out[2, 18] = 1  # dentropy/dS_c0
+    out[3, 9] = tmp28  # dentropy_gas/dN0
+    out[3, 10] = tmp29  # dentropy_gas/dR
+    out[3, 11] = tmp31  # dentropy_gas/dalpha
+    out[3, 12] = tmp32  # dentropy_gas/dA
+    out[3, 14] = tmp33  # dentropy_gas/dT0
+    out[3, 15] = tmp34  # dentropy_gas/dV0
+    out[3, 16] = 1  # dentropy_gas/dS0
+    out[4, 8] = tmp21  # dentropy_container/dnu
+    out[4, 17] = tmp35  # dentropy_container/dT_c0
+    out[4, 18] = 1  # dentropy_container/dS_c0
+    out[5, 4] = tmp18  # dmechanical_energy/dg
+    out[5, 5] = tmp19  # dmechanical_energy/dm
+    out[6, 6] = tmp14*y[0]  # dheat_flow/dkappa
+    out[6, 8] = y[3]*tmp17/p[4]**2  # dheat_flow/dnu
+    out[6, 9] = -tmp11*tmp36/p[5]**2  # dheat_flow/dN0
+    out[6, 10] = -tmp10*tmp36/p[6]**2  # dheat_flow/dR
+    out[6, 11] = -y[2]*tmp10*tmp11*tmp17/p[7]**2  # dheat_flow/dalpha
+    out[6, 13] = tmp13*tmp16  # dheat_flow/da_h
+    return out[:, :NY + NP]
+
+
+
+def _coordinates_jac(t, y, p, status):
+    """d(q, qd)/dy and d(q, qd)/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    z, A = _highest(t, y, p, status)
+    out = numpy.zeros((2 * NQ, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = y[0]**(-2.0)
+    tmp1 = p[8]**(-1.0)
+    tmp2 = p[7]**(-1.0)
+    tmp3 = tmp1*tmp2
+    tmp4 = tmp0*tmp3
+    tmp5 = -y[2]*tmp4
+    tmp6 = y[0]**(-1.0)
+    tmp7 = tmp3*tmp6
+    tmp8 = p[5]**(-1.0)
+    tmp9 = p[6]**(-1.0)
+    tmp10 = tmp2*tmp9
+    tmp11 = tmp10*tmp8
+    tmp12 = p[5]*p[6]
+    tmp13 = tmp12*tmp6
+    tmp14 = y[2]**(-1.0)
+    tmp15 = p[6]*p[7]
+    tmp16 = p[5]*tmp15
+    tmp17 = tmp14*tmp16
+    tmp18 = p[4]**(-1.0)
+    tmp19 = y[3]**(-1.0)
+    tmp20 = p[4]*tmp19
+    tmp21 = tmp0*y[1]
+    tmp22 = y[2]*tmp6
+    tmp23 = p[7]**(-2.0)
+    tmp24 = tmp1*tmp23
+    tmp25 = tmp2/p[8]**2
+    tmp26 = tmp10/p[5]**2
+    tmp27 = y[2]*tmp8
+    tmp28 = tmp2/p[6]**2
+    tmp29 = tmp23*tmp9
+    tmp30 = p[11]**(-1.0)
+    tmp31 = p[10]**p[7]
+    tmp32 = y[2]*tmp11
+    _flag(status, numpy.greater_equal(tmp32, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp33 = tmp32**p[7]
+    tmp34 = p[8]*tmp30*tmp33*y[0]/tmp31
+    _flag(status, numpy.greater(tmp34, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp35 = numpy.log(tmp34)
+    tmp36 = p[5]*p[7]
+    tmp37 = p[4]**(-2.0)
+    tmp38 = p[13]**(-1.0)
+    tmp39 = z[1]*tmp6
+    tmp40 = y[2]*tmp21
+    tmp41 = z[1]*tmp8
+    tmp42 = tmp6*y[1]
+    tmp43 = z[1]*tmp14
+    _flag(status, numpy.greater(tmp32, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp44 = y[3]*tmp18*tmp38
+    _flag(status, numpy.greater(tmp44, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    out[0, 0] = 1  # dx/dx
+    out[1, 0] = tmp5  # dP/dx
+    out[1, 2] = tmp7  # dP/dU
+    out[2, 2] = tmp11  # dT/dU
+    out[3, 0] = p[8]  # dV/dx
+    out[4, 0] = tmp13  # dS/dx
+    out[4, 2] = tmp17  # dS/dU
+    out[5, 2] = 1  # dU/dU
+    out[6, 3] = tmp18  # dT_c/dU_c
+    out[7, 3] = tmp20  # dS_c/dU_c
+    out[8, 3] = 1  # dU_c/dU_c
+    out[9, 1] = 1  # dx'/dx'
+    out[10, 0] = 2*y[2]*tmp3*y[1]/y[0]**3 - z[1]*tmp4  # dP'/dx
+    out[10, 1] = tmp5  # dP'/dx'
+    out[10, 2] = -tmp4*y[1]  # dP'/dU
+    out[12, 1] = p[8]  # dV'/dx'
+    out[13, 0] = -tmp12*tmp21  # dS'/dx
+    out[13, 1] = tmp13  # dS'/dx'
+    out[13, 2] = -z[1]*tmp16/y[2]**2  # dS'/dU
+    out[16, 3] = -z[2]*p[4]/y[3]**2  # dS_c'/dU_c
+    out[1, 11] = -tmp22*tmp24  # dP/dalpha
+    out[1, 12] = -tmp22*tmp25  # dP/dA
+    out[2, 9] = -y[2]*tmp26  # dT/dN0
+    out[2, 10] = -tmp27*tmp28  # dT/dR
+    out[2, 11] = -tmp27*tmp29  # dT/dalpha
+    out[3, 12] = y[0]  # dV/dA
+    out[4, 9] = p[6]*tmp35 - tmp15  # dS/dN0
+    out[4, 10] = p[5]*tmp35 - tmp36  # dS/dR
+    out[4, 11] = p[11]*tmp1*tmp13*tmp31*(tmp34*(numpy.log(tmp32) - 1) - tmp34*numpy.log(p[10]))/tmp33  # dS/dalpha
+    out[4, 12] = tmp1*tmp12  # dS/dA
+    out[4, 14] = -tmp16/p[10]  # dS/dT0
+    out[4, 15] = -tmp12*tmp30  # dS/dV0
+    out[4, 16] = 1  # dS/dS0
+    out[6, 8] = -y[3]*tmp37  # dT_c/dnu
+    out[7, 8] = numpy.log(tmp44) - 1  # dS_c/dnu
+    out[7, 17] = -p[4]*tmp38  # dS_c/dT_c0
+    out[7, 18] = 1  # dS_c/dS_c0
+    out[10, 11] = -tmp24*tmp39 + tmp24*tmp40  # dP'/dalpha
+    out[10, 12] = -tmp25*tmp39 + tmp25*tmp40  # dP'/dA
+    out[11, 9] = -z[1]*tmp26  # dT'/dN0
+    out[11, 10] = -tmp28*tmp41  # dT'/dR
+    out[11, 11] = -tmp29*tmp41  # dT'/dalpha
+    out[12, 12] = y[1]  # dV'/dA
+    out[13, 9] = p[6]*tmp42 + tmp15*tmp43  # dS'/dN0
+    out[13, 10] = p[5]*tmp42 + tmp36*tmp43  # dS'/dR
+    out[13, 11] = tmp12*tmp43  # dS'/dalpha
+    out[15, 8] = -z[2]*tmp37  # dT_c'/dnu
+    out[16, 8] = z[2]*tmp19  # dS_c'/dnu
+    out[10, 20] = tmp7  # dP'/dU'
+    out[11, 20] = tmp11  # dT'/dU'
+    out[13, 20] = tmp17  # dS'/dU'
+    out[14, 20] = 1  # dU'/dU'
+    out[15, 21] = tmp18  # dT_c'/dU_c'
+    out[16, 21] = tmp20  # dS_c'/dU_c'
+    out[17, 21] = 1  # dU_c'/dU_c'
+    # the terms through z: (de/dz) dz/dy and (de/dz) dz/dp
+    Oz = out[:, NY + NP:]
+    out[:, :NY] += numpy.einsum("rjn,jcn->rcn", Oz, _dz_dy(t, y, p, status))
+    out[:, NY:NY + NP] += numpy.einsum("rjn,jkn->rkn", Oz, _dz_dp(t, y, p, status))
+    return out[:, :NY + NP]
+
 
 
 def _coordinates(t, y, p, status):
@@ -545,6 +783,34 @@ def jac_sparse(t, y, p=None, *, with_status=False):
     """The nonzeros of df/dy in CSC order: (JAC_NNZ,) or (JAC_NNZ, N), e.g.
     scipy.sparse.csc_matrix((jac_sparse(t, y), JAC_CSC_INDICES, JAC_CSC_INDPTR), (NY, NY))."""
     return _call("jac_sparse", _jac_values, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p_sparse(t, y, p=None, *, with_status=False):
+    """The nonzeros of df/dp in CSC order: (JAC_P_NNZ,) or (JAC_P_NNZ, N), e.g.
+    scipy.sparse.csc_matrix((jac_p_sparse(t, y), JAC_P_CSC_INDICES, JAC_P_CSC_INDPTR), (NY, NP))."""
+    res = jac_p(t, y, p, with_status=with_status)
+    J, status = res if with_status else (res, None)
+    values = J[JAC_P_CSC_INDICES, _JAC_P_COLUMNS]
+    return (values, status) if with_status else values
+
+
+def _split_columns(res, with_status):
+    """(d/dy, d/dp) from the (rows, NY + NP, ...) result of a value Jacobian."""
+    value, status = res if with_status else (res, None)
+    parts = (value[:, :NY], value[:, NY:])
+    return (parts, status) if with_status else parts
+
+
+def outputs_jac(t, y, p=None, *, with_status=False):
+    """(d out/dy, d out/dp): shapes (NOUT, NY) and (NOUT, NP), or with a last axis N."""
+    res = _call("outputs_jac", _outputs_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
+
+
+def coordinates_jac(t, y, p=None, *, with_status=False):
+    """(d(q, qd)/dy, d(q, qd)/dp): shapes (2 NQ, NY) and (2 NQ, NP), rows q then qd."""
+    res = _call("coordinates_jac", _coordinates_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
 
 
 def coordinates(t, y, p=None, *, with_status=False):

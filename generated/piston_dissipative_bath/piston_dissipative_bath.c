@@ -234,14 +234,12 @@ int piston_dissipative_bath_jac(double t, const double *y, const double *p, doub
    dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
 /* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
    differentiated at compile time, so no solve is needed */
-int piston_dissipative_bath_jac_p(double t, const double *y, const double *p, double *dfdp)
+int piston_dissipative_bath_jac_p_sparse(double t, const double *y, const double *p, double *values)
 {
     int k, status;
     status = piston_dissipative_bath_domain(t, y, p);
     if (status != piston_dissipative_bath_OK)
         return status;
-    for (k = 0; k < piston_dissipative_bath_NY * piston_dissipative_bath_NP; ++k)      /* the structural nonzeros only */
-        dfdp[k] = 0.0;
     const double tmp0 = (1.0/(p[1]*p[1]));
     const double tmp1 = (1.0/(p[6]));
     const double tmp2 = y[2]/y[0];
@@ -265,33 +263,403 @@ int piston_dissipative_bath_jac_p(double t, const double *y, const double *p, do
     const double tmp20 = p[16]*tmp18 - tmp19*tmp7;
     const double tmp21 = p[15]*tmp18 - p[15]*tmp19*y[0];
     const double tmp22 = p[14]*p[13];
-    dfdp[18] = -1;  /* df[1]/dg */
-    dfdp[19] = p[2]*tmp0*y[1] - tmp0*tmp1*tmp2;  /* df[1]/dm */
-    dfdp[20] = -tmp3*y[1];  /* df[1]/dmu */
-    dfdp[24] = -tmp3*tmp5;  /* df[1]/dalpha */
-    dfdp[39] = -tmp9;  /* df[2]/dnu */
-    dfdp[40] = tmp12;  /* df[2]/dN0 */
-    dfdp[41] = tmp15;  /* df[2]/dR */
-    dfdp[42] = tmp16;  /* df[2]/dalpha */
-    dfdp[51] = tmp20;  /* df[2]/dkappa_i */
-    dfdp[52] = tmp21;  /* df[2]/da_i */
-    dfdp[56] = (y[1]*y[1]);  /* df[3]/dmu */
-    dfdp[57] = tmp22*tmp6 + tmp9;  /* df[3]/dnu */
-    dfdp[58] = -tmp12;  /* df[3]/dN0 */
-    dfdp[59] = -tmp15;  /* df[3]/dR */
-    dfdp[60] = -tmp16 + tmp5*y[1];  /* df[3]/dalpha */
-    dfdp[67] = p[14]*p[17] - p[14]*tmp17;  /* df[3]/dkappa_e */
-    dfdp[68] = p[17]*p[13] - p[13]*tmp17;  /* df[3]/dA_e */
-    dfdp[69] = -tmp20;  /* df[3]/dkappa_i */
-    dfdp[70] = -tmp21;  /* df[3]/da_i */
-    dfdp[71] = tmp22;  /* df[3]/dT_b */
+    values[0] = -1;  /* df[1]/dg */
+    values[1] = p[2]*tmp0*y[1] - tmp0*tmp1*tmp2;  /* df[1]/dm */
+    values[2] = -tmp3*y[1];  /* df[1]/dmu */
+    values[10] = -tmp3*tmp5;  /* df[1]/dalpha */
+    values[4] = -tmp9;  /* df[2]/dnu */
+    values[6] = tmp12;  /* df[2]/dN0 */
+    values[8] = tmp15;  /* df[2]/dR */
+    values[11] = tmp16;  /* df[2]/dalpha */
+    values[15] = tmp20;  /* df[2]/dkappa_i */
+    values[17] = tmp21;  /* df[2]/da_i */
+    values[3] = (y[1]*y[1]);  /* df[3]/dmu */
+    values[5] = tmp22*tmp6 + tmp9;  /* df[3]/dnu */
+    values[7] = -tmp12;  /* df[3]/dN0 */
+    values[9] = -tmp15;  /* df[3]/dR */
+    values[12] = -tmp16 + tmp5*y[1];  /* df[3]/dalpha */
+    values[13] = p[14]*p[17] - p[14]*tmp17;  /* df[3]/dkappa_e */
+    values[14] = p[17]*p[13] - p[13]*tmp17;  /* df[3]/dA_e */
+    values[16] = -tmp20;  /* df[3]/dkappa_i */
+    values[18] = -tmp21;  /* df[3]/da_i */
+    values[19] = tmp22;  /* df[3]/dT_b */
 #ifndef piston_dissipative_bath_UNCHECKED
-    if (!piston_dissipative_bath_finite_(dfdp, piston_dissipative_bath_NY * piston_dissipative_bath_NP))
+    if (!piston_dissipative_bath_finite_(values, piston_dissipative_bath_JAC_P_NNZ))
         return piston_dissipative_bath_ERR_NONFINITE;
 #endif
     (void)k;
     return piston_dissipative_bath_OK;
 }
+
+static const int piston_dissipative_bath_JAC_P_COLPTR_[piston_dissipative_bath_NP + 1] = piston_dissipative_bath_JAC_P_CSC_COLPTR;
+static const int piston_dissipative_bath_JAC_P_ROWIND_[piston_dissipative_bath_JAC_P_NNZ > 0 ? piston_dissipative_bath_JAC_P_NNZ : 1] = piston_dissipative_bath_JAC_P_CSC_ROWIND;
+
+/* the dense df/dp, scattered from piston_dissipative_bath_jac_p_sparse */
+int piston_dissipative_bath_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    double values[piston_dissipative_bath_JAC_P_NNZ > 0 ? piston_dissipative_bath_JAC_P_NNZ : 1];
+    int k, c, status;
+    status = piston_dissipative_bath_jac_p_sparse(t, y, p, values);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    for (k = 0; k < piston_dissipative_bath_NY * piston_dissipative_bath_NP; ++k)
+        dfdp[k] = 0.0;
+    for (c = 0; c < piston_dissipative_bath_NP; ++c)
+        for (k = piston_dissipative_bath_JAC_P_COLPTR_[c]; k < piston_dissipative_bath_JAC_P_COLPTR_[c + 1]; ++k)
+            dfdp[piston_dissipative_bath_JAC_P_ROWIND_[k] * piston_dissipative_bath_NP + c] = values[k];
+    return piston_dissipative_bath_OK;
+}
+
+/* (row * NY + column of dody, entry of oz, place in dz) of each product with dz/dy */
+static const int piston_dissipative_bath_OUTJ_DY_[21] = { 28, 0, 1, 30, 0, 7, 31, 0, 9, 28, 1, 2, 29, 1, 5, 30,
+ 1, 8, 31, 1, 10 };
+/* (row * NP + column of dodp, entry of oz, place in dzp) of each product with dz/dp */
+static const int piston_dissipative_bath_OUTJ_DP_[48] = { 129, 0, 4, 130, 0, 6, 131, 0, 8, 132, 0, 11, 141, 0, 15, 142,
+ 0, 17, 128, 1, 3, 129, 1, 5, 130, 1, 7, 131, 1, 9, 132, 1,
+ 12, 139, 1, 13, 140, 1, 14, 141, 1, 16, 142, 1, 18, 143, 1, 19 };
+
+/* d out/dy and d out/dp: d/dy (row-major piston_dissipative_bath_NOUT x NY) and d/dp (row-major piston_dissipative_bath_NOUT x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from piston_dissipative_bath_jac_sparse and piston_dissipative_bath_jac_p_sparse */
+int piston_dissipative_bath_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
+{
+    double z[3];
+    double a[piston_dissipative_bath_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[piston_dissipative_bath_JAC_NNZ > 0 ? piston_dissipative_bath_JAC_NNZ : 1];
+    double dzp[piston_dissipative_bath_JAC_P_NNZ > 0 ? piston_dissipative_bath_JAC_P_NNZ : 1], oz[2];
+    int k, status;
+    status = piston_dissipative_bath_domain(t, y, p);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    status = piston_dissipative_bath_highest(t, y, p, z, a, lu, piv);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    status = piston_dissipative_bath_jac_sparse(t, y, p, dz);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    status = piston_dissipative_bath_jac_p_sparse(t, y, p, dzp);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    for (k = 0; k < piston_dissipative_bath_NOUT * piston_dissipative_bath_NY; ++k)      /* the structural nonzeros only */
+        dody[k] = 0.0;
+    for (k = 0; k < piston_dissipative_bath_NOUT * piston_dissipative_bath_NP; ++k)
+        dodp[k] = 0.0;
+    {
+    const double tmp0 = p[0]*p[1];
+    const double tmp1 = p[1]*y[1];
+    const double tmp2 = (1.0/(y[0]));
+    const double tmp3 = p[4]*p[5];
+    const double tmp4 = tmp2*tmp3;
+    const double tmp5 = (1.0/(y[2]));
+    const double tmp6 = p[5]*p[6];
+    const double tmp7 = p[4]*tmp6;
+    const double tmp8 = tmp5*tmp7;
+    const double tmp9 = (1.0/(y[3]));
+    const double tmp10 = p[3]*tmp9;
+    const double tmp11 = (1.0/(p[3]));
+    const double tmp12 = p[14]*p[13];
+    const double tmp13 = tmp11*tmp12;
+    const double tmp14 = y[3]*tmp11;
+    const double tmp15 = (1.0/(p[4]));
+    const double tmp16 = (1.0/(p[5]));
+    const double tmp17 = (1.0/(p[6]));
+    const double tmp18 = y[2]*tmp15*tmp16*tmp17 - tmp14;
+    const double tmp19 = p[16]*tmp18;
+    const double tmp20 = tmp15*tmp16*tmp17;
+    const double tmp21 = p[15]*y[0];
+    const double tmp22 = p[16]*tmp21;
+    const double tmp23 = p[3]/(y[3]*y[3]);
+    const double tmp24 = p[17] - tmp14;
+    const double tmp25 = p[14]*tmp24;
+    const double tmp26 = p[13]*tmp25;
+    const double tmp27 = p[1]*y[0];
+    const double tmp28 = p[0]*y[0] + (1.0/2.0)*(y[1]*y[1]);
+    const double tmp29 = (1.0/(p[11]));
+    const double tmp51 = tmp14*tmp29;
+    if (!(tmp51 > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp30 = log(tmp51) - 1;
+    const double tmp31 = (1.0/(p[9]));
+    const double tmp32 = pow(p[8], p[6]);
+    const double tmp33 = y[2]*tmp20;
+    if (!(tmp33 >= 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp34 = pow(tmp33, p[6]);
+    const double tmp35 = p[7]*tmp31*tmp34*y[0]/tmp32;
+    if (!(tmp35 > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp36 = log(tmp35);
+    const double tmp37 = p[5]*tmp36 - tmp6;
+    const double tmp38 = p[4]*p[6];
+    const double tmp39 = p[4]*tmp36 - tmp38;
+    const double tmp40 = (1.0/(p[7]));
+    if (!(tmp33 > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp41 = p[9]*tmp32*tmp4*tmp40*(tmp35*(log(tmp33) - 1) - tmp35*log(p[8]))/tmp34;
+    const double tmp42 = tmp3*tmp40;
+    const double tmp43 = -tmp7/p[8];
+    const double tmp44 = -tmp3*tmp31;
+    const double tmp45 = -p[3]*tmp29;
+    const double tmp46 = y[3]/(p[3]*p[3]);
+    const double tmp47 = p[13]*tmp24;
+    const double tmp48 = y[2]*tmp17*tmp22;
+    const double tmp49 = tmp2*y[1];
+    const double tmp50 = z[1]*tmp5;
+    dody[0] = tmp0;  /* dlagrangian_energy/dx */
+    dody[1] = tmp1;  /* dlagrangian_energy/dx' */
+    dody[2] = 1;  /* dlagrangian_energy/dU */
+    dody[3] = 1;  /* dlagrangian_energy/dU_c */
+    dody[4] = tmp0;  /* denergy/dx */
+    dody[5] = tmp1;  /* denergy/dx' */
+    dody[6] = 1;  /* denergy/dU */
+    dody[7] = 1;  /* denergy/dU_c */
+    dody[8] = tmp4;  /* dentropy/dx */
+    dody[10] = tmp8;  /* dentropy/dU */
+    dody[11] = tmp10;  /* dentropy/dU_c */
+    dody[12] = tmp4;  /* dentropy_gas/dx */
+    dody[14] = tmp8;  /* dentropy_gas/dU */
+    dody[19] = tmp10;  /* dentropy_container/dU_c */
+    dody[23] = -tmp13;  /* dheat_from_bath/dU_c */
+    dody[24] = p[15]*tmp19;  /* dheat_gas_to_container/dx */
+    dody[26] = tmp20*tmp22;  /* dheat_gas_to_container/dU */
+    dody[27] = -tmp11*tmp22;  /* dheat_gas_to_container/dU_c */
+    dody[28] = -tmp3*y[1]/(y[0]*y[0]);  /* dentropy_production/dx */
+    dody[29] = tmp4;  /* dentropy_production/dx' */
+    dody[30] = -z[1]*tmp7/(y[2]*y[2]);  /* dentropy_production/dU */
+    dody[31] = -z[2]*tmp23 + tmp12*tmp9 + tmp23*tmp26;  /* dentropy_production/dU_c */
+    dodp[0] = tmp27;  /* dlagrangian_energy/dg */
+    dodp[1] = tmp28;  /* dlagrangian_energy/dm */
+    dodp[18] = tmp27;  /* denergy/dg */
+    dodp[19] = tmp28;  /* denergy/dm */
+    dodp[39] = tmp30;  /* dentropy/dnu */
+    dodp[40] = tmp37;  /* dentropy/dN0 */
+    dodp[41] = tmp39;  /* dentropy/dR */
+    dodp[42] = tmp41;  /* dentropy/dalpha */
+    dodp[43] = tmp42;  /* dentropy/dA */
+    dodp[44] = tmp43;  /* dentropy/dT0 */
+    dodp[45] = tmp44;  /* dentropy/dV0 */
+    dodp[46] = 1;  /* dentropy/dS0 */
+    dodp[47] = tmp45;  /* dentropy/dT_c0 */
+    dodp[48] = 1;  /* dentropy/dS_c0 */
+    dodp[58] = tmp37;  /* dentropy_gas/dN0 */
+    dodp[59] = tmp39;  /* dentropy_gas/dR */
+    dodp[60] = tmp41;  /* dentropy_gas/dalpha */
+    dodp[61] = tmp42;  /* dentropy_gas/dA */
+    dodp[62] = tmp43;  /* dentropy_gas/dT0 */
+    dodp[63] = tmp44;  /* dentropy_gas/dV0 */
+    dodp[64] = 1;  /* dentropy_gas/dS0 */
+    dodp[75] = tmp30;  /* dentropy_container/dnu */
+    dodp[83] = tmp45;  /* dentropy_container/dT_c0 */
+    dodp[84] = 1;  /* dentropy_container/dS_c0 */
+    dodp[93] = tmp12*tmp46;  /* dheat_from_bath/dnu */
+    dodp[103] = tmp25;  /* dheat_from_bath/dkappa_e */
+    dodp[104] = tmp47;  /* dheat_from_bath/dA_e */
+    dodp[107] = tmp12;  /* dheat_from_bath/dT_b */
+    dodp[111] = tmp22*tmp46;  /* dheat_gas_to_container/dnu */
+    dodp[112] = -tmp16*tmp48/(p[4]*p[4]);  /* dheat_gas_to_container/dN0 */
+    dodp[113] = -tmp15*tmp48/(p[5]*p[5]);  /* dheat_gas_to_container/dR */
+    dodp[114] = -y[2]*tmp15*tmp16*tmp22/(p[6]*p[6]);  /* dheat_gas_to_container/dalpha */
+    dodp[123] = tmp19*y[0];  /* dheat_gas_to_container/dkappa_i */
+    dodp[124] = tmp18*tmp21;  /* dheat_gas_to_container/da_i */
+    dodp[129] = z[2]*tmp9 - tmp13 - tmp26*tmp9;  /* dentropy_production/dnu */
+    dodp[130] = p[5]*tmp49 + tmp50*tmp6;  /* dentropy_production/dN0 */
+    dodp[131] = p[4]*tmp49 + tmp38*tmp50;  /* dentropy_production/dR */
+    dodp[132] = tmp3*tmp50;  /* dentropy_production/dalpha */
+    dodp[139] = -tmp10*tmp25;  /* dentropy_production/dkappa_e */
+    dodp[140] = -tmp10*tmp47;  /* dentropy_production/dA_e */
+    dodp[143] = -tmp10*tmp12;  /* dentropy_production/dT_b */
+    oz[0] = tmp8;  /* dentropy_production/dU' */
+    oz[1] = tmp10;  /* dentropy_production/dU_c' */
+    }
+    for (k = 0; k < 21; k += 3)
+        dody[piston_dissipative_bath_OUTJ_DY_[k]] += oz[piston_dissipative_bath_OUTJ_DY_[k + 1]] * dz[piston_dissipative_bath_OUTJ_DY_[k + 2]];
+    for (k = 0; k < 48; k += 3)
+        dodp[piston_dissipative_bath_OUTJ_DP_[k]] += oz[piston_dissipative_bath_OUTJ_DP_[k + 1]] * dzp[piston_dissipative_bath_OUTJ_DP_[k + 2]];
+#ifndef piston_dissipative_bath_UNCHECKED
+    if (!piston_dissipative_bath_finite_(dody, piston_dissipative_bath_NOUT * piston_dissipative_bath_NY))
+        return piston_dissipative_bath_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_dissipative_bath_UNCHECKED
+    if (!piston_dissipative_bath_finite_(dodp, piston_dissipative_bath_NOUT * piston_dissipative_bath_NP))
+        return piston_dissipative_bath_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_dissipative_bath_OK;
+}
+
+/* (row * NY + column of dcdy, entry of oz, place in dz) of each product with dz/dy */
+static const int piston_dissipative_bath_COORDJ_DY_[72] = { 40, 0, 1, 42, 0, 7, 43, 0, 9, 44, 1, 1, 46, 1, 7, 47,
+ 1, 9, 52, 2, 1, 54, 2, 7, 55, 2, 9, 56, 3, 1, 58, 3,
+ 7, 59, 3, 9, 60, 4, 2, 61, 4, 5, 62, 4, 8, 63, 4, 10,
+ 64, 5, 2, 65, 5, 5, 66, 5, 8, 67, 5, 10, 68, 6, 2, 69,
+ 6, 5, 70, 6, 8, 71, 6, 10 };
+/* (row * NP + column of dcdp, entry of oz, place in dzp) of each product with dz/dp */
+static const int piston_dissipative_bath_COORDJ_DP_[162] = { 183, 0, 4, 184, 0, 6, 185, 0, 8, 186, 0, 11, 195, 0, 15, 196,
+ 0, 17, 201, 1, 4, 202, 1, 6, 203, 1, 8, 204, 1, 11, 213, 1,
+ 15, 214, 1, 17, 237, 2, 4, 238, 2, 6, 239, 2, 8, 240, 2, 11,
+ 249, 2, 15, 250, 2, 17, 255, 3, 4, 256, 3, 6, 257, 3, 8, 258,
+ 3, 11, 267, 3, 15, 268, 3, 17, 272, 4, 3, 273, 4, 5, 274, 4,
+ 7, 275, 4, 9, 276, 4, 12, 283, 4, 13, 284, 4, 14, 285, 4, 16,
+ 286, 4, 18, 287, 4, 19, 290, 5, 3, 291, 5, 5, 292, 5, 7, 293,
+ 5, 9, 294, 5, 12, 301, 5, 13, 302, 5, 14, 303, 5, 16, 304, 5,
+ 18, 305, 5, 19, 308, 6, 3, 309, 6, 5, 310, 6, 7, 311, 6, 9,
+ 312, 6, 12, 319, 6, 13, 320, 6, 14, 321, 6, 16, 322, 6, 18, 323,
+ 6, 19 };
+
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_dissipative_bath_NQ x NY) and d/dp (row-major 2 * piston_dissipative_bath_NQ x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from piston_dissipative_bath_jac_sparse and piston_dissipative_bath_jac_p_sparse */
+int piston_dissipative_bath_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
+{
+    double z[3];
+    double a[piston_dissipative_bath_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[piston_dissipative_bath_JAC_NNZ > 0 ? piston_dissipative_bath_JAC_NNZ : 1];
+    double dzp[piston_dissipative_bath_JAC_P_NNZ > 0 ? piston_dissipative_bath_JAC_P_NNZ : 1], oz[7];
+    int k, status;
+    status = piston_dissipative_bath_domain(t, y, p);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    status = piston_dissipative_bath_highest(t, y, p, z, a, lu, piv);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    status = piston_dissipative_bath_jac_sparse(t, y, p, dz);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    status = piston_dissipative_bath_jac_p_sparse(t, y, p, dzp);
+    if (status != piston_dissipative_bath_OK)
+        return status;
+    for (k = 0; k < 2 * piston_dissipative_bath_NQ * piston_dissipative_bath_NY; ++k)      /* the structural nonzeros only */
+        dcdy[k] = 0.0;
+    for (k = 0; k < 2 * piston_dissipative_bath_NQ * piston_dissipative_bath_NP; ++k)
+        dcdp[k] = 0.0;
+    {
+    const double tmp0 = (1.0/(y[0]*y[0]));
+    const double tmp1 = (1.0/(p[7]));
+    const double tmp2 = (1.0/(p[6]));
+    const double tmp3 = tmp1*tmp2;
+    const double tmp4 = tmp0*tmp3;
+    const double tmp5 = -y[2]*tmp4;
+    const double tmp6 = (1.0/(y[0]));
+    const double tmp7 = tmp3*tmp6;
+    const double tmp8 = (1.0/(p[4]));
+    const double tmp9 = (1.0/(p[5]));
+    const double tmp10 = tmp2*tmp9;
+    const double tmp11 = tmp10*tmp8;
+    const double tmp12 = p[4]*p[5];
+    const double tmp13 = tmp12*tmp6;
+    const double tmp14 = (1.0/(y[2]));
+    const double tmp15 = p[5]*p[6];
+    const double tmp16 = p[4]*tmp15;
+    const double tmp17 = tmp14*tmp16;
+    const double tmp18 = (1.0/(p[3]));
+    const double tmp19 = (1.0/(y[3]));
+    const double tmp20 = p[3]*tmp19;
+    const double tmp21 = tmp0*y[1];
+    const double tmp22 = y[2]*tmp6;
+    const double tmp23 = (1.0/(p[6]*p[6]));
+    const double tmp24 = tmp1*tmp23;
+    const double tmp25 = tmp2/(p[7]*p[7]);
+    const double tmp26 = tmp10/(p[4]*p[4]);
+    const double tmp27 = y[2]*tmp8;
+    const double tmp28 = tmp2/(p[5]*p[5]);
+    const double tmp29 = tmp23*tmp9;
+    const double tmp30 = (1.0/(p[9]));
+    const double tmp31 = pow(p[8], p[6]);
+    const double tmp32 = y[2]*tmp11;
+    if (!(tmp32 >= 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp33 = pow(tmp32, p[6]);
+    const double tmp34 = p[7]*tmp30*tmp33*y[0]/tmp31;
+    if (!(tmp34 > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp35 = log(tmp34);
+    const double tmp36 = p[4]*p[6];
+    const double tmp37 = (1.0/(p[3]*p[3]));
+    const double tmp38 = (1.0/(p[11]));
+    const double tmp39 = z[1]*tmp6;
+    const double tmp40 = y[2]*tmp21;
+    const double tmp41 = z[1]*tmp8;
+    const double tmp42 = tmp6*y[1];
+    const double tmp43 = z[1]*tmp14;
+    if (!(tmp32 > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp44 = y[3]*tmp18*tmp38;
+    if (!(tmp44 > 0)) return piston_dissipative_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dcdy[0] = 1;  /* dx/dx */
+    dcdy[4] = tmp5;  /* dP/dx */
+    dcdy[6] = tmp7;  /* dP/dU */
+    dcdy[10] = tmp11;  /* dT/dU */
+    dcdy[12] = p[7];  /* dV/dx */
+    dcdy[16] = tmp13;  /* dS/dx */
+    dcdy[18] = tmp17;  /* dS/dU */
+    dcdy[22] = 1;  /* dU/dU */
+    dcdy[27] = tmp18;  /* dT_c/dU_c */
+    dcdy[31] = tmp20;  /* dS_c/dU_c */
+    dcdy[35] = 1;  /* dU_c/dU_c */
+    dcdy[37] = 1;  /* dx'/dx' */
+    dcdy[40] = 2*y[2]*tmp3*y[1]/(y[0]*y[0]*y[0]) - z[1]*tmp4;  /* dP'/dx */
+    dcdy[41] = tmp5;  /* dP'/dx' */
+    dcdy[42] = -tmp4*y[1];  /* dP'/dU */
+    dcdy[49] = p[7];  /* dV'/dx' */
+    dcdy[52] = -tmp12*tmp21;  /* dS'/dx */
+    dcdy[53] = tmp13;  /* dS'/dx' */
+    dcdy[54] = -z[1]*tmp16/(y[2]*y[2]);  /* dS'/dU */
+    dcdy[67] = -z[2]*p[3]/(y[3]*y[3]);  /* dS_c'/dU_c */
+    dcdp[24] = -tmp22*tmp24;  /* dP/dalpha */
+    dcdp[25] = -tmp22*tmp25;  /* dP/dA */
+    dcdp[40] = -y[2]*tmp26;  /* dT/dN0 */
+    dcdp[41] = -tmp27*tmp28;  /* dT/dR */
+    dcdp[42] = -tmp27*tmp29;  /* dT/dalpha */
+    dcdp[61] = y[0];  /* dV/dA */
+    dcdp[76] = p[5]*tmp35 - tmp15;  /* dS/dN0 */
+    dcdp[77] = p[4]*tmp35 - tmp36;  /* dS/dR */
+    dcdp[78] = p[9]*tmp1*tmp13*tmp31*(tmp34*(log(tmp32) - 1) - tmp34*log(p[8]))/tmp33;  /* dS/dalpha */
+    dcdp[79] = tmp1*tmp12;  /* dS/dA */
+    dcdp[80] = -tmp16/p[8];  /* dS/dT0 */
+    dcdp[81] = -tmp12*tmp30;  /* dS/dV0 */
+    dcdp[82] = 1;  /* dS/dS0 */
+    dcdp[111] = -y[3]*tmp37;  /* dT_c/dnu */
+    dcdp[129] = log(tmp44) - 1;  /* dS_c/dnu */
+    dcdp[137] = -p[3]*tmp38;  /* dS_c/dT_c0 */
+    dcdp[138] = 1;  /* dS_c/dS_c0 */
+    dcdp[186] = -tmp24*tmp39 + tmp24*tmp40;  /* dP'/dalpha */
+    dcdp[187] = -tmp25*tmp39 + tmp25*tmp40;  /* dP'/dA */
+    dcdp[202] = -z[1]*tmp26;  /* dT'/dN0 */
+    dcdp[203] = -tmp28*tmp41;  /* dT'/dR */
+    dcdp[204] = -tmp29*tmp41;  /* dT'/dalpha */
+    dcdp[223] = y[1];  /* dV'/dA */
+    dcdp[238] = p[5]*tmp42 + tmp15*tmp43;  /* dS'/dN0 */
+    dcdp[239] = p[4]*tmp42 + tmp36*tmp43;  /* dS'/dR */
+    dcdp[240] = tmp12*tmp43;  /* dS'/dalpha */
+    dcdp[273] = -z[2]*tmp37;  /* dT_c'/dnu */
+    dcdp[291] = z[2]*tmp19;  /* dS_c'/dnu */
+    oz[0] = tmp7;  /* dP'/dU' */
+    oz[1] = tmp11;  /* dT'/dU' */
+    oz[2] = tmp17;  /* dS'/dU' */
+    oz[3] = 1;  /* dU'/dU' */
+    oz[4] = tmp18;  /* dT_c'/dU_c' */
+    oz[5] = tmp20;  /* dS_c'/dU_c' */
+    oz[6] = 1;  /* dU_c'/dU_c' */
+    }
+    for (k = 0; k < 72; k += 3)
+        dcdy[piston_dissipative_bath_COORDJ_DY_[k]] += oz[piston_dissipative_bath_COORDJ_DY_[k + 1]] * dz[piston_dissipative_bath_COORDJ_DY_[k + 2]];
+    for (k = 0; k < 162; k += 3)
+        dcdp[piston_dissipative_bath_COORDJ_DP_[k]] += oz[piston_dissipative_bath_COORDJ_DP_[k + 1]] * dzp[piston_dissipative_bath_COORDJ_DP_[k + 2]];
+#ifndef piston_dissipative_bath_UNCHECKED
+    if (!piston_dissipative_bath_finite_(dcdy, 2 * piston_dissipative_bath_NQ * piston_dissipative_bath_NY))
+        return piston_dissipative_bath_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_dissipative_bath_UNCHECKED
+    if (!piston_dissipative_bath_finite_(dcdp, 2 * piston_dissipative_bath_NQ * piston_dissipative_bath_NP))
+        return piston_dissipative_bath_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_dissipative_bath_OK;
+}
+
 
 int piston_dissipative_bath_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {

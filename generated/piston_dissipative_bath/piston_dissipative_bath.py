@@ -44,6 +44,12 @@ JAC_CSC_INDPTR = numpy.array([0, 3, 6, 9, 11], dtype=numpy.int64)
 JAC_CSC_INDICES = numpy.array([1, 2, 3, 0, 1, 3, 1, 2, 3, 2, 3], dtype=numpy.int64)
 _JAC_COLUMNS = numpy.repeat(numpy.arange(NY), numpy.diff(JAC_CSC_INDPTR))
 
+# structural nonzeros of df/dp, compressed sparse column (as jac_p_sparse returns them)
+JAC_P_NNZ = 20
+JAC_P_CSC_INDPTR = numpy.array([0, 1, 2, 4, 6, 8, 10, 13, 13, 13, 13, 13, 13, 13, 14, 15, 17, 19, 20], dtype=numpy.int64)
+JAC_P_CSC_INDICES = numpy.array([1, 1, 1, 3, 2, 3, 2, 3, 2, 3, 1, 2, 3, 3, 3, 2, 3, 2, 3, 3], dtype=numpy.int64)
+_JAC_P_COLUMNS = numpy.repeat(numpy.arange(NP), numpy.diff(JAC_P_CSC_INDPTR))
+
 PARAMETER_DEFAULTS = numpy.array([9.0, 1.0, 0.8, 0.5, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 0.0, 1.0, 0.0, 0.1, 1.0, 0.2, 1.0, 15.0], dtype=float)
 INITIAL_STATE = numpy.array([15.0, 0.0, 37.5, 10.0], dtype=float)
 
@@ -252,6 +258,271 @@ def _jac_p(t, y, p, status):
     out[3, 16] = -tmp21  # df[3]/da_i
     out[3, 17] = tmp22  # df[3]/dT_b
     return out
+
+
+# every z_j closed: row of df/dy (and df/dp) of each z_j, whose derivatives they are
+_Z_ROWS = numpy.array([1, 2, 3], dtype=numpy.int64)
+
+
+def _dz_dy(t, y, p, status):
+    """dz/dy (NZ, NY, N): the z_j rows of df/dy."""
+    return _jac(t, y, p, status)[_Z_ROWS]
+
+
+def _dz_dp(t, y, p, status):
+    """dz/dp (NZ, NP, N): the z_j rows of df/dp."""
+    return _jac_p(t, y, p, status)[_Z_ROWS]
+
+
+def _outputs_jac(t, y, p, status):
+    """d out/dy and d out/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    z, A = _highest(t, y, p, status)
+    out = numpy.zeros((NOUT, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[0]*p[1]
+    tmp1 = p[1]*y[1]
+    tmp2 = y[0]**(-1.0)
+    tmp3 = p[4]*p[5]
+    tmp4 = tmp2*tmp3
+    tmp5 = y[2]**(-1.0)
+    tmp6 = p[5]*p[6]
+    tmp7 = p[4]*tmp6
+    tmp8 = tmp5*tmp7
+    tmp9 = y[3]**(-1.0)
+    tmp10 = p[3]*tmp9
+    tmp11 = p[3]**(-1.0)
+    tmp12 = p[14]*p[13]
+    tmp13 = tmp11*tmp12
+    tmp14 = y[3]*tmp11
+    tmp15 = p[4]**(-1.0)
+    tmp16 = p[5]**(-1.0)
+    tmp17 = p[6]**(-1.0)
+    tmp18 = y[2]*tmp15*tmp16*tmp17 - tmp14
+    tmp19 = p[16]*tmp18
+    tmp20 = tmp15*tmp16*tmp17
+    tmp21 = p[15]*y[0]
+    tmp22 = p[16]*tmp21
+    tmp23 = p[3]/y[3]**2
+    tmp24 = p[17] - tmp14
+    tmp25 = p[14]*tmp24
+    tmp26 = p[13]*tmp25
+    tmp27 = p[1]*y[0]
+    tmp28 = p[0]*y[0] + ((1/2))*y[1]**2
+    tmp29 = p[11]**(-1.0)
+    tmp51 = tmp14*tmp29
+    _flag(status, numpy.greater(tmp51, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp30 = numpy.log(tmp51) - 1
+    tmp31 = p[9]**(-1.0)
+    tmp32 = p[8]**p[6]
+    tmp33 = y[2]*tmp20
+    _flag(status, numpy.greater_equal(tmp33, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp34 = tmp33**p[6]
+    tmp35 = p[7]*tmp31*tmp34*y[0]/tmp32
+    _flag(status, numpy.greater(tmp35, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp36 = numpy.log(tmp35)
+    tmp37 = p[5]*tmp36 - tmp6
+    tmp38 = p[4]*p[6]
+    tmp39 = p[4]*tmp36 - tmp38
+    tmp40 = p[7]**(-1.0)
+    _flag(status, numpy.greater(tmp33, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp41 = p[9]*tmp32*tmp4*tmp40*(tmp35*(numpy.log(tmp33) - 1) - tmp35*numpy.log(p[8]))/tmp34
+    tmp42 = tmp3*tmp40
+    tmp43 = -tmp7/p[8]
+    tmp44 = -tmp3*tmp31
+    tmp45 = -p[3]*tmp29
+    tmp46 = y[3]/p[3]**2
+    tmp47 = p[13]*tmp24
+    tmp48 = y[2]*tmp17*tmp22
+    tmp49 = tmp2*y[1]
+    tmp50 = z[1]*tmp5
+    out[0, 0] = tmp0  # dlagrangian_energy/dx
+    out[0, 1] = tmp1  # dlagrangian_energy/dx'
+    out[0, 2] = 1  # dlagrangian_energy/dU
+    out[0, 3] = 1  # dlagrangian_energy/dU_c
+    out[1, 0] = tmp0  # denergy/dx
+    out[1, 1] = tmp1  # denergy/dx'
+    out[1, 2] = 1  # denergy/dU
+    out[1, 3] = 1  # denergy/dU_c
+    out[2, 0] = tmp4  # dentropy/dx
+    out[2, 2] = tmp8  # dentropy/dU
+    out[2, 3] = tmp10  # dentropy/dU_c
+    out[3, 0] = tmp4  # dentropy_gas/dx
+    out[3, 2] = tmp8  # dentropy_gas/dU
+    out[4, 3] = tmp10  # dentropy_container/dU_c
+    out[5, 3] = -tmp13  # dheat_from_bath/dU_c
+    out[6, 0] = p[15]*tmp19  # dheat_gas_to_container/dx
+    out[6, 2] = tmp20*tmp22  # dheat_gas_to_container/dU
+    out[6, 3] = -tmp11*tmp22  # dheat_gas_to_container/dU_c
+    out[7, 0] = -tmp3*y[1]/y[0]**2  # dentropy_production/dx
+    out[7, 1] = tmp4  # dentropy_production/dx'
+    out[7, 2] = -z[1]*tmp7/y[2]**2  # dentropy_production/dU
+    out[7, 3] = -z[2]*tmp23 + tmp12*tmp9 + tmp23*tmp26  # dentropy_production/dU_c
+    out[0, 4] = tmp27  # dlagrangian_energy/dg
+    out[0, 5] = tmp28  # dlagrangian_energy/dm
+    out[1, 4] = tmp27  # denergy/dg
+    out[1, 5] = tmp28  # denergy/dm
+    out[2, 7] = tmp30  # dentropy/dnu
+    out[2, 8] = tmp37  # dentropy/dN0
+    out[2, 9] = tmp39  # dentropy/dR
+    out[2, 10] = tmp41  # dentropy/dalpha
+    out[2, 11] = tmp42  # dentropy/dA
+    out[2, 12] = tmp43  # dentropy/dT0
+    out[2, 13] = tmp44  # dentropy/dV0
+    out[2, 14] = 1  # dentropy/dS0
+    out[2, 15] = tmp45  # dentropy/dT_c0
+    out[2, 16] = 1  # dentropy/dS_c0
+    out[3, 8] = tmp37  # dentropy_gas/dN0
+    out[3, 9] = tmp39  # dentropy_gas/dR
+    out[3, 10] = tmp41  # dentropy_gas/dalpha
+    out[3, 11] = tmp42  # dentropy_gas/dA
+    out[3, 12] = tmp43  # dentropy_gas/dT0
+    out[3, 13] = tmp44  # dentropy_gas/dV0
+    out[3, 14] = 1  # dentropy_gas/dS0
+    out[4, 7] = tmp30  # dentropy_container/dnu
+    out[4, 15] = tmp45  # dentropy_container/dT_c0
+    out[4, 16] = 1  # dentropy_container/dS_c0
+    out[5, 7] = tmp12*tmp46  # dheat_from_bath/dnu
+    out[5, 17] = tmp25  # dheat_from_bath/dkappa_e
+    out[5, 18] = tmp47  # dheat_from_bath/dA_e
+    out[5, 21] = tmp12  # dheat_from_bath/dT_b
+    out[6, 7] = tmp22*tmp46  # dheat_gas_to_container/dnu
+    out[6, 8] = -tmp16*tmp48/p[4]**2  # dheat_gas_to_container/dN0
+    out[6, 9] = -tmp15*tmp48/p[5]**2  # dheat_gas_to_container/dR
+    out[6, 10] = -y[2]*tmp15*tmp16*tmp22/p[6]**2  # dheat_gas_to_container/dalpha
+    out[6, 19] = tmp19*y[0]  # dheat_gas_to_container/dkappa_i
+    out[6, 20] = tmp18*tmp21  # dheat_gas_to_container/da_i
+    out[7, 7] = z[2]*tmp9 - tmp13 - tmp26*tmp9  # dentropy_production/dnu
+    out[7, 8] = p[5]*tmp49 + tmp50*tmp6  # dentropy_production/dN0
+    out[7, 9] = p[4]*tmp49 + tmp38*tmp50  # dentropy_production/dR
+    out[7, 10] = tmp3*tmp50  # dentropy_production/dalpha
+    out[7, 17] = -tmp10*tmp25  # dentropy_production/dkappa_e
+    out[7, 18] = -tmp10*tmp47  # dentropy_production/dA_e
+    out[7, 21] = -tmp10*tmp12  # dentropy_production/dT_b
+    out[7, 23] = tmp8  # dentropy_production/dU'
+    out[7, 24] = tmp10  # dentropy_production/dU_c'
+    # the terms through z: (de/dz) dz/dy and (de/dz) dz/dp
+    Oz = out[:, NY + NP:]
+    out[:, :NY] += numpy.einsum("rjn,jcn->rcn", Oz, _dz_dy(t, y, p, status))
+    out[:, NY:NY + NP] += numpy.einsum("rjn,jkn->rkn", Oz, _dz_dp(t, y, p, status))
+    return out[:, :NY + NP]
+
+
+
+def _coordinates_jac(t, y, p, status):
+    """d(q, qd)/dy and d(q, qd)/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    z, A = _highest(t, y, p, status)
+    out = numpy.zeros((2 * NQ, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = y[0]**(-2.0)
+    tmp1 = p[7]**(-1.0)
+    tmp2 = p[6]**(-1.0)
+    tmp3 = tmp1*tmp2
+    tmp4 = tmp0*tmp3
+    tmp5 = -y[2]*tmp4
+    tmp6 = y[0]**(-1.0)
+    tmp7 = tmp3*tmp6
+    tmp8 = p[4]**(-1.0)
+    tmp9 = p[5]**(-1.0)
+    tmp10 = tmp2*tmp9
+    tmp11 = tmp10*tmp8
+    tmp12 = p[4]*p[5]
+    tmp13 = tmp12*tmp6
+    tmp14 = y[2]**(-1.0)
+    tmp15 = p[5]*p[6]
+    tmp16 = p[4]*tmp15
+    tmp17 = tmp14*tmp16
+    tmp18 = p[3]**(-1.0)
+    tmp19 = y[3]**(-1.0)
+    tmp20 = p[3]*tmp19
+    tmp21 = tmp0*y[1]
+    tmp22 = y[2]*tmp6
+    tmp23 = p[6]**(-2.0)
+    tmp24 = tmp1*tmp23
+    tmp25 = tmp2/p[7]**2
+    tmp26 = tmp10/p[4]**2
+    tmp27 = y[2]*tmp8
+    tmp28 = tmp2/p[5]**2
+    tmp29 = tmp23*tmp9
+    tmp30 = p[9]**(-1.0)
+    tmp31 = p[8]**p[6]
+    tmp32 = y[2]*tmp11
+    _flag(status, numpy.greater_equal(tmp32, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp33 = tmp32**p[6]
+    tmp34 = p[7]*tmp30*tmp33*y[0]/tmp31
+    _flag(status, numpy.greater(tmp34, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp35 = numpy.log(tmp34)
+    tmp36 = p[4]*p[6]
+    tmp37 = p[3]**(-2.0)
+    tmp38 = p[11]**(-1.0)
+    tmp39 = z[1]*tmp6
+    tmp40 = y[2]*tmp21
+    tmp41 = z[1]*tmp8
+    tmp42 = tmp6*y[1]
+    tmp43 = z[1]*tmp14
+    _flag(status, numpy.greater(tmp32, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp44 = y[3]*tmp18*tmp38
+    _flag(status, numpy.greater(tmp44, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    out[0, 0] = 1  # dx/dx
+    out[1, 0] = tmp5  # dP/dx
+    out[1, 2] = tmp7  # dP/dU
+    out[2, 2] = tmp11  # dT/dU
+    out[3, 0] = p[7]  # dV/dx
+    out[4, 0] = tmp13  # dS/dx
+    out[4, 2] = tmp17  # dS/dU
+    out[5, 2] = 1  # dU/dU
+    out[6, 3] = tmp18  # dT_c/dU_c
+    out[7, 3] = tmp20  # dS_c/dU_c
+    out[8, 3] = 1  # dU_c/dU_c
+    out[9, 1] = 1  # dx'/dx'
+    out[10, 0] = 2*y[2]*tmp3*y[1]/y[0]**3 - z[1]*tmp4  # dP'/dx
+    out[10, 1] = tmp5  # dP'/dx'
+    out[10, 2] = -tmp4*y[1]  # dP'/dU
+    out[12, 1] = p[7]  # dV'/dx'
+    out[13, 0] = -tmp12*tmp21  # dS'/dx
+    out[13, 1] = tmp13  # dS'/dx'
+    out[13, 2] = -z[1]*tmp16/y[2]**2  # dS'/dU
+    out[16, 3] = -z[2]*p[3]/y[3]**2  # dS_c'/dU_c
+    out[1, 10] = -tmp22*tmp24  # dP/dalpha
+    out[1, 11] = -tmp22*tmp25  # dP/dA
+    out[2, 8] = -y[2]*tmp26  # dT/dN0
+    out[2, 9] = -tmp27*tmp28  # dT/dR
+    out[2, 10] = -tmp27*tmp29  # dT/dalpha
+    out[3, 11] = y[0]  # dV/dA
+    out[4, 8] = p[5]*tmp35 - tmp15  # dS/dN0
+    out[4, 9] = p[4]*tmp35 - tmp36  # dS/dR
+    out[4, 10] = p[9]*tmp1*tmp13*tmp31*(tmp34*(numpy.log(tmp32) - 1) - tmp34*numpy.log(p[8]))/tmp33  # dS/dalpha
+    out[4, 11] = tmp1*tmp12  # dS/dA
+    out[4, 12] = -tmp16/p[8]  # dS/dT0
+    out[4, 13] = -tmp12*tmp30  # dS/dV0
+    out[4, 14] = 1  # dS/dS0
+    out[6, 7] = -y[3]*tmp37  # dT_c/dnu
+    out[7, 7] = numpy.log(tmp44) - 1  # dS_c/dnu
+    out[7, 15] = -p[3]*tmp38  # dS_c/dT_c0
+    out[7, 16] = 1  # dS_c/dS_c0
+    out[10, 10] = -tmp24*tmp39 + tmp24*tmp40  # dP'/dalpha
+    out[10, 11] = -tmp25*tmp39 + tmp25*tmp40  # dP'/dA
+    out[11, 8] = -z[1]*tmp26  # dT'/dN0
+    out[11, 9] = -tmp28*tmp41  # dT'/dR
+    out[11, 10] = -tmp29*tmp41  # dT'/dalpha
+    out[12, 11] = y[1]  # dV'/dA
+    out[13, 8] = p[5]*tmp42 + tmp15*tmp43  # dS'/dN0
+    out[13, 9] = p[4]*tmp42 + tmp36*tmp43  # dS'/dR
+    out[13, 10] = tmp12*tmp43  # dS'/dalpha
+    out[15, 7] = -z[2]*tmp37  # dT_c'/dnu
+    out[16, 7] = z[2]*tmp19  # dS_c'/dnu
+    out[10, 23] = tmp7  # dP'/dU'
+    out[11, 23] = tmp11  # dT'/dU'
+    out[13, 23] = tmp17  # dS'/dU'
+    out[14, 23] = 1  # dU'/dU'
+    out[15, 24] = tmp18  # dT_c'/dU_c'
+    out[16, 24] = tmp20  # dS_c'/dU_c'
+    out[17, 24] = 1  # dU_c'/dU_c'
+    # the terms through z: (de/dz) dz/dy and (de/dz) dz/dp
+    Oz = out[:, NY + NP:]
+    out[:, :NY] += numpy.einsum("rjn,jcn->rcn", Oz, _dz_dy(t, y, p, status))
+    out[:, NY:NY + NP] += numpy.einsum("rjn,jkn->rkn", Oz, _dz_dp(t, y, p, status))
+    return out[:, :NY + NP]
+
 
 
 def _coordinates(t, y, p, status):
@@ -552,6 +823,34 @@ def jac_sparse(t, y, p=None, *, with_status=False):
     """The nonzeros of df/dy in CSC order: (JAC_NNZ,) or (JAC_NNZ, N), e.g.
     scipy.sparse.csc_matrix((jac_sparse(t, y), JAC_CSC_INDICES, JAC_CSC_INDPTR), (NY, NY))."""
     return _call("jac_sparse", _jac_values, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p_sparse(t, y, p=None, *, with_status=False):
+    """The nonzeros of df/dp in CSC order: (JAC_P_NNZ,) or (JAC_P_NNZ, N), e.g.
+    scipy.sparse.csc_matrix((jac_p_sparse(t, y), JAC_P_CSC_INDICES, JAC_P_CSC_INDPTR), (NY, NP))."""
+    res = jac_p(t, y, p, with_status=with_status)
+    J, status = res if with_status else (res, None)
+    values = J[JAC_P_CSC_INDICES, _JAC_P_COLUMNS]
+    return (values, status) if with_status else values
+
+
+def _split_columns(res, with_status):
+    """(d/dy, d/dp) from the (rows, NY + NP, ...) result of a value Jacobian."""
+    value, status = res if with_status else (res, None)
+    parts = (value[:, :NY], value[:, NY:])
+    return (parts, status) if with_status else parts
+
+
+def outputs_jac(t, y, p=None, *, with_status=False):
+    """(d out/dy, d out/dp): shapes (NOUT, NY) and (NOUT, NP), or with a last axis N."""
+    res = _call("outputs_jac", _outputs_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
+
+
+def coordinates_jac(t, y, p=None, *, with_status=False):
+    """(d(q, qd)/dy, d(q, qd)/dp): shapes (2 NQ, NY) and (2 NQ, NP), rows q then qd."""
+    res = _call("coordinates_jac", _coordinates_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
 
 
 def coordinates(t, y, p=None, *, with_status=False):

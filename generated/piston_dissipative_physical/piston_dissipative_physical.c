@@ -240,14 +240,12 @@ int piston_dissipative_physical_jac(double t, const double *y, const double *p, 
    dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
 /* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
    differentiated at compile time, so no solve is needed */
-int piston_dissipative_physical_jac_p(double t, const double *y, const double *p, double *dfdp)
+int piston_dissipative_physical_jac_p_sparse(double t, const double *y, const double *p, double *values)
 {
     int k, status;
     status = piston_dissipative_physical_domain(t, y, p);
     if (status != piston_dissipative_physical_OK)
         return status;
-    for (k = 0; k < piston_dissipative_physical_NY * piston_dissipative_physical_NP; ++k)      /* the structural nonzeros only */
-        dfdp[k] = 0.0;
     const double tmp0 = (1.0/(p[1]*p[1]));
     const double tmp1 = (1.0/(p[7]));
     const double tmp2 = y[2]/y[0];
@@ -282,34 +280,380 @@ int piston_dissipative_physical_jac_p(double t, const double *y, const double *p
     const double tmp31 = tmp10*tmp19;
     const double tmp32 = tmp30*tmp31;
     const double tmp33 = (1.0/(p[13]*p[13]));
-    dfdp[15] = -1;  /* df[1]/dg */
-    dfdp[16] = p[3]*tmp0*y[1] - tmp0*tmp1*tmp2;  /* df[1]/dm */
-    dfdp[18] = -tmp3*y[1];  /* df[1]/dmu */
-    dfdp[22] = -tmp3*tmp5;  /* df[1]/dalpha */
-    dfdp[32] = -tmp10*tmp6 + tmp15;  /* df[2]/dkappa */
-    dfdp[34] = -tmp17*tmp18;  /* df[2]/dnu */
-    dfdp[35] = tmp20;  /* df[2]/dN0 */
-    dfdp[36] = tmp22;  /* df[2]/dR */
-    dfdp[37] = tmp23 + tmp5*y[1];  /* df[2]/dalpha */
-    dfdp[39] = -tmp10*tmp24 + tmp14*tmp24;  /* df[2]/da_h */
-    dfdp[43] = tmp13*tmp19;  /* df[2]/dT_c0 */
-    dfdp[44] = -tmp11*tmp18;  /* df[2]/dS_c0 */
-    dfdp[47] = y[2]*p[9]*tmp1*tmp25*tmp26*tmp7*tmp8*y[0] - tmp6;  /* df[3]/dkappa */
-    dfdp[48] = tmp28;  /* df[3]/dmu */
-    dfdp[49] = tmp17*tmp29 + tmp17*tmp32;  /* df[3]/dnu */
-    dfdp[50] = -tmp20*tmp30;  /* df[3]/dN0 */
-    dfdp[51] = -tmp22*tmp30;  /* df[3]/dR */
-    dfdp[52] = -tmp23*tmp30;  /* df[3]/dalpha */
-    dfdp[54] = y[2]*p[2]*tmp1*tmp25*tmp26*tmp7*tmp8*y[0] - tmp24;  /* df[3]/da_h */
-    dfdp[58] = -p[3]*tmp27*tmp33 - tmp26*tmp31*tmp33;  /* df[3]/dT_c0 */
-    dfdp[59] = tmp11*tmp29 + tmp11*tmp32;  /* df[3]/dS_c0 */
+    values[0] = -1;  /* df[1]/dg */
+    values[1] = p[3]*tmp0*y[1] - tmp0*tmp1*tmp2;  /* df[1]/dm */
+    values[4] = -tmp3*y[1];  /* df[1]/dmu */
+    values[12] = -tmp3*tmp5;  /* df[1]/dalpha */
+    values[2] = -tmp10*tmp6 + tmp15;  /* df[2]/dkappa */
+    values[6] = -tmp17*tmp18;  /* df[2]/dnu */
+    values[8] = tmp20;  /* df[2]/dN0 */
+    values[10] = tmp22;  /* df[2]/dR */
+    values[13] = tmp23 + tmp5*y[1];  /* df[2]/dalpha */
+    values[15] = -tmp10*tmp24 + tmp14*tmp24;  /* df[2]/da_h */
+    values[17] = tmp13*tmp19;  /* df[2]/dT_c0 */
+    values[19] = -tmp11*tmp18;  /* df[2]/dS_c0 */
+    values[3] = y[2]*p[9]*tmp1*tmp25*tmp26*tmp7*tmp8*y[0] - tmp6;  /* df[3]/dkappa */
+    values[5] = tmp28;  /* df[3]/dmu */
+    values[7] = tmp17*tmp29 + tmp17*tmp32;  /* df[3]/dnu */
+    values[9] = -tmp20*tmp30;  /* df[3]/dN0 */
+    values[11] = -tmp22*tmp30;  /* df[3]/dR */
+    values[14] = -tmp23*tmp30;  /* df[3]/dalpha */
+    values[16] = y[2]*p[2]*tmp1*tmp25*tmp26*tmp7*tmp8*y[0] - tmp24;  /* df[3]/da_h */
+    values[18] = -p[3]*tmp27*tmp33 - tmp26*tmp31*tmp33;  /* df[3]/dT_c0 */
+    values[20] = tmp11*tmp29 + tmp11*tmp32;  /* df[3]/dS_c0 */
 #ifndef piston_dissipative_physical_UNCHECKED
-    if (!piston_dissipative_physical_finite_(dfdp, piston_dissipative_physical_NY * piston_dissipative_physical_NP))
+    if (!piston_dissipative_physical_finite_(values, piston_dissipative_physical_JAC_P_NNZ))
         return piston_dissipative_physical_ERR_NONFINITE;
 #endif
     (void)k;
     return piston_dissipative_physical_OK;
 }
+
+static const int piston_dissipative_physical_JAC_P_COLPTR_[piston_dissipative_physical_NP + 1] = piston_dissipative_physical_JAC_P_CSC_COLPTR;
+static const int piston_dissipative_physical_JAC_P_ROWIND_[piston_dissipative_physical_JAC_P_NNZ > 0 ? piston_dissipative_physical_JAC_P_NNZ : 1] = piston_dissipative_physical_JAC_P_CSC_ROWIND;
+
+/* the dense df/dp, scattered from piston_dissipative_physical_jac_p_sparse */
+int piston_dissipative_physical_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    double values[piston_dissipative_physical_JAC_P_NNZ > 0 ? piston_dissipative_physical_JAC_P_NNZ : 1];
+    int k, c, status;
+    status = piston_dissipative_physical_jac_p_sparse(t, y, p, values);
+    if (status != piston_dissipative_physical_OK)
+        return status;
+    for (k = 0; k < piston_dissipative_physical_NY * piston_dissipative_physical_NP; ++k)
+        dfdp[k] = 0.0;
+    for (c = 0; c < piston_dissipative_physical_NP; ++c)
+        for (k = piston_dissipative_physical_JAC_P_COLPTR_[c]; k < piston_dissipative_physical_JAC_P_COLPTR_[c + 1]; ++k)
+            dfdp[piston_dissipative_physical_JAC_P_ROWIND_[k] * piston_dissipative_physical_NP + c] = values[k];
+    return piston_dissipative_physical_OK;
+}
+
+/* (row * NY + column of dody, entry of oz, place in dz) of each product with dz/dy */
+static const int piston_dissipative_physical_OUTJ_DY_[24] = { 20, 0, 1, 21, 0, 5, 22, 0, 8, 23, 0, 10, 20, 1, 2, 21,
+ 1, 6, 22, 1, 9, 23, 1, 11 };
+/* (row * NP + column of dodp, entry of oz, place in dzp) of each product with dz/dp */
+static const int piston_dissipative_physical_OUTJ_DP_[51] = { 77, 0, 2, 79, 0, 6, 80, 0, 8, 81, 0, 10, 82, 0, 13, 84,
+ 0, 15, 88, 0, 17, 89, 0, 19, 77, 1, 3, 78, 1, 5, 79, 1,
+ 7, 80, 1, 9, 81, 1, 11, 82, 1, 14, 84, 1, 16, 88, 1, 18,
+ 89, 1, 20 };
+
+/* d out/dy and d out/dp: d/dy (row-major piston_dissipative_physical_NOUT x NY) and d/dp (row-major piston_dissipative_physical_NOUT x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from piston_dissipative_physical_jac_sparse and piston_dissipative_physical_jac_p_sparse */
+int piston_dissipative_physical_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
+{
+    double z[3];
+    double a[piston_dissipative_physical_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[piston_dissipative_physical_JAC_NNZ > 0 ? piston_dissipative_physical_JAC_NNZ : 1];
+    double dzp[piston_dissipative_physical_JAC_P_NNZ > 0 ? piston_dissipative_physical_JAC_P_NNZ : 1], oz[2];
+    int k, status;
+    status = piston_dissipative_physical_domain(t, y, p);
+    if (status != piston_dissipative_physical_OK)
+        return status;
+    status = piston_dissipative_physical_highest(t, y, p, z, a, lu, piv);
+    if (status != piston_dissipative_physical_OK)
+        return status;
+    status = piston_dissipative_physical_jac_sparse(t, y, p, dz);
+    if (status != piston_dissipative_physical_OK)
+        return status;
+    status = piston_dissipative_physical_jac_p_sparse(t, y, p, dzp);
+    if (status != piston_dissipative_physical_OK)
+        return status;
+    for (k = 0; k < piston_dissipative_physical_NOUT * piston_dissipative_physical_NY; ++k)      /* the structural nonzeros only */
+        dody[k] = 0.0;
+    for (k = 0; k < piston_dissipative_physical_NOUT * piston_dissipative_physical_NP; ++k)
+        dodp[k] = 0.0;
+    {
+    const double tmp0 = p[0]*p[1];
+    const double tmp1 = p[1]*y[1];
+    const double tmp2 = (1.0/(p[4]));
+    const double tmp3 = exp(y[3]*tmp2 - p[14]*tmp2);
+    const double tmp4 = p[13]*tmp3;
+    const double tmp5 = (1.0/(y[0]));
+    const double tmp6 = p[5]*p[6];
+    const double tmp7 = tmp5*tmp6;
+    const double tmp8 = (1.0/(y[2]));
+    const double tmp9 = p[6]*p[7];
+    const double tmp10 = p[5]*tmp9;
+    const double tmp11 = tmp10*tmp8;
+    const double tmp12 = p[1]*y[0];
+    const double tmp13 = p[0]*y[0] + (1.0/2.0)*(y[1]*y[1]);
+    const double tmp14 = (1.0/(p[4]*p[4]));
+    const double tmp15 = p[4]*tmp4*(-y[3]*tmp14 + p[14]*tmp14) + tmp4;
+    const double tmp16 = p[4]*tmp3;
+    const double tmp17 = -tmp4;
+    const double tmp18 = (1.0/(p[11]));
+    const double tmp19 = pow(p[10], p[7]);
+    const double tmp20 = y[2]/(p[5]*p[6]*p[7]);
+    if (!(tmp20 >= 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp21 = pow(tmp20, p[7]);
+    const double tmp22 = p[8]*tmp18*tmp21*y[0]/tmp19;
+    if (!(tmp22 > 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp23 = log(tmp22);
+    const double tmp24 = p[6]*tmp23 - tmp9;
+    const double tmp25 = p[5]*p[7];
+    const double tmp26 = p[5]*tmp23 - tmp25;
+    const double tmp27 = (1.0/(p[8]));
+    if (!(tmp20 > 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp28 = p[11]*tmp19*tmp27*tmp7*(tmp22*(log(tmp20) - 1) - tmp22*log(p[10]))/tmp21;
+    const double tmp29 = tmp27*tmp6;
+    const double tmp30 = -tmp10/p[10];
+    const double tmp31 = -tmp18*tmp6;
+    const double tmp32 = tmp5*y[1];
+    const double tmp33 = z[1]*tmp8;
+    dody[0] = tmp0;  /* dlagrangian_energy/dx */
+    dody[1] = tmp1;  /* dlagrangian_energy/dx' */
+    dody[2] = 1;  /* dlagrangian_energy/dU */
+    dody[3] = tmp4;  /* dlagrangian_energy/dS_c */
+    dody[4] = tmp0;  /* denergy/dx */
+    dody[5] = tmp1;  /* denergy/dx' */
+    dody[6] = 1;  /* denergy/dU */
+    dody[7] = tmp4;  /* denergy/dS_c */
+    dody[8] = tmp7;  /* dentropy/dx */
+    dody[10] = tmp11;  /* dentropy/dU */
+    dody[11] = 1;  /* dentropy/dS_c */
+    dody[12] = tmp7;  /* dentropy_gas/dx */
+    dody[14] = tmp11;  /* dentropy_gas/dU */
+    dody[19] = 1;  /* dentropy_container/dS_c */
+    dody[20] = -tmp6*y[1]/(y[0]*y[0]);  /* dentropy_production/dx */
+    dody[21] = tmp7;  /* dentropy_production/dx' */
+    dody[22] = -z[1]*tmp10/(y[2]*y[2]);  /* dentropy_production/dU */
+    dodp[0] = tmp12;  /* dlagrangian_energy/dg */
+    dodp[1] = tmp13;  /* dlagrangian_energy/dm */
+    dodp[4] = tmp15;  /* dlagrangian_energy/dnu */
+    dodp[13] = tmp16;  /* dlagrangian_energy/dT_c0 */
+    dodp[14] = tmp17;  /* dlagrangian_energy/dS_c0 */
+    dodp[15] = tmp12;  /* denergy/dg */
+    dodp[16] = tmp13;  /* denergy/dm */
+    dodp[19] = tmp15;  /* denergy/dnu */
+    dodp[28] = tmp16;  /* denergy/dT_c0 */
+    dodp[29] = tmp17;  /* denergy/dS_c0 */
+    dodp[35] = tmp24;  /* dentropy/dN0 */
+    dodp[36] = tmp26;  /* dentropy/dR */
+    dodp[37] = tmp28;  /* dentropy/dalpha */
+    dodp[38] = tmp29;  /* dentropy/dA */
+    dodp[40] = tmp30;  /* dentropy/dT0 */
+    dodp[41] = tmp31;  /* dentropy/dV0 */
+    dodp[42] = 1;  /* dentropy/dS0 */
+    dodp[50] = tmp24;  /* dentropy_gas/dN0 */
+    dodp[51] = tmp26;  /* dentropy_gas/dR */
+    dodp[52] = tmp28;  /* dentropy_gas/dalpha */
+    dodp[53] = tmp29;  /* dentropy_gas/dA */
+    dodp[55] = tmp30;  /* dentropy_gas/dT0 */
+    dodp[56] = tmp31;  /* dentropy_gas/dV0 */
+    dodp[57] = 1;  /* dentropy_gas/dS0 */
+    dodp[80] = p[6]*tmp32 + tmp33*tmp9;  /* dentropy_production/dN0 */
+    dodp[81] = p[5]*tmp32 + tmp25*tmp33;  /* dentropy_production/dR */
+    dodp[82] = tmp33*tmp6;  /* dentropy_production/dalpha */
+    oz[0] = tmp11;  /* dentropy_production/dU' */
+    oz[1] = 1;  /* dentropy_production/dS_c' */
+    }
+    for (k = 0; k < 24; k += 3)
+        dody[piston_dissipative_physical_OUTJ_DY_[k]] += oz[piston_dissipative_physical_OUTJ_DY_[k + 1]] * dz[piston_dissipative_physical_OUTJ_DY_[k + 2]];
+    for (k = 0; k < 51; k += 3)
+        dodp[piston_dissipative_physical_OUTJ_DP_[k]] += oz[piston_dissipative_physical_OUTJ_DP_[k + 1]] * dzp[piston_dissipative_physical_OUTJ_DP_[k + 2]];
+#ifndef piston_dissipative_physical_UNCHECKED
+    if (!piston_dissipative_physical_finite_(dody, piston_dissipative_physical_NOUT * piston_dissipative_physical_NY))
+        return piston_dissipative_physical_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_dissipative_physical_UNCHECKED
+    if (!piston_dissipative_physical_finite_(dodp, piston_dissipative_physical_NOUT * piston_dissipative_physical_NP))
+        return piston_dissipative_physical_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_dissipative_physical_OK;
+}
+
+/* (row * NY + column of dcdy, entry of oz, place in dz) of each product with dz/dy */
+static const int piston_dissipative_physical_COORDJ_DY_[84] = { 40, 0, 1, 41, 0, 5, 42, 0, 8, 43, 0, 10, 44, 1, 1, 45,
+ 1, 5, 46, 1, 8, 47, 1, 10, 48, 2, 1, 49, 2, 5, 50, 2,
+ 8, 51, 2, 10, 52, 3, 1, 53, 3, 5, 54, 3, 8, 55, 3, 10,
+ 60, 4, 2, 61, 4, 6, 62, 4, 9, 63, 4, 11, 64, 5, 2, 65,
+ 5, 6, 66, 5, 9, 67, 5, 11, 68, 6, 2, 69, 6, 6, 70, 6,
+ 9, 71, 6, 11 };
+/* (row * NP + column of dcdp, entry of oz, place in dzp) of each product with dz/dp */
+static const int piston_dissipative_physical_COORDJ_DP_[177] = { 152, 0, 2, 154, 0, 6, 155, 0, 8, 156, 0, 10, 157, 0, 13, 159,
+ 0, 15, 163, 0, 17, 164, 0, 19, 167, 1, 2, 169, 1, 6, 170, 1,
+ 8, 171, 1, 10, 172, 1, 13, 174, 1, 15, 178, 1, 17, 179, 1, 19,
+ 182, 2, 2, 184, 2, 6, 185, 2, 8, 186, 2, 10, 187, 2, 13, 189,
+ 2, 15, 193, 2, 17, 194, 2, 19, 197, 3, 2, 199, 3, 6, 200, 3,
+ 8, 201, 3, 10, 202, 3, 13, 204, 3, 15, 208, 3, 17, 209, 3, 19,
+ 227, 4, 3, 228, 4, 5, 229, 4, 7, 230, 4, 9, 231, 4, 11, 232,
+ 4, 14, 234, 4, 16, 238, 4, 18, 239, 4, 20, 242, 5, 3, 243, 5,
+ 5, 244, 5, 7, 245, 5, 9, 246, 5, 11, 247, 5, 14, 249, 5, 16,
+ 253, 5, 18, 254, 5, 20, 257, 6, 3, 258, 6, 5, 259, 6, 7, 260,
+ 6, 9, 261, 6, 11, 262, 6, 14, 264, 6, 16, 268, 6, 18, 269, 6,
+ 20 };
+
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * piston_dissipative_physical_NQ x NY) and d/dp (row-major 2 * piston_dissipative_physical_NQ x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from piston_dissipative_physical_jac_sparse and piston_dissipative_physical_jac_p_sparse */
+int piston_dissipative_physical_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
+{
+    double z[3];
+    double a[piston_dissipative_physical_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[piston_dissipative_physical_JAC_NNZ > 0 ? piston_dissipative_physical_JAC_NNZ : 1];
+    double dzp[piston_dissipative_physical_JAC_P_NNZ > 0 ? piston_dissipative_physical_JAC_P_NNZ : 1], oz[7];
+    int k, status;
+    status = piston_dissipative_physical_domain(t, y, p);
+    if (status != piston_dissipative_physical_OK)
+        return status;
+    status = piston_dissipative_physical_highest(t, y, p, z, a, lu, piv);
+    if (status != piston_dissipative_physical_OK)
+        return status;
+    status = piston_dissipative_physical_jac_sparse(t, y, p, dz);
+    if (status != piston_dissipative_physical_OK)
+        return status;
+    status = piston_dissipative_physical_jac_p_sparse(t, y, p, dzp);
+    if (status != piston_dissipative_physical_OK)
+        return status;
+    for (k = 0; k < 2 * piston_dissipative_physical_NQ * piston_dissipative_physical_NY; ++k)      /* the structural nonzeros only */
+        dcdy[k] = 0.0;
+    for (k = 0; k < 2 * piston_dissipative_physical_NQ * piston_dissipative_physical_NP; ++k)
+        dcdp[k] = 0.0;
+    {
+    const double tmp0 = (1.0/(p[5]));
+    const double tmp1 = (1.0/(p[6]));
+    const double tmp2 = (1.0/(p[7]));
+    const double tmp3 = tmp1*tmp2;
+    const double tmp4 = tmp0*tmp3;
+    const double tmp5 = (1.0/(y[0]));
+    const double tmp6 = p[5]*p[6];
+    const double tmp7 = tmp5*tmp6;
+    const double tmp8 = (1.0/(y[2]));
+    const double tmp9 = p[6]*p[7];
+    const double tmp10 = p[5]*tmp9;
+    const double tmp11 = tmp10*tmp8;
+    const double tmp12 = (1.0/(y[0]*y[0]));
+    const double tmp13 = (1.0/(p[8]));
+    const double tmp14 = tmp13*tmp2;
+    const double tmp15 = tmp12*tmp14;
+    const double tmp16 = -y[2]*tmp15;
+    const double tmp17 = tmp14*tmp5;
+    const double tmp18 = (1.0/(p[4]));
+    const double tmp19 = exp(y[3]*tmp18 - p[14]*tmp18);
+    const double tmp20 = p[13]*tmp19;
+    const double tmp21 = tmp18*tmp20;
+    const double tmp22 = tmp12*y[1];
+    const double tmp23 = (1.0/(p[4]*p[4]));
+    const double tmp24 = z[2]*tmp20*tmp23;
+    const double tmp25 = z[2]*tmp21;
+    const double tmp26 = tmp3/(p[5]*p[5]);
+    const double tmp27 = y[2]*tmp0;
+    const double tmp28 = tmp2/(p[6]*p[6]);
+    const double tmp29 = (1.0/(p[7]*p[7]));
+    const double tmp30 = tmp1*tmp29;
+    const double tmp31 = (1.0/(p[11]));
+    const double tmp32 = pow(p[10], p[7]);
+    const double tmp33 = y[2]*tmp4;
+    if (!(tmp33 >= 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of pow must be >= 0 */
+    const double tmp34 = pow(tmp33, p[7]);
+    const double tmp35 = p[8]*tmp31*tmp34*y[0]/tmp32;
+    if (!(tmp35 > 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    const double tmp36 = log(tmp35);
+    const double tmp37 = p[5]*p[7];
+    const double tmp38 = y[2]*tmp5;
+    const double tmp39 = tmp13*tmp29;
+    const double tmp40 = tmp2/(p[8]*p[8]);
+    const double tmp41 = -y[3]*tmp23 + p[14]*tmp23;
+    const double tmp42 = tmp20*tmp41;
+    const double tmp43 = z[1]*tmp0;
+    const double tmp44 = tmp5*y[1];
+    const double tmp45 = z[1]*tmp8;
+    const double tmp46 = z[1]*tmp5;
+    const double tmp47 = y[2]*tmp22;
+    const double tmp48 = -tmp24;
+    const double tmp49 = z[2]*tmp19;
+    if (!(tmp33 > 0)) return piston_dissipative_physical_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dcdy[0] = 1;  /* dx/dx */
+    dcdy[6] = tmp4;  /* dT/dU */
+    dcdy[8] = tmp7;  /* dS/dx */
+    dcdy[10] = tmp11;  /* dS/dU */
+    dcdy[14] = 1;  /* dU/dU */
+    dcdy[16] = tmp16;  /* dP/dx */
+    dcdy[18] = tmp17;  /* dP/dU */
+    dcdy[20] = p[8];  /* dV/dx */
+    dcdy[27] = tmp21;  /* dT_c/dS_c */
+    dcdy[31] = 1;  /* dS_c/dS_c */
+    dcdy[35] = tmp20;  /* dU_c/dS_c */
+    dcdy[37] = 1;  /* dx'/dx' */
+    dcdy[44] = -tmp22*tmp6;  /* dS'/dx */
+    dcdy[45] = tmp7;  /* dS'/dx' */
+    dcdy[46] = -z[1]*tmp10/(y[2]*y[2]);  /* dS'/dU */
+    dcdy[52] = 2*y[2]*tmp14*y[1]/(y[0]*y[0]*y[0]) - z[1]*tmp15;  /* dP'/dx */
+    dcdy[53] = tmp16;  /* dP'/dx' */
+    dcdy[54] = -tmp15*y[1];  /* dP'/dU */
+    dcdy[57] = p[8];  /* dV'/dx' */
+    dcdy[63] = tmp24;  /* dT_c'/dS_c */
+    dcdy[71] = tmp25;  /* dU_c'/dS_c */
+    dcdp[20] = -y[2]*tmp26;  /* dT/dN0 */
+    dcdp[21] = -tmp27*tmp28;  /* dT/dR */
+    dcdp[22] = -tmp27*tmp30;  /* dT/dalpha */
+    dcdp[35] = p[6]*tmp36 - tmp9;  /* dS/dN0 */
+    dcdp[36] = p[5]*tmp36 - tmp37;  /* dS/dR */
+    dcdp[37] = p[11]*tmp13*tmp32*tmp7*(tmp35*(log(tmp33) - 1) - tmp35*log(p[10]))/tmp34;  /* dS/dalpha */
+    dcdp[38] = tmp13*tmp6;  /* dS/dA */
+    dcdp[40] = -tmp10/p[10];  /* dS/dT0 */
+    dcdp[41] = -tmp31*tmp6;  /* dS/dV0 */
+    dcdp[42] = 1;  /* dS/dS0 */
+    dcdp[67] = -tmp38*tmp39;  /* dP/dalpha */
+    dcdp[68] = -tmp38*tmp40;  /* dP/dA */
+    dcdp[83] = y[0];  /* dV/dA */
+    dcdp[94] = tmp42;  /* dT_c/dnu */
+    dcdp[103] = tmp19;  /* dT_c/dT_c0 */
+    dcdp[104] = -tmp21;  /* dT_c/dS_c0 */
+    dcdp[124] = p[4]*tmp42 + tmp20;  /* dU_c/dnu */
+    dcdp[133] = p[4]*tmp19;  /* dU_c/dT_c0 */
+    dcdp[134] = -tmp20;  /* dU_c/dS_c0 */
+    dcdp[155] = -z[1]*tmp26;  /* dT'/dN0 */
+    dcdp[156] = -tmp28*tmp43;  /* dT'/dR */
+    dcdp[157] = -tmp30*tmp43;  /* dT'/dalpha */
+    dcdp[170] = p[6]*tmp44 + tmp45*tmp9;  /* dS'/dN0 */
+    dcdp[171] = p[5]*tmp44 + tmp37*tmp45;  /* dS'/dR */
+    dcdp[172] = tmp45*tmp6;  /* dS'/dalpha */
+    dcdp[202] = -tmp39*tmp46 + tmp39*tmp47;  /* dP'/dalpha */
+    dcdp[203] = -tmp40*tmp46 + tmp40*tmp47;  /* dP'/dA */
+    dcdp[218] = y[1];  /* dV'/dA */
+    dcdp[229] = tmp25*tmp41 + tmp48;  /* dT_c'/dnu */
+    dcdp[238] = tmp18*tmp49;  /* dT_c'/dT_c0 */
+    dcdp[239] = tmp48;  /* dT_c'/dS_c0 */
+    dcdp[259] = z[2]*tmp42;  /* dU_c'/dnu */
+    dcdp[268] = tmp49;  /* dU_c'/dT_c0 */
+    dcdp[269] = -tmp25;  /* dU_c'/dS_c0 */
+    oz[0] = tmp4;  /* dT'/dU' */
+    oz[1] = tmp11;  /* dS'/dU' */
+    oz[2] = 1;  /* dU'/dU' */
+    oz[3] = tmp17;  /* dP'/dU' */
+    oz[4] = tmp21;  /* dT_c'/dS_c' */
+    oz[5] = 1;  /* dS_c'/dS_c' */
+    oz[6] = tmp20;  /* dU_c'/dS_c' */
+    }
+    for (k = 0; k < 84; k += 3)
+        dcdy[piston_dissipative_physical_COORDJ_DY_[k]] += oz[piston_dissipative_physical_COORDJ_DY_[k + 1]] * dz[piston_dissipative_physical_COORDJ_DY_[k + 2]];
+    for (k = 0; k < 177; k += 3)
+        dcdp[piston_dissipative_physical_COORDJ_DP_[k]] += oz[piston_dissipative_physical_COORDJ_DP_[k + 1]] * dzp[piston_dissipative_physical_COORDJ_DP_[k + 2]];
+#ifndef piston_dissipative_physical_UNCHECKED
+    if (!piston_dissipative_physical_finite_(dcdy, 2 * piston_dissipative_physical_NQ * piston_dissipative_physical_NY))
+        return piston_dissipative_physical_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef piston_dissipative_physical_UNCHECKED
+    if (!piston_dissipative_physical_finite_(dcdp, 2 * piston_dissipative_physical_NQ * piston_dissipative_physical_NP))
+        return piston_dissipative_physical_ERR_NONFINITE;
+#endif
+    (void)k;
+    return piston_dissipative_physical_OK;
+}
+
 
 int piston_dissipative_physical_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {

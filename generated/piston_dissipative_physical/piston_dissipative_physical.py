@@ -44,6 +44,12 @@ JAC_CSC_INDPTR = numpy.array([0, 3, 7, 10, 12], dtype=numpy.int64)
 JAC_CSC_INDICES = numpy.array([1, 2, 3, 0, 1, 2, 3, 1, 2, 3, 2, 3], dtype=numpy.int64)
 _JAC_COLUMNS = numpy.repeat(numpy.arange(NY), numpy.diff(JAC_CSC_INDPTR))
 
+# structural nonzeros of df/dp, compressed sparse column (as jac_p_sparse returns them)
+JAC_P_NNZ = 21
+JAC_P_CSC_INDPTR = numpy.array([0, 1, 2, 4, 6, 8, 10, 12, 15, 15, 17, 17, 17, 17, 19, 21], dtype=numpy.int64)
+JAC_P_CSC_INDICES = numpy.array([1, 1, 2, 3, 1, 3, 2, 3, 2, 3, 2, 3, 1, 2, 3, 2, 3, 2, 3, 2, 3], dtype=numpy.int64)
+_JAC_P_COLUMNS = numpy.repeat(numpy.arange(NP), numpy.diff(JAC_P_CSC_INDPTR))
+
 PARAMETER_DEFAULTS = numpy.array([9.0, 1.0, 0.2, 0.8, 0.5, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 0.0], dtype=float)
 INITIAL_STATE = numpy.array([15.0, 0.0, 37.5, 1.4978661367769954], dtype=float)
 
@@ -271,6 +277,244 @@ def _jac_p(t, y, p, status):
     out[3, 13] = -p[3]*tmp27*tmp33 - tmp26*tmp31*tmp33  # df[3]/dT_c0
     out[3, 14] = tmp11*tmp29 + tmp11*tmp32  # df[3]/dS_c0
     return out
+
+
+# every z_j closed: row of df/dy (and df/dp) of each z_j, whose derivatives they are
+_Z_ROWS = numpy.array([1, 2, 3], dtype=numpy.int64)
+
+
+def _dz_dy(t, y, p, status):
+    """dz/dy (NZ, NY, N): the z_j rows of df/dy."""
+    return _jac(t, y, p, status)[_Z_ROWS]
+
+
+def _dz_dp(t, y, p, status):
+    """dz/dp (NZ, NP, N): the z_j rows of df/dp."""
+    return _jac_p(t, y, p, status)[_Z_ROWS]
+
+
+def _outputs_jac(t, y, p, status):
+    """d out/dy and d out/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    z, A = _highest(t, y, p, status)
+    out = numpy.zeros((NOUT, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[0]*p[1]
+    tmp1 = p[1]*y[1]
+    tmp2 = p[4]**(-1.0)
+    tmp3 = numpy.exp(y[3]*tmp2 - p[14]*tmp2)
+    tmp4 = p[13]*tmp3
+    tmp5 = y[0]**(-1.0)
+    tmp6 = p[5]*p[6]
+    tmp7 = tmp5*tmp6
+    tmp8 = y[2]**(-1.0)
+    tmp9 = p[6]*p[7]
+    tmp10 = p[5]*tmp9
+    tmp11 = tmp10*tmp8
+    tmp12 = p[1]*y[0]
+    tmp13 = p[0]*y[0] + ((1/2))*y[1]**2
+    tmp14 = p[4]**(-2.0)
+    tmp15 = p[4]*tmp4*(-y[3]*tmp14 + p[14]*tmp14) + tmp4
+    tmp16 = p[4]*tmp3
+    tmp17 = -tmp4
+    tmp18 = p[11]**(-1.0)
+    tmp19 = p[10]**p[7]
+    tmp20 = y[2]/(p[5]*p[6]*p[7])
+    _flag(status, numpy.greater_equal(tmp20, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp21 = tmp20**p[7]
+    tmp22 = p[8]*tmp18*tmp21*y[0]/tmp19
+    _flag(status, numpy.greater(tmp22, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp23 = numpy.log(tmp22)
+    tmp24 = p[6]*tmp23 - tmp9
+    tmp25 = p[5]*p[7]
+    tmp26 = p[5]*tmp23 - tmp25
+    tmp27 = p[8]**(-1.0)
+    _flag(status, numpy.greater(tmp20, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp28 = p[11]*tmp19*tmp27*tmp7*(tmp22*(numpy.log(tmp20) - 1) - tmp22*numpy.log(p[10]))/tmp21
+    tmp29 = tmp27*tmp6
+    tmp30 = -tmp10/p[10]
+    tmp31 = -tmp18*tmp6
+    tmp32 = tmp5*y[1]
+    tmp33 = z[1]*tmp8
+    out[0, 0] = tmp0  # dlagrangian_energy/dx
+    out[0, 1] = tmp1  # dlagrangian_energy/dx'
+    out[0, 2] = 1  # dlagrangian_energy/dU
+    out[0, 3] = tmp4  # dlagrangian_energy/dS_c
+    out[1, 0] = tmp0  # denergy/dx
+    out[1, 1] = tmp1  # denergy/dx'
+    out[1, 2] = 1  # denergy/dU
+    out[1, 3] = tmp4  # denergy/dS_c
+    out[2, 0] = tmp7  # dentropy/dx
+    out[2, 2] = tmp11  # dentropy/dU
+    out[2, 3] = 1  # dentropy/dS_c
+    out[3, 0] = tmp7  # dentropy_gas/dx
+    out[3, 2] = tmp11  # dentropy_gas/dU
+    out[4, 3] = 1  # dentropy_container/dS_c
+    out[5, 0] = -tmp6*y[1]/y[0]**2  # dentropy_production/dx
+    out[5, 1] = tmp7  # dentropy_production/dx'
+    out[5, 2] = -z[1]*tmp10/y[2]**2  # dentropy_production/dU
+    out[0, 4] = tmp12  # dlagrangian_energy/dg
+    out[0, 5] = tmp13  # dlagrangian_energy/dm
+    out[0, 8] = tmp15  # dlagrangian_energy/dnu
+    out[0, 17] = tmp16  # dlagrangian_energy/dT_c0
+    out[0, 18] = tmp17  # dlagrangian_energy/dS_c0
+    out[1, 4] = tmp12  # denergy/dg
+    out[1, 5] = tmp13  # denergy/dm
+    out[1, 8] = tmp15  # denergy/dnu
+    out[1, 17] = tmp16  # denergy/dT_c0
+    out[1, 18] = tmp17  # denergy/dS_c0
+    out[2, 9] = tmp24  # dentropy/dN0
+    out[2, 10] = tmp26  # dentropy/dR
+    out[2, 11] = tmp28  # dentropy/dalpha
+    out[2, 12] = tmp29  # dentropy/dA
+    out[2, 14] = tmp30  # dentropy/dT0
+    out[2, 15] = tmp31  # dentropy/dV0
+    out[2, 16] = 1  # dentropy/dS0
+    out[3, 9] = tmp24  # dentropy_gas/dN0
+    out[3, 10] = tmp26  # dentropy_gas/dR
+    out[3, 11] = tmp28  # dentropy_gas/dalpha
+    out[3, 12] = tmp29  # dentropy_gas/dA
+    out[3, 14] = tmp30  # dentropy_gas/dT0
+    out[3, 15] = tmp31  # dentropy_gas/dV0
+    out[3, 16] = 1  # dentropy_gas/dS0
+    out[5, 9] = p[6]*tmp32 + tmp33*tmp9  # dentropy_production/dN0
+    out[5, 10] = p[5]*tmp32 + tmp25*tmp33  # dentropy_production/dR
+    out[5, 11] = tmp33*tmp6  # dentropy_production/dalpha
+    out[5, 20] = tmp11  # dentropy_production/dU'
+    out[5, 21] = 1  # dentropy_production/dS_c'
+    # the terms through z: (de/dz) dz/dy and (de/dz) dz/dp
+    Oz = out[:, NY + NP:]
+    out[:, :NY] += numpy.einsum("rjn,jcn->rcn", Oz, _dz_dy(t, y, p, status))
+    out[:, NY:NY + NP] += numpy.einsum("rjn,jkn->rkn", Oz, _dz_dp(t, y, p, status))
+    return out[:, :NY + NP]
+
+
+
+def _coordinates_jac(t, y, p, status):
+    """d(q, qd)/dy and d(q, qd)/dp: (rows, NY + NP, N), d/dy then d/dp."""
+    n = status.shape[0]
+    z, A = _highest(t, y, p, status)
+    out = numpy.zeros((2 * NQ, NY + NP + NZ, n))   # structural nonzeros only; de/dz last
+    tmp0 = p[5]**(-1.0)
+    tmp1 = p[6]**(-1.0)
+    tmp2 = p[7]**(-1.0)
+    tmp3 = tmp1*tmp2
+    tmp4 = tmp0*tmp3
+    tmp5 = y[0]**(-1.0)
+    tmp6 = p[5]*p[6]
+    tmp7 = tmp5*tmp6
+    tmp8 = y[2]**(-1.0)
+    tmp9 = p[6]*p[7]
+    tmp10 = p[5]*tmp9
+    tmp11 = tmp10*tmp8
+    tmp12 = y[0]**(-2.0)
+    tmp13 = p[8]**(-1.0)
+    tmp14 = tmp13*tmp2
+    tmp15 = tmp12*tmp14
+    tmp16 = -y[2]*tmp15
+    tmp17 = tmp14*tmp5
+    tmp18 = p[4]**(-1.0)
+    tmp19 = numpy.exp(y[3]*tmp18 - p[14]*tmp18)
+    tmp20 = p[13]*tmp19
+    tmp21 = tmp18*tmp20
+    tmp22 = tmp12*y[1]
+    tmp23 = p[4]**(-2.0)
+    tmp24 = z[2]*tmp20*tmp23
+    tmp25 = z[2]*tmp21
+    tmp26 = tmp3/p[5]**2
+    tmp27 = y[2]*tmp0
+    tmp28 = tmp2/p[6]**2
+    tmp29 = p[7]**(-2.0)
+    tmp30 = tmp1*tmp29
+    tmp31 = p[11]**(-1.0)
+    tmp32 = p[10]**p[7]
+    tmp33 = y[2]*tmp4
+    _flag(status, numpy.greater_equal(tmp33, 0), ERR_ARGUMENT)  # argument of pow must be >= 0
+    tmp34 = tmp33**p[7]
+    tmp35 = p[8]*tmp31*tmp34*y[0]/tmp32
+    _flag(status, numpy.greater(tmp35, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    tmp36 = numpy.log(tmp35)
+    tmp37 = p[5]*p[7]
+    tmp38 = y[2]*tmp5
+    tmp39 = tmp13*tmp29
+    tmp40 = tmp2/p[8]**2
+    tmp41 = -y[3]*tmp23 + p[14]*tmp23
+    tmp42 = tmp20*tmp41
+    tmp43 = z[1]*tmp0
+    tmp44 = tmp5*y[1]
+    tmp45 = z[1]*tmp8
+    tmp46 = z[1]*tmp5
+    tmp47 = y[2]*tmp22
+    tmp48 = -tmp24
+    tmp49 = z[2]*tmp19
+    _flag(status, numpy.greater(tmp33, 0), ERR_ARGUMENT)  # argument of log must be > 0
+    out[0, 0] = 1  # dx/dx
+    out[1, 2] = tmp4  # dT/dU
+    out[2, 0] = tmp7  # dS/dx
+    out[2, 2] = tmp11  # dS/dU
+    out[3, 2] = 1  # dU/dU
+    out[4, 0] = tmp16  # dP/dx
+    out[4, 2] = tmp17  # dP/dU
+    out[5, 0] = p[8]  # dV/dx
+    out[6, 3] = tmp21  # dT_c/dS_c
+    out[7, 3] = 1  # dS_c/dS_c
+    out[8, 3] = tmp20  # dU_c/dS_c
+    out[9, 1] = 1  # dx'/dx'
+    out[11, 0] = -tmp22*tmp6  # dS'/dx
+    out[11, 1] = tmp7  # dS'/dx'
+    out[11, 2] = -z[1]*tmp10/y[2]**2  # dS'/dU
+    out[13, 0] = 2*y[2]*tmp14*y[1]/y[0]**3 - z[1]*tmp15  # dP'/dx
+    out[13, 1] = tmp16  # dP'/dx'
+    out[13, 2] = -tmp15*y[1]  # dP'/dU
+    out[14, 1] = p[8]  # dV'/dx'
+    out[15, 3] = tmp24  # dT_c'/dS_c
+    out[17, 3] = tmp25  # dU_c'/dS_c
+    out[1, 9] = -y[2]*tmp26  # dT/dN0
+    out[1, 10] = -tmp27*tmp28  # dT/dR
+    out[1, 11] = -tmp27*tmp30  # dT/dalpha
+    out[2, 9] = p[6]*tmp36 - tmp9  # dS/dN0
+    out[2, 10] = p[5]*tmp36 - tmp37  # dS/dR
+    out[2, 11] = p[11]*tmp13*tmp32*tmp7*(tmp35*(numpy.log(tmp33) - 1) - tmp35*numpy.log(p[10]))/tmp34  # dS/dalpha
+    out[2, 12] = tmp13*tmp6  # dS/dA
+    out[2, 14] = -tmp10/p[10]  # dS/dT0
+    out[2, 15] = -tmp31*tmp6  # dS/dV0
+    out[2, 16] = 1  # dS/dS0
+    out[4, 11] = -tmp38*tmp39  # dP/dalpha
+    out[4, 12] = -tmp38*tmp40  # dP/dA
+    out[5, 12] = y[0]  # dV/dA
+    out[6, 8] = tmp42  # dT_c/dnu
+    out[6, 17] = tmp19  # dT_c/dT_c0
+    out[6, 18] = -tmp21  # dT_c/dS_c0
+    out[8, 8] = p[4]*tmp42 + tmp20  # dU_c/dnu
+    out[8, 17] = p[4]*tmp19  # dU_c/dT_c0
+    out[8, 18] = -tmp20  # dU_c/dS_c0
+    out[10, 9] = -z[1]*tmp26  # dT'/dN0
+    out[10, 10] = -tmp28*tmp43  # dT'/dR
+    out[10, 11] = -tmp30*tmp43  # dT'/dalpha
+    out[11, 9] = p[6]*tmp44 + tmp45*tmp9  # dS'/dN0
+    out[11, 10] = p[5]*tmp44 + tmp37*tmp45  # dS'/dR
+    out[11, 11] = tmp45*tmp6  # dS'/dalpha
+    out[13, 11] = -tmp39*tmp46 + tmp39*tmp47  # dP'/dalpha
+    out[13, 12] = -tmp40*tmp46 + tmp40*tmp47  # dP'/dA
+    out[14, 12] = y[1]  # dV'/dA
+    out[15, 8] = tmp25*tmp41 + tmp48  # dT_c'/dnu
+    out[15, 17] = tmp18*tmp49  # dT_c'/dT_c0
+    out[15, 18] = tmp48  # dT_c'/dS_c0
+    out[17, 8] = z[2]*tmp42  # dU_c'/dnu
+    out[17, 17] = tmp49  # dU_c'/dT_c0
+    out[17, 18] = -tmp25  # dU_c'/dS_c0
+    out[10, 20] = tmp4  # dT'/dU'
+    out[11, 20] = tmp11  # dS'/dU'
+    out[12, 20] = 1  # dU'/dU'
+    out[13, 20] = tmp17  # dP'/dU'
+    out[15, 21] = tmp21  # dT_c'/dS_c'
+    out[16, 21] = 1  # dS_c'/dS_c'
+    out[17, 21] = tmp20  # dU_c'/dS_c'
+    # the terms through z: (de/dz) dz/dy and (de/dz) dz/dp
+    Oz = out[:, NY + NP:]
+    out[:, :NY] += numpy.einsum("rjn,jcn->rcn", Oz, _dz_dy(t, y, p, status))
+    out[:, NY:NY + NP] += numpy.einsum("rjn,jkn->rkn", Oz, _dz_dp(t, y, p, status))
+    return out[:, :NY + NP]
+
 
 
 def _coordinates(t, y, p, status):
@@ -581,6 +825,34 @@ def jac_sparse(t, y, p=None, *, with_status=False):
     """The nonzeros of df/dy in CSC order: (JAC_NNZ,) or (JAC_NNZ, N), e.g.
     scipy.sparse.csc_matrix((jac_sparse(t, y), JAC_CSC_INDICES, JAC_CSC_INDPTR), (NY, NY))."""
     return _call("jac_sparse", _jac_values, _domain, t, [("y", y, NY)], p, with_status)
+
+
+def jac_p_sparse(t, y, p=None, *, with_status=False):
+    """The nonzeros of df/dp in CSC order: (JAC_P_NNZ,) or (JAC_P_NNZ, N), e.g.
+    scipy.sparse.csc_matrix((jac_p_sparse(t, y), JAC_P_CSC_INDICES, JAC_P_CSC_INDPTR), (NY, NP))."""
+    res = jac_p(t, y, p, with_status=with_status)
+    J, status = res if with_status else (res, None)
+    values = J[JAC_P_CSC_INDICES, _JAC_P_COLUMNS]
+    return (values, status) if with_status else values
+
+
+def _split_columns(res, with_status):
+    """(d/dy, d/dp) from the (rows, NY + NP, ...) result of a value Jacobian."""
+    value, status = res if with_status else (res, None)
+    parts = (value[:, :NY], value[:, NY:])
+    return (parts, status) if with_status else parts
+
+
+def outputs_jac(t, y, p=None, *, with_status=False):
+    """(d out/dy, d out/dp): shapes (NOUT, NY) and (NOUT, NP), or with a last axis N."""
+    res = _call("outputs_jac", _outputs_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
+
+
+def coordinates_jac(t, y, p=None, *, with_status=False):
+    """(d(q, qd)/dy, d(q, qd)/dp): shapes (2 NQ, NY) and (2 NQ, NP), rows q then qd."""
+    res = _call("coordinates_jac", _coordinates_jac, _domain, t, [("y", y, NY)], p, with_status)
+    return _split_columns(res, with_status)
 
 
 def coordinates(t, y, p=None, *, with_status=False):

@@ -169,27 +169,210 @@ int wagon_bath_jac(double t, const double *y, const double *p, double *J)
    dz/dp = A^{-1} (db/dp - (dA/dp) z), with the factors of A z = b ---- */
 /* the dense df/dp (row-major, NY x NP): every highest derivative has a closed form,
    differentiated at compile time, so no solve is needed */
-int wagon_bath_jac_p(double t, const double *y, const double *p, double *dfdp)
+int wagon_bath_jac_p_sparse(double t, const double *y, const double *p, double *values)
 {
     int k, status;
     status = wagon_bath_domain(t, y, p);
     if (status != wagon_bath_OK)
         return status;
-    for (k = 0; k < wagon_bath_NY * wagon_bath_NP; ++k)      /* the structural nonzeros only */
-        dfdp[k] = 0.0;
-    dfdp[7] = p[1]*y[1]/(p[0]*p[0]);  /* df[1]/dm */
-    dfdp[8] = -y[1]/p[0];  /* df[1]/dmu */
-    dfdp[15] = (y[1]*y[1]);  /* df[2]/dmu */
-    dfdp[16] = y[2]*p[5]/(p[2]*p[2]);  /* df[2]/dnu */
-    dfdp[19] = p[6] - y[2]/p[2];  /* df[2]/dkappa */
-    dfdp[20] = p[5];  /* df[2]/dT_b */
+    values[0] = p[1]*y[1]/(p[0]*p[0]);  /* df[1]/dm */
+    values[1] = -y[1]/p[0];  /* df[1]/dmu */
+    values[2] = (y[1]*y[1]);  /* df[2]/dmu */
+    values[3] = y[2]*p[5]/(p[2]*p[2]);  /* df[2]/dnu */
+    values[4] = p[6] - y[2]/p[2];  /* df[2]/dkappa */
+    values[5] = p[5];  /* df[2]/dT_b */
 #ifndef wagon_bath_UNCHECKED
-    if (!wagon_bath_finite_(dfdp, wagon_bath_NY * wagon_bath_NP))
+    if (!wagon_bath_finite_(values, wagon_bath_JAC_P_NNZ))
         return wagon_bath_ERR_NONFINITE;
 #endif
     (void)k;
     return wagon_bath_OK;
 }
+
+static const int wagon_bath_JAC_P_COLPTR_[wagon_bath_NP + 1] = wagon_bath_JAC_P_CSC_COLPTR;
+static const int wagon_bath_JAC_P_ROWIND_[wagon_bath_JAC_P_NNZ > 0 ? wagon_bath_JAC_P_NNZ : 1] = wagon_bath_JAC_P_CSC_ROWIND;
+
+/* the dense df/dp, scattered from wagon_bath_jac_p_sparse */
+int wagon_bath_jac_p(double t, const double *y, const double *p, double *dfdp)
+{
+    double values[wagon_bath_JAC_P_NNZ > 0 ? wagon_bath_JAC_P_NNZ : 1];
+    int k, c, status;
+    status = wagon_bath_jac_p_sparse(t, y, p, values);
+    if (status != wagon_bath_OK)
+        return status;
+    for (k = 0; k < wagon_bath_NY * wagon_bath_NP; ++k)
+        dfdp[k] = 0.0;
+    for (c = 0; c < wagon_bath_NP; ++c)
+        for (k = wagon_bath_JAC_P_COLPTR_[c]; k < wagon_bath_JAC_P_COLPTR_[c + 1]; ++k)
+            dfdp[wagon_bath_JAC_P_ROWIND_[k] * wagon_bath_NP + c] = values[k];
+    return wagon_bath_OK;
+}
+
+/* (row * NY + column of dody, entry of oz, place in dz) of each product with dz/dy */
+static const int wagon_bath_OUTJ_DY_[6] = { 13, 0, 2, 14, 0, 3 };
+/* (row * NP + column of dodp, entry of oz, place in dzp) of each product with dz/dp */
+static const int wagon_bath_OUTJ_DP_[12] = { 29, 0, 2, 30, 0, 3, 33, 0, 4, 34, 0, 5 };
+
+/* d out/dy and d out/dp: d/dy (row-major wagon_bath_NOUT x NY) and d/dp (row-major wagon_bath_NOUT x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from wagon_bath_jac_sparse and wagon_bath_jac_p_sparse */
+int wagon_bath_outputs_jac(double t, const double *y, const double *p, double *dody, double *dodp)
+{
+    double z[2];
+    double a[wagon_bath_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[wagon_bath_JAC_NNZ > 0 ? wagon_bath_JAC_NNZ : 1];
+    double dzp[wagon_bath_JAC_P_NNZ > 0 ? wagon_bath_JAC_P_NNZ : 1], oz[1];
+    int k, status;
+    status = wagon_bath_domain(t, y, p);
+    if (status != wagon_bath_OK)
+        return status;
+    status = wagon_bath_highest(t, y, p, z, a, lu, piv);
+    if (status != wagon_bath_OK)
+        return status;
+    status = wagon_bath_jac_sparse(t, y, p, dz);
+    if (status != wagon_bath_OK)
+        return status;
+    status = wagon_bath_jac_p_sparse(t, y, p, dzp);
+    if (status != wagon_bath_OK)
+        return status;
+    for (k = 0; k < wagon_bath_NOUT * wagon_bath_NY; ++k)      /* the structural nonzeros only */
+        dody[k] = 0.0;
+    for (k = 0; k < wagon_bath_NOUT * wagon_bath_NP; ++k)
+        dodp[k] = 0.0;
+    {
+    const double tmp0 = p[0]*y[1];
+    const double tmp1 = (1.0/(y[2]));
+    const double tmp2 = p[2]*tmp1;
+    const double tmp3 = (1.0/(p[2]));
+    const double tmp4 = p[5]*tmp3;
+    const double tmp5 = p[5]*tmp1;
+    const double tmp6 = p[2]/(y[2]*y[2]);
+    const double tmp7 = y[2]*tmp3;
+    const double tmp8 = p[6] - tmp7;
+    const double tmp9 = (1.0/2.0)*(y[1]*y[1]);
+    const double tmp10 = (1.0/(p[3]));
+    const double tmp11 = tmp10*tmp7;
+    if (!(tmp11 > 0)) return wagon_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dody[1] = tmp0;  /* dlagrangian_energy/dx' */
+    dody[2] = 1;  /* dlagrangian_energy/dU */
+    dody[4] = tmp0;  /* denergy/dx' */
+    dody[5] = 1;  /* denergy/dU */
+    dody[8] = tmp2;  /* dentropy/dU */
+    dody[11] = -tmp4;  /* dheat_rate/dU */
+    dody[14] = -z[1]*tmp6 + p[5]*tmp6*tmp8 + tmp5;  /* dentropy_production/dU */
+    dodp[0] = tmp9;  /* dlagrangian_energy/dm */
+    dodp[7] = tmp9;  /* denergy/dm */
+    dodp[16] = log(tmp11) - 1;  /* dentropy/dnu */
+    dodp[17] = -p[2]*tmp10;  /* dentropy/dT0 */
+    dodp[18] = 1;  /* dentropy/dS0 */
+    dodp[23] = y[2]*p[5]/(p[2]*p[2]);  /* dheat_rate/dnu */
+    dodp[26] = tmp8;  /* dheat_rate/dkappa */
+    dodp[27] = p[5];  /* dheat_rate/dT_b */
+    dodp[30] = z[1]*tmp1 - tmp4 - tmp5*tmp8;  /* dentropy_production/dnu */
+    dodp[33] = -tmp2*tmp8;  /* dentropy_production/dkappa */
+    dodp[34] = -p[5]*tmp2;  /* dentropy_production/dT_b */
+    oz[0] = tmp2;  /* dentropy_production/dU' */
+    }
+    for (k = 0; k < 6; k += 3)
+        dody[wagon_bath_OUTJ_DY_[k]] += oz[wagon_bath_OUTJ_DY_[k + 1]] * dz[wagon_bath_OUTJ_DY_[k + 2]];
+    for (k = 0; k < 12; k += 3)
+        dodp[wagon_bath_OUTJ_DP_[k]] += oz[wagon_bath_OUTJ_DP_[k + 1]] * dzp[wagon_bath_OUTJ_DP_[k + 2]];
+#ifndef wagon_bath_UNCHECKED
+    if (!wagon_bath_finite_(dody, wagon_bath_NOUT * wagon_bath_NY))
+        return wagon_bath_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef wagon_bath_UNCHECKED
+    if (!wagon_bath_finite_(dodp, wagon_bath_NOUT * wagon_bath_NP))
+        return wagon_bath_ERR_NONFINITE;
+#endif
+    (void)k;
+    return wagon_bath_OK;
+}
+
+/* (row * NY + column of dcdy, entry of oz, place in dz) of each product with dz/dy */
+static const int wagon_bath_COORDJ_DY_[18] = { 16, 0, 2, 17, 0, 3, 19, 1, 2, 20, 1, 3, 22, 2, 2, 23,
+ 2, 3 };
+/* (row * NP + column of dcdp, entry of oz, place in dzp) of each product with dz/dp */
+static const int wagon_bath_COORDJ_DP_[36] = { 36, 0, 2, 37, 0, 3, 40, 0, 4, 41, 0, 5, 43, 1, 2, 44,
+ 1, 3, 47, 1, 4, 48, 1, 5, 50, 2, 2, 51, 2, 3, 54, 2,
+ 4, 55, 2, 5 };
+
+/* d(q, qd)/dy and d(q, qd)/dp, rows q then qd (the layout of q, qd): d/dy (row-major 2 * wagon_bath_NQ x NY) and d/dp (row-major 2 * wagon_bath_NQ x NP);
+   the terms through the highest derivatives z are (de/dz) dz/dy and (de/dz) dz/dp, with
+   dz/dy and dz/dp from wagon_bath_jac_sparse and wagon_bath_jac_p_sparse */
+int wagon_bath_coordinates_jac(double t, const double *y, const double *p, double *dcdy, double *dcdp)
+{
+    double z[2];
+    double a[wagon_bath_NA_];
+    double lu[1] = {0.0};       /* blocks of one unknown only: no factors */
+    int piv[1] = {0};
+
+    /* every z_j closed: dz/dy and dz/dp are the z_j rows of df/dy and df/dp */
+    double dz[wagon_bath_JAC_NNZ > 0 ? wagon_bath_JAC_NNZ : 1];
+    double dzp[wagon_bath_JAC_P_NNZ > 0 ? wagon_bath_JAC_P_NNZ : 1], oz[3];
+    int k, status;
+    status = wagon_bath_domain(t, y, p);
+    if (status != wagon_bath_OK)
+        return status;
+    status = wagon_bath_highest(t, y, p, z, a, lu, piv);
+    if (status != wagon_bath_OK)
+        return status;
+    status = wagon_bath_jac_sparse(t, y, p, dz);
+    if (status != wagon_bath_OK)
+        return status;
+    status = wagon_bath_jac_p_sparse(t, y, p, dzp);
+    if (status != wagon_bath_OK)
+        return status;
+    for (k = 0; k < 2 * wagon_bath_NQ * wagon_bath_NY; ++k)      /* the structural nonzeros only */
+        dcdy[k] = 0.0;
+    for (k = 0; k < 2 * wagon_bath_NQ * wagon_bath_NP; ++k)
+        dcdp[k] = 0.0;
+    {
+    const double tmp0 = (1.0/(p[2]));
+    const double tmp1 = (1.0/(y[2]));
+    const double tmp2 = p[2]*tmp1;
+    const double tmp3 = (1.0/(p[2]*p[2]));
+    const double tmp4 = (1.0/(p[3]));
+    const double tmp5 = y[2]*tmp0*tmp4;
+    if (!(tmp5 > 0)) return wagon_bath_ERR_ARGUMENT;  /* argument of log must be > 0 */
+    dcdy[0] = 1;  /* dx/dx */
+    dcdy[5] = tmp0;  /* dT/dU */
+    dcdy[8] = tmp2;  /* dS/dU */
+    dcdy[11] = 1;  /* dU/dU */
+    dcdy[13] = 1;  /* dx'/dx' */
+    dcdy[20] = -z[1]*p[2]/(y[2]*y[2]);  /* dS'/dU */
+    dcdp[9] = -y[2]*tmp3;  /* dT/dnu */
+    dcdp[16] = log(tmp5) - 1;  /* dS/dnu */
+    dcdp[17] = -p[2]*tmp4;  /* dS/dT0 */
+    dcdp[18] = 1;  /* dS/dS0 */
+    dcdp[37] = -z[1]*tmp3;  /* dT'/dnu */
+    dcdp[44] = z[1]*tmp1;  /* dS'/dnu */
+    oz[0] = tmp0;  /* dT'/dU' */
+    oz[1] = tmp2;  /* dS'/dU' */
+    oz[2] = 1;  /* dU'/dU' */
+    }
+    for (k = 0; k < 18; k += 3)
+        dcdy[wagon_bath_COORDJ_DY_[k]] += oz[wagon_bath_COORDJ_DY_[k + 1]] * dz[wagon_bath_COORDJ_DY_[k + 2]];
+    for (k = 0; k < 36; k += 3)
+        dcdp[wagon_bath_COORDJ_DP_[k]] += oz[wagon_bath_COORDJ_DP_[k + 1]] * dzp[wagon_bath_COORDJ_DP_[k + 2]];
+#ifndef wagon_bath_UNCHECKED
+    if (!wagon_bath_finite_(dcdy, 2 * wagon_bath_NQ * wagon_bath_NY))
+        return wagon_bath_ERR_NONFINITE;
+#endif
+    (void)k;
+#ifndef wagon_bath_UNCHECKED
+    if (!wagon_bath_finite_(dcdp, 2 * wagon_bath_NQ * wagon_bath_NP))
+        return wagon_bath_ERR_NONFINITE;
+#endif
+    (void)k;
+    return wagon_bath_OK;
+}
+
 
 int wagon_bath_coordinates(double t, const double *y, const double *p, double *q, double *qd)
 {
