@@ -339,10 +339,16 @@ def _prove_through_coordinates(sigma: sp.Expr, eom: EquationsOfMotion, rates):
     if sp.count_ops(sigma) <= PAIR_REWRITE_OPS:
         tries += [[c, d] for i, c in enumerate(candidates)
                   for d in candidates[i + 1:] if set(c) != set(d)]
+    tried = {sigma}
     for subs in tries[:40]:
         expr = sigma
         for sub in subs:
             expr = expr.xreplace(sub)
+        # a rewrite of a state sigma does not contain gives a form already tried (on the
+        # chain of three pistons, 10 of its 15 single rewrites)
+        if expr in tried:
+            continue
+        tried.add(expr)
         expr = readable_form(tidy(expr))
         ok, terms = prove_nonnegative(expr, rates)
         if ok:
