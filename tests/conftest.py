@@ -34,11 +34,19 @@ def _cache_root(tmp_path_factory):
     so concurrent writers are safe); subprocesses inherit it."""
     old = os.environ.get("SOCS_CACHE_DIR")
     os.environ["SOCS_CACHE_DIR"] = str(_shared_root(tmp_path_factory))
-    yield
+    yield os.environ["SOCS_CACHE_DIR"]
     if old is None:
         os.environ.pop("SOCS_CACHE_DIR", None)
     else:
         os.environ["SOCS_CACHE_DIR"] = old
+
+
+@pytest.fixture(scope="session")
+def cache_dir(_cache_root) -> Path:
+    """The session's cache folder (shared libraries, generated modules, compile cache).
+    Modules must not point $SOCS_CACHE_DIR elsewhere: a folder of their own hides the
+    compilations the other modules and the other xdist worker made (issue 22)."""
+    return Path(os.environ["SOCS_CACHE_DIR"])
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,6 @@ m x'^2/2 + U is conserved, so U(t) = U0 + m v0^2/2 (1 - exp(-2 mu t/m)).
 from __future__ import annotations
 
 import math
-import os
 import re
 
 import numpy as np
@@ -22,20 +21,11 @@ from socs_compiler.runtime.errors import InitError, SimulationError
 from conftest import SPECS_DIR
 
 needs_cc = pytest.mark.skipif(c_compiler() is None, reason="no C compiler")
+# the specs are compiled once per session (conftest.shared_compile_cache)
+pytestmark = pytest.mark.usefixtures("shared_compile_cache")
 BACKENDS = [pytest.param("c", marks=needs_cc), "numpy"]
 
 
-@pytest.fixture(scope="module", autouse=True)
-def cache_dir(tmp_path_factory):
-    """Shared libraries go to a temporary cache, never to ~/.cache."""
-    path = tmp_path_factory.mktemp("socs-cache")
-    old = os.environ.get("SOCS_CACHE_DIR")
-    os.environ["SOCS_CACHE_DIR"] = str(path)
-    yield path
-    if old is None:
-        os.environ.pop("SOCS_CACHE_DIR", None)
-    else:
-        os.environ["SOCS_CACHE_DIR"] = old
 
 
 _SPECS: dict[str, socs_compiler.runtime.api.Spec] = {}

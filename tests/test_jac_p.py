@@ -32,17 +32,6 @@ CASES = [("piston_dissipative.socs", None), ("pendulum_cartesian.socs", None),
          ("piston_chain.socs", {"N": 12}), ("multibody/double_pendulum.socs", None)]
 
 
-@pytest.fixture(scope="module", autouse=True)
-def cache_dir(tmp_path_factory):
-    """Shared libraries and the compile cache go to a temporary folder."""
-    path = tmp_path_factory.mktemp("socs-cache")
-    old = os.environ.get("SOCS_CACHE_DIR")
-    os.environ["SOCS_CACHE_DIR"] = str(path)
-    yield path
-    if old is None:
-        os.environ.pop("SOCS_CACHE_DIR", None)
-    else:
-        os.environ["SOCS_CACHE_DIR"] = old
 
 
 @pytest.fixture(scope="module", params=CASES, ids=lambda c: c[0] + ("" if c[1] is None else

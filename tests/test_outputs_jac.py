@@ -26,6 +26,8 @@ import socs_compiler
 from socs_compiler.runtime.build import c_compiler
 
 needs_cc = pytest.mark.skipif(c_compiler() is None, reason="no C compiler")
+# the specs are compiled once per session (conftest.shared_compile_cache)
+pytestmark = pytest.mark.usefixtures("shared_compile_cache")
 
 # (spec, sizes, what its outputs read); piston_chain: every z_j closed, dz/dy and dz/dp
 # from jac_sparse and jac_p_sparse (its entropy production reads the U_i')
@@ -34,17 +36,6 @@ CASES = [("piston_dissipative.socs", None, "y"), ("pendulum_cartesian.socs", Non
          ("multibody/car_axis.socs", None, "multipliers")]
 
 
-@pytest.fixture(scope="module", autouse=True)
-def cache_dir(tmp_path_factory):
-    """Shared libraries and the compile cache go to a temporary folder."""
-    path = tmp_path_factory.mktemp("socs-cache")
-    old = os.environ.get("SOCS_CACHE_DIR")
-    os.environ["SOCS_CACHE_DIR"] = str(path)
-    yield path
-    if old is None:
-        os.environ.pop("SOCS_CACHE_DIR", None)
-    else:
-        os.environ["SOCS_CACHE_DIR"] = old
 
 
 @pytest.fixture(scope="module", params=CASES, ids=lambda c: c[0])

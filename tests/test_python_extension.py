@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
-import os
 import warnings
 
 import numpy as np
@@ -30,16 +29,6 @@ SPECS = ["piston_dissipative", "pendulum_cartesian", "knife_edge", "wagon_bath",
          "heat_conduction_two_bodies"]
 
 
-@pytest.fixture(scope="module", autouse=True)
-def cache_dir(tmp_path_factory):
-    path = tmp_path_factory.mktemp("socs-ext-cache")
-    old = os.environ.get("SOCS_CACHE_DIR")
-    os.environ["SOCS_CACHE_DIR"] = str(path)
-    yield path
-    if old is None:
-        os.environ.pop("SOCS_CACHE_DIR", None)
-    else:
-        os.environ["SOCS_CACHE_DIR"] = old
 
 
 _SPECS: dict[str, socs_compiler.runtime.api.Spec] = {}

@@ -27,9 +27,6 @@ WAGON = str(SPECS_DIR / "wagon_isolated.socs")
 PISTON = str(SPECS_DIR / "piston_dissipative.socs")
 
 
-@pytest.fixture(autouse=True)
-def cache_dir(tmp_path_factory, monkeypatch):
-    monkeypatch.setenv("SOCS_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "socs-cache"))
 
 
 def socs(capsys, *argv):

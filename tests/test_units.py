@@ -51,9 +51,6 @@ outputs:
     ratio = log(x/x0)                               "logarithm of x/x0"
 """
 
-@pytest.fixture(autouse=True)
-def cache_dir(tmp_path_factory, monkeypatch):
-    monkeypatch.setenv("SOCS_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "socs-cache"))
 
 
 def socs(capsys, *argv):
