@@ -10,12 +10,11 @@ import stat
 
 import numpy as np
 import pytest
-import scipy
 
 from conftest import SPECS_DIR
 from socs_compiler.runtime import build, compile_cache
 from socs_compiler import driver
-from socs_compiler.codegen import emit
+from socs_compiler.codegen import templates as codegen_templates
 from socs_compiler.runtime.errors import LoadError
 from socs_compiler.runtime.api import load
 from socs_compiler.cli import main
@@ -93,18 +92,20 @@ def test_the_compiler_itself_is_in_the_key(cache, tmp_path, monkeypatch):
     """A change of any template (or .py file) of the compiler changes the fingerprint."""
     before = compile_cache.fingerprint.__wrapped__()
     assert before == compile_cache.fingerprint()
-    real_template_dir = emit.template_dir
+    real_template_dir = codegen_templates.template_dir
     templates = tmp_path / "templates"
-    shutil.copytree(emit.template_dir(), templates)
-    monkeypatch.setattr(emit, "template_dir", lambda: templates)
+    shutil.copytree(codegen_templates.template_dir(), templates)
+    monkeypatch.setattr(codegen_templates, "template_dir", lambda: templates)
     assert compile_cache.fingerprint.__wrapped__() == before
     model_c = templates / "model.c.j2"
     model_c.write_text(model_c.read_text(encoding="utf-8") + "\n", encoding="utf-8")
     assert compile_cache.fingerprint.__wrapped__() != before
-    monkeypatch.setattr(emit, "template_dir", real_template_dir)
+    monkeypatch.setattr(codegen_templates, "template_dir", real_template_dir)
     assert compile_cache.fingerprint.__wrapped__() == before
     with monkeypatch.context() as m:
-        m.setattr(scipy, "__version__", "0.0-another")   # the libraries' versions too
+        real_version = compile_cache._version                # the libraries' versions too
+        m.setattr(compile_cache, "_version",
+                  lambda name: "0.0-another" if name == "scipy" else real_version(name))
         assert compile_cache.fingerprint.__wrapped__() != before
     # and a different fingerprint misses
     path = copy_spec(tmp_path, "wagon_isolated")

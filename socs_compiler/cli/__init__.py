@@ -16,21 +16,24 @@ and the stages).
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import sys
 import traceback
 
 from .. import __version__
-from .check import cmd_check
-from .compile import cmd_compile
 from .fit import DESCRIPTION as FIT_DESCRIPTION
 from .fit import add_arguments as add_fit_arguments
-from .fit import command as cmd_fit
 from .messages import EXIT_ERRORS, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE
 from .simulate import add_arguments as add_simulate_arguments
-from .simulate import command as cmd_simulate
 from .sweep import add_arguments as add_sweep_arguments
-from .sweep import command as cmd_sweep
+
+# command -> (module, function), imported when the command runs: the compiler (sympy,
+# symengine, the stages) is imported only by the commands that compile, so that a
+# simulation whose compilation is in the cache starts without it
+COMMANDS = {"check": ("check", "cmd_check"), "compile": ("compile", "cmd_compile"),
+            "simulate": ("simulate", "command"), "sweep": ("sweep", "command"),
+            "fit": ("fit", "command")}
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -132,9 +135,8 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:          # argparse: --help (0) or a usage error (2)
         return int(exc.code or 0)
     try:
-        return {"check": cmd_check, "compile": cmd_compile,
-                "simulate": cmd_simulate, "sweep": cmd_sweep,
-                "fit": cmd_fit}[args.command](args)
+        module, function = COMMANDS[args.command]
+        return getattr(importlib.import_module(f".{module}", __name__), function)(args)
     except KeyboardInterrupt:
         print("socs: interrupted", file=sys.stderr)
         return 130

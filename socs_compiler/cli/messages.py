@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 
 from ..diagnostics import sort_key
-from ..frontend.families import size_overrides
+from .options import size_overrides
 
 # exit statuses of every command (docs: socs --help)
 EXIT_OK, EXIT_ERRORS, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3

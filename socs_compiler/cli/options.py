@@ -1,4 +1,4 @@
-"""What the commands that run a model (simulate, fit, sweep) parse and print alike."""
+"""What the commands parse and print alike: --set/--init assignments, --size, errors."""
 
 from __future__ import annotations
 
@@ -36,3 +36,20 @@ def error_printer(stream):
         print(f"socs: error: {msg}", file=stream)
         return code
     return error
+
+
+def size_overrides(items, option: str = "--size") -> dict[str, int]:
+    """'N=100' strings (a command line's --size options) as {name: value}; ValueError if
+    one is malformed."""
+    out: dict[str, int] = {}
+    for item in items:
+        name, eq, value = item.partition("=")
+        name, value = name.strip(), value.strip()
+        if not eq or not name or not value:
+            raise ValueError(f"{option} {item!r}: expected NAME=INTEGER, e.g. {option} N=100")
+        # ASCII digits only, as in specs ('٤'.isdigit() is true), and a bounded length
+        if not (value.isascii() and value.isdigit()) or len(value) > 12:
+            raise ValueError(f"{option} {name}={value}: a size is a non-negative integer "
+                             "of ASCII digits (at most 12)")
+        out[name] = int(value)
+    return out

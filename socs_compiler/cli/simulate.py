@@ -9,7 +9,7 @@ from ..runtime.errors import SimulationError
 from ..runtime.plot import plot
 from ..runtime.result import SUMMARY_ROWS
 from ..runtime.simulate import DEFAULT_ATOL, DEFAULT_POINTS, DEFAULT_RTOL, METHODS
-from .options import assignments, error_printer
+from .options import assignments, error_printer, size_overrides
 
 
 # --------------------------------------------------------------------------
@@ -110,7 +110,6 @@ def command(args, stdout=None, stderr=None) -> int:
 
     error = error_printer(stderr)
 
-    from ..frontend.families import size_overrides
     try:
         param_units: dict[str, str] = {}
         init_units: dict[str, str] = {}

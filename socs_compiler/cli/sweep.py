@@ -11,7 +11,7 @@ import sys
 
 from ..runtime.simulate import DEFAULT_ATOL, DEFAULT_POINTS, DEFAULT_RTOL, METHODS
 from .messages import EXIT_OK
-from .options import assignments, error_printer
+from .options import assignments, error_printer, size_overrides
 
 
 def add_arguments(ap) -> None:
@@ -88,7 +88,6 @@ def command(args, stdout=None, stderr=None) -> int:
         require_dependencies()
     except SweepError as exc:
         return error(exc)
-    from ..frontend.families import size_overrides
     try:
         grid = dict(_unique([parse_grid(g) for g in args.grid], "--grid"))
         dist = dict(_unique([parse_dist(d) for d in args.dist], "--dist"))

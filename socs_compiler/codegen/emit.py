@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import importlib.resources
 import json
 import os
 from pathlib import Path
@@ -48,6 +47,7 @@ from .metadata import model_metadata
 from ..frontend.units import unit_table
 from .normal_equations import normal_equations
 from .numpy_code import numpy_context
+from .templates import template_dir
 
 # C function bodies of more statements are split into static helpers of at most
 # this many (huge straight-line functions make C compilers slow or exhaust memory)
@@ -57,17 +57,6 @@ CHUNK_STATEMENTS = 200
 # --------------------------------------------------------------------------
 # Templates
 # --------------------------------------------------------------------------
-def template_dir() -> Path:
-    """templates/ of the installed package, or of the source tree (editable installs)."""
-    try:
-        res = importlib.resources.files("socs_compiler") / "templates"
-        if res.is_dir():
-            return Path(str(res))
-    except (ModuleNotFoundError, TypeError):       # pragma: no cover
-        pass
-    return Path(__file__).resolve().parents[2] / "templates"
-
-
 @functools.lru_cache(maxsize=None)
 def _environment():
     """One Jinja2 environment per process: it keeps the compiled templates (compiling

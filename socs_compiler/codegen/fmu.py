@@ -104,7 +104,7 @@ def platform_folder() -> str:
 
 
 def _template_dir() -> Path:
-    from .emit import template_dir
+    from .templates import template_dir
     return template_dir() / "fmi2"
 
 

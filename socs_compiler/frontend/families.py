@@ -516,23 +516,6 @@ def _families(items) -> list[ast.Family]:
     return out
 
 
-def size_overrides(items, option: str = "--size") -> dict[str, int]:
-    """'N=100' strings (a command line's --size options) as {name: value}; ValueError if
-    one is malformed."""
-    out: dict[str, int] = {}
-    for item in items:
-        name, eq, value = item.partition("=")
-        name, value = name.strip(), value.strip()
-        if not eq or not name or not value:
-            raise ValueError(f"{option} {item!r}: expected NAME=INTEGER, e.g. {option} N=100")
-        # ASCII digits only, as in specs ('٤'.isdigit() is true), and a bounded length
-        if not (value.isascii() and value.isdigit()) or len(value) > 12:
-            raise ValueError(f"{option} {name}={value}: a size is a non-negative integer "
-                             "of ASCII digits (at most 12)")
-        out[name] = int(value)
-    return out
-
-
 def expand_families(spec: ast.SpecAST, diags: Diagnostics,
                     sizes: dict[str, int] | None = None) -> ast.SpecAST | None:
     """Stage ``families``: the spec with its families unrolled (sizes: overrides of
@@ -546,4 +529,4 @@ def expand_families(spec: ast.SpecAST, diags: Diagnostics,
     return _Unroller(spec, diags, sizes or {}).run()
 
 
-__all__ = ["MAX_ELEMENTS", "element_name", "expand_families", "size_overrides"]
+__all__ = ["MAX_ELEMENTS", "element_name", "expand_families"]

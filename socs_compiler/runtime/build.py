@@ -127,7 +127,7 @@ def extension_source(generated, meta: dict) -> tuple[str, str]:
     import jinja2
 
     from .. import __version__
-    from ..codegen.emit import template_dir
+    from ..codegen.templates import template_dir
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(template_dir())),
                              undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
                              trim_blocks=True, lstrip_blocks=True, autoescape=False)

@@ -69,18 +69,14 @@ def enabled(cache: bool | None) -> bool:
 def fingerprint() -> str:
     """SHA-256 of the compiler: its version, every .py file of the package, every
     template, and the versions of Python, sympy, scipy, numpy and jinja2."""
-    import jinja2
-    import numpy
-    import scipy
-    import sympy
-
     from .. import __version__
-    from ..codegen.emit import template_dir
+    from ..codegen.templates import template_dir
 
     h = hashlib.sha256()
-    h.update(f"format {FORMAT}\nsocs-compiler {__version__}\nsympy {sympy.__version__}\n"
-             f"scipy {scipy.__version__}\nnumpy {numpy.__version__}\n"
-             f"jinja2 {jinja2.__version__}\npython {sys.version}\n".encode())
+    # the versions from the installed distributions: importing sympy and scipy to read
+    # them would cost a cache hit most of its time
+    versions = "".join(f"{name} {_version(name)}\n" for name in ("sympy", "scipy", "numpy", "jinja2"))
+    h.update(f"format {FORMAT}\nsocs-compiler {__version__}\n{versions}python {sys.version}\n".encode())
     package = Path(__file__).resolve().parents[1]
     templates = template_dir()
     files = [("socs_compiler", p.relative_to(package)) for p in package.rglob("*.py")]
@@ -90,6 +86,16 @@ def fingerprint() -> str:
         h.update(f"{root}/{rel.as_posix()} {len(data)}\n".encode())
         h.update(data)
     return h.hexdigest()
+
+
+def _version(distribution: str) -> str:
+    """The installed version of a distribution (its module's, if it has no metadata)."""
+    import importlib.metadata
+    try:
+        return importlib.metadata.version(distribution)
+    except importlib.metadata.PackageNotFoundError:      # pragma: no cover - a source tree
+        import importlib
+        return getattr(importlib.import_module(distribution), "__version__", "unknown")
 
 
 def key(source: Source, sizes: dict[str, int] | None) -> str:
@@ -118,7 +124,6 @@ def compile_spec(spec: str | os.PathLike | Source, sizes: dict[str, int] | None 
 
     ``progress`` is the driver's (called as each stage starts; not on a hit).  Bad
     input never raises: the diagnostics are in the result, as from the driver."""
-    from ..driver import run
     from ..frontend.syntax import read_source
 
     source = spec if isinstance(spec, Source) else None
@@ -134,6 +139,7 @@ def compile_spec(spec: str | os.PathLike | Source, sizes: dict[str, int] | None 
         hit = _lookup(where / k, k, source)
         if hit is not None:
             return hit
+    from ..driver import run                # the compiler: only on a miss
     comp = run(source if source is not None else os.fspath(spec), until="emit", sizes=sizes,
                progress=progress)
     result = Compiled(comp.generated, tuple(comp.diagnostics), comp, comp.source)
