@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 from pathlib import Path
@@ -79,6 +80,15 @@ DETERMINED = sorted(p.stem for p in SPEC_PATHS if p.stem not in UNDETERMINED)
 # (test_codegen checks that each kind among DETERMINED is here; issue 22)
 RUNTIME = ["heat_conduction_two_bodies", "knife_edge", "pendulum_cartesian", "piston_chain",
            "piston_dissipative", "piston_two_gases", "wagon_bath"]
+
+
+@functools.lru_cache(maxsize=None)
+def reduced(name: str):
+    """driver.run(specs/NAME.socs) up to the reduction, once per process: the Compilation
+    is frozen, and the compiler tests of several modules (codegen, equations of motion)
+    read the same shipped specs (issue 22)."""
+    from socs_compiler.driver import run
+    return run(str(SPECS_DIR / f"{name}.socs"))
 
 
 class LazySpecs(dict):

@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from conftest import DETERMINED, RUNTIME
+from conftest import DETERMINED, RUNTIME, reduced
 from socs_compiler.codegen.emit import emit
 from socs_compiler.codegen.escape import c_identifier
 from socs_compiler.codegen.generated import GeneratedModel
@@ -198,7 +198,7 @@ def outdir(tmp_path_factory):
 
 def build(name: str, outdir: Path) -> Built:
     if name not in _CACHE:
-        comp = run(str(SPECS / f"{name}.socs"))
+        comp = reduced(name)
         assert comp.reduction is not None, "\n".join(d.render() for d in comp.diagnostics)
         gen = emit(comp.reduction, comp.source.text)
         (folder,) = write_model(gen, outdir)
@@ -255,7 +255,7 @@ def assert_close(a, b, rtol, what="", scale=None):
 # the set of specs
 # --------------------------------------------------------------------------
 def test_determined_specs_are_the_expected_ones():
-    got = sorted(p.stem for p in SPECS.glob("*.socs") if run(str(p)).reduction is not None)
+    got = sorted(p.stem for p in SPECS.glob("*.socs") if reduced(p.stem).reduction is not None)
     assert got == DETERMINED
 
 
@@ -1483,7 +1483,7 @@ def test_domain_checks_leave_out_factors_already_checked_positive():
     > 0 is then implied, and V = A x > 0 too: no division is left in the state checks."""
     from socs_compiler.codegen.expression_ir import STATUS_STATE_DOMAIN
     from socs_compiler.codegen.functions import _domain_checks
-    comp = run(str(SPECS / "piston_dissipative.socs"))
+    comp = reduced("piston_dissipative")
     eom = comp.reduction
     checks = [c for c in _domain_checks(eom) if c.status == STATUS_STATE_DOMAIN]
     sym = {str(s): s for s in eom.states}

@@ -15,11 +15,13 @@ import sympy as sp
 from socs_compiler.diagnostics import Source
 from socs_compiler.driver import run
 
+from conftest import reduced
+
 SPECS = Path(__file__).resolve().parent.parent / "specs"
 
 
 def compile_spec(name: str):
-    comp = run(str(SPECS / f"{name}.socs"))
+    comp = reduced(name)
     assert comp.reduction is not None, "\n".join(d.render() for d in comp.diagnostics)
     return comp
 
