@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 from pathlib import Path
@@ -34,11 +35,19 @@ def _cache_root(tmp_path_factory):
     so concurrent writers are safe); subprocesses inherit it."""
     old = os.environ.get("SOCS_CACHE_DIR")
     os.environ["SOCS_CACHE_DIR"] = str(_shared_root(tmp_path_factory))
-    yield
+    yield os.environ["SOCS_CACHE_DIR"]
     if old is None:
         os.environ.pop("SOCS_CACHE_DIR", None)
     else:
         os.environ["SOCS_CACHE_DIR"] = old
+
+
+@pytest.fixture(scope="session")
+def cache_dir(_cache_root) -> Path:
+    """The session's cache folder (shared libraries, generated modules, compile cache).
+    Modules must not point $SOCS_CACHE_DIR elsewhere: a folder of their own hides the
+    compilations the other modules and the other xdist worker made (issue 22)."""
+    return Path(os.environ["SOCS_CACHE_DIR"])
 
 
 @pytest.fixture(scope="module")
@@ -71,6 +80,15 @@ DETERMINED = sorted(p.stem for p in SPEC_PATHS if p.stem not in UNDETERMINED)
 # (test_codegen checks that each kind among DETERMINED is here; issue 22)
 RUNTIME = ["heat_conduction_two_bodies", "knife_edge", "pendulum_cartesian", "piston_chain",
            "piston_dissipative", "piston_two_gases", "wagon_bath"]
+
+
+@functools.lru_cache(maxsize=None)
+def reduced(name: str):
+    """driver.run(specs/NAME.socs) up to the reduction, once per process: the Compilation
+    is frozen, and the compiler tests of several modules (codegen, equations of motion)
+    read the same shipped specs (issue 22)."""
+    from socs_compiler.driver import run
+    return run(str(SPECS_DIR / f"{name}.socs"))
 
 
 class LazySpecs(dict):
