@@ -94,7 +94,6 @@ def _version(distribution: str) -> str:
     try:
         return importlib.metadata.version(distribution)
     except importlib.metadata.PackageNotFoundError:      # pragma: no cover - a source tree
-        import importlib
         return getattr(importlib.import_module(distribution), "__version__", "unknown")
 
 
