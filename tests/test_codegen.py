@@ -970,7 +970,9 @@ def test_c_driver_under_sanitizers_matches_numpy(name, outdir, tmp_path):
     src = tmp_path / "driver.c"
     src.write_text(DRIVER.replace("@N@", name))
     exe = tmp_path / "driver"
-    cmd = [CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-g", "-O1",
+    # -O0: ASan and UBSan check as much as at -O1, and gcc builds piston_chain's
+    # instrumented C in 4 s instead of 18 (the -O2 builds check the warnings)
+    cmd = [CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-g", "-O0",
            "-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-I", str(model.folder),
            "-o", str(exe), str(src), str(model.folder / f"{name}.c"), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)

@@ -156,7 +156,9 @@ def test_example_under_sanitizers(name, tmp_path):
     function of a model of each kind runs under them in test_codegen's C driver)."""
     folder = GENERATED / name
     exe = tmp_path / "rk4"
-    cmd = [CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-g", "-O1",
+    # -O0: ASan and UBSan check as much as at -O1, and gcc builds piston_chain's
+    # instrumented C in 4 s instead of 18 (the -O2 builds check the warnings)
+    cmd = [CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-g", "-O0",
            "-fsanitize=address,undefined", "-fno-sanitize-recover=all", f"-DMODEL={name}",
            "-I", str(folder), "-o", str(exe), str(EXAMPLE / "rk4.c"), str(folder / f"{name}.c"),
            "-lm"]
