@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ctypes
 import filecmp
+import functools
 import hashlib
 import importlib.util
 import json
@@ -196,11 +197,19 @@ def outdir(tmp_path_factory):
     return tmp_path_factory.mktemp("codegen")
 
 
+@functools.lru_cache(maxsize=None)
+def emitted(name: str) -> GeneratedModel:
+    """The generated code of specs/NAME.socs, once per process: the builds and the goldens
+    test read the same (as tools/golden.py makes it: emit of driver.run of the spec)."""
+    comp = reduced(name)
+    assert comp.reduction is not None, "\n".join(d.render() for d in comp.diagnostics)
+    return emit(comp.reduction, comp.source.text)
+
+
 def build(name: str, outdir: Path) -> Built:
     if name not in _CACHE:
         comp = reduced(name)
-        assert comp.reduction is not None, "\n".join(d.render() for d in comp.diagnostics)
-        gen = emit(comp.reduction, comp.source.text)
+        gen = emitted(name)
         (folder,) = write_model(gen, outdir)
         c = None
         if CC is not None:
@@ -859,8 +868,10 @@ def test_output_is_independent_of_the_hash_seed():
 @pytest.mark.slow
 def test_goldens_are_up_to_date(tmp_path):
     sys.path.insert(0, str(ROOT / "tools"))
-    from golden import COMMAND, golden_models
-    write_model(golden_models(), tmp_path, manifest=False)     # as tools/golden.py writes them
+    from golden import COMMAND
+    # the models golden_models() makes (DETERMINED is the determined specs: see
+    # test_determined_specs_are_the_expected_ones), emitted once for this test and the builds
+    write_model([emitted(n) for n in DETERMINED], tmp_path, manifest=False)
     problems = []
     names = sorted(p.name for p in tmp_path.iterdir())
     committed = sorted(p.name for p in GENERATED.iterdir() if p.is_dir()) if GENERATED.is_dir() else []
