@@ -394,3 +394,21 @@ def test_on_trajectory_uses_the_closed_forms_of_the_highest_derivatives():
     import chain
     comp = run(Source("chain_6.socs", chain.chain_spec(6)), until="thermodynamics")
     assert comp.ok and energy_rate(comp.reduction) == 0
+
+
+def test_the_sign_samples_find_negative_values_only_where_the_assumptions_allow_them():
+    """negative_at_a_sample, which lets the Second-Law prover skip what cannot be proved:
+    never True for an expression that is >= 0 under its symbols' assumptions (rational
+    ones exactly, logs within rounding), True for ones that are negative somewhere."""
+    from socs_compiler.symbolic.algebra import negative_at_a_sample
+    T, V = sp.symbols("T V", positive=True)
+    x = sp.Symbol("x", real=True)
+    n = sp.Symbol("n", integer=True, negative=True)
+    y = sp.Symbol("y")
+    for nonnegative in ((T - V) ** 2 / (T * V), x ** 2 + T, sp.log(T ** 2) - 2 * sp.log(T),
+                        sp.exp(x) - 1 - x, -n, T * (x - 1) ** 2, sp.Integer(0)):
+        assert not negative_at_a_sample(nonnegative), nonnegative
+    for somewhere_negative in (T - 1, sp.log(T), x * y, -x ** 2 - 1, (T - V) / V, n):
+        assert negative_at_a_sample(somewhere_negative), somewhere_negative
+    # the same answer for every run (seeded)
+    assert negative_at_a_sample(T - V, seed=3) == negative_at_a_sample(T - V, seed=3)

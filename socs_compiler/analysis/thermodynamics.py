@@ -23,7 +23,7 @@ import sympy as sp
 from ..diagnostics import Diagnostics, Location
 from ..frontend import thermodynamic_form as tf
 from ..frontend.socs import SOCS
-from ..symbolic.algebra import is_identically_zero, solve_linear, tidy
+from ..symbolic.algebra import is_identically_zero, negative_at_a_sample, solve_linear, tidy
 from ..symbolic.cell_shapes import ShapeMemo, jet_elements
 from ..symbolic.jet import JetSpace, expand_terms
 from .block_solve import closed_forms_of, solve_by_blocks
@@ -193,6 +193,8 @@ def legendre_check(socs: SOCS, subsystem, jet: JetSpace) -> LegendreCheck:
 # ---------------------------------------------------------------------------
 def prove_nonnegative(expr: sp.Expr, rates: tuple[sp.Symbol, ...]) -> tuple[bool, tuple[sp.Expr, ...]]:
     """Try to show expr >= 0 under the symbols' assumptions: (proved, terms)."""
+    if negative_at_a_sample(expr):          # no proof exists: spare the factorisations
+        return False, ()
     num, den = sp.fraction(sp.together(expr))
     if not (den.is_positive or (den.is_number and den > 0)):
         if den.is_negative:
@@ -206,6 +208,8 @@ def prove_nonnegative(expr: sp.Expr, rates: tuple[sp.Symbol, ...]) -> tuple[bool
     groups = sp.collect(num, list(rates), evaluate=False) if rates else {sp.S.One: num}
     terms = []
     for key, coeff in sorted(groups.items(), key=lambda kv: sp.default_sort_key(kv[0])):
+        if negative_at_a_sample(key * coeff):
+            return False, ()
         part = sp.factor(coeff) if sp.count_ops(coeff) < 300 else coeff
         term = key * part
         if not (term.is_nonnegative or _product_nonnegative(term)):
@@ -349,6 +353,8 @@ def _prove_through_coordinates(sigma: sp.Expr, eom: EquationsOfMotion, rates):
         if expr in tried:
             continue
         tried.add(expr)
+        if negative_at_a_sample(expr):      # negative where the domain allows: no proof
+            continue
         expr = readable_form(tidy(expr))
         ok, terms = prove_nonnegative(expr, rates)
         if ok:

@@ -7,6 +7,8 @@ domain" is decided.
 
 from __future__ import annotations
 
+import random
+
 import sympy as sp
 
 from .jet import expand_terms
@@ -201,3 +203,57 @@ def is_identically_zero(expr: sp.Expr) -> bool:
     e = sp.expand_log(sp.together(e), force=True)
     num = sp.fraction(sp.together(e))[0]
     return expand_terms(num) == 0 or sp.simplify(num) == 0
+
+
+# --------------------------------------------------------------------------
+# a numeric sign test: where it finds expr < 0, no proof of expr >= 0 exists
+# --------------------------------------------------------------------------
+SIGN_SAMPLES = 8
+
+
+def _sample_value(s: sp.Symbol, rng: random.Random) -> sp.Rational | None:
+    """A rational value that every assumption of s allows (None: none found)."""
+    facts = s.assumptions0
+    magnitude = sp.Rational(rng.randint(1, 99), rng.choice((1, 3, 10, 100)))    # 0.01 to 99
+    sign = -1 if facts.get("negative") or facts.get("nonpositive") else \
+        1 if facts.get("positive") or facts.get("nonnegative") else rng.choice((-1, 1))
+    for v in (sign * magnitude, sp.Integer(sign * rng.randint(1, 9))):
+        if all(getattr(v, "is_" + key, None) == value for key, value in facts.items()
+               if key != "commutative"):
+            return v
+    return None
+
+
+def negative_at_a_sample(expr: sp.Expr, samples: int = SIGN_SAMPLES, seed: int = 0) -> bool:
+    """expr < 0 at one of a few seeded points that the symbols' assumptions allow.
+
+    True means no proof of expr >= 0 from those assumptions exists, so the
+    Second-Law prover skips its factorisations (eq. cond: on the three-piston
+    chain every rewrite it tries fails, and factoring each costs seconds).  A
+    rational expr is evaluated exactly; any other to 30 digits, and only a value
+    well below its rounding error counts.  False proves nothing.
+    """
+    symbols = sorted(expr.free_symbols, key=sp.default_sort_key)
+    rng = random.Random(seed)
+    for _ in range(samples):
+        point = {}
+        for s in symbols:
+            v = _sample_value(s, rng)
+            if v is None:
+                return False
+            point[s] = v
+        try:
+            value = expr.xreplace(point)
+            if value.is_Rational:
+                if value < 0:
+                    return True
+                continue
+            if not value.is_number:
+                continue
+            scale = sum(abs(sp.N(t.xreplace(point), 30)) for t in sp.Add.make_args(expr))
+            number = sp.N(value, 30)
+            if number.is_real and number.is_comparable and number < -sp.Float("1e-15") * (1 + scale):
+                return True
+        except (ArithmeticError, TypeError, ValueError):
+            continue
+    return False
