@@ -17,7 +17,6 @@ from .analysis.reduction import EquationsOfMotion, reduce_equations
 from .analysis.structure import StructuralAnalysis, analyse_structure
 from .analysis.thermodynamics import ThermodynamicReport, check_structure, check_thermodynamics
 from .analysis.variational import VariationalElimination, eliminate_variations
-from .codegen.emit import emit
 from .codegen.generated import EmitError, GeneratedModel
 from .diagnostics import CompileError, Diagnostic, Diagnostics, Source, watched
 from .frontend.families import expand_families
@@ -65,6 +64,9 @@ class _Timer:
 
 
 def _emit(eom: EquationsOfMotion, source: Source | None, diags: Diagnostics):
+    # imported here: `socs check` stops before this stage, and the code generators
+    # (jinja2, the printers) cost it 0.3 s of its 3 s
+    from .codegen.emit import emit
     try:
         return emit(eom, source.text if source is not None else None)
     except EmitError as exc:          # e.g. two names that collide as C identifiers
