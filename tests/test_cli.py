@@ -1,4 +1,9 @@
-"""The `socs` command line, run as a user runs it: in a subprocess."""
+"""The `socs` command line, run as a user runs it: in a subprocess (``socs``).
+
+The tests of what a command prints call ``cli.main`` in this process instead (``here``):
+the same code once the interpreter has started, without the 2-3 s of importing sympy and
+the compiler in a new one (issue 22); exit statuses, usage errors, unreadable files and
+closed pipes go through a real interpreter."""
 
 from __future__ import annotations
 
@@ -22,6 +27,25 @@ def socs(*args: str, cwd=REPO) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=300)
 
 
+class _Run:
+    def __init__(self, returncode, stdout, stderr):
+        self.returncode, self.stdout, self.stderr = returncode, stdout, stderr
+
+
+@pytest.fixture
+def here(capsys, monkeypatch):
+    """``here(*args)``: ``socs ARGS`` through cli.main in this process, from the
+    repository's folder (as ``socs``), with what it printed."""
+    monkeypatch.chdir(REPO)
+
+    def run(*args: str) -> _Run:
+        capsys.readouterr()
+        status = cli.main(list(args))
+        out, err = capsys.readouterr()
+        return _Run(status, out, err)
+    return run
+
+
 def test_check_a_shipped_spec():
     r = socs("check", "specs/wagon_isolated.socs")
     assert r.returncode == 0, r.stderr
@@ -38,15 +62,15 @@ def test_check_a_shipped_spec():
     assert "Traceback" not in r.stdout + r.stderr
 
 
-def test_check_several_specs_in_one_run():
-    r = socs("check", "-q", "specs/wagon_isolated.socs", "specs/piston_dissipative.socs")
+def test_check_several_specs_in_one_run(here):
+    r = here("check", "-q", "specs/wagon_isolated.socs", "specs/piston_dissipative.socs")
     assert r.returncode == 0, r.stderr
 
 
-def test_bad_spec_exits_1_with_the_diagnostic_on_stderr(tmp_path):
+def test_bad_spec_exits_1_with_the_diagnostic_on_stderr(tmp_path, here):
     path = tmp_path / "bad.socs"
     path.write_text(edit(BASE_SPEC, ck_state="    state: U = nuu*T"), encoding="utf-8")
-    r = socs("check", str(path))
+    r = here("check", str(path))
     assert r.returncode == 1
     assert f"{path}:14:16: error: unknown name 'nuu'; did you mean 'nu'?" in r.stderr
     assert "        state: U = nuu*T\n                   ^~~\n" in r.stderr
@@ -55,10 +79,10 @@ def test_bad_spec_exits_1_with_the_diagnostic_on_stderr(tmp_path):
     assert "error" not in r.stdout
 
 
-def test_one_bad_spec_among_good_ones_exits_1(tmp_path):
+def test_one_bad_spec_among_good_ones_exits_1(tmp_path, here):
     path = tmp_path / "bad.socs"
     path.write_text("system bad\n", encoding="utf-8")
-    r = socs("check", "-q", "specs/wagon_isolated.socs", str(path))
+    r = here("check", "-q", "specs/wagon_isolated.socs", str(path))
     assert r.returncode == 1
     assert "no Lagrangian" in r.stderr and "no coordinates" in r.stderr
     assert f"{path}: 2 errors, 0 warnings" in r.stderr
@@ -123,9 +147,9 @@ def test_main_returns_the_status_instead_of_exiting(capsys):
     assert "usage" in capsys.readouterr().out
 
 
-def test_compile_writes_the_goldens(tmp_path):
+def test_compile_writes_the_goldens(tmp_path, here):
     out = tmp_path / "out"
-    r = socs("compile", "specs/piston_dissipative.socs", "specs/wagon_isolated.socs", "-o", str(out))
+    r = here("compile", "specs/piston_dissipative.socs", "specs/wagon_isolated.socs", "-o", str(out))
     assert r.returncode == 0, r.stderr
     assert "Traceback" not in r.stdout + r.stderr
     assert sorted(p.name for p in out.iterdir()) == ["piston_dissipative", "wagon_isolated"]
@@ -136,11 +160,11 @@ def test_compile_writes_the_goldens(tmp_path):
 
 
 @pytest.mark.parametrize("spec, word", [("wagon_bath_no_fourier", "under-determined")])
-def test_compile_of_an_undetermined_system_fails_and_writes_nothing(tmp_path, spec, word):
+def test_compile_of_an_undetermined_system_fails_and_writes_nothing(tmp_path, here, spec, word):
     out = tmp_path / "out"
     out.mkdir()
     (out / "keep.txt").write_text("mine")
-    r = socs("compile", "specs/wagon_isolated.socs", f"specs/{spec}.socs", "-o", str(out))
+    r = here("compile", "specs/wagon_isolated.socs", f"specs/{spec}.socs", "-o", str(out))
     assert r.returncode == 1
     assert f"specs/{spec}.socs:" in r.stderr and f"error: {word}" in r.stderr
     assert "nothing written" in r.stderr
@@ -148,11 +172,11 @@ def test_compile_of_an_undetermined_system_fails_and_writes_nothing(tmp_path, sp
     assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
 
 
-def test_compile_of_an_over_determined_system_fails(tmp_path):
+def test_compile_of_an_over_determined_system_fails(tmp_path, here):
     path = tmp_path / "over.socs"
     path.write_text(edit(BASE_SPEC, ck_state="    state: U = nu*T\n    extra: x' = 0"),
                     encoding="utf-8")
-    r = socs("compile", str(path), "-o", str(tmp_path / "out"))
+    r = here("compile", str(path), "-o", str(tmp_path / "out"))
     assert r.returncode == 1
     assert "over-determined" in r.stderr
     assert not (tmp_path / "out").exists()
@@ -164,25 +188,25 @@ def test_compile_needs_an_output_folder():
     assert "-o" in r.stderr
 
 
-def test_check_expand_prints_a_spec_that_checks_the_same(tmp_path):
-    r = socs("check", "--expand", "specs/thermodynamic/wagon_bath.socs")
+def test_check_expand_prints_a_spec_that_checks_the_same(tmp_path, here):
+    r = here("check", "--expand", "specs/thermodynamic/wagon_bath.socs")
     assert r.returncode == 0, r.stderr
     assert "kinematic:\n" in r.stdout and "energy_balance: " in r.stdout
     assert "work_wagon: δU = " in r.stdout
     path = tmp_path / "expanded.socs"
     path.write_text(r.stdout, encoding="utf-8")
-    again = socs("check", str(path))
+    again = here("check", str(path))
     assert again.returncode == 0, again.stderr
     assert "U' = (T_b*kappa*nu - U*kappa + mu*nu*x'**2)/nu" in again.stdout
 
 
-def test_check_reports_the_thermodynamic_verdicts():
-    r = socs("check", "specs/piston_dissipative_physical.socs")
+def test_check_reports_the_thermodynamic_verdicts(here):
+    r = here("check", "specs/piston_dissipative_physical.socs")
     assert r.returncode == 0, r.stderr
     assert "subsystem container: Legendre submanifold yes" in r.stdout
     assert "energy balance holds" in r.stdout
     assert "Second Law sigma >= 0: proved" in r.stdout
-    r = socs("check", "specs/thermodynamic/piston_dissipative_paper.socs")
+    r = here("check", "specs/thermodynamic/piston_dissipative_paper.socs")
     assert r.returncode == 0
     assert "Second Law sigma >= 0: violated" in r.stdout
     assert "warning: the Second Law (eq. cond) is violated" in r.stderr
