@@ -27,7 +27,8 @@ HANDWRITTEN = REPO / "benchmarks" / "handwritten"
 SIZES = (1, 2, 5)
 RTOL = 1e-12
 
-pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
+pytestmark = [pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc"),
+              pytest.mark.xdist_group("benchmark_handwritten")]     # one build of the chains
 
 _DP = ctypes.POINTER(ctypes.c_double)
 _IP = ctypes.POINTER(ctypes.c_int)

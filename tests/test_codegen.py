@@ -42,6 +42,9 @@ CC = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
 CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-fPIC", "-shared"]
 
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler")
+# one worker runs the module: its tests share the per-process builds (emit and gcc of each
+# spec), and spread over two workers the module cost 180 s of CPU against 119 on one (issue 22)
+pytestmark = pytest.mark.xdist_group("codegen")
 DP = ctypes.POINTER(ctypes.c_double)
 
 

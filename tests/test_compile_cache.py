@@ -71,7 +71,8 @@ def test_the_cache_off_neither_reads_nor_writes(cache, tmp_path, monkeypatch):
 
 
 def test_text_path_and_sizes_are_in_the_key(cache, tmp_path):
-    path = copy_spec(tmp_path, "piston_chain")
+    # the text and the path on the quickest spec to compile, the sizes on the chain
+    path = copy_spec(tmp_path, "wagon_isolated")
     load(path)
     load(path)
     assert len(entries(cache)) == 1
@@ -82,10 +83,11 @@ def test_text_path_and_sizes_are_in_the_key(cache, tmp_path):
     spec = load(other)
     assert not spec.from_cache                     # the path (it is in NAME.json and the messages)
     assert spec.meta["provenance"]["spec_file"].endswith("copy.socs")
-    two = load(path, sizes={"N": 2})
+    chain = copy_spec(tmp_path, "piston_chain")
+    two = load(chain, sizes={"N": 2})
     assert not two.from_cache and two.meta["sizes"]["ny"] == 8
-    assert load(path, sizes={"N": 2}).from_cache
-    assert len(entries(cache)) == 4
+    assert load(chain, sizes={"N": 2}).from_cache
+    assert not load(chain, sizes={"N": 3}).from_cache and len(entries(cache)) == 5
 
 
 def test_the_compiler_itself_is_in_the_key(cache, tmp_path, monkeypatch):

@@ -22,7 +22,8 @@ from socs_compiler.runtime.build import c_compiler
 
 ida = pytest.importorskip("sksundae.ida", reason="scikit-sundae (SUNDIALS IDA) not installed")
 pytestmark = [pytest.mark.skipif(c_compiler() is None, reason="no C compiler"),
-              pytest.mark.usefixtures("shared_compile_cache")]
+              pytest.mark.usefixtures("shared_compile_cache"),
+              pytest.mark.xdist_group("dae")]        # the module fixtures set up once
 
 # spec -> NW (multipliers or algebraic coordinates in z); no spec of specs/ with an
 # algebraic coordinate in z emits code (its velocity has no storage), so the NW > 0

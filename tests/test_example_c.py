@@ -22,7 +22,8 @@ CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2"]
 MODELS = ["piston_dissipative", "wagon_isolated", "pendulum_cartesian"]
 
 pytestmark = [pytest.mark.skipif(CC is None, reason="no C compiler"),
-              pytest.mark.usefixtures("shared_compile_cache")]
+              pytest.mark.usefixtures("shared_compile_cache"),
+              pytest.mark.xdist_group("example_c")]        # the module fixtures set up once
 
 
 def _numpy_model(name: str):

@@ -21,7 +21,8 @@ from socs_compiler.runtime.build import c_compiler
 from conftest import SPECS_DIR
 
 # the specs are compiled once per session (conftest.shared_compile_cache)
-pytestmark = pytest.mark.usefixtures("shared_compile_cache")
+pytestmark = [pytest.mark.usefixtures("shared_compile_cache"),
+              pytest.mark.xdist_group("jac_p")]        # the module fixtures set up once
 
 CC = c_compiler()
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler")

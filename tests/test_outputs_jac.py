@@ -27,7 +27,8 @@ from socs_compiler.runtime.build import c_compiler
 
 needs_cc = pytest.mark.skipif(c_compiler() is None, reason="no C compiler")
 # the specs are compiled once per session (conftest.shared_compile_cache)
-pytestmark = pytest.mark.usefixtures("shared_compile_cache")
+pytestmark = [pytest.mark.usefixtures("shared_compile_cache"),
+              pytest.mark.xdist_group("outputs_jac")]        # the module fixtures set up once
 
 # (spec, sizes, what its outputs read); piston_chain: every z_j closed, dz/dy and dz/dp
 # from jac_sparse and jac_p_sparse (its entropy production reads the U_i')

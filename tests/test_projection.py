@@ -21,7 +21,8 @@ SPECS = ["pendulum_cartesian", "knife_edge", "multibody/four_bar"]
 
 needs_cc = pytest.mark.skipif(c_compiler() is None, reason="no C compiler")
 # the specs are compiled once per session (conftest.shared_compile_cache)
-pytestmark = pytest.mark.usefixtures("shared_compile_cache")
+pytestmark = [pytest.mark.usefixtures("shared_compile_cache"),
+              pytest.mark.xdist_group("projection")]        # the module fixtures set up once
 
 
 @pytest.fixture(scope="module")
