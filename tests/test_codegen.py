@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ctypes
 import filecmp
+import functools
 import hashlib
 import importlib.util
 import json
@@ -41,6 +42,9 @@ CC = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
 CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-fPIC", "-shared"]
 
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler")
+# one worker runs the module: its tests share the per-process builds (emit and gcc of each
+# spec), and spread over two workers the module cost 180 s of CPU against 119 on one (issue 22)
+pytestmark = pytest.mark.xdist_group("codegen")
 DP = ctypes.POINTER(ctypes.c_double)
 
 
@@ -196,11 +200,19 @@ def outdir(tmp_path_factory):
     return tmp_path_factory.mktemp("codegen")
 
 
+@functools.lru_cache(maxsize=None)
+def emitted(name: str) -> GeneratedModel:
+    """The generated code of specs/NAME.socs, once per process: the builds and the goldens
+    test read the same (as tools/golden.py makes it: emit of driver.run of the spec)."""
+    comp = reduced(name)
+    assert comp.reduction is not None, "\n".join(d.render() for d in comp.diagnostics)
+    return emit(comp.reduction, comp.source.text)
+
+
 def build(name: str, outdir: Path) -> Built:
     if name not in _CACHE:
         comp = reduced(name)
-        assert comp.reduction is not None, "\n".join(d.render() for d in comp.diagnostics)
-        gen = emit(comp.reduction, comp.source.text)
+        gen = emitted(name)
         (folder,) = write_model(gen, outdir)
         c = None
         if CC is not None:
@@ -859,8 +871,10 @@ def test_output_is_independent_of_the_hash_seed():
 @pytest.mark.slow
 def test_goldens_are_up_to_date(tmp_path):
     sys.path.insert(0, str(ROOT / "tools"))
-    from golden import COMMAND, golden_models
-    write_model(golden_models(), tmp_path, manifest=False)     # as tools/golden.py writes them
+    from golden import COMMAND
+    # the models golden_models() makes (DETERMINED is the determined specs: see
+    # test_determined_specs_are_the_expected_ones), emitted once for this test and the builds
+    write_model([emitted(n) for n in DETERMINED], tmp_path, manifest=False)
     problems = []
     names = sorted(p.name for p in tmp_path.iterdir())
     committed = sorted(p.name for p in GENERATED.iterdir() if p.is_dir()) if GENERATED.is_dir() else []
@@ -970,7 +984,9 @@ def test_c_driver_under_sanitizers_matches_numpy(name, outdir, tmp_path):
     src = tmp_path / "driver.c"
     src.write_text(DRIVER.replace("@N@", name))
     exe = tmp_path / "driver"
-    cmd = [CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-g", "-O1",
+    # -O0: ASan and UBSan check as much as at -O1, and gcc builds piston_chain's
+    # instrumented C in 4 s instead of 18 (the -O2 builds check the warnings)
+    cmd = [CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-g", "-O0",
            "-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-I", str(model.folder),
            "-o", str(exe), str(src), str(model.folder / f"{name}.c"), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
