@@ -64,8 +64,8 @@ class _Timer:
 
 
 def _emit(eom: EquationsOfMotion, source: Source | None, diags: Diagnostics):
-    # imported here: `socs check` stops before this stage, and the code generators
-    # (jinja2, the printers) cost it 0.3 s of its 3 s
+    # imported here: `socs check` stops before this stage and need not load the code
+    # generators (jinja2, the printers: 0.1 s of its start)
     from .codegen.emit import emit
     try:
         return emit(eom, source.text if source is not None else None)

@@ -410,5 +410,7 @@ def test_the_sign_samples_find_negative_values_only_where_the_assumptions_allow_
         assert not negative_at_a_sample(nonnegative), nonnegative
     for somewhere_negative in (T - 1, sp.log(T), x * y, -x ** 2 - 1, (T - V) / V, n):
         assert negative_at_a_sample(somewhere_negative), somewhere_negative
+    # a huge power is not evaluated (a million digits at a rational point): no answer
+    assert not negative_at_a_sample(-T ** 1000000)
     # the same answer for every run (seeded)
     assert negative_at_a_sample(T - V, seed=3) == negative_at_a_sample(T - V, seed=3)

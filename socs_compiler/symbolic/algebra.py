@@ -209,6 +209,7 @@ def is_identically_zero(expr: sp.Expr) -> bool:
 # a numeric sign test: where it finds expr < 0, no proof of expr >= 0 exists
 # --------------------------------------------------------------------------
 SIGN_SAMPLES = 8
+MAX_SAMPLED_POWER = 64     # larger exponents: no exact evaluation, the test says nothing
 
 
 def _sample_value(s: sp.Symbol, rng: random.Random) -> sp.Rational | None:
@@ -233,6 +234,8 @@ def negative_at_a_sample(expr: sp.Expr, samples: int = SIGN_SAMPLES, seed: int =
     rational expr is evaluated exactly; any other to 30 digits, and only a value
     well below its rounding error counts.  False proves nothing.
     """
+    if any(p.exp.is_Number and abs(p.exp) > MAX_SAMPLED_POWER for p in expr.atoms(sp.Pow)):
+        return False                        # x^1000000 at a rational x: a million digits
     symbols = sorted(expr.free_symbols, key=sp.default_sort_key)
     rng = random.Random(seed)
     for _ in range(samples):
