@@ -27,22 +27,17 @@ def socs(*args: str, cwd=REPO) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=300)
 
 
-class _Run:
-    def __init__(self, returncode, stdout, stderr):
-        self.returncode, self.stdout, self.stderr = returncode, stdout, stderr
-
-
 @pytest.fixture
 def here(capsys, monkeypatch):
     """``here(*args)``: ``socs ARGS`` through cli.main in this process, from the
     repository's folder (as ``socs``), with what it printed."""
     monkeypatch.chdir(REPO)
 
-    def run(*args: str) -> _Run:
+    def run(*args: str) -> subprocess.CompletedProcess:      # what ``socs`` returns
         capsys.readouterr()
         status = cli.main(list(args))
         out, err = capsys.readouterr()
-        return _Run(status, out, err)
+        return subprocess.CompletedProcess(["socs", *args], status, out, err)
     return run
 
 
