@@ -16,6 +16,11 @@ SPEC_PATHS = sorted(SPECS_DIR.glob("*.socs"))
 # the tests exercise the compiler, not earlier results: the compile cache is off (its own
 # tests turn it on, with a folder of their own); subprocesses inherit this
 os.environ["SOCS_COMPILE_CACHE"] = "0"
+# the runtime's builds (shared libraries, extensions, FMUs) at -O0: gcc takes a third of
+# the time of -O2 on generated code, and without -ffast-math the numbers are the same
+# bits (test_build.py compares an -O0 and a default build); the C that the tests compile
+# themselves, for warnings and sanitizers, keeps its own flags
+os.environ["SOCS_CFLAGS"] = "-O0"
 
 
 def _shared_root(tmp_path_factory) -> Path:

@@ -214,6 +214,7 @@ def test_every_readme_command_runs(tmp_path):
     # the compile cache as a new user has it: on, and empty at the first command
     env = dict(os.environ, PATH=f"{shims}{os.pathsep}{os.environ.get('PATH', '')}",
                MPLBACKEND="Agg", SOCS_COMPILE_CACHE="1", SOCS_CACHE_DIR=str(tmp_path / "cache"))
+    env.pop("SOCS_CFLAGS", None)      # the default flags, not the suite's -O0 (conftest)
     if not venv:
         env["PYTHONPATH"] = str(REPO)
     ran = skipped = 0

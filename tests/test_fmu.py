@@ -246,6 +246,15 @@ def test_without_fmpy_a_clear_error(tmp_path, capsys, monkeypatch):
     assert not (tmp_path / "o" / "wagon_isolated.fmu").exists()
 
 
+def test_bad_socs_cflags_is_a_clear_error(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("SOCS_CFLAGS", '-O0 "-DX=1')
+    code = main(["compile", "--target", "fmu", "-o", str(tmp_path / "o"),
+                 str(SPECS_DIR / "wagon_isolated.socs")])
+    err = capsys.readouterr().err
+    assert code == 1 and "is not a list of compiler flags" in err and "Traceback" not in err
+    assert not (tmp_path / "o" / "wagon_isolated.fmu").exists()
+
+
 def test_the_fmu_is_reproducible(tmp_path):
     """The same generated code gives the same modelDescription.xml, GUID and sources."""
     from socs_compiler.runtime.fmu import build_fmu

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import os
 import warnings
 
 import numpy as np
@@ -277,6 +278,42 @@ def test_cache_follows_the_generated_code(cache_dir):
     # the wrapper's text (template, Python and numpy versions) is in the key
     module, wrapper = build.extension_source(s.generated, s.meta)
     assert np.__version__ in wrapper and f"PyInit_{module}" in wrapper
+
+
+@pytest.mark.parametrize("name", ["piston_two_gases", "pendulum_cartesian", "heat_conduction_two_bodies"])
+def test_the_default_flags_give_the_bits_of_the_suites_flags(name, monkeypatch):
+    """The suite builds with SOCS_CFLAGS=-O0 (conftest); the default flags (-O2) build
+    another library, whose every result is the same bits (no -ffast-math: IEEE
+    arithmetic does not depend on the optimisation), so the suite's numbers are those
+    of the shipped build. Logarithms, square roots, powers and Newton's iterations."""
+    assert os.environ.get("SOCS_CFLAGS") == "-O0"
+    suite = spec(name).compile("c", extension=False)
+    monkeypatch.delenv("SOCS_CFLAGS")
+    shipped = fresh(name).compile("c", extension=False)
+    assert shipped.library != suite.library
+    rng = np.random.default_rng(3)
+    p = suite.parameter_defaults * (1 + 0.01 * rng.standard_normal(suite.np))
+    for fn, args in arguments(suite, rng).items():
+        same_bits(getattr(shipped, fn)(0.1, *args, p, with_status=True),
+                  getattr(suite, fn)(0.1, *args, p, with_status=True), f"{name}.{fn}")
+    given = dict(suite.initial_values)
+    same_bits(shipped.init(given, with_status=True), suite.init(given, with_status=True), "init")
+
+
+def test_socs_cflags_is_in_the_key_and_checked(monkeypatch, cache_dir):
+    s = spec("wagon_isolated")
+    monkeypatch.setenv("SOCS_CFLAGS", "-O0")
+    lib = build.build_shared_library(s.generated)
+    monkeypatch.setenv("SOCS_CFLAGS", "-O0 -DSOCS_TEST_FLAG='1'")
+    assert build.extra_cflags() == ("-O0", "-DSOCS_TEST_FLAG=1")
+    other = build.build_shared_library(s.generated)
+    assert other != lib and cache_dir in other.parents
+    monkeypatch.setenv("SOCS_CFLAGS", "-O0 '-DX=1")             # an unclosed quote
+    with pytest.raises(BuildError, match="SOCS_CFLAGS=.* is not a list of compiler flags"):
+        build.build_shared_library(s.generated)
+    monkeypatch.setenv("SOCS_CFLAGS", "-fno-such-flag-socs")    # the compiler says what is wrong
+    with pytest.raises(BuildError, match="no-such-flag-socs"):
+        build.build_shared_library(s.generated)
 
 
 def test_each_compile_configures_its_own_module():

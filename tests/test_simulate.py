@@ -173,6 +173,14 @@ def test_spec_errors(capsys, tmp_path):
     assert code == 1 and "no such file" in err
 
 
+@needs_cc
+def test_bad_socs_cflags_is_an_error_not_a_fallback(capsys, monkeypatch, tmp_path):
+    monkeypatch.setenv("SOCS_CFLAGS", "-O0 '-DX=1")
+    code, out, err = socs(capsys, "simulate", WAGON, "--t-end", 1, "--csv", tmp_path / "r.csv")
+    assert code == 1 and "SOCS_CFLAGS=" in err and "is not a list of compiler flags" in err
+    assert "Traceback" not in err and "ctypes" not in err and not (tmp_path / "r.csv").exists()
+
+
 def test_unwritable_csv(capsys, tmp_path):
     code, _, err = socs(capsys, "simulate", WAGON, "--t-end", 1,
                         "--csv", tmp_path / "no" / "such" / "dir.csv")

@@ -5,7 +5,11 @@
   of the compiler command (:func:`build_shared_library`);
 * the CPython extension module generated from
   ``templates/python_extension.c.j2`` (:func:`extension_source`) is built with
-  it when the Python and numpy headers are there (:func:`build_python_extension`).
+  it when the Python and numpy headers are there (:func:`build_python_extension`);
+* ``$SOCS_CFLAGS`` (split as a shell splits words) is added after those flags, and
+  the cache key covers it (:func:`extra_cflags`): ``-O0`` builds a model three to
+  seven times faster while it changes (its code then runs three to six times
+  slower), ``-O3 -march=native`` for long studies on one machine.
 
 The folder is ``$SOCS_CACHE_DIR``, else ``$XDG_CACHE_HOME/socs-compiler``,
 else ``~/.cache/socs-compiler`` (:func:`cache_root`).
@@ -16,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -46,6 +51,16 @@ def c_compiler() -> str | None:
     return None
 
 
+def extra_cflags() -> tuple[str, ...]:
+    """The words of $SOCS_CFLAGS, added after the default flags (gcc keeps the last -O);
+    BuildError if the text does not split into words (an unclosed quote)."""
+    text = os.environ.get("SOCS_CFLAGS", "")
+    try:
+        return tuple(shlex.split(text))
+    except ValueError as exc:
+        raise BuildError(f"SOCS_CFLAGS={text!r} is not a list of compiler flags ({exc})") from None
+
+
 def cache_root(cache_dir: str | os.PathLike | None = None) -> Path:
     """Where shared libraries are kept: the argument, $SOCS_CACHE_DIR, $XDG_CACHE_HOME/socs-compiler
     or ~/.cache/socs-compiler."""
@@ -64,7 +79,7 @@ def build_shared_library(generated, *, cache_dir=None, cc: str | None = None,
     """Compile NAME.c (and ``extra_sources``, file name -> text) into a cached shared library.
 
     The cache key is the SHA-256 of every source text, the compiler's path and
-    the flags: a library is rebuilt only when the generated code changes.  A
+    the flags (with $SOCS_CFLAGS): a library is rebuilt only when the generated code changes.  A
     build goes to a temporary folder renamed into place, so concurrent builds
     of the same model are safe.
     """
@@ -76,6 +91,7 @@ def build_shared_library(generated, *, cache_dir=None, cc: str | None = None,
     sources = {f"{name}.c": generated.text(f"{name}.c"), f"{name}.h": generated.text(f"{name}.h")}
     sources.update(extra_sources or {})
     libname = output_name or f"lib{name}.so"
+    cflags = (*cflags, *extra_cflags())
     h = hashlib.sha256()
     for fname in sorted(sources):
         h.update(fname.encode() + b"\0" + sources[fname].encode() + b"\0")

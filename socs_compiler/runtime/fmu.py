@@ -4,8 +4,8 @@
 -fvisibility=hidden`` against the FMI 2.0 headers of the installed FMPy
 package (``fmpy/c-code``), so that only the 35 Model Exchange functions are
 exported (the 34 Co-Simulation functions for ``kind="cs"``, from
-``socs_fmi2_cs.c``); the archive (:func:`build_fmu`) is written to a temporary
-name and renamed into place.  The build is reproducible: the sources are
+``socs_fmi2_cs.c``), with the words of ``$SOCS_CFLAGS`` after those flags; the
+archive (:func:`build_fmu`) is written to a temporary name and renamed into place.  The build is reproducible: the sources are
 compiled by relative names in a folder of their own and every entry of the
 archive carries the same fixed date, so the same model gives the same bytes.
 """
@@ -65,7 +65,12 @@ def build_fmu(generated, outdir: str | os.PathLike, *, cc: str | None = None,
     Exchange) or "cs" (Co-Simulation)."""
     import json
 
-    from .build import c_compiler
+    from .build import c_compiler, extra_cflags
+    from .errors import BuildError
+    try:
+        extra = extra_cflags()
+    except BuildError as exc:
+        raise FmuError(str(exc)) from None
     name = generated.name
     meta = json.loads(generated.text(f"{name}.json"))
     include = fmi2_include_dir()
@@ -83,7 +88,7 @@ def build_fmu(generated, outdir: str | os.PathLike, *, cc: str | None = None,
             (tmp / fname).write_text(text, encoding="utf-8")
         lib = tmp / f"{name}.so"
         # relative names, run in tmp: no temporary path reaches the binary
-        cmd = [cc, *CFLAGS, "-I", ".", "-I", str(include), "-o", lib.name,
+        cmd = [cc, *CFLAGS, *extra, "-I", ".", "-I", str(include), "-o", lib.name,
                layer(kind), f"{name}.c", "-lm"]
         proc = subprocess.run(cmd, check=False, capture_output=True, text=True, cwd=tmp)
         if proc.returncode != 0:
