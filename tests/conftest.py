@@ -87,6 +87,30 @@ RUNTIME = ["heat_conduction_two_bodies", "knife_edge", "pendulum_cartesian", "pi
            "piston_dissipative", "piston_two_gases", "wagon_bath"]
 
 
+def golden_differences(built: Path) -> list[str]:
+    """What differs between the folders NAME/ under ``built`` and the goldens in
+    generated/ (folders present on one side only, files that differ or are missing);
+    [] when they are the same bytes."""
+    import filecmp
+    golden = REPO / "generated"
+    problems = []
+    names = sorted(p.name for p in built.iterdir())
+    committed = sorted(p.name for p in golden.iterdir() if p.is_dir()) if golden.is_dir() else []
+    if names != committed:
+        problems.append(f"folders differ: generated {names}, committed {committed}")
+    for name in names:
+        new, old = built / name, golden / name
+        if not old.is_dir():
+            continue
+        cmp = filecmp.dircmp(new, old)
+        for f in sorted(cmp.diff_files + cmp.left_only + cmp.right_only):
+            problems.append(f"{name}/{f}")
+        for f in sorted(cmp.common_files):
+            if (new / f).read_bytes() != (old / f).read_bytes():
+                problems.append(f"{name}/{f}")
+    return sorted(set(problems))
+
+
 @functools.lru_cache(maxsize=None)
 def reduced(name: str):
     """driver.run(specs/NAME.socs) up to the reduction, once per process: the Compilation

@@ -260,22 +260,3 @@ def test_rolled_code_does_not_grow_with_the_chain():
                          and not line.lstrip()[:1].isdigit())
         sizes[n] = len(body)
     assert sizes[12] < 1.3 * sizes[6], sizes
-
-
-def test_rolled_output_is_the_same_under_other_hash_seeds(tmp_path):
-    """`socs compile` in a fresh interpreter with a fixed PYTHONHASHSEED writes the C this
-    process (another seed: Python draws one per process) generates."""
-    import os
-    import subprocess
-    spec = tmp_path / "chain_5.socs"
-    spec.write_text(chain.chain_spec(5))
-    out = tmp_path / "out"
-    seed = "4243" if os.environ.get("PYTHONHASHSEED") == "4242" else "4242"
-    env = {**os.environ, "PYTHONHASHSEED": seed}
-    proc = subprocess.run([sys.executable, "-m", "socs_compiler.cli", "compile", "--no-cache",
-                           str(spec), "-o", str(out)], capture_output=True, text=True, env=env)
-    assert proc.returncode == 0, proc.stderr
-    c = (out / "chain_5" / "chain_5.c").read_text(encoding="utf-8")
-    assert "for (int c_ = 0;" in c
-    here = run(str(spec), until="emit").generated.text("chain_5.c")
-    assert c == here

@@ -10,9 +10,7 @@ and loaded with ctypes.
 from __future__ import annotations
 
 import ctypes
-import filecmp
 import functools
-import hashlib
 import importlib.util
 import json
 import math
@@ -27,7 +25,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from conftest import DETERMINED, RUNTIME, reduced
+from conftest import DETERMINED, RUNTIME, golden_differences, reduced
 from socs_compiler.codegen.emit import emit
 from socs_compiler.codegen.escape import c_identifier
 from socs_compiler.codegen.generated import GeneratedModel
@@ -845,29 +843,6 @@ def test_write_model_is_atomic(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m"]
 
 
-_DIGESTS = """
-import hashlib, json, sys
-sys.path.insert(0, {tools!r})
-from golden import golden_models
-print(json.dumps({{f"{{m.name}}/{{name}}": hashlib.sha256(text.encode()).hexdigest()
-                  for m in golden_models() for name, text in m.files}}))
-"""
-
-
-@pytest.mark.slow
-def test_output_is_independent_of_the_hash_seed():
-    """The goldens built in a fresh interpreter with another hash seed are the committed
-    files (test_goldens_are_up_to_date builds them with this process's seed)."""
-    env = dict(os.environ, PYTHONHASHSEED="4242")
-    proc = subprocess.run([sys.executable, "-c", _DIGESTS.format(tools=str(ROOT / "tools"))],
-                          env=env, capture_output=True, text=True, check=True)
-    built = json.loads(proc.stdout)
-    committed = {p.relative_to(GENERATED).as_posix():
-                 hashlib.sha256(p.read_text(encoding="utf-8").encode()).hexdigest()
-                 for p in sorted(GENERATED.glob("*/*")) if p.is_file()}
-    assert built == committed
-
-
 @pytest.mark.slow
 def test_goldens_are_up_to_date(tmp_path):
     sys.path.insert(0, str(ROOT / "tools"))
@@ -875,23 +850,9 @@ def test_goldens_are_up_to_date(tmp_path):
     # the models golden_models() makes (DETERMINED is the determined specs: see
     # test_determined_specs_are_the_expected_ones), emitted once for this test and the builds
     write_model([emitted(n) for n in DETERMINED], tmp_path, manifest=False)
-    problems = []
-    names = sorted(p.name for p in tmp_path.iterdir())
-    committed = sorted(p.name for p in GENERATED.iterdir() if p.is_dir()) if GENERATED.is_dir() else []
-    if names != committed:
-        problems.append(f"folders differ: generated {names}, committed {committed}")
-    for name in names:
-        new, old = tmp_path / name, GENERATED / name
-        if not old.is_dir():
-            continue
-        cmp = filecmp.dircmp(new, old)
-        for f in sorted(cmp.diff_files + cmp.left_only + cmp.right_only):
-            problems.append(f"{name}/{f}")
-        for f in sorted(cmp.common_files):
-            if (new / f).read_bytes() != (old / f).read_bytes():
-                problems.append(f"{name}/{f}")
+    problems = golden_differences(tmp_path)
     assert not problems, ("generated code differs from the goldens in generated/ "
-                          f"({', '.join(sorted(set(problems)))}); if the change is intended, "
+                          f"({', '.join(problems)}); if the change is intended, "
                           f"refresh them with `{COMMAND}`")
 
 

@@ -2,8 +2,9 @@
 command of the README runs.
 
 - ``docs/paper-reproduction.md`` is what ``python tools/paper_reproduction.py``
-  writes (in this process, and in a fresh interpreter with another hash seed), and each
-  transcription of the paper gives the result recorded with it.
+  writes, and each transcription of the paper gives the result recorded with it: both
+  in a fresh interpreter with another hash seed (tests/test_hash_seed.py, with the
+  goldens); the page's structure is checked here.
 - Every command of the README's ```sh blocks, except the quick-start block (CI runs it),
   runs in a copy of ``specs/`` and ``examples/`` in a temporary folder, with ``socs`` and
   ``python`` the interpreter running the tests, and exits 0, or N when its line ends with
@@ -43,22 +44,6 @@ QUICK_START = [
 # ---------------------------------------------------------------------------
 # docs/paper-reproduction.md
 # ---------------------------------------------------------------------------
-@pytest.mark.slow(seconds=40)
-def test_paper_reproduction_is_up_to_date_under_another_hash_seed():
-    """One build of the page (the costliest test): in a fresh interpreter with a hash
-    seed other than the one that wrote it, so that it also shows the page does not
-    depend on the seed; --check reports a transcription that no longer gives its
-    recorded result as a warning."""
-    env = dict(os.environ, PYTHONHASHSEED="4242", PYTHONPATH=str(REPO))
-    proc = subprocess.run([sys.executable, str(REPO / "tools" / "paper_reproduction.py"), "--check"],
-                          cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
-    assert proc.returncode == 0, proc.stderr + f"\n(refresh with `{REFRESH}`)"
-    assert "up to date" in proc.stdout
-    surprises = [line for line in proc.stderr.splitlines() if "paper_reproduction: warning:" in line]
-    assert not surprises, "a transcription of the paper no longer gives its recorded result:\n" + \
-        "\n".join(surprises)
-
-
 def test_check_flag_exit_status(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(pr, "build", lambda: pr.Reproduction("# page\n", []))
     out = tmp_path / "page.md"
