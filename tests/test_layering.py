@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 import pytest
@@ -37,6 +38,11 @@ def _modules() -> dict[str, Path]:
 MODULES = _modules()
 
 
+@functools.cache
+def _tree(path: Path) -> ast.AST:
+    return ast.parse(path.read_text(encoding="utf-8"))
+
+
 def _type_checking_only(tree: ast.AST) -> set[int]:
     """ids of the import nodes under 'if TYPE_CHECKING:' (annotations only, never run)."""
     out = set()
@@ -52,7 +58,7 @@ def _imports(name: str, path: Path, annotations: bool = True) -> set[str]:
     is_package = path.name == "__init__.py"
     here = name.split(".") if is_package else name.split(".")[:-1]
     found = set()
-    tree = ast.parse(path.read_text(encoding="utf-8"))
+    tree = _tree(path)
     skip = set() if annotations else _type_checking_only(tree)
     for node in ast.walk(tree):
         if id(node) in skip:
@@ -80,9 +86,17 @@ def _imports(name: str, path: Path, annotations: bool = True) -> set[str]:
     return found
 
 
-GRAPH = {name: _imports(name, path) for name, path in MODULES.items()}
-# what runs: a module may name a class of a module that imports it in its annotations
-RUN_GRAPH = {name: _imports(name, path, annotations=False) for name, path in MODULES.items()}
+@functools.cache
+def graph(annotations: bool = True) -> dict[str, set[str]]:
+    """module -> the modules of ours it imports; with ``annotations=False`` what runs (a
+    module may name a class of a module that imports it in its annotations).  Built when
+    a test first asks, not at import: every xdist worker imports this module to collect
+    it, and parsing the package took 1.5 s there (issue 22)."""
+    return {name: _imports(name, path, annotations) for name, path in MODULES.items()}
+
+
+# one worker runs the module's tests: the graphs are built once
+pytestmark = pytest.mark.xdist_group("layering")
 
 
 def _layer(module: str) -> int:
@@ -98,13 +112,13 @@ def test_every_module_is_in_a_layer():
 
 
 def test_imports_point_down():
-    upward = [f"{m} imports {t}" for m, targets in sorted(GRAPH.items()) for t in sorted(targets)
+    upward = [f"{m} imports {t}" for m, targets in sorted(graph().items()) for t in sorted(targets)
               if _layer(t) > _layer(m)]
     assert not upward, "imports that point up:\n" + "\n".join(upward)
 
 
 def test_the_package_root_imports_nothing_at_import_time():
-    assert GRAPH["socs_compiler"] == set()
+    assert graph()["socs_compiler"] == set()
 
 
 def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
@@ -134,17 +148,17 @@ def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
 
 
 def test_no_import_circle_between_modules():
-    cycle = _cycle(RUN_GRAPH)
+    cycle = _cycle(graph(annotations=False))
     assert cycle is None, "import circle: " + " -> ".join(cycle)
 
 
 def test_no_import_circle_between_subpackages():
     def room(m):
         return ".".join(m.split(".")[:2])
-    graph: dict[str, set[str]] = {}
-    for m, targets in RUN_GRAPH.items():
-        graph.setdefault(room(m), set()).update(room(t) for t in targets if room(t) != room(m))
-    cycle = _cycle(graph)
+    rooms: dict[str, set[str]] = {}
+    for m, targets in graph(annotations=False).items():
+        rooms.setdefault(room(m), set()).update(room(t) for t in targets if room(t) != room(m))
+    cycle = _cycle(rooms)
     assert cycle is None, "import circle: " + " -> ".join(cycle)
 
 
@@ -170,5 +184,5 @@ def test_no_module_past_the_line_limit_unless_one_idea():
 
 def test_the_layering_test_sees_imports_inside_functions():
     # the runtime imports the driver inside Spec.compilation: the graph has the edge
-    assert "socs_compiler.driver" in GRAPH["socs_compiler.runtime.api"] | \
-        set().union(*(GRAPH[m] for m in GRAPH if m.startswith("socs_compiler.runtime")))
+    assert "socs_compiler.driver" in graph()["socs_compiler.runtime.api"] | \
+        set().union(*(graph()[m] for m in graph() if m.startswith("socs_compiler.runtime")))

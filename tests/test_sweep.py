@@ -10,6 +10,7 @@ subprocesses on 127.0.0.1.  Everything is written under tmp_path.
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import socket
@@ -20,9 +21,10 @@ import numpy as np
 import pytest
 from conftest import REPO
 
-pytest.importorskip("distributed")
-pytest.importorskip("xarray")
-pytest.importorskip("zarr")
+# found, not imported: every xdist worker imports this module to collect it, and
+# importing distributed and xarray took 1.3 s there (the tests import them)
+if any(importlib.util.find_spec(m) is None for m in ("distributed", "xarray", "zarr")):
+    pytest.skip("the sweep needs distributed, xarray and zarr", allow_module_level=True)
 
 import socs_compiler  # noqa: E402
 from socs_compiler.cli import main  # noqa: E402
