@@ -42,8 +42,10 @@ def _chain_module():
 
 
 def _gcc_shared(sources, out: Path, include: Path) -> subprocess.Popen:
-    """Start gcc on ``sources`` into the shared library ``out`` (wait with :func:`_open`)."""
-    cmd = ["gcc", "-std=c99", "-O2", "-fPIC", "-shared", "-I", str(include), "-o", str(out),
+    """Start gcc on ``sources`` into the shared library ``out`` (wait with :func:`_open`):
+    at -O0, since only the numbers are compared (IEEE arithmetic, no -ffast-math: the
+    same bits at every -O), and -O2 took three times as long on the chains."""
+    cmd = ["gcc", "-std=c99", "-O0", "-fPIC", "-shared", "-I", str(include), "-o", str(out),
            *map(str, sources), "-lm"]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
