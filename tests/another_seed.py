@@ -30,22 +30,13 @@ from socs_compiler.runtime.output import write_model  # noqa: E402
 
 
 def main(out: Path) -> int:
-    compiled = {}
-    page_compile = pr._compile
-
-    def remembered(spec, text=None):
-        if (spec, text) not in compiled:
-            compiled[spec, text] = page_compile(spec, text)
-        return compiled[spec, text]
-
-    pr._compile = remembered
     rep = pr.build()
     out.mkdir(parents=True, exist_ok=True)
     (out / "paper-reproduction.md").write_text(rep.text, encoding="utf-8")
     (out / "surprises.txt").write_text("".join(s + "\n" for s in rep.surprises), encoding="utf-8")
     models = []
     for path in sorted((ROOT / "specs").glob("*.socs")):     # tools/golden.py's specs
-        comp = remembered(path.stem)
+        comp = pr._compile(path.stem)          # the page's (kept by the tool)
         if comp.reduction is not None:
             models.append(emit(comp.reduction, comp.source.text))
     write_model(models, out / "generated", manifest=False)

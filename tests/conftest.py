@@ -18,7 +18,7 @@ SPEC_PATHS = sorted(SPECS_DIR.glob("*.socs"))
 os.environ["SOCS_COMPILE_CACHE"] = "0"
 # the runtime's builds (shared libraries, extensions, FMUs) at -O0: gcc takes a third of
 # the time of -O2 on generated code, and without -ffast-math the numbers are the same
-# bits (test_build.py compares an -O0 and a default build); the C that the tests compile
+# bits (test_python_extension.py compares them with a default build); the C that the tests compile
 # themselves, for warnings and sanitizers, keeps its own flags
 os.environ["SOCS_CFLAGS"] = "-O0"
 
@@ -103,9 +103,9 @@ def golden_differences(built: Path) -> list[str]:
         if not old.is_dir():
             continue
         cmp = filecmp.dircmp(new, old)
-        for f in sorted(cmp.diff_files + cmp.left_only + cmp.right_only):
+        for f in sorted(cmp.left_only + cmp.right_only):
             problems.append(f"{name}/{f}")
-        for f in sorted(cmp.common_files):
+        for f in sorted(cmp.common_files):          # by content, not by size and date
             if (new / f).read_bytes() != (old / f).read_bytes():
                 problems.append(f"{name}/{f}")
     return sorted(set(problems))

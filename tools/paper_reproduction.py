@@ -32,6 +32,7 @@ standard error and by :func:`build` (``Reproduction.surprises``).
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -687,7 +688,11 @@ class Analysed:
     output_law: SecondLawOfOutput | None = None
 
 
+@functools.lru_cache(maxsize=None)
 def _compile(spec: str, text: str | None = None) -> Compilation:
+    """specs/SPEC.socs (or ``text`` under its name) through the thermodynamics stage, once
+    per process: the IRs are frozen, and tests/another_seed.py emits the goldens from the
+    page's compilations."""
     rel = f"specs/{spec}.socs"
     if text is None:
         text = (ROOT / rel).read_text(encoding="utf-8")

@@ -79,9 +79,9 @@ def build_shared_library(generated, *, cache_dir=None, cc: str | None = None,
     """Compile NAME.c (and ``extra_sources``, file name -> text) into a cached shared library.
 
     The cache key is the SHA-256 of every source text, the compiler's path and
-    the flags (with $SOCS_CFLAGS): a library is rebuilt only when the generated code changes.  A
-    build goes to a temporary folder renamed into place, so concurrent builds
-    of the same model are safe.
+    the flags (with $SOCS_CFLAGS): a library is rebuilt only when the generated
+    code or the flags change.  A build goes to a temporary folder renamed into
+    place, so concurrent builds of the same model are safe.
     """
     cc = cc or c_compiler()
     if cc is None:

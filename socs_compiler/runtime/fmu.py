@@ -5,9 +5,10 @@
 package (``fmpy/c-code``), so that only the 35 Model Exchange functions are
 exported (the 34 Co-Simulation functions for ``kind="cs"``, from
 ``socs_fmi2_cs.c``), with the words of ``$SOCS_CFLAGS`` after those flags; the
-archive (:func:`build_fmu`) is written to a temporary name and renamed into place.  The build is reproducible: the sources are
-compiled by relative names in a folder of their own and every entry of the
-archive carries the same fixed date, so the same model gives the same bytes.
+archive (:func:`build_fmu`) is written to a temporary name and renamed into
+place.  The build is reproducible: the sources are compiled by relative names in
+a folder of their own and every entry of the archive carries the same fixed
+date, so the same model gives the same bytes.
 """
 
 from __future__ import annotations
