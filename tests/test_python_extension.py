@@ -308,6 +308,11 @@ def test_socs_cflags_is_in_the_key_and_checked(monkeypatch, cache_dir):
     assert build.extra_cflags() == ("-O0", "-DSOCS_TEST_FLAG=1")
     other = build.build_shared_library(s.generated)
     assert other != lib and cache_dir in other.parents
+    # a compiled model is kept per value of the variable, in the process too
+    model = fresh().compile("c", extension=False)
+    assert model.library == other
+    monkeypatch.setenv("SOCS_CFLAGS", "-O0")
+    assert model.spec.compile("c", extension=False).library == lib
     monkeypatch.setenv("SOCS_CFLAGS", "-O0 '-DX=1")             # an unclosed quote
     with pytest.raises(BuildError, match="SOCS_CFLAGS=.* is not a list of compiler flags"):
         build.build_shared_library(s.generated)

@@ -42,7 +42,7 @@ import numpy as np
 from ..diagnostics import Source, sort_key
 from .abi import SIGNATURES, array_sizes
 from .bindings import CFunctions, NumpyFunctions, checked_array, extension_functions
-from .build import build_shared_library, c_compiler
+from .build import build_shared_library, c_compiler, extra_cflags
 from .errors import LoadError, ModelError, UnknownNameError, unknown_name_message
 
 BACKENDS = ("c", "numpy")
@@ -96,7 +96,7 @@ class Spec:
         self.diagnostics = compiled.diagnostics
         self.name = self.generated.name
         self.meta = json.loads(self.generated.text(f"{self.name}.json"))
-        self._compiled: dict[str, CompiledModel] = {}
+        self._compiled: dict[tuple, CompiledModel] = {}
 
     @property
     def compilation(self):
@@ -122,7 +122,9 @@ class Spec:
         if extension is None:
             extension = os.environ.get("SOCS_EXTENSION", "1").strip().lower() not in (
                 "0", "no", "false", "off")
-        key = f"{backend}:{cache_dir}:{bool(extension) if backend == 'c' else ''}"
+        # $SOCS_CFLAGS is read at each call: another value builds another library
+        key = (backend, cache_dir, bool(extension), extra_cflags()) if backend == "c" else \
+            (backend, cache_dir)
         if key not in self._compiled:
             impl = None
             if backend == "c" and extension:
