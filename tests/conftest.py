@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import filecmp
 import functools
 import os
 import sys
@@ -91,7 +92,6 @@ def golden_differences(built: Path) -> list[str]:
     """What differs between the folders NAME/ under ``built`` and the goldens in
     generated/ (folders present on one side only, files that differ or are missing);
     [] when they are the same bytes."""
-    import filecmp
     golden = REPO / "generated"
     problems = []
     names = sorted(p.name for p in built.iterdir())

@@ -122,7 +122,8 @@ class Spec:
         if extension is None:
             extension = os.environ.get("SOCS_EXTENSION", "1").strip().lower() not in (
                 "0", "no", "false", "off")
-        # $SOCS_CFLAGS is read at each call: another value builds another library
+        # $SOCS_CFLAGS is read at each call: another value builds another library; a bad
+        # value raises here, before the extension's fallback could take it for a failed build
         key = (backend, cache_dir, bool(extension), extra_cflags()) if backend == "c" else \
             (backend, cache_dir)
         if key not in self._compiled:

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .abi import SIGNATURES, array_sizes, init_work_sizes, wrapped_functions
-from .build import build_python_extension, c_compiler, cache_root, extra_cflags, import_extension
+from .build import build_python_extension, c_compiler, cache_root, import_extension
 from .errors import BuildError, ExtensionWarning
 
 if TYPE_CHECKING:                   # annotations only: api imports this module
@@ -28,7 +28,6 @@ if TYPE_CHECKING:                   # annotations only: api imports this module
 
 def extension_functions(spec: "Spec", cache_dir) -> "ExtensionFunctions | None":
     """The C functions through the extension, or None after an ExtensionWarning."""
-    extra_cflags()          # a bad $SOCS_CFLAGS is the user's error, not a reason for ctypes
     try:
         path, module = build_python_extension(spec.generated, spec.meta, cache_dir=cache_dir)
         mod = import_extension(path, module)
